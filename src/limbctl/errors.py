@@ -19,6 +19,20 @@ class SimulationDiverged(RuntimeError):
     """The state left the finite numbers; the message gives the time and state."""
 
 
+def diverged_message(t: float, cause: str, t_state: float, names, q_deg, qd_deg) -> str:
+    """One line for :class:`SimulationDiverged`: when, why, and the last sound state.
+
+    ``t`` [s]: the end of the control period in which the state went bad;
+    ``cause``: what was seen; ``t_state`` [s], ``q_deg``, ``qd_deg``: the state at
+    the start of that period (after a bad acceleration MuJoCo resets its data, so
+    the state at ``t`` is not the run's), per joint of ``names``.
+    """
+    q = ", ".join(f"{n}={x:.4g}" for n, x in zip(names, np.asarray(q_deg, float).tolist()))
+    qd = ", ".join(f"{n}={x:.4g}" for n, x in zip(names, np.asarray(qd_deg, float).tolist()))
+    return (f"state diverged at t={t:.6g} s ({cause}); state at t={t_state:.6g} s: q [deg] {q}; "
+            f"qd [deg/s] {qd}")
+
+
 def check_finite(name: str, value) -> None:
     """Raise if ``value`` (scalar or array) holds NaN or inf."""
     arr = np.asarray(value, dtype=float)

@@ -43,7 +43,7 @@ from limbctl.muscle import (
     pair_stiffness_terms,
     pair_terms,
 )
-from limbctl.skeleton import pair_torques_at
+from limbctl.skeleton import DIV_OK, mujoco_log_off, pair_torques_at, state_check
 from limbctl.targets import REF_MINJERK, reference_point
 
 
@@ -212,7 +212,8 @@ def run_batch(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, n_sub,
 def run_skeleton(ma, da, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied,
                  qadr, dadr, P, EA, ED, TA, TD, A, LA, LAP, Z, CC, KT, gains, seg_start, seg_target, move, t_phase,
                  k0, k1, k_last, dt, n_sub, mode, planned, PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1, xfrc, ext_tau, Mv,
-                 vfull, rec_q, rec_qd, rec_qr, rec_qdr, rec_qddr, rec_e, rec_a, rec_f, rec_tau, rec_sat, rec_unreach):
+                 vfull, rec_q, rec_qd, rec_qr, rec_qdr, rec_qddr, rec_e, rec_a, rec_f, rec_tau, rec_sat, rec_unreach,
+                 jrange, warn, lastinfo, warn0, status):
     """Control periods ``k0 .. k1-1`` of a :class:`~limbctl.skeleton.SkeletonPlant` under the
     feedback-linearizing PID, toward one minimum-jerk segment of a motion.
 
@@ -234,7 +235,11 @@ def run_skeleton(ma, da, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied,
     joint ones. row ``k`` of each ``rec_*``
     array is written as :func:`limbctl.simulation.simulate` records it, and
     the instant ``k_last`` is recorded but not stepped.
-    Returns -1, or the first step whose state is not finite.
+    After every period the state is checked (:func:`limbctl.skeleton.state_check`:
+    MuJoCo's warning counters ``warn``, ``lastinfo`` against ``warn0``, finiteness,
+    and bounds on speed and on the joint ranges ``jrange`` ``(n, 2)`` [rad]).
+    Returns -1, or the first step whose state failed, with ``status`` ``(2,)``
+    set to the check's ``(cause, index)``.
     """
     P = borrowed(P)
     n = P.shape[0]
@@ -320,12 +325,12 @@ def run_skeleton(ma, da, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied,
         anchors_update(q0, P, LA, dt)
         if planned:
             anchors_update(rec_qr[k], P, LAP, dt)
-        check = 0.0
         for j in range(n):
             A[j, 0] = activation_update(A[j, 0], E[j, 0], EA[j, 0], ED[j, 0])
             A[j, 1] = activation_update(A[j, 1], E[j, 1], EA[j, 1], ED[j, 1])
-            check += qpos[qadr[j]] + qvel[dadr[j]]  # NaN or inf anywhere makes the sum non-finite
-        if not math.isfinite(check):
+        cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
+        if cause != DIV_OK:
+            status[0], status[1] = cause, index
             return k + 1
     return -1
 
@@ -405,8 +410,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     """
     from tqdm import tqdm
 
-    from limbctl.errors import LimbctlError, SimulationDiverged, check_positive
-    from limbctl.fsm import END
+    from limbctl.errors import LimbctlError, check_positive
     from limbctl.simulation import SimResult
 
     check_positive("duration", duration, "s")
@@ -437,7 +441,32 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     Mv = np.zeros(m.nv)
     vfull = np.zeros(m.nv)
     phases = reference.motion.phases
+    warn, lastinfo = d.warning.number, d.warning.lastinfo
+    warn0 = warn.copy()
+    status = np.zeros(2, dtype=np.int64)
+    jrange = np.ascontiguousarray(plant.joint_range)
     bar = tqdm(total=N + 1, disable=not progress, unit="step", desc="simulate", leave=False)
+    with mujoco_log_off():
+        _segments(plant, controller, reference, N, dt, n_sub, rec, gains, EA, ED, TA, TD, A, LA, LAP, planned, Z,
+                  PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1, Mv, vfull, jrange, warn, lastinfo, warn0, status, phases, bar)
+    bar.close()
+    plant.set_activation(A.reshape(-1))
+    return SimResult(
+        t=np.arange(N + 1) * dt, q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
+        target=rec["target"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
+        external_torque=rec["ext"], saturated=rec["sat"],
+        joint_names=tuple(joint_names or plant.joint_names), muscle_names=tuple(muscle_names or []),
+        meta=dict(meta or {}), stiffness_unreachable=rec["unreach"])
+
+
+def _segments(plant, controller, reference, N, dt, n_sub, rec, gains, EA, ED, TA, TD, A, LA, LAP, planned, Z,
+              PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1, Mv, vfull, jrange, warn, lastinfo, warn0, status, phases, bar):
+    """:func:`simulate_skeleton`'s loop over the motion's segments (the FSM in Python)."""
+    from limbctl.errors import SimulationDiverged, diverged_message
+    from limbctl.fsm import END
+    from limbctl.skeleton import divergence_cause
+
+    m, d = plant.model, plant.data
     k = 0
     while k <= N:
         reference.update(k * dt, plant.q)
@@ -458,19 +487,11 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
             PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1,
             d.xfrc_applied, rec["ext"], Mv, vfull,
             rec["q"], rec["qd"], rec["qr"], rec["qdr"], rec["qddr"], rec["e"], rec["a"], rec["f"],
-            rec["tau"], rec["sat"], rec["unreach"])
+            rec["tau"], rec["sat"], rec["unreach"], jrange, warn, lastinfo, warn0, status)
         if bad >= 0:
             bar.close()
-            raise SimulationDiverged(
-                f"state diverged at t={bad * dt:.6g} s: q={np.degrees(plant.q).tolist()} deg, "
-                f"qd={np.degrees(plant.qd).tolist()} deg/s")
+            cause = divergence_cause(int(status[0]), int(status[1]), plant, d.qpos, d.qvel)
+            raise SimulationDiverged(diverged_message(bad * dt, cause, (bad - 1) * dt, plant.joint_names,
+                                                      np.degrees(rec["q"][bad - 1]), np.degrees(rec["qd"][bad - 1])))
         bar.update(k_end - k)
         k = k_end
-    bar.close()
-    plant.set_activation(A.reshape(-1))
-    return SimResult(
-        t=np.arange(N + 1) * dt, q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
-        target=rec["target"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
-        external_torque=rec["ext"], saturated=rec["sat"],
-        joint_names=tuple(joint_names or plant.joint_names), muscle_names=tuple(muscle_names or []),
-        meta=dict(meta or {}), stiffness_unreachable=rec["unreach"])

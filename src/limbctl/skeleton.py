@@ -16,6 +16,7 @@ followed by ``mj_step1`` for the next state.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 from dataclasses import dataclass, field
@@ -26,9 +27,99 @@ import numpy as np
 from numba import njit
 
 from limbctl.activation import ActivationParams, activation_at, activation_step
-from limbctl.errors import LimbctlError, check_finite, check_positive
+from limbctl.errors import LimbctlError, SimulationDiverged, check_finite, check_positive, diverged_message
 from limbctl.muscle import PR_R1, PR_R2, CurveSet, MuscleParams, anchors_at, anchors_update, pack_pair, pair_terms
 from limbctl.plant import AntagonistPairs
+
+
+QD_MAX = 1000.0
+"""Joint speed beyond which the avatar's state counts as diverged [rad/s]. The fastest
+human joint rotation measured, the shoulder's internal rotation in baseball pitching,
+peaks near 7,000-9,000 deg/s = 120-160 rad/s (Fleisig et al. 1995, Am J Sports Med
+23:233); 1000 rad/s is over six times that, which no muscle-driven limb reaches."""
+
+Q_BEYOND_RANGE = math.pi
+"""How far past its range a joint may be before the state counts as diverged [rad]:
+half a turn, which a jointed body cannot take (MuJoCo's soft limits allow degrees)."""
+
+DIV_OK, DIV_MJ_QPOS, DIV_MJ_QVEL, DIV_MJ_QACC, DIV_NONFINITE, DIV_SPEED, DIV_RANGE = range(7)
+"""Divergence causes returned by :func:`state_check` (MuJoCo's ``mjWARN_BADQPOS``,
+``mjWARN_BADQVEL``, ``mjWARN_BADQACC`` counters; a non-finite state; the bounds
+:data:`QD_MAX` and :data:`Q_BEYOND_RANGE`)."""
+
+_MJ_WARN = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
+            int(mujoco.mjtWarning.mjWARN_BADQACC))
+
+
+@njit(cache=True)
+def state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0):
+    """``(cause, index)`` of a diverged avatar state, or ``(DIV_OK, -1)``.
+
+    ``warn``, ``lastinfo``: MuJoCo's warning counters (``MjData.warning.number`` and
+    ``.lastinfo``, views of the live ``mjData``); ``warn0``: the counters when the run
+    started. MuJoCo answers a NaN, inf or huge ``qpos``/``qvel``/``qacc`` (above 1e10)
+    by resetting its data and counting a warning, after which the state looks sound:
+    the counters are the only trace. Then each joint of ``qadr, dadr`` must be finite,
+    slower than :data:`QD_MAX` and within :data:`Q_BEYOND_RANGE` of ``jrange`` ``(n, 2)``
+    [rad]. ``index`` is MuJoCo's DOF (or qpos) address for the first three causes, the
+    joint's position in ``qadr`` for the others.
+    """
+    for c in range(3):
+        w = 3 + c  # mjWARN_BADQPOS, mjWARN_BADQVEL, mjWARN_BADQACC
+        if warn[w] != warn0[w]:
+            return DIV_MJ_QPOS + c, lastinfo[w]
+    for j in range(qadr.shape[0]):
+        q = qpos[qadr[j]]
+        qd = qvel[dadr[j]]
+        if not (math.isfinite(q) and math.isfinite(qd)):
+            return DIV_NONFINITE, j
+        if abs(qd) > QD_MAX:
+            return DIV_SPEED, j
+        if q < jrange[j, 0] - Q_BEYOND_RANGE or q > jrange[j, 1] + Q_BEYOND_RANGE:
+            return DIV_RANGE, j
+    return DIV_OK, -1
+
+
+def divergence_cause(cause: int, index: int, plant, qpos=None, qvel=None) -> str:
+    """The words for a :func:`state_check` result, naming the joint."""
+    names = plant.joint_names
+    if cause in (DIV_MJ_QPOS, DIV_MJ_QVEL, DIV_MJ_QACC):
+        adr = plant.qadr if cause == DIV_MJ_QPOS else plant.dadr
+        hit = np.nonzero(adr == index)[0]
+        where = names[hit[0]] if hit.size else f"address {index}"
+        what = ("qpos", "qvel", "qacc")[cause - DIV_MJ_QPOS]
+        return f"MuJoCo: NaN, inf or huge value in {what} at {where}; MuJoCo reset its state"
+    name = names[index]
+    if cause == DIV_NONFINITE:
+        return f"{name} is not finite"
+    if cause == DIV_SPEED:
+        v = float(qvel[plant.dadr[index]]) if qvel is not None else float("nan")
+        return f"{name} turns at {math.degrees(v):.4g} deg/s, beyond the bound {math.degrees(QD_MAX):.4g} deg/s"
+    lo, hi = np.degrees(plant.joint_range[index])
+    x = float(qpos[plant.qadr[index]]) if qpos is not None else float("nan")
+    return (f"{name} at {math.degrees(x):.4g} deg, more than {math.degrees(Q_BEYOND_RANGE):g} deg beyond its range "
+            f"[{lo:g}, {hi:g}] deg")
+
+
+@contextlib.contextmanager
+def mujoco_log_off():
+    """MuJoCo's default log handler silenced for the block, and restored after.
+
+    MuJoCo reports a bad state on the console and appends it to ``MUJOCO_LOG.TXT``
+    in the working directory (``mjLogConfig``); limbctl reads the warning counters
+    instead (:func:`state_check`) and raises :class:`~limbctl.errors.SimulationDiverged`,
+    so neither the file nor the console line is wanted.
+    """
+    cfg = mujoco.MjLogConfig.get()
+    saved = (cfg.logto_file, cfg.logto_console)
+    cfg.logto_file, cfg.logto_console = False, False
+    cfg.set()
+    try:
+        yield
+    finally:
+        cfg = mujoco.MjLogConfig.get()
+        cfg.logto_file, cfg.logto_console = saved
+        cfg.set()
 
 
 @dataclass(frozen=True)
@@ -246,13 +337,22 @@ class SkeletonPlant(AntagonistPairs):
             for b, push in zip(ids, self.pushes):
                 if push.active(t, dt):
                     d.xfrc_applied[b, :3] += push.force
-        q_start = self.q
-        for k in range(n_sub):
-            pair_torques_at(self.q, self.qd, self._a, e, k * h, self._ta, self._td, self.P, self._la, self._force,
-                            self._tau)
-            d.qfrc_applied[self.dadr] = self._tau if ext is None else self._tau + ext
-            mujoco.mj_step2(m, d)
-            mujoco.mj_step1(m, d)
+        q_start, qd_start, t_start = self.q, self.qd, self.time
+        warn = d.warning.number
+        warn0 = warn.copy()
+        with mujoco_log_off():
+            for k in range(n_sub):
+                pair_torques_at(self.q, self.qd, self._a, e, k * h, self._ta, self._td, self.P, self._la,
+                                self._force, self._tau)
+                d.qfrc_applied[self.dadr] = self._tau if ext is None else self._tau + ext
+                mujoco.mj_step2(m, d)
+                mujoco.mj_step1(m, d)
+        cause, index = state_check(d.qpos, d.qvel, self.qadr, self.dadr, self._range, warn, d.warning.lastinfo,
+                                   warn0)
+        if cause != DIV_OK:
+            raise SimulationDiverged(diverged_message(
+                t_start + dt, divergence_cause(cause, index, self, d.qpos, d.qvel), t_start, self.joint_names,
+                np.degrees(q_start), np.degrees(qd_start)))
         self._a[:] = activation_step(self._a, e, dt, self._ta, self._td)
         anchors_update(q_start, self.P, self._la, dt)
 
