@@ -19,6 +19,7 @@ the error (:mod:`limbctl.controller`).
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -161,37 +162,99 @@ class MinimumJerk:
         return evaluate_reference(REF_MINJERK, self.start, self.target, self.duration, self.t0, t)
 
 
+CSV_COLUMNS = {"t_s": "s", "q_deg": "deg", "qdot_deg_s": "deg/s", "qddot_deg_s2": "deg/s^2"}
+"""The columns :class:`CsvReference` reads, with their units; others are ignored."""
+
+
+def read_reference_csv(path) -> dict[str, np.ndarray]:
+    """The known columns (:data:`CSV_COLUMNS`) of a reference CSV, each checked.
+
+    The file must be UTF-8 text (a byte-order mark is dropped), with a header row
+    naming ``t_s`` and ``q_deg`` (spaces around names are ignored) and at least two
+    data rows. Every value read must be a finite number, and ``t_s`` strictly
+    increasing. Raises :class:`~limbctl.errors.LimbctlError` with one line naming
+    the file, the column and the row (file line number) otherwise.
+    """
+    import csv
+    import io
+
+    from limbctl.errors import LimbctlError
+
+    name = str(path)
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as exc:
+        raise LimbctlError(f"--reference-csv: cannot read {name!r} ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise LimbctlError(f"--reference-csv {name}: not UTF-8 text (byte {exc.start}); "
+                           "expected a CSV with columns t_s, q_deg") from None
+    if "\0" in text:
+        raise LimbctlError(f"--reference-csv {name}: not a text file (it holds NUL bytes); "
+                           "expected a CSV with columns t_s, q_deg")
+    try:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
+        raise LimbctlError(f"--reference-csv {name}: malformed CSV ({exc})") from None
+    rows = [(i + 1, r) for i, r in enumerate(rows) if any(c.strip() for c in r)]  # (file line, cells)
+    if not rows:
+        raise LimbctlError(f"--reference-csv {name}: empty; needs a header row with t_s, q_deg")
+    header = [h.strip() for h in rows[0][1]]
+    missing = [c for c in ("t_s", "q_deg") if c not in header]
+    if missing:
+        found = ", ".join(repr(h) for h in header)
+        raise LimbctlError(f"--reference-csv {name}: no column {', '.join(missing)} (needs t_s, q_deg; optional "
+                           f"qdot_deg_s, qddot_deg_s2); the header has {found}")
+    dup = sorted({h for h in header if h in CSV_COLUMNS and header.count(h) > 1})
+    if dup:
+        raise LimbctlError(f"--reference-csv {name}: column {', '.join(dup)} appears twice")
+    data = rows[1:]
+    if len(data) < 2:
+        raise LimbctlError(f"--reference-csv {name}: needs at least 2 data rows, got {len(data)}")
+    cols = {}
+    for c in CSV_COLUMNS:
+        if c not in header:
+            continue
+        j = header.index(c)
+        vals = np.empty(len(data))
+        for i, (line, r) in enumerate(data):
+            cell = r[j].strip() if j < len(r) else ""
+            try:
+                vals[i] = float(cell)
+            except ValueError:
+                raise LimbctlError(f"--reference-csv {name}: {c} on line {line} must be a number, "
+                                   f"got {cell!r}") from None
+            if not math.isfinite(vals[i]):
+                raise LimbctlError(f"--reference-csv {name}: {c} on line {line} must be finite, got {cell!r}")
+        cols[c] = vals
+    bad = np.nonzero(np.diff(cols["t_s"]) <= 0)[0]
+    if bad.size:
+        i = bad[0] + 1
+        raise LimbctlError(f"--reference-csv {name}: t_s must be strictly increasing; line {data[i][0]} has "
+                           f"{cols['t_s'][i]:g} s after {cols['t_s'][i - 1]:g} s")
+    return cols
+
+
 class CsvReference:
     """A user's reference trajectory from a CSV file, for one joint.
 
     Columns ``t_s`` and ``q_deg`` are required; ``qdot_deg_s`` and
     ``qddot_deg_s2`` are used if present, else the derivatives come from a
     cubic spline through the samples (``scipy.interpolate.CubicSpline``, natural
-    ends). After the last sample the reference holds its last angle.
+    ends). After the last sample the reference holds its last angle. The file is
+    read and checked by :func:`read_reference_csv`.
     """
 
     def __init__(self, path, joint_range: tuple[float, float]):
-        import csv
-
         from scipy.interpolate import CubicSpline
 
         from limbctl.errors import LimbctlError
 
         name = str(path)
-        try:
-            with open(path, newline="") as fh:
-                rows = list(csv.DictReader(fh))
-        except OSError as exc:
-            raise LimbctlError(f"--reference-csv: cannot read {name!r} ({exc.strerror})") from None
-        if not rows or not {"t_s", "q_deg"} <= set(rows[0]):
-            raise LimbctlError(f"{name}: needs columns t_s, q_deg (optional qdot_deg_s, qddot_deg_s2)")
-        try:
-            cols = {k: np.array([float(r[k]) for r in rows]) for k in rows[0] if k}
-        except (TypeError, ValueError):
-            raise LimbctlError(f"{name}: every value must be a number") from None
+        cols = read_reference_csv(path)
         t, q = cols["t_s"], np.radians(cols["q_deg"])
-        if t.size < 2 or not np.all(np.isfinite(t)) or not np.all(np.isfinite(q)) or np.any(np.diff(t) <= 0):
-            raise LimbctlError(f"{name}: t_s must be finite and strictly increasing, q_deg finite, >= 2 rows")
         lo, hi = joint_range
         if np.any(q < lo) or np.any(q > hi):
             raise LimbctlError(f"{name}: q_deg must be within [{np.degrees(lo):g}, {np.degrees(hi):g}] deg")
