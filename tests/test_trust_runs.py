@@ -99,3 +99,96 @@ def test_reference_csv_with_bom_and_spaced_headers_is_read(tmp_path):
     q, qd, _ = ref(0.5)
     assert np.degrees(q[0]) == pytest.approx(69.0, abs=1e-9)  # the sample itself, to rounding
     assert np.degrees(qd[0]) == pytest.approx(-100.0, abs=1e-9)  # read from qdot_deg_s, not the spline
+
+
+# --- runs that cannot reach their target ------------------------------------------------------
+
+def test_loop_matrix_is_the_sampled_loop():
+    # the one-period map of limbctl.stability against a fine integration of the same loop: the
+    # acceleration blends the last command into the new one along the activation's exponential
+    from limbctl.stability import loop_matrix
+
+    kp, kd, ki, dt, tau = 1200.0, 60.0, 8000.0, 0.02, 0.04
+    x = np.array([0.3, -2.0, 0.01, 5.0])  # q, qd, z, v_{k-1}
+    v = -kp * x[0] - kd * x[1] + ki * x[2]
+    n = 20000
+    h = dt / n
+    q, qd = x[0], x[1]
+    E = np.exp(-dt / tau)
+    for i in range(n):
+        s = (i + 0.5) * h
+        w = x[3] + (v - x[3]) * (1 - np.exp(-s / tau)) / (1 - E)
+        q += h * qd + 0.5 * h * h * w
+        qd += h * w
+    want = np.array([q, qd, x[2] - dt * x[0], v])
+    # midpoint rule on 20000 substeps: error ~ (dt/n)^2, far below 1e-9 of the state
+    np.testing.assert_allclose(loop_matrix(kp, kd, ki, dt, tau) @ x, want, rtol=1e-9, atol=1e-12)
+
+
+def test_stability_bound_matches_the_plants():
+    from conftest import make_loop
+
+    from limbctl.limb import GravityPlane
+    from limbctl.simulation import simulate
+    from limbctl.stability import check_control_period
+    from limbctl.targets import SmoothStep
+
+    taus = {0.04}
+    g = lambda w: (3 * w * w, 3 * w, w ** 3)  # noqa: E731 - critically damped gains
+    # the bounds quoted in the README: wn dt < 0.4918 (elbow, Table 1 tau at 20 rad/s), 0.2536 (avatar)
+    with pytest.raises(LimbctlError, match=r"wn\*dt < 0\.4918 .* use --dt < 0\.02459 s"):
+        check_control_period(*g(20.0), 0.025, taus, wn=20.0)
+    assert check_control_period(*g(20.0), 0.0245, taus, wn=20.0) < 1.0
+    with pytest.raises(LimbctlError, match=r"wn\*dt < 0\.2536 .* use --dt < 0\.01268 s"):
+        check_control_period(*g(20.0), 0.0127, taus, n_sub=1, wn=20.0)
+
+    # and the elbow itself: a 1 deg step decays at 20 ms, keeps oscillating at 30 ms
+    def tail_error(dt):
+        plant, ctl = make_loop(GravityPlane.HORIZONTAL, 61.0, dt=dt)
+        res = simulate(plant, ctl, SmoothStep(np.radians(61.0), np.radians(60.0), 20.0), 240 * dt, dt)
+        e = np.abs(np.degrees(res.q[:, 0]) - 60.0)
+        return e[-len(e) // 4:].max()
+    assert tail_error(0.02) < 1e-3  # measured 1e-8 deg after 5 s
+    assert tail_error(0.03) > 0.1  # measured 0.8 deg: the loop the check refuses does not settle
+
+
+@pytest.mark.parametrize("argv", [["reproduce", "--dt", "1"], ["reproduce", "--dt", "0.05"],
+                                  ["animate", "--dt", "0.015", "--no-video"]])
+def test_unstable_control_period_is_refused(tmp_path, capsys, argv):
+    # the old code ran them: --dt 1 never moved, --dt 0.05 ended 6 deg short, the avatar at 15 ms
+    # saturated with 44 deg errors, each with exit 0
+    out = tmp_path / "o"
+    assert main(argv + ["--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--dt" in err and "--wn" in err and "stable only for wn*dt <" in err
+    assert not out.exists()
+
+
+def test_run_short_of_its_target_or_out_of_range_is_flagged(tmp_path, capsys):
+    # 0.1 s is too short for 97 -> 140 deg: the old summary said nothing
+    out = tmp_path / "short"
+    assert main(["simulate", "--start-deg", "97", "--target-deg", "140", "--duration", "0.1", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    s = json.loads((out / "summary.json").read_text())
+    assert s["reached_target"] is False and s["final_error_deg"] > 20.0  # measured 29.1 deg short
+    assert "warning: the run ends at" in text and "did not reach the target" in text
+    assert s["left_range"] is None
+    # a 100 N m step drives the elbow through its stop at 150 deg (to 171.8 deg at the end)
+    out = tmp_path / "step"
+    assert main(["simulate", "--start-deg", "97", "--target-deg", "140", "--perturb", "step:0.3:100",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    lr = json.loads((out / "summary.json").read_text())["left_range"]
+    assert lr["range_deg"] == [0.0, 150.0] and lr["angle_deg"] > 170.0  # measured 180.0 deg at 0.327 s
+    assert 0.3 < lr["t_s"] < 0.35  # it leaves soon after the step at 0.3 s (measured 0.308 s)
+    assert "warning: the elbow left its range [0, 150] deg" in text
+
+
+def test_avatar_run_cut_short_of_its_pose_is_flagged():
+    cfg = am.config(motion="wave", duration=0.5)  # mid-way through the first 1 s move
+    s = am.summarize(am.run(cfg)[0], cfg)
+    assert s["reached_target"] is False and s["final_error_deg"] > 10.0
+    assert s["left_range"] is None and "did not reach the pose" in s["warnings"][0]
+    cfg = am.config(motion="wave")
+    s = am.summarize(am.run(cfg)[0], cfg)
+    assert s["reached_target"] is True and s["warnings"] == []  # one pass ends on the last pose (0.002 deg)

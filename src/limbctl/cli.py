@@ -307,6 +307,7 @@ def _animate(args) -> int:
                          progress=not args.quiet)
     if not args.quiet:
         print(am.summary_table(summary))
+        _print_warnings(summary)
         print(f"wrote {args.out}/")
     return 0
 
@@ -355,6 +356,12 @@ def _task_config(args, start_deg: float, target_deg: float):
                      plane=args.gravity, allocation=args.allocation, linearization=args.linearization, **kw)
 
 
+def _print_warnings(summary: dict) -> None:
+    """A run's warnings (target not reached, joint out of range), one line each, also in summary.json."""
+    for w in summary.get("warnings", []):
+        print(f"warning: {w}")
+
+
 def _run_task(args, start_deg: float, target_deg: float) -> int:
     from limbctl.experiments import elbow_extension as ex
     from limbctl.io import OutputSet, check_out_dir
@@ -367,6 +374,7 @@ def _run_task(args, start_deg: float, target_deg: float) -> int:
         ex.write_outputs(result, summary, out)
     if not args.quiet:
         print(ex.summary_table(summary))
+        _print_warnings(summary)
         print(f"wrote {args.out}/: elbow_extension.csv, elbow_extension.npz, fig1_position.png, "
               "fig2_excitations.png, summary.json")
     return 0

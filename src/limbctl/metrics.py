@@ -90,3 +90,31 @@ def is_triphasic(agonist: list[dict], antagonist: list[dict]) -> bool:
                     if a2["onset_s"] > b["onset_s"]:
                         return True
     return False
+
+
+REACH_TOLERANCE_DEG = 1.0
+"""Final error [deg] beyond which a run has not reached its target: the bench's criterion for
+a peer to count (within 1 deg of 41 deg), ~2 % of the paper's 56 deg move (its settling band)."""
+
+RANGE_TOLERANCE_DEG = 1.0
+"""How far past its range [deg] a joint may go before the run is flagged as leaving it. The
+elbow's soft limit (200 N m/rad) gives 1 deg under 3.5 N m, twice the forearm's weight torque:
+a limb resting on its stop. Beyond that, something drove it through the stop."""
+
+
+def left_range(t: np.ndarray, q: np.ndarray, lo, hi, tol: float) -> dict | None:
+    """The first excursion of ``q`` ``(N+1, n)`` past ``[lo, hi]`` ``(n,)`` by more than ``tol`` (same units).
+
+    Returns ``None`` if it stays within, else ``{joint, t_s, extreme, extreme_t_s}``: the
+    joint's index, when it first left, and its angle furthest out (and when) over the run.
+    """
+    q = np.asarray(q, float).reshape(len(t), -1)
+    lo = np.broadcast_to(np.asarray(lo, float), q.shape[1:])
+    hi = np.broadcast_to(np.asarray(hi, float), q.shape[1:])
+    beyond = np.maximum(lo - q, q - hi)  # > 0 outside
+    out = beyond > tol
+    if not out.any():
+        return None
+    k, j = np.argwhere(out)[0]
+    i = int(np.argmax(beyond[:, j]))
+    return {"joint": int(j), "t_s": float(t[k]), "extreme": float(q[i, j]), "extreme_t_s": float(t[i])}

@@ -20,12 +20,14 @@ from limbctl.activation import ActivationParams
 from limbctl.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
+from limbctl.metrics import RANGE_TOLERANCE_DEG, REACH_TOLERANCE_DEG, left_range
 from limbctl.models import avatar
 from limbctl.motion import Motion, MotionReference, load_motion
 from limbctl.muscle import CurveSet, MuscleParams
 from limbctl.perturbations import Kind, joint_torque_fn, onset
 from limbctl.simulation import SimResult, simulate
 from limbctl.skeleton import JointMuscles, SkeletonPlant
+from limbctl.stability import check_control_period
 
 @dataclass(frozen=True)
 class AvatarTaskConfig:
@@ -85,6 +87,9 @@ class AvatarTaskConfig:
             raise LimbctlError(f"fps must be an integer within [1, 1000], got {self.fps!r}")
         if self.dt > 1.0 / self.fps:
             raise LimbctlError(f"dt must be <= 1/fps ({1.0 / self.fps:g} s), got {self.dt:g}")
+        # MuJoCo steps once per period with the forces at its start (limbctl.stability)
+        g, act = PIDGains.critically_damped(self.wn), ActivationParams()
+        check_control_period(g.kp, g.kd, g.ki, self.dt, {act.tau_act, act.tau_deact}, n_sub=1, wn=self.wn)
 
 
 def config(**overrides) -> AvatarTaskConfig:
@@ -142,7 +147,8 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
                        external_torque=joint_torque_fn(cfg.perturbations, names, cfg.dt), progress=progress,
                        meta=meta)
     wall = time.perf_counter() - t0
-    res.meta.update(wall_s=wall, phases=[(t, motion.phases[k].name) for t, k in reference.history])
+    res.meta.update(wall_s=wall, phases=[(t, motion.phases[k].name) for t, k in reference.history],
+                    joint_range_deg=np.degrees(plant.joint_range).tolist())
     return res, plant, motion
 
 
@@ -167,8 +173,40 @@ def summarize(result: SimResult, cfg: AvatarTaskConfig) -> dict:
         "wn_rad_s": cfg.wn,
         "linearization": cfg.linearization.value,
         "phases": result.meta.get("phases", []),
+        **outcome(result),
         **_perturbation_summary(result, cfg),
     }
+
+
+def outcome(result: SimResult) -> dict:
+    """Did the avatar end on its pose, and did every joint stay in its range.
+
+    ``final_error_deg``: the largest joint error [deg] to the pose commanded at the end
+    (``final_error_joint``), against :data:`limbctl.metrics.REACH_TOLERANCE_DEG`
+    (``reached_target``; a run cut short of its last pose ends away from it too);
+    ``left_range``: ``None``, or the first joint more than
+    :data:`~limbctl.metrics.RANGE_TOLERANCE_DEG` past its range. ``warnings``: one line each.
+    """
+    err = np.degrees(np.abs(result.q[-1] - result.target[-1]))
+    j = int(np.argmax(err))
+    o = {"final_error_deg": float(err[j]), "final_error_joint": result.joint_names[j],
+         "reached_target": bool(err[j] <= REACH_TOLERANCE_DEG), "reach_tolerance_deg": REACH_TOLERANCE_DEG,
+         "left_range": None, "warnings": []}
+    if not o["reached_target"]:
+        o["warnings"].append(f"the run ends {err[j]:.3g} deg from its last pose on {result.joint_names[j]} "
+                             f"(tolerance {REACH_TOLERANCE_DEG:g} deg): it did not reach the pose")
+    rng = result.meta.get("joint_range_deg")
+    if rng is not None:
+        rng = np.asarray(rng)
+        lr = left_range(result.t, np.degrees(result.q), rng[:, 0], rng[:, 1], RANGE_TOLERANCE_DEG)
+        if lr is not None:
+            name, (lo, hi) = result.joint_names[lr["joint"]], rng[lr["joint"]]
+            o["left_range"] = {"joint": name, "t_s": lr["t_s"], "angle_deg": lr["extreme"],
+                               "angle_t_s": lr["extreme_t_s"], "range_deg": [float(lo), float(hi)],
+                               "tolerance_deg": RANGE_TOLERANCE_DEG}
+            o["warnings"].append(f"{name} left its range [{lo:g}, {hi:g}] deg at t={lr['t_s']:.4g} s and reached "
+                                 f"{lr['extreme']:.1f} deg at t={lr['extreme_t_s']:.4g} s")
+    return o
 
 
 def _perturbation_summary(result: SimResult, cfg: AvatarTaskConfig) -> dict:

@@ -17,10 +17,21 @@ from limbctl.controller import Allocation, FeedbackLinearizingController, Linear
 from limbctl.errors import LimbctlError, check_positive, check_range
 from limbctl.io import OutputSet, json_text
 from limbctl.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel
-from limbctl.metrics import bursts, is_triphasic, overshoot, recovery_time, rise_time, settling_time
+from limbctl.metrics import (
+    RANGE_TOLERANCE_DEG,
+    REACH_TOLERANCE_DEG,
+    bursts,
+    is_triphasic,
+    left_range,
+    overshoot,
+    recovery_time,
+    rise_time,
+    settling_time,
+)
 from limbctl.perturbations import joint_torque_fn, onset
 from limbctl.muscle import CurveSet, MuscleParams, anchors_at, pair_stiffness_batch
 from limbctl.simulation import SimResult, simulate
+from limbctl.stability import check_control_period
 from limbctl.targets import CsvReference, ReferenceMode, make_reference
 
 DEFAULT_WN = 20.0
@@ -115,6 +126,10 @@ class ElbowTaskConfig:
             if self.move_duration is None:
                 raise LimbctlError("move_duration must be given (> 0 s) for a minimum-jerk reference")
             check_positive("move_duration", self.move_duration, "s")
+        # a period the discrete loop cannot be stable at (limbctl.stability) is refused
+        g, act = self.pid(), self.limb().activation
+        check_control_period(g.kp, g.kd, g.ki, self.dt, {act.tau_act, act.tau_deact},
+                             wn=self.wn if self.gains is None else None)
 
     def limb(self) -> ElbowParams:
         if self.short_range_stiffness:
@@ -176,6 +191,7 @@ def run(cfg: ElbowTaskConfig, progress: bool = False) -> SimResult:
         "start_deg": start_deg,
         "target_deg": target_deg,
         "move_duration_s": cfg.move_duration if cfg.reference is ReferenceMode.MINJERK else None,
+        "joint_range_deg": [math.degrees(x) for x in cfg.limb().joint_range],
     }
     meta["cocontraction"] = cfg.cocontraction
     meta["stiffness_target_N_m_rad"] = cfg.stiffness
@@ -243,10 +259,39 @@ def summarize(result: SimResult, hold_window: float = 0.1) -> dict:
                              "recovery_time_s": recovery_time(t, np.degrees(result.q[:, 0]),
                                                               np.degrees(result.q_ref[:, 0]), t0, 0.1),
                              "recovery_tolerance_deg": 0.1}
+    s.update(outcome(result))
     s.update({k: result.meta[k] for k in ("gains", "plane", "allocation", "linearization", "curves",
                                            "inertia_kg_m2", "reference", "dt_s", "duration_s", "cocontraction",
                                            "stiffness_target_N_m_rad") if k in result.meta})
     return s
+
+
+def outcome(result: SimResult) -> dict:
+    """Whether the run means what it seems to: did it reach its target, did the joint stay in range.
+
+    ``final_error_deg`` [deg] against ``reach_tolerance_deg``
+    (:data:`limbctl.metrics.REACH_TOLERANCE_DEG`) gives ``reached_target``; ``left_range``
+    is ``None`` or when the elbow first went more than
+    :data:`~limbctl.metrics.RANGE_TOLERANCE_DEG` past its range and how far it went.
+    ``warnings``: one line for each, for the command line to print.
+    """
+    t = result.t
+    q = np.degrees(result.q[:, 0])
+    q1 = float(np.degrees(result.target[-1, 0]))
+    err = abs(float(q[-1]) - q1)
+    o = {"final_error_deg": err, "reached_target": bool(err <= REACH_TOLERANCE_DEG),
+         "reach_tolerance_deg": REACH_TOLERANCE_DEG, "left_range": None, "warnings": []}
+    if not o["reached_target"]:
+        o["warnings"].append(f"the run ends at {q[-1]:.3f} deg, {err:.3g} deg from its target {q1:g} deg (tolerance "
+                             f"{REACH_TOLERANCE_DEG:g} deg): it did not reach the target")
+    rng = result.meta.get("joint_range_deg")
+    lr = left_range(t, q, rng[0], rng[1], RANGE_TOLERANCE_DEG) if rng else None
+    if lr is not None:
+        o["left_range"] = {"t_s": lr["t_s"], "angle_deg": lr["extreme"], "angle_t_s": lr["extreme_t_s"],
+                           "range_deg": list(rng), "tolerance_deg": RANGE_TOLERANCE_DEG}
+        o["warnings"].append(f"the elbow left its range [{rng[0]:g}, {rng[1]:g}] deg at t={lr['t_s']:.4g} s and "
+                             f"reached {lr['extreme']:.1f} deg at t={lr['extreme_t_s']:.4g} s")
+    return o
 
 
 def plot(result: SimResult, out: OutputSet, summary: dict | None = None) -> None:
