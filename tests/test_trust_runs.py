@@ -192,3 +192,24 @@ def test_avatar_run_cut_short_of_its_pose_is_flagged():
     cfg = am.config(motion="wave")
     s = am.summarize(am.run(cfg)[0], cfg)
     assert s["reached_target"] is True and s["warnings"] == []  # one pass ends on the last pose (0.002 deg)
+
+
+# --- memory -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "python"])
+def test_avatar_run_too_long_to_record_is_refused_before_allocating(compiled):
+    # 1e5 s at 1 kHz would be a 286 GB record: the old loops died in a MemoryError traceback
+    from limbctl.simulation import MAX_RECORD_BYTES, record_bytes_per_step
+
+    cap = MAX_RECORD_BYTES // record_bytes_per_step(25, 50) - 1
+    with pytest.raises(LimbctlError, match=rf"duration/dt = 1e\+08 control steps, .* capped at {cap:,} steps"):
+        am.run(am.config(motion="wave", duration=1e5, compiled=compiled))
+
+
+def test_motion_too_slow_to_record_is_one_line(tmp_path, capsys):
+    motion = tmp_path / "slow.toml"
+    motion.write_text('name = "slow"\n[[pose]]\nname = "up"\nmove = 1e9\njoints = { elbow_flex_r = 20 }\n')
+    assert main(["animate", "--motion", str(motion), "--no-video", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "capped at 1,502,786 steps" in err  # 4 GiB / 2858 B
+    assert not (tmp_path / "o").exists()

@@ -411,7 +411,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     from tqdm import tqdm
 
     from limbctl.errors import LimbctlError, check_positive
-    from limbctl.simulation import SimResult
+    from limbctl.simulation import SimResult, check_record_size
 
     check_positive("duration", duration, "s")
     check_positive("dt", dt, "s")
@@ -423,6 +423,8 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     N = int(round(duration / dt))
     if N < 1 or abs(N * dt - duration) > 1e-9 * duration:
         raise LimbctlError(f"duration ({duration:g} s) must be a whole number (>= 1) of control periods dt ({dt:g} s)")
+    if out is None:
+        check_record_size(N, dt, n, nm)
     rec = _record_buffers(out, N, n, nm)
     g = controller.gains
     gains = np.array([g.kp, g.kd, g.ki])

@@ -20,6 +20,30 @@ from limbctl.errors import LimbctlError, SimulationDiverged, check_positive
 from limbctl.io import OutputSet, csv_text
 
 
+MAX_RECORD_BYTES = 4 * 2**30
+"""Largest record a run may allocate [B]: 4 GiB leaves room for the outputs written from it on
+a common 8-16 GB machine. The elbow's 2e7-step cap (about 2.4 GB) lies within it; the 25-joint
+avatar's record takes 2,858 B per step, so it allows 1.5 million steps (25 min at 1 kHz)."""
+
+
+def record_bytes_per_step(n_dof: int, n_muscles: int) -> int:
+    """Bytes one control instant adds to a :class:`SimResult`: 8 float rows per joint
+    (q, qd, the three reference rows, target, torque, external torque), 3 per muscle
+    (excitation, activation, force), 2 boolean rows per joint, and the time."""
+    return 8 * (8 * n_dof + 3 * n_muscles + 1) + 2 * n_dof
+
+
+def check_record_size(n_steps: int, dt: float, n_dof: int, n_muscles: int) -> None:
+    """Refuse, before allocating, a run whose record would exceed :data:`MAX_RECORD_BYTES`."""
+    per = record_bytes_per_step(n_dof, n_muscles)
+    cap = MAX_RECORD_BYTES // per - 1
+    if n_steps > cap:
+        raise LimbctlError(
+            f"duration/dt = {n_steps:.4g} control steps, but a record of {n_dof} joints and {n_muscles} muscles "
+            f"({per} B per step) is capped at {cap:,} steps ({MAX_RECORD_BYTES / 2**30:g} GiB; {cap * dt:.4g} s at "
+            f"dt {dt:g} s): shorten --duration or the motion, or raise --dt")
+
+
 @dataclass(frozen=True)
 class SimResult:
     """One closed-loop run, sampled at every control instant (``N + 1`` rows).
@@ -181,6 +205,7 @@ def simulate(
     if abs(n_steps * dt - duration) > 1e-9 * duration:
         raise LimbctlError(f"duration ({duration:g} s) must be a whole number of control periods dt ({dt:g} s)")
     nd, nm = plant.n_dof, plant.n_muscles
+    check_record_size(n_steps, dt, nd, nm)
     t = np.arange(n_steps + 1) * dt
     rec = {k: np.empty((n_steps + 1, nd)) for k in ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "torque", "ext")}
     rec_m = {k: np.empty((n_steps + 1, nm)) for k in ("excitation", "activation", "force")}
