@@ -17,7 +17,9 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# precompile first: Numba's first compile would otherwise sit inside the first run's timing
 demo: $(STAMP)
+	$(BIN)/limbctl precompile
 	$(BIN)/limbctl reproduce --out results/elbow
 	$(BIN)/limbctl reproduce --gravity vertical --out results/elbow_vertical
 	$(BIN)/limbctl experiment velocity --out results/velocity

@@ -207,6 +207,10 @@ def _build_parser() -> argparse.ArgumentParser:
                          "local processes; results are identical seed for seed")
     xp.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
+    sub.add_parser(
+        "precompile", help="compile the Numba kernels ahead (a fresh install's first run; later runs load the cache)",
+        description="Compile and cache every Numba kernel the demo's commands use, with a progress line per "
+                    "step. Otherwise each compiles on its first call (seconds on a fresh install).")
     bp = sub.add_parser(
         "bench", help="speed vs MuJoCo and OpenSim on the same task, in one process",
         description="Time limbctl (one limb, a batch, the avatar) against MuJoCo's native muscles and "
@@ -394,6 +398,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _animate(args)
         if args.command == "bench":
             return _bench(args)
+        if args.command == "precompile":
+            from limbctl.kernels import precompile
+
+            precompile(log=lambda m: print(m, flush=True))
+            return 0
         if args.command == "experiment":
             return _experiment(args)
     except (LimbctlError, SimulationDiverged) as exc:

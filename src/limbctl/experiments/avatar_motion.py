@@ -121,13 +121,20 @@ def build(cfg: AvatarTaskConfig):
     return plant, controller, motion, MotionReference(motion)
 
 
-def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = None
+def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = None, warm_up: bool = True
         ) -> tuple[SimResult, SkeletonPlant, Motion]:
-    """Simulate the motion; the result's ``meta`` holds the wall time.
+    """Simulate the motion; the result's ``meta`` holds the simulation's wall time ``wall_s`` [s].
 
     ``out``: an earlier result of the same motion to record over (compiled loop only; see
-    :func:`limbctl.kernels.simulate_skeleton`).
+    :func:`limbctl.kernels.simulate_skeleton`). ``warm_up``: first run the same motion for
+    two control periods, which compiles every Numba kernel it uses (or loads them from the
+    cache), and record that time as ``meta["compile_load_s"]`` [s], apart from ``wall_s``.
     """
+    compile_load = None
+    if warm_up:
+        t0 = time.perf_counter()
+        run(replace(cfg, duration=2 * cfg.dt), warm_up=False)
+        compile_load = time.perf_counter() - t0
     plant, controller, motion, reference = build(cfg)
     duration = cfg.duration if cfg.duration is not None else motion.one_pass_duration()
     names = plant.joint_names
@@ -147,7 +154,7 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
                        external_torque=joint_torque_fn(cfg.perturbations, names, cfg.dt), progress=progress,
                        meta=meta)
     wall = time.perf_counter() - t0
-    res.meta.update(wall_s=wall, phases=[(t, motion.phases[k].name) for t, k in reference.history],
+    res.meta.update(wall_s=wall, compile_load_s=compile_load, phases=[(t, motion.phases[k].name) for t, k in reference.history],
                     joint_range_deg=np.degrees(plant.joint_range).tolist())
     return res, plant, motion
 
@@ -169,6 +176,7 @@ def summarize(result: SimResult, cfg: AvatarTaskConfig) -> dict:
         "simulated_s": sim_s,
         "wall_s": wall,
         "real_time_factor": sim_s / wall if wall > 0 else float("nan"),
+        "compile_load_s": result.meta.get("compile_load_s"),
         "dt_s": cfg.dt,
         "wn_rad_s": cfg.wn,
         "linearization": cfg.linearization.value,
@@ -273,7 +281,9 @@ def summary_table(summary: dict) -> str:
         ("worst max tracking error", f"{mx[worst]:.3f} deg ({worst})"),
         ("saturated fraction", f"{summary['saturated_fraction']:.3f}"),
         ("simulated / wall", f"{summary['simulated_s']:.2f} s / {summary['wall_s']:.3f} s"),
-        ("real-time factor", f"{summary['real_time_factor']:.0f}x"),
+        ("real-time factor", f"{summary['real_time_factor']:.0f}x (the simulation alone)"),
+        *([("Numba compile / cache load", f"{summary['compile_load_s']:.2f} s, before the simulation and not "
+                                          "in its wall time")] if summary.get("compile_load_s") is not None else []),
         ("video", str(summary.get("video"))),
     ]
     w = max(len(k) for k, _ in rows)

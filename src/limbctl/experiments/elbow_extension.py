@@ -9,6 +9,7 @@ serve ``limbctl simulate`` for any single-joint task.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -168,8 +169,18 @@ def build(cfg: ElbowTaskConfig):
     return plant, controller, reference
 
 
-def run(cfg: ElbowTaskConfig, progress: bool = False) -> SimResult:
-    """Simulate the task of ``cfg``."""
+def run(cfg: ElbowTaskConfig, progress: bool = False, warm_up: bool = True) -> SimResult:
+    """Simulate the task of ``cfg``; ``meta`` holds the simulation's wall time ``wall_s`` [s].
+
+    ``warm_up``: first run the same task for two control periods, which compiles every
+    Numba kernel it uses (or loads them from the cache), and record that time as
+    ``meta["compile_load_s"]`` [s]; the timed run then measures the simulation alone.
+    """
+    compile_load = None
+    if warm_up:
+        t0 = time.perf_counter()
+        run(replace(cfg, duration=2 * cfg.dt), warm_up=False)
+        compile_load = time.perf_counter() - t0
     plant, controller, reference = build(cfg)
     g = cfg.pid()
     csv = cfg.reference_csv is not None
@@ -195,12 +206,14 @@ def run(cfg: ElbowTaskConfig, progress: bool = False) -> SimResult:
     }
     meta["cocontraction"] = cfg.cocontraction
     meta["stiffness_target_N_m_rad"] = cfg.stiffness
+    t0 = time.perf_counter()
     res = simulate(
         plant, controller, reference, cfg.duration, cfg.dt,
         target=math.radians(target_deg), joint_names=("elbow",), muscle_names=MUSCLES,
         external_torque=joint_torque_fn(cfg.perturbations, ("elbow",), cfg.dt) if cfg.perturbations else None,
         progress=progress, meta=meta,
     )
+    res.meta.update(wall_s=time.perf_counter() - t0, compile_load_s=compile_load)
     # joint stiffness along the run, from the muscles (limbctl.muscle.pair_stiffness_terms)
     n = res.t.size
     dk, k0 = np.empty((n, 2)), np.empty(n)
@@ -260,10 +273,21 @@ def summarize(result: SimResult, hold_window: float = 0.1) -> dict:
                                                               np.degrees(result.q_ref[:, 0]), t0, 0.1),
                              "recovery_tolerance_deg": 0.1}
     s.update(outcome(result))
+    s.update(timing(result))
     s.update({k: result.meta[k] for k in ("gains", "plane", "allocation", "linearization", "curves",
                                            "inertia_kg_m2", "reference", "dt_s", "duration_s", "cocontraction",
                                            "stiffness_target_N_m_rad") if k in result.meta})
     return s
+
+
+def timing(result: SimResult) -> dict:
+    """Simulated and wall seconds of the simulation alone, its real-time factor, and apart from
+    it the time Numba took to compile or load the kernels (``compile_load_s``; ``None`` if
+    the run was not warmed up, and then the wall time includes it)."""
+    sim = float(result.t[-1] - result.t[0])
+    wall = result.meta.get("wall_s")
+    return {"simulated_s": sim, "wall_s": wall, "real_time_factor": sim / wall if wall else None,
+            "compile_load_s": result.meta.get("compile_load_s")}
 
 
 def outcome(result: SimResult) -> dict:
@@ -325,6 +349,12 @@ def summary_table(summary: dict) -> str:
         ("saturated fraction", f"{summary['saturated_fraction']:.3f}"),
         ("plane / allocation / curves", f"{summary['plane']} / {summary['allocation']} / {summary['curves']}"),
     ]
+    if summary.get("wall_s"):
+        rows.append(("simulated / wall", f"{summary['simulated_s']:.3g} s / {summary['wall_s']:.3g} s "
+                                         f"(real-time factor {summary['real_time_factor']:.0f}x)"))
+    if summary.get("compile_load_s") is not None:
+        rows.append(("Numba compile / cache load", f"{summary['compile_load_s']:.2f} s, before the simulation "
+                                                   "and not in its wall time"))
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 
