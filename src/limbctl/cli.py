@@ -208,7 +208,7 @@ def _build_parser() -> argparse.ArgumentParser:
     xp.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
     sub.add_parser(
-        "precompile", help="compile the Numba kernels ahead (a fresh install's first run; later runs load the cache)",
+        "precompile", help="compile the Numba kernels ahead (a fresh install's first run; later runs load them)",
         description="Compile and cache every Numba kernel the demo's commands use, with a progress line per "
                     "step. Otherwise each compiles on its first call (seconds on a fresh install).")
     bp = sub.add_parser(

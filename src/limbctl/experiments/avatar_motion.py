@@ -154,7 +154,8 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
                        external_torque=joint_torque_fn(cfg.perturbations, names, cfg.dt), progress=progress,
                        meta=meta)
     wall = time.perf_counter() - t0
-    res.meta.update(wall_s=wall, compile_load_s=compile_load, phases=[(t, motion.phases[k].name) for t, k in reference.history],
+    res.meta.update(wall_s=wall, compile_load_s=compile_load,
+                    phases=[(t, motion.phases[k].name) for t, k in reference.history],
                     joint_range_deg=np.degrees(plant.joint_range).tolist())
     return res, plant, motion
 
