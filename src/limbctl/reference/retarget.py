@@ -1,0 +1,670 @@
+"""Retargeting a BVH clip onto the avatar's hinge angles.
+
+What is transferred: segment orientations
+-----------------------------------------
+Each avatar body (pelvis, torso, head, upper arm, ...) takes the orientation of
+its mapped BVH joint (:mod:`limbctl.reference.maps`); the hinge chain of the
+avatar joint between two bodies then gets their relative rotation. This is the
+usual segment-orientation retargeting of biomechanics (e.g. Wu et al. 2005's
+joint coordinate systems fed from segment frames), in four steps:
+
+1. **Axes.** The clip's up is the direction from its pelvis to its head (or
+   torso) joint and its left the direction from its right to its left thigh (or
+   upper arm), in the rest pose (OFFSETs only). The rotation ``A`` taking them
+   to the avatar's (z up, +y left, +x forward) makes the clip's world the
+   avatar's, whatever axes the exporter used (Y-up facing +Z, Z-up, ...).
+2. **Rest-pose alignment.** For a body with a mapped child, the rest-pose bone
+   direction of the clip (from the body's BVH joint to the child's, in the
+   avatar's axes) and of the avatar (the child's ``body_pos``) differ, e.g. by
+   90 degrees for the arms of a T-pose. ``C_b`` is the shortest rotation taking
+   the avatar's bone onto the clip's (``Rotation.align_vectors``); it leaves
+   the twist about the bone as the rest pose has it. The child chosen is the
+   mapped child with the longest rest offset (the torso's: the head). Leaves
+   (head, hands, feet), whose End Site lengths and directions exporters choose
+   freely, take their parent's ``C``: they are taken to be in line with it at
+   rest, as in a T-pose or A-pose. The pelvis has ``C = I``.
+3. **Orientations.** ``W_b(t) = A G_b(t) A^T C_b``, ``G_b`` the BVH joint's
+   world orientation at frame ``t``. An avatar standing as the clip's actor
+   stands results: the clip's rest pose itself (all channels zero) gives a T-pose
+   clip's 90 degrees of shoulder abduction, and an actor with arms at the sides
+   gives the avatar's anatomical pose (all hinges 0).
+4. **Hinges.** ``L_b = W_parent^-1 W_b`` goes to the body's hinge chain, which
+   MuJoCo composes intrinsically in declaration order
+   (``L = R(a1, q1) R(a2, q2) R(a3, q3)``, :mod:`limbctl.io.bvh`):
+
+   * three hinges: the exact Euler decomposition in the hinge order
+     (``Rotation.as_euler``, intrinsic). Of the two solutions the one inside
+     the joint's ranges (least violation) is kept; ties keep scipy's (middle
+     angle within +-90 degrees). At a middle angle of +-90 degrees (e.g. the
+     shoulder abducted 90 degrees, the avatar's Cardan gimbal lock) the first
+     and third hinges turn about one axis and only their sum is defined; scipy
+     then sets the third to 0;
+   * one hinge about ``a``: the twist of the swing-twist decomposition
+     ``L = S T(a)``; the swing ``S`` is dropped;
+   * two hinges ``a1, a2`` (perpendicular): ``L = S T(a2)``, then ``S``'s twist
+     about ``a1``; exact when ``L`` is such a pair.
+
+   The **residual** is the angle of ``R_hinges(q)^-1 L`` per frame [deg]: what
+   the avatar's joint cannot do (elbow abduction, wrist deviation, a neck's
+   lateral bend, a knee's rotation, ...). It is measured before clipping.
+5. **Ranges.** Each angle is first taken modulo 360 degrees nearest its range's
+   centre, then clipped to the range; the fraction of frames clipped is
+   reported per hinge.
+
+BVH joints that are not mapped are **folded** when a mapped joint lies below
+them (clavicles into the shoulder, extra spine and neck links into the spine
+and neck, a reference node above the hips into the root) or **dropped**
+(toes, fingers, End Sites below a mapped leaf); both are listed.
+
+Root and units
+--------------
+``RootMode.FOLLOW`` gives the pelvis trajectory: its orientation ``W_pelvis``
+and the clip's pelvis position in metres in the avatar's axes. The unit is
+detected from the skeleton's size: the rest pose's extent along the up axis
+(joints and End Sites) against the avatar's measured the same way, choosing
+among metre, centimetre, millimetre and inch (a 2.54 to 10x spacing, so a
+skeleton 0.6 to 1.6 times the avatar's size is classified right).
+``RootMode.FIXED`` gives none (the avatar's pelvis stays welded).
+
+Use ``scipy.spatial.transform.Rotation`` throughout (vectorized over frames).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import warnings
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation, RotationSpline
+
+from limbctl.errors import LimbctlError, check_positive
+from limbctl.reference.bvh_read import BvhClip
+from limbctl.reference.maps import ResolvedMap, SkeletonMap, detect_map, load_map, resolve
+
+
+class RootMode(Enum):
+    """What the reference does with the clip's root."""
+
+    FOLLOW = "follow"
+    """Give the pelvis trajectory (position [m] and orientation) for a kinematic root."""
+    FIXED = "fixed"
+    """No root trajectory: the avatar's pelvis stays in place (the default for a gesture)."""
+
+
+class LengthUnit(Enum):
+    """A BVH file's length unit; the value is metres per unit."""
+
+    METRE = 1.0
+    CENTIMETRE = 0.01
+    MILLIMETRE = 0.001
+    INCH = 0.0254
+
+
+@dataclass(frozen=True)
+class Hinge:
+    """One avatar hinge.
+
+    Attributes
+    ----------
+    name : str
+        MuJoCo joint name.
+    index : int
+        Column in the angle arrays (qpos order).
+    axis : ndarray, shape (3,)
+        Unit axis in the body frame (a signed principal axis).
+    lo, hi : float
+        Range [rad].
+    """
+
+    name: str
+    index: int
+    axis: np.ndarray
+    lo: float
+    hi: float
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One avatar body and the hinges that join it to its parent.
+
+    Attributes
+    ----------
+    body : str
+    parent : str or None
+    rest_offset : ndarray, shape (3,)
+        ``body_pos`` relative to the parent [m, avatar axes].
+    hinges : tuple of Hinge
+        In declaration (composition) order.
+    joint : str
+        Anatomical joint name (``shoulder_r`` for ``shoulder_flex_r``, ...; the body's name otherwise).
+    """
+
+    body: str
+    parent: str | None
+    rest_offset: np.ndarray
+    hinges: tuple[Hinge, ...]
+    joint: str
+
+
+_DOF = re.compile(r"^(.+?)_(flex|abd|rot|lateral|twist|dev)(_[a-z])?$")
+
+
+def _joint_label(body: str, hinge_names: list[str]) -> str:
+    labels = set()
+    for n in hinge_names:
+        m = _DOF.match(n)
+        labels.add(m.group(1) + (m.group(3) or "") if m else body)
+    return labels.pop() if len(labels) == 1 else body
+
+
+def avatar_segments(model: mujoco.MjModel) -> tuple[Segment, ...]:
+    """The model's bodies (world excluded) as segments, parents first.
+
+    Raises
+    ------
+    LimbctlError
+        If a joint is not a hinge about a principal axis at the body origin, or a
+        body frame is rotated from its parent's at qpos0 (as the BVH writer requires).
+    """
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}" for b in range(model.nbody)]
+    out = []
+    for b in range(1, model.nbody):
+        q = np.asarray(model.body_quat[b])
+        if np.max(np.abs(np.abs(q) - [1, 0, 0, 0])) > 1e-9:
+            raise LimbctlError(f"body {names[b]!r}: body_quat is not identity; retargeting needs aligned body frames")
+        hinges = []
+        for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
+            jn = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}"
+            axis = np.asarray(model.jnt_axis[j], dtype=float)
+            if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE or np.sort(np.abs(axis))[1] > 1e-9:
+                raise LimbctlError(f"joint {jn!r}: retargeting needs hinges about +-x, +-y or +-z")
+            lo, hi = (float(x) for x in model.jnt_range[j]) if model.jnt_limited[j] else (-math.pi, math.pi)
+            hinges.append(Hinge(jn, int(model.jnt_qposadr[j]), axis / np.linalg.norm(axis), lo, hi))
+        axes = [int(np.argmax(np.abs(h.axis))) for h in hinges]
+        if len(set(axes)) != len(axes):
+            raise LimbctlError(f"body {names[b]!r}: two hinges about one axis; retargeting needs distinct axes")
+        parent = int(model.body_parentid[b])
+        out.append(
+            Segment(
+                body=names[b],
+                parent=names[parent] if parent > 0 else None,
+                rest_offset=np.array(model.body_pos[b], dtype=float),
+                hinges=tuple(hinges),
+                joint=_joint_label(names[b], [h.name for h in hinges]),
+            )
+        )
+    return tuple(out)
+
+
+# ----------------------------------------------------------------------------- result records
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True)
+class RootTrajectory:
+    """The clip's pelvis, per frame (``RootMode.FOLLOW``).
+
+    Attributes
+    ----------
+    position_m : ndarray, shape (F, 3)
+        Pelvis (root joint) position [m], avatar world axes (z up, +x forward).
+    orientation : ndarray, shape (F, 4)
+        Pelvis orientation in the avatar's world, unit quaternion (w, x, y, z) as MuJoCo stores it.
+    scale : float
+        Avatar size / clip skeleton size [-]: multiply displacements by it to move
+        the avatar's pelvis in proportion to its own size.
+    """
+
+    position_m: np.ndarray
+    orientation: np.ndarray
+    scale: float
+
+
+@dataclass(frozen=True)
+class ReferenceSamples:
+    """The reference at the control period.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Time from the clip's first frame [s].
+    q, qd, qdd : ndarray, shape (N, n_joints)
+        Angles [rad], rates [rad/s], accelerations [rad/s^2]. Where the spline
+        overshoots a range between frames, ``q`` is clipped and ``qd``, ``qdd`` are 0.
+    root_position_m, root_velocity_m_s : ndarray, shape (N, 3) or None
+        Pelvis position [m] and velocity [m/s] (cubic spline), ``RootMode.FOLLOW`` only.
+    root_orientation : ndarray, shape (N, 4) or None
+        Pelvis orientation (w, x, y, z) (``scipy`` RotationSpline), ``RootMode.FOLLOW`` only.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    root_position_m: np.ndarray | None = None
+    root_velocity_m_s: np.ndarray | None = None
+    root_orientation: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Retargeted:
+    """A clip retargeted onto the avatar.
+
+    Attributes
+    ----------
+    source : str
+        The clip's file.
+    map_name : str
+        The skeleton map used.
+    joint_names : tuple of str
+        The avatar's hinges, in column (qpos) order.
+    angles : ndarray, shape (F, n_joints)
+        Hinge angles per frame, clipped to the ranges [rad].
+    frame_time : float
+        [s].
+    ranges : ndarray, shape (n_joints, 2)
+        Hinge ranges [rad].
+    joints : tuple of str
+        Anatomical joints (hinge chains), columns of :attr:`residual_deg`.
+    residual_deg : ndarray, shape (F, len(joints))
+        Rotation the hinge chain cannot make, per frame [deg] (before clipping).
+    clip_fraction : ndarray, shape (n_joints,)
+        Fraction of frames whose angle was clipped to the range [-].
+    folded : tuple of (str, str)
+        Unmapped BVH joints and the anatomical joint (or ``"root"``) their rotation went into.
+    dropped : tuple of str
+        Unmapped BVH joints with no mapped joint below: their rotation is lost.
+    undriven : tuple of str
+        Anatomical joints the map does not drive (their hinges stay 0).
+    unit : LengthUnit
+        The clip's length unit (detected or given).
+    clip_height_m : float
+        The clip's rest-pose extent along its up axis [m].
+    root : RootTrajectory or None
+        ``RootMode.FOLLOW`` only.
+    """
+
+    source: str
+    map_name: str
+    joint_names: tuple[str, ...]
+    angles: np.ndarray
+    frame_time: float
+    ranges: np.ndarray
+    joints: tuple[str, ...]
+    residual_deg: np.ndarray
+    clip_fraction: np.ndarray
+    folded: tuple[tuple[str, str], ...]
+    dropped: tuple[str, ...]
+    undriven: tuple[str, ...]
+    unit: LengthUnit
+    clip_height_m: float
+    root: RootTrajectory | None = None
+    _splines: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.angles.shape[0])
+
+    @property
+    def times(self) -> np.ndarray:
+        """Frame times from the first frame [s]."""
+        return np.arange(self.n_frames) * self.frame_time
+
+    def residual_rms_deg(self) -> dict[str, float]:
+        """RMS over frames of each joint's residual [deg]."""
+        return {j: float(np.sqrt(np.mean(self.residual_deg[:, k] ** 2))) for k, j in enumerate(self.joints)}
+
+    def residual_max_deg(self) -> dict[str, float]:
+        """Largest residual of each joint [deg]."""
+        return {j: float(np.max(self.residual_deg[:, k])) for k, j in enumerate(self.joints)}
+
+    def spline(self) -> CubicSpline:
+        """Cubic spline (not-a-knot) through the frames' angles, ``t`` from the first frame [s] -> [rad]."""
+        if self.n_frames < 2:
+            raise LimbctlError(f"{self.source}: a reference spline needs at least 2 frames, the clip has 1")
+        if "q" not in self._splines:
+            self._splines["q"] = CubicSpline(self.times, self.angles, axis=0)
+        return self._splines["q"]
+
+    def sample(self, dt: float, t_start: float = 0.0, duration: float | None = None) -> ReferenceSamples:
+        """The reference at control period ``dt`` [s] from ``t_start`` [s] for ``duration`` [s] (default: to the end).
+
+        Angles, rates and accelerations come from :meth:`spline` (C2: the
+        acceleration fed forward is continuous).
+        """
+        check_positive("dt", dt, "s")
+        end = self.times[-1]
+        if not (np.isfinite(t_start) and 0.0 <= t_start <= end):
+            raise LimbctlError(f"--start must be within [0, {end:g}] s (the clip's length), got {t_start!r}")
+        if duration is None:
+            duration = end - t_start
+        elif not (np.isfinite(duration) and 0.0 < duration <= end - t_start + 1e-9):
+            raise LimbctlError(f"--duration must be within (0, {end - t_start:g}] s after --start, got {duration!r}")
+        n = int(math.floor(duration / dt + 1e-9)) + 1
+        t = t_start + np.arange(n) * dt
+        sp = self.spline()
+        q, qd, qdd = sp(t), sp(t, 1), sp(t, 2)
+        lo, hi = self.ranges[:, 0], self.ranges[:, 1]
+        out = (q < lo) | (q > hi)
+        q = np.clip(q, lo, hi)
+        qd[out] = 0.0
+        qdd[out] = 0.0
+        kw = {}
+        if self.root is not None:
+            ps = CubicSpline(self.times, self.root.position_m, axis=0)
+            rs = RotationSpline(self.times, Rotation.from_quat(self.root.orientation[:, [1, 2, 3, 0]]))
+            kw = dict(
+                root_position_m=_frozen(ps(t)),
+                root_velocity_m_s=_frozen(ps(t, 1)),
+                root_orientation=_frozen(rs(t).as_quat()[:, [3, 0, 1, 2]]),
+            )
+        return ReferenceSamples(_frozen(t), _frozen(q), _frozen(qd), _frozen(qdd), **kw)
+
+
+# ----------------------------------------------------------------------------- decomposition
+def _wrap_to(q: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """``q`` plus the multiple of 2 pi that brings it nearest ``centre``."""
+    return centre + np.mod(q - centre + math.pi, 2 * math.pi) - math.pi
+
+
+def _violation(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.sum(np.maximum(lo - q, 0.0) + np.maximum(q - hi, 0.0), axis=-1)
+
+
+def _twist(rot: Rotation, axis: np.ndarray) -> np.ndarray:
+    """Twist angle about ``axis`` (unit, body frame) of the swing-twist split ``rot = S T(axis)`` [rad]."""
+    xyzw = rot.as_quat()
+    return 2.0 * np.arctan2(xyzw[:, :3] @ axis, xyzw[:, 3])
+
+
+def _chain(hinges: tuple[Hinge, ...], q: np.ndarray) -> Rotation:
+    """``R(a1, q1) R(a2, q2) ...`` per frame."""
+    out = Rotation.identity(q.shape[0])
+    for k, h in enumerate(hinges):
+        out = out * Rotation.from_rotvec(q[:, k : k + 1] * h.axis[None, :])
+    return out
+
+
+def decompose(local: Rotation, hinges: tuple[Hinge, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Hinge angles [rad] (wrapped nearest each range's centre, not clipped) and residual [deg] of ``local``.
+
+    See the module docstring for the three cases.
+    """
+    n = len(local)
+    k = len(hinges)
+    lo = np.array([h.lo for h in hinges])
+    hi = np.array([h.hi for h in hinges])
+    centre = 0.5 * (lo + hi)
+    if k == 0:
+        return np.zeros((n, 0)), np.degrees(local.magnitude())
+    if k == 1:
+        q = _twist(local, hinges[0].axis)[:, None]
+    elif k == 2:
+        t2 = _twist(local, hinges[1].axis)
+        swing = local * Rotation.from_rotvec(-t2[:, None] * hinges[1].axis[None, :])
+        q = np.stack([_twist(swing, hinges[0].axis), t2], axis=1)
+    elif k == 3:
+        idx = [int(np.argmax(np.abs(h.axis))) for h in hinges]
+        sign = np.array([np.sign(h.axis[i]) for h, i in zip(hinges, idx)])
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Gimbal lock detected")
+            th = local.as_euler("".join("XYZ"[i] for i in idx), degrees=False)
+        alt = np.stack([th[:, 0] + math.pi, math.pi - th[:, 1], th[:, 2] + math.pi], axis=1)
+        q1 = _wrap_to(th * sign, centre)
+        q2 = _wrap_to(alt * sign, centre)
+        use_alt = _violation(q2, lo, hi) < _violation(q1, lo, hi) - 1e-12
+        q = np.where(use_alt[:, None], q2, q1)
+    else:  # pragma: no cover - avatar_segments refuses it
+        raise LimbctlError("more than three hinges in one body")
+    q = _wrap_to(q, centre)
+    residual = np.degrees((_chain(hinges, q).inv() * local).magnitude())
+    return q, residual
+
+
+# ----------------------------------------------------------------------------- retarget
+def _shortest_arc(src: np.ndarray, dst: np.ndarray) -> Rotation:
+    """Smallest rotation taking direction ``src`` onto direction ``dst``."""
+    a = src / np.linalg.norm(src)
+    b = dst / np.linalg.norm(dst)
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.dot(a, b))
+    if s < 1e-12:
+        if c > 0:
+            return Rotation.identity()
+        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return Rotation.from_rotvec(math.pi * perp / np.linalg.norm(perp))
+    return Rotation.from_rotvec(axis / s * math.atan2(s, c))
+
+
+def _avatar_extent(model: mujoco.MjModel) -> float:
+    """The avatar's rest-pose extent along z of body origins and BVH End Sites [m] (as measured for a clip)."""
+    from limbctl.io.bvh import MJ_TO_BVH, skeleton_from_model
+
+    sk = skeleton_from_model(model)
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    zs = [float(data.xpos[j.body_id][2]) for j in sk.joints]
+    for j in sk.joints:
+        if j.end_site is not None:
+            zs.append(float(data.xpos[j.body_id][2] + (MJ_TO_BVH.T @ np.asarray(j.end_site))[2]))
+    return max(zs) - min(zs)
+
+
+def _resolve_map(skeleton, clip: BvhClip, segments: tuple[Segment, ...]) -> ResolvedMap:
+    bodies = tuple(s.body for s in segments)
+    parent_body = {s.body: s.parent for s in segments}
+    if skeleton is None:
+        return detect_map(clip, bodies, parent_body)
+    smap = skeleton if isinstance(skeleton, SkeletonMap) else load_map(skeleton, bodies)
+    return resolve(smap, clip, parent_body)
+
+
+def _axes(clip: BvhClip, joint_of: dict[str, int], rest: np.ndarray, src: str) -> Rotation:
+    def pick(*bodies: str) -> int | None:
+        return next((joint_of[b] for b in bodies if b in joint_of), None)
+
+    top = pick("head", "torso")
+    pairs = [("thigh_l", "thigh_r"), ("upper_arm_l", "upper_arm_r"), ("shank_l", "shank_r"), ("forearm_l", "forearm_r")]
+    side = next(((joint_of[l], joint_of[r]) for l, r in pairs if l in joint_of and r in joint_of
+                 and np.linalg.norm(rest[joint_of[l]] - rest[joint_of[r]]) > 1e-9), None)  # fmt: skip
+    if top is None or side is None:
+        raise LimbctlError(
+            f"{clip.source}: map {src!r} must name the head or torso and a left/right pair (thighs or upper arms) "
+            f"to find the clip's up and left"
+        )
+    up = rest[top] - rest[joint_of["pelvis"]]
+    left = rest[side[0]] - rest[side[1]]
+    if np.linalg.norm(up) < 1e-9:
+        raise LimbctlError(f"{clip.source}: the head/torso joint sits at the pelvis in the rest pose; no up direction")
+    z = up / np.linalg.norm(up)
+    y = left - np.dot(left, z) * z
+    if np.linalg.norm(y) < 1e-9 * np.linalg.norm(left):
+        raise LimbctlError(f"{clip.source}: the clip's left-right direction is parallel to its up direction")
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    return Rotation.from_matrix(np.stack([x, y, z]))  # rows: the avatar's axes in the clip's coordinates
+
+
+def retarget(
+    clip: BvhClip,
+    skeleton: str | Path | SkeletonMap | None = None,
+    model: mujoco.MjModel | None = None,
+    root: RootMode = RootMode.FIXED,
+    unit: LengthUnit | None = None,
+) -> Retargeted:
+    """Retarget ``clip`` onto ``model``'s hinges (see the module docstring).
+
+    Parameters
+    ----------
+    clip : BvhClip
+        From :func:`limbctl.reference.bvh_read.read_bvh`.
+    skeleton : str, Path, SkeletonMap or None
+        A shipped map's name, a map file, a parsed map, or None to detect it from the joint names.
+    model : mujoco.MjModel or None
+        The avatar (default: :func:`limbctl.models.avatar.build_model` at its reference size).
+    root : RootMode
+        ``FOLLOW`` adds the pelvis trajectory; ``FIXED`` (default) none.
+    unit : LengthUnit or None
+        The clip's length unit; None detects it from the skeleton's size.
+
+    Raises
+    ------
+    LimbctlError
+        No map fits, a map names joints the clip lacks or crosses its tree, or
+        the rest pose gives no up/left direction (one line naming the file).
+    """
+    if not isinstance(root, RootMode):
+        raise LimbctlError(f"root must be one of {', '.join(m.value for m in RootMode)}, got {root!r}")
+    if model is None:
+        from limbctl.models import avatar
+
+        model = avatar.build_model()
+    segments = avatar_segments(model)
+    seg_of = {s.body: s for s in segments}
+    res = _resolve_map(skeleton, clip, segments)
+    joint_of = res.as_dict()
+    if "pelvis" not in joint_of:
+        raise LimbctlError(f"{clip.source}: map {res.map.name!r} must name the pelvis")
+    rest = clip.rest_positions()
+    R_A = _axes(clip, joint_of, rest, res.map.name)
+
+    # unit from the rest pose's extent along the up axis
+    pts = [rest]
+    for j, e in enumerate(clip.end_sites):
+        if e is not None:
+            pts.append(rest[j] + np.asarray(e)[None, :])
+    heights = R_A.apply(np.vstack(pts))[:, 2]
+    extent = float(heights.max() - heights.min())
+    if extent <= 0:
+        raise LimbctlError(f"{clip.source}: the rest pose has no height along the clip's up axis")
+    avatar_extent = _avatar_extent(model)
+    if unit is None:
+        unit = min(LengthUnit, key=lambda u: abs(math.log(extent * u.value / avatar_extent)))
+    clip_height = extent * unit.value
+
+    # world orientations of the BVH joints that lead to a mapped joint
+    needed: set[int] = set()
+    for j in joint_of.values():
+        while j >= 0 and j not in needed:
+            needed.add(j)
+            j = clip.parents[j]
+    G: dict[int, Rotation] = {}
+    for j in sorted(needed):  # depth-first order: parents first
+        loc = clip.local_rotations(j)
+        p = clip.parents[j]
+        G[j] = loc if p < 0 else G[p] * loc
+
+    # rest-pose alignment and avatar segment orientations
+    C: dict[str, Rotation] = {}
+    W: dict[str, Rotation] = {}
+    n = clip.n_frames
+    R_A_inv = R_A.inv()
+    for s in segments:
+        if s.parent is None or s.body not in joint_of:
+            C[s.body] = Rotation.identity() if s.parent is None else C[s.parent]
+        else:
+            kids = [c for c in segments if c.parent == s.body and c.body in joint_of]
+            kids = [c for c in kids if np.linalg.norm(rest[joint_of[c.body]] - rest[joint_of[s.body]]) > 1e-9]
+            if kids:
+                c = max(kids, key=lambda c: float(np.linalg.norm(c.rest_offset)))
+                d_clip = R_A.apply(rest[joint_of[c.body]] - rest[joint_of[s.body]])
+                C[s.body] = _shortest_arc(c.rest_offset, d_clip)
+            else:
+                C[s.body] = C[s.parent]
+        if s.body in joint_of:
+            W[s.body] = R_A * G[joint_of[s.body]] * R_A_inv * C[s.body]
+        else:
+            W[s.body] = W[s.parent] if s.parent is not None else Rotation.identity(n)
+
+    names = [""] * model.nq
+    ranges = np.zeros((model.nq, 2))
+    angles = np.zeros((n, model.nq))
+    joints, residual, undriven = [], [], []
+    for s in segments:
+        if not s.hinges:
+            continue
+        for h in s.hinges:
+            names[h.index] = h.name
+            ranges[h.index] = (h.lo, h.hi)
+        joints.append(s.joint)
+        if s.body not in joint_of:
+            undriven.append(s.joint)
+            residual.append(np.zeros(n))
+            continue
+        local = W[s.parent].inv() * W[s.body] if s.parent is not None else W[s.body]
+        q, r = decompose(local, s.hinges)
+        for k, h in enumerate(s.hinges):
+            angles[:, h.index] = q[:, k]
+        residual.append(r)
+    lo, hi = ranges[:, 0], ranges[:, 1]
+    clipped = (angles < lo) | (angles > hi)
+    angles = np.clip(angles, lo, hi)
+
+    # unmapped BVH joints: folded into the joint below them, or dropped
+    mapped = {j: b for b, j in joint_of.items()}
+    depth = [0] * len(clip.names)
+    for j, p in enumerate(clip.parents):
+        depth[j] = depth[p] + 1 if p >= 0 else 0
+    folded, dropped = [], []
+    for j, name in enumerate(clip.names):
+        if j in mapped:
+            continue
+        below = []
+        for m, body in mapped.items():
+            k = clip.parents[m]
+            while k >= 0 and k != j:
+                k = clip.parents[k]
+            if k == j:
+                below.append((depth[m], m, body))
+        if below:
+            body = min(below)[2]
+            folded.append((name, "root" if seg_of[body].parent is None else seg_of[body].joint))
+        else:
+            dropped.append(name)
+
+    root_traj = None
+    if root is RootMode.FOLLOW:
+        pj = joint_of["pelvis"]
+        chain = []
+        k = pj
+        while k >= 0:
+            chain.append(k)
+            k = clip.parents[k]
+        pos = np.zeros((n, 3))
+        for k in reversed(chain):  # forward kinematics down to the pelvis joint
+            t = clip.local_translations(k)
+            p = clip.parents[k]
+            pos = t if p < 0 else pos + G[p].apply(t)
+        quat = W["pelvis"].as_quat()[:, [3, 0, 1, 2]]
+        root_traj = RootTrajectory(
+            position_m=_frozen(R_A.apply(pos) * unit.value),
+            orientation=_frozen(quat * np.sign(quat[:, :1] + (quat[:, :1] == 0))),
+            scale=avatar_extent / clip_height,
+        )
+
+    return Retargeted(
+        source=clip.source,
+        map_name=res.map.name,
+        joint_names=tuple(names),
+        angles=_frozen(angles),
+        frame_time=clip.frame_time,
+        ranges=_frozen(ranges),
+        joints=tuple(joints),
+        residual_deg=_frozen(np.stack(residual, axis=1)),
+        clip_fraction=_frozen(clipped.mean(axis=0)),
+        folded=tuple(folded),
+        dropped=tuple(dropped),
+        undriven=tuple(undriven),
+        unit=unit,
+        clip_height_m=clip_height,
+        root=root_traj,
+    )
