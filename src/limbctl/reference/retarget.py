@@ -349,8 +349,8 @@ class Retargeted:
             duration = end - t_start
         elif not (np.isfinite(duration) and 0.0 < duration <= end - t_start + 1e-9):
             raise LimbctlError(f"--duration must be within (0, {end - t_start:g}] s after --start, got {duration!r}")
-        n = int(math.floor(duration / dt + 1e-9)) + 1
-        t = t_start + np.arange(n) * dt
+        n = int(math.floor(duration / dt + 1e-6)) + 1  # a last period short by round-off still counts
+        t = np.minimum(t_start + np.arange(n) * dt, end)
         sp = self.spline()
         q, qd, qdd = sp(t), sp(t, 1), sp(t, 2)
         lo, hi = self.ranges[:, 0], self.ranges[:, 1]

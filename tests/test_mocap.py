@@ -1,0 +1,524 @@
+"""Mocap reference: BVH reading, skeleton maps and retargeting onto the avatar's hinges.
+
+The synthetic clips are made here from known avatar angles by an independent
+writer (:func:`_clip_text`): avatar forward kinematics straight from the
+MuJoCo model's hinge axes, a skeleton with the extra joints real rigs have
+(clavicles, spine and neck links, hip joints, toes, fingers), the clip's own
+axes (Y-up facing +Z like Mixamo, Z-up facing -Y like Blender, the project's
+own +X), a T-pose or anatomical rest, a unit, and any channel order. The rest
+correction of a T-pose is written out by hand (the arm bones turn from -z to
++-y: +-90 deg about the forward axis), not taken from the code under test.
+
+Tolerances
+----------
+ANGLE_TOL_DEG = 1e-3 deg. The issue asks for 0.5 deg; these clips carry no
+error but the file's rounding of angles to 1e-6 deg and lengths to 1e-6 units,
+so anything above ~1e-5 deg is a defect (a wrong axis, sign, channel order or
+rest alignment gives degrees). Shoulder abduction is kept >= 20 deg from 90 deg,
+the avatar's Cardan gimbal lock, where the decomposition amplifies the rounding
+by 1/cos(20 deg) ~ 3.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from limbctl.errors import LimbctlError
+from limbctl.io import bvh as bvh_io
+from limbctl.models import avatar
+from limbctl.motion import MotionReference, load_motion
+from limbctl.reference.bvh_read import parse_bvh, read_bvh
+from limbctl.reference.maps import load_map, shipped_maps
+from limbctl.reference.retarget import LengthUnit, RootMode, retarget
+
+ANGLE_TOL_DEG = 1e-3
+"""Retargeted vs known angle [deg]; see the module docstring."""
+
+MODEL = avatar.build_model()
+NAMES = avatar.joint_names(MODEL)
+RANGES = avatar.joint_ranges(MODEL)
+J = {n: k for k, n in enumerate(NAMES)}
+
+# ----------------------------------------------------------------------------- the clip's axes
+# Columns: where the avatar's x (forward), y (left), z (up) go in the clip's coordinates.
+AXES = {
+    "mixamo_y_up": np.array([[0.0, 1, 0], [0, 0, 1], [1, 0, 0]]),  # forward +Z, up +Y, left +X
+    "blender_z_up": np.array([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]]),  # forward -Y, up +Z, left +X
+    "limbctl": bvh_io.MJ_TO_BVH,  # forward +X, up +Y, left -Z
+}
+
+# ----------------------------------------------------------------------------- a rig with extra joints
+# (role, parent role, rest offset in avatar axes [m] for the anatomical rest, avatar body or None)
+_LEG = lambda s, y: [  # noqa: E731
+    (f"hipjoint_{s}", "pelvis", (0, y * 0.04, 0), None),
+    (f"thigh_{s}", f"hipjoint_{s}", (0, y * 0.045747, 0), f"thigh_{s}"),
+    (f"shank_{s}", f"thigh_{s}", (0, 0, -0.415879), f"shank_{s}"),
+    (f"foot_{s}", f"shank_{s}", (0, 0, -0.433708), f"foot_{s}"),
+    (f"toe_{s}", f"foot_{s}", (0.14, 0, -0.05), None),
+]
+_ARM = lambda s, y: [  # noqa: E731
+    (f"clavicle_{s}", "torso", (0, y * 0.03, 0.05), None),
+    (f"upper_arm_{s}", f"clavicle_{s}", (0, y * 0.141493, -0.05), f"upper_arm_{s}"),
+    (f"forearm_{s}", f"upper_arm_{s}", (0, 0, -0.277482), f"forearm_{s}"),
+    (f"hand_{s}", f"forearm_{s}", (0, 0, -0.264874), f"hand_{s}"),
+    (f"finger_{s}", f"hand_{s}", (0, 0, -0.09), None),
+]
+RIG = (
+    [("pelvis", None, (0, 0, 0.916469), "pelvis")]
+    + _LEG("l", 1) + _LEG("r", -1)
+    + [("spine0", "pelvis", (0, 0, 0.143519), None), ("spine1", "spine0", (0, 0, 0.15), None),
+       ("torso", "spine1", (0, 0, 0.15), "torso"), ("neck0", "torso", (0, 0, 0.150749), None),
+       ("neck1", "neck0", (0, 0, 0.05), None), ("head", "neck1", (0, 0, 0.1), "head")]
+    + _ARM("l", 1) + _ARM("r", -1)
+)  # fmt: skip
+END_SITES = {"head": (0, 0, 0.2), "toe_l": (0.05, 0, 0), "toe_r": (0.05, 0, 0), "finger_l": (0, 0, -0.03),
+             "finger_r": (0, 0, -0.03)}  # fmt: skip
+
+_SIDE = {"l": ("Left", "L"), "r": ("Right", "R")}
+
+
+def _cmu_names(prefix: str = "", hip_joints: bool = True) -> dict[str, str | None]:
+    n = {"pelvis": "Hips", "spine0": "Spine", "spine1": "Spine1", "torso": "Spine2", "neck0": "Neck",
+         "neck1": "Neck1", "head": "Head"}  # fmt: skip
+    for s, (side, _) in _SIDE.items():
+        n |= {f"hipjoint_{s}": f"{side[0]}HipJoint" if hip_joints else None, f"thigh_{s}": f"{side}UpLeg",
+              f"shank_{s}": f"{side}Leg", f"foot_{s}": f"{side}Foot", f"toe_{s}": f"{side}ToeBase",
+              f"clavicle_{s}": f"{side}Shoulder", f"upper_arm_{s}": f"{side}Arm", f"forearm_{s}": f"{side}ForeArm",
+              f"hand_{s}": f"{side}Hand", f"finger_{s}": f"{side}HandIndex1"}  # fmt: skip
+    return {k: (prefix + v if v else None) for k, v in n.items()}
+
+
+def _rigify_names() -> dict[str, str | None]:
+    n = {"pelvis": "pelvis", "spine0": "spine", "spine1": "spine.001", "torso": "spine.002", "neck0": "neck",
+         "neck1": None, "head": "head"}  # fmt: skip
+    for s, (_, c) in _SIDE.items():
+        n |= {f"hipjoint_{s}": None, f"thigh_{s}": f"thigh.{c}", f"shank_{s}": f"shin.{c}", f"foot_{s}": f"foot.{c}",
+              f"toe_{s}": f"toe.{c}", f"clavicle_{s}": f"shoulder.{c}", f"upper_arm_{s}": f"upper_arm.{c}",
+              f"forearm_{s}": f"forearm.{c}", f"hand_{s}": f"hand.{c}", f"finger_{s}": f"f_index.01.{c}"}  # fmt: skip
+    return n
+
+
+def _tpose_offset(role: str, off) -> np.ndarray:
+    """T-pose rest: forearm and hand bones point sideways (+y left, -y right) instead of down."""
+    off = np.asarray(off, dtype=float)
+    if role.split("_")[0] in ("forearm", "hand", "finger"):
+        y = 1.0 if role.endswith("_l") else -1.0
+        return np.array([0.0, y * abs(off[2]), 0.0])
+    return off
+
+
+def _rest_correction(body: str, tpose: bool) -> Rotation:
+    """C_b written out by hand: a T-pose's arm bones are the avatar's turned 90 deg about the forward axis x."""
+    if tpose and body.split("_")[0] in ("upper", "forearm", "hand"):
+        return Rotation.from_euler("x", 90 if body.endswith("_l") else -90, degrees=True)
+    return Rotation.identity()
+
+
+# Fixed rotations of the unmapped joints (local, avatar axes): they must be folded, or dropped, as the code says.
+_EXTRA_LOCAL = {"spine0": (5, -3, 4), "spine1": (6, 2, -5), "neck0": (8, 0, 3), "neck1": (4, -2, 0),
+                "clavicle_l": (0, 10, 12), "clavicle_r": (0, -10, -12), "hipjoint_l": (3, 2, 1),
+                "hipjoint_r": (-3, 2, -1), "toe_l": (0, 25, 0), "toe_r": (0, 25, 0), "finger_l": (0, 30, 0),
+                "finger_r": (0, 30, 0)}  # fmt: skip
+
+
+def _avatar_world(q: np.ndarray, swing: dict[str, Rotation] | None = None, pelvis: Rotation | None = None):
+    """Body orientations from hinge angles, straight from MuJoCo's joint axes: W_b = W_parent [swing] R(a1,q1)..."""
+    n = q.shape[0]
+    world = {}
+    for b in range(1, MODEL.nbody):
+        name = MODEL.body(b).name
+        p = int(MODEL.body_parentid[b])
+        r = (pelvis if pelvis is not None else Rotation.identity(n)) if p == 0 else world[MODEL.body(p).name]
+        if swing and name in swing:
+            r = r * swing[name]
+        for j in range(MODEL.body_jntadr[b], MODEL.body_jntadr[b] + MODEL.body_jntnum[b]):
+            r = r * Rotation.from_rotvec(q[:, [J[MODEL.joint(j).name]]] * MODEL.jnt_axis[j][None, :])
+        world[name] = r
+    return world
+
+
+def _clip_text(q, names, *, axes="mixamo_y_up", tpose=False, unit=1.0, orders=None, six=False, interleave=False,
+               frame_time=1 / 30, swing=None, root_pos=None, pelvis=None) -> str:
+    """A BVH file of the rig posed by avatar angles ``q`` (F, 25) [rad] (see the module docstring)."""
+    n = q.shape[0]
+    M = AXES[axes]
+    RM = Rotation.from_matrix(M)
+    W = _avatar_world(q, swing, pelvis)
+    roles = [r for r in RIG if names.get(r[0])]
+    parent_of = {}
+    for role, parent, _, _ in roles:  # skip unnamed joints: the next named ancestor
+        while parent is not None and not names.get(parent):
+            parent = next(r[1] for r in RIG if r[0] == parent)
+        parent_of[role] = parent
+    rest = {}
+    for role, parent, off, _ in RIG:  # rest positions (avatar axes) of every role, named or not
+        o = _tpose_offset(role, off) if tpose else np.asarray(off, dtype=float)
+        rest[role] = o + (rest[parent] if parent else 0.0)
+    G: dict[str, Rotation] = {}
+    lines = ["HIERARCHY"]
+    values = []
+    orders = orders or {}
+    children = {r[0]: [c[0] for c in roles if parent_of[c[0]] == r[0]] for r in roles}
+
+    def write(role, depth):
+        _, _, _, body = next(r for r in roles if r[0] == role)
+        parent = parent_of[role]
+        if body is not None:
+            G[role] = RM * W[body] * _rest_correction(body, tpose).inv() * RM.inv()
+        else:
+            G[role] = G[parent] * RM * Rotation.from_euler("xyz", _EXTRA_LOCAL[role], degrees=True) * RM.inv()
+        local = G[role] if parent is None else G[parent].inv() * G[role]
+        order = orders.get(role, "ZXY")
+        ang = local.as_euler(order, degrees=True)
+        offset = M @ (rest[role] - (rest[parent] if parent else 0.0)) / unit
+        rot = [f"{a}rotation" for a in order]
+        if parent is None or six:
+            pos_names = ["Xposition", "Yposition", "Zposition"]
+            pos = (M @ root_pos.T).T / unit if (parent is None and root_pos is not None) else np.tile(offset, (n, 1))
+            if interleave and parent is not None:
+                chans = [rot[0], pos_names[0], rot[1], pos_names[1], rot[2], pos_names[2]]
+                cols = [ang[:, 0], pos[:, 0], ang[:, 1], pos[:, 1], ang[:, 2], pos[:, 2]]
+            else:
+                chans, cols = pos_names + rot, [pos[:, 0], pos[:, 1], pos[:, 2], ang[:, 0], ang[:, 1], ang[:, 2]]
+        else:
+            chans, cols = rot, [ang[:, 0], ang[:, 1], ang[:, 2]]
+        ind = "  " * depth
+        lines.append(f"{ind}{'ROOT' if parent is None else 'JOINT'} {names[role]}")
+        lines.append(f"{ind}{{")
+        lines.append(f"{ind}  OFFSET " + " ".join(f"{x:.6f}" for x in offset))
+        lines.append(f"{ind}  CHANNELS {len(chans)} " + " ".join(chans))
+        values.extend(cols)
+        for c in children[role]:
+            write(c, depth + 1)
+        if role in END_SITES:
+            e = M @ np.asarray(END_SITES[role], dtype=float) / unit
+            lines.extend([f"{ind}  End Site", f"{ind}  {{", f"{ind}    OFFSET " + " ".join(f"{x:.6f}" for x in e),
+                          f"{ind}  }}"])  # fmt: skip
+        lines.append(f"{ind}}}")
+
+    write("pelvis", 0)
+    data = np.stack(values, axis=1)
+    lines += ["MOTION", f"Frames: {n}", f"Frame Time: {frame_time:.8f}"]
+    lines += [" ".join(f"{v:.6f}" for v in row) for row in data]
+    return "\n".join(lines) + "\n"
+
+
+def _known_angles(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Random poses 10 % inside every range; shoulder abduction >= 20 deg from the 90 deg gimbal lock."""
+    lo, hi = RANGES[:, 0], RANGES[:, 1]
+    q = rng.uniform(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), size=(n, len(NAMES)))
+    for s in ("r", "l"):
+        k = J[f"shoulder_abd_{s}"]
+        a = np.radians(rng.uniform(-24.0, 70.0, n))
+        high = rng.random(n) < 0.3  # some above 90: the other Euler branch
+        q[:, k] = np.where(high, np.radians(rng.uniform(110.0, 160.0, n)), a)
+    return q
+
+
+def _assert_angles(res, q, tol=ANGLE_TOL_DEG):
+    err = np.degrees(np.abs(res.angles - q)).max(axis=0)
+    worst = int(np.argmax(err))
+    assert err[worst] < tol, f"{res.joint_names[worst]}: {err[worst]:.3g} deg"
+
+
+# ----------------------------------------------------------------------------- retargeting known angles
+@pytest.mark.parametrize("order", ["ZYX", "XYZ", "YXZ", "ZXY", "YZX", "XZY"])
+def test_each_channel_order_retargets_known_angles(order):
+    q = _known_angles(np.random.default_rng(12), 40)
+    orders = {r[0]: order for r in RIG}
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names(), orders=orders), "cmu.bvh"))
+    assert res.map_name == "cmu"
+    _assert_angles(res, q)
+    # every avatar joint is a 3-, 2- or 1-hinge chain fed a rotation it can make: residual only rounding
+    assert max(res.residual_max_deg().values()) < ANGLE_TOL_DEG
+
+
+def test_mixed_orders_per_joint_and_frame_time():
+    q = _known_angles(np.random.default_rng(3), 20)
+    cycle = ["ZYX", "XYZ", "YXZ", "ZXY", "YZX", "XZY"]
+    orders = {r[0]: cycle[k % 6] for k, r in enumerate(RIG)}
+    clip = parse_bvh(_clip_text(q, _cmu_names(), orders=orders, frame_time=1 / 120), "mixed.bvh")
+    res = retarget(clip)
+    assert res.frame_time == pytest.approx(1 / 120, abs=5e-9)  # printed with 8 decimals
+    _assert_angles(res, q)
+
+
+def test_tpose_rest_lands_on_the_anatomical_pose():
+    q = _known_angles(np.random.default_rng(5), 30)
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names(), tpose=True), "tpose.bvh"))
+    _assert_angles(res, q)
+
+    # independent of the writer above: the T-pose rest itself (every channel 0) is 90 deg of shoulder
+    # abduction and nothing else; the arms turned down by 90 deg about the forward axis are q = 0.
+    text = _clip_text(np.zeros((1, len(NAMES))), _cmu_names(), tpose=True)
+    head, body = text.split("MOTION\n")
+    n_ch = len(body.splitlines()[2].split())
+    zero = head + "MOTION\nFrames: 1\nFrame Time: 0.033333\n" + " ".join(["0"] * n_ch) + "\n"
+    clip = parse_bvh(zero, "rest.bvh")
+    # the writer's rest had the root at the hips' height: channel 0 zeroes it, which a FIXED root ignores
+    r0 = retarget(clip)
+    expect = np.zeros(len(NAMES))
+    expect[[J["shoulder_abd_l"], J["shoulder_abd_r"]]] = math.pi / 2
+    # the clavicles and spine links of a zero frame have no rotation either, so the pose is exact
+    assert np.degrees(np.abs(r0.angles[0] - expect)).max() < ANGLE_TOL_DEG
+    res_down = retarget(parse_bvh(_clip_text(np.zeros((1, len(NAMES))), _cmu_names(), tpose=True), "down.bvh"))
+    assert np.degrees(np.abs(res_down.angles[0])).max() < ANGLE_TOL_DEG
+
+
+def test_centimetres_six_channel_joints_and_root_follow():
+    rng = np.random.default_rng(8)
+    n = 30
+    q = _known_angles(rng, n)
+    t = np.arange(n) / 30
+    root_pos = np.stack([0.4 * t, 0.1 * np.sin(t), 0.916469 + 0.02 * np.cos(3 * t)], axis=1)
+    heading = Rotation.from_euler("zyx", np.stack([0.8 * t, 0.1 * np.sin(2 * t), 0.05 * t], axis=1))
+    text = _clip_text(q, _cmu_names(), unit=0.01, six=True, interleave=True, root_pos=root_pos, pelvis=heading)
+    clip = parse_bvh(text, "cm.bvh")
+    assert clip.channels[1][:2] == ("Zrotation", "Xposition")  # interleaved positions on a non-root joint
+    res = retarget(clip, root=RootMode.FOLLOW)
+    assert res.unit is LengthUnit.CENTIMETRE
+    _assert_angles(res, q)
+    # root position: printed to 1e-6 cm = 1e-8 m
+    np.testing.assert_allclose(res.root.position_m, root_pos, atol=1e-7)
+    got = Rotation.from_quat(res.root.orientation[:, [1, 2, 3, 0]])
+    assert np.degrees((got.inv() * heading).magnitude()).max() < ANGLE_TOL_DEG
+    # scale: the avatar's extent over the rig's, both from the lowest to the highest joint or End Site at rest
+    rest = {}
+    for role, parent, off, _ in RIG:
+        rest[role] = np.asarray(off, dtype=float) + (rest[parent] if parent else 0.0)
+    z = [p[2] for p in rest.values()] + [rest[r][2] + e[2] for r, e in END_SITES.items()]
+    assert res.clip_height_m == pytest.approx(max(z) - min(z), abs=1e-7)  # lengths printed to 1e-6 cm
+    own = retarget(parse_bvh(bvh_io.bvh_text(MODEL, np.tile(MODEL.qpos0, (2, 1)), 30), "own.bvh"))
+    assert own.unit is LengthUnit.METRE
+    assert res.root.scale == pytest.approx(own.clip_height_m / res.clip_height_m, rel=1e-9)
+    assert retarget(clip).root is None  # FIXED: no root trajectory
+
+
+@pytest.mark.parametrize(
+    "names, axes, expect",
+    [(_cmu_names("mixamorig:", hip_joints=False), "mixamo_y_up", "mixamo"),
+     (_rigify_names(), "blender_z_up", "rigify"),
+     (_cmu_names(), "limbctl", "cmu")],
+    ids=["mixamo", "rigify", "cmu-x-forward"],
+)  # fmt: skip
+def test_named_skeletons_are_detected_and_retargeted(names, axes, expect):
+    q = _known_angles(np.random.default_rng(21), 25)
+    res = retarget(parse_bvh(_clip_text(q, names, axes=axes, tpose=True), f"{expect}.bvh"))
+    assert res.map_name == expect
+    _assert_angles(res, q)
+
+
+def test_folded_and_dropped_joints_are_listed():
+    q = _known_angles(np.random.default_rng(2), 5)
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names()), "fold.bvh"))
+    folded = dict(res.folded)
+    assert folded == {"LHipJoint": "hip_l", "RHipJoint": "hip_r", "Spine": "spine", "Spine1": "spine",
+                      "Neck": "neck", "Neck1": "neck", "LeftShoulder": "shoulder_l", "RightShoulder": "shoulder_r"}
+    assert set(res.dropped) == {"LeftToeBase", "RightToeBase", "LeftHandIndex1", "RightHandIndex1"}
+    assert res.undriven == ()
+
+
+def test_rotation_the_avatar_cannot_make_is_reported_as_residual():
+    n = 20
+    q = _known_angles(np.random.default_rng(4), n)
+    beta = np.radians(np.linspace(-25.0, 25.0, n))  # elbow abduction (about the forward axis x)
+    gamma = np.radians(np.linspace(0.0, 30.0, n))  # neck lateral bend: the neck has flexion and twist only
+    q[:, [J["neck_flex"], J["neck_twist"]]] = 0.0  # so that the bend is the whole swing of L = S T(z)
+    swing = {"forearm_l": Rotation.from_rotvec(beta[:, None] * [1.0, 0, 0]),
+             "head": Rotation.from_rotvec(gamma[:, None] * [1.0, 0, 0])}  # fmt: skip
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names(), swing=swing), "abd.bvh"))
+    # the swing precedes the hinge (L = S T(a)): the twist is exactly the known flexion, the swing exactly beta
+    _assert_angles(res, q)
+    k = res.joints.index
+    np.testing.assert_allclose(res.residual_deg[:, k("elbow_l")], np.degrees(np.abs(beta)), atol=ANGLE_TOL_DEG)
+    np.testing.assert_allclose(res.residual_deg[:, k("neck")], np.degrees(gamma), atol=ANGLE_TOL_DEG)
+    others = [j for j in res.joints if j not in ("elbow_l", "neck")]
+    assert max(res.residual_max_deg()[j] for j in others) < ANGLE_TOL_DEG
+    assert res.residual_max_deg()["elbow_l"] == pytest.approx(25.0, abs=ANGLE_TOL_DEG)
+
+
+def test_clip_fraction_of_a_clip_beyond_range():
+    n = 40
+    q = np.zeros((n, len(NAMES)))
+    elbow = np.radians(np.linspace(100.0, 178.0, n))  # range [-5, 145]: 145 < x from frame 23 on (2 deg steps)
+    q[:, J["elbow_flex_r"]] = elbow
+    q[:, J["knee_flex_l"]] = np.radians(np.where(np.arange(n) % 4 == 0, -20.0, 30.0))  # hyperextension, 1 in 4
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names()), "beyond.bvh"))
+    beyond = np.degrees(elbow) > 145.0
+    assert res.clip_fraction[J["elbow_flex_r"]] == beyond.mean()  # exact: a count of frames
+    assert res.clip_fraction[J["knee_flex_l"]] == 0.25
+    assert np.all(res.angles[beyond, J["elbow_flex_r"]] == RANGES[J["elbow_flex_r"], 1])  # clipped: the bound itself
+    assert res.angles[0, J["knee_flex_l"]] == RANGES[J["knee_flex_l"], 0]
+    others = [k for k in range(len(NAMES)) if k not in (J["elbow_flex_r"], J["knee_flex_l"])]
+    assert np.all(res.clip_fraction[others] == 0.0)
+
+
+def test_user_map(tmp_path):
+    names = {k: (f"b_{k}" if v else None) for k, v in _cmu_names().items()}
+    bodies = "\n".join(f'{r[3]} = "b_{r[0]}"' for r in RIG if r[3])
+    (tmp_path / "mine.toml").write_text(f'name = "mine"\n[bodies]\n{bodies}\n')
+    q = _known_angles(np.random.default_rng(9), 10)
+    clip = parse_bvh(_clip_text(q, names), "mine.bvh")
+    res = retarget(clip, skeleton=tmp_path / "mine.toml")
+    assert res.map_name == "mine"
+    _assert_angles(res, q)
+
+
+# ----------------------------------------------------------------------------- round trip through `animate`'s BVH
+def _wave_angles(dt: float):
+    motion = load_motion("wave", NAMES, RANGES)
+    ref = MotionReference(motion)
+    n = int(round(motion.one_pass_duration() / dt)) + 1
+    q = np.empty((n, len(NAMES)))
+    cur = motion.start.copy()
+    for k in range(n):  # the controller's perfect tracking: the FSM sees the reference itself
+        ref.update(k * dt, cur)
+        cur = ref(k * dt)[0]
+        q[k] = cur
+    return q
+
+
+def test_round_trip_of_the_animate_bvh(tmp_path):
+    dt, fps = 1e-3, 30
+    q = _wave_angles(dt)
+    # as limbctl animate writes motion.bvh (avatar_motion.frames + limbctl.io.bvh), without running the controller
+    tf = np.arange(0.0, (q.shape[0] - 1) * dt + 1e-9, 1.0 / fps)
+    idx = np.rint(tf / dt).astype(int)
+    qpos = np.tile(MODEL.qpos0, (tf.size, 1))
+    qpos[:, : len(NAMES)] = q[idx]
+    path = bvh_io.save_bvh(tmp_path / "motion.bvh", MODEL, qpos, fps)
+    res = retarget(read_bvh(path))
+    assert res.map_name == "limbctl" and res.folded == () and res.dropped == ()
+    _assert_angles(res, q[idx])  # at the frames: the file's rounding only
+    s = res.sample(dt)
+    ref = q[: s.t.size]
+    # between frames: the cubic spline through 30 fps samples of minimum-jerk moves. The issue's bound is
+    # 0.5 deg RMS per joint; the spline's error here is two orders smaller.
+    rms = np.degrees(np.sqrt(np.mean((s.q - ref) ** 2, axis=0)))
+    assert rms.max() < 0.5
+    # measured 0.032 deg (right elbow, the wave's fastest joint; max 0.095 deg between frames)
+    assert rms.max() < 0.05
+
+
+def test_sample_gives_rates_and_accelerations_of_the_spline():
+    # one joint on a known sine: q = A sin(w t), 30 fps, sampled at 1 kHz
+    n, fps = 61, 30
+    t = np.arange(n) / fps
+    A, w = math.radians(40.0), 2 * math.pi * 0.5
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_l"]] = math.radians(60.0) + A * np.sin(w * t)
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names()), "sine.bvh"))
+    s = res.sample(1e-3)
+    k = J["elbow_flex_l"]
+    inner = (s.t > 0.2) & (s.t < t[-1] - 0.2)  # away from the not-a-knot ends
+    h = 1 / fps
+    f4 = A * w**4  # largest fourth derivative of q [rad/s^4]
+    # Hall & Meyer (1976, J Approx Theory 16:105) bound a complete cubic spline's errors in q, qd and qdd by
+    # 5/384 h^4, 1/24 h^3 and 3/8 h^2 times f4; away from its ends the not-a-knot spline meets them (measured:
+    # 0.41, 0.20 and 0.22 of each). Linear interpolation or a one-frame shift miss them by orders of magnitude.
+    assert np.abs(s.q[inner, k] - (math.radians(60) + A * np.sin(w * s.t[inner]))).max() < 5 / 384 * h**4 * f4
+    assert np.abs(s.qd[inner, k] - A * w * np.cos(w * s.t[inner])).max() < h**3 * f4 / 24
+    assert np.abs(s.qdd[inner, k] + A * w * w * np.sin(w * s.t[inner])).max() < 3 / 8 * h**2 * f4
+    assert res.times[-1] - 1e-3 < s.t[-1] <= res.times[-1]  # up to the last frame
+    with pytest.raises(LimbctlError, match="dt"):
+        res.sample(0.0)
+
+
+# ----------------------------------------------------------------------------- bad input: one line each
+GOOD = _clip_text(np.zeros((3, len(NAMES))), _cmu_names())
+
+
+def _one_line(exc: pytest.ExceptionInfo, *parts: str) -> None:
+    msg = str(exc.value)
+    assert "\n" not in msg
+    for p in parts:
+        assert p in msg, msg
+
+
+@pytest.mark.parametrize(
+    "edit, parts",
+    [
+        (lambda s: s.replace("HIERARCHY\n", "", 1), ["bad.bvh", "no HIERARCHY"]),
+        (lambda s: s.split("MOTION")[0], ["bad.bvh", "no MOTION"]),
+        (lambda s: s.replace("Frames: 3", "Frames: 4"), ["bad.bvh", "Frames: 4", "3 frame lines"]),
+        (lambda s: s.rstrip("\n").rsplit("\n", 1)[0] + "\n", ["bad.bvh", "Frames: 3", "2 frame lines"]),
+        (lambda s: s.rstrip("\n").rsplit(" ", 1)[0] + "\n", ["bad.bvh", "frame 3 has", "channels"]),
+        (lambda s: s.replace("CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 3 Zrotation Xrot Yrotation", 1),
+         ["bad.bvh", "unknown channel 'Xrot'", "allowed: Xposition"]),
+        (lambda s: s.replace("CHANNELS 3 Zrotation", "CHANNELS 4 Zrotation", 1), ["bad.bvh", "CHANNELS 4"]),
+        (lambda s: s[: s.rindex("\n", 0, -1)] + "\n" + " ".join(["nan"] + s.rstrip().rsplit("\n", 1)[1].split()[1:])
+         + "\n", ["bad.bvh", "frame 3", "Xposition is nan", "finite"]),
+        (lambda s: s.rstrip("\n") + "x\n", ["bad.bvh", "is not a number"]),
+        (lambda s: s.replace("Frame Time: 0.03333333", "Frame Time: 0"), ["bad.bvh", "Frame Time", "> 0"]),
+    ],
+    ids=["no-hierarchy", "no-motion", "frames-more", "frames-fewer", "short-line", "channel-name",
+         "channel-count", "nan", "not-a-number", "frame-time"],
+)  # fmt: skip
+def test_bad_bvh_is_one_line(edit, parts):
+    with pytest.raises(LimbctlError) as exc:
+        parse_bvh(edit(GOOD), "bad.bvh")
+    _one_line(exc, *parts)
+
+
+def test_bad_file_and_maps_are_one_line(tmp_path):
+    bodies = avatar.BODY_NAMES
+    with pytest.raises(LimbctlError) as exc:
+        read_bvh(tmp_path / "none.bvh")
+    _one_line(exc, "none.bvh", "no such file")
+
+    (tmp_path / "unknown_body.toml").write_text('name = "x"\n[bodies]\npelvis = "Hips"\nshoulder_l = "LeftArm"\n')
+    with pytest.raises(LimbctlError) as exc:
+        load_map(tmp_path / "unknown_body.toml", bodies)
+    _one_line(exc, "unknown_body.toml", "bodies.shoulder_l", "unknown avatar body", "allowed: pelvis, torso")
+
+    (tmp_path / "field.toml").write_text('name = "x"\nprefix = "a"\n[bodies]\npelvis = "Hips"\n')
+    with pytest.raises(LimbctlError) as exc:
+        load_map(tmp_path / "field.toml", bodies)
+    _one_line(exc, "field.toml", "unknown field 'prefix'", "allowed: name, description, prefixes, bodies")
+
+    (tmp_path / "broken.toml").write_text('name = "x\n')
+    with pytest.raises(LimbctlError) as exc:
+        load_map(tmp_path / "broken.toml", bodies)
+    _one_line(exc, "broken.toml", "malformed TOML")
+
+    (tmp_path / "value.toml").write_text('name = "x"\n[bodies]\npelvis = 3\n')
+    with pytest.raises(LimbctlError) as exc:
+        load_map(tmp_path / "value.toml", bodies)
+    _one_line(exc, "value.toml", "bodies.pelvis", "BVH joint name")
+
+    with pytest.raises(LimbctlError) as exc:
+        load_map("nosuchmap", bodies)
+    _one_line(exc, "--skeleton", "nosuchmap", ", ".join(shipped_maps()))
+
+    # a map naming BVH joints the clip does not have
+    clip = parse_bvh(GOOD, "good.bvh")
+    (tmp_path / "absent.toml").write_text('name = "absent"\n[bodies]\npelvis = "Hips"\ntorso = "Chest"\n')
+    with pytest.raises(LimbctlError) as exc:
+        retarget(clip, skeleton=tmp_path / "absent.toml")
+    _one_line(exc, "good.bvh", "absent.toml", "bodies.torso", "'Chest'")
+
+    # a map that crosses the clip's tree
+    (tmp_path / "cross.toml").write_text('name = "cross"\n[bodies]\npelvis = "Hips"\ntorso = "Spine2"\n'
+                                         'upper_arm_l = "LeftUpLeg"\n')  # fmt: skip
+    with pytest.raises(LimbctlError) as exc:
+        retarget(clip, skeleton=tmp_path / "cross.toml")
+    _one_line(exc, "cross.toml", "bodies.upper_arm_l = 'LeftUpLeg'", "not below bodies.torso")
+
+    # a clip whose names match no map
+    odd = GOOD.replace("Hips", "Root").replace("LeftArm", "L_Arm")
+    with pytest.raises(LimbctlError) as exc:
+        retarget(parse_bvh(odd, "odd.bvh"))
+    _one_line(exc, "odd.bvh", "match no skeleton map", "--skeleton")
+
+
+def test_shipped_maps_parse():
+    assert shipped_maps() == ["cmu", "limbctl", "mixamo", "rigify"]
+    for name in shipped_maps():
+        m = load_map(name, avatar.BODY_NAMES)
+        assert {b for b, _ in m.bodies} == set(avatar.BODY_NAMES)  # every shipped map drives every body
