@@ -104,19 +104,23 @@ def _rigify_names() -> dict[str, str | None]:
     return n
 
 
-def _tpose_offset(role: str, off) -> np.ndarray:
-    """T-pose rest: forearm and hand bones point sideways (+y left, -y right) instead of down."""
+def _arm_rest(side: str, arm_deg: float) -> Rotation:
+    """How the rest pose turns the avatar's arm bones: arm_deg about the forward axis x (90 T-pose, 45 A-pose)."""
+    return Rotation.from_euler("x", arm_deg if side == "l" else -arm_deg, degrees=True)
+
+
+def _rest_offset(role: str, off, arm_deg: float) -> np.ndarray:
+    """Rest offset of a rig joint: the forearm, hand and finger bones turned up by arm_deg (0: anatomical)."""
     off = np.asarray(off, dtype=float)
     if role.split("_")[0] in ("forearm", "hand", "finger"):
-        y = 1.0 if role.endswith("_l") else -1.0
-        return np.array([0.0, y * abs(off[2]), 0.0])
+        return _arm_rest(role[-1], arm_deg).apply(off)
     return off
 
 
-def _rest_correction(body: str, tpose: bool) -> Rotation:
-    """C_b written out by hand: a T-pose's arm bones are the avatar's turned 90 deg about the forward axis x."""
-    if tpose and body.split("_")[0] in ("upper", "forearm", "hand"):
-        return Rotation.from_euler("x", 90 if body.endswith("_l") else -90, degrees=True)
+def _rest_correction(body: str, arm_deg: float) -> Rotation:
+    """C_b written out by hand: the rest pose's arm bones are the avatar's turned by arm_deg about x."""
+    if body.split("_")[0] in ("upper", "forearm", "hand"):
+        return _arm_rest(body[-1], arm_deg)
     return Rotation.identity()
 
 
@@ -143,7 +147,7 @@ def _avatar_world(q: np.ndarray, swing: dict[str, Rotation] | None = None, pelvi
     return world
 
 
-def _clip_text(q, names, *, axes="mixamo_y_up", tpose=False, unit=1.0, orders=None, six=False, interleave=False,
+def _clip_text(q, names, *, axes="mixamo_y_up", arm_deg=0.0, unit=1.0, orders=None, six=False, interleave=False,
                frame_time=1 / 30, swing=None, root_pos=None, pelvis=None) -> str:
     """A BVH file of the rig posed by avatar angles ``q`` (F, 25) [rad] (see the module docstring)."""
     n = q.shape[0]
@@ -158,7 +162,7 @@ def _clip_text(q, names, *, axes="mixamo_y_up", tpose=False, unit=1.0, orders=No
         parent_of[role] = parent
     rest = {}
     for role, parent, off, _ in RIG:  # rest positions (avatar axes) of every role, named or not
-        o = _tpose_offset(role, off) if tpose else np.asarray(off, dtype=float)
+        o = _rest_offset(role, off, arm_deg)
         rest[role] = o + (rest[parent] if parent else 0.0)
     G: dict[str, Rotation] = {}
     lines = ["HIERARCHY"]
@@ -170,7 +174,7 @@ def _clip_text(q, names, *, axes="mixamo_y_up", tpose=False, unit=1.0, orders=No
         _, _, _, body = next(r for r in roles if r[0] == role)
         parent = parent_of[role]
         if body is not None:
-            G[role] = RM * W[body] * _rest_correction(body, tpose).inv() * RM.inv()
+            G[role] = RM * W[body] * _rest_correction(body, arm_deg).inv() * RM.inv()
         else:
             G[role] = G[parent] * RM * Rotation.from_euler("xyz", _EXTRA_LOCAL[role], degrees=True) * RM.inv()
         local = G[role] if parent is None else G[parent].inv() * G[role]
@@ -249,26 +253,26 @@ def test_mixed_orders_per_joint_and_frame_time():
     _assert_angles(res, q)
 
 
-def test_tpose_rest_lands_on_the_anatomical_pose():
+@pytest.mark.parametrize("arm_deg", [90.0, 45.0], ids=["T-pose", "A-pose"])
+def test_tpose_and_apose_rest_land_on_the_anatomical_pose(arm_deg):
     q = _known_angles(np.random.default_rng(5), 30)
-    res = retarget(parse_bvh(_clip_text(q, _cmu_names(), tpose=True), "tpose.bvh"))
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names(), arm_deg=arm_deg), "rest.bvh"))
     _assert_angles(res, q)
 
-    # independent of the writer above: the T-pose rest itself (every channel 0) is 90 deg of shoulder
-    # abduction and nothing else; the arms turned down by 90 deg about the forward axis are q = 0.
-    text = _clip_text(np.zeros((1, len(NAMES))), _cmu_names(), tpose=True)
+    # independent of the writer's rest correction: the clip's rest itself (every channel 0) is arm_deg of
+    # shoulder abduction and nothing else (its clavicles and spine links are not rotated either) ...
+    text = _clip_text(np.zeros((1, len(NAMES))), _cmu_names(), arm_deg=arm_deg)
     head, body = text.split("MOTION\n")
     n_ch = len(body.splitlines()[2].split())
     zero = head + "MOTION\nFrames: 1\nFrame Time: 0.033333\n" + " ".join(["0"] * n_ch) + "\n"
-    clip = parse_bvh(zero, "rest.bvh")
-    # the writer's rest had the root at the hips' height: channel 0 zeroes it, which a FIXED root ignores
-    r0 = retarget(clip)
+    r0 = retarget(parse_bvh(zero, "zero.bvh"))
     expect = np.zeros(len(NAMES))
-    expect[[J["shoulder_abd_l"], J["shoulder_abd_r"]]] = math.pi / 2
-    # the clavicles and spine links of a zero frame have no rotation either, so the pose is exact
+    expect[[J["shoulder_abd_l"], J["shoulder_abd_r"]]] = math.radians(arm_deg)
     assert np.degrees(np.abs(r0.angles[0] - expect)).max() < ANGLE_TOL_DEG
-    res_down = retarget(parse_bvh(_clip_text(np.zeros((1, len(NAMES))), _cmu_names(), tpose=True), "down.bvh"))
-    assert np.degrees(np.abs(res_down.angles[0])).max() < ANGLE_TOL_DEG
+    # ... and the frame that turns the arms down to the sides is the anatomical pose, q = 0
+    assert np.degrees(np.abs(res.angles[0] - q[0])).max() < ANGLE_TOL_DEG
+    down = retarget(parse_bvh(text, "down.bvh"))
+    assert np.degrees(np.abs(down.angles[0])).max() < ANGLE_TOL_DEG
 
 
 def test_centimetres_six_channel_joints_and_root_follow():
@@ -309,7 +313,7 @@ def test_centimetres_six_channel_joints_and_root_follow():
 )  # fmt: skip
 def test_named_skeletons_are_detected_and_retargeted(names, axes, expect):
     q = _known_angles(np.random.default_rng(21), 25)
-    res = retarget(parse_bvh(_clip_text(q, names, axes=axes, tpose=True), f"{expect}.bvh"))
+    res = retarget(parse_bvh(_clip_text(q, names, axes=axes, arm_deg=90.0), f"{expect}.bvh"))
     assert res.map_name == expect
     _assert_angles(res, q)
 

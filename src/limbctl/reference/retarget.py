@@ -204,7 +204,7 @@ def avatar_segments(model: mujoco.MjModel) -> tuple[Segment, ...]:
 
 # ----------------------------------------------------------------------------- result records
 def _frozen(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
+    a = np.asarray(a, dtype=float)  # no copy of the (large) sampled arrays
     a.flags.writeable = False
     return a
 
@@ -563,9 +563,10 @@ def retarget(
         p = clip.parents[j]
         G[j] = loc if p < 0 else G[p] * loc
 
-    # rest-pose alignment and avatar segment orientations
+    # rest-pose alignment; V_b = G_b A^T C_b is W_b = A V_b without the constant left factor, which cancels in
+    # W_parent^-1 W_b: the hinges see V_parent^-1 V_b
     C: dict[str, Rotation] = {}
-    W: dict[str, Rotation] = {}
+    V: dict[str, Rotation] = {}
     n = clip.n_frames
     R_A_inv = R_A.inv()
     for s in segments:
@@ -581,9 +582,9 @@ def retarget(
             else:
                 C[s.body] = C[s.parent]
         if s.body in joint_of:
-            W[s.body] = R_A * G[joint_of[s.body]] * R_A_inv * C[s.body]
+            V[s.body] = G[joint_of[s.body]] * (R_A_inv * C[s.body])
         else:
-            W[s.body] = W[s.parent] if s.parent is not None else Rotation.identity(n)
+            V[s.body] = V[s.parent] if s.parent is not None else R_A_inv * Rotation.identity(n)
 
     names = [""] * model.nq
     ranges = np.zeros((model.nq, 2))
@@ -600,7 +601,7 @@ def retarget(
             undriven.append(s.joint)
             residual.append(np.zeros(n))
             continue
-        local = W[s.parent].inv() * W[s.body] if s.parent is not None else W[s.body]
+        local = V[s.parent].inv() * V[s.body] if s.parent is not None else R_A * V[s.body]
         q, r = decompose(local, s.hinges)
         for k, h in enumerate(s.hinges):
             angles[:, h.index] = q[:, k]
@@ -644,7 +645,7 @@ def retarget(
             t = clip.local_translations(k)
             p = clip.parents[k]
             pos = t if p < 0 else pos + G[p].apply(t)
-        quat = W["pelvis"].as_quat()[:, [3, 0, 1, 2]]
+        quat = (R_A * V["pelvis"]).as_quat()[:, [3, 0, 1, 2]]
         root_traj = RootTrajectory(
             position_m=_frozen(R_A.apply(pos) * unit.value),
             orientation=_frozen(quat * np.sign(quat[:, :1] + (quat[:, :1] == 0))),
