@@ -21,6 +21,7 @@ by 1/cos(20 deg) ~ 3.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -32,10 +33,10 @@ from scipy.spatial.transform import Rotation
 from limbctl.errors import LimbctlError
 from limbctl.io import bvh as bvh_io
 from limbctl.models import avatar
-from limbctl.motion import MotionReference, load_motion
+from limbctl.motion import MotionReference, load_motion, shipped_motions
 from limbctl.reference.bvh_read import parse_bvh, read_bvh
 from limbctl.reference.maps import load_map, shipped_maps
-from limbctl.reference.retarget import LengthUnit, RootMode, retarget
+from limbctl.reference.retarget import LengthUnit, RootMode, retarget, retarget_file
 
 ANGLE_TOL_DEG = 1e-3
 """Retargeted vs known angle [deg]; see the module docstring."""
@@ -375,8 +376,8 @@ def test_user_map(tmp_path):
 
 
 # ----------------------------------------------------------------------------- round trip through `animate`'s BVH
-def _wave_angles(dt: float):
-    motion = load_motion("wave", NAMES, RANGES)
+def _motion_angles(name: str, dt: float):
+    motion = load_motion(name, NAMES, RANGES)
     ref = MotionReference(motion)
     n = int(round(motion.one_pass_duration() / dt)) + 1
     q = np.empty((n, len(NAMES)))
@@ -388,18 +389,40 @@ def _wave_angles(dt: float):
     return q
 
 
-def test_round_trip_of_the_animate_bvh(tmp_path):
+@pytest.mark.parametrize("motion", shipped_motions())
+def test_round_trip_of_the_animate_bvh(tmp_path, motion):
     dt, fps = 1e-3, 30
-    q = _wave_angles(dt)
+    q = _motion_angles(motion, dt)
     # as limbctl animate writes motion.bvh (avatar_motion.frames + limbctl.io.bvh), without running the controller
     tf = np.arange(0.0, (q.shape[0] - 1) * dt + 1e-9, 1.0 / fps)
     idx = np.rint(tf / dt).astype(int)
     qpos = np.tile(MODEL.qpos0, (tf.size, 1))
     qpos[:, : len(NAMES)] = q[idx]
     path = bvh_io.save_bvh(tmp_path / "motion.bvh", MODEL, qpos, fps)
-    res = retarget(read_bvh(path))
+    res = retarget_file(path)
     assert res.map_name == "limbctl" and res.folded == () and res.dropped == ()
-    _assert_angles(res, q[idx])  # at the frames: the file's rounding only
+    summary = json.loads(json.dumps(res.summary()))  # JSON-ready, for a tracker's summary.json
+    assert summary["unit"] == "metre" and summary["clip_fraction"]["elbow_flex_r"] == 0.0
+    # at the frames: the file's rounding only, except near a shoulder's gimbal lock (the throw's wind-up
+    # holds abduction at exactly 90 deg with rotation -75). There only flexion - rotation is defined and the
+    # same arm pose results from any split: the retarget interpolates the rotation from the frames around.
+    # Within 0.06 deg of the lock (|cos| < 1e-3) the file's rounding (1.7e-8 rad) moves the split by up to
+    # 1.7e-8 / |cos| rad, so there the pose is checked, and the angles to 0.1 deg.
+    known = q[idx]
+    lock = np.zeros(known.shape, dtype=bool)
+    for s_ in ("r", "l"):
+        cols = [J[f"shoulder_{d}_{s_}"] for d in ("flex", "abd", "rot")]
+        at = np.abs(np.cos(known[:, cols[1]])) < 1e-3
+        lock[np.ix_(at, cols)] = True
+        if at.any():  # the pose is the same: the shoulder's rotation matches to the file's rounding
+            axes = [MODEL.jnt_axis[MODEL.joint(NAMES[c]).id] for c in cols]
+            rot = lambda qq: Rotation.from_rotvec(qq[:, [0]] * axes[0]) * Rotation.from_rotvec(  # noqa: E731
+                qq[:, [1]] * axes[1]) * Rotation.from_rotvec(qq[:, [2]] * axes[2])
+            diff = rot(known[at][:, cols]).inv() * rot(res.angles[at][:, cols])
+            assert np.degrees(diff.magnitude()).max() < ANGLE_TOL_DEG
+    err = np.degrees(np.abs(res.angles - known))
+    assert err[~lock].max() < ANGLE_TOL_DEG
+    assert err[lock].max(initial=0.0) < 0.1  # measured 0.05 deg (the throw)
     s = res.sample(dt)
     ref = q[: s.t.size]
     # between frames: the cubic spline through 30 fps samples of minimum-jerk moves. The issue's bound is

@@ -37,8 +37,12 @@ joint coordinate systems fed from segment frames), in four steps:
      the joint's ranges (least violation) is kept; ties keep scipy's (middle
      angle within +-90 degrees). At a middle angle of +-90 degrees (e.g. the
      shoulder abducted 90 degrees, the avatar's Cardan gimbal lock) the first
-     and third hinges turn about one axis and only their sum is defined; scipy
-     then sets the third to 0;
+     and third hinges turn about one axis and only their sum (or difference) is
+     defined: within :data:`GIMBAL_COS` of it the third is interpolated
+     (linear in time) between the nearest well-defined frames and the first
+     solved exactly. Near the lock the split is ill-conditioned (a 0.1 deg error of
+     the clip moves flexion and rotation by 0.1 / cos(middle) deg, in
+     opposite directions); the rotation itself stays exact;
    * one hinge about ``a``: the twist of the swing-twist decomposition
      ``L = S T(a)``; the swing ``S`` is dropped;
    * two hinges ``a1, a2`` (perpendicular): ``L = S T(a2)``, then ``S``'s twist
@@ -86,6 +90,12 @@ from scipy.spatial.transform import Rotation, RotationSpline
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.reference.bvh_read import BvhClip
 from limbctl.reference.maps import ResolvedMap, SkeletonMap, detect_map, load_map, resolve
+
+
+GIMBAL_COS = 1e-5
+"""|cos| of a three-hinge chain's middle angle below which its first and third hinges are taken as locked
+(middle angle within 0.0006 deg of +-90 deg). Above it, a BVH file's 1e-6 deg rounding (1.7e-8 rad) splits
+them within 1.7e-8 / |cos| rad, at most 0.1 deg; below it the split is set by continuity (see :func:`decompose`)."""
 
 
 class RootMode(Enum):
@@ -209,7 +219,7 @@ def _frozen(a) -> np.ndarray:
     return a
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RootTrajectory:
     """The clip's pelvis, per frame (``RootMode.FOLLOW``).
 
@@ -229,7 +239,7 @@ class RootTrajectory:
     scale: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ReferenceSamples:
     """The reference at the control period.
 
@@ -255,7 +265,7 @@ class ReferenceSamples:
     root_orientation: np.ndarray | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Retargeted:
     """A clip retargeted onto the avatar.
 
@@ -326,6 +336,23 @@ class Retargeted:
     def residual_max_deg(self) -> dict[str, float]:
         """Largest residual of each joint [deg]."""
         return {j: float(np.max(self.residual_deg[:, k])) for k, j in enumerate(self.joints)}
+
+    def summary(self) -> dict:
+        """JSON-ready report: map, unit, per-joint residual (RMS, max) [deg], clipped fraction per hinge, joint lists."""
+        return {
+            "source": self.source,
+            "skeleton_map": self.map_name,
+            "frames": self.n_frames,
+            "frame_time_s": self.frame_time,
+            "unit": self.unit.name.lower(),
+            "clip_height_m": self.clip_height_m,
+            "residual_rms_deg": self.residual_rms_deg(),
+            "residual_max_deg": self.residual_max_deg(),
+            "clip_fraction": {n: float(f) for n, f in zip(self.joint_names, self.clip_fraction)},
+            "folded": {b: j for b, j in self.folded},
+            "dropped": list(self.dropped),
+            "undriven": list(self.undriven),
+        }
 
     def spline(self) -> CubicSpline:
         """Cubic spline (not-a-knot) through the frames' angles, ``t`` from the first frame [s] -> [rad]."""
@@ -423,6 +450,15 @@ def decompose(local: Rotation, hinges: tuple[Hinge, ...]) -> tuple[np.ndarray, n
         q2 = _wrap_to(alt * sign, centre)
         use_alt = _violation(q2, lo, hi) < _violation(q1, lo, hi) - 1e-12
         q = np.where(use_alt[:, None], q2, q1)
+        # At the gimbal lock only q1 +- q3 is defined; scipy's q3 = 0 would jump. Interpolate q3 (linear in
+        # time) between the nearest well-defined frames and solve q1 exactly: R(a1, q1) = L (R(a2, q2) R(a3, q3))^-1.
+        lock = np.abs(np.cos(th[:, 1])) < GIMBAL_COS
+        if lock.any() and not lock.all():
+            good = np.flatnonzero(~lock)
+            bad = np.flatnonzero(lock)
+            q[bad, 2] = np.interp(bad, good, q[good, 2])
+            rest = _chain(hinges[1:], q[bad, 1:])
+            q[bad, 0] = _twist(local[bad] * rest.inv(), hinges[0].axis)
     else:  # pragma: no cover - avatar_segments refuses it
         raise LimbctlError("more than three hinges in one body")
     q = _wrap_to(q, centre)
@@ -669,3 +705,16 @@ def retarget(
         clip_height_m=clip_height,
         root=root_traj,
     )
+
+
+def retarget_file(
+    path: str | Path,
+    skeleton: str | Path | SkeletonMap | None = None,
+    model: mujoco.MjModel | None = None,
+    root: RootMode = RootMode.FIXED,
+    unit: LengthUnit | None = None,
+) -> Retargeted:
+    """:func:`limbctl.reference.bvh_read.read_bvh` then :func:`retarget`."""
+    from limbctl.reference.bvh_read import read_bvh
+
+    return retarget(read_bvh(path), skeleton, model, root, unit)
