@@ -5,8 +5,8 @@ What is transferred: segment orientations
 Each avatar body (pelvis, torso, head, upper arm, ...) takes the orientation of
 its mapped BVH joint (:mod:`limbctl.reference.maps`); the hinge chain of the
 avatar joint between two bodies then gets their relative rotation. This is the
-usual segment-orientation retargeting of biomechanics (e.g. Wu et al. 2005's
-joint coordinate systems fed from segment frames), in four steps:
+way biomechanics computes joint angles from segment frames (the ISB joint
+coordinate systems, Wu et al. 2002, 2005, J Biomech 35:543, 38:981), in five steps:
 
 1. **Axes.** The clip's up is the direction from its pelvis to its head (or
    torso) joint and its left the direction from its right to its left thigh (or
@@ -415,8 +415,8 @@ def _twist(rot: Rotation, axis: np.ndarray) -> np.ndarray:
 
 def _chain(hinges: tuple[Hinge, ...], q: np.ndarray) -> Rotation:
     """``R(a1, q1) R(a2, q2) ...`` per frame."""
-    out = Rotation.identity(q.shape[0])
-    for k, h in enumerate(hinges):
+    out = Rotation.from_rotvec(q[:, :1] * hinges[0].axis[None, :])
+    for k, h in enumerate(hinges[1:], start=1):
         out = out * Rotation.from_rotvec(q[:, k : k + 1] * h.axis[None, :])
     return out
 
@@ -468,17 +468,9 @@ def decompose(local: Rotation, hinges: tuple[Hinge, ...]) -> tuple[np.ndarray, n
 
 # ----------------------------------------------------------------------------- retarget
 def _shortest_arc(src: np.ndarray, dst: np.ndarray) -> Rotation:
-    """Smallest rotation taking direction ``src`` onto direction ``dst``."""
-    a = src / np.linalg.norm(src)
-    b = dst / np.linalg.norm(dst)
-    axis = np.cross(a, b)
-    s, c = np.linalg.norm(axis), float(np.dot(a, b))
-    if s < 1e-12:
-        if c > 0:
-            return Rotation.identity()
-        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        return Rotation.from_rotvec(math.pi * perp / np.linalg.norm(perp))
-    return Rotation.from_rotvec(axis / s * math.atan2(s, c))
+    """Smallest rotation taking direction ``src`` onto direction ``dst`` (scipy: one pair of vectors)."""
+    rot, _ = Rotation.align_vectors(np.asarray(dst, dtype=float)[None, :], np.asarray(src, dtype=float)[None, :])
+    return rot
 
 
 def _avatar_extent(model: mujoco.MjModel) -> float:
