@@ -549,3 +549,14 @@ def test_shipped_maps_parse():
     for name in shipped_maps():
         m = load_map(name, avatar.BODY_NAMES)
         assert {b for b, _ in m.bodies} == set(avatar.BODY_NAMES)  # every shipped map drives every body
+
+
+def test_reader_takes_crlf_tabs_and_the_avatar_writer_layout():
+    q = _known_angles(np.random.default_rng(6), 4)
+    text = bvh_io.bvh_text(MODEL, np.tile(MODEL.qpos0, (4, 1)) + np.pad(q, ((0, 0), (0, MODEL.nq - q.shape[1]))), 30)
+    a = parse_bvh(text, "lf.bvh")
+    b = parse_bvh(text.replace("\n", "\r\n").replace(" ", "\t"), "crlf.bvh")
+    assert a.names == b.names and a.channels == b.channels
+    np.testing.assert_array_equal(a.motion, b.motion)  # the same numbers, parsed alike: exact
+    assert a.names == avatar.BODY_NAMES and a.n_frames == 4
+    assert a.end_sites[a.names.index("hand_r")] is not None and a.end_sites[0] is None

@@ -273,7 +273,8 @@ def _parse_hierarchy(tk: _Tokens):
 
 
 def _header_value(line: str, key: str, src: str, lineno: int) -> str:
-    m = re.match(rf"\s*{key}\s*:?\s*(\S+)\s*$", line, flags=re.IGNORECASE)
+    pattern = r"\s+".join(key.split())
+    m = re.match(rf"\s*{pattern}\s*:?\s*(\S+)\s*$", line, flags=re.IGNORECASE)
     if not m:
         raise LimbctlError(f"{src}: line {lineno}: expected '{key}: <value>' after MOTION, got {line.strip()!r}")
     return m.group(1)
