@@ -560,3 +560,19 @@ def test_reader_takes_crlf_tabs_and_the_avatar_writer_layout():
     np.testing.assert_array_equal(a.motion, b.motion)  # the same numbers, parsed alike: exact
     assert a.names == avatar.BODY_NAMES and a.n_frames == 4
     assert a.end_sites[a.names.index("hand_r")] is not None and a.end_sites[0] is None
+
+
+@pytest.mark.parametrize("convention", ["mixamo", "rigify"])
+def test_writer_clip_of_a_renamed_avatar(tmp_path, convention):
+    """The project's own writer on the avatar with its bodies renamed after a convention: the same angles back."""
+    names = _cmu_names("mixamorig:", hip_joints=False) if convention == "mixamo" else _rigify_names()
+    spec = mujoco.MjSpec.from_file(str(avatar.AVATAR_XML))
+    for b in spec.bodies:
+        if b.name in avatar.BODY_NAMES:
+            b.name = names[b.name]
+    model = spec.compile()
+    q = _known_angles(np.random.default_rng(31), 30)
+    path = bvh_io.save_bvh(tmp_path / "renamed.bvh", model, np.pad(q, ((0, 0), (0, model.nq - q.shape[1]))), 60)
+    res = retarget_file(path)  # retargeted onto the shipped avatar (its default model)
+    assert res.map_name == convention and res.dropped == () and res.folded == ()
+    _assert_angles(res, q)
