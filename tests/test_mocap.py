@@ -303,6 +303,9 @@ def test_centimetres_six_channel_joints_and_root_follow():
     assert own.unit is LengthUnit.METRE
     assert res.root.scale == pytest.approx(own.clip_height_m / res.clip_height_m, rel=1e-9)
     assert retarget(clip).root is None  # FIXED: no root trajectory
+    forced = retarget(clip, unit=LengthUnit.METRE)  # a given unit is not second-guessed
+    assert forced.unit is LengthUnit.METRE and forced.clip_height_m == pytest.approx(100 * res.clip_height_m, rel=1e-12)
+    _assert_angles(forced, q)  # angles do not depend on the unit
 
 
 @pytest.mark.parametrize(

@@ -114,6 +114,13 @@ class LengthUnit(Enum):
     CENTIMETRE = 0.01
     MILLIMETRE = 0.001
     INCH = 0.0254
+    CMU_ASF = 0.0254 / 0.45
+    """The CMU database's ASF unit (``length 0.45``: 1/0.45 inch), which its BVH conversions keep. Never
+    detected (it lies 2.2x from the inch): a CMU clip is read as inches unless given ``unit=LengthUnit.CMU_ASF``."""
+
+
+DETECTED_UNITS = (LengthUnit.METRE, LengthUnit.CENTIMETRE, LengthUnit.MILLIMETRE, LengthUnit.INCH)
+"""The units :func:`retarget` chooses from."""
 
 
 @dataclass(frozen=True)
@@ -576,7 +583,7 @@ def retarget(
         raise LimbctlError(f"{clip.source}: the rest pose has no height along the clip's up axis")
     avatar_extent = _avatar_extent(model)
     if unit is None:
-        unit = min(LengthUnit, key=lambda u: abs(math.log(extent * u.value / avatar_extent)))
+        unit = min(DETECTED_UNITS, key=lambda u: abs(math.log(extent * u.value / avatar_extent)))
     clip_height = extent * unit.value
 
     # world orientations of the BVH joints that lead to a mapped joint
