@@ -1,0 +1,1 @@
+"""Control: allocation and the feedback law."""

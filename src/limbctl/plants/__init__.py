@@ -1,0 +1,1 @@
+"""Plants: static model descriptions, apart from the state they are evaluated at."""

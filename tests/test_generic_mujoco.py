@@ -1,0 +1,218 @@
+"""The general MuJoCo muscle plant and the compiled law, on MyoSuite's models (the myo-sim wheel)."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+pytest.importorskip("myo_sim")
+
+from limbctl.control.law import LawParams, MuscleLoop, ST_EXACT, Weights, substeps  # noqa: E402
+from limbctl.errors import LimbctlError, SimulationDiverged  # noqa: E402
+from limbctl.plants.mujoco_model import (  # noqa: E402
+    DofRole,
+    MuJoCoModel,
+    Work,
+    activation_after,
+    activation_bounds,
+    evaluate,
+    excitation_for,
+    load_mjmodel,
+)
+from limbctl.targets import ReferenceMode, make_reference  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def elbow_mj():
+    return load_mjmodel("myo:elbow_1dof6muscles")
+
+
+@pytest.fixture(scope="module")
+def elbow(elbow_mj):
+    return MuJoCoModel.from_mjmodel(elbow_mj)
+
+
+def _predict(model, act, ctrl, n_sub):
+    out = np.empty(model.nu)
+    for j in range(model.nu):
+        out[j] = activation_after(act[j], min(max(ctrl[j], model.e_lo[j]), model.e_hi[j]), model.timestep, n_sub,
+                                  model.tau_act[j], model.tau_deact[j], model.smooth[j], model.act_limited[j],
+                                  model.act_lo[j], model.act_hi[j])
+    return out
+
+
+@pytest.mark.parametrize("n_sub", [1, 4])
+@pytest.mark.parametrize("variant", ["myosuite", "smoothed+limited"])
+def test_activation_prediction_matches_mujoco(elbow_mj, n_sub, variant):
+    """The predicted activation after a period equals MuJoCo's ``act`` after as many ``mj_step``s."""
+    mj = elbow_mj
+    if variant != "myosuite":
+        mj = load_mjmodel("myo:elbow_1dof6muscles")
+        mj.actuator_dynprm[:, 2] = 0.3  # MuJoCo's smooth switch between the time constants
+        mj.actuator_actlimited[:] = True
+        mj.actuator_actrange[:] = (0.0, 0.6)  # the clamp binds for the larger excitations
+    model = MuJoCoModel.from_mjmodel(mj)
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        d = model.make_data([rng.uniform(0.3, 2.0)])
+        a0 = rng.uniform(0.0, 0.6, model.nu)
+        d.act[:] = a0
+        ctrl = rng.uniform(-0.2, 1.2, model.nu)  # outside [0, 1] too: MuJoCo clamps it to ctrlrange
+        d.ctrl[:] = ctrl
+        for _ in range(n_sub):
+            mujoco.mj_step(model.mjmodel, d)
+        # the same floating-point operations as MuJoCo's up to the order of a few terms
+        np.testing.assert_allclose(_predict(model, a0, ctrl, n_sub), d.act, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("n_sub", [1, 3])
+def test_bounds_and_inverse_activation(elbow, n_sub):
+    """``lo``/``hi`` are what the excitation bounds reach, and the inverse map hits any ``a'`` in the box."""
+    m = elbow
+    rng = np.random.default_rng(5)
+    h = m.timestep
+    for _ in range(20):
+        act = rng.uniform(0.01, 1.0, m.nu)  # above e_lo = 0.001, so it can fall too
+        lo, hi, a_now, e = (np.empty(m.nu) for _ in range(4))
+        activation_bounds(act, np.arange(m.nu), m.e_lo, m.e_hi, h, n_sub, m.tau_act, m.tau_deact, m.smooth,
+                          m.act_limited, m.act_lo, m.act_hi, lo, hi, a_now)
+        assert np.all(lo < act) and np.all(hi > act)  # activation can go either way in a period
+        target = lo + rng.uniform(0.0, 1.0, m.nu) * (hi - lo)
+        excitation_for(target, a_now, m.e_lo, m.e_hi, h, n_sub, m.tau_act, m.tau_deact, m.smooth, m.act_limited,
+                       m.act_lo, m.act_hi, e)
+        assert np.all((e >= m.e_lo) & (e <= m.e_hi))
+        # closed form (n_sub = 1) is exact to rounding; bisection stops at 1e-15 in e
+        np.testing.assert_allclose(_predict(m, act, e, n_sub), target, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("actearly", [False, True])
+def test_inverse_dynamics_moment_arms_and_forces(elbow_mj, actearly):
+    """``tau(v) - R (F_p + G a)`` applied as ``qfrc_applied`` gives ``(qvel' - qvel)/h = v`` exactly.
+
+    One check of the whole affine model: ``M``, bias and passive forces, the Euler integrator's
+    implicit damping (the elbow has 0.5 N m s/rad), ``R = -dl/dq`` and MuJoCo's muscle gain/bias.
+    """
+    model = MuJoCoModel.from_mjmodel(elbow_mj, actearly=actearly)
+    rng = np.random.default_rng(3)
+    work = Work(model)
+    h = model.timestep
+    for _ in range(10):
+        d = model.make_data([rng.uniform(0.2, 2.0)])
+        d.qvel[:] = rng.uniform(-3, 3)
+        a = rng.uniform(0.0, 0.8, model.nu)
+        d.act[:] = a
+        mujoco.mj_forward(model.mjmodel, d)
+        v = rng.uniform(-50, 50, 1)
+        T = evaluate(model, d, v, work)
+        assert np.all(T.G > 0) and np.all(T.Fp >= 0)  # limbctl's convention: pulling forces are positive
+        # the force a step applies: the activation now, or (actearly) after the step with ctrl = e
+        e = rng.uniform(0.0, 1.0, model.nu)
+        d.ctrl[:] = e
+        a_force = _predict(model, a, e, 1) if actearly else a
+        d.qfrc_applied[:] = T.tau - T.R @ (T.Fp + T.G * a_force)
+        qv = d.qvel.copy()
+        mujoco.mj_step(model.mjmodel, d)
+        # relative to |v| ~ 50 rad/s^2; the remaining error is rounding in MuJoCo's factorization
+        np.testing.assert_allclose((d.qvel - qv) / h, v, rtol=1e-9, atol=1e-9)
+
+
+def test_eulerdamp_term_matters(elbow):
+    """Without the implicit-damping term the prediction is off: the test above can fail."""
+    d = elbow.make_data([1.0])
+    d.qvel[:] = 0.0
+    mujoco.mj_forward(elbow.mjmodel, d)
+    v = np.array([40.0])
+    T = evaluate(elbow, d, v)
+    d.qfrc_applied[:] = T.tau - elbow.damp_h * elbow.damping * v - T.R @ T.Fp
+    mujoco.mj_step(elbow.mjmodel, d)
+    assert abs(d.qvel[0] / elbow.timestep - v[0]) > 1e-3 * abs(v[0])
+
+
+def test_named_access_and_roles(elbow):
+    j = elbow.joint("r_elbow_flex")
+    assert j.role is DofRole.CONTROLLED and j.index == 0
+    assert elbow.controlled_names == ("r_elbow_flex",)
+    assert elbow.muscle_names == ("TRIlong", "TRIlat", "TRImed", "BIClong", "BICshort", "BRA")
+    assert elbow.uncrossed == () and elbow.dependent == ()
+    with pytest.raises(LimbctlError, match="joints: r_elbow_flex"):
+        elbow.joint("knee")
+    # flexion is +q: the triceps lengthen with q (r < 0), the flexors shorten (r > 0)
+    T = evaluate(elbow, elbow.make_data([1.5]), [0.0])
+    assert np.all(T.R[0, :3] < 0) and np.all(T.R[0, 3:] > 0)
+
+
+def test_arm_coupled_joints_are_reported():
+    arm = MuJoCoModel.from_mjmodel(load_mjmodel("myo:arm"))
+    assert arm.nu == 63 and arm.mjmodel.nv == 38
+    assert len(arm.dependent) == 11  # the 11 mjEQ_JOINT couplings of the shoulder girdle
+    assert arm.n_c + len(arm.dependent) + len(arm.uncrossed) == 38
+    assert arm.joint(arm.dependent[0]).role is DofRole.DEPENDENT
+    for name in ("shoulder_elv_r", "elbow_flexion_r", "flexion_r"):
+        assert arm.joint(name).role is DofRole.CONTROLLED
+
+
+def test_bad_input_one_line(elbow):
+    with pytest.raises(LimbctlError, match=r"allowed: myo:elbow_1dof6muscles, .*myo:arm"):
+        load_mjmodel("myo:elbow_7dof")
+    no_muscles = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><body><joint name='j'/><geom size='.1' mass='1'/></body></worldbody>"
+        "<actuator><motor joint='j'/></actuator></mujoco>")
+    with pytest.raises(LimbctlError, match="no muscle actuators"):
+        MuJoCoModel.from_mjmodel(no_muscles)
+    for dt in (0.003, 0.0, -0.002, float("nan")):
+        with pytest.raises(LimbctlError, match=r"dt must be a whole multiple \(>= 1\) of the model timestep 0.002"):
+            substeps(elbow, dt)
+    with pytest.raises(LimbctlError, match=r"q0 for joint r_elbow_flex must be within \[0, 130"):
+        elbow.make_data([math.radians(140)])
+    loop = MuscleLoop(elbow, LawParams())
+    ref = make_reference(ReferenceMode.SMOOTH, [math.radians(97)], [math.radians(135)], 20.0)
+    with pytest.raises(LimbctlError, match="reference for joint r_elbow_flex must stay within"):
+        loop.run(ref, 1.0)  # refused before any step: the table is checked whole
+    with pytest.raises(LimbctlError) as info:
+        load_mjmodel("myo:nope")
+    assert "\n" not in str(info.value)
+
+
+def _elbow_run(elbow, compiled=True, duration=1.0):
+    loop = MuscleLoop(elbow, LawParams(omega_n=20.0, dt=0.002, weights=Weights.UNIFORM))
+    ref = make_reference(ReferenceMode.SMOOTH, [math.radians(97)], [math.radians(41)], 20.0)
+    return loop.run(ref, duration, compiled=compiled)
+
+
+def test_myosuite_elbow_extension_97_to_41(elbow):
+    """Issue 11's task: 97 deg -> 41 deg on MyoSuite's elbow (flexion +), six muscles."""
+    res = _elbow_run(elbow)
+    q = np.degrees(res.q[:, 0])
+    assert np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.excitation))
+    assert abs(q[-1] - 41.0) <= 0.5  # the issue's bound
+    assert 41.0 - q.min() <= 1.0  # overshoot below the target (an extension)
+    assert res.excitation.shape == res.activation.shape == res.force.shape == (501, 6)
+    assert np.all(res.status == ST_EXACT)  # every period's torque was met in the box
+    assert np.all((res.excitation >= 0.001) & (res.excitation <= 1.0))  # MyoSuite's ctrlrange
+    # tracking: the muscles follow the plan within 0.2 deg (one period of delay without actearly)
+    assert np.degrees(np.abs(res.q - res.q_ref)).max() < 0.2
+    # the extensors act first (the move is an extension)
+    k = np.argmax(np.abs(res.qd[:, 0]))
+    assert res.excitation[:k, :3].max() > res.excitation[:k, 3:].max() * 0.3
+
+
+def test_compiled_equals_python_path(elbow):
+    a = _elbow_run(elbow, compiled=True, duration=0.2)
+    b = _elbow_run(elbow, compiled=False, duration=0.2)
+    # the same kernel and the same MuJoCo C functions in the same order: identical to the bit
+    for k in ("q", "qd", "excitation", "activation", "force", "residual"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+
+
+def test_divergence_raises_with_time_and_state(elbow):
+    loop = MuscleLoop(elbow, LawParams())
+    ref = make_reference(ReferenceMode.SMOOTH, [math.radians(97)], [math.radians(41)], 20.0)
+    d = elbow.make_data([math.radians(97)])
+    d.qvel[:] = np.nan
+    mujoco.mj_step1(elbow.mjmodel, d)
+    for compiled in (True, False):
+        with pytest.raises(SimulationDiverged, match=r"t=0.002 s.*q=\["):
+            loop.run(ref, 0.1, d=d, compiled=compiled)
