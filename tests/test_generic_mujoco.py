@@ -194,9 +194,8 @@ def test_myosuite_elbow_extension_97_to_41(elbow):
     assert np.all((res.excitation >= 0.001) & (res.excitation <= 1.0))  # MyoSuite's ctrlrange
     # tracking: the muscles follow the plan within 0.2 deg (one period of delay without actearly)
     assert np.degrees(np.abs(res.q - res.q_ref)).max() < 0.2
-    # the extensors act first (the move is an extension)
-    k = np.argmax(np.abs(res.qd[:, 0]))
-    assert res.excitation[:k, :3].max() > res.excitation[:k, 3:].max() * 0.3
+    # gravity extends the hanging forearm: the flexors brake and hold, the triceps stay near ctrlrange's floor
+    assert res.activation[:, 3:].max() > 0.05 and res.activation[-1, :3].max() < 0.01
 
 
 def test_compiled_equals_python_path(elbow):
@@ -216,3 +215,36 @@ def test_divergence_raises_with_time_and_state(elbow):
     for compiled in (True, False):
         with pytest.raises(SimulationDiverged, match=r"t=0.002 s.*q=\["):
             loop.run(ref, 0.1, d=d, compiled=compiled)
+
+
+def test_holding_activation_holds_still(elbow):
+    """Static optimization at rest: the arm at 97 deg, gravity and the triceps' passive force held."""
+    loop = MuscleLoop(elbow, LawParams())
+    d = elbow.make_data([math.radians(97)])
+    x, status = loop.holding_activation(d)
+    assert status == ST_EXACT and np.all(x >= elbow.e_lo - 1e-15)
+    d.act[:] = x
+    T = evaluate(elbow, d, [0.0])
+    # the muscles' torque equals what holding needs, to rounding of the allocation (N m)
+    np.testing.assert_allclose(T.R @ (T.Fp + T.G * x), T.tau, rtol=0, atol=1e-9)
+    # gravity pulls the hanging forearm toward extension and TRIlong is stretched: the flexors hold
+    assert x[3:].max() > 0.01 and x[:3].max() < 0.002
+
+
+def test_myo_elbow_experiment_writes_outputs(tmp_path):
+    from limbctl.experiments import myo_elbow
+
+    cfg = myo_elbow.config(duration=0.3)
+    res = myo_elbow.run(cfg)
+    summary = myo_elbow.summarize(res, cfg)
+    myo_elbow.plot(res, tmp_path / "out", summary)
+    names = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert names == ["joints.npz", "myo_elbow.png", "summary.json"]
+    with np.load(tmp_path / "out" / "joints.npz") as z:
+        assert z["activation"].shape == (151, 6) and list(z["muscle_names"]) == list(elbow_muscles())
+    with pytest.raises(LimbctlError, match=r"target_deg for joint r_elbow_flex must be within \[0, 130"):
+        myo_elbow.build(myo_elbow.config(target_deg=150.0))
+
+
+def elbow_muscles():
+    return ("TRIlong", "TRIlat", "TRImed", "BIClong", "BICshort", "BRA")

@@ -46,6 +46,7 @@ from limbctl.plants.mujoco_model import (
     activation_bounds,
     controlled_terms,
     dependent_curvature,
+    evaluate,
     excitation_for,
     muscle_terms,
 )
@@ -325,10 +326,25 @@ class MuscleLoop:
                                f"{math.degrees(q[:, c].min()):g}..{math.degrees(q[:, c].max()):g}")
         return np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
 
+    def holding_activation(self, d: mujoco.MjData) -> tuple[np.ndarray, int]:
+        """Activations ``(nu,)`` that hold the state ``d`` still (``v = 0``: static optimization at rest,
+        within ``[e_lo, e_hi]``, the activations a held excitation can keep), and the allocation status."""
+        mdl = self.model
+        T = evaluate(mdl, d, np.zeros(mdl.n_c))
+        A = np.ascontiguousarray(T.R * T.G)
+        b = T.tau - T.R @ T.Fp
+        x = np.ascontiguousarray(np.clip(d.act[mdl.act_adr], mdl.e_lo, mdl.e_hi))
+        r = np.zeros(mdl.n_c)
+        status = static_optimization(A, b, np.array(mdl.e_lo), np.array(mdl.e_hi), self.w, x, r,
+                                     self._work.arrays[15])
+        return x, int(status)
+
     def run(self, reference, duration: float, q0=None, d: mujoco.MjData | None = None, compiled: bool = True,
-            x0=None) -> LoopResult:
+            x0=None, hold_start: bool = True) -> LoopResult:
         """Drive the model along ``reference`` for ``duration`` [s] from rest at ``q0`` [rad] (default: the
         reference's start), or from the state ``d`` (``mj_step1`` current) if given, which then advances.
+        ``hold_start``: a fresh state starts with the activations that hold it
+        (:meth:`holding_activation`), not relaxed.
 
         Raises :class:`SimulationDiverged` with the time and state if the state stops being finite.
         """
@@ -343,6 +359,8 @@ class MuscleLoop:
         mdl = self.model
         if d is None:
             d = mdl.make_data(ref[0, 0] if q0 is None else q0)
+            if hold_start:
+                d.act[mdl.act_adr] = self.holding_activation(d)[0]
         m = mdl.mjmodel
         n_c, nu = mdl.n_c, mdl.nu
         rec = {"q": np.empty((N + 1, n_c)), "qd": np.empty((N + 1, n_c)), "e": np.empty((N + 1, nu)),
