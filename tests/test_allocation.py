@@ -1,0 +1,399 @@
+"""The allocation protocol (limbctl.control.allocation) against independent solvers and closed forms.
+
+References: SciPy's SLSQP at ftol 1e-13 for the equality-constrained problem (SO), SciPy's
+``lsq_linear`` (BVLS, tol 1e-15) for the least-squares torque of an infeasible one, ``np.linalg.pinv``
+for eq. 5, and :func:`limbctl.controller.allocate_pair` for the pair's closed form.
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numba import njit
+from scipy.optimize import lsq_linear, minimize
+
+from limbctl.activation import excitation_update
+from limbctl.control.allocation import (
+    STATUS_EXACT,
+    STATUS_INFEASIBLE,
+    AllocationStatus,
+    AllocatorMode,
+    PairSelect,
+    PseudoInverse,
+    StaticOptimization,
+    WeightMode,
+    activation_box,
+    allocate,
+    excitations,
+    make_work,
+    pair_select,
+    static_optimization,
+    static_optimization_toward,
+    weight_vector,
+)
+from limbctl.controller import allocate_pair
+from limbctl.errors import LimbctlError
+
+
+def real_shaped(rng, n, m, biarticular=0.2):
+    """``A = R diag(G)`` shaped like a limb's: each muscle on one DOF (``j mod n``) with a moment arm of
+    1-5 cm of either sign (flexors and extensors), a fraction crossing the next DOF too, strengths
+    ``F0 f_l f_v`` of 200-2000 N; the activation box of a 10 ms period (tau 10/40 ms) around random
+    activations."""
+    R = np.zeros((n, m))
+    for j in range(m):
+        i = j % n
+        R[i, j] = rng.choice([-1.0, 1.0]) * rng.uniform(0.01, 0.05)
+        if n > 1 and rng.random() < biarticular:
+            R[(i + 1) % n, j] = rng.choice([-1.0, 1.0]) * rng.uniform(0.01, 0.05)
+    G = rng.uniform(200.0, 2000.0, m)
+    a = rng.uniform(0.0, 0.6, m)
+    lo, hi = np.empty(m), np.empty(m)
+    activation_box(a, np.full(m, math.exp(-10 / 10)), np.full(m, math.exp(-10 / 40)), lo, hi)
+    return R * G, lo, hi
+
+
+def slsqp(A, b, lo, hi, w):
+    """The reference optimum of (SO) by SciPy's SLSQP at a tight tolerance."""
+    x0 = np.clip(np.linalg.pinv(A) @ b, lo, hi)
+    res = minimize(lambda x: w @ x**2, x0, jac=lambda x: 2 * w * x, bounds=list(zip(lo, hi)), method="SLSQP",
+                   constraints=[{"type": "eq", "fun": lambda x: A @ x - b, "jac": lambda x: A}],
+                   options={"ftol": 1e-13, "maxiter": 2000})
+    # status 8 ("positive directional derivative") is SLSQP stalling at the optimum within its precision
+    assert res.success or res.status == 8, res.message
+    assert np.abs(A @ res.x - b).max() < 1e-8 * (1 + np.abs(b).max())  # the reference itself met the torque
+    return res.x
+
+
+SIZES = [(1, 6), (2, 6), (4, 5), (4, 20), (10, 63), (38, 63)]
+
+
+# --- exactness ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("n,m", SIZES)
+def test_feasible_matches_slsqp(n, m):
+    """Random feasible problems: objective equal to SLSQP's to 1e-6 relative (the issue's bar), torque met."""
+    rng = np.random.default_rng(100 + 7 * n + m)
+    for weights in (WeightMode.UNIFORM, WeightMode.F0):
+        for _ in range(4):
+            A, lo, hi = real_shaped(rng, n, m)
+            b = A @ rng.uniform(lo, hi)  # reachable by construction
+            f0 = rng.uniform(200.0, 2000.0, m)
+            so = StaticOptimization(weights, f0=f0)
+            w = so.weights(m)
+            res = so.solve(A, b, lo, hi)
+            assert res.status is AllocationStatus.EXACT
+            assert np.all(res.x >= lo) and np.all(res.x <= hi)
+            # the solver's own tolerance is 1e-10 of the torque scale (EQ_RTOL)
+            np.testing.assert_allclose(A @ res.x, b, rtol=0, atol=1e-9 * (np.abs(A).sum(axis=1).max()))
+            ref = slsqp(A, b, lo, hi, w)
+            # the issue's criterion; ours is never worse than the reference beyond rounding
+            np.testing.assert_allclose(w @ res.x**2, w @ ref**2, rtol=1e-6)
+            assert w @ res.x**2 <= w @ ref**2 * (1 + 1e-9)
+
+
+def lexicographic_reference(A, b, lo, hi, w):
+    """The least-squares torque by ``lsq_linear`` (BVLS), then an effort reaching it: SLSQP from the
+    least-squares point (feasible), which may stall on this face but stays feasible."""
+    ls = lsq_linear(A, b, bounds=(lo, hi), method="bvls", tol=1e-15)
+    y = A @ ls.x
+    res = minimize(lambda x: w @ x**2, ls.x, jac=lambda x: 2 * w * x, bounds=list(zip(lo, hi)), method="SLSQP",
+                   constraints=[{"type": "eq", "fun": lambda x: A @ x - y, "jac": lambda x: A}],
+                   options={"ftol": 1e-13, "maxiter": 2000})
+    ok = np.abs(A @ res.x - y).max() < 1e-9 * (1 + np.abs(y).max()) and np.all(res.x >= lo - 1e-12) \
+        and np.all(res.x <= hi + 1e-12)
+    return ls, (res.x if ok else ls.x), ok
+
+
+def out_of_reach(rng, A, lo, hi):
+    """A torque that some DOFs cannot reach in the box (beyond ``sum_j max(A_ij lo_j, A_ij hi_j)`` or
+    below the matching minimum) and the others can."""
+    n = A.shape[0]
+    b = A @ rng.uniform(lo, hi)
+    top = np.maximum(A * lo, A * hi).sum(axis=1)
+    bot = np.minimum(A * lo, A * hi).sum(axis=1)
+    far = rng.random(n) < 0.4
+    far[rng.integers(n)] = True
+    up = rng.random(n) < 0.5
+    b[far & up] = top[far & up] + rng.uniform(1.0, 20.0, n)[far & up]
+    b[far & ~up] = bot[far & ~up] - rng.uniform(1.0, 20.0, n)[far & ~up]
+    return b
+
+
+@pytest.mark.parametrize("n,m", SIZES)
+def test_infeasible_residual_is_least_squares(n, m):
+    """Torques out of reach: the residual norm equals lsq_linear's optimum to 1e-6 and, among the
+    least-squares points, the effort is the least (the lexicographic problem), to 1e-6."""
+    rng = np.random.default_rng(200 + 7 * n + m)
+    for _ in range(4):
+        A, lo, hi = real_shaped(rng, n, m)
+        b = out_of_reach(rng, A, lo, hi)
+        res = StaticOptimization().solve(A, b, lo, hi)
+        ls, ref, converged = lexicographic_reference(A, b, lo, hi, np.ones(m))
+        assert res.status is AllocationStatus.INFEASIBLE
+        assert np.all(np.isfinite(res.x)) and np.all(res.x >= lo) and np.all(res.x <= hi)
+        np.testing.assert_allclose(np.linalg.norm(res.residual), np.linalg.norm(ls.fun), rtol=1e-6)
+        np.testing.assert_allclose(res.residual, A @ res.x - b, rtol=0, atol=1e-12 * np.abs(b).max())
+        # the second level: no more effort than the reference's at the least-squares torque (SLSQP's, or
+        # the least-squares point itself where SLSQP stalls)
+        assert res.x @ res.x <= ref @ ref * (1 + 1e-6)
+        if converged:  # and equal to SLSQP's optimum there (the issue's 1e-6)
+            np.testing.assert_allclose(res.x @ res.x, ref @ ref, rtol=1e-6)
+
+
+def test_warm_start_same_answer():
+    """A sequence of slowly moving problems (a pose changing): warm-started solves equal cold ones."""
+    rng = np.random.default_rng(3)
+    A0, lo, hi = real_shaped(rng, 10, 63)
+    x_target = rng.uniform(lo, hi)
+    n, m = A0.shape
+    w = np.ones(m)
+    x_w, r_w, work_w = np.zeros(m), np.zeros(n), make_work(n, m)
+    for k in range(30):
+        A = A0 * (1.0 + 0.05 * math.sin(0.2 * k))
+        b = A @ x_target * (1.0 + 0.3 * math.sin(0.1 * k))
+        st_w = static_optimization(A, b, lo, hi, w, x_w, r_w, work_w)
+        x_c, r_c = np.zeros(m), np.zeros(n)
+        st_c = static_optimization(A, b, lo, hi, w, x_c, r_c, make_work(n, m))
+        assert st_w == st_c
+        # both are the unique optimum, each to the solver's 1e-10 torque tolerance
+        np.testing.assert_allclose(x_w, x_c, rtol=0, atol=1e-8)
+    assert work_w[1] <= 3  # warm: the last solve took few Newton steps
+
+
+def test_degenerate_problems_never_nan():
+    """A zero column, a zero row, dependent rows (consistent or not), a pinned muscle, an all-zero A:
+    always finite, in the box, with the least-squares residual."""
+    rng = np.random.default_rng(4)
+    A, lo, hi = real_shaped(rng, 4, 12)
+    x_in = rng.uniform(lo, hi)
+    cases = {}
+    Z = A.copy()
+    Z[:, 3] = 0.0
+    cases["zero column"] = (Z, Z @ x_in)
+    Z = A.copy()
+    Z[2] = 0.0
+    cases["zero row, b=0"] = (Z, Z @ x_in)
+    b = Z @ x_in
+    b[2] = 5.0
+    cases["zero row, b!=0"] = (Z, b)
+    D = A.copy()
+    D[3] = 2.0 * D[1]
+    cases["dependent rows, consistent"] = (D, D @ x_in)
+    b = D @ x_in
+    b[3] += 3.0
+    cases["dependent rows, inconsistent"] = (D, b)
+    cases["all zero"] = (np.zeros_like(A), np.ones(4))
+    for name, (M, b) in cases.items():
+        lo2, hi2 = lo.copy(), hi.copy()
+        lo2[5] = hi2[5] = 0.3  # a muscle pinned by its box
+        res = StaticOptimization().solve(M, b, lo2, hi2)
+        assert np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.residual)), name
+        assert np.all(res.x >= lo2) and np.all(res.x <= hi2), name
+        ls = lsq_linear(M, b, bounds=(lo2, np.nextafter(hi2, np.inf)), method="bvls", tol=1e-15)
+        # residual norm as the least-squares optimum (1e-6 relative, 1e-9 N m when both vanish)
+        np.testing.assert_allclose(np.linalg.norm(res.residual), np.linalg.norm(ls.fun), rtol=1e-6, atol=1e-9,
+                                   err_msg=name)
+        want = AllocationStatus.EXACT if np.linalg.norm(ls.fun) < 1e-9 else AllocationStatus.INFEASIBLE
+        assert res.status is want, name
+
+
+# --- the classic checks ---------------------------------------------------------------------------
+
+def test_synergists_share_load_by_strength():
+    """Three synergists with the same moment arm ``r`` and strengths ``G_j`` (torque per activation),
+    one antagonist, torque ``tau`` within reach:
+
+    KKT of ``min sum w_j a_j^2, sum G_j a_j = tau``: ``2 w_j a_j = lam G_j``, so
+    ``a_j = tau (G_j / w_j) / sum_k (G_k^2 / w_k)`` for the muscles off their bounds, and the
+    antagonist (``G < 0``) stays at its lower bound 0.
+
+    - ``w = 1`` (UNIFORM): ``a_j`` in proportion to ``G_j``; forces ``a_j F0_j`` go as ``F0_j^2``.
+    - ``w_j ~ F0_j`` (F0): equal activations ``a = tau / sum G_k``; forces in proportion to ``F0_j``:
+      synergists share the load in proportion to their strength.
+    """
+    r = 0.03
+    f0 = np.array([300.0, 600.0, 1200.0, 800.0])
+    A = np.array([[r * f0[0], r * f0[1], r * f0[2], -r * f0[3]]])
+    tau = 20.0
+    lo, hi = np.zeros(4), np.ones(4)
+    a_u = StaticOptimization(WeightMode.UNIFORM).solve(A, [tau], lo, hi).x
+    G = A[0, :3]
+    np.testing.assert_allclose(a_u[:3], tau * G / (G @ G), rtol=1e-12)  # closed form, rounding only
+    assert a_u[3] == 0.0
+    res = StaticOptimization(WeightMode.F0, f0=f0).solve(A, [tau], lo, hi)
+    np.testing.assert_allclose(res.x[:3], tau / G.sum(), rtol=1e-12)
+    force = res.x[:3] * f0[:3]
+    np.testing.assert_allclose(force / force.sum(), f0[:3] / f0[:3].sum(), rtol=1e-12)
+
+
+
+
+def myo_problem(name, qpos):
+    """``(A, b, lo, hi, f0)`` of a MyoSuite model held still at ``qpos`` under gravity: ``R`` from
+    MuJoCo's ``actuator_moment`` (``qfrc_actuator = R F``), ``F = F_p + G a`` from ``actuator_force`` at
+    ``act = 0`` and ``act = 1``, and ``b = qfrc_inverse - R F_p`` at ``qvel = qacc = 0`` (gravity and
+    passive forces); the box is [0, 1]."""
+    myo_sim = pytest.importorskip("myo_sim")
+    mujoco = pytest.importorskip("mujoco")
+    path = Path(myo_sim.__file__).parent / "models" / name
+    m = mujoco.MjModel.from_xml_path(str(path))
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    d.qvel[:] = 0.0
+    F = []
+    for act in (0.0, 1.0):
+        d.act[:] = act
+        mujoco.mj_forward(m, d)
+        F.append(d.actuator_force.copy())
+    Rt = np.zeros((m.nu, m.nv))
+    mujoco.mju_sparse2dense(Rt, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
+    R = Rt.T
+    d.qacc[:] = 0.0
+    mujoco.mj_inverse(m, d)
+    b = d.qfrc_inverse - R @ F[0]
+    f0 = m.actuator_gainprm[:, 2].copy()
+    return R * (F[1] - F[0]), b, np.zeros(m.nu), np.ones(m.nu), f0
+
+
+@pytest.mark.parametrize("weights", [WeightMode.UNIFORM, WeightMode.F0])
+def test_myosuite_elbow_held_pose(weights):
+    """MyoSuite's elbow (1 DOF, 6 muscles) held at 60 deg against gravity: activations non-negative,
+    ``sum w a^2`` as small as SLSQP finds (1e-6), the torque met, and the 1-DOF KKT closed form:
+    ``a_j = max(0, lam A_j / w_j)``, the muscles pulling the right way share in proportion to
+    ``A_j / w_j`` (their strength over their weight), the antagonists relaxed."""
+    A, b, lo, hi, f0 = myo_problem("legacy/elbow/myoelbow_1dof6muscles.xml", math.radians(60.0))
+    so = StaticOptimization(weights, f0=f0)
+    w = so.weights(A.shape[1])
+    res = so.solve(A, b, lo, hi)
+    assert res.status is AllocationStatus.EXACT
+    assert np.all(res.x >= 0.0)
+    ref = slsqp(A, b, lo, hi, w)
+    np.testing.assert_allclose(w @ res.x**2, w @ ref**2, rtol=1e-6)
+    pull = A[0] * np.sign(b[0]) > 0
+    assert pull.sum() >= 2 and (~pull).sum() >= 2  # synergists and antagonists both present
+    lam = b[0] / np.sum(A[0, pull] ** 2 / w[pull])
+    np.testing.assert_allclose(res.x[pull], lam * A[0, pull] / w[pull], rtol=1e-9)  # solver tolerance 1e-10
+    assert np.all(res.x[~pull] == 0.0)
+
+
+def test_myosuite_2dof_random_poses():
+    """MyoSuite's elbow with pronation (2 DOF, 6 muscles, biarticular moment arms from MuJoCo):
+    torques from random reachable activations, against SLSQP at 1e-6."""
+    rng = np.random.default_rng(6)
+    for _ in range(5):
+        q = rng.uniform([0.3, -0.5], [1.8, 0.5])
+        A, _, lo, hi, _ = myo_problem("legacy/elbow/myoelbow_2dof6muscles.xml", q)
+        b = A @ rng.uniform(0.0, 0.7, A.shape[1])
+        res = StaticOptimization().solve(A, b, lo, hi)
+        assert res.status is AllocationStatus.EXACT
+        ref = slsqp(A, b, lo, hi, np.ones(A.shape[1]))
+        np.testing.assert_allclose(res.x @ res.x, ref @ ref, rtol=1e-6)
+
+
+# --- the other allocations ------------------------------------------------------------------------
+
+def test_pair_select_equals_controller():
+    """On random pair states, PairSelect's activations, through the inverse activation dynamics, are the
+    excitations of the controller's allocate_pair (SELECT, no co-contraction) to 1e-12."""
+    rng = np.random.default_rng(7)
+    n = 200
+    g1 = rng.uniform(0.0, 30.0, n)
+    g2 = -rng.uniform(0.0, 30.0, n)
+    g1[:5] = 0.0  # a flexor without force (saturated branch)
+    g2[5:10] = 0.0
+    a = rng.uniform(0.0, 1.0, (n, 2))
+    ea, ed = rng.uniform(0.5, 0.99, (n, 2)), rng.uniform(0.5, 0.99, (n, 2))
+    T = rng.uniform(-40.0, 40.0, n)
+    A = np.zeros((n, 2 * n))
+    A[np.arange(n), 2 * np.arange(n)] = g1
+    A[np.arange(n), 2 * np.arange(n) + 1] = g2
+    lo, hi = np.empty(2 * n), np.empty(2 * n)
+    activation_box(a.reshape(-1), ea.reshape(-1), ed.reshape(-1), lo, hi)
+    res = PairSelect().solve(A, T, lo, hi)
+    e = np.empty(2 * n)
+    excitations(a.reshape(-1), res.x, ea.reshape(-1), ed.reshape(-1), e)
+    for i in range(n):
+        e1, e2, sat, _ = allocate_pair(T[i], g1[i], g2[i], a[i, 0], a[i, 1], ea[i, 0], ed[i, 0], ea[i, 1], ed[i, 1], 0)
+        np.testing.assert_allclose(e[2 * i:2 * i + 2], [e1, e2], rtol=0, atol=1e-12)
+        if not sat:  # unsaturated pairs meet their torque
+            assert abs(res.residual[i]) <= 1e-9 * (1 + abs(T[i]))
+
+
+def test_pseudo_inverse_is_eq5():
+    """Unclipped (a wide box), PseudoInverse is ``pinv(A) b`` (the minimum-norm solution, eq. 5);
+    with a zero row it drops the row as pinv does."""
+    rng = np.random.default_rng(8)
+    for n, m in SIZES:
+        A, _, _ = real_shaped(rng, n, m)
+        b = rng.normal(0.0, 10.0, n)
+        big = np.full(m, 1e6)
+        res = PseudoInverse().solve(A, b, -big, big)
+        np.testing.assert_allclose(res.x, np.linalg.pinv(A) @ b, rtol=1e-9, atol=1e-12)  # conditioning of A A^T
+        assert res.status is AllocationStatus.EXACT
+    A[1] = 0.0
+    res = PseudoInverse().solve(A, b, -big, big)
+    np.testing.assert_allclose(res.x, np.linalg.pinv(A) @ b, rtol=1e-9, atol=1e-12)
+    assert res.status is AllocationStatus.INFEASIBLE  # the zero row's torque is not met
+
+
+def test_cocontraction_toward_level():
+    """``static_optimization_toward`` with ``c = k`` meets the torque exactly and, off the bounds, is
+    the closed form ``x = c + W^-1 A^T (A W^-1 A^T)^-1 (b - A c)``: the co-contraction level k plus
+    the least correction that gives the torque."""
+    rng = np.random.default_rng(9)
+    A, _, _ = real_shaped(rng, 3, 12)
+    n, m = A.shape
+    lo, hi = np.zeros(m), np.ones(m)
+    c = np.full(m, 0.4)
+    b = A @ rng.uniform(0.35, 0.45, m)
+    w = np.ones(m)
+    x, r = np.zeros(m), np.zeros(n)
+    st = static_optimization_toward(A, b, lo, hi, w, c, x, r, make_work(n, m))
+    assert st == STATUS_EXACT
+    want = c + A.T @ np.linalg.solve(A @ A.T, b - A @ c)
+    assert np.all((want > 0) & (want < 1))  # the closed form applies (no bound active)
+    np.testing.assert_allclose(x, want, rtol=0, atol=1e-10)
+
+
+def test_callable_from_njit_and_dispatch():
+    """The kernels run inside another @njit function (the core's loop), dispatched by mode int."""
+
+    @njit
+    def loop(mode, A, b, lo, hi, w, x, r, work, n_iter):
+        s = 0
+        for k in range(n_iter):
+            s += allocate(mode, A, b * (1.0 + 0.01 * k), lo, hi, w, x, r, work)
+        return s
+
+    rng = np.random.default_rng(10)
+    A, lo, hi = real_shaped(rng, 2, 4, biarticular=0.0)
+    A = np.array([[abs(A[0, 0]), -abs(A[0, 1]), 0, 0], [0, 0, abs(A[1, 2]), -abs(A[1, 3])]])
+    b = A @ rng.uniform(lo, hi)
+    for mode in AllocatorMode:
+        x, r, work = np.zeros(4), np.zeros(2), make_work(2, 4)
+        total = loop(int(mode), A, b, lo, hi, np.ones(4), x, r, work, 3)
+        assert total == 3 * STATUS_EXACT or mode is AllocatorMode.PSEUDO_INVERSE
+        single = {AllocatorMode.PAIR_SELECT: PairSelect(), AllocatorMode.PSEUDO_INVERSE: PseudoInverse(),
+                  AllocatorMode.STATIC_OPTIMIZATION: StaticOptimization()}[mode]
+        assert single.mode is mode and single.kernel is not None
+        np.testing.assert_allclose(x, single.solve(A, b * 1.02, lo, hi).x, rtol=0, atol=1e-10)
+    x = np.zeros(4)
+    assert pair_select(A, b, lo, hi, np.ones(4), x, np.zeros(2), make_work(2, 4)) == STATUS_EXACT
+
+
+def test_bad_input_is_one_line():
+    so = StaticOptimization()
+    A = np.ones((2, 3))
+    with pytest.raises(LimbctlError, match="lo must be <= hi"):
+        so.solve(A, [0, 0], [0, 1, 0], [1, 0, 1])
+    with pytest.raises(LimbctlError, match="b must be 2"):
+        so.solve(A, [0, 0, 0], np.zeros(3), np.ones(3))
+    with pytest.raises(LimbctlError, match="f0"):
+        weight_vector(WeightMode.VOLUME, 3)
+    with pytest.raises(LimbctlError, match="weights"):
+        StaticOptimization(np.array([1.0, -1.0]))
+    assert AllocationStatus(STATUS_INFEASIBLE) is AllocationStatus.INFEASIBLE
+    np.testing.assert_allclose(weight_vector(WeightMode.VOLUME, 2, [1.0, 3.0], [2.0, 1.0]), [0.8, 1.2],
+                               rtol=1e-15)  # V = F0 l_opt = (2, 3), over its mean 2.5
