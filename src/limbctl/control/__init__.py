@@ -1,1 +1,1 @@
-"""Control: allocation and the feedback law."""
+"""Control: the allocation of a joint torque to muscles (:mod:`limbctl.control.allocation`)."""
