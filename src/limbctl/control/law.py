@@ -13,7 +13,8 @@ Per control period ``dt`` (``n_sub`` MuJoCo timesteps), at the current state
 5. allocation (eq. 3 with many muscles): ``a'`` in the box with ``R (F_p + G a') = tau``, the one
    of least ``sum w a'^2`` (static optimization, :func:`limbctl.control.allocation.static_optimization`);
    when no ``a'`` in the box gives ``tau``, the least-squares residual is reported and the
-   integrator is held (conditional integration, Astrom & Hagglund 2006 section 3.5);
+   integrator of each DOF whose torque is not met is held (conditional integration, Astrom &
+   Hagglund 2006 section 3.5);
 6. excitations from ``a'`` by inverting MuJoCo's activation dynamics over the period
    (:func:`~limbctl.plants.mujoco_model.excitation_for`), written to ``ctrl``.
 
@@ -43,6 +44,7 @@ from limbctl.mjlib import mj_step1, mj_step2
 from limbctl.plants.mujoco_model import (
     MJ_MAXVAL,
     MuJoCoModel,
+    mj_step,
     activation_bounds,
     controlled_terms,
     dependent_curvature,
@@ -51,13 +53,13 @@ from limbctl.plants.mujoco_model import (
     muscle_terms,
 )
 
-try:
-    from limbctl.control.allocation import static_optimization
-except ImportError:  # pragma: no cover - until the allocation helper's branch is merged
-    from limbctl.control._standin_allocation import static_optimization
+from limbctl.control.allocation import make_work, static_optimization
 
 ST_EXACT, ST_INFEASIBLE, ST_ITERATIONS = 0, 1, 2
 """Allocation status per period (:func:`limbctl.control.allocation.static_optimization`)."""
+INTEGRATE_RTOL = 1e-8
+"""A DOF whose torque residual is below this fraction of its torque terms keeps integrating its error
+when the allocation as a whole is infeasible (the hand's DOFs of MyoSuite's arm, say) [-]."""
 DIVERGED = 3
 """Recorded status of the period in which the state stopped being finite (or passed ``mjMAXVAL``)."""
 
@@ -146,11 +148,13 @@ class LawWork:
         self.dep_master_dof = np.where(
             model.dep_master >= 0, model.controlled[np.maximum(model.dep_master, 0)], 0).astype(np.int64)
         self.arrays = (z(nv), z(nv), z(nv), z(nv), z(n_c), z((n_c, nu)), z(nu), z(nu), z((n_c, nu)), z(n_c), z(nu),
-                       z(nu), z(nu), z(n_c), z(nu), z(max(64, 8 * (nu + n_c) * (nu + n_c + 4))), z(n_c))
-        """``(vfull, Mv, slope, curv2, tau, R, G, Fp, A, b, lo, hi, a_now, r, e, work, v)``."""
+                       z(nu), z(nu), z(n_c), z(nu), make_work(n_c, nu), z(n_c))
+        """``(vfull, Mv, slope, curv2, tau, R, G, Fp, A, b, lo, hi, a_now, r, e, work, v)``; ``work`` is the
+        allocation's (:func:`limbctl.control.allocation.make_work`), whose multipliers warm-start the next
+        period's solve: cleared at the start of each run."""
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def law_period(ma, da, MD, D, W, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, h, n_sub, dt):
     """One period of the law at the current state (``mj_step1`` has run): excitations into ``ctrl``.
 
@@ -188,8 +192,8 @@ def law_period(ma, da, MD, D, W, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, h, 
     excitation_for(x, a_now, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, act_lim, act_lo, act_hi, e)
     for j in range(nu):
         ctrl[j] = e[j]
-    if status == 0:
-        for c in range(n_c):
+    for c in range(n_c):  # conditional integration, per DOF: only where the torque is met
+        if status == 0 or abs(r[c]) <= INTEGRATE_RTOL * (abs(b[c]) + abs(tau[c])):
             z[c] += (qr[c] - qpos[cq[c]]) * dt
     return status
 
@@ -335,6 +339,7 @@ class MuscleLoop:
         b = T.tau - T.R @ T.Fp
         x = np.ascontiguousarray(np.clip(d.act[mdl.act_adr], mdl.e_lo, mdl.e_hi))
         r = np.zeros(mdl.n_c)
+        self._work.arrays[15][:] = 0.0
         status = static_optimization(A, b, np.array(mdl.e_lo), np.array(mdl.e_hi), self.w, x, r,
                                      self._work.arrays[15])
         return x, int(status)
@@ -369,6 +374,7 @@ class MuscleLoop:
         z = np.zeros(n_c)
         x = np.array(d.act[mdl.act_adr], dtype=float) if x0 is None else np.array(x0, dtype=float)
         W = self._work.arrays
+        W[15][:] = 0.0  # a cold start of the allocation: each run is a function of its inputs alone
         D = data_tuple(d)
         kp, kd, ki = self.gains
         h = mdl.timestep
@@ -421,3 +427,55 @@ class MuscleLoop:
                 rec["status"][k] = DIVERGED
                 return k + 1
         return -1
+
+
+# --- cost against MuJoCo's bare step -----------------------------------------------------------------
+
+@njit(cache=True)
+def replay_bare(ma, da, ctrl, E, n_sub):
+    """MuJoCo's bare ``mj_step`` with the excitations ``E`` ``(N, nu)`` replayed, ``n_sub`` steps per row."""
+    for k in range(E.shape[0]):
+        for j in range(E.shape[1]):
+            ctrl[j] = E[k, j]
+        for _ in range(n_sub):
+            mj_step(ma, da)
+
+
+def measure_overhead(loop: MuscleLoop, reference, duration: float, start: mujoco.MjData | None = None,
+                     repeats: int = 15) -> dict:
+    """Wall time per simulated second [us/s] of the compiled loop, and of MuJoCo's bare ``mj_step``
+    replaying the loop's excitations from the same start, best of ``repeats`` each (interleaved,
+    after a warm-up); ``overhead = law / bare - 1``.
+
+    ``start``: the initial state (copied for each run; default: rest at the reference's start,
+    holding activations). The replay must reach the loop's final state to 1e-9 (checked): the two
+    do the same physics and the loop adds only the law.
+    """
+    import time
+
+    m = loop.model.mjmodel
+    if start is None:
+        start = loop.model.make_data(np.asarray(reference(0.0)[0], float).reshape(-1))
+        start.act[loop.model.act_adr] = loop.holding_activation(start)[0]
+    d = mujoco.MjData(m)
+    best_law = best_bare = math.inf
+    E = None
+    for i in range(repeats + 1):
+        mujoco.mj_copyData(d, m, start)
+        res = loop.run(reference, duration, d=d)
+        q_end = d.qpos.copy()
+        if E is None:
+            E = np.ascontiguousarray(res.excitation[:-1])
+        mujoco.mj_copyData(d, m, start)
+        t0 = time.perf_counter()
+        replay_bare(m._address, d._address, d.ctrl, E, loop.n_sub)
+        bare = time.perf_counter() - t0
+        if np.abs(d.qpos - q_end).max() > 1e-9:
+            raise RuntimeError("the replay of bare mj_step did not reach the loop's final state")
+        if i > 0:  # the first pair warms up (compilation, caches)
+            best_law, best_bare = min(best_law, res.wall), min(best_bare, bare)
+    sim = float(res.t[-1])
+    steps = sim / loop.model.timestep
+    return {"law_us_per_sim_s": best_law / sim * 1e6, "bare_us_per_sim_s": best_bare / sim * 1e6,
+            "law_us_per_step": best_law / steps * 1e6, "bare_us_per_step": best_bare / steps * 1e6,
+            "overhead": best_law / best_bare - 1.0}

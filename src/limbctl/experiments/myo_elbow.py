@@ -14,16 +14,14 @@ BIClong, BICshort and BRA flex. The forearm hangs under gravity (``-z``).
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import njit
-
 from limbctl.control.law import ST_EXACT, LawParams, LoopResult, MuscleLoop, Weights
+from limbctl.control.law import measure_overhead as law_overhead
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
-from limbctl.plants.mujoco_model import MuJoCoModel, check_in_range, load_mjmodel, mj_step
+from limbctl.plants.mujoco_model import MuJoCoModel, check_in_range, load_mjmodel
 from limbctl.targets import ReferenceMode, make_reference
 
 
@@ -119,43 +117,10 @@ def summarize(result: LoopResult, cfg: MyoElbowConfig) -> dict:
     }
 
 
-@njit(cache=True)
-def replay_bare(ma, da, ctrl, E, n_sub):
-    """MuJoCo's bare ``mj_step`` with the excitations ``E`` ``(N, nu)`` replayed, ``n_sub`` steps per row."""
-    for k in range(E.shape[0]):
-        for j in range(E.shape[1]):
-            ctrl[j] = E[k, j]
-        for _ in range(n_sub):
-            mj_step(ma, da)
-
-
-def measure_overhead(cfg: MyoElbowConfig, repeats: int = 7) -> dict:
-    """Wall time per simulated second [us/s] of the compiled loop and of bare ``mj_step`` replaying its
-    excitations (best of ``repeats`` each, after a warm-up), and the loop's overhead ratio.
-
-    The replay reaches the same final state (checked): the two do the same physics, the loop adds
-    only the law.
-    """
-    model, loop, ref = build(cfg)
-    m = model.mjmodel
-    res = loop.run(ref, cfg.duration)  # warm-up (compilation, page faults)
-    E = np.ascontiguousarray(res.excitation[:-1])
-    best_law, best_bare = math.inf, math.inf
-    for _ in range(repeats):
-        res = loop.run(ref, cfg.duration)
-        best_law = min(best_law, res.wall)
-        d = model.make_data(res.q[0])
-        d.act[model.act_adr] = res.activation[0]  # the loop's start: the holding activations
-        t0 = time.perf_counter()
-        replay_bare(m._address, d._address, d.ctrl, E, loop.n_sub)
-        best_bare = min(best_bare, time.perf_counter() - t0)
-        if abs(d.qpos[model.controlled_qpos[0]] - res.q[-1, 0]) > 1e-9:
-            raise RuntimeError("the replay of bare mj_step did not reproduce the loop's final state")
-    sim = float(res.t[-1])
-    return {"law_us_per_sim_s": best_law / sim * 1e6, "bare_us_per_sim_s": best_bare / sim * 1e6,
-            "law_us_per_step": best_law / (sim / model.timestep) * 1e6,
-            "bare_us_per_step": best_bare / (sim / model.timestep) * 1e6,
-            "overhead": best_law / best_bare - 1.0}
+def measure_overhead(cfg: MyoElbowConfig, repeats: int = 15) -> dict:
+    """:func:`limbctl.control.law.measure_overhead` of ``cfg``'s run (us per simulated second, law vs bare)."""
+    _, loop, ref = build(cfg)
+    return law_overhead(loop, ref, cfg.duration, repeats=repeats)
 
 
 def plot(result: LoopResult, out_dir, summary: dict | None = None) -> None:

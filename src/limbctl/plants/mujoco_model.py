@@ -137,6 +137,8 @@ class DofRole(enum.Enum):
     """Driven by a ``mjEQ_JOINT`` equality from another joint; its torque is projected onto that one."""
     UNCROSSED = "uncrossed"
     """No muscle crosses it: held by what the model has (passive forces, limits), not controlled."""
+    EXCLUDED = "excluded"
+    """Crossed by muscles but left out by the caller (``control=``): it moves under whatever acts on it."""
 
 
 @dataclass(frozen=True)
@@ -193,6 +195,8 @@ class MuJoCoModel:
         Joints driven by an equality from another joint.
     uncrossed : tuple of str
         Joints no muscle crosses (reported, not controlled).
+    excluded : tuple of str
+        Joints muscles cross that the caller left out of control.
     dof_ctl : ndarray of int, ``(nv,)``
         Controlled index of each DOF, or -1.
     dep_master : ndarray of int, ``(nv,)``
@@ -230,6 +234,7 @@ class MuJoCoModel:
     controlled_names: tuple[str, ...]
     dependent: tuple[str, ...]
     uncrossed: tuple[str, ...]
+    excluded: tuple[str, ...]
     dof_ctl: np.ndarray
     dep_master: np.ndarray
     dep_master_qpos: np.ndarray
@@ -287,6 +292,8 @@ class MuJoCoModel:
             role, idx = DofRole.CONTROLLED, int(self.dof_ctl[dof])
         elif name in self.dependent:
             role, idx = DofRole.DEPENDENT, -1
+        elif name in self.excluded:
+            role, idx = DofRole.EXCLUDED, -1
         else:
             role, idx = DofRole.UNCROSSED, -1
         return JointInfo(name, dof, int(m.jnt_qposadr[j]), rng, role, idx)
@@ -298,8 +305,12 @@ class MuJoCoModel:
         return self.muscle_names.index(name)
 
     @classmethod
-    def from_mjmodel(cls, mjmodel: mujoco.MjModel, actearly: bool | None = None) -> "MuJoCoModel":
+    def from_mjmodel(cls, mjmodel: mujoco.MjModel, actearly: bool | None = None,
+                     control=None) -> "MuJoCoModel":
         """Describe ``mjmodel`` (copied; the caller's is left as it was).
+
+        ``control``: names of the joints to control (default: every independent joint a muscle
+        crosses); the others that muscles cross are reported as :attr:`DofRole.EXCLUDED`.
 
         ``actearly``: ``None`` keeps each muscle's own flag; ``True``/``False`` sets it on the copy
         (``True``: a step's force uses the activation after that step, so an excitation acts
@@ -371,12 +382,22 @@ class MuJoCoModel:
             M.mju_sparse2dense(mom, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
             crossed |= np.any(np.abs(mom) > 0.0, axis=0)
         masters_crossed = {dep_of[d1][0] for d1 in dep_of if crossed[d1] and dep_of[d1][0] >= 0}
+        if control is not None:
+            control = tuple(control)
+            for name in control:
+                if name not in joint_names:
+                    raise LimbctlError(f"control names joint {name!r}, not in the model; joints: "
+                                       f"{', '.join(joint_names)}")
         dof_ctl = -np.ones(nv, dtype=np.int64)
         ctl = []
+        excluded = []
         for dof in range(nv):
             if dof in dep_of:
                 continue
             if crossed[dof] or dof in masters_crossed:
+                if control is not None and joint_names[m.dof_jntid[dof]] not in control:
+                    excluded.append(joint_names[m.dof_jntid[dof]])
+                    continue
                 jt = int(m.jnt_type[m.dof_jntid[dof]])
                 if jt not in scalar:
                     raise LimbctlError(f"joint {joint_names[m.dof_jntid[dof]]!r} is crossed by a muscle but is not "
@@ -384,7 +405,14 @@ class MuJoCoModel:
                 dof_ctl[dof] = len(ctl)
                 ctl.append(dof)
         if not ctl:
-            raise LimbctlError("the model's muscles cross no degree of freedom")
+            raise LimbctlError("the model's muscles cross no degree of freedom" if control is None else
+                               f"control must name joints that muscles cross, got {', '.join(control)}")
+        if control is not None:
+            named = {joint_names[m.dof_jntid[c]] for c in ctl}
+            for name in control:
+                if name not in named:
+                    raise LimbctlError(f"control: joint {name!r} cannot be controlled (no muscle crosses it, or "
+                                       f"an equality drives it)")
         dep_master = -np.ones(nv, dtype=np.int64)
         dep_mq = np.zeros(nv, dtype=np.int64)
         dep_q0 = np.zeros(nv)
@@ -399,7 +427,7 @@ class MuJoCoModel:
         ctl = np.array(ctl, dtype=np.int64)
         dependent = tuple(joint_names[m.dof_jntid[d1]] for d1 in sorted(dep_of))
         uncrossed = tuple(joint_names[m.dof_jntid[dof]] for dof in range(nv)
-                          if dof_ctl[dof] < 0 and dof not in dep_of
+                          if dof_ctl[dof] < 0 and dof not in dep_of and joint_names[m.dof_jntid[dof]] not in excluded
                           and m.jnt_dofadr[m.dof_jntid[dof]] == dof)
         eulerdamp = not (m.opt.disableflags & int(M.mjtDisableBit.mjDSBL_EULERDAMP))
         if eulerdamp and np.any(m.tendon_damping > 0):
@@ -417,7 +445,7 @@ class MuJoCoModel:
             controlled=_frozen(ctl, np.int64),
             controlled_qpos=_frozen(m.jnt_qposadr[m.dof_jntid[ctl]], np.int64),
             controlled_names=tuple(joint_names[m.dof_jntid[c]] for c in ctl),
-            dependent=dependent, uncrossed=uncrossed,
+            dependent=dependent, uncrossed=uncrossed, excluded=tuple(excluded),
             dof_ctl=_frozen(dof_ctl, np.int64), dep_master=_frozen(dep_master, np.int64),
             dep_master_qpos=_frozen(dep_mq, np.int64), dep_qpos0=_frozen(dep_q0), dep_master_qpos0=_frozen(dep_mq0),
             dep_poly=_frozen(dep_poly),
@@ -475,7 +503,7 @@ def check_in_range(model: MuJoCoModel, name: str, q) -> None:
 
 # --- kernels over (model arrays, data arrays) ------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def muscle_terms(L, V, lengthrange, acc0, gainprm, biasprm, G, Fp):
     """``G = -mju_muscleGain``, ``F_p = -mju_muscleBias`` [N] of each muscle at length ``L`` [m] and
     velocity ``V`` [m/s] (``actuator_length/velocity``), ``(nu,)`` out (MuJoCo's muscle model)."""
@@ -485,7 +513,7 @@ def muscle_terms(L, V, lengthrange, acc0, gainprm, biasprm, G, Fp):
         Fp[j] = -mju_muscleBias(L[j], lr, acc0[j], biasprm.ctypes.data + 80 * j)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, slope, curv2, damp_h, damping,
                      qfrc_bias, qfrc_passive, qvel, v_c, moment, rownnz, rowadr, colind, vfull, Mv, tau_c, R_c):
     """Inverse dynamics and moment arms on the controlled DOFs at the current state.
@@ -527,7 +555,7 @@ def controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, sl
                 R_c[dep_master[dof], j] -= slope[dof] * moment[k]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def dependent_curvature(qpos, dep_master, dep_master_qpos, dep_master_qpos0, dep_poly, slope, curv2):
     """``slope[d] = dq_d/dq_m`` and ``curv2[d] = d2q_d/dq_m2`` of each dependent DOF at ``qpos`` (0 elsewhere)."""
     for dof in range(slope.shape[0]):
@@ -578,7 +606,7 @@ def activation_after(a, e, h, n_sub, tau_a, tau_d, smooth, limited, lo, hi):
     return a
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def activation_bounds(act, act_adr, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, limited, act_lo, act_hi,
                       lo, hi, a_now):
     """Box ``lo <= a' <= hi`` ``(nu,)`` out on the activations after one control period of ``n_sub``
@@ -593,7 +621,7 @@ def activation_bounds(act, act_adr, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, 
                                  act_hi[j])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def excitation_for(a_next, a_now, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, limited, act_lo, act_hi, e):
     """Invert :func:`activation_after`: the excitation ``e`` ``(nu,)`` out that brings ``a_now`` to
     ``a_next`` in ``n_sub`` timesteps ``h``, within ``[e_lo, e_hi]``.
