@@ -248,3 +248,36 @@ def test_myo_elbow_experiment_writes_outputs(tmp_path):
 
 def elbow_muscles():
     return ("TRIlong", "TRIlat", "TRImed", "BIClong", "BICshort", "BRA")
+
+
+def test_myosuite_arm_reach_tracks_within_2_deg():
+    """Issue 11: MyoSuite's arm (38 DOFs, 63 muscles, 11 couplings) reaches with shoulder, elbow and
+    wrist tracking within 2 deg RMS; the girdle follows through the equalities (no residual)."""
+    from limbctl.experiments import myo_arm
+
+    cfg = myo_arm.config()
+    model, loop, ref, d = myo_arm.build(cfg)
+    assert model.controlled_names == myo_arm.ARM_JOINTS
+    assert len(model.dependent) == 11 and len(model.excluded) == 20
+    assert model.joint("mcp2_flexion_r").role is DofRole.EXCLUDED
+    res = loop.run(ref, cfg.duration, d=d)
+    s = myo_arm.summarize(res)
+    assert s["finite"] and s["infeasible_fraction"] == 0.0
+    assert max(s["rms_error_deg"].values()) < 2.0  # the issue's bound
+    # the move happened: the elbow went from 60 to 95 deg (within 0.5 deg at the end)
+    assert abs(math.degrees(res.q[-1, 3]) - 95.0) < 0.5
+
+
+def test_control_names_checked(elbow_mj):
+    with pytest.raises(LimbctlError, match="control names joint 'knee', not in the model"):
+        MuJoCoModel.from_mjmodel(elbow_mj, control=["knee"])
+
+
+def test_replay_of_bare_step_reaches_the_same_state(elbow):
+    """The overhead figure compares like with like: bare mj_step replaying the excitations ends where the loop did."""
+    from limbctl.control.law import measure_overhead
+
+    loop = MuscleLoop(elbow, LawParams())
+    ref = make_reference(ReferenceMode.SMOOTH, [math.radians(97)], [math.radians(41)], 20.0)
+    out = measure_overhead(loop, ref, 0.2, repeats=1)  # raises if the replay's final state differs by > 1e-9
+    assert set(out) == {"law_us_per_sim_s", "bare_us_per_sim_s", "law_us_per_step", "bare_us_per_step", "overhead"}
