@@ -90,7 +90,7 @@ FARKAS_RTOL = 1e-9
 """Margin of a Farkas certificate ``y.b - max_box y.A x`` relative to its terms' magnitude [-]."""
 CHOL_SKIP = 1e-11
 """Pivot of a semidefinite Cholesky below this fraction of its diagonal: the column is dependent [-]."""
-SSN_MAXIT = 60
+SSN_MAXIT = 20
 """Newton steps per solve of (SO) [-]."""
 BVLS_MAXIT = 6
 """Outer BVLS iterations per muscle [-]."""
@@ -119,7 +119,7 @@ class AllocatorMode(enum.IntEnum):
 @njit(cache=True, inline="always")
 def work_size(n_c, m):
     """Length of the ``work`` array of ``n_c`` DOFs and ``m`` muscles [-] (float64)."""
-    return _HDR + 7 * n_c + n_c * n_c + 12 * m + m * n_c + 2 * m * m
+    return _HDR + 8 * n_c + n_c * n_c + 15 * m + m * n_c + 2 * m * m
 
 
 @njit(cache=True, inline="always")
@@ -147,8 +147,12 @@ def _offsets(n, m):
     o_idx = o_gr + m
     o_N = o_idx + m * n
     o_L = o_N + m * m
+    o_S = o_L + m * m
+    o_ta = o_S + n
+    o_tb = o_ta + m
+    o_v = o_tb + m
     return (o_lam, o_dl, o_g, o_lt, o_b2, o_y, o_y2, o_H, o_u, o_ut, o_xt, o_lo2, o_hi2, o_c0, o_st, o_s, o_F,
-            o_ban, o_cnt, o_gr, o_idx, o_N, o_L)
+            o_ban, o_cnt, o_gr, o_idx, o_N, o_L, o_S, o_ta, o_tb, o_v)
 
 
 def make_work(n_c: int, m: int) -> np.ndarray:
@@ -312,38 +316,109 @@ def _primal(u, w, c, lo, hi, x):
 
 
 @njit(cache=True)
+def _chol_mod(H, n, S):
+    """In-place lower Cholesky of the ``n x n`` positive semidefinite ``H`` with small pivots raised.
+
+    A pivot below ``1e-13 S_j`` (``S_j`` the curvature of row ``j`` were all its muscles free) means no
+    free muscle moves that direction: it is raised to ``S_j`` (1 if the row of ``A`` is empty), so the
+    step there is a scaled gradient step and a Newton step elsewhere (a modified Cholesky, after Gill &
+    Murray 1974). The factor is positive definite.
+    """
+    for j in range(n):
+        d = H[j, j]
+        for p in range(j):
+            d -= H[j, p] * H[j, p]
+        if not d > 1e-13 * S[j]:
+            d = S[j] if S[j] > 0.0 else 1.0
+        ljj = math.sqrt(d)
+        H[j, j] = ljj
+        for i in range(j + 1, n):
+            acc = H[i, j]
+            for p in range(j):
+                acc -= H[i, p] * H[j, p]
+            H[i, j] = acc / ljj
+
+
+@njit(cache=True)
+def _exact_step(u, v, w, c, lo, hi, slope, ta, tb):
+    """The exact maximizer ``t > 0`` of the dual along a direction: ``phi(t) = d(lam + t dlam)``.
+
+    ``u = A^T lam``, ``v = A^T dlam`` (m,), ``slope = phi'(0) > 0``. ``phi'`` is piecewise linear and
+    decreasing: muscle ``j`` is free (its ``x_j`` follows ``c_j + (u_j + t v_j) / w_j``) for
+    ``t`` in ``(ta_j, tb_j)`` and adds ``v_j^2 / w_j`` to the curvature there. Walks the breakpoints
+    from 0 to the root of ``phi'``. Returns ``-1`` if ``phi'`` stays positive for ever: then ``dlam`` is a
+    Farkas certificate of infeasibility.
+    """
+    m = u.shape[0]
+    for j in range(m):
+        vj = v[j]
+        if vj == 0.0:
+            ta[j] = np.inf
+            tb[j] = -np.inf
+            continue
+        t1 = (w[j] * (lo[j] - c[j]) - u[j]) / vj
+        t2 = (w[j] * (hi[j] - c[j]) - u[j]) / vj
+        if t1 > t2:
+            t1, t2 = t2, t1
+        ta[j] = t1
+        tb[j] = t2
+    t = 0.0
+    d1 = slope
+    for _k in range(2 * m + 2):
+        kap = 0.0
+        t_next = np.inf
+        for j in range(m):
+            if ta[j] <= t < tb[j]:
+                kap += v[j] * v[j] / w[j]
+            if t < ta[j] < t_next:
+                t_next = ta[j]
+            if t < tb[j] < t_next:
+                t_next = tb[j]
+        if kap > 0.0 and d1 <= kap * (t_next - t):
+            return t + d1 / kap
+        if t_next == np.inf:
+            return -1.0
+        d1 -= kap * (t_next - t)
+        t = t_next
+        if d1 <= 0.0:
+            return t
+    return t
+
+
+@njit(cache=True)
 def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
     """Maximize the dual of ``min 1/2 sum w (x - c)^2, A x = b, lo <= x <= hi`` from ``lam = work[o_lam:]``.
 
-    Returns ``(status, steps)``: ``STATUS_EXACT`` with ``x`` the solution and the
-    multipliers in ``work``; ``STATUS_INFEASIBLE`` when a Farkas certificate is
-    found (only if ``certify``); ``STATUS_ITERATION_LIMIT`` otherwise. ``x`` is
-    always in the box. The column sparsity must be in ``work`` (:func:`_sparsity`).
+    Each step: the generalized Newton direction ``(A_F W_F^-1 A_F^T) dlam = b - A x`` over the muscles
+    ``F`` strictly inside their box (:func:`_chol_mod` where ``F`` leaves a direction empty), then the
+    exact step along it (:func:`_exact_step`). Returns ``(status, steps)``: ``STATUS_EXACT`` with ``x`` the
+    solution and the multipliers in ``work``; ``STATUS_INFEASIBLE`` when a Farkas certificate is found
+    (only if ``certify``); ``STATUS_ITERATION_LIMIT`` otherwise. ``x`` is always in the box. The column
+    sparsity must be in ``work`` (:func:`_sparsity`).
     """
     n, m = A.shape
-    (o_lam, o_dl, o_g, o_lt, _, _, _, o_H, o_u, o_ut, o_xt, _, _, _, _, _, _, _, o_cnt, _, o_idx, _, _) = _offsets(n, m)
+    (o_lam, o_dl, o_g, _, _, _, _, o_H, o_u, o_ut, _, _, _, _, _, _, _, _, o_cnt, _, o_idx, _, _,
+     o_S, o_ta, o_tb, o_v) = _offsets(n, m)
     lam = work[o_lam:o_lam + n]
     dl = work[o_dl:o_dl + n]
     g = work[o_g:o_g + n]
-    lt = work[o_lt:o_lt + n]
     H = work[o_H:o_H + n * n].reshape((n, n))
     u = work[o_u:o_u + m]
     ut = work[o_ut:o_ut + m]
-    xt = work[o_xt:o_xt + m]
+    v = work[o_v:o_v + m]
+    ta = work[o_ta:o_ta + m]
+    tb = work[o_tb:o_tb + m]
+    S = work[o_S:o_S + n]
     cnt = work[o_cnt:o_cnt + m]
     idx = work[o_idx:o_idx + m * n].reshape((m, n))
-    _at(A, cnt, idx, lam, u)
-    dv = -_primal(u, w, c, lo, hi, x)
-    for i in range(n):
-        dv += lam[i] * b[i]
-    s2 = 0.0  # scale of A W^-1 A^T, for the regularization
+    S[:] = 0.0
     for j in range(m):
-        cj = 0.0
-        for k in range(int(cnt[j])):
-            cj += A[int(idx[j, k]), j] ** 2
-        s2 = max(s2, cj / w[j])
-    if s2 == 0.0:
-        s2 = 1.0
+        if hi[j] > lo[j]:
+            for k in range(int(cnt[j])):
+                i = int(idx[j, k])
+                S[i] += A[i, j] ** 2 / w[j]
+    _at(A, cnt, idx, lam, u)
+    _primal(u, w, c, lo, hi, x)
     for it in range(SSN_MAXIT):
         _ax(A, cnt, idx, x, g)
         gn = 0.0
@@ -359,8 +434,8 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
             for k in range(i + 1):
                 H[i, k] = 0.0
         for j in range(m):
-            v = c[j] + u[j] / w[j]
-            if lo[j] < v < hi[j]:
+            z = c[j] + u[j] / w[j]
+            if lo[j] < z < hi[j]:
                 iw = 1.0 / w[j]
                 for k1 in range(int(cnt[j])):
                     i1 = int(idx[j, k1])
@@ -368,39 +443,24 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
                     for k2 in range(k1 + 1):
                         i2 = int(idx[j, k2])
                         H[i1, i2] += f * A[i2, j]
-        dmax = 0.0
         for i in range(n):
-            dmax = max(dmax, H[i, i])
-        reg = 1e-12 * max(dmax, s2)
-        for i in range(n):
-            H[i, i] += reg
+            H[i, i] *= 1.0 + 1e-14  # the Newton step stays exact; rounding cannot make a pivot negative
             dl[i] = g[i]
-        _chol(H, n, 0.0)
+        _chol_mod(H, n, S)
         _chol_solve(H, n, dl)
-        if certify and _farkas(A, cnt, idx, b, lo, hi, dl, ut):
-            return STATUS_INFEASIBLE, it
         slope = 0.0
         for i in range(n):
             slope += g[i] * dl[i]
-        t = 1.0
-        ok = False
-        for _ls in range(60):
-            for i in range(n):
-                lt[i] = lam[i] + t * dl[i]
-            _at(A, cnt, idx, lt, ut)
-            dt = -_primal(ut, w, c, lo, hi, xt)
-            for i in range(n):
-                dt += lt[i] * b[i]
-            if dt >= dv + 1e-4 * t * slope - 1e-14 * (abs(dv) + abs(dt)):
-                ok = True
-                break
-            t *= 0.5
-        if not ok:
-            return STATUS_ITERATION_LIMIT, it
-        lam[:] = lt
-        u[:] = ut
-        x[:] = xt
-        dv = dt
+        _at(A, cnt, idx, dl, v)
+        t = _exact_step(u, v, w, c, lo, hi, slope, ta, tb)
+        if t < 0.0:
+            if certify and _farkas(A, cnt, idx, b, lo, hi, dl, ut):
+                return STATUS_INFEASIBLE, it
+            t = 1.0
+        for i in range(n):
+            lam[i] += t * dl[i]
+        _at(A, cnt, idx, lam, u)
+        _primal(u, w, c, lo, hi, x)
     _ax(A, cnt, idx, x, g)
     gn = 0.0
     for i in range(n):
@@ -423,7 +483,7 @@ def _bvls(A, b, lo, hi, x, work, tol_g):
     ``A^T (b - A x)`` at the end is left in ``work[o_gr:]``.
     """
     n, m = A.shape
-    (_, _, _, _, _, o_y, _, _, _, _, _, _, _, _, o_st, o_s, o_F, o_ban, o_cnt, o_gr, o_idx, o_N, o_L) = _offsets(n, m)
+    (_, _, _, _, _, o_y, _, _, _, _, _, _, _, _, o_st, o_s, o_F, o_ban, o_cnt, o_gr, o_idx, o_N, o_L, _, _, _, _) = _offsets(n, m)
     st = work[o_st:o_st + m]
     s = work[o_s:o_s + m]
     F = work[o_F:o_F + m]
@@ -539,10 +599,111 @@ def _bvls(A, b, lo, hi, x, work, tol_g):
 # --- the three allocations ----------------------------------------------------------------------
 
 @njit(cache=True)
+def _pas(A, b, lo, hi, w, c, x, work, tol_mu):
+    """(SO) by a primal active-set method from ``x`` in the box with ``A x = b`` (Nocedal & Wright 2006, 16.5).
+
+    The bound muscles stay at their bounds; the free ones take the step ``p`` of
+    ``min 1/2 sum w (x + p - c)^2`` with ``A_F p = 0``: ``p = c - x + W^-1 A^T lam``,
+    ``(A_F W_F^-1 A_F^T) lam = A_F (x_F - c_F)`` (consistent, so a semidefinite Cholesky gives a basic
+    ``lam`` when ``A_F`` loses rank). A step leaving the box stops at the first bound; at ``p = 0`` the
+    bound muscle with the most negative multiplier is freed, until none is (KKT); one freed and pushed
+    straight back by a zero step (degeneracy) is barred until a step moves. Finite; the torque stays
+    met to rounding. Returns the iterations, ``-1`` at the iteration limit; ``lam`` is left in ``work``.
+    """
+    n, m = A.shape
+    (o_lam, _, _, _, _, _, _, o_H, _, o_ut, _, _, _, _, o_st, o_s, _, o_ban, o_cnt, _, o_idx, _, _,
+     _, _, _, _) = _offsets(n, m)
+    ban = work[o_ban:o_ban + m]
+    lam = work[o_lam:o_lam + n]
+    H = work[o_H:o_H + n * n].reshape((n, n))
+    ut = work[o_ut:o_ut + m]
+    st = work[o_st:o_st + m]
+    p = work[o_s:o_s + m]
+    cnt = work[o_cnt:o_cnt + m]
+    idx = work[o_idx:o_idx + m * n].reshape((m, n))
+    xs = 0.0
+    freed = -1
+    for j in range(m):
+        ban[j] = 0.0
+        xs = max(xs, abs(lo[j]), abs(hi[j]), abs(c[j]))
+        if not hi[j] > lo[j]:
+            x[j], st[j] = lo[j], 2.0
+        elif x[j] <= lo[j]:
+            x[j], st[j] = lo[j], -1.0
+        elif x[j] >= hi[j]:
+            x[j], st[j] = hi[j], 1.0
+        else:
+            st[j] = 0.0
+    for it in range(BVLS_MAXIT * m + 10):
+        for i in range(n):
+            lam[i] = 0.0
+            for k in range(i + 1):
+                H[i, k] = 0.0
+        for j in range(m):
+            if st[j] == 0.0:
+                d = x[j] - c[j]
+                iw = 1.0 / w[j]
+                for k1 in range(int(cnt[j])):
+                    i1 = int(idx[j, k1])
+                    lam[i1] += A[i1, j] * d
+                    f = A[i1, j] * iw
+                    for k2 in range(k1 + 1):
+                        i2 = int(idx[j, k2])
+                        H[i1, i2] += f * A[i2, j]
+        _chol(H, n, CHOL_SKIP)
+        _chol_solve(H, n, lam)
+        _at(A, cnt, idx, lam, ut)
+        pmax = 0.0
+        for j in range(m):
+            p[j] = c[j] - x[j] + ut[j] / w[j] if st[j] == 0.0 else 0.0
+            pmax = max(pmax, abs(p[j]))
+        if pmax <= 1e-12 * xs:
+            worst = -tol_mu
+            jb = -1
+            for j in range(m):
+                if ban[j] != 0.0:
+                    continue
+                mu = w[j] * (x[j] - c[j]) - ut[j]  # multiplier of the bound (>= 0 at lo, <= 0 at hi)
+                if st[j] == -1.0 and mu < worst:
+                    worst, jb = mu, j
+                elif st[j] == 1.0 and -mu < worst:
+                    worst, jb = -mu, j
+            if jb < 0:
+                return it
+            st[jb] = 0.0
+            freed = jb
+            continue
+        alpha = 1.0
+        hit = -1
+        for j in range(m):
+            if p[j] < 0.0 and x[j] + p[j] < lo[j]:
+                al = (lo[j] - x[j]) / p[j]
+                if al < alpha:
+                    alpha, hit = al, j
+            elif p[j] > 0.0 and x[j] + p[j] > hi[j]:
+                al = (hi[j] - x[j]) / p[j]
+                if al < alpha:
+                    alpha, hit = al, j
+        alpha = max(alpha, 0.0)
+        for j in range(m):
+            if st[j] == 0.0:
+                x[j] = min(max(x[j] + alpha * p[j], lo[j]), hi[j])
+        if alpha > 0.0:
+            ban[:] = 0.0
+        if hit >= 0:
+            x[hit] = lo[hit] if p[hit] < 0.0 else hi[hit]
+            st[hit] = -1.0 if p[hit] < 0.0 else 1.0
+            if alpha == 0.0 and hit == freed:  # freed and pushed straight back (degenerate): bar it a while
+                ban[hit] = 1.0
+    return -1
+
+
+@njit(cache=True)
 def _so(A, b, lo, hi, w, c, x, r, work):
     """(SO) centred on ``c`` (``min sum w (x - c)^2``); see :func:`static_optimization`."""
     n, m = A.shape
-    (o_lam, _, _, _, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _) = _offsets(n, m)
+    (o_lam, _, _, _, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _,
+     _, _, _, _) = _offsets(n, m)
     cnt = work[o_cnt:o_cnt + m]
     idx = work[o_idx:o_idx + m * n].reshape((m, n))
     _sparsity(A, cnt, idx)
@@ -553,21 +714,29 @@ def _so(A, b, lo, hi, w, c, x, r, work):
         if not math.isfinite(x[j]):
             x[j] = lo[j]
     scale = _scale(A, b, lo, hi)
+    if not math.isfinite(scale):  # NaN or inf in the problem: stay in the box, flag it
+        for j in range(m):
+            x[j] = min(max(x[j], lo[j]), hi[j]) if math.isfinite(lo[j] + hi[j]) else 0.0
+        r[:] = np.inf
+        return STATUS_ITERATION_LIMIT
     tol = EQ_RTOL * scale + EQ_ATOL
     status, steps = _ssn(A, b, lo, hi, w, c, x, work, tol, True)
     work[1] = steps
     work[2] = 0.0
-    if status == STATUS_EXACT and math.isfinite(lam[0]):
+    work[3] = 0.0
+    if status == STATUS_EXACT:
         work[0] = 1.0
         _residual(A, x, b, r)
         return STATUS_EXACT
-    # the torque closest to b in the box (its A x is unique), then the least effort among those
+    # the torque closest to b in the box (its A x is unique; b itself if Newton stalled on a feasible b) ...
     colmax = 0.0
+    wmax = 0.0
     for j in range(m):
         acc = 0.0
         for i in range(n):
             acc += A[i, j] ** 2
         colmax = max(colmax, math.sqrt(acc))
+        wmax = max(wmax, w[j])
     tol_g = 1e-10 * (scale + EQ_ATOL) * colmax
     work[2] = _bvls(A, b, lo, hi, x, work, tol_g)
     res = _residual(A, x, b, r)
@@ -576,7 +745,7 @@ def _so(A, b, lo, hi, w, c, x, r, work):
     hi2 = work[o_hi2:o_hi2 + m]
     b2 = work[o_b2:o_b2 + n]
     for j in range(m):
-        if abs(gr[j]) > tol_g:  # pinned at its bound in every least-squares minimizer
+        if res > tol and abs(gr[j]) > tol_g:  # pinned at its bound in every least-squares minimizer
             lo2[j] = x[j]
             hi2[j] = x[j]
         else:
@@ -584,19 +753,16 @@ def _so(A, b, lo, hi, w, c, x, r, work):
             hi2[j] = hi[j]
     for i in range(n):
         b2[i] = b[i] + r[i]
-    lam[:] = 0.0
-    xt = work[o_gr:o_gr + m]  # gr is no longer needed: the stage-2 solution goes here first
-    xt[:] = x
-    st2, steps2 = _ssn(A, b2, lo2, hi2, w, c, xt, work, tol, False)
-    work[1] += steps2
-    if st2 == STATUS_EXACT:
-        x[:] = xt
-        res = _residual(A, x, b, r)
-        work[0] = 1.0
-    else:
-        work[0] = 0.0
+    # ... then the least effort reaching it, from that feasible point
+    xs = 0.0
+    for j in range(m):
+        xs = max(xs, abs(lo[j]), abs(hi[j]), abs(c[j]))
+    it = _pas(A, b2, lo2, hi2, w, c, x, work, 1e-11 * wmax * xs)
+    work[3] = it
+    res = _residual(A, x, b, r)
+    work[0] = 1.0 if it >= 0 else 0.0
     if res <= tol:
-        return STATUS_EXACT if st2 == STATUS_EXACT else STATUS_ITERATION_LIMIT
+        return STATUS_EXACT if it >= 0 else STATUS_ITERATION_LIMIT
     return STATUS_INFEASIBLE
 
 
