@@ -201,9 +201,13 @@ def test_myosuite_elbow_extension_97_to_41(elbow):
 def test_compiled_equals_python_path(elbow):
     a = _elbow_run(elbow, compiled=True, duration=0.2)
     b = _elbow_run(elbow, compiled=False, duration=0.2)
-    # the same kernel and the same MuJoCo C functions in the same order: identical to the bit
-    for k in ("q", "qd", "excitation", "activation", "force", "residual"):
-        np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+    # the same kernel and the same MuJoCo C functions in the same order; the kernel is compiled once
+    # inlined into the loop and once alone, and LLVM may round a few operations differently there
+    # (1e-15 seen): equal to rounding, and a closed stable loop keeps it there
+    for k in ("q", "qd", "excitation", "activation", "force"):
+        np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(a.residual, b.residual, rtol=0, atol=1e-9)  # N m; both are ~1e-12 noise
+    assert np.array_equal(a.status, b.status)
 
 
 def test_divergence_raises_with_time_and_state(elbow):
