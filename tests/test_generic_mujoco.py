@@ -285,3 +285,22 @@ def test_replay_of_bare_step_reaches_the_same_state(elbow):
     ref = make_reference(ReferenceMode.SMOOTH, [math.radians(97)], [math.radians(41)], 20.0)
     out = measure_overhead(loop, ref, 0.2, repeats=1)  # raises if the replay's final state differs by > 1e-9
     assert set(out) == {"law_us_per_sim_s", "bare_us_per_sim_s", "law_us_per_step", "bare_us_per_step", "overhead"}
+
+
+@pytest.mark.parametrize("weights", [Weights.UNIFORM, Weights.VOLUME])
+def test_holding_synergists_share_by_optimality(elbow, weights):
+    """Static optimization's classic check at a held pose: the synergists strictly inside their box
+    satisfy KKT, ``w_j a_j / A_j`` equal (one multiplier), so they share the load in proportion to
+    their strength ``A_j = r_j G_j`` over their weight."""
+    loop = MuscleLoop(elbow, LawParams(weights=weights))
+    d = elbow.make_data([math.radians(90)])
+    x, status = loop.holding_activation(d)
+    assert status == ST_EXACT
+    T = evaluate(elbow, d, [0.0])
+    A = T.R[0] * T.G
+    free = (x > elbow.e_lo + 1e-9) & (x < elbow.e_hi - 1e-9)
+    assert free.sum() >= 2  # at least two flexors share the hold
+    lam = loop.w[free] * x[free] / A[free]
+    np.testing.assert_allclose(lam, lam[0], rtol=1e-8)  # the solver's tolerance on the equality, relative
+    # the muscles at their floor are the ones that would push the wrong way (A_j < 0: the triceps)
+    assert np.all(A[~free] < 0)
