@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import mujoco
@@ -69,9 +70,13 @@ def test_activation_prediction_matches_mujoco(elbow_mj, n_sub, variant):
 
 
 @pytest.mark.parametrize("n_sub", [1, 3])
-def test_bounds_and_inverse_activation(elbow, n_sub):
-    """``lo``/``hi`` are what the excitation bounds reach, and the inverse map hits any ``a'`` in the box."""
-    m = elbow
+@pytest.mark.parametrize("smooth", [0.0, 0.3])
+def test_bounds_and_inverse_activation(elbow_mj, n_sub, smooth):
+    """``lo``/``hi`` are what the excitation bounds reach, and the inverse map hits any ``a'`` in the box
+    (closed form for one hard-switching step; regula falsi for several steps or MuJoCo's smooth switch)."""
+    mj = copy.copy(elbow_mj)
+    mj.actuator_dynprm[:, 2] = smooth
+    m = MuJoCoModel.from_mjmodel(mj)
     rng = np.random.default_rng(5)
     h = m.timestep
     for _ in range(20):
@@ -84,7 +89,7 @@ def test_bounds_and_inverse_activation(elbow, n_sub):
         excitation_for(target, a_now, m.e_lo, m.e_hi, h, n_sub, m.tau_act, m.tau_deact, m.smooth, m.act_limited,
                        m.act_lo, m.act_hi, e)
         assert np.all((e >= m.e_lo) & (e <= m.e_hi))
-        # closed form (n_sub = 1) is exact to rounding; bisection stops at 1e-15 in e
+        # closed form (n_sub = 1) is exact to rounding; the iteration stops at 1e-14 in a
         np.testing.assert_allclose(_predict(m, act, e, n_sub), target, rtol=0, atol=1e-12)
 
 

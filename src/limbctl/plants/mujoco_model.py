@@ -628,30 +628,53 @@ def excitation_for(a_next, a_now, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, li
 
     One hard-switching Euler step (``n_sub == 1``, no smoothing) is inverted in closed form:
     ``e = a + (a' - a) tau / h`` with ``tau`` the activation (``a' > a``) or deactivation constant
-    at ``a``. Otherwise: bisection on the increasing map, to 1e-15 in ``e``.
+    at ``a``. Otherwise the increasing map is solved by the Illinois variant of regula falsi
+    (Dowell & Jarratt 1971) on the bracket ``[e_lo, e_hi]``, from the one-step closed form over
+    ``n_sub h`` as the first guess, to ``|a_n(e) - a'| <= 1e-14`` (or a bracket of 1e-15).
     """
     for j in range(e.shape[0]):
         a = a_now[j]
         target = a_next[j]
+        ac = min(max(a, 0.0), 1.0)
+        if target > a:
+            tau = tau_a[j] * (0.5 + 1.5 * ac)
+        else:
+            tau = tau_d[j] / (0.5 + 1.5 * ac)
         if n_sub == 1 and smooth[j] < MJ_MINVAL:
-            ac = min(max(a, 0.0), 1.0)
-            if target > a:
-                tau = tau_a[j] * (0.5 + 1.5 * ac)
-            else:
-                tau = tau_d[j] / (0.5 + 1.5 * ac)
             x = a + (target - a) * max(MJ_MINVAL, tau) / h
         else:
             x0, x1 = e_lo[j], e_hi[j]
-            for _ in range(60):
-                xm = 0.5 * (x0 + x1)
-                if activation_after(a, xm, h, n_sub, tau_a[j], tau_d[j], smooth[j], limited[j], act_lo[j],
-                                    act_hi[j]) < target:
-                    x0 = xm
-                else:
-                    x1 = xm
-                if x1 - x0 <= 1e-15:
-                    break
-            x = 0.5 * (x0 + x1)
+            f0 = activation_after(a, x0, h, n_sub, tau_a[j], tau_d[j], smooth[j], limited[j], act_lo[j],
+                                  act_hi[j]) - target
+            f1 = activation_after(a, x1, h, n_sub, tau_a[j], tau_d[j], smooth[j], limited[j], act_lo[j],
+                                  act_hi[j]) - target
+            if f0 >= 0.0:
+                x = x0
+            elif f1 <= 0.0:
+                x = x1
+            else:
+                x = a + (target - a) * max(MJ_MINVAL, tau) / (n_sub * h)  # first guess
+                if not (x0 < x < x1):
+                    x = x0 - f0 * (x1 - x0) / (f1 - f0)
+                side = 0
+                for _ in range(100):
+                    f = activation_after(a, x, h, n_sub, tau_a[j], tau_d[j], smooth[j], limited[j], act_lo[j],
+                                         act_hi[j]) - target
+                    if abs(f) <= 1e-14:
+                        break
+                    if f < 0.0:
+                        x0, f0 = x, f
+                        if side == -1:
+                            f1 *= 0.5
+                        side = -1
+                    else:
+                        x1, f1 = x, f
+                        if side == 1:
+                            f0 *= 0.5
+                        side = 1
+                    if x1 - x0 <= 1e-15:
+                        break
+                    x = x0 - f0 * (x1 - x0) / (f1 - f0)
         e[j] = min(max(x, e_lo[j]), e_hi[j])
 
 
