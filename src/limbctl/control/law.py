@@ -23,6 +23,9 @@ Per control period ``dt`` (``n_sub`` MuJoCo timesteps), at the current state
 (:meth:`MuscleLoop.run` with ``compiled=False``) calls :func:`law_period` once per period and
 MuJoCo's Python bindings to step -- the same arithmetic, tested equal.
 
+:func:`measure_overhead` times the compiled loop against MuJoCo's bare ``mj_step`` replaying the
+loop's excitations (the figure of issue 11: the law's cost over the model's own).
+
 With a muscle's ``actearly`` off (MyoSuite's default) a period's force comes from the activation
 at its start, so the torque the law asks for acts one period later; with it on, and one timestep
 per period, the force of the period is ``F_p + G a'`` itself and the loop is exactly ``qdd = v``.
@@ -38,6 +41,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
+from limbctl.control.allocation import make_work, static_optimization
 from limbctl.controller import PIDGains
 from limbctl.errors import LimbctlError, SimulationDiverged, check_positive
 from limbctl.mjlib import mj_step1, mj_step2
@@ -52,8 +56,6 @@ from limbctl.plants.mujoco_model import (
     excitation_for,
     muscle_terms,
 )
-
-from limbctl.control.allocation import make_work, static_optimization
 
 ST_EXACT, ST_INFEASIBLE, ST_ITERATIONS = 0, 1, 2
 """Allocation status per period (:func:`limbctl.control.allocation.static_optimization`)."""

@@ -64,8 +64,8 @@ import mujoco
 import numpy as np
 from numba import njit, types
 
-from limbctl.mjlib import mj_mulM  # also loads MuJoCo's C library into LLVM's symbol table
 from limbctl.errors import LimbctlError
+from limbctl.mjlib import mj_mulM  # also loads MuJoCo's C library into LLVM's symbol table
 
 MJ_MINVAL = 1e-15
 """MuJoCo's ``mjMINVAL``: the floor on a time constant in ``mju_muscleDynamics``."""
