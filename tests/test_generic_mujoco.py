@@ -309,3 +309,23 @@ def test_holding_synergists_share_by_optimality(elbow, weights):
     np.testing.assert_allclose(lam, lam[0], rtol=1e-8)  # the solver's tolerance on the equality, relative
     # the muscles at their floor are the ones that would push the wrong way (A_j < 0: the triceps)
     assert np.all(A[~free] < 0)
+
+
+@pytest.mark.parametrize("name, start_deg, target_deg", [
+    ("elbow_2dof6muscles", [-30.0, 60.0], [-10.0, 100.0]),  # BIClong, BICshort and TRIlong span both joints
+    ("finger", [-5.0, 5.0, 10.0, 10.0], [5.0, 30.0, 40.0, 40.0]),  # 4 DOFs, 5 muscles
+])
+def test_other_myosuite_models_track(name, start_deg, target_deg):
+    """The same law on MyoSuite's 2-DOF elbow (biarticular muscles) and finger: a minimum-jerk move
+    tracked within 0.1 deg RMS per joint (far inside the issue's 2 deg), every torque met."""
+    from limbctl.targets import MinimumJerk
+
+    model = MuJoCoModel.from_mjmodel(load_mjmodel(f"myo:{name}"))
+    assert model.n_c == len(start_deg)
+    loop = MuscleLoop(model, LawParams())
+    q1 = np.radians(target_deg)
+    res = loop.run(MinimumJerk(np.radians(start_deg), q1, 0.6), 1.0)
+    err = np.degrees(res.q - res.q_ref)
+    assert np.all(np.sqrt(np.mean(err**2, axis=0)) < 0.1)
+    assert np.all(res.status == ST_EXACT)
+    np.testing.assert_allclose(res.q[-1], q1, atol=math.radians(0.05))  # settled on the target [rad]
