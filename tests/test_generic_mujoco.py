@@ -329,3 +329,42 @@ def test_other_myosuite_models_track(name, start_deg, target_deg):
     assert np.all(np.sqrt(np.mean(err**2, axis=0)) < 0.1)
     assert np.all(res.status == ST_EXACT)
     np.testing.assert_allclose(res.q[-1], q1, atol=math.radians(0.05))  # settled on the target [rad]
+
+
+TWO_PLUS_ONE = """
+<mujoco>
+  <option timestep="0.002"/>
+  <worldbody>
+    <body name="a"><joint name="driven" type="hinge" axis="0 1 0" range="-90 90"/><geom size=".05 .2" type="capsule" mass="1"/>
+      <site name="s1" pos="0.02 0 0.05"/>
+      <body name="b" pos="0 0 -.4"><joint name="follower" type="hinge" axis="0 1 0" range="-90 90"/>
+        <geom size=".05 .2" type="capsule" mass="1"/>
+        <body name="c" pos="0 0 -.4"><joint name="free_hinge" type="hinge" axis="1 0 0" range="-90 90"/>
+          <geom size=".05 .1" type="capsule" mass=".5"/></body></body></body>
+    <site name="s0" pos="0.05 0 0.3"/>
+  </worldbody>
+  <tendon><spatial name="t"><site site="s0"/><site site="s1"/></spatial></tendon>
+  <equality><joint joint1="follower" joint2="driven" polycoef="0 0.5 0 0 0"/></equality>
+  <actuator><muscle name="m" tendon="t" lengthrange="0.2 0.4"/></actuator>
+</mujoco>
+"""
+
+
+def test_roles_of_coupled_and_uncrossed_joints():
+    """A muscle crossing ``driven`` only; ``follower`` coupled to it by an equality; ``free_hinge``
+    crossed by nothing: controlled, dependent and uncrossed, each reported."""
+    model = MuJoCoModel.from_mjmodel(mujoco.MjModel.from_xml_string(TWO_PLUS_ONE))
+    assert model.controlled_names == ("driven",)
+    assert model.dependent == ("follower",)
+    assert model.uncrossed == ("free_hinge",)
+    assert model.joint("free_hinge").role is DofRole.UNCROSSED
+    d = model.make_data([0.4])
+    assert d.qpos[model.joint("follower").qpos] == pytest.approx(0.2, abs=1e-15)  # the coupling q_f = q_d / 2
+    # the dependent joint's inertia and gravity are projected onto the driven one by the coupling's slope
+    mujoco.mj_forward(model.mjmodel, d)
+    T = evaluate(model, d, [3.0])
+    M = np.zeros((3, 3))
+    mujoco.mj_fullM(model.mjmodel, d, M)
+    v = np.array([3.0, 1.5, 0.0])
+    f = M @ v + model.damp_h * model.damping * v + d.qfrc_bias - d.qfrc_passive
+    np.testing.assert_allclose(T.tau, [f[0] + 0.5 * f[1]], rtol=1e-12)  # rounding of the same sums
