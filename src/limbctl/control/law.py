@@ -28,7 +28,10 @@ loop's excitations (the figure of issue 11: the law's cost over the model's own)
 
 With a muscle's ``actearly`` off (MyoSuite's default) a period's force comes from the activation
 at its start, so the torque the law asks for acts one period later; with it on, and one timestep
-per period, the force of the period is ``F_p + G a'`` itself and the loop is exactly ``qdd = v``.
+per period, the force of the period is ``F_p + G a'`` itself and each step is exactly
+``qvel' = qvel + h v``. Either way the remaining tracking error (about 0.15 deg on MyoSuite's
+elbow at ``omega_n = 20``) is that of the Euler integration of the continuous reference, not of
+the linearization.
 """
 
 from __future__ import annotations
@@ -41,7 +44,13 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from limbctl.control.allocation import make_work, static_optimization
+from limbctl.control.allocation import (
+    STATUS_EXACT,
+    STATUS_INFEASIBLE,
+    STATUS_ITERATION_LIMIT,
+    make_work,
+    static_optimization,
+)
 from limbctl.controller import PIDGains
 from limbctl.errors import LimbctlError, SimulationDiverged, check_positive
 from limbctl.mjlib import mj_step1, mj_step2
@@ -57,7 +66,7 @@ from limbctl.plants.mujoco_model import (
     muscle_terms,
 )
 
-ST_EXACT, ST_INFEASIBLE, ST_ITERATIONS = 0, 1, 2
+ST_EXACT, ST_INFEASIBLE, ST_ITERATIONS = STATUS_EXACT, STATUS_INFEASIBLE, STATUS_ITERATION_LIMIT
 """Allocation status per period (:func:`limbctl.control.allocation.static_optimization`)."""
 INTEGRATE_RTOL = 1e-8
 """A DOF whose torque residual is below this fraction of its torque terms keeps integrating its error
