@@ -1,7 +1,8 @@
 """The ``limbctl`` command line.
 
-Every error from bad input is one line on stderr and a non-zero exit (2);
-no output file is left half-written.
+Every error from bad input is one line on stderr naming the flag and the value,
+and exit status 2; Ctrl-C is one line and exit status 130. No output file is
+left half-written, and an output folder never mixes files of two runs.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import argparse
 import math
 import os
 import sys
+from dataclasses import replace
 from typing import Sequence
 
 from limbctl.errors import LimbctlError, SimulationDiverged
@@ -44,6 +46,75 @@ def _nonnegative(text: str) -> float:
     if not x >= 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
     return x
+
+
+WN_RANGE_RAD_S = (1e-3, 1e4)
+"""Accepted ``--wn`` [rad/s]. Below it the gains ``3 wn^2, 3 wn, wn^3`` describe no
+controller (1e-300 underflows to 0); above it no control period in use could follow.
+A loop too fast for its period still diverges, and says so."""
+
+
+def _within(lo: float, hi: float, unit: str):
+    """An argparse type: a finite number within ``[lo, hi]`` (``unit`` for the message)."""
+
+    def parse(text: str) -> float:
+        x = _finite(text)
+        if not lo <= x <= hi:
+            raise argparse.ArgumentTypeError(f"must be within [{lo:g}, {hi:g}] {unit}, got {text!r}")
+        return x
+
+    return parse
+
+
+def _int_within(lo: int, hi: int | None = None):
+    """An argparse type: an integer within ``[lo, hi]`` (no upper bound when ``hi`` is None)."""
+
+    def parse(text: str) -> int:
+        allowed = f"an integer within [{lo}, {hi}]" if hi is not None else f"an integer >= {lo}"
+        try:
+            x = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}") from None
+        if x < lo or (hi is not None and x > hi):
+            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}")
+        return x
+
+    return parse
+
+
+def _seed(text: str) -> int:
+    """A seed for ``numpy.random.SeedSequence``: a non-negative integer."""
+    try:
+        x = int(text)
+    except ValueError:
+        x = -1
+    if x < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
+    return x
+
+
+def _path(what: str):
+    """An argparse type: a non-empty path (``--out ""`` would write into the working directory)."""
+
+    def parse(text: str) -> str:
+        if not text.strip():
+            raise argparse.ArgumentTypeError(f"must name a {what}, got {text!r}"
+                                             + (" (use . for the working directory)" if what == "directory" else ""))
+        return text
+
+    return parse
+
+
+OUTPUT_SETS = {
+    "elbow": frozenset({"elbow_extension.csv", "elbow_extension.npz", "fig1_position.png", "fig2_excitations.png",
+                        "summary.json"}),
+    "animate": frozenset({"motion.bvh", "motion.mp4", "motion.gif", "joints.npz", "tracking.png", "excitations.png",
+                          "summary.json"}),
+    "velocity": frozenset({"velocity_bursts.png", "summary.json"}),
+    "osu2004": frozenset({"osu2004.png", "osu2004.npz", "summary.json"}),
+}
+"""Every file each command's output set can hold. A member left in ``--out`` by an earlier
+run and not written this time (``motion.mp4`` under ``--no-video``) is removed on commit."""
 
 
 def _enum_type(enum_cls, by_name: bool = False):
@@ -81,14 +152,16 @@ def _add_task_flags(p: argparse.ArgumentParser) -> None:
     alloc_t, alloc_c = _enum_type(Allocation, by_name=True)
     curve_t, curve_c = _enum_type(CurveSet, by_name=True)
     inert_t, inert_c = _enum_type(InertiaModel)
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+    p.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
+                   help=f"output directory (created if missing); {_STALE_HELP}")
     p.add_argument("--duration", type=_positive, default=1.0, metavar="S",
-                   help="simulated time [s] (default 1.0)")
+                   help="simulated time [s], rounded to whole control periods (default 1.0)")
     p.add_argument("--dt", type=_positive, default=1e-3, metavar="S",
                    help="control period [s]; excitations are held over it (default 0.001)")
-    p.add_argument("--wn", type=_positive, default=None, metavar="RAD_S",
-                   help=f"closed-loop natural frequency [rad/s]: PID poles all at -wn, "
-                        f"and the bandwidth of the smoothed step (default {DEFAULT_WN:g})")
+    p.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=None, metavar="RAD_S",
+                   help=f"closed-loop natural frequency [rad/s] in [{WN_RANGE_RAD_S[0]:g}, {WN_RANGE_RAD_S[1]:g}]: "
+                        f"PID poles all at -wn, and the bandwidth of the smoothed step; with --kp/--kd/--ki only the "
+                        f"latter (default {DEFAULT_WN:g})")
     p.add_argument("--gravity", type=plane_t, default=GravityPlane.HORIZONTAL, metavar="|".join(plane_c),
                    help="movement plane: horizontal (no gravity torque) or vertical with the upper arm "
                         "hanging (default horizontal)")
@@ -104,13 +177,24 @@ def _add_task_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
+_STALE_HELP = "files an earlier run of this command left there and this run does not write are removed"
+
+
 def _build_parser() -> argparse.ArgumentParser:
+    from limbctl import __version__
+    from limbctl.models.avatar import HEIGHT_RANGE_M, MASS_RANGE_KG
+
     parser = _Parser(
         prog="limbctl",
         description="Muscle-driven limb control: Hill-type antagonist muscles under a feedback-"
-                    "linearizing PID (Cruz Ruiz, Pontonnier & Dumont 2014). Angles are in degrees.",
+                    "linearizing PID (Cruz Ruiz, Pontonnier & Dumont 2014). Angles are in degrees. "
+                    "`limbctl COMMAND --help` gives every flag with units; `limbctl model` lists a model's "
+                    "joints, ranges, muscles and bodies.",
+        epilog="Bad input: one line on stderr, exit status 2, nothing written. Ctrl-C: one line, exit status 130, "
+               "nothing written.",
     )
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser.add_argument("--version", action="version", version=f"limbctl {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     rp = sub.add_parser(
         "reproduce", help="the paper's elbow extension, 97 -> 41 deg (Figs. 1-2)",
@@ -124,38 +208,41 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Simulate the Table 1 elbow from --start-deg to --target-deg and write the same "
                     "outputs as `reproduce`.",
     )
-    sp.add_argument("--start-deg", type=_finite, required=True, metavar="A",
-                    help="initial elbow flexion [deg], within the joint range 0..150")
-    sp.add_argument("--target-deg", type=_finite, required=True, metavar="B",
-                    help="target elbow flexion [deg], within the joint range 0..150")
+    sp.add_argument("--start-deg", type=_finite, default=None, metavar="A",
+                    help="initial elbow flexion [deg], within the joint range 0..150 (required unless --reference-csv)")
+    sp.add_argument("--target-deg", type=_finite, default=None, metavar="B",
+                    help="target elbow flexion [deg], within the joint range 0..150 (required unless --reference-csv)")
     sp.add_argument("--kp", type=_positive, default=None, metavar="1/S2",
                     help="proportional gain [1/s^2] (with --kd, --ki; instead of --wn)")
     sp.add_argument("--kd", type=_positive, default=None, metavar="1/S", help="derivative gain [1/s]")
     sp.add_argument("--ki", type=_nonnegative, default=None, metavar="1/S3", help="integral gain [1/s^3]")
-    sp.add_argument("--reference", default="smooth", choices=["smooth", "step"],
+    sp.add_argument("--reference", default=None, choices=["smooth", "step"],
                     help="smooth = the step shaped by wn^3/(s+wn)^3 (no overshoot); step = the raw step "
-                         "(default smooth; --duration-move and --reference-csv override it)")
+                         "(default smooth; refused with --duration-move or --reference-csv, which set their own)")
     sp.add_argument("--duration-move", type=_positive, default=None, metavar="S",
                     help="track a minimum-jerk trajectory to the target with this movement time [s], velocity "
                          "and acceleration fed forward; summary.json and fig2 then mark the agonist/antagonist "
                          "bursts")
     sp.add_argument("--reference-csv", default=None, metavar="FILE",
                     help="track a reference trajectory from a CSV with columns t_s [s], q_deg [deg] "
-                         "(optional qdot_deg_s [deg/s], qddot_deg_s2 [deg/s^2])")
+                         "(optional qdot_deg_s [deg/s], qddot_deg_s2 [deg/s^2]); the limb starts at its first angle "
+                         "and its last is the target, so --start-deg, --target-deg, --duration-move and --reference "
+                         "are refused with it")
     imp = sp.add_mutually_exclusive_group()
     imp.add_argument("--stiffness", type=_finite, default=None, metavar="N_M_RAD",
                      help="target joint stiffness [N m/rad], reached by co-contraction along the allocation's "
-                          "null space; where it cannot be reached, summary.json reports it")
+                          "null space; where it cannot be reached, the run says so (and summary.json)")
     imp.add_argument("--cocontraction", type=_finite, default=None, metavar="C",
                      help="co-contraction level [-] in [0, 1]: activation of the less active muscle; the net "
-                          "torque is unchanged")
+                          "torque is unchanged. At most the level at which the muscle holding the start pose "
+                          "reaches full activation (the error says how much that is)")
     sp.add_argument("--short-range-stiffness", type=_nonnegative, default=0.0, metavar="GAMMA",
                     help="short-range stiffness of both muscles [-] (Cui et al. 2008: 23.4; default 0, the paper's "
                          "eq. 1); without it co-contraction cannot stiffen the Table 1 joint")
     sp.add_argument("--perturb", default=None, metavar="SPEC",
                     help="external torques on the elbow, ';'-separated: pulse:T0:DURATION:TORQUE or "
-                         "step:T0:TORQUE (T0, DURATION [s], TORQUE [N m]); summary.json gives the max deviation "
-                         "[deg] and the recovery time [s]")
+                         "step:T0:TORQUE (T0, DURATION [s], TORQUE [N m]); the run prints, and summary.json gives, "
+                         "the max deviation [deg] and the recovery time [s]")
     _add_task_flags(sp)
     ap = sub.add_parser(
         "animate", help="an avatar motion: BVH, video, joint data and figures",
@@ -164,21 +251,29 @@ def _build_parser() -> argparse.ArgumentParser:
                     "tracking.png, excitations.png and summary.json into --out.",
     )
     ap.add_argument("--motion", default="wave", metavar="NAME|FILE",
-                    help="a shipped motion (wave, throw, star) or a motion TOML file (default wave)")
-    ap.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
+                    help="a shipped motion (wave, throw, star) or a motion TOML file, given as a path (it contains "
+                         "'/' or ends in .toml; a shipped name wins over a file of that name). Its times are rounded "
+                         "to whole control periods (default wave)")
+    ap.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
+                    help=f"output directory (created if missing); {_STALE_HELP} (e.g. motion.mp4 under --no-video)")
     ap.add_argument("--duration", type=_positive, default=None, metavar="S",
-                    help="simulated time [s] (default: one pass through the motion's poses)")
-    ap.add_argument("--fps", type=int, default=30, metavar="N", help="frames per second of the BVH and video [1/s] "
-                    "(default 30)")
+                    help="simulated time [s], rounded to whole control periods (default: one pass through the "
+                         "motion's poses)")
+    ap.add_argument("--fps", type=_int_within(1, 1000), default=30, metavar="N",
+                    help="frames per second of the BVH and video [1/s] (default 30)")
     ap.add_argument("--dt", type=_positive, default=1e-3, metavar="S", help="control period [s] (default 0.001)")
-    ap.add_argument("--wn", type=_positive, default=20.0, metavar="RAD_S",
-                    help="natural frequency of every joint's error dynamics [rad/s] (default 20)")
-    ap.add_argument("--height", type=_positive, default=1.75, metavar="M", help="body height [m] (default 1.75)")
-    ap.add_argument("--mass", type=_positive, default=73.0, metavar="KG", help="body mass [kg] (default 73)")
+    ap.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
+                    help=f"natural frequency of every joint's error dynamics [rad/s] in [{WN_RANGE_RAD_S[0]:g}, "
+                         f"{WN_RANGE_RAD_S[1]:g}] (default 20)")
+    ap.add_argument("--height", type=_within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
+                    help=f"body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] (default 1.75)")
+    ap.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
+                    help=f"body mass [kg] in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] (default 73)")
     ap.add_argument("--perturb", default=None, metavar="SPEC",
                     help="';'-separated: push:BODY:T0:DURATION:FX,FY,FZ (a force [N] in the world frame on a body, "
                          "e.g. push:hand_r:1.2:0.1:0,30,0), pulse:T0:DURATION:JOINT=TORQUE or step:T0:JOINT=TORQUE "
-                         "[s, N m]; summary.json gives the max deviation [deg] and recovery time [s]")
+                         "[s, N m]; `limbctl model` lists the bodies and joints; the run prints, and summary.json "
+                         "gives, the max deviation [deg] and recovery time [s]")
     ap.add_argument("--short-range-stiffness", type=_nonnegative, default=0.0, metavar="GAMMA",
                     help="short-range stiffness of every muscle [-] (Cui et al. 2008: 23.4; default 0, the paper's "
                          "model); a motion's per-pose joint stiffness [N m/rad] needs it")
@@ -193,13 +288,15 @@ def _build_parser() -> argparse.ArgumentParser:
                     "commands planned along the movement (the muscles' impedance acts) and for the paper's "
                     "feedback linearization (which cancels it).")
     xp.add_argument("name", choices=["velocity", "osu2004"], help="which study")
-    xp.add_argument("--out", required=True, metavar="DIR", help="output directory (created if missing)")
-    xp.add_argument("--trials", type=int, default=50, metavar="N", help="osu2004: trials per co-contraction level and "
-                    "controller (default 50)")
-    xp.add_argument("--seed", type=int, default=2004, help="osu2004: root seed; each trial gets its own (default 2004)")
+    xp.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
+                    help="output directory (created if missing)")
+    xp.add_argument("--trials", type=_int_within(2), default=50, metavar="N",
+                    help="osu2004: trials per co-contraction level and controller, >= 2 (default 50)")
+    xp.add_argument("--seed", type=_seed, default=2004, metavar="N",
+                    help="osu2004: root seed, a non-negative integer; each trial gets its own (default 2004)")
     xp.add_argument("--noise", type=_positive, default=0.2, metavar="C",
                     help="osu2004: excitation noise SD per unit excitation [-] (default 0.2)")
-    xp.add_argument("--wn", type=_positive, default=0.5, metavar="RAD_S",
+    xp.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=0.5, metavar="RAD_S",
                     help="osu2004: feedback natural frequency [rad/s] (default 0.5: slow next to the 0.5 s move, "
                          "so the muscles' commands and impedance set the endpoint)")
     xp.add_argument("--dask-scheduler", default=None, metavar="ADDRESS",
@@ -214,23 +311,111 @@ def _build_parser() -> argparse.ArgumentParser:
                     "with batch size and DOF count and Numba's compile and start-up times. Peers need "
                     "`pip install -e '.[bench]'`.")
     bp.add_argument("--quick", action="store_true", help="small sizes and few repeats (a smoke run, ~20 s)")
-    bp.add_argument("--json", metavar="FILE", default=None, help="also write the results as JSON to FILE")
-    bp.add_argument("--seed", type=int, default=0, help="seed of the batch's random targets and masses (default 0)")
+    bp.add_argument("--json", metavar="FILE", type=_path("file"), default=None,
+                    help="also write the results as JSON to FILE (checked before the bench runs)")
+    bp.add_argument("--seed", type=_seed, default=0, metavar="N",
+                    help="seed of the batch's random targets and masses, a non-negative integer (default 0)")
+
+    mp = sub.add_parser(
+        "model", help="list a model's joints (ranges), muscles and bodies, for motion files and --perturb",
+        description="Print a model's joints with their ranges [deg] (the names and limits a motion file's poses "
+                    "use), its muscles, and its bodies (the BODY of --perturb push:BODY:...). Nothing is simulated "
+                    "or written.")
+    mp.add_argument("name", nargs="?", default="avatar", choices=["avatar", "elbow"],
+                    help="avatar (limbctl animate; default) or elbow (reproduce, simulate)")
+    mp.add_argument("--height", type=_within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
+                    help="avatar: body height [m] (default 1.75); the ranges do not depend on it")
+    mp.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
+                    help="avatar: body mass [kg] (default 73)")
     return parser
+
+
+def _model(args) -> int:
+    """``limbctl model``: joints, ranges, muscles and bodies of a model."""
+    if args.name == "elbow":
+        from limbctl.limb import ElbowParams
+
+        lo, hi = (math.degrees(x) for x in ElbowParams.table1().joint_range)
+        print("elbow (Table 1; limbctl reproduce, simulate): 1 hinge joint, 2 muscles")
+        print(f"{'joint':<8} {'range [deg]':>16}  muscles")
+        print(f"{'elbow':<8} {f'{lo:g} .. {hi:g}':>16}  flexor, extensor")
+        print("bodies: none (--perturb takes pulse:T0:DURATION:TORQUE and step:T0:TORQUE, no joint name)")
+        return 0
+    from limbctl.models import avatar
+    from limbctl.motion import shipped_motions
+
+    model = avatar.build_model(avatar.AvatarParams(height=args.height, mass=args.mass))
+    names = avatar.joint_names(model)
+    ranges = avatar.joint_ranges(model)
+    bodies = [model.body(i).name for i in range(1, model.nbody)]
+    print(f"avatar (limbctl animate; height {args.height:g} m, mass {args.mass:g} kg): {len(names)} hinge joints, "
+          f"{2 * len(names)} muscles, {len(bodies)} bodies")
+    w = max(len(n) for n in names)
+    print(f"{'joint':<{w}} {'range [deg]':>16}  muscles")
+    for n, (lo, hi) in zip(names, ranges):
+        rng = f"{math.degrees(lo):g} .. {math.degrees(hi):g}"
+        print(f"{n:<{w}} {rng:>16}  {n}_flexor, {n}_extensor")
+    print(f"bodies (push:BODY:...): {', '.join(bodies)} (the pelvis is fixed to the world)")
+    print(f"motions (--motion): {', '.join(shipped_motions())}")
+    return 0
+
+
+def _log(args):
+    """``print`` unless ``--quiet``."""
+    return (lambda msg: None) if getattr(args, "quiet", False) else print
+
+
+def _round_duration(args, log) -> None:
+    """Round ``args.duration`` to whole control periods of ``args.dt``, saying what is run."""
+    if args.duration is None:
+        return
+    n = round(args.duration / args.dt)
+    if n < 1:
+        return  # shorter than one period: the task refuses it, naming dt and duration
+    whole = n * args.dt
+    if abs(whole - args.duration) > 1e-9 * args.duration:
+        log(f"--duration {args.duration:g} s is not a whole number of --dt {args.dt:g} s periods; "
+            f"running {whole:.12g} s ({n} periods)")
+        args.duration = whole
+
+
+def _report_removed(out, log) -> None:
+    if out.removed:
+        log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
+
+
+def _report_extras(summary: dict, log, spec: str | None) -> None:
+    """An unreachable stiffness target and the perturbation's metrics, apart from the step metrics."""
+    frac = summary.get("stiffness_unreachable_fraction") or 0.0
+    if frac > 0:
+        target = summary.get("stiffness_target_N_m_rad")
+        what = f"stiffness target {target:g} N m/rad" if target else "a pose's stiffness target"
+        log(f"{what} not reached in {100 * frac:.1f} % of control periods (the co-contraction it needs exceeds "
+            "full excitation; summary.json: stiffness_unreachable_fraction)")
+    p = summary.get("perturbation")
+    if p:
+        rt, tol = p.get("recovery_time_s"), p.get("recovery_tolerance_deg")
+        worst = f" ({p['worst_joint']})" if p.get("worst_joint") else ""
+        rec = (f"back within {tol:g} deg of the reference {rt:.3f} s after onset"
+               if rt is not None and math.isfinite(rt) else f"not back within {tol:g} deg of the reference by the end")
+        log(f"perturbation {spec}: onset {p['onset_s']:g} s, max deviation {p['max_deviation_deg']:.3f} deg{worst}, "
+            f"{rec}")
 
 
 def _experiment(args) -> int:
     from limbctl.io import OutputSet, check_out_dir, json_text
 
     check_out_dir(args.out)
+    log = _log(args)
     if args.name == "velocity":
         from limbctl.experiments import desired_velocity as dv
 
         results = dv.run(dv.config())
         summary = dv.summary(results)
-        with OutputSet(args.out) as out:
+        with OutputSet(args.out, OUTPUT_SETS["velocity"]) as out:
             dv.plot(results, out)
             out.write_text("summary.json", json_text(summary))
+        _report_removed(out, log)
         if not args.quiet:
             for T, s in summary.items():
                 b = s["bursts"]
@@ -239,18 +424,21 @@ def _experiment(args) -> int:
                       f"antagonist {[(round(x['onset_s'], 3), round(x['offset_s'], 3)) for x in b['antagonist_bursts']]}")
         return 0
     from limbctl.experiments import osu2004
-    from limbctl.sweep import Backend
+    from limbctl.sweep import Backend, check_dask_address
 
     cfg = osu2004.config(trials=args.trials, seed=args.seed, noise=args.noise, wn=args.wn)
+    if args.dask_scheduler is not None:
+        check_dask_address(args.dask_scheduler)
     backend = Backend.DASK if args.dask_scheduler else Backend.PROCESSES
     result = osu2004.run(cfg, backend, args.dask_scheduler, progress=not args.quiet)
-    with OutputSet(args.out) as out:
+    with OutputSet(args.out, OUTPUT_SETS["osu2004"]) as out:
         osu2004.plot(result, out)
         out.write_text("summary.json", json_text(osu2004.summary(result)))
         import numpy as np
 
         with open(out.path("osu2004.npz"), "wb") as fh:
             np.savez_compressed(fh, **osu2004.flat(result))
+    _report_removed(out, log)
     if not args.quiet:
         for lin in result["linearizations"]:
             r = result[lin]
@@ -273,7 +461,12 @@ def _bench(args) -> int:
     from limbctl.io import atomic_write_text, check_out_dir, json_text
 
     if args.json:
-        check_out_dir(os.path.dirname(os.path.abspath(args.json)))
+        if os.path.isdir(args.json):
+            raise LimbctlError(f"--json: {args.json!r} is a directory; give a file name, e.g. "
+                               f"{os.path.join(args.json, 'bench.json')!r}")
+        check_out_dir(os.path.dirname(os.path.abspath(args.json)), flag="--json")
+        if os.path.exists(args.json) and not os.access(args.json, os.W_OK):
+            raise LimbctlError(f"--json: cannot write {args.json!r} (permission denied)")
     cfg = bench.BenchConfig.quick() if args.quick else bench.BenchConfig()
     result = bench.run(cfg, np.random.default_rng(args.seed), log=lambda m: print(m, file=sys.stderr))
     print(bench.table(result))
@@ -285,28 +478,31 @@ def _bench(args) -> int:
 def _animate(args) -> int:
     from limbctl.experiments import avatar_motion as am
     from limbctl.io import OutputSet, check_out_dir
-    from limbctl.models.avatar import AvatarParams
 
-    AvatarParams(height=args.height, mass=args.mass)  # validate before simulating
-    perts = ()
-    if args.perturb:
-        from limbctl.perturbations import parse
-
-        horizon = args.duration if args.duration is not None else am.build(am.config(motion=args.motion))[2] \
-            .one_pass_duration()
-        perts = parse(args.perturb, horizon)
+    check_out_dir(args.out)  # fail early, before simulating; create nothing yet
+    log = _log(args)
+    _round_duration(args, log)
     cfg = am.config(motion=args.motion, duration=args.duration, fps=args.fps, dt=args.dt, wn=args.wn,
-                    height=args.height, mass=args.mass, perturbations=perts,
-                    short_range_stiffness=args.short_range_stiffness, linearization=args.linearization)
-    check_out_dir(args.out)
+                    height=args.height, mass=args.mass, short_range_stiffness=args.short_range_stiffness,
+                    linearization=args.linearization)
+    if args.perturb:
+        from limbctl.perturbations import check_targets, parse
+
+        plant, _, motion, _ = am.build(cfg)
+        horizon = args.duration if args.duration is not None else motion.one_pass_duration()
+        perts = parse(args.perturb, horizon)
+        bodies = tuple(plant.model.body(i).name for i in range(1, plant.model.nbody))
+        check_targets(perts, plant.joint_names, bodies, joint_required=True)
+        cfg = replace(cfg, perturbations=perts)
     result, plant, motion = am.run(cfg, progress=not args.quiet)
     summary = am.summarize(result, cfg)
-    log = (lambda msg: None) if args.quiet else (lambda msg: print(msg))
-    with OutputSet(args.out) as out:
+    with OutputSet(args.out, OUTPUT_SETS["animate"]) as out:
         am.write_outputs(result, plant, summary, cfg, out, video=not args.no_video, log=log,
                          progress=not args.quiet)
+    _report_removed(out, log)
     if not args.quiet:
         print(am.summary_table(summary))
+        _report_extras(summary, log, args.perturb)
         print(f"wrote {args.out}/")
     return 0
 
@@ -327,13 +523,23 @@ def _task_config(args, start_deg: float, target_deg: float):
         kw["gains"] = PIDGains(args.kp, args.kd, args.ki)  # --wn then sets only the smoothed step's bandwidth
     if args.wn is not None:
         kw["wn"] = args.wn
+    if getattr(args, "reference_csv", None) is not None:
+        given = [f"{f} {v:g}" if isinstance(v, float) else f"{f} {v}"
+                 for f, v in (("--start-deg", args.start_deg), ("--target-deg", args.target_deg),
+                              ("--duration-move", args.duration_move), ("--reference", args.reference))
+                 if v is not None]
+        if given:
+            raise LimbctlError(f"--reference-csv {args.reference_csv!r} sets the start, target and trajectory; "
+                               f"drop {given[0]} (it conflicts)")
+        kw["reference_csv"] = args.reference_csv
     if getattr(args, "reference", None) is not None:
+        if args.duration_move is not None:
+            raise LimbctlError(f"--reference {args.reference} conflicts with --duration-move (a minimum-jerk move "
+                               "is its own reference); give one")
         kw["reference"] = ReferenceMode(args.reference)
     if getattr(args, "duration_move", None) is not None:
         kw["reference"] = ReferenceMode.MINJERK
         kw["move_duration"] = args.duration_move
-    if getattr(args, "reference_csv", None):
-        kw["reference_csv"] = args.reference_csv
     if getattr(args, "stiffness", None) is not None:
         if args.stiffness < 0:
             raise LimbctlError(f"--stiffness must be >= 0 N m/rad, got {args.stiffness:g}")
@@ -351,22 +557,60 @@ def _task_config(args, start_deg: float, target_deg: float):
         if any(p.kind is Kind.PUSH for p in perts):
             raise LimbctlError("--perturb: push applies to avatar bodies (limbctl animate); the elbow takes pulse or step")
         kw["perturbations"] = perts
-    return ex.config(start_deg=start_deg, target_deg=target_deg, duration=args.duration, dt=args.dt,
-                     plane=args.gravity, allocation=args.allocation, linearization=args.linearization, **kw)
+    cfg = ex.config(start_deg=start_deg, target_deg=target_deg, duration=args.duration, dt=args.dt,
+                    plane=args.gravity, allocation=args.allocation, linearization=args.linearization, **kw)
+    if cfg.cocontraction > 0:
+        _check_cocontraction(cfg)
+    return cfg
+
+
+def _check_cocontraction(cfg) -> None:
+    """Refuse a co-contraction the start pose cannot be held with, naming the largest that can."""
+    from limbctl.controller import holding_activation
+    from limbctl.experiments import elbow_extension as ex
+
+    plant = ex.build(replace(cfg, cocontraction=0.0, hold_start=False))[0]
+
+    def holds(c: float) -> bool:
+        try:
+            holding_activation(plant, c)
+        except LimbctlError:
+            return False
+        return True
+
+    if holds(cfg.cocontraction):
+        return
+    lo, hi = 0.0, cfg.cocontraction
+    for _ in range(40):  # bisection to ~1e-12 of the largest level that holds
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if holds(mid) else (lo, mid)
+    start = math.degrees(float(plant.q[0]))
+    raise LimbctlError(f"--cocontraction must be within [0, {math.floor(lo * 1000) / 1000:g}] at the start pose "
+                       f"({start:.4g} deg): above it the muscle holding the pose would need activation > 1; "
+                       f"got {cfg.cocontraction:g}")
 
 
 def _run_task(args, start_deg: float, target_deg: float) -> int:
     from limbctl.experiments import elbow_extension as ex
     from limbctl.io import OutputSet, check_out_dir
 
-    cfg = _task_config(args, start_deg, target_deg)
     check_out_dir(args.out)  # fail early, before simulating; create nothing yet
+    log = _log(args)
+    if args.command == "simulate" and args.reference_csv is None:
+        missing = [f for f, v in (("--start-deg", start_deg), ("--target-deg", target_deg)) if v is None]
+        if missing:
+            raise LimbctlError(f"{' and '.join(missing)} {'is' if len(missing) == 1 else 'are'} required "
+                               "(or --reference-csv FILE)")
+    _round_duration(args, log)
+    cfg = _task_config(args, 97.0 if start_deg is None else start_deg, 41.0 if target_deg is None else target_deg)
     result = ex.run(cfg, progress=not args.quiet)
     summary = ex.summarize(result)
-    with OutputSet(args.out) as out:
+    with OutputSet(args.out, OUTPUT_SETS["elbow"]) as out:
         ex.write_outputs(result, summary, out)
+    _report_removed(out, log)
     if not args.quiet:
         print(ex.summary_table(summary))
+        _report_extras(summary, log, getattr(args, "perturb", None))
         print(f"wrote {args.out}/: elbow_extension.csv, elbow_extension.npz, fig1_position.png, "
               "fig2_excitations.png, summary.json")
     return 0
@@ -375,9 +619,41 @@ def _run_task(args, start_deg: float, target_deg: float) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     # MuJoCo picks its OpenGL backend at import: this command renders offscreen only
     os.environ.setdefault("MUJOCO_GL", "egl")
-    parser = _build_parser()
-    args = parser.parse_args(argv)
+    command = None
     try:
+        parser = _build_parser()
+        args = parser.parse_args(argv)
+        command = args.command
+        if command is None:  # bare `limbctl`: what it can do
+            parser.print_help()
+            return 0
+        return _dispatch(parser, args)
+    except BrokenPipeError:  # `limbctl model | head`: the reader left; say nothing more
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
+    except KeyboardInterrupt:
+        # every output set is written to temporary names and renamed only once complete, and
+        # removed on an exception: an interrupted run leaves nothing
+        _close_progress_bars()
+        print(f"limbctl{' ' + command if command else ''}: interrupted; nothing written", file=sys.stderr)
+        return 130
+
+
+def _close_progress_bars() -> None:
+    """Clear the progress bars an interrupt left open, so that its one line stands alone."""
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return
+    for bar in list(getattr(tqdm, "_instances", ())):
+        bar.close()
+
+
+def _dispatch(parser: argparse.ArgumentParser, args) -> int:
+    try:
+        if args.command == "model":
+            return _model(args)
         if args.command == "reproduce":
             return _run_task(args, 97.0, 41.0)
         if args.command == "simulate":

@@ -26,6 +26,7 @@ the controllers; the :mod:`limbctl.fsm` decides when to move on. Example::
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -52,10 +53,15 @@ class Motion:
     stiffness: tuple[dict, ...]
     loop: bool
     source: str
+    dt: float | None = None
+    """Control period [s] the times were rounded to (None: as written)."""
 
     def one_pass_duration(self) -> float:
-        """Time [s] to play every phase once (by time)."""
-        return float(sum(p.move + p.hold for p in self.phases))
+        """Time [s] to play every phase once (by time); whole periods of :attr:`dt` when set."""
+        total = float(sum(p.move + p.hold for p in self.phases))
+        if self.dt is None:
+            return total
+        return round(total / self.dt) * self.dt
 
 
 def shipped_motions() -> list[str]:
@@ -64,21 +70,40 @@ def shipped_motions() -> list[str]:
     return sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
 
 
+def is_motion_file(name_or_file: str) -> bool:
+    """Whether ``--motion`` names a file: it contains a path separator or ends in ``.toml``.
+
+    Anything else is a shipped motion's name, whatever the working directory holds.
+    """
+    text = str(name_or_file)
+    seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
+    return text.endswith(".toml") or any(c in text for c in seps)
+
+
 def motion_path(name_or_file: str) -> Path:
-    """Path of a shipped motion by name, or of a user's file."""
-    p = Path(name_or_file)
-    if p.suffix == ".toml" or p.exists():
+    """Path of a shipped motion by name, or of a user's file (see :func:`is_motion_file`).
+
+    A shipped name wins: ``wave`` is the shipped wave even beside a folder or
+    file called ``wave``; ``./wave`` or ``wave.toml`` is a file.
+    """
+    text = str(name_or_file)
+    if is_motion_file(text):
+        p = Path(text)
         if not p.is_file():
-            raise LimbctlError(f"--motion: no such file {str(p)!r}")
+            raise LimbctlError(f"--motion: no such file {text!r}")
         return p
-    d = resources.files("limbctl") / "motions" / f"{name_or_file}.toml"
-    if not d.is_file():
-        raise LimbctlError(f"--motion must be a file or one of {', '.join(shipped_motions())}; got {name_or_file!r}")
-    return Path(str(d))
+    if text not in shipped_motions():
+        raise LimbctlError(f"--motion must be a file or one of {', '.join(shipped_motions())}; got {text!r} "
+                           "(a file is given as a path: it contains '/' or ends in .toml)")
+    return Path(str(resources.files("limbctl") / "motions" / f"{text}.toml"))
 
 
-def load_motion(name_or_file: str, joint_names, joint_ranges) -> Motion:
+def load_motion(name_or_file: str, joint_names, joint_ranges, dt: float | None = None) -> Motion:
     """Read and validate a motion file against the plant's joints and ranges [rad].
+
+    ``dt``: the control period [s]; when given, every time of the motion
+    (``move``, ``hold``, ``timeout``) is rounded to whole periods (``move`` to at
+    least one), so that a pass through the motion is a whole number of periods.
 
     Every problem raises :class:`LimbctlError` naming the file, the field and
     the allowed values.
@@ -91,7 +116,7 @@ def load_motion(name_or_file: str, joint_names, joint_ranges) -> Motion:
         raise LimbctlError(f"{src}: malformed TOML: {exc}") from None
     except UnicodeDecodeError:
         raise LimbctlError(f"{src}: not a UTF-8 text file") from None
-    return parse_motion(doc, src, tuple(joint_names), np.asarray(joint_ranges, float))
+    return parse_motion(doc, src, tuple(joint_names), np.asarray(joint_ranges, float), dt)
 
 
 def _num(src, field, value, lo, hi=None, unit="", strict=False):
@@ -117,8 +142,21 @@ def _pose(src, field, table, joint_names, ranges, base):
     return q
 
 
-def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.ndarray) -> Motion:
-    """Validate a parsed motion document (see the module docstring for the format)."""
+def _whole_periods(x: float, dt: float | None, at_least: int = 0) -> float:
+    """``x`` [s] rounded to whole control periods of ``dt`` [s] (unchanged when ``dt`` is None)."""
+    if dt is None:
+        return x
+    return max(at_least, round(x / dt)) * dt
+
+
+def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.ndarray,
+                 dt: float | None = None) -> Motion:
+    """Validate a parsed motion document (see the module docstring for the format).
+
+    ``dt`` [s]: round the motion's times to whole control periods (see :func:`load_motion`).
+    """
+    if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise LimbctlError(f"dt must be a finite number > 0 s, got {dt!r}")
     unknown = set(doc) - MOTION_KEYS
     if unknown:
         raise LimbctlError(f"{src}: unknown field {sorted(unknown)[0]!r}; allowed: {', '.join(sorted(MOTION_KEYS))}")
@@ -148,8 +186,8 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
             raise LimbctlError(f"{src}: {f}: unknown field {sorted(bad)[0]!r}; allowed: {', '.join(sorted(POSE_KEYS))}")
         if "move" not in p:
             raise LimbctlError(f"{src}: {f}.move is required (> 0 s)")
-        move = _num(src, f"{f}.move", p["move"], 0, None, "s", strict=True)
-        hold = _num(src, f"{f}.hold", p.get("hold", 0.0), 0, None, "s")
+        move = _whole_periods(_num(src, f"{f}.move", p["move"], 0, None, "s", strict=True), dt, 1)
+        hold = _whole_periods(_num(src, f"{f}.hold", p.get("hold", 0.0), 0, None, "s"), dt)
         adv_s = p.get("advance", "time")
         try:
             advance = Advance(adv_s)
@@ -157,7 +195,7 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
             raise LimbctlError(f"{src}: {f}.advance must be one of {', '.join(a.value for a in Advance)}, "
                                f"got {adv_s!r}") from None
         tol = math.radians(_num(src, f"{f}.tolerance_deg", p.get("tolerance_deg", 2.0), 0, 90, "deg"))
-        timeout = _num(src, f"{f}.timeout", p.get("timeout", 1.0), 0, None, "s")
+        timeout = _whole_periods(_num(src, f"{f}.timeout", p.get("timeout", 1.0), 0, None, "s"), dt)
         nxt = p.get("next")
         if nxt is None:
             nxt_i = k + 1 if k + 1 < len(poses) else (names.index(loop_to) if loop else END)
@@ -176,7 +214,8 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
         stiff.append(dict(st))
         phases.append(Phase(names[k], q, move, hold, advance, tol, timeout, nxt_i))
         prev = q
-    return Motion(str(doc.get("name", src)), joint_names, start, tuple(phases), tuple(stiff), loop, src)
+    return Motion(str(doc.get("name", src)), joint_names, start, tuple(phases), tuple(stiff), loop, src,
+                  None if dt is None else float(dt))
 
 
 class MotionReference:

@@ -125,6 +125,43 @@ def parse(spec: str, run_duration: float) -> tuple[Perturbation, ...]:
     return tuple(out)
 
 
+def check_targets(perts, joint_names: tuple[str, ...], body_names: tuple[str, ...] = (),
+                  joint_required: bool = False) -> None:
+    """Raise :class:`LimbctlError` unless every perturbation names a joint or body of the plant.
+
+    The message quotes the perturbation, echoes the unknown name and lists the
+    allowed ones. ``joint_required``: a joint torque must name its joint (a
+    multi-joint plant; on the elbow, joint 0 is the default).
+    """
+    for p in perts:
+        spec = _spec(p)
+        if p.kind is Kind.PUSH:
+            if p.body not in body_names:
+                allowed = ", ".join(body_names) if body_names else "none (this plant takes no pushes)"
+                raise LimbctlError(f"--perturb {spec!r}: unknown body {p.body!r}; allowed: {allowed}")
+        elif p.joint is None:
+            if joint_required:
+                raise LimbctlError(f"--perturb {spec!r}: name the joint (JOINT=TORQUE); allowed: "
+                                   f"{', '.join(joint_names)}")
+        elif p.joint not in joint_names:
+            raise LimbctlError(f"--perturb {spec!r}: unknown joint {p.joint!r}; allowed: {', '.join(joint_names)}")
+
+
+def _spec(p: Perturbation) -> str:
+    """The spec text of one perturbation (as :func:`parse` reads it)."""
+    if p.kind is Kind.PUSH:
+        return f"push:{p.body}:{p.t0:g}:{p.duration:g}:{','.join(f'{x:g}' for x in p.force)}"
+    torque = f"{p.joint}={p.torque:g}" if p.joint is not None else f"{p.torque:g}"
+    if p.kind is Kind.STEP:
+        return f"step:{p.t0:g}:{torque}"
+    return f"pulse:{p.t0:g}:{p.duration:g}:{torque}"
+
+
+def describe(perts) -> str:
+    """The perturbations as one ``;``-separated spec (for messages)."""
+    return ";".join(_spec(p) for p in perts)
+
+
 def joint_torque_fn(perts, joint_names: tuple[str, ...], dt: float):
     """``t -> tau_ext`` [N m] ``(n_dof,)`` for the joint perturbations (None if there are none),
     held over control periods of ``dt`` [s]."""

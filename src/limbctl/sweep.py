@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import enum
 import os
+import signal
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable, Sequence
 
@@ -32,6 +33,24 @@ def task_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
     return np.random.SeedSequence(seed).spawn(n)
 
 
+def _ignore_sigint() -> None:
+    """Worker initializer: Ctrl-C is the parent's to handle (it cancels the sweep); a worker
+    that took it too would print its own traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def check_dask_address(address: str) -> str:
+    """``address`` if it looks like a Dask scheduler address (``[PROTOCOL://]HOST:PORT``), else
+    :class:`LimbctlError` naming ``--dask-scheduler``; nothing is contacted."""
+    text = str(address).strip()
+    rest = text.split("://", 1)[1] if "://" in text else text
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise LimbctlError(f"--dask-scheduler must be an address [PROTOCOL://]HOST:PORT with a port in 1..65535 "
+                           f"(e.g. tcp://127.0.0.1:8786), got {address!r}")
+    return text
+
+
 def run(fn: Callable, tasks: Sequence, backend: Backend = Backend.PROCESSES, address: str | None = None,
         progress: bool = True, workers: int | None = None, desc: str = "sweep") -> list:
     """``[fn(t) for t in tasks]``, in parallel; results keep the order of ``tasks``."""
@@ -43,11 +62,16 @@ def run(fn: Callable, tasks: Sequence, backend: Backend = Backend.PROCESSES, add
                 results[i] = fn(t)
                 bar.update()
         elif backend is Backend.PROCESSES:
-            with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
+            with ProcessPoolExecutor(max_workers=workers or os.cpu_count(), initializer=_ignore_sigint) as pool:
                 futs = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
-                for f in as_completed(futs):
-                    results[futs[f]] = f.result()
-                    bar.update()
+                try:
+                    for f in as_completed(futs):
+                        results[futs[f]] = f.result()
+                        bar.update()
+                except BaseException:
+                    # Ctrl-C or a failed task: drop the queued tasks, wait only for the running ones
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    raise
         else:
             try:
                 from distributed import Client, as_completed as dask_completed
@@ -55,9 +79,10 @@ def run(fn: Callable, tasks: Sequence, backend: Backend = Backend.PROCESSES, add
                 raise LimbctlError("--dask-scheduler needs dask: pip install -e '.[dask]'") from None
             if not address:
                 raise LimbctlError("--dask-scheduler needs an address, e.g. tcp://127.0.0.1:8786")
+            address = check_dask_address(address)
             try:
                 client = Client(address, timeout="10s")
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError) as exc:
                 raise LimbctlError(f"--dask-scheduler: cannot reach {address!r} ({exc})") from None
             with client:
                 futs = client.map(fn, list(tasks), pure=False)

@@ -108,7 +108,7 @@ def build(cfg: AvatarTaskConfig):
     model = avatar.build_model(params)
     plant = SkeletonPlant(model, muscle_pairs(params, cfg.short_range_stiffness), cfg.curves, ActivationParams(),
                           timestep=cfg.dt)
-    motion = load_motion(cfg.motion, plant.joint_names, plant.joint_range)
+    motion = load_motion(cfg.motion, plant.joint_names, plant.joint_range, cfg.dt)  # times in whole periods
     plant.reset(motion.start)
     plant.set_activation(holding_activation(plant))
     controller = FeedbackLinearizingController(plant, PIDGains.critically_damped(cfg.wn), cfg.dt, cfg.allocation,

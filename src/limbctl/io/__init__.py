@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io as _io
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -20,12 +21,15 @@ import numpy as np
 from limbctl.errors import LimbctlError
 
 
-def check_out_dir(path: str | os.PathLike) -> Path:
+def check_out_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
     """Check that ``path`` is, or can be created as, a writable directory; create nothing.
 
-    Raises :class:`LimbctlError` naming ``--out``. Used before a long run, so
+    Raises :class:`LimbctlError` naming ``flag``. Used before a long run, so
     that a bad ``--out`` fails at once and a failed run leaves nothing behind.
+    An empty path is refused (it would write into the working directory).
     """
+    if str(path).strip() == "":
+        raise LimbctlError(f"{flag} must name a directory, got '' (use . for the working directory)")
     p = Path(path)
     probe = p
     while not probe.exists():
@@ -33,9 +37,9 @@ def check_out_dir(path: str | os.PathLike) -> Path:
             break
         probe = probe.parent
     if probe.exists() and not probe.is_dir():
-        raise LimbctlError(f"--out: cannot write to directory {str(p)!r} ({str(probe)!r} is not a directory)")
+        raise LimbctlError(f"{flag}: cannot write to directory {str(p)!r} ({str(probe)!r} is not a directory)")
     if not os.access(probe, os.W_OK | os.X_OK):
-        raise LimbctlError(f"--out: cannot write to directory {str(p)!r} (permission denied)")
+        raise LimbctlError(f"{flag}: cannot write to directory {str(p)!r} (permission denied)")
     return p
 
 
@@ -44,8 +48,8 @@ def prepare_out_dir(path: str | os.PathLike) -> tuple[Path, bool]:
 
     Returns ``(path, created)``. Raises :class:`LimbctlError` naming ``--out``.
     """
+    check_out_dir(path)
     p = Path(path)
-    check_out_dir(p)
     created = not p.exists()
     try:
         p.mkdir(parents=True, exist_ok=True)
@@ -69,11 +73,19 @@ class OutputSet:
     On success every temporary file is renamed to its final name; on error
     they are all removed (and the directory too, if this set created it and
     it is empty).
+
+    ``members``: every file name this kind of output set can hold (e.g. both
+    ``motion.mp4`` and ``motion.gif``, written or not). On commit, a member
+    left in the directory by an earlier run but not written this time is
+    removed, so the folder never mixes two runs; :attr:`removed` lists them.
     """
 
-    def __init__(self, directory: str | os.PathLike):
+    def __init__(self, directory: str | os.PathLike, members: frozenset[str] | set[str] | tuple = ()):
         self.directory, self._created = prepare_out_dir(directory)
         self._pending: list[tuple[Path, Path]] = []
+        self.members = frozenset(members)
+        self.removed: list[str] = []
+        """Names of stale members removed on commit (see ``members``)."""
 
     def path(self, name: str) -> Path:
         """A temporary path in the directory that becomes ``name`` on commit."""
@@ -105,6 +117,12 @@ class OutputSet:
                 for tmp, final in self._pending:
                     os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
                     os.replace(tmp, final)
+                written = {final.name for _, final in self._pending}
+                for name in sorted(self.members - written):
+                    stale = self.directory / name
+                    if stale.is_file() or stale.is_symlink():
+                        stale.unlink()
+                        self.removed.append(name)
             except OSError as err:
                 for tmp, _ in self._pending:
                     tmp.unlink(missing_ok=True)
@@ -140,14 +158,30 @@ def csv_text(columns: dict[str, np.ndarray], fmt: str = "%.9g") -> str:
     return buf.getvalue()
 
 
+def json_safe(obj):
+    """``obj`` with numpy scalars and arrays made Python, and every non-finite float made ``None``.
+
+    Strict JSON has no NaN or infinity; an undefined metric (the rise time of a
+    hold, a recovery that never came) is written as ``null``. Dict keys, lists,
+    tuples and nested arrays are converted recursively.
+    """
+    if isinstance(obj, dict):
+        return {(k.item() if isinstance(k, np.generic) else k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
 def json_text(obj) -> str:
-    """JSON with numpy scalars and arrays converted, indented for people."""
+    """Strict JSON (non-finite numbers as ``null``, see :func:`json_safe`), indented for people."""
 
     def default(o):
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-        if isinstance(o, np.generic):
-            return o.item()
         raise TypeError(f"not JSON serializable: {type(o).__name__}")
 
-    return json.dumps(obj, indent=2, default=default) + "\n"
+    return json.dumps(json_safe(obj), indent=2, allow_nan=False, default=default) + "\n"
