@@ -351,3 +351,20 @@ def test_unreachable_stiffness_and_the_perturbation_are_printed(tmp_path, capsys
     # its own line, after the step-metric table
     assert text.index("final angle") < text.index("perturbation pulse")
     assert math.isfinite(p["max_deviation_deg"])
+
+
+def test_step_metrics_are_apart_from_the_perturbation(tmp_path):
+    # a 5 N m pulse after the move has settled: the step's rise, settling and overshoot are those of
+    # the unperturbed run, and the 11 deg deviation is reported only as the perturbation's
+    s = {}
+    for name, extra in (("plain", []), ("pushed", ["--perturb", "pulse:0.8:0.05:5"])):
+        out = tmp_path / name
+        assert main(ELBOW + ["--duration", "1.5", "--out", str(out), "--quiet"] + extra) == 0
+        s[name] = json.loads((out / "summary.json").read_text())
+    for key in ("rise_time_s", "settling_time_s", "peak_excitation_extensor"):
+        # the same samples up to the onset (the runs are identical until then): equal to rounding
+        assert s["pushed"][key] == pytest.approx(s["plain"][key], abs=1e-12), key
+    # the unperturbed run creeps 3e-6 deg past the target during the hold; the pushed one went 4.3 deg past
+    assert s["pushed"]["overshoot_deg"] < 1e-5
+    assert s["pushed"]["step_metrics_until_s"] == 0.8
+    assert s["pushed"]["perturbation"]["max_deviation_deg"] > 5.0  # the pulse did push it

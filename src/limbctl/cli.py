@@ -400,6 +400,8 @@ def _report_extras(summary: dict, log, spec: str | None) -> None:
                if rt is not None and math.isfinite(rt) else f"not back within {tol:g} deg of the reference by the end")
         log(f"perturbation {spec}: onset {p['onset_s']:g} s, max deviation {p['max_deviation_deg']:.3f} deg{worst}, "
             f"{rec}")
+        if "step_metrics_until_s" in summary:
+            log(f"(the step metrics above end at the perturbation's onset, {summary['step_metrics_until_s']:g} s)")
 
 
 def _experiment(args) -> int:

@@ -208,14 +208,19 @@ def summarize(result: SimResult, hold_window: float = 0.1) -> dict:
     q = np.degrees(result.q[:, 0])
     q0, q1 = float(q[0]), float(np.degrees(result.target[-1, 0]))
     tail = t >= t[-1] - hold_window
+    # the step's metrics end where a perturbation begins (its own metrics are in "perturbation")
+    t_p = result.meta.get("perturbation_onset_s")
+    windowed = t_p is not None and np.count_nonzero(t < t_p) >= 2
+    w = t < t_p if windowed else np.ones(t.size, bool)
     s = {
         "final_deg": float(q[-1]),
-        "rise_time_s": rise_time(t, q, q0, q1),
-        "settling_time_s": settling_time(t, q, q0, q1),
-        "overshoot_deg": overshoot(q, q0, q1),
+        "rise_time_s": rise_time(t[w], q[w], q0, q1),
+        "settling_time_s": settling_time(t[w], q[w], q0, q1),
+        "overshoot_deg": overshoot(q[w], q0, q1),
+        "step_metrics_until_s": float(t_p) if windowed else float(t[-1]),
     }
     for j, m in enumerate(MUSCLES):
-        s[f"peak_excitation_{m}"] = float(result.excitation[:-1, j].max())
+        s[f"peak_excitation_{m}"] = float(result.excitation[:-1, j][w[:-1]].max())
     for j, m in enumerate(MUSCLES):
         s[f"steady_excitation_{m}"] = float(result.excitation[tail, j].mean())
     s["saturated_fraction"] = float(np.any(result.saturated[:-1], axis=1).mean())
