@@ -76,14 +76,15 @@ def test_malformed_dask_address_is_one_line(tmp_path, capsys):
 
 # --- Ctrl-C -----------------------------------------------------------------------------------------
 
-def _interrupt(argv, cwd: Path, ready: str, timeout: float = 120.0):
+def _interrupt(argv, cwd: Path, ready: str, timeout: float = 120.0, group: bool = False):
     """Run the CLI in a subprocess, send SIGINT once ``ready`` shows on its stderr (it is working).
 
+    ``group``: send it to the whole process group, workers included, as a terminal's Ctrl-C does.
     Returns ``(exit status, stderr)``. Bounded: the process is killed after ``timeout`` [s].
     """
     env = {**os.environ, "PYTHONPATH": str(SRC), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     proc = subprocess.Popen([sys.executable, "-m", "limbctl.cli", *argv], cwd=cwd, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=group)
     err = b""
     deadline = time.monotonic() + timeout
     try:
@@ -95,11 +96,14 @@ def _interrupt(argv, cwd: Path, ready: str, timeout: float = 120.0):
                 assert chunk, f"exited before it was interrupted: {err.decode(errors='replace')}"
                 err += chunk
         time.sleep(0.5)  # well inside the work
-        proc.send_signal(signal.SIGINT)
+        if group:
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(signal.SIGINT)
         _, rest = proc.communicate(timeout=timeout)
     finally:
         if proc.poll() is None:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL) if group else proc.kill()
             proc.wait()
     return proc.returncode, (err + rest).decode(errors="replace")
 
@@ -132,6 +136,19 @@ def test_ctrl_c_while_animate_renders_leaves_nothing(tmp_path):
     assert "Traceback" not in err, err
     assert _last_line(err) == "limbctl animate: interrupted; nothing written", err
     assert not out.exists() or not any(out.iterdir()), sorted(p.name for p in out.iterdir())
+
+
+def test_ctrl_c_during_osu2004_stops_the_workers_too(tmp_path):
+    out = tmp_path / "out"
+    # 300 trials x 12 runs take minutes: Ctrl-C reaches the parent and its worker processes
+    t0 = time.monotonic()
+    rc, err = _interrupt(["experiment", "osu2004", "--trials", "300", "--out", str(out)], tmp_path, "osu2004:",
+                         group=True)
+    assert rc == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err  # no worker's traceback either
+    assert _last_line(err) == "limbctl experiment: interrupted; nothing written", err
+    assert not out.exists() or not any(out.iterdir())
+    assert time.monotonic() - t0 < 60.0  # queued trials are cancelled, not run
 
 
 # --- messages that named the wrong thing ------------------------------------------------------------

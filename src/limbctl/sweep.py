@@ -37,6 +37,7 @@ def _ignore_sigint() -> None:
     """Worker initializer: Ctrl-C is the parent's to handle (it cancels the sweep); a worker
     that took it too would print its own traceback."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def check_dask_address(address: str) -> str:
@@ -62,16 +63,23 @@ def run(fn: Callable, tasks: Sequence, backend: Backend = Backend.PROCESSES, add
                 results[i] = fn(t)
                 bar.update()
         elif backend is Backend.PROCESSES:
-            with ProcessPoolExecutor(max_workers=workers or os.cpu_count(), initializer=_ignore_sigint) as pool:
-                futs = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
+            pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count(), initializer=_ignore_sigint)
+            try:
+                # the workers start during submit: they inherit SIGINT blocked until they ignore it,
+                # so a Ctrl-C then is the parent's alone (delivered here once unblocked)
+                signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
                 try:
-                    for f in as_completed(futs):
-                        results[futs[f]] = f.result()
-                        bar.update()
-                except BaseException:
-                    # Ctrl-C or a failed task: drop the queued tasks, wait only for the running ones
-                    pool.shutdown(wait=True, cancel_futures=True)
-                    raise
+                    futs = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
+                finally:
+                    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+                for f in as_completed(futs):
+                    results[futs[f]] = f.result()
+                    bar.update()
+            except BaseException:
+                # Ctrl-C or a failed task: drop the queued tasks, wait only for the running ones
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+            pool.shutdown(wait=True)
         else:
             try:
                 from distributed import Client, as_completed as dask_completed
