@@ -49,9 +49,10 @@ def _nonnegative(text: str) -> float:
 
 
 WN_RANGE_RAD_S = (1e-3, 1e4)
-"""Accepted ``--wn`` [rad/s]. Below it the gains ``3 wn^2, 3 wn, wn^3`` describe no
-controller (1e-300 underflows to 0); above it no control period in use could follow.
-A loop too fast for its period still diverges, and says so."""
+"""Accepted ``--wn`` [rad/s]: a sanity range (time constants from 1000 s to 0.1 ms), not a
+stability bound. Far below it the gains ``3 wn^2, 3 wn, wn^3`` describe no controller (1e-300
+underflows to 0). Within it, a loop too fast for its ``--dt`` saturates (the summary's saturated
+fraction says so; 0.999 at 1e4 rad/s and 1 ms) or diverges (``SimulationDiverged``)."""
 
 
 def _within(lo: float, hi: float, unit: str):

@@ -157,11 +157,6 @@ def _spec(p: Perturbation) -> str:
     return f"pulse:{p.t0:g}:{p.duration:g}:{torque}"
 
 
-def describe(perts) -> str:
-    """The perturbations as one ``;``-separated spec (for messages)."""
-    return ";".join(_spec(p) for p in perts)
-
-
 def joint_torque_fn(perts, joint_names: tuple[str, ...], dt: float):
     """``t -> tau_ext`` [N m] ``(n_dof,)`` for the joint perturbations (None if there are none),
     held over control periods of ``dt`` [s]."""
