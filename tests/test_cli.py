@@ -58,7 +58,7 @@ BAD = [
     (["reproduce", "--gravity", "sideways"], "invalid choice 'sideways' (choose from horizontal, vertical)"),
     (["reproduce", "--allocation", "magic"], "invalid choice 'magic' (choose from select, pinv)"),
     (["reproduce", "--curves", "hill"], "invalid choice 'hill' (choose from thelen, degroote)"),
-    (["reproduce", "--dt", "0.01", "--duration", "0.001"], "dt must be <= duration"),
+    (["reproduce", "--dt", "0.01", "--duration", "0.001"], "--dt must be <= --duration"),
     (["simulate", "--start-deg", "97", "--target-deg", "41", "--kp", "10"], "--kp, --kd and --ki must be given together"),
     (["simulate", "--start-deg", "97", "--target-deg", "41", "--kp", "1", "--kd", "1", "--ki", "5"], "kd*kp > ki"),
     (["simulate", "--start-deg", "97", "--target-deg", "41", "--stiffness", "-5"], "--stiffness must be >= 0 N m/rad"),

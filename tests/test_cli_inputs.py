@@ -159,6 +159,8 @@ def test_ctrl_c_during_osu2004_stops_the_workers_too(tmp_path):
     (["animate", "--height", "0.01"], ["argument --height: must be within [1.2, 2.3] m", "'0.01'"]),
     (["animate", "--mass", "2000"], ["argument --mass: must be within [30, 200] kg", "'2000'"]),
     (["animate", "--fps", "0"], ["argument --fps: must be an integer within [1, 1000]", "'0'"]),
+    (["animate", "--dt", "0.05"], ["--dt (0.05 s) must be <= 1/--fps (0.0333333 s)"]),
+    (["animate", "--duration", "0.0004"], ["--duration (0.0004 s) must be at least one control period (--dt 0.001 s)"]),
     (["animate", "--no-video", "--perturb", "push:nobody:0.5:0.1:0,20,0"],
      ["--perturb 'push:nobody:0.5:0.1:0,20,0': unknown body 'nobody'; allowed: pelvis, torso, head", "hand_r"]),
     (["animate", "--no-video", "--perturb", "pulse:0.5:0.1:knee=3"],

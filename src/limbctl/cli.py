@@ -372,7 +372,8 @@ def _round_duration(args, log) -> None:
         return
     n = round(args.duration / args.dt)
     if n < 1:
-        return  # shorter than one period: the task refuses it, naming dt and duration
+        raise LimbctlError(f"--duration ({args.duration:g} s) must be at least one control period "
+                           f"(--dt {args.dt:g} s): --dt must be <= --duration")
     whole = n * args.dt
     if abs(whole - args.duration) > 1e-9 * args.duration:
         log(f"--duration {args.duration:g} s is not a whole number of --dt {args.dt:g} s periods; "
@@ -484,6 +485,9 @@ def _animate(args) -> int:
 
     check_out_dir(args.out)  # fail early, before simulating; create nothing yet
     log = _log(args)
+    if args.dt > 1.0 / args.fps:
+        raise LimbctlError(f"--dt ({args.dt:g} s) must be <= 1/--fps ({1.0 / args.fps:.6g} s): one frame per "
+                           "control period at least")
     _round_duration(args, log)
     cfg = am.config(motion=args.motion, duration=args.duration, fps=args.fps, dt=args.dt, wn=args.wn,
                     height=args.height, mass=args.mass, short_range_stiffness=args.short_range_stiffness,
