@@ -151,6 +151,20 @@ def test_ctrl_c_during_osu2004_stops_the_workers_too(tmp_path):
     assert time.monotonic() - t0 < 60.0  # queued trials are cancelled, not run
 
 
+def test_ctrl_c_after_the_outputs_landed_says_so(tmp_path, capsys, monkeypatch):
+    from limbctl.experiments import elbow_extension as ex
+
+    def interrupted(summary):
+        raise KeyboardInterrupt  # Ctrl-C while the summary is printed, after the output set landed
+
+    monkeypatch.setattr(ex, "summary_table", interrupted)
+    out = tmp_path / "out"
+    assert main(ELBOW + ["--duration", "0.05", "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert err == f"limbctl simulate: interrupted; {out} was written in full\n"
+    assert (out / "summary.json").exists()
+
+
 # --- messages that named the wrong thing ------------------------------------------------------------
 
 @pytest.mark.parametrize("argv,fragments", [

@@ -161,8 +161,8 @@ def _add_task_flags(p: argparse.ArgumentParser) -> None:
                    help="control period [s]; excitations are held over it (default 0.001)")
     p.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=None, metavar="RAD_S",
                    help=f"closed-loop natural frequency [rad/s] in [{WN_RANGE_RAD_S[0]:g}, {WN_RANGE_RAD_S[1]:g}]: "
-                        f"PID poles all at -wn, and the bandwidth of the smoothed step; with --kp/--kd/--ki only the "
-                        f"latter (default {DEFAULT_WN:g})")
+                        f"PID poles all at -wn, and the bandwidth of the smoothed step; with --kp/--kd/--ki (simulate) "
+                        f"only the latter (default {DEFAULT_WN:g})")
     p.add_argument("--gravity", type=plane_t, default=GravityPlane.HORIZONTAL, metavar="|".join(plane_c),
                    help="movement plane: horizontal (no gravity torque) or vertical with the upper arm "
                         "hanging (default horizontal)")
@@ -381,7 +381,9 @@ def _round_duration(args, log) -> None:
         args.duration = whole
 
 
-def _report_removed(out, log) -> None:
+def _report_removed(out, log, args) -> None:
+    """Record that ``out`` was committed (for an interrupt's message) and say which stale members went."""
+    args.written = str(out.directory)
     if out.removed:
         log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
 
@@ -419,7 +421,7 @@ def _experiment(args) -> int:
         with OutputSet(args.out, OUTPUT_SETS["velocity"]) as out:
             dv.plot(results, out)
             out.write_text("summary.json", json_text(summary))
-        _report_removed(out, log)
+        _report_removed(out, log, args)
         if not args.quiet:
             for T, s in summary.items():
                 b = s["bursts"]
@@ -442,7 +444,7 @@ def _experiment(args) -> int:
 
         with open(out.path("osu2004.npz"), "wb") as fh:
             np.savez_compressed(fh, **osu2004.flat(result))
-    _report_removed(out, log)
+    _report_removed(out, log, args)
     if not args.quiet:
         for lin in result["linearizations"]:
             r = result[lin]
@@ -476,6 +478,7 @@ def _bench(args) -> int:
     print(bench.table(result))
     if args.json:
         atomic_write_text(args.json, json_text(result))
+        args.written = args.json
     return 0
 
 
@@ -506,7 +509,7 @@ def _animate(args) -> int:
     with OutputSet(args.out, OUTPUT_SETS["animate"]) as out:
         am.write_outputs(result, plant, summary, cfg, out, video=not args.no_video, log=log,
                          progress=not args.quiet)
-    _report_removed(out, log)
+    _report_removed(out, log, args)
     if not args.quiet:
         print(am.summary_table(summary))
         _report_extras(summary, log, args.perturb)
@@ -614,7 +617,7 @@ def _run_task(args, start_deg: float, target_deg: float) -> int:
     summary = ex.summarize(result)
     with OutputSet(args.out, OUTPUT_SETS["elbow"]) as out:
         ex.write_outputs(result, summary, out)
-    _report_removed(out, log)
+    _report_removed(out, log, args)
     if not args.quiet:
         print(ex.summary_table(summary))
         _report_extras(summary, log, getattr(args, "perturb", None))
@@ -626,7 +629,7 @@ def _run_task(args, start_deg: float, target_deg: float) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     # MuJoCo picks its OpenGL backend at import: this command renders offscreen only
     os.environ.setdefault("MUJOCO_GL", "egl")
-    command = None
+    command, args = None, None
     try:
         parser = _build_parser()
         args = parser.parse_args(argv)
@@ -643,7 +646,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         # every output set is written to temporary names and renamed only once complete, and
         # removed on an exception: an interrupted run leaves nothing
         _close_progress_bars()
-        print(f"limbctl{' ' + command if command else ''}: interrupted; nothing written", file=sys.stderr)
+        written = getattr(args, "written", None)  # committed in full before the interrupt came
+        what = f"{written} was written in full" if written else "nothing written"
+        print(f"limbctl{' ' + command if command else ''}: interrupted; {what}", file=sys.stderr)
         return 130
 
 
