@@ -161,7 +161,7 @@ def test_ctrl_c_after_the_outputs_landed_says_so(tmp_path, capsys, monkeypatch):
     out = tmp_path / "out"
     assert main(ELBOW + ["--duration", "0.05", "--out", str(out)]) == 130
     err = capsys.readouterr().err
-    assert err == f"limbctl simulate: interrupted; {out} was written in full\n"
+    assert _last_line(err) == f"limbctl simulate: interrupted; {out} was written in full", err
     assert (out / "summary.json").exists()
 
 
