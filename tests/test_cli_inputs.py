@@ -159,7 +159,11 @@ def test_ctrl_c_after_the_outputs_landed_says_so(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(ex, "summary_table", interrupted)
     out = tmp_path / "out"
-    assert main(ELBOW + ["--duration", "0.05", "--out", str(out)]) == 130
+    try:
+        rc = main(ELBOW + ["--duration", "0.05", "--out", str(out)])
+    except KeyboardInterrupt:  # caught here, or pytest would stop the whole session
+        pytest.fail("KeyboardInterrupt escaped main")
+    assert rc == 130
     err = capsys.readouterr().err
     assert _last_line(err) == f"limbctl simulate: interrupted; {out} was written in full", err
     assert (out / "summary.json").exists()
