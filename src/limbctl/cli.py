@@ -51,8 +51,8 @@ def _nonnegative(text: str) -> float:
 WN_RANGE_RAD_S = (1e-3, 1e4)
 """Accepted ``--wn`` [rad/s]: a sanity range (time constants from 1000 s to 0.1 ms), not a
 stability bound. Far below it the gains ``3 wn^2, 3 wn, wn^3`` describe no controller (1e-300
-underflows to 0). Within it, a loop too fast for its ``--dt`` saturates (the summary's saturated
-fraction says so; 0.999 at 1e4 rad/s and 1 ms) or diverges (``SimulationDiverged``)."""
+underflows to 0). Within it, a loop too fast for its ``--dt`` is refused by the stability check
+(:mod:`limbctl.stability`, which names both flags)."""
 
 
 def _within(lo: float, hi: float, unit: str):
@@ -305,6 +305,10 @@ def _build_parser() -> argparse.ArgumentParser:
                          "local processes; results are identical seed for seed")
     xp.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
+    sub.add_parser(
+        "precompile", help="compile the Numba kernels ahead (a fresh install's first run; later runs load them)",
+        description="Compile and cache every Numba kernel the demo's commands use, with a progress line per "
+                    "step. Otherwise each compiles on its first call (seconds on a fresh install).")
     bp = sub.add_parser(
         "bench", help="speed vs MuJoCo and OpenSim on the same task, in one process",
         description="Time limbctl (one limb, a batch, the avatar) against MuJoCo's native muscles and "
@@ -513,6 +517,7 @@ def _animate(args) -> int:
     if not args.quiet:
         print(am.summary_table(summary))
         _report_extras(summary, log, args.perturb)
+        _print_warnings(summary)
         print(f"wrote {args.out}/")
     return 0
 
@@ -600,6 +605,12 @@ def _check_cocontraction(cfg) -> None:
                        f"got {cfg.cocontraction:g}")
 
 
+def _print_warnings(summary: dict) -> None:
+    """A run's warnings (target not reached, joint out of range), one line each, also in summary.json."""
+    for w in summary.get("warnings", []):
+        print(f"warning: {w}")
+
+
 def _run_task(args, start_deg: float, target_deg: float) -> int:
     from limbctl.experiments import elbow_extension as ex
     from limbctl.io import OutputSet, check_out_dir
@@ -621,6 +632,7 @@ def _run_task(args, start_deg: float, target_deg: float) -> int:
     if not args.quiet:
         print(ex.summary_table(summary))
         _report_extras(summary, log, getattr(args, "perturb", None))
+        _print_warnings(summary)
         print(f"wrote {args.out}/: elbow_extension.csv, elbow_extension.npz, fig1_position.png, "
               "fig2_excitations.png, summary.json")
     return 0
@@ -674,6 +686,11 @@ def _dispatch(parser: argparse.ArgumentParser, args) -> int:
             return _animate(args)
         if args.command == "bench":
             return _bench(args)
+        if args.command == "precompile":
+            from limbctl.kernels import precompile
+
+            precompile(log=lambda m: print(m, flush=True))
+            return 0
         if args.command == "experiment":
             return _experiment(args)
     except (LimbctlError, SimulationDiverged) as exc:

@@ -20,12 +20,14 @@ from limbctl.activation import ActivationParams
 from limbctl.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
+from limbctl.metrics import RANGE_TOLERANCE_DEG, REACH_TOLERANCE_DEG, left_range
 from limbctl.models import avatar
 from limbctl.motion import Motion, MotionReference, load_motion
 from limbctl.muscle import CurveSet, MuscleParams
 from limbctl.perturbations import Kind, joint_torque_fn, onset
 from limbctl.simulation import SimResult, simulate
 from limbctl.skeleton import JointMuscles, SkeletonPlant
+from limbctl.stability import check_control_period
 
 @dataclass(frozen=True)
 class AvatarTaskConfig:
@@ -85,6 +87,9 @@ class AvatarTaskConfig:
             raise LimbctlError(f"fps must be an integer within [1, 1000], got {self.fps!r}")
         if self.dt > 1.0 / self.fps:
             raise LimbctlError(f"dt must be <= 1/fps ({1.0 / self.fps:g} s), got {self.dt:g}")
+        # MuJoCo steps once per period with the forces at its start (limbctl.stability)
+        g, act = PIDGains.critically_damped(self.wn), ActivationParams()
+        check_control_period(g.kp, g.kd, g.ki, self.dt, {act.tau_act, act.tau_deact}, n_sub=1, wn=self.wn)
 
 
 def config(**overrides) -> AvatarTaskConfig:
@@ -116,13 +121,20 @@ def build(cfg: AvatarTaskConfig):
     return plant, controller, motion, MotionReference(motion)
 
 
-def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = None
+def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = None, warm_up: bool = True
         ) -> tuple[SimResult, SkeletonPlant, Motion]:
-    """Simulate the motion; the result's ``meta`` holds the wall time.
+    """Simulate the motion; the result's ``meta`` holds the simulation's wall time ``wall_s`` [s].
 
     ``out``: an earlier result of the same motion to record over (compiled loop only; see
-    :func:`limbctl.kernels.simulate_skeleton`).
+    :func:`limbctl.kernels.simulate_skeleton`). ``warm_up``: first run the same motion for
+    two control periods, which compiles every Numba kernel it uses (or loads them from the
+    cache), and record that time as ``meta["compile_load_s"]`` [s], apart from ``wall_s``.
     """
+    compile_load = None
+    if warm_up:
+        t0 = time.perf_counter()
+        run(replace(cfg, duration=2 * cfg.dt), warm_up=False)
+        compile_load = time.perf_counter() - t0
     plant, controller, motion, reference = build(cfg)
     duration = cfg.duration if cfg.duration is not None else motion.one_pass_duration()
     names = plant.joint_names
@@ -142,7 +154,9 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
                        external_torque=joint_torque_fn(cfg.perturbations, names, cfg.dt), progress=progress,
                        meta=meta)
     wall = time.perf_counter() - t0
-    res.meta.update(wall_s=wall, phases=[(t, motion.phases[k].name) for t, k in reference.history])
+    res.meta.update(wall_s=wall, compile_load_s=compile_load,
+                    phases=[(t, motion.phases[k].name) for t, k in reference.history],
+                    joint_range_deg=np.degrees(plant.joint_range).tolist())
     return res, plant, motion
 
 
@@ -163,12 +177,45 @@ def summarize(result: SimResult, cfg: AvatarTaskConfig) -> dict:
         "simulated_s": sim_s,
         "wall_s": wall,
         "real_time_factor": sim_s / wall if wall > 0 else float("nan"),
+        "compile_load_s": result.meta.get("compile_load_s"),
         "dt_s": cfg.dt,
         "wn_rad_s": cfg.wn,
         "linearization": cfg.linearization.value,
         "phases": result.meta.get("phases", []),
+        **outcome(result),
         **_perturbation_summary(result, cfg),
     }
+
+
+def outcome(result: SimResult) -> dict:
+    """Did the avatar end on its pose, and did every joint stay in its range.
+
+    ``final_error_deg``: the largest joint error [deg] to the pose commanded at the end
+    (``final_error_joint``), against :data:`limbctl.metrics.REACH_TOLERANCE_DEG`
+    (``reached_target``; a run cut short of its last pose ends away from it too);
+    ``left_range``: ``None``, or the first joint more than
+    :data:`~limbctl.metrics.RANGE_TOLERANCE_DEG` past its range. ``warnings``: one line each.
+    """
+    err = np.degrees(np.abs(result.q[-1] - result.target[-1]))
+    j = int(np.argmax(err))
+    o = {"final_error_deg": float(err[j]), "final_error_joint": result.joint_names[j],
+         "reached_target": bool(err[j] <= REACH_TOLERANCE_DEG), "reach_tolerance_deg": REACH_TOLERANCE_DEG,
+         "left_range": None, "warnings": []}
+    if not o["reached_target"]:
+        o["warnings"].append(f"the run ends {err[j]:.3g} deg from its last pose on {result.joint_names[j]} "
+                             f"(tolerance {REACH_TOLERANCE_DEG:g} deg): it did not reach the pose")
+    rng = result.meta.get("joint_range_deg")
+    if rng is not None:
+        rng = np.asarray(rng)
+        lr = left_range(result.t, np.degrees(result.q), rng[:, 0], rng[:, 1], RANGE_TOLERANCE_DEG)
+        if lr is not None:
+            name, (lo, hi) = result.joint_names[lr["joint"]], rng[lr["joint"]]
+            o["left_range"] = {"joint": name, "t_s": lr["t_s"], "angle_deg": lr["extreme"],
+                               "angle_t_s": lr["extreme_t_s"], "range_deg": [float(lo), float(hi)],
+                               "tolerance_deg": RANGE_TOLERANCE_DEG}
+            o["warnings"].append(f"{name} left its range [{lo:g}, {hi:g}] deg at t={lr['t_s']:.4g} s and reached "
+                                 f"{lr['extreme']:.1f} deg at t={lr['extreme_t_s']:.4g} s")
+    return o
 
 
 def _perturbation_summary(result: SimResult, cfg: AvatarTaskConfig) -> dict:
@@ -235,7 +282,9 @@ def summary_table(summary: dict) -> str:
         ("worst max tracking error", f"{mx[worst]:.3f} deg ({worst})"),
         ("saturated fraction", f"{summary['saturated_fraction']:.3f}"),
         ("simulated / wall", f"{summary['simulated_s']:.2f} s / {summary['wall_s']:.3f} s"),
-        ("real-time factor", f"{summary['real_time_factor']:.0f}x"),
+        ("real-time factor", f"{summary['real_time_factor']:.0f}x (the simulation alone)"),
+        *([("Numba compile / cache load", f"{summary['compile_load_s']:.2f} s, before the simulation and not "
+                                          "in its wall time")] if summary.get("compile_load_s") is not None else []),
         ("video", str(summary.get("video"))),
     ]
     w = max(len(k) for k, _ in rows)
