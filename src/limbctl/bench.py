@@ -4,12 +4,22 @@ Every elbow case is the paper's task -- 97 -> 41 deg, 1 s simulated, 1 kHz
 control, Table 1 with the parallel-axis inertia (0.054 kg m^2, the inertia
 MuJoCo and OpenSim bodies have), horizontal plane, the same
 feedback-linearizing PID (all poles at -20 rad/s) and pulling-muscle
-allocation -- and must end within 1 deg of 41 deg to count. Timings are the
-median of repeated runs of the stepped loop only (model building excluded).
+allocation -- and must end within 1 deg of 41 deg, or the bench refuses to
+report (:class:`PeerDoesNotTrack`). Timings are the median of repeated runs
+of the stepped loop only (model building excluded).
+
+Each engine has the rows its user could write (:class:`PeerKind`): a lean
+Python loop over the engine's API, for MuJoCo the same law compiled calling
+MuJoCo's C functions by symbol, and the engine's floor -- the engine replaying
+the controls of the lean run, with no controller at all (it retraces the run).
+The rows of limbctl's own Python controller over each engine's muscles are kept,
+labelled as such. :func:`peer_summary` gives limbctl's ratio to the strongest
+row of each engine: the fastest controller, and apart from it the floor.
 """
 
 from __future__ import annotations
 
+import enum
 import math
 import os
 import platform
@@ -23,6 +33,7 @@ from importlib import metadata
 import numpy as np
 from numba import njit
 
+from limbctl.errors import LimbctlError
 from limbctl.controller import Allocation, FeedbackLinearizingController, PIDGains, holding_activation
 from limbctl.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel, Integrator, pack
 from limbctl.mjlib import mj_step1, mj_step2
@@ -49,6 +60,8 @@ class BenchConfig:
         Chain lengths of the DOF scaling table.
     peers : bool
         Run the MuJoCo and OpenSim peers.
+    opensim_repeats : int
+        Timed rounds of the OpenSim lean loop and floor (~0.3 s and ~0.1 s each).
     """
 
     repeats: int = 20
@@ -56,10 +69,44 @@ class BenchConfig:
     batch_sizes: tuple[int, ...] = (1, 10, 100, 1_000, 10_000, 100_000)
     dof_counts: tuple[int, ...] = (5, 10, 25, 50)
     peers: bool = True
+    opensim_repeats: int = 3
 
     @classmethod
     def quick(cls) -> "BenchConfig":
-        return cls(repeats=3, batch=200, batch_sizes=(1, 10, 100, 1_000), dof_counts=(5, 25), peers=True)
+        return cls(repeats=3, batch=200, batch_sizes=(1, 10, 100, 1_000), dof_counts=(5, 25), peers=True,
+                   opensim_repeats=1)
+
+
+class PeerKind(enum.Enum):
+    """What an elbow row of the bench is."""
+
+    LIMBCTL = "limbctl"
+    """limbctl's compiled loop (its own Hill muscles and rigid body)."""
+    LEAN_PYTHON = "lean Python loop"
+    """The law written directly against the engine's Python API, as its user would."""
+    COMPILED = "compiled controller on the engine"
+    """The same law in Numba calling the engine's C functions by symbol."""
+    FLOOR = "engine floor"
+    """The engine alone replaying the lean run's controls: no controller, not a controller row."""
+    LIMBCTL_CONTROLLER = "limbctl's Python controller over the engine"
+    """limbctl's ``FeedbackLinearizingController`` stepping the engine's muscles through a Plant."""
+
+
+class PeerDoesNotTrack(LimbctlError):
+    """An elbow row did not end within :data:`TRACK_TOL_DEG` of the target: it is no comparison."""
+
+
+TRACK_TOL_DEG = 1.0
+"""A row does the task if it ends within this of 41 deg [deg]."""
+
+HYFYDY_ANCHOR = {
+    "case": "Hyfydy (SCONE's engine): reflex-controlled gait model, one core of an Intel i7",
+    "real_time_factor": 150.0,
+    "measured_here": False,
+    "source": "https://hyfydy.com/features/ (\"reflex-based gait simulations in 150x real-time (Intel i7 CPU, "
+              "single-core)\")",
+}
+"""A published figure for context (published, not measured here: other model, task and machine)."""
 
 
 def _params() -> ElbowParams:
@@ -102,8 +149,8 @@ def case_single(cfg: BenchConfig, integrator: Integrator) -> dict:
 
     run()
     wall = _median_time(run, max(cfg.repeats, 5))
-    return {"case": f"limbctl single limb ({integrator.name.lower()})", "wall_per_sim_s": wall,
-            "steps_per_s": N_STEPS / wall, "unit": "limb-steps", "final_deg": math.degrees(q[-1])}
+    return _row(f"limbctl single limb ({integrator.name.lower()})", "limbctl", PeerKind.LIMBCTL, wall,
+                math.degrees(q[-1]))
 
 
 def batch_inputs(n: int, rng: np.random.Generator):
@@ -141,8 +188,16 @@ def case_batch(cfg: BenchConfig, rng: np.random.Generator) -> dict:
     run()
     wall = _median_time(run, max(1, cfg.repeats // 5))
     err = float(np.max(np.abs(np.degrees(qo - targets))))
-    return {"case": f"limbctl batch of {cfg.batch} limbs (euler)", "wall_per_sim_s": wall,
-            "steps_per_s": cfg.batch * N_STEPS / wall, "unit": "limb-steps", "max_final_error_deg": err}
+    return {"case": f"limbctl batch of {cfg.batch} limbs (euler)", "engine": "limbctl", "kind": PeerKind.LIMBCTL.value,
+            "wall_per_sim_s": wall, "steps_per_s": cfg.batch * N_STEPS / wall,
+            "real_time_factor": cfg.batch * DURATION / wall, "unit": "limb-steps", "max_final_error_deg": err}
+
+
+def _row(case: str, engine: str, kind: PeerKind, wall: float, final_deg: float, **extra) -> dict:
+    """One elbow row: ``wall`` [s] of the 1 s task."""
+    return {"case": case, "engine": engine, "kind": kind.value, "wall_per_sim_s": wall / DURATION,
+            "steps_per_s": N_STEPS / wall, "real_time_factor": DURATION / wall, "unit": "limb-steps",
+            "final_deg": final_deg, **extra}
 
 
 def _stepped_case(name: str, make_plant) -> dict:
@@ -157,28 +212,124 @@ def _stepped_case(name: str, make_plant) -> dict:
         t = time.perf_counter()
         res = simulate(plant, ctl, SmoothStep(Q0, Q1, WN), DURATION, DT)
         wall = time.perf_counter() - t
-    return {"case": name, "wall_per_sim_s": wall, "steps_per_s": N_STEPS / wall, "unit": "limb-steps",
-            "final_deg": math.degrees(res.q[-1, 0]),
+    return {"case": name, "wall_per_sim_s": wall, "steps_per_s": N_STEPS / wall, "real_time_factor": DURATION / wall,
+            "unit": "limb-steps", "final_deg": math.degrees(res.q[-1, 0]),
             "max_tracking_error_deg": float(np.degrees(np.max(np.abs(res.q - res.q_ref))))}
 
 
-def case_mujoco_native() -> dict:
+def _task():
+    from limbctl.peers.mujoco_loops import Task
+
+    return Task(Q0, Q1, WN, DT, N_STEPS)
+
+
+def case_mujoco(cfg: BenchConfig) -> list[dict]:
+    """MuJoCo's native-muscle elbow (:mod:`limbctl.peers.mujoco_elbow`): the lean Python loop, the
+    compiled loop and the floor (:mod:`limbctl.peers.mujoco_loops`) timed in interleaved rounds, then
+    limbctl's Python controller over the same muscles.
+
+    The floor is the faster of ``mj_step`` per period and ``mujoco.rollout`` (both are reported)."""
+    from limbctl.peers import mujoco_loops as ml
     from limbctl.peers.mujoco_elbow import elbow_plant
 
     # MuJoCo takes the inertia about the centre of mass: Table 1's 0.013 there is the 0.054 joint inertia
     params = ElbowParams.table1(GravityPlane.HORIZONTAL)
-    return _stepped_case("MuJoCo native muscles + Python loop (mj_step1/mj_step2)",
-                         lambda: elbow_plant(params, Q0, DT))
+    plant = elbow_plant(params, Q0, DT)
+    a0, m, task = holding_activation(plant), plant.model, _task()
+    ml.compiled(m, task, a0)  # compiles, or loads Numba's cache
+    walls: dict[str, list[float]] = {}
+    for _ in range(max(3, cfg.repeats // 2)):
+        lean = ml.lean_python(m, task, a0)
+        comp = ml.compiled(m, task, a0)
+        floors = ml.floor(m, task, a0, lean.ctrl)
+        for key, run in (("lean", lean), ("compiled", comp), *floors.items()):
+            walls.setdefault(key, []).append(run.wall_s)
+    wall = {k: float(np.median(v)) for k, v in walls.items()}
+    method = min(floors, key=lambda k: wall[k])
+    engine = "MuJoCo"
+    rows = [
+        _row("MuJoCo lean Python loop (mj_step1/mj_step2, mju_muscleGain)", engine, PeerKind.LEAN_PYTHON,
+             wall["lean"], lean.final_deg),
+        _row("MuJoCo compiled controller (Numba, mj_step1/mj_step2 by symbol)", engine, PeerKind.COMPILED,
+             wall["compiled"], comp.final_deg, deviation_from_lean_deg=abs(comp.final_deg - lean.final_deg)),
+        _row(f"MuJoCo floor: lean run's controls replayed ({'rollout' if method == ml.FloorMethod.ROLLOUT else 'mj_step'})",
+             engine, PeerKind.FLOOR, wall[method], floors[method].final_deg, floor_method=method,
+             floor_wall_per_sim_s={k: wall[k] / DURATION for k in floors},
+             retrace_error_deg=abs(floors[method].final_deg - lean.final_deg)),
+    ]
+    ctl = _stepped_case("limbctl's Python controller over MuJoCo's muscles (mj_step1/mj_step2)",
+                        lambda: elbow_plant(params, Q0, DT))
+    rows.append({**ctl, "engine": engine, "kind": PeerKind.LIMBCTL_CONTROLLER.value})
+    return rows
 
 
-def case_opensim() -> dict:
+def case_opensim(cfg: BenchConfig) -> list[dict]:
+    """The OpenSim elbow (:mod:`limbctl.peers.opensim_elbow`): the lean Python loop and the floor
+    (:mod:`limbctl.peers.opensim_loops`) in interleaved rounds, then limbctl's Python controller over it."""
+    engine = "OpenSim"
+    params = ElbowParams.table1(GravityPlane.HORIZONTAL)
     try:
+        from limbctl.peers import opensim_loops as ol
         from limbctl.peers.opensim_elbow import OpenSimElbowPlant
-        OpenSimElbowPlant(ElbowParams.table1(GravityPlane.HORIZONTAL), Q0)
+        OpenSimElbowPlant(params, Q0)
     except Exception as exc:  # the optional extra is missing, or OpenSim refused the model
-        return {"case": "OpenSim 4.6 Thelen2003Muscle, stepped", "skipped": f"{type(exc).__name__}: {exc}"}
-    return _stepped_case("OpenSim Thelen2003Muscle + PrescribedController, stepped",
-                         lambda: OpenSimElbowPlant(ElbowParams.table1(GravityPlane.HORIZONTAL), Q0))
+        return [{"case": "OpenSim 4.6 Thelen2003Muscle", "engine": engine, "skipped": f"{type(exc).__name__}: {exc}"}]
+    task = _task()
+    walls: dict[str, list[float]] = {"lean": [], "floor": []}
+    for _ in range(max(1, cfg.opensim_repeats)):
+        lean, y0 = ol.lean_python(params, task)
+        flo = ol.floor(params, task, y0, lean.ctrl)
+        walls["lean"].append(lean.wall_s)
+        walls["floor"].append(flo.wall_s)
+    wall = {k: float(np.median(v)) for k, v in walls.items()}
+    integ = ol.FASTEST.value
+    rows = [
+        _row(f"OpenSim lean Python loop (Manager per period, {integ})", engine, PeerKind.LEAN_PYTHON,
+             wall["lean"], lean.final_deg, integrator=integ, accuracy=ol.ACCURACY),
+        _row(f"OpenSim floor: lean run's controls replayed (piecewise linear, {integ})", engine,
+             PeerKind.FLOOR, wall["floor"], flo.final_deg, integrator=integ, accuracy=ol.ACCURACY,
+             retrace_error_deg=abs(flo.final_deg - lean.final_deg)),
+    ]
+    ctl = _stepped_case("limbctl's Python controller over OpenSim's Thelen2003Muscle (RungeKuttaMerson)",
+                        lambda: OpenSimElbowPlant(params, Q0))
+    rows.append({**ctl, "engine": engine, "kind": PeerKind.LIMBCTL_CONTROLLER.value})
+    return rows
+
+
+def check_tracking(cases: list[dict]) -> None:
+    """Flag every elbow row's ``tracks``; raise :class:`PeerDoesNotTrack` on the first that does not."""
+    for c in cases:
+        if "final_deg" in c:
+            err = abs(c["final_deg"] - math.degrees(Q1))
+        elif "max_final_error_deg" in c:
+            err = c["max_final_error_deg"]
+        else:
+            continue
+        c["tracks"] = bool(err < TRACK_TOL_DEG)
+        if not c["tracks"]:
+            raise PeerDoesNotTrack(f"bench case {c['case']!r} ends {err:.3f} deg from its target (allowed "
+                                   f"< {TRACK_TOL_DEG:g} deg): it does not do the task, so it is no comparison")
+
+
+def peer_summary(cases: list[dict]) -> dict:
+    """Per engine: limbctl's single limb (euler) against the strongest controller row (the fastest that
+    tracks), against the floor, and against the lean Python loop (each ratio = that row's cost per step
+    over limbctl's)."""
+    out = {}
+    for engine in ("MuJoCo", "OpenSim"):
+        rows = [c for c in cases if c.get("engine") == engine and "skipped" not in c and c.get("tracks")]
+        ctl = [c for c in rows if c["kind"] != PeerKind.FLOOR.value]
+        if not ctl:
+            continue
+        best = min(ctl, key=lambda c: c["wall_per_sim_s"])
+        entry = {"strongest_controller": best["case"], "ratio_to_strongest_controller": best["ratio_to_limbctl"]}
+        for kind, key in ((PeerKind.FLOOR, "floor"), (PeerKind.LEAN_PYTHON, "lean_python")):
+            hit = [c for c in rows if c["kind"] == kind.value]
+            if hit:
+                entry[key] = hit[0]["case"]
+                entry[f"ratio_to_{key}"] = hit[0]["ratio_to_limbctl"]
+        out[engine] = entry
+    return out
 
 
 @njit(cache=True)
@@ -433,18 +584,13 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
              ("single (rk4)", lambda: cases.append(case_single(cfg, Integrator.RK4))),
              ("batch", lambda: cases.append(case_batch(cfg, rng)))]
     if cfg.peers:
-        steps += [("MuJoCo peer", lambda: cases.append(case_mujoco_native())),
-                  ("OpenSim peer", lambda: cases.append(case_opensim()))]
+        steps += [("MuJoCo peers", lambda: cases.extend(case_mujoco(cfg))),
+                  ("OpenSim peers", lambda: cases.extend(case_opensim(cfg)))]
     steps += [("avatar", lambda: cases.extend(case_avatar(max(3, cfg.repeats // 2))))]
     for name, fn in steps:
         log(f"bench: {name} ...")
         fn()
-    # a case that does not do the task is no comparison: flag it
-    for c in cases:
-        if "final_deg" in c:
-            c["tracks"] = abs(c["final_deg"] - 41.0) < 1.0
-        elif "max_final_error_deg" in c:
-            c["tracks"] = c["max_final_error_deg"] < 1.0
+    check_tracking(cases)  # a case that does not do the task is no comparison: refuse to report
     # ratio of the cost per step to limbctl's: elbow cases to the single limb, avatar ones to limbctl's avatar
     ref = cases[0]["steps_per_s"]
     for c in cases:
@@ -454,7 +600,8 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
             c["ratio_to_limbctl"] = ref / c["steps_per_s"]
     log("bench: scaling ...")
     result = {"machine": machine(), "task": "elbow 97 -> 41 deg, 1 s at 1 kHz, wn 20 rad/s, parallel-axis inertia",
-              "cases": cases, "scaling_batch": scaling_batch(cfg, rng), "scaling_dof": scaling_dof(cfg)}
+              "cases": cases, "peer_summary": peer_summary(cases), "published": [HYFYDY_ANCHOR],
+              "scaling_batch": scaling_batch(cfg, rng), "scaling_dof": scaling_dof(cfg)}
     log("bench: start-up ...")
     result["startup"] = startup_times()
     return result
@@ -463,25 +610,36 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
 def table(result: dict) -> str:
     """The bench as text tables."""
     m = result["machine"]
+    w = max([60] + [len(c["case"]) for c in result["cases"] if "skipped" not in c])
     lines = [f"limbctl bench, {m['date']}, {m['cpu']} ({m['cores']} cores), Python {m['python']}, "
              + ", ".join(f"{k} {v}" for k, v in m["versions"].items() if v),
              f"task: {result['task']}", "",
-             f"{'case':<72} {'wall/sim s':>12} {'steps/s':>12} {'cost/step':>10} {'final':>9}",
-             f"{'':<72} {'':>12} {'':>12} {'x limbctl':>10} {'[deg]':>9}"]
+             f"{'case':<{w}} {'us per':>12} {'real-time':>10} {'steps/s':>10} {'ratio':>8} {'final':>9}",
+             f"{'':<{w}} {'sim s':>12} {'factor':>10} {'':>10} {'[1]':>8} {'[deg]':>9}"]
     for c in result["cases"]:
         if "skipped" in c:
-            lines.append(f"{c['case']:<72} skipped: {c['skipped']}")
+            lines.append(f"{c['case']:<{w}} skipped: {c['skipped']}")
             continue
         if "final_deg" in c:
             fin = f"{c['final_deg']:.3f}"
         elif "max_final_error_deg" in c:
             fin = f"+-{c['max_final_error_deg']:.3f}"
         else:
-            fin = f"RTF {c.get('real_time_factor', 0):.0f}x"
-        if c.get("tracks") is False:
-            fin += " NO TRACK"
-        lines.append(f"{c['case']:<72} {c['wall_per_sim_s'] * 1e6:>9.1f} us {c['steps_per_s']:>12.3g} "
-                     f"{c['ratio_to_limbctl']:>10.1f} {fin:>9}")
+            fin = ""
+        lines.append(f"{c['case']:<{w}} {c['wall_per_sim_s'] * 1e6:>12.1f} {c['real_time_factor']:>10.3g} "
+                     f"{c['steps_per_s']:>10.3g} {c['ratio_to_limbctl']:>8.1f} {fin:>9}")
+    lines.append("ratio: the row's cost per step over limbctl's single limb (euler); avatar rows: over limbctl's avatar")
+    for engine, p in result.get("peer_summary", {}).items():
+        text = (f"limbctl single limb vs {engine}: {p['ratio_to_strongest_controller']:.1f}x faster than its "
+                f"strongest controller ({p['strongest_controller']})")
+        if "ratio_to_floor" in p:
+            text += f"; {p['ratio_to_floor']:.1f}x its floor (no controller)"
+        if "ratio_to_lean_python" in p and p.get("lean_python") != p["strongest_controller"]:
+            text += f"; {p['ratio_to_lean_python']:.1f}x its lean Python loop"
+        lines.append(text)
+    for a in result.get("published", []):
+        lines.append(f"published, not measured here: {a['case']}, ~{a['real_time_factor']:.0f}x real time "
+                     f"({a['source']})")
     av = [c for c in result["cases"] if "overhead_vs_replay_pct" in c]
     if av:
         a = av[0]
