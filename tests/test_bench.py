@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from limbctl import bench
 from limbctl.cli import main
 
 
@@ -15,13 +16,14 @@ def bench_json(tmp_path_factory):
 
 
 def test_schema(bench_json):
-    assert {"machine", "task", "cases", "scaling_batch", "scaling_dof", "startup"} <= set(bench_json)
+    assert {"machine", "task", "cases", "peer_summary", "published", "scaling_batch", "scaling_dof",
+            "startup"} <= set(bench_json)
     m = bench_json["machine"]
     assert m["cores"] >= 1 and m["cpu"] and m["versions"]["numba"] and m["versions"]["mujoco"]
     for c in bench_json["cases"]:
         if "skipped" in c:
             continue
-        assert {"case", "wall_per_sim_s", "steps_per_s", "unit", "ratio_to_limbctl"} <= set(c)
+        assert {"case", "wall_per_sim_s", "steps_per_s", "real_time_factor", "unit", "ratio_to_limbctl"} <= set(c)
         assert c["wall_per_sim_s"] > 0 and c["steps_per_s"] > 0
     for r in bench_json["scaling_batch"]:
         assert {"limbs", "ns_per_limb_step", "limb_steps_per_s"} <= set(r)
@@ -33,8 +35,6 @@ def test_schema(bench_json):
 def test_every_elbow_case_does_the_task(bench_json):
     # a peer that does not track is not a comparison: final angle within 1 deg of 41 deg
     elbow = [c for c in bench_json["cases"] if c.get("unit") == "limb-steps"]
-    names = " ".join(c["case"] for c in elbow)
-    assert "MuJoCo native muscles" in names
     for c in elbow:
         if "batch" in c["case"]:
             assert c["max_final_error_deg"] < 1.0  # every limb of the batch ends within 1 deg of its target
@@ -43,11 +43,55 @@ def test_every_elbow_case_does_the_task(bench_json):
         assert c["tracks"] is True
 
 
-def test_opensim_peer_ran_and_tracked(bench_json):
+def _rows(bench_json, engine):
+    rows = [c for c in bench_json["cases"] if c.get("engine") == engine]
+    assert rows and not any("skipped" in c for c in rows), rows
+    return {bench.PeerKind(c["kind"]): c for c in rows}
+
+
+def test_mujoco_has_the_three_peer_rows_and_limbctls_controller_labelled(bench_json):
+    rows = _rows(bench_json, "MuJoCo")
+    K = bench.PeerKind
+    assert set(rows) == {K.LEAN_PYTHON, K.COMPILED, K.FLOOR, K.LIMBCTL_CONTROLLER}
+    assert "limbctl's Python controller" in rows[K.LIMBCTL_CONTROLLER]["case"]
+    # the floor replays the lean run's controls: MuJoCo's mj_step is mj_step1 + mj_step2, so the whole
+    # trajectory is the lean run's to the last bit (measured 0 rad); the compiled loop is the lean law
+    assert rows[K.FLOOR]["retrace_max_error_deg"] < 1e-9
+    assert rows[K.COMPILED]["deviation_from_lean_deg"] < 1e-6
+    assert set(rows[K.FLOOR]["floor_wall_per_sim_s"]) == {"mj_step per period, d.ctrl set",
+                                                          "mujoco.rollout over the whole control table"}
+
+
+def test_opensim_has_its_peer_rows(bench_json):
     pytest.importorskip("opensim")
-    cases = [c for c in bench_json["cases"] if "OpenSim" in c["case"]]
-    assert cases and "skipped" not in cases[0], cases
-    assert cases[0]["final_deg"] == pytest.approx(41.0, abs=1.0)
+    rows = _rows(bench_json, "OpenSim")
+    K = bench.PeerKind
+    assert set(rows) == {K.LEAN_PYTHON, K.FLOOR, K.LIMBCTL_CONTROLLER}
+    # open loop, the replay ends within 0.013 deg of the lean run (measured; test_peer_opensim)
+    assert rows[K.FLOOR]["retrace_error_deg"] < 0.05
+
+
+def test_summary_is_against_the_strongest_controller(bench_json):
+    for engine, p in bench_json["peer_summary"].items():
+        rows = [c for c in bench_json["cases"] if c.get("engine") == engine]
+        ctl = [c for c in rows if c["kind"] != bench.PeerKind.FLOOR.value]
+        best = min(ctl, key=lambda c: c["wall_per_sim_s"])
+        assert p["strongest_controller"] == best["case"]
+        # the ratio is that row's own (same float, copied)
+        assert p["ratio_to_strongest_controller"] == best["ratio_to_limbctl"]
+        assert "ratio_to_floor" in p
+    assert "MuJoCo" in bench_json["peer_summary"]
+    anchor = bench_json["published"][0]
+    assert "Hyfydy" in anchor["case"] and anchor["measured_here"] is False
+
+
+def test_a_row_that_does_not_track_is_refused():
+    rows = [{"case": "good", "final_deg": 41.2}, {"case": "drifts", "final_deg": 42.5}]
+    with pytest.raises(bench.PeerDoesNotTrack, match="'drifts' ends 1.500 deg"):
+        bench.check_tracking(rows)
+    assert rows[0]["tracks"] is True
+    with pytest.raises(bench.PeerDoesNotTrack, match="batch"):
+        bench.check_tracking([{"case": "batch", "max_final_error_deg": 3.0}])
 
 
 def test_dof_scaling_chains_track(bench_json):

@@ -159,3 +159,47 @@ def test_missing_opensim_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "opensim", None)  # `import opensim` now raises ImportError
     with pytest.raises(LimbctlError, match=r"pip install -e '\.\[bench\]'"):
         OpenSimElbowPlant()
+
+
+# --- the bench's OpenSim peers: the law written directly against OpenSim (limbctl.peers.opensim_loops) ---
+
+def _task():
+    from limbctl.peers.mujoco_loops import Task
+
+    return Task(math.radians(97.0), math.radians(41.0), 20.0, 1e-3, 1000)
+
+
+def test_lean_loop_is_limbctls_law_on_the_same_model():
+    from limbctl.peers import opensim_loops as ol
+
+    # the vertical plane, so that the lean loop's own gravity torque is exercised
+    lean, _ = ol.lean_python(ElbowParams.table1(GravityPlane.VERTICAL), _task(),
+                             method=ol.OpenSimIntegrator.RUNGE_KUTTA_MERSON)
+    res, _ = run_task(plane=GravityPlane.VERTICAL)
+    # the same law, integrator and accuracy as limbctl's controller over the OpenSim plant: the
+    # excitations agree to rounding (measured 4e-15) until the pulling muscle's choice, made on a
+    # torque near 0 while the compliant tendon settles (~20 ms), amplifies a last-bit difference
+    np.testing.assert_allclose(lean.ctrl[:20], res.excitation[:20], rtol=0, atol=1e-9)
+    # after which both track: the trajectories stay within 0.1 deg (measured 0.004 deg)
+    assert np.degrees(np.max(np.abs(lean.q - res.q[:, 0]))) < 0.1
+    assert lean.final_deg == pytest.approx(41.0, abs=1.0)
+
+
+def test_lean_loop_tracks_and_the_floor_retraces_it():
+    from limbctl.peers import opensim_loops as ol
+
+    params, task = ElbowParams.table1(GravityPlane.HORIZONTAL), _task()
+    lean, y0 = ol.lean_python(params, task)  # the bench's integrator (SemiExplicitEuler2)
+    # the requirement of a bench row: within 1 deg of 41 deg (measured 40.99999)
+    assert lean.final_deg == pytest.approx(41.0, abs=1.0)
+    flo = ol.floor(params, task, y0, lean.ctrl)  # the angle every 100 ms
+    # one integration over the held excitations (1 us ramps between periods), open loop, where the
+    # lean run restarts the integrator at every period: the two discretizations at accuracy 1e-5
+    # part by up to 0.11 deg mid-move, which nothing corrects in open loop (0.02 deg at 1e-6;
+    # measured), and end 0.005-0.013 deg apart, the closed loop's settled pose
+    off = np.degrees(np.abs(flo.q - lean.q[::100]))
+    assert off[-1] < 0.05, off  # the final angle: the retrace the bench reports
+    assert np.max(off) < 0.2, off
+    # and the check can fail: the controls one period late give another trajectory (0.37 deg at 0.1 s)
+    late = ol.floor(params, task, y0, np.vstack([lean.ctrl[:1], lean.ctrl[:-1]]))
+    assert np.max(np.degrees(np.abs(late.q - lean.q[::100]))) > 0.2

@@ -255,7 +255,8 @@ def case_mujoco(cfg: BenchConfig) -> list[dict]:
         _row(f"MuJoCo floor: lean run's controls replayed ({'rollout' if method == ml.FloorMethod.ROLLOUT else 'mj_step'})",
              engine, PeerKind.FLOOR, wall[method], floors[method].final_deg, floor_method=method,
              floor_wall_per_sim_s={k: wall[k] / DURATION for k in floors},
-             retrace_error_deg=abs(floors[method].final_deg - lean.final_deg)),
+             retrace_error_deg=abs(floors[method].final_deg - lean.final_deg),
+             retrace_max_error_deg=float(np.degrees(np.max(np.abs(floors[method].q - lean.q))))),
     ]
     ctl = _stepped_case("limbctl's Python controller over MuJoCo's muscles (mj_step1/mj_step2)",
                         lambda: elbow_plant(params, Q0, DT))
@@ -288,7 +289,8 @@ def case_opensim(cfg: BenchConfig) -> list[dict]:
              wall["lean"], lean.final_deg, integrator=integ, accuracy=ol.ACCURACY),
         _row(f"OpenSim floor: lean run's controls replayed (piecewise linear, {integ})", engine,
              PeerKind.FLOOR, wall["floor"], flo.final_deg, integrator=integ, accuracy=ol.ACCURACY,
-             retrace_error_deg=abs(flo.final_deg - lean.final_deg)),
+             retrace_error_deg=abs(flo.final_deg - lean.final_deg),
+             retrace_max_error_deg=float(np.degrees(np.max(np.abs(flo.q - lean.q[::100]))))),
     ]
     ctl = _stepped_case("limbctl's Python controller over OpenSim's Thelen2003Muscle (RungeKuttaMerson)",
                         lambda: OpenSimElbowPlant(params, Q0))

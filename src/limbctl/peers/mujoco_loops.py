@@ -286,7 +286,7 @@ def floor(m: mujoco.MjModel, task: Task, a0, ctrl: np.ndarray) -> dict[str, Run]
     for k in range(task.n_steps):
         d.ctrl[:] = ctrl[k]
         mujoco.mj_step(m, d, nstep=nstep)
-    q[-1] = d.qpos[0]
+        q[k + 1] = d.qpos[0]
     out[FloorMethod.MJ_STEP] = Run(q, np.empty((0, 2)), time.perf_counter() - t0)
 
     d = start(m, task, a0)
@@ -297,7 +297,6 @@ def floor(m: mujoco.MjModel, task: Task, a0, ctrl: np.ndarray) -> dict[str, Run]
     t0 = time.perf_counter()
     rollout.rollout(m, d, state0, ctrl[None], state=states)
     wall = time.perf_counter() - t0
-    qadr = 1 + 0  # FULLPHYSICS: time, then qpos
-    q = np.concatenate([[task.q0], states[0, :, qadr]])
+    q = np.concatenate([[task.q0], states[0, :, 1]])  # mjSTATE_FULLPHYSICS: time, then qpos
     out[FloorMethod.ROLLOUT] = Run(q, np.empty((0, 2)), wall)
     return out

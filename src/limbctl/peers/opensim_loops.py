@@ -22,7 +22,9 @@ state, and none runs limbctl's controller objects:
   ``PrescribedController`` driving each muscle with a ``PiecewiseLinearFunction`` of the
   excitations the lean run held (knots at both ends of every period, the second
   :data:`KNOT_GAP` before the next period's: a held excitation, up to a ramp that short),
-  the same integrator and accuracy.
+  the same integrator and accuracy. Open loop, it parts from the lean run (which restarts the
+  integrator at every period) by the integrator's error, nothing correcting it: measured up to
+  0.11 deg mid-move and 0.005-0.013 deg at the end at accuracy 1e-5 (0.02 deg at 1e-6).
 
 The law and its activation inversion are :mod:`limbctl.peers.mujoco_loops`' (paper eq. 3-5),
 with Thelen 2003's activation-dependent time constants, ``tau_act (0.5 + 1.5 a)`` rising and
@@ -162,11 +164,17 @@ def lean_python(params: ElbowParams, task: Task, accuracy: float = ACCURACY,
 
 
 def floor(params: ElbowParams, task: Task, y0: np.ndarray, ctrl: np.ndarray, accuracy: float = ACCURACY,
-          method: OpenSimIntegrator = FASTEST) -> Run:
-    """OpenSim alone: one ``Manager.integrate`` over ``ctrl`` ``(n_steps, 2)`` replayed, from state ``y0``."""
+          method: OpenSimIntegrator = FASTEST, record_every: int = 100) -> Run:
+    """OpenSim alone: ``Manager.integrate`` over ``ctrl`` ``(n_steps, 2)`` replayed, from state ``y0``.
+
+    The integrator runs on through the whole table, stopping every ``record_every`` periods to
+    read the angle (``Run.q`` holds ``q`` at ``k dt`` for ``k = 0, record_every, ..., n_steps``).
+    """
     ctrl = np.asarray(ctrl, dtype=float)
     if ctrl.shape != (task.n_steps, 2):
         raise LimbctlError(f"ctrl must be ({task.n_steps}, 2) excitations, got shape {ctrl.shape}")
+    if not (isinstance(record_every, int) and 1 <= record_every and task.n_steps % record_every == 0):
+        raise LimbctlError(f"record_every must be a whole divisor of n_steps ({task.n_steps}), got {record_every!r}")
     plant = OpenSimElbowPlant(params, task.q0, accuracy=accuracy)
     osim = plant._osim
     model = plant.model
@@ -186,12 +194,16 @@ def floor(params: ElbowParams, task: Task, y0: np.ndarray, ctrl: np.ndarray, acc
     s.setY(y)
     s.setTime(0.0)
     mgr = _manager(osim, model, accuracy, method)
+    coord = plant.coordinate
+    q = np.empty(task.n_steps // record_every + 1)
     t0 = time.perf_counter()
     mgr.initialize(s)
+    q[0] = coord.getValue(s)
     try:
-        s = mgr.integrate(task.n_steps * task.dt)
+        for i in range(1, q.size):
+            s = mgr.integrate(i * record_every * task.dt)
+            q[i] = coord.getValue(s)
     except RuntimeError as exc:
         raise SimulationDiverged(f"OpenSim failed to replay the controls: {exc}") from exc
     wall = time.perf_counter() - t0
-    q = np.array([task.q0, plant.coordinate.getValue(s)])
     return Run(q, np.empty((0, 2)), wall)
