@@ -246,13 +246,14 @@ def case_mujoco(cfg: BenchConfig) -> list[dict]:
             walls.setdefault(key, []).append(run.wall_s)
     wall = {k: float(np.median(v)) for k, v in walls.items()}
     method = min(floors, key=lambda k: wall[k])
+    short = {ml.FloorMethod.ROLLOUT: "rollout", ml.FloorMethod.MJ_STEP: "mj_step"}
     engine = "MuJoCo"
     rows = [
         _row("MuJoCo lean Python loop (mj_step1/mj_step2, mju_muscleGain)", engine, PeerKind.LEAN_PYTHON,
              wall["lean"], lean.final_deg),
         _row("MuJoCo compiled controller (Numba, mj_step1/mj_step2 by symbol)", engine, PeerKind.COMPILED,
              wall["compiled"], comp.final_deg, deviation_from_lean_deg=abs(comp.final_deg - lean.final_deg)),
-        _row(f"MuJoCo floor: lean run's controls replayed ({'rollout' if method == ml.FloorMethod.ROLLOUT else 'mj_step'})",
+        _row(f"MuJoCo floor: lean run's controls replayed ({short[method]})",
              engine, PeerKind.FLOOR, wall[method], floors[method].final_deg, floor_method=method,
              floor_wall_per_sim_s={k: wall[k] / DURATION for k in floors},
              retrace_error_deg=abs(floors[method].final_deg - lean.final_deg),
@@ -630,7 +631,8 @@ def table(result: dict) -> str:
             fin = ""
         lines.append(f"{c['case']:<{w}} {c['wall_per_sim_s'] * 1e6:>12.1f} {c['real_time_factor']:>10.3g} "
                      f"{c['steps_per_s']:>10.3g} {c['ratio_to_limbctl']:>8.1f} {fin:>9}")
-    lines.append("ratio: the row's cost per step over limbctl's single limb (euler); avatar rows: over limbctl's avatar")
+    lines.append("ratio: the row's cost per step over limbctl's single limb (euler); "
+                 "avatar rows: over limbctl's avatar")
     for engine, p in result.get("peer_summary", {}).items():
         text = (f"limbctl single limb vs {engine}: {p['ratio_to_strongest_controller']:.1f}x faster than its "
                 f"strongest controller ({p['strongest_controller']})")
