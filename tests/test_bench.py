@@ -59,7 +59,9 @@ def test_mujoco_has_the_three_peer_rows_and_limbctls_controller_labelled(bench_j
     assert rows[K.FLOOR]["retrace_max_error_deg"] < 1e-9
     assert rows[K.COMPILED]["deviation_from_lean_deg"] < 1e-6
     assert set(rows[K.FLOOR]["floor_wall_per_sim_s"]) == {"mj_step per period, d.ctrl set",
-                                                          "mujoco.rollout over the whole control table"}
+                                                          "mujoco.rollout over the whole control table",
+                                                          "compiled replay: Numba, d.ctrl set, "
+                                                          "mj_step2/mj_step1 by symbol"}
 
 
 def test_opensim_has_its_peer_rows(bench_json):

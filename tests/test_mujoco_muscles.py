@@ -83,9 +83,9 @@ def test_compiled_loop_and_floors_retrace_the_lean_run():
     np.testing.assert_allclose(comp.q, lean.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(comp.ctrl, lean.ctrl, rtol=0, atol=1e-9)
     floors = ml.floor(plant.model, task, a0, lean.ctrl)
-    assert set(floors) == {ml.FloorMethod.MJ_STEP, ml.FloorMethod.ROLLOUT}
+    assert set(floors) == {ml.FloorMethod.MJ_STEP, ml.FloorMethod.ROLLOUT, ml.FloorMethod.COMPILED}
     for name, run in floors.items():
-        # mj_step is mj_step1 then mj_step2 for the Euler integrator: the replay is the same
+        # mj_step is mj_step1 then mj_step2 for the Euler integrator: every replay is the same
         # arithmetic on the same state: the whole trajectory is equal to the last bit (measured 0 rad)
         np.testing.assert_allclose(run.q, lean.q, rtol=0, atol=1e-12, err_msg=name)
     # and the check can fail: the run's controls one period late give another trajectory (> 1e-4 rad)

@@ -228,7 +228,8 @@ def case_mujoco(cfg: BenchConfig) -> list[dict]:
     compiled loop and the floor (:mod:`limbctl.peers.mujoco_loops`) timed in interleaved rounds, then
     limbctl's Python controller over the same muscles.
 
-    The floor is the faster of ``mj_step`` per period and ``mujoco.rollout`` (both are reported)."""
+    The floor is the fastest of ``mj_step`` per period, ``mujoco.rollout`` and a compiled replay
+    (all are reported)."""
     from limbctl.peers import mujoco_loops as ml
     from limbctl.peers.mujoco_elbow import elbow_plant
 
@@ -236,7 +237,7 @@ def case_mujoco(cfg: BenchConfig) -> list[dict]:
     params = ElbowParams.table1(GravityPlane.HORIZONTAL)
     plant = elbow_plant(params, Q0, DT)
     a0, m, task = holding_activation(plant), plant.model, _task()
-    ml.compiled(m, task, a0)  # compiles, or loads Numba's cache
+    ml.floor(m, task, a0, ml.compiled(m, task, a0).ctrl)  # compiles, or loads Numba's cache
     walls: dict[str, list[float]] = {}
     for _ in range(max(3, cfg.repeats // 2)):
         lean = ml.lean_python(m, task, a0)
@@ -246,7 +247,8 @@ def case_mujoco(cfg: BenchConfig) -> list[dict]:
             walls.setdefault(key, []).append(run.wall_s)
     wall = {k: float(np.median(v)) for k, v in walls.items()}
     method = min(floors, key=lambda k: wall[k])
-    short = {ml.FloorMethod.ROLLOUT: "rollout", ml.FloorMethod.MJ_STEP: "mj_step"}
+    short = {ml.FloorMethod.ROLLOUT: "rollout", ml.FloorMethod.MJ_STEP: "mj_step",
+             ml.FloorMethod.COMPILED: "compiled"}
     engine = "MuJoCo"
     rows = [
         _row("MuJoCo lean Python loop (mj_step1/mj_step2, mju_muscleGain)", engine, PeerKind.LEAN_PYTHON,

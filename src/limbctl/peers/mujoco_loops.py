@@ -12,8 +12,9 @@ using limbctl's controller objects:
   ``mj_step2``, ``mju_muscleGain`` and ``mju_muscleBias`` by symbol (MuJoCo's C library,
   loaded by :mod:`limbctl.mjlib`): the fastest a controller can drive MuJoCo on this task.
 - :func:`floor`: no controller at all, MuJoCo replaying the controls a run produced
-  (``mj_step`` per period with ``d.ctrl`` set, or ``mujoco.rollout`` over the whole
-  table; :func:`floor` times both). It retraces the run: MuJoCo's ``mj_step`` is
+  (``mj_step`` per period with ``d.ctrl`` set, ``mujoco.rollout`` over the whole
+  table, or a compiled loop setting ``d.ctrl`` around ``mj_step2``/``mj_step1`` by
+  symbol; :func:`floor` times all three). It retraces the run: MuJoCo's ``mj_step`` is
   ``mj_step1`` then ``mj_step2`` for the Euler integrator.
 
 The law (paper eq. 3-5, :mod:`limbctl.controller`; Cruz Ruiz et al. 2014):
@@ -261,14 +262,28 @@ def compiled(m: mujoco.MjModel, task: Task, a0) -> Run:
 
 
 class FloorMethod:
-    """Names of the two replays :func:`floor` times."""
+    """Names of the replays :func:`floor` times."""
 
     MJ_STEP = "mj_step per period, d.ctrl set"
     ROLLOUT = "mujoco.rollout over the whole control table"
+    COMPILED = "compiled replay: Numba, d.ctrl set, mj_step2/mj_step1 by symbol"
+
+
+@njit(cache=True)
+def _replay_loop(ma, da, qpos, ctrl, table, q_out):
+    """The controls of ``table`` ``(n, nu)`` replayed from a state after ``mj_step1``: the compiled loop's
+    stepping without its controller."""
+    q_out[0] = qpos[0]
+    for k in range(table.shape[0]):
+        for j in range(table.shape[1]):
+            ctrl[j] = table[k, j]
+        mj_step2(ma, da)
+        mj_step1(ma, da)
+        q_out[k + 1] = qpos[0]
 
 
 def floor(m: mujoco.MjModel, task: Task, a0, ctrl: np.ndarray) -> dict[str, Run]:
-    """MuJoCo alone replaying ``ctrl`` ``(n_steps, 2)`` from the run's start: both ways, keyed by :class:`FloorMethod`.
+    """MuJoCo alone replaying ``ctrl`` ``(n_steps, 2)`` from the run's start, every way, keyed by :class:`FloorMethod`.
 
     ``mj_step(m, d, nstep)`` takes ``nstep = dt / timestep = 1`` per period here. ``rollout``
     steps the whole table in C from the state ``mj_getState`` gives (``mjSTATE_FULLPHYSICS``).
@@ -299,4 +314,10 @@ def floor(m: mujoco.MjModel, task: Task, a0, ctrl: np.ndarray) -> dict[str, Run]
     wall = time.perf_counter() - t0
     q = np.concatenate([[task.q0], states[0, :, 1]])  # mjSTATE_FULLPHYSICS: time, then qpos
     out[FloorMethod.ROLLOUT] = Run(q, np.empty((0, 2)), wall)
+
+    d = start(m, task, a0)
+    q = np.empty(task.n_steps + 1)
+    t0 = time.perf_counter()
+    _replay_loop(m._address, d._address, d.qpos, d.ctrl, ctrl, q)
+    out[FloorMethod.COMPILED] = Run(q, np.empty((0, 2)), time.perf_counter() - t0)
     return out
