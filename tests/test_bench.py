@@ -78,7 +78,7 @@ def test_summary_is_against_the_strongest_controller(bench_json):
         rows = [c for c in bench_json["cases"] if c.get("engine") == engine]
         ctl = [c for c in rows if c["kind"] != bench.PeerKind.FLOOR.value]
         best = min(ctl, key=lambda c: c["wall_per_sim_s"])
-        assert p["strongest_controller"] == best["case"]
+        assert p["strongest_controller"] == best["case"] and p["strongest_controller_kind"] == best["kind"]
         # the ratio is that row's own (same float, copied)
         assert p["ratio_to_strongest_controller"] == best["ratio_to_limbctl"]
         assert "ratio_to_floor" in p

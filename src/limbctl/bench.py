@@ -327,7 +327,8 @@ def peer_summary(cases: list[dict]) -> dict:
         if not ctl:
             continue
         best = min(ctl, key=lambda c: c["wall_per_sim_s"])
-        entry = {"strongest_controller": best["case"], "ratio_to_strongest_controller": best["ratio_to_limbctl"]}
+        entry = {"strongest_controller": best["case"], "strongest_controller_kind": best["kind"],
+                 "ratio_to_strongest_controller": best["ratio_to_limbctl"]}
         for kind, key in ((PeerKind.FLOOR, "floor"), (PeerKind.LEAN_PYTHON, "lean_python")):
             hit = [c for c in rows if c["kind"] == kind.value]
             if hit:
@@ -636,16 +637,15 @@ def table(result: dict) -> str:
     lines.append("ratio: the row's cost per step over limbctl's single limb (euler); "
                  "avatar rows: over limbctl's avatar")
     for engine, p in result.get("peer_summary", {}).items():
-        text = (f"limbctl single limb vs {engine}: {p['ratio_to_strongest_controller']:.1f}x faster than its "
-                f"strongest controller ({p['strongest_controller']})")
+        text = (f"limbctl single limb vs {engine}: {p['ratio_to_strongest_controller']:.1f}x its strongest "
+                f"controller ({p.get('strongest_controller_kind', p['strongest_controller'])})")
         if "ratio_to_floor" in p:
-            text += f"; {p['ratio_to_floor']:.1f}x its floor (no controller)"
+            text += f", {p['ratio_to_floor']:.1f}x its floor (no controller)"
         if "ratio_to_lean_python" in p and p.get("lean_python") != p["strongest_controller"]:
-            text += f"; {p['ratio_to_lean_python']:.1f}x its lean Python loop"
+            text += f", {p['ratio_to_lean_python']:.1f}x its lean Python loop"
         lines.append(text)
     for a in result.get("published", []):
-        lines.append(f"published, not measured here: {a['case']}, ~{a['real_time_factor']:.0f}x real time "
-                     f"({a['source']})")
+        lines.append(f"published, not measured here: {a['case']}, ~{a['real_time_factor']:.0f}x real time")
     av = [c for c in result["cases"] if "overhead_vs_replay_pct" in c]
     if av:
         a = av[0]
