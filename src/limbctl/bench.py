@@ -33,8 +33,8 @@ from importlib import metadata
 import numpy as np
 from numba import njit
 
-from limbctl.errors import LimbctlError
 from limbctl.controller import Allocation, FeedbackLinearizingController, PIDGains, holding_activation
+from limbctl.errors import LimbctlError
 from limbctl.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel, Integrator, pack
 from limbctl.mjlib import mj_step1, mj_step2
 from limbctl.simulation import simulate
