@@ -99,3 +99,17 @@ def test_a_row_that_does_not_track_is_refused():
 def test_dof_scaling_chains_track(bench_json):
     for r in bench_json["scaling_dof"]:
         assert r["max_tracking_error_deg"] < 1.0, r
+
+
+def test_the_cli_refuses_a_bench_with_a_row_that_does_not_track(monkeypatch, tmp_path, capsys):
+    drifting = {"case": "a peer that drifts", "engine": "MuJoCo", "kind": bench.PeerKind.LEAN_PYTHON.value,
+                "wall_per_sim_s": 1e-3, "steps_per_s": 1e6, "real_time_factor": 1e3, "unit": "limb-steps",
+                "final_deg": 45.0}
+    monkeypatch.setattr(bench, "case_mujoco", lambda cfg: [drifting])
+    monkeypatch.setattr(bench, "case_opensim", lambda cfg: [])
+    monkeypatch.setattr(bench, "case_avatar", lambda repeats: [])
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--json", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("limbctl bench: error: bench case 'a peer that drifts' ends 4.000 deg")
+    assert not out.exists()  # nothing written
