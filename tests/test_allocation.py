@@ -13,7 +13,6 @@ import pytest
 from numba import njit
 from scipy.optimize import lsq_linear, minimize
 
-from limbctl.activation import excitation_update
 from limbctl.control.allocation import (
     STATUS_EXACT,
     STATUS_INFEASIBLE,

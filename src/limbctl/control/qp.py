@@ -1,0 +1,699 @@
+"""Dense kernels of static optimization (:func:`limbctl.control.allocation.static_optimization`).
+
+The problem, after :mod:`limbctl.control.allocation`: ``min 1/2 sum_j w_j (x_j - c_j)^2`` subject to
+``A x = b`` and ``lo <= x <= hi``, ``A`` ``(n, m)`` small and dense with few nonzeros per column. Three
+pieces, all ``@njit`` over one preallocated float64 ``work`` array (:func:`work_size`):
+
+- :func:`_ssn`: semismooth Newton on the dual over the equality (Hintermueller, Ito & Kunisch 2002,
+  SIAM J. Optim. 13:865), with the exact step along each direction (:func:`_exact_step`) and a modified
+  Cholesky (:func:`_chol_mod`) where no free muscle moves a DOF; a Farkas certificate
+  (:func:`_farkas`) proves a torque out of reach.
+- :func:`_bvls`: bounded-variable least squares (Stark & Parker 1995, Comput. Stat. 10:129), the torque
+  closest to ``b`` in the box.
+- :func:`_pas`: a primal active-set method (Nocedal & Wright 2006, sec. 16.5) from a feasible point.
+
+:func:`solve` chains them: Newton (one or two steps when warm); if it stalls or proves the torque
+out of reach, BVLS, the muscles pinned in every least-squares minimizer fixed, and the active-set
+method for the least effort reaching that torque.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+STATUS_EXACT = 0
+"""The torque is met: ``|r|_inf <= tol`` (:data:`EQ_RTOL`)."""
+STATUS_INFEASIBLE = 1
+"""The torque cannot be met in the box: ``x`` is the least-squares (then least-effort) point, ``r`` its residual."""
+STATUS_ITERATION_LIMIT = 2
+"""The solver stopped at its iteration limit: ``x`` is in the box and finite, ``r`` its residual."""
+
+EQ_RTOL = 1e-10
+"""Torque tolerance [-] relative to the problem's torque scale ``|b|_inf + max_i sum_j |A_ij| max(|lo_j|, |hi_j|)``."""
+EQ_ATOL = 1e-12
+"""Absolute floor of the torque tolerance [N m] (in the units of ``b``)."""
+FARKAS_RTOL = 1e-9
+"""Margin of a Farkas certificate ``y.b - max_box y.A x`` relative to its terms' magnitude [-]."""
+CHOL_SKIP = 1e-11
+"""Pivot of a semidefinite Cholesky below this fraction of its diagonal: the column is dependent [-]."""
+SSN_MAXIT = 30
+"""Newton steps per solve of (SO) [-]."""
+BVLS_MAXIT = 6
+"""Outer BVLS iterations per muscle [-]."""
+
+_HDR = 4
+
+
+# --- memory -------------------------------------------------------------------------------------
+
+@njit(cache=True, inline="always")
+def work_size(n_c, m):
+    """Length of the ``work`` array of ``n_c`` DOFs and ``m`` muscles [-] (float64)."""
+    return _HDR + 8 * n_c + n_c * n_c + 15 * m + m * n_c + 2 * m * m
+
+
+@njit(cache=True, inline="always")
+def _offsets(n, m):
+    o_lam = _HDR
+    o_dl = o_lam + n
+    o_g = o_dl + n
+    o_lt = o_g + n
+    o_b2 = o_lt + n
+    o_y = o_b2 + n
+    o_y2 = o_y + n
+    o_H = o_y2 + n
+    o_u = o_H + n * n
+    o_ut = o_u + m
+    o_xt = o_ut + m
+    o_lo2 = o_xt + m
+    o_hi2 = o_lo2 + m
+    o_c0 = o_hi2 + m
+    o_st = o_c0 + m
+    o_s = o_st + m
+    o_F = o_s + m
+    o_ban = o_F + m
+    o_cnt = o_ban + m
+    o_gr = o_cnt + m
+    o_idx = o_gr + m
+    o_N = o_idx + m * n
+    o_L = o_N + m * m
+    o_S = o_L + m * m
+    o_ta = o_S + n
+    o_tb = o_ta + m
+    o_v = o_tb + m
+    return (o_lam, o_dl, o_g, o_lt, o_b2, o_y, o_y2, o_H, o_u, o_ut, o_xt, o_lo2, o_hi2, o_c0, o_st, o_s, o_F,
+            o_ban, o_cnt, o_gr, o_idx, o_N, o_L, o_S, o_ta, o_tb, o_v)
+
+
+# --- small dense kernels ------------------------------------------------------------------------
+
+@njit(cache=True)
+def _sparsity(A, cnt, idx):
+    """Row indices of the nonzeros of each column of ``A`` into ``idx`` ``(m, n)``, their count into ``cnt``."""
+    n, m = A.shape
+    for j in range(m):
+        c = 0
+        for i in range(n):
+            if A[i, j] != 0.0:
+                idx[j, c] = i
+                c += 1
+        cnt[j] = c
+
+
+@njit(cache=True, inline="always")
+def _at(A, cnt, idx, y, out):
+    """``out = A^T y`` over the nonzeros."""
+    for j in range(A.shape[1]):
+        s = 0.0
+        for k in range(int(cnt[j])):
+            i = int(idx[j, k])
+            s += A[i, j] * y[i]
+        out[j] = s
+
+
+@njit(cache=True, inline="always")
+def _ax(A, cnt, idx, x, out):
+    """``out = A x`` over the nonzeros."""
+    out[:] = 0.0
+    for j in range(A.shape[1]):
+        xj = x[j]
+        if xj != 0.0:
+            for k in range(int(cnt[j])):
+                i = int(idx[j, k])
+                out[i] += A[i, j] * xj
+
+
+@njit(cache=True)
+def _chol(L, k, skip):
+    """In-place lower Cholesky of the leading ``k x k`` of the symmetric positive semidefinite ``L``.
+
+    Reads the lower triangle. A pivot below ``skip`` times its diagonal marks
+    a column dependent on the earlier ones: it is zeroed, and
+    :func:`_chol_solve` gives that unknown 0 (a basic solution).
+    """
+    for j in range(k):
+        d0 = L[j, j]
+        d = d0
+        for p in range(j):
+            d -= L[j, p] * L[j, p]
+        if not d > skip * d0 or d0 <= 0.0:
+            for i in range(j, k):
+                L[i, j] = 0.0
+            continue
+        ljj = math.sqrt(d)
+        L[j, j] = ljj
+        for i in range(j + 1, k):
+            s = L[i, j]
+            for p in range(j):
+                s -= L[i, p] * L[j, p]
+            L[i, j] = s / ljj
+
+
+@njit(cache=True)
+def _chol_solve(L, k, v):
+    """Solve ``L L^T z = v`` in place on ``v[:k]`` with the factor of :func:`_chol` (skipped unknowns: 0)."""
+    for i in range(k):
+        if L[i, i] == 0.0:
+            v[i] = 0.0
+            continue
+        s = v[i]
+        for p in range(i):
+            s -= L[i, p] * v[p]
+        v[i] = s / L[i, i]
+    for i in range(k - 1, -1, -1):
+        if L[i, i] == 0.0:
+            v[i] = 0.0
+            continue
+        s = v[i]
+        for p in range(i + 1, k):
+            s -= L[p, i] * v[p]
+        v[i] = s / L[i, i]
+
+
+@njit(cache=True)
+def _scale(A, b, lo, hi):
+    """The torque scale of the problem [N m]: ``|b|_inf + max_i sum_j |A_ij| max(|lo_j|, |hi_j|)``."""
+    n, m = A.shape
+    sb = 0.0
+    for i in range(n):
+        sb = max(sb, abs(b[i]))
+    sa = 0.0
+    for i in range(n):
+        s = 0.0
+        for j in range(m):
+            s += abs(A[i, j]) * max(abs(lo[j]), abs(hi[j]))
+        sa = max(sa, s)
+    return sb + sa
+
+
+@njit(cache=True)
+def _residual(A, x, b, r):
+    """``r = A x - b``; returns ``|r|_inf`` (inf if not finite)."""
+    n, m = A.shape
+    worst = 0.0
+    for i in range(n):
+        s = -b[i]
+        for j in range(m):
+            s += A[i, j] * x[j]
+        r[i] = s
+        if not abs(s) <= worst:
+            worst = abs(s) if math.isfinite(s) else np.inf
+    return worst
+
+
+@njit(cache=True)
+def _farkas(A, cnt, idx, b, lo, hi, y, c):
+    """Whether ``y`` certifies that no ``x`` in the box has ``A x = b`` (Farkas): ``y.b > max_box (A^T y).x``."""
+    _at(A, cnt, idx, y, c)
+    yb = 0.0
+    mag = 0.0
+    for i in range(b.shape[0]):
+        yb += y[i] * b[i]
+        mag += abs(y[i] * b[i])
+    sup = 0.0
+    for j in range(c.shape[0]):
+        cj = c[j]
+        sup += max(cj * lo[j], cj * hi[j])
+        mag += abs(cj) * max(abs(lo[j]), abs(hi[j]))
+    return mag > 0.0 and yb - sup > FARKAS_RTOL * mag
+
+
+# --- (SO) by semismooth Newton on the dual ------------------------------------------------------
+
+@njit(cache=True, inline="always")
+def _primal(u, w, c, lo, hi, x):
+    """``x = clip(c + u / w, lo, hi)``; returns the dual value's box part ``sum u x - 1/2 w (x - c)^2``."""
+    s = 0.0
+    for j in range(x.shape[0]):
+        v = c[j] + u[j] / w[j]
+        v = min(max(v, lo[j]), hi[j])
+        x[j] = v
+        s += u[j] * v - 0.5 * w[j] * (v - c[j]) ** 2
+    return s
+
+
+@njit(cache=True)
+def _chol_mod(H, n, S):
+    """In-place lower Cholesky of the ``n x n`` positive semidefinite ``H`` with small pivots raised.
+
+    A pivot below ``1e-13 S_j`` (``S_j`` the curvature of row ``j`` were all its muscles free) means no
+    free muscle moves that direction: it is raised to ``S_j`` (1 if the row of ``A`` is empty), so the
+    step there is a scaled gradient step and a Newton step elsewhere (a modified Cholesky, after Gill &
+    Murray 1974). The factor is positive definite.
+    """
+    for j in range(n):
+        d = H[j, j]
+        for p in range(j):
+            d -= H[j, p] * H[j, p]
+        if not d > 1e-13 * S[j]:
+            d = S[j] if S[j] > 0.0 else 1.0
+        ljj = math.sqrt(d)
+        H[j, j] = ljj
+        for i in range(j + 1, n):
+            acc = H[i, j]
+            for p in range(j):
+                acc -= H[i, p] * H[j, p]
+            H[i, j] = acc / ljj
+
+
+@njit(cache=True)
+def _exact_step(u, v, w, c, lo, hi, slope, ta, tb):
+    """The exact maximizer ``t > 0`` of the dual along a direction: ``phi(t) = d(lam + t dlam)``.
+
+    ``u = A^T lam``, ``v = A^T dlam`` (m,), ``slope = phi'(0) > 0``. ``phi'`` is piecewise linear and
+    decreasing: muscle ``j`` is free (its ``x_j`` follows ``c_j + (u_j + t v_j) / w_j``) for
+    ``t`` in ``(ta_j, tb_j)`` and adds ``v_j^2 / w_j`` to the curvature there. Walks the breakpoints
+    from 0 to the root of ``phi'``. Returns ``-1`` if ``phi'`` stays positive for ever: then ``dlam`` is a
+    Farkas certificate of infeasibility.
+    """
+    m = u.shape[0]
+    for j in range(m):
+        vj = v[j]
+        if vj == 0.0:
+            ta[j] = np.inf
+            tb[j] = -np.inf
+            continue
+        t1 = (w[j] * (lo[j] - c[j]) - u[j]) / vj
+        t2 = (w[j] * (hi[j] - c[j]) - u[j]) / vj
+        if t1 > t2:
+            t1, t2 = t2, t1
+        ta[j] = t1
+        tb[j] = t2
+    t = 0.0
+    d1 = slope
+    for _k in range(2 * m + 2):
+        kap = 0.0
+        t_next = np.inf
+        for j in range(m):
+            if ta[j] <= t < tb[j]:
+                kap += v[j] * v[j] / w[j]
+            if t < ta[j] < t_next:
+                t_next = ta[j]
+            if t < tb[j] < t_next:
+                t_next = tb[j]
+        if kap > 0.0 and d1 <= kap * (t_next - t):
+            return t + d1 / kap
+        if t_next == np.inf:
+            return -1.0
+        d1 -= kap * (t_next - t)
+        t = t_next
+        if d1 <= 0.0:
+            return t
+    return t
+
+
+@njit(cache=True)
+def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
+    """Maximize the dual of ``min 1/2 sum w (x - c)^2, A x = b, lo <= x <= hi`` from ``lam = work[o_lam:]``.
+
+    Each step: the generalized Newton direction ``(A_F W_F^-1 A_F^T) dlam = b - A x`` over the muscles
+    ``F`` strictly inside their box (:func:`_chol_mod` where ``F`` leaves a direction empty), then the
+    exact step along it (:func:`_exact_step`). Returns ``(status, steps)``: ``STATUS_EXACT`` with ``x`` the
+    solution and the multipliers in ``work``; ``STATUS_INFEASIBLE`` when a Farkas certificate is found
+    (only if ``certify``); ``STATUS_ITERATION_LIMIT`` otherwise. ``x`` is always in the box. The column
+    sparsity must be in ``work`` (:func:`_sparsity`).
+    """
+    n, m = A.shape
+    (o_lam, o_dl, o_g, _, _, _, _, o_H, o_u, o_ut, _, _, _, _, _, _, _, _, o_cnt, _, o_idx, _, _,
+     o_S, o_ta, o_tb, o_v) = _offsets(n, m)
+    lam = work[o_lam:o_lam + n]
+    dl = work[o_dl:o_dl + n]
+    g = work[o_g:o_g + n]
+    H = work[o_H:o_H + n * n].reshape((n, n))
+    u = work[o_u:o_u + m]
+    ut = work[o_ut:o_ut + m]
+    v = work[o_v:o_v + m]
+    ta = work[o_ta:o_ta + m]
+    tb = work[o_tb:o_tb + m]
+    S = work[o_S:o_S + n]
+    cnt = work[o_cnt:o_cnt + m]
+    idx = work[o_idx:o_idx + m * n].reshape((m, n))
+    S[:] = 0.0
+    for j in range(m):
+        if hi[j] > lo[j]:
+            for k in range(int(cnt[j])):
+                i = int(idx[j, k])
+                S[i] += A[i, j] ** 2 / w[j]
+    _at(A, cnt, idx, lam, u)
+    _primal(u, w, c, lo, hi, x)
+    for it in range(SSN_MAXIT):
+        _ax(A, cnt, idx, x, g)
+        gn = 0.0
+        for i in range(n):
+            g[i] = b[i] - g[i]
+            gn = max(gn, abs(g[i]))
+        if gn <= tol:
+            return STATUS_EXACT, it
+        if certify and _farkas(A, cnt, idx, b, lo, hi, g, ut):
+            return STATUS_INFEASIBLE, it
+        # generalized Hessian over the muscles strictly inside their box (lower triangle)
+        for i in range(n):
+            for k in range(i + 1):
+                H[i, k] = 0.0
+        for j in range(m):
+            z = c[j] + u[j] / w[j]
+            if lo[j] < z < hi[j]:
+                iw = 1.0 / w[j]
+                for k1 in range(int(cnt[j])):
+                    i1 = int(idx[j, k1])
+                    f = A[i1, j] * iw
+                    for k2 in range(k1 + 1):
+                        i2 = int(idx[j, k2])
+                        H[i1, i2] += f * A[i2, j]
+        for i in range(n):
+            H[i, i] *= 1.0 + 1e-14  # the Newton step stays exact; rounding cannot make a pivot negative
+            dl[i] = g[i]
+        _chol_mod(H, n, S)
+        _chol_solve(H, n, dl)
+        slope = 0.0
+        for i in range(n):
+            slope += g[i] * dl[i]
+        _at(A, cnt, idx, dl, v)
+        t = _exact_step(u, v, w, c, lo, hi, slope, ta, tb)
+        if t < 0.0:
+            if certify and _farkas(A, cnt, idx, b, lo, hi, dl, ut):
+                return STATUS_INFEASIBLE, it
+            t = 1.0
+        for i in range(n):
+            lam[i] += t * dl[i]
+        _at(A, cnt, idx, lam, u)
+        _primal(u, w, c, lo, hi, x)
+    _ax(A, cnt, idx, x, g)
+    gn = 0.0
+    for i in range(n):
+        gn = max(gn, abs(b[i] - g[i]))
+    return (STATUS_EXACT if gn <= tol else STATUS_ITERATION_LIMIT), SSN_MAXIT
+
+
+# --- bounded-variable least squares -------------------------------------------------------------
+
+@njit(cache=True)
+def _bvls(A, b, lo, hi, x, work, tol_g):
+    """``min ||A x - b||^2`` over the box (Stark & Parker 1995), from ``x`` (clipped into the box).
+
+    An active-set method: the free muscles take the least-squares step of
+    their normal equations (semidefinite Cholesky: dependent columns stay
+    put), a step that leaves the box stops at the first bound; then the bound
+    muscle whose gradient points most into the box is freed, until none does
+    (KKT). A freed muscle that the next step would push straight back out is
+    barred until some step moves. Returns the outer iterations; the gradient
+    ``A^T (b - A x)`` at the end is left in ``work[o_gr:]``.
+    """
+    n, m = A.shape
+    (_, _, _, _, _, o_y, _, _, _, _, _, _, _, _, o_st, o_s, o_F, o_ban, o_cnt, o_gr, o_idx, o_N, o_L, _, _, _, _) = _offsets(n, m)
+    st = work[o_st:o_st + m]
+    s = work[o_s:o_s + m]
+    F = work[o_F:o_F + m]
+    ban = work[o_ban:o_ban + m]
+    cnt = work[o_cnt:o_cnt + m]
+    gr = work[o_gr:o_gr + m]
+    y = work[o_y:o_y + n]
+    idx = work[o_idx:o_idx + m * n].reshape((m, n))
+    N = work[o_N:o_N + m * m].reshape((m, m))
+    L = work[o_L:o_L + m * m].reshape((m, m))
+    for j in range(m):
+        for k in range(j + 1):
+            acc = 0.0
+            for i in range(n):
+                acc += A[i, j] * A[i, k]
+            N[j, k] = acc
+            N[k, j] = acc
+    for j in range(m):
+        ban[j] = 0.0
+        if not hi[j] > lo[j]:
+            x[j] = lo[j]
+            st[j] = 2.0  # fixed
+        elif not x[j] > lo[j]:  # also NaN
+            x[j] = lo[j]
+            st[j] = -1.0
+        elif x[j] >= hi[j]:
+            x[j] = hi[j]
+            st[j] = 1.0
+        else:
+            st[j] = 0.0
+    freed = -1
+    maxit = BVLS_MAXIT * m + 10
+    outer = 0
+    while outer < maxit:
+        outer += 1
+        for _inner in range(m + 1):
+            k = 0
+            for j in range(m):
+                if st[j] == 0.0:
+                    F[k] = j
+                    k += 1
+            if k == 0:
+                break
+            _ax(A, cnt, idx, x, y)
+            for i in range(n):
+                y[i] = b[i] - y[i]
+            for a in range(k):
+                ja = int(F[a])
+                acc = 0.0
+                for q in range(int(cnt[ja])):
+                    i = int(idx[ja, q])
+                    acc += A[i, ja] * y[i]
+                s[a] = acc
+                for c2 in range(a + 1):
+                    L[a, c2] = N[ja, int(F[c2])]
+            _chol(L, k, CHOL_SKIP)
+            _chol_solve(L, k, s)
+            alpha = 1.0
+            hit = -1
+            hitv = 0.0
+            for a in range(k):
+                j = int(F[a])
+                d = s[a]
+                if x[j] + d < lo[j] and d < 0.0:
+                    al = (lo[j] - x[j]) / d
+                    if al < alpha:
+                        alpha, hit, hitv = al, j, lo[j]
+                elif x[j] + d > hi[j] and d > 0.0:
+                    al = (hi[j] - x[j]) / d
+                    if al < alpha:
+                        alpha, hit, hitv = al, j, hi[j]
+            alpha = max(alpha, 0.0)
+            for a in range(k):
+                j = int(F[a])
+                x[j] = min(max(x[j] + alpha * s[a], lo[j]), hi[j])
+            if hit < 0:
+                for j in range(m):
+                    ban[j] = 0.0
+                break
+            x[hit] = hitv
+            for a in range(k):  # the muscles the step took to a bound
+                j = int(F[a])
+                if x[j] <= lo[j]:
+                    x[j], st[j] = lo[j], -1.0
+                elif x[j] >= hi[j]:
+                    x[j], st[j] = hi[j], 1.0
+            if alpha > 0.0:
+                for j in range(m):
+                    ban[j] = 0.0
+            elif hit == freed:
+                ban[hit] = 1.0
+        # KKT: the bound muscle whose negative gradient points most into the box
+        _ax(A, cnt, idx, x, y)
+        for i in range(n):
+            y[i] = b[i] - y[i]
+        _at(A, cnt, idx, y, gr)
+        best = tol_g
+        jb = -1
+        for j in range(m):
+            if ban[j] != 0.0:
+                continue
+            if st[j] == -1.0 and gr[j] > best:
+                best, jb = gr[j], j
+            elif st[j] == 1.0 and -gr[j] > best:
+                best, jb = -gr[j], j
+        if jb < 0:
+            break
+        st[jb] = 0.0
+        freed = jb
+    return outer
+
+
+# --- primal active set and the chain -----------------------------------------------------------
+
+@njit(cache=True)
+def _pas(A, b, lo, hi, w, c, x, work, tol_mu):
+    """(SO) by a primal active-set method from ``x`` in the box with ``A x = b`` (Nocedal & Wright 2006, 16.5).
+
+    The bound muscles stay at their bounds; the free ones take the step ``p`` of
+    ``min 1/2 sum w (x + p - c)^2`` with ``A_F p = 0``: ``p = c - x + W^-1 A^T lam``,
+    ``(A_F W_F^-1 A_F^T) lam = A_F (x_F - c_F)`` (consistent, so a semidefinite Cholesky gives a basic
+    ``lam`` when ``A_F`` loses rank). A step leaving the box stops at the first bound; at ``p = 0`` the
+    bound muscle with the most negative multiplier is freed, until none is (KKT); one freed and pushed
+    straight back by a zero step (degeneracy) is barred until a step moves. Finite; the torque stays
+    met to rounding. Returns the iterations, ``-1`` at the iteration limit; ``lam`` is left in ``work``.
+    """
+    n, m = A.shape
+    (o_lam, _, _, _, _, _, _, o_H, _, o_ut, _, _, _, _, o_st, o_s, _, o_ban, o_cnt, _, o_idx, _, _,
+     _, _, _, _) = _offsets(n, m)
+    ban = work[o_ban:o_ban + m]
+    lam = work[o_lam:o_lam + n]
+    H = work[o_H:o_H + n * n].reshape((n, n))
+    ut = work[o_ut:o_ut + m]
+    st = work[o_st:o_st + m]
+    p = work[o_s:o_s + m]
+    cnt = work[o_cnt:o_cnt + m]
+    idx = work[o_idx:o_idx + m * n].reshape((m, n))
+    xs = 0.0
+    freed = -1
+    for j in range(m):
+        ban[j] = 0.0
+        xs = max(xs, abs(lo[j]), abs(hi[j]), abs(c[j]))
+        if not hi[j] > lo[j]:
+            x[j], st[j] = lo[j], 2.0
+        elif x[j] <= lo[j]:
+            x[j], st[j] = lo[j], -1.0
+        elif x[j] >= hi[j]:
+            x[j], st[j] = hi[j], 1.0
+        else:
+            st[j] = 0.0
+    for it in range(BVLS_MAXIT * m + 10):
+        for i in range(n):
+            lam[i] = 0.0
+            for k in range(i + 1):
+                H[i, k] = 0.0
+        for j in range(m):
+            if st[j] == 0.0:
+                d = x[j] - c[j]
+                iw = 1.0 / w[j]
+                for k1 in range(int(cnt[j])):
+                    i1 = int(idx[j, k1])
+                    lam[i1] += A[i1, j] * d
+                    f = A[i1, j] * iw
+                    for k2 in range(k1 + 1):
+                        i2 = int(idx[j, k2])
+                        H[i1, i2] += f * A[i2, j]
+        _chol(H, n, CHOL_SKIP)
+        _chol_solve(H, n, lam)
+        _at(A, cnt, idx, lam, ut)
+        pmax = 0.0
+        for j in range(m):
+            p[j] = c[j] - x[j] + ut[j] / w[j] if st[j] == 0.0 else 0.0
+            pmax = max(pmax, abs(p[j]))
+        if pmax <= 1e-12 * xs:
+            worst = -tol_mu
+            jb = -1
+            for j in range(m):
+                if ban[j] != 0.0:
+                    continue
+                mu = w[j] * (x[j] - c[j]) - ut[j]  # multiplier of the bound (>= 0 at lo, <= 0 at hi)
+                if st[j] == -1.0 and mu < worst:
+                    worst, jb = mu, j
+                elif st[j] == 1.0 and -mu < worst:
+                    worst, jb = -mu, j
+            if jb < 0:
+                return it
+            st[jb] = 0.0
+            freed = jb
+            continue
+        alpha = 1.0
+        hit = -1
+        for j in range(m):
+            if p[j] < 0.0 and x[j] + p[j] < lo[j]:
+                al = (lo[j] - x[j]) / p[j]
+                if al < alpha:
+                    alpha, hit = al, j
+            elif p[j] > 0.0 and x[j] + p[j] > hi[j]:
+                al = (hi[j] - x[j]) / p[j]
+                if al < alpha:
+                    alpha, hit = al, j
+        alpha = max(alpha, 0.0)
+        for j in range(m):
+            if st[j] == 0.0:
+                x[j] = min(max(x[j] + alpha * p[j], lo[j]), hi[j])
+        if alpha > 0.0:
+            ban[:] = 0.0
+        if hit >= 0:
+            x[hit] = lo[hit] if p[hit] < 0.0 else hi[hit]
+            st[hit] = -1.0 if p[hit] < 0.0 else 1.0
+            if alpha == 0.0 and hit == freed:  # freed and pushed straight back (degenerate): bar it a while
+                ban[hit] = 1.0
+    return -1
+
+
+@njit(cache=True)
+def solve(A, b, lo, hi, w, c, x, r, work):
+    """``min sum w (x - c)^2`` s.t. ``A x = b`` in the box, lexicographic least squares first when out of
+    reach; arguments and status as :func:`limbctl.control.allocation.static_optimization` (``c`` (m,))."""
+    n, m = A.shape
+    (o_lam, _, _, _, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _,
+     _, _, _, _) = _offsets(n, m)
+    cnt = work[o_cnt:o_cnt + m]
+    idx = work[o_idx:o_idx + m * n].reshape((m, n))
+    _sparsity(A, cnt, idx)
+    lam = work[o_lam:o_lam + n]
+    if work[0] != 1.0:  # cold: the multipliers of the problem without the box (eq. 5's)
+        H = work[_offsets(n, m)[7]:_offsets(n, m)[7] + n * n].reshape((n, n))
+        for i in range(n):
+            acc = b[i]
+            for j in range(m):
+                acc -= A[i, j] * c[j]
+            lam[i] = acc
+            for k in range(i + 1):
+                acc = 0.0
+                for j in range(m):
+                    acc += A[i, j] * A[k, j] / w[j]
+                H[i, k] = acc
+        _chol(H, n, CHOL_SKIP)
+        _chol_solve(H, n, lam)
+    for j in range(m):
+        if not math.isfinite(x[j]):
+            x[j] = lo[j]
+    scale = _scale(A, b, lo, hi)
+    if not math.isfinite(scale):  # NaN or inf in the problem: stay in the box, flag it
+        for j in range(m):
+            x[j] = min(max(x[j], lo[j]), hi[j]) if math.isfinite(lo[j] + hi[j]) else 0.0
+        r[:] = np.inf
+        return STATUS_ITERATION_LIMIT
+    tol = EQ_RTOL * scale + EQ_ATOL
+    status, steps = _ssn(A, b, lo, hi, w, c, x, work, tol, True)
+    work[1] = steps
+    work[2] = 0.0
+    work[3] = 0.0
+    if status == STATUS_EXACT:
+        work[0] = 1.0
+        _residual(A, x, b, r)
+        return STATUS_EXACT
+    # the torque closest to b in the box (its A x is unique; b itself if Newton stalled on a feasible b) ...
+    colmax = 0.0
+    wmax = 0.0
+    for j in range(m):
+        acc = 0.0
+        for i in range(n):
+            acc += A[i, j] ** 2
+        colmax = max(colmax, math.sqrt(acc))
+        wmax = max(wmax, w[j])
+    tol_g = 1e-10 * (scale + EQ_ATOL) * colmax
+    work[2] = _bvls(A, b, lo, hi, x, work, tol_g)
+    res = _residual(A, x, b, r)
+    gr = work[o_gr:o_gr + m]
+    lo2 = work[o_lo2:o_lo2 + m]
+    hi2 = work[o_hi2:o_hi2 + m]
+    b2 = work[o_b2:o_b2 + n]
+    for j in range(m):
+        if res > tol and abs(gr[j]) > tol_g:  # pinned at its bound in every least-squares minimizer
+            lo2[j] = x[j]
+            hi2[j] = x[j]
+        else:
+            lo2[j] = lo[j]
+            hi2[j] = hi[j]
+    for i in range(n):
+        b2[i] = b[i] + r[i]
+    # ... then the least effort reaching it, from that feasible point
+    xs = 0.0
+    for j in range(m):
+        xs = max(xs, abs(lo[j]), abs(hi[j]), abs(c[j]))
+    it = _pas(A, b2, lo2, hi2, w, c, x, work, 1e-11 * wmax * xs)
+    work[3] = it
+    res = _residual(A, x, b, r)
+    work[0] = 1.0 if it >= 0 else 0.0
+    if res <= tol:
+        return STATUS_EXACT if it >= 0 else STATUS_ITERATION_LIMIT
+    return STATUS_INFEASIBLE
