@@ -159,6 +159,18 @@ def test_warm_start_same_answer():
         # both are the unique optimum, each to the solver's 1e-10 torque tolerance
         np.testing.assert_allclose(x_w, x_c, rtol=0, atol=1e-8)
     assert work_w[1] <= 3  # warm: the last solve took few Newton steps
+    # out of reach, moving: the warm path (last least-squares point, last multipliers) = the cold one
+    b_far = out_of_reach(rng, A0, lo, hi)
+    for k in range(30):
+        A = A0 * (1.0 + 0.05 * math.sin(0.2 * k))
+        b = b_far * (1.0 + 0.1 * math.sin(0.1 * k))
+        st_w = static_optimization(A, b, lo, hi, w, x_w, r_w, work_w)
+        x_c, r_c = np.zeros(m), np.zeros(n)
+        st_c = static_optimization(A, b, lo, hi, w, x_c, r_c, make_work(n, m))
+        assert st_w == st_c == STATUS_INFEASIBLE
+        np.testing.assert_allclose(r_w, r_c, rtol=0, atol=1e-9)  # the unique least-squares residual
+        np.testing.assert_allclose(x_w, x_c, rtol=0, atol=1e-8)  # the unique least-effort point among those
+    assert work_w[3] == 0  # the last one needed no active-set fallback
 
 
 def test_degenerate_problems_never_nan():

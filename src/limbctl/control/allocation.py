@@ -112,9 +112,11 @@ def make_work(n_c: int, m: int) -> np.ndarray:
     """A zeroed ``work`` array for ``n_c`` DOFs and ``m`` muscles, ``(work_size(n_c, m),)`` float64.
 
     Layout: ``work[0]`` is 1 once it holds the multipliers of a solved problem
-    (``work[4:4+n_c]``, the warm start of the next solve; set it to 0 to start
-    cold); ``work[1]`` the Newton steps and ``work[2]`` the BVLS iterations of
-    the last solve (diagnostics); the rest is scratch.
+    (``work[6:6+n_c]``, the warm start of the next solve; set it to 0 to start
+    cold); ``work[1]``, ``work[2]``, ``work[3]`` count the Newton steps, BVLS and
+    active-set iterations of the last solve (diagnostics); ``work[4]`` is 1 once
+    it holds a least-squares point (the start of the next out-of-reach solve);
+    the rest is scratch.
     """
     if n_c < 1 or m < 1:
         raise LimbctlError(f"allocation needs n_c >= 1 DOFs and m >= 1 muscles, got n_c={n_c}, m={m}")

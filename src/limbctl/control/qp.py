@@ -44,7 +44,7 @@ SSN_MAXIT = 30
 BVLS_MAXIT = 6
 """Outer BVLS iterations per muscle [-]."""
 
-_HDR = 4
+_HDR = 6
 
 
 # --- memory -------------------------------------------------------------------------------------
@@ -623,7 +623,7 @@ def solve(A, b, lo, hi, w, c, x, r, work):
     """``min sum w (x - c)^2`` s.t. ``A x = b`` in the box, lexicographic least squares first when out of
     reach; arguments and status as :func:`limbctl.control.allocation.static_optimization` (``c`` (m,))."""
     n, m = A.shape
-    (o_lam, _, _, _, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _,
+    (o_lam, _, _, o_lt, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _,
      _, _, _, _) = _offsets(n, m)
     cnt = work[o_cnt:o_cnt + m]
     idx = work[o_idx:o_idx + m * n].reshape((m, n))
@@ -671,7 +671,12 @@ def solve(A, b, lo, hi, w, c, x, r, work):
         colmax = max(colmax, math.sqrt(acc))
         wmax = max(wmax, w[j])
     tol_g = 1e-10 * (scale + EQ_ATOL) * colmax
+    xls = work[_offsets(n, m)[10]:_offsets(n, m)[10] + m]
+    if work[4] == 1.0:  # start from the last least-squares point: its active set is likely this one's
+        x[:] = xls
     work[2] = _bvls(A, b, lo, hi, x, work, tol_g)
+    xls[:] = x
+    work[4] = 1.0
     res = _residual(A, x, b, r)
     gr = work[o_gr:o_gr + m]
     lo2 = work[o_lo2:o_lo2 + m]
@@ -686,14 +691,27 @@ def solve(A, b, lo, hi, w, c, x, r, work):
             hi2[j] = hi[j]
     for i in range(n):
         b2[i] = b[i] + r[i]
-    # ... then the least effort reaching it, from that feasible point
-    xs = 0.0
-    for j in range(m):
-        xs = max(xs, abs(lo[j]), abs(hi[j]), abs(c[j]))
-    it = _pas(A, b2, lo2, hi2, w, c, x, work, 1e-11 * wmax * xs)
-    work[3] = it
+    # ... then the least effort reaching it: Newton from the last such solve's multipliers, else the
+    # active-set method from the least-squares point (feasible)
+    lam2 = work[o_lt:o_lt + n]
+    if work[5] == 1.0:
+        lam[:] = lam2
+        st2, steps2 = _ssn(A, b2, lo2, hi2, w, c, x, work, tol, False)
+        work[1] += steps2
+    else:
+        st2 = STATUS_ITERATION_LIMIT
+    it = 0
+    if st2 != STATUS_EXACT:
+        x[:] = xls
+        xs = 0.0
+        for j in range(m):
+            xs = max(xs, abs(lo[j]), abs(hi[j]), abs(c[j]))
+        it = _pas(A, b2, lo2, hi2, w, c, x, work, 1e-11 * wmax * xs)
+        work[3] = it
     res = _residual(A, x, b, r)
     work[0] = 1.0 if it >= 0 else 0.0
-    if res <= tol:
-        return STATUS_EXACT if it >= 0 else STATUS_ITERATION_LIMIT
-    return STATUS_INFEASIBLE
+    if res > tol:
+        lam2[:] = lam
+        work[5] = work[0]
+        return STATUS_INFEASIBLE
+    return STATUS_EXACT if it >= 0 else STATUS_ITERATION_LIMIT
