@@ -543,6 +543,7 @@ def _pas(A, b, lo, hi, w, c, x, work, tol_mu):
     idx = work[o_idx:o_idx + m * n].reshape((m, n))
     xs = 0.0
     freed = -1
+    at_min = False
     for j in range(m):
         ban[j] = 0.0
         xs = max(xs, abs(lo[j]), abs(hi[j]), abs(c[j]))
@@ -573,11 +574,13 @@ def _pas(A, b, lo, hi, w, c, x, work, tol_mu):
         _chol(H, n, CHOL_SKIP)
         _chol_solve(H, n, lam)
         _at(A, cnt, idx, lam, ut)
-        pmax = 0.0
-        for j in range(m):
-            p[j] = c[j] - x[j] + ut[j] / w[j] if st[j] == 0.0 else 0.0
-            pmax = max(pmax, abs(p[j]))
-        if pmax <= 1e-12 * xs:
+        if not at_min:
+            pmax = 0.0
+            for j in range(m):
+                p[j] = c[j] - x[j] + ut[j] / w[j] if st[j] == 0.0 else 0.0
+                pmax = max(pmax, abs(p[j]))
+            at_min = pmax <= 1e-12 * xs
+        if at_min:  # the minimizer on this working set (after a full step, or no step): KKT
             worst = -tol_mu
             jb = -1
             for j in range(m):
@@ -592,6 +595,7 @@ def _pas(A, b, lo, hi, w, c, x, work, tol_mu):
                 return it
             st[jb] = 0.0
             freed = jb
+            at_min = False
             continue
         alpha = 1.0
         hit = -1
@@ -610,6 +614,7 @@ def _pas(A, b, lo, hi, w, c, x, work, tol_mu):
                 x[j] = min(max(x[j] + alpha * p[j], lo[j]), hi[j])
         if alpha > 0.0:
             ban[:] = 0.0
+        at_min = hit < 0
         if hit >= 0:
             x[hit] = lo[hit] if p[hit] < 0.0 else hi[hit]
             st[hit] = -1.0 if p[hit] < 0.0 else 1.0
