@@ -29,7 +29,7 @@ from limbctl.control.allocation import (
     pair_select,
     static_optimization,
     static_optimization_toward,
-    weight_vector,
+    weights_for,
 )
 from limbctl.controller import allocate_pair
 from limbctl.errors import LimbctlError
@@ -80,7 +80,7 @@ def test_feasible_matches_slsqp(n, m):
             b = A @ rng.uniform(lo, hi)  # reachable by construction
             f0 = rng.uniform(200.0, 2000.0, m)
             so = StaticOptimization(weights, f0=f0)
-            w = so.weights(m)
+            w = so.weight_vector(m)
             res = so.solve(A, b, lo, hi)
             assert res.status is AllocationStatus.EXACT
             assert np.all(res.x >= lo) and np.all(res.x <= hi)
@@ -276,7 +276,7 @@ def test_myosuite_elbow_held_pose(weights):
     ``A_j / w_j`` (their strength over their weight), the antagonists relaxed."""
     A, b, lo, hi, f0 = myo_problem("legacy/elbow/myoelbow_1dof6muscles.xml", math.radians(60.0))
     so = StaticOptimization(weights, f0=f0)
-    w = so.weights(A.shape[1])
+    w = so.weight_vector(A.shape[1])
     res = so.solve(A, b, lo, hi)
     assert res.status is AllocationStatus.EXACT
     assert np.all(res.x >= 0.0)
@@ -289,18 +289,28 @@ def test_myosuite_elbow_held_pose(weights):
     assert np.all(res.x[~pull] == 0.0)
 
 
-def test_myosuite_2dof_random_poses():
-    """MyoSuite's elbow with pronation (2 DOF, 6 muscles, biarticular moment arms from MuJoCo):
-    torques from random reachable activations, against SLSQP at 1e-6."""
+@pytest.mark.parametrize("name,q_lo,q_hi", [
+    ("legacy/elbow/myoelbow_2dof6muscles.xml", [-1.0, 0.2], [1.4, 2.0]),  # shoulder elevation, elbow
+    ("legacy/finger/myofinger_v0.xml", [-0.3, -0.3, 0.1, 0.1], [0.3, 0.9, 0.9, 0.9]),  # 4 DOF, 5 tendons
+])
+def test_myosuite_random_poses(name, q_lo, q_hi):
+    """MyoSuite's elbow with shoulder (2 DOF, 6 muscles) and finger (4 DOF, 5 multi-joint muscles): ``R`` and
+    ``G`` from MuJoCo at random poses within the joint ranges, torques from random activations, against
+    SLSQP at 1e-6; and out of reach, the residual against lsq_linear at 1e-6."""
     rng = np.random.default_rng(6)
     for _ in range(5):
-        q = rng.uniform([0.3, -0.5], [1.8, 0.5])
-        A, _, lo, hi, _ = myo_problem("legacy/elbow/myoelbow_2dof6muscles.xml", q)
-        b = A @ rng.uniform(0.0, 0.7, A.shape[1])
+        A, _, lo, hi, _ = myo_problem(name, rng.uniform(q_lo, q_hi))
+        m = A.shape[1]
+        b = A @ rng.uniform(0.0, 0.7, m)
         res = StaticOptimization().solve(A, b, lo, hi)
         assert res.status is AllocationStatus.EXACT
-        ref = slsqp(A, b, lo, hi, np.ones(A.shape[1]))
+        ref = slsqp(A, b, lo, hi, np.ones(m))
         np.testing.assert_allclose(res.x @ res.x, ref @ ref, rtol=1e-6)
+        far = out_of_reach(rng, A, lo, hi)
+        res = StaticOptimization().solve(A, far, lo, hi)
+        ls = lsq_linear(A, far, bounds=(lo, hi), method="bvls", tol=1e-15)
+        assert res.status is AllocationStatus.INFEASIBLE
+        np.testing.assert_allclose(np.linalg.norm(res.residual), np.linalg.norm(ls.fun), rtol=1e-6)
 
 
 # --- the other allocations ------------------------------------------------------------------------
@@ -402,9 +412,9 @@ def test_bad_input_is_one_line():
     with pytest.raises(LimbctlError, match="b must be 2"):
         so.solve(A, [0, 0, 0], np.zeros(3), np.ones(3))
     with pytest.raises(LimbctlError, match="f0"):
-        weight_vector(WeightMode.VOLUME, 3)
+        weights_for(WeightMode.VOLUME, 3)
     with pytest.raises(LimbctlError, match="weights"):
         StaticOptimization(np.array([1.0, -1.0]))
     assert AllocationStatus(STATUS_INFEASIBLE) is AllocationStatus.INFEASIBLE
-    np.testing.assert_allclose(weight_vector(WeightMode.VOLUME, 2, [1.0, 3.0], [2.0, 1.0]), [0.8, 1.2],
+    np.testing.assert_allclose(weights_for(WeightMode.VOLUME, 2, [1.0, 3.0], [2.0, 1.0]), [0.8, 1.2],
                                rtol=1e-15)  # V = F0 l_opt = (2, 3), over its mean 2.5

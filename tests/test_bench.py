@@ -28,6 +28,9 @@ def test_schema(bench_json):
     for r in bench_json["scaling_dof"]:
         assert {"dof", "us_per_step", "bare_mj_step_us", "overhead_pct", "us_per_dof_step"} <= set(r)
     assert {"first_call_compile_s", "cached_start_s", "reproduce_cold_start_s"} <= set(bench_json["startup"])
+    for r in bench_json["scaling_allocation"]:
+        assert {"muscles", "dofs", "so_warm_us", "so_cold_us", "so_out_of_reach_us"} <= set(r)
+        assert r["so_warm_us"] > 0
 
 
 def test_every_elbow_case_does_the_task(bench_json):

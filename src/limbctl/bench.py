@@ -455,6 +455,10 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
     log("bench: scaling ...")
     result = {"machine": machine(), "task": "elbow 97 -> 41 deg, 1 s at 1 kHz, wn 20 rad/s, parallel-axis inertia",
               "cases": cases, "scaling_batch": scaling_batch(cfg, rng), "scaling_dof": scaling_dof(cfg)}
+    log("bench: allocation ...")
+    from limbctl.control.allocation_bench import scaling_allocation
+
+    result["scaling_allocation"] = scaling_allocation(rng, K=100 if cfg.repeats < 10 else 500)
     log("bench: start-up ...")
     result["startup"] = startup_times()
     return result
@@ -494,6 +498,10 @@ def table(result: dict) -> str:
     lines += ["", f"{'DOF':>5} {'us/step':>9} {'MuJoCo alone us':>16} {'overhead':>9} {'us/DOF-step':>12}"]
     lines += [f"{r['dof']:>5} {r['us_per_step']:>9.2f} {r['bare_mj_step_us']:>16.2f} {r['overhead_pct']:>8.0f}% "
               f"{r['us_per_dof_step']:>12.3f}" for r in result["scaling_dof"]]
+    if "scaling_allocation" in result:
+        from limbctl.control.allocation_bench import table_lines
+
+        lines += [""] + table_lines(result["scaling_allocation"])
     s = result["startup"]
     lines += ["", f"Numba first-call compile {s['first_call_compile_s']:.2f} s; cached start "
               f"{s['cached_start_s']:.2f} s; `limbctl reproduce` cold start {s['reproduce_cold_start_s']:.2f} s"]

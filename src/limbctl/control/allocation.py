@@ -36,27 +36,44 @@ int (:func:`allocate`):
   augmented Lagrangian reaches on an infeasible QP (Chiche & Gilbert 2016,
   J. Convex Anal. 23:425).
 
-Solver (measured, see ``limbctl bench`` and the report of the allocation work):
-(SO) is a projection, after scaling ``z = sqrt(w) x``, of the point 0 onto a
-polytope; its dual over the equality alone is unconstrained and concave,
-``d(lam) = min_{lo<=x<=hi} 1/2 sum w x^2 - lam.(A x - b)`` with the inner
-minimizer ``x(lam) = clip(A^T lam / w, lo, hi)`` and gradient ``b - A x(lam)``,
-piecewise quadratic. We maximize it by a semismooth Newton method with an
-Armijo line search (the primal-dual active-set method of Hintermueller, Ito &
-Kunisch 2002, SIAM J. Optim. 13:865): each step solves one ``n_c x n_c``
-system ``(A_F W_F^-1 A_F^T) dlam = b - A x`` over the muscles ``F`` strictly
-inside their box, built from the nonzeros of ``A`` (a muscle crosses few
-joints). Once the active set is right the step is exact, so the equality is
-met to rounding; warm-started from the last period's multipliers (kept in
-``work``) a solve takes one or two steps. Infeasibility is certified by
-Farkas' lemma (``y.b > max_{box} y.A x`` for ``y`` the residual or the Newton
-step); then a bounded-variable least squares (BVLS, Stark & Parker 1995,
-Comput. Stat. 10:129) gives the closest torque, the muscles whose gradient
-does not vanish there are fixed at their bounds, and the Newton method runs
-again on the rest toward that torque. Everything is in ``@njit`` code with
-preallocated memory (:func:`make_work`): a compiled control loop calls it
-directly, where a C-extension QP (``quadprog``, ``daqp``) would need a return
-to Python per period.
+Solver (:mod:`limbctl.control.qp`). (SO) is, after scaling ``z = sqrt(w) x``,
+the projection of 0 onto a polytope; its dual over the equality alone,
+``d(lam) = min_{lo<=x<=hi} 1/2 sum w x^2 - lam.(A x - b)``, is unconstrained,
+concave and piecewise quadratic, with ``x(lam) = clip(A^T lam / w, lo, hi)``
+and gradient ``b - A x(lam)``. A semismooth Newton method maximizes it
+(Hintermueller, Ito & Kunisch 2002, SIAM J. Optim. 13:865): each step solves
+one ``n_c x n_c`` system over the muscles strictly inside their box, built
+from the nonzeros of ``A``, then steps exactly to the maximum along that
+direction. Once the active set is right the step is exact: the torque is met
+to rounding (``EQ_RTOL``). Warm-started from the last period's multipliers
+(kept in ``work``) a solve takes one or two steps. A torque out of reach is
+proved so by Farkas' lemma; then a bounded-variable least squares (Stark &
+Parker 1995) from the last least-squares point gives the closest torque, the
+muscles pinned in every least-squares minimizer are fixed, and the least
+effort reaching that torque is found by the Newton method (warm) or a primal
+active-set method from the least-squares point (finite). The Newton method
+falls back to the same exact path if it has not converged in ``SSN_MAXIT``
+steps. No path returns NaN.
+
+Why this and not a PyPI QP: measured with :mod:`limbctl.control.allocation_bench`
+(``limbctl bench``; 2-core VM shared with other jobs, best of 3, microseconds
+per solve on a smooth trajectory of 500 real-shaped problems, ``w = 1``)::
+
+    muscles DOFs   pinv  SO warm  SO cold  SO out of reach  quadprog  daqp
+          6    1   0.35     1.12     1.17             1.83      16.4   5.8
+          6    4   0.48     1.25     1.96             2.10      16.8   5.7
+         20    4   0.72     1.77     3.94             3.54      33.4   8.3
+         20   20   7.20     3.43     8.05             7.21      41.6  10.5
+         63    1   0.55     2.84     4.32             4.58     466.0  65.4
+         63   10   6.09     4.56    23.64            16.24     498.7  93.2
+         63   38  69.0     19.1    209.8             49.5      593.8 110.7
+
+``quadprog`` and ``daqp`` agree with it to 1e-11 but are called from Python
+(they cannot be called from ``@njit`` code without leaving it), and neither
+gives the least-squares residual on an out-of-reach torque (both report
+infeasibility). The compiled solver is exact to the same tolerance, warm-starts,
+handles infeasibility as specified, and inside a compiled loop is, warm, 5-23x
+faster than ``daqp`` and 15-160x faster than ``quadprog``. Neither peer is a dependency.
 """
 
 from __future__ import annotations
@@ -302,7 +319,7 @@ class WeightMode(enum.Enum):
     the volume-weighted activation squared, a metabolic-energy proxy."""
 
 
-def weight_vector(mode: WeightMode, m: int, f0=None, l_opt=None) -> np.ndarray:
+def weights_for(mode: WeightMode, m: int, f0=None, l_opt=None) -> np.ndarray:
     """The weights ``(m,)`` [-] of ``mode`` for ``m`` muscles of max isometric force ``f0`` [N] and optimal
     fiber length ``l_opt`` [m] (each ``(m,)``; needed by ``F0`` and ``VOLUME``)."""
     if mode is WeightMode.UNIFORM:
@@ -344,7 +361,7 @@ class Allocator(Protocol):
     @property
     def kernel(self): ...
 
-    def weights(self, m: int) -> np.ndarray: ...
+    def weight_vector(self, m: int) -> np.ndarray: ...
 
     def solve(self, A, b, lo, hi, x0=None, work=None) -> AllocationResult: ...
 
@@ -389,7 +406,7 @@ class PairSelect:
     def kernel(self):
         return pair_select
 
-    def weights(self, m: int) -> np.ndarray:
+    def weight_vector(self, m: int) -> np.ndarray:
         return np.ones(m)
 
     def solve(self, A, b, lo, hi, x0=None, work=None) -> AllocationResult:
@@ -408,7 +425,7 @@ class PseudoInverse:
     def kernel(self):
         return pseudo_inverse
 
-    def weights(self, m: int) -> np.ndarray:
+    def weight_vector(self, m: int) -> np.ndarray:
         return np.ones(m)
 
     def solve(self, A, b, lo, hi, x0=None, work=None) -> AllocationResult:
@@ -421,7 +438,7 @@ class StaticOptimization:
 
     Attributes
     ----------
-    weights_mode : WeightMode or array_like
+    weights : WeightMode or array_like
         How ``w`` is chosen, or the weights themselves ``(m,)`` [-], > 0.
     f0 : array_like or None
         Max isometric force of each muscle [N] ``(m,)`` (``WeightMode.F0``, ``VOLUME``).
@@ -429,15 +446,15 @@ class StaticOptimization:
         Optimal fiber length of each muscle [m] ``(m,)`` (``WeightMode.VOLUME``).
     """
 
-    weights_mode: object = WeightMode.UNIFORM
+    weights: object = WeightMode.UNIFORM
     f0: object = None
     l_opt: object = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.weights_mode, WeightMode):
-            w = np.array(self.weights_mode, dtype=float).reshape(-1)
+        if not isinstance(self.weights, WeightMode):
+            w = np.array(self.weights, dtype=float).reshape(-1)
             if w.size < 1 or not np.all(np.isfinite(w)) or np.any(w <= 0):
-                raise LimbctlError(f"weights must be a WeightMode or finite values > 0, got {self.weights_mode!r}")
+                raise LimbctlError(f"weights must be a WeightMode or finite values > 0, got {self.weights!r}")
             w.setflags(write=False)
             object.__setattr__(self, "weights_mode", w)
         for name in ("f0", "l_opt"):
@@ -455,13 +472,13 @@ class StaticOptimization:
     def kernel(self):
         return static_optimization
 
-    def weights(self, m: int) -> np.ndarray:
+    def weight_vector(self, m: int) -> np.ndarray:
         """The weight vector ``(m,)`` [-]."""
-        if isinstance(self.weights_mode, WeightMode):
-            return weight_vector(self.weights_mode, m, self.f0, self.l_opt)
-        if self.weights_mode.shape != (m,):
-            raise LimbctlError(f"weights: {m} values are needed, got {self.weights_mode.size}")
-        return self.weights_mode.copy()
+        if isinstance(self.weights, WeightMode):
+            return weights_for(self.weights, m, self.f0, self.l_opt)
+        if self.weights.shape != (m,):
+            raise LimbctlError(f"weights: {m} values are needed, got {self.weights.size}")
+        return self.weights.copy()
 
     def solve(self, A, b, lo, hi, x0=None, work=None) -> AllocationResult:
-        return _solve(static_optimization, A, b, lo, hi, self.weights(np.shape(A)[-1]), x0, work)
+        return _solve(static_optimization, A, b, lo, hi, self.weight_vector(np.shape(A)[-1]), x0, work)

@@ -12,9 +12,14 @@ pieces, all ``@njit`` over one preallocated float64 ``work`` array (:func:`work_
   closest to ``b`` in the box.
 - :func:`_pas`: a primal active-set method (Nocedal & Wright 2006, sec. 16.5) from a feasible point.
 
-:func:`solve` chains them: Newton (one or two steps when warm); if it stalls or proves the torque
-out of reach, BVLS, the muscles pinned in every least-squares minimizer fixed, and the active-set
-method for the least effort reaching that torque.
+:func:`solve` chains them: Newton (one or two steps when warm); if it proves the torque out of reach,
+or has not converged in :data:`SSN_MAXIT` steps, BVLS from the last least-squares point, the muscles
+pinned in every least-squares minimizer fixed, and the least effort reaching that torque by Newton
+from the last such solve's multipliers or, failing that, by the active-set method from the
+least-squares point.
+
+Numba caches each ``@njit`` function by its own file: after editing this module, delete the cached
+``*.nbi``/``*.nbc`` of :mod:`limbctl.control.allocation` in ``__pycache__`` (its functions compile these in).
 """
 
 from __future__ import annotations
