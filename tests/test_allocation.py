@@ -208,6 +208,13 @@ def test_degenerate_problems_never_nan():
                                    err_msg=name)
         want = AllocationStatus.EXACT if np.linalg.norm(ls.fun) < 1e-9 else AllocationStatus.INFEASIBLE
         assert res.status is want, name
+    # a NaN reaching the kernel itself (a diverging plant upstream): x stays finite in the box, flagged
+    n, m = A.shape
+    x, r = np.full(m, np.nan), np.zeros(n)
+    bad = A.copy()
+    bad[0, 0] = np.nan
+    st = static_optimization(bad, np.ones(n), lo, hi, np.ones(m), x, r, make_work(n, m))
+    assert st == AllocationStatus.ITERATION_LIMIT and np.all(np.isfinite(x)) and np.all((x >= lo) & (x <= hi))
 
 
 # --- the classic checks ---------------------------------------------------------------------------

@@ -180,18 +180,24 @@ def _chol_solve(L, k, v):
 
 @njit(cache=True)
 def _scale(A, b, lo, hi):
-    """The torque scale of the problem [N m]: ``|b|_inf + max_i sum_j |A_ij| max(|lo_j|, |hi_j|)``."""
+    """The torque scale of the problem [N m]: ``|b|_inf + max_i sum_j |A_ij| max(|lo_j|, |hi_j|)``; NaN
+    if any of ``A, b, lo, hi`` is not finite."""
     n, m = A.shape
     sb = 0.0
+    total = 0.0
     for i in range(n):
         sb = max(sb, abs(b[i]))
+        total += b[i]
+    for j in range(m):
+        total += lo[j] + hi[j]
     sa = 0.0
     for i in range(n):
         s = 0.0
         for j in range(m):
             s += abs(A[i, j]) * max(abs(lo[j]), abs(hi[j]))
+            total += A[i, j]
         sa = max(sa, s)
-    return sb + sa
+    return sb + sa if math.isfinite(total) else np.nan
 
 
 @njit(cache=True)
@@ -638,6 +644,14 @@ def solve(A, b, lo, hi, w, c, x, r, work):
     cnt = work[o_cnt:o_cnt + m]
     idx = work[o_idx:o_idx + m * n].reshape((m, n))
     _sparsity(A, cnt, idx)
+    scale = _scale(A, b, lo, hi)
+    if not math.isfinite(scale):  # NaN or inf in the problem: stay in the box, flag it, forget the warm start
+        for j in range(m):
+            v = x[j] if math.isfinite(x[j]) else 0.0
+            x[j] = min(max(v, lo[j]), hi[j]) if math.isfinite(lo[j] + hi[j]) else 0.0
+        r[:] = np.inf
+        work[0] = work[4] = work[5] = 0.0
+        return STATUS_ITERATION_LIMIT
     lam = work[o_lam:o_lam + n]
     if work[0] != 1.0:  # cold: the multipliers of the problem without the box (eq. 5's)
         H = work[_offsets(n, m)[7]:_offsets(n, m)[7] + n * n].reshape((n, n))
@@ -656,12 +670,6 @@ def solve(A, b, lo, hi, w, c, x, r, work):
     for j in range(m):
         if not math.isfinite(x[j]):
             x[j] = lo[j]
-    scale = _scale(A, b, lo, hi)
-    if not math.isfinite(scale):  # NaN or inf in the problem: stay in the box, flag it
-        for j in range(m):
-            x[j] = min(max(x[j], lo[j]), hi[j]) if math.isfinite(lo[j] + hi[j]) else 0.0
-        r[:] = np.inf
-        return STATUS_ITERATION_LIMIT
     tol = EQ_RTOL * scale + EQ_ATOL
     status, steps = _ssn(A, b, lo, hi, w, c, x, work, tol, True)
     work[1] = steps
