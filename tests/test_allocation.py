@@ -383,6 +383,10 @@ def test_cocontraction_toward_level():
     want = c + A.T @ np.linalg.solve(A @ A.T, b - A @ c)
     assert np.all((want > 0) & (want < 1))  # the closed form applies (no bound active)
     np.testing.assert_allclose(x, want, rtol=0, atol=1e-10)
+    res = StaticOptimization().solve(A, b, lo, hi, toward=c)  # the Python form, same kernel
+    np.testing.assert_allclose(res.x, want, rtol=0, atol=1e-10)
+    plain = StaticOptimization().solve(A, b, lo, hi).x
+    assert res.x.min() > plain.min() + 0.1  # the level lifts the least active muscle (co-contraction)
 
 
 def test_callable_from_njit_and_dispatch():
@@ -425,3 +429,47 @@ def test_bad_input_is_one_line():
     assert AllocationStatus(STATUS_INFEASIBLE) is AllocationStatus.INFEASIBLE
     np.testing.assert_allclose(weights_for(WeightMode.VOLUME, 2, [1.0, 3.0], [2.0, 1.0]), [0.8, 1.2],
                                rtol=1e-15)  # V = F0 l_opt = (2, 3), over its mean 2.5
+
+
+NO_ALLOC_SCRIPT = """
+import numpy as np
+from numba import njit
+from numba.core.runtime import rtsys
+from limbctl.control.allocation import make_work, static_optimization
+from limbctl.control.allocation_bench import trajectory
+
+@njit
+def loop(As, bs, lo, hi, w, x, r, work):
+    s = 0
+    for k in range(bs.shape[0]):
+        s += static_optimization(As[k], bs[k], lo, hi, w, x, r, work)
+    return s
+
+rng = np.random.default_rng(0)
+for reach in (False, True):
+    As, bs, lo, hi = trajectory(rng, 10, 63, 200, reach)
+    w, x, r, work = np.ones(63), np.zeros(63), np.zeros(10), make_work(10, 63)
+    loop(As[:3], bs[:3], lo, hi, w, x, r, work)
+    counts = []
+    for K in (5, 200):
+        s0 = rtsys.get_allocation_stats().alloc
+        loop(As[:K], bs[:K], lo, hi, w, x, r, work)
+        counts.append(rtsys.get_allocation_stats().alloc - s0)
+    print(counts[0], counts[1])
+"""
+
+
+def test_kernel_allocates_nothing_per_solve():
+    """Inside a compiled loop, 200 solves allocate no more than 5 (Numba's allocation counter, in a
+    process with NUMBA_NRT_STATS=1): the kernel works in the caller's arrays only, feasible or not."""
+    import os
+    import subprocess
+    import sys
+
+    src = Path(__file__).resolve().parents[1] / "src"
+    env = dict(os.environ, NUMBA_NRT_STATS="1", PYTHONPATH=str(src))
+    out = subprocess.run([sys.executable, "-c", NO_ALLOC_SCRIPT], env=env, capture_output=True, text=True,
+                         timeout=300, check=True).stdout.split("\n")
+    for line in out[:2]:
+        few, many = map(int, line.split())
+        assert few == many  # whatever the call boundary allocates, the solves add nothing

@@ -132,8 +132,9 @@ def make_work(n_c: int, m: int) -> np.ndarray:
     (``work[6:6+n_c]``, the warm start of the next solve; set it to 0 to start
     cold); ``work[1]``, ``work[2]``, ``work[3]`` count the Newton steps, BVLS and
     active-set iterations of the last solve (diagnostics); ``work[4]`` is 1 once
-    it holds a least-squares point (the start of the next out-of-reach solve);
-    the rest is scratch.
+    it holds a least-squares point and ``work[5]`` once it holds least-effort
+    multipliers of an out-of-reach solve (the starts of the next one); the
+    rest is scratch. A NaN or inf in a problem clears all three flags.
     """
     if n_c < 1 or m < 1:
         raise LimbctlError(f"allocation needs n_c >= 1 DOFs and m >= 1 muscles, got n_c={n_c}, m={m}")
@@ -480,5 +481,16 @@ class StaticOptimization:
             raise LimbctlError(f"weights: {m} values are needed, got {self.weights.size}")
         return self.weights.copy()
 
-    def solve(self, A, b, lo, hi, x0=None, work=None) -> AllocationResult:
-        return _solve(static_optimization, A, b, lo, hi, self.weight_vector(np.shape(A)[-1]), x0, work)
+    def solve(self, A, b, lo, hi, x0=None, work=None, toward=None) -> AllocationResult:
+        """Solve (SO); ``toward`` (m,) [-]: a co-contraction pattern (:func:`static_optimization_toward`)."""
+        w = self.weight_vector(np.shape(A)[-1])
+        if toward is None:
+            return _solve(static_optimization, A, b, lo, hi, w, x0, work)
+        c = np.ascontiguousarray(toward, dtype=float).reshape(-1)
+        if c.shape != w.shape or not np.all(np.isfinite(c)):
+            raise LimbctlError(f"toward must be {w.size} finite activations, got {toward!r}")
+
+        def kernel(A, b, lo, hi, w, x, r, work):
+            return static_optimization_toward(A, b, lo, hi, w, c, x, r, work)
+
+        return _solve(kernel, A, b, lo, hi, w, x0, work)
