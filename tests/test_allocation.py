@@ -27,6 +27,7 @@ from limbctl.control.allocation import (
     excitations,
     make_work,
     pair_select,
+    pseudo_inverse_toward,
     static_optimization,
     static_optimization_toward,
     weights_for,
@@ -364,6 +365,27 @@ def test_pseudo_inverse_is_eq5():
     res = PseudoInverse().solve(A, b, -big, big)
     np.testing.assert_allclose(res.x, np.linalg.pinv(A) @ b, rtol=1e-9, atol=1e-12)
     assert res.status is AllocationStatus.INFEASIBLE  # the zero row's torque is not met
+
+
+def test_pseudo_inverse_is_the_controllers_pinv():
+    """With ``tau_act = tau_deact`` (Table 1), eq. 5 in activations about ``c = a E`` with
+    ``w = (1 - E)^-2`` is the controller's PINV in excitations (allocate_pair mode 1) to 1e-12."""
+    rng = np.random.default_rng(11)
+    n = 100
+    g1, g2 = rng.uniform(0.5, 30.0, n), -rng.uniform(0.5, 30.0, n)
+    a = rng.uniform(0.0, 1.0, (n, 2))
+    E = rng.uniform(0.5, 0.99, (n, 2))
+    T = rng.uniform(-40.0, 40.0, n)
+    for i in range(n):
+        A = np.array([[g1[i], g2[i]]])
+        lo, hi = np.empty(2), np.empty(2)
+        activation_box(a[i], E[i], E[i], lo, hi)
+        x, r = np.empty(2), np.empty(1)
+        pseudo_inverse_toward(A, T[i:i + 1], lo, hi, (1.0 - E[i]) ** -2, a[i] * E[i], x, r, make_work(1, 2))
+        e = np.empty(2)
+        excitations(a[i], x, E[i], E[i], e)
+        e1, e2, _, _ = allocate_pair(T[i], g1[i], g2[i], a[i, 0], a[i, 1], E[i, 0], E[i, 0], E[i, 1], E[i, 1], 1)
+        np.testing.assert_allclose(e, [e1, e2], rtol=0, atol=1e-12)  # rounding of 1/(1-E) <= 50
 
 
 def test_cocontraction_toward_level():

@@ -193,36 +193,61 @@ def static_optimization_toward(A, b, lo, hi, w, c, x, r, work):
 
 
 @njit(cache=True)
-def pseudo_inverse(A, b, lo, hi, w, x, r, work):
-    """The paper's eq. 5: ``x = W^-1 A^T (A W^-1 A^T)^+ b``, clipped to the box.
-
-    With ``w = 1`` this is ``pinv(A) b`` (the minimum-norm solution) whenever
-    ``A`` has full row rank or ``b`` is in its range; a row dependent on the
-    earlier ones is dropped (a zero row, as ``pinv`` does). Arguments and
-    status as :func:`static_optimization` (``x`` is output only;
-    :data:`STATUS_INFEASIBLE` when clipping leaves a residual beyond the
-    tolerance).
-    """
+def _pinv(A, b, lo, hi, w, c, x, r, work):
+    """``x = c + W^-1 A^T (A W^-1 A^T)^+ (b - A c)`` clipped to the box (see :func:`pseudo_inverse`)."""
     n, m = A.shape
     o_y, o_H = _offsets(n, m)[5], _offsets(n, m)[7]
     H = work[o_H:o_H + n * n].reshape((n, n))
     y = work[o_y:o_y + n]
     for i in range(n):
+        acc = b[i]
+        for j in range(m):
+            acc -= A[i, j] * c[j]
+        y[i] = acc
         for k in range(i + 1):
             acc = 0.0
             for j in range(m):
                 acc += A[i, j] * A[k, j] / w[j]
             H[i, k] = acc
-        y[i] = b[i]
     _chol(H, n, CHOL_SKIP)
     _chol_solve(H, n, y)
     for j in range(m):
         acc = 0.0
         for i in range(n):
             acc += A[i, j] * y[i]
-        x[j] = min(max(acc / w[j], lo[j]), hi[j])
+        x[j] = min(max(c[j] + acc / w[j], lo[j]), hi[j])
     res = _residual(A, x, b, r)
     return STATUS_EXACT if res <= EQ_RTOL * _scale(A, b, lo, hi) + EQ_ATOL else STATUS_INFEASIBLE
+
+
+@njit(cache=True)
+def pseudo_inverse(A, b, lo, hi, w, x, r, work):
+    """The paper's eq. 5: the minimum-norm ``x = W^-1 A^T (A W^-1 A^T)^+ b``, clipped to the box.
+
+    With ``w = 1`` this is ``pinv(A) b`` whenever ``A`` has full row rank or
+    ``b`` is in its range; a row dependent on the earlier ones is dropped (a
+    zero row, as ``pinv`` does). Arguments and status as
+    :func:`static_optimization` (``x`` is output only; :data:`STATUS_INFEASIBLE`
+    when clipping leaves a residual beyond the tolerance).
+    """
+    n, m = A.shape
+    o_c0 = _offsets(n, m)[13]
+    c0 = work[o_c0:o_c0 + m]
+    c0[:] = 0.0
+    return _pinv(A, b, lo, hi, w, c0, x, r, work)
+
+
+@njit(cache=True)
+def pseudo_inverse_toward(A, b, lo, hi, w, c, x, r, work):
+    """Eq. 5 about a point ``c`` (m,): ``x = c + W^-1 A^T (A W^-1 A^T)^+ (b - A c)``, clipped to the box.
+
+    The paper writes eq. 5 in excitations, ``u = A_e^T (A_e A_e^T)^-1 (T - sum g a E)``
+    with ``A_e = A diag(1 - E)``. With one ``E`` per muscle (``tau_act = tau_deact``),
+    ``a' = e (1 - E) + a E`` makes that exactly this with ``w = (1 - E)^-2`` and
+    ``c = a E``, and the box of ``e`` in [0, 1] is :func:`activation_box`'s:
+    :func:`limbctl.controller.allocate_pair`'s ``PINV`` (tested).
+    """
+    return _pinv(A, b, lo, hi, w, c, x, r, work)
 
 
 @njit(cache=True)
