@@ -374,6 +374,38 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
                     for k2 in range(k1 + 1):
                         i2 = int(idx[j, k2])
                         H[i1, i2] += f * A[i2, j]
+        # a DOF no free muscle moves: d is linear in its multiplier there, so step that multiplier alone
+        # to its exact maximum (through the muscles it brings into their box) before any Newton step
+        moved = False
+        for i in range(n):
+            if H[i, i] != 0.0:
+                continue
+            gi = b[i]
+            for j in range(m):
+                gi -= A[i, j] * x[j]
+            if abs(gi) <= tol:
+                continue
+            sgn = 1.0 if gi > 0.0 else -1.0
+            for j in range(m):
+                v[j] = sgn * A[i, j]
+            t = _exact_step(u, v, w, c, lo, hi, abs(gi), ta, tb)
+            if t < 0.0:  # unbounded along this multiplier: a certificate, or left to the Newton step
+                if certify:
+                    dl[:] = 0.0
+                    dl[i] = sgn
+                    if _farkas(A, cnt, idx, b, lo, hi, dl, ut):
+                        return STATUS_INFEASIBLE, it
+                continue
+            lam[i] += sgn * t
+            for j in range(m):
+                if v[j] != 0.0:
+                    u[j] += t * v[j]
+                    x[j] = min(max(c[j] + u[j] / w[j], lo[j]), hi[j])
+            moved = True
+        if moved:
+            _at(A, cnt, idx, lam, u)
+            _primal(u, w, c, lo, hi, x)
+            continue
         for i in range(n):
             H[i, i] *= 1.0 + 1e-14  # the Newton step stays exact; rounding cannot make a pivot negative
             dl[i] = g[i]
