@@ -44,7 +44,8 @@ and gradient ``b - A x(lam)``. A semismooth Newton method maximizes it
 (Hintermueller, Ito & Kunisch 2002, SIAM J. Optim. 13:865): each step solves
 one ``n_c x n_c`` system over the muscles strictly inside their box, built
 from the nonzeros of ``A``, then steps exactly to the maximum along that
-direction. Once the active set is right the step is exact: the torque is met
+direction (a DOF that no free muscle moves is first stepped alone along its
+own multiplier, through the muscles it brings into their box). Once the active set is right the step is exact: the torque is met
 to rounding (``EQ_RTOL``). Warm-started from the last period's multipliers
 (kept in ``work``) a solve takes one or two steps. A torque out of reach is
 proved so by Farkas' lemma; then a bounded-variable least squares (Stark &
@@ -67,6 +68,9 @@ per solve on a smooth trajectory of 500 real-shaped problems, ``w = 1``)::
          63    1   0.55     2.84     4.32             4.58     466.0  65.4
          63   10   6.09     4.56    23.64            16.24     498.7  93.2
          63   38  69.0     19.1    209.8             49.5      593.8 110.7
+
+(216 muscles, 30 / 60 DOFs, a torso's size, in a later and busier run:
+warm 32 / 65, cold 347 / 1255, out of reach 672 / 894; daqp 2670 / 2811.)
 
 ``quadprog`` and ``daqp`` agree with it to 1e-11 but are called from Python
 (they cannot be called from ``@njit`` code without leaving it), and neither

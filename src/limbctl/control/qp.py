@@ -5,8 +5,9 @@ The problem, after :mod:`limbctl.control.allocation`: ``min 1/2 sum_j w_j (x_j -
 pieces, all ``@njit`` over one preallocated float64 ``work`` array (:func:`work_size`):
 
 - :func:`_ssn`: semismooth Newton on the dual over the equality (Hintermueller, Ito & Kunisch 2002,
-  SIAM J. Optim. 13:865), with the exact step along each direction (:func:`_exact_step`) and a modified
-  Cholesky (:func:`_chol_mod`) where no free muscle moves a DOF; a Farkas certificate
+  SIAM J. Optim. 13:865), with the exact step along each direction (:func:`_exact_step`); a DOF that no
+  free muscle moves first takes that exact step along its own multiplier, and a modified Cholesky
+  (:func:`_chol_mod`) keeps the Newton system definite on dependent ones; a Farkas certificate
   (:func:`_farkas`) proves a torque out of reach.
 - :func:`_bvls`: bounded-variable least squares (Stark & Parker 1995, Comput. Stat. 10:129), the torque
   closest to ``b`` in the box.
