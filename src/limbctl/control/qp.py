@@ -63,6 +63,11 @@ def work_size(n_c, m):
 
 @njit(cache=True, inline="always")
 def _offsets(n, m):
+    """Offsets into ``work`` of: multipliers ``lam``, Newton step, residual, the least-effort stage's
+    multipliers, its torque, two n-scratch, ``H`` (n, n), ``A^T lam`` and a scratch, the last
+    least-squares point, the stage's box (2), the centre 0, BVLS/active-set state, step, free list,
+    bars, column nonzero counts, gradient, nonzero rows (m, n), ``A^T A`` and its factor (m, m), the
+    rows' full curvature, the breakpoints (2) and ``A^T dlam``."""
     o_lam = _HDR
     o_dl = o_lam + n
     o_g = o_dl + n
