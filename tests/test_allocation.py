@@ -13,7 +13,6 @@ import pytest
 from numba import njit
 from scipy.optimize import lsq_linear, minimize
 
-from limbctl.activation import excitation_update
 from limbctl.control.allocation import (
     STATUS_EXACT,
     STATUS_INFEASIBLE,
@@ -28,9 +27,10 @@ from limbctl.control.allocation import (
     excitations,
     make_work,
     pair_select,
+    pseudo_inverse_toward,
     static_optimization,
     static_optimization_toward,
-    weight_vector,
+    weights_for,
 )
 from limbctl.controller import allocate_pair
 from limbctl.errors import LimbctlError
@@ -81,7 +81,7 @@ def test_feasible_matches_slsqp(n, m):
             b = A @ rng.uniform(lo, hi)  # reachable by construction
             f0 = rng.uniform(200.0, 2000.0, m)
             so = StaticOptimization(weights, f0=f0)
-            w = so.weights(m)
+            w = so.weight_vector(m)
             res = so.solve(A, b, lo, hi)
             assert res.status is AllocationStatus.EXACT
             assert np.all(res.x >= lo) and np.all(res.x <= hi)
@@ -160,6 +160,18 @@ def test_warm_start_same_answer():
         # both are the unique optimum, each to the solver's 1e-10 torque tolerance
         np.testing.assert_allclose(x_w, x_c, rtol=0, atol=1e-8)
     assert work_w[1] <= 3  # warm: the last solve took few Newton steps
+    # out of reach, moving: the warm path (last least-squares point, last multipliers) = the cold one
+    b_far = out_of_reach(rng, A0, lo, hi)
+    for k in range(30):
+        A = A0 * (1.0 + 0.05 * math.sin(0.2 * k))
+        b = b_far * (1.0 + 0.1 * math.sin(0.1 * k))
+        st_w = static_optimization(A, b, lo, hi, w, x_w, r_w, work_w)
+        x_c, r_c = np.zeros(m), np.zeros(n)
+        st_c = static_optimization(A, b, lo, hi, w, x_c, r_c, make_work(n, m))
+        assert st_w == st_c == STATUS_INFEASIBLE
+        np.testing.assert_allclose(r_w, r_c, rtol=0, atol=1e-9)  # the unique least-squares residual
+        np.testing.assert_allclose(x_w, x_c, rtol=0, atol=1e-8)  # the unique least-effort point among those
+    assert work_w[3] == 0  # the last one needed no active-set fallback
 
 
 def test_degenerate_problems_never_nan():
@@ -197,6 +209,13 @@ def test_degenerate_problems_never_nan():
                                    err_msg=name)
         want = AllocationStatus.EXACT if np.linalg.norm(ls.fun) < 1e-9 else AllocationStatus.INFEASIBLE
         assert res.status is want, name
+    # a NaN reaching the kernel itself (a diverging plant upstream): x stays finite in the box, flagged
+    n, m = A.shape
+    x, r = np.full(m, np.nan), np.zeros(n)
+    bad = A.copy()
+    bad[0, 0] = np.nan
+    st = static_optimization(bad, np.ones(n), lo, hi, np.ones(m), x, r, make_work(n, m))
+    assert st == AllocationStatus.ITERATION_LIMIT and np.all(np.isfinite(x)) and np.all((x >= lo) & (x <= hi))
 
 
 # --- the classic checks ---------------------------------------------------------------------------
@@ -265,7 +284,7 @@ def test_myosuite_elbow_held_pose(weights):
     ``A_j / w_j`` (their strength over their weight), the antagonists relaxed."""
     A, b, lo, hi, f0 = myo_problem("legacy/elbow/myoelbow_1dof6muscles.xml", math.radians(60.0))
     so = StaticOptimization(weights, f0=f0)
-    w = so.weights(A.shape[1])
+    w = so.weight_vector(A.shape[1])
     res = so.solve(A, b, lo, hi)
     assert res.status is AllocationStatus.EXACT
     assert np.all(res.x >= 0.0)
@@ -278,18 +297,28 @@ def test_myosuite_elbow_held_pose(weights):
     assert np.all(res.x[~pull] == 0.0)
 
 
-def test_myosuite_2dof_random_poses():
-    """MyoSuite's elbow with pronation (2 DOF, 6 muscles, biarticular moment arms from MuJoCo):
-    torques from random reachable activations, against SLSQP at 1e-6."""
+@pytest.mark.parametrize("name,q_lo,q_hi", [
+    ("legacy/elbow/myoelbow_2dof6muscles.xml", [-1.0, 0.2], [1.4, 2.0]),  # shoulder elevation, elbow
+    ("legacy/finger/myofinger_v0.xml", [-0.3, -0.3, 0.1, 0.1], [0.3, 0.9, 0.9, 0.9]),  # 4 DOF, 5 tendons
+])
+def test_myosuite_random_poses(name, q_lo, q_hi):
+    """MyoSuite's elbow with shoulder (2 DOF, 6 muscles) and finger (4 DOF, 5 multi-joint muscles): ``R`` and
+    ``G`` from MuJoCo at random poses within the joint ranges, torques from random activations, against
+    SLSQP at 1e-6; and out of reach, the residual against lsq_linear at 1e-6."""
     rng = np.random.default_rng(6)
     for _ in range(5):
-        q = rng.uniform([0.3, -0.5], [1.8, 0.5])
-        A, _, lo, hi, _ = myo_problem("legacy/elbow/myoelbow_2dof6muscles.xml", q)
-        b = A @ rng.uniform(0.0, 0.7, A.shape[1])
+        A, _, lo, hi, _ = myo_problem(name, rng.uniform(q_lo, q_hi))
+        m = A.shape[1]
+        b = A @ rng.uniform(0.0, 0.7, m)
         res = StaticOptimization().solve(A, b, lo, hi)
         assert res.status is AllocationStatus.EXACT
-        ref = slsqp(A, b, lo, hi, np.ones(A.shape[1]))
+        ref = slsqp(A, b, lo, hi, np.ones(m))
         np.testing.assert_allclose(res.x @ res.x, ref @ ref, rtol=1e-6)
+        far = out_of_reach(rng, A, lo, hi)
+        res = StaticOptimization().solve(A, far, lo, hi)
+        ls = lsq_linear(A, far, bounds=(lo, hi), method="bvls", tol=1e-15)
+        assert res.status is AllocationStatus.INFEASIBLE
+        np.testing.assert_allclose(np.linalg.norm(res.residual), np.linalg.norm(ls.fun), rtol=1e-6)
 
 
 # --- the other allocations ------------------------------------------------------------------------
@@ -338,6 +367,27 @@ def test_pseudo_inverse_is_eq5():
     assert res.status is AllocationStatus.INFEASIBLE  # the zero row's torque is not met
 
 
+def test_pseudo_inverse_is_the_controllers_pinv():
+    """With ``tau_act = tau_deact`` (Table 1), eq. 5 in activations about ``c = a E`` with
+    ``w = (1 - E)^-2`` is the controller's PINV in excitations (allocate_pair mode 1) to 1e-12."""
+    rng = np.random.default_rng(11)
+    n = 100
+    g1, g2 = rng.uniform(0.5, 30.0, n), -rng.uniform(0.5, 30.0, n)
+    a = rng.uniform(0.0, 1.0, (n, 2))
+    E = rng.uniform(0.5, 0.99, (n, 2))
+    T = rng.uniform(-40.0, 40.0, n)
+    for i in range(n):
+        A = np.array([[g1[i], g2[i]]])
+        lo, hi = np.empty(2), np.empty(2)
+        activation_box(a[i], E[i], E[i], lo, hi)
+        x, r = np.empty(2), np.empty(1)
+        pseudo_inverse_toward(A, T[i:i + 1], lo, hi, (1.0 - E[i]) ** -2, a[i] * E[i], x, r, make_work(1, 2))
+        e = np.empty(2)
+        excitations(a[i], x, E[i], E[i], e)
+        e1, e2, _, _ = allocate_pair(T[i], g1[i], g2[i], a[i, 0], a[i, 1], E[i, 0], E[i, 0], E[i, 1], E[i, 1], 1)
+        np.testing.assert_allclose(e, [e1, e2], rtol=0, atol=1e-12)  # rounding of 1/(1-E) <= 50
+
+
 def test_cocontraction_toward_level():
     """``static_optimization_toward`` with ``c = k`` meets the torque exactly and, off the bounds, is
     the closed form ``x = c + W^-1 A^T (A W^-1 A^T)^-1 (b - A c)``: the co-contraction level k plus
@@ -355,6 +405,10 @@ def test_cocontraction_toward_level():
     want = c + A.T @ np.linalg.solve(A @ A.T, b - A @ c)
     assert np.all((want > 0) & (want < 1))  # the closed form applies (no bound active)
     np.testing.assert_allclose(x, want, rtol=0, atol=1e-10)
+    res = StaticOptimization().solve(A, b, lo, hi, toward=c)  # the Python form, same kernel
+    np.testing.assert_allclose(res.x, want, rtol=0, atol=1e-10)
+    plain = StaticOptimization().solve(A, b, lo, hi).x
+    assert res.x.min() > plain.min() + 0.1  # the level lifts the least active muscle (co-contraction)
 
 
 def test_callable_from_njit_and_dispatch():
@@ -391,9 +445,53 @@ def test_bad_input_is_one_line():
     with pytest.raises(LimbctlError, match="b must be 2"):
         so.solve(A, [0, 0, 0], np.zeros(3), np.ones(3))
     with pytest.raises(LimbctlError, match="f0"):
-        weight_vector(WeightMode.VOLUME, 3)
+        weights_for(WeightMode.VOLUME, 3)
     with pytest.raises(LimbctlError, match="weights"):
         StaticOptimization(np.array([1.0, -1.0]))
     assert AllocationStatus(STATUS_INFEASIBLE) is AllocationStatus.INFEASIBLE
-    np.testing.assert_allclose(weight_vector(WeightMode.VOLUME, 2, [1.0, 3.0], [2.0, 1.0]), [0.8, 1.2],
+    np.testing.assert_allclose(weights_for(WeightMode.VOLUME, 2, [1.0, 3.0], [2.0, 1.0]), [0.8, 1.2],
                                rtol=1e-15)  # V = F0 l_opt = (2, 3), over its mean 2.5
+
+
+NO_ALLOC_SCRIPT = """
+import numpy as np
+from numba import njit
+from numba.core.runtime import rtsys
+from limbctl.control.allocation import make_work, static_optimization
+from limbctl.control.allocation_bench import trajectory
+
+@njit
+def loop(As, bs, lo, hi, w, x, r, work):
+    s = 0
+    for k in range(bs.shape[0]):
+        s += static_optimization(As[k], bs[k], lo, hi, w, x, r, work)
+    return s
+
+rng = np.random.default_rng(0)
+for reach in (False, True):
+    As, bs, lo, hi = trajectory(rng, 10, 63, 200, reach)
+    w, x, r, work = np.ones(63), np.zeros(63), np.zeros(10), make_work(10, 63)
+    loop(As[:3], bs[:3], lo, hi, w, x, r, work)
+    counts = []
+    for K in (5, 200):
+        s0 = rtsys.get_allocation_stats().alloc
+        loop(As[:K], bs[:K], lo, hi, w, x, r, work)
+        counts.append(rtsys.get_allocation_stats().alloc - s0)
+    print(counts[0], counts[1])
+"""
+
+
+def test_kernel_allocates_nothing_per_solve():
+    """Inside a compiled loop, 200 solves allocate no more than 5 (Numba's allocation counter, in a
+    process with NUMBA_NRT_STATS=1): the kernel works in the caller's arrays only, feasible or not."""
+    import os
+    import subprocess
+    import sys
+
+    src = Path(__file__).resolve().parents[1] / "src"
+    env = dict(os.environ, NUMBA_NRT_STATS="1", PYTHONPATH=str(src))
+    out = subprocess.run([sys.executable, "-c", NO_ALLOC_SCRIPT], env=env, capture_output=True, text=True,
+                         timeout=300, check=True).stdout.split("\n")
+    for line in out[:2]:
+        few, many = map(int, line.split())
+        assert few == many  # whatever the call boundary allocates, the solves add nothing
