@@ -108,8 +108,54 @@ def test_the_cli_refuses_a_bench_with_a_row_that_does_not_track(monkeypatch, tmp
     monkeypatch.setattr(bench, "case_mujoco", lambda cfg: [drifting])
     monkeypatch.setattr(bench, "case_opensim", lambda cfg: [])
     monkeypatch.setattr(bench, "case_avatar", lambda repeats: [])
+    monkeypatch.setattr(bench, "case_myo_elbow", lambda cfg: [])
+    monkeypatch.setattr(bench, "case_myo_arm", lambda cfg: [])
     out = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--json", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("limbctl bench: error: bench case 'a peer that drifts' ends 4.000 deg")
     assert not out.exists()  # nothing written
+
+
+def _myo_rows(bench_json, unit):
+    pytest.importorskip("myo_sim")
+    rows = [c for c in bench_json["cases"] if c.get("unit") == unit]
+    assert rows and not any("skipped" in c for c in rows), rows
+    return rows
+
+
+def test_myosuite_elbow_rows_track_and_are_measured_against_the_bare_step_and_the_tutorials(bench_json):
+    rows = _myo_rows(bench_json, "myo-elbow-steps")
+    K = bench.PeerKind
+    law = next(c for c in rows if c["kind"] == K.LIMBCTL.value)
+    # issue 11: final within 0.5 deg of 41, overshoot <= 1 deg, all six activations recorded
+    assert abs(law["final_deg"] - 41.0) <= 0.5 and law["overshoot_deg"] <= 1.0
+    assert law["activations_recorded"] == 6 and law["tracks"] is True
+    assert law["ratio_to_limbctl"] == 1.0  # the row every MyoSuite elbow ratio is taken to (exactly itself)
+    floor = next(c for c in rows if c["kind"] == K.FLOOR.value)
+    assert floor["final_deg"] == law["final_deg"]  # the replay retraces the run (measure_overhead checks 1e-9)
+    tutorials = [c for c in rows if c["kind"] == K.LEAN_PYTHON.value]
+    assert {c["case"].split(":")[0] for c in tutorials} == {"MyoSuite tutorial 6 loop", "MyoSuite tutorial 9 loop"}
+    for c in tutorials:  # each tutorial loop must do the task, or the bench would have refused to report
+        assert c["tracks"] is True and abs(c["final_deg"] - 41.0) < bench.TRACK_TOL_DEG, c["case"]
+    s = bench_json["myo_summary"]["elbow"]
+    assert s["overhead_pct"] == law["overhead_pct"] and s["overhead_target_pct"] == 25.0
+    assert s["times_faster_than_fastest_tutorial"] == min(s["times_faster_than"].values())
+
+
+def test_myosuite_arm_rows_track_within_2_deg_rms(bench_json):
+    rows = _myo_rows(bench_json, "myo-arm-steps")
+    law = next(c for c in rows if c["kind"] == bench.PeerKind.LIMBCTL.value)
+    assert max(law["rms_error_deg"].values()) <= 2.0 and law["tracks"] is True
+    assert {"elbow_flexion_r", "shoulder_elv_r", "flexion_r"} <= set(law["rms_error_deg"])  # shoulder, elbow, wrist
+    assert bench_json["myo_summary"]["arm"]["overhead_target_pct"] == 50.0
+
+
+def test_a_row_failing_one_of_its_checks_is_refused():
+    rows = [{"case": "myo", "checks": [{"what": "final error [deg]", "value": 0.2, "limit": 0.5},
+                                       {"what": "overshoot [deg]", "value": 1.5, "limit": 1.0}]}]
+    with pytest.raises(bench.PeerDoesNotTrack, match=r"'myo': overshoot \[deg\] is 1.500 \(allowed <= 1\)"):
+        bench.check_tracking(rows)
+    ok = [{"case": "myo", "checks": [{"what": "final error [deg]", "value": 0.5, "limit": 0.5}]}]
+    bench.check_tracking(ok)
+    assert ok[0]["tracks"] is True  # at the limit is within it

@@ -70,11 +70,19 @@ class BenchConfig:
     dof_counts: tuple[int, ...] = (5, 10, 25, 50)
     peers: bool = True
     opensim_repeats: int = 3
+    myo: bool = True
+    """Run the MyoSuite rows (:func:`case_myo_elbow`, :func:`case_myo_arm`; need ``myo-sim``)."""
+    myo_repeats: int = 15
+    """Timed runs of limbctl's law and of the bare replay on MyoSuite's models (best of, interleaved)."""
+    tutorial_repeats: int = 3
+    """Timed runs of each MyoSuite tutorial loop (median; ~1 s each)."""
+    tutorial_as_written: bool = True
+    """Also time the tutorials with their ``copy.deepcopy(data)`` per step (~20 s a run: the copy dominates)."""
 
     @classmethod
     def quick(cls) -> "BenchConfig":
         return cls(repeats=3, batch=200, batch_sizes=(1, 10, 100, 1_000), dof_counts=(5, 25), peers=True,
-                   opensim_repeats=1)
+                   opensim_repeats=1, myo_repeats=3, tutorial_repeats=1, tutorial_as_written=False)
 
 
 class PeerKind(enum.Enum):
@@ -302,8 +310,19 @@ def case_opensim(cfg: BenchConfig) -> list[dict]:
 
 
 def check_tracking(cases: list[dict]) -> None:
-    """Flag every elbow row's ``tracks``; raise :class:`PeerDoesNotTrack` on the first that does not."""
+    """Flag every elbow row's ``tracks``; raise :class:`PeerDoesNotTrack` on the first that does not.
+
+    A row with ``checks`` (a list of ``{"what", "value", "limit"}``, MyoSuite's rows) tracks when every
+    ``value <= limit``; otherwise the paper's elbow rows end within :data:`TRACK_TOL_DEG` of 41 deg."""
     for c in cases:
+        if "checks" in c:
+            bad = [k for k in c["checks"] if not k["value"] <= k["limit"]]
+            c["tracks"] = not bad
+            if bad:
+                k = bad[0]
+                raise PeerDoesNotTrack(f"bench case {c['case']!r}: {k['what']} is {k['value']:.3f} (allowed "
+                                       f"<= {k['limit']:g}): it does not do the task, so it is no comparison")
+            continue
         if "final_deg" in c:
             err = abs(c["final_deg"] - math.degrees(Q1))
         elif "max_final_error_deg" in c:
@@ -541,6 +560,162 @@ def scaling_dof(cfg: BenchConfig) -> list[dict]:
                      "max_tracking_error_deg": float(np.degrees(np.max(np.abs(res.q - res.q_ref))))})
     return rows
 
+# --- MyoSuite's models: limbctl's law against MuJoCo's bare step and MyoSuite's own tutorials --------------
+
+MYO = "MyoSuite"
+"""The ``engine`` of the rows on MyoSuite's models (MuJoCo underneath)."""
+MYO_ELBOW_OVERHEAD_TARGET_PCT = 25.0
+"""Issue 11's bound on what limbctl's law adds to MuJoCo's bare ``mj_step`` of MyoSuite's elbow [%]
+(reported against, not enforced: a speed figure)."""
+MYO_ARM_OVERHEAD_TARGET_PCT = 50.0
+"""The same bound for MyoSuite's arm reach [%]."""
+MYO_ELBOW_FINAL_TOL_DEG = 0.5
+"""limbctl's MyoSuite elbow row must end within this of 41 deg [deg]."""
+MYO_ELBOW_OVERSHOOT_TOL_DEG = 1.0
+"""... and not pass 41 deg by more than this [deg]."""
+MYO_ARM_RMS_TOL_DEG = 2.0
+"""limbctl's MyoSuite arm row must track every controlled DOF within this RMS [deg]."""
+
+
+def _myo_row(case: str, kind: PeerKind, unit: str, wall_per_sim_s: float, steps_per_sim_s: float,
+             **extra) -> dict:
+    return {"case": case, "engine": MYO, "kind": kind.value, "wall_per_sim_s": wall_per_sim_s,
+            "steps_per_s": steps_per_sim_s / wall_per_sim_s, "real_time_factor": 1.0 / wall_per_sim_s, "unit": unit,
+            **extra}
+
+
+def _step_metrics(q_deg: np.ndarray, start_deg: float, target_deg: float) -> dict:
+    sign = np.sign(target_deg - start_deg) or 1.0
+    return {"final_deg": float(q_deg[-1]), "overshoot_deg": float(max(0.0, (sign * (q_deg - target_deg)).max()))}
+
+
+def case_myo_elbow(cfg: BenchConfig) -> list[dict]:
+    """MyoSuite's elbow (1 DOF, 6 muscles), 97 -> 41 deg, 1 s at MyoSuite's 2 ms step: limbctl's compiled
+    law (:mod:`limbctl.experiments.myo_elbow`), MuJoCo's bare ``mj_step`` replaying that run's excitations
+    (:func:`limbctl.control.law.measure_overhead`, best of ``cfg.myo_repeats`` each, interleaved), and
+    MyoSuite's two training-free tutorials on the same task and start (:mod:`limbctl.peers.myosuite_tutorials`:
+    the inverse-dynamics QP with qpsolvers/OSQP and CMC with SciPy's SLSQP), each timed with the
+    tutorial's ``deepcopy`` (``cfg.tutorial_as_written``) and with ``mj_copyData``."""
+    import copy
+
+    import mujoco
+
+    from limbctl.control.law import measure_overhead as law_overhead
+
+    try:
+        from limbctl.experiments import myo_elbow as me
+
+        task = me.config()
+        model, loop, ref = me.build(task)
+    except LimbctlError as exc:  # myo-sim is not installed
+        return [{"case": "MyoSuite elbow (1 DOF, 6 muscles)", "engine": MYO, "skipped": str(exc)}]
+    unit = "myo-elbow-steps"
+    steps = task.duration / model.timestep
+    res = loop.run(ref, task.duration)  # compiles, or loads Numba's cache
+    sm = me.summarize(res, task)
+    ov = law_overhead(loop, ref, task.duration, repeats=max(2, cfg.myo_repeats))
+    finite = bool(np.all(np.isfinite(res.activation)) and np.all(np.isfinite(res.q)))
+    rows = [
+        _myo_row(f"limbctl law on MyoSuite elbow ({model.n_c} DOF, {model.nu} muscles), compiled", PeerKind.LIMBCTL,
+                 unit, ov["law_us_per_sim_s"] * 1e-6, steps, final_deg=sm["final_deg"],
+                 overshoot_deg=sm["overshoot_deg"], rms_tracking_error_deg=sm["rms_tracking_error_deg"],
+                 infeasible_fraction=sm["infeasible_fraction"], us_per_step=ov["law_us_per_step"],
+                 overhead_pct=100 * ov["overhead"], overhead_target_pct=MYO_ELBOW_OVERHEAD_TARGET_PCT,
+                 activations_recorded=int(res.activation.shape[1]),
+                 checks=[{"what": "final error [deg]", "value": abs(sm["final_error_deg"]),
+                          "limit": MYO_ELBOW_FINAL_TOL_DEG},
+                         {"what": "overshoot [deg]", "value": sm["overshoot_deg"], "limit": MYO_ELBOW_OVERSHOOT_TOL_DEG},
+                         {"what": "non-finite states or activations", "value": float(not finite), "limit": 0.0},
+                         {"what": "muscles without a recorded activation",
+                          "value": float(model.nu - res.activation.shape[1]), "limit": 0.0}]),
+        _myo_row("MuJoCo bare mj_step of MyoSuite elbow, limbctl's excitations replayed", PeerKind.FLOOR, unit,
+                 ov["bare_us_per_sim_s"] * 1e-6, steps, final_deg=sm["final_deg"], us_per_step=ov["bare_us_per_step"]),
+    ]
+    start = model.make_data(np.asarray(ref(0.0)[0], float).reshape(-1))
+    start.act[model.act_adr] = loop.holding_activation(start)[0]
+    try:
+        from limbctl.peers import myosuite_tutorials as mt
+
+        mt._need("qpsolvers"), mt._need("osqp")
+    except LimbctlError as exc:
+        return rows + [{"case": "MyoSuite tutorials (inverse-dynamics QP, CMC)", "engine": MYO, "skipped": str(exc)}]
+    n = int(round(task.duration / model.timestep))
+    q0, q1 = task.start_deg, task.target_deg
+    tutorials = [("MyoSuite tutorial 6 loop: inverse dynamics + qpsolvers/OSQP QP per step", mt.inverse_dynamics_qp),
+                 ("MyoSuite tutorial 9 loop: CMC, SciPy SLSQP per step", mt.computed_muscle_control)]
+    copies = [mt.Copy.MJ_COPYDATA] + ([mt.Copy.DEEPCOPY] if cfg.tutorial_as_written else [])
+    for name, fn in tutorials:
+        for how in copies:
+            walls = []
+            for _ in range(max(1, cfg.tutorial_repeats if how is mt.Copy.MJ_COPYDATA else 1)):
+                m = copy.copy(model.mjmodel)  # tutorial 6 changes its model (tausmooth)
+                d = mujoco.MjData(m)
+                mujoco.mj_copyData(d, m, start)
+                run = fn(m, d, ref, n, copy=how)
+                walls.append(run.wall_s)
+            q = np.degrees(run.q[:, 0])
+            label = "as written (copy.deepcopy per step)" if how is mt.Copy.DEEPCOPY else "mj_copyData for deepcopy"
+            rows.append(_myo_row(f"{name}, {label}", PeerKind.LEAN_PYTHON, unit, float(np.median(walls)) / task.duration,
+                                 steps, copy=how.value, **_step_metrics(q, q0, q1),
+                                 max_tracking_error_deg=float(np.abs(q - np.degrees(
+                                     np.asarray(ref(np.arange(n + 1) * model.timestep)[0]).reshape(-1))).max())))
+    return rows
+
+
+def case_myo_arm(cfg: BenchConfig) -> list[dict]:
+    """MyoSuite's arm (38 DOFs, 63 muscles, 11 coupled joints), the reach of :mod:`limbctl.experiments.myo_arm`:
+    limbctl's compiled law against MuJoCo's bare ``mj_step`` replaying its excitations."""
+    import mujoco
+
+    from limbctl.control.law import measure_overhead as law_overhead
+
+    try:
+        from limbctl.experiments import myo_arm as ma
+
+        task = ma.config()
+        model, loop, ref, start = ma.build(task)
+    except LimbctlError as exc:
+        return [{"case": "MyoSuite arm reach", "engine": MYO, "skipped": str(exc)}]
+    d = mujoco.MjData(model.mjmodel)
+    mujoco.mj_copyData(d, model.mjmodel, start)
+    res = loop.run(ref, task.duration, d=d)
+    sm = ma.summarize(res)
+    ov = law_overhead(loop, ref, task.duration, start=start, repeats=max(2, cfg.myo_repeats))
+    unit, steps = "myo-arm-steps", 1.0 / model.timestep
+    worst = max(sm["rms_error_deg"].values())
+    return [
+        _myo_row(f"limbctl law on MyoSuite arm reach ({model.n_c} controlled of {model.mjmodel.nv} DOFs, "
+                 f"{model.nu} muscles), compiled", PeerKind.LIMBCTL, unit, ov["law_us_per_sim_s"] * 1e-6, steps,
+                 rms_error_deg=sm["rms_error_deg"], max_error_deg=sm["max_error_deg"],
+                 infeasible_fraction=sm["infeasible_fraction"], us_per_step=ov["law_us_per_step"],
+                 overhead_pct=100 * ov["overhead"], overhead_target_pct=MYO_ARM_OVERHEAD_TARGET_PCT,
+                 checks=[{"what": "worst RMS error of a controlled DOF [deg]", "value": worst,
+                          "limit": MYO_ARM_RMS_TOL_DEG},
+                         {"what": "non-finite states", "value": float(not sm["finite"]), "limit": 0.0}]),
+        _myo_row("MuJoCo bare mj_step of MyoSuite arm, limbctl's excitations replayed", PeerKind.FLOOR, unit,
+                 ov["bare_us_per_sim_s"] * 1e-6, steps, us_per_step=ov["bare_us_per_step"]),
+    ]
+
+
+def myo_summary(cases: list[dict]) -> dict:
+    """limbctl's law on MyoSuite's models: overhead over the bare step (and its target), and how many
+    times faster it is than each MyoSuite tutorial loop (as written and with ``mj_copyData``)."""
+    out = {}
+    for unit, key in (("myo-elbow-steps", "elbow"), ("myo-arm-steps", "arm")):
+        rows = [c for c in cases if c.get("unit") == unit and "skipped" not in c]
+        law = [c for c in rows if c["kind"] == PeerKind.LIMBCTL.value]
+        if not law:
+            continue
+        e = {"overhead_pct": law[0]["overhead_pct"], "overhead_target_pct": law[0]["overhead_target_pct"],
+             "meets_overhead_target": bool(law[0]["overhead_pct"] <= law[0]["overhead_target_pct"])}
+        for c in rows:
+            if c["kind"] == PeerKind.LEAN_PYTHON.value:
+                e.setdefault("times_faster_than", {})[c["case"]] = c["ratio_to_limbctl"]
+        if "times_faster_than" in e:
+            e["times_faster_than_fastest_tutorial"] = min(e["times_faster_than"].values())
+        out[key] = e
+    return out
+
 
 def startup_times() -> dict:
     """Numba's first-call compile time (empty cache), a cached start, and ``limbctl reproduce`` cold."""
@@ -593,20 +768,23 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
         steps += [("MuJoCo peers", lambda: cases.extend(case_mujoco(cfg))),
                   ("OpenSim peers", lambda: cases.extend(case_opensim(cfg)))]
     steps += [("avatar", lambda: cases.extend(case_avatar(max(3, cfg.repeats // 2))))]
+    if cfg.myo:
+        steps += [("MyoSuite elbow", lambda: cases.extend(case_myo_elbow(cfg))),
+                  ("MyoSuite arm", lambda: cases.extend(case_myo_arm(cfg)))]
     for name, fn in steps:
         log(f"bench: {name} ...")
         fn()
     check_tracking(cases)  # a case that does not do the task is no comparison: refuse to report
-    # ratio of the cost per step to limbctl's: elbow cases to the single limb, avatar ones to limbctl's avatar
-    ref = cases[0]["steps_per_s"]
+    # ratio of the cost per step to limbctl's: each row to the first row of its unit (elbow cases to the
+    # single limb, avatar ones to limbctl's avatar, MyoSuite's to limbctl's law on that model)
+    ref: dict[str, float] = {}
     for c in cases:
         if "steps_per_s" in c:
-            if c["unit"] == "avatar-steps":
-                ref = next(x for x in cases if x["unit"] == "avatar-steps")["steps_per_s"]
-            c["ratio_to_limbctl"] = ref / c["steps_per_s"]
+            ref.setdefault(c["unit"], c["steps_per_s"])
+            c["ratio_to_limbctl"] = ref[c["unit"]] / c["steps_per_s"]
     log("bench: scaling ...")
     result = {"machine": machine(), "task": "elbow 97 -> 41 deg, 1 s at 1 kHz, wn 20 rad/s, parallel-axis inertia",
-              "cases": cases, "peer_summary": peer_summary(cases), "published": [HYFYDY_ANCHOR],
+              "cases": cases, "peer_summary": peer_summary(cases), "myo_summary": myo_summary(cases), "published": [HYFYDY_ANCHOR],
               "scaling_batch": scaling_batch(cfg, rng), "scaling_dof": scaling_dof(cfg)}
     log("bench: start-up ...")
     result["startup"] = startup_times()
@@ -635,7 +813,7 @@ def table(result: dict) -> str:
         lines.append(f"{c['case']:<{w}} {c['wall_per_sim_s'] * 1e6:>12.1f} {c['real_time_factor']:>10.3g} "
                      f"{c['steps_per_s']:>10.3g} {c['ratio_to_limbctl']:>8.1f} {fin:>9}")
     lines.append("ratio: the row's cost per step over limbctl's single limb (euler); "
-                 "avatar rows: over limbctl's avatar")
+                 "avatar rows: over limbctl's avatar; MyoSuite rows: over limbctl's law on that model")
     for engine, p in result.get("peer_summary", {}).items():
         text = (f"limbctl single limb vs {engine}: {p['ratio_to_strongest_controller']:.1f}x its strongest "
                 f"controller ({p.get('strongest_controller_kind', p['strongest_controller'])})")
@@ -652,6 +830,12 @@ def table(result: dict) -> str:
         lines.append(f"avatar controller + glue over MuJoCo alone: {a['overhead_vs_replay_pct']:+.0f} % (same "
                      f"trajectory), {a['overhead_vs_bare_hold_pct']:+.0f} % (start pose held), "
                      f"{a['overhead_vs_bare_hold_mid_pct']:+.0f} % (middle pose held)")
+    for key, e in result.get("myo_summary", {}).items():
+        text = (f"limbctl law on MyoSuite {key}: {e['overhead_pct']:+.0f} % over MuJoCo's bare mj_step (target "
+                f"<= {e['overhead_target_pct']:g} %: {'met' if e['meets_overhead_target'] else 'not met'})")
+        if "times_faster_than_fastest_tutorial" in e:
+            text += f"; {e['times_faster_than_fastest_tutorial']:.1f}x faster than MyoSuite's fastest tutorial loop"
+        lines.append(text)
     lines += ["", f"{'limbs':>8} {'ns/limb-step':>14} {'limb-steps/s':>14}"]
     lines += [f"{r['limbs']:>8} {r['ns_per_limb_step']:>14.1f} {r['limb_steps_per_s']:>14.3g}"
               for r in result["scaling_batch"]]
