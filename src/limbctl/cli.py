@@ -251,10 +251,15 @@ def _build_parser() -> argparse.ArgumentParser:
                     "motion file's key poses and write motion.bvh, motion.mp4 (or .gif), joints.npz, "
                     "tracking.png, excitations.png and summary.json into --out.",
     )
-    ap.add_argument("--motion", default="wave", metavar="NAME|FILE",
-                    help="a shipped motion (wave, throw, star) or a motion TOML file, given as a path (it contains "
-                         "'/' or ends in .toml; a shipped name wins over a file of that name). Its times are rounded "
-                         "to whole control periods (default wave)")
+    ap.add_argument("--model", default=None, metavar="FILE.xml|myo:NAME",
+                    help="drive this MuJoCo model's muscles instead of the avatar: an MJCF file whose actuators are "
+                         "muscles, or a MyoSuite model (myo:elbow_1dof6muscles, myo:elbow_2dof6muscles, myo:finger, "
+                         "myo:arm; `pip install 'limbctl[myo]'`); the motion names its joints (`limbctl model MODEL`). "
+                         "Writes joints.npz, tracking.png, muscles.png, motion.mp4 and summary.json")
+    ap.add_argument("--motion", default=None, metavar="NAME|FILE",
+                    help="a shipped motion (wave, throw, star; with --model: myo_elbow, myo_arm) or a motion TOML file, "
+                         "given as a path (it contains '/' or ends in .toml; a shipped name wins over a file of that "
+                         "name). Its times are rounded to whole control periods (default wave; required with --model)")
     ap.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
                     help=f"output directory (created if missing); {_STALE_HELP} (e.g. motion.mp4 under --no-video)")
     ap.add_argument("--duration", type=_positive, default=None, metavar="S",
@@ -262,7 +267,9 @@ def _build_parser() -> argparse.ArgumentParser:
                          "motion's poses)")
     ap.add_argument("--fps", type=_int_within(1, 1000), default=30, metavar="N",
                     help="frames per second of the BVH and video [1/s] (default 30)")
-    ap.add_argument("--dt", type=_positive, default=1e-3, metavar="S", help="control period [s] (default 0.001)")
+    ap.add_argument("--dt", type=_positive, default=None, metavar="S",
+                    help="control period [s] (default 0.001; with --model the model's timestep, of which it must be "
+                         "a whole multiple)")
     ap.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
                     help=f"natural frequency of every joint's error dynamics [rad/s] in [{WN_RANGE_RAD_S[0]:g}, "
                          f"{WN_RANGE_RAD_S[1]:g}] (default 20)")
@@ -326,8 +333,9 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Print a model's joints with their ranges [deg] (the names and limits a motion file's poses "
                     "use), its muscles, and its bodies (the BODY of --perturb push:BODY:...). Nothing is simulated "
                     "or written.")
-    mp.add_argument("name", nargs="?", default="avatar", choices=["avatar", "elbow"],
-                    help="avatar (limbctl animate; default) or elbow (reproduce, simulate)")
+    mp.add_argument("name", nargs="?", default="avatar", metavar="avatar|elbow|FILE.xml|myo:NAME",
+                    help="avatar (limbctl animate; default), elbow (reproduce, simulate), or a MuJoCo muscle model "
+                         "(animate --model): its joints with their roles, muscles and bodies")
     mp.add_argument("--height", type=_within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
                     help="avatar: body height [m] (default 1.75); the ranges do not depend on it")
     mp.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
@@ -337,6 +345,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
 def _model(args) -> int:
     """``limbctl model``: joints, ranges, muscles and bodies of a model."""
+    if args.name not in ("avatar", "elbow"):
+        return _model_mujoco(args.name)
     if args.name == "elbow":
         from limbctl.limb import ElbowParams
 
@@ -362,6 +372,42 @@ def _model(args) -> int:
         print(f"{n:<{w}} {rng:>16}  {n}_flexor, {n}_extensor")
     print(f"bodies (push:BODY:...): {', '.join(bodies)} (the pelvis is fixed to the world)")
     print(f"motions (--motion): {', '.join(shipped_motions())}")
+    return 0
+
+
+def _model_mujoco(spec: str) -> int:
+    """``limbctl model FILE.xml|myo:NAME``: a MuJoCo muscle model's joints (roles, ranges), muscles and bodies."""
+    import mujoco
+    import numpy as np
+
+    from limbctl.motion import shipped_motions
+    from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
+
+    if not (spec.startswith("myo:") or spec.endswith(".xml") or os.sep in spec):
+        raise LimbctlError(f"model must be avatar, elbow, an MJCF file (FILE.xml) or myo:NAME, got {spec!r}")
+    model = MuJoCoModel.from_mjmodel(load_mjmodel(spec))
+    m = model.mjmodel
+    bodies = [m.body(i).name for i in range(1, m.nbody)]
+    print(f"{spec} (limbctl animate --model): {m.njnt} joints ({model.n_c} the muscles can drive), {model.nu} "
+          f"muscles, {len(bodies)} bodies")
+    w = max(len(n) for n in model.joint_names)
+    print(f"{'joint':<{w}} {'role':<11} {'range [deg]':>16}  muscles crossing it")
+    mom = np.zeros((m.nu, m.nv))
+    d = model.make_data()
+    mujoco.mju_sparse2dense(mom, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
+    for n in model.joint_names:
+        j = model.joint(n)
+        jt = int(m.jnt_type[m.joint(n).id])
+        unit = 1.0 if jt == int(mujoco.mjtJoint.mjJNT_SLIDE) else math.degrees(1.0)
+        rng = "unlimited" if not math.isfinite(j.range[0]) else f"{j.range[0] * unit:.4g} .. {j.range[1] * unit:.4g}"
+        crossing = [model.muscle_names[i] for i in np.nonzero(mom[:, j.dof])[0]]
+        shown = ", ".join(crossing[:6]) + (f", ... ({len(crossing)})" if len(crossing) > 6 else "")
+        print(f"{n:<{w}} {j.role.value:<11} {rng:>16}  {shown}")
+    print("roles: controlled = a motion may name it; dependent = follows another joint through an equality; "
+          "uncrossed = no muscle crosses it (a motion naming it is refused); excluded = not controlled")
+    print(f"muscles: {', '.join(model.muscle_names)}")
+    print(f"bodies: {', '.join(bodies)}")
+    print(f"motions (--motion): {', '.join(n for n in shipped_motions() if n.startswith('myo'))} or a TOML file")
     return 0
 
 
@@ -487,9 +533,13 @@ def _bench(args) -> int:
 
 
 def _animate(args) -> int:
+    if args.model is not None:
+        return _animate_model(args)
     from limbctl.experiments import avatar_motion as am
     from limbctl.io import OutputSet, check_out_dir
 
+    args.motion = "wave" if args.motion is None else args.motion
+    args.dt = 1e-3 if args.dt is None else args.dt
     check_out_dir(args.out)  # fail early, before simulating; create nothing yet
     log = _log(args)
     if args.dt > 1.0 / args.fps:
@@ -517,6 +567,39 @@ def _animate(args) -> int:
     if not args.quiet:
         print(am.summary_table(summary))
         _report_extras(summary, log, args.perturb)
+        _print_warnings(summary)
+        print(f"wrote {args.out}/")
+    return 0
+
+
+def _animate_model(args) -> int:
+    """``animate --model``: a motion on a MuJoCo muscle model (:mod:`limbctl.experiments.model_motion`)."""
+    from limbctl.experiments import model_motion as mm
+    from limbctl.io import OutputSet, check_out_dir
+
+    for flag, given in (("--height", args.height != 1.75), ("--mass", args.mass != 73.0), ("--perturb", args.perturb),
+                        ("--short-range-stiffness", args.short_range_stiffness)):
+        if given:
+            raise LimbctlError(f"{flag} applies to the avatar; with --model the model is as its file describes it")
+    if args.motion is None:
+        raise LimbctlError("--motion is required with --model (a motion naming the model's joints; "
+                           "`limbctl model MODEL` lists them)")
+    check_out_dir(args.out)
+    log = _log(args)
+    cfg = mm.config(args.model, args.motion, duration=args.duration, dt=args.dt, omega_n=args.wn, fps=args.fps)
+    built = mm.build(cfg)
+    if args.duration is not None and abs(built.duration - args.duration) > 1e-9 * args.duration:
+        log(f"--duration {args.duration:g} s is not a whole number of {built.loop.dt:g} s periods; running "
+            f"{built.duration:.12g} s")
+    if built.loop.dt > 1.0 / args.fps:
+        raise LimbctlError(f"--dt ({built.loop.dt:g} s) must be <= 1/--fps ({1.0 / args.fps:.6g} s)")
+    run = mm.run(cfg, built)
+    summary = mm.summarize(run, cfg)
+    with OutputSet(args.out, OUTPUT_SETS["animate"] | mm.OUTPUTS) as out:
+        mm.write_outputs(run, summary, cfg, out, video=not args.no_video, log=log, progress=not args.quiet)
+    _report_removed(out, log, args)
+    if not args.quiet:
+        print(mm.summary_table(summary))
         _print_warnings(summary)
         print(f"wrote {args.out}/")
     return 0

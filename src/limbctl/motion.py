@@ -21,6 +21,16 @@ the controllers; the :mod:`limbctl.fsm` decides when to move on. Example::
     next = "raise"         # optional branch to a named pose
     stiffness = { elbow_flex_r = 20.0 }   # optional joint stiffness [N m/rad]
     joints = { shoulder_abd_r = 150, elbow_flex_r = 60 }
+
+A motion for a MuJoCo muscle model (``limbctl animate --model``, :func:`load_model_motion`) names
+the model's own joints, in degrees for hinges (metres for slides), in the model's sign convention;
+``limbctl model MODEL`` lists them with their roles and ranges. It may add::
+
+    control = ["shoulder_elv_r", "elbow_flexion_r"]   # joints the law drives (default: those named)
+
+Joints a muscle crosses that ``control`` leaves out move under whatever acts on them; ``[start]``
+may still set their initial angle. A joint no muscle crosses, or one an equality drives from
+another joint, is refused in one line: the law cannot move it.
 """
 
 from __future__ import annotations
@@ -39,6 +49,8 @@ from limbctl.fsm import END, Advance, Phase, next_phase
 from limbctl.targets import REF_MINJERK, evaluate_reference
 
 MOTION_KEYS = {"name", "description", "loop", "loop_to", "start", "pose"}
+MODEL_MOTION_KEYS = MOTION_KEYS | {"control"}
+"""Fields of a motion for a MuJoCo muscle model (:func:`load_model_motion`)."""
 POSE_KEYS = {"name", "move", "hold", "advance", "tolerance_deg", "timeout", "next", "joints", "stiffness"}
 
 
@@ -150,10 +162,11 @@ def _whole_periods(x: float, dt: float | None, at_least: int = 0) -> float:
 
 
 def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.ndarray,
-                 dt: float | None = None) -> Motion:
+                 dt: float | None = None, start_default=None) -> Motion:
     """Validate a parsed motion document (see the module docstring for the format).
 
     ``dt`` [s]: round the motion's times to whole control periods (see :func:`load_motion`).
+    ``start_default`` [rad]: the start of joints ``[start]`` does not name (default 0).
     """
     if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise LimbctlError(f"dt must be a finite number > 0 s, got {dt!r}")
@@ -163,7 +176,8 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
     poses = doc.get("pose")
     if not isinstance(poses, list) or not poses:
         raise LimbctlError(f"{src}: pose must be a non-empty array of tables ([[pose]])")
-    start = _pose(src, "start", doc.get("start", {}), joint_names, ranges, np.zeros(len(joint_names)))
+    base = np.zeros(len(joint_names)) if start_default is None else np.array(start_default, dtype=float)
+    start = _pose(src, "start", doc.get("start", {}), joint_names, ranges, base)
     names = []
     for k, p in enumerate(poses):
         if not isinstance(p, dict):
@@ -259,3 +273,138 @@ class MotionReference:
     def __call__(self, t: float):
         p = self.motion.phases[self.phase]
         return evaluate_reference(REF_MINJERK, self.seg_start, p.target, p.move, self.t_phase, t)
+
+
+@dataclass(frozen=True)
+class ModelMotion:
+    """A motion validated against a MuJoCo muscle model (:func:`load_model_motion`).
+
+    Attributes
+    ----------
+    motion : Motion
+        Over the controlled joints (:attr:`control`, in the model's order).
+    control : tuple of str
+        The joints the law drives.
+    initial : dict of str to float
+        ``[start]`` angles [rad] of crossed joints left out of control (they start there and move freely).
+    """
+
+    motion: Motion
+    control: tuple[str, ...]
+    initial: dict
+
+
+def _motion_doc(name_or_file: str) -> tuple[dict, str]:
+    path = motion_path(name_or_file)
+    try:
+        return tomllib.loads(path.read_text()), path.name
+    except tomllib.TOMLDecodeError as exc:
+        raise LimbctlError(f"{path.name}: malformed TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise LimbctlError(f"{path.name}: not a UTF-8 text file") from None
+
+
+def load_model_motion(name_or_file: str, model, dt: float | None = None) -> ModelMotion:
+    """Read a motion for the MuJoCo muscle model ``model`` (a :class:`limbctl.plants.mujoco_model.MuJoCoModel`
+    built with every crossed joint controlled, so that its roles say what each joint is).
+
+    Every joint the file names is checked against the model: unknown joints, joints no muscle
+    crosses (:attr:`~limbctl.plants.mujoco_model.DofRole.UNCROSSED`) and joints an equality drives
+    (``DEPENDENT``) are refused in one line naming the file and the field; angles are checked
+    against the joint's range. The start of a controlled joint ``[start]`` does not name is the
+    model's ``qpos0`` (clipped to the range).
+    """
+    from limbctl.plants.mujoco_model import DofRole
+
+    doc, src = _motion_doc(name_or_file)
+    if not isinstance(doc, dict):
+        raise LimbctlError(f"{src}: not a motion table")
+    unknown = set(doc) - MODEL_MOTION_KEYS
+    if unknown:
+        raise LimbctlError(f"{src}: unknown field {sorted(unknown)[0]!r}; allowed: {', '.join(sorted(MODEL_MOTION_KEYS))}")
+    movable = [n for n in model.joint_names if model.joint(n).role in (DofRole.CONTROLLED, DofRole.EXCLUDED)]
+
+    def check_name(field: str, jn: str) -> None:
+        if jn not in model.joint_names:
+            raise LimbctlError(f"{src}: {field}.{jn}: unknown joint; allowed: {', '.join(movable)}")
+        role = model.joint(jn).role
+        if role is DofRole.UNCROSSED:
+            raise LimbctlError(f"{src}: {field}.{jn}: no muscle crosses joint {jn!r}, so the law cannot move it "
+                               "(it is held by the model's passive forces and limits); remove it from the motion")
+        if role is DofRole.DEPENDENT:
+            raise LimbctlError(f"{src}: {field}.{jn}: joint {jn!r} is driven by an equality from another joint; "
+                               "name that joint instead")
+
+    named: list[str] = []
+    tables = [("start", doc.get("start", {}))]
+    poses = doc.get("pose")
+    if isinstance(poses, list):
+        tables += [(f"pose[{k}].joints", p.get("joints", {})) for k, p in enumerate(poses) if isinstance(p, dict)]
+        tables += [(f"pose[{k}].stiffness", p.get("stiffness", {})) for k, p in enumerate(poses) if isinstance(p, dict)]
+    for field, table in tables:
+        if not isinstance(table, dict):
+            raise LimbctlError(f"{src}: {field} must be a table of joint = degrees")
+        for jn in table:
+            check_name(field, jn)
+            if field != "start" and jn not in named:
+                named.append(jn)
+    ctl = doc.get("control")
+    if ctl is None:
+        control = [n for n in model.joint_names if n in named or n in doc.get("start", {})]
+    else:
+        if not isinstance(ctl, list) or not ctl or not all(isinstance(x, str) for x in ctl):
+            raise LimbctlError(f"{src}: control must be a non-empty array of joint names, got {ctl!r}")
+        for jn in ctl:
+            check_name("control", jn)
+        for jn in named:
+            if jn not in ctl:
+                raise LimbctlError(f"{src}: a pose names joint {jn!r}, which control leaves out; add it to control")
+        control = [n for n in model.joint_names if n in ctl]
+    if not control:
+        raise LimbctlError(f"{src}: the motion names no joint; allowed: {', '.join(movable)}")
+    infos = [model.joint(n) for n in control]
+    ranges = np.array([i.range for i in infos], dtype=float)
+    q0 = np.array([min(max(float(model.mjmodel.qpos0[i.qpos]), r[0]), r[1]) for i, r in zip(infos, ranges)])
+    start_tab = doc.get("start", {})
+    initial = {}
+    for jn, deg in start_tab.items():
+        if jn not in control:
+            info = model.joint(jn)
+            lo, hi = (math.degrees(x) for x in info.range)
+            initial[jn] = math.radians(_num(src, f"start.{jn}", deg, lo, hi, "deg"))
+    body = {k: v for k, v in doc.items() if k != "control"}
+    body["start"] = {k: v for k, v in start_tab.items() if k in control}
+    motion = parse_motion(body, src, tuple(control), ranges, dt, start_default=q0)
+    return ModelMotion(motion, tuple(control), initial)
+
+
+class TabulatedReference:
+    """A motion's reference sampled at ``t_k = k dt`` (the FSM advanced on the reference itself), as the
+    ``reference(t) -> (q, qd, qdd)`` callable :class:`limbctl.control.law.MuscleLoop` takes.
+
+    With ``advance = "reached"`` a pose ends when the *reference* is within tolerance, i.e. at the end of
+    its move: a planned schedule, not a closed-loop one (the loop runs the whole table compiled).
+    """
+
+    def __init__(self, motion: Motion, dt: float, n_periods: int):
+        mr = MotionReference(motion)
+        n = len(motion.joint_names)
+        self.dt = float(dt)
+        self.table = np.empty((n_periods + 1, 3, n))
+        q = motion.start.copy()
+        for k in range(n_periods + 1):
+            t = k * self.dt
+            mr.update(t, q)
+            q, qd, qdd = (np.asarray(a, float).reshape(n) for a in mr(t))
+            self.table[k] = q, qd, qdd
+        self.history = list(mr.history)
+
+    def __call__(self, t):
+        t = np.asarray(t, float)
+        k = np.rint(t / self.dt).astype(int)
+        if np.any(np.abs(k * self.dt - t) > 1e-9 * max(1.0, float(np.max(np.abs(t))))) or np.any(k < 0) \
+                or np.any(k >= self.table.shape[0]):
+            raise LimbctlError(f"the tabulated reference is defined at whole periods 0..{self.table.shape[0] - 1} "
+                               f"of {self.dt:g} s only")
+        rows = self.table[k]
+        return rows[..., 0, :], rows[..., 1, :], rows[..., 2, :]
