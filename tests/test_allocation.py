@@ -397,3 +397,50 @@ def test_bad_input_is_one_line():
     assert AllocationStatus(STATUS_INFEASIBLE) is AllocationStatus.INFEASIBLE
     np.testing.assert_allclose(weight_vector(WeightMode.VOLUME, 2, [1.0, 3.0], [2.0, 1.0]), [0.8, 1.2],
                                rtol=1e-15)  # V = F0 l_opt = (2, 3), over its mean 2.5
+
+
+# --- one DOF: the exact 1-D root in the multiplier ------------------------------------------------
+
+def test_one_dof_closed_form_equals_the_general_solver():
+    """n_c = 1 takes the breakpoint root (_so_1d); padding the same row with a zero row (b = 0) sends it
+    through the general semismooth Newton / BVLS path instead. Both are exact: equal to 1e-9, feasible
+    or not, with and without a co-contraction target."""
+    from limbctl.control.allocation import static_optimization_toward
+
+    rng = np.random.default_rng(11)
+    for trial in range(60):
+        m = int(rng.integers(2, 12))
+        A, lo, hi = real_shaped(rng, 1, m)
+        A[0, rng.random(m) < 0.15] = 0.0  # muscles that do not cross the DOF
+        b = A @ rng.uniform(lo, hi) if trial % 3 else out_of_reach(rng, A, lo, hi)
+        w = rng.uniform(0.5, 2.0, m)
+        c = rng.uniform(0.0, 0.6, m) if trial % 2 else np.zeros(m)
+        x1, r1, w1 = np.zeros(m), np.zeros(1), make_work(1, m)
+        st1 = static_optimization_toward(A, b, lo, hi, w, c, x1, r1, w1)
+        A2 = np.vstack([A, np.zeros((1, m))])
+        x2, r2 = np.zeros(m), np.zeros(2)
+        st2 = static_optimization_toward(A2, np.array([b[0], 0.0]), lo, hi, w, c, x2, r2, make_work(2, m))
+        assert st1 == st2, trial
+        np.testing.assert_allclose(x1, x2, rtol=0, atol=1e-9)  # the unique optimum, to both solvers' rounding
+        assert np.all(x1 >= lo) and np.all(x1 <= hi)
+        np.testing.assert_allclose(r1[0], r2[0], rtol=0, atol=1e-9 * (1 + abs(b[0])))
+
+
+def test_one_dof_warm_start_takes_one_linear_step_while_the_active_set_holds():
+    """Slowly moving one-DOF problems (the elbow's periods): warm solves equal cold ones, and once warm a
+    solve is the linear step on the last active set (work[1] == 2: two passes), where it holds."""
+    rng = np.random.default_rng(12)
+    A0, lo, hi = real_shaped(rng, 1, 6)
+    x_t = rng.uniform(lo, hi)
+    w = np.ones(6)
+    x_w, r_w, work_w = np.zeros(6), np.zeros(1), make_work(1, 6)
+    passes = []
+    for k in range(40):
+        A = A0 * (1.0 + 0.01 * math.sin(0.1 * k))
+        b = A @ x_t * (1.0 + 0.02 * math.sin(0.05 * k))
+        st = static_optimization(A, b, lo, hi, w, x_w, r_w, work_w)
+        x_c, r_c = np.zeros(6), np.zeros(1)
+        assert st == static_optimization(A, b, lo, hi, w, x_c, r_c, make_work(1, 6)) == AllocationStatus.EXACT
+        np.testing.assert_allclose(x_w, x_c, rtol=0, atol=1e-12)  # the same formula on the same active set
+        passes.append(work_w[1])
+    assert passes[0] > 2 and sum(p == 2 for p in passes[1:]) >= 35  # cold first, then mostly one step

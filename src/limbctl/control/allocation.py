@@ -698,10 +698,138 @@ def _pas(A, b, lo, hi, w, c, x, work, tol_mu):
     return -1
 
 
+@njit(cache=True, inline="always")
+def _g1(a, q, c, lo, hi, lam, x):
+    """One row: ``x(lam) = clip(c + lam q, lo, hi)`` (``q = a / w``) into ``x``; returns ``(g, F, C, S)`` with
+    ``g = a.x(lam)``, ``F`` the torque of the muscles at a bound, ``C = sum_free a c`` and
+    ``S = sum_free a q`` (the slope of ``g`` there)."""
+    g = 0.0
+    F = 0.0
+    C = 0.0
+    S = 0.0
+    for j in range(a.shape[0]):
+        aj = a[j]
+        v = c[j] + lam * q[j]
+        if v <= lo[j]:
+            x[j] = lo[j]
+            F += aj * lo[j]
+        elif v >= hi[j]:
+            x[j] = hi[j]
+            F += aj * hi[j]
+        else:
+            x[j] = v
+            C += aj * c[j]
+            S += aj * q[j]
+    g = F + C + lam * S
+    return g, F, C, S
+
+
+@njit(cache=True)
+def _so_1d(A, b, lo, hi, w, c, x, r, work, tol):
+    """(SO) with one equality row (``n_c = 1``), exactly: the multiplier ``lam`` of ``a.x = b`` is the
+    root of the nondecreasing, piecewise-linear ``g(lam) = sum_j a_j clip(c_j + lam a_j / w_j, lo_j, hi_j)``
+    (the KKT conditions of the separable problem; Brucker 1984, Oper. Res. Lett. 3:163, for the
+    continuous quadratic knapsack). Warm start: from the last period's ``lam`` one linear step on its
+    active set, accepted if it meets the torque (the active set did not change: two passes over the
+    muscles). Otherwise the breakpoints ``lam = (bound - c_j) w_j / a_j`` are sorted and bisected, and
+    the root solved on its linear piece. Out of reach (``b`` beyond ``sum max/min(a lo, a hi)``) the
+    muscles sit at the bounds nearest ``b`` (the least-squares torque; muscles with ``a_j = 0`` at
+    ``clip(c_j)``, the least effort): the lexicographic problem of :func:`static_optimization`."""
+    m = A.shape[1]
+    a = A[0]
+    bb = b[0]
+    offs = _offsets(1, m)
+    o_t = offs[24]
+    q = work[offs[8]:offs[8] + m]  # a / w (the general solver's u, unused here)
+    work[2] = 0.0
+    work[3] = 0.0
+    gmin = 0.0
+    gmax = 0.0
+    for j in range(m):
+        aj = a[j]
+        q[j] = aj / w[j]
+        if aj > 0.0:
+            gmin += aj * lo[j]
+            gmax += aj * hi[j]
+        elif aj < 0.0:
+            gmin += aj * hi[j]
+            gmax += aj * lo[j]
+    if bb >= gmax or bb <= gmin:  # at or beyond the edge of the reachable torque: every muscle at a bound
+        up = bb >= gmax
+        for j in range(m):
+            if a[j] == 0.0:
+                x[j] = min(max(c[j], lo[j]), hi[j])
+            elif (a[j] > 0.0) == up:
+                x[j] = hi[j]
+            else:
+                x[j] = lo[j]
+        work[0] = 0.0
+        work[1] = 1.0
+        res = _residual(A, x, b, r)
+        return STATUS_EXACT if res <= tol else STATUS_INFEASIBLE
+    lam0 = work[_HDR]
+    if work[0] == 1.0 and math.isfinite(lam0):  # warm: one linear step on the last active set
+        g, F, C, S = _g1(a, q, c, lo, hi, lam0, x)
+        if S > 0.0:
+            lam = (bb - F - C) / S
+            g = _g1(a, q, c, lo, hi, lam, x)[0]
+            if abs(g - bb) <= tol:
+                work[_HDR] = lam
+                work[1] = 2.0
+                r[0] = g - bb
+                return STATUS_EXACT
+    # cold: the breakpoints, sorted (insertion: m is small), then bisection to the piece holding the root
+    t = work[o_t:o_t + 2 * m]
+    nb = 0
+    for j in range(m):
+        if a[j] != 0.0:
+            for bound in (lo[j], hi[j]):
+                v = (bound - c[j]) / q[j]
+                k = nb
+                while k > 0 and t[k - 1] > v:
+                    t[k] = t[k - 1]
+                    k -= 1
+                t[k] = v
+                nb += 1
+    # g(t[0]) = gmin < b < gmax = g(t[nb-1]): find k with g(t[k]) <= b <= g(t[k+1])
+    i0 = 0
+    i1 = nb - 1
+    evals = 0
+    while i1 - i0 > 1:
+        mid = (i0 + i1) // 2
+        evals += 1
+        if _g1(a, q, c, lo, hi, t[mid], x)[0] <= bb:
+            i0 = mid
+        else:
+            i1 = mid
+    g, F, C, S = _g1(a, q, c, lo, hi, 0.5 * (t[i0] + t[i1]), x)  # the active set of that piece
+    if S > 0.0:
+        lam = min(max((bb - F - C) / S, t[i0]), t[i1])
+    else:  # a flat piece at b: any lam in it
+        lam = t[i0]
+    _g1(a, q, c, lo, hi, lam, x)
+    work[_HDR] = lam
+    work[0] = 1.0
+    work[1] = 2.0 + evals
+    res = _residual(A, x, b, r)
+    return STATUS_EXACT if res <= tol else STATUS_ITERATION_LIMIT
+
+
 @njit(cache=True)
 def _so(A, b, lo, hi, w, c, x, r, work):
     """(SO) centred on ``c`` (``min sum w (x - c)^2``); see :func:`static_optimization`."""
     n, m = A.shape
+    if n == 1:  # one DOF: the exact 1-D root in the multiplier, without the general solver's set-up
+        for j in range(m):
+            if not math.isfinite(x[j]):
+                x[j] = lo[j]
+        scale = _scale(A, b, lo, hi)
+        if not math.isfinite(scale):
+            for j in range(m):
+                x[j] = min(max(x[j], lo[j]), hi[j]) if math.isfinite(lo[j] + hi[j]) else 0.0
+            r[:] = np.inf
+            return STATUS_ITERATION_LIMIT
+        return _so_1d(A, b, lo, hi, w, c, x, r, work, EQ_RTOL * scale + EQ_ATOL)
     (o_lam, _, _, _, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _,
      _, _, _, _) = _offsets(n, m)
     cnt = work[o_cnt:o_cnt + m]
