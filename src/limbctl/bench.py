@@ -717,6 +717,35 @@ def myo_summary(cases: list[dict]) -> dict:
     return out
 
 
+def myo_figure(result: dict):
+    """Cost per simulated second of the MyoSuite elbow rows (log scale), each bar labelled with its ratio
+    to limbctl's law: the README's bench figure. Plotting never runs the bench."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [c for c in result["cases"] if c.get("unit") == "myo-elbow-steps" and "skipped" not in c]
+    rows.sort(key=lambda c: c["wall_per_sim_s"])
+    fig, ax = plt.subplots(figsize=(8.5, 0.55 * len(rows) + 1.2))
+    y = np.arange(len(rows))
+    colors = {PeerKind.LIMBCTL.value: "C0", PeerKind.FLOOR.value: "0.6", PeerKind.LEAN_PYTHON.value: "C3"}
+    ax.barh(y, [c["wall_per_sim_s"] * 1e3 for c in rows], color=[colors.get(c["kind"], "C1") for c in rows])
+    ax.set_xscale("log")
+    ax.set_yticks(y)
+    ax.set_yticklabels([c["case"].replace(" loop:", ":\n").replace(", as written", ",\nas written")
+                        .replace(", mj_copyData", ",\nmj_copyData") for c in rows], fontsize=7)
+    ax.invert_yaxis()
+    for yi, c in zip(y, rows):
+        ax.text(c["wall_per_sim_s"] * 1e3 * 1.08, yi, f"{c['ratio_to_limbctl']:.3g}x, final {c['final_deg']:.2f} deg",
+                va="center", fontsize=7)
+    ax.set_xlabel("wall time per simulated second [ms] (log)")
+    ax.set_title("MyoSuite elbow (1 DOF, 6 muscles): 97 -> 41 deg, 1 s at 2 ms", fontsize=10)
+    ax.set_xlim(right=max(c["wall_per_sim_s"] for c in rows) * 1e3 * 200)
+    fig.tight_layout()
+    return fig
+
+
 def startup_times() -> dict:
     """Numba's first-call compile time (empty cache), a cached start, and ``limbctl reproduce`` cold."""
     code = ("import time; t=time.perf_counter(); from limbctl import bench; "
