@@ -320,8 +320,9 @@ def _build_parser() -> argparse.ArgumentParser:
         "bench", help="speed vs MuJoCo and OpenSim on the same task, in one process",
         description="Time limbctl (one limb, a batch, the avatar) against MuJoCo's native muscles and "
                     "OpenSim's Thelen2003Muscle on the paper's task (97 -> 41 deg, 1 s at 1 kHz), plus scaling "
-                    "with batch size and DOF count and Numba's compile and start-up times. Peers need "
-                    "`pip install -e '.[bench]'`.")
+                    "with batch size and DOF count and Numba's compile and start-up times; and limbctl's law on MyoSuite's "
+                    "elbow and arm against MuJoCo's bare step and MyoSuite's own tutorial loops (inverse-dynamics QP, "
+                    "CMC). Peers need `pip install -e '.[bench]'`.")
     bp.add_argument("--quick", action="store_true", help="small sizes and few repeats (a smoke run, ~20 s)")
     bp.add_argument("--json", metavar="FILE", type=_path("file"), default=None,
                     help="also write the results as JSON to FILE (checked before the bench runs)")
@@ -371,7 +372,7 @@ def _model(args) -> int:
         rng = f"{math.degrees(lo):g} .. {math.degrees(hi):g}"
         print(f"{n:<{w}} {rng:>16}  {n}_flexor, {n}_extensor")
     print(f"bodies (push:BODY:...): {', '.join(bodies)} (the pelvis is fixed to the world)")
-    print(f"motions (--motion): {', '.join(shipped_motions())}")
+    print(f"motions (--motion): {', '.join(n for n in shipped_motions() if not n.startswith('myo'))}")
     return 0
 
 
