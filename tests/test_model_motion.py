@@ -151,3 +151,10 @@ def test_the_shipped_arm_reach_tracks_within_2_deg_rms():
     assert {"shoulder_elv_r", "elbow_flexion_r", "flexion_r"} <= set(s["controlled_joints"])
     assert max(s["rms_error_deg"].values()) < 2.0  # issue 11 (measured 0.03 deg)
     assert s["uncontrolled_joints"]["mcp2_flexion_r"]["role"] == "excluded"
+
+
+def test_shipped_model_motions_are_apart_from_the_avatars():
+    from limbctl.motion import shipped_motions
+
+    assert set(shipped_motions(model_motions=True)) == {"myo_elbow", "myo_arm"}
+    assert not set(shipped_motions()) & {"myo_elbow", "myo_arm"}  # the avatar's list (its tests run them all)

@@ -372,7 +372,7 @@ def _model(args) -> int:
         rng = f"{math.degrees(lo):g} .. {math.degrees(hi):g}"
         print(f"{n:<{w}} {rng:>16}  {n}_flexor, {n}_extensor")
     print(f"bodies (push:BODY:...): {', '.join(bodies)} (the pelvis is fixed to the world)")
-    print(f"motions (--motion): {', '.join(n for n in shipped_motions() if not n.startswith('myo'))}")
+    print(f"motions (--motion): {', '.join(shipped_motions())}")
     return 0
 
 
@@ -408,7 +408,7 @@ def _model_mujoco(spec: str) -> int:
           "uncrossed = no muscle crosses it (a motion naming it is refused); excluded = not controlled")
     print(f"muscles: {', '.join(model.muscle_names)}")
     print(f"bodies: {', '.join(bodies)}")
-    print(f"motions (--motion): {', '.join(n for n in shipped_motions() if n.startswith('myo'))} or a TOML file")
+    print(f"motions (--motion): {', '.join(shipped_motions(model_motions=True))} or a TOML file")
     return 0
 
 

@@ -76,10 +76,19 @@ class Motion:
         return round(total / self.dt) * self.dt
 
 
-def shipped_motions() -> list[str]:
-    """Names of the motions that ship with the package."""
+MODEL_MOTION_PREFIX = "myo_"
+"""Shipped motions whose name starts with this are for MyoSuite's models (``animate --model``), not the avatar."""
+
+
+def _shipped() -> list[str]:
     d = resources.files("limbctl") / "motions"
     return sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
+
+
+def shipped_motions(model_motions: bool = False) -> list[str]:
+    """Names of the avatar's motions that ship with the package, or (``model_motions``) of those for
+    MyoSuite's models (:data:`MODEL_MOTION_PREFIX`)."""
+    return [n for n in _shipped() if n.startswith(MODEL_MOTION_PREFIX) == model_motions]
 
 
 def is_motion_file(name_or_file: str) -> bool:
@@ -104,8 +113,8 @@ def motion_path(name_or_file: str) -> Path:
         if not p.is_file():
             raise LimbctlError(f"--motion: no such file {text!r}")
         return p
-    if text not in shipped_motions():
-        raise LimbctlError(f"--motion must be a file or one of {', '.join(shipped_motions())}; got {text!r} "
+    if text not in _shipped():
+        raise LimbctlError(f"--motion must be a file or one of {', '.join(_shipped())}; got {text!r} "
                            "(a file is given as a path: it contains '/' or ends in .toml)")
     return Path(str(resources.files("limbctl") / "motions" / f"{text}.toml"))
 
