@@ -724,8 +724,8 @@ def _g1(a, q, c, lo, hi, lam, x):
     return g, F, C, S
 
 
-@njit(cache=True)
-def _so_1d(A, b, lo, hi, w, c, x, r, work, tol):
+@njit(cache=True, inline="always")
+def _so_1d(A, b, lo, hi, w, c, x, r, work):
     """(SO) with one equality row (``n_c = 1``), exactly: the multiplier ``lam`` of ``a.x = b`` is the
     root of the nondecreasing, piecewise-linear ``g(lam) = sum_j a_j clip(c_j + lam a_j / w_j, lo_j, hi_j)``
     (the KKT conditions of the separable problem; Brucker 1984, Oper. Res. Lett. 3:163, for the
@@ -745,15 +745,25 @@ def _so_1d(A, b, lo, hi, w, c, x, r, work, tol):
     work[3] = 0.0
     gmin = 0.0
     gmax = 0.0
+    scale = abs(bb)  # the torque scale of _scale, in the same pass
     for j in range(m):
         aj = a[j]
         q[j] = aj / w[j]
+        scale += abs(aj) * max(abs(lo[j]), abs(hi[j]))
         if aj > 0.0:
             gmin += aj * lo[j]
             gmax += aj * hi[j]
         elif aj < 0.0:
             gmin += aj * hi[j]
             gmax += aj * lo[j]
+    if not math.isfinite(scale + gmin + gmax):  # NaN or inf in the problem: stay in the box, flag it
+        for j in range(m):
+            x[j] = min(max(x[j], lo[j]), hi[j]) if math.isfinite(x[j]) and math.isfinite(lo[j] + hi[j]) else (
+                lo[j] if math.isfinite(lo[j]) else 0.0)
+        r[:] = np.inf
+        work[0] = 0.0
+        return STATUS_ITERATION_LIMIT
+    tol = EQ_RTOL * scale + EQ_ATOL
     if bb >= gmax or bb <= gmin:  # at or beyond the edge of the reachable torque: every muscle at a bound
         up = bb >= gmax
         for j in range(m):
@@ -820,16 +830,7 @@ def _so(A, b, lo, hi, w, c, x, r, work):
     """(SO) centred on ``c`` (``min sum w (x - c)^2``); see :func:`static_optimization`."""
     n, m = A.shape
     if n == 1:  # one DOF: the exact 1-D root in the multiplier, without the general solver's set-up
-        for j in range(m):
-            if not math.isfinite(x[j]):
-                x[j] = lo[j]
-        scale = _scale(A, b, lo, hi)
-        if not math.isfinite(scale):
-            for j in range(m):
-                x[j] = min(max(x[j], lo[j]), hi[j]) if math.isfinite(lo[j] + hi[j]) else 0.0
-            r[:] = np.inf
-            return STATUS_ITERATION_LIMIT
-        return _so_1d(A, b, lo, hi, w, c, x, r, work, EQ_RTOL * scale + EQ_ATOL)
+        return _so_1d(A, b, lo, hi, w, c, x, r, work)
     (o_lam, _, _, _, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _,
      _, _, _, _) = _offsets(n, m)
     cnt = work[o_cnt:o_cnt + m]
