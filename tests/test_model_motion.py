@@ -90,6 +90,8 @@ def test_a_joint_no_muscle_crosses_is_held_by_the_model_and_its_drift_reported(t
     wrist = np.degrees(run.qpos[:, 1])
     assert w["max_drift"] == pytest.approx(np.abs(wrist - wrist[0]).max(), rel=1e-12)
     assert 0.5 < w["max_drift"] < 60.0
+    # measured 9.1 deg: past the 5 deg at which the run warns, naming the joint and why it is free
+    assert any("most wrist" in x and "no muscle crosses it" in x for x in s["warnings"])
 
 
 def test_animate_model_writes_the_output_set_and_removes_stale_members(tmp_path):

@@ -38,6 +38,8 @@ REPLAY_ATOL = 1e-9
 """The bare replay must reach the run's final ``qpos`` to this [rad]."""
 REACH_TOLERANCE_DEG = 2.0
 """A run ending farther than this from its last pose on a controlled joint is warned about [deg]."""
+DRIFT_WARN_DEG = 5.0
+"""An uncontrolled hinge moving farther than this from its start is warned about [deg]."""
 
 
 @dataclass(frozen=True)
@@ -220,6 +222,13 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
     if not b.motion.motion.loop and off_pose[j] > REACH_TOLERANCE_DEG:
         warnings.append(f"the run ends {off_pose[j]:.3g} deg from its last pose on {names[j]} (tolerance "
                         f"{REACH_TOLERANCE_DEG:g} deg): it did not reach the pose")
+    moved = {jn: v for jn, v in drift.items() if v["unit"] == "deg" and v["max_drift"] > DRIFT_WARN_DEG}
+    if moved:
+        jn = max(moved, key=lambda k: moved[k]["max_drift"])
+        hint = ("add it to the motion's control list to hold it" if moved[jn]["role"] == DofRole.EXCLUDED.value
+                else "no muscle crosses it: only the model's own forces hold it")
+        warnings.append(f"{len(moved)} uncontrolled joint(s) moved more than {DRIFT_WARN_DEG:g} deg, most "
+                        f"{jn} ({moved[jn]['max_drift']:.3g} deg; {hint})")
     infeasible = float(np.mean(res.status[:-1] != ST_EXACT))
     if infeasible > 0:
         warnings.append(f"the muscles could not give the torque asked for in {100 * infeasible:.1f} % of control "
