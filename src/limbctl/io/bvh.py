@@ -540,3 +540,58 @@ def save_bvh(path: str | os.PathLike, model: mujoco.MjModel, qpos: np.ndarray, f
     with OutputSet(p.parent) as out:
         out.write_text(p.name, text)
     return p
+
+
+# ----------------------------------------------------------------------------- a clip's own skeleton
+def clip_text(clip, motion: np.ndarray, frame_time: float) -> str:
+    """A BVH file on the hierarchy of a parsed clip (:class:`limbctl.reference.bvh_read.BvhClip`).
+
+    The clip's joint names, ``OFFSET`` s, channel lists (order and case as the
+    reader canonicalized them) and End Sites are written as read (a joint
+    with several End Sites gets their mean, as the reader keeps it), so a
+    motion computed for the clip (:func:`limbctl.reference.inverse.clip_motion`)
+    drops into the pipeline the clip came from.
+
+    Parameters
+    ----------
+    clip : BvhClip
+    motion : ndarray, shape (F, C)
+        Channel values in file order [file units, deg]; ``C`` is the clip's channel count.
+    frame_time : float
+        ``Frame Time`` [s].
+    """
+    check_positive("frame_time", frame_time, "s")
+    m = np.asarray(motion, dtype=float)
+    n_ch = sum(len(c) for c in clip.channels)
+    if m.ndim != 2 or m.shape[1] != n_ch or m.shape[0] < 1:
+        raise LimbctlError(f"motion must have shape (F >= 1, {n_ch}), got {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise LimbctlError("motion must be finite (no NaN or inf)")
+    kids: dict[int, list[int]] = {j: [] for j in range(len(clip.names))}
+    for j, p in enumerate(clip.parents):
+        if p >= 0:
+            kids[p].append(j)
+    lines = ["HIERARCHY"]
+
+    def vec(v) -> str:
+        return " ".join(f"{float(x) + 0.0:.6f}" for x in v)
+
+    def write(j: int, depth: int) -> None:
+        ind = "\t" * depth
+        lines.append(f"{ind}{'ROOT' if clip.parents[j] < 0 else 'JOINT'} {clip.names[j]}")
+        lines.append(f"{ind}{{")
+        lines.append(f"{ind}\tOFFSET {vec(clip.offsets[j])}")
+        ch = clip.channels[j]
+        if ch or clip.parents[j] < 0:
+            lines.append(f"{ind}\tCHANNELS {len(ch)}{' ' if ch else ''}{' '.join(ch)}")
+        for c in kids[j]:
+            write(c, depth + 1)
+        if clip.end_sites[j] is not None:
+            lines.extend([f"{ind}\tEnd Site", f"{ind}\t{{", f"{ind}\t\tOFFSET {vec(clip.end_sites[j])}", f"{ind}\t}}"])
+        lines.append(f"{ind}}}")
+
+    write(0, 0)
+    lines += ["MOTION", f"Frames: {m.shape[0]}", f"Frame Time: {frame_time:.9f}"]
+    fmt = " ".join(["%.6f"] * n_ch)
+    lines += [fmt % tuple(row) for row in m + 0.0]
+    return "\n".join(lines) + "\n"

@@ -247,6 +247,29 @@ class RootTrajectory:
 
 
 @dataclass(frozen=True, eq=False)
+class Alignment:
+    """What :func:`retarget` fixed from the rest pose, kept so the avatar's angles can be put back on the clip
+    (:func:`limbctl.reference.inverse.clip_motion`).
+
+    Attributes
+    ----------
+    axes : Rotation
+        ``A``: the clip's world axes to the avatar's (step 1).
+    corrections : dict of str to Rotation
+        ``C_b`` of every avatar body (step 2).
+    joint_of : dict of str to int
+        Avatar body -> index of its BVH joint in the clip.
+    segments : tuple of Segment
+        The avatar's bodies and hinges, parents first.
+    """
+
+    axes: Rotation
+    corrections: dict
+    joint_of: dict
+    segments: tuple
+
+
+@dataclass(frozen=True, eq=False)
 class ReferenceSamples:
     """The reference at the control period.
 
@@ -308,6 +331,8 @@ class Retargeted:
         The clip's rest-pose extent along its up axis [m].
     root : RootTrajectory or None
         ``RootMode.FOLLOW`` only.
+    alignment : Alignment or None
+        The rest-pose alignment, for writing angles back on the clip's skeleton.
     """
 
     source: str
@@ -325,6 +350,7 @@ class Retargeted:
     unit: LengthUnit
     clip_height_m: float
     root: RootTrajectory | None = None
+    alignment: Alignment | None = None
     _splines: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -703,6 +729,7 @@ def retarget(
         unit=unit,
         clip_height_m=clip_height,
         root=root_traj,
+        alignment=Alignment(axes=R_A, corrections=dict(C), joint_of=dict(joint_of), segments=segments),
     )
 
 
