@@ -595,3 +595,38 @@ def clip_text(clip, motion: np.ndarray, frame_time: float) -> str:
     fmt = " ".join(["%.6f"] * n_ch)
     lines += [fmt % tuple(row) for row in m + 0.0]
     return "\n".join(lines) + "\n"
+
+
+def bvh_text_root(model: mujoco.MjModel, qpos: np.ndarray, fps: float, root_pos: np.ndarray,
+                  root_quat: np.ndarray) -> str:
+    """:func:`bvh_text` of a model whose fixed root body was moved kinematically (``limbctl track --root follow``).
+
+    Parameters
+    ----------
+    model, qpos, fps
+        As for :func:`bvh_text`; the root must be a body without joints.
+    root_pos : ndarray, shape (T, 3)
+        The root body's world position per frame [m, MuJoCo axes].
+    root_quat : ndarray, shape (T, 4)
+        Its world orientation per frame (w, x, y, z).
+    """
+    from scipy.spatial.transform import Rotation
+
+    check_positive("fps", fps, "1/s")
+    skeleton = skeleton_from_model(model)
+    if skeleton.root_motion is not RootMotion.FIXED:
+        raise LimbctlError("bvh_text_root: the root body has joints; its motion is in qpos (use bvh_text)")
+    values = motion_channels(skeleton, qpos)
+    T = values.shape[0]
+    pos, quat = np.asarray(root_pos, float), np.asarray(root_quat, float)
+    if pos.shape != (T, 3) or quat.shape != (T, 4) or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+        raise LimbctlError(f"root_pos and root_quat must be finite with shapes ({T}, 3) and ({T}, 4)")
+    values[:, 0:3] = pos @ MJ_TO_BVH.T
+    r_bvh = MJ_TO_BVH @ Rotation.from_quat(quat[:, [1, 2, 3, 0]]).as_matrix() @ MJ_TO_BVH.T
+    order = "".join(c.axis.value for c in skeleton.joints[0].rotations)
+    values[:, 3:6] = np.unwrap(Rotation.from_matrix(r_bvh).as_euler(order, degrees=True), period=360.0, axis=0)
+    lines = _hierarchy_lines(skeleton)
+    lines += ["MOTION", f"Frames: {T}", f"Frame Time: {1.0 / fps:.9f}"]
+    fmt = " ".join(["%.9f"] * 3 + ["%.6f"] * (values.shape[1] - 3))
+    lines += [fmt % tuple(row) for row in values + 0.0]
+    return "\n".join(lines) + "\n"

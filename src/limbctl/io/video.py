@@ -72,6 +72,49 @@ class FreeCamera:
         check_finite("FreeCamera.elevation_deg", self.elevation_deg)
 
 
+@dataclass(frozen=True, eq=False)
+class Ghost:
+    """A second, translucent copy of the model drawn into the same scene (the reference beside the avatar).
+
+    Each frame the model's dynamic geoms are added again at the ghost's pose
+    (``mjv_addGeoms`` on a second ``MjData``, category ``mjCAT_DYNAMIC``),
+    shifted by ``offset_m`` and given opacity ``alpha``. The free camera is
+    aimed between the two and pulled back to frame both.
+
+    Attributes
+    ----------
+    qpos : ndarray, shape (T, nq)
+        The ghost's joint positions, one row per frame [rad for hinges].
+    offset_m : tuple of float
+        Shift of the ghost from the model [m, world axes].
+    alpha : float
+        Opacity [-] in (0, 1].
+    root_pos, root_quat : ndarray, shape (T, 3) and (T, 4), or None
+        A kinematically moved root body (no joint; ``limbctl track --root follow``): its world
+        position [m] and orientation (w, x, y, z) per frame, applied to both the model and the ghost.
+    root_body : str
+        The body they move.
+    """
+
+    qpos: np.ndarray
+    offset_m: tuple = (0.0, 1.0, 0.0)
+    alpha: float = 0.3
+    root_pos: np.ndarray | None = None
+    root_quat: np.ndarray | None = None
+    root_body: str = "pelvis"
+
+    def __post_init__(self) -> None:
+        check_finite("Ghost.qpos", np.asarray(self.qpos, float))
+        if not 0.0 < self.alpha <= 1.0:
+            raise LimbctlError(f"Ghost.alpha must be within (0, 1], got {self.alpha!r}")
+
+    def rows(self, idx) -> "Ghost":
+        """The ghost of frames ``idx`` only."""
+        pick = lambda a: None if a is None else np.asarray(a)[idx]  # noqa: E731
+        return Ghost(np.asarray(self.qpos)[idx], self.offset_m, self.alpha, pick(self.root_pos), pick(self.root_quat),
+                     self.root_body)
+
+
 MP4_QUALITY = 7.0
 """Default imageio quality on its 1-10 scale; for libx264 it becomes ``-crf int((1 - q/10) * 51)`` = 15."""
 
@@ -188,6 +231,7 @@ def render_frames(
     camera: str | None = "front",
     *,
     free: FreeCamera = FreeCamera(),
+    ghost: Ghost | None = None,
 ) -> Iterator[np.ndarray]:
     """Render one image per row of ``qpos``.
 
@@ -203,6 +247,8 @@ def render_frames(
         Model camera name; ``None`` or a name the model lacks: a free camera.
     free : FreeCamera
         Placement of that free camera.
+    ghost : Ghost or None
+        A translucent second copy drawn beside the model (``ghost.qpos`` has as many rows as ``qpos``).
 
     Yields
     ------
@@ -223,18 +269,52 @@ def render_frames(
     """
     q = _check_qpos(model, qpos)
     _check_size(width, height)
+    if ghost is not None:
+        gq = _check_qpos(model, ghost.qpos)
+        if gq.shape[0] != q.shape[0]:
+            raise LimbctlError(f"ghost.qpos must have as many frames as qpos ({q.shape[0]}), got {gq.shape[0]}")
+        rm = _render_model(model, width, height)
+        if ghost.root_pos is not None and rm is model:
+            rm = copy.deepcopy(model)  # the root is moved on the copy, never on the caller's model
+        return _frames(rm, q, int(width), int(height), camera, free, ghost)
     return _frames(_render_model(model, width, height), q, int(width), int(height), camera, free)
 
 
-def _frames(model, q, width, height, camera, free) -> Iterator[np.ndarray]:
+def _frames(model, q, width, height, camera, free, ghost: Ghost | None = None) -> Iterator[np.ndarray]:
     renderer = mujoco.Renderer(model, height=height, width=width)
     try:
         data = mujoco.MjData(model)
         cam = _camera(model, camera, free)
-        for row in q:
+        gdata = opt = pert = root = None
+        if ghost is not None:
+            gdata, opt, pert = mujoco.MjData(model), mujoco.MjvOption(), mujoco.MjvPerturb()
+            offset = np.asarray(ghost.offset_m, dtype=float)
+            if isinstance(cam, mujoco.MjvCamera):  # frame both: aim between them, step back by the offset
+                cam.lookat[:] = cam.lookat + 0.5 * offset
+                cam.distance += 0.5 * float(np.linalg.norm(offset))
+            if ghost.root_pos is not None:
+                root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ghost.root_body)
+                if root < 0:
+                    raise LimbctlError(f"Ghost.root_body {ghost.root_body!r} is not a body of the model")
+        for k, row in enumerate(q):
+            if root is not None:
+                model.body_pos[root] = ghost.root_pos[k]
+                model.body_quat[root] = ghost.root_quat[k]
+                if isinstance(cam, mujoco.MjvCamera):
+                    cam.lookat[:2] = np.asarray(ghost.root_pos[k][:2]) + 0.5 * offset[:2]
             data.qpos[:] = row
             mujoco.mj_fwdPosition(model, data)  # kinematics, cameras/lights, tendons: all the scene needs
             renderer.update_scene(data, camera=cam)
+            if ghost is not None:
+                scn = renderer.scene
+                n0 = scn.ngeom
+                gdata.qpos[:] = ghost.qpos[k]
+                mujoco.mj_fwdPosition(model, gdata)
+                mujoco.mjv_addGeoms(model, gdata, opt, pert, int(mujoco.mjtCatBit.mjCAT_DYNAMIC), scn)
+                for i in range(n0, scn.ngeom):
+                    g = scn.geoms[i]
+                    g.pos[:] = g.pos + offset
+                    g.rgba[3] = ghost.alpha
             yield renderer.render()
     finally:
         renderer.close()
@@ -277,6 +357,7 @@ def write_video(
     quality: float = MP4_QUALITY,
     free: FreeCamera = FreeCamera(),
     progress: bool = False,
+    ghost: Ghost | None = None,
 ) -> str:
     """Render ``qpos`` into ``stem.mp4`` (or ``stem.gif``) of an :class:`~limbctl.io.OutputSet`.
 
@@ -297,6 +378,8 @@ def write_video(
         imageio MP4 quality, 1 (worst) to 10 (best) [-].
     progress : bool
         Show a progress bar over the frames.
+    ghost : Ghost or None
+        A translucent second copy beside the model (:func:`render_frames`).
 
     Returns
     -------
@@ -317,7 +400,7 @@ def write_video(
         if not 1.0 <= quality <= 10.0:
             raise LimbctlError(f"quality must be within [1, 10], got {quality!r}")
     name = stem + fmt.value
-    frames = render_frames(model, q, width, height, camera, free=free)
+    frames = render_frames(model, q, width, height, camera, free=free, ghost=ghost)
     shown = tqdm(frames, total=q.shape[0], disable=not progress, unit="frame", desc="render", leave=False)
     try:
         if fmt is VideoFormat.MP4:

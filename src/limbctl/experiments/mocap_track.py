@@ -1,0 +1,576 @@
+"""Motion capture in, muscle-driven motion out: ``limbctl track`` (issue 12).
+
+A BVH clip is read (:mod:`limbctl.reference.bvh_read`), retargeted onto the
+avatar's hinges (:mod:`limbctl.reference.retarget`: rest-pose alignment,
+Euler / swing-twist decomposition, clipping to the ranges), sampled at the
+control period as a C2 spline with velocity and acceleration fed forward
+(:meth:`~limbctl.reference.retarget.Retargeted.sample`), and tracked by the
+same muscle controller as ``limbctl animate``: one Hill antagonist pair per
+hinge under the whole-body feedback-linearizing PID (Cruz Ruiz, Pontonnier &
+Dumont 2014, eqs. 2-5). ``config()``, ``run(cfg)``, ``summarize``, ``plot`` and
+``write_outputs`` as for every experiment; :func:`add_parser` and :func:`main`
+are the command line, :func:`measure` the figures ``limbctl bench`` reports.
+
+Root. ``RootMode.FIXED`` (default) keeps the pelvis welded where the avatar
+stands. ``RootMode.FOLLOW`` moves it kinematically along the clip's root: the
+avatar's pelvis is a body fixed to the world (no joint), so its pose on the
+plant's own model copy (``model.body_pos`` / ``model.body_quat`` of the
+pelvis; :class:`~limbctl.skeleton.SkeletonPlant` deep-copies the model) is set
+at the start of every control period, to the pelvis' rest position plus the
+clip's root displacement scaled to the avatar's size (``RootTrajectory.scale``)
+and to the clip's pelvis orientation. The base is moved, not accelerated: the
+limbs feel the orientation of gravity it gives them, not the inertial forces of
+a moving base.
+
+Reaction. ``--perturb push:BODY:T0:DURATION:FX,FY,FZ`` (and joint pulses or
+steps, :mod:`limbctl.perturbations`) knocks the avatar off the reference; the
+summary gives, per perturbation, the largest deviation from the reference, the
+joint, and the time after the push ends until every joint is back within the
+recovery tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from limbctl.activation import ActivationParams
+from limbctl.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
+from limbctl.errors import LimbctlError, check_positive
+from limbctl.io import OutputSet, json_text
+from limbctl.models import avatar
+from limbctl.muscle import CurveSet
+from limbctl.reference.retarget import ReferenceSamples, Retargeted, RootMode
+from limbctl.simulation import SimResult
+from limbctl.skeleton import SkeletonPlant
+from limbctl.stability import check_control_period
+
+OUTPUTS = frozenset({"summary.json", "motion.bvh", "avatar.bvh", "joints.npz", "tracking.png", "motion.mp4",
+                     "motion.gif"})
+"""Every file of ``limbctl track``'s output set."""
+
+RECOVERY_TOLERANCE_DEG = 1.0
+"""Least recovery tolerance [deg]: back within max(this, 2x the deviation in the 0.5 s before the push)."""
+
+GHOST_ALPHA = 0.3
+"""Opacity of the reference ghost in the video and figure [-]."""
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """One clip tracked by the avatar.
+
+    Attributes
+    ----------
+    bvh : str
+        The BVH file.
+    skeleton : str or None
+        A shipped map's name (``limbctl``, ``cmu``, ``mixamo``, ``rigify``), a map TOML file, or None to
+        detect it from the clip's joint names.
+    start : float
+        Clip time the tracking starts at [s] (from the first frame).
+    duration : float or None
+        Tracked time [s], rounded to whole control periods; default to the clip's end.
+    root : RootMode
+        ``FIXED`` (default) or ``FOLLOW`` (the pelvis moved along the clip's root).
+    dt : float
+        Control period [s]; MuJoCo steps at the same period.
+    wn : float
+        Natural frequency of every joint's designed error dynamics [rad/s] (poles at ``-wn``).
+    height, mass : float
+        Body size [m], [kg] (:class:`limbctl.models.avatar.AvatarParams`).
+    curves, allocation, linearization
+        As for ``limbctl animate`` (:class:`limbctl.experiments.avatar_motion.AvatarTaskConfig`).
+    perturbations : tuple of limbctl.perturbations.Perturbation
+        Pushes on bodies, torque pulses or steps on joints (times from ``start``).
+    compiled : bool
+        Run the control loop compiled, when the compiled path is available (see :func:`track`).
+    """
+
+    bvh: str = ""
+    skeleton: str | None = None
+    start: float = 0.0
+    duration: float | None = None
+    root: RootMode = RootMode.FIXED
+    dt: float = 1e-3
+    wn: float = 20.0
+    height: float = 1.75
+    mass: float = 73.0
+    curves: CurveSet = CurveSet.THELEN
+    allocation: Allocation = Allocation.SELECT
+    linearization: Linearization = Linearization.MEASURED
+    perturbations: tuple = ()
+    compiled: bool = True
+
+    def __post_init__(self) -> None:
+        check_positive("dt", self.dt, "s")
+        check_positive("wn", self.wn, "rad/s")
+        if self.duration is not None:
+            check_positive("duration", self.duration, "s")
+        if not (math.isfinite(self.start) and self.start >= 0):
+            raise LimbctlError(f"--start must be a number >= 0 s, got {self.start!r}")
+        if not isinstance(self.root, RootMode):
+            raise LimbctlError(f"--root must be one of {', '.join(m.value for m in RootMode)}, got {self.root!r}")
+        g, act = PIDGains.critically_damped(self.wn), ActivationParams()
+        check_control_period(g.kp, g.kd, g.ki, self.dt, {act.tau_act, act.tau_deact}, n_sub=1, wn=self.wn)
+
+
+def config(**overrides) -> TrackConfig:
+    return replace(TrackConfig(), **overrides)
+
+
+# ----------------------------------------------------------------------------- reference
+def prepare(cfg: TrackConfig):
+    """Read, retarget and sample the clip: ``(clip, retargeted, samples, retarget_s)``.
+
+    ``retarget_s`` [s] is the wall time of reading, retargeting and sampling, reported apart from the
+    simulation's. Every bad input raises here, before anything is simulated or written.
+    """
+    from limbctl.reference.bvh_read import read_bvh
+    from limbctl.reference.retarget import retarget
+
+    t0 = time.perf_counter()
+    clip = read_bvh(cfg.bvh)
+    model = avatar.build_model(avatar.AvatarParams(height=cfg.height, mass=cfg.mass))
+    ret = retarget(clip, cfg.skeleton, model, cfg.root)
+    if cfg.duration is not None:
+        span = clip.duration - cfg.start
+        if cfg.duration > span + 0.5 * cfg.dt:
+            raise LimbctlError(f"--duration must be within (0, {span:g}] s after --start {cfg.start:g} s "
+                               f"({clip.source} lasts {clip.duration:g} s), got {cfg.duration:g}")
+    duration = cfg.duration
+    if duration is None:
+        duration = math.floor((clip.duration - cfg.start) / cfg.dt + 1e-6) * cfg.dt
+    elif duration > clip.duration - cfg.start:
+        duration = clip.duration - cfg.start
+    if not duration >= cfg.dt:
+        raise LimbctlError(f"--start {cfg.start:g} s leaves less than one control period of {clip.source} "
+                           f"(it lasts {clip.duration:g} s)")
+    samples = ret.sample(cfg.dt, cfg.start, duration)
+    return clip, ret, samples, time.perf_counter() - t0
+
+
+def muscle_pairs(params: avatar.AvatarParams):
+    from limbctl.experiments.avatar_motion import muscle_pairs as pairs
+
+    return pairs(params)
+
+
+def build(cfg: TrackConfig, ret: Retargeted, samples: ReferenceSamples):
+    """Plant and controller at the reference's first pose, holding it: ``(plant, controller, cols)``;
+    ``cols`` maps the plant's joints to the retarget's columns (qpos order)."""
+    params = avatar.AvatarParams(height=cfg.height, mass=cfg.mass)
+    model = avatar.build_model(params)
+    plant = SkeletonPlant(model, muscle_pairs(params), cfg.curves, ActivationParams(), timestep=cfg.dt)
+    cols = np.array([ret.joint_names.index(n) for n in plant.joint_names])
+    plant.reset(samples.q[0, cols], samples.qd[0, cols])
+    plant.set_activation(holding_activation(plant))
+    controller = FeedbackLinearizingController(plant, PIDGains.critically_damped(cfg.wn), cfg.dt, cfg.allocation,
+                                               cfg.linearization)
+    return plant, controller, cols
+
+
+class RootFollower:
+    """Sets the pelvis pose of ``model`` (a body with no joint) at each control period (``RootMode.FOLLOW``)."""
+
+    def __init__(self, model, samples: ReferenceSamples, scale: float):
+        import mujoco
+
+        self.model = model
+        self.body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "pelvis")
+        if self.body < 0 or model.body_jntnum[self.body] != 0:
+            raise LimbctlError("--root follow needs the model's pelvis to be a body without joints")
+        rest = np.array(model.body_pos[self.body])
+        self.pos = rest + scale * (samples.root_position_m - samples.root_position_m[0])
+        self.quat = np.asarray(samples.root_orientation)
+
+    def set(self, k: int) -> None:
+        self.model.body_pos[self.body] = self.pos[k]
+        self.model.body_quat[self.body] = self.quat[k]
+
+
+class _SampledReference:
+    """``limbctl.simulation.simulate``'s reference from arrays sampled at the control period."""
+
+    def __init__(self, q, qd, qdd, dt: float, root: RootFollower | None, plant):
+        self.q, self.qd, self.qdd, self.dt = q, qd, qdd, dt
+        self.k = 0
+        self.root, self.plant = root, plant
+
+    def update(self, t: float, q_measured) -> None:
+        self.k = min(int(round(t / self.dt)), self.q.shape[0] - 1)
+        if self.root is not None:
+            import mujoco
+
+            self.root.set(self.k)
+            mujoco.mj_step1(self.plant.model, self.plant.data)  # kinematics and bias at the moved base
+
+    def __call__(self, t: float):
+        k = self.k
+        return self.q[k], self.qd[k], self.qdd[k]
+
+
+def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations=(), root: RootFollower | None = None,
+          progress: bool = False, meta: dict | None = None) -> SimResult:
+    """The closed loop following the sampled reference ``q, qd, qdd`` ``(N+1, n)`` (plant's joint order).
+
+    The one place the loop is chosen. Today: the Python-stepped avatar
+    (:func:`limbctl.simulation.simulate` over :class:`~limbctl.skeleton.SkeletonPlant`, the same steps as the
+    compiled loop; pushes through MuJoCo's ``xfrc_applied``).
+    """
+    from limbctl import kernels
+    from limbctl.perturbations import Kind, joint_torque_fn
+    from limbctl.simulation import simulate
+
+    names = plant.joint_names
+    muscles = tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor"))
+    N = q.shape[0] - 1
+    plant.pushes = tuple(p for p in perturbations if p.kind is Kind.PUSH)
+    kernels.perturbation_tables(perturbations, plant, dt)  # validates joint and body names
+    ref = _SampledReference(q, qd, qdd, dt, root, plant)
+    return simulate(plant, controller, ref, N * dt, dt, joint_names=names, muscle_names=muscles,
+                    external_torque=joint_torque_fn(perturbations, names, dt), progress=progress, meta=meta)
+
+
+def run(cfg: TrackConfig, progress: bool = False, prepared=None, warm_up: bool = True):
+    """Retarget and track: ``(result, plant, clip, retargeted, samples)``.
+
+    ``result.meta``: ``retarget_s`` (reading + retargeting + sampling), ``wall_s`` (the
+    simulation alone) and ``compile_load_s`` (compiling or loading the loop's kernels, timed
+    on two control periods before the run), all [s].
+    """
+    clip, ret, samples, retarget_s = prepared if prepared is not None else prepare(cfg)
+    compile_load = None
+    if warm_up:
+        t0 = time.perf_counter()
+        plant, controller, cols = build(cfg, ret, samples)
+        track(plant, controller, samples.q[:3, cols], samples.qd[:3, cols], samples.qdd[:3, cols], cfg.dt)
+        compile_load = time.perf_counter() - t0
+    plant, controller, cols = build(cfg, ret, samples)
+    root = RootFollower(plant.model, samples, ret.root.scale) if cfg.root is RootMode.FOLLOW else None
+    meta = {"motion": Path(clip.source).name, "source": clip.source}
+    q, qd, qdd = (np.ascontiguousarray(a[:, cols]) for a in (samples.q, samples.qd, samples.qdd))
+    t0 = time.perf_counter()
+    res = track(plant, controller, q, qd, qdd, cfg.dt, cfg.perturbations, root, progress, meta)
+    wall = time.perf_counter() - t0
+    res.meta.update(wall_s=wall, compile_load_s=compile_load, retarget_s=retarget_s,
+                    joint_range_deg=np.degrees(plant.joint_range).tolist())
+    return res, plant, clip, ret, samples
+
+
+# ----------------------------------------------------------------------------- summary
+def _perturbation_summary(result: SimResult, perts) -> list[dict]:
+    """Per perturbation: largest deviation from the reference [deg] (any joint) from its onset to the next
+    onset (or the end), the joint, and the recovery time [s] after it ends (``null``: not back by then)."""
+    from limbctl.metrics import recovery_time
+    from limbctl.perturbations import _spec
+
+    t = result.t
+    dev = np.degrees(np.max(np.abs(result.q - result.q_ref), axis=1))
+    onsets = sorted(p.t0 for p in perts)
+    out = []
+    for p in sorted(perts, key=lambda p: p.t0):
+        later = [o for o in onsets if o > p.t0]
+        t_end = later[0] if later else float("inf")
+        win = (t >= p.t0) & (t < t_end)
+        before = (t >= p.t0 - 0.5) & (t < p.t0)
+        base = float(dev[before].max()) if before.any() else 0.0
+        tol = max(RECOVERY_TOLERANCE_DEG, 2.0 * base)
+        if not win.any():
+            out.append({"perturbation": _spec(p), "onset_s": p.t0, "max_deviation_deg": None})
+            continue
+        i = int(np.flatnonzero(win)[np.argmax(dev[win])])
+        release = p.t0 + (p.duration if math.isfinite(p.duration) else 0.0)
+        rt = recovery_time(t[win], dev[win], np.zeros(int(win.sum())), release, tol)
+        out.append({"perturbation": _spec(p), "onset_s": p.t0, "end_s": release if math.isfinite(p.duration) else None,
+                    "deviation_before_deg": base, "max_deviation_deg": float(dev[i]), "max_deviation_t_s": float(t[i]),
+                    "worst_joint": result.joint_names[int(np.argmax(np.abs(result.q[i] - result.q_ref[i])))],
+                    "recovery_time_s": rt if math.isfinite(rt) else None, "recovery_tolerance_deg": tol})
+    return out
+
+
+def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
+    """Retarget report, per-joint tracking error against the retargeted reference [deg], saturation,
+    perturbation reactions and speed."""
+    from limbctl.experiments.avatar_motion import outcome
+
+    err = np.degrees(result.q - result.q_ref)
+    sat = result.saturated[:-1]
+    sim_s = float(result.t[-1])
+    wall = float(result.meta.get("wall_s", float("nan")))
+    names = result.joint_names
+    rms = {j: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, j in enumerate(names)}
+    per_sat = {j: float(sat[:, i].mean()) for i, j in enumerate(names)}
+    never = [i for i in range(len(names)) if not sat[:, i].any()]
+    s = {
+        "clip": ret.summary(),
+        "start_s": cfg.start,
+        "root": cfg.root.value,
+        "n_dof": len(names),
+        "n_muscles": len(result.muscle_names),
+        "rms_error_deg": rms,
+        "max_error_deg": {j: float(np.max(np.abs(err[:, i]))) for i, j in enumerate(names)},
+        "worst_rms_error_deg": max(rms.values()),
+        "worst_rms_error_unsaturated_deg": max((rms[names[i]] for i in never), default=None),
+        "saturated_fraction": float(np.any(sat, axis=1).mean()),
+        "saturated_fraction_per_joint": per_sat,
+        "saturated_joints": [j for j, f in per_sat.items() if f > 0],
+        "within_strength": bool(not sat.any()),
+        "simulated_s": sim_s,
+        "wall_s": wall,
+        "real_time_factor": sim_s / wall if wall > 0 else float("nan"),
+        "retarget_s": result.meta.get("retarget_s"),
+        "compile_load_s": result.meta.get("compile_load_s"),
+        "dt_s": cfg.dt,
+        "wn_rad_s": cfg.wn,
+        "perturbations": _perturbation_summary(result, cfg.perturbations) if cfg.perturbations else [],
+    }
+    o = outcome(result)
+    s.update(left_range=o["left_range"], warnings=[w for w in o["warnings"] if "left its range" in w])
+    if s["saturated_joints"]:
+        worst = max(per_sat, key=per_sat.get)
+        s["warnings"].append(
+            f"the reference exceeds the muscles' strength: {len(s['saturated_joints'])} joints saturate "
+            f"({100 * s['saturated_fraction']:.1f} % of control periods; most {worst}, {100 * per_sat[worst]:.1f} %); "
+            "the tracking error there is the muscles' limit, not the controller's")
+    return s
+
+
+# ----------------------------------------------------------------------------- outputs
+def clip_frames(clip, cfg: TrackConfig, result: SimResult) -> np.ndarray:
+    """Indices of the clip's frames inside the tracked window."""
+    f0 = int(math.ceil(cfg.start / clip.frame_time - 1e-9))
+    f1 = int(math.floor((cfg.start + result.t[-1]) / clip.frame_time + 1e-9))
+    return np.arange(f0, min(f1, clip.n_frames - 1) + 1)
+
+
+def tracked_at(result: SimResult, plant: SkeletonPlant, t: np.ndarray, what: str = "q") -> np.ndarray:
+    """The run's ``q`` (or ``q_ref``) at times ``t`` [s] from its start, in MuJoCo qpos order ``(len(t), nq)``,
+    linear between control instants."""
+    src = getattr(result, what)
+    out = np.tile(plant.model.qpos0, (t.size, 1))
+    for i, a in enumerate(plant.qadr):
+        out[:, a] = np.interp(t, result.t, src[:, i])
+    return out
+
+
+def _root_at(samples: ReferenceSamples, rest_model, ret: Retargeted, t: np.ndarray, dt: float):
+    """Pelvis positions [m] and orientations (w, x, y, z) at times ``t`` [s] from the start (``RootMode.FOLLOW``),
+    else None."""
+    if samples.root_position_m is None:
+        return None
+    rf = RootFollower(rest_model, samples, ret.root.scale)
+    k = np.minimum(np.rint(t / dt).astype(int), samples.t.size - 1)
+    return rf.pos[k], rf.quat[k]
+
+
+def plot(result: SimResult, out: OutputSet, stills=None, perts=(), name: str = "tracking.png") -> None:
+    """Reference vs tracked angle for the four joints that move most, and (when rendered) a few frames of the
+    reference ghost beside the muscle-driven avatar."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from limbctl import plotting
+
+    exc = np.ptp(result.q_ref, axis=0)
+    joints = list(np.argsort(-exc)[:4])
+    rows = 2 if stills else 1
+    fig = plt.figure(figsize=(13, 3.0 + (3.2 if stills else 0)))
+    gs = fig.add_gridspec(rows, 4, height_ratios=[1, 1.25] if stills else [1])
+    for c, i in enumerate(joints):
+        ax = fig.add_subplot(gs[0, c])
+        ax.plot(result.t, np.degrees(result.q_ref[:, i]), color="0.55", lw=1.0, ls="--", label="retargeted reference")
+        ax.plot(result.t, np.degrees(result.q[:, i]), color="k", lw=1.2, label="muscle-driven avatar")
+        for p in perts:
+            ax.axvspan(p.t0, p.t0 + (p.duration if math.isfinite(p.duration) else 0.05), color="tab:red", alpha=0.2)
+        ax.set_title(result.joint_names[i], fontsize=9)
+        ax.set_xlabel("time [s]")
+        ax.grid(alpha=0.3)
+        if c == 0:
+            ax.set_ylabel("[deg]")
+            ax.legend(frameon=False, fontsize=7)
+    if stills:
+        for c, (t, img) in enumerate(stills[:4]):
+            ax = fig.add_subplot(gs[1, c])
+            ax.imshow(img)
+            ax.set_title(f"t = {t:.2f} s: avatar | reference ghost", fontsize=8)
+            ax.axis("off")
+    fig.suptitle(f"limbctl track: {result.meta.get('motion', '')}", fontsize=10)
+    fig.tight_layout()
+    plotting.save_figure(fig, out, name)
+
+
+def write_outputs(result: SimResult, plant: SkeletonPlant, clip, ret: Retargeted, samples: ReferenceSamples,
+                  summary: dict, cfg: TrackConfig, out: OutputSet, video: bool = True, log=print,
+                  progress: bool = False) -> None:
+    """``motion.bvh`` (the clip's skeleton), ``avatar.bvh``, ``joints.npz``, ``tracking.png``, ``motion.mp4``
+    (or ``.gif``, reference ghost beside the avatar) and ``summary.json``."""
+    from limbctl.io import bvh
+    from limbctl.reference.inverse import clip_motion
+
+    fr = clip_frames(clip, cfg, result)
+    q_clip = tracked_at(result, plant, fr * clip.frame_time - cfg.start)
+    out.write_text("motion.bvh", bvh.clip_text(clip, clip_motion(clip, ret, q_clip, fr), clip.frame_time))
+    fps = 1.0 / clip.frame_time
+    tf = np.arange(0.0, result.t[-1] + 1e-9, 1.0 / fps)
+    qpos = tracked_at(result, plant, tf)
+    qref = tracked_at(result, plant, tf, "q_ref")
+    rest_model = avatar.build_model(avatar.AvatarParams(height=cfg.height, mass=cfg.mass))
+    root = _root_at(samples, rest_model, ret, tf, cfg.dt)
+    out.write_text("avatar.bvh", bvh.bvh_text(rest_model, qpos, fps) if root is None
+                   else bvh.bvh_text_root(rest_model, qpos, fps, *root))
+    result.write_to(out, "joints.npz")
+    stills = None
+    ok, why = (False, "--no-video")
+    if video:
+        from limbctl.io import video as vid
+
+        ok, why = vid.offscreen_gl_available()
+    if ok:
+        from limbctl.io import video as vid
+
+        ghost = vid.Ghost(qpos=qref, offset_m=(0.0, ghost_offset(cfg.height), 0.0), alpha=GHOST_ALPHA,
+                          root_pos=None if root is None else root[0], root_quat=None if root is None else root[1])
+        pick = np.linspace(0, tf.size - 1, 4).round().astype(int)
+        stills = [(float(tf[k]), img) for k, img in zip(pick, vid.render_frames(
+            rest_model, qpos[pick], 480, 360, None, ghost=ghost.rows(pick)))]
+        summary["video"] = vid.write_video(out, "motion", rest_model, qpos, fps, camera=None, ghost=ghost,
+                                           progress=progress)
+    else:
+        if video:
+            log(f"no offscreen OpenGL ({why}); skipping the video, writing everything else")
+        summary["video"] = None
+    plot(result, out, stills, cfg.perturbations)
+    out.write_text("summary.json", json_text(summary))
+
+
+def ghost_offset(height: float) -> float:
+    """Sideways distance of the ghost from the avatar [m]: 0.6 body heights (arms at the sides never touch)."""
+    return 0.6 * height
+
+
+def summary_table(summary: dict) -> str:
+    rms, mx = summary["rms_error_deg"], summary["max_error_deg"]
+    worst = max(mx, key=mx.get)
+    c = summary["clip"]
+    res = c["residual_rms_deg"]
+    rows = [
+        ("clip", f"{c['source']} ({c['frames']} frames, {1 / c['frame_time_s']:.4g} fps, map {c['skeleton_map']}, "
+                 f"unit {c['unit']})"),
+        ("largest retarget residual", f"{max(res.values()):.2f} deg RMS ({max(res, key=res.get)})"),
+        ("folded / dropped BVH joints", f"{len(c['folded'])} / {len(c['dropped'])}"),
+        ("worst RMS tracking error", f"{max(rms.values()):.3f} deg ({max(rms, key=rms.get)})"),
+        ("worst max tracking error", f"{mx[worst]:.3f} deg ({worst})"),
+        ("saturated fraction", f"{summary['saturated_fraction']:.3f}"),
+        ("simulated / wall", f"{summary['simulated_s']:.2f} s / {summary['wall_s']:.3f} s"),
+        ("real-time factor", f"{summary['real_time_factor']:.1f}x (the simulation alone)"),
+        ("retargeting", f"{summary['retarget_s']:.3f} s (read, retarget, sample; apart)"),
+    ]
+    if summary.get("compile_load_s") is not None:
+        rows.append(("compile / cache load", f"{summary['compile_load_s']:.2f} s (apart)"))
+    for p in summary.get("perturbations", []):
+        rt = p.get("recovery_time_s")
+        rows.append((f"perturbation {p['perturbation']}",
+                     f"max deviation {p['max_deviation_deg']:.2f} deg ({p.get('worst_joint')}), "
+                     + (f"back within {p['recovery_tolerance_deg']:.2g} deg {rt:.3f} s after it ends"
+                        if rt is not None else "not back by the end")))
+    rows.append(("video", str(summary.get("video"))))
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
+
+
+# ----------------------------------------------------------------------------- command line
+def add_parser(sub) -> None:
+    """Register ``limbctl track`` on the CLI's subparsers."""
+    from limbctl.cli import WN_RANGE_RAD_S, _path, _positive, _nonnegative, _within
+    from limbctl.models.avatar import HEIGHT_RANGE_M, MASS_RANGE_KG
+
+    tp = sub.add_parser(
+        "track", help="a BVH motion-capture clip retargeted onto the avatar and tracked by its muscles",
+        description="Read a BVH clip, retarget it onto the avatar's hinges (rest-pose alignment, Euler / "
+                    "swing-twist, clipped to the ranges), track it with the muscle controller of `limbctl animate` "
+                    "and write summary.json, motion.bvh (on the clip's own skeleton), avatar.bvh, joints.npz, "
+                    "tracking.png and motion.mp4 (the reference as a translucent ghost beside the avatar) into --out.",
+    )
+    tp.add_argument("--bvh", required=True, metavar="FILE", help="the BVH clip (any channel order, 3 or 6 channels "
+                    "per joint, any length unit, any frame time)")
+    tp.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
+                    help="output directory (created if missing); files an earlier track run left and this one "
+                         "does not write are removed")
+    tp.add_argument("--skeleton", default=None, metavar="NAME|MAP.toml",
+                    help="skeleton map: limbctl, cmu, mixamo, rigify or a map TOML file (default: detected from the "
+                         "clip's joint names)")
+    tp.add_argument("--start", type=_nonnegative, default=0.0, metavar="S",
+                    help="clip time to start at [s] from its first frame (default 0)")
+    tp.add_argument("--duration", type=_positive, default=None, metavar="S",
+                    help="tracked time [s], rounded to whole control periods (default: to the clip's end)")
+    tp.add_argument("--root", choices=[m.value for m in RootMode], default=RootMode.FIXED.value,
+                    help="fixed: the pelvis stays in place (default; gestures); follow: the pelvis moves "
+                         "kinematically along the clip's root [m, scaled to the avatar's size]")
+    tp.add_argument("--perturb", default=None, metavar="SPEC",
+                    help="';'-separated: push:BODY:T0:DURATION:FX,FY,FZ (a force [N], world frame, on a body; T0 and "
+                         "DURATION [s] from --start), pulse:T0:DURATION:JOINT=TORQUE or step:T0:JOINT=TORQUE [s, N m]; "
+                         "summary.json gives the deviation [deg] and recovery [s] per perturbation")
+    tp.add_argument("--model", default="avatar", metavar="NAME",
+                    help="the model the clip drives: avatar (default; other MuJoCo models: not available yet)")
+    tp.add_argument("--dt", type=_positive, default=1e-3, metavar="S", help="control period [s] (default 0.001)")
+    tp.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
+                    help="natural frequency of every joint's error dynamics [rad/s] (default 20)")
+    tp.add_argument("--height", type=_within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
+                    help=f"body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] (default 1.75)")
+    tp.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
+                    help=f"body mass [kg] in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] (default 73)")
+    tp.add_argument("--no-video", action="store_true", help="skip the rendered video (and the figure's frames)")
+    tp.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def main(args) -> int:
+    """``limbctl track`` (errors: :class:`LimbctlError`, printed in one line by the CLI, exit 2)."""
+    from limbctl.io import check_out_dir
+
+    check_out_dir(args.out)
+    log = (lambda m: None) if args.quiet else print
+    if args.model != "avatar":
+        raise LimbctlError(f"--model {args.model!r}: driving a model other than the avatar is not available yet "
+                           "(it waits for the generic MuJoCo models of issue 7); allowed: avatar")
+    duration = args.duration
+    if duration is not None:
+        n = round(duration / args.dt)
+        if n < 1:
+            raise LimbctlError(f"--duration ({duration:g} s) must be at least one control period (--dt {args.dt:g} s)")
+        if abs(n * args.dt - duration) > 1e-9 * duration:
+            log(f"--duration {duration:g} s is not a whole number of --dt {args.dt:g} s periods; running "
+                f"{n * args.dt:.12g} s ({n} periods)")
+        duration = n * args.dt
+    cfg = config(bvh=args.bvh, skeleton=args.skeleton, start=args.start, duration=duration,
+                 root=RootMode(args.root), dt=args.dt, wn=args.wn, height=args.height, mass=args.mass)
+    prepared = prepare(cfg)
+    if args.perturb:
+        from limbctl.perturbations import check_targets, parse
+
+        horizon = prepared[2].t[-1] - prepared[2].t[0]
+        perts = parse(args.perturb, horizon)
+        m = avatar.build_model(avatar.AvatarParams(height=args.height, mass=args.mass))
+        bodies = tuple(m.body(i).name for i in range(1, m.nbody))
+        check_targets(perts, avatar.joint_names(m), bodies, joint_required=True)
+        cfg = replace(cfg, perturbations=perts)
+    result, plant, clip, ret, samples = run(cfg, progress=not args.quiet, prepared=prepared)
+    summary = summarize(result, cfg, ret)
+    with OutputSet(args.out, OUTPUTS) as out:
+        write_outputs(result, plant, clip, ret, samples, summary, cfg, out, video=not args.no_video, log=log,
+                      progress=not args.quiet)
+    args.written = str(out.directory)
+    if out.removed:
+        log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
+    if not args.quiet:
+        print(summary_table(summary))
+        for w in summary["warnings"]:
+            print(f"warning: {w}")
+        print(f"wrote {args.out}/")
+    return 0
