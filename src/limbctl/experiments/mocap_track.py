@@ -142,16 +142,31 @@ def prepare(cfg: TrackConfig):
         if cfg.duration > span + 0.5 * cfg.dt:
             raise LimbctlError(f"--duration must be within (0, {span:g}] s after --start {cfg.start:g} s "
                                f"({clip.source} lasts {clip.duration:g} s), got {cfg.duration:g}")
-    duration = cfg.duration
-    if duration is None:
-        duration = math.floor((clip.duration - cfg.start) / cfg.dt + 1e-6) * cfg.dt
-    elif duration > clip.duration - cfg.start:
-        duration = clip.duration - cfg.start
-    if not duration >= cfg.dt:
+    span = clip.duration - cfg.start
+    # BVH files round the frame time (0.03333333 s): a clip's end within 1e-3 periods of a whole period counts as it
+    n_whole = math.floor(span / cfg.dt + 1e-3)
+    duration = n_whole * cfg.dt if cfg.duration is None else min(cfg.duration, n_whole * cfg.dt)
+    if not duration >= cfg.dt * (1 - 1e-9):
         raise LimbctlError(f"--start {cfg.start:g} s leaves less than one control period of {clip.source} "
                            f"(it lasts {clip.duration:g} s)")
-    samples = ret.sample(cfg.dt, cfg.start, duration)
+    samples = _sample(ret, cfg.dt, cfg.start, duration)
     return clip, ret, samples, time.perf_counter() - t0
+
+
+def _sample(ret: Retargeted, dt: float, start: float, duration: float) -> ReferenceSamples:
+    """:meth:`Retargeted.sample` over ``round(duration / dt)`` periods; a last instant past the clip's end by
+    round-off (under 1e-3 periods) holds the end's state."""
+    n = int(round(duration / dt))
+    s = ret.sample(dt, start, min(duration, ret.times[-1] - start))
+    if s.t.size >= n + 1:
+        return s
+    from limbctl.reference.retarget import _frozen
+
+    k = np.full(n + 1 - s.t.size, s.t.size - 1)
+    cat = lambda a: None if a is None else _frozen(np.concatenate([a, a[k]]))  # noqa: E731
+    return ReferenceSamples(t=_frozen(start + np.arange(n + 1) * dt), q=cat(s.q), qd=cat(s.qd), qdd=cat(s.qdd),
+                            root_position_m=cat(s.root_position_m), root_velocity_m_s=cat(s.root_velocity_m_s),
+                            root_orientation=cat(s.root_orientation))
 
 
 def muscle_pairs(params: avatar.AvatarParams):

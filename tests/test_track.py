@@ -1,0 +1,199 @@
+"""``limbctl track``: a BVH clip retargeted onto the avatar and tracked by its muscles (issue 12).
+
+Through the command line (:func:`limbctl.cli.main`), on short clips: the
+project's own ``animate`` BVH comes back; ``motion.bvh`` on the clip's own
+skeleton retargets to the tracked angles; a clip beyond the muscles' strength
+is reported saturated; a push knocks the avatar off and it comes back; the
+root follows the clip; bad input is one line, exit 2, nothing written.
+Synthetic clips come from the independent writer of ``tests/test_mocap.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from limbctl.cli import main
+from limbctl.reference.bvh_read import parse_bvh, read_bvh
+from limbctl.reference.inverse import clip_motion
+from limbctl.reference.retarget import retarget
+from test_mocap import GOOD, J, MODEL, NAMES, RANGES, _clip_text, _cmu_names, _known_angles
+
+DT = 1e-3
+
+
+def _track(tmp_path: Path, bvh: Path, *extra: str, name: str = "out") -> tuple[Path, dict]:
+    out = tmp_path / name
+    rc = main(["track", "--bvh", str(bvh), "--out", str(out), "--no-video", "--quiet", *extra])
+    assert rc == 0
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def _at(npz, t: np.ndarray) -> np.ndarray:
+    """A joints.npz's q at times t [s], columns in its joint order [rad]."""
+    return np.stack([np.interp(t, npz["t"], npz["q"][:, i]) for i in range(npz["q"].shape[1])], axis=1)
+
+
+# ----------------------------------------------------------------------------- round trip
+def test_animate_bvh_tracked_gives_its_angles_back_and_motion_bvh_retargets_to_the_tracked(tmp_path):
+    anim = tmp_path / "anim"
+    assert main(["animate", "--motion", "wave", "--duration", "1.5", "--out", str(anim), "--no-video",
+                 "--quiet"]) == 0
+    out, s = _track(tmp_path, anim / "motion.bvh")
+    assert s["clip"]["skeleton_map"] == "limbctl" and s["clip"]["dropped"] == [] and s["clip"]["folded"] == {}
+    a, b = np.load(anim / "joints.npz"), np.load(out / "joints.npz")
+    assert list(a["joint_names"]) == list(b["joint_names"])
+    # the animate run's angles at the BVH's frames vs the tracked ones at the same instants
+    tf = np.arange(0.0, 1.5 + 1e-9, 1 / 30)
+    tf = tf[tf <= b["t"][-1]]
+    err = np.degrees(_at(b, tf) - a["q"][np.rint(tf / DT).astype(int)])
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    assert rms.max() < 0.5  # the issue's bound, per joint
+    # measured 0.020 deg (elbow_flex_r): the spline through 30 fps frames of a minimum-jerk move plus the
+    # controller's tracking error (0.02 deg); a wrong joint order, sign or time shift gives degrees
+    assert rms.max() < 0.05, dict(zip(b["joint_names"], rms))
+    assert s["within_strength"] and s["saturated_fraction"] == 0.0
+
+    # motion.bvh re-read and retargeted gives the tracked angles back at its frames. Tolerance 0.01 deg: the
+    # file rounds angles to 1e-6 deg; the wave passes shoulder abduction 90 deg, the Cardan lock, where the
+    # decomposition amplifies that rounding by 1/|cos| (measured 5e-7 deg here)
+    clip = read_bvh(out / "motion.bvh")
+    assert clip.names == read_bvh(anim / "motion.bvh").names
+    back = retarget(clip)
+    cols = [back.joint_names.index(n) for n in b["joint_names"]]
+    t_clip = np.arange(clip.n_frames) * clip.frame_time
+    diff = np.degrees(np.abs(back.angles[:, cols] - _at(b, t_clip)))
+    assert diff.max() < 1e-2, diff.max()
+
+
+def test_motion_bvh_is_the_clip_itself_where_the_avatar_can_make_it():
+    # a CMU-named clip with clavicles, extra spine and neck links and hip joints (folded), toes and fingers
+    # (dropped), a T-pose rest, Y-up: writing the retargeted angles back on it gives the clip's own channels
+    # (to the file's 1e-6 rounding; the alignment is inverted exactly, the folded joints keep their rotations)
+    q = _known_angles(np.random.default_rng(12), 12)
+    clip = parse_bvh(_clip_text(q, _cmu_names(), arm_deg=90.0), "tpose.bvh")
+    ret = retarget(clip)
+    assert ret.folded and ret.dropped
+    out = clip_motion(clip, ret, ret.angles, np.arange(clip.n_frames))
+    assert np.abs(out - clip.motion).max() < 1e-3  # [deg]: rounding only; a wrong C, A or order gives degrees
+    # and an elbow abduction the avatar cannot make (the residual) is absent from what is written back
+    bent = q.copy()
+    swing = {"forearm_r": Rotation.from_euler("x", np.full((12, 1), 25.0), degrees=True)}
+    clip2 = parse_bvh(_clip_text(bent, _cmu_names(), swing=swing), "bent.bvh")
+    ret2 = retarget(clip2)
+    assert ret2.residual_rms_deg()["elbow_r"] > 20.0
+    out2 = clip_motion(clip2, ret2, ret2.angles, np.arange(clip2.n_frames))
+    from limbctl.io.bvh import clip_text
+
+    again = retarget(parse_bvh(clip_text(clip2, out2, clip2.frame_time), "again.bvh"))
+    assert np.degrees(np.abs(again.angles - ret2.angles)).max() < 1e-3
+    assert again.residual_rms_deg()["elbow_r"] < 1e-3  # the written-back clip is one the avatar can make
+
+
+# ----------------------------------------------------------------------------- strength and reaction
+def test_a_clip_beyond_the_muscles_strength_reports_saturation(tmp_path, capsys):
+    # the knees and hips swung through half their range at 4 Hz: q'' = A w^2 ~ 0.6 rad * 630 /s^2 = 380 rad/s^2
+    # on the thigh and shank needs several times the pairs' F0 r (avatar_joints.toml: 3x static gravity)
+    n, ft = 61, 1 / 120
+    t = np.arange(n) * ft
+    q = np.zeros((n, len(NAMES)))
+    for name in ("hip_flex_r", "hip_flex_l", "knee_flex_r", "knee_flex_l"):
+        lo, hi = RANGES[J[name]]
+        q[:, J[name]] = 0.5 * (lo + hi) + 0.45 * (hi - lo) * np.sin(2 * math.pi * 4.0 * t) * np.minimum(t / 0.1, 1)
+    q[:, J["knee_flex_r"]] = np.clip(q[:, J["knee_flex_r"]], *RANGES[J["knee_flex_r"]])
+    bvh = tmp_path / "fast.bvh"
+    bvh.write_text(_clip_text(q, _cmu_names(), frame_time=ft))
+    out = tmp_path / "fast"
+    assert main(["track", "--bvh", str(bvh), "--out", str(out), "--no-video"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert not s["within_strength"] and s["saturated_fraction"] > 0.05  # measured 1.0: every period
+    assert set(s["saturated_joints"]) & {"hip_flex_r", "knee_flex_r"}
+    assert "strength" in capsys.readouterr().out
+
+
+def test_a_push_knocks_the_avatar_off_and_it_comes_back(tmp_path):
+    bvh = tmp_path / "still.bvh"
+    q = np.zeros((37, len(NAMES)))
+    q[:, J["elbow_flex_r"]] = math.radians(60.0)
+    bvh.write_text(_clip_text(q, _cmu_names()))
+    _, s = _track(tmp_path, bvh, "--perturb", "push:hand_r:0.3:0.1:0,0,60")
+    (p,) = s["perturbations"]
+    assert p["onset_s"] == pytest.approx(0.3, abs=1e-12) and p["end_s"] == pytest.approx(0.4, abs=1e-12)
+    assert p["deviation_before_deg"] < 0.1  # tracking a still pose: the controller's error alone
+    # 60 N up on the hand for 0.1 s: an impulse of 6 N s; the feedback (wn = 20 rad/s) holds the deviation to
+    # degrees, not tens; measured 9.1 deg on the elbow, back within 1 deg 0.31 s after the push ends
+    assert 1.0 < p["max_deviation_deg"] < 20.0
+    assert p["worst_joint"] in ("elbow_flex_r", "shoulder_flex_r", "shoulder_abd_r", "shoulder_rot_r", "wrist_flex_r")
+    assert p["recovery_time_s"] is not None and p["recovery_time_s"] < 0.6
+
+
+def test_root_follow_moves_the_pelvis_along_the_clip(tmp_path):
+    n, ft = 31, 1 / 30
+    t = np.arange(n) * ft
+    root = np.stack([0.4 * t, 0.1 * np.sin(2 * math.pi * t), np.full(n, 0.95)], axis=1)  # avatar axes [m]
+    yaw = Rotation.from_euler("z", 30.0 * t[:, None], degrees=True)
+    bvh = tmp_path / "walk.bvh"
+    bvh.write_text(_clip_text(np.zeros((n, len(NAMES))), _cmu_names(), root_pos=root, pelvis=yaw))
+    out, s = _track(tmp_path, bvh, "--root", "follow")
+    assert s["root"] == "follow" and s["worst_rms_error_deg"] < 0.1
+    av = read_bvh(out / "avatar.bvh")
+    pos = av.local_translations(0)  # BVH axes: X forward, Y up, Z = -left
+    scale = s["clip"]["clip_height_m"]  # the clip's size; the avatar's pelvis moves in proportion to its own
+    d = pos - pos[0]
+    ratio = d[-1, 0] / (root[-1, 0] - root[0, 0])
+    assert ratio == pytest.approx(1.0, rel=0.2) and scale > 0  # the rig is about the avatar's size
+    assert d[:, 1] == pytest.approx(np.zeros(n), abs=1e-9)  # no vertical motion in the clip
+    assert np.sign(-d[7, 2]) == np.sign(root[7, 1] - root[0, 1])  # lateral: BVH -Z is the avatar's left
+    heading = av.local_rotations(0).apply([1.0, 0.0, 0.0])  # the pelvis' forward in BVH axes
+    ang = np.degrees(np.arctan2(-heading[:, 2], heading[:, 0]))
+    assert ang[-1] == pytest.approx(30.0, abs=0.1)  # the clip turns 30 deg about up: so does the avatar's pelvis
+
+
+# ----------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    "edit, part",
+    [
+        (lambda s: s.replace("HIERARCHY\n", "", 1), "no HIERARCHY"),
+        (lambda s: s.split("MOTION")[0], "no MOTION"),
+        (lambda s: s.replace("Frames: 3", "Frames: 4"), "3 frame lines"),
+        (lambda s: s.replace("CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 3 Zrotation Xrot Yrotation", 1),
+         "unknown channel 'Xrot'"),
+        (lambda s: s[: s.rindex("\n", 0, -1)] + "\n" + " ".join(["nan"] + s.rstrip().rsplit("\n", 1)[1].split()[1:])
+         + "\n", "finite"),
+        (lambda s: s.replace("Hips", "Becken").replace("Spine", "Wirbel").replace("Left", "Links"), "match no skeleton map"),
+    ],
+    ids=["no-hierarchy", "no-motion", "frame-count", "channel-name", "nan", "no-map"],
+)  # fmt: skip
+def test_bad_clip_is_one_line_exit_2_nothing_written(tmp_path, capsys, edit, part):
+    bvh = tmp_path / "bad.bvh"
+    bvh.write_text(edit(GOOD))
+    out = tmp_path / "out"
+    assert main(["track", "--bvh", str(bvh), "--out", str(out), "--no-video", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(bvh) in err and part in err, err
+    assert not out.exists()
+
+
+def test_bad_map_and_model_are_one_line_exit_2_nothing_written(tmp_path, capsys):
+    bvh = tmp_path / "ok.bvh"
+    bvh.write_text(GOOD)
+    cases = []
+    mp = tmp_path / "mine.toml"
+    mp.write_text('name = "mine"\n[bodies]\npelvis = "Hips"\ntorso = "Chest"\n')  # the clip has no Chest
+    cases.append((["--skeleton", str(mp)], [str(bvh), "bodies.torso", "'Chest'"]))
+    mp2 = tmp_path / "typo.toml"
+    mp2.write_text('name = "typo"\n[bodies]\npelvis = "Hips"\nthorax = "Spine"\n')  # no avatar body thorax
+    cases.append((["--skeleton", str(mp2)], [str(mp2), "bodies.thorax", "unknown avatar body"]))
+    cases.append((["--model", "myo_arm"], ["--model", "not available yet"]))
+    cases.append((["--duration", "10"], ["--duration"]))
+    for extra, parts in cases:
+        out = tmp_path / "out"
+        assert main(["track", "--bvh", str(bvh), "--out", str(out), "--no-video", "--quiet", *extra]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and all(p in err for p in parts), err
+        assert not out.exists()
