@@ -589,3 +589,58 @@ def main(args) -> int:
             print(f"warning: {w}")
         print(f"wrote {args.out}/")
     return 0
+
+
+# ----------------------------------------------------------------------------- measurement (limbctl bench)
+def synthetic_clip(duration_s: float = 300.0, fps: float = 30.0, seed: int = 12, amplitude: float = 0.25,
+                   f_max_hz: float = 0.6) -> str:
+    """A BVH clip (the avatar's own skeleton, :mod:`limbctl.io.bvh`) of mixed sines within the joint ranges.
+
+    Every hinge moves about its range's centre by three sines of random phase and frequency up to
+    ``f_max_hz`` [Hz], their amplitudes summing to ``amplitude`` [-] of its range: a reference within the
+    muscles' strength (the largest acceleration, ``amplitude * range * (2 pi f_max)^2``, is ~15 rad/s^2
+    for a 150 deg joint; the pairs hold 3x the static gravity torque, ``avatar_joints.toml``).
+    Frequencies and phases are drawn from ``numpy.random.default_rng(seed)``.
+    """
+    from limbctl.io import bvh
+
+    rng = np.random.default_rng(seed)
+    model = avatar.build_model()
+    lo, hi = np.asarray(model.jnt_range).T
+    n = int(round(duration_s * fps)) + 1
+    t = np.arange(n) / fps
+    f = rng.uniform(0.1, f_max_hz, size=(3, model.nq))
+    ph = rng.uniform(0, 2 * np.pi, size=(3, model.nq))
+    w = rng.dirichlet(np.ones(3), size=model.nq).T
+    q = 0.5 * (lo + hi) + amplitude * (hi - lo) * np.einsum("kj,nkj->nj", w, np.sin(
+        2 * np.pi * f[None] * t[:, None, None] + ph[None]))
+    return bvh.bvh_text(model, q, fps)
+
+
+def measure(duration_s: float = 300.0, fps: float = 30.0, log=print) -> dict:
+    """Track :func:`synthetic_clip` of ``duration_s`` [s] at ``fps`` [1/s] and report the speed and accuracy.
+
+    Returns ``{"clip_s", "fps", "frames", "read_retarget_sample_s", "compile_load_s", "wall_s",
+    "real_time_factor", "worst_rms_error_deg", "worst_max_error_deg", "saturated_fraction", "loop"}``:
+    the real-time factor is the simulated time over the loop's wall time alone; reading,
+    retargeting and sampling the clip, and compiling (or loading) the kernels, are timed apart.
+    """
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="limbctl-track-") as tmp:
+        path = Path(tmp) / "sines.bvh"
+        path.write_text(synthetic_clip(duration_s, fps))
+        cfg = config(bvh=str(path))
+        prepared = prepare(cfg)
+        res, plant, clip, ret, samples = run(cfg, prepared=prepared)
+    s = summarize(res, cfg, ret)
+    out = {"clip_s": clip.duration, "fps": 1.0 / clip.frame_time, "frames": clip.n_frames,
+           "read_retarget_sample_s": prepared[3], "compile_load_s": s["compile_load_s"], "wall_s": s["wall_s"],
+           "real_time_factor": s["real_time_factor"], "worst_rms_error_deg": s["worst_rms_error_deg"],
+           "worst_max_error_deg": max(s["max_error_deg"].values()), "saturated_fraction": s["saturated_fraction"],
+           "loop": res.meta.get("loop", "python-stepped")}
+    log(f"limbctl track: {out['clip_s']:.0f} s clip at {out['fps']:g} fps ({out['frames']} frames): read + retarget + "
+        f"sample {out['read_retarget_sample_s']:.2f} s; tracking {out['wall_s']:.2f} s wall, "
+        f"{out['real_time_factor']:.1f}x real time ({out['loop']}); worst joint RMS {out['worst_rms_error_deg']:.3f} "
+        f"deg, max {out['worst_max_error_deg']:.3f} deg; saturated {100 * out['saturated_fraction']:.1f} %")
+    return out
