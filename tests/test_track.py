@@ -130,6 +130,7 @@ def test_a_push_knocks_the_avatar_off_and_it_comes_back(tmp_path):
     assert 1.0 < p["max_deviation_deg"] < 20.0
     assert p["worst_joint"] in ("elbow_flex_r", "shoulder_flex_r", "shoulder_abd_r", "shoulder_rot_r", "wrist_flex_r")
     assert p["recovery_time_s"] is not None and p["recovery_time_s"] < 0.6
+    assert s["within_strength"]  # whatever the push saturates is the push's, not the reference's
 
 
 def test_root_follow_moves_the_pelvis_along_the_clip(tmp_path):

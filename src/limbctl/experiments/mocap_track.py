@@ -247,6 +247,7 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
     plant.pushes = tuple(p for p in perturbations if p.kind is Kind.PUSH)
     kernels.perturbation_tables(perturbations, plant, dt)  # validates joint and body names
     ref = _SampledReference(q, qd, qdd, dt, root, plant)
+    meta = {**(meta or {}), "loop": "python-stepped"}
     return simulate(plant, controller, ref, N * dt, dt, joint_names=names, muscle_names=muscles,
                     external_torque=joint_torque_fn(perturbations, names, dt), progress=progress, meta=meta)
 
@@ -310,11 +311,27 @@ def _perturbation_summary(result: SimResult, perts) -> list[dict]:
 
 def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
     """Retarget report, per-joint tracking error against the retargeted reference [deg], saturation,
-    perturbation reactions and speed."""
+    perturbation reactions and speed.
+
+    ``saturated_fraction`` (any joint) and ``saturated_fraction_per_joint``: fractions of control periods
+    with an excitation clipped to [0, 1] while following the reference, i.e. outside the periods a
+    perturbation knocked the avatar off it (onset until back within tolerance), which are
+    ``saturated_fraction_perturbed``; ``within_strength``: no saturation on the reference.
+    """
     from limbctl.experiments.avatar_motion import outcome
 
     err = np.degrees(result.q - result.q_ref)
-    sat = result.saturated[:-1]
+    perts = _perturbation_summary(result, cfg.perturbations) if cfg.perturbations else []
+    # periods knocked off the reference (from a perturbation's onset until it is back within tolerance) are
+    # the perturbation's: their saturation is not the reference's
+    t = result.t[:-1]
+    knocked = np.zeros(t.size, dtype=bool)
+    for p in perts:
+        rt = p.get("recovery_time_s")
+        until = (p["end_s"] if p.get("end_s") is not None else p["onset_s"]) + rt if rt is not None else np.inf
+        knocked |= (t >= p["onset_s"]) & (t <= until)
+    sat_all = result.saturated[:-1]
+    sat = sat_all & ~knocked[:, None]
     sim_s = float(result.t[-1])
     wall = float(result.meta.get("wall_s", float("nan")))
     names = result.joint_names
@@ -334,15 +351,17 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
         "saturated_fraction": float(np.any(sat, axis=1).mean()),
         "saturated_fraction_per_joint": per_sat,
         "saturated_joints": [j for j, f in per_sat.items() if f > 0],
+        "saturated_fraction_perturbed": float(np.any(sat_all & knocked[:, None], axis=1).mean()),
         "within_strength": bool(not sat.any()),
         "simulated_s": sim_s,
         "wall_s": wall,
         "real_time_factor": sim_s / wall if wall > 0 else float("nan"),
         "retarget_s": result.meta.get("retarget_s"),
         "compile_load_s": result.meta.get("compile_load_s"),
+        "loop": result.meta.get("loop"),
         "dt_s": cfg.dt,
         "wn_rad_s": cfg.wn,
-        "perturbations": _perturbation_summary(result, cfg.perturbations) if cfg.perturbations else [],
+        "perturbations": perts,
     }
     o = outcome(result)
     s.update(left_range=o["left_range"], warnings=[w for w in o["warnings"] if "left its range" in w])
@@ -453,10 +472,16 @@ def write_outputs(result: SimResult, plant: SkeletonPlant, clip, ret: Retargeted
         ghost = vid.Ghost(qpos=qref, offset_m=(0.0, ghost_offset(cfg.height), 0.0), alpha=GHOST_ALPHA,
                           root_pos=None if root is None else root[0], root_quat=None if root is None else root[1])
         pick = np.linspace(0, tf.size - 1, 4).round().astype(int)
+        for p in summary.get("perturbations", [])[:1]:  # show the first push at its largest deviation
+            if p.get("max_deviation_t_s") is not None:
+                k = int(np.argmin(np.abs(tf - p["max_deviation_t_s"])))
+                pick[int(np.argmin(np.abs(pick - k)))] = k
+                pick = np.unique(pick)
+        cam = vid.FreeCamera(distance_factor=1.5, elevation_deg=-5.0)
         stills = [(float(tf[k]), img) for k, img in zip(pick, vid.render_frames(
-            rest_model, qpos[pick], 480, 360, None, ghost=ghost.rows(pick)))]
+            rest_model, qpos[pick], 480, 360, None, ghost=ghost.rows(pick), free=cam))]
         summary["video"] = vid.write_video(out, "motion", rest_model, qpos, fps, camera=None, ghost=ghost,
-                                           progress=progress)
+                                           free=cam, progress=progress)
     else:
         if video:
             log(f"no offscreen OpenGL ({why}); skipping the video, writing everything else")
