@@ -221,13 +221,15 @@ def _finite_state(qpos, qvel, act):
 
 @njit(cache=True)
 def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt, k0, k1, k_last,
-                rec_q, rec_qd, rec_e, rec_a, rec_f, rec_status, rec_resid):
+                rec_q, rec_qd, rec_e, rec_a, rec_f, rec_status, rec_resid, xfrc_applied, xfrc, qfrc_applied, qfrc):
     """Periods ``k0 .. k1-1`` of the law and the model, compiled: :func:`law_period`, then ``n_sub``
     times ``mj_step2``/``mj_step1`` (by symbol; ``mj_step1`` is current on entry and exit).
 
     ``ref`` ``(N+1, 3, n_c)``: ``q*, qd*, qdd*`` per period. Row ``k`` of each record is the state at
     ``t_k = k dt`` and what the law chose there (``rec_f``: the muscle forces ``F_p + G a`` at ``t_k``);
-    the instant ``k_last`` is recorded but not stepped. Returns -1, or the period after which the
+    the instant ``k_last`` is recorded but not stepped. ``xfrc`` ``(N, nbody, 6)`` / ``qfrc`` ``(N, nv)``:
+    the applied body wrenches [N, N m] / generalized forces written to ``xfrc_applied`` / ``qfrc_applied``
+    for period ``k`` (an array with no rows: left as they are). Returns -1, or the period after which the
     state stopped being finite (or passed ``mjMAXVAL``).
     """
     controlled, cq = MD[0], MD[1]
@@ -250,6 +252,10 @@ def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt
             rec_resid[k, c] = r[c]
         if k == k_last:
             break
+        if xfrc.shape[0] > 0:
+            xfrc_applied[:, :] = xfrc[k]
+        if qfrc.shape[0] > 0:
+            qfrc_applied[:] = qfrc[k]
         for _ in range(n_sub):
             mj_step2(ma, da)
             mj_step1(ma, da)
@@ -263,7 +269,10 @@ def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt
 
 @dataclass(frozen=True)
 class LoopResult:
-    """A run of :class:`MuscleLoop`: ``N + 1`` instants ``t_k = k dt``.
+    """Records of :class:`MuscleLoop`: one row per instant ``t_k = k dt`` (the state at ``t_k`` and what
+    the law chose there). :meth:`MuscleLoop.run` gives ``N + 1`` rows ``k = 0 .. N``;
+    :meth:`MuscleLoop.advance` the ``n`` rows of the periods it stepped (the end state is the next
+    chunk's first row); :meth:`concatenate` joins consecutive chunks.
 
     Attributes
     ----------
@@ -296,6 +305,9 @@ class LoopResult:
     wall: float = 0.0
     meta: dict = field(default_factory=dict)
 
+    _ROWS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
+             "residual")
+
     def arrays(self) -> dict:
         """The record as named arrays (what ``joints.npz`` holds)."""
         return {"t": self.t, "q": self.q, "qd": self.qd, "q_ref": self.q_ref, "qd_ref": self.qd_ref,
@@ -303,9 +315,82 @@ class LoopResult:
                 "force": self.force, "status": self.status, "residual": self.residual,
                 "joint_names": np.array(self.joint_names), "muscle_names": np.array(self.muscle_names)}
 
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def rows(self, start: int, stop: int) -> LoopResult:
+        """Rows ``start .. stop-1`` (views)."""
+        return LoopResult(**{k: getattr(self, k)[start:stop] for k in self._ROWS},
+                          joint_names=self.joint_names, muscle_names=self.muscle_names, wall=0.0, meta=self.meta)
+
+    @classmethod
+    def concatenate(cls, chunks) -> LoopResult:
+        """Consecutive chunks of one run as one record (``wall`` summed; ``meta`` the first's)."""
+        chunks = list(chunks)
+        if not chunks:
+            raise LimbctlError("chunks must hold at least one LoopResult, got none")
+        c0 = chunks[0]
+        return cls(**{k: np.concatenate([getattr(c, k) for c in chunks]) for k in cls._ROWS},
+                   joint_names=c0.joint_names, muscle_names=c0.muscle_names,
+                   wall=float(sum(c.wall for c in chunks)), meta=c0.meta)
+
+
+@dataclass
+class LoopState:
+    """What :meth:`MuscleLoop.advance` advances: everything that changes over a run.
+
+    Attributes
+    ----------
+    d : mujoco.MjData
+        The model's state (``qpos, qvel, act, ctrl, time``; ``mj_step1`` current).
+    z : ndarray ``(n_c,)``
+        The PID integrals of the tracking error [rad s].
+    x : ndarray ``(nu,)``
+        The last allocation's activations, the next period's warm start [-].
+    work : ndarray
+        The allocation's multipliers (:func:`limbctl.control.allocation.make_work`), the next solve's warm start.
+    k : int
+        Index of the current period: the state is at ``t = k dt``.
+    dt : float
+        The loop's control period [s].
+    diverged : bool
+        The state left the finite numbers (:class:`SimulationDiverged` was raised); it cannot be advanced.
+    """
+
+    d: mujoco.MjData
+    z: np.ndarray
+    x: np.ndarray
+    work: np.ndarray
+    k: int
+    dt: float
+    diverged: bool = False
+
+    @property
+    def t(self) -> float:
+        """Time of the state, ``k dt`` [s]."""
+        return self.k * self.dt
+
+
+def _period_rows(arr, n: int, shape: tuple, name: str, k0: int) -> np.ndarray:
+    """``arr`` as ``(n,) + shape`` float rows for periods ``k0 .. k0+n-1`` (a callable is called per index)."""
+    if arr is None:
+        return np.zeros((0,) + shape)
+    if callable(arr):
+        arr = [arr(k) for k in range(k0, k0 + n)]
+    out = np.ascontiguousarray(np.asarray(arr, dtype=float))
+    if out.shape != (n,) + shape:
+        raise LimbctlError(f"{name} must have shape {(n,) + shape} (one row per period), got {out.shape}")
+    if not np.all(np.isfinite(out)):
+        raise LimbctlError(f"{name} must be finite, got non-finite entries")
+    return out
+
 
 class MuscleLoop:
     """The law driving one :class:`MuJoCoModel`: the single owner of ``dt`` and the substeps.
+
+    Two ways to drive it: :meth:`run` (a whole reference from rest), or :meth:`start` once then
+    :meth:`advance` a chunk of periods at a time (references computed on the fly, pushes, observers
+    such as a recorder or a live viewer called after each chunk).
 
     Parameters
     ----------
@@ -324,14 +409,32 @@ class MuscleLoop:
         self._work = LawWork(model)
         self._MD = model_tuple(model, self._work.dep_master_dof)
 
-    def reference_table(self, reference, n_periods: int) -> np.ndarray:
-        """``(N+1, 3, n_c)``: ``reference(t)`` (a callable returning ``(q, qd, qdd)`` for an array of
-        times, as :mod:`limbctl.targets`' references do) at ``t_k = k dt``; checked against the joint ranges."""
-        t = np.arange(n_periods + 1) * self.dt
-        q, qd, qdd = (np.asarray(a, float).reshape(t.size, -1) for a in reference(t))
-        if q.shape[1] != self.model.n_c:
+    @property
+    def meta(self) -> dict:
+        return {"dt": self.dt, "n_sub": self.n_sub, "omega_n": self.params.omega_n,
+                "weights": self.params.weights.value}
+
+    def reference_rows(self, q, qd, qdd) -> np.ndarray:
+        """``(n, 3, n_c)`` reference rows from arrays ``(n, n_c)`` [rad, rad/s, rad/s^2], checked
+        against the joint ranges."""
+        q, qd, qdd = (np.asarray(a, float) for a in (q, qd, qdd))
+        n = q.shape[0] if q.ndim else 1
+        q, qd, qdd = (a.reshape(n, -1) for a in (q, qd, qdd))
+        if q.shape[1] != self.model.n_c or qd.shape != q.shape or qdd.shape != q.shape:
             raise LimbctlError(f"reference must give the {self.model.n_c} controlled DOFs "
                                f"({', '.join(self.model.controlled_names)}), got {q.shape[1]}")
+        ref = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
+        self._check_reference(ref)
+        return ref
+
+    def _check_reference(self, ref: np.ndarray) -> None:
+        n_c = self.model.n_c
+        if ref.ndim != 3 or ref.shape[1:] != (3, n_c):
+            raise LimbctlError(f"ref must have shape (n, 3, {n_c}) (q*, qd*, qdd* rows of the controlled DOFs "
+                               f"{', '.join(self.model.controlled_names)}), got {ref.shape}")
+        if not np.all(np.isfinite(ref)):
+            raise LimbctlError("ref must be finite, got non-finite entries")
+        q = ref[:, 0]
         lo, hi = self.model.controlled_range.T
         bad = np.nonzero(np.any((q < lo - 1e-12) | (q > hi + 1e-12), axis=0))[0]
         if bad.size:
@@ -339,7 +442,19 @@ class MuscleLoop:
             raise LimbctlError(f"reference for joint {self.model.controlled_names[c]} must stay within "
                                f"[{math.degrees(lo[c]):g}, {math.degrees(hi[c]):g}] deg, reaches "
                                f"{math.degrees(q[:, c].min()):g}..{math.degrees(q[:, c].max()):g}")
-        return np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
+
+    def reference_table(self, reference, n_periods: int, k0: int = 0) -> np.ndarray:
+        """``(N+1, 3, n_c)``: ``reference(t)`` (a callable returning ``(q, qd, qdd)`` for an array of
+        times, as :mod:`limbctl.targets`' references do) at ``t_k = k dt``, ``k = k0 .. k0+N``; checked
+        against the joint ranges."""
+        t = (k0 + np.arange(n_periods + 1)) * self.dt
+        q, qd, qdd = (np.asarray(a, float).reshape(t.size, -1) for a in reference(t))
+        if q.shape[1] != self.model.n_c:
+            raise LimbctlError(f"reference must give the {self.model.n_c} controlled DOFs "
+                               f"({', '.join(self.model.controlled_names)}), got {q.shape[1]}")
+        ref = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
+        self._check_reference(ref)
+        return ref
 
     def holding_activation(self, d: mujoco.MjData) -> tuple[np.ndarray, int]:
         """Activations ``(nu,)`` that hold the state ``d`` still (``v = 0``: static optimization at rest,
@@ -350,76 +465,152 @@ class MuscleLoop:
         b = T.tau - T.R @ T.Fp
         x = np.ascontiguousarray(np.clip(d.act[mdl.act_adr], mdl.e_lo, mdl.e_hi))
         r = np.zeros(mdl.n_c)
-        self._work.arrays[15][:] = 0.0
-        status = static_optimization(A, b, np.array(mdl.e_lo), np.array(mdl.e_hi), self.w, x, r,
-                                     self._work.arrays[15])
+        work = make_work(mdl.n_c, mdl.nu)
+        status = static_optimization(A, b, np.array(mdl.e_lo), np.array(mdl.e_hi), self.w, x, r, work)
         return x, int(status)
 
+    def start(self, q0=None, d: mujoco.MjData | None = None, hold_start: bool = True, x0=None) -> LoopState:
+        """A fresh :class:`LoopState` at period 0: at rest at ``q0`` [rad] (controlled DOFs; default the
+        model's reference pose), or the given state ``d`` (``mj_step1`` current), which then advances
+        in place. ``hold_start``: a state made here starts with the activations that hold it
+        (:meth:`holding_activation`), not relaxed. ``x0``: the allocation's first warm start (default
+        the current activations). The PID integrals start at 0, the allocation cold."""
+        mdl = self.model
+        if d is None:
+            d = mdl.make_data(q0)
+            if hold_start:
+                d.act[mdl.act_adr] = self.holding_activation(d)[0]
+        x = np.array(d.act[mdl.act_adr], dtype=float) if x0 is None else np.array(x0, dtype=float)
+        if x.shape != (mdl.nu,):
+            raise LimbctlError(f"x0 must have shape ({mdl.nu},) (one activation per muscle), got {x.shape}")
+        return LoopState(d=d, z=np.zeros(mdl.n_c), x=x, work=make_work(mdl.n_c, mdl.nu), k=0, dt=self.dt)
+
+    def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True
+                ) -> LoopResult:
+        """Step ``state`` by ``n`` control periods, compiled (or Python-stepped: the same arithmetic).
+
+        Parameters
+        ----------
+        state : LoopState
+            From :meth:`start`; advanced in place to period ``k + n``.
+        ref : array ``(n, 3, n_c)``
+            Reference rows ``(q*, qd*, qdd*)`` [rad, rad/s, rad/s^2] for periods ``k .. k+n-1``
+            (:meth:`reference_rows` builds them from arrays, :meth:`reference_table` from a reference).
+        xfrc : array ``(n, nbody, 6)`` or callable ``k -> (nbody, 6)``, optional
+            Applied body wrenches (MuJoCo's ``xfrc_applied``: force [N] then torque [N m], world frame,
+            at the body's centre of mass) held over period ``k``; zeroed after the chunk. ``None``:
+            ``xfrc_applied`` is left as it is.
+        qfrc : array ``(n, nv)`` or callable ``k -> (nv,)``, optional
+            Applied generalized forces [N m or N] (MuJoCo's ``qfrc_applied``: joint torque pulses),
+            likewise. The law does not see either: they are disturbances.
+        observers : iterable of callables
+            Each called as ``observer(chunk, state)`` after the chunk; one whose attribute
+            ``per_period`` is true is called once per period with that period's one-row chunk.
+            On divergence they are called with the rows before it, then :class:`SimulationDiverged` is raised.
+
+        Returns
+        -------
+        LoopResult
+            ``n`` rows: the state at ``t_k .. t_{k+n-1}`` and what the law chose there.
+
+        Raises :class:`SimulationDiverged` (time and state) if the state stops being finite or MuJoCo
+        warns of a bad acceleration; the state is then marked ``diverged`` and cannot be advanced.
+        """
+        ref = np.ascontiguousarray(np.asarray(ref, dtype=float))
+        self._check_reference(ref)
+        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=False)
+
+    def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final) -> LoopResult:
+        """``advance``; ``final``: the last row is recorded but not stepped (:meth:`run`'s end instant)."""
+        import time
+
+        if state.diverged:
+            raise LimbctlError("state has diverged (SimulationDiverged was raised); start a new one")
+        if abs(state.dt - self.dt) > 1e-15:
+            raise LimbctlError(f"state.dt must be this loop's dt = {self.dt:g} s, got {state.dt!r}")
+        mdl = self.model
+        m, d = mdl.mjmodel, state.d
+        n = ref.shape[0]
+        n_step = n - 1 if final else n
+        xf = _period_rows(xfrc, n_step, (m.nbody, 6), "xfrc", state.k)
+        qf = _period_rows(qfrc, n_step, (m.nv,), "qfrc", state.k)
+        n_c, nu = mdl.n_c, mdl.nu
+        rec = {"q": np.empty((n, n_c)), "qd": np.empty((n, n_c)), "e": np.empty((n, nu)),
+               "a": np.empty((n, nu)), "f": np.empty((n, nu)), "status": np.zeros(n, np.int8),
+               "resid": np.empty((n, n_c))}
+        arrays = self._work.arrays
+        W = arrays[:15] + (state.work,) + arrays[16:]
+        D = data_tuple(d)
+        kp, kd, ki = self.gains
+        h = mdl.timestep
+        k_last = n - 1 if final else -1
+        warn_idx = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        warn0 = d.warning[warn_idx].number
+        t0 = time.perf_counter()
+        if compiled:
+            bad = run_periods(m._address, d._address, self._MD, D, W, state.x, self.w, ref, kp, kd, ki, state.z,
+                              mdl.damp_h, h, self.n_sub, self.dt, 0, n, k_last, rec["q"], rec["qd"], rec["e"],
+                              rec["a"], rec["f"], rec["status"], rec["resid"], d.xfrc_applied, xf,
+                              d.qfrc_applied, qf)
+        else:
+            bad = self._run_python(m, d, D, W, state.x, ref, state.z, n, k_last, rec, xf, qf)
+        wall = time.perf_counter() - t0
+        if xf.shape[0]:
+            d.xfrc_applied[:] = 0.0
+        if qf.shape[0]:
+            d.qfrc_applied[:] = 0.0
+        warned = d.warning[warn_idx].number > warn0
+        n_rows = n if bad < 0 else bad
+        k0 = state.k
+        chunk = LoopResult(
+            t=(k0 + np.arange(n_rows)) * self.dt, q=rec["q"][:n_rows], qd=rec["qd"][:n_rows],
+            q_ref=ref[:n_rows, 0].copy(), qd_ref=ref[:n_rows, 1].copy(), qdd_ref=ref[:n_rows, 2].copy(),
+            excitation=rec["e"][:n_rows], activation=rec["a"][:n_rows], force=rec["f"][:n_rows],
+            status=rec["status"][:n_rows], residual=rec["resid"][:n_rows], joint_names=mdl.controlled_names,
+            muscle_names=mdl.muscle_names, wall=wall, meta=self.meta)
+        state.k = k0 + (bad if bad >= 0 else n_step)
+        if bad >= 0 or warned:
+            state.diverged = True
+        for obs in observers:
+            if getattr(obs, "per_period", False):
+                for i in range(len(chunk)):
+                    obs(chunk.rows(i, i + 1), state)
+            else:
+                obs(chunk, state)
+        if state.diverged:
+            tb = (k0 + (bad if bad >= 0 else n_step)) * self.dt
+            raise SimulationDiverged(
+                f"state diverged by t={tb:.6g} s (MuJoCo's bad-qacc warnings: "
+                f"{d.warning[warn_idx].number - warn0}): "
+                f"q={np.degrees(d.qpos[mdl.controlled_qpos]).tolist()} deg, "
+                f"qd={np.degrees(d.qvel[mdl.controlled]).tolist()} deg/s, act={d.act.tolist()}")
+        return chunk
+
     def run(self, reference, duration: float, q0=None, d: mujoco.MjData | None = None, compiled: bool = True,
-            x0=None, hold_start: bool = True) -> LoopResult:
+            x0=None, hold_start: bool = True, xfrc=None, qfrc=None, observers=()) -> LoopResult:
         """Drive the model along ``reference`` for ``duration`` [s] from rest at ``q0`` [rad] (default: the
-        reference's start), or from the state ``d`` (``mj_step1`` current) if given, which then advances.
-        ``hold_start``: a fresh state starts with the activations that hold it
-        (:meth:`holding_activation`), not relaxed.
+        reference's start), or from the state ``d`` (``mj_step1`` current) if given, which then advances:
+        :meth:`start`, then one :meth:`advance` of ``N`` periods and the end instant ``t_N`` recorded
+        (``N + 1`` rows). ``hold_start``: a fresh state starts with the activations that hold it
+        (:meth:`holding_activation`), not relaxed. ``xfrc``/``qfrc``/``observers``: as in :meth:`advance`.
 
         Raises :class:`SimulationDiverged` with the time and state if the state stops being finite.
         """
-        import time
-
         check_positive("duration", duration, "s")
         N = int(round(duration / self.dt))
         if N < 1 or abs(N * self.dt - duration) > 1e-9 * duration:
             raise LimbctlError(f"duration must be a whole number (>= 1) of control periods dt = {self.dt:g} s, "
                                f"got {duration!r}")
         ref = self.reference_table(reference, N)
-        mdl = self.model
-        if d is None:
-            d = mdl.make_data(ref[0, 0] if q0 is None else q0)
-            if hold_start:
-                d.act[mdl.act_adr] = self.holding_activation(d)[0]
-        m = mdl.mjmodel
-        n_c, nu = mdl.n_c, mdl.nu
-        rec = {"q": np.empty((N + 1, n_c)), "qd": np.empty((N + 1, n_c)), "e": np.empty((N + 1, nu)),
-               "a": np.empty((N + 1, nu)), "f": np.empty((N + 1, nu)), "status": np.zeros(N + 1, np.int8),
-               "resid": np.empty((N + 1, n_c))}
-        z = np.zeros(n_c)
-        x = np.array(d.act[mdl.act_adr], dtype=float) if x0 is None else np.array(x0, dtype=float)
-        W = self._work.arrays
-        W[15][:] = 0.0  # a cold start of the allocation: each run is a function of its inputs alone
-        D = data_tuple(d)
-        kp, kd, ki = self.gains
-        h = mdl.timestep
-        warn0 = d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number
-        t0 = time.perf_counter()
-        if compiled:
-            bad = run_periods(m._address, d._address, self._MD, D, W, x, self.w, ref, kp, kd, ki, z, mdl.damp_h, h,
-                              self.n_sub, self.dt, 0, N + 1, N, rec["q"], rec["qd"], rec["e"], rec["a"], rec["f"],
-                              rec["status"], rec["resid"])
-        else:
-            bad = self._run_python(m, d, D, W, x, ref, z, N, rec)
-        wall = time.perf_counter() - t0
-        warned = d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number > warn0
-        if bad >= 0 or warned:
-            tb = (bad if bad >= 0 else N) * self.dt
-            raise SimulationDiverged(
-                f"state diverged by t={tb:.6g} s (MuJoCo's bad-qacc warnings: "
-                f"{d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number - warn0}): "
-                f"q={np.degrees(d.qpos[mdl.controlled_qpos]).tolist()} deg, "
-                f"qd={np.degrees(d.qvel[mdl.controlled]).tolist()} deg/s, act={d.act.tolist()}")
-        return LoopResult(
-            t=np.arange(N + 1) * self.dt, q=rec["q"], qd=rec["qd"], q_ref=ref[:, 0].copy(), qd_ref=ref[:, 1].copy(),
-            qdd_ref=ref[:, 2].copy(), excitation=rec["e"], activation=rec["a"], force=rec["f"],
-            status=rec["status"], residual=rec["resid"], joint_names=mdl.controlled_names,
-            muscle_names=mdl.muscle_names, wall=wall,
-            meta={"dt": self.dt, "n_sub": self.n_sub, "omega_n": self.params.omega_n,
-                  "weights": self.params.weights.value})
+        state = self.start(q0=ref[0, 0] if (q0 is None and d is None) else q0, d=d, hold_start=hold_start, x0=x0)
+        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=True)
 
-    def _run_python(self, m, d, D, W, x, ref, z, N, rec) -> int:
+    def _run_python(self, m, d, D, W, x, ref, z, n, k_last, rec, xf, qf) -> int:
         """The Python-stepped path: :func:`law_period` per period, MuJoCo's bindings to step."""
         mdl = self.model
         kp, kd, ki = self.gains
         G, Fp, a_now, r, e = W[6], W[7], W[12], W[13], W[14]
-        for k in range(N + 1):
+        for k in range(n):
             rec["q"][k] = d.qpos[mdl.controlled_qpos]
             rec["qd"][k] = d.qvel[mdl.controlled]
             st = law_period(m._address, d._address, self._MD, D, W, x, self.w, ref[k, 0], ref[k, 1], ref[k, 2],
@@ -429,8 +620,12 @@ class MuscleLoop:
             rec["a"][k] = a_now
             rec["f"][k] = Fp + G * a_now
             rec["resid"][k] = r
-            if k == N:
+            if k == k_last:
                 break
+            if xf.shape[0]:
+                d.xfrc_applied[:] = xf[k]
+            if qf.shape[0]:
+                d.qfrc_applied[:] = qf[k]
             for _ in range(self.n_sub):
                 mujoco.mj_step2(m, d)
                 mujoco.mj_step1(m, d)

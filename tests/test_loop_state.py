@@ -1,0 +1,120 @@
+"""Stateful stepping of the core loop: ``MuscleLoop.start`` / ``advance`` in chunks, pushes, observers."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+pytest.importorskip("myo_sim")
+
+from limbctl.control.law import LawParams, LoopResult, MuscleLoop  # noqa: E402
+from limbctl.errors import LimbctlError, SimulationDiverged  # noqa: E402
+from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel  # noqa: E402
+from limbctl.targets import ReferenceMode, make_reference  # noqa: E402
+
+FIELDS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status", "residual")
+
+
+@pytest.fixture(scope="module")
+def elbow():
+    return MuJoCoModel.from_mjmodel(load_mjmodel("myo:elbow_1dof6muscles"))
+
+
+@pytest.fixture(scope="module")
+def move():
+    return make_reference(ReferenceMode.SMOOTH, [math.radians(97)], [math.radians(41)], 20.0)
+
+
+def _chunked(loop, ref_table, sizes, compiled=True, **kw):
+    state = loop.start(q0=ref_table[0, 0])
+    chunks, k = [], 0
+    for n in sizes:
+        chunks.append(loop.advance(state, ref_table[k:k + n], compiled=compiled, **kw))
+        k += n
+    return state, LoopResult.concatenate(chunks)
+
+
+def test_chunks_reproduce_run(elbow, move):
+    """``run`` is ``start`` + one ``advance``: chunks of any sizes give the same records and state."""
+    loop = MuscleLoop(elbow, LawParams())
+    N = 150
+    whole = loop.run(move, N * loop.dt)
+    table = loop.reference_table(move, N)
+    state, joined = _chunked(loop, table, [1, 7, 50, 42, 51])  # 151 rows: the end instant is the last chunk's
+    for f in FIELDS:
+        # the same compiled period function on the same state, with the PID integral and the allocation's
+        # warm start carried in the state: to the bit
+        np.testing.assert_array_equal(getattr(joined, f), getattr(whole, f), err_msg=f)
+    assert state.k == N + 1 and state.t == pytest.approx((N + 1) * loop.dt, rel=1e-12)  # s; rounding of k dt
+
+
+def test_push_deflects_then_the_law_recovers(elbow, move):
+    """A 0.1 s, 20 N sideways-free push on the forearm (MuJoCo ``xfrc_applied``) moves the elbow off the
+    reference by more than a degree; the law brings it back within 0.5 deg within 0.4 s. The compiled and
+    Python-stepped paths see the same push; a callable of the period index equals the array."""
+    m = elbow.mjmodel
+    loop = MuscleLoop(elbow, LawParams())
+    N = 500
+    table = loop.reference_table(move, N - 1)
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "r_ulna_radius_hand")
+    xfrc = np.zeros((N, m.nbody, 6))
+    k_on, k_off = 150, 200  # 0.30 .. 0.40 s
+    xfrc[k_on:k_off, body, 2] = -20.0  # N, downwards: gravity's direction, so it extends/flexes the elbow
+    _, free = _chunked(loop, table, [N])
+    _, pushed = _chunked(loop, table, [100, 250, 150], xfrc=lambda k: xfrc[k])
+    _, pushed_py = _chunked(loop, table, [N], compiled=False, xfrc=xfrc)
+    dev = np.degrees(np.abs(pushed.q - free.q)[:, 0])
+    assert dev[:k_on].max() < 1e-12  # deg; nothing before the push: same arithmetic
+    assert dev[k_on:k_off + 20].max() > 1.0  # deg: the push is felt (about 20 N on a 1.5 kg forearm)
+    err = np.degrees(np.abs(pushed.q - pushed.q_ref)[:, 0])
+    assert err[k_off + 200:].max() < 0.5  # deg: recovered within 0.4 s (closed-loop poles at -20 rad/s)
+    for f in ("q", "qd", "activation"):
+        # compiled vs Python: the same kernel compiled inlined and alone, equal to rounding (see test_generic_mujoco)
+        np.testing.assert_allclose(pushed.__getattribute__(f), pushed_py.__getattribute__(f), rtol=1e-9, atol=1e-11)
+
+
+def test_observers_get_every_period_once(elbow, move):
+    loop = MuscleLoop(elbow, LawParams())
+    table = loop.reference_table(move, 59)
+    seen, per = [], []
+
+    class PerPeriod:
+        per_period = True
+
+        def __call__(self, chunk, state):
+            per.append(float(chunk.t[0]))
+
+    state = loop.start(q0=table[0, 0])
+    out = [loop.advance(state, table[i:i + 20], observers=(lambda c, s: seen.append(c), PerPeriod()))
+           for i in (0, 20, 40)]
+    assert len(seen) == 3 and all(a is b for a, b in zip(seen, out))
+    assert np.allclose(per, np.arange(60) * loop.dt, rtol=0, atol=1e-12)  # s: one call per period, in order
+
+
+def test_divergence_marks_the_state(elbow, move):
+    loop = MuscleLoop(elbow, LawParams())
+    table = loop.reference_table(move, 30)
+    got = []
+    state = loop.start(q0=table[0, 0])
+    loop.advance(state, table[:10])
+    state.d.qvel[:] = np.nan
+    mujoco.mj_step1(elbow.mjmodel, state.d)
+    with pytest.raises(SimulationDiverged, match=r"t=0.022 s.*q=\["):
+        loop.advance(state, table[10:20], observers=(lambda c, s: got.append(c),))
+    assert state.diverged and len(got) == 1 and len(got[0]) == 1  # the period in which it went bad
+    with pytest.raises(LimbctlError, match="diverged"):
+        loop.advance(state, table[20:30])
+
+
+def test_bad_rows_refused_in_one_line(elbow, move):
+    loop = MuscleLoop(elbow, LawParams())
+    state = loop.start(q0=[math.radians(97)])
+    table = loop.reference_table(move, 9)
+    with pytest.raises(LimbctlError, match=r"ref must have shape \(n, 3, 1\)"):
+        loop.advance(state, table[:, :2])
+    with pytest.raises(LimbctlError, match=r"xfrc must have shape"):
+        loop.advance(state, table, xfrc=np.zeros((3, 2, 6)))
+    assert state.k == 0  # refused before any step
