@@ -198,3 +198,28 @@ def test_bad_map_and_model_are_one_line_exit_2_nothing_written(tmp_path, capsys)
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and all(p in err for p in parts), err
         assert not out.exists()
+
+
+# ----------------------------------------------------------------------------- the two loops
+@pytest.mark.parametrize("root", ["fixed", "follow"])
+def test_compiled_loop_equals_the_python_stepped_one(tmp_path, root):
+    from limbctl.experiments import mocap_track as mt
+    from limbctl.perturbations import parse
+
+    n, ft = 16, 1 / 30
+    t = np.arange(n) * ft
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_r"]] = np.radians(30 + 40 * np.sin(2 * np.pi * t))
+    q[:, J["hip_flex_l"]] = np.radians(20 * np.sin(3 * np.pi * t))
+    root_pos = np.stack([0.3 * t, 0 * t, np.full(n, 0.95)], axis=1)
+    bvh = tmp_path / "c.bvh"
+    bvh.write_text(_clip_text(q, _cmu_names(), root_pos=root_pos))
+    cfg = mt.config(bvh=str(bvh), root=mt.RootMode(root), perturbations=parse("push:hand_r:0.1:0.05:0,40,0", 0.5))
+    prepared = mt.prepare(cfg)
+    a = mt.run(cfg, prepared=prepared, warm_up=False)[0]
+    b = mt.run(mt.config(**{**cfg.__dict__, "compiled": False}), prepared=prepared, warm_up=False)[0]
+    assert a.meta["loop"].startswith("compiled") and b.meta["loop"] == "python-stepped"
+    # the same arithmetic in another order (fastmath): rounding only, over 500 periods and a push
+    for k in ("q", "qd", "excitation", "activation", "torque"):
+        np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=0, atol=1e-7, err_msg=k)
+    assert np.array_equal(a.saturated, b.saturated)

@@ -281,9 +281,9 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_linearization_flag(ap, "a motion's per-pose stiffness and --short-range-stiffness raise")
     ap.add_argument("--no-video", action="store_true", help="skip the rendered video")
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    from limbctl.experiments import mocap_track
+    from limbctl.experiments import track_cli
 
-    mocap_track.add_parser(sub)  # limbctl track
+    track_cli.add_parser(sub)  # limbctl track
     xp = sub.add_parser(
         "experiment", help="studies beyond the paper: velocity (triphasic bursts), osu2004 (noise vs co-contraction)",
         description="velocity: minimum-jerk extensions of 0.3-0.6 s and their agonist/antagonist bursts. "
@@ -688,9 +688,9 @@ def _dispatch(parser: argparse.ArgumentParser, args) -> int:
         if args.command == "animate":
             return _animate(args)
         if args.command == "track":
-            from limbctl.experiments import mocap_track
+            from limbctl.experiments import track_cli
 
-            return mocap_track.main(args)
+            return track_cli.main(args)
         if args.command == "bench":
             return _bench(args)
         if args.command == "precompile":

@@ -8,15 +8,15 @@ control period as a C2 spline with velocity and acceleration fed forward
 same muscle controller as ``limbctl animate``: one Hill antagonist pair per
 hinge under the whole-body feedback-linearizing PID (Cruz Ruiz, Pontonnier &
 Dumont 2014, eqs. 2-5). ``config()``, ``run(cfg)``, ``summarize``, ``plot`` and
-``write_outputs`` as for every experiment; :func:`add_parser` and :func:`main`
-are the command line, :func:`measure` the figures ``limbctl bench`` reports.
+``write_outputs`` as for every experiment; :mod:`limbctl.experiments.track_cli`
+is the command line, :func:`measure` the figures ``limbctl bench`` reports.
 
 Root. ``RootMode.FIXED`` (default) keeps the pelvis welded where the avatar
 stands. ``RootMode.FOLLOW`` moves it kinematically along the clip's root: the
 avatar's pelvis is a body fixed to the world (no joint), so its pose on the
 plant's own model copy (``model.body_pos`` / ``model.body_quat`` of the
 pelvis; :class:`~limbctl.skeleton.SkeletonPlant` deep-copies the model) is set
-at the start of every control period, to the pelvis' rest position plus the
+every :data:`ROOT_CHUNK_PERIODS` control periods (10 ms), to the pelvis' rest position plus the
 clip's root displacement scaled to the avatar's size (``RootTrajectory.scale``)
 and to the clip's pelvis orientation. The base is moved, not accelerated: the
 limbs feel the orientation of gravity it gives them, not the inertial forces of
@@ -37,16 +37,20 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
-from limbctl.activation import ActivationParams
-from limbctl.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
+from limbctl.activation import ActivationParams, activation_update
+from limbctl.controller import (Allocation, FeedbackLinearizingController, Linearization, PIDGains, allocate_pair,
+                                holding_activation)
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
+from limbctl.kernels import borrowed
+from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
 from limbctl.models import avatar
-from limbctl.muscle import CurveSet
+from limbctl.muscle import FAST, PR_R1, PR_R2, CurveSet, anchors_update, pair_terms
 from limbctl.reference.retarget import ReferenceSamples, Retargeted, RootMode
 from limbctl.simulation import SimResult
-from limbctl.skeleton import SkeletonPlant
+from limbctl.skeleton import DIV_OK, SkeletonPlant, pair_torques_at, state_check
 from limbctl.stability import check_control_period
 
 OUTPUTS = frozenset({"summary.json", "motion.bvh", "avatar.bvh", "joints.npz", "tracking.png", "motion.mp4",
@@ -218,7 +222,7 @@ class _SampledReference:
 
     def update(self, t: float, q_measured) -> None:
         self.k = min(int(round(t / self.dt)), self.q.shape[0] - 1)
-        if self.root is not None:
+        if self.root is not None and self.k % ROOT_CHUNK_PERIODS == 0:  # as the compiled loop moves it
             import mujoco
 
             self.root.set(self.k)
@@ -230,13 +234,15 @@ class _SampledReference:
 
 
 def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations=(), root: RootFollower | None = None,
-          progress: bool = False, meta: dict | None = None) -> SimResult:
+          progress: bool = False, meta: dict | None = None, compiled: bool = True) -> SimResult:
     """The closed loop following the sampled reference ``q, qd, qdd`` ``(N+1, n)`` (plant's joint order).
 
-    The one place the loop is chosen. Today: the Python-stepped avatar
-    (:func:`limbctl.simulation.simulate` over :class:`~limbctl.skeleton.SkeletonPlant`, the same steps as the
-    compiled loop; pushes through MuJoCo's ``xfrc_applied``).
+    The one place the loop is chosen: ``compiled`` runs :func:`track_compiled`, else the Python-stepped avatar
+    (:func:`limbctl.simulation.simulate` over :class:`~limbctl.skeleton.SkeletonPlant`, the same steps;
+    pushes through MuJoCo's ``xfrc_applied``).
     """
+    if compiled:
+        return track_compiled(plant, controller, q, qd, qdd, dt, perturbations, root, progress, meta)
     from limbctl import kernels
     from limbctl.perturbations import Kind, joint_torque_fn
     from limbctl.simulation import simulate
@@ -264,18 +270,175 @@ def run(cfg: TrackConfig, progress: bool = False, prepared=None, warm_up: bool =
     if warm_up:
         t0 = time.perf_counter()
         plant, controller, cols = build(cfg, ret, samples)
-        track(plant, controller, samples.q[:3, cols], samples.qd[:3, cols], samples.qdd[:3, cols], cfg.dt)
+        track(plant, controller, *(np.ascontiguousarray(a[:3, cols]) for a in (samples.q, samples.qd, samples.qdd)),
+              cfg.dt, compiled=cfg.compiled)
         compile_load = time.perf_counter() - t0
     plant, controller, cols = build(cfg, ret, samples)
     root = RootFollower(plant.model, samples, ret.root.scale) if cfg.root is RootMode.FOLLOW else None
     meta = {"motion": Path(clip.source).name, "source": clip.source}
     q, qd, qdd = (np.ascontiguousarray(a[:, cols]) for a in (samples.q, samples.qd, samples.qdd))
     t0 = time.perf_counter()
-    res = track(plant, controller, q, qd, qdd, cfg.dt, cfg.perturbations, root, progress, meta)
+    res = track(plant, controller, q, qd, qdd, cfg.dt, cfg.perturbations, root, progress, meta, cfg.compiled)
     wall = time.perf_counter() - t0
     res.meta.update(wall_s=wall, compile_load_s=compile_load, retarget_s=retarget_s,
                     joint_range_deg=np.degrees(plant.joint_range).tolist())
     return res, plant, clip, ret, samples
+
+
+# ----------------------------------------------------------------------------- the compiled loop
+@njit(cache=True, fastmath=FAST)
+def run_sampled(ma, da, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, qadr, dadr, P, EA, ED, TA, TD, A, LA, Z,
+                kp, kd, ki, RQ, RQD, RQDD, k0, k1, k_last, dt, n_sub, mode, PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1, xfrc,
+                ext_tau, Mv, vfull, rec_q, rec_qd, rec_e, rec_a, rec_f, rec_tau, rec_sat, jrange, warn, lastinfo,
+                warn0, status):
+    """Control periods ``k0 .. k1-1`` of the avatar following the sampled reference ``RQ, RQD, RQDD`` ``(N+1, n)``.
+
+    :func:`limbctl.kernels.run_skeleton`'s steps (the feedback-linearizing PID, eq. 3's allocation and
+    activation inversion per pair, ``mj_step1``/``mj_step2`` by symbol, the state check), measured
+    linearization, no co-contraction or stiffness target, with the reference read from arrays instead of a
+    minimum-jerk segment. Returns -1, or the first step whose state failed (``status`` = cause, index).
+    """
+    P = borrowed(P)
+    n = P.shape[0]
+    q = np.empty(n)
+    qd = np.empty(n)
+    q0 = np.empty(n)
+    E = np.empty((n, 2))
+    force = np.empty((n, 2))
+    tau_m = np.empty(n)
+    h = dt / n_sub
+    for k in range(k0, k1):
+        for j in range(n):
+            q[j] = qpos[qadr[j]]
+            qd[j] = qvel[dadr[j]]
+            ext_tau[k, j] = 0.0
+        for i in range(PJ.shape[0]):
+            if PJ0[i] <= k < PJ1[i]:
+                ext_tau[k, PJ[i]] += PT[i]
+        for i in range(PB.shape[0]):
+            for c in range(3):
+                xfrc[PB[i], c] = 0.0
+        for i in range(PB.shape[0]):
+            if PB0[i] <= k < PB1[i]:
+                for c in range(3):
+                    xfrc[PB[i], c] += PF[i, c]
+        for j in range(n):
+            vfull[dadr[j]] = RQDD[k, j] + kd * (RQD[k, j] - qd[j]) + kp * (RQ[k, j] - q[j]) + ki * Z[j]
+            rec_q[k, j], rec_qd[k, j] = q[j], qd[j]
+        mj_mulM(ma, da, Mv.ctypes.data, vfull.ctypes.data)
+        for j in range(n):
+            p = P[j]
+            d = dadr[j]
+            tau = Mv[d] + qfrc_bias[d] - qfrc_passive[d]
+            g1, g2, fp1, fp2 = pair_terms(q[j], qd[j], p, LA[j, 0], LA[j, 1])
+            T = tau - (p[PR_R1] * fp1 + p[PR_R2] * fp2)
+            e1, e2, sat, unreach = allocate_pair(T, p[PR_R1] * g1, p[PR_R2] * g2, A[j, 0], A[j, 1], EA[j, 0],
+                                                 ED[j, 0], EA[j, 1], ED[j, 1], mode, 0.0, 0.0, 0.0, 0.0, 0.0)
+            E[j, 0], E[j, 1] = e1, e2
+            f1 = fp1 + A[j, 0] * g1
+            f2 = fp2 + A[j, 1] * g2
+            force[j, 0], force[j, 1] = f1, f2
+            rec_e[k, 2 * j], rec_e[k, 2 * j + 1] = e1, e2
+            rec_a[k, 2 * j], rec_a[k, 2 * j + 1] = A[j, 0], A[j, 1]
+            rec_f[k, 2 * j], rec_f[k, 2 * j + 1] = f1, f2
+            tau_m[j] = p[PR_R1] * f1 + p[PR_R2] * f2
+            rec_tau[k, j] = tau_m[j]
+            rec_sat[k, j] = sat
+            if not sat:
+                Z[j] += (RQ[k, j] - q[j]) * dt
+        if k == k_last:
+            break
+        q0[:] = q
+        for s in range(n_sub):
+            if s > 0:
+                pair_torques_at(q, qd, A, E, s * h, TA, TD, P, LA, force, tau_m)
+            for j in range(n):
+                qfrc_applied[dadr[j]] = tau_m[j] + ext_tau[k, j]
+            mj_step2(ma, da)
+            mj_step1(ma, da)
+            if s + 1 < n_sub:
+                for j in range(n):
+                    q[j] = qpos[qadr[j]]
+                    qd[j] = qvel[dadr[j]]
+        anchors_update(q0, P, LA, dt)
+        for j in range(n):
+            A[j, 0] = activation_update(A[j, 0], E[j, 0], EA[j, 0], ED[j, 0])
+            A[j, 1] = activation_update(A[j, 1], E[j, 1], EA[j, 1], ED[j, 1])
+        cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
+        if cause != DIV_OK:
+            status[0], status[1] = cause, index
+            return k + 1
+    return -1
+
+
+ROOT_CHUNK_PERIODS = 10
+"""With ``--root follow`` on the compiled loop the pelvis is moved every this many control periods [-]
+(10 ms at the default ``dt``): the loop returns to Python to move it."""
+
+
+def track_compiled(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations=(),
+                   root: RootFollower | None = None, progress: bool = False, meta: dict | None = None) -> SimResult:
+    """:func:`track` on the compiled loop (:func:`run_sampled`); results equal the Python-stepped loop's to
+    rounding (tested)."""
+    import mujoco
+
+    from limbctl import kernels
+    from limbctl.errors import SimulationDiverged, diverged_message
+    from limbctl.simulation import check_record_size
+    from limbctl.skeleton import divergence_cause, mujoco_log_off
+
+    if controller.linearization is not Linearization.MEASURED or np.any(controller.cocontraction) or np.any(
+            controller.stiffness):
+        raise LimbctlError("the compiled track loop takes the measured linearization without co-contraction or "
+                           "stiffness targets")
+    m, d = plant.model, plant.data
+    n_sub = int(round(dt / m.opt.timestep))
+    n, nm = plant.n_dof, plant.n_muscles
+    N = q.shape[0] - 1
+    check_record_size(N, dt, n, nm)
+    rec = {k: np.empty((N + 1, n)) for k in ("q", "qd", "tau", "ext")}
+    rec.update({k: np.empty((N + 1, nm)) for k in ("e", "a", "f")})
+    rec["sat"] = np.zeros((N + 1, n), dtype=np.bool_)
+    g = controller.gains
+    EA = np.exp(-dt / plant.tau_act).reshape(n, 2)
+    ED = np.exp(-dt / plant.tau_deact).reshape(n, 2)
+    TA = plant.tau_act.reshape(n, 2).copy()
+    TD = plant.tau_deact.reshape(n, 2).copy()
+    A = plant.activation.reshape(n, 2).copy()
+    Z = controller.integral
+    PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1 = kernels.perturbation_tables(perturbations, plant, dt)
+    Mv, vfull = np.zeros(m.nv), np.zeros(m.nv)
+    warn, lastinfo = d.warning.number, d.warning.lastinfo
+    warn0 = warn.copy()
+    status = np.zeros(2, dtype=np.int64)
+    jrange = np.ascontiguousarray(plant.joint_range)
+    RQ, RQD, RQDD = (np.ascontiguousarray(a, dtype=float) for a in (q, qd, qdd))
+    step = N + 1 if root is None else ROOT_CHUNK_PERIODS
+    with mujoco_log_off():
+        for k0 in range(0, N + 1, step):
+            if root is not None:
+                root.set(k0)
+                mujoco.mj_step1(m, d)
+            bad = run_sampled(m._address, d._address, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, d.qfrc_applied,
+                              plant.qadr, plant.dadr, plant.P, EA, ED, TA, TD, A, plant._la, Z, g.kp, g.kd, g.ki,
+                              RQ, RQD, RQDD, k0, min(k0 + step, N + 1), N, dt, n_sub, int(controller.allocation),
+                              PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1, d.xfrc_applied, rec["ext"], Mv, vfull,
+                              rec["q"], rec["qd"], rec["e"], rec["a"], rec["f"], rec["tau"], rec["sat"], jrange,
+                              warn, lastinfo, warn0, status)
+            if bad >= 0:
+                cause = divergence_cause(int(status[0]), int(status[1]), plant, d.qpos, d.qvel)
+                raise SimulationDiverged(diverged_message(bad * dt, cause, (bad - 1) * dt, plant.joint_names,
+                                                          np.degrees(rec["q"][bad - 1]),
+                                                          np.degrees(rec["qd"][bad - 1])))
+    plant.set_activation(A.reshape(-1))
+    names = plant.joint_names
+    return SimResult(
+        t=np.arange(N + 1) * dt, q=rec["q"], qd=rec["qd"], q_ref=RQ, qd_ref=RQD, qdd_ref=RQDD, target=RQ,
+        excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"], external_torque=rec["ext"],
+        saturated=rec["sat"], joint_names=names,
+        muscle_names=tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor")),
+        meta={**(meta or {}), "loop": "compiled (mocap_track.run_sampled)"},
+        stiffness_unreachable=np.zeros((N + 1, n), dtype=np.bool_))
 
 
 # ----------------------------------------------------------------------------- summary
@@ -523,97 +686,6 @@ def summary_table(summary: dict) -> str:
     rows.append(("video", str(summary.get("video"))))
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
-
-
-# ----------------------------------------------------------------------------- command line
-def add_parser(sub) -> None:
-    """Register ``limbctl track`` on the CLI's subparsers."""
-    from limbctl.cli import WN_RANGE_RAD_S, _path, _positive, _nonnegative, _within
-    from limbctl.models.avatar import HEIGHT_RANGE_M, MASS_RANGE_KG
-
-    tp = sub.add_parser(
-        "track", help="a BVH motion-capture clip retargeted onto the avatar and tracked by its muscles",
-        description="Read a BVH clip, retarget it onto the avatar's hinges (rest-pose alignment, Euler / "
-                    "swing-twist, clipped to the ranges), track it with the muscle controller of `limbctl animate` "
-                    "and write summary.json, motion.bvh (on the clip's own skeleton), avatar.bvh, joints.npz, "
-                    "tracking.png and motion.mp4 (the reference as a translucent ghost beside the avatar) into --out.",
-    )
-    tp.add_argument("--bvh", required=True, metavar="FILE", help="the BVH clip (any channel order, 3 or 6 channels "
-                    "per joint, any length unit, any frame time)")
-    tp.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
-                    help="output directory (created if missing); files an earlier track run left and this one "
-                         "does not write are removed")
-    tp.add_argument("--skeleton", default=None, metavar="NAME|MAP.toml",
-                    help="skeleton map: limbctl, cmu, mixamo, rigify or a map TOML file (default: detected from the "
-                         "clip's joint names)")
-    tp.add_argument("--start", type=_nonnegative, default=0.0, metavar="S",
-                    help="clip time to start at [s] from its first frame (default 0)")
-    tp.add_argument("--duration", type=_positive, default=None, metavar="S",
-                    help="tracked time [s], rounded to whole control periods (default: to the clip's end)")
-    tp.add_argument("--root", choices=[m.value for m in RootMode], default=RootMode.FIXED.value,
-                    help="fixed: the pelvis stays in place (default; gestures); follow: the pelvis moves "
-                         "kinematically along the clip's root [m, scaled to the avatar's size]")
-    tp.add_argument("--perturb", default=None, metavar="SPEC",
-                    help="';'-separated: push:BODY:T0:DURATION:FX,FY,FZ (a force [N], world frame, on a body; T0 and "
-                         "DURATION [s] from --start), pulse:T0:DURATION:JOINT=TORQUE or step:T0:JOINT=TORQUE [s, N m]; "
-                         "summary.json gives the deviation [deg] and recovery [s] per perturbation")
-    tp.add_argument("--model", default="avatar", metavar="NAME",
-                    help="the model the clip drives: avatar (default; other MuJoCo models: not available yet)")
-    tp.add_argument("--dt", type=_positive, default=1e-3, metavar="S", help="control period [s] (default 0.001)")
-    tp.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
-                    help="natural frequency of every joint's error dynamics [rad/s] (default 20)")
-    tp.add_argument("--height", type=_within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
-                    help=f"body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] (default 1.75)")
-    tp.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
-                    help=f"body mass [kg] in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] (default 73)")
-    tp.add_argument("--no-video", action="store_true", help="skip the rendered video (and the figure's frames)")
-    tp.add_argument("--quiet", action="store_true", help="print nothing but errors")
-
-
-def main(args) -> int:
-    """``limbctl track`` (errors: :class:`LimbctlError`, printed in one line by the CLI, exit 2)."""
-    from limbctl.io import check_out_dir
-
-    check_out_dir(args.out)
-    log = (lambda m: None) if args.quiet else print
-    if args.model != "avatar":
-        raise LimbctlError(f"--model {args.model!r}: driving a model other than the avatar is not available yet "
-                           "(it waits for the generic MuJoCo models of issue 7); allowed: avatar")
-    duration = args.duration
-    if duration is not None:
-        n = round(duration / args.dt)
-        if n < 1:
-            raise LimbctlError(f"--duration ({duration:g} s) must be at least one control period (--dt {args.dt:g} s)")
-        if abs(n * args.dt - duration) > 1e-9 * duration:
-            log(f"--duration {duration:g} s is not a whole number of --dt {args.dt:g} s periods; running "
-                f"{n * args.dt:.12g} s ({n} periods)")
-        duration = n * args.dt
-    cfg = config(bvh=args.bvh, skeleton=args.skeleton, start=args.start, duration=duration,
-                 root=RootMode(args.root), dt=args.dt, wn=args.wn, height=args.height, mass=args.mass)
-    prepared = prepare(cfg)
-    if args.perturb:
-        from limbctl.perturbations import check_targets, parse
-
-        horizon = prepared[2].t[-1] - prepared[2].t[0]
-        perts = parse(args.perturb, horizon)
-        m = avatar.build_model(avatar.AvatarParams(height=args.height, mass=args.mass))
-        bodies = tuple(m.body(i).name for i in range(1, m.nbody))
-        check_targets(perts, avatar.joint_names(m), bodies, joint_required=True)
-        cfg = replace(cfg, perturbations=perts)
-    result, plant, clip, ret, samples = run(cfg, progress=not args.quiet, prepared=prepared)
-    summary = summarize(result, cfg, ret)
-    with OutputSet(args.out, OUTPUTS) as out:
-        write_outputs(result, plant, clip, ret, samples, summary, cfg, out, video=not args.no_video, log=log,
-                      progress=not args.quiet)
-    args.written = str(out.directory)
-    if out.removed:
-        log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
-    if not args.quiet:
-        print(summary_table(summary))
-        for w in summary["warnings"]:
-            print(f"warning: {w}")
-        print(f"wrote {args.out}/")
-    return 0
 
 
 # ----------------------------------------------------------------------------- measurement (limbctl bench)

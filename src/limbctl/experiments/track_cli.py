@@ -1,0 +1,103 @@
+"""``limbctl track``'s command line: the flags (:func:`add_parser`) and the command (:func:`main`).
+
+Kept apart from :mod:`limbctl.experiments.mocap_track` so that building the CLI's parser imports
+nothing heavy; the command body lives there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from limbctl.errors import LimbctlError
+
+
+def add_parser(sub) -> None:
+    """Register ``limbctl track`` on the CLI's subparsers."""
+    from limbctl.cli import WN_RANGE_RAD_S, _path, _positive, _nonnegative, _within
+    from limbctl.models.avatar import HEIGHT_RANGE_M, MASS_RANGE_KG
+
+    tp = sub.add_parser(
+        "track", help="a BVH motion-capture clip retargeted onto the avatar and tracked by its muscles",
+        description="Read a BVH clip, retarget it onto the avatar's hinges (rest-pose alignment, Euler / "
+                    "swing-twist, clipped to the ranges), track it with the muscle controller of `limbctl animate` "
+                    "and write summary.json, motion.bvh (on the clip's own skeleton), avatar.bvh, joints.npz, "
+                    "tracking.png and motion.mp4 (the reference as a translucent ghost beside the avatar) into --out.",
+    )
+    tp.add_argument("--bvh", required=True, metavar="FILE", help="the BVH clip (any channel order, 3 or 6 channels "
+                    "per joint, any length unit, any frame time)")
+    tp.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
+                    help="output directory (created if missing); files an earlier track run left and this one "
+                         "does not write are removed")
+    tp.add_argument("--skeleton", default=None, metavar="NAME|MAP.toml",
+                    help="skeleton map: limbctl, cmu, mixamo, rigify or a map TOML file (default: detected from the "
+                         "clip's joint names)")
+    tp.add_argument("--start", type=_nonnegative, default=0.0, metavar="S",
+                    help="clip time to start at [s] from its first frame (default 0)")
+    tp.add_argument("--duration", type=_positive, default=None, metavar="S",
+                    help="tracked time [s], rounded to whole control periods (default: to the clip's end)")
+    tp.add_argument("--root", choices=["fixed", "follow"], default="fixed",
+                    help="fixed: the pelvis stays in place (default; gestures); follow: the pelvis moves "
+                         "kinematically along the clip's root [m, scaled to the avatar's size]")
+    tp.add_argument("--perturb", default=None, metavar="SPEC",
+                    help="';'-separated: push:BODY:T0:DURATION:FX,FY,FZ (a force [N], world frame, on a body; T0 and "
+                         "DURATION [s] from --start), pulse:T0:DURATION:JOINT=TORQUE or step:T0:JOINT=TORQUE [s, N m]; "
+                         "summary.json gives the deviation [deg] and recovery [s] per perturbation")
+    tp.add_argument("--model", default="avatar", metavar="NAME",
+                    help="the model the clip drives: avatar (default; other MuJoCo models: not available yet)")
+    tp.add_argument("--dt", type=_positive, default=1e-3, metavar="S", help="control period [s] (default 0.001)")
+    tp.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
+                    help="natural frequency of every joint's error dynamics [rad/s] (default 20)")
+    tp.add_argument("--height", type=_within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
+                    help=f"body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] (default 1.75)")
+    tp.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
+                    help=f"body mass [kg] in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] (default 73)")
+    tp.add_argument("--no-video", action="store_true", help="skip the rendered video (and the figure's frames)")
+    tp.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def main(args) -> int:
+    """``limbctl track`` (errors: :class:`LimbctlError`, printed in one line by the CLI, exit 2)."""
+    from limbctl.experiments.mocap_track import OUTPUTS, RootMode, avatar, config, prepare, run, summarize, \
+        summary_table, write_outputs
+    from limbctl.io import OutputSet, check_out_dir
+
+    check_out_dir(args.out)
+    log = (lambda m: None) if args.quiet else print
+    if args.model != "avatar":
+        raise LimbctlError(f"--model {args.model!r}: driving a model other than the avatar is not available yet "
+                           "(it waits for the generic MuJoCo models of issue 7); allowed: avatar")
+    duration = args.duration
+    if duration is not None:
+        n = round(duration / args.dt)
+        if n < 1:
+            raise LimbctlError(f"--duration ({duration:g} s) must be at least one control period (--dt {args.dt:g} s)")
+        if abs(n * args.dt - duration) > 1e-9 * duration:
+            log(f"--duration {duration:g} s is not a whole number of --dt {args.dt:g} s periods; running "
+                f"{n * args.dt:.12g} s ({n} periods)")
+        duration = n * args.dt
+    cfg = config(bvh=args.bvh, skeleton=args.skeleton, start=args.start, duration=duration,
+                 root=RootMode(args.root), dt=args.dt, wn=args.wn, height=args.height, mass=args.mass)
+    prepared = prepare(cfg)
+    if args.perturb:
+        from limbctl.perturbations import check_targets, parse
+
+        horizon = prepared[2].t[-1] - prepared[2].t[0]
+        perts = parse(args.perturb, horizon)
+        m = avatar.build_model(avatar.AvatarParams(height=args.height, mass=args.mass))
+        bodies = tuple(m.body(i).name for i in range(1, m.nbody))
+        check_targets(perts, avatar.joint_names(m), bodies, joint_required=True)
+        cfg = replace(cfg, perturbations=perts)
+    result, plant, clip, ret, samples = run(cfg, progress=not args.quiet, prepared=prepared)
+    summary = summarize(result, cfg, ret)
+    with OutputSet(args.out, OUTPUTS) as out:
+        write_outputs(result, plant, clip, ret, samples, summary, cfg, out, video=not args.no_video, log=log,
+                      progress=not args.quiet)
+    args.written = str(out.directory)
+    if out.removed:
+        log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
+    if not args.quiet:
+        print(summary_table(summary))
+        for w in summary["warnings"]:
+            print(f"warning: {w}")
+        print(f"wrote {args.out}/")
+    return 0
