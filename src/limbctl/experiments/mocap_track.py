@@ -586,6 +586,9 @@ def plot(result: SimResult, out: OutputSet, stills=None, perts=(), name: str = "
         ax.plot(result.t, np.degrees(result.q[:, i]), color="k", lw=1.2, label="muscle-driven avatar")
         for p in perts:
             ax.axvspan(p.t0, p.t0 + (p.duration if math.isfinite(p.duration) else 0.05), color="tab:red", alpha=0.2)
+        lo, hi = ax.get_ylim()
+        if hi - lo < 10.0:  # at least 10 deg: a joint held still does not show its rounding noise as motion
+            ax.set_ylim(0.5 * (lo + hi) - 5.0, 0.5 * (lo + hi) + 5.0)
         ax.set_title(result.joint_names[i], fontsize=9)
         ax.set_xlabel("time [s]")
         ax.grid(alpha=0.3)
