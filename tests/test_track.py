@@ -81,6 +81,18 @@ def test_motion_bvh_is_the_clip_itself_where_the_avatar_can_make_it():
     assert ret.folded and ret.dropped
     out = clip_motion(clip, ret, ret.angles, np.arange(clip.n_frames))
     assert np.abs(out - clip.motion).max() < 1e-3  # [deg]: rounding only; a wrong C, A or order gives degrees
+    # a Mixamo-axes clip in centimetres with positions on every joint, interleaved with the rotations, and
+    # mixed channel orders: written back through io.bvh.clip_text and read again, the same channels
+    from limbctl.io.bvh import clip_text
+
+    orders = {"spine0": "XYZ", "upper_arm_r": "YXZ", "thigh_l": "ZYX"}
+    six = parse_bvh(_clip_text(q, _cmu_names(), unit=0.01, six=True, interleave=True, orders=orders), "six.bvh")
+    ret6 = retarget(six)
+    assert ret6.unit.name == "CENTIMETRE"
+    again6 = parse_bvh(clip_text(six, clip_motion(six, ret6, ret6.angles, np.arange(six.n_frames)), six.frame_time))
+    assert again6.names == six.names and again6.channels == six.channels
+    np.testing.assert_allclose(again6.offsets, six.offsets, rtol=0, atol=1e-6)  # written with 6 decimals
+    assert np.abs(again6.motion - six.motion).max() < 1e-3  # [deg, cm]: the 1e-6 rounding of both files
     # and an elbow abduction the avatar cannot make (the residual) is absent from what is written back
     bent = q.copy()
     swing = {"forearm_r": Rotation.from_euler("x", np.full((12, 1), 25.0), degrees=True)}
@@ -88,7 +100,6 @@ def test_motion_bvh_is_the_clip_itself_where_the_avatar_can_make_it():
     ret2 = retarget(clip2)
     assert ret2.residual_rms_deg()["elbow_r"] > 20.0
     out2 = clip_motion(clip2, ret2, ret2.angles, np.arange(clip2.n_frames))
-    from limbctl.io.bvh import clip_text
 
     again = retarget(parse_bvh(clip_text(clip2, out2, clip2.frame_time), "again.bvh"))
     assert np.degrees(np.abs(again.angles - ret2.angles)).max() < 1e-3
