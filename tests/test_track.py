@@ -234,3 +234,14 @@ def test_compiled_loop_equals_the_python_stepped_one(tmp_path, root):
     for k in ("q", "qd", "excitation", "activation", "torque"):
         np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=0, atol=1e-7, err_msg=k)
     assert np.array_equal(a.saturated, b.saturated)
+
+
+def test_measure_tracks_the_synthetic_clip_within_the_bound():
+    # the bench's clip, shortened: within the muscles' strength, so the issue's 2 deg worst-joint RMS applies
+    from limbctl.experiments import mocap_track as mt
+
+    r = mt.measure(3.0, 30.0, log=lambda m: None)
+    assert r["frames"] == 91 and r["clip_s"] == pytest.approx(3.0, abs=1e-6)
+    assert r["saturated_fraction"] == 0.0
+    assert r["worst_rms_error_deg"] < 2.0  # the issue's bound; measured 0.01 deg (300 s: 0.010)
+    assert r["read_retarget_sample_s"] > 0 and r["wall_s"] > 0 and r["loop"].startswith("compiled")
