@@ -40,8 +40,7 @@ import numpy as np
 from numba import njit
 
 from limbctl.activation import ActivationParams, activation_update
-from limbctl.controller import (Allocation, FeedbackLinearizingController, Linearization, PIDGains, allocate_pair,
-                                holding_activation)
+from limbctl.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, allocate_pair
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
 from limbctl.kernels import borrowed
@@ -179,6 +178,28 @@ def muscle_pairs(params: avatar.AvatarParams):
     return pairs(params)
 
 
+def start_activation(plant: SkeletonPlant, qdd0: np.ndarray) -> np.ndarray:
+    """Activations that give the reference's first acceleration ``qdd0`` [rad/s^2] at the plant's state, one
+    pulling muscle per joint (clipped to [0, 1]).
+
+    :func:`limbctl.controller.holding_activation` with eq. 3's ``v = qdd*(0)`` instead of 0: a clip entered
+    mid-motion starts with the muscles already giving the torque its motion needs, as they would have been
+    had the avatar been following it; from the activations that hold it still, the activation dynamics
+    (at most ``1 - exp(-dt / tau_act)`` = 2.5 % of the way to full per 1 ms period) would saturate the first
+    periods of a moving joint.
+    """
+    n = plant.n_dof
+    gain, passive = plant.muscle_gains()
+    r = plant.moment_arms()
+    T = plant.inverse_dynamics(np.asarray(qdd0, float)) - (r * passive).reshape(n, 2).sum(axis=1)
+    G = (r * gain).reshape(n, 2)
+    a = np.zeros((n, 2))
+    flex = T > 0
+    a[flex, 0] = T[flex] / G[flex, 0]
+    a[~flex, 1] = T[~flex] / G[~flex, 1]
+    return np.clip(np.nan_to_num(a, nan=0.0, posinf=1.0), 0.0, 1.0).reshape(-1)
+
+
 def build(cfg: TrackConfig, ret: Retargeted, samples: ReferenceSamples):
     """Plant and controller at the reference's first pose, holding it: ``(plant, controller, cols)``;
     ``cols`` maps the plant's joints to the retarget's columns (qpos order)."""
@@ -187,7 +208,7 @@ def build(cfg: TrackConfig, ret: Retargeted, samples: ReferenceSamples):
     plant = SkeletonPlant(model, muscle_pairs(params), cfg.curves, ActivationParams(), timestep=cfg.dt)
     cols = np.array([ret.joint_names.index(n) for n in plant.joint_names])
     plant.reset(samples.q[0, cols], samples.qd[0, cols])
-    plant.set_activation(holding_activation(plant))
+    plant.set_activation(start_activation(plant, samples.qdd[0, cols]))
     controller = FeedbackLinearizingController(plant, PIDGains.critically_damped(cfg.wn), cfg.dt, cfg.allocation,
                                                cfg.linearization)
     return plant, controller, cols
