@@ -138,3 +138,52 @@ def test_plant_leaves_the_callers_model_as_it_was():
     assert (model.opt.timestep, model.opt.disableflags) == (timestep, flags)
     assert plant.model.opt.timestep == timestep / 2  # exact: a stored float
     assert plant.model.opt.disableflags != flags
+
+
+def test_core_loop_equals_the_plant_protocol_path():
+    """The avatar through the core loop (compiled, MuJoCo called by symbol) against the Plant-protocol
+    path (:func:`limbctl.simulation.simulate`: the controller's update and the plant's step from Python),
+    with a push and a joint pulse: the same law to rounding."""
+    from limbctl import kernels
+    from limbctl.motion import MotionReference
+    from limbctl.perturbations import Kind, joint_torque_fn, parse
+
+    perts = parse("push:hand_r:0.5:0.2:0,60,0;pulse:0.7:0.05:elbow_flex_r=2", 1.2)
+    cfg = am.config(motion="wave", duration=1.2, perturbations=perts)
+    plant, ctl, motion, ref = am.build(cfg)
+    core = kernels.simulate_skeleton(plant, ctl, ref, 1.2, cfg.dt, perturbations=perts)
+    plant, ctl, motion, ref = am.build(cfg)
+    plant.pushes = tuple(p for p in perts if p.kind is Kind.PUSH)
+    legacy = simulate(plant, ctl, ref, 1.2, cfg.dt, external_torque=joint_torque_fn(perts, plant.joint_names, cfg.dt))
+    # both evaluate eq. 1-5 with the same kernels; the core scales one minimum-jerk profile per segment
+    # where the reference evaluates each joint, and the compiled loop's fast-math reassociates a few sums:
+    # 1e-15 rad of rounding, lifted by the inversion's 1/(1-E) ~ 40 to ~1e-12 in the excitations
+    for f, tol in (("q", 1e-10), ("qd", 1e-8), ("q_ref", 1e-12), ("excitation", 1e-9), ("activation", 1e-10),
+                   ("torque", 1e-6), ("external_torque", 0.0), ("target", 0.0)):
+        np.testing.assert_allclose(getattr(core, f), getattr(legacy, f), rtol=0, atol=tol, err_msg=f)
+    np.testing.assert_array_equal(core.saturated, legacy.saturated)
+    assert np.degrees(np.abs(core.q - legacy.q)).max() < 1e-8  # deg; and the push was felt (see below)
+    assert np.degrees(np.abs(core.q - core.q_ref)).max() > 1.0
+
+
+def test_avatar_on_the_core_loop_in_chunks():
+    """The avatar's Hill pairs as a model of the core loop, stepped in chunks with reference rows
+    computed by the caller (the way a tracker or a server drives it): the whole-body move of
+    the decoupling test tracks within 0.1 deg, and chunks equal one advance to the bit."""
+    from limbctl.control.law import LawParams, LoopResult, MuscleLoop
+
+    model, loop = am.build_core(am.config())
+    i = model.joint_names.index("shoulder_flex_r")
+    start = np.zeros(model.n_c)
+    target = start.copy()
+    target[i] = math.radians(120.0)
+    table = loop.reference_table(MinimumJerk(start, target, 0.6), 999)
+    whole = loop.advance(loop.start(q0=start), table)
+    state = loop.start(q0=start)
+    parts = LoopResult.concatenate([loop.advance(state, table[a:b]) for a, b in ((0, 1), (1, 300), (300, 1000))])
+    for f in ("q", "qd", "excitation", "activation", "force", "torque", "residual"):
+        np.testing.assert_array_equal(getattr(parts, f), getattr(whole, f), err_msg=f)  # same state carried
+    err = np.degrees(np.abs(whole.q - whole.q_ref))
+    assert err.max() < 0.1  # deg, as the Plant-protocol path in test_whole_body_linearization_decouples_joints
+    assert not whole.saturated.any() and np.all(whole.status == 0)
+    assert state.k == 1000 and isinstance(loop.params, LawParams) and isinstance(loop, MuscleLoop)

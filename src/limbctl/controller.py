@@ -132,6 +132,77 @@ SAT_TOL = 1e-12
 
 
 @njit(cache=True, inline="always")
+def pid_acceleration(qr, qdr, qddr, q, qd, z, kp, kd, ki):
+    """Eq. 4: ``v = qdd_r + K_d (qd_r - qd) + K_p (q_r - q) + K_i z`` [rad/s^2] for one joint."""
+    return qddr + kd * (qdr - qd) + kp * (qr - q) + ki * z
+
+
+@njit(cache=True, inline="always")
+def pair_targets(T, g1, g2, a1, a2, ea1, ed1, ea2, ed2, cc=0.0, k_target=0.0, dk1=0.0, dk2=0.0, k0=0.0):
+    """The activations ``(t1, t2)`` a pair must reach after one period to give active torque ``T``
+    (:data:`Allocation.SELECT`: the pulling muscle, Bonnet et al. 2009, lifted along the null space
+    ``(-g2, g1)`` to the co-contraction ``cc`` or the target stiffness ``k_target``).
+
+    Arguments as :func:`allocate_pair`. Returns ``(t1, t2, pull, lifted, unreachable, blocked)``:
+    ``pull`` the pulling muscle (0 none, 1 flexor, 2 extensor); ``lifted`` whether the null-space
+    move was taken; ``blocked`` 1 or 2 when the pulling muscle cannot give force (``g = 0``), else 0.
+    """
+    unreachable = False
+    t1 = a1 * ed1  # activation reached after dt with e = 0
+    t2 = a2 * ed2
+    dT = T - g1 * t1 - g2 * t2
+    pull = 0
+    if dT > 0.0:
+        if g1 <= 1e-12:
+            return t1, t2, 1, False, unreachable, 1
+        t1 += dT / g1
+        pull = 1
+    elif dT < 0.0:
+        if g2 >= -1e-12:
+            return t1, t2, 2, False, unreachable, 2
+        t2 += dT / g2
+        pull = 2
+    if k_target > 0.0:
+        # stiffness is affine in the activations: solve for the null-space amount
+        n1, n2 = -g2, g1
+        m = n1 if n1 > n2 else n2
+        slope = (dk1 * n1 + dk2 * n2) / m if m > 0.0 else 0.0
+        need = k_target - (k0 + dk1 * t1 + dk2 * t2)
+        lam = 0.0
+        # a slope within rounding of zero (antagonists' slopes cancelling) cannot stiffen the joint
+        if slope > 1e-9 * (abs(dk1) + abs(dk2)) + 1e-12 and need >= 0.0:
+            lam = need / slope
+            # no further than full excitation of either muscle can take it this period
+            lam_max = np.inf
+            if n1 > 0.0:
+                lam_max = min(lam_max, (a1 + (1.0 - a1) * (1.0 - ea1) - t1) * m / n1)
+            if n2 > 0.0:
+                lam_max = min(lam_max, (a2 + (1.0 - a2) * (1.0 - ea2) - t2) * m / n2)
+            if lam > lam_max:
+                lam = max(lam_max, 0.0)
+                unreachable = True
+        else:  # below the stiffness the net torque alone gives, or co-contraction cannot stiffen
+            unreachable = abs(need) > 1e-9 * k_target
+    elif cc > 0.0:
+        # the least co-contraction that lifts the less active muscle of the pair to cc
+        lam = 0.0
+        n1, n2 = -g2, g1
+        m = n1 if n1 > n2 else n2
+        if m > 0.0:
+            l1 = (cc - t1) * m / n1 if n1 > 0.0 else 0.0
+            l2 = (cc - t2) * m / n2 if n2 > 0.0 else 0.0
+            lam = max(0.0, max(l1, l2))
+    else:
+        lam = 0.0
+    if lam > 0.0:
+        n1, n2 = -g2, g1
+        m = n1 if n1 > n2 else n2
+        t1 += lam * n1 / m
+        t2 += lam * n2 / m
+    return t1, t2, pull, lam > 0.0, unreachable, 0
+
+
+@njit(cache=True, inline="always")
 def allocate_pair(T, g1, g2, a1, a2, ea1, ed1, ea2, ed2, mode, cc=0.0, k_target=0.0, dk1=0.0, dk2=0.0, k0=0.0):
     """Excitations of one antagonist pair that give active torque ``T`` after one period.
 
@@ -179,57 +250,13 @@ def allocate_pair(T, g1, g2, a1, a2, ea1, ed1, ea2, ed2, mode, cc=0.0, k_target=
         e1 = A1 * rhs / den
         e2 = A2 * rhs / den
     else:
-        t1 = a1 * ed1  # activation reached after dt with e = 0
-        t2 = a2 * ed2
-        dT = T - g1 * t1 - g2 * t2
-        pull = 0
-        if dT > 0.0:
-            if g1 <= 1e-12:
-                return 1.0, 0.0, True, unreachable
-            t1 += dT / g1
-            pull = 1
-        elif dT < 0.0:
-            if g2 >= -1e-12:
-                return 0.0, 1.0, True, unreachable
-            t2 += dT / g2
-            pull = 2
-        if k_target > 0.0:
-            # stiffness is affine in the activations: solve for the null-space amount
-            n1, n2 = -g2, g1
-            m = n1 if n1 > n2 else n2
-            slope = (dk1 * n1 + dk2 * n2) / m if m > 0.0 else 0.0
-            need = k_target - (k0 + dk1 * t1 + dk2 * t2)
-            lam = 0.0
-            # a slope within rounding of zero (antagonists' slopes cancelling) cannot stiffen the joint
-            if slope > 1e-9 * (abs(dk1) + abs(dk2)) + 1e-12 and need >= 0.0:
-                lam = need / slope
-                # no further than full excitation of either muscle can take it this period
-                lam_max = np.inf
-                if n1 > 0.0:
-                    lam_max = min(lam_max, (a1 + (1.0 - a1) * (1.0 - ea1) - t1) * m / n1)
-                if n2 > 0.0:
-                    lam_max = min(lam_max, (a2 + (1.0 - a2) * (1.0 - ea2) - t2) * m / n2)
-                if lam > lam_max:
-                    lam = max(lam_max, 0.0)
-                    unreachable = True
-            else:  # below the stiffness the net torque alone gives, or co-contraction cannot stiffen
-                unreachable = abs(need) > 1e-9 * k_target
-        elif cc > 0.0:
-            # the least co-contraction that lifts the less active muscle of the pair to cc
-            lam = 0.0
-            n1, n2 = -g2, g1
-            m = n1 if n1 > n2 else n2
-            if m > 0.0:
-                l1 = (cc - t1) * m / n1 if n1 > 0.0 else 0.0
-                l2 = (cc - t2) * m / n2 if n2 > 0.0 else 0.0
-                lam = max(0.0, max(l1, l2))
-        else:
-            lam = 0.0
-        if lam > 0.0:
-            n1, n2 = -g2, g1
-            m = n1 if n1 > n2 else n2
-            t1 += lam * n1 / m
-            t2 += lam * n2 / m
+        t1, t2, pull, lifted, unreachable, blocked = pair_targets(T, g1, g2, a1, a2, ea1, ed1, ea2, ed2, cc,
+                                                                  k_target, dk1, dk2, k0)
+        if blocked == 1:
+            return 1.0, 0.0, True, unreachable
+        if blocked == 2:
+            return 0.0, 1.0, True, unreachable
+        if lifted:
             e1 = excitation_update(a1, t1, ea1, ed1)
             e2 = excitation_update(a2, t2, ea2, ed2)
         else:
@@ -244,17 +271,52 @@ def allocate_pair(T, g1, g2, a1, a2, ea1, ed1, ea2, ed2, mode, cc=0.0, k_target=
     return e1, e2, sat, unreachable
 
 
-@njit(cache=True)
-def allocate_pairs(T, G, A, EA, ED, mode, CC, KT, DK, K0, e_out, sat_out, unreach_out):
-    """:func:`allocate_pair` over ``n`` joints or limbs.
+@njit(cache=True, inline="always")
+def pair_excitations(tau, r1, r2, g1, g2, fp1, fp2, a1, a2, ea1, ed1, ea2, ed2, mode, cc=0.0, k_target=0.0,
+                     dk1=0.0, dk2=0.0, k0=0.0):
+    """Eq. 3 for one joint's pair, the pair law's allocation: the active torque
+    ``T = tau - (r1 fp1 + r2 fp2)`` the fibers must give (``tau``: the rigid-body torque of the PID's
+    acceleration [N m]; ``r``: moment arms [m]; ``g``, ``fp``: force per activation and passive force
+    [N] at the state the muscles are inverted at), shared by :func:`allocate_pair` with torque per
+    activation ``r g``. Returns ``(e1, e2, saturated, unreachable, T)``. Every pair path calls it: the
+    controller (:func:`pair_law_batch`), the elbow's compiled loops (:func:`limbctl.kernels.control_limb`)
+    and the core's Hill-pair law (:func:`limbctl.control.law.pair_law_period`)."""
+    T = tau - (r1 * fp1 + r2 * fp2)
+    e1, e2, sat, unreach = allocate_pair(T, r1 * g1, r2 * g2, a1, a2, ea1, ed1, ea2, ed2, mode, cc, k_target,
+                                         dk1, dk2, k0)
+    return e1, e2, sat, unreach, T
 
-    Shapes: ``T, CC, KT, K0`` ``(n,)``; ``G, A, EA, ED, DK, e_out`` ``(n, 2)``;
+
+@njit(cache=True)
+def pair_law_batch(tau, R, G, FP, A, EA, ED, mode, CC, KT, DK, K0, err, dt, z, e_out, sat_out, unreach_out):
+    """:func:`pair_excitations` over ``n`` joints, and the conditional integration of the PID
+    (``z += err dt`` where no excitation saturated; Astrom & Hagglund 2006, sec. 3.5).
+
+    Shapes: ``tau, CC, KT, K0, err, z`` ``(n,)``; ``R, G, FP, A, EA, ED, DK, e_out`` ``(n, 2)``;
     ``sat_out, unreach_out`` ``(n,)`` bool.
     """
+    for i in range(tau.shape[0]):
+        e1, e2, s, u, _ = pair_excitations(tau[i], R[i, 0], R[i, 1], G[i, 0], G[i, 1], FP[i, 0], FP[i, 1], A[i, 0],
+                                           A[i, 1], EA[i, 0], ED[i, 0], EA[i, 1], ED[i, 1], mode, CC[i], KT[i],
+                                           DK[i, 0], DK[i, 1], K0[i])
+        e_out[i, 0], e_out[i, 1], sat_out[i], unreach_out[i] = e1, e2, s, u
+        if not s:
+            z[i] += err[i] * dt
+
+
+@njit(cache=True)
+def hold_pairs_kernel(T, G, cc, out):
+    """The activations ``out`` ``(n, 2)`` that give active torques ``T`` ``(n,)`` at once: :func:`pair_targets`
+    from relaxed muscles (``a = 0``) with torque per activation ``G`` ``(n, 2)`` and co-contraction
+    ``cc`` ``(n,)``. Returns the first joint that cannot be held (its pulling muscle gives no force,
+    or it needs activation > 1, or a non-finite one), or -1."""
+    bad = -1
     for i in range(T.shape[0]):
-        e_out[i, 0], e_out[i, 1], sat_out[i], unreach_out[i] = allocate_pair(
-            T[i], G[i, 0], G[i, 1], A[i, 0], A[i, 1], EA[i, 0], ED[i, 0], EA[i, 1], ED[i, 1], mode,
-            CC[i], KT[i], DK[i, 0], DK[i, 1], K0[i])
+        t1, t2, _, _, _, blocked = pair_targets(T[i], G[i, 0], G[i, 1], 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, cc[i])
+        out[i, 0], out[i, 1] = t1, t2
+        if bad < 0 and (blocked != 0 or not (t1 <= 1.0 and t2 <= 1.0)):
+            bad = i
+    return bad
 
 
 @dataclass
@@ -348,8 +410,8 @@ class FeedbackLinearizingController:
         g = self.gains
         n = self.n_dof
         err = np.asarray(q_r, float) - plant.q
-        v = np.asarray(qdd_r, float) + g.kd * (np.asarray(qd_r, float) - plant.qd) + g.kp * err
-        v = v + g.ki * self.integral
+        v = pid_acceleration(np.asarray(q_r, float), np.asarray(qd_r, float), np.asarray(qdd_r, float), plant.q,
+                             plant.qd, self.integral, g.kp, g.kd, g.ki)
         tau = plant.inverse_dynamics(v)
         # the state the muscle model is inverted at (None: the plant's own)
         at = (None, None, None)
@@ -358,9 +420,7 @@ class FeedbackLinearizingController:
                 self.planned_anchors = getattr(plant, "anchors", None)
             at = (np.asarray(q_r, float), np.asarray(qd_r, float), self.planned_anchors)
         gain, passive = plant.muscle_gains(*at)
-        r = plant.moment_arms()
-        T = tau - (r * passive).reshape(n, 2).sum(axis=1)
-        G = (r * gain).reshape(n, 2)
+        R = plant.moment_arms().reshape(n, 2)
         EA = np.exp(-self.dt / plant.tau_act).reshape(n, 2)
         ED = np.exp(-self.dt / plant.tau_deact).reshape(n, 2)
         A = plant.activation.reshape(n, 2)
@@ -369,10 +429,10 @@ class FeedbackLinearizingController:
             DK = DK.reshape(n, 2)
         else:
             DK, K0 = self._zero2, self._zero2[:, 0]
-        allocate_pairs(T, G, A, EA, ED, int(self.allocation), self.cocontraction, self.stiffness, DK, K0,
-                       self._e, self._sat, self._unreach)
-        # conditional integration: saturated joints do not wind up
-        self.integral += np.where(self._sat, 0.0, err * self.dt)
+        # eq. 3 per pair and the conditional integration (saturated joints do not wind up)
+        pair_law_batch(np.ascontiguousarray(tau, dtype=float), R, gain.reshape(n, 2), passive.reshape(n, 2), A, EA,
+                       ED, int(self.allocation), self.cocontraction, self.stiffness, DK, K0, err, self.dt,
+                       self.integral, self._e, self._sat, self._unreach)
         if self.linearization is Linearization.PLANNED and self.planned_anchors is not None:
             plant.advance_anchors(self.planned_anchors, at[0], self.dt)
         return ControlOutput(self._e.reshape(-1).copy(), self._sat.copy(), v, self._unreach.copy())
@@ -392,18 +452,30 @@ def holding_activation(plant, cocontraction=0.0) -> np.ndarray:
     gain, passive = plant.muscle_gains()
     r = plant.moment_arms()
     T = plant.inverse_dynamics(np.zeros(n)) - (r * passive).reshape(n, 2).sum(axis=1)
-    G = (r * gain).reshape(n, 2)
-    a = np.zeros((n, 2))
-    flex = T > 0
-    a[flex, 0] = T[flex] / G[flex, 0]
-    a[~flex, 1] = T[~flex] / G[~flex, 1]
-    cc = np.broadcast_to(np.asarray(cocontraction, float), (n,))
-    if np.any(cc > 0):
-        nul = np.column_stack([-G[:, 1], G[:, 0]])
-        nul /= nul.max(axis=1, keepdims=True)
-        lam = np.maximum(0.0, ((cc[:, None] - a) / nul).max(axis=1))
-        a += lam[:, None] * nul
-    if np.any(a > 1.0) or not np.all(np.isfinite(a)):
-        bad = int(np.argmax(np.where(np.isfinite(a), a, np.inf).max(axis=1)))
+    return _hold(T, (r * gain).reshape(n, 2), cocontraction)
+
+
+def hold_pairs(model, d, muscles, cocontraction=0.0) -> np.ndarray:
+    """:func:`holding_activation` for a :class:`limbctl.plants.hill_pairs.HillPairs` model at the state
+    ``d`` (``mj_step1`` current) with muscle state ``muscles``: flat ``(2 n,)``."""
+    from limbctl.muscle import PR_R1, PR_R2, pair_terms_batch
+
+    n = model.n_c
+    gain, passive = np.empty((n, 2)), np.empty((n, 2))
+    pair_terms_batch(np.ascontiguousarray(d.qpos[model.qadr]), np.ascontiguousarray(d.qvel[model.dadr]), model.P,
+                     muscles.la, gain, passive)
+    r = model.P[:, [PR_R1, PR_R2]]
+    T = (d.qfrc_bias - d.qfrc_passive)[model.dadr] - (r * passive).sum(axis=1)
+    return _hold(T, r * gain, cocontraction)
+
+
+def _hold(T, G, cocontraction) -> np.ndarray:
+    """The pulling muscle of each pair giving ``T`` ``(n,)`` with torque per activation ``G`` ``(n, 2)``
+    (:func:`hold_pairs_kernel`: the pair law's own targets)."""
+    n = T.shape[0]
+    a = np.empty((n, 2))
+    cc = np.ascontiguousarray(np.broadcast_to(np.asarray(cocontraction, float), (n,)))
+    bad = hold_pairs_kernel(np.ascontiguousarray(T, dtype=float), np.ascontiguousarray(G, dtype=float), cc, a)
+    if bad >= 0:
         raise LimbctlError(f"joint {bad} cannot be held in this pose: it needs activation > 1")
     return a.reshape(-1)

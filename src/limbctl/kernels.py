@@ -10,6 +10,10 @@ compiled code. Tests check both paths agree to rounding.
 Two forms: :func:`run_single` records every control instant of one limb;
 :func:`run_batch` advances ``n`` independent limbs (own parameters, gains and
 targets) and returns their final states.
+
+The avatar has no loop of its own here: :func:`simulate_skeleton` runs the pose FSM
+in Python and each of its segments through the core loop
+(:class:`limbctl.control.law.MuscleLoop` on :class:`limbctl.plants.hill_pairs.HillPairs`).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from numba import carray, njit, types
 from numba.extending import intrinsic
 
 from limbctl.activation import activation_update
-from limbctl.controller import Linearization, allocate_pair
+from limbctl.controller import Linearization, pair_excitations, pid_acceleration
 from limbctl.limb import (
     P_INERTIA,
     P_TAU_ACT,
@@ -30,26 +34,24 @@ from limbctl.limb import (
     gravity_torque,
     step_limb,
 )
-from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
 from limbctl.muscle import (
-    FAST,
     PR_R1,
     PR_R2,
     PR_SRS_1,
     PR_SRS_2,
     anchor_update,
-    anchors_update,
     fiber_lengths,
-    pair_stiffness_terms,
     pair_terms,
 )
-from limbctl.skeleton import DIV_OK, mujoco_log_off, pair_torques_at, state_check
 from limbctl.targets import REF_MINJERK, reference_point
 
 
 @njit(cache=True, inline="always")
 def control_limb(q, qd, a1, a2, la1, la2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode):
-    """One update of the feedback-linearizing PID for one elbow (as :class:`~limbctl.controller.FeedbackLinearizingController`).
+    """One update of the feedback-linearizing PID for one elbow: the pair law
+    (:func:`limbctl.controller.pid_acceleration`, the elbow's rigid-body torque ``I v - g(q)``,
+    :func:`limbctl.controller.pair_excitations`), as :class:`~limbctl.controller.FeedbackLinearizingController`
+    and the core's Hill-pair law call it.
 
     Returns ``(e1, e2, saturated, err, g1, g2, fp1, fp2, grav)``: the
     excitations, the saturation flag, the angle error [rad] for the
@@ -57,12 +59,11 @@ def control_limb(q, qd, a1, a2, la1, la2, z, qr, qdr, qddr, p, kp, kd, ki, ea, e
     by the Euler step).
     """
     err = qr - q
-    v = qddr + kd * (qdr - qd) + kp * err + ki * z
+    v = pid_acceleration(qr, qdr, qddr, q, qd, z, kp, kd, ki)
     grav = gravity_torque(q, p)
     tau = p[P_INERTIA] * v - grav
     g1, g2, fp1, fp2 = pair_terms(q, qd, p, la1, la2)
-    T = tau - (p[PR_R1] * fp1 + p[PR_R2] * fp2)
-    e1, e2, sat, _ = allocate_pair(T, p[PR_R1] * g1, p[PR_R2] * g2, a1, a2, ea, ed, ea, ed, mode)
+    e1, e2, sat, _, _ = pair_excitations(tau, p[PR_R1], p[PR_R2], g1, g2, fp1, fp2, a1, a2, ea, ed, ea, ed, mode)
     return e1, e2, sat, err, g1, g2, fp1, fp2, grav
 
 
@@ -206,137 +207,12 @@ def run_batch(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, n_sub,
     return bad
 
 
-# --- the articulated avatar (limbctl.skeleton.SkeletonPlant) in one compiled loop ------------
-
-@njit(cache=True, fastmath=FAST)
-def run_skeleton(ma, da, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied,
-                 qadr, dadr, P, EA, ED, TA, TD, A, LA, LAP, Z, CC, KT, gains, seg_start, seg_target, move, t_phase,
-                 k0, k1, k_last, dt, n_sub, mode, planned, PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1, xfrc, ext_tau, Mv,
-                 vfull, rec_q, rec_qd, rec_qr, rec_qdr, rec_qddr, rec_e, rec_a, rec_f, rec_tau, rec_sat, rec_unreach,
-                 jrange, warn, lastinfo, warn0, status):
-    """Control periods ``k0 .. k1-1`` of a :class:`~limbctl.skeleton.SkeletonPlant` under the
-    feedback-linearizing PID, toward one minimum-jerk segment of a motion.
-
-    The same steps as :meth:`FeedbackLinearizingController.update` and
-    :meth:`SkeletonPlant.step`, with MuJoCo's C functions (:mod:`limbctl.mjlib`)
-    called with the raw ``MjModel``/``MjData`` addresses ``ma, da``: ``mj_step1``
-    has run for the current state on entry and on exit. ``A`` (activations
-    ``(n, 2)``), ``LA`` (short-range reference lengths ``(n, 2)``) and ``Z``
-    (PID integrals ``(n,)``) are updated in place; ``CC``, ``KT`` ``(n,)`` are each joint's co-contraction
-    and target stiffness (:func:`limbctl.controller.allocate_pair`). ``planned``:
-    invert the muscles at the reference state, not the measured one
-    (:attr:`limbctl.controller.Linearization.PLANNED`), with the controller's
-    short-range reference lengths ``LAP`` ``(n, 2)``, advanced along the
-    reference in place.
-    Perturbations, held over whole control periods: joint torques ``PT``
-    [N m] on joints ``PJ`` for periods ``[PJ0, PJ1)``, and forces ``PF``
-    ``(m, 3)`` [N] on bodies ``PB`` for periods ``[PB0, PB1)`` (summed into
-    ``xfrc``, MuJoCo's ``xfrc_applied``); ``ext_tau`` ``(N+1, n)`` records the
-    joint ones. row ``k`` of each ``rec_*``
-    array is written as :func:`limbctl.simulation.simulate` records it, and
-    the instant ``k_last`` is recorded but not stepped.
-    After every period the state is checked (:func:`limbctl.skeleton.state_check`:
-    MuJoCo's warning counters ``warn``, ``lastinfo`` against ``warn0``, finiteness,
-    and bounds on speed and on the joint ranges ``jrange`` ``(n, 2)`` [rad]).
-    Returns -1, or the first step whose state failed, with ``status`` ``(2,)``
-    set to the check's ``(cause, index)``.
-    """
-    P = borrowed(P)
-    n = P.shape[0]
-    kp, kd, ki = gains[0], gains[1], gains[2]
-    q = np.empty(n)
-    qd = np.empty(n)
-    q0 = np.empty(n)
-    E = np.empty((n, 2))
-    force = np.empty((n, 2))
-    tau_m = np.empty(n)
-    h = dt / n_sub
-    for k in range(k0, k1):
-        t = k * dt
-        for j in range(n):
-            q[j] = qpos[qadr[j]]
-            qd[j] = qvel[dadr[j]]
-            ext_tau[k, j] = 0.0
-        for i in range(PJ.shape[0]):
-            if PJ0[i] <= k < PJ1[i]:
-                ext_tau[k, PJ[i]] += PT[i]
-        for i in range(PB.shape[0]):
-            for c in range(3):
-                xfrc[PB[i], c] = 0.0
-        for i in range(PB.shape[0]):
-            if PB0[i] <= k < PB1[i]:
-                for c in range(3):
-                    xfrc[PB[i], c] += PF[i, c]
-        # every joint shares the segment's normalized minimum-jerk profile (0 -> 1)
-        y, yd, ydd = reference_point(REF_MINJERK, 0.0, 1.0, move, t - t_phase)
-        for j in range(n):
-            D = seg_target[j] - seg_start[j]
-            qr, qdr, qddr = seg_start[j] + D * y, D * yd, D * ydd
-            rec_qr[k, j], rec_qdr[k, j], rec_qddr[k, j] = qr, qdr, qddr
-            err = qr - q[j]
-            vfull[dadr[j]] = qddr + kd * (qdr - qd[j]) + kp * err + ki * Z[j]
-            rec_q[k, j], rec_qd[k, j] = q[j], qd[j]
-        mj_mulM(ma, da, Mv.ctypes.data, vfull.ctypes.data)
-        for j in range(n):
-            p = P[j]
-            d = dadr[j]
-            tau = Mv[d] + qfrc_bias[d] - qfrc_passive[d]
-            g1, g2, fp1, fp2 = pair_terms(q[j], qd[j], p, LA[j, 0], LA[j, 1])  # the muscles as they are
-            # the state the controller inverts them at (Linearization): measured, or the reference
-            if planned:
-                qc, qdc, la1, la2 = rec_qr[k, j], rec_qdr[k, j], LAP[j, 0], LAP[j, 1]
-                c1, c2, cp1, cp2 = pair_terms(qc, qdc, p, la1, la2)
-            else:
-                qc, qdc, la1, la2 = q[j], qd[j], LA[j, 0], LA[j, 1]
-                c1, c2, cp1, cp2 = g1, g2, fp1, fp2
-            T = tau - (p[PR_R1] * cp1 + p[PR_R2] * cp2)
-            dk1, dk2, k0 = 0.0, 0.0, 0.0
-            if KT[j] > 0.0:
-                dk1, dk2, k0 = pair_stiffness_terms(qc, qdc, p, la1, la2)
-            e1, e2, sat, unreach = allocate_pair(T, p[PR_R1] * c1, p[PR_R2] * c2, A[j, 0], A[j, 1], EA[j, 0],
-                                                 ED[j, 0], EA[j, 1], ED[j, 1], mode, CC[j], KT[j], dk1, dk2, k0)
-            rec_unreach[k, j] = unreach
-            E[j, 0], E[j, 1] = e1, e2
-            f1 = fp1 + A[j, 0] * g1
-            f2 = fp2 + A[j, 1] * g2
-            force[j, 0], force[j, 1] = f1, f2
-            rec_e[k, 2 * j], rec_e[k, 2 * j + 1] = e1, e2
-            rec_a[k, 2 * j], rec_a[k, 2 * j + 1] = A[j, 0], A[j, 1]
-            rec_f[k, 2 * j], rec_f[k, 2 * j + 1] = f1, f2
-            tau_m[j] = p[PR_R1] * f1 + p[PR_R2] * f2
-            rec_tau[k, j] = tau_m[j]
-            rec_sat[k, j] = sat
-            if not sat:
-                Z[j] += (rec_qr[k, j] - q[j]) * dt
-        if k == k_last:
-            break
-        q0[:] = q
-        for s in range(n_sub):
-            if s > 0:  # at s = 0 the forces are the ones just recorded (same state, a(0) = A)
-                pair_torques_at(q, qd, A, E, s * h, TA, TD, P, LA, force, tau_m)
-            for j in range(n):
-                qfrc_applied[dadr[j]] = tau_m[j] + ext_tau[k, j]
-            mj_step2(ma, da)
-            mj_step1(ma, da)
-            if s + 1 < n_sub:
-                for j in range(n):
-                    q[j] = qpos[qadr[j]]
-                    qd[j] = qvel[dadr[j]]
-        anchors_update(q0, P, LA, dt)
-        if planned:
-            anchors_update(rec_qr[k], P, LAP, dt)
-        for j in range(n):
-            A[j, 0] = activation_update(A[j, 0], E[j, 0], EA[j, 0], ED[j, 0])
-            A[j, 1] = activation_update(A[j, 1], E[j, 1], EA[j, 1], ED[j, 1])
-        cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
-        if cause != DIV_OK:
-            status[0], status[1] = cause, index
-            return k + 1
-    return -1
-
+# --- the articulated avatar (limbctl.skeleton.SkeletonPlant) through the core loop -----------
 
 def perturbation_tables(perturbations, plant, dt: float):
-    """Arrays of :func:`run_skeleton` for joint torques and body pushes (periods of ``dt`` [s])."""
+    """Joint torque pulses and body pushes as period tables (periods of ``dt`` [s]), names checked:
+    ``(PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1)``: joint index, torque [N m], first and end period of each
+    pulse; body id, force ``(3,)`` [N], first and end period of each push."""
     import mujoco
 
     from limbctl.errors import LimbctlError
@@ -347,7 +223,7 @@ def perturbation_tables(perturbations, plant, dt: float):
     names = plant.joint_names
     PJ = np.array([names.index(p.joint) if p.joint in names else -1 for p in joints], dtype=np.int64)
     if np.any(PJ < 0) or any(p.joint is None for p in joints):
-        raise LimbctlError(f"--perturb: a joint torque on the avatar must name its joint (JOINT=TORQUE); "
+        raise LimbctlError(f"perturbation: a joint torque on the avatar must name its joint (JOINT=TORQUE); "
                            f"allowed: {', '.join(names)}")
     PT = np.array([p.torque for p in joints], dtype=float)
     big = np.iinfo(np.int64).max
@@ -356,11 +232,43 @@ def perturbation_tables(perturbations, plant, dt: float):
     PB = np.array([mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_BODY, p.body) for p in pushes], dtype=np.int64)
     if np.any(PB <= 0):
         bodies = [plant.model.body(i).name for i in range(1, plant.model.nbody)]
-        raise LimbctlError(f"--perturb: unknown body in a push; allowed: {', '.join(bodies)}")
+        raise LimbctlError(f"perturbation: unknown body in a push; allowed: {', '.join(bodies)}")
     PF = np.array([p.force for p in pushes], dtype=float).reshape(-1, 3)
     PB0 = np.array([p.steps(dt)[0] for p in pushes], dtype=np.int64)
     PB1 = np.array([min(p.steps(dt)[1], big) for p in pushes], dtype=np.int64)
     return PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1
+
+
+def perturbation_rows(tables, k0: int, k1: int, n: int, nbody: int):
+    """Periods ``k0 .. k1-1`` of :func:`perturbation_tables`: joint torques ``(k1-k0, n)`` [N m] (in the
+    joints' order; summed where pulses overlap) and body wrenches ``(k1-k0, nbody, 6)`` (MuJoCo's
+    ``xfrc_applied``), or ``None`` for the latter when there are no pushes."""
+    PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1 = tables
+    ks = np.arange(k0, k1)
+    ext = np.zeros((ks.size, n))
+    for i in range(PJ.shape[0]):
+        ext[(ks >= PJ0[i]) & (ks < PJ1[i]), PJ[i]] += PT[i]
+    xfrc = None
+    if PB.shape[0]:
+        xfrc = np.zeros((ks.size, nbody, 6))
+        for i in range(PB.shape[0]):
+            xfrc[(ks >= PB0[i]) & (ks < PB1[i]), PB[i], :3] += PF[i]
+    return ext, xfrc
+
+
+@njit(cache=True)
+def segment_rows(seg_start, seg_target, move, t_phase, k0, k1, dt, out):
+    """Reference rows ``(q*, qd*, qdd*)`` of one FSM segment for periods ``k0 .. k1-1`` into ``out``
+    ``(k1-k0, 3, n)``: every joint scales the segment's normalized minimum-jerk profile (0 -> 1,
+    :func:`limbctl.targets.reference_point`) from ``seg_start`` to ``seg_target`` [rad] over ``move`` [s]."""
+    n = seg_start.shape[0]
+    for k in range(k0, k1):
+        y, yd, ydd = reference_point(REF_MINJERK, 0.0, 1.0, move, k * dt - t_phase)
+        for j in range(n):
+            D = seg_target[j] - seg_start[j]
+            out[k - k0, 0, j] = seg_start[j] + D * y
+            out[k - k0, 1, j] = D * yd
+            out[k - k0, 2, j] = D * ydd
 
 
 def _record_buffers(out, N: int, n: int, nm: int):
@@ -373,12 +281,13 @@ def _record_buffers(out, N: int, n: int, nm: int):
         rec.update({k: np.empty((N + 1, nm)) for k in ("e", "a", "f")})
         rec["sat"] = np.empty((N + 1, n), dtype=np.bool_)
         rec["unreach"] = np.empty((N + 1, n), dtype=np.bool_)
+        rec["t"] = np.empty(N + 1)
         return rec
     rec = {"q": out.q, "qd": out.qd, "qr": out.q_ref, "qdr": out.qd_ref, "qddr": out.qdd_ref, "tau": out.torque,
            "target": out.target, "ext": out.external_torque, "e": out.excitation, "a": out.activation,
-           "f": out.force, "sat": out.saturated, "unreach": out.stiffness_unreachable}
+           "f": out.force, "sat": out.saturated, "unreach": out.stiffness_unreachable, "t": out.t}
     for k, a in rec.items():
-        want = (N + 1, nm if k in ("e", "a", "f") else n)
+        want = (N + 1,) if k == "t" else (N + 1, nm if k in ("e", "a", "f") else n)
         kind = np.bool_ if k in ("sat", "unreach") else np.float64
         if a is None or a.shape != want or a.dtype != kind or not a.flags.c_contiguous or not a.flags.writeable:
             raise LimbctlError(f"out: a result of {N + 1} instants, {n} joints and {nm} muscles is needed "
@@ -387,30 +296,34 @@ def _record_buffers(out, N: int, n: int, nm: int):
 
 
 def simulate_skeleton(plant, controller, reference, duration: float, dt: float, joint_names=None,
-                      muscle_names=None, perturbations=(), progress: bool = False, meta=None, out=None):
+                      muscle_names=None, perturbations=(), progress: bool = False, meta=None, out=None,
+                      compiled: bool = True):
     """:func:`limbctl.simulation.simulate` for a :class:`~limbctl.skeleton.SkeletonPlant` and a
-    :class:`~limbctl.motion.MotionReference`, with the control loop compiled (:func:`run_skeleton`).
+    :class:`~limbctl.motion.MotionReference`, through the core loop (:class:`limbctl.control.law.MuscleLoop`
+    on the plant's :class:`~limbctl.plants.hill_pairs.HillPairs`), compiled or Python-stepped.
 
-    The FSM stays in Python and is the same: the compiled loop runs each
-    segment up to the first instant where :func:`limbctl.fsm.next_phase` could
-    change phase (``move + hold`` into the phase); from there the FSM is asked
-    at every instant, exactly as the Python loop does. Results equal
-    :func:`~limbctl.simulation.simulate`'s to rounding (tested).
+    The plant's state (``data``, activations, short-range reference lengths) and the controller's
+    (PID integrals, co-contraction and stiffness targets, planned reference lengths) are the loop
+    state's arrays, advanced in place. The FSM stays in Python: each segment is one
+    :meth:`~limbctl.control.law.MuscleLoop.advance` up to the first instant where
+    :func:`limbctl.fsm.next_phase` could change phase (``move + hold`` into the phase); from there
+    the FSM is asked at every instant. A reference with a ``stiffness`` attribute (the motion's
+    per-pose joint stiffness) sets the stiffness targets at each segment.
 
-    ``perturbations``: :class:`limbctl.perturbations.Perturbation` (joint torques and body pushes).
-    A reference with a ``stiffness`` attribute (the motion's per-pose joint
-    stiffness) sets the controller's targets at each segment.
+    ``perturbations``: :class:`limbctl.perturbations.Perturbation` (joint torques as external
+    generalized forces, body pushes as MuJoCo ``xfrc_applied``), held over whole periods.
 
-    ``out``: a :class:`~limbctl.simulation.SimResult` of an earlier run of the
-    same length and model, whose arrays this run writes over (and the result
-    returned shares). A host that runs the avatar again and again records
-    into memory it already has: the first write to fresh memory costs a page
-    fault per 4 KiB, which on a VM is a large part of a 25-DOF step (see
-    ``limbctl bench``).
+    ``out``: a :class:`~limbctl.simulation.SimResult` of an earlier run of the same length and model,
+    whose arrays this run writes over (and the result returned shares). A host that runs the avatar
+    again and again records into memory it already has: the first write to fresh memory costs a page
+    fault per 4 KiB, which on a VM is a large part of a 25-DOF step (see ``limbctl bench``).
     """
     from tqdm import tqdm
 
+    from limbctl.control.law import LawParams, LoopResult, LoopState, MuscleLoop
     from limbctl.errors import LimbctlError, check_positive
+    from limbctl.fsm import END
+    from limbctl.plants.hill_pairs import PairState
     from limbctl.simulation import SimResult, check_record_size
 
     check_positive("duration", duration, "s")
@@ -425,78 +338,72 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
         raise LimbctlError(f"duration ({duration:g} s) must be a whole number (>= 1) of control periods dt ({dt:g} s)")
     if out is None:
         check_record_size(N, dt, n, nm)
+    tables = perturbation_tables(perturbations, plant, dt)
+    perturbed = tables[0].shape[0] + tables[4].shape[0] > 0
     rec = _record_buffers(out, N, n, nm)
-    g = controller.gains
-    gains = np.array([g.kp, g.kd, g.ki])
-    EA = np.exp(-dt / plant.tau_act).reshape(n, 2)
-    ED = np.exp(-dt / plant.tau_deact).reshape(n, 2)
-    TA = plant.tau_act.reshape(n, 2).copy()
-    TD = plant.tau_deact.reshape(n, 2).copy()
-    A = plant.activation.reshape(n, 2).copy()
-    LA = plant._la
+    model = plant.pairs_model()
+    loop = MuscleLoop(model, LawParams(dt=dt, pid=controller.gains, pair_allocation=controller.allocation,
+                                       linearization=controller.linearization))
     planned = controller.linearization is Linearization.PLANNED
     if planned and controller.planned_anchors is None:
         controller.planned_anchors = plant.anchors
-    LAP = controller.planned_anchors if planned else np.zeros((n, 2))
-    Z = controller.integral
-    PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1 = perturbation_tables(perturbations, plant, dt)
-    Mv = np.zeros(m.nv)
-    vfull = np.zeros(m.nv)
+    mus = plant.muscle_state
+    state = LoopState(d=d, z=controller.integral, x=np.zeros(0), work=np.zeros(0), k=0, dt=dt,
+                      muscles=PairState(a=mus.a, la=mus.la, la_planned=controller.planned_anchors if planned else None),
+                      cocontraction=controller.cocontraction, stiffness=controller.stiffness)
+    status = np.zeros(N + 1, np.int8)
+    resid = np.empty((N + 1, n))
     phases = reference.motion.phases
-    warn, lastinfo = d.warning.number, d.warning.lastinfo
-    warn0 = warn.copy()
-    status = np.zeros(2, dtype=np.int64)
-    jrange = np.ascontiguousarray(plant.joint_range)
+    ref_buf = np.empty((0, 3, n))
     bar = tqdm(total=N + 1, disable=not progress, unit="step", desc="simulate", leave=False)
-    with mujoco_log_off():
-        _segments(plant, controller, reference, N, dt, n_sub, rec, gains, EA, ED, TA, TD, A, LA, LAP, planned, Z,
-                  PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1, Mv, vfull, jrange, warn, lastinfo, warn0, status, phases, bar)
-    bar.close()
-    plant.set_activation(A.reshape(-1))
+    names = tuple(joint_names or plant.joint_names)
+    try:
+        k = 0
+        while k <= N:
+            reference.update(k * dt, plant.q)
+            p = phases[reference.phase]
+            ready = reference.t_phase + p.move + p.hold  # next_phase cannot move on before this time
+            k_ready = int(np.ceil(ready / dt - 1e-9))
+            if p.next == END:
+                k_ready = N + 1  # the last pose is held to the end: no transition to wait for
+            k_end = min(max(k_ready, k + 1), N + 1)
+            final = k_end == N + 1
+            rec["target"][k:k_end] = p.target
+            if getattr(reference, "stiffness", None) is not None:
+                controller.stiffness[:] = reference.stiffness
+            if ref_buf.shape[0] < k_end - k:
+                ref_buf = np.empty((k_end - k, 3, n))
+            rows = ref_buf[:k_end - k]
+            segment_rows(reference.seg_start, p.target, p.move, reference.t_phase, k, k_end, dt, rows)
+            n_step = k_end - k - (1 if final else 0)
+            qfrc = xfrc = None
+            if perturbed:
+                ext, xfrc = perturbation_rows(tables, k, k_end, n, m.nbody)
+                rec["ext"][k:k_end] = ext
+                if tables[0].shape[0]:
+                    qfrc = np.zeros((n_step, m.nv))
+                    qfrc[:, plant.dadr] = ext[:n_step]
+            else:
+                rec["ext"][k:k_end] = 0.0
+            view = LoopResult(t=rec["t"][k:k_end], q=rec["q"][k:k_end], qd=rec["qd"][k:k_end],
+                              q_ref=rec["qr"][k:k_end], qd_ref=rec["qdr"][k:k_end], qdd_ref=rec["qddr"][k:k_end],
+                              excitation=rec["e"][k:k_end], activation=rec["a"][k:k_end], force=rec["f"][k:k_end],
+                              status=status[k:k_end], residual=resid[k:k_end], joint_names=names,
+                              muscle_names=(), torque=rec["tau"][k:k_end], saturated=rec["sat"][k:k_end],
+                              stiffness_unreachable=rec["unreach"][k:k_end])
+            state.k = k
+            loop.advance(state, rows, xfrc=None if xfrc is None else xfrc[:n_step], qfrc=qfrc, compiled=compiled,
+                         final=final, out=view)
+            bar.update(k_end - k)
+            k = k_end
+    finally:
+        bar.close()
     return SimResult(
-        t=np.arange(N + 1) * dt, q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
+        t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
         target=rec["target"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
         external_torque=rec["ext"], saturated=rec["sat"],
-        joint_names=tuple(joint_names or plant.joint_names), muscle_names=tuple(muscle_names or []),
+        joint_names=names, muscle_names=tuple(muscle_names or []),
         meta=dict(meta or {}), stiffness_unreachable=rec["unreach"])
-
-
-def _segments(plant, controller, reference, N, dt, n_sub, rec, gains, EA, ED, TA, TD, A, LA, LAP, planned, Z,
-              PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1, Mv, vfull, jrange, warn, lastinfo, warn0, status, phases, bar):
-    """:func:`simulate_skeleton`'s loop over the motion's segments (the FSM in Python)."""
-    from limbctl.errors import SimulationDiverged, diverged_message
-    from limbctl.fsm import END
-    from limbctl.skeleton import divergence_cause
-
-    m, d = plant.model, plant.data
-    k = 0
-    while k <= N:
-        reference.update(k * dt, plant.q)
-        p = phases[reference.phase]
-        ready = reference.t_phase + p.move + p.hold  # next_phase cannot move on before this time
-        k_ready = int(np.ceil(ready / dt - 1e-9))
-        if p.next == END:
-            k_ready = N + 1  # the last pose is held to the end: no transition to wait for
-        k_end = min(max(k_ready, k + 1), N + 1)
-        rec["target"][k:k_end] = p.target
-        if getattr(reference, "stiffness", None) is not None:
-            controller.stiffness[:] = reference.stiffness
-        bad = run_skeleton(
-            m._address, d._address, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, d.qfrc_applied,
-            plant.qadr, plant.dadr, plant.P, EA, ED, TA, TD, A, LA, LAP, Z, controller.cocontraction, controller.stiffness,
-            gains, reference.seg_start, p.target, p.move,
-            reference.t_phase, k, k_end, N, dt, n_sub, int(controller.allocation), planned,
-            PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1,
-            d.xfrc_applied, rec["ext"], Mv, vfull,
-            rec["q"], rec["qd"], rec["qr"], rec["qdr"], rec["qddr"], rec["e"], rec["a"], rec["f"],
-            rec["tau"], rec["sat"], rec["unreach"], jrange, warn, lastinfo, warn0, status)
-        if bad >= 0:
-            bar.close()
-            cause = divergence_cause(int(status[0]), int(status[1]), plant, d.qpos, d.qvel)
-            raise SimulationDiverged(diverged_message(bad * dt, cause, (bad - 1) * dt, plant.joint_names,
-                                                      np.degrees(rec["q"][bad - 1]), np.degrees(rec["qd"][bad - 1])))
-        bar.update(k_end - k)
-        k = k_end
 
 
 def precompile(log=print) -> float:

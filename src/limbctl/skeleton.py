@@ -232,6 +232,7 @@ class SkeletonPlant(AntagonistPairs):
         self._tau = np.empty(n)
         self._Mv = np.empty(model.nv)
         self._muscle_dof = np.repeat(np.arange(n), 2)
+        self._core = None
         self.pushes: tuple = ()
         """Body pushes (:class:`limbctl.perturbations.Perturbation` of kind PUSH), applied in :meth:`step`."""
         q_init = np.zeros(n)
@@ -240,6 +241,24 @@ class SkeletonPlant(AntagonistPairs):
                 raise LimbctlError(f"initial pose names unknown joint {k!r}")
             q_init[names.index(k)] = v
         self.reset(q_init)
+
+    # --- the core's view: model apart from state --------------------------------
+    def pairs_model(self):
+        """The static description of this plant (:class:`limbctl.plants.hill_pairs.HillPairs`, sharing
+        its ``MjModel``), for :class:`limbctl.control.law.MuscleLoop`."""
+        if self._core is None:
+            from limbctl.plants.hill_pairs import HillPairs
+
+            self._core = HillPairs.from_plant(self)
+        return self._core
+
+    @property
+    def muscle_state(self):
+        """The muscles' state (:class:`limbctl.plants.hill_pairs.PairState` over this plant's own
+        activation and reference-length arrays: a run of the core on it advances this plant)."""
+        from limbctl.plants.hill_pairs import PairState
+
+        return PairState(a=self._a, la=self._la)
 
     # --- state -------------------------------------------------------------
     def reset(self, q, qd=None, activation=None) -> None:

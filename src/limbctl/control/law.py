@@ -51,9 +51,14 @@ from limbctl.control.allocation import (
     make_work,
     static_optimization,
 )
-from limbctl.controller import PIDGains
+from limbctl.activation import activation_update
+from limbctl.controller import Allocation, Linearization, PIDGains, pair_excitations, pid_acceleration
 from limbctl.errors import LimbctlError, SimulationDiverged, check_positive
-from limbctl.mjlib import mj_step1, mj_step2
+from limbctl.kernels import borrowed
+from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
+from limbctl.muscle import FAST, PR_R1, PR_R2, pair_stiffness_terms, pair_terms
+from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step, pair_step_python
+from limbctl.skeleton import DIV_OK, divergence_cause, mujoco_log_off, state_check
 from limbctl.plants.mujoco_model import (
     MJ_MAXVAL,
     MuJoCoModel,
@@ -99,21 +104,39 @@ class LawParams:
         Static-optimization weights.
     integral : bool
         Integral action (poles ``(s + omega_n)^3``) or none (``(s + omega_n)^2``).
+    pid : PIDGains or None
+        Explicit PID gains instead of the critically damped ones of ``omega_n``.
+    pair_allocation : Allocation
+        Hill pairs only (:class:`~limbctl.plants.hill_pairs.HillPairs`): the pulling muscle (exact) or
+        the paper's pseudo-inverse (:func:`limbctl.controller.allocate_pair`).
+    linearization : Linearization
+        Hill pairs only: invert the muscles at the measured state (the paper) or along the reference.
     """
 
     omega_n: float = 20.0
     dt: float = 0.002
     weights: Weights = Weights.UNIFORM
     integral: bool = True
+    pid: PIDGains | None = None
+    pair_allocation: Allocation = Allocation.SELECT
+    linearization: Linearization = Linearization.MEASURED
 
     def __post_init__(self) -> None:
         check_positive("omega_n", self.omega_n, "rad/s")
         check_positive("dt", self.dt, "s")
         if not isinstance(self.weights, Weights):
             raise LimbctlError(f"weights must be one of {', '.join(w.name for w in Weights)}, got {self.weights!r}")
+        if not isinstance(self.pair_allocation, Allocation):
+            raise LimbctlError(f"pair_allocation must be one of {', '.join(a.name for a in Allocation)}, "
+                               f"got {self.pair_allocation!r}")
+        if not isinstance(self.linearization, Linearization):
+            raise LimbctlError(f"linearization must be one of {', '.join(x.name for x in Linearization)}, "
+                               f"got {self.linearization!r}")
 
     @property
     def gains(self) -> PIDGains:
+        if self.pid is not None:
+            return self.pid
         return PIDGains.critically_damped(self.omega_n, integral=self.integral)
 
 
@@ -128,7 +151,7 @@ def substeps(model: MuJoCoModel, dt: float) -> int:
 
 def weights_for(model: MuJoCoModel, mode: Weights) -> np.ndarray:
     """The cost weights ``w`` ``(nu,)`` of ``mode``."""
-    if mode is Weights.UNIFORM:
+    if mode is Weights.UNIFORM or isinstance(model, HillPairs):
         return np.ones(model.nu)
     vol = model.f_max * model.l_opt
     return vol / vol.mean()
@@ -182,8 +205,7 @@ def law_period(ma, da, MD, D, W, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, h, 
     vfull, Mv, slope, curv2, tau, R, G, Fp, A, b, lo, hi, a_now, r, e, work, v = W
     n_c = controlled.shape[0]
     for c in range(n_c):  # eq. 4: the PID on the linearized joint
-        err = qr[c] - qpos[cq[c]]
-        v[c] = qddr[c] + kd * (qdr[c] - qvel[controlled[c]]) + kp * err + ki * z[c]
+        v[c] = pid_acceleration(qr[c], qdr[c], qddr[c], qpos[cq[c]], qvel[controlled[c]], z[c], kp, kd, ki)
     dependent_curvature(qpos, dep_master, dep_mq, dep_mq0, dep_poly, slope, curv2)
     controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, slope, curv2, damp_h, damping,
                      qfrc_bias, qfrc_passive, qvel, v, moment, rownnz, rowadr, colind, vfull, Mv, tau, R)
@@ -265,6 +287,112 @@ def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt
     return -1
 
 
+# --- the law on limbctl's Hill pairs (plants.hill_pairs.HillPairs) ------------------------------
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, qr, qdr, qddr,
+                    kp, kd, ki, dt, mode, planned):
+    """One period of the law on Hill pairs at the current state (``mj_step1`` has run).
+
+    The same steps as :func:`law_period`, with the allocation the closed form for one pair per DOF
+    (:func:`limbctl.controller.allocate_pair`, ``mode`` an :class:`~limbctl.controller.Allocation`):
+    PID (eq. 4), ``tau = M v + bias - passive`` (MuJoCo's ``mj_mulM``, ``qfrc_bias``,
+    ``qfrc_passive``), the pairs' ``F = F_p + G a`` (eq. 1) at the measured state or, with
+    ``planned``, at the reference with the reference lengths ``LAP``, then eq. 3 solved for the
+    excitations with co-contraction ``cc`` / target stiffness ``kt`` ``(n,)`` in the pair's null
+    space. Writes into ``PW``: the state ``q, qd``, the excitations ``E``, the forces ``force`` and
+    torques ``tau_m`` at the period's start (activations ``A``), per joint ``sat`` (an excitation
+    clipped) and ``unreach`` (``kt`` out of reach), and ``resid``: the active torque the chosen
+    excitations give after the period minus the one asked [N m]. Integrates ``z`` where not
+    saturated. Returns :data:`ST_EXACT`, or :data:`ST_INFEASIBLE` if any joint saturated.
+    """
+    qadr, dadr, P, EA, ED = PM[0], PM[1], PM[2], PM[3], PM[4]
+    q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull = (PW[0], PW[1], PW[2], PW[3], PW[4], PW[5], PW[6],
+                                                               PW[7], PW[8], PW[9])
+    n = q.shape[0]
+    for j in range(n):
+        q[j] = qpos[qadr[j]]
+        qd[j] = qvel[dadr[j]]
+    for j in range(n):  # eq. 4
+        vfull[dadr[j]] = pid_acceleration(qr[j], qdr[j], qddr[j], q[j], qd[j], z[j], kp, kd, ki)
+    mj_mulM(ma, da, Mv.ctypes.data, vfull.ctypes.data)
+    status = ST_EXACT
+    for j in range(n):
+        p = P[j]
+        dj = dadr[j]
+        tau = Mv[dj] + qfrc_bias[dj] - qfrc_passive[dj]
+        g1, g2, fp1, fp2 = pair_terms(q[j], qd[j], p, LA[j, 0], LA[j, 1])  # the muscles as they are
+        if planned:  # the state the controller inverts them at (Linearization)
+            qc, qdc, la1, la2 = qr[j], qdr[j], LAP[j, 0], LAP[j, 1]
+            c1, c2, cp1, cp2 = pair_terms(qc, qdc, p, la1, la2)
+        else:
+            qc, qdc, la1, la2 = q[j], qd[j], LA[j, 0], LA[j, 1]
+            c1, c2, cp1, cp2 = g1, g2, fp1, fp2
+        dk1, dk2, k0 = 0.0, 0.0, 0.0
+        if kt[j] > 0.0:
+            dk1, dk2, k0 = pair_stiffness_terms(qc, qdc, p, la1, la2)
+        e1, e2, s, u, T = pair_excitations(tau, p[PR_R1], p[PR_R2], c1, c2, cp1, cp2, A[j, 0], A[j, 1], EA[j, 0],
+                                           ED[j, 0], EA[j, 1], ED[j, 1], mode, cc[j], kt[j], dk1, dk2, k0)
+        E[j, 0], E[j, 1] = e1, e2
+        sat[j], unreach[j] = s, u
+        f1 = fp1 + A[j, 0] * g1
+        f2 = fp2 + A[j, 1] * g2
+        force[j, 0], force[j, 1] = f1, f2
+        tau_m[j] = p[PR_R1] * f1 + p[PR_R2] * f2
+        a1n = activation_update(A[j, 0], e1, EA[j, 0], ED[j, 0])
+        a2n = activation_update(A[j, 1], e2, EA[j, 1], ED[j, 1])
+        resid[j] = p[PR_R1] * c1 * a1n + p[PR_R2] * c2 * a2n - T
+        if s:
+            status = ST_INFEASIBLE
+        else:  # conditional integration
+            z[j] += (qr[j] - q[j]) * dt
+    return status
+
+
+@njit(cache=True, fastmath=FAST)
+def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, PW, A, LA, LAP, z, cc, kt,
+                     ref, kp, kd, ki, dt, n_sub, mode, planned, k_last, rec_q, rec_qd, rec_e, rec_a, rec_f,
+                     rec_tau, rec_sat, rec_unreach, rec_status, rec_resid, rec_ref, xfrc_applied, xfrc, qfrc, warn,
+                     lastinfo, warn0, div):
+    """Periods ``0 .. len(ref)-1`` of :func:`pair_law_period` and :func:`~limbctl.plants.hill_pairs.pair_step`,
+    compiled (:func:`run_periods` for Hill pairs). After each period the state is checked
+    (:func:`limbctl.skeleton.state_check`); returns -1, or the period after which it failed, with
+    ``div`` ``(2,)`` set to the check's ``(cause, index)``."""
+    # the pair rows without reference counts: a row view per joint and period would cost an atomic
+    # increment and decrement each (kernels.borrowed)
+    PM = (PM[0], PM[1], borrowed(PM[2]), PM[3], PM[4], PM[5], PM[6], PM[7])
+    qadr, dadr, jrange = PM[0], PM[1], PM[7]
+    q, qd, E, force, tau_m, sat, unreach, resid = PW[0], PW[1], PW[2], PW[3], PW[4], PW[5], PW[6], PW[7]
+    n = q.shape[0]
+    no_ext = np.empty(0)
+    for k in range(ref.shape[0]):
+        st = pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, ref[k, 0],
+                             ref[k, 1], ref[k, 2], kp, kd, ki, dt, mode, planned)
+        rec_status[k] = st
+        for j in range(n):
+            rec_q[k, j], rec_qd[k, j] = q[j], qd[j]
+            rec_e[k, 2 * j], rec_e[k, 2 * j + 1] = E[j, 0], E[j, 1]
+            rec_a[k, 2 * j], rec_a[k, 2 * j + 1] = A[j, 0], A[j, 1]
+            rec_f[k, 2 * j], rec_f[k, 2 * j + 1] = force[j, 0], force[j, 1]
+            rec_tau[k, j] = tau_m[j]
+            rec_sat[k, j] = sat[j]
+            rec_unreach[k, j] = unreach[j]
+            rec_resid[k, j] = resid[j]
+            rec_ref[0][k, j], rec_ref[1][k, j], rec_ref[2][k, j] = ref[k, 0, j], ref[k, 1, j], ref[k, 2, j]
+        if k == k_last:
+            break
+        if xfrc.shape[0] > 0:
+            xfrc_applied[:, :] = xfrc[k]
+        pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref[k, 0],
+                  qfrc[k] if qfrc.shape[0] > 0 else no_ext, n_sub, dt, planned)
+        cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
+        if cause != DIV_OK:
+            div[0], div[1] = cause, index
+            rec_status[k] = DIVERGED
+            return k + 1
+    return -1
+
+
 # --- the loop object -----------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -304,9 +432,15 @@ class LoopResult:
     muscle_names: tuple[str, ...]
     wall: float = 0.0
     meta: dict = field(default_factory=dict)
+    torque: np.ndarray | None = None
+    """Hill pairs: ``(N+1, n_c)`` the muscles' net joint torque at ``t_k`` [N m] (else None)."""
+    saturated: np.ndarray | None = None
+    """Hill pairs: ``(N+1, n_c)`` bool, an excitation of the joint's pair was clipped."""
+    stiffness_unreachable: np.ndarray | None = None
+    """Hill pairs: ``(N+1, n_c)`` bool, the joint's target stiffness was out of reach."""
 
     _ROWS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
-             "residual")
+             "residual", "torque", "saturated", "stiffness_unreachable")
 
     def arrays(self) -> dict:
         """The record as named arrays (what ``joints.npz`` holds)."""
@@ -320,7 +454,8 @@ class LoopResult:
 
     def rows(self, start: int, stop: int) -> LoopResult:
         """Rows ``start .. stop-1`` (views)."""
-        return LoopResult(**{k: getattr(self, k)[start:stop] for k in self._ROWS},
+        return LoopResult(**{k: (None if getattr(self, k) is None else getattr(self, k)[start:stop])
+                             for k in self._ROWS},
                           joint_names=self.joint_names, muscle_names=self.muscle_names, wall=0.0, meta=self.meta)
 
     @classmethod
@@ -330,7 +465,8 @@ class LoopResult:
         if not chunks:
             raise LimbctlError("chunks must hold at least one LoopResult, got none")
         c0 = chunks[0]
-        return cls(**{k: np.concatenate([getattr(c, k) for c in chunks]) for k in cls._ROWS},
+        return cls(**{k: (None if getattr(c0, k) is None else np.concatenate([getattr(c, k) for c in chunks]))
+                      for k in cls._ROWS},
                    joint_names=c0.joint_names, muscle_names=c0.muscle_names,
                    wall=float(sum(c.wall for c in chunks)), meta=c0.meta)
 
@@ -355,6 +491,13 @@ class LoopState:
         The loop's control period [s].
     diverged : bool
         The state left the finite numbers (:class:`SimulationDiverged` was raised); it cannot be advanced.
+    muscles : PairState or None
+        Hill pairs: the muscles' state (activations, short-range reference lengths); MuJoCo's muscles
+        keep theirs in ``d.act``.
+    cocontraction, stiffness : ndarray ``(n_c,)``
+        Hill pairs: per joint, the co-contraction level [-] and target stiffness [N m/rad] (0: off) the
+        allocation reaches in the pair's null space (:func:`limbctl.controller.allocate_pair`); set
+        them between chunks.
     """
 
     d: mujoco.MjData
@@ -364,6 +507,9 @@ class LoopState:
     k: int
     dt: float
     diverged: bool = False
+    muscles: PairState | None = None
+    cocontraction: np.ndarray | None = None
+    stiffness: np.ndarray | None = None
 
     @property
     def t(self) -> float:
@@ -383,6 +529,60 @@ def _period_rows(arr, n: int, shape: tuple, name: str, k0: int) -> np.ndarray:
     if not np.all(np.isfinite(out)):
         raise LimbctlError(f"{name} must be finite, got non-finite entries")
     return out
+
+
+_REC_FIELDS = (("t", "t"), ("q", "q"), ("qd", "qd"), ("qr", "q_ref"), ("qdr", "qd_ref"), ("qddr", "qdd_ref"),
+               ("e", "excitation"), ("a", "activation"), ("f", "force"), ("status", "status"),
+               ("resid", "residual"), ("tau", "torque"), ("sat", "saturated"), ("unreach", "stiffness_unreachable"))
+
+
+def _record(out, n: int, n_c: int, nu: int, pairs: bool) -> dict:
+    """Record arrays of a chunk of ``n`` rows: fresh, or ``out``'s (checked) to write over."""
+    shapes = {"t": ((n,), np.float64), "q": ((n, n_c), np.float64), "qd": ((n, n_c), np.float64),
+              "qr": ((n, n_c), np.float64), "qdr": ((n, n_c), np.float64), "qddr": ((n, n_c), np.float64),
+              "e": ((n, nu), np.float64), "a": ((n, nu), np.float64), "f": ((n, nu), np.float64),
+              "status": ((n,), np.int8), "resid": ((n, n_c), np.float64)}
+    if pairs:
+        shapes.update(tau=((n, n_c), np.float64), sat=((n, n_c), np.bool_), unreach=((n, n_c), np.bool_))
+    if out is None:
+        rec = {k: np.empty(s, dt) for k, (s, dt) in shapes.items()}
+        rec["status"][:] = 0
+        return rec
+    names = dict(_REC_FIELDS)
+    rec = {}
+    for k, (s, dt) in shapes.items():
+        a = getattr(out, names[k])
+        if a is None or a.shape != s or a.dtype != dt or not a.flags.c_contiguous or not a.flags.writeable:
+            raise LimbctlError(f"out: a record of {n} rows, {n_c} joints and {nu} muscles is needed to write "
+                               f"over; its {names[k]!r} array does not fit")
+        rec[k] = a
+    rec["status"][:] = 0
+    return rec
+
+
+@njit(cache=True)
+def _reference_ok(ref, rng):
+    """``(finite, c)``: whether ``ref`` ``(n, 3, n_c)`` is finite, and the first DOF whose ``q*`` leaves
+    its range ``rng`` ``(n_c, 2)`` [rad] (beyond 1e-12 rad of rounding), or -1."""
+    bad = -1
+    for k in range(ref.shape[0]):
+        for i in range(3):
+            for c in range(ref.shape[2]):
+                x = ref[k, i, c]
+                if not math.isfinite(x):
+                    return False, -1
+                if i == 0 and bad < 0 and (x < rng[c, 0] - 1e-12 or x > rng[c, 1] + 1e-12):
+                    bad = c
+    return True, bad
+
+
+def _notify(observers, chunk, state) -> None:
+    for obs in observers:
+        if getattr(obs, "per_period", False):
+            for i in range(len(chunk)):
+                obs(chunk.rows(i, i + 1), state)
+        else:
+            obs(chunk, state)
 
 
 class MuscleLoop:
@@ -406,8 +606,15 @@ class MuscleLoop:
         g = params.gains
         self.gains = (float(g.kp), float(g.kd), float(g.ki))
         self.w = weights_for(model, params.weights)
-        self._work = LawWork(model)
-        self._MD = model_tuple(model, self._work.dep_master_dof)
+        self._range = np.ascontiguousarray(model.controlled_range, dtype=float)
+        self.pairs = isinstance(model, HillPairs)
+        """Whether the model is limbctl's Hill pairs (else MuJoCo's muscles)."""
+        if self.pairs:
+            self._PM = pair_model_tuple(model, self.dt)
+            self._pwork = PairWork(model)
+        else:
+            self._work = LawWork(model)
+            self._MD = model_tuple(model, self._work.dep_master_dof)
 
     @property
     def meta(self) -> dict:
@@ -432,13 +639,14 @@ class MuscleLoop:
         if ref.ndim != 3 or ref.shape[1:] != (3, n_c):
             raise LimbctlError(f"ref must have shape (n, 3, {n_c}) (q*, qd*, qdd* rows of the controlled DOFs "
                                f"{', '.join(self.model.controlled_names)}), got {ref.shape}")
-        if not np.all(np.isfinite(ref)):
+        ref = np.ascontiguousarray(ref, dtype=float)
+        rng = self._range
+        fin, c = _reference_ok(ref, rng)
+        if not fin:
             raise LimbctlError("ref must be finite, got non-finite entries")
-        q = ref[:, 0]
-        lo, hi = self.model.controlled_range.T
-        bad = np.nonzero(np.any((q < lo - 1e-12) | (q > hi + 1e-12), axis=0))[0]
-        if bad.size:
-            c = bad[0]
+        if c >= 0:
+            q = ref[:, 0]
+            lo, hi = rng.T
             raise LimbctlError(f"reference for joint {self.model.controlled_names[c]} must stay within "
                                f"[{math.degrees(lo[c]):g}, {math.degrees(hi[c]):g}] deg, reaches "
                                f"{math.degrees(q[:, c].min()):g}..{math.degrees(q[:, c].max()):g}")
@@ -458,8 +666,13 @@ class MuscleLoop:
 
     def holding_activation(self, d: mujoco.MjData) -> tuple[np.ndarray, int]:
         """Activations ``(nu,)`` that hold the state ``d`` still (``v = 0``: static optimization at rest,
-        within ``[e_lo, e_hi]``, the activations a held excitation can keep), and the allocation status."""
+        within ``[e_lo, e_hi]``, the activations a held excitation can keep), and the allocation status.
+        Hill pairs: :func:`limbctl.controller.holding_activation` (the pulling muscle of each pair), flat ``(nu,)``."""
         mdl = self.model
+        if self.pairs:
+            from limbctl.controller import hold_pairs
+
+            return hold_pairs(mdl, d, mdl.rest_state(d)), int(ST_EXACT)
         T = evaluate(mdl, d, np.zeros(mdl.n_c))
         A = np.ascontiguousarray(T.R * T.G)
         b = T.tau - T.R @ T.Fp
@@ -476,6 +689,15 @@ class MuscleLoop:
         (:meth:`holding_activation`), not relaxed. ``x0``: the allocation's first warm start (default
         the current activations). The PID integrals start at 0, the allocation cold."""
         mdl = self.model
+        if self.pairs:
+            if d is None:
+                d = mdl.make_data(q0)
+            muscles = mdl.rest_state(d)
+            if hold_start:
+                muscles.a[:] = self.holding_activation(d)[0].reshape(-1, 2)
+            z = np.zeros(mdl.n_c)
+            return LoopState(d=d, z=z, x=np.zeros(0), work=np.zeros(0), k=0, dt=self.dt, muscles=muscles,
+                             cocontraction=np.zeros(mdl.n_c), stiffness=np.zeros(mdl.n_c))
         if d is None:
             d = mdl.make_data(q0)
             if hold_start:
@@ -485,8 +707,8 @@ class MuscleLoop:
             raise LimbctlError(f"x0 must have shape ({mdl.nu},) (one activation per muscle), got {x.shape}")
         return LoopState(d=d, z=np.zeros(mdl.n_c), x=x, work=make_work(mdl.n_c, mdl.nu), k=0, dt=self.dt)
 
-    def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True
-                ) -> LoopResult:
+    def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,
+                final: bool = False, out: LoopResult | None = None) -> LoopResult:
         """Step ``state`` by ``n`` control periods, compiled (or Python-stepped: the same arithmetic).
 
         Parameters
@@ -507,6 +729,12 @@ class MuscleLoop:
             Each called as ``observer(chunk, state)`` after the chunk; one whose attribute
             ``per_period`` is true is called once per period with that period's one-row chunk.
             On divergence they are called with the rows before it, then :class:`SimulationDiverged` is raised.
+        final : bool
+            The last row is the run's end instant: recorded (the law is evaluated there) but not
+            stepped; the state then stays at period ``k + n - 1``.
+        out : LoopResult, optional
+            ``n`` rows (views allowed, as of a longer record) that this chunk writes over and the
+            returned chunk shares: a host recording a long run into memory it already has.
 
         Returns
         -------
@@ -518,9 +746,9 @@ class MuscleLoop:
         """
         ref = np.ascontiguousarray(np.asarray(ref, dtype=float))
         self._check_reference(ref)
-        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=False)
+        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=final, out=out)
 
-    def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final) -> LoopResult:
+    def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None) -> LoopResult:
         """``advance``; ``final``: the last row is recorded but not stepped (:meth:`run`'s end instant)."""
         import time
 
@@ -535,9 +763,9 @@ class MuscleLoop:
         xf = _period_rows(xfrc, n_step, (m.nbody, 6), "xfrc", state.k)
         qf = _period_rows(qfrc, n_step, (m.nv,), "qfrc", state.k)
         n_c, nu = mdl.n_c, mdl.nu
-        rec = {"q": np.empty((n, n_c)), "qd": np.empty((n, n_c)), "e": np.empty((n, nu)),
-               "a": np.empty((n, nu)), "f": np.empty((n, nu)), "status": np.zeros(n, np.int8),
-               "resid": np.empty((n, n_c))}
+        rec = _record(out, n, n_c, nu, self.pairs)
+        if self.pairs:
+            return self._advance_pairs(state, ref, xf, qf, observers, compiled, final, rec, out)
         arrays = self._work.arrays
         W = arrays[:15] + (state.work,) + arrays[16:]
         D = data_tuple(d)
@@ -562,21 +790,11 @@ class MuscleLoop:
         warned = d.warning[warn_idx].number > warn0
         n_rows = n if bad < 0 else bad
         k0 = state.k
-        chunk = LoopResult(
-            t=(k0 + np.arange(n_rows)) * self.dt, q=rec["q"][:n_rows], qd=rec["qd"][:n_rows],
-            q_ref=ref[:n_rows, 0].copy(), qd_ref=ref[:n_rows, 1].copy(), qdd_ref=ref[:n_rows, 2].copy(),
-            excitation=rec["e"][:n_rows], activation=rec["a"][:n_rows], force=rec["f"][:n_rows],
-            status=rec["status"][:n_rows], residual=rec["resid"][:n_rows], joint_names=mdl.controlled_names,
-            muscle_names=mdl.muscle_names, wall=wall, meta=self.meta)
+        chunk = self._chunk(rec, ref, k0, n_rows, wall)
         state.k = k0 + (bad if bad >= 0 else n_step)
         if bad >= 0 or warned:
             state.diverged = True
-        for obs in observers:
-            if getattr(obs, "per_period", False):
-                for i in range(len(chunk)):
-                    obs(chunk.rows(i, i + 1), state)
-            else:
-                obs(chunk, state)
+        _notify(observers, chunk, state)
         if state.diverged:
             tb = (k0 + (bad if bad >= 0 else n_step)) * self.dt
             raise SimulationDiverged(
@@ -585,6 +803,101 @@ class MuscleLoop:
                 f"q={np.degrees(d.qpos[mdl.controlled_qpos]).tolist()} deg, "
                 f"qd={np.degrees(d.qvel[mdl.controlled]).tolist()} deg/s, act={d.act.tolist()}")
         return chunk
+
+    def _chunk(self, rec, ref, k0, n_rows, wall, ref_recorded=False) -> LoopResult:
+        """The chunk's :class:`LoopResult` over ``rec`` (the times, and unless the kernel did, the
+        reference rows written in)."""
+        rec["t"][:] = (k0 + np.arange(rec["t"].shape[0])) * self.dt
+        if not ref_recorded:
+            rec["qr"][:n_rows], rec["qdr"][:n_rows], rec["qddr"][:n_rows] = (ref[:n_rows, 0], ref[:n_rows, 1],
+                                                                              ref[:n_rows, 2])
+        mdl = self.model
+        return LoopResult(**{f: (rec[k][:n_rows] if k in rec else None) for k, f in _REC_FIELDS},
+                          joint_names=mdl.controlled_names, muscle_names=mdl.muscle_names, wall=wall,
+                          meta=self.meta)
+
+    def _advance_pairs(self, state, ref, xf, qf, observers, compiled, final, rec, out) -> LoopResult:
+        """:meth:`advance` on Hill pairs: :func:`run_pair_periods` (or its Python-stepped twin)."""
+        import time
+
+        mdl = self.model
+        m, d = mdl.mjmodel, state.d
+        mus = state.muscles
+        if mus is None:
+            raise LimbctlError("state.muscles must hold the pairs' PairState (start the state with this loop)")
+        n = ref.shape[0]
+        n_step = n - 1 if final else n
+        planned = self.params.linearization is Linearization.PLANNED
+        if planned and mus.la_planned is None:
+            mus.la_planned = mus.la.copy()
+        LAP = mus.la_planned if planned else mus.la
+        kp, kd, ki = self.gains
+        mode = int(self.params.pair_allocation)
+        warn, lastinfo = d.warning.number, d.warning.lastinfo
+        warn0 = warn.copy()
+        div = np.zeros(2, np.int64)
+        PW = self._pwork.arrays
+        k_last = n - 1 if final else -1
+        k0 = state.k
+        t0 = time.perf_counter()
+        with mujoco_log_off():
+            if compiled:
+                bad = run_pair_periods(
+                    m._address, d._address, self._PM, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, d.qfrc_applied,
+                    PW, mus.a, mus.la, LAP, state.z, state.cocontraction, state.stiffness, ref, kp, kd, ki, self.dt,
+                    self.n_sub, mode, planned, k_last, rec["q"], rec["qd"], rec["e"], rec["a"], rec["f"], rec["tau"],
+                    rec["sat"], rec["unreach"], rec["status"], rec["resid"], (rec["qr"], rec["qdr"], rec["qddr"]),
+                    d.xfrc_applied, xf, qf, warn, lastinfo, warn0, div)
+            else:
+                bad = self._run_pairs_python(m, d, mus, LAP, state, ref, xf, qf, planned, mode, k_last, rec, warn,
+                                             lastinfo, warn0, div)
+        wall = time.perf_counter() - t0
+        if xf.shape[0]:
+            d.xfrc_applied[:] = 0.0
+        n_rows = n if bad < 0 else bad
+        chunk = self._chunk(rec, ref, k0, n_rows, wall, ref_recorded=compiled)
+        state.k = k0 + (bad if bad >= 0 else n_step)
+        if bad >= 0:
+            state.diverged = True
+        _notify(observers, chunk, state)
+        if bad >= 0:
+            from limbctl.errors import diverged_message
+
+            cause = divergence_cause(int(div[0]), int(div[1]), mdl, d.qpos, d.qvel)
+            i = bad - 1
+            raise SimulationDiverged(diverged_message((k0 + bad) * self.dt, cause, (k0 + i) * self.dt,
+                                                      mdl.joint_names, np.degrees(rec["q"][i]),
+                                                      np.degrees(rec["qd"][i])))
+        return chunk
+
+    def _run_pairs_python(self, m, d, mus, LAP, state, ref, xf, qf, planned, mode, k_last, rec, warn, lastinfo,
+                          warn0, div) -> int:
+        """The Python-stepped path on Hill pairs: :func:`pair_law_period` per period, MuJoCo's bindings to step."""
+        mdl = self.model
+        kp, kd, ki = self.gains
+        PW = self._pwork.arrays
+        q, qd, E, force, tau_m, sat, unreach, resid = PW[:8]
+        none = np.zeros(0)
+        for k in range(ref.shape[0]):
+            st = pair_law_period(m._address, d._address, self._PM, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, PW,
+                                 mus.a, mus.la, LAP, state.z, state.cocontraction, state.stiffness, ref[k, 0],
+                                 ref[k, 1], ref[k, 2], kp, kd, ki, self.dt, mode, planned)
+            rec["status"][k] = st
+            rec["q"][k], rec["qd"][k] = q, qd
+            rec["e"][k], rec["a"][k], rec["f"][k] = E.reshape(-1), mus.a.reshape(-1), force.reshape(-1)
+            rec["tau"][k], rec["sat"][k], rec["unreach"][k], rec["resid"][k] = tau_m, sat, unreach, resid
+            if k == k_last:
+                break
+            if xf.shape[0]:
+                d.xfrc_applied[:] = xf[k]
+            pair_step_python(m, d, self._PM, PW, mus.a, mus.la, LAP, ref[k, 0], qf[k] if qf.shape[0] else none,
+                             self.n_sub, self.dt, planned)
+            cause, index = state_check(d.qpos, d.qvel, mdl.qadr, mdl.dadr, mdl.joint_range, warn, lastinfo, warn0)
+            if cause != DIV_OK:
+                div[0], div[1] = cause, index
+                rec["status"][k] = DIVERGED
+                return k + 1
+        return -1
 
     def run(self, reference, duration: float, q0=None, d: mujoco.MjData | None = None, compiled: bool = True,
             x0=None, hold_start: bool = True, xfrc=None, qfrc=None, observers=()) -> LoopResult:

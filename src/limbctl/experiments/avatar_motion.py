@@ -24,8 +24,8 @@ from limbctl.metrics import RANGE_TOLERANCE_DEG, REACH_TOLERANCE_DEG, left_range
 from limbctl.models import avatar
 from limbctl.motion import Motion, MotionReference, load_motion
 from limbctl.muscle import CurveSet, MuscleParams
-from limbctl.perturbations import Kind, joint_torque_fn, onset
-from limbctl.simulation import SimResult, simulate
+from limbctl.perturbations import onset
+from limbctl.simulation import SimResult
 from limbctl.skeleton import JointMuscles, SkeletonPlant
 from limbctl.stability import check_control_period
 
@@ -52,9 +52,9 @@ class AvatarTaskConfig:
     linearization : Linearization
         Where the muscles are inverted: the measured state (the paper) or the reference.
     compiled : bool
-        Run the control loop compiled (:func:`limbctl.kernels.simulate_skeleton`, the
-        default) or stepped from Python (:func:`limbctl.simulation.simulate`); the
-        results are the same.
+        Run the core loop (:class:`limbctl.control.law.MuscleLoop`, through
+        :func:`limbctl.kernels.simulate_skeleton`) compiled, the default, or stepped from
+        Python (the same period function per period); the results are the same.
     perturbations : tuple of limbctl.perturbations.Perturbation
         Pushes on bodies and torque pulses or steps on joints.
     short_range_stiffness : float
@@ -121,6 +121,22 @@ def build(cfg: AvatarTaskConfig):
     return plant, controller, motion, MotionReference(motion)
 
 
+def build_core(cfg: AvatarTaskConfig):
+    """The avatar as a model of the core loop: ``(HillPairs, MuscleLoop)`` for ``cfg`` (body size,
+    curves, short-range stiffness, ``dt``, ``wn``, allocation, linearization). Drive it with
+    ``state = loop.start(q0)`` and ``loop.advance(state, rows, xfrc=..., qfrc=...)``
+    (:class:`limbctl.control.law.MuscleLoop`); ``state.stiffness`` / ``state.cocontraction`` set
+    the per-joint impedance targets."""
+    from limbctl.control.law import LawParams, MuscleLoop
+
+    params = avatar.AvatarParams(height=cfg.height, mass=cfg.mass)
+    plant = SkeletonPlant(avatar.build_model(params), muscle_pairs(params, cfg.short_range_stiffness), cfg.curves,
+                          ActivationParams(), timestep=cfg.dt)
+    model = plant.pairs_model()
+    return model, MuscleLoop(model, LawParams(omega_n=cfg.wn, dt=cfg.dt, pair_allocation=cfg.allocation,
+                                              linearization=cfg.linearization))
+
+
 def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = None, warm_up: bool = True
         ) -> tuple[SimResult, SkeletonPlant, Motion]:
     """Simulate the motion; the result's ``meta`` holds the simulation's wall time ``wall_s`` [s].
@@ -140,19 +156,12 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
     names = plant.joint_names
     muscles = tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor"))
     meta = {"motion": motion.name, "source": motion.source}
+    if out is not None and not cfg.compiled:
+        raise LimbctlError("out: recording over an earlier result needs the compiled loop (compiled=True)")
     t0 = time.perf_counter()
-    if cfg.compiled:
-        res = kernels.simulate_skeleton(plant, controller, reference, duration, cfg.dt, joint_names=names,
-                                        muscle_names=muscles, perturbations=cfg.perturbations, progress=progress,
-                                        meta=meta, out=out)
-    else:
-        if out is not None:
-            raise LimbctlError("out: recording over an earlier result needs the compiled loop (compiled=True)")
-        plant.pushes = tuple(p for p in cfg.perturbations if p.kind is Kind.PUSH)
-        kernels.perturbation_tables(cfg.perturbations, plant, cfg.dt)  # validates joint and body names
-        res = simulate(plant, controller, reference, duration, cfg.dt, joint_names=names, muscle_names=muscles,
-                       external_torque=joint_torque_fn(cfg.perturbations, names, cfg.dt), progress=progress,
-                       meta=meta)
+    res = kernels.simulate_skeleton(plant, controller, reference, duration, cfg.dt, joint_names=names,
+                                    muscle_names=muscles, perturbations=cfg.perturbations, progress=progress,
+                                    meta=meta, out=out, compiled=cfg.compiled)
     wall = time.perf_counter() - t0
     res.meta.update(wall_s=wall, compile_load_s=compile_load,
                     phases=[(t, motion.phases[k].name) for t, k in reference.history],

@@ -1,0 +1,244 @@
+"""limbctl's Hill antagonist pairs on a MuJoCo body: the second muscle kind of the core plant.
+
+Each controlled hinge has one flexor/extensor pair (:mod:`limbctl.muscle`, paper eq. 1; Thelen 2003
+or De Groote 2016 curves) with constant moment arms, first-order activation with ``tau_act`` /
+``tau_deact`` (:mod:`limbctl.activation`) and, optionally, short-range stiffness whose reference
+lengths are muscle state. MuJoCo is only the rigid-body engine: the muscle torques are written to
+``qfrc_applied``. The force is affine in activation, ``F = F_p + G a``, as for MuJoCo's own muscles
+(:mod:`limbctl.plants.mujoco_model`), and the same control law drives both
+(:class:`limbctl.control.law.MuscleLoop`).
+
+:class:`HillPairs` is the static description (arrays, never changed by a run); :class:`PairState`
+the muscles' state (activations, short-range reference lengths), kept apart, next to MuJoCo's
+``MjData``. :func:`pair_step` advances the body and the muscles one control period with the
+excitations held (compiled; :func:`pair_step_python` is its twin over MuJoCo's Python bindings).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numba import njit
+
+from limbctl.activation import activation_update
+from limbctl.errors import LimbctlError
+from limbctl.mjlib import mj_step1, mj_step2
+from limbctl.muscle import FAST, anchors_at, anchors_update
+from limbctl.skeleton import pair_torques_at
+
+
+@dataclass(frozen=True, eq=False)
+class HillPairs:
+    """A MuJoCo model of hinges, each driven by one limbctl Hill pair (the avatar's muscles).
+
+    Attributes
+    ----------
+    mjmodel : mujoco.MjModel
+        The body (Euler damping disabled, so ``M qdd + bias = tau + passive`` holds exactly).
+    joint_names : tuple of str
+        The controlled hinges, in the order of the pairs.
+    qadr, dadr : ndarray of int ``(n,)``
+        Their ``qpos`` / ``qvel`` addresses.
+    P : ndarray ``(n, N_PAIR)``
+        Packed pair rows (:func:`limbctl.muscle.pack_pair`; kernels only).
+    tau_act, tau_deact : ndarray ``(n, 2)``
+        Activation and deactivation time constants [s] of each flexor, extensor.
+    joint_range : ndarray ``(n, 2)``
+        Joint ranges [rad].
+    """
+
+    mjmodel: mujoco.MjModel
+    joint_names: tuple
+    qadr: np.ndarray
+    dadr: np.ndarray
+    P: np.ndarray
+    tau_act: np.ndarray
+    tau_deact: np.ndarray
+    joint_range: np.ndarray
+
+    @classmethod
+    def from_plant(cls, plant) -> HillPairs:
+        """The description of a :class:`limbctl.skeleton.SkeletonPlant` (sharing its ``MjModel``)."""
+        n = plant.n_dof
+        return cls(mjmodel=plant.model, joint_names=tuple(plant.joint_names), qadr=plant.qadr.copy(),
+                   dadr=plant.dadr.copy(), P=np.ascontiguousarray(plant.P),
+                   tau_act=np.ascontiguousarray(plant.tau_act.reshape(n, 2)),
+                   tau_deact=np.ascontiguousarray(plant.tau_deact.reshape(n, 2)),
+                   joint_range=np.ascontiguousarray(plant.joint_range))
+
+    # --- the names and sizes the loop reads (as MuJoCoModel's) --------------------------------
+    @property
+    def n_c(self) -> int:
+        """Controlled DOFs: every hinge with a pair."""
+        return len(self.joint_names)
+
+    @property
+    def nu(self) -> int:
+        """Muscles: two per controlled DOF (flexor ``2i``, extensor ``2i+1``)."""
+        return 2 * len(self.joint_names)
+
+    @property
+    def timestep(self) -> float:
+        return float(self.mjmodel.opt.timestep)
+
+    @property
+    def controlled(self) -> np.ndarray:
+        return self.dadr
+
+    @property
+    def controlled_qpos(self) -> np.ndarray:
+        return self.qadr
+
+    @property
+    def controlled_names(self) -> tuple:
+        return self.joint_names
+
+    @property
+    def controlled_range(self) -> np.ndarray:
+        return self.joint_range
+
+    @property
+    def muscle_names(self) -> tuple:
+        return tuple(f"{j}_{side}" for j in self.joint_names for side in ("flexor", "extensor"))
+
+    def make_data(self, q0=None) -> mujoco.MjData:
+        """A fresh state at rest at ``q0`` [rad] ``(n,)`` (default ``qpos0``), ``mj_step1`` current."""
+        m = self.mjmodel
+        d = mujoco.MjData(m)
+        if q0 is not None:
+            q0 = np.asarray(q0, float).reshape(-1)
+            if q0.shape != (self.n_c,):
+                raise LimbctlError(f"q0 must give the {self.n_c} controlled joints, got {q0.shape[0]}")
+            lo, hi = self.joint_range.T
+            bad = np.nonzero(~np.isfinite(q0) | (q0 < lo - 1e-9) | (q0 > hi + 1e-9))[0]
+            if bad.size:
+                j = bad[0]
+                raise LimbctlError(f"initial angle of {self.joint_names[j]} must be within "
+                                   f"[{math.degrees(lo[j]):g}, {math.degrees(hi[j]):g}] deg, got "
+                                   f"{math.degrees(q0[j]):g}")
+            d.qpos[self.qadr] = q0
+        mujoco.mj_forward(m, d)
+        mujoco.mj_step1(m, d)
+        return d
+
+    def rest_state(self, d: mujoco.MjData, activation=None) -> PairState:
+        """Muscle state at ``d``'s pose: activations (default 0), cross-bridges unstretched."""
+        n = self.n_c
+        a = np.zeros((n, 2)) if activation is None else np.array(activation, float).reshape(n, 2)
+        la = np.empty((n, 2))
+        anchors_at(np.ascontiguousarray(d.qpos[self.qadr]), self.P, la)
+        return PairState(a=a, la=la)
+
+
+@dataclass
+class PairState:
+    """The pairs' muscle state (arrays updated in place by a run).
+
+    Attributes
+    ----------
+    a : ndarray ``(n, 2)``
+        Activations of each flexor, extensor [-].
+    la : ndarray ``(n, 2)``
+        Short-range reference lengths [l_opt] (:func:`limbctl.muscle.anchor_update`).
+    la_planned : ndarray ``(n, 2)`` or None
+        The controller's own reference lengths along the plan
+        (:attr:`limbctl.controller.Linearization.PLANNED`); taken from ``la`` at the first period.
+    """
+
+    a: np.ndarray
+    la: np.ndarray
+    la_planned: np.ndarray | None = None
+
+
+def pair_model_tuple(model: HillPairs, dt: float) -> tuple:
+    """The pairs' arrays in the order the pair kernels read them, with ``exp(-dt/tau)`` for the period."""
+    EA = np.exp(-dt / model.tau_act)
+    ED = np.exp(-dt / model.tau_deact)
+    return (model.qadr, model.dadr, model.P, EA, ED, model.tau_act, model.tau_deact, model.joint_range)
+
+
+class PairWork:
+    """Scratch arrays of the pair law and step (no state: overwritten every period)."""
+
+    def __init__(self, model: HillPairs):
+        n, nv = model.n_c, model.mjmodel.nv
+        z = np.zeros
+        self.arrays = (z(n), z(n), z((n, 2)), z((n, 2)), z(n), np.zeros(n, np.bool_), np.zeros(n, np.bool_), z(n),
+                       z(nv), z(nv), z(n))
+        """``(q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull, q0)``."""
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, qr, ext, n_sub, dt, planned):
+    """Advance the body and the pairs one control period ``dt`` with the excitations ``PW``'s ``E`` held.
+
+    ``n_sub`` MuJoCo steps of ``dt / n_sub``: before each, the muscle torques at that instant
+    (activations on their exact exponential toward ``E``, :func:`limbctl.skeleton.pair_torques_at`;
+    the first step's are ``PW``'s ``tau_m``, computed by the law at the same state) plus ``ext``
+    ``(nv,)`` (external generalized forces, or an empty array) go to ``qfrc_applied``. Then the
+    short-range reference lengths (``LA``; ``LAP`` along the reference ``qr`` when ``planned``) and
+    the activations ``A`` advance by the period.
+    """
+    qadr, dadr, P, EA, ED, TA, TD = PM[0], PM[1], PM[2], PM[3], PM[4], PM[5], PM[6]
+    q, qd, E, force, tau_m, q0 = PW[0], PW[1], PW[2], PW[3], PW[4], PW[10]
+    n = q.shape[0]
+    h = dt / n_sub
+    has_ext = ext.shape[0] > 0
+    q0[:] = q
+    for s in range(n_sub):
+        if s > 0:  # at s = 0 the forces are the ones just recorded (same state, a(0) = A)
+            pair_torques_at(q, qd, A, E, s * h, TA, TD, P, LA, force, tau_m)
+        if has_ext:
+            qfrc_applied[:] = ext
+            for j in range(n):
+                qfrc_applied[dadr[j]] = tau_m[j] + ext[dadr[j]]
+        else:
+            for j in range(n):
+                qfrc_applied[dadr[j]] = tau_m[j]
+        mj_step2(ma, da)
+        mj_step1(ma, da)
+        if s + 1 < n_sub:
+            for j in range(n):
+                q[j] = qpos[qadr[j]]
+                qd[j] = qvel[dadr[j]]
+    anchors_update(q0, P, LA, dt)
+    if planned:
+        anchors_update(qr, P, LAP, dt)
+    for j in range(n):
+        A[j, 0] = activation_update(A[j, 0], E[j, 0], EA[j, 0], ED[j, 0])
+        A[j, 1] = activation_update(A[j, 1], E[j, 1], EA[j, 1], ED[j, 1])
+
+
+def pair_step_python(m, d, PM, PW, A, LA, LAP, qr, ext, n_sub, dt, planned) -> None:
+    """:func:`pair_step` over MuJoCo's Python bindings (the Python-stepped path)."""
+    qadr, dadr, P, EA, ED, TA, TD = PM[:7]
+    q, qd, E, force, tau_m, q0 = PW[0], PW[1], PW[2], PW[3], PW[4], PW[10]
+    h = dt / n_sub
+    q0[:] = q
+    for s in range(n_sub):
+        if s > 0:
+            pair_torques_at(q, qd, A, E, s * h, TA, TD, P, LA, force, tau_m)
+        if ext.shape[0]:
+            d.qfrc_applied[:] = ext
+            d.qfrc_applied[dadr] = tau_m + ext[dadr]
+        else:
+            d.qfrc_applied[dadr] = tau_m
+        mujoco.mj_step2(m, d)
+        mujoco.mj_step1(m, d)
+        if s + 1 < n_sub:
+            q[:] = d.qpos[qadr]
+            qd[:] = d.qvel[dadr]
+    anchors_update(q0, P, LA, dt)
+    if planned:
+        anchors_update(np.ascontiguousarray(qr), P, LAP, dt)
+    _activations_update(A, E, EA, ED)
+
+
+@njit(cache=True)
+def _activations_update(A, E, EA, ED):
+    for j in range(A.shape[0]):
+        A[j, 0] = activation_update(A[j, 0], E[j, 0], EA[j, 0], ED[j, 0])
+        A[j, 1] = activation_update(A[j, 1], E[j, 1], EA[j, 1], ED[j, 1])
