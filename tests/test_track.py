@@ -229,7 +229,7 @@ def test_compiled_loop_equals_the_python_stepped_one(tmp_path, root):
     prepared = mt.prepare(cfg)
     a = mt.run(cfg, prepared=prepared, warm_up=False)[0]
     b = mt.run(mt.config(**{**cfg.__dict__, "compiled": False}), prepared=prepared, warm_up=False)[0]
-    assert a.meta["loop"].startswith("compiled") and b.meta["loop"] == "python-stepped"
+    assert a.meta["loop"] == "core, compiled" and b.meta["loop"] == "core, Python-stepped"
     # the same arithmetic in another order (fastmath): rounding only, over 500 periods and a push
     for k in ("q", "qd", "excitation", "activation", "torque"):
         np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=0, atol=1e-7, err_msg=k)
@@ -244,4 +244,4 @@ def test_measure_tracks_the_synthetic_clip_within_the_bound():
     assert r["frames"] == 91 and r["clip_s"] == pytest.approx(3.0, abs=1e-6)
     assert r["saturated_fraction"] == 0.0
     assert r["worst_rms_error_deg"] < 2.0  # the bound; measured 0.01 deg (300 s: 0.010)
-    assert r["read_retarget_sample_s"] > 0 and r["wall_s"] > 0 and r["loop"].startswith("compiled")
+    assert r["read_retarget_sample_s"] > 0 and r["wall_s"] > 0 and r["loop"] == "core, compiled"

@@ -37,19 +37,16 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
-from limbctl.activation import ActivationParams, activation_update
-from limbctl.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, allocate_pair
+from limbctl.activation import ActivationParams
+from limbctl.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
-from limbctl.kernels import borrowed
-from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
 from limbctl.models import avatar
-from limbctl.muscle import FAST, PR_R1, PR_R2, CurveSet, anchors_update, pair_terms
+from limbctl.muscle import CurveSet
 from limbctl.reference.retarget import ReferenceSamples, Retargeted, RootMode
 from limbctl.simulation import SimResult
-from limbctl.skeleton import DIV_OK, SkeletonPlant, pair_torques_at, state_check
+from limbctl.skeleton import SkeletonPlant
 from limbctl.stability import check_control_period
 
 OUTPUTS = frozenset({"summary.json", "motion.bvh", "avatar.bvh", "joints.npz", "tracking.png", "motion.mp4",
@@ -233,50 +230,90 @@ class RootFollower:
         self.model.body_quat[self.body] = self.quat[k]
 
 
-class _SampledReference:
-    """``limbctl.simulation.simulate``'s reference from arrays sampled at the control period."""
-
-    def __init__(self, q, qd, qdd, dt: float, root: RootFollower | None, plant):
-        self.q, self.qd, self.qdd, self.dt = q, qd, qdd, dt
-        self.k = 0
-        self.root, self.plant = root, plant
-
-    def update(self, t: float, q_measured) -> None:
-        self.k = min(int(round(t / self.dt)), self.q.shape[0] - 1)
-        if self.root is not None and self.k % ROOT_CHUNK_PERIODS == 0:  # as the compiled loop moves it
-            import mujoco
-
-            self.root.set(self.k)
-            mujoco.mj_step1(self.plant.model, self.plant.data)  # kinematics and bias at the moved base
-
-    def __call__(self, t: float):
-        k = self.k
-        return self.q[k], self.qd[k], self.qdd[k]
+ROOT_CHUNK_PERIODS = 10
+"""With ``--root follow`` the pelvis is moved every this many control periods [-] (10 ms at the default
+``dt``): the loop returns to Python to move it."""
 
 
 def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations=(), root: RootFollower | None = None,
           progress: bool = False, meta: dict | None = None, compiled: bool = True) -> SimResult:
     """The closed loop following the sampled reference ``q, qd, qdd`` ``(N+1, n)`` (plant's joint order).
 
-    The one place the loop is chosen: ``compiled`` runs :func:`track_compiled`, else the Python-stepped avatar
-    (:func:`limbctl.simulation.simulate` over :class:`~limbctl.skeleton.SkeletonPlant`, the same steps;
-    pushes through MuJoCo's ``xfrc_applied``).
+    The project's core loop (:class:`limbctl.control.law.MuscleLoop` on the plant's
+    :class:`~limbctl.plants.hill_pairs.HillPairs`, as :func:`limbctl.kernels.simulate_skeleton` drives a
+    motion), compiled or Python-stepped (the same arithmetic): one :meth:`~MuscleLoop.advance` over the
+    whole reference, or with ``root`` one per :data:`ROOT_CHUNK_PERIODS` with the pelvis moved before each.
+    Pushes are MuJoCo ``xfrc_applied`` wrenches, joint pulses ``qfrc_applied``, held over whole periods.
+    The plant's and controller's state arrays are the loop state's, advanced in place.
     """
-    if compiled:
-        return track_compiled(plant, controller, q, qd, qdd, dt, perturbations, root, progress, meta)
-    from limbctl import kernels
-    from limbctl.perturbations import Kind, joint_torque_fn
-    from limbctl.simulation import simulate
+    import mujoco
+    from tqdm import tqdm
 
-    names = plant.joint_names
-    muscles = tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor"))
+    from limbctl import kernels
+    from limbctl.control.law import LawParams, LoopResult, LoopState, MuscleLoop
+    from limbctl.plants.hill_pairs import PairState
+    from limbctl.simulation import check_record_size
+
+    m, d = plant.model, plant.data
+    n, nm = plant.n_dof, plant.n_muscles
     N = q.shape[0] - 1
-    plant.pushes = tuple(p for p in perturbations if p.kind is Kind.PUSH)
-    kernels.perturbation_tables(perturbations, plant, dt)  # validates joint and body names
-    ref = _SampledReference(q, qd, qdd, dt, root, plant)
-    meta = {**(meta or {}), "loop": "python-stepped"}
-    return simulate(plant, controller, ref, N * dt, dt, joint_names=names, muscle_names=muscles,
-                    external_torque=joint_torque_fn(perturbations, names, dt), progress=progress, meta=meta)
+    check_record_size(N, dt, n, nm)
+    tables = kernels.perturbation_tables(perturbations, plant, dt)  # validates joint and body names
+    perturbed = tables[0].shape[0] + tables[4].shape[0] > 0
+    rec = kernels._record_buffers(None, N, n, nm)
+    ref = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
+    rec["qr"][:], rec["qdr"][:], rec["qddr"][:], rec["target"][:] = q, qd, qdd, q
+    loop = MuscleLoop(plant.pairs_model(), LawParams(dt=dt, pid=controller.gains,
+                                                     pair_allocation=controller.allocation,
+                                                     linearization=controller.linearization))
+    planned = controller.linearization is Linearization.PLANNED
+    if planned and controller.planned_anchors is None:
+        controller.planned_anchors = plant.anchors
+    mus = plant.muscle_state
+    state = LoopState(d=d, z=controller.integral, x=np.zeros(0), work=np.zeros(0), k=0, dt=dt,
+                      muscles=PairState(a=mus.a, la=mus.la, la_planned=controller.planned_anchors if planned else None),
+                      cocontraction=controller.cocontraction, stiffness=controller.stiffness)
+    status = np.zeros(N + 1, np.int8)
+    resid = np.empty((N + 1, n))
+    names = plant.joint_names
+    step = N + 1 if root is None else ROOT_CHUNK_PERIODS
+    bar = tqdm(total=N + 1, disable=not progress, unit="step", desc="simulate", leave=False)
+    try:
+        for k in range(0, N + 1, step):
+            k_end = min(k + step, N + 1)
+            final = k_end == N + 1
+            n_step = k_end - k - (1 if final else 0)
+            if root is not None:
+                root.set(k)
+                mujoco.mj_step1(m, d)  # kinematics and bias at the moved base
+            xfrc = qfrc = None
+            if perturbed:
+                ext, xfrc = kernels.perturbation_rows(tables, k, k_end, n, m.nbody)
+                rec["ext"][k:k_end] = ext
+                if tables[0].shape[0]:
+                    qfrc = np.zeros((n_step, m.nv))
+                    qfrc[:, plant.dadr] = ext[:n_step]
+            else:
+                rec["ext"][k:k_end] = 0.0
+            view = LoopResult(t=rec["t"][k:k_end], q=rec["q"][k:k_end], qd=rec["qd"][k:k_end],
+                              q_ref=rec["qr"][k:k_end], qd_ref=rec["qdr"][k:k_end], qdd_ref=rec["qddr"][k:k_end],
+                              excitation=rec["e"][k:k_end], activation=rec["a"][k:k_end], force=rec["f"][k:k_end],
+                              status=status[k:k_end], residual=resid[k:k_end], joint_names=names, muscle_names=(),
+                              torque=rec["tau"][k:k_end], saturated=rec["sat"][k:k_end],
+                              stiffness_unreachable=rec["unreach"][k:k_end])
+            state.k = k
+            loop.advance(state, ref[k:k_end], xfrc=None if xfrc is None else xfrc[:n_step], qfrc=qfrc,
+                         compiled=compiled, final=final, out=view)
+            bar.update(k_end - k)
+    finally:
+        bar.close()
+    return SimResult(
+        t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
+        target=rec["target"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
+        external_torque=rec["ext"], saturated=rec["sat"], joint_names=names,
+        muscle_names=tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor")),
+        meta={**(meta or {}), "loop": "core, compiled" if compiled else "core, Python-stepped"},
+        stiffness_unreachable=rec["unreach"])
 
 
 def run(cfg: TrackConfig, progress: bool = False, prepared=None, warm_up: bool = True):
@@ -304,162 +341,6 @@ def run(cfg: TrackConfig, progress: bool = False, prepared=None, warm_up: bool =
     res.meta.update(wall_s=wall, compile_load_s=compile_load, retarget_s=retarget_s,
                     joint_range_deg=np.degrees(plant.joint_range).tolist())
     return res, plant, clip, ret, samples
-
-
-# ----------------------------------------------------------------------------- the compiled loop
-@njit(cache=True, fastmath=FAST)
-def run_sampled(ma, da, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, qadr, dadr, P, EA, ED, TA, TD, A, LA, Z,
-                kp, kd, ki, RQ, RQD, RQDD, k0, k1, k_last, dt, n_sub, mode, PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1, xfrc,
-                ext_tau, Mv, vfull, rec_q, rec_qd, rec_e, rec_a, rec_f, rec_tau, rec_sat, jrange, warn, lastinfo,
-                warn0, status):
-    """Control periods ``k0 .. k1-1`` of the avatar following the sampled reference ``RQ, RQD, RQDD`` ``(N+1, n)``.
-
-    :func:`limbctl.kernels.run_skeleton`'s steps (the feedback-linearizing PID, eq. 3's allocation and
-    activation inversion per pair, ``mj_step1``/``mj_step2`` by symbol, the state check), measured
-    linearization, no co-contraction or stiffness target, with the reference read from arrays instead of a
-    minimum-jerk segment. Returns -1, or the first step whose state failed (``status`` = cause, index).
-    """
-    P = borrowed(P)
-    n = P.shape[0]
-    q = np.empty(n)
-    qd = np.empty(n)
-    q0 = np.empty(n)
-    E = np.empty((n, 2))
-    force = np.empty((n, 2))
-    tau_m = np.empty(n)
-    h = dt / n_sub
-    for k in range(k0, k1):
-        for j in range(n):
-            q[j] = qpos[qadr[j]]
-            qd[j] = qvel[dadr[j]]
-            ext_tau[k, j] = 0.0
-        for i in range(PJ.shape[0]):
-            if PJ0[i] <= k < PJ1[i]:
-                ext_tau[k, PJ[i]] += PT[i]
-        for i in range(PB.shape[0]):
-            for c in range(3):
-                xfrc[PB[i], c] = 0.0
-        for i in range(PB.shape[0]):
-            if PB0[i] <= k < PB1[i]:
-                for c in range(3):
-                    xfrc[PB[i], c] += PF[i, c]
-        for j in range(n):
-            vfull[dadr[j]] = RQDD[k, j] + kd * (RQD[k, j] - qd[j]) + kp * (RQ[k, j] - q[j]) + ki * Z[j]
-            rec_q[k, j], rec_qd[k, j] = q[j], qd[j]
-        mj_mulM(ma, da, Mv.ctypes.data, vfull.ctypes.data)
-        for j in range(n):
-            p = P[j]
-            d = dadr[j]
-            tau = Mv[d] + qfrc_bias[d] - qfrc_passive[d]
-            g1, g2, fp1, fp2 = pair_terms(q[j], qd[j], p, LA[j, 0], LA[j, 1])
-            T = tau - (p[PR_R1] * fp1 + p[PR_R2] * fp2)
-            e1, e2, sat, unreach = allocate_pair(T, p[PR_R1] * g1, p[PR_R2] * g2, A[j, 0], A[j, 1], EA[j, 0],
-                                                 ED[j, 0], EA[j, 1], ED[j, 1], mode, 0.0, 0.0, 0.0, 0.0, 0.0)
-            E[j, 0], E[j, 1] = e1, e2
-            f1 = fp1 + A[j, 0] * g1
-            f2 = fp2 + A[j, 1] * g2
-            force[j, 0], force[j, 1] = f1, f2
-            rec_e[k, 2 * j], rec_e[k, 2 * j + 1] = e1, e2
-            rec_a[k, 2 * j], rec_a[k, 2 * j + 1] = A[j, 0], A[j, 1]
-            rec_f[k, 2 * j], rec_f[k, 2 * j + 1] = f1, f2
-            tau_m[j] = p[PR_R1] * f1 + p[PR_R2] * f2
-            rec_tau[k, j] = tau_m[j]
-            rec_sat[k, j] = sat
-            if not sat:
-                Z[j] += (RQ[k, j] - q[j]) * dt
-        if k == k_last:
-            break
-        q0[:] = q
-        for s in range(n_sub):
-            if s > 0:
-                pair_torques_at(q, qd, A, E, s * h, TA, TD, P, LA, force, tau_m)
-            for j in range(n):
-                qfrc_applied[dadr[j]] = tau_m[j] + ext_tau[k, j]
-            mj_step2(ma, da)
-            mj_step1(ma, da)
-            if s + 1 < n_sub:
-                for j in range(n):
-                    q[j] = qpos[qadr[j]]
-                    qd[j] = qvel[dadr[j]]
-        anchors_update(q0, P, LA, dt)
-        for j in range(n):
-            A[j, 0] = activation_update(A[j, 0], E[j, 0], EA[j, 0], ED[j, 0])
-            A[j, 1] = activation_update(A[j, 1], E[j, 1], EA[j, 1], ED[j, 1])
-        cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
-        if cause != DIV_OK:
-            status[0], status[1] = cause, index
-            return k + 1
-    return -1
-
-
-ROOT_CHUNK_PERIODS = 10
-"""With ``--root follow`` on the compiled loop the pelvis is moved every this many control periods [-]
-(10 ms at the default ``dt``): the loop returns to Python to move it."""
-
-
-def track_compiled(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations=(),
-                   root: RootFollower | None = None, progress: bool = False, meta: dict | None = None) -> SimResult:
-    """:func:`track` on the compiled loop (:func:`run_sampled`); results equal the Python-stepped loop's to
-    rounding (tested)."""
-    import mujoco
-
-    from limbctl import kernels
-    from limbctl.errors import SimulationDiverged, diverged_message
-    from limbctl.simulation import check_record_size
-    from limbctl.skeleton import divergence_cause, mujoco_log_off
-
-    if controller.linearization is not Linearization.MEASURED or np.any(controller.cocontraction) or np.any(
-            controller.stiffness):
-        raise LimbctlError("the compiled track loop takes the measured linearization without co-contraction or "
-                           "stiffness targets")
-    m, d = plant.model, plant.data
-    n_sub = int(round(dt / m.opt.timestep))
-    n, nm = plant.n_dof, plant.n_muscles
-    N = q.shape[0] - 1
-    check_record_size(N, dt, n, nm)
-    rec = {k: np.empty((N + 1, n)) for k in ("q", "qd", "tau", "ext")}
-    rec.update({k: np.empty((N + 1, nm)) for k in ("e", "a", "f")})
-    rec["sat"] = np.zeros((N + 1, n), dtype=np.bool_)
-    g = controller.gains
-    EA = np.exp(-dt / plant.tau_act).reshape(n, 2)
-    ED = np.exp(-dt / plant.tau_deact).reshape(n, 2)
-    TA = plant.tau_act.reshape(n, 2).copy()
-    TD = plant.tau_deact.reshape(n, 2).copy()
-    A = plant.activation.reshape(n, 2).copy()
-    Z = controller.integral
-    PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1 = kernels.perturbation_tables(perturbations, plant, dt)
-    Mv, vfull = np.zeros(m.nv), np.zeros(m.nv)
-    warn, lastinfo = d.warning.number, d.warning.lastinfo
-    warn0 = warn.copy()
-    status = np.zeros(2, dtype=np.int64)
-    jrange = np.ascontiguousarray(plant.joint_range)
-    RQ, RQD, RQDD = (np.ascontiguousarray(a, dtype=float) for a in (q, qd, qdd))
-    step = N + 1 if root is None else ROOT_CHUNK_PERIODS
-    with mujoco_log_off():
-        for k0 in range(0, N + 1, step):
-            if root is not None:
-                root.set(k0)
-                mujoco.mj_step1(m, d)
-            bad = run_sampled(m._address, d._address, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, d.qfrc_applied,
-                              plant.qadr, plant.dadr, plant.P, EA, ED, TA, TD, A, plant._la, Z, g.kp, g.kd, g.ki,
-                              RQ, RQD, RQDD, k0, min(k0 + step, N + 1), N, dt, n_sub, int(controller.allocation),
-                              PJ, PT, PJ0, PJ1, PB, PF, PB0, PB1, d.xfrc_applied, rec["ext"], Mv, vfull,
-                              rec["q"], rec["qd"], rec["e"], rec["a"], rec["f"], rec["tau"], rec["sat"], jrange,
-                              warn, lastinfo, warn0, status)
-            if bad >= 0:
-                cause = divergence_cause(int(status[0]), int(status[1]), plant, d.qpos, d.qvel)
-                raise SimulationDiverged(diverged_message(bad * dt, cause, (bad - 1) * dt, plant.joint_names,
-                                                          np.degrees(rec["q"][bad - 1]),
-                                                          np.degrees(rec["qd"][bad - 1])))
-    plant.set_activation(A.reshape(-1))
-    names = plant.joint_names
-    return SimResult(
-        t=np.arange(N + 1) * dt, q=rec["q"], qd=rec["qd"], q_ref=RQ, qd_ref=RQD, qdd_ref=RQDD, target=RQ,
-        excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"], external_torque=rec["ext"],
-        saturated=rec["sat"], joint_names=names,
-        muscle_names=tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor")),
-        meta={**(meta or {}), "loop": "compiled (mocap_track.run_sampled)"},
-        stiffness_unreachable=np.zeros((N + 1, n), dtype=np.bool_))
 
 
 # ----------------------------------------------------------------------------- summary
