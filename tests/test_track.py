@@ -70,6 +70,17 @@ def test_animate_bvh_tracked_gives_its_angles_back_and_motion_bvh_retargets_to_t
     diff = np.degrees(np.abs(back.angles[:, cols] - _at(b, t_clip)))
     assert diff.max() < 1e-2, diff.max()
 
+    # a window of the clip: --start 0.5 --duration 0.5 gives its frames 15..30 (16), starting on the clip's
+    # frame 15 (the file's frame time is rounded to 1e-9 s: no frame may be lost to it)
+    out2, s2 = _track(tmp_path, anim / "motion.bvh", "--start", "0.5", "--duration", "0.5", name="window")
+    w = read_bvh(out2 / "motion.bvh")
+    assert w.n_frames == 16 and read_bvh(out2 / "avatar.bvh").n_frames == 16
+    c = np.load(out2 / "joints.npz")
+    back2 = retarget(w)
+    t_w = np.arange(w.n_frames) * w.frame_time
+    assert np.degrees(np.abs(back2.angles[:, cols] - _at(c, t_w))).max() < 1e-2  # as above
+    assert np.degrees(np.abs(_at(c, t_w) - _at(b, 0.5 + t_w))).max() < 0.1  # the same motion, 0.5 s later
+
 
 def test_motion_bvh_is_the_clip_itself_where_the_avatar_can_make_it():
     # a CMU-named clip with clavicles, extra spine and neck links and hip joints (folded), toes and fingers

@@ -442,8 +442,10 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
 # ----------------------------------------------------------------------------- outputs
 def clip_frames(clip, cfg: TrackConfig, result: SimResult) -> np.ndarray:
     """Indices of the clip's frames inside the tracked window."""
-    f0 = int(math.ceil(cfg.start / clip.frame_time - 1e-9))
-    f1 = int(math.floor((cfg.start + result.t[-1]) / clip.frame_time + 1e-9))
+    # within 0.01 frames: BVH files round the frame time (0.03333333 s), which over 9000 frames moves a
+    # frame's nominal time by 1e-3 frames
+    f0 = int(math.ceil(cfg.start / clip.frame_time - 1e-2))
+    f1 = int(math.floor((cfg.start + result.t[-1]) / clip.frame_time + 1e-2))
     return np.arange(f0, min(f1, clip.n_frames - 1) + 1)
 
 
