@@ -187,3 +187,41 @@ def test_avatar_on_the_core_loop_in_chunks():
     assert err.max() < 0.1  # deg, as the Plant-protocol path in test_whole_body_linearization_decouples_joints
     assert not whole.saturated.any() and np.all(whole.status == 0)
     assert state.k == 1000 and isinstance(loop.params, LawParams) and isinstance(loop, MuscleLoop)
+
+
+def test_static_optimization_picks_what_pair_select_picked():
+    """On a pair the least sum of squared activations with the torque met is the pulling muscle, the
+    other relaxed (e = 0): the core's static optimization over all 50 avatar muscles at once, given the
+    torques the pair law asked for during the wave, returns the activations PairSelect reached."""
+    from limbctl.control.allocation import activation_box, make_work, static_optimization
+    from limbctl.muscle import PR_R1, PR_R2, anchors_at, pair_terms_batch
+
+    cfg = am.config(motion="wave", duration=1.0)
+    res, plant, _ = am.run(cfg)
+    n = plant.n_dof
+    EA = np.exp(-cfg.dt / plant.tau_act)
+    ED = np.exp(-cfg.dt / plant.tau_deact)
+    la = np.empty((n, 2))
+    worst, checked = 0.0, 0
+    for k in range(0, res.t.size - 1, 97):
+        q, qd = np.ascontiguousarray(res.q[k]), np.ascontiguousarray(res.qd[k])
+        anchors_at(q, plant.P, la)  # no short-range stiffness here: the reference lengths play no part
+        g, fp = np.empty((n, 2)), np.empty((n, 2))
+        pair_terms_batch(q, qd, plant.P, la, g, fp)
+        A = np.zeros((n, 2 * n))
+        A[np.arange(n), 2 * np.arange(n)] = plant.P[:, PR_R1] * g[:, 0]
+        A[np.arange(n), 2 * np.arange(n) + 1] = plant.P[:, PR_R2] * g[:, 1]
+        a_next = res.activation[k + 1]
+        if np.any(res.saturated[k]):
+            continue
+        b = A @ a_next  # the active torque the law asked for (met exactly: nothing saturated)
+        lo, hi = np.empty(2 * n), np.empty(2 * n)
+        activation_box(res.activation[k], EA, ED, lo, hi)
+        x, r = np.clip(res.activation[k], lo, hi), np.zeros(n)
+        status = static_optimization(A, b, lo, hi, np.ones(2 * n), x, r, make_work(n, 2 * n))
+        assert status == 0
+        worst = max(worst, float(np.abs(x - a_next).max()))
+        checked += 1
+    assert checked >= 8
+    # activations [-]: both are exact solutions of the same problem, equal to the solver's 1e-10 rounding
+    assert worst < 1e-9, worst

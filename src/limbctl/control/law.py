@@ -290,9 +290,11 @@ def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt
 # --- the law on limbctl's Hill pairs (plants.hill_pairs.HillPairs) ------------------------------
 
 @njit(cache=True, fastmath=FAST, inline="always")
-def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, qr, qdr, qddr,
+def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, ref, k,
                     kp, kd, ki, dt, mode, planned):
-    """One period of the law on Hill pairs at the current state (``mj_step1`` has run).
+    """One period of the law on Hill pairs at the current state (``mj_step1`` has run), toward the
+    reference row ``ref[k]`` ``(3, n)`` (``q*, qd*, qdd*``; read in place: a row view per period
+    would cost reference counting).
 
     The same steps as :func:`law_period`, with the allocation the closed form for one pair per DOF
     (:func:`limbctl.controller.allocate_pair`, ``mode`` an :class:`~limbctl.controller.Allocation`):
@@ -314,7 +316,7 @@ def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, 
         q[j] = qpos[qadr[j]]
         qd[j] = qvel[dadr[j]]
     for j in range(n):  # eq. 4
-        vfull[dadr[j]] = pid_acceleration(qr[j], qdr[j], qddr[j], q[j], qd[j], z[j], kp, kd, ki)
+        vfull[dadr[j]] = pid_acceleration(ref[k, 0, j], ref[k, 1, j], ref[k, 2, j], q[j], qd[j], z[j], kp, kd, ki)
     mj_mulM(ma, da, Mv.ctypes.data, vfull.ctypes.data)
     status = ST_EXACT
     for j in range(n):
@@ -323,7 +325,7 @@ def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, 
         tau = Mv[dj] + qfrc_bias[dj] - qfrc_passive[dj]
         g1, g2, fp1, fp2 = pair_terms(q[j], qd[j], p, LA[j, 0], LA[j, 1])  # the muscles as they are
         if planned:  # the state the controller inverts them at (Linearization)
-            qc, qdc, la1, la2 = qr[j], qdr[j], LAP[j, 0], LAP[j, 1]
+            qc, qdc, la1, la2 = ref[k, 0, j], ref[k, 1, j], LAP[j, 0], LAP[j, 1]
             c1, c2, cp1, cp2 = pair_terms(qc, qdc, p, la1, la2)
         else:
             qc, qdc, la1, la2 = q[j], qd[j], LA[j, 0], LA[j, 1]
@@ -345,7 +347,7 @@ def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, 
         if s:
             status = ST_INFEASIBLE
         else:  # conditional integration
-            z[j] += (qr[j] - q[j]) * dt
+            z[j] += (ref[k, 0, j] - q[j]) * dt
     return status
 
 
@@ -366,8 +368,8 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
     n = q.shape[0]
     no_ext = np.empty(0)
     for k in range(ref.shape[0]):
-        st = pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, ref[k, 0],
-                             ref[k, 1], ref[k, 2], kp, kd, ki, dt, mode, planned)
+        st = pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, ref, k,
+                             kp, kd, ki, dt, mode, planned)
         rec_status[k] = st
         for j in range(n):
             rec_q[k, j], rec_qd[k, j] = q[j], qd[j]
@@ -383,7 +385,7 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
             break
         if xfrc.shape[0] > 0:
             xfrc_applied[:, :] = xfrc[k]
-        pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref[k, 0],
+        pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k,
                   qfrc[k] if qfrc.shape[0] > 0 else no_ext, n_sub, dt, planned)
         cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
         if cause != DIV_OK:
@@ -880,8 +882,8 @@ class MuscleLoop:
         none = np.zeros(0)
         for k in range(ref.shape[0]):
             st = pair_law_period(m._address, d._address, self._PM, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, PW,
-                                 mus.a, mus.la, LAP, state.z, state.cocontraction, state.stiffness, ref[k, 0],
-                                 ref[k, 1], ref[k, 2], kp, kd, ki, self.dt, mode, planned)
+                                 mus.a, mus.la, LAP, state.z, state.cocontraction, state.stiffness, ref, k,
+                                 kp, kd, ki, self.dt, mode, planned)
             rec["status"][k] = st
             rec["q"][k], rec["qd"][k] = q, qd
             rec["e"][k], rec["a"][k], rec["f"][k] = E.reshape(-1), mus.a.reshape(-1), force.reshape(-1)

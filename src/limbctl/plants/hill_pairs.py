@@ -16,6 +16,7 @@ excitations held (compiled; :func:`pair_step_python` is its twin over MuJoCo's P
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -100,8 +101,9 @@ class HillPairs:
     def controlled_range(self) -> np.ndarray:
         return self.joint_range
 
-    @property
+    @functools.cached_property
     def muscle_names(self) -> tuple:
+        """``<joint>_flexor``, ``<joint>_extensor`` per joint."""
         return tuple(f"{j}_{side}" for j in self.joint_names for side in ("flexor", "extensor"))
 
     def make_data(self, q0=None) -> mujoco.MjData:
@@ -172,14 +174,14 @@ class PairWork:
 
 
 @njit(cache=True, fastmath=FAST, inline="always")
-def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, qr, ext, n_sub, dt, planned):
+def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, ext, n_sub, dt, planned):
     """Advance the body and the pairs one control period ``dt`` with the excitations ``PW``'s ``E`` held.
 
     ``n_sub`` MuJoCo steps of ``dt / n_sub``: before each, the muscle torques at that instant
     (activations on their exact exponential toward ``E``, :func:`limbctl.skeleton.pair_torques_at`;
     the first step's are ``PW``'s ``tau_m``, computed by the law at the same state) plus ``ext``
     ``(nv,)`` (external generalized forces, or an empty array) go to ``qfrc_applied``. Then the
-    short-range reference lengths (``LA``; ``LAP`` along the reference ``qr`` when ``planned``) and
+    short-range reference lengths (``LA``; ``LAP`` along the reference ``ref[k, 0]`` when ``planned``) and
     the activations ``A`` advance by the period.
     """
     qadr, dadr, P, EA, ED, TA, TD = PM[0], PM[1], PM[2], PM[3], PM[4], PM[5], PM[6]
@@ -206,7 +208,7 @@ def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, qr, ext, n_s
                 qd[j] = qvel[dadr[j]]
     anchors_update(q0, P, LA, dt)
     if planned:
-        anchors_update(qr, P, LAP, dt)
+        anchors_update(ref[k, 0], P, LAP, dt)
     for j in range(n):
         A[j, 0] = activation_update(A[j, 0], E[j, 0], EA[j, 0], ED[j, 0])
         A[j, 1] = activation_update(A[j, 1], E[j, 1], EA[j, 1], ED[j, 1])
