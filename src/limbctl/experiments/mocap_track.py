@@ -261,8 +261,9 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
     tables = kernels.perturbation_tables(perturbations, plant, dt)  # validates joint and body names
     perturbed = tables[0].shape[0] + tables[4].shape[0] > 0
     rec = kernels._record_buffers(None, N, n, nm)
-    ref = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
-    rec["qr"][:], rec["qdr"][:], rec["qddr"][:], rec["target"][:] = q, qd, qdd, q
+    del rec["target"]  # the reference itself (recorded by the loop as q_ref)
+    ref = np.empty((N + 1, 3, n))
+    ref[:, 0], ref[:, 1], ref[:, 2] = q, qd, qdd
     loop = MuscleLoop(plant.pairs_model(), LawParams(dt=dt, pid=controller.gains,
                                                      pair_allocation=controller.allocation,
                                                      linearization=controller.linearization))
@@ -309,7 +310,7 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
         bar.close()
     return SimResult(
         t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
-        target=rec["target"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
+        target=rec["qr"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
         external_torque=rec["ext"], saturated=rec["sat"], joint_names=names,
         muscle_names=tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor")),
         meta={**(meta or {}), "loop": "core, compiled" if compiled else "core, Python-stepped"},
