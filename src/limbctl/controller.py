@@ -458,13 +458,13 @@ def holding_activation(plant, cocontraction=0.0) -> np.ndarray:
 def hold_pairs(model, d, muscles, cocontraction=0.0) -> np.ndarray:
     """:func:`holding_activation` for a :class:`limbctl.plants.hill_pairs.HillPairs` model at the state
     ``d`` (``mj_step1`` current) with muscle state ``muscles``: flat ``(2 n,)``."""
-    from limbctl.muscle import PR_R1, PR_R2, pair_terms_batch
+    from limbctl.muscle import pair_terms_batch
 
     n = model.n_c
     gain, passive = np.empty((n, 2)), np.empty((n, 2))
     pair_terms_batch(np.ascontiguousarray(d.qpos[model.qadr]), np.ascontiguousarray(d.qvel[model.dadr]), model.P,
                      muscles.la, gain, passive)
-    r = model.P[:, [PR_R1, PR_R2]]
+    r = model.moment_arms
     T = (d.qfrc_bias - d.qfrc_passive)[model.dadr] - (r * passive).sum(axis=1)
     return _hold(T, r * gain, cocontraction)
 

@@ -41,7 +41,7 @@ def check_record_size(n_steps: int, dt: float, n_dof: int, n_muscles: int) -> No
         raise LimbctlError(
             f"duration/dt = {n_steps:.4g} control steps, but a record of {n_dof} joints and {n_muscles} muscles "
             f"({per} B per step) is capped at {cap:,} steps ({MAX_RECORD_BYTES / 2**30:g} GiB; {cap * dt:.4g} s at "
-            f"dt {dt:g} s): shorten --duration or the motion, or raise --dt")
+            f"dt {dt:g} s): shorten the duration or the motion, or raise dt")
 
 
 @dataclass(frozen=True)

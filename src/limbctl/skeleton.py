@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import enum
 import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
@@ -42,10 +43,26 @@ Q_BEYOND_RANGE = math.pi
 """How far past its range a joint may be before the state counts as diverged [rad]:
 half a turn, which a jointed body cannot take (MuJoCo's soft limits allow degrees)."""
 
-DIV_OK, DIV_MJ_QPOS, DIV_MJ_QVEL, DIV_MJ_QACC, DIV_NONFINITE, DIV_SPEED, DIV_RANGE = range(7)
-"""Divergence causes returned by :func:`state_check` (MuJoCo's ``mjWARN_BADQPOS``,
-``mjWARN_BADQVEL``, ``mjWARN_BADQACC`` counters; a non-finite state; the bounds
-:data:`QD_MAX` and :data:`Q_BEYOND_RANGE`)."""
+class Divergence(enum.IntEnum):
+    """Why :func:`state_check` found an avatar state diverged (its int values are what the kernel returns)."""
+
+    OK = 0
+    MJ_QPOS = 1
+    """MuJoCo's ``mjWARN_BADQPOS`` counter moved (MuJoCo reset its data)."""
+    MJ_QVEL = 2
+    """``mjWARN_BADQVEL``."""
+    MJ_QACC = 3
+    """``mjWARN_BADQACC``."""
+    NONFINITE = 4
+    """A joint's angle or speed is NaN or inf."""
+    SPEED = 5
+    """A joint turns faster than :data:`QD_MAX`."""
+    RANGE = 6
+    """A joint is more than :data:`Q_BEYOND_RANGE` past its range."""
+
+
+DIV_OK, DIV_MJ_QPOS, DIV_MJ_QVEL, DIV_MJ_QACC, DIV_NONFINITE, DIV_SPEED, DIV_RANGE = (int(c) for c in Divergence)
+"""The :class:`Divergence` values as the compiled check returns them."""
 
 _MJ_WARN = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
             int(mujoco.mjtWarning.mjWARN_BADQACC))
@@ -81,18 +98,21 @@ def state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0):
 
 
 def divergence_cause(cause: int, index: int, plant, qpos=None, qvel=None) -> str:
-    """The words for a :func:`state_check` result, naming the joint."""
+    """The words for a :func:`state_check` result (a :class:`Divergence` and an index), naming the joint.
+    ``plant``: anything with ``joint_names``, ``qadr``, ``dadr`` and ``joint_range`` (a
+    :class:`SkeletonPlant` or its :class:`~limbctl.plants.hill_pairs.HillPairs`)."""
+    cause = Divergence(cause)
     names = plant.joint_names
-    if cause in (DIV_MJ_QPOS, DIV_MJ_QVEL, DIV_MJ_QACC):
-        adr = plant.qadr if cause == DIV_MJ_QPOS else plant.dadr
+    if cause in (Divergence.MJ_QPOS, Divergence.MJ_QVEL, Divergence.MJ_QACC):
+        adr = plant.qadr if cause is Divergence.MJ_QPOS else plant.dadr
         hit = np.nonzero(adr == index)[0]
         where = names[hit[0]] if hit.size else f"address {index}"
-        what = ("qpos", "qvel", "qacc")[cause - DIV_MJ_QPOS]
+        what = {Divergence.MJ_QPOS: "qpos", Divergence.MJ_QVEL: "qvel", Divergence.MJ_QACC: "qacc"}[cause]
         return f"MuJoCo: NaN, inf or huge value in {what} at {where}; MuJoCo reset its state"
     name = names[index]
-    if cause == DIV_NONFINITE:
+    if cause is Divergence.NONFINITE:
         return f"{name} is not finite"
-    if cause == DIV_SPEED:
+    if cause is Divergence.SPEED:
         v = float(qvel[plant.dadr[index]]) if qvel is not None else float("nan")
         return f"{name} turns at {math.degrees(v):.4g} deg/s, beyond the bound {math.degrees(QD_MAX):.4g} deg/s"
     lo, hi = np.degrees(plant.joint_range[index])

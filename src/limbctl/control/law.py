@@ -71,12 +71,25 @@ from limbctl.plants.mujoco_model import (
     muscle_terms,
 )
 
+class PeriodStatus(enum.IntEnum):
+    """What a period's record ``status`` says (int8 in :class:`LoopResult`)."""
+
+    EXACT = STATUS_EXACT
+    """The allocation met the torque the law asked for."""
+    INFEASIBLE = STATUS_INFEASIBLE
+    """It could not (MuJoCo muscles: least-squares residual in ``residual``; Hill pairs: an excitation clipped)."""
+    ITERATIONS = STATUS_ITERATION_LIMIT
+    """The static-optimization solver stopped at its iteration limit."""
+    DIVERGED = 3
+    """The state stopped being finite (or passed ``mjMAXVAL``) after this period."""
+
+
 ST_EXACT, ST_INFEASIBLE, ST_ITERATIONS = STATUS_EXACT, STATUS_INFEASIBLE, STATUS_ITERATION_LIMIT
-"""Allocation status per period (:func:`limbctl.control.allocation.static_optimization`)."""
+"""Allocation status per period (:class:`PeriodStatus`, as ints for the kernels)."""
 INTEGRATE_RTOL = 1e-8
 """A DOF whose torque residual is below this fraction of its torque terms keeps integrating its error
 when the allocation as a whole is infeasible (the hand's DOFs of MyoSuite's arm, say) [-]."""
-DIVERGED = 3
+DIVERGED = int(PeriodStatus.DIVERGED)
 """Recorded status of the period in which the state stopped being finite (or passed ``mjMAXVAL``)."""
 
 

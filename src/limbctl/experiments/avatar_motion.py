@@ -23,10 +23,10 @@ from limbctl.io import OutputSet, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, REACH_TOLERANCE_DEG, left_range
 from limbctl.models import avatar
 from limbctl.motion import Motion, MotionReference, load_motion
-from limbctl.muscle import CurveSet, MuscleParams
+from limbctl.muscle import CurveSet
 from limbctl.perturbations import onset
 from limbctl.simulation import SimResult
-from limbctl.skeleton import JointMuscles, SkeletonPlant
+from limbctl.skeleton import SkeletonPlant
 from limbctl.stability import check_control_period
 
 @dataclass(frozen=True)
@@ -96,23 +96,14 @@ def config(**overrides) -> AvatarTaskConfig:
     return replace(AvatarTaskConfig(), **overrides)
 
 
-def muscle_pairs(params: avatar.AvatarParams, short_range_stiffness: float = 0.0) -> list[JointMuscles]:
-    """The joint table (``avatar_joints.toml``) as Hill pairs, scaled to the body."""
-    table = avatar.scale_joint_table(avatar.load_joint_table(), params)
-    pairs = []
-    for spec in table.values():
-        m = MuscleParams(spec.max_isometric_force, spec.optimal_fiber_length, spec.tendon_slack_length,
-                         short_range_stiffness=short_range_stiffness)
-        pairs.append(JointMuscles(spec.name, spec.moment_arm, spec.rest_angle, m, m))
-    return pairs
+muscle_pairs = avatar.muscle_pairs
+"""The avatar's Hill pairs (:func:`limbctl.models.avatar.muscle_pairs`; kept here for callers)."""
 
 
 def build(cfg: AvatarTaskConfig):
     """Plant, controller, motion and reference for ``cfg``."""
     params = avatar.AvatarParams(height=cfg.height, mass=cfg.mass)
-    model = avatar.build_model(params)
-    plant = SkeletonPlant(model, muscle_pairs(params, cfg.short_range_stiffness), cfg.curves, ActivationParams(),
-                          timestep=cfg.dt)
+    plant = avatar.muscled_plant(params, cfg.short_range_stiffness, cfg.curves, ActivationParams(), timestep=cfg.dt)
     motion = load_motion(cfg.motion, plant.joint_names, plant.joint_range, cfg.dt)  # times in whole periods
     plant.reset(motion.start)
     plant.set_activation(holding_activation(plant))
@@ -130,9 +121,8 @@ def build_core(cfg: AvatarTaskConfig):
     from limbctl.control.law import LawParams, MuscleLoop
 
     params = avatar.AvatarParams(height=cfg.height, mass=cfg.mass)
-    plant = SkeletonPlant(avatar.build_model(params), muscle_pairs(params, cfg.short_range_stiffness), cfg.curves,
-                          ActivationParams(), timestep=cfg.dt)
-    model = plant.pairs_model()
+    model = avatar.muscled_plant(params, cfg.short_range_stiffness, cfg.curves, ActivationParams(),
+                                 timestep=cfg.dt).pairs_model()
     return model, MuscleLoop(model, LawParams(omega_n=cfg.wn, dt=cfg.dt, pair_allocation=cfg.allocation,
                                               linearization=cfg.linearization))
 

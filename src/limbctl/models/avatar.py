@@ -728,3 +728,34 @@ def scale_joint_table(table: dict[str, JointMuscleSpec], params: AvatarParams) -
         )
         for name, j in table.items()
     }
+
+
+# --- the avatar with its muscles ------------------------------------------------------------------
+
+def muscle_pairs(params: AvatarParams = AvatarParams(), short_range_stiffness: float = 0.0):
+    """The joint table (``avatar_joints.toml``) as Hill pairs (:class:`limbctl.skeleton.JointMuscles`),
+    scaled to the body; ``short_range_stiffness``: ``gamma`` of every muscle [-]."""
+    from limbctl.muscle import MuscleParams
+    from limbctl.skeleton import JointMuscles
+
+    table = scale_joint_table(load_joint_table(), params)
+    pairs = []
+    for spec in table.values():
+        m = MuscleParams(spec.max_isometric_force, spec.optimal_fiber_length, spec.tendon_slack_length,
+                         short_range_stiffness=short_range_stiffness)
+        pairs.append(JointMuscles(spec.name, spec.moment_arm, spec.rest_angle, m, m))
+    return pairs
+
+
+def muscled_plant(params: AvatarParams = AvatarParams(), short_range_stiffness: float = 0.0, curves=None,
+                  activation=None, timestep: float = 1e-3):
+    """The avatar as a :class:`limbctl.skeleton.SkeletonPlant`: the body of :func:`build_model` with one
+    Hill pair per hinge (:func:`muscle_pairs`), MuJoCo stepping at ``timestep`` [s]. Its model apart from
+    state, for the core loop, is ``plant.pairs_model()`` (:class:`limbctl.plants.hill_pairs.HillPairs`)."""
+    from limbctl.activation import ActivationParams
+    from limbctl.muscle import CurveSet
+    from limbctl.skeleton import SkeletonPlant
+
+    return SkeletonPlant(build_model(params), muscle_pairs(params, short_range_stiffness),
+                         CurveSet.THELEN if curves is None else curves, activation or ActivationParams(),
+                         timestep=timestep)

@@ -27,7 +27,7 @@ from numba import njit
 from limbctl.activation import activation_update
 from limbctl.errors import LimbctlError
 from limbctl.mjlib import mj_step1, mj_step2
-from limbctl.muscle import FAST, anchors_at, anchors_update
+from limbctl.muscle import FAST, PR_R1, PR_R2, anchors_at, anchors_update
 from limbctl.skeleton import pair_torques_at
 
 
@@ -100,6 +100,11 @@ class HillPairs:
     @property
     def controlled_range(self) -> np.ndarray:
         return self.joint_range
+
+    @property
+    def moment_arms(self) -> np.ndarray:
+        """``(n, 2)`` constant moment arms [m] of each flexor (> 0) and extensor (< 0)."""
+        return self.P[:, [PR_R1, PR_R2]]
 
     @functools.cached_property
     def muscle_names(self) -> tuple:
