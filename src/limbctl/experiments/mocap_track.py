@@ -169,12 +169,6 @@ def _sample(ret: Retargeted, dt: float, start: float, duration: float) -> Refere
                             root_orientation=cat(s.root_orientation))
 
 
-def muscle_pairs(params: avatar.AvatarParams):
-    from limbctl.experiments.avatar_motion import muscle_pairs as pairs
-
-    return pairs(params)
-
-
 def start_activation(plant: SkeletonPlant, qdd0: np.ndarray) -> np.ndarray:
     """Activations that give the reference's first acceleration ``qdd0`` [rad/s^2] at the plant's state, one
     pulling muscle per joint (clipped to [0, 1]).
@@ -200,9 +194,8 @@ def start_activation(plant: SkeletonPlant, qdd0: np.ndarray) -> np.ndarray:
 def build(cfg: TrackConfig, ret: Retargeted, samples: ReferenceSamples):
     """Plant and controller at the reference's first pose, holding it: ``(plant, controller, cols)``;
     ``cols`` maps the plant's joints to the retarget's columns (qpos order)."""
-    params = avatar.AvatarParams(height=cfg.height, mass=cfg.mass)
-    model = avatar.build_model(params)
-    plant = SkeletonPlant(model, muscle_pairs(params), cfg.curves, ActivationParams(), timestep=cfg.dt)
+    plant = avatar.muscled_plant(avatar.AvatarParams(height=cfg.height, mass=cfg.mass), curves=cfg.curves,
+                                 activation=ActivationParams(), timestep=cfg.dt)
     cols = np.array([ret.joint_names.index(n) for n in plant.joint_names])
     plant.reset(samples.q[0, cols], samples.qd[0, cols])
     plant.set_activation(start_activation(plant, samples.qdd[0, cols]))
