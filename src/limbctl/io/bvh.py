@@ -540,3 +540,93 @@ def save_bvh(path: str | os.PathLike, model: mujoco.MjModel, qpos: np.ndarray, f
     with OutputSet(p.parent) as out:
         out.write_text(p.name, text)
     return p
+
+
+# ----------------------------------------------------------------------------- a clip's own skeleton
+def clip_text(clip, motion: np.ndarray, frame_time: float) -> str:
+    """A BVH file on the hierarchy of a parsed clip (:class:`limbctl.reference.bvh_read.BvhClip`).
+
+    The clip's joint names, ``OFFSET`` s, channel lists (order and case as the
+    reader canonicalized them) and End Sites are written as read (a joint
+    with several End Sites gets their mean, as the reader keeps it), so a
+    motion computed for the clip (:func:`limbctl.reference.inverse.clip_motion`)
+    drops into the pipeline the clip came from.
+
+    Parameters
+    ----------
+    clip : BvhClip
+    motion : ndarray, shape (F, C)
+        Channel values in file order [file units, deg]; ``C`` is the clip's channel count.
+    frame_time : float
+        ``Frame Time`` [s].
+    """
+    check_positive("frame_time", frame_time, "s")
+    m = np.asarray(motion, dtype=float)
+    n_ch = sum(len(c) for c in clip.channels)
+    if m.ndim != 2 or m.shape[1] != n_ch or m.shape[0] < 1:
+        raise LimbctlError(f"motion must have shape (F >= 1, {n_ch}), got {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise LimbctlError("motion must be finite (no NaN or inf)")
+    kids: dict[int, list[int]] = {j: [] for j in range(len(clip.names))}
+    for j, p in enumerate(clip.parents):
+        if p >= 0:
+            kids[p].append(j)
+    lines = ["HIERARCHY"]
+
+    def vec(v) -> str:
+        return " ".join(f"{float(x) + 0.0:.6f}" for x in v)
+
+    def write(j: int, depth: int) -> None:
+        ind = "\t" * depth
+        lines.append(f"{ind}{'ROOT' if clip.parents[j] < 0 else 'JOINT'} {clip.names[j]}")
+        lines.append(f"{ind}{{")
+        lines.append(f"{ind}\tOFFSET {vec(clip.offsets[j])}")
+        ch = clip.channels[j]
+        if ch or clip.parents[j] < 0:
+            lines.append(f"{ind}\tCHANNELS {len(ch)}{' ' if ch else ''}{' '.join(ch)}")
+        for c in kids[j]:
+            write(c, depth + 1)
+        if clip.end_sites[j] is not None:
+            lines.extend([f"{ind}\tEnd Site", f"{ind}\t{{", f"{ind}\t\tOFFSET {vec(clip.end_sites[j])}", f"{ind}\t}}"])
+        lines.append(f"{ind}}}")
+
+    write(0, 0)
+    lines += ["MOTION", f"Frames: {m.shape[0]}", f"Frame Time: {frame_time:.9f}"]
+    fmt = " ".join(["%.6f"] * n_ch)
+    lines += [fmt % tuple(row) for row in m + 0.0]
+    return "\n".join(lines) + "\n"
+
+
+def bvh_text_root(model: mujoco.MjModel, qpos: np.ndarray, fps: float, root_pos: np.ndarray,
+                  root_quat: np.ndarray) -> str:
+    """:func:`bvh_text` of a model whose fixed root body was moved kinematically (``limbctl track --root follow``).
+
+    Parameters
+    ----------
+    model, qpos, fps
+        As for :func:`bvh_text`; the root must be a body without joints.
+    root_pos : ndarray, shape (T, 3)
+        The root body's world position per frame [m, MuJoCo axes].
+    root_quat : ndarray, shape (T, 4)
+        Its world orientation per frame (w, x, y, z).
+    """
+    from scipy.spatial.transform import Rotation
+
+    check_positive("fps", fps, "1/s")
+    skeleton = skeleton_from_model(model)
+    if skeleton.root_motion is not RootMotion.FIXED:
+        raise LimbctlError("bvh_text_root: the root body has joints; its motion is in qpos (use bvh_text)")
+    values = motion_channels(skeleton, qpos)
+    T = values.shape[0]
+    pos, quat = np.asarray(root_pos, float), np.asarray(root_quat, float)
+    if pos.shape != (T, 3) or quat.shape != (T, 4) or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+        raise LimbctlError(f"root_pos and root_quat must be finite with shapes ({T}, 3) and ({T}, 4)")
+    values[:, 0:3] = pos @ MJ_TO_BVH.T
+    r_bvh = MJ_TO_BVH @ Rotation.from_quat(quat[:, [1, 2, 3, 0]]).as_matrix() @ MJ_TO_BVH.T
+    order = "".join(c.axis.value for c in skeleton.joints[0].rotations)
+    values[:, 3:6] = np.unwrap(Rotation.from_matrix(r_bvh).as_euler(order, degrees=True), period=360.0, axis=0)
+    lines = _hierarchy_lines(skeleton)
+    lines += ["MOTION", f"Frames: {T}", f"Frame Time: {1.0 / fps:.9f}"]
+    fmt = " ".join(["%.9f"] * 3 + ["%.6f"] * (values.shape[1] - 3))
+    lines += [fmt % tuple(row) for row in values + 0.0]
+    return "\n".join(lines) + "\n"
