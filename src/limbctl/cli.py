@@ -220,6 +220,7 @@ def _build_parser() -> argparse.ArgumentParser:
     bp.add_argument("--quick", action="store_true", help="small sizes and few repeats (a smoke run, ~20 s)")
     bp.add_argument("--json", metavar="FILE", default=None, help="also write the results as JSON to FILE")
     bp.add_argument("--seed", type=int, default=0, help="seed of the batch's random targets and masses (default 0)")
+    __import__("limbctl.serve.command").serve.command.add_parser(sub)
     return parser
 
 
@@ -405,6 +406,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.command == "experiment":
             return _experiment(args)
+        if args.command == "serve":
+            return __import__("limbctl.serve.command").serve.command.run(args)
     except (LimbctlError, SimulationDiverged) as exc:
         print(f"limbctl {args.command}: error: {exc}", file=sys.stderr)
         return 2
