@@ -184,6 +184,7 @@ def _build_parser() -> argparse.ArgumentParser:
                          "model); a motion's per-pose joint stiffness [N m/rad] needs it")
     _add_linearization_flag(ap, "a motion's per-pose stiffness and --short-range-stiffness raise")
     ap.add_argument("--no-video", action="store_true", help="skip the rendered video")
+    ap.add_argument("--html", action="store_true", help="also write motion.html: a self-contained three.js replay")
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
     xp = sub.add_parser(
         "experiment", help="studies beyond the paper: velocity (triphasic bursts), osu2004 (noise vs co-contraction)",
@@ -310,6 +311,10 @@ def _animate(args) -> int:
     with OutputSet(args.out) as out:
         am.write_outputs(result, plant, summary, cfg, out, video=not args.no_video, log=log,
                          progress=not args.quiet)
+        if args.html:
+            from limbctl.io import html
+
+            out.write_text("motion.html", html.avatar_replay_html(result, plant, cfg.fps))
     if not args.quiet:
         print(am.summary_table(summary))
         _print_warnings(summary)

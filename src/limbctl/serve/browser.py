@@ -41,7 +41,7 @@ def why_unavailable() -> str | None:
     return None
 
 
-def launch(playwright, viewport=(1000, 640)):
+def launch(playwright, viewport=(1100, 760)):
     """A persistent context with a fresh user-data dir; ``context.close()`` removes nothing else."""
     user_dir = tempfile.mkdtemp(prefix="limbctl-chromium-")
     return playwright.chromium.launch_persistent_context(

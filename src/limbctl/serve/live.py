@@ -275,14 +275,15 @@ class LiveAvatar:
             self._restart_reference(ph.target)
 
 
-def describe(live: LiveAvatar) -> dict:
-    """The static scene the page builds once: bodies, geoms (body frame) and muscle markers.
+def describe_model(model: mujoco.MjModel, joint_ids) -> dict:
+    """The static scene a page builds once: bodies, geoms (body frame) and muscle markers.
 
     ``geoms``: MuJoCo type name, size [m], position [m] and quaternion (w, x, y, z) in
-    the body's frame, RGBA; ``markers``: per muscle, its body and a position in the
-    body's frame [m] beside the joint it crosses (flexor and extensor on either side).
+    the body's frame, RGBA; ``markers``: two per joint of ``joint_ids`` (its flexor then its
+    extensor), the body they ride on and a position in that body's frame [m] beside the joint.
+    Body indices count from 0 at MuJoCo's body 1 (the world is not a body here; -1 is the world).
     """
-    m = live.plant.model
+    m = model
     types = {int(mujoco.mjtGeom.mjGEOM_PLANE): "plane", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
              int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule", int(mujoco.mjtGeom.mjGEOM_BOX): "box",
              int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder", int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid"}
@@ -298,7 +299,7 @@ def describe(live: LiveAvatar) -> dict:
                       "rgba": np.asarray(rgba).round(3).tolist()})
     markers = []
     seen: dict[int, int] = {}
-    for j, jid in enumerate(live.plant.joint_ids):
+    for jid in joint_ids:
         b = int(m.jnt_bodyid[jid])
         k = seen.get(b, 0)
         seen[b] = k + 1
@@ -307,10 +308,27 @@ def describe(live: LiveAvatar) -> dict:
         if np.linalg.norm(u) < 1e-6:
             u = np.cross(axis, [1.0, 0.0, 0.0])
         u /= np.linalg.norm(u)
-        centre = m.jnt_pos[jid] + np.array([0.0, 0.0, -0.03 * k])
+        centre = m.jnt_pos[jid] + np.array([0.0, 0.0, -0.03 * k])  # joints of one body stacked down it
         for side in (1.0, -1.0):
             markers.append({"body": b - 1, "pos": (centre + side * 0.03 * u).round(5).tolist()})
-    return {"type": "scene", "bodies": list(live.body_names), "joints": list(live.joint_names),
-            "muscles": list(live.muscle_names), "groups": [g.value for g in live.groups],
-            "motions": list(live.motions), "motion": live.motion.name, "dt": live.dt,
-            "geoms": geoms, "markers": markers}
+    return {"bodies": [m.body(i).name for i in range(1, m.nbody)], "geoms": geoms, "markers": markers}
+
+
+def body_poses(model: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
+    """World position [m] and quaternion (w, x, y, z) of every body but the world, ``(F, nb, 7)``,
+    for each row of ``qpos`` ``(F, nq)`` (MuJoCo's forward kinematics)."""
+    d = mujoco.MjData(model)
+    out = np.empty((qpos.shape[0], model.nbody - 1, 7))
+    for i, q in enumerate(qpos):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(model, d)
+        out[i, :, :3], out[i, :, 3:] = d.xpos[1:], d.xquat[1:]
+    return out
+
+
+def describe(live: LiveAvatar) -> dict:
+    """:func:`describe_model` of the live avatar, with its joints, muscles, groups and motions."""
+    return {"type": "scene", **describe_model(live.plant.model, live.plant.joint_ids),
+            "joints": list(live.joint_names), "muscles": list(live.muscle_names),
+            "groups": [g.value for g in live.groups], "motions": list(live.motions),
+            "motion": live.motion.name, "dt": live.dt}

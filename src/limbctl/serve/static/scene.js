@@ -40,7 +40,9 @@ export function buildScene(canvas, desc) {
     bodies.push(g); ghosts.push(h);
   }
   const ghostMat = new THREE.MeshLambertMaterial({ color: 0x2a7fff, transparent: true, opacity: 0.22,
-                                                   depthWrite: false });
+                                                   depthWrite: false, polygonOffset: true,
+                                                   polygonOffsetFactor: 2, polygonOffsetUnits: 8 });
+  // pushed behind the body: hidden where it coincides with it (no z-fighting), seen where they part
   for (const g of desc.geoms) {
     const geo = geometry(g);
     if (!geo) continue;
@@ -68,7 +70,7 @@ export function buildScene(canvas, desc) {
   });
 
   // orbit: drag to turn, wheel to zoom, around the pelvis
-  const view = { az: -0.9, el: 0.25, dist: 3.6, target: new THREE.Vector3(0, 0, 0.95) };
+  const view = { az: -0.6, el: 0.2, dist: 3.2, target: new THREE.Vector3(0, 0, 0.95) };
   function place() {
     const c = Math.cos(view.el);
     camera.position.set(view.target.x + view.dist * c * Math.cos(view.az),
@@ -76,7 +78,7 @@ export function buildScene(canvas, desc) {
                         view.target.z + view.dist * Math.sin(view.el));
     camera.lookAt(view.target);
   }
-  let drag = null, dirty = true, lastMoved = false;
+  let drag = null, dirty = true, lastMoved = false, ghostOn = true;
   canvas.addEventListener("pointerdown", (e) => { drag = { x: e.clientX, y: e.clientY, moved: false }; });
   window.addEventListener("pointerup", () => { lastMoved = !!(drag && drag.moved); drag = null; });
   canvas.addEventListener("pointermove", (e) => {
@@ -112,13 +114,13 @@ export function buildScene(canvas, desc) {
     renderer, scene, camera, bodies, ghosts, markers,
     setPose(poses, offset = 0) { setPoses(bodies, poses, offset); },
     setGhost(poses, offset = 0) { setPoses(ghosts, poses, offset); },
-    showGhost(on) { for (const g of ghosts) g.visible = on; dirty = true; },
+    showGhost(on) { ghostOn = on; dirty = true; },
     // activation[i] in [0, 1] of muscle i; saturated[j]: joint j clipped (its two markers turn yellow)
     setActivation(act, saturated) {
       for (let i = 0; i < markers.length; i++) {
         const c = markers[i].material.color;
         if (saturated && saturated[i >> 1]) c.copy(SATURATED);
-        else c.copy(REST).lerp(ACTIVE, Math.max(0, Math.min(1, act[i])));
+        else c.copy(REST).lerp(ACTIVE, Math.sqrt(Math.max(0, Math.min(1, act[i]))));  // sqrt: low levels visible
       }
       dirty = true;
     },
@@ -133,6 +135,12 @@ export function buildScene(canvas, desc) {
     },
     render(force = false) {
       resize();
+      // a ghost body within 5 mm and ~1 deg of the body is hidden: the two would z-fight
+      for (let b = 0; b < nb; b++) {
+        const g = ghosts[b], d = bodies[b];
+        g.children.forEach((c) => { c.visible = ghostOn && (g.position.distanceTo(d.position) > 0.005 ||
+                                                             Math.abs(g.quaternion.dot(d.quaternion)) < 0.99985); });
+      }
       if (dirty || force) { renderer.render(scene, camera); dirty = false; return true; }
       return false;
     },

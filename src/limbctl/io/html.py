@@ -1,0 +1,148 @@
+"""One self-contained HTML file that replays an avatar run in three.js, with no server.
+
+three.js (r170, vendored in ``limbctl/serve/static``, MIT) and the page's scene
+module are inlined as ``data:`` URLs of an import map, and the run as base64
+float32/uint8 arrays in a JSON block, so the file opens from disk or a mail
+attachment in any current browser and needs no network. The scene is the live
+page's (:mod:`limbctl.serve.live`, ``scene.js``): the body, the reference pose as
+a translucent ghost, each muscle's marker coloured by its activation.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from pathlib import Path
+
+import numpy as np
+
+from limbctl.errors import LimbctlError
+from limbctl.io import atomic_write_text
+
+_REPLAY_JS = r"""
+import { buildScene } from "limbctl-scene";
+const data = JSON.parse(document.getElementById("limbctl-data").textContent);
+const b64 = (s) => Uint8Array.from(atob(s), (c) => c.charCodeAt(0)).buffer;
+const poses = new Float32Array(b64(data.body_pose)), ghost = data.ghost_pose ? new Float32Array(b64(data.ghost_pose)) : null;
+const act = new Uint8Array(b64(data.activation));
+const F = data.n_frames, nb = data.scene.bodies.length, nm = data.scene.markers.length;
+const view = buildScene(document.getElementById("canvas"), data.scene);
+const slider = document.getElementById("time"), btn = document.getElementById("play"), label = document.getElementById("t");
+slider.max = F - 1;
+let k = 0, playing = true, t0 = performance.now(), k0 = 0;
+function show(i) {
+  view.setPose(poses, 7 * nb * i);
+  if (ghost) view.setGhost(ghost, 7 * nb * i);
+  view.setActivation(Array.from(act.subarray(nm * i, nm * (i + 1)), (v) => v / 255));
+  slider.value = i; label.textContent = `${(i / data.fps).toFixed(2)} / ${((F - 1) / data.fps).toFixed(2)} s`;
+}
+btn.onclick = () => { playing = !playing; btn.textContent = playing ? "Pause" : "Play"; t0 = performance.now(); k0 = k; };
+slider.oninput = () => { k = +slider.value; k0 = k; t0 = performance.now(); show(k); };
+document.getElementById("ghost").onchange = (e) => view.showGhost(e.target.checked);
+window.limbctlReplay = { frames: 0 };
+function tick() {
+  if (playing) { k = (k0 + Math.floor((performance.now() - t0) / 1000 * data.fps)) % F; show(k); }
+  if (view.render()) window.limbctlReplay.frames++;
+  requestAnimationFrame(tick);
+}
+show(0); tick();
+"""
+
+_PAGE = """<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>{title}</title>
+<link rel="icon" href="data:,">
+<style>
+ body {{ margin: 0; font: 13px system-ui, sans-serif; height: 100vh; display: flex; flex-direction: column; }}
+ #canvas {{ flex: 1; width: 100%; min-height: 0; display: block; }}
+ #bar {{ padding: 4px 8px; background: #fff; border-top: 1px solid #ccd; }}
+ #time {{ width: 50%; vertical-align: middle; }}
+</style>
+<script type="importmap">{importmap}</script>
+</head><body>
+<canvas id="canvas"></canvas>
+<div id="bar"><button id="play">Pause</button> <input id="time" type="range" min="0" value="0">
+ <span id="t"></span> <label><input id="ghost" type="checkbox" checked> ghost (reference pose)</label>
+ <span style="color:#667">{caption}</span></div>
+<script type="application/json" id="limbctl-data">{data}</script>
+<script type="module">{replay}</script>
+</body></html>
+"""
+
+
+def _static(name: str) -> bytes:
+    from importlib import resources
+
+    return (resources.files("limbctl.serve") / "static" / name).read_bytes()
+
+
+def _b64(a: np.ndarray) -> str:
+    return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
+
+
+def replay_html(scene: dict, fps: float, body_pose: np.ndarray, activation: np.ndarray,
+                ghost_pose: np.ndarray | None = None, title: str = "limbctl replay", caption: str = "") -> str:
+    """The replay page as a string.
+
+    Parameters
+    ----------
+    scene : dict
+        :func:`limbctl.serve.live.describe_model` of the model.
+    fps : float
+        Frames per second of the arrays [1/s].
+    body_pose, ghost_pose : (F, nb, 7)
+        World position [m] and quaternion (w, x, y, z) per frame and body.
+    activation : (F, n_muscles)
+        [-], two per joint in the order of ``scene["markers"]``.
+    """
+    body_pose = np.asarray(body_pose, float)
+    F = body_pose.shape[0]
+    nb, nm = len(scene["bodies"]), len(scene["markers"])
+    if body_pose.shape != (F, nb, 7) or F < 1:
+        raise LimbctlError(f"body_pose must have shape (frames, {nb}, 7), got {body_pose.shape}")
+    activation = np.asarray(activation, float)
+    if activation.shape != (F, nm):
+        raise LimbctlError(f"activation must have shape ({F}, {nm}), got {activation.shape}")
+    if ghost_pose is not None and np.shape(ghost_pose) != body_pose.shape:
+        raise LimbctlError(f"ghost_pose must have shape {body_pose.shape}, got {np.shape(ghost_pose)}")
+    if not (np.isfinite(fps) and fps > 0):
+        raise LimbctlError(f"fps must be > 0, got {fps!r}")
+    data = {"scene": scene, "fps": float(fps), "n_frames": F,
+            "body_pose": _b64(body_pose.astype("<f4")),
+            "ghost_pose": None if ghost_pose is None else _b64(np.asarray(ghost_pose).astype("<f4")),
+            "activation": _b64(np.rint(np.clip(activation, 0, 1) * 255).astype(np.uint8))}
+    url = lambda b: "data:text/javascript;base64," + base64.b64encode(b).decode("ascii")  # noqa: E731
+    importmap = json.dumps({"imports": {"three": url(_static("three.module.min.js")),
+                                        "limbctl-scene": url(_static("scene.js"))}})
+    esc = lambda s: s.replace("</", "<\\/")  # noqa: E731 - nothing may close the script blocks early
+    return _PAGE.format(title=_html_escape(title), caption=_html_escape(caption), importmap=importmap,
+                        data=esc(json.dumps(data)), replay=_REPLAY_JS)
+
+
+def _html_escape(s: str) -> str:
+    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def avatar_replay_html(result, plant, fps: int = 30, title: str | None = None) -> str:
+    """The replay page of an avatar run (:func:`limbctl.experiments.avatar_motion.run`):
+    the body from ``result.q``, the ghost from the reference ``result.q_ref``, the markers
+    from ``result.activation``, sampled at ``fps`` [1/s]."""
+    from limbctl.serve.live import body_poses, describe_model
+
+    tf = np.arange(0.0, result.t[-1] + 1e-9, 1.0 / fps)
+    idx = np.minimum(np.rint(tf / result.dt).astype(int), result.t.size - 1)
+    m = plant.model
+    qpos = np.tile(m.qpos0, (tf.size, 1))
+    qref = qpos.copy()
+    qpos[:, plant.qadr] = result.q[idx]
+    qref[:, plant.qadr] = result.q_ref[idx]
+    name = result.meta.get("motion", "avatar")
+    return replay_html(describe_model(m, plant.joint_ids), fps, body_poses(m, qpos), result.activation[idx],
+                       body_poses(m, qref), title=title or f"limbctl: {name}",
+                       caption=f"{name}: {len(plant.joint_names)} joints, {2 * len(plant.joint_names)} muscles; "
+                               "markers coloured by activation")
+
+
+def save(path: str | Path, text: str) -> Path:
+    """Write the page atomically (:func:`limbctl.io.atomic_write_text`)."""
+    atomic_write_text(path, text)
+    return Path(path)

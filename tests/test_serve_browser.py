@@ -1,0 +1,210 @@
+"""`limbctl serve` and `animate --html` in a real browser: Debian's Chromium, headless, driven by Playwright.
+
+Skipped with the reason shown when Playwright or ``chromium`` is missing, except under
+``CI=true``, where a missing browser fails (``.ci/run`` installs it). Set
+``LIMBCTL_SCREENSHOT_DIR`` to keep the page's screenshot (the README's figure).
+"""
+
+import io
+import json
+import os
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from limbctl.serve import browser
+
+WHY = browser.why_unavailable()
+if WHY and os.environ.get("CI") == "true":
+    raise RuntimeError(f"CI=true but the browser tests cannot run: {WHY}")
+pytestmark = pytest.mark.skipif(WHY is not None, reason=f"browser tests skipped: {WHY}")
+
+BACKGROUND = (0.93, 0.94, 0.96)  # scene.js's background colour
+
+
+def pixels(png: bytes) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), float) / 255.0
+
+
+def drawn_fraction(img: np.ndarray) -> float:
+    """Share of pixels more than 0.1 away from the background (the body, the floor)."""
+    return float(np.mean(np.max(np.abs(img - np.array(BACKGROUND)), axis=2) > 0.1))
+
+
+def wait_until(pred, timeout=10.0):
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < timeout:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.05)
+    return pred()
+
+
+class Page:
+    """A page and its console: errors (console.error, uncaught exceptions) are collected."""
+
+    def __init__(self, ctx, url):
+        self.page = ctx.new_page()
+        self.errors = []
+        self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
+        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        self.page.goto(url)
+
+    def stats(self):
+        return self.page.evaluate("({frames: window.limbctl.frames, events: window.limbctl.events})")
+
+
+@pytest.fixture(scope="module")
+def server():
+    from limbctl.serve.live import LiveAvatar
+    from limbctl.serve.server import LiveServer
+
+    srv = LiveServer(LiveAvatar("wave"), port=0).start_background()
+    yield srv
+    srv.stop_background()
+
+
+@pytest.fixture(scope="module")
+def context():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        ctx = browser.launch(p)
+        yield ctx
+        ctx.close()
+
+
+@pytest.fixture(scope="module")
+def page(server, context):
+    pg = Page(context, server.url)
+    pg.page.wait_for_function("window.limbctl && window.limbctl.frames > 0", timeout=20000)
+    return pg
+
+
+def server_stats(server):
+    return json.loads(urllib.request.urlopen(server.url + "stats", timeout=5).read())
+
+
+def canvas_png(pg):
+    return pg.page.locator("#canvas").screenshot()
+
+
+def test_page_loads_without_console_errors_and_renders_the_body(page):
+    page.page.wait_for_timeout(300)
+    img = pixels(canvas_png(page))
+    # the body and the floor cover much of the canvas (measured 54%); a blank or failed WebGL canvas, 0
+    assert drawn_fraction(img) > 0.05
+    # the avatar has several colours (skin, left/right, markers): not one flat fill
+    assert len(np.unique((img * 15).round().reshape(-1, 3), axis=0)) > 8
+    assert page.errors == []
+
+
+def test_play_advances_the_server_and_the_picture(server, page):
+    before = server_stats(server)["frames"]
+    shot0 = pixels(canvas_png(page))
+    page.page.click("#play")
+    assert wait_until(lambda: server_stats(server)["playing"])
+    page.page.wait_for_timeout(1500)  # the wave raises the arm within its first second
+    s = server_stats(server)
+    assert s["frames"] > before + 20  # display rate >= 30 Hz for 1.5 s would give 45; loaded CI machines lag
+    shot1 = pixels(canvas_png(page))
+    # the arm moved: a visible share of pixels changed (measured ~2%)
+    assert np.mean(np.max(np.abs(shot1 - shot0), axis=2) > 0.1) > 0.002
+    assert page.errors == []
+
+
+def test_push_from_the_page_deviates_and_recovers(server, page):
+    if not server_stats(server)["playing"]:
+        page.page.click("#play")
+    page.page.select_option("#push-body", "hand_r")
+    page.page.fill("#fy", "150")
+    page.page.fill("#push-dur", "0.1")
+    page.page.click("#push")
+    rec = wait_until(lambda: [p for p in server_stats(server)["pushes"] if p["done"]], timeout=15)
+    assert rec, server_stats(server)
+    p = rec[-1]
+    # 150 N for 0.1 s on the hand: tens of degrees off the reference (measured 35 deg), back within
+    # the server's 1 deg recovery band in well under its 5 s window (measured 0.46 s)
+    assert p["body"] == "hand_r" and p["deviation_deg"] > 10.0 and p["recovered_s"] is not None
+    assert wait_until(lambda: any("recovered" in e["text"] for e in page.stats()["events"]), timeout=5)
+    lat = page.page.evaluate("window.limbctl.pushLatencyMs")
+    assert len(lat) >= 1
+    shots = os.environ.get("LIMBCTL_SCREENSHOT_DIR")
+    if shots:  # the README's figure: paused 80 ms into a push, the hand off its ghost
+        page.page.click("#play")  # pause
+        assert wait_until(lambda: not server_stats(server)["playing"])
+        page.page.click("#push")
+        for _ in range(8):
+            page.page.click("#step")
+        page.page.wait_for_timeout(500)
+        Path(shots).mkdir(parents=True, exist_ok=True)
+        page.page.screenshot(path=str(Path(shots) / "serve.png"))
+        page.page.click("#play")
+
+
+@pytest.mark.parametrize("raw, words", [
+    ('{"type": "push", "body": "hand_r", "force": [0, 1e9, 0], "duration": 0.1}', "magnitude"),
+    ('{"type": "push", "body": "hand_r", "force": [NaN, 0, 0], "duration": 0.1}', "NaN"),
+    ('{"type": "stiffness", "group": "arm_r", "value": 1e6}', "within"),
+    ('{"type": "push", "body": "tail", "force": [0, 10, 0], "duration": 0.1}', "body must be one of"),
+])
+def test_crafted_messages_are_refused_and_shown(server, page, raw, words):
+    s0 = server_stats(server)
+    n_events = len(page.stats()["events"])
+    page.page.evaluate("(t) => window.limbctl.sendRaw(t)", raw)
+    ev = wait_until(lambda: [e for e in page.stats()["events"][n_events:] if e["level"] == "refused"])
+    assert ev and words in ev[0]["text"]
+    assert page.page.locator("#log .refused").last.inner_text().startswith("refused")  # shown in the page
+    s1 = server_stats(server)
+    assert s1["refused"] == s0["refused"] + 1
+    assert len(s1["pushes"]) == len(s0["pushes"])  # never applied
+
+
+def test_divergence_resets_with_a_message_in_the_page(server, page):
+    n = server_stats(server)["resets_diverged"]
+    # a force 200x the page's bound, injected past validation, diverges the simulation
+    server.runner.call(lambda lv: lv.push("hand_r", [0.0, 1e6, 0.0], 0.2))
+    assert wait_until(lambda: server_stats(server)["resets_diverged"] == n + 1, timeout=10)
+    assert wait_until(lambda: any(e["level"] == "reset" and "diverged" in e["text"]
+                                  for e in page.stats()["events"]))
+    f0 = server_stats(server)["frames"]
+    assert wait_until(lambda: server_stats(server)["frames"] > f0 + 5)  # still serving
+
+
+def test_two_clients_both_receive_frames_and_one_closing_leaves_the_other(server, context, page):
+    if not server_stats(server)["playing"]:
+        page.page.click("#play")
+    other = Page(context, server.url)
+    other.page.wait_for_function("window.limbctl && window.limbctl.frames > 0", timeout=20000)
+    a0, b0 = page.stats()["frames"], other.stats()["frames"]
+    page.page.wait_for_timeout(1000)
+    assert page.stats()["frames"] > a0 + 10 and other.stats()["frames"] > b0 + 10
+    assert server_stats(server)["clients"] == 2
+    other.page.close()
+    assert wait_until(lambda: server_stats(server)["clients"] == 1)
+    a1 = page.stats()["frames"]
+    page.page.wait_for_timeout(500)
+    assert page.stats()["frames"] > a1 + 5
+    assert other.errors == [] and page.errors == []
+
+
+def test_animate_html_replays_without_a_server(context, tmp_path):
+    from limbctl.experiments import avatar_motion as am
+    from limbctl.io import html
+
+    res, plant, _ = am.run(am.config(motion="wave", duration=0.6), warm_up=False)
+    path = html.save(tmp_path / "motion.html", html.avatar_replay_html(res, plant, fps=30))
+    text = path.read_text()
+    assert 'src="http' not in text and 'href="http' not in text and "/three.module" not in text  # all inline
+    pg = Page(context, path.as_uri())
+    pg.page.wait_for_function("window.limbctlReplay && window.limbctlReplay.frames > 2", timeout=20000)
+    img = pixels(pg.page.locator("#canvas").screenshot())
+    assert drawn_fraction(img) > 0.05
+    assert pg.errors == []
+    pg.page.close()
