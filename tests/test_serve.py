@@ -221,3 +221,27 @@ def test_force_bound_is_recoverable_by_construction():
     except SimulationDiverged as exc:  # pragma: no cover - the failure this test exists for
         pytest.fail(f"a push within the page's bound diverged: {exc}")
     assert math.isfinite(lv.deviation_deg())
+
+
+def test_motion_file_is_offered_and_selectable(tmp_path):
+    f = tmp_path / "reach.toml"
+    f.write_text('name = "reach"\n[[pose]]\nname = "up"\nmove = 0.3\njoints = { shoulder_flex_r = 40 }\n')
+    lv = LiveAvatar(str(f))
+    assert lv.motions[-1] == str(f) and describe(lv)["motion"] == str(f)
+    lv.set_motion("wave")
+    assert lv.motion_id == "wave" and lv.motion.name == "wave"
+    with pytest.raises(pr.LimbctlError, match="motion must be one of"):
+        lv.set_motion(str(tmp_path / "other.toml"))  # only the server's list, never a new path
+
+
+def test_animate_html_writes_one_self_contained_file(tmp_path):
+    from limbctl.io import html
+
+    out = tmp_path / "run"
+    assert main(["animate", "--motion", "wave", "--duration", "0.2", "--out", str(out), "--no-video", "--html",
+                 "--quiet"]) == 0
+    text = (out / "motion.html").read_text()
+    assert '"three": "data:text/javascript;base64,' in text and 'src="http' not in text
+    assert text.count("</script>") == 3  # importmap, data, module; nothing in the data closes a block early
+    with pytest.raises(pr.LimbctlError, match="body_pose must have shape"):
+        html.replay_html({"bodies": ["a"], "markers": []}, 30, np.zeros((2, 3, 7)), np.zeros((2, 0)))

@@ -130,6 +130,8 @@ class LiveAvatar:
         self.body_names = tuple(m.body(i).name for i in range(1, m.nbody))
         self.groups = tuple(group_of(j) for j in self.joint_names)
         self.motions = tuple(shipped_motions()) + (() if motion in shipped_motions() else (motion,))
+        self.motion_id = motion
+        """The entry of :attr:`motions` now playing."""
         self._ghost = mujoco.MjData(m)
         self._user_cc = np.zeros(p.n_dof)
         self._user_k = np.zeros(p.n_dof)
@@ -228,6 +230,7 @@ class LiveAvatar:
         if name not in self.motions:
             raise LimbctlError(f"motion must be one of {', '.join(self.motions)}; got {name!r}")
         self.motion = load_motion(name, self.plant.joint_names, self.plant.joint_range)
+        self.motion_id = name
         self.reference = MotionReference(self.motion)
         self._restart_reference(self.plant.q.copy())
 
@@ -331,4 +334,4 @@ def describe(live: LiveAvatar) -> dict:
     return {"type": "scene", **describe_model(live.plant.model, live.plant.joint_ids),
             "joints": list(live.joint_names), "muscles": list(live.muscle_names),
             "groups": [g.value for g in live.groups], "motions": list(live.motions),
-            "motion": live.motion.name, "dt": live.dt}
+            "motion": live.motion_id, "dt": live.dt}

@@ -154,7 +154,7 @@ class Runner:
                     "refused": s.refused, "resets_diverged": s.resets_diverged, "lag_drops": s.lag_drops,
                     "clients": s.clients, "pushes": [p.as_dict() for p in s.pushes], "playing": self.playing,
                     "speed": self.speed, "t_s": self.live.time, "real_time_factor": self.rtf,
-                    "motion": self.live.motion.name}
+                    "motion": self.live.motion_id}
 
     def count_refused(self) -> None:
         with self._lock:
@@ -167,7 +167,7 @@ class Runner:
     def state_message(self) -> str:
         lv = self.live
         return json.dumps({"type": "state", "playing": self.playing, "speed": self.speed,
-                           "motion": lv.motion.name, "linearization": lv.linearization.value,
+                           "motion": lv.motion_id, "linearization": lv.linearization.value,
                            "cocontraction": lv.cocontraction.tolist(), "stiffness": lv.stiffness.tolist()})
 
     # --- the thread ------------------------------------------------------------------
