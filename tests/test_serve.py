@@ -144,6 +144,11 @@ def test_runner_follows_wall_clock_and_resets_on_divergence():
         assert any('"reset"' in e and "diverged" in e for e in events)
         t_reset = r.live.time
         assert _wait(lambda: r.live.time > t_reset + 0.1)  # still simulating
+        # any other failure in the simulation thread: reset, said, and the thread lives on
+        r.call(lambda lv: 1 / 0)
+        assert _wait(lambda: any("internal error" in e and "ZeroDivisionError" in e for e in events))
+        t1 = r.live.time
+        assert _wait(lambda: r.live.time > t1 + 0.05)
     finally:
         r.stop()
 

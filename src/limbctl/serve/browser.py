@@ -37,6 +37,9 @@ def why_unavailable() -> str | None:
     except ImportError:
         return "Playwright for Python is not installed (pip install playwright)"
     if find_chromium() is None:
+        env = os.environ.get("LIMBCTL_CHROMIUM")
+        if env:
+            return f"LIMBCTL_CHROMIUM={env} is not a file"
         return "no chromium on PATH (apt-get install chromium)"
     return None
 

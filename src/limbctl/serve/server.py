@@ -175,6 +175,18 @@ class Runner:
         self._wall0, self._sim0 = time.perf_counter(), self.live.time
 
     def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._loop()
+            except Exception as exc:  # noqa: BLE001 - the server must keep serving; say what happened
+                self.emit(pr.event(f"internal error, simulation reset: {type(exc).__name__}: {exc}", "reset"))
+                try:
+                    self.live.reset()
+                except Exception:  # noqa: BLE001
+                    self.playing = False
+                self._anchor()
+
+    def _loop(self) -> None:
         next_frame = time.perf_counter()
         dt = self.live.dt
         while not self._stop.is_set():
@@ -280,7 +292,7 @@ class Runner:
                 lv.step(m)
                 k += m
                 self._watch(lv.time, lv.deviation_deg())
-        except SimulationDiverged as exc:
+        except (SimulationDiverged, LimbctlError) as exc:
             lv.reset()
             self._anchor()
             with self._lock:
