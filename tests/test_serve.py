@@ -250,3 +250,27 @@ def test_animate_html_writes_one_self_contained_file(tmp_path):
     assert text.count("</script>") == 3  # importmap, data, module; nothing in the data closes a block early
     with pytest.raises(pr.LimbctlError, match="body_pose must have shape"):
         html.replay_html({"bodies": ["a"], "markers": []}, 30, np.zeros((2, 3, 7)), np.zeros((2, 0)))
+
+
+def test_other_host_warns_and_ctrl_c_stops_in_one_line():
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.Popen([sys.executable, "-m", "limbctl.cli", "serve", "--host", "0.0.0.0", "--port", "0"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        line = p.stdout.readline()
+        assert line.startswith("limbctl serve: open http://0.0.0.0:")
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0 and out.strip() == "limbctl serve: stopped"
+    assert "anyone" in err and "control the simulation" in err and len(err.strip().splitlines()) == 1
