@@ -142,7 +142,7 @@ def test_push_from_the_page_deviates_and_recovers(server, page):
         page.page.click("#push")
         for _ in range(8):
             page.page.click("#step")
-        page.page.wait_for_timeout(500)
+        page.page.wait_for_timeout(1500)  # still for 0.5 s, the page draws once at full resolution
         Path(shots).mkdir(parents=True, exist_ok=True)
         page.page.screenshot(path=str(Path(shots) / "serve.png"))
         page.page.click("#play")

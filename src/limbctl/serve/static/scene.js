@@ -93,12 +93,22 @@ export function buildScene(canvas, desc) {
     view.dist = Math.max(1, Math.min(12, view.dist * Math.exp(e.deltaY * 0.001))); place(); dirty = true;
   }, { passive: false });
 
+  // adaptive resolution: where a frame takes long to draw (software WebGL, a weak GPU) the canvas is
+  // drawn at a lower resolution, down to 0.5, so that frames keep up and a push shows at once; still
+  // for 0.5 s, it is drawn once at full resolution
+  let scale = 1, lastDraw = 0, drawMs = 16, lastChange = 0;
   function resize() {
-    const w = canvas.clientWidth || 640, h = canvas.clientHeight || 480;
+    const w = Math.round((canvas.clientWidth || 640) * scale), h = Math.round((canvas.clientHeight || 480) * scale);
     if (canvas.width !== w || canvas.height !== h) {
       renderer.setSize(w, h, false);
       camera.aspect = w / h; camera.updateProjectionMatrix(); dirty = true;
     }
+  }
+  function adapt(now) {
+    if (lastDraw) drawMs = 0.9 * drawMs + 0.1 * Math.min(now - lastDraw, 200);
+    lastDraw = now;
+    if (drawMs > 30 && scale > 0.5) { scale = Math.max(0.5, scale - 0.1); drawMs = 16; }
+    else if (drawMs < 18 && scale < 1) { scale = Math.min(1, scale + 0.05); drawMs = 16; }
   }
   function setPoses(groups, poses, offset) {
     for (let b = 0; b < nb; b++) {
@@ -112,6 +122,7 @@ export function buildScene(canvas, desc) {
   place();
   return {
     renderer, scene, camera, bodies, ghosts, markers,
+    get scale() { return scale; },
     setPose(poses, offset = 0) { setPoses(bodies, poses, offset); },
     setGhost(poses, offset = 0) { setPoses(ghosts, poses, offset); },
     showGhost(on) { ghostOn = on; dirty = true; },
@@ -141,7 +152,10 @@ export function buildScene(canvas, desc) {
         g.children.forEach((c) => { c.visible = ghostOn && (g.position.distanceTo(d.position) > 0.005 ||
                                                              Math.abs(g.quaternion.dot(d.quaternion)) < 0.99985); });
       }
-      if (dirty || force) { renderer.render(scene, camera); dirty = false; return true; }
+      const now = performance.now();
+      if (!dirty && scale < 1 && now - lastChange > 500) { scale = 1; resize(); }  // idle: one sharp frame
+      if (dirty || force) { renderer.render(scene, camera); dirty = false; adapt(now); lastChange = now; return true; }
+      lastDraw = 0;
       return false;
     },
   };
