@@ -13,7 +13,7 @@ from limbctl.controller import Linearization
 from limbctl.errors import SimulationDiverged
 from limbctl.serve import protocol as pr
 from limbctl.serve.live import Group, LiveAvatar, describe
-from limbctl.serve.server import LiveServer, Runner
+from limbctl.serve.server import MAX_LAG, LiveServer, Runner
 
 BODIES = ("torso", "hand_r")
 MOTIONS = ("wave", "throw")
@@ -71,7 +71,8 @@ def test_frame_round_trip_and_size(live):
     f = live.frame()
     data = pr.encode_frame(f, 12, 34, 0.98, True, ghost=True)
     lean = pr.encode_frame(f, 13, 34, 0.98, True, ghost=False)
-    assert len(data) < 1024 and len(lean) < 600  # the issue's bound is "well under 2 KB" for 25 DOFs
+    # the layout of limbctl.serve.protocol: 28 + 2 * 15 * 28 + 2 * 50 + 4 B; the issue asks "well under 2 KB"
+    assert (len(data), len(lean)) == (972, 552)
     d = pr.decode_frame(data)
     assert (d["number"], d["ack"]) == (12, 34)
     # float32 of positions [m] and unit quaternions: 1e-6 covers the rounding
@@ -133,10 +134,12 @@ def test_runner_follows_wall_clock_and_resets_on_divergence():
         assert _wait(lambda: r.live.time > 0.3)
         w0, s0 = time.perf_counter(), r.live.time
         time.sleep(1.0)
-        rate = (r.live.time - s0) / (time.perf_counter() - w0)
-        # locked to wall clock: at 1x the simulated time advances ~1 s per s (never faster; slower only
-        # on a loaded machine, by dropped backlog, counted in lag_drops)
-        assert rate < 1.1 and (rate > 0.5 or r.snapshot()["lag_drops"] > 0), rate
+        ds, dw = r.live.time - s0, time.perf_counter() - w0
+        # locked to wall clock: at 1x simulated time never runs ahead of it (it may catch up at most the
+        # MAX_LAG backlog it had at the start, plus one 10 ms chunk); it falls behind only on a loaded
+        # machine, by dropped backlog, counted in lag_drops
+        assert ds <= dw + MAX_LAG + 0.01, (ds, dw)
+        assert ds > 0.5 * dw or r.snapshot()["lag_drops"] > 0, (ds, dw)
         # a force far beyond the page's bound (bypassing validation) diverges the simulation:
         # the runner resets it, says so, and keeps running
         r.call(lambda lv: lv.push("hand_r", [0.0, 1e6, 0.0], 0.2))

@@ -28,7 +28,7 @@ bytes  content
 ceil(nj/8)  saturation bits, joint ``i`` in bit ``i % 8`` of byte ``i // 8``
 ====== ====================================================================
 
-For the 25-DOF avatar (15 bodies) that is 968 B with the ghost, 548 B without.
+For the 25-DOF avatar (15 bodies) that is 972 B with the ghost, 552 B without (28 B header).
 """
 
 from __future__ import annotations
