@@ -166,6 +166,27 @@ def test_crafted_messages_are_refused_and_shown(server, page, raw, words):
     assert len(s1["pushes"]) == len(s0["pushes"])  # never applied
 
 
+def test_sliders_and_pickers_reach_the_simulation(server, page):
+    lv = server.runner.live
+    page.page.select_option("#group", "arm_r")
+    page.page.locator("#stiff").fill("60")
+    page.page.locator("#cc").fill("0.2")
+    page.page.select_option("#lin", "planned")
+    arm_r = np.array([g.value == "arm_r" for g in lv.groups])
+    assert wait_until(lambda: lv.linearization.value == "planned")
+    assert np.all(lv.stiffness[arm_r] == 60.0) and np.all(lv.stiffness[~arm_r] == 0.0)
+    assert np.all(lv.cocontraction[arm_r] == 0.2) and np.all(lv.cocontraction[~arm_r] == 0.0)
+    page.page.select_option("#motion", "throw")
+    assert wait_until(lambda: server_stats(server)["motion"] == "throw")
+    # back to the defaults for the tests after this one
+    for sel, v in (("#stiff", "0"), ("#cc", "0")):
+        page.page.locator(sel).fill(v)
+    page.page.select_option("#lin", "measured")
+    page.page.select_option("#motion", "wave")
+    assert wait_until(lambda: server_stats(server)["motion"] == "wave" and lv.linearization.value == "measured"
+                      and not lv.stiffness.any())
+
+
 def test_divergence_resets_with_a_message_in_the_page(server, page):
     n = server_stats(server)["resets_diverged"]
     # a force 200x the page's bound, injected past validation, diverges the simulation
