@@ -277,3 +277,24 @@ def test_other_host_warns_and_ctrl_c_stops_in_one_line():
             p.kill()
     assert p.returncode == 0 and out.strip() == "limbctl serve: stopped"
     assert "anyone" in err and "control the simulation" in err and len(err.strip().splitlines()) == 1
+
+
+def test_pages_of_other_sites_may_not_open_the_socket():
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import InvalidStatus
+
+    srv = LiveServer(LiveAvatar("wave"), port=0).start_background()
+
+    async def run():
+        url = f"ws://127.0.0.1:{srv.port}/ws"
+        with pytest.raises(InvalidStatus) as exc:  # cross-site WebSocket hijacking
+            async with connect(url, origin="http://evil.example"):
+                pass
+        assert exc.value.response.status_code == 403
+        async with connect(url, origin=f"http://127.0.0.1:{srv.port}") as ws:  # the server's own page
+            assert json.loads(await ws.recv())["type"] == "scene"
+
+    try:
+        asyncio.run(run())
+    finally:
+        srv.stop_background()

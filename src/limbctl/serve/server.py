@@ -387,12 +387,28 @@ class LiveServer:
         broadcast(ok, message)
 
     # --- HTTP and WebSocket --------------------------------------------------------------
+    def _origin_ok(self, origin: str) -> bool:
+        """Whether a page from ``origin`` may open the WebSocket.
+
+        Listening on a loopback address, only this server's own pages may (a page of any other
+        site open in the user's browser could otherwise drive the simulation: cross-site
+        WebSocket hijacking); clients that send no Origin (not browsers) are let in. On any
+        other address everyone on the network may already, as the command's warning says.
+        """
+        if self.host not in ("127.0.0.1", "localhost", "::1"):
+            return True
+        return origin in (f"http://127.0.0.1:{self.port}", f"http://localhost:{self.port}",
+                          f"http://[::1]:{self.port}")
+
     def _process_request(self, connection, request):
         from websockets.datastructures import Headers
         from websockets.http11 import Response
 
         path = request.path.split("?")[0]
         if path == "/ws":
+            origin = request.headers.get("Origin")
+            if origin is not None and not self._origin_ok(origin):
+                return connection.respond(403, f"origin {origin} may not control this simulation\n")
             return None
         if path == "/stats":
             body, ctype = json.dumps(self.runner.snapshot()).encode(), "application/json"
