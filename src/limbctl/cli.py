@@ -110,7 +110,7 @@ OUTPUT_SETS = {
     "elbow": frozenset({"elbow_extension.csv", "elbow_extension.npz", "fig1_position.png", "fig2_excitations.png",
                         "summary.json"}),
     "animate": frozenset({"motion.bvh", "motion.mp4", "motion.gif", "joints.npz", "tracking.png", "excitations.png",
-                          "summary.json"}),
+                          "summary.json", "motion.html"}),
     "velocity": frozenset({"velocity_bursts.png", "summary.json"}),
     "osu2004": frozenset({"osu2004.png", "osu2004.npz", "summary.json"}),
 }
@@ -287,6 +287,7 @@ def _build_parser() -> argparse.ArgumentParser:
                          "model); a motion's per-pose joint stiffness [N m/rad] needs it")
     _add_linearization_flag(ap, "a motion's per-pose stiffness and --short-range-stiffness raise")
     ap.add_argument("--no-video", action="store_true", help="skip the rendered video")
+    ap.add_argument("--html", action="store_true", help="also write motion.html: a self-contained three.js replay")
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
     from limbctl.experiments import track_cli
 
@@ -344,6 +345,7 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="avatar: body height [m] (default 1.75); the ranges do not depend on it")
     mp.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
                     help="avatar: body mass [kg] (default 73)")
+    __import__("limbctl.serve.command").serve.command.add_parser(sub)
     return parser
 
 
@@ -567,6 +569,10 @@ def _animate(args) -> int:
     with OutputSet(args.out, OUTPUT_SETS["animate"]) as out:
         am.write_outputs(result, plant, summary, cfg, out, video=not args.no_video, log=log,
                          progress=not args.quiet)
+        if args.html:
+            from limbctl.io import html
+
+            out.write_text("motion.html", html.avatar_replay_html(result, plant, cfg.fps))
     _report_removed(out, log, args)
     if not args.quiet:
         print(am.summary_table(summary))
@@ -784,6 +790,8 @@ def _dispatch(parser: argparse.ArgumentParser, args) -> int:
             return 0
         if args.command == "experiment":
             return _experiment(args)
+        if args.command == "serve":
+            return __import__("limbctl.serve.command").serve.command.run(args)
     except (LimbctlError, SimulationDiverged) as exc:
         print(f"limbctl {args.command}: error: {exc}", file=sys.stderr)
         return 2
