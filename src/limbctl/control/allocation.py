@@ -90,17 +90,15 @@ import numpy as np
 from numba import njit
 
 from limbctl.control.qp import (
-    CHOL_SKIP,
     EQ_ATOL,
     EQ_RTOL,
     STATUS_EXACT,
     STATUS_INFEASIBLE,
     STATUS_ITERATION_LIMIT,
-    _chol,
-    _chol_solve,
     _offsets,
     _residual,
     _scale,
+    eq5_multipliers,
     solve,
     work_size,
 )
@@ -203,18 +201,7 @@ def _pinv(A, b, lo, hi, w, c, x, r, work):
     o_y, o_H = _offsets(n, m)[5], _offsets(n, m)[7]
     H = work[o_H:o_H + n * n].reshape((n, n))
     y = work[o_y:o_y + n]
-    for i in range(n):
-        acc = b[i]
-        for j in range(m):
-            acc -= A[i, j] * c[j]
-        y[i] = acc
-        for k in range(i + 1):
-            acc = 0.0
-            for j in range(m):
-                acc += A[i, j] * A[k, j] / w[j]
-            H[i, k] = acc
-    _chol(H, n, CHOL_SKIP)
-    _chol_solve(H, n, y)
+    eq5_multipliers(A, b, w, c, H, y)
     for j in range(m):
         acc = 0.0
         for i in range(n):

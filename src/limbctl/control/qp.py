@@ -207,6 +207,26 @@ def _scale(A, b, lo, hi):
 
 
 @njit(cache=True)
+def eq5_multipliers(A, b, w, c, H, y):
+    """The multipliers of the problem without the box into ``y`` ``(n,)``: ``(A W^-1 A^T)^+ (b - A c)``
+    (the paper's eq. 5, weighted and centred on ``c``), with ``H`` ``(n, n)`` as scratch for the
+    factor (a dependent row is dropped, as :func:`_chol` does)."""
+    n, m = A.shape
+    for i in range(n):
+        acc = b[i]
+        for j in range(m):
+            acc -= A[i, j] * c[j]
+        y[i] = acc
+        for k in range(i + 1):
+            acc = 0.0
+            for j in range(m):
+                acc += A[i, j] * A[k, j] / w[j]
+            H[i, k] = acc
+    _chol(H, n, CHOL_SKIP)
+    _chol_solve(H, n, y)
+
+
+@njit(cache=True)
 def _residual(A, x, b, r):
     """``r = A x - b``; returns ``|r|_inf`` (inf if not finite)."""
     n, m = A.shape
@@ -821,19 +841,7 @@ def solve(A, b, lo, hi, w, c, x, r, work):
         return STATUS_ITERATION_LIMIT
     lam = work[o_lam:o_lam + n]
     if work[0] != 1.0:  # cold: the multipliers of the problem without the box (eq. 5's)
-        H = work[_offsets(n, m)[7]:_offsets(n, m)[7] + n * n].reshape((n, n))
-        for i in range(n):
-            acc = b[i]
-            for j in range(m):
-                acc -= A[i, j] * c[j]
-            lam[i] = acc
-            for k in range(i + 1):
-                acc = 0.0
-                for j in range(m):
-                    acc += A[i, j] * A[k, j] / w[j]
-                H[i, k] = acc
-        _chol(H, n, CHOL_SKIP)
-        _chol_solve(H, n, lam)
+        eq5_multipliers(A, b, w, c, work[_offsets(n, m)[7]:_offsets(n, m)[7] + n * n].reshape((n, n)), lam)
     for j in range(m):
         if not math.isfinite(x[j]):
             x[j] = lo[j]
