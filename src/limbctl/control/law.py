@@ -373,13 +373,22 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
     compiled (:func:`run_periods` for Hill pairs). After each period the state is checked
     (:func:`limbctl.skeleton.state_check`); returns -1, or the period after which it failed, with
     ``div`` ``(2,)`` set to the check's ``(cause, index)``."""
-    # the pair rows without reference counts: a row view per joint and period would cost an atomic
-    # increment and decrement each (kernels.borrowed)
-    PM = (PM[0], PM[1], borrowed(PM[2]), PM[3], PM[4], PM[5], PM[6], PM[7])
+    # every array without reference counts (kernels.borrowed; all are arguments, alive for the call):
+    # the period functions are inlined, and each array they unpack or each row view (a pair row per
+    # joint) would otherwise cost an atomic increment and decrement per period (~10 % of a step)
+    b = borrowed
+    PM = (b(PM[0]), b(PM[1]), b(PM[2]), b(PM[3]), b(PM[4]), b(PM[5]), b(PM[6]), b(PM[7]))
+    PW = (b(PW[0]), b(PW[1]), b(PW[2]), b(PW[3]), b(PW[4]), b(PW[5]), b(PW[6]), b(PW[7]), b(PW[8]), b(PW[9]),
+          b(PW[10]))
+    qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied = b(qpos), b(qvel), b(qfrc_bias), b(qfrc_passive), b(qfrc_applied)
+    A, LA, LAP, z, cc, kt, ref = b(A), b(LA), b(LAP), b(z), b(cc), b(kt), b(ref)
+    rec_q, rec_qd, rec_e, rec_a, rec_f = b(rec_q), b(rec_qd), b(rec_e), b(rec_a), b(rec_f)
+    rec_tau, rec_sat, rec_unreach, rec_status, rec_resid = b(rec_tau), b(rec_sat), b(rec_unreach), b(rec_status), b(rec_resid)
+    rec_ref = (b(rec_ref[0]), b(rec_ref[1]), b(rec_ref[2]))
+    xfrc_applied, xfrc, qfrc = b(xfrc_applied), b(xfrc), b(qfrc)
     qadr, dadr, jrange = PM[0], PM[1], PM[7]
     q, qd, E, force, tau_m, sat, unreach, resid = PW[0], PW[1], PW[2], PW[3], PW[4], PW[5], PW[6], PW[7]
     n = q.shape[0]
-    no_ext = np.empty(0)
     for k in range(ref.shape[0]):
         st = pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, ref, k,
                              kp, kd, ki, dt, mode, planned)
@@ -398,8 +407,7 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
             break
         if xfrc.shape[0] > 0:
             xfrc_applied[:, :] = xfrc[k]
-        pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k,
-                  qfrc[k] if qfrc.shape[0] > 0 else no_ext, n_sub, dt, planned)
+        pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc, n_sub, dt, planned)
         cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
         if cause != DIV_OK:
             div[0], div[1] = cause, index

@@ -179,13 +179,13 @@ class PairWork:
 
 
 @njit(cache=True, fastmath=FAST, inline="always")
-def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, ext, n_sub, dt, planned):
+def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc, n_sub, dt, planned):
     """Advance the body and the pairs one control period ``dt`` with the excitations ``PW``'s ``E`` held.
 
     ``n_sub`` MuJoCo steps of ``dt / n_sub``: before each, the muscle torques at that instant
     (activations on their exact exponential toward ``E``, :func:`limbctl.skeleton.pair_torques_at`;
-    the first step's are ``PW``'s ``tau_m``, computed by the law at the same state) plus ``ext``
-    ``(nv,)`` (external generalized forces, or an empty array) go to ``qfrc_applied``. Then the
+    the first step's are ``PW``'s ``tau_m``, computed by the law at the same state) plus ``qfrc[k]``
+    (external generalized forces ``(nv,)``; none if ``qfrc`` has no rows) go to ``qfrc_applied``. Then the
     short-range reference lengths (``LA``; ``LAP`` along the reference ``ref[k, 0]`` when ``planned``) and
     the activations ``A`` advance by the period.
     """
@@ -193,15 +193,16 @@ def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, ext,
     q, qd, E, force, tau_m, q0 = PW[0], PW[1], PW[2], PW[3], PW[4], PW[10]
     n = q.shape[0]
     h = dt / n_sub
-    has_ext = ext.shape[0] > 0
+    has_ext = qfrc.shape[0] > 0
     q0[:] = q
     for s in range(n_sub):
         if s > 0:  # at s = 0 the forces are the ones just recorded (same state, a(0) = A)
             pair_torques_at(q, qd, A, E, s * h, TA, TD, P, LA, force, tau_m)
         if has_ext:
-            qfrc_applied[:] = ext
+            for i in range(qfrc_applied.shape[0]):
+                qfrc_applied[i] = qfrc[k, i]
             for j in range(n):
-                qfrc_applied[dadr[j]] = tau_m[j] + ext[dadr[j]]
+                qfrc_applied[dadr[j]] = tau_m[j] + qfrc[k, dadr[j]]
         else:
             for j in range(n):
                 qfrc_applied[dadr[j]] = tau_m[j]
