@@ -20,8 +20,21 @@ Per control period ``dt`` (``n_sub`` MuJoCo timesteps), at the current state
 
 :func:`law_period` is that one period; :func:`run_periods` runs a whole segment with MuJoCo's
 ``mj_step1``/``mj_step2`` called by symbol, without returning to Python; the Python-stepped path
-(:meth:`MuscleLoop.run` with ``compiled=False``) calls :func:`law_period` once per period and
-MuJoCo's Python bindings to step -- the same arithmetic, tested equal.
+(``compiled=False``) calls :func:`law_period` once per period and MuJoCo's Python bindings to
+step -- the same arithmetic, tested equal.
+
+The same law drives limbctl's own Hill pairs on a MuJoCo body
+(:class:`~limbctl.plants.hill_pairs.HillPairs`, the avatar): :func:`pair_law_period` is the
+period with the allocation in closed form for one pair per DOF (PairSelect, or the paper's
+pseudo-inverse; co-contraction and stiffness targets in the pair's null space), shared with the
+elbow's loops (:func:`limbctl.controller.pair_excitations`), and :func:`run_pair_periods` its
+compiled segment. :class:`MuscleLoop` dispatches on the model's kind.
+
+State apart from model: :meth:`MuscleLoop.start` makes a :class:`LoopState` (``MjData``, PID
+integrals, the allocation's warm start, the pairs' muscle state, the period index) and
+:meth:`MuscleLoop.advance` steps it by a chunk of reference rows, with applied body wrenches
+(``xfrc``) and generalized forces (``qfrc``) per period and observers called per chunk or per
+period; :meth:`MuscleLoop.run` is one start and one advance.
 
 :func:`measure_overhead` times the compiled loop against MuJoCo's bare ``mj_step`` replaying the
 loop's excitations (the figure of issue 11: the law's cost over the model's own).
@@ -267,6 +280,21 @@ def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt
     for period ``k`` (an array with no rows: left as they are). Returns -1, or the period after which the
     state stopped being finite (or passed ``mjMAXVAL``).
     """
+    # every array without reference counts (kernels.borrowed; all are arguments, alive for the call):
+    # law_period is inlined, and each array it unpacks and each row view would otherwise cost an
+    # atomic increment and decrement per period
+    b = borrowed
+    MD = (b(MD[0]), b(MD[1]), b(MD[2]), b(MD[3]), b(MD[4]), b(MD[5]), b(MD[6]), b(MD[7]), b(MD[8]), b(MD[9]),
+          b(MD[10]), b(MD[11]), b(MD[12]), b(MD[13]), b(MD[14]), b(MD[15]), b(MD[16]), b(MD[17]), b(MD[18]),
+          b(MD[19]), b(MD[20]), b(MD[21]))
+    D = (b(D[0]), b(D[1]), b(D[2]), b(D[3]), b(D[4]), b(D[5]), b(D[6]), b(D[7]), b(D[8]), b(D[9]), b(D[10]),
+         b(D[11]))
+    W = (b(W[0]), b(W[1]), b(W[2]), b(W[3]), b(W[4]), b(W[5]), b(W[6]), b(W[7]), b(W[8]), b(W[9]), b(W[10]),
+         b(W[11]), b(W[12]), b(W[13]), b(W[14]), b(W[15]), b(W[16]))
+    x, w, ref, z = b(x), b(w), b(ref), b(z)
+    rec_q, rec_qd, rec_e, rec_a, rec_f = b(rec_q), b(rec_qd), b(rec_e), b(rec_a), b(rec_f)
+    rec_status, rec_resid = b(rec_status), b(rec_resid)
+    xfrc_applied, xfrc, qfrc_applied, qfrc = b(xfrc_applied), b(xfrc), b(qfrc_applied), b(qfrc)
     controlled, cq = MD[0], MD[1]
     qpos, qvel, act = D[0], D[1], D[2]
     G, Fp, a_now, r, e = W[6], W[7], W[12], W[13], W[14]
