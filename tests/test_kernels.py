@@ -154,3 +154,17 @@ def test_borrowed_rows_read_the_array_of_any_dtype():
         np.testing.assert_array_equal(row_sums(P), P.sum(axis=1))
     with pytest.raises(ValueError, match="C-contiguous"):
         row_sums(np.arange(40.0).reshape(8, 5)[:, ::2])
+
+
+def test_long_segments_go_in_chunks_with_the_same_result(monkeypatch):
+    # simulate_skeleton hands the core loop at most SEGMENT_CHUNK periods at once (a bounded buffer of
+    # reference rows); the state carried between chunks makes the cut invisible: exactly the same run
+    from limbctl import kernels
+
+    cfg = am.config(motion="wave", duration=1.0)
+    whole, _, _ = am.run(cfg, warm_up=False)
+    monkeypatch.setattr(kernels, "SEGMENT_CHUNK", 37)
+    cut, _, _ = am.run(cfg, warm_up=False)
+    assert cut.scratch["ref"].shape[0] == 37
+    for f in ("q", "qd", "q_ref", "excitation", "activation", "force", "torque", "saturated", "target"):
+        np.testing.assert_array_equal(getattr(cut, f), getattr(whole, f), err_msg=f)

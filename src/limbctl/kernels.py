@@ -295,6 +295,12 @@ def _record_buffers(out, N: int, n: int, nm: int):
     return rec
 
 
+SEGMENT_CHUNK = 4096
+"""Most control periods :func:`simulate_skeleton` hands the core loop at once: a longer FSM segment
+goes in chunks, so its reference rows take a bounded buffer (4096 x 3 x 25 x 8 B = 2.5 MB for the
+avatar), which a run recording over an earlier result reuses."""
+
+
 def simulate_skeleton(plant, controller, reference, duration: float, dt: float, joint_names=None,
                       muscle_names=None, perturbations=(), progress: bool = False, meta=None, out=None,
                       compiled: bool = True):
@@ -351,10 +357,12 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     state = LoopState(d=d, z=controller.integral, x=np.zeros(0), work=np.zeros(0), k=0, dt=dt,
                       muscles=PairState(a=mus.a, la=mus.la, la_planned=controller.planned_anchors if planned else None),
                       cocontraction=controller.cocontraction, stiffness=controller.stiffness)
-    status = np.zeros(N + 1, np.int8)
-    resid = np.empty((N + 1, n))
+    scratch = out.scratch if out is not None else {}
+    rows_max = min(N + 1, SEGMENT_CHUNK)
+    if scratch.get("ref") is None or scratch["ref"].shape != (rows_max, 3, n):
+        scratch.update(ref=np.empty((rows_max, 3, n)), status=np.zeros(N + 1, np.int8))
+    ref_buf, status = scratch["ref"], scratch["status"]
     phases = reference.motion.phases
-    ref_buf = np.empty((0, 3, n))
     bar = tqdm(total=N + 1, disable=not progress, unit="step", desc="simulate", leave=False)
     names = tuple(joint_names or plant.joint_names)
     try:
@@ -366,13 +374,11 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
             k_ready = int(np.ceil(ready / dt - 1e-9))
             if p.next == END:
                 k_ready = N + 1  # the last pose is held to the end: no transition to wait for
-            k_end = min(max(k_ready, k + 1), N + 1)
+            k_end = min(max(k_ready, k + 1), N + 1, k + SEGMENT_CHUNK)  # a long segment in chunks
             final = k_end == N + 1
             rec["target"][k:k_end] = p.target
             if getattr(reference, "stiffness", None) is not None:
                 controller.stiffness[:] = reference.stiffness
-            if ref_buf.shape[0] < k_end - k:
-                ref_buf = np.empty((k_end - k, 3, n))
             rows = ref_buf[:k_end - k]
             segment_rows(reference.seg_start, p.target, p.move, reference.t_phase, k, k_end, dt, rows)
             n_step = k_end - k - (1 if final else 0)
@@ -388,7 +394,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
             view = LoopResult(t=rec["t"][k:k_end], q=rec["q"][k:k_end], qd=rec["qd"][k:k_end],
                               q_ref=rec["qr"][k:k_end], qd_ref=rec["qdr"][k:k_end], qdd_ref=rec["qddr"][k:k_end],
                               excitation=rec["e"][k:k_end], activation=rec["a"][k:k_end], force=rec["f"][k:k_end],
-                              status=status[k:k_end], residual=resid[k:k_end], joint_names=names,
+                              status=status[k:k_end], residual=None, joint_names=names,
                               muscle_names=(), torque=rec["tau"][k:k_end], saturated=rec["sat"][k:k_end],
                               stiffness_unreachable=rec["unreach"][k:k_end])
             state.k = k
@@ -403,7 +409,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
         target=rec["target"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
         external_torque=rec["ext"], saturated=rec["sat"],
         joint_names=names, muscle_names=tuple(muscle_names or []),
-        meta=dict(meta or {}), stiffness_unreachable=rec["unreach"])
+        meta=dict(meta or {}), stiffness_unreachable=rec["unreach"], scratch=scratch)
 
 
 def precompile(log=print) -> float:

@@ -84,6 +84,9 @@ class SimResult:
     meta: dict = field(default_factory=dict)
     stiffness_unreachable: np.ndarray | None = None
     """(N+1, n_dof) bool: a target stiffness could not be reached at that instant."""
+    scratch: dict = field(default_factory=dict, repr=False, compare=False)
+    """Working buffers of the run (reference rows, allocation status and residuals), never written out:
+    a later run recording over this result (``out=``) reuses them instead of touching fresh memory."""
 
     @property
     def dt(self) -> float:

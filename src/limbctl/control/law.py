@@ -416,6 +416,7 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
     xfrc_applied, xfrc, qfrc = b(xfrc_applied), b(xfrc), b(qfrc)
     qadr, dadr, jrange = PM[0], PM[1], PM[7]
     q, qd, E, force, tau_m, sat, unreach, resid = PW[0], PW[1], PW[2], PW[3], PW[4], PW[5], PW[6], PW[7]
+    has_resid = rec_resid.shape[0] > 0
     n = q.shape[0]
     for k in range(ref.shape[0]):
         st = pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, ref, k,
@@ -429,7 +430,8 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
             rec_tau[k, j] = tau_m[j]
             rec_sat[k, j] = sat[j]
             rec_unreach[k, j] = unreach[j]
-            rec_resid[k, j] = resid[j]
+            if has_resid:
+                rec_resid[k, j] = resid[j]
             rec_ref[0][k, j], rec_ref[1][k, j], rec_ref[2][k, j] = ref[k, 0, j], ref[k, 1, j], ref[k, 2, j]
         if k == k_last:
             break
@@ -603,6 +605,9 @@ def _record(out, n: int, n_c: int, nu: int, pairs: bool) -> dict:
     rec = {}
     for k, (s, dt) in shapes.items():
         a = getattr(out, names[k])
+        if k == "resid" and pairs and a is None:  # Hill pairs: residuals not wanted, not recorded
+            rec[k] = np.empty((0, n_c))
+            continue
         if a is None or a.shape != s or a.dtype != dt or not a.flags.c_contiguous or not a.flags.writeable:
             raise LimbctlError(f"out: a record of {n} rows, {n_c} joints and {nu} muscles is needed to write "
                                f"over; its {names[k]!r} array does not fit")
@@ -785,7 +790,8 @@ class MuscleLoop:
             stepped; the state then stays at period ``k + n - 1``.
         out : LoopResult, optional
             ``n`` rows (views allowed, as of a longer record) that this chunk writes over and the
-            returned chunk shares: a host recording a long run into memory it already has.
+            returned chunk shares: a host recording a long run into memory it already has. Hill
+            pairs: its ``residual`` may be None (not recorded).
 
         Returns
         -------
@@ -863,7 +869,8 @@ class MuscleLoop:
             rec["qr"][:n_rows], rec["qdr"][:n_rows], rec["qddr"][:n_rows] = (ref[:n_rows, 0], ref[:n_rows, 1],
                                                                               ref[:n_rows, 2])
         mdl = self.model
-        return LoopResult(**{f: (rec[k][:n_rows] if k in rec else None) for k, f in _REC_FIELDS},
+        return LoopResult(**{f: (rec[k][:n_rows] if k in rec and rec[k].shape[0] else None)
+                             for k, f in _REC_FIELDS},
                           joint_names=mdl.controlled_names, muscle_names=mdl.muscle_names, wall=wall,
                           meta=self.meta)
 
@@ -936,7 +943,9 @@ class MuscleLoop:
             rec["status"][k] = st
             rec["q"][k], rec["qd"][k] = q, qd
             rec["e"][k], rec["a"][k], rec["f"][k] = E.reshape(-1), mus.a.reshape(-1), force.reshape(-1)
-            rec["tau"][k], rec["sat"][k], rec["unreach"][k], rec["resid"][k] = tau_m, sat, unreach, resid
+            rec["tau"][k], rec["sat"][k], rec["unreach"][k] = tau_m, sat, unreach
+            if rec["resid"].shape[0]:
+                rec["resid"][k] = resid
             if k == k_last:
                 break
             if xf.shape[0]:
