@@ -399,7 +399,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
                               stiffness_unreachable=rec["unreach"][k:k_end])
             state.k = k
             loop.advance(state, rows, xfrc=None if xfrc is None else xfrc[:n_step], qfrc=qfrc, compiled=compiled,
-                         final=final, out=view)
+                         final=final, out=view, check=False)  # rows between poses load_motion checked
             bar.update(k_end - k)
             k = k_end
     finally:

@@ -764,7 +764,7 @@ class MuscleLoop:
         return LoopState(d=d, z=np.zeros(mdl.n_c), x=x, work=make_work(mdl.n_c, mdl.nu), k=0, dt=self.dt)
 
     def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,
-                final: bool = False, out: LoopResult | None = None) -> LoopResult:
+                final: bool = False, out: LoopResult | None = None, check: bool = True) -> LoopResult:
         """Step ``state`` by ``n`` control periods, compiled (or Python-stepped: the same arithmetic).
 
         Parameters
@@ -792,6 +792,9 @@ class MuscleLoop:
             ``n`` rows (views allowed, as of a longer record) that this chunk writes over and the
             returned chunk shares: a host recording a long run into memory it already has. Hill
             pairs: its ``residual`` may be None (not recorded).
+        check : bool
+            Check ``ref`` (finite, within the joint ranges). ``False``: the caller vouches for rows it
+            built from checked poses (the pose FSM's minimum-jerk segments), saving a pass over them.
 
         Returns
         -------
@@ -802,7 +805,10 @@ class MuscleLoop:
         warns of a bad acceleration; the state is then marked ``diverged`` and cannot be advanced.
         """
         ref = np.ascontiguousarray(np.asarray(ref, dtype=float))
-        self._check_reference(ref)
+        if check:
+            self._check_reference(ref)
+        elif ref.ndim != 3 or ref.shape[1:] != (3, self.model.n_c):
+            raise LimbctlError(f"ref must have shape (n, 3, {self.model.n_c}), got {ref.shape}")
         return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=final, out=out)
 
     def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None) -> LoopResult:
