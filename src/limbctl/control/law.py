@@ -20,8 +20,21 @@ Per control period ``dt`` (``n_sub`` MuJoCo timesteps), at the current state
 
 :func:`law_period` is that one period; :func:`run_periods` runs a whole segment with MuJoCo's
 ``mj_step1``/``mj_step2`` called by symbol, without returning to Python; the Python-stepped path
-(:meth:`MuscleLoop.run` with ``compiled=False``) calls :func:`law_period` once per period and
-MuJoCo's Python bindings to step -- the same arithmetic, tested equal.
+(``compiled=False``) calls :func:`law_period` once per period and MuJoCo's Python bindings to
+step -- the same arithmetic, tested equal.
+
+The same law drives limbctl's own Hill pairs on a MuJoCo body
+(:class:`~limbctl.plants.hill_pairs.HillPairs`, the avatar): :func:`pair_law_period` is the
+period with the allocation in closed form for one pair per DOF (PairSelect, or the paper's
+pseudo-inverse; co-contraction and stiffness targets in the pair's null space), shared with the
+elbow's loops (:func:`limbctl.controller.pair_excitations`), and :func:`run_pair_periods` its
+compiled segment. :class:`MuscleLoop` dispatches on the model's kind.
+
+State apart from model: :meth:`MuscleLoop.start` makes a :class:`LoopState` (``MjData``, PID
+integrals, the allocation's warm start, the pairs' muscle state, the period index) and
+:meth:`MuscleLoop.advance` steps it by a chunk of reference rows, with applied body wrenches
+(``xfrc``) and generalized forces (``qfrc``) per period and observers called per chunk or per
+period; :meth:`MuscleLoop.run` is one start and one advance.
 
 :func:`measure_overhead` times the compiled loop against MuJoCo's bare ``mj_step`` replaying the
 loop's excitations (the figure of issue 11: the law's cost over the model's own).
@@ -267,6 +280,21 @@ def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt
     for period ``k`` (an array with no rows: left as they are). Returns -1, or the period after which the
     state stopped being finite (or passed ``mjMAXVAL``).
     """
+    # every array without reference counts (kernels.borrowed; all are arguments, alive for the call):
+    # law_period is inlined, and each array it unpacks and each row view would otherwise cost an
+    # atomic increment and decrement per period
+    b = borrowed
+    MD = (b(MD[0]), b(MD[1]), b(MD[2]), b(MD[3]), b(MD[4]), b(MD[5]), b(MD[6]), b(MD[7]), b(MD[8]), b(MD[9]),
+          b(MD[10]), b(MD[11]), b(MD[12]), b(MD[13]), b(MD[14]), b(MD[15]), b(MD[16]), b(MD[17]), b(MD[18]),
+          b(MD[19]), b(MD[20]), b(MD[21]))
+    D = (b(D[0]), b(D[1]), b(D[2]), b(D[3]), b(D[4]), b(D[5]), b(D[6]), b(D[7]), b(D[8]), b(D[9]), b(D[10]),
+         b(D[11]))
+    W = (b(W[0]), b(W[1]), b(W[2]), b(W[3]), b(W[4]), b(W[5]), b(W[6]), b(W[7]), b(W[8]), b(W[9]), b(W[10]),
+         b(W[11]), b(W[12]), b(W[13]), b(W[14]), b(W[15]), b(W[16]))
+    x, w, ref, z = b(x), b(w), b(ref), b(z)
+    rec_q, rec_qd, rec_e, rec_a, rec_f = b(rec_q), b(rec_qd), b(rec_e), b(rec_a), b(rec_f)
+    rec_status, rec_resid = b(rec_status), b(rec_resid)
+    xfrc_applied, xfrc, qfrc_applied, qfrc = b(xfrc_applied), b(xfrc), b(qfrc_applied), b(qfrc)
     controlled, cq = MD[0], MD[1]
     qpos, qvel, act = D[0], D[1], D[2]
     G, Fp, a_now, r, e = W[6], W[7], W[12], W[13], W[14]
@@ -373,13 +401,23 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
     compiled (:func:`run_periods` for Hill pairs). After each period the state is checked
     (:func:`limbctl.skeleton.state_check`); returns -1, or the period after which it failed, with
     ``div`` ``(2,)`` set to the check's ``(cause, index)``."""
-    # the pair rows without reference counts: a row view per joint and period would cost an atomic
-    # increment and decrement each (kernels.borrowed)
-    PM = (PM[0], PM[1], borrowed(PM[2]), PM[3], PM[4], PM[5], PM[6], PM[7])
+    # every array without reference counts (kernels.borrowed; all are arguments, alive for the call):
+    # the period functions are inlined, and each array they unpack or each row view (a pair row per
+    # joint) would otherwise cost an atomic increment and decrement per period (~10 % of a step)
+    b = borrowed
+    PM = (b(PM[0]), b(PM[1]), b(PM[2]), b(PM[3]), b(PM[4]), b(PM[5]), b(PM[6]), b(PM[7]))
+    PW = (b(PW[0]), b(PW[1]), b(PW[2]), b(PW[3]), b(PW[4]), b(PW[5]), b(PW[6]), b(PW[7]), b(PW[8]), b(PW[9]),
+          b(PW[10]))
+    qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied = b(qpos), b(qvel), b(qfrc_bias), b(qfrc_passive), b(qfrc_applied)
+    A, LA, LAP, z, cc, kt, ref = b(A), b(LA), b(LAP), b(z), b(cc), b(kt), b(ref)
+    rec_q, rec_qd, rec_e, rec_a, rec_f = b(rec_q), b(rec_qd), b(rec_e), b(rec_a), b(rec_f)
+    rec_tau, rec_sat, rec_unreach, rec_status, rec_resid = b(rec_tau), b(rec_sat), b(rec_unreach), b(rec_status), b(rec_resid)
+    rec_ref = (b(rec_ref[0]), b(rec_ref[1]), b(rec_ref[2]))
+    xfrc_applied, xfrc, qfrc = b(xfrc_applied), b(xfrc), b(qfrc)
     qadr, dadr, jrange = PM[0], PM[1], PM[7]
     q, qd, E, force, tau_m, sat, unreach, resid = PW[0], PW[1], PW[2], PW[3], PW[4], PW[5], PW[6], PW[7]
+    has_resid = rec_resid.shape[0] > 0
     n = q.shape[0]
-    no_ext = np.empty(0)
     for k in range(ref.shape[0]):
         st = pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, ref, k,
                              kp, kd, ki, dt, mode, planned)
@@ -392,14 +430,14 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
             rec_tau[k, j] = tau_m[j]
             rec_sat[k, j] = sat[j]
             rec_unreach[k, j] = unreach[j]
-            rec_resid[k, j] = resid[j]
+            if has_resid:
+                rec_resid[k, j] = resid[j]
             rec_ref[0][k, j], rec_ref[1][k, j], rec_ref[2][k, j] = ref[k, 0, j], ref[k, 1, j], ref[k, 2, j]
         if k == k_last:
             break
         if xfrc.shape[0] > 0:
             xfrc_applied[:, :] = xfrc[k]
-        pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k,
-                  qfrc[k] if qfrc.shape[0] > 0 else no_ext, n_sub, dt, planned)
+        pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc, n_sub, dt, planned)
         cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
         if cause != DIV_OK:
             div[0], div[1] = cause, index
@@ -567,6 +605,9 @@ def _record(out, n: int, n_c: int, nu: int, pairs: bool) -> dict:
     rec = {}
     for k, (s, dt) in shapes.items():
         a = getattr(out, names[k])
+        if k == "resid" and pairs and a is None:  # Hill pairs: residuals not wanted, not recorded
+            rec[k] = np.empty((0, n_c))
+            continue
         if a is None or a.shape != s or a.dtype != dt or not a.flags.c_contiguous or not a.flags.writeable:
             raise LimbctlError(f"out: a record of {n} rows, {n_c} joints and {nu} muscles is needed to write "
                                f"over; its {names[k]!r} array does not fit")
@@ -723,7 +764,7 @@ class MuscleLoop:
         return LoopState(d=d, z=np.zeros(mdl.n_c), x=x, work=make_work(mdl.n_c, mdl.nu), k=0, dt=self.dt)
 
     def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,
-                final: bool = False, out: LoopResult | None = None) -> LoopResult:
+                final: bool = False, out: LoopResult | None = None, check: bool = True) -> LoopResult:
         """Step ``state`` by ``n`` control periods, compiled (or Python-stepped: the same arithmetic).
 
         Parameters
@@ -749,7 +790,11 @@ class MuscleLoop:
             stepped; the state then stays at period ``k + n - 1``.
         out : LoopResult, optional
             ``n`` rows (views allowed, as of a longer record) that this chunk writes over and the
-            returned chunk shares: a host recording a long run into memory it already has.
+            returned chunk shares: a host recording a long run into memory it already has. Hill
+            pairs: its ``residual`` may be None (not recorded).
+        check : bool
+            Check ``ref`` (finite, within the joint ranges). ``False``: the caller vouches for rows it
+            built from checked poses (the pose FSM's minimum-jerk segments), saving a pass over them.
 
         Returns
         -------
@@ -760,7 +805,10 @@ class MuscleLoop:
         warns of a bad acceleration; the state is then marked ``diverged`` and cannot be advanced.
         """
         ref = np.ascontiguousarray(np.asarray(ref, dtype=float))
-        self._check_reference(ref)
+        if check:
+            self._check_reference(ref)
+        elif ref.ndim != 3 or ref.shape[1:] != (3, self.model.n_c):
+            raise LimbctlError(f"ref must have shape (n, 3, {self.model.n_c}), got {ref.shape}")
         return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=final, out=out)
 
     def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None) -> LoopResult:
@@ -827,7 +875,8 @@ class MuscleLoop:
             rec["qr"][:n_rows], rec["qdr"][:n_rows], rec["qddr"][:n_rows] = (ref[:n_rows, 0], ref[:n_rows, 1],
                                                                               ref[:n_rows, 2])
         mdl = self.model
-        return LoopResult(**{f: (rec[k][:n_rows] if k in rec else None) for k, f in _REC_FIELDS},
+        return LoopResult(**{f: (rec[k][:n_rows] if k in rec and rec[k].shape[0] else None)
+                             for k, f in _REC_FIELDS},
                           joint_names=mdl.controlled_names, muscle_names=mdl.muscle_names, wall=wall,
                           meta=self.meta)
 
@@ -900,7 +949,9 @@ class MuscleLoop:
             rec["status"][k] = st
             rec["q"][k], rec["qd"][k] = q, qd
             rec["e"][k], rec["a"][k], rec["f"][k] = E.reshape(-1), mus.a.reshape(-1), force.reshape(-1)
-            rec["tau"][k], rec["sat"][k], rec["unreach"][k], rec["resid"][k] = tau_m, sat, unreach, resid
+            rec["tau"][k], rec["sat"][k], rec["unreach"][k] = tau_m, sat, unreach
+            if rec["resid"].shape[0]:
+                rec["resid"][k] = resid
             if k == k_last:
                 break
             if xf.shape[0]:
