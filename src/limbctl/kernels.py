@@ -326,15 +326,13 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     """
     from tqdm import tqdm
 
-    from limbctl.control.law import LawParams, LoopResult, LoopState, MuscleLoop
     from limbctl.errors import LimbctlError, check_positive
     from limbctl.fsm import END
-    from limbctl.plants.hill_pairs import PairState
     from limbctl.simulation import SimResult, check_record_size
 
     check_positive("duration", duration, "s")
     check_positive("dt", dt, "s")
-    m, d = plant.model, plant.data
+    m = plant.model
     n_sub = int(round(dt / m.opt.timestep))
     if n_sub < 1 or abs(n_sub * m.opt.timestep - dt) > 1e-9 * dt:
         raise LimbctlError(f"dt ({dt:g} s) must be a multiple of the model timestep ({m.opt.timestep:g} s)")
@@ -347,16 +345,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     tables = perturbation_tables(perturbations, plant, dt)
     perturbed = tables[0].shape[0] + tables[4].shape[0] > 0
     rec = _record_buffers(out, N, n, nm)
-    model = plant.pairs_model()
-    loop = MuscleLoop(model, LawParams(dt=dt, pid=controller.gains, pair_allocation=controller.allocation,
-                                       linearization=controller.linearization))
-    planned = controller.linearization is Linearization.PLANNED
-    if planned and controller.planned_anchors is None:
-        controller.planned_anchors = plant.anchors
-    mus = plant.muscle_state
-    state = LoopState(d=d, z=controller.integral, x=np.zeros(0), work=np.zeros(0), k=0, dt=dt,
-                      muscles=PairState(a=mus.a, la=mus.la, la_planned=controller.planned_anchors if planned else None),
-                      cocontraction=controller.cocontraction, stiffness=controller.stiffness)
+    loop, state = pair_loop(plant, controller, dt)
     scratch = out.scratch if out is not None else {}
     rows_max = min(N + 1, SEGMENT_CHUNK)
     if scratch.get("ref") is None or scratch["ref"].shape != (rows_max, 3, n):
@@ -375,31 +364,13 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
             if p.next == END:
                 k_ready = N + 1  # the last pose is held to the end: no transition to wait for
             k_end = min(max(k_ready, k + 1), N + 1, k + SEGMENT_CHUNK)  # a long segment in chunks
-            final = k_end == N + 1
             rec["target"][k:k_end] = p.target
             if getattr(reference, "stiffness", None) is not None:
                 controller.stiffness[:] = reference.stiffness
             rows = ref_buf[:k_end - k]
             segment_rows(reference.seg_start, p.target, p.move, reference.t_phase, k, k_end, dt, rows)
-            n_step = k_end - k - (1 if final else 0)
-            qfrc = xfrc = None
-            if perturbed:
-                ext, xfrc = perturbation_rows(tables, k, k_end, n, m.nbody)
-                rec["ext"][k:k_end] = ext
-                if tables[0].shape[0]:
-                    qfrc = np.zeros((n_step, m.nv))
-                    qfrc[:, plant.dadr] = ext[:n_step]
-            else:
-                rec["ext"][k:k_end] = 0.0
-            view = LoopResult(t=rec["t"][k:k_end], q=rec["q"][k:k_end], qd=rec["qd"][k:k_end],
-                              q_ref=rec["qr"][k:k_end], qd_ref=rec["qdr"][k:k_end], qdd_ref=rec["qddr"][k:k_end],
-                              excitation=rec["e"][k:k_end], activation=rec["a"][k:k_end], force=rec["f"][k:k_end],
-                              status=status[k:k_end], residual=None, joint_names=names,
-                              muscle_names=(), torque=rec["tau"][k:k_end], saturated=rec["sat"][k:k_end],
-                              stiffness_unreachable=rec["unreach"][k:k_end])
-            state.k = k
-            loop.advance(state, rows, xfrc=None if xfrc is None else xfrc[:n_step], qfrc=qfrc, compiled=compiled,
-                         final=final, out=view, check=False)  # rows between poses load_motion checked
+            advance_chunk(loop, state, plant, rows, rec, status, None, tables if perturbed else None, k, k_end,
+                          compiled, check=False)  # rows between poses load_motion checked
             bar.update(k_end - k)
             k = k_end
     finally:
@@ -410,6 +381,61 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
         external_torque=rec["ext"], saturated=rec["sat"],
         joint_names=names, muscle_names=tuple(muscle_names or []),
         meta=dict(meta or {}), stiffness_unreachable=rec["unreach"], scratch=scratch)
+
+
+def pair_loop(plant, controller, dt: float):
+    """``(loop, state)``: the core loop (:class:`~limbctl.control.law.MuscleLoop`) over a
+    :class:`~limbctl.skeleton.SkeletonPlant`'s Hill pairs with ``controller``'s gains, allocation and
+    linearization at control period ``dt`` [s], and a :class:`~limbctl.control.law.LoopState` that
+    shares the plant's MuJoCo data and muscle state and the controller's integral and impedance
+    targets (so the plant and controller read the run's end state)."""
+    from limbctl.control.law import LawParams, LoopState, MuscleLoop
+    from limbctl.plants.hill_pairs import PairState
+
+    loop = MuscleLoop(plant.pairs_model(), LawParams(dt=dt, pid=controller.gains,
+                                                     pair_allocation=controller.allocation,
+                                                     linearization=controller.linearization))
+    planned = controller.linearization is Linearization.PLANNED
+    if planned and controller.planned_anchors is None:
+        controller.planned_anchors = plant.anchors
+    mus = plant.muscle_state
+    state = LoopState(d=plant.data, z=controller.integral, x=np.zeros(0), work=np.zeros(0), k=0, dt=dt,
+                      muscles=PairState(a=mus.a, la=mus.la, la_planned=controller.planned_anchors if planned else None),
+                      cocontraction=controller.cocontraction, stiffness=controller.stiffness)
+    return loop, state
+
+
+def advance_chunk(loop, state, plant, rows, rec, status, resid, tables, k, k_end, compiled, check=True) -> None:
+    """Periods ``k .. k_end-1`` of a :class:`~limbctl.skeleton.SkeletonPlant` on the core loop, recorded
+    into rows ``k:k_end`` of the record buffers ``rec`` (:func:`_record_buffers`), ``status`` and
+    ``resid`` (``None``: not recorded); the last chunk (``k_end`` one past the record) records its last
+    instant without stepping it. ``rows`` ``(k_end - k, 3, n)``: the reference of those periods.
+    ``tables`` (:func:`perturbation_tables`, or ``None`` when nothing is applied): joint pulses go to the
+    loop as ``qfrc`` on the joints' DOFs, body pushes as ``xfrc``, and both into ``rec["ext"]``."""
+    from limbctl.control.law import LoopResult
+
+    m = plant.model
+    n = plant.n_dof
+    final = k_end == rec["q"].shape[0]
+    n_step = k_end - k - (1 if final else 0)
+    qfrc = xfrc = None
+    if tables is not None:
+        ext, xfrc = perturbation_rows(tables, k, k_end, n, m.nbody)
+        rec["ext"][k:k_end] = ext
+        xfrc = None if xfrc is None else xfrc[:n_step]
+        if tables[0].shape[0]:
+            qfrc = np.zeros((n_step, m.nv))
+            qfrc[:, plant.dadr] = ext[:n_step]
+    else:
+        rec["ext"][k:k_end] = 0.0
+    view = LoopResult(t=rec["t"][k:k_end], q=rec["q"][k:k_end], qd=rec["qd"][k:k_end],
+                      q_ref=rec["qr"][k:k_end], qd_ref=rec["qdr"][k:k_end], qdd_ref=rec["qddr"][k:k_end],
+                      excitation=rec["e"][k:k_end], activation=rec["a"][k:k_end], force=rec["f"][k:k_end],
+                      status=status[k:k_end], residual=None if resid is None else resid[k:k_end],
+                      joint_names=plant.joint_names, muscle_names=(), torque=rec["tau"][k:k_end],
+                      saturated=rec["sat"][k:k_end], stiffness_unreachable=rec["unreach"][k:k_end])
+    state.k = k
+    loop.advance(state, rows, xfrc=xfrc, qfrc=qfrc, compiled=compiled, final=final, out=view, check=check)
 
 
 def precompile(log=print) -> float:

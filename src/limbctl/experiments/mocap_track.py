@@ -243,8 +243,6 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
     from tqdm import tqdm
 
     from limbctl import kernels
-    from limbctl.control.law import LawParams, LoopResult, LoopState, MuscleLoop
-    from limbctl.plants.hill_pairs import PairState
     from limbctl.simulation import check_record_size
 
     m, d = plant.model, plant.data
@@ -257,16 +255,7 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
     del rec["target"]  # the reference itself (recorded by the loop as q_ref)
     ref = np.empty((N + 1, 3, n))
     ref[:, 0], ref[:, 1], ref[:, 2] = q, qd, qdd
-    loop = MuscleLoop(plant.pairs_model(), LawParams(dt=dt, pid=controller.gains,
-                                                     pair_allocation=controller.allocation,
-                                                     linearization=controller.linearization))
-    planned = controller.linearization is Linearization.PLANNED
-    if planned and controller.planned_anchors is None:
-        controller.planned_anchors = plant.anchors
-    mus = plant.muscle_state
-    state = LoopState(d=d, z=controller.integral, x=np.zeros(0), work=np.zeros(0), k=0, dt=dt,
-                      muscles=PairState(a=mus.a, la=mus.la, la_planned=controller.planned_anchors if planned else None),
-                      cocontraction=controller.cocontraction, stiffness=controller.stiffness)
+    loop, state = kernels.pair_loop(plant, controller, dt)
     status = np.zeros(N + 1, np.int8)
     resid = np.empty((N + 1, n))
     names = plant.joint_names
@@ -275,29 +264,11 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
     try:
         for k in range(0, N + 1, step):
             k_end = min(k + step, N + 1)
-            final = k_end == N + 1
-            n_step = k_end - k - (1 if final else 0)
             if root is not None:
                 root.set(k)
                 mujoco.mj_step1(m, d)  # kinematics and bias at the moved base
-            xfrc = qfrc = None
-            if perturbed:
-                ext, xfrc = kernels.perturbation_rows(tables, k, k_end, n, m.nbody)
-                rec["ext"][k:k_end] = ext
-                if tables[0].shape[0]:
-                    qfrc = np.zeros((n_step, m.nv))
-                    qfrc[:, plant.dadr] = ext[:n_step]
-            else:
-                rec["ext"][k:k_end] = 0.0
-            view = LoopResult(t=rec["t"][k:k_end], q=rec["q"][k:k_end], qd=rec["qd"][k:k_end],
-                              q_ref=rec["qr"][k:k_end], qd_ref=rec["qdr"][k:k_end], qdd_ref=rec["qddr"][k:k_end],
-                              excitation=rec["e"][k:k_end], activation=rec["a"][k:k_end], force=rec["f"][k:k_end],
-                              status=status[k:k_end], residual=resid[k:k_end], joint_names=names, muscle_names=(),
-                              torque=rec["tau"][k:k_end], saturated=rec["sat"][k:k_end],
-                              stiffness_unreachable=rec["unreach"][k:k_end])
-            state.k = k
-            loop.advance(state, ref[k:k_end], xfrc=None if xfrc is None else xfrc[:n_step], qfrc=qfrc,
-                         compiled=compiled, final=final, out=view)
+            kernels.advance_chunk(loop, state, plant, ref[k:k_end], rec, status, resid,
+                                  tables if perturbed else None, k, k_end, compiled)
             bar.update(k_end - k)
     finally:
         bar.close()
