@@ -19,7 +19,15 @@ Modules, one per concept:
 - :mod:`limbctl.fsm`, :mod:`limbctl.motion` -- the pose state machine and motion files.
 - :mod:`limbctl.perturbations` -- external torques and pushes.
 - :mod:`limbctl.simulation` -- the fixed-period control loop, its record, motor noise.
-- :mod:`limbctl.kernels`, :mod:`limbctl.mjlib` -- the compiled closed loops.
+- :mod:`limbctl.plants` -- the general core's plants: any MuJoCo muscle model (``mujoco_model``) and
+  limbctl's Hill pairs on a MuJoCo body (``hill_pairs``), each a static description apart from its state.
+- :mod:`limbctl.control` -- the one control law (``law``: ``MuscleLoop``, ``LoopState``) and the
+  allocations (``allocation``, ``qp``: pair select, eq. 5 pseudo-inverse, static optimization).
+- :mod:`limbctl.reference` -- BVH reading, skeleton maps and retargeting onto the avatar.
+- :mod:`limbctl.serve` -- the live avatar in the browser (``limbctl serve``).
+- :mod:`limbctl.stability` -- the control period the sampled loop can be stable at.
+- :mod:`limbctl.kernels`, :mod:`limbctl.mjlib` -- the compiled elbow loops, the avatar's FSM driver over
+  the core loop, MuJoCo's C functions for Numba.
 - :mod:`limbctl.sweep` -- parallel sweeps on processes or Dask.
 - :mod:`limbctl.experiments` -- one module per paper figure or study.
 - :mod:`limbctl.models` -- the shipped avatar (MJCF beside its Python).
