@@ -8,8 +8,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest
 
-from limbctl.controller import FeedbackLinearizingController, PIDGains, holding_activation
-from limbctl.limb import ElbowParams, ElbowPlant, GravityPlane
+from limbctl.control.controller import FeedbackLinearizingController, PIDGains, holding_activation
+from limbctl.plants.limb import ElbowParams, ElbowPlant, GravityPlane
 
 
 def make_loop(plane: GravityPlane, q0_deg: float, wn: float = 20.0, dt: float = 1e-3, **ctl_kw):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from limbctl.activation import activation_at, activation_step, excitation_for
+from limbctl.plants.activation import activation_at, activation_step, excitation_for
 
 
 def test_step_response_matches_closed_form():

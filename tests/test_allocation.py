@@ -2,7 +2,7 @@
 
 References: SciPy's SLSQP at ftol 1e-13 for the equality-constrained problem (SO), SciPy's
 ``lsq_linear`` (BVLS, tol 1e-15) for the least-squares torque of an infeasible one, ``np.linalg.pinv``
-for eq. 5, and :func:`limbctl.controller.allocate_pair` for the pair's closed form.
+for eq. 5, and :func:`limbctl.control.controller.allocate_pair` for the pair's closed form.
 """
 
 import math
@@ -32,7 +32,7 @@ from limbctl.control.allocation import (
     static_optimization_toward,
     weights_for,
 )
-from limbctl.controller import allocate_pair
+from limbctl.control.controller import allocate_pair
 from limbctl.errors import LimbctlError
 
 

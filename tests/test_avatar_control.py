@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from limbctl.controller import FeedbackLinearizingController, PIDGains, holding_activation
+from limbctl.control.controller import FeedbackLinearizingController, PIDGains, holding_activation
 from limbctl.experiments import avatar_motion as am
 from limbctl.models import avatar
-from limbctl.motion import shipped_motions
+from limbctl.reference.motion import shipped_motions
 from limbctl.simulation import simulate
-from limbctl.skeleton import IndependentJointsView, SkeletonPlant
-from limbctl.targets import MinimumJerk
+from limbctl.plants.skeleton import IndependentJointsView, SkeletonPlant
+from limbctl.reference.targets import MinimumJerk
 
 
 def _single_joint_move(naive: bool, joint="shoulder_flex_r", to_deg=120.0):
@@ -103,7 +103,7 @@ def test_planned_commands_let_the_arm_resist_a_push():
     # the same push with short-range stiffness in every muscle: inverted along the plan, the
     # muscles' impedance meets the deviation (measured 5.8 -> 3.2 deg on the elbow); inverted at
     # the measured state it is cancelled, and only the feedback resists
-    from limbctl.controller import Linearization
+    from limbctl.control.controller import Linearization
     from limbctl.perturbations import parse
 
     dev = {}
@@ -145,7 +145,7 @@ def test_core_loop_equals_the_plant_protocol_path():
     path (:func:`limbctl.simulation.simulate`: the controller's update and the plant's step from Python),
     with a push and a joint pulse: the same law to rounding."""
     from limbctl import kernels
-    from limbctl.motion import MotionReference
+    from limbctl.reference.motion import MotionReference
     from limbctl.perturbations import Kind, joint_torque_fn, parse
 
     perts = parse("push:hand_r:0.5:0.2:0,60,0;pulse:0.7:0.05:elbow_flex_r=2", 1.2)
@@ -194,7 +194,7 @@ def test_static_optimization_picks_what_pair_select_picked():
     other relaxed (e = 0): the core's static optimization over all 50 avatar muscles at once, given the
     torques the pair law asked for during the wave, returns the activations PairSelect reached."""
     from limbctl.control.allocation import activation_box, make_work, static_optimization
-    from limbctl.muscle import PR_R1, PR_R2, anchors_at, pair_terms_batch
+    from limbctl.plants.muscle import PR_R1, PR_R2, anchors_at, pair_terms_batch
 
     cfg = am.config(motion="wave", duration=1.0)
     res, plant, _ = am.run(cfg)

@@ -20,7 +20,7 @@ import pytest
 from limbctl.cli import main
 from limbctl.errors import LimbctlError
 from limbctl.io import OutputSet, json_text
-from limbctl.motion import load_motion, motion_path
+from limbctl.reference.motion import load_motion, motion_path
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 ELBOW = ["simulate", "--start-deg", "97", "--target-deg", "41"]

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from conftest import make_loop
-from limbctl.activation import activation_step
-from limbctl.controller import Allocation, FeedbackLinearizingController, PIDGains, allocate_pair
+from limbctl.plants.activation import activation_step
+from limbctl.control.controller import Allocation, FeedbackLinearizingController, PIDGains, allocate_pair
 from limbctl.errors import LimbctlError
 from limbctl.experiments import elbow_extension as ex
-from limbctl.limb import GravityPlane
+from limbctl.plants.limb import GravityPlane
 from limbctl.simulation import simulate
-from limbctl.targets import SmoothStep, StepReference
+from limbctl.reference.targets import SmoothStep, StepReference
 
 WN = 20.0
 

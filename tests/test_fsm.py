@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from limbctl.fsm import END, Advance, Phase, next_phase
+from limbctl.reference.fsm import END, Advance, Phase, next_phase
 
 Z = np.zeros(1)
 PHASES = (

@@ -23,7 +23,7 @@ from limbctl.plants.mujoco_model import (  # noqa: E402
     excitation_for,
     load_mjmodel,
 )
-from limbctl.targets import ReferenceMode, make_reference  # noqa: E402
+from limbctl.reference.targets import ReferenceMode, make_reference  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -318,7 +318,7 @@ def test_holding_synergists_share_by_optimality(elbow, weights):
 def test_other_myosuite_models_track(name, start_deg, target_deg):
     """The same law on MyoSuite's 2-DOF elbow (biarticular muscles) and finger: a minimum-jerk move
     tracked within 0.1 deg RMS per joint (far inside the issue's 2 deg), every torque met."""
-    from limbctl.targets import MinimumJerk
+    from limbctl.reference.targets import MinimumJerk
 
     model = MuJoCoModel.from_mjmodel(load_mjmodel(f"myo:{name}"))
     assert model.n_c == len(start_deg)

@@ -5,17 +5,17 @@ import math
 import numpy as np
 import pytest
 
-from limbctl.activation import activation_step
-from limbctl.controller import (Allocation, FeedbackLinearizingController, Linearization, PIDGains, allocate_pair,
+from limbctl.plants.activation import activation_step
+from limbctl.control.controller import (Allocation, FeedbackLinearizingController, Linearization, PIDGains, allocate_pair,
                                 holding_activation)
 from limbctl.experiments import desired_velocity as dv
 from limbctl.experiments import elbow_extension as ex
 from limbctl.experiments import osu2004
-from limbctl.limb import ElbowParams, ElbowPlant, GravityPlane
-from limbctl.muscle import MuscleParams, pair_terms
+from limbctl.plants.limb import ElbowParams, ElbowPlant, GravityPlane
+from limbctl.plants.muscle import MuscleParams, pair_terms
 from limbctl.simulation import simulate
 from limbctl.sweep import Backend
-from limbctl.targets import MinimumJerk, SmoothStep
+from limbctl.reference.targets import MinimumJerk, SmoothStep
 
 SRS = MuscleParams(short_range_stiffness=23.4)
 

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from limbctl import kernels
-from limbctl.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
+from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.experiments import avatar_motion as am
-from limbctl.limb import ElbowParams, ElbowPlant, GravityPlane, Integrator, pack
+from limbctl.plants.limb import ElbowParams, ElbowPlant, GravityPlane, Integrator, pack
 from limbctl.perturbations import parse as parse_perturbations
 from limbctl.simulation import simulate
-from limbctl.targets import REF_SMOOTH, SmoothStep
+from limbctl.reference.targets import REF_SMOOTH, SmoothStep
 
 WN, DT, N = 20.0, 1e-3, 1000
 # The two paths call the same compiled kernels; they differ only in numpy's vs libm's exp for

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from limbctl.activation import activation_at
-from limbctl.muscle import fiber_lengths
-from limbctl.controller import holding_activation
+from limbctl.plants.activation import activation_at
+from limbctl.plants.muscle import fiber_lengths
+from limbctl.control.controller import holding_activation
 from limbctl.errors import LimbctlError
-from limbctl.limb import (
+from limbctl.plants.limb import (
     ElbowParams,
     ElbowPlant,
     GravityPlane,

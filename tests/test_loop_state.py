@@ -13,7 +13,7 @@ pytest.importorskip("myo_sim")
 from limbctl.control.law import LawParams, LoopResult, MuscleLoop  # noqa: E402
 from limbctl.errors import LimbctlError, SimulationDiverged  # noqa: E402
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel  # noqa: E402
-from limbctl.targets import ReferenceMode, make_reference  # noqa: E402
+from limbctl.reference.targets import ReferenceMode, make_reference  # noqa: E402
 
 FIELDS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status", "residual")
 

@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation
 from limbctl.errors import LimbctlError
 from limbctl.io import bvh as bvh_io
 from limbctl.models import avatar
-from limbctl.motion import MotionReference, load_motion, shipped_motions
+from limbctl.reference.motion import MotionReference, load_motion, shipped_motions
 from limbctl.reference.bvh_read import parse_bvh, read_bvh
 from limbctl.reference.maps import load_map, shipped_maps
 from limbctl.reference.retarget import LengthUnit, RootMode, retarget, retarget_file

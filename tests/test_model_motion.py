@@ -10,7 +10,7 @@ import pytest
 from limbctl.cli import main
 from limbctl.errors import LimbctlError
 from limbctl.experiments import model_motion as mm
-from limbctl.motion import TabulatedReference, load_model_motion
+from limbctl.reference.motion import TabulatedReference, load_model_motion
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 
 FIXTURE = Path(__file__).parent / "fixtures" / "arm_one_muscled_hinge.xml"
@@ -156,7 +156,7 @@ def test_the_shipped_arm_reach_tracks_within_2_deg_rms():
 
 
 def test_shipped_model_motions_are_apart_from_the_avatars():
-    from limbctl.motion import shipped_motions
+    from limbctl.reference.motion import shipped_motions
 
     assert set(shipped_motions(model_motions=True)) == {"myo_elbow", "myo_arm"}
     assert not set(shipped_motions()) & {"myo_elbow", "myo_arm"}  # the avatar's list (its tests run them all)

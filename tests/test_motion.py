@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from limbctl.errors import LimbctlError
-from limbctl.motion import MotionReference, load_motion, parse_motion, shipped_motions
+from limbctl.reference.motion import MotionReference, load_motion, parse_motion, shipped_motions
 
 JOINTS = ("elbow", "wrist")
 RANGES = np.radians([[0.0, 150.0], [-70.0, 80.0]])

@@ -6,11 +6,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from limbctl.controller import FeedbackLinearizingController, PIDGains, holding_activation
-from limbctl.limb import ElbowParams, GravityPlane
+from limbctl.control.controller import FeedbackLinearizingController, PIDGains, holding_activation
+from limbctl.plants.limb import ElbowParams, GravityPlane
 from limbctl.peers.mujoco_elbow import elbow_plant
 from limbctl.simulation import simulate
-from limbctl.targets import SmoothStep
+from limbctl.reference.targets import SmoothStep
 
 
 @pytest.mark.parametrize("q_deg", [30.0, 90.0, 130.0])

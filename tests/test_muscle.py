@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from limbctl.muscle import (
+from limbctl.plants.muscle import (
     CurveSet,
     fiber_state,
     force_length,

@@ -9,8 +9,8 @@ import pytest
 pytest.importorskip("opensim")
 
 from limbctl.errors import LimbctlError  # noqa: E402
-from limbctl.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel  # noqa: E402
-from limbctl.muscle import (  # noqa: E402
+from limbctl.plants.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel  # noqa: E402
+from limbctl.plants.muscle import (  # noqa: E402
     THELEN_GAMMA,
     CurveSet,
     fiber_state,
@@ -20,7 +20,7 @@ from limbctl.muscle import (  # noqa: E402
     passive_force_length_slope,
 )
 from limbctl.peers.opensim_elbow import OpenSimElbowPlant, run_task  # noqa: E402
-from limbctl.plant import Plant  # noqa: E402
+from limbctl.plants.plant import Plant  # noqa: E402
 
 THELEN = int(CurveSet.THELEN)
 

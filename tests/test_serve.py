@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from limbctl.cli import main
-from limbctl.controller import Linearization
+from limbctl.control.controller import Linearization
 from limbctl.errors import SimulationDiverged
 from limbctl.serve import protocol as pr
 from limbctl.serve.live import Group, LiveAvatar, describe

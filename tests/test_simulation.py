@@ -7,9 +7,9 @@ import pytest
 
 from conftest import make_loop
 from limbctl.errors import SimulationDiverged
-from limbctl.limb import GravityPlane
+from limbctl.plants.limb import GravityPlane
 from limbctl.simulation import simulate
-from limbctl.targets import MinimumJerk, SmoothStep
+from limbctl.reference.targets import MinimumJerk, SmoothStep
 
 
 def test_divergence_raises_with_time_and_state():

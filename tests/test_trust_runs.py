@@ -71,7 +71,7 @@ def _csv(tmp_path, text: str | bytes, name="ref.csv"):
     ("time,angle\n0,97\n1,41\n", r"no column t_s, q_deg .*the header has 'time', 'angle'"),
 ])
 def test_reference_csv_checks_every_column_it_reads(tmp_path, body, message):
-    from limbctl.targets import CsvReference
+    from limbctl.reference.targets import CsvReference
 
     # the old reader checked only t_s and q_deg: NaN derivatives were interpolated into the
     # feedforward, zeroing every excitation (the limb drifted to 93 deg)
@@ -82,7 +82,7 @@ def test_reference_csv_checks_every_column_it_reads(tmp_path, body, message):
 def test_reference_csv_that_is_not_text_is_one_line(tmp_path):
     from pathlib import Path
 
-    from limbctl.targets import CsvReference
+    from limbctl.reference.targets import CsvReference
 
     png = (Path(__file__).parents[1] / "docs" / "figures" / "fig1_position_horizontal.png").read_bytes()
     with pytest.raises(LimbctlError, match=r"not UTF-8 text") as exc:
@@ -91,7 +91,7 @@ def test_reference_csv_that_is_not_text_is_one_line(tmp_path):
 
 
 def test_reference_csv_with_bom_and_spaced_headers_is_read(tmp_path):
-    from limbctl.targets import CsvReference
+    from limbctl.reference.targets import CsvReference
 
     # a spreadsheet's export: UTF-8 byte-order mark, spaces after the commas of the header
     path = _csv(tmp_path, "\ufeff t_s , q_deg , qdot_deg_s\n" + GOOD_ROWS.replace(",", ", "))
@@ -128,10 +128,10 @@ def test_loop_matrix_is_the_sampled_loop():
 def test_stability_bound_matches_the_plants():
     from conftest import make_loop
 
-    from limbctl.limb import GravityPlane
+    from limbctl.plants.limb import GravityPlane
     from limbctl.simulation import simulate
     from limbctl.stability import check_control_period
-    from limbctl.targets import SmoothStep
+    from limbctl.reference.targets import SmoothStep
 
     taus = {0.04}
     g = lambda w: (3 * w * w, 3 * w, w ** 3)  # noqa: E731 - critically damped gains

@@ -8,15 +8,15 @@ on the joint angle.
 
 Modules, one per concept:
 
-- :mod:`limbctl.muscle` -- Hill-type muscle curves, forces and stiffness (eq. 1).
-- :mod:`limbctl.activation` -- first-order activation dynamics (under eq. 3).
-- :mod:`limbctl.plant` -- the plant interface every body implements.
-- :mod:`limbctl.limb` -- the analytic 1-DOF elbow (eq. 2), batched.
-- :mod:`limbctl.skeleton` -- MuJoCo bodies driven by limbctl's muscle pairs (the avatar plant).
-- :mod:`limbctl.mujoco_muscles` -- a MuJoCo model's own ``<muscle>`` actuators as a plant.
-- :mod:`limbctl.controller` -- feedback linearization (eq. 4-5) + PID, co-contraction, stiffness.
-- :mod:`limbctl.targets` -- reference trajectories (step shaping, minimum jerk, CSV).
-- :mod:`limbctl.fsm`, :mod:`limbctl.motion` -- the pose state machine and motion files.
+- :mod:`limbctl.plants.muscle` -- Hill-type muscle curves, forces and stiffness (eq. 1).
+- :mod:`limbctl.plants.activation` -- first-order activation dynamics (under eq. 3).
+- :mod:`limbctl.plants.plant` -- the plant interface every body implements.
+- :mod:`limbctl.plants.limb` -- the analytic 1-DOF elbow (eq. 2), batched.
+- :mod:`limbctl.plants.skeleton` -- MuJoCo bodies driven by limbctl's muscle pairs (the avatar plant).
+- :mod:`limbctl.plants.mujoco_muscles` -- a MuJoCo model's own ``<muscle>`` actuators as a plant.
+- :mod:`limbctl.control.controller` -- feedback linearization (eq. 4-5) + PID, co-contraction, stiffness.
+- :mod:`limbctl.reference.targets` -- reference trajectories (step shaping, minimum jerk, CSV).
+- :mod:`limbctl.reference.fsm`, :mod:`limbctl.reference.motion` -- the pose state machine and motion files.
 - :mod:`limbctl.perturbations` -- external torques and pushes.
 - :mod:`limbctl.simulation` -- the fixed-period control loop, its record, motor noise.
 - :mod:`limbctl.plants` -- the general core's plants: any MuJoCo muscle model (``mujoco_model``) and

@@ -33,12 +33,12 @@ from importlib import metadata
 import numpy as np
 from numba import njit
 
-from limbctl.controller import Allocation, FeedbackLinearizingController, PIDGains, holding_activation
+from limbctl.control.controller import Allocation, FeedbackLinearizingController, PIDGains, holding_activation
 from limbctl.errors import LimbctlError
-from limbctl.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel, Integrator, pack
+from limbctl.plants.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel, Integrator, pack
 from limbctl.mjlib import mj_step1, mj_step2
 from limbctl.simulation import simulate
-from limbctl.targets import REF_SMOOTH, SmoothStep
+from limbctl.reference.targets import REF_SMOOTH, SmoothStep
 
 Q0, Q1, WN, DT, DURATION = math.radians(97.0), math.radians(41.0), 20.0, 1e-3, 1.0
 N_STEPS = int(round(DURATION / DT))
@@ -166,7 +166,7 @@ def batch_inputs(n: int, rng: np.random.Generator):
     base = _params()
     masses = rng.uniform(1.4, 1.8, n)
     P = np.tile(pack(base), (n, 1))
-    from limbctl.limb import P_INERTIA, P_MASS
+    from limbctl.plants.limb import P_INERTIA, P_MASS
     P[:, P_MASS] = masses
     P[:, P_INERTIA] = 0.013 + masses * base.com_distance**2
     starts = np.full(n, Q0)
@@ -508,10 +508,10 @@ def scaling_dof(cfg: BenchConfig) -> list[dict]:
     import mujoco
 
     from limbctl import kernels
-    from limbctl.fsm import Phase
-    from limbctl.motion import Motion, MotionReference
-    from limbctl.muscle import MuscleParams
-    from limbctl.skeleton import JointMuscles, SkeletonPlant
+    from limbctl.reference.fsm import Phase
+    from limbctl.reference.motion import Motion, MotionReference
+    from limbctl.plants.muscle import MuscleParams
+    from limbctl.plants.skeleton import JointMuscles, SkeletonPlant
 
     rows = []
     for n in cfg.dof_counts:

@@ -133,7 +133,7 @@ def _enum_type(enum_cls, by_name: bool = False):
 
 
 def _add_linearization_flag(p: argparse.ArgumentParser, raised_by: str) -> None:
-    from limbctl.controller import Linearization
+    from limbctl.control.controller import Linearization
 
     lin_t, lin_c = _enum_type(Linearization)
     p.add_argument("--linearization", type=lin_t, default=Linearization.MEASURED, metavar="|".join(lin_c),
@@ -144,10 +144,10 @@ def _add_linearization_flag(p: argparse.ArgumentParser, raised_by: str) -> None:
 
 
 def _add_task_flags(p: argparse.ArgumentParser) -> None:
-    from limbctl.controller import Allocation
+    from limbctl.control.controller import Allocation
     from limbctl.experiments.elbow_extension import DEFAULT_WN
-    from limbctl.limb import GravityPlane, InertiaModel
-    from limbctl.muscle import CurveSet
+    from limbctl.plants.limb import GravityPlane, InertiaModel
+    from limbctl.plants.muscle import CurveSet
 
     plane_t, plane_c = _enum_type(GravityPlane)
     alloc_t, alloc_c = _enum_type(Allocation, by_name=True)
@@ -354,7 +354,7 @@ def _model(args) -> int:
     if args.name not in ("avatar", "elbow"):
         return _model_mujoco(args.name)
     if args.name == "elbow":
-        from limbctl.limb import ElbowParams
+        from limbctl.plants.limb import ElbowParams
 
         lo, hi = (math.degrees(x) for x in ElbowParams.table1().joint_range)
         print("elbow (Table 1; limbctl reproduce, simulate): 1 hinge joint, 2 muscles")
@@ -363,7 +363,7 @@ def _model(args) -> int:
         print("bodies: none (--perturb takes pulse:T0:DURATION:TORQUE and step:T0:TORQUE, no joint name)")
         return 0
     from limbctl.models import avatar
-    from limbctl.motion import shipped_motions
+    from limbctl.reference.motion import shipped_motions
 
     model = avatar.build_model(avatar.AvatarParams(height=args.height, mass=args.mass))
     names = avatar.joint_names(model)
@@ -386,7 +386,7 @@ def _model_mujoco(spec: str) -> int:
     import mujoco
     import numpy as np
 
-    from limbctl.motion import shipped_motions
+    from limbctl.reference.motion import shipped_motions
     from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 
     if not (spec.startswith("myo:") or spec.endswith(".xml") or os.sep in spec):
@@ -616,9 +616,9 @@ def _animate_model(args) -> int:
 
 
 def _task_config(args, start_deg: float, target_deg: float):
-    from limbctl.controller import PIDGains
+    from limbctl.control.controller import PIDGains
     from limbctl.experiments import elbow_extension as ex
-    from limbctl.targets import ReferenceMode
+    from limbctl.reference.targets import ReferenceMode
 
     kw = {}
     for name in ("curves", "inertia"):
@@ -674,7 +674,7 @@ def _task_config(args, start_deg: float, target_deg: float):
 
 def _check_cocontraction(cfg) -> None:
     """Refuse a co-contraction the start pose cannot be held with, naming the largest that can."""
-    from limbctl.controller import holding_activation
+    from limbctl.control.controller import holding_activation
     from limbctl.experiments import elbow_extension as ex
 
     plant = ex.build(replace(cfg, cocontraction=0.0, hold_start=False))[0]

@@ -1,9 +1,9 @@
 """Compiled closed loops: the whole 1-DOF controller and plant in one Numba loop.
 
 These loops call the very kernels the reference (Python-stepped) path uses --
-:func:`limbctl.muscle.pair_terms`, :func:`limbctl.controller.allocate_pair`,
-:func:`limbctl.limb.step_limb` / :func:`limbctl.limb.euler_update`,
-:func:`limbctl.activation.activation_step`, :func:`limbctl.targets.reference_point`
+:func:`limbctl.plants.muscle.pair_terms`, :func:`limbctl.control.controller.allocate_pair`,
+:func:`limbctl.plants.limb.step_limb` / :func:`limbctl.plants.limb.euler_update`,
+:func:`limbctl.plants.activation.activation_step`, :func:`limbctl.reference.targets.reference_point`
 -- so there is one source for every equation; only the time loop moves into
 compiled code. Tests check both paths agree to rounding.
 
@@ -24,9 +24,9 @@ import numpy as np
 from numba import carray, njit, types
 from numba.extending import intrinsic
 
-from limbctl.activation import activation_update
-from limbctl.controller import Linearization, pair_excitations, pid_acceleration
-from limbctl.limb import (
+from limbctl.plants.activation import activation_update
+from limbctl.control.controller import Linearization, pair_excitations, pid_acceleration
+from limbctl.plants.limb import (
     P_INERTIA,
     P_TAU_ACT,
     P_TAU_DEACT,
@@ -34,7 +34,7 @@ from limbctl.limb import (
     gravity_torque,
     step_limb,
 )
-from limbctl.muscle import (
+from limbctl.plants.muscle import (
     PR_R1,
     PR_R2,
     PR_SRS_1,
@@ -43,14 +43,14 @@ from limbctl.muscle import (
     fiber_lengths,
     pair_terms,
 )
-from limbctl.targets import REF_MINJERK, reference_point
+from limbctl.reference.targets import REF_MINJERK, reference_point
 
 
 @njit(cache=True, inline="always")
 def control_limb(q, qd, a1, a2, la1, la2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode):
     """One update of the feedback-linearizing PID for one elbow: the pair law
-    (:func:`limbctl.controller.pid_acceleration`, the elbow's rigid-body torque ``I v - g(q)``,
-    :func:`limbctl.controller.pair_excitations`), as :class:`~limbctl.controller.FeedbackLinearizingController`
+    (:func:`limbctl.control.controller.pid_acceleration`, the elbow's rigid-body torque ``I v - g(q)``,
+    :func:`limbctl.control.controller.pair_excitations`), as :class:`~limbctl.control.controller.FeedbackLinearizingController`
     and the core's Hill-pair law call it.
 
     Returns ``(e1, e2, saturated, err, g1, g2, fp1, fp2, grav)``: the
@@ -96,10 +96,10 @@ def run_single(p, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, n_sub
 
     Parameters
     ----------
-    p : (N_PARAMS,) packed limb row (:func:`limbctl.limb.pack`)
+    p : (N_PARAMS,) packed limb row (:func:`limbctl.plants.limb.pack`)
     q_start : float, initial angle [rad]; the limb starts at rest
     a_start : (2,) initial activations [-]
-    kind, q0, q1, prm : reference (:func:`limbctl.targets.reference_point`)
+    kind, q0, q1, prm : reference (:func:`limbctl.reference.targets.reference_point`)
     gains : (3,) ``kp, kd, ki`` [1/s^2, 1/s, 1/s^3]
     dt : control period [s]; n_sub : RK4 substeps; mode : Allocation; integrator : Integrator
     q_out, qd_out : (n_steps+1,) out; e_out, a_out : (n_steps+1, 2) out; sat_out : (n_steps+1,) bool out
@@ -207,7 +207,7 @@ def run_batch(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, n_sub,
     return bad
 
 
-# --- the articulated avatar (limbctl.skeleton.SkeletonPlant) through the core loop -----------
+# --- the articulated avatar (limbctl.plants.skeleton.SkeletonPlant) through the core loop -----------
 
 def perturbation_tables(perturbations, plant, dt: float):
     """Joint torque pulses and body pushes as period tables (periods of ``dt`` [s]), names checked:
@@ -260,7 +260,7 @@ def perturbation_rows(tables, k0: int, k1: int, n: int, nbody: int):
 def segment_rows(seg_start, seg_target, move, t_phase, k0, k1, dt, out):
     """Reference rows ``(q*, qd*, qdd*)`` of one FSM segment for periods ``k0 .. k1-1`` into ``out``
     ``(k1-k0, 3, n)``: every joint scales the segment's normalized minimum-jerk profile (0 -> 1,
-    :func:`limbctl.targets.reference_point`) from ``seg_start`` to ``seg_target`` [rad] over ``move`` [s]."""
+    :func:`limbctl.reference.targets.reference_point`) from ``seg_start`` to ``seg_target`` [rad] over ``move`` [s]."""
     n = seg_start.shape[0]
     for k in range(k0, k1):
         y, yd, ydd = reference_point(REF_MINJERK, 0.0, 1.0, move, k * dt - t_phase)
@@ -304,15 +304,15 @@ avatar), which a run recording over an earlier result reuses."""
 def simulate_skeleton(plant, controller, reference, duration: float, dt: float, joint_names=None,
                       muscle_names=None, perturbations=(), progress: bool = False, meta=None, out=None,
                       compiled: bool = True):
-    """:func:`limbctl.simulation.simulate` for a :class:`~limbctl.skeleton.SkeletonPlant` and a
-    :class:`~limbctl.motion.MotionReference`, through the core loop (:class:`limbctl.control.law.MuscleLoop`
+    """:func:`limbctl.simulation.simulate` for a :class:`~limbctl.plants.skeleton.SkeletonPlant` and a
+    :class:`~limbctl.reference.motion.MotionReference`, through the core loop (:class:`limbctl.control.law.MuscleLoop`
     on the plant's :class:`~limbctl.plants.hill_pairs.HillPairs`), compiled or Python-stepped.
 
     The plant's state (``data``, activations, short-range reference lengths) and the controller's
     (PID integrals, co-contraction and stiffness targets, planned reference lengths) are the loop
     state's arrays, advanced in place. The FSM stays in Python: each segment is one
     :meth:`~limbctl.control.law.MuscleLoop.advance` up to the first instant where
-    :func:`limbctl.fsm.next_phase` could change phase (``move + hold`` into the phase); from there
+    :func:`limbctl.reference.fsm.next_phase` could change phase (``move + hold`` into the phase); from there
     the FSM is asked at every instant. A reference with a ``stiffness`` attribute (the motion's
     per-pose joint stiffness) sets the stiffness targets at each segment.
 
@@ -327,7 +327,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     from tqdm import tqdm
 
     from limbctl.errors import LimbctlError, check_positive
-    from limbctl.fsm import END
+    from limbctl.reference.fsm import END
     from limbctl.simulation import SimResult, check_record_size
 
     check_positive("duration", duration, "s")
@@ -385,7 +385,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
 
 def pair_loop(plant, controller, dt: float):
     """``(loop, state)``: the core loop (:class:`~limbctl.control.law.MuscleLoop`) over a
-    :class:`~limbctl.skeleton.SkeletonPlant`'s Hill pairs with ``controller``'s gains, allocation and
+    :class:`~limbctl.plants.skeleton.SkeletonPlant`'s Hill pairs with ``controller``'s gains, allocation and
     linearization at control period ``dt`` [s], and a :class:`~limbctl.control.law.LoopState` that
     shares the plant's MuJoCo data and muscle state and the controller's integral and impedance
     targets (so the plant and controller read the run's end state)."""
@@ -406,7 +406,7 @@ def pair_loop(plant, controller, dt: float):
 
 
 def advance_chunk(loop, state, plant, rows, rec, status, resid, tables, k, k_end, compiled, check=True) -> None:
-    """Periods ``k .. k_end-1`` of a :class:`~limbctl.skeleton.SkeletonPlant` on the core loop, recorded
+    """Periods ``k .. k_end-1`` of a :class:`~limbctl.plants.skeleton.SkeletonPlant` on the core loop, recorded
     into rows ``k:k_end`` of the record buffers ``rec`` (:func:`_record_buffers`), ``status`` and
     ``resid`` (``None``: not recorded); the last chunk (``k_end`` one past the record) records its last
     instant without stepping it. ``rows`` ``(k_end - k, 3, n)``: the reference of those periods.
@@ -451,7 +451,7 @@ def precompile(log=print) -> float:
 
     from limbctl.experiments import avatar_motion as am
     from limbctl.experiments import elbow_extension as ex
-    from limbctl.targets import ReferenceMode
+    from limbctl.reference.targets import ReferenceMode
 
     steps = [
         ("the elbow (reproduce, simulate)", lambda: ex.run(ex.config(duration=0.002), warm_up=False)),

@@ -2,7 +2,7 @@
 
 At each control instant ``t_k = k dt`` the controller reads the plant and
 the reference and chooses excitations, which are held while the plant is
-integrated to ``t_{k+1}`` (:meth:`limbctl.plant.Plant.step`). Everything is
+integrated to ``t_{k+1}`` (:meth:`limbctl.plants.plant.Plant.step`). Everything is
 recorded in one :class:`SimResult`, which plotting and export only consume.
 """
 
@@ -176,8 +176,8 @@ def simulate(
 
     Parameters
     ----------
-    plant : limbctl.plant.Plant
-    controller : limbctl.controller.FeedbackLinearizingController
+    plant : limbctl.plants.plant.Plant
+    controller : limbctl.control.controller.FeedbackLinearizingController
     reference : callable
         ``t -> (q_r, qd_r, qdd_r)``, each ``(n_dof,)``. If it has
         ``update(t, q)``, that is called first with the plant's pose.

@@ -1,6 +1,6 @@
 """Which control periods the discrete loop can be stable at.
 
-The controller (:mod:`limbctl.controller`) is designed in continuous time: with the
+The controller (:mod:`limbctl.control.controller`) is designed in continuous time: with the
 muscles and activation dynamics inverted, every joint is the double integrator
 ``qdd = v`` under ``v = qdd_r + K_d e' + K_p e + K_i int e``, poles at ``-omega_n``.
 It runs at a period ``dt``, and over each period the acceleration is not ``v``:
@@ -44,7 +44,7 @@ def loop_matrix(kp: float, kd: float, ki: float, dt: float, tau: float, n_sub: i
     ``kp, kd, ki`` [1/s^2, 1/s, 1/s^3], ``dt`` [s], ``tau``: activation time constant [s].
     ``n_sub=None``: the acceleration profile integrated exactly (the elbow's plant);
     an integer: that many semi-implicit Euler substeps, each with the acceleration at
-    its start (MuJoCo's integrator, as :class:`limbctl.skeleton.SkeletonPlant` steps it).
+    its start (MuJoCo's integrator, as :class:`limbctl.plants.skeleton.SkeletonPlant` steps it).
     """
     E = math.exp(-dt / tau)
     v = np.array([-kp, -kd, ki, 0.0])  # v_k = -kp q - kd qd + ki z (set point 0)

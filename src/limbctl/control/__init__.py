@@ -1,1 +1,2 @@
-"""Control: the allocation of a joint torque to muscles (:mod:`limbctl.control.allocation`)."""
+"""Control: the feedback-linearizing law (``law``: ``MuscleLoop``; ``controller``: the pair law and the
+PID), and the allocation of joint torques to muscles (``allocation``, ``qp``)."""

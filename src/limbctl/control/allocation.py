@@ -2,7 +2,7 @@
 
 Over one control period ``dt`` with excitations ``e`` held, activation reaches
 ``a' = e (1 - E) + a E`` (``E = exp(-dt/tau)``, ``tau_act`` rising,
-``tau_deact`` falling; :mod:`limbctl.activation`). The map ``e -> a'`` is
+``tau_deact`` falling; :mod:`limbctl.plants.activation`). The map ``e -> a'`` is
 increasing, so ``0 <= e <= 1`` is the box ``lo <= a' <= hi`` with
 ``lo = a E_deact`` and ``hi = a + (1 - a)(1 - E_act)`` (:func:`activation_box`).
 With muscle force affine in activation, ``F = F_p + G a'`` (MuJoCo's bias and
@@ -19,7 +19,7 @@ int (:func:`allocate`):
 
 - :func:`pair_select` (``MODE_PAIR_SELECT``): the pulling muscle of one
   antagonist pair per DOF (Bonnet et al. 2009), the closed form of
-  :func:`limbctl.controller.allocate_pair` written in activations.
+  :func:`limbctl.control.controller.allocate_pair` written in activations.
 - :func:`pseudo_inverse` (``MODE_PSEUDO_INVERSE``): the paper's eq. 5, the
   minimum-norm solution ``x = W^-1 A^T (A W^-1 A^T)^+ b`` clipped to the box.
 - :func:`static_optimization` (``MODE_STATIC_OPTIMIZATION``)::
@@ -187,7 +187,7 @@ def static_optimization_toward(A, b, lo, hi, w, c, x, r, work):
     free (the null space of ``A`` inside the box) goes to the activations
     nearest ``c``: ``c_j = k`` for all ``j`` raises every muscle toward the
     level ``k`` without changing the net torque, the many-muscle form of the
-    pair's co-contraction (:func:`limbctl.controller.allocate_pair`'s ``cc``;
+    pair's co-contraction (:func:`limbctl.control.controller.allocate_pair`'s ``cc``;
     Hogan 1984 for co-contraction as stiffness). Arguments as
     :func:`static_optimization`.
     """
@@ -236,7 +236,7 @@ def pseudo_inverse_toward(A, b, lo, hi, w, c, x, r, work):
     with ``A_e = A diag(1 - E)``. With one ``E`` per muscle (``tau_act = tau_deact``),
     ``a' = e (1 - E) + a E`` makes that exactly this with ``w = (1 - E)^-2`` and
     ``c = a E``, and the box of ``e`` in [0, 1] is :func:`activation_box`'s:
-    :func:`limbctl.controller.allocate_pair`'s ``PINV`` (tested).
+    :func:`limbctl.control.controller.allocate_pair`'s ``PINV`` (tested).
     """
     return _pinv(A, b, lo, hi, w, c, x, r, work)
 
@@ -251,7 +251,7 @@ def pair_select(A, b, lo, hi, w, x, r, work):
     ``T0 = g1 lo1 + g2 lo2``; only the muscle whose torque has the sign of
     ``b - T0`` moves off ``lo``, solved exactly, the other stays relaxed; a
     muscle with ``|g| <= 1e-12`` that must pull goes to ``hi``. Then the box
-    clips. The same closed form as :func:`limbctl.controller.allocate_pair`
+    clips. The same closed form as :func:`limbctl.control.controller.allocate_pair`
     (without co-contraction), before its inverse activation dynamics:
     ``excitation_update(a, x, E_act, E_deact)`` of the result is its excitation.
     ``w`` and ``work`` are not used. Returns :data:`STATUS_INFEASIBLE` if ``A``
@@ -299,7 +299,7 @@ def activation_box(a, E_act, E_deact, lo, hi):
     """The next activations ``0 <= e <= 1`` can reach in one period: ``lo = a E_deact``, ``hi = a + (1 - a)(1 - E_act)``.
 
     ``a, E_act, E_deact, lo, hi`` (m,): activations [-] and ``exp(-dt/tau)``
-    rising and falling [-] (:func:`limbctl.activation.activation_update` at
+    rising and falling [-] (:func:`limbctl.plants.activation.activation_update` at
     ``e = 0`` and ``e = 1``).
     """
     for j in range(a.shape[0]):
@@ -312,7 +312,7 @@ def excitations(a, x, E_act, E_deact, e):
     """Excitations ``e`` (m,) [-] that take activations ``a`` to ``x`` in one period, clipped to [0, 1].
 
     The inverse of the activation dynamics, ``e = a + (x - a) / (1 - E)``
-    (:func:`limbctl.activation.excitation_update`).
+    (:func:`limbctl.plants.activation.excitation_update`).
     """
     for j in range(a.shape[0]):
         E = E_act[j] if x[j] > a[j] else E_deact[j]

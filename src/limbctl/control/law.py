@@ -4,7 +4,7 @@ Per control period ``dt`` (``n_sub`` MuJoCo timesteps), at the current state
 (Cruz Ruiz, Pontonnier & Dumont 2014, eqs. 3-5, generalized to many muscles per DOF):
 
 1. reference ``(q*, qd*, qdd*)`` on the controlled DOFs;
-2. PID with every pole at ``-omega_n`` (:meth:`limbctl.controller.PIDGains.critically_damped`):
+2. PID with every pole at ``-omega_n`` (:meth:`limbctl.control.controller.PIDGains.critically_damped`):
    ``v = qdd* + K_d (qd* - qd) + K_p (q* - q) + K_i z``, ``z = integral of (q* - q)``;
 3. inverse dynamics ``tau = M v + c - passive`` on the controlled DOFs
    (:func:`limbctl.plants.mujoco_model.controlled_terms`), so the joints become ``qdd = v``;
@@ -27,7 +27,7 @@ The same law drives limbctl's own Hill pairs on a MuJoCo body
 (:class:`~limbctl.plants.hill_pairs.HillPairs`, the avatar): :func:`pair_law_period` is the
 period with the allocation in closed form for one pair per DOF (PairSelect, or the paper's
 pseudo-inverse; co-contraction and stiffness targets in the pair's null space), shared with the
-elbow's loops (:func:`limbctl.controller.pair_excitations`), and :func:`run_pair_periods` its
+elbow's loops (:func:`limbctl.control.controller.pair_excitations`), and :func:`run_pair_periods` its
 compiled segment. :class:`MuscleLoop` dispatches on the model's kind.
 
 State apart from model: :meth:`MuscleLoop.start` makes a :class:`LoopState` (``MjData``, PID
@@ -64,14 +64,14 @@ from limbctl.control.allocation import (
     make_work,
     static_optimization,
 )
-from limbctl.activation import activation_update
-from limbctl.controller import Allocation, Linearization, PIDGains, pair_excitations, pid_acceleration
+from limbctl.plants.activation import activation_update
+from limbctl.control.controller import Allocation, Linearization, PIDGains, pair_excitations, pid_acceleration
 from limbctl.errors import LimbctlError, SimulationDiverged, check_positive
 from limbctl.kernels import borrowed
 from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
-from limbctl.muscle import FAST, PR_R1, PR_R2, pair_stiffness_terms, pair_terms
+from limbctl.plants.muscle import FAST, PR_R1, PR_R2, pair_stiffness_terms, pair_terms
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step, pair_step_python
-from limbctl.skeleton import DIV_OK, divergence_cause, mujoco_log_off, state_check
+from limbctl.plants.skeleton import DIV_OK, divergence_cause, mujoco_log_off, state_check
 from limbctl.plants.mujoco_model import (
     MJ_MAXVAL,
     MuJoCoModel,
@@ -134,7 +134,7 @@ class LawParams:
         Explicit PID gains instead of the critically damped ones of ``omega_n``.
     pair_allocation : Allocation
         Hill pairs only (:class:`~limbctl.plants.hill_pairs.HillPairs`): the pulling muscle (exact) or
-        the paper's pseudo-inverse (:func:`limbctl.controller.allocate_pair`).
+        the paper's pseudo-inverse (:func:`limbctl.control.controller.allocate_pair`).
     linearization : Linearization
         Hill pairs only: invert the muscles at the measured state (the paper) or along the reference.
     """
@@ -338,7 +338,7 @@ def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, 
     would cost reference counting).
 
     The same steps as :func:`law_period`, with the allocation the closed form for one pair per DOF
-    (:func:`limbctl.controller.allocate_pair`, ``mode`` an :class:`~limbctl.controller.Allocation`):
+    (:func:`limbctl.control.controller.allocate_pair`, ``mode`` an :class:`~limbctl.control.controller.Allocation`):
     PID (eq. 4), ``tau = M v + bias - passive`` (MuJoCo's ``mj_mulM``, ``qfrc_bias``,
     ``qfrc_passive``), the pairs' ``F = F_p + G a`` (eq. 1) at the measured state or, with
     ``planned``, at the reference with the reference lengths ``LAP``, then eq. 3 solved for the
@@ -399,7 +399,7 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
                      lastinfo, warn0, div):
     """Periods ``0 .. len(ref)-1`` of :func:`pair_law_period` and :func:`~limbctl.plants.hill_pairs.pair_step`,
     compiled (:func:`run_periods` for Hill pairs). After each period the state is checked
-    (:func:`limbctl.skeleton.state_check`); returns -1, or the period after which it failed, with
+    (:func:`limbctl.plants.skeleton.state_check`); returns -1, or the period after which it failed, with
     ``div`` ``(2,)`` set to the check's ``(cause, index)``."""
     # every array without reference counts (kernels.borrowed; all are arguments, alive for the call):
     # the period functions are inlined, and each array they unpack or each row view (a pair row per
@@ -549,7 +549,7 @@ class LoopState:
         keep theirs in ``d.act``.
     cocontraction, stiffness : ndarray ``(n_c,)``
         Hill pairs: per joint, the co-contraction level [-] and target stiffness [N m/rad] (0: off) the
-        allocation reaches in the pair's null space (:func:`limbctl.controller.allocate_pair`); set
+        allocation reaches in the pair's null space (:func:`limbctl.control.controller.allocate_pair`); set
         them between chunks.
     """
 
@@ -709,7 +709,7 @@ class MuscleLoop:
 
     def reference_table(self, reference, n_periods: int, k0: int = 0) -> np.ndarray:
         """``(N+1, 3, n_c)``: ``reference(t)`` (a callable returning ``(q, qd, qdd)`` for an array of
-        times, as :mod:`limbctl.targets`' references do) at ``t_k = k dt``, ``k = k0 .. k0+N``; checked
+        times, as :mod:`limbctl.reference.targets`' references do) at ``t_k = k dt``, ``k = k0 .. k0+N``; checked
         against the joint ranges."""
         t = (k0 + np.arange(n_periods + 1)) * self.dt
         q, qd, qdd = (np.asarray(a, float).reshape(t.size, -1) for a in reference(t))
@@ -723,10 +723,10 @@ class MuscleLoop:
     def holding_activation(self, d: mujoco.MjData) -> tuple[np.ndarray, int]:
         """Activations ``(nu,)`` that hold the state ``d`` still (``v = 0``: static optimization at rest,
         within ``[e_lo, e_hi]``, the activations a held excitation can keep), and the allocation status.
-        Hill pairs: :func:`limbctl.controller.holding_activation` (the pulling muscle of each pair), flat ``(nu,)``."""
+        Hill pairs: :func:`limbctl.control.controller.holding_activation` (the pulling muscle of each pair), flat ``(nu,)``."""
         mdl = self.model
         if self.pairs:
-            from limbctl.controller import hold_pairs
+            from limbctl.control.controller import hold_pairs
 
             return hold_pairs(mdl, d, mdl.rest_state(d)), int(ST_EXACT)
         T = evaluate(mdl, d, np.zeros(mdl.n_c))

@@ -3,7 +3,7 @@
 The paper's conclusion as a study: the shipped MuJoCo humanoid
 (:mod:`limbctl.models.avatar`), one Hill antagonist pair per hinge joint,
 the whole-body feedback-linearizing controller, and the pose FSM with its
-minimum-jerk target generator (:mod:`limbctl.motion`). ``config()``,
+minimum-jerk target generator (:mod:`limbctl.reference.motion`). ``config()``,
 ``run(cfg)``, ``summarize``, ``plot`` and ``write_outputs`` as for every
 experiment.
 """
@@ -16,17 +16,17 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from limbctl import kernels
-from limbctl.activation import ActivationParams
-from limbctl.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
+from limbctl.plants.activation import ActivationParams
+from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, REACH_TOLERANCE_DEG, left_range
 from limbctl.models import avatar
-from limbctl.motion import Motion, MotionReference, load_motion
-from limbctl.muscle import CurveSet
+from limbctl.reference.motion import Motion, MotionReference, load_motion
+from limbctl.plants.muscle import CurveSet
 from limbctl.perturbations import onset
 from limbctl.simulation import SimResult
-from limbctl.skeleton import SkeletonPlant
+from limbctl.plants.skeleton import SkeletonPlant
 from limbctl.stability import check_control_period
 
 @dataclass(frozen=True)
@@ -58,7 +58,7 @@ class AvatarTaskConfig:
     perturbations : tuple of limbctl.perturbations.Perturbation
         Pushes on bodies and torque pulses or steps on joints.
     short_range_stiffness : float
-        ``gamma`` of every muscle [-] (:class:`limbctl.muscle.MuscleParams`); a
+        ``gamma`` of every muscle [-] (:class:`limbctl.plants.muscle.MuscleParams`); a
         motion's per-pose joint stiffness needs it > 0 (e.g. 23.4, Cui et al. 2008).
     """
 

@@ -17,8 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from limbctl.experiments import elbow_extension as ex
-from limbctl.limb import InertiaModel
-from limbctl.targets import ReferenceMode
+from limbctl.plants.limb import InertiaModel
+from limbctl.reference.targets import ReferenceMode
 
 
 @dataclass(frozen=True)

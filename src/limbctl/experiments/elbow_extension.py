@@ -14,10 +14,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from limbctl.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
+from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.errors import LimbctlError, check_positive, check_range
 from limbctl.io import OutputSet, json_text
-from limbctl.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel
+from limbctl.plants.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel
 from limbctl.metrics import (
     RANGE_TOLERANCE_DEG,
     REACH_TOLERANCE_DEG,
@@ -30,10 +30,10 @@ from limbctl.metrics import (
     settling_time,
 )
 from limbctl.perturbations import joint_torque_fn, onset
-from limbctl.muscle import CurveSet, MuscleParams, anchors_at, pair_stiffness_batch
+from limbctl.plants.muscle import CurveSet, MuscleParams, anchors_at, pair_stiffness_batch
 from limbctl.simulation import SimResult, simulate
 from limbctl.stability import check_control_period
-from limbctl.targets import CsvReference, ReferenceMode, make_reference
+from limbctl.reference.targets import CsvReference, ReferenceMode, make_reference
 
 DEFAULT_WN = 20.0
 """Closed-loop natural frequency of the reproduction [rad/s]: all three PID poles
@@ -81,9 +81,9 @@ class ElbowTaskConfig:
     perturbations : tuple of limbctl.perturbations.Perturbation
         External torque pulses and steps on the elbow.
     reference_csv : str or None
-        A user's reference trajectory (:class:`limbctl.targets.CsvReference`).
+        A user's reference trajectory (:class:`limbctl.reference.targets.CsvReference`).
     short_range_stiffness : float
-        ``gamma`` of both muscles [-] (:class:`limbctl.muscle.MuscleParams`); 0 is the paper's eq. 1.
+        ``gamma`` of both muscles [-] (:class:`limbctl.plants.muscle.MuscleParams`); 0 is the paper's eq. 1.
     """
 
     start_deg: float = 97.0
@@ -214,7 +214,7 @@ def run(cfg: ElbowTaskConfig, progress: bool = False, warm_up: bool = True) -> S
         progress=progress, meta=meta,
     )
     res.meta.update(wall_s=time.perf_counter() - t0, compile_load_s=compile_load)
-    # joint stiffness along the run, from the muscles (limbctl.muscle.pair_stiffness_terms)
+    # joint stiffness along the run, from the muscles (limbctl.plants.muscle.pair_stiffness_terms)
     n = res.t.size
     dk, k0 = np.empty((n, 2)), np.empty(n)
     # (with the short-range reference lengths where the fibers are: the slow, static stiffness)

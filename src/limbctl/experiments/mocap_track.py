@@ -15,7 +15,7 @@ Root. ``RootMode.FIXED`` (default) keeps the pelvis welded where the avatar
 stands. ``RootMode.FOLLOW`` moves it kinematically along the clip's root: the
 avatar's pelvis is a body fixed to the world (no joint), so its pose on the
 plant's own model copy (``model.body_pos`` / ``model.body_quat`` of the
-pelvis; :class:`~limbctl.skeleton.SkeletonPlant` deep-copies the model) is set
+pelvis; :class:`~limbctl.plants.skeleton.SkeletonPlant` deep-copies the model) is set
 every :data:`ROOT_CHUNK_PERIODS` control periods (10 ms), to the pelvis' rest position plus the
 clip's root displacement scaled to the avatar's size (``RootTrajectory.scale``)
 and to the clip's pelvis orientation. The base is moved, not accelerated: the
@@ -38,15 +38,15 @@ from pathlib import Path
 
 import numpy as np
 
-from limbctl.activation import ActivationParams
-from limbctl.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains
+from limbctl.plants.activation import ActivationParams
+from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
 from limbctl.models import avatar
-from limbctl.muscle import CurveSet
+from limbctl.plants.muscle import CurveSet
 from limbctl.reference.retarget import ReferenceSamples, Retargeted, RootMode
 from limbctl.simulation import SimResult
-from limbctl.skeleton import SkeletonPlant
+from limbctl.plants.skeleton import SkeletonPlant
 from limbctl.stability import check_control_period
 
 OUTPUTS = frozenset({"summary.json", "motion.bvh", "avatar.bvh", "joints.npz", "tracking.png", "motion.mp4",
@@ -173,7 +173,7 @@ def start_activation(plant: SkeletonPlant, qdd0: np.ndarray) -> np.ndarray:
     """Activations that give the reference's first acceleration ``qdd0`` [rad/s^2] at the plant's state, one
     pulling muscle per joint (clipped to [0, 1]).
 
-    :func:`limbctl.controller.holding_activation` with eq. 3's ``v = qdd*(0)`` instead of 0: a clip entered
+    :func:`limbctl.control.controller.holding_activation` with eq. 3's ``v = qdd*(0)`` instead of 0: a clip entered
     mid-motion starts with the muscles already giving the torque its motion needs, as they would have been
     had the avatar been following it; from the activations that hold it still, the activation dynamics
     (at most ``1 - exp(-dt / tau_act)`` = 2.5 % of the way to full per 1 ms period) would saturate the first

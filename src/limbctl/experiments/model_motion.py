@@ -5,11 +5,11 @@
 :class:`limbctl.plants.mujoco_model.MuJoCoModel`), ``summarize`` gives the metrics, ``plot``
 the figures and ``write_outputs`` the whole output set.
 
-The motion (:func:`limbctl.motion.load_model_motion`) names the model's joints; the joints it
+The motion (:func:`limbctl.reference.motion.load_model_motion`) names the model's joints; the joints it
 names (or its ``control`` list) are controlled, the others that muscles cross move under
 whatever acts on them, and joints no muscle crosses are held by what the model has (passive
 forces, limits). Their drift from the start is reported. The reference is the motion's
-minimum-jerk schedule, tabulated once (:class:`limbctl.motion.TabulatedReference`), so the
+minimum-jerk schedule, tabulated once (:class:`limbctl.reference.motion.TabulatedReference`), so the
 whole run is one compiled call.
 
 After the run, MuJoCo's bare ``mj_step`` replays the run's excitations from the same start to
@@ -29,7 +29,7 @@ import numpy as np
 from limbctl.control.law import ST_EXACT, LawParams, LoopResult, MuscleLoop, Weights
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
-from limbctl.motion import ModelMotion, TabulatedReference, load_model_motion
+from limbctl.reference.motion import ModelMotion, TabulatedReference, load_model_motion
 from limbctl.plants.mujoco_model import DofRole, MuJoCoModel, load_mjmodel
 
 OUTPUTS = frozenset({"motion.mp4", "motion.gif", "joints.npz", "tracking.png", "muscles.png", "summary.json"})
@@ -51,7 +51,7 @@ class ModelMotionConfig:
     model : str
         ``myo:NAME`` or an MJCF path (:func:`limbctl.plants.mujoco_model.load_mjmodel`).
     motion : str
-        A shipped motion's name or a TOML file (:func:`limbctl.motion.motion_path`).
+        A shipped motion's name or a TOML file (:func:`limbctl.reference.motion.motion_path`).
     duration : float | None
         Simulated time [s] (None: one pass through the motion's poses).
     dt : float | None

@@ -24,7 +24,7 @@ import numpy as np
 from limbctl.control.law import ST_EXACT, LawParams, LoopResult, MuscleLoop
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.plants.mujoco_model import MuJoCoModel, check_in_range, load_mjmodel
-from limbctl.targets import MinimumJerk
+from limbctl.reference.targets import MinimumJerk
 
 ARM_JOINTS = ("elv_angle_r", "shoulder_elv_r", "shoulder_rot_r", "elbow_flexion_r", "pro_sup_r", "deviation_r",
               "flexion_r")

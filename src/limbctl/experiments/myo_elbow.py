@@ -22,7 +22,7 @@ from limbctl.control.law import measure_overhead as law_overhead
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
 from limbctl.plants.mujoco_model import MuJoCoModel, check_in_range, load_mjmodel
-from limbctl.targets import ReferenceMode, make_reference
+from limbctl.reference.targets import ReferenceMode, make_reference
 
 
 @dataclass(frozen=True)

@@ -49,13 +49,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from limbctl.controller import FeedbackLinearizingController, Linearization, PIDGains, holding_activation
+from limbctl.control.controller import FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.errors import LimbctlError, check_positive
-from limbctl.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel
-from limbctl.muscle import MuscleParams
+from limbctl.plants.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel
+from limbctl.plants.muscle import MuscleParams
 from limbctl.simulation import SignalDependentNoise, simulate
 from limbctl.sweep import Backend, run as run_sweep, task_seeds
-from limbctl.targets import MinimumJerk
+from limbctl.reference.targets import MinimumJerk
 
 SRS_GAMMA = 23.4
 """Short-range stiffness of the muscles here [-] (Cui et al. 2008, J Biomech 41:1945)."""

@@ -562,7 +562,7 @@ class JointMuscleSpec:
     The flexor has moment arm ``+moment_arm`` and the extensor
     ``-moment_arm``; both share the other parameters. With a rigid tendon the
     fiber lengths are ``l_opt - r (q - q_rest)`` (flexor) and
-    ``l_opt + r (q - q_rest)`` (extensor), as in :func:`limbctl.muscle.fiber_state`.
+    ``l_opt + r (q - q_rest)`` (extensor), as in :func:`limbctl.plants.muscle.fiber_state`.
 
     Attributes
     ----------
@@ -733,10 +733,10 @@ def scale_joint_table(table: dict[str, JointMuscleSpec], params: AvatarParams) -
 # --- the avatar with its muscles ------------------------------------------------------------------
 
 def muscle_pairs(params: AvatarParams = AvatarParams(), short_range_stiffness: float = 0.0):
-    """The joint table (``avatar_joints.toml``) as Hill pairs (:class:`limbctl.skeleton.JointMuscles`),
+    """The joint table (``avatar_joints.toml``) as Hill pairs (:class:`limbctl.plants.skeleton.JointMuscles`),
     scaled to the body; ``short_range_stiffness``: ``gamma`` of every muscle [-]."""
-    from limbctl.muscle import MuscleParams
-    from limbctl.skeleton import JointMuscles
+    from limbctl.plants.muscle import MuscleParams
+    from limbctl.plants.skeleton import JointMuscles
 
     table = scale_joint_table(load_joint_table(), params)
     pairs = []
@@ -749,12 +749,12 @@ def muscle_pairs(params: AvatarParams = AvatarParams(), short_range_stiffness: f
 
 def muscled_plant(params: AvatarParams = AvatarParams(), short_range_stiffness: float = 0.0, curves=None,
                   activation=None, timestep: float = 1e-3):
-    """The avatar as a :class:`limbctl.skeleton.SkeletonPlant`: the body of :func:`build_model` with one
+    """The avatar as a :class:`limbctl.plants.skeleton.SkeletonPlant`: the body of :func:`build_model` with one
     Hill pair per hinge (:func:`muscle_pairs`), MuJoCo stepping at ``timestep`` [s]. Its model apart from
     state, for the core loop, is ``plant.pairs_model()`` (:class:`limbctl.plants.hill_pairs.HillPairs`)."""
-    from limbctl.activation import ActivationParams
-    from limbctl.muscle import CurveSet
-    from limbctl.skeleton import SkeletonPlant
+    from limbctl.plants.activation import ActivationParams
+    from limbctl.plants.muscle import CurveSet
+    from limbctl.plants.skeleton import SkeletonPlant
 
     return SkeletonPlant(build_model(params), muscle_pairs(params, short_range_stiffness),
                          CurveSet.THELEN if curves is None else curves, activation or ActivationParams(),

@@ -18,8 +18,8 @@ import math
 
 import mujoco
 
-from limbctl.limb import ElbowParams
-from limbctl.mujoco_muscles import MuJoCoMusclePlant
+from limbctl.plants.limb import ElbowParams
+from limbctl.plants.mujoco_muscles import MuJoCoMusclePlant
 
 THELEN_FIT = {"lmin": 0.0275, "lmax": 1.9725, "fpmax": 0.3533, "fvmax": 1.4}
 """MuJoCo muscle shape parameters fitted to Thelen 2003's curves (see module docstring)."""
@@ -73,7 +73,7 @@ def elbow_mjcf(params: ElbowParams, timestep: float = 1e-3) -> str:
 
 def elbow_plant(params: ElbowParams | None = None, q0: float = math.radians(97.0),
                 timestep: float = 1e-3) -> MuJoCoMusclePlant:
-    """The native-muscle elbow as a :class:`~limbctl.mujoco_muscles.MuJoCoMusclePlant`."""
+    """The native-muscle elbow as a :class:`~limbctl.plants.mujoco_muscles.MuJoCoMusclePlant`."""
     params = params or ElbowParams.table1()
     model = mujoco.MjModel.from_xml_string(elbow_mjcf(params, timestep))
     return MuJoCoMusclePlant(model, [q0])

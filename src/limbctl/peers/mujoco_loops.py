@@ -17,7 +17,7 @@ using limbctl's controller objects:
   symbol; :func:`floor` times all three). It retraces the run: MuJoCo's ``mj_step`` is
   ``mj_step1`` then ``mj_step2`` for the Euler integrator.
 
-The law (paper eq. 3-5, :mod:`limbctl.controller`; Cruz Ruiz et al. 2014):
+The law (paper eq. 3-5, :mod:`limbctl.control.controller`; Cruz Ruiz et al. 2014):
 ``v = qdd_r + K_d (qd_r - qd) + K_p (q_r - q) + K_i z``,
 ``T = M v + bias - passive - sum_j r_j f_p,j``, and only the muscle whose moment arm has
 the sign of ``T - sum_j g_j a_j E_deact,j`` is excited, through the inverse of
@@ -78,7 +78,7 @@ class Task:
 
     def reference(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q_r, qd_r, qdd_r)`` at ``k dt``, ``k = 0..n_steps``: the step shaped by ``wn^3/(s + wn)^3``
-        (:class:`limbctl.targets.SmoothStep`), vectorized."""
+        (:class:`limbctl.reference.targets.SmoothStep`), vectorized."""
         x = self.wn * self.dt * np.arange(self.n_steps + 1)
         ex = np.exp(-x)
         D = self.q1 - self.q0

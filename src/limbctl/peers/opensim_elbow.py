@@ -1,14 +1,14 @@
-"""The paper's elbow rebuilt in OpenSim 4.6, behind limbctl's :class:`~limbctl.plant.Plant`.
+"""The paper's elbow rebuilt in OpenSim 4.6, behind limbctl's :class:`~limbctl.plants.plant.Plant`.
 
-:class:`OpenSimElbowPlant` is the Table 1 elbow (:class:`~limbctl.limb.ElbowParams`)
+:class:`OpenSimElbowPlant` is the Table 1 elbow (:class:`~limbctl.plants.limb.ElbowParams`)
 as an OpenSim model: a forearm body on a pin joint, two ``Thelen2003Muscle``
 (flexor, extensor), a ``CoordinateLimitForce`` for the joint range and a
 ``CoordinateActuator`` for external torques, all driven through a
 ``PrescribedController`` whose ``Constant`` functions are reset at every control
-period. limbctl's own :class:`~limbctl.controller.FeedbackLinearizingController`
+period. limbctl's own :class:`~limbctl.control.controller.FeedbackLinearizingController`
 then runs on it unchanged (:func:`run_task`), so the two bodies can be compared.
 
-Frames. Ground is limbctl's upper-arm frame (:func:`limbctl.limb.gravity_vector`):
+Frames. Ground is limbctl's upper-arm frame (:func:`limbctl.plants.limb.gravity_vector`):
 ``x`` along the upper arm pointing distally (the forearm's direction at
 ``q = 0``), ``y`` anterior (the forearm at ``q = 90 deg``), ``z`` the flexion
 axis. So ``params.gravity`` is given to OpenSim as it is, and the horizontal
@@ -25,7 +25,7 @@ so it is pose-dependent in principle. At ``rest_angle`` the muscle-tendon
 length is ``l_opt + l_slack``, as limbctl's rigid-tendon geometry has it.
 
 Inertia. limbctl's eq. 2 uses Table 1's 0.013 kg m^2 as the *joint* inertia
-(:attr:`~limbctl.limb.InertiaModel.TABLE`), while an OpenSim body's inertia is
+(:attr:`~limbctl.plants.limb.InertiaModel.TABLE`), while an OpenSim body's inertia is
 about its centre of mass. With the centre of mass at ``l_c = 0.16 m`` the
 Table 1 value is smaller than ``m l_c^2 = 0.041 kg m^2``, so no body inertia
 reproduces it. The model therefore keeps the centre of mass at ``l_c`` (the
@@ -79,10 +79,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from limbctl.controller import Allocation, FeedbackLinearizingController, PIDGains, holding_activation
+from limbctl.control.controller import Allocation, FeedbackLinearizingController, PIDGains, holding_activation
 from limbctl.errors import LimbctlError, SimulationDiverged, check_finite, check_positive, check_range_deg
-from limbctl.limb import ElbowParams, GravityPlane, InertiaModel
-from limbctl.muscle import (
+from limbctl.plants.limb import ElbowParams, GravityPlane, InertiaModel
+from limbctl.plants.muscle import (
     THELEN_AF,
     THELEN_E0,
     THELEN_FLEN,
@@ -90,9 +90,9 @@ from limbctl.muscle import (
     THELEN_KPE,
     CurveSet,
 )
-from limbctl.plant import dense_moment_arms
+from limbctl.plants.plant import dense_moment_arms
 from limbctl.simulation import SimResult, simulate
-from limbctl.targets import SmoothStep
+from limbctl.reference.targets import SmoothStep
 
 MUSCLES = ("flexor", "extensor")
 """Muscle order of the plant (limbctl's: flexor, then extensor)."""
@@ -131,7 +131,7 @@ def _wrapped_length(r: float, sep: float) -> float:
 
 
 class OpenSimElbowPlant:
-    """The Table 1 elbow simulated by OpenSim 4.6, implementing :class:`limbctl.plant.Plant`.
+    """The Table 1 elbow simulated by OpenSim 4.6, implementing :class:`limbctl.plants.plant.Plant`.
 
     One joint (``n_dof = 1``), two muscles in limbctl's order (flexor, extensor).
     The state is OpenSim's; every property reads the state reached by the last
@@ -162,7 +162,7 @@ class OpenSimElbowPlant:
         ``PARALLEL_AXIS`` (about the centre of mass).
     limbctl_params : ElbowParams
         ``params`` with the inertia this model really has: the analytic
-        :class:`~limbctl.limb.ElbowPlant` to compare with.
+        :class:`~limbctl.plants.limb.ElbowPlant` to compare with.
     model, muscles, coordinate, forearm :
         The OpenSim objects (model, the two ``Thelen2003Muscle``, the ``flexion``
         coordinate, the forearm body), for inspection.
@@ -522,11 +522,11 @@ def run_task(duration: float = 1.0, dt: float = 1e-3, wn: float = 20.0,
              target_deg: float = 41.0, accuracy: float = 1e-5) -> tuple[SimResult, float]:
     """The paper's task on the OpenSim elbow with limbctl's own controller.
 
-    Table 1 in ``plane``, 97 -> 41 deg along a :class:`~limbctl.targets.SmoothStep`
-    of bandwidth ``wn``, :class:`~limbctl.controller.FeedbackLinearizingController`
+    Table 1 in ``plane``, 97 -> 41 deg along a :class:`~limbctl.reference.targets.SmoothStep`
+    of bandwidth ``wn``, :class:`~limbctl.control.controller.FeedbackLinearizingController`
     with ``PIDGains.critically_damped(wn)`` and ``Allocation.SELECT``, control
     period ``dt``. The plant starts at rest: limbctl's
-    :func:`~limbctl.controller.holding_activation`, then one correction of the
+    :func:`~limbctl.control.controller.holding_activation`, then one correction of the
     pulling muscle for the antagonist's 0.01 activation floor.
 
     Returns ``(result, wall_seconds)``, the wall time of the stepped loop

@@ -39,9 +39,9 @@ import time
 
 import numpy as np
 
-from limbctl.controller import holding_activation
+from limbctl.control.controller import holding_activation
 from limbctl.errors import LimbctlError, SimulationDiverged
-from limbctl.limb import ElbowParams
+from limbctl.plants.limb import ElbowParams
 from limbctl.peers.mujoco_loops import Run, Task
 from limbctl.peers.opensim_elbow import OpenSimElbowPlant, _floor_corrected_hold
 

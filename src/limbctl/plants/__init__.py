@@ -1,1 +1,4 @@
-"""Plants: static model descriptions, apart from the state they are evaluated at."""
+"""Plants (physics): static model descriptions apart from the state they are evaluated at -- the
+paper's analytic elbow (``limb``), Hill curves and activation (``muscle``, ``activation``), the avatar's
+MuJoCo body with its pairs (``skeleton``, ``hill_pairs``), any MuJoCo muscle model (``mujoco_model``),
+and the plant protocol (``plant``)."""

@@ -1,8 +1,8 @@
 """limbctl's Hill antagonist pairs on a MuJoCo body: the second muscle kind of the core plant.
 
-Each controlled hinge has one flexor/extensor pair (:mod:`limbctl.muscle`, paper eq. 1; Thelen 2003
+Each controlled hinge has one flexor/extensor pair (:mod:`limbctl.plants.muscle`, paper eq. 1; Thelen 2003
 or De Groote 2016 curves) with constant moment arms, first-order activation with ``tau_act`` /
-``tau_deact`` (:mod:`limbctl.activation`) and, optionally, short-range stiffness whose reference
+``tau_deact`` (:mod:`limbctl.plants.activation`) and, optionally, short-range stiffness whose reference
 lengths are muscle state. MuJoCo is only the rigid-body engine: the muscle torques are written to
 ``qfrc_applied``. The force is affine in activation, ``F = F_p + G a``, as for MuJoCo's own muscles
 (:mod:`limbctl.plants.mujoco_model`), and the same control law drives both
@@ -24,11 +24,11 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from limbctl.activation import activation_update
+from limbctl.plants.activation import activation_update
 from limbctl.errors import LimbctlError
 from limbctl.mjlib import mj_step1, mj_step2
-from limbctl.muscle import FAST, PR_R1, PR_R2, anchors_at, anchors_update
-from limbctl.skeleton import pair_torques_at
+from limbctl.plants.muscle import FAST, PR_R1, PR_R2, anchors_at, anchors_update
+from limbctl.plants.skeleton import pair_torques_at
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,7 +44,7 @@ class HillPairs:
     qadr, dadr : ndarray of int ``(n,)``
         Their ``qpos`` / ``qvel`` addresses.
     P : ndarray ``(n, N_PAIR)``
-        Packed pair rows (:func:`limbctl.muscle.pack_pair`; kernels only).
+        Packed pair rows (:func:`limbctl.plants.muscle.pack_pair`; kernels only).
     tau_act, tau_deact : ndarray ``(n, 2)``
         Activation and deactivation time constants [s] of each flexor, extensor.
     joint_range : ndarray ``(n, 2)``
@@ -62,7 +62,7 @@ class HillPairs:
 
     @classmethod
     def from_plant(cls, plant) -> HillPairs:
-        """The description of a :class:`limbctl.skeleton.SkeletonPlant` (sharing its ``MjModel``)."""
+        """The description of a :class:`limbctl.plants.skeleton.SkeletonPlant` (sharing its ``MjModel``)."""
         n = plant.n_dof
         return cls(mjmodel=plant.model, joint_names=tuple(plant.joint_names), qadr=plant.qadr.copy(),
                    dadr=plant.dadr.copy(), P=np.ascontiguousarray(plant.P),
@@ -149,10 +149,10 @@ class PairState:
     a : ndarray ``(n, 2)``
         Activations of each flexor, extensor [-].
     la : ndarray ``(n, 2)``
-        Short-range reference lengths [l_opt] (:func:`limbctl.muscle.anchor_update`).
+        Short-range reference lengths [l_opt] (:func:`limbctl.plants.muscle.anchor_update`).
     la_planned : ndarray ``(n, 2)`` or None
         The controller's own reference lengths along the plan
-        (:attr:`limbctl.controller.Linearization.PLANNED`); taken from ``la`` at the first period.
+        (:attr:`limbctl.control.controller.Linearization.PLANNED`); taken from ``la`` at the first period.
     """
 
     a: np.ndarray
@@ -183,7 +183,7 @@ def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc
     """Advance the body and the pairs one control period ``dt`` with the excitations ``PW``'s ``E`` held.
 
     ``n_sub`` MuJoCo steps of ``dt / n_sub``: before each, the muscle torques at that instant
-    (activations on their exact exponential toward ``E``, :func:`limbctl.skeleton.pair_torques_at`;
+    (activations on their exact exponential toward ``E``, :func:`limbctl.plants.skeleton.pair_torques_at`;
     the first step's are ``PW``'s ``tau_m``, computed by the law at the same state) plus ``qfrc[k]``
     (external generalized forces ``(nv,)``; none if ``qfrc`` has no rows) go to ``qfrc_applied``. Then the
     short-range reference lengths (``LA``; ``LAP`` along the reference ``ref[k, 0]`` when ``planned``) and

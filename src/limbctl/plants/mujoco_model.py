@@ -18,7 +18,7 @@ What the control law needs at the current state, per control period:
   DOFs no muscle crosses. ``h D v`` (``h`` the timestep, ``D`` the DOF damping)
   is there because MuJoCo's Euler integrator treats joint damping implicitly
   (the ``eulerdamp`` flag): it advances ``qvel`` by ``h (M + h D)^-1 f``, so
-  ``qvel`` gains ``h v`` exactly when ``f = (M + h D) v``. (:mod:`limbctl.skeleton`
+  ``qvel`` gains ``h v`` exactly when ``f = (M + h D) v``. (:mod:`limbctl.plants.skeleton`
   disables the flag on its copy instead; here the model's own integration is kept.)
 * **Moment arms** ``R_c = T^T R`` with ``R = -actuator_moment^T`` ``(nv, nu)``,
   read from MuJoCo's sparse rows (``moment_rownnz``, ``moment_rowadr``,
@@ -29,7 +29,7 @@ What the control law needs at the current state, per control period:
   ``actuator_length``/``actuator_velocity`` (MuJoCo docs, "Muscles"; the C
   functions are called by symbol, so the curves are MuJoCo's own).
 
-Sign convention (limbctl's, :mod:`limbctl.plant`): MuJoCo's ``actuator_moment``
+Sign convention (limbctl's, :mod:`limbctl.plants.plant`): MuJoCo's ``actuator_moment``
 is ``dl/dq`` and its muscle force is negative (pulling); here ``r = -dl/dq`` and
 ``F = -force >= 0``, so the generalized force ``qfrc_actuator = R F`` is the same.
 

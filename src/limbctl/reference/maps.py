@@ -24,7 +24,7 @@ own BVH), ``cmu`` (MotionBuilder / CMU), ``mixamo`` and ``rigify``.
 :func:`detect_map` picks the one whose names the clip has, when exactly one fits.
 
 Every problem is one :class:`~limbctl.errors.LimbctlError` line naming the
-file, the field and the allowed values, like motion files (:mod:`limbctl.motion`).
+file, the field and the allowed values, like motion files (:mod:`limbctl.reference.motion`).
 """
 
 from __future__ import annotations

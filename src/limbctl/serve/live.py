@@ -3,11 +3,11 @@
 Every engine call of ``limbctl serve`` is in this module, so the server can be
 repointed at another core without touching the rest. Today it is the
 Python-stepped path of :mod:`limbctl.experiments.avatar_motion`: a
-:class:`limbctl.skeleton.SkeletonPlant` (MuJoCo rigid bodies, one Hill
+:class:`limbctl.plants.skeleton.SkeletonPlant` (MuJoCo rigid bodies, one Hill
 antagonist pair per hinge) under the whole-body
-:class:`limbctl.controller.FeedbackLinearizingController` (Cruz Ruiz,
+:class:`limbctl.control.controller.FeedbackLinearizingController` (Cruz Ruiz,
 Pontonnier & Dumont 2014, eq. 3-5), its target from the pose FSM and
-minimum-jerk generator of :mod:`limbctl.motion`, one control period per
+minimum-jerk generator of :mod:`limbctl.reference.motion`, one control period per
 :meth:`LiveAvatar.step` iteration exactly as :func:`limbctl.simulation.simulate`
 does. Pushes are forces on bodies held over whole control periods, written by
 the plant to ``MjData.xfrc_applied`` (:class:`limbctl.perturbations.Perturbation`
@@ -23,16 +23,16 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
-from limbctl.controller import Linearization, holding_activation
+from limbctl.control.controller import Linearization, holding_activation
 from limbctl.errors import LimbctlError
 from limbctl.experiments import avatar_motion as am
-from limbctl.motion import Motion, MotionReference, load_motion, shipped_motions
+from limbctl.reference.motion import Motion, MotionReference, load_motion, shipped_motions
 from limbctl.perturbations import Kind, Perturbation
 
 SHORT_RANGE_STIFFNESS = 23.4
 """``gamma`` of every muscle in the live avatar [-] (Cui et al. 2008, as
-:class:`limbctl.muscle.MuscleParams` documents): without short-range stiffness
-a target joint stiffness cannot be reached (:mod:`limbctl.controller`), and
+:class:`limbctl.plants.muscle.MuscleParams` documents): without short-range stiffness
+a target joint stiffness cannot be reached (:mod:`limbctl.control.controller`), and
 the page's stiffness sliders would do nothing."""
 
 LOOP_PAUSE = 1.0
@@ -221,7 +221,7 @@ class LiveAvatar:
         self._user_k[self._mask(group)] = k
 
     def set_linearization(self, mode: Linearization) -> None:
-        """Where the controller inverts the muscles (:class:`limbctl.controller.Linearization`)."""
+        """Where the controller inverts the muscles (:class:`limbctl.control.controller.Linearization`)."""
         self.controller.linearization = mode
         self.controller.planned_anchors = None
 

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from limbctl.controller import Linearization
+from limbctl.control.controller import Linearization
 from limbctl.errors import LimbctlError
 from limbctl.serve.live import Frame, Group
 
@@ -52,7 +52,7 @@ FORCE_MAX = 5000.0
 """Bound on the magnitude of a push [N]: about 7 body weights of the 73 kg avatar, above the
 ground reaction of running (2-3 body weights) and of a strong shove. Measured on the live avatar:
 30 kN on a hand for 0.2 s is recovered from; 100 kN diverges (joint speed beyond
-:data:`limbctl.skeleton.QD_MAX`), so no accepted push diverges it."""
+:data:`limbctl.plants.skeleton.QD_MAX`), so no accepted push diverges it."""
 
 PUSH_DURATION_MAX = 1.0
 """Longest push [s]; a push is an impulse, a longer force a load."""
@@ -66,7 +66,7 @@ pulling muscle has too little range left to hold the limbs against gravity and m
 
 STIFFNESS_MAX = 200.0
 """Largest target joint stiffness [N m/rad]; a target the muscles cannot reach is flagged
-per joint (:attr:`limbctl.controller.ControlOutput.stiffness_unreachable`), not an error."""
+per joint (:attr:`limbctl.control.controller.ControlOutput.stiffness_unreachable`), not an error."""
 
 STEP_MAX = 1000
 """Most control periods one ``step`` command may advance (1 s at 1 ms)."""

@@ -85,7 +85,7 @@ class Plant(Protocol):
         """``(F0 f_l f_v, F0 f_p)`` [N]: force per unit activation and passive force, at the
         current state, or at joint state ``(q, qd)`` [rad, rad/s] with the muscles' internal state
         ``anchors`` (short-range reference lengths, :attr:`AntagonistPairs.anchors`) if given (what
-        :attr:`limbctl.controller.Linearization.PLANNED` needs; a plant that cannot evaluate its
+        :attr:`limbctl.control.controller.Linearization.PLANNED` needs; a plant that cannot evaluate its
         muscles away from its state raises :class:`~limbctl.errors.LimbctlError`)."""
         ...
 
@@ -113,16 +113,16 @@ class AntagonistPairs:
     """The muscle side of a plant whose joint ``i`` has one pair of limbctl Hill muscles
     (``2i`` flexor, ``2i+1`` extensor) with constant moment arms.
 
-    Shared by :class:`limbctl.limb.ElbowPlant` and
-    :class:`limbctl.skeleton.SkeletonPlant`. The host provides ``P`` (packed pair
-    rows, :func:`limbctl.muscle.pack_pair`, ``(n_dof, >= N_PAIR)``), ``_la``
+    Shared by :class:`limbctl.plants.limb.ElbowPlant` and
+    :class:`limbctl.plants.skeleton.SkeletonPlant`. The host provides ``P`` (packed pair
+    rows, :func:`limbctl.plants.muscle.pack_pair`, ``(n_dof, >= N_PAIR)``), ``_la``
     (short-range reference lengths ``(n_dof, 2)``), ``_gain`` and ``_passive``
     buffers ``(n_dof, 2)``, ``_muscle_dof``, and the ``q``, ``qd``, ``activation``
     and ``n_dof`` of the protocol.
     """
 
     def moment_arms(self) -> np.ndarray:
-        from limbctl.muscle import PR_R1, PR_R2
+        from limbctl.plants.muscle import PR_R1, PR_R2
 
         return self.P[:, [PR_R1, PR_R2]].reshape(-1)
 
@@ -146,18 +146,18 @@ class AntagonistPairs:
     @property
     def anchors(self) -> np.ndarray:
         """A copy of the muscles' short-range reference lengths [l_opt], ``(n_dof, 2)``: the state
-        their short-range stiffness acts from (:func:`limbctl.muscle.anchor_update`)."""
+        their short-range stiffness acts from (:func:`limbctl.plants.muscle.anchor_update`)."""
         return self._la.copy()
 
     def advance_anchors(self, anchors: np.ndarray, q, dt: float) -> None:
         """Advance reference lengths ``anchors`` ``(n_dof, 2)`` in place by ``dt`` [s] toward the fibers
         at angles ``q`` [rad], as the plant advances its own (a controller's internal model of them)."""
-        from limbctl.muscle import anchors_update
+        from limbctl.plants.muscle import anchors_update
 
         anchors_update(np.ascontiguousarray(q, dtype=float), self.P, anchors, float(dt))
 
     def muscle_gains(self, q=None, qd=None, anchors=None) -> tuple[np.ndarray, np.ndarray]:
-        from limbctl.muscle import pair_terms_batch
+        from limbctl.plants.muscle import pair_terms_batch
 
         q, qd, la = self._state(q, qd, anchors)
         pair_terms_batch(q, qd, self.P, la, self._gain, self._passive)
@@ -169,9 +169,9 @@ class AntagonistPairs:
 
     def stiffness_terms(self, q=None, qd=None, anchors=None) -> tuple[np.ndarray, np.ndarray]:
         """``(dk, k0)``: stiffness per unit activation of each muscle ``(n_muscles,)`` and passive
-        stiffness of each joint ``(n_dof,)`` [N m/rad] (:func:`limbctl.muscle.pair_stiffness_terms`),
+        stiffness of each joint ``(n_dof,)`` [N m/rad] (:func:`limbctl.plants.muscle.pair_stiffness_terms`),
         at the plant's state or at ``(q, qd)`` with short-range reference lengths ``anchors``."""
-        from limbctl.muscle import pair_stiffness_batch
+        from limbctl.plants.muscle import pair_stiffness_batch
 
         q, qd, la = self._state(q, qd, anchors)
         dk = np.empty((self.n_dof, 2))

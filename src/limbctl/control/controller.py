@@ -26,7 +26,7 @@ Two allocations of ``T`` to an antagonist pair (:class:`Allocation`):
 Impedance: the exact solution can be moved along the null space of the
 allocation, ``(-g2, g1)``, which changes no net torque: to a co-contraction
 level (the activation of the less active muscle) or to the co-contraction
-that gives a target joint stiffness (:func:`limbctl.muscle.pair_stiffness_terms`),
+that gives a target joint stiffness (:func:`limbctl.plants.muscle.pair_stiffness_terms`),
 reported when it cannot be reached.
 
 Where the muscles are inverted (:class:`Linearization`): at the measured state,
@@ -61,7 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from limbctl.activation import excitation_update
+from limbctl.plants.activation import excitation_update
 from limbctl.errors import LimbctlError, check_nonnegative, check_positive
 
 
@@ -229,7 +229,7 @@ def allocate_pair(T, g1, g2, a1, a2, ea1, ed1, ea2, ed2, mode, cc=0.0, k_target=
         co-contraction that gives ``k0 + dk1 a1' + dk2 a2' = k_target``.
     dk1, dk2, k0 : float
         Stiffness per unit activation of each muscle and passive stiffness
-        [N m/rad] (:func:`limbctl.muscle.pair_stiffness_terms`).
+        [N m/rad] (:func:`limbctl.plants.muscle.pair_stiffness_terms`).
 
     Returns
     -------
@@ -342,7 +342,7 @@ class FeedbackLinearizingController:
 
     Parameters
     ----------
-    plant : limbctl.plant.Plant
+    plant : limbctl.plants.plant.Plant
         Used to check the muscle structure and size the state.
     gains : PIDGains
     dt : float
@@ -403,7 +403,7 @@ class FeedbackLinearizingController:
 
         Parameters
         ----------
-        plant : limbctl.plant.Plant
+        plant : limbctl.plants.plant.Plant
         q_r, qd_r, qdd_r : array_like
             Reference angle [rad], velocity [rad/s] and acceleration [rad/s^2], ``(n_dof,)``.
         """
@@ -458,7 +458,7 @@ def holding_activation(plant, cocontraction=0.0) -> np.ndarray:
 def hold_pairs(model, d, muscles, cocontraction=0.0) -> np.ndarray:
     """:func:`holding_activation` for a :class:`limbctl.plants.hill_pairs.HillPairs` model at the state
     ``d`` (``mj_step1`` current) with muscle state ``muscles``: flat ``(2 n,)``."""
-    from limbctl.muscle import pair_terms_batch
+    from limbctl.plants.muscle import pair_terms_batch
 
     n = model.n_c
     gain, passive = np.empty((n, 2)), np.empty((n, 2))

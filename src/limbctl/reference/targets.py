@@ -3,7 +3,7 @@
 Each reference gives ``(q_r, qd_r, qdd_r)`` at any time, for ``n`` joints at
 once, and accepts an array of times (then the result has shape
 ``(len(t), n)``). The controller feeds ``qdd_r`` forward and closes a PID on
-the error (:mod:`limbctl.controller`).
+the error (:mod:`limbctl.control.controller`).
 
 - :class:`StepReference`: the target at once (a raw step).
 - :class:`SmoothStep`: the step through the critically damped third-order

@@ -3,7 +3,7 @@
 A motion file lists key poses in degrees for named joints; joints a pose does
 not name hold the previous value. Between poses, the target generator follows
 a minimum-jerk trajectory (Flash & Hogan 1985) whose ``q_d, qd_d, qdd_d`` feed
-the controllers; the :mod:`limbctl.fsm` decides when to move on. Example::
+the controllers; the :mod:`limbctl.reference.fsm` decides when to move on. Example::
 
     name = "wave"
     loop = true            # after the last pose go to `loop_to` (default: the first pose)
@@ -45,8 +45,8 @@ from pathlib import Path
 import numpy as np
 
 from limbctl.errors import LimbctlError
-from limbctl.fsm import END, Advance, Phase, next_phase
-from limbctl.targets import REF_MINJERK, evaluate_reference
+from limbctl.reference.fsm import END, Advance, Phase, next_phase
+from limbctl.reference.targets import REF_MINJERK, evaluate_reference
 
 MOTION_KEYS = {"name", "description", "loop", "loop_to", "start", "pose"}
 MODEL_MOTION_KEYS = MOTION_KEYS | {"control"}

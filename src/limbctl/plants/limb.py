@@ -5,7 +5,7 @@ State space (eq. 2)::
     I qdd = r1 F1 + r2 F2 + G(q) + tau_limit(q, qd) + tau_ext
 
 with ``q`` the elbow flexion angle (0 at full extension), muscle forces from
-eq. 1 (:mod:`limbctl.muscle`), activations from :mod:`limbctl.activation`,
+eq. 1 (:mod:`limbctl.plants.muscle`), activations from :mod:`limbctl.plants.activation`,
 and the gravity torque of the forearm's weight (:func:`gravity_torque`).
 
 The kernels are Numba functions over a batch of independent limbs, each with
@@ -22,9 +22,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numba import njit
 
-from limbctl.activation import ActivationParams, activation_at, activation_step
+from limbctl.plants.activation import ActivationParams, activation_at, activation_step
 from limbctl.errors import LimbctlError, check_finite, check_positive, check_range_deg
-from limbctl.muscle import (
+from limbctl.plants.muscle import (
     N_PAIR,
     PR_R1,
     PR_R2,
@@ -35,7 +35,7 @@ from limbctl.muscle import (
     pack_pair,
     pair_terms,
 )
-from limbctl.plant import AntagonistPairs
+from limbctl.plants.plant import AntagonistPairs
 
 G_EARTH = 9.81
 """Gravitational acceleration [m/s^2]."""
@@ -181,7 +181,7 @@ class ElbowParams:
 
 
 # --- packed parameter rows for the compiled kernels --------------------------
-# A limb row is the muscle pair's row (limbctl.muscle.pack_pair) followed by the limb's fields.
+# A limb row is the muscle pair's row (limbctl.plants.muscle.pack_pair) followed by the limb's fields.
 (
     P_INERTIA, P_MASS, P_COM, P_GX, P_GY, P_TAU_ACT, P_TAU_DEACT, P_QMIN, P_QMAX, P_KLIM, P_DLIM,
 ) = range(N_PAIR, N_PAIR + 11)
@@ -233,7 +233,7 @@ def limit_torque(q, qd, p):
 @njit(cache=True)
 def acceleration(q, qd, a1, a2, la1, la2, tau_ext, p):
     """Joint acceleration [rad/s^2] from eq. 2 with muscle forces from eq. 1 (``la``: the
-    short-range reference lengths, :func:`limbctl.muscle.pair_terms`)."""
+    short-range reference lengths, :func:`limbctl.plants.muscle.pair_terms`)."""
     g1, g2, fp1, fp2 = pair_terms(q, qd, p, la1, la2)
     f1 = fp1 + a1 * g1
     f2 = fp2 + a2 * g2
@@ -304,7 +304,7 @@ def step_batch(q, qd, a, e, LA, tau_ext, dt, n_sub, integrator, P):
 
     Shapes: ``q, qd, tau_ext`` ``(n,)``; ``a, e, LA`` ``(n, 2)``; ``P`` ``(n, N_PARAMS)``.
     The short-range reference lengths ``LA`` are held over the period, then
-    relax toward the fiber lengths of the period's start (:func:`limbctl.muscle.anchor_update`).
+    relax toward the fiber lengths of the period's start (:func:`limbctl.plants.muscle.anchor_update`).
     """
     for i in range(q.shape[0]):
         q0 = q[i]
@@ -325,7 +325,7 @@ def inverse_dynamics_batch(q, qdd, P, out):
 
 
 class ElbowPlant(AntagonistPairs):
-    """A batch of ``n`` independent elbows implementing :class:`limbctl.plant.Plant`.
+    """A batch of ``n`` independent elbows implementing :class:`limbctl.plants.plant.Plant`.
 
     Joint ``i`` is limb ``i``; muscles ``2i`` (flexor) and ``2i+1``
     (extensor) span it. Parameters may differ per limb.

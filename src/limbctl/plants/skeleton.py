@@ -1,10 +1,10 @@
 """MuJoCo bodies driven by limbctl's Hill muscles: the articulated plant.
 
-Each controlled hinge joint gets an antagonist pair (:mod:`limbctl.muscle`)
+Each controlled hinge joint gets an antagonist pair (:mod:`limbctl.plants.muscle`)
 with constant moment arms, the abstract's simplification. MuJoCo is only the
 rigid-body engine: the muscle forces become joint torques written to
-``qfrc_applied``, activations follow :mod:`limbctl.activation` exactly, and
-the plant implements :class:`limbctl.plant.Plant` so the same controller
+``qfrc_applied``, activations follow :mod:`limbctl.plants.activation` exactly, and
+the plant implements :class:`limbctl.plants.plant.Plant` so the same controller
 drives it as drives the 1-DOF elbow.
 
 Stepping follows MuJoCo's split step: the invariant is that ``mj_step1``
@@ -27,10 +27,10 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from limbctl.activation import ActivationParams, activation_at, activation_step
+from limbctl.plants.activation import ActivationParams, activation_at, activation_step
 from limbctl.errors import LimbctlError, SimulationDiverged, check_finite, check_positive, diverged_message
-from limbctl.muscle import PR_R1, PR_R2, CurveSet, MuscleParams, anchors_at, anchors_update, pack_pair, pair_terms
-from limbctl.plant import AntagonistPairs
+from limbctl.plants.muscle import PR_R1, PR_R2, CurveSet, MuscleParams, anchors_at, anchors_update, pack_pair, pair_terms
+from limbctl.plants.plant import AntagonistPairs
 
 
 QD_MAX = 1000.0

@@ -1,6 +1,6 @@
 """A MuJoCo model's own muscle actuators as a limbctl plant.
 
-Where :mod:`limbctl.skeleton` uses MuJoCo only for the rigid bodies and
+Where :mod:`limbctl.plants.skeleton` uses MuJoCo only for the rigid bodies and
 limbctl's Hill muscles for the forces, this plant uses MuJoCo's native
 ``<muscle>`` actuators (their curves, activation dynamics and, for tendons
 with wrapping, pose-dependent moment arms), read through MuJoCo's own
@@ -8,7 +8,7 @@ functions (``mju_muscleGain``, ``mju_muscleBias``). It is the way toward
 controlling models users already have (e.g. MyoSuite's), and the MuJoCo peer
 of ``limbctl bench``.
 
-Conventions are converted to limbctl's (:mod:`limbctl.plant`): MuJoCo's
+Conventions are converted to limbctl's (:mod:`limbctl.plants.plant`): MuJoCo's
 actuator moment is ``dl/dq`` and its muscle force is negative (pulling), so
 limbctl's moment arm is ``r = -moment`` and force ``F = -force``.
 
@@ -29,11 +29,11 @@ import mujoco
 import numpy as np
 
 from limbctl.errors import LimbctlError
-from limbctl.plant import dense_moment_arms
+from limbctl.plants.plant import dense_moment_arms
 
 
 class MuJoCoMusclePlant:
-    """Implements :class:`limbctl.plant.Plant` over a MuJoCo model with ``<muscle>`` actuators.
+    """Implements :class:`limbctl.plants.plant.Plant` over a MuJoCo model with ``<muscle>`` actuators.
 
     Parameters
     ----------
