@@ -30,6 +30,9 @@ def test_schema(bench_json):
     for r in bench_json["scaling_dof"]:
         assert {"dof", "us_per_step", "bare_mj_step_us", "overhead_pct", "us_per_dof_step"} <= set(r)
     assert {"first_call_compile_s", "cached_start_s", "reproduce_cold_start_s"} <= set(bench_json["startup"])
+    tr = bench_json["mocap_track"]  # limbctl track's row: the clip tracked, retargeting timed apart
+    assert tr["clip_s"] >= 9.9 and tr["real_time_factor"] > 0 and tr["read_retarget_sample_s"] > 0
+    assert tr["worst_rms_error_deg"] < 2.0  # the issue's bound where the clip is within the muscles' strength
     for r in bench_json["scaling_allocation"]:
         assert {"muscles", "dofs", "so_warm_us", "so_cold_us", "so_out_of_reach_us"} <= set(r)
         assert r["so_warm_us"] > 0

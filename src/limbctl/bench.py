@@ -78,11 +78,18 @@ class BenchConfig:
     """Timed runs of each MyoSuite tutorial loop (median; ~1 s each)."""
     tutorial_as_written: bool = True
     """Also time the tutorials with their ``copy.deepcopy(data)`` per step (~20 s a run: the copy dominates)."""
+    track_clip_s: float = 300.0
+    """Length of the synthetic 30 fps clip ``limbctl track`` follows in the mocap row [s]
+    (:func:`limbctl.experiments.mocap_track.measure`)."""
+    serve_s: float = 5.0
+    """Seconds the live page is watched in headless Chromium (:func:`limbctl.serve.measure.measure`);
+    0 skips it."""
 
     @classmethod
     def quick(cls) -> "BenchConfig":
         return cls(repeats=3, batch=200, batch_sizes=(1, 10, 100, 1_000), dof_counts=(5, 25), peers=True,
-                   opensim_repeats=1, myo_repeats=3, tutorial_repeats=1, tutorial_as_written=False)
+                   opensim_repeats=1, myo_repeats=3, tutorial_repeats=1, tutorial_as_written=False,
+                   track_clip_s=10.0, serve_s=0.0)
 
 
 class PeerKind(enum.Enum):
@@ -819,6 +826,17 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
     from limbctl.control.allocation_bench import scaling_allocation
 
     result["scaling_allocation"] = scaling_allocation(rng, K=100 if cfg.repeats < 10 else 500)
+    log("bench: mocap tracking ...")
+    from limbctl.experiments import mocap_track
+
+    result["mocap_track"] = mocap_track.measure(cfg.track_clip_s, 30.0, log=lambda *_: None)
+    if cfg.serve_s > 0:
+        log("bench: live page in headless Chromium ...")
+        from limbctl.serve import browser
+        from limbctl.serve.measure import measure as measure_serve
+
+        why = browser.why_unavailable()
+        result["serve"] = {"skipped": why} if why else measure_serve(cfg.serve_s)
     log("bench: start-up ...")
     result["startup"] = startup_times()
     return result
@@ -879,6 +897,21 @@ def table(result: dict) -> str:
         from limbctl.control.allocation_bench import table_lines
 
         lines += [""] + table_lines(result["scaling_allocation"])
+    if "mocap_track" in result:
+        t = result["mocap_track"]
+        lines += ["", f"limbctl track, {t['clip_s']:.0f} s synthetic clip at {t['fps']:g} fps ({t['frames']} frames): "
+                  f"{t['real_time_factor']:.1f}x real time ({t['wall_s']:.2f} s of tracking); read + retarget + sample "
+                  f"{t['read_retarget_sample_s']:.2f} s and compile/load {t['compile_load_s']:.2f} s apart; worst joint "
+                  f"RMS {t['worst_rms_error_deg']:.3f} deg, saturated {100 * t['saturated_fraction']:.1f} %"]
+    if "serve" in result:
+        v = result["serve"]
+        if "skipped" in v:
+            lines += ["", f"limbctl serve: skipped ({v['skipped']})"]
+        else:
+            pl = v["push_latency_ms"]
+            lines += ["", f"limbctl serve in headless Chromium: {v['fps_received']:.1f} frames/s received, "
+                      f"{v['bytes_per_frame']:.0f} B per frame, push to first frame showing it {pl['median']:.0f} ms "
+                      f"median ({pl['max']:.0f} ms max), server real-time factor {v['server_real_time_factor']:.2f}"]
     s = result["startup"]
     lines += ["", f"Numba first-call compile {s['first_call_compile_s']:.2f} s; cached start "
               f"{s['cached_start_s']:.2f} s; `limbctl reproduce` cold start {s['reproduce_cold_start_s']:.2f} s"]
