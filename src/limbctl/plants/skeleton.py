@@ -82,7 +82,7 @@ def state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0):
     joint's position in ``qadr`` for the others.
     """
     for c in range(3):
-        w = 3 + c  # mjWARN_BADQPOS, mjWARN_BADQVEL, mjWARN_BADQACC
+        w = _MJ_WARN[c]  # mjWARN_BADQPOS, mjWARN_BADQVEL, mjWARN_BADQACC
         if warn[w] != warn0[w]:
             return DIV_MJ_QPOS + c, lastinfo[w]
     for j in range(qadr.shape[0]):
