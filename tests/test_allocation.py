@@ -32,26 +32,9 @@ from limbctl.control.allocation import (
     static_optimization_toward,
     weights_for,
 )
+from limbctl.control.allocation_bench import real_shaped  # limb-shaped random problems (R diag(G), box)
 from limbctl.control.controller import allocate_pair
 from limbctl.errors import LimbctlError
-
-
-def real_shaped(rng, n, m, biarticular=0.2):
-    """``A = R diag(G)`` shaped like a limb's: each muscle on one DOF (``j mod n``) with a moment arm of
-    1-5 cm of either sign (flexors and extensors), a fraction crossing the next DOF too, strengths
-    ``F0 f_l f_v`` of 200-2000 N; the activation box of a 10 ms period (tau 10/40 ms) around random
-    activations."""
-    R = np.zeros((n, m))
-    for j in range(m):
-        i = j % n
-        R[i, j] = rng.choice([-1.0, 1.0]) * rng.uniform(0.01, 0.05)
-        if n > 1 and rng.random() < biarticular:
-            R[(i + 1) % n, j] = rng.choice([-1.0, 1.0]) * rng.uniform(0.01, 0.05)
-    G = rng.uniform(200.0, 2000.0, m)
-    a = rng.uniform(0.0, 0.6, m)
-    lo, hi = np.empty(m), np.empty(m)
-    activation_box(a, np.full(m, math.exp(-10 / 10)), np.full(m, math.exp(-10 / 40)), lo, hi)
-    return R * G, lo, hi
 
 
 def slsqp(A, b, lo, hi, w):
@@ -203,11 +186,13 @@ def test_degenerate_problems_never_nan():
         res = StaticOptimization().solve(M, b, lo2, hi2)
         assert np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.residual)), name
         assert np.all(res.x >= lo2) and np.all(res.x <= hi2), name
-        ls = lsq_linear(M, b, bounds=(lo2, np.nextafter(hi2, np.inf)), method="bvls", tol=1e-15)
+        # the least-squares optimum: the better of SciPy's BVLS and TRF (with the pinned muscle, lo == hi,
+        # BVLS can stop at a worse point: 17.6 against 11.4 N m on one draw; TRF then agrees to 2e-11)
+        opt = min(np.linalg.norm(lsq_linear(M, b, bounds=(lo2, np.nextafter(hi2, np.inf)), method=meth,
+                                            tol=1e-15).fun) for meth in ("bvls", "trf"))
         # residual norm as the least-squares optimum (1e-6 relative, 1e-9 N m when both vanish)
-        np.testing.assert_allclose(np.linalg.norm(res.residual), np.linalg.norm(ls.fun), rtol=1e-6, atol=1e-9,
-                                   err_msg=name)
-        want = AllocationStatus.EXACT if np.linalg.norm(ls.fun) < 1e-9 else AllocationStatus.INFEASIBLE
+        np.testing.assert_allclose(np.linalg.norm(res.residual), opt, rtol=1e-6, atol=1e-9, err_msg=name)
+        want = AllocationStatus.EXACT if opt < 1e-9 else AllocationStatus.INFEASIBLE
         assert res.status is want, name
     # a NaN reaching the kernel itself (a diverging plant upstream): x stays finite in the box, flagged
     n, m = A.shape
