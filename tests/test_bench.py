@@ -165,3 +165,18 @@ def test_a_row_failing_one_of_its_checks_is_refused():
     ok = [{"case": "myo", "checks": [{"what": "final error [deg]", "value": 0.5, "limit": 0.5}]}]
     bench.check_tracking(ok)
     assert ok[0]["tracks"] is True  # at the limit is within it
+
+
+def test_a_mocap_row_that_does_not_track_is_refused(monkeypatch):
+    """limbctl track's row is a speed only for a clip that was followed: a worst joint beyond 2 deg RMS
+    (issue 12's bound) makes the bench refuse, as for every other row."""
+    from limbctl.experiments import mocap_track
+
+    fake = {"clip_s": 10.0, "fps": 30.0, "frames": 301, "read_retarget_sample_s": 0.1, "compile_load_s": 0.1,
+            "wall_s": 0.1, "real_time_factor": 100.0, "worst_rms_error_deg": 3.0, "worst_max_error_deg": 9.0,
+            "saturated_fraction": 0.0, "loop": "core, compiled"}
+    monkeypatch.setattr(mocap_track, "measure", lambda *a, **k: fake)
+    with pytest.raises(bench.PeerDoesNotTrack, match=r"worst joint RMS tracking error \[deg\] is 3.000"):
+        bench.mocap_row(10.0)
+    fake["worst_rms_error_deg"] = 0.01  # followed: the row is returned as measured
+    assert bench.mocap_row(10.0) is fake

@@ -794,6 +794,20 @@ def machine() -> dict:
             "date": time.strftime("%Y-%m-%d")}
 
 
+def mocap_row(clip_s: float) -> dict:
+    """``limbctl track`` on a synthetic ``clip_s`` [s] clip at 30 fps
+    (:func:`limbctl.experiments.mocap_track.measure`); raises :class:`PeerDoesNotTrack` unless the clip
+    was followed: a speed is worth quoting only then (issue 12: the worst joint within 2 deg RMS, and no
+    saturation, the synthetic clip being within the muscles' strength)."""
+    from limbctl.experiments import mocap_track
+
+    tr = mocap_track.measure(clip_s, 30.0, log=lambda *_: None)
+    check_tracking([{"case": "limbctl track, synthetic clip", "checks": [
+        {"what": "worst joint RMS tracking error [deg]", "value": tr["worst_rms_error_deg"], "limit": 2.0},
+        {"what": "saturated fraction", "value": tr["saturated_fraction"], "limit": 0.0}]}])
+    return tr
+
+
 def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
     """All cases, scaling tables and start-up times; ratios are to limbctl's single limb."""
     cases = []
@@ -827,9 +841,7 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
 
     result["scaling_allocation"] = scaling_allocation(rng, K=100 if cfg.repeats < 10 else 500)
     log("bench: mocap tracking ...")
-    from limbctl.experiments import mocap_track
-
-    result["mocap_track"] = mocap_track.measure(cfg.track_clip_s, 30.0, log=lambda *_: None)
+    result["mocap_track"] = mocap_row(cfg.track_clip_s)
     if cfg.serve_s > 0:
         log("bench: live page in headless Chromium ...")
         from limbctl.serve import browser
