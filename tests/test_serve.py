@@ -209,7 +209,7 @@ def test_cli_not_available_flags_and_port_in_use(capsys):
     assert main(["serve", "--bvh", "clip.bvh"]) == 2
     assert "not available yet" in capsys.readouterr().err
     assert main(["serve", "--model", "myo:elbow"]) == 2
-    assert "not available yet" in capsys.readouterr().err
+    assert "not a known MyoSuite model" in capsys.readouterr().err
     srv = LiveServer(LiveAvatar("wave"), port=0).start_background()
     try:
         assert main(["serve", "--port", str(srv.port)]) == 2

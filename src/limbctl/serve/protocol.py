@@ -29,6 +29,32 @@ ceil(nj/8)  saturation bits, joint ``i`` in bit ``i % 8`` of byte ``i // 8``
 ====== ====================================================================
 
 For the 25-DOF avatar (15 bodies) that is 972 B with the ghost, 552 B without (28 B header).
+
+A MuJoCo muscle model (``serve --model``, :class:`~limbctl.serve.live_model.LiveModel`) sends
+:func:`encode_model_frame`'s frames instead, told apart by their magic ``b"LM01"``:
+
+====== ====================================================================
+bytes  content
+====== ====================================================================
+4      magic ``b"LM01"``
+4+4    uint32 frame number, uint32 ``ack``
+4*3    float32 simulated time [s], real-time factor [-], largest tracking error [deg]
+1      uint8 flags: 1 ghost included, 2 a push acts, 4 playing, 8 the allocation was infeasible
+1      uint8 reserved
+2*5    uint16 moving bodies ``nb``, controlled DOFs ``nc``, muscles ``nu``, tendon strands ``ns``,
+       path points ``np``
+28 nb  float32 pose of each moving body (the scene's ``moving``), world frame
+28 nb  float32 the ghost's, only if flag 1
+4 nc   float32 tracking error of each controlled DOF [deg]
+6 np   int16 path points, ``point_origin + point_step * p`` [m] (the scene's), strand after strand
+ns     uint8 points of each strand
+nu     uint8 activation of each muscle x 255
+nu     uint8 excitation x 255
+ceil(nu/8)  saturation bits (excitation at its upper bound), muscle ``i`` in bit ``i % 8`` of byte ``i // 8``
+====== ====================================================================
+
+Measured: ``myo:elbow_1dof6muscles`` (1 moving body, 6 muscles, 36 points) 333 B with the ghost;
+``myo:arm`` (36 moving bodies, 63 muscles, about 430 points) about 5.3 KB.
 """
 
 from __future__ import annotations
@@ -130,8 +156,9 @@ def _nan_literal(token: str):
     raise Refused(f"message: {token} is not a number JSON allows")
 
 
-def parse_command(text: str | bytes, bodies, motions) -> Command:
-    """Validate one browser message against the scene's ``bodies`` and ``motions``.
+def parse_command(text: str | bytes, bodies, motions, force_max: float = FORCE_MAX) -> Command:
+    """Validate one browser message against the scene's ``bodies`` and ``motions``
+    (``force_max`` [N]: the push bound, :data:`FORCE_MAX` for the avatar).
 
     Raises :class:`Refused` for anything malformed or out of range: not JSON, an
     unknown type, NaN or infinite numbers, a force above :data:`FORCE_MAX`, an
@@ -175,8 +202,8 @@ def parse_command(text: str | bytes, bodies, motions) -> Command:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
                 raise Refused(f"force must be 3 finite numbers [N], got {f!r}")
         mag = float(np.linalg.norm(np.asarray(f, float)))
-        if not math.isfinite(mag) or mag > FORCE_MAX:
-            raise Refused(f"force magnitude must be within [0, {FORCE_MAX:g}] N, got {mag:.4g} N")
+        if not math.isfinite(mag) or mag > force_max:
+            raise Refused(f"force magnitude must be within [0, {force_max:g}] N, got {mag:.4g} N")
         dur = _number(msg, "duration", 0.0, PUSH_DURATION_MAX, "s")
         if dur <= 0:
             raise Refused(f"duration must be within (0, {PUSH_DURATION_MAX:g}] s, got {dur:g}")
@@ -191,7 +218,9 @@ def parse_command(text: str | bytes, bodies, motions) -> Command:
 
 
 def encode_frame(frame: Frame, number: int, ack: int, rtf: float, playing: bool, ghost: bool) -> bytes:
-    """One binary frame (the table in the module docstring)."""
+    """One binary frame (the table in the module docstring); a model's frame by :func:`encode_model_frame`."""
+    if not isinstance(frame, Frame):
+        return encode_model_frame(frame, number, ack, rtf, playing, ghost)
     nb, nj = frame.body_pose.shape[0], frame.error.shape[0]
     flags = (FLAG_GHOST if ghost else 0) | (FLAG_PUSH if frame.pushing else 0) | (FLAG_PLAYING if playing else 0)
     err = math.degrees(float(np.max(np.abs(frame.error)))) if nj else 0.0
@@ -224,6 +253,65 @@ def decode_frame(data: bytes) -> dict:
     out["saturated"] = np.unpackbits(np.frombuffer(data, np.uint8, (nj + 7) // 8, o), bitorder="little")[:nj] > 0
     if o + (nj + 7) // 8 != len(data):
         raise LimbctlError(f"frame: {len(data)} B, expected {o + (nj + 7) // 8}")
+    return out
+
+
+_MHEADER = struct.Struct("<4sIIfffBBHHHHH")
+MODEL_MAGIC = b"LM01"
+FLAG_INFEASIBLE = 8
+POINT_STEP = 5e-4
+"""Resolution of a model frame's path points [m] (int16: +-16.4 m about the scene's ``point_origin``)."""
+
+
+def encode_model_frame(frame, number: int, ack: int, rtf: float, playing: bool, ghost: bool) -> bytes:
+    """One binary frame of a :class:`~limbctl.serve.live_model.ModelFrame` (the second table above); points
+    beyond the int16 range about the frame's ``origin`` [m] are clipped to it."""
+    nb, nc, nu = frame.body_pose.shape[0], frame.error.shape[0], frame.activation.shape[0]
+    pts = np.asarray(frame.points, float).reshape(-1, 3)
+    ns = frame.counts.shape[0]
+    flags = ((FLAG_GHOST if ghost else 0) | (FLAG_PUSH if frame.pushing else 0) | (FLAG_PLAYING if playing else 0)
+             | (FLAG_INFEASIBLE if frame.infeasible else 0))
+    err = np.degrees(np.asarray(frame.error, float))
+    mx = float(np.max(np.abs(err))) if nc else 0.0
+    parts = [_MHEADER.pack(MODEL_MAGIC, number & 0xFFFFFFFF, ack & 0xFFFFFFFF, frame.t, rtf, mx, flags, 0, nb, nc,
+                           nu, ns, pts.shape[0]), frame.body_pose.astype("<f4").tobytes()]
+    if ghost:
+        parts.append(frame.ghost_pose.astype("<f4").tobytes())
+    parts.append(err.astype("<f4").tobytes())
+    q = np.clip(np.rint((pts - np.asarray(frame.origin, float)) / POINT_STEP), -32767, 32767).astype("<i2")
+    parts.append(q.tobytes())
+    parts.append(np.clip(frame.counts, 0, 255).astype(np.uint8).tobytes())
+    parts.append(np.rint(np.clip(frame.activation, 0, 1) * 255).astype(np.uint8).tobytes())
+    parts.append(np.rint(np.clip(frame.excitation, 0, 1) * 255).astype(np.uint8).tobytes())
+    parts.append(np.packbits(np.asarray(frame.saturated, np.uint8), bitorder="little").tobytes())
+    return b"".join(parts)
+
+
+def decode_model_frame(data: bytes, origin=(0.0, 0.0, 0.0)) -> dict:
+    """The fields of :func:`encode_model_frame`'s bytes (for tests and measurements)."""
+    magic, number, ack, t, rtf, err, flags, _, nb, nc, nu, ns, npt = _MHEADER.unpack_from(data)
+    if magic != MODEL_MAGIC:
+        raise LimbctlError(f"frame: magic must be {MODEL_MAGIC!r}, got {magic!r}")
+    o = _MHEADER.size
+    out = {"number": number, "ack": ack, "t": t, "rtf": rtf, "error_deg": err, "flags": flags}
+    out["body_pose"] = np.frombuffer(data, "<f4", nb * 7, o).reshape(nb, 7)
+    o += 28 * nb
+    if flags & FLAG_GHOST:
+        out["ghost_pose"] = np.frombuffer(data, "<f4", nb * 7, o).reshape(nb, 7)
+        o += 28 * nb
+    out["errors_deg"] = np.frombuffer(data, "<f4", nc, o)
+    o += 4 * nc
+    out["points"] = np.frombuffer(data, "<i2", 3 * npt, o).reshape(npt, 3) * POINT_STEP + np.asarray(origin, float)
+    o += 6 * npt
+    out["counts"] = np.frombuffer(data, np.uint8, ns, o).astype(int)
+    o += ns
+    out["activation"] = np.frombuffer(data, np.uint8, nu, o) / 255.0
+    o += nu
+    out["excitation"] = np.frombuffer(data, np.uint8, nu, o) / 255.0
+    o += nu
+    out["saturated"] = np.unpackbits(np.frombuffer(data, np.uint8, (nu + 7) // 8, o), bitorder="little")[:nu] > 0
+    if o + (nu + 7) // 8 != len(data):
+        raise LimbctlError(f"frame: {len(data)} B, expected {o + (nu + 7) // 8}")
     return out
 
 

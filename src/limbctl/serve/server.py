@@ -357,7 +357,8 @@ class LiveServer:
     def __init__(self, live: LiveAvatar, host: str = "127.0.0.1", port: int = 8080):
         self.live = live
         self.host, self.port = host, port
-        self.scene_json = json.dumps(describe(live))
+        # a LiveModel (serve --model) describes its own scene; the avatar's is live.describe's
+        self.scene_json = json.dumps(live.describe() if hasattr(live, "describe") else describe(live))
         self.runner = Runner(live, emit=self._emit)
         self._clients: set = set()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -432,7 +433,8 @@ class LiveServer:
                 await ws.send(frame)
             async for msg in ws:
                 try:
-                    cmd = pr.parse_command(msg, self.live.body_names, self.live.motions)
+                    cmd = pr.parse_command(msg, self.live.body_names, self.live.motions,
+                                           getattr(self.live, "force_max", pr.FORCE_MAX))
                 except pr.Refused as exc:
                     self.runner.count_refused()
                     await ws.send(pr.event(f"refused: {exc}", "refused"))

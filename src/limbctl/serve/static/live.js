@@ -58,13 +58,16 @@ function setup(m) {
       o.textContent = labels ? labels[i] : v; sel.appendChild(o); });
   };
   fill($("motion"), m.motions);
-  fill($("push-body"), m.bodies);
+  fill($("push-body"), m.push_bodies || m.bodies);
   fill($("plot-joint"), m.joints.map((_, i) => i), m.joints);
   $("push-body").value = m.bodies.includes("hand_r") ? "hand_r" : m.bodies[0];
   $("plot-joint").value = Math.max(0, m.joints.indexOf("elbow_flex_r"));
+  if (m.kind === "model") setupModel(m);
   $("canvas").addEventListener("click", (e) => {
     const b = view.pick(e);
-    if (b >= 0) { $("push-body").value = desc.bodies[b]; log(`push target: ${desc.bodies[b]}`); }
+    if (b >= 0 && (!desc.push_bodies || desc.push_bodies.includes(desc.bodies[b]))) {
+      $("push-body").value = desc.bodies[b]; log(`push target: ${desc.bodies[b]}`);
+    }
   });
   requestAnimationFrame(draw);
 }
@@ -73,6 +76,7 @@ function onFrame(buf) {
   if (!view) return;
   const dv = new DataView(buf);
   const magic = String.fromCharCode(dv.getUint8(0), dv.getUint8(1), dv.getUint8(2), dv.getUint8(3));
+  if (magic === "LM01") return onModelFrame(buf);
   if (magic !== "LF01") { log("bad frame from the server", "refused"); return; }
   const f = { number: dv.getUint32(4, true), ack: dv.getUint32(8, true), t: dv.getFloat32(12, true),
               rtf: dv.getFloat32(16, true), err: dv.getFloat32(20, true), flags: dv.getUint8(24),
@@ -117,6 +121,7 @@ function plot(canvas, series, ymax, colours, bands) {
 }
 function draw() {
   view.render();
+  if (plotsDirty && desc.kind === "model") { drawModelPlots(); plotsDirty = false; }
   if (plotsDirty) {
     const emax = Math.max(1, ...errHist);
     plot($("plot-err"), [errHist], emax, ["#333"]);
@@ -146,3 +151,66 @@ $("push").onclick = () => {
   sent.set(s, performance.now());
 };
 $("plot-joint").onchange = () => { errHist.length = 0; excHist.length = 0; };
+
+// --- a MuJoCo muscle model (serve --model; limbctl.serve.protocol.encode_model_frame) ----------------------
+const palette = (n) => Array.from({ length: n }, (_, i) => `hsl(${Math.round((360 * i) / Math.max(n, 1))}, 75%, 42%)`);
+function setupModel(m) {
+  document.title = "limbctl serve: live model";
+  const fs = $("cc").closest("fieldset");
+  fs.querySelectorAll("label, br").forEach((el) => { el.style.display = "none"; });
+  const note = document.createElement("div");
+  note.textContent = "co-contraction, stiffness and linearization: not available for MuJoCo muscles " +
+                     "(static optimization takes no such target)";
+  note.style.color = "#667";
+  fs.appendChild(note);
+  const elbow = m.joints.findIndex((j) => j.includes("elbow"));
+  $("plot-joint").value = Math.max(0, elbow);
+  if (m.push_default) $("push-body").value = m.push_default;
+  $("fy").value = Math.round(Math.min(150, 0.1 * (m.force_max || 1500)));
+  $("err-legend").textContent = "tracking error [deg]: largest (black), the joint below (red)";
+  $("exc-legend").textContent = "(each muscle crossing it; yellow: one at its upper bound)";
+}
+
+function onModelFrame(buf) {
+  const dv = new DataView(buf);
+  const f = { number: dv.getUint32(4, true), ack: dv.getUint32(8, true), t: dv.getFloat32(12, true),
+              rtf: dv.getFloat32(16, true), err: dv.getFloat32(20, true), flags: dv.getUint8(24),
+              nb: dv.getUint16(26, true), nc: dv.getUint16(28, true), nu: dv.getUint16(30, true),
+              ns: dv.getUint16(32, true), np: dv.getUint16(34, true) };
+  let o = 36;
+  view.setPose(new Float32Array(buf, o, 7 * f.nb)); o += 28 * f.nb;
+  if (f.flags & 1) { view.setGhost(new Float32Array(buf, o, 7 * f.nb)); o += 28 * f.nb; }
+  const errs = new Float32Array(buf, o, f.nc); o += 4 * f.nc;
+  const pts = new Int16Array(buf, o, 3 * f.np); o += 6 * f.np;
+  const counts = new Uint8Array(buf, o, f.ns); o += f.ns;
+  const act = new Uint8Array(buf, o, f.nu); o += f.nu;
+  const exc = new Uint8Array(buf, o, f.nu); o += f.nu;
+  const satBytes = new Uint8Array(buf, o, (f.nu + 7) >> 3);
+  const sat = []; for (let i = 0; i < f.nu; i++) sat.push((satBytes[i >> 3] >> (i & 7)) & 1);
+  view.setTendons(pts, counts, Array.from(act, (v) => v / 255), sat);
+  const now = performance.now();
+  for (const [s, t0] of sent) {
+    if (f.ack >= s) { stats.pushLatencyMs.push(now - t0); sent.delete(s); }
+  }
+  stats.frames++; stats.bytes += buf.byteLength; stats.lastFrame = f; stats.ack = f.ack; fpsCount++;
+  if (now - fpsT0 >= 1000) { stats.fps = fpsCount * 1000 / (now - fpsT0); fpsCount = 0; fpsT0 = now; }
+  const j = +$("plot-joint").value, mus = desc.crossing[j] || [];
+  errHist.push([f.err, Math.abs(errs[j])]);
+  excHist.push([mus.map((i) => exc[i] / 255), mus.some((i) => sat[i])]);
+  if (errHist.length > HISTORY) { errHist.shift(); excHist.shift(); }
+  const satNames = desc.muscles.filter((_, i) => sat[i]);
+  $("sat").textContent = (satNames.length ? "at upper bound: " + satNames.slice(0, 6).join(", ") +
+    (satNames.length > 6 ? ` and ${satNames.length - 6} more` : "") : "") +
+    (f.flags & 8 ? " | torque not met (infeasible)" : "");
+  $("readout").textContent = `t ${f.t.toFixed(2)} s | real-time factor ${f.rtf.toFixed(2)} | ` +
+    `${stats.fps.toFixed(0)} frames/s | ${buf.byteLength} B/frame | error ${f.err.toFixed(2)} deg`;
+  plotsDirty = true;
+}
+
+function drawModelPlots() {
+  const emax = Math.max(1, ...errHist.map((e) => e[0]));
+  plot($("plot-err"), [errHist.map((e) => e[0]), errHist.map((e) => e[1])], emax, ["#333", "#d22"]);
+  const n = excHist.length ? excHist[excHist.length - 1][0].length : 0;
+  const series = Array.from({ length: n }, (_, k) => excHist.map((e) => e[0][k] || 0));
+  if (n) plot($("plot-exc"), series, 1, palette(n), excHist.map((e) => e[1]));
+}

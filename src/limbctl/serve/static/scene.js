@@ -1,15 +1,35 @@
 // The avatar in three.js, built from the server's scene description (limbctl.serve.live.describe):
 // bodies of MuJoCo geoms, a translucent ghost of the reference pose, and two markers per joint (its
 // flexor and extensor) coloured by activation. Shared by the live page and the self-contained replay.
+// A MuJoCo muscle model's scene (limbctl.serve.live_model.describe_muscle_model) adds optional fields,
+// drawn when present: meshes (int16 vertices, uint16/32 faces, base64), pose0 (every body's pose; frames
+// then carry only the bodies in moving), strands (each muscle's tendon path, see setTendons) and camera.
 import * as THREE from "three";
 
 const REST = new THREE.Color(0.55, 0.6, 0.7);   // activation 0
 const ACTIVE = new THREE.Color(0.9, 0.1, 0.05); // activation 1
 const SATURATED = new THREE.Color(1.0, 0.85, 0.0);
 
-function geometry(g) {
+function b64(s) { return Uint8Array.from(atob(s), (c) => c.charCodeAt(0)).buffer; }
+
+function meshGeometry(m) {
+  const q = new Int16Array(b64(m.vert)), pos = new Float32Array(q.length);
+  for (let i = 0; i < q.length; i++) pos[i] = m.offset[i % 3] + q[i] * m.scale[i % 3];
+  const geo = new THREE.BufferGeometry();
+  geo.setAttribute("position", new THREE.BufferAttribute(pos, 3));
+  const f = b64(m.face);
+  geo.setIndex(new THREE.BufferAttribute(m.index === "u32" ? new Uint32Array(f) : new Uint16Array(f), 1));
+  geo.computeVertexNormals();
+  return geo;
+}
+
+function geometry(g, desc) {
   const s = g.size;
   switch (g.type) {
+    case "mesh": {
+      const cache = desc._meshGeo || (desc._meshGeo = []);
+      return cache[g.mesh] || (cache[g.mesh] = meshGeometry(desc.meshes[g.mesh]));
+    }
     case "sphere": return new THREE.SphereGeometry(s[0], 20, 14);
     case "ellipsoid": return new THREE.SphereGeometry(1, 20, 14).scale(s[0], s[1], s[2]);
     case "capsule": return new THREE.CapsuleGeometry(s[0], 2 * s[1], 6, 16).rotateX(Math.PI / 2);
@@ -44,7 +64,7 @@ export function buildScene(canvas, desc) {
                                                    polygonOffsetFactor: 2, polygonOffsetUnits: 8 });
   // pushed behind the body: hidden where it coincides with it (no z-fighting), seen where they part
   for (const g of desc.geoms) {
-    const geo = geometry(g);
+    const geo = geometry(g, desc);
     if (!geo) continue;
     const [r, gr, bl, a] = g.rgba;
     const mat = new THREE.MeshLambertMaterial({ color: new THREE.Color(r, gr, bl), transparent: a < 1,
@@ -69,8 +89,27 @@ export function buildScene(canvas, desc) {
     return mesh;
   });
 
-  // orbit: drag to turn, wheel to zoom, around the pelvis
+  // every body's pose once (a model's frames carry only its moving bodies: desc.moving)
+  const order = desc.moving || bodies.map((_, b) => b);
+  if (desc.pose0) {
+    desc.pose0.forEach((p, b) => {
+      for (const grp of [bodies[b], ghosts[b]]) { grp.position.set(p[0], p[1], p[2]); grp.quaternion.set(p[4], p[5], p[6], p[3]); }
+    });
+  }
+  // a model's muscles: one thin cylinder per segment of each tendon path, coloured by the muscle's activation
+  let tendons = null;
+  if (desc.strands && desc.max_points > 0) {
+    const cyl = new THREE.CylinderGeometry(1, 1, 1, 8, 1, true);
+    tendons = new THREE.InstancedMesh(cyl, new THREE.MeshLambertMaterial({ color: 0xffffff }), desc.max_points);
+    tendons.count = 0;
+    tendons.frustumCulled = false;
+    tendons.setColorAt(0, REST);
+    scene.add(tendons);
+  }
+
+  // orbit: drag to turn, wheel to zoom, around the pelvis (or the model's camera target)
   const view = { az: -0.6, el: 0.2, dist: 3.2, target: new THREE.Vector3(0, 0, 0.95) };
+  if (desc.camera) { view.target.set(...desc.camera.target); view.dist = desc.camera.dist; view.az = -1.2; }
   function place() {
     const c = Math.cos(view.el);
     camera.position.set(view.target.x + view.dist * c * Math.cos(view.az),
@@ -90,7 +129,7 @@ export function buildScene(canvas, desc) {
   });
   canvas.addEventListener("wheel", (e) => {
     e.preventDefault();
-    view.dist = Math.max(1, Math.min(12, view.dist * Math.exp(e.deltaY * 0.001))); place(); dirty = true;
+    view.dist = Math.max(desc.camera ? 0.2 : 1, Math.min(12, view.dist * Math.exp(e.deltaY * 0.001))); place(); dirty = true;
   }, { passive: false });
 
   // adaptive resolution: where a frame takes long to draw (software WebGL, a weak GPU) the canvas is
@@ -111,13 +150,15 @@ export function buildScene(canvas, desc) {
     else if (drawMs < 18 && scale < 1) { scale = Math.min(1, scale + 0.05); drawMs = 16; }
   }
   function setPoses(groups, poses, offset) {
-    for (let b = 0; b < nb; b++) {
-      const o = offset + 7 * b;
+    for (let i = 0; i < order.length; i++) {
+      const o = offset + 7 * i, b = order[i];
       groups[b].position.set(poses[o], poses[o + 1], poses[o + 2]);
       groups[b].quaternion.set(poses[o + 4], poses[o + 5], poses[o + 6], poses[o + 3]);
     }
     dirty = true;
   }
+  const tmp = { a: new THREE.Vector3(), b: new THREE.Vector3(), d: new THREE.Vector3(), up: new THREE.Vector3(0, 1, 0),
+                m: new THREE.Matrix4(), q: new THREE.Quaternion(), s: new THREE.Vector3(), c: new THREE.Color() };
   const ray = new THREE.Raycaster();
   place();
   return {
@@ -133,6 +174,35 @@ export function buildScene(canvas, desc) {
         if (saturated && saturated[i >> 1]) c.copy(SATURATED);
         else c.copy(REST).lerp(ACTIVE, Math.sqrt(Math.max(0, Math.min(1, act[i]))));  // sqrt: low levels visible
       }
+      dirty = true;
+    },
+    // a model's tendon paths: points (int16 triples, desc.point_origin + desc.point_step * p [m]) strand after
+    // strand, counts[k] points in strand k; act[i], saturated[i] of muscle i (desc.strands[k].muscle)
+    setTendons(points, counts, act, saturated) {
+      if (!tendons) return;
+      const o = desc.point_origin, st = desc.point_step;
+      let p = 0, n = 0;
+      const at = (i, v) => v.set(o[0] + points[3 * i] * st, o[1] + points[3 * i + 1] * st, o[2] + points[3 * i + 2] * st);
+      for (let k = 0; k < counts.length; k++) {
+        const mu = desc.strands[k].muscle, r = Math.max(desc.strands[k].width, 0.0015);
+        const c = tmp.c;
+        if (mu < 0) c.copy(REST);
+        else if (saturated && saturated[mu]) c.copy(SATURATED);
+        else c.copy(REST).lerp(ACTIVE, Math.sqrt(Math.max(0, Math.min(1, act[mu]))));
+        for (let j = 0; j + 1 < counts[k]; j++) {
+          at(p + j, tmp.a); at(p + j + 1, tmp.b);
+          tmp.d.subVectors(tmp.b, tmp.a);
+          const len = tmp.d.length();
+          if (len < 1e-6 || n >= desc.max_points) continue;
+          tmp.q.setFromUnitVectors(tmp.up, tmp.d.divideScalar(len));
+          tmp.m.compose(tmp.a.add(tmp.b).multiplyScalar(0.5), tmp.q, tmp.s.set(r, len, r));
+          tendons.setMatrixAt(n, tmp.m); tendons.setColorAt(n, c); n++;
+        }
+        p += counts[k];
+      }
+      tendons.count = n;
+      tendons.instanceMatrix.needsUpdate = true;
+      if (tendons.instanceColor) tendons.instanceColor.needsUpdate = true;
       dirty = true;
     },
     // the body under a click on the canvas, or -1 (a drag does not pick)
