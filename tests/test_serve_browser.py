@@ -7,6 +7,7 @@ Skipped with the reason shown when Playwright or ``chromium`` is missing, except
 
 import io
 import json
+import math
 import os
 import time
 import urllib.request
@@ -229,3 +230,37 @@ def test_animate_html_replays_without_a_server(context, tmp_path):
     assert drawn_fraction(img) > 0.05
     assert pg.errors == []
     pg.page.close()
+
+
+# --- serve --model: a MuJoCo muscle model (MyoSuite's elbow) ------------------------------------
+def test_model_page_draws_the_elbow_and_it_follows_its_motion(context):
+    pytest.importorskip("myo_sim", reason="serve --model needs MyoSuite's models: pip install 'limbctl[myo]'")
+    from limbctl.serve.live_model import LiveModel
+    from limbctl.serve.server import LiveServer
+
+    srv = LiveServer(LiveModel("myo:elbow_1dof6muscles"), port=0).start_background()
+    try:
+        pg = Page(context, srv.url)
+        pg.page.wait_for_function("window.limbctl && window.limbctl.frames > 0", timeout=30000)
+        pg.page.wait_for_timeout(300)
+        shot0 = pixels(canvas_png(pg))
+        assert drawn_fraction(shot0) > 0.05  # the skeleton's bones (measured 20%); a failed WebGL canvas, 0
+        lv = srv.runner.live
+        q0 = math.degrees(lv.q[0])
+        f0 = server_stats(srv)["frames"]
+        pg.page.click("#play")
+        assert wait_until(lambda: server_stats(srv)["playing"])
+        # server-side, the elbow follows its motion: extends to 41 deg within its 0.5 s move (read from the test's
+        # thread while the simulation's writes it: a float at a time)
+        assert wait_until(lambda: math.degrees(lv.q[0]) < 50.0, timeout=10), math.degrees(lv.q[0])
+        assert lv.deviation_deg() < 2.0
+        s = server_stats(srv)
+        assert s["frames"] > f0 + 10 and pg.stats()["frames"] > 10
+        shot1 = pixels(canvas_png(pg))
+        # the forearm and its muscles moved: a visible share of pixels changed
+        assert np.mean(np.max(np.abs(shot1 - shot0), axis=2) > 0.1) > 0.002
+        assert abs(q0 - 97.0) < 0.5  # it started from the motion's start
+        assert pg.errors == []
+        pg.page.close()
+    finally:
+        srv.stop_background()

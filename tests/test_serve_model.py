@@ -1,0 +1,153 @@
+"""`limbctl serve --model`: a MuJoCo muscle model live on the core loop, without a browser."""
+
+import json
+import math
+import time
+
+import mujoco
+import numpy as np
+import pytest
+
+pytest.importorskip("myo_sim", reason="serve --model tests need MyoSuite's models: pip install 'limbctl[myo]'")
+
+from limbctl.cli import main  # noqa: E402
+from limbctl.errors import LimbctlError  # noqa: E402
+from limbctl.serve import protocol as pr  # noqa: E402
+from limbctl.serve.live_model import LiveModel, strands, tendon_paths  # noqa: E402
+from limbctl.serve.server import Runner  # noqa: E402
+
+ELBOW = "myo:elbow_1dof6muscles"
+
+
+@pytest.fixture(scope="module")
+def elbow():
+    return LiveModel(ELBOW)
+
+
+def test_live_model_is_animate_models_run_chunk_for_chunk(elbow):
+    """No push: the live elbow is `animate --model`'s compiled run (same law, reference and start), whatever
+    the chunks the server steps it by; anything else (another start, reference or chunk seam) differs."""
+    from limbctl.experiments import model_motion as mm
+
+    r = mm.run(mm.config(ELBOW, "myo_elbow"))
+    N = r.result.t.size - 1
+    elbow.reset()
+    k, sizes = 0, [5, 3, 8, 1, 13]
+    while k < N:
+        c = min(sizes[k % len(sizes)], N - k)
+        elbow.step(c)
+        k += c
+    assert np.abs(elbow.state.d.qpos - r.qpos[-1]).max() < 1e-12
+    # and the motion was followed: the last pose (90 deg) within the 2 deg animate warns at
+    assert abs(math.degrees(elbow.q[0]) - 90.0) < 2.0
+    # after the pass and the pause the motion starts again from where it ended
+    elbow.step(int(round(1.0 / elbow.dt)) + 300)
+    assert elbow.deviation_deg() < 1.0 and abs(math.degrees(elbow.q_ref[0]) - 90.0) > 5.0
+
+
+def test_frame_round_trip_size_and_ghost(elbow):
+    elbow.reset()
+    elbow.step(300)  # mid-extension: the reference leads the elbow a little
+    f = elbow.frame()
+    data = pr.encode_frame(f, 7, 3, 1.0, True, ghost=True)
+    d = pr.decode_model_frame(data, f.origin)
+    nb, nu, npt = f.body_pose.shape[0], f.activation.size, f.points.shape[0]
+    assert len(data) == 36 + 56 * nb + 4 * f.error.size + 6 * npt + f.counts.size + 2 * nu + (nu + 7) // 8
+    assert len(data) < 400  # one moving body, 6 muscles, ~36 path points
+    assert d["number"] == 7 and d["ack"] == 3
+    assert np.allclose(d["body_pose"], f.body_pose, atol=1e-6)
+    assert np.abs(d["points"] - f.points).max() <= pr.POINT_STEP / 2 + 1e-9  # int16 at 0.5 mm
+    assert np.allclose(d["activation"], f.activation, atol=0.5 / 255)
+    assert np.allclose(d["errors_deg"], np.degrees(f.error), atol=1e-4)
+    # the ghost is the reference pose: the forearm turned about the elbow hinge by q_ref - q
+    qb, qg = f.body_pose[0, 3:], f.ghost_pose[0, 3:]
+    angle = 2 * math.acos(min(1.0, abs(float(qb @ qg))))
+    assert abs(angle) > 1e-4 and abs(angle - abs(f.error[0])) < 1e-6
+
+
+def test_tendon_paths_are_the_muscles_paths(elbow):
+    """A path through sites only is as long as MuJoCo's tendon; around a wrapping geom the chord through its
+    tangent points is shorter than the arc MuJoCo measures, by at most a few percent."""
+    m, d = elbow.model.mjmodel, elbow.state.d
+    ten, most = strands(m)
+    pts, counts = tendon_paths(m, d, ten)
+    assert counts.sum() == pts.shape[0] <= most
+    o = 0
+    for i, c in zip(ten, counts):
+        p = pts[o:o + c]
+        o += c
+        chord = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+        a, n = m.tendon_adr[i], m.tendon_num[i]
+        sites_only = np.all(m.wrap_type[a:a + n] == mujoco.mjtWrap.mjWRAP_SITE)
+        L = float(d.ten_length[i])
+        if sites_only:
+            assert abs(chord - L) < 1e-9
+        else:
+            assert 0.95 * L <= chord <= L + 1e-9
+
+
+def test_tuning_commands_are_refused_with_the_reason_and_bad_pushes_never_applied(elbow):
+    for op, kw in ((pr.Op.COCONTRACTION, {"value": 0.2}), (pr.Op.STIFFNESS, {"value": 50.0}),
+                   (pr.Op.LINEARIZATION, {})):
+        events = []
+        r = Runner(elbow, emit=lambda m, ev=events: ev.append(m) if isinstance(m, str) else None)
+        r.submit(pr.Command(op, 1, **kw))
+        r._drain()
+        ev = [json.loads(e) for e in events]
+        assert ev and ev[0]["level"] == "refused" and "not available for MuJoCo muscle models" in ev[0]["text"]
+    bodies, motions = elbow.body_names, elbow.motions
+    push = {"type": "push", "body": bodies[0], "force": [0, elbow.force_max * 1.01, 0], "duration": 0.1}
+    with pytest.raises(pr.Refused, match="magnitude"):
+        pr.parse_command(json.dumps(push), bodies, motions, elbow.force_max)
+    with pytest.raises(pr.Refused, match="body must be one of"):  # a body welded to the world cannot be pushed
+        pr.parse_command(json.dumps({**push, "body": "thorax", "force": [0, 1, 0]}), bodies, motions, elbow.force_max)
+    assert pr.parse_command(json.dumps({**push, "force": [0, elbow.force_max, 0]}), bodies, motions,
+                            elbow.force_max).force[1] == elbow.force_max
+
+
+def test_push_within_the_bound_recovers_and_a_diverging_one_resets():
+    lv = LiveModel(ELBOW)
+    lv.step(200)
+    lv.push(lv.body_names[0], [0.0, 0.0, lv.force_max], 0.2)
+    dev = []
+    for _ in range(300):
+        lv.step(5)
+        dev.append(lv.deviation_deg())
+    assert max(dev) > 30.0 and dev[-1] < 1.0  # thrown far off (measured 96 deg) and back
+    events = []
+    r = Runner(lv, emit=lambda m: events.append(m) if isinstance(m, str) else None)
+    r.start()
+    try:
+        r.submit(pr.Command(pr.Op.PLAY, 1))
+        r.call(lambda v: v.push(v.body_names[0], [0.0, 0.0, 1e10], 0.2))  # past validation: diverges
+        t0 = time.perf_counter()
+        while r.snapshot()["resets_diverged"] < 1 and time.perf_counter() - t0 < 20:
+            time.sleep(0.02)
+        assert r.snapshot()["resets_diverged"] == 1
+        assert any('"reset"' in e and "diverged" in e for e in events)
+        t1 = lv.time
+        t0 = time.perf_counter()
+        while lv.time <= t1 + 0.1 and time.perf_counter() - t0 < 10:
+            time.sleep(0.02)
+        assert lv.time > t1 + 0.1  # still simulating
+    finally:
+        r.stop()
+
+
+def test_scene_names_moving_bodies_meshes_and_each_muscles_path(elbow):
+    s = elbow.describe()
+    assert s["kind"] == "model" and s["push_bodies"] == ["r_ulna_radius_hand"]
+    assert [s["bodies"][b] for b in s["moving"]] == s["push_bodies"]
+    assert s["meshes"] and any(g["type"] == "mesh" for g in s["geoms"])
+    assert sorted(x["muscle"] for x in s["strands"]) == list(range(6))  # each muscle drawn as its tendon
+    assert s["crossing"] == [list(range(6))] and s["muscle_controls"] is False
+    size = len(json.dumps(s))
+    assert size < 600_000  # sent once at connect (measured 480 KB; the raw meshes would be 2 MB)
+
+
+def test_cli_model_and_motion_must_fit(capsys):
+    assert main(["serve", "--model", ELBOW, "--motion", "wave"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "wave" in err
+    with pytest.raises(LimbctlError, match="not a known MyoSuite model"):
+        LiveModel("myo:nothing")
