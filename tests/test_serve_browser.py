@@ -264,3 +264,22 @@ def test_model_page_draws_the_elbow_and_it_follows_its_motion(context):
         pg.page.close()
     finally:
         srv.stop_background()
+
+
+def test_track_html_replays_without_a_server(context, tmp_path):
+    from limbctl.cli import main
+    from test_mocap import J, NAMES, _clip_text, _cmu_names
+
+    n = 31
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_r"]] = np.radians(np.linspace(30.0, 90.0, n))
+    (tmp_path / "clip.bvh").write_text(_clip_text(q, _cmu_names()))
+    out = tmp_path / "out"
+    assert main(["track", "--bvh", str(tmp_path / "clip.bvh"), "--out", str(out), "--no-video", "--quiet",
+                 "--html"]) == 0
+    pg = Page(context, (out / "motion.html").as_uri())
+    pg.page.wait_for_function("window.limbctlReplay && window.limbctlReplay.frames > 2", timeout=20000)
+    img = pixels(pg.page.locator("#canvas").screenshot())
+    assert drawn_fraction(img) > 0.05
+    assert pg.errors == []
+    pg.page.close()

@@ -177,6 +177,46 @@ def test_root_follow_moves_the_pelvis_along_the_clip(tmp_path):
     assert ang[-1] == pytest.approx(30.0, abs=0.1)  # the clip turns 30 deg about up: so does the avatar's pelvis
 
 
+def _replay_data(html_path: Path) -> dict:
+    """The run embedded in a replay page (limbctl.io.html.replay_html): body and ghost poses (F, nb, 7)."""
+    import base64
+
+    text = html_path.read_text()
+    block = text.split('<script type="application/json" id="limbctl-data">', 1)[1].split("</script>", 1)[0]
+    data = json.loads(block.replace("<\\/", "</"))
+    nb = len(data["scene"]["bodies"])
+    pose = lambda k: np.frombuffer(base64.b64decode(data[k]), "<f4").reshape(-1, nb, 7)  # noqa: E731
+    return {"scene": data["scene"], "fps": data["fps"], "body": pose("body_pose"), "ghost": pose("ghost_pose")}
+
+
+def test_track_html_replays_the_avatar_with_the_clip_as_ghost_and_the_root_moving(tmp_path):
+    n, ft = 31, 1 / 30
+    t = np.arange(n) * ft
+    root = np.stack([0.4 * t, np.zeros(n), np.full(n, 0.95)], axis=1)  # 0.4 m/s forward [m]
+    bvh = tmp_path / "walk.bvh"
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_r"]] = np.radians(30.0 + 30.0 * (1 - np.cos(math.pi * t)))  # 30 -> 90 deg, smooth
+    bvh.write_text(_clip_text(q, _cmu_names(), root_pos=root))
+    out, s = _track(tmp_path, bvh, "--root", "follow", "--html")
+    text = (out / "motion.html").read_text()
+    assert 'src="http' not in text and "/three.module" not in text  # self-contained
+    r = _replay_data(out / "motion.html")
+    pelvis = r["scene"]["bodies"].index("pelvis")
+    moved = r["body"][-1, pelvis, :3] - r["body"][0, pelvis, :3]
+    # the pelvis follows the clip's root as in the run (0.4 m in 1 s, scaled to the avatar: ratio ~1, as
+    # test_root_follow_moves_the_pelvis_along_the_clip measures it in avatar.bvh)
+    assert np.linalg.norm(moved) == pytest.approx(0.4, rel=0.2)
+    assert np.allclose(r["ghost"][:, pelvis], r["body"][:, pelvis], atol=1e-6)  # the same root for the ghost
+    # the ghost is the retargeted clip: the hands apart from the body by what the tracking error allows
+    hand = r["scene"]["bodies"].index("hand_r")
+    gap = np.linalg.norm(r["ghost"][:, hand, :3] - r["body"][:, hand, :3], axis=1)
+    assert gap.max() < 0.05 and gap.max() > 0  # worst joint error (deg) over a 0.7 m arm: cm at most
+    assert s["worst_rms_error_deg"] < 2.0
+    # without --html a later run removes the page it left
+    _track(tmp_path, bvh, "--root", "follow")
+    assert not (out / "motion.html").exists()
+
+
 # ----------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize(
     "edit, part",

@@ -11,6 +11,10 @@ from dataclasses import replace
 from limbctl.errors import LimbctlError
 
 
+HTML = "motion.html"
+"""``--html``'s replay page (:func:`limbctl.io.html.track_replay_html`), a member of the output set."""
+
+
 def add_parser(sub) -> None:
     """Register ``limbctl track`` on the CLI's subparsers."""
     from limbctl.cli import WN_RANGE_RAD_S, _path, _positive, _nonnegative, _within
@@ -52,6 +56,9 @@ def add_parser(sub) -> None:
     tp.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
                     help=f"body mass [kg] in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] (default 73)")
     tp.add_argument("--no-video", action="store_true", help="skip the rendered video (and the figure's frames)")
+    tp.add_argument("--html", action="store_true",
+                    help="also write motion.html: one self-contained three.js page replaying the tracked avatar at "
+                         "30 frames/s with the retargeted clip as a translucent ghost (opens from disk, no server)")
     tp.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
@@ -89,9 +96,13 @@ def main(args) -> int:
         cfg = replace(cfg, perturbations=perts)
     result, plant, clip, ret, samples = run(cfg, progress=not args.quiet, prepared=prepared)
     summary = summarize(result, cfg, ret)
-    with OutputSet(args.out, OUTPUTS) as out:
+    with OutputSet(args.out, OUTPUTS | {HTML}) as out:
         write_outputs(result, plant, clip, ret, samples, summary, cfg, out, video=not args.no_video, log=log,
                       progress=not args.quiet)
+        if args.html:
+            from limbctl.io import html
+
+            out.write_text(HTML, html.track_replay_html(result, plant, cfg, samples, ret))
     args.written = str(out.directory)
     if out.removed:
         log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")

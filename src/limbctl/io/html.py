@@ -142,6 +142,41 @@ def avatar_replay_html(result, plant, fps: int = 30, title: str | None = None) -
                                "markers coloured by activation")
 
 
+def track_replay_html(result, plant, cfg, samples, ret, fps: float = 30.0, title: str | None = None) -> str:
+    """The replay page of a ``limbctl track`` run (:func:`limbctl.experiments.mocap_track.run`): the avatar
+    from ``result.q``, the ghost from the retargeted clip (``result.q_ref``, the reference it tracked), the
+    markers from ``result.activation``, at ``fps`` [1/s]; with ``--root follow`` the pelvis moves along the
+    clip's root as in the run (the same body pose the video uses, :func:`mocap_track._root_at`)."""
+    import mujoco
+
+    from limbctl.experiments import mocap_track as mt
+    from limbctl.models import avatar
+    from limbctl.serve.live import describe_model
+
+    tf = np.arange(0.0, result.t[-1] + 1e-9, 1.0 / fps)
+    qpos = mt.tracked_at(result, plant, tf)
+    qref = mt.tracked_at(result, plant, tf, "q_ref")
+    m = avatar.build_model(avatar.AvatarParams(height=cfg.height, mass=cfg.mass))
+    root = mt._root_at(samples, m, ret, tf, cfg.dt)
+    pelvis = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "pelvis")
+    d = mujoco.MjData(m)
+    poses = []
+    for qs in (qpos, qref):
+        out = np.empty((tf.size, m.nbody - 1, 7))
+        for i, q in enumerate(qs):
+            if root is not None:
+                m.body_pos[pelvis], m.body_quat[pelvis] = root[0][i], root[1][i]
+            d.qpos[:] = q
+            mujoco.mj_kinematics(m, d)
+            out[i, :, :3], out[i, :, 3:] = d.xpos[1:], d.xquat[1:]
+        poses.append(out)
+    idx = np.minimum(np.rint(tf / cfg.dt).astype(int), result.t.size - 1)
+    name = Path(str(cfg.bvh)).name
+    return replay_html(describe_model(m, plant.joint_ids), fps, poses[0], result.activation[idx], poses[1],
+                       title=title or f"limbctl track: {name}",
+                       caption=f"{name} tracked by {len(plant.joint_names)} muscle pairs; ghost: the retargeted clip")
+
+
 def save(path: str | Path, text: str) -> Path:
     """Write the page atomically (:func:`limbctl.io.atomic_write_text`)."""
     atomic_write_text(path, text)
