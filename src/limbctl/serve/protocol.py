@@ -53,8 +53,8 @@ nu     uint8 excitation x 255
 ceil(nu/8)  saturation bits (excitation at its upper bound), muscle ``i`` in bit ``i % 8`` of byte ``i // 8``
 ====== ====================================================================
 
-Measured: ``myo:elbow_1dof6muscles`` (1 moving body, 6 muscles, 36 points) 333 B with the ghost;
-``myo:arm`` (36 moving bodies, 63 muscles, about 430 points) about 5.3 KB.
+Measured: ``myo:elbow_1dof6muscles`` (1 moving body, 6 muscles, 34 points) 327 B with the ghost;
+``myo:arm`` (36 moving bodies, 63 muscles, about 420 points) 4.8 KB, 3.8 KB without the ghost.
 """
 
 from __future__ import annotations
