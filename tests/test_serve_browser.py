@@ -283,3 +283,26 @@ def test_track_html_replays_without_a_server(context, tmp_path):
     assert drawn_fraction(img) > 0.05
     assert pg.errors == []
     pg.page.close()
+
+
+def test_animate_model_html_replays_the_elbow_and_its_muscles_without_a_server(context, tmp_path):
+    pytest.importorskip("myo_sim", reason="animate --model needs MyoSuite's models: pip install 'limbctl[myo]'")
+    from limbctl.cli import main
+
+    out = tmp_path / "out"
+    assert main(["animate", "--model", "myo:elbow_1dof6muscles", "--motion", "myo_elbow", "--out", str(out),
+                 "--no-video", "--quiet", "--html"]) == 0
+    pg = Page(context, (out / "motion.html").as_uri())
+    pg.page.wait_for_function("window.limbctlReplay && window.limbctlReplay.frames > 2", timeout=30000)
+    pg.page.click("#play")  # pause at the first frame (the elbow at 97 deg)
+    pg.page.wait_for_timeout(200)
+    shot0 = pixels(pg.page.locator("#canvas").screenshot())
+    assert drawn_fraction(shot0) > 0.05
+    n = pg.page.evaluate("document.querySelector('#time').max")
+    assert int(n) > 30
+    pg.page.locator("#time").fill("15")  # 0.5 s: the extension to 41 deg
+    pg.page.wait_for_timeout(300)
+    shot1 = pixels(pg.page.locator("#canvas").screenshot())
+    assert np.mean(np.max(np.abs(shot1 - shot0), axis=2) > 0.1) > 0.002  # the forearm moved
+    assert pg.errors == []
+    pg.page.close()

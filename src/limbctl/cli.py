@@ -607,6 +607,10 @@ def _animate_model(args) -> int:
     summary = mm.summarize(run, cfg)
     with OutputSet(args.out, OUTPUT_SETS["animate"] | mm.OUTPUTS) as out:
         mm.write_outputs(run, summary, cfg, out, video=not args.no_video, log=log, progress=not args.quiet)
+        if args.html:
+            from limbctl.io import html
+
+            out.write_text("motion.html", html.model_replay_html(run, cfg.fps))
     _report_removed(out, log, args)
     if not args.quiet:
         print(mm.summary_table(summary))

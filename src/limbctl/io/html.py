@@ -25,7 +25,11 @@ const data = JSON.parse(document.getElementById("limbctl-data").textContent);
 const b64 = (s) => Uint8Array.from(atob(s), (c) => c.charCodeAt(0)).buffer;
 const poses = new Float32Array(b64(data.body_pose)), ghost = data.ghost_pose ? new Float32Array(b64(data.ghost_pose)) : null;
 const act = new Uint8Array(b64(data.activation));
-const F = data.n_frames, nb = data.scene.bodies.length, nm = data.scene.markers.length;
+const F = data.n_frames, nb = (data.scene.moving || data.scene.bodies).length, nm = data.n_act;
+// a MuJoCo muscle model's tendon paths: int16 points of every frame, frame after frame, and per-frame strand counts
+const pts = data.points ? new Int16Array(b64(data.points)) : null, cnt = data.counts ? new Uint8Array(b64(data.counts)) : null;
+const S = data.n_strands || 0, poff = new Uint32Array(F + 1);
+if (cnt) for (let i = 0; i < F; i++) { let n = 0; for (let k = 0; k < S; k++) n += cnt[S * i + k]; poff[i + 1] = poff[i] + n; }
 const view = buildScene(document.getElementById("canvas"), data.scene);
 const slider = document.getElementById("time"), btn = document.getElementById("play"), label = document.getElementById("t");
 slider.max = F - 1;
@@ -33,7 +37,9 @@ let k = 0, playing = true, t0 = performance.now(), k0 = 0;
 function show(i) {
   view.setPose(poses, 7 * nb * i);
   if (ghost) view.setGhost(ghost, 7 * nb * i);
-  view.setActivation(Array.from(act.subarray(nm * i, nm * (i + 1)), (v) => v / 255));
+  const a = Array.from(act.subarray(nm * i, nm * (i + 1)), (v) => v / 255);
+  view.setActivation(a);
+  if (pts) view.setTendons(pts.subarray(3 * poff[i], 3 * poff[i + 1]), cnt.subarray(S * i, S * (i + 1)), a);
   slider.value = i; label.textContent = `${(i / data.fps).toFixed(2)} / ${((F - 1) / data.fps).toFixed(2)} s`;
 }
 btn.onclick = () => { playing = !playing; btn.textContent = playing ? "Pause" : "Play"; t0 = performance.now(); k0 = k; };
@@ -80,7 +86,8 @@ def _b64(a: np.ndarray) -> str:
 
 
 def replay_html(scene: dict, fps: float, body_pose: np.ndarray, activation: np.ndarray,
-                ghost_pose: np.ndarray | None = None, title: str = "limbctl replay", caption: str = "") -> str:
+                ghost_pose: np.ndarray | None = None, title: str = "limbctl replay", caption: str = "",
+                points: np.ndarray | None = None, counts: np.ndarray | None = None) -> str:
     """The replay page as a string.
 
     Parameters
@@ -92,11 +99,18 @@ def replay_html(scene: dict, fps: float, body_pose: np.ndarray, activation: np.n
     body_pose, ghost_pose : (F, nb, 7)
         World position [m] and quaternion (w, x, y, z) per frame and body.
     activation : (F, n_muscles)
-        [-], two per joint in the order of ``scene["markers"]``.
+        [-], two per joint in the order of ``scene["markers"]`` (a model's scene: one per muscle).
+    points, counts : a model's tendon paths (:func:`limbctl.serve.live_model.describe_muscle_model`): int16
+        ``(P, 3)`` of every frame, frame after frame, relative to the scene's ``point_origin`` in steps of its
+        ``point_step``; ``(F, n_strands)`` points per strand and frame.
+
+    ``body_pose`` carries the scene's ``moving`` bodies if it names them, else every body.
     """
     body_pose = np.asarray(body_pose, float)
     F = body_pose.shape[0]
-    nb, nm = len(scene["bodies"]), len(scene["markers"])
+    model = "moving" in scene
+    nb = len(scene["moving"]) if model else len(scene["bodies"])
+    nm = np.shape(activation)[1] if model and np.ndim(activation) == 2 else len(scene["markers"])
     if body_pose.shape != (F, nb, 7) or F < 1:
         raise LimbctlError(f"body_pose must have shape (frames, {nb}, 7), got {body_pose.shape}")
     activation = np.asarray(activation, float)
@@ -106,7 +120,13 @@ def replay_html(scene: dict, fps: float, body_pose: np.ndarray, activation: np.n
         raise LimbctlError(f"ghost_pose must have shape {body_pose.shape}, got {np.shape(ghost_pose)}")
     if not (np.isfinite(fps) and fps > 0):
         raise LimbctlError(f"fps must be > 0, got {fps!r}")
-    data = {"scene": scene, "fps": float(fps), "n_frames": F,
+    if (points is None) != (counts is None) or (counts is not None and (
+            np.shape(counts) != (F, len(scene.get("strands", []))) or np.sum(counts) != np.shape(points)[0])):
+        raise LimbctlError("points and counts must be given together, counts (frames, strands) summing to the points")
+    data = {"scene": scene, "fps": float(fps), "n_frames": F, "n_act": int(nm),
+            "points": None if points is None else _b64(np.asarray(points).astype("<i2")),
+            "counts": None if counts is None else _b64(np.asarray(counts).astype(np.uint8)),
+            "n_strands": 0 if counts is None else int(np.shape(counts)[1]),
             "body_pose": _b64(body_pose.astype("<f4")),
             "ghost_pose": None if ghost_pose is None else _b64(np.asarray(ghost_pose).astype("<f4")),
             "activation": _b64(np.rint(np.clip(activation, 0, 1) * 255).astype(np.uint8))}
@@ -175,6 +195,51 @@ def track_replay_html(result, plant, cfg, samples, ret, fps: float = 30.0, title
     return replay_html(describe_model(m, plant.joint_ids), fps, poses[0], result.activation[idx], poses[1],
                        title=title or f"limbctl track: {name}",
                        caption=f"{name} tracked by {len(plant.joint_names)} muscle pairs; ghost: the retargeted clip")
+
+
+def model_replay_html(mr, fps: int = 30, title: str | None = None) -> str:
+    """The replay page of an ``animate --model`` run (:func:`limbctl.experiments.model_motion.run`): the model
+    drawn as ``serve --model`` draws it (:func:`limbctl.serve.live_model.describe_muscle_model`), every
+    coordinate from the run's replay, the ghost at the reference, each muscle's tendon path coloured by
+    its activation, at ``fps`` [1/s]."""
+    import mujoco
+
+    from limbctl.experiments import model_motion as mmo
+    from limbctl.serve.live_model import describe_muscle_model, moving_bodies, strands, tendon_paths
+    from limbctl.serve.protocol import POINT_STEP
+
+    b = mr.built
+    model, m = b.model, b.model.mjmodel
+    d0 = mujoco.MjData(m)
+    mujoco.mj_copyData(d0, m, b.start)
+    mujoco.mj_forward(m, d0)
+    scene = describe_muscle_model(m, d0)
+    t = mr.result.t
+    tf = np.arange(0.0, t[-1] + 1e-9, 1.0 / fps)
+    idx = np.minimum(np.rint(tf / b.loop.dt).astype(int), t.size - 1)
+    qpos = mmo.frames(mr, fps)
+    mov = 1 + moving_bodies(m)
+    ten = strands(m)[0]
+    origin = np.asarray(scene["point_origin"], float)
+    d, g = mujoco.MjData(m), mujoco.MjData(m)
+    body, ghost, pts, counts = [], [], [], []
+    lo, hi = model.controlled_range.T
+    for k, q in enumerate(qpos):
+        d.qpos[:] = q
+        mujoco.mj_fwdPosition(m, d)
+        body.append(np.hstack([d.xpos[mov], d.xquat[mov]]))
+        p, c = tendon_paths(m, d, ten)
+        pts.append(np.clip(np.rint((p - origin) / POINT_STEP), -32767, 32767))
+        counts.append(c)
+        g.qpos[:] = q
+        model.set_pose(g, np.clip(mr.result.q_ref[idx[k]], lo, hi))
+        mujoco.mj_kinematics(m, g)
+        ghost.append(np.hstack([g.xpos[mov], g.xquat[mov]]))
+    name = mr.result.meta.get("motion", "motion")
+    return replay_html(scene, fps, np.array(body), mr.result.activation[idx], np.array(ghost),
+                       title=title or f"limbctl: {name}", points=np.concatenate(pts), counts=np.array(counts),
+                       caption=f"{name}: {model.n_c} controlled joints, {model.nu} muscles; each muscle's path "
+                               "coloured by activation")
 
 
 def save(path: str | Path, text: str) -> Path:
