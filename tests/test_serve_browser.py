@@ -7,6 +7,7 @@ Skipped with the reason shown when Playwright or ``chromium`` is missing, except
 
 import io
 import json
+import math
 import os
 import time
 import urllib.request
@@ -227,5 +228,81 @@ def test_animate_html_replays_without_a_server(context, tmp_path):
     pg.page.wait_for_function("window.limbctlReplay && window.limbctlReplay.frames > 2", timeout=20000)
     img = pixels(pg.page.locator("#canvas").screenshot())
     assert drawn_fraction(img) > 0.05
+    assert pg.errors == []
+    pg.page.close()
+
+
+# --- serve --model: a MuJoCo muscle model (MyoSuite's elbow) ------------------------------------
+def test_model_page_draws_the_elbow_and_it_follows_its_motion(context):
+    pytest.importorskip("myo_sim", reason="serve --model needs MyoSuite's models: pip install 'limbctl[myo]'")
+    from limbctl.serve.live_model import LiveModel
+    from limbctl.serve.server import LiveServer
+
+    srv = LiveServer(LiveModel("myo:elbow_1dof6muscles"), port=0).start_background()
+    try:
+        pg = Page(context, srv.url)
+        pg.page.wait_for_function("window.limbctl && window.limbctl.frames > 0", timeout=30000)
+        pg.page.wait_for_timeout(300)
+        shot0 = pixels(canvas_png(pg))
+        assert drawn_fraction(shot0) > 0.05  # the skeleton's bones (measured 20%); a failed WebGL canvas, 0
+        lv = srv.runner.live
+        q0 = math.degrees(lv.q[0])
+        f0 = server_stats(srv)["frames"]
+        pg.page.click("#play")
+        assert wait_until(lambda: server_stats(srv)["playing"])
+        # server-side, the elbow follows its motion: extends to 41 deg within its 0.5 s move (read from the test's
+        # thread while the simulation's writes it: a float at a time)
+        assert wait_until(lambda: math.degrees(lv.q[0]) < 50.0, timeout=10), math.degrees(lv.q[0])
+        assert lv.deviation_deg() < 2.0
+        s = server_stats(srv)
+        assert s["frames"] > f0 + 10 and pg.stats()["frames"] > 10
+        shot1 = pixels(canvas_png(pg))
+        # the forearm and its muscles moved: a visible share of pixels changed
+        assert np.mean(np.max(np.abs(shot1 - shot0), axis=2) > 0.1) > 0.002
+        assert abs(q0 - 97.0) < 0.5  # it started from the motion's start
+        assert pg.errors == []
+        pg.page.close()
+    finally:
+        srv.stop_background()
+
+
+def test_track_html_replays_without_a_server(context, tmp_path):
+    from limbctl.cli import main
+    from test_mocap import J, NAMES, _clip_text, _cmu_names
+
+    n = 31
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_r"]] = np.radians(np.linspace(30.0, 90.0, n))
+    (tmp_path / "clip.bvh").write_text(_clip_text(q, _cmu_names()))
+    out = tmp_path / "out"
+    assert main(["track", "--bvh", str(tmp_path / "clip.bvh"), "--out", str(out), "--no-video", "--quiet",
+                 "--html"]) == 0
+    pg = Page(context, (out / "motion.html").as_uri())
+    pg.page.wait_for_function("window.limbctlReplay && window.limbctlReplay.frames > 2", timeout=20000)
+    img = pixels(pg.page.locator("#canvas").screenshot())
+    assert drawn_fraction(img) > 0.05
+    assert pg.errors == []
+    pg.page.close()
+
+
+def test_animate_model_html_replays_the_elbow_and_its_muscles_without_a_server(context, tmp_path):
+    pytest.importorskip("myo_sim", reason="animate --model needs MyoSuite's models: pip install 'limbctl[myo]'")
+    from limbctl.cli import main
+
+    out = tmp_path / "out"
+    assert main(["animate", "--model", "myo:elbow_1dof6muscles", "--motion", "myo_elbow", "--out", str(out),
+                 "--no-video", "--quiet", "--html"]) == 0
+    pg = Page(context, (out / "motion.html").as_uri())
+    pg.page.wait_for_function("window.limbctlReplay && window.limbctlReplay.frames > 2", timeout=30000)
+    pg.page.click("#play")  # pause at the first frame (the elbow at 97 deg)
+    pg.page.wait_for_timeout(200)
+    shot0 = pixels(pg.page.locator("#canvas").screenshot())
+    assert drawn_fraction(shot0) > 0.05
+    n = pg.page.evaluate("document.querySelector('#time').max")
+    assert int(n) > 30
+    pg.page.locator("#time").fill("15")  # 0.5 s: the extension to 41 deg
+    pg.page.wait_for_timeout(300)
+    shot1 = pixels(pg.page.locator("#canvas").screenshot())
+    assert np.mean(np.max(np.abs(shot1 - shot0), axis=2) > 0.1) > 0.002  # the forearm moved
     assert pg.errors == []
     pg.page.close()
