@@ -103,7 +103,7 @@ def test_push_deviates_and_the_avatar_recovers():
     assert dev.max() > pre + 10.0
     # ... and the feedback brings it back within 1 deg of its pre-push level (measured ~0.5 s)
     assert dev[-20:].max() < pre + 1.0
-    assert not lv.frame().pushing and np.all(lv.plant.data.xfrc_applied == 0.0)
+    assert not lv.frame().pushing and np.all(lv.state.d.xfrc_applied == 0.0)
 
 
 def test_user_stiffness_and_group_masks():
@@ -112,8 +112,8 @@ def test_user_stiffness_and_group_masks():
     lv.set_cocontraction(Group.LEG_L, 0.2)
     lv.step(2)
     arm_r = np.array([g is Group.ARM_R for g in lv.groups])
-    assert np.all(lv.controller.stiffness[arm_r] == 40.0) and np.all(lv.controller.stiffness[~arm_r] == 0.0)
-    assert arm_r.sum() == 5 and np.sum(lv.controller.cocontraction == 0.2) == 5
+    assert np.all(lv.state.stiffness[arm_r] == 40.0) and np.all(lv.state.stiffness[~arm_r] == 0.0)
+    assert arm_r.sum() == 5 and np.sum(lv.state.cocontraction == 0.2) == 5
 
 
 def _wait(pred, timeout=10.0):
@@ -206,8 +206,6 @@ def test_binary_messages_and_non_json_are_refused():
 
 # --- the command ---------------------------------------------------------------------------
 def test_cli_not_available_flags_and_port_in_use(capsys):
-    assert main(["serve", "--bvh", "clip.bvh"]) == 2
-    assert "not available yet" in capsys.readouterr().err
     assert main(["serve", "--model", "myo:elbow"]) == 2
     assert "not available yet" in capsys.readouterr().err
     srv = LiveServer(LiveAvatar("wave"), port=0).start_background()
@@ -298,3 +296,144 @@ def test_pages_of_other_sites_may_not_open_the_socket():
         asyncio.run(run())
     finally:
         srv.stop_background()
+
+
+# --- on the core loop: the same avatar as animate ------------------------------------------------
+@pytest.mark.parametrize("motion", ["wave", "throw"])
+def test_live_avatar_steps_the_core_loop_of_animate(motion):
+    """LiveAvatar advances the core loop (MuscleLoop on the avatar's Hill pairs) along the FSM's rows as
+    simulate_skeleton does: stepped in the server's chunk sizes, it gives animate's trajectory."""
+    import itertools
+
+    from limbctl.experiments import avatar_motion as am
+    from limbctl.serve.live import SHORT_RANGE_STIFFNESS
+
+    N = 3000  # 3 s: the wave's raise, waves and lower; the throw's wind-up and throw
+    res, _, _ = am.run(am.config(motion=motion, duration=N * 1e-3, short_range_stiffness=SHORT_RANGE_STIFFNESS),
+                       warm_up=False)
+    lv = LiveAvatar(motion, loop=False)
+    sizes = itertools.cycle((17, 1, 5, 250, 33))  # display frames at 1x and 2x, single steps, a long step
+    k, worst, worst_e = 0, 0.0, 0.0
+    while k < N:
+        n = min(next(sizes), N - k)
+        lv.step(n)
+        k += n
+        worst = max(worst, float(np.abs(lv.q - res.q[k]).max()))
+        worst_e = max(worst_e, float(np.abs(lv.frame().excitation - res.excitation[k - 1]).max()))
+    # the same kernels on the same rows, the FSM asked at the same instants: equal to rounding (measured
+    # 0, bitwise). The Python-stepped LiveAvatar it replaces differed by 0.01 rad (motion times not
+    # rounded to whole periods, its own Python period)
+    assert worst <= 1e-12 and worst_e <= 1e-12, (worst, worst_e)
+    assert math.degrees(float(np.abs(res.q - res.q_ref).max())) < 0.5  # and the run itself tracks
+
+
+# --- a BVH clip ----------------------------------------------------------------------------------
+CLIP_S, CLIP_FPS = 3.0, 30
+CLIP_SINES = {"shoulder_flex_r": (40.0, 30.0, 0.5, 0.0), "elbow_flex_r": (70.0, 40.0, 0.5, 1.0),
+              "shoulder_abd_l": (45.0, 25.0, 0.4, 2.0), "knee_flex_l": (30.0, 20.0, 0.6, 0.5),
+              "spine_twist": (0.0, 15.0, 0.3, 0.0)}
+"""The synthetic clip's moving joints: centre, amplitude [deg], frequency [Hz], phase [rad]."""
+
+
+def clip_angles(t):
+    """The synthetic clip's avatar angles at times ``t`` [s], ``(len(t), 25)`` [rad]."""
+    from test_mocap import J, NAMES
+
+    q = np.zeros((t.size, len(NAMES)))
+    for name, (c, a, f, ph) in CLIP_SINES.items():
+        q[:, J[name]] = np.radians(c + a * np.sin(2 * np.pi * f * t + ph))
+    return q
+
+
+def write_clip(path):
+    """A CMU-named BVH clip of :data:`CLIP_SINES` by the independent writer of ``tests/test_mocap.py``."""
+    from test_mocap import _clip_text, _cmu_names
+
+    t = np.arange(int(CLIP_S * CLIP_FPS) + 1) / CLIP_FPS
+    path.write_text(_clip_text(clip_angles(t), _cmu_names(), frame_time=1 / CLIP_FPS))
+    return path
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    from limbctl.serve.live import load_clip
+
+    return load_clip(str(write_clip(tmp_path_factory.mktemp("clip") / "sines.bvh")))
+
+
+def test_clip_is_the_retargeted_reference_the_ghost_shows_and_the_avatar_follows(clip):
+    lv = LiveAvatar(clip=clip)
+    assert lv.motion_id == clip.name and lv.motions[-1] == clip.name and lv.motions[:3] == ("star", "throw", "wave")
+    assert describe(lv)["motion_labels"][-1] == "clip: sines.bvh"
+    nb = lv.playback.nb  # the blend in from the clip's first pose at rest
+    frame_every = round(1 / (CLIP_FPS * lv.dt))
+    dev, err_known = [], []
+    for _ in range((nb + clip.q.shape[0] - 1) // frame_every):
+        lv.step(frame_every)
+        k = lv.state.k
+        j = lv.playback.clip_row(k)
+        if j >= 0:
+            f = lv.frame()
+            # the ghost is the clip: the retargeted sample, and at the clip's frames its known angles
+            # (retargeting is exact to the file's rounding, 1e-3 deg: tests/test_mocap.py)
+            np.testing.assert_array_equal(f.qpos_ref[lv.model.qadr], clip.q[j])
+            err_known.append(np.abs(clip.q[j] - clip_angles(np.array([j * lv.dt]))[0]).max())
+            if j * lv.dt >= 0.5:  # settled from the blend in
+                dev.append(lv.deviation_deg())
+    assert math.degrees(max(err_known)) < 1e-3
+    # the muscles follow the clip: the clip is 5 sines of up to 40 deg at <= 0.6 Hz, within the
+    # muscles' strength; the loop's error is that of eq. 4's poles at -20 rad/s (measured 0.05 deg)
+    assert len(dev) > 50 and max(dev) < 0.5, max(dev)
+    assert lv.phase() in ("clip", "back to the clip's start")
+
+
+def test_clip_loops_is_pushable_and_switches_with_motions_from_the_current_pose(clip):
+    lv = LiveAvatar("wave", clip=clip)
+    assert lv.motion_id == "wave" and clip.name in lv.motions
+    lv.step(1500)  # mid-wave, the arm up
+    q_now = lv.q.copy()
+    lv.set_motion(clip.name)
+    # from the current pose: the clip's blend starts where the avatar is, so nothing jumps
+    np.testing.assert_allclose(lv.q_ref(), q_now, atol=1e-12, rtol=0)
+    dev = []
+    for _ in range(150):
+        lv.step(20)
+        dev.append(lv.deviation_deg())
+    # the blend is a 1 s quintic from the current pose and joint rates: tracked as the FSM's moves are
+    # (measured 0.02 deg; starting it at rest instead, with the arm moving, gave 4.3 deg)
+    assert max(dev) < 0.5, max(dev)
+    # a push on the clip: knocked off by tens of degrees (measured 77), back within 1 deg (0.01)
+    pre = lv.deviation_deg()
+    lv.push("hand_r", [0.0, 150.0, 0.0], 0.1)
+    dev = []
+    for _ in range(150):
+        lv.step(10)
+        dev.append(lv.deviation_deg())
+    assert max(dev) > pre + 10.0 and max(dev[-20:]) < pre + 1.0
+    # it loops: past the clip's end and the blend back, the clip plays again from its first sample
+    n_cycle = clip.q.shape[0] - 1 + lv.playback.nb
+    lv.step(n_cycle - (lv.state.k - lv.playback.k0 - lv.playback.nb) % n_cycle)
+    assert lv.playback.clip_row(lv.state.k) == 0 and lv.deviation_deg() < 0.5
+    # and back to a shipped motion from the current pose
+    q_now = lv.q.copy()
+    lv.set_motion("throw")
+    np.testing.assert_allclose(lv.q_ref(), q_now, atol=1e-12, rtol=0)
+    lv.step(1000)
+    assert lv.motion_id == "throw" and lv.deviation_deg() < 1.0
+    lv.reset()  # the throw's start pose; the clip's reset is its first frame
+    lv.set_motion(clip.name)
+    lv.reset()
+    np.testing.assert_array_equal(lv.q, clip.q[0])
+
+
+def test_serve_bvh_bad_clip_and_clip_flags_without_a_clip_are_one_line_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.bvh"
+    bad.write_text(write_clip(tmp_path / "ok.bvh").read_text().split("MOTION")[0])
+    for argv, parts in ((["--bvh", str(bad)], [str(bad), "MOTION"]),
+                        (["--bvh", str(tmp_path / "none.bvh")], ["--bvh", "no such file"]),
+                        (["--bvh", str(tmp_path / "ok.bvh"), "--duration", "10"], ["--duration"]),
+                        (["--bvh", str(tmp_path / "ok.bvh"), "--skeleton", "rigify"], ["map 'rigify'"]),
+                        (["--skeleton", "cmu"], ["--skeleton", "--bvh"])):
+        assert main(["serve", *argv, "--port", "0"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and all(p in err for p in parts), err

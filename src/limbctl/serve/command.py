@@ -16,14 +16,28 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "serve", help="the muscle-driven avatar live in the browser: play, steer, push",
         description="Simulate the avatar live (simulated time locked to wall-clock time x the playback speed) "
                     "and serve a page showing it: the body with each muscle coloured by its activation, the "
-                    "reference pose as a translucent ghost, play/pause/step/reset, speed, motion, "
-                    "co-contraction and stiffness per joint group, the linearization, a push tool and live "
-                    "plots. Open the printed URL; Ctrl-C stops the server.")
-    sp.add_argument("--motion", default="wave", metavar="NAME|FILE",
-                    help="a shipped motion (wave, throw, star) or a motion TOML file (default wave); the page "
-                         "switches between the shipped ones and this one")
+                    "reference pose as a translucent ghost, play/pause/step/reset, speed, motion (a shipped one, a "
+                    "motion file or a BVH clip), co-contraction and stiffness per joint group, the linearization, a "
+                    "push tool and live plots. Open the printed URL; Ctrl-C stops the server.")
+    from limbctl.cli import _nonnegative, _positive
+
+    sp.add_argument("--motion", default=None, metavar="NAME|FILE",
+                    help="a shipped motion (wave, throw, star) or a motion TOML file to play first (default wave, or "
+                         "the --bvh clip); the page's motion picker switches between the shipped motions, this one "
+                         "and the clip")
     sp.add_argument("--bvh", default=None, metavar="FILE",
-                    help="track a BVH clip (not available yet: needs `limbctl track`)")
+                    help="a BVH motion-capture clip, retargeted onto the avatar as `limbctl track` does (any channel "
+                         "order, length unit and frame time) and played live as the reference: tracked by the muscles, "
+                         "pushable, looped (a 1 s blend from its end back to its start), its retargeted pose the ghost; "
+                         "it appears in the motion picker beside the shipped motions")
+    sp.add_argument("--skeleton", default=None, metavar="NAME|MAP.toml",
+                    help="with --bvh: the skeleton map, limbctl, cmu, mixamo, rigify or a map TOML file (default: "
+                         "detected from the clip's joint names)")
+    sp.add_argument("--start", type=_nonnegative, default=0.0, metavar="S",
+                    help="with --bvh: clip time to start at [s] from its first frame (default 0)")
+    sp.add_argument("--duration", type=_positive, default=None, metavar="S",
+                    help="with --bvh: the part of the clip played [s] from --start, rounded to whole control periods "
+                         "(default: to the clip's end)")
     sp.add_argument("--model", default=None, metavar="MODEL",
                     help="another musculoskeletal model (not available yet: the live server drives the shipped "
                          "avatar only)")
@@ -36,19 +50,26 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     """Serve until Ctrl-C (then one line, exit 0). Bad input raises :class:`LimbctlError` (exit 2)."""
-    if args.bvh is not None:
-        raise LimbctlError("--bvh: not available yet (a BVH clip needs the mocap tracker, `limbctl track`)")
+    if args.bvh is None:
+        for flag, given in (("--skeleton", args.skeleton is not None), ("--start", args.start != 0.0),
+                            ("--duration", args.duration is not None)):
+            if given:
+                raise LimbctlError(f"{flag} applies to a clip; give it with --bvh FILE")
     if args.model is not None:
         raise LimbctlError("--model: not available yet (the live server drives the shipped avatar only)")
     if not 0 <= args.port <= 65535:
         raise LimbctlError(f"--port must be within [0, 65535], got {args.port}")
-    from limbctl.serve.live import LiveAvatar
+    from limbctl.serve.live import LiveAvatar, load_clip
     from limbctl.serve.server import LiveServer
+
+    clip = None
+    if args.bvh is not None:  # every bad clip raises here, in one line, before anything is served
+        clip = load_clip(args.bvh, skeleton=args.skeleton, start=args.start, duration=args.duration)
 
     if args.host not in LOCALHOST:
         print(f"warning: listening on {args.host}: anyone who can reach this address on your network can "
               "open the page and control the simulation", file=sys.stderr)
-    server = LiveServer(LiveAvatar(args.motion), host=args.host, port=args.port)
+    server = LiveServer(LiveAvatar(args.motion, clip=clip), host=args.host, port=args.port)
 
     def ready():
         host = f"[{server.host}]" if ":" in server.host else server.host

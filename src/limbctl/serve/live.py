@@ -1,17 +1,20 @@
 """The live avatar: the simulation state a server steps, pushes and reads.
 
 Every engine call of ``limbctl serve`` is in this module, so the server can be
-repointed at another core without touching the rest. Today it is the
-Python-stepped path of :mod:`limbctl.experiments.avatar_motion`: a
-:class:`limbctl.plants.skeleton.SkeletonPlant` (MuJoCo rigid bodies, one Hill
-antagonist pair per hinge) under the whole-body
-:class:`limbctl.control.controller.FeedbackLinearizingController` (Cruz Ruiz,
-Pontonnier & Dumont 2014, eq. 3-5), its target from the pose FSM and
-minimum-jerk generator of :mod:`limbctl.reference.motion`, one control period per
-:meth:`LiveAvatar.step` iteration exactly as :func:`limbctl.simulation.simulate`
-does. Pushes are forces on bodies held over whole control periods, written by
-the plant to ``MjData.xfrc_applied`` (:class:`limbctl.perturbations.Perturbation`
-of kind PUSH).
+repointed at another core without touching the rest. The avatar runs on the
+project's core loop, as ``limbctl animate`` and ``limbctl track`` do
+(:func:`limbctl.kernels.simulate_skeleton`): the avatar's Hill pairs
+(:class:`limbctl.plants.hill_pairs.HillPairs`, one antagonist pair per hinge on
+MuJoCo's rigid bodies) under :class:`limbctl.control.law.MuscleLoop` (Cruz Ruiz,
+Pontonnier & Dumont 2014, eqs. 3-5, compiled), its state one
+:class:`~limbctl.control.law.LoopState`. :meth:`LiveAvatar.step` hands the loop
+one chunk of reference rows per call of :meth:`~limbctl.control.law.MuscleLoop.advance`:
+the pose FSM's minimum-jerk segments (:mod:`limbctl.reference.motion`,
+:func:`limbctl.kernels.segment_rows`; a chunk ends where the FSM could change
+phase, and the FSM is asked there, as in ``simulate_skeleton``), or a retargeted
+BVH clip (:func:`load_clip`, the pipeline of ``limbctl track``) played by
+:class:`limbctl.reference.playback.ClipPlayback`. Pushes are body forces held
+over whole control periods, handed to the loop as MuJoCo ``xfrc_applied`` rows.
 """
 
 from __future__ import annotations
@@ -19,15 +22,19 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from limbctl.control.controller import Linearization, holding_activation
+from limbctl.control.controller import Linearization, hold_pairs
+from limbctl.control.law import LoopResult, MuscleLoop
 from limbctl.errors import LimbctlError
 from limbctl.experiments import avatar_motion as am
+from limbctl.kernels import segment_rows
+from limbctl.reference.fsm import END
 from limbctl.reference.motion import Motion, MotionReference, load_motion, shipped_motions
-from limbctl.perturbations import Kind, Perturbation
+from limbctl.reference.playback import ClipPlayback
 
 SHORT_RANGE_STIFFNESS = 23.4
 """``gamma`` of every muscle in the live avatar [-] (Cui et al. 2008, as
@@ -103,49 +110,139 @@ class Frame:
         return self.excitation[2 * joint:2 * joint + 2]
 
 
+CHUNK_MAX = 1000
+"""Most control periods :meth:`LiveAvatar.step` records at once (1 s at 1 ms; the page's longest
+``step``): the chunk record and the reference rows are buffers of this many rows, reused."""
+
+
+@dataclass(frozen=True)
+class Clip:
+    """A BVH clip retargeted onto the avatar and sampled at the control period (:func:`load_clip`).
+
+    Attributes
+    ----------
+    name : str
+        Its entry in the page's motion picker: the file as given.
+    label : str
+        What the picker shows.
+    q, qd, qdd : ndarray ``(N+1, n)``
+        The retargeted reference at ``t_k = k dt`` in the avatar's joint order [rad, rad/s, rad/s^2].
+    dt : float
+        Control period [s].
+    summary : dict
+        The retargeting report (:meth:`limbctl.reference.retarget.Retargeted.summary`).
+    """
+
+    name: str
+    label: str
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    dt: float
+    summary: dict
+
+
+def load_clip(path: str, dt: float = 1e-3, skeleton: str | None = None, start: float = 0.0,
+              duration: float | None = None, height: float = 1.75, mass: float = 73.0) -> Clip:
+    """Read, retarget and sample a BVH clip for the live avatar with ``limbctl track``'s pipeline
+    (:func:`limbctl.experiments.mocap_track.prepare`: :mod:`limbctl.reference.bvh_read`,
+    :mod:`limbctl.reference.retarget` with the skeleton map ``skeleton``, a C2 spline sampled every
+    ``dt`` [s] from ``start`` [s] for ``duration`` [s]; the pelvis fixed). Bad input raises
+    :class:`LimbctlError` in one line naming the file and the field."""
+    from limbctl.experiments import mocap_track as mt
+    from limbctl.models import avatar
+
+    cfg = mt.config(bvh=str(path), skeleton=skeleton, start=start, duration=duration, dt=dt, height=height,
+                    mass=mass)
+    clip, ret, samples, _ = mt.prepare(cfg)
+    names = avatar.joint_names(avatar.build_model(avatar.AvatarParams(height=height, mass=mass)))
+    cols = np.array([ret.joint_names.index(n) for n in names])
+    q, qd, qdd = (np.ascontiguousarray(a[:, cols]) for a in (samples.q, samples.qd, samples.qdd))
+    return Clip(name=str(path), label=f"clip: {Path(clip.source).name}", q=q, qd=qd, qdd=qdd, dt=dt,
+                summary=ret.summary())
+
+
 class LiveAvatar:
-    """The avatar's simulation, stepped on demand; not thread-safe (one owner thread).
+    """The avatar's simulation on the core loop, stepped on demand; not thread-safe (one owner thread).
 
     Parameters
     ----------
-    motion : str
-        A shipped motion name or a motion TOML file.
+    motion : str or None
+        A shipped motion name, a motion TOML file, or ``clip.name``: what plays first (None: the clip
+        if given, else ``wave``).
     loop : bool
-        Start the motion again :data:`LOOP_PAUSE` after its last pose.
+        Start the motion again :data:`LOOP_PAUSE` after its last pose; play the clip again after a
+        blend from its end to its start (:class:`~limbctl.reference.playback.ClipPlayback`).
     cfg : limbctl.experiments.avatar_motion.AvatarTaskConfig, optional
-        Body, control period, gains; default ``avatar_motion.config`` with
-        :data:`SHORT_RANGE_STIFFNESS`.
+        Body, control period, gains, allocation, linearization; default ``avatar_motion.config`` with
+        :data:`SHORT_RANGE_STIFFNESS`. ``cfg.compiled``: the core loop compiled (default) or
+        Python-stepped (the same arithmetic).
+    clip : Clip, optional
+        A retargeted BVH clip (:func:`load_clip`), offered in :attr:`motions` beside the shipped ones.
     """
 
-    def __init__(self, motion: str = "wave", loop: bool = True, cfg: am.AvatarTaskConfig | None = None):
-        base = cfg or am.config(short_range_stiffness=SHORT_RANGE_STIFFNESS, compiled=False)
-        self.cfg = replace(base, motion=motion)
+    def __init__(self, motion: str | None = None, loop: bool = True, cfg: am.AvatarTaskConfig | None = None,
+                 clip: Clip | None = None):
+        if motion is None:
+            motion = clip.name if clip is not None else "wave"
+        base = cfg or am.config(short_range_stiffness=SHORT_RANGE_STIFFNESS)
+        self.cfg = replace(base, motion=motion if clip is None or motion != clip.name else base.motion)
         self.loop = loop
-        self.plant, self.controller, self.motion, self.reference = am.build(self.cfg)
-        p = self.plant
+        self.model, core = am.build_core(self.cfg)
+        self.core: MuscleLoop = core
+        """The loop now driving the state (one per :class:`Linearization`, made when first asked for)."""
+        self._loops = {core.params.linearization: core}
+        mdl, m = self.model, self.model.mjmodel
         self.dt = self.cfg.dt
-        self.joint_names = p.joint_names
-        self.muscle_names = tuple(f"{j}_{s}" for j in p.joint_names for s in ("flexor", "extensor"))
-        m = p.model
+        if clip is not None and abs(clip.dt - self.dt) > 1e-12 * self.dt:
+            raise LimbctlError(f"clip: sampled every {clip.dt:g} s, the live avatar steps every {self.dt:g} s")
+        self.joint_names = mdl.joint_names
+        self.joint_ids = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in self.joint_names])
+        self.muscle_names = mdl.muscle_names
         self.body_names = tuple(m.body(i).name for i in range(1, m.nbody))
         self.groups = tuple(group_of(j) for j in self.joint_names)
-        self.motions = tuple(shipped_motions()) + (() if motion in shipped_motions() else (motion,))
-        self.motion_id = motion
-        """The entry of :attr:`motions` now playing."""
+        shipped = tuple(shipped_motions())
+        extra = () if motion in shipped or (clip is not None and motion == clip.name) else (motion,)
+        self.clip = clip
+        self.motions = shipped + extra + ((clip.name,) if clip is not None else ())
+        """Every motion the page may pick (its ``motion`` command is checked against these)."""
+        self.motion_labels = tuple(clip.label if clip is not None and x == clip.name else x for x in self.motions)
+        self.playback: ClipPlayback | None = None
+        """The clip's schedule while the clip plays, else None (a motion on the pose FSM)."""
+        self._playback_cache: ClipPlayback | None = None
+        n = mdl.n_c
         self._ghost = mujoco.MjData(m)
-        self._user_cc = np.zeros(p.n_dof)
-        self._user_k = np.zeros(p.n_dof)
-        self._excitation = np.asarray(p.activation, float).copy()
-        self._sat = np.zeros(p.n_dof, bool)
-        self._q_ref = p.q.copy()
-        self._push_end = -1.0
-        self._refresh_reference()
+        self._user_cc = np.zeros(n)
+        self._user_k = np.zeros(n)
+        self._rows = np.empty((CHUNK_MAX, 3, n))
+        self._xfrc = np.zeros((CHUNK_MAX, m.nbody, 6))
+        z = lambda *s: np.zeros((CHUNK_MAX,) + s)  # noqa: E731
+        self._rec = LoopResult(t=z(), q=z(n), qd=z(n), q_ref=z(n), qd_ref=z(n), qdd_ref=z(n), excitation=z(2 * n),
+                               activation=z(2 * n), force=z(2 * n), status=np.zeros(CHUNK_MAX, np.int8),
+                               residual=None, joint_names=mdl.joint_names, muscle_names=mdl.muscle_names,
+                               torque=z(n), saturated=np.zeros((CHUNK_MAX, n), bool),
+                               stiffness_unreachable=np.zeros((CHUNK_MAX, n), bool))
+        self._done = 0  # rows of the record the last step wrote
+        self.motion: Motion | None = None
+        self.reference: MotionReference | None = None
+        self._select(motion)
+        self.reset()
 
     # --- reading -------------------------------------------------------------------
     @property
     def time(self) -> float:
         """Simulated time [s]."""
-        return self.plant.time
+        return self.state.t
+
+    @property
+    def q(self) -> np.ndarray:
+        """Joint angles now [rad]."""
+        return self.state.d.qpos[self.model.qadr]
+
+    @property
+    def activation(self) -> np.ndarray:
+        """Muscle activations now ``(2 n,)`` [-] (flexor ``2i``, extensor ``2i+1``)."""
+        return self.state.muscles.a.reshape(-1)
 
     @property
     def cocontraction(self) -> np.ndarray:
@@ -157,98 +254,181 @@ class LiveAvatar:
 
     @property
     def linearization(self) -> Linearization:
-        return self.controller.linearization
+        return self.core.params.linearization
+
+    @property
+    def compiled(self) -> bool:
+        return self.cfg.compiled
+
+    def q_ref(self) -> np.ndarray:
+        """The reference angles now [rad] (the ghost's pose)."""
+        if self.playback is not None:
+            return self.playback.at(self.state.k)
+        return np.asarray(self.reference(self.time)[0], float)
 
     def deviation_deg(self) -> float:
         """Largest joint deviation from the reference now [deg]."""
-        return math.degrees(float(np.max(np.abs(self.plant.q - self._q_ref))))
+        return math.degrees(float(np.max(np.abs(self.q - self.q_ref()))))
+
+    @property
+    def last(self) -> LoopResult | None:
+        """The periods of the last :meth:`step` (views of a reused buffer; None after :meth:`reset`)."""
+        return self._rec.rows(0, self._done) if self._done else None
+
+    def trace(self) -> tuple[np.ndarray, np.ndarray]:
+        """Times [s] and largest joint deviation from the reference [deg] at the start of each period
+        of the last :meth:`step` (empty after :meth:`reset`)."""
+        r = self.last
+        if r is None:
+            return np.zeros(0), np.zeros(0)
+        return r.t.copy(), np.degrees(np.max(np.abs(r.q - r.q_ref), axis=1))
+
+    def phase(self) -> str:
+        """The FSM's current key pose, or the clip's part (:attr:`ClipPlayback.PHASES`)."""
+        if self.playback is not None:
+            return self.playback.phase(self.state.k)
+        return self.motion.phases[self.reference.phase].name
 
     def frame(self) -> Frame:
         """The instant the page shows (see :class:`Frame`)."""
-        p, m, d = self.plant, self.plant.model, self.plant.data
-        g = self._ghost
+        mdl, d, g = self.model, self.state.d, self._ghost
+        m = mdl.mjmodel
+        q_ref = self.q_ref()
         g.qpos[:] = m.qpos0
-        g.qpos[p.qadr] = self._q_ref
+        g.qpos[mdl.qadr] = q_ref
         mujoco.mj_kinematics(m, g)
+        a = self.activation.copy()
+        last = self.last
+        exc = last.excitation[-1].copy() if last is not None else a.copy()
+        sat = last.saturated[-1].copy() if last is not None else np.zeros(mdl.n_c, bool)
         return Frame(
             t=self.time, qpos=d.qpos.copy(), qpos_ref=g.qpos.copy(),
             body_pose=np.hstack([d.xpos[1:], d.xquat[1:]]), ghost_pose=np.hstack([g.xpos[1:], g.xquat[1:]]),
-            activation=p.activation.copy(), excitation=self._excitation.copy(), error=p.q - self._q_ref,
-            saturated=self._sat.copy(), phase=self.motion.phases[self.reference.phase].name,
-            pushing=self.time < self._push_end - 1e-12)
+            activation=a, excitation=exc, error=self.q - q_ref, saturated=sat, phase=self.phase(),
+            pushing=self._push is not None and self.state.k < self._push[2])
 
     # --- stepping ------------------------------------------------------------------
     def step(self, n_periods: int = 1) -> None:
-        """Advance ``n_periods`` control periods (:meth:`limbctl.simulation.simulate`'s loop body).
+        """Advance ``n_periods`` control periods on the core loop: one
+        :meth:`~limbctl.control.law.MuscleLoop.advance` per chunk of reference rows (a motion's chunk
+        ends where its FSM could change phase; a clip's is the whole step), pushes as ``xfrc`` rows.
 
-        Raises :class:`limbctl.errors.SimulationDiverged` (from the plant's state check);
+        Raises :class:`limbctl.errors.SimulationDiverged` (time and state, from the loop's state check);
         the state is then unusable until :meth:`reset`.
         """
-        p, c, dt = self.plant, self.controller, self.dt
-        for _ in range(int(n_periods)):
-            t = p.time
-            if self.loop:
-                self._maybe_loop(t)
-            ref = self.reference
-            ref.update(t, p.q)
+        n = int(n_periods)
+        done = 0  # rows of the record this step has written (restarted every CHUNK_MAX)
+        while n > 0:
+            if done == CHUNK_MAX:
+                done = 0
+            k = self.state.k
+            rows = self._reference_rows(k, min(n, CHUNK_MAX - done))
+            m = rows.shape[0]
             self._apply_stiffness()
-            q_r, qd_r, qdd_r = ref(t)
-            self._q_ref = np.asarray(q_r, float)
-            out = c.update(p, q_r, qd_r, qdd_r)
-            self._excitation, self._sat = out.excitation, out.saturated
-            p.step(out.excitation, dt)
-            if p.pushes and p.time >= self._push_end - 1e-12:
-                p.pushes = ()
-                p.data.xfrc_applied[:] = 0.0
+            xf = None
+            if self._push is not None:
+                bid, f, k1 = self._push
+                xf = self._xfrc[:m]
+                xf[:] = 0.0
+                xf[:max(0, min(k1 - k, m)), bid, :3] = f
+            self.core.advance(self.state, rows, xfrc=xf, compiled=self.compiled, out=self._rec.rows(done, done + m),
+                              check=self.playback is not None)  # a motion's rows: between poses load_motion checked
+            if self._push is not None and self.state.k >= self._push[2]:
+                self._push = None
+            done += m
+            n -= m
+            self._done = done
 
     def push(self, body: str, force_N, duration_s: float) -> None:
-        """A force [N] (world frame, ``(3,)``) on ``body`` from now for ``duration_s`` [s] (whole periods)."""
+        """A force [N] (world frame, ``(3,)``) on ``body``'s centre of mass from now for ``duration_s``
+        [s] (whole periods, at least one)."""
         if body not in self.body_names:
             raise LimbctlError(f"body must be one of {', '.join(self.body_names)}; got {body!r}")
         f = np.asarray(force_N, float).reshape(3)
-        t0 = round(self.time / self.dt) * self.dt
         n = max(1, int(round(duration_s / self.dt)))
-        self.plant.pushes = (Perturbation(Kind.PUSH, t0, n * self.dt, body=body, force=tuple(f.tolist())),)
-        self._push_end = t0 + n * self.dt
+        self._push = (self.body_names.index(body) + 1, f, self.state.k + n)
 
     def set_cocontraction(self, group: Group, level: float) -> None:
         """Co-contraction [-] of the joints in ``group``: the activation of each pair's less active muscle."""
         self._user_cc[self._mask(group)] = level
-        self.controller.cocontraction[:] = self._user_cc
+        self.state.cocontraction[:] = self._user_cc
 
     def set_stiffness(self, group: Group, k: float) -> None:
         """Target joint stiffness [N m/rad] of the joints in ``group`` (0: off); overrides co-contraction."""
         self._user_k[self._mask(group)] = k
+        self._apply_stiffness()
 
     def set_linearization(self, mode: Linearization) -> None:
-        """Where the controller inverts the muscles (:class:`limbctl.control.controller.Linearization`)."""
-        self.controller.linearization = mode
-        self.controller.planned_anchors = None
+        """Where the law inverts the muscles (:class:`limbctl.control.controller.Linearization`); the
+        planned short-range state starts again from the muscles' own."""
+        if not isinstance(mode, Linearization):
+            raise LimbctlError(f"linearization must be one of {[x.value for x in Linearization]}; got {mode!r}")
+        if mode not in self._loops:
+            self._loops[mode] = MuscleLoop(self.model, replace(self.core.params, linearization=mode))
+        self.core = self._loops[mode]
+        self.state.muscles.la_planned = None
 
     def set_motion(self, name: str) -> None:
-        """Switch to motion ``name`` (one of :attr:`motions`), from the current pose."""
+        """Switch to motion ``name`` (one of :attr:`motions`, the clip too), from the current pose."""
         if name not in self.motions:
             raise LimbctlError(f"motion must be one of {', '.join(self.motions)}; got {name!r}")
-        self.motion = load_motion(name, self.plant.joint_names, self.plant.joint_range)
-        self.motion_id = name
-        self.reference = MotionReference(self.motion)
-        self._restart_reference(self.plant.q.copy())
+        self._select(name)
+        if self.playback is not None:  # the blend in starts at the current pose and joint rates
+            self.playback.restart(self.state.k, self.q.copy(), self.state.d.qvel[self.model.dadr].copy())
+        else:
+            self._restart_reference(self.q.copy())
 
     def reset(self) -> None:
-        """The motion's start pose at rest, held; time 0; pushes, PID integral cleared."""
-        p = self.plant
-        p.pushes = ()
-        self._push_end = -1.0
-        p.reset(self.motion.start)
-        p.data.xfrc_applied[:] = 0.0
-        p.set_activation(holding_activation(p, self._user_cc))
-        self.controller.reset()
-        self.reference = MotionReference(self.motion)
-        self._excitation = p.activation.copy()
-        self._sat[:] = False
-        self._refresh_reference()
+        """The motion's (or clip's) start pose at rest, held; time 0; pushes, PID integral cleared."""
+        self._push = None
+        self._done = 0
+        start = self.clip.q[0] if self.playback is not None else self.motion.start
+        self.state = self.core.start(q0=start, hold_start=False)
+        st = self.state
+        st.muscles.a[:] = hold_pairs(self.model, st.d, st.muscles, self._user_cc).reshape(-1, 2)
+        st.cocontraction[:] = self._user_cc
+        if self.playback is not None:
+            self.playback.restart(0, start)
+        else:
+            self.reference = MotionReference(self.motion)
+        self._apply_stiffness()
 
     # --- internals -----------------------------------------------------------------
+    def _select(self, name: str) -> None:
+        if self.clip is not None and name == self.clip.name:
+            if self._playback_cache is None:
+                c = self.clip
+                self._playback_cache = ClipPlayback(c.q, c.qd, c.qdd, self.dt, self.model.joint_range, loop=self.loop)
+            self.motion, self.reference, self.playback = None, None, self._playback_cache
+        else:
+            mdl = self.model
+            self.motion = load_motion(name, mdl.joint_names, mdl.joint_range, self.dt)  # times in whole periods
+            self.reference = MotionReference(self.motion)
+            self.playback = None
+        self.motion_id = name
+        """The entry of :attr:`motions` now playing."""
+
+    def _reference_rows(self, k: int, n_max: int) -> np.ndarray:
+        """Reference rows for periods ``k ..``, at most ``n_max``, as :func:`limbctl.kernels.simulate_skeleton`
+        builds them: a clip's schedule, or the FSM asked at ``t_k`` and its segment up to the first period
+        where it could change phase."""
+        if self.playback is not None:
+            return self.playback.rows(k, n_max, self._rows)
+        dt = self.dt
+        t = k * dt
+        if self.loop:
+            self._maybe_loop(t)
+        ref = self.reference
+        ref.update(t, self.q)
+        p = self.motion.phases[ref.phase]
+        ready = ref.t_phase + p.move + p.hold  # next_phase cannot move on before this time
+        if p.next == END:
+            ready = ready + LOOP_PAUSE if self.loop else math.inf
+        k_end = k + n_max if math.isinf(ready) else min(max(int(math.ceil(ready / dt - 1e-9)), k + 1), k + n_max)
+        rows = self._rows[:k_end - k]
+        segment_rows(ref.seg_start, p.target, p.move, ref.t_phase, k, k_end, dt, rows)
+        return rows
+
     def _mask(self, group: Group) -> np.ndarray:
         if not isinstance(group, Group):
             raise LimbctlError(f"group must be one of {[g.value for g in Group]}; got {group!r}")
@@ -257,23 +437,19 @@ class LiveAvatar:
         return np.array([g is group for g in self.groups])
 
     def _apply_stiffness(self) -> None:
-        motion_k = self.reference.stiffness
+        motion_k = self.reference.stiffness if self.reference is not None else None
         k = self._user_k if motion_k is None else np.where(self._user_k > 0, self._user_k, motion_k)
-        self.controller.stiffness[:] = k
-
-    def _refresh_reference(self) -> None:
-        self._q_ref = np.asarray(self.reference(self.time)[0], float)
+        self.state.stiffness[:] = k
 
     def _restart_reference(self, start: np.ndarray) -> None:
         ref, t = self.reference, self.time
         ref.phase, ref.t_phase, ref.seg_start = 0, t, np.asarray(start, float).copy()
         ref.history = [(t, 0)]
-        self._refresh_reference()
 
     def _maybe_loop(self, t: float) -> None:
         ref, mo = self.reference, self.motion
         ph = mo.phases[ref.phase]
-        if ph.next == -1 and t - ref.t_phase >= ph.move + ph.hold + LOOP_PAUSE:
+        if ph.next == END and t - ref.t_phase >= ph.move + ph.hold + LOOP_PAUSE - 1e-9:
             self.reference = MotionReference(mo)
             self._restart_reference(ph.target)
 
@@ -331,7 +507,7 @@ def body_poses(model: mujoco.MjModel, qpos: np.ndarray) -> np.ndarray:
 
 def describe(live: LiveAvatar) -> dict:
     """:func:`describe_model` of the live avatar, with its joints, muscles, groups and motions."""
-    return {"type": "scene", **describe_model(live.plant.model, live.plant.joint_ids),
+    return {"type": "scene", **describe_model(live.model.mjmodel, live.joint_ids),
             "joints": list(live.joint_names), "muscles": list(live.muscle_names),
             "groups": [g.value for g in live.groups], "motions": list(live.motions),
-            "motion": live.motion_id, "dt": live.dt}
+            "motion_labels": list(live.motion_labels), "motion": live.motion_id, "dt": live.dt}

@@ -47,6 +47,9 @@ within this of its level before the push [deg]."""
 RECOVERY_WINDOW = 5.0
 """How long after a push its recovery is watched for [s]."""
 
+WATCH_PERIODS = 5
+"""A push's deviation and recovery are watched every this many control periods [-] (5 ms at 1 ms)."""
+
 SLOW_CLIENT_BYTES = 256 * 1024
 """A page whose socket holds more than this unsent [B] skips frames until it drains."""
 
@@ -284,14 +287,12 @@ class Runner:
 
     def _advance(self, n: int) -> None:
         lv = self.live
-        sub = 5
         try:
-            k = 0
-            while k < n:
-                m = min(sub, n - k)
-                lv.step(m)
-                k += m
-                self._watch(lv.time, lv.deviation_deg())
+            lv.step(n)  # one call: the core loop advances a whole chunk at once
+            t, dev = lv.trace()  # the deviation at the start of each period, watched every WATCH_PERIODS
+            for i in range(WATCH_PERIODS, t.size, WATCH_PERIODS):
+                self._watch(float(t[i]), float(dev[i]))
+            self._watch(lv.time, lv.deviation_deg())
         except (SimulationDiverged, LimbctlError) as exc:
             lv.reset()
             self._anchor()

@@ -57,7 +57,7 @@ function setup(m) {
     items.forEach((v, i) => { const o = document.createElement("option"); o.value = v;
       o.textContent = labels ? labels[i] : v; sel.appendChild(o); });
   };
-  fill($("motion"), m.motions);
+  fill($("motion"), m.motions, m.motion_labels); // a clip shows as "clip: FILE.bvh"
   fill($("push-body"), m.bodies);
   fill($("plot-joint"), m.joints.map((_, i) => i), m.joints);
   $("push-body").value = m.bodies.includes("hand_r") ? "hand_r" : m.bodies[0];
