@@ -229,3 +229,46 @@ def test_animate_html_replays_without_a_server(context, tmp_path):
     assert drawn_fraction(img) > 0.05
     assert pg.errors == []
     pg.page.close()
+
+
+# --- serve --bvh: a clip in the motion picker ------------------------------------------------------
+@pytest.fixture(scope="module")
+def clip_server(tmp_path_factory):
+    from test_serve import write_clip
+
+    from limbctl.serve.live import LiveAvatar, load_clip
+    from limbctl.serve.server import LiveServer
+
+    clip = load_clip(str(write_clip(tmp_path_factory.mktemp("clip") / "sines.bvh")))
+    srv = LiveServer(LiveAvatar("wave", clip=clip), port=0).start_background()
+    yield srv
+    srv.stop_background()
+
+
+def test_a_bvh_clip_is_in_the_picker_and_the_avatar_follows_it(clip_server, context):
+    lv = clip_server.runner.live
+    name = lv.clip.name
+    pg = Page(context, clip_server.url)
+    pg.page.wait_for_function("window.limbctl && window.limbctl.frames > 0", timeout=20000)
+    options = pg.page.eval_on_selector_all("#motion option", "os => os.map(o => [o.value, o.textContent])")
+    assert options == [["star", "star"], ["throw", "throw"], ["wave", "wave"], [name, "clip: sines.bvh"]]
+    pg.page.click("#play")
+    pg.page.wait_for_timeout(500)  # mid-raise of the wave: the clip starts from a moving arm
+    pg.page.select_option("#motion", name)
+    assert wait_until(lambda: server_stats(clip_server)["motion"] == name)
+    samples = []
+
+    def sample(live):  # on the simulation thread: where the clip is, and the deviation from it
+        samples.append((live.playback.clip_row(live.state.k), live.deviation_deg()))
+
+    # through the 1 s blend in and 2 s of the clip (timeout: a loaded machine runs slower than real time)
+    assert wait_until(lambda: clip_server.runner.call(sample) or (samples and samples[-1][0] >= 2000), timeout=30)
+    on_clip = [d for j, d in samples if j >= 500]  # settled: 0.5 s into the clip
+    assert len(on_clip) >= 5
+    # the muscles follow the clip's retargeted reference (measured 0.05 deg without a browser, test_serve)
+    assert max(on_clip) < 0.5, on_clip
+    assert pg.page.evaluate("window.limbctl.lastFrame.err") < 0.5  # what the page's readout shows
+    pg.page.select_option("#motion", "throw")  # and back to a shipped motion
+    assert wait_until(lambda: server_stats(clip_server)["motion"] == "throw")
+    assert pg.errors == []
+    pg.page.close()

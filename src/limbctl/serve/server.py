@@ -203,7 +203,8 @@ class Runner:
                         self.stats.lag_drops += 1
                     self._anchor()
                     behind = dt
-                n = min(int(behind / dt + 1e-6), max(1, int(self.period * self.speed / dt)))
+                # at most two frames' worth per frame: a backlog is caught up within a few frames
+                n = min(int(behind / dt + 1e-6), max(1, int(2 * self.period * self.speed / dt)))
                 if n > 0:
                     self._advance(n)
             now = time.perf_counter()
@@ -215,9 +216,9 @@ class Runner:
                 next_frame += self.period
                 if next_frame < now:
                     next_frame = now + self.period
+            # asleep until the next frame (or a command): the core loop then steps the frame's periods
+            # in one call, whose fixed cost (~0.1-0.3 ms) a wake every few periods would pay again and again
             wait = next_frame - time.perf_counter()
-            if self.playing:
-                wait = min(wait, dt * 2)
             self._wake.wait(max(0.0, wait))
             self._wake.clear()
 
