@@ -57,8 +57,8 @@ class ClipPlayback:
     Parameters
     ----------
     q, qd, qdd : ndarray ``(N+1, n)``
-        The clip at ``t_k = k dt``, ``k = 0 .. N`` [rad, rad/s, rad/s^2] (:class:`~limbctl.reference.retarget.ReferenceSamples`
-        in the model's joint order).
+        The clip at ``t_k = k dt``, ``k = 0 .. N`` [rad, rad/s, rad/s^2]
+        (:class:`~limbctl.reference.retarget.ReferenceSamples` in the model's joint order).
     dt : float
         Control period [s].
     joint_range : ndarray ``(n, 2)``

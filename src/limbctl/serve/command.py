@@ -27,9 +27,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "and the clip")
     sp.add_argument("--bvh", default=None, metavar="FILE",
                     help="a BVH motion-capture clip, retargeted onto the avatar as `limbctl track` does (any channel "
-                         "order, length unit and frame time) and played live as the reference: tracked by the muscles, "
-                         "pushable, looped (a 1 s blend from its end back to its start), its retargeted pose the ghost; "
-                         "it appears in the motion picker beside the shipped motions")
+                         "order, length unit and frame time) and played live as the reference: tracked by the "
+                         "muscles, pushable, looped (a 1 s blend from its end back to its start), its retargeted "
+                         "pose the ghost; it appears in the motion picker beside the shipped motions")
     sp.add_argument("--skeleton", default=None, metavar="NAME|MAP.toml",
                     help="with --bvh: the skeleton map, limbctl, cmu, mixamo, rigify or a map TOML file (default: "
                          "detected from the clip's joint names)")

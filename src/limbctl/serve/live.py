@@ -88,7 +88,8 @@ class Frame:
     error : (n_dof,) tracking error ``q - q_ref`` [rad].
     saturated : (n_dof,) bool: an excitation was clipped in the last period.
     phase : str
-        The FSM's current key pose.
+        The FSM's current key pose, or the part of a clip's schedule
+        (:attr:`limbctl.reference.playback.ClipPlayback.PHASES`).
     pushing : bool
         A push acts now.
     """
