@@ -47,6 +47,9 @@ within this of its level before the push [deg]."""
 RECOVERY_WINDOW = 5.0
 """How long after a push its recovery is watched for [s]."""
 
+WATCH_PERIODS = 5
+"""A push's deviation and recovery are watched every this many control periods [-] (5 ms at 1 ms)."""
+
 SLOW_CLIENT_BYTES = 256 * 1024
 """A page whose socket holds more than this unsent [B] skips frames until it drains."""
 
@@ -200,7 +203,8 @@ class Runner:
                         self.stats.lag_drops += 1
                     self._anchor()
                     behind = dt
-                n = min(int(behind / dt + 1e-6), max(1, int(self.period * self.speed / dt)))
+                # at most two frames' worth per frame: a backlog is caught up within a few frames
+                n = min(int(behind / dt + 1e-6), max(1, int(2 * self.period * self.speed / dt)))
                 if n > 0:
                     self._advance(n)
             now = time.perf_counter()
@@ -212,9 +216,9 @@ class Runner:
                 next_frame += self.period
                 if next_frame < now:
                     next_frame = now + self.period
+            # asleep until the next frame (or a command): the core loop then steps the frame's periods
+            # in one call, whose fixed cost (~0.1-0.3 ms) a wake every few periods would pay again and again
             wait = next_frame - time.perf_counter()
-            if self.playing:
-                wait = min(wait, dt * 2)
             self._wake.wait(max(0.0, wait))
             self._wake.clear()
 
@@ -284,14 +288,12 @@ class Runner:
 
     def _advance(self, n: int) -> None:
         lv = self.live
-        sub = 5
         try:
-            k = 0
-            while k < n:
-                m = min(sub, n - k)
-                lv.step(m)
-                k += m
-                self._watch(lv.time, lv.deviation_deg())
+            lv.step(n)  # one call: the core loop advances a whole chunk at once
+            t, dev = lv.trace()  # the deviation at the start of each period, watched every WATCH_PERIODS
+            for i in range(WATCH_PERIODS, t.size, WATCH_PERIODS):
+                self._watch(float(t[i]), float(dev[i]))
+            self._watch(lv.time, lv.deviation_deg())
         except (SimulationDiverged, LimbctlError) as exc:
             lv.reset()
             self._anchor()
