@@ -421,6 +421,7 @@ class LiveModel:
         until :meth:`reset`.
         """
         n = int(n_periods)
+        self._trace = []
         while n > 0:
             if self._kp >= self._n_pass:
                 if not self.loop:
@@ -432,8 +433,16 @@ class LiveModel:
             chunk = self.mloop.advance(self.state, rows, xfrc=self._push_rows(c), compiled=True, check=False)
             self._excitation = chunk.excitation[-1].copy()
             self._status = int(chunk.status[-1])
+            self._trace.append((chunk.t, np.degrees(np.max(np.abs(chunk.q - chunk.q_ref), axis=1))))
             self._kp += c
             n -= c
+
+    def trace(self) -> tuple[np.ndarray, np.ndarray]:
+        """Times [s] and largest controlled joint deviation from the reference [deg] at the start of each
+        period of the last :meth:`step` (empty after :meth:`reset`), as :meth:`LiveAvatar.trace`."""
+        if not self._trace:
+            return np.zeros(0), np.zeros(0)
+        return np.concatenate([t for t, _ in self._trace]), np.concatenate([d for _, d in self._trace])
 
     def _push_rows(self, n: int):
         k0, k1 = self.state.k, self.state.k + n
@@ -486,6 +495,7 @@ class LiveModel:
         self._push_body, self._push_force = 0, np.zeros(3)
         self._excitation = self.state.d.act[self.model.act_adr].copy()
         self._status = int(ST_EXACT)
+        self._trace = []
 
     # --- the scene -------------------------------------------------------------------
     def describe(self) -> dict:
