@@ -3,7 +3,7 @@
 The ``mujoco`` Python package ships its C library. Importing this module
 loads that library into LLVM's symbol table (the very file ``mujoco`` has
 loaded, so the same code and state), and declares ``mj_step1``,
-``mj_step2`` and ``mj_mulM`` as Numba external functions:
+``mj_step2``, ``mj_mulM`` and the position stages below as Numba external functions:
 ``@njit`` code calls them by name with the raw ``MjModel``/``MjData``
 addresses (``model._address``, ``data._address``), so a whole control loop
 runs without returning to Python, and stays cacheable (the calls are
@@ -45,3 +45,15 @@ mj_step2 = types.ExternalFunction("mj_step2", _MODEL_DATA)
 """``mj_step2(m, d)``: forces, acceleration and integration."""
 mj_mulM = types.ExternalFunction("mj_mulM", types.void(types.uint64, types.uint64, types.uint64, types.uint64))
 """``mj_mulM(m, d, res, vec)``: ``res = M vec`` (addresses of ``nv`` doubles)."""
+mj_kinematics = types.ExternalFunction("mj_kinematics", _MODEL_DATA)
+"""``mj_kinematics(m, d)``: body, site and geom poses from ``qpos``."""
+mj_comPos = types.ExternalFunction("mj_comPos", _MODEL_DATA)
+"""``mj_comPos(m, d)``: centres of mass and ``cdof`` (what ``mj_jac`` reads)."""
+mj_tendon = types.ExternalFunction("mj_tendon", _MODEL_DATA)
+"""``mj_tendon(m, d)``: tendon lengths and Jacobians (wrapping included)."""
+mj_transmission = types.ExternalFunction("mj_transmission", _MODEL_DATA)
+"""``mj_transmission(m, d)``: ``actuator_length`` and the sparse ``actuator_moment``.
+
+These four are the part of ``mj_fwdPosition`` that actuator lengths and moment arms depend on
+(MuJoCo's pipeline order); :func:`limbctl.plants.mujoco_model.stiffness_rows` calls them on a
+scratch ``MjData`` at a perturbed pose."""

@@ -82,7 +82,9 @@ from limbctl.plants.mujoco_model import (
     evaluate,
     excitation_for,
     muscle_terms,
+    stiffness_rows,
 )
+from limbctl.control.qp import work_size
 
 class PeriodStatus(enum.IntEnum):
     """What a period's record ``status`` says (int8 in :class:`LoopResult`)."""
@@ -212,13 +214,122 @@ class LawWork:
         """``(vfull, Mv, slope, curv2, tau, R, G, Fp, A, b, lo, hi, a_now, r, e, work, v)``; ``work`` is the
         allocation's (:func:`limbctl.control.allocation.make_work`), whose multipliers warm-start the next
         period's solve: cleared at the start of each run."""
+        m = model.mjmodel
+        self.d2 = mujoco.MjData(m)
+        """Scratch state of the stiffness rows' moved poses (:func:`~limbctl.plants.mujoco_model.stiffness_rows`)."""
+        d2 = self.d2
+        dep_qpos = np.where(model.dep_master >= 0, m.jnt_qposadr[m.dof_jntid], 0).astype(np.int64)
+        self.stiff = (d2._address, d2.qpos, d2.actuator_length, d2.actuator_moment, d2.moment_rownnz,
+                      d2.moment_rowadr, d2.moment_colind, dep_qpos, model.dep_qpos0, z(nv), z(nv), z(nu), z(nu), z(nu),
+                      z((n_c, nu)), z(n_c), z(2 * n_c * (nu + n_c)), z(2 * n_c), z(2 * n_c), z(nu + n_c), z(nu + n_c),
+                      z(nu + n_c), z(nu + n_c))
+        """``(da2, qpos2, alen2, moment2, rownnz2, rowadr2, colind2, dep_qpos, dep_qpos0, slope2, curv2, V2, G2,
+        Fp2, krow, k0, Ab, bb, rb, xb, wb, lob, hib)``: :func:`stiffness_rows`' scratch and the
+        stiffness-augmented problem (:func:`_stiffness_allocation`); :func:`law_period` takes them with ``(kt, unreach, work_k)`` appended."""
+        self.unreach = np.zeros(n_c, np.bool_)
+        """The period's per-DOF flag: the target stiffness was not met."""
+
+
+def stiffness_work(n_c: int, nu: int) -> np.ndarray:
+    """A zeroed warm start of the stiffness-augmented allocation (:func:`law_period`): the allocation's
+    ``work`` for ``2 n_c`` rows and ``nu + n_c`` unknowns, and one slot more holding the row count of
+    the last solve."""
+    return np.zeros(work_size(2 * n_c, nu + n_c) + 1)
+
+
+STIFFNESS_RTOL = 1e-6
+"""A target joint stiffness counts as met within this fraction of it [-] ..."""
+STIFFNESS_ATOL = 1e-4
+"""... plus this much [N m/rad]."""
+STIFFNESS_WEIGHT = 1e4
+"""Weight ``rho`` of a stiffness miss ``s`` in the augmented allocation's cost ``sum w a'^2 + rho s^2``
+[(N m/rad)^-2, with ``w`` of order 1]. A reachable target is missed by about ``w a' / (rho dK/da')``:
+~1e-5 N m/rad on MyoSuite's elbow, inside :data:`STIFFNESS_ATOL`. Much larger weights make the
+solver's Newton systems ill-conditioned (1e6-1e8 left the torque residual at 1e-6-1e-3 N m on the
+elbow, flagged infeasible); 1e4 keeps it at the solver's tolerance (~1e-8 N m)."""
 
 
 @njit(cache=True, inline="always")
-def law_period(ma, da, MD, D, W, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, h, n_sub, dt):
+def _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_k):
+    """The allocation with stiffness targets (:func:`law_period`), one static optimization over the
+    activations and one miss ``s_c`` per targeted DOF::
+
+        min  sum w_j a'_j^2 + rho sum_c s_c^2   s.t.  A a' = b,  k0_c + krow_c . a' - s_c = kt_c,  lo <= a' <= hi
+
+    (``rho`` = :data:`STIFFNESS_WEIGHT`; ``s_c`` bounded by the largest miss the box allows, so the
+    solver's tolerance stays that of the torques). The torque equality is kept exactly whenever it is
+    reachable at all, and a target out of reach is approached as closely as the box allows (the
+    stiffness moves toward it over the next periods); ``unreach`` flags a miss beyond
+    :data:`STIFFNESS_RTOL` and :data:`STIFFNESS_ATOL`. Returns the allocation status; ``r`` the torque residual."""
+    (controlled, cq, dof_ctl, dep_master, dep_master_dof, dep_mq, dep_mq0, dep_poly, damping, e_lo, e_hi,
+     tau_a, tau_d, smooth, act_adr, act_lim, act_lo, act_hi, lr, acc0, gainprm, biasprm) = MD
+    (da2, qpos2, alen2, moment2, rownnz2, rowadr2, colind2, dep_qpos, dep_qpos0, slope2, curv2, V2, G2, Fp2, krow,
+     k0, Ab, bb, rb, xb, wb, lob, hib, kt, unreach, work_k) = S
+    n_c, nu = A.shape
+    stiffness_rows(ma, da2, qpos, qvel, qpos2, alen2, moment2, rownnz2, rowadr2, colind2, cq, dof_ctl, dep_master,
+                   dep_qpos, dep_qpos0, dep_mq, dep_mq0, dep_poly, lr, acc0, gainprm, biasprm, kt, slope2, curv2,
+                   V2, G2, Fp2, krow, k0)
+    n_row = n_c + n_k
+    m = nu + n_k
+    Ak = Ab[:n_row * m].reshape((n_row, m))
+    bk, rk, xk, wk, lok, hik = bb[:n_row], rb[:n_row], xb[:m], wb[:m], lob[:m], hib[:m]
+    for c in range(n_c):
+        for j in range(nu):
+            Ak[c, j] = A[c, j]
+        for j in range(nu, m):
+            Ak[c, j] = 0.0
+        bk[c] = b[c]
+    for j in range(nu):
+        xk[j], wk[j], lok[j], hik[j] = x[j], w[j], lo[j], hi[j]
+    i = n_c
+    for c in range(n_c):
+        if kt[c] > 0.0:
+            k = k0[c]
+            span = abs(kt[c] - k0[c]) + 1.0
+            for j in range(nu):
+                Ak[i, j] = krow[c, j]
+                k += krow[c, j] * x[j]
+                span += abs(krow[c, j]) * max(abs(lo[j]), abs(hi[j]))
+            for j in range(nu, m):
+                Ak[i, j] = 0.0
+            js = nu + i - n_c
+            Ak[i, js] = -1.0
+            bk[i] = kt[c] - k0[c]
+            wk[js] = STIFFNESS_WEIGHT
+            lok[js], hik[js] = -span, span
+            xk[js] = min(max(k - kt[c], -span), span)
+            i += 1
+    last = work_k.shape[0] - 1
+    if work_k[last] != n_row:  # the last solve's multipliers are of another problem: start cold
+        work_k[0] = work_k[4] = work_k[5] = 0.0
+        work_k[last] = n_row
+    status = static_optimization(Ak, bk, lok, hik, wk, xk, rk, work_k)
+    for j in range(nu):
+        x[j] = xk[j]
+    for c in range(n_c):
+        r[c] = rk[c]
+        if kt[c] > 0.0:
+            k = k0[c]
+            for j in range(nu):
+                k += krow[c, j] * x[j]
+            unreach[c] = abs(k - kt[c]) > STIFFNESS_RTOL * kt[c] + STIFFNESS_ATOL
+    return status
+
+
+@njit(cache=True, inline="always")
+def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, h, n_sub, dt):
     """One period of the law at the current state (``mj_step1`` has run): excitations into ``ctrl``.
 
-    ``MD``: :func:`model_tuple`; ``D``: :func:`data_tuple`; ``W``: :attr:`LawWork.arrays`.
+    ``MD``: :func:`model_tuple`; ``D``: :func:`data_tuple`; ``W``: :attr:`LawWork.arrays`; ``S``:
+    :attr:`LawWork.stiff` and ``(kt, unreach, work_k)``: the target joint stiffness ``kt`` ``(n_c,)``
+    [N m/rad] (0: off), the per-DOF flag ``unreach`` ``(n_c,)`` out (bool; the target was not met),
+    and the augmented allocation's warm start ``work_k`` (:func:`stiffness_work`).
+
+    A DOF with ``kt > 0`` adds the row ``k0_c + krow_c . a' = kt_c`` (:func:`stiffness_rows`: the
+    stiffness is affine in ``a'``) to the torque equality, with a heavily weighted miss
+    (:func:`_stiffness_allocation`): the static optimization spends the torque's null space in the
+    box on it, the torque keeping priority; a DOF whose stiffness misses its target by more than
+    :data:`STIFFNESS_RTOL` (relative) plus :data:`STIFFNESS_ATOL` is flagged in ``unreach``.
     ``x`` ``(nu,)``: next activations, warm start in and solution out; ``w`` ``(nu,)``: weights;
     ``qr, qdr, qddr`` ``(n_c,)``: the reference; ``z`` ``(n_c,)``: PID integrals, updated in place.
     Returns the allocation status (:data:`ST_EXACT`, ...). After the call, ``W``'s ``e`` holds the
@@ -247,7 +358,16 @@ def law_period(ma, da, MD, D, W, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, h, 
         b[c] = s
     for j in range(nu):  # a warm start outside today's box is moved into it
         x[j] = min(max(x[j], lo[j]), hi[j])
-    status = static_optimization(A, b, lo, hi, w, x, r, work)
+    kt, unreach = S[23], S[24]
+    n_k = 0
+    for c in range(n_c):
+        unreach[c] = False
+        if kt[c] > 0.0:
+            n_k += 1
+    if n_k == 0:
+        status = static_optimization(A, b, lo, hi, w, x, r, work)
+    else:
+        status = _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_k)
     excitation_for(x, a_now, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, act_lim, act_lo, act_hi, e)
     for j in range(nu):
         ctrl[j] = e[j]
@@ -268,14 +388,15 @@ def _finite_state(qpos, qvel, act):
 
 
 @njit(cache=True)
-def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt, k0, k1, k_last,
-                rec_q, rec_qd, rec_e, rec_a, rec_f, rec_status, rec_resid, xfrc_applied, xfrc, qfrc_applied, qfrc):
+def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt, k0, k1, k_last,
+                rec_q, rec_qd, rec_e, rec_a, rec_f, rec_status, rec_resid, rec_unreach, xfrc_applied, xfrc,
+                qfrc_applied, qfrc):
     """Periods ``k0 .. k1-1`` of the law and the model, compiled: :func:`law_period`, then ``n_sub``
     times ``mj_step2``/``mj_step1`` (by symbol; ``mj_step1`` is current on entry and exit).
 
     ``ref`` ``(N+1, 3, n_c)``: ``q*, qd*, qdd*`` per period. Row ``k`` of each record is the state at
     ``t_k = k dt`` and what the law chose there (``rec_f``: the muscle forces ``F_p + G a`` at ``t_k``);
-    the instant ``k_last`` is recorded but not stepped. ``xfrc`` ``(N, nbody, 6)`` / ``qfrc`` ``(N, nv)``:
+    ``rec_unreach``: :func:`law_period`'s ``unreach`` per row); the instant ``k_last`` is recorded but not stepped. ``xfrc`` ``(N, nbody, 6)`` / ``qfrc`` ``(N, nv)``:
     the applied body wrenches [N, N m] / generalized forces written to ``xfrc_applied`` / ``qfrc_applied``
     for period ``k`` (an array with no rows: left as they are). Returns -1, or the period after which the
     state stopped being finite (or passed ``mjMAXVAL``).
@@ -291,9 +412,13 @@ def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt
          b(D[11]))
     W = (b(W[0]), b(W[1]), b(W[2]), b(W[3]), b(W[4]), b(W[5]), b(W[6]), b(W[7]), b(W[8]), b(W[9]), b(W[10]),
          b(W[11]), b(W[12]), b(W[13]), b(W[14]), b(W[15]), b(W[16]))
+    S = (S[0], b(S[1]), b(S[2]), b(S[3]), b(S[4]), b(S[5]), b(S[6]), b(S[7]), b(S[8]), b(S[9]), b(S[10]),
+         b(S[11]), b(S[12]), b(S[13]), b(S[14]), b(S[15]), b(S[16]), b(S[17]), b(S[18]), b(S[19]), b(S[20]),
+         b(S[21]), b(S[22]), b(S[23]), b(S[24]), b(S[25]))
     x, w, ref, z = b(x), b(w), b(ref), b(z)
     rec_q, rec_qd, rec_e, rec_a, rec_f = b(rec_q), b(rec_qd), b(rec_e), b(rec_a), b(rec_f)
-    rec_status, rec_resid = b(rec_status), b(rec_resid)
+    rec_status, rec_resid, rec_unreach = b(rec_status), b(rec_resid), b(rec_unreach)
+    unreach = S[24]
     xfrc_applied, xfrc, qfrc_applied, qfrc = b(xfrc_applied), b(xfrc), b(qfrc_applied), b(qfrc)
     controlled, cq = MD[0], MD[1]
     qpos, qvel, act = D[0], D[1], D[2]
@@ -304,8 +429,8 @@ def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt
         for c in range(n_c):
             rec_q[k, c] = qpos[cq[c]]
             rec_qd[k, c] = qvel[controlled[c]]
-        st = law_period(ma, da, MD, D, W, x, w, ref[k, 0], ref[k, 1], ref[k, 2], kp, kd, ki, z, damp_h, h, n_sub,
-                        dt)
+        st = law_period(ma, da, MD, D, W, S, x, w, ref[k, 0], ref[k, 1], ref[k, 2], kp, kd, ki, z, damp_h, h,
+                        n_sub, dt)
         rec_status[k] = st
         for j in range(nu):
             rec_e[k, j] = e[j]
@@ -313,6 +438,7 @@ def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt
             rec_f[k, j] = Fp[j] + G[j] * a_now[j]
         for c in range(n_c):
             rec_resid[k, c] = r[c]
+            rec_unreach[k, c] = unreach[c]
         if k == k_last:
             break
         if xfrc.shape[0] > 0:
@@ -490,7 +616,7 @@ class LoopResult:
     saturated: np.ndarray | None = None
     """Hill pairs: ``(N+1, n_c)`` bool, an excitation of the joint's pair was clipped."""
     stiffness_unreachable: np.ndarray | None = None
-    """Hill pairs: ``(N+1, n_c)`` bool, the joint's target stiffness was out of reach."""
+    """``(N+1, n_c)`` bool: the joint's target stiffness (:attr:`LoopState.stiffness`) was out of reach."""
 
     _ROWS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
              "residual", "torque", "saturated", "stiffness_unreachable")
@@ -547,10 +673,17 @@ class LoopState:
     muscles : PairState or None
         Hill pairs: the muscles' state (activations, short-range reference lengths); MuJoCo's muscles
         keep theirs in ``d.act``.
-    cocontraction, stiffness : ndarray ``(n_c,)``
-        Hill pairs: per joint, the co-contraction level [-] and target stiffness [N m/rad] (0: off) the
-        allocation reaches in the pair's null space (:func:`limbctl.control.controller.allocate_pair`); set
-        them between chunks.
+    cocontraction : ndarray ``(n_c,)``
+        Hill pairs: per joint, the co-contraction level [-] the allocation reaches in the pair's null
+        space (:func:`limbctl.control.controller.allocate_pair`); set it between chunks.
+    stiffness : ndarray ``(n_c,)``
+        Per controlled DOF, the target joint stiffness ``K = -d tau / d q`` of the muscles [N m/rad]
+        (0: off), reached in the torque equality's null space within the activation box: Hill pairs in
+        closed form (:func:`limbctl.control.controller.allocate_pair`), MuJoCo's muscles as an added
+        equality row of the static optimization (:func:`law_period`). A target out of reach is flagged
+        per period in :attr:`LoopResult.stiffness_unreachable`. Set it between chunks.
+    stiffness_work : ndarray or None
+        MuJoCo's muscles: the stiffness-augmented allocation's warm start (:func:`stiffness_work`).
     """
 
     d: mujoco.MjData
@@ -563,6 +696,7 @@ class LoopState:
     muscles: PairState | None = None
     cocontraction: np.ndarray | None = None
     stiffness: np.ndarray | None = None
+    stiffness_work: np.ndarray | None = None
 
     @property
     def t(self) -> float:
@@ -595,8 +729,9 @@ def _record(out, n: int, n_c: int, nu: int, pairs: bool) -> dict:
               "qr": ((n, n_c), np.float64), "qdr": ((n, n_c), np.float64), "qddr": ((n, n_c), np.float64),
               "e": ((n, nu), np.float64), "a": ((n, nu), np.float64), "f": ((n, nu), np.float64),
               "status": ((n,), np.int8), "resid": ((n, n_c), np.float64)}
+    shapes["unreach"] = ((n, n_c), np.bool_)
     if pairs:
-        shapes.update(tau=((n, n_c), np.float64), sat=((n, n_c), np.bool_), unreach=((n, n_c), np.bool_))
+        shapes.update(tau=((n, n_c), np.float64), sat=((n, n_c), np.bool_))
     if out is None:
         rec = {k: np.empty(s, dt) for k, (s, dt) in shapes.items()}
         rec["status"][:] = 0
@@ -607,6 +742,9 @@ def _record(out, n: int, n_c: int, nu: int, pairs: bool) -> dict:
         a = getattr(out, names[k])
         if k == "resid" and pairs and a is None:  # Hill pairs: residuals not wanted, not recorded
             rec[k] = np.empty((0, n_c))
+            continue
+        if k == "unreach" and not pairs and a is None:  # stiffness flags not wanted: written, not kept
+            rec[k] = np.zeros(s, dt)
             continue
         if a is None or a.shape != s or a.dtype != dt or not a.flags.c_contiguous or not a.flags.writeable:
             raise LimbctlError(f"out: a record of {n} rows, {n_c} joints and {nu} muscles is needed to write "
@@ -761,7 +899,8 @@ class MuscleLoop:
         x = np.array(d.act[mdl.act_adr], dtype=float) if x0 is None else np.array(x0, dtype=float)
         if x.shape != (mdl.nu,):
             raise LimbctlError(f"x0 must have shape ({mdl.nu},) (one activation per muscle), got {x.shape}")
-        return LoopState(d=d, z=np.zeros(mdl.n_c), x=x, work=make_work(mdl.n_c, mdl.nu), k=0, dt=self.dt)
+        return LoopState(d=d, z=np.zeros(mdl.n_c), x=x, work=make_work(mdl.n_c, mdl.nu), k=0, dt=self.dt,
+                         stiffness=np.zeros(mdl.n_c), stiffness_work=stiffness_work(mdl.n_c, mdl.nu))
 
     def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,
                 final: bool = False, out: LoopResult | None = None, check: bool = True) -> LoopResult:
@@ -831,6 +970,7 @@ class MuscleLoop:
             return self._advance_pairs(state, ref, xf, qf, observers, compiled, final, rec, out)
         arrays = self._work.arrays
         W = arrays[:15] + (state.work,) + arrays[16:]
+        S = self._work.stiff + (self._stiffness_targets(state), self._work.unreach, state.stiffness_work)
         D = data_tuple(d)
         kp, kd, ki = self.gains
         h = mdl.timestep
@@ -839,12 +979,12 @@ class MuscleLoop:
         warn0 = d.warning[warn_idx].number
         t0 = time.perf_counter()
         if compiled:
-            bad = run_periods(m._address, d._address, self._MD, D, W, state.x, self.w, ref, kp, kd, ki, state.z,
+            bad = run_periods(m._address, d._address, self._MD, D, W, S, state.x, self.w, ref, kp, kd, ki, state.z,
                               mdl.damp_h, h, self.n_sub, self.dt, 0, n, k_last, rec["q"], rec["qd"], rec["e"],
-                              rec["a"], rec["f"], rec["status"], rec["resid"], d.xfrc_applied, xf,
+                              rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"], d.xfrc_applied, xf,
                               d.qfrc_applied, qf)
         else:
-            bad = self._run_python(m, d, D, W, state.x, ref, state.z, n, k_last, rec, xf, qf)
+            bad = self._run_python(m, d, D, W, S, state.x, ref, state.z, n, k_last, rec, xf, qf)
         wall = time.perf_counter() - t0
         if xf.shape[0]:
             d.xfrc_applied[:] = 0.0
@@ -879,6 +1019,25 @@ class MuscleLoop:
                              for k, f in _REC_FIELDS},
                           joint_names=mdl.controlled_names, muscle_names=mdl.muscle_names, wall=wall,
                           meta=self.meta)
+
+    def _stiffness_targets(self, state) -> np.ndarray:
+        """``state.stiffness`` checked: ``(n_c,)`` finite targets >= 0 [N m/rad] (0: off); the augmented
+        allocation's warm start made if missing."""
+        n_c = self.model.n_c
+        if state.stiffness is None:
+            state.stiffness = np.zeros(n_c)
+        kt = state.stiffness
+        if (not isinstance(kt, np.ndarray) or kt.shape != (n_c,) or kt.dtype != np.float64
+                or not kt.flags.c_contiguous):
+            raise LimbctlError(f"state.stiffness must be a float64 array of shape ({n_c},) (one target per "
+                               f"controlled DOF, N m/rad), got {np.asarray(kt).shape}")
+        if not np.all(np.isfinite(kt)) or np.any(kt < 0):
+            bad = int(np.nonzero(~(np.isfinite(kt) & (kt >= 0)))[0][0])
+            raise LimbctlError(f"stiffness for joint {self.model.controlled_names[bad]} must be >= 0 N m/rad "
+                               f"(0: off), got {kt[bad]!r}")
+        if state.stiffness_work is None:
+            state.stiffness_work = stiffness_work(n_c, self.model.nu)
+        return kt
 
     def _advance_pairs(self, state, ref, xf, qf, observers, compiled, final, rec, out) -> LoopResult:
         """:meth:`advance` on Hill pairs: :func:`run_pair_periods` (or its Python-stepped twin)."""
@@ -984,7 +1143,7 @@ class MuscleLoop:
         state = self.start(q0=ref[0, 0] if (q0 is None and d is None) else q0, d=d, hold_start=hold_start, x0=x0)
         return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=True)
 
-    def _run_python(self, m, d, D, W, x, ref, z, n, k_last, rec, xf, qf) -> int:
+    def _run_python(self, m, d, D, W, S, x, ref, z, n, k_last, rec, xf, qf) -> int:
         """The Python-stepped path: :func:`law_period` per period, MuJoCo's bindings to step."""
         mdl = self.model
         kp, kd, ki = self.gains
@@ -992,9 +1151,10 @@ class MuscleLoop:
         for k in range(n):
             rec["q"][k] = d.qpos[mdl.controlled_qpos]
             rec["qd"][k] = d.qvel[mdl.controlled]
-            st = law_period(m._address, d._address, self._MD, D, W, x, self.w, ref[k, 0], ref[k, 1], ref[k, 2],
+            st = law_period(m._address, d._address, self._MD, D, W, S, x, self.w, ref[k, 0], ref[k, 1], ref[k, 2],
                             kp, kd, ki, z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
             rec["status"][k] = st
+            rec["unreach"][k] = S[24]
             rec["e"][k] = e
             rec["a"][k] = a_now
             rec["f"][k] = Fp + G * a_now

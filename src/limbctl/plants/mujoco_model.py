@@ -65,7 +65,13 @@ import numpy as np
 from numba import njit, types
 
 from limbctl.errors import LimbctlError
-from limbctl.mjlib import mj_mulM  # also loads MuJoCo's C library into LLVM's symbol table
+from limbctl.mjlib import (  # also loads MuJoCo's C library into LLVM's symbol table
+    mj_comPos,
+    mj_kinematics,
+    mj_mulM,
+    mj_tendon,
+    mj_transmission,
+)
 
 MJ_MINVAL = 1e-15
 """MuJoCo's ``mjMINVAL``: the floor on a time constant in ``mju_muscleDynamics``."""
@@ -568,6 +574,76 @@ def dependent_curvature(qpos, dep_master, dep_master_qpos, dep_master_qpos0, dep
             curv2[dof] = 2.0 * c[2] + x * (6.0 * c[3] + x * 12.0 * c[4])
 
 
+STIFFNESS_EPS = 1e-6
+"""Half-step of the central differences in :func:`stiffness_rows` [rad]: truncation ``O(eps^2)``
+and rounding ``~1e-16 |tau| / eps`` both far below the 1e-6 relative tolerance the law reaches
+the target to."""
+
+
+@njit(cache=True, inline="always")
+def stiffness_rows(ma, da2, qpos, qvel, qpos2, alen2, moment2, rownnz2, rowadr2, colind2, cq, dof_ctl,
+                   dep_master, dep_qpos, dep_qpos0, dep_master_qpos, dep_master_qpos0, dep_poly, lengthrange, acc0,
+                   gainprm, biasprm, kt, slope2, curv2, V2, G2, Fp2, krow, k0):
+    """Joint stiffness affine in the next activations: ``K_c = k0_c + sum_j krow_cj a'_j`` [N m/rad]
+    on each controlled DOF ``c`` with a target ``kt[c] > 0`` (rows of the others are left as they are).
+
+    With the muscle torque ``tau_c = sum_j R_cj(q) F_j(q, qd, a)`` and ``F = F_p + G a`` (MuJoCo's
+    bias and gain), the stiffness ``K = -d tau / d q`` at frozen activation (Hogan 1985, J. Dyn. Syst.
+    Meas. Control 107:1; as co-activation sets it, Cruz Ruiz et al. 2014) is
+    ``K_c = -sum_j (dR_cj/dq_c F_j + R_cj dF_j/dq_c)``: the geometric term of the moment arm's change
+    and the muscles' own ``R (dF/dl) R``, both affine in ``a``. Here
+    ``krow_cj = -d(R_cj G_j)/dq_c`` and ``k0_c = -d(sum_j R_cj F_p,j)/dq_c`` by central differences
+    (:data:`STIFFNESS_EPS`) of MuJoCo's own moment arms and muscle curves: ``qpos2`` is set to ``qpos``
+    with ``q_c`` moved (its equality-coupled dependents moved along their couplings), and MuJoCo's
+    position stages (``mj_kinematics``, ``mj_comPos``, ``mj_tendon``, ``mj_transmission``) run on
+    the scratch data ``da2`` (whose ``qpos``, ``actuator_length`` and sparse moment are ``qpos2``,
+    ``alen2``, ``moment2``...). The velocity is held: ``V = -R^T qd`` at the moved pose. The DOF
+    moved is the controlled one; cross terms ``d tau_c / d q_c'`` are not formed.
+    ``dep_qpos[d]``: ``qpos`` address of dependent DOF ``d``. ``slope2, curv2, V2, G2, Fp2``: work.
+    """
+    n_c = kt.shape[0]
+    nu = G2.shape[0]
+    eps = STIFFNESS_EPS
+    for c in range(n_c):
+        if not kt[c] > 0.0:
+            continue
+        for j in range(nu):
+            krow[c, j] = 0.0
+        k0[c] = 0.0
+        for side in range(2):
+            sgn = 1.0 if side == 0 else -1.0
+            for i in range(qpos.shape[0]):
+                qpos2[i] = qpos[i]
+            qpos2[cq[c]] = qpos[cq[c]] + sgn * eps
+            dependent_curvature(qpos2, dep_master, dep_master_qpos, dep_master_qpos0, dep_poly, slope2, curv2)
+            for dof in range(dep_master.shape[0]):
+                if dep_master[dof] == c:
+                    x = qpos2[dep_master_qpos[dof]] - dep_master_qpos0[dof]
+                    p = dep_poly[dof]
+                    qpos2[dep_qpos[dof]] = dep_qpos0[dof] + p[0] + x * (p[1] + x * (p[2] + x * (p[3] + x * p[4])))
+            mj_kinematics(ma, da2)
+            mj_comPos(ma, da2)
+            mj_tendon(ma, da2)
+            mj_transmission(ma, da2)
+            for j in range(nu):  # actuator velocity at the moved pose, qd held (MuJoCo: moment . qvel)
+                acc = 0.0
+                for k in range(rowadr2[j], rowadr2[j] + rownnz2[j]):
+                    acc += moment2[k] * qvel[colind2[k]]
+                V2[j] = acc
+            muscle_terms(alen2, V2, lengthrange, acc0, gainprm, biasprm, G2, Fp2)
+            w = -sgn / (2.0 * eps)
+            for j in range(nu):
+                r = 0.0  # R_cj = -(dl_j/dq_c + sum of coupled dependents' slope dl_j/dq_d)
+                for k in range(rowadr2[j], rowadr2[j] + rownnz2[j]):
+                    dof = colind2[k]
+                    if dof_ctl[dof] == c:
+                        r -= moment2[k]
+                    elif dep_master[dof] == c:
+                        r -= slope2[dof] * moment2[k]
+                krow[c, j] += w * r * G2[j]
+                k0[c] += w * r * Fp2[j]
+
+
 # --- activation over one control period ------------------------------------------------------------
 
 @njit(cache=True, inline="always")
@@ -732,3 +808,4 @@ def evaluate(model: MuJoCoModel, d: mujoco.MjData, v, work: Work | None = None) 
     muscle_terms(d.actuator_length, d.actuator_velocity, model.lengthrange, model.acc0, model.gainprm,
                  model.biasprm, w.G, w.Fp)
     return Terms(w.tau.copy(), w.R.copy(), w.G.copy(), w.Fp.copy())
+

@@ -1,0 +1,118 @@
+"""Target joint stiffness on MuJoCo's muscles (issue 11: stiffness targets in the torque's null space).
+
+The oracle is MuJoCo itself: the muscles' joint torque ``qfrc_actuator`` at frozen activations,
+differenced over a small pose change (``K = -d tau / d q``, Hogan 1985), and, for an out-of-reach
+target, the largest stiffness any activations in the box give with the holding torque (SciPy's
+``linprog``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+pytest.importorskip("myo_sim")
+
+from limbctl.control.law import LawParams, MuscleLoop, ST_EXACT  # noqa: E402
+from limbctl.errors import LimbctlError  # noqa: E402
+from limbctl.plants.mujoco_model import MuJoCoModel, evaluate, load_mjmodel  # noqa: E402
+
+POSE = math.radians(100.0)
+"""Held elbow angle: here MyoSuite's muscles stiffen the joint with co-activation (from ~15 to ~73
+N m/rad with the holding torque); below ~75 deg most of them soften it (the descending limb and the
+moment arms' change)."""
+
+
+@pytest.fixture(scope="module")
+def elbow():
+    return MuJoCoModel.from_mjmodel(load_mjmodel("myo:elbow_1dof6muscles"))
+
+
+def measured_stiffness(model: MuJoCoModel, d: mujoco.MjData, delta: float = 1e-4) -> float:
+    """``-d tau/d q`` of MuJoCo's muscle torque on the elbow at the activations of ``d``, frozen
+    (``actearly`` is off in this model: the force uses ``act`` as it is), central difference over
+    ``+-delta`` rad (truncation ~1e-8 relative on this smooth stretch of the wrapping paths)."""
+    m = model.mjmodel
+    assert not m.actuator_actearly.any()
+    d2 = mujoco.MjData(m)
+    tau = []
+    for s in (1.0, -1.0):
+        mujoco.mj_copyData(d2, m, d)
+        d2.qpos[model.controlled_qpos[0]] += s * delta
+        mujoco.mj_forward(m, d2)
+        tau.append(d2.qfrc_actuator[model.controlled[0]])
+    return -(tau[0] - tau[1]) / (2 * delta)
+
+
+def hold(loop: MuscleLoop, target: float, n: int = 150, compiled: bool = True):
+    st = loop.start(q0=[POSE])
+    st.stiffness[:] = target
+    ref = loop.reference_rows(np.full((n, 1), POSE), np.zeros((n, 1)), np.zeros((n, 1)))
+    return st, loop.advance(st, ref, compiled=compiled)
+
+
+@pytest.mark.parametrize("target", [20.0, 40.0])
+def test_held_elbow_has_the_target_stiffness(elbow, target):
+    loop = MuscleLoop(elbow, LawParams())
+    off, _ = hold(loop, 0.0)
+    k_off = measured_stiffness(elbow, off.d)
+    assert abs(k_off - target) > 3.0  # without the target the holding muscles give another stiffness
+    st, res = hold(loop, target)
+    # MuJoCo's own torque response at the reached activations: the target, to 1e-5 relative (the law
+    # meets it to ~1e-5 N m/rad at the period's start pose; the pose moves by < 1e-9 rad)
+    np.testing.assert_allclose(measured_stiffness(elbow, st.d), target, rtol=1e-5)
+    assert not res.stiffness_unreachable[-100:].any()
+    # the torque equality still holds every period, to the solver's tolerance (1e-10 of a ~100 N m scale)
+    assert np.all(res.status == ST_EXACT)
+    np.testing.assert_allclose(res.residual, 0.0, atol=1e-7)
+    np.testing.assert_allclose(res.q, POSE, atol=1e-9)
+    assert st.d.act.sum() > off.d.act.sum() + 0.1  # reached by co-activation
+
+
+def test_out_of_reach_target_is_flagged_and_approached(elbow):
+    """A target above the most the box allows ends at that most (linear program over the activations
+    with the holding torque), flagged unreachable, the torque still met."""
+    from scipy.optimize import linprog
+
+    loop = MuscleLoop(elbow, LawParams())
+    st, res = hold(loop, 100.0, n=250)
+    assert res.stiffness_unreachable[-1].all()
+    assert np.all(res.status == ST_EXACT)
+    np.testing.assert_allclose(res.residual, 0.0, atol=1e-7)
+    d = elbow.make_data([POSE])
+    T = evaluate(elbow, d, [0.0])
+    A, b = T.R * T.G, T.tau - T.R @ T.Fp
+    # the stiffness per activation and the passive one, from MuJoCo's torques at unit activations
+    k_a = np.empty(elbow.nu)
+    for j in range(elbow.nu):
+        d.act[:] = 0.0
+        k_p = measured_stiffness(elbow, d)
+        d.act[j] = 1.0
+        k_a[j] = measured_stiffness(elbow, d) - k_p
+    d.act[:] = 0.0
+    best = linprog(-k_a, A_eq=A, b_eq=b, bounds=list(zip(elbow.e_lo, elbow.e_hi)), method="highs")
+    assert best.status == 0
+    k_max = k_p - best.fun
+    # the law climbs to the box's edge in ~0.3 s (activation time constants); 1e-3: the edge is a vertex
+    # where the last muscles approach their bounds geometrically
+    np.testing.assert_allclose(measured_stiffness(elbow, st.d), k_max, rtol=1e-3)
+
+
+def test_compiled_equals_python_with_stiffness(elbow):
+    loop = MuscleLoop(elbow, LawParams())
+    a = hold(loop, 30.0, n=40, compiled=True)[1]
+    b = hold(loop, 30.0, n=40, compiled=False)[1]
+    np.testing.assert_allclose(a.activation, b.activation, rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(a.stiffness_unreachable, b.stiffness_unreachable)
+
+
+def test_bad_stiffness_is_refused(elbow):
+    loop = MuscleLoop(elbow, LawParams())
+    st = loop.start(q0=[POSE])
+    st.stiffness[:] = -1.0
+    ref = loop.reference_rows(np.full((2, 1), POSE), np.zeros((2, 1)), np.zeros((2, 1)))
+    with pytest.raises(LimbctlError, match=r"stiffness for joint r_elbow_flex must be >= 0 N m/rad"):
+        loop.advance(st, ref)
