@@ -1,4 +1,5 @@
-"""MuJoCo's native muscles behind the plant interface: conventions and forces match MuJoCo's own."""
+"""MuJoCo's native muscles behind the per-joint plant interface (plants.mujoco_model.JointPlant): conventions
+and forces match MuJoCo's own; and the bench's MuJoCo peers."""
 
 import math
 
@@ -8,7 +9,7 @@ import pytest
 
 from limbctl.control.controller import FeedbackLinearizingController, PIDGains, holding_activation
 from limbctl.plants.limb import ElbowParams, GravityPlane
-from limbctl.peers.mujoco_elbow import elbow_plant
+from limbctl.peers.mujoco_elbow import elbow_mjmodel, elbow_plant
 from limbctl.simulation import simulate
 from limbctl.reference.targets import SmoothStep
 
@@ -18,7 +19,7 @@ def test_conventions_and_forces_match_mujoco(q_deg):
     plant = elbow_plant(ElbowParams.table1(), math.radians(q_deg))
     # limbctl's sign convention: flexor +r, extensor -r (MuJoCo's moment is dl/dq = -r); exact: fixed tendons
     np.testing.assert_allclose(plant.moment_arms(), [0.03, -0.03], rtol=0, atol=1e-15)
-    m, d = plant.model, plant.data
+    m, d = plant.model.mjmodel, plant.data
     d.act[:] = [0.3, 0.6]
     mujoco.mj_forward(m, d)
     # limbctl's force (>= 0, pulling) is minus MuJoCo's actuator force, from MuJoCo's own gain and bias functions
@@ -53,14 +54,15 @@ def _task_and_start(plane):
     from limbctl.peers.mujoco_loops import Task
 
     plant = elbow_plant(ElbowParams.table1(plane), math.radians(97), 1e-3)
-    return plant, Task(math.radians(97), math.radians(41), 20.0, 1e-3, 1000), holding_activation(plant)
+    m = elbow_mjmodel(ElbowParams.table1(plane), 1e-3)  # the peers drive MuJoCo's own model, not limbctl's
+    return plant, m, Task(math.radians(97), math.radians(41), 20.0, 1e-3, 1000), holding_activation(plant)
 
 
 def test_lean_loop_is_limbctls_law_and_tracks(plane):
     from limbctl.peers import mujoco_loops as ml
 
-    plant, task, a0 = _task_and_start(plane)
-    lean = ml.lean_python(plant.model, task, a0)
+    plant, m, task, a0 = _task_and_start(plane)
+    lean = ml.lean_python(m, task, a0)
     # the requirement of a bench row: within 1 deg of 41 deg (measured 40.99996 horizontal)
     assert lean.final_deg == pytest.approx(41.0, abs=1.0)
     # it is the same law as limbctl's controller over the same muscles, written in scalars: the
@@ -75,20 +77,20 @@ def test_lean_loop_is_limbctls_law_and_tracks(plane):
 def test_compiled_loop_and_floors_retrace_the_lean_run():
     from limbctl.peers import mujoco_loops as ml
 
-    plant, task, a0 = _task_and_start(GravityPlane.HORIZONTAL)
-    lean = ml.lean_python(plant.model, task, a0)
-    comp = ml.compiled(plant.model, task, a0)
+    _, m, task, a0 = _task_and_start(GravityPlane.HORIZONTAL)
+    lean = ml.lean_python(m, task, a0)
+    comp = ml.compiled(m, task, a0)
     # the compiled loop is the lean one statement for statement, with MuJoCo's own muscle functions
     # called by symbol: agreement to rounding (measured 2e-16 rad, excitations 3e-14)
     np.testing.assert_allclose(comp.q, lean.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(comp.ctrl, lean.ctrl, rtol=0, atol=1e-9)
-    floors = ml.floor(plant.model, task, a0, lean.ctrl)
+    floors = ml.floor(m, task, a0, lean.ctrl)
     assert set(floors) == {ml.FloorMethod.MJ_STEP, ml.FloorMethod.ROLLOUT, ml.FloorMethod.COMPILED}
     for name, run in floors.items():
         # mj_step is mj_step1 then mj_step2 for the Euler integrator: every replay is the same
         # arithmetic on the same state: the whole trajectory is equal to the last bit (measured 0 rad)
         np.testing.assert_allclose(run.q, lean.q, rtol=0, atol=1e-12, err_msg=name)
     # and the check can fail: the run's controls one period late give another trajectory (> 1e-4 rad)
-    late = ml.floor(plant.model, task, a0, np.vstack([lean.ctrl[:1], lean.ctrl[:-1]]))
+    late = ml.floor(m, task, a0, np.vstack([lean.ctrl[:1], lean.ctrl[:-1]]))
     for name, run in late.items():
         assert np.max(np.abs(run.q - lean.q)) > 1e-4, name

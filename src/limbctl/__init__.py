@@ -13,7 +13,8 @@ Modules, one per concept:
 - :mod:`limbctl.plants.plant` -- the plant interface every body implements.
 - :mod:`limbctl.plants.limb` -- the analytic 1-DOF elbow (eq. 2), batched.
 - :mod:`limbctl.plants.skeleton` -- MuJoCo bodies driven by limbctl's muscle pairs (the avatar plant).
-- :mod:`limbctl.plants.mujoco_muscles` -- a MuJoCo model's own ``<muscle>`` actuators as a plant.
+- :mod:`limbctl.plants.mujoco_model` -- any MuJoCo model with ``<muscle>`` actuators (its per-joint
+  view for the paper's controller: :class:`~limbctl.plants.mujoco_model.JointPlant`).
 - :mod:`limbctl.control.controller` -- feedback linearization (eq. 4-5) + PID, co-contraction, stiffness.
 - :mod:`limbctl.reference.targets` -- reference trajectories (step shaping, minimum jerk, CSV).
 - :mod:`limbctl.reference.fsm`, :mod:`limbctl.reference.motion` -- the pose state machine and motion files.

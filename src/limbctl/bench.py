@@ -246,12 +246,11 @@ def case_mujoco(cfg: BenchConfig) -> list[dict]:
     The floor is the fastest of ``mj_step`` per period, ``mujoco.rollout`` and a compiled replay
     (all are reported)."""
     from limbctl.peers import mujoco_loops as ml
-    from limbctl.peers.mujoco_elbow import elbow_plant
+    from limbctl.peers.mujoco_elbow import elbow_mjmodel, elbow_plant
 
     # MuJoCo takes the inertia about the centre of mass: Table 1's 0.013 there is the 0.054 joint inertia
     params = ElbowParams.table1(GravityPlane.HORIZONTAL)
-    plant = elbow_plant(params, Q0, DT)
-    a0, m, task = holding_activation(plant), plant.model, _task()
+    a0, m, task = holding_activation(elbow_plant(params, Q0, DT)), elbow_mjmodel(params, DT), _task()
     ml.floor(m, task, a0, ml.compiled(m, task, a0).ctrl)  # compiles, or loads Numba's cache
     walls: dict[str, list[float]] = {}
     for _ in range(max(3, cfg.repeats // 2)):

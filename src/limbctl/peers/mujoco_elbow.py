@@ -19,7 +19,7 @@ import math
 import mujoco
 
 from limbctl.plants.limb import ElbowParams
-from limbctl.plants.mujoco_muscles import MuJoCoMusclePlant
+from limbctl.plants.mujoco_model import JointPlant, MuJoCoModel
 
 THELEN_FIT = {"lmin": 0.0275, "lmax": 1.9725, "fpmax": 0.3533, "fvmax": 1.4}
 """MuJoCo muscle shape parameters fitted to Thelen 2003's curves (see module docstring)."""
@@ -71,9 +71,13 @@ def elbow_mjcf(params: ElbowParams, timestep: float = 1e-3) -> str:
 </mujoco>"""
 
 
+def elbow_mjmodel(params: ElbowParams | None = None, timestep: float = 1e-3) -> mujoco.MjModel:
+    """The MJCF elbow compiled: what the peers (:mod:`limbctl.peers.mujoco_loops`) drive with MuJoCo alone."""
+    return mujoco.MjModel.from_xml_string(elbow_mjcf(params or ElbowParams.table1(), timestep))
+
+
 def elbow_plant(params: ElbowParams | None = None, q0: float = math.radians(97.0),
-                timestep: float = 1e-3) -> MuJoCoMusclePlant:
-    """The native-muscle elbow as a :class:`~limbctl.plants.mujoco_muscles.MuJoCoMusclePlant`."""
-    params = params or ElbowParams.table1()
-    model = mujoco.MjModel.from_xml_string(elbow_mjcf(params, timestep))
-    return MuJoCoMusclePlant(model, [q0])
+                timestep: float = 1e-3) -> JointPlant:
+    """The native-muscle elbow on limbctl's side: its :class:`~limbctl.plants.mujoco_model.MuJoCoModel`
+    behind the per-joint plant interface (:class:`~limbctl.plants.mujoco_model.JointPlant`)."""
+    return JointPlant(MuJoCoModel.from_mjmodel(elbow_mjmodel(params, timestep)), [q0])
