@@ -27,9 +27,9 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from limbctl.plants.activation import ActivationParams, activation_at, activation_step
+from limbctl.plants.activation import ActivationParams, activation_at
 from limbctl.errors import LimbctlError, SimulationDiverged, check_finite, check_positive, diverged_message
-from limbctl.plants.muscle import PR_R1, PR_R2, CurveSet, MuscleParams, anchors_at, anchors_update, pack_pair, pair_terms
+from limbctl.plants.muscle import PR_R1, PR_R2, CurveSet, MuscleParams, anchors_at, pack_pair, pair_terms
 from limbctl.plants.plant import AntagonistPairs
 
 
@@ -253,6 +253,7 @@ class SkeletonPlant(AntagonistPairs):
         self._Mv = np.empty(model.nv)
         self._muscle_dof = np.repeat(np.arange(n), 2)
         self._core = None
+        self._step_arrays = None
         self.pushes: tuple = ()
         """Body pushes (:class:`limbctl.perturbations.Perturbation` of kind PUSH), applied in :meth:`step`."""
         q_init = np.zeros(n)
@@ -362,13 +363,23 @@ class SkeletonPlant(AntagonistPairs):
         return (self._Mv + d.qfrc_bias - d.qfrc_passive)[self.dadr]
 
     def step(self, excitation, dt: float, external_torque=None) -> None:
+        """Advance one control period ``dt`` with ``excitation`` ``(2 n,)`` held: the core's pair step
+        (:func:`limbctl.plants.hill_pairs.pair_step_python`, the Python-stepped twin of the compiled
+        loop's), with ``external_torque`` ``(n,)`` [N m] added on the joints and :attr:`pushes` held
+        from the period's start. Raises :class:`SimulationDiverged` with the time and state."""
+        from limbctl.plants.hill_pairs import pair_step_python
+
         m, d = self.model, self.data
         n_sub = int(round(dt / m.opt.timestep))
         if n_sub < 1 or abs(n_sub * m.opt.timestep - dt) > 1e-9 * dt:
             raise LimbctlError(f"dt ({dt:g} s) must be a multiple of the model timestep ({m.opt.timestep:g} s)")
-        e = np.asarray(excitation, float).reshape(self._a.shape)
-        h = m.opt.timestep
-        ext = None if external_torque is None else np.asarray(external_torque, float)
+        PM, PW = self._pair_step_arrays(dt)
+        q, qd, E, force, tau_m = PW[:5]
+        E[:] = np.asarray(excitation, float).reshape(self._a.shape)
+        ext = np.zeros(0)
+        if external_torque is not None:
+            ext = np.zeros(m.nv)
+            ext[self.dadr] = np.asarray(external_torque, float)
         if self.pushes:  # held over the period from its start, as the compiled loop does
             t = self.time
             ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, push.body) for push in self.pushes]
@@ -376,24 +387,30 @@ class SkeletonPlant(AntagonistPairs):
             for b, push in zip(ids, self.pushes):
                 if push.active(t, dt):
                     d.xfrc_applied[b, :3] += push.force
-        q_start, qd_start, t_start = self.q, self.qd, self.time
+        q[:], qd[:] = self.q, self.qd
+        q_start, qd_start, t_start = q.copy(), qd.copy(), self.time
+        # the period's first torques (what the core's law records before its step)
+        pair_torques_at(q, qd, self._a, E, 0.0, self._ta, self._td, self.P, self._la, force, tau_m)
         warn = d.warning.number
         warn0 = warn.copy()
         with mujoco_log_off():
-            for k in range(n_sub):
-                pair_torques_at(self.q, self.qd, self._a, e, k * h, self._ta, self._td, self.P, self._la,
-                                self._force, self._tau)
-                d.qfrc_applied[self.dadr] = self._tau if ext is None else self._tau + ext
-                mujoco.mj_step2(m, d)
-                mujoco.mj_step1(m, d)
+            pair_step_python(m, d, PM, PW, self._a, self._la, self._la, q, ext, n_sub, dt, False)
         cause, index = state_check(d.qpos, d.qvel, self.qadr, self.dadr, self._range, warn, d.warning.lastinfo,
                                    warn0)
         if cause != DIV_OK:
             raise SimulationDiverged(diverged_message(
                 t_start + dt, divergence_cause(cause, index, self, d.qpos, d.qvel), t_start, self.joint_names,
                 np.degrees(q_start), np.degrees(qd_start)))
-        self._a[:] = activation_step(self._a, e, dt, self._ta, self._td)
-        anchors_update(q_start, self.P, self._la, dt)
+
+    def _pair_step_arrays(self, dt: float) -> tuple:
+        """The core's pair arrays (:func:`limbctl.plants.hill_pairs.pair_model_tuple`) for period ``dt``
+        and its scratch (:class:`~limbctl.plants.hill_pairs.PairWork`), made once per ``dt``."""
+        from limbctl.plants.hill_pairs import PairWork, pair_model_tuple
+
+        if self._step_arrays is None or self._step_arrays[0] != dt:
+            core = self.pairs_model()
+            self._step_arrays = (dt, pair_model_tuple(core, dt), PairWork(core).arrays)
+        return self._step_arrays[1:]
 
 
 class IndependentJointsView:
