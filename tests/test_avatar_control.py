@@ -194,7 +194,7 @@ def test_static_optimization_picks_what_pair_select_picked():
     other relaxed (e = 0): the core's static optimization over all 50 avatar muscles at once, given the
     torques the pair law asked for during the wave, returns the activations PairSelect reached."""
     from limbctl.control.allocation import activation_box, make_work, static_optimization
-    from limbctl.plants.muscle import PR_R1, PR_R2, anchors_at, pair_terms_batch
+    from limbctl.plants.muscle import anchors_at, pair_terms_batch, pair_view
 
     cfg = am.config(motion="wave", duration=1.0)
     res, plant, _ = am.run(cfg)
@@ -209,8 +209,8 @@ def test_static_optimization_picks_what_pair_select_picked():
         g, fp = np.empty((n, 2)), np.empty((n, 2))
         pair_terms_batch(q, qd, plant.P, la, g, fp)
         A = np.zeros((n, 2 * n))
-        A[np.arange(n), 2 * np.arange(n)] = plant.P[:, PR_R1] * g[:, 0]
-        A[np.arange(n), 2 * np.arange(n) + 1] = plant.P[:, PR_R2] * g[:, 1]
+        A[np.arange(n), 2 * np.arange(n)] = pair_view(plant.P)["r1"] * g[:, 0]
+        A[np.arange(n), 2 * np.arange(n) + 1] = pair_view(plant.P)["r2"] * g[:, 1]
         a_next = res.activation[k + 1]
         if np.any(res.saturated[k]):
             continue

@@ -14,7 +14,6 @@ from limbctl.plants.limb import (
     ElbowParams,
     ElbowPlant,
     GravityPlane,
-    P_INERTIA,
     InertiaModel,
     acceleration,
     pack,
@@ -51,7 +50,7 @@ def test_static_equilibrium_at_hold(plane, q_deg):
     assert np.count_nonzero(a) <= 1
     l1, l2 = fiber_lengths(pl.q[0], pl.P[0])
     acc = acceleration(pl.q[0], 0.0, a[0], a[1], l1, l2, 0.0, pl.P[0])
-    assert abs(acc * pl.P[0, P_INERTIA]) < 1e-12
+    assert abs(acc * pl.params[0].inertia) < 1e-12
     # and it stays put open loop with e = a (activation constant): drift < 1e-9 rad over 0.5 s
     for _ in range(500):
         pl.step(a, 1e-3)
@@ -112,3 +111,29 @@ def test_bad_params_are_named(bad, msg):
 def test_start_outside_range_rejected():
     with pytest.raises(LimbctlError, match=r"start angle must be within \[0, 150\] deg"):
         ElbowPlant(ElbowParams.table1(), math.radians(170))
+
+
+def test_named_views_read_the_packed_slots():
+    """The Python-level names (limb_view, pair_view) are the kernels' slots: every field reads back
+    the ElbowParams value it was packed from (exact: stored floats), and writing one writes the row."""
+    from limbctl.plants.limb import LIMB_FIELDS, N_PARAMS, limb_view, pack
+    from limbctl.plants.muscle import PR_SRT_2, pair_view
+
+    p = ElbowParams.table1()
+    P = np.stack([pack(p), pack(p)])
+    v = limb_view(P)
+    assert len(LIMB_FIELDS) == N_PARAMS
+    named = {"r1": p.moment_arms[0], "r2": p.moment_arms[1], "q_rest": p.rest_angle,
+             "f0_1": p.flexor.max_isometric_force, "f0_2": p.extensor.max_isometric_force,
+             "l_opt_1": p.flexor.optimal_fiber_length, "l_opt_2": p.extensor.optimal_fiber_length,
+             "v_max_1": p.flexor.max_contraction_velocity, "v_max_2": p.extensor.max_contraction_velocity,
+             "curves": float(int(p.curves)), "srt_2": p.extensor.short_range_tau,
+             "inertia": p.inertia, "mass": p.forearm_mass, "com_distance": p.com_distance, "gx": p.gravity[0],
+             "gy": p.gravity[1], "tau_act": p.activation.tau_act, "tau_deact": p.activation.tau_deact,
+             "q_min": p.joint_range[0], "q_max": p.joint_range[1], "limit_stiffness": p.limit_stiffness,
+             "limit_damping": p.limit_damping}
+    for name, value in named.items():
+        np.testing.assert_array_equal(v[name], value, err_msg=name)
+    np.testing.assert_array_equal(pair_view(P)["srt_2"], P[:, PR_SRT_2])
+    v["mass"] = [1.0, 2.0]
+    np.testing.assert_array_equal(P[:, LIMB_FIELDS.index("mass")], [1.0, 2.0])

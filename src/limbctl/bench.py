@@ -173,9 +173,11 @@ def batch_inputs(n: int, rng: np.random.Generator):
     base = _params()
     masses = rng.uniform(1.4, 1.8, n)
     P = np.tile(pack(base), (n, 1))
-    from limbctl.plants.limb import P_INERTIA, P_MASS
-    P[:, P_MASS] = masses
-    P[:, P_INERTIA] = 0.013 + masses * base.com_distance**2
+    from limbctl.plants.limb import limb_view
+
+    limb = limb_view(P)
+    limb["mass"] = masses
+    limb["inertia"] = 0.013 + masses * base.com_distance**2
     starts = np.full(n, Q0)
     targets = np.radians(rng.uniform(30.0, 60.0, n))
     wn = rng.uniform(15.0, 25.0, n)

@@ -27,7 +27,7 @@ from numba import njit
 from limbctl.plants.activation import activation_update
 from limbctl.errors import LimbctlError
 from limbctl.mjlib import mj_step1, mj_step2
-from limbctl.plants.muscle import FAST, PR_R1, PR_R2, anchors_at, anchors_update
+from limbctl.plants.muscle import FAST, anchors_at, anchors_update, pair_view
 from limbctl.plants.skeleton import pair_torques_at
 
 
@@ -104,7 +104,8 @@ class HillPairs:
     @property
     def moment_arms(self) -> np.ndarray:
         """``(n, 2)`` constant moment arms [m] of each flexor (> 0) and extensor (< 0)."""
-        return self.P[:, [PR_R1, PR_R2]]
+        v = pair_view(self.P)
+        return np.stack([v["r1"], v["r2"]], axis=1)
 
     @functools.cached_property
     def muscle_names(self) -> tuple:

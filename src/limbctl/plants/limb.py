@@ -26,6 +26,7 @@ from limbctl.plants.activation import ActivationParams, activation_at, activatio
 from limbctl.errors import LimbctlError, check_finite, check_positive, check_range_deg
 from limbctl.plants.muscle import (
     N_PAIR,
+    PAIR_FIELDS,
     PR_R1,
     PR_R2,
     CurveSet,
@@ -34,6 +35,7 @@ from limbctl.plants.muscle import (
     anchors_at,
     pack_pair,
     pair_terms,
+    row_view,
 )
 from limbctl.plants.plant import AntagonistPairs
 
@@ -186,22 +188,30 @@ class ElbowParams:
     P_INERTIA, P_MASS, P_COM, P_GX, P_GY, P_TAU_ACT, P_TAU_DEACT, P_QMIN, P_QMAX, P_KLIM, P_DLIM,
 ) = range(N_PAIR, N_PAIR + 11)
 N_PARAMS = N_PAIR + 11
+LIMB_FIELDS = PAIR_FIELDS + ("inertia", "mass", "com_distance", "gx", "gy", "tau_act", "tau_deact", "q_min",
+                             "q_max", "limit_stiffness", "limit_damping")
+"""The names of a limb row's slots (``P_INERTIA`` is ``"inertia"``, ...; :func:`pack` fills them from
+:class:`ElbowParams`): :func:`limb_view`."""
+
+
+def limb_view(P: np.ndarray) -> np.ndarray:
+    """Named fields over packed limb rows ``P`` ``(n, N_PARAMS)`` (:func:`limbctl.plants.muscle.row_view`
+    with :data:`LIMB_FIELDS`): ``limb_view(P)["mass"]`` are the forearm masses [kg]."""
+    return row_view(P, LIMB_FIELDS)
 
 
 def pack(params: ElbowParams) -> np.ndarray:
     """Pack one :class:`ElbowParams` into a float row ``(N_PARAMS,)`` for the kernels."""
-    row = np.empty(N_PARAMS)
-    row[:N_PAIR] = pack_pair(params.moment_arms[0], params.moment_arms[1], params.rest_angle,
-                             params.flexor, params.extensor, params.curves)
-    row[P_INERTIA] = params.inertia
-    row[P_MASS] = params.forearm_mass
-    row[P_COM] = params.com_distance
-    row[P_GX], row[P_GY] = params.gravity[0], params.gravity[1]
-    row[P_TAU_ACT] = params.activation.tau_act
-    row[P_TAU_DEACT] = params.activation.tau_deact
-    row[P_QMIN], row[P_QMAX] = params.joint_range
-    row[P_KLIM] = params.limit_stiffness
-    row[P_DLIM] = params.limit_damping
+    row = np.empty((1, N_PARAMS))
+    row[0, :N_PAIR] = pack_pair(params.moment_arms[0], params.moment_arms[1], params.rest_angle,
+                                params.flexor, params.extensor, params.curves)
+    v = limb_view(row)
+    v["inertia"], v["mass"], v["com_distance"] = params.inertia, params.forearm_mass, params.com_distance
+    v["gx"], v["gy"] = params.gravity[0], params.gravity[1]
+    v["tau_act"], v["tau_deact"] = params.activation.tau_act, params.activation.tau_deact
+    v["q_min"], v["q_max"] = params.joint_range
+    v["limit_stiffness"], v["limit_damping"] = params.limit_stiffness, params.limit_damping
+    row = row[0]
     return row
 
 
@@ -414,15 +424,16 @@ class ElbowPlant(AntagonistPairs):
 
     @property
     def joint_range(self) -> np.ndarray:
-        return self.P[:, [P_QMIN, P_QMAX]]
+        v = limb_view(self.P)
+        return np.stack([v["q_min"], v["q_max"]], axis=1)
 
     @property
     def tau_act(self) -> np.ndarray:
-        return np.repeat(self.P[:, P_TAU_ACT], 2)
+        return np.repeat(limb_view(self.P)["tau_act"], 2)
 
     @property
     def tau_deact(self) -> np.ndarray:
-        return np.repeat(self.P[:, P_TAU_DEACT], 2)
+        return np.repeat(limb_view(self.P)["tau_deact"], 2)
 
 
     def inverse_dynamics(self, qdd: np.ndarray) -> np.ndarray:

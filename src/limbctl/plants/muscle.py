@@ -254,24 +254,50 @@ def fiber_state(q, qd, r, q_rest, l_opt, v_max):
  PR_KL_1, PR_KL_2, PR_KV_1, PR_KV_2, PR_SRS_1, PR_SRS_2, PR_SRD_1, PR_SRD_2, PR_SRT_1, PR_SRT_2) = range(20)
 N_PAIR = 20
 """Length of a packed pair row; bodies append their own fields after it."""
+PAIR_FIELDS = ("r1", "r2", "q_rest", "f0_1", "f0_2", "l_opt_1", "l_opt_2", "v_max_1", "v_max_2", "curves",
+               "kl_1", "kl_2", "kv_1", "kv_2", "srs_1", "srs_2", "srd_1", "srd_2", "srt_1", "srt_2")
+"""The names of a pair row's slots, in slot order (``PR_R1`` is ``"r1"``, ...; ``_1`` the flexor,
+``_2`` the extensor): moment arms [m], rest angle [rad], peak forces [N], optimal lengths [m], peak
+velocities [l_opt/s], the curve set, the geometry coefficients ``r/l_opt`` and ``r/(v_max l_opt)``,
+and the short-range stiffness, strain and time constant (:func:`pack_pair`)."""
+
+
+def row_view(P: np.ndarray, fields: tuple) -> np.ndarray:
+    """Named fields over packed float rows ``P`` ``(n, width)`` (C-contiguous, ``width >= len(fields)``):
+    a structured view ``(n,)`` sharing ``P``'s memory, ``fields[i]`` at slot ``i``. The Python-level
+    access to what the compiled kernels read by slot: ``row_view(P, PAIR_FIELDS)["r1"]`` are the
+    flexors' moment arms [m], and writing a field writes the rows."""
+    if P.ndim != 2 or P.dtype != np.float64 or not P.flags.c_contiguous or P.shape[1] < len(fields):
+        raise LimbctlError(f"packed rows must be a C-contiguous float64 array (n, >= {len(fields)}), got "
+                           f"{P.dtype} {P.shape}")
+    dt = np.dtype({"names": list(fields), "formats": ["f8"] * len(fields),
+                   "offsets": [8 * i for i in range(len(fields))], "itemsize": 8 * P.shape[1]})
+    return P.view(dt)[:, 0]
+
+
+def pair_view(P: np.ndarray) -> np.ndarray:
+    """:func:`row_view` of pair rows (:data:`PAIR_FIELDS`), e.g. ``pair_view(P)["r2"]``."""
+    return row_view(P, PAIR_FIELDS)
 
 
 def pack_pair(r_flexor: float, r_extensor: float, rest_angle: float, flexor: MuscleParams,
               extensor: MuscleParams, curves: CurveSet) -> np.ndarray:
     """Pack a flexor/extensor pair on one joint into a row ``(N_PAIR,)`` for :func:`pair_terms`."""
-    row = np.empty(N_PAIR)
-    row[PR_R1], row[PR_R2], row[PR_QREST] = r_flexor, r_extensor, rest_angle
-    row[PR_F0_1], row[PR_F0_2] = flexor.max_isometric_force, extensor.max_isometric_force
-    row[PR_LOPT_1], row[PR_LOPT_2] = flexor.optimal_fiber_length, extensor.optimal_fiber_length
-    row[PR_VMAX_1], row[PR_VMAX_2] = flexor.max_contraction_velocity, extensor.max_contraction_velocity
-    row[PR_CURVES] = float(int(curves))
+    row = np.empty((1, N_PAIR))
+    v = pair_view(row)
+    v["r1"], v["r2"], v["q_rest"] = r_flexor, r_extensor, rest_angle
+    v["f0_1"], v["f0_2"] = flexor.max_isometric_force, extensor.max_isometric_force
+    v["l_opt_1"], v["l_opt_2"] = flexor.optimal_fiber_length, extensor.optimal_fiber_length
+    v["v_max_1"], v["v_max_2"] = flexor.max_contraction_velocity, extensor.max_contraction_velocity
+    v["curves"] = float(int(curves))
     # derived: the geometry of fiber_state as coefficients, l~ = 1 - kl (q - q_rest), v~ = -kv qd
-    row[PR_KL_1], row[PR_KL_2] = r_flexor / row[PR_LOPT_1], r_extensor / row[PR_LOPT_2]
-    row[PR_KV_1] = r_flexor / (row[PR_VMAX_1] * row[PR_LOPT_1])
-    row[PR_KV_2] = r_extensor / (row[PR_VMAX_2] * row[PR_LOPT_2])
-    row[PR_SRS_1], row[PR_SRS_2] = flexor.short_range_stiffness, extensor.short_range_stiffness
-    row[PR_SRD_1], row[PR_SRD_2] = flexor.short_range_strain, extensor.short_range_strain
-    row[PR_SRT_1], row[PR_SRT_2] = flexor.short_range_tau, extensor.short_range_tau
+    v["kl_1"], v["kl_2"] = r_flexor / v["l_opt_1"], r_extensor / v["l_opt_2"]
+    v["kv_1"] = r_flexor / (v["v_max_1"] * v["l_opt_1"])
+    v["kv_2"] = r_extensor / (v["v_max_2"] * v["l_opt_2"])
+    v["srs_1"], v["srs_2"] = flexor.short_range_stiffness, extensor.short_range_stiffness
+    v["srd_1"], v["srd_2"] = flexor.short_range_strain, extensor.short_range_strain
+    v["srt_1"], v["srt_2"] = flexor.short_range_tau, extensor.short_range_tau
+    row = row[0]
     return row
 
 

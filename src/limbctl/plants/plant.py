@@ -122,9 +122,10 @@ class AntagonistPairs:
     """
 
     def moment_arms(self) -> np.ndarray:
-        from limbctl.plants.muscle import PR_R1, PR_R2
+        from limbctl.plants.muscle import pair_view
 
-        return self.P[:, [PR_R1, PR_R2]].reshape(-1)
+        v = pair_view(self.P)
+        return np.stack([v["r1"], v["r2"]], axis=1).reshape(-1)
 
     def moment_arm_matrix(self) -> np.ndarray:
         return dense_moment_arms(self.n_dof, self._muscle_dof, self.moment_arms())
