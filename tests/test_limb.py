@@ -134,6 +134,18 @@ def test_named_views_read_the_packed_slots():
              "limit_damping": p.limit_damping}
     for name, value in named.items():
         np.testing.assert_array_equal(v[name], value, err_msg=name)
+    # and each name is the slot the kernels read (their constants)
+    from limbctl.plants import limb, muscle
+
+    slots = {"inertia": limb.P_INERTIA, "mass": limb.P_MASS, "com_distance": limb.P_COM, "gx": limb.P_GX,
+             "gy": limb.P_GY, "tau_act": limb.P_TAU_ACT, "tau_deact": limb.P_TAU_DEACT, "q_min": limb.P_QMIN,
+             "q_max": limb.P_QMAX, "limit_stiffness": limb.P_KLIM, "limit_damping": limb.P_DLIM}
+    slots.update({f: getattr(muscle, "PR_" + f.replace("l_opt", "lopt").replace("v_max", "vmax")
+                                           .replace("q_rest", "qrest").upper())
+                  for f in muscle.PAIR_FIELDS})
+    assert sorted(slots.values()) == list(range(N_PARAMS))
+    for name, slot in slots.items():
+        assert LIMB_FIELDS[slot] == name
     np.testing.assert_array_equal(pair_view(P)["srt_2"], P[:, PR_SRT_2])
     v["mass"] = [1.0, 2.0]
     np.testing.assert_array_equal(P[:, LIMB_FIELDS.index("mass")], [1.0, 2.0])
