@@ -75,8 +75,9 @@ def test_opensim_has_its_peer_rows(bench_json):
     rows = _rows(bench_json, "OpenSim")
     K = bench.PeerKind
     assert set(rows) == {K.LEAN_PYTHON, K.FLOOR, K.LIMBCTL_CONTROLLER}
-    # open loop, the replay ends within 0.013 deg of the lean run (measured; test_peer_opensim)
-    assert rows[K.FLOOR]["retrace_error_deg"] < 0.05
+    # open loop at 1e-5, the replay ends within its integrator's error of the lean run: 0.004-0.052 deg
+    # over runs whose inputs differ in their last bits (test_peer_opensim), so < 0.1
+    assert rows[K.FLOOR]["retrace_error_deg"] < 0.1
 
 
 def test_summary_is_against_the_strongest_controller(bench_json):

@@ -2,6 +2,7 @@
 
 import math
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -189,17 +190,36 @@ def test_lean_loop_tracks_and_the_floor_retraces_it():
     from limbctl.peers import opensim_loops as ol
 
     params, task = ElbowParams.table1(GravityPlane.HORIZONTAL), _task()
-    lean, y0 = ol.lean_python(params, task)  # the bench's integrator (SemiExplicitEuler2)
+    lean, y0 = ol.lean_python(params, task)  # the bench's integrator (SemiExplicitEuler2) and accuracy (1e-5)
     # the requirement of a bench row: within 1 deg of 41 deg (measured 40.99999)
     assert lean.final_deg == pytest.approx(41.0, abs=1.0)
+
+    def off(run):
+        return np.degrees(np.abs(run.q - lean.q[::100]))
+
+    # 1. the floor replays the lean run's controls on the same model from the same state: integrated
+    #    tightly (Runge-Kutta-Merson at 1e-7: within 0.0011 deg of 1e-9, 1 us ramps included), it is the
+    #    trajectory those held excitations give, and the lean run, which restarts the integrator every
+    #    period and so integrates each 1 ms afresh at 1e-5, stays within its own integration error of it:
+    #    measured 0.019-0.023 deg over 18 runs whose inputs differ in their last bits (see 2.)
+    tight = ol.floor(params, task, y0, lean.ctrl, accuracy=1e-7, method=ol.OpenSimIntegrator.RUNGE_KUTTA_MERSON)
+    assert np.max(off(tight)) < 0.05, off(tight)
+    # and the check can fail: the controls one period late give another trajectory (0.31 deg at 0.1 s,
+    # against the 0.05 above), checked over the first 100 ms only
+    first = replace(task, n_steps=100)
+    late = ol.floor(params, first, y0, np.vstack([lean.ctrl[:1], lean.ctrl[:99]]),
+                    accuracy=1e-7, method=ol.OpenSimIntegrator.RUNGE_KUTTA_MERSON)
+    assert np.degrees(abs(late.q[1] - lean.q[100])) > 0.2, late.q
+
+    # 2. the bench's floor: one integration at 1e-5 across the 1000 ramps, open loop, nothing correcting
+    #    its error. That error is chaotic in the last bits of the input: an ulp of wn, or excitations
+    #    perturbed by 1e-15, move its peak anywhere in 0.03-0.41 deg and the final angle in 0.004-0.052 deg
+    #    (measured over 31 such runs). So the one run's peak is a sample, not a property: 0.11 deg on the
+    #    2026-12-15 bench VM (an Intel Xeon), 0.22 deg on an AMD EPYC with the same OpenSim (both 4.6
+    #    wheel builds), numpy, SciPy, Numba and MuJoCo (4.0.1 and 4.1.0) alike, where the lean run ends
+    #    1e-7 deg from that VM's: inputs differing in their last bits. The bounds leave 1.5-2x on those
+    #    spreads: they catch a replay that is not the run's (a wrong state or unapplied controls part by
+    #    degrees) and leave the replay's fidelity to 1.
     flo = ol.floor(params, task, y0, lean.ctrl)  # the angle every 100 ms
-    # one integration over the held excitations (1 us ramps between periods), open loop, where the
-    # lean run restarts the integrator at every period: the two discretizations at accuracy 1e-5
-    # part by up to 0.11 deg mid-move, which nothing corrects in open loop (0.02 deg at 1e-6;
-    # measured), and end 0.005-0.013 deg apart, the closed loop's settled pose
-    off = np.degrees(np.abs(flo.q - lean.q[::100]))
-    assert off[-1] < 0.05, off  # the final angle: the retrace the bench reports
-    assert np.max(off) < 0.2, off
-    # and the check can fail: the controls one period late give another trajectory (0.37 deg at 0.1 s)
-    late = ol.floor(params, task, y0, np.vstack([lean.ctrl[:1], lean.ctrl[:-1]]))
-    assert np.max(np.degrees(np.abs(late.q - lean.q[::100]))) > 0.2
+    assert off(flo)[-1] < 0.1, off(flo)  # the final angle: the retrace the bench reports
+    assert np.max(off(flo)) < 0.6, off(flo)

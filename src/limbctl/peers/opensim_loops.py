@@ -23,8 +23,12 @@ state, and none runs limbctl's controller objects:
   excitations the lean run held (knots at both ends of every period, the second
   :data:`KNOT_GAP` before the next period's: a held excitation, up to a ramp that short),
   the same integrator and accuracy. Open loop, it parts from the lean run (which restarts the
-  integrator at every period) by the integrator's error, nothing correcting it: measured up to
-  0.11 deg mid-move and 0.005-0.013 deg at the end at accuracy 1e-5 (0.02 deg at 1e-6).
+  integrator at every period) by the integrator's error, nothing correcting it. At accuracy 1e-5
+  that error is chaotic in the last bits of the input (an ulp of ``wn``, excitations perturbed by
+  1e-15, another CPU's code paths): its peak mid-move falls anywhere in 0.03-0.41 deg, the final
+  angle in 0.004-0.052 deg (measured over 31 such runs). Integrated tightly (Runge-Kutta-Merson at
+  1e-7) the same replay is the trajectory of the held excitations, and the lean run keeps within
+  0.019-0.023 deg of it: the lean run is the accurate one (``tests/test_peer_opensim.py``).
 
 The law and its activation inversion are :mod:`limbctl.peers.mujoco_loops`' (paper eq. 3-5),
 with Thelen 2003's activation-dependent time constants, ``tau_act (0.5 + 1.5 a)`` rising and
