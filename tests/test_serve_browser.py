@@ -266,6 +266,42 @@ def test_model_page_draws_the_elbow_and_it_follows_its_motion(context):
         srv.stop_background()
 
 
+def test_model_page_shows_the_stiffness_slider_and_it_sets_the_servers_target(context):
+    """Issue 13: the model's page shows the stiffness slider (co-contraction and linearization hidden), its
+    groups are "all" and the controlled joints, moving it sets the law's target, and a target out of reach
+    is shown in the readout and logged."""
+    pytest.importorskip("myo_sim", reason="serve --model needs MyoSuite's models: pip install 'limbctl[myo]'")
+    from limbctl.serve.live_model import LiveModel
+    from limbctl.serve.server import LiveServer
+
+    srv = LiveServer(LiveModel("myo:elbow_1dof6muscles"), port=0).start_background()
+    try:
+        pg = Page(context, srv.url)
+        pg.page.wait_for_function("window.limbctl && window.limbctl.frames > 0", timeout=30000)
+        lv = srv.runner.live
+        assert pg.page.is_visible("#stiff") and pg.page.is_visible("#group")
+        assert not pg.page.is_visible("#cc") and not pg.page.is_visible("#lin")
+        options = pg.page.eval_on_selector_all("#group option", "os => os.map(o => o.value)")
+        assert options == ["all", "r_elbow_flex"]
+        pg.page.select_option("#group", "r_elbow_flex")
+        pg.page.locator("#stiff").fill("30")
+        assert wait_until(lambda: lv.stiffness.tolist() == [30.0]), lv.stiffness
+        assert wait_until(lambda: pg.page.evaluate("window.limbctl.stiffness") == [30.0])  # the state message
+        # 200 N m/rad is beyond what the elbow's muscles give anywhere on its motion (at most 73 at 100 deg)
+        pg.page.locator("#stiff").fill("200")
+        pg.page.click("#play")
+        assert wait_until(lambda: "stiffness target out of reach: r_elbow_flex" in pg.page.inner_text("#sat"))
+        assert wait_until(lambda: any("out of reach at r_elbow_flex" in e["text"] for e in pg.stats()["events"]))
+        pg.page.select_option("#group", "all")
+        pg.page.locator("#stiff").fill("0")
+        assert wait_until(lambda: lv.stiffness.tolist() == [0.0])
+        assert wait_until(lambda: pg.page.evaluate("window.limbctl.unreachable") == [])
+        assert pg.errors == []
+        pg.page.close()
+    finally:
+        srv.stop_background()
+
+
 def test_track_html_replays_without_a_server(context, tmp_path):
     from limbctl.cli import main
     from test_mocap import J, NAMES, _clip_text, _cmu_names

@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 import time
 
 import mujoco
@@ -13,6 +14,7 @@ pytest.importorskip("myo_sim", reason="serve --model tests need MyoSuite's model
 from limbctl.cli import main  # noqa: E402
 from limbctl.errors import LimbctlError  # noqa: E402
 from limbctl.serve import protocol as pr  # noqa: E402
+from limbctl.serve.live import Group  # noqa: E402
 from limbctl.serve.live_model import LiveModel, strands, tendon_paths  # noqa: E402
 from limbctl.serve.server import Runner  # noqa: E402
 
@@ -52,7 +54,8 @@ def test_frame_round_trip_size_and_ghost(elbow):
     data = pr.encode_frame(f, 7, 3, 1.0, True, ghost=True)
     d = pr.decode_model_frame(data, f.origin)
     nb, nu, npt = f.body_pose.shape[0], f.activation.size, f.points.shape[0]
-    assert len(data) == 36 + 56 * nb + 4 * f.error.size + 6 * npt + f.counts.size + 2 * nu + (nu + 7) // 8
+    nc = f.error.size
+    assert len(data) == 36 + 56 * nb + 4 * nc + 6 * npt + f.counts.size + 2 * nu + (nu + 7) // 8 + (nc + 7) // 8
     assert len(data) < 400  # one moving body, 6 muscles, ~36 path points
     assert d["number"] == 7 and d["ack"] == 3
     assert np.allclose(d["body_pose"], f.body_pose, atol=1e-6)
@@ -86,15 +89,16 @@ def test_tendon_paths_are_the_muscles_paths(elbow):
             assert 0.95 * L <= chord <= L + 1e-9
 
 
-def test_tuning_commands_are_refused_with_the_reason_and_bad_pushes_never_applied(elbow):
-    for op, kw in ((pr.Op.COCONTRACTION, {"value": 0.2}), (pr.Op.STIFFNESS, {"value": 50.0}),
-                   (pr.Op.LINEARIZATION, {})):
+def test_cocontraction_and_linearization_are_refused_with_the_reason_and_bad_pushes_never_applied(elbow):
+    for op, kw, why in ((pr.Op.COCONTRACTION, {"value": 0.2, "group": "all"}, "no co-contraction term"),
+                        (pr.Op.LINEARIZATION, {}, "Hill pairs only")):
         events = []
         r = Runner(elbow, emit=lambda m, ev=events: ev.append(m) if isinstance(m, str) else None)
         r.submit(pr.Command(op, 1, **kw))
         r._drain()
         ev = [json.loads(e) for e in events]
         assert ev and ev[0]["level"] == "refused" and "not available for MuJoCo muscle models" in ev[0]["text"]
+        assert why in ev[0]["text"]
     bodies, motions = elbow.body_names, elbow.motions
     push = {"type": "push", "body": bodies[0], "force": [0, elbow.force_max * 1.01, 0], "duration": 0.1}
     with pytest.raises(pr.Refused, match="magnitude"):
@@ -140,7 +144,8 @@ def test_scene_names_moving_bodies_meshes_and_each_muscles_path(elbow):
     assert [s["bodies"][b] for b in s["moving"]] == s["push_bodies"]
     assert s["meshes"] and any(g["type"] == "mesh" for g in s["geoms"])
     assert sorted(x["muscle"] for x in s["strands"]) == list(range(6))  # each muscle drawn as its tendon
-    assert s["crossing"] == [list(range(6))] and s["muscle_controls"] is False
+    assert s["crossing"] == [list(range(6))] and s["tuning"] == ["stiffness"]
+    assert s["group_choices"] == ["all", "r_elbow_flex"]
     size = len(json.dumps(s))
     assert size < 600_000  # sent once at connect (measured 480 KB; the raw meshes would be 2 MB)
 
@@ -151,3 +156,83 @@ def test_cli_model_and_motion_must_fit(capsys):
     assert len(err.splitlines()) == 1 and "wave" in err
     with pytest.raises(LimbctlError, match="not a known MyoSuite model"):
         LiveModel("myo:nothing")
+
+
+# --- stiffness targets (issue 13): LoopState.stiffness from the page's slider ---------------------------
+HOLD_100 = """name = "hold100"
+[start]
+r_elbow_flex = 100
+[[pose]]
+name = "hold"
+move = 0.1
+hold = 5.0
+joints = { r_elbow_flex = 100 }
+"""
+
+
+@pytest.fixture
+def held(tmp_path):
+    """The elbow held at 100 deg (test_mujoco_stiffness's pose: there co-activation stiffens it)."""
+    path = tmp_path / "hold100.toml"
+    path.write_text(HOLD_100)
+    lv = LiveModel(ELBOW, motion=str(path), loop=False)
+    lv.step(300)
+    return lv
+
+
+def test_stiffness_target_from_the_server_is_the_joints_measured_stiffness(held):
+    """MuJoCo's own torque response at the reached activations (test_mujoco_stiffness's finite difference of
+    qfrc_actuator, activations frozen) is the 30 N m/rad asked for through the server's command, not the
+    least-effort hold's 14.8."""
+    from test_mujoco_stiffness import measured_stiffness
+
+    k_off = measured_stiffness(held.model, held.state.d)
+    assert abs(k_off - 14.82) < 0.05  # measured 14.8199 (as the core's test finds)
+    events = []
+    r = Runner(held, emit=lambda m: events.append(m) if isinstance(m, str) else None)
+    r.submit(pr.parse_command('{"type": "stiffness", "group": "all", "value": 30, "seq": 5}', held.body_names,
+                              held.motions, held.force_max, held.group_choices))
+    r._drain()
+    assert held.stiffness.tolist() == [30.0] and json.loads(events[-1])["stiffness"] == [30.0]
+    held.step(50)
+    # met within a period; 1e-5 relative: the law meets it to ~1e-5 N m/rad at the period's start pose
+    # (measured 29.9999977), the held pose moving by < 1e-9 rad
+    assert measured_stiffness(held.model, held.state.d) == pytest.approx(30.0, rel=1e-5)
+    assert held.deviation_deg() < 1e-6 and not held.frame().unreachable.any()
+    # per joint by name, kept across a reset; 0 is off again: back to the least-effort hold
+    held.set_stiffness("r_elbow_flex", 0.0)
+    held.reset()
+    held.step(300)
+    assert measured_stiffness(held.model, held.state.d) == pytest.approx(k_off, rel=1e-9)
+
+
+def test_out_of_reach_target_is_flagged_in_the_frame(held):
+    """150 N m/rad at 100 deg is beyond the most the activation box gives with the holding torque (73.03,
+    test_mujoco_stiffness's linear program): flagged in the model frame's stiffness bits, the torque met."""
+    from test_mujoco_stiffness import measured_stiffness
+
+    held.set_stiffness(Group.ALL, 150.0)
+    held.step(300)
+    f = held.frame()
+    assert f.unreachable.tolist() == [True] and not f.infeasible
+    assert pr.decode_model_frame(pr.encode_frame(f, 1, 0, 1.0, True, ghost=False))["unreachable"].tolist() == [True]
+    assert measured_stiffness(held.model, held.state.d) == pytest.approx(73.03, abs=0.01)
+    held.set_stiffness(Group.ALL, 40.0)
+    held.step(50)
+    assert not pr.decode_model_frame(pr.encode_frame(held.frame(), 2, 0, 1.0, True, ghost=False))["unreachable"].any()
+
+
+@pytest.mark.parametrize("raw, words", [
+    ('{"type": "stiffness", "group": "all", "value": NaN}', "NaN"),
+    ('{"type": "stiffness", "group": "all", "value": 200.5}', "within [0, 200] N m/rad"),
+    ('{"type": "stiffness", "group": "all", "value": -1}', "within [0, 200] N m/rad"),
+    ('{"type": "stiffness", "group": "arm_r", "value": 10}', "group must be one of all, r_elbow_flex"),
+])
+def test_bad_stiffness_messages_are_refused(elbow, raw, words):
+    with pytest.raises(pr.Refused, match=re.escape(words)):
+        pr.parse_command(raw, elbow.body_names, elbow.motions, elbow.force_max, elbow.group_choices)
+    with pytest.raises(LimbctlError, match="stiffness must be within"):  # past the page's checks too
+        elbow.set_stiffness("all", math.nan)
+    with pytest.raises(LimbctlError, match="group must be one of all, r_elbow_flex"):
+        elbow.set_stiffness("leg_l", 10.0)
+    assert not elbow.stiffness.any()

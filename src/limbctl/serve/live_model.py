@@ -11,10 +11,14 @@ live run with no pushes is ``animate --model``'s run period for period; after a 
 ``xfrc_applied`` rows (force [N], world frame, at the body's centre of mass) over whole periods.
 
 What the law has, and what it does not: MuJoCo muscles are allocated by static optimization
-(least ``sum w a^2``), which has no co-contraction or stiffness term, and the linearization
-choice of :class:`limbctl.control.law.LawParams` applies to Hill pairs only. The page's
-co-contraction, stiffness and linearization commands are therefore refused with that reason
-(:meth:`LiveModel.set_cocontraction`), not mapped onto something else.
+(least ``sum w a^2``) with an optional target joint stiffness per controlled DOF
+(:attr:`limbctl.control.law.LoopState.stiffness`, an added equality row reached by co-activation
+in the torque's null space), which the page's stiffness slider sets (:meth:`LiveModel.set_stiffness`,
+on :attr:`LiveModel.group_choices`: all controlled DOFs, or one by its joint name); a target out of
+reach is flagged per DOF in every frame (:attr:`ModelFrame.unreachable`). The law has no
+co-contraction term for them, and the linearization choice of :class:`limbctl.control.law.LawParams`
+applies to Hill pairs only: those two commands are refused with that reason, not mapped onto
+something else.
 
 The scene (:func:`describe_muscle_model`) draws the model as MuJoCo's default viewer shows it
 (geom groups 0-2): primitive geoms, and mesh geoms from MuJoCo's compiled ``mesh_vert`` /
@@ -37,7 +41,8 @@ from limbctl.control.controller import Linearization
 from limbctl.control.law import ST_EXACT, LawParams, MuscleLoop
 from limbctl.errors import LimbctlError
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
-from limbctl.serve.protocol import POINT_STEP
+from limbctl.serve.live import Group
+from limbctl.serve.protocol import POINT_STEP, STIFFNESS_MAX
 from limbctl.reference.motion import TabulatedReference, load_model_motion, is_motion_file, shipped_motions
 
 LOOP_PAUSE = 1.0
@@ -59,9 +64,11 @@ avatar's 5000 N is about 70 N/kg of its 73 kg). Measured, 0.2 s pushes: ``myo:el
 and recovers; it diverges only at 1e10 N. ``myo:arm`` (4.6 kg, bound 1160 N) on ``thirdmc_r``: 130 deg
 off, recovered; 1e6 N diverges it."""
 
-REFUSED_TUNING = ("{what}: not available for MuJoCo muscle models: the law allocates them by static "
-                  "optimization (least sum of squared activations, control/law.py), which takes no "
-                  "co-contraction or stiffness target, and its linearization choice applies to Hill pairs only")
+REFUSED_COCONTRACTION = ("co-contraction: not available for MuJoCo muscle models: the law's static optimization "
+                         "over them (least sum of squared activations, control/law.py) has no co-contraction term; "
+                         "set a target stiffness instead, which it reaches by co-activating the muscles")
+REFUSED_LINEARIZATION = ("linearization: not available for MuJoCo muscle models: where the muscles are inverted "
+                         "(measured or planned) is a choice of limbctl's Hill pairs only")
 
 _GEOM_TYPES = {int(mujoco.mjtGeom.mjGEOM_PLANE): "plane", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
                int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule", int(mujoco.mjtGeom.mjGEOM_BOX): "box",
@@ -89,6 +96,8 @@ class ModelFrame:
     counts : (S,) points of each strand (:func:`strands`).
     pushing : bool
     origin : (3,) the scene's ``point_origin`` [m] (the frame's points are sent relative to it).
+    unreachable : (n_c,) bool: the DOF's target stiffness (:meth:`LiveModel.set_stiffness`) was out of
+        reach in the last period (:attr:`limbctl.control.law.LoopResult.stiffness_unreachable`).
     """
 
     t: float
@@ -103,6 +112,7 @@ class ModelFrame:
     counts: np.ndarray
     pushing: bool
     origin: tuple = (0.0, 0.0, 0.0)
+    unreachable: np.ndarray | None = None
 
 
 def moving_bodies(m: mujoco.MjModel) -> np.ndarray:
@@ -277,7 +287,8 @@ class LiveModel:
 
     The interface :class:`limbctl.serve.server.Runner` uses of :class:`limbctl.serve.live.LiveAvatar`:
     :meth:`frame`, :meth:`step`, :meth:`push`, :meth:`reset`, :meth:`set_motion`, the tuning setters
-    (refused, see the module docstring), :attr:`time`, :meth:`deviation_deg`, :meth:`describe`.
+    (:meth:`set_stiffness`; co-contraction and linearization refused, see the module docstring),
+    :attr:`time`, :meth:`deviation_deg`, :meth:`describe`.
 
     Parameters
     ----------
@@ -325,6 +336,8 @@ class LiveModel:
         """The bodies a push may act on (the moving ones)."""
         self._tendons = strands(m)[0]
         self._origin = point_origin(m)
+        self._user_k: dict[str, float] = {}
+        """The page's target stiffness per joint name [N m/rad] (kept across resets and motion switches)."""
         self._load(motion)
         self.reset()
         mass = float(np.sum(m.body_mass[1 + self.moving])) if self.moving.size else 0.0
@@ -383,11 +396,24 @@ class LiveModel:
 
     @property
     def cocontraction(self) -> np.ndarray:
+        """Always zeros: the law has no co-contraction term for MuJoCo's muscles."""
         return np.zeros(self.model.n_c)
 
     @property
     def stiffness(self) -> np.ndarray:
-        return np.zeros(self.model.n_c)
+        """Target joint stiffness of each controlled DOF [N m/rad] (0: off), as the law gets it."""
+        return self.state.stiffness.copy()
+
+    @property
+    def stiffness_unreachable(self) -> np.ndarray:
+        """Per controlled DOF: its target stiffness was out of reach in the last period stepped."""
+        return self._unreach.copy()
+
+    @property
+    def group_choices(self) -> tuple[str, ...]:
+        """The joint groups :meth:`set_stiffness` takes: ``"all"`` (every controlled DOF), then each
+        controlled DOF by its joint name (a model has no arms and legs to group by)."""
+        return (Group.ALL.value,) + tuple(j for j in self.joint_names if j != Group.ALL.value)
 
     @property
     def linearization(self) -> Linearization:
@@ -411,7 +437,7 @@ class LiveModel:
             t=self.time, body_pose=np.hstack([d.xpos[b], d.xquat[b]]), ghost_pose=np.hstack([g.xpos[b], g.xquat[b]]),
             activation=d.act[model.act_adr].copy(), excitation=e.copy(), error=self.q - self.q_ref,
             saturated=e >= model.e_hi - 1e-9, infeasible=self._status != ST_EXACT, points=pts, counts=counts,
-            pushing=self.state.k < self._push[1], origin=self._origin)
+            pushing=self.state.k < self._push[1], origin=self._origin, unreachable=self._unreach.copy())
 
     # --- stepping ------------------------------------------------------------------
     def step(self, n_periods: int = 1) -> None:
@@ -433,6 +459,7 @@ class LiveModel:
             chunk = self.mloop.advance(self.state, rows, xfrc=self._push_rows(c), compiled=True, check=False)
             self._excitation = chunk.excitation[-1].copy()
             self._status = int(chunk.status[-1])
+            self._unreach = np.asarray(chunk.stiffness_unreachable[-1], bool).copy()
             self._trace.append((chunk.t, np.degrees(np.max(np.abs(chunk.q - chunk.q_ref), axis=1))))
             self._kp += c
             n -= c
@@ -464,13 +491,35 @@ class LiveModel:
         self._push_force = f
 
     def set_cocontraction(self, group, level: float) -> None:
-        raise LimbctlError(REFUSED_TUNING.format(what="co-contraction"))
+        """Refused (:data:`REFUSED_COCONTRACTION`)."""
+        raise LimbctlError(REFUSED_COCONTRACTION)
 
     def set_stiffness(self, group, k: float) -> None:
-        raise LimbctlError(REFUSED_TUNING.format(what="stiffness"))
+        """Target joint stiffness ``k`` [N m/rad] (0: off; at most :data:`limbctl.serve.protocol.STIFFNESS_MAX`)
+        of the controlled DOFs in ``group`` (one of :attr:`group_choices`, or :attr:`Group.ALL`), from the
+        next period: :attr:`limbctl.control.law.LoopState.stiffness`."""
+        k = float(k)
+        if not (math.isfinite(k) and 0.0 <= k <= STIFFNESS_MAX):
+            raise LimbctlError(f"stiffness must be within [0, {STIFFNESS_MAX:g}] N m/rad, got {k!r}")
+        for jn, on in zip(self.joint_names, self._mask(group)):
+            if on:
+                self._user_k[jn] = k
+        self._apply_stiffness()
 
     def set_linearization(self, mode) -> None:
-        raise LimbctlError(REFUSED_TUNING.format(what="linearization"))
+        """Refused (:data:`REFUSED_LINEARIZATION`)."""
+        raise LimbctlError(REFUSED_LINEARIZATION)
+
+    def _mask(self, group) -> np.ndarray:
+        g = group.value if isinstance(group, Group) else group
+        if g == Group.ALL.value:
+            return np.ones(self.model.n_c, bool)
+        if isinstance(g, str) and g in self.joint_names:
+            return np.array([jn == g for jn in self.joint_names])
+        raise LimbctlError(f"group must be one of {', '.join(self.group_choices)}; got {group!r}")
+
+    def _apply_stiffness(self) -> None:
+        self.state.stiffness[:] = [self._user_k.get(jn, 0.0) for jn in self.joint_names]
 
     def set_motion(self, name: str) -> None:
         """Switch to motion ``name`` (one of :attr:`motions`): from the current pose when it controls the
@@ -485,9 +534,11 @@ class LiveModel:
             return
         self._ref = self._table(np.clip(q, *self.model.controlled_range.T))
         self._kp = 0
+        self._apply_stiffness()
 
     def reset(self) -> None:
-        """The motion's start at rest, held; time 0; pushes, PID integrals and warm start cleared."""
+        """The motion's start at rest, held; time 0; pushes, PID integrals and warm start cleared (the
+        stiffness targets kept)."""
         self.state = self.mloop.start(d=self._start_data())
         self._ref = self._table()
         self._kp = 0
@@ -495,13 +546,16 @@ class LiveModel:
         self._push_body, self._push_force = 0, np.zeros(3)
         self._excitation = self.state.d.act[self.model.act_adr].copy()
         self._status = int(ST_EXACT)
+        self._unreach = np.zeros(self.model.n_c, bool)
         self._trace = []
+        self._apply_stiffness()
 
     # --- the scene -------------------------------------------------------------------
     def describe(self) -> dict:
         """The scene message (:func:`describe_muscle_model`), with the controlled joints, the muscles, which
-        muscles cross each joint, the motions, and the push bound; ``muscle_controls`` false (the page hides
-        co-contraction, stiffness and linearization)."""
+        muscles cross each joint, the motions, the push bound, the stiffness slider's groups
+        (``group_choices``) and ``tuning``: the page's tuning controls the model takes (stiffness only; the
+        page hides co-contraction and linearization)."""
         if self._scene is None:
             base = describe_muscle_model(self.model.mjmodel, self._start_data())
             m = self.model.mjmodel
@@ -509,6 +563,7 @@ class LiveModel:
             self._scene = {"type": "scene", **base, "push_bodies": list(self.body_names),
                            "push_default": last if last in self.body_names else self.body_names[0],
                            "joints": list(self.joint_names), "muscles": list(self.muscle_names),
-                           "crossing": crossing(self.model, self.state.d), "groups": [],
-                           "muscle_controls": False, "force_max": self.force_max}
-        return {**self._scene, "motions": list(self.motions), "motion": self.motion_id, "dt": self.dt}
+                           "crossing": crossing(self.model, self.state.d), "tuning": ["stiffness"],
+                           "force_max": self.force_max}
+        return {**self._scene, "motions": list(self.motions), "motion": self.motion_id, "dt": self.dt,
+                "groups": list(self.joint_names), "group_choices": list(self.group_choices)}

@@ -51,9 +51,11 @@ ns     uint8 points of each strand
 nu     uint8 activation of each muscle x 255
 nu     uint8 excitation x 255
 ceil(nu/8)  saturation bits (excitation at its upper bound), muscle ``i`` in bit ``i % 8`` of byte ``i // 8``
+ceil(nc/8)  stiffness bits: the controlled DOF's target stiffness was out of reach in the last period,
+       DOF ``c`` in bit ``c % 8`` of byte ``c // 8``
 ====== ====================================================================
 
-Measured: ``myo:elbow_1dof6muscles`` (1 moving body, 6 muscles, 34 points) 327 B with the ghost;
+Measured: ``myo:elbow_1dof6muscles`` (1 moving body, 6 muscles, 34 points) 328 B with the ghost;
 ``myo:arm`` (36 moving bodies, 63 muscles, about 420 points) 4.8 KB, 3.8 KB without the ghost.
 """
 
@@ -128,7 +130,8 @@ class Command:
     n: int = 0
     value: float = 0.0
     name: str = ""
-    group: Group | None = None
+    group: Group | str | None = None
+    """The avatar's :class:`Group`; a model's group by name (one of ``parse_command``'s ``groups``)."""
     force: tuple[float, float, float] = (0.0, 0.0, 0.0)
     duration: float = 0.0
     linearization: Linearization | None = None
@@ -156,9 +159,11 @@ def _nan_literal(token: str):
     raise Refused(f"message: {token} is not a number JSON allows")
 
 
-def parse_command(text: str | bytes, bodies, motions, force_max: float = FORCE_MAX) -> Command:
+def parse_command(text: str | bytes, bodies, motions, force_max: float = FORCE_MAX, groups=None) -> Command:
     """Validate one browser message against the scene's ``bodies`` and ``motions``
-    (``force_max`` [N]: the push bound, :data:`FORCE_MAX` for the avatar).
+    (``force_max`` [N]: the push bound, :data:`FORCE_MAX` for the avatar; ``groups``: the joint
+    groups' names the co-contraction and stiffness commands may name, kept as strings, default the
+    avatar's :class:`Group`).
 
     Raises :class:`Refused` for anything malformed or out of range: not JSON, an
     unknown type, NaN or infinite numbers, a force above :data:`FORCE_MAX`, an
@@ -209,7 +214,10 @@ def parse_command(text: str | bytes, bodies, motions, force_max: float = FORCE_M
             raise Refused(f"duration must be within (0, {PUSH_DURATION_MAX:g}] s, got {dur:g}")
         return Command(op, seq, name=body, force=tuple(float(v) for v in f), duration=dur)
     if op in (Op.COCONTRACTION, Op.STIFFNESS):
-        g = Group(_choice(msg, "group", [x.value for x in Group]))
+        if groups is None:
+            g = Group(_choice(msg, "group", [x.value for x in Group]))
+        else:
+            g = _choice(msg, "group", list(groups))
         if op is Op.COCONTRACTION:
             return Command(op, seq, group=g, value=_number(msg, "level", 0.0, COCONTRACTION_MAX))
         return Command(op, seq, group=g, value=_number(msg, "value", 0.0, STIFFNESS_MAX, "N m/rad"))
@@ -284,6 +292,8 @@ def encode_model_frame(frame, number: int, ack: int, rtf: float, playing: bool, 
     parts.append(np.rint(np.clip(frame.activation, 0, 1) * 255).astype(np.uint8).tobytes())
     parts.append(np.rint(np.clip(frame.excitation, 0, 1) * 255).astype(np.uint8).tobytes())
     parts.append(np.packbits(np.asarray(frame.saturated, np.uint8), bitorder="little").tobytes())
+    unreach = np.zeros(nc, bool) if frame.unreachable is None else np.asarray(frame.unreachable, bool)
+    parts.append(np.packbits(unreach.astype(np.uint8), bitorder="little").tobytes())
     return b"".join(parts)
 
 
@@ -310,8 +320,10 @@ def decode_model_frame(data: bytes, origin=(0.0, 0.0, 0.0)) -> dict:
     out["excitation"] = np.frombuffer(data, np.uint8, nu, o) / 255.0
     o += nu
     out["saturated"] = np.unpackbits(np.frombuffer(data, np.uint8, (nu + 7) // 8, o), bitorder="little")[:nu] > 0
-    if o + (nu + 7) // 8 != len(data):
-        raise LimbctlError(f"frame: {len(data)} B, expected {o + (nu + 7) // 8}")
+    o += (nu + 7) // 8
+    out["unreachable"] = np.unpackbits(np.frombuffer(data, np.uint8, (nc + 7) // 8, o), bitorder="little")[:nc] > 0
+    if o + (nc + 7) // 8 != len(data):
+        raise LimbctlError(f"frame: {len(data)} B, expected {o + (nc + 7) // 8}")
     return out
 
 

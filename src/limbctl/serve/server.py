@@ -436,7 +436,8 @@ class LiveServer:
             async for msg in ws:
                 try:
                     cmd = pr.parse_command(msg, self.live.body_names, self.live.motions,
-                                           getattr(self.live, "force_max", pr.FORCE_MAX))
+                                           getattr(self.live, "force_max", pr.FORCE_MAX),
+                                           getattr(self.live, "group_choices", None))
                 except pr.Refused as exc:
                     self.runner.count_refused()
                     await ws.send(pr.event(f"refused: {exc}", "refused"))

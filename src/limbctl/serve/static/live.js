@@ -46,6 +46,7 @@ function onJson(m) {
     $("play").textContent = playing ? "Pause" : "Play";
     $("speed").value = m.speed; $("speed-val").textContent = m.speed.toFixed(1) + "x";
     $("motion").value = m.motion; $("lin").value = m.linearization;
+    if (desc && desc.kind === "model") { stats.stiffness = m.stiffness; showStiffness(); }
   } else if (m.type === "event") log(m.text, m.level);
 }
 
@@ -145,6 +146,7 @@ $("cc").onchange = (e) => send({ type: "cocontraction", group: $("group").value,
 $("stiff").oninput = (e) => { $("stiff-val").textContent = `${e.target.value} N m/rad`; };
 $("stiff").onchange = (e) => send({ type: "stiffness", group: $("group").value, value: +e.target.value });
 $("lin").onchange = (e) => send({ type: "linearization", mode: e.target.value });
+$("group").onchange = () => { if (desc && desc.kind === "model") showStiffness(); };
 $("push").onclick = () => {
   const s = send({ type: "push", body: $("push-body").value, duration: +$("push-dur").value,
                    force: [+$("fx").value, +$("fy").value, +$("fz").value] });
@@ -156,13 +158,23 @@ $("plot-joint").onchange = () => { errHist.length = 0; excHist.length = 0; };
 const palette = (n) => Array.from({ length: n }, (_, i) => `hsl(${Math.round((360 * i) / Math.max(n, 1))}, 75%, 42%)`);
 function setupModel(m) {
   document.title = "limbctl serve: live model";
-  const fs = $("cc").closest("fieldset");
-  fs.querySelectorAll("label, br").forEach((el) => { el.style.display = "none"; });
+  // the model takes a target stiffness per group ("all", or one controlled DOF by name); co-contraction and
+  // linearization are hidden (the law has no co-contraction term for MuJoCo's muscles; linearization is the
+  // Hill pairs')
+  const group = $("group");
+  group.innerHTML = "";
+  (m.group_choices || ["all"]).forEach((g) => { const o = document.createElement("option"); o.value = g;
+    o.textContent = g === "all" ? "all joints" : g; group.appendChild(o); });
+  for (const id of ["cc", "lin"]) {
+    const label = $(id).closest("label");
+    label.style.display = "none";
+    if (label.nextElementSibling && label.nextElementSibling.tagName === "BR") label.nextElementSibling.style.display = "none";
+  }
   const note = document.createElement("div");
-  note.textContent = "co-contraction, stiffness and linearization: not available for MuJoCo muscles " +
-                     "(static optimization takes no such target)";
+  note.textContent = "stiffness: a target joint stiffness, reached by co-activating the muscles " +
+                     "(co-contraction and linearization: Hill pairs only)";
   note.style.color = "#667";
-  fs.appendChild(note);
+  $("cc").closest("fieldset").appendChild(note);
   const elbow = m.joints.findIndex((j) => j.includes("elbow"));
   $("plot-joint").value = Math.max(0, elbow);
   if (m.push_default) $("push-body").value = m.push_default;
@@ -185,8 +197,11 @@ function onModelFrame(buf) {
   const counts = new Uint8Array(buf, o, f.ns); o += f.ns;
   const act = new Uint8Array(buf, o, f.nu); o += f.nu;
   const exc = new Uint8Array(buf, o, f.nu); o += f.nu;
-  const satBytes = new Uint8Array(buf, o, (f.nu + 7) >> 3);
+  const satBytes = new Uint8Array(buf, o, (f.nu + 7) >> 3); o += (f.nu + 7) >> 3;
   const sat = []; for (let i = 0; i < f.nu; i++) sat.push((satBytes[i >> 3] >> (i & 7)) & 1);
+  const unBytes = new Uint8Array(buf, o, (f.nc + 7) >> 3);
+  const unreach = desc.joints.filter((_, c) => (unBytes[c >> 3] >> (c & 7)) & 1);
+  noteUnreachable(unreach, f.t);
   view.setTendons(pts, counts, Array.from(act, (v) => v / 255), sat);
   const now = performance.now();
   for (const [s, t0] of sent) {
@@ -201,7 +216,8 @@ function onModelFrame(buf) {
   const satNames = desc.muscles.filter((_, i) => sat[i]);
   $("sat").textContent = (satNames.length ? "at upper bound: " + satNames.slice(0, 6).join(", ") +
     (satNames.length > 6 ? ` and ${satNames.length - 6} more` : "") : "") +
-    (f.flags & 8 ? " | torque not met (infeasible)" : "");
+    (f.flags & 8 ? " | torque not met (infeasible)" : "") +
+    (unreach.length ? ` | stiffness target out of reach: ${unreach.join(", ")}` : "");
   $("readout").textContent = `t ${f.t.toFixed(2)} s | real-time factor ${f.rtf.toFixed(2)} | ` +
     `${stats.fps.toFixed(0)} frames/s | ${buf.byteLength} B/frame | error ${f.err.toFixed(2)} deg`;
   plotsDirty = true;
@@ -213,4 +229,27 @@ function drawModelPlots() {
   const n = excHist.length ? excHist[excHist.length - 1][0].length : 0;
   const series = Array.from({ length: n }, (_, k) => excHist.map((e) => e[0][k] || 0));
   if (n) plot($("plot-exc"), series, 1, palette(n), excHist.map((e) => e[1]));
+}
+
+// the slider shows the chosen group's target (the server's state message: one per controlled DOF)
+function showStiffness() {
+  const k = stats.stiffness; if (!k) return;
+  const g = $("group").value, c = g === "all" ? 0 : desc.joints.indexOf(g);
+  if (c < 0 || c >= k.length) return;
+  $("stiff").value = k[c]; $("stiff-val").textContent = `${Math.round(k[c])} N m/rad`;
+}
+
+// a target out of reach for UNREACH_LOG_S of simulated time is logged once (a target just set is flagged
+// for the few periods the activations take to get there; the readout line shows every frame's flags)
+const UNREACH_LOG_S = 0.3;
+let unreachSince = null, unreachLogged = "";
+function noteUnreachable(names, t) {
+  stats.unreachable = names;
+  const key = names.join(", ");
+  if (!key) { unreachSince = null; unreachLogged = ""; return; }
+  if (unreachSince === null || unreachSince.key !== key || t < unreachSince.t) unreachSince = { key, t };
+  if (t - unreachSince.t >= UNREACH_LOG_S && unreachLogged !== key) {
+    unreachLogged = key;
+    log(`stiffness target out of reach at ${key}: the muscles get as near as they can with the torque met`);
+  }
 }
