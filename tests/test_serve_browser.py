@@ -254,8 +254,8 @@ def test_model_page_draws_the_elbow_and_it_follows_its_motion(context):
         # thread while the simulation's writes it: a float at a time)
         assert wait_until(lambda: math.degrees(lv.q[0]) < 50.0, timeout=10), math.degrees(lv.q[0])
         assert lv.deviation_deg() < 2.0
-        s = server_stats(srv)
-        assert s["frames"] > f0 + 10 and pg.stats()["frames"] > 10
+        # frames keep coming (waited for: on a loaded machine the page may have drawn only ~10 by now)
+        assert wait_until(lambda: server_stats(srv)["frames"] > f0 + 10 and pg.stats()["frames"] > 10, timeout=10)
         shot1 = pixels(canvas_png(pg))
         # the forearm and its muscles moved: a visible share of pixels changed
         assert np.mean(np.max(np.abs(shot1 - shot0), axis=2) > 0.1) > 0.002
