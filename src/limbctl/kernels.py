@@ -310,11 +310,15 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
 
     The plant's state (``data``, activations, short-range reference lengths) and the controller's
     (PID integrals, co-contraction and stiffness targets, planned reference lengths) are the loop
-    state's arrays, advanced in place. The FSM stays in Python: each segment is one
-    :meth:`~limbctl.control.law.MuscleLoop.advance` up to the first instant where
-    :func:`limbctl.reference.fsm.next_phase` could change phase (``move + hold`` into the phase); from there
-    the FSM is asked at every instant. A reference with a ``stiffness`` attribute (the motion's
-    per-pose joint stiffness) sets the stiffness targets at each segment.
+    state's arrays, advanced in place. The FSM stays in Python: each segment runs up to the first
+    instant where :func:`limbctl.reference.fsm.next_phase` could change phase (``move + hold`` into the
+    phase); from there the FSM is asked at every instant. A phase that moves on by time
+    (:attr:`~limbctl.reference.fsm.Advance.TIME`) does so whatever the state, so the FSM is asked
+    ahead and the segments that follow it go to the loop in the same
+    :meth:`~limbctl.control.law.MuscleLoop.advance` (up to a phase that waits for the pose, a change
+    of stiffness targets, or :data:`SEGMENT_CHUNK` periods): the same instants, poses and rows, fewer
+    calls. A reference with a ``stiffness`` attribute (the motion's per-pose joint stiffness) sets
+    the stiffness targets at each segment.
 
     ``perturbations``: :class:`limbctl.perturbations.Perturbation` (joint torques as external
     generalized forces, body pushes as MuJoCo ``xfrc_applied``), held over whole periods.
@@ -327,7 +331,8 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     from tqdm import tqdm
 
     from limbctl.errors import LimbctlError, check_positive
-    from limbctl.reference.fsm import END
+    from limbctl.plants.skeleton import mujoco_log_off
+    from limbctl.reference.fsm import END, Advance
     from limbctl.simulation import SimResult, check_record_size
 
     check_positive("duration", duration, "s")
@@ -354,25 +359,38 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     phases = reference.motion.phases
     bar = tqdm(total=N + 1, disable=not progress, unit="step", desc="simulate", leave=False)
     names = tuple(joint_names or plant.joint_names)
+    whole = loop_record(rec, status, None, plant.joint_names)
     try:
-        k = 0
-        while k <= N:
-            reference.update(k * dt, plant.q)
-            p = phases[reference.phase]
-            ready = reference.t_phase + p.move + p.hold  # next_phase cannot move on before this time
-            k_ready = int(np.ceil(ready / dt - 1e-9))
-            if p.next == END:
-                k_ready = N + 1  # the last pose is held to the end: no transition to wait for
-            k_end = min(max(k_ready, k + 1), N + 1, k + SEGMENT_CHUNK)  # a long segment in chunks
-            rec["target"][k:k_end] = p.target
-            if getattr(reference, "stiffness", None) is not None:
-                controller.stiffness[:] = reference.stiffness
-            rows = ref_buf[:k_end - k]
-            segment_rows(reference.seg_start, p.target, p.move, reference.t_phase, k, k_end, dt, rows)
-            advance_chunk(loop, state, plant, rows, rec, status, None, tables if perturbed else None, k, k_end,
-                          compiled, check=False)  # rows between poses load_motion checked
-            bar.update(k_end - k)
-            k = k_end
+        with mujoco_log_off():  # silenced once for the run, not per segment
+            k, asked = 0, False
+            while k <= N:
+                if not asked:
+                    reference.update(k * dt, plant.q)
+                stiff = getattr(reference, "stiffness", None)
+                if stiff is not None:
+                    controller.stiffness[:] = stiff
+                k_end = k
+                while True:  # the segments of this advance
+                    p = phases[reference.phase]
+                    ready = reference.t_phase + p.move + p.hold  # next_phase cannot move on before this time
+                    k_ready = int(np.ceil(ready / dt - 1e-9))
+                    if p.next == END:
+                        k_ready = N + 1  # the last pose is held to the end: no transition to wait for
+                    seg_end = min(max(k_ready, k_end + 1), N + 1, k + SEGMENT_CHUNK)  # a long segment in chunks
+                    rec["target"][k_end:seg_end] = p.target
+                    segment_rows(reference.seg_start, p.target, p.move, reference.t_phase, k_end, seg_end, dt,
+                                 ref_buf[k_end - k:seg_end - k])
+                    k_end, asked = seg_end, False
+                    if k_end > N or k_end - k >= SEGMENT_CHUNK or p.advance is not Advance.TIME:
+                        break
+                    reference.update(k_end * dt, plant.q)  # by time: the pose (not yet reached) is not read
+                    asked = True
+                    if stiff is not None and not np.array_equal(reference.stiffness, stiff):
+                        break
+                advance_chunk(loop, state, plant, ref_buf[:k_end - k], rec, whole, tables if perturbed else None,
+                              k, k_end, compiled, check=False)  # rows between poses load_motion checked
+                bar.update(k_end - k)
+                k = k_end
     finally:
         bar.close()
     return SimResult(
@@ -405,15 +423,25 @@ def pair_loop(plant, controller, dt: float):
     return loop, state
 
 
-def advance_chunk(loop, state, plant, rows, rec, status, resid, tables, k, k_end, compiled, check=True) -> None:
+def loop_record(rec, status, resid, joint_names):
+    """The record buffers ``rec`` (:func:`_record_buffers`) with ``status`` and ``resid`` (``None``: not
+    recorded) as the core loop's :class:`~limbctl.control.law.LoopResult` of the whole run (views), the
+    ``out`` of :func:`advance_chunk`. Made once per run: the loop checks a record it has not seen before."""
+    from limbctl.control.law import LoopResult
+
+    return LoopResult(t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
+                      excitation=rec["e"], activation=rec["a"], force=rec["f"], status=status, residual=resid,
+                      joint_names=tuple(joint_names), muscle_names=(), torque=rec["tau"], saturated=rec["sat"],
+                      stiffness_unreachable=rec["unreach"])
+
+
+def advance_chunk(loop, state, plant, rows, rec, out, tables, k, k_end, compiled, check=True) -> None:
     """Periods ``k .. k_end-1`` of a :class:`~limbctl.plants.skeleton.SkeletonPlant` on the core loop, recorded
-    into rows ``k:k_end`` of the record buffers ``rec`` (:func:`_record_buffers`), ``status`` and
-    ``resid`` (``None``: not recorded); the last chunk (``k_end`` one past the record) records its last
+    into rows ``k:k_end`` of the record buffers ``rec`` (:func:`_record_buffers`) through ``out``
+    (:func:`loop_record` of them); the last chunk (``k_end`` one past the record) records its last
     instant without stepping it. ``rows`` ``(k_end - k, 3, n)``: the reference of those periods.
     ``tables`` (:func:`perturbation_tables`, or ``None`` when nothing is applied): joint pulses go to the
     loop as ``qfrc`` on the joints' DOFs, body pushes as ``xfrc``, and both into ``rec["ext"]``."""
-    from limbctl.control.law import LoopResult
-
     m = plant.model
     n = plant.n_dof
     final = k_end == rec["q"].shape[0]
@@ -428,14 +456,9 @@ def advance_chunk(loop, state, plant, rows, rec, status, resid, tables, k, k_end
             qfrc[:, plant.dadr] = ext[:n_step]
     else:
         rec["ext"][k:k_end] = 0.0
-    view = LoopResult(t=rec["t"][k:k_end], q=rec["q"][k:k_end], qd=rec["qd"][k:k_end],
-                      q_ref=rec["qr"][k:k_end], qd_ref=rec["qdr"][k:k_end], qdd_ref=rec["qddr"][k:k_end],
-                      excitation=rec["e"][k:k_end], activation=rec["a"][k:k_end], force=rec["f"][k:k_end],
-                      status=status[k:k_end], residual=None if resid is None else resid[k:k_end],
-                      joint_names=plant.joint_names, muscle_names=(), torque=rec["tau"][k:k_end],
-                      saturated=rec["sat"][k:k_end], stiffness_unreachable=rec["unreach"][k:k_end])
     state.k = k
-    loop.advance(state, rows, xfrc=xfrc, qfrc=qfrc, compiled=compiled, final=final, out=view, check=check)
+    loop.advance(state, rows, xfrc=xfrc, qfrc=qfrc, compiled=compiled, final=final, out=out, out_row=k,
+                 check=check)
 
 
 def precompile(log=print) -> float:

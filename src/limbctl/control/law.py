@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import enum
 import math
+import weakref
 from dataclasses import dataclass, field
 
 import mujoco
@@ -332,7 +333,7 @@ def run_periods(ma, da, MD, D, W, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt
 
 @njit(cache=True, fastmath=FAST, inline="always")
 def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, ref, k,
-                    kp, kd, ki, dt, mode, planned):
+                    kp, kd, ki, dt, mode, planned, want_resid):
     """One period of the law on Hill pairs at the current state (``mj_step1`` has run), toward the
     reference row ``ref[k]`` ``(3, n)`` (``q*, qd*, qdd*``; read in place: a row view per period
     would cost reference counting).
@@ -345,8 +346,8 @@ def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, 
     excitations with co-contraction ``cc`` / target stiffness ``kt`` ``(n,)`` in the pair's null
     space. Writes into ``PW``: the state ``q, qd``, the excitations ``E``, the forces ``force`` and
     torques ``tau_m`` at the period's start (activations ``A``), per joint ``sat`` (an excitation
-    clipped) and ``unreach`` (``kt`` out of reach), and ``resid``: the active torque the chosen
-    excitations give after the period minus the one asked [N m]. Integrates ``z`` where not
+    clipped) and ``unreach`` (``kt`` out of reach), and, if ``want_resid``, ``resid``: the active torque the
+    chosen excitations give after the period minus the one asked [N m]. Integrates ``z`` where not
     saturated. Returns :data:`ST_EXACT`, or :data:`ST_INFEASIBLE` if any joint saturated.
     """
     qadr, dadr, P, EA, ED = PM[0], PM[1], PM[2], PM[3], PM[4]
@@ -382,9 +383,10 @@ def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, 
         f2 = fp2 + A[j, 1] * g2
         force[j, 0], force[j, 1] = f1, f2
         tau_m[j] = p[PR_R1] * f1 + p[PR_R2] * f2
-        a1n = activation_update(A[j, 0], e1, EA[j, 0], ED[j, 0])
-        a2n = activation_update(A[j, 1], e2, EA[j, 1], ED[j, 1])
-        resid[j] = p[PR_R1] * c1 * a1n + p[PR_R2] * c2 * a2n - T
+        if want_resid:
+            a1n = activation_update(A[j, 0], e1, EA[j, 0], ED[j, 0])
+            a2n = activation_update(A[j, 1], e2, EA[j, 1], ED[j, 1])
+            resid[j] = p[PR_R1] * c1 * a1n + p[PR_R2] * c2 * a2n - T
         if s:
             status = ST_INFEASIBLE
         else:  # conditional integration
@@ -394,13 +396,14 @@ def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, 
 
 @njit(cache=True, fastmath=FAST)
 def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, PW, A, LA, LAP, z, cc, kt,
-                     ref, kp, kd, ki, dt, n_sub, mode, planned, k_last, rec_q, rec_qd, rec_e, rec_a, rec_f,
-                     rec_tau, rec_sat, rec_unreach, rec_status, rec_resid, rec_ref, xfrc_applied, xfrc, qfrc, warn,
-                     lastinfo, warn0, div):
+                     ref, kp, kd, ki, dt, n_sub, mode, planned, k_last, k0, row0, rec_t, rec_q, rec_qd, rec_e,
+                     rec_a, rec_f, rec_tau, rec_sat, rec_unreach, rec_status, rec_resid, rec_ref, xfrc_applied, xfrc,
+                     qfrc, warn, lastinfo, warn0, div):
     """Periods ``0 .. len(ref)-1`` of :func:`pair_law_period` and :func:`~limbctl.plants.hill_pairs.pair_step`,
-    compiled (:func:`run_periods` for Hill pairs). After each period the state is checked
-    (:func:`limbctl.plants.skeleton.state_check`); returns -1, or the period after which it failed, with
-    ``div`` ``(2,)`` set to the check's ``(cause, index)``."""
+    compiled (:func:`run_periods` for Hill pairs). Period ``k`` (the state at ``t = (k0 + k) dt``) is
+    recorded in row ``row0 + k`` of each record (``rec_t``, ``rec_ref``: the times and the reference rows
+    too). After each period the state is checked (:func:`limbctl.plants.skeleton.state_check`); returns
+    -1, or the period after which it failed, with ``div`` ``(2,)`` set to the check's ``(cause, index)``."""
     # every array without reference counts (kernels.borrowed; all are arguments, alive for the call):
     # the period functions are inlined, and each array they unpack or each row view (a pair row per
     # joint) would otherwise cost an atomic increment and decrement per period (~10 % of a step)
@@ -410,9 +413,9 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
           b(PW[10]))
     qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied = b(qpos), b(qvel), b(qfrc_bias), b(qfrc_passive), b(qfrc_applied)
     A, LA, LAP, z, cc, kt, ref = b(A), b(LA), b(LAP), b(z), b(cc), b(kt), b(ref)
-    rec_q, rec_qd, rec_e, rec_a, rec_f = b(rec_q), b(rec_qd), b(rec_e), b(rec_a), b(rec_f)
+    rec_t, rec_q, rec_qd, rec_e, rec_a, rec_f = b(rec_t), b(rec_q), b(rec_qd), b(rec_e), b(rec_a), b(rec_f)
     rec_tau, rec_sat, rec_unreach, rec_status, rec_resid = b(rec_tau), b(rec_sat), b(rec_unreach), b(rec_status), b(rec_resid)
-    rec_ref = (b(rec_ref[0]), b(rec_ref[1]), b(rec_ref[2]))
+    rec_qr, rec_qdr, rec_qddr = b(rec_ref[0]), b(rec_ref[1]), b(rec_ref[2])
     xfrc_applied, xfrc, qfrc = b(xfrc_applied), b(xfrc), b(qfrc)
     qadr, dadr, jrange = PM[0], PM[1], PM[7]
     q, qd, E, force, tau_m, sat, unreach, resid = PW[0], PW[1], PW[2], PW[3], PW[4], PW[5], PW[6], PW[7]
@@ -420,19 +423,21 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
     n = q.shape[0]
     for k in range(ref.shape[0]):
         st = pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, ref, k,
-                             kp, kd, ki, dt, mode, planned)
-        rec_status[k] = st
+                             kp, kd, ki, dt, mode, planned, has_resid)
+        r = row0 + k
+        rec_status[r] = st
+        rec_t[r] = (k0 + k) * dt
         for j in range(n):
-            rec_q[k, j], rec_qd[k, j] = q[j], qd[j]
-            rec_e[k, 2 * j], rec_e[k, 2 * j + 1] = E[j, 0], E[j, 1]
-            rec_a[k, 2 * j], rec_a[k, 2 * j + 1] = A[j, 0], A[j, 1]
-            rec_f[k, 2 * j], rec_f[k, 2 * j + 1] = force[j, 0], force[j, 1]
-            rec_tau[k, j] = tau_m[j]
-            rec_sat[k, j] = sat[j]
-            rec_unreach[k, j] = unreach[j]
+            rec_q[r, j], rec_qd[r, j] = q[j], qd[j]
+            rec_e[r, 2 * j], rec_e[r, 2 * j + 1] = E[j, 0], E[j, 1]
+            rec_a[r, 2 * j], rec_a[r, 2 * j + 1] = A[j, 0], A[j, 1]
+            rec_f[r, 2 * j], rec_f[r, 2 * j + 1] = force[j, 0], force[j, 1]
+            rec_tau[r, j] = tau_m[j]
+            rec_sat[r, j] = sat[j]
+            rec_unreach[r, j] = unreach[j]
             if has_resid:
-                rec_resid[k, j] = resid[j]
-            rec_ref[0][k, j], rec_ref[1][k, j], rec_ref[2][k, j] = ref[k, 0, j], ref[k, 1, j], ref[k, 2, j]
+                rec_resid[r, j] = resid[j]
+            rec_qr[r, j], rec_qdr[r, j], rec_qddr[r, j] = ref[k, 0, j], ref[k, 1, j], ref[k, 2, j]
         if k == k_last:
             break
         if xfrc.shape[0] > 0:
@@ -441,7 +446,7 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
         cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
         if cause != DIV_OK:
             div[0], div[1] = cause, index
-            rec_status[k] = DIVERGED
+            rec_status[r] = DIVERGED
             return k + 1
     return -1
 
@@ -589,31 +594,46 @@ _REC_FIELDS = (("t", "t"), ("q", "q"), ("qd", "qd"), ("qr", "q_ref"), ("qdr", "q
                ("resid", "residual"), ("tau", "torque"), ("sat", "saturated"), ("unreach", "stiffness_unreachable"))
 
 
-def _record(out, n: int, n_c: int, nu: int, pairs: bool) -> dict:
-    """Record arrays of a chunk of ``n`` rows: fresh, or ``out``'s (checked) to write over."""
-    shapes = {"t": ((n,), np.float64), "q": ((n, n_c), np.float64), "qd": ((n, n_c), np.float64),
-              "qr": ((n, n_c), np.float64), "qdr": ((n, n_c), np.float64), "qddr": ((n, n_c), np.float64),
-              "e": ((n, nu), np.float64), "a": ((n, nu), np.float64), "f": ((n, nu), np.float64),
-              "status": ((n,), np.int8), "resid": ((n, n_c), np.float64)}
-    if pairs:
-        shapes.update(tau=((n, n_c), np.float64), sat=((n, n_c), np.bool_), unreach=((n, n_c), np.bool_))
+_F8, _I1, _B1 = np.dtype(np.float64), np.dtype(np.int8), np.dtype(np.bool_)
+_REC_KINDS = {"t": ("", _F8), "q": ("c", _F8), "qd": ("c", _F8), "qr": ("c", _F8), "qdr": ("c", _F8),
+              "qddr": ("c", _F8), "e": ("u", _F8), "a": ("u", _F8), "f": ("u", _F8), "status": ("", _I1),
+              "resid": ("c", _F8)}
+_REC_PAIRS = {"tau": ("c", _F8), "sat": ("c", _B1), "unreach": ("c", _B1)}
+"""Record arrays: row shape (``c``: one column per controlled DOF, ``u``: per muscle) and dtype."""
+
+
+def _record(out, n: int, n_c: int, nu: int, pairs: bool, row: int = 0) -> dict:
+    """Record arrays of a chunk of ``n`` rows: fresh (``row`` 0), or ``out``'s (checked: at least
+    ``row + n`` rows) to write rows ``row .. row+n-1`` of."""
+    kinds = {**_REC_KINDS, **_REC_PAIRS} if pairs else _REC_KINDS
+    cols = {"": (), "c": (n_c,), "u": (nu,)}
     if out is None:
-        rec = {k: np.empty(s, dt) for k, (s, dt) in shapes.items()}
+        if row != 0:
+            raise LimbctlError(f"out_row must be 0 without a record to write into (out), got {row!r}")
+        rec = {k: np.empty((n,) + cols[c], dt) for k, (c, dt) in kinds.items()}
         rec["status"][:] = 0
         return rec
+    if not (isinstance(row, (int, np.integer)) and row >= 0):
+        raise LimbctlError(f"out_row must be an integer >= 0, got {row!r}")
     names = dict(_REC_FIELDS)
     rec = {}
-    for k, (s, dt) in shapes.items():
+    for k, (c, dt) in kinds.items():
         a = getattr(out, names[k])
         if k == "resid" and pairs and a is None:  # Hill pairs: residuals not wanted, not recorded
             rec[k] = np.empty((0, n_c))
             continue
-        if a is None or a.shape != s or a.dtype != dt or not a.flags.c_contiguous or not a.flags.writeable:
-            raise LimbctlError(f"out: a record of {n} rows, {n_c} joints and {nu} muscles is needed to write "
+        if (a is None or a.ndim != 1 + len(cols[c]) or a.shape[0] < row + n or a.shape[1:] != cols[c]
+                or a.dtype != dt or not a.flags.c_contiguous or not a.flags.writeable):
+            raise LimbctlError(f"out: a record of {row + n} rows, {n_c} joints and {nu} muscles is needed to write "
                                f"over; its {names[k]!r} array does not fit")
         rec[k] = a
-    rec["status"][:] = 0
+    rec["status"][row:row + n] = 0
     return rec
+
+
+def _rows(rec: dict, row: int, n: int) -> dict:
+    """Rows ``row .. row+n-1`` of the record arrays (views); an empty array stays empty."""
+    return {k: (a[row:row + n] if a.shape[0] else a) for k, a in rec.items()}
 
 
 @njit(cache=True)
@@ -665,6 +685,10 @@ class MuscleLoop:
         self._range = np.ascontiguousarray(model.controlled_range, dtype=float)
         self.pairs = isinstance(model, HillPairs)
         """Whether the model is limbctl's Hill pairs (else MuJoCo's muscles)."""
+        self._out_checked = None
+        """``(weakref to out, rows, arrays)``: the last record :meth:`advance` checked (:meth:`_record`)."""
+        self._views = None
+        """``(d, views)``: the last ``MjData``'s buffers the Hill-pair kernel takes (:meth:`_advance_pairs`)."""
         if self.pairs:
             self._PM = pair_model_tuple(model, self.dt)
             self._pwork = PairWork(model)
@@ -764,7 +788,8 @@ class MuscleLoop:
         return LoopState(d=d, z=np.zeros(mdl.n_c), x=x, work=make_work(mdl.n_c, mdl.nu), k=0, dt=self.dt)
 
     def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,
-                final: bool = False, out: LoopResult | None = None, check: bool = True) -> LoopResult:
+                final: bool = False, out: LoopResult | None = None, check: bool = True, out_row: int = 0
+                ) -> LoopResult:
         """Step ``state`` by ``n`` control periods, compiled (or Python-stepped: the same arithmetic).
 
         Parameters
@@ -789,9 +814,13 @@ class MuscleLoop:
             The last row is the run's end instant: recorded (the law is evaluated there) but not
             stepped; the state then stays at period ``k + n - 1``.
         out : LoopResult, optional
-            ``n`` rows (views allowed, as of a longer record) that this chunk writes over and the
-            returned chunk shares: a host recording a long run into memory it already has. Hill
-            pairs: its ``residual`` may be None (not recorded).
+            A record (views allowed) whose rows ``out_row .. out_row+n-1`` this chunk writes over and
+            the returned chunk shares: a host recording a long run into memory it already has, one
+            chunk after the other into the same record. Hill pairs: its ``residual`` may be None (not
+            recorded).
+        out_row : int
+            The first row of ``out`` this chunk writes (default 0); ``out`` must have at least
+            ``out_row + n`` rows.
         check : bool
             Check ``ref`` (finite, within the joint ranges). ``False``: the caller vouches for rows it
             built from checked poses (the pose FSM's minimum-jerk segments), saving a pass over them.
@@ -809,9 +838,9 @@ class MuscleLoop:
             self._check_reference(ref)
         elif ref.ndim != 3 or ref.shape[1:] != (3, self.model.n_c):
             raise LimbctlError(f"ref must have shape (n, 3, {self.model.n_c}), got {ref.shape}")
-        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=final, out=out)
+        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=final, out=out, out_row=out_row)
 
-    def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None) -> LoopResult:
+    def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None, out_row=0) -> LoopResult:
         """``advance``; ``final``: the last row is recorded but not stepped (:meth:`run`'s end instant)."""
         import time
 
@@ -826,9 +855,11 @@ class MuscleLoop:
         xf = _period_rows(xfrc, n_step, (m.nbody, 6), "xfrc", state.k)
         qf = _period_rows(qfrc, n_step, (m.nv,), "qfrc", state.k)
         n_c, nu = mdl.n_c, mdl.nu
-        rec = _record(out, n, n_c, nu, self.pairs)
+        rec = self._record(out, n, out_row)
         if self.pairs:
-            return self._advance_pairs(state, ref, xf, qf, observers, compiled, final, rec, out)
+            return self._advance_pairs(state, ref, xf, qf, observers, compiled, final, rec, out_row)
+        if out is not None:
+            rec = _rows(rec, out_row, n)
         arrays = self._work.arrays
         W = arrays[:15] + (state.work,) + arrays[16:]
         D = data_tuple(d)
@@ -867,20 +898,35 @@ class MuscleLoop:
                 f"qd={np.degrees(d.qvel[mdl.controlled]).tolist()} deg/s, act={d.act.tolist()}")
         return chunk
 
-    def _chunk(self, rec, ref, k0, n_rows, wall, ref_recorded=False) -> LoopResult:
-        """The chunk's :class:`LoopResult` over ``rec`` (the times, and unless the kernel did, the
-        reference rows written in)."""
-        rec["t"][:] = (k0 + np.arange(rec["t"].shape[0])) * self.dt
-        if not ref_recorded:
+    def _record(self, out, n: int, row: int) -> dict:
+        """:func:`_record` for this loop's model. A record once checked is not checked again while it is
+        the same object and the rows fit (a host recording chunk after chunk into one record)."""
+        seen = self._out_checked
+        if (out is not None and seen is not None and seen[0]() is out and isinstance(row, int) and row >= 0
+                and row + n <= seen[1]):
+            rec = seen[2]
+            rec["status"][row:row + n] = 0
+            return rec
+        rec = _record(out, n, self.model.n_c, self.model.nu, self.pairs, row)
+        if out is not None:
+            self._out_checked = (weakref.ref(out), min(a.shape[0] for a in rec.values() if a.shape[0]), rec)
+        return rec
+
+    def _chunk(self, rec, ref, k0, n_rows, wall, recorded=False, row=0) -> LoopResult:
+        """The chunk's :class:`LoopResult` over rows ``row .. row+n_rows-1`` of ``rec`` (unless the kernel
+        did (``recorded``), the times and the reference rows written in)."""
+        if not recorded:
+            rec["t"][:] = (k0 + np.arange(rec["t"].shape[0])) * self.dt
             rec["qr"][:n_rows], rec["qdr"][:n_rows], rec["qddr"][:n_rows] = (ref[:n_rows, 0], ref[:n_rows, 1],
                                                                               ref[:n_rows, 2])
         mdl = self.model
-        return LoopResult(**{f: (rec[k][:n_rows] if k in rec and rec[k].shape[0] else None)
+        end = row + n_rows
+        return LoopResult(**{f: (rec[k][row:end] if k in rec and rec[k].shape[0] else None)
                              for k, f in _REC_FIELDS},
                           joint_names=mdl.controlled_names, muscle_names=mdl.muscle_names, wall=wall,
                           meta=self.meta)
 
-    def _advance_pairs(self, state, ref, xf, qf, observers, compiled, final, rec, out) -> LoopResult:
+    def _advance_pairs(self, state, ref, xf, qf, observers, compiled, final, rec, row) -> LoopResult:
         """:meth:`advance` on Hill pairs: :func:`run_pair_periods` (or its Python-stepped twin)."""
         import time
 
@@ -897,29 +943,35 @@ class MuscleLoop:
         LAP = mus.la_planned if planned else mus.la
         kp, kd, ki = self.gains
         mode = int(self.params.pair_allocation)
-        warn, lastinfo = d.warning.number, d.warning.lastinfo
+        if self._views is None or self._views[0] is not d:  # views of d's buffers, stable over its life
+            w = d.warning
+            self._views = (d, (m._address, d._address, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, d.qfrc_applied,
+                               d.xfrc_applied, w.number, w.lastinfo))
+        ma, da, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, xfrc_applied, warn, lastinfo = self._views[1]
         warn0 = warn.copy()
         div = np.zeros(2, np.int64)
         PW = self._pwork.arrays
         k_last = n - 1 if final else -1
         k0 = state.k
+        if not compiled:
+            rec, row = _rows(rec, row, n), 0
         t0 = time.perf_counter()
         with mujoco_log_off():
             if compiled:
                 bad = run_pair_periods(
-                    m._address, d._address, self._PM, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, d.qfrc_applied,
-                    PW, mus.a, mus.la, LAP, state.z, state.cocontraction, state.stiffness, ref, kp, kd, ki, self.dt,
-                    self.n_sub, mode, planned, k_last, rec["q"], rec["qd"], rec["e"], rec["a"], rec["f"], rec["tau"],
+                    ma, da, self._PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, PW, mus.a, mus.la, LAP,
+                    state.z, state.cocontraction, state.stiffness, ref, kp, kd, ki, self.dt, self.n_sub, mode,
+                    planned, k_last, k0, row, rec["t"], rec["q"], rec["qd"], rec["e"], rec["a"], rec["f"], rec["tau"],
                     rec["sat"], rec["unreach"], rec["status"], rec["resid"], (rec["qr"], rec["qdr"], rec["qddr"]),
-                    d.xfrc_applied, xf, qf, warn, lastinfo, warn0, div)
+                    xfrc_applied, xf, qf, warn, lastinfo, warn0, div)
             else:
                 bad = self._run_pairs_python(m, d, mus, LAP, state, ref, xf, qf, planned, mode, k_last, rec, warn,
                                              lastinfo, warn0, div)
         wall = time.perf_counter() - t0
         if xf.shape[0]:
-            d.xfrc_applied[:] = 0.0
+            xfrc_applied[:] = 0.0
         n_rows = n if bad < 0 else bad
-        chunk = self._chunk(rec, ref, k0, n_rows, wall, ref_recorded=compiled)
+        chunk = self._chunk(rec, ref, k0, n_rows, wall, recorded=compiled, row=row)
         state.k = k0 + (bad if bad >= 0 else n_step)
         if bad >= 0:
             state.diverged = True
@@ -930,8 +982,8 @@ class MuscleLoop:
             cause = divergence_cause(int(div[0]), int(div[1]), mdl, d.qpos, d.qvel)
             i = bad - 1
             raise SimulationDiverged(diverged_message((k0 + bad) * self.dt, cause, (k0 + i) * self.dt,
-                                                      mdl.joint_names, np.degrees(rec["q"][i]),
-                                                      np.degrees(rec["qd"][i])))
+                                                      mdl.joint_names, np.degrees(rec["q"][row + i]),
+                                                      np.degrees(rec["qd"][row + i])))
         return chunk
 
     def _run_pairs_python(self, m, d, mus, LAP, state, ref, xf, qf, planned, mode, k_last, rec, warn, lastinfo,
@@ -942,15 +994,16 @@ class MuscleLoop:
         PW = self._pwork.arrays
         q, qd, E, force, tau_m, sat, unreach, resid = PW[:8]
         none = np.zeros(0)
+        has_resid = rec["resid"].shape[0] > 0
         for k in range(ref.shape[0]):
             st = pair_law_period(m._address, d._address, self._PM, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, PW,
                                  mus.a, mus.la, LAP, state.z, state.cocontraction, state.stiffness, ref, k,
-                                 kp, kd, ki, self.dt, mode, planned)
+                                 kp, kd, ki, self.dt, mode, planned, has_resid)
             rec["status"][k] = st
             rec["q"][k], rec["qd"][k] = q, qd
             rec["e"][k], rec["a"][k], rec["f"][k] = E.reshape(-1), mus.a.reshape(-1), force.reshape(-1)
             rec["tau"][k], rec["sat"][k], rec["unreach"][k] = tau_m, sat, unreach
-            if rec["resid"].shape[0]:
+            if has_resid:
                 rec["resid"][k] = resid
             if k == k_last:
                 break

@@ -259,6 +259,7 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
     status = np.zeros(N + 1, np.int8)
     resid = np.empty((N + 1, n))
     names = plant.joint_names
+    whole = kernels.loop_record(rec, status, resid, names)
     step = N + 1 if root is None else ROOT_CHUNK_PERIODS
     bar = tqdm(total=N + 1, disable=not progress, unit="step", desc="simulate", leave=False)
     try:
@@ -267,8 +268,8 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
             if root is not None:
                 root.set(k)
                 mujoco.mj_step1(m, d)  # kinematics and bias at the moved base
-            kernels.advance_chunk(loop, state, plant, ref[k:k_end], rec, status, resid,
-                                  tables if perturbed else None, k, k_end, compiled)
+            kernels.advance_chunk(loop, state, plant, ref[k:k_end], rec, whole, tables if perturbed else None, k,
+                                  k_end, compiled)
             bar.update(k_end - k)
     finally:
         bar.close()

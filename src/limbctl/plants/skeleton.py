@@ -68,7 +68,7 @@ _MJ_WARN = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_
             int(mujoco.mjtWarning.mjWARN_BADQACC))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0):
     """``(cause, index)`` of a diverged avatar state, or ``(DIV_OK, -1)``.
 
@@ -85,7 +85,14 @@ def state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0):
         w = _MJ_WARN[c]  # mjWARN_BADQPOS, mjWARN_BADQVEL, mjWARN_BADQACC
         if warn[w] != warn0[w]:
             return DIV_MJ_QPOS + c, lastinfo[w]
+    sound = True  # one pass without branches for the usual case (a NaN or inf fails a comparison too) ...
     for j in range(qadr.shape[0]):
+        q = qpos[qadr[j]]
+        sound &= ((abs(qvel[dadr[j]]) <= QD_MAX) & (q >= jrange[j, 0] - Q_BEYOND_RANGE)
+                  & (q <= jrange[j, 1] + Q_BEYOND_RANGE))
+    if sound:
+        return DIV_OK, -1
+    for j in range(qadr.shape[0]):  # ... and the cause looked up only when one failed
         q = qpos[qadr[j]]
         qd = qvel[dadr[j]]
         if not (math.isfinite(q) and math.isfinite(qd)):
@@ -132,6 +139,9 @@ def mujoco_log_off():
     """
     cfg = mujoco.MjLogConfig.get()
     saved = (cfg.logto_file, cfg.logto_console)
+    if not any(saved):  # already silenced (an enclosing block): nothing to set or restore
+        yield
+        return
     cfg.logto_file, cfg.logto_console = False, False
     cfg.set()
     try:
