@@ -225,3 +225,30 @@ def test_static_optimization_picks_what_pair_select_picked():
     assert checked >= 8
     # activations [-]: both are exact solutions of the same problem, equal to the solver's 1e-10 rounding
     assert worst < 1e-9, worst
+
+
+def test_core_loop_records_chunks_into_one_record_at_their_rows():
+    """``advance(out=..., out_row=k)``: chunks written into rows ``k..`` of one longer record (as
+    ``simulate_skeleton`` records a motion) equal one advance to the bit; a record too short is refused."""
+    from limbctl.control.law import LoopResult
+    from limbctl.errors import LimbctlError
+
+    model, loop = am.build_core(am.config())
+    start = np.zeros(model.n_c)
+    target = start.copy()
+    target[model.joint_names.index("elbow_flex_r")] = math.radians(90.0)
+    table = loop.reference_table(MinimumJerk(start, target, 0.3), 399)
+    fields = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status", "torque",
+              "saturated", "stiffness_unreachable", "residual")
+    for compiled in (True, False):
+        whole = loop.advance(loop.start(q0=start), table, compiled=compiled)
+        rec = LoopResult(**{f: np.full_like(getattr(whole, f), -7) for f in fields}, joint_names=whole.joint_names,
+                         muscle_names=())
+        state = loop.start(q0=start)
+        for a, b in ((0, 1), (1, 150), (150, 400)):
+            chunk = loop.advance(state, table[a:b], out=rec, out_row=a, compiled=compiled)
+            assert chunk.q.base is rec.q.base or chunk.q.base is rec.q and chunk.t[0] == a * loop.dt
+        for f in fields:
+            np.testing.assert_array_equal(getattr(rec, f), getattr(whole, f), err_msg=f)
+    with pytest.raises(LimbctlError, match="out: a record of 401 rows"):
+        loop.advance(loop.start(q0=start), table[:2], out=rec, out_row=399)

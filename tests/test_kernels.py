@@ -168,3 +168,68 @@ def test_long_segments_go_in_chunks_with_the_same_result(monkeypatch):
     assert cut.scratch["ref"].shape[0] == 37
     for f in ("q", "qd", "q_ref", "excitation", "activation", "force", "torque", "saturated", "target"):
         np.testing.assert_array_equal(getattr(cut, f), getattr(whole, f), err_msg=f)
+
+
+def test_time_advanced_poses_go_to_the_loop_in_one_advance(monkeypatch):
+    # simulate_skeleton asks the FSM ahead where a pose moves on by time alone (whatever the state),
+    # so wave's five timed poses after "raise" are one advance of the core loop, not five. The same
+    # motion with those poses as "reached" with an infinite tolerance moves on at the very same
+    # instants but must wait for the state at each: the two runs must agree to the bit, with fewer
+    # advances when the FSM can be asked ahead.
+    import dataclasses
+
+    from limbctl.control.law import MuscleLoop
+    from limbctl.reference.fsm import Advance
+    from limbctl.reference.motion import MotionReference
+
+    calls = []
+    advance = MuscleLoop.advance
+
+    def counted(self, *a, **kw):
+        calls.append(1)
+        return advance(self, *a, **kw)
+
+    monkeypatch.setattr(MuscleLoop, "advance", counted)
+    cfg = am.config(motion="wave", duration=3.0, perturbations=parse_perturbations("pulse:1.3:0.05:elbow_flex_r=2", 3.0))
+    runs = {}
+    for ahead in (True, False):
+        plant, ctl, motion, ref = am.build(cfg)
+        if not ahead:
+            waits = tuple(p if p.advance is Advance.REACHED else
+                          dataclasses.replace(p, advance=Advance.REACHED, tolerance=math.inf) for p in motion.phases)
+            ref = MotionReference(dataclasses.replace(motion, phases=waits))
+        calls.clear()
+        runs[ahead] = (kernels.simulate_skeleton(plant, ctl, ref, cfg.duration, cfg.dt, perturbations=cfg.perturbations),
+                       len(calls), list(ref.history))
+    (fast, n_fast, hist_fast), (slow, n_slow, hist_slow) = runs[True], runs[False]
+    assert hist_fast == hist_slow and len(hist_fast) == 6  # raise, out, in, out2, in2, lower: same instants
+    assert n_fast == 2 and n_slow >= 6  # "raise" waits for the pose, the rest move on by time
+    for f in ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "target", "excitation", "activation", "force", "torque",
+              "external_torque", "saturated", "stiffness_unreachable"):
+        np.testing.assert_array_equal(getattr(fast, f), getattr(slow, f), err_msg=f)
+
+
+def test_state_check_finds_the_first_cause():
+    # state_check's single pass over the joints for the usual sound state must leave the causes as a
+    # per-joint scan finds them: NaN or inf (even where a bound test alone would pass), speed, range
+    from limbctl.plants.skeleton import DIV_NONFINITE, DIV_OK, DIV_RANGE, DIV_SPEED, QD_MAX, Q_BEYOND_RANGE, state_check
+
+    n = 4
+    qadr, dadr = np.arange(n), np.arange(n)
+    jr = np.tile([-1.0, 1.0], (n, 1))
+    warn = np.zeros(8, np.int32)
+    lastinfo = np.zeros(8, np.int32)
+
+    def check(q, qd):
+        return state_check(np.array(q, float), np.array(qd, float), qadr, dadr, jr, warn, lastinfo, warn.copy())
+
+    z = [0.0] * n
+    beyond = 1.0 + Q_BEYOND_RANGE
+    assert check(z, z) == (DIV_OK, -1)
+    assert check([0, 0.5, beyond - 1e-9, -beyond + 1e-9], [0, QD_MAX, -QD_MAX, 0]) == (DIV_OK, -1)  # on the bounds
+    assert check([0, math.nan, 0, 0], z) == (DIV_NONFINITE, 1)
+    assert check(z, [0, 0, -math.inf, 0]) == (DIV_NONFINITE, 2)
+    assert check([0, 0, math.inf, 0], z) == (DIV_NONFINITE, 2)
+    assert check(z, [0, 0, 0, QD_MAX * 1.001]) == (DIV_SPEED, 3)
+    assert check([0, beyond + 1e-6, 0, 0], [0, 0, QD_MAX * 2, 0]) == (DIV_RANGE, 1)  # the first joint's cause
+    assert check([0, 0, 0, -beyond - 1e-6], z) == (DIV_RANGE, 3)

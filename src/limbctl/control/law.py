@@ -409,8 +409,7 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
     # joint) would otherwise cost an atomic increment and decrement per period (~10 % of a step)
     b = borrowed
     PM = (b(PM[0]), b(PM[1]), b(PM[2]), b(PM[3]), b(PM[4]), b(PM[5]), b(PM[6]), b(PM[7]))
-    PW = (b(PW[0]), b(PW[1]), b(PW[2]), b(PW[3]), b(PW[4]), b(PW[5]), b(PW[6]), b(PW[7]), b(PW[8]), b(PW[9]),
-          b(PW[10]))
+    Mv, vfull, qs, qds, force_s, tau_s = b(PW[8]), b(PW[9]), b(PW[10]), b(PW[11]), b(PW[12]), b(PW[13])
     qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied = b(qpos), b(qvel), b(qfrc_bias), b(qfrc_passive), b(qfrc_applied)
     A, LA, LAP, z, cc, kt, ref = b(A), b(LA), b(LAP), b(z), b(cc), b(kt), b(ref)
     rec_t, rec_q, rec_qd, rec_e, rec_a, rec_f = b(rec_t), b(rec_q), b(rec_qd), b(rec_e), b(rec_a), b(rec_f)
@@ -418,31 +417,29 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
     rec_qr, rec_qdr, rec_qddr = b(rec_ref[0]), b(rec_ref[1]), b(rec_ref[2])
     xfrc_applied, xfrc, qfrc = b(xfrc_applied), b(xfrc), b(qfrc)
     qadr, dadr, jrange = PM[0], PM[1], PM[7]
-    q, qd, E, force, tau_m, sat, unreach, resid = PW[0], PW[1], PW[2], PW[3], PW[4], PW[5], PW[6], PW[7]
     has_resid = rec_resid.shape[0] > 0
-    n = q.shape[0]
+    resid = b(PW[7])
+    n = A.shape[0]
     for k in range(ref.shape[0]):
-        st = pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, ref, k,
-                             kp, kd, ki, dt, mode, planned, has_resid)
         r = row0 + k
+        if has_resid:
+            resid = rec_resid[r]
+        # the law writes what it finds at the period's start straight into row r of the record (the
+        # step only reads it): PairWork's first eight arrays, as views of the record
+        PWr = (rec_q[r], rec_qd[r], rec_e[r].reshape((n, 2)), rec_f[r].reshape((n, 2)), rec_tau[r], rec_sat[r],
+               rec_unreach[r], resid, Mv, vfull, qs, qds, force_s, tau_s)
+        st = pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PWr, A, LA, LAP, z, cc, kt, ref, k,
+                             kp, kd, ki, dt, mode, planned, has_resid)
         rec_status[r] = st
         rec_t[r] = (k0 + k) * dt
         for j in range(n):
-            rec_q[r, j], rec_qd[r, j] = q[j], qd[j]
-            rec_e[r, 2 * j], rec_e[r, 2 * j + 1] = E[j, 0], E[j, 1]
             rec_a[r, 2 * j], rec_a[r, 2 * j + 1] = A[j, 0], A[j, 1]
-            rec_f[r, 2 * j], rec_f[r, 2 * j + 1] = force[j, 0], force[j, 1]
-            rec_tau[r, j] = tau_m[j]
-            rec_sat[r, j] = sat[j]
-            rec_unreach[r, j] = unreach[j]
-            if has_resid:
-                rec_resid[r, j] = resid[j]
             rec_qr[r, j], rec_qdr[r, j], rec_qddr[r, j] = ref[k, 0, j], ref[k, 1, j], ref[k, 2, j]
         if k == k_last:
             break
         if xfrc.shape[0] > 0:
             xfrc_applied[:, :] = xfrc[k]
-        pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc, n_sub, dt, planned)
+        pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PWr, A, LA, LAP, ref, k, qfrc, n_sub, dt, planned)
         cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
         if cause != DIV_OK:
             div[0], div[1] = cause, index

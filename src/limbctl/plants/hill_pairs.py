@@ -174,8 +174,10 @@ class PairWork:
         n, nv = model.n_c, model.mjmodel.nv
         z = np.zeros
         self.arrays = (z(n), z(n), z((n, 2)), z((n, 2)), z(n), np.zeros(n, np.bool_), np.zeros(n, np.bool_), z(n),
-                       z(nv), z(nv), z(n))
-        """``(q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull, q0)``."""
+                       z(nv), z(nv), z(n), z(n), z((n, 2)), z(n))
+        """``(q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull, qs, qds, force_s, tau_s)``: what the law
+        found at the period's start (the compiled loop passes its record's rows instead), the law's
+        scratch, and the state and muscles at the later substeps of :func:`pair_step`."""
 
 
 @njit(cache=True, fastmath=FAST, inline="always")
@@ -183,36 +185,38 @@ def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc
     """Advance the body and the pairs one control period ``dt`` with the excitations ``PW``'s ``E`` held.
 
     ``n_sub`` MuJoCo steps of ``dt / n_sub``: before each, the muscle torques at that instant
-    (activations on their exact exponential toward ``E``, :func:`limbctl.plants.skeleton.pair_torques_at`;
-    the first step's are ``PW``'s ``tau_m``, computed by the law at the same state) plus ``qfrc[k]``
+    (activations on their exact exponential toward ``E``, :func:`limbctl.plants.skeleton.pair_torques_at`,
+    into ``PW``'s substep arrays; the first step's are ``PW``'s ``tau_m``, computed by the law at the
+    same state; ``PW``'s period-start arrays are only read) plus ``qfrc[k]``
     (external generalized forces ``(nv,)``; none if ``qfrc`` has no rows) go to ``qfrc_applied``. Then the
     short-range reference lengths (``LA``; ``LAP`` along the reference ``ref[k, 0]`` when ``planned``) and
     the activations ``A`` advance by the period.
     """
     qadr, dadr, P, EA, ED, TA, TD = PM[0], PM[1], PM[2], PM[3], PM[4], PM[5], PM[6]
-    q, qd, E, force, tau_m, q0 = PW[0], PW[1], PW[2], PW[3], PW[4], PW[10]
+    q, E, tau_m, qs, qds, force_s, tau_s = PW[0], PW[2], PW[4], PW[10], PW[11], PW[12], PW[13]
     n = q.shape[0]
     h = dt / n_sub
     has_ext = qfrc.shape[0] > 0
-    q0[:] = q
     for s in range(n_sub):
-        if s > 0:  # at s = 0 the forces are the ones just recorded (same state, a(0) = A)
-            pair_torques_at(q, qd, A, E, s * h, TA, TD, P, LA, force, tau_m)
+        tau = tau_m  # at s = 0 the forces are the ones just recorded (same state, a(0) = A)
+        if s > 0:
+            pair_torques_at(qs, qds, A, E, s * h, TA, TD, P, LA, force_s, tau_s)
+            tau = tau_s
         if has_ext:
             for i in range(qfrc_applied.shape[0]):
                 qfrc_applied[i] = qfrc[k, i]
             for j in range(n):
-                qfrc_applied[dadr[j]] = tau_m[j] + qfrc[k, dadr[j]]
+                qfrc_applied[dadr[j]] = tau[j] + qfrc[k, dadr[j]]
         else:
             for j in range(n):
-                qfrc_applied[dadr[j]] = tau_m[j]
+                qfrc_applied[dadr[j]] = tau[j]
         mj_step2(ma, da)
         mj_step1(ma, da)
         if s + 1 < n_sub:
             for j in range(n):
-                q[j] = qpos[qadr[j]]
-                qd[j] = qvel[dadr[j]]
-    anchors_update(q0, P, LA, dt)
+                qs[j] = qpos[qadr[j]]
+                qds[j] = qvel[dadr[j]]
+    anchors_update(q, P, LA, dt)
     if planned:
         anchors_update(ref[k, 0], P, LAP, dt)
     for j in range(n):
@@ -223,23 +227,24 @@ def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc
 def pair_step_python(m, d, PM, PW, A, LA, LAP, qr, ext, n_sub, dt, planned) -> None:
     """:func:`pair_step` over MuJoCo's Python bindings (the Python-stepped path)."""
     qadr, dadr, P, EA, ED, TA, TD = PM[:7]
-    q, qd, E, force, tau_m, q0 = PW[0], PW[1], PW[2], PW[3], PW[4], PW[10]
+    q, E, tau_m, qs, qds, force_s, tau_s = PW[0], PW[2], PW[4], PW[10], PW[11], PW[12], PW[13]
     h = dt / n_sub
-    q0[:] = q
     for s in range(n_sub):
+        tau = tau_m
         if s > 0:
-            pair_torques_at(q, qd, A, E, s * h, TA, TD, P, LA, force, tau_m)
+            pair_torques_at(qs, qds, A, E, s * h, TA, TD, P, LA, force_s, tau_s)
+            tau = tau_s
         if ext.shape[0]:
             d.qfrc_applied[:] = ext
-            d.qfrc_applied[dadr] = tau_m + ext[dadr]
+            d.qfrc_applied[dadr] = tau + ext[dadr]
         else:
-            d.qfrc_applied[dadr] = tau_m
+            d.qfrc_applied[dadr] = tau
         mujoco.mj_step2(m, d)
         mujoco.mj_step1(m, d)
         if s + 1 < n_sub:
-            q[:] = d.qpos[qadr]
-            qd[:] = d.qvel[dadr]
-    anchors_update(q0, P, LA, dt)
+            qs[:] = d.qpos[qadr]
+            qds[:] = d.qvel[dadr]
+    anchors_update(q, P, LA, dt)
     if planned:
         anchors_update(np.ascontiguousarray(qr), P, LAP, dt)
     _activations_update(A, E, EA, ED)
