@@ -420,14 +420,15 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
     has_resid = rec_resid.shape[0] > 0
     resid = b(PW[7])
     n = A.shape[0]
+    rec_e2, rec_f2 = rec_e.reshape((rec_e.shape[0], n, 2)), rec_f.reshape((rec_f.shape[0], n, 2))  # (flexor, extensor)
     for k in range(ref.shape[0]):
         r = row0 + k
         if has_resid:
             resid = rec_resid[r]
         # the law writes what it finds at the period's start straight into row r of the record (the
         # step only reads it): PairWork's first eight arrays, as views of the record
-        PWr = (rec_q[r], rec_qd[r], rec_e[r].reshape((n, 2)), rec_f[r].reshape((n, 2)), rec_tau[r], rec_sat[r],
-               rec_unreach[r], resid, Mv, vfull, qs, qds, force_s, tau_s)
+        PWr = (rec_q[r], rec_qd[r], rec_e2[r], rec_f2[r], rec_tau[r], rec_sat[r], rec_unreach[r], resid, Mv, vfull, qs,
+               qds, force_s, tau_s)
         st = pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PWr, A, LA, LAP, z, cc, kt, ref, k,
                              kp, kd, ki, dt, mode, planned, has_resid)
         rec_status[r] = st
