@@ -72,13 +72,13 @@ stiffness = { elbow_flex_r = 30.0 }
 
 
 def test_motion_file_sets_joint_stiffness(tmp_path):
-    from limbctl import kernels
+    from limbctl.loop import skeleton as skeleton_loop
 
     path = tmp_path / "stiff.toml"
     path.write_text(STIFF_MOTION)
     cfg = am.config(motion=str(path), short_range_stiffness=23.4)
     plant, ctl, motion, ref = am.build(cfg)
-    kernels.simulate_skeleton(plant, ctl, ref, 1.2, cfg.dt)
+    skeleton_loop.simulate_skeleton(plant, ctl, ref, 1.2, cfg.dt)
     i = plant.joint_names.index("elbow_flex_r")
     # the allocation solves the stiffness equation exactly each period; the pose is held still
     assert plant.joint_stiffness()[i] == pytest.approx(30.0, rel=1e-6)
@@ -144,14 +144,14 @@ def test_core_loop_equals_the_plant_protocol_path():
     """The avatar through the core loop (compiled, MuJoCo called by symbol) against the Plant-protocol
     path (:func:`limbctl.simulation.simulate`: the controller's update and the plant's step from Python),
     with a push and a joint pulse: the same law to rounding."""
-    from limbctl import kernels
+    from limbctl.loop import skeleton as skeleton_loop
     from limbctl.reference.motion import MotionReference
     from limbctl.perturbations import Kind, joint_torque_fn, parse
 
     perts = parse("push:hand_r:0.5:0.2:0,60,0;pulse:0.7:0.05:elbow_flex_r=2", 1.2)
     cfg = am.config(motion="wave", duration=1.2, perturbations=perts)
     plant, ctl, motion, ref = am.build(cfg)
-    core = kernels.simulate_skeleton(plant, ctl, ref, 1.2, cfg.dt, perturbations=perts)
+    core = skeleton_loop.simulate_skeleton(plant, ctl, ref, 1.2, cfg.dt, perturbations=perts)
     plant, ctl, motion, ref = am.build(cfg)
     plant.pushes = tuple(p for p in perts if p.kind is Kind.PUSH)
     legacy = simulate(plant, ctl, ref, 1.2, cfg.dt, external_torque=joint_torque_fn(perts, plant.joint_names, cfg.dt))

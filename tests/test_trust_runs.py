@@ -232,8 +232,8 @@ def _slow_first_call(fn, seconds):
 
 
 def test_first_call_cost_is_reported_apart_from_the_simulation(monkeypatch):
-    from limbctl import kernels
     from limbctl.experiments import elbow_extension as ex
+    from limbctl.loop import skeleton as skeleton_loop
 
     # the old runs timed the first call with the simulation: a fresh install's Numba compile
     # made the throw "1x real time"
@@ -243,7 +243,7 @@ def test_first_call_cost_is_reported_apart_from_the_simulation(monkeypatch):
     assert s["real_time_factor"] == pytest.approx(s["simulated_s"] / s["wall_s"], rel=1e-12)  # same numbers
     assert "Numba compile / cache load" in ex.summary_table(s)
 
-    monkeypatch.setattr(kernels, "simulate_skeleton", _slow_first_call(kernels.simulate_skeleton, 0.5))
+    monkeypatch.setattr(skeleton_loop, "simulate_skeleton", _slow_first_call(skeleton_loop.simulate_skeleton, 0.5))
     cfg = am.config(motion="wave", duration=0.5)
     s = am.summarize(am.run(cfg)[0], cfg)
     assert s["compile_load_s"] >= 0.5 and s["wall_s"] < 0.4  # 0.5 s of avatar steps in ~5 ms

@@ -27,8 +27,9 @@ Modules, one per concept:
 - :mod:`limbctl.reference` -- BVH reading, skeleton maps and retargeting onto the avatar.
 - :mod:`limbctl.serve` -- the live avatar in the browser (``limbctl serve``).
 - :mod:`limbctl.stability` -- the control period the sampled loop can be stable at.
-- :mod:`limbctl.kernels`, :mod:`limbctl.mjlib` -- the compiled elbow loops, the avatar's FSM driver over
-  the core loop, MuJoCo's C functions for Numba.
+- :mod:`limbctl.loop` -- the loops: the paper's elbow compiled (``elbow``), the avatar's pose FSM over the
+  core loop (``skeleton``), ahead-of-time compilation (``precompile``).
+- :mod:`limbctl.mjlib`, :mod:`limbctl.numba_util` -- MuJoCo's C functions for Numba, arrays without reference counts.
 - :mod:`limbctl.sweep` -- parallel sweeps on processes or Dask.
 - :mod:`limbctl.experiments` -- one module per paper figure or study.
 - :mod:`limbctl.models` -- the shipped avatar (MJCF beside its Python).

@@ -151,7 +151,7 @@ def _hold(params: ElbowParams) -> np.ndarray:
 
 def case_single(cfg: BenchConfig, integrator: Integrator) -> dict:
     """limbctl's compiled loop, one limb."""
-    from limbctl import kernels
+    from limbctl.loop import elbow as elbow_loop
 
     p = pack(_params())
     a0 = _hold(_params())
@@ -159,7 +159,7 @@ def case_single(cfg: BenchConfig, integrator: Integrator) -> dict:
     s = np.empty(N_STEPS + 1, dtype=np.bool_)
 
     def run():
-        kernels.run_single(p, Q0, a0, REF_SMOOTH, Q0, Q1, WN, _gains(), DT, N_STEPS, 2, int(Allocation.SELECT),
+        elbow_loop.run_single(p, Q0, a0, REF_SMOOTH, Q0, Q1, WN, _gains(), DT, N_STEPS, 2, int(Allocation.SELECT),
                            int(integrator), q, qd, e, a, s)
 
     run()
@@ -186,14 +186,14 @@ def batch_inputs(n: int, rng: np.random.Generator):
 
 
 def run_batch_case(n: int, rng: np.random.Generator, integrator: Integrator = Integrator.EULER):
-    from limbctl import kernels
+    from limbctl.loop import elbow as elbow_loop
 
     P, starts, targets, gains = batch_inputs(n, rng)
     a0 = np.tile(_hold(_params()), (n, 1))
     qo, qdo, ao, sc = np.empty(n), np.empty(n), np.empty((n, 2)), np.empty(n, dtype=np.int64)
 
     def run():
-        kernels.run_batch(P, starts, a0, REF_SMOOTH, starts, targets, WN, gains, DT, N_STEPS, 2,
+        elbow_loop.run_batch(P, starts, a0, REF_SMOOTH, starts, targets, WN, gains, DT, N_STEPS, 2,
                           int(Allocation.SELECT), int(integrator), qo, qdo, ao, sc)
 
     return run, qo, targets
@@ -515,7 +515,7 @@ def limbs_mjcf(n: int) -> str:
 def scaling_dof(cfg: BenchConfig) -> list[dict]:
     import mujoco
 
-    from limbctl import kernels
+    from limbctl.loop import skeleton as skeleton_loop
     from limbctl.reference.fsm import Phase
     from limbctl.reference.motion import Motion, MotionReference
     from limbctl.plants.muscle import MuscleParams
@@ -534,7 +534,7 @@ def scaling_dof(cfg: BenchConfig) -> list[dict]:
             plant.set_activation(holding_activation(plant))
             ctl = FeedbackLinearizingController(plant, PIDGains.critically_damped(WN), DT)
             t = time.perf_counter()
-            res = kernels.simulate_skeleton(plant, ctl, MotionReference(motion), DOF_DURATION, DT, out=out)
+            res = skeleton_loop.simulate_skeleton(plant, ctl, MotionReference(motion), DOF_DURATION, DT, out=out)
             return time.perf_counter() - t, res
 
         _, res = run()

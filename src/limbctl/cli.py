@@ -788,7 +788,7 @@ def _dispatch(parser: argparse.ArgumentParser, args) -> int:
         if args.command == "bench":
             return _bench(args)
         if args.command == "precompile":
-            from limbctl.kernels import precompile
+            from limbctl.loop.precompile import precompile
 
             precompile(log=lambda m: print(m, flush=True))
             return 0

@@ -279,7 +279,7 @@ def pair_excitations(tau, r1, r2, g1, g2, fp1, fp2, a1, a2, ea1, ed1, ea2, ed2, 
     acceleration [N m]; ``r``: moment arms [m]; ``g``, ``fp``: force per activation and passive force
     [N] at the state the muscles are inverted at), shared by :func:`allocate_pair` with torque per
     activation ``r g``. Returns ``(e1, e2, saturated, unreachable, T)``. Every pair path calls it: the
-    controller (:func:`pair_law_batch`), the elbow's compiled loops (:func:`limbctl.kernels.control_limb`)
+    controller (:func:`pair_law_batch`), the elbow's compiled loops (:func:`limbctl.loop.elbow.control_limb`)
     and the core's Hill-pair law (:func:`limbctl.control.law.pair_law_period`)."""
     T = tau - (r1 * fp1 + r2 * fp2)
     e1, e2, sat, unreach = allocate_pair(T, r1 * g1, r2 * g2, a1, a2, ea1, ed1, ea2, ed2, mode, cc, k_target,

@@ -68,7 +68,7 @@ from limbctl.control.allocation import (
 from limbctl.plants.activation import activation_update
 from limbctl.control.controller import Allocation, Linearization, PIDGains, pair_excitations, pid_acceleration
 from limbctl.errors import LimbctlError, SimulationDiverged, check_positive
-from limbctl.kernels import borrowed
+from limbctl.numba_util import borrowed
 from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
 from limbctl.plants.muscle import FAST, PR_R1, PR_R2, pair_stiffness_terms, pair_terms
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step, pair_step_python
@@ -402,7 +402,7 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     for period ``k`` (an array with no rows: left as they are). Returns -1, or the period after which the
     state stopped being finite (or passed ``mjMAXVAL``).
     """
-    # every array without reference counts (kernels.borrowed; all are arguments, alive for the call):
+    # every array without reference counts (numba_util.borrowed; all are arguments, alive for the call):
     # law_period is inlined, and each array it unpacks and each row view would otherwise cost an
     # atomic increment and decrement per period
     b = borrowed
@@ -530,7 +530,7 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
     recorded in row ``row0 + k`` of each record (``rec_t``, ``rec_ref``: the times and the reference rows
     too). After each period the state is checked (:func:`limbctl.plants.skeleton.state_check`); returns
     -1, or the period after which it failed, with ``div`` ``(2,)`` set to the check's ``(cause, index)``."""
-    # every array without reference counts (kernels.borrowed; all are arguments, alive for the call):
+    # every array without reference counts (numba_util.borrowed; all are arguments, alive for the call):
     # the period functions are inlined, and each array they unpack or each row view (a pair row per
     # joint) would otherwise cost an atomic increment and decrement per period (~10 % of a step)
     b = borrowed
@@ -990,7 +990,6 @@ class MuscleLoop:
         n_step = n - 1 if final else n
         xf = _period_rows(xfrc, n_step, (m.nbody, 6), "xfrc", state.k)
         qf = _period_rows(qfrc, n_step, (m.nv,), "qfrc", state.k)
-        n_c, nu = mdl.n_c, mdl.nu
         rec = self._record(out, n, out_row)
         if self.pairs:
             return self._advance_pairs(state, ref, xf, qf, observers, compiled, final, rec, out_row)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from limbctl import kernels
+from limbctl.loop import skeleton as skeleton_loop
 from limbctl.plants.activation import ActivationParams
 from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.errors import LimbctlError, check_positive
@@ -53,7 +53,7 @@ class AvatarTaskConfig:
         Where the muscles are inverted: the measured state (the paper) or the reference.
     compiled : bool
         Run the core loop (:class:`limbctl.control.law.MuscleLoop`, through
-        :func:`limbctl.kernels.simulate_skeleton`) compiled, the default, or stepped from
+        :func:`limbctl.loop.skeleton.simulate_skeleton`) compiled, the default, or stepped from
         Python (the same period function per period); the results are the same.
     perturbations : tuple of limbctl.perturbations.Perturbation
         Pushes on bodies and torque pulses or steps on joints.
@@ -132,7 +132,7 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
     """Simulate the motion; the result's ``meta`` holds the simulation's wall time ``wall_s`` [s].
 
     ``out``: an earlier result of the same motion to record over (compiled loop only; see
-    :func:`limbctl.kernels.simulate_skeleton`). ``warm_up``: first run the same motion for
+    :func:`limbctl.loop.skeleton.simulate_skeleton`). ``warm_up``: first run the same motion for
     two control periods, which compiles every Numba kernel it uses (or loads them from the
     cache), and record that time as ``meta["compile_load_s"]`` [s], apart from ``wall_s``.
     """
@@ -149,7 +149,7 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
     if out is not None and not cfg.compiled:
         raise LimbctlError("out: recording over an earlier result needs the compiled loop (compiled=True)")
     t0 = time.perf_counter()
-    res = kernels.simulate_skeleton(plant, controller, reference, duration, cfg.dt, joint_names=names,
+    res = skeleton_loop.simulate_skeleton(plant, controller, reference, duration, cfg.dt, joint_names=names,
                                     muscle_names=muscles, perturbations=cfg.perturbations, progress=progress,
                                     meta=meta, out=out, compiled=cfg.compiled)
     wall = time.perf_counter() - t0

@@ -233,7 +233,7 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
     """The closed loop following the sampled reference ``q, qd, qdd`` ``(N+1, n)`` (plant's joint order).
 
     The project's core loop (:class:`limbctl.control.law.MuscleLoop` on the plant's
-    :class:`~limbctl.plants.hill_pairs.HillPairs`, as :func:`limbctl.kernels.simulate_skeleton` drives a
+    :class:`~limbctl.plants.hill_pairs.HillPairs`, as :func:`limbctl.loop.skeleton.simulate_skeleton` drives a
     motion), compiled or Python-stepped (the same arithmetic): one :meth:`~MuscleLoop.advance` over the
     whole reference, or with ``root`` one per :data:`ROOT_CHUNK_PERIODS` with the pelvis moved before each.
     Pushes are MuJoCo ``xfrc_applied`` wrenches, joint pulses ``qfrc_applied``, held over whole periods.
@@ -242,24 +242,24 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
     import mujoco
     from tqdm import tqdm
 
-    from limbctl import kernels
+    from limbctl.loop import skeleton as skeleton_loop
     from limbctl.simulation import check_record_size
 
     m, d = plant.model, plant.data
     n, nm = plant.n_dof, plant.n_muscles
     N = q.shape[0] - 1
     check_record_size(N, dt, n, nm)
-    tables = kernels.perturbation_tables(perturbations, plant, dt)  # validates joint and body names
+    tables = skeleton_loop.perturbation_tables(perturbations, plant, dt)  # validates joint and body names
     perturbed = tables[0].shape[0] + tables[4].shape[0] > 0
-    rec = kernels._record_buffers(None, N, n, nm)
+    rec = skeleton_loop._record_buffers(None, N, n, nm)
     del rec["target"]  # the reference itself (recorded by the loop as q_ref)
     ref = np.empty((N + 1, 3, n))
     ref[:, 0], ref[:, 1], ref[:, 2] = q, qd, qdd
-    loop, state = kernels.pair_loop(plant, controller, dt)
+    loop, state = skeleton_loop.pair_loop(plant, controller, dt)
     status = np.zeros(N + 1, np.int8)
     resid = np.empty((N + 1, n))
     names = plant.joint_names
-    whole = kernels.loop_record(rec, status, resid, names)
+    whole = skeleton_loop.loop_record(rec, status, resid, names)
     step = N + 1 if root is None else ROOT_CHUNK_PERIODS
     bar = tqdm(total=N + 1, disable=not progress, unit="step", desc="simulate", leave=False)
     try:
@@ -268,7 +268,7 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
             if root is not None:
                 root.set(k)
                 mujoco.mj_step1(m, d)  # kinematics and bias at the moved base
-            kernels.advance_chunk(loop, state, plant, ref[k:k_end], rec, whole, tables if perturbed else None, k,
+            skeleton_loop.advance_chunk(loop, state, plant, ref[k:k_end], rec, whole, tables if perturbed else None, k,
                                   k_end, compiled)
             bar.update(k_end - k)
     finally:

@@ -10,7 +10,7 @@ and the gravity torque of the forearm's weight (:func:`gravity_torque`).
 
 The kernels are Numba functions over a batch of independent limbs, each with
 its own packed parameter row (:func:`pack`), so the same code serves one limb,
-ten thousand, and the compiled closed loop of :mod:`limbctl.kernels`.
+ten thousand, and the compiled closed loop of :mod:`limbctl.loop.elbow`.
 """
 
 from __future__ import annotations

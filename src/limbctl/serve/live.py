@@ -3,14 +3,14 @@
 Every engine call of ``limbctl serve`` is in this module, so the server can be
 repointed at another core without touching the rest. The avatar runs on the
 project's core loop, as ``limbctl animate`` and ``limbctl track`` do
-(:func:`limbctl.kernels.simulate_skeleton`): the avatar's Hill pairs
+(:func:`limbctl.loop.skeleton.simulate_skeleton`): the avatar's Hill pairs
 (:class:`limbctl.plants.hill_pairs.HillPairs`, one antagonist pair per hinge on
 MuJoCo's rigid bodies) under :class:`limbctl.control.law.MuscleLoop` (Cruz Ruiz,
 Pontonnier & Dumont 2014, eqs. 3-5, compiled), its state one
 :class:`~limbctl.control.law.LoopState`. :meth:`LiveAvatar.step` hands the loop
 one chunk of reference rows per call of :meth:`~limbctl.control.law.MuscleLoop.advance`:
 the pose FSM's minimum-jerk segments (:mod:`limbctl.reference.motion`,
-:func:`limbctl.kernels.segment_rows`; a chunk ends where the FSM could change
+:func:`limbctl.loop.skeleton.segment_rows`; a chunk ends where the FSM could change
 phase, and the FSM is asked there, as in ``simulate_skeleton``), or a retargeted
 BVH clip (:func:`load_clip`, the pipeline of ``limbctl track``) played by
 :class:`limbctl.reference.playback.ClipPlayback`. Pushes are body forces held
@@ -31,7 +31,7 @@ from limbctl.control.controller import Linearization, hold_pairs
 from limbctl.control.law import LoopResult, MuscleLoop
 from limbctl.errors import LimbctlError
 from limbctl.experiments import avatar_motion as am
-from limbctl.kernels import segment_rows
+from limbctl.loop.skeleton import segment_rows
 from limbctl.reference.fsm import END
 from limbctl.reference.motion import Motion, MotionReference, load_motion, shipped_motions
 from limbctl.reference.playback import ClipPlayback
@@ -410,7 +410,7 @@ class LiveAvatar:
         """The entry of :attr:`motions` now playing."""
 
     def _reference_rows(self, k: int, n_max: int) -> np.ndarray:
-        """Reference rows for periods ``k ..``, at most ``n_max``, as :func:`limbctl.kernels.simulate_skeleton`
+        """Reference rows for periods ``k ..``, at most ``n_max``, as :func:`limbctl.loop.skeleton.simulate_skeleton`
         builds them: a clip's schedule, or the FSM asked at ``t_k`` and its segment up to the first period
         where it could change phase."""
         if self.playback is not None:

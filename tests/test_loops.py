@@ -5,7 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from limbctl import kernels
+from limbctl import numba_util
+from limbctl.loop import elbow as elbow_loop
+from limbctl.loop import skeleton as skeleton_loop
 from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.experiments import avatar_motion as am
 from limbctl.plants.limb import ElbowParams, ElbowPlant, GravityPlane, Integrator, pack
@@ -36,7 +38,7 @@ def _compiled(plane, integrator, a0, q0=97.0, q1=41.0):
     e = np.empty((N + 1, 2))
     a = np.empty((N + 1, 2))
     s = np.empty(N + 1, dtype=np.bool_)
-    bad = kernels.run_single(pack(ElbowParams.table1(plane)), math.radians(q0), a0, REF_SMOOTH, math.radians(q0),
+    bad = elbow_loop.run_single(pack(ElbowParams.table1(plane)), math.radians(q0), a0, REF_SMOOTH, math.radians(q0),
                              math.radians(q1), WN, np.array([g.kp, g.kd, g.ki]), DT, N, 2, int(Allocation.SELECT),
                              int(integrator), q, qd, e, a, s)
     assert bad == -1
@@ -64,19 +66,19 @@ def test_batch_kernel_equals_single_kernel():
     a0 = np.zeros((3, 2))
     for integ in Integrator:
         qo, qdo, ao, sc = np.empty(3), np.empty(3), np.empty((3, 2)), np.empty(3, dtype=np.int64)
-        assert kernels.run_batch(P, starts, a0, REF_SMOOTH, starts, targets, WN, gains, DT, N, 2,
+        assert elbow_loop.run_batch(P, starts, a0, REF_SMOOTH, starts, targets, WN, gains, DT, N, 2,
                                  int(Allocation.SELECT), int(integ), qo, qdo, ao, sc) == -1
         for i in range(3):
             q, qd, e, a, s = (np.empty(N + 1), np.empty(N + 1), np.empty((N + 1, 2)), np.empty((N + 1, 2)),
                               np.empty(N + 1, dtype=np.bool_))
-            kernels.run_single(P[i], starts[i], a0[i], REF_SMOOTH, starts[i], targets[i], WN, gains[i], DT, N, 2,
+            elbow_loop.run_single(P[i], starts[i], a0[i], REF_SMOOTH, starts[i], targets[i], WN, gains[i], DT, N, 2,
                                int(Allocation.SELECT), int(integ), q, qd, e, a, s)
             # same kernels; the batch scales one tabulated profile (q0 + D y) -> rounding only
             assert qo[i] == pytest.approx(q[-1], abs=1e-12)
             assert sc[i] == s[:-1].sum()
-    # the loop reads the parameter rows without reference counts (kernels.borrowed): only C order
+    # the loop reads the parameter rows without reference counts (numba_util.borrowed): only C order
     with pytest.raises(ValueError, match="C-contiguous"):
-        kernels.run_batch(np.asfortranarray(P), starts, a0, REF_SMOOTH, starts, targets, WN, gains, DT, N, 2,
+        elbow_loop.run_batch(np.asfortranarray(P), starts, a0, REF_SMOOTH, starts, targets, WN, gains, DT, N, 2,
                           int(Allocation.SELECT), 1, qo, qdo, ao, sc)
 
 
@@ -135,13 +137,13 @@ def test_avatar_loop_records_over_an_earlier_result():
 
 
 def test_borrowed_rows_read_the_array_of_any_dtype():
-    # kernels.borrowed aliases the argument's data without reference counts: its rows must read the
+    # numba_util.borrowed aliases the argument's data without reference counts: its rows must read the
     # very numbers of the array, whatever its dtype (exact: integers and small sums)
     from numba import njit
 
     @njit
     def row_sums(P):
-        B = kernels.borrowed(P)
+        B = numba_util.borrowed(P)
         out = np.zeros(B.shape[0])
         for i in range(B.shape[0]):
             r = B[i]
@@ -159,11 +161,10 @@ def test_borrowed_rows_read_the_array_of_any_dtype():
 def test_long_segments_go_in_chunks_with_the_same_result(monkeypatch):
     # simulate_skeleton hands the core loop at most SEGMENT_CHUNK periods at once (a bounded buffer of
     # reference rows); the state carried between chunks makes the cut invisible: exactly the same run
-    from limbctl import kernels
 
     cfg = am.config(motion="wave", duration=1.0)
     whole, _, _ = am.run(cfg, warm_up=False)
-    monkeypatch.setattr(kernels, "SEGMENT_CHUNK", 37)
+    monkeypatch.setattr(skeleton_loop, "SEGMENT_CHUNK", 37)
     cut, _, _ = am.run(cfg, warm_up=False)
     assert cut.scratch["ref"].shape[0] == 37
     for f in ("q", "qd", "q_ref", "excitation", "activation", "force", "torque", "saturated", "target"):
@@ -199,7 +200,7 @@ def test_time_advanced_poses_go_to_the_loop_in_one_advance(monkeypatch):
                           dataclasses.replace(p, advance=Advance.REACHED, tolerance=math.inf) for p in motion.phases)
             ref = MotionReference(dataclasses.replace(motion, phases=waits))
         calls.clear()
-        runs[ahead] = (kernels.simulate_skeleton(plant, ctl, ref, cfg.duration, cfg.dt, perturbations=cfg.perturbations),
+        runs[ahead] = (skeleton_loop.simulate_skeleton(plant, ctl, ref, cfg.duration, cfg.dt, perturbations=cfg.perturbations),
                        len(calls), list(ref.history))
     (fast, n_fast, hist_fast), (slow, n_slow, hist_slow) = runs[True], runs[False]
     assert hist_fast == hist_slow and len(hist_fast) == 6  # raise, out, in, out2, in2, lower: same instants
