@@ -116,3 +116,41 @@ def test_bad_stiffness_is_refused(elbow):
     ref = loop.reference_rows(np.full((2, 1), POSE), np.zeros((2, 1)), np.zeros((2, 1)))
     with pytest.raises(LimbctlError, match=r"stiffness for joint r_elbow_flex must be >= 0 N m/rad"):
         loop.advance(st, ref)
+
+
+def test_arm_target_keeps_the_torque_and_the_tracking():
+    """MyoSuite's arm (38 DOFs, 63 muscles) along the shipped reach with a 5 N m/rad target on the
+    elbow alone: the torque keeps priority. Every period's torque equality holds (status exact,
+    residual at the solver's tolerance, < 1e-6 N m) and every controlled DOF tracks as without the
+    target (RMS within 0.05 deg of it, the issue's 2 deg bound far off). Here the elbow's stiffness
+    is bought by the forearm's muscles, which also move the wrist: spent greedily (one problem, as
+    before) they co-contracted the wrist until its torque left the box (445 of 601 periods
+    infeasible, the wrist 19-21 deg off); they now stay at the torque's own allocation, and the
+    target is met where the elbow's own muscles reach it, flagged where not. Targets on all seven
+    DOFs likewise (before: 492 of 501 periods infeasible over 1 s, errors to 36 deg)."""
+    from limbctl.experiments import myo_arm
+
+    cfg = myo_arm.config(duration=0.6)
+    runs = {}
+    for target in (0.0, 5.0, "all"):
+        model, loop, ref, d = myo_arm.build(cfg)
+        table = loop.reference_table(ref, int(round(cfg.duration / cfg.dt)))
+        st = loop.start(d=d)
+        if target == "all":  # every controlled DOF targeted: the wrist's own muscles may co-contract
+            st.stiffness[:] = 5.0
+        else:
+            st.stiffness[model.controlled_names.index("elbow_flexion_r")] = target
+        runs[target] = loop.advance(st, table)
+    assert np.all(runs["all"].status == ST_EXACT)
+    assert np.abs(runs["all"].residual).max() < 1e-6
+    res = runs[5.0]
+    assert np.all(res.status == ST_EXACT)
+    assert np.abs(res.residual).max() < 1e-6
+    rms = {t: np.degrees(np.sqrt(np.mean((r.q - r.q_ref) ** 2, axis=0))) for t, r in runs.items()}
+    assert np.all(rms[5.0] < rms[0.0] + 0.05), (rms[5.0], rms[0.0])
+    assert np.all(rms["all"] < rms[0.0] + 0.05), (rms["all"], rms[0.0])
+    assert np.all(rms[5.0] < 2.0)
+    # the target acts: met (unflagged) over part of the reach, and only the elbow is ever flagged
+    elbow = model.controlled_names.index("elbow_flexion_r")
+    assert (~res.stiffness_unreachable[:, elbow]).sum() > 50
+    assert not np.delete(res.stiffness_unreachable, elbow, axis=1).any()

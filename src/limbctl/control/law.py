@@ -251,15 +251,23 @@ elbow, flagged infeasible); 1e4 keeps it at the solver's tolerance (~1e-8 N m)."
 
 @njit(cache=True, inline="always")
 def _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_k):
-    """The allocation with stiffness targets (:func:`law_period`), one static optimization over the
-    activations and one miss ``s_c`` per targeted DOF::
+    """The allocation with stiffness targets (:func:`law_period`), lexicographic in two stages.
 
-        min  sum w_j a'_j^2 + rho sum_c s_c^2   s.t.  A a' = b,  k0_c + krow_c . a' - s_c = kt_c,  lo <= a' <= hi
+    Stage 1 is the allocation without targets, ``static_optimization(A, b, ...)`` with its own warm
+    start ``work``: if the torque is out of reach, that (least-squares residual, status) is the
+    answer and every target is flagged. Stage 2, from stage 1's point ``x1``, one static
+    optimization over the activations and one miss ``s_c`` per targeted DOF::
+
+        min  sum w_j a'_j^2 + rho sum_c s_c^2   s.t.  A a' = b,  k0_c + krow_c . a' - s_c = kt_c,  lo' <= a' <= hi'
 
     (``rho`` = :data:`STIFFNESS_WEIGHT`; ``s_c`` bounded by the largest miss the box allows, so the
-    solver's tolerance stays that of the torques). The torque equality is kept exactly whenever it is
-    reachable at all, and a target out of reach is approached as closely as the box allows (the
-    stiffness moves toward it over the next periods); ``unreach`` flags a miss beyond
+    solver's tolerance stays that of the torques), where ``lo' = hi' = x1_j`` for a muscle that moves
+    more than one controlled DOF or an untargeted one (``A[:, j]``'s nonzeros), the box elsewhere.
+    ``x1`` with its miss is feasible, so stage 2 keeps the torque; if it does not end exact, ``x1``
+    stands. Why the pinning: spent freely, the forearm's muscles that give ``myo:arm``'s elbow its
+    stiffness co-contract the wrist until a later period's torque leaves the box (README, *Stiffness
+    targets on MuJoCo's muscles*). A target out of reach is approached as closely as the box allows
+    (the stiffness moves toward it over the next periods); ``unreach`` flags a miss beyond
     :data:`STIFFNESS_RTOL` and :data:`STIFFNESS_ATOL`. Returns the allocation status; ``r`` the torque residual."""
     (controlled, cq, dof_ctl, dep_master, dep_master_dof, dep_mq, dep_mq0, dep_poly, damping, e_lo, e_hi,
      tau_a, tau_d, smooth, act_adr, act_lim, act_lo, act_hi, lr, acc0, gainprm, biasprm) = MD
@@ -269,6 +277,13 @@ def _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_
     stiffness_rows(ma, da2, qpos, qvel, qpos2, alen2, moment2, rownnz2, rowadr2, colind2, cq, dof_ctl, dep_master,
                    dep_qpos, dep_qpos0, dep_mq, dep_mq0, dep_poly, lr, acc0, gainprm, biasprm, kt, slope2, curv2,
                    V2, G2, Fp2, krow, k0)
+    # stage 1, the torque alone (exactly the allocation without targets); out of reach: that, flagged
+    status = static_optimization(A, b, lo, hi, w, x, r, work)
+    if status != STATUS_EXACT:
+        for c in range(n_c):
+            unreach[c] = kt[c] > 0.0
+        return status
+    # stage 2, the stiffness in the torque's null space, from stage 1's point (feasible: miss = its miss)
     n_row = n_c + n_k
     m = nu + n_k
     Ak = Ab[:n_row * m].reshape((n_row, m))
@@ -281,6 +296,13 @@ def _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_
         bk[c] = b[c]
     for j in range(nu):
         xk[j], wk[j], lok[j], hik[j] = x[j], w[j], lo[j], hi[j]
+        n_mov, tgt = 0, True  # a muscle moving another controlled DOF (or an untargeted one) stays at stage 1's
+        for c in range(n_c):
+            if A[c, j] != 0.0:
+                n_mov += 1
+                tgt = tgt and kt[c] > 0.0
+        if n_mov > 1 or not tgt:
+            lok[j] = hik[j] = x[j]
     i = n_c
     for c in range(n_c):
         if kt[c] > 0.0:
@@ -303,7 +325,19 @@ def _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_
     if work_k[last] != n_row:  # the last solve's multipliers are of another problem: start cold
         work_k[0] = work_k[4] = work_k[5] = 0.0
         work_k[last] = n_row
-    status = static_optimization(Ak, bk, lok, hik, wk, xk, rk, work_k)
+    status_k = static_optimization(Ak, bk, lok, hik, wk, xk, rk, work_k)
+    if status_k == STATUS_EXACT:  # else stage 1's point stands (the torque met), the targets flagged
+        for j in range(nu):
+            x[j] = xk[j]
+        for c in range(n_c):
+            r[c] = rk[c]
+    for c in range(n_c):
+        if kt[c] > 0.0:
+            k = k0[c]
+            for j in range(nu):
+                k += krow[c, j] * x[j]
+            unreach[c] = abs(k - kt[c]) > STIFFNESS_RTOL * kt[c] + STIFFNESS_ATOL
+    return status
     for j in range(nu):
         x[j] = xk[j]
     for c in range(n_c):
@@ -326,9 +360,9 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     and the augmented allocation's warm start ``work_k`` (:func:`stiffness_work`).
 
     A DOF with ``kt > 0`` adds the row ``k0_c + krow_c . a' = kt_c`` (:func:`stiffness_rows`: the
-    stiffness is affine in ``a'``) to the torque equality, with a heavily weighted miss
-    (:func:`_stiffness_allocation`): the static optimization spends the torque's null space in the
-    box on it, the torque keeping priority; a DOF whose stiffness misses its target by more than
+    stiffness is affine in ``a'``) to the torque equality, with a heavily weighted miss, after the
+    torque's own allocation (:func:`_stiffness_allocation`): the torque's null space in the box, over
+    the muscles that move the targeted DOFs alone, goes to it, the torque keeping priority; a DOF whose stiffness misses its target by more than
     :data:`STIFFNESS_RTOL` (relative) plus :data:`STIFFNESS_ATOL` is flagged in ``unreach``.
     ``x`` ``(nu,)``: next activations, warm start in and solution out; ``w`` ``(nu,)``: weights;
     ``qr, qdr, qddr`` ``(n_c,)``: the reference; ``z`` ``(n_c,)``: PID integrals, updated in place.
