@@ -247,7 +247,8 @@ def test_core_loop_records_chunks_into_one_record_at_their_rows():
         state = loop.start(q0=start)
         for a, b in ((0, 1), (1, 150), (150, 400)):
             chunk = loop.advance(state, table[a:b], out=rec, out_row=a, compiled=compiled)
-            assert chunk.q.base is rec.q.base or chunk.q.base is rec.q and chunk.t[0] == a * loop.dt
+            # the chunk is a view of the record's rows (not a fresh array), at the right instants
+            assert chunk.q.base is rec.q and chunk.t[0] == a * loop.dt
         for f in fields:
             np.testing.assert_array_equal(getattr(rec, f), getattr(whole, f), err_msg=f)
     with pytest.raises(LimbctlError, match="out: a record of 401 rows"):

@@ -125,7 +125,7 @@ def test_arm_target_keeps_the_torque_and_the_tracking():
     target (RMS within 0.05 deg of it, the issue's 2 deg bound far off). Here the elbow's stiffness
     is bought by the forearm's muscles, which also move the wrist: spent greedily (one problem, as
     before) they co-contracted the wrist until its torque left the box (445 of 601 periods
-    infeasible, the wrist 19-21 deg off); they now stay at the torque's own allocation, and the
+    infeasible over 1.2 s, the wrist 19-21 deg off; this test runs 0.6 s); they now stay at the torque's own allocation, and the
     target is met where the elbow's own muscles reach it, flagged where not. Targets on all seven
     DOFs likewise (before: 492 of 501 periods infeasible over 1 s, errors to 36 deg)."""
     from limbctl.experiments import myo_arm

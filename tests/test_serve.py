@@ -205,7 +205,7 @@ def test_binary_messages_and_non_json_are_refused():
 
 
 # --- the command ---------------------------------------------------------------------------
-def test_cli_not_available_flags_and_port_in_use(capsys):
+def test_cli_unknown_model_and_port_in_use(capsys):
     assert main(["serve", "--model", "myo:elbow"]) == 2
     assert "not a known MyoSuite model" in capsys.readouterr().err
     srv = LiveServer(LiveAvatar("wave"), port=0).start_background()

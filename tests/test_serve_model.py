@@ -187,7 +187,8 @@ def test_stiffness_target_from_the_server_is_the_joints_measured_stiffness(held)
     from test_mujoco_stiffness import measured_stiffness
 
     k_off = measured_stiffness(held.model, held.state.d)
-    assert abs(k_off - 14.82) < 0.05  # measured 14.8199 (as the core's test finds)
+    # the least-effort hold is well below the target, so meeting 30 is the command's doing (measured 14.82)
+    assert 5.0 < k_off < 25.0
     events = []
     r = Runner(held, emit=lambda m: events.append(m) if isinstance(m, str) else None)
     r.submit(pr.parse_command('{"type": "stiffness", "group": "all", "value": 30, "seq": 5}', held.body_names,

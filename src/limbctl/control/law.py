@@ -339,16 +339,6 @@ def _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_
                 k += krow[c, j] * x[j]
             unreach[c] = abs(k - kt[c]) > STIFFNESS_RTOL * kt[c] + STIFFNESS_ATOL
     return status
-    for j in range(nu):
-        x[j] = xk[j]
-    for c in range(n_c):
-        r[c] = rk[c]
-        if kt[c] > 0.0:
-            k = k0[c]
-            for j in range(nu):
-                k += krow[c, j] * x[j]
-            unreach[c] = abs(k - kt[c]) > STIFFNESS_RTOL * kt[c] + STIFFNESS_ATOL
-    return status
 
 
 @njit(cache=True, inline="always")

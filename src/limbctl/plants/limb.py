@@ -191,7 +191,9 @@ N_PARAMS = N_PAIR + 11
 LIMB_FIELDS = PAIR_FIELDS + ("inertia", "mass", "com_distance", "gx", "gy", "tau_act", "tau_deact", "q_min",
                              "q_max", "limit_stiffness", "limit_damping")
 """The names of a limb row's slots (``P_INERTIA`` is ``"inertia"``, ...; :func:`pack` fills them from
-:class:`ElbowParams`): :func:`limb_view`."""
+:class:`ElbowParams`): :func:`limb_view`. Units: inertia [kg m^2] about the joint, mass [kg], com_distance
+[m], gx and gy [m/s^2] (gravity in the joint's frame), tau_act and tau_deact [s], q_min and q_max [rad],
+limit_stiffness [N m/rad], limit_damping [N m s/rad]."""
 
 
 def limb_view(P: np.ndarray) -> np.ndarray:

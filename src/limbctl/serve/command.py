@@ -44,8 +44,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     help="any MuJoCo model with muscle actuators instead of the avatar (an MJCF file, or myo:NAME: "
                          "myo:elbow_1dof6muscles, myo:arm, ...): the general control law (static optimization over "
                          "its muscles) drives the joints the motion names; the page draws its bones and each "
-                         "muscle's path coloured by activation; co-contraction, stiffness and linearization do not "
-                         "apply and are refused; not with --bvh (clips retarget onto the avatar)")
+                         "muscle's path coloured by activation; the page's stiffness slider sets a target joint "
+                         "stiffness [N m/rad] per controlled DOF; co-contraction and linearization do not apply "
+                         "and are refused; not with --bvh (clips retarget onto the avatar)")
     sp.add_argument("--host", default="127.0.0.1",
                     help="address to listen on (default 127.0.0.1: this machine only; any other lets anyone on "
                          "that network control the simulation)")

@@ -148,7 +148,8 @@ def load_clip(path: str, dt: float = 1e-3, skeleton: str | None = None, start: f
     """Read, retarget and sample a BVH clip for the live avatar with ``limbctl track``'s pipeline
     (:func:`limbctl.experiments.mocap_track.prepare`: :mod:`limbctl.reference.bvh_read`,
     :mod:`limbctl.reference.retarget` with the skeleton map ``skeleton``, a C2 spline sampled every
-    ``dt`` [s] from ``start`` [s] for ``duration`` [s]; the pelvis fixed). Bad input raises
+    ``dt`` [s] from ``start`` [s] for ``duration`` [s]; the pelvis fixed), onto an avatar of ``height`` [m]
+    and ``mass`` [kg] (as ``limbctl track``'s defaults). Bad input raises
     :class:`LimbctlError` in one line naming the file and the field."""
     from limbctl.experiments import mocap_track as mt
     from limbctl.models import avatar
@@ -161,6 +162,15 @@ def load_clip(path: str, dt: float = 1e-3, skeleton: str | None = None, start: f
     q, qd, qdd = (np.ascontiguousarray(a[:, cols]) for a in (samples.q, samples.qd, samples.qdd))
     return Clip(name=str(path), label=f"clip: {Path(clip.source).name}", q=q, qd=qd, qdd=qdd, dt=dt,
                 summary=ret.summary())
+
+
+def _within(name: str, value, hi: float, unit: str) -> float:
+    """``value`` as a float in ``[0, hi]``, or one line naming ``name`` and the range (the page's own
+    messages are checked by :mod:`limbctl.serve.protocol` already; this guards a Python caller)."""
+    v = float(value)
+    if not (math.isfinite(v) and 0.0 <= v <= hi):
+        raise LimbctlError(f"{name} must be within [0, {hi:g}]{unit}, got {value!r}")
+    return v
 
 
 class LiveAvatar:
@@ -350,12 +360,20 @@ class LiveAvatar:
         self._push = (self.body_names.index(body) + 1, f, self.state.k + n)
 
     def set_cocontraction(self, group: Group, level: float) -> None:
-        """Co-contraction [-] of the joints in ``group``: the activation of each pair's less active muscle."""
+        """Co-contraction [-] of the joints in ``group``: the activation of each pair's less active muscle,
+        within [0, :data:`limbctl.serve.protocol.COCONTRACTION_MAX`]."""
+        from limbctl.serve.protocol import COCONTRACTION_MAX
+
+        level = _within("co-contraction", level, COCONTRACTION_MAX, "")
         self._user_cc[self._mask(group)] = level
         self.state.cocontraction[:] = self._user_cc
 
     def set_stiffness(self, group: Group, k: float) -> None:
-        """Target joint stiffness [N m/rad] of the joints in ``group`` (0: off); overrides co-contraction."""
+        """Target joint stiffness [N m/rad] of the joints in ``group`` (0: off), within [0,
+        :data:`limbctl.serve.protocol.STIFFNESS_MAX`]; overrides co-contraction."""
+        from limbctl.serve.protocol import STIFFNESS_MAX
+
+        k = _within("stiffness", k, STIFFNESS_MAX, " N m/rad")
         self._user_k[self._mask(group)] = k
         self._apply_stiffness()
 

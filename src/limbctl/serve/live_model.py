@@ -41,12 +41,10 @@ from limbctl.control.controller import Linearization
 from limbctl.control.law import ST_EXACT, LawParams, MuscleLoop
 from limbctl.errors import LimbctlError
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
-from limbctl.serve.live import Group
+from limbctl.serve.live import LOOP_PAUSE, Group
 from limbctl.serve.protocol import POINT_STEP, STIFFNESS_MAX
 from limbctl.reference.motion import TabulatedReference, load_model_motion, is_motion_file, shipped_motions
 
-LOOP_PAUSE = 1.0
-"""Time the last pose of a motion is held before the motion starts again [s] (as the avatar's page)."""
 
 MESH_CELL = 0.004
 """Grid cell of the mesh decimation [m]: vertices within one cell merge (vertex clustering). 4 mm keeps a
@@ -335,6 +333,10 @@ class LiveModel:
         self.body_names = tuple(m.body(int(b) + 1).name for b in self.moving)
         """The bodies a push may act on (the moving ones)."""
         self._tendons = strands(m)[0]
+        longest = int(2 * m.tendon_num[self._tendons].max()) if self._tendons.size else 0
+        if longest > 255:  # a site gives one path point, a wrapping geom up to two; a frame counts them in a byte
+            raise LimbctlError(f"model: a muscle's tendon path may have up to {longest} points; the live page "
+                               "draws at most 255 per path")
         self._origin = point_origin(m)
         self._user_k: dict[str, float] = {}
         """The page's target stiffness per joint name [N m/rad] (kept across resets and motion switches)."""
