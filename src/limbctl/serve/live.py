@@ -42,6 +42,11 @@ SHORT_RANGE_STIFFNESS = 23.4
 a target joint stiffness cannot be reached (:mod:`limbctl.control.controller`), and
 the page's stiffness sliders would do nothing."""
 
+GEOM_TYPES = {int(mujoco.mjtGeom.mjGEOM_PLANE): "plane", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
+              int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule", int(mujoco.mjtGeom.mjGEOM_BOX): "box",
+              int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder", int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid"}
+"""MuJoCo's primitive geom types the page draws, by the name three.js's side uses (scene.js)."""
+
 LOOP_PAUSE = 1.0
 """Time the last pose of a motion is held before the motion starts again [s]."""
 
@@ -482,12 +487,9 @@ def describe_model(model: mujoco.MjModel, joint_ids) -> dict:
     Body indices count from 0 at MuJoCo's body 1 (the world is not a body here; -1 is the world).
     """
     m = model
-    types = {int(mujoco.mjtGeom.mjGEOM_PLANE): "plane", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
-             int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule", int(mujoco.mjtGeom.mjGEOM_BOX): "box",
-             int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder", int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid"}
     geoms = []
     for i in range(m.ngeom):
-        t = types.get(int(m.geom_type[i]))
+        t = GEOM_TYPES.get(int(m.geom_type[i]))
         if t is None:
             continue
         mat = int(m.geom_matid[i])

@@ -41,7 +41,7 @@ from limbctl.control.controller import Linearization
 from limbctl.control.law import ST_EXACT, LawParams, MuscleLoop
 from limbctl.errors import LimbctlError
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
-from limbctl.serve.live import LOOP_PAUSE, Group
+from limbctl.serve.live import GEOM_TYPES, LOOP_PAUSE, Group
 from limbctl.serve.protocol import POINT_STEP, STIFFNESS_MAX
 from limbctl.reference.motion import TabulatedReference, load_model_motion, is_motion_file, shipped_motions
 
@@ -68,10 +68,7 @@ REFUSED_COCONTRACTION = ("co-contraction: not available for MuJoCo muscle models
 REFUSED_LINEARIZATION = ("linearization: not available for MuJoCo muscle models: where the muscles are inverted "
                          "(measured or planned) is a choice of limbctl's Hill pairs only")
 
-_GEOM_TYPES = {int(mujoco.mjtGeom.mjGEOM_PLANE): "plane", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere",
-               int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule", int(mujoco.mjtGeom.mjGEOM_BOX): "box",
-               int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder", int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid",
-               int(mujoco.mjtGeom.mjGEOM_MESH): "mesh"}
+_GEOM_TYPES = {**GEOM_TYPES, int(mujoco.mjtGeom.mjGEOM_MESH): "mesh"}
 
 
 @dataclass(frozen=True)
