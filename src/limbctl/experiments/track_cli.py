@@ -15,9 +15,24 @@ HTML = "motion.html"
 """``--html``'s replay page (:func:`limbctl.io.html.track_replay_html`), a member of the output set."""
 
 
+def add_clip_window(parser, used: str, prefix: str = "") -> None:
+    """The clip's ``--skeleton``, ``--start`` [s] and ``--duration`` [s] flags, as ``limbctl track`` and
+    ``limbctl serve --bvh`` take them (``used``: what is done with the window; ``prefix``: put before each help)."""
+    from limbctl.cli import _nonnegative, _positive
+
+    parser.add_argument("--skeleton", default=None, metavar="NAME|MAP.toml",
+                        help=f"{prefix}skeleton map: limbctl, cmu, mixamo, rigify or a map TOML file (default: "
+                             "detected from the clip's joint names)")
+    parser.add_argument("--start", type=_nonnegative, default=0.0, metavar="S",
+                        help=f"{prefix}clip time to start at [s] from its first frame (default 0)")
+    parser.add_argument("--duration", type=_positive, default=None, metavar="S",
+                        help=f"{prefix}{used} time [s] from --start, rounded to whole control periods (default: to "
+                             "the clip's end)")
+
+
 def add_parser(sub) -> None:
     """Register ``limbctl track`` on the CLI's subparsers."""
-    from limbctl.cli import WN_RANGE_RAD_S, _path, _positive, _nonnegative, _within
+    from limbctl.cli import WN_RANGE_RAD_S, _path, _positive, _within
     from limbctl.models.avatar import HEIGHT_RANGE_M, MASS_RANGE_KG
 
     tp = sub.add_parser(
@@ -32,13 +47,7 @@ def add_parser(sub) -> None:
     tp.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
                     help="output directory (created if missing); files an earlier track run left and this one "
                          "does not write are removed")
-    tp.add_argument("--skeleton", default=None, metavar="NAME|MAP.toml",
-                    help="skeleton map: limbctl, cmu, mixamo, rigify or a map TOML file (default: detected from the "
-                         "clip's joint names)")
-    tp.add_argument("--start", type=_nonnegative, default=0.0, metavar="S",
-                    help="clip time to start at [s] from its first frame (default 0)")
-    tp.add_argument("--duration", type=_positive, default=None, metavar="S",
-                    help="tracked time [s], rounded to whole control periods (default: to the clip's end)")
+    add_clip_window(tp, used="tracked")
     tp.add_argument("--root", choices=["fixed", "follow"], default="fixed",
                     help="fixed: the pelvis stays in place (default; gestures); follow: the pelvis moves "
                          "kinematically along the clip's root [m, scaled to the avatar's size]")

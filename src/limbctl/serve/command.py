@@ -20,7 +20,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "motion file or a BVH clip), co-contraction and stiffness per joint group, the linearization, a "
                     "push tool and live plots; with --model, any MuJoCo muscle model instead of the avatar. Open the "
                     "printed URL; Ctrl-C stops the server.")
-    from limbctl.cli import _nonnegative, _positive
+    from limbctl.experiments.track_cli import add_clip_window
 
     sp.add_argument("--motion", default=None, metavar="NAME|FILE",
                     help="a shipped motion (wave, throw, star; with --model myo_elbow, myo_arm) or a motion TOML "
@@ -32,14 +32,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "order, length unit and frame time) and played live as the reference: tracked by the "
                          "muscles, pushable, looped (a 1 s blend from its end back to its start), its retargeted "
                          "pose the ghost; it appears in the motion picker beside the shipped motions")
-    sp.add_argument("--skeleton", default=None, metavar="NAME|MAP.toml",
-                    help="with --bvh: the skeleton map, limbctl, cmu, mixamo, rigify or a map TOML file (default: "
-                         "detected from the clip's joint names)")
-    sp.add_argument("--start", type=_nonnegative, default=0.0, metavar="S",
-                    help="with --bvh: clip time to start at [s] from its first frame (default 0)")
-    sp.add_argument("--duration", type=_positive, default=None, metavar="S",
-                    help="with --bvh: the part of the clip played [s] from --start, rounded to whole control periods "
-                         "(default: to the clip's end)")
+    add_clip_window(sp, used="played", prefix="with --bvh: ")
     sp.add_argument("--model", default=None, metavar="FILE.xml|myo:NAME",
                     help="any MuJoCo model with muscle actuators instead of the avatar (an MJCF file, or myo:NAME: "
                          "myo:elbow_1dof6muscles, myo:arm, ...): the general control law (static optimization over "

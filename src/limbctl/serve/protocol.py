@@ -242,6 +242,17 @@ def encode_frame(frame: Frame, number: int, ack: int, rtf: float, playing: bool,
     return b"".join(parts)
 
 
+def _decode_poses(data: bytes, o: int, nb: int, flags: int, out: dict) -> int:
+    """``body_pose`` (and with :data:`FLAG_GHOST` ``ghost_pose``) ``(nb, 7)`` of a frame from byte ``o`` into
+    ``out``; returns the offset after them (both frame kinds lay them out alike)."""
+    out["body_pose"] = np.frombuffer(data, "<f4", nb * 7, o).reshape(nb, 7)
+    o += 28 * nb
+    if flags & FLAG_GHOST:
+        out["ghost_pose"] = np.frombuffer(data, "<f4", nb * 7, o).reshape(nb, 7)
+        o += 28 * nb
+    return o
+
+
 def decode_frame(data: bytes) -> dict:
     """The fields of :func:`encode_frame`'s bytes (for tests and measurements)."""
     magic, number, ack, t, rtf, err, flags, nb, nj, _ = _HEADER.unpack_from(data)
@@ -249,11 +260,7 @@ def decode_frame(data: bytes) -> dict:
         raise LimbctlError(f"frame: magic must be {MAGIC!r}, got {magic!r}")
     o = _HEADER.size
     out = {"number": number, "ack": ack, "t": t, "rtf": rtf, "error_deg": err, "flags": flags}
-    out["body_pose"] = np.frombuffer(data, "<f4", nb * 7, o).reshape(nb, 7)
-    o += 28 * nb
-    if flags & FLAG_GHOST:
-        out["ghost_pose"] = np.frombuffer(data, "<f4", nb * 7, o).reshape(nb, 7)
-        o += 28 * nb
+    o = _decode_poses(data, o, nb, flags, out)
     out["activation"] = np.frombuffer(data, np.uint8, 2 * nj, o) / 255.0
     o += 2 * nj
     out["excitation"] = np.frombuffer(data, np.uint8, 2 * nj, o) / 255.0
@@ -304,11 +311,7 @@ def decode_model_frame(data: bytes, origin=(0.0, 0.0, 0.0)) -> dict:
         raise LimbctlError(f"frame: magic must be {MODEL_MAGIC!r}, got {magic!r}")
     o = _MHEADER.size
     out = {"number": number, "ack": ack, "t": t, "rtf": rtf, "error_deg": err, "flags": flags}
-    out["body_pose"] = np.frombuffer(data, "<f4", nb * 7, o).reshape(nb, 7)
-    o += 28 * nb
-    if flags & FLAG_GHOST:
-        out["ghost_pose"] = np.frombuffer(data, "<f4", nb * 7, o).reshape(nb, 7)
-        o += 28 * nb
+    o = _decode_poses(data, o, nb, flags, out)
     out["errors_deg"] = np.frombuffer(data, "<f4", nc, o)
     o += 4 * nc
     out["points"] = np.frombuffer(data, "<i2", 3 * npt, o).reshape(npt, 3) * POINT_STEP + np.asarray(origin, float)
