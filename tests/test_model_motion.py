@@ -83,7 +83,7 @@ def test_a_joint_no_muscle_crosses_is_held_by_the_model_and_its_drift_reported(t
     s = mm.summarize(run, cfg)
     assert s["controlled_joints"] == ["shoulder"]
     # the law tracks the controlled hinge (feedback linearization: the error is the integration's, < 0.5 deg)
-    assert s["rms_error_deg"]["shoulder"] < 0.5 and s["infeasible_fraction"] == 0.0
+    assert s["rms_error_deg"]["shoulder"] < 0.5 and s["torque_missed_fraction"] == 0.0
     w = s["uncontrolled_joints"]["wrist"]
     assert w["role"] == "uncrossed" and w["unit"] == "deg"
     # the wrist swings under gravity and the shoulder's motion, held by its spring: it moves, and stays in range
@@ -104,7 +104,7 @@ def test_animate_model_writes_the_output_set_and_removes_stale_members(tmp_path)
     assert sorted(p.name for p in out.iterdir()) == ["joints.npz", "muscles.png", "summary.json", "tracking.png"]
     s = json.loads((out / "summary.json").read_text())
     # the motion's 97 -> 41 -> 90 deg: tracked within 0.2 deg RMS (measured 0.025), every torque met
-    assert s["rms_error_deg"]["r_elbow_flex"] < 0.2 and s["infeasible_fraction"] == 0.0
+    assert s["rms_error_deg"]["r_elbow_flex"] < 0.2 and s["torque_missed_fraction"] == 0.0
     assert s["n_muscles"] == 6 and s["real_time_factor"] > 0 and s["load_s"] > 0 and s["video"] is None
     z = np.load(out / "joints.npz")
     n = int(round(1.6 / 0.002)) + 1  # one pass of the motion at MyoSuite's 2 ms step
@@ -160,3 +160,156 @@ def test_shipped_model_motions_are_apart_from_the_avatars():
 
     assert set(shipped_motions(model_motions=True)) == {"myo_elbow", "myo_arm"}
     assert not set(shipped_motions()) & {"myo_elbow", "myo_arm"}  # the avatar's list (its tests run them all)
+
+
+FIXTURES = Path(__file__).parent / "fixtures"
+FREE_ROOT = FIXTURES / "free_root_one_muscled_hinge.xml"
+SLIDE = FIXTURES / "slide_and_hinge.xml"
+LOOSE_BALL = FIXTURES / "unnamed_loose_ball.xml"
+
+
+def test_a_free_root_resting_on_the_floor_reports_its_drift_and_contacts(tmp_path):
+    """Issue 17 item 9: the free root is reported (cm, deg from the quaternion), and so are the contacts."""
+    cfg = mm.config(str(FREE_ROOT), _motion(tmp_path, LIFT))
+    run = mm.run(cfg)
+    s = mm.summarize(run, cfg)
+    r = s["free_root"]
+    assert r["joint"] == "root" and r["drop_limit_cm"] == 5.0 and r["turn_limit_deg"] == 15.0
+    # the 20 kg box rests on the floor while the 1 kg arm swings: it settles by less than a millimetre
+    # and a degree (measured 0.012 cm, 0.0012 deg), but it is reported, in cm and deg
+    assert 0.0 < r["max_drop_cm"] < 0.1 and 0.0 < r["max_turn_deg"] < 1.0
+    root = s["uncontrolled_joints"]["root"]
+    assert root["kind"] == "free" and root["unit"] == "cm" and root["root"] is True
+    a = run.built.model.joint("root").qpos
+    shift = np.linalg.norm(run.qpos[:, a:a + 3] - run.qpos[0, a:a + 3], axis=1).max()
+    assert root["max_drift"] == pytest.approx(100 * shift, rel=1e-12)  # the same arithmetic, in cm
+    # the box's four corners touch the floor every period, and they push on the controlled chain
+    assert s["contacts"] == {"max_simultaneous": 4, "fraction_of_periods": 1.0, "bodies": ["base", "world"],
+                             "on_controlled_chain": True}
+    assert any("does not drive the free root 'root'" in w for w in s["warnings"])
+    assert any("contact forces are not in the law's inverse dynamics" in w for w in s["warnings"])
+    table = mm.summary_table({**s, "video": None})
+    assert "free root (not driven)" in table and "contacts" in table and "up to 4 (base, world)" in table
+
+
+def test_a_run_whose_free_root_falls_fails_with_the_time(tmp_path, capsys):
+    cfg = mm.config(str(FREE_ROOT), _motion(tmp_path, LIFT), root_drop_max=1e-5)
+    with pytest.raises(mm.RootFell, match=r"the free root 'root' fell at t=0\.\d+ s: it had dropped .* cm"):
+        mm.run(cfg)
+    # the same box 40 cm above the floor falls: the CLI fails in one line with the time, nothing written
+    high = tmp_path / "high.xml"
+    high.write_text(FREE_ROOT.read_text().replace('<body name="base" pos="0 0 0.1">',
+                                                  '<body name="base" pos="0 0 0.5">'))
+    out = tmp_path / "out"
+    assert main(["animate", "--model", str(high), "--motion", _motion(tmp_path, LIFT), "--out", str(out),
+                 "--no-video", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the free root 'root' fell at t=" in err[0] and "limits 5 cm, 15 deg" in err[0], err
+    assert not out.exists()
+
+
+def test_the_fall_limits_are_parameters_checked_in_one_line():
+    with pytest.raises(LimbctlError, match=r"root_drop_max must be a finite number > 0 m, got -1"):
+        mm.config(str(FREE_ROOT), "x.toml", root_drop_max=-1.0)
+
+
+def test_an_unnamed_joint_gets_a_display_name_and_runs(tmp_path, capsys):
+    """Issue 17 item 10: a bare <freejoint/> in an unnamed body (MyoSuite's baoding balls)."""
+    assert main(["model", str(LOOSE_BALL)]) == 0
+    text = capsys.readouterr().out
+    assert "joint1 (unnamed, on body body2)" in text and "body2 (unnamed)" in text
+    out = tmp_path / "out"
+    assert main(["animate", "--model", str(LOOSE_BALL), "--motion", _motion(tmp_path, LIFT), "--out", str(out),
+                 "--no-video", "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    ball = s["uncontrolled_joints"]["joint1 (unnamed, on body body2)"]
+    # a loose object is no root: it rests on the floor (contact reported, not warned about)
+    assert ball["kind"] == "free" and ball["root"] is False and s["free_root"] is None
+    assert s["contacts"]["bodies"] == ["body2 (unnamed)", "world"] and s["contacts"]["on_controlled_chain"] is False
+    assert not any("contact" in w for w in s["warnings"])
+    z = np.load(out / "joints.npz")
+    assert list(z["qpos_names"]) == ["shoulder", "joint1 (unnamed, on body body2)"]
+
+
+SLIDE_MOTION = """
+name = "slide"
+[[pose]]
+move = 0.4
+hold = 0.2
+joints = { rail = 0.05, tilt = 20 }
+"""
+
+
+def test_a_slide_is_read_and_reported_in_metres(tmp_path, capsys):
+    """Issue 17 item 14: a slide's 0.05 in a motion is 5 cm (not 0.05 deg), and its errors are in m."""
+    assert main(["model", str(SLIDE)]) == 0
+    rows = {ln.split()[0]: ln.split() for ln in capsys.readouterr().out.splitlines() if ln.startswith(("rail", "tilt"))}
+    assert rows["rail"][2:6] == ["-0.1", "..", "0.1", "m"] and rows["tilt"][2:6] == ["-90", "..", "90", "deg"]
+    cfg = mm.config(str(SLIDE), _motion(tmp_path, SLIDE_MOTION))
+    run = mm.run(cfg)
+    s = mm.summarize(run, cfg)
+    # the rail ends at its 0.05 m pose (feedback linearization: within 1 mm, measured 5e-5 m RMS over the move)
+    assert run.result.q[-1, 0] == pytest.approx(0.05, abs=1e-3)
+    assert set(s["rms_error_m"]) == {"rail"} and set(s["rms_error_deg"]) == {"tilt"}
+    assert s["final_error_m"]["rail"] < 1e-3 and s["max_residual_N"]["rail"] < 1e-9
+    assert "rail" not in s["final_error_deg"] and set(s["max_residual_Nm"]) == {"tilt"}
+    with pytest.raises(LimbctlError, match=r"m.toml: pose\[0\].joints.rail must be a number within \[-0.1, 0.1\] m, "
+                                           r"got 5"):
+        load_model_motion(_motion(tmp_path, SLIDE_MOTION.replace("rail = 0.05", "rail = 5")),
+                          MuJoCoModel.from_mjmodel(load_mjmodel(str(SLIDE))), 0.001)
+
+
+def _gravity(tmp_path, g: str) -> str:
+    path = tmp_path / f"g{g}.xml"
+    path.write_text(FIXTURE.read_text().replace('gravity="0 0 -9.81"', f'gravity="0 0 -{g}"'))
+    return str(path)
+
+
+def test_a_joint_driven_far_past_its_range_fails_as_diverged(tmp_path, capsys):
+    """Issue 17 item 19: gravity -6e4 throws the shoulder a turn through its stop (finite, so the loop's own
+    check passes it); the run fails with time and state, in one line, nothing written."""
+    out = tmp_path / "out"
+    assert main(["animate", "--model", _gravity(tmp_path, "6e4"), "--motion", _motion(tmp_path, LIFT),
+                 "--out", str(out), "--no-video", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "state diverged at t=" in err[0], err
+    assert "more than 180 deg beyond its range [-90, 90] deg); state at t=" in err[0]
+    assert not out.exists()
+
+
+def test_a_joint_past_its_range_is_reported_with_the_time(tmp_path):
+    """Gravity -1e3: the muscles cannot hold the arm, which goes through its stop but not half a turn past."""
+    cfg = mm.config(_gravity(tmp_path, "1e3"), _motion(tmp_path, LIFT))
+    s = mm.summarize(mm.run(cfg), cfg)
+    lr = s["left_range"]
+    # measured: left at 0.038 s, reached 127.6 deg; the stop is at 90 deg, the report's tolerance 1 deg
+    assert lr["joint"] == "shoulder" and lr["range"] == [-90.0, 90.0] and lr["unit"] == "deg"
+    assert 0.0 < lr["t_s"] < 0.6 and 91.0 < lr["extreme"] < 270.0
+    assert any("shoulder left its range [-90, 90] deg at t=" in w for w in s["warnings"])
+    assert s["torque_missed_fraction"] > 0.9
+
+
+def test_mujoco_load_errors_and_model_refusals_name_the_file_in_one_line(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco>\n<worldbody>\n<body><joint name='j' type='hinge'/><geom size='x'/></body>\n"
+                   "</worldbody>\n</mujoco>\n")
+    with pytest.raises(LimbctlError) as exc:
+        load_mjmodel(str(bad))
+    msg = str(exc.value)
+    # MuJoCo's whole message (its element and line), not cut at its first line
+    assert "\n" not in msg and msg.startswith(f"model file {str(bad)!r} does not load: ") and "line" in msg.lower()
+    weld = tmp_path / "weld.xml"
+    weld.write_text(FIXTURE.read_text().replace("</actuator>", "</actuator>\n  <equality><weld body1='hand'/>"
+                                                               "</equality>"))
+    with pytest.raises(LimbctlError, match=rf"^model {weld}: equality 0 is of type mjEQ_WELD"):
+        mm.build(mm.config(str(weld), _motion(tmp_path, LIFT)))
+
+
+def test_loading_a_myosuite_model_leaves_no_log_and_prints_nothing(tmp_path, monkeypatch, capfd):
+    """Issue 17 item 11: myo:arm's attach warning reaches neither the console nor MUJOCO_LOG.TXT."""
+    pytest.importorskip("myo_sim")
+    monkeypatch.chdir(tmp_path)
+    load_mjmodel("myo:arm")
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    out, err = capfd.readouterr()
+    assert "empty prefix" not in out + err

@@ -335,7 +335,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     mp = sub.add_parser(
         "model", help="list a model's joints (ranges), muscles and bodies, for motion files and --perturb",
-        description="Print a model's joints with their ranges [deg] (the names and limits a motion file's poses "
+        description="Print a model's joints with their ranges (deg for hinges, m for slides; the names and limits a motion file's poses "
                     "use), its muscles, and its bodies (the BODY of --perturb push:BODY:...). Nothing is simulated "
                     "or written.")
     mp.add_argument("name", nargs="?", default="avatar", metavar="avatar|elbow|FILE.xml|myo:NAME",
@@ -391,24 +391,28 @@ def _model_mujoco(spec: str) -> int:
 
     if not (spec.startswith("myo:") or spec.endswith(".xml") or os.sep in spec):
         raise LimbctlError(f"model must be avatar, elbow, an MJCF file (FILE.xml) or myo:NAME, got {spec!r}")
-    model = MuJoCoModel.from_mjmodel(load_mjmodel(spec))
+    model = MuJoCoModel.from_mjmodel(load_mjmodel(spec), source=spec)
     m = model.mjmodel
-    bodies = [m.body(i).name for i in range(1, m.nbody)]
+    bodies = model.body_names[1:]
     print(f"{spec} (limbctl animate --model): {m.njnt} joints ({model.n_c} the muscles can drive), {model.nu} "
           f"muscles, {len(bodies)} bodies")
     w = max(len(n) for n in model.joint_names)
-    print(f"{'joint':<{w}} {'role':<11} {'range [deg]':>16}  muscles crossing it")
+    print(f"{'joint':<{w}} {'role':<11} {'range':>16} {'unit':<4}  muscles crossing it")
     mom = np.zeros((m.nu, m.nv))
     d = model.make_data()
     mujoco.mju_sparse2dense(mom, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
     for n in model.joint_names:
         j = model.joint(n)
-        jt = int(m.jnt_type[m.joint(n).id])
-        unit = 1.0 if jt == int(mujoco.mjtJoint.mjJNT_SLIDE) else math.degrees(1.0)
-        rng = "unlimited" if not math.isfinite(j.range[0]) else f"{j.range[0] * unit:.4g} .. {j.range[1] * unit:.4g}"
+        if j.kind in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_BALL):
+            rng, unit = j.kind.name[6:].lower(), ""  # "free" / "ball": positions [m] and a quaternion
+        else:
+            rng = "unlimited" if not math.isfinite(j.range[0]) else \
+                f"{j.range[0] * j.scale:.4g} .. {j.range[1] * j.scale:.4g}"
+            unit = j.unit
         crossing = [model.muscle_names[i] for i in np.nonzero(mom[:, j.dof])[0]]
         shown = ", ".join(crossing[:6]) + (f", ... ({len(crossing)})" if len(crossing) > 6 else "")
-        print(f"{n:<{w}} {j.role.value:<11} {rng:>16}  {shown}")
+        print(f"{n:<{w}} {j.role.value:<11} {rng:>16} {unit:<4}  {shown}")
+    print("units: a motion gives hinges in deg and slides in m; free and ball joints cannot be named in a motion")
     print("roles: controlled = a motion may name it; dependent = follows another joint through an equality; "
           "uncrossed = no muscle crosses it (a motion naming it is refused); excluded = not controlled")
     print(f"muscles: {', '.join(model.muscle_names)}")

@@ -14,7 +14,12 @@ whole run is one compiled call.
 
 After the run, MuJoCo's bare ``mj_step`` replays the run's excitations from the same start to
 record every joint's ``qpos`` (the video's frames, the uncontrolled joints' drift); the replay
-is the same physics and must end at the run's state to 1e-9 (checked).
+is the same physics and must end at the run's state to 1e-9 (checked). The replay also records the
+contacts seen (sampled once per control period) and every coordinate, from which the run is checked:
+a joint more than half a turn (a slide: :data:`SLIDE_BEYOND_RANGE`) past its range has diverged, and a
+free root that drops or turns past :attr:`ModelMotionConfig.root_drop_max` /
+``root_turn_max_deg`` has fallen; either raises :class:`~limbctl.errors.SimulationDiverged` (one line,
+with the time), as the law does not drive a free root (its inverse dynamics holds the root still).
 """
 
 from __future__ import annotations
@@ -27,10 +32,12 @@ import mujoco
 import numpy as np
 
 from limbctl.control.law import ST_EXACT, LawParams, LoopResult, MuscleLoop, Weights
-from limbctl.errors import LimbctlError, check_positive
+from limbctl.errors import LimbctlError, SimulationDiverged, check_positive, diverged_message
 from limbctl.io import OutputSet, json_text
+from limbctl.metrics import RANGE_TOLERANCE_DEG, left_range
 from limbctl.reference.motion import ModelMotion, TabulatedReference, load_model_motion
 from limbctl.plants.mujoco_model import DofRole, MuJoCoModel, load_mjmodel
+from limbctl.plants.skeleton import Q_BEYOND_RANGE, mujoco_log_off
 
 OUTPUTS = frozenset({"motion.mp4", "motion.gif", "joints.npz", "tracking.png", "muscles.png", "summary.json"})
 """Every file an output set of ``animate --model`` can hold."""
@@ -40,6 +47,14 @@ REACH_TOLERANCE_DEG = 2.0
 """A run ending farther than this from its last pose on a controlled joint is warned about [deg]."""
 DRIFT_WARN_DEG = 5.0
 """An uncontrolled hinge moving farther than this from its start is warned about [deg]."""
+SLIDE_RANGE_TOLERANCE = 0.01
+"""How far past its range [m] a slide may go before the run reports it as leaving it (the hinges':
+:data:`limbctl.metrics.RANGE_TOLERANCE_DEG`): MuJoCo's soft limits give millimetres under load."""
+SLIDE_BEYOND_RANGE = 1.0
+"""How far past its range [m] a slide may be before the state counts as diverged (a hinge: half a
+turn, :data:`limbctl.plants.skeleton.Q_BEYOND_RANGE`): a metre through a stop is no mechanism's."""
+_HINGE, _SLIDE, _BALL, _FREE = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_BALL,
+                                mujoco.mjtJoint.mjJNT_FREE)
 
 
 @dataclass(frozen=True)
@@ -62,6 +77,13 @@ class ModelMotionConfig:
         Frames per second of the video [1/s].
     weights : Weights
         Static-optimization weights.
+    root_drop_max : float
+        A free root (a free joint above the muscles' joints, MyoSuite's legs' pelvis) that drops more
+        than this along gravity from its start has fallen, and the run fails [m]. 5 cm: a standing
+        body's pelvis sways by a few centimetres (MyoSuite's legs at rest: see the README); the law
+        does not drive the root, so a larger drop is the body falling, not the motion.
+    root_turn_max_deg : float
+        Likewise for its rotation from its start (the angle of the relative quaternion) [deg]. 15 deg.
     """
 
     model: str
@@ -71,12 +93,16 @@ class ModelMotionConfig:
     omega_n: float = 20.0
     fps: int = 30
     weights: Weights = Weights.UNIFORM
+    root_drop_max: float = 0.05
+    root_turn_max_deg: float = 15.0
 
     def __post_init__(self) -> None:
         if self.duration is not None:
             check_positive("duration", self.duration, "s")
         if self.dt is not None:
             check_positive("dt", self.dt, "s")
+        check_positive("root_drop_max", self.root_drop_max, "m")
+        check_positive("root_turn_max_deg", self.root_turn_max_deg, "deg")
         if not isinstance(self.fps, int) or isinstance(self.fps, bool) or self.fps < 1:
             raise LimbctlError(f"fps must be a positive integer [1/s], got {self.fps!r}")
 
@@ -118,10 +144,11 @@ def build(cfg: ModelMotionConfig) -> Built:
     """Load the model, validate the motion against it and make the start state."""
     t0 = time.perf_counter()
     mj = load_mjmodel(cfg.model)
-    full = MuJoCoModel.from_mjmodel(mj)
+    full = MuJoCoModel.from_mjmodel(mj, source=cfg.model)
     dt = cfg.dt if cfg.dt is not None else full.timestep
     mm = load_model_motion(cfg.motion, full, dt)
-    model = full if mm.control == full.controlled_names else MuJoCoModel.from_mjmodel(mj, control=mm.control)
+    model = full if mm.control == full.controlled_names else MuJoCoModel.from_mjmodel(mj, control=mm.control,
+                                                                                        source=cfg.model)
     loop = MuscleLoop(model, LawParams(omega_n=cfg.omega_n, dt=dt, weights=cfg.weights))
     duration = cfg.duration if cfg.duration is not None else mm.motion.one_pass_duration()
     n = int(round(duration / dt))
@@ -151,12 +178,110 @@ class ModelRun:
         Every coordinate at ``t_k = k dt`` (from the bare replay).
     compile_s : float
         Wall time of the first, one-period call (Numba compiles, or loads its cache) [s].
+    contacts : ndarray of int ``(N+1,)``
+        Contacts active at ``t_k`` (from the replay; MuJoCo's ``ncon``).
+    contact_bodies : tuple of str
+        The bodies those contacts touched (``body_names``; the world counts as a body), sorted.
+    contact_on_chain : bool
+        Whether a contact touched a body the controlled joints move or hang from (:func:`moved_bodies`).
     """
 
     result: LoopResult
     built: Built
     qpos: np.ndarray
     compile_s: float
+    contacts: np.ndarray
+    contact_bodies: tuple[str, ...]
+    contact_on_chain: bool
+
+
+def free_roots(model: MuJoCoModel) -> tuple[str, ...]:
+    """The free joints above a controlled joint (a floating base the muscles' joints hang from)."""
+    m = model.mjmodel
+    above = set()
+    for dof in model.controlled:
+        b = int(m.jnt_bodyid[m.dof_jntid[dof]])
+        while b > 0:
+            above.add(b)
+            b = int(m.body_parentid[b])
+    return tuple(model.joint_names[j] for j in range(m.njnt)
+                 if m.jnt_type[j] == _FREE and int(m.jnt_bodyid[j]) in above)
+
+
+def moved_bodies(model: MuJoCoModel) -> frozenset:
+    """Indices of the bodies the controlled joints move or hang from: their own bodies, every body below
+    them and every body above them up to the world (a free root). A contact on one of these pushes on
+    the controlled chain; the law's inverse dynamics has no contact forces."""
+    m = model.mjmodel
+    joints = {int(m.jnt_bodyid[m.dof_jntid[dof]]) for dof in model.controlled}
+    out = set()
+    for b in range(1, m.nbody):
+        a = b
+        while a > 0 and a not in joints:
+            a = int(m.body_parentid[a])
+        if a > 0:  # b is at or below a controlled joint
+            out.add(b)
+    for b in joints:
+        while b > 0:
+            out.add(b)
+            b = int(m.body_parentid[b])
+    return frozenset(out)
+
+
+def _turn(quat: np.ndarray) -> np.ndarray:
+    """Rotation angle [rad] of each unit quaternion row ``(N, 4)`` from the first: ``2 acos |q0 . q|``."""
+    quat = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    return 2.0 * np.arccos(np.clip(np.abs(quat @ quat[0]), 0.0, 1.0))
+
+
+def free_motion(model: MuJoCoModel, qpos: np.ndarray, name: str) -> dict:
+    """How the free joint ``name`` moved over ``qpos`` ``(N+1, nq)``, per row: ``shift`` [m] (distance
+    from its start), ``drop`` [m] (along gravity; along -z without gravity) and ``turn`` [rad]."""
+    m = model.mjmodel
+    a = model.joint(name).qpos
+    p = qpos[:, a:a + 3]
+    g = np.asarray(m.opt.gravity, float)
+    down = g / np.linalg.norm(g) if np.linalg.norm(g) > 0 else np.array([0.0, 0.0, -1.0])
+    return {"shift": np.linalg.norm(p - p[0], axis=1), "drop": (p - p[0]) @ down,
+            "turn": _turn(qpos[:, a + 3:a + 7])}
+
+
+def check_run(mr: "ModelRun", cfg: ModelMotionConfig) -> None:
+    """Raise :class:`SimulationDiverged` (one line, with the time) if a joint went far past its range
+    (diverged: a hinge by more than half a turn, a slide by :data:`SLIDE_BEYOND_RANGE`) or a free root fell
+    (dropped more than ``cfg.root_drop_max`` or turned more than ``cfg.root_turn_max_deg``)."""
+    res, model = mr.result, mr.built.model
+    m = model.mjmodel
+    t = res.t
+    for jn in model.joint_names:
+        info = model.joint(jn)
+        if info.kind not in (_HINGE, _SLIDE) or not math.isfinite(info.range[0]):
+            continue
+        x = mr.qpos[:, info.qpos]
+        beyond = np.maximum(info.range[0] - x, x - info.range[1])
+        limit = Q_BEYOND_RANGE if info.kind == _HINGE else SLIDE_BEYOND_RANGE
+        bad = np.nonzero(beyond > limit)[0]
+        if bad.size:
+            k = int(bad[0])
+            cause = (f"{jn} at {x[k] * info.scale:.4g} {info.unit}, more than {limit * info.scale:g} {info.unit} "
+                     f"beyond its range [{info.range[0] * info.scale:g}, {info.range[1] * info.scale:g}] {info.unit}")
+            i = max(k - 1, 0)  # the last sound state
+            raise SimulationDiverged(diverged_message(t[k], cause, t[i], res.joint_names, np.degrees(res.q[i]),
+                                                      np.degrees(res.qd[i])))
+    for jn in free_roots(model):
+        fm = free_motion(model, mr.qpos, jn)
+        fell = (fm["drop"] > cfg.root_drop_max) | (np.degrees(fm["turn"]) > cfg.root_turn_max_deg)
+        if fell.any():
+            k = int(np.argmax(fell))
+            raise RootFell(
+                f"the free root {jn!r} fell at t={t[k]:.6g} s: it had dropped {100 * fm['drop'][k]:.3g} cm and "
+                f"turned {math.degrees(fm['turn'][k]):.3g} deg from its start (limits {100 * cfg.root_drop_max:g} cm, "
+                f"{cfg.root_turn_max_deg:g} deg); the law does not drive a free root, so this run's tracking "
+                f"means nothing")
+
+
+class RootFell(SimulationDiverged):
+    """A free root fell during a run (:func:`check_run`): the run fails, with the time."""
 
 
 def _copy(m: mujoco.MjModel, src: mujoco.MjData) -> mujoco.MjData:
@@ -166,8 +291,14 @@ def _copy(m: mujoco.MjModel, src: mujoco.MjData) -> mujoco.MjData:
 
 
 def run(cfg: ModelMotionConfig, built: Built | None = None) -> ModelRun:
-    """Simulate ``cfg`` with the compiled loop, then replay it for every joint's trajectory."""
+    """Simulate ``cfg`` with the compiled loop, then replay it for every joint's trajectory and check it
+    (:func:`check_run`). MuJoCo's log is off meanwhile: a diverging state is raised, not printed."""
     b = build(cfg) if built is None else built
+    with mujoco_log_off():
+        return _run(cfg, b)
+
+
+def _run(cfg: ModelMotionConfig, b: Built) -> ModelRun:
     m = b.model.mjmodel
     t0 = time.perf_counter()
     b.loop.run(b.reference, b.loop.dt, d=_copy(m, b.start))  # compiles, or loads Numba's cache
@@ -175,53 +306,90 @@ def run(cfg: ModelMotionConfig, built: Built | None = None) -> ModelRun:
     d = _copy(m, b.start)
     res = b.loop.run(b.reference, b.duration, d=d)
     res = replace(res, meta={**res.meta, "motion": b.motion.motion.name})
-    # the bare replay: every coordinate per period (what the loop records is the controlled DOFs only)
+    # the bare replay: every coordinate per period (what the loop records is the controlled DOFs only),
+    # and the contacts at each period's start
     r = _copy(m, b.start)
     N = res.t.size - 1
     qpos = np.empty((N + 1, m.nq))
-    qpos[0] = r.qpos
-    for k in range(N):
+    ncon = np.empty(N + 1, dtype=np.int64)
+    touched = set()
+    for k in range(N + 1):
+        qpos[k], ncon[k] = r.qpos, r.ncon
+        if r.ncon:
+            touched.update(m.geom_bodyid[r.contact.geom[:r.ncon]].ravel().tolist())
+        if k == N:
+            break
         r.ctrl[:] = res.excitation[k]
         for _ in range(b.loop.n_sub):
             mujoco.mj_step(m, r)
-        qpos[k + 1] = r.qpos
     if np.abs(qpos[-1] - d.qpos).max() > REPLAY_ATOL:
         raise RuntimeError("the bare replay did not reach the run's final state")
-    return ModelRun(res, b, qpos, compile_s)
+    mr = ModelRun(res, b, qpos, compile_s, ncon, tuple(sorted(b.model.body_names[i] for i in touched)),
+                  bool(touched & moved_bodies(b.model)))
+    check_run(mr, cfg)
+    return mr
 
 
 def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
-    """Per-joint RMS/max error, saturation, infeasible-torque fraction and max residual per DOF, the
-    uncontrolled joints' drift, real-time factor, and the compile and load times apart."""
+    """Per-joint RMS/max/final error (``_deg`` for hinges, ``_m`` for slides), the periods whose torque the
+    muscles could not give (``torque_missed_fraction``, max residual per DOF) apart from those with an
+    excitation at its bound (``excitation_at_max_fraction``: the activation changing as fast as it can,
+    the torque met), the uncontrolled joints' drift (free joints: position [cm] and rotation [deg]), the
+    free root's drop and turn, the contacts seen, the joints that left their range, real-time factor, and
+    the compile and load times apart."""
     res, b = mr.result, mr.built
     model = b.model
     m = model.mjmodel
-    err = np.degrees(res.q - res.q_ref)
     names = list(res.joint_names)
+    infos = [model.joint(n) for n in names]
+    scale = np.array([i.scale for i in infos])
+    err = (res.q - res.q_ref) * scale  # deg for a hinge, m for a slide
     e = res.excitation[:-1]
     at_hi = e >= model.e_hi - 1e-9
     at_lo = e <= model.e_lo + 1e-9
     sim = float(res.t[-1])
+    roots = free_roots(model)
     drift = {}
     for jn in model.joint_names:
         info = model.joint(jn)
         if info.role in (DofRole.CONTROLLED, DofRole.DEPENDENT):  # dependents follow their couplings
             continue
-        jt = int(m.jnt_type[m.joint(jn).id])
-        if jt not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+        if info.kind == _FREE:
+            fm = free_motion(model, mr.qpos, jn)
+            drift[jn] = {"role": info.role.value, "kind": "free", "root": jn in roots,
+                         "max_drift": float(100 * fm["shift"].max()), "unit": "cm",
+                         "max_drop_cm": float(100 * fm["drop"].max()), "max_turn_deg": float(np.degrees(fm["turn"].max()))}
+            continue
+        if info.kind == _BALL:
+            turn = _turn(mr.qpos[:, info.qpos:info.qpos + 4])
+            drift[jn] = {"role": info.role.value, "kind": "ball", "max_drift": float(np.degrees(turn.max())), "unit": "deg"}
             continue
         x = mr.qpos[:, info.qpos]
-        scale = math.degrees(1.0) if jt == int(mujoco.mjtJoint.mjJNT_HINGE) else 1.0
-        drift[jn] = {"role": info.role.value, "max_drift": float(np.abs(x - x[0]).max() * scale),
-                     "unit": "deg" if scale != 1.0 else "m"}
+        drift[jn] = {"role": info.role.value, "kind": "slide" if info.unit == "m" else "hinge",
+                     "max_drift": float(np.abs(x - x[0]).max() * info.scale), "unit": info.unit}
     final_err = np.abs(err[-1])
     last_pose = b.motion.motion.phases[-1].target
-    off_pose = np.degrees(np.abs(res.q[-1] - last_pose))
+    off_pose = np.abs(res.q[-1] - last_pose) * scale
     warnings = []
-    j = int(np.argmax(off_pose))
-    if not b.motion.motion.loop and off_pose[j] > REACH_TOLERANCE_DEG:
-        warnings.append(f"the run ends {off_pose[j]:.3g} deg from its last pose on {names[j]} (tolerance "
-                        f"{REACH_TOLERANCE_DEG:g} deg): it did not reach the pose")
+    reach = np.where(scale == 1.0, SLIDE_RANGE_TOLERANCE, REACH_TOLERANCE_DEG)
+    j = int(np.argmax(off_pose / reach))
+    if not b.motion.motion.loop and off_pose[j] > reach[j]:
+        u = infos[j].unit
+        warnings.append(f"the run ends {off_pose[j]:.3g} {u} from its last pose on {names[j]} (tolerance "
+                        f"{reach[j]:g} {u}): it did not reach the pose")
+    lr = None
+    for i, info in enumerate(infos):
+        if not math.isfinite(info.range[0]):
+            continue
+        tol = RANGE_TOLERANCE_DEG if info.unit == "deg" else SLIDE_RANGE_TOLERANCE
+        out = left_range(res.t, res.q[:, i] * info.scale, info.range[0] * info.scale, info.range[1] * info.scale, tol)
+        if out is not None and (lr is None or out["t_s"] < lr["t_s"]):
+            lo, hi = (x * info.scale for x in info.range)
+            lr = {"joint": info.name, "t_s": out["t_s"], "extreme": out["extreme"], "extreme_t_s": out["extreme_t_s"],
+                  "range": [lo, hi], "unit": info.unit, "tolerance": tol}
+    if lr is not None:
+        warnings.append(f"{lr['joint']} left its range [{lr['range'][0]:g}, {lr['range'][1]:g}] {lr['unit']} at "
+                        f"t={lr['t_s']:.4g} s and reached {lr['extreme']:.4g} {lr['unit']} at t={lr['extreme_t_s']:.4g} s")
     moved = {jn: v for jn, v in drift.items() if v["unit"] == "deg" and v["max_drift"] > DRIFT_WARN_DEG}
     if moved:
         jn = max(moved, key=lambda k: moved[k]["max_drift"])
@@ -229,23 +397,50 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
                 else "no muscle crosses it: only the model's own forces hold it")
         warnings.append(f"{len(moved)} uncontrolled joint(s) moved more than {DRIFT_WARN_DEG:g} deg, most "
                         f"{jn} ({moved[jn]['max_drift']:.3g} deg; {hint})")
-    infeasible = float(np.mean(res.status[:-1] != ST_EXACT))
-    if infeasible > 0:
-        warnings.append(f"the muscles could not give the torque asked for in {100 * infeasible:.1f} % of control "
+    root = None
+    if roots:
+        v = drift[roots[0]]
+        root = {"joint": roots[0], "max_drop_cm": v["max_drop_cm"], "max_turn_deg": v["max_turn_deg"],
+                "max_shift_cm": v["max_drift"], "drop_limit_cm": 100 * cfg.root_drop_max,
+                "turn_limit_deg": cfg.root_turn_max_deg}
+        warnings.append(f"the law does not drive the free root {roots[0]!r}: it dropped {root['max_drop_cm']:.3g} cm "
+                        f"and turned {root['max_turn_deg']:.3g} deg (the run fails beyond {root['drop_limit_cm']:g} cm "
+                        f"or {cfg.root_turn_max_deg:g} deg); the tracking figures assume it held still")
+    contacts = {"max_simultaneous": int(mr.contacts.max()), "fraction_of_periods": float(np.mean(mr.contacts > 0)),
+                "bodies": list(mr.contact_bodies), "on_controlled_chain": mr.contact_on_chain}
+    if mr.contact_on_chain:
+        warnings.append(f"up to {contacts['max_simultaneous']} contacts (bodies: {', '.join(mr.contact_bodies)}) in "
+                        f"{100 * contacts['fraction_of_periods']:.0f} % of periods: contact forces are not in the "
+                        "law's inverse dynamics")
+    missed = float(np.mean(res.status[:-1] != ST_EXACT))
+    if missed > 0:
+        warnings.append(f"the muscles could not give the torque asked for in {100 * missed:.1f} % of control "
                         f"periods (summary.json: max_residual_Nm per joint)")
+    hinge = [i for i, info in enumerate(infos) if info.unit == "deg"]
+    slide = [i for i, info in enumerate(infos) if info.unit == "m"]
+
+    def per(values, idx, nd=6):
+        return {names[i]: round(float(values[i]), nd) for i in idx}
+
+    rms, mx, resid = np.sqrt(np.mean(err**2, axis=0)), np.abs(err).max(axis=0), np.abs(res.residual).max(axis=0)
+    errors = {"rms_error_deg": per(rms, hinge), "max_error_deg": per(mx, hinge), "final_error_deg": per(final_err, hinge)}
+    if slide:
+        errors.update(rms_error_m=per(rms, slide, 9), max_error_m=per(mx, slide, 9), final_error_m=per(final_err, slide, 9))
     return {
         "model": cfg.model, "motion": b.motion.motion.name, "motion_source": b.motion.motion.source,
         "controlled_joints": names, "n_controlled": len(names), "n_dof": int(m.nv), "n_muscles": model.nu,
-        "dependent_joints": list(model.dependent), "uncontrolled_joints": drift,
+        "dependent_joints": list(model.dependent), "uncontrolled_joints": drift, "free_root": root,
+        "contacts": contacts,
         "dt": b.loop.dt, "n_sub": b.loop.n_sub, "omega_n": cfg.omega_n, "weights": cfg.weights.value,
-        "rms_error_deg": dict(zip(names, np.sqrt(np.mean(err**2, axis=0)).round(6).tolist())),
-        "max_error_deg": dict(zip(names, np.abs(err).max(axis=0).round(6).tolist())),
-        "final_error_deg": dict(zip(names, final_err.round(6).tolist())),
-        "saturated_fraction": float(np.mean(np.any(at_hi, axis=1))),
-        "saturated_fraction_per_muscle": {n: float(f) for n, f in zip(res.muscle_names, at_hi.mean(axis=0)) if f > 0},
-        "at_lower_bound_fraction": float(np.mean(at_lo)),
-        "infeasible_fraction": infeasible,
-        "max_residual_Nm": dict(zip(names, np.abs(res.residual).max(axis=0).tolist())),
+        **errors,
+        "left_range": lr,
+        "torque_missed_fraction": missed,
+        "excitation_at_max_fraction": float(np.mean(np.any(at_hi, axis=1))),
+        "excitation_at_max_fraction_per_muscle": {n: float(f) for n, f in zip(res.muscle_names, at_hi.mean(axis=0))
+                                                  if f > 0},
+        "excitation_at_min_fraction": float(np.mean(at_lo)),
+        "max_residual_Nm": {names[i]: float(resid[i]) for i in hinge},
+        **({"max_residual_N": {names[i]: float(resid[i]) for i in slide}} if slide else {}),
         "finite": bool(np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.excitation))),
         "simulated_s": sim, "wall_s": res.wall, "real_time_factor": sim / res.wall if res.wall > 0 else None,
         "load_s": b.load_s, "compile_load_s": mr.compile_s, "warnings": warnings,
@@ -300,7 +495,7 @@ def write_outputs(mr: ModelRun, summary: dict, cfg: ModelMotionConfig, out: Outp
     m = mr.built.model.mjmodel
     arrays = mr.result.arrays()
     arrays["qpos_all"] = mr.qpos
-    arrays["qpos_names"] = np.array([m.joint(int(j)).name for j in range(m.njnt)])
+    arrays["qpos_names"] = np.array(mr.built.model.joint_names)
     arrays["qpos_adr"] = np.asarray(m.jnt_qposadr)
     with open(out.path("joints.npz"), "wb") as fh:
         np.savez_compressed(fh, **arrays)
@@ -319,20 +514,37 @@ def write_outputs(mr: ModelRun, summary: dict, cfg: ModelMotionConfig, out: Outp
 
 def summary_table(summary: dict) -> str:
     """A short human-readable table of a run."""
-    rms, mx = summary["rms_error_deg"], summary["max_error_deg"]
-    worst = max(mx, key=mx.get)
-    res = summary["max_residual_Nm"]
     rows = [
         ("model / motion", f"{summary['model']} / {summary['motion']}"),
         ("controlled / DOFs / muscles", f"{summary['n_controlled']} / {summary['n_dof']} / {summary['n_muscles']}"),
-        ("worst RMS tracking error", f"{max(rms.values()):.3f} deg ({max(rms, key=rms.get)})"),
-        ("worst max tracking error", f"{mx[worst]:.3f} deg ({worst})"),
-        ("saturated fraction", f"{summary['saturated_fraction']:.3f}"),
-        ("infeasible-torque fraction", f"{summary['infeasible_fraction']:.3f} (max residual "
-                                       f"{max(res.values()):.3g} N m)"),
-        ("uncontrolled joints", f"{len(summary['uncontrolled_joints'])}" + (
-            f" (largest drift {max(v['max_drift'] for v in summary['uncontrolled_joints'].values()):.3g})"
-            if summary["uncontrolled_joints"] else "")),
+    ]
+    for unit in ("deg", "m"):
+        rms, mx = summary.get(f"rms_error_{unit}"), summary.get(f"max_error_{unit}")
+        if rms:
+            worst = max(mx, key=mx.get)
+            rows += [(f"worst RMS tracking error{' (slides)' if unit == 'm' else ''}",
+                      f"{max(rms.values()):.4g} {unit} ({max(rms, key=rms.get)})"),
+                     (f"worst max tracking error{' (slides)' if unit == 'm' else ''}", f"{mx[worst]:.4g} {unit} ({worst})")]
+    res = list(summary["max_residual_Nm"].values()) + list(summary.get("max_residual_N", {}).values())
+    drift = summary["uncontrolled_joints"]
+    big = max(drift, key=lambda k: drift[k]["max_drift"] / (1.0 if drift[k]["unit"] == "deg" else 0.01)) \
+        if drift else None
+    rows += [
+        ("torque missed (periods)", f"{summary['torque_missed_fraction']:.3f} (max residual {max(res):.3g} "
+                                    f"{'N m or N' if 'max_residual_N' in summary else 'N m'})"),
+        ("excitation at its maximum", f"{summary['excitation_at_max_fraction']:.3f} of periods (the torque met or not: "
+                                      "see the line above)"),
+        ("uncontrolled joints", f"{len(drift)}" + (
+            f" (largest drift {drift[big]['max_drift']:.3g} {drift[big]['unit']}, {big})" if big else "")),
+    ]
+    r = summary.get("free_root")
+    if r:
+        rows.append(("free root (not driven)", f"{r['joint']}: dropped {r['max_drop_cm']:.3g} cm, turned "
+                                               f"{r['max_turn_deg']:.3g} deg (fails beyond {r['drop_limit_cm']:g} cm "
+                                               f"or {r['turn_limit_deg']:g} deg)"))
+    c = summary["contacts"]
+    rows.append(("contacts", f"up to {c['max_simultaneous']}" + (f" ({', '.join(c['bodies'])})" if c["bodies"] else "")))
+    rows += [
         ("simulated / wall", f"{summary['simulated_s']:.2f} s / {summary['wall_s']:.3f} s"),
         ("real-time factor", f"{summary['real_time_factor']:.0f}x (the simulation alone)"),
         ("model load / Numba compile", f"{summary['load_s']:.2f} s / {summary['compile_load_s']:.2f} s, not in "

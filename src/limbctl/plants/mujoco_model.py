@@ -95,14 +95,25 @@ MYO_MODELS = {
     "elbow_2dof6muscles": ("legacy/elbow/myoelbow_2dof6muscles.xml", None),
     "finger": ("legacy/finger/myofinger_v0.xml", None),
     "arm": (None, "myoarm_r"),
+    "legs": (None, "myolegs"),
 }
 """MyoSuite models shipped by the ``myo-sim`` wheel (extra ``myo``): short name -> (packaged XML, or
 the name of ``myo_sim``'s composed model). ``arm``: the right arm, 38 DOFs, 63 muscles, 11 joint
-equality constraints."""
+equality constraints. ``legs``: both legs on a free pelvis (``root``) above a floor, 34 DOFs, 80
+muscles; the law does not drive the free root (the run reports its drift and fails if it falls)."""
 
 
 def load_mjmodel(spec: str) -> mujoco.MjModel:
-    """An ``MjModel`` from ``myo:SHORT_NAME`` (:data:`MYO_MODELS`) or a path to an MJCF file."""
+    """An ``MjModel`` from ``myo:SHORT_NAME`` (:data:`MYO_MODELS`) or a path to an MJCF file.
+
+    MuJoCo's log is off while it loads (:func:`limbctl.plants.skeleton.mujoco_log_off`): its warnings
+    (``myo_sim``'s attach with an empty prefix) reach neither the console nor a ``MUJOCO_LOG.TXT`` in
+    the working directory. A file that does not load is refused with MuJoCo's whole message on one line.
+    """
+    import warnings
+
+    from limbctl.plants.skeleton import mujoco_log_off
+
     if not isinstance(spec, str) or not spec:
         raise LimbctlError(f"model must be 'myo:NAME' or an MJCF file path, got {spec!r}")
     if spec.startswith("myo:"):
@@ -115,21 +126,31 @@ def load_mjmodel(spec: str) -> mujoco.MjModel:
         except ImportError:
             raise LimbctlError(f"model {spec!r} needs the myo-sim package: pip install 'limbctl[myo]'") from None
         rel, composed = MYO_MODELS[name]
-        if composed is not None:
-            import warnings
-
-            with warnings.catch_warnings():  # myo_sim's attach with an empty prefix warns; harmless
-                warnings.simplefilter("ignore")
+        with mujoco_log_off(), warnings.catch_warnings():  # myo_sim's attach with an empty prefix warns; harmless
+            warnings.simplefilter("ignore")
+            if composed is not None:
                 return myo_sim.load_model(composed)
-        return mujoco.MjModel.from_xml_path(str(myo_sim.MODELS_DIR / rel))
+            return mujoco.MjModel.from_xml_path(str(myo_sim.MODELS_DIR / rel))
     path = Path(spec)
     if not path.is_file():
         raise LimbctlError(f"model file {spec!r} does not exist (or use 'myo:NAME': "
                            f"{', '.join('myo:' + k for k in MYO_MODELS)})")
     try:
-        return mujoco.MjModel.from_xml_path(str(path))
+        with mujoco_log_off():
+            return mujoco.MjModel.from_xml_path(str(path))
     except ValueError as exc:
-        raise LimbctlError(f"model file {spec!r} does not load: {str(exc).splitlines()[0]}") from None
+        raise LimbctlError(f"model file {spec!r} does not load: {' '.join(str(exc).split())}") from None
+
+
+def display_names(m: mujoco.MjModel) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``(joint_names, body_names)`` of ``m``: each object's own name, or for an unnamed one a stable
+    display name built from its index (``body3 (unnamed)``; ``joint2 (unnamed, on body ball)``, as
+    MyoSuite's baoding balls have a bare ``<freejoint/>``). limbctl looks joints up in these tuples
+    (:meth:`MuJoCoModel.joint`), never by MuJoCo's name lookup, which an unnamed one would fail."""
+    bodies = tuple(m.body(b).name or f"body{b} (unnamed)" for b in range(m.nbody))
+    joints = tuple(m.joint(j).name or f"joint{j} (unnamed, on body {bodies[m.jnt_bodyid[j]].split(' (')[0]})"
+                   for j in range(m.njnt))
+    return joints, bodies
 
 
 # --- the static description ---------------------------------------------------------------------
@@ -163,6 +184,8 @@ class JointInfo:
     role : DofRole
     index : int
         Position among the controlled DOFs (``-1`` unless controlled).
+    id : int
+    kind : mujoco.mjtJoint
     """
 
     name: str
@@ -171,6 +194,20 @@ class JointInfo:
     range: tuple[float, float]
     role: DofRole
     index: int
+    id: int
+    """Its MuJoCo joint index."""
+    kind: mujoco.mjtJoint
+    """Its MuJoCo type (hinge and ball angles in rad, slide and free positions in m)."""
+
+    @property
+    def unit(self) -> str:
+        """The unit limbctl reads and reports this joint's coordinate in: ``"m"`` for a slide, else ``"deg"``."""
+        return "m" if self.kind == mujoco.mjtJoint.mjJNT_SLIDE else "deg"
+
+    @property
+    def scale(self) -> float:
+        """Factor from MuJoCo's coordinate [rad or m] to :attr:`unit`."""
+        return 1.0 if self.kind == mujoco.mjtJoint.mjJNT_SLIDE else math.degrees(1.0)
 
 
 def _frozen(a, dtype=float) -> np.ndarray:
@@ -191,6 +228,7 @@ class MuJoCoModel:
     ----------
     mjmodel : mujoco.MjModel
     joint_names, muscle_names, body_names : tuple of str
+        Names by index; unnamed joints and bodies have display names (:func:`display_names`).
     controlled : ndarray of int, ``(n_c,)``
         DOF addresses of the controlled DOFs.
     controlled_qpos : ndarray of int, ``(n_c,)``
@@ -289,9 +327,9 @@ class MuJoCoModel:
     def joint(self, name: str) -> JointInfo:
         """The joint called ``name``; unknown names raise :class:`LimbctlError` listing the joints."""
         m = self.mjmodel
-        j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
-        if j < 0:
+        if name not in self.joint_names:
             raise LimbctlError(f"joint {name!r} is not in the model; joints: {', '.join(self.joint_names)}")
+        j = self.joint_names.index(name)
         dof = int(m.jnt_dofadr[j])
         rng = tuple(float(x) for x in m.jnt_range[j]) if m.jnt_limited[j] else (-math.inf, math.inf)
         if self.dof_ctl[dof] >= 0:
@@ -302,7 +340,7 @@ class MuJoCoModel:
             role, idx = DofRole.EXCLUDED, -1
         else:
             role, idx = DofRole.UNCROSSED, -1
-        return JointInfo(name, dof, int(m.jnt_qposadr[j]), rng, role, idx)
+        return JointInfo(name, dof, int(m.jnt_qposadr[j]), rng, role, idx, j, mujoco.mjtJoint(int(m.jnt_type[j])))
 
     def muscle(self, name: str) -> int:
         """Index of the muscle called ``name``."""
@@ -312,8 +350,11 @@ class MuJoCoModel:
 
     @classmethod
     def from_mjmodel(cls, mjmodel: mujoco.MjModel, actearly: bool | None = None,
-                     control=None) -> "MuJoCoModel":
+                     control=None, source: str | None = None) -> "MuJoCoModel":
         """Describe ``mjmodel`` (copied; the caller's is left as it was).
+
+        ``source``: where the model came from (its file, or ``myo:NAME``); a model refused (an actuator
+        that is not a muscle, an equality that is not a joint coupling, ...) is then refused naming it.
 
         ``control``: names of the joints to control (default: every independent joint a muscle
         crosses); the others that muscles cross are reported as :attr:`DofRole.EXCLUDED`.
@@ -322,6 +363,15 @@ class MuJoCoModel:
         (``True``: a step's force uses the activation after that step, so an excitation acts
         within the control period it is chosen for).
         """
+        try:
+            return cls._describe(mjmodel, actearly, control)
+        except LimbctlError as exc:
+            if source is None:
+                raise
+            raise LimbctlError(f"model {source}: {exc}") from None
+
+    @classmethod
+    def _describe(cls, mjmodel: mujoco.MjModel, actearly: bool | None, control) -> "MuJoCoModel":
         m = copy.copy(mjmodel)  # MjModel.__copy__ is a deep copy
         M = mujoco
         if m.nu == 0:
@@ -354,7 +404,7 @@ class MuJoCoModel:
             m.actuator_actearly[:] = bool(actearly)
         m.opt.disableflags |= int(M.mjtDisableBit.mjDSBL_AUTORESET)
         nv = m.nv
-        joint_names = tuple(m.joint(j).name or f"joint{j}" for j in range(m.njnt))
+        joint_names, body_names = display_names(m)
         # equality couplings between 1-DOF joints: q1 - q1_0 = poly(q2 - q2_0)
         scalar = (int(M.mjtJoint.mjJNT_HINGE), int(M.mjtJoint.mjJNT_SLIDE))
         dep_of = {}  # dependent dof -> (master dof or -1, qpos1, qpos2, poly)
@@ -447,7 +497,7 @@ class MuJoCoModel:
         l_opt = (m.actuator_lengthrange[:, 1] - m.actuator_lengthrange[:, 0]) / (gp[:, 1] - gp[:, 0])
         return cls(
             mjmodel=m, joint_names=joint_names, muscle_names=names,
-            body_names=tuple(m.body(b).name for b in range(m.nbody)),
+            body_names=body_names,
             controlled=_frozen(ctl, np.int64),
             controlled_qpos=_frozen(m.jnt_qposadr[m.dof_jntid[ctl]], np.int64),
             controlled_names=tuple(joint_names[m.dof_jntid[c]] for c in ctl),
@@ -497,14 +547,17 @@ class MuJoCoModel:
 
 
 def check_in_range(model: MuJoCoModel, name: str, q) -> None:
-    """Raise :class:`LimbctlError` (one line, in degrees) unless each controlled angle in ``q`` is in its range."""
+    """Raise :class:`LimbctlError` (one line; degrees for a hinge, metres for a slide) unless each
+    controlled coordinate in ``q`` [rad or m] is in its range."""
     q = np.asarray(q, dtype=float).reshape(-1)
     rng = model.controlled_range
+    slide = model.mjmodel.jnt_type[model.mjmodel.dof_jntid[model.controlled]] == mujoco.mjtJoint.mjJNT_SLIDE
     for i, v in enumerate(q):
         lo, hi = rng[i]
         if not (np.isfinite(v) and lo - 1e-12 <= v <= hi + 1e-12):
+            s, u = (1.0, "m") if slide[i] else (math.degrees(1.0), "deg")
             raise LimbctlError(f"{name} for joint {model.controlled_names[i]} must be within "
-                               f"[{math.degrees(lo):g}, {math.degrees(hi):g}] deg, got {math.degrees(v):g}")
+                               f"[{lo * s:g}, {hi * s:g}] {u}, got {v * s:g}")
 
 
 # --- kernels over (model arrays, data arrays) ------------------------------------------------------

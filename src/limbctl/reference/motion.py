@@ -150,7 +150,8 @@ def _num(src, field, value, lo, hi=None, unit="", strict=False):
     return float(value)
 
 
-def _pose(src, field, table, joint_names, ranges, base):
+def _pose(src, field, table, joint_names, ranges, base, linear=frozenset()):
+    """``base`` [rad] with the joints ``table`` names set: degrees, or metres for those in ``linear``."""
     if not isinstance(table, dict):
         raise LimbctlError(f"{src}: {field} must be a table of joint = degrees")
     q = base.copy()
@@ -158,6 +159,9 @@ def _pose(src, field, table, joint_names, ranges, base):
         if jn not in joint_names:
             raise LimbctlError(f"{src}: {field}.{jn}: unknown joint; allowed: {', '.join(joint_names)}")
         i = joint_names.index(jn)
+        if jn in linear:  # a slide: metres, as its MJCF range
+            q[i] = _num(src, f"{field}.{jn}", deg, ranges[i, 0], ranges[i, 1], "m")
+            continue
         lo, hi = math.degrees(ranges[i, 0]), math.degrees(ranges[i, 1])
         q[i] = math.radians(_num(src, f"{field}.{jn}", deg, lo, hi, "deg"))
     return q
@@ -171,11 +175,12 @@ def _whole_periods(x: float, dt: float | None, at_least: int = 0) -> float:
 
 
 def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.ndarray,
-                 dt: float | None = None, start_default=None) -> Motion:
+                 dt: float | None = None, start_default=None, linear=frozenset()) -> Motion:
     """Validate a parsed motion document (see the module docstring for the format).
 
     ``dt`` [s]: round the motion's times to whole control periods (see :func:`load_motion`).
     ``start_default`` [rad]: the start of joints ``[start]`` does not name (default 0).
+    ``linear``: names of the joints whose values (and ``ranges``) are in metres (slides), not degrees.
     """
     if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise LimbctlError(f"dt must be a finite number > 0 s, got {dt!r}")
@@ -186,7 +191,7 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
     if not isinstance(poses, list) or not poses:
         raise LimbctlError(f"{src}: pose must be a non-empty array of tables ([[pose]])")
     base = np.zeros(len(joint_names)) if start_default is None else np.array(start_default, dtype=float)
-    start = _pose(src, "start", doc.get("start", {}), joint_names, ranges, base)
+    start = _pose(src, "start", doc.get("start", {}), joint_names, ranges, base, linear)
     names = []
     for k, p in enumerate(poses):
         if not isinstance(p, dict):
@@ -226,7 +231,7 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
             raise LimbctlError(f"{src}: {f}.next must name a pose ({', '.join(names)}), got {nxt!r}")
         else:
             nxt_i = names.index(nxt)
-        q = _pose(src, f"{f}.joints", p.get("joints", {}), joint_names, ranges, prev)
+        q = _pose(src, f"{f}.joints", p.get("joints", {}), joint_names, ranges, prev, linear)
         st = p.get("stiffness", {})
         if not isinstance(st, dict):
             raise LimbctlError(f"{src}: {f}.stiffness must be a table of joint = N m/rad")
@@ -320,8 +325,8 @@ def load_model_motion(name_or_file: str, model, dt: float | None = None) -> Mode
     Every joint the file names is checked against the model: unknown joints, joints no muscle
     crosses (:attr:`~limbctl.plants.mujoco_model.DofRole.UNCROSSED`) and joints an equality drives
     (``DEPENDENT``) are refused in one line naming the file and the field; angles are checked
-    against the joint's range. The start of a controlled joint ``[start]`` does not name is the
-    model's ``qpos0`` (clipped to the range).
+    against the joint's range, in degrees for a hinge and metres for a slide. The start of a controlled
+    joint ``[start]`` does not name is the model's ``qpos0`` (clipped to the range).
     """
     from limbctl.plants.mujoco_model import DofRole
 
@@ -379,11 +384,12 @@ def load_model_motion(name_or_file: str, model, dt: float | None = None) -> Mode
     for jn, deg in start_tab.items():
         if jn not in control:
             info = model.joint(jn)
-            lo, hi = (math.degrees(x) for x in info.range)
-            initial[jn] = math.radians(_num(src, f"start.{jn}", deg, lo, hi, "deg"))
+            lo, hi = (x * info.scale for x in info.range)
+            initial[jn] = _num(src, f"start.{jn}", deg, lo, hi, info.unit) / info.scale
     body = {k: v for k, v in doc.items() if k != "control"}
     body["start"] = {k: v for k, v in start_tab.items() if k in control}
-    motion = parse_motion(body, src, tuple(control), ranges, dt, start_default=q0)
+    linear = frozenset(i.name for i in infos if i.unit == "m")
+    motion = parse_motion(body, src, tuple(control), ranges, dt, start_default=q0, linear=linear)
     return ModelMotion(motion, tuple(control), initial)
 
 
