@@ -27,6 +27,7 @@ from limbctl.control.allocation import (
     excitations,
     make_work,
     pair_select,
+    pseudo_inverse,
     pseudo_inverse_toward,
     static_optimization,
     static_optimization_toward,
@@ -410,13 +411,21 @@ def test_callable_from_njit_and_dispatch():
     A, lo, hi = real_shaped(rng, 2, 4, biarticular=0.0)
     A = np.array([[abs(A[0, 0]), -abs(A[0, 1]), 0, 0], [0, 0, abs(A[1, 2]), -abs(A[1, 3])]])
     b = A @ rng.uniform(lo, hi)
+    kernels = {AllocatorMode.PAIR_SELECT: pair_select, AllocatorMode.PSEUDO_INVERSE: pseudo_inverse,
+               AllocatorMode.STATIC_OPTIMIZATION: static_optimization}
     for mode in AllocatorMode:
         x, r, work = np.zeros(4), np.zeros(2), make_work(2, 4)
         total = loop(int(mode), A, b, lo, hi, np.ones(4), x, r, work, 3)
-        assert total == 3 * STATUS_EXACT or mode is AllocatorMode.PSEUDO_INVERSE
+        # the dispatch returns what the mode's own kernel returns, call by call (each status summed)
+        x1, r1, work1 = np.zeros(4), np.zeros(2), make_work(2, 4)
+        own = sum(kernels[mode](A, b * (1.0 + 0.01 * k), lo, hi, np.ones(4), x1, r1, work1) for k in range(3))
+        assert total == own
+        np.testing.assert_allclose(x, x1, rtol=0, atol=0)  # the same kernel on the same problems: the same bits
+        if mode is not AllocatorMode.PSEUDO_INVERSE:  # these two meet a reachable torque exactly
+            assert total == 3 * STATUS_EXACT
         single = {AllocatorMode.PAIR_SELECT: PairSelect(), AllocatorMode.PSEUDO_INVERSE: PseudoInverse(),
                   AllocatorMode.STATIC_OPTIMIZATION: StaticOptimization()}[mode]
-        assert single.mode is mode and single.kernel is not None
+        assert single.mode is mode and single.kernel is kernels[mode]
         np.testing.assert_allclose(x, single.solve(A, b * 1.02, lo, hi).x, rtol=0, atol=1e-10)
     x = np.zeros(4)
     assert pair_select(A, b, lo, hi, np.ones(4), x, np.zeros(2), make_work(2, 4)) == STATUS_EXACT

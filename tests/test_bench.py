@@ -1,6 +1,7 @@
 """`limbctl bench --quick`: the JSON's schema and the peers' tracking. No timing is asserted."""
 
 import json
+import math
 
 import pytest
 
@@ -36,6 +37,39 @@ def test_schema(bench_json):
     for r in bench_json["scaling_allocation"]:
         assert {"muscles", "dofs", "so_warm_us", "so_cold_us", "so_out_of_reach_us"} <= set(r)
         assert r["so_warm_us"] > 0
+
+
+def test_the_figures_mean_something(bench_json):
+    """Every measured row is a comparison: a finite, positive speed and ratio, consistent with its wall time,
+    and the task done within the bench's own bounds (its ``checks``, or TRACK_TOL_DEG of 41 deg)."""
+    rows = [c for c in bench_json["cases"] if "skipped" not in c]
+    assert len(rows) >= 8  # the limbctl, MuJoCo and avatar rows at least (OpenSim and MyoSuite when installed)
+    for c in rows:
+        for key in ("wall_per_sim_s", "steps_per_s", "real_time_factor", "ratio_to_limbctl"):
+            assert math.isfinite(c[key]) and c[key] > 0, (c["case"], key)
+        assert c.get("tracks", True) is True, c["case"]
+        if "final_deg" in c and c.get("unit") == "limb-steps":
+            assert abs(c["final_deg"] - 41.0) < bench.TRACK_TOL_DEG, c["case"]
+        for chk in c.get("checks", []):
+            assert chk["value"] <= chk["limit"], (c["case"], chk)
+    # each kind of task has its reference row (ratio exactly 1), and every other single-run row's ratio is
+    # its wall time over that row's (the same floats divided: 1e-12 for the rounding of one division)
+    for unit in {c["unit"] for c in rows}:
+        same = [c for c in rows if c["unit"] == unit and "batch" not in c["case"]]
+        ref = [c for c in same if c["ratio_to_limbctl"] == 1.0]
+        assert ref, unit
+        for c in same:
+            assert c["ratio_to_limbctl"] == pytest.approx(c["wall_per_sim_s"] / ref[0]["wall_per_sim_s"], rel=1e-12)
+    for p in bench_json["peer_summary"].values():
+        for key in ("ratio_to_strongest_controller", "ratio_to_floor"):
+            assert math.isfinite(p[key]) and p[key] > 0
+    for r in bench_json["scaling_batch"]:  # ns per limb-step and limb-steps per second are one figure
+        assert r["ns_per_limb_step"] > 0 and r["ns_per_limb_step"] * r["limb_steps_per_s"] == pytest.approx(1e9,
+                                                                                                             rel=1e-9)
+    for r in bench_json["scaling_allocation"]:
+        assert all(math.isfinite(v) and v > 0 for k, v in r.items() if k.endswith("_us")), r
+    st = bench_json["startup"]
+    assert 0 < st["cached_start_s"] and 0 < st["first_call_compile_s"] and 0 < st["reproduce_cold_start_s"]
 
 
 def test_every_elbow_case_does_the_task(bench_json):

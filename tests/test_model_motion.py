@@ -313,3 +313,22 @@ def test_loading_a_myosuite_model_leaves_no_log_and_prints_nothing(tmp_path, mon
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
     out, err = capfd.readouterr()
     assert "empty prefix" not in out + err
+
+
+LEGS_SQUAT = """
+name = "squat"
+[[pose]]
+move = 1.0
+hold = 0.3
+joints = { hip_flexion_r = 60, knee_angle_r = 90, ankle_angle_r = 20, hip_flexion_l = 60, knee_angle_l = 90, ankle_angle_l = 20 }
+"""
+
+
+@pytest.mark.slow
+def test_myosuite_legs_squat_fails_as_its_pelvis_falls(tmp_path):
+    """Issue 17 item 9 on MyoSuite's legs (free pelvis, 80 muscles, feet on the floor): the law does not drive
+    the pelvis, which falls (measured: 5 cm down by t = 0.27 s); the run fails instead of reporting tracking."""
+    pytest.importorskip("myo_sim")
+    cfg = mm.config("myo:legs", _motion(tmp_path, LEGS_SQUAT))
+    with pytest.raises(mm.RootFell, match=r"the free root 'root' fell at t=0\.\d+ s"):
+        mm.run(cfg)
