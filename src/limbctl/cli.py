@@ -335,9 +335,9 @@ def _build_parser() -> argparse.ArgumentParser:
 
     mp = sub.add_parser(
         "model", help="list a model's joints (ranges), muscles and bodies, for motion files and --perturb",
-        description="Print a model's joints with their ranges (deg for hinges, m for slides; the names and limits a motion file's poses "
-                    "use), its muscles, and its bodies (the BODY of --perturb push:BODY:...). Nothing is simulated "
-                    "or written.")
+        description="Print a model's joints with their ranges (deg for hinges, m for slides; the names and limits a "
+                    "motion file's poses use), its muscles, and its bodies (the BODY of --perturb push:BODY:...). "
+                    "Nothing is simulated or written.")
     mp.add_argument("name", nargs="?", default="avatar", metavar="avatar|elbow|FILE.xml|myo:NAME",
                     help="avatar (limbctl animate; default), elbow (reproduce, simulate), or a MuJoCo muscle model "
                          "(animate --model): its joints with their roles, muscles and bodies")

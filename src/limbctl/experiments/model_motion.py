@@ -358,11 +358,13 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
             fm = free_motion(model, mr.qpos, jn)
             drift[jn] = {"role": info.role.value, "kind": "free", "root": jn in roots,
                          "max_drift": float(100 * fm["shift"].max()), "unit": "cm",
-                         "max_drop_cm": float(100 * fm["drop"].max()), "max_turn_deg": float(np.degrees(fm["turn"].max()))}
+                         "max_drop_cm": float(100 * fm["drop"].max()),
+                         "max_turn_deg": float(np.degrees(fm["turn"].max()))}
             continue
         if info.kind == _BALL:
             turn = _turn(mr.qpos[:, info.qpos:info.qpos + 4])
-            drift[jn] = {"role": info.role.value, "kind": "ball", "max_drift": float(np.degrees(turn.max())), "unit": "deg"}
+            drift[jn] = {"role": info.role.value, "kind": "ball", "max_drift": float(np.degrees(turn.max())),
+                         "unit": "deg"}
             continue
         x = mr.qpos[:, info.qpos]
         drift[jn] = {"role": info.role.value, "kind": "slide" if info.unit == "m" else "hinge",
@@ -389,7 +391,8 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
                   "range": [lo, hi], "unit": info.unit, "tolerance": tol}
     if lr is not None:
         warnings.append(f"{lr['joint']} left its range [{lr['range'][0]:g}, {lr['range'][1]:g}] {lr['unit']} at "
-                        f"t={lr['t_s']:.4g} s and reached {lr['extreme']:.4g} {lr['unit']} at t={lr['extreme_t_s']:.4g} s")
+                        f"t={lr['t_s']:.4g} s and reached {lr['extreme']:.4g} {lr['unit']} at "
+                        f"t={lr['extreme_t_s']:.4g} s")
     moved = {jn: v for jn, v in drift.items() if v["unit"] == "deg" and v["max_drift"] > DRIFT_WARN_DEG}
     if moved:
         jn = max(moved, key=lambda k: moved[k]["max_drift"])
@@ -423,9 +426,10 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
         return {names[i]: round(float(values[i]), nd) for i in idx}
 
     rms, mx, resid = np.sqrt(np.mean(err**2, axis=0)), np.abs(err).max(axis=0), np.abs(res.residual).max(axis=0)
-    errors = {"rms_error_deg": per(rms, hinge), "max_error_deg": per(mx, hinge), "final_error_deg": per(final_err, hinge)}
+    errors = {f"{k}_deg": per(v, hinge) for k, v in (("rms_error", rms), ("max_error", mx), ("final_error", final_err))}
     if slide:
-        errors.update(rms_error_m=per(rms, slide, 9), max_error_m=per(mx, slide, 9), final_error_m=per(final_err, slide, 9))
+        errors.update({f"{k}_m": per(v, slide, 9) for k, v in (("rms_error", rms), ("max_error", mx),
+                                                                ("final_error", final_err))})
     return {
         "model": cfg.model, "motion": b.motion.motion.name, "motion_source": b.motion.motion.source,
         "controlled_joints": names, "n_controlled": len(names), "n_dof": int(m.nv), "n_muscles": model.nu,
@@ -524,7 +528,8 @@ def summary_table(summary: dict) -> str:
             worst = max(mx, key=mx.get)
             rows += [(f"worst RMS tracking error{' (slides)' if unit == 'm' else ''}",
                       f"{max(rms.values()):.4g} {unit} ({max(rms, key=rms.get)})"),
-                     (f"worst max tracking error{' (slides)' if unit == 'm' else ''}", f"{mx[worst]:.4g} {unit} ({worst})")]
+                     (f"worst max tracking error{' (slides)' if unit == 'm' else ''}",
+                      f"{mx[worst]:.4g} {unit} ({worst})")]
     res = list(summary["max_residual_Nm"].values()) + list(summary.get("max_residual_N", {}).values())
     drift = summary["uncontrolled_joints"]
     big = max(drift, key=lambda k: drift[k]["max_drift"] / (1.0 if drift[k]["unit"] == "deg" else 0.01)) \
@@ -543,7 +548,8 @@ def summary_table(summary: dict) -> str:
                                                f"{r['max_turn_deg']:.3g} deg (fails beyond {r['drop_limit_cm']:g} cm "
                                                f"or {r['turn_limit_deg']:g} deg)"))
     c = summary["contacts"]
-    rows.append(("contacts", f"up to {c['max_simultaneous']}" + (f" ({', '.join(c['bodies'])})" if c["bodies"] else "")))
+    rows.append(("contacts", f"up to {c['max_simultaneous']}" + (f" ({', '.join(c['bodies'])})" if c["bodies"]
+                                                                 else "")))
     rows += [
         ("simulated / wall", f"{summary['simulated_s']:.2f} s / {summary['wall_s']:.3f} s"),
         ("real-time factor", f"{summary['real_time_factor']:.0f}x (the simulation alone)"),
