@@ -333,3 +333,31 @@ def test_myosuite_legs_squat_fails_as_its_pelvis_falls(tmp_path):
     cfg = mm.config("myo:legs", _motion(tmp_path, LEGS_SQUAT))
     with pytest.raises(mm.RootFell, match=r"the free root 'root' fell at t=0\.\d+ s"):
         mm.run(cfg)
+
+
+TORSO_BEND = """
+name = "bend"
+[[pose]]
+move = 0.5
+hold = 0.2
+joints = { flex_extension = -30, lat_bending = 10 }
+[[pose]]
+move = 0.5
+hold = 0.2
+joints = { flex_extension = 0, lat_bending = 0 }
+"""
+
+
+def test_an_excitation_at_its_bound_is_not_a_missed_torque(tmp_path):
+    """Issue 17 item 11 on MyoSuite's torso (210 muscles): many excitations sit at their bound while the
+    torque is met every period; the summary reports the two apart and the table does not say "saturated"."""
+    pytest.importorskip("myo_sim")
+    cfg = mm.config("myo:torso", _motion(tmp_path, TORSO_BEND))
+    s = mm.summarize(mm.run(cfg), cfg)
+    # measured: 42 % of periods with some excitation at 1, every torque met (residual 2e-8 N m, the
+    # allocation's tolerance); before, the headline read "saturated fraction 0.424"
+    assert s["excitation_at_max_fraction"] > 0.2 and s["torque_missed_fraction"] == 0.0
+    assert max(s["max_residual_Nm"].values()) < 1e-6
+    assert "saturated_fraction" not in s and "infeasible_fraction" not in s
+    table = mm.summary_table({**s, "video": None})
+    assert "saturated" not in table and "torque missed (periods)      0.000" in table
