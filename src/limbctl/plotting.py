@@ -76,10 +76,11 @@ def excitation_figure(result, joint: int = 0, bursts: dict | None = None):
     return fig
 
 
-def tracking_figure(result, joints=None, n_max: int = 9, min_span_deg: float = 10.0):
+def tracking_figure(result, joints=None, n_max: int = 9, min_span_deg: float = 10.0, slides=()):
     """Actual vs target angle (degrees) vs time of the named joints, or of the ``n_max``
     joints that move most. Each panel spans at least ``min_span_deg`` so that a joint
-    held still does not show its rounding noise as motion."""
+    held still does not show its rounding noise as motion. Joints named in ``slides`` are
+    drawn in metres (their own units), spanning at least ``min_span_deg`` mm."""
     if joints is None:
         excursion = np.ptp(result.q_ref, axis=0)
         joints = [result.joint_names[i] for i in np.argsort(-excursion)[:n_max]]
@@ -91,13 +92,14 @@ def tracking_figure(result, joints=None, n_max: int = 9, min_span_deg: float = 1
     t = result.t
     for ax, name in zip(axes.flat, names):
         i = result.joint_names.index(name)
-        ax.plot(t, np.degrees(result.q_ref[:, i]), color="0.5", lw=1.0, ls="--", label="reference")
-        ax.plot(t, np.degrees(result.q[:, i]), color="k", lw=1.4, label="actual")
+        scale, span = (1.0, 1e-3 * min_span_deg) if name in slides else (np.degrees(1.0), min_span_deg)
+        ax.plot(t, scale * result.q_ref[:, i], color="0.5", lw=1.0, ls="--", label="reference")
+        ax.plot(t, scale * result.q[:, i], color="k", lw=1.4, label="actual")
         lo, hi = ax.get_ylim()
-        if hi - lo < min_span_deg:
+        if hi - lo < span:
             mid = 0.5 * (hi + lo)
-            ax.set_ylim(mid - 0.5 * min_span_deg, mid + 0.5 * min_span_deg)
-        ax.set_title(name, fontsize=9)
+            ax.set_ylim(mid - 0.5 * span, mid + 0.5 * span)
+        ax.set_title(f"{name} [m]" if name in slides else name, fontsize=9)
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")

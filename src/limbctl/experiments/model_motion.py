@@ -451,8 +451,9 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
     }
 
 
-def muscles_figure(result: LoopResult):
-    """Activation (solid) and excitation (dotted) of each muscle over time; a heat map beyond 12 muscles."""
+def muscles_figure(result: LoopResult, slides=()):
+    """Activation (solid) and excitation (dotted) of each muscle over time; a heat map beyond 12 muscles.
+    The joints named in ``slides`` are drawn in cm, the others in degrees."""
     import matplotlib.pyplot as plt
 
     if len(result.muscle_names) > 12:
@@ -461,9 +462,11 @@ def muscles_figure(result: LoopResult):
         return excitation_heatmap(result)
     fig, (ax0, ax1) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True, height_ratios=(1, 1.4))
     for i, name in enumerate(result.joint_names):
-        ax0.plot(result.t, np.degrees(result.q_ref[:, i]), color=f"C{i}", ls="--", lw=1)
-        ax0.plot(result.t, np.degrees(result.q[:, i]), color=f"C{i}", lw=1.6, label=name)
-    ax0.set_ylabel("angle [deg] (dashed: reference)")
+        s = 100.0 if name in slides else np.degrees(1.0)
+        ax0.plot(result.t, s * result.q_ref[:, i], color=f"C{i}", ls="--", lw=1)
+        ax0.plot(result.t, s * result.q[:, i], color=f"C{i}", lw=1.6,
+                 label=f"{name} [cm]" if name in slides else name)
+    ax0.set_ylabel("angle [deg] (slides: cm; dashed: reference)" if slides else "angle [deg] (dashed: reference)")
     ax0.legend(loc="best", frameon=False, fontsize=8)
     for j, name in enumerate(result.muscle_names):
         ax1.plot(result.t, result.activation[:, j], color=f"C{j}", lw=1.6, label=name)
@@ -480,8 +483,10 @@ def plot(mr: ModelRun, out: OutputSet) -> None:
     """``tracking.png`` and ``muscles.png``."""
     from limbctl import plotting
 
-    plotting.save_figure(plotting.tracking_figure(mr.result), out, "tracking.png")
-    plotting.save_figure(muscles_figure(mr.result), out, "muscles.png")
+    model = mr.built.model
+    slides = [n for n in mr.result.joint_names if model.joint(n).unit == "m"]
+    plotting.save_figure(plotting.tracking_figure(mr.result, slides=slides), out, "tracking.png")
+    plotting.save_figure(muscles_figure(mr.result, slides), out, "muscles.png")
 
 
 def frames(mr: ModelRun, fps: int) -> np.ndarray:
