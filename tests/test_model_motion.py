@@ -268,7 +268,7 @@ def _gravity(tmp_path, g: str) -> str:
     return str(path)
 
 
-def test_a_joint_driven_far_past_its_range_fails_as_diverged(tmp_path, capsys):
+def test_a_joint_driven_far_past_its_range_fails_as_diverged(tmp_path, capsys, monkeypatch):
     """Issue 17 item 19: gravity -6e4 throws the shoulder a turn through its stop (finite, so the loop's own
     check passes it); the run fails with time and state, in one line, nothing written."""
     out = tmp_path / "out"
@@ -278,6 +278,13 @@ def test_a_joint_driven_far_past_its_range_fails_as_diverged(tmp_path, capsys):
     assert len(err) == 1 and "state diverged at t=" in err[0], err
     assert "more than 180 deg beyond its range [-90, 90] deg); state at t=" in err[0]
     assert not out.exists()
+    # the issue's -1e6 makes MuJoCo itself warn (bad qacc) and reset: one line still, MuJoCo's log kept off
+    monkeypatch.chdir(tmp_path)
+    assert main(["animate", "--model", _gravity(tmp_path, "1e6"), "--motion", _motion(tmp_path, LIFT),
+                 "--out", str(out), "--no-video", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "state diverged" in err[0], err
+    assert not out.exists() and not (tmp_path / "MUJOCO_LOG.TXT").exists()
 
 
 def test_a_joint_past_its_range_is_reported_with_the_time(tmp_path):
@@ -301,6 +308,13 @@ def test_mujoco_load_errors_and_model_refusals_name_the_file_in_one_line(tmp_pat
     msg = str(exc.value)
     # MuJoCo's whole message (its element and line), not cut at its first line
     assert "\n" not in msg and msg.startswith(f"model file {str(bad)!r} does not load: ") and "line" in msg.lower()
+    bad.write_text("<mujoco>\n<worldbody>\n<body>\n</worldbody>\n</mujoco>\n")  # a tag left open
+    with pytest.raises(LimbctlError, match=r"XML parse error 14: .*Line number=3"):
+        load_mjmodel(str(bad))
+    exo = tmp_path / "exo.xml"  # an exoskeleton's motor beside the muscles, as MyoSuite's elbow_exo has
+    exo.write_text(FIXTURE.read_text().replace("</actuator>", "  <motor name='exo' joint='shoulder'/>\n  </actuator>"))
+    with pytest.raises(LimbctlError, match=rf"^model {exo}: every actuator must be a muscle .*not muscles: exo"):
+        mm.build(mm.config(str(exo), _motion(tmp_path, LIFT)))
     weld = tmp_path / "weld.xml"
     weld.write_text(FIXTURE.read_text().replace("</actuator>", "</actuator>\n  <equality><weld body1='hand'/>"
                                                                "</equality>"))
