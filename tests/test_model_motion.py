@@ -337,8 +337,13 @@ name = "squat"
 [[pose]]
 move = 1.0
 hold = 0.3
-joints = { hip_flexion_r = 60, knee_angle_r = 90, ankle_angle_r = 20,
-           hip_flexion_l = 60, knee_angle_l = 90, ankle_angle_l = 20 }
+[pose.joints]
+hip_flexion_r = 60
+knee_angle_r = 90
+ankle_angle_r = 20
+hip_flexion_l = 60
+knee_angle_l = 90
+ankle_angle_l = 20
 """
 
 
