@@ -190,6 +190,9 @@ def test_a_free_root_resting_on_the_floor_reports_its_drift_and_contacts(tmp_pat
     assert any("contact forces are not in the law's inverse dynamics" in w for w in s["warnings"])
     table = mm.summary_table({**s, "video": None})
     assert "free root (not driven)" in table and "contacts" in table and "up to 4 (base, world)" in table
+    import re
+
+    assert re.search(r"uncontrolled joints +1 \(largest drift [0-9.e+-]+ cm, root\)", table)  # with its unit
 
 
 def test_a_run_whose_free_root_falls_fails_with_the_time(tmp_path, capsys):
