@@ -251,7 +251,6 @@ def check_run(mr: "ModelRun", cfg: ModelMotionConfig) -> None:
     (diverged: a hinge by more than half a turn, a slide by :data:`SLIDE_BEYOND_RANGE`) or a free root fell
     (dropped more than ``cfg.root_drop_max`` or turned more than ``cfg.root_turn_max_deg``)."""
     res, model = mr.result, mr.built.model
-    m = model.mjmodel
     t = res.t
     for jn in model.joint_names:
         info = model.joint(jn)
