@@ -351,6 +351,49 @@ def test_rotation_the_avatar_cannot_make_is_reported_as_residual():
     assert res.residual_max_deg()["elbow_l"] == pytest.approx(25.0, abs=ANGLE_TOL_DEG)
 
 
+def test_a_shoulder_past_its_rotation_range_stays_on_one_euler_branch():
+    # the arm raised forward (flexion 95, abduction 20 deg) and turned out past the 70 deg rotation limit and
+    # back: from 80 deg on the other Euler solution (-85, 160, rot - 180) violates the ranges less, and a
+    # choice per frame jumped to it and back (155 deg of flexion in one frame). One branch for the whole motion:
+    # flexion and abduction stay what the clip says, rotation is clipped at its bound.
+    n = 60
+    q = np.zeros((n, len(NAMES)))
+    rot = np.radians(60.0 + 40.0 * np.sin(np.pi * np.linspace(0.0, 1.0, n)))  # 60 -> 100 -> 60 deg
+    q[:, J["shoulder_flex_l"]], q[:, J["shoulder_abd_l"]], q[:, J["shoulder_rot_l"]] = math.radians(95.0), \
+        math.radians(20.0), rot
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names()), "flip.bvh"))
+    cols = [J[f"shoulder_{d}_l"] for d in ("flex", "abd", "rot")]
+    np.testing.assert_allclose(np.degrees(res.angles[:, cols[:2]]), [[95.0, 20.0]] * n, atol=ANGLE_TOL_DEG)
+    np.testing.assert_allclose(res.angles[:, cols[2]], np.minimum(rot, RANGES[cols[2], 1]), atol=1e-5)
+    # the largest step between frames is the clip's own (40 deg * pi / 59 = 2.1 deg), not a flip
+    assert np.degrees(np.abs(np.diff(res.angles, axis=0))).max() < 2.2
+    assert res.summary()["jumps"] == {}
+
+
+def test_a_hinge_crossing_half_a_turn_from_its_range_is_unwrapped_not_jumped():
+    # the elbow bent on past 180 deg (to 280): taken per frame nearest the range's centre (70 deg) it read
+    # -110 deg from 250 on and was clipped to the other bound; unwrapped it stays at the upper bound
+    n = 40
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_r"]] = np.radians(np.linspace(120.0, 280.0, n))
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names()), "wrap.bvh"))
+    hi = RANGES[J["elbow_flex_r"], 1]
+    np.testing.assert_allclose(res.angles[:, J["elbow_flex_r"]], np.minimum(q[:, J["elbow_flex_r"]], hi), atol=1e-5)
+
+
+def test_a_jump_in_the_clip_is_reported():
+    # a frame missing from a clip: the elbow 20 -> 110 deg between frames 15 and 16
+    n = 30
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_l"]] = np.radians(np.where(np.arange(n) < 16, 20.0, 110.0))
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names()), "jump.bvh"))
+    s = res.summary()
+    assert s["jump_threshold_deg"] == 45.0 and list(s["jumps"]) == ["elbow_flex_l"]
+    j = s["jumps"]["elbow_flex_l"]
+    assert j["count"] == 1 and j["times_s"] == [pytest.approx(16 * res.frame_time, abs=1e-12)]  # the later frame
+    assert j["max_deg"] == pytest.approx(90.0, abs=ANGLE_TOL_DEG)
+
+
 def test_clip_fraction_of_a_clip_beyond_range():
     n = 40
     q = np.zeros((n, len(NAMES)))

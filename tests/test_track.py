@@ -138,6 +138,24 @@ def test_a_clip_beyond_the_muscles_strength_reports_saturation(tmp_path, capsys)
     assert "strength" in capsys.readouterr().out
 
 
+def test_saturation_at_a_jump_of_the_clip_is_blamed_on_the_jump_not_the_muscles(tmp_path, capsys):
+    # a frame missing from a clip: the elbow 20 -> 110 deg between two frames at 30 fps; the spline through the
+    # step asks for some 10^4 rad/s^2 and the elbow's pair saturates -- because of the clip, not its strength
+    n = 46
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_l"]] = np.radians(np.where(np.arange(n) < 16, 20.0, 110.0))
+    bvh = tmp_path / "jump.bvh"
+    bvh.write_text(_clip_text(q, _cmu_names()))
+    out = tmp_path / "jump"
+    assert main(["track", "--bvh", str(bvh), "--out", str(out), "--no-video"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["clip"]["jumps"]["elbow_flex_l"]["count"] == 1
+    assert s["saturated_fraction_at_jumps"] > 0.0 and s["saturated_fraction"] == 0.0 and s["within_strength"]
+    text = capsys.readouterr().out
+    assert "reference jumps" in text and "the reference's jump, not the muscles' limit" in text
+    assert "the muscles' limit, not the controller's" not in text
+
+
 def test_a_push_knocks_the_avatar_off_and_it_comes_back(tmp_path):
     bvh = tmp_path / "still.bvh"
     q = np.zeros((37, len(NAMES)))

@@ -44,7 +44,7 @@ from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
 from limbctl.models import avatar
 from limbctl.plants.muscle import CurveSet
-from limbctl.reference.retarget import ReferenceSamples, Retargeted, RootMode
+from limbctl.reference.retarget import JUMP_DEG, ReferenceSamples, Retargeted, RootMode
 from limbctl.simulation import SimResult
 from limbctl.plants.skeleton import SkeletonPlant
 from limbctl.stability import check_control_period
@@ -55,6 +55,10 @@ OUTPUTS = frozenset({"summary.json", "motion.bvh", "avatar.bvh", "joints.npz", "
 
 RECOVERY_TOLERANCE_DEG = 1.0
 """Least recovery tolerance [deg]: back within max(this, 2x the deviation in the 0.5 s before the push)."""
+
+JUMP_WINDOW_S = 0.5
+"""Control periods within this time of a jump of the reference [s] are the jump's: their saturation is reported
+apart (``saturated_fraction_at_jumps``), not as the muscles' limit."""
 
 GHOST_ALPHA = 0.3
 """Opacity of the reference ghost in the video and figure [-]."""
@@ -347,7 +351,9 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
     ``saturated_fraction`` (any joint) and ``saturated_fraction_per_joint``: fractions of control periods
     with an excitation clipped to [0, 1] while following the reference, i.e. outside the periods a
     perturbation knocked the avatar off it (onset until back within tolerance), which are
-    ``saturated_fraction_perturbed``; ``within_strength``: no saturation on the reference.
+    ``saturated_fraction_perturbed``, and outside the :data:`JUMP_WINDOW_S` around a jump of the reference
+    (:meth:`Retargeted.jumps`), which are ``saturated_fraction_at_jumps``; ``within_strength``: no
+    saturation on the reference.
     """
     from limbctl.experiments.avatar_motion import outcome
 
@@ -362,7 +368,16 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
         until = (p["end_s"] if p.get("end_s") is not None else p["onset_s"]) + rt if rt is not None else np.inf
         knocked |= (t >= p["onset_s"]) & (t <= until)
     sat_all = result.saturated[:-1]
-    sat = sat_all & ~knocked[:, None]
+    # periods within JUMP_WINDOW_S of a jump of the reference (a discontinuity of the clip, retarget.JUMP_DEG;
+    # the spline through it rings on both sides) are the jump's: what saturates there is not the muscles' limit
+    jumped = np.degrees(np.abs(np.diff(ret.angles, axis=0))).max(axis=1, initial=0.0) > JUMP_DEG
+    jt = ret.times[1:][jumped] - cfg.start - 0.5 * ret.frame_time  # between the two frames
+    k = np.searchsorted(jt, t)
+    near = np.full(t.size, np.inf)
+    if jt.size:  # the distance to the nearest jump [s]
+        near = np.minimum(np.abs(t - jt[np.maximum(k - 1, 0)]), np.abs(t - jt[np.minimum(k, jt.size - 1)]))
+    at_jump = near <= JUMP_WINDOW_S
+    sat = sat_all & ~knocked[:, None] & ~at_jump[:, None]
     sim_s = float(result.t[-1])
     wall = float(result.meta.get("wall_s", float("nan")))
     names = result.joint_names
@@ -383,6 +398,7 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
         "saturated_fraction_per_joint": per_sat,
         "saturated_joints": [j for j, f in per_sat.items() if f > 0],
         "saturated_fraction_perturbed": float(np.any(sat_all & knocked[:, None], axis=1).mean()),
+        "saturated_fraction_at_jumps": float(np.any(sat_all & (at_jump & ~knocked)[:, None], axis=1).mean()),
         "within_strength": bool(not sat.any()),
         "simulated_s": sim_s,
         "wall_s": wall,
@@ -402,6 +418,18 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
             f"the reference exceeds the muscles' strength: {len(s['saturated_joints'])} joints saturate "
             f"({100 * s['saturated_fraction']:.1f} % of control periods; most {worst}, {100 * per_sat[worst]:.1f} %); "
             "the tracking error there is the muscles' limit, not the controller's")
+    jumps = ret.jumps()
+    if jumps:
+        worst = max(jumps, key=lambda j: jumps[j]["max_deg"])
+        count = sum(j["count"] for j in jumps.values())
+        w = (f"the reference jumps by more than {JUMP_DEG:g} deg between two frames ({count} times in {len(jumps)} "
+             f"hinges; most {worst}: {jumps[worst]['max_deg']:.0f} deg at {jumps[worst]['times_s'][0]:.2f} s): a "
+             "discontinuity of the clip")
+        if s["saturated_fraction_at_jumps"] > 0:
+            w += (f"; {100 * s['saturated_fraction_at_jumps']:.1f} % of control periods saturate within "
+                  f"{JUMP_WINDOW_S:g} s of a jump: the tracking error there is the reference's jump, not the "
+                  "muscles' limit")
+        s["warnings"].append(w)
     return s
 
 

@@ -35,7 +35,13 @@ coordinate systems, Wu et al. 2002, 2005, J Biomech 35:543, 38:981), in five ste
    * three hinges: the exact Euler decomposition in the hinge order
      (``Rotation.as_euler``, intrinsic). Of the two solutions the one inside
      the joint's ranges (least violation) is kept; ties keep scipy's (middle
-     angle within +-90 degrees). At a middle angle of +-90 degrees (e.g. the
+     angle within +-90 degrees). Over time the branch is kept continuous: of
+     two consecutive frames, each frame takes the solution nearest the previous
+     frame's, so a whole run of frames (a *segment*: frames whose nearest
+     solutions lie within :data:`LINK_DEG` of each other) is on one branch,
+     the one with the least range violation over the segment. Choosing per
+     frame would jump between the branches (130-186 degrees in one frame)
+     wherever their violations cross. At a middle angle of +-90 degrees (e.g. the
      shoulder abducted 90 degrees, the avatar's Cardan gimbal lock) the first
      and third hinges turn about one axis and only their sum (or difference) is
      defined: within :data:`GIMBAL_COS` of it the third is interpolated
@@ -51,9 +57,12 @@ coordinate systems, Wu et al. 2002, 2005, J Biomech 35:543, 38:981), in five ste
    The **residual** is the angle of ``R_hinges(q)^-1 L`` per frame [deg]: what
    the avatar's joint cannot do (elbow abduction, wrist deviation, a neck's
    lateral bend, a knee's rotation, ...). It is measured before clipping.
-5. **Ranges.** Each angle is first taken modulo 360 degrees nearest its range's
-   centre, then clipped to the range; the fraction of frames clipped is
-   reported per hinge.
+5. **Ranges.** Each angle is unwrapped over a segment (no 360-degree jumps
+   between linked frames), the segment taken by the multiple of 360 degrees
+   that brings its mean nearest the range's centre, then clipped to the range;
+   the fraction of frames clipped is reported per hinge. A change of more than
+   :data:`JUMP_DEG` between two frames that remains in the clipped angles is
+   reported (:meth:`Retargeted.jumps`): a discontinuity of the clip itself.
 
 BVH joints that are not mapped are **folded** when a mapped joint lies below
 them (clavicles into the shoulder, extra spine and neck links into the spine
@@ -96,6 +105,18 @@ GIMBAL_COS = 1e-5
 """|cos| of a three-hinge chain's middle angle below which its first and third hinges are taken as locked
 (middle angle within 0.0006 deg of +-90 deg). Above it, a BVH file's 1e-6 deg rounding (1.7e-8 rad) splits
 them within 1.7e-8 / |cos| rad, at most 0.1 deg; below it the split is set by continuity (see :func:`decompose`)."""
+
+
+LINK_DEG = 90.0
+"""Two consecutive frames are taken as one continuous motion (the branch and the whole turns of the second
+follow the first) when the nearer of the second frame's Euler solutions lies within this distance of the first
+frame's angles [deg, summed over the chain's hinges]. At 30 fps it takes 2700 deg/s summed over three hinges to
+break a link; a branch flip moves the angles by 130-360 deg and independent poses are mostly further apart."""
+
+JUMP_DEG = 45.0
+"""A hinge angle changing by more than this between two frames [deg] is reported as a jump of the reference
+(1350 deg/s at 30 fps, above the fastest joint rotations of walking, running and dancing; a branch flip or a
+frame missing from the clip gives 100 deg and more)."""
 
 
 class RootMode(Enum):
@@ -370,8 +391,20 @@ class Retargeted:
         """Largest residual of each joint [deg]."""
         return {j: float(np.max(self.residual_deg[:, k])) for k, j in enumerate(self.joints)}
 
+    def jumps(self, threshold_deg: float = JUMP_DEG) -> dict[str, dict]:
+        """Changes of a hinge angle above ``threshold_deg`` [deg] between two frames of :attr:`angles`, per hinge
+        that has any: ``{"count", "times_s"`` (the later frame's, the first 20), ``"max_deg"}``."""
+        d = np.degrees(np.abs(np.diff(self.angles, axis=0)))
+        out = {}
+        for k in np.flatnonzero((d > threshold_deg).any(axis=0)):
+            at = np.flatnonzero(d[:, k] > threshold_deg)
+            out[self.joint_names[k]] = {"count": int(at.size), "times_s": [float(t) for t in self.times[at[:20] + 1]],
+                                        "max_deg": float(d[:, k].max())}
+        return out
+
     def summary(self) -> dict:
-        """JSON-ready report: map, unit, per-joint residual (RMS, max) [deg], clipped fraction per hinge, joint lists."""
+        """JSON-ready report: map, unit, per-joint residual (RMS, max) [deg], clipped fraction per hinge, joint lists,
+        the reference's jumps (:meth:`jumps`)."""
         return {
             "source": self.source,
             "skeleton_map": self.map_name,
@@ -385,6 +418,8 @@ class Retargeted:
             "folded": {b: j for b, j in self.folded},
             "dropped": list(self.dropped),
             "undriven": list(self.undriven),
+            "jump_threshold_deg": JUMP_DEG,
+            "jumps": self.jumps(),
         }
 
     def spline(self) -> CubicSpline:
@@ -440,6 +475,59 @@ def _violation(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.sum(np.maximum(lo - q, 0.0) + np.maximum(q - hi, 0.0), axis=-1)
 
 
+def _ang(d: np.ndarray) -> np.ndarray:
+    """Angle differences taken into [-pi, pi)."""
+    return np.mod(d + math.pi, 2 * math.pi) - math.pi
+
+
+def _segments(link: np.ndarray) -> np.ndarray:
+    """Segment index of each frame from ``link`` (F,): frame ``t`` continues frame ``t - 1`` where ``link[t]``."""
+    return np.cumsum(~link)  # link[0] is False: frame 0 opens segment 1
+
+
+def _branches(q1: np.ndarray, q2: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Which of two Euler solutions ``q1``, ``q2`` (F, 3) [rad] each frame takes (True: ``q2``), continuous over time.
+
+    The two solutions of a frame are the same distance apart from those of the previous frame crosswise as
+    straight (``q2`` is ``q1`` turned half a turn about the first and third hinges and mirrored in the middle
+    one), so whether the nearest solution *switches* branch between two frames does not depend on the branch
+    taken: the branch is a running parity of the switches (vectorized), flipped as a whole per segment (linked
+    frames, :data:`LINK_DEG`) to the least range violation (ties: ``q1`` at the segment's first frame).
+    """
+    same = np.abs(_ang(q1[1:] - q1[:-1])).sum(axis=1)
+    cross = np.abs(_ang(q1[1:] - q2[:-1])).sum(axis=1)
+    link = np.concatenate([[False], np.minimum(same, cross) < math.radians(LINK_DEG)])
+    parity = np.cumsum(np.concatenate([[False], link[1:] & (cross < same)])) % 2 == 1
+    seg = _segments(link)
+    first = np.flatnonzero(~link)
+    rel = parity ^ parity[first][seg - 1]  # parity from the segment's first frame (which takes q1)
+    v1, v2 = _violation(q1, lo, hi), _violation(q2, lo, hi)
+    m = seg.max() + 1
+    stay = np.bincount(seg, np.where(rel, v2, v1), m)
+    flip = np.bincount(seg, np.where(rel, v1, v2), m)
+    return rel ^ (flip < stay - 1e-12)[seg]
+
+
+def _unwrap(q: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """``q`` (F, k) [rad] without whole-turn jumps between linked frames (changes within :data:`LINK_DEG` summed
+    over the hinges), each segment moved by the whole turns that bring its mean nearest ``centre``."""
+    if q.shape[0] < 2 or q.shape[1] == 0:
+        return q
+    turn = 2 * math.pi
+    d = q[1:] - q[:-1]
+    link = np.concatenate([[False], np.abs(_ang(d)).sum(axis=1) < math.radians(LINK_DEG)])
+    seg = _segments(link)
+    k = np.zeros_like(q)
+    k[1:] = np.where(link[1:, None], np.round((q[:-1] - q[1:]) / turn), 0.0)  # whole turns added at each frame
+    cs = np.cumsum(k, axis=0)
+    first = np.flatnonzero(~link)
+    out = q + turn * (cs - cs[first][seg - 1])
+    m = seg.max() + 1
+    mean = np.stack([np.bincount(seg, out[:, j], m) / np.maximum(np.bincount(seg, None, m), 1)
+                     for j in range(q.shape[1])], axis=1)
+    return out + turn * np.round((centre - mean) / turn)[seg]
+
+
 def _twist(rot: Rotation, axis: np.ndarray) -> np.ndarray:
     """Twist angle about ``axis`` (unit, body frame) of the swing-twist split ``rot = S T(axis)`` [rad]."""
     xyzw = rot.as_quat()
@@ -481,7 +569,7 @@ def decompose(local: Rotation, hinges: tuple[Hinge, ...]) -> tuple[np.ndarray, n
         alt = np.stack([th[:, 0] + math.pi, math.pi - th[:, 1], th[:, 2] + math.pi], axis=1)
         q1 = _wrap_to(th * sign, centre)
         q2 = _wrap_to(alt * sign, centre)
-        use_alt = _violation(q2, lo, hi) < _violation(q1, lo, hi) - 1e-12
+        use_alt = _branches(q1, q2, lo, hi)
         q = np.where(use_alt[:, None], q2, q1)
         # At the gimbal lock only q1 +- q3 is defined; scipy's q3 = 0 would jump. Interpolate q3 (linear in
         # time) between the nearest well-defined frames and solve q1 exactly: R(a1, q1) = L (R(a2, q2) R(a3, q3))^-1.
@@ -494,7 +582,7 @@ def decompose(local: Rotation, hinges: tuple[Hinge, ...]) -> tuple[np.ndarray, n
             q[bad, 0] = _twist(local[bad] * rest.inv(), hinges[0].axis)
     else:  # pragma: no cover - avatar_segments refuses it
         raise LimbctlError("more than three hinges in one body")
-    q = _wrap_to(q, centre)
+    q = _unwrap(_wrap_to(q, centre), centre)
     residual = np.degrees((_chain(hinges, q).inv() * local).magnitude())
     return q, residual
 
