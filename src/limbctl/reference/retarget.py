@@ -119,6 +119,11 @@ JUMP_DEG = 45.0
 frame missing from the clip gives 100 deg and more)."""
 
 
+MOTION_AXIS_MIN_DEG = 2.0
+"""A joint's motion axis is estimated from the clip only when it turns at least this much RMS about its mean
+[deg]; below it the rest pose's shortest arc stands."""
+
+
 class RootMode(Enum):
     """What the reference does with the clip's root."""
 
@@ -617,11 +622,9 @@ def _resolve_map(skeleton, clip: BvhClip, segments: tuple[Segment, ...]) -> Reso
     return resolve(smap, clip, parent_body)
 
 
-def _axes(clip: BvhClip, joint_of: dict[str, int], rest: np.ndarray, src: str) -> Rotation:
-    def pick(*bodies: str) -> int | None:
-        return next((joint_of[b] for b in bodies if b in joint_of), None)
-
-    top = pick("head", "torso")
+def _axis_joints(clip: BvhClip, joint_of: dict[str, int], rest: np.ndarray, src: str) -> tuple[int, int, int]:
+    """BVH joints that give the clip's up (pelvis to head or torso) and left (a right-to-left pair): top, left, right."""
+    top = next((joint_of[b] for b in ("head", "torso") if b in joint_of), None)
     pairs = [("thigh_l", "thigh_r"), ("upper_arm_l", "upper_arm_r"), ("shank_l", "shank_r"), ("forearm_l", "forearm_r")]
     side = next(((joint_of[l], joint_of[r]) for l, r in pairs if l in joint_of and r in joint_of
                  and np.linalg.norm(rest[joint_of[l]] - rest[joint_of[r]]) > 1e-9), None)  # fmt: skip
@@ -630,17 +633,126 @@ def _axes(clip: BvhClip, joint_of: dict[str, int], rest: np.ndarray, src: str) -
             f"{clip.source}: map {src!r} must name the head or torso and a left/right pair (thighs or upper arms) "
             f"to find the clip's up and left"
         )
-    up = rest[top] - rest[joint_of["pelvis"]]
-    left = rest[side[0]] - rest[side[1]]
-    if np.linalg.norm(up) < 1e-9:
+    return top, side[0], side[1]
+
+
+def _axes(clip: BvhClip, up: np.ndarray, left: np.ndarray) -> Rotation:
+    """The rotation taking the clip's ``up`` and ``left`` (orthogonalized) to the avatar's z and y."""
+    if not np.linalg.norm(up) >= 1e-9:
         raise LimbctlError(f"{clip.source}: the head/torso joint sits at the pelvis in the rest pose; no up direction")
     z = up / np.linalg.norm(up)
     y = left - np.dot(left, z) * z
-    if np.linalg.norm(y) < 1e-9 * np.linalg.norm(left):
+    if not np.linalg.norm(y) >= 1e-9 * np.linalg.norm(left):
         raise LimbctlError(f"{clip.source}: the clip's left-right direction is parallel to its up direction")
     y /= np.linalg.norm(y)
     x = np.cross(y, z)
     return Rotation.from_matrix(np.stack([x, y, z]))  # rows: the avatar's axes in the clip's coordinates
+
+
+def _frame(u: np.ndarray, a: np.ndarray, d: np.ndarray, k: np.ndarray) -> Rotation | None:
+    """The rotation taking ``u`` onto ``d`` exactly and ``a`` (its part normal to ``u``) onto ``k``'s part normal to
+    ``d``; None where a secondary direction is (nearly) parallel to its primary."""
+
+    def basis(x, y):
+        x = x / np.linalg.norm(x)
+        y = y - np.dot(y, x) * x
+        if np.linalg.norm(y) < 1e-6:
+            return None
+        y = y / np.linalg.norm(y)
+        return np.stack([x, y, np.cross(x, y)], axis=1)
+
+    src, dst = basis(u, a), basis(d, k)
+    return None if src is None or dst is None else Rotation.from_matrix(dst @ src.T)
+
+
+def _motion_axis(rel: Rotation) -> np.ndarray | None:
+    """Principal axis of a joint's motion ``rel`` (F rotations, child in parent): the axis about which it turns
+    most about its mean (eigenvector of the rotation vectors' second moment); None if it turns less than
+    :data:`MOTION_AXIS_MIN_DEG` RMS."""
+    rv = (rel * rel.mean().inv()).as_rotvec()
+    w, v = np.linalg.eigh(rv.T @ rv / max(len(rel), 1))
+    return v[:, -1] if math.sqrt(max(w[-1], 0.0)) >= math.radians(MOTION_AXIS_MIN_DEG) else None
+
+
+def _pair_direction(segments, body: str, joint_of: dict[str, int], rest: np.ndarray, R_A: Rotation):
+    """A left/right pair of mapped children of ``body`` (the torso's upper arms): their rest offset difference in
+    the avatar and the clip (avatar axes), or None."""
+    kids = {c.body: c for c in segments if c.parent == body and c.body in joint_of}
+    for l_ in kids:
+        r_ = l_[:-2] + "_r"
+        if l_.endswith("_l") and r_ in kids:
+            d = R_A.apply(rest[joint_of[l_]] - rest[joint_of[r_]])
+            return kids[l_].rest_offset - kids[r_].rest_offset, d
+    return None
+
+
+def _positions(clip: BvhClip, G: dict[int, Rotation], joints: list[int]) -> dict[int, np.ndarray]:
+    """World positions per frame (F, 3) [file units] of ``joints`` (parents first, with their ancestors)."""
+    pos: dict[int, np.ndarray] = {}
+    for j in joints:
+        t = clip.local_translations(j)
+        p = clip.parents[j]
+        pos[j] = t if p < 0 else pos[p] + G[p].apply(t)
+    return pos
+
+
+def _pose(clip: BvhClip, frame: int) -> np.ndarray:
+    """World positions of every joint and End Site at one frame [file units], shape (J + E, 3)."""
+    rots: list[Rotation] = []
+    pts = []
+    for j, p in enumerate(clip.parents):
+        cols = [clip.channel_start[j] + k for k, c in enumerate(clip.channels[j]) if c.endswith("rotation")]
+        loc = (Rotation.from_euler(clip.rotation_order(j), clip.motion[frame, cols], degrees=True) if cols
+               else Rotation.identity())
+        t = clip.local_translations(j)[frame]
+        rots.append(loc if p < 0 else rots[p] * loc)
+        pts.append(t if p < 0 else pts[p] + rots[p].apply(t))
+    ends = [pts[j] + rots[j].apply(np.asarray(e)) for j, e in enumerate(clip.end_sites) if e is not None]
+    return np.array(pts + ends)
+
+
+def _correction(s: Segment, segments, joint_of, rest, R_A: Rotation, G, C_parent: Rotation, V_parent: Rotation,
+                standing: bool) -> Rotation:
+    """``C_b`` of a mapped body (step 2): its bone onto the clip's, the twist about it from the parent's correction,
+    from a left/right pair of children (the torso's upper arms), or, for a branch (thigh, upper arm) of a rest
+    pose that does not stand and wherever the rest pose turns the bone more than 90 degrees from where the
+    parent's correction puts it (legs and arms strung up along X), from the axis its child's joint turns about
+    in the motion; a leaf in line with its parent at a standing rest, or its mean pose over the clip relative
+    to the parent where the rest does not stand."""
+    b = joint_of[s.body]
+    kids = [c for c in segments if c.parent == s.body and c.body in joint_of]
+    kids = [c for c in kids if np.linalg.norm(rest[joint_of[c.body]] - rest[b]) > 1e-9]
+    if not kids:
+        if standing:
+            return C_parent
+        return R_A * (V_parent.inv() * G[b]).mean().inv()  # mean over frames of V_parent^-1 V_b is the identity
+    c = max(kids, key=lambda c: float(np.linalg.norm(c.rest_offset)))
+    d = R_A.apply(rest[joint_of[c.body]] - rest[b])
+    u = C_parent.apply(c.rest_offset)
+    arc = _shortest_arc(u, d) * C_parent  # the bone turned the least way from where the parent puts it
+    pair = _pair_direction(segments, s.body, joint_of, rest, R_A)
+    if pair is not None:
+        return _frame(c.rest_offset, pair[0], d, pair[1]) or arc
+    # a branch (a thigh or upper arm: not the longest child of its parent) of a rest pose that does not stand has
+    # a twist about its bone that nothing in the rest pose gives; down a chain it follows the parent's
+    siblings = [x for x in segments if x.parent == s.parent and x.body in joint_of]
+    branch = max(siblings, key=lambda x: float(np.linalg.norm(x.rest_offset))) is not s
+    if (np.dot(u, d) >= 0 and (standing or not branch)) or not c.hinges:
+        return arc
+    k = _motion_axis(G[b].inv() * G[joint_of[c.body]])
+    if k is None:
+        return arc
+    h = c.hinges[0]
+    best = None
+    for sign in (1.0, -1.0):
+        cand = _frame(c.rest_offset, h.axis, d, sign * R_A.apply(k))
+        if cand is None:
+            continue
+        child = cand.inv() * R_A * (G[b].inv() * G[joint_of[c.body]]) * R_A.inv() * cand
+        v = float(_violation(_twist(child, h.axis)[:, None], np.array([h.lo]), np.array([h.hi])).sum())
+        if best is None or v < best[0] - 1e-12:
+            best = (v, cand)
+    return arc if best is None else best[1]
 
 
 def retarget(
@@ -684,21 +796,8 @@ def retarget(
     if "pelvis" not in joint_of:
         raise LimbctlError(f"{clip.source}: map {res.map.name!r} must name the pelvis")
     rest = clip.rest_positions()
-    R_A = _axes(clip, joint_of, rest, res.map.name)
-
-    # unit from the rest pose's extent along the up axis
-    pts = [rest]
-    for j, e in enumerate(clip.end_sites):
-        if e is not None:
-            pts.append(rest[j] + np.asarray(e)[None, :])
-    heights = R_A.apply(np.vstack(pts))[:, 2]
-    extent = float(heights.max() - heights.min())
-    if extent <= 0:
-        raise LimbctlError(f"{clip.source}: the rest pose has no height along the clip's up axis")
-    avatar_extent = _avatar_extent(model)
-    if unit is None:
-        unit = min(DETECTED_UNITS, key=lambda u: abs(math.log(extent * u.value / avatar_extent)))
-    clip_height = extent * unit.value
+    top, side_l, side_r = _axis_joints(clip, joint_of, rest, res.map.name)
+    R_A = _axes(clip, rest[top] - rest[joint_of["pelvis"]], rest[side_l] - rest[side_r])
 
     # world orientations of the BVH joints that lead to a mapped joint
     needed: set[int] = set()
@@ -712,6 +811,35 @@ def retarget(
         p = clip.parents[j]
         G[j] = loc if p < 0 else G[p] * loc
 
+    # Does the rest pose stand (legs down)? Exporters whose joint frames have their bones along local X
+    # (MotionBuilder / HumanIK: LaFAN1) string all bones along X at zero channels, legs and arms up; the standing
+    # pose is then in the channel values, and the world's up, the size and the leaves' neutral come from the motion.
+    legs = [(joint_of[t], joint_of[k]) for t, k in (("thigh_l", "shank_l"), ("thigh_r", "shank_r"))
+            if t in joint_of and k in joint_of]
+    standing = not legs or all(R_A.apply(rest[k] - rest[t])[2] < 0 for t, k in legs)
+    R_W = R_A
+    if standing:
+        pts = [rest]
+        for j, e in enumerate(clip.end_sites):
+            if e is not None:
+                pts.append(rest[j] + np.asarray(e)[None, :])
+        heights = R_A.apply(np.vstack(pts))[:, 2]
+    else:
+        world = _positions(clip, G, sorted(needed))
+        unit_dir = lambda v: v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-300)  # noqa: E731
+        R_W = _axes(clip, unit_dir(world[top] - world[joint_of["pelvis"]]).mean(axis=0),
+                    unit_dir(world[side_l] - world[side_r]).mean(axis=0))
+        heights = R_W.apply(_pose(clip, 0))[:, 2]  # the first frame's extent along the motion's up
+
+    # unit from the extent along the up axis
+    extent = float(heights.max() - heights.min())
+    if not extent > 0:
+        raise LimbctlError(f"{clip.source}: the rest pose has no height along the clip's up axis")
+    avatar_extent = _avatar_extent(model)
+    if unit is None:
+        unit = min(DETECTED_UNITS, key=lambda u: abs(math.log(extent * u.value / avatar_extent)))
+    clip_height = extent * unit.value
+
     # rest-pose alignment; V_b = G_b A^T C_b is W_b = A V_b without the constant left factor, which cancels in
     # W_parent^-1 W_b: the hinges see V_parent^-1 V_b
     C: dict[str, Rotation] = {}
@@ -722,14 +850,7 @@ def retarget(
         if s.parent is None or s.body not in joint_of:
             C[s.body] = Rotation.identity() if s.parent is None else C[s.parent]
         else:
-            kids = [c for c in segments if c.parent == s.body and c.body in joint_of]
-            kids = [c for c in kids if np.linalg.norm(rest[joint_of[c.body]] - rest[joint_of[s.body]]) > 1e-9]
-            if kids:
-                c = max(kids, key=lambda c: float(np.linalg.norm(c.rest_offset)))
-                d_clip = R_A.apply(rest[joint_of[c.body]] - rest[joint_of[s.body]])
-                C[s.body] = _shortest_arc(c.rest_offset, d_clip)
-            else:
-                C[s.body] = C[s.parent]
+            C[s.body] = _correction(s, segments, joint_of, rest, R_A, G, C[s.parent], V[s.parent], standing)
         if s.body in joint_of:
             V[s.body] = G[joint_of[s.body]] * (R_A_inv * C[s.body])
         else:
@@ -794,9 +915,9 @@ def retarget(
             t = clip.local_translations(k)
             p = clip.parents[k]
             pos = t if p < 0 else pos + G[p].apply(t)
-        quat = (R_A * V["pelvis"]).as_quat()[:, [3, 0, 1, 2]]
+        quat = (R_W * V["pelvis"]).as_quat()[:, [3, 0, 1, 2]]
         root_traj = RootTrajectory(
-            position_m=_frozen(R_A.apply(pos) * unit.value),
+            position_m=_frozen(R_W.apply(pos) * unit.value),
             orientation=_frozen(quat * np.sign(quat[:, :1] + (quat[:, :1] == 0))),
             scale=avatar_extent / clip_height,
         )
