@@ -36,7 +36,10 @@ from limbctl.models import avatar
 from limbctl.reference.motion import MotionReference, load_motion, shipped_motions
 from limbctl.reference.bvh_read import parse_bvh, read_bvh
 from limbctl.reference.maps import load_map, shipped_maps
+from limbctl.reference.inverse import clip_motion
 from limbctl.reference.retarget import LengthUnit, RootMode, retarget, retarget_file
+
+import real_clips
 
 ANGLE_TOL_DEG = 1e-3
 """Retargeted vs known angle [deg]; see the module docstring."""
@@ -392,6 +395,52 @@ def test_a_jump_in_the_clip_is_reported():
     j = s["jumps"]["elbow_flex_l"]
     assert j["count"] == 1 and j["times_s"] == [pytest.approx(16 * res.frame_time, abs=1e-12)]  # the later frame
     assert j["max_deg"] == pytest.approx(90.0, abs=ANGLE_TOL_DEG)
+
+
+EXTREMITIES = ("Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
+
+
+def _extremity_error(clip_text_in: str, clip_text_out: str) -> dict[str, float]:
+    """RMS distance per extremity between two BVH texts of one skeleton, relative to the root, by forward kinematics
+    from the ``bvh`` package (tests/real_clips.fk) [% of the skeleton's standing height, joints only]."""
+    a, b = real_clips.fk(clip_text_in), real_clips.fk(clip_text_out)
+    h = real_clips.height(clip_text_in)
+    n = min(a["Hips"].shape[0], b["Hips"].shape[0])  # the frames both have
+    rel = lambda p, j: (p[j] - p["Hips"])[:n]  # noqa: E731
+    return {j: float(100.0 * np.sqrt(np.mean(np.sum((rel(a, j) - rel(b, j)) ** 2, axis=1))) / h) for j in EXTREMITIES}
+
+
+@pytest.mark.parametrize("mirrored", [True, False], ids=["right-side-mirrored", "all-along-plus-x"])
+def test_a_motionbuilder_shaped_walk_puts_hands_feet_and_head_where_the_clip_does(mirrored):
+    # tests/real_clips.py: bones along local X, centimetres, ZYX 3-channel joints, clavicles and extra spine
+    # links, the standing pose carried by the channel values (legs and arms strung up along X at zero). The
+    # shortest arc from such a rest (a thigh turned 180 deg) left the twist of thighs and upper arms to chance:
+    # hip rotation 50 deg off, knee residual 37 deg, wrist residual 130 deg, and, written back on the clip,
+    # feet 16-17 % and hands 13-18 % of the height from where the clip puts them (the issue: 14-16 %)
+    text, q = real_clips.walk_clip(120, mirrored=mirrored)
+    clip = parse_bvh(text, "walk.bvh")
+    res = retarget(clip)
+    assert res.map_name == "cmu" and res.unit is LengthUnit.CENTIMETRE
+    back = bvh_io.clip_text(clip, clip_motion(clip, res, res.angles, np.arange(clip.n_frames)), clip.frame_time)
+    err = _extremity_error(text, back)
+    assert max(err.values()) < 3.0, err  # the issue's goal
+    # measured 2e-6 %: the file's rounding. The avatar's hinges are the clip's walk itself, but for the leaves
+    # (wrists, ankles, neck), whose neutral such a rest cannot give: they are taken at their mean over the clip
+    assert max(err.values()) < 1e-3, err
+    leaves = [J[n] for n in NAMES if n.startswith(("wrist", "ankle", "neck"))]
+    others = [k for k in range(len(NAMES)) if k not in leaves]
+    assert np.degrees(np.abs(res.angles - q)[:, others]).max() < ANGLE_TOL_DEG
+    # no residual, wrists and knees included; the neck's 0.005 deg: its two hinges (flexion, twist) about their
+    # mean is not quite a flexion-twist pair
+    assert max(res.residual_max_deg().values()) < 0.01, res.residual_max_deg()
+    # the motion's world: the avatar's pelvis upright (the clip's pelvis only yaws, 4 deg), the size standing
+    fol = retarget(clip, root=RootMode.FOLLOW)
+    tilt = np.degrees(np.arccos(np.clip(Rotation.from_quat(fol.root.orientation[:, [1, 2, 3, 0]]).apply(
+        [0.0, 0.0, 1.0])[:, 2], -1.0, 1.0)))
+    assert tilt.max() < 5.0  # measured 3.4 deg: the mean head-over-pelvis direction leans (spine flexion 5 deg mean)
+    # the first frame's extent along the motion's up: toe tip 0.01 m to the head's End Site 1.74 m, knees bent a little
+    # (from the rest, strung along X, it read 2.32 m)
+    assert res.clip_height_m == pytest.approx(1.73, abs=0.02)
 
 
 def test_clip_fraction_of_a_clip_beyond_range():

@@ -22,7 +22,8 @@ from limbctl.cli import main
 from limbctl.reference.bvh_read import parse_bvh, read_bvh
 from limbctl.reference.inverse import clip_motion
 from limbctl.reference.retarget import retarget
-from test_mocap import GOOD, J, MODEL, NAMES, RANGES, _clip_text, _cmu_names, _known_angles
+import real_clips
+from test_mocap import GOOD, J, MODEL, NAMES, RANGES, _clip_text, _cmu_names, _extremity_error, _known_angles
 
 DT = 1e-3
 
@@ -115,6 +116,21 @@ def test_motion_bvh_is_the_clip_itself_where_the_avatar_can_make_it():
     again = retarget(parse_bvh(clip_text(clip2, out2, clip2.frame_time), "again.bvh"))
     assert np.degrees(np.abs(again.angles - ret2.angles)).max() < 1e-3
     assert again.residual_rms_deg()["elbow_r"] < 1e-3  # the written-back clip is one the avatar can make
+
+
+def test_a_motionbuilder_shaped_walk_tracked_puts_hands_feet_and_head_where_the_clip_does(tmp_path):
+    # the measure: forward kinematics of the written motion.bvh against the input clip, relative to the
+    # root, on a clip shaped like a MotionBuilder export (tests/real_clips.py). Before: feet 16-17 %, hands
+    # 13-18 %, head 0.6 % of the height; the goal is 3 %
+    text, _ = real_clips.walk_clip(120, mirrored=False)
+    bvh = tmp_path / "walk.bvh"
+    bvh.write_text(text)
+    out, s = _track(tmp_path, bvh)
+    err = _extremity_error(text, (out / "motion.bvh").read_text())
+    assert max(err.values()) < 3.0, err
+    # measured 0.009 %: the tracking error (0.05 deg at most) on the retarget's exact walk
+    assert max(err.values()) < 0.1, err
+    assert s["within_strength"] and s["clip"]["jumps"] == {}
 
 
 # ----------------------------------------------------------------------------- strength and reaction
