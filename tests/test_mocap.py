@@ -325,6 +325,35 @@ def test_named_skeletons_are_detected_and_retargeted(names, axes, expect):
     _assert_angles(res, q)
 
 
+def test_a_partial_rigify_clip_holds_its_missing_hands_at_neutral():
+    # a Blender Rigify clip that names its head "face" and has no hand bones (and so no fingers): refused before
+    # ("3 bodies unmatched"); now the head is known by its alias and the wrists are held at neutral, listed
+    names = _rigify_names() | {"head": "face", "hand_l": None, "hand_r": None, "finger_l": None, "finger_r": None}
+    q = _known_angles(np.random.default_rng(5), 20)
+    res = retarget(parse_bvh(_clip_text(q, names, axes="blender_z_up"), "rigify.bvh"))
+    assert res.map_name == "rigify" and res.missing == ("hand_r", "hand_l")
+    assert set(res.undriven) == {"wrist_r", "wrist_l"}
+    s = res.summary()
+    assert s["missing"] == ["hand_r", "hand_l"] and set(s["undriven"]) == {"wrist_r", "wrist_l"}
+    wrists = [J["wrist_flex_r"], J["wrist_flex_l"]]
+    assert np.all(res.angles[:, wrists] == 0.0)
+    q_held = q.copy()
+    q_held[:, wrists] = 0.0
+    _assert_angles(res, q_held)  # the head ("face") and every other joint: the known angles
+
+
+def test_a_prefix_on_every_joint_is_matched_or_named():
+    q = _known_angles(np.random.default_rng(6), 10)
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names("Character1_")), "prefixed.bvh"))
+    assert res.map_name == "cmu"
+    _assert_angles(res, q)
+    # names no map knows, behind a common prefix: the error says the prefix was tried
+    odd = {k: (f"Character1_b_joint{i}" if v else None) for i, (k, v) in enumerate(_cmu_names().items())}
+    with pytest.raises(LimbctlError) as exc:
+        retarget(parse_bvh(_clip_text(q, odd), "odd.bvh"))
+    _one_line(exc, "odd.bvh", "match no skeleton map", "prefix 'Character1_b_'")
+
+
 def test_folded_and_dropped_joints_are_listed():
     q = _known_angles(np.random.default_rng(2), 5)
     res = retarget(parse_bvh(_clip_text(q, _cmu_names()), "fold.bvh"))

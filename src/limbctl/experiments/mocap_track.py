@@ -418,6 +418,9 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
             f"the reference exceeds the muscles' strength: {len(s['saturated_joints'])} joints saturate "
             f"({100 * s['saturated_fraction']:.1f} % of control periods; most {worst}, {100 * per_sat[worst]:.1f} %); "
             "the tracking error there is the muscles' limit, not the controller's")
+    if ret.missing:
+        s["warnings"].append(f"the clip has no joint for {', '.join(ret.missing)} (map {ret.map_name}): "
+                             f"{'its joints are' if len(ret.missing) == 1 else 'their joints are'} held at neutral")
     jumps = ret.jumps()
     if jumps:
         worst = max(jumps, key=lambda j: jumps[j]["max_deg"])

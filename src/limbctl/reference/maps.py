@@ -17,7 +17,10 @@ two bodies get the relative rotation, so BVH joints between two mapped ones
 (clavicles, extra spine or neck links) are folded into the avatar joint that
 spans them, and BVH joints below a mapped leaf (toes, fingers) are dropped
 (:mod:`limbctl.reference.retarget` lists both). A body a map leaves out is not
-driven: its hinges stay at 0.
+driven: its hinges stay at 0. Real skeletons are partial: an extremity (:data:`EXTREMITIES`: head, hands,
+feet) whose names a clip lacks is held at neutral too and listed as missing; every other body a map names
+must be in the clip. A prefix all of a clip's joint names carry (``Character1_Hips``, ...) is tried in front
+of the map's own prefixes when they alone do not match (:func:`clip_prefix`).
 
 Shipped maps (``maps/*.toml`` beside this module): ``limbctl`` (the avatar's
 own BVH), ``cmu`` (MotionBuilder / CMU), ``mixamo`` and ``rigify``.
@@ -29,6 +32,7 @@ file, the field and the allowed values, like motion files (:mod:`limbctl.referen
 
 from __future__ import annotations
 
+import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +48,13 @@ MAP_KEYS = ("name", "description", "prefixes", "bodies")
 
 ROOT_BODY = "pelvis"
 """The avatar body every map must name: the root of the retarget."""
+
+EXTREMITIES = ("head", "hand_r", "hand_l", "foot_r", "foot_l")
+"""Avatar bodies a clip may lack (real skeletons are partial: no hand bones, no head): their joints are then
+held at neutral and the bodies listed as missing. Any other body a map names must be in the clip."""
+
+PREFIX_SEPARATORS = ":_|-. "
+"""Characters that end a prefix common to all of a clip's joint names (``Character1_``, ``rig:``)."""
 
 
 @dataclass(frozen=True)
@@ -82,11 +93,14 @@ class ResolvedMap:
         The prefix that matched.
     joint_of : tuple of (str, int)
         Avatar body and the index of its BVH joint in the clip, in map order.
+    missing : tuple of str
+        Extremities (:data:`EXTREMITIES`) the map names but the clip lacks: not driven.
     """
 
     map: SkeletonMap
     prefix: str
     joint_of: tuple[tuple[str, int], ...]
+    missing: tuple[str, ...] = ()
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.joint_of)
@@ -157,20 +171,34 @@ def load_map(name_or_file: str | Path, body_names: tuple[str, ...]) -> SkeletonM
     return parse_map(doc, src, body_names)
 
 
-def _try(smap: SkeletonMap, clip: BvhClip) -> tuple[ResolvedMap | None, list[str]]:
-    """Resolve with the best prefix; returns (resolved or None, missing bodies for the best prefix)."""
+def clip_prefix(clip: BvhClip) -> str:
+    """A prefix every joint name of ``clip`` carries (``Character1_`` of ``Character1_Hips``, ...), up to its last
+    :data:`PREFIX_SEPARATORS` character; ``""`` if there is none."""
+    common = os.path.commonprefix(list(clip.names)) if len(clip.names) > 1 else ""
+    cut = max((common.rfind(c) for c in PREFIX_SEPARATORS), default=-1)
+    return common[: cut + 1]
+
+
+def _try(smap: SkeletonMap, clip: BvhClip, behind: str = "") -> tuple[ResolvedMap | None, list[str]]:
+    """Resolve with the best of the map's prefixes, each behind ``behind``; returns (resolved or None, missing
+    bodies for the best prefix). Missing extremities do not prevent a match (:attr:`ResolvedMap.missing`)."""
     names = {n: k for k, n in enumerate(clip.names)}
-    best_missing: list[str] | None = None
-    for prefix in smap.prefixes:
+    prefixes = [behind + p for p in smap.prefixes]
+    best: tuple[int, list[str]] | None = None
+    hit_best: ResolvedMap | None = None
+    for prefix in prefixes:
         found, missing = [], []
         for body, alts in smap.bodies:
             hit = next((names[prefix + a] for a in alts if prefix + a in names), None)
             (missing.append(body) if hit is None else found.append((body, hit)))
-        if not missing:
-            return ResolvedMap(smap, prefix, tuple(found)), []
-        if best_missing is None or len(missing) < len(best_missing):
-            best_missing = missing
-    return None, best_missing or []
+        required = [b for b in missing if b not in EXTREMITIES]
+        if not required and found and (hit_best is None or len(missing) < len(hit_best.missing)):
+            hit_best = ResolvedMap(smap, prefix, tuple(found), tuple(missing))
+        if best is None or len(missing) < best[0]:
+            best = (len(missing), required + [b for b in missing if b in EXTREMITIES])
+    if hit_best is not None:
+        return hit_best, []
+    return None, best[1] if best else []
 
 
 def _check_tree(res: ResolvedMap, clip: BvhClip, parent_body: dict[str, str | None]) -> None:
@@ -200,22 +228,30 @@ def _check_tree(res: ResolvedMap, clip: BvhClip, parent_body: dict[str, str | No
             )
 
 
+def _prefix_note(clip: BvhClip) -> str:
+    p = clip_prefix(clip)
+    return f"; tried behind the prefix {p!r} every joint name carries too" if p else ""
+
+
 def resolve(smap: SkeletonMap, clip: BvhClip, parent_body: dict[str, str | None]) -> ResolvedMap:
     """Match ``smap`` against ``clip``'s joint names.
 
     Raises
     ------
     LimbctlError
-        If a body's names are all absent from the clip, or the map crosses the clip's tree.
+        If a body's names are all absent from the clip (but for :data:`EXTREMITIES`), or the map crosses the
+        clip's tree.
     """
     res, missing = _try(smap, clip)
+    if res is None and clip_prefix(clip):
+        res, _ = _try(smap, clip, clip_prefix(clip))
     if res is None:
         alts = dict(smap.bodies)[missing[0]]
         shown = " or ".join(repr(smap.prefixes[0] + a) for a in alts)
         raise LimbctlError(
             f"{clip.source}: map {smap.name!r} ({smap.source}): bodies.{missing[0]}: no joint {shown} in the clip "
-            f"({len(missing)} of {len(smap.bodies)} bodies unmatched); the clip's joints: {', '.join(clip.names[:12])}"
-            f"{', ...' if len(clip.names) > 12 else ''}"
+            f"({len(missing)} of {len(smap.bodies)} bodies unmatched{_prefix_note(clip)}); the clip's joints: "
+            f"{', '.join(clip.names[:12])}{', ...' if len(clip.names) > 12 else ''}"
         )
     _check_tree(res, clip, parent_body)
     return res
@@ -231,19 +267,24 @@ def detect_map(clip: BvhClip, body_names: tuple[str, ...], parent_body: dict[str
     """
     fits: list[ResolvedMap] = []
     closest: tuple[int, str, str] | None = None
-    for name in shipped_maps():
-        smap = load_map(name, body_names)
-        res, missing = _try(smap, clip)
-        if res is not None:
-            fits.append(res)
-        elif closest is None or len(missing) < closest[0]:
-            closest = (len(missing), name, missing[0])
+    maps = [load_map(name, body_names) for name in shipped_maps()]
+    for behind in dict.fromkeys(["", clip_prefix(clip)]):  # the maps' own prefixes first, then behind the clip's
+        for smap in maps:
+            res, missing = _try(smap, clip, behind)
+            if res is not None:
+                fits.append(res)
+            elif closest is None or len(missing) < closest[0]:
+                closest = (len(missing), smap.name, missing[0])
+        if fits:
+            break
     if not fits:
         n, name, body = closest  # type: ignore[misc]
         raise LimbctlError(
             f"{clip.source}: the joint names match no skeleton map ({', '.join(shipped_maps())}; closest: {name}, "
-            f"{n} bodies unmatched, first {body}); give a map file with --skeleton MAP.toml"
+            f"{n} bodies unmatched, first {body}{_prefix_note(clip)}); give a map file with --skeleton MAP.toml"
         )
+    fewest = min(len(r.missing) for r in fits)  # a map that finds more of the clip's extremities first
+    fits = [r for r in fits if len(r.missing) == fewest]
     distinct = {r.joint_of for r in fits}
     if len(distinct) > 1:
         raise LimbctlError(

@@ -351,6 +351,8 @@ class Retargeted:
         Unmapped BVH joints with no mapped joint below: their rotation is lost.
     undriven : tuple of str
         Anatomical joints the map does not drive (their hinges stay 0).
+    missing : tuple of str
+        Extremities (avatar bodies: head, hands, feet) the map names but the clip lacks; their joints are undriven.
     unit : LengthUnit
         The clip's length unit (detected or given).
     clip_height_m : float
@@ -377,6 +379,7 @@ class Retargeted:
     clip_height_m: float
     root: RootTrajectory | None = None
     alignment: Alignment | None = None
+    missing: tuple[str, ...] = ()
     _splines: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -423,6 +426,7 @@ class Retargeted:
             "folded": {b: j for b, j in self.folded},
             "dropped": list(self.dropped),
             "undriven": list(self.undriven),
+            "missing": list(self.missing),
             "jump_threshold_deg": JUMP_DEG,
             "jumps": self.jumps(),
         }
@@ -939,6 +943,7 @@ def retarget(
         clip_height_m=clip_height,
         root=root_traj,
         alignment=Alignment(axes=R_A, corrections=dict(C), joint_of=dict(joint_of), segments=segments),
+        missing=res.missing,
     )
 
 
