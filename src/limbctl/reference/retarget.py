@@ -124,6 +124,11 @@ MOTION_AXIS_MIN_DEG = 2.0
 [deg]; below it the rest pose's shortest arc stands."""
 
 
+ESTIMATE_FRAMES = 1000
+"""What is estimated from the motion (a joint's axis, a leaf's mean pose) is taken over at most this many frames
+spread evenly over the clip [-]."""
+
+
 class RootMode(Enum):
     """What the reference does with the clip's root."""
 
@@ -722,14 +727,15 @@ def _correction(s: Segment, segments, joint_of, rest, R_A: Rotation, G, C_parent
     pose that does not stand and wherever the rest pose turns the bone more than 90 degrees from where the
     parent's correction puts it (legs and arms strung up along X), from the axis its child's joint turns about
     in the motion; a leaf in line with its parent at a standing rest, or its mean pose over the clip relative
-    to the parent where the rest does not stand."""
+    to the parent where the rest does not stand (both over :data:`ESTIMATE_FRAMES` frames)."""
     b = joint_of[s.body]
     kids = [c for c in segments if c.parent == s.body and c.body in joint_of]
     kids = [c for c in kids if np.linalg.norm(rest[joint_of[c.body]] - rest[b]) > 1e-9]
+    sub = np.unique(np.linspace(0, len(G[b]) - 1, ESTIMATE_FRAMES).round().astype(int))
     if not kids:
         if standing:
             return C_parent
-        return R_A * (V_parent.inv() * G[b]).mean().inv()  # mean over frames of V_parent^-1 V_b is the identity
+        return R_A * (V_parent[sub].inv() * G[b][sub]).mean().inv()  # the mean of V_parent^-1 V_b is the identity
     c = max(kids, key=lambda c: float(np.linalg.norm(c.rest_offset)))
     d = R_A.apply(rest[joint_of[c.body]] - rest[b])
     u = C_parent.apply(c.rest_offset)
@@ -743,7 +749,8 @@ def _correction(s: Segment, segments, joint_of, rest, R_A: Rotation, G, C_parent
     branch = max(siblings, key=lambda x: float(np.linalg.norm(x.rest_offset))) is not s
     if (np.dot(u, d) >= 0 and (standing or not branch)) or not c.hinges:
         return arc
-    k = _motion_axis(G[b].inv() * G[joint_of[c.body]])
+    rel = G[b][sub].inv() * G[joint_of[c.body]][sub]
+    k = _motion_axis(rel)
     if k is None:
         return arc
     h = c.hinges[0]
@@ -752,7 +759,7 @@ def _correction(s: Segment, segments, joint_of, rest, R_A: Rotation, G, C_parent
         cand = _frame(c.rest_offset, h.axis, d, sign * R_A.apply(k))
         if cand is None:
             continue
-        child = cand.inv() * R_A * (G[b].inv() * G[joint_of[c.body]]) * R_A.inv() * cand
+        child = cand.inv() * R_A * rel * R_A.inv() * cand
         v = float(_violation(_twist(child, h.axis)[:, None], np.array([h.lo]), np.array([h.hi])).sum())
         if best is None or v < best[0] - 1e-12:
             best = (v, cand)
