@@ -16,13 +16,28 @@ coordinate systems, Wu et al. 2002, 2005, J Biomech 35:543, 38:981), in five ste
 2. **Rest-pose alignment.** For a body with a mapped child, the rest-pose bone
    direction of the clip (from the body's BVH joint to the child's, in the
    avatar's axes) and of the avatar (the child's ``body_pos``) differ, e.g. by
-   90 degrees for the arms of a T-pose. ``C_b`` is the shortest rotation taking
-   the avatar's bone onto the clip's (``Rotation.align_vectors``); it leaves
-   the twist about the bone as the rest pose has it. The child chosen is the
-   mapped child with the longest rest offset (the torso's: the head). Leaves
-   (head, hands, feet), whose End Site lengths and directions exporters choose
-   freely, take their parent's ``C``: they are taken to be in line with it at
-   rest, as in a T-pose or A-pose. The pelvis has ``C = I``.
+   90 degrees for the arms of a T-pose. ``C_b`` takes the avatar's bone onto
+   the clip's, turned the least way from where the parent's ``C`` puts it
+   (``Rotation.align_vectors``), so that down a chain the twist about the bone
+   is the parent's. The child chosen is the mapped child with the longest rest
+   offset (the torso's: the head). The torso's twist is the one that takes the
+   avatar's left-right line of its upper arms onto the clip's. Leaves (head,
+   hands, feet), whose End Site lengths and directions exporters choose freely,
+   take their parent's ``C``: they are taken to be in line with it at rest, as
+   in a T-pose or A-pose. The pelvis has ``C = I``.
+
+   *A rest pose that does not stand* (a thigh's bone not pointing down; exporters
+   that give every joint a frame with its bone along local X, MotionBuilder /
+   HumanIK as in LaFAN1, string the bones along X at zero channels, legs and arms
+   up, and carry the standing pose in the channel values) gives the bones'
+   directions but not their twists. Then the twist of a branch (thigh, upper arm)
+   and of any bone the rest pose turns more than 90 degrees from where its
+   parent's ``C`` puts it comes from the motion: the axis its child's first hinge
+   (knee, elbow) turns about, the principal axis of that joint's rotations about
+   their mean, onto the hinge's axis, of its two signs the one inside the hinge's
+   range. A leaf takes its mean pose over the clip relative to its parent as the
+   avatar's neutral; the clip's up and left (step 1, for the root) are their
+   mean directions over the motion, and its size the first frame's extent.
 3. **Orientations.** ``W_b(t) = A G_b(t) A^T C_b``, ``G_b`` the BVH joint's
    world orientation at frame ``t``. An avatar standing as the clip's actor
    stands results: the clip's rest pose itself (all channels zero) gives a T-pose
