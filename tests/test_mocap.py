@@ -467,6 +467,9 @@ def test_a_motionbuilder_shaped_walk_puts_hands_feet_and_head_where_the_clip_doe
     tilt = np.degrees(np.arccos(np.clip(Rotation.from_quat(fol.root.orientation[:, [1, 2, 3, 0]]).apply(
         [0.0, 0.0, 1.0])[:, 2], -1.0, 1.0)))
     assert tilt.max() < 5.0  # measured 3.4 deg: the mean head-over-pelvis direction leans (spine flexion 5 deg mean)
+    speed = np.diff(fol.root.position_m, axis=0) / clip.frame_time  # the clip walks 1.2 m/s forward
+    np.testing.assert_allclose(speed[:, 0].mean(), 1.2, atol=0.1)  # 3.4 deg of tilt: cos 3.4 deg = 0.998
+    assert np.abs(speed[:, 1:].mean(axis=0)).max() < 0.1  # the tilt's sin 3.4 deg * 1.2 m/s = 0.07 m/s
     # the first frame's extent along the motion's up: toe tip 0.01 m to the head's End Site 1.74 m, knees bent a little
     # (from the rest, strung along X, it read 2.32 m)
     assert res.clip_height_m == pytest.approx(1.73, abs=0.02)

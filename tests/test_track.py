@@ -133,6 +133,19 @@ def test_a_motionbuilder_shaped_walk_tracked_puts_hands_feet_and_head_where_the_
     assert s["within_strength"] and s["clip"]["jumps"] == {}
 
 
+def test_a_partial_clip_tracked_lists_its_missing_hands_and_warns(tmp_path, capsys):
+    from test_mocap import _rigify_names
+
+    names = _rigify_names() | {"head": "face", "hand_l": None, "hand_r": None, "finger_l": None, "finger_r": None}
+    bvh = tmp_path / "rigify.bvh"
+    bvh.write_text(_clip_text(np.zeros((31, len(NAMES))), names, axes="blender_z_up"))
+    out = tmp_path / "partial"
+    assert main(["track", "--bvh", str(bvh), "--out", str(out), "--no-video"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["clip"]["missing"] == ["hand_r", "hand_l"] and s["rms_error_deg"]["wrist_flex_l"] < 0.1
+    assert "no joint for hand_r, hand_l (map rigify): their joints are held at neutral" in capsys.readouterr().out
+
+
 # ----------------------------------------------------------------------------- strength and reaction
 def test_a_clip_beyond_the_muscles_strength_reports_saturation(tmp_path, capsys):
     # the knees and hips swung through half their range at 4 Hz: q'' = A w^2 ~ 0.6 rad * 630 /s^2 = 380 rad/s^2

@@ -26,7 +26,8 @@ coordinate systems, Wu et al. 2002, 2005, J Biomech 35:543, 38:981), in five ste
    take their parent's ``C``: they are taken to be in line with it at rest, as
    in a T-pose or A-pose. The pelvis has ``C = I``.
 
-   *A rest pose that does not stand* (a thigh's bone not pointing down; exporters
+   *A rest pose that does not stand* (a thigh's bone, or without legs an upper arm's,
+   within 60 degrees of up; exporters
    that give every joint a frame with its bone along local X, MotionBuilder /
    HumanIK as in LaFAN1, string the bones along X at zero channels, legs and arms
    up, and carry the standing pose in the channel values) gives the bones'
@@ -710,6 +711,11 @@ def _pair_direction(segments, body: str, joint_of: dict[str, int], rest: np.ndar
     return None
 
 
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v)
+    return v / n if n > 0 else v
+
+
 def _positions(clip: BvhClip, G: dict[int, Rotation], joints: list[int]) -> dict[int, np.ndarray]:
     """World positions per frame (F, 3) [file units] of ``joints`` (parents first, with their ancestors)."""
     pos: dict[int, np.ndarray] = {}
@@ -840,9 +846,10 @@ def retarget(
     # Does the rest pose stand (legs down)? Exporters whose joint frames have their bones along local X
     # (MotionBuilder / HumanIK: LaFAN1) string all bones along X at zero channels, legs and arms up; the standing
     # pose is then in the channel values, and the world's up, the size and the leaves' neutral come from the motion.
-    legs = [(joint_of[t], joint_of[k]) for t, k in (("thigh_l", "shank_l"), ("thigh_r", "shank_r"))
-            if t in joint_of and k in joint_of]
-    standing = not legs or all(R_A.apply(rest[k] - rest[t])[2] < 0 for t, k in legs)
+    limbs = [[(joint_of[t], joint_of[k]) for t, k in pairs if t in joint_of and k in joint_of] for pairs in (
+        (("thigh_l", "shank_l"), ("thigh_r", "shank_r")), (("upper_arm_l", "forearm_l"), ("upper_arm_r", "forearm_r")))]
+    limbs = limbs[0] or limbs[1]  # the legs, else the arms: standing if none points within 60 deg of up
+    standing = all(R_A.apply(_unit(rest[k] - rest[t]))[2] < 0.5 for t, k in limbs)
     R_W = R_A
     if standing:
         pts = [rest]
