@@ -301,7 +301,7 @@ class Alignment:
     Attributes
     ----------
     axes : Rotation
-        ``A``: the clip's world axes to the avatar's (step 1).
+        ``A``: the clip's rest-pose axes to the avatar's (step 1; the world's too unless the rest does not stand).
     corrections : dict of str to Rotation
         ``C_b`` of every avatar body (step 2).
     joint_of : dict of str to int
@@ -648,7 +648,7 @@ def _resolve_map(skeleton, clip: BvhClip, segments: tuple[Segment, ...]) -> Reso
 
 
 def _axis_joints(clip: BvhClip, joint_of: dict[str, int], rest: np.ndarray, src: str) -> tuple[int, int, int]:
-    """BVH joints that give the clip's up (pelvis to head or torso) and left (a right-to-left pair): top, left, right."""
+    """BVH joints giving the clip's up (pelvis to head or torso) and left (a right-to-left pair): top, left, right."""
     top = next((joint_of[b] for b in ("head", "torso") if b in joint_of), None)
     pairs = [("thigh_l", "thigh_r"), ("upper_arm_l", "upper_arm_r"), ("shank_l", "shank_r"), ("forearm_l", "forearm_r")]
     side = next(((joint_of[l], joint_of[r]) for l, r in pairs if l in joint_of and r in joint_of
@@ -762,8 +762,9 @@ def _correction(s: Segment, segments, joint_of, rest, R_A: Rotation, G, C_parent
     u = C_parent.apply(c.rest_offset)
     arc = _shortest_arc(u, d) * C_parent  # the bone turned the least way from where the parent puts it
     pair = _pair_direction(segments, s.body, joint_of, rest, R_A)
-    if pair is not None:
-        return _frame(c.rest_offset, pair[0], d, pair[1]) or arc
+    framed = None if pair is None else _frame(c.rest_offset, pair[0], d, pair[1])
+    if framed is not None:
+        return framed
     # a branch (a thigh or upper arm: not the longest child of its parent) of a rest pose that does not stand has
     # a twist about its bone that nothing in the rest pose gives; down a chain it follows the parent's
     siblings = [x for x in segments if x.parent == s.parent and x.body in joint_of]
