@@ -475,6 +475,21 @@ def test_a_motionbuilder_shaped_walk_puts_hands_feet_and_head_where_the_clip_doe
     assert res.clip_height_m == pytest.approx(1.73, abs=0.02)
 
 
+def test_a_motionbuilder_shaped_walk_with_a_stiff_elbow_and_knee_still_lands():
+    # a left elbow held at 25 deg and a right knee at 10 deg give no axis to turn about: the upper arm's and the
+    # thigh's twists then come from the shoulder's and hip's own mean pose, taken untwisted (the walk's mean
+    # shoulder and hip rotation are 0.4 and 0.7 deg: 5 deg sines over a clip of 3.6 strides)
+    q = real_clips.walk_angles(120)
+    q[:, J["elbow_flex_l"]], q[:, J["knee_flex_r"]] = math.radians(25.0), math.radians(10.0)
+    text, q = real_clips.walk_clip(q=q, mirrored=False)
+    clip = parse_bvh(text, "stiff.bvh")
+    res = retarget(clip)
+    back = bvh_io.clip_text(clip, clip_motion(clip, res, res.angles, np.arange(clip.n_frames)), clip.frame_time)
+    err = _extremity_error(text, back)
+    assert max(err.values()) < 3.0, err  # measured 0.06 % (the shortest arc from the rest: 11.6 %)
+    assert np.degrees(np.abs(res.angles - q)[:, [J["hip_rot_r"], J["shoulder_rot_l"]]]).max() < 1.0  # 0.74 deg
+
+
 def test_clip_fraction_of_a_clip_beyond_range():
     n = 40
     q = np.zeros((n, len(NAMES)))

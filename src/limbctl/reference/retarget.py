@@ -36,7 +36,8 @@ coordinate systems, Wu et al. 2002, 2005, J Biomech 35:543, 38:981), in five ste
    parent's ``C`` puts it comes from the motion: the axis its child's first hinge
    (knee, elbow) turns about, the principal axis of that joint's rotations about
    their mean, onto the hinge's axis, of its two signs the one inside the hinge's
-   range. A leaf takes its mean pose over the clip relative to its parent as the
+   range; where that joint turns less than :data:`MOTION_AXIS_MIN_DEG`, from the
+   body's own joint, untwisted in its mean pose. A leaf takes its mean pose over the clip relative to its parent as the
    avatar's neutral; the clip's up and left (step 1, for the root) are their
    mean directions over the motion, and its size the first frame's extent.
 3. **Orientations.** ``W_b(t) = A G_b(t) A^T C_b``, ``G_b`` the BVH joint's
@@ -137,7 +138,7 @@ frame missing from the clip gives 100 deg and more)."""
 
 MOTION_AXIS_MIN_DEG = 2.0
 """A joint's motion axis is estimated from the clip only when it turns at least this much RMS about its mean
-[deg]; below it the rest pose's shortest arc stands."""
+[deg]; below it the parent joint's mean pose is taken as untwisted."""
 
 
 ESTIMATE_FRAMES = 1000
@@ -747,8 +748,9 @@ def _correction(s: Segment, segments, joint_of, rest, R_A: Rotation, G, C_parent
     from a left/right pair of children (the torso's upper arms), or, for a branch (thigh, upper arm) of a rest
     pose that does not stand and wherever the rest pose turns the bone more than 90 degrees from where the
     parent's correction puts it (legs and arms strung up along X), from the axis its child's joint turns about
-    in the motion; a leaf in line with its parent at a standing rest, or its mean pose over the clip relative
-    to the parent where the rest does not stand (both over :data:`ESTIMATE_FRAMES` frames)."""
+    in the motion (or, if that joint barely turns, so that the body's own joint has no twist about the bone in
+    its mean pose); a leaf in line with its parent at a standing rest, or its mean pose over the clip relative
+    to the parent where the rest does not stand (estimates over :data:`ESTIMATE_FRAMES` frames)."""
     b = joint_of[s.body]
     kids = [c for c in segments if c.parent == s.body and c.body in joint_of]
     kids = [c for c in kids if np.linalg.norm(rest[joint_of[c.body]] - rest[b]) > 1e-9]
@@ -773,8 +775,9 @@ def _correction(s: Segment, segments, joint_of, rest, R_A: Rotation, G, C_parent
         return arc
     rel = G[b][sub].inv() * G[joint_of[c.body]][sub]
     k = _motion_axis(rel)
-    if k is None:
-        return arc
+    if k is None:  # the child's joint barely turns: the body's own joint at its mean pose, without twist
+        mean = (V_parent[sub].inv() * G[b][sub]).mean()  # the clip joint's local frame -> the parent body's
+        return R_A * mean.inv() * _shortest_arc(c.rest_offset, (mean * R_A.inv()).apply(d))
     h = c.hinges[0]
     best = None
     for sign in (1.0, -1.0):
