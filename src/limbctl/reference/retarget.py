@@ -26,18 +26,18 @@ coordinate systems, Wu et al. 2002, 2005, J Biomech 35:543, 38:981), in five ste
    take their parent's ``C``: they are taken to be in line with it at rest, as
    in a T-pose or A-pose. The pelvis has ``C = I``.
 
-   *A rest pose that does not stand* (a thigh's bone, or without legs an upper arm's,
-   within 60 degrees of up; exporters
-   that give every joint a frame with its bone along local X, MotionBuilder /
-   HumanIK as in LaFAN1, string the bones along X at zero channels, legs and arms
-   up, and carry the standing pose in the channel values) gives the bones'
-   directions but not their twists. Then the twist of a branch (thigh, upper arm)
-   and of any bone the rest pose turns more than 90 degrees from where its
-   parent's ``C`` puts it comes from the motion: the axis its child's first hinge
-   (knee, elbow) turns about, the principal axis of that joint's rotations about
-   their mean, onto the hinge's axis, of its two signs the one inside the hinge's
-   range; where that joint turns less than :data:`MOTION_AXIS_MIN_DEG`, from the
-   body's own joint, untwisted in its mean pose. A leaf takes its mean pose over the clip relative to its parent as the
+   *A rest pose that does not stand* (a thigh's bone, or without legs an upper
+   arm's, within 60 degrees of up; exporters that give every joint a frame with
+   its bone along local X, MotionBuilder / HumanIK as in LaFAN1, string the bones
+   along X at zero channels, legs and arms up, and carry the standing pose in the
+   channel values) gives the bones' directions but not their twists. Then the
+   twist of a branch (thigh, upper arm), and of any bone the rest pose turns more
+   than 120 degrees from where its parent's ``C`` puts it, comes from the motion:
+   the axis its child's first hinge (knee, elbow) turns about, the principal axis
+   of that joint's rotations about their mean, onto the hinge's axis, of its two
+   signs the one inside the hinge's range; where that joint turns less than
+   :data:`MOTION_AXIS_MIN_DEG`, from the body's own joint, untwisted in its mean
+   pose. A leaf takes its mean pose over the clip relative to its parent as the
    avatar's neutral; the clip's up and left (step 1, for the root) are their
    mean directions over the motion, and its size the first frame's extent.
 3. **Orientations.** ``W_b(t) = A G_b(t) A^T C_b``, ``G_b`` the BVH joint's
@@ -746,7 +746,7 @@ def _correction(s: Segment, segments, joint_of, rest, R_A: Rotation, G, C_parent
                 standing: bool) -> Rotation:
     """``C_b`` of a mapped body (step 2): its bone onto the clip's, the twist about it from the parent's correction,
     from a left/right pair of children (the torso's upper arms), or, for a branch (thigh, upper arm) of a rest
-    pose that does not stand and wherever the rest pose turns the bone more than 90 degrees from where the
+    pose that does not stand and wherever the rest pose turns the bone more than 120 degrees from where the
     parent's correction puts it (legs and arms strung up along X), from the axis its child's joint turns about
     in the motion (or, if that joint barely turns, so that the body's own joint has no twist about the bone in
     its mean pose); a leaf in line with its parent at a standing rest, or its mean pose over the clip relative
@@ -771,7 +771,7 @@ def _correction(s: Segment, segments, joint_of, rest, R_A: Rotation, G, C_parent
     # a twist about its bone that nothing in the rest pose gives; down a chain it follows the parent's
     siblings = [x for x in segments if x.parent == s.parent and x.body in joint_of]
     branch = max(siblings, key=lambda x: float(np.linalg.norm(x.rest_offset))) is not s
-    if (np.dot(u, d) >= 0 and (standing or not branch)) or not c.hinges:
+    if (np.dot(_unit(u), _unit(d)) > -0.5 and (standing or not branch)) or not c.hinges:  # within 120 deg
         return arc
     rel = G[b][sub].inv() * G[joint_of[c.body]][sub]
     k = _motion_axis(rel)
