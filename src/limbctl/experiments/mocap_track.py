@@ -425,9 +425,10 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
     if jumps:
         worst = max(jumps, key=lambda j: jumps[j]["max_deg"])
         count = sum(j["count"] for j in jumps.values())
-        w = (f"the reference jumps by more than {JUMP_DEG:g} deg between two frames ({count} times in {len(jumps)} "
-             f"hinges; most {worst}: {jumps[worst]['max_deg']:.0f} deg at {jumps[worst]['times_s'][0]:.2f} s): a "
-             "discontinuity of the clip")
+        plural = lambda n, w: f"{n} {w}{'s' if n > 1 else ''}"  # noqa: E731
+        w = (f"the reference jumps by more than {JUMP_DEG:g} deg between two frames ({plural(count, 'jump')} in "
+             f"{plural(len(jumps), 'hinge')}; most {worst}: {jumps[worst]['max_deg']:.0f} deg at "
+             f"{jumps[worst]['times_s'][0]:.2f} s): a discontinuity of the clip")
         if s["saturated_fraction_at_jumps"] > 0:
             w += (f"; {100 * s['saturated_fraction_at_jumps']:.1f} % of control periods saturate within "
                   f"{JUMP_WINDOW_S:g} s of a jump: the tracking error there is the reference's jump, not the "
