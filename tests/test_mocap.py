@@ -36,7 +36,10 @@ from limbctl.models import avatar
 from limbctl.reference.motion import MotionReference, load_motion, shipped_motions
 from limbctl.reference.bvh_read import parse_bvh, read_bvh
 from limbctl.reference.maps import load_map, shipped_maps
+from limbctl.reference.inverse import clip_motion
 from limbctl.reference.retarget import LengthUnit, RootMode, retarget, retarget_file
+
+import real_clips
 
 ANGLE_TOL_DEG = 1e-3
 """Retargeted vs known angle [deg]; see the module docstring."""
@@ -322,6 +325,35 @@ def test_named_skeletons_are_detected_and_retargeted(names, axes, expect):
     _assert_angles(res, q)
 
 
+def test_a_partial_rigify_clip_holds_its_missing_hands_at_neutral():
+    # a Blender Rigify clip that names its head "face" and has no hand bones (and so no fingers): refused before
+    # ("3 bodies unmatched"); now the head is known by its alias and the wrists are held at neutral, listed
+    names = _rigify_names() | {"head": "face", "hand_l": None, "hand_r": None, "finger_l": None, "finger_r": None}
+    q = _known_angles(np.random.default_rng(5), 20)
+    res = retarget(parse_bvh(_clip_text(q, names, axes="blender_z_up"), "rigify.bvh"))
+    assert res.map_name == "rigify" and res.missing == ("hand_r", "hand_l")
+    assert set(res.undriven) == {"wrist_r", "wrist_l"}
+    s = res.summary()
+    assert s["missing"] == ["hand_r", "hand_l"] and set(s["undriven"]) == {"wrist_r", "wrist_l"}
+    wrists = [J["wrist_flex_r"], J["wrist_flex_l"]]
+    assert np.all(res.angles[:, wrists] == 0.0)
+    q_held = q.copy()
+    q_held[:, wrists] = 0.0
+    _assert_angles(res, q_held)  # the head ("face") and every other joint: the known angles
+
+
+def test_a_prefix_on_every_joint_is_matched_or_named():
+    q = _known_angles(np.random.default_rng(6), 10)
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names("Character1_")), "prefixed.bvh"))
+    assert res.map_name == "cmu"
+    _assert_angles(res, q)
+    # names no map knows, behind a common prefix: the error says the prefix was tried
+    odd = {k: (f"Character1_b_joint{i}" if v else None) for i, (k, v) in enumerate(_cmu_names().items())}
+    with pytest.raises(LimbctlError) as exc:
+        retarget(parse_bvh(_clip_text(q, odd), "odd.bvh"))
+    _one_line(exc, "odd.bvh", "match no skeleton map", "prefix 'Character1_b_'")
+
+
 def test_folded_and_dropped_joints_are_listed():
     q = _known_angles(np.random.default_rng(2), 5)
     res = retarget(parse_bvh(_clip_text(q, _cmu_names()), "fold.bvh"))
@@ -349,6 +381,113 @@ def test_rotation_the_avatar_cannot_make_is_reported_as_residual():
     others = [j for j in res.joints if j not in ("elbow_l", "neck")]
     assert max(res.residual_max_deg()[j] for j in others) < ANGLE_TOL_DEG
     assert res.residual_max_deg()["elbow_l"] == pytest.approx(25.0, abs=ANGLE_TOL_DEG)
+
+
+def test_a_shoulder_past_its_rotation_range_stays_on_one_euler_branch():
+    # the arm raised forward (flexion 95, abduction 20 deg) and turned out past the 70 deg rotation limit and
+    # back: from 80 deg on the other Euler solution (-85, 160, rot - 180) violates the ranges less, and a
+    # choice per frame jumped to it and back (155 deg of flexion in one frame). One branch for the whole motion:
+    # flexion and abduction stay what the clip says, rotation is clipped at its bound.
+    n = 60
+    q = np.zeros((n, len(NAMES)))
+    rot = np.radians(60.0 + 40.0 * np.sin(np.pi * np.linspace(0.0, 1.0, n)))  # 60 -> 100 -> 60 deg
+    q[:, J["shoulder_flex_l"]], q[:, J["shoulder_abd_l"]], q[:, J["shoulder_rot_l"]] = math.radians(95.0), \
+        math.radians(20.0), rot
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names()), "flip.bvh"))
+    cols = [J[f"shoulder_{d}_l"] for d in ("flex", "abd", "rot")]
+    np.testing.assert_allclose(np.degrees(res.angles[:, cols[:2]]), [[95.0, 20.0]] * n, atol=ANGLE_TOL_DEG)
+    np.testing.assert_allclose(res.angles[:, cols[2]], np.minimum(rot, RANGES[cols[2], 1]), atol=1e-5)
+    # the largest step between frames is the clip's own (40 deg * pi / 59 = 2.1 deg), not a flip
+    assert np.degrees(np.abs(np.diff(res.angles, axis=0))).max() < 2.2
+    assert res.summary()["jumps"] == {}
+
+
+def test_a_hinge_crossing_half_a_turn_from_its_range_is_unwrapped_not_jumped():
+    # the elbow bent on past 180 deg (to 280): taken per frame nearest the range's centre (70 deg) it read
+    # -110 deg from 250 on and was clipped to the other bound; unwrapped it stays at the upper bound
+    n = 40
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_r"]] = np.radians(np.linspace(120.0, 280.0, n))
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names()), "wrap.bvh"))
+    hi = RANGES[J["elbow_flex_r"], 1]
+    np.testing.assert_allclose(res.angles[:, J["elbow_flex_r"]], np.minimum(q[:, J["elbow_flex_r"]], hi), atol=1e-5)
+
+
+def test_a_jump_in_the_clip_is_reported():
+    # a frame missing from a clip: the elbow 20 -> 110 deg between frames 15 and 16
+    n = 30
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_l"]] = np.radians(np.where(np.arange(n) < 16, 20.0, 110.0))
+    res = retarget(parse_bvh(_clip_text(q, _cmu_names()), "jump.bvh"))
+    s = res.summary()
+    assert s["jump_threshold_deg"] == 45.0 and list(s["jumps"]) == ["elbow_flex_l"]
+    j = s["jumps"]["elbow_flex_l"]
+    assert j["count"] == 1 and j["times_s"] == [pytest.approx(16 * res.frame_time, abs=1e-12)]  # the later frame
+    assert j["max_deg"] == pytest.approx(90.0, abs=ANGLE_TOL_DEG)
+
+
+EXTREMITIES = ("Head", "LeftHand", "RightHand", "LeftFoot", "RightFoot")
+
+
+def _extremity_error(clip_text_in: str, clip_text_out: str) -> dict[str, float]:
+    """RMS distance per extremity between two BVH texts of one skeleton, relative to the root, by forward kinematics
+    from the ``bvh`` package (tests/real_clips.fk) [% of the skeleton's standing height, joints only]."""
+    a, b = real_clips.fk(clip_text_in), real_clips.fk(clip_text_out)
+    h = real_clips.height(clip_text_in)
+    n = min(a["Hips"].shape[0], b["Hips"].shape[0])  # the frames both have
+    rel = lambda p, j: (p[j] - p["Hips"])[:n]  # noqa: E731
+    return {j: float(100.0 * np.sqrt(np.mean(np.sum((rel(a, j) - rel(b, j)) ** 2, axis=1))) / h) for j in EXTREMITIES}
+
+
+@pytest.mark.parametrize("mirrored", [True, False], ids=["right-side-mirrored", "all-along-plus-x"])
+def test_a_motionbuilder_shaped_walk_puts_hands_feet_and_head_where_the_clip_does(mirrored):
+    # tests/real_clips.py: bones along local X, centimetres, ZYX 3-channel joints, clavicles and extra spine
+    # links, the standing pose carried by the channel values (legs and arms strung up along X at zero). The
+    # shortest arc from such a rest (a thigh turned 180 deg) left the twist of thighs and upper arms to chance:
+    # hip rotation 50 deg off, knee residual 37 deg, wrist residual 130 deg, and, written back on the clip,
+    # feet 16-17 % and hands 13-18 % of the height from where the clip puts them (the issue: 14-16 %)
+    text, q = real_clips.walk_clip(120, mirrored=mirrored)
+    clip = parse_bvh(text, "walk.bvh")
+    res = retarget(clip)
+    assert res.map_name == "cmu" and res.unit is LengthUnit.CENTIMETRE
+    back = bvh_io.clip_text(clip, clip_motion(clip, res, res.angles, np.arange(clip.n_frames)), clip.frame_time)
+    err = _extremity_error(text, back)
+    assert max(err.values()) < 3.0, err  # the issue's goal
+    # measured 2e-6 %: the file's rounding. The avatar's hinges are the clip's walk itself, but for the leaves
+    # (wrists, ankles, neck), whose neutral such a rest cannot give: they are taken at their mean over the clip
+    assert max(err.values()) < 1e-3, err
+    leaves = [J[n] for n in NAMES if n.startswith(("wrist", "ankle", "neck"))]
+    others = [k for k in range(len(NAMES)) if k not in leaves]
+    assert np.degrees(np.abs(res.angles - q)[:, others]).max() < ANGLE_TOL_DEG
+    # no residual, wrists and knees included; the neck's 0.005 deg: its two hinges (flexion, twist) about their
+    # mean is not quite a flexion-twist pair
+    assert max(res.residual_max_deg().values()) < 0.01, res.residual_max_deg()
+    # the motion's world: the avatar's pelvis upright (the clip's pelvis only yaws, 4 deg), the size standing
+    fol = retarget(clip, root=RootMode.FOLLOW)
+    tilt = np.degrees(np.arccos(np.clip(Rotation.from_quat(fol.root.orientation[:, [1, 2, 3, 0]]).apply(
+        [0.0, 0.0, 1.0])[:, 2], -1.0, 1.0)))
+    assert tilt.max() < 5.0  # measured 3.4 deg: the mean head-over-pelvis direction leans (spine flexion 5 deg mean)
+    speed = np.diff(fol.root.position_m, axis=0) / clip.frame_time  # the clip walks 1.2 m/s forward
+    np.testing.assert_allclose(speed[:, 0].mean(), 1.2, atol=0.1)  # 3.4 deg of tilt: cos 3.4 deg = 0.998
+    assert np.abs(speed[:, 1:].mean(axis=0)).max() < 0.1  # the tilt's sin 3.4 deg * 1.2 m/s = 0.07 m/s
+    # the first frame's extent along the motion's up: toe tip 0.01 m to the head's End Site 1.74 m, knees bent a little
+    # (from the rest, strung along X, it read 2.32 m)
+    assert res.clip_height_m == pytest.approx(1.73, abs=0.02)
+
+
+def test_a_motionbuilder_shaped_walk_with_a_stiff_elbow_and_knee_still_lands():
+    # a left elbow held at 25 deg and a right knee at 10 deg give no axis to turn about: the upper arm's and the
+    # thigh's twists then come from the shoulder's and hip's own mean pose, taken untwisted (the walk's mean
+    # shoulder and hip rotation are 0.4 and 0.7 deg: 5 deg sines over a clip of 3.6 strides)
+    q = real_clips.walk_angles(120)
+    q[:, J["elbow_flex_l"]], q[:, J["knee_flex_r"]] = math.radians(25.0), math.radians(10.0)
+    text, q = real_clips.walk_clip(q=q, mirrored=False)
+    clip = parse_bvh(text, "stiff.bvh")
+    res = retarget(clip)
+    back = bvh_io.clip_text(clip, clip_motion(clip, res, res.angles, np.arange(clip.n_frames)), clip.frame_time)
+    err = _extremity_error(text, back)
+    assert max(err.values()) < 3.0, err  # measured 0.06 % (the shortest arc from the rest: 11.6 %)
+    assert np.degrees(np.abs(res.angles - q)[:, [J["hip_rot_r"], J["shoulder_rot_l"]]]).max() < 1.0  # 0.74 deg
 
 
 def test_clip_fraction_of_a_clip_beyond_range():

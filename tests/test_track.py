@@ -22,7 +22,8 @@ from limbctl.cli import main
 from limbctl.reference.bvh_read import parse_bvh, read_bvh
 from limbctl.reference.inverse import clip_motion
 from limbctl.reference.retarget import retarget
-from test_mocap import GOOD, J, MODEL, NAMES, RANGES, _clip_text, _cmu_names, _known_angles
+import real_clips
+from test_mocap import GOOD, J, MODEL, NAMES, RANGES, _clip_text, _cmu_names, _extremity_error, _known_angles
 
 DT = 1e-3
 
@@ -117,6 +118,34 @@ def test_motion_bvh_is_the_clip_itself_where_the_avatar_can_make_it():
     assert again.residual_rms_deg()["elbow_r"] < 1e-3  # the written-back clip is one the avatar can make
 
 
+def test_a_motionbuilder_shaped_walk_tracked_puts_hands_feet_and_head_where_the_clip_does(tmp_path):
+    # the issue's measure: forward kinematics of the written motion.bvh against the input clip, relative to the
+    # root, on a clip shaped like a MotionBuilder export (tests/real_clips.py). Before: feet 16-17 %, hands
+    # 13-18 %, head 0.6 % of the height; the goal is 3 %
+    text, _ = real_clips.walk_clip(120, mirrored=False)
+    bvh = tmp_path / "walk.bvh"
+    bvh.write_text(text)
+    out, s = _track(tmp_path, bvh)
+    err = _extremity_error(text, (out / "motion.bvh").read_text())
+    assert max(err.values()) < 3.0, err
+    # measured 0.009 %: the tracking error (0.05 deg at most) on the retarget's exact walk
+    assert max(err.values()) < 0.1, err
+    assert s["within_strength"] and s["clip"]["jumps"] == {}
+
+
+def test_a_partial_clip_tracked_lists_its_missing_hands_and_warns(tmp_path, capsys):
+    from test_mocap import _rigify_names
+
+    names = _rigify_names() | {"head": "face", "hand_l": None, "hand_r": None, "finger_l": None, "finger_r": None}
+    bvh = tmp_path / "rigify.bvh"
+    bvh.write_text(_clip_text(np.zeros((31, len(NAMES))), names, axes="blender_z_up"))
+    out = tmp_path / "partial"
+    assert main(["track", "--bvh", str(bvh), "--out", str(out), "--no-video"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["clip"]["missing"] == ["hand_r", "hand_l"] and s["rms_error_deg"]["wrist_flex_l"] < 0.1
+    assert "no joint for hand_r, hand_l (map rigify): their joints are held at neutral" in capsys.readouterr().out
+
+
 # ----------------------------------------------------------------------------- strength and reaction
 def test_a_clip_beyond_the_muscles_strength_reports_saturation(tmp_path, capsys):
     # the knees and hips swung through half their range at 4 Hz: q'' = A w^2 ~ 0.6 rad * 630 /s^2 = 380 rad/s^2
@@ -136,6 +165,24 @@ def test_a_clip_beyond_the_muscles_strength_reports_saturation(tmp_path, capsys)
     assert not s["within_strength"] and s["saturated_fraction"] > 0.05  # measured 1.0: every period
     assert set(s["saturated_joints"]) & {"hip_flex_r", "knee_flex_r"}
     assert "strength" in capsys.readouterr().out
+
+
+def test_saturation_at_a_jump_of_the_clip_is_blamed_on_the_jump_not_the_muscles(tmp_path, capsys):
+    # a frame missing from a clip: the elbow 20 -> 110 deg between two frames at 30 fps; the spline through the
+    # step asks for some 10^4 rad/s^2 and the elbow's pair saturates -- because of the clip, not its strength
+    n = 46
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_l"]] = np.radians(np.where(np.arange(n) < 16, 20.0, 110.0))
+    bvh = tmp_path / "jump.bvh"
+    bvh.write_text(_clip_text(q, _cmu_names()))
+    out = tmp_path / "jump"
+    assert main(["track", "--bvh", str(bvh), "--out", str(out), "--no-video"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["clip"]["jumps"]["elbow_flex_l"]["count"] == 1
+    assert s["saturated_fraction_at_jumps"] > 0.0 and s["saturated_fraction"] == 0.0 and s["within_strength"]
+    text = capsys.readouterr().out
+    assert "reference jumps" in text and "the reference's jump, not the muscles' limit" in text
+    assert "the muscles' limit, not the controller's" not in text
 
 
 def test_a_push_knocks_the_avatar_off_and_it_comes_back(tmp_path):

@@ -16,13 +16,30 @@ coordinate systems, Wu et al. 2002, 2005, J Biomech 35:543, 38:981), in five ste
 2. **Rest-pose alignment.** For a body with a mapped child, the rest-pose bone
    direction of the clip (from the body's BVH joint to the child's, in the
    avatar's axes) and of the avatar (the child's ``body_pos``) differ, e.g. by
-   90 degrees for the arms of a T-pose. ``C_b`` is the shortest rotation taking
-   the avatar's bone onto the clip's (``Rotation.align_vectors``); it leaves
-   the twist about the bone as the rest pose has it. The child chosen is the
-   mapped child with the longest rest offset (the torso's: the head). Leaves
-   (head, hands, feet), whose End Site lengths and directions exporters choose
-   freely, take their parent's ``C``: they are taken to be in line with it at
-   rest, as in a T-pose or A-pose. The pelvis has ``C = I``.
+   90 degrees for the arms of a T-pose. ``C_b`` takes the avatar's bone onto
+   the clip's, turned the least way from where the parent's ``C`` puts it
+   (``Rotation.align_vectors``), so that down a chain the twist about the bone
+   is the parent's. The child chosen is the mapped child with the longest rest
+   offset (the torso's: the head). The torso's twist is the one that takes the
+   avatar's left-right line of its upper arms onto the clip's. Leaves (head,
+   hands, feet), whose End Site lengths and directions exporters choose freely,
+   take their parent's ``C``: they are taken to be in line with it at rest, as
+   in a T-pose or A-pose. The pelvis has ``C = I``.
+
+   *A rest pose that does not stand* (a thigh's bone, or without legs an upper
+   arm's, within 60 degrees of up; exporters that give every joint a frame with
+   its bone along local X, MotionBuilder / HumanIK as in LaFAN1, string the bones
+   along X at zero channels, legs and arms up, and carry the standing pose in the
+   channel values) gives the bones' directions but not their twists. Then the
+   twist of a branch (thigh, upper arm), and of any bone the rest pose turns more
+   than 120 degrees from where its parent's ``C`` puts it, comes from the motion:
+   the axis its child's first hinge (knee, elbow) turns about, the principal axis
+   of that joint's rotations about their mean, onto the hinge's axis, of its two
+   signs the one inside the hinge's range; where that joint turns less than
+   :data:`MOTION_AXIS_MIN_DEG`, from the body's own joint, untwisted in its mean
+   pose. A leaf takes its mean pose over the clip relative to its parent as the
+   avatar's neutral; the clip's up and left (step 1, for the root) are their
+   mean directions over the motion, and its size the first frame's extent.
 3. **Orientations.** ``W_b(t) = A G_b(t) A^T C_b``, ``G_b`` the BVH joint's
    world orientation at frame ``t``. An avatar standing as the clip's actor
    stands results: the clip's rest pose itself (all channels zero) gives a T-pose
@@ -35,7 +52,13 @@ coordinate systems, Wu et al. 2002, 2005, J Biomech 35:543, 38:981), in five ste
    * three hinges: the exact Euler decomposition in the hinge order
      (``Rotation.as_euler``, intrinsic). Of the two solutions the one inside
      the joint's ranges (least violation) is kept; ties keep scipy's (middle
-     angle within +-90 degrees). At a middle angle of +-90 degrees (e.g. the
+     angle within +-90 degrees). Over time the branch is kept continuous: of
+     two consecutive frames, each frame takes the solution nearest the previous
+     frame's, so a whole run of frames (a *segment*: frames whose nearest
+     solutions lie within :data:`LINK_DEG` of each other) is on one branch,
+     the one with the least range violation over the segment. Choosing per
+     frame would jump between the branches (130-186 degrees in one frame)
+     wherever their violations cross. At a middle angle of +-90 degrees (e.g. the
      shoulder abducted 90 degrees, the avatar's Cardan gimbal lock) the first
      and third hinges turn about one axis and only their sum (or difference) is
      defined: within :data:`GIMBAL_COS` of it the third is interpolated
@@ -51,9 +74,12 @@ coordinate systems, Wu et al. 2002, 2005, J Biomech 35:543, 38:981), in five ste
    The **residual** is the angle of ``R_hinges(q)^-1 L`` per frame [deg]: what
    the avatar's joint cannot do (elbow abduction, wrist deviation, a neck's
    lateral bend, a knee's rotation, ...). It is measured before clipping.
-5. **Ranges.** Each angle is first taken modulo 360 degrees nearest its range's
-   centre, then clipped to the range; the fraction of frames clipped is
-   reported per hinge.
+5. **Ranges.** Each angle is unwrapped over a segment (no 360-degree jumps
+   between linked frames), the segment taken by the multiple of 360 degrees
+   that brings its mean nearest the range's centre, then clipped to the range;
+   the fraction of frames clipped is reported per hinge. A change of more than
+   :data:`JUMP_DEG` between two frames that remains in the clipped angles is
+   reported (:meth:`Retargeted.jumps`): a discontinuity of the clip itself.
 
 BVH joints that are not mapped are **folded** when a mapped joint lies below
 them (clavicles into the shoulder, extra spine and neck links into the spine
@@ -96,6 +122,28 @@ GIMBAL_COS = 1e-5
 """|cos| of a three-hinge chain's middle angle below which its first and third hinges are taken as locked
 (middle angle within 0.0006 deg of +-90 deg). Above it, a BVH file's 1e-6 deg rounding (1.7e-8 rad) splits
 them within 1.7e-8 / |cos| rad, at most 0.1 deg; below it the split is set by continuity (see :func:`decompose`)."""
+
+
+LINK_DEG = 90.0
+"""Two consecutive frames are taken as one continuous motion (the branch and the whole turns of the second
+follow the first) when the nearer of the second frame's Euler solutions lies within this distance of the first
+frame's angles [deg, summed over the chain's hinges]. At 30 fps it takes 2700 deg/s summed over three hinges to
+break a link; a branch flip moves the angles by 130-360 deg and independent poses are mostly further apart."""
+
+JUMP_DEG = 45.0
+"""A hinge angle changing by more than this between two frames [deg] is reported as a jump of the reference
+(1350 deg/s at 30 fps, above the fastest joint rotations of walking, running and dancing; a branch flip or a
+frame missing from the clip gives 100 deg and more)."""
+
+
+MOTION_AXIS_MIN_DEG = 2.0
+"""A joint's motion axis is estimated from the clip only when it turns at least this much RMS about its mean
+[deg]; below it the parent joint's mean pose is taken as untwisted."""
+
+
+ESTIMATE_FRAMES = 1000
+"""What is estimated from the motion (a joint's axis, a leaf's mean pose) is taken over at most this many frames
+spread evenly over the clip [-]."""
 
 
 class RootMode(Enum):
@@ -254,7 +302,7 @@ class Alignment:
     Attributes
     ----------
     axes : Rotation
-        ``A``: the clip's world axes to the avatar's (step 1).
+        ``A``: the clip's rest-pose axes to the avatar's (step 1; the world's too unless the rest does not stand).
     corrections : dict of str to Rotation
         ``C_b`` of every avatar body (step 2).
     joint_of : dict of str to int
@@ -325,6 +373,8 @@ class Retargeted:
         Unmapped BVH joints with no mapped joint below: their rotation is lost.
     undriven : tuple of str
         Anatomical joints the map does not drive (their hinges stay 0).
+    missing : tuple of str
+        Extremities (avatar bodies: head, hands, feet) the map names but the clip lacks; their joints are undriven.
     unit : LengthUnit
         The clip's length unit (detected or given).
     clip_height_m : float
@@ -351,6 +401,7 @@ class Retargeted:
     clip_height_m: float
     root: RootTrajectory | None = None
     alignment: Alignment | None = None
+    missing: tuple[str, ...] = ()
     _splines: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -370,8 +421,20 @@ class Retargeted:
         """Largest residual of each joint [deg]."""
         return {j: float(np.max(self.residual_deg[:, k])) for k, j in enumerate(self.joints)}
 
+    def jumps(self, threshold_deg: float = JUMP_DEG) -> dict[str, dict]:
+        """Changes of a hinge angle above ``threshold_deg`` [deg] between two frames of :attr:`angles`, per hinge
+        that has any: ``{"count", "times_s"`` (the later frame's, the first 20), ``"max_deg"}``."""
+        d = np.degrees(np.abs(np.diff(self.angles, axis=0)))
+        out = {}
+        for k in np.flatnonzero((d > threshold_deg).any(axis=0)):
+            at = np.flatnonzero(d[:, k] > threshold_deg)
+            out[self.joint_names[k]] = {"count": int(at.size), "times_s": [float(t) for t in self.times[at[:20] + 1]],
+                                        "max_deg": float(d[:, k].max())}
+        return out
+
     def summary(self) -> dict:
-        """JSON-ready report: map, unit, per-joint residual (RMS, max) [deg], clipped fraction per hinge, joint lists."""
+        """JSON-ready report: map, unit, per-joint residual (RMS, max) [deg], clipped fraction per hinge, joint lists,
+        the reference's jumps (:meth:`jumps`)."""
         return {
             "source": self.source,
             "skeleton_map": self.map_name,
@@ -385,6 +448,9 @@ class Retargeted:
             "folded": {b: j for b, j in self.folded},
             "dropped": list(self.dropped),
             "undriven": list(self.undriven),
+            "missing": list(self.missing),
+            "jump_threshold_deg": JUMP_DEG,
+            "jumps": self.jumps(),
         }
 
     def spline(self) -> CubicSpline:
@@ -440,6 +506,59 @@ def _violation(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.sum(np.maximum(lo - q, 0.0) + np.maximum(q - hi, 0.0), axis=-1)
 
 
+def _ang(d: np.ndarray) -> np.ndarray:
+    """Angle differences taken into [-pi, pi)."""
+    return np.mod(d + math.pi, 2 * math.pi) - math.pi
+
+
+def _segments(link: np.ndarray) -> np.ndarray:
+    """Segment index of each frame from ``link`` (F,): frame ``t`` continues frame ``t - 1`` where ``link[t]``."""
+    return np.cumsum(~link)  # link[0] is False: frame 0 opens segment 1
+
+
+def _branches(q1: np.ndarray, q2: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Which of two Euler solutions ``q1``, ``q2`` (F, 3) [rad] each frame takes (True: ``q2``), continuous over time.
+
+    The two solutions of a frame are the same distance apart from those of the previous frame crosswise as
+    straight (``q2`` is ``q1`` turned half a turn about the first and third hinges and mirrored in the middle
+    one), so whether the nearest solution *switches* branch between two frames does not depend on the branch
+    taken: the branch is a running parity of the switches (vectorized), flipped as a whole per segment (linked
+    frames, :data:`LINK_DEG`) to the least range violation (ties: ``q1`` at the segment's first frame).
+    """
+    same = np.abs(_ang(q1[1:] - q1[:-1])).sum(axis=1)
+    cross = np.abs(_ang(q1[1:] - q2[:-1])).sum(axis=1)
+    link = np.concatenate([[False], np.minimum(same, cross) < math.radians(LINK_DEG)])
+    parity = np.cumsum(np.concatenate([[False], link[1:] & (cross < same)])) % 2 == 1
+    seg = _segments(link)
+    first = np.flatnonzero(~link)
+    rel = parity ^ parity[first][seg - 1]  # parity from the segment's first frame (which takes q1)
+    v1, v2 = _violation(q1, lo, hi), _violation(q2, lo, hi)
+    m = seg.max() + 1
+    stay = np.bincount(seg, np.where(rel, v2, v1), m)
+    flip = np.bincount(seg, np.where(rel, v1, v2), m)
+    return rel ^ (flip < stay - 1e-12)[seg]
+
+
+def _unwrap(q: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """``q`` (F, k) [rad] without whole-turn jumps between linked frames (changes within :data:`LINK_DEG` summed
+    over the hinges), each segment moved by the whole turns that bring its mean nearest ``centre``."""
+    if q.shape[0] < 2 or q.shape[1] == 0:
+        return q
+    turn = 2 * math.pi
+    d = q[1:] - q[:-1]
+    link = np.concatenate([[False], np.abs(_ang(d)).sum(axis=1) < math.radians(LINK_DEG)])
+    seg = _segments(link)
+    k = np.zeros_like(q)
+    k[1:] = np.where(link[1:, None], np.round((q[:-1] - q[1:]) / turn), 0.0)  # whole turns added at each frame
+    cs = np.cumsum(k, axis=0)
+    first = np.flatnonzero(~link)
+    out = q + turn * (cs - cs[first][seg - 1])
+    m = seg.max() + 1
+    mean = np.stack([np.bincount(seg, out[:, j], m) / np.maximum(np.bincount(seg, None, m), 1)
+                     for j in range(q.shape[1])], axis=1)
+    return out + turn * np.round((centre - mean) / turn)[seg]
+
+
 def _twist(rot: Rotation, axis: np.ndarray) -> np.ndarray:
     """Twist angle about ``axis`` (unit, body frame) of the swing-twist split ``rot = S T(axis)`` [rad]."""
     xyzw = rot.as_quat()
@@ -481,7 +600,7 @@ def decompose(local: Rotation, hinges: tuple[Hinge, ...]) -> tuple[np.ndarray, n
         alt = np.stack([th[:, 0] + math.pi, math.pi - th[:, 1], th[:, 2] + math.pi], axis=1)
         q1 = _wrap_to(th * sign, centre)
         q2 = _wrap_to(alt * sign, centre)
-        use_alt = _violation(q2, lo, hi) < _violation(q1, lo, hi) - 1e-12
+        use_alt = _branches(q1, q2, lo, hi)
         q = np.where(use_alt[:, None], q2, q1)
         # At the gimbal lock only q1 +- q3 is defined; scipy's q3 = 0 would jump. Interpolate q3 (linear in
         # time) between the nearest well-defined frames and solve q1 exactly: R(a1, q1) = L (R(a2, q2) R(a3, q3))^-1.
@@ -494,7 +613,7 @@ def decompose(local: Rotation, hinges: tuple[Hinge, ...]) -> tuple[np.ndarray, n
             q[bad, 0] = _twist(local[bad] * rest.inv(), hinges[0].axis)
     else:  # pragma: no cover - avatar_segments refuses it
         raise LimbctlError("more than three hinges in one body")
-    q = _wrap_to(q, centre)
+    q = _unwrap(_wrap_to(q, centre), centre)
     residual = np.degrees((_chain(hinges, q).inv() * local).magnitude())
     return q, residual
 
@@ -529,11 +648,9 @@ def _resolve_map(skeleton, clip: BvhClip, segments: tuple[Segment, ...]) -> Reso
     return resolve(smap, clip, parent_body)
 
 
-def _axes(clip: BvhClip, joint_of: dict[str, int], rest: np.ndarray, src: str) -> Rotation:
-    def pick(*bodies: str) -> int | None:
-        return next((joint_of[b] for b in bodies if b in joint_of), None)
-
-    top = pick("head", "torso")
+def _axis_joints(clip: BvhClip, joint_of: dict[str, int], rest: np.ndarray, src: str) -> tuple[int, int, int]:
+    """BVH joints giving the clip's up (pelvis to head or torso) and left (a right-to-left pair): top, left, right."""
+    top = next((joint_of[b] for b in ("head", "torso") if b in joint_of), None)
     pairs = [("thigh_l", "thigh_r"), ("upper_arm_l", "upper_arm_r"), ("shank_l", "shank_r"), ("forearm_l", "forearm_r")]
     side = next(((joint_of[l], joint_of[r]) for l, r in pairs if l in joint_of and r in joint_of
                  and np.linalg.norm(rest[joint_of[l]] - rest[joint_of[r]]) > 1e-9), None)  # fmt: skip
@@ -542,17 +659,136 @@ def _axes(clip: BvhClip, joint_of: dict[str, int], rest: np.ndarray, src: str) -
             f"{clip.source}: map {src!r} must name the head or torso and a left/right pair (thighs or upper arms) "
             f"to find the clip's up and left"
         )
-    up = rest[top] - rest[joint_of["pelvis"]]
-    left = rest[side[0]] - rest[side[1]]
-    if np.linalg.norm(up) < 1e-9:
+    return top, side[0], side[1]
+
+
+def _axes(clip: BvhClip, up: np.ndarray, left: np.ndarray) -> Rotation:
+    """The rotation taking the clip's ``up`` and ``left`` (orthogonalized) to the avatar's z and y."""
+    if not np.linalg.norm(up) >= 1e-9:
         raise LimbctlError(f"{clip.source}: the head/torso joint sits at the pelvis in the rest pose; no up direction")
     z = up / np.linalg.norm(up)
     y = left - np.dot(left, z) * z
-    if np.linalg.norm(y) < 1e-9 * np.linalg.norm(left):
+    if not np.linalg.norm(y) >= 1e-9 * np.linalg.norm(left):
         raise LimbctlError(f"{clip.source}: the clip's left-right direction is parallel to its up direction")
     y /= np.linalg.norm(y)
     x = np.cross(y, z)
     return Rotation.from_matrix(np.stack([x, y, z]))  # rows: the avatar's axes in the clip's coordinates
+
+
+def _frame(u: np.ndarray, a: np.ndarray, d: np.ndarray, k: np.ndarray) -> Rotation | None:
+    """The rotation taking ``u`` onto ``d`` exactly and ``a`` (its part normal to ``u``) onto ``k``'s part normal to
+    ``d``; None where a secondary direction is (nearly) parallel to its primary."""
+
+    def basis(x, y):
+        x = x / np.linalg.norm(x)
+        y = y - np.dot(y, x) * x
+        if np.linalg.norm(y) < 1e-6:
+            return None
+        y = y / np.linalg.norm(y)
+        return np.stack([x, y, np.cross(x, y)], axis=1)
+
+    src, dst = basis(u, a), basis(d, k)
+    return None if src is None or dst is None else Rotation.from_matrix(dst @ src.T)
+
+
+def _motion_axis(rel: Rotation) -> np.ndarray | None:
+    """Principal axis of a joint's motion ``rel`` (F rotations, child in parent): the axis about which it turns
+    most about its mean (eigenvector of the rotation vectors' second moment); None if it turns less than
+    :data:`MOTION_AXIS_MIN_DEG` RMS."""
+    rv = (rel * rel.mean().inv()).as_rotvec()
+    w, v = np.linalg.eigh(rv.T @ rv / max(len(rel), 1))
+    return v[:, -1] if math.sqrt(max(w[-1], 0.0)) >= math.radians(MOTION_AXIS_MIN_DEG) else None
+
+
+def _pair_direction(segments, body: str, joint_of: dict[str, int], rest: np.ndarray, R_A: Rotation):
+    """A left/right pair of mapped children of ``body`` (the torso's upper arms): their rest offset difference in
+    the avatar and the clip (avatar axes), or None."""
+    kids = {c.body: c for c in segments if c.parent == body and c.body in joint_of}
+    for l_ in kids:
+        r_ = l_[:-2] + "_r"
+        if l_.endswith("_l") and r_ in kids:
+            d = R_A.apply(rest[joint_of[l_]] - rest[joint_of[r_]])
+            return kids[l_].rest_offset - kids[r_].rest_offset, d
+    return None
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v)
+    return v / n if n > 0 else v
+
+
+def _positions(clip: BvhClip, G: dict[int, Rotation], joints: list[int]) -> dict[int, np.ndarray]:
+    """World positions per frame (F, 3) [file units] of ``joints`` (parents first, with their ancestors)."""
+    pos: dict[int, np.ndarray] = {}
+    for j in joints:
+        t = clip.local_translations(j)
+        p = clip.parents[j]
+        pos[j] = t if p < 0 else pos[p] + G[p].apply(t)
+    return pos
+
+
+def _pose(clip: BvhClip, frame: int) -> np.ndarray:
+    """World positions of every joint and End Site at one frame [file units], shape (J + E, 3)."""
+    rots: list[Rotation] = []
+    pts = []
+    for j, p in enumerate(clip.parents):
+        cols = [clip.channel_start[j] + k for k, c in enumerate(clip.channels[j]) if c.endswith("rotation")]
+        loc = (Rotation.from_euler(clip.rotation_order(j), clip.motion[frame, cols], degrees=True) if cols
+               else Rotation.identity())
+        t = clip.local_translations(j)[frame]
+        rots.append(loc if p < 0 else rots[p] * loc)
+        pts.append(t if p < 0 else pts[p] + rots[p].apply(t))
+    ends = [pts[j] + rots[j].apply(np.asarray(e)) for j, e in enumerate(clip.end_sites) if e is not None]
+    return np.array(pts + ends)
+
+
+def _correction(s: Segment, segments, joint_of, rest, R_A: Rotation, G, C_parent: Rotation, V_parent: Rotation,
+                standing: bool) -> Rotation:
+    """``C_b`` of a mapped body (step 2): its bone onto the clip's, the twist about it from the parent's correction,
+    from a left/right pair of children (the torso's upper arms), or, for a branch (thigh, upper arm) of a rest
+    pose that does not stand and wherever the rest pose turns the bone more than 120 degrees from where the
+    parent's correction puts it (legs and arms strung up along X), from the axis its child's joint turns about
+    in the motion (or, if that joint barely turns, so that the body's own joint has no twist about the bone in
+    its mean pose); a leaf in line with its parent at a standing rest, or its mean pose over the clip relative
+    to the parent where the rest does not stand (estimates over :data:`ESTIMATE_FRAMES` frames)."""
+    b = joint_of[s.body]
+    kids = [c for c in segments if c.parent == s.body and c.body in joint_of]
+    kids = [c for c in kids if np.linalg.norm(rest[joint_of[c.body]] - rest[b]) > 1e-9]
+    sub = np.unique(np.linspace(0, len(G[b]) - 1, ESTIMATE_FRAMES).round().astype(int))
+    if not kids:
+        if standing:
+            return C_parent
+        return R_A * (V_parent[sub].inv() * G[b][sub]).mean().inv()  # the mean of V_parent^-1 V_b is the identity
+    c = max(kids, key=lambda c: float(np.linalg.norm(c.rest_offset)))
+    d = R_A.apply(rest[joint_of[c.body]] - rest[b])
+    u = C_parent.apply(c.rest_offset)
+    arc = _shortest_arc(u, d) * C_parent  # the bone turned the least way from where the parent puts it
+    pair = _pair_direction(segments, s.body, joint_of, rest, R_A)
+    framed = None if pair is None else _frame(c.rest_offset, pair[0], d, pair[1])
+    if framed is not None:
+        return framed
+    # a branch (a thigh or upper arm: not the longest child of its parent) of a rest pose that does not stand has
+    # a twist about its bone that nothing in the rest pose gives; down a chain it follows the parent's
+    siblings = [x for x in segments if x.parent == s.parent and x.body in joint_of]
+    branch = max(siblings, key=lambda x: float(np.linalg.norm(x.rest_offset))) is not s
+    if (np.dot(_unit(u), _unit(d)) > -0.5 and (standing or not branch)) or not c.hinges:  # within 120 deg
+        return arc
+    rel = G[b][sub].inv() * G[joint_of[c.body]][sub]
+    k = _motion_axis(rel)
+    if k is None:  # the child's joint barely turns: the body's own joint at its mean pose, without twist
+        mean = (V_parent[sub].inv() * G[b][sub]).mean()  # the clip joint's local frame -> the parent body's
+        return R_A * mean.inv() * _shortest_arc(c.rest_offset, (mean * R_A.inv()).apply(d))
+    h = c.hinges[0]
+    best = None
+    for sign in (1.0, -1.0):
+        cand = _frame(c.rest_offset, h.axis, d, sign * R_A.apply(k))
+        if cand is None:
+            continue
+        child = cand.inv() * R_A * rel * R_A.inv() * cand
+        v = float(_violation(_twist(child, h.axis)[:, None], np.array([h.lo]), np.array([h.hi])).sum())
+        if best is None or v < best[0] - 1e-12:
+            best = (v, cand)
+    return arc if best is None else best[1]
 
 
 def retarget(
@@ -596,21 +832,8 @@ def retarget(
     if "pelvis" not in joint_of:
         raise LimbctlError(f"{clip.source}: map {res.map.name!r} must name the pelvis")
     rest = clip.rest_positions()
-    R_A = _axes(clip, joint_of, rest, res.map.name)
-
-    # unit from the rest pose's extent along the up axis
-    pts = [rest]
-    for j, e in enumerate(clip.end_sites):
-        if e is not None:
-            pts.append(rest[j] + np.asarray(e)[None, :])
-    heights = R_A.apply(np.vstack(pts))[:, 2]
-    extent = float(heights.max() - heights.min())
-    if extent <= 0:
-        raise LimbctlError(f"{clip.source}: the rest pose has no height along the clip's up axis")
-    avatar_extent = _avatar_extent(model)
-    if unit is None:
-        unit = min(DETECTED_UNITS, key=lambda u: abs(math.log(extent * u.value / avatar_extent)))
-    clip_height = extent * unit.value
+    top, side_l, side_r = _axis_joints(clip, joint_of, rest, res.map.name)
+    R_A = _axes(clip, rest[top] - rest[joint_of["pelvis"]], rest[side_l] - rest[side_r])
 
     # world orientations of the BVH joints that lead to a mapped joint
     needed: set[int] = set()
@@ -624,6 +847,36 @@ def retarget(
         p = clip.parents[j]
         G[j] = loc if p < 0 else G[p] * loc
 
+    # Does the rest pose stand (legs down)? Exporters whose joint frames have their bones along local X
+    # (MotionBuilder / HumanIK: LaFAN1) string all bones along X at zero channels, legs and arms up; the standing
+    # pose is then in the channel values, and the world's up, the size and the leaves' neutral come from the motion.
+    limbs = [[(joint_of[t], joint_of[k]) for t, k in pairs if t in joint_of and k in joint_of] for pairs in (
+        (("thigh_l", "shank_l"), ("thigh_r", "shank_r")), (("upper_arm_l", "forearm_l"), ("upper_arm_r", "forearm_r")))]
+    limbs = limbs[0] or limbs[1]  # the legs, else the arms: standing if none points within 60 deg of up
+    standing = all(R_A.apply(_unit(rest[k] - rest[t]))[2] < 0.5 for t, k in limbs)
+    R_W = R_A
+    if standing:
+        pts = [rest]
+        for j, e in enumerate(clip.end_sites):
+            if e is not None:
+                pts.append(rest[j] + np.asarray(e)[None, :])
+        heights = R_A.apply(np.vstack(pts))[:, 2]
+    else:
+        world = _positions(clip, G, sorted(needed))
+        unit_dir = lambda v: v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-300)  # noqa: E731
+        R_W = _axes(clip, unit_dir(world[top] - world[joint_of["pelvis"]]).mean(axis=0),
+                    unit_dir(world[side_l] - world[side_r]).mean(axis=0))
+        heights = R_W.apply(_pose(clip, 0))[:, 2]  # the first frame's extent along the motion's up
+
+    # unit from the extent along the up axis
+    extent = float(heights.max() - heights.min())
+    if not extent > 0:
+        raise LimbctlError(f"{clip.source}: the rest pose has no height along the clip's up axis")
+    avatar_extent = _avatar_extent(model)
+    if unit is None:
+        unit = min(DETECTED_UNITS, key=lambda u: abs(math.log(extent * u.value / avatar_extent)))
+    clip_height = extent * unit.value
+
     # rest-pose alignment; V_b = G_b A^T C_b is W_b = A V_b without the constant left factor, which cancels in
     # W_parent^-1 W_b: the hinges see V_parent^-1 V_b
     C: dict[str, Rotation] = {}
@@ -634,14 +887,7 @@ def retarget(
         if s.parent is None or s.body not in joint_of:
             C[s.body] = Rotation.identity() if s.parent is None else C[s.parent]
         else:
-            kids = [c for c in segments if c.parent == s.body and c.body in joint_of]
-            kids = [c for c in kids if np.linalg.norm(rest[joint_of[c.body]] - rest[joint_of[s.body]]) > 1e-9]
-            if kids:
-                c = max(kids, key=lambda c: float(np.linalg.norm(c.rest_offset)))
-                d_clip = R_A.apply(rest[joint_of[c.body]] - rest[joint_of[s.body]])
-                C[s.body] = _shortest_arc(c.rest_offset, d_clip)
-            else:
-                C[s.body] = C[s.parent]
+            C[s.body] = _correction(s, segments, joint_of, rest, R_A, G, C[s.parent], V[s.parent], standing)
         if s.body in joint_of:
             V[s.body] = G[joint_of[s.body]] * (R_A_inv * C[s.body])
         else:
@@ -706,9 +952,9 @@ def retarget(
             t = clip.local_translations(k)
             p = clip.parents[k]
             pos = t if p < 0 else pos + G[p].apply(t)
-        quat = (R_A * V["pelvis"]).as_quat()[:, [3, 0, 1, 2]]
+        quat = (R_W * V["pelvis"]).as_quat()[:, [3, 0, 1, 2]]
         root_traj = RootTrajectory(
-            position_m=_frozen(R_A.apply(pos) * unit.value),
+            position_m=_frozen(R_W.apply(pos) * unit.value),
             orientation=_frozen(quat * np.sign(quat[:, :1] + (quat[:, :1] == 0))),
             scale=avatar_extent / clip_height,
         )
@@ -730,6 +976,7 @@ def retarget(
         clip_height_m=clip_height,
         root=root_traj,
         alignment=Alignment(axes=R_A, corrections=dict(C), joint_of=dict(joint_of), segments=segments),
+        missing=res.missing,
     )
 
 
