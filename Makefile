@@ -25,7 +25,11 @@ demo: $(STAMP)
 	$(BIN)/limbctl experiment velocity --out results/velocity
 	$(BIN)/limbctl animate --motion throw --out results/throw
 
+# precompile here too, not in the install stamp: Numba's cache goes stale whenever a kernel's source
+# changes (or `find src -name '*.nb[ic]' -delete` clears it) while the stamp stays; here it recompiles
+# what changed, or only loads the cache (seconds), so no test pays for a compile
 test: $(STAMP)
+	$(BIN)/limbctl precompile
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)

@@ -255,7 +255,7 @@ def test_precompile_command_and_make_demo_runs_it_first(capsys):
 
     assert main(["precompile"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("precompile 1/3:") and "later runs load them from the cache" in lines[-1]
+    assert lines[0].startswith("precompile 1/4:") and "later runs load them from the cache" in lines[-1]
     make = (Path(__file__).parents[1] / "Makefile").read_text().splitlines()
     recipe = make[make.index(next(ln for ln in make if ln.startswith("demo:"))) + 1]
     assert recipe.strip() == "$(BIN)/limbctl precompile"

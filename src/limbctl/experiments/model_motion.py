@@ -129,6 +129,9 @@ class Built:
         Simulated time [s], whole periods.
     load_s : float
         Wall time of loading and describing the model [s].
+    compile_s : float
+        Wall time of compiling the law's kernels, or loading them from Numba's cache, before the
+        load (:func:`limbctl.loop.precompile.warm_mujoco_law`) [s].
     """
 
     model: MuJoCoModel
@@ -138,10 +141,16 @@ class Built:
     start: mujoco.MjData
     duration: float
     load_s: float
+    compile_s: float
 
 
 def build(cfg: ModelMotionConfig) -> Built:
     """Load the model, validate the motion against it and make the start state."""
+    from limbctl.loop.precompile import warm_mujoco_law
+
+    t0 = time.perf_counter()
+    warm_mujoco_law()  # the law's kernels compile, or load from Numba's cache: not the model's load time
+    compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     mj = load_mjmodel(cfg.model)
     full = MuJoCoModel.from_mjmodel(mj, source=cfg.model)
@@ -163,7 +172,7 @@ def build(cfg: ModelMotionConfig) -> Built:
     mujoco.mj_forward(m, d)
     mujoco.mj_step1(m, d)
     d.act[model.act_adr] = loop.holding_activation(d)[0]
-    return Built(model, loop, mm, ref, d, n * dt, time.perf_counter() - t0)
+    return Built(model, loop, mm, ref, d, n * dt, time.perf_counter() - t0, compile_s)
 
 
 @dataclass(frozen=True)
@@ -177,7 +186,8 @@ class ModelRun:
     qpos : ndarray ``(N+1, nq)``
         Every coordinate at ``t_k = k dt`` (from the bare replay).
     compile_s : float
-        Wall time of the first, one-period call (Numba compiles, or loads its cache) [s].
+        Wall time of Numba compiling the kernels, or loading its cache [s]: :attr:`Built.compile_s`
+        and the first, one-period call.
     contacts : ndarray of int ``(N+1,)``
         Contacts active at ``t_k`` (from the replay; MuJoCo's ``ncon``).
     contact_bodies : tuple of str
@@ -301,7 +311,7 @@ def _run(cfg: ModelMotionConfig, b: Built) -> ModelRun:
     m = b.model.mjmodel
     t0 = time.perf_counter()
     b.loop.run(b.reference, b.loop.dt, d=_copy(m, b.start))  # compiles, or loads Numba's cache
-    compile_s = time.perf_counter() - t0
+    compile_s = b.compile_s + time.perf_counter() - t0
     d = _copy(m, b.start)
     res = b.loop.run(b.reference, b.duration, d=d)
     res = replace(res, meta={**res.meta, "motion": b.motion.motion.name})

@@ -1,29 +1,74 @@
-"""``limbctl precompile``: compile every Numba kernel the demo's runs use, ahead."""
+"""``limbctl precompile``: compile every Numba kernel the shipped commands use, ahead."""
 
 from __future__ import annotations
 
+from importlib import resources
+from pathlib import Path
+
+MUSCLE_PAIR_XML = Path(str(resources.files("limbctl.models") / "muscle_pair.xml"))
+"""The smallest MuJoCo muscle model (one hinge, an antagonist pair), on which :func:`warm_mujoco_law`
+runs the general law: the kernels' types do not depend on a model's size."""
+
+
+def warm_mujoco_law() -> None:
+    """Run the law on MuJoCo's muscles (:class:`limbctl.control.law.MuscleLoop` on
+    :data:`MUSCLE_PAIR_XML`) for two control periods, from the activations that hold its start: every
+    kernel of ``animate --model`` and ``serve --model`` compiles, or loads from Numba's cache.
+
+    That is the inverse dynamics and muscle terms and the static optimization called from Python
+    (the holding activation), the reference check, and the compiled segment ``run_periods`` with
+    the allocation, the stiffness targets' two-stage allocation and the activation inversion
+    inlined (one compile whatever the targets).
+    """
+    import numpy as np
+
+    from limbctl.control.law import LawParams, MuscleLoop
+    from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
+
+    model = MuJoCoModel.from_mjmodel(load_mjmodel(str(MUSCLE_PAIR_XML)))
+    loop = MuscleLoop(model, LawParams(dt=model.timestep))
+    zero = np.zeros(model.n_c)
+
+    def still(t):
+        """At rest at the joint's zero [rad, rad/s, rad/s^2]."""
+        n = np.size(t)
+        return np.tile(zero, (n, 1)), np.zeros((n, model.n_c)), np.zeros((n, model.n_c))
+
+    loop.run(still, 2 * loop.dt)
+
+
+def _elbow(**overrides):
+    from limbctl.experiments import elbow_extension as ex
+
+    return ex.run(ex.config(duration=0.002, **overrides), warm_up=False)
+
 
 def precompile(log=print) -> float:
-    """Compile every Numba kernel the demo's runs use, ahead, and return the seconds it took.
+    """Compile every Numba kernel the shipped commands use, ahead, and return the seconds it took.
 
     Numba compiles each kernel on its first call and caches it under ``__pycache__``; on a
-    fresh install that first call costs seconds, which a first run would otherwise spend
-    inside its own timing. This runs each demo task for two control periods (the elbow's
-    Python-stepped loop and stiffness kernels, the minimum-jerk reference, the avatar's
-    compiled loop) with a progress line per step, so later runs only load the cache.
+    fresh install that first call costs seconds to minutes, which a first run would otherwise
+    spend inside its own timing. This runs each command's loops for two control periods, a
+    progress line per step: the elbow's (measured and planned linearization, select and pinv;
+    ``experiment osu2004``'s trials too), the minimum-jerk reference, the avatar's compiled loop
+    (``animate``, ``track``, ``serve``) and the law on MuJoCo's muscles on the smallest model
+    (:func:`warm_mujoco_law`), so later runs only load the cache. ``tests/test_precompile.py``
+    checks that the commands then compile nothing new.
     """
     import time
 
+    from limbctl.control.controller import Allocation, Linearization
     from limbctl.experiments import avatar_motion as am
-    from limbctl.experiments import elbow_extension as ex
     from limbctl.reference.targets import ReferenceMode
 
     steps = [
-        ("the elbow (reproduce, simulate)", lambda: ex.run(ex.config(duration=0.002), warm_up=False)),
+        ("the elbow (reproduce, simulate)", lambda: (
+            _elbow(), _elbow(linearization=Linearization.PLANNED), _elbow(allocation=Allocation.PINV))),
         ("the minimum-jerk reference (experiment velocity)",
-         lambda: ex.run(ex.config(duration=0.002, reference=ReferenceMode.MINJERK, move_duration=0.5), warm_up=False)),
-        ("the avatar's compiled loop (animate)", lambda: am.run(am.config(motion="throw", duration=0.002),
-                                                               warm_up=False)),
+         lambda: _elbow(reference=ReferenceMode.MINJERK, move_duration=0.5)),
+        ("the avatar's compiled loop (animate, track, serve)",
+         lambda: am.run(am.config(motion="throw", duration=0.002), warm_up=False)),
+        ("the law on MuJoCo's muscles (animate --model, serve --model)", warm_mujoco_law),
     ]
     t_all = time.perf_counter()
     for i, (what, fn) in enumerate(steps, 1):

@@ -1,0 +1,137 @@
+"""``limbctl precompile`` (:mod:`limbctl.loop.precompile`): after it, the shipped commands compile
+nothing, and their compile time is reported as compile (issue 18, item 8)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from limbctl.cli import main
+
+ROOT = Path(__file__).parents[1]
+FIXTURE = Path(__file__).parent / "fixtures" / "arm_one_muscled_hinge.xml"
+LIFT = "[start]\nshoulder = -30\n\n[[pose]]\nmove = 0.4\nhold = 0.2\njoints = { shoulder = 20 }\n"
+
+# In a fresh process (this one holds whatever earlier tests compiled): precompile, note every
+# kernel's signatures, run each shipped command's loops briefly, and report the signatures added
+# since, and every kernel that missed Numba's cache (compiled in this process) at all.
+PROBE = r"""
+import contextlib, io, json, sys
+from numba.core.dispatcher import Dispatcher
+
+def dispatchers():
+    for name, mod in list(sys.modules.items()):
+        if name.startswith("limbctl") and mod is not None:
+            for attr, obj in list(vars(mod).items()):
+                if isinstance(obj, Dispatcher) and obj.py_func.__module__ == name:
+                    yield f"{name}.{attr}", obj
+
+def signatures():
+    return {k: {str(s) for s in d.signatures} for k, d in dispatchers()}
+
+import numpy as np
+from limbctl.cli import main
+from limbctl.loop.precompile import precompile
+
+tmp, fixture, motion = sys.argv[1:4]
+precompile(log=lambda m: None)
+before = signatures()
+from limbctl.experiments import mocap_track
+with open(f"{tmp}/clip.bvh", "w") as fh:
+    fh.write(mocap_track.synthetic_clip(0.2, 30.0))
+commands = [
+    ["animate", "--model", "myo:elbow_1dof6muscles", "--motion", "myo_elbow", "--duration", "0.02"],
+    ["animate", "--model", fixture, "--motion", motion, "--duration", "0.02"],
+    ["animate", "--motion", "wave", "--duration", "0.02"],
+    ["track", "--bvh", f"{tmp}/clip.bvh"],
+    ["reproduce", "--duration", "0.01"],
+    ["simulate", "--start-deg", "90", "--target-deg", "60", "--duration", "0.01", "--linearization", "planned",
+     "--allocation", "pinv"],
+    ["simulate", "--start-deg", "90", "--target-deg", "60", "--duration", "0.01", "--duration-move", "0.3",
+     "--stiffness", "5", "--short-range-stiffness", "23.4"],
+    ["experiment", "velocity"],
+]
+for i, argv in enumerate(commands):
+    video = ["--no-video"] if argv[0] in ("animate", "track") else []
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(argv + video + ["--out", f"{tmp}/o{i}", "--quiet"]) == 0, argv
+# experiment osu2004's trials (they run in worker processes), one short move each way
+from limbctl.control.controller import Linearization
+from limbctl.experiments import osu2004
+for lin in Linearization:
+    osu2004.trial((lin, 0.1, np.random.SeedSequence(0), osu2004.config(move_duration=0.01)))
+# serve --model and serve: the live runners, steered as the page does
+from limbctl.serve.live import Group, LiveAvatar
+from limbctl.serve.live_model import LiveModel
+live = LiveModel("myo:elbow_1dof6muscles", "myo_elbow")
+live.step(3); live.set_stiffness("all", 5.0); live.push(live.body_names[-1], [0.0, 1.0, 0.0], 0.01); live.step(3)
+live.frame(); live.describe()
+avatar = LiveAvatar("wave")
+avatar.step(3); avatar.set_cocontraction(Group.ALL, 0.1); avatar.push(avatar.body_names[-1], [0.0, 30.0, 0.0], 0.01)
+avatar.step(3); avatar.frame()
+after = signatures()
+new = {k: sorted(s - before.get(k, set())) for k, s in after.items() if s - before.get(k, set())}
+missed = sorted(k for k, d in dispatchers() if d.stats.cache_misses)
+print(json.dumps({"new": new, "missed": missed}))
+"""
+
+
+def test_after_precompile_the_shipped_commands_compile_nothing(tmp_path):
+    env = dict(os.environ, MUJOCO_GL="egl")
+    # 1. the command, as `make demo` and `make test` run it: fills Numba's cache (or finds it full)
+    r = subprocess.run([sys.executable, "-m", "limbctl.cli", "precompile"], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    # 2. a later process: nothing compiles, neither in precompile (all cached) nor in the commands
+    # (no signature precompile did not make: on main `animate --model` added run_periods, the
+    # allocation's, the muscle terms' and the reference check's)
+    motion = tmp_path / "lift.toml"
+    motion.write_text(LIFT)
+    r = subprocess.run([sys.executable, "-c", PROBE, str(tmp_path), str(FIXTURE), str(motion)], env=env,
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    found = json.loads(r.stdout.strip().splitlines()[-1])
+    assert found["new"] == {}
+    assert found["missed"] == []
+
+
+def test_make_demo_and_make_test_precompile_first():
+    make = (ROOT / "Makefile").read_text().splitlines()
+    for target, then in (("demo:", "$(BIN)/limbctl reproduce"), ("test:", "$(BIN)/python -m pytest")):
+        i = make.index(next(ln for ln in make if ln.startswith(target)))
+        assert make[i + 1].strip() == "$(BIN)/limbctl precompile" and make[i + 2].strip().startswith(then)
+
+
+def _slow_first_call(fn, seconds):
+    """``fn``, whose first call sleeps ``seconds`` first, as a first call that compiles would."""
+    import time
+
+    calls = []
+
+    def wrapped(*a, **k):
+        if not calls:
+            time.sleep(seconds)
+        calls.append(1)
+        return fn(*a, **k)
+    return wrapped
+
+
+def test_animate_model_reports_the_law_compile_as_compile_not_model_load(tmp_path, monkeypatch, capsys):
+    from limbctl.plants import mujoco_model
+
+    # the first call of the law's inverse dynamics stands for Numba compiling it (a fresh process:
+    # the law's kernels are held by this process once loaded). On main it came in the holding
+    # activation, inside the model's load time: "model load 97 s" on a fresh install.
+    delay = 1.0
+    monkeypatch.setattr(mujoco_model, "controlled_terms", _slow_first_call(mujoco_model.controlled_terms, delay))
+    motion = tmp_path / "lift.toml"
+    motion.write_text(LIFT)
+    out = tmp_path / "o"
+    assert main(["animate", "--model", str(FIXTURE), "--motion", str(motion), "--out", str(out), "--no-video"]) == 0
+    row = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("model load / Numba compile"))
+    s = json.loads((out / "summary.json").read_text())
+    assert s["compile_load_s"] >= delay  # the sleep itself: no tolerance needed
+    assert s["load_s"] < delay  # loading the 2-hinge fixture takes milliseconds
+    assert f"{s['load_s']:.2f} s / {s['compile_load_s']:.2f} s" in row
