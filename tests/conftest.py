@@ -20,6 +20,20 @@ def make_loop(plane: GravityPlane, q0_deg: float, wn: float = 20.0, dt: float = 
     return plant, ctl
 
 
+def slow_first_call(fn, seconds):
+    """``fn``, whose first call sleeps ``seconds`` first, as a first call that compiles would."""
+    import time
+
+    calls = []
+
+    def wrapped(*a, **k):
+        if not calls:
+            time.sleep(seconds)
+        calls.append(1)
+        return fn(*a, **k)
+    return wrapped
+
+
 @pytest.fixture(params=list(GravityPlane), ids=lambda p: p.value)
 def plane(request):
     return request.param

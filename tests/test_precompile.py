@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
+from conftest import slow_first_call
 
 from limbctl.cli import main
 
@@ -97,25 +97,15 @@ def test_after_precompile_the_shipped_commands_compile_nothing(tmp_path):
     assert found["missed"] == []
 
 
-def test_make_demo_and_make_test_precompile_first():
+def test_the_command_reports_each_step_and_make_demo_and_make_test_run_it_first(capsys):
+    assert main(["precompile"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("precompile 1/4:") and "later runs load them from the cache" in lines[-1]
+    assert any("MuJoCo's muscles (animate --model, serve --model)" in ln for ln in lines)
     make = (ROOT / "Makefile").read_text().splitlines()
     for target, then in (("demo:", "$(BIN)/limbctl reproduce"), ("test:", "$(BIN)/python -m pytest")):
         i = make.index(next(ln for ln in make if ln.startswith(target)))
         assert make[i + 1].strip() == "$(BIN)/limbctl precompile" and make[i + 2].strip().startswith(then)
-
-
-def _slow_first_call(fn, seconds):
-    """``fn``, whose first call sleeps ``seconds`` first, as a first call that compiles would."""
-    import time
-
-    calls = []
-
-    def wrapped(*a, **k):
-        if not calls:
-            time.sleep(seconds)
-        calls.append(1)
-        return fn(*a, **k)
-    return wrapped
 
 
 def test_animate_model_reports_the_law_compile_as_compile_not_model_load(tmp_path, monkeypatch, capsys):
@@ -125,7 +115,7 @@ def test_animate_model_reports_the_law_compile_as_compile_not_model_load(tmp_pat
     # the law's kernels are held by this process once loaded). On main it came in the holding
     # activation, inside the model's load time: "model load 97 s" on a fresh install.
     delay = 1.0
-    monkeypatch.setattr(mujoco_model, "controlled_terms", _slow_first_call(mujoco_model.controlled_terms, delay))
+    monkeypatch.setattr(mujoco_model, "controlled_terms", slow_first_call(mujoco_model.controlled_terms, delay))
     motion = tmp_path / "lift.toml"
     motion.write_text(LIFT)
     out = tmp_path / "o"

@@ -10,6 +10,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import slow_first_call
 
 from limbctl.cli import main
 from limbctl.errors import LimbctlError, SimulationDiverged
@@ -217,45 +218,21 @@ def test_motion_too_slow_to_record_is_one_line(tmp_path, capsys):
 
 # --- first run: compile time apart from the simulation's speed -------------------------------
 
-def _slow_first_call(fn, seconds):
-    """``fn``, whose first call sleeps ``seconds`` first, as a first call that compiles would."""
-    import time
-
-    calls = []
-
-    def wrapped(*a, **k):
-        if not calls:
-            time.sleep(seconds)
-        calls.append(1)
-        return fn(*a, **k)
-    return wrapped
-
-
 def test_first_call_cost_is_reported_apart_from_the_simulation(monkeypatch):
     from limbctl.experiments import elbow_extension as ex
     from limbctl.loop import skeleton as skeleton_loop
 
     # the old runs timed the first call with the simulation: a fresh install's Numba compile
     # made the throw "1x real time"
-    monkeypatch.setattr(ex, "simulate", _slow_first_call(ex.simulate, 0.5))
+    monkeypatch.setattr(ex, "simulate", slow_first_call(ex.simulate, 0.5))
     s = ex.summarize(ex.run(ex.config(duration=0.2)))
     assert s["compile_load_s"] >= 0.5 and s["wall_s"] < 0.4  # the 0.2 s run steps in ~15 ms
     assert s["real_time_factor"] == pytest.approx(s["simulated_s"] / s["wall_s"], rel=1e-12)  # same numbers
     assert "Numba compile / cache load" in ex.summary_table(s)
 
-    monkeypatch.setattr(skeleton_loop, "simulate_skeleton", _slow_first_call(skeleton_loop.simulate_skeleton, 0.5))
+    monkeypatch.setattr(skeleton_loop, "simulate_skeleton", slow_first_call(skeleton_loop.simulate_skeleton, 0.5))
     cfg = am.config(motion="wave", duration=0.5)
     s = am.summarize(am.run(cfg)[0], cfg)
     assert s["compile_load_s"] >= 0.5 and s["wall_s"] < 0.4  # 0.5 s of avatar steps in ~5 ms
     assert "Numba compile / cache load" in am.summary_table(s)
 
-
-def test_precompile_command_and_make_demo_runs_it_first(capsys):
-    from pathlib import Path
-
-    assert main(["precompile"]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("precompile 1/4:") and "later runs load them from the cache" in lines[-1]
-    make = (Path(__file__).parents[1] / "Makefile").read_text().splitlines()
-    recipe = make[make.index(next(ln for ln in make if ln.startswith("demo:"))) + 1]
-    assert recipe.strip() == "$(BIN)/limbctl precompile"

@@ -318,8 +318,9 @@ def _build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser(
         "precompile", help="compile the Numba kernels ahead (a fresh install's first run; later runs load them)",
-        description="Compile and cache every Numba kernel the demo's commands use, with a progress line per "
-                    "step. Otherwise each compiles on its first call (seconds on a fresh install).")
+        description="Compile and cache every Numba kernel the commands use (bench warms up its own), with a "
+                    "progress line per step. Otherwise each compiles on its first call (up to minutes on a fresh "
+                    "install).")
     bp = sub.add_parser(
         "bench", help="speed vs MuJoCo and OpenSim on the same task, in one process",
         description="Time limbctl (one limb, a batch, the avatar) against MuJoCo's native muscles and "

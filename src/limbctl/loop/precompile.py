@@ -53,7 +53,9 @@ def precompile(log=print) -> float:
     ``experiment osu2004``'s trials too), the minimum-jerk reference, the avatar's compiled loop
     (``animate``, ``track``, ``serve``) and the law on MuJoCo's muscles on the smallest model
     (:func:`warm_mujoco_law`), so later runs only load the cache. ``tests/test_precompile.py``
-    checks that the commands then compile nothing new.
+    checks that the commands then compile nothing new. ``limbctl bench`` is left out: each of its
+    cases warms up before it times (its peers' loops, the allocation table's solvers), and its
+    start-up row times the compile itself, in an empty cache.
     """
     import time
 
