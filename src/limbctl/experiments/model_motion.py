@@ -130,8 +130,8 @@ class Built:
     load_s : float
         Wall time of loading and describing the model [s].
     compile_s : float
-        Wall time of compiling the law's kernels, or loading them from Numba's cache, before the
-        load (:func:`limbctl.loop.precompile.warm_mujoco_law`) [s].
+        Wall time of compiling the law's kernels, or loading them from Numba's cache
+        (:func:`limbctl.loop.precompile.warm_mujoco_law`), apart from ``load_s`` [s].
     """
 
     model: MuJoCoModel
@@ -149,13 +149,13 @@ def build(cfg: ModelMotionConfig) -> Built:
     from limbctl.loop.precompile import warm_mujoco_law
 
     t0 = time.perf_counter()
-    warm_mujoco_law()  # the law's kernels compile, or load from Numba's cache: not the model's load time
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
     mj = load_mjmodel(cfg.model)
     full = MuJoCoModel.from_mjmodel(mj, source=cfg.model)
     dt = cfg.dt if cfg.dt is not None else full.timestep
     mm = load_model_motion(cfg.motion, full, dt)
+    t1 = time.perf_counter()
+    warm_mujoco_law()  # once the input is checked: the law's kernels compile, or load from Numba's cache
+    t2 = time.perf_counter()
     model = full if mm.control == full.controlled_names else MuJoCoModel.from_mjmodel(mj, control=mm.control,
                                                                                         source=cfg.model)
     loop = MuscleLoop(model, LawParams(omega_n=cfg.omega_n, dt=dt, weights=cfg.weights))
@@ -172,7 +172,7 @@ def build(cfg: ModelMotionConfig) -> Built:
     mujoco.mj_forward(m, d)
     mujoco.mj_step1(m, d)
     d.act[model.act_adr] = loop.holding_activation(d)[0]
-    return Built(model, loop, mm, ref, d, n * dt, time.perf_counter() - t0, compile_s)
+    return Built(model, loop, mm, ref, d, n * dt, t1 - t0 + time.perf_counter() - t2, t2 - t1)
 
 
 @dataclass(frozen=True)
