@@ -603,6 +603,27 @@ def test_sample_gives_rates_and_accelerations_of_the_spline():
 GOOD = _clip_text(np.zeros((3, len(NAMES))), _cmu_names())
 
 
+def _offset(text: str, xyz: str) -> str:
+    """``text`` with its first JOINT's OFFSET set to ``xyz``."""
+    i = text.index("OFFSET", text.index("JOINT"))
+    return text[:i] + "OFFSET " + xyz + text[text.index("\n", i):]
+
+
+def _frames(text: str, edit) -> str:
+    """``text`` with each frame line's values ``v`` (strings) replaced by ``edit(k, v)`` (``k``: from 0)."""
+    head, motion = text.split("MOTION\n")
+    lines = motion.rstrip("\n").split("\n")
+    rows = [" ".join(edit(k, row.split())) for k, row in enumerate(lines[2:])]
+    return head + "MOTION\n" + "\n".join(lines[:2] + rows) + "\n"
+
+
+def test_a_utf8_byte_order_mark_is_skipped(tmp_path):
+    path = tmp_path / "bom.bvh"
+    path.write_bytes(b"\xef\xbb\xbf" + GOOD.encode())  # as Windows tools write UTF-8
+    clip, plain = read_bvh(path), parse_bvh(GOOD)
+    assert clip.names == plain.names and np.array_equal(clip.motion, plain.motion)  # the same text: exact
+
+
 def _one_line(exc: pytest.ExceptionInfo, *parts: str) -> None:
     msg = str(exc.value)
     assert "\n" not in msg
@@ -625,9 +646,32 @@ def _one_line(exc: pytest.ExceptionInfo, *parts: str) -> None:
          + "\n", ["bad.bvh", "frame 3", "Xposition is nan", "finite"]),
         (lambda s: s.rstrip("\n") + "x\n", ["bad.bvh", "is not a number"]),
         (lambda s: s.replace("Frame Time: 0.03333333", "Frame Time: 0"), ["bad.bvh", "Frame Time", "> 0"]),
+        # finite but absurd (issue 17): a frame time of weeks, a skeleton of no unit, angles and positions no
+        # body has, and Python's lax number syntax (1_0 is 10 to float() and numpy)
+        (lambda s: s.replace("Frame Time: 0.03333333", "Frame Time: 1e300"),
+         ["bad.bvh", "line 159", "Frame Time must be within [0.0001, 1] s", "got 1e300"]),
+        (lambda s: s.replace("Frame Time: 0.03333333", "Frame Time: 1e6"), ["bad.bvh", "[0.0001, 1] s", "got 1e6"]),
+        (lambda s: _offset(s, "0 1e308 0"), ["bad.bvh", "rest skeleton spans 1e+308 file units", "'LHipJoint'",
+                                             "spans 0.1 to 10000"]),
+        (lambda s: _offset(s, "1e30 0 0"), ["bad.bvh", "rest skeleton spans 1e+30 file units"]),
+        (lambda s: _frames(s, lambda k, v: ["1e308"] * len(v)),
+         ["bad.bvh", "line 160: frame 1, joint 'Hips'", "is 1e+308 deg", "within +-1e+06 deg"]),
+        (lambda s: _frames(s, lambda k, v: [str(1e6 * k)] + v[1:]),  # metres: 1e6 m per frame
+         ["bad.bvh", "frame 2, joint 'Hips' Xposition is 1e+06", "within +-1000 rest skeleton sizes"]),
+        (lambda s: _frames(s, lambda k, v: [str(100.0 * (k == 1))] + v[1:]),  # 100 m there and back
+         ["bad.bvh", "frame 2, joint 'Hips' Xposition moves 100", "at most 10 rest skeleton sizes", "per frame"]),
+        (lambda s: _frames(s, lambda k, v: v[:4] + ["1_0"] + v[5:] if k == 1 else v), ["line 161: frame 2: '1_0'",
+                                                                                      "not a number"]),
+        (lambda s: _frames(s, lambda k, v: v[:4] + ["\uff11\uff10"] + v[5:] if k == 2 else v),  # fullwidth 10
+         ["frame 3", "not a number"]),
+        (lambda s: _offset(s, "0 1_0 0"), ["bad.bvh", "OFFSET y must be a number, got '1_0'"]),
+        (lambda s: s.replace("Frame Time: 0.03333333", "Frame Time: 0.0_3"), ["Frame Time", "'0.0_3'"]),
+        (lambda s: s.replace("Frames: 3", "Frames: 0_3"), ["Frames must be a whole number", "'0_3'"]),
     ],
     ids=["no-hierarchy", "no-motion", "frames-more", "frames-fewer", "short-line", "channel-name",
-         "channel-count", "nan", "not-a-number", "frame-time"],
+         "channel-count", "nan", "not-a-number", "frame-time", "frame-time-1e300", "frame-time-1e6",
+         "offset-1e308", "offset-1e30", "channels-1e308", "root-1e6-m", "root-jump", "underscore",
+         "fullwidth-digits", "offset-underscore", "frame-time-underscore", "frames-underscore"],
 )  # fmt: skip
 def test_bad_bvh_is_one_line(edit, parts):
     with pytest.raises(LimbctlError) as exc:

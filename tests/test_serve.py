@@ -358,7 +358,9 @@ def write_clip(path):
 def clip(tmp_path_factory):
     from limbctl.serve.live import load_clip
 
-    return load_clip(str(write_clip(tmp_path_factory.mktemp("clip") / "sines.bvh")))
+    # unfiltered: the ghost is then the clip's own angles to the file's rounding (at the default 6 Hz low-pass,
+    # tests/test_lowpass.py's, the first frames differ by up to 0.05 deg: the filter's start transient)
+    return load_clip(str(write_clip(tmp_path_factory.mktemp("clip") / "sines.bvh")), lowpass_hz=0.0)
 
 
 def test_clip_is_the_retargeted_reference_the_ghost_shows_and_the_avatar_follows(clip):
@@ -429,10 +431,18 @@ def test_clip_loops_is_pushable_and_switches_with_motions_from_the_current_pose(
 def test_serve_bvh_bad_clip_and_clip_flags_without_a_clip_are_one_line_exit_2(tmp_path, capsys):
     bad = tmp_path / "bad.bvh"
     bad.write_text(write_clip(tmp_path / "ok.bvh").read_text().split("MOTION")[0])
+    text = (tmp_path / "ok.bvh").read_text()
+    huge_frame_time = tmp_path / "weeks.bvh"  # a BVH Frame Time of 1e6 s (a traceback: 805 GiB asked for)
+    huge_frame_time.write_text(text.replace("Frame Time: 0.03333333", "Frame Time: 1e6"))
+    huge_offset = tmp_path / "far.bvh"  # OFFSET 0 1e308 0 (a traceback: no determinant in the rest alignment)
+    i = text.index("OFFSET", text.index("JOINT"))
+    huge_offset.write_text(text[:i] + "OFFSET 0 1e308 0" + text[text.index("\n", i):])
     for argv, parts in ((["--bvh", str(bad)], [str(bad), "MOTION"]),
                         (["--bvh", str(tmp_path / "none.bvh")], ["--bvh", "no such file"]),
                         (["--bvh", str(tmp_path / "ok.bvh"), "--duration", "10"], ["--duration"]),
                         (["--bvh", str(tmp_path / "ok.bvh"), "--skeleton", "rigify"], ["map 'rigify'"]),
+                        (["--bvh", str(huge_frame_time)], [str(huge_frame_time), "Frame Time must be within"]),
+                        (["--bvh", str(huge_offset)], [str(huge_offset), "rest skeleton spans 1e+308"]),
                         (["--skeleton", "cmu"], ["--skeleton", "--bvh"])):
         assert main(["serve", *argv, "--port", "0"]) == 2
         err = capsys.readouterr().err

@@ -45,18 +45,27 @@ def test_animate_bvh_tracked_gives_its_angles_back_and_motion_bvh_retargets_to_t
     anim = tmp_path / "anim"
     assert main(["animate", "--motion", "wave", "--duration", "1.5", "--out", str(anim), "--no-video",
                  "--quiet"]) == 0
-    out, s = _track(tmp_path, anim / "motion.bvh")
+    a = np.load(anim / "joints.npz")
+    tf = np.arange(0.0, 1.5 + 1e-9, 1 / 30)  # the BVH's frames
+
+    def rms_error(b) -> np.ndarray:
+        """The animate run's angles at the BVH's frames vs the tracked ones at the same instants [deg]."""
+        assert list(a["joint_names"]) == list(b["joint_names"]) and b["t"][-1] >= tf[-1]  # every frame tracked
+        err = np.degrees(_at(b, tf) - a["q"][np.rint(tf / DT).astype(int)])
+        return np.sqrt(np.mean(err**2, axis=0))
+
+    # with the default 6 Hz low-pass, within the issue's bound: the filter rounds off the wave's minimum-jerk
+    # starts and stops a little (measured 0.062 deg, elbow_flex_r)
+    _, s0 = _track(tmp_path, anim / "motion.bvh", name="filtered")
+    assert s0["lowpass"]["cutoff_hz"] == 6.0
+    assert rms_error(np.load(tmp_path / "filtered" / "joints.npz")).max() < 0.5  # the issue's bound, per joint
+    # unfiltered: measured 0.020 deg (elbow_flex_r): the spline through 30 fps frames of a minimum-jerk move
+    # plus the controller's tracking error (0.02 deg); a wrong joint order, sign or time shift gives degrees
+    out, s = _track(tmp_path, anim / "motion.bvh", "--lowpass", "0")
     assert s["clip"]["skeleton_map"] == "limbctl" and s["clip"]["dropped"] == [] and s["clip"]["folded"] == {}
-    a, b = np.load(anim / "joints.npz"), np.load(out / "joints.npz")
-    assert list(a["joint_names"]) == list(b["joint_names"])
-    # the animate run's angles at the BVH's frames vs the tracked ones at the same instants
-    tf = np.arange(0.0, 1.5 + 1e-9, 1 / 30)
-    tf = tf[tf <= b["t"][-1]]
-    err = np.degrees(_at(b, tf) - a["q"][np.rint(tf / DT).astype(int)])
-    rms = np.sqrt(np.mean(err**2, axis=0))
-    assert rms.max() < 0.5  # the issue's bound, per joint
-    # measured 0.020 deg (elbow_flex_r): the spline through 30 fps frames of a minimum-jerk move plus the
-    # controller's tracking error (0.02 deg); a wrong joint order, sign or time shift gives degrees
+    assert s["lowpass"] == {"cutoff_hz": 0.0, "design": "off"}
+    b = np.load(out / "joints.npz")
+    rms = rms_error(b)
     assert rms.max() < 0.05, dict(zip(b["joint_names"], rms))
     assert s["within_strength"] and s["saturated_fraction"] == 0.0
 
@@ -264,7 +273,78 @@ def test_track_html_replays_the_avatar_with_the_clip_as_ghost_and_the_root_movin
     assert not (out / "motion.html").exists()
 
 
+# ----------------------------------------------------------------------------- the clip's end
+def test_motion_bvh_has_every_frame_of_a_clip_not_a_whole_number_of_periods(tmp_path):
+    # 62 frames at 120 fps: 61 / 120 = 0.508333 s, not a whole number of 1 ms periods. The tracked time
+    # covers the clip (509 periods, the last one past its end holding the end's state), so motion.bvh and
+    # avatar.bvh have the clip's 62 frames; tracking only the whole periods within it (508) lost the last
+    # frame (61 written, 0.33 ms = 0.04 frames short of it)
+    n, ft = 62, 1 / 120
+    t = np.arange(n) * ft
+    q = np.zeros((n, len(NAMES)))
+    q[:, J["elbow_flex_r"]] = np.radians(40.0 + 20.0 * np.sin(2 * math.pi * t))
+    bvh = tmp_path / "odd.bvh"
+    bvh.write_text(_clip_text(q, _cmu_names(), frame_time=ft))
+    out, s = _track(tmp_path, bvh)
+    clip, back = read_bvh(bvh), read_bvh(out / "motion.bvh")
+    assert back.n_frames == clip.n_frames == n and read_bvh(out / "avatar.bvh").n_frames == n
+    assert s["simulated_s"] == pytest.approx(0.509, abs=1e-9)  # 509 periods [s]; the clip lasts 0.508333
+    # the last frame written is the tracked end: retargeted back, the tracked angles at the clip's last
+    # instant (to the file's 1e-6 deg rounding amplified near the Cardan lock, as in the round trip: 1e-2 deg)
+    npz = np.load(out / "joints.npz")
+    cols = [retarget(back).joint_names.index(n) for n in npz["joint_names"]]
+    last = retarget(back).angles[-1, cols]
+    assert np.degrees(np.abs(last - _at(npz, np.array([clip.duration]))[0])).max() < 1e-2
+
+
+# ----------------------------------------------------------------------------- memory
+def _peak_mib(fn) -> float:
+    """Peak of Python's and numpy's traced allocations while ``fn()`` runs [MiB]."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1] / 2**20
+    finally:
+        tracemalloc.stop()
+
+
+def test_a_run_beyond_memory_is_refused_before_anything_big_is_allocated(tmp_path, capsys):
+    # a 200,000-frame clip in a 1.2 MB file (the root's three rotations alone): 6,667 s at 30 fps, 6.7 million
+    # periods of 5,267 B (record and reference) = 33 GiB; and --dt 1e-6 on a 2 s clip, 2 million periods (10 GiB).
+    # Both were sampled whole (10 and 5 GB resident) before the record's cap refused them. Refused before:
+    # what is allocated is the parsed clip (measured 110 MiB traced for the long one, in a fresh process: the
+    # frame lines' Python strings); 256 MiB is 2.5 % of what sampling the long one took
+    head = ("HIERARCHY\nROOT Hips\n{\n OFFSET 0 0.9 0\n CHANNELS 3 Zrotation Xrotation Yrotation\n"
+            " JOINT LeftUpLeg\n {\n  OFFSET 0.1 0 0\n  CHANNELS 0\n  End Site\n  {\n   OFFSET 0 -0.9 0\n  }\n }\n"
+            " JOINT RightUpLeg\n {\n  OFFSET -0.1 0 0\n  CHANNELS 0\n  End Site\n  {\n   OFFSET 0 -0.9 0\n  }\n }\n"
+            " JOINT Head\n {\n  OFFSET 0 0.8 0\n  CHANNELS 0\n }\n}\n")
+    long = tmp_path / "long.bvh"
+    long.write_text(head + "MOTION\nFrames: 200000\nFrame Time: 0.0333333\n" + "0 0 0\n" * 200000)
+    assert long.stat().st_size < 2e6
+    short = tmp_path / "short.bvh"
+    short.write_text(_clip_text(np.zeros((61, len(NAMES))), _cmu_names()))  # 2 s at 30 fps
+    for argv in (["track", "--bvh", str(long), "--out", str(tmp_path / "out")],
+                 ["track", "--bvh", str(short), "--dt", "1e-6", "--out", str(tmp_path / "out")],
+                 ["track", "--bvh", str(short), "--dt", "1e-9", "--out", str(tmp_path / "out")],
+                 ["serve", "--bvh", str(long), "--port", "0"]):
+        rc = []
+        assert _peak_mib(lambda: rc.append(main([*argv, "--no-video", "--quiet"] if argv[0] == "track"
+                                                else argv))) < 256, argv
+        err = capsys.readouterr().err
+        assert rc == [2] and err.count("\n") == 1, err
+        assert all(p in err for p in ("--dt", "--duration", "control periods", "limit is 4 GiB")), err
+        assert not (tmp_path / "out").exists()
+
+
 # ----------------------------------------------------------------------------- bad input
+def _offset(text: str, xyz: str) -> str:
+    """``text`` with its first JOINT's OFFSET set to ``xyz``."""
+    i = text.index("OFFSET", text.index("JOINT"))
+    return text[:i] + "OFFSET " + xyz + text[text.index("\n", i):]
+
+
 @pytest.mark.parametrize(
     "edit, part",
     [
@@ -276,8 +356,12 @@ def test_track_html_replays_the_avatar_with_the_clip_as_ghost_and_the_root_movin
         (lambda s: s[: s.rindex("\n", 0, -1)] + "\n" + " ".join(["nan"] + s.rstrip().rsplit("\n", 1)[1].split()[1:])
          + "\n", "finite"),
         (lambda s: s.replace("Hips", "Becken").replace("Spine", "Wirbel").replace("Left", "Links"), "match no skeleton map"),
+        (lambda s: s.replace("Frame Time: 0.03333333", "Frame Time: 1e300"), "Frame Time must be within [0.0001, 1] s"),
+        (lambda s: s.replace("Frame Time: 0.03333333", "Frame Time: 1e6"), "Frame Time must be within [0.0001, 1] s"),
+        (lambda s: _offset(s, "0 1e308 0"), "rest skeleton spans 1e+308 file units"),
     ],
-    ids=["no-hierarchy", "no-motion", "frame-count", "channel-name", "nan", "no-map"],
+    ids=["no-hierarchy", "no-motion", "frame-count", "channel-name", "nan", "no-map", "frame-time-1e300",
+         "frame-time-1e6", "offset-1e308"],
 )  # fmt: skip
 def test_bad_clip_is_one_line_exit_2_nothing_written(tmp_path, capsys, edit, part):
     bvh = tmp_path / "bad.bvh"

@@ -40,10 +40,11 @@ import numpy as np
 
 from limbctl.plants.activation import ActivationParams
 from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains
-from limbctl.errors import LimbctlError, check_positive
+from limbctl.errors import LimbctlError, check_nonnegative, check_positive
 from limbctl.io import OutputSet, json_text
 from limbctl.models import avatar
 from limbctl.plants.muscle import CurveSet
+from limbctl.reference.lowpass import LOWPASS_HZ
 from limbctl.reference.retarget import JUMP_DEG, ReferenceSamples, Retargeted, RootMode
 from limbctl.simulation import SimResult
 from limbctl.plants.skeleton import SkeletonPlant
@@ -78,7 +79,11 @@ class TrackConfig:
     start : float
         Clip time the tracking starts at [s] (from the first frame).
     duration : float or None
-        Tracked time [s], rounded to whole control periods; default to the clip's end.
+        Tracked time [s], rounded to whole control periods; default to the clip's end (the last period
+        reaching past it when the clip is not a whole number of periods, so that its last frame is tracked).
+    lowpass_hz : float
+        Cutoff [Hz] of the zero-phase low-pass of the retargeted angles (:mod:`limbctl.reference.lowpass`);
+        0: off. Default 6 Hz, the gait convention.
     root : RootMode
         ``FIXED`` (default) or ``FOLLOW`` (the pelvis moved along the clip's root).
     dt : float
@@ -99,6 +104,7 @@ class TrackConfig:
     skeleton: str | None = None
     start: float = 0.0
     duration: float | None = None
+    lowpass_hz: float = LOWPASS_HZ
     root: RootMode = RootMode.FIXED
     dt: float = 1e-3
     wn: float = 20.0
@@ -115,6 +121,7 @@ class TrackConfig:
         check_positive("wn", self.wn, "rad/s")
         if self.duration is not None:
             check_positive("duration", self.duration, "s")
+        check_nonnegative("lowpass_hz", self.lowpass_hz, "Hz")
         if not (math.isfinite(self.start) and self.start >= 0):
             raise LimbctlError(f"--start must be a number >= 0 s, got {self.start!r}")
         if not isinstance(self.root, RootMode):
@@ -128,49 +135,83 @@ def config(**overrides) -> TrackConfig:
 
 
 # ----------------------------------------------------------------------------- reference
-def prepare(cfg: TrackConfig):
+def bytes_per_period(n_dof: int, n_muscles: int, recorded: bool = True) -> int:
+    """Memory one control period of the clip holds at the peak of a track run [B]: the reference three times
+    over (the samples, their columns in the plant's order, :func:`track`'s ``(N+1, 3, n)`` table: 9 floats per
+    joint) and the time; ``recorded``, also the record (:func:`limbctl.simulation.record_bytes_per_step`),
+    the loop's residual row and status byte and :func:`summarize`'s error rows (2 floats per joint).
+    ``recorded=False``: the clip played by ``limbctl serve`` (its playback table in place of the loop's)."""
+    from limbctl.simulation import record_bytes_per_step
+
+    ref = 8 * (9 * n_dof + 1)
+    return ref + (record_bytes_per_step(n_dof, n_muscles) + 8 * 3 * n_dof + 1 if recorded else 0)
+
+
+def check_memory(n_periods: int, cfg: TrackConfig, source: str, per_period: int) -> None:
+    """Refuse, before anything is sampled, ``n_periods`` control periods of ``per_period`` [B] each beyond
+    :data:`limbctl.simulation.MAX_RECORD_BYTES` (one line naming the flags and the limit)."""
+    from limbctl.simulation import MAX_RECORD_BYTES
+
+    if (n_periods + 1) * per_period > MAX_RECORD_BYTES:
+        cap = MAX_RECORD_BYTES // per_period - 1
+        raise LimbctlError(
+            f"--dt {cfg.dt:g} s over {n_periods * cfg.dt:.6g} s of {source} (--start {cfg.start:g} s, --duration "
+            f"{'to its end' if cfg.duration is None else f'{cfg.duration:g} s'}) is {n_periods:,} control periods "
+            f"of {per_period:,} B each, {(n_periods + 1) * per_period / 2**30:.3g} GiB; the "
+            f"limit is {MAX_RECORD_BYTES / 2**30:g} GiB, {cap:,} periods ({cap * cfg.dt:.6g} s at this --dt): "
+            "shorten --duration or raise --dt")
+
+
+def prepare(cfg: TrackConfig, per_period: int | None = None):
     """Read, retarget and sample the clip: ``(clip, retargeted, samples, retarget_s)``.
 
     ``retarget_s`` [s] is the wall time of reading, retargeting and sampling, reported apart from the
-    simulation's. Every bad input raises here, before anything is simulated or written.
+    simulation's. Every bad input raises here, before anything is simulated or written, and before
+    anything of the clip's length is allocated: the periods to sample, ``per_period`` [B] each (default
+    :func:`bytes_per_period` of the avatar's track run), are checked against the memory limit
+    (:func:`check_memory`).
     """
     from limbctl.reference.bvh_read import read_bvh
+    from limbctl.reference.lowpass import check_cutoff, lowpass
     from limbctl.reference.retarget import retarget
 
     t0 = time.perf_counter()
     clip = read_bvh(cfg.bvh)
-    model = avatar.build_model(avatar.AvatarParams(height=cfg.height, mass=cfg.mass))
-    ret = retarget(clip, cfg.skeleton, model, cfg.root)
-    if cfg.duration is not None:
-        span = clip.duration - cfg.start
-        if cfg.duration > span + 0.5 * cfg.dt:
-            raise LimbctlError(f"--duration must be within (0, {span:g}] s after --start {cfg.start:g} s "
-                               f"({clip.source} lasts {clip.duration:g} s), got {cfg.duration:g}")
+    check_cutoff(cfg.lowpass_hz, clip.frame_time, clip.source)
     span = clip.duration - cfg.start
+    if cfg.duration is not None and cfg.duration > span + 0.5 * cfg.dt:
+        raise LimbctlError(f"--duration must be within (0, {span:g}] s after --start {cfg.start:g} s "
+                           f"({clip.source} lasts {clip.duration:g} s), got {cfg.duration:g}")
     # BVH files round the frame time (0.03333333 s): a clip's end within 1e-3 periods of a whole period counts as it
-    n_whole = math.floor(span / cfg.dt + 1e-3)
-    duration = n_whole * cfg.dt if cfg.duration is None else min(cfg.duration, n_whole * cfg.dt)
-    if not duration >= cfg.dt * (1 - 1e-9):
+    if math.floor(span / cfg.dt + 1e-3) < 1:
         raise LimbctlError(f"--start {cfg.start:g} s leaves less than one control period of {clip.source} "
                            f"(it lasts {clip.duration:g} s)")
-    samples = _sample(ret, cfg.dt, cfg.start, duration)
+    n_cover = math.ceil(span / cfg.dt - 1e-3)  # to the clip's end: its last frame inside the tracked time
+    n = n_cover if cfg.duration is None else min(int(round(cfg.duration / cfg.dt)), n_cover)
+    model = avatar.build_model(avatar.AvatarParams(height=cfg.height, mass=cfg.mass))
+    check_memory(n, cfg, clip.source, per_period or bytes_per_period(model.nq, 2 * model.nq))  # a pair per hinge
+    ret = lowpass(retarget(clip, cfg.skeleton, model, cfg.root), cfg.lowpass_hz)
+    samples = _sample(ret, cfg.dt, cfg.start, n * cfg.dt)
     return clip, ret, samples, time.perf_counter() - t0
 
 
 def _sample(ret: Retargeted, dt: float, start: float, duration: float) -> ReferenceSamples:
-    """:meth:`Retargeted.sample` over ``round(duration / dt)`` periods; a last instant past the clip's end by
-    round-off (under 1e-3 periods) holds the end's state."""
+    """:meth:`Retargeted.sample` over ``round(duration / dt)`` periods; the instants past the clip's end (in
+    the last period, when the clip is not a whole number of them) hold the end's state."""
     n = int(round(duration / dt))
-    s = ret.sample(dt, start, min(duration, ret.times[-1] - start))
+    end = ret.times[-1]
+    s = ret.sample(dt, start, min(duration, end - start))
     if s.t.size >= n + 1:
         return s
     from limbctl.reference.retarget import _frozen
 
-    k = np.full(n + 1 - s.t.size, s.t.size - 1)
-    cat = lambda a: None if a is None else _frozen(np.concatenate([a, a[k]]))  # noqa: E731
-    return ReferenceSamples(t=_frozen(start + np.arange(n + 1) * dt), q=cat(s.q), qd=cat(s.qd), qdd=cat(s.qdd),
-                            root_position_m=cat(s.root_position_m), root_velocity_m_s=cat(s.root_velocity_m_s),
-                            root_orientation=cat(s.root_orientation))
+    e = ret.sample(dt, end)  # the state at the clip's end
+    k = np.zeros(n + 1 - s.t.size, dtype=int)
+    cat = lambda a, b: None if a is None else _frozen(np.concatenate([a, b[k]]))  # noqa: E731
+    return ReferenceSamples(t=_frozen(start + np.arange(n + 1) * dt), q=cat(s.q, e.q), qd=cat(s.qd, e.qd),
+                            qdd=cat(s.qdd, e.qdd), root_position_m=cat(s.root_position_m, e.root_position_m),
+                            root_velocity_m_s=cat(s.root_velocity_m_s, e.root_velocity_m_s),
+                            root_orientation=cat(s.root_orientation, e.root_orientation))
 
 
 def start_activation(plant: SkeletonPlant, qdd0: np.ndarray) -> np.ndarray:
@@ -356,6 +397,7 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
     saturation on the reference.
     """
     from limbctl.experiments.avatar_motion import outcome
+    from limbctl.reference.lowpass import describe as describe_lowpass
 
     err = np.degrees(result.q - result.q_ref)
     perts = _perturbation_summary(result, cfg.perturbations) if cfg.perturbations else []
@@ -387,6 +429,7 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
     s = {
         "clip": ret.summary(),
         "start_s": cfg.start,
+        "lowpass": describe_lowpass(cfg.lowpass_hz, ret.frame_time),
         "root": cfg.root.value,
         "n_dof": len(names),
         "n_muscles": len(result.muscle_names),
@@ -573,6 +616,7 @@ def summary_table(summary: dict) -> str:
                  f"unit {c['unit']})"),
         ("largest retarget residual", f"{max(res.values()):.2f} deg RMS ({max(res, key=res.get)})"),
         ("folded / dropped BVH joints", f"{len(c['folded'])} / {len(c['dropped'])}"),
+        ("low-pass", f"{summary['lowpass']['cutoff_hz']:g} Hz ({summary['lowpass']['design']})"),
         ("worst RMS tracking error", f"{max(rms.values()):.3f} deg ({max(rms, key=rms.get)})"),
         ("worst max tracking error", f"{mx[worst]:.3f} deg ({worst})"),
         ("saturated fraction", f"{summary['saturated_fraction']:.3f}"),

@@ -16,8 +16,9 @@ HTML = "motion.html"
 
 
 def add_clip_window(parser, used: str, prefix: str = "") -> None:
-    """The clip's ``--skeleton``, ``--start`` [s] and ``--duration`` [s] flags, as ``limbctl track`` and
-    ``limbctl serve --bvh`` take them (``used``: what is done with the window; ``prefix``: put before each help)."""
+    """The clip's ``--skeleton``, ``--start`` [s], ``--duration`` [s] and ``--lowpass`` [Hz] flags, as
+    ``limbctl track`` and ``limbctl serve --bvh`` take them (``used``: what is done with the window;
+    ``prefix``: put before each help). ``--lowpass`` is None unless given (:func:`lowpass_hz`)."""
     from limbctl.cli import _nonnegative, _positive
 
     parser.add_argument("--skeleton", default=None, metavar="NAME|MAP.toml",
@@ -28,6 +29,17 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
     parser.add_argument("--duration", type=_positive, default=None, metavar="S",
                         help=f"{prefix}{used} time [s] from --start, rounded to whole control periods (default: to "
                              "the clip's end)")
+    parser.add_argument("--lowpass", type=_nonnegative, default=None, metavar="HZ",
+                        help=f"{prefix}cutoff [Hz] of the zero-phase low-pass of the retargeted angles (a 2nd-order "
+                             "Butterworth run forward and backward: -3 dB at HZ, 4th order in attenuation), below "
+                             "the clip's Nyquist frequency; 0: off (default 6, the gait convention)")
+
+
+def lowpass_hz(args) -> float:
+    """``--lowpass`` [Hz], its default (:data:`limbctl.reference.lowpass.LOWPASS_HZ`) if not given."""
+    from limbctl.reference.lowpass import LOWPASS_HZ
+
+    return LOWPASS_HZ if args.lowpass is None else args.lowpass
 
 
 def add_parser(sub) -> None:
@@ -92,7 +104,8 @@ def main(args) -> int:
                 f"{n * args.dt:.12g} s ({n} periods)")
         duration = n * args.dt
     cfg = config(bvh=args.bvh, skeleton=args.skeleton, start=args.start, duration=duration,
-                 root=RootMode(args.root), dt=args.dt, wn=args.wn, height=args.height, mass=args.mass)
+                 lowpass_hz=lowpass_hz(args), root=RootMode(args.root), dt=args.dt, wn=args.wn, height=args.height,
+                 mass=args.mass)
     prepared = prepare(cfg)
     if args.perturb:
         from limbctl.perturbations import check_targets, parse

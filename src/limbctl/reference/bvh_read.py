@@ -50,6 +50,34 @@ CHANNEL_NAMES: tuple[str, ...] = ("Xposition", "Yposition", "Zposition", "Xrotat
 
 _TOKEN = re.compile(r"[{}]|[^\s{}]+")
 
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)", re.IGNORECASE | re.ASCII)
+"""A number as the format writes it: Python's ``float()`` also takes ``1_0`` (10) and non-ASCII digits, which
+no exporter writes; NaN and inf are matched here to be refused as not finite."""
+
+FRAME_TIME_RANGE_S = (1e-4, 1.0)
+"""Accepted ``Frame Time`` [s]: 10,000 to 1 frames per second (optical systems record at 30-2,000 fps,
+high-speed ones up to 10,000; keyframed exports at 24-60). A longer frame time is no motion capture
+(``1e6`` s would be a clip of weeks between two poses)."""
+
+SIZE_RANGE = (0.1, 1e4)
+"""Accepted size of the rest skeleton [file units]: its largest extent along a file axis (OFFSETs and End
+Sites). A body of 0.5-2.5 m spans 0.5-2.5 in metres, 20-100 in inches, 50-250 in centimetres, 500-2,500 in
+millimetres; 0.1 and 10,000 leave a factor 4 beyond these (a 1e30 OFFSET is no skeleton in any unit)."""
+
+ROTATION_LIMIT_DEG = 1e6
+"""Largest accepted rotation channel value [deg] (2,778 turns): a spinning root unwrapped over a long take
+stays far below it; beyond ~1e13 deg a double cannot resolve 1e-3 deg, and 1e308 is no angle."""
+
+POSITION_LIMIT_SIZES = 1e3
+"""Largest accepted position channel value [rest skeleton sizes, :data:`SIZE_RANGE`]: 1.75 km for a
+1.75 m body, beyond any capture volume (optical ones are 5-50 m across)."""
+
+STEP_LIMIT_SIZES = 10.0
+"""Largest accepted change of a position channel between two frames [rest skeleton sizes]: a sprint
+(12 m/s, 7 heights of a 1.75 m body per second) moves less than one size per frame at 1 fps and
+above; 10 also passes a spliced take's jump back to its start. A root moving 1e6 m per frame is a
+corrupt file."""
+
 
 @dataclass(frozen=True)
 class BvhClip:
@@ -175,12 +203,19 @@ class _Tokens:
         line = self.line()
         tok = self.next(what)
         try:
-            value = float(tok)
+            value = _float(tok)
         except ValueError:
             raise LimbctlError(f"{self.src}: line {line}: {what} must be a number, got {tok!r}") from None
         if not np.isfinite(value):
             raise LimbctlError(f"{self.src}: line {line}: {what} must be finite, got {tok!r}")
         return value
+
+
+def _float(tok: str) -> float:
+    """``float(tok)`` for a token :data:`_NUMBER` matches, else ``ValueError``."""
+    if not _NUMBER.fullmatch(tok):
+        raise ValueError(tok)
+    return float(tok)
 
 
 def _canonical_channel(tok: str, joint: str, line: int, src: str) -> str:
@@ -280,6 +315,50 @@ def _header_value(line: str, key: str, src: str, lineno: int) -> str:
     return m.group(1)
 
 
+def _check_plausible(clip: BvhClip, lineno: list[int]) -> None:
+    """Refuse a finite but absurd clip (see :data:`SIZE_RANGE` and the limits after it); ``lineno``: each
+    frame's file line."""
+    src, names, offsets, motion = clip.source, clip.names, clip.offsets, clip.motion
+    with np.errstate(over="ignore", invalid="ignore"):  # an OFFSET near 1e308 sums to inf: refused below
+        pos = clip.rest_positions()
+        pts = np.vstack([pos] + [pos[j] + np.asarray(e) for j, e in enumerate(clip.end_sites) if e is not None])
+        size = float(np.max(np.ptp(pts, axis=0)))
+    lo, hi = SIZE_RANGE
+    if size > 0 and not lo <= size <= hi:  # no size at all is the retarget's to refuse (no up direction)
+        far = int(np.argmax(np.max(np.abs(offsets), axis=1)))
+        raise LimbctlError(
+            f"{src}: the rest skeleton spans {size:.4g} file units (joint {names[far]!r} OFFSET "
+            f"{' '.join(f'{x:g}' for x in offsets[far])}); a body in metres, centimetres, millimetres or inches "
+            f"spans {lo:g} to {hi:g} of them")
+    kinds = [c for ch in clip.channels for c in ch]
+    rot = np.array([c.endswith("rotation") for c in kinds], dtype=bool)
+
+    def refuse(k: int, c: int, what: str) -> None:
+        j = int(np.searchsorted(clip.channel_start, c, side="right") - 1)
+        raise LimbctlError(f"{src}: line {lineno[k]}: frame {k + 1}, joint {names[j]!r} {kinds[c]} {what}")
+
+    if rot.any():
+        big = np.abs(motion[:, rot]) > ROTATION_LIMIT_DEG
+        if big.any():
+            k, c = np.argwhere(big)[0]
+            c = int(np.flatnonzero(rot)[c])
+            refuse(int(k), c, f"is {motion[k, c]:g} deg; rotations must be within +-{ROTATION_LIMIT_DEG:g} deg")
+    if (~rot).any() and size > 0:
+        cols = np.flatnonzero(~rot)
+        p = motion[:, cols]
+        big = np.abs(p) > POSITION_LIMIT_SIZES * size
+        if big.any():
+            k, c = np.argwhere(big)[0]
+            refuse(int(k), int(cols[c]), f"is {p[k, c]:g} file units; positions must be within "
+                                         f"+-{POSITION_LIMIT_SIZES:g} rest skeleton sizes ({size:.4g} units)")
+        step = np.abs(np.diff(p, axis=0)) > STEP_LIMIT_SIZES * size
+        if step.any():
+            k, c = np.argwhere(step)[0]
+            refuse(int(k) + 1, int(cols[c]), f"moves {p[k + 1, c] - p[k, c]:g} file units from the frame before; "
+                                             f"a position may move at most {STEP_LIMIT_SIZES:g} rest skeleton sizes "
+                                             f"({size:.4g} units) per frame")
+
+
 def parse_bvh(text: str, source: str = "<text>") -> BvhClip:
     """Parse the text of a BVH file.
 
@@ -300,10 +379,14 @@ def parse_bvh(text: str, source: str = "<text>") -> BvhClip:
         One line naming ``source`` and what is wrong: no ``HIERARCHY`` or
         ``MOTION``, a malformed joint, an unknown or repeated channel name, a
         ``Frames:`` count that disagrees with the frame lines, a frame line with
-        the wrong number of values, a value that is not a number, NaN or inf.
+        the wrong number of values, a value that is not a number, NaN or inf; a
+        ``Frame Time`` outside :data:`FRAME_TIME_RANGE_S`, a rest skeleton outside
+        :data:`SIZE_RANGE`, a channel beyond :data:`ROTATION_LIMIT_DEG` or
+        :data:`POSITION_LIMIT_SIZES`, a position jumping over :data:`STEP_LIMIT_SIZES`
+        in one frame. A leading UTF-8 byte-order mark is skipped.
     """
     src = source
-    lines = text.splitlines()
+    lines = text.removeprefix("\ufeff").splitlines()
     first = next((k for k, l in enumerate(lines) if l.strip()), None)
     if first is None or lines[first].strip().upper() != "HIERARCHY":
         raise LimbctlError(f"{src}: no HIERARCHY section (a BVH file starts with the line HIERARCHY)")
@@ -321,19 +404,20 @@ def parse_bvh(text: str, source: str = "<text>") -> BvhClip:
     if len(body) < 2:
         raise LimbctlError(f"{src}: the MOTION section needs 'Frames: N' and 'Frame Time: S' lines")
     n_txt = _header_value(body[0][1], "Frames", src, body[0][0] + 1)
-    try:
-        n_frames = int(n_txt)
-    except ValueError:
-        raise LimbctlError(f"{src}: line {body[0][0] + 1}: Frames must be a whole number >= 1, got {n_txt!r}") from None
-    if n_frames < 1:
-        raise LimbctlError(f"{src}: line {body[0][0] + 1}: Frames must be a whole number >= 1, got {n_frames}")
+    if not (n_txt.isascii() and n_txt.isdigit() and int(n_txt) >= 1):  # int() also takes 1_0 and non-ASCII digits
+        raise LimbctlError(f"{src}: line {body[0][0] + 1}: Frames must be a whole number >= 1, got {n_txt!r}")
+    n_frames = int(n_txt)
     ft_txt = _header_value(body[1][1], "Frame Time", src, body[1][0] + 1)
     try:
-        frame_time = float(ft_txt)
+        frame_time = _float(ft_txt)
     except ValueError:
         frame_time = float("nan")
     if not (np.isfinite(frame_time) and frame_time > 0):
         raise LimbctlError(f"{src}: line {body[1][0] + 1}: Frame Time must be a number > 0 s, got {ft_txt!r}")
+    lo, hi = FRAME_TIME_RANGE_S
+    if not lo <= frame_time <= hi:
+        raise LimbctlError(f"{src}: line {body[1][0] + 1}: Frame Time must be within [{lo:g}, {hi:g}] s "
+                           f"({1 / hi:g} to {1 / lo:g} frames per second), got {ft_txt}")
 
     rows = body[2:]
     if len(rows) != n_frames:
@@ -347,16 +431,18 @@ def parse_bvh(text: str, source: str = "<text>") -> BvhClip:
             f"{src}: line {rows[k][0] + 1}: frame {k + 1} has {lens[k]} values; the HIERARCHY declares {n_ch} channels"
         )
     flat = [tok for s in split for tok in s]
+    # numpy, as float(), also reads 1_0 as 10 and non-ASCII digits: lines with either are read token by token
     try:
-        motion = np.array(flat, dtype=np.float64).reshape(n_frames, n_ch)
+        motion = None if any("_" in r or not r.isascii() for _, r in rows) else np.array(flat, dtype=np.float64)
     except ValueError:
+        motion = None
+    if motion is None:
         for k, s in enumerate(split):
             for tok in s:
-                try:
-                    float(tok)
-                except ValueError:
-                    raise LimbctlError(f"{src}: line {rows[k][0] + 1}: frame {k + 1}: {tok!r} is not a number") from None
-        raise  # pragma: no cover - numpy refused a value float() accepts
+                if not _NUMBER.fullmatch(tok):
+                    raise LimbctlError(f"{src}: line {rows[k][0] + 1}: frame {k + 1}: {tok!r} is not a number")
+        raise AssertionError("numpy refused a value _NUMBER matches")  # pragma: no cover
+    motion = motion.reshape(n_frames, n_ch)
     finite = np.isfinite(motion)
     if not finite.all():
         k, c = (int(x) for x in np.argwhere(~finite)[0])
@@ -367,7 +453,7 @@ def parse_bvh(text: str, source: str = "<text>") -> BvhClip:
         )
     motion.flags.writeable = False
     offsets.flags.writeable = False
-    return BvhClip(
+    clip = BvhClip(
         source=src,
         names=tuple(names),
         parents=tuple(parents),
@@ -378,6 +464,8 @@ def parse_bvh(text: str, source: str = "<text>") -> BvhClip:
         frame_time=frame_time,
         motion=motion,
     )
+    _check_plausible(clip, [r[0] + 1 for r in rows])
+    return clip
 
 
 def read_bvh(path: str | os.PathLike) -> BvhClip:

@@ -51,7 +51,7 @@ def run(args) -> int:
     """Serve until Ctrl-C (then one line, exit 0). Bad input raises :class:`LimbctlError` (exit 2)."""
     if args.bvh is None:
         for flag, given in (("--skeleton", args.skeleton is not None), ("--start", args.start != 0.0),
-                            ("--duration", args.duration is not None)):
+                            ("--duration", args.duration is not None), ("--lowpass", args.lowpass is not None)):
             if given:
                 raise LimbctlError(f"{flag} applies to a clip; give it with --bvh FILE")
     elif args.model is not None:
@@ -69,7 +69,10 @@ def run(args) -> int:
 
         clip = None
         if args.bvh is not None:  # every bad clip raises here, in one line, before anything is served
-            clip = load_clip(args.bvh, skeleton=args.skeleton, start=args.start, duration=args.duration)
+            from limbctl.experiments.track_cli import lowpass_hz
+
+            clip = load_clip(args.bvh, skeleton=args.skeleton, start=args.start, duration=args.duration,
+                             lowpass_hz=lowpass_hz(args))
         live = LiveAvatar(args.motion, clip=clip)
     if args.host not in LOCALHOST:
         print(f"warning: listening on {args.host}: anyone who can reach this address on your network can "

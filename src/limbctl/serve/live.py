@@ -33,6 +33,7 @@ from limbctl.errors import LimbctlError
 from limbctl.experiments import avatar_motion as am
 from limbctl.loop.skeleton import segment_rows
 from limbctl.reference.fsm import END
+from limbctl.reference.lowpass import LOWPASS_HZ
 from limbctl.reference.motion import Motion, MotionReference, load_motion, shipped_motions
 from limbctl.reference.playback import ClipPlayback
 
@@ -149,20 +150,23 @@ class Clip:
 
 
 def load_clip(path: str, dt: float = 1e-3, skeleton: str | None = None, start: float = 0.0,
-              duration: float | None = None, height: float = 1.75, mass: float = 73.0) -> Clip:
+              duration: float | None = None, height: float = 1.75, mass: float = 73.0,
+              lowpass_hz: float = LOWPASS_HZ) -> Clip:
     """Read, retarget and sample a BVH clip for the live avatar with ``limbctl track``'s pipeline
     (:func:`limbctl.experiments.mocap_track.prepare`: :mod:`limbctl.reference.bvh_read`,
-    :mod:`limbctl.reference.retarget` with the skeleton map ``skeleton``, a C2 spline sampled every
-    ``dt`` [s] from ``start`` [s] for ``duration`` [s]; the pelvis fixed), onto an avatar of ``height`` [m]
-    and ``mass`` [kg] (as ``limbctl track``'s defaults). Bad input raises
-    :class:`LimbctlError` in one line naming the file and the field."""
+    :mod:`limbctl.reference.retarget` with the skeleton map ``skeleton``, low-passed at ``lowpass_hz`` [Hz]
+    (:mod:`limbctl.reference.lowpass`; 0: off), a C2 spline sampled every ``dt`` [s] from ``start`` [s] for
+    ``duration`` [s]; the pelvis fixed), onto an avatar of ``height`` [m] and ``mass`` [kg] (as
+    ``limbctl track``'s defaults). Bad input raises :class:`LimbctlError` in one line naming the file and
+    the field."""
     from limbctl.experiments import mocap_track as mt
     from limbctl.models import avatar
 
     cfg = mt.config(bvh=str(path), skeleton=skeleton, start=start, duration=duration, dt=dt, height=height,
-                    mass=mass)
-    clip, ret, samples, _ = mt.prepare(cfg)
-    names = avatar.joint_names(avatar.build_model(avatar.AvatarParams(height=height, mass=mass)))
+                    mass=mass, lowpass_hz=lowpass_hz)
+    model = avatar.build_model(avatar.AvatarParams(height=height, mass=mass))
+    clip, ret, samples, _ = mt.prepare(cfg, mt.bytes_per_period(model.nq, 2 * model.nq, recorded=False))
+    names = avatar.joint_names(model)
     cols = np.array([ret.joint_names.index(n) for n in names])
     q, qd, qdd = (np.ascontiguousarray(a[:, cols]) for a in (samples.q, samples.qd, samples.qdd))
     return Clip(name=str(path), label=f"clip: {Path(clip.source).name}", q=q, qd=qd, qdd=qdd, dt=dt,
