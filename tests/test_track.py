@@ -311,18 +311,15 @@ def _peak_mib(fn) -> float:
 
 
 def test_a_run_beyond_memory_is_refused_before_anything_big_is_allocated(tmp_path, capsys):
-    # a 200,000-frame clip in a 1.2 MB file (the root's three rotations alone): 6,667 s at 30 fps, 6.7 million
-    # periods of 5,267 B (record and reference) = 33 GiB; and --dt 1e-6 on a 2 s clip, 2 million periods (10 GiB).
-    # Both were sampled whole (10 and 5 GB resident) before the record's cap refused them. Refused before:
-    # what is allocated is the parsed clip (measured 110 MiB traced for the long one, in a fresh process: the
-    # frame lines' Python strings); 256 MiB is 2.5 % of what sampling the long one took
-    head = ("HIERARCHY\nROOT Hips\n{\n OFFSET 0 0.9 0\n CHANNELS 3 Zrotation Xrotation Yrotation\n"
-            " JOINT LeftUpLeg\n {\n  OFFSET 0.1 0 0\n  CHANNELS 0\n  End Site\n  {\n   OFFSET 0 -0.9 0\n  }\n }\n"
-            " JOINT RightUpLeg\n {\n  OFFSET -0.1 0 0\n  CHANNELS 0\n  End Site\n  {\n   OFFSET 0 -0.9 0\n  }\n }\n"
-            " JOINT Head\n {\n  OFFSET 0 0.8 0\n  CHANNELS 0\n }\n}\n")
+    # a 200,000-frame clip in a 2.6 MB file (a CMU skeleton whose root alone has channels): 6,667 s at 30 fps,
+    # 6.7 million periods of 5,267 B (record and reference) = 33 GiB; and --dt 1e-6 on a 2 s clip, 2 million
+    # periods (10 GiB). Both were sampled whole (10 and 5 GB resident) before the record's cap refused them.
+    # Refused before: what is allocated is the parsed clip (measured 110 MiB traced for the long one, in a
+    # fresh process: the frame lines' Python strings); 256 MiB is 2.5 % of what sampling the long one took
+    head = GOOD.split("MOTION")[0].replace("CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 0")
     long = tmp_path / "long.bvh"
-    long.write_text(head + "MOTION\nFrames: 200000\nFrame Time: 0.0333333\n" + "0 0 0\n" * 200000)
-    assert long.stat().st_size < 2e6
+    long.write_text(head + "MOTION\nFrames: 200000\nFrame Time: 0.0333333\n" + "0 0.9 0 0 0 0\n" * 200000)
+    assert long.stat().st_size < 3e6 and read_bvh(long).n_frames == 200000
     short = tmp_path / "short.bvh"
     short.write_text(_clip_text(np.zeros((61, len(NAMES))), _cmu_names()))  # 2 s at 30 fps
     for argv in (["track", "--bvh", str(long), "--out", str(tmp_path / "out")],
