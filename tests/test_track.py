@@ -331,7 +331,8 @@ def test_a_run_beyond_memory_is_refused_before_anything_big_is_allocated(tmp_pat
                                                 else argv))) < 256, argv
         err = capsys.readouterr().err
         assert rc == [2] and err.count("\n") == 1, err
-        assert all(p in err for p in ("--dt", "--duration", "control periods", "limit is 4 GiB")), err
+        assert all(p in err for p in ("--duration", "control periods", "limit is 4 GiB")), err
+        assert ("--dt" in err) == (argv[0] == "track"), err  # serve plays the clip at a period that is no flag
         assert not (tmp_path / "out").exists()
 
 

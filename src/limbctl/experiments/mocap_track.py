@@ -135,41 +135,45 @@ def config(**overrides) -> TrackConfig:
 
 
 # ----------------------------------------------------------------------------- reference
-def bytes_per_period(n_dof: int, n_muscles: int, recorded: bool = True) -> int:
+def bytes_per_period(n_dof: int, n_muscles: int, recorded: bool = True, follow: bool = False) -> int:
     """Memory one control period of the clip holds at the peak of a track run [B]: the reference three times
     over (the samples, their columns in the plant's order, :func:`track`'s ``(N+1, 3, n)`` table: 9 floats per
     joint) and the time; ``recorded``, also the record (:func:`limbctl.simulation.record_bytes_per_step`),
-    the loop's residual row and status byte and :func:`summarize`'s error rows (2 floats per joint).
-    ``recorded=False``: the clip played by ``limbctl serve`` (its playback table in place of the loop's)."""
+    the loop's residual row and status byte and :func:`summarize`'s error rows (2 floats per joint);
+    ``follow`` (``RootMode.FOLLOW``), the pelvis' samples (10 floats) and :class:`RootFollower`'s pose (7).
+    ``recorded=False``: the clip played by ``limbctl serve``, its playback table in place of the loop's (an
+    upper bound: the samples are freed before the table is made)."""
     from limbctl.simulation import record_bytes_per_step
 
-    ref = 8 * (9 * n_dof + 1)
+    ref = 8 * (9 * n_dof + 1 + (17 if follow else 0))
     return ref + (record_bytes_per_step(n_dof, n_muscles) + 8 * 3 * n_dof + 1 if recorded else 0)
 
 
-def check_memory(n_periods: int, cfg: TrackConfig, source: str, per_period: int) -> None:
+def check_memory(n_periods: int, cfg: TrackConfig, source: str, per_period: int, dt_flag: bool = True) -> None:
     """Refuse, before anything is sampled, ``n_periods`` control periods of ``per_period`` [B] each beyond
-    :data:`limbctl.simulation.MAX_RECORD_BYTES` (one line naming the flags and the limit)."""
+    :data:`limbctl.simulation.MAX_RECORD_BYTES` (one line naming the flags and the limit; ``dt_flag``: the
+    control period is the ``--dt`` flag)."""
     from limbctl.simulation import MAX_RECORD_BYTES
 
     if (n_periods + 1) * per_period > MAX_RECORD_BYTES:
         cap = MAX_RECORD_BYTES // per_period - 1
+        dt = f"--dt {cfg.dt:g} s" if dt_flag else f"a control period of {cfg.dt:g} s"
         raise LimbctlError(
-            f"--dt {cfg.dt:g} s over {n_periods * cfg.dt:.6g} s of {source} (--start {cfg.start:g} s, --duration "
+            f"{dt} over {n_periods * cfg.dt:.6g} s of {source} (--start {cfg.start:g} s, --duration "
             f"{'to its end' if cfg.duration is None else f'{cfg.duration:g} s'}) is {n_periods:,} control periods "
-            f"of {per_period:,} B each, {(n_periods + 1) * per_period / 2**30:.3g} GiB; the "
-            f"limit is {MAX_RECORD_BYTES / 2**30:g} GiB, {cap:,} periods ({cap * cfg.dt:.6g} s at this --dt): "
-            "shorten --duration or raise --dt")
+            f"of {per_period:,} B each, {(n_periods + 1) * per_period / 2**30:.3g} GiB; the limit is "
+            f"{MAX_RECORD_BYTES / 2**30:g} GiB, {cap:,} periods ({cap * cfg.dt:.6g} s): shorten --duration"
+            + (" or raise --dt" if dt_flag else ""))
 
 
-def prepare(cfg: TrackConfig, per_period: int | None = None):
+def prepare(cfg: TrackConfig, playback: bool = False):
     """Read, retarget and sample the clip: ``(clip, retargeted, samples, retarget_s)``.
 
     ``retarget_s`` [s] is the wall time of reading, retargeting and sampling, reported apart from the
     simulation's. Every bad input raises here, before anything is simulated or written, and before
-    anything of the clip's length is allocated: the periods to sample, ``per_period`` [B] each (default
-    :func:`bytes_per_period` of the avatar's track run), are checked against the memory limit
-    (:func:`check_memory`).
+    anything of the clip's length is allocated: the periods to sample, :func:`bytes_per_period` each, are
+    checked against the memory limit (:func:`check_memory`). ``playback``: for ``limbctl serve``, which
+    plays the clip without a record, at a control period that is no flag.
     """
     from limbctl.reference.bvh_read import read_bvh
     from limbctl.reference.lowpass import check_cutoff, lowpass
@@ -189,7 +193,10 @@ def prepare(cfg: TrackConfig, per_period: int | None = None):
     n_cover = math.ceil(span / cfg.dt - 1e-3)  # to the clip's end: its last frame inside the tracked time
     n = n_cover if cfg.duration is None else min(int(round(cfg.duration / cfg.dt)), n_cover)
     model = avatar.build_model(avatar.AvatarParams(height=cfg.height, mass=cfg.mass))
-    check_memory(n, cfg, clip.source, per_period or bytes_per_period(model.nq, 2 * model.nq))  # a pair per hinge
+    if n < 1:
+        raise LimbctlError(f"--duration ({cfg.duration:g} s) must be at least one control period ({cfg.dt:g} s)")
+    per = bytes_per_period(model.nq, 2 * model.nq, not playback, cfg.root is RootMode.FOLLOW)  # a pair per hinge
+    check_memory(n, cfg, clip.source, per, dt_flag=not playback)
     ret = lowpass(retarget(clip, cfg.skeleton, model, cfg.root), cfg.lowpass_hz)
     samples = _sample(ret, cfg.dt, cfg.start, n * cfg.dt)
     return clip, ret, samples, time.perf_counter() - t0

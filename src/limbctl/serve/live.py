@@ -164,9 +164,8 @@ def load_clip(path: str, dt: float = 1e-3, skeleton: str | None = None, start: f
 
     cfg = mt.config(bvh=str(path), skeleton=skeleton, start=start, duration=duration, dt=dt, height=height,
                     mass=mass, lowpass_hz=lowpass_hz)
-    model = avatar.build_model(avatar.AvatarParams(height=height, mass=mass))
-    clip, ret, samples, _ = mt.prepare(cfg, mt.bytes_per_period(model.nq, 2 * model.nq, recorded=False))
-    names = avatar.joint_names(model)
+    clip, ret, samples, _ = mt.prepare(cfg, playback=True)
+    names = avatar.joint_names(avatar.build_model(avatar.AvatarParams(height=height, mass=mass)))
     cols = np.array([ret.joint_names.index(n) for n in names])
     q, qd, qdd = (np.ascontiguousarray(a[:, cols]) for a in (samples.q, samples.qd, samples.qdd))
     return Clip(name=str(path), label=f"clip: {Path(clip.source).name}", q=q, qd=qd, qdd=qdd, dt=dt,
