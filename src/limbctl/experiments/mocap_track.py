@@ -167,7 +167,10 @@ def check_memory(n_periods: int, cfg: TrackConfig, source: str, per_period: int,
 
 
 def prepare(cfg: TrackConfig, playback: bool = False):
-    """Read, retarget and sample the clip: ``(clip, retargeted, samples, retarget_s)``.
+    """Read, retarget, low-pass and sample the clip: ``(clip, retargeted, samples, retarget_s)``.
+
+    ``retargeted`` is the clip's own (its residuals and jumps are reported as the clip's); ``samples`` are
+    of its angles low-passed at ``cfg.lowpass_hz`` (:func:`limbctl.reference.lowpass.lowpass`).
 
     ``retarget_s`` [s] is the wall time of reading, retargeting and sampling, reported apart from the
     simulation's. Every bad input raises here, before anything is simulated or written, and before
@@ -197,8 +200,8 @@ def prepare(cfg: TrackConfig, playback: bool = False):
         raise LimbctlError(f"--duration ({cfg.duration:g} s) must be at least one control period ({cfg.dt:g} s)")
     per = bytes_per_period(model.nq, 2 * model.nq, not playback, cfg.root is RootMode.FOLLOW)  # a pair per hinge
     check_memory(n, cfg, clip.source, per, dt_flag=not playback)
-    ret = lowpass(retarget(clip, cfg.skeleton, model, cfg.root), cfg.lowpass_hz)
-    samples = _sample(ret, cfg.dt, cfg.start, n * cfg.dt)
+    ret = retarget(clip, cfg.skeleton, model, cfg.root)
+    samples = _sample(lowpass(ret, cfg.lowpass_hz), cfg.dt, cfg.start, n * cfg.dt)
     return clip, ret, samples, time.perf_counter() - t0
 
 

@@ -14,8 +14,9 @@ never wrapped (each hinge's angle lies in its range, at most 240 deg wide, ``ret
 the range's centre), so they are filtered as they stand; the BVH's Euler channels are not (a channel
 can jump between the two Euler solutions of one rotation, which a filter would smear into poses the
 clip never had), and neither are quaternions, whose components filtered apart leave the unit sphere.
-The retarget residual and clipped fraction stay those of the clip. With ``--root follow`` the pelvis'
-own trajectory is not filtered.
+The retarget residual, clipped fraction and jumps are reported of the clip's own angles
+(``limbctl track`` keeps the unfiltered :class:`~limbctl.reference.retarget.Retargeted` and samples the
+filtered one). With ``--root follow`` the pelvis' own trajectory is not filtered.
 
 The order, stated: **second-order Butterworth, applied twice** (forward and backward,
 ``scipy.signal.sosfiltfilt``): fourth order in attenuation, zero phase. Each pass attenuates, so the
