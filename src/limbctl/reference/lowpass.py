@@ -1,9 +1,9 @@
 """Zero-phase low-pass of a retargeted clip: ``limbctl track --lowpass HZ`` and ``limbctl serve --bvh``.
 
 Marker noise, small in the angles, is what the reference's fed-forward acceleration amplifies most:
-white noise of standard deviation ``s`` [rad] at frame rate ``fs`` [1/s] gives second differences of
-``sqrt(6) s fs^2`` (the second difference; 0.5 deg at 120 fps: 300 rad/s^2), beyond what the muscles
-give, so an unfiltered 120 fps clip saturates. Gait kinematics are low-passed at about 6 Hz before they
+white noise of standard deviation ``s`` [rad] at frame rate ``fs`` [1/s] has second differences of
+standard deviation ``sqrt(6) s fs^2`` (0.5 deg at 120 fps: 300 rad/s^2), beyond what the muscles give,
+so an unfiltered 120 fps clip saturates. Gait kinematics are low-passed at about 6 Hz before they
 are differentiated, by a second-order Butterworth filter run forward and then backward over the record,
 which cancels its phase lag (Winter 2009, *Biomechanics and Motor Control of Human Movement*, 4th ed.,
 Wiley: the filter, and 6 Hz for the markers of walking from residual analysis). :func:`lowpass` does that.
