@@ -273,7 +273,7 @@ def test_other_host_warns_and_ctrl_c_stops_in_one_line():
     finally:
         if p.poll() is None:
             p.kill()
-    assert p.returncode == 0 and out.strip() == "limbctl serve: stopped"
+    assert p.returncode == 130 and out.strip() == "limbctl serve: stopped"  # 128 + SIGINT, as every command
     assert "anyone" in err and "control the simulation" in err and len(err.strip().splitlines()) == 1
 
 

@@ -14,7 +14,8 @@ import sys
 from dataclasses import replace
 from typing import Sequence
 
-from limbctl.errors import LimbctlError, SimulationDiverged
+from limbctl import interrupts
+from limbctl.errors import LimbctlError, SimulationDiverged, warnings_held
 
 
 class _Parser(argparse.ArgumentParser):
@@ -745,20 +746,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     command, args = None, None
     try:
-        parser = _build_parser()
-        args = parser.parse_args(argv)
-        command = args.command
-        if command is None:  # bare `limbctl`: what it can do
-            parser.print_help()
-            return 0
-        return _dispatch(parser, args)
+        with interrupts.latched():
+            parser = _build_parser()
+            args = parser.parse_args(argv)
+            command = args.command
+            if command is None:  # bare `limbctl`: what it can do
+                parser.print_help()
+                return 0
+            code = _dispatch(parser, args)
+            interrupts.check()  # a Ctrl-C a library swallowed (interrupts.latched) still ends the command
+            return code
     except BrokenPipeError:  # `limbctl model | head`: the reader left; say nothing more
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 1
     except KeyboardInterrupt:
-        # every output set is written to temporary names and renamed only once complete, and
-        # removed on an exception: an interrupted run leaves nothing
+        # every output set is staged and swapped in only once complete, and removed on an
+        # exception or an interrupt (even a swallowed one: OutputSet checks): an interrupted run leaves nothing
         _close_progress_bars()
         written = getattr(args, "written", None)  # committed in full before the interrupt came
         what = f"{written} was written in full" if written else "nothing written"
@@ -778,29 +782,30 @@ def _close_progress_bars() -> None:
 
 def _dispatch(parser: argparse.ArgumentParser, args) -> int:
     try:
-        if args.command == "model":
-            return _model(args)
-        if args.command == "reproduce":
-            return _run_task(args, 97.0, 41.0)
-        if args.command == "simulate":
-            return _run_task(args, args.start_deg, args.target_deg)
-        if args.command == "animate":
-            return _animate(args)
-        if args.command == "track":
-            from limbctl.experiments import track_cli
-
-            return track_cli.main(args)
-        if args.command == "bench":
-            return _bench(args)
-        if args.command == "precompile":
-            from limbctl.loop.precompile import precompile
-
-            precompile(log=lambda m: print(m, flush=True))
-            return 0
-        if args.command == "experiment":
-            return _experiment(args)
-        if args.command == "serve":
+        if args.command == "serve":  # holds the warnings of its start-up alone (it serves until Ctrl-C)
             return __import__("limbctl.serve.command").serve.command.run(args)
+        with warnings_held():  # a refusal is its one line, not a line after a library's warnings
+            if args.command == "model":
+                return _model(args)
+            if args.command == "reproduce":
+                return _run_task(args, 97.0, 41.0)
+            if args.command == "simulate":
+                return _run_task(args, args.start_deg, args.target_deg)
+            if args.command == "animate":
+                return _animate(args)
+            if args.command == "track":
+                from limbctl.experiments import track_cli
+
+                return track_cli.main(args)
+            if args.command == "bench":
+                return _bench(args)
+            if args.command == "precompile":
+                from limbctl.loop.precompile import precompile
+
+                precompile(log=lambda m: print(m, flush=True))
+                return 0
+            if args.command == "experiment":
+                return _experiment(args)
     except (LimbctlError, SimulationDiverged) as exc:
         print(f"limbctl {args.command}: error: {exc}", file=sys.stderr)
         return 2

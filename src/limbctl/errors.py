@@ -6,7 +6,9 @@ print one line and exit non-zero.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import warnings
 
 import numpy as np
 
@@ -16,21 +18,57 @@ class LimbctlError(ValueError):
 
 
 class SimulationDiverged(RuntimeError):
-    """The state left the finite numbers; the message gives the time and state."""
+    """The state left the finite numbers; the message gives the time and state (:func:`diverged`)."""
 
 
-def diverged_message(t: float, cause: str, t_state: float, names, q_deg, qd_deg) -> str:
-    """One line for :class:`SimulationDiverged`: when, why, and the last sound state.
+DIVERGED_JOINTS_SHOWN = 3
+"""Joints a :func:`diverged` message names (the fastest); the exception's ``state`` holds them all."""
 
-    ``t`` [s]: the end of the control period in which the state went bad;
-    ``cause``: what was seen; ``t_state`` [s], ``q_deg``, ``qd_deg``: the state at
-    the start of that period (after a bad acceleration MuJoCo resets its data, so
-    the state at ``t`` is not the run's), per joint of ``names``.
+
+def diverged(t: float, cause: str, t_state: float, names, q_deg, qd_deg, **more) -> SimulationDiverged:
+    """A :class:`SimulationDiverged` of one short line: when, why, and the joints turning fastest.
+
+    ``t`` [s]: the end of the control period in which the state went bad; ``cause``: what was
+    seen; ``t_state`` [s], ``q_deg``, ``qd_deg`` ``(n_joints,)``: the last state known (after a
+    bad acceleration MuJoCo resets its data, so the state at ``t`` is not the run's), per joint of
+    ``names``. The message names the :data:`DIVERGED_JOINTS_SHOWN` fastest joints (a non-finite
+    one first), about 300 characters where the whole state of 25 joints took 2,000; the
+    exception's ``state`` holds it all (``t_s``, ``joints``, ``q_deg``, ``qd_deg`` and ``more``,
+    e.g. the activations).
     """
-    q = ", ".join(f"{n}={x:.4g}" for n, x in zip(names, np.asarray(q_deg, float).tolist()))
-    qd = ", ".join(f"{n}={x:.4g}" for n, x in zip(names, np.asarray(qd_deg, float).tolist()))
-    return (f"state diverged at t={t:.6g} s ({cause}); state at t={t_state:.6g} s: q [deg] {q}; "
-            f"qd [deg/s] {qd}")
+    q, qd = np.asarray(q_deg, float), np.asarray(qd_deg, float)
+    speed = np.where(np.isfinite(q) & np.isfinite(qd), np.abs(qd), np.inf)
+    fastest = np.argsort(-speed, kind="stable")[:DIVERGED_JOINTS_SHOWN]
+    shown = ", ".join(f"{names[i]} {q[i]:.3g} deg {qd[i]:.3g} deg/s" for i in fastest)
+    rest = f" ({len(fastest)} of {len(names)}; all in SimulationDiverged.state)" if len(names) > len(fastest) else ""
+    exc = SimulationDiverged(f"state diverged at t={t:.6g} s ({cause}); state at t={t_state:.6g} s, fastest: "
+                             f"{shown}{rest}")
+    exc.state = {"t_s": t_state, "joints": tuple(names), "q_deg": q, "qd_deg": qd, **more}
+    return exc
+
+
+@contextlib.contextmanager
+def warnings_held():
+    """Python warnings raised in the block, shown when it ends, unless it ends refusing (bad input,
+    a divergence) or interrupted.
+
+    A check often refuses bad input after a library has warned about it (scipy's overflow in a
+    reference CSV with a time of 1e300, numpy's in a BVH offset of 1e308): the refusal is then one
+    line, not a line after warnings about its cause. Otherwise the warnings are issued again, as
+    they came (the filters in force apply).
+    """
+    refused = False
+    try:
+        with warnings.catch_warnings(record=True) as held:
+            try:
+                yield
+            except (LimbctlError, SimulationDiverged, KeyboardInterrupt):
+                refused = True
+                raise
+    finally:
+        if not refused:
+            for w in held:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
 
 
 def check_finite(name: str, value) -> None:

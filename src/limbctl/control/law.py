@@ -67,7 +67,7 @@ from limbctl.control.allocation import (
 )
 from limbctl.plants.activation import activation_update
 from limbctl.control.controller import Allocation, Linearization, PIDGains, pair_excitations, pid_acceleration
-from limbctl.errors import LimbctlError, SimulationDiverged, check_positive
+from limbctl.errors import LimbctlError, check_positive, diverged
 from limbctl.numba_util import borrowed
 from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
 from limbctl.plants.muscle import FAST, PR_R1, PR_R2, pair_stiffness_terms, pair_terms
@@ -1051,11 +1051,9 @@ class MuscleLoop:
         _notify(observers, chunk, state)
         if state.diverged:
             tb = (k0 + (bad if bad >= 0 else n_step)) * self.dt
-            raise SimulationDiverged(
-                f"state diverged by t={tb:.6g} s (MuJoCo's bad-qacc warnings: "
-                f"{d.warning[warn_idx].number - warn0}): "
-                f"q={np.degrees(d.qpos[mdl.controlled_qpos]).tolist()} deg, "
-                f"qd={np.degrees(d.qvel[mdl.controlled]).tolist()} deg/s, act={d.act.tolist()}")
+            raise diverged(tb, f"MuJoCo's bad-qacc warnings: {d.warning[warn_idx].number - warn0}", tb,
+                           mdl.controlled_names, np.degrees(d.qpos[mdl.controlled_qpos]),
+                           np.degrees(d.qvel[mdl.controlled]), activation=d.act.copy())
         return chunk
 
     def _record(self, out, n: int, row: int) -> dict:
@@ -1156,13 +1154,10 @@ class MuscleLoop:
             state.diverged = True
         _notify(observers, chunk, state)
         if bad >= 0:
-            from limbctl.errors import diverged_message
-
             cause = divergence_cause(int(div[0]), int(div[1]), mdl, d.qpos, d.qvel)
             i = bad - 1
-            raise SimulationDiverged(diverged_message((k0 + bad) * self.dt, cause, (k0 + i) * self.dt,
-                                                      mdl.joint_names, np.degrees(rec["q"][row + i]),
-                                                      np.degrees(rec["qd"][row + i])))
+            raise diverged((k0 + bad) * self.dt, cause, (k0 + i) * self.dt, mdl.joint_names,
+                           np.degrees(rec["q"][row + i]), np.degrees(rec["qd"][row + i]))
         return chunk
 
     def _run_pairs_python(self, m, d, mus, LAP, state, ref, xf, qf, planned, mode, k_last, rec, warn, lastinfo,

@@ -1,9 +1,11 @@
 """File output: atomic writes, and output sets that land whole or not at all.
 
-A run writes every file of its output set to a temporary name in the target
-directory and renames them all only once everything has been written, so a
-failure (bad input found late, a diverging simulation, a full disk) leaves no
-partial file behind.
+A run writes every file of its output set into a staging directory inside the
+target directory and swaps the set in only once everything has been written (the
+earlier set moved aside, the new one moved in, the earlier one put back if any
+rename fails), so a failure (bad input found late, a diverging simulation, a
+full disk, a rename refused midway, Ctrl-C) leaves the earlier set as it was and
+no partial file behind.
 """
 
 from __future__ import annotations
@@ -13,11 +15,13 @@ import io as _io
 import json
 import math
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from limbctl import interrupts
 from limbctl.errors import LimbctlError
 
 
@@ -70,9 +74,15 @@ class OutputSet:
             np.savez(out.path("run.npz"), ...)
             out.write_text("summary.json", text)
 
-    On success every temporary file is renamed to its final name; on error
-    they are all removed (and the directory too, if this set created it and
-    it is empty).
+    The files are written into a staging directory ``.limbctl-new-*`` inside the
+    directory. On success the set is swapped in whole: every file of the earlier set
+    is moved aside into ``.limbctl-old-*``, every new one moved in, and the earlier
+    set then deleted; if any rename fails (or Ctrl-C comes), the new files are taken
+    out and the earlier ones put back, so the directory holds the earlier set as it
+    was. On error nothing is moved, and the staging directory is removed (and the
+    directory too, if this set created it and it is empty). Files that are not
+    members of the set are never touched. A process killed outright (SIGKILL, power
+    loss) in the middle of a swap leaves the earlier set in ``.limbctl-old-*``.
 
     ``members``: every file name this kind of output set can hold (e.g. both
     ``motion.mp4`` and ``motion.gif``, written or not). On commit, a member
@@ -82,61 +92,83 @@ class OutputSet:
 
     def __init__(self, directory: str | os.PathLike, members: frozenset[str] | set[str] | tuple = ()):
         self.directory, self._created = prepare_out_dir(directory)
-        self._pending: list[tuple[Path, Path]] = []
+        self._stage = Path(tempfile.mkdtemp(dir=self.directory, prefix=".limbctl-new-"))
+        self._names: dict[str, None] = {}  # the names written, in order
         self.members = frozenset(members)
         self.removed: list[str] = []
         """Names of stale members removed on commit (see ``members``)."""
 
     def path(self, name: str) -> Path:
-        """A temporary path in the directory that becomes ``name`` on commit."""
-        final = self.directory / name
-        suffix = "".join(Path(name).suffixes)
-        fd, tmp = tempfile.mkstemp(dir=self.directory, prefix=f".{Path(name).stem}-", suffix=suffix)
-        os.close(fd)
-        self._pending.append((Path(tmp), final))
-        return Path(tmp)
+        """The path to write ``name`` at: in the staging directory, it becomes ``directory / name`` on commit."""
+        self._names[name] = None
+        return self._stage / name
 
     def write_text(self, name: str, text: str) -> Path:
-        tmp = self.path(name)
-        tmp.write_text(text)
+        self.path(name).write_text(text)
         return self.directory / name
 
     def write_bytes(self, name: str, data: bytes) -> Path:
-        tmp = self.path(name)
-        tmp.write_bytes(data)
+        self.path(name).write_bytes(data)
         return self.directory / name
 
     def __enter__(self) -> "OutputSet":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            umask = os.umask(0)
-            os.umask(umask)
-            try:
-                for tmp, final in self._pending:
-                    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
-                    os.replace(tmp, final)
-                written = {final.name for _, final in self._pending}
-                for name in sorted(self.members - written):
-                    stale = self.directory / name
-                    if stale.is_file() or stale.is_symlink():
-                        stale.unlink()
-                        self.removed.append(name)
-            except OSError as err:
-                for tmp, _ in self._pending:
-                    tmp.unlink(missing_ok=True)
-                self._pending.clear()
-                raise LimbctlError(f"--out: cannot write {str(final)!r} ({err.strerror or err})") from None
-        else:
-            for tmp, _ in self._pending:
-                tmp.unlink(missing_ok=True)
-            if self._created:
+        committed = False
+        try:
+            if exc_type is None:
+                interrupts.check()  # a Ctrl-C a library swallowed: nothing lands
+                self._swap()
+                committed = True
+        finally:
+            shutil.rmtree(self._stage, ignore_errors=True)
+            if not committed and self._created:
                 try:
                     self.directory.rmdir()
                 except OSError:
                     pass
-        self._pending.clear()
+
+    def _swap(self) -> None:
+        """Move the earlier set aside, the new one in; on any failure put the earlier set back."""
+        new = list(self._names)
+        for name in new:
+            target = self.directory / name
+            if target.is_dir() and not target.is_symlink():
+                raise LimbctlError(f"--out: cannot write {str(target)!r} (a directory of that name is there)")
+            if not (self._stage / name).is_file():
+                raise LimbctlError(f"--out: cannot write {str(target)!r} (it was never written)")
+        old = [n for n in sorted(self.members | set(new))
+               if (self.directory / n).is_symlink() or (self.directory / n).is_file()]
+        aside = Path(tempfile.mkdtemp(dir=self.directory, prefix=".limbctl-old-"))
+        moved, placed, name = [], [], None
+        try:
+            for name in old:
+                os.replace(self.directory / name, aside / name)
+                moved.append(name)
+            for name in new:
+                os.replace(self._stage / name, self.directory / name)
+                placed.append(name)
+        except BaseException as err:
+            try:
+                for n in moved:
+                    os.replace(aside / n, self.directory / n)  # over the new file of that name, if placed
+                for n in set(placed) - set(moved):
+                    (self.directory / n).unlink()
+                aside.rmdir()
+            except OSError as undo:
+                raise LimbctlError(f"--out: cannot write {str(self.directory / name)!r} ({_why(err)}), nor put the "
+                                   f"earlier files back ({_why(undo)}): they are in {str(aside)!r}") from None
+            if isinstance(err, OSError):
+                raise LimbctlError(f"--out: cannot write {str(self.directory / name)!r} ({_why(err)}); the earlier "
+                                   "files are as they were") from None
+            raise
+        self.removed = [n for n in moved if n not in self._names]
+        shutil.rmtree(aside, ignore_errors=True)
+
+
+def _why(err: BaseException) -> str:
+    return (err.strerror if isinstance(err, OSError) else None) or str(err) or type(err).__name__
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from limbctl import interrupts
 from limbctl.control.controller import Linearization
 from limbctl.reference.targets import REF_MINJERK, reference_point
 
@@ -250,6 +251,7 @@ def advance_chunk(loop, state, plant, rows, rec, out, tables, k, k_end, compiled
     instant without stepping it. ``rows`` ``(k_end - k, 3, n)``: the reference of those periods.
     ``tables`` (:func:`perturbation_tables`, or ``None`` when nothing is applied): joint pulses go to the
     loop as ``qfrc`` on the joints' DOFs, body pushes as ``xfrc``, and both into ``rec["ext"]``."""
+    interrupts.check()  # a safe point: a Ctrl-C a library swallowed stops the run here
     m = plant.model
     n = plant.n_dof
     final = k_end == rec["q"].shape[0]

@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit
 
 from limbctl.plants.activation import ActivationParams, activation_at
-from limbctl.errors import LimbctlError, SimulationDiverged, check_finite, check_positive, diverged_message
+from limbctl.errors import LimbctlError, check_finite, check_positive, diverged
 from limbctl.plants.muscle import PR_R1, PR_R2, CurveSet, MuscleParams, anchors_at, pack_pair, pair_terms
 from limbctl.plants.plant import AntagonistPairs
 
@@ -408,9 +408,8 @@ class SkeletonPlant(AntagonistPairs):
         cause, index = state_check(d.qpos, d.qvel, self.qadr, self.dadr, self._range, warn, d.warning.lastinfo,
                                    warn0)
         if cause != DIV_OK:
-            raise SimulationDiverged(diverged_message(
-                t_start + dt, divergence_cause(cause, index, self, d.qpos, d.qvel), t_start, self.joint_names,
-                np.degrees(q_start), np.degrees(qd_start)))
+            raise diverged(t_start + dt, divergence_cause(cause, index, self, d.qpos, d.qvel), t_start,
+                           self.joint_names, np.degrees(q_start), np.degrees(qd_start))
 
     def _pair_step_arrays(self, dt: float) -> tuple:
         """The core's pair arrays (:func:`limbctl.plants.hill_pairs.pair_model_tuple`) for period ``dt``

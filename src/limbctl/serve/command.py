@@ -6,7 +6,8 @@ import argparse
 import asyncio
 import sys
 
-from limbctl.errors import LimbctlError
+from limbctl import interrupts
+from limbctl.errors import LimbctlError, warnings_held
 
 LOCALHOST = ("127.0.0.1", "localhost", "::1")
 
@@ -48,7 +49,27 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    """Serve until Ctrl-C (then one line, exit 0). Bad input raises :class:`LimbctlError` (exit 2)."""
+    """Serve until Ctrl-C, then one line and exit status 130, as Ctrl-C in its start-up and in every other
+    command (the shell's 128 + SIGINT: a script can tell a stop from a run that ended). Bad input raises
+    :class:`LimbctlError` (exit 2), without the warnings its start-up met."""
+    with warnings_held():
+        server = _start(args)
+    interrupts.check()  # a Ctrl-C a library swallowed in the start-up
+
+    def ready():
+        host = f"[{server.host}]" if ":" in server.host else server.host
+        print(f"limbctl serve: open http://{host}:{server.port}/ (Ctrl-C stops)", flush=True)
+
+    try:
+        asyncio.run(server.serve_forever(ready=ready))
+    except KeyboardInterrupt:
+        interrupts.handled()
+        print("limbctl serve: stopped", flush=True)
+    return 130
+
+
+def _start(args):
+    """The checked flags' :class:`~limbctl.serve.server.LiveServer`, not yet listening."""
     if args.bvh is None:
         for flag, given in (("--skeleton", args.skeleton is not None), ("--start", args.start != 0.0),
                             ("--duration", args.duration is not None), ("--lowpass", args.lowpass is not None)):
@@ -77,14 +98,4 @@ def run(args) -> int:
     if args.host not in LOCALHOST:
         print(f"warning: listening on {args.host}: anyone who can reach this address on your network can "
               "open the page and control the simulation", file=sys.stderr)
-    server = LiveServer(live, host=args.host, port=args.port)
-
-    def ready():
-        host = f"[{server.host}]" if ":" in server.host else server.host
-        print(f"limbctl serve: open http://{host}:{server.port}/ (Ctrl-C stops)", flush=True)
-
-    try:
-        asyncio.run(server.serve_forever(ready=ready))
-    except KeyboardInterrupt:
-        print("limbctl serve: stopped", flush=True)
-    return 0
+    return LiveServer(live, host=args.host, port=args.port)
