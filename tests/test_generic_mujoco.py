@@ -222,7 +222,7 @@ def test_divergence_raises_with_time_and_state(elbow):
     d.qvel[:] = np.nan
     mujoco.mj_step1(elbow.mjmodel, d)
     for compiled in (True, False):
-        with pytest.raises(SimulationDiverged, match=r"t=0.002 s.*q=\["):
+        with pytest.raises(SimulationDiverged, match=r"t=0.002 s.*fastest: \w+ nan deg"):
             loop.run(ref, 0.1, d=d, compiled=compiled)
 
 

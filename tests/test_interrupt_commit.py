@@ -265,3 +265,25 @@ def test_serve_exits_130_on_ctrl_c_once_serving():
             p.wait()
     assert p.returncode == 130, (out, err)  # as Ctrl-C during its start-up, and every other command
     assert out.strip() == "limbctl serve: stopped" and err == "", (out, err)
+
+
+def test_ctrl_c_out_of_an_exec_of_a_string_still_exits_130_under_python_m(tmp_path):
+    # A Ctrl-C during the imports often lands in an exec() of a string (dataclasses, namedtuple,
+    # Numba's signature parser): CPython then marked the run "interrupted, unhandled", and
+    # `python -m` died by SIGINT (-2) after main had printed its line and returned 130.
+    (tmp_path / "interrupted_in_exec.py").write_text(
+        "import sys\n"
+        "from limbctl import cli\n"
+        "from limbctl.experiments import elbow_extension as ex\n"
+        "summarize = ex.summarize\n"
+        "def interrupted(result):\n"
+        "    exec('import signal; signal.raise_signal(signal.SIGINT)')\n"
+        "    return summarize(result)\n"
+        "ex.summarize = interrupted\n"
+        f"sys.exit(cli.main({ELBOW + ['--duration', '0.05', '--out', str(tmp_path / 'out')]!r}))\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SRC), str(tmp_path)])}
+    p = subprocess.run([sys.executable, "-m", "interrupted_in_exec"], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 130, p.stderr
+    assert _last_line(p.stderr) == "limbctl simulate: interrupted; nothing written", p.stderr
+    assert not (tmp_path / "out").exists()

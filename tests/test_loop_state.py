@@ -102,7 +102,7 @@ def test_divergence_marks_the_state(elbow, move):
     loop.advance(state, table[:10])
     state.d.qvel[:] = np.nan
     mujoco.mj_step1(elbow.mjmodel, state.d)
-    with pytest.raises(SimulationDiverged, match=r"t=0.022 s.*q=\["):
+    with pytest.raises(SimulationDiverged, match=r"t=0.022 s.*fastest: \w+ nan deg"):
         loop.advance(state, table[10:20], observers=(lambda c, s: got.append(c),))
     assert state.diverged and len(got) == 1 and len(got[0]) == 1  # the period in which it went bad
     with pytest.raises(LimbctlError, match="diverged"):

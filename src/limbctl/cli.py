@@ -763,6 +763,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         # every output set is staged and swapped in only once complete, and removed on an
         # exception or an interrupt (even a swallowed one: OutputSet checks): an interrupted run leaves nothing
+        interrupts.handled()
         _close_progress_bars()
         written = getattr(args, "written", None)  # committed in full before the interrupt came
         what = f"{written} was written in full" if written else "nothing written"

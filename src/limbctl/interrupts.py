@@ -42,9 +42,18 @@ def check() -> None:
 
 
 def handled() -> None:
-    """The command has stopped for the Ctrl-C (``serve``'s normal stop): :func:`check` no longer raises."""
+    """The command has stopped for the Ctrl-C and said so: :func:`check` no longer raises, and Python
+    exits with the command's status (130).
+
+    CPython marks the interpreter "interrupted, unhandled" when a KeyboardInterrupt leaves an
+    ``exec`` or ``eval`` of a string (dataclasses, namedtuple and Numba's signature parser make
+    them; a Ctrl-C during imports lands there), however far up it is caught; ``python -m`` then
+    ends by SIGINT (status -2) whatever ``main`` returned. Each ``exec`` of a string clears the mark
+    on entry (``run_eval_code_obj`` in ``Python/pythonrun.c``), so one is made here.
+    """
     global _pending
     _pending = False
+    exec("")
 
 
 @contextlib.contextmanager

@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from limbctl import interrupts
 from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.errors import LimbctlError, check_positive, check_range
 from limbctl.io import OutputSet, json_text
@@ -181,6 +182,7 @@ def run(cfg: ElbowTaskConfig, progress: bool = False, warm_up: bool = True) -> S
         t0 = time.perf_counter()
         run(replace(cfg, duration=2 * cfg.dt), warm_up=False)
         compile_load = time.perf_counter() - t0
+        interrupts.check()  # a safe point: a Ctrl-C swallowed in the cache load stops the run here
     plant, controller, reference = build(cfg)
     g = cfg.pid()
     csv = cfg.reference_csv is not None

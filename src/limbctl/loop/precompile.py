@@ -59,6 +59,7 @@ def precompile(log=print) -> float:
     """
     import time
 
+    from limbctl import interrupts
     from limbctl.control.controller import Allocation, Linearization
     from limbctl.experiments import avatar_motion as am
     from limbctl.reference.targets import ReferenceMode
@@ -77,6 +78,7 @@ def precompile(log=print) -> float:
         t0 = time.perf_counter()
         log(f"precompile {i}/{len(steps)}: {what} ...")
         fn()
+        interrupts.check()  # a Ctrl-C swallowed while Numba wrote its cache stops here, not after every step
         log(f"precompile {i}/{len(steps)}: done in {time.perf_counter() - t0:.1f} s")
     total = time.perf_counter() - t_all
     log(f"precompile: kernels compiled (or already cached) in {total:.1f} s; later runs load them from the cache")
