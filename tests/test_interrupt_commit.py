@@ -98,6 +98,30 @@ def test_ctrl_c_swallowed_in_the_warm_up_stops_animate_before_its_first_chunk(tm
     assert not out.exists()
 
 
+@pytest.mark.parametrize("error", [ImportError("initialization failed"), LimbctlError("--x must be finite")],
+                         ids=["import-error", "refusal"])
+def test_an_error_a_ctrl_c_was_turned_into_is_that_ctrl_c(tmp_path, capsys, monkeypatch, error):
+    from limbctl.experiments import elbow_extension as ex
+
+    def converting(result):
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except KeyboardInterrupt as exc:  # as pybind11 does when Ctrl-C lands in a module's init (MuJoCo's)
+            raise error from exc
+
+    monkeypatch.setattr(ex, "summarize", converting)
+    out = tmp_path / "out"
+    try:
+        rc = main(ELBOW + ["--duration", "0.05", "--out", str(out)])
+    except Exception as exc:  # noqa: BLE001 - the old main let it out
+        pytest.fail(f"{type(exc).__name__} escaped main: {exc}")
+    err = capsys.readouterr().err
+    assert rc == 130, err
+    assert _last_line(err) == "limbctl simulate: interrupted; nothing written", err
+    assert "error" not in err, err
+    assert not out.exists()
+
+
 def test_ctrl_c_during_a_long_animate_is_exit_130_nothing_written(tmp_path):
     # synchronised on the run's own progress: SIGINT once the bar shows simulated periods
     out = tmp_path / "out"
@@ -174,11 +198,12 @@ def test_a_commit_that_fails_at_any_rename_leaves_the_old_set_whole(tmp_path, mo
     assert len(failed_at) >= 3  # at least one rename per new file was failed
 
 
-def test_a_directory_in_the_way_refuses_the_commit_before_anything_moves(tmp_path):
+def test_a_directory_in_the_way_fails_the_commit_and_the_old_set_stays(tmp_path):
     for name, data in OLD.items():
         (tmp_path / name).write_bytes(data)
     (tmp_path / "summary.json").mkdir()
-    with pytest.raises(LimbctlError, match=r"--out: cannot write .*summary.json"):
+    with pytest.raises(LimbctlError, match=r"--out: cannot write .*summary.json.* \(Is a directory\); the earlier "
+                                           r"files are as they were"):
         with OutputSet(tmp_path, members=set(OLD) | {"summary.json"}) as out:
             out.write_text("a.txt", "new a")
             out.write_text("summary.json", "{}")

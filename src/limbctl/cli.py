@@ -808,6 +808,7 @@ def _dispatch(parser: argparse.ArgumentParser, args) -> int:
             if args.command == "experiment":
                 return _experiment(args)
     except (LimbctlError, SimulationDiverged) as exc:
+        interrupts.check()  # after a Ctrl-C the error is its echo: the interrupt's line, not this one
         print(f"limbctl {args.command}: error: {exc}", file=sys.stderr)
         return 2
     parser.error(f"unknown command {args.command!r}")

@@ -61,8 +61,11 @@ def latched():
     """Within the block, Ctrl-C raises :class:`KeyboardInterrupt` and is remembered for :func:`check`.
 
     An interrupt dropped in a ctypes callback (or a ``__del__``) is not printed: it is raised
-    again at the next :func:`check`. The previous handler and ``sys.unraisablehook`` come back
-    on exit. Outside the main thread (where no signal handler can be set) the block runs as is.
+    again at the next :func:`check`. An error leaving the block after a Ctrl-C is that Ctrl-C,
+    made into a library's own error (pybind11 turns it into ``ImportError: initialization failed``
+    when it lands in MuJoCo's import): it leaves as :class:`KeyboardInterrupt`. The previous
+    handler and ``sys.unraisablehook`` come back on exit. Outside the main thread (where no signal
+    handler can be set) the block runs as is.
     """
     global _pending
     if threading.current_thread() is not threading.main_thread():
@@ -82,6 +85,10 @@ def latched():
     sys.unraisablehook = hook
     try:
         yield
+    except Exception as exc:
+        if _pending:
+            raise KeyboardInterrupt from exc
+        raise
     finally:
         signal.signal(signal.SIGINT, previous_handler)
         sys.unraisablehook = previous_hook

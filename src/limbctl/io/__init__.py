@@ -132,16 +132,10 @@ class OutputSet:
     def _swap(self) -> None:
         """Move the earlier set aside, the new one in; on any failure put the earlier set back."""
         new = list(self._names)
-        for name in new:
-            target = self.directory / name
-            if target.is_dir() and not target.is_symlink():
-                raise LimbctlError(f"--out: cannot write {str(target)!r} (a directory of that name is there)")
-            if not (self._stage / name).is_file():
-                raise LimbctlError(f"--out: cannot write {str(target)!r} (it was never written)")
         old = [n for n in sorted(self.members | set(new))
                if (self.directory / n).is_symlink() or (self.directory / n).is_file()]
         aside = Path(tempfile.mkdtemp(dir=self.directory, prefix=".limbctl-old-"))
-        moved, placed, name = [], [], None
+        moved, placed = [], []
         try:
             for name in old:
                 os.replace(self.directory / name, aside / name)
