@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 from limbctl.control.law import ST_EXACT, LawParams, LoopResult, MuscleLoop, Weights
-from limbctl.errors import LimbctlError, SimulationDiverged, check_positive, diverged_message
+from limbctl.errors import LimbctlError, SimulationDiverged, check_positive, diverged
 from limbctl.io import OutputSet, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, left_range
 from limbctl.reference.motion import ModelMotion, TabulatedReference, load_model_motion
@@ -275,8 +275,7 @@ def check_run(mr: "ModelRun", cfg: ModelMotionConfig) -> None:
             cause = (f"{jn} at {x[k] * info.scale:.4g} {info.unit}, more than {limit * info.scale:g} {info.unit} "
                      f"beyond its range [{info.range[0] * info.scale:g}, {info.range[1] * info.scale:g}] {info.unit}")
             i = max(k - 1, 0)  # the last sound state
-            raise SimulationDiverged(diverged_message(t[k], cause, t[i], res.joint_names, np.degrees(res.q[i]),
-                                                      np.degrees(res.qd[i])))
+            raise diverged(t[k], cause, t[i], res.joint_names, np.degrees(res.q[i]), np.degrees(res.qd[i]))
     for jn in free_roots(model):
         fm = free_motion(model, mr.qpos, jn)
         fell = (fm["drop"] > cfg.root_drop_max) | (np.degrees(fm["turn"]) > cfg.root_turn_max_deg)
