@@ -15,7 +15,12 @@ It runs at a period ``dt``, and over each period the acceleration is not ``v``:
 - The integral is a forward sum, ``z_{k+1} = z_k + dt e_k``.
 
 With the state ``(q, qd, z, v_{k-1})`` (about the set point) one period is a linear
-map (:func:`loop_matrix`), and the loop is stable iff its spectral radius is below 1.
+map (:func:`loop_matrix`), and the loop is stable iff the spectral radius of its modes that
+reach the joint is below 1. With ``ki = 0`` the integral state feeds nothing: its column of
+the map is a unit vector, so the map is block-triangular and the integrator's pole at 1 is
+unobservable in ``q`` (Kalman's observability decomposition, exact here). It is left out
+(:func:`joint_modes`); a numerical rank test for unobservable modes is not used, because the
+observability matrix's conditioning falls as ``dt^3`` and its tolerance would decide.
 Integrating ``phi`` exactly (the elbow, RK4 with the activations on their exact
 exponential) gives, for the critically damped gains (``3 omega_n, 3 omega_n^2,
 omega_n^3``), a bound on ``omega_n dt`` that depends on ``dt / tau`` only: 0.456 for
@@ -69,17 +74,47 @@ def loop_matrix(kp: float, kd: float, ki: float, dt: float, tau: float, n_sub: i
     return A
 
 
+def joint_modes(A: np.ndarray, ki: float) -> np.ndarray:
+    """The part of the map :func:`loop_matrix` whose modes reach the joint angle ``q``.
+
+    With ``ki = 0`` the integral state ``z`` enters no other state (its column of ``A`` is
+    the unit vector ``e_z``): its pole at 1 is unobservable in ``q``, and the map on
+    ``(q, qd, v_{k-1})`` is returned; else ``A`` itself.
+    """
+    if ki != 0.0:
+        return A
+    keep = [0, 1, 3]
+    return A[np.ix_(keep, keep)]
+
+
 def spectral_radius(kp, kd, ki, dt, taus, n_sub=None) -> float:
-    """Largest pole modulus of :func:`loop_matrix` over the time constants ``taus`` [s]."""
-    return max(float(np.max(np.abs(np.linalg.eigvals(loop_matrix(kp, kd, ki, dt, t, n_sub))))) for t in taus)
+    """Largest modulus of the poles that reach the joint (:func:`joint_modes` of :func:`loop_matrix`)
+    over the time constants ``taus`` [s]; ``inf`` when one period's map overflows (``dt`` so long
+    that the state leaves the floating-point numbers in one period)."""
+    def radius(tau):
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflowing map is judged below
+            A = joint_modes(loop_matrix(kp, kd, ki, dt, tau, n_sub), ki)
+        if not np.all(np.isfinite(A)):
+            return math.inf
+        return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+    return max(radius(t) for t in taus)
+
+
+_X_FLOOR = 1e-12
+"""Smallest control period [s] or natural frequency [rad/s] the bound is searched down to."""
 
 
 def _first_unstable(radius, x_hi: float) -> float:
-    """The smallest ``x`` in ``(0, x_hi]`` with ``radius(x) >= 1`` (``radius(x_hi) >= 1``), to 1e-6."""
-    grid = np.geomspace(x_hi * 1e-4, x_hi, 400)
-    bad = next(i for i, x in enumerate(grid) if radius(x) >= 1.0)
-    if bad == 0:
-        return float(grid[0])
+    """The smallest ``x`` in ``(0, x_hi]`` with ``radius(x) >= 1`` (``radius(x_hi) >= 1``), to 1e-6;
+    an ``x`` below :data:`_X_FLOOR` when every ``x`` down to it is unstable."""
+    x_lo = x_hi * 1e-4
+    while radius(x_lo) >= 1.0:  # x_hi is more than 1e4 times the bound: look lower first
+        if x_lo < _X_FLOOR:
+            return float(x_lo)
+        x_hi, x_lo = x_lo, x_lo * 1e-4
+    grid = np.geomspace(x_lo, x_hi, 400)
+    bad = next(i for i, x in enumerate(grid) if radius(x) >= 1.0)  # >= 1: radius(grid[0]) < 1
     lo, hi = grid[bad - 1], grid[bad]
     while hi - lo > 1e-6 * hi:
         mid = 0.5 * (lo + hi)

@@ -171,8 +171,8 @@ def read_reference_csv(path) -> dict[str, np.ndarray]:
 
     The file must be UTF-8 text (a byte-order mark is dropped), with a header row
     naming ``t_s`` and ``q_deg`` (spaces around names are ignored) and at least two
-    data rows. Every value read must be a finite number, and ``t_s`` strictly
-    increasing. Raises :class:`~limbctl.errors.LimbctlError` with one line naming
+    data rows, none with more values than the header has names. Every value read must be a
+    finite number, and ``t_s`` strictly increasing. Raises :class:`~limbctl.errors.LimbctlError` with one line naming
     the file, the column and the row (file line number) otherwise.
     """
     import csv
@@ -213,6 +213,10 @@ def read_reference_csv(path) -> dict[str, np.ndarray]:
     data = rows[1:]
     if len(data) < 2:
         raise LimbctlError(f"--reference-csv {name}: needs at least 2 data rows, got {len(data)}")
+    for line, r in data:
+        if any(c.strip() for c in r[len(header):]):  # a trailing empty cell (a spreadsheet's comma) is no value
+            raise LimbctlError(f"--reference-csv {name}: line {line} has {len(r)} cells, more than the header's "
+                               f"{len(header)} ({', '.join(header)})")
     cols = {}
     for c in CSV_COLUMNS:
         if c not in header:
@@ -261,7 +265,16 @@ class CsvReference:
         self.t = t
         self.start = q[:1]
         self.target = q[-1:]
-        spline = CubicSpline(t, q, bc_type="natural")
+        with np.errstate(all="ignore"):  # an overflowing spline is refused below
+            try:
+                spline = CubicSpline(t, q, bc_type="natural")
+            except ValueError:  # scipy refuses slopes that overflow
+                spline = None
+        if spline is None or not np.all(np.isfinite(spline.c)):
+            steps = np.diff(t)
+            raise LimbctlError(f"--reference-csv {name}: t_s steps from {steps.min():g} to {steps.max():g} s (t_s "
+                               f"{t[0]:g} .. {t[-1]:g} s) overflow the cubic spline through q_deg; give times in "
+                               "seconds on the run's scale")
         self._q = spline
         self._qd = (lambda x: np.interp(x, t, np.radians(cols["qdot_deg_s"]))) if "qdot_deg_s" in cols \
             else spline.derivative(1)
