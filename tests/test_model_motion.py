@@ -386,3 +386,20 @@ def test_an_excitation_at_its_bound_is_not_a_missed_torque(tmp_path):
     assert "saturated_fraction" not in s and "infeasible_fraction" not in s
     table = mm.summary_table({**s, "video": None})
     assert "saturated" not in table and "torque missed (periods)      0.000" in table
+
+
+def test_the_range_endpoints_limbctl_model_prints_are_accepted(tmp_path, capsys):
+    # issue 17 item 17, for a model whose ranges are radians (as MyoSuite's are): 2 rad is 114.59156 deg,
+    # printed 114.6 (4 digits) before, which the check then refused; now printed and checked alike
+    xml = tmp_path / "arm_rad.xml"
+    xml.write_text(FIXTURE.read_text().replace('angle="degree"', 'angle="radian"')
+                   .replace('range="-90 90"', 'range="-2 1.3"').replace('range="-60 60"', 'range="-1 1"'))
+    assert main(["model", str(xml)]) == 0
+    row = next(line.split() for line in capsys.readouterr().out.splitlines() if line.startswith("shoulder "))
+    lo, hi = float(row[2]), float(row[4])
+    text = f"[start]\nshoulder = {row[2]}\n[[pose]]\nmove = 0.3\njoints = {{ shoulder = {row[4]} }}\n"
+    mot = load_model_motion(_motion(tmp_path, text), MuJoCoModel.from_mjmodel(load_mjmodel(str(xml))), 0.001).motion
+    # as written, clipped into the model's range (-114.592 is past -2 rad: the range's own float, no arithmetic)
+    assert mot.start[0] == -2.0 and mot.phases[0].target[0] == math.radians(hi)
+    assert math.degrees(mot.start[0]) == pytest.approx(lo, rel=5e-6)  # half a unit in the 6th digit
+    assert math.degrees(mot.phases[0].target[0]) == pytest.approx(hi, rel=5e-6)

@@ -150,6 +150,21 @@ def _num(src, field, value, lo, hi=None, unit="", strict=False):
     return float(value)
 
 
+def _joint_value(src, field, value, lo, hi, unit="deg"):
+    """A joint coordinate given in ``unit`` (``deg`` for a hinge, range ``[lo, hi]`` in rad; ``m`` for a
+    slide, range in m) within its range, in the model's unit, else a one-line error.
+
+    The range is checked as it is printed, here and by ``limbctl model`` (to 6 significant digits),
+    so that a printed endpoint is accepted; the value is then clipped into the range the model holds,
+    which a radian-degree round trip or a model's rounded radians put a few 1e-7 deg off the printed
+    value (the avatar's 180 deg is 179.99999979).
+    """
+    deg = unit == "deg"
+    shown_lo, shown_hi = (float(f"{math.degrees(x) if deg else x:g}") for x in (lo, hi))
+    v = _num(src, field, value, shown_lo, shown_hi, unit)
+    return min(max(math.radians(v) if deg else v, lo), hi)
+
+
 def _pose(src, field, table, joint_names, ranges, base, linear=frozenset()):
     """``base`` [rad] with the joints ``table`` names set: degrees, or metres for those in ``linear``."""
     if not isinstance(table, dict):
@@ -159,11 +174,7 @@ def _pose(src, field, table, joint_names, ranges, base, linear=frozenset()):
         if jn not in joint_names:
             raise LimbctlError(f"{src}: {field}.{jn}: unknown joint; allowed: {', '.join(joint_names)}")
         i = joint_names.index(jn)
-        if jn in linear:  # a slide: metres, as its MJCF range
-            q[i] = _num(src, f"{field}.{jn}", deg, ranges[i, 0], ranges[i, 1], "m")
-            continue
-        lo, hi = math.degrees(ranges[i, 0]), math.degrees(ranges[i, 1])
-        q[i] = math.radians(_num(src, f"{field}.{jn}", deg, lo, hi, "deg"))
+        q[i] = _joint_value(src, f"{field}.{jn}", deg, ranges[i, 0], ranges[i, 1], "m" if jn in linear else "deg")
     return q
 
 
@@ -190,13 +201,18 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
     poses = doc.get("pose")
     if not isinstance(poses, list) or not poses:
         raise LimbctlError(f"{src}: pose must be a non-empty array of tables ([[pose]])")
+    for field in ("name", "description"):
+        if not isinstance(doc.get(field, ""), str):
+            raise LimbctlError(f"{src}: {field} must be a string, got {doc[field]!r}")
     base = np.zeros(len(joint_names)) if start_default is None else np.array(start_default, dtype=float)
     start = _pose(src, "start", doc.get("start", {}), joint_names, ranges, base, linear)
     names = []
     for k, p in enumerate(poses):
         if not isinstance(p, dict):
             raise LimbctlError(f"{src}: pose[{k}] must be a table")
-        names.append(str(p.get("name", f"pose{k}")))
+        if not isinstance(p.get("name", ""), str):
+            raise LimbctlError(f"{src}: pose[{k}].name must be a string, got {p['name']!r}")
+        names.append(p.get("name", f"pose{k}"))
     if len(set(names)) != len(names):
         raise LimbctlError(f"{src}: pose names must be unique, got {names}")
     loop = doc.get("loop", False)
@@ -242,7 +258,7 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
         stiff.append(dict(st))
         phases.append(Phase(names[k], q, move, hold, advance, tol, timeout, nxt_i))
         prev = q
-    return Motion(str(doc.get("name", src)), joint_names, start, tuple(phases), tuple(stiff), loop, src,
+    return Motion(doc.get("name", src), joint_names, start, tuple(phases), tuple(stiff), loop, src,
                   None if dt is None else float(dt))
 
 
@@ -384,8 +400,7 @@ def load_model_motion(name_or_file: str, model, dt: float | None = None) -> Mode
     for jn, deg in start_tab.items():
         if jn not in control:
             info = model.joint(jn)
-            lo, hi = (x * info.scale for x in info.range)
-            initial[jn] = _num(src, f"start.{jn}", deg, lo, hi, info.unit) / info.scale
+            initial[jn] = _joint_value(src, f"start.{jn}", deg, *info.range, info.unit)
     body = {k: v for k, v in doc.items() if k != "control"}
     body["start"] = {k: v for k, v in start_tab.items() if k in control}
     linear = frozenset(i.name for i in infos if i.unit == "m")
