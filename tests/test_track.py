@@ -383,6 +383,7 @@ def test_bad_map_and_model_are_one_line_exit_2_nothing_written(tmp_path, capsys)
     cases.append((["--skeleton", str(mp2)], [str(mp2), "bodies.thorax", "unknown avatar body"]))
     cases.append((["--model", "myo_arm"], ["--model", "not available yet"]))
     cases.append((["--duration", "10"], ["--duration"]))
+    cases.append((["--dt", "1e300"], ["--dt 1e+300 s", "use --dt < 0.01268 s"]))  # was a LinAlgError (issue 17)
     for extra, parts in cases:
         out = tmp_path / "out"
         assert main(["track", "--bvh", str(bvh), "--out", str(out), "--no-video", "--quiet", *extra]) == 2

@@ -70,6 +70,11 @@ def _csv(tmp_path, text: str | bytes, name="ref.csv"):
     ("t_s,q_deg\n0,97\n0.5,69\n0.4,41\n", r"t_s must be strictly increasing; line 4 has 0.4 s after 0.5 s"),
     ("t_s,q_deg\n0,97\n", r"needs at least 2 data rows, got 1"),
     ("time,angle\n0,97\n1,41\n", r"no column t_s, q_deg .*the header has 'time', 'angle'"),
+    # issue 17: a row with more values than the header was read, its extra value dropped silently
+    ("t_s,q_deg\n0,97,5\n1,41\n", r"line 2 has 3 cells, more than the header's 2 \(t_s, q_deg\)"),
+    # issue 17: a spline through rows 1e300 s apart overflowed inside scipy (a traceback)
+    ("t_s,q_deg\n0,40\n1e300,41\n", r"t_s steps from 1e\+300 to 1e\+300 s .* overflow the cubic spline"),
+    ("t_s,q_deg\n0,40\n1e-300,41\n", r"t_s steps from 1e-300 to 1e-300 s .* overflow the cubic spline"),
 ])
 def test_reference_csv_checks_every_column_it_reads(tmp_path, body, message):
     from limbctl.reference.targets import CsvReference
@@ -163,6 +168,41 @@ def test_unstable_control_period_is_refused(tmp_path, capsys, argv):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--dt" in err and "--wn" in err and "stable only for wn*dt <" in err
     assert not out.exists()
+
+
+def test_pd_controller_runs_and_settles_and_an_unstable_pd_is_refused(tmp_path, capsys):
+    # issue 17 item 1: with --ki 0 the integral's pole at 1 (unobservable in q) was counted, and
+    # every PD was refused ("largest pole modulus 1 >= 1; these gains need --dt < 1e-07 s")
+    from limbctl.stability import spectral_radius
+
+    out = tmp_path / "pd"
+    pd = ["simulate", "--start-deg", "70", "--target-deg", "73", "--kp", "144", "--kd", "24", "--ki", "0",
+          "--gravity", "vertical"]
+    assert main(pd + ["--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["reached_target"] and s["final_error_deg"] < 1e-3  # measured 3e-7 deg: it settles
+    assert s["settling_time_s"] < 0.5  # measured 0.376 s (poles at -12 rad/s, a double pole)
+    # the joint's own modes are judged: inside at 1 ms, outside at 0.1 s (measured 0.989 and 1.135)
+    assert spectral_radius(144.0, 24.0, 0.0, 1e-3, {0.04}) < 1.0
+    assert spectral_radius(144.0, 24.0, 0.0, 0.1, {0.04}) > 1.0
+    bad = tmp_path / "bad"
+    assert main(pd + ["--dt", "0.1", "--out", str(bad), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--ki 0: the discrete loop is unstable" in err
+    assert "these gains need --dt < 0.0776" in err, err  # the PD's own bound, measured 0.07765 s
+    assert not bad.exists()
+
+
+def test_absurd_control_period_is_one_line_with_the_true_bound():
+    # issue 17 item 13: track --dt 1e300 overflowed the loop map (LinAlgError in spectral_radius); and
+    # a dt more than 1e4 times the bound was told a bound 1e4 times too large
+    from limbctl.stability import check_control_period
+
+    g = (1200.0, 60.0, 8000.0)  # critically damped at 20 rad/s
+    for dt in (1e300, 1e3):
+        with pytest.raises(LimbctlError, match=r"use --dt < 0\.01268 s") as exc:
+            check_control_period(*g, dt, {0.04}, n_sub=1, wn=20.0)
+        assert "\n" not in str(exc.value)
 
 
 def test_run_short_of_its_target_or_out_of_range_is_flagged(tmp_path, capsys):
