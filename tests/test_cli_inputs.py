@@ -56,7 +56,7 @@ def _strict_json(path: Path):
 # --- tracebacks: --seed, --dask-scheduler ---------------------------------------------------------
 
 @pytest.mark.parametrize("argv", [
-    ["experiment", "osu2004", "--trials", "2", "--seed=-1"],
+    ["experiment", "osu2004", "--trials", "3", "--seed=-1"],
     ["bench", "--quick", "--seed=-1"],
 ])
 def test_negative_seed_is_refused_naming_the_flag(tmp_path, capsys, argv):
@@ -69,9 +69,34 @@ def test_negative_seed_is_refused_naming_the_flag(tmp_path, capsys, argv):
 
 def test_malformed_dask_address_is_one_line(tmp_path, capsys):
     out = tmp_path / "out"
-    _one_line_error(capsys, ["experiment", "osu2004", "--trials", "2", "--dask-scheduler", "garbage",
+    _one_line_error(capsys, ["experiment", "osu2004", "--trials", "3", "--dask-scheduler", "garbage",
                              "--out", str(out)], "--dask-scheduler", "HOST:PORT", "'garbage'")
     assert not out.exists()
+
+
+@pytest.mark.parametrize("argv,fragments", [
+    # issue 17: --noise 1e300 ran (every excitation clipped to 0 or 1) and exited 0
+    (["--noise", "1e300"], ["--noise must be within (0, 1]", "1e+300"]),
+    # issue 17: with 2 trials every resample with a spread is the pair itself: a CI of zero width
+    (["--trials", "2"], ["argument --trials: must be an integer >= 3", "'2'"]),
+])
+def test_osu2004_noise_and_trials_out_of_range_are_refused(tmp_path, capsys, argv, fragments):
+    out = tmp_path / "out"
+    _one_line_error(capsys, ["experiment", "osu2004", *argv, "--out", str(out), "--quiet"], *fragments)
+    assert not out.exists()
+
+
+def test_osu2004_paired_ci_has_width_at_the_fewest_trials():
+    # the library refuses 2 trials too, and at 3 the paired bootstrap CI of a ratio is an interval
+    from limbctl.experiments import osu2004
+    from limbctl.sweep import Backend
+
+    with pytest.raises(LimbctlError, match=r"--trials must be an integer >= 3 .*zero width.*got 2"):
+        osu2004.config(trials=2)
+    r = osu2004.run(osu2004.config(levels=(0.0, 0.1), trials=osu2004.MIN_TRIALS,
+                                   linearizations=(osu2004.Linearization.PLANNED,)), Backend.SERIAL, progress=False)
+    lo, hi = r["planned"]["endpoint_sd_ratio_ci95"][1]
+    assert hi - lo > 1e-3 * r["planned"]["endpoint_sd_ratio"][1]  # a real spread, not rounding of one value
 
 
 # --- Ctrl-C -----------------------------------------------------------------------------------------

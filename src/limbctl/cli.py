@@ -303,12 +303,12 @@ def _build_parser() -> argparse.ArgumentParser:
     xp.add_argument("name", choices=["velocity", "osu2004"], help="which study")
     xp.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
                     help="output directory (created if missing)")
-    xp.add_argument("--trials", type=_int_within(2), default=50, metavar="N",
-                    help="osu2004: trials per co-contraction level and controller, >= 2 (default 50)")
+    xp.add_argument("--trials", type=_int_within(3), default=50, metavar="N",
+                    help="osu2004: trials per co-contraction level and controller, >= 3 (default 50)")
     xp.add_argument("--seed", type=_seed, default=2004, metavar="N",
                     help="osu2004: root seed, a non-negative integer; each trial gets its own (default 2004)")
     xp.add_argument("--noise", type=_positive, default=0.2, metavar="C",
-                    help="osu2004: excitation noise SD per unit excitation [-] (default 0.2)")
+                    help="osu2004: excitation noise SD per unit excitation [-], at most 1 (default 0.2)")
     xp.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=0.5, metavar="RAD_S",
                     help="osu2004: feedback natural frequency [rad/s] (default 0.5: slow next to the 0.5 s move, "
                          "so the muscles' commands and impedance set the endpoint)")

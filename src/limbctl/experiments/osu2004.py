@@ -61,6 +61,14 @@ SRS_GAMMA = 23.4
 """Short-range stiffness of the muscles here [-] (Cui et al. 2008, J Biomech 41:1945)."""
 
 
+MIN_TRIALS = 3
+"""Fewest trials per level [-]: with 2, every bootstrap resample with a spread is the pair itself,
+so the paired CI of the SD ratios has zero width."""
+NOISE_MAX = 1.0
+"""Largest noise coefficient [-]: the SD equals the excitation. Beyond it more than 16 % of the
+draws ``e (1 + c xi)`` fall below 0 and are clipped, and the applied noise is no longer the model's."""
+
+
 @dataclass(frozen=True)
 class OsuConfig:
     """The Monte Carlo.
@@ -70,13 +78,13 @@ class OsuConfig:
     levels : tuple of float
         Co-contraction levels [-] (activation of the less active muscle).
     trials : int
-        Trials per level and controller.
+        Trials per level and controller, at least :data:`MIN_TRIALS`.
     seed : int
         Root seed; trial ``i`` gets its own spawned seed, the same at every level and for both
         controllers (common random numbers), so levels and controllers are compared on the same
         noise draws. It also seeds the bootstrap of the SD ratios.
     noise : float
-        Signal-dependent noise coefficient [-] (SD per unit excitation).
+        Signal-dependent noise coefficient [-] (SD per unit excitation), within (0, :data:`NOISE_MAX`].
     move_duration : float
         Minimum-jerk movement time [s] (human-like: 0.5).
     wn : float
@@ -97,12 +105,15 @@ class OsuConfig:
     linearizations: tuple[Linearization, ...] = (Linearization.PLANNED, Linearization.MEASURED)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.trials, int) and self.trials >= 2):
-            raise LimbctlError(f"--trials must be an integer >= 2, got {self.trials!r}")
+        if not (isinstance(self.trials, int) and self.trials >= MIN_TRIALS):
+            raise LimbctlError(f"--trials must be an integer >= {MIN_TRIALS} (with 2 the paired bootstrap CI "
+                               f"has zero width), got {self.trials!r}")
         if not self.levels or any(not 0 <= c <= 1 for c in self.levels):
             raise LimbctlError(f"co-contraction levels must be within [0, 1], got {self.levels!r}")
         check_positive("move_duration", self.move_duration, "s")
-        check_positive("noise", self.noise, "")
+        if not (isinstance(self.noise, (int, float)) and 0 < self.noise <= NOISE_MAX):
+            raise LimbctlError(f"--noise must be within (0, {NOISE_MAX:g}] (SD per unit excitation; beyond "
+                               f"{NOISE_MAX:g} more than 16 % of the draws are clipped at 0), got {self.noise!r}")
         check_positive("wn", self.wn, "rad/s")
         if not self.linearizations or not all(isinstance(x, Linearization) for x in self.linearizations):
             raise LimbctlError(f"linearizations must be Linearization values, got {self.linearizations!r}")
