@@ -99,6 +99,26 @@ def test_osu2004_paired_ci_has_width_at_the_fewest_trials():
     assert hi - lo > 1e-3 * r["planned"]["endpoint_sd_ratio"][1]  # a real spread, not rounding of one value
 
 
+@pytest.mark.parametrize("argv,flag", [
+    (["animate", "--motion", "{d}.toml", "--no-video"], "--motion"),
+    (["track", "--bvh", "{d}.bvh", "--no-video"], "--bvh"),
+    (["track", "--bvh", "{clip}", "--skeleton", "{d}.toml", "--no-video"], "--skeleton"),
+    (["animate", "--model", "{d}.xml", "--motion", "myo_elbow", "--no-video"], "model file"),
+])
+def test_a_directory_given_as_a_file_is_called_a_directory(tmp_path, capsys, argv, flag):
+    # issue 17: each read "no such file" (or "does not exist") for a directory that is there
+    from test_mocap import GOOD
+
+    clip = tmp_path / "clip.bvh"
+    clip.write_text(GOOD)
+    argv = [a.format(d=tmp_path / "folder", clip=clip) for a in argv]
+    given = next(a for a in argv if a.startswith(str(tmp_path / "folder")))
+    Path(given).mkdir()
+    out = tmp_path / "out"
+    _one_line_error(capsys, argv + ["--out", str(out)], f"{flag}: {given!r} is a directory, not a file")
+    assert not out.exists()
+
+
 # --- Ctrl-C -----------------------------------------------------------------------------------------
 
 def _interrupt(argv, cwd: Path, ready: str, timeout: float = 120.0, group: bool = False):

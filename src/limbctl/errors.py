@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import warnings
 
 import numpy as np
@@ -69,6 +70,12 @@ def warnings_held():
         if not refused:
             for w in held:
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+
+
+def check_not_directory(flag: str, path) -> None:
+    """Raise if the input file ``path`` given to ``flag`` is a directory (else "no such file" would be said)."""
+    if os.path.isdir(path):
+        raise LimbctlError(f"{flag}: {str(path)!r} is a directory, not a file")
 
 
 def check_finite(name: str, value) -> None:

@@ -64,7 +64,7 @@ import mujoco
 import numpy as np
 from numba import njit, types
 
-from limbctl.errors import LimbctlError
+from limbctl.errors import LimbctlError, check_not_directory
 from limbctl.mjlib import (  # also loads MuJoCo's C library into LLVM's symbol table
     mj_comPos,
     mj_kinematics,
@@ -135,6 +135,7 @@ def load_mjmodel(spec: str) -> mujoco.MjModel:
                 return myo_sim.load_model(composed)
             return mujoco.MjModel.from_xml_path(str(myo_sim.MODELS_DIR / rel))
     path = Path(spec)
+    check_not_directory("model file", path)
     if not path.is_file():
         raise LimbctlError(f"model file {spec!r} does not exist (or use 'myo:NAME': "
                            f"{', '.join('myo:' + k for k in MYO_MODELS)})")

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from limbctl.errors import LimbctlError
+from limbctl.errors import LimbctlError, check_not_directory
 
 CHANNEL_NAMES: tuple[str, ...] = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 """The six channel names the format defines (case as written by every exporter; matched case-insensitively)."""
@@ -477,6 +477,7 @@ def read_bvh(path: str | os.PathLike) -> BvhClip:
         If the file is missing, not UTF-8/Latin-1 text, or not valid BVH (one line naming the file).
     """
     p = Path(path)
+    check_not_directory("--bvh", p)
     if not p.is_file():
         raise LimbctlError(f"--bvh: no such file {str(p)!r}")
     raw = p.read_bytes()

@@ -37,7 +37,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from limbctl.errors import LimbctlError
+from limbctl.errors import LimbctlError, check_not_directory
 from limbctl.reference.bvh_read import BvhClip
 
 MAP_DIR = Path(__file__).resolve().parent / "maps"
@@ -158,6 +158,7 @@ def load_map(name_or_file: str | Path, body_names: tuple[str, ...]) -> SkeletonM
     if str(name_or_file) in shipped_maps():
         p = MAP_DIR / f"{name_or_file}.toml"
     elif not p.is_file():
+        check_not_directory("--skeleton", p)
         raise LimbctlError(
             f"--skeleton must be a map file or one of {', '.join(shipped_maps())}; got {str(name_or_file)!r}"
         )

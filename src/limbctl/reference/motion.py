@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from limbctl.errors import LimbctlError
+from limbctl.errors import LimbctlError, check_not_directory
 from limbctl.reference.fsm import END, Advance, Phase, next_phase
 from limbctl.reference.targets import REF_MINJERK, evaluate_reference
 
@@ -110,6 +110,7 @@ def motion_path(name_or_file: str) -> Path:
     text = str(name_or_file)
     if is_motion_file(text):
         p = Path(text)
+        check_not_directory("--motion", p)
         if not p.is_file():
             raise LimbctlError(f"--motion: no such file {text!r}")
         return p
