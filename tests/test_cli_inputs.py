@@ -301,8 +301,23 @@ def test_shipped_motion_name_wins_over_a_folder_of_that_name(tmp_path, monkeypat
     (tmp_path / "wave.toml").write_text("[[pose]]\nmove = 0.1\n")
     assert motion_path("wave").parent.name == "motions"  # the package's
     assert motion_path("wave.toml") == Path("wave.toml")  # a path: ends in .toml
-    with pytest.raises(LimbctlError, match=r"--motion: no such file '\./wave'"):
+    with pytest.raises(LimbctlError, match=r"--motion: '\./wave' is a directory, not a file"):
         motion_path("./wave")  # a path: contains '/', and the folder is no file
+
+
+def test_summary_tables_say_no_video_and_a_slow_real_time_factor(tmp_path, capsys):
+    # issue 17: "video None" under --no-video, and "real-time factor 0x" on a run slower than real time
+    from limbctl.experiments import avatar_motion as am
+    from limbctl.io import factor_text
+
+    out = tmp_path / "wave"
+    assert main(["animate", "--motion", "wave", "--duration", "0.2", "--no-video", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "None" not in printed and any(line.split() == ["video", "not", "written"] for line in printed.splitlines())
+    summary = json.loads((out / "summary.json").read_text())
+    summary["real_time_factor"] = 0.0034  # a run 300 times slower than real time
+    assert "real-time factor" in am.summary_table(summary).split("0.0034x (the simulation alone)")[0].splitlines()[-1]
+    assert [factor_text(x) for x in (0.34, 4.537, 12.4, 1234.0, None)] == ["0.34x", "4.5x", "12x", "1200x", "unknown"]
 
 
 # --- --out "" -------------------------------------------------------------------------------------------

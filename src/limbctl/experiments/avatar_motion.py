@@ -19,7 +19,7 @@ from limbctl.loop import skeleton as skeleton_loop
 from limbctl.plants.activation import ActivationParams
 from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.errors import LimbctlError, check_positive
-from limbctl.io import OutputSet, json_text
+from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, REACH_TOLERANCE_DEG, left_range
 from limbctl.models import avatar
 from limbctl.reference.motion import Motion, MotionReference, load_motion
@@ -281,10 +281,10 @@ def summary_table(summary: dict) -> str:
         ("worst max tracking error", f"{mx[worst]:.3f} deg ({worst})"),
         ("saturated fraction", f"{summary['saturated_fraction']:.3f}"),
         ("simulated / wall", f"{summary['simulated_s']:.2f} s / {summary['wall_s']:.3f} s"),
-        ("real-time factor", f"{summary['real_time_factor']:.0f}x (the simulation alone)"),
+        ("real-time factor", f"{factor_text(summary['real_time_factor'])} (the simulation alone)"),
         *([("Numba compile / cache load", f"{summary['compile_load_s']:.2f} s, before the simulation and not "
                                           "in its wall time")] if summary.get("compile_load_s") is not None else []),
-        ("video", str(summary.get("video"))),
+        ("video", summary.get("video") or "not written"),
     ]
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)

@@ -17,7 +17,7 @@ import numpy as np
 from limbctl import interrupts
 from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.errors import LimbctlError, check_positive, check_range
-from limbctl.io import OutputSet, json_text
+from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.plants.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel
 from limbctl.metrics import (
     RANGE_TOLERANCE_DEG,
@@ -358,7 +358,7 @@ def summary_table(summary: dict) -> str:
     ]
     if summary.get("wall_s"):
         rows.append(("simulated / wall", f"{summary['simulated_s']:.3g} s / {summary['wall_s']:.3g} s "
-                                         f"(real-time factor {summary['real_time_factor']:.0f}x)"))
+                                         f"(real-time factor {factor_text(summary['real_time_factor'])})"))
     if summary.get("compile_load_s") is not None:
         rows.append(("Numba compile / cache load", f"{summary['compile_load_s']:.2f} s, before the simulation "
                                                    "and not in its wall time"))

@@ -41,7 +41,7 @@ import numpy as np
 from limbctl.plants.activation import ActivationParams
 from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains
 from limbctl.errors import LimbctlError, check_nonnegative, check_positive
-from limbctl.io import OutputSet, json_text
+from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.models import avatar
 from limbctl.plants.muscle import CurveSet
 from limbctl.reference.lowpass import LOWPASS_HZ
@@ -631,7 +631,7 @@ def summary_table(summary: dict) -> str:
         ("worst max tracking error", f"{mx[worst]:.3f} deg ({worst})"),
         ("saturated fraction", f"{summary['saturated_fraction']:.3f}"),
         ("simulated / wall", f"{summary['simulated_s']:.2f} s / {summary['wall_s']:.3f} s"),
-        ("real-time factor", f"{summary['real_time_factor']:.1f}x (the simulation alone)"),
+        ("real-time factor", f"{factor_text(summary['real_time_factor'])} (the simulation alone)"),
         ("retargeting", f"{summary['retarget_s']:.3f} s (read, retarget, sample; apart)"),
     ]
     if summary.get("compile_load_s") is not None:
@@ -642,7 +642,7 @@ def summary_table(summary: dict) -> str:
                      f"max deviation {p['max_deviation_deg']:.2f} deg ({p.get('worst_joint')}), "
                      + (f"back within {p['recovery_tolerance_deg']:.2g} deg {rt:.3f} s after it ends"
                         if rt is not None else "not back by the end")))
-    rows.append(("video", str(summary.get("video"))))
+    rows.append(("video", summary.get("video") or "not written"))
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 

@@ -33,7 +33,7 @@ import numpy as np
 
 from limbctl.control.law import ST_EXACT, LawParams, LoopResult, MuscleLoop, Weights
 from limbctl.errors import LimbctlError, SimulationDiverged, check_positive, diverged
-from limbctl.io import OutputSet, json_text
+from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, left_range
 from limbctl.reference.motion import ModelMotion, TabulatedReference, load_model_motion
 from limbctl.plants.mujoco_model import DofRole, MuJoCoModel, load_mjmodel
@@ -565,10 +565,10 @@ def summary_table(summary: dict) -> str:
                                                                  else "")))
     rows += [
         ("simulated / wall", f"{summary['simulated_s']:.2f} s / {summary['wall_s']:.3f} s"),
-        ("real-time factor", f"{summary['real_time_factor']:.0f}x (the simulation alone)"),
+        ("real-time factor", f"{factor_text(summary['real_time_factor'])} (the simulation alone)"),
         ("model load / Numba compile", f"{summary['load_s']:.2f} s / {summary['compile_load_s']:.2f} s, not in "
                                        "the wall time"),
-        ("video", str(summary.get("video"))),
+        ("video", summary.get("video") or "not written"),
     ]
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)

@@ -211,3 +211,11 @@ def json_text(obj) -> str:
         raise TypeError(f"not JSON serializable: {type(o).__name__}")
 
     return json.dumps(json_safe(obj), indent=2, allow_nan=False, default=default) + "\n"
+
+
+def factor_text(x) -> str:
+    """A ratio such as the real-time factor [-] for a summary table, to 2 significant digits
+    (``0.34x``, ``4.5x``, ``1200x``), or ``unknown`` when there is none (no wall time)."""
+    if x is None or not math.isfinite(x):
+        return "unknown"
+    return f"{float(f'{x:.2g}'):g}x"

@@ -110,7 +110,7 @@ def motion_path(name_or_file: str) -> Path:
     text = str(name_or_file)
     if is_motion_file(text):
         p = Path(text)
-        check_not_directory("--motion", p)
+        check_not_directory("--motion", text)
         if not p.is_file():
             raise LimbctlError(f"--motion: no such file {text!r}")
         return p
