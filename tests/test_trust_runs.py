@@ -235,6 +235,21 @@ def test_avatar_run_cut_short_of_its_pose_is_flagged():
     assert s["reached_target"] is True and s["warnings"] == []  # one pass ends on the last pose (0.002 deg)
 
 
+def test_looping_motion_that_ends_on_its_pose_is_not_flagged(tmp_path):
+    # issue 17: at the end of a pass a `loop = true` motion moves on to its first pose at the final
+    # instant, and that pose (50 deg away, played by no period of the run) was judged: "did not reach"
+    path = tmp_path / "swing.toml"
+    path.write_text('name = "swing"\nloop = true\n[[pose]]\nmove = 0.5\nhold = 0.1\njoints = { elbow_flex_r = 60 }\n'
+                    '[[pose]]\nmove = 0.5\nhold = 0.1\njoints = { elbow_flex_r = 10 }\n')
+    cfg = am.config(motion=str(path))  # one pass: 1.2 s, ending as the FSM loops back
+    s = am.summarize(am.run(cfg)[0], cfg)
+    assert s["reached_target"] is True and s["warnings"] == [], s["warnings"]
+    assert s["final_error_deg"] < 0.1  # measured 0.032 deg from the last pose (10 deg)
+    cfg = am.config(motion=str(path), duration=1.45)  # mid-way back to 60 deg on the second pass
+    s = am.summarize(am.run(cfg)[0], cfg)
+    assert s["reached_target"] is False and "did not reach the pose" in s["warnings"][0]
+
+
 # --- memory -------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "python"])

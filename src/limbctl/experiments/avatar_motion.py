@@ -181,21 +181,23 @@ def summarize(result: SimResult, cfg: AvatarTaskConfig) -> dict:
         "wn_rad_s": cfg.wn,
         "linearization": cfg.linearization.value,
         "phases": result.meta.get("phases", []),
-        **outcome(result),
+        # the key pose of the run's last period: at the final instant the FSM may move on (a loop,
+        # a branch) to a pose that no period of this run plays
+        **outcome(result, pose_row=-2),
         **_perturbation_summary(result, cfg),
     }
 
 
-def outcome(result: SimResult) -> dict:
+def outcome(result: SimResult, pose_row: int = -1) -> dict:
     """Did the avatar end on its pose, and did every joint stay in its range.
 
     ``final_error_deg``: the largest joint error [deg] to the pose commanded at the end
-    (``final_error_joint``), against :data:`limbctl.metrics.REACH_TOLERANCE_DEG`
-    (``reached_target``; a run cut short of its last pose ends away from it too);
-    ``left_range``: ``None``, or the first joint more than
+    (``final_error_joint``; row ``pose_row`` of ``result.target``), against
+    :data:`limbctl.metrics.REACH_TOLERANCE_DEG` (``reached_target``; a run cut short of its last
+    pose ends away from it too); ``left_range``: ``None``, or the first joint more than
     :data:`~limbctl.metrics.RANGE_TOLERANCE_DEG` past its range. ``warnings``: one line each.
     """
-    err = np.degrees(np.abs(result.q[-1] - result.target[-1]))
+    err = np.degrees(np.abs(result.q[-1] - result.target[pose_row]))
     j = int(np.argmax(err))
     o = {"final_error_deg": float(err[j]), "final_error_joint": result.joint_names[j],
          "reached_target": bool(err[j] <= REACH_TOLERANCE_DEG), "reach_tolerance_deg": REACH_TOLERANCE_DEG,
