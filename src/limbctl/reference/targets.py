@@ -172,8 +172,8 @@ def read_reference_csv(path) -> dict[str, np.ndarray]:
     The file must be UTF-8 text (a byte-order mark is dropped), with a header row
     naming ``t_s`` and ``q_deg`` (spaces around names are ignored) and at least two
     data rows, none with more values than the header has names. Every value read must be a
-    finite number, and ``t_s`` strictly increasing. Raises :class:`~limbctl.errors.LimbctlError` with one line naming
-    the file, the column and the row (file line number) otherwise.
+    finite number, and ``t_s`` strictly increasing. Raises :class:`~limbctl.errors.LimbctlError`
+    with one line naming the file, the column and the row (file line number) otherwise.
     """
     import csv
     import io
