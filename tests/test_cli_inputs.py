@@ -180,7 +180,11 @@ def test_ctrl_c_after_the_outputs_landed_says_so(tmp_path, capsys, monkeypatch):
     (["animate", "--dt", "0.05"], ["--dt (0.05 s) must be <= 1/--fps (0.0333333 s)"]),
     (["animate", "--duration", "0.0004"], ["--duration (0.0004 s) must be at least one control period (--dt 0.001 s)"]),
     (["animate", "--no-video", "--perturb", "push:nobody:0.5:0.1:0,20,0"],
-     ["--perturb 'push:nobody:0.5:0.1:0,20,0': unknown body 'nobody'; allowed: pelvis, torso, head", "hand_r"]),
+     ["--perturb 'push:nobody:0.5:0.1:0,20,0': unknown body 'nobody'; allowed: torso, head", "hand_r"]),
+    # issue 17: the pelvis is welded to the world; a push on it was accepted and did nothing
+    (["animate", "--no-video", "--perturb", "push:pelvis:0.5:0.1:0,20,0"],
+     ["--perturb 'push:pelvis:0.5:0.1:0,20,0': body 'pelvis' is welded to the world", "a push on it moves nothing",
+      "allowed: torso, head"]),
     (["animate", "--no-video", "--perturb", "pulse:0.5:0.1:knee=3"],
      ["unknown joint 'knee'; allowed: spine_flex"]),
     (["animate", "--no-video", "--perturb", "pulse:0.5:0.1:3"], ["name the joint (JOINT=TORQUE)"]),
@@ -367,6 +371,7 @@ def test_model_lists_joints_ranges_bodies_and_muscles(capsys):
     assert line.split()[1:4] == ["-5", "..", "145"]  # the range a motion file is checked against [deg]
     assert "elbow_flex_r_flexor, elbow_flex_r_extensor" in line
     assert "push:BODY" in text and "hand_r" in text and "motions (--motion): star, throw, wave" in text
+    assert "(pelvis: welded to the world, not pushable)" in text
     assert main(["model", "elbow"]) == 0
     assert "elbow            0 .. 150  flexor, extensor" in capsys.readouterr().out
 

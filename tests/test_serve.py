@@ -35,7 +35,7 @@ def live():
     ('{"type": "push", "body": "hand_r", "force": [1e400, 0, 0], "duration": 0.1}', "finite"),
     ({"type": "push", "body": "hand_r", "force": [None, 0, 0], "duration": 0.1}, "finite"),
     ({"type": "push", "body": "hand_r", "force": [1, 2], "duration": 0.1}, "3 numbers"),
-    ({"type": "push", "body": "wing", "force": [0, 10, 0], "duration": 0.1}, "body must be one of"),
+    ({"type": "push", "body": "wing", "force": [0, 10, 0], "duration": 0.1}, "unknown body 'wing'; allowed: torso"),
     ({"type": "push", "body": "hand_r", "force": [0, 10, 0], "duration": 0}, "duration"),
     ({"type": "push", "body": "hand_r", "force": [0, 10, 0], "duration": 5}, "duration"),
     ({"type": "speed", "value": 10}, "[0.1, 4]"),
@@ -199,6 +199,72 @@ def test_two_sockets_share_one_simulation_and_one_closing_leaves_the_other():
         srv.stop_background()
 
 
+def test_long_messages_are_refused_in_the_page_and_the_socket_stays_open():
+    """Issue 17: a message over 4 KB closed the socket (1009 message too big) instead of being refused
+    with a line; only one over MAX_SOCKET_MESSAGE_BYTES still closes it."""
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+
+    srv = LiveServer(LiveAvatar("wave"), port=0).start_background()
+
+    async def run():
+        url = f"ws://127.0.0.1:{srv.port}/ws"
+        async with connect(url, max_size=None) as ws:
+            await ws.send(json.dumps({"type": "play", "pad": "x" * 5000}))
+            while True:
+                m = await asyncio.wait_for(ws.recv(), 10)
+                if isinstance(m, str) and json.loads(m)["type"] == "event":
+                    break
+            assert json.loads(m)["level"] == "refused" and f"longer than {pr.MAX_MESSAGE_BYTES} B" in m
+            await ws.send(json.dumps({"type": "step", "n": 1, "seq": 9}))  # still open: the next is applied
+            while not (isinstance(m, bytes) and pr.decode_frame(m)["ack"] == 9):
+                m = await asyncio.wait_for(ws.recv(), 10)
+        async with connect(url) as ws:
+            await ws.send("x" * (pr.MAX_SOCKET_MESSAGE_BYTES + 1))
+            with pytest.raises(ConnectionClosed) as exc:
+                while True:
+                    await asyncio.wait_for(ws.recv(), 10)
+            assert exc.value.rcvd.code == 1009
+
+    try:
+        asyncio.run(run())
+        assert srv.runner.snapshot()["refused"] == 1
+    finally:
+        srv.stop_background()
+
+
+def test_autoplay_starts_the_motion_when_the_first_page_connects():
+    """Issue 17: ``serve`` opened paused (``t 0.00 s``); the command plays on open unless --paused."""
+    from websockets.asyncio.client import connect
+
+    for autoplay in (True, False):
+        srv = LiveServer(LiveAvatar("wave"), port=0, autoplay=autoplay).start_background()
+        try:
+            assert not srv.runner.snapshot()["playing"]  # nothing runs before a page is there
+            assert asyncio.run(_opens(f"ws://127.0.0.1:{srv.port}/ws", None)) is autoplay
+        finally:
+            srv.stop_background()
+
+
+def test_a_push_on_the_welded_pelvis_is_refused_with_the_reason(live):
+    """Issue 17: the avatar's pelvis is welded to the world; a push on it was accepted and moved nothing.
+    One check (limbctl.perturbations.check_push_body) refuses it in the page, live and in a run."""
+    from limbctl.errors import LimbctlError
+    from limbctl.experiments import avatar_motion as am
+    from limbctl.perturbations import parse as parse_perturb
+
+    assert live.welded_bodies == ("pelvis",) and "pelvis" not in live.push_bodies
+    assert describe(live)["push_bodies"] == list(live.push_bodies)  # the page's picker
+    msg = json.dumps({"type": "push", "body": "pelvis", "force": [0, 100, 0], "duration": 0.1})
+    with pytest.raises(pr.Refused, match="body 'pelvis' is welded to the world .*: a push on it moves nothing"):
+        pr.parse_command(msg, live.push_bodies, live.motions, welded=live.welded_bodies)
+    with pytest.raises(LimbctlError, match="'pelvis' is welded"):
+        live.push("pelvis", [0.0, 100.0, 0.0], 0.1)
+    with pytest.raises(LimbctlError, match="perturbation: body 'pelvis' is welded"):
+        am.run(am.config(motion="wave", duration=0.05, perturbations=parse_perturb("push:pelvis:0.01:0.01:0,20,0", 0.05)),
+               warm_up=False)
+
+
 def test_binary_messages_and_non_json_are_refused():
     with pytest.raises(pr.Refused, match="binary"):
         pr.parse_command(b"\x00\x01", BODIES, MOTIONS)
@@ -275,6 +341,90 @@ def test_other_host_warns_and_ctrl_c_stops_in_one_line():
             p.kill()
     assert p.returncode == 0 and out.strip() == "limbctl serve: stopped"
     assert "anyone" in err and "control the simulation" in err and len(err.strip().splitlines()) == 1
+
+
+def spawn_serve(*args):
+    """``limbctl serve ARGS --port 0`` in a child process: ``(process, its first line on stdout)``."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.Popen([sys.executable, "-m", "limbctl.cli", "serve", *args, "--port", "0"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    return p, p.stdout.readline()
+
+
+def stop(p) -> str:
+    """End a :func:`spawn_serve` child (SIGTERM: no Ctrl-C handling involved); its stderr."""
+    p.terminate()
+    try:
+        return p.communicate(timeout=30)[1]
+    finally:
+        if p.poll() is None:
+            p.kill()
+
+
+async def _opens(url, origin):
+    """The playing flag of the server at ``url`` after one step, from a page of ``origin``; None if the
+    socket is refused (HTTP 403)."""
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import InvalidStatus
+
+    try:
+        async with connect(url, origin=origin) as ws:
+            assert json.loads(await ws.recv())["type"] == "scene"
+            await ws.send(json.dumps({"type": "step", "n": 1, "seq": 1}))
+            state = None
+            while True:  # the state sent as the step was applied: the last before the frame that acks it
+                m = await asyncio.wait_for(ws.recv(), 10)
+                if isinstance(m, str):
+                    state = json.loads(m) if json.loads(m)["type"] == "state" else state
+                elif pr.decode_frame(m)["ack"] >= 1:
+                    return state["playing"]
+    except InvalidStatus as exc:
+        assert exc.response.status_code == 403
+        return None
+
+
+@pytest.mark.parametrize("host, loopback", [
+    ("127.0.0.1", True), ("127.1", True), ("127.0.0.2", True), ("localhost", True), ("::1", True),
+    ("::ffff:127.0.0.1", True), ("0.0.0.0", False), ("", False), ("::", False),
+])
+def test_loopback_is_decided_by_the_address_not_the_spelling(host, loopback):
+    from limbctl.serve.server import is_loopback
+
+    assert is_loopback(host) is loopback
+
+
+@pytest.mark.parametrize("host, warned", [("127.0.0.2", False), ("0.0.0.0", True)])
+def test_a_loopback_bind_of_any_spelling_refuses_other_sites_and_does_not_warn(host, warned):
+    """Issue 17: ``--host 127.0.0.2`` (or 127.1) bound loopback but accepted a socket from
+    ``Origin: http://evil.example`` (which could push at 5 kN), and printed the network warning."""
+    p, line = spawn_serve("--host", host, "--paused")
+    try:
+        assert line.startswith(f"limbctl serve: open http://{host}:"), line
+        port = int(line.split(f"http://{host}:")[1].split("/")[0])
+        url = f"ws://{'127.0.0.1' if host == '0.0.0.0' else host}:{port}/ws"
+        # a loopback bind: only the server's own pages; another address: anyone already, as the warning says
+        assert asyncio.run(_opens(url, "http://evil.example")) is (False if warned else None)
+        assert asyncio.run(_opens(url, f"http://{host}:{port}")) is False  # its own page; --paused: not playing
+    finally:
+        err = stop(p)
+    assert ("anyone who can reach this address" in err) is warned, err
+
+
+def test_origins_allowed_on_a_loopback_bind(live):
+    srv = LiveServer(live, host="127.1", port=8090)  # not started: the check needs no socket
+    assert srv.loopback
+    for origin, ok in (("http://127.0.0.1:8090", True), ("http://127.0.0.2:8090", True), ("http://localhost:8090", True),
+                       ("http://[::1]:8090", True), ("http://127.1:8090", True), ("http://evil.example", False),
+                       ("http://evil.example:8090", False), ("http://127.0.0.1:8091", False),
+                       ("https://127.0.0.1:8090", False), ("http://10.0.0.1:8090", False), ("null", False),
+                       ("http://127.0.0.1:x", False)):
+        assert srv._origin_ok(origin) is ok, origin
 
 
 def test_pages_of_other_sites_may_not_open_the_socket():

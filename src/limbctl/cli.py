@@ -363,6 +363,7 @@ def _model(args) -> int:
         print("bodies: none (--perturb takes pulse:T0:DURATION:TORQUE and step:T0:TORQUE, no joint name)")
         return 0
     from limbctl.models import avatar
+    from limbctl.perturbations import push_bodies
     from limbctl.reference.motion import shipped_motions
 
     model = avatar.build_model(avatar.AvatarParams(height=args.height, mass=args.mass))
@@ -376,7 +377,8 @@ def _model(args) -> int:
     for n, (lo, hi) in zip(names, ranges):
         rng = f"{math.degrees(lo):g} .. {math.degrees(hi):g}"
         print(f"{n:<{w}} {rng:>16}  {n}_flexor, {n}_extensor")
-    print(f"bodies (push:BODY:...): {', '.join(bodies)} (the pelvis is fixed to the world)")
+    pushable, welded = push_bodies(model)
+    print(f"bodies (push:BODY:...): {', '.join(pushable)} ({', '.join(welded)}: welded to the world, not pushable)")
     print(f"motions (--motion): {', '.join(shipped_motions())}")
     return 0
 
@@ -556,13 +558,13 @@ def _animate(args) -> int:
                     height=args.height, mass=args.mass, short_range_stiffness=args.short_range_stiffness,
                     linearization=args.linearization)
     if args.perturb:
-        from limbctl.perturbations import check_targets, parse
+        from limbctl.perturbations import check_targets, parse, push_bodies
 
         plant, _, motion, _ = am.build(cfg)
         horizon = args.duration if args.duration is not None else motion.one_pass_duration()
         perts = parse(args.perturb, horizon)
-        bodies = tuple(plant.model.body(i).name for i in range(1, plant.model.nbody))
-        check_targets(perts, plant.joint_names, bodies, joint_required=True)
+        bodies, welded = push_bodies(plant.model)
+        check_targets(perts, plant.joint_names, bodies, joint_required=True, welded=welded)
         cfg = replace(cfg, perturbations=perts)
     result, plant, motion = am.run(cfg, progress=not args.quiet)
     summary = am.summarize(result, cfg)

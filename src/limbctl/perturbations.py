@@ -125,20 +125,47 @@ def parse(spec: str, run_duration: float) -> tuple[Perturbation, ...]:
     return tuple(out)
 
 
+def push_bodies(m) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The bodies of MuJoCo model ``m`` a push can move, and those welded to the world, by name.
+
+    A body is welded to the world when no joint lies between them (MuJoCo's ``body_weldid`` is 0;
+    mocap bodies, which MuJoCo moves kinematically, too): a force on it goes into the weld and moves
+    nothing, as on the avatar's pelvis (:mod:`limbctl.models.avatar`).
+    """
+    movable, welded = [], []
+    for b in range(1, m.nbody):
+        (welded if m.body_weldid[b] == 0 else movable).append(m.body(b).name)
+    return tuple(movable), tuple(welded)
+
+
+def check_push_body(body, bodies: tuple[str, ...], welded: tuple[str, ...] = ()) -> None:
+    """Raise :class:`LimbctlError` (one line) unless a push may act on ``body``: one of ``bodies``
+    (:func:`push_bodies`' first). A body of ``welded`` is refused with the reason, any other with
+    the allowed ones. The one check of every push: ``--perturb``, the live page's, the loops'."""
+    allowed = ", ".join(bodies) if bodies else "none (this plant takes no pushes)"
+    if body in welded:
+        raise LimbctlError(f"body {body!r} is welded to the world (no joint between them): a push on it moves "
+                           f"nothing; allowed: {allowed}")
+    if body not in bodies:
+        raise LimbctlError(f"unknown body {body!r}; allowed: {allowed}")
+
+
 def check_targets(perts, joint_names: tuple[str, ...], body_names: tuple[str, ...] = (),
-                  joint_required: bool = False) -> None:
+                  joint_required: bool = False, welded: tuple[str, ...] = ()) -> None:
     """Raise :class:`LimbctlError` unless every perturbation names a joint or body of the plant.
 
     The message quotes the perturbation, echoes the unknown name and lists the
     allowed ones. ``joint_required``: a joint torque must name its joint (a
-    multi-joint plant; on the elbow, joint 0 is the default).
+    multi-joint plant; on the elbow, joint 0 is the default). ``body_names``, ``welded``: the
+    bodies a push may act on and those welded to the world (:func:`push_bodies`).
     """
     for p in perts:
         spec = _spec(p)
         if p.kind is Kind.PUSH:
-            if p.body not in body_names:
-                allowed = ", ".join(body_names) if body_names else "none (this plant takes no pushes)"
-                raise LimbctlError(f"--perturb {spec!r}: unknown body {p.body!r}; allowed: {allowed}")
+            try:
+                check_push_body(p.body, body_names, welded)
+            except LimbctlError as exc:
+                raise LimbctlError(f"--perturb {spec!r}: {exc}") from None
         elif p.joint is None:
             if joint_required:
                 raise LimbctlError(f"--perturb {spec!r}: name the joint (JOINT=TORQUE); allowed: "

@@ -95,13 +95,13 @@ def main(args) -> int:
                  root=RootMode(args.root), dt=args.dt, wn=args.wn, height=args.height, mass=args.mass)
     prepared = prepare(cfg)
     if args.perturb:
-        from limbctl.perturbations import check_targets, parse
+        from limbctl.perturbations import check_targets, parse, push_bodies
 
         horizon = prepared[2].t[-1] - prepared[2].t[0]
         perts = parse(args.perturb, horizon)
         m = avatar.build_model(avatar.AvatarParams(height=args.height, mass=args.mass))
-        bodies = tuple(m.body(i).name for i in range(1, m.nbody))
-        check_targets(perts, avatar.joint_names(m), bodies, joint_required=True)
+        bodies, welded = push_bodies(m)
+        check_targets(perts, avatar.joint_names(m), bodies, joint_required=True, welded=welded)
         cfg = replace(cfg, perturbations=perts)
     result, plant, clip, ret, samples = run(cfg, progress=not args.quiet, prepared=prepared)
     summary = summarize(result, cfg, ret)

@@ -42,13 +42,16 @@ function show(i) {
   if (pts) view.setTendons(pts.subarray(3 * poff[i], 3 * poff[i + 1]), cnt.subarray(S * i, S * (i + 1)), a);
   slider.value = i; label.textContent = `${(i / data.fps).toFixed(2)} / ${((F - 1) / data.fps).toFixed(2)} s`;
 }
-btn.onclick = () => { playing = !playing; btn.textContent = playing ? "Pause" : "Play"; t0 = performance.now(); k0 = k; };
+// the page's state, for tests to wait on: pictures rendered, the frame index of the last, its resolution scale
+const state = window.limbctlReplay = { frames: 0, shown: -1, scale: 1, playing };
+btn.onclick = () => { playing = state.playing = !playing; btn.textContent = playing ? "Pause" : "Play";
+  t0 = performance.now(); k0 = k; };
 slider.oninput = () => { k = +slider.value; k0 = k; t0 = performance.now(); show(k); };
 document.getElementById("ghost").onchange = (e) => view.showGhost(e.target.checked);
-window.limbctlReplay = { frames: 0 };
 function tick() {
   if (playing) { k = (k0 + Math.floor((performance.now() - t0) / 1000 * data.fps)) % F; show(k); }
-  if (view.render()) window.limbctlReplay.frames++;
+  if (view.render()) { state.frames++; state.shown = k; }
+  state.scale = view.scale;
   requestAnimationFrame(tick);
 }
 show(0); tick();

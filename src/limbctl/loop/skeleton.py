@@ -24,7 +24,7 @@ def perturbation_tables(perturbations, plant, dt: float):
     import mujoco
 
     from limbctl.errors import LimbctlError
-    from limbctl.perturbations import Kind
+    from limbctl.perturbations import Kind, check_push_body, push_bodies
 
     joints = [p for p in perturbations if p.kind is not Kind.PUSH]
     pushes = [p for p in perturbations if p.kind is Kind.PUSH]
@@ -37,10 +37,13 @@ def perturbation_tables(perturbations, plant, dt: float):
     big = np.iinfo(np.int64).max
     PJ0 = np.array([p.steps(dt)[0] for p in joints], dtype=np.int64)
     PJ1 = np.array([min(p.steps(dt)[1], big) for p in joints], dtype=np.int64)
+    bodies, welded = push_bodies(plant.model)
+    for p in pushes:
+        try:
+            check_push_body(p.body, bodies, welded)
+        except LimbctlError as exc:
+            raise LimbctlError(f"perturbation: {exc}") from None
     PB = np.array([mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_BODY, p.body) for p in pushes], dtype=np.int64)
-    if np.any(PB <= 0):
-        bodies = [plant.model.body(i).name for i in range(1, plant.model.nbody)]
-        raise LimbctlError(f"perturbation: unknown body in a push; allowed: {', '.join(bodies)}")
     PF = np.array([p.force for p in pushes], dtype=float).reshape(-1, 3)
     PB0 = np.array([p.steps(dt)[0] for p in pushes], dtype=np.int64)
     PB1 = np.array([min(p.steps(dt)[1], big) for p in pushes], dtype=np.int64)

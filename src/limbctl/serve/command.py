@@ -8,8 +8,6 @@ import sys
 
 from limbctl.errors import LimbctlError
 
-LOCALHOST = ("127.0.0.1", "localhost", "::1")
-
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     sp = subparsers.add_parser(
@@ -41,9 +39,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "stiffness [N m/rad] per controlled DOF; co-contraction and linearization do not apply "
                          "and are refused; not with --bvh (clips retarget onto the avatar)")
     sp.add_argument("--host", default="127.0.0.1",
-                    help="address to listen on (default 127.0.0.1: this machine only; any other lets anyone on "
-                         "that network control the simulation)")
+                    help="address to listen on (default 127.0.0.1: this machine only, as any loopback address; any "
+                         "other lets anyone on that network control the simulation)")
     sp.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 picks a free one)")
+    sp.add_argument("--paused", action="store_true",
+                    help="open paused: the motion starts when Play is clicked (default: it plays as soon as the "
+                         "first page connects)")
     return sp
 
 
@@ -58,8 +59,9 @@ def run(args) -> int:
         raise LimbctlError("--bvh and --model: a clip is retargeted onto the avatar; give one of them")
     if not 0 <= args.port <= 65535:
         raise LimbctlError(f"--port must be within [0, 65535], got {args.port}")
-    from limbctl.serve.server import LiveServer
+    from limbctl.serve.server import LiveServer, is_loopback
 
+    loopback = is_loopback(args.host)  # by the address: 127.1 and 127.0.0.2 are loopback too
     if args.model is not None:
         from limbctl.serve.live_model import LiveModel
 
@@ -71,10 +73,10 @@ def run(args) -> int:
         if args.bvh is not None:  # every bad clip raises here, in one line, before anything is served
             clip = load_clip(args.bvh, skeleton=args.skeleton, start=args.start, duration=args.duration)
         live = LiveAvatar(args.motion, clip=clip)
-    if args.host not in LOCALHOST:
+    if not loopback:
         print(f"warning: listening on {args.host}: anyone who can reach this address on your network can "
               "open the page and control the simulation", file=sys.stderr)
-    server = LiveServer(live, host=args.host, port=args.port)
+    server = LiveServer(live, host=args.host, port=args.port, autoplay=not args.paused)
 
     def ready():
         host = f"[{server.host}]" if ":" in server.host else server.host

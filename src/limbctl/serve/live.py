@@ -32,6 +32,7 @@ from limbctl.control.law import LoopResult, MuscleLoop
 from limbctl.errors import LimbctlError
 from limbctl.experiments import avatar_motion as am
 from limbctl.loop.skeleton import segment_rows
+from limbctl.perturbations import check_push_body, push_bodies
 from limbctl.reference.fsm import END
 from limbctl.reference.motion import Motion, MotionReference, load_motion, shipped_motions
 from limbctl.reference.playback import ClipPlayback
@@ -216,6 +217,8 @@ class LiveAvatar:
         self.joint_ids = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in self.joint_names])
         self.muscle_names = mdl.muscle_names
         self.body_names = tuple(m.body(i).name for i in range(1, m.nbody))
+        self.push_bodies, self.welded_bodies = push_bodies(m)
+        """The bodies a push may act on, and those welded to the world (the pelvis), refused with the reason."""
         self.groups = tuple(group_of(j) for j in self.joint_names)
         shipped = tuple(shipped_motions())
         extra = () if motion in shipped or (clip is not None and motion == clip.name) else (motion,)
@@ -358,8 +361,7 @@ class LiveAvatar:
     def push(self, body: str, force_N, duration_s: float) -> None:
         """A force [N] (world frame, ``(3,)``) on ``body``'s centre of mass from now for ``duration_s``
         [s] (whole periods, at least one)."""
-        if body not in self.body_names:
-            raise LimbctlError(f"body must be one of {', '.join(self.body_names)}; got {body!r}")
+        check_push_body(body, self.push_bodies, self.welded_bodies)
         f = np.asarray(force_N, float).reshape(3)
         n = max(1, int(round(duration_s / self.dt)))
         self._push = (self.body_names.index(body) + 1, f, self.state.k + n)
@@ -530,5 +532,5 @@ def describe(live: LiveAvatar) -> dict:
     """:func:`describe_model` of the live avatar, with its joints, muscles, groups and motions."""
     return {"type": "scene", **describe_model(live.model.mjmodel, live.joint_ids),
             "joints": list(live.joint_names), "muscles": list(live.muscle_names),
-            "groups": [g.value for g in live.groups], "motions": list(live.motions),
+            "push_bodies": list(live.push_bodies), "groups": [g.value for g in live.groups], "motions": list(live.motions),
             "motion_labels": list(live.motion_labels), "motion": live.motion_id, "dt": live.dt}

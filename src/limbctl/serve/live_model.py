@@ -40,6 +40,7 @@ import numpy as np
 from limbctl.control.controller import Linearization
 from limbctl.control.law import ST_EXACT, LawParams, MuscleLoop
 from limbctl.errors import LimbctlError
+from limbctl.perturbations import check_push_body, push_bodies
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 from limbctl.serve.live import GEOM_TYPES, LOOP_PAUSE, Group
 from limbctl.serve.protocol import POINT_STEP, STIFFNESS_MAX
@@ -327,8 +328,8 @@ class LiveModel:
         m = self._full.mjmodel
         self._ghost = mujoco.MjData(m)
         self.moving = moving_bodies(m)
-        self.body_names = tuple(m.body(int(b) + 1).name for b in self.moving)
-        """The bodies a push may act on (the moving ones)."""
+        self.push_bodies, self.welded_bodies = push_bodies(m)
+        """The bodies a push may act on, and those welded to the world, refused with the reason."""
         self._tendons = strands(m)[0]
         longest = int(2 * m.tendon_num[self._tendons].max()) if self._tendons.size else 0
         if longest > 255:  # a site gives one path point, a wrapping geom up to two; a frame counts them in a byte
@@ -481,12 +482,11 @@ class LiveModel:
 
     def push(self, body: str, force_N, duration_s: float) -> None:
         """A force [N] (world frame, ``(3,)``) on ``body`` from now for ``duration_s`` [s] (whole periods)."""
-        if body not in self.body_names:
-            raise LimbctlError(f"body must be one of {', '.join(self.body_names)}; got {body!r}")
+        check_push_body(body, self.push_bodies, self.welded_bodies)
         f = np.asarray(force_N, float).reshape(3)
         n = max(1, int(round(duration_s / self.dt)))
         self._push = (self.state.k, self.state.k + n)
-        self._push_body = int(self.moving[self.body_names.index(body)]) + 1
+        self._push_body = mujoco.mj_name2id(self.model.mjmodel, mujoco.mjtObj.mjOBJ_BODY, body)
         self._push_force = f
 
     def set_cocontraction(self, group, level: float) -> None:
@@ -559,8 +559,8 @@ class LiveModel:
             base = describe_muscle_model(self.model.mjmodel, self._start_data())
             m = self.model.mjmodel
             last = m.body(int(m.jnt_bodyid[m.dof_jntid[self.model.controlled[-1]]])).name
-            self._scene = {"type": "scene", **base, "push_bodies": list(self.body_names),
-                           "push_default": last if last in self.body_names else self.body_names[0],
+            self._scene = {"type": "scene", **base, "push_bodies": list(self.push_bodies),
+                           "push_default": last if last in self.push_bodies else self.push_bodies[0],
                            "joints": list(self.joint_names), "muscles": list(self.muscle_names),
                            "crossing": crossing(self.model, self.state.d), "tuning": ["stiffness"],
                            "force_max": self.force_max}

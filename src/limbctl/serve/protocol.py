@@ -71,10 +71,16 @@ import numpy as np
 
 from limbctl.control.controller import Linearization
 from limbctl.errors import LimbctlError
+from limbctl.perturbations import check_push_body
 from limbctl.serve.live import Frame, Group
 
 MAX_MESSAGE_BYTES = 4096
 """Largest browser message accepted [B]; a command is under 200 B."""
+
+MAX_SOCKET_MESSAGE_BYTES = 1 << 20
+"""Largest WebSocket message the server reads [B]: one above :data:`MAX_MESSAGE_BYTES` is refused
+with a line in the page and the socket stays open; only one above this closes it (1009, message
+too big), so that no page can make the server hold more."""
 
 FORCE_MAX = 5000.0
 """Bound on the magnitude of a push [N]: about 7 body weights of the 73 kg avatar, above the
@@ -159,16 +165,18 @@ def _nan_literal(token: str):
     raise Refused(f"message: {token} is not a number JSON allows")
 
 
-def parse_command(text: str | bytes, bodies, motions, force_max: float = FORCE_MAX, groups=None) -> Command:
+def parse_command(text: str | bytes, bodies, motions, force_max: float = FORCE_MAX, groups=None,
+                  welded=()) -> Command:
     """Validate one browser message against the scene's ``bodies`` and ``motions``
     (``force_max`` [N]: the push bound, :data:`FORCE_MAX` for the avatar; ``groups``: the joint
     groups' names the co-contraction and stiffness commands may name, kept as strings, default the
-    avatar's :class:`Group`).
+    avatar's :class:`Group`; ``bodies``, ``welded``: the bodies a push may act on and those welded to
+    the world, :func:`limbctl.perturbations.push_bodies`).
 
     Raises :class:`Refused` for anything malformed or out of range: not JSON, an
     unknown type, NaN or infinite numbers, a force above :data:`FORCE_MAX`, an
-    unknown body, group or motion, a speed, co-contraction or stiffness outside
-    its range.
+    unknown or welded body (:func:`limbctl.perturbations.check_push_body`), an unknown group
+    or motion, a speed, co-contraction or stiffness outside its range.
     """
     if isinstance(text, bytes):
         raise Refused("message: binary messages are not accepted; send JSON text")
@@ -199,7 +207,11 @@ def parse_command(text: str | bytes, bodies, motions, force_max: float = FORCE_M
     if op is Op.MOTION:
         return Command(op, seq, name=_choice(msg, "name", list(motions)))
     if op is Op.PUSH:
-        body = _choice(msg, "body", list(bodies))
+        body = msg.get("body")
+        try:
+            check_push_body(body, tuple(bodies), tuple(welded))
+        except LimbctlError as exc:
+            raise Refused(str(exc)) from None
         f = msg.get("force")
         if not (isinstance(f, list) and len(f) == 3):
             raise Refused(f"force must be a list of 3 numbers [N], got {f!r}")

@@ -16,11 +16,14 @@ from __future__ import annotations
 import asyncio
 import collections
 import errno
+import ipaddress
 import json
 import math
 import queue
+import socket
 import threading
 import time
+import urllib.parse
 from dataclasses import dataclass, field
 from importlib import resources
 
@@ -58,6 +61,21 @@ STATIC = {"/": ("index.html", "text/html; charset=utf-8"),
           "/scene.js": ("scene.js", "text/javascript; charset=utf-8"),
           "/live.js": ("live.js", "text/javascript; charset=utf-8"),
           "/three.module.min.js": ("three.module.min.js", "text/javascript; charset=utf-8")}
+
+
+def is_loopback(host: str) -> bool:
+    """Whether listening on ``host`` reaches this machine only: every address it resolves to for
+    listening (as asyncio's ``create_server`` resolves it; ``""``: all interfaces) is a loopback one
+    (127.0.0.0/8, ::1, or one mapped into IPv6). Decided by the address, not the spelling: 127.1 and
+    127.0.0.2 are loopback, 0.0.0.0 is not. Raises :class:`LimbctlError` naming ``--host`` if it
+    does not resolve."""
+    try:
+        infos = socket.getaddrinfo(host or None, 0, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except (OSError, UnicodeError) as exc:
+        raise LimbctlError(f"--host: cannot resolve {host!r} ({getattr(exc, 'strerror', None) or exc})") from None
+    addrs = [ipaddress.ip_address(info[4][0].split("%")[0]) for info in infos]
+    addrs = [getattr(a, "ipv4_mapped", None) or a for a in addrs]  # ::ffff:127.0.0.1 is 127.0.0.1
+    return bool(addrs) and all(a.is_loopback for a in addrs)
 
 
 def static_file(name: str) -> bytes:
@@ -356,9 +374,12 @@ class LiveServer:
         Where to listen; port 0 picks a free one (see :attr:`port` once started).
     """
 
-    def __init__(self, live: LiveAvatar, host: str = "127.0.0.1", port: int = 8080):
+    def __init__(self, live: LiveAvatar, host: str = "127.0.0.1", port: int = 8080, autoplay: bool = False):
         self.live = live
         self.host, self.port = host, port
+        self.loopback = is_loopback(host)
+        """Whether ``host`` is a loopback address: only this machine can reach it (:meth:`_origin_ok`)."""
+        self._autoplay = autoplay
         # a LiveModel (serve --model) describes its own scene; the avatar's is live.describe's
         self.scene_json = json.dumps(live.describe() if hasattr(live, "describe") else describe(live))
         self.runner = Runner(live, emit=self._emit)
@@ -393,15 +414,29 @@ class LiveServer:
     def _origin_ok(self, origin: str) -> bool:
         """Whether a page from ``origin`` may open the WebSocket.
 
-        Listening on a loopback address, only this server's own pages may (a page of any other
-        site open in the user's browser could otherwise drive the simulation: cross-site
-        WebSocket hijacking); clients that send no Origin (not browsers) are let in. On any
-        other address everyone on the network may already, as the command's warning says.
+        Listening on a loopback address (:func:`is_loopback`: 127.0.0.1, 127.1, 127.0.0.2, ::1,
+        localhost, ...), only this server's own pages may: ``http://`` at this port on a loopback
+        address literal, ``localhost`` or the ``--host`` given (a page of any other site open in the
+        user's browser could otherwise drive the simulation: cross-site WebSocket hijacking; a name
+        is not resolved, so that one rebound to 127.0.0.1 stays refused); clients that send no Origin
+        (not browsers) are let in. On any other address everyone on the network may already, as the
+        command's warning says.
         """
-        if self.host not in ("127.0.0.1", "localhost", "::1"):
+        if not self.loopback:
             return True
-        return origin in (f"http://127.0.0.1:{self.port}", f"http://localhost:{self.port}",
-                          f"http://[::1]:{self.port}")
+        u = urllib.parse.urlsplit(origin)
+        try:
+            port = u.port if u.port is not None else 80
+        except ValueError:  # a port that is not a number
+            return False
+        if u.scheme != "http" or port != self.port or not u.hostname:
+            return False
+        if u.hostname in ("localhost", self.host.lower()):
+            return True
+        try:
+            return ipaddress.ip_address(u.hostname).is_loopback
+        except ValueError:  # a name: not resolved
+            return False
 
     def _process_request(self, connection, request):
         from websockets.datastructures import Headers
@@ -427,6 +462,9 @@ class LiveServer:
     async def _handler(self, ws) -> None:
         self._clients.add(ws)
         self.runner.set_clients(len(self._clients))
+        if self._autoplay:  # the first page to connect starts the motion from its beginning
+            self._autoplay = False
+            self.runner.submit(pr.Command(pr.Op.PLAY))
         try:
             await ws.send(self.scene_json)
             await ws.send(self.runner.state_message())
@@ -435,9 +473,9 @@ class LiveServer:
                 await ws.send(frame)
             async for msg in ws:
                 try:
-                    cmd = pr.parse_command(msg, self.live.body_names, self.live.motions,
+                    cmd = pr.parse_command(msg, self.live.push_bodies, self.live.motions,
                                            getattr(self.live, "force_max", pr.FORCE_MAX),
-                                           getattr(self.live, "group_choices", None))
+                                           getattr(self.live, "group_choices", None), self.live.welded_bodies)
                 except pr.Refused as exc:
                     self.runner.count_refused()
                     await ws.send(pr.event(f"refused: {exc}", "refused"))
@@ -460,7 +498,7 @@ class LiveServer:
         self._stopped = asyncio.Event()
         try:
             server = await serve(self._handler, self.host, self.port, process_request=self._process_request,
-                                 max_size=pr.MAX_MESSAGE_BYTES, ping_interval=5, ping_timeout=10)
+                                 max_size=pr.MAX_SOCKET_MESSAGE_BYTES, ping_interval=5, ping_timeout=10)
         except OSError as exc:
             if exc.errno == errno.EADDRINUSE:
                 raise LimbctlError(f"--port: port {self.port} on {self.host} is in use; choose another "

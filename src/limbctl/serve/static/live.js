@@ -3,7 +3,10 @@ import { buildScene } from "/scene.js";
 
 const $ = (id) => document.getElementById(id);
 const HISTORY = 600; // plot samples kept (10 s at 60 frames/s)
-const stats = { frames: 0, bytes: 0, lastFrame: null, fps: 0, events: [], pushLatencyMs: [], ack: 0 };
+// the page's state, for tests and measurements to wait on: frames received, the last one; drawn: pictures
+// rendered, drawnT the simulated time [s] of the last, at resolution scale (1 full; lower while drawing is slow)
+const stats = { frames: 0, bytes: 0, lastFrame: null, fps: 0, events: [], pushLatencyMs: [], ack: 0,
+                playing: false, drawn: 0, drawnT: null, scale: 1 };
 window.limbctl = stats;
 
 let view = null, desc = null, playing = false, seq = 0;
@@ -42,7 +45,7 @@ ws.onmessage = (ev) => {
 function onJson(m) {
   if (m.type === "scene") setup(m);
   else if (m.type === "state") {
-    playing = m.playing;
+    playing = stats.playing = m.playing;
     $("play").textContent = playing ? "Pause" : "Play";
     $("speed").value = m.speed; $("speed-val").textContent = m.speed.toFixed(1) + "x";
     $("motion").value = m.motion; $("lin").value = m.linearization;
@@ -121,7 +124,8 @@ function plot(canvas, series, ymax, colours, bands) {
   });
 }
 function draw() {
-  view.render();
+  if (view.render()) { stats.drawn++; stats.drawnT = stats.lastFrame ? stats.lastFrame.t : null; }
+  stats.scale = view.scale;
   if (plotsDirty && desc.kind === "model") { drawModelPlots(); plotsDirty = false; }
   if (plotsDirty) {
     const emax = Math.max(1, ...errHist);
