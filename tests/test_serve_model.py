@@ -99,12 +99,14 @@ def test_cocontraction_and_linearization_are_refused_with_the_reason_and_bad_pus
         ev = [json.loads(e) for e in events]
         assert ev and ev[0]["level"] == "refused" and "not available for MuJoCo muscle models" in ev[0]["text"]
         assert why in ev[0]["text"]
-    bodies, motions = elbow.body_names, elbow.motions
+    bodies, motions = elbow.push_bodies, elbow.motions
     push = {"type": "push", "body": bodies[0], "force": [0, elbow.force_max * 1.01, 0], "duration": 0.1}
     with pytest.raises(pr.Refused, match="magnitude"):
         pr.parse_command(json.dumps(push), bodies, motions, elbow.force_max)
-    with pytest.raises(pr.Refused, match="body must be one of"):  # a body welded to the world cannot be pushed
-        pr.parse_command(json.dumps({**push, "body": "thorax", "force": [0, 1, 0]}), bodies, motions, elbow.force_max)
+    assert "torso" in elbow.welded_bodies  # a body welded to the world cannot be pushed: refused with the reason
+    with pytest.raises(pr.Refused, match="body 'torso' is welded to the world"):
+        pr.parse_command(json.dumps({**push, "body": "torso", "force": [0, 1, 0]}), bodies, motions, elbow.force_max,
+                         welded=elbow.welded_bodies)
     assert pr.parse_command(json.dumps({**push, "force": [0, elbow.force_max, 0]}), bodies, motions,
                             elbow.force_max).force[1] == elbow.force_max
 
@@ -112,7 +114,7 @@ def test_cocontraction_and_linearization_are_refused_with_the_reason_and_bad_pus
 def test_push_within_the_bound_recovers_and_a_diverging_one_resets():
     lv = LiveModel(ELBOW)
     lv.step(200)
-    lv.push(lv.body_names[0], [0.0, 0.0, lv.force_max], 0.2)
+    lv.push(lv.push_bodies[0], [0.0, 0.0, lv.force_max], 0.2)
     dev = []
     for _ in range(300):
         lv.step(5)
@@ -123,7 +125,7 @@ def test_push_within_the_bound_recovers_and_a_diverging_one_resets():
     r.start()
     try:
         r.submit(pr.Command(pr.Op.PLAY, 1))
-        r.call(lambda v: v.push(v.body_names[0], [0.0, 0.0, 1e10], 0.2))  # past validation: diverges
+        r.call(lambda v: v.push(v.push_bodies[0], [0.0, 0.0, 1e10], 0.2))  # past validation: diverges
         t0 = time.perf_counter()
         while r.snapshot()["resets_diverged"] < 1 and time.perf_counter() - t0 < 20:
             time.sleep(0.02)
@@ -191,7 +193,7 @@ def test_stiffness_target_from_the_server_is_the_joints_measured_stiffness(held)
     assert 5.0 < k_off < 25.0
     events = []
     r = Runner(held, emit=lambda m: events.append(m) if isinstance(m, str) else None)
-    r.submit(pr.parse_command('{"type": "stiffness", "group": "all", "value": 30, "seq": 5}', held.body_names,
+    r.submit(pr.parse_command('{"type": "stiffness", "group": "all", "value": 30, "seq": 5}', held.push_bodies,
                               held.motions, held.force_max, held.group_choices))
     r._drain()
     assert held.stiffness.tolist() == [30.0] and json.loads(events[-1])["stiffness"] == [30.0]
@@ -231,7 +233,7 @@ def test_out_of_reach_target_is_flagged_in_the_frame(held):
 ])
 def test_bad_stiffness_messages_are_refused(elbow, raw, words):
     with pytest.raises(pr.Refused, match=re.escape(words)):
-        pr.parse_command(raw, elbow.body_names, elbow.motions, elbow.force_max, elbow.group_choices)
+        pr.parse_command(raw, elbow.push_bodies, elbow.motions, elbow.force_max, elbow.group_choices)
     with pytest.raises(LimbctlError, match="stiffness must be within"):  # past the page's checks too
         elbow.set_stiffness("all", math.nan)
     with pytest.raises(LimbctlError, match="group must be one of all, r_elbow_flex"):
