@@ -261,8 +261,8 @@ def test_a_push_on_the_welded_pelvis_is_refused_with_the_reason(live):
     with pytest.raises(LimbctlError, match="'pelvis' is welded"):
         live.push("pelvis", [0.0, 100.0, 0.0], 0.1)
     with pytest.raises(LimbctlError, match="perturbation: body 'pelvis' is welded"):
-        am.run(am.config(motion="wave", duration=0.05, perturbations=parse_perturb("push:pelvis:0.01:0.01:0,20,0", 0.05)),
-               warm_up=False)
+        pelvis = parse_perturb("push:pelvis:0.01:0.01:0,20,0", 0.05)
+        am.run(am.config(motion="wave", duration=0.05, perturbations=pelvis), warm_up=False)
 
 
 def test_binary_messages_and_non_json_are_refused():
@@ -397,6 +397,12 @@ def test_loopback_is_decided_by_the_address_not_the_spelling(host, loopback):
     from limbctl.serve.server import is_loopback
 
     assert is_loopback(host) is loopback
+
+
+def test_a_host_that_does_not_resolve_is_one_line_exit_2(capsys):
+    assert main(["serve", "--host", "nosuch.invalid", "--port", "0"]) == 2  # .invalid never resolves
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--host: cannot resolve 'nosuch.invalid'" in err, err
 
 
 @pytest.mark.parametrize("host, warned", [("127.0.0.2", False), ("0.0.0.0", True)])

@@ -417,7 +417,7 @@ def test_animate_model_html_replays_the_elbow_and_its_muscles_without_a_server(c
     # paused wherever the replay had got to (issue 17: it was taken for the first frame, and the shot taken
     # 200 ms later: when the replay had reached the 15th frame, the two shots were the same picture)
     pg.page.click("#play")
-    shown = "(i) => window.limbctlReplay.shown === i && window.limbctlReplay.scale === 1 && !window.limbctlReplay.playing"
+    shown = "(i) => { const r = window.limbctlReplay; return r.shown === i && r.scale === 1 && !r.playing; }"
     pg.page.locator("#time").fill("0")  # the first frame: the elbow at 97 deg
     pg.page.wait_for_function(shown, arg=0, timeout=WAIT_MS)
     shot0 = pixels(pg.page.locator("#canvas").screenshot())

@@ -532,5 +532,6 @@ def describe(live: LiveAvatar) -> dict:
     """:func:`describe_model` of the live avatar, with its joints, muscles, groups and motions."""
     return {"type": "scene", **describe_model(live.model.mjmodel, live.joint_ids),
             "joints": list(live.joint_names), "muscles": list(live.muscle_names),
-            "push_bodies": list(live.push_bodies), "groups": [g.value for g in live.groups], "motions": list(live.motions),
-            "motion_labels": list(live.motion_labels), "motion": live.motion_id, "dt": live.dt}
+            "push_bodies": list(live.push_bodies), "groups": [g.value for g in live.groups],
+            "motions": list(live.motions), "motion_labels": list(live.motion_labels), "motion": live.motion_id,
+            "dt": live.dt}

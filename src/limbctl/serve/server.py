@@ -372,6 +372,9 @@ class LiveServer:
     live : LiveAvatar
     host, port : str, int
         Where to listen; port 0 picks a free one (see :attr:`port` once started).
+    autoplay : bool
+        Play as soon as the first page connects (``limbctl serve`` unless ``--paused``); else paused
+        until a page's Play.
     """
 
     def __init__(self, live: LiveAvatar, host: str = "127.0.0.1", port: int = 8080, autoplay: bool = False):
