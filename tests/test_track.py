@@ -254,6 +254,8 @@ def test_bad_map_and_model_are_one_line_exit_2_nothing_written(tmp_path, capsys)
     cases.append((["--skeleton", str(mp2)], [str(mp2), "bodies.thorax", "unknown avatar body"]))
     cases.append((["--model", "myo_arm"], ["--model", "not available yet"]))
     cases.append((["--duration", "10"], ["--duration"]))
+    # issue 17: the pelvis is welded to the world; a push on it was accepted and moved nothing
+    cases.append((["--perturb", "push:pelvis:0.01:0.01:0,20,0"], ["--perturb", "'pelvis' is welded to the world"]))
     for extra, parts in cases:
         out = tmp_path / "out"
         assert main(["track", "--bvh", str(bvh), "--out", str(out), "--no-video", "--quiet", *extra]) == 2
