@@ -134,8 +134,8 @@ export function buildScene(canvas, desc) {
 
   // adaptive resolution: where a frame takes long to draw (software WebGL, a weak GPU) the canvas is
   // drawn at a lower resolution, down to 0.5, so that frames keep up and a push shows at once; still
-  // for 0.5 s, it is drawn once at full resolution
-  let scale = 1, lastDraw = 0, drawMs = 16, lastChange = 0;
+  // for 0.5 s, it is drawn once at full resolution (drawnScale: the scale of the picture on the canvas)
+  let scale = 1, drawnScale = 1, lastDraw = 0, drawMs = 16, lastChange = 0;
   function resize() {
     const w = Math.round((canvas.clientWidth || 640) * scale), h = Math.round((canvas.clientHeight || 480) * scale);
     if (canvas.width !== w || canvas.height !== h) {
@@ -163,7 +163,7 @@ export function buildScene(canvas, desc) {
   place();
   return {
     renderer, scene, camera, bodies, ghosts, markers,
-    get scale() { return scale; },
+    get scale() { return drawnScale; },  // of the picture last drawn: 1 full resolution, down to 0.5
     setPose(poses, offset = 0) { setPoses(bodies, poses, offset); },
     setGhost(poses, offset = 0) { setPoses(ghosts, poses, offset); },
     showGhost(on) { ghostOn = on; dirty = true; },
@@ -223,8 +223,10 @@ export function buildScene(canvas, desc) {
                                                              Math.abs(g.quaternion.dot(d.quaternion)) < 0.99985); });
       }
       const now = performance.now();
-      if (!dirty && scale < 1 && now - lastChange > 500) { scale = 1; resize(); }  // idle: one sharp frame
-      if (dirty || force) { renderer.render(scene, camera); dirty = false; adapt(now); lastChange = now; return true; }
+      if (!dirty && drawnScale < 1 && now - lastChange > 500) { scale = 1; resize(); dirty = true; }  // idle: one sharp frame
+      if (dirty || force) {
+        drawnScale = scale; renderer.render(scene, camera); dirty = false; adapt(now); lastChange = now; return true;
+      }
       lastDraw = 0;
       return false;
     },
