@@ -333,10 +333,16 @@ def test_model_page_draws_the_elbow_and_it_follows_its_motion(context):
         f0 = server_stats(srv)["frames"]
         pg.page.click("#play")
         assert wait_until(lambda: server_stats(srv)["playing"])
-        # server-side, the elbow follows its motion: extends to 41 deg within its 0.5 s move (read from the test's
-        # thread while the simulation's writes it: a float at a time)
-        assert wait_until(lambda: math.degrees(lv.q[0]) < 50.0), math.degrees(lv.q[0])
-        assert lv.deviation_deg() < 2.0
+        # server-side, the elbow follows its motion: extends to 41 deg within its 0.5 s move, tracking it (sampled
+        # on the simulation's thread between periods: read from the test's thread mid-step, q and the reference
+        # were of different periods, 3.4 deg apart once in 3 runs)
+        samples = []
+
+        def sample(live):
+            samples.append((math.degrees(live.q[0]), live.deviation_deg()))
+
+        assert wait_until(lambda: srv.runner.call(sample) or (samples and samples[-1][0] < 50.0)), samples[-1:]
+        assert max(d for _, d in samples) < 2.0  # measured 0.06 deg at most without a browser
         # frames keep coming, and the page shows the end of the extension (0.5 s)
         assert wait_until(lambda: server_stats(srv)["frames"] > f0 + 10)
         pg.wait("s.frames > 10 && s.drawnT >= 0.5")
