@@ -9,8 +9,6 @@ import sys
 from limbctl import interrupts
 from limbctl.errors import LimbctlError, warnings_held
 
-LOCALHOST = ("127.0.0.1", "localhost", "::1")
-
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     sp = subparsers.add_parser(
@@ -42,9 +40,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "stiffness [N m/rad] per controlled DOF; co-contraction and linearization do not apply "
                          "and are refused; not with --bvh (clips retarget onto the avatar)")
     sp.add_argument("--host", default="127.0.0.1",
-                    help="address to listen on (default 127.0.0.1: this machine only; any other lets anyone on "
-                         "that network control the simulation)")
+                    help="address to listen on (default 127.0.0.1: this machine only, as any loopback address; any "
+                         "other lets anyone on that network control the simulation)")
     sp.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 picks a free one)")
+    sp.add_argument("--paused", action="store_true",
+                    help="open paused: the motion starts when Play is clicked (default: it plays as soon as the "
+                         "first page connects)")
     return sp
 
 
@@ -79,8 +80,9 @@ def _start(args):
         raise LimbctlError("--bvh and --model: a clip is retargeted onto the avatar; give one of them")
     if not 0 <= args.port <= 65535:
         raise LimbctlError(f"--port must be within [0, 65535], got {args.port}")
-    from limbctl.serve.server import LiveServer
+    from limbctl.serve.server import LiveServer, is_loopback
 
+    loopback = is_loopback(args.host)  # by the address: 127.1 and 127.0.0.2 are loopback too
     if args.model is not None:
         from limbctl.serve.live_model import LiveModel
 
@@ -95,7 +97,7 @@ def _start(args):
             clip = load_clip(args.bvh, skeleton=args.skeleton, start=args.start, duration=args.duration,
                              lowpass_hz=lowpass_hz(args))
         live = LiveAvatar(args.motion, clip=clip)
-    if args.host not in LOCALHOST:
+    if not loopback:
         print(f"warning: listening on {args.host}: anyone who can reach this address on your network can "
               "open the page and control the simulation", file=sys.stderr)
-    return LiveServer(live, host=args.host, port=args.port)
+    return LiveServer(live, host=args.host, port=args.port, autoplay=not args.paused)
