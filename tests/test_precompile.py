@@ -67,7 +67,7 @@ for lin in Linearization:
 from limbctl.serve.live import Group, LiveAvatar
 from limbctl.serve.live_model import LiveModel
 live = LiveModel("myo:elbow_1dof6muscles", "myo_elbow")
-live.step(3); live.set_stiffness("all", 5.0); live.push(live.body_names[-1], [0.0, 1.0, 0.0], 0.01); live.step(3)
+live.step(3); live.set_stiffness("all", 5.0); live.push(live.push_bodies[-1], [0.0, 1.0, 0.0], 0.01); live.step(3)
 live.frame(); live.describe()
 avatar = LiveAvatar("wave")
 avatar.step(3); avatar.set_cocontraction(Group.ALL, 0.1); avatar.push(avatar.body_names[-1], [0.0, 30.0, 0.0], 0.01)
