@@ -411,7 +411,7 @@ def _model_mujoco(spec: str) -> int:
             rng, unit = j.kind.name[6:].lower(), ""  # "free" / "ball": positions [m] and a quaternion
         else:
             rng = "unlimited" if not math.isfinite(j.range[0]) else \
-                f"{j.range[0] * j.scale:g} .. {j.range[1] * j.scale:g}"
+                f"{j.range[0] * j.scale + 0.0:g} .. {j.range[1] * j.scale + 0.0:g}"  # + 0.0: no "-0"
             unit = j.unit
         crossing = [model.muscle_names[i] for i in np.nonzero(mom[:, j.dof])[0]]
         shown = ", ".join(crossing[:6]) + (f", ... ({len(crossing)})" if len(crossing) > 6 else "")
