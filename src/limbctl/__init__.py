@@ -41,5 +41,25 @@ Modules, one per concept:
 
 from limbctl.errors import LimbctlError, SimulationDiverged
 
-__all__ = ["LimbctlError", "SimulationDiverged", "__version__"]
+__all__ = ["HillPairs", "LawParams", "LimbctlError", "LoopState", "MuJoCoModel", "MuscleLoop", "SimulationDiverged",
+           "__version__"]
 __version__ = "0.1.0"
+
+_PUBLIC = {"MuscleLoop": "limbctl.control.law", "LawParams": "limbctl.control.law", "LoopState": "limbctl.control.law",
+           "MuJoCoModel": "limbctl.plants.mujoco_model", "HillPairs": "limbctl.plants.hill_pairs"}
+"""The public API (README, *Embedding the law*) by name -> its module, imported on first use: the law's
+module brings Numba and MuJoCo (seconds), which ``import limbctl`` alone does not pay."""
+
+
+def __getattr__(name: str):
+    if name in _PUBLIC:
+        import importlib
+
+        value = getattr(importlib.import_module(_PUBLIC[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'limbctl' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))

@@ -412,6 +412,38 @@ def _finite_state(qpos, qvel, act):
     return True
 
 
+CTL_DIVERGED, CTL_REF_NONFINITE, CTL_REF_RANGE = -1, -2, -3
+""":func:`control_period`'s refusals: the state is not finite, ``ref`` is not finite, ``ref``'s ``q*`` of DOF
+``c`` leaves its range (returned as ``CTL_REF_RANGE - c``; a stiffness target of DOF ``c`` negative or not
+finite: ``CTL_REF_RANGE - n_c - c``)."""
+
+
+@njit(cache=True)
+def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h, n_sub, dt):
+    """One period of the law for a caller who steps MuJoCo (:meth:`MuscleLoop.control`): the state and
+    the reference row ``ref`` ``(3, n_c)`` checked, ``mj_step1`` at the current state (the caller's
+    ``mj_step`` left the position and velocity stages one substep behind), then :func:`law_period`.
+    ``rng`` ``(n_c, 2)``: the controlled joints' ranges [rad]. Returns :func:`law_period`'s status, or a
+    refusal (:data:`CTL_DIVERGED`, ...; nothing written)."""
+    qpos, qvel, act = D[0], D[1], D[2]
+    if not _finite_state(qpos, qvel, act):
+        return CTL_DIVERGED
+    n_c = ref.shape[1]
+    for i in range(3):
+        for c in range(n_c):
+            if not math.isfinite(ref[i, c]):
+                return CTL_REF_NONFINITE
+    for c in range(n_c):
+        if ref[0, c] < rng[c, 0] - 1e-12 or ref[0, c] > rng[c, 1] + 1e-12:  # as _reference_ok
+            return CTL_REF_RANGE - c
+    kt = S[23]
+    for c in range(n_c):
+        if not (math.isfinite(kt[c]) and kt[c] >= 0.0):
+            return CTL_REF_RANGE - n_c - c
+    mj_step1(ma, da)
+    return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt)
+
+
 @njit(cache=True)
 def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt, k0, k1, k_last,
                 rec_q, rec_qd, rec_e, rec_a, rec_f, rec_status, rec_resid, rec_unreach, xfrc_applied, xfrc,
@@ -848,6 +880,8 @@ class MuscleLoop:
         """``(weakref to out, rows, arrays)``: the last record :meth:`advance` checked (:meth:`_record`)."""
         self._views = None
         """``(d, views)``: the last ``MjData``'s buffers the Hill-pair kernel takes (:meth:`_advance_pairs`)."""
+        self._control = None
+        """The last state :meth:`control` checked, and the kernel's arguments for it (:meth:`_control_setup`)."""
         if self.pairs:
             self._PM = pair_model_tuple(model, self.dt)
             self._pwork = PairWork(model)
@@ -999,6 +1033,121 @@ class MuscleLoop:
         elif ref.ndim != 3 or ref.shape[1:] != (3, self.model.n_c):
             raise LimbctlError(f"ref must have shape (n, 3, {self.model.n_c}), got {ref.shape}")
         return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=final, out=out, out_row=out_row)
+
+    def control(self, state: LoopState, reference_row) -> np.ndarray:
+        """One period's excitations for a caller who steps MuJoCo themselves.
+
+        The caller's loop, on their own ``MjModel`` ``m`` (the one this loop's model was described
+        from, :meth:`MuJoCoModel.from_mjmodel`) and ``MjData`` ``d`` (:meth:`start` with ``d=d``)::
+
+            for row in ref:                          # (n, 3, n_c) rows, :meth:`reference_rows`
+                d.ctrl[:] = loop.control(state, row)
+                mujoco.mj_step(m, d, nstep=loop.n_sub)
+
+        gives the trajectory :meth:`run` gives (the same arithmetic, bit for bit). Per call: MuJoCo's
+        ``mj_step1`` at the current state (``d``'s position and velocity stages made current), then the
+        law (:func:`law_period`: PID, inverse dynamics, activation box, static optimization, inverse
+        activation dynamics), compiled, on ``d`` in place.
+
+        Parameters
+        ----------
+        state : LoopState
+            From :meth:`start` (MuJoCo's muscles). This call advances what the law owns: the PID
+            integrals ``z`` (conditional integration, as :meth:`advance`), the allocation's warm start
+            ``x`` and ``work``, and the period index ``k`` by one. ``state.d`` is read, and its ``ctrl``
+            written; stepping it is the caller's.
+        reference_row : array ``(3, n_c)``
+            ``(q*, qd*, qdd*)`` [rad, rad/s, rad/s^2] of the controlled DOFs for this period; ``q*``
+            within the joint ranges.
+
+        Returns
+        -------
+        ndarray ``(nu,)``
+            The excitations [-] for the next ``n_sub`` timesteps, in ``ctrlrange`` (also written to
+            ``state.d.ctrl``); a fresh array.
+
+        Raises :class:`LimbctlError` for a bad row or state (nothing written), :class:`SimulationDiverged`
+        when the state is not finite (the state is then marked ``diverged``). Hill pairs cannot be
+        stepped by MuJoCo alone (their forces and activations are limbctl's): drive them with :meth:`advance`.
+        """
+        c = self._control
+        if (c is None or c[0] is not state or c[1] is not state.d or c[2] is not state.z or c[3] is not state.x
+                or c[4] is not state.work or c[5] is not state.stiffness or c[6] is not state.stiffness_work
+                or state.diverged):
+            c = self._control_setup(state)
+        row = reference_row
+        if type(row) is not np.ndarray or row.shape != c[7] or row.dtype != _F8 or not row.flags.c_contiguous:
+            row = self._control_row(row)
+        st = control_period(*c[8], row, *c[9])
+        if st < 0:
+            self._control_refused(state, row, st)
+        state.k += 1
+        return c[10].copy()
+
+    def _control_setup(self, state) -> tuple:
+        """:meth:`control`'s checks of a state it has not seen (or whose arrays were replaced), and the
+        kernel's arguments: ``(state, d, z, x, work, stiffness, stiffness_work, row shape, args before
+        the row, args after it, e)``."""
+        self._control = None
+        if self.pairs:
+            raise LimbctlError("control: Hill pairs are stepped by limbctl (their forces and activations are its "
+                               "own), not by mj_step alone; drive them with MuscleLoop.advance")
+        if not isinstance(state, LoopState):
+            raise LimbctlError(f"state must be a LoopState (MuscleLoop.start), got {type(state).__name__}")
+        if state.diverged:
+            raise LimbctlError("state has diverged (SimulationDiverged was raised); start a new one")
+        if abs(state.dt - self.dt) > 1e-15:
+            raise LimbctlError(f"state.dt must be this loop's dt = {self.dt:g} s, got {state.dt!r}")
+        mdl = self.model
+        m, d = mdl.mjmodel, state.d
+        if not isinstance(d, mujoco.MjData) or d.qpos.shape != (m.nq,) or d.act.shape != (m.na,):
+            raise LimbctlError("state.d must be an MjData of this loop's MjModel (MuscleLoop.start(d=...))")
+        for name, n in (("z", mdl.n_c), ("x", mdl.nu)):
+            a = getattr(state, name)
+            if (not isinstance(a, np.ndarray) or a.shape != (n,) or a.dtype != _F8 or not a.flags.c_contiguous
+                    or not a.flags.writeable):
+                raise LimbctlError(f"state.{name} must be a writable float64 array of shape ({n},), got "
+                                   f"{np.asarray(a).shape}")
+        kt = self._stiffness_targets(state)
+        arrays = self._work.arrays
+        W = arrays[:15] + (state.work,) + arrays[16:]
+        S = self._work.stiff + (kt, self._work.unreach, state.stiffness_work)
+        kp, kd, ki = self.gains
+        c = (state, d, state.z, state.x, state.work, kt, state.stiffness_work, (3, mdl.n_c),
+             (m._address, d._address, self._MD, data_tuple(d), W, S, state.x, self.w),
+             (self._range, kp, kd, ki, state.z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt), W[14])
+        self._control = c
+        return c
+
+    def _control_row(self, row) -> np.ndarray:
+        """:meth:`control`'s ``reference_row`` as a ``(3, n_c)`` float64 array, or :class:`LimbctlError`."""
+        n_c = self.model.n_c
+        out = np.ascontiguousarray(np.asarray(row, dtype=float))
+        if out.shape != (3, n_c):
+            raise LimbctlError(f"reference_row must have shape (3, {n_c}) (q*, qd*, qdd* of the controlled DOFs "
+                               f"{', '.join(self.model.controlled_names)}), got {out.shape}")
+        return out
+
+    def _control_refused(self, state, row, st: int) -> None:
+        """Raise what :func:`control_period`'s refusal ``st`` means."""
+        mdl = self.model
+        if st == CTL_DIVERGED:
+            state.diverged = True
+            self._control = None
+            d = state.d
+            raise SimulationDiverged(f"state diverged by t={state.t:.6g} s: "
+                                     f"q={np.degrees(d.qpos[mdl.controlled_qpos]).tolist()} deg, "
+                                     f"qd={np.degrees(d.qvel[mdl.controlled]).tolist()} deg/s, act={d.act.tolist()}")
+        if st == CTL_REF_NONFINITE:
+            raise LimbctlError("reference_row must be finite, got non-finite entries")
+        c = CTL_REF_RANGE - st
+        if c < mdl.n_c:
+            lo, hi = np.degrees(self._range[c])
+            raise LimbctlError(f"reference for joint {mdl.controlled_names[c]} must stay within [{lo:g}, {hi:g}] "
+                               f"deg, got {math.degrees(row[0, c]):g}")
+        c -= mdl.n_c
+        raise LimbctlError(f"stiffness for joint {mdl.controlled_names[c]} must be >= 0 N m/rad (0: off), got "
+                           f"{state.stiffness[c]!r}")
 
     def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None, out_row=0) -> LoopResult:
         """``advance``; ``final``: the last row is recorded but not stepped (:meth:`run`'s end instant)."""

@@ -223,9 +223,10 @@ def _frozen(a, dtype=float) -> np.ndarray:
 class MuJoCoModel:
     """A MuJoCo muscle model, frozen: names, controlled DOFs, and the kernels' arrays.
 
-    Build with :meth:`from_mjmodel`. ``mjmodel`` is the plant's own copy (its
-    ``mjDSBL_AUTORESET`` flag is set so that a diverging step is reported, not
-    silently reset). Shapes: ``n_c`` controlled DOFs, ``nu`` muscles.
+    Build with :meth:`from_mjmodel`. ``mjmodel`` is the caller's own ``MjModel``
+    (a copy only when ``actearly`` is set; its ``mjDSBL_AUTORESET`` flag is set so
+    that a diverging step is reported, not silently reset). Shapes: ``n_c``
+    controlled DOFs, ``nu`` muscles.
 
     Attributes
     ----------
@@ -354,7 +355,12 @@ class MuJoCoModel:
     @classmethod
     def from_mjmodel(cls, mjmodel: mujoco.MjModel, actearly: bool | None = None,
                      control=None, source: str | None = None) -> "MuJoCoModel":
-        """Describe ``mjmodel`` (copied; the caller's is left as it was).
+        """Describe ``mjmodel``, kept (not copied): the loops run the caller's ``MjModel``, so a change
+        made to it later (its gravity, say) is what they see. The one change made to it: its
+        ``mjDSBL_AUTORESET`` flag is set (a diverging step is reported, not silently reset to ``qpos0``).
+        What MuJoCo computes per step (mass matrix, bias and passive forces, moment arms) the law reads
+        from it each period; the muscles' parameters, the couplings and the ranges are described here
+        once (after changing those, describe the model again).
 
         ``source``: where the model came from (its file, or ``myo:NAME``); a model refused (an actuator
         that is not a muscle, an equality that is not a joint coupling, ...) is then refused naming it.
@@ -362,9 +368,10 @@ class MuJoCoModel:
         ``control``: names of the joints to control (default: every independent joint a muscle
         crosses); the others that muscles cross are reported as :attr:`DofRole.EXCLUDED`.
 
-        ``actearly``: ``None`` keeps each muscle's own flag; ``True``/``False`` sets it on the copy
-        (``True``: a step's force uses the activation after that step, so an excitation acts
-        within the control period it is chosen for).
+        ``actearly``: ``None`` keeps each muscle's own flag; ``True``/``False`` sets it on a copy of
+        ``mjmodel``, which the model then holds, the caller's left as it was (``True``: a step's force
+        uses the activation after that step, so an excitation acts within the control period it is
+        chosen for).
         """
         try:
             return cls._describe(mjmodel, actearly, control)
@@ -375,7 +382,7 @@ class MuJoCoModel:
 
     @classmethod
     def _describe(cls, mjmodel: mujoco.MjModel, actearly: bool | None, control) -> "MuJoCoModel":
-        m = copy.copy(mjmodel)  # MjModel.__copy__ is a deep copy
+        m = mjmodel if actearly is None else copy.copy(mjmodel)  # MjModel.__copy__ is a deep copy
         M = mujoco
         if m.nu == 0:
             raise LimbctlError("model has no actuators; it needs muscle actuators (<muscle> or "
@@ -405,7 +412,6 @@ class MuJoCoModel:
                                "affine in activation under the clamp")
         if actearly is not None:
             m.actuator_actearly[:] = bool(actearly)
-        m.opt.disableflags |= int(M.mjtDisableBit.mjDSBL_AUTORESET)
         nv = m.nv
         joint_names, body_names = display_names(m)
         # equality couplings between 1-DOF joints: q1 - q1_0 = poly(q2 - q2_0)
@@ -498,6 +504,7 @@ class MuJoCoModel:
         gp = m.actuator_gainprm[:, :10].copy()
         f_max = np.where(gp[:, 2] > 0, gp[:, 2], gp[:, 3] / np.maximum(m.actuator_acc0, MJ_MINVAL))
         l_opt = (m.actuator_lengthrange[:, 1] - m.actuator_lengthrange[:, 0]) / (gp[:, 1] - gp[:, 0])
+        m.opt.disableflags |= int(M.mjtDisableBit.mjDSBL_AUTORESET)  # set once the model is accepted
         return cls(
             mjmodel=m, joint_names=joint_names, muscle_names=names,
             body_names=body_names,
