@@ -34,7 +34,9 @@ State apart from model: :meth:`MuscleLoop.start` makes a :class:`LoopState` (``M
 integrals, the allocation's warm start, the pairs' muscle state, the period index) and
 :meth:`MuscleLoop.advance` steps it by a chunk of reference rows, with applied body wrenches
 (``xfrc``) and generalized forces (``qfrc``) per period and observers called per chunk or per
-period; :meth:`MuscleLoop.run` is one start and one advance.
+period; :meth:`MuscleLoop.run` is one start and one advance. :meth:`MuscleLoop.control` is one period's
+excitations for a caller who steps MuJoCo themselves (:func:`control_period`: ``mj_step1``, then
+:func:`law_period`).
 
 :func:`measure_overhead` times the compiled loop against MuJoCo's bare ``mj_step`` replaying the
 loop's excitations (the figure of issue 11: the law's cost over the model's own).
@@ -724,7 +726,8 @@ class LoopState:
     work : ndarray
         The allocation's multipliers (:func:`limbctl.control.allocation.make_work`), the next solve's warm start.
     k : int
-        Index of the current period: the state is at ``t = k dt``.
+        Index of the current period: the state is at ``t = k dt``. Written by the loop alone
+        (:meth:`MuscleLoop.advance`, :meth:`MuscleLoop.control`).
     dt : float
         The loop's control period [s].
     diverged : bool
@@ -855,9 +858,10 @@ def _notify(observers, chunk, state) -> None:
 class MuscleLoop:
     """The law driving one :class:`MuJoCoModel`: the single owner of ``dt`` and the substeps.
 
-    Two ways to drive it: :meth:`run` (a whole reference from rest), or :meth:`start` once then
+    Three ways to drive it: :meth:`run` (a whole reference from rest), :meth:`start` once then
     :meth:`advance` a chunk of periods at a time (references computed on the fly, pushes, observers
-    such as a recorder or a live viewer called after each chunk).
+    such as a recorder or a live viewer called after each chunk), or :meth:`start` then
+    :meth:`control` once per period in the caller's own ``mj_step`` loop.
 
     Parameters
     ----------
@@ -957,8 +961,8 @@ class MuscleLoop:
 
     def start(self, q0=None, d: mujoco.MjData | None = None, hold_start: bool = True, x0=None) -> LoopState:
         """A fresh :class:`LoopState` at period 0: at rest at ``q0`` [rad] (controlled DOFs; default the
-        model's reference pose), or the given state ``d`` (``mj_step1`` current), which then advances
-        in place. ``hold_start``: a state made here starts with the activations that hold it
+        model's reference pose), or the given state ``d`` (``mj_step1`` current, or any state for
+        :meth:`control`, which runs ``mj_step1`` itself), which then advances in place, not copied. ``hold_start``: a state made here starts with the activations that hold it
         (:meth:`holding_activation`), not relaxed. ``x0``: the allocation's first warm start (default
         the current activations). The PID integrals start at 0, the allocation cold."""
         mdl = self.model
