@@ -56,7 +56,7 @@ def _strict_json(path: Path):
 # --- tracebacks: --seed, --dask-scheduler ---------------------------------------------------------
 
 @pytest.mark.parametrize("argv", [
-    ["experiment", "osu2004", "--trials", "2", "--seed=-1"],
+    ["experiment", "osu2004", "--trials", "3", "--seed=-1"],
     ["bench", "--quick", "--seed=-1"],
 ])
 def test_negative_seed_is_refused_naming_the_flag(tmp_path, capsys, argv):
@@ -69,8 +69,53 @@ def test_negative_seed_is_refused_naming_the_flag(tmp_path, capsys, argv):
 
 def test_malformed_dask_address_is_one_line(tmp_path, capsys):
     out = tmp_path / "out"
-    _one_line_error(capsys, ["experiment", "osu2004", "--trials", "2", "--dask-scheduler", "garbage",
+    _one_line_error(capsys, ["experiment", "osu2004", "--trials", "3", "--dask-scheduler", "garbage",
                              "--out", str(out)], "--dask-scheduler", "HOST:PORT", "'garbage'")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("argv,fragments", [
+    # issue 17: --noise 1e300 ran (every excitation clipped to 0 or 1) and exited 0
+    (["--noise", "1e300"], ["--noise must be within (0, 1]", "1e+300"]),
+    # issue 17: with 2 trials every resample with a spread is the pair itself: a CI of zero width
+    (["--trials", "2"], ["argument --trials: must be an integer >= 3", "'2'"]),
+])
+def test_osu2004_noise_and_trials_out_of_range_are_refused(tmp_path, capsys, argv, fragments):
+    out = tmp_path / "out"
+    _one_line_error(capsys, ["experiment", "osu2004", *argv, "--out", str(out), "--quiet"], *fragments)
+    assert not out.exists()
+
+
+def test_osu2004_paired_ci_has_width_at_the_fewest_trials():
+    # the library refuses 2 trials too, and at 3 the paired bootstrap CI of a ratio is an interval
+    from limbctl.experiments import osu2004
+    from limbctl.sweep import Backend
+
+    with pytest.raises(LimbctlError, match=r"--trials must be an integer >= 3 .*zero width.*got 2"):
+        osu2004.config(trials=2)
+    r = osu2004.run(osu2004.config(levels=(0.0, 0.1), trials=osu2004.MIN_TRIALS,
+                                   linearizations=(osu2004.Linearization.PLANNED,)), Backend.SERIAL, progress=False)
+    lo, hi = r["planned"]["endpoint_sd_ratio_ci95"][1]
+    assert hi - lo > 1e-3 * r["planned"]["endpoint_sd_ratio"][1]  # a real spread, not rounding of one value
+
+
+@pytest.mark.parametrize("argv,flag", [
+    (["animate", "--motion", "{d}.toml", "--no-video"], "--motion"),
+    (["track", "--bvh", "{d}.bvh", "--no-video"], "--bvh"),
+    (["track", "--bvh", "{clip}", "--skeleton", "{d}.toml", "--no-video"], "--skeleton"),
+    (["animate", "--model", "{d}.xml", "--motion", "myo_elbow", "--no-video"], "model file"),
+])
+def test_a_directory_given_as_a_file_is_called_a_directory(tmp_path, capsys, argv, flag):
+    # issue 17: each read "no such file" (or "does not exist") for a directory that is there
+    from test_mocap import GOOD
+
+    clip = tmp_path / "clip.bvh"
+    clip.write_text(GOOD)
+    argv = [a.format(d=tmp_path / "folder", clip=clip) for a in argv]
+    given = next(a for a in argv if a.startswith(str(tmp_path / "folder")))
+    Path(given).mkdir()
+    out = tmp_path / "out"
+    _one_line_error(capsys, argv + ["--out", str(out)], f"{flag}: {given!r} is a directory, not a file")
     assert not out.exists()
 
 
@@ -180,7 +225,11 @@ def test_ctrl_c_after_the_outputs_landed_says_so(tmp_path, capsys, monkeypatch):
     (["animate", "--dt", "0.05"], ["--dt (0.05 s) must be <= 1/--fps (0.0333333 s)"]),
     (["animate", "--duration", "0.0004"], ["--duration (0.0004 s) must be at least one control period (--dt 0.001 s)"]),
     (["animate", "--no-video", "--perturb", "push:nobody:0.5:0.1:0,20,0"],
-     ["--perturb 'push:nobody:0.5:0.1:0,20,0': unknown body 'nobody'; allowed: pelvis, torso, head", "hand_r"]),
+     ["--perturb 'push:nobody:0.5:0.1:0,20,0': unknown body 'nobody'; allowed: torso, head", "hand_r"]),
+    # issue 17: the pelvis is welded to the world; a push on it was accepted and did nothing
+    (["animate", "--no-video", "--perturb", "push:pelvis:0.5:0.1:0,20,0"],
+     ["--perturb 'push:pelvis:0.5:0.1:0,20,0': body 'pelvis' is welded to the world", "a push on it moves nothing",
+      "allowed: torso, head"]),
     (["animate", "--no-video", "--perturb", "pulse:0.5:0.1:knee=3"],
      ["unknown joint 'knee'; allowed: spine_flex"]),
     (["animate", "--no-video", "--perturb", "pulse:0.5:0.1:3"], ["name the joint (JOINT=TORQUE)"]),
@@ -256,8 +305,23 @@ def test_shipped_motion_name_wins_over_a_folder_of_that_name(tmp_path, monkeypat
     (tmp_path / "wave.toml").write_text("[[pose]]\nmove = 0.1\n")
     assert motion_path("wave").parent.name == "motions"  # the package's
     assert motion_path("wave.toml") == Path("wave.toml")  # a path: ends in .toml
-    with pytest.raises(LimbctlError, match=r"--motion: no such file '\./wave'"):
+    with pytest.raises(LimbctlError, match=r"--motion: '\./wave' is a directory, not a file"):
         motion_path("./wave")  # a path: contains '/', and the folder is no file
+
+
+def test_summary_tables_say_no_video_and_a_slow_real_time_factor(tmp_path, capsys):
+    # issue 17: "video None" under --no-video, and "real-time factor 0x" on a run slower than real time
+    from limbctl.experiments import avatar_motion as am
+    from limbctl.io import factor_text
+
+    out = tmp_path / "wave"
+    assert main(["animate", "--motion", "wave", "--duration", "0.2", "--no-video", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "None" not in printed and any(line.split() == ["video", "not", "written"] for line in printed.splitlines())
+    summary = json.loads((out / "summary.json").read_text())
+    summary["real_time_factor"] = 0.0034  # a run 300 times slower than real time
+    assert "real-time factor" in am.summary_table(summary).split("0.0034x (the simulation alone)")[0].splitlines()[-1]
+    assert [factor_text(x) for x in (0.34, 4.537, 12.4, 1234.0, None)] == ["0.34x", "4.5x", "12x", "1200x", "unknown"]
 
 
 # --- --out "" -------------------------------------------------------------------------------------------
@@ -367,6 +431,7 @@ def test_model_lists_joints_ranges_bodies_and_muscles(capsys):
     assert line.split()[1:4] == ["-5", "..", "145"]  # the range a motion file is checked against [deg]
     assert "elbow_flex_r_flexor, elbow_flex_r_extensor" in line
     assert "push:BODY" in text and "hand_r" in text and "motions (--motion): star, throw, wave" in text
+    assert "(pelvis: welded to the world, not pushable)" in text
     assert main(["model", "elbow"]) == 0
     assert "elbow            0 .. 150  flexor, extensor" in capsys.readouterr().out
 

@@ -14,7 +14,8 @@ import sys
 from dataclasses import replace
 from typing import Sequence
 
-from limbctl.errors import LimbctlError, SimulationDiverged
+from limbctl import interrupts
+from limbctl.errors import LimbctlError, SimulationDiverged, warnings_held
 
 
 class _Parser(argparse.ArgumentParser):
@@ -302,12 +303,12 @@ def _build_parser() -> argparse.ArgumentParser:
     xp.add_argument("name", choices=["velocity", "osu2004"], help="which study")
     xp.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
                     help="output directory (created if missing)")
-    xp.add_argument("--trials", type=_int_within(2), default=50, metavar="N",
-                    help="osu2004: trials per co-contraction level and controller, >= 2 (default 50)")
+    xp.add_argument("--trials", type=_int_within(3), default=50, metavar="N",
+                    help="osu2004: trials per co-contraction level and controller, >= 3 (default 50)")
     xp.add_argument("--seed", type=_seed, default=2004, metavar="N",
                     help="osu2004: root seed, a non-negative integer; each trial gets its own (default 2004)")
     xp.add_argument("--noise", type=_positive, default=0.2, metavar="C",
-                    help="osu2004: excitation noise SD per unit excitation [-] (default 0.2)")
+                    help="osu2004: excitation noise SD per unit excitation [-], at most 1 (default 0.2)")
     xp.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=0.5, metavar="RAD_S",
                     help="osu2004: feedback natural frequency [rad/s] (default 0.5: slow next to the 0.5 s move, "
                          "so the muscles' commands and impedance set the endpoint)")
@@ -364,6 +365,7 @@ def _model(args) -> int:
         print("bodies: none (--perturb takes pulse:T0:DURATION:TORQUE and step:T0:TORQUE, no joint name)")
         return 0
     from limbctl.models import avatar
+    from limbctl.perturbations import push_bodies
     from limbctl.reference.motion import shipped_motions
 
     model = avatar.build_model(avatar.AvatarParams(height=args.height, mass=args.mass))
@@ -377,7 +379,8 @@ def _model(args) -> int:
     for n, (lo, hi) in zip(names, ranges):
         rng = f"{math.degrees(lo):g} .. {math.degrees(hi):g}"
         print(f"{n:<{w}} {rng:>16}  {n}_flexor, {n}_extensor")
-    print(f"bodies (push:BODY:...): {', '.join(bodies)} (the pelvis is fixed to the world)")
+    pushable, welded = push_bodies(model)
+    print(f"bodies (push:BODY:...): {', '.join(pushable)} ({', '.join(welded)}: welded to the world, not pushable)")
     print(f"motions (--motion): {', '.join(shipped_motions())}")
     return 0
 
@@ -408,7 +411,7 @@ def _model_mujoco(spec: str) -> int:
             rng, unit = j.kind.name[6:].lower(), ""  # "free" / "ball": positions [m] and a quaternion
         else:
             rng = "unlimited" if not math.isfinite(j.range[0]) else \
-                f"{j.range[0] * j.scale:.4g} .. {j.range[1] * j.scale:.4g}"
+                f"{j.range[0] * j.scale:g} .. {j.range[1] * j.scale:g}"
             unit = j.unit
         crossing = [model.muscle_names[i] for i in np.nonzero(mom[:, j.dof])[0]]
         shown = ", ".join(crossing[:6]) + (f", ... ({len(crossing)})" if len(crossing) > 6 else "")
@@ -561,13 +564,13 @@ def _animate(args) -> int:
                     height=args.height, mass=args.mass, short_range_stiffness=args.short_range_stiffness,
                     linearization=args.linearization)
     if args.perturb:
-        from limbctl.perturbations import check_targets, parse
+        from limbctl.perturbations import check_targets, parse, push_bodies
 
         plant, _, motion, _ = am.build(cfg)
         horizon = args.duration if args.duration is not None else motion.one_pass_duration()
         perts = parse(args.perturb, horizon)
-        bodies = tuple(plant.model.body(i).name for i in range(1, plant.model.nbody))
-        check_targets(perts, plant.joint_names, bodies, joint_required=True)
+        bodies, welded = push_bodies(plant.model)
+        check_targets(perts, plant.joint_names, bodies, joint_required=True, welded=welded)
         cfg = replace(cfg, perturbations=perts)
     result, plant, motion = am.run(cfg, progress=not args.quiet)
     summary = am.summarize(result, cfg)
@@ -745,20 +748,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     command, args = None, None
     try:
-        parser = _build_parser()
-        args = parser.parse_args(argv)
-        command = args.command
-        if command is None:  # bare `limbctl`: what it can do
-            parser.print_help()
-            return 0
-        return _dispatch(parser, args)
+        with interrupts.latched():
+            parser = _build_parser()
+            args = parser.parse_args(argv)
+            command = args.command
+            if command is None:  # bare `limbctl`: what it can do
+                parser.print_help()
+                return 0
+            code = _dispatch(parser, args)
+            interrupts.check()  # a Ctrl-C a library swallowed (interrupts.latched) still ends the command
+            return code
     except BrokenPipeError:  # `limbctl model | head`: the reader left; say nothing more
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 1
     except KeyboardInterrupt:
-        # every output set is written to temporary names and renamed only once complete, and
-        # removed on an exception: an interrupted run leaves nothing
+        # every output set is staged and swapped in only once complete, and removed on an
+        # exception or an interrupt (even a swallowed one: OutputSet checks): an interrupted run leaves nothing
+        interrupts.handled()
         _close_progress_bars()
         written = getattr(args, "written", None)  # committed in full before the interrupt came
         what = f"{written} was written in full" if written else "nothing written"
@@ -778,30 +785,32 @@ def _close_progress_bars() -> None:
 
 def _dispatch(parser: argparse.ArgumentParser, args) -> int:
     try:
-        if args.command == "model":
-            return _model(args)
-        if args.command == "reproduce":
-            return _run_task(args, 97.0, 41.0)
-        if args.command == "simulate":
-            return _run_task(args, args.start_deg, args.target_deg)
-        if args.command == "animate":
-            return _animate(args)
-        if args.command == "track":
-            from limbctl.experiments import track_cli
-
-            return track_cli.main(args)
-        if args.command == "bench":
-            return _bench(args)
-        if args.command == "precompile":
-            from limbctl.loop.precompile import precompile
-
-            precompile(log=lambda m: print(m, flush=True))
-            return 0
-        if args.command == "experiment":
-            return _experiment(args)
-        if args.command == "serve":
+        if args.command == "serve":  # holds the warnings of its start-up alone (it serves until Ctrl-C)
             return __import__("limbctl.serve.command").serve.command.run(args)
+        with warnings_held():  # a refusal is its one line, not a line after a library's warnings
+            if args.command == "model":
+                return _model(args)
+            if args.command == "reproduce":
+                return _run_task(args, 97.0, 41.0)
+            if args.command == "simulate":
+                return _run_task(args, args.start_deg, args.target_deg)
+            if args.command == "animate":
+                return _animate(args)
+            if args.command == "track":
+                from limbctl.experiments import track_cli
+
+                return track_cli.main(args)
+            if args.command == "bench":
+                return _bench(args)
+            if args.command == "precompile":
+                from limbctl.loop.precompile import precompile
+
+                precompile(log=lambda m: print(m, flush=True))
+                return 0
+            if args.command == "experiment":
+                return _experiment(args)
     except (LimbctlError, SimulationDiverged) as exc:
+        interrupts.check()  # after a Ctrl-C the error is its echo: the interrupt's line, not this one
         print(f"limbctl {args.command}: error: {exc}", file=sys.stderr)
         return 2
     parser.error(f"unknown command {args.command!r}")

@@ -32,8 +32,8 @@ import mujoco
 import numpy as np
 
 from limbctl.control.law import ST_EXACT, LawParams, LoopResult, MuscleLoop, Weights
-from limbctl.errors import LimbctlError, SimulationDiverged, check_positive, diverged_message
-from limbctl.io import OutputSet, json_text
+from limbctl.errors import LimbctlError, SimulationDiverged, check_positive, diverged
+from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, left_range
 from limbctl.reference.motion import ModelMotion, TabulatedReference, load_model_motion
 from limbctl.plants.mujoco_model import DofRole, MuJoCoModel, load_mjmodel
@@ -275,8 +275,7 @@ def check_run(mr: "ModelRun", cfg: ModelMotionConfig) -> None:
             cause = (f"{jn} at {x[k] * info.scale:.4g} {info.unit}, more than {limit * info.scale:g} {info.unit} "
                      f"beyond its range [{info.range[0] * info.scale:g}, {info.range[1] * info.scale:g}] {info.unit}")
             i = max(k - 1, 0)  # the last sound state
-            raise SimulationDiverged(diverged_message(t[k], cause, t[i], res.joint_names, np.degrees(res.q[i]),
-                                                      np.degrees(res.qd[i])))
+            raise diverged(t[k], cause, t[i], res.joint_names, np.degrees(res.q[i]), np.degrees(res.qd[i]))
     for jn in free_roots(model):
         fm = free_motion(model, mr.qpos, jn)
         fell = (fm["drop"] > cfg.root_drop_max) | (np.degrees(fm["turn"]) > cfg.root_turn_max_deg)
@@ -566,10 +565,10 @@ def summary_table(summary: dict) -> str:
                                                                  else "")))
     rows += [
         ("simulated / wall", f"{summary['simulated_s']:.2f} s / {summary['wall_s']:.3f} s"),
-        ("real-time factor", f"{summary['real_time_factor']:.0f}x (the simulation alone)"),
+        ("real-time factor", f"{factor_text(summary['real_time_factor'])} (the simulation alone)"),
         ("model load / Numba compile", f"{summary['load_s']:.2f} s / {summary['compile_load_s']:.2f} s, not in "
                                        "the wall time"),
-        ("video", str(summary.get("video"))),
+        ("video", summary.get("video") or "not written"),
     ]
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)

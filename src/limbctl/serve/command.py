@@ -6,9 +6,8 @@ import argparse
 import asyncio
 import sys
 
-from limbctl.errors import LimbctlError
-
-LOCALHOST = ("127.0.0.1", "localhost", "::1")
+from limbctl import interrupts
+from limbctl.errors import LimbctlError, warnings_held
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -41,14 +40,37 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "stiffness [N m/rad] per controlled DOF; co-contraction and linearization do not apply "
                          "and are refused; not with --bvh (clips retarget onto the avatar)")
     sp.add_argument("--host", default="127.0.0.1",
-                    help="address to listen on (default 127.0.0.1: this machine only; any other lets anyone on "
-                         "that network control the simulation)")
+                    help="address to listen on (default 127.0.0.1: this machine only, as any loopback address; any "
+                         "other lets anyone on that network control the simulation)")
     sp.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 picks a free one)")
+    sp.add_argument("--paused", action="store_true",
+                    help="open paused: the motion starts when Play is clicked (default: it plays as soon as the "
+                         "first page connects)")
     return sp
 
 
 def run(args) -> int:
-    """Serve until Ctrl-C (then one line, exit 0). Bad input raises :class:`LimbctlError` (exit 2)."""
+    """Serve until Ctrl-C, then one line and exit status 130, as Ctrl-C in its start-up and in every other
+    command (the shell's 128 + SIGINT: a script can tell a stop from a run that ended). Bad input raises
+    :class:`LimbctlError` (exit 2), without the warnings its start-up met."""
+    with warnings_held():
+        server = _start(args)
+    interrupts.check()  # a Ctrl-C a library swallowed in the start-up
+
+    def ready():
+        host = f"[{server.host}]" if ":" in server.host else server.host
+        print(f"limbctl serve: open http://{host}:{server.port}/ (Ctrl-C stops)", flush=True)
+
+    try:
+        asyncio.run(server.serve_forever(ready=ready))
+    except KeyboardInterrupt:
+        interrupts.handled()
+        print("limbctl serve: stopped", flush=True)
+    return 130
+
+
+def _start(args):
+    """The checked flags' :class:`~limbctl.serve.server.LiveServer`, not yet listening."""
     if args.bvh is None:
         for flag, given in (("--skeleton", args.skeleton is not None), ("--start", args.start != 0.0),
                             ("--duration", args.duration is not None), ("--lowpass", args.lowpass is not None)):
@@ -58,8 +80,9 @@ def run(args) -> int:
         raise LimbctlError("--bvh and --model: a clip is retargeted onto the avatar; give one of them")
     if not 0 <= args.port <= 65535:
         raise LimbctlError(f"--port must be within [0, 65535], got {args.port}")
-    from limbctl.serve.server import LiveServer
+    from limbctl.serve.server import LiveServer, is_loopback
 
+    loopback = is_loopback(args.host)  # by the address: 127.1 and 127.0.0.2 are loopback too
     if args.model is not None:
         from limbctl.serve.live_model import LiveModel
 
@@ -74,17 +97,7 @@ def run(args) -> int:
             clip = load_clip(args.bvh, skeleton=args.skeleton, start=args.start, duration=args.duration,
                              lowpass_hz=lowpass_hz(args))
         live = LiveAvatar(args.motion, clip=clip)
-    if args.host not in LOCALHOST:
+    if not loopback:
         print(f"warning: listening on {args.host}: anyone who can reach this address on your network can "
               "open the page and control the simulation", file=sys.stderr)
-    server = LiveServer(live, host=args.host, port=args.port)
-
-    def ready():
-        host = f"[{server.host}]" if ":" in server.host else server.host
-        print(f"limbctl serve: open http://{host}:{server.port}/ (Ctrl-C stops)", flush=True)
-
-    try:
-        asyncio.run(server.serve_forever(ready=ready))
-    except KeyboardInterrupt:
-        print("limbctl serve: stopped", flush=True)
-    return 0
+    return LiveServer(live, host=args.host, port=args.port, autoplay=not args.paused)
