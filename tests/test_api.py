@@ -146,7 +146,7 @@ def test_control_refuses_bad_rows_and_states(elbow_mj):
     loop.control(state, [[1.0], [0.0], [0.0]])  # a list is taken too
     assert state.k == 1
     state.d.qvel[0] = np.inf
-    with pytest.raises(SimulationDiverged, match="state diverged by t=0.002 s"):
+    with pytest.raises(SimulationDiverged, match=r"state diverged at t=0.002 s \(the state is not finite"):
         loop.control(state, [[1.0], [0.0], [0.0]])
     assert state.diverged
     with pytest.raises(LimbctlError, match="state has diverged"):

@@ -1139,9 +1139,9 @@ class MuscleLoop:
             state.diverged = True
             self._control = None
             d = state.d
-            raise SimulationDiverged(f"state diverged by t={state.t:.6g} s: "
-                                     f"q={np.degrees(d.qpos[mdl.controlled_qpos]).tolist()} deg, "
-                                     f"qd={np.degrees(d.qvel[mdl.controlled]).tolist()} deg/s, act={d.act.tolist()}")
+            raise diverged(state.t, "the state is not finite or passed mjMAXVAL", state.t, mdl.controlled_names,
+                           np.degrees(d.qpos[mdl.controlled_qpos]), np.degrees(d.qvel[mdl.controlled]),
+                           activation=d.act.copy())
         if st == CTL_REF_NONFINITE:
             raise LimbctlError("reference_row must be finite, got non-finite entries")
         c = CTL_REF_RANGE - st
