@@ -33,16 +33,26 @@ def test_public_names_import_from_the_package():
 
 def test_import_limbctl_stays_light():
     """``import limbctl`` does not load the law (Numba, MuJoCo): the five names are imported on first use."""
-    code = "import sys, limbctl; print(sorted(m for m in ('numba', 'mujoco', 'limbctl.control.law') if m in sys.modules))"
+    heavy = ("numba", "mujoco", "limbctl.control.law")
+    code = f"import sys, limbctl; print(sorted(m for m in {heavy!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 
 
+METHODS = {"MuscleLoop": ("start", "control", "advance", "run", "reference_rows", "reference_table",
+                          "holding_activation"),
+           "MuJoCoModel": ("from_mjmodel", "make_data", "set_pose", "joint", "muscle"),
+           "LawParams": (), "LoopState": (), "HillPairs": ()}
+"""The methods README's *What is public* names, per public class."""
+
+
 def test_public_methods_documented():
-    """Every public method of the five names has a numpydoc-style docstring (control's names its shapes)."""
-    for name in PUBLIC:
+    """Each public class and each method README names has a docstring; control's gives its shapes."""
+    for name, methods in METHODS.items():
         cls = getattr(limbctl, name)
         assert cls.__doc__, name
+        for meth in methods:
+            assert getattr(cls, meth).__doc__, f"{name}.{meth}"
     doc = limbctl.MuscleLoop.control.__doc__
     for part in ("Parameters", "Returns", "reference_row : array ``(3, n_c)``", "ndarray ``(nu,)``"):
         assert part in doc

@@ -962,7 +962,8 @@ class MuscleLoop:
     def start(self, q0=None, d: mujoco.MjData | None = None, hold_start: bool = True, x0=None) -> LoopState:
         """A fresh :class:`LoopState` at period 0: at rest at ``q0`` [rad] (controlled DOFs; default the
         model's reference pose), or the given state ``d`` (``mj_step1`` current, or any state for
-        :meth:`control`, which runs ``mj_step1`` itself), which then advances in place, not copied. ``hold_start``: a state made here starts with the activations that hold it
+        :meth:`control`, which runs ``mj_step1`` itself), which then advances in place, not copied.
+        ``hold_start``: a state made here starts with the activations that hold it
         (:meth:`holding_activation`), not relaxed. ``x0``: the allocation's first warm start (default
         the current activations). The PID integrals start at 0, the allocation cold."""
         mdl = self.model
