@@ -33,7 +33,7 @@ from limbctl.control.allocation import (
     static_optimization_toward,
     weights_for,
 )
-from limbctl.control.allocation_bench import real_shaped  # limb-shaped random problems (R diag(G), box)
+from limbctl.bench.allocation import real_shaped  # limb-shaped random problems (R diag(G), box)
 from limbctl.control.controller import allocate_pair
 from limbctl.errors import LimbctlError
 
@@ -452,7 +452,7 @@ import numpy as np
 from numba import njit
 from numba.core.runtime import rtsys
 from limbctl.control.allocation import make_work, static_optimization
-from limbctl.control.allocation_bench import trajectory
+from limbctl.bench.allocation import trajectory
 
 @njit
 def loop(As, bs, lo, hi, w, x, r, work):

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from limbctl import bench
+from limbctl.bench import suite as bench
 from limbctl.cli import main
 
 

@@ -307,7 +307,7 @@ def test_motion_file_is_offered_and_selectable(tmp_path):
 
 
 def test_animate_html_writes_one_self_contained_file(tmp_path):
-    from limbctl.io import html
+    from limbctl.serve import replay
 
     out = tmp_path / "run"
     assert main(["animate", "--motion", "wave", "--duration", "0.2", "--out", str(out), "--no-video", "--html",
@@ -316,7 +316,7 @@ def test_animate_html_writes_one_self_contained_file(tmp_path):
     assert '"three": "data:text/javascript;base64,' in text and 'src="http' not in text
     assert text.count("</script>") == 3  # importmap, data, module; nothing in the data closes a block early
     with pytest.raises(pr.LimbctlError, match="body_pose must have shape"):
-        html.replay_html({"bodies": ["a"], "markers": []}, 30, np.zeros((2, 3, 7)), np.zeros((2, 0)))
+        replay.replay_html({"bodies": ["a"], "markers": []}, 30, np.zeros((2, 3, 7)), np.zeros((2, 0)))
 
 
 def test_other_host_warns_and_ctrl_c_stops_in_one_line():

@@ -301,10 +301,10 @@ def test_serve_plays_the_motion_on_open_without_a_click(context):
 
 def test_animate_html_replays_without_a_server(context, tmp_path):
     from limbctl.experiments import avatar_motion as am
-    from limbctl.io import html
+    from limbctl.serve import replay
 
     res, plant, _ = am.run(am.config(motion="wave", duration=0.6), warm_up=False)
-    path = html.save(tmp_path / "motion.html", html.avatar_replay_html(res, plant, fps=30))
+    path = replay.save(tmp_path / "motion.html", replay.avatar_replay_html(res, plant, fps=30))
     text = path.read_text()
     assert 'src="http' not in text and 'href="http' not in text and "/three.module" not in text  # all inline
     pg = Page(context, path.as_uri())

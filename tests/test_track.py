@@ -234,7 +234,7 @@ def test_root_follow_moves_the_pelvis_along_the_clip(tmp_path):
 
 
 def _replay_data(html_path: Path) -> dict:
-    """The run embedded in a replay page (limbctl.io.html.replay_html): body and ghost poses (F, nb, 7)."""
+    """The run embedded in a replay page (limbctl.serve.replay.replay_html): body and ghost poses (F, nb, 7)."""
     import base64
 
     text = html_path.read_text()

@@ -56,7 +56,7 @@ active-set method from the least-squares point (finite). The Newton method
 falls back to the same exact path if it has not converged in ``SSN_MAXIT``
 steps. No path returns NaN.
 
-Why this and not a PyPI QP: measured with :mod:`limbctl.control.allocation_bench`
+Why this and not a PyPI QP: measured with :mod:`limbctl.bench.allocation`
 (``limbctl bench``; 2-core VM shared with other jobs, best of 3, microseconds
 per solve on a smooth trajectory of 500 real-shaped problems, ``w = 1``)::
 

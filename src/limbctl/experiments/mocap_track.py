@@ -8,7 +8,7 @@ control period as a C2 spline with velocity and acceleration fed forward
 same muscle controller as ``limbctl animate``: one Hill antagonist pair per
 hinge under the whole-body feedback-linearizing PID (Cruz Ruiz, Pontonnier &
 Dumont 2014, eqs. 2-5). ``config()``, ``run(cfg)``, ``summarize``, ``plot`` and
-``write_outputs`` as for every experiment; :mod:`limbctl.experiments.track_cli`
+``write_outputs`` as for every experiment; :mod:`limbctl.cli.track`
 is the command line, :func:`measure` the figures ``limbctl bench`` reports.
 
 Root. ``RootMode.FIXED`` (default) keeps the pelvis welded where the avatar

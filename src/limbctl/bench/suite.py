@@ -756,8 +756,8 @@ def myo_figure(result: dict):
 
 def startup_times() -> dict:
     """Numba's first-call compile time (empty cache), a cached start, and ``limbctl reproduce`` cold."""
-    code = ("import time; t=time.perf_counter(); from limbctl import bench; "
-            "bench.case_single(bench.BenchConfig(repeats=1), bench.Integrator.EULER); "
+    code = ("import time; t=time.perf_counter(); from limbctl.bench import suite; "
+            "suite.case_single(suite.BenchConfig(repeats=1), suite.Integrator.EULER); "
             "print(time.perf_counter()-t)")
     out = {}
     with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out_dir:
@@ -838,7 +838,7 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
               "cases": cases, "peer_summary": peer_summary(cases), "myo_summary": myo_summary(cases), "published": [HYFYDY_ANCHOR],
               "scaling_batch": scaling_batch(cfg, rng), "scaling_dof": scaling_dof(cfg)}
     log("bench: allocation ...")
-    from limbctl.control.allocation_bench import scaling_allocation
+    from limbctl.bench.allocation import scaling_allocation
 
     result["scaling_allocation"] = scaling_allocation(rng, K=100 if cfg.repeats < 10 else 500)
     log("bench: mocap tracking ...")
@@ -907,7 +907,7 @@ def table(result: dict) -> str:
     lines += [f"{r['dof']:>5} {r['us_per_step']:>9.2f} {r['bare_mj_step_us']:>16.2f} {r['overhead_pct']:>8.0f}% "
               f"{r['us_per_dof_step']:>12.3f}" for r in result["scaling_dof"]]
     if "scaling_allocation" in result:
-        from limbctl.control.allocation_bench import table_lines
+        from limbctl.bench.allocation import table_lines
 
         lines += [""] + table_lines(result["scaling_allocation"])
     if "mocap_track" in result:

@@ -12,7 +12,7 @@ from limbctl.errors import LimbctlError
 
 
 HTML = "motion.html"
-"""``--html``'s replay page (:func:`limbctl.io.html.track_replay_html`), a member of the output set."""
+"""``--html``'s replay page (:func:`limbctl.serve.replay.track_replay_html`), a member of the output set."""
 
 
 def add_clip_window(parser, used: str, prefix: str = "") -> None:
@@ -122,9 +122,9 @@ def main(args) -> int:
         write_outputs(result, plant, clip, ret, samples, summary, cfg, out, video=not args.no_video, log=log,
                       progress=not args.quiet)
         if args.html:
-            from limbctl.io import html
+            from limbctl.serve import replay
 
-            out.write_text(HTML, html.track_replay_html(result, plant, cfg, samples, ret))
+            out.write_text(HTML, replay.track_replay_html(result, plant, cfg, samples, ret))
     args.written = str(out.directory)
     if out.removed:
         log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")

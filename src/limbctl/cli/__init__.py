@@ -290,9 +290,9 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-video", action="store_true", help="skip the rendered video")
     ap.add_argument("--html", action="store_true", help="also write motion.html: a self-contained three.js replay")
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    from limbctl.experiments import track_cli
+    from limbctl.cli import track
 
-    track_cli.add_parser(sub)  # limbctl track
+    track.add_parser(sub)  # limbctl track
     xp = sub.add_parser(
         "experiment", help="studies beyond the paper: velocity (triphasic bursts), osu2004 (noise vs co-contraction)",
         description="velocity: minimum-jerk extensions of 0.3-0.6 s and their agonist/antagonist bursts. "
@@ -347,7 +347,7 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="avatar: body height [m] (default 1.75); the ranges do not depend on it")
     mp.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
                     help="avatar: body mass [kg] (default 73)")
-    __import__("limbctl.serve.command").serve.command.add_parser(sub)
+    __import__("limbctl.cli.serve").cli.serve.add_parser(sub)
     return parser
 
 
@@ -578,9 +578,9 @@ def _animate(args) -> int:
         am.write_outputs(result, plant, summary, cfg, out, video=not args.no_video, log=log,
                          progress=not args.quiet)
         if args.html:
-            from limbctl.io import html
+            from limbctl.serve import replay
 
-            out.write_text("motion.html", html.avatar_replay_html(result, plant, cfg.fps))
+            out.write_text("motion.html", replay.avatar_replay_html(result, plant, cfg.fps))
     _report_removed(out, log, args)
     if not args.quiet:
         print(am.summary_table(summary))
@@ -616,9 +616,9 @@ def _animate_model(args) -> int:
     with OutputSet(args.out, OUTPUT_SETS["animate"] | mm.OUTPUTS) as out:
         mm.write_outputs(run, summary, cfg, out, video=not args.no_video, log=log, progress=not args.quiet)
         if args.html:
-            from limbctl.io import html
+            from limbctl.serve import replay
 
-            out.write_text("motion.html", html.model_replay_html(run, cfg.fps))
+            out.write_text("motion.html", replay.model_replay_html(run, cfg.fps))
     _report_removed(out, log, args)
     if not args.quiet:
         print(mm.summary_table(summary))
@@ -786,7 +786,7 @@ def _close_progress_bars() -> None:
 def _dispatch(parser: argparse.ArgumentParser, args) -> int:
     try:
         if args.command == "serve":  # holds the warnings of its start-up alone (it serves until Ctrl-C)
-            return __import__("limbctl.serve.command").serve.command.run(args)
+            return __import__("limbctl.cli.serve").cli.serve.run(args)
         with warnings_held():  # a refusal is its one line, not a line after a library's warnings
             if args.command == "model":
                 return _model(args)
@@ -797,9 +797,9 @@ def _dispatch(parser: argparse.ArgumentParser, args) -> int:
             if args.command == "animate":
                 return _animate(args)
             if args.command == "track":
-                from limbctl.experiments import track_cli
+                from limbctl.cli import track
 
-                return track_cli.main(args)
+                return track.main(args)
             if args.command == "bench":
                 return _bench(args)
             if args.command == "precompile":

@@ -19,7 +19,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "motion file or a BVH clip), co-contraction and stiffness per joint group, the linearization, a "
                     "push tool and live plots; with --model, any MuJoCo muscle model instead of the avatar. Open the "
                     "printed URL; Ctrl-C stops the server.")
-    from limbctl.experiments.track_cli import add_clip_window
+    from limbctl.cli.track import add_clip_window
 
     sp.add_argument("--motion", default=None, metavar="NAME|FILE",
                     help="a shipped motion (wave, throw, star; with --model myo_elbow, myo_arm) or a motion TOML "
@@ -92,7 +92,7 @@ def _start(args):
 
         clip = None
         if args.bvh is not None:  # every bad clip raises here, in one line, before anything is served
-            from limbctl.experiments.track_cli import lowpass_hz
+            from limbctl.cli.track import lowpass_hz
 
             clip = load_clip(args.bvh, skeleton=args.skeleton, start=args.start, duration=args.duration,
                              lowpass_hz=lowpass_hz(args))

@@ -1,0 +1,9 @@
+"""``limbctl bench``: speed against the peers a user would otherwise pick.
+
+:mod:`~limbctl.bench.suite` runs the cases and formats the table (:func:`run`, :func:`table`),
+:mod:`~limbctl.bench.allocation` times the allocation's solvers.
+"""
+
+from limbctl.bench.suite import BenchConfig, run, table
+
+__all__ = ["BenchConfig", "run", "table"]
