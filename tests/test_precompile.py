@@ -1,4 +1,4 @@
-"""``limbctl precompile`` (:mod:`limbctl.loop.precompile`): after it, the shipped commands compile
+"""``limbctl precompile`` (:mod:`limbctl.cli.precompile`): after it, the shipped commands compile
 nothing, and their compile time is reported as compile (issue 18, item 8)."""
 
 import json
@@ -34,7 +34,7 @@ def signatures():
 
 import numpy as np
 from limbctl.cli import main
-from limbctl.loop.precompile import precompile
+from limbctl.cli.precompile import precompile
 
 tmp, fixture, motion = sys.argv[1:4]
 precompile(log=lambda m: None)

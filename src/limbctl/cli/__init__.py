@@ -15,96 +15,8 @@ from dataclasses import replace
 from typing import Sequence
 
 from limbctl import interrupts
+from limbctl.cli import flags
 from limbctl.errors import LimbctlError, SimulationDiverged, warnings_held
-
-
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line, without the usage block."""
-
-    def error(self, message: str):  # noqa: D401 - argparse API
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def _finite(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not math.isfinite(x):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-    return x
-
-
-def _positive(text: str) -> float:
-    x = _finite(text)
-    if not x > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return x
-
-
-def _nonnegative(text: str) -> float:
-    x = _finite(text)
-    if not x >= 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return x
-
-
-WN_RANGE_RAD_S = (1e-3, 1e4)
-"""Accepted ``--wn`` [rad/s]: a sanity range (time constants from 1000 s to 0.1 ms), not a
-stability bound. Far below it the gains ``3 wn^2, 3 wn, wn^3`` describe no controller (1e-300
-underflows to 0). Within it, a loop too fast for its ``--dt`` is refused by the stability check
-(:mod:`limbctl.stability`, which names both flags)."""
-
-
-def _within(lo: float, hi: float, unit: str):
-    """An argparse type: a finite number within ``[lo, hi]`` (``unit`` for the message)."""
-
-    def parse(text: str) -> float:
-        x = _finite(text)
-        if not lo <= x <= hi:
-            raise argparse.ArgumentTypeError(f"must be within [{lo:g}, {hi:g}] {unit}, got {text!r}")
-        return x
-
-    return parse
-
-
-def _int_within(lo: int, hi: int | None = None):
-    """An argparse type: an integer within ``[lo, hi]`` (no upper bound when ``hi`` is None)."""
-
-    def parse(text: str) -> int:
-        allowed = f"an integer within [{lo}, {hi}]" if hi is not None else f"an integer >= {lo}"
-        try:
-            x = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}") from None
-        if x < lo or (hi is not None and x > hi):
-            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}")
-        return x
-
-    return parse
-
-
-def _seed(text: str) -> int:
-    """A seed for ``numpy.random.SeedSequence``: a non-negative integer."""
-    try:
-        x = int(text)
-    except ValueError:
-        x = -1
-    if x < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
-    return x
-
-
-def _path(what: str):
-    """An argparse type: a non-empty path (``--out ""`` would write into the working directory)."""
-
-    def parse(text: str) -> str:
-        if not text.strip():
-            raise argparse.ArgumentTypeError(f"must name a {what}, got {text!r}"
-                                             + (" (use . for the working directory)" if what == "directory" else ""))
-        return text
-
-    return parse
 
 
 OUTPUT_SETS = {
@@ -119,24 +31,10 @@ OUTPUT_SETS = {
 run and not written this time (``motion.mp4`` under ``--no-video``) is removed on commit."""
 
 
-def _enum_type(enum_cls, by_name: bool = False):
-    choices = [m.name.lower() if by_name else m.value for m in enum_cls]
-
-    def parse(text: str):
-        key = text.strip().lower()
-        for m in enum_cls:
-            if (m.name.lower() if by_name else m.value) == key:
-                return m
-        raise argparse.ArgumentTypeError(f"invalid choice {text!r} (choose from {', '.join(choices)})")
-
-    parse.__name__ = enum_cls.__name__
-    return parse, choices
-
-
 def _add_linearization_flag(p: argparse.ArgumentParser, raised_by: str) -> None:
     from limbctl.control.controller import Linearization
 
-    lin_t, lin_c = _enum_type(Linearization)
+    lin_t, lin_c = flags.enum_type(Linearization)
     p.add_argument("--linearization", type=lin_t, default=Linearization.MEASURED, metavar="|".join(lin_c),
                    help="where the muscles are inverted: measured = the measured state, exact feedback "
                         "linearization (the paper; cancels the muscles' own stiffness and damping); planned = "
@@ -150,18 +48,19 @@ def _add_task_flags(p: argparse.ArgumentParser) -> None:
     from limbctl.plants.limb import GravityPlane, InertiaModel
     from limbctl.plants.muscle import CurveSet
 
-    plane_t, plane_c = _enum_type(GravityPlane)
-    alloc_t, alloc_c = _enum_type(Allocation, by_name=True)
-    curve_t, curve_c = _enum_type(CurveSet, by_name=True)
-    inert_t, inert_c = _enum_type(InertiaModel)
-    p.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
+    plane_t, plane_c = flags.enum_type(GravityPlane)
+    alloc_t, alloc_c = flags.enum_type(Allocation, by_name=True)
+    curve_t, curve_c = flags.enum_type(CurveSet, by_name=True)
+    inert_t, inert_c = flags.enum_type(InertiaModel)
+    p.add_argument("--out", required=True, type=flags.path("directory"), metavar="DIR",
                    help=f"output directory (created if missing); {_STALE_HELP}")
-    p.add_argument("--duration", type=_positive, default=1.0, metavar="S",
+    p.add_argument("--duration", type=flags.positive, default=1.0, metavar="S",
                    help="simulated time [s], rounded to whole control periods (default 1.0)")
-    p.add_argument("--dt", type=_positive, default=1e-3, metavar="S",
+    p.add_argument("--dt", type=flags.positive, default=1e-3, metavar="S",
                    help="control period [s]; excitations are held over it (default 0.001)")
-    p.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=None, metavar="RAD_S",
-                   help=f"closed-loop natural frequency [rad/s] in [{WN_RANGE_RAD_S[0]:g}, {WN_RANGE_RAD_S[1]:g}]: "
+    p.add_argument("--wn", type=flags.within(*flags.WN_RANGE_RAD_S, "rad/s"), default=None, metavar="RAD_S",
+                   help=f"closed-loop natural frequency [rad/s] in [{flags.WN_RANGE_RAD_S[0]:g}, "
+                        f"{flags.WN_RANGE_RAD_S[1]:g}]: "
                         f"PID poles all at -wn, and the bandwidth of the smoothed step; with --kp/--kd/--ki (simulate) "
                         f"only the latter (default {DEFAULT_WN:g})")
     p.add_argument("--gravity", type=plane_t, default=GravityPlane.HORIZONTAL, metavar="|".join(plane_c),
@@ -186,7 +85,7 @@ def _build_parser() -> argparse.ArgumentParser:
     from limbctl import __version__
     from limbctl.models.avatar import HEIGHT_RANGE_M, MASS_RANGE_KG
 
-    parser = _Parser(
+    parser = flags.Parser(
         prog="limbctl",
         description="Muscle-driven limb control: Hill-type antagonist muscles under a feedback-"
                     "linearizing PID (Cruz Ruiz, Pontonnier & Dumont 2014). Angles are in degrees. "
@@ -196,7 +95,7 @@ def _build_parser() -> argparse.ArgumentParser:
                "nothing written.",
     )
     parser.add_argument("--version", action="version", version=f"limbctl {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=flags.Parser)
 
     rp = sub.add_parser(
         "reproduce", help="the paper's elbow extension, 97 -> 41 deg (Figs. 1-2)",
@@ -210,18 +109,18 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Simulate the Table 1 elbow from --start-deg to --target-deg and write the same "
                     "outputs as `reproduce`.",
     )
-    sp.add_argument("--start-deg", type=_finite, default=None, metavar="A",
+    sp.add_argument("--start-deg", type=flags.finite, default=None, metavar="A",
                     help="initial elbow flexion [deg], within the joint range 0..150 (required unless --reference-csv)")
-    sp.add_argument("--target-deg", type=_finite, default=None, metavar="B",
+    sp.add_argument("--target-deg", type=flags.finite, default=None, metavar="B",
                     help="target elbow flexion [deg], within the joint range 0..150 (required unless --reference-csv)")
-    sp.add_argument("--kp", type=_positive, default=None, metavar="1/S2",
+    sp.add_argument("--kp", type=flags.positive, default=None, metavar="1/S2",
                     help="proportional gain [1/s^2] (with --kd, --ki; instead of --wn)")
-    sp.add_argument("--kd", type=_positive, default=None, metavar="1/S", help="derivative gain [1/s]")
-    sp.add_argument("--ki", type=_nonnegative, default=None, metavar="1/S3", help="integral gain [1/s^3]")
+    sp.add_argument("--kd", type=flags.positive, default=None, metavar="1/S", help="derivative gain [1/s]")
+    sp.add_argument("--ki", type=flags.nonnegative, default=None, metavar="1/S3", help="integral gain [1/s^3]")
     sp.add_argument("--reference", default=None, choices=["smooth", "step"],
                     help="smooth = the step shaped by wn^3/(s+wn)^3 (no overshoot); step = the raw step "
                          "(default smooth; refused with --duration-move or --reference-csv, which set their own)")
-    sp.add_argument("--duration-move", type=_positive, default=None, metavar="S",
+    sp.add_argument("--duration-move", type=flags.positive, default=None, metavar="S",
                     help="track a minimum-jerk trajectory to the target with this movement time [s], velocity "
                          "and acceleration fed forward; summary.json and fig2 then mark the agonist/antagonist "
                          "bursts")
@@ -231,14 +130,14 @@ def _build_parser() -> argparse.ArgumentParser:
                          "and its last is the target, so --start-deg, --target-deg, --duration-move and --reference "
                          "are refused with it")
     imp = sp.add_mutually_exclusive_group()
-    imp.add_argument("--stiffness", type=_finite, default=None, metavar="N_M_RAD",
+    imp.add_argument("--stiffness", type=flags.finite, default=None, metavar="N_M_RAD",
                      help="target joint stiffness [N m/rad], reached by co-contraction along the allocation's "
                           "null space; where it cannot be reached, the run says so (and summary.json)")
-    imp.add_argument("--cocontraction", type=_finite, default=None, metavar="C",
+    imp.add_argument("--cocontraction", type=flags.finite, default=None, metavar="C",
                      help="co-contraction level [-] in [0, 1]: activation of the less active muscle; the net "
                           "torque is unchanged. At most the level at which the muscle holding the start pose "
                           "reaches full activation (the error says how much that is)")
-    sp.add_argument("--short-range-stiffness", type=_nonnegative, default=0.0, metavar="GAMMA",
+    sp.add_argument("--short-range-stiffness", type=flags.nonnegative, default=0.0, metavar="GAMMA",
                     help="short-range stiffness of both muscles [-] (Cui et al. 2008: 23.4; default 0, the paper's "
                          "eq. 1); without it co-contraction cannot stiffen the Table 1 joint")
     sp.add_argument("--perturb", default=None, metavar="SPEC",
@@ -261,29 +160,29 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="a shipped motion (wave, throw, star; with --model: myo_elbow, myo_arm) or a motion TOML file, "
                          "given as a path (it contains '/' or ends in .toml; a shipped name wins over a file of that "
                          "name). Its times are rounded to whole control periods (default wave; required with --model)")
-    ap.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
+    ap.add_argument("--out", required=True, type=flags.path("directory"), metavar="DIR",
                     help=f"output directory (created if missing); {_STALE_HELP} (e.g. motion.mp4 under --no-video)")
-    ap.add_argument("--duration", type=_positive, default=None, metavar="S",
+    ap.add_argument("--duration", type=flags.positive, default=None, metavar="S",
                     help="simulated time [s], rounded to whole control periods (default: one pass through the "
                          "motion's poses)")
-    ap.add_argument("--fps", type=_int_within(1, 1000), default=30, metavar="N",
+    ap.add_argument("--fps", type=flags.int_within(1, 1000), default=30, metavar="N",
                     help="frames per second of the BVH and video [1/s] (default 30)")
-    ap.add_argument("--dt", type=_positive, default=None, metavar="S",
+    ap.add_argument("--dt", type=flags.positive, default=None, metavar="S",
                     help="control period [s] (default 0.001; with --model the model's timestep, of which it must be "
                          "a whole multiple)")
-    ap.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
-                    help=f"natural frequency of every joint's error dynamics [rad/s] in [{WN_RANGE_RAD_S[0]:g}, "
-                         f"{WN_RANGE_RAD_S[1]:g}] (default 20)")
-    ap.add_argument("--height", type=_within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
+    ap.add_argument("--wn", type=flags.within(*flags.WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
+                    help=f"natural frequency of every joint's error dynamics [rad/s] in [{flags.WN_RANGE_RAD_S[0]:g}, "
+                         f"{flags.WN_RANGE_RAD_S[1]:g}] (default 20)")
+    ap.add_argument("--height", type=flags.within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
                     help=f"body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] (default 1.75)")
-    ap.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
+    ap.add_argument("--mass", type=flags.within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
                     help=f"body mass [kg] in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] (default 73)")
     ap.add_argument("--perturb", default=None, metavar="SPEC",
                     help="';'-separated: push:BODY:T0:DURATION:FX,FY,FZ (a force [N] in the world frame on a body, "
                          "e.g. push:hand_r:1.2:0.1:0,30,0), pulse:T0:DURATION:JOINT=TORQUE or step:T0:JOINT=TORQUE "
                          "[s, N m]; `limbctl model` lists the bodies and joints; the run prints, and summary.json "
                          "gives, the max deviation [deg] and recovery time [s]")
-    ap.add_argument("--short-range-stiffness", type=_nonnegative, default=0.0, metavar="GAMMA",
+    ap.add_argument("--short-range-stiffness", type=flags.nonnegative, default=0.0, metavar="GAMMA",
                     help="short-range stiffness of every muscle [-] (Cui et al. 2008: 23.4; default 0, the paper's "
                          "model); a motion's per-pose joint stiffness [N m/rad] needs it")
     _add_linearization_flag(ap, "a motion's per-pose stiffness and --short-range-stiffness raise")
@@ -301,15 +200,15 @@ def _build_parser() -> argparse.ArgumentParser:
                     "commands planned along the movement (the muscles' impedance acts) and for the paper's "
                     "feedback linearization (which cancels it).")
     xp.add_argument("name", choices=["velocity", "osu2004"], help="which study")
-    xp.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
+    xp.add_argument("--out", required=True, type=flags.path("directory"), metavar="DIR",
                     help="output directory (created if missing)")
-    xp.add_argument("--trials", type=_int_within(3), default=50, metavar="N",
+    xp.add_argument("--trials", type=flags.int_within(3), default=50, metavar="N",
                     help="osu2004: trials per co-contraction level and controller, >= 3 (default 50)")
-    xp.add_argument("--seed", type=_seed, default=2004, metavar="N",
+    xp.add_argument("--seed", type=flags.seed, default=2004, metavar="N",
                     help="osu2004: root seed, a non-negative integer; each trial gets its own (default 2004)")
-    xp.add_argument("--noise", type=_positive, default=0.2, metavar="C",
+    xp.add_argument("--noise", type=flags.positive, default=0.2, metavar="C",
                     help="osu2004: excitation noise SD per unit excitation [-], at most 1 (default 0.2)")
-    xp.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=0.5, metavar="RAD_S",
+    xp.add_argument("--wn", type=flags.within(*flags.WN_RANGE_RAD_S, "rad/s"), default=0.5, metavar="RAD_S",
                     help="osu2004: feedback natural frequency [rad/s] (default 0.5: slow next to the 0.5 s move, "
                          "so the muscles' commands and impedance set the endpoint)")
     xp.add_argument("--dask-scheduler", default=None, metavar="ADDRESS",
@@ -330,9 +229,9 @@ def _build_parser() -> argparse.ArgumentParser:
                     "elbow and arm against MuJoCo's bare step and MyoSuite's own tutorial loops (inverse-dynamics QP, "
                     "CMC). Peers need `pip install -e '.[bench]'`.")
     bp.add_argument("--quick", action="store_true", help="small sizes and few repeats (a smoke run, ~20 s)")
-    bp.add_argument("--json", metavar="FILE", type=_path("file"), default=None,
+    bp.add_argument("--json", metavar="FILE", type=flags.path("file"), default=None,
                     help="also write the results as JSON to FILE (checked before the bench runs)")
-    bp.add_argument("--seed", type=_seed, default=0, metavar="N",
+    bp.add_argument("--seed", type=flags.seed, default=0, metavar="N",
                     help="seed of the batch's random targets and masses, a non-negative integer (default 0)")
 
     mp = sub.add_parser(
@@ -343,9 +242,9 @@ def _build_parser() -> argparse.ArgumentParser:
     mp.add_argument("name", nargs="?", default="avatar", metavar="avatar|elbow|FILE.xml|myo:NAME",
                     help="avatar (limbctl animate; default), elbow (reproduce, simulate), or a MuJoCo muscle model "
                          "(animate --model): its joints with their roles, muscles and bodies")
-    mp.add_argument("--height", type=_within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
+    mp.add_argument("--height", type=flags.within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
                     help="avatar: body height [m] (default 1.75); the ranges do not depend on it")
-    mp.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
+    mp.add_argument("--mass", type=flags.within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
                     help="avatar: body mass [kg] (default 73)")
     __import__("limbctl.cli.serve").cli.serve.add_parser(sub)
     return parser
@@ -803,7 +702,7 @@ def _dispatch(parser: argparse.ArgumentParser, args) -> int:
             if args.command == "bench":
                 return _bench(args)
             if args.command == "precompile":
-                from limbctl.loop.precompile import precompile
+                from limbctl.cli.precompile import precompile
 
                 precompile(log=lambda m: print(m, flush=True))
                 return 0

@@ -19,17 +19,17 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
     """The clip's ``--skeleton``, ``--start`` [s], ``--duration`` [s] and ``--lowpass`` [Hz] flags, as
     ``limbctl track`` and ``limbctl serve --bvh`` take them (``used``: what is done with the window;
     ``prefix``: put before each help). ``--lowpass`` is None unless given (:func:`lowpass_hz`)."""
-    from limbctl.cli import _nonnegative, _positive
+    from limbctl.cli.flags import nonnegative, positive
 
     parser.add_argument("--skeleton", default=None, metavar="NAME|MAP.toml",
                         help=f"{prefix}skeleton map: limbctl, cmu, mixamo, rigify or a map TOML file (default: "
                              "detected from the clip's joint names)")
-    parser.add_argument("--start", type=_nonnegative, default=0.0, metavar="S",
+    parser.add_argument("--start", type=nonnegative, default=0.0, metavar="S",
                         help=f"{prefix}clip time to start at [s] from its first frame (default 0)")
-    parser.add_argument("--duration", type=_positive, default=None, metavar="S",
+    parser.add_argument("--duration", type=positive, default=None, metavar="S",
                         help=f"{prefix}{used} time [s] from --start, rounded to whole control periods (default: to "
                              "the clip's end)")
-    parser.add_argument("--lowpass", type=_nonnegative, default=None, metavar="HZ",
+    parser.add_argument("--lowpass", type=nonnegative, default=None, metavar="HZ",
                         help=f"{prefix}cutoff [Hz] of the zero-phase low-pass of the retargeted angles (a 2nd-order "
                              "Butterworth run forward and backward: -3 dB at HZ, 4th order in attenuation), below "
                              "the clip's Nyquist frequency; 0: off (default 6, the gait convention)")
@@ -44,7 +44,7 @@ def lowpass_hz(args) -> float:
 
 def add_parser(sub) -> None:
     """Register ``limbctl track`` on the CLI's subparsers."""
-    from limbctl.cli import WN_RANGE_RAD_S, _path, _positive, _within
+    from limbctl.cli.flags import WN_RANGE_RAD_S, path, positive, within
     from limbctl.models.avatar import HEIGHT_RANGE_M, MASS_RANGE_KG
 
     tp = sub.add_parser(
@@ -56,7 +56,7 @@ def add_parser(sub) -> None:
     )
     tp.add_argument("--bvh", required=True, metavar="FILE", help="the BVH clip (any channel order, 3 or 6 channels "
                     "per joint, any length unit, any frame time)")
-    tp.add_argument("--out", required=True, type=_path("directory"), metavar="DIR",
+    tp.add_argument("--out", required=True, type=path("directory"), metavar="DIR",
                     help="output directory (created if missing); files an earlier track run left and this one "
                          "does not write are removed")
     add_clip_window(tp, used="tracked")
@@ -69,12 +69,12 @@ def add_parser(sub) -> None:
                          "summary.json gives the deviation [deg] and recovery [s] per perturbation")
     tp.add_argument("--model", default="avatar", metavar="NAME",
                     help="the model the clip drives: avatar (default; other MuJoCo models: not available yet)")
-    tp.add_argument("--dt", type=_positive, default=1e-3, metavar="S", help="control period [s] (default 0.001)")
-    tp.add_argument("--wn", type=_within(*WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
+    tp.add_argument("--dt", type=positive, default=1e-3, metavar="S", help="control period [s] (default 0.001)")
+    tp.add_argument("--wn", type=within(*WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
                     help="natural frequency of every joint's error dynamics [rad/s] (default 20)")
-    tp.add_argument("--height", type=_within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
+    tp.add_argument("--height", type=within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
                     help=f"body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] (default 1.75)")
-    tp.add_argument("--mass", type=_within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
+    tp.add_argument("--mass", type=within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
                     help=f"body mass [kg] in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] (default 73)")
     tp.add_argument("--no-video", action="store_true", help="skip the rendered video (and the figure's frames)")
     tp.add_argument("--html", action="store_true",

@@ -1,4 +1,6 @@
-"""``limbctl precompile``: compile every Numba kernel the shipped commands use, ahead."""
+"""The law on MuJoCo's muscles run on the smallest model, so that its kernels compile (or load
+from Numba's cache): a step of ``limbctl precompile`` (:mod:`limbctl.cli.precompile`) and of
+``animate --model``'s warm-up."""
 
 from __future__ import annotations
 
@@ -35,51 +37,3 @@ def warm_mujoco_law() -> None:
         return np.tile(zero, (n, 1)), np.zeros((n, model.n_c)), np.zeros((n, model.n_c))
 
     loop.run(still, 2 * loop.dt)
-
-
-def _elbow(**overrides):
-    from limbctl.experiments import elbow_extension as ex
-
-    return ex.run(ex.config(duration=0.002, **overrides), warm_up=False)
-
-
-def precompile(log=print) -> float:
-    """Compile every Numba kernel the shipped commands use, ahead, and return the seconds it took.
-
-    Numba compiles each kernel on its first call and caches it under ``__pycache__``; on a
-    fresh install that first call costs seconds to minutes, which a first run would otherwise
-    spend inside its own timing. This runs each command's loops for two control periods, a
-    progress line per step: the elbow's (measured and planned linearization, select and pinv;
-    ``experiment osu2004``'s trials too), the minimum-jerk reference, the avatar's compiled loop
-    (``animate``, ``track``, ``serve``) and the law on MuJoCo's muscles on the smallest model
-    (:func:`warm_mujoco_law`), so later runs only load the cache. ``tests/test_precompile.py``
-    checks that the commands then compile nothing new. ``limbctl bench`` is left out: each of its
-    cases warms up before it times (its peers' loops, the allocation table's solvers), and its
-    start-up row times the compile itself, in an empty cache.
-    """
-    import time
-
-    from limbctl import interrupts
-    from limbctl.control.controller import Allocation, Linearization
-    from limbctl.experiments import avatar_motion as am
-    from limbctl.reference.targets import ReferenceMode
-
-    steps = [
-        ("the elbow (reproduce, simulate)", lambda: (
-            _elbow(), _elbow(linearization=Linearization.PLANNED), _elbow(allocation=Allocation.PINV))),
-        ("the minimum-jerk reference (experiment velocity)",
-         lambda: _elbow(reference=ReferenceMode.MINJERK, move_duration=0.5)),
-        ("the avatar's compiled loop (animate, track, serve)",
-         lambda: am.run(am.config(motion="throw", duration=0.002), warm_up=False)),
-        ("the law on MuJoCo's muscles (animate --model, serve --model)", warm_mujoco_law),
-    ]
-    t_all = time.perf_counter()
-    for i, (what, fn) in enumerate(steps, 1):
-        t0 = time.perf_counter()
-        log(f"precompile {i}/{len(steps)}: {what} ...")
-        fn()
-        interrupts.check()  # a Ctrl-C swallowed while Numba wrote its cache stops here, not after every step
-        log(f"precompile {i}/{len(steps)}: done in {time.perf_counter() - t0:.1f} s")
-    total = time.perf_counter() - t_all
-    log(f"precompile: kernels compiled (or already cached) in {total:.1f} s; later runs load them from the cache")
-    return total
