@@ -24,11 +24,28 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from limbctl.plants.activation import activation_update
+from limbctl.plants.activation import activation_at, activation_update
 from limbctl.errors import LimbctlError
 from limbctl.mjlib import mj_step1, mj_step2
-from limbctl.plants.muscle import FAST, anchors_at, anchors_update, pair_view
-from limbctl.plants.skeleton import pair_torques_at
+from limbctl.plants.muscle import FAST, PR_R1, PR_R2, anchors_at, anchors_update, pair_terms, pair_view
+
+
+@njit(cache=True)
+def pair_torques_at(q, qd, a0, e, t, ta, td, P, LA, force, tau):
+    """Muscle forces [N] and joint torques [N m] a time ``t`` into a control period.
+
+    Activations are on their exact exponential from ``a0`` toward the held
+    excitations ``e`` (both ``(n, 2)``); forces from eq. 1 (``force`` out,
+    ``(n, 2)``), torques ``r1 F1 + r2 F2`` (``tau`` out, ``(n,)``); ``LA``
+    ``(n, 2)``: short-range reference lengths.
+    """
+    for i in range(q.shape[0]):
+        g1, g2, fp1, fp2 = pair_terms(q[i], qd[i], P[i], LA[i, 0], LA[i, 1])
+        a1 = activation_at(a0[i, 0], e[i, 0], t, ta[i, 0], td[i, 0])
+        a2 = activation_at(a0[i, 1], e[i, 1], t, ta[i, 1], td[i, 1])
+        force[i, 0] = fp1 + a1 * g1
+        force[i, 1] = fp2 + a2 * g2
+        tau[i] = P[i, PR_R1] * force[i, 0] + P[i, PR_R2] * force[i, 1]
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,7 +203,7 @@ def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc
     """Advance the body and the pairs one control period ``dt`` with the excitations ``PW``'s ``E`` held.
 
     ``n_sub`` MuJoCo steps of ``dt / n_sub``: before each, the muscle torques at that instant
-    (activations on their exact exponential toward ``E``, :func:`limbctl.plants.skeleton.pair_torques_at`,
+    (activations on their exact exponential toward ``E``, :func:`pair_torques_at`,
     into ``PW``'s substep arrays; the first step's are ``PW``'s ``tau_m``, computed by the law at the
     same state; ``PW``'s period-start arrays are only read) plus ``qfrc[k]``
     (external generalized forces ``(nv,)``; none if ``qfrc`` has no rows) go to ``qfrc_applied``. Then the

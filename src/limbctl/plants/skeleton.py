@@ -27,9 +27,10 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from limbctl.plants.activation import ActivationParams, activation_at
+from limbctl.plants.activation import ActivationParams
 from limbctl.errors import LimbctlError, check_finite, check_positive, diverged
-from limbctl.plants.muscle import PR_R1, PR_R2, CurveSet, MuscleParams, anchors_at, pack_pair, pair_terms
+from limbctl.plants.muscle import CurveSet, MuscleParams, anchors_at, pack_pair
+from limbctl.plants.hill_pairs import pair_torques_at
 from limbctl.plants.plant import AntagonistPairs
 
 
@@ -176,24 +177,6 @@ class JointMuscles:
     def __post_init__(self) -> None:
         check_positive(f"{self.joint}.moment_arm", self.moment_arm, "m")
         check_finite(f"{self.joint}.rest_angle", self.rest_angle)
-
-
-@njit(cache=True)
-def pair_torques_at(q, qd, a0, e, t, ta, td, P, LA, force, tau):
-    """Muscle forces [N] and joint torques [N m] a time ``t`` into a control period.
-
-    Activations are on their exact exponential from ``a0`` toward the held
-    excitations ``e`` (both ``(n, 2)``); forces from eq. 1 (``force`` out,
-    ``(n, 2)``), torques ``r1 F1 + r2 F2`` (``tau`` out, ``(n,)``); ``LA``
-    ``(n, 2)``: short-range reference lengths.
-    """
-    for i in range(q.shape[0]):
-        g1, g2, fp1, fp2 = pair_terms(q[i], qd[i], P[i], LA[i, 0], LA[i, 1])
-        a1 = activation_at(a0[i, 0], e[i, 0], t, ta[i, 0], td[i, 0])
-        a2 = activation_at(a0[i, 1], e[i, 1], t, ta[i, 1], td[i, 1])
-        force[i, 0] = fp1 + a1 * g1
-        force[i, 1] = fp2 + a2 * g2
-        tau[i] = P[i, PR_R1] * force[i, 0] + P[i, PR_R2] * force[i, 1]
 
 
 class SkeletonPlant(AntagonistPairs):
