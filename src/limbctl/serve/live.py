@@ -52,6 +52,14 @@ GEOM_TYPES = {int(mujoco.mjtGeom.mjGEOM_PLANE): "plane", int(mujoco.mjtGeom.mjGE
 LOOP_PAUSE = 1.0
 """Time the last pose of a motion is held before the motion starts again [s]."""
 
+COCONTRACTION_MAX = 0.5
+"""Largest co-contraction level [-] (activation of the less active muscle): above it the
+pulling muscle has too little range left to hold the limbs against gravity and move them."""
+
+STIFFNESS_MAX = 200.0
+"""Largest target joint stiffness [N m/rad]; a target the muscles cannot reach is flagged
+per joint (:attr:`limbctl.control.controller.ControlOutput.stiffness_unreachable`), not an error."""
+
 
 class Group(enum.Enum):
     """Joint groups the page's co-contraction and stiffness sliders act on."""
@@ -371,18 +379,14 @@ class LiveAvatar:
 
     def set_cocontraction(self, group: Group, level: float) -> None:
         """Co-contraction [-] of the joints in ``group``: the activation of each pair's less active muscle,
-        within [0, :data:`limbctl.serve.protocol.COCONTRACTION_MAX`]."""
-        from limbctl.serve.protocol import COCONTRACTION_MAX
-
+        within [0, :data:`COCONTRACTION_MAX`]."""
         level = _within("co-contraction", level, COCONTRACTION_MAX, "")
         self._user_cc[self._mask(group)] = level
         self.state.cocontraction[:] = self._user_cc
 
     def set_stiffness(self, group: Group, k: float) -> None:
         """Target joint stiffness [N m/rad] of the joints in ``group`` (0: off), within [0,
-        :data:`limbctl.serve.protocol.STIFFNESS_MAX`]; overrides co-contraction."""
-        from limbctl.serve.protocol import STIFFNESS_MAX
-
+        :data:`STIFFNESS_MAX`]; overrides co-contraction."""
         k = _within("stiffness", k, STIFFNESS_MAX, " N m/rad")
         self._user_k[self._mask(group)] = k
         self._apply_stiffness()

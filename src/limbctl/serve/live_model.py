@@ -42,8 +42,8 @@ from limbctl.control.law import ST_EXACT, LawParams, MuscleLoop
 from limbctl.errors import LimbctlError
 from limbctl.perturbations import check_push_body, push_bodies
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
-from limbctl.serve.live import GEOM_TYPES, LOOP_PAUSE, Group
-from limbctl.serve.protocol import POINT_STEP, STIFFNESS_MAX
+from limbctl.serve.live import GEOM_TYPES, LOOP_PAUSE, STIFFNESS_MAX, Group
+from limbctl.serve.protocol import POINT_STEP
 from limbctl.reference.motion import TabulatedReference, load_model_motion, is_motion_file, shipped_motions
 
 
@@ -494,7 +494,7 @@ class LiveModel:
         raise LimbctlError(REFUSED_COCONTRACTION)
 
     def set_stiffness(self, group, k: float) -> None:
-        """Target joint stiffness ``k`` [N m/rad] (0: off; at most :data:`limbctl.serve.protocol.STIFFNESS_MAX`)
+        """Target joint stiffness ``k`` [N m/rad] (0: off; at most :data:`limbctl.serve.live.STIFFNESS_MAX`)
         of the controlled DOFs in ``group`` (one of :attr:`group_choices`, or :attr:`Group.ALL`), from the
         next period: :attr:`limbctl.control.law.LoopState.stiffness`."""
         k = float(k)

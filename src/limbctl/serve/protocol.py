@@ -72,7 +72,7 @@ import numpy as np
 from limbctl.control.controller import Linearization
 from limbctl.errors import LimbctlError
 from limbctl.perturbations import check_push_body
-from limbctl.serve.live import Frame, Group
+from limbctl.serve.live import COCONTRACTION_MAX, STIFFNESS_MAX, Frame, Group
 
 MAX_MESSAGE_BYTES = 4096
 """Largest browser message accepted [B]; a command is under 200 B."""
@@ -93,14 +93,6 @@ PUSH_DURATION_MAX = 1.0
 
 SPEED_MIN, SPEED_MAX = 0.1, 4.0
 """Playback speed range [-]: simulated seconds per wall-clock second."""
-
-COCONTRACTION_MAX = 0.5
-"""Largest co-contraction level [-] (activation of the less active muscle): above it the
-pulling muscle has too little range left to hold the limbs against gravity and move them."""
-
-STIFFNESS_MAX = 200.0
-"""Largest target joint stiffness [N m/rad]; a target the muscles cannot reach is flagged
-per joint (:attr:`limbctl.control.controller.ControlOutput.stiffness_unreachable`), not an error."""
 
 STEP_MAX = 1000
 """Most control periods one ``step`` command may advance (1 s at 1 ms)."""
