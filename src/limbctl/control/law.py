@@ -1099,10 +1099,7 @@ class MuscleLoop:
                                "own), not by mj_step alone; drive them with MuscleLoop.advance")
         if not isinstance(state, LoopState):
             raise LimbctlError(f"state must be a LoopState (MuscleLoop.start), got {type(state).__name__}")
-        if state.diverged:
-            raise LimbctlError("state has diverged (SimulationDiverged was raised); start a new one")
-        if abs(state.dt - self.dt) > 1e-15:
-            raise LimbctlError(f"state.dt must be this loop's dt = {self.dt:g} s, got {state.dt!r}")
+        self._check_live(state)
         mdl = self.model
         m, d = mdl.mjmodel, state.d
         if not isinstance(d, mujoco.MjData) or d.qpos.shape != (m.nq,) or d.act.shape != (m.na,):
@@ -1154,14 +1151,18 @@ class MuscleLoop:
         raise LimbctlError(f"stiffness for joint {mdl.controlled_names[c]} must be >= 0 N m/rad (0: off), got "
                            f"{state.stiffness[c]!r}")
 
-    def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None, out_row=0) -> LoopResult:
-        """``advance``; ``final``: the last row is recorded but not stepped (:meth:`run`'s end instant)."""
-        import time
-
+    def _check_live(self, state) -> None:
+        """A state this loop can go on with: not diverged, and made for this loop's ``dt``."""
         if state.diverged:
             raise LimbctlError("state has diverged (SimulationDiverged was raised); start a new one")
         if abs(state.dt - self.dt) > 1e-15:
             raise LimbctlError(f"state.dt must be this loop's dt = {self.dt:g} s, got {state.dt!r}")
+
+    def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None, out_row=0) -> LoopResult:
+        """``advance``; ``final``: the last row is recorded but not stepped (:meth:`run`'s end instant)."""
+        import time
+
+        self._check_live(state)
         mdl = self.model
         m, d = mdl.mjmodel, state.d
         n = ref.shape[0]
