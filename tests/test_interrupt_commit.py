@@ -312,3 +312,24 @@ def test_ctrl_c_out_of_an_exec_of_a_string_still_exits_130_under_python_m(tmp_pa
     assert p.returncode == 130, p.stderr
     assert _last_line(p.stderr) == "limbctl simulate: interrupted; nothing written", p.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_while_the_command_imports_is_one_line_exit_130():
+    # The first tenths of a second load numpy, Numba and MuJoCo before cli.main has its own handling;
+    # a Ctrl-C there was Python's traceback and status -2 (SIGINT at 30-100 ms: 3 of 3 runs on the
+    # old entry point). Here the interrupt comes exactly there: importing limbctl.cli raises it, as
+    # Python's default SIGINT handler would in the middle of that import.
+    code = (
+        "import sys\n"
+        "class Interrupt:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'limbctl.cli':\n"
+        "            raise KeyboardInterrupt\n"
+        "sys.meta_path.insert(0, Interrupt())\n"
+        "from limbctl.__main__ import entry\n"
+        "assert 'numpy' not in sys.modules  # the guard is in place before anything heavy loads\n"
+        "sys.exit(entry())\n")
+    env = {**os.environ, "PYTHONPATH": str(SRC)}
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 130, p.stderr
+    assert p.stderr == "limbctl: interrupted; nothing written\n"  # the one line, no traceback

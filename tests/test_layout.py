@@ -111,9 +111,10 @@ def test_the_reader_sees_imports_inside_functions():
     """The parser is not blind: the kinds of import the package uses are all found."""
     mods = modules()
     graph = imports(mods)
-    assert "limbctl.cli" in graph["limbctl.__main__"]  # a module-level from-import
+    assert "limbctl.cli" in graph["limbctl.__main__"]  # a from-import inside a function (entry)
     assert "limbctl.bench" in graph["limbctl.cli"]  # `from limbctl import bench` inside a function
-    assert "limbctl.errors" in graph["limbctl"]
+    assert "limbctl.interrupts" in graph["limbctl.__main__"]  # `from limbctl import <module>` in a function
+    # (the package itself imports its public names by string, on first use: top layer, nothing to check)
 
 
 def test_the_cycle_finder_finds_a_cycle():

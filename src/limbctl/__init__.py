@@ -39,16 +39,16 @@ Modules, one per concept:
 - :mod:`limbctl.cli` -- the ``limbctl`` command.
 """
 
-from limbctl.errors import LimbctlError, SimulationDiverged
-
 __all__ = ["HillPairs", "LawParams", "LimbctlError", "LoopState", "MuJoCoModel", "MuscleLoop", "SimulationDiverged",
            "__version__"]
 __version__ = "0.1.0"
 
-_PUBLIC = {"MuscleLoop": "limbctl.control.law", "LawParams": "limbctl.control.law", "LoopState": "limbctl.control.law",
+_PUBLIC = {"LimbctlError": "limbctl.errors", "SimulationDiverged": "limbctl.errors",
+           "MuscleLoop": "limbctl.control.law", "LawParams": "limbctl.control.law", "LoopState": "limbctl.control.law",
            "MuJoCoModel": "limbctl.plants.mujoco_model", "HillPairs": "limbctl.plants.hill_pairs"}
 """The public API (README, *Embedding the law*) by name -> its module, imported on first use: the law's
-module brings Numba and MuJoCo (seconds), which ``import limbctl`` alone does not pay."""
+module brings Numba and MuJoCo (seconds), the errors' numpy (tenths), which ``import limbctl`` alone does not
+pay (the ``limbctl`` command's Ctrl-C guard, :mod:`limbctl.__main__`, runs before them)."""
 
 
 def __getattr__(name: str):
