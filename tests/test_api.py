@@ -23,7 +23,7 @@ PUBLIC = ("MuscleLoop", "LawParams", "LoopState", "MuJoCoModel", "HillPairs")
 
 def test_public_names_import_from_the_package():
     from limbctl import HillPairs, LawParams, LoopState, MuJoCoModel, MuscleLoop  # noqa: F401
-    from limbctl.control.law import MuscleLoop as Inner
+    from limbctl.loop.muscle_loop import MuscleLoop as Inner
 
     assert MuscleLoop is Inner
     assert set(PUBLIC) <= set(limbctl.__all__) and set(PUBLIC) <= set(dir(limbctl))
@@ -33,7 +33,7 @@ def test_public_names_import_from_the_package():
 
 def test_import_limbctl_stays_light():
     """``import limbctl`` does not load the law (Numba, MuJoCo): the five names are imported on first use."""
-    heavy = ("numba", "mujoco", "limbctl.control.law")
+    heavy = ("numba", "mujoco", "limbctl.control.law", "limbctl.loop.muscle_loop")
     code = f"import sys, limbctl; print(sorted(m for m in {heavy!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

@@ -170,7 +170,8 @@ def test_avatar_on_the_core_loop_in_chunks():
     """The avatar's Hill pairs as a model of the core loop, stepped in chunks with reference rows
     computed by the caller (the way a tracker or a server drives it): the whole-body move of
     the decoupling test tracks within 0.1 deg, and chunks equal one advance to the bit."""
-    from limbctl.control.law import LawParams, LoopResult, MuscleLoop
+    from limbctl.loop.muscle_loop import LawParams, MuscleLoop
+    from limbctl.loop.record import LoopResult
 
     model, loop = am.build_core(am.config())
     i = model.joint_names.index("shoulder_flex_r")
@@ -230,7 +231,7 @@ def test_static_optimization_picks_what_pair_select_picked():
 def test_core_loop_records_chunks_into_one_record_at_their_rows():
     """``advance(out=..., out_row=k)``: chunks written into rows ``k..`` of one longer record (as
     ``simulate_skeleton`` records a motion) equal one advance to the bit; a record too short is refused."""
-    from limbctl.control.law import LoopResult
+    from limbctl.loop.record import LoopResult
     from limbctl.errors import LimbctlError
 
     model, loop = am.build_core(am.config())

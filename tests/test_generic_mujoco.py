@@ -11,18 +11,11 @@ import pytest
 
 pytest.importorskip("myo_sim")
 
-from limbctl.control.law import LawParams, MuscleLoop, ST_EXACT, Weights, substeps  # noqa: E402
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop, Weights, substeps  # noqa: E402
+from limbctl.control.law import ST_EXACT  # noqa: E402
 from limbctl.errors import LimbctlError, SimulationDiverged  # noqa: E402
-from limbctl.plants.mujoco_model import (  # noqa: E402
-    DofRole,
-    MuJoCoModel,
-    Work,
-    activation_after,
-    activation_bounds,
-    evaluate,
-    excitation_for,
-    load_mjmodel,
-)
+from limbctl.plants.mujoco_model import DofRole, MuJoCoModel, load_mjmodel  # noqa: E402
+from limbctl.plants.mujoco_terms import Work, activation_after, activation_bounds, evaluate, excitation_for  # noqa: E402
 from limbctl.reference.targets import ReferenceMode, make_reference  # noqa: E402
 
 
@@ -284,7 +277,7 @@ def test_control_names_checked(elbow_mj):
 
 def test_replay_of_bare_step_reaches_the_same_state(elbow):
     """The overhead figure compares like with like: bare mj_step replaying the excitations ends where the loop did."""
-    from limbctl.control.law import measure_overhead
+    from limbctl.loop.muscle_loop import measure_overhead
 
     loop = MuscleLoop(elbow, LawParams())
     ref = make_reference(ReferenceMode.SMOOTH, [math.radians(97)], [math.radians(41)], 20.0)

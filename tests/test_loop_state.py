@@ -10,7 +10,8 @@ import pytest
 
 pytest.importorskip("myo_sim")
 
-from limbctl.control.law import LawParams, LoopResult, MuscleLoop  # noqa: E402
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop  # noqa: E402
+from limbctl.loop.record import LoopResult  # noqa: E402
 from limbctl.errors import LimbctlError, SimulationDiverged  # noqa: E402
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel  # noqa: E402
 from limbctl.reference.targets import ReferenceMode, make_reference  # noqa: E402

@@ -179,7 +179,7 @@ def test_time_advanced_poses_go_to_the_loop_in_one_advance(monkeypatch):
     # advances when the FSM can be asked ahead.
     import dataclasses
 
-    from limbctl.control.law import MuscleLoop
+    from limbctl.loop.muscle_loop import MuscleLoop
     from limbctl.reference.fsm import Advance
     from limbctl.reference.motion import MotionReference
 

@@ -1,4 +1,4 @@
-"""MuJoCo's native muscles behind the per-joint plant interface (plants.mujoco_model.JointPlant): conventions
+"""MuJoCo's native muscles behind the per-joint plant interface (plants.joint_plant.JointPlant): conventions
 and forces match MuJoCo's own; and the bench's MuJoCo peers."""
 
 import math

@@ -16,9 +16,11 @@ import pytest
 
 pytest.importorskip("myo_sim")
 
-from limbctl.control.law import LawParams, MuscleLoop, ST_EXACT  # noqa: E402
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop  # noqa: E402
+from limbctl.control.law import ST_EXACT  # noqa: E402
 from limbctl.errors import LimbctlError  # noqa: E402
-from limbctl.plants.mujoco_model import MuJoCoModel, evaluate, load_mjmodel  # noqa: E402
+from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel  # noqa: E402
+from limbctl.plants.mujoco_terms import evaluate  # noqa: E402
 
 POSE = math.radians(100.0)
 """Held elbow angle: here MyoSuite's muscles stiffen the joint with co-activation (from ~15 to ~73

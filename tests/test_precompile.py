@@ -109,13 +109,13 @@ def test_the_command_reports_each_step_and_make_demo_and_make_test_run_it_first(
 
 
 def test_animate_model_reports_the_law_compile_as_compile_not_model_load(tmp_path, monkeypatch, capsys):
-    from limbctl.plants import mujoco_model
+    from limbctl.plants import mujoco_terms
 
     # the first call of the law's inverse dynamics stands for Numba compiling it (a fresh process:
     # the law's kernels are held by this process once loaded). On main it came in the holding
     # activation, inside the model's load time: "model load 97 s" on a fresh install.
     delay = 1.0
-    monkeypatch.setattr(mujoco_model, "controlled_terms", slow_first_call(mujoco_model.controlled_terms, delay))
+    monkeypatch.setattr(mujoco_terms, "controlled_terms", slow_first_call(mujoco_terms.controlled_terms, delay))
     motion = tmp_path / "lift.toml"
     motion.write_text(LIFT)
     out = tmp_path / "o"

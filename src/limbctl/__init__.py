@@ -13,8 +13,9 @@ Modules, one per concept:
 - :mod:`limbctl.plants.plant` -- the plant interface every body implements.
 - :mod:`limbctl.plants.limb` -- the analytic 1-DOF elbow (eq. 2), batched.
 - :mod:`limbctl.plants.skeleton` -- MuJoCo bodies driven by limbctl's muscle pairs (the avatar plant).
-- :mod:`limbctl.plants.mujoco_model` -- any MuJoCo model with ``<muscle>`` actuators (its per-joint
-  view for the paper's controller: :class:`~limbctl.plants.mujoco_model.JointPlant`).
+- :mod:`limbctl.plants.mujoco_model` -- any MuJoCo model with ``<muscle>`` actuators (its kernels:
+  :mod:`limbctl.plants.mujoco_terms`; its per-joint view for the paper's controller:
+  :class:`~limbctl.plants.joint_plant.JointPlant`).
 - :mod:`limbctl.control.controller` -- feedback linearization (eq. 4-5) + PID, co-contraction, stiffness.
 - :mod:`limbctl.reference.targets` -- reference trajectories (step shaping, minimum jerk, CSV).
 - :mod:`limbctl.reference.fsm`, :mod:`limbctl.reference.motion` -- the pose state machine and motion files.
@@ -22,12 +23,13 @@ Modules, one per concept:
 - :mod:`limbctl.simulation` -- the fixed-period control loop, its record, motor noise.
 - :mod:`limbctl.plants` -- the general core's plants: any MuJoCo muscle model (``mujoco_model``) and
   limbctl's Hill pairs on a MuJoCo body (``hill_pairs``), each a static description apart from its state.
-- :mod:`limbctl.control` -- the one control law (``law``: ``MuscleLoop``, ``LoopState``) and the
+- :mod:`limbctl.control` -- the one control law (``law``: its compiled period kernels) and the
   allocations (``allocation``, ``qp``: pair select, eq. 5 pseudo-inverse, static optimization).
 - :mod:`limbctl.reference` -- BVH reading, skeleton maps and retargeting onto the avatar.
 - :mod:`limbctl.serve` -- the live avatar in the browser (``limbctl serve``).
 - :mod:`limbctl.stability` -- the control period the sampled loop can be stable at.
-- :mod:`limbctl.loop` -- the loops: the paper's elbow compiled (``elbow``), the avatar's pose FSM over the
+- :mod:`limbctl.loop` -- the loops: the core loop (``muscle_loop``: ``MuscleLoop``, ``LawParams``,
+  ``LoopState``; ``record``: ``LoopResult``), the paper's elbow compiled (``elbow``), the avatar's pose FSM over the
   core loop (``skeleton``), ahead-of-time compilation (``precompile``).
 - :mod:`limbctl.mjlib`, :mod:`limbctl.numba_util` -- MuJoCo's C functions for Numba, arrays without reference counts.
 - :mod:`limbctl.sweep` -- parallel sweeps on processes or Dask.
@@ -44,7 +46,8 @@ __all__ = ["HillPairs", "LawParams", "LimbctlError", "LoopState", "MuJoCoModel",
 __version__ = "0.1.0"
 
 _PUBLIC = {"LimbctlError": "limbctl.errors", "SimulationDiverged": "limbctl.errors",
-           "MuscleLoop": "limbctl.control.law", "LawParams": "limbctl.control.law", "LoopState": "limbctl.control.law",
+           "MuscleLoop": "limbctl.loop.muscle_loop", "LawParams": "limbctl.loop.muscle_loop",
+           "LoopState": "limbctl.loop.muscle_loop",
            "MuJoCoModel": "limbctl.plants.mujoco_model", "HillPairs": "limbctl.plants.hill_pairs"}
 """The public API (README, *Embedding the law*) by name -> its module, imported on first use: the law's
 module brings Numba and MuJoCo (seconds), the errors' numpy (tenths), which ``import limbctl`` alone does not

@@ -55,5 +55,5 @@ mj_transmission = types.ExternalFunction("mj_transmission", _MODEL_DATA)
 """``mj_transmission(m, d)``: ``actuator_length`` and the sparse ``actuator_moment``.
 
 These four are the part of ``mj_fwdPosition`` that actuator lengths and moment arms depend on
-(MuJoCo's pipeline order); :func:`limbctl.plants.mujoco_model.stiffness_rows` calls them on a
+(MuJoCo's pipeline order); :func:`limbctl.plants.mujoco_terms.stiffness_rows` calls them on a
 scratch ``MjData`` at a perturbed pose."""

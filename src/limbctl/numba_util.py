@@ -1,4 +1,4 @@
-"""Numba helpers shared by the compiled loops (:mod:`limbctl.loop.elbow`, :mod:`limbctl.control.law`)."""
+"""Numba helpers shared by the compiled loops (:mod:`limbctl.loop.elbow`, :mod:`limbctl.control.law`, :mod:`limbctl.loop.muscle_loop`)."""
 
 from __future__ import annotations
 

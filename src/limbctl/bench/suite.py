@@ -600,7 +600,7 @@ def _step_metrics(q_deg: np.ndarray, start_deg: float, target_deg: float) -> dic
 def case_myo_elbow(cfg: BenchConfig) -> list[dict]:
     """MyoSuite's elbow (1 DOF, 6 muscles), 97 -> 41 deg, 1 s at MyoSuite's 2 ms step: limbctl's compiled
     law (:mod:`limbctl.experiments.myo_elbow`), MuJoCo's bare ``mj_step`` replaying that run's excitations
-    (:func:`limbctl.control.law.measure_overhead`, best of ``cfg.myo_repeats`` each, interleaved), and
+    (:func:`limbctl.loop.muscle_loop.measure_overhead`, best of ``cfg.myo_repeats`` each, interleaved), and
     MyoSuite's two training-free tutorials on the same task and start (:mod:`limbctl.peers.myosuite_tutorials`:
     the inverse-dynamics QP with qpsolvers/OSQP and CMC with SciPy's SLSQP), each timed with the
     tutorial's ``deepcopy`` (``cfg.tutorial_as_written``) and with ``mj_copyData``."""
@@ -608,7 +608,7 @@ def case_myo_elbow(cfg: BenchConfig) -> list[dict]:
 
     import mujoco
 
-    from limbctl.control.law import measure_overhead as law_overhead
+    from limbctl.loop.muscle_loop import measure_overhead as law_overhead
 
     try:
         from limbctl.experiments import myo_elbow as me
@@ -675,7 +675,7 @@ def case_myo_arm(cfg: BenchConfig) -> list[dict]:
     limbctl's compiled law against MuJoCo's bare ``mj_step`` replaying its excitations."""
     import mujoco
 
-    from limbctl.control.law import measure_overhead as law_overhead
+    from limbctl.loop.muscle_loop import measure_overhead as law_overhead
 
     try:
         from limbctl.experiments import myo_arm as ma

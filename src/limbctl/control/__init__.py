@@ -1,2 +1,2 @@
-"""Control: the feedback-linearizing law (``law``: ``MuscleLoop``; ``controller``: the pair law and the
-PID), and the allocation of joint torques to muscles (``allocation``, ``qp``)."""
+"""Control: the feedback-linearizing law (``law``: the compiled period kernels; ``controller``: the pair law
+and the PID), and the allocation of joint torques to muscles (``allocation``, ``qp``)."""

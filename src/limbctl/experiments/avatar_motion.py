@@ -52,7 +52,7 @@ class AvatarTaskConfig:
     linearization : Linearization
         Where the muscles are inverted: the measured state (the paper) or the reference.
     compiled : bool
-        Run the core loop (:class:`limbctl.control.law.MuscleLoop`, through
+        Run the core loop (:class:`limbctl.loop.muscle_loop.MuscleLoop`, through
         :func:`limbctl.loop.skeleton.simulate_skeleton`) compiled, the default, or stepped from
         Python (the same period function per period); the results are the same.
     perturbations : tuple of limbctl.perturbations.Perturbation
@@ -116,9 +116,9 @@ def build_core(cfg: AvatarTaskConfig):
     """The avatar as a model of the core loop: ``(HillPairs, MuscleLoop)`` for ``cfg`` (body size,
     curves, short-range stiffness, ``dt``, ``wn``, allocation, linearization). Drive it with
     ``state = loop.start(q0)`` and ``loop.advance(state, rows, xfrc=..., qfrc=...)``
-    (:class:`limbctl.control.law.MuscleLoop`); ``state.stiffness`` / ``state.cocontraction`` set
+    (:class:`limbctl.loop.muscle_loop.MuscleLoop`); ``state.stiffness`` / ``state.cocontraction`` set
     the per-joint impedance targets."""
-    from limbctl.control.law import LawParams, MuscleLoop
+    from limbctl.loop.muscle_loop import LawParams, MuscleLoop
 
     params = avatar.AvatarParams(height=cfg.height, mass=cfg.mass)
     model = avatar.muscled_plant(params, cfg.short_range_stiffness, cfg.curves, ActivationParams(),

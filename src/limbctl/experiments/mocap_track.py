@@ -287,7 +287,7 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
           progress: bool = False, meta: dict | None = None, compiled: bool = True) -> SimResult:
     """The closed loop following the sampled reference ``q, qd, qdd`` ``(N+1, n)`` (plant's joint order).
 
-    The project's core loop (:class:`limbctl.control.law.MuscleLoop` on the plant's
+    The project's core loop (:class:`limbctl.loop.muscle_loop.MuscleLoop` on the plant's
     :class:`~limbctl.plants.hill_pairs.HillPairs`, as :func:`limbctl.loop.skeleton.simulate_skeleton` drives a
     motion), compiled or Python-stepped (the same arithmetic): one :meth:`~MuscleLoop.advance` over the
     whole reference, or with ``root`` one per :data:`ROOT_CHUNK_PERIODS` with the pelvis moved before each.

@@ -1,7 +1,7 @@
 """``limbctl animate --model``: a motion file on any MuJoCo model with muscle actuators.
 
 ``config()`` gives the task, ``build(cfg)`` the model, loop, motion and start state,
-``run(cfg)`` simulates it with the compiled loop (:class:`limbctl.control.law.MuscleLoop` on
+``run(cfg)`` simulates it with the compiled loop (:class:`limbctl.loop.muscle_loop.MuscleLoop` on
 :class:`limbctl.plants.mujoco_model.MuJoCoModel`), ``summarize`` gives the metrics, ``plot``
 the figures and ``write_outputs`` the whole output set.
 
@@ -31,7 +31,9 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
-from limbctl.control.law import ST_EXACT, LawParams, LoopResult, MuscleLoop, Weights
+from limbctl.control.law import ST_EXACT
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop, Weights
+from limbctl.loop.record import LoopResult
 from limbctl.errors import LimbctlError, SimulationDiverged, check_positive, diverged
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, left_range
@@ -72,7 +74,7 @@ class ModelMotionConfig:
     dt : float | None
         Control period [s], a whole multiple of the model's timestep (None: the timestep).
     omega_n : float
-        Closed-loop poles [rad/s] (all at ``-omega_n``; :class:`limbctl.control.law.LawParams`).
+        Closed-loop poles [rad/s] (all at ``-omega_n``; :class:`limbctl.loop.muscle_loop.LawParams`).
     fps : int
         Frames per second of the video [1/s].
     weights : Weights

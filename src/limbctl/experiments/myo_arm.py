@@ -21,7 +21,9 @@ from dataclasses import dataclass, field, replace
 import mujoco
 import numpy as np
 
-from limbctl.control.law import ST_EXACT, LawParams, LoopResult, MuscleLoop
+from limbctl.control.law import ST_EXACT
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop
+from limbctl.loop.record import LoopResult
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.plants.mujoco_model import MuJoCoModel, check_in_range, load_mjmodel
 from limbctl.reference.targets import MinimumJerk
@@ -54,7 +56,7 @@ class MyoArmConfig:
     duration : float
         Simulated time [s].
     omega_n, dt : float
-        Law parameters [rad/s, s] (:class:`limbctl.control.law.LawParams`).
+        Law parameters [rad/s, s] (:class:`limbctl.loop.muscle_loop.LawParams`).
     """
 
     start_deg: dict = field(default_factory=_start)

@@ -1,7 +1,7 @@
 """MyoSuite's elbow (1 DOF, 6 muscles) driven by limbctl's law: the paper's 97 -> 41 deg move.
 
 ``config()`` gives the task, ``run(cfg)`` simulates it with the compiled loop
-(:class:`limbctl.control.law.MuscleLoop` on :class:`limbctl.plants.mujoco_model.MuJoCoModel`),
+(:class:`limbctl.loop.muscle_loop.MuscleLoop` on :class:`limbctl.plants.mujoco_model.MuJoCoModel`),
 ``summarize`` gives the step metrics, ``measure_overhead`` times the loop against MuJoCo's bare
 ``mj_step`` of the same model with the run's excitations replayed, and ``plot`` writes the six
 muscles' activations (``myo_elbow.png``), ``summary.json`` and ``joints.npz`` as one output set.
@@ -17,8 +17,10 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from limbctl.control.law import ST_EXACT, LawParams, LoopResult, MuscleLoop, Weights
-from limbctl.control.law import measure_overhead as law_overhead
+from limbctl.control.law import ST_EXACT
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop, Weights
+from limbctl.loop.record import LoopResult
+from limbctl.loop.muscle_loop import measure_overhead as law_overhead
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, json_text
 from limbctl.plants.mujoco_model import MuJoCoModel, check_in_range, load_mjmodel
@@ -118,7 +120,7 @@ def summarize(result: LoopResult, cfg: MyoElbowConfig) -> dict:
 
 
 def measure_overhead(cfg: MyoElbowConfig, repeats: int = 15) -> dict:
-    """:func:`limbctl.control.law.measure_overhead` of ``cfg``'s run (us per simulated second, law vs bare)."""
+    """:func:`limbctl.loop.muscle_loop.measure_overhead` of ``cfg``'s run (us per simulated second, law vs bare)."""
     _, loop, ref = build(cfg)
     return law_overhead(loop, ref, cfg.duration, repeats=repeats)
 

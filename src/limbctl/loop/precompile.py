@@ -13,7 +13,7 @@ runs the general law: the kernels' types do not depend on a model's size."""
 
 
 def warm_mujoco_law() -> None:
-    """Run the law on MuJoCo's muscles (:class:`limbctl.control.law.MuscleLoop` on
+    """Run the law on MuJoCo's muscles (:class:`limbctl.loop.muscle_loop.MuscleLoop` on
     :data:`MUSCLE_PAIR_XML`) for two control periods, from the activations that hold its start: every
     kernel of ``animate --model`` and ``serve --model`` compiles, or loads from Numba's cache.
 
@@ -24,7 +24,7 @@ def warm_mujoco_law() -> None:
     """
     import numpy as np
 
-    from limbctl.control.law import LawParams, MuscleLoop
+    from limbctl.loop.muscle_loop import LawParams, MuscleLoop
     from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 
     model = MuJoCoModel.from_mjmodel(load_mjmodel(str(MUSCLE_PAIR_XML)))

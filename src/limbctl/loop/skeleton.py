@@ -2,8 +2,8 @@
 
 :func:`simulate_skeleton` runs a :class:`limbctl.plants.skeleton.SkeletonPlant` under its pose FSM
 (:class:`limbctl.reference.fsm.MotionReference`): the FSM decides each segment in Python, and the
-segment's reference rows go to :class:`limbctl.control.law.MuscleLoop` on the avatar's Hill pairs
-(:class:`limbctl.plants.hill_pairs.HillPairs`) in one compiled :meth:`~limbctl.control.law.MuscleLoop.advance`;
+segment's reference rows go to :class:`limbctl.loop.muscle_loop.MuscleLoop` on the avatar's Hill pairs
+(:class:`limbctl.plants.hill_pairs.HillPairs`) in one compiled :meth:`~limbctl.loop.muscle_loop.MuscleLoop.advance`;
 pushes go in as ``xfrc`` rows and joint pulses as ``qfrc`` rows (:func:`perturbation_tables`).
 :func:`pair_loop` and :func:`advance_chunk` are the pieces ``limbctl track`` shares.
 """
@@ -117,7 +117,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
                       muscle_names=None, perturbations=(), progress: bool = False, meta=None, out=None,
                       compiled: bool = True):
     """:func:`limbctl.simulation.simulate` for a :class:`~limbctl.plants.skeleton.SkeletonPlant` and a
-    :class:`~limbctl.reference.motion.MotionReference`, through the core loop (:class:`limbctl.control.law.MuscleLoop`
+    :class:`~limbctl.reference.motion.MotionReference`, through the core loop (:class:`limbctl.loop.muscle_loop.MuscleLoop`
     on the plant's :class:`~limbctl.plants.hill_pairs.HillPairs`), compiled or Python-stepped.
 
     The plant's state (``data``, activations, short-range reference lengths) and the controller's
@@ -127,7 +127,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     phase); from there the FSM is asked at every instant. A phase that moves on by time
     (:attr:`~limbctl.reference.fsm.Advance.TIME`) does so whatever the state, so the FSM is asked
     ahead and the segments that follow it go to the loop in the same
-    :meth:`~limbctl.control.law.MuscleLoop.advance` (up to a phase that waits for the pose, a change
+    :meth:`~limbctl.loop.muscle_loop.MuscleLoop.advance` (up to a phase that waits for the pose, a change
     of stiffness targets, or :data:`SEGMENT_CHUNK` periods): the same instants, poses and rows, fewer
     calls. A reference with a ``stiffness`` attribute (the motion's per-pose joint stiffness) sets
     the stiffness targets at each segment.
@@ -214,12 +214,12 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
 
 
 def pair_loop(plant, controller, dt: float):
-    """``(loop, state)``: the core loop (:class:`~limbctl.control.law.MuscleLoop`) over a
+    """``(loop, state)``: the core loop (:class:`~limbctl.loop.muscle_loop.MuscleLoop`) over a
     :class:`~limbctl.plants.skeleton.SkeletonPlant`'s Hill pairs with ``controller``'s gains, allocation and
-    linearization at control period ``dt`` [s], and a :class:`~limbctl.control.law.LoopState` that
+    linearization at control period ``dt`` [s], and a :class:`~limbctl.loop.muscle_loop.LoopState` that
     shares the plant's MuJoCo data and muscle state and the controller's integral and impedance
     targets (so the plant and controller read the run's end state)."""
-    from limbctl.control.law import LawParams, LoopState, MuscleLoop
+    from limbctl.loop.muscle_loop import LawParams, LoopState, MuscleLoop
     from limbctl.plants.hill_pairs import PairState
 
     loop = MuscleLoop(plant.pairs_model(), LawParams(dt=dt, pid=controller.gains,
@@ -237,9 +237,9 @@ def pair_loop(plant, controller, dt: float):
 
 def loop_record(rec, status, resid, joint_names):
     """The record buffers ``rec`` (:func:`_record_buffers`) with ``status`` and ``resid`` (``None``: not
-    recorded) as the core loop's :class:`~limbctl.control.law.LoopResult` of the whole run (views), the
+    recorded) as the core loop's :class:`~limbctl.loop.record.LoopResult` of the whole run (views), the
     ``out`` of :func:`advance_chunk`. Made once per run: the loop checks a record it has not seen before."""
-    from limbctl.control.law import LoopResult
+    from limbctl.loop.record import LoopResult
 
     return LoopResult(t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
                       excitation=rec["e"], activation=rec["a"], force=rec["f"], status=status, residual=resid,

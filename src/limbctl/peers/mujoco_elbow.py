@@ -19,7 +19,8 @@ import math
 import mujoco
 
 from limbctl.plants.limb import ElbowParams
-from limbctl.plants.mujoco_model import JointPlant, MuJoCoModel
+from limbctl.plants.joint_plant import JointPlant
+from limbctl.plants.mujoco_model import MuJoCoModel
 
 THELEN_FIT = {"lmin": 0.0275, "lmax": 1.9725, "fpmax": 0.3533, "fvmax": 1.4}
 """MuJoCo muscle shape parameters fitted to Thelen 2003's curves (see module docstring)."""
@@ -79,5 +80,5 @@ def elbow_mjmodel(params: ElbowParams | None = None, timestep: float = 1e-3) -> 
 def elbow_plant(params: ElbowParams | None = None, q0: float = math.radians(97.0),
                 timestep: float = 1e-3) -> JointPlant:
     """The native-muscle elbow on limbctl's side: its :class:`~limbctl.plants.mujoco_model.MuJoCoModel`
-    behind the per-joint plant interface (:class:`~limbctl.plants.mujoco_model.JointPlant`)."""
+    behind the per-joint plant interface (:class:`~limbctl.plants.joint_plant.JointPlant`)."""
     return JointPlant(MuJoCoModel.from_mjmodel(elbow_mjmodel(params, timestep)), [q0])

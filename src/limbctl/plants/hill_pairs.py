@@ -6,7 +6,7 @@ or De Groote 2016 curves) with constant moment arms, first-order activation with
 lengths are muscle state. MuJoCo is only the rigid-body engine: the muscle torques are written to
 ``qfrc_applied``. The force is affine in activation, ``F = F_p + G a``, as for MuJoCo's own muscles
 (:mod:`limbctl.plants.mujoco_model`), and the same control law drives both
-(:class:`limbctl.control.law.MuscleLoop`).
+(:class:`limbctl.loop.muscle_loop.MuscleLoop`).
 
 :class:`HillPairs` is the static description (arrays, never changed by a run); :class:`PairState`
 the muscles' state (activations, short-range reference lengths), kept apart, next to MuJoCo's

@@ -259,7 +259,7 @@ class SkeletonPlant(AntagonistPairs):
     # --- the core's view: model apart from state --------------------------------
     def pairs_model(self):
         """The static description of this plant (:class:`limbctl.plants.hill_pairs.HillPairs`, sharing
-        its ``MjModel``), for :class:`limbctl.control.law.MuscleLoop`."""
+        its ``MjModel``), for :class:`limbctl.loop.muscle_loop.MuscleLoop`."""
         if self._core is None:
             from limbctl.plants.hill_pairs import HillPairs
 

@@ -411,7 +411,7 @@ def load_model_motion(name_or_file: str, model, dt: float | None = None) -> Mode
 
 class TabulatedReference:
     """A motion's reference sampled at ``t_k = k dt`` (the FSM advanced on the reference itself), as the
-    ``reference(t) -> (q, qd, qdd)`` callable :class:`limbctl.control.law.MuscleLoop` takes.
+    ``reference(t) -> (q, qd, qdd)`` callable :class:`limbctl.loop.muscle_loop.MuscleLoop` takes.
 
     With ``advance = "reached"`` a pose ends when the *reference* is within tolerance, i.e. at the end of
     its move: a planned schedule, not a closed-loop one (the loop runs the whole table compiled).

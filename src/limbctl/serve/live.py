@@ -5,10 +5,10 @@ repointed at another core without touching the rest. The avatar runs on the
 project's core loop, as ``limbctl animate`` and ``limbctl track`` do
 (:func:`limbctl.loop.skeleton.simulate_skeleton`): the avatar's Hill pairs
 (:class:`limbctl.plants.hill_pairs.HillPairs`, one antagonist pair per hinge on
-MuJoCo's rigid bodies) under :class:`limbctl.control.law.MuscleLoop` (Cruz Ruiz,
+MuJoCo's rigid bodies) under :class:`limbctl.loop.muscle_loop.MuscleLoop` (Cruz Ruiz,
 Pontonnier & Dumont 2014, eqs. 3-5, compiled), its state one
-:class:`~limbctl.control.law.LoopState`. :meth:`LiveAvatar.step` hands the loop
-one chunk of reference rows per call of :meth:`~limbctl.control.law.MuscleLoop.advance`:
+:class:`~limbctl.loop.muscle_loop.LoopState`. :meth:`LiveAvatar.step` hands the loop
+one chunk of reference rows per call of :meth:`~limbctl.loop.muscle_loop.MuscleLoop.advance`:
 the pose FSM's minimum-jerk segments (:mod:`limbctl.reference.motion`,
 :func:`limbctl.loop.skeleton.segment_rows`; a chunk ends where the FSM could change
 phase, and the FSM is asked there, as in ``simulate_skeleton``), or a retargeted
@@ -28,7 +28,8 @@ import mujoco
 import numpy as np
 
 from limbctl.control.controller import Linearization, hold_pairs
-from limbctl.control.law import LoopResult, MuscleLoop
+from limbctl.loop.record import LoopResult
+from limbctl.loop.muscle_loop import MuscleLoop
 from limbctl.errors import LimbctlError
 from limbctl.experiments import avatar_motion as am
 from limbctl.loop.skeleton import segment_rows
@@ -340,7 +341,7 @@ class LiveAvatar:
     # --- stepping ------------------------------------------------------------------
     def step(self, n_periods: int = 1) -> None:
         """Advance ``n_periods`` control periods on the core loop: one
-        :meth:`~limbctl.control.law.MuscleLoop.advance` per chunk of reference rows (a motion's chunk
+        :meth:`~limbctl.loop.muscle_loop.MuscleLoop.advance` per chunk of reference rows (a motion's chunk
         ends where its FSM could change phase; a clip's is the whole step), pushes as ``xfrc`` rows.
 
         Raises :class:`limbctl.errors.SimulationDiverged` (time and state, from the loop's state check);

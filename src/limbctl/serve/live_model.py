@@ -1,6 +1,6 @@
 """Any MuJoCo muscle model live: the simulation state ``limbctl serve --model`` steps, pushes and reads.
 
-The general core: :class:`limbctl.control.law.MuscleLoop` on a
+The general core: :class:`limbctl.loop.muscle_loop.MuscleLoop` on a
 :class:`limbctl.plants.mujoco_model.MuJoCoModel` (static optimization over MuJoCo's own
 muscles, Cruz Ruiz, Pontonnier & Dumont 2014 eqs. 3-5 generalized to many muscles per DOF),
 stepped compiled by :meth:`MuscleLoop.advance` one chunk of reference rows per
@@ -12,11 +12,11 @@ live run with no pushes is ``animate --model``'s run period for period; after a 
 
 What the law has, and what it does not: MuJoCo muscles are allocated by static optimization
 (least ``sum w a^2``) with an optional target joint stiffness per controlled DOF
-(:attr:`limbctl.control.law.LoopState.stiffness`, an added equality row reached by co-activation
+(:attr:`limbctl.loop.muscle_loop.LoopState.stiffness`, an added equality row reached by co-activation
 in the torque's null space), which the page's stiffness slider sets (:meth:`LiveModel.set_stiffness`,
 on :attr:`LiveModel.group_choices`: all controlled DOFs, or one by its joint name); a target out of
 reach is flagged per DOF in every frame (:attr:`ModelFrame.unreachable`). The law has no
-co-contraction term for them, and the linearization choice of :class:`limbctl.control.law.LawParams`
+co-contraction term for them, and the linearization choice of :class:`limbctl.loop.muscle_loop.LawParams`
 applies to Hill pairs only: those two commands are refused with that reason, not mapped onto
 something else.
 
@@ -38,7 +38,8 @@ import mujoco
 import numpy as np
 
 from limbctl.control.controller import Linearization
-from limbctl.control.law import ST_EXACT, LawParams, MuscleLoop
+from limbctl.control.law import ST_EXACT
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop
 from limbctl.errors import LimbctlError
 from limbctl.perturbations import check_push_body, push_bodies
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
@@ -93,7 +94,7 @@ class ModelFrame:
     pushing : bool
     origin : (3,) the scene's ``point_origin`` [m] (the frame's points are sent relative to it).
     unreachable : (n_c,) bool: the DOF's target stiffness (:meth:`LiveModel.set_stiffness`) was out of
-        reach in the last period (:attr:`limbctl.control.law.LoopResult.stiffness_unreachable`).
+        reach in the last period (:attr:`limbctl.loop.record.LoopResult.stiffness_unreachable`).
     """
 
     t: float
@@ -294,7 +295,7 @@ class LiveModel:
         A shipped model motion (``myo_elbow``, ``myo_arm``) or a motion TOML file naming the model's
         joints (:func:`limbctl.reference.motion.load_model_motion`); default the first shipped one that fits.
     omega_n : float
-        Closed-loop poles [rad/s] (:class:`limbctl.control.law.LawParams`).
+        Closed-loop poles [rad/s] (:class:`limbctl.loop.muscle_loop.LawParams`).
     dt : float, optional
         Control period [s], a whole multiple of the model's timestep (default the timestep).
     loop : bool
@@ -496,7 +497,7 @@ class LiveModel:
     def set_stiffness(self, group, k: float) -> None:
         """Target joint stiffness ``k`` [N m/rad] (0: off; at most :data:`limbctl.serve.live.STIFFNESS_MAX`)
         of the controlled DOFs in ``group`` (one of :attr:`group_choices`, or :attr:`Group.ALL`), from the
-        next period: :attr:`limbctl.control.law.LoopState.stiffness`."""
+        next period: :attr:`limbctl.loop.muscle_loop.LoopState.stiffness`."""
         k = float(k)
         if not (math.isfinite(k) and 0.0 <= k <= STIFFNESS_MAX):
             raise LimbctlError(f"stiffness must be within [0, {STIFFNESS_MAX:g}] N m/rad, got {k!r}")

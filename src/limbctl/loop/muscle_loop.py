@@ -1,0 +1,793 @@
+"""The loop that drives the law (:mod:`limbctl.control.law`) on a model: :class:`MuscleLoop`, the
+single owner of ``dt`` and the substeps, with its parameters (:class:`LawParams`) and the state it
+advances (:class:`LoopState`); its record is :mod:`limbctl.loop.record`.
+
+State apart from model: :meth:`MuscleLoop.start` makes a :class:`LoopState` (``MjData``, PID
+integrals, the allocation's warm start, the pairs' muscle state, the period index) and
+:meth:`MuscleLoop.advance` steps it by a chunk of reference rows, with applied body wrenches
+(``xfrc``) and generalized forces (``qfrc``) per period and observers called per chunk or per
+period; :meth:`MuscleLoop.run` is one start and one advance. :meth:`MuscleLoop.control` is one period's
+excitations for a caller who steps MuJoCo themselves (:func:`~limbctl.control.law.control_period`:
+``mj_step1``, then :func:`~limbctl.control.law.law_period`). The compiled segments are
+:func:`~limbctl.control.law.run_periods` (MuJoCo's muscles) and
+:func:`~limbctl.control.law.run_pair_periods` (limbctl's Hill pairs); the Python-stepped path
+(``compiled=False``) calls the period function once per period and MuJoCo's Python bindings to
+step -- the same arithmetic, tested equal.
+
+:func:`measure_overhead` times the compiled loop against MuJoCo's bare ``mj_step`` replaying the
+loop's excitations (the figure of issue 11: the law's cost over the model's own).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import weakref
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numba import njit
+
+from limbctl.control.allocation import make_work, static_optimization
+from limbctl.control.controller import Allocation, Linearization, PIDGains
+from limbctl.control.law import (
+    CTL_DIVERGED,
+    CTL_REF_NONFINITE,
+    CTL_REF_RANGE,
+    DIVERGED,
+    ST_EXACT,
+    LawWork,
+    _finite_state,
+    _reference_ok,
+    control_period,
+    data_tuple,
+    law_period,
+    model_tuple,
+    pair_law_period,
+    run_pair_periods,
+    run_periods,
+    stiffness_work,
+)
+from limbctl.errors import LimbctlError, check_positive, diverged
+from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _record, _rows
+from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
+from limbctl.plants.mujoco_model import MuJoCoModel
+from limbctl.plants.mujoco_terms import evaluate, mj_step
+from limbctl.plants.skeleton import DIV_OK, divergence_cause, mujoco_log_off, state_check
+
+class Weights(enum.Enum):
+    """Weights ``w`` of the static-optimization cost ``sum w_j a_j^2``."""
+
+    UNIFORM = "uniform"
+    """``w = 1``: least sum of squared activations (Crowninshield & Brand 1981, with exponent 2)."""
+    VOLUME = "volume"
+    """``w`` proportional to muscle volume ``F_max l_opt`` (Happee 1994), normalized to mean 1."""
+
+
+@dataclass(frozen=True)
+class LawParams:
+    """Parameters of the control law.
+
+    Attributes
+    ----------
+    omega_n : float
+        Closed-loop pole [rad/s]: every pole of the PID loop at ``-omega_n`` (default 20, the paper's
+        reproduction in limbctl).
+    dt : float
+        Control period [s]; a whole multiple of the model's timestep (default 0.002 s, MyoSuite's timestep).
+    weights : Weights
+        Static-optimization weights.
+    integral : bool
+        Integral action (poles ``(s + omega_n)^3``) or none (``(s + omega_n)^2``).
+    pid : PIDGains or None
+        Explicit PID gains instead of the critically damped ones of ``omega_n``.
+    pair_allocation : Allocation
+        Hill pairs only (:class:`~limbctl.plants.hill_pairs.HillPairs`): the pulling muscle (exact) or
+        the paper's pseudo-inverse (:func:`limbctl.control.controller.allocate_pair`).
+    linearization : Linearization
+        Hill pairs only: invert the muscles at the measured state (the paper) or along the reference.
+    """
+
+    omega_n: float = 20.0
+    dt: float = 0.002
+    weights: Weights = Weights.UNIFORM
+    integral: bool = True
+    pid: PIDGains | None = None
+    pair_allocation: Allocation = Allocation.SELECT
+    linearization: Linearization = Linearization.MEASURED
+
+    def __post_init__(self) -> None:
+        check_positive("omega_n", self.omega_n, "rad/s")
+        check_positive("dt", self.dt, "s")
+        if not isinstance(self.weights, Weights):
+            raise LimbctlError(f"weights must be one of {', '.join(w.name for w in Weights)}, got {self.weights!r}")
+        if not isinstance(self.pair_allocation, Allocation):
+            raise LimbctlError(f"pair_allocation must be one of {', '.join(a.name for a in Allocation)}, "
+                               f"got {self.pair_allocation!r}")
+        if not isinstance(self.linearization, Linearization):
+            raise LimbctlError(f"linearization must be one of {', '.join(x.name for x in Linearization)}, "
+                               f"got {self.linearization!r}")
+
+    @property
+    def gains(self) -> PIDGains:
+        if self.pid is not None:
+            return self.pid
+        return PIDGains.critically_damped(self.omega_n, integral=self.integral)
+
+
+def substeps(model: MuJoCoModel, dt: float) -> int:
+    """Timesteps per control period; :class:`LimbctlError` unless ``dt`` is a whole multiple (>= 1) of it."""
+    h = model.timestep
+    n = int(round(dt / h)) if np.isfinite(dt) and dt > 0 else 0
+    if n < 1 or abs(n * h - dt) > 1e-9 * dt:
+        raise LimbctlError(f"dt must be a whole multiple (>= 1) of the model timestep {h:g} s, got {dt!r}")
+    return n
+
+
+def weights_for(model: MuJoCoModel, mode: Weights) -> np.ndarray:
+    """The cost weights ``w`` ``(nu,)`` of ``mode``."""
+    if mode is Weights.UNIFORM or isinstance(model, HillPairs):
+        return np.ones(model.nu)
+    vol = model.f_max * model.l_opt
+    return vol / vol.mean()
+
+
+
+@dataclass
+class LoopState:
+    """What :meth:`MuscleLoop.advance` advances: everything that changes over a run.
+
+    Attributes
+    ----------
+    d : mujoco.MjData
+        The model's state (``qpos, qvel, act, ctrl, time``; ``mj_step1`` current).
+    z : ndarray ``(n_c,)``
+        The PID integrals of the tracking error [rad s].
+    x : ndarray ``(nu,)``
+        The last allocation's activations, the next period's warm start [-].
+    work : ndarray
+        The allocation's multipliers (:func:`limbctl.control.allocation.make_work`), the next solve's warm start.
+    k : int
+        Index of the current period: the state is at ``t = k dt``. Written by the loop alone
+        (:meth:`MuscleLoop.advance`, :meth:`MuscleLoop.control`).
+    dt : float
+        The loop's control period [s].
+    diverged : bool
+        The state left the finite numbers (:class:`SimulationDiverged` was raised); it cannot be advanced.
+    muscles : PairState or None
+        Hill pairs: the muscles' state (activations, short-range reference lengths); MuJoCo's muscles
+        keep theirs in ``d.act``.
+    cocontraction : ndarray ``(n_c,)``
+        Hill pairs: per joint, the co-contraction level [-] the allocation reaches in the pair's null
+        space (:func:`limbctl.control.controller.allocate_pair`); set it between chunks.
+    stiffness : ndarray ``(n_c,)``
+        Per controlled DOF, the target joint stiffness ``K = -d tau / d q`` of the muscles [N m/rad]
+        (0: off), reached in the torque equality's null space within the activation box: Hill pairs in
+        closed form (:func:`limbctl.control.controller.allocate_pair`), MuJoCo's muscles as an added
+        equality row of the static optimization (:func:`law_period`). A target out of reach is flagged
+        per period in :attr:`LoopResult.stiffness_unreachable`. Set it between chunks.
+    stiffness_work : ndarray or None
+        MuJoCo's muscles: the stiffness-augmented allocation's warm start (:func:`stiffness_work`).
+    """
+
+    d: mujoco.MjData
+    z: np.ndarray
+    x: np.ndarray
+    work: np.ndarray
+    k: int
+    dt: float
+    diverged: bool = False
+    muscles: PairState | None = None
+    cocontraction: np.ndarray | None = None
+    stiffness: np.ndarray | None = None
+    stiffness_work: np.ndarray | None = None
+
+    @property
+    def t(self) -> float:
+        """Time of the state, ``k dt`` [s]."""
+        return self.k * self.dt
+
+
+
+def _notify(observers, chunk, state) -> None:
+    for obs in observers:
+        if getattr(obs, "per_period", False):
+            for i in range(len(chunk)):
+                obs(chunk.rows(i, i + 1), state)
+        else:
+            obs(chunk, state)
+
+
+class MuscleLoop:
+    """The law driving one :class:`MuJoCoModel`: the single owner of ``dt`` and the substeps.
+
+    Three ways to drive it: :meth:`run` (a whole reference from rest), :meth:`start` once then
+    :meth:`advance` a chunk of periods at a time (references computed on the fly, pushes, observers
+    such as a recorder or a live viewer called after each chunk), or :meth:`start` then
+    :meth:`control` once per period in the caller's own ``mj_step`` loop.
+
+    Parameters
+    ----------
+    model : MuJoCoModel
+    params : LawParams
+    """
+
+    def __init__(self, model: MuJoCoModel, params: LawParams = LawParams()):
+        self.model = model
+        self.params = params
+        self.n_sub = substeps(model, params.dt)
+        self.dt = params.dt
+        g = params.gains
+        self.gains = (float(g.kp), float(g.kd), float(g.ki))
+        self.w = weights_for(model, params.weights)
+        self._range = np.ascontiguousarray(model.controlled_range, dtype=float)
+        self.pairs = isinstance(model, HillPairs)
+        """Whether the model is limbctl's Hill pairs (else MuJoCo's muscles)."""
+        self._out_checked = None
+        """``(weakref to out, rows, arrays)``: the last record :meth:`advance` checked (:meth:`_record`)."""
+        self._views = None
+        """``(d, views)``: the last ``MjData``'s buffers the Hill-pair kernel takes (:meth:`_advance_pairs`)."""
+        self._control = None
+        """The last state :meth:`control` checked, and the kernel's arguments for it (:meth:`_control_setup`)."""
+        if self.pairs:
+            self._PM = pair_model_tuple(model, self.dt)
+            self._pwork = PairWork(model)
+        else:
+            self._work = LawWork(model)
+            self._MD = model_tuple(model, self._work.dep_master_dof)
+
+    @property
+    def meta(self) -> dict:
+        return {"dt": self.dt, "n_sub": self.n_sub, "omega_n": self.params.omega_n,
+                "weights": self.params.weights.value}
+
+    def reference_rows(self, q, qd, qdd) -> np.ndarray:
+        """``(n, 3, n_c)`` reference rows from arrays ``(n, n_c)`` [rad, rad/s, rad/s^2], checked
+        against the joint ranges."""
+        q, qd, qdd = (np.asarray(a, float) for a in (q, qd, qdd))
+        n = q.shape[0] if q.ndim else 1
+        q, qd, qdd = (a.reshape(n, -1) for a in (q, qd, qdd))
+        if q.shape[1] != self.model.n_c or qd.shape != q.shape or qdd.shape != q.shape:
+            raise LimbctlError(f"reference must give the {self.model.n_c} controlled DOFs "
+                               f"({', '.join(self.model.controlled_names)}), got {q.shape[1]}")
+        ref = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
+        self._check_reference(ref)
+        return ref
+
+    def _check_reference(self, ref: np.ndarray) -> None:
+        n_c = self.model.n_c
+        if ref.ndim != 3 or ref.shape[1:] != (3, n_c):
+            raise LimbctlError(f"ref must have shape (n, 3, {n_c}) (q*, qd*, qdd* rows of the controlled DOFs "
+                               f"{', '.join(self.model.controlled_names)}), got {ref.shape}")
+        ref = np.ascontiguousarray(ref, dtype=float)
+        rng = self._range
+        fin, c = _reference_ok(ref, rng)
+        if not fin:
+            raise LimbctlError("ref must be finite, got non-finite entries")
+        if c >= 0:
+            q = ref[:, 0]
+            lo, hi = rng.T
+            raise LimbctlError(f"reference for joint {self.model.controlled_names[c]} must stay within "
+                               f"[{math.degrees(lo[c]):g}, {math.degrees(hi[c]):g}] deg, reaches "
+                               f"{math.degrees(q[:, c].min()):g}..{math.degrees(q[:, c].max()):g}")
+
+    def reference_table(self, reference, n_periods: int, k0: int = 0) -> np.ndarray:
+        """``(N+1, 3, n_c)``: ``reference(t)`` (a callable returning ``(q, qd, qdd)`` for an array of
+        times, as :mod:`limbctl.reference.targets`' references do) at ``t_k = k dt``, ``k = k0 .. k0+N``; checked
+        against the joint ranges."""
+        t = (k0 + np.arange(n_periods + 1)) * self.dt
+        q, qd, qdd = (np.asarray(a, float).reshape(t.size, -1) for a in reference(t))
+        if q.shape[1] != self.model.n_c:
+            raise LimbctlError(f"reference must give the {self.model.n_c} controlled DOFs "
+                               f"({', '.join(self.model.controlled_names)}), got {q.shape[1]}")
+        ref = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
+        self._check_reference(ref)
+        return ref
+
+    def holding_activation(self, d: mujoco.MjData) -> tuple[np.ndarray, int]:
+        """Activations ``(nu,)`` that hold the state ``d`` still (``v = 0``: static optimization at rest,
+        within ``[e_lo, e_hi]``, the activations a held excitation can keep), and the allocation status.
+        Hill pairs: :func:`limbctl.control.controller.holding_activation` (the pulling muscle of each pair), flat ``(nu,)``."""
+        mdl = self.model
+        if self.pairs:
+            from limbctl.control.controller import hold_pairs
+
+            return hold_pairs(mdl, d, mdl.rest_state(d)), int(ST_EXACT)
+        T = evaluate(mdl, d, np.zeros(mdl.n_c))
+        A = np.ascontiguousarray(T.R * T.G)
+        b = T.tau - T.R @ T.Fp
+        x = np.ascontiguousarray(np.clip(d.act[mdl.act_adr], mdl.e_lo, mdl.e_hi))
+        r = np.zeros(mdl.n_c)
+        work = make_work(mdl.n_c, mdl.nu)
+        status = static_optimization(A, b, np.array(mdl.e_lo), np.array(mdl.e_hi), self.w, x, r, work)
+        return x, int(status)
+
+    def start(self, q0=None, d: mujoco.MjData | None = None, hold_start: bool = True, x0=None) -> LoopState:
+        """A fresh :class:`LoopState` at period 0: at rest at ``q0`` [rad] (controlled DOFs; default the
+        model's reference pose), or the given state ``d`` (``mj_step1`` current, or any state for
+        :meth:`control`, which runs ``mj_step1`` itself), which then advances in place, not copied.
+        ``hold_start``: a state made here starts with the activations that hold it
+        (:meth:`holding_activation`), not relaxed. ``x0``: the allocation's first warm start (default
+        the current activations). The PID integrals start at 0, the allocation cold."""
+        mdl = self.model
+        if self.pairs:
+            if d is None:
+                d = mdl.make_data(q0)
+            muscles = mdl.rest_state(d)
+            if hold_start:
+                muscles.a[:] = self.holding_activation(d)[0].reshape(-1, 2)
+            z = np.zeros(mdl.n_c)
+            return LoopState(d=d, z=z, x=np.zeros(0), work=np.zeros(0), k=0, dt=self.dt, muscles=muscles,
+                             cocontraction=np.zeros(mdl.n_c), stiffness=np.zeros(mdl.n_c))
+        if d is None:
+            d = mdl.make_data(q0)
+            if hold_start:
+                d.act[mdl.act_adr] = self.holding_activation(d)[0]
+        x = np.array(d.act[mdl.act_adr], dtype=float) if x0 is None else np.array(x0, dtype=float)
+        if x.shape != (mdl.nu,):
+            raise LimbctlError(f"x0 must have shape ({mdl.nu},) (one activation per muscle), got {x.shape}")
+        return LoopState(d=d, z=np.zeros(mdl.n_c), x=x, work=make_work(mdl.n_c, mdl.nu), k=0, dt=self.dt,
+                         stiffness=np.zeros(mdl.n_c), stiffness_work=stiffness_work(mdl.n_c, mdl.nu))
+
+    def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,
+                final: bool = False, out: LoopResult | None = None, check: bool = True, out_row: int = 0
+                ) -> LoopResult:
+        """Step ``state`` by ``n`` control periods, compiled (or Python-stepped: the same arithmetic).
+
+        Parameters
+        ----------
+        state : LoopState
+            From :meth:`start`; advanced in place to period ``k + n``.
+        ref : array ``(n, 3, n_c)``
+            Reference rows ``(q*, qd*, qdd*)`` [rad, rad/s, rad/s^2] for periods ``k .. k+n-1``
+            (:meth:`reference_rows` builds them from arrays, :meth:`reference_table` from a reference).
+        xfrc : array ``(n, nbody, 6)`` or callable ``k -> (nbody, 6)``, optional
+            Applied body wrenches (MuJoCo's ``xfrc_applied``: force [N] then torque [N m], world frame,
+            at the body's centre of mass) held over period ``k``; zeroed after the chunk. ``None``:
+            ``xfrc_applied`` is left as it is.
+        qfrc : array ``(n, nv)`` or callable ``k -> (nv,)``, optional
+            Applied generalized forces [N m or N] (MuJoCo's ``qfrc_applied``: joint torque pulses),
+            likewise. The law does not see either: they are disturbances.
+        observers : iterable of callables
+            Each called as ``observer(chunk, state)`` after the chunk; one whose attribute
+            ``per_period`` is true is called once per period with that period's one-row chunk.
+            On divergence they are called with the rows before it, then :class:`SimulationDiverged` is raised.
+        final : bool
+            The last row is the run's end instant: recorded (the law is evaluated there) but not
+            stepped; the state then stays at period ``k + n - 1``.
+        out : LoopResult, optional
+            A record (views allowed) whose rows ``out_row .. out_row+n-1`` this chunk writes over and
+            the returned chunk shares: a host recording a long run into memory it already has, one
+            chunk after the other into the same record. Hill pairs: its ``residual`` may be None (not
+            recorded).
+        out_row : int
+            The first row of ``out`` this chunk writes (default 0); ``out`` must have at least
+            ``out_row + n`` rows.
+        check : bool
+            Check ``ref`` (finite, within the joint ranges). ``False``: the caller vouches for rows it
+            built from checked poses (the pose FSM's minimum-jerk segments), saving a pass over them.
+
+        Returns
+        -------
+        LoopResult
+            ``n`` rows: the state at ``t_k .. t_{k+n-1}`` and what the law chose there.
+
+        Raises :class:`SimulationDiverged` (time and state) if the state stops being finite or MuJoCo
+        warns of a bad acceleration; the state is then marked ``diverged`` and cannot be advanced.
+        """
+        ref = np.ascontiguousarray(np.asarray(ref, dtype=float))
+        if check:
+            self._check_reference(ref)
+        elif ref.ndim != 3 or ref.shape[1:] != (3, self.model.n_c):
+            raise LimbctlError(f"ref must have shape (n, 3, {self.model.n_c}), got {ref.shape}")
+        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=final, out=out, out_row=out_row)
+
+    def control(self, state: LoopState, reference_row) -> np.ndarray:
+        """One period's excitations for a caller who steps MuJoCo themselves.
+
+        The caller's loop, on their own ``MjModel`` ``m`` (the one this loop's model was described
+        from, :meth:`MuJoCoModel.from_mjmodel`) and ``MjData`` ``d`` (:meth:`start` with ``d=d``)::
+
+            for row in ref:                          # (n, 3, n_c) rows, :meth:`reference_rows`
+                d.ctrl[:] = loop.control(state, row)
+                mujoco.mj_step(m, d, nstep=loop.n_sub)
+
+        gives the trajectory :meth:`run` gives (the same arithmetic, bit for bit). Per call: MuJoCo's
+        ``mj_step1`` at the current state (``d``'s position and velocity stages made current), then the
+        law (:func:`law_period`: PID, inverse dynamics, activation box, static optimization, inverse
+        activation dynamics), compiled, on ``d`` in place.
+
+        Parameters
+        ----------
+        state : LoopState
+            From :meth:`start` (MuJoCo's muscles). This call advances what the law owns: the PID
+            integrals ``z`` (conditional integration, as :meth:`advance`), the allocation's warm start
+            ``x`` and ``work``, and the period index ``k`` by one. ``state.d`` is read, and its ``ctrl``
+            written; stepping it is the caller's.
+        reference_row : array ``(3, n_c)``
+            ``(q*, qd*, qdd*)`` [rad, rad/s, rad/s^2] of the controlled DOFs for this period; ``q*``
+            within the joint ranges.
+
+        Returns
+        -------
+        ndarray ``(nu,)``
+            The excitations [-] for the next ``n_sub`` timesteps, in ``ctrlrange`` (also written to
+            ``state.d.ctrl``); a fresh array.
+
+        Raises :class:`LimbctlError` for a bad row or state (nothing written), :class:`SimulationDiverged`
+        when the state is not finite (the state is then marked ``diverged``). Hill pairs cannot be
+        stepped by MuJoCo alone (their forces and activations are limbctl's): drive them with :meth:`advance`.
+        """
+        c = self._control
+        if (c is None or c[0] is not state or c[1] is not state.d or c[2] is not state.z or c[3] is not state.x
+                or c[4] is not state.work or c[5] is not state.stiffness or c[6] is not state.stiffness_work
+                or state.diverged):
+            c = self._control_setup(state)
+        row = reference_row
+        if type(row) is not np.ndarray or row.shape != c[7] or row.dtype != _F8 or not row.flags.c_contiguous:
+            row = self._control_row(row)
+        st = control_period(*c[8], row, *c[9])
+        if st < 0:
+            self._control_refused(state, row, st)
+        state.k += 1
+        return c[10].copy()
+
+    def _control_setup(self, state) -> tuple:
+        """:meth:`control`'s checks of a state it has not seen (or whose arrays were replaced), and the
+        kernel's arguments: ``(state, d, z, x, work, stiffness, stiffness_work, row shape, args before
+        the row, args after it, e)``."""
+        self._control = None
+        if self.pairs:
+            raise LimbctlError("control: Hill pairs are stepped by limbctl (their forces and activations are its "
+                               "own), not by mj_step alone; drive them with MuscleLoop.advance")
+        if not isinstance(state, LoopState):
+            raise LimbctlError(f"state must be a LoopState (MuscleLoop.start), got {type(state).__name__}")
+        self._check_live(state)
+        mdl = self.model
+        m, d = mdl.mjmodel, state.d
+        if not isinstance(d, mujoco.MjData) or d.qpos.shape != (m.nq,) or d.act.shape != (m.na,):
+            raise LimbctlError("state.d must be an MjData of this loop's MjModel (MuscleLoop.start(d=...))")
+        for name, n in (("z", mdl.n_c), ("x", mdl.nu)):
+            a = getattr(state, name)
+            if (not isinstance(a, np.ndarray) or a.shape != (n,) or a.dtype != _F8 or not a.flags.c_contiguous
+                    or not a.flags.writeable):
+                raise LimbctlError(f"state.{name} must be a writable float64 array of shape ({n},), got "
+                                   f"{np.asarray(a).shape}")
+        kt = self._stiffness_targets(state)
+        arrays = self._work.arrays
+        W = arrays[:15] + (state.work,) + arrays[16:]
+        S = self._work.stiff + (kt, self._work.unreach, state.stiffness_work)
+        kp, kd, ki = self.gains
+        c = (state, d, state.z, state.x, state.work, kt, state.stiffness_work, (3, mdl.n_c),
+             (m._address, d._address, self._MD, data_tuple(d), W, S, state.x, self.w),
+             (self._range, kp, kd, ki, state.z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt), W[14])
+        self._control = c
+        return c
+
+    def _control_row(self, row) -> np.ndarray:
+        """:meth:`control`'s ``reference_row`` as a ``(3, n_c)`` float64 array, or :class:`LimbctlError`."""
+        n_c = self.model.n_c
+        out = np.ascontiguousarray(np.asarray(row, dtype=float))
+        if out.shape != (3, n_c):
+            raise LimbctlError(f"reference_row must have shape (3, {n_c}) (q*, qd*, qdd* of the controlled DOFs "
+                               f"{', '.join(self.model.controlled_names)}), got {out.shape}")
+        return out
+
+    def _control_refused(self, state, row, st: int) -> None:
+        """Raise what :func:`control_period`'s refusal ``st`` means."""
+        mdl = self.model
+        if st == CTL_DIVERGED:
+            state.diverged = True
+            self._control = None
+            d = state.d
+            raise diverged(state.t, "the state is not finite or passed mjMAXVAL", state.t, mdl.controlled_names,
+                           np.degrees(d.qpos[mdl.controlled_qpos]), np.degrees(d.qvel[mdl.controlled]),
+                           activation=d.act.copy())
+        if st == CTL_REF_NONFINITE:
+            raise LimbctlError("reference_row must be finite, got non-finite entries")
+        c = CTL_REF_RANGE - st
+        if c < mdl.n_c:
+            lo, hi = np.degrees(self._range[c])
+            raise LimbctlError(f"reference for joint {mdl.controlled_names[c]} must stay within [{lo:g}, {hi:g}] "
+                               f"deg, got {math.degrees(row[0, c]):g}")
+        c -= mdl.n_c
+        raise LimbctlError(f"stiffness for joint {mdl.controlled_names[c]} must be >= 0 N m/rad (0: off), got "
+                           f"{state.stiffness[c]!r}")
+
+    def _check_live(self, state) -> None:
+        """A state this loop can go on with: not diverged, and made for this loop's ``dt``."""
+        if state.diverged:
+            raise LimbctlError("state has diverged (SimulationDiverged was raised); start a new one")
+        if abs(state.dt - self.dt) > 1e-15:
+            raise LimbctlError(f"state.dt must be this loop's dt = {self.dt:g} s, got {state.dt!r}")
+
+    def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None, out_row=0) -> LoopResult:
+        """``advance``; ``final``: the last row is recorded but not stepped (:meth:`run`'s end instant)."""
+        import time
+
+        self._check_live(state)
+        mdl = self.model
+        m, d = mdl.mjmodel, state.d
+        n = ref.shape[0]
+        n_step = n - 1 if final else n
+        xf = _period_rows(xfrc, n_step, (m.nbody, 6), "xfrc", state.k)
+        qf = _period_rows(qfrc, n_step, (m.nv,), "qfrc", state.k)
+        rec = self._record(out, n, out_row)
+        if self.pairs:
+            return self._advance_pairs(state, ref, xf, qf, observers, compiled, final, rec, out_row)
+        if out is not None:
+            rec = _rows(rec, out_row, n)
+        arrays = self._work.arrays
+        W = arrays[:15] + (state.work,) + arrays[16:]
+        S = self._work.stiff + (self._stiffness_targets(state), self._work.unreach, state.stiffness_work)
+        D = data_tuple(d)
+        kp, kd, ki = self.gains
+        h = mdl.timestep
+        k_last = n - 1 if final else -1
+        warn_idx = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        warn0 = d.warning[warn_idx].number
+        t0 = time.perf_counter()
+        if compiled:
+            bad = run_periods(m._address, d._address, self._MD, D, W, S, state.x, self.w, ref, kp, kd, ki, state.z,
+                              mdl.damp_h, h, self.n_sub, self.dt, 0, n, k_last, rec["q"], rec["qd"], rec["e"],
+                              rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"], d.xfrc_applied, xf,
+                              d.qfrc_applied, qf)
+        else:
+            bad = self._run_python(m, d, D, W, S, state.x, ref, state.z, n, k_last, rec, xf, qf)
+        wall = time.perf_counter() - t0
+        if xf.shape[0]:
+            d.xfrc_applied[:] = 0.0
+        if qf.shape[0]:
+            d.qfrc_applied[:] = 0.0
+        warned = d.warning[warn_idx].number > warn0
+        n_rows = n if bad < 0 else bad
+        k0 = state.k
+        chunk = self._chunk(rec, ref, k0, n_rows, wall)
+        state.k = k0 + (bad if bad >= 0 else n_step)
+        if bad >= 0 or warned:
+            state.diverged = True
+        _notify(observers, chunk, state)
+        if state.diverged:
+            tb = (k0 + (bad if bad >= 0 else n_step)) * self.dt
+            raise diverged(tb, f"MuJoCo's bad-qacc warnings: {d.warning[warn_idx].number - warn0}", tb,
+                           mdl.controlled_names, np.degrees(d.qpos[mdl.controlled_qpos]),
+                           np.degrees(d.qvel[mdl.controlled]), activation=d.act.copy())
+        return chunk
+
+    def _record(self, out, n: int, row: int) -> dict:
+        """:func:`_record` for this loop's model. A record once checked is not checked again while it is
+        the same object and the rows fit (a host recording chunk after chunk into one record)."""
+        seen = self._out_checked
+        if (out is not None and seen is not None and seen[0]() is out and isinstance(row, int) and row >= 0
+                and row + n <= seen[1]):
+            rec = seen[2]
+            rec["status"][row:row + n] = 0
+            return rec
+        rec = _record(out, n, self.model.n_c, self.model.nu, self.pairs, row)
+        if out is not None:
+            self._out_checked = (weakref.ref(out), min(a.shape[0] for a in rec.values() if a.shape[0]), rec)
+        return rec
+
+    def _chunk(self, rec, ref, k0, n_rows, wall, recorded=False, row=0) -> LoopResult:
+        """The chunk's :class:`LoopResult` over rows ``row .. row+n_rows-1`` of ``rec`` (unless the kernel
+        did (``recorded``), the times and the reference rows written in)."""
+        if not recorded:
+            rec["t"][:] = (k0 + np.arange(rec["t"].shape[0])) * self.dt
+            rec["qr"][:n_rows], rec["qdr"][:n_rows], rec["qddr"][:n_rows] = (ref[:n_rows, 0], ref[:n_rows, 1],
+                                                                              ref[:n_rows, 2])
+        mdl = self.model
+        end = row + n_rows
+        return LoopResult(**{f: (rec[k][row:end] if k in rec and rec[k].shape[0] else None)
+                             for k, f in _REC_FIELDS},
+                          joint_names=mdl.controlled_names, muscle_names=mdl.muscle_names, wall=wall,
+                          meta=self.meta)
+
+    def _stiffness_targets(self, state) -> np.ndarray:
+        """``state.stiffness`` checked: ``(n_c,)`` finite targets >= 0 [N m/rad] (0: off); the augmented
+        allocation's warm start made if missing."""
+        n_c = self.model.n_c
+        if state.stiffness is None:
+            state.stiffness = np.zeros(n_c)
+        kt = state.stiffness
+        if (not isinstance(kt, np.ndarray) or kt.shape != (n_c,) or kt.dtype != np.float64
+                or not kt.flags.c_contiguous):
+            raise LimbctlError(f"state.stiffness must be a float64 array of shape ({n_c},) (one target per "
+                               f"controlled DOF, N m/rad), got {np.asarray(kt).shape}")
+        if not np.all(np.isfinite(kt)) or np.any(kt < 0):
+            bad = int(np.nonzero(~(np.isfinite(kt) & (kt >= 0)))[0][0])
+            raise LimbctlError(f"stiffness for joint {self.model.controlled_names[bad]} must be >= 0 N m/rad "
+                               f"(0: off), got {kt[bad]!r}")
+        if state.stiffness_work is None:
+            state.stiffness_work = stiffness_work(n_c, self.model.nu)
+        return kt
+
+    def _advance_pairs(self, state, ref, xf, qf, observers, compiled, final, rec, row) -> LoopResult:
+        """:meth:`advance` on Hill pairs: :func:`run_pair_periods` (or its Python-stepped twin)."""
+        import time
+
+        mdl = self.model
+        m, d = mdl.mjmodel, state.d
+        mus = state.muscles
+        if mus is None:
+            raise LimbctlError("state.muscles must hold the pairs' PairState (start the state with this loop)")
+        n = ref.shape[0]
+        n_step = n - 1 if final else n
+        planned = self.params.linearization is Linearization.PLANNED
+        if planned and mus.la_planned is None:
+            mus.la_planned = mus.la.copy()
+        LAP = mus.la_planned if planned else mus.la
+        kp, kd, ki = self.gains
+        mode = int(self.params.pair_allocation)
+        if self._views is None or self._views[0] is not d:  # views of d's buffers, stable over its life
+            w = d.warning
+            self._views = (d, (m._address, d._address, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, d.qfrc_applied,
+                               d.xfrc_applied, w.number, w.lastinfo))
+        ma, da, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, xfrc_applied, warn, lastinfo = self._views[1]
+        warn0 = warn.copy()
+        div = np.zeros(2, np.int64)
+        PW = self._pwork.arrays
+        k_last = n - 1 if final else -1
+        k0 = state.k
+        if not compiled:
+            rec, row = _rows(rec, row, n), 0
+        t0 = time.perf_counter()
+        with mujoco_log_off():
+            if compiled:
+                bad = run_pair_periods(
+                    ma, da, self._PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, PW, mus.a, mus.la, LAP,
+                    state.z, state.cocontraction, state.stiffness, ref, kp, kd, ki, self.dt, self.n_sub, mode,
+                    planned, k_last, k0, row, rec["t"], rec["q"], rec["qd"], rec["e"], rec["a"], rec["f"], rec["tau"],
+                    rec["sat"], rec["unreach"], rec["status"], rec["resid"], (rec["qr"], rec["qdr"], rec["qddr"]),
+                    xfrc_applied, xf, qf, warn, lastinfo, warn0, div)
+            else:
+                bad = self._run_pairs_python(m, d, mus, LAP, state, ref, xf, qf, planned, mode, k_last, rec, warn,
+                                             lastinfo, warn0, div)
+        wall = time.perf_counter() - t0
+        if xf.shape[0]:
+            xfrc_applied[:] = 0.0
+        n_rows = n if bad < 0 else bad
+        chunk = self._chunk(rec, ref, k0, n_rows, wall, recorded=compiled, row=row)
+        state.k = k0 + (bad if bad >= 0 else n_step)
+        if bad >= 0:
+            state.diverged = True
+        _notify(observers, chunk, state)
+        if bad >= 0:
+            cause = divergence_cause(int(div[0]), int(div[1]), mdl, d.qpos, d.qvel)
+            i = bad - 1
+            raise diverged((k0 + bad) * self.dt, cause, (k0 + i) * self.dt, mdl.joint_names,
+                           np.degrees(rec["q"][row + i]), np.degrees(rec["qd"][row + i]))
+        return chunk
+
+    def _run_pairs_python(self, m, d, mus, LAP, state, ref, xf, qf, planned, mode, k_last, rec, warn, lastinfo,
+                          warn0, div) -> int:
+        """The Python-stepped path on Hill pairs: :func:`pair_law_period` per period, MuJoCo's bindings to step."""
+        mdl = self.model
+        kp, kd, ki = self.gains
+        PW = self._pwork.arrays
+        q, qd, E, force, tau_m, sat, unreach, resid = PW[:8]
+        none = np.zeros(0)
+        has_resid = rec["resid"].shape[0] > 0
+        for k in range(ref.shape[0]):
+            st = pair_law_period(m._address, d._address, self._PM, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, PW,
+                                 mus.a, mus.la, LAP, state.z, state.cocontraction, state.stiffness, ref, k,
+                                 kp, kd, ki, self.dt, mode, planned, has_resid)
+            rec["status"][k] = st
+            rec["q"][k], rec["qd"][k] = q, qd
+            rec["e"][k], rec["a"][k], rec["f"][k] = E.reshape(-1), mus.a.reshape(-1), force.reshape(-1)
+            rec["tau"][k], rec["sat"][k], rec["unreach"][k] = tau_m, sat, unreach
+            if has_resid:
+                rec["resid"][k] = resid
+            if k == k_last:
+                break
+            if xf.shape[0]:
+                d.xfrc_applied[:] = xf[k]
+            pair_step_python(m, d, self._PM, PW, mus.a, mus.la, LAP, ref[k, 0], qf[k] if qf.shape[0] else none,
+                             self.n_sub, self.dt, planned)
+            cause, index = state_check(d.qpos, d.qvel, mdl.qadr, mdl.dadr, mdl.joint_range, warn, lastinfo, warn0)
+            if cause != DIV_OK:
+                div[0], div[1] = cause, index
+                rec["status"][k] = DIVERGED
+                return k + 1
+        return -1
+
+    def run(self, reference, duration: float, q0=None, d: mujoco.MjData | None = None, compiled: bool = True,
+            x0=None, hold_start: bool = True, xfrc=None, qfrc=None, observers=()) -> LoopResult:
+        """Drive the model along ``reference`` for ``duration`` [s] from rest at ``q0`` [rad] (default: the
+        reference's start), or from the state ``d`` (``mj_step1`` current) if given, which then advances:
+        :meth:`start`, then one :meth:`advance` of ``N`` periods and the end instant ``t_N`` recorded
+        (``N + 1`` rows). ``hold_start``: a fresh state starts with the activations that hold it
+        (:meth:`holding_activation`), not relaxed. ``xfrc``/``qfrc``/``observers``: as in :meth:`advance`.
+
+        Raises :class:`SimulationDiverged` with the time and state if the state stops being finite.
+        """
+        check_positive("duration", duration, "s")
+        N = int(round(duration / self.dt))
+        if N < 1 or abs(N * self.dt - duration) > 1e-9 * duration:
+            raise LimbctlError(f"duration must be a whole number (>= 1) of control periods dt = {self.dt:g} s, "
+                               f"got {duration!r}")
+        ref = self.reference_table(reference, N)
+        state = self.start(q0=ref[0, 0] if (q0 is None and d is None) else q0, d=d, hold_start=hold_start, x0=x0)
+        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=True)
+
+    def _run_python(self, m, d, D, W, S, x, ref, z, n, k_last, rec, xf, qf) -> int:
+        """The Python-stepped path: :func:`law_period` per period, MuJoCo's bindings to step."""
+        mdl = self.model
+        kp, kd, ki = self.gains
+        G, Fp, a_now, r, e = W[6], W[7], W[12], W[13], W[14]
+        for k in range(n):
+            rec["q"][k] = d.qpos[mdl.controlled_qpos]
+            rec["qd"][k] = d.qvel[mdl.controlled]
+            st = law_period(m._address, d._address, self._MD, D, W, S, x, self.w, ref[k, 0], ref[k, 1], ref[k, 2],
+                            kp, kd, ki, z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
+            rec["status"][k] = st
+            rec["unreach"][k] = S[24]
+            rec["e"][k] = e
+            rec["a"][k] = a_now
+            rec["f"][k] = Fp + G * a_now
+            rec["resid"][k] = r
+            if k == k_last:
+                break
+            if xf.shape[0]:
+                d.xfrc_applied[:] = xf[k]
+            if qf.shape[0]:
+                d.qfrc_applied[:] = qf[k]
+            for _ in range(self.n_sub):
+                mujoco.mj_step2(m, d)
+                mujoco.mj_step1(m, d)
+            if not _finite_state(d.qpos, d.qvel, d.act):
+                rec["status"][k] = DIVERGED
+                return k + 1
+        return -1
+
+
+# --- cost against MuJoCo's bare step -----------------------------------------------------------------
+
+@njit(cache=True)
+def replay_bare(ma, da, ctrl, E, n_sub):
+    """MuJoCo's bare ``mj_step`` with the excitations ``E`` ``(N, nu)`` replayed, ``n_sub`` steps per row."""
+    for k in range(E.shape[0]):
+        for j in range(E.shape[1]):
+            ctrl[j] = E[k, j]
+        for _ in range(n_sub):
+            mj_step(ma, da)
+
+
+def measure_overhead(loop: MuscleLoop, reference, duration: float, start: mujoco.MjData | None = None,
+                     repeats: int = 15) -> dict:
+    """Wall time per simulated second [us/s] of the compiled loop, and of MuJoCo's bare ``mj_step``
+    replaying the loop's excitations from the same start, best of ``repeats`` each (interleaved,
+    after a warm-up); ``overhead = law / bare - 1``.
+
+    ``start``: the initial state (copied for each run; default: rest at the reference's start,
+    holding activations). The replay must reach the loop's final state to 1e-9 (checked): the two
+    do the same physics and the loop adds only the law.
+    """
+    import time
+
+    m = loop.model.mjmodel
+    if start is None:
+        start = loop.model.make_data(np.asarray(reference(0.0)[0], float).reshape(-1))
+        start.act[loop.model.act_adr] = loop.holding_activation(start)[0]
+    d = mujoco.MjData(m)
+    best_law = best_bare = math.inf
+    E = None
+    for i in range(repeats + 1):
+        mujoco.mj_copyData(d, m, start)
+        res = loop.run(reference, duration, d=d)
+        q_end = d.qpos.copy()
+        if E is None:
+            E = np.ascontiguousarray(res.excitation[:-1])
+        mujoco.mj_copyData(d, m, start)
+        t0 = time.perf_counter()
+        replay_bare(m._address, d._address, d.ctrl, E, loop.n_sub)
+        bare = time.perf_counter() - t0
+        if np.abs(d.qpos - q_end).max() > 1e-9:
+            raise RuntimeError("the replay of bare mj_step did not reach the loop's final state")
+        if i > 0:  # the first pair warms up (compilation, caches)
+            best_law, best_bare = min(best_law, res.wall), min(best_bare, bare)
+    sim = float(res.t[-1])
+    steps = sim / loop.model.timestep
+    return {"law_us_per_sim_s": best_law / sim * 1e6, "bare_us_per_sim_s": best_bare / sim * 1e6,
+            "law_us_per_step": best_law / steps * 1e6, "bare_us_per_step": best_bare / steps * 1e6,
+            "overhead": best_law / best_bare - 1.0}

@@ -1,0 +1,153 @@
+"""The record of :class:`limbctl.loop.muscle_loop.MuscleLoop`: :class:`LoopResult` (one row per control
+period), the record arrays a chunk is written into (:func:`_record`, :func:`_rows`) and the per-period
+applied forces (:func:`_period_rows`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from limbctl.errors import LimbctlError
+
+
+@dataclass(frozen=True)
+class LoopResult:
+    """Records of :class:`MuscleLoop`: one row per instant ``t_k = k dt`` (the state at ``t_k`` and what
+    the law chose there). :meth:`MuscleLoop.run` gives ``N + 1`` rows ``k = 0 .. N``;
+    :meth:`MuscleLoop.advance` the ``n`` rows of the periods it stepped (the end state is the next
+    chunk's first row); :meth:`concatenate` joins consecutive chunks.
+
+    Attributes
+    ----------
+    t : ndarray ``(N+1,)`` [s]
+    q, qd : ndarray ``(N+1, n_c)`` [rad, rad/s]
+    q_ref, qd_ref, qdd_ref : ndarray ``(N+1, n_c)``
+    excitation, activation, force : ndarray ``(N+1, nu)`` [-, -, N]
+    status : ndarray of int8 ``(N+1,)``
+        Allocation status per period (:data:`ST_EXACT`, :data:`ST_INFEASIBLE`, :data:`ST_ITERATIONS`).
+    residual : ndarray ``(N+1, n_c)``
+        Torque residual ``R (F_p + G a') - tau`` [N m] (0 when exact).
+    joint_names, muscle_names : tuple of str
+    wall : float
+        Wall-clock seconds of the stepping.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    q_ref: np.ndarray
+    qd_ref: np.ndarray
+    qdd_ref: np.ndarray
+    excitation: np.ndarray
+    activation: np.ndarray
+    force: np.ndarray
+    status: np.ndarray
+    residual: np.ndarray
+    joint_names: tuple[str, ...]
+    muscle_names: tuple[str, ...]
+    wall: float = 0.0
+    meta: dict = field(default_factory=dict)
+    torque: np.ndarray | None = None
+    """Hill pairs: ``(N+1, n_c)`` the muscles' net joint torque at ``t_k`` [N m] (else None)."""
+    saturated: np.ndarray | None = None
+    """Hill pairs: ``(N+1, n_c)`` bool, an excitation of the joint's pair was clipped."""
+    stiffness_unreachable: np.ndarray | None = None
+    """``(N+1, n_c)`` bool: the joint's target stiffness (:attr:`LoopState.stiffness`) was out of reach."""
+
+    _ROWS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
+             "residual", "torque", "saturated", "stiffness_unreachable")
+
+    def arrays(self) -> dict:
+        """The record as named arrays (what ``joints.npz`` holds)."""
+        return {"t": self.t, "q": self.q, "qd": self.qd, "q_ref": self.q_ref, "qd_ref": self.qd_ref,
+                "qdd_ref": self.qdd_ref, "excitation": self.excitation, "activation": self.activation,
+                "force": self.force, "status": self.status, "residual": self.residual,
+                "joint_names": np.array(self.joint_names), "muscle_names": np.array(self.muscle_names)}
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def rows(self, start: int, stop: int) -> LoopResult:
+        """Rows ``start .. stop-1`` (views)."""
+        return LoopResult(**{k: (None if getattr(self, k) is None else getattr(self, k)[start:stop])
+                             for k in self._ROWS},
+                          joint_names=self.joint_names, muscle_names=self.muscle_names, wall=0.0, meta=self.meta)
+
+    @classmethod
+    def concatenate(cls, chunks) -> LoopResult:
+        """Consecutive chunks of one run as one record (``wall`` summed; ``meta`` the first's)."""
+        chunks = list(chunks)
+        if not chunks:
+            raise LimbctlError("chunks must hold at least one LoopResult, got none")
+        c0 = chunks[0]
+        return cls(**{k: (None if getattr(c0, k) is None else np.concatenate([getattr(c, k) for c in chunks]))
+                      for k in cls._ROWS},
+                   joint_names=c0.joint_names, muscle_names=c0.muscle_names,
+                   wall=float(sum(c.wall for c in chunks)), meta=c0.meta)
+
+
+
+def _period_rows(arr, n: int, shape: tuple, name: str, k0: int) -> np.ndarray:
+    """``arr`` as ``(n,) + shape`` float rows for periods ``k0 .. k0+n-1`` (a callable is called per index)."""
+    if arr is None:
+        return np.zeros((0,) + shape)
+    if callable(arr):
+        arr = [arr(k) for k in range(k0, k0 + n)]
+    out = np.ascontiguousarray(np.asarray(arr, dtype=float))
+    if out.shape != (n,) + shape:
+        raise LimbctlError(f"{name} must have shape {(n,) + shape} (one row per period), got {out.shape}")
+    if not np.all(np.isfinite(out)):
+        raise LimbctlError(f"{name} must be finite, got non-finite entries")
+    return out
+
+
+_REC_FIELDS = (("t", "t"), ("q", "q"), ("qd", "qd"), ("qr", "q_ref"), ("qdr", "qd_ref"), ("qddr", "qdd_ref"),
+               ("e", "excitation"), ("a", "activation"), ("f", "force"), ("status", "status"),
+               ("resid", "residual"), ("tau", "torque"), ("sat", "saturated"), ("unreach", "stiffness_unreachable"))
+
+
+_F8, _I1, _B1 = np.dtype(np.float64), np.dtype(np.int8), np.dtype(np.bool_)
+_REC_KINDS = {"t": ("", _F8), "q": ("c", _F8), "qd": ("c", _F8), "qr": ("c", _F8), "qdr": ("c", _F8),
+              "qddr": ("c", _F8), "e": ("u", _F8), "a": ("u", _F8), "f": ("u", _F8), "status": ("", _I1),
+              "resid": ("c", _F8), "unreach": ("c", _B1)}
+_REC_PAIRS = {"tau": ("c", _F8), "sat": ("c", _B1)}
+"""Record arrays: row shape (``c``: one column per controlled DOF, ``u``: per muscle) and dtype."""
+
+
+def _record(out, n: int, n_c: int, nu: int, pairs: bool, row: int = 0) -> dict:
+    """Record arrays of a chunk of ``n`` rows: fresh (``row`` 0), or ``out``'s (checked: at least
+    ``row + n`` rows) to write rows ``row .. row+n-1`` of."""
+    kinds = {**_REC_KINDS, **_REC_PAIRS} if pairs else _REC_KINDS
+    cols = {"": (), "c": (n_c,), "u": (nu,)}
+    if out is None:
+        if row != 0:
+            raise LimbctlError(f"out_row must be 0 without a record to write into (out), got {row!r}")
+        rec = {k: np.empty((n,) + cols[c], dt) for k, (c, dt) in kinds.items()}
+        rec["status"][:] = 0
+        return rec
+    if not (isinstance(row, (int, np.integer)) and row >= 0):
+        raise LimbctlError(f"out_row must be an integer >= 0, got {row!r}")
+    names = dict(_REC_FIELDS)
+    rec = {}
+    for k, (c, dt) in kinds.items():
+        a = getattr(out, names[k])
+        if k == "resid" and pairs and a is None:  # Hill pairs: residuals not wanted, not recorded
+            rec[k] = np.empty((0, n_c))
+            continue
+        if k == "unreach" and not pairs and a is None:  # stiffness flags not wanted: written, not kept
+            rec[k] = np.zeros((row + n,) + cols[c], dt)
+            continue
+        if (a is None or a.ndim != 1 + len(cols[c]) or a.shape[0] < row + n or a.shape[1:] != cols[c]
+                or a.dtype != dt or not a.flags.c_contiguous or not a.flags.writeable):
+            raise LimbctlError(f"out: a record of {row + n} rows, {n_c} joints and {nu} muscles is needed to write "
+                               f"over; its {names[k]!r} array does not fit")
+        rec[k] = a
+    rec["status"][row:row + n] = 0
+    return rec
+
+
+def _rows(rec: dict, row: int, n: int) -> dict:
+    """Rows ``row .. row+n-1`` of the record arrays (views); an empty array stays empty."""
+    return {k: (a[row:row + n] if a.shape[0] else a) for k, a in rec.items()}
+
