@@ -174,7 +174,7 @@ joints = { r_elbow_flex = 100 }
 
 @pytest.fixture
 def held(tmp_path):
-    """The elbow held at 100 deg (test_mujoco_stiffness's pose: there co-activation stiffens it)."""
+    """The elbow held at 100 deg (test_law's pose: there co-activation stiffens it)."""
     path = tmp_path / "hold100.toml"
     path.write_text(HOLD_100)
     lv = LiveModel(ELBOW, motion=str(path), loop=False)
@@ -183,10 +183,10 @@ def held(tmp_path):
 
 
 def test_stiffness_target_from_the_server_is_the_joints_measured_stiffness(held):
-    """MuJoCo's own torque response at the reached activations (test_mujoco_stiffness's finite difference of
+    """MuJoCo's own torque response at the reached activations (test_law's finite difference of
     qfrc_actuator, activations frozen) is the 30 N m/rad asked for through the server's command, not the
     least-effort hold's 14.8."""
-    from test_mujoco_stiffness import measured_stiffness
+    from test_law import measured_stiffness
 
     k_off = measured_stiffness(held.model, held.state.d)
     # the least-effort hold is well below the target, so meeting 30 is the command's doing (measured 14.82)
@@ -211,8 +211,8 @@ def test_stiffness_target_from_the_server_is_the_joints_measured_stiffness(held)
 
 def test_out_of_reach_target_is_flagged_in_the_frame(held):
     """150 N m/rad at 100 deg is beyond the most the activation box gives with the holding torque (73.03,
-    test_mujoco_stiffness's linear program): flagged in the model frame's stiffness bits, the torque met."""
-    from test_mujoco_stiffness import measured_stiffness
+    test_law's linear program): flagged in the model frame's stiffness bits, the torque met."""
+    from test_law import measured_stiffness
 
     held.set_stiffness(Group.ALL, 150.0)
     held.step(300)

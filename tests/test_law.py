@@ -1,6 +1,8 @@
-"""Target joint stiffness on MuJoCo's muscles (issue 11: stiffness targets in the torque's null space).
+"""The law's period kernels (:mod:`limbctl.control.law`) on MuJoCo's muscles: tracking, the compiled
+segment against the Python-stepped period, divergence, and the stiffness targets' allocation
+(issue 11: stiffness targets in the torque's null space).
 
-The oracle is MuJoCo itself: the muscles' joint torque ``qfrc_actuator`` at frozen activations,
+The stiffness oracle is MuJoCo itself: the muscles' joint torque ``qfrc_actuator`` at frozen activations,
 differenced over a small pose change (``K = -d tau / d q``, Hogan 1985), and, for an out-of-reach
 target, the largest stiffness any activations in the box give with the holding torque (SciPy's
 ``linprog``).
@@ -16,11 +18,12 @@ import pytest
 
 pytest.importorskip("myo_sim")
 
-from limbctl.loop.muscle_loop import LawParams, MuscleLoop  # noqa: E402
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop, Weights  # noqa: E402
 from limbctl.control.law import ST_EXACT  # noqa: E402
-from limbctl.errors import LimbctlError  # noqa: E402
+from limbctl.errors import LimbctlError, SimulationDiverged  # noqa: E402
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel  # noqa: E402
 from limbctl.plants.mujoco_terms import evaluate  # noqa: E402
+from limbctl.reference.targets import ReferenceMode, make_reference  # noqa: E402
 
 POSE = math.radians(100.0)
 """Held elbow angle: here MyoSuite's muscles stiffen the joint with co-activation (from ~15 to ~73
@@ -156,3 +159,70 @@ def test_arm_target_keeps_the_torque_and_the_tracking():
     elbow = model.controlled_names.index("elbow_flexion_r")
     assert (~res.stiffness_unreachable[:, elbow]).sum() > 50
     assert not np.delete(res.stiffness_unreachable, elbow, axis=1).any()
+
+
+# --- the law's period on MuJoCo's muscles: tracking, the compiled segment, divergence ---
+
+def _elbow_run(elbow, compiled=True, duration=1.0):
+    loop = MuscleLoop(elbow, LawParams(omega_n=20.0, dt=0.002, weights=Weights.UNIFORM))
+    ref = make_reference(ReferenceMode.SMOOTH, [math.radians(97)], [math.radians(41)], 20.0)
+    return loop.run(ref, duration, compiled=compiled)
+
+
+def test_myosuite_elbow_extension_97_to_41(elbow):
+    """Issue 11's task: 97 deg -> 41 deg on MyoSuite's elbow (flexion +), six muscles."""
+    res = _elbow_run(elbow)
+    q = np.degrees(res.q[:, 0])
+    assert np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.excitation))
+    assert abs(q[-1] - 41.0) <= 0.5  # the issue's bound
+    assert 41.0 - q.min() <= 1.0  # overshoot below the target (an extension)
+    assert res.excitation.shape == res.activation.shape == res.force.shape == (501, 6)
+    assert np.all(res.status == ST_EXACT)  # every period's torque was met in the box
+    assert np.all((res.excitation >= 0.001) & (res.excitation <= 1.0))  # MyoSuite's ctrlrange
+    # tracking: the muscles follow the plan within 0.2 deg (one period of delay without actearly)
+    assert np.degrees(np.abs(res.q - res.q_ref)).max() < 0.2
+    # gravity extends the hanging forearm: the flexors brake and hold, the triceps stay near ctrlrange's floor
+    assert res.activation[:, 3:].max() > 0.05 and res.activation[-1, :3].max() < 0.01
+
+
+def test_compiled_equals_python_path(elbow):
+    a = _elbow_run(elbow, compiled=True, duration=0.2)
+    b = _elbow_run(elbow, compiled=False, duration=0.2)
+    # the same kernel and the same MuJoCo C functions in the same order; the kernel is compiled once
+    # inlined into the loop and once alone, and LLVM may round a few operations differently there
+    # (1e-15 seen): equal to rounding, and a closed stable loop keeps it there
+    for k in ("q", "qd", "excitation", "activation", "force"):
+        np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(a.residual, b.residual, rtol=0, atol=1e-9)  # N m; both are ~1e-12 noise
+    assert np.array_equal(a.status, b.status)
+
+
+def test_divergence_raises_with_time_and_state(elbow):
+    loop = MuscleLoop(elbow, LawParams())
+    ref = make_reference(ReferenceMode.SMOOTH, [math.radians(97)], [math.radians(41)], 20.0)
+    d = elbow.make_data([math.radians(97)])
+    d.qvel[:] = np.nan
+    mujoco.mj_step1(elbow.mjmodel, d)
+    for compiled in (True, False):
+        with pytest.raises(SimulationDiverged, match=r"t=0.002 s.*fastest: \w+ nan deg"):
+            loop.run(ref, 0.1, d=d, compiled=compiled)
+
+
+@pytest.mark.parametrize("name, start_deg, target_deg", [
+    ("elbow_2dof6muscles", [-30.0, 60.0], [-10.0, 100.0]),  # BIClong, BICshort and TRIlong span both joints
+    ("finger", [-5.0, 5.0, 10.0, 10.0], [5.0, 30.0, 40.0, 40.0]),  # 4 DOFs, 5 muscles
+])
+def test_other_myosuite_models_track(name, start_deg, target_deg):
+    """The same law on MyoSuite's 2-DOF elbow (biarticular muscles) and finger: a minimum-jerk move
+    tracked within 0.1 deg RMS per joint (far inside the issue's 2 deg), every torque met."""
+    from limbctl.reference.targets import MinimumJerk
+
+    model = MuJoCoModel.from_mjmodel(load_mjmodel(f"myo:{name}"))
+    assert model.n_c == len(start_deg)
+    loop = MuscleLoop(model, LawParams())
+    q1 = np.radians(target_deg)
+    res = loop.run(MinimumJerk(np.radians(start_deg), q1, 0.6), 1.0)
+    err = np.degrees(res.q - res.q_ref)
+    assert np.all(np.sqrt(np.mean(err**2, axis=0)) < 0.1)
+    assert np.all(res.status == ST_EXACT)
+    np.testing.assert_allclose(res.q[-1], q1, atol=math.radians(0.05))  # settled on the target [rad]

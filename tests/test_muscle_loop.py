@@ -73,7 +73,7 @@ def test_push_deflects_then_the_law_recovers(elbow, move):
     err = np.degrees(np.abs(pushed.q - pushed.q_ref)[:, 0])
     assert err[k_off + 200:].max() < 0.5  # deg: recovered within 0.4 s (closed-loop poles at -20 rad/s)
     for f in ("q", "qd", "activation"):
-        # compiled vs Python: the same kernel compiled inlined and alone, equal to rounding (see test_generic_mujoco)
+        # compiled vs Python: the same kernel compiled inlined and alone, equal to rounding (see test_law)
         np.testing.assert_allclose(pushed.__getattribute__(f), pushed_py.__getattribute__(f), rtol=1e-9, atol=1e-11)
 
 
