@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -403,3 +404,29 @@ def test_the_range_endpoints_limbctl_model_prints_are_accepted(tmp_path, capsys)
     assert mot.start[0] == -2.0 and mot.phases[0].target[0] == math.radians(hi)
     assert math.degrees(mot.start[0]) == pytest.approx(lo, rel=5e-6)  # half a unit in the 6th digit
     assert math.degrees(mot.phases[0].target[0]) == pytest.approx(hi, rel=5e-6)
+
+
+def test_animate_model_refuses_an_unstable_or_ragged_period_before_compiling(tmp_path, capsys, monkeypatch):
+    """The loop checks its period for every path (issue 18 item 2): ``animate --model`` at ``--wn 300``
+    on the fixture (1 ms timestep, one step per period: stable only for ``wn dt < 0.2536``) ran on the
+    old code with exit 0, the muscles saturated in 99 % of the periods; now it is refused in one line
+    with the pole modulus and the bound. Both that and a ``--dt`` that is no whole number of timesteps
+    are refused before the law's kernels compile (the old code found the ragged ``--dt`` after it)."""
+    from limbctl.loop import precompile
+
+    def no_compile():
+        raise AssertionError("the law's kernels were compiled before the period was checked")
+
+    monkeypatch.setattr(precompile, "warm_mujoco_law", no_compile)
+    path = _motion(tmp_path, LIFT)
+    for flags, message in ((["--wn", "300"], r"wn\*dt = 0\.3, but the discrete loop is stable only for "
+                                             r"wn\*dt < 0\.2536 here \(largest pole modulus [\d.]+ >= 1\); "
+                                             r"use --dt < 0\.000845\d* s or --wn < 253\.\d* rad/s"),
+                           (["--dt", "0.0015"], r"dt must be a whole multiple \(>= 1\) of the model timestep "
+                                                r"0\.001 s, got 0\.0015")):
+        out = tmp_path / "o"
+        assert main(["animate", "--model", str(FIXTURE), "--motion", path, "--out", str(out), "--no-video"]
+                    + flags) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and re.search(message, err), err
+        assert not out.exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import mujoco
 import numpy as np
@@ -10,7 +11,8 @@ import pytest
 
 pytest.importorskip("myo_sim")
 
-from limbctl.loop.muscle_loop import LawParams, MuscleLoop  # noqa: E402
+from limbctl.control.controller import PIDGains  # noqa: E402
+from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop  # noqa: E402
 from limbctl.loop.record import LoopResult  # noqa: E402
 from limbctl.errors import LimbctlError, SimulationDiverged  # noqa: E402
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel  # noqa: E402
@@ -119,3 +121,35 @@ def test_bad_rows_refused_in_one_line(elbow, move):
     with pytest.raises(LimbctlError, match=r"xfrc must have shape"):
         loop.advance(state, table, xfrc=np.zeros((3, 2, 6)))
     assert state.k == 0  # refused before any step
+
+
+# --- one owner of time: the loop validates dt once, derives the substeps once, checks stability ---
+
+def test_the_loop_refuses_a_period_it_cannot_be_stable_at(elbow):
+    """MuJoCo steps MyoSuite's elbow once per period (dt = its 2 ms timestep) with the muscles' force
+    at the step's start: a whole period of delay, stable only for ``wn dt < 0.2536`` whatever the
+    activation time constants (limbctl.stability; the avatar's bound). The old loop ran any gains."""
+    assert MuscleLoop(elbow, LawParams(omega_n=126.0)).period.radius < 1.0  # wn dt = 0.252: inside
+    with pytest.raises(LimbctlError) as info:
+        MuscleLoop(elbow, LawParams(omega_n=128.0))  # wn dt = 0.256: outside
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert re.search(r"wn\*dt = 0\.256, but the discrete loop is stable only for wn\*dt < 0\.2536 here "
+                     r"\(largest pole modulus 1\.0\d* >= 1\); use --dt < 0\.00198\d* s or --wn < 126\.8\d* rad/s",
+                     msg), msg
+    # explicit gains (a PD here, not critically damped): the bound is on dt alone
+    with pytest.raises(LimbctlError, match=r"--ki 0: the discrete loop is unstable \(largest pole modulus "
+                                           r"[\d.]+ >= 1\); these gains need --dt < [\d.e-]+ s"):
+        MuscleLoop(elbow, LawParams(dt=0.02, pid=PIDGains(kp=3e4, kd=300.0, ki=0.0)))
+
+
+def test_a_period_made_once_is_taken_not_derived_again(elbow):
+    params = LawParams(dt=0.004)
+    period = ControlPeriod.of(elbow, params)
+    assert (period.dt, period.n_sub, period.timestep) == (0.004, 2, 0.002)
+    loop = MuscleLoop(elbow, params, period)
+    assert loop.period is period and (loop.dt, loop.n_sub) == (0.004, 2)
+    with pytest.raises(LimbctlError, match=r"period must be ControlPeriod.of\(model, params\) for dt = 0.002 s"):
+        MuscleLoop(elbow, LawParams(), period)  # made for another dt
+    with pytest.raises(LimbctlError, match=r"dt must be a whole multiple \(>= 1\) of the model timestep 0.002 s"):
+        ControlPeriod.of(elbow, LawParams(dt=0.003))

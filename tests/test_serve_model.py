@@ -239,3 +239,23 @@ def test_bad_stiffness_messages_are_refused(elbow, raw, words):
     with pytest.raises(LimbctlError, match="group must be one of all, r_elbow_flex"):
         elbow.set_stiffness("leg_l", 10.0)
     assert not elbow.stiffness.any()
+
+
+def test_serve_model_refuses_a_model_whose_timestep_the_loop_cannot_be_stable_at(tmp_path):
+    """``serve --model`` steps at the model's timestep with ``wn = 20 rad/s``: a model with a 15 ms
+    timestep gives ``wn dt = 0.3``, past the one-step-per-period bound 0.2536 (limbctl.stability). The old
+    live model ran it (the stability check ran only in three experiment configs); the loop refuses it."""
+    from pathlib import Path
+
+    src = (Path(__file__).parent / "fixtures" / "arm_one_muscled_hinge.xml").read_text()
+    assert 'timestep="0.001"' in src
+    xml = tmp_path / "coarse.xml"
+    xml.write_text(src.replace('timestep="0.001"', 'timestep="0.015"'))
+    motion = tmp_path / "lift.toml"
+    motion.write_text("[start]\nshoulder = -30\n\n[[pose]]\nmove = 0.45\nhold = 0.15\njoints = { shoulder = 20 }\n")
+    with pytest.raises(LimbctlError, match=r"wn\*dt = 0\.3, but the discrete loop is stable only for wn\*dt < "
+                                           r"0\.2536 here \(largest pole modulus [\d.]+ >= 1\)") as info:
+        LiveModel(str(xml), motion=str(motion))
+    assert "\n" not in str(info.value)
+    lv = LiveModel(str(xml), motion=str(motion), omega_n=15.0)  # wn dt = 0.225: inside, it runs
+    assert lv.dt == lv.mloop.dt == lv.period.dt == 0.015 and lv.mloop.period is lv.period

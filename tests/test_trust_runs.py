@@ -131,6 +131,25 @@ def test_loop_matrix_is_the_sampled_loop():
     np.testing.assert_allclose(loop_matrix(kp, kd, ki, dt, tau) @ x, want, rtol=1e-9, atol=1e-12)
 
 
+
+def test_loop_matrix_with_actearly_uses_the_force_at_the_step_end():
+    """MuJoCo's ``actearly``: a step's force uses the activation the step reaches. With one Euler step
+    per period the law's ``a'`` acts at once, so the period is ``qd' = qd + dt v_k``, ``q' = q + dt qd'``
+    (no term in the last command ``v_{k-1}``); without it, ``qd' = qd + dt v_{k-1}``."""
+    from limbctl.stability import loop_matrix, spectral_radius
+
+    kp, kd, ki, dt, tau = 1200.0, 60.0, 8000.0, 0.002, 0.01
+    v = np.array([-kp, -kd, ki, 0.0])
+    A = loop_matrix(kp, kd, ki, dt, tau, n_sub=1, early=True)
+    qd = np.array([0.0, 1.0, 0.0, 0.0]) + dt * v
+    np.testing.assert_allclose(A[1], qd, rtol=1e-15, atol=0)  # one rounding of the same sums
+    np.testing.assert_allclose(A[0], np.array([1.0, 0.0, 0.0, 0.0]) + dt * qd, rtol=1e-15, atol=1e-18)
+    late = loop_matrix(kp, kd, ki, dt, tau, n_sub=1)
+    np.testing.assert_array_equal(late[1], [0.0, 1.0, 0.0, dt])  # the last command alone
+    # less delay, a wider bound: at wn dt = 0.3 the late loop is unstable, the early one is not
+    g = (3 * 150.0**2, 3 * 150.0, 150.0**3)
+    assert spectral_radius(*g, dt, {tau}, n_sub=1) > 1.0 > spectral_radius(*g, dt, {tau}, n_sub=1, early=True)
+
 def test_stability_bound_matches_the_plants():
     from conftest import make_loop
 

@@ -43,13 +43,17 @@ import numpy as np
 from limbctl.errors import LimbctlError
 
 
-def loop_matrix(kp: float, kd: float, ki: float, dt: float, tau: float, n_sub: int | None = None) -> np.ndarray:
+def loop_matrix(kp: float, kd: float, ki: float, dt: float, tau: float, n_sub: int | None = None,
+                early: bool = False) -> np.ndarray:
     """One control period of the linearized loop, ``x_{k+1} = A x_k``, ``x = (q, qd, z, v_{k-1})``.
 
     ``kp, kd, ki`` [1/s^2, 1/s, 1/s^3], ``dt`` [s], ``tau``: activation time constant [s].
     ``n_sub=None``: the acceleration profile integrated exactly (the elbow's plant);
     an integer: that many semi-implicit Euler substeps, each with the acceleration at
     its start (MuJoCo's integrator, as :class:`limbctl.plants.skeleton.SkeletonPlant` steps it).
+    ``early`` (with ``n_sub``): each substep's acceleration is the one at its end instead, the
+    activation after the substep (MuJoCo's ``actearly``: a muscle's force uses the activation the
+    step reaches), so the last substep of a period already gives ``v_k``.
     """
     E = math.exp(-dt / tau)
     v = np.array([-kp, -kd, ki, 0.0])  # v_k = -kp q - kd qd + ki z (set point 0)
@@ -65,7 +69,8 @@ def loop_matrix(kp: float, kd: float, ki: float, dt: float, tau: float, n_sub: i
         h = dt / n_sub
         q, qd = np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0, 0.0])
         for s in range(n_sub):
-            w = vp + (v - vp) * (1.0 - math.exp(-s * h / tau)) / (1.0 - E)
+            s_f = s + 1 if early else s  # the instant whose activation the substep's force uses
+            w = vp + (v - vp) * (1.0 - math.exp(-s_f * h / tau)) / (1.0 - E)
             qd = qd + h * w
             q = q + h * qd
         A[0], A[1] = q, qd
@@ -87,13 +92,13 @@ def joint_modes(A: np.ndarray, ki: float) -> np.ndarray:
     return A[np.ix_(keep, keep)]
 
 
-def spectral_radius(kp, kd, ki, dt, taus, n_sub=None) -> float:
+def spectral_radius(kp, kd, ki, dt, taus, n_sub=None, early: bool = False) -> float:
     """Largest modulus of the poles that reach the joint (:func:`joint_modes` of :func:`loop_matrix`)
     over the time constants ``taus`` [s]; ``inf`` when one period's map overflows (``dt`` so long
     that the state leaves the floating-point numbers in one period)."""
     def radius(tau):
         with np.errstate(over="ignore", invalid="ignore"):  # an overflowing map is judged below
-            A = joint_modes(loop_matrix(kp, kd, ki, dt, tau, n_sub), ki)
+            A = joint_modes(loop_matrix(kp, kd, ki, dt, tau, n_sub, early), ki)
         if not np.all(np.isfinite(A)):
             return math.inf
         return float(np.max(np.abs(np.linalg.eigvals(A))))
@@ -123,19 +128,19 @@ def _first_unstable(radius, x_hi: float) -> float:
 
 
 def check_control_period(kp: float, kd: float, ki: float, dt: float, taus, n_sub: int | None = None,
-                         wn: float | None = None) -> float:
+                         wn: float | None = None, early: bool = False) -> float:
     """Refuse a control period ``dt`` [s] at which the discrete loop is unstable; return the radius.
 
     ``wn`` [rad/s]: the gains are ``PIDGains.critically_damped(wn)``, and the message
     gives the bound on ``wn dt`` and the largest ``dt`` and ``wn``; else the gains are
-    explicit and it gives the largest ``dt`` for them.
+    explicit and it gives the largest ``dt`` for them. ``n_sub``, ``early``: as in :func:`loop_matrix`.
     """
-    rho = spectral_radius(kp, kd, ki, dt, taus, n_sub)
+    rho = spectral_radius(kp, kd, ki, dt, taus, n_sub, early)
     if rho < 1.0:
         return rho
-    dt_max = _first_unstable(lambda h: spectral_radius(kp, kd, ki, h, taus, n_sub), dt)
+    dt_max = _first_unstable(lambda h: spectral_radius(kp, kd, ki, h, taus, n_sub, early), dt)
     if wn is not None:
-        wn_max = _first_unstable(lambda w: spectral_radius(3 * w * w, 3 * w, w ** 3, dt, taus, n_sub), wn)
+        wn_max = _first_unstable(lambda w: spectral_radius(3 * w * w, 3 * w, w ** 3, dt, taus, n_sub, early), wn)
         raise LimbctlError(
             f"--dt {dt:g} s at --wn {wn:g} rad/s: wn*dt = {wn * dt:.4g}, but the discrete loop is stable only "
             f"for wn*dt < {wn * dt_max:.4g} here (largest pole modulus {rho:.3g} >= 1); "

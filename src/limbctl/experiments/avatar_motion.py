@@ -27,7 +27,6 @@ from limbctl.plants.muscle import CurveSet
 from limbctl.perturbations import onset
 from limbctl.simulation import SimResult
 from limbctl.plants.skeleton import SkeletonPlant
-from limbctl.stability import check_control_period
 
 @dataclass(frozen=True)
 class AvatarTaskConfig:
@@ -87,9 +86,8 @@ class AvatarTaskConfig:
             raise LimbctlError(f"fps must be an integer within [1, 1000], got {self.fps!r}")
         if self.dt > 1.0 / self.fps:
             raise LimbctlError(f"dt must be <= 1/fps ({1.0 / self.fps:g} s), got {self.dt:g}")
-        # MuJoCo steps once per period with the forces at its start (limbctl.stability)
-        g, act = PIDGains.critically_damped(self.wn), ActivationParams()
-        check_control_period(g.kp, g.kd, g.ki, self.dt, {act.tau_act, act.tau_deact}, n_sub=1, wn=self.wn)
+        # the stability of the period (limbctl.stability) is the loop's to check, once, when it is made
+        # (limbctl.loop.muscle_loop.ControlPeriod: MuJoCo steps once per period, forces at its start)
 
 
 def config(**overrides) -> AvatarTaskConfig:

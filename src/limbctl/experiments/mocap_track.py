@@ -48,7 +48,6 @@ from limbctl.reference.lowpass import LOWPASS_HZ
 from limbctl.reference.retarget import JUMP_DEG, ReferenceSamples, Retargeted, RootMode
 from limbctl.simulation import SimResult
 from limbctl.plants.skeleton import SkeletonPlant
-from limbctl.stability import check_control_period
 
 OUTPUTS = frozenset({"summary.json", "motion.bvh", "avatar.bvh", "joints.npz", "tracking.png", "motion.mp4",
                      "motion.gif"})
@@ -126,8 +125,7 @@ class TrackConfig:
             raise LimbctlError(f"--start must be a number >= 0 s, got {self.start!r}")
         if not isinstance(self.root, RootMode):
             raise LimbctlError(f"--root must be one of {', '.join(m.value for m in RootMode)}, got {self.root!r}")
-        g, act = PIDGains.critically_damped(self.wn), ActivationParams()
-        check_control_period(g.kp, g.kd, g.ki, self.dt, {act.tau_act, act.tau_deact}, n_sub=1, wn=self.wn)
+        # the period's stability is the loop's to check, once (limbctl.loop.muscle_loop.ControlPeriod)
 
 
 def config(**overrides) -> TrackConfig:

@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 from limbctl.control.law import ST_EXACT
-from limbctl.loop.muscle_loop import LawParams, MuscleLoop, Weights
+from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop, Weights
 from limbctl.loop.record import LoopResult
 from limbctl.errors import LimbctlError, SimulationDiverged, check_positive, diverged
 from limbctl.io import OutputSet, factor_text, json_text
@@ -101,8 +101,6 @@ class ModelMotionConfig:
     def __post_init__(self) -> None:
         if self.duration is not None:
             check_positive("duration", self.duration, "s")
-        if self.dt is not None:
-            check_positive("dt", self.dt, "s")
         check_positive("root_drop_max", self.root_drop_max, "m")
         check_positive("root_turn_max_deg", self.root_turn_max_deg, "deg")
         if not isinstance(self.fps, int) or isinstance(self.fps, bool) or self.fps < 1:
@@ -153,14 +151,18 @@ def build(cfg: ModelMotionConfig) -> Built:
     t0 = time.perf_counter()
     mj = load_mjmodel(cfg.model)
     full = MuJoCoModel.from_mjmodel(mj, source=cfg.model)
-    dt = cfg.dt if cfg.dt is not None else full.timestep
-    mm = load_model_motion(cfg.motion, full, dt)
+    params = LawParams(omega_n=cfg.omega_n, dt=cfg.dt if cfg.dt is not None else full.timestep, weights=cfg.weights)
+    # the loop's period, validated once (a whole multiple of the timestep, stable at these gains) before
+    # the motion's times are rounded to it and before any compile; the loop below takes it as it is
+    period = ControlPeriod.of(full, params)
+    mm = load_model_motion(cfg.motion, full, period.dt)
     t1 = time.perf_counter()
     warm_mujoco_law()  # once the input is checked: the law's kernels compile, or load from Numba's cache
     t2 = time.perf_counter()
     model = full if mm.control == full.controlled_names else MuJoCoModel.from_mjmodel(mj, control=mm.control,
                                                                                         source=cfg.model)
-    loop = MuscleLoop(model, LawParams(omega_n=cfg.omega_n, dt=dt, weights=cfg.weights))
+    loop = MuscleLoop(model, params, period)
+    dt = loop.dt
     duration = cfg.duration if cfg.duration is not None else mm.motion.one_pass_duration()
     n = int(round(duration / dt))
     if n < 1:

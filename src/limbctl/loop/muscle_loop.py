@@ -54,7 +54,9 @@ from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _rec
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
 from limbctl.plants.mujoco_model import MuJoCoModel
 from limbctl.plants.mujoco_terms import evaluate, mj_step
+from limbctl.plants.plant import timesteps_per_period
 from limbctl.plants.skeleton import DIV_OK, divergence_cause, mujoco_log_off, state_check
+from limbctl.stability import check_control_period
 
 class Weights(enum.Enum):
     """Weights ``w`` of the static-optimization cost ``sum w_j a_j^2``."""
@@ -117,12 +119,72 @@ class LawParams:
 
 
 def substeps(model: MuJoCoModel, dt: float) -> int:
-    """Timesteps per control period; :class:`LimbctlError` unless ``dt`` is a whole multiple (>= 1) of it."""
-    h = model.timestep
-    n = int(round(dt / h)) if np.isfinite(dt) and dt > 0 else 0
-    if n < 1 or abs(n * h - dt) > 1e-9 * dt:
-        raise LimbctlError(f"dt must be a whole multiple (>= 1) of the model timestep {h:g} s, got {dt!r}")
-    return n
+    """Timesteps per control period; :class:`LimbctlError` unless ``dt`` is a whole multiple (>= 1) of it
+    (:func:`limbctl.plants.plant.timesteps_per_period`)."""
+    return timesteps_per_period(model.timestep, dt)
+
+
+def activation_time_constants(model: MuJoCoModel | HillPairs) -> tuple[frozenset, bool]:
+    """``(taus, early)``: the activation time constants [s] the stability check judges the loop over, and
+    whether every muscle's force uses the activation after its step (MuJoCo's ``actearly``).
+
+    Hill pairs: their ``tau_act`` and ``tau_deact`` (first-order activation, exact exponential). MuJoCo's
+    muscles: the extremes of MuJoCo's activation-dependent constants (``mju_muscleDynamics``, Millard et
+    al. 2013 eq. 4): ``tau_act (0.5 + 1.5 a)`` and ``tau_deact / (0.5 + 1.5 a)`` at ``a = 0`` and
+    ``a = 1``, i.e. ``0.5 tau_act, 2 tau_act, 0.5 tau_deact, 2 tau_deact``. The map
+    (:func:`limbctl.stability.loop_matrix`) integrates the activation on its exponential, MuJoCo steps it
+    by Euler: the same to first order in ``timestep / tau``."""
+    if isinstance(model, HillPairs):
+        return frozenset(np.concatenate([model.tau_act.ravel(), model.tau_deact.ravel()]).tolist()), False
+    taus = np.concatenate([0.5 * model.tau_act, 2.0 * model.tau_act, 0.5 * model.tau_deact, 2.0 * model.tau_deact])
+    return frozenset(taus.tolist()), bool(np.all(model.actearly))
+
+
+def _critical_wn(g: PIDGains) -> float | None:
+    """``wn`` when ``g`` is :meth:`PIDGains.critically_damped` of it with integral action (to 1e-12
+    relative), else None: the stability check's refusal then names ``--wn`` and its bound."""
+    wn = g.kd / 3.0
+    if g.ki > 0 and abs(g.kp - 3.0 * wn * wn) <= 1e-12 * g.kp and abs(g.ki - wn ** 3) <= 1e-12 * g.ki:
+        return wn
+    return None
+
+
+@dataclass(frozen=True)
+class ControlPeriod:
+    """The loop's time, validated once (:meth:`of`): what :class:`MuscleLoop` alone owns.
+
+    Attributes
+    ----------
+    dt : float
+        Control period [s].
+    n_sub : int
+        Model timesteps per period (``dt / timestep``).
+    timestep : float
+        The model's timestep [s].
+    radius : float
+        Largest modulus of the linearized loop's poles at this period (< 1: stable;
+        :func:`limbctl.stability.check_control_period`) [-].
+    """
+
+    dt: float
+    n_sub: int
+    timestep: float
+    radius: float
+
+    @classmethod
+    def of(cls, model: MuJoCoModel | HillPairs, params: LawParams) -> ControlPeriod:
+        """``params.dt`` on ``model``: :class:`LimbctlError` (one line) unless it is a whole multiple (>= 1)
+        of the model's timestep and the discrete loop is stable at it with ``params``' gains (the
+        refusal gives the largest pole modulus and the bound on ``wn dt``, or on ``dt`` for explicit
+        gains). The map (:mod:`limbctl.stability`) has ``n_sub`` semi-implicit Euler substeps per period,
+        each with the muscles' force at its start (at its end under ``actearly``), over
+        :func:`activation_time_constants`."""
+        n_sub = substeps(model, params.dt)
+        g = params.gains
+        taus, early = activation_time_constants(model)
+        radius = check_control_period(g.kp, g.kd, g.ki, params.dt, taus, n_sub=n_sub, wn=_critical_wn(g),
+                                      early=early)
+        return cls(dt=float(params.dt), n_sub=n_sub, timestep=float(model.timestep), radius=float(radius))
 
 
 def weights_for(model: MuJoCoModel, mode: Weights) -> np.ndarray:
@@ -207,17 +269,31 @@ class MuscleLoop:
     such as a recorder or a live viewer called after each chunk), or :meth:`start` then
     :meth:`control` once per period in the caller's own ``mj_step`` loop.
 
+    The loop validates ``params.dt`` once (:meth:`ControlPeriod.of`: a whole multiple of the model's
+    timestep, and a period the discrete loop is stable at) and keeps it and the substeps for its life;
+    references and runners take ``loop.dt``.
+
     Parameters
     ----------
     model : MuJoCoModel
     params : LawParams
+    period : ControlPeriod, optional
+        ``ControlPeriod.of(model, params)`` made already (a caller that needed the period before it
+        could build the loop, e.g. to round a motion's times): taken as it is, not derived again.
     """
 
-    def __init__(self, model: MuJoCoModel, params: LawParams = LawParams()):
+    def __init__(self, model: MuJoCoModel, params: LawParams = LawParams(), period: ControlPeriod | None = None):
         self.model = model
         self.params = params
-        self.n_sub = substeps(model, params.dt)
-        self.dt = params.dt
+        if period is None:
+            period = ControlPeriod.of(model, params)
+        elif not (isinstance(period, ControlPeriod) and period.dt == params.dt and period.timestep == model.timestep):
+            raise LimbctlError(f"period must be ControlPeriod.of(model, params) for dt = {params.dt:g} s and the "
+                               f"model timestep {model.timestep:g} s, got {period!r}")
+        self.period = period
+        """The loop's :class:`ControlPeriod`."""
+        self.n_sub = period.n_sub
+        self.dt = period.dt
         g = params.gains
         self.gains = (float(g.kp), float(g.kd), float(g.ki))
         self.w = weights_for(model, params.weights)

@@ -148,11 +148,8 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     from limbctl.simulation import SimResult, check_record_size
 
     check_positive("duration", duration, "s")
-    check_positive("dt", dt, "s")
-    m = plant.model
-    n_sub = int(round(dt / m.opt.timestep))
-    if n_sub < 1 or abs(n_sub * m.opt.timestep - dt) > 1e-9 * dt:
-        raise LimbctlError(f"dt ({dt:g} s) must be a multiple of the model timestep ({m.opt.timestep:g} s)")
+    loop, state = pair_loop(plant, controller, dt)  # the loop validates dt (whole timesteps, stable) and owns it
+    dt = loop.dt
     n, nm = plant.n_dof, plant.n_muscles
     N = int(round(duration / dt))
     if N < 1 or abs(N * dt - duration) > 1e-9 * duration:
@@ -162,7 +159,6 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     tables = perturbation_tables(perturbations, plant, dt)
     perturbed = tables[0].shape[0] + tables[4].shape[0] > 0
     rec = _record_buffers(out, N, n, nm)
-    loop, state = pair_loop(plant, controller, dt)
     scratch = out.scratch if out is not None else {}
     rows_max = min(N + 1, SEGMENT_CHUNK)
     if scratch.get("ref") is None or scratch["ref"].shape != (rows_max, 3, n):
@@ -254,6 +250,8 @@ def advance_chunk(loop, state, plant, rows, rec, out, tables, k, k_end, compiled
     instant without stepping it. ``rows`` ``(k_end - k, 3, n)``: the reference of those periods.
     ``tables`` (:func:`perturbation_tables`, or ``None`` when nothing is applied): joint pulses go to the
     loop as ``qfrc`` on the joints' DOFs, body pushes as ``xfrc``, and both into ``rec["ext"]``."""
+    from limbctl.errors import LimbctlError
+
     interrupts.check()  # a safe point: a Ctrl-C a library swallowed stops the run here
     m = plant.model
     n = plant.n_dof
@@ -269,6 +267,7 @@ def advance_chunk(loop, state, plant, rows, rec, out, tables, k, k_end, compiled
             qfrc[:, plant.dadr] = ext[:n_step]
     else:
         rec["ext"][k:k_end] = 0.0
-    state.k = k
+    if state.k != k:  # the loop alone moves the period index: chunks follow one another
+        raise LimbctlError(f"state is at period {state.k}, the chunk starts at period {k}")
     loop.advance(state, rows, xfrc=xfrc, qfrc=qfrc, compiled=compiled, final=final, out=out, out_row=k,
                  check=check)

@@ -9,6 +9,7 @@ import numpy as np
 from limbctl.errors import LimbctlError
 from limbctl.plants.mujoco_model import MuJoCoModel
 from limbctl.plants.mujoco_terms import Work, evaluate, muscle_terms
+from limbctl.plants.plant import timesteps_per_period
 
 
 class JointPlant:
@@ -110,10 +111,7 @@ class JointPlant:
     def step(self, excitation, dt: float, external_torque=None) -> None:
         mdl, d = self.model, self.data
         m = mdl.mjmodel
-        n_sub = int(round(dt / mdl.timestep))
-        if n_sub < 1 or abs(n_sub * mdl.timestep - dt) > 1e-9 * dt:
-            raise LimbctlError(f"dt must be a whole multiple (>= 1) of the model timestep {mdl.timestep:g} s, "
-                               f"got {dt!r}")
+        n_sub = timesteps_per_period(mdl.timestep, dt)
         d.ctrl[:] = excitation
         d.qfrc_applied[:] = 0.0
         if external_torque is not None:

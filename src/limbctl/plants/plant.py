@@ -20,6 +20,18 @@ import numpy as np
 from limbctl.errors import LimbctlError, check_finite
 
 
+def timesteps_per_period(timestep: float, dt: float) -> int:
+    """MuJoCo timesteps per control period ``dt`` [s]: :class:`LimbctlError` (one line) unless ``dt`` is a
+    whole multiple (>= 1) of the model's ``timestep`` [s], to 1e-9 relative. The one place a period's
+    substeps are derived: by :class:`limbctl.loop.muscle_loop.MuscleLoop` (once, for its life), and by the
+    MuJoCo plants' own Python steps (:meth:`limbctl.plants.skeleton.SkeletonPlant.step`,
+    :meth:`limbctl.plants.joint_plant.JointPlant.step`)."""
+    n = int(round(dt / timestep)) if np.isfinite(dt) and dt > 0 else 0
+    if n < 1 or abs(n * timestep - dt) > 1e-9 * dt:
+        raise LimbctlError(f"dt must be a whole multiple (>= 1) of the model timestep {timestep:g} s, got {dt!r}")
+    return n
+
+
 @runtime_checkable
 class Plant(Protocol):
     """A musculoskeletal body stepped at a fixed control period.

@@ -31,7 +31,7 @@ from limbctl.plants.activation import ActivationParams
 from limbctl.errors import LimbctlError, check_finite, check_positive, diverged
 from limbctl.plants.muscle import CurveSet, MuscleParams, anchors_at, pack_pair
 from limbctl.plants.hill_pairs import pair_torques_at
-from limbctl.plants.plant import AntagonistPairs
+from limbctl.plants.plant import AntagonistPairs, timesteps_per_period
 
 
 QD_MAX = 1000.0
@@ -363,9 +363,7 @@ class SkeletonPlant(AntagonistPairs):
         from limbctl.plants.hill_pairs import pair_step_python
 
         m, d = self.model, self.data
-        n_sub = int(round(dt / m.opt.timestep))
-        if n_sub < 1 or abs(n_sub * m.opt.timestep - dt) > 1e-9 * dt:
-            raise LimbctlError(f"dt ({dt:g} s) must be a multiple of the model timestep ({m.opt.timestep:g} s)")
+        n_sub = timesteps_per_period(float(m.opt.timestep), dt)
         PM, PW = self._pair_step_arrays(dt)
         q, qd, E, force, tau_m = PW[:5]
         E[:] = np.asarray(excitation, float).reshape(self._a.shape)

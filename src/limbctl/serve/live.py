@@ -222,7 +222,8 @@ class LiveAvatar:
         """The loop now driving the state (one per :class:`Linearization`, made when first asked for)."""
         self._loops = {core.params.linearization: core}
         mdl, m = self.model, self.model.mjmodel
-        self.dt = self.cfg.dt
+        self.dt = core.dt
+        """The loop's control period [s]: motions, clips and pushes are timed in it."""
         if clip is not None and abs(clip.dt - self.dt) > 1e-12 * self.dt:
             raise LimbctlError(f"clip: sampled every {clip.dt:g} s, the live avatar steps every {self.dt:g} s")
         self.joint_names = mdl.joint_names
@@ -398,7 +399,8 @@ class LiveAvatar:
         if not isinstance(mode, Linearization):
             raise LimbctlError(f"linearization must be one of {[x.value for x in Linearization]}; got {mode!r}")
         if mode not in self._loops:
-            self._loops[mode] = MuscleLoop(self.model, replace(self.core.params, linearization=mode))
+            self._loops[mode] = MuscleLoop(self.model, replace(self.core.params, linearization=mode),
+                                           self.core.period)
         self.core = self._loops[mode]
         self.state.muscles.la_planned = None
 

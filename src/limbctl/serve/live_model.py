@@ -39,7 +39,7 @@ import numpy as np
 
 from limbctl.control.controller import Linearization
 from limbctl.control.law import ST_EXACT
-from limbctl.loop.muscle_loop import LawParams, MuscleLoop
+from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop
 from limbctl.errors import LimbctlError
 from limbctl.perturbations import check_push_body, push_bodies
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
@@ -308,8 +308,11 @@ class LiveModel:
         mj = load_mjmodel(model)
         self._mj = mj
         self._full = MuJoCoModel.from_mjmodel(mj)
-        self.dt = float(dt) if dt is not None else self._full.timestep
         self.omega_n = omega_n
+        self._params = LawParams(omega_n=omega_n, dt=dt if dt is not None else self._full.timestep)
+        self.period = ControlPeriod.of(self._full, self._params)
+        """The loops' period, validated once (whole timesteps, stable at ``omega_n``): every motion's loop
+        takes it, and the motions' times are rounded to its ``dt``."""
         self.loop = loop
         fits = []
         for name in shipped_motions(model_motions=True):
@@ -358,7 +361,7 @@ class LiveModel:
         self.motion_id = name
         self.joint_names = model.controlled_names
         self.muscle_names = model.muscle_names
-        self.mloop = MuscleLoop(model, LawParams(omega_n=self.omega_n, dt=self.dt))
+        self.mloop = MuscleLoop(model, self._params, self.period)
         self._n_pass = int(round((mm.motion.one_pass_duration() + (LOOP_PAUSE if self.loop else 0.0)) / self.dt))
 
     def _table(self, start=None) -> np.ndarray:
@@ -380,6 +383,11 @@ class LiveModel:
         return d
 
     # --- reading -------------------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        """The loop's control period [s] (:attr:`period`)."""
+        return self.period.dt
+
     @property
     def time(self) -> float:
         """Simulated time [s]."""
