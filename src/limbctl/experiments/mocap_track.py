@@ -125,7 +125,12 @@ class TrackConfig:
             raise LimbctlError(f"--start must be a number >= 0 s, got {self.start!r}")
         if not isinstance(self.root, RootMode):
             raise LimbctlError(f"--root must be one of {', '.join(m.value for m in RootMode)}, got {self.root!r}")
-        # the period's stability is the loop's to check, once (limbctl.loop.muscle_loop.ControlPeriod)
+        # a period the loop cannot be stable at is refused before the clip is read, by the loop's own check
+        # (the avatar is built with timestep = dt: one MuJoCo step per period, its pairs' time constants)
+        from limbctl.loop.muscle_loop import ControlPeriod, LawParams
+
+        act = ActivationParams()
+        ControlPeriod.check(self.dt, LawParams(omega_n=self.wn, dt=self.dt), {act.tau_act, act.tau_deact})
 
 
 def config(**overrides) -> TrackConfig:

@@ -179,12 +179,19 @@ class ControlPeriod:
         gains). The map (:mod:`limbctl.stability`) has ``n_sub`` semi-implicit Euler substeps per period,
         each with the muscles' force at its start (at its end under ``actearly``), over
         :func:`activation_time_constants`."""
-        n_sub = substeps(model, params.dt)
-        g = params.gains
         taus, early = activation_time_constants(model)
+        return cls.check(model.timestep, params, taus, early)
+
+    @classmethod
+    def check(cls, timestep: float, params: LawParams, taus, early: bool = False) -> ControlPeriod:
+        """:meth:`of` from its ingredients: a model's ``timestep`` [s] and activation time constants
+        ``taus`` [s] (``early``: MuJoCo's ``actearly`` on every muscle). For a caller that must refuse a
+        period before the model exists (the avatar's is built with ``timestep = dt``)."""
+        n_sub = timesteps_per_period(timestep, params.dt)
+        g = params.gains
         radius = check_control_period(g.kp, g.kd, g.ki, params.dt, taus, n_sub=n_sub, wn=_critical_wn(g),
                                       early=early)
-        return cls(dt=float(params.dt), n_sub=n_sub, timestep=float(model.timestep), radius=float(radius))
+        return cls(dt=float(params.dt), n_sub=n_sub, timestep=float(timestep), radius=float(radius))
 
 
 def weights_for(model: MuJoCoModel, mode: Weights) -> np.ndarray:
