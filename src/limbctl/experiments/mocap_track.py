@@ -116,7 +116,6 @@ class TrackConfig:
     compiled: bool = True
 
     def __post_init__(self) -> None:
-        check_positive("dt", self.dt, "s")
         check_positive("wn", self.wn, "rad/s")
         if self.duration is not None:
             check_positive("duration", self.duration, "s")
