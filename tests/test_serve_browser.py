@@ -163,8 +163,19 @@ def test_play_advances_the_server_and_the_picture(server, page):
     shot0 = pixels(canvas_png(page))
     page.page.click("#play")
     assert wait_until(lambda: server_stats(server)["playing"])
-    page.wait("s.drawnT >= arg", t0 + 1.0)  # the page shows 1 s later: the wave has raised the arm (in 0.9 s)
+    # the page pauses itself on the first frame it draws 1 s later (the wave has raised the arm, in 0.9 s):
+    # pausing from here instead left the run going while this process waited on a loaded machine, and the
+    # screenshot, taken while playing, could show another phase of the wave (0.27 % moved once, not 2.3 %)
+    t1 = page.page.evaluate("""(t) => new Promise((done) => {
+        const f = () => { const s = window.limbctl;
+            if (s.drawnT !== null && s.drawnT >= t) { document.getElementById("play").click(); done(s.drawnT); }
+            else requestAnimationFrame(f); };
+        f(); })""", t0 + 1.0)
+    assert wait_until(lambda: not server_stats(server)["playing"])
+    page.wait_still()
     assert server_stats(server)["frames"] > before
+    # the arm stays raised (waving the forearm) until 2.4 s into the wave (motions/wave.toml): a pause that
+    # reaches the server over a second late, on a loaded machine, still shows it up
     shot1 = pixels(canvas_png(page))
     # the arm moved: a visible share of the picture changed (measured 2.3% of the 16-px blocks)
     assert moved_share(shot0, shot1) > 0.005
