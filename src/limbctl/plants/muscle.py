@@ -22,6 +22,9 @@ formulas or constants, so two standard closed forms are offered as a
 The curve functions are Numba ufuncs: they take arrays of any shape (a batch
 of limbs, joints or avatars in one call) and are callable on scalars from
 compiled loops, so the reference and the compiled paths share one source.
+Each ufunc is its scalar body (``*_at``) with libm's ``exp``; the lane loops of
+:mod:`limbctl.loop.elbow`, which LLVM vectorizes across limbs, call the same bodies with
+``poly=True``: :func:`limbctl.numba_util.exp_poly` (<= 2 ulp from libm's) for ``exp``.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import numpy as np
 from numba import njit, vectorize
 
 from limbctl.errors import LimbctlError, check_positive
+from limbctl.numba_util import exp_poly
 
 
 FAST = {"arcp", "contract", "afn", "reassoc"}
@@ -75,9 +79,30 @@ _DG_D = (-0.318, -8.149, -0.374, 0.886)
 """Force-velocity constants d1..d4 [-] (De Groote 2016, eq. A6)."""
 
 
+@njit(cache=True, fastmath=FAST, inline="always")
+def _exp(x, poly):
+    """``exp(x)``: libm's (``poly`` False, every scalar kernel) or :func:`limbctl.numba_util.exp_poly`
+    (``poly`` True, the lane loops); ``poly`` is a constant where it is called, so one branch is compiled."""
+    return exp_poly(x) if poly else np.exp(x)
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def force_length_at(l_norm, curves, poly):
+    """:func:`force_length` of one ``l_norm``; ``poly``: the ``exp`` (:func:`_exp`)."""
+    if curves == 0:
+        d = l_norm - 1.0
+        return _exp(-d * d / THELEN_GAMMA, poly)
+    f = 0.0
+    for i in range(3):
+        w = _DG_B[i, 2] + _DG_B[i, 3] * l_norm
+        d = l_norm - _DG_B[i, 1]
+        f += _DG_B[i, 0] * _exp(-0.5 * d * d / (w * w), poly)
+    return f
+
+
 @vectorize(["float64(float64, int64)"], cache=True, fastmath=FAST)
 def force_length(l_norm, curves):
-    """Active force-length multiplier ``f_l(l~)`` [-].
+    """Active force-length multiplier ``f_l(l~)`` [-] (:func:`force_length_at` with libm's ``exp``).
 
     THELEN: ``exp(-(l~-1)^2 / gamma)`` (Thelen 2003, eq. 3).
     DEGROOTE: sum of three Gaussians (De Groote et al. 2016, eq. A2).
@@ -89,15 +114,7 @@ def force_length(l_norm, curves):
     curves : int
         A :class:`CurveSet` value.
     """
-    if curves == 0:
-        d = l_norm - 1.0
-        return np.exp(-d * d / THELEN_GAMMA)
-    f = 0.0
-    for i in range(3):
-        w = _DG_B[i, 2] + _DG_B[i, 3] * l_norm
-        d = l_norm - _DG_B[i, 1]
-        f += _DG_B[i, 0] * np.exp(-0.5 * d * d / (w * w))
-    return f
+    return force_length_at(l_norm, curves, False)
 
 
 @vectorize(["float64(float64, int64)"], cache=True, fastmath=FAST)
@@ -116,6 +133,19 @@ def force_length_slope(l_norm, curves):
     return s
 
 
+@njit(cache=True, fastmath=FAST, inline="always")
+def passive_force_length_at(l_norm, curves, poly):
+    """:func:`passive_force_length` of one ``l_norm``; ``poly``: the ``exp`` (:func:`_exp`; ``exp(kPE)``
+    is a constant, libm's in both)."""
+    if l_norm <= 1.0:
+        return 0.0
+    if curves == 0:
+        kpe, e0 = THELEN_KPE, THELEN_E0
+    else:
+        kpe, e0 = DEGROOTE_KPE, DEGROOTE_E0
+    return (_exp(kpe * (l_norm - 1.0) / e0, poly) - 1.0) / (np.exp(kpe) - 1.0)
+
+
 @vectorize(["float64(float64, int64)"], cache=True, fastmath=FAST)
 def passive_force_length(l_norm, curves):
     """Passive force-length multiplier ``f_p(l~)`` [-], zero at and below ``l~ = 1``.
@@ -125,13 +155,7 @@ def passive_force_length(l_norm, curves):
     De Groote's form is slightly negative below optimal length; it is clipped
     to zero there (a slack fiber cannot push).
     """
-    if l_norm <= 1.0:
-        return 0.0
-    if curves == 0:
-        kpe, e0 = THELEN_KPE, THELEN_E0
-    else:
-        kpe, e0 = DEGROOTE_KPE, DEGROOTE_E0
-    return (np.exp(kpe * (l_norm - 1.0) / e0) - 1.0) / (np.exp(kpe) - 1.0)
+    return passive_force_length_at(l_norm, curves, False)
 
 
 @vectorize(["float64(float64, int64)"], cache=True, fastmath=FAST)
@@ -144,6 +168,21 @@ def passive_force_length_slope(l_norm, curves):
     else:
         kpe, e0 = DEGROOTE_KPE, DEGROOTE_E0
     return kpe / e0 * np.exp(kpe * (l_norm - 1.0) / e0) / (np.exp(kpe) - 1.0)
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def force_velocity_at(v_norm, curves):
+    """:func:`force_velocity` of one ``v_norm`` (no ``exp``: the lane loops inline it as it is)."""
+    if curves == 0:
+        if v_norm <= -1.0:
+            return 0.0
+        if v_norm <= 0.0:
+            return (1.0 + v_norm) / (1.0 - v_norm / THELEN_AF)
+        c = (2.0 + 2.0 / THELEN_AF) / (THELEN_FLEN - 1.0)
+        return (1.0 + c * THELEN_FLEN * v_norm) / (1.0 + c * v_norm)
+    x = _DG_D[1] * v_norm + _DG_D[2]
+    f = _DG_D[0] * np.log(x + np.sqrt(x * x + 1.0)) + _DG_D[3]
+    return f if f > 0.0 else 0.0
 
 
 @vectorize(["float64(float64, int64)"], cache=True, fastmath=FAST)
@@ -160,16 +199,7 @@ def force_velocity(v_norm, curves):
     DEGROOTE: ``d1 ln(d2 v~ + d3 + sqrt((d2 v~ + d3)^2 + 1)) + d4``
     (De Groote et al. 2016, eq. A6), clipped at 0.
     """
-    if curves == 0:
-        if v_norm <= -1.0:
-            return 0.0
-        if v_norm <= 0.0:
-            return (1.0 + v_norm) / (1.0 - v_norm / THELEN_AF)
-        c = (2.0 + 2.0 / THELEN_AF) / (THELEN_FLEN - 1.0)
-        return (1.0 + c * THELEN_FLEN * v_norm) / (1.0 + c * v_norm)
-    x = _DG_D[1] * v_norm + _DG_D[2]
-    f = _DG_D[0] * np.log(x + np.sqrt(x * x + 1.0)) + _DG_D[3]
-    return f if f > 0.0 else 0.0
+    return force_velocity_at(v_norm, curves)
 
 
 @dataclass(frozen=True)
@@ -328,9 +358,14 @@ def anchor_update(q, p, la1, la2, dt):
     than the yield stretch ``short_range_strain``."""
     if p[PR_SRS_1] == 0.0 and p[PR_SRS_2] == 0.0:
         return la1, la2  # no short-range stiffness: the reference lengths play no part
+    return anchor_relax(q, p, la1, la2, np.exp(-dt / p[PR_SRT_1]), np.exp(-dt / p[PR_SRT_2]))
+
+
+@njit(cache=True, inline="always")
+def anchor_relax(q, p, la1, la2, E1, E2):
+    """:func:`anchor_update` with its decays ``E = exp(-dt / short_range_tau)`` [-] given (the lane
+    loops compute them once per limb)."""
     l1, l2 = fiber_lengths(q, p)
-    E1 = np.exp(-dt / p[PR_SRT_1])
-    E2 = np.exp(-dt / p[PR_SRT_2])
     la1 = l1 + _clamp(la1 - l1, p[PR_SRD_1]) * E1
     la2 = l2 + _clamp(la2 - l2, p[PR_SRD_2]) * E2
     return la1, la2
@@ -352,15 +387,36 @@ def pair_terms(q, qd, p, la1, la2):
     l1, v1, l2, v2 = pair_fibers(q, qd, p)
     fl1 = force_length(l1, c)
     fl2 = force_length(l2, c)
-    g1 = p[PR_F0_1] * fl1 * force_velocity(v1, c)
-    g2 = p[PR_F0_2] * fl2 * force_velocity(v2, c)
+    return pair_forces(p, l1, l2, la1, la2, fl1, fl2, force_velocity(v1, c), force_velocity(v2, c),
+                       passive_force_length(l1, c), passive_force_length(l2, c))
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def pair_forces(p, l1, l2, la1, la2, fl1, fl2, fv1, fv2, fpl1, fpl2):
+    """Eq. 1's ``(g1, g2, fp1, fp2)`` [N] of :func:`pair_terms` from the curves' values at the fibers
+    (``fl``, ``fv``, ``fpl``: force-length, force-velocity and passive multipliers [-])."""
+    g1 = p[PR_F0_1] * fl1 * fv1
+    g2 = p[PR_F0_2] * fl2 * fv2
     if p[PR_SRS_1] != 0.0:
         g1 += p[PR_F0_1] * fl1 * p[PR_SRS_1] * _clamp(l1 - la1, p[PR_SRD_1])
     if p[PR_SRS_2] != 0.0:
         g2 += p[PR_F0_2] * fl2 * p[PR_SRS_2] * _clamp(l2 - la2, p[PR_SRD_2])
-    fp1 = p[PR_F0_1] * passive_force_length(l1, c)
-    fp2 = p[PR_F0_2] * passive_force_length(l2, c)
+    fp1 = p[PR_F0_1] * fpl1
+    fp2 = p[PR_F0_2] * fpl2
     return g1, g2, fp1, fp2
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def pair_terms_lane(q, qd, p, la1, la2, curves):
+    """:func:`pair_terms` for the lane loops: the curve set ``curves`` a constant of the loop (not read
+    from the row), the curves inlined with :func:`limbctl.numba_util.exp_poly`, so a loop over limbs
+    calling it vectorizes. Agrees with :func:`pair_terms` within the polynomial's 2 ulp per ``exp``."""
+    l1, v1, l2, v2 = pair_fibers(q, qd, p)
+    fl1 = force_length_at(l1, curves, True)
+    fl2 = force_length_at(l2, curves, True)
+    return pair_forces(p, l1, l2, la1, la2, fl1, fl2, force_velocity_at(v1, curves),
+                       force_velocity_at(v2, curves), passive_force_length_at(l1, curves, True),
+                       passive_force_length_at(l2, curves, True))
 
 
 @njit(cache=True, fastmath=FAST, inline="always")
