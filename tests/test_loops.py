@@ -1,9 +1,11 @@
 """Compiled loops equal the Python-stepped reference loops (one source of equations)."""
 
 import math
+import re
 
 import numpy as np
 import pytest
+from numba import njit
 
 from limbctl import numba_util
 from limbctl.loop import elbow as elbow_loop
@@ -11,6 +13,7 @@ from limbctl.loop import skeleton as skeleton_loop
 from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
 from limbctl.experiments import avatar_motion as am
 from limbctl.plants.limb import ElbowParams, ElbowPlant, GravityPlane, Integrator, pack
+from limbctl.plants.muscle import CurveSet, MuscleParams
 from limbctl.perturbations import parse as parse_perturbations
 from limbctl.simulation import simulate
 from limbctl.reference.targets import REF_SMOOTH, SmoothStep
@@ -80,6 +83,65 @@ def test_batch_kernel_equals_single_kernel():
     with pytest.raises(ValueError, match="C-contiguous"):
         elbow_loop.run_batch(np.asfortranarray(P), starts, a0, REF_SMOOTH, starts, targets, WN, gains, DT, N, 2,
                           int(Allocation.SELECT), 1, qo, qdo, ao, sc)
+
+
+# The lane loop (run_batch with Euler and the pulling-muscle allocation) differs from the scalar kernels
+# of run_single only in the muscles' exp: numba_util.exp_poly, within EXP_POLY_ULP = 2 ulp (a relative
+# 4.4e-16) of libm's; the rest is the same arithmetic. With Euler the same muscle terms invert the muscles
+# and drive the plant, so a relative error in them cancels in the angle to first order and shows in the
+# activations as that relative error (a = a ed + dT/g). Per period that is ~1e-15 with the rounding; the
+# closed loop contracts (poles at -20 rad/s), so over the task's 1000 periods it adds up at most linearly:
+# 1e-12, relative to the move for angles and to the peak for velocities, absolute for activations [0, 1].
+LANE_RTOL = 1e-12
+
+
+@pytest.mark.parametrize("plane, curves, srs", [
+    (GravityPlane.HORIZONTAL, CurveSet.THELEN, 0.0), (GravityPlane.VERTICAL, CurveSet.THELEN, 0.0),
+    (GravityPlane.HORIZONTAL, CurveSet.DEGROOTE, 0.0), (GravityPlane.VERTICAL, CurveSet.THELEN, 23.4),
+], ids=["horizontal", "vertical", "degroote", "short-range"])
+def test_lane_batch_follows_single_limb_over_the_task(plane, curves, srs):
+    """Each limb of the lane loop follows run_single's trajectory over the paper's 97 -> 41 deg task (and
+    two other moves), within LANE_RTOL, read at several horizons (the batch returns final states)."""
+    muscle = MuscleParams(short_range_stiffness=srs)
+    params = [ElbowParams.table1(plane, curves=curves, flexor=muscle, extensor=muscle, inertia=i) for i in
+              (0.054, 0.03, 0.08)]
+    P = np.stack([pack(p) for p in params])
+    starts, targets = np.radians([97.0, 60.0, 20.0]), np.radians([41.0, 100.0, 35.0])
+    g = PIDGains.critically_damped(WN)
+    gains = np.tile([g.kp, g.kd, g.ki], (3, 1))
+    a0 = np.array([[0.05, 0.02], [0.0, 0.1], [0.03, 0.03]])
+    traj = []
+    for i in range(3):
+        q, qd, e, a, s = (np.empty(N + 1), np.empty(N + 1), np.empty((N + 1, 2)), np.empty((N + 1, 2)),
+                          np.empty(N + 1, dtype=np.bool_))
+        assert elbow_loop.run_single(P[i], starts[i], a0[i], REF_SMOOTH, starts[i], targets[i], WN, gains[i], DT, N,
+                                     2, int(Allocation.SELECT), int(Integrator.EULER), q, qd, e, a, s) == -1
+        traj.append((q, qd, a, s))
+    for k in (1, 100, 300, N):
+        qo, qdo, ao, sc = np.empty(3), np.empty(3), np.empty((3, 2)), np.empty(3, dtype=np.int64)
+        assert elbow_loop.run_batch(P, starts, a0, REF_SMOOTH, starts, targets, WN, gains, DT, k, 2,
+                                    int(Allocation.SELECT), int(Integrator.EULER), qo, qdo, ao, sc) == -1
+        for i, (q, qd, a, s) in enumerate(traj):
+            assert abs(qo[i] - q[k]) <= LANE_RTOL * abs(targets[i] - starts[i]), (k, i)
+            assert abs(qdo[i] - qd[k]) <= LANE_RTOL * np.abs(qd).max(), (k, i)
+            np.testing.assert_allclose(ao[i], a[k], rtol=0, atol=LANE_RTOL)
+            assert sc[i] == s[:k].sum()
+    assert abs(math.degrees(qo[0]) - 41.0) < 1.0  # the task is done, not just agreed on
+
+
+def test_lane_loop_is_vectorized():
+    """The lane loop compiles to packed double arithmetic on vector registers (AVX2 ymm or AVX-512 zmm):
+    what makes it the fast path. Compiled afresh (Numba shows no assembly of cached code)."""
+    fn = njit(error_model="numpy")(elbow_loop._lanes_thelen.py_func)
+    n = 16
+    P = np.tile(pack(ElbowParams.table1(GravityPlane.HORIZONTAL)), (n, 1))
+    qo, qdo, ao, sc = np.empty(n), np.empty(n), np.empty((n, 2)), np.empty(n, dtype=np.int64)
+    g = PIDGains.critically_damped(WN)
+    fn(P, np.full(n, 1.7), np.zeros((n, 2)), REF_SMOOTH, np.full(n, 1.7), np.full(n, 0.7), WN,
+       np.tile([g.kp, g.kd, g.ki], (n, 1)), DT, 2, qo, qdo, ao, sc)
+    asm = fn.inspect_asm(fn.signatures[0])
+    packed = re.findall(r"\bv(?:fn?m(?:add|sub)\d+|mul|add|sub|div)pd\s+[^\n]*%[yz]mm", asm)
+    assert len(packed) > 100  # the period's ~150 float operations, most of them on 4 or 8 limbs at once
 
 
 def test_euler_path_tracks_like_rk4():

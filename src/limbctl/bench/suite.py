@@ -185,29 +185,60 @@ def batch_inputs(n: int, rng: np.random.Generator):
     return P, starts, targets, gains
 
 
-def run_batch_case(n: int, rng: np.random.Generator, integrator: Integrator = Integrator.EULER):
+class BatchKernel(enum.Enum):
+    """How the batch case advances its limbs (:mod:`limbctl.loop.elbow`)."""
+
+    LANES = "SIMD lanes"
+    """:func:`~limbctl.loop.elbow.run_batch`: Euler as lanes, the period vectorized across limbs (the batch's path)."""
+    LIMBWISE = "limb by limb"
+    """:func:`~limbctl.loop.elbow.run_batch_limbwise`: each limb on the scalar kernels of the single limb."""
+
+
+def run_batch_case(n: int, rng: np.random.Generator, integrator: Integrator = Integrator.EULER,
+                   kernels: tuple[BatchKernel, ...] = (BatchKernel.LANES,)):
+    """``n`` limbs of :func:`batch_inputs` and, per kernel, a function that runs them through the task;
+    returns ``(runs, q_final, targets)``: ``runs`` one per kernel, all on the same limbs, writing the
+    final angles [rad] into ``q_final``."""
     from limbctl.loop import elbow as elbow_loop
 
     P, starts, targets, gains = batch_inputs(n, rng)
     a0 = np.tile(_hold(_params()), (n, 1))
     qo, qdo, ao, sc = np.empty(n), np.empty(n), np.empty((n, 2)), np.empty(n, dtype=np.int64)
 
-    def run():
-        elbow_loop.run_batch(P, starts, a0, REF_SMOOTH, starts, targets, WN, gains, DT, N_STEPS, 2,
-                          int(Allocation.SELECT), int(integrator), qo, qdo, ao, sc)
+    def runner(kernel):
+        fn = elbow_loop.run_batch if kernel is BatchKernel.LANES else elbow_loop.run_batch_limbwise
 
-    return run, qo, targets
+        def run():
+            fn(P, starts, a0, REF_SMOOTH, starts, targets, WN, gains, DT, N_STEPS, 2, int(Allocation.SELECT),
+               int(integrator), qo, qdo, ao, sc)
+
+        return run
+
+    return [runner(k) for k in kernels], qo, targets
 
 
-def case_batch(cfg: BenchConfig, rng: np.random.Generator) -> dict:
-    """limbctl's compiled batch loop, ``cfg.batch`` limbs on one core."""
-    run, qo, targets = run_batch_case(cfg.batch, rng)
-    run()
-    wall = _median_time(run, max(1, cfg.repeats // 5))
-    err = float(np.max(np.abs(np.degrees(qo - targets))))
-    return {"case": f"limbctl batch of {cfg.batch} limbs (euler)", "engine": "limbctl", "kind": PeerKind.LIMBCTL.value,
-            "wall_per_sim_s": wall, "steps_per_s": cfg.batch * N_STEPS / wall,
-            "real_time_factor": cfg.batch * DURATION / wall, "unit": "limb-steps", "max_final_error_deg": err}
+def case_batch(cfg: BenchConfig, rng: np.random.Generator) -> list[dict]:
+    """limbctl's compiled batch loop, ``cfg.batch`` limbs on one core (one thread): the lanes, and the same
+    limbs limb by limb (the loop before the lanes), timed in alternation. ``steps_per_s`` is limb-steps
+    per second on that one core."""
+    kernels = (BatchKernel.LANES, BatchKernel.LIMBWISE)
+    runs, qo, targets = run_batch_case(cfg.batch, rng, kernels=kernels)
+    walls: dict[BatchKernel, list[float]] = {k: [] for k in kernels}
+    errs = {}
+    for k, run in zip(kernels, runs):
+        run()  # compile or load
+        errs[k] = float(np.max(np.abs(np.degrees(qo - targets))))
+    for _ in range(max(1, cfg.repeats // 5)):
+        for k, run in zip(kernels, runs):
+            walls[k].append(_median_time(run, 1))
+    rows = []
+    for k in kernels:
+        wall = float(np.median(walls[k]))
+        rows.append({"case": f"limbctl batch of {cfg.batch} limbs (euler, {k.value}), one core", "engine": "limbctl",
+                     "kind": PeerKind.LIMBCTL.value, "wall_per_sim_s": wall, "steps_per_s": cfg.batch * N_STEPS / wall,
+                     "real_time_factor": cfg.batch * DURATION / wall, "unit": "limb-steps",
+                     "max_final_error_deg": errs[k], "limbs": cfg.batch, "cores": 1, "batch_kernel": k.name.lower()})
+    return rows
 
 
 def _row(case: str, engine: str, kind: PeerKind, wall: float, final_deg: float, **extra) -> dict:
@@ -464,12 +495,13 @@ def case_avatar(repeats: int = 5, motion: str = "wave") -> list[dict]:
 
 
 def scaling_batch(cfg: BenchConfig, rng: np.random.Generator) -> list[dict]:
-    """Cost per limb-step vs batch size, sizes timed in interleaved rounds (a burst of load on a
-    shared machine then spreads over the sizes instead of one of them); small sizes repeat
-    within a round so that each round times at least ~0.1 s of work."""
+    """Cost per limb-step vs batch size on one core (the lanes of :func:`limbctl.loop.elbow.run_batch`),
+    sizes timed in interleaved rounds (a burst of load on a shared machine then spreads over the sizes
+    instead of one of them); small sizes repeat within a round so that each round times at least ~0.1 s
+    of work."""
     runs = {}
     for n in cfg.batch_sizes:
-        run, _, _ = run_batch_case(n, rng)
+        (run,), _, _ = run_batch_case(n, rng)
         run()
         runs[n] = run
     walls = {n: [] for n in runs}
@@ -814,7 +846,7 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
     cases = []
     steps = [("single (euler)", lambda: cases.append(case_single(cfg, Integrator.EULER))),
              ("single (rk4)", lambda: cases.append(case_single(cfg, Integrator.RK4))),
-             ("batch", lambda: cases.append(case_batch(cfg, rng)))]
+             ("batch", lambda: cases.extend(case_batch(cfg, rng)))]
     if cfg.peers:
         steps += [("MuJoCo peers", lambda: cases.extend(case_mujoco(cfg))),
                   ("OpenSim peers", lambda: cases.extend(case_opensim(cfg)))]
@@ -900,7 +932,7 @@ def table(result: dict) -> str:
         if "times_faster_than_fastest_tutorial" in e:
             text += f"; {e['times_faster_than_fastest_tutorial']:.1f}x faster than MyoSuite's fastest tutorial loop"
         lines.append(text)
-    lines += ["", f"{'limbs':>8} {'ns/limb-step':>14} {'limb-steps/s':>14}"]
+    lines += ["", f"{'limbs':>8} {'ns/limb-step':>14} {'limb-steps/s':>14}   (batch, euler, SIMD lanes, one core)"]
     lines += [f"{r['limbs']:>8} {r['ns_per_limb_step']:>14.1f} {r['limb_steps_per_s']:>14.3g}"
               for r in result["scaling_batch"]]
     lines += ["", f"{'DOF':>5} {'us/step':>9} {'MuJoCo alone us':>16} {'overhead':>9} {'us/DOF-step':>12}"]

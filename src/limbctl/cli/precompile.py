@@ -19,16 +19,17 @@ def precompile(log=print) -> float:
     ``experiment osu2004``'s trials too), the minimum-jerk reference, the avatar's compiled loop
     (``animate``, ``track``, ``serve``) and the law on MuJoCo's muscles on the smallest model
     (:func:`limbctl.loop.precompile.warm_mujoco_law`), so later runs only load the cache. ``tests/test_precompile.py``
-    checks that the commands then compile nothing new. ``limbctl bench`` is left out: each of its
-    cases warms up before it times (its peers' loops, the allocation table's solvers), and its
-    start-up row times the compile itself, in an empty cache.
+    checks that the commands then compile nothing new. Of ``limbctl bench``, the elbow's loops
+    (single limb, batch; :func:`limbctl.loop.precompile.warm_elbow_batch`); its other cases warm up
+    before they time (its peers' loops, the allocation table's solvers), and its start-up row times
+    the compile itself, in an empty cache.
     """
     import time
 
     from limbctl import interrupts
     from limbctl.control.controller import Allocation, Linearization
     from limbctl.experiments import avatar_motion as am
-    from limbctl.loop.precompile import warm_mujoco_law
+    from limbctl.loop.precompile import warm_elbow_batch, warm_mujoco_law
     from limbctl.reference.targets import ReferenceMode
 
     steps = [
@@ -39,6 +40,7 @@ def precompile(log=print) -> float:
         ("the avatar's compiled loop (animate, track, serve)",
          lambda: am.run(am.config(motion="throw", duration=0.002), warm_up=False)),
         ("the law on MuJoCo's muscles (animate --model, serve --model)", warm_mujoco_law),
+        ("the bench's elbow loops: single limb, batch as lanes and limb by limb (bench)", warm_elbow_batch),
     ]
     t_all = time.perf_counter()
     for i, (what, fn) in enumerate(steps, 1):

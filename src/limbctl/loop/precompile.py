@@ -37,3 +37,36 @@ def warm_mujoco_law() -> None:
         return np.tile(zero, (n, 1)), np.zeros((n, model.n_c)), np.zeros((n, model.n_c))
 
     loop.run(still, 2 * loop.dt)
+
+
+def warm_elbow_batch() -> None:
+    """Run ``limbctl bench``'s elbow kernels on a few limbs for two control periods: the single limb
+    (:func:`limbctl.loop.elbow.run_single`, both integrators) and the batch, as lanes on the bench's
+    limbs (:func:`limbctl.loop.elbow.run_lanes`, Thelen's curves in the horizontal plane and in a
+    vertical one) and limb by limb (:func:`limbctl.loop.elbow.run_batch_limbwise`), so that they
+    compile, or load from Numba's cache. The lane kernels of De Groote's curves are left to their
+    first use (they compile in ~10 s)."""
+    import numpy as np
+
+    from limbctl.control.controller import Allocation, PIDGains
+    from limbctl.loop import elbow
+    from limbctl.plants.limb import ElbowParams, GravityPlane, Integrator, InertiaModel, pack
+    from limbctl.reference.targets import REF_SMOOTH
+
+    n, dt, wn = 3, 1e-3, 20.0
+    g = PIDGains.critically_damped(wn)
+    gains = np.tile([g.kp, g.kd, g.ki], (n, 1))
+    q0, q1 = np.full(n, 1.7), np.full(n, 0.7)
+    for plane in GravityPlane:
+        P = np.tile(pack(ElbowParams.table1(plane, InertiaModel.PARALLEL_AXIS)), (n, 1))
+        qo, qdo, ao, sc = np.empty(n), np.empty(n), np.empty((n, 2)), np.empty(n, dtype=np.int64)
+        for integrator in Integrator:
+            elbow.run_batch(P, q0, np.zeros((n, 2)), REF_SMOOTH, q0, q1, wn, gains, dt, 2, 2, int(Allocation.SELECT),
+                            int(integrator), qo, qdo, ao, sc)
+        elbow.run_batch_limbwise(P, q0, np.zeros((n, 2)), REF_SMOOTH, q0, q1, wn, gains, dt, 2, 2,
+                                 int(Allocation.SELECT), int(Integrator.EULER), qo, qdo, ao, sc)
+    q, qd, s = np.empty(3), np.empty(3), np.empty(3, dtype=np.bool_)
+    e, a = np.empty((3, 2)), np.empty((3, 2))
+    for integrator in Integrator:
+        elbow.run_single(P[0], q0[0], np.zeros(2), REF_SMOOTH, q0[0], q1[0], wn, gains[0], dt, 2, 2,
+                         int(Allocation.SELECT), int(integrator), q, qd, e, a, s)
