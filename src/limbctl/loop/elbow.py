@@ -9,7 +9,13 @@ compiled code. Tests check both paths agree to rounding.
 
 Two forms: :func:`run_single` records every control instant of one limb;
 :func:`run_batch` advances ``n`` independent limbs (own parameters, gains and
-targets) and returns their final states.
+targets) and returns their final states. With the Euler integrator the batch runs
+as lanes (:func:`run_lanes`): the same period, composed of the same kernels, over a
+block of limbs with the limbs innermost and every branch a select, so that LLVM
+vectorizes it across limbs (8 per AVX-512 instruction). There alone the muscles'
+``exp`` is :func:`limbctl.numba_util.exp_poly` (libm's ``exp`` would keep the loop
+scalar: this llvmlite has no vector math library), within 2 ulp of libm's; every
+scalar kernel keeps libm's, bit for bit.
 """
 
 from __future__ import annotations
