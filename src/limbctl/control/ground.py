@@ -1,0 +1,556 @@
+"""Whole bodies on the ground: the free root, the contacts and the residual wrench of the one law.
+
+A body on a free root (MyoSuite's legs: the pelvis on a ``<freejoint>``) has six DOFs no muscle
+moves. The law (:func:`limbctl.control.law.law_period`) tracks them with the same poles as every
+joint and moves them through what can move them:
+
+* **Root error on SO(3)** (:func:`root_acceleration`). Position in 3D, in the world frame of the free
+  joint's first three ``qvel``; orientation by the quaternion difference ``e = log(q^-1 q*)``, MuJoCo's
+  ``mju_subQuat(q*, q)``, a rotation vector in the root's own frame, the frame MuJoCo's free-joint
+  angular velocity ``qvel[3:6]`` is expressed in (checked against ``mj_integratePos`` in the tests).
+  The reference's angular velocity and acceleration, given in the reference's frame, are carried into
+  the current one by ``q^-1 q*``. The PID is the joints' (``v = a* + K_d (v* - v) + K_p e + K_i z``),
+  no Euler angles anywhere.
+* **Inverse dynamics over the controlled DOFs and the root**: the root's six DOFs are rows of ``tau``
+  (the law's ``dof_ctl`` extended by :func:`extended_dof_ctl`, so one ``controlled_terms`` computes
+  both).
+* **One allocation per period** (:func:`ground_allocation`) over the muscles' next activations (their
+  box), the contact forces, and six root unknowns::
+
+      R (F_p + G a') + J_c^T f + S s = tau,   lo <= a' <= hi,   0 <= f <= f_max
+      min  sum w_j a'_j^2 + w_f sum f_k^2 + w_s sum (s_i - s*_i)^2
+
+  ``J_c`` are the contact rows MuJoCo reports at the period's start (``efc_J`` after ``mj_step1``'s
+  position stage, rows of type ``mjCNSTR_CONTACT_PYRAMIDAL`` or ``..._FRICTIONLESS``): with the
+  pyramidal cone (MyoSuite's legs use it) each row is one edge of the friction pyramid, its force
+  ``>= 0``, so the friction cone is exactly MuJoCo's own. ``efc_J`` is read in its sparse (CSR) form,
+  which MuJoCo 4 keeps for dense and sparse models alike (:func:`efc_layout`).
+* ``s`` by :class:`ResidualMode`:
+
+  - ``ON`` (analysis, OpenSim CMC): ``s`` is a residual wrench on the root DOFs (``S`` = ``F_opt`` on
+    the root rows), of optimal force :attr:`GroundParams.residual_force` 1 N: a residual of ``F_opt``
+    costs as much as a muscle at full activation, so residuals are used only where muscles and contacts
+    cannot (CMC's residual actuators in OpenSim's example setups have optimal forces of 1 N / 1 N m
+    against muscles' hundreds of newtons). It is applied through ``qfrc_applied`` on the root and
+    reported.
+  - ``OFF`` (animation, physically honest): nothing moves the root but contacts. ``s`` is the root's
+    acceleration itself (``S = -(M + h D)`` on the root's columns), its target ``s*`` the PID's, with a
+    heavy weight :attr:`GroundParams.root_weight`: when the reference acceleration is out of reach
+    (a foot would have to pull on the floor) the root gives way first, by the least weighted amount,
+    and the joint rows are still met exactly (they are equalities). The unmet root wrench
+    ``M_rr (s* - s)`` is reported; nothing is applied.
+
+After ``mj_step2`` the forces MuJoCo applied on the same rows (``efc_force``) are compared with the
+planned ones: the gap of the total contact force [N] (the root's translational rows of ``J^T f``, the
+world-frame sum of every contact force on the body) per period (:func:`contact_gap`).
+
+A fall (:func:`fell`) is the root below its reference by :attr:`GroundParams.fall_drop` or turned
+from it by :attr:`GroundParams.fall_turn_deg`; it ends the run with its time.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import threading
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numba import carray, njit, types
+from numba.extending import intrinsic
+
+from limbctl.control.allocation import static_optimization_toward
+from limbctl.errors import LimbctlError, check_positive
+from limbctl.mjlib import mj_mulM
+
+
+class ResidualMode(enum.Enum):
+    """What moves the free root besides the contacts (``--residuals on|off``)."""
+
+    ON = "on"
+    """A residual wrench on the root, heavily weighted, applied and reported (OpenSim's CMC)."""
+    OFF = "off"
+    """Nothing: the root's acceleration gives way where contacts cannot give it (animation)."""
+
+
+@dataclass(frozen=True)
+class GroundParams:
+    """Parameters of the law on a free root with contacts (:mod:`limbctl.control.ground`).
+
+    Attributes
+    ----------
+    residuals : ResidualMode
+        ``ON`` (default, analysis) or ``OFF`` (animation).
+    residual_force : float
+        Optimal force of each residual force on the root [N]: the residual unknown is ``F / F_opt``
+        at weight 1, as a muscle's activation. 1 N as OpenSim's CMC residual actuators (FX, FY, FZ in
+        the Gait2354/Gait10dof18musc example setups' ``*_CMC_Actuators.xml``), so a residual is
+        ~1000x as costly per newton as a muscle of 1000 N.
+    residual_moment : float
+        Optimal moment of each residual moment [N m] (1 N m, likewise MX, MY, MZ).
+    residual_max : float
+        Bound on each residual unknown, in optimal forces [-] (1e4: no bound in practice; it only keeps
+        the problem bounded).
+    contact_weight : float
+        Weight of each pyramid-edge force, the force in units of body weight ``m g`` [-]: 1e-3, a
+        regularization (a standing body's load over its contacts costs ~1e-4, below the muscles'
+        ~1e-2), so the contacts take what the dynamics ask and the muscles' effort decides.
+    contact_max_bw : float
+        Bound on each pyramid-edge force [body weights] (10: an upper bound of no physical reach,
+        running loads are 2-3 body weights; it keeps the problem bounded).
+    root_weight : float
+        ``OFF``: weight of the root acceleration's deviation from the PID's [(s^2/m)^2, (s^2/rad)^2]:
+        1e4, a deviation of 1 cm/s^2 costs as much as a muscle at full activation.
+    max_contact_rows : int
+        Contact rows (pyramid edges) the allocation takes per period [-]; more are reported and the
+        period flagged (default 256: 64 contacts of condim 3).
+    fall_drop : float
+        The root below its reference by more than this along gravity has fallen [m] (0.25: a
+        pelvis's vertical excursion in gait is ~5 cm, a squat's ~30 cm is in the reference; 25 cm
+        below it is a buckled knee).
+    fall_turn_deg : float
+        The root turned from its reference by more than this has fallen [deg] (45).
+    """
+
+    residuals: ResidualMode = ResidualMode.ON
+    residual_force: float = 1.0
+    residual_moment: float = 1.0
+    residual_max: float = 1e4
+    contact_weight: float = 1e-3
+    contact_max_bw: float = 10.0
+    root_weight: float = 1e4
+    max_contact_rows: int = 256
+    fall_drop: float = 0.25
+    fall_turn_deg: float = 45.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.residuals, ResidualMode):
+            raise LimbctlError(f"residuals must be one of {', '.join(m.value for m in ResidualMode)}, "
+                               f"got {self.residuals!r}")
+        for name, unit in (("residual_force", "N"), ("residual_moment", "N m"), ("residual_max", "N"),
+                           ("contact_weight", "-"), ("contact_max_bw", "body weights"), ("root_weight", "-"),
+                           ("fall_drop", "m"), ("fall_turn_deg", "deg")):
+            check_positive(name, getattr(self, name), unit)
+        if not (isinstance(self.max_contact_rows, int) and self.max_contact_rows >= 1):
+            raise LimbctlError(f"max_contact_rows must be an integer >= 1, got {self.max_contact_rows!r}")
+
+
+# --- the free root ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Root:
+    """The free joint a body stands on: its ``qpos``/``qvel`` addresses and name."""
+
+    joint: int
+    qpos: int
+    dof: int
+    name: str
+
+
+def find_root(m: mujoco.MjModel) -> Root | None:
+    """The model's free root: a free joint whose body hangs from the world, with the muscles' joints
+    below it (the first such), or None."""
+    free = int(mujoco.mjtJoint.mjJNT_FREE)
+    for j in range(m.njnt):
+        if int(m.jnt_type[j]) == free and int(m.body_parentid[m.jnt_bodyid[j]]) == 0:
+            b = int(m.jnt_bodyid[j])
+            below = [k for k in range(m.njnt) if k != j and _descends(m, int(m.jnt_bodyid[k]), b)]
+            if below:
+                return Root(j, int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j]), m.joint(j).name or f"joint{j}")
+    return None
+
+
+def _descends(m, b: int, root: int) -> bool:
+    while b > 0:
+        if b == root:
+            return True
+        b = int(m.body_parentid[b])
+    return False
+
+
+def extended_dof_ctl(dof_ctl: np.ndarray, root_dof: int, n_c: int) -> np.ndarray:
+    """The law's ``dof_ctl`` ``(nv,)`` with the root's six DOFs as rows ``n_c .. n_c+5``."""
+    out = np.array(dof_ctl, dtype=np.int64)
+    if np.any(out[root_dof:root_dof + 6] >= 0):
+        raise LimbctlError("the free root's DOFs are already controlled")
+    out[root_dof:root_dof + 6] = n_c + np.arange(6)
+    return out
+
+
+# --- SO(3) -------------------------------------------------------------------------------------------
+
+@njit(cache=True, inline="always")
+def quat_sub(qa, qb, res):
+    """``res`` (3,) = MuJoCo's ``mju_subQuat(qa, qb)``: the rotation vector ``log(qb^-1 qa)`` [rad] in
+    ``qb``'s frame (``qb * quat(res) = qa``), the shorter way round."""
+    # dq = conj(qb) * qa
+    w1, x1, y1, z1 = qb[0], -qb[1], -qb[2], -qb[3]
+    w2, x2, y2, z2 = qa[0], qa[1], qa[2], qa[3]
+    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    x = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    y = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    z = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    s = math.sqrt(x * x + y * y + z * z)  # mju_quat2Vel(res, dq, 1)
+    if s < 1e-15:
+        res[0] = res[1] = res[2] = 0.0
+        return
+    ang = 2.0 * math.atan2(s, w)
+    if ang > math.pi:
+        ang -= 2.0 * math.pi
+    res[0], res[1], res[2] = x / s * ang, y / s * ang, z / s * ang
+
+
+@njit(cache=True, inline="always")
+def quat_rel_rotate(q, qr, v, out):
+    """``out`` (3,) = ``v`` (3,) given in the frame of ``qr`` expressed in the frame of ``q``: the
+    rotation of ``q^-1 qr`` applied to ``v``."""
+    w1, x1, y1, z1 = q[0], -q[1], -q[2], -q[3]
+    w2, x2, y2, z2 = qr[0], qr[1], qr[2], qr[3]
+    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    x = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    y = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    z = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    n = w * w + x * x + y * y + z * z
+    # rotation matrix of the unit quaternion (w, x, y, z) / sqrt(n)
+    s = 2.0 / n
+    r00, r01, r02 = 1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)
+    r10, r11, r12 = s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)
+    r20, r21, r22 = s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)
+    a, b, c = v[0], v[1], v[2]
+    out[0] = r00 * a + r01 * b + r02 * c
+    out[1] = r10 * a + r11 * b + r12 * c
+    out[2] = r20 * a + r21 * b + r22 * c
+
+
+ROOT_REF = 19
+"""Columns of a root reference row: position [m] (3, world), quaternion (4, ``w x y z``), velocity
+(6: linear [m/s] in the world frame, angular [rad/s] in the reference's frame, as MuJoCo's free-joint
+``qvel``), acceleration (6, likewise [m/s^2, rad/s^2])."""
+
+
+@njit(cache=True, inline="always")
+def root_acceleration(qpos, qvel, qadr, dadr, rr, z, kp, kd, ki, v, e, tmp):
+    """The root's PID acceleration ``v`` (6,) out and its error ``e`` (6,) out (position [m] world,
+    rotation vector [rad] in the root's frame, :func:`quat_sub`), from the reference row ``rr``
+    (:data:`ROOT_REF`) and the integrals ``z`` (6,) [m s, rad s]. ``tmp`` (6,): work."""
+    q = qpos[qadr + 3:qadr + 7]
+    for i in range(3):
+        e[i] = rr[i] - qpos[qadr + i]
+    quat_sub(rr[3:7], q, e[3:6])
+    quat_rel_rotate(q, rr[3:7], rr[10:13], tmp[0:3])  # omega*, alpha* in the current frame
+    quat_rel_rotate(q, rr[3:7], rr[16:19], tmp[3:6])
+    for i in range(3):
+        v[i] = rr[13 + i] + kd * (rr[7 + i] - qvel[dadr + i]) + kp * e[i] + ki * z[i]
+        v[3 + i] = tmp[3 + i] + kd * (tmp[i] - qvel[dadr + 3 + i]) + kp * e[3 + i] + ki * z[3 + i]
+
+
+@njit(cache=True, inline="always")
+def fell(qpos, qadr, rr, drop_max, cos_half_turn_max):
+    """Whether the root has fallen: below its reference by more than ``drop_max`` [m] (world z), or
+    turned from it by more than the angle whose half's cosine is ``cos_half_turn_max``."""
+    if rr[2] - qpos[qadr + 2] > drop_max:
+        return True
+    dot = 0.0
+    for i in range(4):
+        dot += rr[3 + i] * qpos[qadr + 3 + i]
+    return abs(dot) < cos_half_turn_max
+
+
+# --- MuJoCo's constraint rows, read from MjData in compiled code ----------------------------------------
+
+def _pointer_intrinsic(dtype):
+    @intrinsic
+    def ptr(typingctx, addr):
+        if not isinstance(addr, types.Integer):
+            return None
+        sig = types.CPointer(dtype)(addr)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+        return sig, codegen
+
+    return ptr
+
+
+_ptr_i4 = _pointer_intrinsic(types.int32)
+_ptr_u8 = _pointer_intrinsic(types.uint64)
+_ptr_f8 = _pointer_intrinsic(types.float64)
+
+EFC_NEFC, EFC_NJ, EFC_TYPE, EFC_ROWNNZ, EFC_ROWADR, EFC_COLIND, EFC_J, EFC_FORCE = range(8)
+_EFC_POINTERS = ("efc_type", "efc_J_rownnz", "efc_J_rowadr", "efc_J_colind", "efc_J", "efc_force")
+_LAYOUT = []
+_LAYOUT_LOCK = threading.Lock()
+
+_PROBE_XML = """<mujoco><option cone="pyramidal"/><worldbody><geom type="plane" size="1 1 .1"/>
+<body pos="0 0 .099"><freejoint/><geom type="box" size=".1 .2 .1"/></body></worldbody></mujoco>"""
+
+
+def efc_layout() -> np.ndarray:
+    """Byte offsets ``(8,)`` in MuJoCo's ``mjData`` struct of ``nefc``, ``nJ`` and the pointers
+    ``efc_type``, ``efc_J_rownnz``, ``efc_J_rowadr``, ``efc_J_colind``, ``efc_J``, ``efc_force``
+    (the ``EFC_*`` indices), for the compiled law to read the constraint rows of any state.
+
+    The struct's layout is the library's, the same for every model; the efc arrays live in the
+    arena and move between steps, so the kernels read the pointers from the struct each period. The
+    offsets are found once per process on a probe (a box resting on a plane: contacts and efc rows
+    exist), by searching the struct for the pointer values the Python bindings give (each exactly the
+    first occurrence at or after ``qpos``'s, in ``mjdata.h``'s order) and for the run of size fields
+    ``ncon, ne, nf, nl, nefc, nJ`` before them; then checked on a second state."""
+    with _LAYOUT_LOCK:
+        if _LAYOUT:
+            return _LAYOUT[0]
+        import ctypes
+
+        m = mujoco.MjModel.from_xml_string(_PROBE_XML)
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        if d.nefc == 0:
+            raise LimbctlError("efc_layout: the probe has no constraint rows (MuJoCo's library changed?)")
+        base = d._address
+        want = d.qpos.ctypes.data
+        off, step, limit = 0, 8, 1 << 22
+        while ctypes.c_uint64.from_address(base + off).value != want:
+            off += step
+            if off > limit:
+                raise LimbctlError("efc_layout: qpos's pointer is not in mjData (MuJoCo's library changed?)")
+        q_off = off
+        sizes = np.frombuffer(ctypes.string_at(base, q_off), dtype=np.int32)
+        pat = np.array([d.ncon, d.ne, d.nf, d.nl, d.nefc, d.nJ], np.int32)
+        hits = [i for i in range(sizes.size - 6) if np.array_equal(sizes[i:i + 6], pat)]
+        if len(hits) != 1:
+            raise LimbctlError(f"efc_layout: mjData's size fields are not found once ({len(hits)} matches)")
+        out = np.zeros(8, np.int64)
+        out[EFC_NEFC], out[EFC_NJ] = 4 * (hits[0] + 4), 4 * (hits[0] + 5)
+        for k, name in enumerate(_EFC_POINTERS):
+            want = getattr(d, name).ctypes.data
+            off = q_off
+            while ctypes.c_uint64.from_address(base + off).value != want:
+                off += step
+                if off > q_off + 65536:
+                    raise LimbctlError(f"efc_layout: {name}'s pointer is not in mjData")
+            out[EFC_TYPE + k] = off
+        d2 = mujoco.MjData(m)  # check on another state
+        d2.qpos[2] = 0.09
+        mujoco.mj_forward(m, d2)
+        for k, name in enumerate(_EFC_POINTERS):
+            if ctypes.c_uint64.from_address(d2._address + int(out[EFC_TYPE + k])).value != \
+                    getattr(d2, name).ctypes.data:
+                raise LimbctlError(f"efc_layout: {name}'s offset does not hold on a second state")
+        if ctypes.c_int32.from_address(d2._address + int(out[EFC_NEFC])).value != d2.nefc:
+            raise LimbctlError("efc_layout: nefc's offset does not hold on a second state")
+        out.setflags(write=False)
+        _LAYOUT.append(out)
+        return out
+
+
+@njit(cache=True, inline="always")
+def _i4(addr):
+    return carray(_ptr_i4(addr), 1)[0]
+
+
+@njit(cache=True, inline="always")
+def _u8(addr):
+    return carray(_ptr_u8(addr), 1)[0]
+
+
+@njit(cache=True, inline="always")
+def efc_force_view(da, lay):
+    """``efc_force`` ``(nefc,)`` of the state at ``da`` (a view; valid until the next ``mj_step1``)."""
+    nefc = _i4(da + lay[EFC_NEFC])
+    return carray(_ptr_f8(_u8(da + lay[EFC_FORCE])), nefc)
+
+
+CONTACT_PYRAMIDAL = int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL)
+CONTACT_FRICTIONLESS = int(mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS)
+
+
+@njit(cache=True, inline="always")
+def contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J):
+    """The contact rows of the state at ``da`` (``mj_step1``'s position stage current) as columns of
+    the law's rows: ``J`` ``(nr, kmax)`` out, column ``k`` the row ``rows[k]`` of ``efc_J`` projected as
+    the law's ``tau`` is (``T^T J_row^T``: a controlled or root DOF its own row, a dependent DOF onto
+    its master by the coupling's slope). ``sparse``: ``mj_isSparse`` (``efc_J`` in CSR form; else dense
+    ``(nefc, nv)``, its ``rownnz/rowadr/colind`` unused). Returns the number of contact rows found (more than ``kmax``:
+    only the first ``kmax`` are taken)."""
+    nefc = _i4(da + lay[EFC_NEFC])
+    nJ = _i4(da + lay[EFC_NJ])
+    nv = dof_ctl.shape[0]
+    typ = carray(_ptr_i4(_u8(da + lay[EFC_TYPE])), nefc)
+    val = carray(_ptr_f8(_u8(da + lay[EFC_J])), nJ)
+    n_row = nefc if sparse else 0  # dense: the CSR arrays are not MuJoCo's to fill
+    rownnz = carray(_ptr_i4(_u8(da + lay[EFC_ROWNNZ])), n_row)
+    rowadr = carray(_ptr_i4(_u8(da + lay[EFC_ROWADR])), n_row)
+    colind = carray(_ptr_i4(_u8(da + lay[EFC_COLIND])), nJ if sparse else 0)
+    kmax = rows.shape[0]
+    k = 0
+    for e in range(nefc):
+        if typ[e] != CONTACT_PYRAMIDAL and typ[e] != CONTACT_FRICTIONLESS:
+            continue
+        if k < kmax:
+            rows[k] = e
+            for i in range(nr):
+                J[i, k] = 0.0
+            n_a = rownnz[e] if sparse else nv
+            a0 = rowadr[e] if sparse else e * nv
+            for a in range(a0, a0 + n_a):
+                dof = colind[a] if sparse else a - a0
+                c = dof_ctl[dof]
+                if c >= 0:
+                    J[c, k] += val[a]
+                elif dep_master[dof] >= 0:
+                    J[dep_master[dof], k] += slope[dof] * val[a]
+        k += 1
+    return k
+
+
+@njit(cache=True, inline="always")
+def root_mass_columns(ma, da, root_dof, dof_ctl, dep_master, slope, damp_h, damping, e, Me, C):
+    """``C`` ``(nr, 6)`` out: the law's rows of ``(M + h D)`` times a unit acceleration of each root DOF
+    (``T^T`` projected as ``tau``). ``e``, ``Me`` ``(nv,)``: work (``e`` left zero)."""
+    nr = C.shape[0]
+    for i in range(6):
+        e[root_dof + i] = 1.0
+        mj_mulM(ma, da, Me.ctypes.data, e.ctypes.data)
+        e[root_dof + i] = 0.0
+        Me[root_dof + i] += damp_h * damping[root_dof + i]
+        for c in range(nr):
+            C[c, i] = 0.0
+        for dof in range(e.shape[0]):
+            c = dof_ctl[dof]
+            if c >= 0:
+                C[c, i] += Me[dof]
+            elif dep_master[dof] >= 0:
+                C[dep_master[dof], i] += slope[dof] * Me[dof]
+
+
+# --- the allocation ----------------------------------------------------------------------------------
+
+class GroundWork:
+    """Scratch and warm start of :func:`ground_allocation` for ``nr`` rows, ``nu`` muscles and at most
+    ``kmax`` contact rows.
+
+    ``arrays`` = ``(Ab, lob, hib, wb, cb, xb, rb, work, rows, J, C, e, Me, f, s, wrench, info)``:
+    the problem's flat matrix, bounds, weights, targets, unknowns and residual; the solver's warm start
+    (:func:`limbctl.control.allocation.static_optimization_toward`); the contact rows' ``efc`` indices
+    ``(kmax,)`` int; their columns ``J`` ``(nr, kmax)``; the root mass columns ``C`` ``(nr, 6)``; work
+    ``e, Me`` ``(nv,)``; the planned contact forces ``f`` ``(kmax,)`` [N]; the root unknowns ``s`` (6,);
+    ``wrench`` (6,) the residual applied (``ON``) or the root wrench unmet (``OFF``) [N, N m];
+    ``info`` (8,): ``[n contact rows found, n taken, F_plan (3), F_applied (3)]``.
+    """
+
+    def __init__(self, nr: int, nu: int, nv: int, kmax: int):
+        from limbctl.control.qp import work_size
+
+        m = nu + kmax + 6
+        z = np.zeros
+        self.arrays = (z(nr * m), z(m), z(m), z(m), z(m), z(m), z(nr), z(work_size(nr, m) + 1),
+                       z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(nv), z(nv), z(kmax), z(6), z(6), z(8))
+
+
+@njit(cache=True, inline="always")
+def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_master, slope, damp_h, damping,
+                      root_dof, n_c, v_root):
+    """The period's allocation with contacts and the root (module docstring): ``x`` (nu,) the next
+    activations (warm start in, solution out), ``r`` (nr,) the rows' residual; ``A`` ``(nr, nu)``,
+    ``b`` (nr,) the muscles' rows as :func:`limbctl.control.law.law_period` builds them (the root's
+    rows: zero columns, ``tau`` of the root with ``v_root`` in it for ``ON``, without for ``OFF``).
+    ``GP`` = ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt (6,))``; ``v_root`` (6,) the PID's root
+    acceleration. Returns the solver's status."""
+    Ab, lob, hib, wb, cb, xb, rb, work, rows, J, C, e, Me, f, s, wrench, info = GW
+    off, sparse, bw, w_f, f_max, w_s, s_max, fopt = GP
+    nr, nu = A.shape
+    kmax = rows.shape[0]
+    n_found = contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J)
+    nk = min(n_found, kmax)
+    m = nu + nk + 6
+    Ag = Ab[:nr * m].reshape((nr, m))
+    for i in range(nr):
+        for j in range(nu):
+            Ag[i, j] = A[i, j]
+        for k in range(nk):
+            Ag[i, nu + k] = J[i, k] * bw
+    if off:
+        root_mass_columns(ma, da, root_dof, dof_ctl, dep_master, slope, damp_h, damping, e, Me, C)
+        for i in range(nr):
+            for q in range(6):
+                Ag[i, nu + nk + q] = -C[i, q]
+    else:
+        for i in range(nr):
+            for q in range(6):
+                Ag[i, nu + nk + q] = fopt[q] if i == n_c + q else 0.0
+    for j in range(nu):
+        lob[j], hib[j], wb[j], cb[j], xb[j] = lo[j], hi[j], w[j], 0.0, x[j]
+    for k in range(nk):
+        j = nu + k
+        lob[j], hib[j], wb[j], cb[j], xb[j] = 0.0, f_max, w_f, 0.0, 0.0
+    for q in range(6):
+        j = nu + nk + q
+        lob[j], hib[j], wb[j] = -s_max, s_max, (w_s if off else 1.0)
+        cb[j] = v_root[q] if off else 0.0
+        xb[j] = cb[j]
+    last = work.shape[0] - 1
+    if work[last] != nk:  # another set of columns: the least-squares starts are of another problem
+        work[4] = work[5] = 0.0
+        work[last] = nk
+    status = static_optimization_toward(Ag, b, lob[:m], hib[:m], wb[:m], cb[:m], xb[:m], rb, work)
+    for j in range(nu):
+        x[j] = xb[j]
+    for i in range(nr):
+        r[i] = rb[i]
+    for k in range(nk):
+        f[k] = xb[nu + k] * bw
+    for q in range(6):
+        s[q] = xb[nu + nk + q]
+    if off:  # the root wrench the contacts could not give: M_rr (s* - s), not applied
+        for q in range(6):
+            acc = 0.0
+            for p in range(6):
+                acc += C[n_c + q, p] * (v_root[p] - s[p])
+            wrench[q] = acc
+    else:
+        for q in range(6):
+            wrench[q] = fopt[q] * s[q]
+    info[0], info[1] = n_found, nk
+    for i in range(3):  # the planned total contact force [N], world frame (the root's translational rows)
+        acc = 0.0
+        for k in range(nk):
+            acc += J[n_c + i, k] * f[k]
+        info[2 + i] = acc
+    return status
+
+
+@njit(cache=True, inline="always")
+def contact_gap(da, lay, GW, n_c):
+    """After ``mj_step2`` (the same constraint rows): MuJoCo's total contact force on the rows the law
+    planned into ``info[5:8]`` [N], and the gap ``|F_plan - F_applied|`` [N] returned."""
+    info, rows, J = GW[16], GW[8], GW[9]
+    force = efc_force_view(da, lay)
+    nk = int(info[1])
+    gap = 0.0
+    for i in range(3):
+        acc = 0.0
+        for k in range(nk):
+            acc += J[n_c + i, k] * force[rows[k]]
+        info[5 + i] = acc
+        gap += (info[2 + i] - acc) ** 2
+    return math.sqrt(gap)
+
+
+ROOT_ACC_MAX = 1e3
+"""``OFF``: bound on each root acceleration unknown [m/s^2, rad/s^2] (100 g: no bound in practice)."""
+
+
+def ground_tuple(params: GroundParams, m: mujoco.MjModel) -> tuple:
+    """``GP`` of :func:`ground_allocation` for the model ``m``: ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt)``."""
+    bw = float(mujoco.mj_getTotalmass(m) * np.linalg.norm(m.opt.gravity))
+    if not bw > 0:
+        raise LimbctlError("a body on the ground needs gravity and mass (its body weight m g is 0)")
+    fopt = np.array([params.residual_force] * 3 + [params.residual_moment] * 3)
+    if m.opt.cone != int(mujoco.mjtCone.mjCONE_PYRAMIDAL):
+        raise LimbctlError("a body on the ground needs the pyramidal friction cone (<option cone=\"pyramidal\"/>): "
+                           "its contact rows are then the pyramid's edges, each force >= 0")
+    off = params.residuals is ResidualMode.OFF
+    return (off, bool(mujoco.mj_isSparse(m)), bw, float(params.contact_weight), float(params.contact_max_bw),
+            float(params.root_weight), ROOT_ACC_MAX if off else float(params.residual_max), fopt)
