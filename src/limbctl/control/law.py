@@ -75,6 +75,7 @@ from limbctl.plants.mujoco_terms import (
     stiffness_rows,
 )
 from limbctl.control.qp import work_size
+from limbctl.control.ground import contact_gap, fell, ground_allocation, root_acceleration
 
 class PeriodStatus(enum.IntEnum):
     """What a period's record ``status`` says (int8 in :class:`LoopResult`)."""
@@ -118,16 +119,18 @@ def data_tuple(d: mujoco.MjData) -> tuple:
 class LawWork:
     """Scratch arrays of :func:`law_period` (no state: overwritten every period)."""
 
-    def __init__(self, model: MuJoCoModel):
+    def __init__(self, model: MuJoCoModel, n_rows: int | None = None):
         nv, nu, n_c = model.mjmodel.nv, model.nu, model.n_c
+        nr = n_c if n_rows is None else n_rows
         z = np.zeros
         self.dep_master_dof = np.where(
             model.dep_master >= 0, model.controlled[np.maximum(model.dep_master, 0)], 0).astype(np.int64)
-        self.arrays = (z(nv), z(nv), z(nv), z(nv), z(n_c), z((n_c, nu)), z(nu), z(nu), z((n_c, nu)), z(n_c), z(nu),
-                       z(nu), z(nu), z(n_c), z(nu), make_work(n_c, nu), z(n_c))
+        self.arrays = (z(nv), z(nv), z(nv), z(nv), z(nr), z((nr, nu)), z(nu), z(nu), z((nr, nu)), z(nr), z(nu),
+                       z(nu), z(nu), z(nr), z(nu), make_work(n_c, nu), z(nr))
         """``(vfull, Mv, slope, curv2, tau, R, G, Fp, A, b, lo, hi, a_now, r, e, work, v)``; ``work`` is the
         allocation's (:func:`limbctl.control.allocation.make_work`), whose multipliers warm-start the next
-        period's solve: cleared at the start of each run."""
+        period's solve: cleared at the start of each run. ``n_rows``: the law's rows, the controlled
+        DOFs and (a body on the ground, :mod:`limbctl.control.ground`) the free root's six after them."""
         m = model.mjmodel
         self.d2 = mujoco.MjData(m)
         """Scratch state of the stiffness rows' moved poses (:func:`~limbctl.plants.mujoco_terms.stiffness_rows`)."""
@@ -254,8 +257,19 @@ def _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_
     return status
 
 
+def ground_off(nv: int) -> tuple:
+    """The ground argument ``G`` of :func:`law_period` for a model hanging from the world (no root, no
+    contacts): the law is today's, bit for bit."""
+    from limbctl.control.ground import GroundWork
+
+    z = np.zeros
+    GW = GroundWork(1, 1, nv, 1).arrays
+    return (False, np.zeros(8, np.int64), GW, (False, False, 1.0, 1.0, 1.0, 1.0, 1.0, z(6)), np.zeros(2, np.int64),
+            z(6), z(6), z(6), z(6))
+
+
 @njit(cache=True, inline="always")
-def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, h, n_sub, dt):
+def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr):
     """One period of the law at the current state (``mj_step1`` has run): excitations into ``ctrl``.
 
     ``MD``: :func:`model_tuple`; ``D``: :func:`data_tuple`; ``W``: :attr:`LawWork.arrays`; ``S``:
@@ -273,14 +287,30 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     Returns the allocation status (:data:`ST_EXACT`, ...). After the call, ``W``'s ``e`` holds the
     excitations, ``a_now`` the activations, ``G``/``Fp`` the muscle terms and ``r`` the torque
     residual ``R (F_p + G a') - tau`` [N m].
+
+    ``GR`` = ``(on, lay, GW, GP, root, zr, vr, er, tmp)``: a body on the ground
+    (:mod:`limbctl.control.ground`; ``on`` false: none, :func:`ground_off`). Then ``W``'s rows are the
+    controlled DOFs and the free root's six (``MD``'s ``dof_ctl`` extended,
+    :func:`~limbctl.control.ground.extended_dof_ctl`), the root tracked toward the row ``rr``
+    (:data:`~limbctl.control.ground.ROOT_REF`) with its integrals ``zr`` (its PID acceleration in
+    ``vr``, error in ``er``; ``root`` = ``(dof, qpos)`` addresses), and the allocation is
+    :func:`~limbctl.control.ground.ground_allocation` over the muscles, MuJoCo's contact rows and the
+    root (``GW``/``GP``: its work and parameters); stiffness targets are not taken then.
     """
     (controlled, cq, dof_ctl, dep_master, dep_master_dof, dep_mq, dep_mq0, dep_poly, damping, e_lo, e_hi,
      tau_a, tau_d, smooth, act_adr, act_lim, act_lo, act_hi, lr, acc0, gainprm, biasprm) = MD
     qpos, qvel, act, ctrl, qfrc_bias, qfrc_passive, alen, avel, moment, rownnz, rowadr, colind = D
     vfull, Mv, slope, curv2, tau, R, G, Fp, A, b, lo, hi, a_now, r, e, work, v = W
     n_c = controlled.shape[0]
+    nr = tau.shape[0]
+    ground = GR[0]
     for c in range(n_c):  # eq. 4: the PID on the linearized joint
         v[c] = pid_acceleration(qr[c], qdr[c], qddr[c], qpos[cq[c]], qvel[controlled[c]], z[c], kp, kd, ki)
+    if ground:  # the free root, the same poles, its orientation on SO(3)
+        GP, root, zr, vr, er, tmp = GR[3], GR[4], GR[5], GR[6], GR[7], GR[8]
+        root_acceleration(qpos, qvel, root[1], root[0], rr, zr, kp, kd, ki, vr, er, tmp)
+        for i in range(6):  # OFF: the root's acceleration is an unknown of the allocation, not in tau
+            v[n_c + i] = 0.0 if GP[0] else vr[i]
     dependent_curvature(qpos, dep_master, dep_mq, dep_mq0, dep_poly, slope, curv2)
     controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, slope, curv2, damp_h, damping,
                      qfrc_bias, qfrc_passive, qvel, v, moment, rownnz, rowadr, colind, vfull, Mv, tau, R)
@@ -288,7 +318,7 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     activation_bounds(act, act_adr, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, act_lim, act_lo, act_hi, lo, hi,
                       a_now)
     nu = G.shape[0]
-    for c in range(n_c):  # eq. 3: R (F_p + G a') = tau, as A a' = b
+    for c in range(nr):  # eq. 3: R (F_p + G a') = tau, as A a' = b
         s = tau[c]
         for j in range(nu):
             A[c, j] = R[c, j] * G[j]
@@ -300,9 +330,12 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     n_k = 0
     for c in range(n_c):
         unreach[c] = False
-        if kt[c] > 0.0:
+        if kt[c] > 0.0 and not ground:
             n_k += 1
-    if n_k == 0:
+    if ground:
+        status = ground_allocation(ma, da, GR[1], A, b, lo, hi, w, x, r, GR[2], GR[3], dof_ctl, dep_master, slope,
+                                   damp_h, damping, GR[4][0], n_c, GR[6])
+    elif n_k == 0:
         status = static_optimization(A, b, lo, hi, w, x, r, work)
     else:
         status = _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_k)
@@ -312,6 +345,12 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     for c in range(n_c):  # conditional integration, per DOF: only where the torque is met
         if status == 0 or abs(r[c]) <= INTEGRATE_RTOL * (abs(b[c]) + abs(tau[c])):
             z[c] += (qr[c] - qpos[cq[c]]) * dt
+    if ground:  # the root's integrals: where its rows are met (OFF: its acceleration did not give way)
+        s, vr, er, zr = GR[2][14], GR[6], GR[7], GR[5]
+        for i in range(6):
+            met = status == 0 and (not GR[3][0] or abs(s[i] - vr[i]) <= 1e-6 * (1.0 + abs(vr[i])))
+            if met:
+                zr[i] += er[i] * dt
     return status
 
 
@@ -332,7 +371,7 @@ finite: ``CTL_REF_RANGE - n_c - c``)."""
 
 
 @njit(cache=True)
-def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h, n_sub, dt):
+def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr):
     """One period of the law for a caller who steps MuJoCo (:meth:`MuscleLoop.control`): the state and
     the reference row ``ref`` ``(3, n_c)`` checked, ``mj_step1`` at the current state (the caller's
     ``mj_step`` left the position and velocity stages one substep behind), then :func:`law_period`.
@@ -354,13 +393,13 @@ def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h
         if not (math.isfinite(kt[c]) and kt[c] >= 0.0):
             return CTL_REF_RANGE - n_c - c
     mj_step1(ma, da)
-    return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt)
+    return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr)
 
 
 @njit(cache=True)
 def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt, k0, k1, k_last,
                 rec_q, rec_qd, rec_e, rec_a, rec_f, rec_status, rec_resid, rec_unreach, xfrc_applied, xfrc,
-                qfrc_applied, qfrc):
+                qfrc_applied, qfrc, GR, GREC):
     """Periods ``k0 .. k1-1`` of the law and the model, compiled: :func:`law_period`, then ``n_sub``
     times ``mj_step2``/``mj_step1`` (by symbol; ``mj_step1`` is current on entry and exit).
 
@@ -369,7 +408,15 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     ``rec_unreach``: :func:`law_period`'s ``unreach`` per row); the instant ``k_last`` is recorded but not stepped. ``xfrc`` ``(N, nbody, 6)`` / ``qfrc`` ``(N, nv)``:
     the applied body wrenches [N, N m] / generalized forces written to ``xfrc_applied`` / ``qfrc_applied``
     for period ``k`` (an array with no rows: left as they are). Returns -1, or the period after which the
-    state stopped being finite (or passed ``mjMAXVAL``).
+    state stopped being finite (or passed ``mjMAXVAL``), or ``-2 - k`` when the body fell after period ``k``.
+
+    A body on the ground (``GR[0]``, :func:`law_period`): ``GREC`` = ``(root_ref, rec_root, rec_cf,
+    rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall)``: the root's reference rows ``(N+1, 19)``
+    (:data:`~limbctl.control.ground.ROOT_REF`); per row its ``qpos`` (7), the planned and the applied
+    total contact force [N] (3 each, world frame: MuJoCo's ``efc_force`` on the same rows after the
+    first ``mj_step2``), their gap [N], the root wrench (6; residual applied, or unmet) and the
+    contact rows taken; ``applied`` (6,) the residual now in ``qfrc_applied`` on the root (``ON``);
+    ``fall`` ``(drop [m], cos of half the turn)`` (:func:`~limbctl.control.ground.fell`).
     """
     # every array without reference counts (numba_util.borrowed; all are arguments, alive for the call):
     # law_period is inlined, and each array it unpacks and each row view would otherwise cost an
@@ -395,13 +442,29 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     G, Fp, a_now, r, e = W[6], W[7], W[12], W[13], W[14]
     n_c = controlled.shape[0]
     nu = x.shape[0]
+    ground = GR[0]
+    root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall = GREC
+    GW = GR[2]
+    info, wrench = GW[16], GW[15]
+    rdof, rq = GR[4][0], GR[4][1]
+    off = GR[3][0]
     for k in range(k0, k1):
         for c in range(n_c):
             rec_q[k, c] = qpos[cq[c]]
             rec_qd[k, c] = qvel[controlled[c]]
         st = law_period(ma, da, MD, D, W, S, x, w, ref[k, 0], ref[k, 1], ref[k, 2], kp, kd, ki, z, damp_h, h,
-                        n_sub, dt)
+                        n_sub, dt, GR, root_ref[k if ground else 0])
         rec_status[k] = st
+        if ground:
+            for i in range(7):
+                rec_root[k, i] = qpos[rq + i]
+            for i in range(3):
+                rec_cf[k, i] = info[2 + i]
+                rec_cfa[k, i] = 0.0
+            for i in range(6):
+                rec_wrench[k, i] = wrench[i]
+            rec_nk[k] = int(info[0])
+            rec_gap[k] = 0.0
         for j in range(nu):
             rec_e[k, j] = e[j]
             rec_a[k, j] = a_now[j]
@@ -415,12 +478,24 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
             xfrc_applied[:, :] = xfrc[k]
         if qfrc.shape[0] > 0:
             qfrc_applied[:] = qfrc[k]
-        for _ in range(n_sub):
+            for i in range(6):
+                applied[i] = 0.0
+        if ground and not off:  # the residual on the root, through qfrc_applied
+            for i in range(6):
+                qfrc_applied[rdof + i] += wrench[i] - applied[i]
+                applied[i] = wrench[i]
+        for i_sub in range(n_sub):
             mj_step2(ma, da)
+            if ground and i_sub == 0:  # what MuJoCo applied on the rows the law planned
+                rec_gap[k] = contact_gap(da, GR[1], GW, n_c)
+                for i in range(3):
+                    rec_cfa[k, i] = info[5 + i]
             mj_step1(ma, da)
         if not _finite_state(qpos, qvel, act):
             rec_status[k] = DIVERGED
             return k + 1
+        if ground and fell(qpos, rq, root_ref[min(k + 1, root_ref.shape[0] - 1)], fall[0], fall[1]):
+            return -2 - k
     return -1
 
 

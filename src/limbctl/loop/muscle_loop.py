@@ -31,6 +31,17 @@ from numba import njit
 
 from limbctl.control.allocation import make_work, static_optimization
 from limbctl.control.controller import Allocation, Linearization, PIDGains
+from limbctl.control.ground import (
+    ROOT_REF,
+    GroundParams,
+    GroundWork,
+    contact_gap,
+    efc_layout,
+    extended_dof_ctl,
+    find_root,
+    fell,
+    ground_tuple,
+)
 from limbctl.control.law import (
     CTL_DIVERGED,
     CTL_REF_NONFINITE,
@@ -38,6 +49,7 @@ from limbctl.control.law import (
     DIVERGED,
     ST_EXACT,
     LawWork,
+    ground_off,
     _finite_state,
     _reference_ok,
     control_period,
@@ -238,6 +250,14 @@ class LoopState:
         per period in :attr:`LoopResult.stiffness_unreachable`. Set it between chunks.
     stiffness_work : ndarray or None
         MuJoCo's muscles: the stiffness-augmented allocation's warm start (:func:`stiffness_work`).
+    root_z : ndarray ``(6,)`` or None
+        A body on the ground: the free root's PID integrals [m s, rad s].
+    root_hold : ndarray ``(19,)`` or None
+        A body on the ground: the root reference row that holds its start pose (:data:`ROOT_REF`),
+        what :meth:`MuscleLoop.advance` tracks when given no ``root_ref``.
+    fell : float or None
+        A body on the ground: the time it fell [s] (the root below or turned from its reference beyond
+        :class:`~limbctl.control.ground.GroundParams`' limits); it cannot be advanced then.
     """
 
     d: mujoco.MjData
@@ -251,6 +271,9 @@ class LoopState:
     cocontraction: np.ndarray | None = None
     stiffness: np.ndarray | None = None
     stiffness_work: np.ndarray | None = None
+    root_z: np.ndarray | None = None
+    root_hold: np.ndarray | None = None
+    fell: float | None = None
 
     @property
     def t(self) -> float:
@@ -287,9 +310,24 @@ class MuscleLoop:
     period : ControlPeriod, optional
         ``ControlPeriod.of(model, params)`` made already (a caller that needed the period before it
         could build the loop, e.g. to round a motion's times): taken as it is, not derived again.
+    ground : GroundParams, optional
+        A body on a free root with contacts (:mod:`limbctl.control.ground`): the root tracked on SO(3),
+        MuJoCo's contact forces and a residual (or none) in the allocation. ``None`` (default): the
+        root, if any, is left uncontrolled, and the law is the hanging body's, bit for bit.
+
+    A body on the ground, as a caller builds it::
+
+        m = load_mjmodel("myo:legs"); mdl = MuJoCoModel.from_mjmodel(m)
+        loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.ON))
+        state = loop.start(d=d)                      # d: standing on the floor, mj_step1 current
+        root = loop.root_reference_rows(pos, quat, vel, acc)   # (n, 19); or None: hold the start pose
+        res = loop.advance(state, ref, root_ref=root)          # ref (n, 3, n_c) as ever
+        res.contact_force, res.contact_force_applied, res.contact_gap, res.root_wrench, res.root_q
+        state.fell                                   # None, or the time of the fall
     """
 
-    def __init__(self, model: MuJoCoModel, params: LawParams = LawParams(), period: ControlPeriod | None = None):
+    def __init__(self, model: MuJoCoModel, params: LawParams = LawParams(), period: ControlPeriod | None = None,
+                 ground: GroundParams | None = None):
         self.model = model
         self.params = params
         if period is None:
@@ -313,17 +351,77 @@ class MuscleLoop:
         """``(d, views)``: the last ``MjData``'s buffers the Hill-pair kernel takes (:meth:`_advance_pairs`)."""
         self._control = None
         """The last state :meth:`control` checked, and the kernel's arguments for it (:meth:`_control_setup`)."""
+        self.ground = ground
+        """The body-on-the-ground parameters, or None."""
+        self.root = None
+        """The free root (:class:`~limbctl.control.ground.Root`) the law tracks, or None."""
         if self.pairs:
+            if ground is not None:
+                raise LimbctlError("ground: Hill pairs cannot stand on the ground in this version (MuJoCo's "
+                                   "muscles only)")
             self._PM = pair_model_tuple(model, self.dt)
             self._pwork = PairWork(model)
-        else:
+        elif ground is None:
             self._work = LawWork(model)
             self._MD = model_tuple(model, self._work.dep_master_dof)
+            self._GR = ground_off(model.mjmodel.nv)
+        else:
+            if not isinstance(ground, GroundParams):
+                raise LimbctlError(f"ground must be a GroundParams or None, got {type(ground).__name__}")
+            m = model.mjmodel
+            root = find_root(m)
+            if root is None:
+                raise LimbctlError("ground: the model has no free root (a free joint on a body of the world with "
+                                   "joints below it)")
+            self.root = root
+            nr = model.n_c + 6
+            self._work = LawWork(model, n_rows=nr)
+            MD = model_tuple(model, self._work.dep_master_dof)
+            self._MD = MD[:2] + (extended_dof_ctl(model.dof_ctl, root.dof, model.n_c),) + MD[3:]
+            self._gwork = GroundWork(nr, model.nu, m.nv, ground.max_contact_rows)
+            z = np.zeros
+            self._GR = (True, efc_layout(), self._gwork.arrays, ground_tuple(ground, m),
+                        np.array([root.dof, root.qpos], np.int64), z(6), z(6), z(6), z(6))
+            self._fall = np.array([ground.fall_drop, math.cos(math.radians(ground.fall_turn_deg) / 2.0)])
 
     @property
     def meta(self) -> dict:
-        return {"dt": self.dt, "n_sub": self.n_sub, "omega_n": self.params.omega_n,
-                "weights": self.params.weights.value}
+        out = {"dt": self.dt, "n_sub": self.n_sub, "omega_n": self.params.omega_n,
+               "weights": self.params.weights.value}
+        if self.ground is not None:
+            out["residuals"] = self.ground.residuals.value
+            out["root"] = self.root.name
+        return out
+
+    def root_reference_rows(self, pos, quat, vel=None, acc=None) -> np.ndarray:
+        """``(n, 19)`` root reference rows (:data:`~limbctl.control.ground.ROOT_REF`) from the root's
+        position ``(n, 3)`` [m, world], orientation ``(n, 4)`` (unit quaternions ``w x y z``; normalized
+        here), velocity ``(n, 6)`` and acceleration ``(n, 6)`` (linear in the world frame [m/s, m/s^2],
+        angular in the root's own frame [rad/s, rad/s^2], as MuJoCo's free-joint ``qvel``; default 0)."""
+        pos = np.asarray(pos, float).reshape(-1, 3)
+        n = pos.shape[0]
+        quat = np.asarray(quat, float).reshape(n, 4)
+        vel = np.zeros((n, 6)) if vel is None else np.asarray(vel, float).reshape(n, 6)
+        acc = np.zeros((n, 6)) if acc is None else np.asarray(acc, float).reshape(n, 6)
+        nq = np.linalg.norm(quat, axis=1, keepdims=True)
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat)) and np.all(np.isfinite(vel))
+                and np.all(np.isfinite(acc))):
+            raise LimbctlError("root reference must be finite, got non-finite entries")
+        if np.any(nq < 1e-9):
+            raise LimbctlError("root reference quaternions must be nonzero")
+        return np.ascontiguousarray(np.concatenate([pos, quat / nq, vel, acc], axis=1))
+
+    def _root_rows(self, state, root_ref, n: int) -> np.ndarray:
+        """``(n, 19)`` root rows for a chunk of ``n`` periods: ``root_ref`` checked, or the state's hold row."""
+        if root_ref is None:
+            return np.ascontiguousarray(np.broadcast_to(state.root_hold, (n, ROOT_REF)))
+        rr = np.ascontiguousarray(np.asarray(root_ref, dtype=float))
+        if rr.shape != (n, ROOT_REF):
+            raise LimbctlError(f"root_ref must have shape ({n}, {ROOT_REF}) (position, quaternion, velocity, "
+                               f"acceleration of the root per period; MuscleLoop.root_reference_rows), got {rr.shape}")
+        if not np.all(np.isfinite(rr)):
+            raise LimbctlError("root_ref must be finite, got non-finite entries")
+        return rr
 
     def reference_rows(self, q, qd, qdd) -> np.ndarray:
         """``(n, 3, n_c)`` reference rows from arrays ``(n, n_c)`` [rad, rad/s, rad/s^2], checked
@@ -410,12 +508,20 @@ class MuscleLoop:
         x = np.array(d.act[mdl.act_adr], dtype=float) if x0 is None else np.array(x0, dtype=float)
         if x.shape != (mdl.nu,):
             raise LimbctlError(f"x0 must have shape ({mdl.nu},) (one activation per muscle), got {x.shape}")
-        return LoopState(d=d, z=np.zeros(mdl.n_c), x=x, work=make_work(mdl.n_c, mdl.nu), k=0, dt=self.dt,
-                         stiffness=np.zeros(mdl.n_c), stiffness_work=stiffness_work(mdl.n_c, mdl.nu))
+        state = LoopState(d=d, z=np.zeros(mdl.n_c), x=x, work=make_work(mdl.n_c, mdl.nu), k=0, dt=self.dt,
+                          stiffness=np.zeros(mdl.n_c), stiffness_work=stiffness_work(mdl.n_c, mdl.nu))
+        if self.ground is not None:
+            rq = self.root.qpos
+            state.root_z = np.zeros(6)
+            state.root_hold = self.root_reference_rows(d.qpos[rq:rq + 3], d.qpos[rq + 3:rq + 7])[0]
+            w = self._gwork.arrays[7]
+            w[:] = 0.0
+            w[-1] = -1.0
+        return state
 
     def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,
-                final: bool = False, out: LoopResult | None = None, check: bool = True, out_row: int = 0
-                ) -> LoopResult:
+                final: bool = False, out: LoopResult | None = None, check: bool = True, out_row: int = 0,
+                root_ref=None) -> LoopResult:
         """Step ``state`` by ``n`` control periods, compiled (or Python-stepped: the same arithmetic).
 
         Parameters
@@ -450,6 +556,11 @@ class MuscleLoop:
         check : bool
             Check ``ref`` (finite, within the joint ranges). ``False``: the caller vouches for rows it
             built from checked poses (the pose FSM's minimum-jerk segments), saving a pass over them.
+        root_ref : array ``(n, 19)``, optional
+            A body on the ground (``ground=`` given): the free root's reference rows
+            (:meth:`root_reference_rows`); default: hold the pose the state started at. A fall ends the
+            chunk at the period after which it happened (the rows up to it returned, ``state.fell`` its
+            time); a fallen state cannot be advanced.
 
         Returns
         -------
@@ -464,7 +575,8 @@ class MuscleLoop:
             self._check_reference(ref)
         elif ref.ndim != 3 or ref.shape[1:] != (3, self.model.n_c):
             raise LimbctlError(f"ref must have shape (n, 3, {self.model.n_c}), got {ref.shape}")
-        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=final, out=out, out_row=out_row)
+        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=final, out=out, out_row=out_row,
+                             root_ref=root_ref)
 
     def control(self, state: LoopState, reference_row) -> np.ndarray:
         """One period's excitations for a caller who steps MuJoCo themselves.
@@ -544,9 +656,18 @@ class MuscleLoop:
         kp, kd, ki = self.gains
         c = (state, d, state.z, state.x, state.work, kt, state.stiffness_work, (3, mdl.n_c),
              (m._address, d._address, self._MD, data_tuple(d), W, S, state.x, self.w),
-             (self._range, kp, kd, ki, state.z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt), W[14])
+             (self._range, kp, kd, ki, state.z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
+             + self._control_ground(state), W[14])
         self._control = c
         return c
+
+    def _control_ground(self, state) -> tuple:
+        """``(GR, rr)`` of :func:`~limbctl.control.law.control_period`: a body on the ground holds the
+        root at its start pose (``state.root_hold``); the residual (``ON``) is the caller's to apply."""
+        if self.ground is None:
+            return self._GR, np.zeros(ROOT_REF)
+        GR, _ = self._ground_args(state, None, 1)
+        return GR, state.root_hold
 
     def _control_row(self, row) -> np.ndarray:
         """:meth:`control`'s ``reference_row`` as a ``(3, n_c)`` float64 array, or :class:`LimbctlError`."""
@@ -579,13 +700,16 @@ class MuscleLoop:
                            f"{state.stiffness[c]!r}")
 
     def _check_live(self, state) -> None:
-        """A state this loop can go on with: not diverged, and made for this loop's ``dt``."""
+        """A state this loop can go on with: not diverged, not fallen, and made for this loop's ``dt``."""
         if state.diverged:
             raise LimbctlError("state has diverged (SimulationDiverged was raised); start a new one")
+        if state.fell is not None:
+            raise LimbctlError(f"state has fallen (at t = {state.fell:.6g} s); start a new one")
         if abs(state.dt - self.dt) > 1e-15:
             raise LimbctlError(f"state.dt must be this loop's dt = {self.dt:g} s, got {state.dt!r}")
 
-    def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None, out_row=0) -> LoopResult:
+    def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None, out_row=0,
+                 root_ref=None) -> LoopResult:
         """``advance``; ``final``: the last row is recorded but not stepped (:meth:`run`'s end instant)."""
         import time
 
@@ -610,24 +734,38 @@ class MuscleLoop:
         k_last = n - 1 if final else -1
         warn_idx = int(mujoco.mjtWarning.mjWARN_BADQACC)
         warn0 = d.warning[warn_idx].number
+        GR, GREC = self._ground_args(state, root_ref, n)
         t0 = time.perf_counter()
         if compiled:
             bad = run_periods(m._address, d._address, self._MD, D, W, S, state.x, self.w, ref, kp, kd, ki, state.z,
                               mdl.damp_h, h, self.n_sub, self.dt, 0, n, k_last, rec["q"], rec["qd"], rec["e"],
                               rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"], d.xfrc_applied, xf,
-                              d.qfrc_applied, qf)
+                              d.qfrc_applied, qf, GR, GREC)
         else:
-            bad = self._run_python(m, d, D, W, S, state.x, ref, state.z, n, k_last, rec, xf, qf)
+            bad = self._run_python(m, d, D, W, S, state.x, ref, state.z, n, k_last, rec, xf, qf, GR, GREC)
         wall = time.perf_counter() - t0
         if xf.shape[0]:
             d.xfrc_applied[:] = 0.0
         if qf.shape[0]:
             d.qfrc_applied[:] = 0.0
+        fell_k = -1
+        if GR[0]:
+            applied = GREC[7]
+            d.qfrc_applied[self.root.dof:self.root.dof + 6] -= applied
+            applied[:] = 0.0
+            rec = {**rec, "rq": GREC[1], "rqr": np.ascontiguousarray(GREC[0][:, :7]), "cf": GREC[2], "cfa": GREC[3],
+                   "gap": GREC[4], "rw": GREC[5], "nk": GREC[6]}
+            if bad <= -2:
+                fell_k, bad = -bad - 2, -1
         warned = d.warning[warn_idx].number > warn0
         n_rows = n if bad < 0 else bad
+        if fell_k >= 0:
+            n_rows = fell_k + 1
         k0 = state.k
         chunk = self._chunk(rec, ref, k0, n_rows, wall)
-        state.k = k0 + (bad if bad >= 0 else n_step)
+        state.k = k0 + (bad if bad >= 0 else (fell_k + 1 if fell_k >= 0 else n_step))
+        if fell_k >= 0:
+            state.fell = state.k * self.dt
         if bad >= 0 or warned:
             state.diverged = True
         _notify(observers, chunk, state)
@@ -637,6 +775,22 @@ class MuscleLoop:
                            mdl.controlled_names, np.degrees(d.qpos[mdl.controlled_qpos]),
                            np.degrees(d.qvel[mdl.controlled]), activation=d.act.copy())
         return chunk
+
+    def _ground_args(self, state, root_ref, n: int) -> tuple:
+        """``(GR, GREC)`` of :func:`~limbctl.control.law.run_periods` for a chunk of ``n`` rows."""
+        if self.ground is None:
+            return self._GR, (np.zeros((1, ROOT_REF)), np.zeros((0, 7)), np.zeros((0, 3)), np.zeros((0, 3)),
+                              np.zeros(0), np.zeros((0, 6)), np.zeros(0, np.int64), np.zeros(6), self._fall_off)
+        if state.root_z is None or state.root_hold is None:
+            raise LimbctlError("state was not started by a loop with ground= (MuscleLoop.start)")
+        rr = self._root_rows(state, root_ref, n)
+        GR = self._GR[:5] + (state.root_z,) + self._GR[6:]
+        z = np.zeros
+        GREC = (rr, z((n, 7)), z((n, 3)), z((n, 3)), z(n), z((n, 6)), z(n, np.int64), self._applied, self._fall)
+        return GR, GREC
+
+    _fall_off = np.array([np.inf, -1.0])
+    _applied = np.zeros(6)
 
     def _record(self, out, n: int, row: int) -> dict:
         """:func:`_record` for this loop's model. A record once checked is not checked again while it is
@@ -775,7 +929,7 @@ class MuscleLoop:
         return -1
 
     def run(self, reference, duration: float, q0=None, d: mujoco.MjData | None = None, compiled: bool = True,
-            x0=None, hold_start: bool = True, xfrc=None, qfrc=None, observers=()) -> LoopResult:
+            x0=None, hold_start: bool = True, xfrc=None, qfrc=None, observers=(), root_ref=None) -> LoopResult:
         """Drive the model along ``reference`` for ``duration`` [s] from rest at ``q0`` [rad] (default: the
         reference's start), or from the state ``d`` (``mj_step1`` current) if given, which then advances:
         :meth:`start`, then one :meth:`advance` of ``N`` periods and the end instant ``t_N`` recorded
@@ -791,36 +945,57 @@ class MuscleLoop:
                                f"got {duration!r}")
         ref = self.reference_table(reference, N)
         state = self.start(q0=ref[0, 0] if (q0 is None and d is None) else q0, d=d, hold_start=hold_start, x0=x0)
-        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=True)
+        return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=True, root_ref=root_ref)
 
-    def _run_python(self, m, d, D, W, S, x, ref, z, n, k_last, rec, xf, qf) -> int:
+    def _run_python(self, m, d, D, W, S, x, ref, z, n, k_last, rec, xf, qf, GR, GREC) -> int:
         """The Python-stepped path: :func:`law_period` per period, MuJoCo's bindings to step."""
         mdl = self.model
         kp, kd, ki = self.gains
         G, Fp, a_now, r, e = W[6], W[7], W[12], W[13], W[14]
+        n_c = mdl.n_c
+        ground = GR[0]
+        root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall = GREC
+        info, wrench = GR[2][16], GR[2][15]
+        if ground:
+            rdof, rq, off = self.root.dof, self.root.qpos, GR[3][0]
         for k in range(n):
             rec["q"][k] = d.qpos[mdl.controlled_qpos]
             rec["qd"][k] = d.qvel[mdl.controlled]
             st = law_period(m._address, d._address, self._MD, D, W, S, x, self.w, ref[k, 0], ref[k, 1], ref[k, 2],
-                            kp, kd, ki, z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
+                            kp, kd, ki, z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt, GR,
+                            root_ref[k if ground else 0])
             rec["status"][k] = st
             rec["unreach"][k] = S[24]
             rec["e"][k] = e
             rec["a"][k] = a_now
             rec["f"][k] = Fp + G * a_now
-            rec["resid"][k] = r
+            rec["resid"][k] = r[:n_c]
+            if ground:
+                rec_root[k] = d.qpos[rq:rq + 7]
+                rec_cf[k] = info[2:5]
+                rec_wrench[k] = wrench
+                rec_nk[k] = int(info[0])
             if k == k_last:
                 break
             if xf.shape[0]:
                 d.xfrc_applied[:] = xf[k]
             if qf.shape[0]:
                 d.qfrc_applied[:] = qf[k]
-            for _ in range(self.n_sub):
+                applied[:] = 0.0
+            if ground and not off:
+                d.qfrc_applied[rdof:rdof + 6] += wrench - applied
+                applied[:] = wrench
+            for i_sub in range(self.n_sub):
                 mujoco.mj_step2(m, d)
+                if ground and i_sub == 0:
+                    rec_gap[k] = contact_gap(d._address, GR[1], GR[2], n_c)
+                    rec_cfa[k] = info[5:8]
                 mujoco.mj_step1(m, d)
             if not _finite_state(d.qpos, d.qvel, d.act):
                 rec["status"][k] = DIVERGED
                 return k + 1
+            if ground and fell(d.qpos, rq, root_ref[min(k + 1, n - 1)], fall[0], fall[1]):
+                return -2 - k
         return -1
 
 

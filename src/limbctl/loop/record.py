@@ -54,9 +54,27 @@ class LoopResult:
     """Hill pairs: ``(N+1, n_c)`` bool, an excitation of the joint's pair was clipped."""
     stiffness_unreachable: np.ndarray | None = None
     """``(N+1, n_c)`` bool: the joint's target stiffness (:attr:`LoopState.stiffness`) was out of reach."""
+    root_q: np.ndarray | None = None
+    """A body on the ground (:mod:`limbctl.control.ground`): ``(N+1, 7)`` the free root's ``qpos``
+    (position [m], quaternion ``w x y z``) at ``t_k``."""
+    root_q_ref: np.ndarray | None = None
+    """``(N+1, 7)`` its reference."""
+    contact_force: np.ndarray | None = None
+    """``(N+1, 3)`` the total contact force the law planned for the period [N], world frame."""
+    contact_force_applied: np.ndarray | None = None
+    """``(N+1, 3)`` the total contact force MuJoCo applied on the same contact rows [N] (``efc_force``
+    after the period's first ``mj_step2``; 0 on an end instant not stepped)."""
+    contact_gap: np.ndarray | None = None
+    """``(N+1,)`` ``|contact_force - contact_force_applied|`` [N]."""
+    root_wrench: np.ndarray | None = None
+    """``(N+1, 6)`` residuals ``ON``: the residual applied on the root's DOFs [N, N m]; ``OFF``: the root
+    wrench the contacts could not give (not applied) [N, N m]. Rotational entries in the root's frame."""
+    contact_rows: np.ndarray | None = None
+    """``(N+1,)`` int: MuJoCo's contact rows (pyramid edges) at the period's start."""
 
     _ROWS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
-             "residual", "torque", "saturated", "stiffness_unreachable")
+             "residual", "torque", "saturated", "stiffness_unreachable", "root_q", "root_q_ref", "contact_force",
+             "contact_force_applied", "contact_gap", "root_wrench", "contact_rows")
 
     def arrays(self) -> dict:
         """The record as named arrays (what ``joints.npz`` holds)."""
@@ -104,7 +122,9 @@ def _period_rows(arr, n: int, shape: tuple, name: str, k0: int) -> np.ndarray:
 
 _REC_FIELDS = (("t", "t"), ("q", "q"), ("qd", "qd"), ("qr", "q_ref"), ("qdr", "qd_ref"), ("qddr", "qdd_ref"),
                ("e", "excitation"), ("a", "activation"), ("f", "force"), ("status", "status"),
-               ("resid", "residual"), ("tau", "torque"), ("sat", "saturated"), ("unreach", "stiffness_unreachable"))
+               ("resid", "residual"), ("tau", "torque"), ("sat", "saturated"), ("unreach", "stiffness_unreachable"),
+               ("rq", "root_q"), ("rqr", "root_q_ref"), ("cf", "contact_force"), ("cfa", "contact_force_applied"),
+               ("gap", "contact_gap"), ("rw", "root_wrench"), ("nk", "contact_rows"))
 
 
 _F8, _I1, _B1 = np.dtype(np.float64), np.dtype(np.int8), np.dtype(np.bool_)
