@@ -1,0 +1,154 @@
+"""A body on the ground (limbctl.control.ground): the free root on SO(3), MuJoCo's contact rows read in
+compiled code, and the one law standing MyoSuite's legs on the floor."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from limbctl.control import ground as g
+from limbctl.control.ground import GroundParams, ResidualMode
+from limbctl.errors import LimbctlError
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop
+from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
+from limbctl.plants.mujoco_terms import dependent_curvature
+
+
+def test_quat_sub_is_mujocos():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        qa, qb = rng.normal(size=(2, 4))
+        qa /= np.linalg.norm(qa)
+        qb /= np.linalg.norm(qb)
+        want = np.zeros(3)
+        mujoco.mju_subQuat(want, qa, qb)
+        got = np.zeros(3)
+        g.quat_sub(qa, qb, got)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)  # the same formula, rounding only
+
+
+def test_free_joint_angular_velocity_is_in_the_body_frame():
+    """The frame the root's rotation error is taken in: MuJoCo integrates a free joint's qvel[3:6] as a
+    body-frame rotation, q' = q exp(w h), so mju_subQuat(q', q) / h = w."""
+    m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><body><freejoint/><geom size=".1"/></body>'
+                                       '</worldbody></mujoco>')
+    q = np.array([0, 0, 0, 0.9, 0.1, -0.3, 0.2])
+    q[3:] /= np.linalg.norm(q[3:])
+    w = np.array([0.3, -0.2, 0.5])
+    q1 = q.copy()
+    mujoco.mj_integratePos(m, q1, np.r_[0, 0, 0, w], 0.1)
+    e = np.zeros(3)
+    g.quat_sub(q1[3:], q[3:], e)
+    np.testing.assert_allclose(e / 0.1, w, rtol=0, atol=1e-12)  # exact for a constant rate, rounding only
+
+
+def test_relative_rotation_carries_a_vector_between_frames():
+    rng = np.random.default_rng(4)
+    q, qr = rng.normal(size=(2, 4))
+    q /= np.linalg.norm(q)
+    qr /= np.linalg.norm(qr)
+    v = rng.normal(size=3)
+    R, Rr = np.zeros(9), np.zeros(9)
+    mujoco.mju_quat2Mat(R, q)
+    mujoco.mju_quat2Mat(Rr, qr)
+    out = np.zeros(3)
+    g.quat_rel_rotate(q, qr, v, out)
+    np.testing.assert_allclose(out, R.reshape(3, 3).T @ Rr.reshape(3, 3) @ v, rtol=0, atol=1e-13)  # rounding
+
+
+def standing_legs():
+    """MyoSuite's legs at qpos0 lowered until the feet touch the floor (bisection on the root height to
+    1e-9 m of the first contact), then 2 mm into it, where MuJoCo's soft contacts carry load."""
+    m = load_mjmodel("myo:legs")
+    d = mujoco.MjData(m)
+    lo, hi = 0.5, 1.2
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        d.qpos[:] = m.qpos0
+        d.qpos[2] = mid
+        mujoco.mj_forward(m, d)
+        lo, hi = (mid, hi) if d.ncon > 0 else (lo, mid)
+    d.qpos[:] = m.qpos0
+    d.qpos[2] = hi - 0.002
+    mujoco.mj_forward(m, d)
+    mujoco.mj_step1(m, d)
+    return m, d
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_contact_columns_are_the_projected_contact_jacobian(sparse):
+    m, d = standing_legs()
+    if sparse:
+        m.opt.jacobian = int(mujoco.mjtJacobian.mjJAC_SPARSE)
+        mujoco.mj_forward(m, d)
+    assert bool(mujoco.mj_isSparse(m)) == sparse
+    mdl = MuJoCoModel.from_mjmodel(m)
+    root = g.find_root(m)
+    assert root is not None and root.name == "root"
+    dc = g.extended_dof_ctl(mdl.dof_ctl, root.dof, mdl.n_c)
+    nr = mdl.n_c + 6
+    slope, curv = np.zeros(m.nv), np.zeros(m.nv)
+    dependent_curvature(d.qpos, mdl.dep_master, mdl.dep_master_qpos, mdl.dep_master_qpos0, mdl.dep_poly, slope, curv)
+    rows, J = np.zeros(128, np.int64), np.zeros((nr, 128))
+    n = g.contact_columns(d._address, g.efc_layout(), sparse, dc, mdl.dep_master, slope, nr, rows, J)
+    contact = np.nonzero(np.isin(d.efc_type, [g.CONTACT_PYRAMIDAL, g.CONTACT_FRICTIONLESS]))[0]
+    assert n == contact.size == 4 * d.ncon  # condim 3, pyramidal: 4 edges per contact
+    np.testing.assert_array_equal(rows[:n], contact)
+    Jd = np.zeros((d.nefc, m.nv))
+    if sparse:
+        mujoco.mju_sparse2dense(Jd, d.efc_J, d.efc_J_rownnz, d.efc_J_rowadr, d.efc_J_colind)
+    else:
+        Jd[:] = d.efc_J.reshape(d.nefc, m.nv)
+    T = np.zeros((m.nv, nr))
+    for dof in range(m.nv):
+        if dc[dof] >= 0:
+            T[dof, dc[dof]] = 1.0
+        elif mdl.dep_master[dof] >= 0:
+            T[dof, mdl.dep_master[dof]] = slope[dof]
+    np.testing.assert_allclose(J[:, :n], (Jd[contact] @ T).T, rtol=0, atol=1e-12)  # sums of a few products
+
+
+def test_ground_refuses_a_model_without_a_free_root():
+    m = load_mjmodel("myo:elbow_1dof6muscles")
+    with pytest.raises(LimbctlError, match="no free root"):
+        MuscleLoop(MuJoCoModel.from_mjmodel(m), LawParams(), GroundParams())
+
+
+def test_ground_params_checked():
+    with pytest.raises(LimbctlError, match="residuals"):
+        GroundParams(residuals="on")
+    with pytest.raises(LimbctlError, match="fall_drop"):
+        GroundParams(fall_drop=0.0)
+
+
+def _stand(mode, n, compiled=True, qfrc=None):
+    m, d = standing_legs()
+    mdl = MuJoCoModel.from_mjmodel(m)
+    loop = MuscleLoop(mdl, LawParams(), GroundParams(residuals=mode))
+    state = loop.start(d=d)
+    ref = np.zeros((n, 3, mdl.n_c))
+    ref[:, 0] = d.qpos[mdl.controlled_qpos]
+    return m, loop, state, loop.advance(state, ref, compiled=compiled, qfrc=qfrc)
+
+
+def test_standing_with_residuals_carries_body_weight():
+    """At rest on both feet, PID at rest (no error, no velocity), the law's contact forces carry m g:
+    the root's vertical row of M v + c - passive is m g (v = 0), the muscles move no root DOF, and a
+    residual costs 1/N^2, so it is ~0. Over the next periods MuJoCo's contacts carry the weight on
+    average (the root does not fall: its mean acceleration is ~0)."""
+    m, loop, state, res = _stand(ResidualMode.ON, 50)
+    bw = mujoco.mj_getTotalmass(m) * 9.81
+    np.testing.assert_allclose(res.contact_force[0, 2], bw, rtol=1e-6)  # the solver's tolerance, and mN of residual
+    # a residual of 1 N costs as much as a muscle at full activation: it takes only mN (traded against effort)
+    assert np.abs(res.contact_force[0, :2]).max() < 0.01 * 9.81
+    assert np.abs(res.root_wrench[0]).max() < 0.01
+    assert state.fell is None
+    # MuJoCo's soft contacts settle by ~1 mm in the first periods; 10 %: that transient over 0.1 s
+    assert abs(res.contact_force_applied[:-1, 2].mean() - bw) < 0.10 * bw
+
+
+def test_ground_compiled_equals_python_twin():
+    _, _, _, a = _stand(ResidualMode.ON, 8, compiled=True)
+    _, _, _, b = _stand(ResidualMode.ON, 8, compiled=False)
+    for name in ("q", "qd", "excitation", "activation", "status", "root_q", "contact_force",
+                 "contact_force_applied", "contact_gap", "root_wrench", "contact_rows"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)  # the same arithmetic
