@@ -152,3 +152,15 @@ def test_ground_compiled_equals_python_twin():
     for name in ("q", "qd", "excitation", "activation", "status", "root_q", "contact_force",
                  "contact_force_applied", "contact_gap", "root_wrench", "contact_rows"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)  # the same arithmetic
+
+
+@pytest.mark.slow
+def test_standing_without_residuals_holds_a_second():
+    """Residuals off: nothing but MuJoCo's contacts moves the root, and the body stands 1 s without a
+    fall. Its root settles into the soft contacts (~1.5 mm; 5 mm bound), so over the second its mean
+    acceleration is ~0 and the contacts MuJoCo applied carry m g on average (1 %: the settling)."""
+    m, loop, state, res = _stand(ResidualMode.OFF, 500)
+    bw = mujoco.mj_getTotalmass(m) * 9.81
+    assert state.fell is None and len(res) == 500
+    assert res.root_q[0, 2] - res.root_q[:, 2].min() < 0.005
+    assert abs(res.contact_force_applied[:-1, 2].mean() - bw) < 0.01 * bw
