@@ -110,7 +110,7 @@ def test_contact_columns_are_the_projected_contact_jacobian(sparse):
 def test_ground_refuses_a_model_without_a_free_root():
     m = load_mjmodel("myo:elbow_1dof6muscles")
     with pytest.raises(LimbctlError, match="no free root"):
-        MuscleLoop(MuJoCoModel.from_mjmodel(m), LawParams(), GroundParams())
+        MuscleLoop(MuJoCoModel.from_mjmodel(m), LawParams(), ground=GroundParams())
 
 
 def test_ground_params_checked():
@@ -123,7 +123,7 @@ def test_ground_params_checked():
 def _stand(mode, n, compiled=True, qfrc=None):
     m, d = standing_legs()
     mdl = MuJoCoModel.from_mjmodel(m)
-    loop = MuscleLoop(mdl, LawParams(), GroundParams(residuals=mode))
+    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=mode))
     state = loop.start(d=d)
     ref = np.zeros((n, 3, mdl.n_c))
     ref[:, 0] = d.qpos[mdl.controlled_qpos]
