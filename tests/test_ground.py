@@ -56,19 +56,26 @@ def test_relative_rotation_carries_a_vector_between_frames():
 
 
 def standing_legs():
-    """MyoSuite's legs at qpos0 lowered until the feet touch the floor (bisection on the root height to
-    1e-9 m of the first contact), then 2 mm into it, where MuJoCo's soft contacts carry load."""
+    """MyoSuite's legs at qpos0 lowered onto the floor to where MuJoCo's soft contacts carry its weight
+    at rest: bisection on the root height (to 1e-9 m) for the total vertical contact force of
+    ``mj_forward`` at rest to equal m g (the force grows as the feet sink in)."""
     m = load_mjmodel("myo:legs")
     d = mujoco.MjData(m)
+    bw = mujoco.mj_getTotalmass(m) * 9.81
     lo, hi = 0.5, 1.2
     for _ in range(40):
         mid = 0.5 * (lo + hi)
         d.qpos[:] = m.qpos0
         d.qpos[2] = mid
         mujoco.mj_forward(m, d)
-        lo, hi = (mid, hi) if d.ncon > 0 else (lo, mid)
+        fz = 0.0
+        for i in range(d.ncon):
+            f = np.zeros(6)
+            mujoco.mj_contactForce(m, d, i, f)
+            fz += f[0] * abs(d.contact.frame[i, 2])  # the normal force (f[0], contact frame) along the vertical
+        lo, hi = (mid, hi) if fz > bw else (lo, mid)
     d.qpos[:] = m.qpos0
-    d.qpos[2] = hi - 0.002
+    d.qpos[2] = hi
     mujoco.mj_forward(m, d)
     mujoco.mj_step1(m, d)
     return m, d
@@ -164,3 +171,24 @@ def test_standing_without_residuals_holds_a_second():
     assert state.fell is None and len(res) == 500
     assert res.root_q[0, 2] - res.root_q[:, 2].min() < 0.005
     assert abs(res.contact_force_applied[:-1, 2].mean() - bw) < 0.01 * bw
+
+
+@pytest.mark.slow
+def test_push_while_standing_without_residuals_recovers():
+    """Residuals off, a 150 N push on the pelvis for 0.1 s (15 N s, 0.2 m/s of the body's 75 kg) from
+    t = 0.2 s: the body does not fall within 1.5 s, and its joints come back toward the pose (the last
+    0.1 s's largest error is below 60 % of the largest after the push; measured 3.5 deg against 7.9)."""
+    m, d = standing_legs()
+    mdl = MuJoCoModel.from_mjmodel(m)
+    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.OFF))
+    state = loop.start(d=d)
+    n = 750
+    ref = np.zeros((n, 3, mdl.n_c))
+    ref[:, 0] = d.qpos[mdl.controlled_qpos]
+    xf = np.zeros((n, m.nbody, 6))
+    xf[100:150, m.body("pelvis").id, 0] = 150.0
+    res = loop.advance(state, ref, xfrc=xf)
+    assert state.fell is None and len(res) == n
+    err = np.degrees(np.abs(res.q - ref[:, 0]).max(axis=1))
+    assert err[-50:].max() < 0.6 * err[100:].max()
+    assert np.abs(res.root_wrench[100:150, :3]).max() > 10.0  # N: the push's root wrench is reported unmet

@@ -102,6 +102,14 @@ class GroundParams:
     root_weight : float
         ``OFF``: weight of the root acceleration's deviation from the PID's [(s^2/m)^2, (s^2/rad)^2]:
         1e4, a deviation of 1 cm/s^2 costs as much as a muscle at full activation.
+    contact_track_weight : float
+        Weight of each pyramid-edge force's deviation from the force MuJoCo applied on the same row the
+        period before [body weights^-2], when the rows are the same (0: off, the edge forces then at
+        :attr:`contact_weight` toward 0). MuJoCo's soft contacts decide how the load spreads under a
+        foot (by penetration); planned freely, the spread differs and the foot joints miss the torques
+        (4.2 deg at the toes of MyoSuite's standing legs with 0, against 0.2 deg at hips and knees).
+        100 (a deviation of 0.1 body weight costs as much as a muscle at full activation): the largest
+        error standing 1 s is then 0.74 deg (0.68 at the toes); 10 leaves 3.1 deg, 1000 the same 0.74.
     max_contact_rows : int
         Contact rows (pyramid edges) the allocation takes per period [-]; more are reported and the
         period flagged (default 256: 64 contacts of condim 3).
@@ -120,6 +128,7 @@ class GroundParams:
     contact_weight: float = 1e-3
     contact_max_bw: float = 10.0
     root_weight: float = 1e4
+    contact_track_weight: float = 100.0
     max_contact_rows: int = 256
     fall_drop: float = 0.25
     fall_turn_deg: float = 45.0
@@ -132,6 +141,8 @@ class GroundParams:
                            ("contact_weight", "-"), ("contact_max_bw", "body weights"), ("root_weight", "-"),
                            ("fall_drop", "m"), ("fall_turn_deg", "deg")):
             check_positive(name, getattr(self, name), unit)
+        if not (math.isfinite(self.contact_track_weight) and self.contact_track_weight >= 0):
+            raise LimbctlError(f"contact_track_weight must be >= 0 (0: off), got {self.contact_track_weight!r}")
         if not (isinstance(self.max_contact_rows, int) and self.max_contact_rows >= 1):
             raise LimbctlError(f"max_contact_rows must be an integer >= 1, got {self.max_contact_rows!r}")
 
@@ -437,7 +448,9 @@ class GroundWork:
     ``(kmax,)`` int; their columns ``J`` ``(nr, kmax)``; the root mass columns ``C`` ``(nr, 6)``; work
     ``e, Me`` ``(nv,)``; the planned contact forces ``f`` ``(kmax,)`` [N]; the root unknowns ``s`` (6,);
     ``wrench`` (6,) the residual applied (``ON``) or the root wrench unmet (``OFF``) [N, N m];
-    ``info`` (8,): ``[n contact rows found, n taken, F_plan (3), F_applied (3)]``.
+    ``info`` (10,): ``[n contact rows found, n taken, F_plan (3), F_applied (3), n rows of f_applied
+    (-1: none), -]``; ``f_applied`` ``(kmax,)`` the forces MuJoCo applied on last period's rows [N]
+    (:func:`contact_gap`), the targets of this period's (:attr:`GroundParams.contact_track_weight`).
     """
 
     def __init__(self, nr: int, nu: int, nv: int, kmax: int):
@@ -446,7 +459,8 @@ class GroundWork:
         m = nu + kmax + 6
         z = np.zeros
         self.arrays = (z(nr * m), z(m), z(m), z(m), z(m), z(m), z(nr), z(work_size(nr, m) + 1),
-                       z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(nv), z(nv), z(kmax), z(6), z(6), z(8))
+                       z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(nv), z(nv), z(kmax), z(6), z(6), z(10), z(kmax))
+        self.arrays[16][8] = -1.0
 
 
 @njit(cache=True, inline="always")
@@ -456,10 +470,10 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     activations (warm start in, solution out), ``r`` (nr,) the rows' residual; ``A`` ``(nr, nu)``,
     ``b`` (nr,) the muscles' rows as :func:`limbctl.control.law.law_period` builds them (the root's
     rows: zero columns, ``tau`` of the root with ``v_root`` in it for ``ON``, without for ``OFF``).
-    ``GP`` = ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt (6,))``; ``v_root`` (6,) the PID's root
+    ``GP`` = ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt (6,), w_t)``; ``v_root`` (6,) the PID's root
     acceleration. Returns the solver's status."""
-    Ab, lob, hib, wb, cb, xb, rb, work, rows, J, C, e, Me, f, s, wrench, info = GW
-    off, sparse, bw, w_f, f_max, w_s, s_max, fopt = GP
+    Ab, lob, hib, wb, cb, xb, rb, work, rows, J, C, e, Me, f, s, wrench, info, f_app = GW
+    off, sparse, bw, w_f, f_max, w_s, s_max, fopt, w_t = GP
     nr, nu = A.shape
     kmax = rows.shape[0]
     n_found = contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J)
@@ -482,9 +496,15 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
                 Ag[i, nu + nk + q] = fopt[q] if i == n_c + q else 0.0
     for j in range(nu):
         lob[j], hib[j], wb[j], cb[j], xb[j] = lo[j], hi[j], w[j], 0.0, x[j]
+    track = w_t > 0.0 and info[8] == nk  # the same rows as last period: toward what MuJoCo applied
     for k in range(nk):
         j = nu + k
-        lob[j], hib[j], wb[j], cb[j], xb[j] = 0.0, f_max, w_f, 0.0, 0.0
+        lob[j], hib[j] = 0.0, f_max
+        if track:
+            wb[j], cb[j] = w_t, min(max(f_app[k] / bw, 0.0), f_max)
+        else:
+            wb[j], cb[j] = w_f, 0.0
+        xb[j] = cb[j]
     for q in range(6):
         j = nu + nk + q
         lob[j], hib[j], wb[j] = -s_max, s_max, (w_s if off else 1.0)
@@ -525,7 +545,7 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
 def contact_gap(da, lay, GW, n_c):
     """After ``mj_step2`` (the same constraint rows): MuJoCo's total contact force on the rows the law
     planned into ``info[5:8]`` [N], and the gap ``|F_plan - F_applied|`` [N] returned."""
-    info, rows, J = GW[16], GW[8], GW[9]
+    info, rows, J, f_app = GW[16], GW[8], GW[9], GW[17]
     force = efc_force_view(da, lay)
     nk = int(info[1])
     gap = 0.0
@@ -535,6 +555,9 @@ def contact_gap(da, lay, GW, n_c):
             acc += J[n_c + i, k] * force[rows[k]]
         info[5 + i] = acc
         gap += (info[2 + i] - acc) ** 2
+    for k in range(nk):
+        f_app[k] = force[rows[k]]
+    info[8] = nk
     return math.sqrt(gap)
 
 
@@ -553,4 +576,5 @@ def ground_tuple(params: GroundParams, m: mujoco.MjModel) -> tuple:
                            "its contact rows are then the pyramid's edges, each force >= 0")
     off = params.residuals is ResidualMode.OFF
     return (off, bool(mujoco.mj_isSparse(m)), bw, float(params.contact_weight), float(params.contact_max_bw),
-            float(params.root_weight), ROOT_ACC_MAX if off else float(params.residual_max), fopt)
+            float(params.root_weight), ROOT_ACC_MAX if off else float(params.residual_max), fopt,
+            float(params.contact_track_weight))

@@ -264,7 +264,7 @@ def ground_off(nv: int) -> tuple:
 
     z = np.zeros
     GW = GroundWork(1, 1, nv, 1).arrays
-    return (False, np.zeros(8, np.int64), GW, (False, False, 1.0, 1.0, 1.0, 1.0, 1.0, z(6)), np.zeros(2, np.int64),
+    return (False, np.zeros(8, np.int64), GW, (False, False, 1.0, 1.0, 1.0, 1.0, 1.0, z(6), 0.0), np.zeros(2, np.int64),
             z(6), z(6), z(6), z(6))
 
 

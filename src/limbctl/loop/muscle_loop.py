@@ -517,6 +517,7 @@ class MuscleLoop:
             w = self._gwork.arrays[7]
             w[:] = 0.0
             w[-1] = -1.0
+            self._gwork.arrays[16][8] = -1.0  # no applied forces of a last period yet
         return state
 
     def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,
