@@ -192,3 +192,24 @@ def test_push_while_standing_without_residuals_recovers():
     err = np.degrees(np.abs(res.q - ref[:, 0]).max(axis=1))
     assert err[-50:].max() < 0.6 * err[100:].max()
     assert np.abs(res.root_wrench[100:150, :3]).max() > 10.0  # N: the push's root wrench is reported unmet
+
+
+@pytest.mark.parametrize("mode", [ResidualMode.ON, ResidualMode.OFF])
+def test_ground_control_in_the_callers_step_loop_equals_advance(mode):
+    """loop.control + the caller's mj_step gives advance's trajectory bit for bit (one timestep per
+    period): the contact forces MuJoCo applied are read back from the caller's step, and with residuals
+    on the loop writes the residual on the root's qfrc_applied itself."""
+    n = 12
+    _, _, _, a = _stand(mode, n)
+    m, d = standing_legs()
+    mdl = MuJoCoModel.from_mjmodel(m)
+    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=mode))
+    state = loop.start(d=d)
+    row = np.zeros((3, mdl.n_c))
+    row[0] = d.qpos[mdl.controlled_qpos]
+    for k in range(n):
+        np.testing.assert_array_equal(d.qpos[mdl.controlled_qpos], a.q[k])  # the same arithmetic
+        np.testing.assert_array_equal(d.qpos[:7], a.root_q[k])
+        d.ctrl[:] = loop.control(state, row)
+        np.testing.assert_array_equal(d.ctrl, a.excitation[k])
+        mujoco.mj_step(m, d, nstep=loop.n_sub)

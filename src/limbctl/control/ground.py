@@ -449,7 +449,7 @@ class GroundWork:
     ``e, Me`` ``(nv,)``; the planned contact forces ``f`` ``(kmax,)`` [N]; the root unknowns ``s`` (6,);
     ``wrench`` (6,) the residual applied (``ON``) or the root wrench unmet (``OFF``) [N, N m];
     ``info`` (10,): ``[n contact rows found, n taken, F_plan (3), F_applied (3), n rows of f_applied
-    (-1: none), -]``; ``f_applied`` ``(kmax,)`` the forces MuJoCo applied on last period's rows [N]
+    (-1: none), 1 once a period was planned]``; ``f_applied`` ``(kmax,)`` the forces MuJoCo applied on last period's rows [N]
     (:func:`contact_gap`), the targets of this period's (:attr:`GroundParams.contact_track_weight`).
     """
 
@@ -532,7 +532,7 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     else:
         for q in range(6):
             wrench[q] = fopt[q] * s[q]
-    info[0], info[1] = n_found, nk
+    info[0], info[1], info[9] = n_found, nk, 1.0
     for i in range(3):  # the planned total contact force [N], world frame (the root's translational rows)
         acc = 0.0
         for k in range(nk):

@@ -392,6 +392,8 @@ def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h
     for c in range(n_c):
         if not (math.isfinite(kt[c]) and kt[c] >= 0.0):
             return CTL_REF_RANGE - n_c - c
+    if GR[0] and GR[2][16][9] == 1.0:  # MuJoCo's forces on the rows the law last planned (the caller's step)
+        contact_gap(da, GR[1], GR[2], n_c)
     mj_step1(ma, da)
     return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr)
 
@@ -415,7 +417,8 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     (:data:`~limbctl.control.ground.ROOT_REF`); per row its ``qpos`` (7), the planned and the applied
     total contact force [N] (3 each, world frame: MuJoCo's ``efc_force`` on the same rows after the
     first ``mj_step2``), their gap [N], the root wrench (6; residual applied, or unmet) and the
-    contact rows taken; ``applied`` (6,) the residual now in ``qfrc_applied`` on the root (``ON``);
+    contact rows taken; ``applied`` (6,): unused (kept for the record layout); with residuals ``ON`` the
+    root's entries of ``qfrc_applied`` are the period's ``qfrc`` on them (or 0) plus the residual;
     ``fall`` ``(drop [m], cos of half the turn)`` (:func:`~limbctl.control.ground.fell`).
     """
     # every array without reference counts (numba_util.borrowed; all are arguments, alive for the call):
@@ -478,12 +481,9 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
             xfrc_applied[:, :] = xfrc[k]
         if qfrc.shape[0] > 0:
             qfrc_applied[:] = qfrc[k]
+        if ground and not off:  # the residual on the root: its entries of qfrc_applied are the law's
             for i in range(6):
-                applied[i] = 0.0
-        if ground and not off:  # the residual on the root, through qfrc_applied
-            for i in range(6):
-                qfrc_applied[rdof + i] += wrench[i] - applied[i]
-                applied[i] = wrench[i]
+                qfrc_applied[rdof + i] = (qfrc[k, rdof + i] if qfrc.shape[0] > 0 else 0.0) + wrench[i]
         for i_sub in range(n_sub):
             mj_step2(ma, da)
             if ground and i_sub == 0:  # what MuJoCo applied on the rows the law planned

@@ -518,6 +518,7 @@ class MuscleLoop:
             w[:] = 0.0
             w[-1] = -1.0
             self._gwork.arrays[16][8] = -1.0  # no applied forces of a last period yet
+            self._gwork.arrays[16][9] = 0.0  # nor a plan
         return state
 
     def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,
@@ -626,6 +627,9 @@ class MuscleLoop:
         st = control_period(*c[8], row, *c[9])
         if st < 0:
             self._control_refused(state, row, st)
+        if self.ground is not None and not self._GR[3][0]:  # ON: the residual, on the root's qfrc_applied
+            r = self.root.dof
+            state.d.qfrc_applied[r:r + 6] = 0.0 + self._gwork.arrays[15]
         state.k += 1
         return c[10].copy()
 
@@ -751,9 +755,8 @@ class MuscleLoop:
             d.qfrc_applied[:] = 0.0
         fell_k = -1
         if GR[0]:
-            applied = GREC[7]
-            d.qfrc_applied[self.root.dof:self.root.dof + 6] -= applied
-            applied[:] = 0.0
+            if not GR[3][0]:  # the residual is the period's: off the root at the chunk's end
+                d.qfrc_applied[self.root.dof:self.root.dof + 6] = 0.0
             rec = {**rec, "rq": GREC[1], "rqr": np.ascontiguousarray(GREC[0][:, :7]), "cf": GREC[2], "cfa": GREC[3],
                    "gap": GREC[4], "rw": GREC[5], "nk": GREC[6]}
             if bad <= -2:
@@ -982,10 +985,8 @@ class MuscleLoop:
                 d.xfrc_applied[:] = xf[k]
             if qf.shape[0]:
                 d.qfrc_applied[:] = qf[k]
-                applied[:] = 0.0
             if ground and not off:
-                d.qfrc_applied[rdof:rdof + 6] += wrench - applied
-                applied[:] = wrench
+                d.qfrc_applied[rdof:rdof + 6] = (qf[k, rdof:rdof + 6] if qf.shape[0] else 0.0) + wrench
             for i_sub in range(self.n_sub):
                 mujoco.mj_step2(m, d)
                 if ground and i_sub == 0:

@@ -48,7 +48,8 @@ MYO_MODELS = {
 """MyoSuite models shipped by the ``myo-sim`` wheel (extra ``myo``): short name -> (packaged XML, or
 the name of ``myo_sim``'s composed model). ``arm``: the right arm, 38 DOFs, 63 muscles, 11 joint
 equality constraints. ``legs``: both legs on a free pelvis (``root``) above a floor, 34 DOFs, 80
-muscles; the law does not drive the free root (the run reports its drift and fails if it falls).
+muscles; the law drives the free root with ``MuscleLoop(..., ground=GroundParams(...))``
+(:mod:`limbctl.control.ground`), else not (the run reports its drift and fails if it falls).
 ``torso``: the lumbar spine, 3 controlled DOFs (flexion-extension, lateral bending, axial rotation)
 with 15 vertebral joints coupled to them, 210 muscles."""
 
