@@ -213,3 +213,20 @@ def test_ground_control_in_the_callers_step_loop_equals_advance(mode):
         d.ctrl[:] = loop.control(state, row)
         np.testing.assert_array_equal(d.ctrl, a.excitation[k])
         mujoco.mj_step(m, d, nstep=loop.n_sub)
+
+
+def test_the_ground_law_is_the_hanging_laws_compiled_kernel():
+    """One compiled run_periods for a body hanging and on the ground (the ground's arguments have the
+    hanging law's types): `limbctl precompile` (the law on a hanging pair) compiles the ground's too."""
+    from limbctl.control import law
+
+    m, d = standing_legs()
+    mdl = MuJoCoModel.from_mjmodel(m)
+    loop = MuscleLoop(mdl, LawParams())
+    state = loop.start(d=d)
+    ref = np.zeros((2, 3, mdl.n_c))
+    ref[:, 0] = d.qpos[mdl.controlled_qpos]
+    loop.advance(state, ref)
+    before = set(law.run_periods.signatures)
+    _stand(ResidualMode.ON, 2)
+    assert set(law.run_periods.signatures) == before

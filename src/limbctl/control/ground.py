@@ -186,6 +186,7 @@ def extended_dof_ctl(dof_ctl: np.ndarray, root_dof: int, n_c: int) -> np.ndarray
     if np.any(out[root_dof:root_dof + 6] >= 0):
         raise LimbctlError("the free root's DOFs are already controlled")
     out[root_dof:root_dof + 6] = n_c + np.arange(6)
+    out.setflags(write=False)  # frozen as the model's own: the law compiles once for both
     return out
 
 

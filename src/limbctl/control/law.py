@@ -264,7 +264,9 @@ def ground_off(nv: int) -> tuple:
 
     z = np.zeros
     GW = GroundWork(1, 1, nv, 1).arrays
-    return (False, np.zeros(8, np.int64), GW, (False, False, 1.0, 1.0, 1.0, 1.0, 1.0, z(6), 0.0), np.zeros(2, np.int64),
+    lay = np.zeros(8, np.int64)
+    lay.setflags(write=False)  # as efc_layout's: the same types, so one compiled run_periods for both
+    return (False, lay, GW, (False, False, 1.0, 1.0, 1.0, 1.0, 1.0, z(6), 0.0), np.zeros(2, np.int64),
             z(6), z(6), z(6), z(6))
 
 
