@@ -230,3 +230,26 @@ def test_the_ground_law_is_the_hanging_laws_compiled_kernel():
     before = set(law.run_periods.signatures)
     _stand(ResidualMode.ON, 2)
     assert set(law.run_periods.signatures) == before
+
+
+def test_a_fall_ends_the_run_with_its_time():
+    """Residuals off, the standing pose 0.3 m above the floor: nothing holds the root, it falls freely
+    (its acceleration gives way to gravity; the joints are held), and the fall (the root 0.25 m below its
+    reference, GroundParams.fall_drop) is reported at sqrt(2 * 0.25 / g) = 0.2258 s, before the feet land
+    (0.247 s), within 2 periods (the check runs once per 2 ms period)."""
+    m, d = standing_legs()
+    d.qpos[2] += 0.3
+    mujoco.mj_forward(m, d)
+    mujoco.mj_step1(m, d)
+    mdl = MuJoCoModel.from_mjmodel(m)
+    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.OFF))
+    state = loop.start(d=d)
+    ref = np.zeros((250, 3, mdl.n_c))
+    ref[:, 0] = d.qpos[mdl.controlled_qpos]
+    res = loop.advance(state, ref)
+    t_fall = np.sqrt(2 * 0.25 / 9.81)
+    assert state.fell is not None and abs(state.fell - t_fall) <= 2 * loop.dt
+    assert res.fell == state.fell and len(res) == round(state.fell / loop.dt)
+    assert res.contact_rows[0] == 0
+    with pytest.raises(LimbctlError, match="fallen"):
+        loop.advance(state, ref[:1])

@@ -20,6 +20,7 @@ loop's excitations (the figure of issue 11: the law's cost over the model's own)
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 import weakref
@@ -770,6 +771,7 @@ class MuscleLoop:
         state.k = k0 + (bad if bad >= 0 else (fell_k + 1 if fell_k >= 0 else n_step))
         if fell_k >= 0:
             state.fell = state.k * self.dt
+            chunk = dataclasses.replace(chunk, fell=state.fell)
         if bad >= 0 or warned:
             state.diverged = True
         _notify(observers, chunk, state)

@@ -71,6 +71,8 @@ class LoopResult:
     wrench the contacts could not give (not applied) [N, N m]. Rotational entries in the root's frame."""
     contact_rows: np.ndarray | None = None
     """``(N+1,)`` int: MuJoCo's contact rows (pyramid edges) at the period's start."""
+    fell: float | None = None
+    """A body on the ground: the time it fell [s] (the record ends at the period before), or None."""
 
     _ROWS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
              "residual", "torque", "saturated", "stiffness_unreachable", "root_q", "root_q_ref", "contact_force",
@@ -99,10 +101,11 @@ class LoopResult:
         if not chunks:
             raise LimbctlError("chunks must hold at least one LoopResult, got none")
         c0 = chunks[0]
+        fell = next((c.fell for c in chunks if c.fell is not None), None)
         return cls(**{k: (None if getattr(c0, k) is None else np.concatenate([getattr(c, k) for c in chunks]))
                       for k in cls._ROWS},
                    joint_names=c0.joint_names, muscle_names=c0.muscle_names,
-                   wall=float(sum(c.wall for c in chunks)), meta=c0.meta)
+                   wall=float(sum(c.wall for c in chunks)), meta=c0.meta, fell=fell)
 
 
 
