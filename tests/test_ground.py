@@ -253,3 +253,25 @@ def test_a_fall_ends_the_run_with_its_time():
     assert res.contact_rows[0] == 0
     with pytest.raises(LimbctlError, match="fallen"):
         loop.advance(state, ref[:1])
+
+
+def test_reserve_torques_give_what_weak_muscles_cannot():
+    """Muscles at 2 % of their strength cannot hold the standing pose: without reserves the torque is out
+    of reach in every period; with reserve torques on each joint (1 N m optimal) the torque is met and the
+    reserves, applied and recorded, carry the rest. The compiled path equals the Python twin."""
+    def run(reserve, compiled=True):
+        m, d = standing_legs()
+        m.actuator_gainprm[:, 2] *= 0.02
+        mdl = MuJoCoModel.from_mjmodel(m)
+        loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.ON, reserve_torque=reserve))
+        state = loop.start(d=d)
+        ref = np.zeros((5, 3, mdl.n_c))
+        ref[:, 0] = d.qpos[mdl.controlled_qpos]
+        return loop.advance(state, ref, compiled=compiled)
+
+    weak = run(0.0)
+    assert weak.reserve is None and np.all(weak.status == 1)
+    a, b = run(1.0), run(1.0, compiled=False)
+    assert np.all(a.status == 0) and np.abs(a.reserve).max() > 1.0  # N m: what the weak muscles miss
+    for name in ("q", "excitation", "reserve", "root_q", "contact_force_applied"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)  # the same arithmetic

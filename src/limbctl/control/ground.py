@@ -110,6 +110,11 @@ class GroundParams:
         (4.2 deg at the toes of MyoSuite's standing legs with 0, against 0.2 deg at hips and knees).
         100 (a deviation of 0.1 body weight costs as much as a muscle at full activation): the largest
         error standing 1 s is then 0.74 deg (0.68 at the toes); 10 leaves 3.1 deg, 1000 the same 0.74.
+    reserve_torque : float
+        Optimal torque of a reserve actuator on each controlled joint [N m] (0: none, the default): the
+        torque a joint's muscles cannot give is then given, at the cost of a muscle at full activation
+        per ``reserve_torque``, applied through ``qfrc_applied`` and recorded (OpenSim CMC's reserve
+        actuators; 1 N m as their optimal force in OpenSim's example setups, so they are a last resort).
     max_contact_rows : int
         Contact rows (pyramid edges) the allocation takes per period [-]; more are reported and the
         period flagged (default 256: 64 contacts of condim 3).
@@ -129,6 +134,7 @@ class GroundParams:
     contact_max_bw: float = 10.0
     root_weight: float = 1e4
     contact_track_weight: float = 100.0
+    reserve_torque: float = 0.0
     max_contact_rows: int = 256
     fall_drop: float = 0.25
     fall_turn_deg: float = 45.0
@@ -141,6 +147,8 @@ class GroundParams:
                            ("contact_weight", "-"), ("contact_max_bw", "body weights"), ("root_weight", "-"),
                            ("fall_drop", "m"), ("fall_turn_deg", "deg")):
             check_positive(name, getattr(self, name), unit)
+        if not (math.isfinite(self.reserve_torque) and self.reserve_torque >= 0):
+            raise LimbctlError(f"reserve_torque must be >= 0 N m (0: none), got {self.reserve_torque!r}")
         if not (math.isfinite(self.contact_track_weight) and self.contact_track_weight >= 0):
             raise LimbctlError(f"contact_track_weight must be >= 0 (0: off), got {self.contact_track_weight!r}")
         if not (isinstance(self.max_contact_rows, int) and self.max_contact_rows >= 1):
@@ -451,16 +459,19 @@ class GroundWork:
     ``wrench`` (6,) the residual applied (``ON``) or the root wrench unmet (``OFF``) [N, N m];
     ``info`` (10,): ``[n contact rows found, n taken, F_plan (3), F_applied (3), n rows of f_applied
     (-1: none), 1 once a period was planned]``; ``f_applied`` ``(kmax,)`` the forces MuJoCo applied on last period's rows [N]
-    (:func:`contact_gap`), the targets of this period's (:attr:`GroundParams.contact_track_weight`).
+    (:func:`contact_gap`), the targets of this period's (:attr:`GroundParams.contact_track_weight`);
+    ``reserve`` ``(n_c,)`` the reserve torques [N m] (:attr:`GroundParams.reserve_torque`).
     """
 
     def __init__(self, nr: int, nu: int, nv: int, kmax: int):
         from limbctl.control.qp import work_size
 
-        m = nu + kmax + 6
+        n_c = max(nr - 6, 1)
+        m = nu + kmax + 6 + n_c
         z = np.zeros
         self.arrays = (z(nr * m), z(m), z(m), z(m), z(m), z(m), z(nr), z(work_size(nr, m) + 1),
-                       z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(nv), z(nv), z(kmax), z(6), z(6), z(10), z(kmax))
+                       z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(nv), z(nv), z(kmax), z(6), z(6), z(10), z(kmax),
+                       z(n_c))
         self.arrays[16][8] = -1.0
 
 
@@ -471,15 +482,16 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     activations (warm start in, solution out), ``r`` (nr,) the rows' residual; ``A`` ``(nr, nu)``,
     ``b`` (nr,) the muscles' rows as :func:`limbctl.control.law.law_period` builds them (the root's
     rows: zero columns, ``tau`` of the root with ``v_root`` in it for ``ON``, without for ``OFF``).
-    ``GP`` = ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt (6,), w_t)``; ``v_root`` (6,) the PID's root
+    ``GP`` = ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt (6,), w_t, t_res)``; ``v_root`` (6,) the PID's root
     acceleration. Returns the solver's status."""
-    Ab, lob, hib, wb, cb, xb, rb, work, rows, J, C, e, Me, f, s, wrench, info, f_app = GW
-    off, sparse, bw, w_f, f_max, w_s, s_max, fopt, w_t = GP
+    Ab, lob, hib, wb, cb, xb, rb, work, rows, J, C, e, Me, f, s, wrench, info, f_app, reserve = GW
+    off, sparse, bw, w_f, f_max, w_s, s_max, fopt, w_t, t_res = GP
     nr, nu = A.shape
     kmax = rows.shape[0]
     n_found = contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J)
     nk = min(n_found, kmax)
-    m = nu + nk + 6
+    n_res = n_c if t_res > 0.0 else 0
+    m = nu + nk + 6 + n_res
     Ag = Ab[:nr * m].reshape((nr, m))
     for i in range(nr):
         for j in range(nu):
@@ -511,6 +523,11 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         lob[j], hib[j], wb[j] = -s_max, s_max, (w_s if off else 1.0)
         cb[j] = v_root[q] if off else 0.0
         xb[j] = cb[j]
+    for c in range(n_res):  # reserve torques: optimal torque t_res, weight 1 (as a muscle's activation)
+        j = nu + nk + 6 + c
+        for i in range(nr):
+            Ag[i, j] = t_res if i == c else 0.0
+        lob[j], hib[j], wb[j], cb[j], xb[j] = -s_max, s_max, 1.0, 0.0, 0.0
     last = work.shape[0] - 1
     if work[last] != nk:  # another set of columns: the least-squares starts are of another problem
         work[4] = work[5] = 0.0
@@ -524,6 +541,8 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         f[k] = xb[nu + k] * bw
     for q in range(6):
         s[q] = xb[nu + nk + q]
+    for c in range(reserve.shape[0]):
+        reserve[c] = t_res * xb[nu + nk + 6 + c] if c < n_res else 0.0
     if off:  # the root wrench the contacts could not give: M_rr (s* - s), not applied
         for q in range(6):
             acc = 0.0
@@ -578,4 +597,4 @@ def ground_tuple(params: GroundParams, m: mujoco.MjModel) -> tuple:
     off = params.residuals is ResidualMode.OFF
     return (off, bool(mujoco.mj_isSparse(m)), bw, float(params.contact_weight), float(params.contact_max_bw),
             float(params.root_weight), ROOT_ACC_MAX if off else float(params.residual_max), fopt,
-            float(params.contact_track_weight))
+            float(params.contact_track_weight), float(params.reserve_torque))

@@ -266,7 +266,7 @@ def ground_off(nv: int) -> tuple:
     GW = GroundWork(1, 1, nv, 1).arrays
     lay = np.zeros(8, np.int64)
     lay.setflags(write=False)  # as efc_layout's: the same types, so one compiled run_periods for both
-    return (False, lay, GW, (False, False, 1.0, 1.0, 1.0, 1.0, 1.0, z(6), 0.0), np.zeros(2, np.int64),
+    return (False, lay, GW, (False, False, 1.0, 1.0, 1.0, 1.0, 1.0, z(6), 0.0, 0.0), np.zeros(2, np.int64),
             z(6), z(6), z(6), z(6))
 
 
@@ -421,7 +421,8 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     first ``mj_step2``), their gap [N], the root wrench (6; residual applied, or unmet) and the
     contact rows taken; ``applied`` (6,): unused (kept for the record layout); with residuals ``ON`` the
     root's entries of ``qfrc_applied`` are the period's ``qfrc`` on them (or 0) plus the residual;
-    ``fall`` ``(drop [m], cos of half the turn)`` (:func:`~limbctl.control.ground.fell`).
+    ``fall`` ``(drop [m], cos of half the turn)`` (:func:`~limbctl.control.ground.fell`); ``rec_res``
+    ``(N+1, n_c)`` the reserve torques (``GroundParams.reserve_torque``), applied like the residual.
     """
     # every array without reference counts (numba_util.borrowed; all are arguments, alive for the call):
     # law_period is inlined, and each array it unpacks and each row view would otherwise cost an
@@ -448,8 +449,10 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     n_c = controlled.shape[0]
     nu = x.shape[0]
     ground = GR[0]
-    root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall = GREC
+    root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall, rec_res = GREC
     GW = GR[2]
+    reserve = GW[18]
+    has_res = GR[3][9] > 0.0
     info, wrench = GW[16], GW[15]
     rdof, rq = GR[4][0], GR[4][1]
     off = GR[3][0]
@@ -470,6 +473,9 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
                 rec_wrench[k, i] = wrench[i]
             rec_nk[k] = int(info[0])
             rec_gap[k] = 0.0
+            if has_res:
+                for c in range(n_c):
+                    rec_res[k, c] = reserve[c]
         for j in range(nu):
             rec_e[k, j] = e[j]
             rec_a[k, j] = a_now[j]
@@ -486,6 +492,10 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
         if ground and not off:  # the residual on the root: its entries of qfrc_applied are the law's
             for i in range(6):
                 qfrc_applied[rdof + i] = (qfrc[k, rdof + i] if qfrc.shape[0] > 0 else 0.0) + wrench[i]
+        if ground and has_res:  # the reserve torques on the controlled DOFs, likewise
+            for c in range(n_c):
+                dof = controlled[c]
+                qfrc_applied[dof] = (qfrc[k, dof] if qfrc.shape[0] > 0 else 0.0) + reserve[c]
         for i_sub in range(n_sub):
             mj_step2(ma, da)
             if ground and i_sub == 0:  # what MuJoCo applied on the rows the law planned

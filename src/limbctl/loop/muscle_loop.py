@@ -631,6 +631,8 @@ class MuscleLoop:
         if self.ground is not None and not self._GR[3][0]:  # ON: the residual, on the root's qfrc_applied
             r = self.root.dof
             state.d.qfrc_applied[r:r + 6] = 0.0 + self._gwork.arrays[15]
+        if self.ground is not None and self.ground.reserve_torque > 0:
+            state.d.qfrc_applied[self.model.controlled] = 0.0 + self._gwork.arrays[18]
         state.k += 1
         return c[10].copy()
 
@@ -758,8 +760,10 @@ class MuscleLoop:
         if GR[0]:
             if not GR[3][0]:  # the residual is the period's: off the root at the chunk's end
                 d.qfrc_applied[self.root.dof:self.root.dof + 6] = 0.0
+            if self.ground.reserve_torque > 0:  # the reserves likewise
+                d.qfrc_applied[mdl.controlled] = 0.0
             rec = {**rec, "rq": GREC[1], "rqr": np.ascontiguousarray(GREC[0][:, :7]), "cf": GREC[2], "cfa": GREC[3],
-                   "gap": GREC[4], "rw": GREC[5], "nk": GREC[6]}
+                   "gap": GREC[4], "rw": GREC[5], "nk": GREC[6], "res": GREC[9]}
             if bad <= -2:
                 fell_k, bad = -bad - 2, -1
         warned = d.warning[warn_idx].number > warn0
@@ -786,13 +790,15 @@ class MuscleLoop:
         """``(GR, GREC)`` of :func:`~limbctl.control.law.run_periods` for a chunk of ``n`` rows."""
         if self.ground is None:
             return self._GR, (np.zeros((1, ROOT_REF)), np.zeros((0, 7)), np.zeros((0, 3)), np.zeros((0, 3)),
-                              np.zeros(0), np.zeros((0, 6)), np.zeros(0, np.int64), np.zeros(6), self._fall_off)
+                              np.zeros(0), np.zeros((0, 6)), np.zeros(0, np.int64), np.zeros(6), self._fall_off,
+                              np.zeros((0, self.model.n_c)))
         if state.root_z is None or state.root_hold is None:
             raise LimbctlError("state was not started by a loop with ground= (MuscleLoop.start)")
         rr = self._root_rows(state, root_ref, n)
         GR = self._GR[:5] + (state.root_z,) + self._GR[6:]
         z = np.zeros
-        GREC = (rr, z((n, 7)), z((n, 3)), z((n, 3)), z(n), z((n, 6)), z(n, np.int64), self._applied, self._fall)
+        GREC = (rr, z((n, 7)), z((n, 3)), z((n, 3)), z(n), z((n, 6)), z(n, np.int64), self._applied, self._fall,
+                z((n, self.model.n_c) if self.ground.reserve_torque > 0 else (0, self.model.n_c)))
         return GR, GREC
 
     _fall_off = np.array([np.inf, -1.0])
@@ -960,7 +966,7 @@ class MuscleLoop:
         G, Fp, a_now, r, e = W[6], W[7], W[12], W[13], W[14]
         n_c = mdl.n_c
         ground = GR[0]
-        root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall = GREC
+        root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall, rec_res = GREC
         info, wrench = GR[2][16], GR[2][15]
         if ground:
             rdof, rq, off = self.root.dof, self.root.qpos, GR[3][0]
@@ -981,6 +987,8 @@ class MuscleLoop:
                 rec_cf[k] = info[2:5]
                 rec_wrench[k] = wrench
                 rec_nk[k] = int(info[0])
+                if rec_res.shape[0]:
+                    rec_res[k] = GR[2][18]
             if k == k_last:
                 break
             if xf.shape[0]:
@@ -989,6 +997,9 @@ class MuscleLoop:
                 d.qfrc_applied[:] = qf[k]
             if ground and not off:
                 d.qfrc_applied[rdof:rdof + 6] = (qf[k, rdof:rdof + 6] if qf.shape[0] else 0.0) + wrench
+            if ground and rec_res.shape[0]:
+                ctl = mdl.controlled
+                d.qfrc_applied[ctl] = (qf[k, ctl] if qf.shape[0] else 0.0) + GR[2][18]
             for i_sub in range(self.n_sub):
                 mujoco.mj_step2(m, d)
                 if ground and i_sub == 0:
