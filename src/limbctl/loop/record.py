@@ -54,9 +54,31 @@ class LoopResult:
     """Hill pairs: ``(N+1, n_c)`` bool, an excitation of the joint's pair was clipped."""
     stiffness_unreachable: np.ndarray | None = None
     """``(N+1, n_c)`` bool: the joint's target stiffness (:attr:`LoopState.stiffness`) was out of reach."""
+    root_q: np.ndarray | None = None
+    """A body on the ground (:mod:`limbctl.control.ground`): ``(N+1, 7)`` the free root's ``qpos``
+    (position [m], quaternion ``w x y z``) at ``t_k``."""
+    root_q_ref: np.ndarray | None = None
+    """``(N+1, 7)`` its reference."""
+    contact_force: np.ndarray | None = None
+    """``(N+1, 3)`` the total contact force the law planned for the period [N], world frame."""
+    contact_force_applied: np.ndarray | None = None
+    """``(N+1, 3)`` the total contact force MuJoCo applied on the same contact rows [N] (``efc_force``
+    after the period's first ``mj_step2``; 0 on an end instant not stepped)."""
+    contact_gap: np.ndarray | None = None
+    """``(N+1,)`` ``|contact_force - contact_force_applied|`` [N]."""
+    root_wrench: np.ndarray | None = None
+    """``(N+1, 6)`` residuals ``ON``: the residual applied on the root's DOFs [N, N m]; ``OFF``: the root
+    wrench the contacts could not give (not applied) [N, N m]. Rotational entries in the root's frame."""
+    contact_rows: np.ndarray | None = None
+    """``(N+1,)`` int: MuJoCo's contact rows (pyramid edges) at the period's start."""
+    reserve: np.ndarray | None = None
+    """``(N+1, n_c)`` reserve torques on the controlled joints [N m] (``GroundParams.reserve_torque`` > 0)."""
+    fell: float | None = None
+    """A body on the ground: the time it fell [s] (the record ends at the period before), or None."""
 
     _ROWS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
-             "residual", "torque", "saturated", "stiffness_unreachable")
+             "residual", "torque", "saturated", "stiffness_unreachable", "root_q", "root_q_ref", "contact_force",
+             "contact_force_applied", "contact_gap", "root_wrench", "contact_rows", "reserve")
 
     def arrays(self) -> dict:
         """The record as named arrays (what ``joints.npz`` holds)."""
@@ -81,10 +103,11 @@ class LoopResult:
         if not chunks:
             raise LimbctlError("chunks must hold at least one LoopResult, got none")
         c0 = chunks[0]
+        fell = next((c.fell for c in chunks if c.fell is not None), None)
         return cls(**{k: (None if getattr(c0, k) is None else np.concatenate([getattr(c, k) for c in chunks]))
                       for k in cls._ROWS},
                    joint_names=c0.joint_names, muscle_names=c0.muscle_names,
-                   wall=float(sum(c.wall for c in chunks)), meta=c0.meta)
+                   wall=float(sum(c.wall for c in chunks)), meta=c0.meta, fell=fell)
 
 
 
@@ -104,7 +127,9 @@ def _period_rows(arr, n: int, shape: tuple, name: str, k0: int) -> np.ndarray:
 
 _REC_FIELDS = (("t", "t"), ("q", "q"), ("qd", "qd"), ("qr", "q_ref"), ("qdr", "qd_ref"), ("qddr", "qdd_ref"),
                ("e", "excitation"), ("a", "activation"), ("f", "force"), ("status", "status"),
-               ("resid", "residual"), ("tau", "torque"), ("sat", "saturated"), ("unreach", "stiffness_unreachable"))
+               ("resid", "residual"), ("tau", "torque"), ("sat", "saturated"), ("unreach", "stiffness_unreachable"),
+               ("rq", "root_q"), ("rqr", "root_q_ref"), ("cf", "contact_force"), ("cfa", "contact_force_applied"),
+               ("gap", "contact_gap"), ("rw", "root_wrench"), ("nk", "contact_rows"), ("res", "reserve"))
 
 
 _F8, _I1, _B1 = np.dtype(np.float64), np.dtype(np.int8), np.dtype(np.bool_)
