@@ -118,3 +118,54 @@ def left_range(t: np.ndarray, q: np.ndarray, lo, hi, tol: float) -> dict | None:
     k, j = np.argwhere(out)[0]
     i = int(np.argmax(beyond[:, j]))
     return {"joint": int(j), "t_s": float(t[k]), "extreme": float(q[i, j]), "extreme_t_s": float(t[i])}
+
+
+GRF_LOADED_N = 20.0
+"""A foot carries load when its vertical force exceeds this [N] (the gait-event threshold,
+:data:`limbctl.reference.opensim.forces.LOADED_N`)."""
+AXES = ("x", "y", "z")
+
+
+def _corr(a: np.ndarray, b: np.ndarray) -> float | None:
+    """Pearson's correlation, None with fewer than 3 samples or a constant series."""
+    if a.size < 3 or np.std(a) == 0 or np.std(b) == 0:
+        return None
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def grf_comparison(model_force: np.ndarray, plate_force: np.ndarray, body_weight_n: float, forward, up,
+                   sides=("right", "left"), loaded_n: float = GRF_LOADED_N) -> dict:
+    """Computed against measured ground reaction, per foot: ``vertical`` (along ``up``) and ``fore_aft``
+    (along ``forward``), each ``rms_N``, ``rms_bw`` (over ``body_weight_n`` [N]), ``correlation`` (Pearson)
+    and ``n_frames``, over the frames where the plate and the model both carry load (vertical force above
+    ``loaded_n`` [N]).
+
+    ``model_force``, ``plate_force``: ``(S, F, 3)`` [N] in the world frame at the same frames."""
+    out = {}
+    for k, side in enumerate(sides):
+        mv, pv = model_force[k] @ up, plate_force[k] @ up
+        both = (mv > loaded_n) & (pv > loaded_n)
+        res = {"n_frames": int(both.sum()), "fraction_of_plate_stance": float(both.sum() / max((pv > loaded_n).sum(), 1))}
+        for name, axis in (("vertical", up), ("fore_aft", forward)):
+            a, b = model_force[k][both] @ axis, plate_force[k][both] @ axis
+            rms = float(np.sqrt(np.mean((a - b) ** 2))) if a.size else None
+            res[name] = {"rms_N": rms, "rms_bw": None if rms is None else rms / body_weight_n,
+                         "correlation": _corr(a, b)}
+        out[side] = res
+    return out
+
+
+def residual_summary(force: np.ndarray, moment: np.ndarray, body_weight_n: float, axes=AXES) -> dict:
+    """The root's residual wrench over a run, as OpenSim's CMC reports it: ``force_N`` and ``moment_Nm``,
+    each with ``peak`` (largest magnitude), ``rms`` and ``mean`` per axis, and ``peak_force_bw``: the
+    largest magnitude of the force vector over ``body_weight_n`` [N] (at least any one axis' peak).
+
+    ``force`` [N], ``moment`` [N m]: ``(F, 3)`` per frame."""
+    def per(x):
+        return {"peak": {a: float(np.abs(x[:, i]).max()) for i, a in enumerate(axes)},
+                "rms": {a: float(np.sqrt(np.mean(x[:, i] ** 2))) for i, a in enumerate(axes)},
+                "mean": {a: float(np.mean(x[:, i])) for i, a in enumerate(axes)}}
+
+    force, moment = np.asarray(force, float), np.asarray(moment, float)
+    return {"force_N": per(force), "moment_Nm": per(moment),
+            "peak_force_bw": float(np.linalg.norm(force, axis=1).max() / body_weight_n), "axes": list(axes)}
