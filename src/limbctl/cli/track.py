@@ -47,15 +47,28 @@ def add_parser(sub) -> None:
     from limbctl.cli.flags import WN_RANGE_RAD_S, path, positive, within
     from limbctl.models.avatar import HEIGHT_RANGE_M, MASS_RANGE_KG
 
+    from limbctl.reference.opensim.mapping import AUTO, SHIPPED
+
     tp = sub.add_parser(
-        "track", help="a BVH motion-capture clip retargeted onto the avatar and tracked by its muscles",
-        description="Read a BVH clip, retarget it onto the avatar's hinges (rest-pose alignment, Euler / "
+        "track", help="a BVH clip on the avatar, or an OpenSim motion (.mot) on a MuJoCo muscle model, tracked by "
+                      "its muscles",
+        description="With --bvh: read a BVH clip, retarget it onto the avatar's hinges (rest-pose alignment, Euler / "
                     "swing-twist, clipped to the ranges), track it with the muscle controller of `limbctl animate` "
                     "and write summary.json, motion.bvh (on the clip's own skeleton), avatar.bvh, joints.npz, "
-                    "tracking.png and motion.mp4 (the reference as a translucent ghost beside the avatar) into --out.",
+                    "tracking.png and motion.mp4 (the reference as a translucent ghost beside the avatar) into --out. "
+                    "With --mot: read an OpenSim coordinates file (IK result), map it onto --model's joints and free "
+                    "root (Y up to Z up, scaled to the model), low-pass it, track it with the model's muscles on the "
+                    "ground and write summary.json, joints.npz, activations.sto and muscle_forces.sto (OpenSim "
+                    "Storage), tracking.png, activations.png, with --grf also grf.png and residuals.png, and "
+                    "motion.mp4 (the reference as a ghost) into --out. A fall ends the run: everything up to it is "
+                    "written and the exit status is 2.",
     )
-    tp.add_argument("--bvh", required=True, metavar="FILE", help="the BVH clip (any channel order, 3 or 6 channels "
-                    "per joint, any length unit, any frame time)")
+    src = tp.add_mutually_exclusive_group(required=True)
+    src.add_argument("--bvh", metavar="FILE", help="the BVH clip (any channel order, 3 or 6 channels "
+                     "per joint, any length unit, any frame time); drives the avatar")
+    src.add_argument("--mot", metavar="FILE.mot", help="an OpenSim coordinates file (.mot/.sto: header to endheader, "
+                     "inDegrees=yes|no, a time column [s]; angles [deg or rad], translations [m], OpenSim's ground "
+                     "Y up); drives --model (a MuJoCo model with a free root, e.g. myo:legs)")
     tp.add_argument("--out", required=True, type=path("directory"), metavar="DIR",
                     help="output directory (created if missing); files an earlier track run left and this one "
                          "does not write are removed")
@@ -67,9 +80,33 @@ def add_parser(sub) -> None:
                     help="';'-separated: push:BODY:T0:DURATION:FX,FY,FZ (a force [N], world frame, on a body; T0 and "
                          "DURATION [s] from --start), pulse:T0:DURATION:JOINT=TORQUE or step:T0:JOINT=TORQUE [s, N m]; "
                          "summary.json gives the deviation [deg] and recovery [s] per perturbation")
-    tp.add_argument("--model", default="avatar", metavar="NAME",
-                    help="the model the clip drives: avatar (default; other MuJoCo models: not available yet)")
-    tp.add_argument("--dt", type=positive, default=1e-3, metavar="S", help="control period [s] (default 0.001)")
+    tp.add_argument("--model", default=None, metavar="NAME|MJCF",
+                    help="the model driven: with --bvh, avatar (default; other models: not available yet); with "
+                         "--mot (required), myo:legs or an MJCF file with a free root, muscles and a floor")
+    tp.add_argument("--grf", default=None, metavar="FILE.mot",
+                    help="--mot: the force plates (OpenSim columns [N_|R_|L_]ground_force_vx/vy/vz [N], _px/py/pz "
+                         "(centre of pressure) [m], ground_torque_x/y/z [N m], in OpenSim's ground): compared with the "
+                         "model's contact forces per foot, and used for the reference's inverse-dynamics residual")
+    tp.add_argument("--grf-loads", default=None, metavar="FILE.xml",
+                    help="--mot: OpenSim's ExternalLoads XML naming each plate's body (applied_to_body, "
+                         "force_identifier, point_identifier, torque_identifier, expressed in ground); without it "
+                         "each plate's force goes, frame by frame, to the foot nearest its centre of pressure "
+                         "(reported)")
+    tp.add_argument("--residuals", choices=["on", "off"], default="on",
+                    help="--mot: on (default; analysis, as OpenSim's CMC): a residual wrench may act on the root, "
+                         "reported [N, N m]; off (animation): nothing but the contacts moves the root. This branch's "
+                         "law applies no residual yet: either way the root moves under the contacts only")
+    tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
+                    help=f"--mot: coordinate mapping onto the model (sign and offset [deg or m] per coordinate, the "
+                         f"root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} (default): chosen from "
+                         "the file's knee angles (Gait2392 flexes negative, Rajagopal and MyoSuite positive)")
+    tp.add_argument("--scale", choices=["floor", "height", "none"], default="floor",
+                    help="--mot: the root translation's scaling to the model: floor (default; the smallest scale at "
+                         "which no frame puts a foot below the floor), height (the model's pelvis height over the "
+                         "mapping's source_height_m [m]), none (the file's metres)")
+    tp.add_argument("--dt", type=positive, default=None, metavar="S",
+                    help="control period [s] (default: 0.001 for the avatar; the model's timestep with --mot, a whole "
+                         "multiple of it otherwise)")
     tp.add_argument("--wn", type=within(*WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
                     help="natural frequency of every joint's error dynamics [rad/s] (default 20)")
     tp.add_argument("--height", type=within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
@@ -91,9 +128,18 @@ def main(args) -> int:
 
     check_out_dir(args.out)
     log = (lambda m: None) if args.quiet else print
+    if args.mot is not None:
+        return main_mot(args, log)
+    for flag, v in (("--grf", args.grf), ("--grf-loads", args.grf_loads)):
+        if v is not None:
+            raise LimbctlError(f"{flag} goes with --mot (an OpenSim motion), not --bvh")
+    if args.model is None:
+        args.model = "avatar"
     if args.model != "avatar":
-        raise LimbctlError(f"--model {args.model!r}: driving a model other than the avatar is not available yet "
-                           "(it waits for the generic MuJoCo models of issue 7); allowed: avatar")
+        raise LimbctlError(f"--model {args.model!r}: driving a model other than the avatar from a BVH clip is not "
+                           "available yet (use --mot for an OpenSim motion on a MuJoCo model); allowed: avatar")
+    if args.dt is None:
+        args.dt = 1e-3
     duration = args.duration
     if duration is not None:
         n = round(duration / args.dt)
@@ -133,4 +179,46 @@ def main(args) -> int:
         for w in summary["warnings"]:
             print(f"warning: {w}")
         print(f"wrote {args.out}/")
+    return 0
+
+
+def main_mot(args, log) -> int:
+    """``limbctl track --mot`` (:mod:`limbctl.experiments.model_track`): 0, or 2 after a fall (everything up to
+    it written, the fall's time on stderr in one line)."""
+    import sys
+
+    from limbctl.experiments.model_track import OUTPUTS, ResidualMode, config, prepare, run, summarize, \
+        summary_table, write_outputs
+    from limbctl.io import OutputSet
+    from limbctl.reference.opensim.trajectory import RootScale
+
+    if args.model is None:
+        raise LimbctlError("--mot needs --model (a MuJoCo model with a free root, e.g. myo:legs)")
+    if args.skeleton is not None:
+        raise LimbctlError("--skeleton goes with --bvh; an OpenSim motion's mapping is --map")
+    if args.root != "fixed" or args.perturb or args.html:
+        flag = "--root" if args.root != "fixed" else "--perturb" if args.perturb else "--html"
+        raise LimbctlError(f"{flag} is not available with --mot yet")
+    from limbctl.cli.track import lowpass_hz
+
+    cfg = config(args.model, args.mot, grf=args.grf, grf_loads=args.grf_loads, residuals=ResidualMode(args.residuals),
+                 map=args.map, lowpass_hz=lowpass_hz(args), scale=RootScale(args.scale), start=args.start,
+                 duration=args.duration, dt=args.dt, omega_n=args.wn)
+    prepared = prepare(cfg)
+    tr = run(cfg, prepared, progress=not args.quiet)
+    summary = summarize(tr, cfg)
+    with OutputSet(args.out, OUTPUTS) as out:
+        write_outputs(tr, summary, cfg, out, video=not args.no_video, log=log, progress=not args.quiet)
+    args.written = str(out.directory)
+    if out.removed:
+        log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
+    if not args.quiet:
+        print(summary_table(summary))
+        for w in summary["warnings"]:
+            print(f"warning: {w}")
+        print(f"wrote {args.out}/")
+    if tr.fell is not None:
+        print(f"limbctl track: fell at t={tr.fell:.4g} s: {tr.fall_cause}; wrote the run up to it to {args.out}/",
+              file=sys.stderr)
+        return 2
     return 0

@@ -1,0 +1,678 @@
+"""``limbctl track --model MODEL --mot FILE.mot``: an OpenSim motion tracked by a MuJoCo muscle model on
+the ground (issue 19, items 3, 6 and 7).
+
+``config()`` gives the task, :func:`prepare` reads and checks every input (the motion, its mapping onto
+the model, the force plates and their ExternalLoads; nothing simulated, nothing written: every refusal is
+one line), :func:`run` tracks it with the muscle law (:class:`limbctl.control.law.MuscleLoop` on
+:class:`limbctl.plants.mujoco_model.MuJoCoModel`, as ``animate --model`` does,
+:mod:`limbctl.experiments.model_motion`), :func:`summarize` gives ``summary.json``, :func:`plot` the
+figures and :func:`write_outputs` the whole output set.
+
+The reference. The motion becomes the model's trajectory (:mod:`limbctl.reference.opensim.trajectory`:
+mapping, frames, scale, the 6 Hz zero-phase low-pass), sampled at the control period by a C2 cubic
+spline of the filtered coordinates through the file's frames (not-a-knot ends), whose first and second
+derivatives are the fed-forward velocity and acceleration; hinge references are clipped to the joints'
+ranges (the law refuses a reference outside them; the clipping is reported).
+
+The root. The law of this branch does not drive a free root: its inverse dynamics holds the root still
+and the contacts are not in it. The root then moves under gravity and the contacts only, and a fall
+(the root :attr:`ModelTrackConfig.fall_drop_m` below the reference's height, or tilted
+:attr:`ModelTrackConfig.fall_tilt_deg` from the reference's orientation) ends the run: the outputs are
+written up to it, ``fell`` gives its time, and the command exits 2. ``--residuals on`` (analysis, OpenSim's
+CMC) asks for a residual wrench on the root that this law cannot apply yet: it is reported as not applied.
+What the reference itself needs is reported apart (:func:`reference_residual`): the root wrench of
+MuJoCo's inverse dynamics of the reference with the force plates' loads on the feet, OpenSim's
+inverse-dynamics residual.
+
+Times are the motion file's (the example trial's IK runs 0.5-4.0 s), ``--start`` counting from its first
+row.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import mujoco
+import numpy as np
+
+from limbctl.control.law import LawParams, LoopResult, MuscleLoop, Weights
+from limbctl.errors import LimbctlError, check_nonnegative, check_positive
+from limbctl.io import OutputSet, factor_text, json_text
+from limbctl.metrics import grf_comparison, residual_summary
+from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
+from limbctl.plants.skeleton import mujoco_log_off
+from limbctl.reference.lowpass import LOWPASS_HZ
+from limbctl.reference.opensim.forces import SIDES, FootLoads, foot_loads, read_external_loads, read_plates
+from limbctl.reference.opensim.mapping import AUTO, detect, load_mapping
+from limbctl.reference.opensim.storage import read_storage
+from limbctl.reference.opensim.trajectory import MotionTrajectory, RootScale, feet_clearance, motion_trajectory
+
+OUTPUTS = frozenset({"summary.json", "joints.npz", "activations.sto", "muscle_forces.sto", "tracking.png",
+                     "residuals.png", "grf.png", "activations.png", "motion.mp4", "motion.gif"})
+"""Every file ``limbctl track --mot`` can write."""
+CHUNK_S = 0.05
+"""The run advances this much simulated time per call [s]; the fall is checked between calls (and found
+to the period afterwards, in the replay)."""
+REPLAY_ATOL = 1e-9
+"""MuJoCo's bare replay of the run's excitations must reach its final ``qpos`` to this [rad, m]."""
+GHOST_OFFSET_M = (0.9, 0.0, 0.0)
+"""Where the video draws the reference's ghost from the model [m, world]: beside it (myo:legs faces -y)."""
+_FREE = int(mujoco.mjtJoint.mjJNT_FREE)
+_HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
+
+
+class ResidualMode(enum.Enum):
+    """``--residuals``: may a residual wrench act on the root (issue 19, item 2)."""
+
+    ON = "on"
+    """Analysis, as OpenSim's CMC: a heavily weighted residual wrench on the root, reported."""
+    OFF = "off"
+    """Animation: nothing but the contacts moves the root; a fall ends the run."""
+
+
+@dataclass(frozen=True)
+class ModelTrackConfig:
+    """An OpenSim motion on a MuJoCo muscle model.
+
+    Attributes
+    ----------
+    model : str
+        ``myo:NAME`` or an MJCF path with a free root (:func:`limbctl.plants.mujoco_model.load_mjmodel`).
+    mot : str
+        The coordinates (``.mot``/``.sto``, OpenSim's IK result).
+    grf, grf_loads : str | None
+        The force plates (``.mot``) and OpenSim's ExternalLoads XML naming each plate's body.
+    residuals : ResidualMode
+    map : str
+        The coordinate mapping: ``auto`` (from the file's knee convention), a shipped name or a TOML file
+        (:mod:`limbctl.reference.opensim.mapping`).
+    lowpass_hz : float
+        Zero-phase low-pass cutoff of the coordinates [Hz] (0: off). 6 Hz: the gait convention (Winter 2009).
+    scale : RootScale
+        How the root's translation is scaled to the model.
+    start : float
+        Motion time to start at [s], from the file's first row.
+    duration : float | None
+        Tracked time [s] (None: to the file's end), whole control periods.
+    dt : float | None
+        Control period [s], a whole multiple of the model's timestep (None: the timestep).
+    omega_n : float
+        Closed-loop poles [rad/s].
+    fps : int
+        Video frames per second [1/s].
+    fall_drop_m : float
+        The root this far [m] below the reference's height has fallen. 0.15 m: the pelvis of a walk bobs
+        by about 5 cm; three times that is a collapse, not a gait.
+    fall_tilt_deg : float
+        The root tilted this far [deg] from the reference's orientation (the angle between their up axes)
+        has fallen. 30 deg: the trunk of a walk leans less than 10 deg.
+    """
+
+    model: str
+    mot: str
+    grf: str | None = None
+    grf_loads: str | None = None
+    residuals: ResidualMode = ResidualMode.ON
+    map: str = AUTO
+    lowpass_hz: float = LOWPASS_HZ
+    scale: RootScale = RootScale.FLOOR
+    start: float = 0.0
+    duration: float | None = None
+    dt: float | None = None
+    omega_n: float = 20.0
+    fps: int = 30
+    weights: Weights = Weights.UNIFORM
+    fall_drop_m: float = 0.15
+    fall_tilt_deg: float = 30.0
+
+    def __post_init__(self) -> None:
+        check_nonnegative("start", self.start, "s")
+        check_nonnegative("lowpass_hz", self.lowpass_hz, "Hz")
+        if self.duration is not None:
+            check_positive("duration", self.duration, "s")
+        if self.dt is not None:
+            check_positive("dt", self.dt, "s")
+        check_positive("omega_n", self.omega_n, "rad/s")
+        check_positive("fall_drop_m", self.fall_drop_m, "m")
+        check_positive("fall_tilt_deg", self.fall_tilt_deg, "deg")
+        if self.grf_loads is not None and self.grf is None:
+            raise LimbctlError("--grf-loads needs --grf (the force plates it assigns)")
+        if not isinstance(self.fps, int) or isinstance(self.fps, bool) or self.fps < 1:
+            raise LimbctlError(f"fps must be a positive integer [1/s], got {self.fps!r}")
+
+
+def config(model: str, mot: str, **overrides) -> ModelTrackConfig:
+    """The task of ``track --model MODEL --mot MOT``."""
+    return replace(ModelTrackConfig(model, mot), **overrides)
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """Every input read and checked (:func:`prepare`); nothing simulated.
+
+    Attributes
+    ----------
+    mj : mujoco.MjModel
+    model : MuJoCoModel
+        Controlling every muscle-crossed hinge and slide.
+    trajectory : MotionTrajectory
+    loads : FootLoads | None
+        The plates per foot, in the world frame (with ``--grf``).
+    t0 : float
+        Motion time of the first period [s].
+    n : int
+        Periods tracked.
+    dt : float
+        Control period [s].
+    mapping_choice : str
+        Which mapping and why.
+    table : ndarray ``(n+1, 3, n_c)``
+        The law's reference rows (q*, qd*, qdd*) at ``t0 + k dt``.
+    qpos_ref : ndarray ``(n+1, nq)``
+        The reference's every coordinate there (the root's quaternion normalized).
+    clipped : dict
+        Controlled joints whose reference was clipped to the range: the largest excess [deg] and fraction.
+    load_s : float
+        Wall time of reading and preparing [s].
+    """
+
+    mj: mujoco.MjModel
+    model: MuJoCoModel
+    trajectory: MotionTrajectory
+    loads: FootLoads | None
+    t0: float
+    n: int
+    dt: float
+    mapping_choice: str
+    table: np.ndarray
+    qpos_ref: np.ndarray
+    clipped: dict
+    load_s: float
+    warnings: list = field(default_factory=list)
+
+
+def _spline(t: np.ndarray, x: np.ndarray):
+    from scipy.interpolate import CubicSpline
+
+    return CubicSpline(t, x, axis=0, bc_type="not-a-knot")
+
+
+def prepare(cfg: ModelTrackConfig) -> Prepared:
+    """Read and check the inputs of ``cfg`` (one-line :class:`LimbctlError` on anything wrong)."""
+    t_load = time.perf_counter()
+    st = read_storage(cfg.mot, "--mot", coordinates=True)
+    if cfg.map == AUTO:
+        name, why = detect(st.columns, st.column, st.in_degrees)
+        mapping, choice = load_mapping(name), f"{name} (auto: {why})"
+    else:
+        mapping = load_mapping(cfg.map)
+        choice = f"{mapping.name} (--map {cfg.map})"
+    if not mapping.rotation:
+        raise LimbctlError(f"--map {cfg.map}: the mapping names no root coordinates ([root] rotation and "
+                           "translation): track needs the pelvis's six")
+    mj = load_mjmodel(cfg.model)
+    if not any(mj.jnt_type[j] == _FREE for j in range(mj.njnt)):
+        raise LimbctlError(f"--model {cfg.model}: the model has no free joint: track --mot drives a whole body "
+                           "standing on the ground (a free root)")
+    model = MuJoCoModel.from_mjmodel(mj, source=cfg.model)
+    tr = motion_trajectory(st, mj, mapping, cfg.lowpass_hz, cfg.scale)
+    dt = cfg.dt if cfg.dt is not None else model.timestep
+    span = float(tr.time[-1] - tr.time[0])
+    if cfg.start >= span:
+        raise LimbctlError(f"--start ({cfg.start:g} s) must be before the motion's end ({span:g} s after its first "
+                           f"row, {tr.time[0]:g}-{tr.time[-1]:g} s)")
+    duration = span - cfg.start if cfg.duration is None else cfg.duration
+    if cfg.start + duration > span + 1e-9:
+        raise LimbctlError(f"--start + --duration ({cfg.start + duration:g} s) must be within the motion's "
+                           f"{span:g} s")
+    n = int(math.floor(duration / dt + 1e-9))
+    if n < 1:
+        raise LimbctlError(f"--duration ({duration:g} s) must be at least one control period ({dt:g} s)")
+    t0 = float(tr.time[0] + cfg.start)
+    ts = t0 + dt * np.arange(n + 1)
+    ts[-1] = min(ts[-1], float(tr.time[-1]))
+    sp = _spline(tr.time, tr.qpos)
+    qpos_ref = sp(ts)
+    for j in range(mj.njnt):
+        if mj.jnt_type[j] == _FREE:
+            a = mj.jnt_qposadr[j] + 3
+            qpos_ref[:, a:a + 4] /= np.linalg.norm(qpos_ref[:, a:a + 4], axis=1, keepdims=True)
+    adr = np.asarray(model.controlled_qpos)
+    q, qd, qdd = qpos_ref[:, adr], sp(ts, 1)[:, adr], sp(ts, 2)[:, adr]
+    lo, hi = np.asarray(model.controlled_range, float).T
+    clipped = {}
+    beyond = np.maximum(lo - q, q - hi)
+    for i in np.nonzero(beyond.max(axis=0) > 0)[0]:
+        clipped[model.controlled_names[i]] = {"max_beyond_deg": float(np.degrees(beyond[:, i].max())),
+                                              "fraction": float(np.mean(beyond[:, i] > 0))}
+    q = np.clip(q, lo, hi)
+    qpos_ref[:, adr] = q
+    table = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
+    loads = None
+    warnings = list(tr.report["warnings"])
+    if clipped:
+        jn = max(clipped, key=lambda k: clipped[k]["max_beyond_deg"])
+        warnings.append(f"the reference of {len(clipped)} joint(s) was clipped to the model's range, most {jn} "
+                        f"({clipped[jn]['max_beyond_deg']:.3g} deg beyond in {100 * clipped[jn]['fraction']:.0f} % "
+                        "of periods)")
+    if cfg.grf is not None:
+        gst = read_storage(cfg.grf, "--grf")
+        plates = read_plates(gst)
+        side_of_body = {mj.body(int(ids[0])).name: s for s, ids in tr.feet.items()}
+        if cfg.grf_loads is not None:
+            loads = foot_loads(plates, tr.ground, tr.time, None, read_external_loads(cfg.grf_loads),
+                               side_of_body, cfg.grf_loads)
+        else:
+            fc = feet_clearance(mj, tr)
+            loads = foot_loads(plates, tr.ground, tr.time, {s: fc[s][1] for s in fc})
+        if plates.time[-1] <= t0 or plates.time[0] >= ts[-1]:
+            raise LimbctlError(f"--grf {cfg.grf}: its times ({plates.time[0]:g}-{plates.time[-1]:g} s) do not overlap "
+                               f"the tracked motion's ({t0:g}-{ts[-1]:g} s)")
+        if plates.time[0] > t0 or plates.time[-1] < ts[-1]:
+            warnings.append(f"the force plates cover {max(plates.time[0], t0):.4g}-{min(plates.time[-1], ts[-1]):.4g} s "
+                            f"of the tracked {t0:.4g}-{ts[-1]:.4g} s: the GRF comparison is over that overlap")
+    if cfg.residuals is ResidualMode.ON:
+        warnings.append("--residuals on: this law applies no residual wrench on the root yet (the root is not "
+                        "driven); summary.json's residual_reference gives what the reference needs")
+    return Prepared(mj, model, tr, loads, t0, n, dt, choice, table, qpos_ref, clipped,
+                    time.perf_counter() - t_load, warnings)
+
+
+@dataclass(frozen=True)
+class TrackRun:
+    """A run of :func:`run`.
+
+    Attributes
+    ----------
+    result : LoopResult
+        The law's record (times from 0; motion time ``prepared.t0 + t``), up to the fall.
+    prepared : Prepared
+    qpos : ndarray ``(K, nq)``
+        Every coordinate at each recorded period (MuJoCo's bare replay of the excitations).
+    contact_force : ndarray ``(K, S, 3)``
+        The floor's force on each foot [N], world frame (MuJoCo's contacts, the replay's last substep).
+    fell : float | None
+        Motion time of the fall [s], or None.
+    fall_cause : str | None
+    compile_s : float
+        Numba compiling the kernels or loading its cache [s].
+    """
+
+    result: LoopResult
+    prepared: Prepared
+    qpos: np.ndarray
+    contact_force: np.ndarray
+    fell: float | None
+    fall_cause: str | None
+    compile_s: float
+
+
+def _tilt_deg(quat: np.ndarray, quat_ref: np.ndarray) -> np.ndarray:
+    """Angle [deg] between the body z axes of the rows of two quaternion arrays ``(K, 4)`` (w, x, y, z)."""
+    def zaxis(q):
+        w, x, y, z = q.T
+        return np.column_stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+    c = np.einsum("ij,ij->i", zaxis(quat), zaxis(quat_ref))
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def _fall(p: Prepared, cfg: ModelTrackConfig, qpos: np.ndarray, k0: int = 0):
+    """The first row of ``qpos`` (periods ``k0..``) at which the root has fallen, and why, or (None, None)."""
+    m = p.mj
+    j = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
+    a = m.jnt_qposadr[j]
+    ref = p.qpos_ref[k0:k0 + qpos.shape[0]]
+    drop = ref[:, a + 2] - qpos[:, a + 2]
+    tilt = _tilt_deg(qpos[:, a + 3:a + 7], ref[:, a + 3:a + 7])
+    bad = (drop > cfg.fall_drop_m) | (tilt > cfg.fall_tilt_deg)
+    if not bad.any():
+        return None, None
+    i = int(np.argmax(bad))
+    return i, (f"the root {m.joint(j).name!r} was {100 * drop[i]:.3g} cm below the reference and tilted "
+               f"{tilt[i]:.3g} deg from it (limits {100 * cfg.fall_drop_m:g} cm, {cfg.fall_tilt_deg:g} deg)")
+
+
+def foot_contact_force(m: mujoco.MjModel, d: mujoco.MjData, foot_of_body: np.ndarray) -> np.ndarray:
+    """The force ``(S, 3)`` [N, world] that static geoms (the floor) exert on each foot through ``d``'s
+    contacts. ``foot_of_body`` ``(nbody,)``: a body's foot index, -1 for none."""
+    out = np.zeros((len(SIDES), 3))
+    f6 = np.zeros(6)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+        if b1 == 0 and foot_of_body[b2] >= 0:
+            s, sign = foot_of_body[b2], 1.0  # the force on geom2, along the normal from geom1 to geom2
+        elif b2 == 0 and foot_of_body[b1] >= 0:
+            s, sign = foot_of_body[b1], -1.0
+        else:
+            continue
+        mujoco.mj_contactForce(m, d, i, f6)
+        out[s] += sign * (c.frame.reshape(3, 3).T @ f6[:3])
+    return out
+
+
+def run(cfg: ModelTrackConfig, prepared: Prepared | None = None, progress: bool = False) -> TrackRun:
+    """Track ``cfg``'s motion; stops at a fall (module docstring). MuJoCo's log is off meanwhile."""
+    p = prepare(cfg) if prepared is None else prepared
+    with mujoco_log_off():
+        return _run(cfg, p, progress)
+
+
+def _start_state(p: Prepared, loop: MuscleLoop) -> mujoco.MjData:
+    m = p.mj
+    d = mujoco.MjData(m)
+    d.qpos[:] = p.qpos_ref[0]
+    tr = p.trajectory
+    d.qvel[:] = [np.interp(p.t0, tr.time, tr.qvel[:, i]) for i in range(m.nv)]
+    d.qvel[p.model.controlled] = p.table[0, 1]
+    mujoco.mj_forward(m, d)
+    mujoco.mj_step1(m, d)
+    d.act[p.model.act_adr] = loop.holding_activation(d)[0]
+    return d
+
+
+def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
+    from tqdm import tqdm
+
+    from limbctl.loop.precompile import warm_mujoco_law
+
+    m = p.mj
+    t_c = time.perf_counter()
+    warm_mujoco_law()
+    loop = MuscleLoop(p.model, LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights))
+    start = _start_state(p, loop)
+    warm = loop.start(d=_copy(m, start), hold_start=False)
+    loop.advance(warm, p.table[:1], final=True, check=False)  # compiles, or loads Numba's cache
+    compile_s = time.perf_counter() - t_c
+    state = loop.start(d=_copy(m, start), hold_start=False)
+    chunk = max(1, int(round(CHUNK_S / p.dt)))
+    chunks, k, fell_chunk = [], 0, False
+    with tqdm(total=p.n, disable=not progress, unit="period", desc="track", leave=False) as bar:
+        while k <= p.n:
+            last = k + chunk > p.n
+            rows = p.table[k:p.n + 1] if last else p.table[k:k + chunk]
+            chunks.append(loop.advance(state, rows, final=last, check=False))
+            k += rows.shape[0]
+            bar.update(rows.shape[0] - (1 if last else 0))
+            kk = min(k, p.n) if last else k
+            i, _ = _fall(p, cfg, state.d.qpos[None, :].copy(), kk)
+            if i is not None:
+                fell_chunk = True
+                break
+            if last:
+                break
+    res = LoopResult.concatenate(chunks)
+    # the bare replay: every coordinate and the feet's contact forces per period
+    K = res.t.size
+    r = _copy(m, start)
+    qpos = np.empty((K, m.nq))
+    cf = np.zeros((K, len(SIDES), 3))
+    foot_of_body = -np.ones(m.nbody, dtype=int)
+    for s, ids in enumerate(p.trajectory.feet[side] for side in SIDES):
+        foot_of_body[ids] = s
+    for kk in range(K):
+        qpos[kk] = r.qpos
+        cf[kk] = foot_contact_force(m, r, foot_of_body)
+        if kk == K - 1 and not fell_chunk:
+            break
+        r.ctrl[:] = res.excitation[kk]
+        for _ in range(loop.n_sub):
+            mujoco.mj_step(m, r)
+    if not fell_chunk and np.abs(qpos[-1] - state.d.qpos).max() > REPLAY_ATOL:
+        raise RuntimeError("the bare replay did not reach the run's final state")
+    i, cause = _fall(p, cfg, qpos)
+    fell = None
+    if i is not None:
+        res = replace(res.rows(0, i + 1), wall=res.wall)
+        qpos, cf = qpos[:i + 1], cf[:i + 1]
+        fell = p.t0 + float(res.t[-1])
+    return TrackRun(res, p, qpos, cf, fell, cause, compile_s)
+
+
+def _copy(m: mujoco.MjModel, src: mujoco.MjData) -> mujoco.MjData:
+    d = mujoco.MjData(m)
+    mujoco.mj_copyData(d, m, src)
+    return d
+
+
+def plates_at(loads: FootLoads, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The plates' force, point and torque per foot ``(S, K, 3)`` at the motion times ``t`` ``(K,)``
+    (linear interpolation; a point where a foot carries nothing is NaN) and which times they cover ``(K,)``."""
+    inside = (t >= loads.time[0]) & (t <= loads.time[-1])
+
+    def at(x):
+        return np.stack([np.column_stack([np.interp(t, loads.time, x[s, :, c]) for c in range(3)])
+                         for s in range(x.shape[0])])
+
+    return at(loads.force), at(np.where(np.isfinite(loads.point), loads.point, np.nan)), at(loads.torque), inside
+
+
+def reference_residual(p: Prepared, t: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray,
+                       force: np.ndarray, point: np.ndarray, torque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """OpenSim's inverse-dynamics residual of the reference: the root wrench MuJoCo's inverse dynamics
+    (``mj_inverse``, constraints off: the joints' own forces are not the root's) needs, at each row, beyond
+    the plates' loads on the feet (``mj_applyFT`` at their centres of pressure). Returns force [N] and
+    moment [N m] about the root's origin ``(K, 3)`` each, in the world frame.
+
+    ``qpos`` ``(K, nq)``, ``qvel``/``qacc`` ``(K, nv)``: the reference; ``force``, ``point``, ``torque``
+    ``(S, K, 3)``: the plates per foot (:func:`plates_at`)."""
+    m = p.mj
+    d = mujoco.MjData(m)
+    flags = m.opt.disableflags
+    m.opt.disableflags = flags | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
+    v = m.jnt_dofadr[free]
+    K = t.size
+    F, M = np.zeros((K, 3)), np.zeros((K, 3))
+    ext = np.zeros(m.nv)
+    bodies = [int(p.trajectory.feet[s][0]) for s in SIDES]
+    try:
+        for k in range(K):
+            d.qpos[:], d.qvel[:], d.qacc[:] = qpos[k], qvel[k], qacc[k]
+            mujoco.mj_inverse(m, d)
+            ext[:] = 0.0
+            for s, b in enumerate(bodies):
+                pt = point[s, k] if np.all(np.isfinite(point[s, k])) else d.xpos[b]
+                mujoco.mj_applyFT(m, d, force[s, k], torque[s, k], pt, b, ext)
+            g = d.qfrc_inverse - ext
+            R = np.empty(9)
+            mujoco.mju_quat2Mat(R, qpos[k, m.jnt_qposadr[free] + 3:m.jnt_qposadr[free] + 7])
+            F[k] = g[v:v + 3]
+            M[k] = R.reshape(3, 3) @ g[v + 3:v + 6]  # a free joint's rotational forces are body-frame torques
+    finally:
+        m.opt.disableflags = flags
+    return F, M
+
+
+def _rates_at(p: Prepared, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    tr = p.trajectory
+    return (np.column_stack([np.interp(t, tr.time, tr.qvel[:, i]) for i in range(p.mj.nv)]),
+            np.column_stack([np.interp(t, tr.time, tr.qacc[:, i]) for i in range(p.mj.nv)]))
+
+
+def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
+    """``summary.json`` (issue 19, item 6)."""
+    p, res, m = tr.prepared, tr.result, tr.prepared.mj
+    K = res.t.size
+    t = p.t0 + res.t
+    names = list(res.joint_names)
+    err = np.degrees(res.q - res.q_ref)
+    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
+    a = m.jnt_qposadr[free]
+    ref = p.qpos_ref[:K]
+    Rg = p.trajectory.ground.rotation
+    dp = (tr.qpos[:, a:a + 3] - ref[:, a:a + 3]) @ Rg  # in OpenSim's ground axes (x forward, y up, z right)
+    dq = np.einsum("ij,ij->i", tr.qpos[:, a + 3:a + 7], ref[:, a + 3:a + 7])
+    turn = np.degrees(2 * np.arccos(np.clip(np.abs(dq), 0.0, 1.0)))
+    tcols = p.trajectory.report["mapping"]["root_translation"]
+    bw = float(sum(m.body_mass) * np.linalg.norm(m.opt.gravity))
+    warnings = list(p.warnings)
+    out = {
+        "model": cfg.model, "mot": cfg.mot, "grf": cfg.grf, "grf_loads": cfg.grf_loads,
+        "residuals": cfg.residuals.value, "residuals_applied": False,
+        "mapping": p.mapping_choice, "motion": p.trajectory.report, "reference_clipped": p.clipped,
+        "t_start_s": p.t0, "t_end_s": float(t[-1]), "dt": p.dt, "omega_n": cfg.omega_n,
+        "controlled_joints": names, "n_muscles": p.model.nu, "body_weight_N": bw,
+        "rms_error_deg": {n: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, n in enumerate(names)},
+        "max_error_deg": {n: float(np.abs(err[:, i]).max()) for i, n in enumerate(names)},
+        "rms_error_cm": {c: float(100 * np.sqrt(np.mean(dp[:, i] ** 2))) for i, c in enumerate(tcols)},
+        "max_error_cm": {c: float(100 * np.abs(dp[:, i]).max()) for i, c in enumerate(tcols)},
+        "root_error": {"position_cm": {"rms": float(100 * np.sqrt(np.mean(np.sum(dp ** 2, axis=1)))),
+                                       "max": float(100 * np.linalg.norm(dp, axis=1).max())},
+                       "orientation_deg": {"rms": float(np.sqrt(np.mean(turn ** 2))), "max": float(turn.max())},
+                       "axes": "OpenSim ground: x forward, y up, z right"},
+        "residual": None,
+        "contact_mismatch_N": None,
+        "fell": tr.fell, "fall_cause": tr.fall_cause,
+        "simulated_s": float(res.t[-1]), "wall_s": res.wall,
+        "real_time_factor": float(res.t[-1]) / res.wall if res.wall > 0 else None,
+        "load_s": p.load_s, "compile_load_s": tr.compile_s,
+    }
+    out["contacts"] = {s: {"max_vertical_N": float(tr.contact_force[:, i, 2].max()),
+                           "fraction_loaded": float(np.mean(tr.contact_force[:, i, 2] > 20.0))}
+                       for i, s in enumerate(SIDES)}
+    if p.loads is not None:
+        f, pt, tq, inside = plates_at(p.loads, t)
+        fwd, up = Rg[:, 0], Rg[:, 1]
+        g = grf_comparison(tr.contact_force.transpose(1, 0, 2)[:, inside], f[:, inside], bw, fwd, up)
+        out["grf"] = {**g, "assignment": p.loads.report, "frames_compared_over": [float(t[inside][0]),
+                                                                                  float(t[inside][-1])]
+                      if inside.any() else None}
+        tt = p.t0 + p.dt * np.arange(p.n + 1)
+        tt = tt[(tt >= p.loads.time[0]) & (tt <= p.loads.time[-1])]
+        if tt.size:
+            fr, ptr, tqr, _ = plates_at(p.loads, tt)
+            qv, qa = _rates_at(p, tt)
+            k = np.rint((tt - p.t0) / p.dt).astype(int)
+            F, M = reference_residual(p, tt, p.qpos_ref[k], qv, qa, fr, ptr, tqr)
+            rs = residual_summary(F @ Rg, M @ Rg, bw)
+            rs.update({"frame": "OpenSim ground: x forward, y up, z right; moment about the root's origin",
+                       "t_s": [float(tt[0]), float(tt[-1])],
+                       "what": "inverse dynamics of the reference (after the filter) with the force plates on the "
+                               "feet: the wrench the root would need (OpenSim's inverse-dynamics residual)",
+                       "plate_body_weight_N": float(np.mean(fr[..., 2].sum(axis=0)))})
+            out["residual_reference"] = rs
+            out["_residual_reference_series"] = (tt, F, M)
+    if tr.fell is not None:
+        warnings.append(f"fell at t={tr.fell:.4g} s: {tr.fall_cause}")
+    out["warnings"] = warnings
+    return out
+
+
+def _coordinate_rows(tr: TrackRun) -> tuple:
+    p, res, m = tr.prepared, tr.result, tr.prepared.mj
+    K = res.t.size
+    names = list(res.joint_names)
+    q, qr = np.degrees(res.q), np.degrees(res.q_ref)
+    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
+    a = m.jnt_qposadr[free]
+    Rg = p.trajectory.ground.rotation
+    pos, pos_r = tr.qpos[:, a:a + 3] @ Rg * 100, p.qpos_ref[:K, a:a + 3] @ Rg * 100
+    tcols = p.trajectory.report["mapping"]["root_translation"]
+    return (names + list(tcols), np.column_stack([q, pos]), np.column_stack([qr, pos_r]),
+            ["deg"] * len(names) + ["cm"] * 3)
+
+
+def plot(tr: TrackRun, summary: dict, out: OutputSet) -> None:
+    """``tracking.png``, ``activations.png``, and with ``--grf`` ``grf.png`` and ``residuals.png``."""
+    from limbctl import plotting
+    from limbctl.plotting import ground as fig
+
+    p, res = tr.prepared, tr.result
+    t = p.t0 + res.t
+    names, q, qr, units = _coordinate_rows(tr)
+    plotting.save_figure(fig.coordinates_figure(t, names, q, qr, units, tr.fell), out, "tracking.png")
+    plotting.save_figure(fig.activation_heatmap(t, list(res.muscle_names), res.activation), out, "activations.png")
+    if p.loads is not None:
+        Rg = p.trajectory.ground.rotation
+        plotting.save_figure(fig.grf_figure(t, tr.contact_force.transpose(1, 0, 2), p.loads.time, p.loads.force,
+                                            Rg[:, 0], Rg[:, 1]), out, "grf.png")
+        series = summary.get("_residual_reference_series")
+        if series is not None:
+            tt, F, M = series
+            plotting.save_figure(fig.residuals_figure(tt, F @ Rg, M @ Rg, summary["body_weight_N"]), out,
+                                 "residuals.png")
+
+
+def frames(tr: TrackRun, fps: int) -> np.ndarray:
+    """Row indices of the record sampled at ``fps``."""
+    t = tr.result.t
+    tf = np.arange(0.0, t[-1] + 1e-9, 1.0 / fps)
+    return np.minimum(np.rint(tf / tr.prepared.dt).astype(int), t.size - 1)
+
+
+def write_outputs(tr: TrackRun, summary: dict, cfg: ModelTrackConfig, out: OutputSet, video: bool = True,
+                  log=print, progress: bool = False) -> None:
+    """``joints.npz``, ``activations.sto``, ``muscle_forces.sto``, the figures, ``motion.mp4`` (the
+    reference as a ghost beside the model) and ``summary.json``."""
+    from limbctl.io.storage import write_storage
+
+    p, res = tr.prepared, tr.result
+    t = p.t0 + res.t
+    K = t.size
+    series = summary.pop("_residual_reference_series", None)
+    arrays = {"time": t, "joint_names": np.array(res.joint_names), "q": res.q, "q_ref": res.q_ref,
+              "qd": res.qd, "excitation": res.excitation, "activation": res.activation, "muscle_force": res.force,
+              "muscle_names": np.array(res.muscle_names), "contact_force": tr.contact_force,
+              "contact_sides": np.array(SIDES), "qpos_all": tr.qpos, "qpos_ref_all": p.qpos_ref[:K],
+              "qpos_names": np.array([p.mj.joint(j).name for j in range(p.mj.njnt)]),
+              "qpos_adr": np.asarray(p.mj.jnt_qposadr), "residual": np.zeros((K, 6)),
+              "residual_applied": np.array(False)}
+    if series is not None:
+        arrays.update({"residual_reference_time": series[0], "residual_reference_force": series[1],
+                       "residual_reference_moment": series[2]})
+    with open(out.path("joints.npz"), "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+    names = list(res.muscle_names)
+    keep = np.concatenate([[True], np.diff(t) > 0])
+    write_storage(out, "activations.sto", "activations", t[keep], names, res.activation[keep],
+                  comments=["Muscle activations [-] of limbctl track"])
+    write_storage(out, "muscle_forces.sto", "muscle_forces", t[keep], names, res.force[keep],
+                  comments=["Muscle forces [N] of limbctl track"])
+    summary["_residual_reference_series"] = series
+    plot(tr, summary, out)
+    summary.pop("_residual_reference_series", None)
+    summary["video"] = None
+    if video:
+        from limbctl.io import video as vid
+
+        ok, why = vid.offscreen_gl_available()
+        if ok:
+            pick = frames(tr, cfg.fps)
+            ghost = vid.Ghost(qpos=p.qpos_ref[:K][pick], offset_m=GHOST_OFFSET_M, alpha=0.3)
+            summary["video"] = vid.write_video(out, "motion", p.mj, tr.qpos[pick], cfg.fps, camera=None,
+                                               ghost=ghost, progress=progress)
+        else:
+            log(f"no offscreen OpenGL ({why}); skipping the video, writing everything else")
+    out.write_text("summary.json", json_text(summary))
+
+
+def summary_table(summary: dict) -> str:
+    """A short human-readable table of a run."""
+    rms = summary["rms_error_deg"]
+    worst = max(rms, key=rms.get)
+    cm = summary["rms_error_cm"]
+    rows = [("model / motion", f"{summary['model']} / {summary['mot']}"),
+            ("mapping", summary["mapping"]),
+            ("tracked", f"{summary['t_start_s']:.4g}-{summary['t_end_s']:.4g} s"
+                        + ("" if summary["fell"] is None else f" (fell at {summary['fell']:.4g} s)")),
+            ("worst RMS joint error", f"{rms[worst]:.3g} deg ({worst})"),
+            ("pelvis translation RMS", ", ".join(f"{k} {v:.3g} cm" for k, v in cm.items())),
+            ("root orientation RMS", f"{summary['root_error']['orientation_deg']['rms']:.3g} deg")]
+    g = summary.get("grf")
+    if g:
+        rows.append(("vertical GRF RMS", ", ".join(
+            f"{s} {g[s]['vertical']['rms_N']:.3g} N" if g[s]["vertical"]["rms_N"] is not None else f"{s} -"
+            for s in SIDES)))
+    r = summary.get("residual_reference")
+    if r:
+        rows.append(("reference ID residual", "mean F " + ", ".join(f"{k} {v:.3g}" for k, v in r["force_N"]["mean"].items())
+                     + f" N; peak |F| {100 * r['peak_force_bw']:.3g} % BW"))
+    rows += [("real-time factor", factor_text(summary["real_time_factor"])),
+             ("video", summary.get("video") or "not written")]
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)

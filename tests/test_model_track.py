@@ -1,0 +1,122 @@
+"""limbctl track --mot (limbctl.experiments.model_track): OpenSim's example walk on MyoSuite's legs.
+
+Bad input is one line, exit 2 and nothing written; a run writes every output of issue 19 item 6; the
+reference's inverse-dynamics residual obeys Newton over a gait cycle."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from limbctl.cli import main
+
+DATA = Path("/work/shared/data/opensim_gait2392_walk")
+IK, GRF, LOADS = DATA / "subject01_walk1_ik.mot", DATA / "subject01_walk1_grf.mot", DATA / "subject01_walk1_grf.xml"
+pytestmark = [pytest.mark.skipif(not IK.is_file(), reason="the shared OpenSim example trial is not on this machine"),
+              pytest.mark.filterwarnings("ignore::DeprecationWarning")]
+
+
+def _edited(tmp_path, src, old, new, name):
+    text = Path(src).read_text()
+    assert old in text
+    p = tmp_path / name
+    p.write_text(text.replace(old, new, 1))
+    return p
+
+
+def _bad_cases(tmp_path):
+    lines = IK.read_text().splitlines()
+    k = lines.index("endheader") + 2
+    swapped = tmp_path / "swapped.mot"
+    swapped.write_text("\n".join(lines[:k + 3] + [lines[k + 5], lines[k + 4], lines[k + 3]] + lines[k + 6:]) + "\n")
+    nan = _edited(tmp_path, IK, "18.76601991", "NaN", "nan.mot")
+    nodeg = _edited(tmp_path, IK, "inDegrees=yes\n", "", "nodeg.mot")
+    foreign = _edited(tmp_path, GRF, "1_ground_force_vx", "Fx_plate2", "foreign_grf.mot")
+    m = ["--model", "myo:legs"]
+    return [
+        ([*m, "--mot", str(swapped)], [str(swapped), "line 15", "does not increase"]),
+        ([*m, "--mot", str(nan)], [str(nan), "line 13, column 8 (hip_flexion_r)"]),
+        ([*m, "--mot", str(nodeg)], [str(nodeg), "no inDegrees=yes|no"]),
+        ([*m, "--mot", str(IK), "--grf", str(foreign)], [str(foreign), "'Fx_plate2'", "not OpenSim"]),
+        ([*m, "--mot", str(IK), "--grf-loads", str(LOADS)], ["--grf-loads needs --grf"]),
+        ([*m, "--mot", str(IK), "--lowpass", "30"], ["--lowpass", "Nyquist"]),
+        ([*m, "--mot", str(IK), "--duration", "9"], ["--duration", "within the motion"]),
+        ([*m, "--mot", str(IK), "--map", str(tmp_path / "none.toml")], ["--map", "no such file"]),
+        (["--model", "myo:elbow_1dof6muscles", "--mot", str(IK)], ["no free joint"]),
+        (["--mot", str(IK)], ["--mot needs --model"]),
+        ([*m, "--mot", str(IK), "--skeleton", "cmu"], ["--skeleton goes with --bvh"]),
+    ]
+
+
+def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys):
+    pytest.importorskip("myo_sim")
+    for extra, parts in _bad_cases(tmp_path):
+        out = tmp_path / "out"
+        assert main(["track", *extra, "--out", str(out), "--no-video", "--quiet"]) == 2, extra
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and all(p in err for p in parts), (extra, err)
+        assert not out.exists()
+
+
+MEAN_VERTICAL_TOL_N = 5.0
+"""Over one gait cycle the body's vertical momentum returns near where it was (the pelvis's vertical speed at
+two right heel strikes differs by a few cm/s: 0.05 m/s x 75 kg / 1.2 s = 3 N), so the mean vertical residual
+is the model's weight minus the plates' mean vertical force to within that."""
+
+
+def test_reference_residual_obeys_newton_over_a_gait_cycle():
+    pytest.importorskip("myo_sim")
+    from limbctl.experiments import model_track as mt
+
+    cfg = mt.config("myo:legs", str(IK), grf=str(GRF), grf_loads=str(LOADS))
+    p = mt.prepare(cfg)
+    t = np.arange(0.618, 1.853, p.dt)  # right heel strike to right heel strike (the plates' 20 N crossings)
+    f, pt, tq, inside = mt.plates_at(p.loads, t)
+    assert inside.all()
+    qv, qa = mt._rates_at(p, t)
+    k = np.rint((t - p.t0) / p.dt).astype(int)
+    F, M = mt.reference_residual(p, t, p.qpos_ref[k], qv, qa, f, pt, tq)
+    weight = float(sum(p.mj.body_mass) * 9.81)
+    plates = float(np.mean(f[..., 2].sum(axis=0)))
+    assert float(np.mean(F[:, 2])) == pytest.approx(weight - plates, abs=MEAN_VERTICAL_TOL_N)
+    # and it is small against the weight: the kinematics and the plates agree (the subject weighs 72.6 kg,
+    # the model 75 kg; the rest is the filtered IK's dynamic inconsistency, which OpenSim's RRA removes)
+    assert np.abs(np.mean(F, axis=0)).max() < 0.05 * weight
+
+
+@pytest.mark.slow
+def test_track_writes_every_output_and_reports_the_fall(tmp_path, capsys):
+    pytest.importorskip("myo_sim")
+    osim = pytest.importorskip("opensim")
+    out = tmp_path / "walk"
+    argv = ["track", "--model", "myo:legs", "--mot", str(IK), "--grf", str(GRF), "--grf-loads", str(LOADS),
+            "--duration", "1.5", "--residuals", "off", "--out", str(out), "--no-video", "--quiet"]
+    rc = main(argv)
+    err = capsys.readouterr().err
+    s = json.loads((out / "summary.json").read_text())
+    # this branch's law does not drive the root: the walk falls (measured at 1.17 s, 0.67 s in), exit 2 with
+    # the time in one line, and everything up to it written
+    assert rc == 2 and s["fell"] is not None and 0.6 < s["fell"] < 2.0
+    assert err.count("\n") == 1 and f"fell at t={s['fell']:.4g} s" in err
+    for name in ("joints.npz", "activations.sto", "muscle_forces.sto", "tracking.png", "residuals.png", "grf.png",
+                 "activations.png"):
+        assert (out / name).is_file(), name
+    legs = ["hip_flexion_r", "knee_angle_r", "ankle_angle_r", "subtalar_angle_r", "mtp_angle_r"]
+    assert set(legs) <= set(s["rms_error_deg"]) and set(legs) <= set(s["max_error_deg"])
+    assert set(s["rms_error_cm"]) == {"pelvis_tx", "pelvis_ty", "pelvis_tz"}
+    assert set(s["root_error"]) >= {"position_cm", "orientation_deg"}
+    for side in ("right", "left"):
+        for comp in ("vertical", "fore_aft"):
+            assert set(s["grf"][side][comp]) == {"rms_N", "rms_bw", "correlation"}
+    r = s["residual_reference"]
+    assert set(r["force_N"]) == {"peak", "rms", "mean"} and set(r["force_N"]["mean"]) == {"x", "y", "z"}
+    assert r["peak_force_bw"] > 0 and "contact_mismatch_N" in s and s["real_time_factor"] > 0
+    z = np.load(out / "joints.npz")
+    assert {"time", "joint_names", "q", "q_ref", "activation", "contact_force", "residual"} <= set(z.files)
+    assert z["time"][0] == pytest.approx(0.5) and z["time"][-1] == pytest.approx(s["fell"])
+    table = osim.TimeSeriesTable(str(out / "activations.sto"))
+    assert table.getNumColumns() == 80 and table.getNumRows() == z["time"].size
+    np.testing.assert_allclose(table.getDependentColumn(str(z["muscle_names"][0])).to_numpy(),
+                               z["activation"][:, 0], rtol=1e-8, atol=1e-12)
+    assert (out / "tracking.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
