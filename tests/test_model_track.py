@@ -95,8 +95,8 @@ def test_track_writes_every_output_and_reports_the_fall(tmp_path, capsys):
     rc = main(argv)
     err = capsys.readouterr().err
     s = json.loads((out / "summary.json").read_text())
-    # this branch's law does not drive the root: the walk falls (measured at 1.17 s, 0.67 s in), exit 2 with
-    # the time in one line, and everything up to it written
+    # --residuals off: nothing but the contacts moves the root, and the walk falls (measured at 1.14 s with the
+    # ground branch's first cut, 0.64 s in): exit 2 with the time in one line, everything up to it written
     assert rc == 2 and s["fell"] is not None and 0.6 < s["fell"] < 2.0
     assert err.count("\n") == 1 and f"fell at t={s['fell']:.4g} s" in err
     for name in ("joints.npz", "activations.sto", "muscle_forces.sto", "tracking.png", "residuals.png", "grf.png",
@@ -114,9 +114,28 @@ def test_track_writes_every_output_and_reports_the_fall(tmp_path, capsys):
     assert r["peak_force_bw"] > 0 and "contact_mismatch_N" in s and s["real_time_factor"] > 0
     z = np.load(out / "joints.npz")
     assert {"time", "joint_names", "q", "q_ref", "activation", "contact_force", "residual"} <= set(z.files)
-    assert z["time"][0] == pytest.approx(0.5) and z["time"][-1] == pytest.approx(s["fell"])
+    # the record holds the periods up to the fall; the law finds it at the end of the last one
+    assert z["time"][0] == pytest.approx(0.5, abs=1e-12)
+    assert z["time"][-1] < s["fell"] <= z["time"][-1] + s["dt"] + 1e-12
     table = osim.TimeSeriesTable(str(out / "activations.sto"))
     assert table.getNumColumns() == 80 and table.getNumRows() == z["time"].size
     np.testing.assert_allclose(table.getDependentColumn(str(z["muscle_names"][0])).to_numpy(),
                                z["activation"][:, 0], rtol=1e-8, atol=1e-12)
     assert (out / "tracking.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_residuals_on_applies_a_root_wrench_replayed_exactly(tmp_path):
+    """With --residuals on the law applies a residual on the root (ground API); MuJoCo's bare replay of the
+    excitations and that residual reaches the run's end state to 1e-9 (run() raises otherwise), so the feet's
+    contact forces and every coordinate recorded are the run's own."""
+    pytest.importorskip("myo_sim")
+    from limbctl.experiments import model_track as mt
+
+    cfg = mt.config("myo:legs", str(IK), grf=str(GRF), grf_loads=str(LOADS), duration=0.2,
+                    residuals=mt.ResidualMode.ON)
+    tr = mt.run(cfg)
+    s = mt.summarize(tr, cfg)
+    assert tr.fell is None and s["fell"] is None
+    assert s["residual"]["applied"] is True and s["residual"]["force_N"]["rms"]["y"] > 0
+    assert s["contact_mismatch_N"]["max"] >= s["contact_mismatch_N"]["mean"] >= 0
+    np.testing.assert_allclose(tr.qpos[:, :7], tr.result.root_q, atol=1e-12)  # the replay is the run

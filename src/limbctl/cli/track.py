@@ -93,9 +93,10 @@ def add_parser(sub) -> None:
                          "each plate's force goes, frame by frame, to the foot nearest its centre of pressure "
                          "(reported)")
     tp.add_argument("--residuals", choices=["on", "off"], default="on",
-                    help="--mot: on (default; analysis, as OpenSim's CMC): a residual wrench may act on the root, "
-                         "reported [N, N m]; off (animation): nothing but the contacts moves the root. This branch's "
-                         "law applies no residual yet: either way the root moves under the contacts only")
+                    help="--mot: on (default; analysis, as OpenSim's CMC): a heavily weighted residual wrench acts "
+                         "on the root, reported [N, N m]; off (animation): nothing but the contacts moves the root, "
+                         "and the wrench they could not give is reported; a fall (the root 25 cm below or 45 deg "
+                         "from its reference) ends the run")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot: coordinate mapping onto the model (sign and offset [deg or m] per coordinate, the "
                          f"root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} (default): chosen from "

@@ -14,15 +14,16 @@ spline of the filtered coordinates through the file's frames (not-a-knot ends), 
 derivatives are the fed-forward velocity and acceleration; hinge references are clipped to the joints'
 ranges (the law refuses a reference outside them; the clipping is reported).
 
-The root. The law of this branch does not drive a free root: its inverse dynamics holds the root still
-and the contacts are not in it. The root then moves under gravity and the contacts only, and a fall
-(the root :attr:`ModelTrackConfig.fall_drop_m` below the reference's height, or tilted
-:attr:`ModelTrackConfig.fall_tilt_deg` from the reference's orientation) ends the run: the outputs are
-written up to it, ``fell`` gives its time, and the command exits 2. ``--residuals on`` (analysis, OpenSim's
-CMC) asks for a residual wrench on the root that this law cannot apply yet: it is reported as not applied.
-What the reference itself needs is reported apart (:func:`reference_residual`): the root wrench of
-MuJoCo's inverse dynamics of the reference with the force plates' loads on the feet, OpenSim's
-inverse-dynamics residual.
+The root. The law runs on the ground (:mod:`limbctl.control.ground`, ``MuscleLoop(..., ground=
+GroundParams(residuals=...))``): the free root is tracked toward the reference's pelvis (position, and
+orientation on SO(3)) through the contacts MuJoCo reports, and with ``--residuals on`` (analysis, as
+OpenSim's CMC) a heavily weighted residual wrench on the root, applied and reported; with ``off``
+(animation) nothing else moves the root, and the wrench the contacts could not give is reported, not
+applied. A fall (the law's: the root :attr:`ModelTrackConfig.fall_drop_m` below its reference, or turned
+:attr:`ModelTrackConfig.fall_turn_deg` from it) ends the run: the outputs are written up to it, ``fell``
+gives its time, and the command exits 2. What the reference itself needs is reported apart
+(:func:`reference_residual`): the root wrench of MuJoCo's inverse dynamics of the reference with the
+force plates' loads on the feet, OpenSim's inverse-dynamics residual.
 
 Times are the motion file's (the example trial's IK runs 0.5-4.0 s), ``--start`` counting from its first
 row.
@@ -38,9 +39,11 @@ from dataclasses import dataclass, field, replace
 import mujoco
 import numpy as np
 
-from limbctl.control.law import LawParams, LoopResult, MuscleLoop, Weights
+from limbctl.control.ground import GroundParams, ResidualMode
 from limbctl.errors import LimbctlError, check_nonnegative, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop, Weights
+from limbctl.loop.record import LoopResult
 from limbctl.metrics import grf_comparison, residual_summary
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 from limbctl.plants.skeleton import mujoco_log_off
@@ -62,15 +65,6 @@ GHOST_OFFSET_M = (0.9, 0.0, 0.0)
 """Where the video draws the reference's ghost from the model [m, world]: beside it (myo:legs faces -y)."""
 _FREE = int(mujoco.mjtJoint.mjJNT_FREE)
 _HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
-
-
-class ResidualMode(enum.Enum):
-    """``--residuals``: may a residual wrench act on the root (issue 19, item 2)."""
-
-    ON = "on"
-    """Analysis, as OpenSim's CMC: a heavily weighted residual wrench on the root, reported."""
-    OFF = "off"
-    """Animation: nothing but the contacts moves the root; a fall ends the run."""
 
 
 @dataclass(frozen=True)
@@ -104,11 +98,10 @@ class ModelTrackConfig:
     fps : int
         Video frames per second [1/s].
     fall_drop_m : float
-        The root this far [m] below the reference's height has fallen. 0.15 m: the pelvis of a walk bobs
-        by about 5 cm; three times that is a collapse, not a gait.
-    fall_tilt_deg : float
-        The root tilted this far [deg] from the reference's orientation (the angle between their up axes)
-        has fallen. 30 deg: the trunk of a walk leans less than 10 deg.
+        The root this far [m] below its reference along gravity has fallen
+        (:attr:`limbctl.control.ground.GroundParams.fall_drop`, whose default and reason this is).
+    fall_turn_deg : float
+        The root turned this far [deg] from its reference has fallen (``GroundParams.fall_turn_deg``).
     """
 
     model: str
@@ -125,8 +118,8 @@ class ModelTrackConfig:
     omega_n: float = 20.0
     fps: int = 30
     weights: Weights = Weights.UNIFORM
-    fall_drop_m: float = 0.15
-    fall_tilt_deg: float = 30.0
+    fall_drop_m: float = GroundParams.fall_drop
+    fall_turn_deg: float = GroundParams.fall_turn_deg
 
     def __post_init__(self) -> None:
         check_nonnegative("start", self.start, "s")
@@ -137,7 +130,7 @@ class ModelTrackConfig:
             check_positive("dt", self.dt, "s")
         check_positive("omega_n", self.omega_n, "rad/s")
         check_positive("fall_drop_m", self.fall_drop_m, "m")
-        check_positive("fall_tilt_deg", self.fall_tilt_deg, "deg")
+        check_positive("fall_turn_deg", self.fall_turn_deg, "deg")
         if self.grf_loads is not None and self.grf is None:
             raise LimbctlError("--grf-loads needs --grf (the force plates it assigns)")
         if not isinstance(self.fps, int) or isinstance(self.fps, bool) or self.fps < 1:
@@ -173,6 +166,9 @@ class Prepared:
         The law's reference rows (q*, qd*, qdd*) at ``t0 + k dt``.
     qpos_ref : ndarray ``(n+1, nq)``
         The reference's every coordinate there (the root's quaternion normalized).
+    root_pos, root_quat, root_vel, root_acc : ndarray ``(n+1, 3 | 4 | 6 | 6)``
+        The free root's reference there: position [m, world], orientation (w, x, y, z), velocity and
+        acceleration (linear in the world frame, angular in the root's frame, as MuJoCo's ``qvel``).
     clipped : dict
         Controlled joints whose reference was clipped to the range: the largest excess [deg] and fraction.
     load_s : float
@@ -189,6 +185,10 @@ class Prepared:
     mapping_choice: str
     table: np.ndarray
     qpos_ref: np.ndarray
+    root_pos: np.ndarray
+    root_quat: np.ndarray
+    root_vel: np.ndarray
+    root_acc: np.ndarray
     clipped: dict
     load_s: float
     warnings: list = field(default_factory=list)
@@ -240,6 +240,12 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
         if mj.jnt_type[j] == _FREE:
             a = mj.jnt_qposadr[j] + 3
             qpos_ref[:, a:a + 4] /= np.linalg.norm(qpos_ref[:, a:a + 4], axis=1, keepdims=True)
+    fj = next(j for j in range(mj.njnt) if mj.jnt_type[j] == _FREE)
+    ra, rv = int(mj.jnt_qposadr[fj]), int(mj.jnt_dofadr[fj])
+    lin = sp(ts, 1)[:, ra:ra + 3], sp(ts, 2)[:, ra:ra + 3]
+    spw = _spline(tr.time, tr.qvel[:, rv + 3:rv + 6])  # the angular velocity (root frame) and its rate
+    root_vel = np.column_stack([lin[0], spw(ts)])
+    root_acc = np.column_stack([lin[1], spw(ts, 1)])
     adr = np.asarray(model.controlled_qpos)
     q, qd, qdd = qpos_ref[:, adr], sp(ts, 1)[:, adr], sp(ts, 2)[:, adr]
     lo, hi = np.asarray(model.controlled_range, float).T
@@ -274,11 +280,9 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
         if plates.time[0] > t0 or plates.time[-1] < ts[-1]:
             warnings.append(f"the force plates cover {max(plates.time[0], t0):.4g}-{min(plates.time[-1], ts[-1]):.4g} s "
                             f"of the tracked {t0:.4g}-{ts[-1]:.4g} s: the GRF comparison is over that overlap")
-    if cfg.residuals is ResidualMode.ON:
-        warnings.append("--residuals on: this law applies no residual wrench on the root yet (the root is not "
-                        "driven); summary.json's residual_reference gives what the reference needs")
-    return Prepared(mj, model, tr, loads, t0, n, dt, choice, table, qpos_ref, clipped,
-                    time.perf_counter() - t_load, warnings)
+    return Prepared(mj, model, tr, loads, t0, n, dt, choice, table, qpos_ref, qpos_ref[:, ra:ra + 3].copy(),
+                    qpos_ref[:, ra + 3:ra + 7].copy(), root_vel, root_acc, clipped, time.perf_counter() - t_load,
+                    warnings)
 
 
 @dataclass(frozen=True)
@@ -310,32 +314,6 @@ class TrackRun:
     compile_s: float
 
 
-def _tilt_deg(quat: np.ndarray, quat_ref: np.ndarray) -> np.ndarray:
-    """Angle [deg] between the body z axes of the rows of two quaternion arrays ``(K, 4)`` (w, x, y, z)."""
-    def zaxis(q):
-        w, x, y, z = q.T
-        return np.column_stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
-
-    c = np.einsum("ij,ij->i", zaxis(quat), zaxis(quat_ref))
-    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
-
-
-def _fall(p: Prepared, cfg: ModelTrackConfig, qpos: np.ndarray, k0: int = 0):
-    """The first row of ``qpos`` (periods ``k0..``) at which the root has fallen, and why, or (None, None)."""
-    m = p.mj
-    j = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
-    a = m.jnt_qposadr[j]
-    ref = p.qpos_ref[k0:k0 + qpos.shape[0]]
-    drop = ref[:, a + 2] - qpos[:, a + 2]
-    tilt = _tilt_deg(qpos[:, a + 3:a + 7], ref[:, a + 3:a + 7])
-    bad = (drop > cfg.fall_drop_m) | (tilt > cfg.fall_tilt_deg)
-    if not bad.any():
-        return None, None
-    i = int(np.argmax(bad))
-    return i, (f"the root {m.joint(j).name!r} was {100 * drop[i]:.3g} cm below the reference and tilted "
-               f"{tilt[i]:.3g} deg from it (limits {100 * cfg.fall_drop_m:g} cm, {cfg.fall_tilt_deg:g} deg)")
-
-
 def foot_contact_force(m: mujoco.MjModel, d: mujoco.MjData, foot_of_body: np.ndarray) -> np.ndarray:
     """The force ``(S, 3)`` [N, world] that static geoms (the floor) exert on each foot through ``d``'s
     contacts. ``foot_of_body`` ``(nbody,)``: a body's foot index, -1 for none."""
@@ -362,13 +340,22 @@ def run(cfg: ModelTrackConfig, prepared: Prepared | None = None, progress: bool 
         return _run(cfg, p, progress)
 
 
+def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
+    """The law on the ground for ``cfg``: :class:`MuscleLoop` with :class:`GroundParams`."""
+    ground = GroundParams(residuals=cfg.residuals, fall_drop=cfg.fall_drop_m, fall_turn_deg=cfg.fall_turn_deg)
+    return MuscleLoop(p.model, LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights), ground)
+
+
 def _start_state(p: Prepared, loop: MuscleLoop) -> mujoco.MjData:
+    """The reference's first frame, moving at its velocity, with the activations that hold the joints
+    (:meth:`MuscleLoop.holding_activation`: its static optimization at rest, the root held)."""
     m = p.mj
     d = mujoco.MjData(m)
     d.qpos[:] = p.qpos_ref[0]
     tr = p.trajectory
     d.qvel[:] = [np.interp(p.t0, tr.time, tr.qvel[:, i]) for i in range(m.nv)]
     d.qvel[p.model.controlled] = p.table[0, 1]
+    d.qvel[loop.root.dof:loop.root.dof + 6] = p.root_vel[0]
     mujoco.mj_forward(m, d)
     mujoco.mj_step1(m, d)
     d.act[p.model.act_adr] = loop.holding_activation(d)[0]
@@ -383,54 +370,68 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     m = p.mj
     t_c = time.perf_counter()
     warm_mujoco_law()
-    loop = MuscleLoop(p.model, LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights))
+    loop = make_loop(cfg, p)
+    rows = loop.root_reference_rows(p.root_pos, p.root_quat, p.root_vel, p.root_acc)
     start = _start_state(p, loop)
     warm = loop.start(d=_copy(m, start), hold_start=False)
-    loop.advance(warm, p.table[:1], final=True, check=False)  # compiles, or loads Numba's cache
+    loop.advance(warm, p.table[:1], final=True, check=False, root_ref=rows[:1])  # compiles, or loads the cache
     compile_s = time.perf_counter() - t_c
     state = loop.start(d=_copy(m, start), hold_start=False)
     chunk = max(1, int(round(CHUNK_S / p.dt)))
-    chunks, k, fell_chunk = [], 0, False
+    chunks, k = [], 0
     with tqdm(total=p.n, disable=not progress, unit="period", desc="track", leave=False) as bar:
         while k <= p.n:
             last = k + chunk > p.n
-            rows = p.table[k:p.n + 1] if last else p.table[k:k + chunk]
-            chunks.append(loop.advance(state, rows, final=last, check=False))
-            k += rows.shape[0]
-            bar.update(rows.shape[0] - (1 if last else 0))
-            kk = min(k, p.n) if last else k
-            i, _ = _fall(p, cfg, state.d.qpos[None, :].copy(), kk)
-            if i is not None:
-                fell_chunk = True
-                break
-            if last:
+            stop = p.n + 1 if last else k + chunk
+            c = loop.advance(state, p.table[k:stop], final=last, check=False, root_ref=rows[k:stop])
+            chunks.append(c)
+            k += len(c)
+            bar.update(len(c) - (1 if last else 0))
+            if state.fell is not None or last:
                 break
     res = LoopResult.concatenate(chunks)
-    # the bare replay: every coordinate and the feet's contact forces per period
-    K = res.t.size
+    qpos, cf = _replay(loop, start, res, cfg.residuals, [p.trajectory.feet[s] for s in SIDES],
+                       ended=state.fell is None)
+    if state.fell is None and np.abs(qpos[-1] - state.d.qpos).max() > REPLAY_ATOL:
+        raise RuntimeError("the bare replay did not reach the run's final state")
+    fell = None if state.fell is None else p.t0 + float(state.fell)
+    cause = None
+    if fell is not None:
+        drop = float(p.root_pos[min(len(res), p.n), 2] - state.d.qpos[loop.root.qpos + 2])
+        q, qr = state.d.qpos[loop.root.qpos + 3:loop.root.qpos + 7], p.root_quat[min(len(res), p.n)]
+        turn = math.degrees(2 * math.acos(min(1.0, abs(float(q @ qr)) / np.linalg.norm(q))))
+        cause = (f"the root {loop.root.name!r} was {100 * drop:.3g} cm below its reference and turned {turn:.3g} deg "
+                 f"from it (limits {100 * cfg.fall_drop_m:g} cm, {cfg.fall_turn_deg:g} deg)")
+    return TrackRun(res, p, qpos, cf, fell, cause, compile_s)
+
+
+def _replay(loop: MuscleLoop, start: mujoco.MjData, res: LoopResult, residuals: ResidualMode, feet, ended: bool):
+    """MuJoCo's bare ``mj_step`` from ``start`` under the run's excitations (and, ``ON``, its residual on the
+    root): every coordinate ``(K, nq)`` and the floor's force on each foot ``(K, S, 3)`` per period (the
+    contacts of the period's last step). ``feet``: each foot's body indices, in :data:`SIDES`' order; ``ended``: the record's last row is the run's end instant (not
+    stepped)."""
+    m = loop.model.mjmodel
+    K = len(res)
     r = _copy(m, start)
     qpos = np.empty((K, m.nq))
     cf = np.zeros((K, len(SIDES), 3))
     foot_of_body = -np.ones(m.nbody, dtype=int)
-    for s, ids in enumerate(p.trajectory.feet[side] for side in SIDES):
+    rdof = loop.root.dof
+    return_rows = K - 1 if ended else K
+    for s, ids in enumerate(feet):
         foot_of_body[ids] = s
     for kk in range(K):
         qpos[kk] = r.qpos
         cf[kk] = foot_contact_force(m, r, foot_of_body)
-        if kk == K - 1 and not fell_chunk:
+        if kk == return_rows:
             break
         r.ctrl[:] = res.excitation[kk]
+        if residuals is ResidualMode.ON and res.root_wrench is not None:
+            r.qfrc_applied[rdof:rdof + 6] = res.root_wrench[kk]
         for _ in range(loop.n_sub):
             mujoco.mj_step(m, r)
-    if not fell_chunk and np.abs(qpos[-1] - state.d.qpos).max() > REPLAY_ATOL:
-        raise RuntimeError("the bare replay did not reach the run's final state")
-    i, cause = _fall(p, cfg, qpos)
-    fell = None
-    if i is not None:
-        res = replace(res.rows(0, i + 1), wall=res.wall)
-        qpos, cf = qpos[:i + 1], cf[:i + 1]
-        fell = p.t0 + float(res.t[-1])
-    return TrackRun(res, p, qpos, cf, fell, cause, compile_s)
+    return qpos, cf
+
 
 
 def _copy(m: mujoco.MjModel, src: mujoco.MjData) -> mujoco.MjData:
@@ -513,7 +514,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     warnings = list(p.warnings)
     out = {
         "model": cfg.model, "mot": cfg.mot, "grf": cfg.grf, "grf_loads": cfg.grf_loads,
-        "residuals": cfg.residuals.value, "residuals_applied": False,
+        "residuals": cfg.residuals.value, "residuals_applied": cfg.residuals is ResidualMode.ON,
         "mapping": p.mapping_choice, "motion": p.trajectory.report, "reference_clipped": p.clipped,
         "t_start_s": p.t0, "t_end_s": float(t[-1]), "dt": p.dt, "omega_n": cfg.omega_n,
         "controlled_joints": names, "n_muscles": p.model.nu, "body_weight_N": bw,
@@ -525,8 +526,12 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
                                        "max": float(100 * np.linalg.norm(dp, axis=1).max())},
                        "orientation_deg": {"rms": float(np.sqrt(np.mean(turn ** 2))), "max": float(turn.max())},
                        "axes": "OpenSim ground: x forward, y up, z right"},
-        "residual": None,
-        "contact_mismatch_N": None,
+        "residual": root_residual(tr, bw),
+        "contact_mismatch_N": (None if res.contact_gap is None else
+                               {"mean": float(np.mean(res.contact_gap)), "rms": float(np.sqrt(np.mean(res.contact_gap ** 2))),
+                                "max": float(np.max(res.contact_gap)),
+                                "what": "|planned - applied| total contact force per period (the law's plan against "
+                                        "MuJoCo's efc_force on the same rows)"}),
         "fell": tr.fell, "fall_cause": tr.fall_cause,
         "simulated_s": float(res.t[-1]), "wall_s": res.wall,
         "real_time_factor": float(res.t[-1]) / res.wall if res.wall > 0 else None,
@@ -563,6 +568,34 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     return out
 
 
+def root_wrench_world(tr: TrackRun) -> tuple[np.ndarray, np.ndarray]:
+    """The law's root wrench per period (``LoopResult.root_wrench``: ``ON`` applied, ``OFF`` what the contacts
+    could not give) as force [N] and moment [N m] ``(K, 3)`` in the world frame (the moment from the root's
+    frame, where a free joint's rotational entries are)."""
+    res = tr.result
+    if res.root_wrench is None:
+        K = len(res)
+        return np.zeros((K, 3)), np.zeros((K, 3))
+    from scipy.spatial.transform import Rotation
+
+    q = res.root_q[:, 3:7]
+    R = Rotation.from_quat(np.column_stack([q[:, 1:], q[:, :1]])).as_matrix()
+    return res.root_wrench[:, :3].copy(), np.einsum("kij,kj->ki", R, res.root_wrench[:, 3:])
+
+
+def root_residual(tr: TrackRun, bw: float) -> dict:
+    """``summary.json``'s ``residual``: :func:`limbctl.metrics.residual_summary` of the law's root wrench,
+    along OpenSim's ground axes (x forward, y up, z right)."""
+    F, M = root_wrench_world(tr)
+    Rg = tr.prepared.trajectory.ground.rotation
+    out = residual_summary(F @ Rg, M @ Rg, bw)
+    out["frame"] = "OpenSim ground: x forward, y up, z right; moment about the root's origin"
+    out["applied"] = tr.result.root_wrench is not None and tr.result.meta.get("residuals") == "on"
+    out["what"] = ("the residual wrench the law applied on the root" if out["applied"] else
+                   "the root wrench the contacts could not give (--residuals off: not applied)")
+    return out
+
+
 def _coordinate_rows(tr: TrackRun) -> tuple:
     p, res, m = tr.prepared, tr.result, tr.prepared.mj
     K = res.t.size
@@ -587,15 +620,15 @@ def plot(tr: TrackRun, summary: dict, out: OutputSet) -> None:
     names, q, qr, units = _coordinate_rows(tr)
     plotting.save_figure(fig.coordinates_figure(t, names, q, qr, units, tr.fell), out, "tracking.png")
     plotting.save_figure(fig.activation_heatmap(t, list(res.muscle_names), res.activation), out, "activations.png")
+    Rg = p.trajectory.ground.rotation
+    F, M = root_wrench_world(tr)
+    title = "applied by the law" if summary["residual"]["applied"] else "the contacts could not give (not applied)"
+    plotting.save_figure(fig.residuals_figure(t, F @ Rg, M @ Rg, summary["body_weight_N"], title=title,
+                                              reference=summary.get("_residual_reference_series"), frame=Rg),
+                         out, "residuals.png")
     if p.loads is not None:
-        Rg = p.trajectory.ground.rotation
         plotting.save_figure(fig.grf_figure(t, tr.contact_force.transpose(1, 0, 2), p.loads.time, p.loads.force,
                                             Rg[:, 0], Rg[:, 1]), out, "grf.png")
-        series = summary.get("_residual_reference_series")
-        if series is not None:
-            tt, F, M = series
-            plotting.save_figure(fig.residuals_figure(tt, F @ Rg, M @ Rg, summary["body_weight_N"]), out,
-                                 "residuals.png")
 
 
 def frames(tr: TrackRun, fps: int) -> np.ndarray:
@@ -620,8 +653,13 @@ def write_outputs(tr: TrackRun, summary: dict, cfg: ModelTrackConfig, out: Outpu
               "muscle_names": np.array(res.muscle_names), "contact_force": tr.contact_force,
               "contact_sides": np.array(SIDES), "qpos_all": tr.qpos, "qpos_ref_all": p.qpos_ref[:K],
               "qpos_names": np.array([p.mj.joint(j).name for j in range(p.mj.njnt)]),
-              "qpos_adr": np.asarray(p.mj.jnt_qposadr), "residual": np.zeros((K, 6)),
-              "residual_applied": np.array(False)}
+              "qpos_adr": np.asarray(p.mj.jnt_qposadr),
+              "residual": np.column_stack(root_wrench_world(tr)),
+              "residual_applied": np.array(bool(summary["residual"]["applied"]))}
+    for name in ("contact_force", "contact_force_applied", "contact_gap", "root_q", "root_q_ref", "contact_rows"):
+        v = getattr(res, name)
+        if v is not None:
+            arrays[f"law_{name}"] = v
     if series is not None:
         arrays.update({"residual_reference_time": series[0], "residual_reference_force": series[1],
                        "residual_reference_moment": series[2]})
@@ -672,6 +710,14 @@ def summary_table(summary: dict) -> str:
     if r:
         rows.append(("reference ID residual", "mean F " + ", ".join(f"{k} {v:.3g}" for k, v in r["force_N"]["mean"].items())
                      + f" N; peak |F| {100 * r['peak_force_bw']:.3g} % BW"))
+    res = summary.get("residual")
+    if res:
+        rows.append((f"residual ({'applied' if res['applied'] else 'not applied'})",
+                     "mean F " + ", ".join(f"{k} {v:.3g}" for k, v in res["force_N"]["mean"].items())
+                     + f" N; peak |F| {100 * res['peak_force_bw']:.3g} % BW"))
+    cm_ = summary.get("contact_mismatch_N")
+    if cm_:
+        rows.append(("contact mismatch", f"mean {cm_['mean']:.3g} N, max {cm_['max']:.3g} N"))
     rows += [("real-time factor", factor_text(summary["real_time_factor"])),
              ("video", summary.get("video") or "not written")]
     w = max(len(k) for k, _ in rows)

@@ -34,13 +34,23 @@ def coordinates_figure(t, names, q, q_ref, units, fell_s=None, cols: int = 4):
     return fig
 
 
-def residuals_figure(t, force, moment, body_weight_n: float, axes=("x", "y", "z")):
+def residuals_figure(t, force, moment, body_weight_n: float, axes=("x", "y", "z"), title: str = "",
+                     reference=None, frame=None):
     """The root's residual force [N] and moment [N m] ``(F, 3)`` per axis over ``t`` [s], the force's
-    magnitude also as a fraction of body weight (right axis)."""
+    magnitude also as a fraction of body weight (right axis). ``reference``: ``(t, force, moment)`` in the
+    world frame, drawn thin and dotted (the reference's inverse-dynamics residual), turned by ``frame``
+    ``(3, 3)`` into the axes of ``force`` (``x @ frame``)."""
     fig, (a0, a1) = plt.subplots(2, 1, figsize=(7.5, 5.0), sharex=True)
     for i, a in enumerate(axes):
-        a0.plot(t, force[:, i], lw=1.1, label=f"F{a}")
-        a1.plot(t, moment[:, i], lw=1.1, label=f"M{a}")
+        a0.plot(t, force[:, i], lw=1.1, color=f"C{i}", label=f"F{a}")
+        a1.plot(t, moment[:, i], lw=1.1, color=f"C{i}", label=f"M{a}")
+    if reference is not None:
+        tr_, fr, mr = reference
+        R = np.eye(3) if frame is None else frame
+        fr, mr = fr @ R, mr @ R
+        for i, a in enumerate(axes):
+            a0.plot(tr_, fr[:, i], lw=0.7, ls=":", color=f"C{i}", label=f"F{a} reference ID" if i == 0 else None)
+            a1.plot(tr_, mr[:, i], lw=0.7, ls=":", color=f"C{i}")
     mag = np.linalg.norm(force, axis=1)
     a0.plot(t, mag, color="k", lw=0.8, ls=":", label="|F|")
     sec = a0.secondary_yaxis("right", functions=(lambda x: x / body_weight_n, lambda y: y * body_weight_n))
@@ -51,7 +61,8 @@ def residuals_figure(t, force, moment, body_weight_n: float, axes=("x", "y", "z"
     for a in (a0, a1):
         a.grid(alpha=0.3)
         a.legend(frameon=False, fontsize=8, ncol=4)
-    fig.suptitle("Residual wrench on the root")
+    fig.suptitle("Residual wrench on the root" + (f": {title}" if title else "")
+                 + ("; dotted: the reference's inverse dynamics with the plates" if reference is not None else ""))
     fig.tight_layout()
     return fig
 
