@@ -63,7 +63,8 @@ def _row(lines, k):
 
 
 @pytest.mark.parametrize("edit, message", [
-    (lambda L: L[:_row(L, 3)] + [L[_row(L, 5)]] + L[_row(L, 4):], r"line 16: time 0\.56666667 s does not increase from the row before \(line 15"),
+    (lambda L: L[:_row(L, 3)] + [L[_row(L, 5)]] + L[_row(L, 4):],
+     r"line 16: time 0\.56666667 s does not increase from the row before \(line 15"),
     (lambda L: L[:_row(L, 2)] + [L[_row(L, 2)].replace("19.18693645", "nan", 1).replace("18.33081981", "nan")]
      + L[_row(L, 3):], r"line 14, column 8 \(hip_flexion_r\): nan"),
     (lambda L: [s for s in L if not s.startswith("inDegrees")], r"no inDegrees=yes\|no"),

@@ -145,7 +145,8 @@ def grf_comparison(model_force: np.ndarray, plate_force: np.ndarray, body_weight
     for k, side in enumerate(sides):
         mv, pv = model_force[k] @ up, plate_force[k] @ up
         both = (mv > loaded_n) & (pv > loaded_n)
-        res = {"n_frames": int(both.sum()), "fraction_of_plate_stance": float(both.sum() / max((pv > loaded_n).sum(), 1))}
+        res = {"n_frames": int(both.sum()),
+               "fraction_of_plate_stance": float(both.sum() / max((pv > loaded_n).sum(), 1))}
         for name, axis in (("vertical", up), ("fore_aft", forward)):
             a, b = model_force[k][both] @ axis, plate_force[k][both] @ axis
             rms = float(np.sqrt(np.mean((a - b) ** 2))) if a.size else None

@@ -111,9 +111,11 @@ def add_parser(sub) -> None:
     tp.add_argument("--wn", type=within(*WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
                     help="natural frequency of every joint's error dynamics [rad/s] (default 20)")
     tp.add_argument("--height", type=within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
-                    help=f"body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] (default 1.75)")
+                    help=f"the avatar's body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] "
+                         "(default 1.75; --bvh only: --mot scales the motion to --model instead, see --scale)")
     tp.add_argument("--mass", type=within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
-                    help=f"body mass [kg] in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] (default 73)")
+                    help=f"the avatar's body mass [kg] in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] "
+                         "(default 73; --bvh only)")
     tp.add_argument("--no-video", action="store_true", help="skip the rendered video (and the figure's frames)")
     tp.add_argument("--html", action="store_true",
                     help="also write motion.html: one self-contained three.js page replaying the tracked avatar at "

@@ -31,7 +31,6 @@ row.
 
 from __future__ import annotations
 
-import enum
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -278,7 +277,8 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
             raise LimbctlError(f"--grf {cfg.grf}: its times ({plates.time[0]:g}-{plates.time[-1]:g} s) do not overlap "
                                f"the tracked motion's ({t0:g}-{ts[-1]:g} s)")
         if plates.time[0] > t0 or plates.time[-1] < ts[-1]:
-            warnings.append(f"the force plates cover {max(plates.time[0], t0):.4g}-{min(plates.time[-1], ts[-1]):.4g} s "
+            lo_, hi_ = max(plates.time[0], t0), min(plates.time[-1], ts[-1])
+            warnings.append(f"the force plates cover {lo_:.4g}-{hi_:.4g} s "
                             f"of the tracked {t0:.4g}-{ts[-1]:.4g} s: the GRF comparison is over that overlap")
     return Prepared(mj, model, tr, loads, t0, n, dt, choice, table, qpos_ref, qpos_ref[:, ra:ra + 3].copy(),
                     qpos_ref[:, ra + 3:ra + 7].copy(), root_vel, root_acc, clipped, time.perf_counter() - t_load,
@@ -390,7 +390,7 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
             if state.fell is not None or last:
                 break
     res = LoopResult.concatenate(chunks)
-    qpos, cf = _replay(loop, start, res, cfg.residuals, [p.trajectory.feet[s] for s in SIDES],
+    qpos, cf = _replay(loop, start, res, cfg.residuals, [p.trajectory.feet[s] for s in SIDES], chunk,
                        ended=state.fell is None)
     if state.fell is None and np.abs(qpos[-1] - state.d.qpos).max() > REPLAY_ATOL:
         raise RuntimeError("the bare replay did not reach the run's final state")
@@ -405,11 +405,15 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     return TrackRun(res, p, qpos, cf, fell, cause, compile_s)
 
 
-def _replay(loop: MuscleLoop, start: mujoco.MjData, res: LoopResult, residuals: ResidualMode, feet, ended: bool):
+def _replay(loop: MuscleLoop, start: mujoco.MjData, res: LoopResult, residuals: ResidualMode, feet, chunk: int,
+            ended: bool):
     """MuJoCo's bare ``mj_step`` from ``start`` under the run's excitations (and, ``ON``, its residual on the
     root): every coordinate ``(K, nq)`` and the floor's force on each foot ``(K, S, 3)`` per period (the
-    contacts of the period's last step). ``feet``: each foot's body indices, in :data:`SIDES`' order; ``ended``: the record's last row is the run's end instant (not
-    stepped)."""
+    contacts of the period's last step). ``feet``: each foot's body indices, in :data:`SIDES`' order;
+    ``ended``: the record's last row is the run's end instant (not stepped). The residual goes into
+    ``qfrc_applied`` as :meth:`MuscleLoop.advance` puts it there, to the bit: each period adds its change
+    from the one before, and each chunk of ``chunk`` periods ends by taking it off (``x + (w - x)`` is not
+    always ``w`` in floating point, and a walk on contacts amplifies one ulp past 1e-9 within seconds)."""
     m = loop.model.mjmodel
     K = len(res)
     r = _copy(m, start)
@@ -420,16 +424,22 @@ def _replay(loop: MuscleLoop, start: mujoco.MjData, res: LoopResult, residuals: 
     return_rows = K - 1 if ended else K
     for s, ids in enumerate(feet):
         foot_of_body[ids] = s
+    on = residuals is ResidualMode.ON and res.root_wrench is not None
+    applied = np.zeros(6)
     for kk in range(K):
         qpos[kk] = r.qpos
         cf[kk] = foot_contact_force(m, r, foot_of_body)
         if kk == return_rows:
             break
         r.ctrl[:] = res.excitation[kk]
-        if residuals is ResidualMode.ON and res.root_wrench is not None:
-            r.qfrc_applied[rdof:rdof + 6] = res.root_wrench[kk]
+        if on:
+            r.qfrc_applied[rdof:rdof + 6] += res.root_wrench[kk] - applied
+            applied[:] = res.root_wrench[kk]
         for _ in range(loop.n_sub):
             mujoco.mj_step(m, r)
+        if on and (kk + 1) % chunk == 0:
+            r.qfrc_applied[rdof:rdof + 6] -= applied
+            applied[:] = 0.0
     return qpos, cf
 
 
@@ -528,8 +538,8 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
                        "axes": "OpenSim ground: x forward, y up, z right"},
         "residual": root_residual(tr, bw),
         "contact_mismatch_N": (None if res.contact_gap is None else
-                               {"mean": float(np.mean(res.contact_gap)), "rms": float(np.sqrt(np.mean(res.contact_gap ** 2))),
-                                "max": float(np.max(res.contact_gap)),
+                               {"mean": float(np.mean(res.contact_gap)), "max": float(np.max(res.contact_gap)),
+                                "rms": float(np.sqrt(np.mean(res.contact_gap ** 2))),
                                 "what": "|planned - applied| total contact force per period (the law's plan against "
                                         "MuJoCo's efc_force on the same rows)"}),
         "fell": tr.fell, "fall_cause": tr.fall_cause,
@@ -708,7 +718,8 @@ def summary_table(summary: dict) -> str:
             for s in SIDES)))
     r = summary.get("residual_reference")
     if r:
-        rows.append(("reference ID residual", "mean F " + ", ".join(f"{k} {v:.3g}" for k, v in r["force_N"]["mean"].items())
+        mean = r["force_N"]["mean"]
+        rows.append(("reference ID residual", "mean F " + ", ".join(f"{k} {v:.3g}" for k, v in mean.items())
                      + f" N; peak |F| {100 * r['peak_force_bw']:.3g} % BW"))
     res = summary.get("residual")
     if res:

@@ -260,7 +260,8 @@ def foot_loads(plates: Plates, ground, feet_time: np.ndarray, feet_points: dict,
 
     ``ground``: OpenSim's ground to the world (:class:`~limbctl.reference.opensim.trajectory.GroundTransform`);
     ``feet_time`` ``(K,)`` [s] and ``feet_points`` (``side -> (K, G, 3)`` [m]): each foot's points over the
-    motion (:func:`~limbctl.reference.opensim.trajectory.feet_clearance`), interpolated to the plates' times, for :func:`assign_nearest` when ``loads`` (ExternalForces)
+    motion (:func:`~limbctl.reference.opensim.trajectory.feet_clearance`), interpolated to the plates'
+    times, for :func:`assign_nearest` when ``loads`` (ExternalForces)
     is None; ``side_of_body``: the foot bodies' sides, for ``loads``."""
     P, F = len(plates.plates), plates.time.size
     force = np.stack([ground.vectors(p.force) for p in plates.plates])

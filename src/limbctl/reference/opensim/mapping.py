@@ -178,7 +178,8 @@ def parse_mapping(doc: dict, source: str, flag: str = "--map") -> Mapping:
             raise LimbctlError(f"{flag}: {where}: the offset must be a finite number, got {off!r}")
         if not isinstance(joint, str) or not joint:
             raise LimbctlError(f"{flag}: {where}: joint must be a joint name, got {joint!r}")
-        coords[name] = CoordinateMap(name, joint, float(sign), math.radians(off) if "offset_deg" in spec else float(off))
+        off = math.radians(off) if "offset_deg" in spec else float(off)
+        coords[name] = CoordinateMap(name, joint, float(sign), off)
     return Mapping(str(doc.get("name", Path(source).stem)), source, rot, tr, order,
                    None if h is None else float(h), feet, coords)
 
