@@ -139,3 +139,12 @@ def test_residuals_on_applies_a_root_wrench_replayed_exactly(tmp_path):
     assert s["residual"]["applied"] is True and s["residual"]["force_N"]["rms"]["y"] > 0
     assert s["contact_mismatch_N"]["max"] >= s["contact_mismatch_N"]["mean"] >= 0
     np.testing.assert_allclose(tr.qpos[:, :7], tr.result.root_q, atol=1e-12)  # the replay is the run
+
+
+def test_a_control_period_off_the_timestep_is_refused_before_anything(tmp_path, capsys):
+    pytest.importorskip("myo_sim")
+    out = tmp_path / "out"
+    assert main(["track", "--model", "myo:legs", "--mot", str(IK), "--dt", "0.003", "--out", str(out), "--quiet",
+                 "--no-video"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "dt" in err and not out.exists(), err

@@ -41,7 +41,7 @@ import numpy as np
 from limbctl.control.ground import GroundParams, ResidualMode
 from limbctl.errors import LimbctlError, check_nonnegative, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
-from limbctl.loop.muscle_loop import LawParams, MuscleLoop, Weights
+from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop, Weights
 from limbctl.loop.record import LoopResult
 from limbctl.metrics import grf_comparison, residual_summary
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
@@ -159,6 +159,8 @@ class Prepared:
         Periods tracked.
     dt : float
         Control period [s].
+    period : ControlPeriod
+        The loop's period, checked (a whole multiple of the timestep, stable).
     mapping_choice : str
         Which mapping and why.
     table : ndarray ``(n+1, 3, n_c)``
@@ -181,6 +183,7 @@ class Prepared:
     t0: float
     n: int
     dt: float
+    period: ControlPeriod
     mapping_choice: str
     table: np.ndarray
     qpos_ref: np.ndarray
@@ -219,6 +222,7 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
     model = MuJoCoModel.from_mjmodel(mj, source=cfg.model)
     tr = motion_trajectory(st, mj, mapping, cfg.lowpass_hz, cfg.scale)
     dt = cfg.dt if cfg.dt is not None else model.timestep
+    period = ControlPeriod.of(model, LawParams(omega_n=cfg.omega_n, dt=dt, weights=cfg.weights))  # one line if bad
     span = float(tr.time[-1] - tr.time[0])
     if cfg.start >= span:
         raise LimbctlError(f"--start ({cfg.start:g} s) must be before the motion's end ({span:g} s after its first "
@@ -280,7 +284,7 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
             lo_, hi_ = max(plates.time[0], t0), min(plates.time[-1], ts[-1])
             warnings.append(f"the force plates cover {lo_:.4g}-{hi_:.4g} s "
                             f"of the tracked {t0:.4g}-{ts[-1]:.4g} s: the GRF comparison is over that overlap")
-    return Prepared(mj, model, tr, loads, t0, n, dt, choice, table, qpos_ref, qpos_ref[:, ra:ra + 3].copy(),
+    return Prepared(mj, model, tr, loads, t0, n, dt, period, choice, table, qpos_ref, qpos_ref[:, ra:ra + 3].copy(),
                     qpos_ref[:, ra + 3:ra + 7].copy(), root_vel, root_acc, clipped, time.perf_counter() - t_load,
                     warnings)
 
@@ -343,7 +347,8 @@ def run(cfg: ModelTrackConfig, prepared: Prepared | None = None, progress: bool 
 def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
     """The law on the ground for ``cfg``: :class:`MuscleLoop` with :class:`GroundParams`."""
     ground = GroundParams(residuals=cfg.residuals, fall_drop=cfg.fall_drop_m, fall_turn_deg=cfg.fall_turn_deg)
-    return MuscleLoop(p.model, LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights), ground)
+    params = LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights)
+    return MuscleLoop(p.model, params, p.period, ground=ground)
 
 
 def _start_state(p: Prepared, loop: MuscleLoop) -> mujoco.MjData:
