@@ -14,9 +14,8 @@ from limbctl.reference.opensim.mapping import detect, load_mapping, parse_mappin
 from limbctl.reference.opensim.storage import read_storage
 from limbctl.reference.opensim.trajectory import RootScale, feet_clearance, motion_trajectory
 
-DATA = Path("/work/shared/data/opensim_gait2392_walk")
+from limbctl.data import GAIT2392_WALK as DATA  # shipped with the package: the tests run on a fresh clone
 IK, GRF, LOADS = DATA / "subject01_walk1_ik.mot", DATA / "subject01_walk1_grf.mot", DATA / "subject01_walk1_grf.xml"
-pytestmark = pytest.mark.skipif(not IK.is_file(), reason="the shared OpenSim example trial is not on this machine")
 
 SUBJECT01_PELVIS_OVER_CALCN_M = 0.9936
 """subject01.osim (opensim-models Models/Gait2392_Simbody), every coordinate at 0: pelvis origin 1.015 m,
