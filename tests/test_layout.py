@@ -13,7 +13,7 @@ import limbctl
 SRC = Path(limbctl.__file__).parent
 
 LAYERS = (
-    ("base", ("errors", "numba_util", "mjlib", "interrupts", "data")),
+    ("base", ("errors", "numba_util", "mjlib", "interrupts")),
     ("output formats", ("io", "plotting")),
     ("plants", ("plants", "models")),
     ("control", ("control", "stability")),

@@ -11,9 +11,9 @@ import pytest
 
 from limbctl.cli import main
 
-from limbctl.data import GAIT2392_WALK as DATA  # shipped with the package: the tests run on a fresh clone
-IK, GRF, LOADS = DATA / "subject01_walk1_ik.mot", DATA / "subject01_walk1_grf.mot", DATA / "subject01_walk1_grf.xml"
-pytestmark = [pytest.mark.filterwarnings("ignore::DeprecationWarning")]
+from gait_trial import DATA, GRF, IK, LOADS, MISSING
+pytestmark = [pytest.mark.skipif(not IK.is_file(), reason=MISSING),
+              pytest.mark.filterwarnings("ignore::DeprecationWarning")]
 
 
 def _edited(tmp_path, src, old, new, name):

@@ -14,8 +14,9 @@ from limbctl.reference.opensim.mapping import detect, load_mapping, parse_mappin
 from limbctl.reference.opensim.storage import read_storage
 from limbctl.reference.opensim.trajectory import RootScale, feet_clearance, motion_trajectory
 
-from limbctl.data import GAIT2392_WALK as DATA  # shipped with the package: the tests run on a fresh clone
-IK, GRF, LOADS = DATA / "subject01_walk1_ik.mot", DATA / "subject01_walk1_grf.mot", DATA / "subject01_walk1_grf.xml"
+from gait_trial import DATA, GRF, IK, LOADS, MISSING
+
+pytestmark = pytest.mark.skipif(not IK.is_file(), reason=MISSING)
 
 SUBJECT01_PELVIS_OVER_CALCN_M = 0.9936
 """subject01.osim (opensim-models Models/Gait2392_Simbody), every coordinate at 0: pelvis origin 1.015 m,
