@@ -37,6 +37,9 @@ def test_figures_rms_per_coordinate_in_degrees_and_cm(tmp_path):
     assert f.residual_mean["FX"] == pytest.approx((50 * 1.0 + 9.0) / 51, rel=1e-9)
     assert f.residual_mean["MZ"] == pytest.approx(4.0, rel=1e-12)
     assert f.window_s == (0.5, 1.0)
+    res = f.residual()  # issue 19's summary.json shape
+    assert res["force_N"]["mean"]["y"] == pytest.approx(-2.0, rel=1e-12)
+    assert res["moment_Nm"]["peak"]["z"] == pytest.approx(4.0, rel=1e-12)
     w = oc.figures(tmp_path / "x_pErr.sto", None, {"pelvis_tx"}, window=(0.5, 0.75))
     assert w.window_s == pytest.approx((0.5, 0.75), abs=1e-12)
     with pytest.raises(LimbctlError, match="no rows"):
@@ -207,3 +210,32 @@ def test_floor_integrates_the_same_span(tmp_path):
     f = oc.forward_floor(p, duration=0.05)
     assert f.simulated_s == pytest.approx(0.05, rel=1e-12)
     assert f.steps >= 1 and f.wall_s > 0
+
+
+def test_bench_row_and_its_check(tmp_path):
+    pytest.importorskip("opensim")
+    from limbctl.bench import suite
+
+    out = suite.case_cmc(_pendulum_pipeline(tmp_path / "pendulum"), log=lambda *_: None)
+    cmc, floor = out["rows"]
+    assert cmc["case"] == "OpenSim CMC, gait2392 walk" and floor["kind"] == suite.PeerKind.FLOOR.value
+    assert cmc["real_time_factor"] == pytest.approx(cmc["simulated_s"] / cmc["wall_s"], rel=1e-12)
+    assert floor["simulated_s"] == pytest.approx(cmc["simulated_s"], rel=1e-12)  # the same span
+    assert out["comparison"] is None  # no reference results for the pendulum
+    suite.check_tracking([cmc])
+    assert cmc["tracks"]
+    assert "OpenSim CMC, gait2392 walk" in "\n".join(suite.cmc_lines(out))
+    bad = {**cmc, "checks": [{**cmc["checks"][0], "value": suite.CMC_LEG_RMS_LIMIT_DEG + 0.1}]}
+    with pytest.raises(suite.PeerDoesNotTrack, match="worst leg coordinate"):
+        suite.check_tracking([bad])
+
+
+def test_bench_cmc_flag_refuses_a_folder_without_the_pipeline(tmp_path, capsys):
+    from limbctl.cli import main
+
+    (tmp_path / "empty").mkdir()
+    json_out = tmp_path / "bench.json"
+    assert main(["bench", "--cmc", str(tmp_path / "empty"), "--json", str(json_out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "subject01_Setup_CMC.xml" in err[0] and "Gait2392_Simbody" in err[0]
+    assert not json_out.exists()

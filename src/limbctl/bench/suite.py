@@ -85,6 +85,10 @@ class BenchConfig:
     """Seconds the live page is watched in headless Chromium (:func:`limbctl.serve.measure.measure`);
     0 skips it."""
 
+    cmc: str | None = None
+    """Folder of OpenSim's Gait2392 pipeline (opensim-models' ``Pipelines/Gait2392_Simbody``): run
+    OpenSim's CMC on its walk (:func:`case_cmc`, minutes); None skips it."""
+
     @classmethod
     def quick(cls) -> "BenchConfig":
         return cls(repeats=3, batch=200, batch_sizes=(1, 10, 100, 1_000), dof_counts=(5, 25), peers=True,
@@ -346,6 +350,72 @@ def case_opensim(cfg: BenchConfig) -> list[dict]:
                         lambda: OpenSimElbowPlant(params, Q0))
     rows.append({**ctl, "engine": engine, "kind": PeerKind.LIMBCTL_CONTROLLER.value})
     return rows
+
+
+CMC_LEG_RMS_LIMIT_DEG = 2.0
+"""A CMC row counts when its worst leg coordinate (mtp apart) is within this RMS [deg]: issue 19's
+bar for limbctl's track of the same walk (OpenSim's best practice asks 2-5 deg; CMC's reference
+results reach 0.44)."""
+
+CMC_MEAN_RESIDUAL_LIMIT_N = 10.0
+"""... and its mean residual forces within this [N] (issue 19's bar, item 7)."""
+
+
+def case_cmc(pipeline, log=print) -> dict:
+    """OpenSim 4.6's CMC on its Gait2392 walk as its own setup file runs it
+    (:mod:`limbctl.peers.opensim_cmc`), timed in this process, beside OpenSim's reference results, and
+    the engine's floor (the same model integrated over the same span with no controller).
+
+    ``pipeline``: the folder of opensim-models' ``Pipelines/Gait2392_Simbody``, or any
+    :class:`~limbctl.peers.opensim_cmc.CMCPipeline`. Returns ``{"rows": [...], "comparison": ...}``
+    (comparison None without reference results); the rows' unit is the walk's simulated second."""
+    from limbctl.peers import opensim_cmc as oc
+
+    p = pipeline if isinstance(pipeline, oc.CMCPipeline) else oc.gait2392(pipeline)
+    log("bench: OpenSim CMC on the Gait2392 walk (minutes) ...")
+    with tempfile.TemporaryDirectory(prefix="limbctl-cmc-") as work:
+        run = oc.run_cmc(p, keep=work)
+        comp = oc.compare_reference(run, p, run.results) if p.reference is not None else None
+    log("bench: OpenSim's forward floor on the same model ...")
+    floor = oc.forward_floor(p, run.simulated_s, run.t0)
+    fig = run.figures
+    leg, leg_err = fig.worst_leg_error_deg()
+    forces = [abs(fig.residual_mean[k]) for k in ("FX", "FY", "FZ") if k in fig.residual_mean]
+    unit = "gait2392 walk"
+    rows = [
+        {"case": "OpenSim CMC, gait2392 walk", "engine": "OpenSim", "kind": PeerKind.LEAN_PYTHON.value,
+         "wall_per_sim_s": run.wall_s / run.simulated_s, "real_time_factor": run.real_time_factor,
+         "unit": unit, **run.as_dict(), "worst_leg_coordinate": leg,
+         "checks": [{"what": f"worst leg coordinate RMS error ({leg}) [deg]", "value": leg_err,
+                     "limit": CMC_LEG_RMS_LIMIT_DEG}]
+         + ([{"what": "largest |mean residual force| [N]", "value": max(forces),
+              "limit": CMC_MEAN_RESIDUAL_LIMIT_N}] if forces else [])},
+        {"case": "OpenSim floor: the same model integrated, no controller", "engine": "OpenSim",
+         "kind": PeerKind.FLOOR.value, "wall_per_sim_s": floor.wall_s / floor.simulated_s,
+         "real_time_factor": floor.real_time_factor, "unit": unit, **floor.as_dict()},
+    ]
+    return {"rows": rows, "comparison": comp}
+
+
+def cmc_lines(cmc: dict) -> list[str]:
+    """The CMC section of :func:`table`."""
+    from limbctl.peers.opensim_cmc import worst_leg
+
+    lines = [f"{'OpenSim on the Gait2392 walk':<60} {'wall [s]':>10} {'sim [s]':>8} {'real-time':>10}"]
+    for r in cmc["rows"]:
+        lines.append(f"{r['case']:<60} {r['wall_s']:>10.2f} {r['simulated_s']:>8.2f} {r['real_time_factor']:>10.3g}")
+    r = cmc["rows"][0]
+    leg, err = worst_leg(r["rms_error_deg"])
+    mean = ", ".join(f"{k} {v:+.2f}" for k, v in r["residual_mean"].items())
+    lines.append(f"CMC: worst leg RMS error {err:.2f} deg ({leg}), mtp apart; mean residuals {mean} (N, N m); "
+                 f"CPU {r['cpu_s']:.1f} s")
+    c = cmc.get("comparison")
+    if c:
+        leg, err = worst_leg(c["reference"]["rms_error_deg"])
+        lines.append("OpenSim's reference results: worst leg RMS error "
+                     f"{err:.2f} deg ({leg}); mean residuals "
+                     + ", ".join(f"{k} {v:+.2f}" for k, v in c["reference_avg_residuals"].items()))
+    return lines
 
 
 def check_tracking(cases: list[dict]) -> None:
@@ -882,6 +952,9 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
 
         why = browser.why_unavailable()
         result["serve"] = {"skipped": why} if why else measure_serve(cfg.serve_s)
+    if cfg.cmc is not None:
+        result["cmc"] = case_cmc(cfg.cmc, log)
+        check_tracking(result["cmc"]["rows"][:1])
     log("bench: start-up ...")
     result["startup"] = startup_times()
     return result
@@ -957,6 +1030,8 @@ def table(result: dict) -> str:
             lines += ["", f"limbctl serve in headless Chromium: {v['fps_received']:.1f} frames/s received, "
                       f"{v['bytes_per_frame']:.0f} B per frame, push to first frame showing it {pl['median']:.0f} ms "
                       f"median ({pl['max']:.0f} ms max), server real-time factor {v['server_real_time_factor']:.2f}"]
+    if "cmc" in result:
+        lines += [""] + cmc_lines(result["cmc"])
     s = result["startup"]
     lines += ["", f"Numba first-call compile {s['first_call_compile_s']:.2f} s; cached start "
               f"{s['cached_start_s']:.2f} s; `limbctl reproduce` cold start {s['reproduce_cold_start_s']:.2f} s"]

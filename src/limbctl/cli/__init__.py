@@ -233,6 +233,12 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="also write the results as JSON to FILE (checked before the bench runs)")
     bp.add_argument("--seed", type=flags.seed, default=0, metavar="N",
                     help="seed of the batch's random targets and masses, a non-negative integer (default 0)")
+    bp.add_argument("--cmc", metavar="DIR", type=flags.path("directory"), default=None,
+                    help="also run OpenSim's CMC on its Gait2392 walk (0.5-2.0 s, as its own setup file says; "
+                         "tens of minutes on one core) and its forward floor: DIR is opensim-models' "
+                         "Pipelines/Gait2392_Simbody (git clone https://github.com/opensim-org/opensim-models). "
+                         "Rows: wall time, real-time factor, RMS position errors [deg, cm] and residuals [N, N m] "
+                         "beside OpenSim's reference results")
 
     mp = sub.add_parser(
         "model", help="list a model's joints (ranges), muscles and bodies, for motion files and --perturb",
@@ -437,6 +443,13 @@ def _bench(args) -> int:
         if os.path.exists(args.json) and not os.access(args.json, os.W_OK):
             raise LimbctlError(f"--json: cannot write {args.json!r} (permission denied)")
     cfg = bench.BenchConfig.quick() if args.quick else bench.BenchConfig()
+    if args.cmc is not None:
+        from dataclasses import replace
+
+        from limbctl.peers.opensim_cmc import gait2392
+
+        gait2392(args.cmc)  # the pipeline's files are there, before the bench runs
+        cfg = replace(cfg, cmc=args.cmc)
     result = bench.run(cfg, np.random.default_rng(args.seed), log=lambda m: print(m, file=sys.stderr))
     print(bench.table(result))
     if args.json:

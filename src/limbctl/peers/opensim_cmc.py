@@ -185,6 +185,18 @@ def read_avg_residuals(path: str | os.PathLike) -> dict[str, float]:
     return out
 
 
+NOT_LEG = ("mtp", "lumbar", "pelvis")
+"""Coordinates left out of :func:`worst_leg`: the toes (CMC's reference tracks mtp to 5 deg RMS only,
+the pipeline's tasks weighting it low) and the trunk and pelvis, which are not leg joints."""
+
+
+def worst_leg(rms_error_deg: dict) -> tuple[str, float]:
+    """The worst RMS error [deg] over the rotational coordinates naming none of :data:`NOT_LEG`:
+    (name, value), or ("", nan) when there is none."""
+    items = [(k, v) for k, v in rms_error_deg.items() if not any(x in k for x in NOT_LEG)]
+    return max(items, key=lambda kv: kv[1]) if items else ("", float("nan"))
+
+
 @dataclass(frozen=True)
 class CMCFigures:
     """What a CMC run achieved over its window: tracking errors and residuals.
@@ -209,15 +221,26 @@ class CMCFigures:
     residual_rms: dict = field(default_factory=dict)
     residual_peak: dict = field(default_factory=dict)
 
-    def worst_leg_error_deg(self, exclude: tuple[str, ...] = ("mtp", "lumbar", "pelvis")) -> tuple[str, float]:
-        """The worst RMS error [deg] over the rotational coordinates not naming any of ``exclude``."""
-        items = [(k, v) for k, v in self.rms_error_deg.items() if not any(x in k for x in exclude)]
-        return max(items, key=lambda kv: kv[1]) if items else ("", float("nan"))
+    def worst_leg_error_deg(self) -> tuple[str, float]:
+        """:func:`worst_leg` of these errors."""
+        return worst_leg(self.rms_error_deg)
+
+    def residual(self) -> dict:
+        """The residuals in the shape of issue 19's ``summary.json``: ``{"force_N": {"peak": {"x": ..},
+        "rms": .., "mean": ..}, "moment_Nm": ...}`` (OpenSim's X, Y, Z: ground's axes, Y up)."""
+        out = {}
+        for key, names in (("force_N", ("FX", "FY", "FZ")), ("moment_Nm", ("MX", "MY", "MZ"))):
+            if all(n in self.residual_mean for n in names):
+                out[key] = {stat: {n[1].lower(): src[n] for n in names}
+                            for stat, src in (("peak", self.residual_peak), ("rms", self.residual_rms),
+                                              ("mean", self.residual_mean))}
+        return out
 
     def as_dict(self) -> dict:
         return {"window_s": list(self.window_s), "rms_error_deg": self.rms_error_deg,
                 "rms_error_cm": self.rms_error_cm, "residual_mean": self.residual_mean,
-                "residual_rms": self.residual_rms, "residual_peak": self.residual_peak}
+                "residual_rms": self.residual_rms, "residual_peak": self.residual_peak,
+                "residual": self.residual()}
 
 
 def figures(perr: str | os.PathLike, actuation_force: str | os.PathLike | None, translational: set[str],
