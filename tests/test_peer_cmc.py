@@ -56,9 +56,13 @@ def _gait_like_folder(root: Path) -> Path:
     """A folder laid out as opensim-models' Pipelines/Gait2392_Simbody (stub files, real setup shape)."""
     (root / "OutputReference" / "ResultsCMC").mkdir(parents=True)
     (root / "OutputReference" / "subject01_simbody_adjusted.osim").write_text("<OpenSimDocument/>")
-    for name in ("subject01_walk1_RRA_Kinematics_q.sto", "gait2392_CMC_Actuators.xml", "gait2392_CMC_Tasks.xml",
-                 "gait2392_CMC_ControlConstraints.xml", "subject01_walk1_grf.mot"):
+    for name in ("gait2392_CMC_Actuators.xml", "gait2392_CMC_Tasks.xml", "gait2392_CMC_ControlConstraints.xml",
+                 "subject01_walk1_grf.mot"):
         (root / name).write_text("stub")
+    # the first rows of opensim-models' RRA kinematics: degrees, under OpenSim 3's "inDegrees=no"
+    _sto(root / "subject01_walk1_RRA_Kinematics_q.sto", ["time", "pelvis_tilt", "pelvis_tx", "hip_flexion_r", "knee_angle_r"],
+         [[0.5, 4.52639516, 0.58892929, 18.96364647, -17.99348041],
+          [0.501, 4.52348130, 0.58886253, 18.92708378, -17.61344052]], name="Coordinates")
     (root / "subject01_walk1_grf.xml").write_text(
         "<OpenSimDocument><ExternalLoads><datafile> subject01_walk1_grf.mot </datafile></ExternalLoads>"
         "</OpenSimDocument>")
@@ -93,6 +97,11 @@ def test_prepare_rewrites_only_paths_times_and_results(tmp_path):
               "gait2392_CMC_ControlConstraints.xml", "subject01_walk1_grf.xml", "subject01_walk1_grf.mot",
               "subject01_walk1_RRA_Kinematics_q.sto"):
         assert (tmp_path / "work" / f).is_file(), f
+    assert p.kinematics_in_degrees
+    _, data, in_deg = oc.read_storage(tmp_path / "work" / "subject01_walk1_RRA_Kinematics_q.sto")
+    assert in_deg and data[0, 3] == pytest.approx(18.96364647, abs=1e-8)  # the header fixed, the data untouched
+    _, _, orig = oc.read_storage(tmp_path / "Gait2392_Simbody" / "subject01_walk1_RRA_Kinematics_q.sto")
+    assert not orig  # the pipeline's own file is left as it is
     loads = ET.parse(tmp_path / "work" / "subject01_walk1_grf.xml").getroot()
     assert loads.find(".//datafile").text == "subject01_walk1_grf.mot"
     assert p.reference == tmp_path / "Gait2392_Simbody" / "OutputReference" / "ResultsCMC"
@@ -239,3 +248,14 @@ def test_bench_cmc_flag_refuses_a_folder_without_the_pipeline(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "subject01_Setup_CMC.xml" in err[0] and "Gait2392_Simbody" in err[0]
     assert not json_out.exists()
+
+
+def test_radians_header_over_degrees_is_detected(tmp_path):
+    rows = [[0.0, 0.08, 0.5, 0.33], [0.01, 0.09, 0.5, -0.31]]  # radians: a hip at 0.33 rad
+    _sto(tmp_path / "rad.sto", ["time", "pelvis_tilt", "pelvis_tx", "hip_flexion_r"], rows, name="Coordinates")
+    assert not oc._header_says_radians_but_holds_degrees(tmp_path / "rad.sto")
+    _sto(tmp_path / "deg.sto", ["time", "pelvis_tilt", "pelvis_tx", "hip_flexion_r"],
+         [[0.0, 4.5, 0.5, 18.9], [0.01, 4.5, 0.5, 18.8]], name="Coordinates")
+    assert oc._header_says_radians_but_holds_degrees(tmp_path / "deg.sto")
+    _sto(tmp_path / "yes.sto", ["time", "hip_flexion_r"], [[0.0, 18.9]], name="Coordinates", in_degrees=True)
+    assert not oc._header_says_radians_but_holds_degrees(tmp_path / "yes.sto")

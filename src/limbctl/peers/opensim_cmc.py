@@ -75,6 +75,12 @@ class CMCPipeline:
     setup: Path
     relocate: dict = field(default_factory=dict)
     reference: Path | None = None
+    kinematics_in_degrees: bool = False
+    """The desired kinematics file holds degrees although its header says ``inDegrees=no``: OpenSim
+    3's RRA wrote its ``*_Kinematics_q.sto`` so (and OpenSim 3's CMC converted it regardless), while
+    OpenSim 4's ``Storage`` believes the header, and its CMC then tracks 19 rad of hip flexion.
+    :func:`prepare` sets the copy's header to ``inDegrees=yes``: the file that OpenSim 4.6's own RRA
+    writes for the same trial."""
 
 
 def gait2392(folder: str | os.PathLike) -> CMCPipeline:
@@ -94,8 +100,20 @@ def gait2392(folder: str | os.PathLike) -> CMCPipeline:
             raise LimbctlError(f"CMC pipeline: {str(path)!r} not found ({what}); give opensim-models' "
                                "Pipelines/Gait2392_Simbody")
     ref = root / "OutputReference" / "ResultsCMC"
+    # opensim-models keeps the kinematics of OpenSim 3's RRA (degrees under "inDegrees=no")
     return CMCPipeline(setup=need["setup"], relocate={k: need[k] for k in ("model_file", "desired_kinematics_file")},
-                       reference=ref if ref.is_dir() else None)
+                       reference=ref if ref.is_dir() else None,
+                       kinematics_in_degrees=_header_says_radians_but_holds_degrees(need["desired_kinematics_file"]))
+
+
+def _header_says_radians_but_holds_degrees(path: Path) -> bool:
+    """``inDegrees=no`` over rotations no joint reaches in radians (any |value| > 2 pi), which is how
+    OpenSim 3's RRA wrote degrees; the translations (pelvis_t*) stay under 2 m (the trial's)."""
+    labels, data, in_deg = read_storage(path)
+    if in_deg:
+        return False
+    rot = [i for i, n in enumerate(labels) if i > 0 and not n.startswith("pelvis_t")]
+    return bool(rot) and float(np.max(np.abs(data[:, rot]))) > 2 * math.pi
 
 
 def _text(node: ET.Element, tag: str) -> str:
@@ -133,6 +151,8 @@ def prepare(pipeline: CMCPipeline, work: str | os.PathLike, t0: float | None = N
             continue
         src = Path(pipeline.relocate.get(tag, base / e.text.strip()))
         e.text = bring(src)
+        if tag == "desired_kinematics_file" and pipeline.kinematics_in_degrees:
+            _mark_degrees(work / src.name)
         if tag == "external_loads_file":  # its data file is named relative to it
             loads = ET.parse(src)
             d = loads.getroot().find(".//datafile")
@@ -149,6 +169,13 @@ def prepare(pipeline: CMCPipeline, work: str | os.PathLike, t0: float | None = N
     out = work / "setup_CMC.xml"
     tree.write(out, encoding="UTF-8", xml_declaration=True)
     return out
+
+
+def _mark_degrees(path: Path) -> None:
+    """Set a storage file's header to ``inDegrees=yes`` (see :attr:`CMCPipeline.kinematics_in_degrees`)."""
+    text = path.read_text()
+    head, sep, body = text.partition("endheader")
+    path.write_text(head.replace("inDegrees=no", "inDegrees=yes") + sep + body)
 
 
 def read_storage(path: str | os.PathLike) -> tuple[list[str], np.ndarray, bool]:
