@@ -301,13 +301,32 @@ def figures(perr: str | os.PathLike, actuation_force: str | os.PathLike | None, 
 
 
 def translational_coordinates(model_path: str | os.PathLike) -> set[str]:
-    """The names of ``model_path``'s translational coordinates (OpenSim's ``Coordinate.getMotionType``)."""
+    """The names of ``model_path``'s translational coordinates: ``Coordinate.getMotionType`` says
+    Translational, or Coupled (a ``CustomJoint``'s functions, Gait2392's pelvis) while the coordinate
+    drives only translation axes of its joint's ``SpatialTransform`` (the knee's drives a rotation too)."""
     import opensim as osim
 
     model = osim.Model(str(model_path))
     cs = model.getCoordinateSet()
-    return {cs.get(i).getName() for i in range(cs.getSize())
-            if cs.get(i).getMotionType() == osim.Coordinate.Translational}
+    drives: dict[str, set[str]] = {}
+    js = model.getJointSet()
+    for j in range(js.getSize()):
+        cj = osim.CustomJoint.safeDownCast(js.get(j))
+        if cj is None:
+            continue
+        st = cj.getSpatialTransform()
+        for i in range(6):
+            names = st.getTransformAxis(i).getCoordinateNamesInArray()
+            for k in range(names.getSize()):
+                drives.setdefault(names.get(k), set()).add("rotation" if i < 3 else "translation")
+    out = set()
+    for i in range(cs.getSize()):
+        c = cs.get(i)
+        kind = c.getMotionType()
+        if kind == osim.Coordinate.Translational or (
+                kind == osim.Coordinate.Coupled and drives.get(c.getName()) == {"translation"}):
+            out.add(c.getName())
+    return out
 
 
 @dataclass(frozen=True)
@@ -488,13 +507,14 @@ def forward_floor(pipeline: CMCPipeline, duration: float | None = None, t0: floa
             model.addModelComponent(osim.ExternalLoads(str(Path(tmp) / loads), True))
         state = model.initSystem()
         labels, q, in_deg = read_storage(Path(tmp) / _text(tool, "desired_kinematics_file"))
+        trans = translational_coordinates(Path(tmp) / _text(tool, "model_file"))
         row = q[int(np.argmin(np.abs(q[:, 0] - ti)))]
         cs = model.getCoordinateSet()
         for i in range(cs.getSize()):
             c = cs.get(i)
             if c.getName() in labels:
                 v = row[labels.index(c.getName())]
-                rot = c.getMotionType() == osim.Coordinate.Rotational
+                rot = c.getName() not in trans
                 c.setValue(state, math.radians(v) if (in_deg and rot) else v, False)
         model.assemble(state)
         model.equilibrateMuscles(state)
