@@ -19,6 +19,10 @@ from limbctl.cli import flags
 from limbctl.errors import LimbctlError, SimulationDiverged, warnings_held
 
 
+MYO_MODEL_NAMES = ("elbow_1dof6muscles", "elbow_2dof6muscles", "finger", "arm", "legs", "torso")
+"""The short names of :data:`limbctl.plants.mujoco_model.MYO_MODELS`, for ``--help`` without importing
+MuJoCo (``tests/test_models_myo.py`` holds them equal)."""
+
 OUTPUT_SETS = {
     "elbow": frozenset({"elbow_extension.csv", "elbow_extension.npz", "fig1_position.png", "fig2_excitations.png",
                         "summary.json"}),
@@ -153,9 +157,11 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--model", default=None, metavar="FILE.xml|myo:NAME",
                     help="drive this MuJoCo model's muscles instead of the avatar: an MJCF file whose actuators are "
-                         "muscles, or a MyoSuite model (myo:elbow_1dof6muscles, myo:elbow_2dof6muscles, myo:finger, "
-                         "myo:arm; `pip install 'limbctl[myo]'`); the motion names its joints (`limbctl model MODEL`). "
-                         "Writes joints.npz, tracking.png, muscles.png, motion.mp4 and summary.json")
+                         "muscles, or a MyoSuite model (" + ", ".join("myo:" + k for k in MYO_MODEL_NAMES)
+                         + "; `pip install 'limbctl[myo]'`); the motion names its joints (`limbctl model MODEL`). "
+                         "myo:legs stands on a free root, which the law does not drive yet (the run "
+                         "fails when it falls). Writes joints.npz, tracking.png, muscles.png, motion.mp4 and "
+                         "summary.json")
     ap.add_argument("--motion", default=None, metavar="NAME|FILE",
                     help="a shipped motion (wave, throw, star; with --model: myo_elbow, myo_arm) or a motion TOML file, "
                          "given as a path (it contains '/' or ends in .toml; a shipped name wins over a file of that "
@@ -247,7 +253,9 @@ def _build_parser() -> argparse.ArgumentParser:
                     "Nothing is simulated or written.")
     mp.add_argument("name", nargs="?", default="avatar", metavar="avatar|elbow|FILE.xml|myo:NAME",
                     help="avatar (limbctl animate; default), elbow (reproduce, simulate), or a MuJoCo muscle model "
-                         "(animate --model): its joints with their roles, muscles and bodies")
+                         "(animate --model: an MJCF file or " + ", ".join("myo:" + k for k in MYO_MODEL_NAMES)
+                         + "): its joints with their roles, muscles and bodies, and one line when a free root has "
+                         "no floor or no contacts")
     mp.add_argument("--height", type=flags.within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
                     help="avatar: body height [m] (default 1.75); the ranges do not depend on it")
     mp.add_argument("--mass", type=flags.within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
@@ -296,6 +304,7 @@ def _model_mujoco(spec: str) -> int:
     import numpy as np
 
     from limbctl.reference.motion import shipped_motions
+    from limbctl.plants.ground import ground_note
     from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 
     if not (spec.startswith("myo:") or spec.endswith(".xml") or os.sep in spec):
@@ -305,6 +314,9 @@ def _model_mujoco(spec: str) -> int:
     bodies = model.body_names[1:]
     print(f"{spec} (limbctl animate --model): {m.njnt} joints ({model.n_c} the muscles can drive), {model.nu} "
           f"muscles, {len(bodies)} bodies")
+    note = ground_note(m)
+    if note:
+        print(note)
     w = max(len(n) for n in model.joint_names)
     print(f"{'joint':<{w}} {'role':<11} {'range':>16} {'unit':<4}  muscles crossing it")
     mom = np.zeros((m.nu, m.nv))
@@ -444,8 +456,6 @@ def _bench(args) -> int:
             raise LimbctlError(f"--json: cannot write {args.json!r} (permission denied)")
     cfg = bench.BenchConfig.quick() if args.quick else bench.BenchConfig()
     if args.cmc is not None:
-        from dataclasses import replace
-
         from limbctl.peers.opensim_cmc import gait2392
 
         gait2392(args.cmc)  # the pipeline's files are there, before the bench runs
@@ -518,6 +528,11 @@ def _animate_model(args) -> int:
     log = _log(args)
     cfg = mm.config(args.model, args.motion, duration=args.duration, dt=args.dt, omega_n=args.wn, fps=args.fps)
     built = mm.build(cfg)
+    from limbctl.plants.ground import ground_note
+
+    note = ground_note(built.model.mjmodel)  # a free root with nothing to stand on: say so, once
+    if note:
+        log(f"--model {args.model}: {note}")
     if args.duration is not None and abs(built.duration - args.duration) > 1e-9 * args.duration:
         log(f"--duration {args.duration:g} s is not a whole number of {built.loop.dt:g} s periods; running "
             f"{built.duration:.12g} s")
