@@ -229,7 +229,7 @@ def test_bench_row_and_its_check(tmp_path):
     cmc, floor = out["rows"]
     assert cmc["case"] == "OpenSim CMC, gait2392 walk" and floor["kind"] == suite.PeerKind.FLOOR.value
     assert cmc["real_time_factor"] == pytest.approx(cmc["simulated_s"] / cmc["wall_s"], rel=1e-12)
-    assert floor["simulated_s"] == pytest.approx(cmc["simulated_s"], rel=1e-12)  # the same span
+    assert floor["simulated_s"] == pytest.approx(suite.CMC_FLOOR_SPAN_S, rel=1e-12)
     assert out["comparison"] is None  # no reference results for the pendulum
     suite.check_tracking([cmc])
     assert cmc["tracks"]

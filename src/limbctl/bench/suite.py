@@ -361,10 +361,18 @@ CMC_MEAN_RESIDUAL_LIMIT_N = 10.0
 """... and its mean residual forces within this [N] (issue 19's bar, item 7)."""
 
 
+CMC_FLOOR_SPAN_S = 0.05
+"""Span of OpenSim's floor on the Gait2392 model [s]: its first 50 ms from the walk's pose. With no
+controller the body collapses (no ground in the model, the muscles unexcited) and stiffens: 0.05 s
+took 420 RKM steps, 0.2 s 10,891 (66 s), the full 1.48 s over 6 CPU-min unfinished (2026-12-24).
+Past the first tens of ms it measures a fall, not the engine under a walk."""
+
+
 def case_cmc(pipeline, log=print) -> dict:
     """OpenSim 4.6's CMC on its Gait2392 walk as its own setup file runs it
     (:mod:`limbctl.peers.opensim_cmc`), timed in this process, beside OpenSim's reference results, and
-    the engine's floor (the same model integrated over the same span with no controller).
+    the engine's floor (the same model integrated from the same pose with no controller, over
+    :data:`CMC_FLOOR_SPAN_S`).
 
     ``pipeline``: the folder of opensim-models' ``Pipelines/Gait2392_Simbody``, or any
     :class:`~limbctl.peers.opensim_cmc.CMCPipeline`. Returns ``{"rows": [...], "comparison": ...}``
@@ -377,7 +385,7 @@ def case_cmc(pipeline, log=print) -> dict:
         run = oc.run_cmc(p, keep=work)
         comp = oc.compare_reference(run, p, run.results) if p.reference is not None else None
     log("bench: OpenSim's forward floor on the same model ...")
-    floor = oc.forward_floor(p, run.simulated_s, run.t0)
+    floor = oc.forward_floor(p, CMC_FLOOR_SPAN_S, run.t0)
     fig = run.figures
     leg, leg_err = fig.worst_leg_error_deg()
     forces = [abs(fig.residual_mean[k]) for k in ("FX", "FY", "FZ") if k in fig.residual_mean]

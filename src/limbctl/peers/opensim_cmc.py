@@ -487,7 +487,9 @@ def forward_floor(pipeline: CMCPipeline, duration: float | None = None, t0: floa
     excitation), the muscles' fibres at equilibrium; integrated with the setup's integrator accuracy
     and step bounds by Runge-Kutta-Merson (CMC's). ``duration`` defaults to the setup's span.
     It is what the engine costs with nothing deciding the controls: the floor under any controller
-    on this model (the body falls, there being no floor in the model, only the plates' forces).
+    on this model, over a short span only: the body falls (there is no ground in the model, only the
+    plates' forces, and the muscles are unexcited), and a falling, overstretched body is stiff (on
+    Gait2392: 420 steps over the first 0.05 s, 10,891 over 0.2 s).
     """
     import opensim as osim
 
