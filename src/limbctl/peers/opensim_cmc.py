@@ -108,7 +108,7 @@ def gait2392(folder: str | os.PathLike) -> CMCPipeline:
 
 def _header_says_radians_but_holds_degrees(path: Path) -> bool:
     """``inDegrees=no`` over rotations no joint reaches in radians (any |value| > 2 pi), which is how
-    OpenSim 3's RRA wrote degrees; the translations (pelvis_t*) stay under 2 m (the trial's)."""
+    OpenSim 3's RRA wrote degrees; the translations (OpenSim's gait models' pelvis_t*) are left out."""
     labels, data, in_deg = read_storage(path)
     if in_deg:
         return False
@@ -162,10 +162,12 @@ def prepare(pipeline: CMCPipeline, work: str | os.PathLike, t0: float | None = N
     e = tool.find("force_set_files")
     if e is not None and (e.text or "").strip():
         e.text = " ".join(bring(Path(pipeline.relocate.get(f, base / f))) for f in e.text.split())
-    tool.find("results_directory").text = "results"
-    for tag, value in (("initial_time", t0), ("final_time", t1)):
+    for tag, value in (("results_directory", "results"), ("initial_time", t0), ("final_time", t1)):
         if value is not None:
-            tool.find(tag).text = repr(float(value))
+            node = tool.find(tag)
+            if node is None:
+                node = ET.SubElement(tool, tag)
+            node.text = value if isinstance(value, str) else repr(float(value))
     out = work / "setup_CMC.xml"
     tree.write(out, encoding="UTF-8", xml_declaration=True)
     return out
