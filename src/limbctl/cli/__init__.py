@@ -241,7 +241,7 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="seed of the batch's random targets and masses, a non-negative integer (default 0)")
     bp.add_argument("--cmc", metavar="DIR", type=flags.path("directory"), default=None,
                     help="also run OpenSim's CMC on its Gait2392 walk (0.5-2.0 s, as its own setup file says; "
-                         "tens of minutes on one core) and its forward floor: DIR is opensim-models' "
+                         "about 10 minutes on one core) and its forward floor: DIR is opensim-models' "
                          "Pipelines/Gait2392_Simbody (git clone https://github.com/opensim-org/opensim-models). "
                          "Rows: wall time, real-time factor, RMS position errors [deg, cm] and residuals [N, N m] "
                          "beside OpenSim's reference results")
