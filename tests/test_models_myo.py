@@ -51,3 +51,13 @@ def test_model_is_silent_when_the_free_root_stands(tmp_path, capsys):
     assert main(["model", str(xml)]) == 0
     out = capsys.readouterr().out
     assert "no floor" not in out and "no contacts" not in out
+
+
+def test_model_lists_the_full_body(capsys):
+    pytest.importorskip("myo_sim")
+    assert main(["model", "myo:fullbody"]) == 0
+    out = capsys.readouterr().out
+    head = out.splitlines()[0]
+    # myo_sim's myofullbody: 123 joints (the free root, 122 hinges and slides), 416 muscles
+    assert head.startswith("myo:fullbody (limbctl animate --model): 123 joints") and "416 muscles" in head
+    assert "root " in out and "no floor" not in out and "no contacts" not in out

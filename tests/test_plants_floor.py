@@ -1,10 +1,10 @@
-"""limbctl.plants.ground: a free-root model's floor and contacts, read from the model (MuJoCo's
+"""limbctl.plants.floor: a free-root model's floor and contacts, read from the model (MuJoCo's
 collision masks, <pair>, <exclude>)."""
 
 import mujoco
 import pytest
 
-from limbctl.plants.ground import ground, ground_note
+from limbctl.plants.floor import ground, ground_note
 
 
 def _model(floor: str = '<geom name="floor" type="plane" size="5 5 0.1"/>', foot: str = "",
@@ -47,7 +47,7 @@ def test_a_welded_model_needs_no_floor():
     assert ground_note(_model(floor="", root="")) is None
 
 
-@pytest.mark.parametrize("name", ["legs"])
+@pytest.mark.parametrize("name", ["legs", "fullbody"])
 def test_myosuite_free_root_models_stand_on_their_floor(name):
     pytest.importorskip("myo_sim")
     from limbctl.plants.mujoco_model import load_mjmodel

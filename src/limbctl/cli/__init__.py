@@ -19,7 +19,7 @@ from limbctl.cli import flags
 from limbctl.errors import LimbctlError, SimulationDiverged, warnings_held
 
 
-MYO_MODEL_NAMES = ("elbow_1dof6muscles", "elbow_2dof6muscles", "finger", "arm", "legs", "torso")
+MYO_MODEL_NAMES = ("elbow_1dof6muscles", "elbow_2dof6muscles", "finger", "arm", "legs", "torso", "fullbody")
 """The short names of :data:`limbctl.plants.mujoco_model.MYO_MODELS`, for ``--help`` without importing
 MuJoCo (``tests/test_models_myo.py`` holds them equal)."""
 
@@ -159,7 +159,7 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="drive this MuJoCo model's muscles instead of the avatar: an MJCF file whose actuators are "
                          "muscles, or a MyoSuite model (" + ", ".join("myo:" + k for k in MYO_MODEL_NAMES)
                          + "; `pip install 'limbctl[myo]'`); the motion names its joints (`limbctl model MODEL`). "
-                         "myo:legs stands on a free root, which the law does not drive yet (the run "
+                         "myo:legs and myo:fullbody stand on a free root (the run "
                          "fails when it falls). Writes joints.npz, tracking.png, muscles.png, motion.mp4 and "
                          "summary.json")
     ap.add_argument("--motion", default=None, metavar="NAME|FILE",
@@ -304,7 +304,7 @@ def _model_mujoco(spec: str) -> int:
     import numpy as np
 
     from limbctl.reference.motion import shipped_motions
-    from limbctl.plants.ground import ground_note
+    from limbctl.plants.floor import ground_note
     from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 
     if not (spec.startswith("myo:") or spec.endswith(".xml") or os.sep in spec):
@@ -528,7 +528,7 @@ def _animate_model(args) -> int:
     log = _log(args)
     cfg = mm.config(args.model, args.motion, duration=args.duration, dt=args.dt, omega_n=args.wn, fps=args.fps)
     built = mm.build(cfg)
-    from limbctl.plants.ground import ground_note
+    from limbctl.plants.floor import ground_note
 
     note = ground_note(built.model.mjmodel)  # a free root with nothing to stand on: say so, once
     if note:

@@ -44,6 +44,7 @@ MYO_MODELS = {
     "arm": (None, "myoarm_r"),
     "legs": (None, "myolegs"),
     "torso": (None, "myotorso"),
+    "fullbody": (None, "myofullbody"),
 }
 """MyoSuite models shipped by the ``myo-sim`` wheel (extra ``myo``): short name -> (packaged XML, or
 the name of ``myo_sim``'s composed model). ``arm``: the right arm, 38 DOFs, 63 muscles, 11 joint
@@ -51,7 +52,9 @@ equality constraints. ``legs``: both legs on a free pelvis (``root``) above a fl
 muscles; the law drives the free root with ``MuscleLoop(..., ground=GroundParams(...))``
 (:mod:`limbctl.control.ground`), else not (the run reports its drift and fails if it falls).
 ``torso``: the lumbar spine, 3 controlled DOFs (flexion-extension, lateral bending, axial rotation)
-with 15 vertebral joints coupled to them, 210 muscles."""
+with 15 vertebral joints coupled to them, 210 muscles. ``fullbody``: torso, both arms (the right one
+mirrored) and legs on a free pelvis (``root``) above a floor, 128 DOFs, 416 muscles, 51 equality
+constraints, dt 2 ms; its free root is driven or not as the legs' is."""
 
 
 def load_mjmodel(spec: str) -> mujoco.MjModel:
