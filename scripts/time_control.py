@@ -37,7 +37,7 @@ def main(spec: str = "myo:elbow_1dof6muscles") -> None:
     loop = MuscleLoop(MuJoCoModel.from_mjmodel(m), LawParams())
     mdl = loop.model
     state = loop.start()
-    d = state.d
+    d = state.data
     row = np.ascontiguousarray(np.stack([d.qpos[mdl.controlled_qpos], np.zeros(mdl.n_c), np.zeros(mdl.n_c)]))
     loop.control(state, row)  # compile, and the arguments control caches
     pre, post = loop._control[8], loop._control[9]

@@ -40,7 +40,7 @@ def test_import_limbctl_stays_light():
 
 
 METHODS = {"MuscleLoop": ("start", "control", "advance", "run", "reference_rows", "reference_table",
-                          "holding_activation"),
+                          "holding_activation", "set_stiffness", "set_cocontraction"),
            "MuJoCoModel": ("from_mjmodel", "make_data", "set_pose", "joint", "muscle"),
            "LawParams": (), "LoopState": (), "HillPairs": ()}
 """The methods README's *What is public* names, per public class."""
@@ -105,7 +105,7 @@ def test_own_mj_step_loop_reproduces_run(elbow_mj, move, dt):
     np.testing.assert_array_equal(q, res.q[:N, 0])
     np.testing.assert_array_equal(e, res.excitation[:N])
     assert d.qpos[0] == res.q[N, 0]
-    assert state.k == N and abs(d.time - N * dt) < 1e-12  # time: N * n_sub sums of the timestep
+    assert state.period_index == N and abs(d.time - N * dt) < 1e-12  # time: N * n_sub sums of the timestep
     assert abs(math.degrees(d.qpos[0]) - 41.0) < 0.5  # the move is done (run's own bar in the bench)
 
 
@@ -125,7 +125,7 @@ def test_the_callers_model_is_the_one_used(elbow_mj):
         d = mujoco.MjData(m)
         loop.model.set_pose(d, [math.radians(90)])
         state = loop.start(d=d)
-        assert state.d is d
+        assert state.data is d
         e = loop.control(state, row)
         np.testing.assert_array_equal(d.ctrl, e)  # written to the caller's data
         return e
@@ -152,10 +152,10 @@ def test_control_refuses_bad_rows_and_states(elbow_mj):
     with pytest.raises(LimbctlError, match="stiffness for joint r_elbow_flex must be >= 0"):
         loop.control(state, [[1.0], [0.0], [0.0]])
     state.stiffness[0] = 0.0
-    assert state.k == 0 and np.all(state.z == 0.0)  # refused: nothing advanced
+    assert state.period_index == 0 and np.all(state.integral == 0.0)  # refused: nothing advanced
     loop.control(state, [[1.0], [0.0], [0.0]])  # a list is taken too
-    assert state.k == 1
-    state.d.qvel[0] = np.inf
+    assert state.period_index == 1
+    state.data.qvel[0] = np.inf
     with pytest.raises(SimulationDiverged, match=r"state diverged at t=0.002 s \(the state is not finite"):
         loop.control(state, [[1.0], [0.0], [0.0]])
     assert state.diverged
@@ -192,6 +192,6 @@ def test_readme_example_runs():
     ns: dict = {}
     exec(compile(code, str(README), "exec"), ns)
     state, d = ns["state"], ns["d"]
-    assert state.k == 500
+    assert state.period_index == 500
     # 1 s at omega_n = 20 from 0.5 rad away: the error decays as (1 + w t + (w t)^2 / 2) e^{-w t} ~ 4e-7
     assert abs(d.qpos[0] - 0.5) < 1e-3

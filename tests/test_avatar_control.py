@@ -187,7 +187,7 @@ def test_avatar_on_the_core_loop_in_chunks():
     err = np.degrees(np.abs(whole.q - whole.q_ref))
     assert err.max() < 0.1  # deg, as the Plant-protocol path in test_whole_body_linearization_decouples_joints
     assert not whole.saturated.any() and np.all(whole.status == 0)
-    assert state.k == 1000 and isinstance(loop.params, LawParams) and isinstance(loop, MuscleLoop)
+    assert state.period_index == 1000 and isinstance(loop.params, LawParams) and isinstance(loop, MuscleLoop)
 
 
 def test_static_optimization_picks_what_pair_select_picked():
@@ -254,3 +254,24 @@ def test_core_loop_records_chunks_into_one_record_at_their_rows():
             np.testing.assert_array_equal(getattr(rec, f), getattr(whole, f), err_msg=f)
     with pytest.raises(LimbctlError, match="out: a record of 401 rows"):
         loop.advance(loop.start(q0=start), table[:2], out=rec, out_row=399)
+
+
+def test_pair_loop_state_owns_its_arrays_and_hands_the_end_back():
+    """``pair_loop``'s state aliases none of the plant's or the controller's arrays (issue 18, item 3): the
+    loop advances the state's own copies, and ``simulate_skeleton`` hands the end state back to the twins."""
+    from limbctl.errors import LimbctlError
+    from limbctl.loop import skeleton as skeleton_loop
+
+    cfg = am.config(motion="wave")
+    plant, ctl, motion, ref = am.build(cfg)
+    loop, state = skeleton_loop.pair_loop(plant, ctl, cfg.dt)
+    mus = plant.muscle_state
+    twins = (mus.activation, mus.la, ctl.integral, ctl.cocontraction, ctl.stiffness)
+    mine = (state.muscles.activation, state.muscles.la, state.integral, state.cocontraction, state.stiffness)
+    assert not any(np.shares_memory(a, b) for a in mine for b in twins)
+    with pytest.raises(LimbctlError, match=r"^co-contraction for joint \w+ must be finite and within \[0, 1\], got 1.5$"):
+        loop.set_cocontraction(state, 1.5)
+    res = skeleton_loop.simulate_skeleton(plant, ctl, ref, 0.1, cfg.dt)
+    # the end instant is recorded, not stepped: the plant's activations are the record's last row, bit for bit
+    np.testing.assert_array_equal(plant.activation, res.activation[-1])
+    assert np.any(ctl.integral != 0.0)  # the integral the run accumulated, handed back

@@ -63,18 +63,18 @@ def hold(loop: MuscleLoop, target: float, n: int = 150, compiled: bool = True):
 def test_held_elbow_has_the_target_stiffness(elbow, target):
     loop = MuscleLoop(elbow, LawParams())
     off, _ = hold(loop, 0.0)
-    k_off = measured_stiffness(elbow, off.d)
+    k_off = measured_stiffness(elbow, off.data)
     assert abs(k_off - target) > 3.0  # without the target the holding muscles give another stiffness
     st, res = hold(loop, target)
     # MuJoCo's own torque response at the reached activations: the target, to 1e-5 relative (the law
     # meets it to ~1e-5 N m/rad at the period's start pose; the pose moves by < 1e-9 rad)
-    np.testing.assert_allclose(measured_stiffness(elbow, st.d), target, rtol=1e-5)
+    np.testing.assert_allclose(measured_stiffness(elbow, st.data), target, rtol=1e-5)
     assert not res.stiffness_unreachable[-100:].any()
     # the torque equality still holds every period, to the solver's tolerance (1e-10 of a ~100 N m scale)
     assert np.all(res.status == ST_EXACT)
     np.testing.assert_allclose(res.residual, 0.0, atol=1e-7)
     np.testing.assert_allclose(res.q, POSE, atol=1e-9)
-    assert st.d.act.sum() > off.d.act.sum() + 0.1  # reached by co-activation
+    assert st.data.act.sum() > off.data.act.sum() + 0.1  # reached by co-activation
 
 
 def test_out_of_reach_target_is_flagged_and_approached(elbow):
@@ -103,7 +103,7 @@ def test_out_of_reach_target_is_flagged_and_approached(elbow):
     k_max = k_p - best.fun
     # the law climbs to the box's edge in ~0.3 s (activation time constants); 1e-3: the edge is a vertex
     # where the last muscles approach their bounds geometrically
-    np.testing.assert_allclose(measured_stiffness(elbow, st.d), k_max, rtol=1e-3)
+    np.testing.assert_allclose(measured_stiffness(elbow, st.data), k_max, rtol=1e-3)
 
 
 def test_compiled_equals_python_with_stiffness(elbow):

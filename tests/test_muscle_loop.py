@@ -51,7 +51,7 @@ def test_chunks_reproduce_run(elbow, move):
         # the same compiled period function on the same state, with the PID integral and the allocation's
         # warm start carried in the state: to the bit
         np.testing.assert_array_equal(getattr(joined, f), getattr(whole, f), err_msg=f)
-    assert state.k == N + 1 and state.t == pytest.approx((N + 1) * loop.dt, rel=1e-12)  # s; rounding of k dt
+    assert state.period_index == N + 1 and state.t == pytest.approx((N + 1) * loop.dt, rel=1e-12)  # s; rounding of k dt
 
 
 def test_push_deflects_then_the_law_recovers(elbow, move):
@@ -103,8 +103,8 @@ def test_divergence_marks_the_state(elbow, move):
     got = []
     state = loop.start(q0=table[0, 0])
     loop.advance(state, table[:10])
-    state.d.qvel[:] = np.nan
-    mujoco.mj_step1(elbow.mjmodel, state.d)
+    state.data.qvel[:] = np.nan
+    mujoco.mj_step1(elbow.mjmodel, state.data)
     with pytest.raises(SimulationDiverged, match=r"t=0.022 s.*fastest: \w+ nan deg"):
         loop.advance(state, table[10:20], observers=(lambda c, s: got.append(c),))
     assert state.diverged and len(got) == 1 and len(got[0]) == 1  # the period in which it went bad
@@ -120,7 +120,7 @@ def test_bad_rows_refused_in_one_line(elbow, move):
         loop.advance(state, table[:, :2])
     with pytest.raises(LimbctlError, match=r"xfrc must have shape"):
         loop.advance(state, table, xfrc=np.zeros((3, 2, 6)))
-    assert state.k == 0  # refused before any step
+    assert state.period_index == 0  # refused before any step
 
 
 # --- one owner of time: the loop validates dt once, derives the substeps once, checks stability ---
@@ -153,3 +153,65 @@ def test_a_period_made_once_is_taken_not_derived_again(elbow):
         MuscleLoop(elbow, LawParams(), period)  # made for another dt
     with pytest.raises(LimbctlError, match=r"dt must be a whole multiple \(>= 1\) of the model timestep 0.002 s"):
         ControlPeriod.of(elbow, LawParams(dt=0.003))
+
+
+# --- model apart from state (issue 18, item 3) ------------------------------------------------------
+
+def test_state_holds_no_dt_and_a_loop_of_another_period_refuses_it(elbow, move):
+    """The state keeps the period index and the loop's ``ControlPeriod`` (not a ``dt`` of its own); a loop
+    of another period refuses it in one line before stepping, one of the same period takes it."""
+    import dataclasses
+
+    from limbctl.loop.muscle_loop import LoopState
+
+    assert "dt" not in {f.name for f in dataclasses.fields(LoopState)}
+    loop = MuscleLoop(elbow, LawParams())
+    state = loop.start(q0=[math.radians(97)])
+    assert state.period is loop.period
+    ref = loop.reference_table(move, 9)[:10]
+    slow = MuscleLoop(elbow, LawParams(dt=0.004))
+    with pytest.raises(LimbctlError, match=r"^state was started for a control period dt = 0.002 s \(1 timesteps\), "
+                                           r"this loop's is dt = 0.004 s \(2\); start the state with this loop$"):
+        slow.advance(state, ref)
+    with pytest.raises(LimbctlError, match="control period dt = 0.002 s"):
+        slow.control(state, ref[0])
+    assert state.period_index == 0  # refused before any step
+    other = MuscleLoop(elbow, LawParams(omega_n=15.0))  # another loop, the same period: taken
+    other.advance(state, ref)
+    assert state.period_index == 10 and state.t == pytest.approx(10 * loop.dt, rel=1e-12)  # s; rounding of k dt
+
+
+def test_no_scratch_array_lives_on_the_loop_class():
+    """Kernel scratch is the loop's or the state's: no ndarray shared by every loop as a class attribute."""
+    shared = [k for k, v in vars(MuscleLoop).items() if isinstance(v, np.ndarray)]
+    assert shared == []
+
+
+def test_set_stiffness_validates_once_and_writes_in_place(elbow):
+    loop = MuscleLoop(elbow, LawParams())
+    state = loop.start(q0=[math.radians(97)])
+    kt = state.stiffness
+    loop.set_stiffness(state, 30.0)
+    assert state.stiffness is kt and kt.tolist() == [30.0]  # in place: control's checked arrays stay valid
+    name = elbow.controlled_names[0]
+    loop.set_stiffness(state, [12.5], dofs=[name])
+    assert kt.tolist() == [12.5]
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(LimbctlError, match=rf"^stiffness for joint {name} must be finite and within \[0, inf\) N m/rad, "
+                                               rf"got {re.escape(repr(bad))}$"):
+            loop.set_stiffness(state, bad)
+        assert kt.tolist() == [12.5]  # nothing written
+    with pytest.raises(LimbctlError, match="unknown controlled DOF 'nope'"):
+        loop.set_stiffness(state, 1.0, dofs=["nope"])
+    with pytest.raises(LimbctlError, match="one value per DOF"):
+        loop.set_stiffness(state, [1.0, 2.0])
+    with pytest.raises(LimbctlError, match="MuJoCo's muscles take a target stiffness instead"):
+        loop.set_cocontraction(state, 0.1)
+
+
+def test_holding_activation_status_is_an_enum(elbow):
+    from limbctl.control.law import PeriodStatus
+
+    loop = MuscleLoop(elbow, LawParams())
+    _, status = loop.holding_activation(elbow.make_data([math.radians(97)]))
+    assert status is PeriodStatus.EXACT

@@ -103,7 +103,7 @@ def test_push_deviates_and_the_avatar_recovers():
     assert dev.max() > pre + 10.0
     # ... and the feedback brings it back within 1 deg of its pre-push level (measured ~0.5 s)
     assert dev[-20:].max() < pre + 1.0
-    assert not lv.frame().pushing and np.all(lv.state.d.xfrc_applied == 0.0)
+    assert not lv.frame().pushing and np.all(lv.state.data.xfrc_applied == 0.0)
 
 
 def test_user_stiffness_and_group_masks():
@@ -114,6 +114,23 @@ def test_user_stiffness_and_group_masks():
     arm_r = np.array([g is Group.ARM_R for g in lv.groups])
     assert np.all(lv.state.stiffness[arm_r] == 40.0) and np.all(lv.state.stiffness[~arm_r] == 0.0)
     assert arm_r.sum() == 5 and np.sum(lv.state.cocontraction == 0.2) == 5
+
+
+def test_the_page_sets_targets_through_the_loop(monkeypatch):
+    """The live avatar does not write the state's targets from outside: it calls the loop's setters,
+    which validate them (issue 18, item 3)."""
+    from limbctl.loop.muscle_loop import MuscleLoop
+
+    calls = []
+    for name in ("set_stiffness", "set_cocontraction"):
+        orig = getattr(MuscleLoop, name)
+        monkeypatch.setattr(MuscleLoop, name, lambda self, state, v, dofs=None, _o=orig, _n=name:
+                            (calls.append(_n), _o(self, state, v, dofs))[1])
+    lv = LiveAvatar("wave")
+    calls.clear()
+    lv.set_stiffness(Group.ARM_R, 40.0)
+    lv.set_cocontraction(Group.LEG_L, 0.2)
+    assert calls == ["set_stiffness", "set_cocontraction"]
 
 
 def _wait(pred, timeout=10.0):
@@ -528,7 +545,7 @@ def test_clip_is_the_retargeted_reference_the_ghost_shows_and_the_avatar_follows
     dev, err_known = [], []
     for _ in range((nb + clip.q.shape[0] - 1) // frame_every):
         lv.step(frame_every)
-        k = lv.state.k
+        k = lv.state.period_index
         j = lv.playback.clip_row(k)
         if j >= 0:
             f = lv.frame()
@@ -570,8 +587,8 @@ def test_clip_loops_is_pushable_and_switches_with_motions_from_the_current_pose(
     assert max(dev) > pre + 10.0 and max(dev[-20:]) < pre + 1.0
     # it loops: past the clip's end and the blend back, the clip plays again from its first sample
     n_cycle = clip.q.shape[0] - 1 + lv.playback.nb
-    lv.step(n_cycle - (lv.state.k - lv.playback.k0 - lv.playback.nb) % n_cycle)
-    assert lv.playback.clip_row(lv.state.k) == 0 and lv.deviation_deg() < 0.5
+    lv.step(n_cycle - (lv.state.period_index - lv.playback.k0 - lv.playback.nb) % n_cycle)
+    assert lv.playback.clip_row(lv.state.period_index) == 0 and lv.deviation_deg() < 0.5
     # and back to a shipped motion from the current pose
     q_now = lv.q.copy()
     lv.set_motion("throw")

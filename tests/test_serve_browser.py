@@ -478,7 +478,7 @@ def test_a_bvh_clip_is_in_the_picker_and_the_avatar_follows_it(clip_server, cont
     samples = []
 
     def sample(live):  # on the simulation thread: where the clip is, and the deviation from it
-        samples.append((live.playback.clip_row(live.state.k), live.deviation_deg()))
+        samples.append((live.playback.clip_row(live.state.period_index), live.deviation_deg()))
 
     # through the 1 s blend in and 2 s of the clip (timeout: a loaded machine runs slower than real time)
     assert wait_until(lambda: clip_server.runner.call(sample) or (samples and samples[-1][0] >= 2000))

@@ -39,7 +39,7 @@ def test_live_model_is_animate_models_run_chunk_for_chunk(elbow):
         c = min(sizes[k % len(sizes)], N - k)
         elbow.step(c)
         k += c
-    assert np.abs(elbow.state.d.qpos - r.qpos[-1]).max() < 1e-12
+    assert np.abs(elbow.state.data.qpos - r.qpos[-1]).max() < 1e-12
     # and the motion was followed: the last pose (90 deg) within the 2 deg animate warns at
     assert abs(math.degrees(elbow.q[0]) - 90.0) < 2.0
     # after the pass and the pause the motion starts again from where it ended
@@ -71,7 +71,7 @@ def test_frame_round_trip_size_and_ghost(elbow):
 def test_tendon_paths_are_the_muscles_paths(elbow):
     """A path through sites only is as long as MuJoCo's tendon; around a wrapping geom the chord through its
     tangent points is shorter than the arc MuJoCo measures, by at most a few percent."""
-    m, d = elbow.model.mjmodel, elbow.state.d
+    m, d = elbow.model.mjmodel, elbow.state.data
     ten, most = strands(m)
     pts, counts = tendon_paths(m, d, ten)
     assert counts.sum() == pts.shape[0] <= most
@@ -182,13 +182,25 @@ def held(tmp_path):
     return lv
 
 
+def test_the_page_sets_stiffness_through_the_loop(held, monkeypatch):
+    """The live model calls the loop's setter (validated there), not ``state.stiffness[:] =`` (issue 18)."""
+    from limbctl.loop.muscle_loop import MuscleLoop
+
+    calls = []
+    orig = MuscleLoop.set_stiffness
+    monkeypatch.setattr(MuscleLoop, "set_stiffness", lambda self, state, v, dofs=None:
+                        (calls.append(list(v)), orig(self, state, v, dofs))[1])
+    held.set_stiffness("all", 20.0)
+    assert calls == [[20.0]] and held.stiffness.tolist() == [20.0]
+
+
 def test_stiffness_target_from_the_server_is_the_joints_measured_stiffness(held):
     """MuJoCo's own torque response at the reached activations (test_law's finite difference of
     qfrc_actuator, activations frozen) is the 30 N m/rad asked for through the server's command, not the
     least-effort hold's 14.8."""
     from test_law import measured_stiffness
 
-    k_off = measured_stiffness(held.model, held.state.d)
+    k_off = measured_stiffness(held.model, held.state.data)
     # the least-effort hold is well below the target, so meeting 30 is the command's doing (measured 14.82)
     assert 5.0 < k_off < 25.0
     events = []
@@ -200,13 +212,13 @@ def test_stiffness_target_from_the_server_is_the_joints_measured_stiffness(held)
     held.step(50)
     # met within a period; 1e-5 relative: the law meets it to ~1e-5 N m/rad at the period's start pose
     # (measured 29.9999977), the held pose moving by < 1e-9 rad
-    assert measured_stiffness(held.model, held.state.d) == pytest.approx(30.0, rel=1e-5)
+    assert measured_stiffness(held.model, held.state.data) == pytest.approx(30.0, rel=1e-5)
     assert held.deviation_deg() < 1e-6 and not held.frame().unreachable.any()
     # per joint by name, kept across a reset; 0 is off again: back to the least-effort hold
     held.set_stiffness("r_elbow_flex", 0.0)
     held.reset()
     held.step(300)
-    assert measured_stiffness(held.model, held.state.d) == pytest.approx(k_off, rel=1e-9)
+    assert measured_stiffness(held.model, held.state.data) == pytest.approx(k_off, rel=1e-9)
 
 
 def test_out_of_reach_target_is_flagged_in_the_frame(held):
@@ -219,7 +231,7 @@ def test_out_of_reach_target_is_flagged_in_the_frame(held):
     f = held.frame()
     assert f.unreachable.tolist() == [True] and not f.infeasible
     assert pr.decode_model_frame(pr.encode_frame(f, 1, 0, 1.0, True, ghost=False))["unreachable"].tolist() == [True]
-    assert measured_stiffness(held.model, held.state.d) == pytest.approx(73.03, abs=0.01)
+    assert measured_stiffness(held.model, held.state.data) == pytest.approx(73.03, abs=0.01)
     held.set_stiffness(Group.ALL, 40.0)
     held.step(50)
     assert not pr.decode_model_frame(pr.encode_frame(held.frame(), 2, 0, 1.0, True, ghost=False))["unreachable"].any()

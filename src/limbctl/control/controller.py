@@ -462,7 +462,7 @@ def hold_pairs(model, d, muscles, cocontraction=0.0) -> np.ndarray:
 
     n = model.n_c
     gain, passive = np.empty((n, 2)), np.empty((n, 2))
-    pair_terms_batch(np.ascontiguousarray(d.qpos[model.qadr]), np.ascontiguousarray(d.qvel[model.dadr]), model.P,
+    pair_terms_batch(np.ascontiguousarray(d.qpos[model.qadr]), np.ascontiguousarray(d.qvel[model.dadr]), model.pair_rows,
                      muscles.la, gain, passive)
     r = model.moment_arms
     T = (d.qfrc_bias - d.qfrc_passive)[model.dadr] - (r * passive).sum(axis=1)

@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-from limbctl.control.controller import pair_excitations, pid_acceleration
+from limbctl.control.controller import Allocation, pair_excitations, pid_acceleration
 from limbctl.numba_util import borrowed, fixed_view
 from limbctl.plants.activation import activation_update
 from limbctl.plants.limb import (
@@ -35,6 +35,7 @@ from limbctl.plants.limb import (
     P_INERTIA,
     P_TAU_ACT,
     P_TAU_DEACT,
+    Integrator,
     euler_update,
     gravity_torque,
     step_limb,
@@ -358,7 +359,8 @@ def run_batch(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, n_sub,
 
     Shapes: ``P`` ``(n, N_PARAMS)`` (C-contiguous); ``q_start, q0, q1`` ``(n,)``; ``a_start``
     ``(n, 2)``; ``gains`` ``(n, 3)``; outputs ``q_out, qd_out`` ``(n,)``, ``a_out`` ``(n, 2)``,
-    ``sat_count`` ``(n,)`` (periods with a clipped excitation). All limbs share the reference shape
+    ``sat_count`` ``(n,)`` (periods with a clipped excitation); ``mode`` an :class:`Allocation`, ``integrator`` an
+    :class:`Integrator` (their ints accepted; the kernels take ints). All limbs share the reference shape
     ``kind, prm``: its normalized profile (a move from 0 to 1) is tabulated once, and each limb
     scales it to its own start and target. Returns the index of the first limb that diverged, or -1.
 
@@ -371,7 +373,8 @@ def run_batch(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, n_sub,
     if not P.flags.c_contiguous:
         raise ValueError("the packed parameter rows must be a C-contiguous array")
     curves = P[:, PR_CURVES]
-    if integrator != 1 or mode != 0 or P.shape[0] == 0 or np.any(curves != curves[0]):
+    mode, integrator = int(Allocation(mode)), int(Integrator(integrator))  # the kernels take the enums' ints
+    if integrator != Integrator.EULER or mode != Allocation.SELECT or P.shape[0] == 0 or np.any(curves != curves[0]):
         return run_batch_limbwise(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, n_sub, mode,
                                   integrator, q_out, qd_out, a_out, sat_count)
     gravity = bool(np.any(P[:, P_GX] != 0.0) or np.any(P[:, P_GY] != 0.0))

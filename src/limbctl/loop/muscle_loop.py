@@ -50,6 +50,7 @@ from limbctl.control.law import (
     DIVERGED,
     ST_EXACT,
     LawWork,
+    PeriodStatus,
     ground_off,
     _finite_state,
     _reference_ok,
@@ -218,37 +219,45 @@ def weights_for(model: MuJoCoModel, mode: Weights) -> np.ndarray:
 
 @dataclass
 class LoopState:
-    """What :meth:`MuscleLoop.advance` advances: everything that changes over a run.
+    """What :meth:`MuscleLoop.advance` advances: everything that changes over a run, in arrays of its own
+    (made by :meth:`MuscleLoop.start`; nothing here aliases a plant's or a controller's arrays, except the
+    ``MjData`` a caller hands :meth:`MuscleLoop.start`, which is advanced in place by design). Time is the
+    loop's (:class:`ControlPeriod`): the state keeps only the period index and which period it was made
+    for. Set the targets through the loop (:meth:`MuscleLoop.set_stiffness`,
+    :meth:`MuscleLoop.set_cocontraction`), which validates them once.
 
     Attributes
     ----------
-    d : mujoco.MjData
+    data : mujoco.MjData
         The model's state (``qpos, qvel, act, ctrl, time``; ``mj_step1`` current).
-    z : ndarray ``(n_c,)``
+    integral : ndarray ``(n_c,)``
         The PID integrals of the tracking error [rad s].
-    x : ndarray ``(nu,)``
+    warm_start : ndarray ``(nu,)``
         The last allocation's activations, the next period's warm start [-].
     work : ndarray
         The allocation's multipliers (:func:`limbctl.control.allocation.make_work`), the next solve's warm start.
-    k : int
-        Index of the current period: the state is at ``t = k dt``. Written by the loop alone
+    period_index : int
+        Index of the current period: the state is at ``t = period_index dt``. Written by the loop alone
         (:meth:`MuscleLoop.advance`, :meth:`MuscleLoop.control`).
-    dt : float
-        The loop's control period [s].
+    period : ControlPeriod
+        The period of the loop that started the state (the loop's own object, not a copy of its ``dt``):
+        a loop of another period refuses the state.
     diverged : bool
         The state left the finite numbers (:class:`SimulationDiverged` was raised); it cannot be advanced.
     muscles : PairState or None
         Hill pairs: the muscles' state (activations, short-range reference lengths); MuJoCo's muscles
-        keep theirs in ``d.act``.
+        keep theirs in ``data.act``.
     cocontraction : ndarray ``(n_c,)``
         Hill pairs: per joint, the co-contraction level [-] the allocation reaches in the pair's null
-        space (:func:`limbctl.control.controller.allocate_pair`); set it between chunks.
+        space (:func:`limbctl.control.controller.allocate_pair`); set it between chunks with
+        :meth:`MuscleLoop.set_cocontraction`.
     stiffness : ndarray ``(n_c,)``
         Per controlled DOF, the target joint stiffness ``K = -d tau / d q`` of the muscles [N m/rad]
         (0: off), reached in the torque equality's null space within the activation box: Hill pairs in
         closed form (:func:`limbctl.control.controller.allocate_pair`), MuJoCo's muscles as an added
         equality row of the static optimization (:func:`law_period`). A target out of reach is flagged
-        per period in :attr:`LoopResult.stiffness_unreachable`. Set it between chunks.
+        per period in :attr:`LoopResult.stiffness_unreachable`. Set it between chunks with
+        :meth:`MuscleLoop.set_stiffness`.
     stiffness_work : ndarray or None
         MuJoCo's muscles: the stiffness-augmented allocation's warm start (:func:`stiffness_work`).
     root_z : ndarray ``(6,)`` or None
@@ -261,12 +270,12 @@ class LoopState:
         :class:`~limbctl.control.ground.GroundParams`' limits); it cannot be advanced then.
     """
 
-    d: mujoco.MjData
-    z: np.ndarray
-    x: np.ndarray
+    data: mujoco.MjData
+    integral: np.ndarray
+    warm_start: np.ndarray
     work: np.ndarray
-    k: int
-    dt: float
+    period_index: int
+    period: ControlPeriod
     diverged: bool = False
     muscles: PairState | None = None
     cocontraction: np.ndarray | None = None
@@ -278,8 +287,14 @@ class LoopState:
 
     @property
     def t(self) -> float:
-        """Time of the state, ``k dt`` [s]."""
-        return self.k * self.dt
+        """Time of the state, ``period_index dt`` [s] (``dt`` the period's)."""
+        return self.period_index * self.period.dt
+
+    @property
+    def d(self) -> mujoco.MjData:
+        """Deprecated alias of :attr:`data`, kept only until ``experiments/model_track.py`` (edited on
+        another branch) reads ``state.data``; not public."""
+        return self.data
 
 
 
@@ -350,6 +365,10 @@ class MuscleLoop:
         """``(weakref to out, rows, arrays)``: the last record :meth:`advance` checked (:meth:`_record`)."""
         self._views = None
         """``(d, views)``: the last ``MjData``'s buffers the Hill-pair kernel takes (:meth:`_advance_pairs`)."""
+        self._fall_off = np.array([np.inf, -1.0])
+        """The kernel's fall limits when the loop has no ground (never met)."""
+        self._applied = np.zeros(6)
+        """The ground record's ``applied`` slot (unused by the kernel; the loop's own, not a class-wide array)."""
         self._control = None
         """The last state :meth:`control` checked, and the kernel's arguments for it (:meth:`_control_setup`)."""
         self.ground = ground
@@ -467,15 +486,16 @@ class MuscleLoop:
         self._check_reference(ref)
         return ref
 
-    def holding_activation(self, d: mujoco.MjData) -> tuple[np.ndarray, int]:
+    def holding_activation(self, d: mujoco.MjData) -> tuple[np.ndarray, PeriodStatus]:
         """Activations ``(nu,)`` that hold the state ``d`` still (``v = 0``: static optimization at rest,
-        within ``[e_lo, e_hi]``, the activations a held excitation can keep), and the allocation status.
+        within ``[e_lo, e_hi]``, the activations a held excitation can keep), and the allocation status
+        (:class:`~limbctl.control.law.PeriodStatus`: ``EXACT``, ``INFEASIBLE`` or ``ITERATIONS``).
         Hill pairs: :func:`limbctl.control.controller.holding_activation` (the pulling muscle of each pair), flat ``(nu,)``."""
         mdl = self.model
         if self.pairs:
             from limbctl.control.controller import hold_pairs
 
-            return hold_pairs(mdl, d, mdl.rest_state(d)), int(ST_EXACT)
+            return hold_pairs(mdl, d, mdl.rest_state(d)), PeriodStatus.EXACT
         T = evaluate(mdl, d, np.zeros(mdl.n_c))
         A = np.ascontiguousarray(T.R * T.G)
         b = T.tau - T.R @ T.Fp
@@ -483,7 +503,69 @@ class MuscleLoop:
         r = np.zeros(mdl.n_c)
         work = make_work(mdl.n_c, mdl.nu)
         status = static_optimization(A, b, np.array(mdl.e_lo), np.array(mdl.e_hi), self.w, x, r, work)
-        return x, int(status)
+        return x, PeriodStatus(int(status))
+
+    def _target_dofs(self, dofs) -> np.ndarray:
+        """``dofs`` (None: all; controlled DOF indices or names) as indices into the controlled DOFs."""
+        names = self.model.controlled_names
+        if dofs is None:
+            return np.arange(len(names))
+        idx = []
+        for j in ([dofs] if isinstance(dofs, (str, int, np.integer)) else dofs):
+            if isinstance(j, str):
+                if j not in names:
+                    raise LimbctlError(f"dofs: unknown controlled DOF {j!r} (one of {', '.join(names)})")
+                idx.append(names.index(j))
+            elif isinstance(j, (int, np.integer)) and not isinstance(j, bool) and 0 <= j < len(names):
+                idx.append(int(j))
+            else:
+                raise LimbctlError(f"dofs must be names or indices in [0, {len(names) - 1}] of the controlled DOFs, "
+                                   f"got {j!r}")
+        return np.asarray(idx, dtype=np.int64)
+
+    def _set_target(self, state: LoopState, field: str, label: str, values, dofs, hi: float, unit: str) -> None:
+        """Write the targets ``values`` (a float, or one per DOF of ``dofs``) into ``state.<field>`` in place,
+        each checked once to be finite and within ``[0, hi]``."""
+        if not isinstance(state, LoopState):
+            raise LimbctlError(f"state must be a LoopState (MuscleLoop.start), got {type(state).__name__}")
+        idx = self._target_dofs(dofs)
+        v = np.asarray(values, dtype=float)
+        if v.ndim == 0:
+            v = np.full(idx.size, float(v))
+        if v.shape != idx.shape:
+            raise LimbctlError(f"{label} must be a float or one value per DOF ({idx.size}), got shape {v.shape}")
+        bad = np.nonzero(~(np.isfinite(v) & (v >= 0.0) & (v <= hi)))[0]
+        if bad.size:
+            j = bad[0]
+            span = f"[0, {hi:g}]" if math.isfinite(hi) else "[0, inf)"
+            raise LimbctlError(f"{label} for joint {self.model.controlled_names[idx[j]]} must be finite and within "
+                               f"{span}{unit}, got {float(v[j])!r}")
+        target = getattr(state, field)
+        if target is None:
+            target = np.zeros(self.model.n_c)
+            setattr(state, field, target)
+        target[idx] = v
+
+    def set_stiffness(self, state: LoopState, stiffness, dofs=None) -> None:
+        """Set the target joint stiffness [N m/rad] (0: off) of the controlled DOFs ``dofs`` (names or
+        indices into ``model.controlled_names``; default all): a float for all of them, or one value per
+        DOF. Checked here, once: finite and within [0, inf) N m/rad (:class:`LimbctlError` naming the
+        joint otherwise; nothing written). Written into ``state.stiffness`` in place; the next period
+        reaches for it (:attr:`LoopState.stiffness`)."""
+        self._set_target(state, "stiffness", "stiffness", stiffness, dofs, math.inf, " N m/rad")
+        if not self.pairs and state.stiffness_work is None:
+            state.stiffness_work = stiffness_work(self.model.n_c, self.model.nu)
+
+    def set_cocontraction(self, state: LoopState, level, dofs=None) -> None:
+        """Set the co-contraction level [-] (the activation of each pair's less active muscle; 0: off) of
+        the controlled DOFs ``dofs`` (as :meth:`set_stiffness`): Hill pairs only. Checked here, once:
+        finite and within [0, 1] (:class:`LimbctlError` otherwise; nothing written). Written into
+        ``state.cocontraction`` in place. MuJoCo's muscles reach co-activation through a target stiffness
+        instead (:meth:`set_stiffness`)."""
+        if not self.pairs:
+            raise LimbctlError("set_cocontraction: MuJoCo's muscles take a target stiffness instead "
+                               "(MuscleLoop.set_stiffness); co-contraction is for Hill pairs")
+        self._set_target(state, "cocontraction", "co-contraction", level, dofs, 1.0, "")
 
     def start(self, q0=None, d: mujoco.MjData | None = None, hold_start: bool = True, x0=None) -> LoopState:
         """A fresh :class:`LoopState` at period 0: at rest at ``q0`` [rad] (controlled DOFs; default the
@@ -498,9 +580,10 @@ class MuscleLoop:
                 d = mdl.make_data(q0)
             muscles = mdl.rest_state(d)
             if hold_start:
-                muscles.a[:] = self.holding_activation(d)[0].reshape(-1, 2)
+                muscles.activation[:] = self.holding_activation(d)[0].reshape(-1, 2)
             z = np.zeros(mdl.n_c)
-            return LoopState(d=d, z=z, x=np.zeros(0), work=np.zeros(0), k=0, dt=self.dt, muscles=muscles,
+            return LoopState(data=d, integral=z, warm_start=np.zeros(0), work=np.zeros(0), period_index=0,
+                             period=self.period, muscles=muscles,
                              cocontraction=np.zeros(mdl.n_c), stiffness=np.zeros(mdl.n_c))
         if d is None:
             d = mdl.make_data(q0)
@@ -509,7 +592,8 @@ class MuscleLoop:
         x = np.array(d.act[mdl.act_adr], dtype=float) if x0 is None else np.array(x0, dtype=float)
         if x.shape != (mdl.nu,):
             raise LimbctlError(f"x0 must have shape ({mdl.nu},) (one activation per muscle), got {x.shape}")
-        state = LoopState(d=d, z=np.zeros(mdl.n_c), x=x, work=make_work(mdl.n_c, mdl.nu), k=0, dt=self.dt,
+        state = LoopState(data=d, integral=np.zeros(mdl.n_c), warm_start=x, work=make_work(mdl.n_c, mdl.nu),
+                          period_index=0, period=self.period,
                           stiffness=np.zeros(mdl.n_c), stiffness_work=stiffness_work(mdl.n_c, mdl.nu))
         if self.ground is not None:
             rq = self.root.qpos
@@ -600,9 +684,9 @@ class MuscleLoop:
         ----------
         state : LoopState
             From :meth:`start` (MuJoCo's muscles). This call advances what the law owns: the PID
-            integrals ``z`` (conditional integration, as :meth:`advance`), the allocation's warm start
-            ``x`` and ``work``, and the period index ``k`` by one. ``state.d`` is read, and its ``ctrl``
-            written; stepping it is the caller's.
+            integrals ``integral`` (conditional integration, as :meth:`advance`), the allocation's warm
+            start ``warm_start`` and ``work``, and the period index ``period_index`` by one.
+            ``state.data`` is read, and its ``ctrl`` written; stepping it is the caller's.
         reference_row : array ``(3, n_c)``
             ``(q*, qd*, qdd*)`` [rad, rad/s, rad/s^2] of the controlled DOFs for this period; ``q*``
             within the joint ranges.
@@ -611,14 +695,15 @@ class MuscleLoop:
         -------
         ndarray ``(nu,)``
             The excitations [-] for the next ``n_sub`` timesteps, in ``ctrlrange`` (also written to
-            ``state.d.ctrl``); a fresh array.
+            ``state.data.ctrl``); a fresh array.
 
         Raises :class:`LimbctlError` for a bad row or state (nothing written), :class:`SimulationDiverged`
         when the state is not finite (the state is then marked ``diverged``). Hill pairs cannot be
         stepped by MuJoCo alone (their forces and activations are limbctl's): drive them with :meth:`advance`.
         """
         c = self._control
-        if (c is None or c[0] is not state or c[1] is not state.d or c[2] is not state.z or c[3] is not state.x
+        if (c is None or c[0] is not state or c[1] is not state.data or c[2] is not state.integral
+                or c[3] is not state.warm_start
                 or c[4] is not state.work or c[5] is not state.stiffness or c[6] is not state.stiffness_work
                 or state.diverged):
             c = self._control_setup(state)
@@ -630,10 +715,10 @@ class MuscleLoop:
             self._control_refused(state, row, st)
         if self.ground is not None and not self._GR[3][0]:  # ON: the residual, on the root's qfrc_applied
             r = self.root.dof
-            state.d.qfrc_applied[r:r + 6] = 0.0 + self._gwork.arrays[15]
+            state.data.qfrc_applied[r:r + 6] = 0.0 + self._gwork.arrays[15]
         if self.ground is not None and self.ground.reserve_torque > 0:
-            state.d.qfrc_applied[self.model.controlled] = 0.0 + self._gwork.arrays[18]
-        state.k += 1
+            state.data.qfrc_applied[self.model.controlled] = 0.0 + self._gwork.arrays[18]
+        state.period_index += 1
         return c[10].copy()
 
     def _control_setup(self, state) -> tuple:
@@ -648,10 +733,10 @@ class MuscleLoop:
             raise LimbctlError(f"state must be a LoopState (MuscleLoop.start), got {type(state).__name__}")
         self._check_live(state)
         mdl = self.model
-        m, d = mdl.mjmodel, state.d
+        m, d = mdl.mjmodel, state.data
         if not isinstance(d, mujoco.MjData) or d.qpos.shape != (m.nq,) or d.act.shape != (m.na,):
-            raise LimbctlError("state.d must be an MjData of this loop's MjModel (MuscleLoop.start(d=...))")
-        for name, n in (("z", mdl.n_c), ("x", mdl.nu)):
+            raise LimbctlError("state.data must be an MjData of this loop's MjModel (MuscleLoop.start(d=...))")
+        for name, n in (("integral", mdl.n_c), ("warm_start", mdl.nu)):
             a = getattr(state, name)
             if (not isinstance(a, np.ndarray) or a.shape != (n,) or a.dtype != _F8 or not a.flags.c_contiguous
                     or not a.flags.writeable):
@@ -662,9 +747,9 @@ class MuscleLoop:
         W = arrays[:15] + (state.work,) + arrays[16:]
         S = self._work.stiff + (kt, self._work.unreach, state.stiffness_work)
         kp, kd, ki = self.gains
-        c = (state, d, state.z, state.x, state.work, kt, state.stiffness_work, (3, mdl.n_c),
-             (m._address, d._address, self._MD, data_tuple(d), W, S, state.x, self.w),
-             (self._range, kp, kd, ki, state.z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
+        c = (state, d, state.integral, state.warm_start, state.work, kt, state.stiffness_work, (3, mdl.n_c),
+             (m._address, d._address, self._MD, data_tuple(d), W, S, state.warm_start, self.w),
+             (self._range, kp, kd, ki, state.integral, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
              + self._control_ground(state), W[14])
         self._control = c
         return c
@@ -692,7 +777,7 @@ class MuscleLoop:
         if st == CTL_DIVERGED:
             state.diverged = True
             self._control = None
-            d = state.d
+            d = state.data
             raise diverged(state.t, "the state is not finite or passed mjMAXVAL", state.t, mdl.controlled_names,
                            np.degrees(d.qpos[mdl.controlled_qpos]), np.degrees(d.qvel[mdl.controlled]),
                            activation=d.act.copy())
@@ -713,8 +798,10 @@ class MuscleLoop:
             raise LimbctlError("state has diverged (SimulationDiverged was raised); start a new one")
         if state.fell is not None:
             raise LimbctlError(f"state has fallen (at t = {state.fell:.6g} s); start a new one")
-        if abs(state.dt - self.dt) > 1e-15:
-            raise LimbctlError(f"state.dt must be this loop's dt = {self.dt:g} s, got {state.dt!r}")
+        p = state.period
+        if p is not self.period and (p.dt != self.dt or p.n_sub != self.n_sub or p.timestep != self.period.timestep):
+            raise LimbctlError(f"state was started for a control period dt = {p.dt:g} s ({p.n_sub} timesteps), this "
+                               f"loop's is dt = {self.dt:g} s ({self.n_sub}); start the state with this loop")
 
     def _advance(self, state, ref, xfrc, qfrc, observers, compiled, final, out=None, out_row=0,
                  root_ref=None) -> LoopResult:
@@ -723,11 +810,11 @@ class MuscleLoop:
 
         self._check_live(state)
         mdl = self.model
-        m, d = mdl.mjmodel, state.d
+        m, d = mdl.mjmodel, state.data
         n = ref.shape[0]
         n_step = n - 1 if final else n
-        xf = _period_rows(xfrc, n_step, (m.nbody, 6), "xfrc", state.k)
-        qf = _period_rows(qfrc, n_step, (m.nv,), "qfrc", state.k)
+        xf = _period_rows(xfrc, n_step, (m.nbody, 6), "xfrc", state.period_index)
+        qf = _period_rows(qfrc, n_step, (m.nv,), "qfrc", state.period_index)
         rec = self._record(out, n, out_row)
         if self.pairs:
             return self._advance_pairs(state, ref, xf, qf, observers, compiled, final, rec, out_row)
@@ -745,12 +832,14 @@ class MuscleLoop:
         GR, GREC = self._ground_args(state, root_ref, n)
         t0 = time.perf_counter()
         if compiled:
-            bad = run_periods(m._address, d._address, self._MD, D, W, S, state.x, self.w, ref, kp, kd, ki, state.z,
+            bad = run_periods(m._address, d._address, self._MD, D, W, S, state.warm_start, self.w, ref, kp, kd, ki,
+                              state.integral,
                               mdl.damp_h, h, self.n_sub, self.dt, 0, n, k_last, rec["q"], rec["qd"], rec["e"],
                               rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"], d.xfrc_applied, xf,
                               d.qfrc_applied, qf, GR, GREC)
         else:
-            bad = self._run_python(m, d, D, W, S, state.x, ref, state.z, n, k_last, rec, xf, qf, GR, GREC)
+            bad = self._run_python(m, d, D, W, S, state.warm_start, ref, state.integral, n, k_last, rec, xf, qf, GR,
+                                   GREC)
         wall = time.perf_counter() - t0
         if xf.shape[0]:
             d.xfrc_applied[:] = 0.0
@@ -770,11 +859,11 @@ class MuscleLoop:
         n_rows = n if bad < 0 else bad
         if fell_k >= 0:
             n_rows = fell_k + 1
-        k0 = state.k
+        k0 = state.period_index
         chunk = self._chunk(rec, ref, k0, n_rows, wall)
-        state.k = k0 + (bad if bad >= 0 else (fell_k + 1 if fell_k >= 0 else n_step))
+        state.period_index = k0 + (bad if bad >= 0 else (fell_k + 1 if fell_k >= 0 else n_step))
         if fell_k >= 0:
-            state.fell = state.k * self.dt
+            state.fell = state.period_index * self.dt
             chunk = dataclasses.replace(chunk, fell=state.fell)
         if bad >= 0 or warned:
             state.diverged = True
@@ -800,9 +889,6 @@ class MuscleLoop:
         GREC = (rr, z((n, 7)), z((n, 3)), z((n, 3)), z(n), z((n, 6)), z(n, np.int64), self._applied, self._fall,
                 z((n, self.model.n_c) if self.ground.reserve_torque > 0 else (0, self.model.n_c)))
         return GR, GREC
-
-    _fall_off = np.array([np.inf, -1.0])
-    _applied = np.zeros(6)
 
     def _record(self, out, n: int, row: int) -> dict:
         """:func:`_record` for this loop's model. A record once checked is not checked again while it is
@@ -856,7 +942,7 @@ class MuscleLoop:
         import time
 
         mdl = self.model
-        m, d = mdl.mjmodel, state.d
+        m, d = mdl.mjmodel, state.data
         mus = state.muscles
         if mus is None:
             raise LimbctlError("state.muscles must hold the pairs' PairState (start the state with this loop)")
@@ -877,15 +963,16 @@ class MuscleLoop:
         div = np.zeros(2, np.int64)
         PW = self._pwork.arrays
         k_last = n - 1 if final else -1
-        k0 = state.k
+        k0 = state.period_index
         if not compiled:
             rec, row = _rows(rec, row, n), 0
         t0 = time.perf_counter()
         with mujoco_log_off():
             if compiled:
                 bad = run_pair_periods(
-                    ma, da, self._PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, PW, mus.a, mus.la, LAP,
-                    state.z, state.cocontraction, state.stiffness, ref, kp, kd, ki, self.dt, self.n_sub, mode,
+                    ma, da, self._PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, PW, mus.activation, mus.la,
+                    LAP,
+                    state.integral, state.cocontraction, state.stiffness, ref, kp, kd, ki, self.dt, self.n_sub, mode,
                     planned, k_last, k0, row, rec["t"], rec["q"], rec["qd"], rec["e"], rec["a"], rec["f"], rec["tau"],
                     rec["sat"], rec["unreach"], rec["status"], rec["resid"], (rec["qr"], rec["qdr"], rec["qddr"]),
                     xfrc_applied, xf, qf, warn, lastinfo, warn0, div)
@@ -897,7 +984,7 @@ class MuscleLoop:
             xfrc_applied[:] = 0.0
         n_rows = n if bad < 0 else bad
         chunk = self._chunk(rec, ref, k0, n_rows, wall, recorded=compiled, row=row)
-        state.k = k0 + (bad if bad >= 0 else n_step)
+        state.period_index = k0 + (bad if bad >= 0 else n_step)
         if bad >= 0:
             state.diverged = True
         _notify(observers, chunk, state)
@@ -919,11 +1006,12 @@ class MuscleLoop:
         has_resid = rec["resid"].shape[0] > 0
         for k in range(ref.shape[0]):
             st = pair_law_period(m._address, d._address, self._PM, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, PW,
-                                 mus.a, mus.la, LAP, state.z, state.cocontraction, state.stiffness, ref, k,
+                                 mus.activation, mus.la, LAP, state.integral, state.cocontraction, state.stiffness,
+                                 ref, k,
                                  kp, kd, ki, self.dt, mode, planned, has_resid)
             rec["status"][k] = st
             rec["q"][k], rec["qd"][k] = q, qd
-            rec["e"][k], rec["a"][k], rec["f"][k] = E.reshape(-1), mus.a.reshape(-1), force.reshape(-1)
+            rec["e"][k], rec["a"][k], rec["f"][k] = E.reshape(-1), mus.activation.reshape(-1), force.reshape(-1)
             rec["tau"][k], rec["sat"][k], rec["unreach"][k] = tau_m, sat, unreach
             if has_resid:
                 rec["resid"][k] = resid
@@ -931,7 +1019,7 @@ class MuscleLoop:
                 break
             if xf.shape[0]:
                 d.xfrc_applied[:] = xf[k]
-            pair_step_python(m, d, self._PM, PW, mus.a, mus.la, LAP, ref[k, 0], qf[k] if qf.shape[0] else none,
+            pair_step_python(m, d, self._PM, PW, mus.activation, mus.la, LAP, ref[k, 0], qf[k] if qf.shape[0] else none,
                              self.n_sub, self.dt, planned)
             cause, index = state_check(d.qpos, d.qvel, mdl.qadr, mdl.dadr, mdl.joint_range, warn, lastinfo, warn0)
             if cause != DIV_OK:

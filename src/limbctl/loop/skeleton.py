@@ -176,7 +176,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
                     reference.update(k * dt, plant.q)
                 stiff = getattr(reference, "stiffness", None)
                 if stiff is not None:
-                    controller.stiffness[:] = stiff
+                    loop.set_stiffness(state, stiff)
                 k_end = k
                 while True:  # the segments of this advance
                     p = phases[reference.phase]
@@ -201,6 +201,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
                 k = k_end
     finally:
         bar.close()
+        pair_loop_end(loop, state, plant, controller)
     return SimResult(
         t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
         target=rec["target"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
@@ -212,9 +213,11 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
 def pair_loop(plant, controller, dt: float):
     """``(loop, state)``: the core loop (:class:`~limbctl.loop.muscle_loop.MuscleLoop`) over a
     :class:`~limbctl.plants.skeleton.SkeletonPlant`'s Hill pairs with ``controller``'s gains, allocation and
-    linearization at control period ``dt`` [s], and a :class:`~limbctl.loop.muscle_loop.LoopState` that
-    shares the plant's MuJoCo data and muscle state and the controller's integral and impedance
-    targets (so the plant and controller read the run's end state)."""
+    linearization at control period ``dt`` [s], and a :class:`~limbctl.loop.muscle_loop.LoopState` of its
+    own: the plant's MuJoCo data (advanced in place, as :meth:`MuscleLoop.start` does with a caller's
+    ``MjData``) and copies, made here, of the plant's muscle state and the controller's integral and
+    impedance targets. Nothing aliases the twins' arrays: :func:`pair_loop_end` hands the run's end state
+    back to them."""
     from limbctl.loop.muscle_loop import LawParams, LoopState, MuscleLoop
     from limbctl.plants.hill_pairs import PairState
 
@@ -222,13 +225,31 @@ def pair_loop(plant, controller, dt: float):
                                                      pair_allocation=controller.allocation,
                                                      linearization=controller.linearization))
     planned = controller.linearization is Linearization.PLANNED
-    if planned and controller.planned_anchors is None:
-        controller.planned_anchors = plant.anchors
+    la_planned = None
+    if planned:
+        la_planned = plant.anchors if controller.planned_anchors is None else controller.planned_anchors.copy()
     mus = plant.muscle_state
-    state = LoopState(d=plant.data, z=controller.integral, x=np.zeros(0), work=np.zeros(0), k=0, dt=dt,
-                      muscles=PairState(a=mus.a, la=mus.la, la_planned=controller.planned_anchors if planned else None),
-                      cocontraction=controller.cocontraction, stiffness=controller.stiffness)
+    state = LoopState(data=plant.data, integral=controller.integral.copy(), warm_start=np.zeros(0),
+                      work=np.zeros(0), period_index=0, period=loop.period,
+                      muscles=PairState(activation=mus.activation.copy(), la=mus.la.copy(), la_planned=la_planned),
+                      cocontraction=np.zeros(plant.n_dof), stiffness=np.zeros(plant.n_dof))
+    loop.set_cocontraction(state, controller.cocontraction)
+    loop.set_stiffness(state, controller.stiffness)
     return loop, state
+
+
+def pair_loop_end(loop, state, plant, controller) -> None:
+    """Hand ``state``'s end (after :func:`pair_loop` and its chunks) back to the stateful twins: the plant's
+    activations and reference lengths, the controller's integral, targets and planned reference lengths
+    (copied: the twins and the state keep arrays of their own)."""
+    mus = plant.muscle_state
+    mus.activation[:] = state.muscles.activation
+    mus.la[:] = state.muscles.la
+    controller.integral[:] = state.integral
+    controller.cocontraction[:] = state.cocontraction
+    controller.stiffness[:] = state.stiffness
+    if state.muscles.la_planned is not None:
+        controller.planned_anchors = state.muscles.la_planned.copy()
 
 
 def loop_record(rec, status, resid, joint_names):
@@ -267,7 +288,7 @@ def advance_chunk(loop, state, plant, rows, rec, out, tables, k, k_end, compiled
             qfrc[:, plant.dadr] = ext[:n_step]
     else:
         rec["ext"][k:k_end] = 0.0
-    if state.k != k:  # the loop alone moves the period index: chunks follow one another
-        raise LimbctlError(f"state is at period {state.k}, the chunk starts at period {k}")
+    if state.period_index != k:  # the loop alone moves the period index: chunks follow one another
+        raise LimbctlError(f"state is at period {state.period_index}, the chunk starts at period {k}")
     loop.advance(state, rows, xfrc=xfrc, qfrc=qfrc, compiled=compiled, final=final, out=out, out_row=k,
                  check=check)

@@ -60,7 +60,7 @@ class HillPairs:
         The controlled hinges, in the order of the pairs.
     qadr, dadr : ndarray of int ``(n,)``
         Their ``qpos`` / ``qvel`` addresses.
-    P : ndarray ``(n, N_PAIR)``
+    pair_rows : ndarray ``(n, N_PAIR)``
         Packed pair rows (:func:`limbctl.plants.muscle.pack_pair`; kernels only).
     tau_act, tau_deact : ndarray ``(n, 2)``
         Activation and deactivation time constants [s] of each flexor, extensor.
@@ -72,7 +72,7 @@ class HillPairs:
     joint_names: tuple
     qadr: np.ndarray
     dadr: np.ndarray
-    P: np.ndarray
+    pair_rows: np.ndarray
     tau_act: np.ndarray
     tau_deact: np.ndarray
     joint_range: np.ndarray
@@ -82,7 +82,7 @@ class HillPairs:
         """The description of a :class:`limbctl.plants.skeleton.SkeletonPlant` (sharing its ``MjModel``)."""
         n = plant.n_dof
         return cls(mjmodel=plant.model, joint_names=tuple(plant.joint_names), qadr=plant.qadr.copy(),
-                   dadr=plant.dadr.copy(), P=np.ascontiguousarray(plant.P),
+                   dadr=plant.dadr.copy(), pair_rows=np.ascontiguousarray(plant.P),
                    tau_act=np.ascontiguousarray(plant.tau_act.reshape(n, 2)),
                    tau_deact=np.ascontiguousarray(plant.tau_deact.reshape(n, 2)),
                    joint_range=np.ascontiguousarray(plant.joint_range))
@@ -121,7 +121,7 @@ class HillPairs:
     @property
     def moment_arms(self) -> np.ndarray:
         """``(n, 2)`` constant moment arms [m] of each flexor (> 0) and extensor (< 0)."""
-        v = pair_view(self.P)
+        v = pair_view(self.pair_rows)
         return np.stack([v["r1"], v["r2"]], axis=1)
 
     @functools.cached_property
@@ -154,8 +154,8 @@ class HillPairs:
         n = self.n_c
         a = np.zeros((n, 2)) if activation is None else np.array(activation, float).reshape(n, 2)
         la = np.empty((n, 2))
-        anchors_at(np.ascontiguousarray(d.qpos[self.qadr]), self.P, la)
-        return PairState(a=a, la=la)
+        anchors_at(np.ascontiguousarray(d.qpos[self.qadr]), self.pair_rows, la)
+        return PairState(activation=a, la=la)
 
 
 @dataclass
@@ -164,7 +164,7 @@ class PairState:
 
     Attributes
     ----------
-    a : ndarray ``(n, 2)``
+    activation : ndarray ``(n, 2)``
         Activations of each flexor, extensor [-].
     la : ndarray ``(n, 2)``
         Short-range reference lengths [l_opt] (:func:`limbctl.plants.muscle.anchor_update`).
@@ -173,7 +173,7 @@ class PairState:
         (:attr:`limbctl.control.controller.Linearization.PLANNED`); taken from ``la`` at the first period.
     """
 
-    a: np.ndarray
+    activation: np.ndarray
     la: np.ndarray
     la_planned: np.ndarray | None = None
 
@@ -182,7 +182,7 @@ def pair_model_tuple(model: HillPairs, dt: float) -> tuple:
     """The pairs' arrays in the order the pair kernels read them, with ``exp(-dt/tau)`` for the period."""
     EA = np.exp(-dt / model.tau_act)
     ED = np.exp(-dt / model.tau_deact)
-    return (model.qadr, model.dadr, model.P, EA, ED, model.tau_act, model.tau_deact, model.joint_range)
+    return (model.qadr, model.dadr, model.pair_rows, EA, ED, model.tau_act, model.tau_deact, model.joint_range)
 
 
 class PairWork:

@@ -272,7 +272,7 @@ class SkeletonPlant(AntagonistPairs):
         activation and reference-length arrays: a run of the core on it advances this plant)."""
         from limbctl.plants.hill_pairs import PairState
 
-        return PairState(a=self._a, la=self._la)
+        return PairState(activation=self._a, la=self._la)
 
     # --- state -------------------------------------------------------------
     def reset(self, q, qd=None, activation=None) -> None:

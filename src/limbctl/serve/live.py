@@ -269,12 +269,12 @@ class LiveAvatar:
     @property
     def q(self) -> np.ndarray:
         """Joint angles now [rad]."""
-        return self.state.d.qpos[self.model.qadr]
+        return self.state.data.qpos[self.model.qadr]
 
     @property
     def activation(self) -> np.ndarray:
         """Muscle activations now ``(2 n,)`` [-] (flexor ``2i``, extensor ``2i+1``)."""
-        return self.state.muscles.a.reshape(-1)
+        return self.state.muscles.activation.reshape(-1)
 
     @property
     def cocontraction(self) -> np.ndarray:
@@ -295,7 +295,7 @@ class LiveAvatar:
     def q_ref(self) -> np.ndarray:
         """The reference angles now [rad] (the ghost's pose)."""
         if self.playback is not None:
-            return self.playback.at(self.state.k)
+            return self.playback.at(self.state.period_index)
         return np.asarray(self.reference(self.time)[0], float)
 
     def deviation_deg(self) -> float:
@@ -318,12 +318,12 @@ class LiveAvatar:
     def phase(self) -> str:
         """The FSM's current key pose, or the clip's part (:attr:`ClipPlayback.PHASES`)."""
         if self.playback is not None:
-            return self.playback.phase(self.state.k)
+            return self.playback.phase(self.state.period_index)
         return self.motion.phases[self.reference.phase].name
 
     def frame(self) -> Frame:
         """The instant the page shows (see :class:`Frame`)."""
-        mdl, d, g = self.model, self.state.d, self._ghost
+        mdl, d, g = self.model, self.state.data, self._ghost
         m = mdl.mjmodel
         q_ref = self.q_ref()
         g.qpos[:] = m.qpos0
@@ -337,7 +337,7 @@ class LiveAvatar:
             t=self.time, qpos=d.qpos.copy(), qpos_ref=g.qpos.copy(),
             body_pose=np.hstack([d.xpos[1:], d.xquat[1:]]), ghost_pose=np.hstack([g.xpos[1:], g.xquat[1:]]),
             activation=a, excitation=exc, error=self.q - q_ref, saturated=sat, phase=self.phase(),
-            pushing=self._push is not None and self.state.k < self._push[2])
+            pushing=self._push is not None and self.state.period_index < self._push[2])
 
     # --- stepping ------------------------------------------------------------------
     def step(self, n_periods: int = 1) -> None:
@@ -353,7 +353,7 @@ class LiveAvatar:
         while n > 0:
             if done == CHUNK_MAX:
                 done = 0
-            k = self.state.k
+            k = self.state.period_index
             rows = self._reference_rows(k, min(n, CHUNK_MAX - done))
             m = rows.shape[0]
             self._apply_stiffness()
@@ -365,7 +365,7 @@ class LiveAvatar:
                 xf[:max(0, min(k1 - k, m)), bid, :3] = f
             self.core.advance(self.state, rows, xfrc=xf, compiled=self.compiled, out=self._rec.rows(done, done + m),
                               check=self.playback is not None)  # a motion's rows: between poses load_motion checked
-            if self._push is not None and self.state.k >= self._push[2]:
+            if self._push is not None and self.state.period_index >= self._push[2]:
                 self._push = None
             done += m
             n -= m
@@ -377,14 +377,14 @@ class LiveAvatar:
         check_push_body(body, self.push_bodies, self.welded_bodies)
         f = np.asarray(force_N, float).reshape(3)
         n = max(1, int(round(duration_s / self.dt)))
-        self._push = (self.body_names.index(body) + 1, f, self.state.k + n)
+        self._push = (self.body_names.index(body) + 1, f, self.state.period_index + n)
 
     def set_cocontraction(self, group: Group, level: float) -> None:
         """Co-contraction [-] of the joints in ``group``: the activation of each pair's less active muscle,
         within [0, :data:`COCONTRACTION_MAX`]."""
         level = _within("co-contraction", level, COCONTRACTION_MAX, "")
         self._user_cc[self._mask(group)] = level
-        self.state.cocontraction[:] = self._user_cc
+        self.core.set_cocontraction(self.state, self._user_cc)
 
     def set_stiffness(self, group: Group, k: float) -> None:
         """Target joint stiffness [N m/rad] of the joints in ``group`` (0: off), within [0,
@@ -410,7 +410,7 @@ class LiveAvatar:
             raise LimbctlError(f"motion must be one of {', '.join(self.motions)}; got {name!r}")
         self._select(name)
         if self.playback is not None:  # the blend in starts at the current pose and joint rates
-            self.playback.restart(self.state.k, self.q.copy(), self.state.d.qvel[self.model.dadr].copy())
+            self.playback.restart(self.state.period_index, self.q.copy(), self.state.data.qvel[self.model.dadr].copy())
         else:
             self._restart_reference(self.q.copy())
 
@@ -421,8 +421,8 @@ class LiveAvatar:
         start = self.clip.q[0] if self.playback is not None else self.motion.start
         self.state = self.core.start(q0=start, hold_start=False)
         st = self.state
-        st.muscles.a[:] = hold_pairs(self.model, st.d, st.muscles, self._user_cc).reshape(-1, 2)
-        st.cocontraction[:] = self._user_cc
+        st.muscles.activation[:] = hold_pairs(self.model, st.data, st.muscles, self._user_cc).reshape(-1, 2)
+        self.core.set_cocontraction(st, self._user_cc)
         if self.playback is not None:
             self.playback.restart(0, start)
         else:
@@ -475,7 +475,7 @@ class LiveAvatar:
     def _apply_stiffness(self) -> None:
         motion_k = self.reference.stiffness if self.reference is not None else None
         k = self._user_k if motion_k is None else np.where(self._user_k > 0, self._user_k, motion_k)
-        self.state.stiffness[:] = k
+        self.core.set_stiffness(self.state, k)
 
     def _restart_reference(self, start: np.ndarray) -> None:
         ref, t = self.reference, self.time

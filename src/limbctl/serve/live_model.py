@@ -391,12 +391,12 @@ class LiveModel:
     @property
     def time(self) -> float:
         """Simulated time [s]."""
-        return self.state.k * self.dt
+        return self.state.period_index * self.dt
 
     @property
     def q(self) -> np.ndarray:
         """Controlled DOFs now [rad]."""
-        return self.state.d.qpos[self.model.controlled_qpos].copy()
+        return self.state.data.qpos[self.model.controlled_qpos].copy()
 
     @property
     def q_ref(self) -> np.ndarray:
@@ -434,7 +434,7 @@ class LiveModel:
 
     def frame(self) -> ModelFrame:
         """The instant the page shows (see :class:`ModelFrame`)."""
-        model, m, d = self.model, self.model.mjmodel, self.state.d
+        model, m, d = self.model, self.model.mjmodel, self.state.data
         g = self._ghost
         g.qpos[:] = d.qpos
         model.set_pose(g, np.clip(self.q_ref, *model.controlled_range.T))
@@ -446,7 +446,7 @@ class LiveModel:
             t=self.time, body_pose=np.hstack([d.xpos[b], d.xquat[b]]), ghost_pose=np.hstack([g.xpos[b], g.xquat[b]]),
             activation=d.act[model.act_adr].copy(), excitation=e.copy(), error=self.q - self.q_ref,
             saturated=e >= model.e_hi - 1e-9, infeasible=self._status != ST_EXACT, points=pts, counts=counts,
-            pushing=self.state.k < self._push[1], origin=self._origin, unreachable=self._unreach.copy())
+            pushing=self.state.period_index < self._push[1], origin=self._origin, unreachable=self._unreach.copy())
 
     # --- stepping ------------------------------------------------------------------
     def step(self, n_periods: int = 1) -> None:
@@ -481,7 +481,7 @@ class LiveModel:
         return np.concatenate([t for t, _ in self._trace]), np.concatenate([d for _, d in self._trace])
 
     def _push_rows(self, n: int):
-        k0, k1 = self.state.k, self.state.k + n
+        k0, k1 = self.state.period_index, self.state.period_index + n
         p0, p1 = self._push
         if p1 <= k0 or p0 >= k1:
             return None
@@ -494,7 +494,7 @@ class LiveModel:
         check_push_body(body, self.push_bodies, self.welded_bodies)
         f = np.asarray(force_N, float).reshape(3)
         n = max(1, int(round(duration_s / self.dt)))
-        self._push = (self.state.k, self.state.k + n)
+        self._push = (self.state.period_index, self.state.period_index + n)
         self._push_body = mujoco.mj_name2id(self.model.mjmodel, mujoco.mjtObj.mjOBJ_BODY, body)
         self._push_force = f
 
@@ -527,7 +527,7 @@ class LiveModel:
         raise LimbctlError(f"group must be one of {', '.join(self.group_choices)}; got {group!r}")
 
     def _apply_stiffness(self) -> None:
-        self.state.stiffness[:] = [self._user_k.get(jn, 0.0) for jn in self.joint_names]
+        self.mloop.set_stiffness(self.state, [self._user_k.get(jn, 0.0) for jn in self.joint_names])
 
     def set_motion(self, name: str) -> None:
         """Switch to motion ``name`` (one of :attr:`motions`): from the current pose when it controls the
@@ -552,7 +552,7 @@ class LiveModel:
         self._kp = 0
         self._push = (-1, -1)
         self._push_body, self._push_force = 0, np.zeros(3)
-        self._excitation = self.state.d.act[self.model.act_adr].copy()
+        self._excitation = self.state.data.act[self.model.act_adr].copy()
         self._status = int(ST_EXACT)
         self._unreach = np.zeros(self.model.n_c, bool)
         self._trace = []
@@ -571,7 +571,7 @@ class LiveModel:
             self._scene = {"type": "scene", **base, "push_bodies": list(self.push_bodies),
                            "push_default": last if last in self.push_bodies else self.push_bodies[0],
                            "joints": list(self.joint_names), "muscles": list(self.muscle_names),
-                           "crossing": crossing(self.model, self.state.d), "tuning": ["stiffness"],
+                           "crossing": crossing(self.model, self.state.data), "tuning": ["stiffness"],
                            "force_max": self.force_max}
         return {**self._scene, "motions": list(self.motions), "motion": self.motion_id, "dt": self.dt,
                 "groups": list(self.joint_names), "group_choices": list(self.group_choices)}
