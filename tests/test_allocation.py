@@ -68,13 +68,13 @@ def test_feasible_matches_slsqp(n, m):
             w = so.weight_vector(m)
             res = so.solve(A, b, lo, hi)
             assert res.status is AllocationStatus.EXACT
-            assert np.all(res.x >= lo) and np.all(res.x <= hi)
+            assert np.all(res.activation >= lo) and np.all(res.activation <= hi)
             # the solver's own tolerance is 1e-10 of the torque scale (EQ_RTOL)
-            np.testing.assert_allclose(A @ res.x, b, rtol=0, atol=1e-9 * (np.abs(A).sum(axis=1).max()))
+            np.testing.assert_allclose(A @ res.activation, b, rtol=0, atol=1e-9 * (np.abs(A).sum(axis=1).max()))
             ref = slsqp(A, b, lo, hi, w)
             # the criterion; ours is never worse than the reference beyond rounding
-            np.testing.assert_allclose(w @ res.x**2, w @ ref**2, rtol=1e-6)
-            assert w @ res.x**2 <= w @ ref**2 * (1 + 1e-9)
+            np.testing.assert_allclose(w @ res.activation**2, w @ ref**2, rtol=1e-6)
+            assert w @ res.activation**2 <= w @ ref**2 * (1 + 1e-9)
 
 
 def lexicographic_reference(A, b, lo, hi, w):
@@ -116,14 +116,14 @@ def test_infeasible_residual_is_least_squares(n, m):
         res = StaticOptimization().solve(A, b, lo, hi)
         ls, ref, converged = lexicographic_reference(A, b, lo, hi, np.ones(m))
         assert res.status is AllocationStatus.INFEASIBLE
-        assert np.all(np.isfinite(res.x)) and np.all(res.x >= lo) and np.all(res.x <= hi)
+        assert np.all(np.isfinite(res.activation)) and np.all(res.activation >= lo) and np.all(res.activation <= hi)
         np.testing.assert_allclose(np.linalg.norm(res.residual), np.linalg.norm(ls.fun), rtol=1e-6)
-        np.testing.assert_allclose(res.residual, A @ res.x - b, rtol=0, atol=1e-12 * np.abs(b).max())
+        np.testing.assert_allclose(res.residual, A @ res.activation - b, rtol=0, atol=1e-12 * np.abs(b).max())
         # the second level: no more effort than the reference's at the least-squares torque (SLSQP's, or
         # the least-squares point itself where SLSQP stalls)
-        assert res.x @ res.x <= ref @ ref * (1 + 1e-6)
+        assert res.activation @ res.activation <= ref @ ref * (1 + 1e-6)
         if converged:  # and equal to SLSQP's optimum there (the 1e-6)
-            np.testing.assert_allclose(res.x @ res.x, ref @ ref, rtol=1e-6)
+            np.testing.assert_allclose(res.activation @ res.activation, ref @ ref, rtol=1e-6)
 
 
 def test_warm_start_same_answer():
@@ -185,8 +185,8 @@ def test_degenerate_problems_never_nan():
         lo2, hi2 = lo.copy(), hi.copy()
         lo2[5] = hi2[5] = 0.3  # a muscle pinned by its box
         res = StaticOptimization().solve(M, b, lo2, hi2)
-        assert np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.residual)), name
-        assert np.all(res.x >= lo2) and np.all(res.x <= hi2), name
+        assert np.all(np.isfinite(res.activation)) and np.all(np.isfinite(res.residual)), name
+        assert np.all(res.activation >= lo2) and np.all(res.activation <= hi2), name
         # the least-squares optimum: the better of SciPy's BVLS and TRF (with the pinned muscle, lo == hi,
         # BVLS can stop at a worse point: 17.6 against 11.4 N m on one draw; TRF then agrees to 2e-11)
         opt = min(np.linalg.norm(lsq_linear(M, b, bounds=(lo2, np.nextafter(hi2, np.inf)), method=meth,
@@ -223,13 +223,13 @@ def test_synergists_share_load_by_strength():
     A = np.array([[r * f0[0], r * f0[1], r * f0[2], -r * f0[3]]])
     tau = 20.0
     lo, hi = np.zeros(4), np.ones(4)
-    a_u = StaticOptimization(WeightMode.UNIFORM).solve(A, [tau], lo, hi).x
+    a_u = StaticOptimization(WeightMode.UNIFORM).solve(A, [tau], lo, hi).activation
     G = A[0, :3]
     np.testing.assert_allclose(a_u[:3], tau * G / (G @ G), rtol=1e-12)  # closed form, rounding only
     assert a_u[3] == 0.0
     res = StaticOptimization(WeightMode.F0, f0=f0).solve(A, [tau], lo, hi)
-    np.testing.assert_allclose(res.x[:3], tau / G.sum(), rtol=1e-12)
-    force = res.x[:3] * f0[:3]
+    np.testing.assert_allclose(res.activation[:3], tau / G.sum(), rtol=1e-12)
+    force = res.activation[:3] * f0[:3]
     np.testing.assert_allclose(force / force.sum(), f0[:3] / f0[:3].sum(), rtol=1e-12)
 
 
@@ -273,14 +273,14 @@ def test_myosuite_elbow_held_pose(weights):
     w = so.weight_vector(A.shape[1])
     res = so.solve(A, b, lo, hi)
     assert res.status is AllocationStatus.EXACT
-    assert np.all(res.x >= 0.0)
+    assert np.all(res.activation >= 0.0)
     ref = slsqp(A, b, lo, hi, w)
-    np.testing.assert_allclose(w @ res.x**2, w @ ref**2, rtol=1e-6)
+    np.testing.assert_allclose(w @ res.activation**2, w @ ref**2, rtol=1e-6)
     pull = A[0] * np.sign(b[0]) > 0
     assert pull.sum() >= 2 and (~pull).sum() >= 2  # synergists and antagonists both present
     lam = b[0] / np.sum(A[0, pull] ** 2 / w[pull])
-    np.testing.assert_allclose(res.x[pull], lam * A[0, pull] / w[pull], rtol=1e-9)  # solver tolerance 1e-10
-    assert np.all(res.x[~pull] == 0.0)
+    np.testing.assert_allclose(res.activation[pull], lam * A[0, pull] / w[pull], rtol=1e-9)  # solver tolerance 1e-10
+    assert np.all(res.activation[~pull] == 0.0)
 
 
 @pytest.mark.parametrize("name,q_lo,q_hi", [
@@ -299,7 +299,7 @@ def test_myosuite_random_poses(name, q_lo, q_hi):
         res = StaticOptimization().solve(A, b, lo, hi)
         assert res.status is AllocationStatus.EXACT
         ref = slsqp(A, b, lo, hi, np.ones(m))
-        np.testing.assert_allclose(res.x @ res.x, ref @ ref, rtol=1e-6)
+        np.testing.assert_allclose(res.activation @ res.activation, ref @ ref, rtol=1e-6)
         far = out_of_reach(rng, A, lo, hi)
         res = StaticOptimization().solve(A, far, lo, hi)
         ls = lsq_linear(A, far, bounds=(lo, hi), method="bvls", tol=1e-15)
@@ -328,7 +328,7 @@ def test_pair_select_equals_controller():
     activation_box(a.reshape(-1), ea.reshape(-1), ed.reshape(-1), lo, hi)
     res = PairSelect().solve(A, T, lo, hi)
     e = np.empty(2 * n)
-    excitations(a.reshape(-1), res.x, ea.reshape(-1), ed.reshape(-1), e)
+    excitations(a.reshape(-1), res.activation, ea.reshape(-1), ed.reshape(-1), e)
     for i in range(n):
         e1, e2, sat, _ = allocate_pair(T[i], g1[i], g2[i], a[i, 0], a[i, 1], ea[i, 0], ed[i, 0], ea[i, 1], ed[i, 1], 0)
         np.testing.assert_allclose(e[2 * i:2 * i + 2], [e1, e2], rtol=0, atol=1e-12)
@@ -345,11 +345,11 @@ def test_pseudo_inverse_is_eq5():
         b = rng.normal(0.0, 10.0, n)
         big = np.full(m, 1e6)
         res = PseudoInverse().solve(A, b, -big, big)
-        np.testing.assert_allclose(res.x, np.linalg.pinv(A) @ b, rtol=1e-9, atol=1e-12)  # conditioning of A A^T
+        np.testing.assert_allclose(res.activation, np.linalg.pinv(A) @ b, rtol=1e-9, atol=1e-12)  # conditioning of A A^T
         assert res.status is AllocationStatus.EXACT
     A[1] = 0.0
     res = PseudoInverse().solve(A, b, -big, big)
-    np.testing.assert_allclose(res.x, np.linalg.pinv(A) @ b, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(res.activation, np.linalg.pinv(A) @ b, rtol=1e-9, atol=1e-12)
     assert res.status is AllocationStatus.INFEASIBLE  # the zero row's torque is not met
 
 
@@ -392,9 +392,9 @@ def test_cocontraction_toward_level():
     assert np.all((want > 0) & (want < 1))  # the closed form applies (no bound active)
     np.testing.assert_allclose(x, want, rtol=0, atol=1e-10)
     res = StaticOptimization().solve(A, b, lo, hi, toward=c)  # the Python form, same kernel
-    np.testing.assert_allclose(res.x, want, rtol=0, atol=1e-10)
-    plain = StaticOptimization().solve(A, b, lo, hi).x
-    assert res.x.min() > plain.min() + 0.1  # the level lifts the least active muscle (co-contraction)
+    np.testing.assert_allclose(res.activation, want, rtol=0, atol=1e-10)
+    plain = StaticOptimization().solve(A, b, lo, hi).activation
+    assert res.activation.min() > plain.min() + 0.1  # the level lifts the least active muscle (co-contraction)
 
 
 def test_callable_from_njit_and_dispatch():
@@ -426,7 +426,7 @@ def test_callable_from_njit_and_dispatch():
         single = {AllocatorMode.PAIR_SELECT: PairSelect(), AllocatorMode.PSEUDO_INVERSE: PseudoInverse(),
                   AllocatorMode.STATIC_OPTIMIZATION: StaticOptimization()}[mode]
         assert single.mode is mode and single.kernel is kernels[mode]
-        np.testing.assert_allclose(x, single.solve(A, b * 1.02, lo, hi).x, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(x, single.solve(A, b * 1.02, lo, hi).activation, rtol=0, atol=1e-10)
     x = np.zeros(4)
     assert pair_select(A, b, lo, hi, np.ones(4), x, np.zeros(2), make_work(2, 4)) == STATUS_EXACT
 

@@ -51,7 +51,7 @@ def test_chunks_reproduce_run(elbow, move):
         # the same compiled period function on the same state, with the PID integral and the allocation's
         # warm start carried in the state: to the bit
         np.testing.assert_array_equal(getattr(joined, f), getattr(whole, f), err_msg=f)
-    assert state.period_index == N + 1 and state.t == pytest.approx((N + 1) * loop.dt, rel=1e-12)  # s; rounding of k dt
+    assert state.period_index == N + 1 and state.time == pytest.approx((N + 1) * loop.dt, rel=1e-12)  # s; rounding of k dt
 
 
 def test_push_deflects_then_the_law_recovers(elbow, move):
@@ -178,7 +178,7 @@ def test_state_holds_no_dt_and_a_loop_of_another_period_refuses_it(elbow, move):
     assert state.period_index == 0  # refused before any step
     other = MuscleLoop(elbow, LawParams(omega_n=15.0))  # another loop, the same period: taken
     other.advance(state, ref)
-    assert state.period_index == 10 and state.t == pytest.approx(10 * loop.dt, rel=1e-12)  # s; rounding of k dt
+    assert state.period_index == 10 and state.time == pytest.approx(10 * loop.dt, rel=1e-12)  # s; rounding of k dt
 
 
 def test_no_scratch_array_lives_on_the_loop_class():

@@ -361,7 +361,7 @@ def _positive(name, v, m, unit) -> np.ndarray:
 class AllocationResult:
     """One allocation: the next activations, the torque residual and how it ended."""
 
-    x: np.ndarray
+    activation: np.ndarray
     """Next activations ``a'`` [-], ``(m,)``, in the box."""
     residual: np.ndarray
     """Torque residual ``A x - b`` [N m], ``(n_c,)``."""
@@ -408,7 +408,7 @@ def _solve(kernel, A, b, lo, hi, w, x0, work) -> AllocationResult:
         raise LimbctlError(f"work must be make_work({n}, {m}), got shape {work.shape}, dtype {work.dtype}")
     r = np.empty(n)
     status = kernel(A, vec["b"], vec["lo"], vec["hi"], vec["w"], x, r, work)
-    return AllocationResult(x=x, residual=r, status=AllocationStatus(status))
+    return AllocationResult(activation=x, residual=r, status=AllocationStatus(status))
 
 
 @dataclass(frozen=True)

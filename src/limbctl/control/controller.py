@@ -327,8 +327,8 @@ class ControlOutput:
     """Excitations [-], ``(n_muscles,)``."""
     saturated: np.ndarray
     """Per joint: an excitation was clipped this period, ``(n_dof,)`` bool."""
-    v: np.ndarray
-    """Commanded acceleration [rad/s^2], ``(n_dof,)``."""
+    acceleration: np.ndarray
+    """Commanded acceleration ``v`` [rad/s^2] (eq. 4), ``(n_dof,)``."""
     stiffness_unreachable: np.ndarray | None = None
     """Per joint: the target stiffness could not be reached this period, ``(n_dof,)`` bool."""
 

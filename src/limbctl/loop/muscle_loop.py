@@ -286,7 +286,7 @@ class LoopState:
     fell: float | None = None
 
     @property
-    def t(self) -> float:
+    def time(self) -> float:
         """Time of the state, ``period_index dt`` [s] (``dt`` the period's)."""
         return self.period_index * self.period.dt
 
@@ -778,7 +778,7 @@ class MuscleLoop:
             state.diverged = True
             self._control = None
             d = state.data
-            raise diverged(state.t, "the state is not finite or passed mjMAXVAL", state.t, mdl.controlled_names,
+            raise diverged(state.time, "the state is not finite or passed mjMAXVAL", state.time, mdl.controlled_names,
                            np.degrees(d.qpos[mdl.controlled_qpos]), np.degrees(d.qvel[mdl.controlled]),
                            activation=d.act.copy())
         if st == CTL_REF_NONFINITE:

@@ -264,7 +264,7 @@ class LiveAvatar:
     @property
     def time(self) -> float:
         """Simulated time [s]."""
-        return self.state.t
+        return self.state.time
 
     @property
     def q(self) -> np.ndarray:
