@@ -330,7 +330,7 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
             bar.update(k_end - k)
     finally:
         bar.close()
-        skeleton_loop.pair_loop_end(loop, state, plant, controller)
+        skeleton_loop.pair_loop_end(state, plant, controller)
     return SimResult(
         t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
         target=rec["qr"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],

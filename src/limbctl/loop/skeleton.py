@@ -201,7 +201,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
                 k = k_end
     finally:
         bar.close()
-        pair_loop_end(loop, state, plant, controller)
+        pair_loop_end(state, plant, controller)
     return SimResult(
         t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
         target=rec["target"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
@@ -238,7 +238,7 @@ def pair_loop(plant, controller, dt: float):
     return loop, state
 
 
-def pair_loop_end(loop, state, plant, controller) -> None:
+def pair_loop_end(state, plant, controller) -> None:
     """Hand ``state``'s end (after :func:`pair_loop` and its chunks) back to the stateful twins: the plant's
     activations and reference lengths, the controller's integral, targets and planned reference lengths
     (copied: the twins and the state keep arrays of their own)."""
