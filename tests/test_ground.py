@@ -275,3 +275,26 @@ def test_reserve_torques_give_what_weak_muscles_cannot():
     assert np.all(a.status == 0) and np.abs(a.reserve).max() > 1.0  # N m: what the weak muscles miss
     for name in ("q", "excitation", "reserve", "root_q", "contact_force_applied"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)  # the same arithmetic
+
+
+def test_two_states_on_one_ground_loop_do_not_share_the_contact_warm_start():
+    """Each state owns its contact allocation's warm start and last period's forces (issue 18, item 3): two
+    states advanced in turn on one loop give, bit for bit, what each gives on a loop of its own."""
+    n = 6
+    _, _, _, alone = _stand(ResidualMode.ON, 2 * n)
+    m, d1 = standing_legs()
+    _, d2 = standing_legs()
+    mdl = MuJoCoModel.from_mjmodel(m)
+    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.ON))
+    s1, s2 = loop.start(d=d1), loop.start(d=d2)
+    assert s1.ground_work[7] is not s2.ground_work[7]
+    ref = np.zeros((n, 3, mdl.n_c))
+    ref[:, 0] = d1.qpos[mdl.controlled_qpos]
+    parts = {1: [], 2: []}
+    for _ in range(2):
+        parts[1].append(loop.advance(s1, ref))
+        parts[2].append(loop.advance(s2, ref))
+    for i in (1, 2):
+        for name in ("q", "excitation", "contact_force", "root_wrench"):
+            got = np.concatenate([getattr(c, name) for c in parts[i]])
+            np.testing.assert_array_equal(got, getattr(alone, name), err_msg=f"state {i}: {name}")  # same arithmetic

@@ -268,6 +268,10 @@ class LoopState:
     fell : float or None
         A body on the ground: the time it fell [s] (the root below or turned from its reference beyond
         :class:`~limbctl.control.ground.GroundParams`' limits); it cannot be advanced then.
+    ground_work : tuple or None
+        A body on the ground: this state's :class:`~limbctl.control.ground.GroundWork` arrays (the contact
+        allocation's warm start, the forces MuJoCo applied in the last period, the residual and reserves
+        to apply), so two states on one loop do not share them.
     """
 
     data: mujoco.MjData
@@ -284,6 +288,7 @@ class LoopState:
     root_z: np.ndarray | None = None
     root_hold: np.ndarray | None = None
     fell: float | None = None
+    ground_work: tuple | None = None
 
     @property
     def time(self) -> float:
@@ -398,9 +403,10 @@ class MuscleLoop:
             self._work = LawWork(model, n_rows=nr)
             MD = model_tuple(model, self._work.dep_master_dof)
             self._MD = MD[:2] + (extended_dof_ctl(model.dof_ctl, root.dof, model.n_c),) + MD[3:]
-            self._gwork = GroundWork(nr, model.nu, m.nv, ground.max_contact_rows)
+            self._ground_sizes = (nr, model.nu, m.nv, ground.max_contact_rows)
+            """``GroundWork``'s sizes: each state gets its own (:meth:`start`), warm start and last period's forces."""
             z = np.zeros
-            self._GR = (True, efc_layout(), self._gwork.arrays, ground_tuple(ground, m),
+            self._GR = (True, efc_layout(), None, ground_tuple(ground, m),
                         np.array([root.dof, root.qpos], np.int64), z(6), z(6), z(6), z(6))
             self._fall = np.array([ground.fall_drop, math.cos(math.radians(ground.fall_turn_deg) / 2.0)])
 
@@ -599,11 +605,11 @@ class MuscleLoop:
             rq = self.root.qpos
             state.root_z = np.zeros(6)
             state.root_hold = self.root_reference_rows(d.qpos[rq:rq + 3], d.qpos[rq + 3:rq + 7])[0]
-            w = self._gwork.arrays[7]
-            w[:] = 0.0
-            w[-1] = -1.0
-            self._gwork.arrays[16][8] = -1.0  # no applied forces of a last period yet
-            self._gwork.arrays[16][9] = 0.0  # nor a plan
+            gw = GroundWork(*self._ground_sizes).arrays
+            gw[7][-1] = -1.0
+            gw[16][8] = -1.0  # no applied forces of a last period yet
+            gw[16][9] = 0.0  # nor a plan
+            state.ground_work = gw
         return state
 
     def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,
@@ -715,9 +721,9 @@ class MuscleLoop:
             self._control_refused(state, row, st)
         if self.ground is not None and not self._GR[3][0]:  # ON: the residual, on the root's qfrc_applied
             r = self.root.dof
-            state.data.qfrc_applied[r:r + 6] = 0.0 + self._gwork.arrays[15]
+            state.data.qfrc_applied[r:r + 6] = 0.0 + state.ground_work[15]
         if self.ground is not None and self.ground.reserve_torque > 0:
-            state.data.qfrc_applied[self.model.controlled] = 0.0 + self._gwork.arrays[18]
+            state.data.qfrc_applied[self.model.controlled] = 0.0 + state.ground_work[18]
         state.period_index += 1
         return c[10].copy()
 
@@ -881,10 +887,10 @@ class MuscleLoop:
             return self._GR, (np.zeros((1, ROOT_REF)), np.zeros((0, 7)), np.zeros((0, 3)), np.zeros((0, 3)),
                               np.zeros(0), np.zeros((0, 6)), np.zeros(0, np.int64), np.zeros(6), self._fall_off,
                               np.zeros((0, self.model.n_c)))
-        if state.root_z is None or state.root_hold is None:
+        if state.root_z is None or state.root_hold is None or state.ground_work is None:
             raise LimbctlError("state was not started by a loop with ground= (MuscleLoop.start)")
         rr = self._root_rows(state, root_ref, n)
-        GR = self._GR[:5] + (state.root_z,) + self._GR[6:]
+        GR = self._GR[:2] + (state.ground_work,) + self._GR[3:5] + (state.root_z,) + self._GR[6:]
         z = np.zeros
         GREC = (rr, z((n, 7)), z((n, 3)), z((n, 3)), z(n), z((n, 6)), z(n, np.int64), self._applied, self._fall,
                 z((n, self.model.n_c) if self.ground.reserve_torque > 0 else (0, self.model.n_c)))
