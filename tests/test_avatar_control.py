@@ -275,3 +275,34 @@ def test_pair_loop_state_owns_its_arrays_and_hands_the_end_back():
     # the end instant is recorded, not stepped: the plant's activations are the record's last row, bit for bit
     np.testing.assert_array_equal(plant.activation, res.activation[-1])
     assert np.any(ctl.integral != 0.0)  # the integral the run accumulated, handed back
+
+
+def test_two_states_on_one_pair_loop_advance_as_each_alone():
+    """Hill pairs: the loop holds no state of a run; two states in turn (one co-contracted) equal each alone."""
+    from limbctl.loop.record import LoopResult
+
+    model, loop = am.build_core(am.config())
+    start = np.zeros(model.n_c)
+    target = start.copy()
+    target[model.joint_names.index("shoulder_flex_r")] = math.radians(60.0)
+    table = loop.reference_table(MinimumJerk(start, target, 0.2), 99)[:100]
+
+    def run(lp, st):
+        return [lp.advance(st, table[a:b]) for a, b in ((0, 50), (50, 100))]
+
+    _, lone = am.build_core(am.config())
+    s0 = lone.start(q0=start)
+    want1 = LoopResult.concatenate(run(lone, s0))
+    s0 = lone.start(q0=start)
+    lone.set_cocontraction(s0, 0.1)
+    want2 = LoopResult.concatenate(run(lone, s0))
+    s1, s2 = loop.start(q0=start), loop.start(q0=start)
+    loop.set_cocontraction(s2, 0.1)
+    p1, p2 = [], []
+    for a, b in ((0, 50), (50, 100)):
+        p1.append(loop.advance(s1, table[a:b]))
+        p2.append(loop.advance(s2, table[a:b]))
+    for want, got in ((want1, LoopResult.concatenate(p1)), (want2, LoopResult.concatenate(p2))):
+        for f in ("q", "excitation", "activation", "force", "torque"):
+            np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f)
+    assert not np.array_equal(want1.activation, want2.activation)  # the co-contraction is the state's

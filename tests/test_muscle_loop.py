@@ -215,3 +215,27 @@ def test_holding_activation_status_is_an_enum(elbow):
     loop = MuscleLoop(elbow, LawParams())
     _, status = loop.holding_activation(elbow.make_data([math.radians(97)]))
     assert status is PeriodStatus.EXACT
+
+
+def test_two_states_on_one_loop_advance_as_each_alone(elbow, move):
+    """The loop holds no state of a run: two states advanced in turn on one loop (one with a stiffness
+    target) give, bit for bit, what each gives alone."""
+    loop = MuscleLoop(elbow, LawParams())
+    ref = loop.reference_table(move, 39)[:40]
+
+    def alone(kt):
+        lp = MuscleLoop(elbow, LawParams())
+        st = lp.start(q0=ref[0, 0])
+        lp.set_stiffness(st, kt)
+        return LoopResult.concatenate([lp.advance(st, ref[:20]), lp.advance(st, ref[20:])])
+
+    s1, s2 = loop.start(q0=ref[0, 0]), loop.start(q0=ref[0, 0])
+    loop.set_stiffness(s2, 25.0)
+    parts = {1: [], 2: []}
+    for a, b in ((0, 20), (20, 40)):
+        parts[1].append(loop.advance(s1, ref[a:b]))
+        parts[2].append(loop.advance(s2, ref[a:b]))
+    for i, kt in ((1, 0.0), (2, 25.0)):
+        want, got = alone(kt), LoopResult.concatenate(parts[i])
+        for f in ("q", "qd", "excitation", "activation", "force", "residual"):
+            np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f"state {i}: {f}")
