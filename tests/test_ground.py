@@ -275,3 +275,27 @@ def test_reserve_torques_give_what_weak_muscles_cannot():
     assert np.all(a.status == 0) and np.abs(a.reserve).max() > 1.0  # N m: what the weak muscles miss
     for name in ("q", "excitation", "reserve", "root_q", "contact_force_applied"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)  # the same arithmetic
+
+
+def test_contact_prediction_is_mujocos_force_at_its_acceleration():
+    """Oracle: at MuJoCo's own ``qacc`` the prediction ``max(0, D (aref - J a))`` per pyramid edge is the
+    ``efc_force`` MuJoCo's Newton solver returns, at rest and with a push on the root that changes the
+    contacts' load."""
+    m, d = standing_legs()
+    J = np.zeros((d.nefc, m.nv))
+    mujoco.mju_sparse2dense(J, d.efc_J, d.efc_J_rownnz, d.efc_J_rowadr, d.efc_J_colind) if mujoco.mj_isSparse(m) \
+        else J.__setitem__(slice(None), d.efc_J.reshape(d.nefc, m.nv))
+    for push in (0.0, 300.0):
+        d.qfrc_applied[:] = 0.0
+        d.qfrc_applied[2] = -push  # down on the root: the feet carry more
+        mujoco.mj_forward(m, d)
+        contact = np.nonzero(np.isin(d.efc_type, [g.CONTACT_PYRAMIDAL, g.CONTACT_FRICTIONLESS]))[0]
+        nk = contact.size
+        f = np.zeros(nk)
+        g.contact_prediction(d._address, g.efc_layout(), contact.astype(np.int64), np.ascontiguousarray(J[contact].T),
+                             nk, d.qacc.copy(), m.nv, np.zeros(6), False, f)
+        # the solver's tolerance (1e-8 relative on the cost) leaves ~1e-6 of the edge forces (up to ~100 N)
+        np.testing.assert_allclose(f, d.efc_force[contact], rtol=0, atol=1e-4)
+        assert f.sum() > 100.0
+    with pytest.raises(LimbctlError, match="contact_target"):
+        GroundParams(contact_target="predicted")

@@ -234,3 +234,15 @@ def test_scale_height_uses_the_maps_source_height(legs, ik):
     assert tr.report["scale"]["value"] == pytest.approx(
         tr.report["scale"]["model_pelvis_height_m"] / 0.9339, rel=1e-12)
     assert math.isfinite(tr.floor_z)
+
+
+def test_ground_depth_puts_the_lowest_foot_point_that_far_below_the_floor(legs, ik):
+    depth = 0.003
+    tr = motion_trajectory(ik, legs, load_mapping("gait2392"), lowpass_hz=0.0, ground_depth=depth)
+    plain = motion_trajectory(ik, legs, load_mapping("gait2392"), lowpass_hz=0.0)
+    fc, fp = feet_clearance(legs, tr), feet_clearance(legs, plain)
+    low = np.minimum(fc["right"][0], fc["left"][0])
+    assert np.min(np.minimum(fp["right"][0], fp["left"][0])) > -1e-9  # the scale alone: never below the floor
+    np.testing.assert_allclose(low, -depth, rtol=0, atol=1e-9)  # a vertical shift of the whole body: exact
+    shift = tr.report["grounding"]["shift_m"]
+    assert shift["max"] <= -depth + 1e-12 and shift["min"] > -0.03  # only down, by the float (1.6 cm) at most

@@ -6,6 +6,7 @@ nothing heavy; the command body lives there.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 from limbctl.errors import LimbctlError
@@ -105,6 +106,10 @@ def add_parser(sub) -> None:
                     help="--mot: the root translation's scaling to the model: floor (default; the smallest scale at "
                          "which no frame puts a foot below the floor), height (the model's pelvis height over the "
                          "mapping's source_height_m [m]), none (the file's metres)")
+    tp.add_argument("--ground-depth", default="off", metavar="M|off",
+                    help="--mot: per frame, move the root's reference vertically so the lowest foot point is M [m] "
+                         "below the floor (MuJoCo's soft contacts carry load at a few mm of penetration), low-passed; "
+                         "off (default): the scaled motion as it is")
     tp.add_argument("--dt", type=positive, default=None, metavar="S",
                     help="control period [s] (default: 0.001 for the avatar; the model's timestep with --mot, a whole "
                          "multiple of it otherwise)")
@@ -205,7 +210,8 @@ def main_mot(args, log) -> int:
     from limbctl.cli.track import lowpass_hz
 
     cfg = config(args.model, args.mot, grf=args.grf, grf_loads=args.grf_loads, residuals=ResidualMode(args.residuals),
-                 map=args.map, lowpass_hz=lowpass_hz(args), scale=RootScale(args.scale), start=args.start,
+                 map=args.map, lowpass_hz=lowpass_hz(args), scale=RootScale(args.scale),
+                 ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
                  duration=args.duration, dt=args.dt, omega_n=args.wn)
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
@@ -225,3 +231,16 @@ def main_mot(args, log) -> int:
               file=sys.stderr)
         return 2
     return 0
+
+
+def _ground_depth(text: str) -> float | None:
+    """``--ground-depth``: ``off`` or a depth in [0, 0.05] m."""
+    if text == "off":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (0.0 <= v <= 0.05):
+        raise LimbctlError(f"--ground-depth must be off or a depth in [0, 0.05] m, got {text!r}")
+    return v

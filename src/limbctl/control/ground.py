@@ -74,6 +74,15 @@ class ResidualMode(enum.Enum):
     """Nothing: the root's acceleration gives way where contacts cannot give it (animation)."""
 
 
+class ContactTarget(enum.Enum):
+    """Toward which force each contact row's planned force is drawn (:attr:`GroundParams.contact_target`)."""
+
+    PREDICTED = "predicted"
+    """MuJoCo's own soft-contact force at the period's planned acceleration (:func:`contact_prediction`)."""
+    APPLIED = "applied"
+    """The force MuJoCo applied on the same row the period before (none on a change of rows)."""
+
+
 @dataclass(frozen=True)
 class GroundParams:
     """Parameters of the law on a free root with contacts (:mod:`limbctl.control.ground`).
@@ -110,6 +119,16 @@ class GroundParams:
         (4.2 deg at the toes of MyoSuite's standing legs with 0, against 0.2 deg at hips and knees).
         100 (a deviation of 0.1 body weight costs as much as a muscle at full activation): the largest
         error standing 1 s is then 0.74 deg (0.68 at the toes); 10 leaves 3.1 deg, 1000 the same 0.74.
+    contact_target : ContactTarget
+        Toward which force :attr:`contact_track_weight` draws each edge force. ``APPLIED`` (default):
+        the force MuJoCo applied on the same row the period before. ``PREDICTED``: the force MuJoCo's
+        constraint solver gives that row when the model reaches the planned acceleration ``a*`` (the
+        joints' and the root's PID), ``max(0, D (aref - J a*))`` per pyramid edge
+        (:func:`contact_prediction`, exact against ``efc_force`` at MuJoCo's own ``qacc``). Not the
+        default: on the example walk (1-2 s, residuals on) it changed nothing that matters (worst leg
+        coordinate 9.1 deg RMS against 8.9, residual peak 1.9 against 1.7 body weights, weight 100; at
+        weights 1e3-1e7 the same or worse), because with the root and joints held to the reference the
+        soft contacts' force is set by the feet's penetration, which neither target changes.
     reserve_torque : float
         Optimal torque of a reserve actuator on each controlled joint [N m] (0: none, the default): the
         torque a joint's muscles cannot give is then given, at the cost of a muscle at full activation
@@ -134,6 +153,7 @@ class GroundParams:
     contact_max_bw: float = 10.0
     root_weight: float = 1e4
     contact_track_weight: float = 100.0
+    contact_target: ContactTarget = ContactTarget.APPLIED
     reserve_torque: float = 0.0
     max_contact_rows: int = 256
     fall_drop: float = 0.25
@@ -147,6 +167,9 @@ class GroundParams:
                            ("contact_weight", "-"), ("contact_max_bw", "body weights"), ("root_weight", "-"),
                            ("fall_drop", "m"), ("fall_turn_deg", "deg")):
             check_positive(name, getattr(self, name), unit)
+        if not isinstance(self.contact_target, ContactTarget):
+            raise LimbctlError(f"contact_target must be one of {', '.join(m.value for m in ContactTarget)}, "
+                               f"got {self.contact_target!r}")
         if not (math.isfinite(self.reserve_torque) and self.reserve_torque >= 0):
             raise LimbctlError(f"reserve_torque must be >= 0 N m (0: none), got {self.reserve_torque!r}")
         if not (math.isfinite(self.contact_track_weight) and self.contact_track_weight >= 0):
@@ -298,8 +321,9 @@ _ptr_i4 = _pointer_intrinsic(types.int32)
 _ptr_u8 = _pointer_intrinsic(types.uint64)
 _ptr_f8 = _pointer_intrinsic(types.float64)
 
-EFC_NEFC, EFC_NJ, EFC_TYPE, EFC_ROWNNZ, EFC_ROWADR, EFC_COLIND, EFC_J, EFC_FORCE = range(8)
-_EFC_POINTERS = ("efc_type", "efc_J_rownnz", "efc_J_rowadr", "efc_J_colind", "efc_J", "efc_force")
+EFC_NEFC, EFC_NJ, EFC_TYPE, EFC_ROWNNZ, EFC_ROWADR, EFC_COLIND, EFC_J, EFC_FORCE, EFC_D, EFC_AREF = range(10)
+_EFC_POINTERS = ("efc_type", "efc_J_rownnz", "efc_J_rowadr", "efc_J_colind", "efc_J", "efc_force", "efc_D",
+                 "efc_aref")
 _LAYOUT = []
 _LAYOUT_LOCK = threading.Lock()
 
@@ -308,9 +332,9 @@ _PROBE_XML = """<mujoco><option cone="pyramidal"/><worldbody><geom type="plane" 
 
 
 def efc_layout() -> np.ndarray:
-    """Byte offsets ``(8,)`` in MuJoCo's ``mjData`` struct of ``nefc``, ``nJ`` and the pointers
-    ``efc_type``, ``efc_J_rownnz``, ``efc_J_rowadr``, ``efc_J_colind``, ``efc_J``, ``efc_force``
-    (the ``EFC_*`` indices), for the compiled law to read the constraint rows of any state.
+    """Byte offsets ``(10,)`` in MuJoCo's ``mjData`` struct of ``nefc``, ``nJ`` and the pointers
+    ``efc_type``, ``efc_J_rownnz``, ``efc_J_rowadr``, ``efc_J_colind``, ``efc_J``, ``efc_force``,
+    ``efc_D``, ``efc_aref`` (the ``EFC_*`` indices), for the compiled law to read the constraint rows of any state.
 
     The struct's layout is the library's, the same for every model; the efc arrays live in the
     arena and move between steps, so the kernels read the pointers from the struct each period. The
@@ -341,7 +365,7 @@ def efc_layout() -> np.ndarray:
         hits = [i for i in range(sizes.size - 6) if np.array_equal(sizes[i:i + 6], pat)]
         if len(hits) != 1:
             raise LimbctlError(f"efc_layout: mjData's size fields are not found once ({len(hits)} matches)")
-        out = np.zeros(8, np.int64)
+        out = np.zeros(10, np.int64)
         out[EFC_NEFC], out[EFC_NJ] = 4 * (hits[0] + 4), 4 * (hits[0] + 5)
         for k, name in enumerate(_EFC_POINTERS):
             want = getattr(d, name).ctypes.data
@@ -445,6 +469,28 @@ def root_mass_columns(ma, da, root_dof, dof_ctl, dep_master, slope, damp_h, damp
                 C[dep_master[dof], i] += slope[dof] * Me[dof]
 
 
+@njit(cache=True, inline="always")
+def contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_pred):
+    """``f_pred`` ``(nk,)`` out [N]: the force MuJoCo's soft contacts give each pyramid edge ``rows[k]``
+    when the model's acceleration is the law's ``v`` (its rows; ``off``: the root's six from ``v_root``),
+    ``max(0, D_k (aref_k - J_k a))``: the minimizer of MuJoCo's primal constraint cost
+    ``sum_k D_k/2 min(J_k a - aref_k, 0)^2`` gives each pyramidal row that force (Todorov 2014,
+    *Convex and analytically-invertible dynamics with contacts and constraints*; ``mj_inverse``'s
+    contact force), ``efc_D``/``efc_aref`` of the state at ``da`` (``mj_step1`` current). ``J`` ``(nr, kmax)``
+    the rows' columns in the law's rows (:func:`contact_columns`)."""
+    nefc = _i4(da + lay[EFC_NEFC])
+    Dv = carray(_ptr_f8(_u8(da + lay[EFC_D])), nefc)
+    aref = carray(_ptr_f8(_u8(da + lay[EFC_AREF])), nefc)
+    nr = J.shape[0]
+    for k in range(nk):
+        ja = 0.0
+        for i in range(nr):
+            vi = v_root[i - n_c] if (off and i >= n_c) else v[i]
+            ja += J[i, k] * vi
+        e = rows[k]
+        f_pred[k] = max(Dv[e] * (aref[e] - ja), 0.0)
+
+
 # --- the allocation ----------------------------------------------------------------------------------
 
 class GroundWork:
@@ -477,15 +523,16 @@ class GroundWork:
 
 @njit(cache=True, inline="always")
 def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_master, slope, damp_h, damping,
-                      root_dof, n_c, v_root):
+                      root_dof, n_c, v_root, v):
     """The period's allocation with contacts and the root (module docstring): ``x`` (nu,) the next
     activations (warm start in, solution out), ``r`` (nr,) the rows' residual; ``A`` ``(nr, nu)``,
     ``b`` (nr,) the muscles' rows as :func:`limbctl.control.law.law_period` builds them (the root's
     rows: zero columns, ``tau`` of the root with ``v_root`` in it for ``ON``, without for ``OFF``).
-    ``GP`` = ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt (6,), w_t, t_res)``; ``v_root`` (6,) the PID's root
-    acceleration. Returns the solver's status."""
+    ``GP`` = ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt (6,), w_t, t_res, predict)``; ``v_root`` (6,) the
+    PID's root acceleration, ``v`` (nr,) the law's accelerations of its rows (:func:`contact_prediction`).
+    Returns the solver's status."""
     Ab, lob, hib, wb, cb, xb, rb, work, rows, J, C, e, Me, f, s, wrench, info, f_app, reserve = GW
-    off, sparse, bw, w_f, f_max, w_s, s_max, fopt, w_t, t_res = GP
+    off, sparse, bw, w_f, f_max, w_s, s_max, fopt, w_t, t_res, predict = GP
     nr, nu = A.shape
     kmax = rows.shape[0]
     n_found = contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J)
@@ -509,7 +556,11 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
                 Ag[i, nu + nk + q] = fopt[q] if i == n_c + q else 0.0
     for j in range(nu):
         lob[j], hib[j], wb[j], cb[j], xb[j] = lo[j], hi[j], w[j], 0.0, x[j]
-    track = w_t > 0.0 and info[8] == nk  # the same rows as last period: toward what MuJoCo applied
+    if predict:  # toward MuJoCo's own force at the planned acceleration
+        contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_app)
+        track = w_t > 0.0
+    else:  # the same rows as last period: toward what MuJoCo applied
+        track = w_t > 0.0 and info[8] == nk
     for k in range(nk):
         j = nu + k
         lob[j], hib[j] = 0.0, f_max
@@ -597,4 +648,5 @@ def ground_tuple(params: GroundParams, m: mujoco.MjModel) -> tuple:
     off = params.residuals is ResidualMode.OFF
     return (off, bool(mujoco.mj_isSparse(m)), bw, float(params.contact_weight), float(params.contact_max_bw),
             float(params.root_weight), ROOT_ACC_MAX if off else float(params.residual_max), fopt,
-            float(params.contact_track_weight), float(params.reserve_torque))
+            float(params.contact_track_weight), float(params.reserve_torque),
+            params.contact_target is ContactTarget.PREDICTED)

@@ -264,9 +264,9 @@ def ground_off(nv: int) -> tuple:
 
     z = np.zeros
     GW = GroundWork(1, 1, nv, 1).arrays
-    lay = np.zeros(8, np.int64)
+    lay = np.zeros(10, np.int64)
     lay.setflags(write=False)  # as efc_layout's: the same types, so one compiled run_periods for both
-    return (False, lay, GW, (False, False, 1.0, 1.0, 1.0, 1.0, 1.0, z(6), 0.0, 0.0), np.zeros(2, np.int64),
+    return (False, lay, GW, (False, False, 1.0, 1.0, 1.0, 1.0, 1.0, z(6), 0.0, 0.0, False), np.zeros(2, np.int64),
             z(6), z(6), z(6), z(6))
 
 
@@ -336,7 +336,7 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
             n_k += 1
     if ground:
         status = ground_allocation(ma, da, GR[1], A, b, lo, hi, w, x, r, GR[2], GR[3], dof_ctl, dep_master, slope,
-                                   damp_h, damping, GR[4][0], n_c, GR[6])
+                                   damp_h, damping, GR[4][0], n_c, GR[6], v)
     elif n_k == 0:
         status = static_optimization(A, b, lo, hi, w, x, r, work)
     else:

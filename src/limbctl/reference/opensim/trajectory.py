@@ -233,12 +233,18 @@ def equality_couplings(m: mujoco.MjModel) -> list:
 
 
 def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_hz: float = LOWPASS_HZ,
-                      scale: RootScale = RootScale.FLOOR, center: bool = True) -> MotionTrajectory:
+                      scale: RootScale = RootScale.FLOOR, center: bool = True,
+                      ground_depth: float | None = None) -> MotionTrajectory:
     """The trajectory of the coordinates file ``st`` on the model ``m`` under ``mapping`` (module docstring).
 
     ``lowpass_hz``: the filter's cutoff [Hz] (0: off); ``scale``: :class:`RootScale`; ``center``: shift the
     walk's path horizontally so its middle is over the model's neutral root (else OpenSim's ground origin
-    sits at the world's). Raises :class:`LimbctlError` (one line) on a file the model cannot take."""
+    sits at the world's); ``ground_depth`` [m] (None: off): per frame, the root moved along the vertical so
+    the lowest foot point is ``ground_depth`` below the floor (the model's feet are not the source's: after
+    the scale the stance foot floats up to 1.6 cm above the floor on the example walk, and MuJoCo's soft
+    contacts carry a load only at some penetration), the shift low-passed as the coordinates (zero
+    phase, ``lowpass_hz``) so the root's acceleration stays smooth; reported. Raises
+    :class:`LimbctlError` (one line) on a file the model cannot take."""
     if st.in_degrees is None:
         raise LimbctlError(f"{st.source}: the header has no inDegrees=yes|no (a coordinates file needs it)")
     ft = check_uniform(st, "the motion")
@@ -406,6 +412,14 @@ def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_
         qpos[:, ra:ra + 3] = pel - off_w
         qpos[:, ra + 3:ra + 7] = quat
         clearance = s * y - drop  # lowest foot point above the floor, per frame [m]
+        if ground_depth is not None:
+            dz = -(clearance + ground_depth)
+            if lowpass_hz > 0 and F > 3:
+                dz = lowpass_angles(dz[:, None], ft, lowpass_hz)[:, 0]
+            qpos[:, ra:ra + 3] += dz[:, None] * up
+            clearance = clearance + dz
+            report["grounding"] = {"depth_m": ground_depth, "shift_m": {"min": float(dz.min()), "max": float(dz.max()),
+                                                                        "rms": float(np.sqrt(np.mean(dz ** 2)))}}
         path_floor = np.array([floor_height(m, d, p[:2]) for p in pel])
         report.update({
             "root": {"joint": m.joint(root_j).name, "rotation_order": mapping.rotation_order,
