@@ -148,3 +148,13 @@ def test_a_control_period_off_the_timestep_is_refused_before_anything(tmp_path, 
                  "--no-video"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "dt" in err and not out.exists(), err
+
+
+def test_ground_depth_flag_is_off_or_a_depth_in_range():
+    from limbctl.cli.track import _ground_depth
+    from limbctl.errors import LimbctlError as _E
+
+    assert _ground_depth("off") is None and _ground_depth("0.003") == 0.003
+    for bad in ("x", "-0.001", "0.06", "nan"):
+        with pytest.raises(_E, match="--ground-depth"):
+            _ground_depth(bad)
