@@ -157,3 +157,23 @@ def test_ground_depth_flag_is_off_or_a_depth_in_range():
     for bad in ("x", "-0.001", "0.06", "nan"):
         with pytest.raises(_E, match="--ground-depth"):
             _ground_depth(bad)
+
+
+def test_the_whole_walk_completes_and_says_what_it_missed(tmp_path):
+    """The whole 3.5 s walk, residuals on: the replay starts each chunk from the run's own state, so it cannot
+    drift chaotically from the run (replayed from the first state alone it left the run by more than 1e-9
+    within seconds and the command stopped on it); the summary lists every coordinate past
+    TRACKING_MISS_DEG and a peak residual past RESIDUAL_MISS_BW, and says so in a warning."""
+    pytest.importorskip("myo_sim")
+    from limbctl.experiments import model_track as mt
+
+    cfg = mt.config("myo:legs", str(IK), grf=str(GRF), grf_loads=str(LOADS), residuals=mt.ResidualMode.ON)
+    tr = mt.run(cfg)
+    s = mt.summarize(tr, cfg)
+    assert tr.fell is None and s["t_end_s"] == pytest.approx(4.0, abs=1e-9)
+    np.testing.assert_allclose(tr.qpos[:, :7], tr.result.root_q, atol=1e-12)  # the replay is the run's record
+    worse = {n for n, v in s["rms_error_deg"].items() if v > mt.TRACKING_MISS_DEG}
+    assert {m.split()[0] for m in s["missed"] if " tracked to " in m} == worse
+    peak = s["residual"]["peak_force_bw"]
+    assert any("residual" in m for m in s["missed"]) == (peak > mt.RESIDUAL_MISS_BW)
+    assert bool(s["missed"]) == any("missed its targets" in w for w in s["warnings"])

@@ -60,6 +60,13 @@ CHUNK_S = 0.05
 to the period afterwards, in the replay)."""
 REPLAY_ATOL = 1e-9
 """MuJoCo's bare replay of the run's excitations must reach its final ``qpos`` to this [rad, m]."""
+TRACKING_MISS_DEG = 5.0
+"""A coordinate tracked worse than this RMS [deg] is reported as missed (``summary["missed"]``, a warning):
+the top of OpenSim's best-practice band for RRA/CMC tracking errors (2-5 deg, OpenSim documentation,
+"Getting Started with CMC")."""
+RESIDUAL_MISS_BW = 0.05
+"""An applied residual force peaking above this fraction of body weight is reported as missed: OpenSim's
+best-practice bound on peak residual forces (5 % of body weight, issue 19 item 7)."""
 GHOST_OFFSET_M = (0.9, 0.0, 0.0)
 """Where the video draws the reference's ghost from the model [m, world]: beside it (myo:legs faces -y)."""
 _FREE = int(mujoco.mjtJoint.mjJNT_FREE)
@@ -388,11 +395,12 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     compile_s = time.perf_counter() - t_c
     state = loop.start(d=_copy(m, start), hold_start=False)
     chunk = max(1, int(round(CHUNK_S / p.dt)))
-    chunks, k = [], 0
+    chunks, k, starts = [], 0, []
     with tqdm(total=p.n, disable=not progress, unit="period", desc="track", leave=False) as bar:
         while k <= p.n:
             last = k + chunk > p.n
             stop = p.n + 1 if last else k + chunk
+            starts.append(_copy(m, state.data))  # the replay starts each chunk from the run's own state
             c = loop.advance(state, p.table[k:stop], final=last, check=False, root_ref=rows[k:stop])
             chunks.append(c)
             k += len(c)
@@ -400,33 +408,35 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
             if state.fell is not None or last:
                 break
     res = LoopResult.concatenate(chunks)
-    qpos, cf = _replay(loop, start, res, cfg.residuals, [p.trajectory.feet[s] for s in SIDES], chunk,
-                       ended=state.fell is None)
-    if state.fell is None and np.abs(qpos[-1] - state.d.qpos).max() > REPLAY_ATOL:
+    qpos, cf = _replay(loop, starts, [len(c) for c in chunks], res, cfg.residuals,
+                       [p.trajectory.feet[s] for s in SIDES], ended=state.fell is None)
+    if state.fell is None and np.abs(qpos[-1] - state.data.qpos).max() > REPLAY_ATOL:
         raise RuntimeError("the bare replay did not reach the run's final state")
     fell = None if state.fell is None else p.t0 + float(state.fell)
     cause = None
     if fell is not None:
-        drop = float(p.root_pos[min(len(res), p.n), 2] - state.d.qpos[loop.root.qpos + 2])
-        q, qr = state.d.qpos[loop.root.qpos + 3:loop.root.qpos + 7], p.root_quat[min(len(res), p.n)]
+        drop = float(p.root_pos[min(len(res), p.n), 2] - state.data.qpos[loop.root.qpos + 2])
+        q, qr = state.data.qpos[loop.root.qpos + 3:loop.root.qpos + 7], p.root_quat[min(len(res), p.n)]
         turn = math.degrees(2 * math.acos(min(1.0, abs(float(q @ qr)) / np.linalg.norm(q))))
         cause = (f"the root {loop.root.name!r} was {100 * drop:.3g} cm below its reference and turned {turn:.3g} deg "
                  f"from it (limits {100 * cfg.fall_drop_m:g} cm, {cfg.fall_turn_deg:g} deg)")
     return TrackRun(res, p, qpos, cf, fell, cause, compile_s)
 
 
-def _replay(loop: MuscleLoop, start: mujoco.MjData, res: LoopResult, residuals: ResidualMode, feet, chunk: int,
+def _replay(loop: MuscleLoop, starts: list, lengths: list, res: LoopResult, residuals: ResidualMode, feet,
             ended: bool):
-    """MuJoCo's bare ``mj_step`` from ``start`` under the run's excitations (and, ``ON``, its residual on the
-    root): every coordinate ``(K, nq)`` and the floor's force on each foot ``(K, S, 3)`` per period (the
-    contacts of the period's last step). ``feet``: each foot's body indices, in :data:`SIDES`' order;
-    ``ended``: the record's last row is the run's end instant (not stepped). The residual goes into
-    ``qfrc_applied`` as :meth:`MuscleLoop.advance` puts it there, to the bit: each period adds its change
-    from the one before, and each chunk of ``chunk`` periods ends by taking it off (``x + (w - x)`` is not
-    always ``w`` in floating point, and a walk on contacts amplifies one ulp past 1e-9 within seconds)."""
+    """MuJoCo's bare ``mj_step`` under the run's excitations (and, ``ON``, its residual on the root): every
+    coordinate ``(K, nq)`` and the floor's force on each foot ``(K, S, 3)`` per period (the contacts of the
+    period's last step). Each chunk of the run (``lengths``, the periods of each :meth:`MuscleLoop.advance`)
+    is replayed from the run's own state at its start (``starts``, residual taken off as the chunk ends it),
+    and must reach the next one to :data:`REPLAY_ATOL`: replayed from the first state alone, a whole walk on contacts amplified one ulp
+    past 1e-9 within seconds and then drifted chaotically (its summary came out as nonsense, so it was
+    refused). ``feet``: each foot's body indices, in :data:`SIDES`' order; ``ended``: the record's last row
+    is the run's end instant (not stepped). The residual goes into ``qfrc_applied`` as
+    :meth:`MuscleLoop.advance` puts it there, to the bit: each period adds its change from the one before,
+    and each chunk ends by taking it off (``x + (w - x)`` is not always ``w`` in floating point)."""
     m = loop.model.mjmodel
     K = len(res)
-    r = _copy(m, start)
     qpos = np.empty((K, m.nq))
     cf = np.zeros((K, len(SIDES), 3))
     foot_of_body = -np.ones(m.nbody, dtype=int)
@@ -435,21 +445,24 @@ def _replay(loop: MuscleLoop, start: mujoco.MjData, res: LoopResult, residuals: 
     for s, ids in enumerate(feet):
         foot_of_body[ids] = s
     on = residuals is ResidualMode.ON and res.root_wrench is not None
-    applied = np.zeros(6)
-    for kk in range(K):
-        qpos[kk] = r.qpos
-        cf[kk] = foot_contact_force(m, r, foot_of_body)
-        if kk == return_rows:
-            break
-        r.ctrl[:] = res.excitation[kk]
-        if on:
-            r.qfrc_applied[rdof:rdof + 6] += res.root_wrench[kk] - applied
-            applied[:] = res.root_wrench[kk]
-        for _ in range(loop.n_sub):
-            mujoco.mj_step(m, r)
-        if on and (kk + 1) % chunk == 0:
-            r.qfrc_applied[rdof:rdof + 6] -= applied
-            applied[:] = 0.0
+    k0 = 0
+    for c, (snap, n) in enumerate(zip(starts, lengths)):
+        if c > 0 and np.abs(r.qpos - snap.qpos).max() > REPLAY_ATOL:
+            raise RuntimeError(f"the bare replay did not reach the run's state at t = {k0 * loop.dt:.4g} s")
+        r = _copy(m, snap)
+        applied = np.zeros(6)
+        for kk in range(k0, k0 + n):
+            qpos[kk] = r.qpos
+            cf[kk] = foot_contact_force(m, r, foot_of_body)
+            if kk == return_rows:
+                break
+            r.ctrl[:] = res.excitation[kk]
+            if on:
+                r.qfrc_applied[rdof:rdof + 6] += res.root_wrench[kk] - applied
+                applied[:] = res.root_wrench[kk]
+            for _ in range(loop.n_sub):
+                mujoco.mj_step(m, r)
+        k0 += n
     return qpos, cf
 
 
@@ -582,6 +595,16 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
                        "plate_body_weight_N": float(np.mean(fr[..., 2].sum(axis=0)))})
             out["residual_reference"] = rs
             out["_residual_reference_series"] = (tt, F, M)
+    missed = [f"{n} tracked to {v:.3g} deg RMS (> {TRACKING_MISS_DEG:g})"
+              for n, v in out["rms_error_deg"].items() if v > TRACKING_MISS_DEG]
+    peak_bw = (out["residual"] or {}).get("peak_force_bw") if cfg.residuals is ResidualMode.ON else None
+    if peak_bw is not None and peak_bw > RESIDUAL_MISS_BW:
+        missed.append(f"the applied residual force peaks at {100 * peak_bw:.3g} % of body weight "
+                      f"(> {100 * RESIDUAL_MISS_BW:g} %)")
+    out["missed"] = missed
+    if missed:
+        warnings.append(f"the run missed its targets: {'; '.join(missed[:3])}"
+                        + (f"; and {len(missed) - 3} more (summary.json 'missed')" if len(missed) > 3 else ""))
     if tr.fell is not None:
         warnings.append(f"fell at t={tr.fell:.4g} s: {tr.fall_cause}")
     out["warnings"] = warnings

@@ -295,12 +295,6 @@ class LoopState:
         """Time of the state, ``period_index dt`` [s] (``dt`` the period's)."""
         return self.period_index * self.period.dt
 
-    @property
-    def d(self) -> mujoco.MjData:
-        """Deprecated alias of :attr:`data`, kept only until ``experiments/model_track.py`` (edited on
-        another branch) reads ``state.data``; not public."""
-        return self.data
-
 
 
 def _notify(observers, chunk, state) -> None:
