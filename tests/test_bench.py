@@ -215,3 +215,32 @@ def test_a_mocap_row_that_does_not_track_is_refused(monkeypatch):
         bench.mocap_row(10.0)
     fake["worst_rms_error_deg"] = 0.01  # followed: the row is returned as measured
     assert bench.mocap_row(10.0) is fake
+
+
+def test_myo_legs_standing_rows_and_the_gait_track_row_are_measured(bench_json):
+    """Issue 19 item 9: the law with contacts on myo:legs standing against MuJoCo's bare step on the same
+    model and state, and ``track --mot`` on OpenSim's walk, in the same run (figures positive, finite)."""
+    rows = _myo_rows(bench_json, "myo-legs-steps")
+    K = bench.PeerKind
+    law = next(c for c in rows if c["kind"] == K.LIMBCTL.value)
+    floor = next(c for c in rows if c["kind"] == K.FLOOR.value)
+    assert law["tracks"] is True and law["ratio_to_limbctl"] == 1.0
+    for c in (law, floor):
+        for key in ("us_per_step", "real_time_factor", "wall_per_sim_s", "ratio_to_limbctl"):
+            assert math.isfinite(c[key]) and c[key] > 0, (c["case"], key)
+    s = bench_json["myo_summary"]["legs standing"]
+    assert s["overhead_target_pct"] == 50.0 and math.isfinite(s["overhead_pct"])
+    assert s["overhead_pct"] == pytest.approx(100 * (law["us_per_step"] / floor["us_per_step"] - 1), rel=1e-9)
+    g = bench_json["gait_track"]
+    if "skipped" in g:
+        pytest.skip(g["skipped"])
+    assert g["simulated_s"] == pytest.approx(bench.GAIT_TRACK_DURATION_S, abs=0.02)  # one control period
+    for key in ("wall_s", "real_time_factor", "run_wall_s", "run_real_time_factor", "compile_load_s"):
+        assert math.isfinite(g[key]) and g[key] > 0, key
+    assert g["fell"] is None
+
+
+def test_gait_track_row_says_why_it_is_skipped_without_the_trial(monkeypatch, tmp_path):
+    monkeypatch.setattr(bench, "gait2392_dir", lambda: (None, [tmp_path]))
+    row = bench.gait_track_row()
+    assert "real_time_factor" not in row and str(tmp_path) in row["skipped"]

@@ -815,11 +815,111 @@ def case_myo_arm(cfg: BenchConfig) -> list[dict]:
     ]
 
 
+MYO_LEGS_OVERHEAD_TARGET_PCT = 50.0
+"""Issue 19 (item 9): limbctl's law on the ground over MuJoCo's bare step, myo:legs standing [%]."""
+LEGS_STAND_S = 1.0
+"""Simulated time of the standing rows [s] (500 steps at myo:legs' 2 ms)."""
+
+
+def case_myo_legs_standing(cfg: BenchConfig) -> list[dict]:
+    """MyoSuite's legs standing on the floor (:func:`limbctl.plants.floor.rest_on_floor`, the pose of
+    ``qpos0`` held for :data:`LEGS_STAND_S`): limbctl's law with contacts (:class:`GroundParams`, residuals
+    off) against MuJoCo's bare ``mj_step`` replaying its excitations from the same state
+    (:func:`limbctl.loop.muscle_loop.measure_overhead`, best of ``cfg.myo_repeats`` each, interleaved)."""
+    import mujoco
+
+    from limbctl.control.ground import GroundParams, ResidualMode
+    from limbctl.loop.muscle_loop import LawParams, MuscleLoop
+    from limbctl.loop.muscle_loop import measure_overhead as law_overhead
+    from limbctl.plants.floor import rest_on_floor
+    from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
+
+    try:
+        m = load_mjmodel("myo:legs")
+    except LimbctlError as exc:  # myo-sim is not installed
+        return [{"case": "limbctl law with contacts, myo:legs standing", "engine": MYO, "skipped": str(exc)}]
+    start = rest_on_floor(m)
+    mdl = MuJoCoModel.from_mjmodel(m)
+    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.OFF))
+    start.act[mdl.act_adr] = loop.holding_activation(start)[0]  # the state the law and the replay start from
+    q0 = start.qpos[mdl.controlled_qpos].copy()
+
+    def hold(t):
+        z = np.zeros((np.size(t), q0.size))
+        return q0 + z, z, z
+
+    d = mujoco.MjData(m)
+    mujoco.mj_copyData(d, m, start)
+    res = loop.run(hold, LEGS_STAND_S, d=d)  # compiles, or loads Numba's cache
+    n = int(round(LEGS_STAND_S / loop.dt)) + 1
+    err = float(np.degrees(np.abs(res.q - q0).max())) if len(res) else math.nan
+    ov = law_overhead(loop, hold, LEGS_STAND_S, start=start, repeats=max(2, cfg.myo_repeats))
+    unit, steps = "myo-legs-steps", 1.0 / m.opt.timestep
+    finite = bool(np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.activation)))
+    return [
+        _myo_row(f"limbctl law with contacts, myo:legs standing ({mdl.n_c} controlled DOFs, {mdl.nu} muscles), "
+                 "compiled", PeerKind.LIMBCTL, unit, ov["law_us_per_sim_s"] * 1e-6, steps,
+                 us_per_step=ov["law_us_per_step"], overhead_pct=100 * ov["overhead"],
+                 overhead_target_pct=MYO_LEGS_OVERHEAD_TARGET_PCT, max_joint_error_deg=err, simulated_s=LEGS_STAND_S,
+                 checks=[{"what": "periods lost to a fall", "value": float(n - len(res)), "limit": 0.0},
+                         {"what": "non-finite states or activations", "value": float(not finite), "limit": 0.0}]),
+        _myo_row("MuJoCo bare mj_step, myo:legs (floor), limbctl's excitations replayed", PeerKind.FLOOR, unit,
+                 ov["bare_us_per_sim_s"] * 1e-6, steps, us_per_step=ov["bare_us_per_step"]),
+    ]
+
+
+GAIT_TRACK_START_S, GAIT_TRACK_DURATION_S = 0.5, 1.0
+"""The window of OpenSim's Gait2392 walk the track row follows [s] (issue 19, item 9)."""
+
+
+def gait2392_dir() -> tuple:
+    """Where OpenSim's example walk is (as ``tests/gait_trial.py`` looks): ``$LIMBCTL_GAIT2392_DIR``, else
+    ``../shared/data/opensim_gait2392_walk`` beside the checkout, else ``/work/shared/data/...``.
+    Returns ``(folder or None, the candidates looked in)``."""
+    from pathlib import Path
+
+    cands = [Path(os.environ["LIMBCTL_GAIT2392_DIR"])] if os.environ.get("LIMBCTL_GAIT2392_DIR") else []
+    cands += [Path(__file__).resolve().parents[4] / "shared" / "data" / "opensim_gait2392_walk",
+              Path("/work/shared/data/opensim_gait2392_walk")]
+    return next((p for p in cands if (p / "subject01_walk1_ik.mot").is_file()), None), cands
+
+
+def gait_track_row() -> dict:
+    """``limbctl track --mot`` on myo:legs, OpenSim's Gait2392 walk from :data:`GAIT_TRACK_START_S` for
+    :data:`GAIT_TRACK_DURATION_S`, residuals on (:func:`limbctl.experiments.model_track.run`): the law's
+    wall time and real-time factor (the loop's own, as ``limbctl track`` reports it), with compile/load,
+    reading the files and the bare replay timed apart. Skipped (with the reason) without the trial."""
+    case = (f"limbctl track --mot, myo:legs, OpenSim's gait2392 walk {GAIT_TRACK_START_S:g}-"
+            f"{GAIT_TRACK_START_S + GAIT_TRACK_DURATION_S:g} s, residuals on")
+    data, cands = gait2392_dir()
+    if data is None:
+        return {"case": case, "skipped": "OpenSim's example trial is not on this machine (looked in "
+                                         + ", ".join(map(str, cands)) + ")"}
+    try:
+        from limbctl.experiments import model_track as mt
+
+        cfg = mt.config("myo:legs", str(data / "subject01_walk1_ik.mot"), grf=str(data / "subject01_walk1_grf.mot"),
+                        grf_loads=str(data / "subject01_walk1_grf.xml"), start=GAIT_TRACK_START_S,
+                        duration=GAIT_TRACK_DURATION_S, residuals=mt.ResidualMode.ON)
+        t0 = time.perf_counter()
+        p = mt.prepare(cfg)
+        t1 = time.perf_counter()
+        tr = mt.run(cfg, prepared=p)
+        total = time.perf_counter() - t1
+    except LimbctlError as exc:  # myo-sim is not installed
+        return {"case": case, "skipped": str(exc)}
+    sim = float(tr.result.t[-1])
+    return {"case": case, "simulated_s": sim, "wall_s": tr.result.wall, "real_time_factor": sim / tr.result.wall,
+            "compile_load_s": tr.compile_s, "prepare_s": t1 - t0,
+            "run_wall_s": total - tr.compile_s, "run_real_time_factor": sim / (total - tr.compile_s),
+            "fell": tr.fell}
+
+
 def myo_summary(cases: list[dict]) -> dict:
     """limbctl's law on MyoSuite's models: overhead over the bare step (and its target), and how many
     times faster it is than each MyoSuite tutorial loop (as written and with ``mj_copyData``)."""
     out = {}
-    for unit, key in (("myo-elbow-steps", "elbow"), ("myo-arm-steps", "arm")):
+    for unit, key in (("myo-elbow-steps", "elbow"), ("myo-arm-steps", "arm"), ("myo-legs-steps", "legs standing")):
         rows = [c for c in cases if c.get("unit") == unit and "skipped" not in c]
         law = [c for c in rows if c["kind"] == PeerKind.LIMBCTL.value]
         if not law:
@@ -931,7 +1031,8 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
     steps += [("avatar", lambda: cases.extend(case_avatar(max(3, cfg.repeats // 2))))]
     if cfg.myo:
         steps += [("MyoSuite elbow", lambda: cases.extend(case_myo_elbow(cfg))),
-                  ("MyoSuite arm", lambda: cases.extend(case_myo_arm(cfg)))]
+                  ("MyoSuite arm", lambda: cases.extend(case_myo_arm(cfg))),
+                  ("MyoSuite legs standing", lambda: cases.extend(case_myo_legs_standing(cfg)))]
     for name, fn in steps:
         log(f"bench: {name} ...")
         fn()
@@ -960,9 +1061,15 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
 
         why = browser.why_unavailable()
         result["serve"] = {"skipped": why} if why else measure_serve(cfg.serve_s)
+    if cfg.myo:
+        log("bench: track --mot on the gait2392 walk ...")
+        result["gait_track"] = gait_track_row()
     if cfg.cmc is not None:
         result["cmc"] = case_cmc(cfg.cmc, log)
         check_tracking(result["cmc"]["rows"][:1])
+        g = result.get("gait_track", {})
+        if "real_time_factor" in g:  # limbctl's track over CMC's, the same walk, this run
+            g["real_time_factor_over_cmc"] = g["real_time_factor"] / result["cmc"]["rows"][0]["real_time_factor"]
     log("bench: start-up ...")
     result["startup"] = startup_times()
     return result
@@ -1029,6 +1136,17 @@ def table(result: dict) -> str:
                   f"{t['real_time_factor']:.1f}x real time ({t['wall_s']:.2f} s of tracking); read + retarget + sample "
                   f"{t['read_retarget_sample_s']:.2f} s and compile/load {t['compile_load_s']:.2f} s apart; worst joint "
                   f"RMS {t['worst_rms_error_deg']:.3f} deg, saturated {100 * t['saturated_fraction']:.1f} %"]
+    if "gait_track" in result:
+        g = result["gait_track"]
+        if "skipped" in g:
+            lines += ["", f"{g['case']}: skipped ({g['skipped']})"]
+        else:
+            text = (f"{g['case']}: {g['real_time_factor']:.2f}x real time ({g['wall_s']:.3f} s for {g['simulated_s']:.2f} s"
+                    f"; with the bare replay {g['run_real_time_factor']:.2f}x); compile/load {g['compile_load_s']:.2f} s "
+                    f"and reading the trial {g['prepare_s']:.2f} s apart; fell: {g['fell']}")
+            if "real_time_factor_over_cmc" in g:
+                text += f"; {g['real_time_factor_over_cmc']:.3g}x CMC's real-time factor"
+            lines += ["", text]
     if "serve" in result:
         v = result["serve"]
         if "skipped" in v:
