@@ -57,28 +57,12 @@ def test_relative_rotation_carries_a_vector_between_frames():
 
 def standing_legs():
     """MyoSuite's legs at qpos0 lowered onto the floor to where MuJoCo's soft contacts carry its weight
-    at rest: bisection on the root height (to 1e-9 m) for the total vertical contact force of
-    ``mj_forward`` at rest to equal m g (the force grows as the feet sink in)."""
+    at rest (:func:`limbctl.plants.floor.rest_on_floor`: bisection on the root height for the total
+    vertical contact force of ``mj_forward`` at rest to equal m g)."""
+    from limbctl.plants.floor import rest_on_floor
+
     m = load_mjmodel("myo:legs")
-    d = mujoco.MjData(m)
-    bw = mujoco.mj_getTotalmass(m) * 9.81
-    lo, hi = 0.5, 1.2
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        d.qpos[:] = m.qpos0
-        d.qpos[2] = mid
-        mujoco.mj_forward(m, d)
-        fz = 0.0
-        for i in range(d.ncon):
-            f = np.zeros(6)
-            mujoco.mj_contactForce(m, d, i, f)
-            fz += f[0] * abs(d.contact.frame[i, 2])  # the normal force (f[0], contact frame) along the vertical
-        lo, hi = (mid, hi) if fz > bw else (lo, mid)
-    d.qpos[:] = m.qpos0
-    d.qpos[2] = hi
-    mujoco.mj_forward(m, d)
-    mujoco.mj_step1(m, d)
-    return m, d
+    return m, rest_on_floor(m)
 
 
 @pytest.mark.parametrize("sparse", [False, True])
