@@ -224,16 +224,22 @@ def extended_dof_ctl(dof_ctl: np.ndarray, root_dof: int, n_c: int) -> np.ndarray
 # --- SO(3) -------------------------------------------------------------------------------------------
 
 @njit(cache=True, inline="always")
-def quat_sub(qa, qb, res):
-    """``res`` (3,) = MuJoCo's ``mju_subQuat(qa, qb)``: the rotation vector ``log(qb^-1 qa)`` [rad] in
-    ``qb``'s frame (``qb * quat(res) = qa``), the shorter way round."""
-    # dq = conj(qb) * qa
-    w1, x1, y1, z1 = qb[0], -qb[1], -qb[2], -qb[3]
-    w2, x2, y2, z2 = qa[0], qa[1], qa[2], qa[3]
+def _conj_mul(qa, qb):
+    """The quaternion product ``conj(qa) * qb`` as ``(w, x, y, z)`` (Hamilton, MuJoCo's order ``w, x, y, z``)."""
+    w1, x1, y1, z1 = qa[0], -qa[1], -qa[2], -qa[3]
+    w2, x2, y2, z2 = qb[0], qb[1], qb[2], qb[3]
     w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
     x = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
     y = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
     z = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    return w, x, y, z
+
+
+@njit(cache=True, inline="always")
+def quat_sub(qa, qb, res):
+    """``res`` (3,) = MuJoCo's ``mju_subQuat(qa, qb)``: the rotation vector ``log(qb^-1 qa)`` [rad] in
+    ``qb``'s frame (``qb * quat(res) = qa``), the shorter way round."""
+    w, x, y, z = _conj_mul(qb, qa)  # dq = conj(qb) * qa
     s = math.sqrt(x * x + y * y + z * z)  # mju_quat2Vel(res, dq, 1)
     if s < 1e-15:
         res[0] = res[1] = res[2] = 0.0
@@ -248,12 +254,7 @@ def quat_sub(qa, qb, res):
 def quat_rel_rotate(q, qr, v, out):
     """``out`` (3,) = ``v`` (3,) given in the frame of ``qr`` expressed in the frame of ``q``: the
     rotation of ``q^-1 qr`` applied to ``v``."""
-    w1, x1, y1, z1 = q[0], -q[1], -q[2], -q[3]
-    w2, x2, y2, z2 = qr[0], qr[1], qr[2], qr[3]
-    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-    x = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
-    y = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
-    z = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    w, x, y, z = _conj_mul(q, qr)
     n = w * w + x * x + y * y + z * z
     # rotation matrix of the unit quaternion (w, x, y, z) / sqrt(n)
     s = 2.0 / n
