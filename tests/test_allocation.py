@@ -398,7 +398,7 @@ def test_cocontraction_toward_level():
 
 
 def test_callable_from_njit_and_dispatch():
-    """The kernels run inside another @njit function (the core's loop), dispatched by mode int."""
+    """The kernels run inside another @njit function (the core's loop), dispatched by an AllocatorMode."""
 
     @njit
     def loop(mode, A, b, lo, hi, w, x, r, work, n_iter):
@@ -415,7 +415,7 @@ def test_callable_from_njit_and_dispatch():
                AllocatorMode.STATIC_OPTIMIZATION: static_optimization}
     for mode in AllocatorMode:
         x, r, work = np.zeros(4), np.zeros(2), make_work(2, 4)
-        total = loop(int(mode), A, b, lo, hi, np.ones(4), x, r, work, 3)
+        total = loop(mode, A, b, lo, hi, np.ones(4), x, r, work, 3)
         # the dispatch returns what the mode's own kernel returns, call by call (each status summed)
         x1, r1, work1 = np.zeros(4), np.zeros(2), make_work(2, 4)
         own = sum(kernels[mode](A, b * (1.0 + 0.01 * k), lo, hi, np.ones(4), x1, r1, work1) for k in range(3))

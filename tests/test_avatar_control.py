@@ -206,12 +206,12 @@ def test_static_optimization_picks_what_pair_select_picked():
     worst, checked = 0.0, 0
     for k in range(0, res.t.size - 1, 97):
         q, qd = np.ascontiguousarray(res.q[k]), np.ascontiguousarray(res.qd[k])
-        anchors_at(q, plant.P, la)  # no short-range stiffness here: the reference lengths play no part
+        anchors_at(q, plant.pair_rows, la)  # no short-range stiffness here: the reference lengths play no part
         g, fp = np.empty((n, 2)), np.empty((n, 2))
-        pair_terms_batch(q, qd, plant.P, la, g, fp)
+        pair_terms_batch(q, qd, plant.pair_rows, la, g, fp)
         A = np.zeros((n, 2 * n))
-        A[np.arange(n), 2 * np.arange(n)] = pair_view(plant.P)["r1"] * g[:, 0]
-        A[np.arange(n), 2 * np.arange(n) + 1] = pair_view(plant.P)["r2"] * g[:, 1]
+        A[np.arange(n), 2 * np.arange(n)] = pair_view(plant.pair_rows)["r1"] * g[:, 0]
+        A[np.arange(n), 2 * np.arange(n) + 1] = pair_view(plant.pair_rows)["r2"] * g[:, 1]
         a_next = res.activation[k + 1]
         if np.any(res.saturated[k]):
             continue

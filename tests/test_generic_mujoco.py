@@ -105,12 +105,12 @@ def test_inverse_dynamics_moment_arms_and_forces(elbow_mj, actearly):
         mujoco.mj_forward(model.mjmodel, d)
         v = rng.uniform(-50, 50, 1)
         T = evaluate(model, d, v, work)
-        assert np.all(T.G > 0) and np.all(T.Fp >= 0)  # limbctl's convention: pulling forces are positive
+        assert np.all(T.gain > 0) and np.all(T.passive >= 0)  # limbctl's convention: pulling forces are positive
         # the force a step applies: the activation now, or (actearly) after the step with ctrl = e
         e = rng.uniform(0.0, 1.0, model.nu)
         d.ctrl[:] = e
         a_force = _predict(model, a, e, 1) if actearly else a
-        d.qfrc_applied[:] = T.tau - T.R @ (T.Fp + T.G * a_force)
+        d.qfrc_applied[:] = T.tau - T.moment_arm @ (T.passive + T.gain * a_force)
         qv = d.qvel.copy()
         mujoco.mj_step(model.mjmodel, d)
         # relative to |v| ~ 50 rad/s^2; the remaining error is rounding in MuJoCo's factorization
@@ -124,7 +124,7 @@ def test_eulerdamp_term_matters(elbow):
     mujoco.mj_forward(elbow.mjmodel, d)
     v = np.array([40.0])
     T = evaluate(elbow, d, v)
-    d.qfrc_applied[:] = T.tau - elbow.damp_h * elbow.damping * v - T.R @ T.Fp
+    d.qfrc_applied[:] = T.tau - elbow.damp_h * elbow.damping * v - T.moment_arm @ T.passive
     mujoco.mj_step(elbow.mjmodel, d)
     assert abs(d.qvel[0] / elbow.timestep - v[0]) > 1e-3 * abs(v[0])
 
@@ -139,7 +139,7 @@ def test_named_access_and_roles(elbow):
         elbow.joint("knee")
     # flexion is +q: the triceps lengthen with q (r < 0), the flexors shorten (r > 0)
     T = evaluate(elbow, elbow.make_data([1.5]), [0.0])
-    assert np.all(T.R[0, :3] < 0) and np.all(T.R[0, 3:] > 0)
+    assert np.all(T.moment_arm[0, :3] < 0) and np.all(T.moment_arm[0, 3:] > 0)
 
 
 def test_arm_coupled_joints_are_reported():
@@ -183,7 +183,7 @@ def test_holding_activation_holds_still(elbow):
     d.act[:] = x
     T = evaluate(elbow, d, [0.0])
     # the muscles' torque equals what holding needs, to rounding of the allocation (N m)
-    np.testing.assert_allclose(T.R @ (T.Fp + T.G * x), T.tau, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(T.moment_arm @ (T.passive + T.gain * x), T.tau, rtol=0, atol=1e-9)
     # gravity pulls the hanging forearm toward extension and TRIlong is stretched: the flexors hold
     assert x[3:].max() > 0.01 and x[:3].max() < 0.002
 
@@ -250,10 +250,10 @@ def test_holding_synergists_share_by_optimality(elbow, weights):
     x, status = loop.holding_activation(d)
     assert status == ST_EXACT
     T = evaluate(elbow, d, [0.0])
-    A = T.R[0] * T.G
+    A = T.moment_arm[0] * T.gain
     free = (x > elbow.e_lo + 1e-9) & (x < elbow.e_hi - 1e-9)
     assert free.sum() >= 2  # at least two flexors share the hold
-    lam = loop.w[free] * x[free] / A[free]
+    lam = loop.weights[free] * x[free] / A[free]
     np.testing.assert_allclose(lam, lam[0], rtol=1e-8)  # the solver's tolerance on the equality, relative
     # the muscles at their floor are the ones that would push the wrong way (A_j < 0: the triceps)
     assert np.all(A[~free] < 0)

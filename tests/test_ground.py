@@ -271,7 +271,7 @@ def test_two_states_on_one_ground_loop_do_not_share_the_contact_warm_start():
     mdl = MuJoCoModel.from_mjmodel(m)
     loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.ON))
     s1, s2 = loop.start(d=d1), loop.start(d=d2)
-    assert s1.ground_work[7] is not s2.ground_work[7]
+    assert s1.ground_work.work is not s2.ground_work.work
     ref = np.zeros((n, 3, mdl.n_c))
     ref[:, 0] = d1.qpos[mdl.controlled_qpos]
     parts = {1: [], 2: []}

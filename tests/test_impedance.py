@@ -63,7 +63,7 @@ def _hold(cfg_kw, seconds=1.0, q_deg=60.0):
 
 def _measured_stiffness(plant, delta_deg=0.1):
     """Impose +-delta on the joint with activations and cross-bridge state frozen; K = -d tau / d q."""
-    p, q = plant.P[0], plant.q[0]
+    p, q = plant.pair_rows[0], plant.q[0]
     la1, la2 = plant._la[0]
     a = plant.activation
 

@@ -89,7 +89,7 @@ def test_out_of_reach_target_is_flagged_and_approached(elbow):
     np.testing.assert_allclose(res.residual, 0.0, atol=1e-7)
     d = elbow.make_data([POSE])
     T = evaluate(elbow, d, [0.0])
-    A, b = T.R * T.G, T.tau - T.R @ T.Fp
+    A, b = T.moment_arm * T.gain, T.tau - T.moment_arm @ T.passive
     # the stiffness per activation and the passive one, from MuJoCo's torques at unit activations
     k_a = np.empty(elbow.nu)
     for j in range(elbow.nu):

@@ -48,8 +48,8 @@ def test_static_equilibrium_at_hold(plane, q_deg):
     pl.set_activation(a)
     # exactly one muscle holds; the net torque is zero to rounding (torques ~ 1 N m, eps ~ 1e-16)
     assert np.count_nonzero(a) <= 1
-    l1, l2 = fiber_lengths(pl.q[0], pl.P[0])
-    acc = acceleration(pl.q[0], 0.0, a[0], a[1], l1, l2, 0.0, pl.P[0])
+    l1, l2 = fiber_lengths(pl.q[0], pl.pair_rows[0])
+    acc = acceleration(pl.q[0], 0.0, a[0], a[1], l1, l2, 0.0, pl.pair_rows[0])
     assert abs(acc * pl.params[0].inertia) < 1e-12
     # and it stays put open loop with e = a (activation constant): drift < 1e-9 rad over 0.5 s
     for _ in range(500):

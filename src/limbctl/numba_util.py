@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import carray, njit, types
-from numba.extending import intrinsic
+from numba.extending import intrinsic, overload
 
 
 @intrinsic
@@ -133,3 +133,20 @@ def fixed_view(buf, shape):
     such an array are at constant distances, which LLVM's vectorizer needs to prove that a loop's
     loads and stores into different rows never overlap."""
     return carray(_data_pointer(buf), shape)
+
+
+def borrowed_fields(t):
+    """The named tuple ``t`` with each array field :func:`borrowed` (other fields as they are): a kernel's
+    tuple argument unpacked in an inlined period function without reference counting. Compiled code only."""
+    raise TypeError("borrowed_fields is for compiled code (numba.njit) only")
+
+
+@overload(borrowed_fields, inline="always")
+def _borrowed_fields(t):
+    if not isinstance(t, types.BaseNamedTuple):
+        return None
+    cls = t.instance_class
+    args = ", ".join(f"_b(t[{i}])" if isinstance(ty, types.Array) else f"t[{i}]" for i, ty in enumerate(t.types))
+    ns = {"cls": cls, "_b": borrowed}
+    exec(f"def impl(t):\n    return cls({args})\n", ns)  # one field per argument: the tuple's arity is its type's
+    return ns["impl"]

@@ -17,8 +17,7 @@ import numpy as np
 from numba import njit
 
 from limbctl.control.allocation import (
-    MODE_PSEUDO_INVERSE,
-    MODE_STATIC_OPTIMIZATION,
+    AllocatorMode,
     activation_box,
     allocate,
     make_work,
@@ -122,10 +121,10 @@ def scaling_allocation(rng: np.random.Generator, K: int = 500, rounds: int = 3) 
         Ai, bi, loi, hii = trajectory(rng, n, m, K, True)
         rows.append({
             "muscles": m, "dofs": n,
-            "pseudo_inverse_us": _time_loop(MODE_PSEUDO_INVERSE, As, bs, lo, hi, True, rounds),
-            "so_warm_us": _time_loop(MODE_STATIC_OPTIMIZATION, As, bs, lo, hi, True, rounds),
-            "so_cold_us": _time_loop(MODE_STATIC_OPTIMIZATION, As, bs, lo, hi, False, rounds),
-            "so_out_of_reach_us": _time_loop(MODE_STATIC_OPTIMIZATION, Ai, bi, loi, hii, True, rounds),
+            "pseudo_inverse_us": _time_loop(AllocatorMode.PSEUDO_INVERSE, As, bs, lo, hi, True, rounds),
+            "so_warm_us": _time_loop(AllocatorMode.STATIC_OPTIMIZATION, As, bs, lo, hi, True, rounds),
+            "so_cold_us": _time_loop(AllocatorMode.STATIC_OPTIMIZATION, As, bs, lo, hi, False, rounds),
+            "so_out_of_reach_us": _time_loop(AllocatorMode.STATIC_OPTIMIZATION, Ai, bi, loi, hii, True, rounds),
             "quadprog_us": _time_peer("quadprog", As, bs, lo, hi, rounds),
             "daqp_us": _time_peer("daqp", As, bs, lo, hi, rounds),
         })

@@ -15,14 +15,14 @@ eq. 3) is reached when::
 Every allocation here solves that problem for ``x = a'`` and writes the
 residual ``r = A x - b`` [N m]. Three allocations, one argument convention
 ``(A, b, lo, hi, w, x, r, work) -> status`` so a compiled loop dispatches on an
-int (:func:`allocate`):
+:class:`AllocatorMode` (:func:`allocate`):
 
-- :func:`pair_select` (``MODE_PAIR_SELECT``): the pulling muscle of one
+- :func:`pair_select` (``AllocatorMode.PAIR_SELECT``): the pulling muscle of one
   antagonist pair per DOF (Bonnet et al. 2009), the closed form of
   :func:`limbctl.control.controller.allocate_pair` written in activations.
-- :func:`pseudo_inverse` (``MODE_PSEUDO_INVERSE``): the paper's eq. 5, the
+- :func:`pseudo_inverse` (``AllocatorMode.PSEUDO_INVERSE``): the paper's eq. 5, the
   minimum-norm solution ``x = W^-1 A^T (A W^-1 A^T)^+ b`` clipped to the box.
-- :func:`static_optimization` (``MODE_STATIC_OPTIMIZATION``)::
+- :func:`static_optimization` (``AllocatorMode.STATIC_OPTIMIZATION``)::
 
       min  sum_j w_j x_j^2   s.t.  A x = b,  lo <= x <= hi                      (SO)
 
@@ -104,11 +104,6 @@ from limbctl.control.qp import (
 )
 from limbctl.errors import LimbctlError
 
-MODE_PAIR_SELECT = 0
-MODE_PSEUDO_INVERSE = 1
-MODE_STATIC_OPTIMIZATION = 2
-
-
 class AllocationStatus(enum.IntEnum):
     """The status an allocation kernel returns."""
 
@@ -118,11 +113,15 @@ class AllocationStatus(enum.IntEnum):
 
 
 class AllocatorMode(enum.IntEnum):
-    """Which kernel :func:`allocate` runs (values go to compiled loops)."""
+    """Which kernel :func:`allocate` runs (members go to compiled loops as they are: Numba compiles an
+    IntEnum member to its int)."""
 
-    PAIR_SELECT = MODE_PAIR_SELECT
-    PSEUDO_INVERSE = MODE_PSEUDO_INVERSE
-    STATIC_OPTIMIZATION = MODE_STATIC_OPTIMIZATION
+    PAIR_SELECT = 0
+    """:func:`pair_select`."""
+    PSEUDO_INVERSE = 1
+    """:func:`pseudo_inverse`."""
+    STATIC_OPTIMIZATION = 2
+    """:func:`static_optimization`."""
 
 
 # --- memory -------------------------------------------------------------------------------------
@@ -284,10 +283,10 @@ def pair_select(A, b, lo, hi, w, x, r, work):
 
 @njit(cache=True)
 def allocate(mode, A, b, lo, hi, w, x, r, work):
-    """Dispatch on an :class:`AllocatorMode` int; arguments and status as :func:`static_optimization`."""
-    if mode == MODE_PAIR_SELECT:
+    """Dispatch on an :class:`AllocatorMode` ``mode``; arguments and status as :func:`static_optimization`."""
+    if mode == AllocatorMode.PAIR_SELECT:
         return pair_select(A, b, lo, hi, w, x, r, work)
-    if mode == MODE_PSEUDO_INVERSE:
+    if mode == AllocatorMode.PSEUDO_INVERSE:
         return pseudo_inverse(A, b, lo, hi, w, x, r, work)
     return static_optimization(A, b, lo, hi, w, x, r, work)
 

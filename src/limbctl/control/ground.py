@@ -53,6 +53,7 @@ from __future__ import annotations
 import enum
 import math
 import threading
+from collections import namedtuple
 from dataclasses import dataclass
 
 import mujoco
@@ -322,6 +323,10 @@ _ptr_i4 = _pointer_intrinsic(types.int32)
 _ptr_u8 = _pointer_intrinsic(types.uint64)
 _ptr_f8 = _pointer_intrinsic(types.float64)
 
+EfcLayout = namedtuple("EfcLayout", ("nefc", "nJ", "efc_type", "efc_J_rownnz", "efc_J_rowadr", "efc_J_colind",
+                                     "efc_J", "efc_force", "efc_D", "efc_aref"))
+"""Byte offsets in MuJoCo's ``mjData`` struct of the fields of these names (:func:`efc_layout`): the two
+sizes (``int``) and the pointers (``mjtNum*`` / ``int*``) of the constraint rows."""
 EFC_NEFC, EFC_NJ, EFC_TYPE, EFC_ROWNNZ, EFC_ROWADR, EFC_COLIND, EFC_J, EFC_FORCE, EFC_D, EFC_AREF = range(10)
 _EFC_POINTERS = ("efc_type", "efc_J_rownnz", "efc_J_rowadr", "efc_J_colind", "efc_J", "efc_force", "efc_D",
                  "efc_aref")
@@ -366,7 +371,7 @@ def efc_layout() -> np.ndarray:
         hits = [i for i in range(sizes.size - 6) if np.array_equal(sizes[i:i + 6], pat)]
         if len(hits) != 1:
             raise LimbctlError(f"efc_layout: mjData's size fields are not found once ({len(hits)} matches)")
-        out = np.zeros(10, np.int64)
+        out = [0] * 10
         out[EFC_NEFC], out[EFC_NJ] = 4 * (hits[0] + 4), 4 * (hits[0] + 5)
         for k, name in enumerate(_EFC_POINTERS):
             want = getattr(d, name).ctypes.data
@@ -385,9 +390,9 @@ def efc_layout() -> np.ndarray:
                 raise LimbctlError(f"efc_layout: {name}'s offset does not hold on a second state")
         if ctypes.c_int32.from_address(d2._address + int(out[EFC_NEFC])).value != d2.nefc:
             raise LimbctlError("efc_layout: nefc's offset does not hold on a second state")
-        out.setflags(write=False)
-        _LAYOUT.append(out)
-        return out
+        lay = EfcLayout(*out)
+        _LAYOUT.append(lay)
+        return lay
 
 
 @njit(cache=True, inline="always")
@@ -403,8 +408,8 @@ def _u8(addr):
 @njit(cache=True, inline="always")
 def efc_force_view(da, lay):
     """``efc_force`` ``(nefc,)`` of the state at ``da`` (a view; valid until the next ``mj_step1``)."""
-    nefc = _i4(da + lay[EFC_NEFC])
-    return carray(_ptr_f8(_u8(da + lay[EFC_FORCE])), nefc)
+    nefc = _i4(da + lay.nefc)
+    return carray(_ptr_f8(_u8(da + lay.efc_force)), nefc)
 
 
 CONTACT_PYRAMIDAL = int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL)
@@ -419,15 +424,15 @@ def contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J):
     its master by the coupling's slope). ``sparse``: ``mj_isSparse`` (``efc_J`` in CSR form; else dense
     ``(nefc, nv)``, its ``rownnz/rowadr/colind`` unused). Returns the number of contact rows found (more than ``kmax``:
     only the first ``kmax`` are taken)."""
-    nefc = _i4(da + lay[EFC_NEFC])
-    nJ = _i4(da + lay[EFC_NJ])
+    nefc = _i4(da + lay.nefc)
+    nJ = _i4(da + lay.nJ)
     nv = dof_ctl.shape[0]
-    typ = carray(_ptr_i4(_u8(da + lay[EFC_TYPE])), nefc)
-    val = carray(_ptr_f8(_u8(da + lay[EFC_J])), nJ)
+    typ = carray(_ptr_i4(_u8(da + lay.efc_type)), nefc)
+    val = carray(_ptr_f8(_u8(da + lay.efc_J)), nJ)
     n_row = nefc if sparse else 0  # dense: the CSR arrays are not MuJoCo's to fill
-    rownnz = carray(_ptr_i4(_u8(da + lay[EFC_ROWNNZ])), n_row)
-    rowadr = carray(_ptr_i4(_u8(da + lay[EFC_ROWADR])), n_row)
-    colind = carray(_ptr_i4(_u8(da + lay[EFC_COLIND])), nJ if sparse else 0)
+    rownnz = carray(_ptr_i4(_u8(da + lay.efc_J_rownnz)), n_row)
+    rowadr = carray(_ptr_i4(_u8(da + lay.efc_J_rowadr)), n_row)
+    colind = carray(_ptr_i4(_u8(da + lay.efc_J_colind)), nJ if sparse else 0)
     kmax = rows.shape[0]
     k = 0
     for e in range(nefc):
@@ -479,9 +484,9 @@ def contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_pred):
     *Convex and analytically-invertible dynamics with contacts and constraints*; ``mj_inverse``'s
     contact force), ``efc_D``/``efc_aref`` of the state at ``da`` (``mj_step1`` current). ``J`` ``(nr, kmax)``
     the rows' columns in the law's rows (:func:`contact_columns`)."""
-    nefc = _i4(da + lay[EFC_NEFC])
-    Dv = carray(_ptr_f8(_u8(da + lay[EFC_D])), nefc)
-    aref = carray(_ptr_f8(_u8(da + lay[EFC_AREF])), nefc)
+    nefc = _i4(da + lay.nefc)
+    Dv = carray(_ptr_f8(_u8(da + lay.efc_D)), nefc)
+    aref = carray(_ptr_f8(_u8(da + lay.efc_aref)), nefc)
     nr = J.shape[0]
     for k in range(nk):
         ja = 0.0
@@ -494,21 +499,29 @@ def contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_pred):
 
 # --- the allocation ----------------------------------------------------------------------------------
 
+GroundArrays = namedtuple("GroundArrays", (
+    "Ab", "lob", "hib", "wb", "cb", "xb", "rb", "work", "rows", "J", "C", "e", "Me", "f", "s", "wrench", "info",
+    "f_applied", "reserve"))
+"""Scratch and warm start of :func:`ground_allocation` (:class:`GroundWork`): ``Ab, lob, hib, wb, cb, xb, rb``
+the problem's flat matrix, bounds, weights, targets, unknowns and residual; ``work`` the solver's warm
+start (:func:`limbctl.control.allocation.static_optimization_toward`; its last slot the contact rows it was
+for); ``rows`` ``(kmax,)`` int the contact rows' ``efc`` indices; ``J`` ``(nr, kmax)`` their columns; ``C``
+``(nr, 6)`` the root mass columns; ``e, Me`` ``(nv,)`` work; ``f`` ``(kmax,)`` the planned contact forces [N];
+``s`` (6,) the root unknowns; ``wrench`` (6,) the residual applied (``ON``) or the root wrench unmet
+(``OFF``) [N, N m]; ``info`` (10,) indexed by ``INFO_*`` (:data:`INFO_FOUND` ...); ``f_applied``
+``(kmax,)`` the forces MuJoCo applied on last period's rows [N] (:func:`contact_gap`), the targets of this
+period's (:attr:`GroundParams.contact_track_weight`); ``reserve`` ``(n_c,)`` the reserve torques [N m]
+(:attr:`GroundParams.reserve_torque`)."""
+
+INFO_FOUND, INFO_TAKEN, INFO_PLAN, INFO_APPLIED, INFO_APPLIED_ROWS, INFO_PLANNED = 0, 1, 2, 5, 8, 9
+"""Slots of :attr:`GroundArrays.info`: the contact rows found and taken, the planned total contact force
+[N] (3 from :data:`INFO_PLAN`), the applied one [N] (3 from :data:`INFO_APPLIED`), the rows of
+``f_applied`` (-1: none), and 1 once a period was planned."""
+
+
 class GroundWork:
     """Scratch and warm start of :func:`ground_allocation` for ``nr`` rows, ``nu`` muscles and at most
-    ``kmax`` contact rows.
-
-    ``arrays`` = ``(Ab, lob, hib, wb, cb, xb, rb, work, rows, J, C, e, Me, f, s, wrench, info)``:
-    the problem's flat matrix, bounds, weights, targets, unknowns and residual; the solver's warm start
-    (:func:`limbctl.control.allocation.static_optimization_toward`); the contact rows' ``efc`` indices
-    ``(kmax,)`` int; their columns ``J`` ``(nr, kmax)``; the root mass columns ``C`` ``(nr, 6)``; work
-    ``e, Me`` ``(nv,)``; the planned contact forces ``f`` ``(kmax,)`` [N]; the root unknowns ``s`` (6,);
-    ``wrench`` (6,) the residual applied (``ON``) or the root wrench unmet (``OFF``) [N, N m];
-    ``info`` (10,): ``[n contact rows found, n taken, F_plan (3), F_applied (3), n rows of f_applied
-    (-1: none), 1 once a period was planned]``; ``f_applied`` ``(kmax,)`` the forces MuJoCo applied on last period's rows [N]
-    (:func:`contact_gap`), the targets of this period's (:attr:`GroundParams.contact_track_weight`);
-    ``reserve`` ``(n_c,)`` the reserve torques [N m] (:attr:`GroundParams.reserve_torque`).
-    """
+    ``kmax`` contact rows: :attr:`arrays`, a :class:`GroundArrays`."""
 
     def __init__(self, nr: int, nu: int, nv: int, kmax: int):
         from limbctl.control.qp import work_size
@@ -516,10 +529,38 @@ class GroundWork:
         n_c = max(nr - 6, 1)
         m = nu + kmax + 6 + n_c
         z = np.zeros
-        self.arrays = (z(nr * m), z(m), z(m), z(m), z(m), z(m), z(nr), z(work_size(nr, m) + 1),
-                       z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(nv), z(nv), z(kmax), z(6), z(6), z(10), z(kmax),
-                       z(n_c))
-        self.arrays[16][8] = -1.0
+        self.arrays = GroundArrays(z(nr * m), z(m), z(m), z(m), z(m), z(m), z(nr), z(work_size(nr, m) + 1),
+                                   z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(nv), z(nv), z(kmax), z(6), z(6),
+                                   z(10), z(kmax), z(n_c))
+        self.arrays.info[INFO_APPLIED_ROWS] = -1.0
+
+
+GroundConsts = namedtuple("GroundConsts", (
+    "off", "sparse", "body_weight", "contact_weight", "contact_max", "root_weight", "unknown_max", "residual_opt",
+    "track_weight", "reserve_torque", "predict"))
+""":class:`GroundParams` for the kernels on one model (:func:`ground_consts`): ``off`` residuals ``OFF``;
+``sparse`` ``mj_isSparse``; ``body_weight`` ``m g`` [N]; ``contact_weight``, ``contact_max`` [body weights]
+each edge force's weight and bound; ``root_weight`` ``OFF``'s root-acceleration weight; ``unknown_max`` the
+bound of each root unknown; ``residual_opt`` (6,) the residuals' optimal forces [N, N m]; ``track_weight``
+:attr:`GroundParams.contact_track_weight`; ``reserve_torque`` [N m] (0: none); ``predict`` the contact
+target is ``PREDICTED``."""
+
+GroundArgs = namedtuple("GroundArgs", (
+    "on", "layout", "work", "consts", "root_dof", "root_qpos", "root_integral", "root_v", "root_error",
+    "root_tmp"))
+"""The ground argument of :func:`limbctl.control.law.law_period`: ``on`` (false: a hanging body,
+:func:`limbctl.control.law.ground_off`), the :class:`EfcLayout`, the state's :class:`GroundArrays`, the
+:class:`GroundConsts`, the free root's ``qvel`` and ``qpos`` addresses, and its PID integrals [m s, rad s],
+acceleration, error and work (6 each; :func:`root_acceleration`)."""
+
+GroundRecord = namedtuple("GroundRecord", (
+    "root_ref", "root_q", "contact_force", "contact_force_applied", "contact_gap", "root_wrench", "contact_rows",
+    "fall_drop", "fall_cos_half_turn", "reserve"))
+"""A chunk's ground record (:func:`limbctl.control.law.run_periods`): the root's reference rows ``(N, 19)``
+(:data:`ROOT_REF`); per row its ``qpos`` (7), the planned and the applied total contact force [N] (3
+each, world frame: MuJoCo's ``efc_force`` on the same rows after the first ``mj_step2``), their gap [N],
+the root wrench (6; residual applied, or unmet), the contact rows found; the fall limits (:func:`fell`:
+drop [m], cosine of half the turn); ``reserve`` ``(N, n_c)`` the reserve torques [N m] (or no rows)."""
 
 
 @njit(cache=True, inline="always")
@@ -532,11 +573,14 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     ``GP`` = ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt (6,), w_t, t_res, predict)``; ``v_root`` (6,) the
     PID's root acceleration, ``v`` (nr,) the law's accelerations of its rows (:func:`contact_prediction`).
     Returns the solver's status."""
-    Ab, lob, hib, wb, cb, xb, rb, work, rows, J, C, e, Me, f, s, wrench, info, f_app, reserve = GW
-    off, sparse, bw, w_f, f_max, w_s, s_max, fopt, w_t, t_res, predict = GP
+    Ab, lob, hib, wb, cb, xb, rb, work = GW.Ab, GW.lob, GW.hib, GW.wb, GW.cb, GW.xb, GW.rb, GW.work
+    rows, J, C, f, s, wrench, info, f_app = GW.rows, GW.J, GW.C, GW.f, GW.s, GW.wrench, GW.info, GW.f_applied
+    off, bw, w_f, f_max, w_s, s_max = (GP.off, GP.body_weight, GP.contact_weight, GP.contact_max, GP.root_weight,
+                                       GP.unknown_max)
+    fopt, w_t, t_res = GP.residual_opt, GP.track_weight, GP.reserve_torque
     nr, nu = A.shape
     kmax = rows.shape[0]
-    n_found = contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J)
+    n_found = contact_columns(da, lay, GP.sparse, dof_ctl, dep_master, slope, nr, rows, J)
     nk = min(n_found, kmax)
     n_res = n_c if t_res > 0.0 else 0
     m = nu + nk + 6 + n_res
@@ -547,7 +591,7 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         for k in range(nk):
             Ag[i, nu + k] = J[i, k] * bw
     if off:
-        root_mass_columns(ma, da, root_dof, dof_ctl, dep_master, slope, damp_h, damping, e, Me, C)
+        root_mass_columns(ma, da, root_dof, dof_ctl, dep_master, slope, damp_h, damping, GW.e, GW.Me, C)
         for i in range(nr):
             for q in range(6):
                 Ag[i, nu + nk + q] = -C[i, q]
@@ -557,11 +601,11 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
                 Ag[i, nu + nk + q] = fopt[q] if i == n_c + q else 0.0
     for j in range(nu):
         lob[j], hib[j], wb[j], cb[j], xb[j] = lo[j], hi[j], w[j], 0.0, x[j]
-    if predict:  # toward MuJoCo's own force at the planned acceleration
+    if GP.predict:  # toward MuJoCo's own force at the planned acceleration
         contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_app)
         track = w_t > 0.0
     else:  # the same rows as last period: toward what MuJoCo applied
-        track = w_t > 0.0 and info[8] == nk
+        track = w_t > 0.0 and info[INFO_APPLIED_ROWS] == nk
     for k in range(nk):
         j = nu + k
         lob[j], hib[j] = 0.0, f_max
@@ -593,6 +637,7 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         f[k] = xb[nu + k] * bw
     for q in range(6):
         s[q] = xb[nu + nk + q]
+    reserve = GW.reserve
     for c in range(reserve.shape[0]):
         reserve[c] = t_res * xb[nu + nk + 6 + c] if c < n_res else 0.0
     if off:  # the root wrench the contacts could not give: M_rr (s* - s), not applied
@@ -604,32 +649,32 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     else:
         for q in range(6):
             wrench[q] = fopt[q] * s[q]
-    info[0], info[1], info[9] = n_found, nk, 1.0
+    info[INFO_FOUND], info[INFO_TAKEN], info[INFO_PLANNED] = n_found, nk, 1.0
     for i in range(3):  # the planned total contact force [N], world frame (the root's translational rows)
         acc = 0.0
         for k in range(nk):
             acc += J[n_c + i, k] * f[k]
-        info[2 + i] = acc
+        info[INFO_PLAN + i] = acc
     return status
 
 
 @njit(cache=True, inline="always")
 def contact_gap(da, lay, GW, n_c):
     """After ``mj_step2`` (the same constraint rows): MuJoCo's total contact force on the rows the law
-    planned into ``info[5:8]`` [N], and the gap ``|F_plan - F_applied|`` [N] returned."""
-    info, rows, J, f_app = GW[16], GW[8], GW[9], GW[17]
+    planned into ``info[INFO_APPLIED:INFO_APPLIED + 3]`` [N], and the gap ``|F_plan - F_applied|`` [N] returned."""
+    info, rows, J, f_app = GW.info, GW.rows, GW.J, GW.f_applied
     force = efc_force_view(da, lay)
-    nk = int(info[1])
+    nk = int(info[INFO_TAKEN])
     gap = 0.0
     for i in range(3):
         acc = 0.0
         for k in range(nk):
             acc += J[n_c + i, k] * force[rows[k]]
-        info[5 + i] = acc
-        gap += (info[2 + i] - acc) ** 2
+        info[INFO_APPLIED + i] = acc
+        gap += (info[INFO_PLAN + i] - acc) ** 2
     for k in range(nk):
         f_app[k] = force[rows[k]]
-    info[8] = nk
+    info[INFO_APPLIED_ROWS] = nk
     return math.sqrt(gap)
 
 
@@ -637,8 +682,8 @@ ROOT_ACC_MAX = 1e3
 """``OFF``: bound on each root acceleration unknown [m/s^2, rad/s^2] (100 g: no bound in practice)."""
 
 
-def ground_tuple(params: GroundParams, m: mujoco.MjModel) -> tuple:
-    """``GP`` of :func:`ground_allocation` for the model ``m``: ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt)``."""
+def ground_consts(params: GroundParams, m: mujoco.MjModel) -> GroundConsts:
+    """The :class:`GroundConsts` of ``params`` on the model ``m``."""
     bw = float(mujoco.mj_getTotalmass(m) * np.linalg.norm(m.opt.gravity))
     if not bw > 0:
         raise LimbctlError("a body on the ground needs gravity and mass (its body weight m g is 0)")
@@ -647,7 +692,14 @@ def ground_tuple(params: GroundParams, m: mujoco.MjModel) -> tuple:
         raise LimbctlError("a body on the ground needs the pyramidal friction cone (<option cone=\"pyramidal\"/>): "
                            "its contact rows are then the pyramid's edges, each force >= 0")
     off = params.residuals is ResidualMode.OFF
-    return (off, bool(mujoco.mj_isSparse(m)), bw, float(params.contact_weight), float(params.contact_max_bw),
-            float(params.root_weight), ROOT_ACC_MAX if off else float(params.residual_max), fopt,
-            float(params.contact_track_weight), float(params.reserve_torque),
-            params.contact_target is ContactTarget.PREDICTED)
+    return GroundConsts(off=off, sparse=bool(mujoco.mj_isSparse(m)), body_weight=bw,
+                        contact_weight=float(params.contact_weight), contact_max=float(params.contact_max_bw),
+                        root_weight=float(params.root_weight),
+                        unknown_max=ROOT_ACC_MAX if off else float(params.residual_max), residual_opt=fopt,
+                        track_weight=float(params.contact_track_weight), reserve_torque=float(params.reserve_torque),
+                        predict=params.contact_target is ContactTarget.PREDICTED)
+
+
+def no_layout() -> EfcLayout:
+    """An :class:`EfcLayout` of zeros, for a body with no contacts (never read): :func:`efc_layout`'s type."""
+    return EfcLayout(*([0] * 10))

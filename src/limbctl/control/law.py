@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import namedtuple
 
 import mujoco
 import numpy as np
@@ -60,13 +61,15 @@ from limbctl.control.allocation import (
 )
 from limbctl.plants.activation import activation_update
 from limbctl.control.controller import pair_excitations, pid_acceleration
-from limbctl.numba_util import borrowed
+from limbctl.numba_util import borrowed, borrowed_fields
 from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
 from limbctl.plants.muscle import FAST, PR_R1, PR_R2, pair_stiffness_terms, pair_terms
 from limbctl.plants.hill_pairs import pair_step
 from limbctl.plants.skeleton import DIV_OK, state_check
 from limbctl.plants.mujoco_model import MJ_MAXVAL, MuJoCoModel
 from limbctl.plants.mujoco_terms import (
+    DataArrays,
+    ModelArrays,
     activation_bounds,
     controlled_terms,
     dependent_curvature,
@@ -75,7 +78,21 @@ from limbctl.plants.mujoco_terms import (
     stiffness_rows,
 )
 from limbctl.control.qp import work_size
-from limbctl.control.ground import contact_gap, fell, ground_allocation, root_acceleration
+from limbctl.control.ground import (
+    INFO_APPLIED,
+    INFO_FOUND,
+    INFO_PLAN,
+    INFO_PLANNED,
+    GroundArgs,
+    GroundConsts,
+    GroundRecord,
+    GroundWork,
+    contact_gap,
+    fell,
+    ground_allocation,
+    no_layout,
+    root_acceleration,
+)
 
 class PeriodStatus(enum.IntEnum):
     """What a period's record ``status`` says (int8 in :class:`LoopResult`)."""
@@ -102,18 +119,27 @@ DIVERGED = int(PeriodStatus.DIVERGED)
 
 # --- the compiled law --------------------------------------------------------------------------
 
-def model_tuple(model: MuJoCoModel, dep_master_dof: np.ndarray) -> tuple:
-    """The model's arrays in the order :func:`law_period` reads them."""
-    return (model.controlled, model.controlled_qpos, model.dof_ctl, model.dep_master, dep_master_dof,
-            model.dep_master_qpos, model.dep_master_qpos0, model.dep_poly, model.damping, model.e_lo, model.e_hi,
-            model.tau_act, model.tau_deact, model.smooth, model.act_adr, model.act_limited, model.act_lo,
-            model.act_hi, model.lengthrange, model.acc0, model.gainprm, model.biasprm)
+LawArrays = namedtuple("LawArrays", (
+    "vfull", "Mv", "slope", "curv2", "tau", "R", "G", "Fp", "A", "b", "lo", "hi", "a_now", "r", "e", "work", "v"))
+"""Scratch of :func:`law_period` (:attr:`LawWork.arrays`), ``nr`` the law's rows: ``vfull, Mv, slope, curv2``
+``(nv,)`` the full acceleration, ``M vfull``, the couplings' slopes and curvatures; ``tau`` ``(nr,)`` the
+inverse dynamics [N m]; ``R`` ``(nr, nu)`` the moment arms [m]; ``G, Fp`` ``(nu,)`` the muscle terms [N];
+``A, b`` the allocation's rows ``A a' = b``; ``lo, hi`` ``(nu,)`` the activation box; ``a_now`` ``(nu,)`` the
+activations at the period's start; ``r`` ``(nr,)`` the torque residual [N m]; ``e`` ``(nu,)`` the excitations;
+``work`` the allocation's warm start (:func:`limbctl.control.allocation.make_work`, the state's); ``v``
+``(nr,)`` the PID's accelerations of the rows."""
 
-
-def data_tuple(d: mujoco.MjData) -> tuple:
-    """``MjData``'s arrays (views of its buffers, stable over its life) in the order the kernels read them."""
-    return (d.qpos, d.qvel, d.act, d.ctrl, d.qfrc_bias, d.qfrc_passive, d.actuator_length, d.actuator_velocity,
-            d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
+StiffnessArrays = namedtuple("StiffnessArrays", (
+    "da2", "qpos2", "alen2", "moment2", "rownnz2", "rowadr2", "colind2", "dep_qpos", "dep_qpos0", "slope2",
+    "curv2", "V2", "G2", "Fp2", "krow", "k0", "Ab", "bb", "rb", "xb", "wb", "lob", "hib", "kt", "unreach",
+    "work_k"))
+"""The stiffness targets of :func:`law_period` and their scratch: ``da2`` the scratch ``MjData``'s address and
+``qpos2 .. colind2`` its arrays (:func:`~limbctl.plants.mujoco_terms.stiffness_rows`' moved poses);
+``dep_qpos, dep_qpos0`` ``(nv,)`` the dependent DOFs' ``qpos`` addresses and ``qpos0``; ``slope2 .. k0``
+:func:`stiffness_rows`' work and its rows ``K = k0 + krow a'``; ``Ab .. hib`` the stiffness-augmented
+problem (:func:`_stiffness_allocation`); ``kt`` ``(n_c,)`` the target stiffness [N m/rad] (0: off), ``unreach``
+``(n_c,)`` bool out (the target was not met), ``work_k`` the augmented allocation's warm start
+(:func:`stiffness_work`): the last three the state's (:meth:`LawWork.stiffness`)."""
 
 
 class LawWork:
@@ -125,26 +151,33 @@ class LawWork:
         z = np.zeros
         self.dep_master_dof = np.where(
             model.dep_master >= 0, model.controlled[np.maximum(model.dep_master, 0)], 0).astype(np.int64)
-        self.arrays = (z(nv), z(nv), z(nv), z(nv), z(nr), z((nr, nu)), z(nu), z(nu), z((nr, nu)), z(nr), z(nu),
-                       z(nu), z(nu), z(nr), z(nu), make_work(n_c, nu), z(nr))
-        """``(vfull, Mv, slope, curv2, tau, R, G, Fp, A, b, lo, hi, a_now, r, e, work, v)``; ``work`` is the
-        allocation's (:func:`limbctl.control.allocation.make_work`), whose multipliers warm-start the next
-        period's solve: cleared at the start of each run. ``n_rows``: the law's rows, the controlled
-        DOFs and (a body on the ground, :mod:`limbctl.control.ground`) the free root's six after them."""
+        self.arrays = LawArrays(z(nv), z(nv), z(nv), z(nv), z(nr), z((nr, nu)), z(nu), z(nu), z((nr, nu)), z(nr),
+                                z(nu), z(nu), z(nu), z(nr), z(nu), make_work(n_c, nu), z(nr))
+        """:class:`LawArrays`; ``work`` is the allocation's (:func:`limbctl.control.allocation.make_work`), whose
+        multipliers warm-start the next period's solve: each state's own (:meth:`with_state`). ``n_rows``: the
+        law's rows, the controlled DOFs and (a body on the ground, :mod:`limbctl.control.ground`) the free
+        root's six after them."""
         m = model.mjmodel
         self.d2 = mujoco.MjData(m)
         """Scratch state of the stiffness rows' moved poses (:func:`~limbctl.plants.mujoco_terms.stiffness_rows`)."""
         d2 = self.d2
         dep_qpos = np.where(model.dep_master >= 0, m.jnt_qposadr[m.dof_jntid], 0).astype(np.int64)
-        self.stiff = (d2._address, d2.qpos, d2.actuator_length, d2.actuator_moment, d2.moment_rownnz,
-                      d2.moment_rowadr, d2.moment_colind, dep_qpos, model.dep_qpos0, z(nv), z(nv), z(nu), z(nu), z(nu),
-                      z((n_c, nu)), z(n_c), z(2 * n_c * (nu + n_c)), z(2 * n_c), z(2 * n_c), z(nu + n_c), z(nu + n_c),
-                      z(nu + n_c), z(nu + n_c))
-        """``(da2, qpos2, alen2, moment2, rownnz2, rowadr2, colind2, dep_qpos, dep_qpos0, slope2, curv2, V2, G2,
-        Fp2, krow, k0, Ab, bb, rb, xb, wb, lob, hib)``: :func:`stiffness_rows`' scratch and the
-        stiffness-augmented problem (:func:`_stiffness_allocation`); :func:`law_period` takes them with ``(kt, unreach, work_k)`` appended."""
         self.unreach = np.zeros(n_c, np.bool_)
         """The period's per-DOF flag: the target stiffness was not met."""
+        self.stiff = StiffnessArrays(
+            d2._address, d2.qpos, d2.actuator_length, d2.actuator_moment, d2.moment_rownnz, d2.moment_rowadr,
+            d2.moment_colind, dep_qpos, model.dep_qpos0, z(nv), z(nv), z(nu), z(nu), z(nu), z((n_c, nu)), z(n_c),
+            z(2 * n_c * (nu + n_c)), z(2 * n_c), z(2 * n_c), z(nu + n_c), z(nu + n_c), z(nu + n_c), z(nu + n_c),
+            z(n_c), self.unreach, stiffness_work(n_c, nu))
+        """:class:`StiffnessArrays` with placeholder targets: :meth:`stiffness` puts a state's in."""
+
+    def with_state(self, work: np.ndarray) -> LawArrays:
+        """:attr:`arrays` with the state's allocation warm start ``work``."""
+        return self.arrays._replace(work=work)
+
+    def stiffness(self, kt: np.ndarray, work_k: np.ndarray) -> StiffnessArrays:
+        """:attr:`stiff` with the state's targets ``kt`` and augmented warm start ``work_k``."""
+        return self.stiff._replace(kt=kt, work_k=work_k)
 
 
 def stiffness_work(n_c: int, nu: int) -> np.ndarray:
@@ -186,14 +219,12 @@ def _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_
     targets on MuJoCo's muscles*). A target out of reach is approached as closely as the box allows
     (the stiffness moves toward it over the next periods); ``unreach`` flags a miss beyond
     :data:`STIFFNESS_RTOL` and :data:`STIFFNESS_ATOL`. Returns the allocation status; ``r`` the torque residual."""
-    (controlled, cq, dof_ctl, dep_master, dep_master_dof, dep_mq, dep_mq0, dep_poly, damping, e_lo, e_hi,
-     tau_a, tau_d, smooth, act_adr, act_lim, act_lo, act_hi, lr, acc0, gainprm, biasprm) = MD
-    (da2, qpos2, alen2, moment2, rownnz2, rowadr2, colind2, dep_qpos, dep_qpos0, slope2, curv2, V2, G2, Fp2, krow,
-     k0, Ab, bb, rb, xb, wb, lob, hib, kt, unreach, work_k) = S
+    kt, unreach, krow, k0 = S.kt, S.unreach, S.krow, S.k0
     n_c, nu = A.shape
-    stiffness_rows(ma, da2, qpos, qvel, qpos2, alen2, moment2, rownnz2, rowadr2, colind2, cq, dof_ctl, dep_master,
-                   dep_qpos, dep_qpos0, dep_mq, dep_mq0, dep_poly, lr, acc0, gainprm, biasprm, kt, slope2, curv2,
-                   V2, G2, Fp2, krow, k0)
+    stiffness_rows(ma, S.da2, qpos, qvel, S.qpos2, S.alen2, S.moment2, S.rownnz2, S.rowadr2, S.colind2,
+                   MD.controlled_qpos, MD.dof_ctl, MD.dep_master, S.dep_qpos, S.dep_qpos0, MD.dep_master_qpos,
+                   MD.dep_master_qpos0, MD.dep_poly, MD.lengthrange, MD.acc0, MD.gainprm, MD.biasprm, kt, S.slope2,
+                   S.curv2, S.V2, S.G2, S.Fp2, krow, k0)
     # stage 1, the torque alone (exactly the allocation without targets); out of reach: that, flagged
     status = static_optimization(A, b, lo, hi, w, x, r, work)
     if status != STATUS_EXACT:
@@ -203,8 +234,9 @@ def _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_
     # stage 2, the stiffness in the torque's null space, from stage 1's point (feasible: miss = its miss)
     n_row = n_c + n_k
     m = nu + n_k
-    Ak = Ab[:n_row * m].reshape((n_row, m))
-    bk, rk, xk, wk, lok, hik = bb[:n_row], rb[:n_row], xb[:m], wb[:m], lob[:m], hib[:m]
+    work_k = S.work_k
+    Ak = S.Ab[:n_row * m].reshape((n_row, m))
+    bk, rk, xk, wk, lok, hik = S.bb[:n_row], S.rb[:n_row], S.xb[:m], S.wb[:m], S.lob[:m], S.hib[:m]
     for c in range(n_c):
         for j in range(nu):
             Ak[c, j] = A[c, j]
@@ -257,27 +289,26 @@ def _stiffness_allocation(ma, qpos, qvel, MD, S, A, b, lo, hi, w, x, r, work, n_
     return status
 
 
-def ground_off(nv: int) -> tuple:
-    """The ground argument ``G`` of :func:`law_period` for a model hanging from the world (no root, no
-    contacts): the law is today's, bit for bit."""
-    from limbctl.control.ground import GroundWork
-
+def ground_off(nv: int) -> GroundArgs:
+    """The ground argument ``GR`` of :func:`law_period` for a model hanging from the world (no root, no
+    contacts): the law is today's, bit for bit. Its fields have the types of a body on the ground's
+    (:meth:`limbctl.loop.muscle_loop.MuscleLoop` builds those), so one compiled :func:`run_periods` serves both."""
     z = np.zeros
-    GW = GroundWork(1, 1, nv, 1).arrays
-    lay = np.zeros(10, np.int64)
-    lay.setflags(write=False)  # as efc_layout's: the same types, so one compiled run_periods for both
-    return (False, lay, GW, (False, False, 1.0, 1.0, 1.0, 1.0, 1.0, z(6), 0.0, 0.0, False), np.zeros(2, np.int64),
-            z(6), z(6), z(6), z(6))
+    consts = GroundConsts(off=False, sparse=False, body_weight=1.0, contact_weight=1.0, contact_max=1.0,
+                          root_weight=1.0, unknown_max=1.0, residual_opt=z(6), track_weight=0.0, reserve_torque=0.0,
+                          predict=False)
+    return GroundArgs(on=False, layout=no_layout(), work=GroundWork(1, 1, nv, 1).arrays, consts=consts, root_dof=0,
+                      root_qpos=0, root_integral=z(6), root_v=z(6), root_error=z(6), root_tmp=z(6))
 
 
 @njit(cache=True, inline="always")
 def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr):
     """One period of the law at the current state (``mj_step1`` has run): excitations into ``ctrl``.
 
-    ``MD``: :func:`model_tuple`; ``D``: :func:`data_tuple`; ``W``: :attr:`LawWork.arrays`; ``S``:
-    :attr:`LawWork.stiff` and ``(kt, unreach, work_k)``: the target joint stiffness ``kt`` ``(n_c,)``
-    [N m/rad] (0: off), the per-DOF flag ``unreach`` ``(n_c,)`` out (bool; the target was not met),
-    and the augmented allocation's warm start ``work_k`` (:func:`stiffness_work`).
+    ``MD``: :class:`~limbctl.plants.mujoco_terms.ModelArrays`; ``D``: :class:`~limbctl.plants.mujoco_terms.DataArrays`;
+    ``W``: :class:`LawArrays`; ``S``: :class:`StiffnessArrays`, with the target joint stiffness ``S.kt``
+    ``(n_c,)`` [N m/rad] (0: off), the per-DOF flag ``S.unreach`` ``(n_c,)`` out (bool; the target was not
+    met), and the augmented allocation's warm start ``S.work_k`` (:func:`stiffness_work`).
 
     A DOF with ``kt > 0`` adds the row ``k0_c + krow_c . a' = kt_c`` (:func:`stiffness_rows`: the
     stiffness is affine in ``a'``) to the torque equality, with a heavily weighted miss, after the
@@ -286,39 +317,42 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     :data:`STIFFNESS_RTOL` (relative) plus :data:`STIFFNESS_ATOL` is flagged in ``unreach``.
     ``x`` ``(nu,)``: next activations, warm start in and solution out; ``w`` ``(nu,)``: weights;
     ``qr, qdr, qddr`` ``(n_c,)``: the reference; ``z`` ``(n_c,)``: PID integrals, updated in place.
-    Returns the allocation status (:data:`ST_EXACT`, ...). After the call, ``W``'s ``e`` holds the
-    excitations, ``a_now`` the activations, ``G``/``Fp`` the muscle terms and ``r`` the torque
+    Returns the allocation status (:data:`ST_EXACT`, ...). After the call, ``W.e`` holds the
+    excitations, ``W.a_now`` the activations, ``W.G``/``W.Fp`` the muscle terms and ``W.r`` the torque
     residual ``R (F_p + G a') - tau`` [N m].
 
-    ``GR`` = ``(on, lay, GW, GP, root, zr, vr, er, tmp)``: a body on the ground
-    (:mod:`limbctl.control.ground`; ``on`` false: none, :func:`ground_off`). Then ``W``'s rows are the
-    controlled DOFs and the free root's six (``MD``'s ``dof_ctl`` extended,
-    :func:`~limbctl.control.ground.extended_dof_ctl`), the root tracked toward the row ``rr``
-    (:data:`~limbctl.control.ground.ROOT_REF`) with its integrals ``zr`` (its PID acceleration in
-    ``vr``, error in ``er``; ``root`` = ``(dof, qpos)`` addresses), and the allocation is
+    ``GR``: :class:`~limbctl.control.ground.GroundArgs`, a body on the ground (:mod:`limbctl.control.ground`;
+    ``GR.on`` false: none, :func:`ground_off`). Then ``W``'s rows are the controlled DOFs and the free
+    root's six (``MD.dof_ctl`` extended, :func:`~limbctl.control.ground.extended_dof_ctl`), the root tracked
+    toward the row ``rr`` (:data:`~limbctl.control.ground.ROOT_REF`) with its integrals ``GR.root_integral``
+    (its PID acceleration in ``GR.root_v``, error in ``GR.root_error``), and the allocation is
     :func:`~limbctl.control.ground.ground_allocation` over the muscles, MuJoCo's contact rows and the
-    root (``GW``/``GP``: its work and parameters); stiffness targets are not taken then.
+    root (``GR.work``/``GR.consts``: its work and parameters); stiffness targets are not taken then.
     """
-    (controlled, cq, dof_ctl, dep_master, dep_master_dof, dep_mq, dep_mq0, dep_poly, damping, e_lo, e_hi,
-     tau_a, tau_d, smooth, act_adr, act_lim, act_lo, act_hi, lr, acc0, gainprm, biasprm) = MD
-    qpos, qvel, act, ctrl, qfrc_bias, qfrc_passive, alen, avel, moment, rownnz, rowadr, colind = D
-    vfull, Mv, slope, curv2, tau, R, G, Fp, A, b, lo, hi, a_now, r, e, work, v = W
+    controlled, cq, dof_ctl, dep_master = MD.controlled, MD.controlled_qpos, MD.dof_ctl, MD.dep_master
+    e_lo, e_hi, tau_a, tau_d, smooth = MD.e_lo, MD.e_hi, MD.tau_act, MD.tau_deact, MD.smooth
+    act_lim, act_lo, act_hi = MD.act_limited, MD.act_lo, MD.act_hi
+    qpos, qvel, ctrl = D.qpos, D.qvel, D.ctrl
+    slope, tau, R, G, Fp, A, b, lo, hi, a_now, r, e, work, v = (W.slope, W.tau, W.R, W.G, W.Fp, W.A, W.b, W.lo,
+                                                                W.hi, W.a_now, W.r, W.e, W.work, W.v)
     n_c = controlled.shape[0]
     nr = tau.shape[0]
-    ground = GR[0]
+    ground = GR.on
     for c in range(n_c):  # eq. 4: the PID on the linearized joint
         v[c] = pid_acceleration(qr[c], qdr[c], qddr[c], qpos[cq[c]], qvel[controlled[c]], z[c], kp, kd, ki)
     if ground:  # the free root, the same poles, its orientation on SO(3)
-        GP, root, zr, vr, er, tmp = GR[3], GR[4], GR[5], GR[6], GR[7], GR[8]
-        root_acceleration(qpos, qvel, root[1], root[0], rr, zr, kp, kd, ki, vr, er, tmp)
+        vr = GR.root_v
+        root_acceleration(qpos, qvel, GR.root_qpos, GR.root_dof, rr, GR.root_integral, kp, kd, ki, vr,
+                          GR.root_error, GR.root_tmp)
         for i in range(6):  # OFF: the root's acceleration is an unknown of the allocation, not in tau
-            v[n_c + i] = 0.0 if GP[0] else vr[i]
-    dependent_curvature(qpos, dep_master, dep_mq, dep_mq0, dep_poly, slope, curv2)
-    controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, slope, curv2, damp_h, damping,
-                     qfrc_bias, qfrc_passive, qvel, v, moment, rownnz, rowadr, colind, vfull, Mv, tau, R)
-    muscle_terms(alen, avel, lr, acc0, gainprm, biasprm, G, Fp)
-    activation_bounds(act, act_adr, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, act_lim, act_lo, act_hi, lo, hi,
-                      a_now)
+            v[n_c + i] = 0.0 if GR.consts.off else vr[i]
+    dependent_curvature(qpos, dep_master, MD.dep_master_qpos, MD.dep_master_qpos0, MD.dep_poly, slope, W.curv2)
+    controlled_terms(ma, da, controlled, dof_ctl, dep_master, MD.dep_master_dof, slope, W.curv2, damp_h, MD.damping,
+                     D.qfrc_bias, D.qfrc_passive, qvel, v, D.actuator_moment, D.moment_rownnz, D.moment_rowadr,
+                     D.moment_colind, W.vfull, W.Mv, tau, R)
+    muscle_terms(D.actuator_length, D.actuator_velocity, MD.lengthrange, MD.acc0, MD.gainprm, MD.biasprm, G, Fp)
+    activation_bounds(D.act, MD.act_adr, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, act_lim, act_lo, act_hi, lo,
+                      hi, a_now)
     nu = G.shape[0]
     for c in range(nr):  # eq. 3: R (F_p + G a') = tau, as A a' = b
         s = tau[c]
@@ -328,15 +362,15 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
         b[c] = s
     for j in range(nu):  # a warm start outside today's box is moved into it
         x[j] = min(max(x[j], lo[j]), hi[j])
-    kt, unreach = S[23], S[24]
+    kt, unreach = S.kt, S.unreach
     n_k = 0
     for c in range(n_c):
         unreach[c] = False
         if kt[c] > 0.0 and not ground:
             n_k += 1
     if ground:
-        status = ground_allocation(ma, da, GR[1], A, b, lo, hi, w, x, r, GR[2], GR[3], dof_ctl, dep_master, slope,
-                                   damp_h, damping, GR[4][0], n_c, GR[6], v)
+        status = ground_allocation(ma, da, GR.layout, A, b, lo, hi, w, x, r, GR.work, GR.consts, dof_ctl, dep_master,
+                                   slope, damp_h, MD.damping, GR.root_dof, n_c, GR.root_v, v)
     elif n_k == 0:
         status = static_optimization(A, b, lo, hi, w, x, r, work)
     else:
@@ -348,9 +382,9 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
         if status == 0 or abs(r[c]) <= INTEGRATE_RTOL * (abs(b[c]) + abs(tau[c])):
             z[c] += (qr[c] - qpos[cq[c]]) * dt
     if ground:  # the root's integrals: where its rows are met (OFF: its acceleration did not give way)
-        s, vr, er, zr = GR[2][14], GR[6], GR[7], GR[5]
+        s, vr, er, zr = GR.work.s, GR.root_v, GR.root_error, GR.root_integral
         for i in range(6):
-            met = status == 0 and (not GR[3][0] or abs(s[i] - vr[i]) <= 1e-6 * (1.0 + abs(vr[i])))
+            met = status == 0 and (not GR.consts.off or abs(s[i] - vr[i]) <= 1e-6 * (1.0 + abs(vr[i])))
             if met:
                 zr[i] += er[i] * dt
     return status
@@ -379,8 +413,7 @@ def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h
     ``mj_step`` left the position and velocity stages one substep behind), then :func:`law_period`.
     ``rng`` ``(n_c, 2)``: the controlled joints' ranges [rad]. Returns :func:`law_period`'s status, or a
     refusal (:data:`CTL_DIVERGED`, ...; nothing written)."""
-    qpos, qvel, act = D[0], D[1], D[2]
-    if not _finite_state(qpos, qvel, act):
+    if not _finite_state(D.qpos, D.qvel, D.act):
         return CTL_DIVERGED
     n_c = ref.shape[1]
     for i in range(3):
@@ -390,12 +423,12 @@ def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h
     for c in range(n_c):
         if ref[0, c] < rng[c, 0] - 1e-12 or ref[0, c] > rng[c, 1] + 1e-12:  # as _reference_ok
             return CTL_REF_RANGE - c
-    kt = S[23]
+    kt = S.kt
     for c in range(n_c):
         if not (math.isfinite(kt[c]) and kt[c] >= 0.0):
             return CTL_REF_RANGE - n_c - c
-    if GR[0] and GR[2][16][9] == 1.0:  # MuJoCo's forces on the rows the law last planned (the caller's step)
-        contact_gap(da, GR[1], GR[2], n_c)
+    if GR.on and GR.work.info[INFO_PLANNED] == 1.0:  # MuJoCo's forces on the rows the law last planned (the caller's step)
+        contact_gap(da, GR.layout, GR.work, n_c)
     mj_step1(ma, da)
     return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr)
 
@@ -414,48 +447,34 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     for period ``k`` (an array with no rows: left as they are). Returns -1, or the period after which the
     state stopped being finite (or passed ``mjMAXVAL``), or ``-2 - k`` when the body fell after period ``k``.
 
-    A body on the ground (``GR[0]``, :func:`law_period`): ``GREC`` = ``(root_ref, rec_root, rec_cf,
-    rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall)``: the root's reference rows ``(N+1, 19)``
-    (:data:`~limbctl.control.ground.ROOT_REF`); per row its ``qpos`` (7), the planned and the applied
-    total contact force [N] (3 each, world frame: MuJoCo's ``efc_force`` on the same rows after the
-    first ``mj_step2``), their gap [N], the root wrench (6; residual applied, or unmet) and the
-    contact rows taken; ``applied`` (6,): unused (kept for the record layout); with residuals ``ON`` the
-    root's entries of ``qfrc_applied`` are the period's ``qfrc`` on them (or 0) plus the residual;
-    ``fall`` ``(drop [m], cos of half the turn)`` (:func:`~limbctl.control.ground.fell`); ``rec_res``
-    ``(N+1, n_c)`` the reserve torques (``GroundParams.reserve_torque``), applied like the residual.
+    A body on the ground (``GR.on``, :func:`law_period`): ``GREC`` a :class:`~limbctl.control.ground.GroundRecord`
+    (the root's reference rows and its record per row); with residuals ``ON`` the root's entries of
+    ``qfrc_applied`` are the period's ``qfrc`` on them (or 0) plus the residual; the reserve torques
+    (``GroundParams.reserve_torque``) are applied likewise on the controlled DOFs.
     """
     # every array without reference counts (numba_util.borrowed; all are arguments, alive for the call):
     # law_period is inlined, and each array it unpacks and each row view would otherwise cost an
     # atomic increment and decrement per period
     b = borrowed
-    MD = (b(MD[0]), b(MD[1]), b(MD[2]), b(MD[3]), b(MD[4]), b(MD[5]), b(MD[6]), b(MD[7]), b(MD[8]), b(MD[9]),
-          b(MD[10]), b(MD[11]), b(MD[12]), b(MD[13]), b(MD[14]), b(MD[15]), b(MD[16]), b(MD[17]), b(MD[18]),
-          b(MD[19]), b(MD[20]), b(MD[21]))
-    D = (b(D[0]), b(D[1]), b(D[2]), b(D[3]), b(D[4]), b(D[5]), b(D[6]), b(D[7]), b(D[8]), b(D[9]), b(D[10]),
-         b(D[11]))
-    W = (b(W[0]), b(W[1]), b(W[2]), b(W[3]), b(W[4]), b(W[5]), b(W[6]), b(W[7]), b(W[8]), b(W[9]), b(W[10]),
-         b(W[11]), b(W[12]), b(W[13]), b(W[14]), b(W[15]), b(W[16]))
-    S = (S[0], b(S[1]), b(S[2]), b(S[3]), b(S[4]), b(S[5]), b(S[6]), b(S[7]), b(S[8]), b(S[9]), b(S[10]),
-         b(S[11]), b(S[12]), b(S[13]), b(S[14]), b(S[15]), b(S[16]), b(S[17]), b(S[18]), b(S[19]), b(S[20]),
-         b(S[21]), b(S[22]), b(S[23]), b(S[24]), b(S[25]))
+    MD, D, W, S = borrowed_fields(MD), borrowed_fields(D), borrowed_fields(W), borrowed_fields(S)
     x, w, ref, z = b(x), b(w), b(ref), b(z)
     rec_q, rec_qd, rec_e, rec_a, rec_f = b(rec_q), b(rec_qd), b(rec_e), b(rec_a), b(rec_f)
     rec_status, rec_resid, rec_unreach = b(rec_status), b(rec_resid), b(rec_unreach)
-    unreach = S[24]
+    unreach = S.unreach
     xfrc_applied, xfrc, qfrc_applied, qfrc = b(xfrc_applied), b(xfrc), b(qfrc_applied), b(qfrc)
-    controlled, cq = MD[0], MD[1]
-    qpos, qvel, act = D[0], D[1], D[2]
-    G, Fp, a_now, r, e = W[6], W[7], W[12], W[13], W[14]
+    controlled, cq = MD.controlled, MD.controlled_qpos
+    qpos, qvel, act = D.qpos, D.qvel, D.act
+    G, Fp, a_now, r, e = W.G, W.Fp, W.a_now, W.r, W.e
     n_c = controlled.shape[0]
     nu = x.shape[0]
-    ground = GR[0]
-    root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall, rec_res = GREC
-    GW = GR[2]
-    reserve = GW[18]
-    has_res = GR[3][9] > 0.0
-    info, wrench = GW[16], GW[15]
-    rdof, rq = GR[4][0], GR[4][1]
-    off = GR[3][0]
+    ground = GR.on
+    root_ref = GREC.root_ref
+    GW = GR.work
+    reserve = GW.reserve
+    has_res = GR.consts.reserve_torque > 0.0
+    info, wrench = GW.info, GW.wrench
+    rdof, rq = GR.root_dof, GR.root_qpos
+    off = GR.consts.off
     for k in range(k0, k1):
         for c in range(n_c):
             rec_q[k, c] = qpos[cq[c]]
@@ -465,17 +484,17 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
         rec_status[k] = st
         if ground:
             for i in range(7):
-                rec_root[k, i] = qpos[rq + i]
+                GREC.root_q[k, i] = qpos[rq + i]
             for i in range(3):
-                rec_cf[k, i] = info[2 + i]
-                rec_cfa[k, i] = 0.0
+                GREC.contact_force[k, i] = info[INFO_PLAN + i]
+                GREC.contact_force_applied[k, i] = 0.0
             for i in range(6):
-                rec_wrench[k, i] = wrench[i]
-            rec_nk[k] = int(info[0])
-            rec_gap[k] = 0.0
+                GREC.root_wrench[k, i] = wrench[i]
+            GREC.contact_rows[k] = int(info[INFO_FOUND])
+            GREC.contact_gap[k] = 0.0
             if has_res:
                 for c in range(n_c):
-                    rec_res[k, c] = reserve[c]
+                    GREC.reserve[k, c] = reserve[c]
         for j in range(nu):
             rec_e[k, j] = e[j]
             rec_a[k, j] = a_now[j]
@@ -499,14 +518,15 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
         for i_sub in range(n_sub):
             mj_step2(ma, da)
             if ground and i_sub == 0:  # what MuJoCo applied on the rows the law planned
-                rec_gap[k] = contact_gap(da, GR[1], GW, n_c)
+                GREC.contact_gap[k] = contact_gap(da, GR.layout, GW, n_c)
                 for i in range(3):
-                    rec_cfa[k, i] = info[5 + i]
+                    GREC.contact_force_applied[k, i] = info[INFO_APPLIED + i]
             mj_step1(ma, da)
         if not _finite_state(qpos, qvel, act):
             rec_status[k] = DIVERGED
             return k + 1
-        if ground and fell(qpos, rq, root_ref[min(k + 1, root_ref.shape[0] - 1)], fall[0], fall[1]):
+        if ground and fell(qpos, rq, root_ref[min(k + 1, root_ref.shape[0] - 1)], GREC.fall_drop,
+                           GREC.fall_cos_half_turn):
             return -2 - k
     return -1
 

@@ -220,7 +220,7 @@ def run(cfg: ElbowTaskConfig, progress: bool = False, warm_up: bool = True) -> S
     n = res.t.size
     dk, k0 = np.empty((n, 2)), np.empty(n)
     # (with the short-range reference lengths where the fibers are: the slow, static stiffness)
-    P = np.repeat(plant.P, n, axis=0)
+    P = np.repeat(plant.pair_rows, n, axis=0)
     LA = np.empty((n, 2))
     anchors_at(res.q[:, 0].copy(), P, LA)
     pair_stiffness_batch(res.q[:, 0].copy(), res.qd[:, 0].copy(), P, LA, dk, k0)

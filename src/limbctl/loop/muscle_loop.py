@@ -33,15 +33,23 @@ from numba import njit
 from limbctl.control.allocation import make_work, static_optimization
 from limbctl.control.controller import Allocation, Linearization, PIDGains
 from limbctl.control.ground import (
+    INFO_APPLIED,
+    INFO_APPLIED_ROWS,
+    INFO_FOUND,
+    INFO_PLAN,
+    INFO_PLANNED,
     ROOT_REF,
+    GroundArgs,
+    GroundArrays,
     GroundParams,
+    GroundRecord,
     GroundWork,
     contact_gap,
     efc_layout,
     extended_dof_ctl,
     find_root,
     fell,
-    ground_tuple,
+    ground_consts,
 )
 from limbctl.control.law import (
     CTL_DIVERGED,
@@ -55,9 +63,7 @@ from limbctl.control.law import (
     _finite_state,
     _reference_ok,
     control_period,
-    data_tuple,
     law_period,
-    model_tuple,
     pair_law_period,
     run_pair_periods,
     run_periods,
@@ -67,7 +73,7 @@ from limbctl.errors import LimbctlError, check_positive, diverged
 from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _record, _rows
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
 from limbctl.plants.mujoco_model import MuJoCoModel
-from limbctl.plants.mujoco_terms import evaluate, mj_step
+from limbctl.plants.mujoco_terms import data_arrays, evaluate, mj_step, model_arrays
 from limbctl.plants.plant import timesteps_per_period
 from limbctl.plants.skeleton import DIV_OK, divergence_cause, mujoco_log_off, state_check
 from limbctl.stability import check_control_period
@@ -268,8 +274,8 @@ class LoopState:
     fell : float or None
         A body on the ground: the time it fell [s] (the root below or turned from its reference beyond
         :class:`~limbctl.control.ground.GroundParams`' limits); it cannot be advanced then.
-    ground_work : tuple or None
-        A body on the ground: this state's :class:`~limbctl.control.ground.GroundWork` arrays (the contact
+    ground_work : GroundArrays or None
+        A body on the ground: this state's :class:`~limbctl.control.ground.GroundArrays` (the contact
         allocation's warm start, the forces MuJoCo applied in the last period, the residual and reserves
         to apply), so two states on one loop do not share them.
     """
@@ -288,7 +294,7 @@ class LoopState:
     root_z: np.ndarray | None = None
     root_hold: np.ndarray | None = None
     fell: float | None = None
-    ground_work: tuple | None = None
+    ground_work: GroundArrays | None = None
 
     @property
     def time(self) -> float:
@@ -356,7 +362,8 @@ class MuscleLoop:
         self.dt = period.dt
         g = params.gains
         self.gains = (float(g.kp), float(g.kd), float(g.ki))
-        self.w = weights_for(model, params.weights)
+        self.weights = weights_for(model, params.weights)
+        """The allocation's cost weights ``w`` ``(nu,)`` [-] (:func:`weights_for`)."""
         self._range = np.ascontiguousarray(model.controlled_range, dtype=float)
         self.pairs = isinstance(model, HillPairs)
         """Whether the model is limbctl's Hill pairs (else MuJoCo's muscles)."""
@@ -364,10 +371,8 @@ class MuscleLoop:
         """``(weakref to out, rows, arrays)``: the last record :meth:`advance` checked (:meth:`_record`)."""
         self._views = None
         """``(d, views)``: the last ``MjData``'s buffers the Hill-pair kernel takes (:meth:`_advance_pairs`)."""
-        self._fall_off = np.array([np.inf, -1.0])
-        """The kernel's fall limits when the loop has no ground (never met)."""
-        self._applied = np.zeros(6)
-        """The ground record's ``applied`` slot (unused by the kernel; the loop's own, not a class-wide array)."""
+        self._fall = (math.inf, -1.0)
+        """The kernel's fall limits ``(drop [m], cos of half the turn)`` (never met without a ground)."""
         self._control = None
         """The last state :meth:`control` checked, and the kernel's arguments for it (:meth:`_control_setup`)."""
         self.ground = ground
@@ -382,7 +387,7 @@ class MuscleLoop:
             self._pwork = PairWork(model)
         elif ground is None:
             self._work = LawWork(model)
-            self._MD = model_tuple(model, self._work.dep_master_dof)
+            self._MD = model_arrays(model, self._work.dep_master_dof)
             self._GR = ground_off(model.mjmodel.nv)
         else:
             if not isinstance(ground, GroundParams):
@@ -395,14 +400,15 @@ class MuscleLoop:
             self.root = root
             nr = model.n_c + 6
             self._work = LawWork(model, n_rows=nr)
-            MD = model_tuple(model, self._work.dep_master_dof)
-            self._MD = MD[:2] + (extended_dof_ctl(model.dof_ctl, root.dof, model.n_c),) + MD[3:]
+            self._MD = model_arrays(model, self._work.dep_master_dof, extended_dof_ctl(model.dof_ctl, root.dof, model.n_c))
             self._ground_sizes = (nr, model.nu, m.nv, ground.max_contact_rows)
             """``GroundWork``'s sizes: each state gets its own (:meth:`start`), warm start and last period's forces."""
             z = np.zeros
-            self._GR = (True, efc_layout(), None, ground_tuple(ground, m),
-                        np.array([root.dof, root.qpos], np.int64), z(6), z(6), z(6), z(6))
-            self._fall = np.array([ground.fall_drop, math.cos(math.radians(ground.fall_turn_deg) / 2.0)])
+            self._GR = GroundArgs(on=True, layout=efc_layout(), work=None, consts=ground_consts(ground, m),
+                                  root_dof=root.dof, root_qpos=root.qpos, root_integral=None, root_v=z(6),
+                                  root_error=z(6), root_tmp=z(6))
+            """The ground argument, less the state's ``work`` and ``root_integral`` (:meth:`_ground_args`)."""
+            self._fall = (float(ground.fall_drop), math.cos(math.radians(ground.fall_turn_deg) / 2.0))
 
     @property
     def meta(self) -> dict:
@@ -497,12 +503,12 @@ class MuscleLoop:
 
             return hold_pairs(mdl, d, mdl.rest_state(d)), PeriodStatus.EXACT
         T = evaluate(mdl, d, np.zeros(mdl.n_c))
-        A = np.ascontiguousarray(T.R * T.G)
-        b = T.tau - T.R @ T.Fp
+        A = np.ascontiguousarray(T.moment_arm * T.gain)
+        b = T.tau - T.moment_arm @ T.passive
         x = np.ascontiguousarray(np.clip(d.act[mdl.act_adr], mdl.e_lo, mdl.e_hi))
         r = np.zeros(mdl.n_c)
         work = make_work(mdl.n_c, mdl.nu)
-        status = static_optimization(A, b, np.array(mdl.e_lo), np.array(mdl.e_hi), self.w, x, r, work)
+        status = static_optimization(A, b, np.array(mdl.e_lo), np.array(mdl.e_hi), self.weights, x, r, work)
         return x, PeriodStatus(int(status))
 
     def _target_dofs(self, dofs) -> np.ndarray:
@@ -600,9 +606,9 @@ class MuscleLoop:
             state.root_z = np.zeros(6)
             state.root_hold = self.root_reference_rows(d.qpos[rq:rq + 3], d.qpos[rq + 3:rq + 7])[0]
             gw = GroundWork(*self._ground_sizes).arrays
-            gw[7][-1] = -1.0
-            gw[16][8] = -1.0  # no applied forces of a last period yet
-            gw[16][9] = 0.0  # nor a plan
+            gw.work[-1] = -1.0
+            gw.info[INFO_APPLIED_ROWS] = -1.0  # no applied forces of a last period yet
+            gw.info[INFO_PLANNED] = 0.0  # nor a plan
             state.ground_work = gw
         return state
 
@@ -713,11 +719,11 @@ class MuscleLoop:
         st = control_period(*c[8], row, *c[9])
         if st < 0:
             self._control_refused(state, row, st)
-        if self.ground is not None and not self._GR[3][0]:  # ON: the residual, on the root's qfrc_applied
+        if self.ground is not None and not self._GR.consts.off:  # ON: the residual, on the root's qfrc_applied
             r = self.root.dof
-            state.data.qfrc_applied[r:r + 6] = 0.0 + state.ground_work[15]
+            state.data.qfrc_applied[r:r + 6] = 0.0 + state.ground_work.wrench
         if self.ground is not None and self.ground.reserve_torque > 0:
-            state.data.qfrc_applied[self.model.controlled] = 0.0 + state.ground_work[18]
+            state.data.qfrc_applied[self.model.controlled] = 0.0 + state.ground_work.reserve
         state.period_index += 1
         return c[10].copy()
 
@@ -743,14 +749,13 @@ class MuscleLoop:
                 raise LimbctlError(f"state.{name} must be a writable float64 array of shape ({n},), got "
                                    f"{np.asarray(a).shape}")
         kt = self._stiffness_targets(state)
-        arrays = self._work.arrays
-        W = arrays[:15] + (state.work,) + arrays[16:]
-        S = self._work.stiff + (kt, self._work.unreach, state.stiffness_work)
+        W = self._work.with_state(state.work)
+        S = self._work.stiffness(kt, state.stiffness_work)
         kp, kd, ki = self.gains
         c = (state, d, state.integral, state.warm_start, state.work, kt, state.stiffness_work, (3, mdl.n_c),
-             (m._address, d._address, self._MD, data_tuple(d), W, S, state.warm_start, self.w),
+             (m._address, d._address, self._MD, data_arrays(d), W, S, state.warm_start, self.weights),
              (self._range, kp, kd, ki, state.integral, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
-             + self._control_ground(state), W[14])
+             + self._control_ground(state), W.e)
         self._control = c
         return c
 
@@ -820,10 +825,9 @@ class MuscleLoop:
             return self._advance_pairs(state, ref, xf, qf, observers, compiled, final, rec, out_row)
         if out is not None:
             rec = _rows(rec, out_row, n)
-        arrays = self._work.arrays
-        W = arrays[:15] + (state.work,) + arrays[16:]
-        S = self._work.stiff + (self._stiffness_targets(state), self._work.unreach, state.stiffness_work)
-        D = data_tuple(d)
+        W = self._work.with_state(state.work)
+        S = self._work.stiffness(self._stiffness_targets(state), state.stiffness_work)
+        D = data_arrays(d)
         kp, kd, ki = self.gains
         h = mdl.timestep
         k_last = n - 1 if final else -1
@@ -832,7 +836,7 @@ class MuscleLoop:
         GR, GREC = self._ground_args(state, root_ref, n)
         t0 = time.perf_counter()
         if compiled:
-            bad = run_periods(m._address, d._address, self._MD, D, W, S, state.warm_start, self.w, ref, kp, kd, ki,
+            bad = run_periods(m._address, d._address, self._MD, D, W, S, state.warm_start, self.weights, ref, kp, kd, ki,
                               state.integral,
                               mdl.damp_h, h, self.n_sub, self.dt, 0, n, k_last, rec["q"], rec["qd"], rec["e"],
                               rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"], d.xfrc_applied, xf,
@@ -846,13 +850,14 @@ class MuscleLoop:
         if qf.shape[0]:
             d.qfrc_applied[:] = 0.0
         fell_k = -1
-        if GR[0]:
-            if not GR[3][0]:  # the residual is the period's: off the root at the chunk's end
+        if GR.on:
+            if not GR.consts.off:  # the residual is the period's: off the root at the chunk's end
                 d.qfrc_applied[self.root.dof:self.root.dof + 6] = 0.0
             if self.ground.reserve_torque > 0:  # the reserves likewise
                 d.qfrc_applied[mdl.controlled] = 0.0
-            rec = {**rec, "rq": GREC[1], "rqr": np.ascontiguousarray(GREC[0][:, :7]), "cf": GREC[2], "cfa": GREC[3],
-                   "gap": GREC[4], "rw": GREC[5], "nk": GREC[6], "res": GREC[9]}
+            rec = {**rec, "rq": GREC.root_q, "rqr": np.ascontiguousarray(GREC.root_ref[:, :7]),
+                   "cf": GREC.contact_force, "cfa": GREC.contact_force_applied, "gap": GREC.contact_gap,
+                   "rw": GREC.root_wrench, "nk": GREC.contact_rows, "res": GREC.reserve}
             if bad <= -2:
                 fell_k, bad = -bad - 2, -1
         warned = d.warning[warn_idx].number > warn0
@@ -877,17 +882,16 @@ class MuscleLoop:
 
     def _ground_args(self, state, root_ref, n: int) -> tuple:
         """``(GR, GREC)`` of :func:`~limbctl.control.law.run_periods` for a chunk of ``n`` rows."""
+        z = np.zeros
         if self.ground is None:
-            return self._GR, (np.zeros((1, ROOT_REF)), np.zeros((0, 7)), np.zeros((0, 3)), np.zeros((0, 3)),
-                              np.zeros(0), np.zeros((0, 6)), np.zeros(0, np.int64), np.zeros(6), self._fall_off,
-                              np.zeros((0, self.model.n_c)))
+            return self._GR, GroundRecord(z((1, ROOT_REF)), z((0, 7)), z((0, 3)), z((0, 3)), z(0), z((0, 6)),
+                                          z(0, np.int64), *self._fall, z((0, self.model.n_c)))
         if state.root_z is None or state.root_hold is None or state.ground_work is None:
             raise LimbctlError("state was not started by a loop with ground= (MuscleLoop.start)")
         rr = self._root_rows(state, root_ref, n)
-        GR = self._GR[:2] + (state.ground_work,) + self._GR[3:5] + (state.root_z,) + self._GR[6:]
-        z = np.zeros
-        GREC = (rr, z((n, 7)), z((n, 3)), z((n, 3)), z(n), z((n, 6)), z(n, np.int64), self._applied, self._fall,
-                z((n, self.model.n_c) if self.ground.reserve_torque > 0 else (0, self.model.n_c)))
+        GR = self._GR._replace(work=state.ground_work, root_integral=state.root_z)
+        GREC = GroundRecord(rr, z((n, 7)), z((n, 3)), z((n, 3)), z(n), z((n, 6)), z(n, np.int64), *self._fall,
+                            z((n, self.model.n_c) if self.ground.reserve_torque > 0 else (0, self.model.n_c)))
         return GR, GREC
 
     def _record(self, out, n: int, row: int) -> dict:
@@ -1051,32 +1055,32 @@ class MuscleLoop:
         """The Python-stepped path: :func:`law_period` per period, MuJoCo's bindings to step."""
         mdl = self.model
         kp, kd, ki = self.gains
-        G, Fp, a_now, r, e = W[6], W[7], W[12], W[13], W[14]
+        G, Fp, a_now, r, e = W.G, W.Fp, W.a_now, W.r, W.e
         n_c = mdl.n_c
-        ground = GR[0]
-        root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall, rec_res = GREC
-        info, wrench = GR[2][16], GR[2][15]
+        ground = GR.on
+        root_ref, rec_res = GREC.root_ref, GREC.reserve
+        GW = GR.work
         if ground:
-            rdof, rq, off = self.root.dof, self.root.qpos, GR[3][0]
+            rdof, rq, off = self.root.dof, self.root.qpos, GR.consts.off
         for k in range(n):
             rec["q"][k] = d.qpos[mdl.controlled_qpos]
             rec["qd"][k] = d.qvel[mdl.controlled]
-            st = law_period(m._address, d._address, self._MD, D, W, S, x, self.w, ref[k, 0], ref[k, 1], ref[k, 2],
+            st = law_period(m._address, d._address, self._MD, D, W, S, x, self.weights, ref[k, 0], ref[k, 1], ref[k, 2],
                             kp, kd, ki, z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt, GR,
                             root_ref[k if ground else 0])
             rec["status"][k] = st
-            rec["unreach"][k] = S[24]
+            rec["unreach"][k] = S.unreach
             rec["e"][k] = e
             rec["a"][k] = a_now
             rec["f"][k] = Fp + G * a_now
             rec["resid"][k] = r[:n_c]
             if ground:
-                rec_root[k] = d.qpos[rq:rq + 7]
-                rec_cf[k] = info[2:5]
-                rec_wrench[k] = wrench
-                rec_nk[k] = int(info[0])
+                GREC.root_q[k] = d.qpos[rq:rq + 7]
+                GREC.contact_force[k] = GW.info[INFO_PLAN:INFO_PLAN + 3]
+                GREC.root_wrench[k] = GW.wrench
+                GREC.contact_rows[k] = int(GW.info[INFO_FOUND])
                 if rec_res.shape[0]:
-                    rec_res[k] = GR[2][18]
+                    rec_res[k] = GW.reserve
             if k == k_last:
                 break
             if xf.shape[0]:
@@ -1084,20 +1088,20 @@ class MuscleLoop:
             if qf.shape[0]:
                 d.qfrc_applied[:] = qf[k]
             if ground and not off:
-                d.qfrc_applied[rdof:rdof + 6] = (qf[k, rdof:rdof + 6] if qf.shape[0] else 0.0) + wrench
+                d.qfrc_applied[rdof:rdof + 6] = (qf[k, rdof:rdof + 6] if qf.shape[0] else 0.0) + GW.wrench
             if ground and rec_res.shape[0]:
                 ctl = mdl.controlled
-                d.qfrc_applied[ctl] = (qf[k, ctl] if qf.shape[0] else 0.0) + GR[2][18]
+                d.qfrc_applied[ctl] = (qf[k, ctl] if qf.shape[0] else 0.0) + GW.reserve
             for i_sub in range(self.n_sub):
                 mujoco.mj_step2(m, d)
                 if ground and i_sub == 0:
-                    rec_gap[k] = contact_gap(d._address, GR[1], GR[2], n_c)
-                    rec_cfa[k] = info[5:8]
+                    GREC.contact_gap[k] = contact_gap(d._address, GR.layout, GW, n_c)
+                    GREC.contact_force_applied[k] = GW.info[INFO_APPLIED:INFO_APPLIED + 3]
                 mujoco.mj_step1(m, d)
             if not _finite_state(d.qpos, d.qvel, d.act):
                 rec["status"][k] = DIVERGED
                 return k + 1
-            if ground and fell(d.qpos, rq, root_ref[min(k + 1, n - 1)], fall[0], fall[1]):
+            if ground and fell(d.qpos, rq, root_ref[min(k + 1, n - 1)], GREC.fall_drop, GREC.fall_cos_half_turn):
                 return -2 - k
         return -1
 

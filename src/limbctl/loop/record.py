@@ -18,9 +18,16 @@ class LoopResult:
     :meth:`MuscleLoop.advance` the ``n`` rows of the periods it stepped (the end state is the next
     chunk's first row); :meth:`concatenate` joins consecutive chunks.
 
+    The one-letter fields ``t`` and ``q`` are kept on purpose: they are the generalized coordinates'
+    own symbols, the ones of MuJoCo (``qpos``), of the plants' ``q`` and of the paper's equations, they
+    head the family ``q, qd, q_ref, qd_ref, qdd_ref`` that a longer name would break, and they are the
+    keys every saved record already carries (``joints.npz``, :meth:`arrays`; renaming them would break
+    the files users have). Every other field is a word.
+
     Attributes
     ----------
     t : ndarray ``(N+1,)`` [s]
+        Time of each row.
     q, qd : ndarray ``(N+1, n_c)`` [rad, rad/s]
     q_ref, qd_ref, qdd_ref : ndarray ``(N+1, n_c)``
     excitation, activation, force : ndarray ``(N+1, nu)`` [-, -, N]

@@ -82,7 +82,7 @@ class HillPairs:
         """The description of a :class:`limbctl.plants.skeleton.SkeletonPlant` (sharing its ``MjModel``)."""
         n = plant.n_dof
         return cls(mjmodel=plant.model, joint_names=tuple(plant.joint_names), qadr=plant.qadr.copy(),
-                   dadr=plant.dadr.copy(), pair_rows=np.ascontiguousarray(plant.P),
+                   dadr=plant.dadr.copy(), pair_rows=np.ascontiguousarray(plant.pair_rows),
                    tau_act=np.ascontiguousarray(plant.tau_act.reshape(n, 2)),
                    tau_deact=np.ascontiguousarray(plant.tau_deact.reshape(n, 2)),
                    joint_range=np.ascontiguousarray(plant.joint_range))

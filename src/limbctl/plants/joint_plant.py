@@ -35,7 +35,7 @@ class JointPlant:
         self.model = model
         self.data = model.make_data(q0)
         self._work = Work(model)
-        R = evaluate(model, self.data, np.zeros(model.n_c), self._work).R
+        R = evaluate(model, self.data, np.zeros(model.n_c), self._work).moment_arm
         nz = np.abs(R) > 1e-12
         if np.any(nz.sum(axis=0) != 1):
             raise LimbctlError("each muscle must span exactly one controlled joint for a per-joint plant "
@@ -87,7 +87,7 @@ class JointPlant:
         return self.moment_arm_matrix()[self._muscle_dof, self._cols]
 
     def moment_arm_matrix(self) -> np.ndarray:
-        return evaluate(self.model, self.data, np.zeros(self.model.n_c), self._work).R
+        return evaluate(self.model, self.data, np.zeros(self.model.n_c), self._work).moment_arm
 
     def muscle_gains(self, q=None, qd=None, anchors=None) -> tuple[np.ndarray, np.ndarray]:
         if q is not None or qd is not None or anchors is not None:
@@ -95,8 +95,8 @@ class JointPlant:
                                "linearization 'planned' needs limbctl's own muscles (SkeletonPlant, ElbowPlant)")
         mdl, d, w = self.model, self.data, self._work
         muscle_terms(d.actuator_length, d.actuator_velocity, mdl.lengthrange, mdl.acc0, mdl.gainprm, mdl.biasprm,
-                     w.G, w.Fp)
-        return w.G.copy(), w.Fp.copy()
+                     w.gain, w.passive)
+        return w.gain.copy(), w.passive.copy()
 
     def muscle_forces(self) -> np.ndarray:
         gain, passive = self.muscle_gains()

@@ -374,7 +374,7 @@ class ElbowPlant(AntagonistPairs):
         if not (isinstance(substeps, int) and substeps >= 1):
             raise LimbctlError(f"substeps must be an integer >= 1, got {substeps!r}")
         self.params = tuple(plist)
-        self.P = np.stack([pack(p) for p in plist])
+        self.pair_rows = np.stack([pack(p) for p in plist])
         self.substeps = substeps
         if not isinstance(integrator, Integrator):
             raise LimbctlError(f"integrator must be one of {[i.name.lower() for i in Integrator]}")
@@ -392,7 +392,7 @@ class ElbowPlant(AntagonistPairs):
         self._gain = np.empty((n, 2))
         self._passive = np.empty((n, 2))
         self._la = np.empty((n, 2))
-        anchors_at(self._q, self.P, self._la)  # cross-bridges unstretched at the start
+        anchors_at(self._q, self.pair_rows, self._la)  # cross-bridges unstretched at the start
         self._muscle_dof = np.repeat(np.arange(n), 2)
 
     # --- Plant protocol -----------------------------------------------------
@@ -426,21 +426,21 @@ class ElbowPlant(AntagonistPairs):
 
     @property
     def joint_range(self) -> np.ndarray:
-        v = limb_view(self.P)
+        v = limb_view(self.pair_rows)
         return np.stack([v["q_min"], v["q_max"]], axis=1)
 
     @property
     def tau_act(self) -> np.ndarray:
-        return np.repeat(limb_view(self.P)["tau_act"], 2)
+        return np.repeat(limb_view(self.pair_rows)["tau_act"], 2)
 
     @property
     def tau_deact(self) -> np.ndarray:
-        return np.repeat(limb_view(self.P)["tau_deact"], 2)
+        return np.repeat(limb_view(self.pair_rows)["tau_deact"], 2)
 
 
     def inverse_dynamics(self, qdd: np.ndarray) -> np.ndarray:
         out = np.empty(self.n_dof)
-        inverse_dynamics_batch(self._q, np.asarray(qdd, dtype=float), self.P, out)
+        inverse_dynamics_batch(self._q, np.asarray(qdd, dtype=float), self.pair_rows, out)
         return out
 
     def gravity(self) -> np.ndarray:
@@ -458,5 +458,5 @@ class ElbowPlant(AntagonistPairs):
         e = np.asarray(excitation, dtype=float).reshape(self.n_dof, 2)
         tau = np.zeros(self.n_dof) if external_torque is None else np.asarray(external_torque, float)
         step_batch(self._q, self._qd, self._a, e, self._la, tau, float(dt), self.substeps, int(self.integrator),
-                   self.P)
+                   self.pair_rows)
         self._t += dt

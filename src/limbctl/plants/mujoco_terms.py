@@ -46,6 +46,7 @@ inverts it.
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass
 
 import mujoco
@@ -69,6 +70,40 @@ mju_muscleBias = types.ExternalFunction("mju_muscleBias", _F8(_F8, _P, _F8, _P))
 """``mju_muscleBias(len, lengthrange*, acc0, prm*)``: passive force (negative) [N]."""
 mj_step = types.ExternalFunction("mj_step", types.void(_P, _P))
 """``mj_step(m, d)``: one whole timestep (the bare baseline of :mod:`limbctl.experiments.myo_elbow`)."""
+
+
+# --- the arrays the kernels read, by name ----------------------------------------------------------
+# Numba named tuples: a kernel reads ``MD.dof_ctl`` where it read ``MD[2]`` (the same compiled code;
+# the classes live at module level so Numba's cache can name their types).
+
+ModelArrays = namedtuple("ModelArrays", (
+    "controlled", "controlled_qpos", "dof_ctl", "dep_master", "dep_master_dof", "dep_master_qpos",
+    "dep_master_qpos0", "dep_poly", "damping", "e_lo", "e_hi", "tau_act", "tau_deact", "smooth", "act_adr",
+    "act_limited", "act_lo", "act_hi", "lengthrange", "acc0", "gainprm", "biasprm"))
+"""A :class:`~limbctl.plants.mujoco_model.MuJoCoModel`'s arrays as the compiled law reads them
+(:func:`model_arrays`): each field the model's attribute of that name, except ``dep_master_dof``
+``(nv,)``: the DOF address of each dependent DOF's independent joint (0 elsewhere)."""
+
+DataArrays = namedtuple("DataArrays", (
+    "qpos", "qvel", "act", "ctrl", "qfrc_bias", "qfrc_passive", "actuator_length", "actuator_velocity",
+    "actuator_moment", "moment_rownnz", "moment_rowadr", "moment_colind"))
+"""``MjData``'s arrays of the same names (views of its buffers, stable over its life; :func:`data_arrays`)."""
+
+
+def model_arrays(model: MuJoCoModel, dep_master_dof: np.ndarray, dof_ctl: np.ndarray | None = None) -> ModelArrays:
+    """The model's arrays in a :class:`ModelArrays` (``dof_ctl``: the law's own, e.g. extended by a free
+    root's rows, :func:`limbctl.control.ground.extended_dof_ctl`; default the model's)."""
+    return ModelArrays(
+        model.controlled, model.controlled_qpos, model.dof_ctl if dof_ctl is None else dof_ctl, model.dep_master,
+        dep_master_dof, model.dep_master_qpos, model.dep_master_qpos0, model.dep_poly, model.damping, model.e_lo,
+        model.e_hi, model.tau_act, model.tau_deact, model.smooth, model.act_adr, model.act_limited, model.act_lo,
+        model.act_hi, model.lengthrange, model.acc0, model.gainprm, model.biasprm)
+
+
+def data_arrays(d: mujoco.MjData) -> DataArrays:
+    """``d``'s arrays in a :class:`DataArrays`."""
+    return DataArrays(d.qpos, d.qvel, d.act, d.ctrl, d.qfrc_bias, d.qfrc_passive, d.actuator_length,
+                      d.actuator_velocity, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
 
 
 # --- kernels over (model arrays, data arrays) ------------------------------------------------------
@@ -328,22 +363,23 @@ class Terms:
     ----------
     tau : ndarray ``(n_c,)``
         Joint torque [N m] giving acceleration ``v`` (inverse dynamics).
-    R : ndarray ``(n_c, nu)``
-        Moment arms [m], ``r = -dl/dq``.
-    G : ndarray ``(nu,)``
-        Muscle force per unit activation [N].
-    Fp : ndarray ``(nu,)``
-        Passive muscle force [N].
+    moment_arm : ndarray ``(n_c, nu)``
+        Moment arms ``R`` [m], ``r = -dl/dq``.
+    gain : ndarray ``(nu,)``
+        Muscle force per unit activation ``G`` [N].
+    passive : ndarray ``(nu,)``
+        Passive muscle force ``F_p`` [N].
     """
 
     tau: np.ndarray
-    R: np.ndarray
-    G: np.ndarray
-    Fp: np.ndarray
+    moment_arm: np.ndarray
+    gain: np.ndarray
+    passive: np.ndarray
 
 
 class Work:
-    """Scratch arrays of the kernels for one model (allocated once; no state kept between calls)."""
+    """Scratch arrays of the kernels for one model (allocated once; no state kept between calls); the
+    last four are :class:`Terms`' fields of the same names."""
 
     def __init__(self, model: MuJoCoModel):
         nv, nu, n_c = model.mjmodel.nv, model.nu, model.n_c
@@ -354,9 +390,9 @@ class Work:
         self.dep_master_dof = np.where(
             model.dep_master >= 0, model.controlled[np.maximum(model.dep_master, 0)], 0).astype(np.int64)
         self.tau = np.zeros(n_c)
-        self.R = np.zeros((n_c, nu))
-        self.G = np.zeros(nu)
-        self.Fp = np.zeros(nu)
+        self.moment_arm = np.zeros((n_c, nu))
+        self.gain = np.zeros(nu)
+        self.passive = np.zeros(nu)
 
 
 def evaluate(model: MuJoCoModel, d: mujoco.MjData, v, work: Work | None = None) -> Terms:
@@ -368,8 +404,8 @@ def evaluate(model: MuJoCoModel, d: mujoco.MjData, v, work: Work | None = None) 
                         w.slope, w.curv2)
     controlled_terms(m._address, d._address, model.controlled, model.dof_ctl, model.dep_master, w.dep_master_dof,
                      w.slope, w.curv2, model.damp_h, model.damping, d.qfrc_bias, d.qfrc_passive, d.qvel, v,
-                     d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind, w.vfull, w.Mv, w.tau, w.R)
+                     d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind, w.vfull, w.Mv, w.tau, w.moment_arm)
     muscle_terms(d.actuator_length, d.actuator_velocity, model.lengthrange, model.acc0, model.gainprm,
-                 model.biasprm, w.G, w.Fp)
-    return Terms(w.tau.copy(), w.R.copy(), w.G.copy(), w.Fp.copy())
+                 model.biasprm, w.gain, w.passive)
+    return Terms(w.tau.copy(), w.moment_arm.copy(), w.gain.copy(), w.passive.copy())
 

@@ -126,7 +126,7 @@ class AntagonistPairs:
     (``2i`` flexor, ``2i+1`` extensor) with constant moment arms.
 
     Shared by :class:`limbctl.plants.limb.ElbowPlant` and
-    :class:`limbctl.plants.skeleton.SkeletonPlant`. The host provides ``P`` (packed pair
+    :class:`limbctl.plants.skeleton.SkeletonPlant`. The host provides ``pair_rows`` (packed pair
     rows, :func:`limbctl.plants.muscle.pack_pair`, ``(n_dof, >= N_PAIR)``), ``_la``
     (short-range reference lengths ``(n_dof, 2)``), ``_gain`` and ``_passive``
     buffers ``(n_dof, 2)``, ``_muscle_dof``, and the ``q``, ``qd``, ``activation``
@@ -136,7 +136,7 @@ class AntagonistPairs:
     def moment_arms(self) -> np.ndarray:
         from limbctl.plants.muscle import pair_view
 
-        v = pair_view(self.P)
+        v = pair_view(self.pair_rows)
         return np.stack([v["r1"], v["r2"]], axis=1).reshape(-1)
 
     def moment_arm_matrix(self) -> np.ndarray:
@@ -167,13 +167,13 @@ class AntagonistPairs:
         at angles ``q`` [rad], as the plant advances its own (a controller's internal model of them)."""
         from limbctl.plants.muscle import anchors_update
 
-        anchors_update(np.ascontiguousarray(q, dtype=float), self.P, anchors, float(dt))
+        anchors_update(np.ascontiguousarray(q, dtype=float), self.pair_rows, anchors, float(dt))
 
     def muscle_gains(self, q=None, qd=None, anchors=None) -> tuple[np.ndarray, np.ndarray]:
         from limbctl.plants.muscle import pair_terms_batch
 
         q, qd, la = self._state(q, qd, anchors)
-        pair_terms_batch(q, qd, self.P, la, self._gain, self._passive)
+        pair_terms_batch(q, qd, self.pair_rows, la, self._gain, self._passive)
         return self._gain.reshape(-1).copy(), self._passive.reshape(-1).copy()
 
     def muscle_forces(self) -> np.ndarray:
@@ -189,7 +189,7 @@ class AntagonistPairs:
         q, qd, la = self._state(q, qd, anchors)
         dk = np.empty((self.n_dof, 2))
         k0 = np.empty(self.n_dof)
-        pair_stiffness_batch(q, qd, self.P, la, dk, k0)
+        pair_stiffness_batch(q, qd, self.pair_rows, la, dk, k0)
         return dk.reshape(-1), k0
 
     def joint_stiffness(self) -> np.ndarray:

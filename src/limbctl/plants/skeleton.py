@@ -227,8 +227,8 @@ class SkeletonPlant(AntagonistPairs):
         self.joint_ids = np.array(jids)
         self.qadr = model.jnt_qposadr[self.joint_ids].copy()
         self.dadr = model.jnt_dofadr[self.joint_ids].copy()
-        self.P = np.stack([pack_pair(p.moment_arm, -p.moment_arm, p.rest_angle, p.flexor, p.extensor, curves)
-                           for p in pairs])
+        self.pair_rows = np.stack([pack_pair(p.moment_arm, -p.moment_arm, p.rest_angle, p.flexor, p.extensor,
+                                             curves) for p in pairs])
         n = len(pairs)
         self._ta = np.full((n, 2), activation.tau_act)
         self._td = np.full((n, 2), activation.tau_deact)
@@ -290,7 +290,7 @@ class SkeletonPlant(AntagonistPairs):
         if qd is not None:
             self.data.qvel[self.dadr] = qd
         self._a[:] = 0.0 if activation is None else np.asarray(activation, float).reshape(-1, 2)
-        anchors_at(q, self.P, self._la)  # cross-bridges unstretched at the start
+        anchors_at(q, self.pair_rows, self._la)  # cross-bridges unstretched at the start
         mujoco.mj_step1(self.model, self.data)
 
     def set_activation(self, activation) -> None:
@@ -302,11 +302,11 @@ class SkeletonPlant(AntagonistPairs):
     # --- Plant protocol ----------------------------------------------------
     @property
     def n_dof(self) -> int:
-        return self.P.shape[0]
+        return self.pair_rows.shape[0]
 
     @property
     def n_muscles(self) -> int:
-        return 2 * self.P.shape[0]
+        return 2 * self.pair_rows.shape[0]
 
     @property
     def muscle_dof(self) -> np.ndarray:
@@ -381,7 +381,7 @@ class SkeletonPlant(AntagonistPairs):
         q[:], qd[:] = self.q, self.qd
         q_start, qd_start, t_start = q.copy(), qd.copy(), self.time
         # the period's first torques (what the core's law records before its step)
-        pair_torques_at(q, qd, self._a, E, 0.0, self._ta, self._td, self.P, self._la, force, tau_m)
+        pair_torques_at(q, qd, self._a, E, 0.0, self._ta, self._td, self.pair_rows, self._la, force, tau_m)
         warn = d.warning.number
         warn0 = warn.copy()
         with mujoco_log_off():
