@@ -306,3 +306,26 @@ def test_contact_prediction_is_mujocos_force_at_its_acceleration():
         assert f.sum() > 100.0
     with pytest.raises(LimbctlError, match="contact_target"):
         GroundParams(contact_target="predicted")
+
+
+def test_efc_layout_is_mujocos_declared_struct_on_any_state():
+    """The offsets come from MuJoCo's own declaration of mjData (mujoco.introspect), not from a search:
+    on the standing legs (84 constraint rows, a model other than the probe) every pointer and size read
+    at them is what the bindings give, including efc_force beside iefc_force (the same address when
+    there is one island, which a search by pointer value could not tell apart). No module state."""
+    import ctypes
+
+    m, d = standing_legs()
+    mujoco.mj_step(m, d)
+    lay = g.efc_layout()
+    assert lay == g.efc_layout() and not hasattr(g, "_LAYOUT")
+    base = d._address
+    for name in ("nefc", "nJ"):
+        assert ctypes.c_int32.from_address(base + getattr(lay, name)).value == getattr(d, name)
+    for name in g.EfcLayout._fields[2:]:
+        assert ctypes.c_uint64.from_address(base + getattr(lay, name)).value == getattr(d, name).ctypes.data, name
+    from mujoco.introspect import structs
+
+    cls = g._c_struct("mjData", structs.STRUCTS, {})
+    assert lay.efc_force == cls.efc_force.offset != cls.iefc_force.offset
+    np.testing.assert_array_equal(g.efc_force_view(d._address, lay), d.efc_force)  # read in compiled code

@@ -50,9 +50,9 @@ from it by :attr:`GroundParams.fall_turn_deg`; it ends the run with its time.
 
 from __future__ import annotations
 
+import ctypes
 import enum
 import math
-import threading
 from collections import namedtuple
 from dataclasses import dataclass
 
@@ -327,72 +327,80 @@ EfcLayout = namedtuple("EfcLayout", ("nefc", "nJ", "efc_type", "efc_J_rownnz", "
                                      "efc_J", "efc_force", "efc_D", "efc_aref"))
 """Byte offsets in MuJoCo's ``mjData`` struct of the fields of these names (:func:`efc_layout`): the two
 sizes (``int``) and the pointers (``mjtNum*`` / ``int*``) of the constraint rows."""
-EFC_NEFC, EFC_NJ, EFC_TYPE, EFC_ROWNNZ, EFC_ROWADR, EFC_COLIND, EFC_J, EFC_FORCE, EFC_D, EFC_AREF = range(10)
-_EFC_POINTERS = ("efc_type", "efc_J_rownnz", "efc_J_rowadr", "efc_J_colind", "efc_J", "efc_force", "efc_D",
-                 "efc_aref")
-_LAYOUT = []
-_LAYOUT_LOCK = threading.Lock()
-
 _PROBE_XML = """<mujoco><option cone="pyramidal"/><worldbody><geom type="plane" size="1 1 .1"/>
 <body pos="0 0 .099"><freejoint/><geom type="box" size=".1 .2 .1"/></body></worldbody></mujoco>"""
 
+_C_SCALARS = {"int": ctypes.c_int, "mjtNum": ctypes.c_double, "mjtSize": ctypes.c_int64, "size_t": ctypes.c_size_t,
+              "uintptr_t": ctypes.c_size_t, "uint64_t": ctypes.c_uint64, "mjtBool": ctypes.c_bool,
+              "mjtByte": ctypes.c_ubyte, "float": ctypes.c_float}
+"""The C types of the scalars in ``mjData``'s declaration (``mjtype.h``: ``mjtNum`` double, ``mjtSize``
+int64_t, ``mjtBool`` bool, ``mjtByte`` unsigned char)."""
 
-def efc_layout() -> np.ndarray:
-    """Byte offsets ``(10,)`` in MuJoCo's ``mjData`` struct of ``nefc``, ``nJ`` and the pointers
-    ``efc_type``, ``efc_J_rownnz``, ``efc_J_rowadr``, ``efc_J_colind``, ``efc_J``, ``efc_force``,
-    ``efc_D``, ``efc_aref`` (the ``EFC_*`` indices), for the compiled law to read the constraint rows of any state.
+
+def _c_struct(name: str, structs: dict, made: dict):
+    """The ``ctypes.Structure`` of MuJoCo's struct ``name`` from its declaration in ``structs``
+    (``mujoco.introspect.structs.STRUCTS``: every field's name, type and extents, in order)."""
+    if name in made:
+        return made[name]
+    from mujoco.introspect import ast_nodes as an
+
+    def ctype(t):
+        if isinstance(t, an.PointerType):
+            return ctypes.c_void_p
+        if isinstance(t, an.ArrayType):
+            out = ctype(t.inner_type)
+            for n in reversed(t.extents):
+                if not isinstance(n, int):
+                    raise LimbctlError(f"efc_layout: {name} has an array of symbolic extent {n!r}")
+                out = out * n
+            return out
+        if t.name in _C_SCALARS:
+            return _C_SCALARS[t.name]
+        if t.name in structs:
+            return _c_struct(t.name, structs, made)
+        raise LimbctlError(f"efc_layout: unknown C type {t.name!r} in MuJoCo's {name}")
+
+    fields = []
+    for f in structs[name].fields:
+        if not isinstance(f, an.StructFieldDecl):
+            raise LimbctlError(f"efc_layout: {name} has an anonymous struct or union (MuJoCo's library changed?)")
+        fields.append((f.name, ctype(f.type)))
+    made[name] = type(name, (ctypes.Structure,), {"_fields_": fields})
+    return made[name]
+
+
+def efc_layout() -> EfcLayout:
+    """Byte offsets in MuJoCo's ``mjData`` struct of ``nefc``, ``nJ`` and the pointers ``efc_type``,
+    ``efc_J_rownnz``, ``efc_J_rowadr``, ``efc_J_colind``, ``efc_J``, ``efc_force``, ``efc_D``, ``efc_aref``
+    (an :class:`EfcLayout`), for the compiled law to read the constraint rows of any state.
 
     The struct's layout is the library's, the same for every model; the efc arrays live in the
-    arena and move between steps, so the kernels read the pointers from the struct each period. The
-    offsets are found once per process on a probe (a box resting on a plane: contacts and efc rows
-    exist), by searching the struct for the pointer values the Python bindings give (each exactly the
-    first occurrence at or after ``qpos``'s, in ``mjdata.h``'s order) and for the run of size fields
-    ``ncon, ne, nf, nl, nefc, nJ`` before them; then checked on a second state."""
-    with _LAYOUT_LOCK:
-        if _LAYOUT:
-            return _LAYOUT[0]
-        import ctypes
-
-        m = mujoco.MjModel.from_xml_string(_PROBE_XML)
-        d = mujoco.MjData(m)
-        mujoco.mj_forward(m, d)
-        if d.nefc == 0:
-            raise LimbctlError("efc_layout: the probe has no constraint rows (MuJoCo's library changed?)")
-        base = d._address
-        want = d.qpos.ctypes.data
-        off, step, limit = 0, 8, 1 << 22
-        while ctypes.c_uint64.from_address(base + off).value != want:
-            off += step
-            if off > limit:
-                raise LimbctlError("efc_layout: qpos's pointer is not in mjData (MuJoCo's library changed?)")
-        q_off = off
-        sizes = np.frombuffer(ctypes.string_at(base, q_off), dtype=np.int32)
-        pat = np.array([d.ncon, d.ne, d.nf, d.nl, d.nefc, d.nJ], np.int32)
-        hits = [i for i in range(sizes.size - 6) if np.array_equal(sizes[i:i + 6], pat)]
-        if len(hits) != 1:
-            raise LimbctlError(f"efc_layout: mjData's size fields are not found once ({len(hits)} matches)")
-        out = [0] * 10
-        out[EFC_NEFC], out[EFC_NJ] = 4 * (hits[0] + 4), 4 * (hits[0] + 5)
-        for k, name in enumerate(_EFC_POINTERS):
-            want = getattr(d, name).ctypes.data
-            off = q_off
-            while ctypes.c_uint64.from_address(base + off).value != want:
-                off += step
-                if off > q_off + 65536:
-                    raise LimbctlError(f"efc_layout: {name}'s pointer is not in mjData")
-            out[EFC_TYPE + k] = off
-        d2 = mujoco.MjData(m)  # check on another state
-        d2.qpos[2] = 0.09
-        mujoco.mj_forward(m, d2)
-        for k, name in enumerate(_EFC_POINTERS):
-            if ctypes.c_uint64.from_address(d2._address + int(out[EFC_TYPE + k])).value != \
-                    getattr(d2, name).ctypes.data:
-                raise LimbctlError(f"efc_layout: {name}'s offset does not hold on a second state")
-        if ctypes.c_int32.from_address(d2._address + int(out[EFC_NEFC])).value != d2.nefc:
-            raise LimbctlError("efc_layout: nefc's offset does not hold on a second state")
-        lay = EfcLayout(*out)
-        _LAYOUT.append(lay)
-        return lay
+    arena and move between steps, so the kernels read the pointers from the struct each period.
+    The offsets are MuJoCo's own declaration of ``mjData``, ``mujoco.introspect.structs`` (the field
+    list the Python bindings are generated from, shipped with them), laid out by ``ctypes`` with the
+    C ABI, and checked on a probe state (a box resting on a plane: contacts and efc rows exist): every
+    pointer the bindings give (``qpos`` ... ``efc_aref``) and the sizes ``ncon, nefc, nJ`` must be at
+    their offsets, else :class:`LimbctlError` names the first that is not. No state is kept: each call
+    computes them (~ms); a loop keeps its own (:class:`limbctl.loop.muscle_loop.MuscleLoop`)."""
+    try:
+        from mujoco.introspect import structs
+    except ImportError as exc:  # pragma: no cover - shipped with every mujoco wheel since 2.2
+        raise LimbctlError(f"efc_layout: MuJoCo's struct declarations (mujoco.introspect) are missing: {exc}")
+    cls = _c_struct("mjData", structs.STRUCTS, {})
+    off = {name: getattr(cls, name).offset for name in EfcLayout._fields + ("ncon", "qpos", "qvel")}
+    m = mujoco.MjModel.from_xml_string(_PROBE_XML)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    if d.nefc == 0:
+        raise LimbctlError("efc_layout: the probe has no constraint rows (MuJoCo's library changed?)")
+    base = d._address
+    for name in ("ncon", "nefc", "nJ"):
+        if ctypes.c_int32.from_address(base + off[name]).value != getattr(d, name):
+            raise LimbctlError(f"efc_layout: mjData.{name} is not at its declared offset (MuJoCo's library changed?)")
+    for name in ("qpos", "qvel") + EfcLayout._fields[2:]:
+        if ctypes.c_uint64.from_address(base + off[name]).value != getattr(d, name).ctypes.data:
+            raise LimbctlError(f"efc_layout: mjData.{name} is not at its declared offset (MuJoCo's library changed?)")
+    return EfcLayout(*(int(off[name]) for name in EfcLayout._fields))
 
 
 @njit(cache=True, inline="always")
