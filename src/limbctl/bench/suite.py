@@ -817,12 +817,25 @@ def case_myo_arm(cfg: BenchConfig) -> list[dict]:
 
 MYO_LEGS_OVERHEAD_TARGET_PCT = 50.0
 """Issue 19 (item 9): limbctl's law on the ground over MuJoCo's bare step, myo:legs standing [%]."""
+MYO_FULLBODY_OVERHEAD_TARGET_PCT = 100.0
+"""Issue 19 (item 9): the same on myo:fullbody standing [%]."""
 LEGS_STAND_S = 1.0
-"""Simulated time of the standing rows [s] (500 steps at myo:legs' 2 ms)."""
+"""Simulated time of the standing rows [s] (500 steps at myo:legs' and myo:fullbody's 2 ms)."""
 
 
 def case_myo_legs_standing(cfg: BenchConfig) -> list[dict]:
-    """MyoSuite's legs standing on the floor (:func:`limbctl.plants.floor.rest_on_floor`, the pose of
+    """MyoSuite's legs standing on the floor: :func:`standing_rows` of ``myo:legs``."""
+    return standing_rows(cfg, "myo:legs", "myo-legs-steps", MYO_LEGS_OVERHEAD_TARGET_PCT)
+
+
+def case_myo_fullbody_standing(cfg: BenchConfig) -> list[dict]:
+    """MyoSuite's full body standing on the floor (arms held at ``qpos0`` with the rest): :func:`standing_rows`
+    of ``myo:fullbody``."""
+    return standing_rows(cfg, "myo:fullbody", "myo-fullbody-steps", MYO_FULLBODY_OVERHEAD_TARGET_PCT)
+
+
+def standing_rows(cfg: BenchConfig, model: str, unit: str, target_pct: float) -> list[dict]:
+    """A MyoSuite body standing on the floor (:func:`limbctl.plants.floor.rest_on_floor`, the pose of
     ``qpos0`` held for :data:`LEGS_STAND_S`): limbctl's law with contacts (:class:`GroundParams`, residuals
     off) against MuJoCo's bare ``mj_step`` replaying its excitations from the same state
     (:func:`limbctl.loop.muscle_loop.measure_overhead`, best of ``cfg.myo_repeats`` each, interleaved)."""
@@ -835,9 +848,9 @@ def case_myo_legs_standing(cfg: BenchConfig) -> list[dict]:
     from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 
     try:
-        m = load_mjmodel("myo:legs")
+        m = load_mjmodel(model)
     except LimbctlError as exc:  # myo-sim is not installed
-        return [{"case": "limbctl law with contacts, myo:legs standing", "engine": MYO, "skipped": str(exc)}]
+        return [{"case": f"limbctl law with contacts, {model} standing", "engine": MYO, "skipped": str(exc)}]
     start = rest_on_floor(m)
     mdl = MuJoCoModel.from_mjmodel(m)
     loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.OFF))
@@ -854,16 +867,16 @@ def case_myo_legs_standing(cfg: BenchConfig) -> list[dict]:
     n = int(round(LEGS_STAND_S / loop.dt)) + 1
     err = float(np.degrees(np.abs(res.q - q0).max())) if len(res) else math.nan
     ov = law_overhead(loop, hold, LEGS_STAND_S, start=start, repeats=max(2, cfg.myo_repeats))
-    unit, steps = "myo-legs-steps", 1.0 / m.opt.timestep
+    steps = 1.0 / m.opt.timestep
     finite = bool(np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.activation)))
     return [
-        _myo_row(f"limbctl law with contacts, myo:legs standing ({mdl.n_c} controlled DOFs, {mdl.nu} muscles), "
+        _myo_row(f"limbctl law with contacts, {model} standing ({mdl.n_c} controlled DOFs, {mdl.nu} muscles), "
                  "compiled", PeerKind.LIMBCTL, unit, ov["law_us_per_sim_s"] * 1e-6, steps,
                  us_per_step=ov["law_us_per_step"], overhead_pct=100 * ov["overhead"],
-                 overhead_target_pct=MYO_LEGS_OVERHEAD_TARGET_PCT, max_joint_error_deg=err, simulated_s=LEGS_STAND_S,
+                 overhead_target_pct=target_pct, max_joint_error_deg=err, simulated_s=LEGS_STAND_S,
                  checks=[{"what": "periods lost to a fall", "value": float(n - len(res)), "limit": 0.0},
                          {"what": "non-finite states or activations", "value": float(not finite), "limit": 0.0}]),
-        _myo_row("MuJoCo bare mj_step, myo:legs (floor), limbctl's excitations replayed", PeerKind.FLOOR, unit,
+        _myo_row(f"MuJoCo bare mj_step, {model} (floor), limbctl's excitations replayed", PeerKind.FLOOR, unit,
                  ov["bare_us_per_sim_s"] * 1e-6, steps, us_per_step=ov["bare_us_per_step"]),
     ]
 
@@ -919,7 +932,8 @@ def myo_summary(cases: list[dict]) -> dict:
     """limbctl's law on MyoSuite's models: overhead over the bare step (and its target), and how many
     times faster it is than each MyoSuite tutorial loop (as written and with ``mj_copyData``)."""
     out = {}
-    for unit, key in (("myo-elbow-steps", "elbow"), ("myo-arm-steps", "arm"), ("myo-legs-steps", "legs standing")):
+    for unit, key in (("myo-elbow-steps", "elbow"), ("myo-arm-steps", "arm"), ("myo-legs-steps", "legs standing"),
+                      ("myo-fullbody-steps", "fullbody standing")):
         rows = [c for c in cases if c.get("unit") == unit and "skipped" not in c]
         law = [c for c in rows if c["kind"] == PeerKind.LIMBCTL.value]
         if not law:
@@ -1032,7 +1046,8 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
     if cfg.myo:
         steps += [("MyoSuite elbow", lambda: cases.extend(case_myo_elbow(cfg))),
                   ("MyoSuite arm", lambda: cases.extend(case_myo_arm(cfg))),
-                  ("MyoSuite legs standing", lambda: cases.extend(case_myo_legs_standing(cfg)))]
+                  ("MyoSuite legs standing", lambda: cases.extend(case_myo_legs_standing(cfg))),
+                  ("MyoSuite full body standing", lambda: cases.extend(case_myo_fullbody_standing(cfg)))]
     for name, fn in steps:
         log(f"bench: {name} ...")
         fn()

@@ -58,7 +58,14 @@ _HDR = 6
 @njit(cache=True, inline="always")
 def work_size(n_c, m):
     """Length of the ``work`` array of ``n_c`` DOFs and ``m`` muscles [-] (float64)."""
-    return _HDR + 8 * n_c + n_c * n_c + 15 * m + m * n_c + 2 * m * m
+    return _val_offset(n_c, m) + m * n_c + m
+
+
+@njit(cache=True, inline="always")
+def _val_offset(n, m):
+    """Offset into ``work`` of the nonzeros' values ``(m, n)``, column by column (:func:`_sparsity_scale`):
+    after every region of :func:`_offsets`."""
+    return _HDR + 8 * n + n * n + 15 * m + m * n + 2 * m * m
 
 
 @njit(cache=True, inline="always")
@@ -102,16 +109,75 @@ def _offsets(n, m):
 # --- small dense kernels ------------------------------------------------------------------------
 
 @njit(cache=True)
-def _sparsity(A, cnt, idx):
-    """Row indices of the nonzeros of each column of ``A`` into ``idx`` ``(m, n)``, their count into ``cnt``."""
+def _sparsity_scale(A, b, lo, hi, cnt, idx, val, rowsum):
+    """Row indices of the nonzeros of each column of ``A`` into ``idx`` ``(m, n)``, their count into
+    ``cnt`` and their values into ``val`` ``(m, n)``, and :func:`_scale`, in one pass over ``A`` (the same sums in the same order: each row's in column order;
+    ``rowsum`` ``(n,)`` scratch). Returns the scale, NaN if any entry of ``A, b, lo, hi`` is not finite."""
     n, m = A.shape
+    finite = True
+    sb = 0.0
+    for i in range(n):
+        sb = max(sb, abs(b[i]))
+        finite = finite and math.isfinite(b[i])
+        rowsum[i] = 0.0
     for j in range(m):
+        bound = max(abs(lo[j]), abs(hi[j]))
+        finite = finite and math.isfinite(lo[j]) and math.isfinite(hi[j])
         c = 0
         for i in range(n):
-            if A[i, j] != 0.0:
+            a = A[i, j]
+            if a != 0.0:  # a zero adds nothing to a row's sum (bound finite; else the problem is refused)
                 idx[j, c] = i
+                val[j, c] = a
                 c += 1
+                rowsum[i] += abs(a) * bound
+                finite = finite and math.isfinite(a)
         cnt[j] = c
+    sa = 0.0
+    for i in range(n):
+        sa = max(sa, rowsum[i])
+    return sb + sa if finite else np.nan
+
+
+@njit(cache=True, inline="always")
+def _atv(val, cnt, idx, y, out):
+    """:func:`_at` from the nonzeros' values ``val`` (:func:`_sparsity_scale`): the same products and sums."""
+    for j in range(cnt.shape[0]):
+        s = 0.0
+        for k in range(int(cnt[j])):
+            s += val[j, k] * y[int(idx[j, k])]
+        out[j] = s
+
+
+@njit(cache=True, inline="always")
+def _axv(val, cnt, idx, x, out):
+    """:func:`_ax` from the nonzeros' values ``val``: the same products and sums."""
+    out[:] = 0.0
+    for j in range(cnt.shape[0]):
+        xj = x[j]
+        if xj != 0.0:
+            for k in range(int(cnt[j])):
+                out[int(idx[j, k])] += val[j, k] * xj
+
+
+@njit(cache=True, inline="always")
+def _residual_sparse(cnt, idx, val, x, b, r):
+    """:func:`_residual` over the nonzeros (each row's sum in column order, as there): ``r = A x - b``;
+    returns ``|r|_inf`` (inf if not finite)."""
+    n = b.shape[0]
+    for i in range(n):
+        r[i] = -b[i]
+    for j in range(cnt.shape[0]):
+        xj = x[j]
+        for k in range(int(cnt[j])):
+            i = int(idx[j, k])
+            r[i] += val[j, k] * xj
+    worst = 0.0
+    for i in range(n):
+        s = r[i]
+        if not abs(s) <= worst:
+            worst = abs(s) if math.isfinite(s) else np.inf
+    return worst
 
 
 @njit(cache=True, inline="always")
@@ -242,9 +308,10 @@ def _residual(A, x, b, r):
 
 
 @njit(cache=True)
-def _farkas(A, cnt, idx, b, lo, hi, y, c):
-    """Whether ``y`` certifies that no ``x`` in the box has ``A x = b`` (Farkas): ``y.b > max_box (A^T y).x``."""
-    _at(A, cnt, idx, y, c)
+def _farkas(val, cnt, idx, b, lo, hi, y, c):
+    """Whether ``y`` certifies that no ``x`` in the box has ``A x = b`` (Farkas): ``y.b > max_box (A^T y).x``
+    (``A`` by its nonzeros, :func:`_sparsity_scale`)."""
+    _atv(val, cnt, idx, y, c)
     yb = 0.0
     mag = 0.0
     for i in range(b.shape[0]):
@@ -297,14 +364,14 @@ def _chol_mod(H, n, S):
 
 
 @njit(cache=True)
-def _exact_step(u, v, w, c, lo, hi, slope, ta, tb):
+def _exact_step(u, v, w, c, lo, hi, slope, ta, tb, q):
     """The exact maximizer ``t > 0`` of the dual along a direction: ``phi(t) = d(lam + t dlam)``.
 
     ``u = A^T lam``, ``v = A^T dlam`` (m,), ``slope = phi'(0) > 0``. ``phi'`` is piecewise linear and
     decreasing: muscle ``j`` is free (its ``x_j`` follows ``c_j + (u_j + t v_j) / w_j``) for
     ``t`` in ``(ta_j, tb_j)`` and adds ``v_j^2 / w_j`` to the curvature there. Walks the breakpoints
     from 0 to the root of ``phi'``. Returns ``-1`` if ``phi'`` stays positive for ever: then ``dlam`` is a
-    Farkas certificate of infeasibility.
+    Farkas certificate of infeasibility. ``q`` (m,): scratch, each muscle's ``v_j^2 / w_j``.
     """
     m = u.shape[0]
     for j in range(m):
@@ -312,7 +379,9 @@ def _exact_step(u, v, w, c, lo, hi, slope, ta, tb):
         if vj == 0.0:
             ta[j] = np.inf
             tb[j] = -np.inf
+            q[j] = 0.0
             continue
+        q[j] = vj * vj / w[j]
         t1 = (w[j] * (lo[j] - c[j]) - u[j]) / vj
         t2 = (w[j] * (hi[j] - c[j]) - u[j]) / vj
         if t1 > t2:
@@ -326,7 +395,7 @@ def _exact_step(u, v, w, c, lo, hi, slope, ta, tb):
         t_next = np.inf
         for j in range(m):
             if ta[j] <= t < tb[j]:
-                kap += v[j] * v[j] / w[j]
+                kap += q[j]
             if t < ta[j] < t_next:
                 t_next = ta[j]
             if t < tb[j] < t_next:
@@ -351,7 +420,7 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
     exact step along it (:func:`_exact_step`). Returns ``(status, steps)``: ``STATUS_EXACT`` with ``x`` the
     solution and the multipliers in ``work``; ``STATUS_INFEASIBLE`` when a Farkas certificate is found
     (only if ``certify``); ``STATUS_ITERATION_LIMIT`` otherwise. ``x`` is always in the box. The column
-    sparsity must be in ``work`` (:func:`_sparsity`).
+    sparsity must be in ``work`` (:func:`_sparsity_scale`).
     """
     n, m = A.shape
     (o_lam, o_dl, o_g, _, _, _, _, o_H, o_u, o_ut, _, _, _, _, _, _, _, _, o_cnt, _, o_idx, _, _,
@@ -368,23 +437,25 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
     S = work[o_S:o_S + n]
     cnt = work[o_cnt:o_cnt + m]
     idx = work[o_idx:o_idx + m * n].reshape((m, n))
+    o_val = _val_offset(n, m)
+    val = work[o_val:o_val + m * n].reshape((m, n))
+    q = work[o_val + m * n:o_val + m * n + m]
     S[:] = 0.0
     for j in range(m):
         if hi[j] > lo[j]:
             for k in range(int(cnt[j])):
-                i = int(idx[j, k])
-                S[i] += A[i, j] ** 2 / w[j]
-    _at(A, cnt, idx, lam, u)
+                S[int(idx[j, k])] += val[j, k] ** 2 / w[j]
+    _atv(val, cnt, idx, lam, u)
     _primal(u, w, c, lo, hi, x)
     for it in range(SSN_MAXIT):
-        _ax(A, cnt, idx, x, g)
+        _axv(val, cnt, idx, x, g)
         gn = 0.0
         for i in range(n):
             g[i] = b[i] - g[i]
             gn = max(gn, abs(g[i]))
         if gn <= tol:
             return STATUS_EXACT, it
-        if certify and _farkas(A, cnt, idx, b, lo, hi, g, ut):
+        if certify and _farkas(val, cnt, idx, b, lo, hi, g, ut):
             return STATUS_INFEASIBLE, it
         # generalized Hessian over the muscles strictly inside their box (lower triangle)
         for i in range(n):
@@ -396,10 +467,9 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
                 iw = 1.0 / w[j]
                 for k1 in range(int(cnt[j])):
                     i1 = int(idx[j, k1])
-                    f = A[i1, j] * iw
+                    f = val[j, k1] * iw
                     for k2 in range(k1 + 1):
-                        i2 = int(idx[j, k2])
-                        H[i1, i2] += f * A[i2, j]
+                        H[i1, int(idx[j, k2])] += f * val[j, k2]
         # a DOF no free muscle moves: d is linear in its multiplier there, so step that multiplier alone
         # to its exact maximum (through the muscles it brings into their box) before any Newton step
         moved = False
@@ -414,12 +484,12 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
             sgn = 1.0 if gi > 0.0 else -1.0
             for j in range(m):
                 v[j] = sgn * A[i, j]
-            t = _exact_step(u, v, w, c, lo, hi, abs(gi), ta, tb)
+            t = _exact_step(u, v, w, c, lo, hi, abs(gi), ta, tb, q)
             if t < 0.0:  # unbounded along this multiplier: a certificate, or left to the Newton step
                 if certify:
                     dl[:] = 0.0
                     dl[i] = sgn
-                    if _farkas(A, cnt, idx, b, lo, hi, dl, ut):
+                    if _farkas(val, cnt, idx, b, lo, hi, dl, ut):
                         return STATUS_INFEASIBLE, it
                 continue
             lam[i] += sgn * t
@@ -429,7 +499,7 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
                     x[j] = min(max(c[j] + u[j] / w[j], lo[j]), hi[j])
             moved = True
         if moved:
-            _at(A, cnt, idx, lam, u)
+            _atv(val, cnt, idx, lam, u)
             _primal(u, w, c, lo, hi, x)
             continue
         for i in range(n):
@@ -440,17 +510,17 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
         slope = 0.0
         for i in range(n):
             slope += g[i] * dl[i]
-        _at(A, cnt, idx, dl, v)
-        t = _exact_step(u, v, w, c, lo, hi, slope, ta, tb)
+        _atv(val, cnt, idx, dl, v)
+        t = _exact_step(u, v, w, c, lo, hi, slope, ta, tb, q)
         if t < 0.0:
-            if certify and _farkas(A, cnt, idx, b, lo, hi, dl, ut):
+            if certify and _farkas(val, cnt, idx, b, lo, hi, dl, ut):
                 return STATUS_INFEASIBLE, it
             t = 1.0
         for i in range(n):
             lam[i] += t * dl[i]
-        _at(A, cnt, idx, lam, u)
+        _atv(val, cnt, idx, lam, u)
         _primal(u, w, c, lo, hi, x)
-    _ax(A, cnt, idx, x, g)
+    _axv(val, cnt, idx, x, g)
     gn = 0.0
     for i in range(n):
         gn = max(gn, abs(b[i] - g[i]))
@@ -830,8 +900,9 @@ def solve(A, b, lo, hi, w, c, x, r, work):
      _, _, _, _) = _offsets(n, m)
     cnt = work[o_cnt:o_cnt + m]
     idx = work[o_idx:o_idx + m * n].reshape((m, n))
-    _sparsity(A, cnt, idx)
-    scale = _scale(A, b, lo, hi)
+    o_val = _val_offset(n, m)
+    val = work[o_val:o_val + m * n].reshape((m, n))
+    scale = _sparsity_scale(A, b, lo, hi, cnt, idx, val, r)  # r: scratch until the residual is written
     if not math.isfinite(scale):  # NaN or inf in the problem: stay in the box, flag it, forget the warm start
         for j in range(m):
             v = x[j] if math.isfinite(x[j]) else 0.0
@@ -852,7 +923,7 @@ def solve(A, b, lo, hi, w, c, x, r, work):
     work[3] = 0.0
     if status == STATUS_EXACT:
         work[0] = 1.0
-        _residual(A, x, b, r)
+        _residual_sparse(cnt, idx, val, x, b, r)
         return STATUS_EXACT
     # the torque closest to b in the box (its A x is unique; b itself if Newton stalled on a feasible b) ...
     colmax = 0.0
@@ -870,7 +941,7 @@ def solve(A, b, lo, hi, w, c, x, r, work):
     work[2] = _bvls(A, b, lo, hi, x, work, tol_g)
     xls[:] = x
     work[4] = 1.0
-    res = _residual(A, x, b, r)
+    res = _residual_sparse(cnt, idx, val, x, b, r)
     gr = work[o_gr:o_gr + m]
     lo2 = work[o_lo2:o_lo2 + m]
     hi2 = work[o_hi2:o_hi2 + m]
@@ -901,7 +972,7 @@ def solve(A, b, lo, hi, w, c, x, r, work):
             xs = max(xs, abs(lo[j]), abs(hi[j]), abs(c[j]))
         it = _pas(A, b2, lo2, hi2, w, c, x, work, 1e-11 * wmax * xs)
         work[3] = it
-    res = _residual(A, x, b, r)
+    res = _residual_sparse(cnt, idx, val, x, b, r)
     work[0] = 1.0 if it >= 0 else 0.0
     if res > tol:
         lam2[:] = lam
