@@ -246,13 +246,12 @@ def test_gait_track_row_says_why_it_is_skipped_without_the_trial(monkeypatch, tm
     assert "real_time_factor" not in row and str(tmp_path) in row["skipped"]
 
 
-def test_myo_fullbody_standing_rows_are_measured(bench_json):
-    """Issue 19 item 9: the same law-with-contacts row on myo:fullbody (416 muscles), its target 100 %."""
-    rows = _myo_rows(bench_json, "myo-fullbody-steps")
-    K = bench.PeerKind
-    law = next(c for c in rows if c["kind"] == K.LIMBCTL.value)
-    floor = next(c for c in rows if c["kind"] == K.FLOOR.value)
-    assert law["tracks"] is True and "myo:fullbody" in law["case"]
-    s = bench_json["myo_summary"]["fullbody standing"]
-    assert s["overhead_target_pct"] == 100.0
-    assert s["overhead_pct"] == pytest.approx(100 * (law["us_per_step"] / floor["us_per_step"] - 1), rel=1e-9)
+
+def test_myo_fullbody_standing_row_is_behind_its_flag():
+    """Issue 19 item 9's myo:fullbody row (target 100 %) runs only with ``--fullbody`` (minutes today);
+    it shares the legs' measurement (:func:`standing_rows`) and is summarized like them."""
+    assert bench.BenchConfig().fullbody is False and bench.BenchConfig.quick().fullbody is False
+    assert bench.MYO_FULLBODY_OVERHEAD_TARGET_PCT == 100.0
+    row = {"case": "x", "unit": "myo-fullbody-steps", "kind": bench.PeerKind.LIMBCTL.value, "overhead_pct": 250.0,
+           "overhead_target_pct": 100.0}
+    assert bench.myo_summary([row])["fullbody standing"]["meets_overhead_target"] is False

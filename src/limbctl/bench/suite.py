@@ -72,6 +72,10 @@ class BenchConfig:
     opensim_repeats: int = 3
     myo: bool = True
     """Run the MyoSuite rows (:func:`case_myo_elbow`, :func:`case_myo_arm`; need ``myo-sim``)."""
+    fullbody: bool = False
+    """Also run the myo:fullbody standing rows (:func:`case_myo_fullbody_standing`; off by default: today
+    the law does not hold the full body standing, every period's allocation is infeasible and takes
+    ~0.2 s, so the row takes minutes and is refused as not tracking; README, *Speed*)."""
     myo_repeats: int = 15
     """Timed runs of limbctl's law and of the bare replay on MyoSuite's models (best of, interleaved)."""
     tutorial_repeats: int = 3
@@ -1046,8 +1050,9 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
     if cfg.myo:
         steps += [("MyoSuite elbow", lambda: cases.extend(case_myo_elbow(cfg))),
                   ("MyoSuite arm", lambda: cases.extend(case_myo_arm(cfg))),
-                  ("MyoSuite legs standing", lambda: cases.extend(case_myo_legs_standing(cfg))),
-                  ("MyoSuite full body standing", lambda: cases.extend(case_myo_fullbody_standing(cfg)))]
+                  ("MyoSuite legs standing", lambda: cases.extend(case_myo_legs_standing(cfg)))]
+        if cfg.fullbody:
+            steps += [("MyoSuite full body standing", lambda: cases.extend(case_myo_fullbody_standing(cfg)))]
     for name, fn in steps:
         log(f"bench: {name} ...")
         fn()

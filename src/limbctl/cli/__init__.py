@@ -235,6 +235,8 @@ def _build_parser() -> argparse.ArgumentParser:
                     "elbow and arm against MuJoCo's bare step and MyoSuite's own tutorial loops (inverse-dynamics QP, "
                     "CMC). Peers need `pip install -e '.[bench]'`.")
     bp.add_argument("--quick", action="store_true", help="small sizes and few repeats (a smoke run, ~20 s)")
+    bp.add_argument("--fullbody", action="store_true",
+                    help="also the law with contacts on myo:fullbody standing against bare mj_step (minutes)")
     bp.add_argument("--json", metavar="FILE", type=flags.path("file"), default=None,
                     help="also write the results as JSON to FILE (checked before the bench runs)")
     bp.add_argument("--seed", type=flags.seed, default=0, metavar="N",
@@ -455,6 +457,8 @@ def _bench(args) -> int:
         if os.path.exists(args.json) and not os.access(args.json, os.W_OK):
             raise LimbctlError(f"--json: cannot write {args.json!r} (permission denied)")
     cfg = bench.BenchConfig.quick() if args.quick else bench.BenchConfig()
+    if args.fullbody:
+        cfg = replace(cfg, fullbody=True)
     if args.cmc is not None:
         from limbctl.peers.opensim_cmc import gait2392
 
