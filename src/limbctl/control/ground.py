@@ -578,8 +578,9 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     activations (warm start in, solution out), ``r`` (nr,) the rows' residual; ``A`` ``(nr, nu)``,
     ``b`` (nr,) the muscles' rows as :func:`limbctl.control.law.law_period` builds them (the root's
     rows: zero columns, ``tau`` of the root with ``v_root`` in it for ``ON``, without for ``OFF``).
-    ``GP`` = ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt (6,), w_t, t_res, predict)``; ``v_root`` (6,) the
-    PID's root acceleration, ``v`` (nr,) the law's accelerations of its rows (:func:`contact_prediction`).
+    ``GW``: the state's :class:`GroundArrays`; ``GP``: the :class:`GroundConsts`; ``lay``: the
+    :class:`EfcLayout`; ``v_root`` (6,) the PID's root acceleration, ``v`` (nr,) the law's accelerations
+    of its rows (:func:`contact_prediction`).
     Returns the solver's status."""
     Ab, lob, hib, wb, cb, xb, rb, work = GW.Ab, GW.lob, GW.hib, GW.wb, GW.cb, GW.xb, GW.rb, GW.work
     rows, J, C, f, s, wrench, info, f_app = GW.rows, GW.J, GW.C, GW.f, GW.s, GW.wrench, GW.info, GW.f_applied

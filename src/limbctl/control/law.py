@@ -427,7 +427,7 @@ def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h
     for c in range(n_c):
         if not (math.isfinite(kt[c]) and kt[c] >= 0.0):
             return CTL_REF_RANGE - n_c - c
-    if GR.on and GR.work.info[INFO_PLANNED] == 1.0:  # MuJoCo's forces on the rows the law last planned (the caller's step)
+    if GR.on and GR.work.info[INFO_PLANNED] == 1.0:  # MuJoCo's forces on the rows last planned (the caller's step)
         contact_gap(da, GR.layout, GR.work, n_c)
     mj_step1(ma, da)
     return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr)

@@ -111,8 +111,9 @@ def _offsets(n, m):
 @njit(cache=True)
 def _sparsity_scale(A, b, lo, hi, cnt, idx, val, rowsum):
     """Row indices of the nonzeros of each column of ``A`` into ``idx`` ``(m, n)``, their count into
-    ``cnt`` and their values into ``val`` ``(m, n)``, and :func:`_scale`, in one pass over ``A`` (the same sums in the same order: each row's in column order;
-    ``rowsum`` ``(n,)`` scratch). Returns the scale, NaN if any entry of ``A, b, lo, hi`` is not finite."""
+    ``cnt`` and their values into ``val`` ``(m, n)``, and :func:`_scale`, in one pass over ``A`` (the
+    same sums in the same order: each row's in column order; ``rowsum`` ``(n,)`` scratch). Returns the
+    scale, NaN if any entry of ``A, b, lo, hi`` is not finite."""
     n, m = A.shape
     finite = True
     sb = 0.0

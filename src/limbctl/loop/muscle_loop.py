@@ -400,7 +400,8 @@ class MuscleLoop:
             self.root = root
             nr = model.n_c + 6
             self._work = LawWork(model, n_rows=nr)
-            self._MD = model_arrays(model, self._work.dep_master_dof, extended_dof_ctl(model.dof_ctl, root.dof, model.n_c))
+            self._MD = model_arrays(model, self._work.dep_master_dof,
+                                    extended_dof_ctl(model.dof_ctl, root.dof, model.n_c))
             self._ground_sizes = (nr, model.nu, m.nv, ground.max_contact_rows)
             """``GroundWork``'s sizes: each state gets its own (:meth:`start`), warm start and last period's forces."""
             z = np.zeros
@@ -836,10 +837,9 @@ class MuscleLoop:
         GR, GREC = self._ground_args(state, root_ref, n)
         t0 = time.perf_counter()
         if compiled:
-            bad = run_periods(m._address, d._address, self._MD, D, W, S, state.warm_start, self.weights, ref, kp, kd, ki,
-                              state.integral,
-                              mdl.damp_h, h, self.n_sub, self.dt, 0, n, k_last, rec["q"], rec["qd"], rec["e"],
-                              rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"], d.xfrc_applied, xf,
+            bad = run_periods(m._address, d._address, self._MD, D, W, S, state.warm_start, self.weights, ref, kp, kd,
+                              ki, state.integral, mdl.damp_h, h, self.n_sub, self.dt, 0, n, k_last, rec["q"],
+                              rec["qd"], rec["e"], rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"], d.xfrc_applied, xf,
                               d.qfrc_applied, qf, GR, GREC)
         else:
             bad = self._run_python(m, d, D, W, S, state.warm_start, ref, state.integral, n, k_last, rec, xf, qf, GR,

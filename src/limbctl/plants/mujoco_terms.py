@@ -404,7 +404,8 @@ def evaluate(model: MuJoCoModel, d: mujoco.MjData, v, work: Work | None = None) 
                         w.slope, w.curv2)
     controlled_terms(m._address, d._address, model.controlled, model.dof_ctl, model.dep_master, w.dep_master_dof,
                      w.slope, w.curv2, model.damp_h, model.damping, d.qfrc_bias, d.qfrc_passive, d.qvel, v,
-                     d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind, w.vfull, w.Mv, w.tau, w.moment_arm)
+                     d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind, w.vfull, w.Mv, w.tau,
+                     w.moment_arm)
     muscle_terms(d.actuator_length, d.actuator_velocity, model.lengthrange, model.acc0, model.gainprm,
                  model.biasprm, w.gain, w.passive)
     return Terms(w.tau.copy(), w.moment_arm.copy(), w.gain.copy(), w.passive.copy())
