@@ -839,7 +839,8 @@ class MuscleLoop:
         if compiled:
             bad = run_periods(m._address, d._address, self._MD, D, W, S, state.warm_start, self.weights, ref, kp, kd,
                               ki, state.integral, mdl.damp_h, h, self.n_sub, self.dt, 0, n, k_last, rec["q"],
-                              rec["qd"], rec["e"], rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"], d.xfrc_applied, xf,
+                              rec["qd"], rec["e"], rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"],
+                              d.xfrc_applied, xf,
                               d.qfrc_applied, qf, GR, GREC)
         else:
             bad = self._run_python(m, d, D, W, S, state.warm_start, ref, state.integral, n, k_last, rec, xf, qf, GR,
