@@ -508,14 +508,15 @@ def contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_pred):
 # --- the allocation ----------------------------------------------------------------------------------
 
 GroundArrays = namedtuple("GroundArrays", (
-    "Ab", "lob", "hib", "wb", "cb", "xb", "rb", "work", "rows", "J", "C", "e", "Me", "f", "s", "wrench", "info",
-    "f_applied", "reserve"))
+    "Ab", "lob", "hib", "wb", "cb", "xb", "rb", "work", "rows", "contact_cols", "root_cols", "unit_accel",
+    "unit_force", "force", "root_unknowns", "wrench", "info", "f_applied", "reserve"))
 """Scratch and warm start of :func:`ground_allocation` (:class:`GroundWork`): ``Ab, lob, hib, wb, cb, xb, rb``
 the problem's flat matrix, bounds, weights, targets, unknowns and residual; ``work`` the solver's warm
 start (:func:`limbctl.control.allocation.static_optimization_toward`; its last slot the contact rows it was
-for); ``rows`` ``(kmax,)`` int the contact rows' ``efc`` indices; ``J`` ``(nr, kmax)`` their columns; ``C``
-``(nr, 6)`` the root mass columns; ``e, Me`` ``(nv,)`` work; ``f`` ``(kmax,)`` the planned contact forces [N];
-``s`` (6,) the root unknowns; ``wrench`` (6,) the residual applied (``ON``) or the root wrench unmet
+for); ``rows`` ``(kmax,)`` int the contact rows' ``efc`` indices; ``contact_cols`` ``J`` ``(nr, kmax)`` their
+columns; ``root_cols`` ``C`` ``(nr, 6)`` the root mass columns; ``unit_accel, unit_force`` ``(nv,)`` work;
+``force`` ``(kmax,)`` the planned contact forces [N]; ``root_unknowns`` ``s`` (6,); ``wrench`` (6,) the
+residual applied (``ON``) or the root wrench unmet
 (``OFF``) [N, N m]; ``info`` (10,) indexed by ``INFO_*`` (:data:`INFO_FOUND` ...); ``f_applied``
 ``(kmax,)`` the forces MuJoCo applied on last period's rows [N] (:func:`contact_gap`), the targets of this
 period's (:attr:`GroundParams.contact_track_weight`); ``reserve`` ``(n_c,)`` the reserve torques [N m]
@@ -583,7 +584,8 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     of its rows (:func:`contact_prediction`).
     Returns the solver's status."""
     Ab, lob, hib, wb, cb, xb, rb, work = GW.Ab, GW.lob, GW.hib, GW.wb, GW.cb, GW.xb, GW.rb, GW.work
-    rows, J, C, f, s, wrench, info, f_app = GW.rows, GW.J, GW.C, GW.f, GW.s, GW.wrench, GW.info, GW.f_applied
+    rows, J, C, f, s = GW.rows, GW.contact_cols, GW.root_cols, GW.force, GW.root_unknowns
+    wrench, info, f_app = GW.wrench, GW.info, GW.f_applied
     off, bw, w_f, f_max, w_s, s_max = (GP.off, GP.body_weight, GP.contact_weight, GP.contact_max, GP.root_weight,
                                        GP.unknown_max)
     fopt, w_t, t_res = GP.residual_opt, GP.track_weight, GP.reserve_torque
@@ -600,7 +602,8 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         for k in range(nk):
             Ag[i, nu + k] = J[i, k] * bw
     if off:
-        root_mass_columns(ma, da, root_dof, dof_ctl, dep_master, slope, damp_h, damping, GW.e, GW.Me, C)
+        root_mass_columns(ma, da, root_dof, dof_ctl, dep_master, slope, damp_h, damping, GW.unit_accel,
+                          GW.unit_force, C)
         for i in range(nr):
             for q in range(6):
                 Ag[i, nu + nk + q] = -C[i, q]
@@ -671,7 +674,7 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
 def contact_gap(da, lay, GW, n_c):
     """After ``mj_step2`` (the same constraint rows): MuJoCo's total contact force on the rows the law
     planned into ``info[INFO_APPLIED:INFO_APPLIED + 3]`` [N], and the gap ``|F_plan - F_applied|`` [N] returned."""
-    info, rows, J, f_app = GW.info, GW.rows, GW.J, GW.f_applied
+    info, rows, J, f_app = GW.info, GW.rows, GW.contact_cols, GW.f_applied
     force = efc_force_view(da, lay)
     nk = int(info[INFO_TAKEN])
     gap = 0.0

@@ -120,14 +120,16 @@ DIVERGED = int(PeriodStatus.DIVERGED)
 # --- the compiled law --------------------------------------------------------------------------
 
 LawArrays = namedtuple("LawArrays", (
-    "vfull", "Mv", "slope", "curv2", "tau", "R", "G", "Fp", "A", "b", "lo", "hi", "a_now", "r", "e", "work", "v"))
+    "vfull", "Mv", "slope", "curv2", "tau", "moment_arm", "gain", "passive", "alloc_matrix", "alloc_rhs", "lo", "hi",
+    "a_now", "residual", "excitation", "work", "accel"))
 """Scratch of :func:`law_period` (:attr:`LawWork.arrays`), ``nr`` the law's rows: ``vfull, Mv, slope, curv2``
 ``(nv,)`` the full acceleration, ``M vfull``, the couplings' slopes and curvatures; ``tau`` ``(nr,)`` the
-inverse dynamics [N m]; ``R`` ``(nr, nu)`` the moment arms [m]; ``G, Fp`` ``(nu,)`` the muscle terms [N];
-``A, b`` the allocation's rows ``A a' = b``; ``lo, hi`` ``(nu,)`` the activation box; ``a_now`` ``(nu,)`` the
-activations at the period's start; ``r`` ``(nr,)`` the torque residual [N m]; ``e`` ``(nu,)`` the excitations;
-``work`` the allocation's warm start (:func:`limbctl.control.allocation.make_work`, the state's); ``v``
-``(nr,)`` the PID's accelerations of the rows."""
+inverse dynamics [N m]; ``moment_arm`` ``R`` ``(nr, nu)`` [m]; ``gain, passive`` ``G, F_p`` ``(nu,)`` the muscle
+terms [N]; ``alloc_matrix, alloc_rhs`` the allocation's rows ``A a' = b``; ``lo, hi`` ``(nu,)`` the activation
+box; ``a_now`` ``(nu,)`` the activations at the period's start; ``residual`` ``(nr,)`` the torque residual
+[N m]; ``excitation`` ``(nu,)``; ``work`` the allocation's warm start
+(:func:`limbctl.control.allocation.make_work`, the state's); ``accel`` ``(nr,)`` the PID's accelerations of
+the rows ``v``."""
 
 StiffnessArrays = namedtuple("StiffnessArrays", (
     "da2", "qpos2", "alen2", "moment2", "rownnz2", "rowadr2", "colind2", "dep_qpos", "dep_qpos0", "slope2",
@@ -317,9 +319,9 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     :data:`STIFFNESS_RTOL` (relative) plus :data:`STIFFNESS_ATOL` is flagged in ``unreach``.
     ``x`` ``(nu,)``: next activations, warm start in and solution out; ``w`` ``(nu,)``: weights;
     ``qr, qdr, qddr`` ``(n_c,)``: the reference; ``z`` ``(n_c,)``: PID integrals, updated in place.
-    Returns the allocation status (:data:`ST_EXACT`, ...). After the call, ``W.e`` holds the
-    excitations, ``W.a_now`` the activations, ``W.G``/``W.Fp`` the muscle terms and ``W.r`` the torque
-    residual ``R (F_p + G a') - tau`` [N m].
+    Returns the allocation status (:data:`ST_EXACT`, ...). After the call, ``W.excitation`` holds the
+    excitations, ``W.a_now`` the activations, ``W.gain``/``W.passive`` the muscle terms and ``W.residual``
+    the torque residual ``R (F_p + G a') - tau`` [N m].
 
     ``GR``: :class:`~limbctl.control.ground.GroundArgs`, a body on the ground (:mod:`limbctl.control.ground`;
     ``GR.on`` false: none, :func:`ground_off`). Then ``W``'s rows are the controlled DOFs and the free
@@ -333,8 +335,8 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     e_lo, e_hi, tau_a, tau_d, smooth = MD.e_lo, MD.e_hi, MD.tau_act, MD.tau_deact, MD.smooth
     act_lim, act_lo, act_hi = MD.act_limited, MD.act_lo, MD.act_hi
     qpos, qvel, ctrl = D.qpos, D.qvel, D.ctrl
-    slope, tau, R, G, Fp, A, b, lo, hi, a_now, r, e, work, v = (W.slope, W.tau, W.R, W.G, W.Fp, W.A, W.b, W.lo,
-                                                                W.hi, W.a_now, W.r, W.e, W.work, W.v)
+    slope, tau, R, G, Fp, A, b = W.slope, W.tau, W.moment_arm, W.gain, W.passive, W.alloc_matrix, W.alloc_rhs
+    lo, hi, a_now, r, e, work, v = W.lo, W.hi, W.a_now, W.residual, W.excitation, W.work, W.accel
     n_c = controlled.shape[0]
     nr = tau.shape[0]
     ground = GR.on
@@ -382,7 +384,7 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
         if status == 0 or abs(r[c]) <= INTEGRATE_RTOL * (abs(b[c]) + abs(tau[c])):
             z[c] += (qr[c] - qpos[cq[c]]) * dt
     if ground:  # the root's integrals: where its rows are met (OFF: its acceleration did not give way)
-        s, vr, er, zr = GR.work.s, GR.root_v, GR.root_error, GR.root_integral
+        s, vr, er, zr = GR.work.root_unknowns, GR.root_v, GR.root_error, GR.root_integral
         for i in range(6):
             met = status == 0 and (not GR.consts.off or abs(s[i] - vr[i]) <= 1e-6 * (1.0 + abs(vr[i])))
             if met:
@@ -464,7 +466,7 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     xfrc_applied, xfrc, qfrc_applied, qfrc = b(xfrc_applied), b(xfrc), b(qfrc_applied), b(qfrc)
     controlled, cq = MD.controlled, MD.controlled_qpos
     qpos, qvel, act = D.qpos, D.qvel, D.act
-    G, Fp, a_now, r, e = W.G, W.Fp, W.a_now, W.r, W.e
+    G, Fp, a_now, r, e = W.gain, W.passive, W.a_now, W.residual, W.excitation
     n_c = controlled.shape[0]
     nu = x.shape[0]
     ground = GR.on

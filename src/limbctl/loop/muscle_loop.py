@@ -756,7 +756,7 @@ class MuscleLoop:
         c = (state, d, state.integral, state.warm_start, state.work, kt, state.stiffness_work, (3, mdl.n_c),
              (m._address, d._address, self._MD, data_arrays(d), W, S, state.warm_start, self.weights),
              (self._range, kp, kd, ki, state.integral, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
-             + self._control_ground(state), W.e)
+             + self._control_ground(state), W.excitation)
         self._control = c
         return c
 
@@ -1056,7 +1056,7 @@ class MuscleLoop:
         """The Python-stepped path: :func:`law_period` per period, MuJoCo's bindings to step."""
         mdl = self.model
         kp, kd, ki = self.gains
-        G, Fp, a_now, r, e = W.G, W.Fp, W.a_now, W.r, W.e
+        G, Fp, a_now, r, e = W.gain, W.passive, W.a_now, W.residual, W.excitation
         n_c = mdl.n_c
         ground = GR.on
         root_ref, rec_res = GREC.root_ref, GREC.reserve
