@@ -381,7 +381,7 @@ def test_bad_map_and_model_are_one_line_exit_2_nothing_written(tmp_path, capsys)
     mp2 = tmp_path / "typo.toml"
     mp2.write_text('name = "typo"\n[bodies]\npelvis = "Hips"\nthorax = "Spine"\n')  # no avatar body thorax
     cases.append((["--skeleton", str(mp2)], [str(mp2), "bodies.thorax", "unknown avatar body"]))
-    cases.append((["--model", "myo_arm"], ["--model", "not available yet"]))
+    cases.append((["--model", "myo_arm"], ["model file 'myo_arm' does not exist"]))  # --bvh on a model: issue 19
     cases.append((["--duration", "10"], ["--duration"]))
     cases.append((["--dt", "1e300"], ["--dt 1e+300 s", "use --dt < 0.01268 s"]))  # was a LinAlgError (issue 17)
     # issue 17: the pelvis is welded to the world; a push on it was accepted and moved nothing

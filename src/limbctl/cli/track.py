@@ -51,8 +51,8 @@ def add_parser(sub) -> None:
     from limbctl.reference.opensim.mapping import AUTO, SHIPPED
 
     tp = sub.add_parser(
-        "track", help="a BVH clip on the avatar, or an OpenSim motion (.mot) on a MuJoCo muscle model, tracked by "
-                      "its muscles",
+        "track", help="a BVH clip on the avatar, or an OpenSim motion (.mot) or a BVH clip on a MuJoCo muscle model "
+                      "with a free root, tracked by its muscles",
         description="With --bvh: read a BVH clip, retarget it onto the avatar's hinges (rest-pose alignment, Euler / "
                     "swing-twist, clipped to the ranges), track it with the muscle controller of `limbctl animate` "
                     "and write summary.json, motion.bvh (on the clip's own skeleton), avatar.bvh, joints.npz, "
@@ -61,12 +61,16 @@ def add_parser(sub) -> None:
                     "root (Y up to Z up, scaled to the model), low-pass it, track it with the model's muscles on the "
                     "ground and write summary.json, joints.npz, activations.sto and muscle_forces.sto (OpenSim "
                     "Storage), tracking.png, activations.png, with --grf also grf.png and residuals.png, and "
-                    "motion.mp4 (the reference as a ghost) into --out. A fall ends the run: everything up to it is "
-                    "written and the exit status is 2.",
+                    "motion.mp4 (the reference as a ghost) into --out. With --bvh and --model (a model with a free "
+                    "root, e.g. myo:legs): the clip is retargeted onto the avatar with its root, carried over as "
+                    "OpenSim's Rajagopal coordinates (hips, knees, ankles; the clip's root becomes the free root's "
+                    "reference) and tracked as --mot is, with the same outputs. A fall ends the run: everything up "
+                    "to it is written and the exit status is 2.",
     )
     src = tp.add_mutually_exclusive_group(required=True)
     src.add_argument("--bvh", metavar="FILE", help="the BVH clip (any channel order, 3 or 6 channels "
-                     "per joint, any length unit, any frame time); drives the avatar")
+                     "per joint, any length unit, any frame time [s]); drives the avatar, or --model (the clip's "
+                     "root, 6 channels, then drives the model's free root)")
     src.add_argument("--mot", metavar="FILE.mot", help="an OpenSim coordinates file (.mot/.sto: header to endheader, "
                      "inDegrees=yes|no, a time column [s]; angles [deg or rad], translations [m], OpenSim's ground "
                      "Y up); drives --model (a MuJoCo model with a free root, e.g. myo:legs)")
@@ -74,16 +78,17 @@ def add_parser(sub) -> None:
                     help="output directory (created if missing); files an earlier track run left and this one "
                          "does not write are removed")
     add_clip_window(tp, used="tracked")
-    tp.add_argument("--root", choices=["fixed", "follow"], default="fixed",
-                    help="fixed: the pelvis stays in place (default; gestures); follow: the pelvis moves "
-                         "kinematically along the clip's root [m, scaled to the avatar's size]")
+    tp.add_argument("--root", choices=["fixed", "follow"], default=None,
+                    help="the avatar's pelvis: fixed, it stays in place (default; gestures); follow, it moves "
+                         "kinematically along the clip's root [m, scaled to the avatar's size] (with --model the free "
+                         "root is driven through the contacts and this flag is refused)")
     tp.add_argument("--perturb", default=None, metavar="SPEC",
                     help="';'-separated: push:BODY:T0:DURATION:FX,FY,FZ (a force [N], world frame, on a body; T0 and "
                          "DURATION [s] from --start), pulse:T0:DURATION:JOINT=TORQUE or step:T0:JOINT=TORQUE [s, N m]; "
                          "summary.json gives the deviation [deg] and recovery [s] per perturbation")
     tp.add_argument("--model", default=None, metavar="NAME|MJCF",
-                    help="the model driven: with --bvh, avatar (default; other models: not available yet); with "
-                         "--mot (required), myo:legs or an MJCF file with a free root, muscles and a floor")
+                    help="the model driven: with --bvh, avatar (default), or myo:legs or an MJCF file with a free root, "
+                         "muscles and a floor; with --mot (required), the latter")
     tp.add_argument("--grf", default=None, metavar="FILE.mot",
                     help="--mot: the force plates (OpenSim columns [N_|R_|L_]ground_force_vx/vy/vz [N], _px/py/pz "
                          "(centre of pressure) [m], ground_torque_x/y/z [N m], in OpenSim's ground): compared with the "
@@ -94,20 +99,21 @@ def add_parser(sub) -> None:
                          "each plate's force goes, frame by frame, to the foot nearest its centre of pressure "
                          "(reported)")
     tp.add_argument("--residuals", choices=["on", "off"], default="on",
-                    help="--mot: on (default; analysis, as OpenSim's CMC): a heavily weighted residual wrench acts "
+                    help="--mot, --bvh with --model: on (default; analysis, as OpenSim's CMC): a heavily weighted residual wrench acts "
                          "on the root, reported [N, N m]; off (animation): nothing but the contacts moves the root, "
                          "and the wrench they could not give is reported; a fall (the root 25 cm below or 45 deg "
                          "from its reference) ends the run")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
-                    help=f"--mot: coordinate mapping onto the model (sign and offset [deg or m] per coordinate, the "
-                         f"root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} (default): chosen from "
-                         "the file's knee angles (Gait2392 flexes negative, Rajagopal and MyoSuite positive)")
+                    help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] per "
+                         f"coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
+                         "(default): with --mot chosen from the file's knee angles (Gait2392 flexes negative, "
+                         "Rajagopal and MyoSuite positive), with --bvh rajagopal (the retargeted clip's names)")
     tp.add_argument("--scale", choices=["floor", "height", "none"], default="floor",
-                    help="--mot: the root translation's scaling to the model: floor (default; the smallest scale at "
+                    help="--mot, --bvh with --model: the root translation's scaling to the model: floor (default; the smallest scale at "
                          "which no frame puts a foot below the floor), height (the model's pelvis height over the "
                          "mapping's source_height_m [m]), none (the file's metres)")
     tp.add_argument("--ground-depth", default="off", metavar="M|off",
-                    help="--mot: per frame, move the root's reference vertically so the lowest foot point is M [m] "
+                    help="--mot, --bvh with --model: per frame, move the root's reference vertically so the lowest foot point is M [m] "
                          "below the floor (MuJoCo's soft contacts carry load at a few mm of penetration), low-passed; "
                          "off (default): the scaled motion as it is")
     tp.add_argument("--dt", type=positive, default=None, metavar="S",
@@ -136,16 +142,15 @@ def main(args) -> int:
 
     check_out_dir(args.out)
     log = (lambda m: None) if args.quiet else print
-    if args.mot is not None:
+    if args.mot is not None or args.model not in (None, "avatar"):
         return main_mot(args, log)
     for flag, v in (("--grf", args.grf), ("--grf-loads", args.grf_loads)):
         if v is not None:
             raise LimbctlError(f"{flag} goes with --mot (an OpenSim motion), not --bvh")
     if args.model is None:
         args.model = "avatar"
-    if args.model != "avatar":
-        raise LimbctlError(f"--model {args.model!r}: driving a model other than the avatar from a BVH clip is not "
-                           "available yet (use --mot for an OpenSim motion on a MuJoCo model); allowed: avatar")
+    if args.root is None:
+        args.root = "fixed"
     if args.dt is None:
         args.dt = 1e-3
     duration = args.duration
@@ -191,8 +196,8 @@ def main(args) -> int:
 
 
 def main_mot(args, log) -> int:
-    """``limbctl track --mot`` (:mod:`limbctl.experiments.model_track`): 0, or 2 after a fall (everything up to
-    it written, the fall's time on stderr in one line)."""
+    """``limbctl track --model MODEL --mot FILE`` or ``--bvh CLIP`` (:mod:`limbctl.experiments.model_track`): 0,
+    or 2 after a fall (everything up to it written, the fall's time on stderr in one line)."""
     import sys
 
     from limbctl.experiments.model_track import OUTPUTS, ResidualMode, config, prepare, run, summarize, \
@@ -200,16 +205,22 @@ def main_mot(args, log) -> int:
     from limbctl.io import OutputSet
     from limbctl.reference.opensim.trajectory import RootScale
 
+    what = "--mot" if args.mot is not None else "--model with --bvh"
     if args.model is None:
         raise LimbctlError("--mot needs --model (a MuJoCo model with a free root, e.g. myo:legs)")
-    if args.skeleton is not None:
+    if args.skeleton is not None and args.mot is not None:
         raise LimbctlError("--skeleton goes with --bvh; an OpenSim motion's mapping is --map")
-    if args.root != "fixed" or args.perturb or args.html:
-        flag = "--root" if args.root != "fixed" else "--perturb" if args.perturb else "--html"
-        raise LimbctlError(f"{flag} is not available with --mot yet")
-    from limbctl.cli.track import lowpass_hz
+    if args.root is not None:
+        raise LimbctlError(f"--root is for the avatar; with {what} the model's free root is driven through its "
+                           "contacts")
+    if args.perturb or args.html:
+        flag = "--perturb" if args.perturb else "--html"
+        raise LimbctlError(f"{flag} is not available with {what} yet")
+    if args.bvh is not None and (args.grf is not None or args.grf_loads is not None):
+        flag = "--grf" if args.grf is not None else "--grf-loads"
+        raise LimbctlError(f"{flag} goes with --mot (force plates recorded with an OpenSim motion), not --bvh")
 
-    cfg = config(args.model, args.mot, grf=args.grf, grf_loads=args.grf_loads, residuals=ResidualMode(args.residuals),
+    cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads, residuals=ResidualMode(args.residuals),
                  map=args.map, lowpass_hz=lowpass_hz(args), scale=RootScale(args.scale),
                  ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
                  duration=args.duration, dt=args.dt, omega_n=args.wn)

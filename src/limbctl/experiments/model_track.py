@@ -1,5 +1,9 @@
-"""``limbctl track --model MODEL --mot FILE.mot``: an OpenSim motion tracked by a MuJoCo muscle model on
-the ground (issue 19, items 3, 6 and 7).
+"""``limbctl track --model MODEL --mot FILE.mot`` (or ``--bvh CLIP``): an OpenSim motion, or a BVH clip,
+tracked by a MuJoCo muscle model on the ground (issue 19, items 3, 6 and 7).
+
+A BVH clip comes in through the avatar's retargeting as OpenSim coordinates
+(:mod:`limbctl.reference.bvh_coordinates`), its root the free root's reference, and is tracked from there
+on exactly as a ``.mot`` (the ``rajagopal`` mapping unless ``--map`` says otherwise).
 
 ``config()`` gives the task, :func:`prepare` reads and checks every input (the motion, its mapping onto
 the model, the force plates and their ExternalLoads; nothing simulated, nothing written: every refusal is
@@ -33,7 +37,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -81,8 +85,14 @@ class ModelTrackConfig:
     ----------
     model : str
         ``myo:NAME`` or an MJCF path with a free root (:func:`limbctl.plants.mujoco_model.load_mjmodel`).
-    mot : str
-        The coordinates (``.mot``/``.sto``, OpenSim's IK result).
+    mot : str | None
+        The coordinates (``.mot``/``.sto``, OpenSim's IK result); None with ``bvh``.
+    bvh : str | None
+        Instead of ``mot``, a BVH clip: retargeted onto the avatar with its root and given as OpenSim's
+        Rajagopal coordinates (:func:`limbctl.reference.bvh_coordinates.bvh_storage`), then tracked as a
+        ``.mot`` is (its root the free root's reference; ``map``'s ``auto`` is then ``rajagopal``).
+    skeleton : str | None
+        With ``bvh``: the skeleton map (name or TOML file; None: detected from the joint names).
     grf, grf_loads : str | None
         The force plates (``.mot``) and OpenSim's ExternalLoads XML naming each plate's body.
     residuals : ResidualMode
@@ -118,7 +128,7 @@ class ModelTrackConfig:
     """
 
     model: str
-    mot: str
+    mot: str | None
     grf: str | None = None
     grf_loads: str | None = None
     residuals: ResidualMode = ResidualMode.ON
@@ -134,8 +144,16 @@ class ModelTrackConfig:
     fall_drop_m: float = GroundParams.fall_drop
     fall_turn_deg: float = GroundParams.fall_turn_deg
     ground_depth_m: float | None = None
+    bvh: str | None = None
+    skeleton: str | None = None
 
     def __post_init__(self) -> None:
+        if (self.mot is None) == (self.bvh is None):
+            raise LimbctlError("give one motion: --mot FILE.mot or --bvh CLIP (not both, not neither)")
+        if self.skeleton is not None and self.bvh is None:
+            raise LimbctlError("--skeleton goes with --bvh; an OpenSim motion's mapping is --map")
+        if self.bvh is not None and self.grf is not None:
+            raise LimbctlError("--grf goes with --mot (force plates recorded with an OpenSim motion), not --bvh")
         check_nonnegative("start", self.start, "s")
         check_nonnegative("lowpass_hz", self.lowpass_hz, "Hz")
         if self.duration is not None:
@@ -151,9 +169,9 @@ class ModelTrackConfig:
             raise LimbctlError(f"fps must be a positive integer [1/s], got {self.fps!r}")
 
 
-def config(model: str, mot: str, **overrides) -> ModelTrackConfig:
-    """The task of ``track --model MODEL --mot MOT``."""
-    return replace(ModelTrackConfig(model, mot), **overrides)
+def config(model: str, mot: str | None, **overrides) -> ModelTrackConfig:
+    """The task of ``track --model MODEL --mot MOT`` (``mot`` None and ``bvh=CLIP``: ``--bvh CLIP``)."""
+    return ModelTrackConfig(model, mot, **overrides)
 
 
 @dataclass(frozen=True)
@@ -178,6 +196,8 @@ class Prepared:
         The loop's period, checked (a whole multiple of the timestep, stable).
     mapping_choice : str
         Which mapping and why.
+    retarget : dict | None
+        With ``bvh``: the clip's retarget (:attr:`limbctl.reference.bvh_coordinates.BvhCoordinates.report`).
     table : ndarray ``(n+1, 3, n_c)``
         The law's reference rows (q*, qd*, qdd*) at ``t0 + k dt``.
     qpos_ref : ndarray ``(n+1, nq)``
@@ -209,6 +229,7 @@ class Prepared:
     clipped: dict
     load_s: float
     warnings: list = field(default_factory=list)
+    retarget: dict | None = None
 
 
 def _spline(t: np.ndarray, x: np.ndarray):
@@ -220,8 +241,18 @@ def _spline(t: np.ndarray, x: np.ndarray):
 def prepare(cfg: ModelTrackConfig) -> Prepared:
     """Read and check the inputs of ``cfg`` (one-line :class:`LimbctlError` on anything wrong)."""
     t_load = time.perf_counter()
-    st = read_storage(cfg.mot, "--mot", coordinates=True)
-    if cfg.map == AUTO:
+    mj = load_mjmodel(cfg.model)  # a bad --model is refused before the motion is read
+    retarget = None
+    if cfg.bvh is not None:
+        from limbctl.reference.bvh_coordinates import MAPPING, bvh_storage
+
+        bc = bvh_storage(cfg.bvh, cfg.skeleton)
+        st, retarget = bc.storage, bc.report
+    else:
+        st = read_storage(cfg.mot, "--mot", coordinates=True)
+    if cfg.map == AUTO and cfg.bvh is not None:
+        mapping, choice = load_mapping(MAPPING), f"{MAPPING} (auto: a BVH clip is retargeted to Rajagopal's coordinates)"
+    elif cfg.map == AUTO:
         name, why = detect(st.columns, st.column, st.in_degrees)
         mapping, choice = load_mapping(name), f"{name} (auto: {why})"
     else:
@@ -230,7 +261,6 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
     if not mapping.rotation:
         raise LimbctlError(f"--map {cfg.map}: the mapping names no root coordinates ([root] rotation and "
                            "translation): track needs the pelvis's six")
-    mj = load_mjmodel(cfg.model)
     model = MuJoCoModel.from_mjmodel(mj, source=cfg.model)
     tr = motion_trajectory(st, mj, mapping, cfg.lowpass_hz, cfg.scale, ground_depth=cfg.ground_depth_m)
     dt = cfg.dt if cfg.dt is not None else model.timestep
@@ -298,7 +328,7 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
                             f"of the tracked {t0:.4g}-{ts[-1]:.4g} s: the GRF comparison is over that overlap")
     return Prepared(mj, model, tr, loads, t0, n, dt, period, choice, table, qpos_ref, qpos_ref[:, ra:ra + 3].copy(),
                     qpos_ref[:, ra + 3:ra + 7].copy(), root_vel, root_acc, clipped, time.perf_counter() - t_load,
-                    warnings)
+                    warnings, retarget)
 
 
 @dataclass(frozen=True)
@@ -363,7 +393,7 @@ def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
     return MuscleLoop(p.model, params, p.period, ground=ground)
 
 
-def _start_state(p: Prepared, loop: MuscleLoop) -> mujoco.MjData:
+def start_state(p: Prepared, loop: MuscleLoop) -> mujoco.MjData:
     """The reference's first frame, moving at its velocity, with the activations that hold the joints
     (:meth:`MuscleLoop.holding_activation`: its static optimization at rest, the root held)."""
     m = p.mj
@@ -389,7 +419,7 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     warm_mujoco_law()
     loop = make_loop(cfg, p)
     rows = loop.root_reference_rows(p.root_pos, p.root_quat, p.root_vel, p.root_acc)
-    start = _start_state(p, loop)
+    start = start_state(p, loop)
     warm = loop.start(d=_copy(m, start), hold_start=False)
     loop.advance(warm, p.table[:1], final=True, check=False, root_ref=rows[:1])  # compiles, or loads the cache
     compile_s = time.perf_counter() - t_c
@@ -546,7 +576,8 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     bw = float(sum(m.body_mass) * np.linalg.norm(m.opt.gravity))
     warnings = list(p.warnings)
     out = {
-        "model": cfg.model, "mot": cfg.mot, "grf": cfg.grf, "grf_loads": cfg.grf_loads,
+        "model": cfg.model, "mot": cfg.mot, "bvh": cfg.bvh, "retarget": p.retarget,
+        "grf": cfg.grf, "grf_loads": cfg.grf_loads,
         "residuals": cfg.residuals.value, "residuals_applied": cfg.residuals is ResidualMode.ON,
         "mapping": p.mapping_choice, "motion": p.trajectory.report, "reference_clipped": p.clipped,
         "t_start_s": p.t0, "t_end_s": float(t[-1]), "dt": p.dt, "omega_n": cfg.omega_n,
@@ -737,7 +768,7 @@ def summary_table(summary: dict) -> str:
     rms = summary["rms_error_deg"]
     worst = max(rms, key=rms.get)
     cm = summary["rms_error_cm"]
-    rows = [("model / motion", f"{summary['model']} / {summary['mot']}"),
+    rows = [("model / motion", f"{summary['model']} / {summary['mot'] or summary['bvh']}"),
             ("mapping", summary["mapping"]),
             ("tracked", f"{summary['t_start_s']:.4g}-{summary['t_end_s']:.4g} s"
                         + ("" if summary["fell"] is None else f" (fell at {summary['fell']:.4g} s)")),
