@@ -132,7 +132,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys):
         ([*m, "--bvh", str(good), "--mot", str(IK)], ["--mot", "not allowed with", "--bvh"]),
         ([*m, "--bvh", str(good), "--grf", str(IK)], ["--grf goes with --mot"]),
         ([*m, "--bvh", str(good), "--root", "follow"], ["--root is for the avatar"]),
-        ([*m, "--bvh", str(good), "--html"], ["--html is not available with --model with --bvh"]),
+        ([*m, "--bvh", str(good), "--perturb", "push:pelvis:0.1:0.1:0,10,0"], ["--perturb is not available"]),
         ([*m, "--bvh", str(good), "--skeleton", "mixamo"], ["mixamo"]),
         ([*m, "--bvh", str(good), "--duration", "9"], ["--duration"]),
         (["--model", "myo:elbow_1dof6muscles", "--bvh", str(good)], ["no free joint"]),
@@ -158,7 +158,7 @@ def test_track_model_bvh_runs_the_ground_pipeline_on_myosuites_legs(tmp_path, ca
     p.write_text(text)
     out = tmp_path / "walk"
     rc = main(["track", "--model", "myo:legs", "--bvh", str(p), "--duration", "0.3", "--out", str(out),
-               "--no-video", "--quiet"])
+               "--no-video", "--quiet", "--html"])
     assert rc == 0, capsys.readouterr().err
     s = json.loads((out / "summary.json").read_text())
     assert s["bvh"] == str(p) and s["mot"] is None and s["mapping"].startswith("rajagopal")
@@ -168,7 +168,7 @@ def test_track_model_bvh_runs_the_ground_pipeline_on_myosuites_legs(tmp_path, ca
         assert c in s["rms_error_deg"] and c in s["motion"]["mapped"]
     assert set(s["rms_error_cm"]) == {"pelvis_tx", "pelvis_ty", "pelvis_tz"}
     for name in ("joints.npz", "activations.sto", "muscle_forces.sto", "tracking.png", "activations.png",
-                 "residuals.png"):
+                 "residuals.png", "motion.html"):
         assert (out / name).is_file(), name
     z = np.load(out / "joints.npz")
     # the reference's knee is the clip's (the avatar's walk angle, after the 6 Hz low-pass): the reference row

@@ -17,8 +17,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "and serve a page showing it: the body with each muscle coloured by its activation, the "
                     "reference pose as a translucent ghost, play/pause/step/reset, speed, motion (a shipped one, a "
                     "motion file or a BVH clip), co-contraction and stiffness per joint group, the linearization, a "
-                    "push tool and live plots; with --model, any MuJoCo muscle model instead of the avatar. Open the "
-                    "printed URL; Ctrl-C stops the server.")
+                    "push tool and live plots; with --model, any MuJoCo muscle model instead of the avatar; with "
+                    "--model and --mot (or --bvh), a whole body on the ground tracking an OpenSim motion (or a clip) "
+                    "as `limbctl track --model` does. Open the printed URL; Ctrl-C stops the server.")
     from limbctl.cli.track import add_clip_window
 
     sp.add_argument("--motion", default=None, metavar="NAME|FILE",
@@ -31,6 +32,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "order, length unit and frame time) and played live as the reference: tracked by the "
                          "muscles, pushable, looped (a 1 s blend from its end back to its start), its retargeted "
                          "pose the ghost; it appears in the motion picker beside the shipped motions")
+    sp.add_argument("--mot", default=None, metavar="FILE.mot",
+                    help="with --model (a model with a free root, muscles and a floor, e.g. myo:legs): an OpenSim "
+                         "coordinates file (.mot/.sto, an IK result: inDegrees, a time column [s], angles [deg or "
+                         "rad], translations [m]) prepared as `limbctl track --model MODEL --mot FILE` prepares it "
+                         "(the rajagopal or gait2392 mapping chosen from its knees, Y up to Z up, the root scaled to "
+                         "the floor, the 6 Hz low-pass) and tracked live on the ground (residuals on, as track's "
+                         "default), pushable; from its first frame again at its end; a fall restarts it, said in the "
+                         "page's log. With --model, --bvh does the same for a clip (retargeted as track --model "
+                         "--bvh does). --start, --duration and --lowpass apply to it as to a clip")
     add_clip_window(sp, used="played", prefix="with --bvh: ")
     sp.add_argument("--model", default=None, metavar="FILE.xml|myo:NAME",
                     help="any MuJoCo model with muscle actuators instead of the avatar (an MJCF file, or myo:NAME: "
@@ -38,7 +48,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "its muscles) drives the joints the motion names; the page draws its bones and each "
                          "muscle's path coloured by activation; the page's stiffness slider sets a target joint "
                          "stiffness [N m/rad] per controlled DOF; co-contraction and linearization do not apply "
-                         "and are refused; not with --bvh (clips retarget onto the avatar)")
+                         "and are refused; with --mot or --bvh, a model with a free root tracks it on the ground")
     sp.add_argument("--host", default="127.0.0.1",
                     help="address to listen on (default 127.0.0.1: this machine only, as any loopback address; any "
                          "other lets anyone on that network control the simulation)")
@@ -71,19 +81,38 @@ def run(args) -> int:
 
 def _start(args):
     """The checked flags' :class:`~limbctl.serve.server.LiveServer`, not yet listening."""
-    if args.bvh is None:
+    mot = getattr(args, "mot", None)
+    if mot is not None:
+        if args.bvh is not None:
+            raise LimbctlError("--mot and --bvh: give one motion")
+        if args.model is None:
+            raise LimbctlError("--mot needs --model (a MuJoCo model with a free root, e.g. myo:legs)")
+        if args.motion is not None:
+            raise LimbctlError("--mot and --motion: give one motion")
+        if args.skeleton is not None:
+            raise LimbctlError("--skeleton goes with --bvh; an OpenSim motion's mapping is chosen from its knees")
+    elif args.bvh is None:
         for flag, given in (("--skeleton", args.skeleton is not None), ("--start", args.start != 0.0),
                             ("--duration", args.duration is not None), ("--lowpass", args.lowpass is not None)):
+            if given and flag == "--skeleton":
+                raise LimbctlError("--skeleton applies to a clip; give it with --bvh FILE")
             if given:
-                raise LimbctlError(f"{flag} applies to a clip; give it with --bvh FILE")
-    elif args.model is not None:
-        raise LimbctlError("--bvh and --model: a clip is retargeted onto the avatar; give one of them")
+                raise LimbctlError(f"{flag} applies to a clip or a motion file; give it with --bvh FILE or --mot FILE")
+    elif args.model is not None and args.motion is not None:
+        raise LimbctlError("--bvh and --motion: give one motion")
     if not 0 <= args.port <= 65535:
         raise LimbctlError(f"--port must be within [0, 65535], got {args.port}")
     from limbctl.serve.server import LiveServer, is_loopback
 
     loopback = is_loopback(args.host)  # by the address: 127.1 and 127.0.0.2 are loopback too
-    if args.model is not None:
+    if args.model is not None and (mot is not None or args.bvh is not None):
+        from limbctl.cli.track import lowpass_hz
+        from limbctl.experiments import model_track as mt
+        from limbctl.serve.live_track import LiveTrack
+
+        live = LiveTrack(mt.config(args.model, mot, bvh=args.bvh, skeleton=args.skeleton, start=args.start,
+                                   duration=args.duration, lowpass_hz=lowpass_hz(args)))
+    elif args.model is not None:
         from limbctl.serve.live_model import LiveModel
 
         live = LiveModel(args.model, args.motion)

@@ -129,8 +129,9 @@ def add_parser(sub) -> None:
                          "(default 73; --bvh only)")
     tp.add_argument("--no-video", action="store_true", help="skip the rendered video (and the figure's frames)")
     tp.add_argument("--html", action="store_true",
-                    help="also write motion.html: one self-contained three.js page replaying the tracked avatar at "
-                         "30 frames/s with the retargeted clip as a translucent ghost (opens from disk, no server)")
+                    help="also write motion.html: one self-contained three.js page replaying the tracked avatar (with "
+                         "--model: the model, each muscle's path coloured by activation) at 30 frames/s with the "
+                         "reference as a translucent ghost (opens from disk, no server)")
     tp.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
@@ -213,9 +214,8 @@ def main_mot(args, log) -> int:
     if args.root is not None:
         raise LimbctlError(f"--root is for the avatar; with {what} the model's free root is driven through its "
                            "contacts")
-    if args.perturb or args.html:
-        flag = "--perturb" if args.perturb else "--html"
-        raise LimbctlError(f"{flag} is not available with {what} yet")
+    if args.perturb:
+        raise LimbctlError(f"--perturb is not available with {what} yet")
     if args.bvh is not None and (args.grf is not None or args.grf_loads is not None):
         flag = "--grf" if args.grf is not None else "--grf-loads"
         raise LimbctlError(f"{flag} goes with --mot (force plates recorded with an OpenSim motion), not --bvh")
@@ -227,8 +227,12 @@ def main_mot(args, log) -> int:
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)
-    with OutputSet(args.out, OUTPUTS) as out:
+    with OutputSet(args.out, OUTPUTS | {HTML}) as out:
         write_outputs(tr, summary, cfg, out, video=not args.no_video, log=log, progress=not args.quiet)
+        if args.html:
+            from limbctl.serve import replay
+
+            out.write_text(HTML, replay.track_model_replay_html(tr, cfg.fps))
     args.written = str(out.directory)
     if out.removed:
         log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")

@@ -245,6 +245,51 @@ def model_replay_html(mr, fps: int = 30, title: str | None = None) -> str:
                                "coloured by activation")
 
 
+def track_model_replay_html(tr, fps: int = 30, title: str | None = None) -> str:
+    """The replay page of a ``track --model MODEL --mot FILE`` (or ``--bvh``) run
+    (:func:`limbctl.experiments.model_track.run`): the model drawn as ``serve --model --mot`` draws it
+    (:mod:`limbctl.serve.live_track`: the camera over the root's whole path), every coordinate from the run's
+    replay, the ghost at the reference's whole pose (its free root included), each muscle's tendon path
+    coloured by its activation, at ``fps`` [1/s], up to a fall if there was one."""
+    import mujoco
+
+    from limbctl.experiments import model_track as mt
+    from limbctl.serve.live_model import describe_muscle_model, moving_bodies, strands, tendon_paths
+    from limbctl.serve.live_track import walk_camera
+    from limbctl.serve.protocol import POINT_STEP
+
+    p = tr.prepared
+    m = p.mj
+    d0 = mujoco.MjData(m)
+    d0.qpos[:] = tr.qpos[0]
+    mujoco.mj_forward(m, d0)
+    scene = describe_muscle_model(m, d0)
+    scene["camera"] = walk_camera(m, d0, p.root_pos)
+    idx = mt.frames(tr, fps)
+    mov = 1 + moving_bodies(m)
+    ten = strands(m)[0]
+    origin = np.asarray(scene["point_origin"], float)
+    d, g = mujoco.MjData(m), mujoco.MjData(m)
+    body, ghost, pts, counts = [], [], [], []
+    for k in idx:
+        d.qpos[:] = tr.qpos[k]
+        mujoco.mj_fwdPosition(m, d)
+        body.append(np.hstack([d.xpos[mov], d.xquat[mov]]))
+        pp, c = tendon_paths(m, d, ten)
+        pts.append(np.clip(np.rint((pp - origin) / POINT_STEP), -32767, 32767))
+        counts.append(c)
+        g.qpos[:] = p.qpos_ref[k]
+        mujoco.mj_kinematics(m, g)
+        ghost.append(np.hstack([g.xpos[mov], g.xquat[mov]]))
+    name = Path(tr.result.meta.get("source") or p.trajectory.report["source"]).name
+    fell = "" if tr.fell is None else f"; fell at {tr.fell:.4g} s"
+    return replay_html(scene, fps, np.array(body), tr.result.activation[idx], np.array(ghost),
+                       title=title or f"limbctl: {name}", points=np.concatenate(pts), counts=np.array(counts),
+                       caption=f"{name} on the ground: {p.model.n_c} controlled joints, {p.model.nu} muscles, "
+                               f"motion time {p.t0:.4g}-{p.t0 + tr.result.t[-1]:.4g} s{fell}; the reference as a "
+                               "ghost; each muscle's path coloured by activation")
+
+
 def save(path: str | Path, text: str) -> Path:
     """Write the page atomically (:func:`limbctl.io.atomic_write_text`)."""
     atomic_write_text(path, text)

@@ -1,0 +1,198 @@
+"""A whole body on the ground live: ``limbctl serve --model myo:legs --mot FILE`` (issue 19, item 3).
+
+The motion is prepared exactly as ``limbctl track --model MODEL --mot FILE`` prepares it
+(:func:`limbctl.experiments.model_track.prepare`: the mapping, Y up to Z up, the root scaled to the model, the
+6 Hz zero-phase low-pass, the reference sampled at the control period), and the law is the same: the
+ground loop (:func:`limbctl.experiments.model_track.make_loop`, ``MuscleLoop(..., ground=GroundParams(...))``)
+advanced one chunk of reference rows per :meth:`LiveTrack.step` with ``root_ref`` its free root's rows
+(:meth:`~limbctl.loop.muscle_loop.MuscleLoop.root_reference_rows`). A live run with no pushes is ``track
+--mot``'s run period for period. A BVH clip (``--bvh`` with ``--model``) comes in the same way
+(:mod:`limbctl.reference.bvh_coordinates`).
+
+What differs from :class:`limbctl.serve.live_model.LiveModel` (whose page, frames, pushes and stiffness
+slider it keeps): the ghost is the reference's whole pose, its root included (the walk's path, not the
+start's); at the motion's end it starts again from its first frame (the time keeps counting); a fall (the
+law's :attr:`~limbctl.loop.muscle_loop.LoopState.fell`: the root too far below or turned from its
+reference) raises :class:`RootFell`, which the server answers by resetting to the start with the reason in
+the page's log; the one motion is the file (the page's motion picker shows it alone).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from limbctl.control.law import ST_EXACT
+from limbctl.errors import LimbctlError, SimulationDiverged
+from limbctl.experiments import model_track as mt
+from limbctl.perturbations import push_bodies
+from limbctl.serve.live_model import FORCE_PER_KG, LiveModel, moving_bodies, point_origin, strands
+
+
+CAMERA_BODY = 2.6
+"""The page's camera at least this many body heights from its target [-] (:func:`~limbctl.serve.live_model.
+describe_muscle_model` frames a model at 2.6 radii of its moving bodies; a standing body fills the view's
+height at about 2 heights with the page's 40 deg field of view)."""
+CAMERA_PATH = 1.6
+"""And at least this many lengths of the root's horizontal path [-]: a walk stays in the 40 deg view."""
+
+
+def walk_camera(m: mujoco.MjModel, d: mujoco.MjData, root_path: np.ndarray) -> dict:
+    """The page's camera for a body walking along ``root_path`` ``(n, 3)`` [m, world] from the state ``d``
+    (the body walks through the view; the page's camera does not follow): its target the middle of the path
+    at the moving bodies' mid-height, its distance :data:`CAMERA_BODY` body heights or :data:`CAMERA_PATH`
+    path lengths, whichever is more."""
+    mujoco.mj_kinematics(m, d)
+    z = d.xpos[1 + moving_bodies(m), 2]
+    lo, hi = root_path.min(axis=0), root_path.max(axis=0)
+    target = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, float(z.min() + z.max()) / 2]
+    dist = max(CAMERA_BODY * float(z.max() - z.min()), CAMERA_PATH * float(np.linalg.norm(hi[:2] - lo[:2])))
+    return {"target": np.round(target, 4).tolist(), "dist": round(dist, 3)}
+
+
+class RootFell(SimulationDiverged):
+    """The body fell during a live run (the law's fall test): the server resets it, with this message."""
+
+
+class LiveTrack(LiveModel):
+    """An OpenSim motion (or a BVH clip) tracked live on a MuJoCo model with a free root; the interface
+    :class:`limbctl.serve.server.Runner` uses (:class:`LiveModel`'s).
+
+    Parameters
+    ----------
+    cfg : limbctl.experiments.model_track.ModelTrackConfig
+        The task, as ``track --model MODEL --mot FILE`` (or ``--bvh``) takes it (residuals, mapping, scale,
+        low-pass, window, control period, poles).
+    """
+
+    def __init__(self, cfg: mt.ModelTrackConfig):
+        self.cfg = cfg
+        self.spec = cfg.model
+        p = mt.prepare(cfg)  # every bad input raises here, in one line, before anything is served
+        self.prepared = p
+        self._mj = p.mj
+        self._full = p.model
+        self.omega_n = cfg.omega_n
+        self.period = p.period
+        self.loop = True
+        self.model = p.model
+        self.mloop = mt.make_loop(cfg, p)
+        self._root_rows = self.mloop.root_reference_rows(p.root_pos, p.root_quat, p.root_vel, p.root_acc)
+        self._table_rows = p.table
+        self._start = mt.start_state(p, self.mloop)
+        self.motion_id = Path(cfg.mot if cfg.mot is not None else cfg.bvh).name
+        self.motions = (self.motion_id,)
+        self.joint_names = p.model.controlled_names
+        self.muscle_names = p.model.muscle_names
+        self._n_pass = p.n
+        m = p.mj
+        self._ghost = mujoco.MjData(m)
+        self.moving = moving_bodies(m)
+        self.push_bodies, self.welded_bodies = push_bodies(m)
+        self._tendons = strands(m)[0]
+        longest = int(2 * m.tendon_num[self._tendons].max()) if self._tendons.size else 0
+        if longest > 255:
+            raise LimbctlError(f"model: a muscle's tendon path may have up to {longest} points; the live page "
+                               "draws at most 255 per path")
+        self._origin = point_origin(m)
+        self._user_k = {}
+        self._t_passes = 0.0
+        self.reset()
+        mass = float(np.sum(m.body_mass[1 + self.moving])) if self.moving.size else 0.0
+        self.force_max = max(1.0, round(FORCE_PER_KG * mass, -1))
+        """Bound on a push's magnitude [N]: :data:`~limbctl.serve.live_model.FORCE_PER_KG` times the moving
+        mass."""
+        self._scene = None
+
+    # --- reading -----------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time [s] since the server started or was reset (passes of the motion add up)."""
+        return self._t_passes + self.state.period_index * self.dt
+
+    @property
+    def motion_time(self) -> float:
+        """The motion file's time of the current period [s]."""
+        return self.prepared.t0 + self.state.period_index * self.dt
+
+    @property
+    def q_ref(self) -> np.ndarray:
+        return self._table_rows[min(self.state.period_index, self._n_pass), 0].copy()
+
+    def frame(self):
+        f = super().frame()
+        g = self._ghost
+        g.qpos[:] = self.prepared.qpos_ref[min(self.state.period_index, self._n_pass)]
+        m = self.model.mjmodel
+        mujoco.mj_kinematics(m, g)
+        b = 1 + self.moving
+        return replace(f, ghost_pose=np.hstack([g.xpos[b], g.xquat[b]]))
+
+    def describe(self) -> dict:
+        """:meth:`LiveModel.describe`, the camera framing the body and its root's whole path
+        (:func:`walk_camera`), and the motion file with its window [s]."""
+        out = super().describe()
+        p = self.prepared
+        return {**out, "camera": walk_camera(self._mj, self._start_data(), p.root_pos),
+                "motion_file": str(self.cfg.mot or self.cfg.bvh), "motion_window_s": [p.t0, p.t0 + p.n * p.dt]}
+
+    # --- stepping ------------------------------------------------------------------------
+    def step(self, n_periods: int = 1) -> None:
+        """Advance ``n_periods`` control periods on the ground (compiled); past the motion's end, from its
+        start again. Raises :class:`RootFell` on a fall, :class:`SimulationDiverged` on divergence."""
+        n = int(n_periods)
+        self._trace = []
+        while n > 0:
+            k = self.state.period_index
+            if k >= self._n_pass:
+                self._t_passes += k * self.dt
+                self._restart()
+                k = 0
+            c = min(n, self._n_pass - k)
+            chunk = self.mloop.advance(self.state, self._table_rows[k:k + c], xfrc=self._push_rows(c),
+                                       compiled=True, check=False, root_ref=self._root_rows[k:k + c])
+            if len(chunk):
+                self._excitation = chunk.excitation[-1].copy()
+                self._status = int(chunk.status[-1])
+                self._unreach = np.asarray(chunk.stiffness_unreachable[-1], bool).copy()
+                self._trace.append((self._t_passes + chunk.t,
+                                    np.degrees(np.max(np.abs(chunk.q - chunk.q_ref), axis=1))))
+            if self.state.fell is not None:
+                t = self.prepared.t0 + float(self.state.fell)
+                raise RootFell(f"the body fell at motion time t={t:.4g} s (its root {100 * self.cfg.fall_drop_m:g} "
+                               f"cm below or {self.cfg.fall_turn_deg:g} deg from its reference); restarted from the "
+                               "motion's start")
+            n -= c
+
+    def _restart(self) -> None:
+        d = mujoco.MjData(self._mj)
+        mujoco.mj_copyData(d, self._mj, self._start)
+        self.state = self.mloop.start(d=d, hold_start=False)
+        self._push = (-1, -1)
+        self._apply_stiffness()
+
+    def set_motion(self, name: str) -> None:
+        """The one motion (:attr:`motions`): from its start."""
+        if name not in self.motions:
+            raise LimbctlError(f"motion must be one of {', '.join(self.motions)}; got {name!r}")
+        self.reset()
+
+    def reset(self) -> None:
+        """The motion's first frame, moving at its speed, held; time 0; pushes, PID integrals and warm start
+        cleared (the stiffness targets kept)."""
+        self._t_passes = 0.0
+        self._restart()
+        self._kp = 0
+        self._push_body, self._push_force = 0, np.zeros(3)
+        self._excitation = self.state.data.act[self.model.act_adr].copy()
+        self._status = int(ST_EXACT)
+        self._unreach = np.zeros(self.model.n_c, bool)
+        self._trace = []
+
+    def _start_data(self) -> mujoco.MjData:
+        d = mujoco.MjData(self._mj)
+        mujoco.mj_copyData(d, self._mj, self._start)
+        return d
