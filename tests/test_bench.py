@@ -19,6 +19,8 @@ def bench_json(tmp_path_factory):
 def test_schema(bench_json):
     assert {"machine", "task", "cases", "peer_summary", "published", "scaling_batch", "scaling_dof",
             "startup"} <= set(bench_json)
+    ctl = bench_json["control_api"]  # issue 18 item 5: loop.control over the law, a row of the bench
+    assert "skipped" in ctl or {"control_us", "law_period_us", "mj_step1_us", "overhead_us", "meets_target"} <= set(ctl)
     m = bench_json["machine"]
     assert m["cores"] >= 1 and m["cpu"] and m["versions"]["numba"] and m["versions"]["mujoco"]
     for c in bench_json["cases"]:

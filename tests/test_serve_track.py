@@ -106,9 +106,7 @@ def test_the_walk_plays_live_in_the_page_and_a_push_from_it_deviates_the_body():
     from limbctl.serve.server import LiveServer
     from test_serve_browser import WAIT_MS, Page, canvas_png, drawn_fraction, moved_share, pixels, wait_until
 
-    lt = LiveTrack(_cfg())
-    lt.step(5)  # the ground law's kernels compiled or loaded from the cache before any wait
-    lt.reset()
+    lt = LiveTrack(_cfg())  # its kernels compiled, or loaded from the cache, before it serves
     srv = LiveServer(lt, port=0).start_background()
 
     def stats():

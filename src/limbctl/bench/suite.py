@@ -85,6 +85,9 @@ class BenchConfig:
     """Seconds the live page is watched in headless Chromium (:func:`limbctl.serve.measure.measure`);
     0 skips it."""
 
+    control_rounds: int = 200_000
+    """Rounds of the ``loop.control`` row (:func:`limbctl.bench.control_api.control_overhead`) [-]."""
+
     cmc: str | None = None
     """Folder of OpenSim's Gait2392 pipeline (opensim-models' ``Pipelines/Gait2392_Simbody``): run
     OpenSim's CMC on its walk (:func:`case_cmc`, minutes); None skips it."""
@@ -93,7 +96,7 @@ class BenchConfig:
     def quick(cls) -> "BenchConfig":
         return cls(repeats=3, batch=200, batch_sizes=(1, 10, 100, 1_000), dof_counts=(5, 25), peers=True,
                    opensim_repeats=1, myo_repeats=3, tutorial_repeats=1, tutorial_as_written=False,
-                   track_clip_s=10.0, serve_s=0.0)
+                   track_clip_s=10.0, serve_s=0.0, control_rounds=20_000)
 
 
 class PeerKind(enum.Enum):
@@ -1064,6 +1067,13 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
     if cfg.myo:
         log("bench: track --mot on the gait2392 walk ...")
         result["gait_track"] = gait_track_row()
+        log("bench: loop.control over the law ...")
+        from limbctl.bench.control_api import MODEL, control_overhead
+
+        try:
+            result["control_api"] = control_overhead(MODEL, cfg.control_rounds)
+        except LimbctlError as exc:  # myo-sim is not installed
+            result["control_api"] = {"case": f"loop.control over the law, {MODEL}", "skipped": str(exc)}
     if cfg.cmc is not None:
         result["cmc"] = case_cmc(cfg.cmc, log)
         check_tracking(result["cmc"]["rows"][:1])
@@ -1147,6 +1157,10 @@ def table(result: dict) -> str:
             if "real_time_factor_over_cmc" in g:
                 text += f"; {g['real_time_factor_over_cmc']:.3g}x CMC's real-time factor"
             lines += ["", text]
+    if "control_api" in result:
+        from limbctl.bench.control_api import table_lines as control_lines
+
+        lines += [""] + control_lines(result["control_api"])
     if "serve" in result:
         v = result["serve"]
         if "skipped" in v:

@@ -100,12 +100,23 @@ class LiveTrack(LiveModel):
         self._origin = point_origin(m)
         self._user_k = {}
         self._t_passes = 0.0
+        self._warm_up()
         self.reset()
         mass = float(np.sum(m.body_mass[1 + self.moving])) if self.moving.size else 0.0
         self.force_max = max(1.0, round(FORCE_PER_KG * mass, -1))
         """Bound on a push's magnitude [N]: :data:`~limbctl.serve.live_model.FORCE_PER_KG` times the moving
         mass."""
         self._scene = None
+
+    def _warm_up(self) -> None:
+        """The ground law's kernels compiled, or loaded from Numba's cache, before anything is served (as
+        ``track --mot`` warms up): two throwaway periods from a copy of the start, one stepped, one final."""
+        from limbctl.loop.precompile import warm_mujoco_law
+
+        warm_mujoco_law()
+        warm = self.mloop.start(d=self._start_data(), hold_start=False)
+        self.mloop.advance(warm, self._table_rows[:1], check=False, root_ref=self._root_rows[:1])
+        self.mloop.advance(warm, self._table_rows[1:2], final=True, check=False, root_ref=self._root_rows[1:2])
 
     # --- reading -----------------------------------------------------------------------
     @property
