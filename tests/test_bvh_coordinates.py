@@ -77,8 +77,8 @@ def _axes_of(m: mujoco.MjModel, d: mujoco.MjData, right: str, left: str, up_body
 def test_each_coordinate_turns_myosuites_body_the_way_the_avatar_hinge_turns_its_own(avatar_joint, coordinate, sign):
     """The sign oracle on the models themselves: the avatar's hinge at +0.3 rad turns its body by a rotation vector;
     MyoSuite's coordinate at sign * 0.3 rad must turn its body the same way, along the bodies' own forward, left and
-    up (cosine > 0.9: OpenSim's hip and ankle axes are oblique to the anatomical axes by up to 20 deg; a wrong sign
-    gives -1)."""
+    up (cosine > 0.9: measured 1.000 at the hips, 0.997 at the knees and 0.979 at the ankles, whose OpenSim axis is
+    oblique to the anatomical one by 12 deg; a wrong sign gives about -1)."""
     pytest.importorskip("myo_sim")
     from limbctl.plants.mujoco_model import load_mjmodel
 
@@ -135,6 +135,7 @@ def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys):
         ([*m, "--bvh", str(good), "--perturb", "push:pelvis:0.1:0.1:0,10,0"], ["--perturb is not available"]),
         ([*m, "--bvh", str(good), "--skeleton", "mixamo"], ["mixamo"]),
         ([*m, "--bvh", str(good), "--duration", "9"], ["--duration"]),
+        ([*m, "--bvh", str(good), "--scale", "height"], ["--scale height", "floor or none"]),
         (["--model", "myo:elbow_1dof6muscles", "--bvh", str(good)], ["no free joint"]),
     ]
     for extra, parts in cases:

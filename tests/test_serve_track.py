@@ -57,6 +57,25 @@ def test_the_live_walk_is_track_mots_run_period_for_period_and_starts_again_at_i
     np.testing.assert_allclose(lt.state.data.qpos, tr.qpos[-1], atol=REPLAY_ATOL)  # the second pass is the first
 
 
+def test_serve_model_bvh_plays_a_clip_on_the_ground(tmp_path):
+    """``serve --model myo:legs --bvh CLIP``: the clip prepared as ``track --model --bvh`` prepares it, stepped
+    on the ground; the picker shows the clip alone."""
+    pytest.importorskip("myo_sim")
+    import real_clips
+    from limbctl.experiments import model_track as mt
+    from limbctl.serve.live_track import LiveTrack
+
+    text, _ = real_clips.walk_clip(n=60, fps=120.0)
+    p = tmp_path / "lafan.bvh"
+    p.write_text(text)
+    cfg = mt.config("myo:legs", None, bvh=str(p))
+    lt = LiveTrack(cfg)
+    lt.step(40)
+    tr = mt.run(cfg)
+    assert lt.describe()["motions"] == ["lafan.bvh"] and lt.prepared.retarget["skeleton_map"] == "cmu"
+    assert np.abs(lt.state.data.qpos - tr.qpos[40]).max() <= REPLAY_ATOL
+
+
 def test_a_fall_restarts_the_walk_with_the_reason_in_the_log():
     """--residuals off: nothing but the contacts holds the root, and the example walk falls (track --mot: at 1.04 s);
     the live run raises RootFell with the time, and the server resets it and says so."""

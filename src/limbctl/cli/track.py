@@ -111,7 +111,7 @@ def add_parser(sub) -> None:
     tp.add_argument("--scale", choices=["floor", "height", "none"], default="floor",
                     help="--mot, --bvh with --model: the root translation's scaling to the model: floor (default; the smallest scale at "
                          "which no frame puts a foot below the floor), height (the model's pelvis height over the "
-                         "mapping's source_height_m [m]), none (the file's metres)")
+                         "mapping's source_height_m [m]; not with --bvh), none (the file's metres)")
     tp.add_argument("--ground-depth", default="off", metavar="M|off",
                     help="--mot, --bvh with --model: per frame, move the root's reference vertically so the lowest foot point is M [m] "
                          "below the floor (MuJoCo's soft contacts carry load at a few mm of penetration), low-passed; "

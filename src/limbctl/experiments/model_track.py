@@ -152,6 +152,9 @@ class ModelTrackConfig:
             raise LimbctlError("give one motion: --mot FILE.mot or --bvh CLIP (not both, not neither)")
         if self.skeleton is not None and self.bvh is None:
             raise LimbctlError("--skeleton goes with --bvh; an OpenSim motion's mapping is --map")
+        if self.bvh is not None and self.scale is RootScale.HEIGHT:
+            raise LimbctlError("--scale height needs the source's standing pelvis height, which a BVH clip does not "
+                               "give (the mapping's is Rajagopal's model's); use --scale floor or none")
         if self.bvh is not None and self.grf is not None:
             raise LimbctlError("--grf goes with --mot (force plates recorded with an OpenSim motion), not --bvh")
         check_nonnegative("start", self.start, "s")
