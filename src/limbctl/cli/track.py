@@ -87,8 +87,8 @@ def add_parser(sub) -> None:
                          "DURATION [s] from --start), pulse:T0:DURATION:JOINT=TORQUE or step:T0:JOINT=TORQUE [s, N m]; "
                          "summary.json gives the deviation [deg] and recovery [s] per perturbation")
     tp.add_argument("--model", default=None, metavar="NAME|MJCF",
-                    help="the model driven: with --bvh, avatar (default), or myo:legs or an MJCF file with a free root, "
-                         "muscles and a floor; with --mot (required), the latter")
+                    help="the model driven: with --bvh, avatar (default), or myo:legs or an MJCF file with a free "
+                         "root, muscles and a floor; with --mot (required), the latter")
     tp.add_argument("--grf", default=None, metavar="FILE.mot",
                     help="--mot: the force plates (OpenSim columns [N_|R_|L_]ground_force_vx/vy/vz [N], _px/py/pz "
                          "(centre of pressure) [m], ground_torque_x/y/z [N m], in OpenSim's ground): compared with the "
@@ -99,23 +99,24 @@ def add_parser(sub) -> None:
                          "each plate's force goes, frame by frame, to the foot nearest its centre of pressure "
                          "(reported)")
     tp.add_argument("--residuals", choices=["on", "off"], default="on",
-                    help="--mot, --bvh with --model: on (default; analysis, as OpenSim's CMC): a heavily weighted residual wrench acts "
-                         "on the root, reported [N, N m]; off (animation): nothing but the contacts moves the root, "
-                         "and the wrench they could not give is reported; a fall (the root 25 cm below or 45 deg "
-                         "from its reference) ends the run")
+                    help="--mot, --bvh with --model: on (default; analysis, as OpenSim's CMC): a heavily weighted "
+                         "residual wrench acts on the root, reported [N, N m]; off (animation): nothing but the "
+                         "contacts moves the root, and the wrench they could not give is reported; a fall (the root "
+                         "25 cm below or 45 deg from its reference) ends the run")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
-                    help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] per "
-                         f"coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
+                    help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] "
+                         f"per coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
                          "(default): with --mot chosen from the file's knee angles (Gait2392 flexes negative, "
                          "Rajagopal and MyoSuite positive), with --bvh rajagopal (the retargeted clip's names)")
     tp.add_argument("--scale", choices=["floor", "height", "none"], default="floor",
-                    help="--mot, --bvh with --model: the root translation's scaling to the model: floor (default; the smallest scale at "
-                         "which no frame puts a foot below the floor), height (the model's pelvis height over the "
-                         "mapping's source_height_m [m]; not with --bvh), none (the file's metres)")
+                    help="--mot, --bvh with --model: the root translation's scaling to the model: floor (default; "
+                         "the smallest scale at which no frame puts a foot below the floor), height (the model's "
+                         "pelvis height over the mapping's source_height_m [m]; not with --bvh), none (the file's "
+                         "metres)")
     tp.add_argument("--ground-depth", default="off", metavar="M|off",
-                    help="--mot, --bvh with --model: per frame, move the root's reference vertically so the lowest foot point is M [m] "
-                         "below the floor (MuJoCo's soft contacts carry load at a few mm of penetration), low-passed; "
-                         "off (default): the scaled motion as it is")
+                    help="--mot, --bvh with --model: per frame, move the root's reference vertically so the lowest "
+                         "foot point is M [m] below the floor (MuJoCo's soft contacts carry load at a few mm of "
+                         "penetration), low-passed; off (default): the scaled motion as it is")
     tp.add_argument("--dt", type=positive, default=None, metavar="S",
                     help="control period [s] (default: 0.001 for the avatar; the model's timestep with --mot, a whole "
                          "multiple of it otherwise)")
@@ -220,9 +221,9 @@ def main_mot(args, log) -> int:
         flag = "--grf" if args.grf is not None else "--grf-loads"
         raise LimbctlError(f"{flag} goes with --mot (force plates recorded with an OpenSim motion), not --bvh")
 
-    cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads, residuals=ResidualMode(args.residuals),
-                 map=args.map, lowpass_hz=lowpass_hz(args), scale=RootScale(args.scale),
-                 ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
+    cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads,
+                 residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
+                 scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
                  duration=args.duration, dt=args.dt, omega_n=args.wn)
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)

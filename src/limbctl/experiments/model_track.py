@@ -254,7 +254,8 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
     else:
         st = read_storage(cfg.mot, "--mot", coordinates=True)
     if cfg.map == AUTO and cfg.bvh is not None:
-        mapping, choice = load_mapping(MAPPING), f"{MAPPING} (auto: a BVH clip is retargeted to Rajagopal's coordinates)"
+        mapping = load_mapping(MAPPING)
+        choice = f"{MAPPING} (auto: a BVH clip is retargeted to Rajagopal's coordinates)"
     elif cfg.map == AUTO:
         name, why = detect(st.columns, st.column, st.in_degrees)
         mapping, choice = load_mapping(name), f"{name} (auto: {why})"
