@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from limbctl.plants.activation import activation_at, activation_step, excitation_for
+from limbctl.plants.activation import activation_at, activation_step, excitation_step
 
 
 def test_step_response_matches_closed_form():
@@ -57,7 +57,7 @@ def test_excitation_inverts_activation_step(ta, td):
     lo = activation_step(a, 0.0, dt, ta, td)
     hi = activation_step(a, 1.0, dt, ta, td)
     target = lo + rng.uniform(0, 1, a.size) * (hi - lo)
-    e = excitation_for(a, target, dt, ta, td)
+    e = excitation_step(a, target, dt, ta, td)
     assert np.all(e >= -1e-12) and np.all(e <= 1 + 1e-12)
     # the forward map is linear on each side of e = a, so the inverse is exact to rounding (x 1/(1-E) ~ 40)
     np.testing.assert_allclose(activation_step(a, e, dt, ta, td), target, rtol=0, atol=1e-13)

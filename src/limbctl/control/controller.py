@@ -59,10 +59,20 @@ import enum
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
-from limbctl.plants.activation import excitation_update
+from limbctl.control.pair_law import (  # noqa: F401  (the pair law's pieces, named here for callers)
+    SAT_TOL,
+    allocate_pair,
+    hold_pairs_kernel,
+    pair_excitations,
+    pair_law_batch,
+    pair_period_plant,
+    pair_targets,
+    pid_acceleration,
+)
 from limbctl.errors import LimbctlError, check_nonnegative, check_positive
+from limbctl.plants.activation import period_decays
+from limbctl.plants.hill_pairs import PairModel, pair_arrays
 
 
 class Allocation(enum.IntEnum):
@@ -124,199 +134,6 @@ class PIDGains:
         if integral:
             return cls(kp=3.0 * wn**2, kd=3.0 * wn, ki=wn**3)
         return cls(kp=wn**2, kd=2.0 * wn, ki=0.0)
-
-
-SAT_TOL = 1e-12
-"""How far beyond [0, 1] an excitation may fall by rounding before it counts as saturated [-]
-(the inversion's 1/(1-E) ~ 40 lifts a 1e-16 rounding to ~1e-14)."""
-
-
-@njit(cache=True, inline="always")
-def pid_acceleration(qr, qdr, qddr, q, qd, z, kp, kd, ki):
-    """Eq. 4: ``v = qdd_r + K_d (qd_r - qd) + K_p (q_r - q) + K_i z`` [rad/s^2] for one joint."""
-    return qddr + kd * (qdr - qd) + kp * (qr - q) + ki * z
-
-
-@njit(cache=True, inline="always")
-def pair_targets(T, g1, g2, a1, a2, ea1, ed1, ea2, ed2, cc=0.0, k_target=0.0, dk1=0.0, dk2=0.0, k0=0.0):
-    """The activations ``(t1, t2)`` a pair must reach after one period to give active torque ``T``
-    (:data:`Allocation.SELECT`: the pulling muscle, Bonnet et al. 2009, lifted along the null space
-    ``(-g2, g1)`` to the co-contraction ``cc`` or the target stiffness ``k_target``).
-
-    Arguments as :func:`allocate_pair`. Returns ``(t1, t2, pull, lifted, unreachable, blocked)``:
-    ``pull`` the pulling muscle (0 none, 1 flexor, 2 extensor); ``lifted`` whether the null-space
-    move was taken; ``blocked`` 1 or 2 when the pulling muscle cannot give force (``g = 0``), else 0.
-    """
-    unreachable = False
-    t1 = a1 * ed1  # activation reached after dt with e = 0
-    t2 = a2 * ed2
-    dT = T - g1 * t1 - g2 * t2
-    pull = 0
-    if dT > 0.0:
-        if g1 <= 1e-12:
-            return t1, t2, 1, False, unreachable, 1
-        t1 += dT / g1
-        pull = 1
-    elif dT < 0.0:
-        if g2 >= -1e-12:
-            return t1, t2, 2, False, unreachable, 2
-        t2 += dT / g2
-        pull = 2
-    if k_target > 0.0:
-        # stiffness is affine in the activations: solve for the null-space amount
-        n1, n2 = -g2, g1
-        m = n1 if n1 > n2 else n2
-        slope = (dk1 * n1 + dk2 * n2) / m if m > 0.0 else 0.0
-        need = k_target - (k0 + dk1 * t1 + dk2 * t2)
-        lam = 0.0
-        # a slope within rounding of zero (antagonists' slopes cancelling) cannot stiffen the joint
-        if slope > 1e-9 * (abs(dk1) + abs(dk2)) + 1e-12 and need >= 0.0:
-            lam = need / slope
-            # no further than full excitation of either muscle can take it this period
-            lam_max = np.inf
-            if n1 > 0.0:
-                lam_max = min(lam_max, (a1 + (1.0 - a1) * (1.0 - ea1) - t1) * m / n1)
-            if n2 > 0.0:
-                lam_max = min(lam_max, (a2 + (1.0 - a2) * (1.0 - ea2) - t2) * m / n2)
-            if lam > lam_max:
-                lam = max(lam_max, 0.0)
-                unreachable = True
-        else:  # below the stiffness the net torque alone gives, or co-contraction cannot stiffen
-            unreachable = abs(need) > 1e-9 * k_target
-    elif cc > 0.0:
-        # the least co-contraction that lifts the less active muscle of the pair to cc
-        lam = 0.0
-        n1, n2 = -g2, g1
-        m = n1 if n1 > n2 else n2
-        if m > 0.0:
-            l1 = (cc - t1) * m / n1 if n1 > 0.0 else 0.0
-            l2 = (cc - t2) * m / n2 if n2 > 0.0 else 0.0
-            lam = max(0.0, max(l1, l2))
-    else:
-        lam = 0.0
-    if lam > 0.0:
-        n1, n2 = -g2, g1
-        m = n1 if n1 > n2 else n2
-        t1 += lam * n1 / m
-        t2 += lam * n2 / m
-    return t1, t2, pull, lam > 0.0, unreachable, 0
-
-
-@njit(cache=True, inline="always")
-def allocate_pair(T, g1, g2, a1, a2, ea1, ed1, ea2, ed2, mode, cc=0.0, k_target=0.0, dk1=0.0, dk2=0.0, k0=0.0):
-    """Excitations of one antagonist pair that give active torque ``T`` after one period.
-
-    Parameters
-    ----------
-    T : float
-        Torque the active fibers must give at the end of the period [N m].
-    g1, g2 : float
-        Torque per unit activation ``r_j F0_j f_l,j f_v,j`` [N m]; ``g1 > 0``
-        (flexor), ``g2 < 0`` (extensor).
-    a1, a2 : float
-        Current activations [-].
-    ea1, ed1, ea2, ed2 : float
-        ``exp(-dt/tau_act)`` and ``exp(-dt/tau_deact)`` of each muscle [-].
-    mode : int
-        An :class:`Allocation` value.
-    cc : float
-        Co-contraction level [-]: the activation of the less active muscle of
-        the pair. The exact (least-activation) solution is moved along the
-        null space of the allocation, ``(-g2, g1)``, just far enough; the net
-        torque does not change.
-    k_target : float
-        Joint stiffness to reach [N m/rad] (0: off). Overrides ``cc`` with the
-        co-contraction that gives ``k0 + dk1 a1' + dk2 a2' = k_target``.
-    dk1, dk2, k0 : float
-        Stiffness per unit activation of each muscle and passive stiffness
-        [N m/rad] (:func:`limbctl.plants.muscle.pair_stiffness_terms`).
-
-    Returns
-    -------
-    (e1, e2, saturated, unreachable) : (float, float, bool, bool)
-        Excitations in [0, 1]; whether any was clipped (or the pulling muscle
-        could not give force: ``g = 0``, then it is fully excited); whether
-        ``k_target`` cannot be reached by co-contraction at this state.
-    """
-    unreachable = False
-    if mode == 1:
-        # paper eq. 5 (consistent form, NOTES.md): u = A^T (A A^T)^-1 (T - b)
-        A1 = (1.0 - ea1) * g1
-        A2 = (1.0 - ea2) * g2
-        rhs = T - g1 * a1 * ea1 - g2 * a2 * ea2
-        den = A1 * A1 + A2 * A2
-        if den <= 1e-300:
-            return 1.0, 1.0, True, unreachable
-        e1 = A1 * rhs / den
-        e2 = A2 * rhs / den
-    else:
-        t1, t2, pull, lifted, unreachable, blocked = pair_targets(T, g1, g2, a1, a2, ea1, ed1, ea2, ed2, cc,
-                                                                  k_target, dk1, dk2, k0)
-        if blocked == 1:
-            return 1.0, 0.0, True, unreachable
-        if blocked == 2:
-            return 0.0, 1.0, True, unreachable
-        if lifted:
-            e1 = excitation_update(a1, t1, ea1, ed1)
-            e2 = excitation_update(a2, t2, ea2, ed2)
-        else:
-            # the relaxed muscle gets exactly e = 0
-            e1 = excitation_update(a1, t1, ea1, ed1) if pull == 1 else 0.0
-            e2 = excitation_update(a2, t2, ea2, ed2) if pull == 2 else 0.0
-    # clip to [0, 1]; beyond rounding (SAT_TOL) that is saturation. A co-contraction capped at full
-    # excitation lands on 1 in exact arithmetic, and must not be flagged by the last bit's luck
-    sat = e1 < -SAT_TOL or e1 > 1.0 + SAT_TOL or e2 < -SAT_TOL or e2 > 1.0 + SAT_TOL
-    e1 = min(max(e1, 0.0), 1.0)
-    e2 = min(max(e2, 0.0), 1.0)
-    return e1, e2, sat, unreachable
-
-
-@njit(cache=True, inline="always")
-def pair_excitations(tau, r1, r2, g1, g2, fp1, fp2, a1, a2, ea1, ed1, ea2, ed2, mode, cc=0.0, k_target=0.0,
-                     dk1=0.0, dk2=0.0, k0=0.0):
-    """Eq. 3 for one joint's pair, the pair law's allocation: the active torque
-    ``T = tau - (r1 fp1 + r2 fp2)`` the fibers must give (``tau``: the rigid-body torque of the PID's
-    acceleration [N m]; ``r``: moment arms [m]; ``g``, ``fp``: force per activation and passive force
-    [N] at the state the muscles are inverted at), shared by :func:`allocate_pair` with torque per
-    activation ``r g``. Returns ``(e1, e2, saturated, unreachable, T)``. Every pair path calls it: the
-    controller (:func:`pair_law_batch`), the elbow's compiled loops (:func:`limbctl.loop.elbow.control_limb`)
-    and the core's Hill-pair law (:func:`limbctl.control.law.pair_law_period`)."""
-    T = tau - (r1 * fp1 + r2 * fp2)
-    e1, e2, sat, unreach = allocate_pair(T, r1 * g1, r2 * g2, a1, a2, ea1, ed1, ea2, ed2, mode, cc, k_target,
-                                         dk1, dk2, k0)
-    return e1, e2, sat, unreach, T
-
-
-@njit(cache=True)
-def pair_law_batch(tau, R, G, FP, A, EA, ED, mode, CC, KT, DK, K0, err, dt, z, e_out, sat_out, unreach_out):
-    """:func:`pair_excitations` over ``n`` joints, and the conditional integration of the PID
-    (``z += err dt`` where no excitation saturated; Astrom & Hagglund 2006, sec. 3.5).
-
-    Shapes: ``tau, CC, KT, K0, err, z`` ``(n,)``; ``R, G, FP, A, EA, ED, DK, e_out`` ``(n, 2)``;
-    ``sat_out, unreach_out`` ``(n,)`` bool.
-    """
-    for i in range(tau.shape[0]):
-        e1, e2, s, u, _ = pair_excitations(tau[i], R[i, 0], R[i, 1], G[i, 0], G[i, 1], FP[i, 0], FP[i, 1], A[i, 0],
-                                           A[i, 1], EA[i, 0], ED[i, 0], EA[i, 1], ED[i, 1], mode, CC[i], KT[i],
-                                           DK[i, 0], DK[i, 1], K0[i])
-        e_out[i, 0], e_out[i, 1], sat_out[i], unreach_out[i] = e1, e2, s, u
-        if not s:
-            z[i] += err[i] * dt
-
-
-@njit(cache=True)
-def hold_pairs_kernel(T, G, cc, out):
-    """The activations ``out`` ``(n, 2)`` that give active torques ``T`` ``(n,)`` at once: :func:`pair_targets`
-    from relaxed muscles (``a = 0``) with torque per activation ``G`` ``(n, 2)`` and co-contraction
-    ``cc`` ``(n,)``. Returns the first joint that cannot be held (its pulling muscle gives no force,
-    or it needs activation > 1, or a non-finite one), or -1."""
-    bad = -1
-    for i in range(T.shape[0]):
-        t1, t2, _, _, _, blocked = pair_targets(T[i], G[i, 0], G[i, 1], 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, cc[i])
-        out[i, 0], out[i, 1] = t1, t2
-        if bad < 0 and (blocked != 0 or not (t1 <= 1.0 and t2 <= 1.0)):
-            bad = i
-    return bad
 
 
 @dataclass
@@ -392,6 +209,10 @@ class FeedbackLinearizingController:
         self.planned_anchors: np.ndarray | None = None
         """:attr:`Linearization.PLANNED`: the short-range reference lengths along the plan ``(n, 2)``,
         taken from the plant at the first update and advanced with the reference."""
+        self._decay = None  # (plant, tau_act, tau_deact, EA, ED) of the last plant updated
+        self._pm = None  # (plant, PairModel) of the last plant run on the kernel
+        self._pw = pair_arrays(n, n)
+        self._ref = np.empty((1, 3, n))
 
     def reset(self) -> None:
         """Zero the PID integral and forget the planned short-range state."""
@@ -401,28 +222,76 @@ class FeedbackLinearizingController:
     def update(self, plant, q_r, qd_r, qdd_r) -> ControlOutput:
         """Excitations for the coming period, from the plant's state and the reference.
 
+        A plant of independent joints driven by limbctl's pairs (one that gives its rigid-body terms
+        through ``law_terms()``: the paper's elbow, :class:`~limbctl.plants.limb.ElbowPlant`) runs the pair
+        law's period kernel itself (:func:`limbctl.control.pair_law.pair_law_period`, the kernel of the avatar's
+        loop). Any other plant (OpenSim's elbow, a MuJoCo body) evaluates its own inverse dynamics and
+        muscles, and the kernel's per-joint law (:func:`limbctl.control.pair_law.pair_joint`) takes them.
+
         Parameters
         ----------
         plant : limbctl.plants.plant.Plant
         q_r, qd_r, qdd_r : array_like
             Reference angle [rad], velocity [rad/s] and acceleration [rad/s^2], ``(n_dof,)``.
         """
+        q_r, qd_r, qdd_r = (np.asarray(x, float) for x in (q_r, qd_r, qdd_r))
+        planned = self.linearization is Linearization.PLANNED
+        if planned and self.planned_anchors is None:  # (a plant without them refuses in muscle_gains)
+            self.planned_anchors = getattr(plant, "anchors", None)
+        terms = getattr(plant, "law_terms", None)
+        if terms is not None:
+            out = self._update_kernel(plant, terms(), q_r, qd_r, qdd_r, planned)
+        else:
+            out = self._update_terms(plant, q_r, qd_r, qdd_r, planned)
+        if planned and self.planned_anchors is not None:
+            plant.advance_anchors(self.planned_anchors, q_r, self.dt)
+        return out
+
+    def _decays(self, plant) -> tuple[np.ndarray, np.ndarray]:
+        """``exp(-dt/tau)`` of the plant's muscles ``(n, 2)`` (:func:`limbctl.plants.activation.period_decays`),
+        taken once per plant."""
+        if self._decay is None or self._decay[0] is not plant:
+            n = self.n_dof
+            ta = np.ascontiguousarray(plant.tau_act, dtype=float).reshape(n, 2)
+            td = np.ascontiguousarray(plant.tau_deact, dtype=float).reshape(n, 2)
+            self._decay = (plant, ta, td, *period_decays(self.dt, ta, td))
+        return self._decay[1:]
+
+    def _update_kernel(self, plant, terms, q_r, qd_r, qdd_r, planned) -> ControlOutput:
+        """:meth:`update` by the period kernel: ``terms`` = ``(inertia, bias, passive, anchors)`` ``(n,)``
+        [kg m^2, N m, N m] and ``(n, 2)`` [l_opt], the plant's rigid-body terms (``tau = I v + bias - passive``)
+        and its muscles' short-range reference lengths."""
         g = self.gains
         n = self.n_dof
-        err = np.asarray(q_r, float) - plant.q
-        v = pid_acceleration(np.asarray(q_r, float), np.asarray(qd_r, float), np.asarray(qdd_r, float), plant.q,
-                             plant.qd, self.integral, g.kp, g.kd, g.ki)
+        inertia, bias, passive, la = terms
+        ta, td, EA, ED = self._decays(plant)
+        if self._pm is None or self._pm[0] is not plant:
+            idx = np.arange(n)
+            self._pm = (plant, PairModel(idx, idx, np.ascontiguousarray(plant.P), EA, ED, ta, td,
+                                         np.ascontiguousarray(plant.joint_range)))
+        PW = self._pw
+        ref = self._ref
+        ref[0, 0], ref[0, 1], ref[0, 2] = q_r, qd_r, qdd_r
+        A = np.ascontiguousarray(plant.activation, dtype=float).reshape(n, 2)
+        LAP = self.planned_anchors if planned else la
+        pair_period_plant(self._pm[1], np.ascontiguousarray(plant.q, dtype=float),
+                          np.ascontiguousarray(plant.qd, dtype=float), bias, passive, inertia, PW, A, la, LAP,
+                          self.integral, self.cocontraction, self.stiffness, ref, g.kp, g.kd, g.ki, self.dt,
+                          int(self.allocation), planned)
+        return ControlOutput(PW.E.reshape(-1).copy(), PW.sat.copy(), PW.vfull.copy(), PW.unreach.copy())
+
+    def _update_terms(self, plant, q_r, qd_r, qdd_r, planned) -> ControlOutput:
+        """:meth:`update` over a plant's own inverse dynamics and muscle terms (:func:`pair_law_batch`)."""
+        g = self.gains
+        n = self.n_dof
+        err = q_r - plant.q
+        v = pid_acceleration(q_r, qd_r, qdd_r, plant.q, plant.qd, self.integral, g.kp, g.kd, g.ki)
         tau = plant.inverse_dynamics(v)
         # the state the muscle model is inverted at (None: the plant's own)
-        at = (None, None, None)
-        if self.linearization is Linearization.PLANNED:
-            if self.planned_anchors is None:  # (a plant without them refuses in muscle_gains)
-                self.planned_anchors = getattr(plant, "anchors", None)
-            at = (np.asarray(q_r, float), np.asarray(qd_r, float), self.planned_anchors)
+        at = (q_r, qd_r, self.planned_anchors) if planned else (None, None, None)
         gain, passive = plant.muscle_gains(*at)
         R = plant.moment_arms().reshape(n, 2)
-        EA = np.exp(-self.dt / plant.tau_act).reshape(n, 2)
-        ED = np.exp(-self.dt / plant.tau_deact).reshape(n, 2)
+        _, _, EA, ED = self._decays(plant)
         A = plant.activation.reshape(n, 2)
         if np.any(self.stiffness > 0):
             DK, K0 = plant.stiffness_terms(*at)
@@ -433,8 +302,6 @@ class FeedbackLinearizingController:
         pair_law_batch(np.ascontiguousarray(tau, dtype=float), R, gain.reshape(n, 2), passive.reshape(n, 2), A, EA,
                        ED, int(self.allocation), self.cocontraction, self.stiffness, DK, K0, err, self.dt,
                        self.integral, self._e, self._sat, self._unreach)
-        if self.linearization is Linearization.PLANNED and self.planned_anchors is not None:
-            plant.advance_anchors(self.planned_anchors, at[0], self.dt)
         return ControlOutput(self._e.reshape(-1).copy(), self._sat.copy(), v, self._unreach.copy())
 
 
@@ -448,11 +315,20 @@ def holding_activation(plant, cocontraction=0.0) -> np.ndarray:
     active muscle reaches that level, as :func:`allocate_pair` does. Raises if
     a joint cannot be held with activations in [0, 1].
     """
+    return pulling_activation(plant, np.zeros(plant.n_dof), cocontraction)
+
+
+def pulling_activation(plant, qdd, cocontraction=0.0, clip: bool = False) -> np.ndarray:
+    """Activations that give the acceleration ``qdd`` [rad/s^2] ``(n_dof,)`` at the plant's state at once,
+    one pulling muscle per joint (:func:`hold_pairs_kernel`, the pair law's own targets from relaxed
+    muscles): :func:`holding_activation` with eq. 3's ``v = qdd``. A joint that cannot be given it raises,
+    or, with ``clip``, gets its activations clipped to [0, 1] (a clip entered mid-motion,
+    :func:`limbctl.experiments.mocap_track.start_activation`)."""
     n = plant.n_dof
     gain, passive = plant.muscle_gains()
     r = plant.moment_arms()
-    T = plant.inverse_dynamics(np.zeros(n)) - (r * passive).reshape(n, 2).sum(axis=1)
-    return _hold(T, (r * gain).reshape(n, 2), cocontraction)
+    T = plant.inverse_dynamics(np.asarray(qdd, float)) - (r * passive).reshape(n, 2).sum(axis=1)
+    return _hold(T, (r * gain).reshape(n, 2), cocontraction, clip)
 
 
 def hold_pairs(model, d, muscles, cocontraction=0.0) -> np.ndarray:
@@ -469,13 +345,15 @@ def hold_pairs(model, d, muscles, cocontraction=0.0) -> np.ndarray:
     return _hold(T, r * gain, cocontraction)
 
 
-def _hold(T, G, cocontraction) -> np.ndarray:
+def _hold(T, G, cocontraction, clip: bool = False) -> np.ndarray:
     """The pulling muscle of each pair giving ``T`` ``(n,)`` with torque per activation ``G`` ``(n, 2)``
-    (:func:`hold_pairs_kernel`: the pair law's own targets)."""
+    (:func:`hold_pairs_kernel`: the pair law's own targets); ``clip``: clipped to [0, 1] instead of refused."""
     n = T.shape[0]
     a = np.empty((n, 2))
     cc = np.ascontiguousarray(np.broadcast_to(np.asarray(cocontraction, float), (n,)))
     bad = hold_pairs_kernel(np.ascontiguousarray(T, dtype=float), np.ascontiguousarray(G, dtype=float), cc, a)
+    if clip:
+        return np.clip(a, 0.0, 1.0).reshape(-1)
     if bad >= 0:
         raise LimbctlError(f"joint {bad} cannot be held in this pose: it needs activation > 1")
     return a.reshape(-1)

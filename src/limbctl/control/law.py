@@ -24,11 +24,11 @@ Per control period ``dt`` (``n_sub`` MuJoCo timesteps), at the current state
 step -- the same arithmetic, tested equal.
 
 The same law drives limbctl's own Hill pairs on a MuJoCo body
-(:class:`~limbctl.plants.hill_pairs.HillPairs`, the avatar): :func:`pair_law_period` is the
-period with the allocation in closed form for one pair per DOF (PairSelect, or the paper's
-pseudo-inverse; co-contraction and stiffness targets in the pair's null space), shared with the
-elbow's loops (:func:`limbctl.control.controller.pair_excitations`), and :func:`run_pair_periods` its
-compiled segment. :class:`limbctl.loop.muscle_loop.MuscleLoop` dispatches on the model's kind.
+(:class:`~limbctl.plants.hill_pairs.HillPairs`, the avatar) and the paper's elbow: one period kernel,
+:func:`limbctl.control.pair_law.pair_law_period`, with the allocation in closed form for one pair per DOF
+(PairSelect, or the paper's pseudo-inverse; co-contraction and stiffness targets in the pair's null
+space), and :func:`limbctl.control.pair_law.run_pair_periods` its compiled segment.
+:class:`limbctl.loop.muscle_loop.MuscleLoop` dispatches on the model's kind.
 
 The loop that runs these kernels, owns ``dt`` and the state, and records them is
 :class:`limbctl.loop.muscle_loop.MuscleLoop` (:mod:`limbctl.loop.record` its record).
@@ -511,125 +511,7 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     return -1
 
 
-# --- the law on limbctl's Hill pairs (plants.hill_pairs.HillPairs) ------------------------------
-
-@njit(cache=True, fastmath=FAST, inline="always")
-def pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PW, A, LA, LAP, z, cc, kt, ref, k,
-                    kp, kd, ki, dt, mode, planned, want_resid):
-    """One period of the law on Hill pairs at the current state (``mj_step1`` has run), toward the
-    reference row ``ref[k]`` ``(3, n)`` (``q*, qd*, qdd*``; read in place: a row view per period
-    would cost reference counting).
-
-    The same steps as :func:`law_period`, with the allocation the closed form for one pair per DOF
-    (:func:`limbctl.control.controller.allocate_pair`, ``mode`` an :class:`~limbctl.control.controller.Allocation`):
-    PID (eq. 4), ``tau = M v + bias - passive`` (MuJoCo's ``mj_mulM``, ``qfrc_bias``,
-    ``qfrc_passive``), the pairs' ``F = F_p + G a`` (eq. 1) at the measured state or, with
-    ``planned``, at the reference with the reference lengths ``LAP``, then eq. 3 solved for the
-    excitations with co-contraction ``cc`` / target stiffness ``kt`` ``(n,)`` in the pair's null
-    space. Writes into ``PW``: the state ``q, qd``, the excitations ``E``, the forces ``force`` and
-    torques ``tau_m`` at the period's start (activations ``A``), per joint ``sat`` (an excitation
-    clipped) and ``unreach`` (``kt`` out of reach), and, if ``want_resid``, ``resid``: the active torque the
-    chosen excitations give after the period minus the one asked [N m]. Integrates ``z`` where not
-    saturated. Returns :data:`ST_EXACT`, or :data:`ST_INFEASIBLE` if any joint saturated.
-    """
-    qadr, dadr, P, EA, ED = PM[0], PM[1], PM[2], PM[3], PM[4]
-    q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull = (PW[0], PW[1], PW[2], PW[3], PW[4], PW[5], PW[6],
-                                                               PW[7], PW[8], PW[9])
-    n = q.shape[0]
-    for j in range(n):
-        q[j] = qpos[qadr[j]]
-        qd[j] = qvel[dadr[j]]
-    for j in range(n):  # eq. 4
-        vfull[dadr[j]] = pid_acceleration(ref[k, 0, j], ref[k, 1, j], ref[k, 2, j], q[j], qd[j], z[j], kp, kd, ki)
-    mj_mulM(ma, da, Mv.ctypes.data, vfull.ctypes.data)
-    status = ST_EXACT
-    for j in range(n):
-        p = P[j]
-        dj = dadr[j]
-        tau = Mv[dj] + qfrc_bias[dj] - qfrc_passive[dj]
-        g1, g2, fp1, fp2 = pair_terms(q[j], qd[j], p, LA[j, 0], LA[j, 1])  # the muscles as they are
-        if planned:  # the state the controller inverts them at (Linearization)
-            qc, qdc, la1, la2 = ref[k, 0, j], ref[k, 1, j], LAP[j, 0], LAP[j, 1]
-            c1, c2, cp1, cp2 = pair_terms(qc, qdc, p, la1, la2)
-        else:
-            qc, qdc, la1, la2 = q[j], qd[j], LA[j, 0], LA[j, 1]
-            c1, c2, cp1, cp2 = g1, g2, fp1, fp2
-        dk1, dk2, k0 = 0.0, 0.0, 0.0
-        if kt[j] > 0.0:
-            dk1, dk2, k0 = pair_stiffness_terms(qc, qdc, p, la1, la2)
-        e1, e2, s, u, T = pair_excitations(tau, p[PR_R1], p[PR_R2], c1, c2, cp1, cp2, A[j, 0], A[j, 1], EA[j, 0],
-                                           ED[j, 0], EA[j, 1], ED[j, 1], mode, cc[j], kt[j], dk1, dk2, k0)
-        E[j, 0], E[j, 1] = e1, e2
-        sat[j], unreach[j] = s, u
-        f1 = fp1 + A[j, 0] * g1
-        f2 = fp2 + A[j, 1] * g2
-        force[j, 0], force[j, 1] = f1, f2
-        tau_m[j] = p[PR_R1] * f1 + p[PR_R2] * f2
-        if want_resid:
-            a1n = activation_update(A[j, 0], e1, EA[j, 0], ED[j, 0])
-            a2n = activation_update(A[j, 1], e2, EA[j, 1], ED[j, 1])
-            resid[j] = p[PR_R1] * c1 * a1n + p[PR_R2] * c2 * a2n - T
-        if s:
-            status = ST_INFEASIBLE
-        else:  # conditional integration
-            z[j] += (ref[k, 0, j] - q[j]) * dt
-    return status
-
-
-@njit(cache=True, fastmath=FAST)
-def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, PW, A, LA, LAP, z, cc, kt,
-                     ref, kp, kd, ki, dt, n_sub, mode, planned, k_last, k0, row0, rec_t, rec_q, rec_qd, rec_e,
-                     rec_a, rec_f, rec_tau, rec_sat, rec_unreach, rec_status, rec_resid, rec_ref, xfrc_applied, xfrc,
-                     qfrc, warn, lastinfo, warn0, div):
-    """Periods ``0 .. len(ref)-1`` of :func:`pair_law_period` and :func:`~limbctl.plants.hill_pairs.pair_step`,
-    compiled (:func:`run_periods` for Hill pairs). Period ``k`` (the state at ``t = (k0 + k) dt``) is
-    recorded in row ``row0 + k`` of each record (``rec_t``, ``rec_ref``: the times and the reference rows
-    too). After each period the state is checked (:func:`limbctl.plants.skeleton.state_check`); returns
-    -1, or the period after which it failed, with ``div`` ``(2,)`` set to the check's ``(cause, index)``."""
-    # every array without reference counts (numba_util.borrowed; all are arguments, alive for the call):
-    # the period functions are inlined, and each array they unpack or each row view (a pair row per
-    # joint) would otherwise cost an atomic increment and decrement per period (~10 % of a step)
-    b = borrowed
-    PM = (b(PM[0]), b(PM[1]), b(PM[2]), b(PM[3]), b(PM[4]), b(PM[5]), b(PM[6]), b(PM[7]))
-    Mv, vfull, qs, qds, force_s, tau_s = b(PW[8]), b(PW[9]), b(PW[10]), b(PW[11]), b(PW[12]), b(PW[13])
-    qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied = b(qpos), b(qvel), b(qfrc_bias), b(qfrc_passive), b(qfrc_applied)
-    A, LA, LAP, z, cc, kt, ref = b(A), b(LA), b(LAP), b(z), b(cc), b(kt), b(ref)
-    rec_t, rec_q, rec_qd, rec_e, rec_a, rec_f = b(rec_t), b(rec_q), b(rec_qd), b(rec_e), b(rec_a), b(rec_f)
-    rec_tau, rec_sat, rec_unreach, rec_status, rec_resid = b(rec_tau), b(rec_sat), b(rec_unreach), b(rec_status), b(rec_resid)
-    rec_qr, rec_qdr, rec_qddr = b(rec_ref[0]), b(rec_ref[1]), b(rec_ref[2])
-    xfrc_applied, xfrc, qfrc = b(xfrc_applied), b(xfrc), b(qfrc)
-    qadr, dadr, jrange = PM[0], PM[1], PM[7]
-    has_resid = rec_resid.shape[0] > 0
-    resid = b(PW[7])
-    n = A.shape[0]
-    rec_e2, rec_f2 = rec_e.reshape((rec_e.shape[0], n, 2)), rec_f.reshape((rec_f.shape[0], n, 2))  # (flexor, extensor)
-    for k in range(ref.shape[0]):
-        r = row0 + k
-        if has_resid:
-            resid = rec_resid[r]
-        # the law writes what it finds at the period's start straight into row r of the record (the
-        # step only reads it): PairWork's first eight arrays, as views of the record
-        PWr = (rec_q[r], rec_qd[r], rec_e2[r], rec_f2[r], rec_tau[r], rec_sat[r], rec_unreach[r], resid, Mv, vfull, qs,
-               qds, force_s, tau_s)
-        st = pair_law_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PWr, A, LA, LAP, z, cc, kt, ref, k,
-                             kp, kd, ki, dt, mode, planned, has_resid)
-        rec_status[r] = st
-        rec_t[r] = (k0 + k) * dt
-        for j in range(n):
-            rec_a[r, 2 * j], rec_a[r, 2 * j + 1] = A[j, 0], A[j, 1]
-            rec_qr[r, j], rec_qdr[r, j], rec_qddr[r, j] = ref[k, 0, j], ref[k, 1, j], ref[k, 2, j]
-        if k == k_last:
-            break
-        if xfrc.shape[0] > 0:
-            xfrc_applied[:, :] = xfrc[k]
-        pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PWr, A, LA, LAP, ref, k, qfrc, n_sub, dt, planned)
-        cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
-        if cause != DIV_OK:
-            div[0], div[1] = cause, index
-            rec_status[r] = DIVERGED
-            return k + 1
-    return -1
-
+# --- the law on limbctl's Hill pairs: limbctl.control.pair_law (pair_law_period, run_pair_periods) ---
 
 
 @njit(cache=True)

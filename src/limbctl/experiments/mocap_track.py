@@ -39,7 +39,13 @@ from pathlib import Path
 import numpy as np
 
 from limbctl.plants.activation import ActivationParams
-from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains
+from limbctl.control.controller import (
+    Allocation,
+    FeedbackLinearizingController,
+    Linearization,
+    PIDGains,
+    pulling_activation,
+)
 from limbctl.errors import LimbctlError, check_nonnegative, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.models import avatar
@@ -236,16 +242,7 @@ def start_activation(plant: SkeletonPlant, qdd0: np.ndarray) -> np.ndarray:
     (at most ``1 - exp(-dt / tau_act)`` = 2.5 % of the way to full per 1 ms period) would saturate the first
     periods of a moving joint.
     """
-    n = plant.n_dof
-    gain, passive = plant.muscle_gains()
-    r = plant.moment_arms()
-    T = plant.inverse_dynamics(np.asarray(qdd0, float)) - (r * passive).reshape(n, 2).sum(axis=1)
-    G = (r * gain).reshape(n, 2)
-    a = np.zeros((n, 2))
-    flex = T > 0
-    a[flex, 0] = T[flex] / G[flex, 0]
-    a[~flex, 1] = T[~flex] / G[~flex, 1]
-    return np.clip(np.nan_to_num(a, nan=0.0, posinf=1.0), 0.0, 1.0).reshape(-1)
+    return pulling_activation(plant, qdd0, clip=True)
 
 
 def build(cfg: TrackConfig, ret: Retargeted, samples: ReferenceSamples):

@@ -1,7 +1,8 @@
 """Compiled closed loops of the paper's elbow: the whole 1-DOF controller and plant in one Numba loop.
 
 These loops call the very kernels the reference (Python-stepped) path uses --
-:func:`limbctl.plants.muscle.pair_terms`, :func:`limbctl.control.controller.allocate_pair`,
+:func:`limbctl.plants.muscle.pair_terms`, the pair law's per-joint step :func:`limbctl.control.pair_law.pair_joint`
+(its period kernel's, :func:`limbctl.control.pair_law.pair_law_period`),
 :func:`limbctl.plants.limb.step_limb` / :func:`limbctl.plants.limb.euler_update`,
 :func:`limbctl.plants.activation.activation_step`, :func:`limbctl.reference.targets.reference_point`
 -- so there is one source for every equation; only the time loop moves into
@@ -25,9 +26,10 @@ import math
 import numpy as np
 from numba import njit
 
-from limbctl.control.controller import Allocation, pair_excitations, pid_acceleration
+from limbctl.control.controller import Allocation
+from limbctl.control.pair_law import pair_joint, pid_acceleration
 from limbctl.numba_util import borrowed, fixed_view
-from limbctl.plants.activation import activation_update
+from limbctl.plants.activation import activation_update, period_decay
 from limbctl.plants.limb import (
     P_GX,
     P_GY,
@@ -58,33 +60,32 @@ from limbctl.reference.targets import reference_point
 
 
 @njit(cache=True, inline="always")
-def control_limb(q, qd, a1, a2, la1, la2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode):
-    """One update of the feedback-linearizing PID for one elbow: the pair law
-    (:func:`limbctl.control.controller.pid_acceleration`, the elbow's rigid-body torque ``I v - g(q)``,
-    :func:`limbctl.control.controller.pair_excitations`), as :class:`~limbctl.control.controller.FeedbackLinearizingController`
-    and the core's Hill-pair law call it.
+def control_limb(q, qd, a1, a2, la1, la2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode, dt):
+    """One update of the feedback-linearizing PID for one elbow: the pair law's period
+    (:func:`limbctl.control.pair_law.pair_law_period`) on a one-DOF plant whose terms are the packed
+    row's: :func:`limbctl.control.pair_law.pid_acceleration`, the elbow's rigid-body torque
+    ``I v - G(q)``, :func:`limbctl.control.pair_law.pair_joint` (eq. 3 and the conditional integration).
 
-    Returns ``(e1, e2, saturated, err, g1, g2, fp1, fp2, grav)``: the
-    excitations, the saturation flag, the angle error [rad] for the
-    integrator, and the muscle terms and gravity torque at this state (reused
+    Returns ``(e1, e2, saturated, z, g1, g2, fp1, fp2, grav)``: the excitations, the saturation flag,
+    the PID integral after the period, and the muscle terms and gravity torque at this state (reused
     by the Euler step).
     """
     grav = gravity_torque(q, p)
     g1, g2, fp1, fp2 = pair_terms(q, qd, p, la1, la2)
-    e1, e2, sat, err = control_terms(q, qd, a1, a2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode,
-                                     g1, g2, fp1, fp2, grav)
-    return e1, e2, sat, err, g1, g2, fp1, fp2, grav
+    e1, e2, sat, zn = control_terms(q, qd, a1, a2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode,
+                                    g1, g2, fp1, fp2, grav, dt)
+    return e1, e2, sat, zn, g1, g2, fp1, fp2, grav
 
 
 @njit(cache=True, inline="always")
-def control_terms(q, qd, a1, a2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode, g1, g2, fp1, fp2, grav):
+def control_terms(q, qd, a1, a2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode, g1, g2, fp1, fp2, grav, dt):
     """:func:`control_limb` given the muscle terms ``g1, g2, fp1, fp2`` [N] and the gravity torque
-    ``grav`` [N m] at this state. Returns ``(e1, e2, saturated, err)``."""
-    err = qr - q
+    ``grav`` [N m] at this state. Returns ``(e1, e2, saturated, z')``."""
     v = pid_acceleration(qr, qdr, qddr, q, qd, z, kp, kd, ki)
     tau = p[P_INERTIA] * v - grav
-    e1, e2, sat, _, _ = pair_excitations(tau, p[PR_R1], p[PR_R2], g1, g2, fp1, fp2, a1, a2, ea, ed, ea, ed, mode)
-    return e1, e2, sat, err
+    e1, e2, sat, _, _, zn = pair_joint(tau, p[PR_R1], p[PR_R2], g1, g2, fp1, fp2, a1, a2, ea, ed, ea, ed, mode,
+                                       0.0, 0.0, 0.0, 0.0, 0.0, z, qr - q, dt)
+    return e1, e2, sat, zn
 
 
 @njit(cache=True, inline="always")
@@ -95,10 +96,8 @@ def _advance_to(q, qd, a1, a2, la1, la2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed
     reference lengths. Returns the next ``(q, qd, a1, a2, la1, la2, z)`` and this
     period's ``(e1, e2, saturated)``.
     """
-    e1, e2, sat, err, g1, g2, fp1, fp2, grav = control_limb(
-        q, qd, a1, a2, la1, la2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode)
-    if not sat:
-        z += err * dt
+    e1, e2, sat, z, g1, g2, fp1, fp2, grav = control_limb(
+        q, qd, a1, a2, la1, la2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode, dt)
     if integrator == 1:
         a1n = activation_update(a1, e1, ea, ed)
         a2n = activation_update(a2, e2, ea, ed)
@@ -127,7 +126,7 @@ def run_single(p, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, n_sub
     q, qd, a1, a2, z = q_start, 0.0, a_start[0], a_start[1], 0.0
     la1, la2 = fiber_lengths(q_start, p)
     kp, kd, ki = gains[0], gains[1], gains[2]
-    ea, ed = math.exp(-dt / p[P_TAU_ACT]), math.exp(-dt / p[P_TAU_DEACT])
+    ea, ed = period_decay(dt, p[P_TAU_ACT]), period_decay(dt, p[P_TAU_DEACT])
     for k in range(n_steps + 1):
         q_out[k], qd_out[k], a_out[k, 0], a_out[k, 1] = q, qd, a1, a2
         qr, qdr, qddr = reference_point(kind, q0, q1, prm, k * dt)
@@ -177,8 +176,9 @@ def run_batch_limbwise(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_step
         la1[i], la2[i] = fiber_lengths(q[i], P[i])
     z = np.zeros(n)
     srs = np.any(P[:, PR_SRS_1] != 0.0) or np.any(P[:, PR_SRS_2] != 0.0)
-    ea = np.exp(-dt / P[:, P_TAU_ACT])
-    ed = np.exp(-dt / P[:, P_TAU_DEACT])
+    ea, ed = np.empty(n), np.empty(n)
+    for i in range(n):
+        ea[i], ed[i] = period_decay(dt, P[i, P_TAU_ACT]), period_decay(dt, P[i, P_TAU_DEACT])
     n_sat = np.zeros(n, dtype=np.int64)
     for b0 in range(0, n, BLOCK):
         b1 = min(b0 + BLOCK, n)
@@ -246,9 +246,8 @@ def _euler_lane(q, qd, a1, a2, la1, la2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed
     short-range decays ``E1, E2`` given. Returns ``(q, qd, a1, a2, la1, la2, z, saturated)``."""
     g1, g2, fp1, fp2 = pair_terms_lane(q, qd, p, la1, la2, curves)
     grav = gravity_torque(q, p) if gravity else 0.0
-    e1, e2, sat, err = control_terms(q, qd, a1, a2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode,
-                                     g1, g2, fp1, fp2, grav)
-    z = z if sat else z + err * dt
+    e1, e2, sat, z = control_terms(q, qd, a1, a2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode,
+                                   g1, g2, fp1, fp2, grav, dt)
     a1n = activation_update(a1, e1, ea, ed)
     a2n = activation_update(a2, e2, ea, ed)
     qn, qdn = euler_update(q, qd, a1n, a2n, g1, g2, fp1, fp2, grav, 0.0, dt, p)
@@ -293,8 +292,8 @@ def _lanes(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, mode, cur
             W[L_LA1, j], W[L_LA2, j] = fiber_lengths(q_start[i], p)
             W[L_Q0, j], W[L_D, j] = q0[i], q1[i] - q0[i]
             W[L_KP, j], W[L_KD, j], W[L_KI, j] = gains[i, 0], gains[i, 1], gains[i, 2]
-            W[L_EA, j], W[L_ED, j] = math.exp(-dt / p[P_TAU_ACT]), math.exp(-dt / p[P_TAU_DEACT])
-            W[L_E1, j], W[L_E2, j] = math.exp(-dt / p[PR_SRT_1]), math.exp(-dt / p[PR_SRT_2])
+            W[L_EA, j], W[L_ED, j] = period_decay(dt, p[P_TAU_ACT]), period_decay(dt, p[P_TAU_DEACT])
+            W[L_E1, j], W[L_E2, j] = period_decay(dt, p[PR_SRT_1]), period_decay(dt, p[PR_SRT_2])
         for k in range(n_steps):
             y, yd, ydd = prof[k, 0], prof[k, 1], prof[k, 2]
             for j in range(m):  # the lanes: LLVM vectorizes this loop

@@ -10,7 +10,7 @@ period; :meth:`MuscleLoop.run` is one start and one advance. :meth:`MuscleLoop.c
 excitations for a caller who steps MuJoCo themselves (:func:`~limbctl.control.law.control_period`:
 ``mj_step1``, then :func:`~limbctl.control.law.law_period`). The compiled segments are
 :func:`~limbctl.control.law.run_periods` (MuJoCo's muscles) and
-:func:`~limbctl.control.law.run_pair_periods` (limbctl's Hill pairs); the Python-stepped path
+:func:`~limbctl.control.pair_law.run_pair_periods` (limbctl's Hill pairs); the Python-stepped path
 (``compiled=False``) calls the period function once per period and MuJoCo's Python bindings to
 step -- the same arithmetic, tested equal.
 
@@ -58,11 +58,10 @@ from limbctl.control.law import (
     data_tuple,
     law_period,
     model_tuple,
-    pair_law_period,
-    run_pair_periods,
     run_periods,
     stiffness_work,
 )
+from limbctl.control.pair_law import pair_law_period, run_pair_periods
 from limbctl.errors import LimbctlError, check_positive, diverged
 from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _record, _rows
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
@@ -1005,8 +1004,8 @@ class MuscleLoop:
         none = np.zeros(0)
         has_resid = rec["resid"].shape[0] > 0
         for k in range(ref.shape[0]):
-            st = pair_law_period(m._address, d._address, self._PM, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, PW,
-                                 mus.activation, mus.la, LAP, state.integral, state.cocontraction, state.stiffness,
+            st = pair_law_period(m._address, d._address, self._PM, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive,
+                                 none, PW, mus.activation, mus.la, LAP, state.integral, state.cocontraction, state.stiffness,
                                  ref, k,
                                  kp, kd, ki, self.dt, mode, planned, has_resid)
             rec["status"][k] = st

@@ -15,6 +15,7 @@ with separate time constants.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,32 @@ class ActivationParams:
 
 
 @njit(cache=True, inline="always")
+def period_decay(dt, tau):
+    """``E = exp(-dt / tau)`` [-]: how much of an activation is left after a period ``dt`` [s] with time
+    constant ``tau`` [s] (libm's ``exp``). The one place every pair path takes it from."""
+    return math.exp(-dt / tau)
+
+
+@njit(cache=True)
+def period_decays(dt, tau_act, tau_deact):
+    """``(E_act, E_deact)``: :func:`period_decay` of each muscle's activation and deactivation time
+    constants [s] (arrays of any one shape) over the period ``dt`` [s]."""
+    ea, ed = np.empty_like(tau_act), np.empty_like(tau_deact)
+    fa, fd, ta, td = ea.reshape(-1), ed.reshape(-1), tau_act.reshape(-1), tau_deact.reshape(-1)
+    for j in range(fa.shape[0]):
+        fa[j] = period_decay(dt, ta[j])
+        fd[j] = period_decay(dt, td[j])
+    return ea, ed
+
+
+@njit(cache=True, inline="always")
+def activation_box(a, E_act, E_deact):
+    """``(lo, hi)``: the activations ``0 <= e <= 1`` can reach in one period, :func:`activation_update`
+    at ``e = 0`` (``a E_deact``) and at ``e = 1`` (``a + (1 - a)(1 - E_act)``) [-]."""
+    return a * E_deact, a + (1.0 - a) * (1.0 - E_act)
+
+
+@njit(cache=True, inline="always")
 def activation_update(a, e, E_act, E_deact):
     """``e (1 - E) + a E`` with ``E = exp(-dt/tau)`` given for rising (``E_act``) and falling (``E_deact``)."""
     E = E_act if e > a else E_deact
@@ -56,7 +83,7 @@ def activation_step(a, e, dt, tau_act, tau_deact):
 
     Parameters are broadcast: ``a`` and ``e`` [-] may be arrays of any shape.
     """
-    return activation_update(a, e, np.exp(-dt / tau_act), np.exp(-dt / tau_deact))
+    return activation_update(a, e, period_decay(dt, tau_act), period_decay(dt, tau_deact))
 
 
 @vectorize(["float64(float64, float64, float64, float64, float64)"], cache=True)
@@ -69,13 +96,14 @@ def activation_at(a, e, t, tau_act, tau_deact):
 
 @njit(cache=True, inline="always")
 def excitation_update(a, a_next, E_act, E_deact):
-    """The inverse of :func:`activation_update`: ``a + (a_next - a) / (1 - E)`` (see :func:`excitation_for`)."""
+    """The inverse of :func:`activation_update`: ``a + (a_next - a) / (1 - E)`` (see :func:`excitation_step`).
+    The one inverse activation of the pairs' law."""
     E = E_act if a_next > a else E_deact
     return a + (a_next - a) / (1.0 - E)
 
 
 @vectorize(["float64(float64, float64, float64, float64, float64)"], cache=True)
-def excitation_for(a, a_next, dt, tau_act, tau_deact):
+def excitation_step(a, a_next, dt, tau_act, tau_deact):
     """Excitation that brings activation ``a`` to ``a_next`` in exactly ``dt`` [s].
 
     The inverse of :func:`activation_step`: the map ``e -> a(t+dt)`` is
@@ -84,4 +112,4 @@ def excitation_for(a, a_next, dt, tau_act, tau_deact):
     rising and ``tau_deact`` when falling. The result is not clipped: values
     outside [0, 1] mean ``a_next`` cannot be reached in one period.
     """
-    return excitation_update(a, a_next, np.exp(-dt / tau_act), np.exp(-dt / tau_deact))
+    return excitation_update(a, a_next, period_decay(dt, tau_act), period_decay(dt, tau_deact))

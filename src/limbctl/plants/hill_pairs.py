@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 from numba import njit
 
-from limbctl.plants.activation import activation_at, activation_update
+from limbctl.plants.activation import activation_at, activation_update, period_decays
 from limbctl.errors import LimbctlError
 from limbctl.mjlib import mj_step1, mj_step2
 from limbctl.plants.muscle import FAST, PR_R1, PR_R2, anchors_at, anchors_update, pair_terms, pair_view
@@ -178,11 +179,32 @@ class PairState:
     la_planned: np.ndarray | None = None
 
 
-def pair_model_tuple(model: HillPairs, dt: float) -> tuple:
-    """The pairs' arrays in the order the pair kernels read them, with ``exp(-dt/tau)`` for the period."""
-    EA = np.exp(-dt / model.tau_act)
-    ED = np.exp(-dt / model.tau_deact)
-    return (model.qadr, model.dadr, model.pair_rows, EA, ED, model.tau_act, model.tau_deact, model.joint_range)
+PairModel = namedtuple("PairModel", ("qadr", "dadr", "rows", "EA", "ED", "tau_act", "tau_deact", "joint_range"))
+PairModel.__doc__ = """The pairs' arrays as the pair kernels read them (:func:`pair_model_tuple`; a Numba named tuple:
+``PM.rows`` compiles to the same code as a positional slot).
+
+Fields: ``qadr, dadr`` ``(n,)`` the joints' ``qpos``/``qvel`` addresses; ``rows`` ``(n, >= N_PAIR)`` packed pair
+rows (:func:`limbctl.plants.muscle.pack_pair`); ``EA, ED`` ``(n, 2)`` ``exp(-dt/tau)`` of activation and
+deactivation over the period [-]; ``tau_act, tau_deact`` ``(n, 2)`` [s]; ``joint_range`` ``(n, 2)`` [rad]."""
+
+PairArrays = namedtuple("PairArrays", ("q", "qd", "E", "force", "tau_m", "sat", "unreach", "resid", "Mv", "vfull",
+                                       "qs", "qds", "force_s", "tau_s"))
+PairArrays.__doc__ = """Scratch of the pair law and step (:class:`PairWork`), a Numba named tuple.
+
+What the law found at the period's start (the compiled loop passes its record's rows instead): ``q, qd``
+``(n,)`` [rad, rad/s], excitations ``E`` ``(n, 2)``, forces ``force`` ``(n, 2)`` [N] and joint torques
+``tau_m`` ``(n,)`` [N m] at the period's start, ``sat`` and ``unreach`` ``(n,)`` bool, ``resid`` ``(n,)``
+[N m]; the law's scratch ``Mv, vfull`` ``(nv,)``; the state and muscles at the later substeps of
+:func:`pair_step` (``qs, qds, force_s, tau_s``)."""
+
+
+def pair_model_tuple(model: HillPairs, dt: float) -> PairModel:
+    """The pairs' arrays in the order the pair kernels read them, with ``exp(-dt/tau)`` for the period
+    (:func:`limbctl.plants.activation.period_decays`)."""
+    EA, ED = period_decays(float(dt), np.ascontiguousarray(model.tau_act, dtype=float),
+                           np.ascontiguousarray(model.tau_deact, dtype=float))
+    return PairModel(model.qadr, model.dadr, model.pair_rows, EA, ED, model.tau_act, model.tau_deact,
+                     model.joint_range)
 
 
 class PairWork:
@@ -190,12 +212,15 @@ class PairWork:
 
     def __init__(self, model: HillPairs):
         n, nv = model.n_c, model.mjmodel.nv
-        z = np.zeros
-        self.arrays = (z(n), z(n), z((n, 2)), z((n, 2)), z(n), np.zeros(n, np.bool_), np.zeros(n, np.bool_), z(n),
-                       z(nv), z(nv), z(n), z(n), z((n, 2)), z(n))
-        """``(q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull, qs, qds, force_s, tau_s)``: what the law
-        found at the period's start (the compiled loop passes its record's rows instead), the law's
-        scratch, and the state and muscles at the later substeps of :func:`pair_step`."""
+        self.arrays = pair_arrays(n, nv)
+        """:class:`PairArrays`."""
+
+
+def pair_arrays(n: int, nv: int) -> PairArrays:
+    """Fresh :class:`PairArrays` for ``n`` joints on a body of ``nv`` DOFs."""
+    z = np.zeros
+    return PairArrays(z(n), z(n), z((n, 2)), z((n, 2)), z(n), np.zeros(n, np.bool_), np.zeros(n, np.bool_), z(n),
+                      z(nv), z(nv), z(n), z(n), z((n, 2)), z(n))
 
 
 @njit(cache=True, fastmath=FAST, inline="always")
@@ -210,8 +235,8 @@ def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc
     short-range reference lengths (``LA``; ``LAP`` along the reference ``ref[k, 0]`` when ``planned``) and
     the activations ``A`` advance by the period.
     """
-    qadr, dadr, P, EA, ED, TA, TD = PM[0], PM[1], PM[2], PM[3], PM[4], PM[5], PM[6]
-    q, E, tau_m, qs, qds, force_s, tau_s = PW[0], PW[2], PW[4], PW[10], PW[11], PW[12], PW[13]
+    qadr, dadr, P, EA, ED, TA, TD = PM.qadr, PM.dadr, PM.rows, PM.EA, PM.ED, PM.tau_act, PM.tau_deact
+    q, E, tau_m, qs, qds, force_s, tau_s = PW.q, PW.E, PW.tau_m, PW.qs, PW.qds, PW.force_s, PW.tau_s
     n = q.shape[0]
     h = dt / n_sub
     has_ext = qfrc.shape[0] > 0
@@ -244,8 +269,8 @@ def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc
 
 def pair_step_python(m, d, PM, PW, A, LA, LAP, qr, ext, n_sub, dt, planned) -> None:
     """:func:`pair_step` over MuJoCo's Python bindings (the Python-stepped path)."""
-    qadr, dadr, P, EA, ED, TA, TD = PM[:7]
-    q, E, tau_m, qs, qds, force_s, tau_s = PW[0], PW[2], PW[4], PW[10], PW[11], PW[12], PW[13]
+    qadr, dadr, P, EA, ED, TA, TD = PM.qadr, PM.dadr, PM.rows, PM.EA, PM.ED, PM.tau_act, PM.tau_deact
+    q, E, tau_m, qs, qds, force_s, tau_s = PW.q, PW.E, PW.tau_m, PW.qs, PW.qds, PW.force_s, PW.tau_s
     h = dt / n_sub
     for s in range(n_sub):
         tau = tau_m

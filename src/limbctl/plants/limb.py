@@ -443,6 +443,15 @@ class ElbowPlant(AntagonistPairs):
         inverse_dynamics_batch(self._q, np.asarray(qdd, dtype=float), self.P, out)
         return out
 
+    def law_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What the pair law's period kernel reads of this plant (:func:`limbctl.control.pair_law.pair_law_period`):
+        ``(inertia, bias, passive, anchors)``: the joint inertia ``I`` [kg m^2] (eq. 2; the limbs are
+        independent, so the inertia is diagonal), the bias ``-G(q)`` and passive joint torque (none: the
+        range limit is not inverted) [N m], all ``(n,)``, so that ``tau = I v + bias - passive``, and the
+        muscles' short-range reference lengths ``(n, 2)`` [l_opt] (the plant's own array)."""
+        n = self.n_dof
+        return np.ascontiguousarray(self.P[:, P_INERTIA]), self.inverse_dynamics(np.zeros(n)), np.zeros(n), self._la
+
     def gravity(self) -> np.ndarray:
         """Gravity torque on each limb [N m]."""
         return -self.inverse_dynamics(np.zeros(self.n_dof))
