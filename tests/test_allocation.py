@@ -1,4 +1,4 @@
-"""The allocation protocol (limbctl.control.allocation) against independent solvers and closed forms.
+"""The allocation kernels (limbctl.control.allocation) against independent solvers and closed forms.
 
 References: SciPy's SLSQP at ftol 1e-13 for the equality-constrained problem (SO), SciPy's
 ``lsq_linear`` (BVLS, tol 1e-15) for the least-squares torque of an infeasible one, ``np.linalg.pinv``
@@ -7,6 +7,7 @@ for eq. 5, and :func:`limbctl.control.controller.allocate_pair` for the pair's c
 
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -14,28 +15,72 @@ from numba import njit
 from scipy.optimize import lsq_linear, minimize
 
 from limbctl.control.allocation import (
+    MODE_PSEUDO_INVERSE,
+    MODE_STATIC_OPTIMIZATION,
     STATUS_EXACT,
     STATUS_INFEASIBLE,
-    AllocationStatus,
-    AllocatorMode,
-    PairSelect,
-    PseudoInverse,
-    StaticOptimization,
-    WeightMode,
-    activation_box,
+    STATUS_ITERATION_LIMIT,
+    activation_boxes,
     allocate,
-    excitations,
     make_work,
-    pair_select,
     pseudo_inverse,
     pseudo_inverse_toward,
     static_optimization,
     static_optimization_toward,
-    weights_for,
 )
 from limbctl.bench.allocation import real_shaped  # limb-shaped random problems (R diag(G), box)
-from limbctl.control.controller import allocate_pair
+from limbctl.control.pair_law import allocate_pair
 from limbctl.errors import LimbctlError
+from limbctl.plants.activation import excitation_update
+
+
+class Solved(NamedTuple):
+    activation: np.ndarray
+    residual: np.ndarray
+    status: int
+
+
+def solve(A, b, lo, hi, w=None, toward=None, kernel=static_optimization):
+    """One cold solve of a kernel from a box-clipped zero start (the retired ``Allocator.solve``, here for
+    the tests alone: the loops call the kernels)."""
+    A = np.ascontiguousarray(A, dtype=float)
+    n, m = A.shape
+    b, lo, hi = (np.ascontiguousarray(v, dtype=float).reshape(-1) for v in (b, lo, hi))
+    w = np.ones(m) if w is None else np.ascontiguousarray(w, dtype=float)
+    x, r, work = np.clip(np.zeros(m), lo, hi), np.empty(n), make_work(n, m)
+    if toward is None:
+        st = kernel(A, b, lo, hi, w, x, r, work)
+    else:
+        st = static_optimization_toward(A, b, lo, hi, w, np.ascontiguousarray(toward, dtype=float), x, r, work)
+    return Solved(x, r, int(st))
+
+
+def f0_weights(f0):
+    """``w_j = F0_j / mean(F0)``: an activation costs in proportion to the muscle's strength."""
+    f0 = np.asarray(f0, float)
+    return f0 / f0.mean()
+
+
+def excitations(a, x, ea, ed):
+    """The pair law's inverse activation per muscle, clipped to [0, 1]."""
+    return np.array([min(max(excitation_update(a[j], x[j], ea[j], ed[j]), 0.0), 1.0) for j in range(a.shape[0])])
+
+
+def pair_select(A, b, lo, hi):
+    """The pulling muscle of each pair in activations (:func:`limbctl.control.pair_law.pair_targets`'s closed
+    form from the box's lower end), clipped to the box: the reference the pair law is checked against."""
+    n = A.shape[0]
+    x = np.empty(2 * n)
+    for i in range(n):
+        g1, g2 = A[i, 2 * i], A[i, 2 * i + 1]
+        t1, t2 = lo[2 * i], lo[2 * i + 1]
+        dT = b[i] - g1 * t1 - g2 * t2
+        if dT > 0.0:
+            t1 = hi[2 * i] if g1 <= 1e-12 else t1 + dT / g1
+        elif dT < 0.0:
+            t2 = hi[2 * i + 1] if g2 >= -1e-12 else t2 + dT / g2
+        x[2 * i], x[2 * i + 1] = min(max(t1, lo[2 * i]), hi[2 * i]), min(max(t2, lo[2 * i + 1]), hi[2 * i + 1])
+    return Solved(x, A @ x - b, STATUS_EXACT)
 
 
 def slsqp(A, b, lo, hi, w):
@@ -59,15 +104,14 @@ SIZES = [(1, 6), (2, 6), (4, 5), (4, 20), (10, 63), (38, 63)]
 def test_feasible_matches_slsqp(n, m):
     """Random feasible problems: objective equal to SLSQP's to 1e-6 relative (the issue's bar), torque met."""
     rng = np.random.default_rng(100 + 7 * n + m)
-    for weights in (WeightMode.UNIFORM, WeightMode.F0):
+    for uniform in (True, False):
         for _ in range(4):
             A, lo, hi = real_shaped(rng, n, m)
             b = A @ rng.uniform(lo, hi)  # reachable by construction
             f0 = rng.uniform(200.0, 2000.0, m)
-            so = StaticOptimization(weights, f0=f0)
-            w = so.weight_vector(m)
-            res = so.solve(A, b, lo, hi)
-            assert res.status is AllocationStatus.EXACT
+            w = np.ones(m) if uniform else f0_weights(f0)
+            res = solve(A, b, lo, hi, w)
+            assert res.status == STATUS_EXACT
             assert np.all(res.activation >= lo) and np.all(res.activation <= hi)
             # the solver's own tolerance is 1e-10 of the torque scale (EQ_RTOL)
             np.testing.assert_allclose(A @ res.activation, b, rtol=0, atol=1e-9 * (np.abs(A).sum(axis=1).max()))
@@ -113,9 +157,9 @@ def test_infeasible_residual_is_least_squares(n, m):
     for _ in range(4):
         A, lo, hi = real_shaped(rng, n, m)
         b = out_of_reach(rng, A, lo, hi)
-        res = StaticOptimization().solve(A, b, lo, hi)
+        res = solve(A, b, lo, hi)
         ls, ref, converged = lexicographic_reference(A, b, lo, hi, np.ones(m))
-        assert res.status is AllocationStatus.INFEASIBLE
+        assert res.status == STATUS_INFEASIBLE
         assert np.all(np.isfinite(res.activation)) and np.all(res.activation >= lo) and np.all(res.activation <= hi)
         np.testing.assert_allclose(np.linalg.norm(res.residual), np.linalg.norm(ls.fun), rtol=1e-6)
         np.testing.assert_allclose(res.residual, A @ res.activation - b, rtol=0, atol=1e-12 * np.abs(b).max())
@@ -184,7 +228,7 @@ def test_degenerate_problems_never_nan():
     for name, (M, b) in cases.items():
         lo2, hi2 = lo.copy(), hi.copy()
         lo2[5] = hi2[5] = 0.3  # a muscle pinned by its box
-        res = StaticOptimization().solve(M, b, lo2, hi2)
+        res = solve(M, b, lo2, hi2)
         assert np.all(np.isfinite(res.activation)) and np.all(np.isfinite(res.residual)), name
         assert np.all(res.activation >= lo2) and np.all(res.activation <= hi2), name
         # the least-squares optimum: the better of SciPy's BVLS and TRF (with the pinned muscle, lo == hi,
@@ -193,15 +237,15 @@ def test_degenerate_problems_never_nan():
                                             tol=1e-15).fun) for meth in ("bvls", "trf"))
         # residual norm as the least-squares optimum (1e-6 relative, 1e-9 N m when both vanish)
         np.testing.assert_allclose(np.linalg.norm(res.residual), opt, rtol=1e-6, atol=1e-9, err_msg=name)
-        want = AllocationStatus.EXACT if opt < 1e-9 else AllocationStatus.INFEASIBLE
-        assert res.status is want, name
+        want = STATUS_EXACT if opt < 1e-9 else STATUS_INFEASIBLE
+        assert res.status == want, name
     # a NaN reaching the kernel itself (a diverging plant upstream): x stays finite in the box, flagged
     n, m = A.shape
     x, r = np.full(m, np.nan), np.zeros(n)
     bad = A.copy()
     bad[0, 0] = np.nan
     st = static_optimization(bad, np.ones(n), lo, hi, np.ones(m), x, r, make_work(n, m))
-    assert st == AllocationStatus.ITERATION_LIMIT and np.all(np.isfinite(x)) and np.all((x >= lo) & (x <= hi))
+    assert st == STATUS_ITERATION_LIMIT and np.all(np.isfinite(x)) and np.all((x >= lo) & (x <= hi))
 
 
 # --- the classic checks ---------------------------------------------------------------------------
@@ -223,11 +267,11 @@ def test_synergists_share_load_by_strength():
     A = np.array([[r * f0[0], r * f0[1], r * f0[2], -r * f0[3]]])
     tau = 20.0
     lo, hi = np.zeros(4), np.ones(4)
-    a_u = StaticOptimization(WeightMode.UNIFORM).solve(A, [tau], lo, hi).activation
+    a_u = solve(A, [tau], lo, hi).activation
     G = A[0, :3]
     np.testing.assert_allclose(a_u[:3], tau * G / (G @ G), rtol=1e-12)  # closed form, rounding only
     assert a_u[3] == 0.0
-    res = StaticOptimization(WeightMode.F0, f0=f0).solve(A, [tau], lo, hi)
+    res = solve(A, [tau], lo, hi, f0_weights(f0))
     np.testing.assert_allclose(res.activation[:3], tau / G.sum(), rtol=1e-12)
     force = res.activation[:3] * f0[:3]
     np.testing.assert_allclose(force / force.sum(), f0[:3] / f0[:3].sum(), rtol=1e-12)
@@ -262,17 +306,16 @@ def myo_problem(name, qpos):
     return R * (F[1] - F[0]), b, np.zeros(m.nu), np.ones(m.nu), f0
 
 
-@pytest.mark.parametrize("weights", [WeightMode.UNIFORM, WeightMode.F0])
+@pytest.mark.parametrize("weights", ["uniform", "f0"])
 def test_myosuite_elbow_held_pose(weights):
     """MyoSuite's elbow (1 DOF, 6 muscles) held at 60 deg against gravity: activations non-negative,
     ``sum w a^2`` as small as SLSQP finds (1e-6), the torque met, and the 1-DOF KKT closed form:
     ``a_j = max(0, lam A_j / w_j)``, the muscles pulling the right way share in proportion to
     ``A_j / w_j`` (their strength over their weight), the antagonists relaxed."""
     A, b, lo, hi, f0 = myo_problem("legacy/elbow/myoelbow_1dof6muscles.xml", math.radians(60.0))
-    so = StaticOptimization(weights, f0=f0)
-    w = so.weight_vector(A.shape[1])
-    res = so.solve(A, b, lo, hi)
-    assert res.status is AllocationStatus.EXACT
+    w = np.ones(A.shape[1]) if weights == "uniform" else f0_weights(f0)
+    res = solve(A, b, lo, hi, w)
+    assert res.status == STATUS_EXACT
     assert np.all(res.activation >= 0.0)
     ref = slsqp(A, b, lo, hi, w)
     np.testing.assert_allclose(w @ res.activation**2, w @ ref**2, rtol=1e-6)
@@ -296,22 +339,23 @@ def test_myosuite_random_poses(name, q_lo, q_hi):
         A, _, lo, hi, _ = myo_problem(name, rng.uniform(q_lo, q_hi))
         m = A.shape[1]
         b = A @ rng.uniform(0.0, 0.7, m)
-        res = StaticOptimization().solve(A, b, lo, hi)
-        assert res.status is AllocationStatus.EXACT
+        res = solve(A, b, lo, hi)
+        assert res.status == STATUS_EXACT
         ref = slsqp(A, b, lo, hi, np.ones(m))
         np.testing.assert_allclose(res.activation @ res.activation, ref @ ref, rtol=1e-6)
         far = out_of_reach(rng, A, lo, hi)
-        res = StaticOptimization().solve(A, far, lo, hi)
+        res = solve(A, far, lo, hi)
         ls = lsq_linear(A, far, bounds=(lo, hi), method="bvls", tol=1e-15)
-        assert res.status is AllocationStatus.INFEASIBLE
+        assert res.status == STATUS_INFEASIBLE
         np.testing.assert_allclose(np.linalg.norm(res.residual), np.linalg.norm(ls.fun), rtol=1e-6)
 
 
 # --- the other allocations ------------------------------------------------------------------------
 
 def test_pair_select_equals_controller():
-    """On random pair states, PairSelect's activations, through the inverse activation dynamics, are the
-    excitations of the controller's allocate_pair (SELECT, no co-contraction) to 1e-12."""
+    """On random pair states, the pulling muscle written in activations (this file's reference), through
+    the inverse activation dynamics, gives the excitations of the pair law's allocate_pair (SELECT, no
+    co-contraction) to 1e-12."""
     rng = np.random.default_rng(7)
     n = 200
     g1 = rng.uniform(0.0, 30.0, n)
@@ -325,10 +369,9 @@ def test_pair_select_equals_controller():
     A[np.arange(n), 2 * np.arange(n)] = g1
     A[np.arange(n), 2 * np.arange(n) + 1] = g2
     lo, hi = np.empty(2 * n), np.empty(2 * n)
-    activation_box(a.reshape(-1), ea.reshape(-1), ed.reshape(-1), lo, hi)
-    res = PairSelect().solve(A, T, lo, hi)
-    e = np.empty(2 * n)
-    excitations(a.reshape(-1), res.activation, ea.reshape(-1), ed.reshape(-1), e)
+    activation_boxes(a.reshape(-1), ea.reshape(-1), ed.reshape(-1), lo, hi)
+    res = pair_select(A, T, lo, hi)
+    e = excitations(a.reshape(-1), res.activation, ea.reshape(-1), ed.reshape(-1))
     for i in range(n):
         e1, e2, sat, _ = allocate_pair(T[i], g1[i], g2[i], a[i, 0], a[i, 1], ea[i, 0], ed[i, 0], ea[i, 1], ed[i, 1], 0)
         np.testing.assert_allclose(e[2 * i:2 * i + 2], [e1, e2], rtol=0, atol=1e-12)
@@ -337,20 +380,20 @@ def test_pair_select_equals_controller():
 
 
 def test_pseudo_inverse_is_eq5():
-    """Unclipped (a wide box), PseudoInverse is ``pinv(A) b`` (the minimum-norm solution, eq. 5);
+    """Unclipped (a wide box), the pseudo-inverse kernel is ``pinv(A) b`` (the minimum-norm solution, eq. 5);
     with a zero row it drops the row as pinv does."""
     rng = np.random.default_rng(8)
     for n, m in SIZES:
         A, _, _ = real_shaped(rng, n, m)
         b = rng.normal(0.0, 10.0, n)
         big = np.full(m, 1e6)
-        res = PseudoInverse().solve(A, b, -big, big)
+        res = solve(A, b, -big, big, kernel=pseudo_inverse)
         np.testing.assert_allclose(res.activation, np.linalg.pinv(A) @ b, rtol=1e-9, atol=1e-12)  # conditioning of A A^T
-        assert res.status is AllocationStatus.EXACT
+        assert res.status == STATUS_EXACT
     A[1] = 0.0
-    res = PseudoInverse().solve(A, b, -big, big)
+    res = solve(A, b, -big, big, kernel=pseudo_inverse)
     np.testing.assert_allclose(res.activation, np.linalg.pinv(A) @ b, rtol=1e-9, atol=1e-12)
-    assert res.status is AllocationStatus.INFEASIBLE  # the zero row's torque is not met
+    assert res.status == STATUS_INFEASIBLE  # the zero row's torque is not met
 
 
 def test_pseudo_inverse_is_the_controllers_pinv():
@@ -365,11 +408,10 @@ def test_pseudo_inverse_is_the_controllers_pinv():
     for i in range(n):
         A = np.array([[g1[i], g2[i]]])
         lo, hi = np.empty(2), np.empty(2)
-        activation_box(a[i], E[i], E[i], lo, hi)
+        activation_boxes(a[i], E[i], E[i], lo, hi)
         x, r = np.empty(2), np.empty(1)
         pseudo_inverse_toward(A, T[i:i + 1], lo, hi, (1.0 - E[i]) ** -2, a[i] * E[i], x, r, make_work(1, 2))
-        e = np.empty(2)
-        excitations(a[i], x, E[i], E[i], e)
+        e = excitations(a[i], x, E[i], E[i])
         e1, e2, _, _ = allocate_pair(T[i], g1[i], g2[i], a[i, 0], a[i, 1], E[i, 0], E[i, 0], E[i, 1], E[i, 1], 1)
         np.testing.assert_allclose(e, [e1, e2], rtol=0, atol=1e-12)  # rounding of 1/(1-E) <= 50
 
@@ -391,9 +433,9 @@ def test_cocontraction_toward_level():
     want = c + A.T @ np.linalg.solve(A @ A.T, b - A @ c)
     assert np.all((want > 0) & (want < 1))  # the closed form applies (no bound active)
     np.testing.assert_allclose(x, want, rtol=0, atol=1e-10)
-    res = StaticOptimization().solve(A, b, lo, hi, toward=c)  # the Python form, same kernel
+    res = solve(A, b, lo, hi, toward=c)  # the same kernel from a cold start
     np.testing.assert_allclose(res.activation, want, rtol=0, atol=1e-10)
-    plain = StaticOptimization().solve(A, b, lo, hi).activation
+    plain = solve(A, b, lo, hi).activation
     assert res.activation.min() > plain.min() + 0.1  # the level lifts the least active muscle (co-contraction)
 
 
@@ -411,40 +453,23 @@ def test_callable_from_njit_and_dispatch():
     A, lo, hi = real_shaped(rng, 2, 4, biarticular=0.0)
     A = np.array([[abs(A[0, 0]), -abs(A[0, 1]), 0, 0], [0, 0, abs(A[1, 2]), -abs(A[1, 3])]])
     b = A @ rng.uniform(lo, hi)
-    kernels = {AllocatorMode.PAIR_SELECT: pair_select, AllocatorMode.PSEUDO_INVERSE: pseudo_inverse,
-               AllocatorMode.STATIC_OPTIMIZATION: static_optimization}
-    for mode in AllocatorMode:
+    kernels = {MODE_PSEUDO_INVERSE: pseudo_inverse, MODE_STATIC_OPTIMIZATION: static_optimization}
+    for mode, kernel in kernels.items():
         x, r, work = np.zeros(4), np.zeros(2), make_work(2, 4)
-        total = loop(int(mode), A, b, lo, hi, np.ones(4), x, r, work, 3)
+        total = loop(mode, A, b, lo, hi, np.ones(4), x, r, work, 3)
         # the dispatch returns what the mode's own kernel returns, call by call (each status summed)
         x1, r1, work1 = np.zeros(4), np.zeros(2), make_work(2, 4)
-        own = sum(kernels[mode](A, b * (1.0 + 0.01 * k), lo, hi, np.ones(4), x1, r1, work1) for k in range(3))
+        own = sum(kernel(A, b * (1.0 + 0.01 * k), lo, hi, np.ones(4), x1, r1, work1) for k in range(3))
         assert total == own
         np.testing.assert_allclose(x, x1, rtol=0, atol=0)  # the same kernel on the same problems: the same bits
-        if mode is not AllocatorMode.PSEUDO_INVERSE:  # these two meet a reachable torque exactly
+        if mode == MODE_STATIC_OPTIMIZATION:  # meets a reachable torque exactly
             assert total == 3 * STATUS_EXACT
-        single = {AllocatorMode.PAIR_SELECT: PairSelect(), AllocatorMode.PSEUDO_INVERSE: PseudoInverse(),
-                  AllocatorMode.STATIC_OPTIMIZATION: StaticOptimization()}[mode]
-        assert single.mode is mode and single.kernel is kernels[mode]
-        np.testing.assert_allclose(x, single.solve(A, b * 1.02, lo, hi).activation, rtol=0, atol=1e-10)
-    x = np.zeros(4)
-    assert pair_select(A, b, lo, hi, np.ones(4), x, np.zeros(2), make_work(2, 4)) == STATUS_EXACT
+        np.testing.assert_allclose(x, solve(A, b * 1.02, lo, hi, kernel=kernel).activation, rtol=0, atol=1e-10)
 
 
 def test_bad_input_is_one_line():
-    so = StaticOptimization()
-    A = np.ones((2, 3))
-    with pytest.raises(LimbctlError, match="lo must be <= hi"):
-        so.solve(A, [0, 0], [0, 1, 0], [1, 0, 1])
-    with pytest.raises(LimbctlError, match="b must be 2"):
-        so.solve(A, [0, 0, 0], np.zeros(3), np.ones(3))
-    with pytest.raises(LimbctlError, match="f0"):
-        weights_for(WeightMode.VOLUME, 3)
-    with pytest.raises(LimbctlError, match="weights"):
-        StaticOptimization(np.array([1.0, -1.0]))
-    assert AllocationStatus(STATUS_INFEASIBLE) is AllocationStatus.INFEASIBLE
-    np.testing.assert_allclose(weights_for(WeightMode.VOLUME, 2, [1.0, 3.0], [2.0, 1.0]), [0.8, 1.2],
-                               rtol=1e-15)  # V = F0 l_opt = (2, 3), over its mean 2.5
+    with pytest.raises(LimbctlError, match="n_c >= 1"):
+        make_work(0, 3)
 
 
 NO_ALLOC_SCRIPT = """
@@ -532,7 +557,7 @@ def test_one_dof_warm_start_takes_one_linear_step_while_the_active_set_holds():
         b = A @ x_t * (1.0 + 0.02 * math.sin(0.05 * k))
         st = static_optimization(A, b, lo, hi, w, x_w, r_w, work_w)
         x_c, r_c = np.zeros(6), np.zeros(1)
-        assert st == static_optimization(A, b, lo, hi, w, x_c, r_c, make_work(1, 6)) == AllocationStatus.EXACT
+        assert st == static_optimization(A, b, lo, hi, w, x_c, r_c, make_work(1, 6)) == STATUS_EXACT
         np.testing.assert_allclose(x_w, x_c, rtol=0, atol=1e-12)  # the same formula on the same active set
         passes.append(work_w[1])
     assert passes[0] > 2 and sum(p == 2 for p in passes[1:]) >= 35  # cold first, then mostly one step

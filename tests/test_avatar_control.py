@@ -194,7 +194,7 @@ def test_static_optimization_picks_what_pair_select_picked():
     """On a pair the least sum of squared activations with the torque met is the pulling muscle, the
     other relaxed (e = 0): the core's static optimization over all 50 avatar muscles at once, given the
     torques the pair law asked for during the wave, returns the activations PairSelect reached."""
-    from limbctl.control.allocation import activation_box, make_work, static_optimization
+    from limbctl.control.allocation import activation_boxes, make_work, static_optimization
     from limbctl.plants.muscle import anchors_at, pair_terms_batch, pair_view
 
     cfg = am.config(motion="wave", duration=1.0)
@@ -217,7 +217,7 @@ def test_static_optimization_picks_what_pair_select_picked():
             continue
         b = A @ a_next  # the active torque the law asked for (met exactly: nothing saturated)
         lo, hi = np.empty(2 * n), np.empty(2 * n)
-        activation_box(res.activation[k], EA, ED, lo, hi)
+        activation_boxes(res.activation[k], EA, ED, lo, hi)
         x, r = np.clip(res.activation[k], lo, hi), np.zeros(n)
         status = static_optimization(A, b, lo, hi, np.ones(2 * n), x, r, make_work(n, 2 * n))
         assert status == 0

@@ -19,7 +19,7 @@ from numba import njit
 from limbctl.control.allocation import (
     MODE_PSEUDO_INVERSE,
     MODE_STATIC_OPTIMIZATION,
-    activation_box,
+    activation_boxes,
     allocate,
     make_work,
 )
@@ -41,7 +41,7 @@ def real_shaped(rng: np.random.Generator, n: int, m: int, biarticular: float = 0
             R[(i + 1) % n, j] = rng.choice([-1.0, 1.0]) * rng.uniform(0.01, 0.05)
     a = rng.uniform(0.0, 0.6, m)
     lo, hi = np.empty(m), np.empty(m)
-    activation_box(a, np.full(m, math.exp(-1.0)), np.full(m, math.exp(-0.25)), lo, hi)
+    activation_boxes(a, np.full(m, math.exp(-1.0)), np.full(m, math.exp(-0.25)), lo, hi)
     return R * rng.uniform(200.0, 2000.0, m), lo, hi
 
 

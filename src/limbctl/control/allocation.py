@@ -4,7 +4,7 @@ Over one control period ``dt`` with excitations ``e`` held, activation reaches
 ``a' = e (1 - E) + a E`` (``E = exp(-dt/tau)``, ``tau_act`` rising,
 ``tau_deact`` falling; :mod:`limbctl.plants.activation`). The map ``e -> a'`` is
 increasing, so ``0 <= e <= 1`` is the box ``lo <= a' <= hi`` with
-``lo = a E_deact`` and ``hi = a + (1 - a)(1 - E_act)`` (:func:`activation_box`).
+``lo = a E_deact`` and ``hi = a + (1 - a)(1 - E_act)`` (:func:`activation_boxes`).
 With muscle force affine in activation, ``F = F_p + G a'`` (MuJoCo's bias and
 gain, limbctl's Hill curves), and moment arms ``R`` ``(n_c, m)`` on the
 controlled DOFs, the torque ``tau`` of the feedback-linearizing law (paper
@@ -13,13 +13,12 @@ eq. 3) is reached when::
     A x = b,   A = R diag(G)  (n_c, m),   b = tau - R F_p  (n_c,),   lo <= x <= hi  (m,)
 
 Every allocation here solves that problem for ``x = a'`` and writes the
-residual ``r = A x - b`` [N m]. Three allocations, one argument convention
+residual ``r = A x - b`` [N m]. Two allocations, one argument convention
 ``(A, b, lo, hi, w, x, r, work) -> status`` so a compiled loop dispatches on an
-int (:func:`allocate`):
+int (:func:`allocate`); the third, the pulling muscle of one antagonist pair per DOF
+(Bonnet et al. 2009), is the pair law's closed form (:func:`limbctl.control.pair_law.allocate_pair`),
+which every Hill-pair path calls:
 
-- :func:`pair_select` (``MODE_PAIR_SELECT``): the pulling muscle of one
-  antagonist pair per DOF (Bonnet et al. 2009), the closed form of
-  :func:`limbctl.control.controller.allocate_pair` written in activations.
 - :func:`pseudo_inverse` (``MODE_PSEUDO_INVERSE``): the paper's eq. 5, the
   minimum-norm solution ``x = W^-1 A^T (A W^-1 A^T)^+ b`` clipped to the box.
 - :func:`static_optimization` (``MODE_STATIC_OPTIMIZATION``)::
@@ -28,7 +27,7 @@ int (:func:`allocate`):
 
   the static optimization of Crowninshield & Brand 1981 / OpenSim's
   StaticOptimization tool (``activation_exponent = 2``), with weights
-  (:class:`WeightMode`). When ``b`` cannot be reached in the box the problem
+  (:class:`limbctl.loop.muscle_loop.Weights`). When ``b`` cannot be reached in the box the problem
   is taken lexicographically: first the torque closest to ``b`` in the box,
   ``min ||A x - b||^2`` (its ``A x`` is unique), then among those minimizers
   the least ``sum w x^2``; the residual ``r`` is reported and the status is
@@ -82,10 +81,6 @@ faster than ``daqp`` and 15-160x faster than ``quadprog``. Neither peer is a dep
 
 from __future__ import annotations
 
-import enum
-from dataclasses import dataclass
-from typing import Protocol
-
 import numpy as np
 from numba import njit
 
@@ -103,26 +98,11 @@ from limbctl.control.qp import (
     work_size,
 )
 from limbctl.errors import LimbctlError
+from limbctl.plants.activation import activation_box
 
-MODE_PAIR_SELECT = 0
 MODE_PSEUDO_INVERSE = 1
 MODE_STATIC_OPTIMIZATION = 2
-
-
-class AllocationStatus(enum.IntEnum):
-    """The status an allocation kernel returns."""
-
-    EXACT = STATUS_EXACT
-    INFEASIBLE = STATUS_INFEASIBLE
-    ITERATION_LIMIT = STATUS_ITERATION_LIMIT
-
-
-class AllocatorMode(enum.IntEnum):
-    """Which kernel :func:`allocate` runs (values go to compiled loops)."""
-
-    PAIR_SELECT = MODE_PAIR_SELECT
-    PSEUDO_INVERSE = MODE_PSEUDO_INVERSE
-    STATIC_OPTIMIZATION = MODE_STATIC_OPTIMIZATION
+"""Which kernel :func:`allocate` runs (the bench's allocation rows dispatch on them)."""
 
 
 # --- memory -------------------------------------------------------------------------------------
@@ -156,7 +136,7 @@ def static_optimization(A, b, lo, hi, w, x, r, work):
     lo, hi : (m,) float64
         Box of the next activations [-] (:func:`activation_box`), ``lo <= hi``.
     w : (m,) float64
-        Weights > 0 [-] (:class:`WeightMode`).
+        Weights > 0 [-] (:func:`limbctl.loop.muscle_loop.weights_for`).
     x : (m,) float64, in/out
         In: the last period's activations (the start of the least-squares stage).
         Out: the solution, always in the box and finite.
@@ -242,51 +222,9 @@ def pseudo_inverse_toward(A, b, lo, hi, w, c, x, r, work):
 
 
 @njit(cache=True)
-def pair_select(A, b, lo, hi, w, x, r, work):
-    """The pulling muscle of each antagonist pair (Bonnet et al. 2009), in activations.
-
-    Muscles ``2i`` and ``2i+1`` are DOF ``i``'s pair; only ``g1 = A[i, 2i]``
-    and ``g2 = A[i, 2i+1]`` are used, one of each sign (the current
-    controller's ``g1 > 0 > g2``). Both relaxed (``e = 0``, ``x = lo``) give
-    ``T0 = g1 lo1 + g2 lo2``; only the muscle whose torque has the sign of
-    ``b - T0`` moves off ``lo``, solved exactly, the other stays relaxed; a
-    muscle with ``|g| <= 1e-12`` that must pull goes to ``hi``. Then the box
-    clips. The same closed form as :func:`limbctl.control.controller.allocate_pair`
-    (without co-contraction), before its inverse activation dynamics:
-    ``excitation_update(a, x, E_act, E_deact)`` of the result is its excitation.
-    ``w`` and ``work`` are not used. Returns :data:`STATUS_INFEASIBLE` if ``A``
-    is not ``(n, 2n)`` or a clip leaves a residual.
-    """
-    n, m = A.shape
-    if m != 2 * n:
-        for j in range(m):
-            x[j] = lo[j]
-        _residual(A, x, b, r)
-        return STATUS_INFEASIBLE
-    for i in range(n):
-        j1, j2 = 2 * i, 2 * i + 1
-        g1, g2 = A[i, j1], A[i, j2]
-        p, q = j1, j2  # p pushes the torque up (g > 0), q down
-        if g1 < 0.0 or g2 > 0.0:
-            p, q = j2, j1
-            g1, g2 = g2, g1
-        t1, t2 = lo[p], lo[q]
-        dT = b[i] - g1 * t1 - g2 * t2
-        if dT > 0.0:
-            t1 = hi[p] if g1 <= 1e-12 else t1 + dT / g1
-        elif dT < 0.0:
-            t2 = hi[q] if g2 >= -1e-12 else t2 + dT / g2
-        x[p] = min(max(t1, lo[p]), hi[p])
-        x[q] = min(max(t2, lo[q]), hi[q])
-    res = _residual(A, x, b, r)
-    return STATUS_EXACT if res <= EQ_RTOL * _scale(A, b, lo, hi) + EQ_ATOL else STATUS_INFEASIBLE
-
-
-@njit(cache=True)
 def allocate(mode, A, b, lo, hi, w, x, r, work):
-    """Dispatch on an :class:`AllocatorMode` int; arguments and status as :func:`static_optimization`."""
-    if mode == MODE_PAIR_SELECT:
-        return pair_select(A, b, lo, hi, w, x, r, work)
+    """Dispatch on :data:`MODE_PSEUDO_INVERSE` / :data:`MODE_STATIC_OPTIMIZATION`; arguments and status as
+    :func:`static_optimization`."""
     if mode == MODE_PSEUDO_INVERSE:
         return pseudo_inverse(A, b, lo, hi, w, x, r, work)
     return static_optimization(A, b, lo, hi, w, x, r, work)
@@ -295,218 +233,11 @@ def allocate(mode, A, b, lo, hi, w, x, r, work):
 # --- activation dynamics at the two ends ---------------------------------------------------------
 
 @njit(cache=True)
-def activation_box(a, E_act, E_deact, lo, hi):
-    """The next activations ``0 <= e <= 1`` can reach in one period: ``lo = a E_deact``, ``hi = a + (1 - a)(1 - E_act)``.
-
-    ``a, E_act, E_deact, lo, hi`` (m,): activations [-] and ``exp(-dt/tau)``
-    rising and falling [-] (:func:`limbctl.plants.activation.activation_update` at
-    ``e = 0`` and ``e = 1``).
-    """
+def activation_boxes(a, E_act, E_deact, lo, hi):
+    """The next activations ``0 <= e <= 1`` can reach in one period, ``(m,)`` each:
+    :func:`limbctl.plants.activation.activation_box` per muscle (``a, E_act, E_deact`` (m,):
+    activations [-] and ``exp(-dt/tau)`` rising and falling [-]). The inverse activation of the
+    pairs is :func:`limbctl.plants.activation.excitation_update`; MuJoCo's muscles have their own
+    (:func:`limbctl.plants.mujoco_terms.excitation_for`)."""
     for j in range(a.shape[0]):
-        lo[j] = a[j] * E_deact[j]
-        hi[j] = a[j] + (1.0 - a[j]) * (1.0 - E_act[j])
-
-
-@njit(cache=True)
-def excitations(a, x, E_act, E_deact, e):
-    """Excitations ``e`` (m,) [-] that take activations ``a`` to ``x`` in one period, clipped to [0, 1].
-
-    The inverse of the activation dynamics, ``e = a + (x - a) / (1 - E)``
-    (:func:`limbctl.plants.activation.excitation_update`).
-    """
-    for j in range(a.shape[0]):
-        E = E_act[j] if x[j] > a[j] else E_deact[j]
-        e[j] = min(max(a[j] + (x[j] - a[j]) / (1.0 - E), 0.0), 1.0)
-
-
-# --- Python level ---------------------------------------------------------------------------------
-
-class WeightMode(enum.Enum):
-    """The weights ``w`` of static optimization's ``sum_j w_j a_j^2``."""
-
-    UNIFORM = enum.auto()
-    """``w_j = 1``: OpenSim's StaticOptimization (``activation_exponent = 2``, no weights). Synergists with the
-    same moment arm take activations in proportion to their strength ``G_j``, so forces go as ``F0_j^2``."""
-    F0 = enum.auto()
-    """``w_j = F0_j / mean(F0)``: an activation costs in proportion to the muscle's strength, so synergists with
-    the same moment arm and curves take equal activations and forces in proportion to ``F0_j``
-    (the equal-stress sharing of Crowninshield & Brand 1981's criterion in its min-max limit)."""
-    VOLUME = enum.auto()
-    """``w_j = V_j / mean(V)``, ``V_j = F0_j l_opt_j`` (volume = PCSA x optimal fiber length, PCSA = F0 / sigma):
-    the volume-weighted activation squared, a metabolic-energy proxy."""
-
-
-def weights_for(mode: WeightMode, m: int, f0=None, l_opt=None) -> np.ndarray:
-    """The weights ``(m,)`` [-] of ``mode`` for ``m`` muscles of max isometric force ``f0`` [N] and optimal
-    fiber length ``l_opt`` [m] (each ``(m,)``; needed by ``F0`` and ``VOLUME``)."""
-    if mode is WeightMode.UNIFORM:
-        return np.ones(m)
-    f = _positive("f0", f0, m, "N")
-    if mode is WeightMode.F0:
-        return f / f.mean()
-    v = f * _positive("l_opt", l_opt, m, "m")
-    return v / v.mean()
-
-
-def _positive(name, v, m, unit) -> np.ndarray:
-    if v is None:
-        raise LimbctlError(f"{name}: {m} values > 0 [{unit}] are needed for these weights, got None")
-    a = np.asarray(v, dtype=float).reshape(-1)
-    if a.shape != (m,) or not np.all(np.isfinite(a)) or np.any(a <= 0):
-        raise LimbctlError(f"{name} must be {m} finite values > 0 [{unit}], got {v!r}")
-    return a
-
-
-@dataclass(frozen=True)
-class AllocationResult:
-    """One allocation: the next activations, the torque residual and how it ended."""
-
-    activation: np.ndarray
-    """Next activations ``a'`` [-], ``(m,)``, in the box."""
-    residual: np.ndarray
-    """Torque residual ``A x - b`` [N m], ``(n_c,)``."""
-    status: AllocationStatus
-
-
-class Allocator(Protocol):
-    """An allocation: ``mode`` (an :class:`AllocatorMode`, what a compiled loop dispatches on through
-    :func:`allocate`), ``kernel`` (the ``@njit`` function itself), the weights and a Python ``solve``."""
-
-    @property
-    def mode(self) -> AllocatorMode: ...
-
-    @property
-    def kernel(self): ...
-
-    def weight_vector(self, m: int) -> np.ndarray: ...
-
-    def solve(self, A, b, lo, hi, x0=None, work=None) -> AllocationResult: ...
-
-
-def _solve(kernel, A, b, lo, hi, w, x0, work) -> AllocationResult:
-    A = np.ascontiguousarray(A, dtype=float)
-    if A.ndim != 2 or A.shape[0] < 1 or A.shape[1] < 1:
-        raise LimbctlError(f"A must be a 2-D array (n_c, m) with n_c, m >= 1, got shape {A.shape}")
-    n, m = A.shape
-    vec = {}
-    for name, v, k in (("b", b, n), ("lo", lo, m), ("hi", hi, m), ("w", w, m)):
-        a = np.ascontiguousarray(v, dtype=float).reshape(-1)
-        if a.shape != (k,) or not np.all(np.isfinite(a)):
-            raise LimbctlError(f"{name} must be {k} finite values, got shape {a.shape}")
-        vec[name] = a
-    if not np.all(np.isfinite(A)):
-        raise LimbctlError("A must be finite")
-    if np.any(vec["lo"] > vec["hi"]):
-        j = int(np.argmax(vec["lo"] > vec["hi"]))
-        raise LimbctlError(f"lo must be <= hi: muscle {j} has lo={vec['lo'][j]:g} > hi={vec['hi'][j]:g}")
-    if np.any(vec["w"] <= 0):
-        raise LimbctlError(f"w must be > 0, got min {vec['w'].min():g}")
-    x = np.clip(np.zeros(m) if x0 is None else np.array(x0, dtype=float).reshape(m), vec["lo"], vec["hi"])
-    if work is None:
-        work = make_work(n, m)
-    elif work.shape != (work_size(n, m),) or work.dtype != np.float64:
-        raise LimbctlError(f"work must be make_work({n}, {m}), got shape {work.shape}, dtype {work.dtype}")
-    r = np.empty(n)
-    status = kernel(A, vec["b"], vec["lo"], vec["hi"], vec["w"], x, r, work)
-    return AllocationResult(activation=x, residual=r, status=AllocationStatus(status))
-
-
-@dataclass(frozen=True)
-class PairSelect:
-    """The pulling muscle of each antagonist pair (:func:`pair_select`): muscles ``2i, 2i+1`` on DOF ``i``."""
-
-    @property
-    def mode(self) -> AllocatorMode:
-        return AllocatorMode.PAIR_SELECT
-
-    @property
-    def kernel(self):
-        return pair_select
-
-    def weight_vector(self, m: int) -> np.ndarray:
-        return np.ones(m)
-
-    def solve(self, A, b, lo, hi, x0=None, work=None) -> AllocationResult:
-        return _solve(pair_select, A, b, lo, hi, np.ones(np.shape(A)[-1]), x0, work)
-
-
-@dataclass(frozen=True)
-class PseudoInverse:
-    """The paper's eq. 5, minimum-norm activations clipped to the box (:func:`pseudo_inverse`, ``w = 1``)."""
-
-    @property
-    def mode(self) -> AllocatorMode:
-        return AllocatorMode.PSEUDO_INVERSE
-
-    @property
-    def kernel(self):
-        return pseudo_inverse
-
-    def weight_vector(self, m: int) -> np.ndarray:
-        return np.ones(m)
-
-    def solve(self, A, b, lo, hi, x0=None, work=None) -> AllocationResult:
-        return _solve(pseudo_inverse, A, b, lo, hi, np.ones(np.shape(A)[-1]), x0, work)
-
-
-@dataclass(frozen=True, eq=False)
-class StaticOptimization:
-    """Static optimization, ``min sum_j w_j a_j'^2`` with the torque met (:func:`static_optimization`).
-
-    Attributes
-    ----------
-    weights : WeightMode or array_like
-        How ``w`` is chosen, or the weights themselves ``(m,)`` [-], > 0.
-    f0 : array_like or None
-        Max isometric force of each muscle [N] ``(m,)`` (``WeightMode.F0``, ``VOLUME``).
-    l_opt : array_like or None
-        Optimal fiber length of each muscle [m] ``(m,)`` (``WeightMode.VOLUME``).
-    """
-
-    weights: object = WeightMode.UNIFORM
-    f0: object = None
-    l_opt: object = None
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.weights, WeightMode):
-            w = np.array(self.weights, dtype=float).reshape(-1)
-            if w.size < 1 or not np.all(np.isfinite(w)) or np.any(w <= 0):
-                raise LimbctlError(f"weights must be a WeightMode or finite values > 0, got {self.weights!r}")
-            w.setflags(write=False)
-            object.__setattr__(self, "weights_mode", w)
-        for name in ("f0", "l_opt"):
-            v = getattr(self, name)
-            if v is not None:
-                a = np.array(v, dtype=float).reshape(-1)
-                a.setflags(write=False)
-                object.__setattr__(self, name, a)
-
-    @property
-    def mode(self) -> AllocatorMode:
-        return AllocatorMode.STATIC_OPTIMIZATION
-
-    @property
-    def kernel(self):
-        return static_optimization
-
-    def weight_vector(self, m: int) -> np.ndarray:
-        """The weight vector ``(m,)`` [-]."""
-        if isinstance(self.weights, WeightMode):
-            return weights_for(self.weights, m, self.f0, self.l_opt)
-        if self.weights.shape != (m,):
-            raise LimbctlError(f"weights: {m} values are needed, got {self.weights.size}")
-        return self.weights.copy()
-
-    def solve(self, A, b, lo, hi, x0=None, work=None, toward=None) -> AllocationResult:
-        """Solve (SO); ``toward`` (m,) [-]: a co-contraction pattern (:func:`static_optimization_toward`)."""
-        w = self.weight_vector(np.shape(A)[-1])
-        if toward is None:
-            return _solve(static_optimization, A, b, lo, hi, w, x0, work)
-        c = np.ascontiguousarray(toward, dtype=float).reshape(-1)
-        if c.shape != w.shape or not np.all(np.isfinite(c)):
-            raise LimbctlError(f"toward must be {w.size} finite activations, got {toward!r}")
-
-        def kernel(A, b, lo, hi, w, x, r, work):
-            return static_optimization_toward(A, b, lo, hi, w, c, x, r, work)
-
-        return _solve(kernel, A, b, lo, hi, w, x0, work)
+        lo[j], hi[j] = activation_box(a[j], E_act[j], E_deact[j])
