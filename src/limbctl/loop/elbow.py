@@ -60,6 +60,12 @@ from limbctl.reference.targets import reference_point
 
 
 @njit(cache=True, inline="always")
+def limb_sound(q, qd):
+    """The elbow loops' divergence check, one place: the angle [rad] and velocity [rad/s] are finite."""
+    return math.isfinite(q) and math.isfinite(qd)
+
+
+@njit(cache=True, inline="always")
 def control_limb(q, qd, a1, a2, la1, la2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed, mode, dt):
     """One update of the feedback-linearizing PID for one elbow: the pair law's period
     (:func:`limbctl.control.pair_law.pair_law_period`) on a one-DOF plant whose terms are the packed
@@ -135,7 +141,7 @@ def run_single(p, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, n_sub
         e_out[k, 0], e_out[k, 1], sat_out[k] = e1, e2, sat
         if k < n_steps:
             q, qd, a1, a2, la1, la2, z = qn, qdn, a1n, a2n, la1n, la2n, zn
-            if not (math.isfinite(q) and math.isfinite(qd)):
+            if not limb_sound(q, qd):
                 return k + 1  # diverged at this step
     return -1
 
@@ -198,7 +204,7 @@ def run_batch_limbwise(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_step
     bad = -1
     for i in range(n):
         q_out[i], qd_out[i], a_out[i, 0], a_out[i, 1], sat_count[i] = q[i], qd[i], a1[i], a2[i], n_sat[i]
-        if bad < 0 and not (math.isfinite(q[i]) and math.isfinite(qd[i])):
+        if bad < 0 and not limb_sound(q[i], qd[i]):
             bad = i
     return bad
 
@@ -308,7 +314,7 @@ def _lanes(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, mode, cur
             i = b0 + j
             q_out[i], qd_out[i], a_out[i, 0], a_out[i, 1] = W[L_Q, j], W[L_QD, j], W[L_A1, j], W[L_A2, j]
             sat_count[i] = int(W[L_NSAT, j])
-            if bad < 0 and not (math.isfinite(q_out[i]) and math.isfinite(qd_out[i])):
+            if bad < 0 and not limb_sound(q_out[i], qd_out[i]):
                 bad = i
     return bad
 

@@ -10,6 +10,8 @@ pushes go in as ``xfrc`` rows and joint pulses as ``qfrc`` rows (:func:`perturba
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -83,6 +85,24 @@ def segment_rows(seg_start, seg_target, move, t_phase, k0, k1, dt, out):
             out[k - k0, 2, j] = D * ydd
 
 
+def fsm_segment(reference, phases, k0: int, k_max: int, dt: float, out, end_pause: float | None = None):
+    """The pose FSM's current segment from period ``k0``: its reference rows (:func:`segment_rows`) into
+    ``out`` ``(>= k_end-k0, 3, n)``, up to the first period at which the FSM could change phase (it cannot
+    move on before ``t_phase + move + hold``), at most ``k_max``. The last pose (``next`` is ``END``) is held
+    to ``k_max``, or, with ``end_pause`` [s], until that much after its hold (the live page's loop).
+    Returns ``(k_end, phase)``. The one segmenting of :func:`simulate_skeleton` and the live page
+    (:class:`limbctl.serve.live.LiveAvatar`)."""
+    from limbctl.reference.fsm import END
+
+    p = phases[reference.phase]
+    ready = reference.t_phase + p.move + p.hold  # next_phase cannot move on before this time
+    if p.next == END:
+        ready = math.inf if end_pause is None else ready + end_pause
+    k_end = k_max if math.isinf(ready) else min(max(int(math.ceil(ready / dt - 1e-9)), k0 + 1), k_max)
+    segment_rows(reference.seg_start, p.target, p.move, reference.t_phase, k0, k_end, dt, out)
+    return k_end, p
+
+
 def _record_buffers(out, N: int, n: int, nm: int):
     """Record arrays of a run of ``N`` periods: fresh ones, or those of ``out`` (a :class:`SimResult`
     of the same shape) to write over."""
@@ -144,7 +164,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
 
     from limbctl.errors import LimbctlError, check_positive
     from limbctl.plants.skeleton import mujoco_log_off
-    from limbctl.reference.fsm import END, Advance
+    from limbctl.reference.fsm import Advance
     from limbctl.simulation import SimResult, check_record_size
 
     check_positive("duration", duration, "s")
@@ -179,15 +199,10 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
                     loop.set_stiffness(state, stiff)
                 k_end = k
                 while True:  # the segments of this advance
-                    p = phases[reference.phase]
-                    ready = reference.t_phase + p.move + p.hold  # next_phase cannot move on before this time
-                    k_ready = int(np.ceil(ready / dt - 1e-9))
-                    if p.next == END:
-                        k_ready = N + 1  # the last pose is held to the end: no transition to wait for
-                    seg_end = min(max(k_ready, k_end + 1), N + 1, k + SEGMENT_CHUNK)  # a long segment in chunks
+                    # the last pose is held to the end; a long segment in chunks
+                    seg_end, p = fsm_segment(reference, phases, k_end, min(N + 1, k + SEGMENT_CHUNK), dt,
+                                             ref_buf[k_end - k:])
                     rec["target"][k_end:seg_end] = p.target
-                    segment_rows(reference.seg_start, p.target, p.move, reference.t_phase, k_end, seg_end, dt,
-                                 ref_buf[k_end - k:seg_end - k])
                     k_end, asked = seg_end, False
                     if k_end > N or k_end - k >= SEGMENT_CHUNK or p.advance is not Advance.TIME:
                         break

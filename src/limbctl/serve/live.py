@@ -10,7 +10,7 @@ Pontonnier & Dumont 2014, eqs. 3-5, compiled), its state one
 :class:`~limbctl.loop.muscle_loop.LoopState`. :meth:`LiveAvatar.step` hands the loop
 one chunk of reference rows per call of :meth:`~limbctl.loop.muscle_loop.MuscleLoop.advance`:
 the pose FSM's minimum-jerk segments (:mod:`limbctl.reference.motion`,
-:func:`limbctl.loop.skeleton.segment_rows`; a chunk ends where the FSM could change
+:func:`limbctl.loop.skeleton.fsm_segment`; a chunk ends where the FSM could change
 phase, and the FSM is asked there, as in ``simulate_skeleton``), or a retargeted
 BVH clip (:func:`load_clip`, the pipeline of ``limbctl track``) played by
 :class:`limbctl.reference.playback.ClipPlayback`. Pushes are body forces held
@@ -32,7 +32,7 @@ from limbctl.loop.record import LoopResult
 from limbctl.loop.muscle_loop import MuscleLoop
 from limbctl.errors import LimbctlError
 from limbctl.experiments import avatar_motion as am
-from limbctl.loop.skeleton import segment_rows
+from limbctl.loop.skeleton import fsm_segment
 from limbctl.perturbations import check_push_body, push_bodies
 from limbctl.reference.fsm import END
 from limbctl.reference.lowpass import LOWPASS_HZ
@@ -456,14 +456,9 @@ class LiveAvatar:
             self._maybe_loop(t)
         ref = self.reference
         ref.update(t, self.q)
-        p = self.motion.phases[ref.phase]
-        ready = ref.t_phase + p.move + p.hold  # next_phase cannot move on before this time
-        if p.next == END:
-            ready = ready + LOOP_PAUSE if self.loop else math.inf
-        k_end = k + n_max if math.isinf(ready) else min(max(int(math.ceil(ready / dt - 1e-9)), k + 1), k + n_max)
-        rows = self._rows[:k_end - k]
-        segment_rows(ref.seg_start, p.target, p.move, ref.t_phase, k, k_end, dt, rows)
-        return rows
+        k_end, _ = fsm_segment(ref, self.motion.phases, k, k + n_max, dt, self._rows,
+                               LOOP_PAUSE if self.loop else None)
+        return self._rows[:k_end - k]
 
     def _mask(self, group: Group) -> np.ndarray:
         if not isinstance(group, Group):
