@@ -167,7 +167,7 @@ def static_optimization_toward(A, b, lo, hi, w, c, x, r, work):
     free (the null space of ``A`` inside the box) goes to the activations
     nearest ``c``: ``c_j = k`` for all ``j`` raises every muscle toward the
     level ``k`` without changing the net torque, the many-muscle form of the
-    pair's co-contraction (:func:`limbctl.control.controller.allocate_pair`'s ``cc``;
+    pair's co-contraction (:func:`limbctl.control.pair_law.allocate_pair`'s ``cc``;
     Hogan 1984 for co-contraction as stiffness). Arguments as
     :func:`static_optimization`.
     """
@@ -216,7 +216,7 @@ def pseudo_inverse_toward(A, b, lo, hi, w, c, x, r, work):
     with ``A_e = A diag(1 - E)``. With one ``E`` per muscle (``tau_act = tau_deact``),
     ``a' = e (1 - E) + a E`` makes that exactly this with ``w = (1 - E)^-2`` and
     ``c = a E``, and the box of ``e`` in [0, 1] is :func:`activation_box`'s:
-    :func:`limbctl.control.controller.allocate_pair`'s ``PINV`` (tested).
+    :func:`limbctl.control.pair_law.allocate_pair`'s ``PINV`` (tested).
     """
     return _pinv(A, b, lo, hi, w, c, x, r, work)
 

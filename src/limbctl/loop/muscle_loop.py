@@ -99,7 +99,7 @@ class LawParams:
         Explicit PID gains instead of the critically damped ones of ``omega_n``.
     pair_allocation : Allocation
         Hill pairs only (:class:`~limbctl.plants.hill_pairs.HillPairs`): the pulling muscle (exact) or
-        the paper's pseudo-inverse (:func:`limbctl.control.controller.allocate_pair`).
+        the paper's pseudo-inverse (:func:`limbctl.control.pair_law.allocate_pair`).
     linearization : Linearization
         Hill pairs only: invert the muscles at the measured state (the paper) or along the reference.
     """
@@ -248,12 +248,12 @@ class LoopState:
         keep theirs in ``data.act``.
     cocontraction : ndarray ``(n_c,)``
         Hill pairs: per joint, the co-contraction level [-] the allocation reaches in the pair's null
-        space (:func:`limbctl.control.controller.allocate_pair`); set it between chunks with
+        space (:func:`limbctl.control.pair_law.allocate_pair`); set it between chunks with
         :meth:`MuscleLoop.set_cocontraction`.
     stiffness : ndarray ``(n_c,)``
         Per controlled DOF, the target joint stiffness ``K = -d tau / d q`` of the muscles [N m/rad]
         (0: off), reached in the torque equality's null space within the activation box: Hill pairs in
-        closed form (:func:`limbctl.control.controller.allocate_pair`), MuJoCo's muscles as an added
+        closed form (:func:`limbctl.control.pair_law.allocate_pair`), MuJoCo's muscles as an added
         equality row of the static optimization (:func:`law_period`). A target out of reach is flagged
         per period in :attr:`LoopResult.stiffness_unreachable`. Set it between chunks with
         :meth:`MuscleLoop.set_stiffness`.
