@@ -209,8 +209,7 @@ class FeedbackLinearizingController:
         self.planned_anchors: np.ndarray | None = None
         """:attr:`Linearization.PLANNED`: the short-range reference lengths along the plan ``(n, 2)``,
         taken from the plant at the first update and advanced with the reference."""
-        self._decay = None  # (plant, tau_act, tau_deact, EA, ED) of the last plant updated
-        self._pm = None  # (plant, PairModel) of the last plant run on the kernel
+        self._idx = np.arange(n)
         self._pw = pair_arrays(n, n)
         self._ref = np.empty((1, 3, n))
 
@@ -247,15 +246,14 @@ class FeedbackLinearizingController:
             plant.advance_anchors(self.planned_anchors, q_r, self.dt)
         return out
 
-    def _decays(self, plant) -> tuple[np.ndarray, np.ndarray]:
-        """``exp(-dt/tau)`` of the plant's muscles ``(n, 2)`` (:func:`limbctl.plants.activation.period_decays`),
-        taken once per plant."""
-        if self._decay is None or self._decay[0] is not plant:
-            n = self.n_dof
-            ta = np.ascontiguousarray(plant.tau_act, dtype=float).reshape(n, 2)
-            td = np.ascontiguousarray(plant.tau_deact, dtype=float).reshape(n, 2)
-            self._decay = (plant, ta, td, *period_decays(self.dt, ta, td))
-        return self._decay[1:]
+    def _decays(self, plant) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(tau_act, tau_deact, E_act, E_deact)`` ``(n, 2)`` of the plant's muscles now: their time
+        constants [s] and ``exp(-dt/tau)`` [-] (:func:`limbctl.plants.activation.period_decays`), taken at
+        every update (MuJoCo's and OpenSim's plants give them at the current activation)."""
+        n = self.n_dof
+        ta = np.ascontiguousarray(plant.tau_act, dtype=float).reshape(n, 2)
+        td = np.ascontiguousarray(plant.tau_deact, dtype=float).reshape(n, 2)
+        return (ta, td, *period_decays(self.dt, ta, td))
 
     def _update_kernel(self, plant, terms, q_r, qd_r, qdd_r, planned) -> ControlOutput:
         """:meth:`update` by the period kernel: ``terms`` = ``(inertia, bias, passive, anchors)`` ``(n,)``
@@ -265,16 +263,14 @@ class FeedbackLinearizingController:
         n = self.n_dof
         inertia, bias, passive, la = terms
         ta, td, EA, ED = self._decays(plant)
-        if self._pm is None or self._pm[0] is not plant:
-            idx = np.arange(n)
-            self._pm = (plant, PairModel(idx, idx, np.ascontiguousarray(plant.P), EA, ED, ta, td,
-                                         np.ascontiguousarray(plant.joint_range)))
+        idx = self._idx
+        PM = PairModel(idx, idx, np.ascontiguousarray(plant.P), EA, ED, ta, td, np.ascontiguousarray(plant.joint_range))
         PW = self._pw
         ref = self._ref
         ref[0, 0], ref[0, 1], ref[0, 2] = q_r, qd_r, qdd_r
         A = np.ascontiguousarray(plant.activation, dtype=float).reshape(n, 2)
         LAP = self.planned_anchors if planned else la
-        pair_period_plant(self._pm[1], np.ascontiguousarray(plant.q, dtype=float),
+        pair_period_plant(PM, np.ascontiguousarray(plant.q, dtype=float),
                           np.ascontiguousarray(plant.qd, dtype=float), bias, passive, inertia, PW, A, la, LAP,
                           self.integral, self.cocontraction, self.stiffness, ref, g.kp, g.kd, g.ki, self.dt,
                           int(self.allocation), planned)
