@@ -54,14 +54,15 @@ def test_elbow_on_the_kernel_equals_its_compiled_step(plane, mode):
     n_sat = 0
     for i in range(q.size):
         plant = ElbowPlant(params, q[i], qd0=qd[i], a0=a[i])
-        inertia, bias, passive, la = plant.law_terms()
+        terms = plant.law_terms()
+        inertia, bias, passive, la = terms.inertia, terms.bias, terms.passive, terms.anchors
         idx = np.arange(1)
         PM = PairModel(idx, idx, plant.P, np.array([[ea, ea]]), np.array([[ed, ed]]), np.zeros((1, 2)),
                        np.zeros((1, 2)), plant.joint_range)
         PW = pair_arrays(1, 1)
         zk = np.array([z[i]])
         ref = np.array([[[qr[i]], [qdr[i]], [qddr[i]]]])
-        st = pair_period_plant(PM, plant.q, plant.qd, bias, passive, inertia, PW, plant.activation.reshape(1, 2),
+        st = pair_period_plant(0, 0, PM, plant.q, plant.qd, bias, passive, inertia, PW, plant.activation.reshape(1, 2),
                                la, la, zk, np.zeros(1), np.zeros(1), ref, GAINS.kp, GAINS.kd, GAINS.ki, dt,
                                int(mode), False)
         e1, e2, sat, zn = _elbow_step(q[i], qd[i], a[i, 0], a[i, 1], z[i], qr[i], qdr[i], qddr[i], p, la[0, 0],
@@ -122,3 +123,38 @@ def test_pieces():
         assert lo == activation_update(a, 0.0, 0.9, 0.8) and hi == pytest.approx(activation_update(a, 1.0, 0.9, 0.8),
                                                                                  rel=0, abs=1e-16)  # rounding
     assert integrate_error(1.0, 0.5, 0.1, True) == 1.0 and integrate_error(1.0, 0.5, 0.1, False) == 1.05
+
+
+class _TermsOnly:
+    """A plant as a plant without ``law_terms()`` is seen (the controller then takes its own terms)."""
+
+    def __init__(self, plant):
+        self._p = plant
+
+    def __getattr__(self, name):
+        if name == "law_terms":
+            raise AttributeError(name)
+        return getattr(self._p, name)
+
+
+def test_avatar_plant_on_the_kernel_equals_its_terms_path():
+    """The avatar's Python-stepped plant (MuJoCo's ``M v``, ``qfrc_bias``, ``qfrc_passive`` through
+    :class:`~limbctl.plants.plant.LawTerms`) on the kernel chooses the excitations its own inverse dynamics
+    and muscle terms give (:func:`limbctl.control.pair_law.pair_law_batch`), bit for bit, over 40 periods
+    of the wave."""
+    from limbctl.experiments import avatar_motion as am
+
+    cfg = am.config(motion="wave")
+    runs = []
+    for wrap in (False, True):
+        plant, ctl, motion, reference = am.build(cfg)
+        seen = _TermsOnly(plant) if wrap else plant
+        rec = []
+        for k in range(40):
+            reference.update(k * cfg.dt, plant.q)
+            out = ctl.update(seen, *reference(k * cfg.dt))
+            rec.append(np.concatenate([out.excitation, out.saturated, out.acceleration, ctl.integral]))
+            plant.step(out.excitation, cfg.dt)
+        runs.append(np.array(rec))
+    assert np.any(runs[0][:, :50] > 0)  # the muscles worked
+    np.testing.assert_array_equal(runs[0], runs[1])

@@ -221,11 +221,12 @@ class FeedbackLinearizingController:
     def update(self, plant, q_r, qd_r, qdd_r) -> ControlOutput:
         """Excitations for the coming period, from the plant's state and the reference.
 
-        A plant of independent joints driven by limbctl's pairs (one that gives its rigid-body terms
-        through ``law_terms()``: the paper's elbow, :class:`~limbctl.plants.limb.ElbowPlant`) runs the pair
-        law's period kernel itself (:func:`limbctl.control.pair_law.pair_law_period`, the kernel of the avatar's
-        loop). Any other plant (OpenSim's elbow, a MuJoCo body) evaluates its own inverse dynamics and
-        muscles, and the kernel's per-joint law (:func:`limbctl.control.pair_law.pair_joint`) takes them.
+        A plant driven by limbctl's pairs gives its terms through ``law_terms()``
+        (:class:`~limbctl.plants.plant.LawTerms`: the paper's elbow, :class:`~limbctl.plants.limb.ElbowPlant`,
+        and the avatar, :class:`~limbctl.plants.skeleton.SkeletonPlant`) and runs the pair law's period
+        kernel itself (:func:`limbctl.control.pair_law.pair_law_period`, the kernel of the avatar's loop).
+        A plant with muscles of its own (OpenSim's elbow, MuJoCo's muscles) evaluates its inverse dynamics
+        and muscles, and the kernel's per-joint law (:func:`limbctl.control.pair_law.pair_joint`) takes them.
 
         Parameters
         ----------
@@ -256,25 +257,26 @@ class FeedbackLinearizingController:
         return (ta, td, *period_decays(self.dt, ta, td))
 
     def _update_kernel(self, plant, terms, q_r, qd_r, qdd_r, planned) -> ControlOutput:
-        """:meth:`update` by the period kernel: ``terms`` = ``(inertia, bias, passive, anchors)`` ``(n,)``
-        [kg m^2, N m, N m] and ``(n, 2)`` [l_opt], the plant's rigid-body terms (``tau = I v + bias - passive``)
-        and its muscles' short-range reference lengths."""
+        """:meth:`update` by the period kernel over the plant's :class:`~limbctl.plants.plant.LawTerms`."""
         g = self.gains
         n = self.n_dof
-        inertia, bias, passive, la = terms
         ta, td, EA, ED = self._decays(plant)
-        idx = self._idx
-        PM = PairModel(idx, idx, np.ascontiguousarray(plant.P), EA, ED, ta, td, np.ascontiguousarray(plant.joint_range))
+        PM = PairModel(terms.qadr, terms.dadr, np.ascontiguousarray(plant.P), EA, ED, ta, td,
+                       np.ascontiguousarray(plant.joint_range))
+        nv = terms.qvel.shape[0]
+        if self._pw.Mv.shape[0] != nv:
+            self._pw = pair_arrays(n, nv)
         PW = self._pw
+        PW.vfull[:] = 0.0  # the DOFs without a pair are not accelerated
         ref = self._ref
         ref[0, 0], ref[0, 1], ref[0, 2] = q_r, qd_r, qdd_r
         A = np.ascontiguousarray(plant.activation, dtype=float).reshape(n, 2)
+        la = terms.anchors
         LAP = self.planned_anchors if planned else la
-        pair_period_plant(PM, np.ascontiguousarray(plant.q, dtype=float),
-                          np.ascontiguousarray(plant.qd, dtype=float), bias, passive, inertia, PW, A, la, LAP,
-                          self.integral, self.cocontraction, self.stiffness, ref, g.kp, g.kd, g.ki, self.dt,
-                          int(self.allocation), planned)
-        return ControlOutput(PW.E.reshape(-1).copy(), PW.sat.copy(), PW.vfull.copy(), PW.unreach.copy())
+        pair_period_plant(terms.ma, terms.da, PM, terms.qpos, terms.qvel, terms.bias, terms.passive, terms.inertia,
+                          PW, A, la, LAP, self.integral, self.cocontraction, self.stiffness, ref, g.kp, g.kd, g.ki,
+                          self.dt, int(self.allocation), planned)
+        return ControlOutput(PW.E.reshape(-1).copy(), PW.sat.copy(), PW.vfull[terms.dadr], PW.unreach.copy())
 
     def _update_terms(self, plant, q_r, qd_r, qdd_r, planned) -> ControlOutput:
         """:meth:`update` over a plant's own inverse dynamics and muscle terms (:func:`pair_law_batch`)."""

@@ -300,12 +300,14 @@ def pair_law_period(ma, da, PM, qpos, qvel, bias, passive, inertia, PW, A, LA, L
 
 
 @njit(cache=True)
-def pair_period_plant(PM, qpos, qvel, bias, passive, inertia, PW, A, LA, LAP, z, cc, kt, ref, kp, kd, ki, dt,
-                      mode, planned):
-    """:func:`pair_law_period` for a plant of independent joints (``inertia`` ``(n,)``, no MuJoCo), with
-    no fast-math: the controller's period on the paper's elbow (:meth:`FeedbackLinearizingController.update`).
+def pair_period_plant(ma, da, PM, qpos, qvel, bias, passive, inertia, PW, A, LA, LAP, z, cc, kt, ref, kp, kd, ki,
+                      dt, mode, planned):
+    """:func:`pair_law_period` with no fast-math, for a Python-stepped plant of Hill pairs
+    (:meth:`~limbctl.control.controller.FeedbackLinearizingController.update` over its
+    :class:`~limbctl.plants.plant.LawTerms`): the paper's elbow (``inertia`` its diagonal, ``ma, da``
+    unused) or the avatar's :class:`~limbctl.plants.skeleton.SkeletonPlant` (MuJoCo's ``M v``).
     ``ref`` ``(1, 3, n)``. Returns the period's status."""
-    return pair_law_period(0, 0, PM, qpos, qvel, bias, passive, inertia, PW, A, LA, LAP, z, cc, kt, ref, 0,
+    return pair_law_period(ma, da, PM, qpos, qvel, bias, passive, inertia, PW, A, LA, LAP, z, cc, kt, ref, 0,
                            kp, kd, ki, dt, mode, planned, False)
 
 

@@ -37,7 +37,7 @@ from limbctl.plants.muscle import (
     pair_terms,
     row_view,
 )
-from limbctl.plants.plant import AntagonistPairs
+from limbctl.plants.plant import AntagonistPairs, LawTerms
 
 G_EARTH = 9.81
 """Gravitational acceleration [m/s^2]."""
@@ -443,14 +443,15 @@ class ElbowPlant(AntagonistPairs):
         inverse_dynamics_batch(self._q, np.asarray(qdd, dtype=float), self.P, out)
         return out
 
-    def law_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """What the pair law's period kernel reads of this plant (:func:`limbctl.control.pair_law.pair_law_period`):
-        ``(inertia, bias, passive, anchors)``: the joint inertia ``I`` [kg m^2] (eq. 2; the limbs are
-        independent, so the inertia is diagonal), the bias ``-G(q)`` and passive joint torque (none: the
-        range limit is not inverted) [N m], all ``(n,)``, so that ``tau = I v + bias - passive``, and the
-        muscles' short-range reference lengths ``(n, 2)`` [l_opt] (the plant's own array)."""
+    def law_terms(self) -> LawTerms:
+        """What the pair law's period kernel reads of this plant (:class:`~limbctl.plants.plant.LawTerms`):
+        the joint inertia ``I`` [kg m^2] (eq. 2; the limbs are independent, so the inertia is diagonal),
+        the bias ``-G(q)`` and no passive joint torque (the range limit is not inverted) [N m], so that
+        ``tau = I v - G(q)``, and the muscles' short-range reference lengths."""
         n = self.n_dof
-        return np.ascontiguousarray(self.P[:, P_INERTIA]), self.inverse_dynamics(np.zeros(n)), np.zeros(n), self._la
+        idx = np.arange(n)
+        return LawTerms(0, 0, self._q, self._qd, idx, idx, self.inverse_dynamics(np.zeros(n)), np.zeros(n),
+                        np.ascontiguousarray(self.P[:, P_INERTIA]), self._la)
 
     def gravity(self) -> np.ndarray:
         """Gravity torque on each limb [N m]."""

@@ -13,6 +13,7 @@ shortens the muscle as ``q`` grows (a flexor when ``q`` is flexion).
 
 from __future__ import annotations
 
+from collections import namedtuple
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -112,6 +113,17 @@ class Plant(Protocol):
     def step(self, excitation: np.ndarray, dt: float, external_torque: np.ndarray | None = None) -> None:
         """Advance ``dt`` [s] with ``excitation`` held, and optional external joint torques [N m]."""
         ...
+
+
+LawTerms = namedtuple("LawTerms", ("ma", "da", "qpos", "qvel", "qadr", "dadr", "bias", "passive", "inertia",
+                                   "anchors"))
+LawTerms.__doc__ = """What the pair law's period kernel reads of a plant driven by limbctl's Hill pairs
+(:func:`limbctl.control.pair_law.pair_law_period`), as a plant's ``law_terms()`` gives it: the state
+``qpos``/``qvel`` at the joints' addresses ``qadr``/``dadr`` ``(n,)``, the bias and passive generalized
+forces [N m] at ``dadr``, and the inertia: ``inertia`` ``(n,)`` [kg m^2] the diagonal of independent
+joints (the paper's elbow), or no rows and MuJoCo's ``mj_mulM`` at the ``MjModel``/``MjData`` addresses
+``ma``/``da``; ``anchors`` ``(n, 2)`` the muscles' short-range reference lengths [l_opt] (the plant's own
+array). The rigid-body torque of an acceleration ``v`` is then ``M v + bias - passive``."""
 
 
 def dense_moment_arms(n_dof: int, muscle_dof: np.ndarray, arms: np.ndarray) -> np.ndarray:

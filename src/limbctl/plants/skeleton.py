@@ -31,7 +31,7 @@ from limbctl.plants.activation import ActivationParams
 from limbctl.errors import LimbctlError, check_finite, check_positive, diverged
 from limbctl.plants.muscle import CurveSet, MuscleParams, anchors_at, pack_pair
 from limbctl.plants.hill_pairs import pair_torques_at
-from limbctl.plants.plant import AntagonistPairs, timesteps_per_period
+from limbctl.plants.plant import AntagonistPairs, LawTerms, timesteps_per_period
 
 
 QD_MAX = 1000.0
@@ -347,6 +347,14 @@ class SkeletonPlant(AntagonistPairs):
         mujoco.mj_fullM(self.model, self.data, M)
         return M[np.ix_(self.dadr, self.dadr)]
 
+    def law_terms(self) -> LawTerms:
+        """What the pair law's period kernel reads of this plant (:class:`~limbctl.plants.plant.LawTerms`):
+        MuJoCo's state, ``qfrc_bias``, ``qfrc_passive`` and ``mj_mulM`` (``mj_step1`` current), as the
+        avatar's compiled loop reads them."""
+        m, d = self.model, self.data
+        return LawTerms(m._address, d._address, d.qpos, d.qvel, self.qadr, self.dadr, d.qfrc_bias, d.qfrc_passive,
+                        np.zeros(0), self._la)
+
     def inverse_dynamics(self, qdd) -> np.ndarray:
         """``M(q) qdd + c(q, qd) + g(q) - passive`` [N m]: MuJoCo's ``qfrc_bias`` and ``qfrc_passive``."""
         d = self.data
@@ -417,6 +425,10 @@ class IndependentJointsView:
 
     def __getattr__(self, name):
         return getattr(self._plant, name)
+
+    def law_terms(self) -> LawTerms:
+        """The plant's :meth:`SkeletonPlant.law_terms` with the diagonal of ``M(q)`` as the inertia."""
+        return self._plant.law_terms()._replace(ma=0, da=0, inertia=np.ascontiguousarray(np.diag(self._plant.mass_matrix())))
 
     def inverse_dynamics(self, qdd) -> np.ndarray:
         p = self._plant
