@@ -74,6 +74,18 @@ def test_elbow_on_the_kernel_equals_its_compiled_step(plane, mode):
         assert n_sat > 0  # the pseudo-inverse asks one muscle for a negative excitation: the clipped branch ran
 
 
+class _TermsOnly:
+    """A plant as a plant without ``law_terms()`` is seen (the controller then takes its own terms)."""
+
+    def __init__(self, plant):
+        self._p = plant
+
+    def __getattr__(self, name):
+        if name == "law_terms":
+            raise AttributeError(name)
+        return getattr(self._p, name)
+
+
 @pytest.mark.parametrize("linearization", list(Linearization), ids=lambda x: x.value)
 def test_controller_kernel_equals_its_terms_path(linearization):
     """:class:`FeedbackLinearizingController` on an :class:`ElbowPlant` (the kernel) and on the same plant
@@ -83,21 +95,12 @@ def test_controller_kernel_equals_its_terms_path(linearization):
     m = MuscleParams(short_range_stiffness=23.4)
     params = ElbowParams.table1(GravityPlane.VERTICAL, flexor=m, extensor=m)
 
-    class TermsOnly:  # the plant as a plant without law_terms() is seen
-        def __init__(self, plant):
-            self._p = plant
-
-        def __getattr__(self, name):
-            if name == "law_terms":
-                raise AttributeError(name)
-            return getattr(self._p, name)
-
     runs = []
     for wrap in (False, True):
         plant = ElbowPlant(params, math.radians(97.0), a0=0.05)
         ctl = FeedbackLinearizingController(plant, GAINS, 1e-3, linearization=linearization)
         ctl.cocontraction[:] = 0.05
-        seen = TermsOnly(plant) if wrap else plant
+        seen = _TermsOnly(plant) if wrap else plant
         rec = []
         for k in range(300):
             t = k * 1e-3
@@ -123,18 +126,6 @@ def test_pieces():
         assert lo == activation_update(a, 0.0, 0.9, 0.8) and hi == pytest.approx(activation_update(a, 1.0, 0.9, 0.8),
                                                                                  rel=0, abs=1e-16)  # rounding
     assert integrate_error(1.0, 0.5, 0.1, True) == 1.0 and integrate_error(1.0, 0.5, 0.1, False) == 1.05
-
-
-class _TermsOnly:
-    """A plant as a plant without ``law_terms()`` is seen (the controller then takes its own terms)."""
-
-    def __init__(self, plant):
-        self._p = plant
-
-    def __getattr__(self, name):
-        if name == "law_terms":
-            raise AttributeError(name)
-        return getattr(self._p, name)
 
 
 def test_avatar_plant_on_the_kernel_equals_its_terms_path():
