@@ -10,7 +10,7 @@ period; :meth:`MuscleLoop.run` is one start and one advance. :meth:`MuscleLoop.c
 excitations for a caller who steps MuJoCo themselves (:func:`~limbctl.control.law.control_period`:
 ``mj_step1``, then :func:`~limbctl.control.law.law_period`). The compiled segments are
 :func:`~limbctl.control.law.run_periods` (MuJoCo's muscles) and
-:func:`~limbctl.control.law.run_pair_periods` (limbctl's Hill pairs); the Python-stepped path
+:func:`~limbctl.control.pair_law.run_pair_periods` (limbctl's Hill pairs); the Python-stepped path
 (``compiled=False``) calls the period function once per period and MuJoCo's Python bindings to
 step -- the same arithmetic, tested equal.
 
@@ -64,11 +64,10 @@ from limbctl.control.law import (
     _reference_ok,
     control_period,
     law_period,
-    pair_law_period,
-    run_pair_periods,
     run_periods,
     stiffness_work,
 )
+from limbctl.control.pair_law import pair_law_period, run_pair_periods
 from limbctl.errors import LimbctlError, check_positive, diverged
 from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _record, _rows
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
@@ -106,7 +105,7 @@ class LawParams:
         Explicit PID gains instead of the critically damped ones of ``omega_n``.
     pair_allocation : Allocation
         Hill pairs only (:class:`~limbctl.plants.hill_pairs.HillPairs`): the pulling muscle (exact) or
-        the paper's pseudo-inverse (:func:`limbctl.control.controller.allocate_pair`).
+        the paper's pseudo-inverse (:func:`limbctl.control.pair_law.allocate_pair`).
     linearization : Linearization
         Hill pairs only: invert the muscles at the measured state (the paper) or along the reference.
     """
@@ -255,12 +254,12 @@ class LoopState:
         keep theirs in ``data.act``.
     cocontraction : ndarray ``(n_c,)``
         Hill pairs: per joint, the co-contraction level [-] the allocation reaches in the pair's null
-        space (:func:`limbctl.control.controller.allocate_pair`); set it between chunks with
+        space (:func:`limbctl.control.pair_law.allocate_pair`); set it between chunks with
         :meth:`MuscleLoop.set_cocontraction`.
     stiffness : ndarray ``(n_c,)``
         Per controlled DOF, the target joint stiffness ``K = -d tau / d q`` of the muscles [N m/rad]
         (0: off), reached in the torque equality's null space within the activation box: Hill pairs in
-        closed form (:func:`limbctl.control.controller.allocate_pair`), MuJoCo's muscles as an added
+        closed form (:func:`limbctl.control.pair_law.allocate_pair`), MuJoCo's muscles as an added
         equality row of the static optimization (:func:`law_period`). A target out of reach is flagged
         per period in :attr:`LoopResult.stiffness_unreachable`. Set it between chunks with
         :meth:`MuscleLoop.set_stiffness`.
@@ -1010,8 +1009,8 @@ class MuscleLoop:
         none = np.zeros(0)
         has_resid = rec["resid"].shape[0] > 0
         for k in range(ref.shape[0]):
-            st = pair_law_period(m._address, d._address, self._PM, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive, PW,
-                                 mus.activation, mus.la, LAP, state.integral, state.cocontraction, state.stiffness,
+            st = pair_law_period(m._address, d._address, self._PM, d.qpos, d.qvel, d.qfrc_bias, d.qfrc_passive,
+                                 none, PW, mus.activation, mus.la, LAP, state.integral, state.cocontraction, state.stiffness,
                                  ref, k,
                                  kp, kd, ki, self.dt, mode, planned, has_resid)
             rec["status"][k] = st
