@@ -15,9 +15,8 @@ from numba import njit
 from scipy.optimize import lsq_linear, minimize
 
 from limbctl.control.allocation import (
-    MODE_PSEUDO_INVERSE,
-    MODE_STATIC_OPTIMIZATION,
     STATUS_EXACT,
+    AllocatorMode,
     STATUS_INFEASIBLE,
     STATUS_ITERATION_LIMIT,
     activation_boxes,
@@ -440,7 +439,7 @@ def test_cocontraction_toward_level():
 
 
 def test_callable_from_njit_and_dispatch():
-    """The kernels run inside another @njit function (the core's loop), dispatched by mode int."""
+    """The kernels run inside another @njit function (the core's loop), dispatched by an AllocatorMode."""
 
     @njit
     def loop(mode, A, b, lo, hi, w, x, r, work, n_iter):
@@ -453,7 +452,7 @@ def test_callable_from_njit_and_dispatch():
     A, lo, hi = real_shaped(rng, 2, 4, biarticular=0.0)
     A = np.array([[abs(A[0, 0]), -abs(A[0, 1]), 0, 0], [0, 0, abs(A[1, 2]), -abs(A[1, 3])]])
     b = A @ rng.uniform(lo, hi)
-    kernels = {MODE_PSEUDO_INVERSE: pseudo_inverse, MODE_STATIC_OPTIMIZATION: static_optimization}
+    kernels = {AllocatorMode.PSEUDO_INVERSE: pseudo_inverse, AllocatorMode.STATIC_OPTIMIZATION: static_optimization}
     for mode, kernel in kernels.items():
         x, r, work = np.zeros(4), np.zeros(2), make_work(2, 4)
         total = loop(mode, A, b, lo, hi, np.ones(4), x, r, work, 3)
@@ -462,7 +461,7 @@ def test_callable_from_njit_and_dispatch():
         own = sum(kernel(A, b * (1.0 + 0.01 * k), lo, hi, np.ones(4), x1, r1, work1) for k in range(3))
         assert total == own
         np.testing.assert_allclose(x, x1, rtol=0, atol=0)  # the same kernel on the same problems: the same bits
-        if mode == MODE_STATIC_OPTIMIZATION:  # meets a reachable torque exactly
+        if mode is AllocatorMode.STATIC_OPTIMIZATION:  # meets a reachable torque exactly
             assert total == 3 * STATUS_EXACT
         np.testing.assert_allclose(x, solve(A, b * 1.02, lo, hi, kernel=kernel).activation, rtol=0, atol=1e-10)
 

@@ -246,3 +246,14 @@ def test_gait_track_row_says_why_it_is_skipped_without_the_trial(monkeypatch, tm
     monkeypatch.setattr(bench, "gait2392_dir", lambda: (None, [tmp_path]))
     row = bench.gait_track_row()
     assert "real_time_factor" not in row and str(tmp_path) in row["skipped"]
+
+
+
+def test_myo_fullbody_standing_row_is_behind_its_flag():
+    """Issue 19 item 9's myo:fullbody row (target 100 %) runs only with ``--fullbody`` (minutes today);
+    it shares the legs' measurement (:func:`standing_rows`) and is summarized like them."""
+    assert bench.BenchConfig().fullbody is False and bench.BenchConfig.quick().fullbody is False
+    assert bench.MYO_FULLBODY_OVERHEAD_TARGET_PCT == 100.0
+    row = {"case": "x", "unit": "myo-fullbody-steps", "kind": bench.PeerKind.LIMBCTL.value, "overhead_pct": 250.0,
+           "overhead_target_pct": 100.0}
+    assert bench.myo_summary([row])["fullbody standing"]["meets_overhead_target"] is False

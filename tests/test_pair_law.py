@@ -57,7 +57,7 @@ def test_elbow_on_the_kernel_equals_its_compiled_step(plane, mode):
         terms = plant.law_terms()
         inertia, bias, passive, la = terms.inertia, terms.bias, terms.passive, terms.anchors
         idx = np.arange(1)
-        PM = PairModel(idx, idx, plant.P, np.array([[ea, ea]]), np.array([[ed, ed]]), np.zeros((1, 2)),
+        PM = PairModel(idx, idx, plant.pair_rows, np.array([[ea, ea]]), np.array([[ed, ed]]), np.zeros((1, 2)),
                        np.zeros((1, 2)), plant.joint_range)
         PW = pair_arrays(1, 1)
         zk = np.array([z[i]])

@@ -15,13 +15,13 @@ eq. 3) is reached when::
 Every allocation here solves that problem for ``x = a'`` and writes the
 residual ``r = A x - b`` [N m]. Two allocations, one argument convention
 ``(A, b, lo, hi, w, x, r, work) -> status`` so a compiled loop dispatches on an
-int (:func:`allocate`); the third, the pulling muscle of one antagonist pair per DOF
+:class:`AllocatorMode` (:func:`allocate`); the third, the pulling muscle of one antagonist pair per DOF
 (Bonnet et al. 2009), is the pair law's closed form (:func:`limbctl.control.pair_law.allocate_pair`),
 which every Hill-pair path calls:
 
-- :func:`pseudo_inverse` (``MODE_PSEUDO_INVERSE``): the paper's eq. 5, the
+- :func:`pseudo_inverse` (``AllocatorMode.PSEUDO_INVERSE``): the paper's eq. 5, the
   minimum-norm solution ``x = W^-1 A^T (A W^-1 A^T)^+ b`` clipped to the box.
-- :func:`static_optimization` (``MODE_STATIC_OPTIMIZATION``)::
+- :func:`static_optimization` (``AllocatorMode.STATIC_OPTIMIZATION``)::
 
       min  sum_j w_j x_j^2   s.t.  A x = b,  lo <= x <= hi                      (SO)
 
@@ -81,6 +81,7 @@ faster than ``daqp`` and 15-160x faster than ``quadprog``. Neither peer is a dep
 
 from __future__ import annotations
 
+import enum
 import numpy as np
 from numba import njit
 
@@ -100,9 +101,14 @@ from limbctl.control.qp import (
 from limbctl.errors import LimbctlError
 from limbctl.plants.activation import activation_box
 
-MODE_PSEUDO_INVERSE = 1
-MODE_STATIC_OPTIMIZATION = 2
-"""Which kernel :func:`allocate` runs (the bench's allocation rows dispatch on them)."""
+class AllocatorMode(enum.IntEnum):
+    """Which kernel :func:`allocate` runs (the bench's allocation rows dispatch on it; members go to
+    compiled loops as they are: Numba compiles an IntEnum member to its int)."""
+
+    PSEUDO_INVERSE = 1
+    """:func:`pseudo_inverse`."""
+    STATIC_OPTIMIZATION = 2
+    """:func:`static_optimization`."""
 
 
 # --- memory -------------------------------------------------------------------------------------
@@ -223,9 +229,8 @@ def pseudo_inverse_toward(A, b, lo, hi, w, c, x, r, work):
 
 @njit(cache=True)
 def allocate(mode, A, b, lo, hi, w, x, r, work):
-    """Dispatch on :data:`MODE_PSEUDO_INVERSE` / :data:`MODE_STATIC_OPTIMIZATION`; arguments and status as
-    :func:`static_optimization`."""
-    if mode == MODE_PSEUDO_INVERSE:
+    """Dispatch on an :class:`AllocatorMode` ``mode``; arguments and status as :func:`static_optimization`."""
+    if mode == AllocatorMode.PSEUDO_INVERSE:
         return pseudo_inverse(A, b, lo, hi, w, x, r, work)
     return static_optimization(A, b, lo, hi, w, x, r, work)
 

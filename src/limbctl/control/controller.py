@@ -261,7 +261,7 @@ class FeedbackLinearizingController:
         g = self.gains
         n = self.n_dof
         ta, td, EA, ED = self._decays(plant)
-        PM = PairModel(terms.qadr, terms.dadr, np.ascontiguousarray(plant.P), EA, ED, ta, td,
+        PM = PairModel(terms.qadr, terms.dadr, np.ascontiguousarray(plant.pair_rows), EA, ED, ta, td,
                        np.ascontiguousarray(plant.joint_range))
         nv = terms.qvel.shape[0]
         if self._pw.Mv.shape[0] != nv:
