@@ -47,6 +47,7 @@ commands = [
     ["animate", "--model", fixture, "--motion", motion, "--duration", "0.02"],
     ["animate", "--motion", "wave", "--duration", "0.02"],
     ["track", "--bvh", f"{tmp}/clip.bvh"],
+    ["track", "--model", "myo:legs", "--bvh", f"{tmp}/clip.bvh"],
     ["reproduce", "--duration", "0.01"],
     ["simulate", "--start-deg", "90", "--target-deg", "60", "--duration", "0.01", "--linearization", "planned",
      "--allocation", "pinv"],

@@ -18,7 +18,8 @@ def precompile(log=print) -> float:
     progress line per step: the elbow's (measured and planned linearization, select and pinv;
     ``experiment osu2004``'s trials too), the minimum-jerk reference, the avatar's compiled loop
     (``animate``, ``track``, ``serve``) and the law on MuJoCo's muscles on the smallest model
-    (:func:`limbctl.loop.precompile.warm_mujoco_law`), so later runs only load the cache. ``tests/test_precompile.py``
+    (:func:`limbctl.loop.precompile.warm_mujoco_law`) and on the ground (MyoSuite's legs standing,
+    :func:`limbctl.loop.precompile.warm_ground_law`), so later runs only load the cache. ``tests/test_precompile.py``
     checks that the commands then compile nothing new. Of ``limbctl bench``, the elbow's loops
     (single limb, batch; :func:`limbctl.loop.precompile.warm_elbow_batch`); its other cases warm up
     before they time (its peers' loops, the allocation table's solvers), and its start-up row times
@@ -29,7 +30,7 @@ def precompile(log=print) -> float:
     from limbctl import interrupts
     from limbctl.control.controller import Allocation, Linearization
     from limbctl.experiments import avatar_motion as am
-    from limbctl.loop.precompile import warm_elbow_batch, warm_mujoco_law
+    from limbctl.loop.precompile import warm_elbow_batch, warm_ground_law, warm_mujoco_law
     from limbctl.reference.targets import ReferenceMode
 
     steps = [
@@ -40,6 +41,8 @@ def precompile(log=print) -> float:
         ("the avatar's compiled loop (animate, track, serve)",
          lambda: am.run(am.config(motion="throw", duration=0.002), warm_up=False)),
         ("the law on MuJoCo's muscles (animate --model, serve --model)", warm_mujoco_law),
+        ("the law on the ground, MyoSuite's legs standing (track --model --mot/--bvh, serve --model --mot)",
+         warm_ground_law),
         ("the bench's elbow loops: single limb, batch as lanes and limb by limb (bench)", warm_elbow_batch),
     ]
     t_all = time.perf_counter()

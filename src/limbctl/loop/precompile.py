@@ -70,3 +70,38 @@ def warm_elbow_batch() -> None:
     for integrator in Integrator:
         elbow.run_single(P[0], q0[0], np.zeros(2), REF_SMOOTH, q0[0], q1[0], wn, gains[0], dt, 2, 2,
                          int(Allocation.SELECT), int(integrator), q, qd, e, a, s)
+
+
+def warm_ground_law() -> None:
+    """Run the law on the ground (:class:`limbctl.loop.muscle_loop.MuscleLoop` with
+    :class:`limbctl.control.ground.GroundParams`) on MyoSuite's legs standing
+    (:func:`limbctl.plants.floor.rest_on_floor`) for two control periods, with residuals on and off: the
+    compiled segment of ``track --model --mot``/``--bvh`` and ``serve --model --mot`` compiles, or loads
+    from Numba's cache. Nothing when myo-sim is not installed (those commands refuse then)."""
+    import mujoco
+    import numpy as np
+
+    from limbctl.control.ground import GroundParams, ResidualMode
+    from limbctl.errors import LimbctlError
+    from limbctl.loop.muscle_loop import LawParams, MuscleLoop
+    from limbctl.plants.floor import rest_on_floor
+    from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
+
+    try:
+        m = load_mjmodel("myo:legs")
+    except LimbctlError:
+        return
+    start = rest_on_floor(m)
+    mdl = MuJoCoModel.from_mjmodel(m)
+    q0 = start.qpos[mdl.controlled_qpos].copy()
+
+    def hold(t):
+        """The standing pose held [rad, rad/s, rad/s^2]."""
+        z = np.zeros((np.size(t), q0.size))
+        return q0 + z, z, z
+
+    for residuals in ResidualMode:
+        loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=residuals))
+        d = mujoco.MjData(m)
+        mujoco.mj_copyData(d, m, start)
+        loop.run(hold, 2 * loop.dt, d=d)
