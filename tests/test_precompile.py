@@ -101,7 +101,7 @@ def test_after_precompile_the_shipped_commands_compile_nothing(tmp_path):
 def test_the_command_reports_each_step_and_make_demo_and_make_test_run_it_first(capsys):
     assert main(["precompile"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("precompile 1/5:") and "later runs load them from the cache" in lines[-1]
+    assert lines[0].startswith("precompile 1/6:") and "later runs load them from the cache" in lines[-1]
     assert any("MuJoCo's muscles (animate --model, serve --model)" in ln for ln in lines)
     assert any("the bench's elbow loops" in ln for ln in lines)  # run_single, the lanes and limb by limb
     make = (ROOT / "Makefile").read_text().splitlines()
