@@ -45,6 +45,7 @@ def _bad_cases(tmp_path):
         (["--model", "myo:elbow_1dof6muscles", "--mot", str(IK)], ["no free joint"]),
         (["--mot", str(IK)], ["--mot needs --model"]),
         ([*m, "--mot", str(IK), "--skeleton", "cmu"], ["--skeleton goes with --bvh"]),
+        ([*m, "--mot", str(IK), "--contacts", "points", "--residuals", "off"], ["--contacts points", "--residuals on"]),
     ]
 
 

@@ -57,3 +57,8 @@ mj_transmission = types.ExternalFunction("mj_transmission", _MODEL_DATA)
 These four are the part of ``mj_fwdPosition`` that actuator lengths and moment arms depend on
 (MuJoCo's pipeline order); :func:`limbctl.plants.mujoco_terms.stiffness_rows` calls them on a
 scratch ``MjData`` at a perturbed pose."""
+mj_jac = types.ExternalFunction("mj_jac", types.void(types.uint64, types.uint64, types.uint64, types.uint64,
+                                                     types.uint64, types.int32))
+"""``mj_jac(m, d, jacp, jacr, point, body)``: the ``(3, nv)`` translational (``jacp``) and rotational
+(``jacr``) Jacobians of the world point ``point`` (3 doubles) attached to ``body`` (addresses; 0 for a
+Jacobian not wanted). Needs ``mj_comPos`` current (``mj_step1`` has run)."""

@@ -98,6 +98,13 @@ def add_parser(sub) -> None:
                          "on the root, reported [N, N m]; off (animation): nothing but the contacts moves the root, "
                          "and the wrench they could not give is reported; a fall (the root 25 cm below or 45 deg "
                          "from its reference) ends the run")
+    tp.add_argument("--contacts", choices=["mujoco", "points"], default="mujoco",
+                    help="--mot: where the feet's contact forces come from. mujoco (default: MuJoCo's soft contacts, "
+                         "physically honest, the only mode with --residuals off, and what earlier runs used); points "
+                         "(analysis mode, --residuals on: contacts computed by the law, as Fluit et al. 2014's GRF "
+                         "prediction: points on each foot (the ends of its collision capsules; 8 per foot on myo:legs), each active within "
+                         "0.04 m of the floor and slower than 0.8 m/s, a 4-edge friction pyramid of mu 0.5, its forces "
+                         "[N] planned with the muscles and the residual and applied by the law; MuJoCo's contacts off)")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot: coordinate mapping onto the model (sign and offset [deg or m] per coordinate, the "
                          f"root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} (default): chosen from "
@@ -198,6 +205,7 @@ def main_mot(args, log) -> int:
     from limbctl.experiments.model_track import OUTPUTS, ResidualMode, config, prepare, run, summarize, \
         summary_table, write_outputs
     from limbctl.io import OutputSet
+    from limbctl.control.contact_points import ContactModel
     from limbctl.reference.opensim.trajectory import RootScale
 
     if args.model is None:
@@ -212,7 +220,7 @@ def main_mot(args, log) -> int:
     cfg = config(args.model, args.mot, grf=args.grf, grf_loads=args.grf_loads, residuals=ResidualMode(args.residuals),
                  map=args.map, lowpass_hz=lowpass_hz(args), scale=RootScale(args.scale),
                  ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
-                 duration=args.duration, dt=args.dt, omega_n=args.wn)
+                 duration=args.duration, dt=args.dt, omega_n=args.wn, contacts=ContactModel(args.contacts))
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)

@@ -61,6 +61,7 @@ from numba import carray, njit, types
 from numba.extending import intrinsic
 
 from limbctl.control.allocation import static_optimization_toward
+from limbctl.control.contact_points import ContactModel, PointContacts, point_columns, point_forces
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.mjlib import mj_mulM
 
@@ -113,7 +114,9 @@ class GroundParams:
         1e4, a deviation of 1 cm/s^2 costs as much as a muscle at full activation.
     contact_track_weight : float
         Weight of each pyramid-edge force's deviation from the force MuJoCo applied on the same row the
-        period before [body weights^-2], when the rows are the same (0: off, the edge forces then at
+        period before [body weights^-2] (with the law's points, ``POINTS``: toward the law's own force on
+        the same point edge the period before, 0 for an edge just activated: a smoothing that keeps the
+        allocation from switching the load between points period to period), when the rows are the same (0: off, the edge forces then at
         :attr:`contact_weight` toward 0). MuJoCo's soft contacts decide how the load spreads under a
         foot (by penetration); planned freely, the spread differs and the foot joints miss the torques
         (4.2 deg at the toes of MyoSuite's standing legs with 0, against 0.2 deg at hips and knees).
@@ -143,6 +146,15 @@ class GroundParams:
         below it is a buckled knee).
     fall_turn_deg : float
         The root turned from its reference by more than this has fallen [deg] (45).
+    contacts : ContactModel
+        Where the contact forces come from. ``MUJOCO`` (default): MuJoCo's soft contacts, the rows it
+        reports planned and its own force applied (the only mode for ``--residuals off``, animation:
+        physically honest). ``POINTS``: analysis mode, the contacts computed by the law as the GRF
+        prediction of Fluit et al. 2014 (:mod:`limbctl.control.contact_points`): points on the feet,
+        active within a height band and below a speed, their pyramid edges unknowns of this allocation,
+        applied by the law through ``qfrc_applied`` (planned = applied); MuJoCo's contacts are off.
+    points : PointContacts
+        The points' height band, speed threshold, friction and pyramid (``POINTS``).
     """
 
     residuals: ResidualMode = ResidualMode.ON
@@ -158,8 +170,15 @@ class GroundParams:
     max_contact_rows: int = 256
     fall_drop: float = 0.25
     fall_turn_deg: float = 45.0
+    contacts: ContactModel = ContactModel.MUJOCO
+    points: PointContacts = PointContacts()
 
     def __post_init__(self) -> None:
+        if not isinstance(self.contacts, ContactModel):
+            raise LimbctlError(f"contacts must be one of {', '.join(m.value for m in ContactModel)}, "
+                               f"got {self.contacts!r}")
+        if not isinstance(self.points, PointContacts):
+            raise LimbctlError(f"points must be a PointContacts, got {type(self.points).__name__}")
         if not isinstance(self.residuals, ResidualMode):
             raise LimbctlError(f"residuals must be one of {', '.join(m.value for m in ResidualMode)}, "
                                f"got {self.residuals!r}")
@@ -507,10 +526,15 @@ class GroundWork:
     ``info`` (10,): ``[n contact rows found, n taken, F_plan (3), F_applied (3), n rows of f_applied
     (-1: none), 1 once a period was planned]``; ``f_applied`` ``(kmax,)`` the forces MuJoCo applied on last period's rows [N]
     (:func:`contact_gap`), the targets of this period's (:attr:`GroundParams.contact_track_weight`);
-    ``reserve`` ``(n_c,)`` the reserve torques [N m] (:attr:`GroundParams.reserve_torque`).
+    ``reserve`` ``(n_c,)`` the reserve torques [N m] (:attr:`GroundParams.reserve_torque`); the law's
+    contact points (:mod:`~limbctl.control.contact_points`): ``Jfull`` ``(kmax, nv)`` each edge's
+    generalized force, ``qfrc_points`` ``(nv,)`` the planned contact force applied [N, N m],
+    ``point_force`` ``(n_points, 3)`` each point's world force [N], ``wscale`` ``(kmax,)`` each edge's
+    weight factor (the points' strength ramp), ``f_prev`` ``(n_points * n_edges,)`` last period's planned
+    force on each point edge [N] (the target of :attr:`GroundParams.contact_track_weight` with points).
     """
 
-    def __init__(self, nr: int, nu: int, nv: int, kmax: int):
+    def __init__(self, nr: int, nu: int, nv: int, kmax: int, n_points: int = 1, n_edges: int = 1):
         from limbctl.control.qp import work_size
 
         n_c = max(nr - 6, 1)
@@ -518,25 +542,33 @@ class GroundWork:
         z = np.zeros
         self.arrays = (z(nr * m), z(m), z(m), z(m), z(m), z(m), z(nr), z(work_size(nr, m) + 1),
                        z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(nv), z(nv), z(kmax), z(6), z(6), z(10), z(kmax),
-                       z(n_c))
+                       z(n_c), z((kmax, nv)), z(nv), z((max(n_points, 1), 3)), np.ones(kmax),
+                       z(max(n_points, 1) * n_edges))
         self.arrays[16][8] = -1.0
 
 
 @njit(cache=True, inline="always")
 def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_master, slope, damp_h, damping,
-                      root_dof, n_c, v_root, v):
+                      root_dof, n_c, v_root, v, PT):
     """The period's allocation with contacts and the root (module docstring): ``x`` (nu,) the next
     activations (warm start in, solution out), ``r`` (nr,) the rows' residual; ``A`` ``(nr, nu)``,
     ``b`` (nr,) the muscles' rows as :func:`limbctl.control.law.law_period` builds them (the root's
     rows: zero columns, ``tau`` of the root with ``v_root`` in it for ``ON``, without for ``OFF``).
     ``GP`` = ``(off, sparse, bw, w_f, f_max, w_s, s_max, F_opt (6,), w_t, t_res, predict)``; ``v_root`` (6,) the
     PID's root acceleration, ``v`` (nr,) the law's accelerations of its rows (:func:`contact_prediction`).
+    ``PT``: the law's contact points (:func:`limbctl.control.contact_points.point_columns`; ``PT[0]``
+    false: MuJoCo's rows); with them the edge forces are planned freely (no target) and their
+    generalized force is left in ``GW``'s ``qfrc_points`` for the loop to apply.
     Returns the solver's status."""
-    Ab, lob, hib, wb, cb, xb, rb, work, rows, J, C, e, Me, f, s, wrench, info, f_app, reserve = GW
+    Ab, lob, hib, wb, cb, xb, rb, work, rows, J, C, e, Me, f, s, wrench, info, f_app, reserve = GW[:19]
+    pts = PT[0]
     off, sparse, bw, w_f, f_max, w_s, s_max, fopt, w_t, t_res, predict = GP
     nr, nu = A.shape
     kmax = rows.shape[0]
-    n_found = contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J)
+    if pts:
+        n_found = point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, GW[19], GW[22])
+    else:
+        n_found = contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J)
     nk = min(n_found, kmax)
     n_res = n_c if t_res > 0.0 else 0
     m = nu + nk + 6 + n_res
@@ -557,7 +589,10 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
                 Ag[i, nu + nk + q] = fopt[q] if i == n_c + q else 0.0
     for j in range(nu):
         lob[j], hib[j], wb[j], cb[j], xb[j] = lo[j], hi[j], w[j], 0.0, x[j]
-    if predict:  # toward MuJoCo's own force at the planned acceleration
+    if pts:  # the law's points: toward the law's own force on the same point edge the period before
+        track = False
+        fprev = GW[23]
+    elif predict:  # toward MuJoCo's own force at the planned acceleration
         contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_app)
         track = w_t > 0.0
     else:  # the same rows as last period: toward what MuJoCo applied
@@ -567,6 +602,10 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         lob[j], hib[j] = 0.0, f_max
         if track:
             wb[j], cb[j] = w_t, min(max(f_app[k] / bw, 0.0), f_max)
+        elif pts:  # the points' strength ramp, and w_t toward last period's force on the same edge (0: new)
+            wr = w_f * GW[22][k]
+            wb[j] = wr + w_t
+            cb[j] = min(max(w_t * fprev[rows[k]] / bw / (wr + w_t), 0.0), f_max)
         else:
             wb[j], cb[j] = w_f, 0.0
         xb[j] = cb[j]
@@ -610,6 +649,14 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         for k in range(nk):
             acc += J[n_c + i, k] * f[k]
         info[2 + i] = acc
+    if pts:  # applied = planned: the record's applied force is the plan, its gap 0
+        point_forces(PT, rows, f, nk, GW[19], GW[20], GW[21])
+        for i in range(fprev.shape[0]):
+            fprev[i] = 0.0
+        for k in range(nk):
+            fprev[rows[k]] = f[k]
+        for i in range(3):
+            info[5 + i] = info[2 + i]
     return status
 
 
@@ -643,7 +690,7 @@ def ground_tuple(params: GroundParams, m: mujoco.MjModel) -> tuple:
     if not bw > 0:
         raise LimbctlError("a body on the ground needs gravity and mass (its body weight m g is 0)")
     fopt = np.array([params.residual_force] * 3 + [params.residual_moment] * 3)
-    if m.opt.cone != int(mujoco.mjtCone.mjCONE_PYRAMIDAL):
+    if params.contacts is ContactModel.MUJOCO and m.opt.cone != int(mujoco.mjtCone.mjCONE_PYRAMIDAL):
         raise LimbctlError("a body on the ground needs the pyramidal friction cone (<option cone=\"pyramidal\"/>): "
                            "its contact rows are then the pyramid's edges, each force >= 0")
     off = params.residuals is ResidualMode.OFF

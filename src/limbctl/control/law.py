@@ -76,6 +76,7 @@ from limbctl.plants.mujoco_terms import (
 )
 from limbctl.control.qp import work_size
 from limbctl.control.ground import contact_gap, fell, ground_allocation, root_acceleration
+from limbctl.control.contact_points import points_off
 
 class PeriodStatus(enum.IntEnum):
     """What a period's record ``status`` says (int8 in :class:`LoopResult`)."""
@@ -267,7 +268,7 @@ def ground_off(nv: int) -> tuple:
     lay = np.zeros(10, np.int64)
     lay.setflags(write=False)  # as efc_layout's: the same types, so one compiled run_periods for both
     return (False, lay, GW, (False, False, 1.0, 1.0, 1.0, 1.0, 1.0, z(6), 0.0, 0.0, False), np.zeros(2, np.int64),
-            z(6), z(6), z(6), z(6))
+            z(6), z(6), z(6), z(6), points_off(nv))
 
 
 @njit(cache=True, inline="always")
@@ -290,14 +291,16 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     excitations, ``a_now`` the activations, ``G``/``Fp`` the muscle terms and ``r`` the torque
     residual ``R (F_p + G a') - tau`` [N m].
 
-    ``GR`` = ``(on, lay, GW, GP, root, zr, vr, er, tmp)``: a body on the ground
+    ``GR`` = ``(on, lay, GW, GP, root, zr, vr, er, tmp, PT)``: a body on the ground
     (:mod:`limbctl.control.ground`; ``on`` false: none, :func:`ground_off`). Then ``W``'s rows are the
     controlled DOFs and the free root's six (``MD``'s ``dof_ctl`` extended,
     :func:`~limbctl.control.ground.extended_dof_ctl`), the root tracked toward the row ``rr``
     (:data:`~limbctl.control.ground.ROOT_REF`) with its integrals ``zr`` (its PID acceleration in
     ``vr``, error in ``er``; ``root`` = ``(dof, qpos)`` addresses), and the allocation is
     :func:`~limbctl.control.ground.ground_allocation` over the muscles, MuJoCo's contact rows and the
-    root (``GW``/``GP``: its work and parameters); stiffness targets are not taken then.
+    root (``GW``/``GP``: its work and parameters; ``PT``: the law's contact points,
+    :mod:`~limbctl.control.contact_points`, in place of MuJoCo's rows when ``PT[0]``); stiffness targets
+    are not taken then.
     """
     (controlled, cq, dof_ctl, dep_master, dep_master_dof, dep_mq, dep_mq0, dep_poly, damping, e_lo, e_hi,
      tau_a, tau_d, smooth, act_adr, act_lim, act_lo, act_hi, lr, acc0, gainprm, biasprm) = MD
@@ -336,7 +339,7 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
             n_k += 1
     if ground:
         status = ground_allocation(ma, da, GR[1], A, b, lo, hi, w, x, r, GR[2], GR[3], dof_ctl, dep_master, slope,
-                                   damp_h, damping, GR[4][0], n_c, GR[6], v)
+                                   damp_h, damping, GR[4][0], n_c, GR[6], v, GR[9])
     elif n_k == 0:
         status = static_optimization(A, b, lo, hi, w, x, r, work)
     else:
@@ -394,7 +397,7 @@ def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h
     for c in range(n_c):
         if not (math.isfinite(kt[c]) and kt[c] >= 0.0):
             return CTL_REF_RANGE - n_c - c
-    if GR[0] and GR[2][16][9] == 1.0:  # MuJoCo's forces on the rows the law last planned (the caller's step)
+    if GR[0] and GR[2][16][9] == 1.0 and not GR[9][0]:  # MuJoCo's forces on the rows the law last planned
         contact_gap(da, GR[1], GR[2], n_c)
     mj_step1(ma, da)
     return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr)
@@ -422,7 +425,10 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     contact rows taken; ``applied`` (6,): unused (kept for the record layout); with residuals ``ON`` the
     root's entries of ``qfrc_applied`` are the period's ``qfrc`` on them (or 0) plus the residual;
     ``fall`` ``(drop [m], cos of half the turn)`` (:func:`~limbctl.control.ground.fell`); ``rec_res``
-    ``(N+1, n_c)`` the reserve torques (``GroundParams.reserve_torque``), applied like the residual.
+    ``(N+1, n_c)`` the reserve torques (``GroundParams.reserve_torque``), applied like the residual;
+    with the law's contact points (``GR[9][0]``) ``rec_pf`` ``(N+1, P, 3)`` each point's planned force [N]
+    and ``rec_qc`` ``(N+1, nv)`` their generalized force, added to ``qfrc_applied`` (which the law then
+    owns: 0 plus the residual, reserves and contacts, unless ``qfrc`` rows are given).
     """
     # every array without reference counts (numba_util.borrowed; all are arguments, alive for the call):
     # law_period is inlined, and each array it unpacks and each row view would otherwise cost an
@@ -449,8 +455,11 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     n_c = controlled.shape[0]
     nu = x.shape[0]
     ground = GR[0]
-    root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall, rec_res = GREC
+    root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall, rec_res, rec_pf, rec_qc = GREC
     GW = GR[2]
+    pts = GR[9][0]  # the law's contact points: their force is the law's, applied through qfrc_applied
+    qfrc_pt, fpt = GW[20], GW[21]
+    nv = qfrc_applied.shape[0]
     reserve = GW[18]
     has_res = GR[3][9] > 0.0
     info, wrench = GW[16], GW[15]
@@ -476,6 +485,9 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
             if has_res:
                 for c in range(n_c):
                     rec_res[k, c] = reserve[c]
+            if pts:
+                rec_pf[k, :, :] = fpt
+                rec_qc[k, :] = qfrc_pt
         for j in range(nu):
             rec_e[k, j] = e[j]
             rec_a[k, j] = a_now[j]
@@ -489,6 +501,8 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
             xfrc_applied[:, :] = xfrc[k]
         if qfrc.shape[0] > 0:
             qfrc_applied[:] = qfrc[k]
+        if ground and pts and qfrc.shape[0] == 0:  # the law's points: qfrc_applied is the law's alone
+            qfrc_applied[:] = 0.0
         if ground and not off:  # the residual on the root: its entries of qfrc_applied are the law's
             for i in range(6):
                 qfrc_applied[rdof + i] = (qfrc[k, rdof + i] if qfrc.shape[0] > 0 else 0.0) + wrench[i]
@@ -496,9 +510,16 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
             for c in range(n_c):
                 dof = controlled[c]
                 qfrc_applied[dof] = (qfrc[k, dof] if qfrc.shape[0] > 0 else 0.0) + reserve[c]
+        if ground and pts:  # the planned contact forces, J^T f, on top
+            for i in range(nv):
+                qfrc_applied[i] += qfrc_pt[i]
         for i_sub in range(n_sub):
             mj_step2(ma, da)
-            if ground and i_sub == 0:  # what MuJoCo applied on the rows the law planned
+            if ground and i_sub == 0 and pts:  # applied = planned
+                rec_gap[k] = 0.0
+                for i in range(3):
+                    rec_cfa[k, i] = info[5 + i]
+            elif ground and i_sub == 0:  # what MuJoCo applied on the rows the law planned
                 rec_gap[k] = contact_gap(da, GR[1], GW, n_c)
                 for i in range(3):
                     rec_cfa[k, i] = info[5 + i]

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field, replace
 import mujoco
 import numpy as np
 
+from limbctl.control.contact_points import ContactModel, PointContacts
 from limbctl.control.ground import GroundParams, ResidualMode
 from limbctl.errors import LimbctlError, check_nonnegative, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
@@ -50,7 +51,8 @@ from limbctl.reference.lowpass import LOWPASS_HZ
 from limbctl.reference.opensim.forces import SIDES, FootLoads, foot_loads, read_external_loads, read_plates
 from limbctl.reference.opensim.mapping import AUTO, detect, load_mapping
 from limbctl.reference.opensim.storage import read_storage
-from limbctl.reference.opensim.trajectory import MotionTrajectory, RootScale, feet_clearance, motion_trajectory
+from limbctl.reference.opensim.trajectory import (MotionTrajectory, RootScale, body_positions, feet_clearance,
+                                                  motion_trajectory)
 
 OUTPUTS = frozenset({"summary.json", "joints.npz", "activations.sto", "muscle_forces.sto", "tracking.png",
                      "residuals.png", "grf.png", "activations.png", "motion.mp4", "motion.gif"})
@@ -115,6 +117,9 @@ class ModelTrackConfig:
         foot carry load in its stance (none without), but with the root and joints held to the reference
         MuJoCo's soft contacts then press 2 body weights too much (mean residual FY -1026 N, worst leg
         coordinate 31.8 deg RMS against 8.7 off; 0 mm: 32.4 deg).
+    contacts : ContactModel
+        ``MUJOCO`` (default): MuJoCo's soft contacts; ``POINTS`` (analysis, with residuals on): the law's own
+        contact points, as the GRF prediction of Fluit et al. 2014 (:mod:`limbctl.control.contact_points`).
     """
 
     model: str
@@ -134,8 +139,15 @@ class ModelTrackConfig:
     fall_drop_m: float = GroundParams.fall_drop
     fall_turn_deg: float = GroundParams.fall_turn_deg
     ground_depth_m: float | None = None
+    contacts: ContactModel = ContactModel.MUJOCO
 
     def __post_init__(self) -> None:
+        if not isinstance(self.contacts, ContactModel):
+            raise LimbctlError(f"contacts must be one of {', '.join(c.value for c in ContactModel)}, "
+                               f"got {self.contacts!r}")
+        if self.contacts is ContactModel.POINTS and self.residuals is not ResidualMode.ON:
+            raise LimbctlError("--contacts points is the analysis mode: it needs --residuals on (with off the "
+                               "contacts are MuJoCo's)")
         check_nonnegative("start", self.start, "s")
         check_nonnegative("lowpass_hz", self.lowpass_hz, "Hz")
         if self.duration is not None:
@@ -356,9 +368,38 @@ def run(cfg: ModelTrackConfig, prepared: Prepared | None = None, progress: bool 
         return _run(cfg, p, progress)
 
 
+def floor_velocity(p: Prepared, band: float = PointContacts.height) -> tuple:
+    """The floor's velocity under the reference's stance foot, world frame [m/s]: per frame the lower foot
+    (its lowest collision point within ``band`` [m] of the floor), the median over those frames of its
+    body's horizontal velocity (central differences), vertical 0. A walk over ground gives ~0; a treadmill
+    walk its belt (OpenSim's example walk, centred on the model: 1.01 m/s backward, along +y on
+    ``myo:legs``). The law's contact points take their speed threshold relative to it."""
+    tr = p.trajectory
+    fc = feet_clearance(p.mj, tr)
+    sides = list(tr.feet)
+    h = np.stack([fc[s][0] for s in sides])
+    lower = np.argmin(h, axis=0)
+    vel = []
+    for i, s in enumerate(sides):
+        pos = body_positions(p.mj, tr.qpos, [int(tr.feet[s][0])])[:, 0]
+        v = np.gradient(pos, tr.time, axis=0)
+        pick = (lower == i) & (h[i] <= band)
+        vel.append(v[pick])
+    v = np.concatenate(vel)
+    if v.shape[0] == 0:
+        return (0.0, 0.0, 0.0)
+    med = np.median(v[:, :2], axis=0)
+    return (float(med[0]), float(med[1]), 0.0)
+
+
 def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
-    """The law on the ground for ``cfg``: :class:`MuscleLoop` with :class:`GroundParams`."""
-    ground = GroundParams(residuals=cfg.residuals, fall_drop=cfg.fall_drop_m, fall_turn_deg=cfg.fall_turn_deg)
+    """The law on the ground for ``cfg``: :class:`MuscleLoop` with :class:`GroundParams` (``POINTS``: the
+    floor's velocity under the stance foot, :func:`floor_velocity`)."""
+    points = PointContacts()
+    if cfg.contacts is ContactModel.POINTS:
+        points = PointContacts(floor_velocity=floor_velocity(p))
+    ground = GroundParams(residuals=cfg.residuals, fall_drop=cfg.fall_drop_m, fall_turn_deg=cfg.fall_turn_deg,
+                          contacts=cfg.contacts, points=points)
     params = LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights)
     return MuscleLoop(p.model, params, p.period, ground=ground)
 
@@ -445,6 +486,11 @@ def _replay(loop: MuscleLoop, starts: list, lengths: list, res: LoopResult, resi
     for s, ids in enumerate(feet):
         foot_of_body[ids] = s
     on = residuals is ResidualMode.ON and res.root_wrench is not None
+    pts = res.contact_qfrc is not None  # the law's contact points: their force is the record's, applied as the run did
+    if pts:
+        point_foot = foot_of_body[loop.points.body]
+        for s in range(len(SIDES)):
+            cf[:, s] = res.contact_point_force[:, point_foot == s].sum(axis=1)
     k0 = 0
     for c, (snap, n) in enumerate(zip(starts, lengths)):
         if c > 0 and np.abs(r.qpos - snap.qpos).max() > REPLAY_ATOL:
@@ -453,11 +499,17 @@ def _replay(loop: MuscleLoop, starts: list, lengths: list, res: LoopResult, resi
         applied = np.zeros(6)
         for kk in range(k0, k0 + n):
             qpos[kk] = r.qpos
-            cf[kk] = foot_contact_force(m, r, foot_of_body)
+            if not pts:
+                cf[kk] = foot_contact_force(m, r, foot_of_body)
             if kk == return_rows:
                 break
             r.ctrl[:] = res.excitation[kk]
-            if on:
+            if pts:  # as the run: 0, the residual on the root, then J^T f on top
+                r.qfrc_applied[:] = 0.0
+                if on:
+                    r.qfrc_applied[rdof:rdof + 6] = res.root_wrench[kk]
+                r.qfrc_applied += res.contact_qfrc[kk]
+            elif on:
                 r.qfrc_applied[rdof:rdof + 6] += res.root_wrench[kk] - applied
                 applied[:] = res.root_wrench[kk]
             for _ in range(loop.n_sub):
@@ -548,6 +600,15 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     out = {
         "model": cfg.model, "mot": cfg.mot, "grf": cfg.grf, "grf_loads": cfg.grf_loads,
         "residuals": cfg.residuals.value, "residuals_applied": cfg.residuals is ResidualMode.ON,
+        "contacts": cfg.contacts.value,
+        "contact_points": (None if cfg.contacts is not ContactModel.POINTS else
+                           {"what": "analysis mode: contacts computed by the law, as Fluit et al. 2014 (points on "
+                                    "the feet, active within a height band and below a speed relative to the floor, "
+                                    "friction pyramids; planned = applied)",
+                            **{k: getattr(PointContacts(), k) for k in ("height", "speed", "friction", "edges",
+                                                                          "ramp")},
+                            "units": "height m, speed m/s, floor velocity m/s (world)",
+                            "floor_velocity": list(floor_velocity(p))}),
         "mapping": p.mapping_choice, "motion": p.trajectory.report, "reference_clipped": p.clipped,
         "t_start_s": p.t0, "t_end_s": float(t[-1]), "dt": p.dt, "omega_n": cfg.omega_n,
         "controlled_joints": names, "n_muscles": p.model.nu, "body_weight_N": bw,

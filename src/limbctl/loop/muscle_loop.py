@@ -36,6 +36,7 @@ from limbctl.control.ground import (
     ROOT_REF,
     GroundParams,
     GroundWork,
+    ResidualMode,
     contact_gap,
     efc_layout,
     extended_dof_ctl,
@@ -43,6 +44,7 @@ from limbctl.control.ground import (
     fell,
     ground_tuple,
 )
+from limbctl.control.contact_points import ContactModel, contact_points, points_off, points_static, points_tuple
 from limbctl.control.law import (
     CTL_DIVERGED,
     CTL_REF_NONFINITE,
@@ -374,6 +376,9 @@ class MuscleLoop:
         """The body-on-the-ground parameters, or None."""
         self.root = None
         """The free root (:class:`~limbctl.control.ground.Root`) the law tracks, or None."""
+        self.points = None
+        """The law's contact points (:class:`~limbctl.control.contact_points.ContactPoints`, ``contacts=POINTS``)
+        or None."""
         if self.pairs:
             if ground is not None:
                 raise LimbctlError("ground: Hill pairs cannot stand on the ground in this version (MuJoCo's "
@@ -397,11 +402,24 @@ class MuscleLoop:
             self._work = LawWork(model, n_rows=nr)
             MD = model_tuple(model, self._work.dep_master_dof)
             self._MD = MD[:2] + (extended_dof_ctl(model.dof_ctl, root.dof, model.n_c),) + MD[3:]
-            self._ground_sizes = (nr, model.nu, m.nv, ground.max_contact_rows)
+            if ground.contacts is ContactModel.POINTS:
+                if ground.residuals is not ResidualMode.ON:
+                    raise LimbctlError("ground: contacts=points is the analysis mode (the law's own contact forces, "
+                                       "with residuals on); with residuals off the contacts are MuJoCo's")
+                self.points = contact_points(m, ground.points, int(m.jnt_bodyid[root.joint]))
+                m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)  # the points are the only contacts
+                pts = points_static(self.points, ground.points, m.nv)
+            else:
+                if m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT):
+                    raise LimbctlError("ground: contacts=mujoco, but the model's contacts are disabled "
+                                       "(opt.disableflags has mjDSBL_CONTACT, as contacts=points leaves it)")
+                pts = points_off(m.nv)[:9]
+            n_pts = 1 if self.points is None else len(self.points.names)
+            self._ground_sizes = (nr, model.nu, m.nv, ground.max_contact_rows, n_pts, ground.points.edges)
             """``GroundWork``'s sizes: each state gets its own (:meth:`start`), warm start and last period's forces."""
             z = np.zeros
             self._GR = (True, efc_layout(), None, ground_tuple(ground, m),
-                        np.array([root.dof, root.qpos], np.int64), z(6), z(6), z(6), z(6))
+                        np.array([root.dof, root.qpos], np.int64), z(6), z(6), z(6), z(6), pts)
             self._fall = np.array([ground.fall_drop, math.cos(math.radians(ground.fall_turn_deg) / 2.0)])
 
     @property
@@ -411,6 +429,7 @@ class MuscleLoop:
         if self.ground is not None:
             out["residuals"] = self.ground.residuals.value
             out["root"] = self.root.name
+            out["contacts"] = self.ground.contacts.value
         return out
 
     def root_reference_rows(self, pos, quat, vel=None, acc=None) -> np.ndarray:
@@ -713,11 +732,15 @@ class MuscleLoop:
         st = control_period(*c[8], row, *c[9])
         if st < 0:
             self._control_refused(state, row, st)
+        if self.points is not None:  # the law's contact points: qfrc_applied is the law's alone
+            state.data.qfrc_applied[:] = 0.0
         if self.ground is not None and not self._GR[3][0]:  # ON: the residual, on the root's qfrc_applied
             r = self.root.dof
             state.data.qfrc_applied[r:r + 6] = 0.0 + state.ground_work[15]
         if self.ground is not None and self.ground.reserve_torque > 0:
             state.data.qfrc_applied[self.model.controlled] = 0.0 + state.ground_work[18]
+        if self.points is not None:  # their planned force, J^T f, on top
+            state.data.qfrc_applied += state.ground_work[20]
         state.period_index += 1
         return c[10].copy()
 
@@ -851,8 +874,10 @@ class MuscleLoop:
                 d.qfrc_applied[self.root.dof:self.root.dof + 6] = 0.0
             if self.ground.reserve_torque > 0:  # the reserves likewise
                 d.qfrc_applied[mdl.controlled] = 0.0
+            if self.points is not None:  # and the law's contact forces
+                d.qfrc_applied[:] = 0.0
             rec = {**rec, "rq": GREC[1], "rqr": np.ascontiguousarray(GREC[0][:, :7]), "cf": GREC[2], "cfa": GREC[3],
-                   "gap": GREC[4], "rw": GREC[5], "nk": GREC[6], "res": GREC[9]}
+                   "gap": GREC[4], "rw": GREC[5], "nk": GREC[6], "res": GREC[9], "pf": GREC[10], "qc": GREC[11]}
             if bad <= -2:
                 fell_k, bad = -bad - 2, -1
         warned = d.warning[warn_idx].number > warn0
@@ -880,14 +905,19 @@ class MuscleLoop:
         if self.ground is None:
             return self._GR, (np.zeros((1, ROOT_REF)), np.zeros((0, 7)), np.zeros((0, 3)), np.zeros((0, 3)),
                               np.zeros(0), np.zeros((0, 6)), np.zeros(0, np.int64), np.zeros(6), self._fall_off,
-                              np.zeros((0, self.model.n_c)))
+                              np.zeros((0, self.model.n_c)), np.zeros((0, 1, 3)), np.zeros((0, self.model.mjmodel.nv)))
         if state.root_z is None or state.root_hold is None or state.ground_work is None:
             raise LimbctlError("state was not started by a loop with ground= (MuscleLoop.start)")
         rr = self._root_rows(state, root_ref, n)
-        GR = self._GR[:2] + (state.ground_work,) + self._GR[3:5] + (state.root_z,) + self._GR[6:]
+        nv = self.model.mjmodel.nv
+        pt = (points_tuple(self._GR[9], state.data) if self.points is not None
+              else self._GR[9] + points_off(nv)[9:])
+        GR = self._GR[:2] + (state.ground_work,) + self._GR[3:5] + (state.root_z,) + self._GR[6:9] + (pt,)
         z = np.zeros
+        n_pts = 0 if self.points is None else n
         GREC = (rr, z((n, 7)), z((n, 3)), z((n, 3)), z(n), z((n, 6)), z(n, np.int64), self._applied, self._fall,
-                z((n, self.model.n_c) if self.ground.reserve_torque > 0 else (0, self.model.n_c)))
+                z((n, self.model.n_c) if self.ground.reserve_torque > 0 else (0, self.model.n_c)),
+                z((n_pts, self._ground_sizes[4], 3)), z((n_pts, nv)))
         return GR, GREC
 
     def _record(self, out, n: int, row: int) -> dict:
@@ -1054,8 +1084,9 @@ class MuscleLoop:
         G, Fp, a_now, r, e = W[6], W[7], W[12], W[13], W[14]
         n_c = mdl.n_c
         ground = GR[0]
-        root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall, rec_res = GREC
+        root_ref, rec_root, rec_cf, rec_cfa, rec_gap, rec_wrench, rec_nk, applied, fall, rec_res, rec_pf, rec_qc = GREC
         info, wrench = GR[2][16], GR[2][15]
+        pts = ground and GR[9][0]
         if ground:
             rdof, rq, off = self.root.dof, self.root.qpos, GR[3][0]
         for k in range(n):
@@ -1077,20 +1108,30 @@ class MuscleLoop:
                 rec_nk[k] = int(info[0])
                 if rec_res.shape[0]:
                     rec_res[k] = GR[2][18]
+                if pts:
+                    rec_pf[k] = GR[2][21]
+                    rec_qc[k] = GR[2][20]
             if k == k_last:
                 break
             if xf.shape[0]:
                 d.xfrc_applied[:] = xf[k]
             if qf.shape[0]:
                 d.qfrc_applied[:] = qf[k]
+            if pts and not qf.shape[0]:
+                d.qfrc_applied[:] = 0.0
             if ground and not off:
                 d.qfrc_applied[rdof:rdof + 6] = (qf[k, rdof:rdof + 6] if qf.shape[0] else 0.0) + wrench
             if ground and rec_res.shape[0]:
                 ctl = mdl.controlled
                 d.qfrc_applied[ctl] = (qf[k, ctl] if qf.shape[0] else 0.0) + GR[2][18]
+            if pts:
+                d.qfrc_applied += GR[2][20]
             for i_sub in range(self.n_sub):
                 mujoco.mj_step2(m, d)
-                if ground and i_sub == 0:
+                if pts and i_sub == 0:
+                    rec_gap[k] = 0.0
+                    rec_cfa[k] = info[5:8]
+                elif ground and i_sub == 0:
                     rec_gap[k] = contact_gap(d._address, GR[1], GR[2], n_c)
                     rec_cfa[k] = info[5:8]
                 mujoco.mj_step1(m, d)

@@ -73,12 +73,18 @@ class LoopResult:
     """``(N+1,)`` int: MuJoCo's contact rows (pyramid edges) at the period's start."""
     reserve: np.ndarray | None = None
     """``(N+1, n_c)`` reserve torques on the controlled joints [N m] (``GroundParams.reserve_torque`` > 0)."""
+    contact_point_force: np.ndarray | None = None
+    """The law's contact points (``GroundParams.contacts`` ``POINTS``): ``(N+1, P, 3)`` each point's force
+    [N], world frame, planned and applied."""
+    contact_qfrc: np.ndarray | None = None
+    """``(N+1, nv)`` their generalized force, added to ``qfrc_applied`` for the period [N, N m]."""
     fell: float | None = None
     """A body on the ground: the time it fell [s] (the record ends at the period before), or None."""
 
     _ROWS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
              "residual", "torque", "saturated", "stiffness_unreachable", "root_q", "root_q_ref", "contact_force",
-             "contact_force_applied", "contact_gap", "root_wrench", "contact_rows", "reserve")
+             "contact_force_applied", "contact_gap", "root_wrench", "contact_rows", "reserve", "contact_point_force",
+             "contact_qfrc")
 
     def arrays(self) -> dict:
         """The record as named arrays (what ``joints.npz`` holds)."""
@@ -129,7 +135,8 @@ _REC_FIELDS = (("t", "t"), ("q", "q"), ("qd", "qd"), ("qr", "q_ref"), ("qdr", "q
                ("e", "excitation"), ("a", "activation"), ("f", "force"), ("status", "status"),
                ("resid", "residual"), ("tau", "torque"), ("sat", "saturated"), ("unreach", "stiffness_unreachable"),
                ("rq", "root_q"), ("rqr", "root_q_ref"), ("cf", "contact_force"), ("cfa", "contact_force_applied"),
-               ("gap", "contact_gap"), ("rw", "root_wrench"), ("nk", "contact_rows"), ("res", "reserve"))
+               ("gap", "contact_gap"), ("rw", "root_wrench"), ("nk", "contact_rows"), ("res", "reserve"),
+               ("pf", "contact_point_force"), ("qc", "contact_qfrc"))
 
 
 _F8, _I1, _B1 = np.dtype(np.float64), np.dtype(np.int8), np.dtype(np.bool_)

@@ -1,0 +1,91 @@
+"""The law's own contact points (limbctl.control.contact_points, GroundParams(contacts=POINTS)): the
+analysis mode's ground reaction, computed by the allocation and applied by the law, as the GRF
+prediction of Fluit et al. 2014."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from limbctl.control.contact_points import ContactModel, PointContacts, pyramid
+from limbctl.control.ground import GroundParams, ResidualMode
+from limbctl.errors import LimbctlError
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop
+from limbctl.plants.floor import rest_on_floor
+from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
+
+
+def test_pyramid_edges_lie_on_coulombs_cone():
+    """Each edge has tangential/normal = mu exactly (on the cone), and equal forces on all edges are
+    purely normal (the pyramid is centred on the normal)."""
+    for mu, n in ((0.5, 4), (0.8, 6)):
+        e = pyramid(mu, n)
+        np.testing.assert_allclose(np.hypot(e[:, 0], e[:, 1]) / e[:, 2], mu, rtol=1e-15)  # rounding
+        np.testing.assert_allclose(e.sum(axis=0)[:2], 0.0, atol=1e-15)  # cos/sin sums, rounding
+
+
+def test_point_params_checked():
+    for bad in (dict(height=0.0), dict(speed=-1.0), dict(friction=float("nan")), dict(edges=3),
+                dict(bodies="calcn_r")):
+        with pytest.raises(LimbctlError, match="points\\."):
+            PointContacts(**bad)
+    with pytest.raises(LimbctlError, match="contacts must be one of mujoco, points"):
+        GroundParams(contacts="points")
+
+
+def _stand(n, compiled=True):
+    m = load_mjmodel("myo:legs")
+    d = rest_on_floor(m)  # the feet on the floor (MuJoCo's contacts carry m g there), then MuJoCo's are off
+    mdl = MuJoCoModel.from_mjmodel(m)
+    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(contacts=ContactModel.POINTS))
+    state = loop.start(d=d)
+    d0 = mujoco.MjData(m)
+    mujoco.mj_copyData(d0, m, d)
+    ref = np.zeros((n, 3, mdl.n_c))
+    ref[:, 0] = d.qpos[mdl.controlled_qpos]
+    return m, loop, state, d0, loop.advance(state, ref, compiled=compiled)
+
+
+def test_points_refuse_residuals_off():
+    m = load_mjmodel("myo:legs")
+    with pytest.raises(LimbctlError, match="contacts=points is the analysis mode"):
+        MuscleLoop(MuJoCoModel.from_mjmodel(m), LawParams(),
+                   ground=GroundParams(residuals=ResidualMode.OFF, contacts=ContactModel.POINTS))
+
+
+def test_standing_on_the_laws_points_carries_body_weight():
+    """Standing still on both feet: the law's vertical contact forces sum to m g, what it planned is what
+    acted (the generalized force recorded is sum_p J_p^T F_p by mj_jac at the start state, and MuJoCo's
+    contacts are off), and the body stands with its joints held."""
+    m, loop, state, d0, res = _stand(200)
+    bw = mujoco.mj_getTotalmass(m) * 9.81
+    # first period at rest: the root's vertical row is m g (v = 0), a residual costs 1/N^2 (mN of it)
+    np.testing.assert_allclose(res.contact_force[0, 2], bw, rtol=1e-5)
+    assert np.abs(res.root_wrench).max() < 0.1  # N, N m: the contacts take it all, the residual only mN
+    # planned = applied, exactly: the record's applied force is the plan, and no MuJoCo contact acts
+    np.testing.assert_array_equal(res.contact_force_applied[:-1], res.contact_force[:-1])
+    assert state.data.ncon == 0 and m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    # the generalized force applied is J^T F over the points (oracle: MuJoCo's mj_jac in Python)
+    cp = loop.points
+    jac = np.zeros((3, m.nv))
+    want = np.zeros(m.nv)
+    for p in range(len(cp.names)):
+        g = cp.geom[p]
+        pw = d0.geom_xpos[g] + d0.geom_xmat[g].reshape(3, 3) @ cp.local[p] - [0.0, 0.0, cp.radius[p]]
+        mujoco.mj_jac(m, d0, jac, None, pw, int(cp.body[p]))
+        want += jac.T @ res.contact_point_force[0, p]
+    np.testing.assert_allclose(res.contact_qfrc[0], want, rtol=0, atol=1e-9 * bw)  # summation order only
+    np.testing.assert_allclose(res.contact_point_force[:, :, 2].sum(axis=1), res.contact_force[:, 2], rtol=1e-12)
+    # held still 0.4 s: the mean vertical contact force is m g; 0.5 %: the first ~50 ms dip (to 715 N) as the
+    # start's activations (held without contacts, MuscleLoop.holding_activation) settle onto the standing ones
+    assert abs(res.contact_force[:, 2].mean() - bw) < 5e-3 * bw
+    assert abs(res.contact_force[-1, 2] - bw) < 1e-3 * bw  # settled: within 0.1 % (measured 0.03 N)
+    assert np.degrees(np.abs(res.q - res.q_ref).max()) < 0.5  # deg: measured 0.14 (the activation's lag)
+    assert state.fell is None and np.abs(res.root_q[-1, :3] - res.root_q[0, :3]).max() < 1e-4  # m
+
+
+def test_points_compiled_equals_python_twin():
+    *_, a = _stand(6, compiled=True)
+    *_, b = _stand(6, compiled=False)
+    for name in ("q", "qd", "excitation", "activation", "status", "root_q", "contact_force", "contact_force_applied",
+                 "root_wrench", "contact_rows", "contact_point_force", "contact_qfrc"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)  # the same arithmetic
