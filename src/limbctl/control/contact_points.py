@@ -89,6 +89,12 @@ class PointContacts:
         smoothly as it nears either threshold, the way AnyBody's conditional contacts ramp their strength
         over the trigger band (Fluit et al. 2014; Skals et al. 2017), rather than all at once as it crosses
         it. Off: every active point at ``w_f``, the load cut when a point crosses a threshold.
+    hold : bool
+        A point that carried load the period before stays active within the height band whatever its
+        speed (at the ramp's least factor past the threshold) (off by default). Measured on 0.5-2.0 s of
+        the example walk: the left ankle and toes 4.2 / 2.4 deg RMS (10.0 / 11.4 off), but the right ones
+        10.1 / 13.7 (10.0 / 11.3), the right knee 1.9 (0.7), the vertical GRF's correlation 0.85 / 0.89
+        (0.91 / 0.94 off, below issue 19's 0.9) and the residual peak 1.22 body weights (1.05).
     floor_velocity : tuple of float
         The floor's velocity, world frame [m/s] (a treadmill's belt; default at rest): a point's speed
         is taken relative to it. OpenSim's example walk, centred on the model, is a treadmill walk: its
@@ -101,6 +107,7 @@ class PointContacts:
     edges: int = 4
     bodies: tuple = field(default=())
     ramp: bool = True
+    hold: bool = False
     floor_velocity: tuple = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
@@ -247,10 +254,10 @@ def contact_points(m: mujoco.MjModel, params: PointContacts, root_body: int) -> 
 
 def points_static(cp: ContactPoints, params: PointContacts, nv: int) -> tuple:
     """The loop's part of the points' kernel tuple ``PT`` (:func:`point_columns`): ``(on, geom, body, local,
-    radius, prm = [floor_z, height, speed, floor velocity (3), ramp, RAMP_MIN], edges, pw (3,), jac (3, nv))``; a state's
+    radius, prm = [floor_z, height, speed, floor velocity (3), ramp, RAMP_MIN, hold], edges, pw (3,), jac (3, nv))``; a state's
     ``(geom_xpos, geom_xmat, qvel)`` are appended per state (:func:`points_tuple`)."""
     prm = np.array([cp.floor_z, params.height, params.speed] + [float(x) for x in params.floor_velocity]
-                   + [1.0 if params.ramp else 0.0, RAMP_MIN])
+                   + [1.0 if params.ramp else 0.0, RAMP_MIN, 1.0 if params.hold else 0.0])
     return (True, cp.geom.copy(), cp.body.copy(), cp.local.copy(), cp.radius.copy(), prm, cp.edges.copy(),
             np.zeros(3), np.zeros((3, nv)))
 
@@ -258,7 +265,7 @@ def points_static(cp: ContactPoints, params: PointContacts, nv: int) -> tuple:
 def points_off(nv: int) -> tuple:
     """``PT`` of a loop without the law's points (``on`` false; the same types as :func:`points_tuple`)."""
     z = np.zeros
-    return (False, z(1, np.int64), z(1, np.int32), z((1, 3)), z(1), z(8), z((1, 3)), z(3), z((3, nv)), z((1, 3)),
+    return (False, z(1, np.int64), z(1, np.int32), z((1, 3)), z(1), z(9), z((1, 3)), z(3), z((3, nv)), z((1, 3)),
             z((1, 9)), z(nv))
 
 
@@ -269,7 +276,7 @@ def points_tuple(static: tuple, d: mujoco.MjData) -> tuple:
 
 
 @njit(cache=True, inline="always")
-def point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, Jfull, wscale):
+def point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, Jfull, wscale, fprev):
     """The active points' pyramid edges as columns of the law's rows (as
     :func:`limbctl.control.ground.contact_columns` fills MuJoCo's rows): ``J`` ``(nr, kmax)`` out, column
     ``k`` the generalized force of a unit force along edge ``e`` of point ``p`` (``rows[k] = p E + e``),
@@ -277,7 +284,13 @@ def point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, Jfull, ws
     ``qfrc_applied`` gets). A point is active when within ``prm[1]`` [m] of the floor ``prm[0]`` and slower
     than ``prm[2]`` [m/s] relative to the floor's velocity ``prm[3:6]`` (its velocity ``J_p qvel``);
     ``wscale`` ``(kmax,)`` out: each column's weight factor, ``1 / s^2`` of the strength ramp with
-    ``prm[6]`` (else 1; ``s >= prm[7]``, :attr:`PointContacts.ramp`). Returns the number of edge columns (more than
+    ``prm[6]`` (else 1; ``s >= prm[7]``, :attr:`PointContacts.ramp`). With ``prm[8]``
+    (:attr:`PointContacts.hold`) a point that carried load the
+    period before (``fprev`` ``(P E,)`` [N], its edges' forces) stays active within the height band
+    whatever its speed (at the ramp's least factor past the speed threshold): once in contact a point
+    leaves it by rising, or by the load moving off it, not by a period's speed, which the contact's own
+    force changes (switched on and off by speed alone, the landing foot's points chattered period to
+    period at heel strike, the residual alternating 0.8-1.4 kN). Returns the number of edge columns (more than
     ``kmax``: only the first ``kmax`` are taken). ``mj_step1``'s position stage current (``mj_jac``
     reads ``cdof`` and ``subtree_com``)."""
     geom, body, local, radius, prm, edges, pw, jac, gxpos, gxmat, qvel = (PT[1], PT[2], PT[3], PT[4], PT[5], PT[6],
@@ -302,11 +315,16 @@ def point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, Jfull, ws
             for j in range(nv):
                 vi += jac[i, j] * qvel[j]
             sp += vi * vi
-        if sp > v_max * v_max:
+        loaded = False
+        if prm[8] > 0.0:
+            for e in range(ne):
+                if fprev[p * ne + e] > 0.0:
+                    loaded = True
+        if sp > v_max * v_max and not loaded:
             continue
         ws = 1.0
         if prm[6] > 0.0:
-            st = (1.0 - max(pw[2] - floor_z, 0.0) / h_max) * (1.0 - math.sqrt(sp) / v_max)
+            st = (1.0 - max(pw[2] - floor_z, 0.0) / h_max) * max(1.0 - math.sqrt(sp) / v_max, 0.0)
             st = max(st, prm[7])
             ws = 1.0 / (st * st)
         for e in range(ne):

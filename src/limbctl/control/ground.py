@@ -566,7 +566,7 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     nr, nu = A.shape
     kmax = rows.shape[0]
     if pts:
-        n_found = point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, GW[19], GW[22])
+        n_found = point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, GW[19], GW[22], GW[23])
     else:
         n_found = contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J)
     nk = min(n_found, kmax)

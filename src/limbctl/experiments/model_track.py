@@ -600,7 +600,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     out = {
         "model": cfg.model, "mot": cfg.mot, "grf": cfg.grf, "grf_loads": cfg.grf_loads,
         "residuals": cfg.residuals.value, "residuals_applied": cfg.residuals is ResidualMode.ON,
-        "contacts": cfg.contacts.value,
+        "contact_model": cfg.contacts.value,
         "contact_points": (None if cfg.contacts is not ContactModel.POINTS else
                            {"what": "analysis mode: contacts computed by the law, as Fluit et al. 2014 (points on "
                                     "the feet, active within a height band and below a speed relative to the floor, "
