@@ -184,8 +184,8 @@ def test_the_laws_contact_points_give_the_plates_ground_reaction_on_a_step():
     """--contacts points (analysis mode, the law's own contacts as Fluit et al. 2014's GRF prediction) on
     0.5-0.9 s of the walk: the left foot's stance end and the right heel strike (double support 0.62-0.78 s).
     The law's vertical ground reaction follows the plates (correlation >= 0.9 per foot, issue 19 item 7's
-    target; measured 0.933 left, 0.966 right), within 20 % of body weight RMS (the target is 10 %; measured
-    16.6 % left, from the first 50 ms as the start state settles, and 8.9 % right), with planned = applied
+    target; measured 0.936 left, 0.981 right), within 20 % of body weight RMS (the target is 10 %; measured
+    17.8 % left, from the first 50 ms as the start state settles, and 7.6 % right), with planned = applied
     exactly and the pelvis within 2 cm (measured 0.01 cm); the replay is the run. Runs in ~2 s once compiled.
     On the old code there are no such contacts (and with MuJoCo's the right foot carried no load in its stance)."""
     pytest.importorskip("myo_sim")

@@ -103,7 +103,8 @@ def add_parser(sub) -> None:
                          "physically honest, the only mode with --residuals off, and what earlier runs used); points "
                          "(analysis mode, --residuals on: contacts computed by the law, as Fluit et al. 2014's GRF "
                          "prediction: points on each foot (the ends of its collision capsules; 8 per foot on myo:legs), each active within "
-                         "0.04 m of the floor and slower than 0.8 m/s, a 4-edge friction pyramid of mu 0.5, its forces "
+                         "0.03 m of the floor and slower than 0.8 m/s relative to it (a treadmill's belt: the reference's "
+                         "stance foot's median velocity, reported), a 4-edge friction pyramid of mu 0.5, its forces "
                          "[N] planned with the muscles and the residual and applied by the law; MuJoCo's contacts off)")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot: coordinate mapping onto the model (sign and offset [deg or m] per coordinate, the "

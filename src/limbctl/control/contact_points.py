@@ -27,7 +27,7 @@ the same allocation as the muscles and the root residual (:func:`limbctl.control
   :class:`limbctl.loop.muscle_loop.MuscleLoop`): the points are the only contacts.
 
 What it is: an analysis (inverse-dynamics) contact model, as the GRF-prediction literature's, not a
-physical one: a point may push while 4 cm above the floor, and nothing stops a foot going through it.
+physical one: a point may push while 3 cm above the floor, and nothing stops a foot going through it.
 """
 
 from __future__ import annotations
@@ -70,9 +70,11 @@ class PointContacts:
     Attributes
     ----------
     height : float
-        A point is active when its height over the floor is at most this [m] (0.04: AnyBody's
-        ``FootPlateConditionalContact`` ``LimitDistHigh``, the GRF prediction of Fluit et al. 2014;
-        the example walk's stance foot is 0-2.3 cm above the floor, its swing foot 5-15 cm).
+        A point is active when its height over the floor is at most this [m] (0.03; AnyBody's
+        ``FootPlateConditionalContact``, the GRF prediction of Fluit et al. 2014, has ``LimitDistHigh``
+        0.04: on OpenSim's example walk, whole, 0.03 gave the vertical GRF's correlation 0.913 / 0.938
+        and a residual peak of 1.37 body weights against 0.896 / 0.947 and 1.99 at 0.04, the joints
+        within 0.5 deg of each other; its stance foot is 0-2.3 cm above the floor).
     speed : float
         ... and its speed at most this [m/s] (0.8: the same template's ``LimitVelHigh``).
     friction : float
@@ -92,7 +94,7 @@ class PointContacts:
     hold : bool
         A point that carried load the period before stays active within the height band whatever its
         speed (at the ramp's least factor past the threshold) (off by default). Measured on 0.5-2.0 s of
-        the example walk: the left ankle and toes 4.2 / 2.4 deg RMS (10.0 / 11.4 off), but the right ones
+        the example walk (height 0.04 m): the left ankle and toes 4.2 / 2.4 deg RMS (10.0 / 11.4 off), but the right ones
         10.1 / 13.7 (10.0 / 11.3), the right knee 1.9 (0.7), the vertical GRF's correlation 0.85 / 0.89
         (0.91 / 0.94 off, below issue 19's 0.9) and the residual peak 1.22 body weights (1.05).
     floor_velocity : tuple of float
@@ -101,7 +103,7 @@ class PointContacts:
         stance foot moves backward at ~1.0 m/s, so against a floor at rest no point would be slow enough.
     """
 
-    height: float = 0.04
+    height: float = 0.03
     speed: float = 0.8
     friction: float = 0.5
     edges: int = 4
