@@ -103,6 +103,15 @@ def add_parser(sub) -> None:
                          "residual wrench acts on the root, reported [N, N m]; off (animation): nothing but the "
                          "contacts moves the root, and the wrench they could not give is reported; a fall (the root "
                          "25 cm below or 45 deg from its reference) ends the run")
+    tp.add_argument("--contacts", choices=["mujoco", "points"], default="mujoco",
+                    help="--mot/--bvh on a model: where the feet's contact forces come from. mujoco (default: "
+                         "MuJoCo's soft contacts, physically honest, the only mode with --residuals off, and what "
+                         "earlier runs used); points (analysis mode, --residuals on: contacts computed by the law, "
+                         "as Fluit et al. 2014's GRF prediction: points on each foot (the ends of its collision "
+                         "capsules; 8 per foot on myo:legs), each active within 0.03 m of the floor and slower than "
+                         "0.8 m/s relative to it (a treadmill's belt: the reference's stance foot's median velocity, "
+                         "reported), a 4-edge friction pyramid of mu 0.5, its forces [N] planned with the muscles "
+                         "and the residual and applied by the law; MuJoCo's contacts off)")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] "
                          f"per coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
@@ -205,6 +214,7 @@ def main_mot(args, log) -> int:
     from limbctl.experiments.model_track import OUTPUTS, ResidualMode, config, prepare, run, summarize, \
         summary_table, write_outputs
     from limbctl.io import OutputSet
+    from limbctl.control.contact_points import ContactModel
     from limbctl.reference.opensim.trajectory import RootScale
 
     what = "--mot" if args.mot is not None else "--model with --bvh"
@@ -224,7 +234,7 @@ def main_mot(args, log) -> int:
     cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads,
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
-                 duration=args.duration, dt=args.dt, omega_n=args.wn)
+                 duration=args.duration, dt=args.dt, omega_n=args.wn, contacts=ContactModel(args.contacts))
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)

@@ -62,6 +62,7 @@ from numba import carray, njit, types
 from numba.extending import intrinsic
 
 from limbctl.control.allocation import static_optimization_toward
+from limbctl.control.contact_points import ContactModel, PointContacts, point_columns, point_forces
 from limbctl.errors import LimbctlError, check_positive
 from limbctl.mjlib import mj_mulM
 
@@ -114,7 +115,9 @@ class GroundParams:
         1e4, a deviation of 1 cm/s^2 costs as much as a muscle at full activation.
     contact_track_weight : float
         Weight of each pyramid-edge force's deviation from the force MuJoCo applied on the same row the
-        period before [body weights^-2], when the rows are the same (0: off, the edge forces then at
+        period before [body weights^-2] (with the law's points, ``POINTS``: toward the law's own force on
+        the same point edge the period before, 0 for an edge just activated: a smoothing that keeps the
+        allocation from switching the load between points period to period), when the rows are the same (0: off, the edge forces then at
         :attr:`contact_weight` toward 0). MuJoCo's soft contacts decide how the load spreads under a
         foot (by penetration); planned freely, the spread differs and the foot joints miss the torques
         (4.2 deg at the toes of MyoSuite's standing legs with 0, against 0.2 deg at hips and knees).
@@ -144,6 +147,15 @@ class GroundParams:
         below it is a buckled knee).
     fall_turn_deg : float
         The root turned from its reference by more than this has fallen [deg] (45).
+    contacts : ContactModel
+        Where the contact forces come from. ``MUJOCO`` (default): MuJoCo's soft contacts, the rows it
+        reports planned and its own force applied (the only mode for ``--residuals off``, animation:
+        physically honest). ``POINTS``: analysis mode, the contacts computed by the law as the GRF
+        prediction of Fluit et al. 2014 (:mod:`limbctl.control.contact_points`): points on the feet,
+        active within a height band and below a speed, their pyramid edges unknowns of this allocation,
+        applied by the law through ``qfrc_applied`` (planned = applied); MuJoCo's contacts are off.
+    points : PointContacts
+        The points' height band, speed threshold, friction and pyramid (``POINTS``).
     """
 
     residuals: ResidualMode = ResidualMode.ON
@@ -159,8 +171,15 @@ class GroundParams:
     max_contact_rows: int = 256
     fall_drop: float = 0.25
     fall_turn_deg: float = 45.0
+    contacts: ContactModel = ContactModel.MUJOCO
+    points: PointContacts = PointContacts()
 
     def __post_init__(self) -> None:
+        if not isinstance(self.contacts, ContactModel):
+            raise LimbctlError(f"contacts must be one of {', '.join(m.value for m in ContactModel)}, "
+                               f"got {self.contacts!r}")
+        if not isinstance(self.points, PointContacts):
+            raise LimbctlError(f"points must be a PointContacts, got {type(self.points).__name__}")
         if not isinstance(self.residuals, ResidualMode):
             raise LimbctlError(f"residuals must be one of {', '.join(m.value for m in ResidualMode)}, "
                                f"got {self.residuals!r}")
@@ -509,7 +528,8 @@ def contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_pred):
 
 GroundArrays = namedtuple("GroundArrays", (
     "Ab", "lob", "hib", "wb", "cb", "xb", "rb", "work", "rows", "contact_cols", "root_cols", "unit_accel",
-    "unit_force", "force", "root_unknowns", "wrench", "info", "f_applied", "reserve"))
+    "unit_force", "force", "root_unknowns", "wrench", "info", "f_applied", "reserve", "edge_qfrc", "qfrc_points",
+    "point_force", "edge_scale", "f_prev"))
 """Scratch and warm start of :func:`ground_allocation` (:class:`GroundWork`): ``Ab, lob, hib, wb, cb, xb, rb``
 the problem's flat matrix, bounds, weights, targets, unknowns and residual; ``work`` the solver's warm
 start (:func:`limbctl.control.allocation.static_optimization_toward`; its last slot the contact rows it was
@@ -520,7 +540,12 @@ residual applied (``ON``) or the root wrench unmet
 (``OFF``) [N, N m]; ``info`` (10,) indexed by ``INFO_*`` (:data:`INFO_FOUND` ...); ``f_applied``
 ``(kmax,)`` the forces MuJoCo applied on last period's rows [N] (:func:`contact_gap`), the targets of this
 period's (:attr:`GroundParams.contact_track_weight`); ``reserve`` ``(n_c,)`` the reserve torques [N m]
-(:attr:`GroundParams.reserve_torque`)."""
+(:attr:`GroundParams.reserve_torque`); the law's contact points (:mod:`~limbctl.control.contact_points`):
+``edge_qfrc`` ``(kmax, nv)`` each edge's generalized force, ``qfrc_points`` ``(nv,)`` the planned contact
+force applied [N, N m], ``point_force`` ``(n_points, 3)`` each point's world force [N], ``edge_scale``
+``(kmax,)`` each edge's weight factor (the points' strength ramp), ``f_prev`` ``(n_points * n_edges,)`` last
+period's planned force on each point edge [N] (the target of :attr:`GroundParams.contact_track_weight` with
+points)."""
 
 INFO_FOUND, INFO_TAKEN, INFO_PLAN, INFO_APPLIED, INFO_APPLIED_ROWS, INFO_PLANNED = 0, 1, 2, 5, 8, 9
 """Slots of :attr:`GroundArrays.info`: the contact rows found and taken, the planned total contact force
@@ -532,7 +557,7 @@ class GroundWork:
     """Scratch and warm start of :func:`ground_allocation` for ``nr`` rows, ``nu`` muscles and at most
     ``kmax`` contact rows: :attr:`arrays`, a :class:`GroundArrays`."""
 
-    def __init__(self, nr: int, nu: int, nv: int, kmax: int):
+    def __init__(self, nr: int, nu: int, nv: int, kmax: int, n_points: int = 1, n_edges: int = 1):
         from limbctl.control.qp import work_size
 
         n_c = max(nr - 6, 1)
@@ -540,7 +565,8 @@ class GroundWork:
         z = np.zeros
         self.arrays = GroundArrays(z(nr * m), z(m), z(m), z(m), z(m), z(m), z(nr), z(work_size(nr, m) + 1),
                                    z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(nv), z(nv), z(kmax), z(6), z(6),
-                                   z(10), z(kmax), z(n_c))
+                                   z(10), z(kmax), z(n_c), z((kmax, nv)), z(nv), z((max(n_points, 1), 3)),
+                                   np.ones(kmax), z(max(n_points, 1) * n_edges))
         self.arrays.info[INFO_APPLIED_ROWS] = -1.0
 
 
@@ -556,32 +582,38 @@ target is ``PREDICTED``."""
 
 GroundArgs = namedtuple("GroundArgs", (
     "on", "layout", "work", "consts", "root_dof", "root_qpos", "root_integral", "root_v", "root_error",
-    "root_tmp"))
+    "root_tmp", "points"))
 """The ground argument of :func:`limbctl.control.law.law_period`: ``on`` (false: a hanging body,
 :func:`limbctl.control.law.ground_off`), the :class:`EfcLayout`, the state's :class:`GroundArrays`, the
 :class:`GroundConsts`, the free root's ``qvel`` and ``qpos`` addresses, and its PID integrals [m s, rad s],
-acceleration, error and work (6 each; :func:`root_acceleration`)."""
+acceleration, error and work (6 each; :func:`root_acceleration`), and the law's contact points
+(:class:`limbctl.control.contact_points.PointArgs`; ``points.on`` false: MuJoCo's contacts)."""
 
 GroundRecord = namedtuple("GroundRecord", (
     "root_ref", "root_q", "contact_force", "contact_force_applied", "contact_gap", "root_wrench", "contact_rows",
-    "fall_drop", "fall_cos_half_turn", "reserve"))
+    "fall_drop", "fall_cos_half_turn", "reserve", "point_force", "point_qfrc"))
 """A chunk's ground record (:func:`limbctl.control.law.run_periods`): the root's reference rows ``(N, 19)``
 (:data:`ROOT_REF`); per row its ``qpos`` (7), the planned and the applied total contact force [N] (3
 each, world frame: MuJoCo's ``efc_force`` on the same rows after the first ``mj_step2``), their gap [N],
 the root wrench (6; residual applied, or unmet), the contact rows found; the fall limits (:func:`fell`:
-drop [m], cosine of half the turn); ``reserve`` ``(N, n_c)`` the reserve torques [N m] (or no rows)."""
+drop [m], cosine of half the turn); ``reserve`` ``(N, n_c)`` the reserve torques [N m] (or no rows); with
+the law's contact points ``point_force`` ``(N, P, 3)`` each point's planned force [N] and ``point_qfrc``
+``(N, nv)`` their generalized force (or no rows)."""
 
 
 @njit(cache=True, inline="always")
 def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_master, slope, damp_h, damping,
-                      root_dof, n_c, v_root, v):
+                      root_dof, n_c, v_root, v, PT):
     """The period's allocation with contacts and the root (module docstring): ``x`` (nu,) the next
     activations (warm start in, solution out), ``r`` (nr,) the rows' residual; ``A`` ``(nr, nu)``,
     ``b`` (nr,) the muscles' rows as :func:`limbctl.control.law.law_period` builds them (the root's
     rows: zero columns, ``tau`` of the root with ``v_root`` in it for ``ON``, without for ``OFF``).
     ``GW``: the state's :class:`GroundArrays`; ``GP``: the :class:`GroundConsts`; ``lay``: the
     :class:`EfcLayout`; ``v_root`` (6,) the PID's root acceleration, ``v`` (nr,) the law's accelerations
-    of its rows (:func:`contact_prediction`).
+    of its rows (:func:`contact_prediction`). ``PT``: the law's contact points
+    (:func:`limbctl.control.contact_points.point_columns`; ``PT.on`` false: MuJoCo's rows); with them the
+    edge forces are drawn toward the law's own last period's (no MuJoCo target) and their generalized force
+    is left in ``GW.qfrc_points`` for the loop to apply.
     Returns the solver's status."""
     Ab, lob, hib, wb, cb, xb, rb, work = GW.Ab, GW.lob, GW.hib, GW.wb, GW.cb, GW.xb, GW.rb, GW.work
     rows, J, C, f, s = GW.rows, GW.contact_cols, GW.root_cols, GW.force, GW.root_unknowns
@@ -591,7 +623,12 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     fopt, w_t, t_res = GP.residual_opt, GP.track_weight, GP.reserve_torque
     nr, nu = A.shape
     kmax = rows.shape[0]
-    n_found = contact_columns(da, lay, GP.sparse, dof_ctl, dep_master, slope, nr, rows, J)
+    pts = PT.on
+    if pts:
+        n_found = point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, GW.edge_qfrc, GW.edge_scale,
+                                GW.f_prev)
+    else:
+        n_found = contact_columns(da, lay, GP.sparse, dof_ctl, dep_master, slope, nr, rows, J)
     nk = min(n_found, kmax)
     n_res = n_c if t_res > 0.0 else 0
     m = nu + nk + 6 + n_res
@@ -613,7 +650,10 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
                 Ag[i, nu + nk + q] = fopt[q] if i == n_c + q else 0.0
     for j in range(nu):
         lob[j], hib[j], wb[j], cb[j], xb[j] = lo[j], hi[j], w[j], 0.0, x[j]
-    if GP.predict:  # toward MuJoCo's own force at the planned acceleration
+    fprev = GW.f_prev
+    if pts:  # the law's points: toward the law's own force on the same point edge the period before
+        track = False
+    elif GP.predict:  # toward MuJoCo's own force at the planned acceleration
         contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_app)
         track = w_t > 0.0
     else:  # the same rows as last period: toward what MuJoCo applied
@@ -623,6 +663,10 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         lob[j], hib[j] = 0.0, f_max
         if track:
             wb[j], cb[j] = w_t, min(max(f_app[k] / bw, 0.0), f_max)
+        elif pts:  # the points' strength ramp, and w_t toward last period's force on the same edge (0: new)
+            wr = w_f * GW.edge_scale[k]
+            wb[j] = wr + w_t
+            cb[j] = min(max(w_t * fprev[rows[k]] / bw / (wr + w_t), 0.0), f_max)
         else:
             wb[j], cb[j] = w_f, 0.0
         xb[j] = cb[j]
@@ -667,6 +711,14 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         for k in range(nk):
             acc += J[n_c + i, k] * f[k]
         info[INFO_PLAN + i] = acc
+    if pts:  # applied = planned: the record's applied force is the plan, its gap 0
+        point_forces(PT, rows, f, nk, GW.edge_qfrc, GW.qfrc_points, GW.point_force)
+        for i in range(fprev.shape[0]):
+            fprev[i] = 0.0
+        for k in range(nk):
+            fprev[rows[k]] = f[k]
+        for i in range(3):
+            info[INFO_APPLIED + i] = info[INFO_PLAN + i]
     return status
 
 
@@ -700,7 +752,7 @@ def ground_consts(params: GroundParams, m: mujoco.MjModel) -> GroundConsts:
     if not bw > 0:
         raise LimbctlError("a body on the ground needs gravity and mass (its body weight m g is 0)")
     fopt = np.array([params.residual_force] * 3 + [params.residual_moment] * 3)
-    if m.opt.cone != int(mujoco.mjtCone.mjCONE_PYRAMIDAL):
+    if params.contacts is ContactModel.MUJOCO and m.opt.cone != int(mujoco.mjtCone.mjCONE_PYRAMIDAL):
         raise LimbctlError("a body on the ground needs the pyramidal friction cone (<option cone=\"pyramidal\"/>): "
                            "its contact rows are then the pyramid's edges, each force >= 0")
     off = params.residuals is ResidualMode.OFF

@@ -78,6 +78,7 @@ from limbctl.plants.mujoco_terms import (
     stiffness_rows,
 )
 from limbctl.control.qp import work_size
+from limbctl.control.contact_points import points_off
 from limbctl.control.ground import (
     INFO_APPLIED,
     INFO_FOUND,
@@ -300,7 +301,8 @@ def ground_off(nv: int) -> GroundArgs:
                           root_weight=1.0, unknown_max=1.0, residual_opt=z(6), track_weight=0.0, reserve_torque=0.0,
                           predict=False)
     return GroundArgs(on=False, layout=no_layout(), work=GroundWork(1, 1, nv, 1).arrays, consts=consts, root_dof=0,
-                      root_qpos=0, root_integral=z(6), root_v=z(6), root_error=z(6), root_tmp=z(6))
+                      root_qpos=0, root_integral=z(6), root_v=z(6), root_error=z(6), root_tmp=z(6),
+                      points=points_off(nv))
 
 
 @njit(cache=True, inline="always")
@@ -372,7 +374,7 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
             n_k += 1
     if ground:
         status = ground_allocation(ma, da, GR.layout, A, b, lo, hi, w, x, r, GR.work, GR.consts, dof_ctl, dep_master,
-                                   slope, damp_h, MD.damping, GR.root_dof, n_c, GR.root_v, v)
+                                   slope, damp_h, MD.damping, GR.root_dof, n_c, GR.root_v, v, GR.points)
     elif n_k == 0:
         status = static_optimization(A, b, lo, hi, w, x, r, work)
     else:
@@ -429,7 +431,7 @@ def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h
     for c in range(n_c):
         if not (math.isfinite(kt[c]) and kt[c] >= 0.0):
             return CTL_REF_RANGE - n_c - c
-    if GR.on and GR.work.info[INFO_PLANNED] == 1.0:  # MuJoCo's forces on the rows last planned (the caller's step)
+    if GR.on and GR.work.info[INFO_PLANNED] == 1.0 and not GR.points.on:  # MuJoCo's forces on the rows last planned
         contact_gap(da, GR.layout, GR.work, n_c)
     mj_step1(ma, da)
     return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr)
@@ -452,7 +454,9 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     A body on the ground (``GR.on``, :func:`law_period`): ``GREC`` a :class:`~limbctl.control.ground.GroundRecord`
     (the root's reference rows and its record per row); with residuals ``ON`` the root's entries of
     ``qfrc_applied`` are the period's ``qfrc`` on them (or 0) plus the residual; the reserve torques
-    (``GroundParams.reserve_torque``) are applied likewise on the controlled DOFs.
+    (``GroundParams.reserve_torque``) are applied likewise on the controlled DOFs; with the law's contact
+    points (``GR.points.on``) ``qfrc_applied`` is the law's: 0 (or the period's ``qfrc``) plus the residual,
+    the reserves and the contacts' ``J^T f``, and ``GREC.point_force``/``point_qfrc`` record them.
     """
     # every array without reference counts (numba_util.borrowed; all are arguments, alive for the call):
     # law_period is inlined, and each array it unpacks and each row view would otherwise cost an
@@ -477,6 +481,9 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     info, wrench = GW.info, GW.wrench
     rdof, rq = GR.root_dof, GR.root_qpos
     off = GR.consts.off
+    pts = GR.points.on  # the law's contact points: their force is the law's, applied through qfrc_applied
+    qfrc_pt, fpt = GW.qfrc_points, GW.point_force
+    nv = qfrc_applied.shape[0]
     for k in range(k0, k1):
         for c in range(n_c):
             rec_q[k, c] = qpos[cq[c]]
@@ -497,6 +504,9 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
             if has_res:
                 for c in range(n_c):
                     GREC.reserve[k, c] = reserve[c]
+            if pts:
+                GREC.point_force[k, :, :] = fpt
+                GREC.point_qfrc[k, :] = qfrc_pt
         for j in range(nu):
             rec_e[k, j] = e[j]
             rec_a[k, j] = a_now[j]
@@ -510,6 +520,8 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
             xfrc_applied[:, :] = xfrc[k]
         if qfrc.shape[0] > 0:
             qfrc_applied[:] = qfrc[k]
+        if ground and pts and qfrc.shape[0] == 0:  # the law's points: qfrc_applied is the law's alone
+            qfrc_applied[:] = 0.0
         if ground and not off:  # the residual on the root: its entries of qfrc_applied are the law's
             for i in range(6):
                 qfrc_applied[rdof + i] = (qfrc[k, rdof + i] if qfrc.shape[0] > 0 else 0.0) + wrench[i]
@@ -517,9 +529,16 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
             for c in range(n_c):
                 dof = controlled[c]
                 qfrc_applied[dof] = (qfrc[k, dof] if qfrc.shape[0] > 0 else 0.0) + reserve[c]
+        if ground and pts:  # the planned contact forces, J^T f, on top
+            for i in range(nv):
+                qfrc_applied[i] += qfrc_pt[i]
         for i_sub in range(n_sub):
             mj_step2(ma, da)
-            if ground and i_sub == 0:  # what MuJoCo applied on the rows the law planned
+            if ground and i_sub == 0 and pts:  # applied = planned
+                GREC.contact_gap[k] = 0.0
+                for i in range(3):
+                    GREC.contact_force_applied[k, i] = info[INFO_APPLIED + i]
+            elif ground and i_sub == 0:  # what MuJoCo applied on the rows the law planned
                 GREC.contact_gap[k] = contact_gap(da, GR.layout, GW, n_c)
                 for i in range(3):
                     GREC.contact_force_applied[k, i] = info[INFO_APPLIED + i]

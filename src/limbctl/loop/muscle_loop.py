@@ -44,6 +44,7 @@ from limbctl.control.ground import (
     GroundParams,
     GroundRecord,
     GroundWork,
+    ResidualMode,
     contact_gap,
     efc_layout,
     extended_dof_ctl,
@@ -51,6 +52,7 @@ from limbctl.control.ground import (
     fell,
     ground_consts,
 )
+from limbctl.control.contact_points import ContactModel, contact_points, points_off, points_static, points_tuple
 from limbctl.control.law import (
     CTL_DIVERGED,
     CTL_REF_NONFINITE,
@@ -378,6 +380,11 @@ class MuscleLoop:
         """The body-on-the-ground parameters, or None."""
         self.root = None
         """The free root (:class:`~limbctl.control.ground.Root`) the law tracks, or None."""
+        self.points = None
+        """The law's contact points (:class:`~limbctl.control.contact_points.ContactPoints`, ``contacts=POINTS``)
+        or None."""
+        self._points_static = None
+        """Their kernel arrays less a state's (:func:`~limbctl.control.contact_points.points_static`), or None."""
         if self.pairs:
             if ground is not None:
                 raise LimbctlError("ground: Hill pairs cannot stand on the ground in this version (MuJoCo's "
@@ -401,12 +408,23 @@ class MuscleLoop:
             self._work = LawWork(model, n_rows=nr)
             self._MD = model_arrays(model, self._work.dep_master_dof,
                                     extended_dof_ctl(model.dof_ctl, root.dof, model.n_c))
-            self._ground_sizes = (nr, model.nu, m.nv, ground.max_contact_rows)
+            if ground.contacts is ContactModel.POINTS:
+                if ground.residuals is not ResidualMode.ON:
+                    raise LimbctlError("ground: contacts=points is the analysis mode (the law's own contact forces, "
+                                       "with residuals on); with residuals off the contacts are MuJoCo's")
+                self.points = contact_points(m, ground.points, int(m.jnt_bodyid[root.joint]))
+                m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)  # the points are the only contacts
+                self._points_static = points_static(self.points, ground.points, m.nv)
+            elif m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT):
+                raise LimbctlError("ground: contacts=mujoco, but the model's contacts are disabled "
+                                   "(opt.disableflags has mjDSBL_CONTACT, as contacts=points leaves it)")
+            n_pts = 1 if self.points is None else len(self.points.names)
+            self._ground_sizes = (nr, model.nu, m.nv, ground.max_contact_rows, n_pts, ground.points.edges)
             """``GroundWork``'s sizes: each state gets its own (:meth:`start`), warm start and last period's forces."""
             z = np.zeros
             self._GR = GroundArgs(on=True, layout=efc_layout(), work=None, consts=ground_consts(ground, m),
                                   root_dof=root.dof, root_qpos=root.qpos, root_integral=None, root_v=z(6),
-                                  root_error=z(6), root_tmp=z(6))
+                                  root_error=z(6), root_tmp=z(6), points=points_off(m.nv))
             """The ground argument, less the state's ``work`` and ``root_integral`` (:meth:`_ground_args`)."""
             self._fall = (float(ground.fall_drop), math.cos(math.radians(ground.fall_turn_deg) / 2.0))
 
@@ -417,6 +435,7 @@ class MuscleLoop:
         if self.ground is not None:
             out["residuals"] = self.ground.residuals.value
             out["root"] = self.root.name
+            out["contacts"] = self.ground.contacts.value
         return out
 
     def root_reference_rows(self, pos, quat, vel=None, acc=None) -> np.ndarray:
@@ -719,11 +738,15 @@ class MuscleLoop:
         st = control_period(*c[8], row, *c[9])
         if st < 0:
             self._control_refused(state, row, st)
+        if self.points is not None:  # the law's contact points: qfrc_applied is the law's alone
+            state.data.qfrc_applied[:] = 0.0
         if self.ground is not None and not self._GR.consts.off:  # ON: the residual, on the root's qfrc_applied
             r = self.root.dof
             state.data.qfrc_applied[r:r + 6] = 0.0 + state.ground_work.wrench
         if self.ground is not None and self.ground.reserve_torque > 0:
             state.data.qfrc_applied[self.model.controlled] = 0.0 + state.ground_work.reserve
+        if self.points is not None:  # the law's contact points: their planned force, J^T f, on top
+            state.data.qfrc_applied += state.ground_work.qfrc_points
         state.period_index += 1
         return c[10].copy()
 
@@ -855,9 +878,12 @@ class MuscleLoop:
                 d.qfrc_applied[self.root.dof:self.root.dof + 6] = 0.0
             if self.ground.reserve_torque > 0:  # the reserves likewise
                 d.qfrc_applied[mdl.controlled] = 0.0
+            if self.points is not None:  # and the law's contact forces
+                d.qfrc_applied[:] = 0.0
             rec = {**rec, "rq": GREC.root_q, "rqr": np.ascontiguousarray(GREC.root_ref[:, :7]),
                    "cf": GREC.contact_force, "cfa": GREC.contact_force_applied, "gap": GREC.contact_gap,
-                   "rw": GREC.root_wrench, "nk": GREC.contact_rows, "res": GREC.reserve}
+                   "rw": GREC.root_wrench, "nk": GREC.contact_rows, "res": GREC.reserve,
+                   "pf": GREC.point_force, "qc": GREC.point_qfrc}
             if bad <= -2:
                 fell_k, bad = -bad - 2, -1
         warned = d.warning[warn_idx].number > warn0
@@ -885,13 +911,19 @@ class MuscleLoop:
         z = np.zeros
         if self.ground is None:
             return self._GR, GroundRecord(z((1, ROOT_REF)), z((0, 7)), z((0, 3)), z((0, 3)), z(0), z((0, 6)),
-                                          z(0, np.int64), *self._fall, z((0, self.model.n_c)))
+                                          z(0, np.int64), *self._fall, z((0, self.model.n_c)), z((0, 1, 3)),
+                                          z((0, self.model.mjmodel.nv)))
         if state.root_z is None or state.root_hold is None or state.ground_work is None:
             raise LimbctlError("state was not started by a loop with ground= (MuscleLoop.start)")
         rr = self._root_rows(state, root_ref, n)
+        nv = self.model.mjmodel.nv
         GR = self._GR._replace(work=state.ground_work, root_integral=state.root_z)
+        if self.points is not None:
+            GR = GR._replace(points=points_tuple(self._points_static, state.data))
+        n_pts = 0 if self.points is None else n
         GREC = GroundRecord(rr, z((n, 7)), z((n, 3)), z((n, 3)), z(n), z((n, 6)), z(n, np.int64), *self._fall,
-                            z((n, self.model.n_c) if self.ground.reserve_torque > 0 else (0, self.model.n_c)))
+                            z((n, self.model.n_c) if self.ground.reserve_torque > 0 else (0, self.model.n_c)),
+                            z((n_pts, self._ground_sizes[4], 3)), z((n_pts, nv)))
         return GR, GREC
 
     def _record(self, out, n: int, row: int) -> dict:
@@ -1060,6 +1092,7 @@ class MuscleLoop:
         ground = GR.on
         root_ref, rec_res = GREC.root_ref, GREC.reserve
         GW = GR.work
+        pts = ground and GR.points.on
         if ground:
             rdof, rq, off = self.root.dof, self.root.qpos, GR.consts.off
         for k in range(n):
@@ -1081,20 +1114,30 @@ class MuscleLoop:
                 GREC.contact_rows[k] = int(GW.info[INFO_FOUND])
                 if rec_res.shape[0]:
                     rec_res[k] = GW.reserve
+                if pts:
+                    GREC.point_force[k] = GW.point_force
+                    GREC.point_qfrc[k] = GW.qfrc_points
             if k == k_last:
                 break
             if xf.shape[0]:
                 d.xfrc_applied[:] = xf[k]
             if qf.shape[0]:
                 d.qfrc_applied[:] = qf[k]
+            if pts and not qf.shape[0]:
+                d.qfrc_applied[:] = 0.0
             if ground and not off:
                 d.qfrc_applied[rdof:rdof + 6] = (qf[k, rdof:rdof + 6] if qf.shape[0] else 0.0) + GW.wrench
             if ground and rec_res.shape[0]:
                 ctl = mdl.controlled
                 d.qfrc_applied[ctl] = (qf[k, ctl] if qf.shape[0] else 0.0) + GW.reserve
+            if pts:
+                d.qfrc_applied += GW.qfrc_points
             for i_sub in range(self.n_sub):
                 mujoco.mj_step2(m, d)
-                if ground and i_sub == 0:
+                if pts and i_sub == 0:
+                    GREC.contact_gap[k] = 0.0
+                    GREC.contact_force_applied[k] = GW.info[INFO_APPLIED:INFO_APPLIED + 3]
+                elif ground and i_sub == 0:
                     GREC.contact_gap[k] = contact_gap(d._address, GR.layout, GW, n_c)
                     GREC.contact_force_applied[k] = GW.info[INFO_APPLIED:INFO_APPLIED + 3]
                 mujoco.mj_step1(m, d)
