@@ -57,6 +57,25 @@ def test_the_live_walk_is_track_mots_run_period_for_period_and_starts_again_at_i
     np.testing.assert_allclose(lt.state.data.qpos, tr.qpos[-1], atol=REPLAY_ATOL)  # the second pass is the first
 
 
+def test_the_live_walk_with_the_laws_contact_points_is_track_mots_run():
+    # serve --contacts points: the same analysis mode as track --contacts points, period for period (a live
+    # runner that dropped the flag would run MuJoCo's contacts and leave the track run by centimetres)
+    pytest.importorskip("myo_sim")
+    from limbctl.control.contact_points import ContactModel
+    from limbctl.experiments import model_track as mt
+    from limbctl.serve.live_track import LiveTrack
+
+    cfg = _cfg(duration=0.2, contacts=ContactModel.POINTS)
+    lt = LiveTrack(cfg)
+    assert lt.mloop.points is not None and lt.mloop.meta["contacts"] == "points"
+    tr = mt.run(cfg)
+    for n in (13, 40):
+        lt.step(n)
+    k = lt.state.period_index
+    assert k == 53
+    assert np.abs(lt.state.data.qpos - tr.qpos[k]).max() <= REPLAY_ATOL
+
+
 def test_serve_model_bvh_plays_a_clip_on_the_ground(tmp_path):
     """``serve --model myo:legs --bvh CLIP``: the clip prepared as ``track --model --bvh`` prepares it, stepped
     on the ground; the picker shows the clip alone."""
@@ -100,6 +119,8 @@ def test_serve_mot_bad_flags_are_one_line_exit_2(tmp_path, capsys):
     bvh = tmp_path / "c.bvh"
     bvh.write_text("HIERARCHY\n")
     for argv, parts in ((["--mot", str(IK)], ["--mot needs --model"]),
+                        (["--contacts", "points"], ["--contacts goes with --model"]),
+                        (["--model", "myo:elbow_1dof6muscles", "--contacts", "points"], ["--contacts goes with --model"]),
                         (["--model", "myo:legs", "--mot", str(IK), "--bvh", str(bvh)], ["--mot and --bvh"]),
                         (["--model", "myo:legs", "--mot", str(IK), "--motion", "wave"], ["--mot and --motion"]),
                         (["--model", "myo:legs", "--mot", str(IK), "--skeleton", "cmu"], ["--skeleton goes with"]),

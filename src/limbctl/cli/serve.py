@@ -41,6 +41,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "default), pushable; from its first frame again at its end; a fall restarts it, said in the "
                          "page's log. With --model, --bvh does the same for a clip (retargeted as track --model "
                          "--bvh does). --start, --duration and --lowpass apply to it as to a clip")
+    sp.add_argument("--contacts", choices=["mujoco", "points"], default="mujoco",
+                    help="with --model and --mot/--bvh: where the feet's contact forces come from, as for `limbctl "
+                         "track`: mujoco (default: MuJoCo's soft contacts) or points (analysis mode: contacts "
+                         "computed by the law, Fluit et al. 2014's GRF prediction, 8 points per foot active within "
+                         "0.03 m of the floor and below 0.8 m/s relative to it, applied by the law; residuals on)")
     add_clip_window(sp, used="played", prefix="with --bvh: ")
     sp.add_argument("--model", default=None, metavar="FILE.xml|myo:NAME",
                     help="any MuJoCo model with muscle actuators instead of the avatar (an MJCF file, or myo:NAME: "
@@ -100,6 +105,8 @@ def _start(args):
                 raise LimbctlError(f"{flag} applies to a clip or a motion file; give it with --bvh FILE or --mot FILE")
     elif args.model is not None and args.motion is not None:
         raise LimbctlError("--bvh and --motion: give one motion")
+    if args.contacts != "mujoco" and (args.model is None or (mot is None and args.bvh is None)):
+        raise LimbctlError("--contacts goes with --model and --mot or --bvh (a body tracked on the ground)")
     if not 0 <= args.port <= 65535:
         raise LimbctlError(f"--port must be within [0, 65535], got {args.port}")
     from limbctl.serve.server import LiveServer, is_loopback
@@ -110,8 +117,11 @@ def _start(args):
         from limbctl.experiments import model_track as mt
         from limbctl.serve.live_track import LiveTrack
 
+        from limbctl.control.contact_points import ContactModel
+
         live = LiveTrack(mt.config(args.model, mot, bvh=args.bvh, skeleton=args.skeleton, start=args.start,
-                                   duration=args.duration, lowpass_hz=lowpass_hz(args)))
+                                   duration=args.duration, lowpass_hz=lowpass_hz(args),
+                                   contacts=ContactModel(args.contacts)))
     elif args.model is not None:
         from limbctl.serve.live_model import LiveModel
 
