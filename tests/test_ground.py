@@ -329,3 +329,58 @@ def test_efc_layout_is_mujocos_declared_struct_on_any_state():
     cls = g._c_struct("mjData", structs.STRUCTS, {})
     assert lay.efc_force == cls.efc_force.offset != cls.iefc_force.offset
     np.testing.assert_array_equal(g.efc_force_view(d._address, lay), d.efc_force)  # read in compiled code
+
+
+def test_reserve_torques_by_joint_name_are_checked():
+    """``reserve_torques`` maps controlled joint names to optimal torques [N m], >= 0; a mapping is stored as
+    sorted pairs; a name the model does not control is refused when the law is built, naming the allowed."""
+    p = GroundParams(reserve_torques={"b": 2.0, "a": 1.0})
+    assert p.reserve_torques == (("a", 1.0), ("b", 2.0))
+    np.testing.assert_array_equal(g.reserve_optimal(GroundParams(reserve_torque=0.5, reserve_torques={"b": 3.0}),
+                                                    ["a", "b", "c"]), [0.5, 3.0, 0.5])
+    for bad in ({"a": -1.0}, {"a": float("nan")}, (("a",),), "a"):
+        with pytest.raises(LimbctlError, match="reserve_torques"):
+            GroundParams(reserve_torques=bad)
+    with pytest.raises(LimbctlError, match="residual_force_vertical"):
+        GroundParams(residual_force_vertical=0.0)
+    with pytest.raises(LimbctlError, match="'nope' is not a controlled joint"):
+        g.reserve_optimal(GroundParams(reserve_torques={"nope": 1.0}), ["a", "b"])
+
+
+def test_cmc_actuator_set_maps_onto_myo_legs_by_name():
+    """``ActuatorSet.CMC`` is gait2392_CMC_Actuators.xml on MyoSuite's legs (the same coordinate names): the
+    reserves 1 N m on every hip/knee/ankle/subtalar coordinate and 100 N m on each mtp, all 14 joints mapped;
+    the residual 200 N along gravity (MuJoCo's z, OpenSim's FY), 100 N on the horizontal axes, 80 N m."""
+    pytest.importorskip("myo_sim")
+    m, _ = standing_legs()
+    mdl = MuJoCoModel.from_mjmodel(m)
+    p = g.with_actuators(GroundParams(), g.ActuatorSet.CMC, mdl.controlled_names)
+    t = g.reserve_optimal(p, mdl.controlled_names)
+    want = [100.0 if n.startswith("mtp") else 1.0 for n in mdl.controlled_names]
+    assert len(mdl.controlled_names) == 14 and t.tolist() == want
+    np.testing.assert_array_equal(g.residual_optimal(p, m), [100.0, 100.0, 200.0, 80.0, 80.0, 80.0])
+    assert g.with_actuators(GroundParams(), g.ActuatorSet.NONE, mdl.controlled_names) == GroundParams()
+
+
+def test_a_joint_without_a_reserve_gets_none():
+    """Per-joint reserves: with a reserve on one knee only (the others 0 N m), weak muscles leave every other
+    joint's torque short, and the recorded reserve is exactly 0 there and the knee's nonzero; the knee's
+    reserve is applied (the compiled path equals the Python twin to the bit)."""
+    def run(compiled=True):
+        m, d = standing_legs()
+        m.actuator_gainprm[:, 2] *= 0.02
+        mdl = MuJoCoModel.from_mjmodel(m)
+        only = {n: (1.0 if n == "knee_angle_r" else 0.0) for n in mdl.controlled_names}
+        loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.ON, reserve_torques=only))
+        state = loop.start(d=d)
+        ref = np.zeros((5, 3, mdl.n_c))
+        ref[:, 0] = d.qpos[mdl.controlled_qpos]
+        return mdl, loop.advance(state, ref, compiled=compiled)
+
+    mdl, a = run()
+    _, b = run(compiled=False)
+    knee = mdl.controlled_names.index("knee_angle_r")
+    others = np.delete(a.reserve, knee, axis=1)
+    assert np.all(others == 0.0) and np.abs(a.reserve[:, knee]).max() > 0.1  # N m: the weak knee's shortfall
+    for name in ("q", "excitation", "reserve"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)

@@ -204,3 +204,36 @@ def test_the_laws_contact_points_give_the_plates_ground_reaction_on_a_step():
         v = s["grf"][foot]["vertical"]
         assert v["correlation"] >= 0.9 and v["rms_bw"] <= 0.2, (foot, v)
     assert max(s["rms_error_cm"].values()) <= 2.0
+
+
+def test_cmc_actuators_reserves_are_applied_replayed_and_reported():
+    """--actuators cmc (gait2392_CMC_Actuators.xml on myo:legs: residual 100/200/100 N, 80 N m; reserves 1 N m,
+    mtp 100 N m) with the law's contact points on 0.2 s of the walk: the reserves the law applies are in the
+    bare replay (it reaches the run's state to 1e-9; without them it does not, run() raises), and summary.json
+    gives each reserve's optimal torque, peak >= RMS >= 0 [N m]; ``none`` is the default (earlier runs stand)."""
+    pytest.importorskip("myo_sim")
+    from limbctl.control.contact_points import ContactModel
+    from limbctl.control.ground import ActuatorSet
+    from limbctl.experiments import model_track as mt
+
+    cfg = mt.config("myo:legs", str(IK), grf=str(GRF), grf_loads=str(LOADS), duration=0.2,
+                    residuals=mt.ResidualMode.ON, contacts=ContactModel.POINTS, actuators=ActuatorSet.CMC)
+    tr = mt.run(cfg)
+    s = mt.summarize(tr, cfg)
+    np.testing.assert_allclose(tr.qpos[:, :7], tr.result.root_q, atol=1e-12)  # the replay is the run's record
+    a = s["actuators"]
+    assert a["set"] == "cmc" and a["residual_optimal"]["FZ_N"] == 200.0 and a["residual_optimal"]["MX_Nm"] == 80.0
+    assert a["reserve_optimal_Nm"]["mtp_angle_r"] == 100.0 and a["reserve_optimal_Nm"]["ankle_angle_l"] == 1.0
+    assert len(a["reserve_Nm"]) == 14 and np.abs(tr.result.reserve).max() > 0  # the law used them
+    for v in a["reserve_Nm"].values():
+        assert v["peak"] >= v["rms"] >= 0
+    assert mt.config("myo:legs", str(IK)).actuators is ActuatorSet.NONE  # the default: earlier results stand
+
+
+def test_lookahead_is_checked():
+    from limbctl.errors import LimbctlError as _E
+    from limbctl.experiments import model_track as mt
+
+    for bad in (-0.01, 0.5, float("nan")):
+        with pytest.raises(_E, match="lookahead_s"):
+            mt.config("myo:legs", str(IK), lookahead_s=bad)

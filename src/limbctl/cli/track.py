@@ -112,6 +112,14 @@ def add_parser(sub) -> None:
                          "0.8 m/s relative to it (a treadmill's belt: the reference's stance foot's median velocity, "
                          "reported), a 4-edge friction pyramid of mu 0.5, its forces [N] planned with the muscles "
                          "and the residual and applied by the law; MuJoCo's contacts off)")
+    tp.add_argument("--actuators", choices=["none", "cmc"], default="none",
+                    help="--mot/--bvh on a model: the residual and reserve actuators' optimal forces. none "
+                         "(default, as earlier runs): residual 1 N / 1 N m on each root axis, no reserves; cmc "
+                         "(OpenSim CMC's gait2392 set, gait2392_CMC_Actuators.xml): residual FX/FZ 100 N "
+                         "horizontal, FY 200 N vertical, MX/MY/MZ 80 N m, and a reserve torque on each "
+                         "hip/knee/ankle/subtalar coordinate of 1 N m optimal torque and on each mtp of 100 N m, "
+                         "mapped onto the model's joints by name; summary.json 'actuators' gives each reserve's "
+                         "peak and RMS [N m]")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] "
                          f"per coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
@@ -215,6 +223,7 @@ def main_mot(args, log) -> int:
         summary_table, write_outputs
     from limbctl.io import OutputSet
     from limbctl.control.contact_points import ContactModel
+    from limbctl.control.ground import ActuatorSet
     from limbctl.reference.opensim.trajectory import RootScale
 
     what = "--mot" if args.mot is not None else "--model with --bvh"
@@ -234,7 +243,8 @@ def main_mot(args, log) -> int:
     cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads,
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
-                 duration=args.duration, dt=args.dt, omega_n=args.wn, contacts=ContactModel(args.contacts))
+                 duration=args.duration, dt=args.dt, omega_n=args.wn, contacts=ContactModel(args.contacts),
+                 actuators=ActuatorSet(args.actuators))
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)

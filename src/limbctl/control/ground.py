@@ -30,8 +30,9 @@ joint and moves them through what can move them:
   - ``ON`` (analysis, OpenSim CMC): ``s`` is a residual wrench on the root DOFs (``S`` = ``F_opt`` on
     the root rows), of optimal force :attr:`GroundParams.residual_force` 1 N: a residual of ``F_opt``
     costs as much as a muscle at full activation, so residuals are used only where muscles and contacts
-    cannot (CMC's residual actuators in OpenSim's example setups have optimal forces of 1 N / 1 N m
-    against muscles' hundreds of newtons). It is applied through ``qfrc_applied`` on the root and
+    cannot (OpenSim's example CMC setups give their residual actuators 1-200 N / 1-80 N m against
+    muscles' hundreds of newtons: Gait10dof18musc 1/2 N, 1 N m; gait2392 100/200 N, 80 N m,
+    :class:`ActuatorSet`). It is applied through ``qfrc_applied`` on the root and
     reported.
   - ``OFF`` (animation, physically honest): nothing moves the root but contacts. ``s`` is the root's
     acceleration itself (``S = -(M + h D)`` on the root's columns), its target ``s*`` the PID's, with a
@@ -54,6 +55,7 @@ import ctypes
 import enum
 import math
 from collections import namedtuple
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -95,9 +97,9 @@ class GroundParams:
         ``ON`` (default, analysis) or ``OFF`` (animation).
     residual_force : float
         Optimal force of each residual force on the root [N]: the residual unknown is ``F / F_opt``
-        at weight 1, as a muscle's activation. 1 N as OpenSim's CMC residual actuators (FX, FY, FZ in
-        the Gait2354/Gait10dof18musc example setups' ``*_CMC_Actuators.xml``), so a residual is
-        ~1000x as costly per newton as a muscle of 1000 N.
+        at weight 1, as a muscle's activation. 1 N (the FX of OpenSim's Gait10dof18musc example,
+        ``gait10dof_Reserve_Actuators.xml``; gait2392's CMC set is 100 N, :class:`ActuatorSet`), so a
+        residual is ~1000x as costly per newton as a muscle of 1000 N.
     residual_moment : float
         Optimal moment of each residual moment [N m] (1 N m, likewise MX, MY, MZ).
     residual_max : float
@@ -138,6 +140,16 @@ class GroundParams:
         torque a joint's muscles cannot give is then given, at the cost of a muscle at full activation
         per ``reserve_torque``, applied through ``qfrc_applied`` and recorded (OpenSim CMC's reserve
         actuators; 1 N m as their optimal force in OpenSim's example setups, so they are a last resort).
+    reserve_torques : tuple of (str, float)
+        Per-joint optimal reserve torques [N m] by controlled joint name, overriding
+        :attr:`reserve_torque` on those joints (a mapping is accepted and stored as sorted pairs; each
+        value >= 0, 0: none on that joint; a name the model does not control is refused when the law is
+        built). Default ``()``: :attr:`reserve_torque` everywhere. OpenSim CMC's gait2392 set
+        (:data:`CMC_RESERVES`): 1 N m on hips, knees, ankles, subtalar, 100 N m on ``mtp``.
+    residual_force_vertical : float or None
+        Optimal force of the residual force along gravity [N] (None, the default: :attr:`residual_force`,
+        as on the horizontal axes). OpenSim CMC's gait2392 residuals: FY (vertical) 200 N, FX and FZ 100 N
+        (``gait2392_CMC_Actuators.xml``).
     max_contact_rows : int
         Contact rows (pyramid edges) the allocation takes per period [-]; more are reported and the
         period flagged (default 256: 64 contacts of condim 3).
@@ -168,6 +180,8 @@ class GroundParams:
     contact_track_weight: float = 100.0
     contact_target: ContactTarget = ContactTarget.APPLIED
     reserve_torque: float = 0.0
+    reserve_torques: tuple = ()
+    residual_force_vertical: float | None = None
     max_contact_rows: int = 256
     fall_drop: float = 0.25
     fall_turn_deg: float = 45.0
@@ -192,10 +206,58 @@ class GroundParams:
                                f"got {self.contact_target!r}")
         if not (math.isfinite(self.reserve_torque) and self.reserve_torque >= 0):
             raise LimbctlError(f"reserve_torque must be >= 0 N m (0: none), got {self.reserve_torque!r}")
+        rt = self.reserve_torques
+        if isinstance(rt, Mapping):
+            rt = tuple(sorted(rt.items()))
+            object.__setattr__(self, "reserve_torques", rt)
+        if not isinstance(rt, tuple):
+            raise LimbctlError(f"reserve_torques must be a mapping or pairs (joint name, N m), got {type(rt).__name__}")
+        for pair in rt:
+            if not (isinstance(pair, tuple) and len(pair) == 2 and isinstance(pair[0], str)):
+                raise LimbctlError(f"reserve_torques: each entry must be (joint name, N m), got {pair!r}")
+            if not (isinstance(pair[1], (int, float)) and math.isfinite(pair[1]) and pair[1] >= 0):
+                raise LimbctlError(f"reserve_torques[{pair[0]!r}] must be >= 0 N m (0: none), got {pair[1]!r}")
+        if self.residual_force_vertical is not None:
+            check_positive("residual_force_vertical", self.residual_force_vertical, "N")
         if not (math.isfinite(self.contact_track_weight) and self.contact_track_weight >= 0):
             raise LimbctlError(f"contact_track_weight must be >= 0 (0: off), got {self.contact_track_weight!r}")
         if not (isinstance(self.max_contact_rows, int) and self.max_contact_rows >= 1):
             raise LimbctlError(f"max_contact_rows must be an integer >= 1, got {self.max_contact_rows!r}")
+
+
+class ActuatorSet(enum.Enum):
+    """The residual and reserve actuators' optimal forces (:func:`with_actuators`). ``NONE``: the
+    :class:`GroundParams` defaults (residuals 1 N / 1 N m, no reserves). ``CMC``: OpenSim CMC's on the
+    gait2392 example (opensim-models ``Pipelines/Gait2392_Simbody/gait2392_CMC_Actuators.xml``):
+    residuals FX 100, FY (vertical) 200, FZ 100 N, MX/MY/MZ 80 N m; reserves :data:`CMC_RESERVES`."""
+
+    NONE = "none"
+    CMC = "cmc"
+
+
+CMC_RESERVES = tuple((f"{c}_{side}", 100.0 if c == "mtp_angle" else 1.0)
+                     for side in ("r", "l") for c in ("hip_flexion", "hip_adduction", "hip_rotation", "knee_angle",
+                                                      "ankle_angle", "subtalar_angle", "mtp_angle"))
+"""OpenSim CMC's reserve CoordinateActuators on gait2392 [N m optimal force] by coordinate name: 1 N m
+on each hip, knee, ankle and subtalar coordinate, 100 N m on ``mtp_angle`` (``gait2392_CMC_Actuators.xml``)."""
+
+CMC_RESIDUALS = (100.0, 200.0, 80.0)
+"""OpenSim CMC's residual actuators on gait2392: horizontal force [N], vertical force [N], moment [N m]
+(FX/FZ 100, FY 200 N, MX/MY/MZ 80 N m, ``gait2392_CMC_Actuators.xml``)."""
+
+
+def with_actuators(params: GroundParams, actuators: ActuatorSet, controlled: Sequence[str]) -> GroundParams:
+    """``params`` with the residual and reserve optimal forces of ``actuators``; ``CMC``'s reserves are
+    mapped by name onto the model's ``controlled`` joints (a CMC coordinate the model lacks is left out)."""
+    if not isinstance(actuators, ActuatorSet):
+        raise LimbctlError(f"actuators must be one of {', '.join(a.value for a in ActuatorSet)}, got {actuators!r}")
+    if actuators is ActuatorSet.NONE:
+        return params
+    from dataclasses import replace
+    names = set(controlled)
+    horizontal, vertical, moment = CMC_RESIDUALS
+    return replace(params, residual_force=horizontal, residual_force_vertical=vertical, residual_moment=moment,
+                   reserve_torque=0.0, reserve_torques=tuple((n, t) for n, t in CMC_RESERVES if n in names))
 
 
 # --- the free root ----------------------------------------------------------------------------------
@@ -572,13 +634,14 @@ class GroundWork:
 
 GroundConsts = namedtuple("GroundConsts", (
     "off", "sparse", "body_weight", "contact_weight", "contact_max", "root_weight", "unknown_max", "residual_opt",
-    "track_weight", "reserve_torque", "predict"))
+    "track_weight", "reserve_torque", "predict", "reserve_opt"))
 """:class:`GroundParams` for the kernels on one model (:func:`ground_consts`): ``off`` residuals ``OFF``;
 ``sparse`` ``mj_isSparse``; ``body_weight`` ``m g`` [N]; ``contact_weight``, ``contact_max`` [body weights]
 each edge force's weight and bound; ``root_weight`` ``OFF``'s root-acceleration weight; ``unknown_max`` the
 bound of each root unknown; ``residual_opt`` (6,) the residuals' optimal forces [N, N m]; ``track_weight``
-:attr:`GroundParams.contact_track_weight`; ``reserve_torque`` [N m] (0: none); ``predict`` the contact
-target is ``PREDICTED``."""
+:attr:`GroundParams.contact_track_weight`; ``reserve_torque`` [N m] the largest reserve's optimal torque
+(0: none); ``predict`` the contact target is ``PREDICTED``; ``reserve_opt`` ``(n_c,)`` each controlled
+joint's reserve optimal torque [N m] (0: none on it; :attr:`GroundParams.reserve_torques`)."""
 
 GroundArgs = namedtuple("GroundArgs", (
     "on", "layout", "work", "consts", "root_dof", "root_qpos", "root_integral", "root_v", "root_error",
@@ -677,9 +740,10 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         xb[j] = cb[j]
     for c in range(n_res):  # reserve torques: optimal torque t_res, weight 1 (as a muscle's activation)
         j = nu + nk + 6 + c
+        t_c = GP.reserve_opt[c]
         for i in range(nr):
-            Ag[i, j] = t_res if i == c else 0.0
-        lob[j], hib[j], wb[j], cb[j], xb[j] = -s_max, s_max, 1.0, 0.0, 0.0
+            Ag[i, j] = t_c if i == c else 0.0
+        lob[j], hib[j], wb[j], cb[j], xb[j] = (-s_max if t_c > 0.0 else 0.0), (s_max if t_c > 0.0 else 0.0), 1.0, 0.0, 0.0
     last = work.shape[0] - 1
     if work[last] != nk:  # another set of columns: the least-squares starts are of another problem
         work[4] = work[5] = 0.0
@@ -695,7 +759,7 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         s[q] = xb[nu + nk + q]
     reserve = GW.reserve
     for c in range(reserve.shape[0]):
-        reserve[c] = t_res * xb[nu + nk + 6 + c] if c < n_res else 0.0
+        reserve[c] = GP.reserve_opt[c] * xb[nu + nk + 6 + c] if c < n_res else 0.0
     if off:  # the root wrench the contacts could not give: M_rr (s* - s), not applied
         for q in range(6):
             acc = 0.0
@@ -746,12 +810,43 @@ ROOT_ACC_MAX = 1e3
 """``OFF``: bound on each root acceleration unknown [m/s^2, rad/s^2] (100 g: no bound in practice)."""
 
 
-def ground_consts(params: GroundParams, m: mujoco.MjModel) -> GroundConsts:
-    """The :class:`GroundConsts` of ``params`` on the model ``m``."""
+def reserve_optimal(params: GroundParams, names: Sequence[str]) -> np.ndarray:
+    """Each controlled joint's reserve optimal torque [N m] ``(n_c,)``, in the order of ``names`` (the
+    controlled joints'): :attr:`GroundParams.reserve_torque`, overridden by name per
+    :attr:`GroundParams.reserve_torques`; a name not among ``names`` raises :class:`LimbctlError`."""
+    out = np.full(len(names), float(params.reserve_torque))
+    index = {n: i for i, n in enumerate(names)}
+    for name, value in params.reserve_torques:
+        if name not in index:
+            raise LimbctlError(f"reserve_torques: {name!r} is not a controlled joint of the model "
+                               f"(allowed: {', '.join(names)})")
+        out[index[name]] = float(value)
+    return out
+
+
+def residual_optimal(params: GroundParams, m: mujoco.MjModel) -> np.ndarray:
+    """The residuals' optimal forces and moments ``(6,)`` [N, N m] on the free root's DOFs (translations
+    in the world frame): :attr:`GroundParams.residual_force` on each axis but the one along gravity,
+    which takes :attr:`GroundParams.residual_force_vertical` (when set), :attr:`GroundParams.residual_moment`
+    on each rotation (CMC's residual actuators, ``gait2392_CMC_Actuators.xml``: FX/FZ 100, FY 200 N)."""
+    fopt = np.array([params.residual_force] * 3 + [params.residual_moment] * 3, dtype=float)
+    if params.residual_force_vertical is not None:
+        fopt[int(np.argmax(np.abs(m.opt.gravity)))] = float(params.residual_force_vertical)
+    return fopt
+
+
+def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[str] | None = None) -> GroundConsts:
+    """The :class:`GroundConsts` of ``params`` on the model ``m``; ``controlled`` the controlled joints'
+    names, in the law's order (needed for :attr:`GroundParams.reserve_torques`)."""
     bw = float(mujoco.mj_getTotalmass(m) * np.linalg.norm(m.opt.gravity))
     if not bw > 0:
         raise LimbctlError("a body on the ground needs gravity and mass (its body weight m g is 0)")
-    fopt = np.array([params.residual_force] * 3 + [params.residual_moment] * 3)
+    fopt = residual_optimal(params, m)
+    if controlled is None:
+        if params.reserve_torques or params.reserve_torque > 0:
+            raise LimbctlError("reserve torques need the controlled joints' names (ground_consts(controlled=...))")
+        controlled = [""]
+    t_opt = reserve_optimal(params, list(controlled))
     if params.contacts is ContactModel.MUJOCO and m.opt.cone != int(mujoco.mjtCone.mjCONE_PYRAMIDAL):
         raise LimbctlError("a body on the ground needs the pyramidal friction cone (<option cone=\"pyramidal\"/>): "
                            "its contact rows are then the pyramid's edges, each force >= 0")
@@ -760,8 +855,8 @@ def ground_consts(params: GroundParams, m: mujoco.MjModel) -> GroundConsts:
                         contact_weight=float(params.contact_weight), contact_max=float(params.contact_max_bw),
                         root_weight=float(params.root_weight),
                         unknown_max=ROOT_ACC_MAX if off else float(params.residual_max), residual_opt=fopt,
-                        track_weight=float(params.contact_track_weight), reserve_torque=float(params.reserve_torque),
-                        predict=params.contact_target is ContactTarget.PREDICTED)
+                        track_weight=float(params.contact_track_weight), reserve_torque=float(t_opt.max()),
+                        predict=params.contact_target is ContactTarget.PREDICTED, reserve_opt=t_opt)
 
 
 def no_layout() -> EfcLayout:

@@ -43,7 +43,8 @@ import mujoco
 import numpy as np
 
 from limbctl.control.contact_points import ContactModel, PointContacts
-from limbctl.control.ground import GroundParams, ResidualMode
+from limbctl.control.ground import (ActuatorSet, GroundParams, ResidualMode, reserve_optimal, residual_optimal,
+                                    with_actuators)
 from limbctl.errors import LimbctlError, check_nonnegative, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop, Weights
@@ -70,6 +71,10 @@ TRACKING_MISS_DEG = 5.0
 """A coordinate tracked worse than this RMS [deg] is reported as missed (``summary["missed"]``, a warning):
 the top of OpenSim's best-practice band for RRA/CMC tracking errors (2-5 deg, OpenSim documentation,
 "Getting Started with CMC")."""
+LOOKAHEAD_MAX_S = 0.1
+"""Bound on :attr:`ModelTrackConfig.lookahead_s` [s] (CMC's time windows are 0.01-0.02 s; 0.1 s is far past
+the muscles' activation time constants, 10-40 ms)."""
+
 RESIDUAL_MISS_BW = 0.05
 """An applied residual force peaking above this fraction of body weight is reported as missed: OpenSim's
 best-practice bound on peak residual forces (5 % of body weight, issue 19 item 7)."""
@@ -130,6 +135,14 @@ class ModelTrackConfig:
     contacts : ContactModel
         ``MUJOCO`` (default): MuJoCo's soft contacts; ``POINTS`` (analysis, with residuals on): the law's own
         contact points, as the GRF prediction of Fluit et al. 2014 (:mod:`limbctl.control.contact_points`).
+    actuators : ActuatorSet
+        The residual and reserve actuators' optimal forces (``NONE``, default: residuals 1 N / 1 N m, no
+        reserves; ``CMC``: OpenSim CMC's gait2392 set, :func:`limbctl.control.ground.with_actuators`).
+    lookahead_s : float
+        Look-ahead T [s] of the joints' feedforward acceleration: the law's target is
+        ``qdd_ref(t + T) + kd (qd_ref(t) - qd) + kp (q_ref(t) - q)`` (CMC's time window takes the
+        reference's acceleration at t + T, Thelen & Anderson 2006; CMC's setup on this walk has 0.01 s).
+        0 (default): at t. In [0, :data:`LOOKAHEAD_MAX_S`].
     """
 
     model: str
@@ -152,8 +165,15 @@ class ModelTrackConfig:
     bvh: str | None = None
     skeleton: str | None = None
     contacts: ContactModel = ContactModel.MUJOCO
+    actuators: ActuatorSet = ActuatorSet.NONE
+    lookahead_s: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.lookahead_s, (int, float)) and 0.0 <= self.lookahead_s <= LOOKAHEAD_MAX_S):
+            raise LimbctlError(f"lookahead_s must be in [0, {LOOKAHEAD_MAX_S:g}] s, got {self.lookahead_s!r}")
+        if not isinstance(self.actuators, ActuatorSet):
+            raise LimbctlError(f"actuators must be one of {', '.join(a.value for a in ActuatorSet)}, "
+                               f"got {self.actuators!r}")
         if not isinstance(self.contacts, ContactModel):
             raise LimbctlError(f"contacts must be one of {', '.join(c.value for c in ContactModel)}, "
                                f"got {self.contacts!r}")
@@ -308,7 +328,9 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
     root_vel = np.column_stack([lin[0], spw(ts)])
     root_acc = np.column_stack([lin[1], spw(ts, 1)])
     adr = np.asarray(model.controlled_qpos)
-    q, qd, qdd = qpos_ref[:, adr], sp(ts, 1)[:, adr], sp(ts, 2)[:, adr]
+    q, qd = qpos_ref[:, adr], sp(ts, 1)[:, adr]
+    # the joints' feedforward acceleration from t + T (CMC's time window; T = 0: at t), held at the end
+    qdd = sp(np.minimum(ts + cfg.lookahead_s, float(tr.time[-1])), 2)[:, adr]
     lo, hi = np.asarray(model.controlled_range, float).T
     clipped = {}
     beyond = np.maximum(lo - q, q - hi)
@@ -434,6 +456,7 @@ def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
         points = PointContacts(floor_velocity=floor_velocity(p))
     ground = GroundParams(residuals=cfg.residuals, fall_drop=cfg.fall_drop_m, fall_turn_deg=cfg.fall_turn_deg,
                           contacts=cfg.contacts, points=points)
+    ground = with_actuators(ground, cfg.actuators, p.model.controlled_names)
     params = LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights)
     return MuscleLoop(p.model, params, p.period, ground=ground)
 
@@ -521,6 +544,8 @@ def _replay(loop: MuscleLoop, starts: list, lengths: list, res: LoopResult, resi
         foot_of_body[ids] = s
     on = residuals is ResidualMode.ON and res.root_wrench is not None
     pts = res.contact_qfrc is not None  # the law's contact points: their force is the record's, applied as the run did
+    res_on = res.reserve is not None  # the reserve torques (GroundParams.reserve_torques), as the run applied them
+    ctl = loop.model.controlled
     if pts:
         point_foot = foot_of_body[loop.points.body]
         for s in range(len(SIDES)):
@@ -542,10 +567,15 @@ def _replay(loop: MuscleLoop, starts: list, lengths: list, res: LoopResult, resi
                 r.qfrc_applied[:] = 0.0
                 if on:
                     r.qfrc_applied[rdof:rdof + 6] = res.root_wrench[kk]
+                if res_on:  # the reserves on the controlled DOFs, set as the law sets them
+                    r.qfrc_applied[ctl] = 0.0 + res.reserve[kk]
                 r.qfrc_applied += res.contact_qfrc[kk]
-            elif on:
-                r.qfrc_applied[rdof:rdof + 6] += res.root_wrench[kk] - applied
-                applied[:] = res.root_wrench[kk]
+            else:
+                if on:
+                    r.qfrc_applied[rdof:rdof + 6] += res.root_wrench[kk] - applied
+                    applied[:] = res.root_wrench[kk]
+                if res_on:
+                    r.qfrc_applied[ctl] = 0.0 + res.reserve[kk]
             for _ in range(loop.n_sub):
                 mujoco.mj_step(m, r)
         k0 += n
@@ -656,6 +686,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
                        "orientation_deg": {"rms": float(np.sqrt(np.mean(turn ** 2))), "max": float(turn.max())},
                        "axes": "OpenSim ground: x forward, y up, z right"},
         "residual": root_residual(tr, bw),
+        "actuators": actuators_summary(tr, cfg),
         "contact_mismatch_N": (None if res.contact_gap is None else
                                {"mean": float(np.mean(res.contact_gap)), "max": float(np.max(res.contact_gap)),
                                 "rms": float(np.sqrt(np.mean(res.contact_gap ** 2))),
@@ -704,6 +735,28 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     if tr.fell is not None:
         warnings.append(f"fell at t={tr.fell:.4g} s: {tr.fall_cause}")
     out["warnings"] = warnings
+    return out
+
+
+def actuators_summary(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
+    """``summary["actuators"]``: the residual and reserve actuator set (``--actuators``), their optimal forces,
+    and each reserve torque's peak ``max |tau|`` and RMS [N m] per controlled joint (what CMC's users read:
+    a reserve past a few N m is a torque the muscles could not give)."""
+    res = tr.result
+    names = list(res.joint_names)
+    g = with_actuators(GroundParams(), cfg.actuators, names)  # make_loop's optimal forces
+    fopt = residual_optimal(g, tr.prepared.mj)
+    t_opt = reserve_optimal(g, names)
+    out = {"set": cfg.actuators.value,
+           "residual_optimal": {"FX_N": float(fopt[0]), "FY_N": float(fopt[1]), "FZ_N": float(fopt[2]),
+                                "MX_Nm": float(fopt[3]), "MY_Nm": float(fopt[4]), "MZ_Nm": float(fopt[5]),
+                                "axes": "MuJoCo world (the free root's translational DOFs); z along gravity"},
+           "reserve_optimal_Nm": {n: float(t_opt[i]) for i, n in enumerate(names) if t_opt[i] > 0},
+           "reserve_Nm": None}
+    if res.reserve is not None:
+        R = res.reserve
+        out["reserve_Nm"] = {n: {"peak": float(np.abs(R[:, i]).max()), "rms": float(np.sqrt(np.mean(R[:, i] ** 2)))}
+                             for i, n in enumerate(names) if t_opt[i] > 0}
     return out
 
 

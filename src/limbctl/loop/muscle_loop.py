@@ -422,7 +422,7 @@ class MuscleLoop:
             self._ground_sizes = (nr, model.nu, m.nv, ground.max_contact_rows, n_pts, ground.points.edges)
             """``GroundWork``'s sizes: each state gets its own (:meth:`start`), warm start and last period's forces."""
             z = np.zeros
-            self._GR = GroundArgs(on=True, layout=efc_layout(), work=None, consts=ground_consts(ground, m),
+            self._GR = GroundArgs(on=True, layout=efc_layout(), work=None, consts=ground_consts(ground, m, model.controlled_names),
                                   root_dof=root.dof, root_qpos=root.qpos, root_integral=None, root_v=z(6),
                                   root_error=z(6), root_tmp=z(6), points=points_off(m.nv))
             """The ground argument, less the state's ``work`` and ``root_integral`` (:meth:`_ground_args`)."""
@@ -743,7 +743,7 @@ class MuscleLoop:
         if self.ground is not None and not self._GR.consts.off:  # ON: the residual, on the root's qfrc_applied
             r = self.root.dof
             state.data.qfrc_applied[r:r + 6] = 0.0 + state.ground_work.wrench
-        if self.ground is not None and self.ground.reserve_torque > 0:
+        if self.ground is not None and self._GR.consts.reserve_torque > 0:
             state.data.qfrc_applied[self.model.controlled] = 0.0 + state.ground_work.reserve
         if self.points is not None:  # the law's contact points: their planned force, J^T f, on top
             state.data.qfrc_applied += state.ground_work.qfrc_points
@@ -876,7 +876,7 @@ class MuscleLoop:
         if GR.on:
             if not GR.consts.off:  # the residual is the period's: off the root at the chunk's end
                 d.qfrc_applied[self.root.dof:self.root.dof + 6] = 0.0
-            if self.ground.reserve_torque > 0:  # the reserves likewise
+            if self._GR.consts.reserve_torque > 0:  # the reserves likewise
                 d.qfrc_applied[mdl.controlled] = 0.0
             if self.points is not None:  # and the law's contact forces
                 d.qfrc_applied[:] = 0.0
@@ -922,7 +922,7 @@ class MuscleLoop:
             GR = GR._replace(points=points_tuple(self._points_static, state.data))
         n_pts = 0 if self.points is None else n
         GREC = GroundRecord(rr, z((n, 7)), z((n, 3)), z((n, 3)), z(n), z((n, 6)), z(n, np.int64), *self._fall,
-                            z((n, self.model.n_c) if self.ground.reserve_torque > 0 else (0, self.model.n_c)),
+                            z((n, self.model.n_c) if self._GR.consts.reserve_torque > 0 else (0, self.model.n_c)),
                             z((n_pts, self._ground_sizes[4], 3)), z((n_pts, nv)))
         return GR, GREC
 
