@@ -230,10 +230,20 @@ def test_cmc_actuators_reserves_are_applied_replayed_and_reported():
     assert mt.config("myo:legs", str(IK)).actuators is ActuatorSet.NONE  # the default: earlier results stand
 
 
-def test_lookahead_is_checked():
+def test_lookahead_takes_the_feedforward_acceleration_at_t_plus_T():
+    """--lookahead T (CMC's time window): the law's table holds the reference's acceleration at t + T and its
+    angle and velocity at t; with T = 5 periods (0.01 s at myo:legs' 2 ms) row k's acceleration is row k+5's
+    at T = 0 (the same cubic spline at the same instant, so to rounding: 1e-9 rad/s^2 against ~100). A T out
+    of [0, 0.1] s is refused."""
+    pytest.importorskip("myo_sim")
     from limbctl.errors import LimbctlError as _E
     from limbctl.experiments import model_track as mt
 
+    p0 = mt.prepare(mt.config("myo:legs", str(IK), start=0.5, duration=0.2))
+    pT = mt.prepare(mt.config("myo:legs", str(IK), start=0.5, duration=0.2, lookahead_s=5 * p0.dt))
+    np.testing.assert_array_equal(pT.table[:, :2], p0.table[:, :2])  # angle and velocity at t
+    np.testing.assert_allclose(pT.table[:-5, 2], p0.table[5:, 2], rtol=0, atol=1e-9)
+    assert np.abs(pT.table[:-5, 2] - p0.table[:-5, 2]).max() > 1.0  # rad/s^2: it is another instant
     for bad in (-0.01, 0.5, float("nan")):
         with pytest.raises(_E, match="lookahead_s"):
             mt.config("myo:legs", str(IK), lookahead_s=bad)

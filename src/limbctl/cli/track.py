@@ -120,6 +120,10 @@ def add_parser(sub) -> None:
                          "hip/knee/ankle/subtalar coordinate of 1 N m optimal torque and on each mtp of 100 N m, "
                          "mapped onto the model's joints by name; summary.json 'actuators' gives each reserve's "
                          "peak and RMS [N m]")
+    tp.add_argument("--lookahead", type=float, default=0.0, metavar="S",
+                    help="--mot/--bvh on a model: look-ahead T [s] of the joints' feedforward acceleration, in "
+                         "[0, 0.1]: the law's target is qdd_ref(t+T) + the PD on the error at t (CMC's time window; "
+                         "its setup on this walk has 0.01 s). Default 0 (at t, as earlier runs)")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] "
                          f"per coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
@@ -244,7 +248,7 @@ def main_mot(args, log) -> int:
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
                  duration=args.duration, dt=args.dt, omega_n=args.wn, contacts=ContactModel(args.contacts),
-                 actuators=ActuatorSet(args.actuators))
+                 actuators=ActuatorSet(args.actuators), lookahead_s=args.lookahead)
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)

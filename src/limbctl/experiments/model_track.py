@@ -170,7 +170,7 @@ class ModelTrackConfig:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.lookahead_s, (int, float)) and 0.0 <= self.lookahead_s <= LOOKAHEAD_MAX_S):
-            raise LimbctlError(f"lookahead_s must be in [0, {LOOKAHEAD_MAX_S:g}] s, got {self.lookahead_s!r}")
+            raise LimbctlError(f"lookahead_s (--lookahead) must be in [0, {LOOKAHEAD_MAX_S:g}] s, got {self.lookahead_s!r}")
         if not isinstance(self.actuators, ActuatorSet):
             raise LimbctlError(f"actuators must be one of {', '.join(a.value for a in ActuatorSet)}, "
                                f"got {self.actuators!r}")
