@@ -227,6 +227,7 @@ def test_cmc_actuators_reserves_are_applied_replayed_and_reported():
     assert len(a["reserve_Nm"]) == 14 and np.abs(tr.result.reserve).max() > 0  # the law used them
     for v in a["reserve_Nm"].values():
         assert v["peak"] >= v["rms"] >= 0
+    assert "reserves (cmc)" in mt.summary_table(s)
     assert mt.config("myo:legs", str(IK)).actuators is ActuatorSet.NONE  # the default: earlier results stand
 
 

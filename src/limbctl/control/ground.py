@@ -56,7 +56,7 @@ import enum
 import math
 from collections import namedtuple
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -253,7 +253,6 @@ def with_actuators(params: GroundParams, actuators: ActuatorSet, controlled: Seq
         raise LimbctlError(f"actuators must be one of {', '.join(a.value for a in ActuatorSet)}, got {actuators!r}")
     if actuators is ActuatorSet.NONE:
         return params
-    from dataclasses import replace
     names = set(controlled)
     horizontal, vertical, moment = CMC_RESIDUALS
     return replace(params, residual_force=horizontal, residual_force_vertical=vertical, residual_moment=moment,

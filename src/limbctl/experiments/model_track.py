@@ -908,6 +908,11 @@ def summary_table(summary: dict) -> str:
         rows.append((f"residual ({'applied' if res['applied'] else 'not applied'})",
                      "mean F " + ", ".join(f"{k} {v:.3g}" for k, v in res["force_N"]["mean"].items())
                      + f" N; peak |F| {100 * res['peak_force_bw']:.3g} % BW"))
+    act = (summary.get("actuators") or {}).get("reserve_Nm")
+    if act:
+        top = max(act, key=lambda n: act[n]["peak"])
+        rows.append((f"reserves ({summary['actuators']['set']})",
+                     f"largest {top} peak {act[top]['peak']:.3g} N m, RMS {act[top]['rms']:.3g} N m"))
     cm_ = summary.get("contact_mismatch_N")
     if cm_:
         rows.append(("contact mismatch", f"mean {cm_['mean']:.3g} N, max {cm_['max']:.3g} N"))
