@@ -233,13 +233,15 @@ def test_myo_legs_standing_rows_and_the_gait_track_row_are_measured(bench_json):
     s = bench_json["myo_summary"]["legs standing"]
     assert s["overhead_target_pct"] == 50.0 and math.isfinite(s["overhead_pct"])
     assert s["overhead_pct"] == pytest.approx(100 * (law["us_per_step"] / floor["us_per_step"] - 1), rel=1e-9)
-    g = bench_json["gait_track"]
-    if "skipped" in g:
-        pytest.skip(g["skipped"])
-    assert g["simulated_s"] == pytest.approx(bench.GAIT_TRACK_DURATION_S, abs=0.02)  # one control period
-    for key in ("wall_s", "real_time_factor", "run_wall_s", "run_real_time_factor", "compile_load_s"):
-        assert math.isfinite(g[key]) and g[key] > 0, key
-    assert g["fell"] is None
+    for name in ("gait_track", "gait_track_analysis"):  # MuJoCo's contacts, and the analysis mode
+        g = bench_json[name]
+        if "skipped" in g:
+            pytest.skip(g["skipped"])
+        assert g["simulated_s"] == pytest.approx(bench.GAIT_TRACK_DURATION_S, abs=0.02)  # one control period
+        for key in ("wall_s", "real_time_factor", "run_wall_s", "run_real_time_factor", "compile_load_s"):
+            assert math.isfinite(g[key]) and g[key] > 0, key
+        assert g["fell"] is None
+    assert "points" in bench_json["gait_track_analysis"]["case"] and "MuJoCo" in bench_json["gait_track"]["case"]
 
 
 def test_gait_track_row_says_why_it_is_skipped_without_the_trial(monkeypatch, tmp_path):

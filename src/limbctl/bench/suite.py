@@ -904,23 +904,33 @@ def gait2392_dir() -> tuple:
     return next((p for p in cands if (p / "subject01_walk1_ik.mot").is_file()), None), cands
 
 
-def gait_track_row() -> dict:
+GAIT_ANALYSIS_LOOKAHEAD_S = 0.01
+"""The analysis row's look-ahead [s] (CMC's ``cmc_time_window`` in opensim-models' ``subject01_Setup_CMC.xml``)."""
+
+
+def gait_track_row(analysis: bool = False) -> dict:
     """``limbctl track --mot`` on myo:legs, OpenSim's Gait2392 walk from :data:`GAIT_TRACK_START_S` for
     :data:`GAIT_TRACK_DURATION_S`, residuals on (:func:`limbctl.experiments.model_track.run`): the law's
     wall time and real-time factor (the loop's own, as ``limbctl track`` reports it), with compile/load,
-    reading the files and the bare replay timed apart. Skipped (with the reason) without the trial."""
+    reading the files and the bare replay timed apart. ``analysis``: the analysis mode (``--contacts points
+    --actuators cmc --lookahead 0.01``: the law's own contacts, CMC's actuator set and time window) instead of
+    MuJoCo's contacts. Skipped (with the reason) without the trial."""
+    mode = ("contacts points, CMC's actuators, look-ahead 0.01 s" if analysis else "MuJoCo's contacts")
     case = (f"limbctl track --mot, myo:legs, OpenSim's gait2392 walk {GAIT_TRACK_START_S:g}-"
-            f"{GAIT_TRACK_START_S + GAIT_TRACK_DURATION_S:g} s, residuals on")
+            f"{GAIT_TRACK_START_S + GAIT_TRACK_DURATION_S:g} s, residuals on, {mode}")
     data, cands = gait2392_dir()
     if data is None:
         return {"case": case, "skipped": "OpenSim's example trial is not on this machine (looked in "
                                          + ", ".join(map(str, cands)) + ")"}
     try:
+        from limbctl.control.contact_points import ContactModel
         from limbctl.experiments import model_track as mt
 
+        extra = (dict(contacts=ContactModel.POINTS, actuators=mt.ActuatorSet.CMC,
+                      lookahead_s=GAIT_ANALYSIS_LOOKAHEAD_S) if analysis else {})
         cfg = mt.config("myo:legs", str(data / "subject01_walk1_ik.mot"), grf=str(data / "subject01_walk1_grf.mot"),
                         grf_loads=str(data / "subject01_walk1_grf.xml"), start=GAIT_TRACK_START_S,
-                        duration=GAIT_TRACK_DURATION_S, residuals=mt.ResidualMode.ON)
+                        duration=GAIT_TRACK_DURATION_S, residuals=mt.ResidualMode.ON, **extra)
         t0 = time.perf_counter()
         p = mt.prepare(cfg)
         t1 = time.perf_counter()
@@ -1087,6 +1097,8 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
     if cfg.myo:
         log("bench: track --mot on the gait2392 walk ...")
         result["gait_track"] = gait_track_row()
+        log("bench: track --mot on the gait2392 walk, analysis mode ...")
+        result["gait_track_analysis"] = gait_track_row(analysis=True)
         log("bench: loop.control over the law ...")
         from limbctl.bench.control_api import MODEL, control_overhead
 
@@ -1097,9 +1109,10 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
     if cfg.cmc is not None:
         result["cmc"] = case_cmc(cfg.cmc, log)
         check_tracking(result["cmc"]["rows"][:1])
-        g = result.get("gait_track", {})
-        if "real_time_factor" in g:  # limbctl's track over CMC's, the same walk, this run
-            g["real_time_factor_over_cmc"] = g["real_time_factor"] / result["cmc"]["rows"][0]["real_time_factor"]
+        for key in ("gait_track", "gait_track_analysis"):
+            g = result.get(key, {})
+            if "real_time_factor" in g:  # limbctl's track over CMC's, the same walk, this run
+                g["real_time_factor_over_cmc"] = g["real_time_factor"] / result["cmc"]["rows"][0]["real_time_factor"]
     log("bench: start-up ...")
     result["startup"] = startup_times()
     return result
@@ -1166,8 +1179,7 @@ def table(result: dict) -> str:
                   f"{t['real_time_factor']:.1f}x real time ({t['wall_s']:.2f} s of tracking); read + retarget + sample "
                   f"{t['read_retarget_sample_s']:.2f} s and compile/load {t['compile_load_s']:.2f} s apart; worst joint "
                   f"RMS {t['worst_rms_error_deg']:.3f} deg, saturated {100 * t['saturated_fraction']:.1f} %"]
-    if "gait_track" in result:
-        g = result["gait_track"]
+    for g in (result[k] for k in ("gait_track", "gait_track_analysis") if k in result):
         if "skipped" in g:
             lines += ["", f"{g['case']}: skipped ({g['skipped']})"]
         else:
