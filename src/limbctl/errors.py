@@ -85,6 +85,12 @@ def check_finite(name: str, value) -> None:
         raise LimbctlError(f"{name} must be finite, got {value!r}")
 
 
+def check_enum(name: str, value, kind) -> None:
+    """Raise unless ``value`` is a member of the Enum ``kind`` (the message lists its values)."""
+    if not isinstance(value, kind):
+        raise LimbctlError(f"{name} must be one of {', '.join(str(m.value) for m in kind)}, got {value!r}")
+
+
 def check_positive(name: str, value: float, unit: str = "") -> None:
     """Raise unless ``value`` is a finite number > 0."""
     if not (np.isfinite(value) and value > 0):

@@ -65,7 +65,7 @@ from numba.extending import intrinsic
 
 from limbctl.control.allocation import static_optimization_toward
 from limbctl.control.contact_points import ContactModel, PointContacts, point_columns, point_forces
-from limbctl.errors import LimbctlError, check_positive
+from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.mjlib import mj_mulM
 
 
@@ -189,21 +189,18 @@ class GroundParams:
     points: PointContacts = PointContacts()
 
     def __post_init__(self) -> None:
-        if not isinstance(self.contacts, ContactModel):
-            raise LimbctlError(f"contacts must be one of {', '.join(m.value for m in ContactModel)}, "
-                               f"got {self.contacts!r}")
+        check_enum("contacts", self.contacts, ContactModel)
         if not isinstance(self.points, PointContacts):
             raise LimbctlError(f"points must be a PointContacts, got {type(self.points).__name__}")
-        if not isinstance(self.residuals, ResidualMode):
-            raise LimbctlError(f"residuals must be one of {', '.join(m.value for m in ResidualMode)}, "
-                               f"got {self.residuals!r}")
+        check_enum("residuals", self.residuals, ResidualMode)
+        if self.contacts is ContactModel.POINTS and self.residuals is not ResidualMode.ON:
+            raise LimbctlError("ground: contacts=points is the analysis mode (the law's own contact forces, "
+                               "with residuals on); with residuals off the contacts are MuJoCo's")
         for name, unit in (("residual_force", "N"), ("residual_moment", "N m"), ("residual_max", "N"),
                            ("contact_weight", "-"), ("contact_max_bw", "body weights"), ("root_weight", "-"),
                            ("fall_drop", "m"), ("fall_turn_deg", "deg")):
             check_positive(name, getattr(self, name), unit)
-        if not isinstance(self.contact_target, ContactTarget):
-            raise LimbctlError(f"contact_target must be one of {', '.join(m.value for m in ContactTarget)}, "
-                               f"got {self.contact_target!r}")
+        check_enum("contact_target", self.contact_target, ContactTarget)
         if not (math.isfinite(self.reserve_torque) and self.reserve_torque >= 0):
             raise LimbctlError(f"reserve_torque must be >= 0 N m (0: none), got {self.reserve_torque!r}")
         rt = self.reserve_torques
@@ -249,8 +246,7 @@ CMC_RESIDUALS = (100.0, 200.0, 80.0)
 def with_actuators(params: GroundParams, actuators: ActuatorSet, controlled: Sequence[str]) -> GroundParams:
     """``params`` with the residual and reserve optimal forces of ``actuators``; ``CMC``'s reserves are
     mapped by name onto the model's ``controlled`` joints (a CMC coordinate the model lacks is left out)."""
-    if not isinstance(actuators, ActuatorSet):
-        raise LimbctlError(f"actuators must be one of {', '.join(a.value for a in ActuatorSet)}, got {actuators!r}")
+    check_enum("actuators", actuators, ActuatorSet)
     if actuators is ActuatorSet.NONE:
         return params
     names = set(controlled)

@@ -45,7 +45,7 @@ import numpy as np
 from limbctl.control.contact_points import ContactModel, PointContacts
 from limbctl.control.ground import (ActuatorSet, GroundParams, ResidualMode, reserve_optimal, residual_optimal,
                                     with_actuators)
-from limbctl.errors import LimbctlError, check_nonnegative, check_positive
+from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop, Weights
 from limbctl.loop.record import LoopResult
@@ -171,12 +171,8 @@ class ModelTrackConfig:
     def __post_init__(self) -> None:
         if not (isinstance(self.lookahead_s, (int, float)) and 0.0 <= self.lookahead_s <= LOOKAHEAD_MAX_S):
             raise LimbctlError(f"lookahead_s (--lookahead) must be in [0, {LOOKAHEAD_MAX_S:g}] s, got {self.lookahead_s!r}")
-        if not isinstance(self.actuators, ActuatorSet):
-            raise LimbctlError(f"actuators must be one of {', '.join(a.value for a in ActuatorSet)}, "
-                               f"got {self.actuators!r}")
-        if not isinstance(self.contacts, ContactModel):
-            raise LimbctlError(f"contacts must be one of {', '.join(c.value for c in ContactModel)}, "
-                               f"got {self.contacts!r}")
+        check_enum("actuators", self.actuators, ActuatorSet)
+        check_enum("contacts", self.contacts, ContactModel)
         if self.contacts is ContactModel.POINTS and self.residuals is not ResidualMode.ON:
             raise LimbctlError("--contacts points is the analysis mode: it needs --residuals on (with off the "
                                "contacts are MuJoCo's)")

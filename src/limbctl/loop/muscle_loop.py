@@ -408,10 +408,7 @@ class MuscleLoop:
             self._work = LawWork(model, n_rows=nr)
             self._MD = model_arrays(model, self._work.dep_master_dof,
                                     extended_dof_ctl(model.dof_ctl, root.dof, model.n_c))
-            if ground.contacts is ContactModel.POINTS:
-                if ground.residuals is not ResidualMode.ON:
-                    raise LimbctlError("ground: contacts=points is the analysis mode (the law's own contact forces, "
-                                       "with residuals on); with residuals off the contacts are MuJoCo's")
+            if ground.contacts is ContactModel.POINTS:  # with residuals on (GroundParams refuses off)
                 self.points = contact_points(m, ground.points, int(m.jnt_bodyid[root.joint]))
                 m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)  # the points are the only contacts
                 self._points_static = points_static(self.points, ground.points, m.nv)
