@@ -84,6 +84,10 @@ class SimResult:
     meta: dict = field(default_factory=dict)
     stiffness_unreachable: np.ndarray | None = None
     """(N+1, n_dof) bool: a target stiffness could not be reached at that instant."""
+    ground: dict | None = None
+    """A body on a free root (the avatar's ``--root physics``): ``root_q``, ``root_q_ref`` (N+1, 7) [m, quaternion],
+    ``contact_force``, ``contact_force_applied`` (N+1, 3) [N], ``contact_gap`` (N+1,) [N], ``root_wrench`` (N+1, 6)
+    [N, N m] (unmet), ``contact_rows`` (N+1,) (:data:`limbctl.loop.skeleton.GROUND_FIELDS`); None otherwise."""
     scratch: dict = field(default_factory=dict, repr=False, compare=False)
     """Working buffers of the run (reference rows, allocation status and residuals), never written out:
     a later run recording over this result (``out=``) reuses them instead of touching fresh memory."""
@@ -124,6 +128,7 @@ class SimResult:
             arrays = {k: getattr(self, k) for k in (
                 "t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "target", "excitation",
                 "activation", "force", "torque", "external_torque", "saturated")}
+            arrays.update(self.ground or {})
             with open(out.path(name), "wb") as fh:
                 np.savez_compressed(
                     fh, **arrays,

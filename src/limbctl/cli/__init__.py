@@ -192,6 +192,12 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="short-range stiffness of every muscle [-] (Cui et al. 2008: 23.4; default 0, the paper's "
                          "model); a motion's per-pose joint stiffness [N m/rad] needs it")
     _add_linearization_flag(ap, "a motion's per-pose stiffness and --short-range-stiffness raise")
+    ap.add_argument("--root", choices=["fixed", "physics"], default=None,
+                    help="the avatar's pelvis: fixed (default) welded to the world; physics on a free joint, standing "
+                         "on the floor through its feet's contacts under the ground law, residuals off (the contact "
+                         "forces and the muscles in one allocation per period; nothing but the contacts moves the "
+                         "root). A fall (the pelvis 25 cm below or 45 deg from its start pose) ends the run: the "
+                         "run up to it is written, the time printed, and the exit status is 2")
     ap.add_argument("--no-video", action="store_true", help="skip the rendered video")
     ap.add_argument("--html", action="store_true", help="also write motion.html: a self-contained three.js replay")
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -486,9 +492,11 @@ def _animate(args) -> int:
         raise LimbctlError(f"--dt ({args.dt:g} s) must be <= 1/--fps ({1.0 / args.fps:.6g} s): one frame per "
                            "control period at least")
     _round_duration(args, log)
+    from limbctl.reference.retarget import RootMode
+
     cfg = am.config(motion=args.motion, duration=args.duration, fps=args.fps, dt=args.dt, wn=args.wn,
                     height=args.height, mass=args.mass, short_range_stiffness=args.short_range_stiffness,
-                    linearization=args.linearization)
+                    linearization=args.linearization, root=RootMode(args.root or "fixed"))
     if args.perturb:
         from limbctl.perturbations import check_targets, parse, push_bodies
 
@@ -513,6 +521,10 @@ def _animate(args) -> int:
         _report_extras(summary, log, args.perturb)
         _print_warnings(summary)
         print(f"wrote {args.out}/")
+    if summary.get("fell_s") is not None:
+        print(f"limbctl animate: fell at t={summary['fell_s']:.4g} s (the pelvis 25 cm below or 45 deg from its "
+              f"start pose); wrote the run up to it to {args.out}/", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -522,7 +534,7 @@ def _animate_model(args) -> int:
     from limbctl.io import OutputSet, check_out_dir
 
     for flag, given in (("--height", args.height != 1.75), ("--mass", args.mass != 73.0), ("--perturb", args.perturb),
-                        ("--short-range-stiffness", args.short_range_stiffness)):
+                        ("--short-range-stiffness", args.short_range_stiffness), ("--root", args.root)):
         if given:
             raise LimbctlError(f"{flag} applies to the avatar; with --model the model is as its file describes it")
     if args.motion is None:

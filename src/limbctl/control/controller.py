@@ -329,9 +329,16 @@ def pulling_activation(plant, qdd, cocontraction=0.0, clip: bool = False) -> np.
     return _hold(T, (r * gain).reshape(n, 2), cocontraction, clip)
 
 
-def hold_pairs(model, d, muscles, cocontraction=0.0) -> np.ndarray:
+def hold_pairs(model, d, muscles, cocontraction=0.0, standing: bool = False) -> np.ndarray:
     """:func:`holding_activation` for a :class:`limbctl.plants.hill_pairs.HillPairs` model at the state
-    ``d`` (``mj_step1`` current) with muscle state ``muscles``: flat ``(2 n,)``."""
+    ``d`` (``mj_step1`` current) with muscle state ``muscles``: flat ``(2 n,)``. ``standing``: a body on a
+    free root standing on its contacts; the joint torques are then MuJoCo's inverse dynamics at rest
+    (``mj_inverse`` with ``qacc = 0``: ``bias - passive - J_c^T f``, the soft contacts' force ``f`` at their
+    penetration), the weight carried through the legs, not hanging from the pelvis."""
+    import copy
+
+    import mujoco
+
     from limbctl.plants.muscle import pair_terms_batch
 
     n = model.n_c
@@ -339,7 +346,13 @@ def hold_pairs(model, d, muscles, cocontraction=0.0) -> np.ndarray:
     pair_terms_batch(np.ascontiguousarray(d.qpos[model.qadr]), np.ascontiguousarray(d.qvel[model.dadr]), model.pair_rows,
                      muscles.la, gain, passive)
     r = model.moment_arms
-    T = (d.qfrc_bias - d.qfrc_passive)[model.dadr] - (r * passive).sum(axis=1)
+    if standing:
+        d2 = copy.copy(d)
+        d2.qacc[:] = 0.0
+        mujoco.mj_inverse(model.mjmodel, d2)
+        T = d2.qfrc_inverse[model.dadr] - (r * passive).sum(axis=1)
+    else:
+        T = (d.qfrc_bias - d.qfrc_passive)[model.dadr] - (r * passive).sum(axis=1)
     return _hold(T, r * gain, cocontraction)
 
 

@@ -27,15 +27,20 @@ per period, and :class:`~limbctl.control.controller.FeedbackLinearizingControlle
 
 from __future__ import annotations
 
+import math
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
 
-from limbctl.mjlib import mj_mulM
+from limbctl.control.ground import INFO_APPLIED, INFO_FOUND, INFO_PLAN, contact_gap, fell, ground_allocation, root_acceleration
+from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
 from limbctl.numba_util import borrowed
 from limbctl.plants.activation import activation_box, activation_update, excitation_update
-from limbctl.plants.hill_pairs import PairArrays, PairModel, pair_step
+from limbctl.plants.hill_pairs import (PairArrays, PairModel, pair_period_end, pair_step, pair_substep_forces,
+                                       pair_substep_state)
 from limbctl.plants.muscle import FAST, PR_R1, PR_R2, pair_stiffness_terms, pair_terms
-from limbctl.plants.skeleton import DIV_OK, state_check
+from limbctl.plants.skeleton import DIV_NONFINITE, DIV_OK, state_check
 
 ST_EXACT, ST_INFEASIBLE = 0, 1
 """A pair period's status: every joint's excitations met the torque, or one was clipped
@@ -399,4 +404,196 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
             div[0], div[1] = cause, index
             rec_status[r] = DIVERGED
             return k + 1
+    return -1
+
+
+# --- the avatar on the ground: the pairs' columns in the ground law's one allocation -------------
+
+PairGroundArrays = namedtuple("PairGroundArrays", (
+    "dof_ctl", "dep_master", "slope", "damping", "A", "b", "lo", "hi", "w", "x", "r", "v"))
+PairGroundArrays.__doc__ = """Scratch of :func:`pair_ground_period` (:func:`pair_ground_arrays`) for ``n`` joints on a
+body of ``nv`` DOFs: ``dof_ctl`` ``(nv,)`` the law's row of each DOF (joint ``j``: ``j``; the free root's six:
+``n .. n+5``; :func:`limbctl.control.ground.extended_dof_ctl`), ``dep_master``, ``slope``, ``damping`` ``(nv,)``
+(no coupled DOFs, no implicit damping: ``-1``, 0, 0); the allocation's rows ``A`` ``(n+6, 2n)``, ``b``
+``(n+6,)``; the activation box ``lo, hi`` and weights ``w`` ``(2n,)``; the next activations ``x`` ``(2n,)``; the
+rows' residual ``r`` and accelerations ``v`` ``(n+6,)``."""
+
+
+def pair_ground_arrays(dof_ctl: np.ndarray, n: int) -> PairGroundArrays:
+    """Fresh :class:`PairGroundArrays` for ``n`` joints with the law's ``dof_ctl`` ``(nv,)`` (root rows in)."""
+    nv = dof_ctl.shape[0]
+    z = np.zeros
+    return PairGroundArrays(np.ascontiguousarray(dof_ctl, dtype=np.int64), np.full(nv, -1, np.int64), z(nv), z(nv),
+                            z((n + 6, 2 * n)), z(n + 6), z(2 * n), z(2 * n), np.ones(2 * n), z(2 * n), z(n + 6),
+                            z(n + 6))
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def pair_ground_period(ma, da, PM, qpos, qvel, bias, passive, PW, A, LA, z, ref, k, kp, kd, ki, dt, GR, rr, GX):
+    """One period of the law on Hill pairs for a body on a free root with contacts (the avatar's
+    ``--root physics``), toward ``ref[k]`` ``(3, n)`` for the joints and the root row ``rr``
+    (:data:`~limbctl.control.ground.ROOT_REF`).
+
+    The pairs' torque is affine in their next activations at the period's state (eq. 1 with constant
+    moment arms): ``tau_j = r1 (F_p1 + G_1 a1') + r2 (F_p2 + G_2 a2')``, so their columns ``r G`` go into the
+    ground law's one allocation (:func:`limbctl.control.ground.ground_allocation`, as MuJoCo's muscles'
+    ``R G`` do in :func:`limbctl.control.law.law_period`) with the contact rows MuJoCo reports and the
+    root's six unknowns, each pair's activation box (:func:`~limbctl.plants.activation.activation_box`) as
+    its bounds and weight 1 (least ``sum a'^2``: within one pair, the pulling muscle of
+    :func:`pair_targets`, the other at its box's lower end). The joints' PID is eq. 4, the root's
+    :func:`~limbctl.control.ground.root_acceleration` (poles at ``-omega_n``, SO(3)). The excitations
+    invert the activation step (:func:`~limbctl.plants.activation.excitation_update`); a joint counts
+    saturated where the allocation was not met or an excitation was clipped, and holds its integral
+    (:func:`integrate_error`). No co-contraction or stiffness targets here (as for MuJoCo's muscles on
+    the ground). ``GR``: :class:`~limbctl.control.ground.GroundArgs`; ``GX``: :class:`PairGroundArrays`;
+    ``PW`` as in :func:`pair_law_period` (``resid``: the allocation's row residual [N m]).
+    Returns the allocation's status (0 met, 1 infeasible, 2 iteration limit)."""
+    qadr, dadr, P, EA, ED = PM.qadr, PM.dadr, PM.rows, PM.EA, PM.ED
+    q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull = (PW.q, PW.qd, PW.E, PW.force, PW.tau_m, PW.sat,
+                                                               PW.unreach, PW.resid, PW.Mv, PW.vfull)
+    Am, bm, lo, hi, x, r, v = GX.A, GX.b, GX.lo, GX.hi, GX.x, GX.r, GX.v
+    n = q.shape[0]
+    rdof = GR.root_dof
+    off = GR.consts.off
+    vr = GR.root_v
+    for j in range(n):
+        q[j] = qpos[qadr[j]]
+        qd[j] = qvel[dadr[j]]
+    for i in range(vfull.shape[0]):
+        vfull[i] = 0.0
+    for j in range(n):  # eq. 4
+        vfull[dadr[j]] = pid_acceleration(ref[k, 0, j], ref[k, 1, j], ref[k, 2, j], q[j], qd[j], z[j], kp, kd, ki)
+    root_acceleration(qpos, qvel, GR.root_qpos, rdof, rr, GR.root_integral, kp, kd, ki, vr, GR.root_error,
+                      GR.root_tmp)
+    for i in range(6):  # OFF: the root's acceleration is an unknown of the allocation, not in tau
+        vfull[rdof + i] = 0.0 if off else vr[i]
+    mj_mulM(ma, da, Mv.ctypes.data, vfull.ctypes.data)
+    for j in range(n):
+        p = P[j]
+        dj = dadr[j]
+        g1, g2, fp1, fp2 = pair_terms(q[j], qd[j], p, LA[j, 0], LA[j, 1])
+        r1, r2 = p[PR_R1], p[PR_R2]
+        for c in range(2 * n):
+            Am[j, c] = 0.0
+        Am[j, 2 * j], Am[j, 2 * j + 1] = r1 * g1, r2 * g2
+        bm[j] = Mv[dj] + bias[dj] - passive[dj] - (r1 * fp1 + r2 * fp2)
+        v[j] = vfull[dj]
+        for c in range(2):
+            lo[2 * j + c], hi[2 * j + c] = activation_box(A[j, c], EA[j, c], ED[j, c])
+            x[2 * j + c] = min(max(A[j, c], lo[2 * j + c]), hi[2 * j + c])
+        f1 = fp1 + A[j, 0] * g1
+        f2 = fp2 + A[j, 1] * g2
+        force[j, 0], force[j, 1] = f1, f2
+        tau_m[j] = r1 * f1 + r2 * f2
+    for i in range(6):  # the root's rows: no muscle
+        for c in range(2 * n):
+            Am[n + i, c] = 0.0
+        bm[n + i] = Mv[rdof + i] + bias[rdof + i] - passive[rdof + i]
+        v[n + i] = vfull[rdof + i]
+    status = ground_allocation(ma, da, GR.layout, Am, bm, lo, hi, GX.w, x, r, GR.work, GR.consts, GX.dof_ctl,
+                               GX.dep_master, GX.slope, 0.0, GX.damping, rdof, n, vr, v, GR.points)
+    for j in range(n):
+        s = status != 0
+        for c in range(2):
+            e = excitation_update(A[j, c], x[2 * j + c], EA[j, c], ED[j, c])
+            s = s or e < -SAT_TOL or e > 1.0 + SAT_TOL
+            E[j, c] = min(max(e, 0.0), 1.0)
+        sat[j], unreach[j] = s, False
+        resid[j] = r[j]
+        z[j] = integrate_error(z[j], ref[k, 0, j] - q[j], dt, s)
+    s_root, er, zr = GR.work.root_unknowns, GR.root_error, GR.root_integral
+    for i in range(6):  # the root's integrals: where its rows are met (OFF: its acceleration did not give way)
+        if status == 0 and (not off or abs(s_root[i] - vr[i]) <= 1e-6 * (1.0 + abs(vr[i]))):
+            zr[i] += er[i] * dt
+    return status
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def pair_ground_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc, n_sub, dt, planned, GR):
+    """:func:`~limbctl.plants.hill_pairs.pair_step` for a body on the ground: the same substeps, with the
+    residual wrench on the root's ``qfrc_applied`` (residuals ``ON``) and, after the first ``mj_step2``,
+    the contact forces MuJoCo applied on the rows the law planned (:func:`~limbctl.control.ground.contact_gap`,
+    before ``mj_step1`` makes the next rows). Returns the gap [N]."""
+    h = dt / n_sub
+    n = PW.q.shape[0]
+    rdof = GR.root_dof
+    wrench = GR.work.wrench
+    has_ext = qfrc.shape[0] > 0
+    gap = 0.0
+    for s in range(n_sub):
+        pair_substep_forces(PM, qfrc_applied, PW, A, LA, k, qfrc, s, h)
+        if not GR.consts.off:
+            for i in range(6):
+                qfrc_applied[rdof + i] = (qfrc[k, rdof + i] if has_ext else 0.0) + wrench[i]
+        mj_step2(ma, da)
+        if s == 0:
+            gap = contact_gap(da, GR.layout, GR.work, n)
+        mj_step1(ma, da)
+        if s + 1 < n_sub:
+            pair_substep_state(PM, qpos, qvel, PW)
+    pair_period_end(PM, PW, A, LA, LAP, ref, k, dt, planned)
+    return gap
+
+
+@njit(cache=True, fastmath=FAST)
+def run_pair_ground_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, PW, A, LA, LAP, z, ref,
+                            kp, kd, ki, dt, n_sub, planned, k_last, k0, row0, rec_t, rec_q, rec_qd, rec_e, rec_a,
+                            rec_f, rec_tau, rec_sat, rec_unreach, rec_status, rec_resid, rec_ref, xfrc_applied, xfrc,
+                            qfrc, warn, lastinfo, warn0, div, GR, GX, GREC):
+    """:func:`run_pair_periods` for a body on the ground: :func:`pair_ground_period` and
+    :func:`pair_ground_step` per period, the records as there (row ``row0 + k``) and the ground's record
+    ``GREC`` (:class:`~limbctl.control.ground.GroundRecord`, row ``k``: the root's pose, the planned and
+    applied contact force, their gap, the root wrench, the contact rows), as
+    :func:`limbctl.control.law.run_periods` keeps it. Returns -1, the period after which the state failed
+    its check (``div`` its cause), or ``-2 - k`` when the body fell after period ``k``
+    (:func:`~limbctl.control.ground.fell`)."""
+    n = A.shape[0]
+    rq = GR.root_qpos
+    info, wrench = GR.work.info, GR.work.wrench
+    has_resid = rec_resid.shape[0] > 0
+    resid = PW.resid
+    root_ref = GREC.root_ref
+    rec_qr, rec_qdr, rec_qddr = rec_ref[0], rec_ref[1], rec_ref[2]
+    rec_e2, rec_f2 = rec_e.reshape((rec_e.shape[0], n, 2)), rec_f.reshape((rec_f.shape[0], n, 2))
+    for k in range(ref.shape[0]):
+        r = row0 + k
+        if has_resid:
+            resid = rec_resid[r]
+        PWr = PairArrays(rec_q[r], rec_qd[r], rec_e2[r], rec_f2[r], rec_tau[r], rec_sat[r], rec_unreach[r], resid,
+                         PW.Mv, PW.vfull, PW.qs, PW.qds, PW.force_s, PW.tau_s)
+        st = pair_ground_period(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, PWr, A, LA, z, ref, k, kp, kd, ki,
+                                dt, GR, root_ref[k], GX)
+        rec_status[r] = st
+        rec_t[r] = (k0 + k) * dt
+        for j in range(n):
+            rec_a[r, 2 * j], rec_a[r, 2 * j + 1] = A[j, 0], A[j, 1]
+            rec_qr[r, j], rec_qdr[r, j], rec_qddr[r, j] = ref[k, 0, j], ref[k, 1, j], ref[k, 2, j]
+        for i in range(7):
+            GREC.root_q[k, i] = qpos[rq + i]
+        for i in range(3):
+            GREC.contact_force[k, i] = info[INFO_PLAN + i]
+            GREC.contact_force_applied[k, i] = 0.0
+        for i in range(6):
+            GREC.root_wrench[k, i] = wrench[i]
+        GREC.contact_rows[k] = int(info[INFO_FOUND])
+        GREC.contact_gap[k] = 0.0
+        if k == k_last:
+            break
+        if xfrc.shape[0] > 0:
+            xfrc_applied[:, :] = xfrc[k]
+        GREC.contact_gap[k] = pair_ground_step(ma, da, PM, qpos, qvel, qfrc_applied, PWr, A, LA, LAP, ref, k, qfrc,
+                                               n_sub, dt, planned, GR)
+        for i in range(3):
+            GREC.contact_force_applied[k, i] = info[INFO_APPLIED + i]
+        cause, index = state_check(qpos, qvel, PM.qadr, PM.dadr, PM.joint_range, warn, lastinfo, warn0)
+        if cause == DIV_OK:  # the root too: finite
+            for i in range(7):
+                if not math.isfinite(qpos[rq + i]):
+                    cause, index = DIV_NONFINITE, -1
+        if cause != DIV_OK:
+            div[0], div[1] = cause, index
+            rec_status[r] = DIVERGED
+            return k + 1
+        if fell(qpos, rq, root_ref[min(k + 1, root_ref.shape[0] - 1)], GREC.fall_drop, GREC.fall_cos_half_turn):
+            return -2 - k
     return -1

@@ -17,12 +17,15 @@ import numpy as np
 
 from limbctl.loop import skeleton as skeleton_loop
 from limbctl.plants.activation import ActivationParams
-from limbctl.control.controller import Allocation, FeedbackLinearizingController, Linearization, PIDGains, holding_activation
-from limbctl.errors import LimbctlError, check_positive
+from limbctl.control.controller import (Allocation, FeedbackLinearizingController, Linearization, PIDGains,
+                                        hold_pairs, holding_activation)
+from limbctl.control.ground import GroundParams, ResidualMode
+from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, REACH_TOLERANCE_DEG, left_range
 from limbctl.models import avatar
 from limbctl.reference.motion import Motion, MotionReference, load_motion
+from limbctl.reference.retarget import RootMode
 from limbctl.plants.muscle import CurveSet
 from limbctl.perturbations import onset
 from limbctl.simulation import SimResult
@@ -59,6 +62,12 @@ class AvatarTaskConfig:
     short_range_stiffness : float
         ``gamma`` of every muscle [-] (:class:`limbctl.plants.muscle.MuscleParams`); a
         motion's per-pose joint stiffness needs it > 0 (e.g. 23.4, Cui et al. 2008).
+    root : RootMode
+        ``FIXED`` (default): the pelvis welded to the world. ``PHYSICS``: the pelvis on a free joint,
+        standing on the floor through its feet's contacts (:data:`limbctl.models.avatar.PelvisJoint.FREE`),
+        under the ground law with residuals off (:data:`GROUND`): the contact forces and the pairs'
+        activations in one allocation per period, the root holding its start pose through the contacts
+        alone; a fall ends the run (``summary["fell_s"]``).
     """
 
     motion: str = "wave"
@@ -74,8 +83,15 @@ class AvatarTaskConfig:
     compiled: bool = True
     perturbations: tuple = ()
     short_range_stiffness: float = 0.0
+    root: RootMode = RootMode.FIXED
 
     def __post_init__(self) -> None:
+        check_enum("root", self.root, RootMode)
+        if self.root is RootMode.FOLLOW:
+            raise LimbctlError("root must be fixed or physics for a motion (follow is for a clip's root: limbctl track)")
+        if self.root is RootMode.PHYSICS and self.short_range_stiffness > 0:
+            raise LimbctlError("root physics: stiffness targets are not taken on the ground; short_range_stiffness "
+                               "must be 0")
         if self.duration is not None:
             check_positive("duration", self.duration, "s")
             if self.dt > self.duration:
@@ -94,6 +110,23 @@ def config(**overrides) -> AvatarTaskConfig:
     return replace(AvatarTaskConfig(), **overrides)
 
 
+GROUND = GroundParams(residuals=ResidualMode.OFF)
+"""The ground law of ``root = PHYSICS``: residuals off (animation, physically honest: nothing but the
+contacts moves the root; where they cannot give the root's reference acceleration, the root gives way
+first), MuJoCo's contacts, the fall limits of :class:`~limbctl.control.ground.GroundParams` (the root 25 cm
+below or 45 deg from its start pose)."""
+
+
+def pelvis(cfg: AvatarTaskConfig) -> avatar.PelvisJoint:
+    """The avatar's pelvis joint for ``cfg.root``."""
+    return avatar.PelvisJoint.FREE if cfg.root is RootMode.PHYSICS else avatar.PelvisJoint.WELDED
+
+
+def ground_params(cfg: AvatarTaskConfig) -> GroundParams | None:
+    """:data:`GROUND` for ``root = PHYSICS``, else None."""
+    return GROUND if cfg.root is RootMode.PHYSICS else None
+
+
 muscle_pairs = avatar.muscle_pairs
 """The avatar's Hill pairs (:func:`limbctl.models.avatar.muscle_pairs`; kept here for callers)."""
 
@@ -101,10 +134,14 @@ muscle_pairs = avatar.muscle_pairs
 def build(cfg: AvatarTaskConfig):
     """Plant, controller, motion and reference for ``cfg``."""
     params = avatar.AvatarParams(height=cfg.height, mass=cfg.mass)
-    plant = avatar.muscled_plant(params, cfg.short_range_stiffness, cfg.curves, ActivationParams(), timestep=cfg.dt)
+    plant = avatar.muscled_plant(params, cfg.short_range_stiffness, cfg.curves, ActivationParams(), timestep=cfg.dt,
+                                 pelvis=pelvis(cfg))
     motion = load_motion(cfg.motion, plant.joint_names, plant.joint_range, cfg.dt)  # times in whole periods
-    plant.reset(motion.start)
-    plant.set_activation(holding_activation(plant))
+    plant.reset(motion.start)  # a free pelvis: stood on the floor
+    if plant.root is None:
+        plant.set_activation(holding_activation(plant))
+    else:  # standing: the weight through the legs (MuJoCo's contact forces at rest)
+        plant.set_activation(hold_pairs(plant.pairs_model(), plant.data, plant.muscle_state, standing=True))
     controller = FeedbackLinearizingController(plant, PIDGains.critically_damped(cfg.wn), cfg.dt, cfg.allocation,
                                                cfg.linearization)
     return plant, controller, motion, MotionReference(motion)
@@ -120,9 +157,9 @@ def build_core(cfg: AvatarTaskConfig):
 
     params = avatar.AvatarParams(height=cfg.height, mass=cfg.mass)
     model = avatar.muscled_plant(params, cfg.short_range_stiffness, cfg.curves, ActivationParams(),
-                                 timestep=cfg.dt).pairs_model()
+                                 timestep=cfg.dt, pelvis=pelvis(cfg)).pairs_model()
     return model, MuscleLoop(model, LawParams(omega_n=cfg.wn, dt=cfg.dt, pair_allocation=cfg.allocation,
-                                              linearization=cfg.linearization))
+                                              linearization=cfg.linearization), ground=ground_params(cfg))
 
 
 def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = None, warm_up: bool = True
@@ -149,8 +186,12 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
     t0 = time.perf_counter()
     res = skeleton_loop.simulate_skeleton(plant, controller, reference, duration, cfg.dt, joint_names=names,
                                     muscle_names=muscles, perturbations=cfg.perturbations, progress=progress,
-                                    meta=meta, out=out, compiled=cfg.compiled)
+                                    meta=meta, out=out, compiled=cfg.compiled, ground=ground_params(cfg))
     wall = time.perf_counter() - t0
+    if plant.root is not None:
+        import mujoco
+
+        res.meta["body_weight_N"] = float(mujoco.mj_getTotalmass(plant.model) * np.linalg.norm(plant.model.opt.gravity))
     res.meta.update(wall_s=wall, compile_load_s=compile_load,
                     phases=[(t, motion.phases[k].name) for t, k in reference.history],
                     joint_range_deg=np.degrees(plant.joint_range).tolist())
@@ -183,7 +224,34 @@ def summarize(result: SimResult, cfg: AvatarTaskConfig) -> dict:
         # a branch) to a pose that no period of this run plays
         **outcome(result, pose_row=-2),
         **_perturbation_summary(result, cfg),
+        **ground_summary(result),
     }
+
+
+def ground_summary(result: SimResult) -> dict:
+    """A run on the ground (``root = PHYSICS``): ``root`` (``physics``), ``fell_s`` (None or the time [s]),
+    the root's drift from its start pose (``root_drift_cm``: the horizontal and vertical offset at the end,
+    ``root_max_error_cm``/``root_max_turn_deg`` the largest position and orientation error to its
+    reference over the run), the applied vertical contact force's mean over body weight
+    (``contact_vertical_bw``), the planned-applied gap (``contact_gap_N``: mean, max) and the largest unmet
+    root wrench (``unmet_root_force_N``, ``unmet_root_moment_Nm``). ``{}`` for a welded pelvis."""
+    g = result.ground
+    if g is None:
+        return {}
+    rq, rr = g["root_q"], g["root_q_ref"]
+    d = (rq[:, :3] - rr[:, :3]) * 100.0
+    dot = np.clip(np.abs(np.sum(rq[:, 3:] * rr[:, 3:], axis=1)), 0.0, 1.0)
+    bw = result.meta.get("body_weight_N")
+    fz = g["contact_force_applied"][:-1, 2]
+    return {"root": "physics", "fell_s": result.meta.get("fell_s"),
+            "root_drift_cm": {"horizontal": float(np.hypot(*d[-1, :2])), "vertical": float(d[-1, 2])},
+            "root_max_error_cm": float(np.max(np.linalg.norm(d, axis=1))),
+            "root_max_turn_deg": float(np.degrees(2.0 * np.arccos(dot.min()))),
+            "contact_vertical_bw": float(fz.mean() / bw) if bw and fz.size else None,
+            "contact_gap_N": {"mean": float(g["contact_gap"][:-1].mean()) if fz.size else 0.0,
+                              "max": float(g["contact_gap"][:-1].max()) if fz.size else 0.0},
+            "unmet_root_force_N": float(np.abs(g["root_wrench"][:, :3]).max()),
+            "unmet_root_moment_Nm": float(np.abs(g["root_wrench"][:, 3:]).max())}
 
 
 def outcome(result: SimResult, pose_row: int = -1) -> dict:
@@ -239,6 +307,8 @@ def frames(result: SimResult, plant: SkeletonPlant, fps: int) -> tuple[np.ndarra
     idx = np.minimum(np.rint(tf / result.dt).astype(int), result.t.size - 1)
     qpos = np.tile(plant.model.qpos0, (tf.size, 1))
     qpos[:, plant.qadr] = result.q[idx]
+    if result.ground is not None and plant.root is not None:  # the free root's pose
+        qpos[:, plant.root[0]:plant.root[0] + 7] = result.ground["root_q"][idx]
     return tf, qpos
 
 

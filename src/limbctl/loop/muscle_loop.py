@@ -69,7 +69,7 @@ from limbctl.control.law import (
     run_periods,
     stiffness_work,
 )
-from limbctl.control.pair_law import pair_law_period, run_pair_periods
+from limbctl.control.pair_law import pair_ground_arrays, pair_law_period, run_pair_ground_periods, run_pair_periods
 from limbctl.errors import LimbctlError, check_positive, diverged
 from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _record, _rows
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
@@ -386,11 +386,10 @@ class MuscleLoop:
         self._points_static = None
         """Their kernel arrays less a state's (:func:`~limbctl.control.contact_points.points_static`), or None."""
         if self.pairs:
-            if ground is not None:
-                raise LimbctlError("ground: Hill pairs cannot stand on the ground in this version (MuJoCo's "
-                                   "muscles only)")
             self._PM = pair_model_tuple(model, self.dt)
             self._pwork = PairWork(model)
+            if ground is not None:
+                self._pairs_ground(model, ground)
         elif ground is None:
             self._work = LawWork(model)
             self._MD = model_arrays(model, self._work.dep_master_dof)
@@ -424,6 +423,41 @@ class MuscleLoop:
                                   root_error=z(6), root_tmp=z(6), points=points_off(m.nv))
             """The ground argument, less the state's ``work`` and ``root_integral`` (:meth:`_ground_args`)."""
             self._fall = (float(ground.fall_drop), math.cos(math.radians(ground.fall_turn_deg) / 2.0))
+
+    def _pairs_ground(self, model: HillPairs, ground: GroundParams) -> None:
+        """The ground law on Hill pairs (the avatar's ``--root physics``): the free root, MuJoCo's contacts
+        and the pairs' columns in one allocation (:func:`limbctl.control.pair_law.pair_ground_period`)."""
+        from limbctl.plants.floor import ground_note
+
+        if not isinstance(ground, GroundParams):
+            raise LimbctlError(f"ground must be a GroundParams or None, got {type(ground).__name__}")
+        m = model.mjmodel
+        root = find_root(m)
+        if root is None:
+            raise LimbctlError("ground: the model has no free root (a free joint on a body of the world with "
+                               "joints below it)")
+        note = ground_note(m)
+        if note is not None:
+            raise LimbctlError(f"ground: {note}")
+        if ground.contacts is not ContactModel.MUJOCO or ground.reserve_torque > 0 or ground.reserve_torques:
+            raise LimbctlError("ground: Hill pairs stand on MuJoCo's contacts (contacts=mujoco), without reserve "
+                               "torques (each joint has its pair)")
+        if m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT):
+            raise LimbctlError("ground: contacts=mujoco, but the model's contacts are disabled "
+                               "(opt.disableflags has mjDSBL_CONTACT)")
+        self.root = root
+        n_c = model.n_c
+        dof_ctl = np.full(m.nv, -1, np.int64)
+        dof_ctl[model.dadr] = np.arange(n_c)
+        self._GX = pair_ground_arrays(extended_dof_ctl(dof_ctl, root.dof, n_c), n_c)
+        """The pair ground period's scratch (:class:`~limbctl.control.pair_law.PairGroundArrays`)."""
+        self._ground_sizes = (n_c + 6, model.nu, m.nv, ground.max_contact_rows, 1, ground.points.edges)
+        z = np.zeros
+        self._GR = GroundArgs(on=True, layout=efc_layout(), work=None,
+                              consts=ground_consts(ground, m, model.controlled_names), root_dof=root.dof,
+                              root_qpos=root.qpos, root_integral=None, root_v=z(6), root_error=z(6), root_tmp=z(6),
+                              points=points_off(m.nv))
+        self._fall = (float(ground.fall_drop), math.cos(math.radians(ground.fall_turn_deg) / 2.0))
 
     @property
     def meta(self) -> dict:
@@ -517,7 +551,7 @@ class MuscleLoop:
         if self.pairs:
             from limbctl.control.controller import hold_pairs
 
-            return hold_pairs(mdl, d, mdl.rest_state(d)), PeriodStatus.EXACT
+            return hold_pairs(mdl, d, mdl.rest_state(d), standing=self.ground is not None), PeriodStatus.EXACT
         T = evaluate(mdl, d, np.zeros(mdl.n_c))
         A = np.ascontiguousarray(T.moment_arm * T.gain)
         b = T.tau - T.moment_arm @ T.passive
@@ -604,9 +638,12 @@ class MuscleLoop:
             if hold_start:
                 muscles.activation[:] = self.holding_activation(d)[0].reshape(-1, 2)
             z = np.zeros(mdl.n_c)
-            return LoopState(data=d, integral=z, warm_start=np.zeros(0), work=np.zeros(0), period_index=0,
-                             period=self.period, muscles=muscles,
-                             cocontraction=np.zeros(mdl.n_c), stiffness=np.zeros(mdl.n_c))
+            state = LoopState(data=d, integral=z, warm_start=np.zeros(0), work=np.zeros(0), period_index=0,
+                              period=self.period, muscles=muscles,
+                              cocontraction=np.zeros(mdl.n_c), stiffness=np.zeros(mdl.n_c))
+            if self.ground is not None:
+                self._start_ground(state)
+            return state
         if d is None:
             d = mdl.make_data(q0)
             if hold_start:
@@ -618,15 +655,21 @@ class MuscleLoop:
                           period_index=0, period=self.period,
                           stiffness=np.zeros(mdl.n_c), stiffness_work=stiffness_work(mdl.n_c, mdl.nu))
         if self.ground is not None:
-            rq = self.root.qpos
-            state.root_z = np.zeros(6)
-            state.root_hold = self.root_reference_rows(d.qpos[rq:rq + 3], d.qpos[rq + 3:rq + 7])[0]
-            gw = GroundWork(*self._ground_sizes).arrays
-            gw.work[-1] = -1.0
-            gw.info[INFO_APPLIED_ROWS] = -1.0  # no applied forces of a last period yet
-            gw.info[INFO_PLANNED] = 0.0  # nor a plan
-            state.ground_work = gw
+            self._start_ground(state)
         return state
+
+    def _start_ground(self, state: LoopState) -> None:
+        """A body on the ground: ``state``'s root integrals, the root row holding its start pose and its own
+        :class:`~limbctl.control.ground.GroundArrays`."""
+        d = state.data
+        rq = self.root.qpos
+        state.root_z = np.zeros(6)
+        state.root_hold = self.root_reference_rows(d.qpos[rq:rq + 3], d.qpos[rq + 3:rq + 7])[0]
+        gw = GroundWork(*self._ground_sizes).arrays
+        gw.work[-1] = -1.0
+        gw.info[INFO_APPLIED_ROWS] = -1.0  # no applied forces of a last period yet
+        gw.info[INFO_PLANNED] = 0.0  # nor a plan
+        state.ground_work = gw
 
     def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,
                 final: bool = False, out: LoopResult | None = None, check: bool = True, out_row: int = 0,
@@ -842,7 +885,7 @@ class MuscleLoop:
         qf = _period_rows(qfrc, n_step, (m.nv,), "qfrc", state.period_index)
         rec = self._record(out, n, out_row)
         if self.pairs:
-            return self._advance_pairs(state, ref, xf, qf, observers, compiled, final, rec, out_row)
+            return self._advance_pairs(state, ref, xf, qf, observers, compiled, final, rec, out_row, root_ref)
         if out is not None:
             rec = _rows(rec, out_row, n)
         W = self._work.with_state(state.work)
@@ -970,8 +1013,9 @@ class MuscleLoop:
             state.stiffness_work = stiffness_work(n_c, self.model.nu)
         return kt
 
-    def _advance_pairs(self, state, ref, xf, qf, observers, compiled, final, rec, row) -> LoopResult:
-        """:meth:`advance` on Hill pairs: :func:`run_pair_periods` (or its Python-stepped twin)."""
+    def _advance_pairs(self, state, ref, xf, qf, observers, compiled, final, rec, row, root_ref=None) -> LoopResult:
+        """:meth:`advance` on Hill pairs: :func:`run_pair_periods` (or its Python-stepped twin); on the ground
+        :func:`run_pair_ground_periods` (compiled only)."""
         import time
 
         mdl = self.model
@@ -999,9 +1043,21 @@ class MuscleLoop:
         k0 = state.period_index
         if not compiled:
             rec, row = _rows(rec, row, n), 0
+        ground = self.ground is not None
+        if ground:
+            if not compiled:
+                raise LimbctlError("ground: Hill pairs on the ground run compiled only (compiled=True)")
+            GR, GREC = self._ground_args(state, root_ref, n)
         t0 = time.perf_counter()
         with mujoco_log_off():
-            if compiled:
+            if ground:
+                bad = run_pair_ground_periods(
+                    ma, da, self._PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, PW, mus.activation, mus.la,
+                    LAP, state.integral, ref, kp, kd, ki, self.dt, self.n_sub, planned, k_last, k0, row, rec["t"],
+                    rec["q"], rec["qd"], rec["e"], rec["a"], rec["f"], rec["tau"], rec["sat"], rec["unreach"],
+                    rec["status"], rec["resid"], (rec["qr"], rec["qdr"], rec["qddr"]), xfrc_applied, xf, qf, warn,
+                    lastinfo, warn0, div, GR, self._GX, GREC)
+            elif compiled:
                 bad = run_pair_periods(
                     ma, da, self._PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_applied, PW, mus.activation, mus.la,
                     LAP,
@@ -1015,9 +1071,26 @@ class MuscleLoop:
         wall = time.perf_counter() - t0
         if xf.shape[0]:
             xfrc_applied[:] = 0.0
+        fell_k = -1
+        if ground:
+            if qf.shape[0] or not GR.consts.off:  # the period's forces (pulses, residual) off at the chunk's end
+                d.qfrc_applied[:] = 0.0
+            if bad <= -2:
+                fell_k, bad = -bad - 2, -1
         n_rows = n if bad < 0 else bad
+        if fell_k >= 0:
+            n_rows = fell_k + 1
         chunk = self._chunk(rec, ref, k0, n_rows, wall, recorded=compiled, row=row)
-        state.period_index = k0 + (bad if bad >= 0 else n_step)
+        if ground:
+            chunk = dataclasses.replace(
+                chunk, root_q=GREC.root_q[:n_rows], root_q_ref=np.ascontiguousarray(GREC.root_ref[:n_rows, :7]),
+                contact_force=GREC.contact_force[:n_rows], contact_force_applied=GREC.contact_force_applied[:n_rows],
+                contact_gap=GREC.contact_gap[:n_rows], root_wrench=GREC.root_wrench[:n_rows],
+                contact_rows=GREC.contact_rows[:n_rows])
+        state.period_index = k0 + (bad if bad >= 0 else (fell_k + 1 if fell_k >= 0 else n_step))
+        if fell_k >= 0:
+            state.fell = state.period_index * self.dt
+            chunk = dataclasses.replace(chunk, fell=state.fell)
         if bad >= 0:
             state.diverged = True
         _notify(observers, chunk, state)

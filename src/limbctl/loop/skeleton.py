@@ -135,7 +135,7 @@ avatar), which a run recording over an earlier result reuses."""
 
 def simulate_skeleton(plant, controller, reference, duration: float, dt: float, joint_names=None,
                       muscle_names=None, perturbations=(), progress: bool = False, meta=None, out=None,
-                      compiled: bool = True):
+                      compiled: bool = True, ground=None):
     """:func:`limbctl.simulation.simulate` for a :class:`~limbctl.plants.skeleton.SkeletonPlant` and a
     :class:`~limbctl.reference.motion.MotionReference`, through the core loop (:class:`limbctl.loop.muscle_loop.MuscleLoop`
     on the plant's :class:`~limbctl.plants.hill_pairs.HillPairs`), compiled or Python-stepped.
@@ -159,6 +159,12 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     whose arrays this run writes over (and the result returned shares). A host that runs the avatar
     again and again records into memory it already has: the first write to fresh memory costs a page
     fault per 4 KiB, which on a VM is a large part of a 25-DOF step (see ``limbctl bench``).
+
+    ``ground``: a :class:`limbctl.control.ground.GroundParams` for a plant on a free root (the avatar's
+    ``--root physics``): the core loop's ground law on the pairs, the root holding its start pose through
+    the contacts. The result's ``ground`` then holds the root's pose and the contact record per instant
+    (:data:`GROUND_FIELDS`); a fall ends the run there (the record cut after the last period run, the
+    time in ``meta["fell_s"]``).
     """
     from tqdm import tqdm
 
@@ -168,7 +174,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     from limbctl.simulation import SimResult, check_record_size
 
     check_positive("duration", duration, "s")
-    loop, state = pair_loop(plant, controller, dt)  # the loop validates dt (whole timesteps, stable) and owns it
+    loop, state = pair_loop(plant, controller, dt, ground)  # the loop validates dt (whole timesteps, stable), owns it
     dt = loop.dt
     n, nm = plant.n_dof, plant.n_muscles
     N = int(round(duration / dt))
@@ -188,6 +194,8 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     bar = tqdm(total=N + 1, disable=not progress, unit="step", desc="simulate", leave=False)
     names = tuple(joint_names or plant.joint_names)
     whole = loop_record(rec, status, None, plant.joint_names)
+    grec = None if ground is None else {f: np.zeros((N + 1,) + shape) for f, shape in GROUND_FIELDS.items()}
+    n_rec = N + 1
     try:
         with mujoco_log_off():  # silenced once for the run, not per segment
             k, asked = 0, False
@@ -210,22 +218,43 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
                     asked = True
                     if stiff is not None and not np.array_equal(reference.stiffness, stiff):
                         break
-                advance_chunk(loop, state, plant, ref_buf[:k_end - k], rec, whole, tables if perturbed else None,
-                              k, k_end, compiled, check=False)  # rows between poses load_motion checked
+                chunk = advance_chunk(loop, state, plant, ref_buf[:k_end - k], rec, whole,
+                                      tables if perturbed else None, k, k_end, compiled,
+                                      check=False)  # rows between poses load_motion checked
+                if grec is not None:
+                    for f, a in grec.items():
+                        a[k:k + len(chunk)] = getattr(chunk, f)
+                    if state.fell is not None:  # the run ends at the fall
+                        n_rec = k + len(chunk)
+                        bar.update(n_rec - k)
+                        break
                 bar.update(k_end - k)
                 k = k_end
     finally:
         bar.close()
         pair_loop_end(state, plant, controller)
+    meta = dict(meta or {})
+    if grec is not None:
+        meta["fell_s"] = state.fell
+        if n_rec < N + 1:  # a fall: the record up to it
+            rec = {key: a[:n_rec] for key, a in rec.items()}
+            grec = {f: a[:n_rec] for f, a in grec.items()}
     return SimResult(
         t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
         target=rec["target"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
         external_torque=rec["ext"], saturated=rec["sat"],
         joint_names=names, muscle_names=tuple(muscle_names or []),
-        meta=dict(meta or {}), stiffness_unreachable=rec["unreach"], scratch=scratch)
+        meta=meta, stiffness_unreachable=rec["unreach"], scratch=scratch, ground=grec)
 
 
-def pair_loop(plant, controller, dt: float):
+GROUND_FIELDS = {"root_q": (7,), "root_q_ref": (7,), "contact_force": (3,), "contact_force_applied": (3,),
+                 "contact_gap": (), "root_wrench": (6,), "contact_rows": ()}
+"""The ground record of a run on a free root (:func:`simulate_skeleton`'s ``ground``), per instant: the root's
+``qpos`` and its reference (position [m], quaternion ``w x y z``), the planned and the applied total contact
+force [N, world], their gap [N], the root wrench the contacts could not give [N, N m], the contact rows."""
+
+
+def pair_loop(plant, controller, dt: float, ground=None):
     """``(loop, state)``: the core loop (:class:`~limbctl.loop.muscle_loop.MuscleLoop`) over a
     :class:`~limbctl.plants.skeleton.SkeletonPlant`'s Hill pairs with ``controller``'s gains, allocation and
     linearization at control period ``dt`` [s], and a :class:`~limbctl.loop.muscle_loop.LoopState` of its
@@ -238,7 +267,7 @@ def pair_loop(plant, controller, dt: float):
 
     loop = MuscleLoop(plant.pairs_model(), LawParams(dt=dt, pid=controller.gains,
                                                      pair_allocation=controller.allocation,
-                                                     linearization=controller.linearization))
+                                                     linearization=controller.linearization), ground=ground)
     planned = controller.linearization is Linearization.PLANNED
     la_planned = None
     if planned:
@@ -250,6 +279,8 @@ def pair_loop(plant, controller, dt: float):
                       cocontraction=np.zeros(plant.n_dof), stiffness=np.zeros(plant.n_dof))
     loop.set_cocontraction(state, controller.cocontraction)
     loop.set_stiffness(state, controller.stiffness)
+    if ground is not None:
+        loop._start_ground(state)
     return loop, state
 
 
@@ -279,13 +310,14 @@ def loop_record(rec, status, resid, joint_names):
                       stiffness_unreachable=rec["unreach"])
 
 
-def advance_chunk(loop, state, plant, rows, rec, out, tables, k, k_end, compiled, check=True) -> None:
+def advance_chunk(loop, state, plant, rows, rec, out, tables, k, k_end, compiled, check=True):
     """Periods ``k .. k_end-1`` of a :class:`~limbctl.plants.skeleton.SkeletonPlant` on the core loop, recorded
     into rows ``k:k_end`` of the record buffers ``rec`` (:func:`_record_buffers`) through ``out``
     (:func:`loop_record` of them); the last chunk (``k_end`` one past the record) records its last
     instant without stepping it. ``rows`` ``(k_end - k, 3, n)``: the reference of those periods.
     ``tables`` (:func:`perturbation_tables`, or ``None`` when nothing is applied): joint pulses go to the
-    loop as ``qfrc`` on the joints' DOFs, body pushes as ``xfrc``, and both into ``rec["ext"]``."""
+    loop as ``qfrc`` on the joints' DOFs, body pushes as ``xfrc``, and both into ``rec["ext"]``. Returns the
+    loop's chunk (:class:`~limbctl.loop.record.LoopResult`)."""
     from limbctl.errors import LimbctlError
 
     interrupts.check()  # a safe point: a Ctrl-C a library swallowed stops the run here
@@ -305,5 +337,5 @@ def advance_chunk(loop, state, plant, rows, rec, out, tables, k, k_end, compiled
         rec["ext"][k:k_end] = 0.0
     if state.period_index != k:  # the loop alone moves the period index: chunks follow one another
         raise LimbctlError(f"state is at period {state.period_index}, the chunk starts at period {k}")
-    loop.advance(state, rows, xfrc=xfrc, qfrc=qfrc, compiled=compiled, final=final, out=out, out_row=k,
-                 check=check)
+    return loop.advance(state, rows, xfrc=xfrc, qfrc=qfrc, compiled=compiled, final=final, out=out, out_row=k,
+                        check=check)

@@ -88,6 +88,7 @@ the head has a nose and eyes (face direction) and each hand a thumb.
 
 from __future__ import annotations
 
+import enum
 import math
 import tomllib
 from dataclasses import dataclass
@@ -98,7 +99,7 @@ from typing import Any, Mapping
 import mujoco
 import numpy as np
 
-from limbctl.errors import LimbctlError
+from limbctl.errors import LimbctlError, check_enum
 
 MODEL_DIR = Path(__file__).resolve().parent
 """Directory holding ``avatar.xml`` and ``avatar_joints.toml``."""
@@ -454,7 +455,39 @@ def _scale_vec(obj: Any, attr: str, k: float) -> None:
     setattr(obj, attr, v * k)
 
 
-def build_model(params: AvatarParams = AvatarParams()) -> mujoco.MjModel:
+class PelvisJoint(enum.Enum):
+    """How the avatar's pelvis hangs from the world (``animate/track --root fixed|physics``)."""
+
+    WELDED = "welded"
+    """Welded to the world at hip height (gesture animation; the default, every earlier figure)."""
+    FREE = "free"
+    """On a free joint, standing on the floor through contacts at its feet (issue 19 item 4)."""
+
+
+FOOT_GEOMS = ("foot_r", "foot_l")
+"""The collision geoms of :data:`PelvisJoint.FREE`: the feet's boxes (de Leva foot length, 9 cm wide),
+whose four bottom corners MuJoCo's box-plane collision turns into contacts."""
+FOOT_FRICTION = 1.0
+"""Sliding friction of the feet on the floor [-] (MuJoCo's default 1; rubber sole on floor 0.6-1.0)."""
+
+
+def _stand_on_floor(spec: mujoco.MjSpec) -> None:
+    """:data:`PelvisJoint.FREE` on ``spec``: a free joint on the pelvis, the floor and the feet colliding
+    (floor ``contype = conaffinity = 1``, feet ``contype = 2, conaffinity = 1``: each foot touches the floor,
+    never the other foot; every other geom stays visual), and MuJoCo's pyramidal friction cone
+    (``condim`` 3, 4 edges per contact, as MyoSuite's legs), whose edges the ground law's allocation takes
+    as unknowns (:mod:`limbctl.control.ground`)."""
+    spec.body("pelvis").add_freejoint(name="root")
+    floor = spec.geom("floor")
+    floor.contype, floor.conaffinity = 1, 1
+    for name in FOOT_GEOMS:
+        g = spec.geom(name)
+        g.contype, g.conaffinity, g.condim = 2, 1, 3
+        g.friction[0] = FOOT_FRICTION
+    spec.option.cone = int(mujoco.mjtCone.mjCONE_PYRAMIDAL)
+
+
+def build_model(params: AvatarParams = AvatarParams(), pelvis: PelvisJoint = PelvisJoint.WELDED) -> mujoco.MjModel:
     """Compile the avatar scaled to a body size.
 
     Loads ``avatar.xml`` (stature 1.75 m, 73 kg) into a :class:`mujoco.MjSpec`
@@ -467,13 +500,20 @@ def build_model(params: AvatarParams = AvatarParams()) -> mujoco.MjModel:
     ----------
     params : AvatarParams
         Body size.
+    pelvis : PelvisJoint
+        ``WELDED`` (default): the pelvis welded to the world. ``FREE``: on a free joint ``root``
+        (qpos 0..6, qvel 0..5, before the hinges), with foot contacts on the floor
+        (:func:`_stand_on_floor`), the soles at z = 0 at ``qpos0``.
 
     Returns
     -------
     mujoco.MjModel
-        The compiled model (25 hinge DOFs, pelvis fixed, no actuators).
+        The compiled model (25 hinge DOFs, pelvis fixed or free, no actuators).
     """
+    check_enum("pelvis", pelvis, PelvisJoint)
     spec = mujoco.MjSpec.from_file(str(AVATAR_XML))
+    if pelvis is PelvisJoint.FREE:
+        _stand_on_floor(spec)
     s = params.length_scale
     bodies = [b for b in spec.bodies if b.name != "world"]
     k = params.mass / sum(b.mass for b in bodies)
@@ -748,7 +788,7 @@ def muscle_pairs(params: AvatarParams = AvatarParams(), short_range_stiffness: f
 
 
 def muscled_plant(params: AvatarParams = AvatarParams(), short_range_stiffness: float = 0.0, curves=None,
-                  activation=None, timestep: float = 1e-3):
+                  activation=None, timestep: float = 1e-3, pelvis: PelvisJoint = PelvisJoint.WELDED):
     """The avatar as a :class:`limbctl.plants.skeleton.SkeletonPlant`: the body of :func:`build_model` with one
     Hill pair per hinge (:func:`muscle_pairs`), MuJoCo stepping at ``timestep`` [s]. Its model apart from
     state, for the core loop, is ``plant.pairs_model()`` (:class:`limbctl.plants.hill_pairs.HillPairs`)."""
@@ -756,6 +796,6 @@ def muscled_plant(params: AvatarParams = AvatarParams(), short_range_stiffness: 
     from limbctl.plants.muscle import CurveSet
     from limbctl.plants.skeleton import SkeletonPlant
 
-    return SkeletonPlant(build_model(params), muscle_pairs(params, short_range_stiffness),
+    return SkeletonPlant(build_model(params, pelvis), muscle_pairs(params, short_range_stiffness),
                          CurveSet.THELEN if curves is None else curves, activation or ActivationParams(),
                          timestep=timestep)

@@ -224,6 +224,51 @@ def pair_arrays(n: int, nv: int) -> PairArrays:
 
 
 @njit(cache=True, fastmath=FAST, inline="always")
+def pair_substep_forces(PM, qfrc_applied, PW, A, LA, k, qfrc, s, h):
+    """Before MuJoCo's substep ``s`` of :func:`pair_step` (of ``h`` [s]): the muscle torques at ``s h`` into the
+    period (``PW``'s ``tau_m`` at ``s = 0``, else :func:`pair_torques_at` from the substep state ``PW``'s
+    ``qs, qds``) plus ``qfrc[k]`` (none if ``qfrc`` has no rows) written to ``qfrc_applied``."""
+    dadr, P, TA, TD = PM.dadr, PM.rows, PM.tau_act, PM.tau_deact
+    E, tau_m, qs, qds, force_s, tau_s = PW.E, PW.tau_m, PW.qs, PW.qds, PW.force_s, PW.tau_s
+    n = tau_m.shape[0]
+    tau = tau_m  # at s = 0 the forces are the ones just recorded (same state, a(0) = A)
+    if s > 0:
+        pair_torques_at(qs, qds, A, E, s * h, TA, TD, P, LA, force_s, tau_s)
+        tau = tau_s
+    if qfrc.shape[0] > 0:
+        for i in range(qfrc_applied.shape[0]):
+            qfrc_applied[i] = qfrc[k, i]
+        for j in range(n):
+            qfrc_applied[dadr[j]] = tau[j] + qfrc[k, dadr[j]]
+    else:
+        for j in range(n):
+            qfrc_applied[dadr[j]] = tau[j]
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def pair_substep_state(PM, qpos, qvel, PW):
+    """After a substep of :func:`pair_step`: the joints' state into ``PW``'s ``qs, qds``."""
+    qadr, dadr, qs, qds = PM.qadr, PM.dadr, PW.qs, PW.qds
+    for j in range(qs.shape[0]):
+        qs[j] = qpos[qadr[j]]
+        qds[j] = qvel[dadr[j]]
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
+def pair_period_end(PM, PW, A, LA, LAP, ref, k, dt, planned):
+    """The end of :func:`pair_step`'s period: the short-range reference lengths (``LA``; ``LAP`` along the
+    reference ``ref[k, 0]`` when ``planned``) and the activations ``A`` advanced by the period ``dt``."""
+    P, EA, ED = PM.rows, PM.EA, PM.ED
+    q, E = PW.q, PW.E
+    anchors_update(q, P, LA, dt)
+    if planned:
+        anchors_update(ref[k, 0], P, LAP, dt)
+    for j in range(q.shape[0]):
+        A[j, 0] = activation_update(A[j, 0], E[j, 0], EA[j, 0], ED[j, 0])
+        A[j, 1] = activation_update(A[j, 1], E[j, 1], EA[j, 1], ED[j, 1])
+
+
+@njit(cache=True, fastmath=FAST, inline="always")
 def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc, n_sub, dt, planned):
     """Advance the body and the pairs one control period ``dt`` with the excitations ``PW``'s ``E`` held.
 
@@ -231,40 +276,19 @@ def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc
     (activations on their exact exponential toward ``E``, :func:`pair_torques_at`,
     into ``PW``'s substep arrays; the first step's are ``PW``'s ``tau_m``, computed by the law at the
     same state; ``PW``'s period-start arrays are only read) plus ``qfrc[k]``
-    (external generalized forces ``(nv,)``; none if ``qfrc`` has no rows) go to ``qfrc_applied``. Then the
-    short-range reference lengths (``LA``; ``LAP`` along the reference ``ref[k, 0]`` when ``planned``) and
-    the activations ``A`` advance by the period.
+    (external generalized forces ``(nv,)``; none if ``qfrc`` has no rows) go to ``qfrc_applied``
+    (:func:`pair_substep_forces`). Then the short-range reference lengths (``LA``; ``LAP`` along the
+    reference ``ref[k, 0]`` when ``planned``) and the activations ``A`` advance by the period
+    (:func:`pair_period_end`).
     """
-    qadr, dadr, P, EA, ED, TA, TD = PM.qadr, PM.dadr, PM.rows, PM.EA, PM.ED, PM.tau_act, PM.tau_deact
-    q, E, tau_m, qs, qds, force_s, tau_s = PW.q, PW.E, PW.tau_m, PW.qs, PW.qds, PW.force_s, PW.tau_s
-    n = q.shape[0]
     h = dt / n_sub
-    has_ext = qfrc.shape[0] > 0
     for s in range(n_sub):
-        tau = tau_m  # at s = 0 the forces are the ones just recorded (same state, a(0) = A)
-        if s > 0:
-            pair_torques_at(qs, qds, A, E, s * h, TA, TD, P, LA, force_s, tau_s)
-            tau = tau_s
-        if has_ext:
-            for i in range(qfrc_applied.shape[0]):
-                qfrc_applied[i] = qfrc[k, i]
-            for j in range(n):
-                qfrc_applied[dadr[j]] = tau[j] + qfrc[k, dadr[j]]
-        else:
-            for j in range(n):
-                qfrc_applied[dadr[j]] = tau[j]
+        pair_substep_forces(PM, qfrc_applied, PW, A, LA, k, qfrc, s, h)
         mj_step2(ma, da)
         mj_step1(ma, da)
         if s + 1 < n_sub:
-            for j in range(n):
-                qs[j] = qpos[qadr[j]]
-                qds[j] = qvel[dadr[j]]
-    anchors_update(q, P, LA, dt)
-    if planned:
-        anchors_update(ref[k, 0], P, LAP, dt)
-    for j in range(n):
-        A[j, 0] = activation_update(A[j, 0], E[j, 0], EA[j, 0], ED[j, 0])
-        A[j, 1] = activation_update(A[j, 1], E[j, 1], EA[j, 1], ED[j, 1])
+            pair_substep_state(PM, qpos, qvel, PW)
+    pair_period_end(PM, PW, A, LA, LAP, ref, k, dt, planned)
 
 
 def pair_step_python(m, d, PM, PW, A, LA, LAP, qr, ext, n_sub, dt, planned) -> None:

@@ -179,14 +179,24 @@ class JointMuscles:
         check_finite(f"{self.joint}.rest_angle", self.rest_angle)
 
 
+def free_root(model: mujoco.MjModel) -> tuple[int, int] | None:
+    """``(qpos address, qvel address)`` of a free joint on a body of the world (a floating base), or None."""
+    for j in range(model.njnt):
+        if (int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_FREE)
+                and int(model.body_parentid[model.jnt_bodyid[j]]) == 0):
+            return int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j])
+    return None
+
+
 class SkeletonPlant(AntagonistPairs):
     """A MuJoCo model of hinge joints, each driven by one Hill antagonist pair.
 
     Parameters
     ----------
     model : mujoco.MjModel
-        Every degree of freedom must be a hinge listed in ``pairs`` (the
-        avatar's pelvis is fixed to the world). ``model.opt.timestep`` must
+        Every degree of freedom must be a hinge listed in ``pairs``, but those
+        of a free root (the avatar's ``--root physics``; the pelvis otherwise
+        fixed to the world), which is stood on the floor at :meth:`reset`. ``model.opt.timestep`` must
         divide the control period. The plant works on its own copy
         (``self.model``); the caller's model is left as it was.
     pairs : sequence of JointMuscles
@@ -221,8 +231,14 @@ class SkeletonPlant(AntagonistPairs):
             if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
                 raise LimbctlError(f"joint {nm!r} must be a hinge")
             jids.append(j)
-        if len(jids) != model.nv:
-            raise LimbctlError(f"every degree of freedom needs a muscle pair: model has {model.nv}, pairs {len(jids)}")
+        self.root = free_root(model)
+        """``(qpos address, qvel address)`` of the free joint the body stands on (the avatar's
+        ``--root physics``), or None: the pelvis welded. The root has no muscle: contacts move it
+        (:mod:`limbctl.control.ground`)."""
+        n_root = 0 if self.root is None else 6
+        if len(jids) + n_root != model.nv:
+            raise LimbctlError(f"every degree of freedom needs a muscle pair: model has {model.nv}"
+                               f"{' (6 of them the free root)' if n_root else ''}, pairs {len(jids)}")
         self.joint_names = tuple(names)
         self.joint_ids = np.array(jids)
         self.qadr = model.jnt_qposadr[self.joint_ids].copy()
@@ -291,6 +307,13 @@ class SkeletonPlant(AntagonistPairs):
             self.data.qvel[self.dadr] = qd
         self._a[:] = 0.0 if activation is None else np.asarray(activation, float).reshape(-1, 2)
         anchors_at(q, self.pair_rows, self._la)  # cross-bridges unstretched at the start
+        if self.root is not None:  # standing: lowered to where the feet's soft contacts carry m g
+            from limbctl.plants.floor import rest_on_floor
+
+            z0 = float(self.model.qpos0[self.root[0] + 2])  # the soles at the floor (avatar.xml)
+            rest = rest_on_floor(self.model, lo=z0 - 0.1, hi=z0 + 0.05, qpos=self.data.qpos)
+            self.data.qpos[self.root[0] + 2] = rest.qpos[self.root[0] + 2]
+            mujoco.mj_forward(self.model, self.data)
         mujoco.mj_step1(self.model, self.data)
 
     def set_activation(self, activation) -> None:

@@ -153,6 +153,9 @@ class RootMode(Enum):
     """Give the pelvis trajectory (position [m] and orientation) for a kinematic root."""
     FIXED = "fixed"
     """No root trajectory: the avatar's pelvis stays in place (the default for a gesture)."""
+    PHYSICS = "physics"
+    """The pelvis on a free joint, standing on the floor through its feet's contacts; the root holds its
+    start pose through the contacts alone (``animate/track --root physics``; :mod:`limbctl.control.ground`)."""
 
 
 class LengthUnit(Enum):
