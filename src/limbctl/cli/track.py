@@ -78,10 +78,12 @@ def add_parser(sub) -> None:
                     help="output directory (created if missing); files an earlier track run left and this one "
                          "does not write are removed")
     add_clip_window(tp, used="tracked")
-    tp.add_argument("--root", choices=["fixed", "follow"], default=None,
+    tp.add_argument("--root", choices=["fixed", "follow", "physics"], default=None,
                     help="the avatar's pelvis: fixed, it stays in place (default; gestures); follow, it moves "
-                         "kinematically along the clip's root [m, scaled to the avatar's size] (with --model the free "
-                         "root is driven through the contacts and this flag is refused)")
+                         "kinematically along the clip's root [m, scaled to the avatar's size]; physics, on a free "
+                         "joint standing on its feet's contacts, holding its start pose through them (residuals off; "
+                         "a fall ends the run, exit 2) (with --model the free root is driven through the contacts and "
+                         "this flag is refused)")
     tp.add_argument("--perturb", default=None, metavar="SPEC",
                     help="';'-separated: push:BODY:T0:DURATION:FX,FY,FZ (a force [N], world frame, on a body; T0 and "
                          "DURATION [s] from --start), pulse:T0:DURATION:JOINT=TORQUE or step:T0:JOINT=TORQUE [s, N m]; "
@@ -215,6 +217,12 @@ def main(args) -> int:
         for w in summary["warnings"]:
             print(f"warning: {w}")
         print(f"wrote {args.out}/")
+    if summary.get("fell_s") is not None:
+        import sys
+
+        print(f"limbctl track: fell at t={summary['fell_s']:.4g} s (the pelvis 25 cm below or 45 deg from its start "
+              f"pose); wrote the run up to it to {args.out}/", file=sys.stderr)
+        return 2
     return 0
 
 

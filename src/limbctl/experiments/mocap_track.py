@@ -90,7 +90,9 @@ class TrackConfig:
         Cutoff [Hz] of the zero-phase low-pass of the retargeted angles (:mod:`limbctl.reference.lowpass`);
         0: off. Default 6 Hz, the gait convention.
     root : RootMode
-        ``FIXED`` (default) or ``FOLLOW`` (the pelvis moved along the clip's root).
+        ``FIXED`` (default), ``FOLLOW`` (the pelvis moved along the clip's root) or ``PHYSICS`` (the pelvis
+        on a free joint standing on its feet's contacts, holding its start pose through them, residuals off:
+        :data:`limbctl.experiments.avatar_motion.GROUND`; a fall ends the run).
     dt : float
         Control period [s]; MuJoCo steps at the same period.
     wn : float
@@ -248,11 +250,18 @@ def start_activation(plant: SkeletonPlant, qdd0: np.ndarray) -> np.ndarray:
 def build(cfg: TrackConfig, ret: Retargeted, samples: ReferenceSamples):
     """Plant and controller at the reference's first pose, holding it: ``(plant, controller, cols)``;
     ``cols`` maps the plant's joints to the retarget's columns (qpos order)."""
+    physics = cfg.root is RootMode.PHYSICS
     plant = avatar.muscled_plant(avatar.AvatarParams(height=cfg.height, mass=cfg.mass), curves=cfg.curves,
-                                 activation=ActivationParams(), timestep=cfg.dt)
+                                 activation=ActivationParams(), timestep=cfg.dt,
+                                 pelvis=avatar.PelvisJoint.FREE if physics else avatar.PelvisJoint.WELDED)
     cols = np.array([ret.joint_names.index(n) for n in plant.joint_names])
-    plant.reset(samples.q[0, cols], samples.qd[0, cols])
-    plant.set_activation(start_activation(plant, samples.qdd[0, cols]))
+    plant.reset(samples.q[0, cols], samples.qd[0, cols])  # a free pelvis: stood on the floor
+    if physics:  # the weight through the legs (MuJoCo's contact forces at rest)
+        from limbctl.control.controller import hold_pairs
+
+        plant.set_activation(hold_pairs(plant.pairs_model(), plant.data, plant.muscle_state, standing=True))
+    else:
+        plant.set_activation(start_activation(plant, samples.qdd[0, cols]))
     controller = FeedbackLinearizingController(plant, PIDGains.critically_damped(cfg.wn), cfg.dt, cfg.allocation,
                                                cfg.linearization)
     return plant, controller, cols
@@ -283,7 +292,7 @@ ROOT_CHUNK_PERIODS = 10
 
 
 def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations=(), root: RootFollower | None = None,
-          progress: bool = False, meta: dict | None = None, compiled: bool = True) -> SimResult:
+          progress: bool = False, meta: dict | None = None, compiled: bool = True, ground=None) -> SimResult:
     """The closed loop following the sampled reference ``q, qd, qdd`` ``(N+1, n)`` (plant's joint order).
 
     The project's core loop (:class:`limbctl.loop.muscle_loop.MuscleLoop` on the plant's
@@ -291,7 +300,9 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
     motion), compiled or Python-stepped (the same arithmetic): one :meth:`~MuscleLoop.advance` over the
     whole reference, or with ``root`` one per :data:`ROOT_CHUNK_PERIODS` with the pelvis moved before each.
     Pushes are MuJoCo ``xfrc_applied`` wrenches, joint pulses ``qfrc_applied``, held over whole periods.
-    The plant's and controller's state arrays are the loop state's, advanced in place.
+    The plant's and controller's state arrays are the loop state's, advanced in place. ``ground``: a
+    :class:`~limbctl.control.ground.GroundParams` for a plant on a free pelvis (``--root physics``), as in
+    :func:`limbctl.loop.skeleton.simulate_skeleton` (the result's ``ground``; a fall cuts the record there).
     """
     import mujoco
     from tqdm import tqdm
@@ -309,7 +320,9 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
     del rec["target"]  # the reference itself (recorded by the loop as q_ref)
     ref = np.empty((N + 1, 3, n))
     ref[:, 0], ref[:, 1], ref[:, 2] = q, qd, qdd
-    loop, state = skeleton_loop.pair_loop(plant, controller, dt)
+    loop, state = skeleton_loop.pair_loop(plant, controller, dt, ground)
+    grec = None if ground is None else {f: np.zeros((N + 1,) + sh) for f, sh in skeleton_loop.GROUND_FIELDS.items()}
+    n_rec = N + 1
     status = np.zeros(N + 1, np.int8)
     resid = np.empty((N + 1, n))
     names = plant.joint_names
@@ -322,19 +335,31 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
             if root is not None:
                 root.set(k)
                 mujoco.mj_step1(m, d)  # kinematics and bias at the moved base
-            skeleton_loop.advance_chunk(loop, state, plant, ref[k:k_end], rec, whole, tables if perturbed else None, k,
-                                  k_end, compiled)
+            chunk = skeleton_loop.advance_chunk(loop, state, plant, ref[k:k_end], rec, whole,
+                                                tables if perturbed else None, k, k_end, compiled)
             bar.update(k_end - k)
+            if grec is not None:
+                for f, a in grec.items():
+                    a[k:k + len(chunk)] = getattr(chunk, f)
+                if state.fell is not None:  # the run ends at the fall
+                    n_rec = k + len(chunk)
+                    break
     finally:
         bar.close()
         skeleton_loop.pair_loop_end(state, plant, controller)
+    meta = {**(meta or {}), "loop": "core, compiled" if compiled else "core, Python-stepped"}
+    if grec is not None:
+        meta["fell_s"] = state.fell
+        meta["body_weight_N"] = float(mujoco.mj_getTotalmass(m) * np.linalg.norm(m.opt.gravity))
+        if n_rec < N + 1:  # a fall: the record up to it
+            rec = {key: a[:n_rec] for key, a in rec.items()}
+            grec = {f: a[:n_rec] for f, a in grec.items()}
     return SimResult(
         t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
         target=rec["qr"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
         external_torque=rec["ext"], saturated=rec["sat"], joint_names=names,
         muscle_names=tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor")),
-        meta={**(meta or {}), "loop": "core, compiled" if compiled else "core, Python-stepped"},
-        stiffness_unreachable=rec["unreach"])
+        meta=meta, stiffness_unreachable=rec["unreach"], ground=grec)
 
 
 def run(cfg: TrackConfig, progress: bool = False, prepared=None, warm_up: bool = True):
@@ -344,20 +369,23 @@ def run(cfg: TrackConfig, progress: bool = False, prepared=None, warm_up: bool =
     simulation alone) and ``compile_load_s`` (compiling or loading the loop's kernels, timed
     on two control periods before the run), all [s].
     """
+    from limbctl.experiments.avatar_motion import GROUND
+
     clip, ret, samples, retarget_s = prepared if prepared is not None else prepare(cfg)
+    ground = GROUND if cfg.root is RootMode.PHYSICS else None
     compile_load = None
     if warm_up:
         t0 = time.perf_counter()
         plant, controller, cols = build(cfg, ret, samples)
         track(plant, controller, *(np.ascontiguousarray(a[:3, cols]) for a in (samples.q, samples.qd, samples.qdd)),
-              cfg.dt, compiled=cfg.compiled)
+              cfg.dt, compiled=cfg.compiled, ground=ground)
         compile_load = time.perf_counter() - t0
     plant, controller, cols = build(cfg, ret, samples)
     root = RootFollower(plant.model, samples, ret.root.scale) if cfg.root is RootMode.FOLLOW else None
     meta = {"motion": Path(clip.source).name, "source": clip.source}
     q, qd, qdd = (np.ascontiguousarray(a[:, cols]) for a in (samples.q, samples.qd, samples.qdd))
     t0 = time.perf_counter()
-    res = track(plant, controller, q, qd, qdd, cfg.dt, cfg.perturbations, root, progress, meta, cfg.compiled)
+    res = track(plant, controller, q, qd, qdd, cfg.dt, cfg.perturbations, root, progress, meta, cfg.compiled, ground)
     wall = time.perf_counter() - t0
     res.meta.update(wall_s=wall, compile_load_s=compile_load, retarget_s=retarget_s,
                     joint_range_deg=np.degrees(plant.joint_range).tolist())
@@ -463,6 +491,9 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
         "wn_rad_s": cfg.wn,
         "perturbations": perts,
     }
+    from limbctl.experiments.avatar_motion import ground_summary
+
+    s.update(ground_summary(result))  # --root physics: the root's drift, the contacts, a fall
     o = outcome(result)
     s.update(left_range=o["left_range"], warnings=[w for w in o["warnings"] if "left its range" in w])
     if s["saturated_joints"]:
@@ -507,12 +538,18 @@ def tracked_at(result: SimResult, plant: SkeletonPlant, t: np.ndarray, what: str
     out = np.tile(plant.model.qpos0, (t.size, 1))
     for i, a in enumerate(plant.qadr):
         out[:, a] = np.interp(t, result.t, src[:, i])
+    if plant.root is not None:  # a free pelvis: the welded model's layout (its pose goes as the root's, _root_at)
+        out = np.delete(out, np.s_[plant.root[0]:plant.root[0] + 7], axis=1)
     return out
 
 
-def _root_at(samples: ReferenceSamples, rest_model, ret: Retargeted, t: np.ndarray, dt: float):
+def _root_at(samples: ReferenceSamples, rest_model, ret: Retargeted, t: np.ndarray, dt: float, result=None):
     """Pelvis positions [m] and orientations (w, x, y, z) at times ``t`` [s] from the start (``RootMode.FOLLOW``),
     else None."""
+    if result is not None and result.ground is not None:  # --root physics: where the free pelvis went
+        k = np.minimum(np.rint(t / dt).astype(int), result.t.size - 1)
+        rq = result.ground["root_q"][k]
+        return np.ascontiguousarray(rq[:, :3]), np.ascontiguousarray(rq[:, 3:7])
     if samples.root_position_m is None:
         return None
     rf = RootFollower(rest_model, samples, ret.root.scale)
@@ -577,7 +614,7 @@ def write_outputs(result: SimResult, plant: SkeletonPlant, clip, ret: Retargeted
     qpos = tracked_at(result, plant, tf)
     qref = tracked_at(result, plant, tf, "q_ref")
     rest_model = avatar.build_model(avatar.AvatarParams(height=cfg.height, mass=cfg.mass))
-    root = _root_at(samples, rest_model, ret, tf, cfg.dt)
+    root = _root_at(samples, rest_model, ret, tf, cfg.dt, result)
     out.write_text("avatar.bvh", bvh.bvh_text(rest_model, qpos, fps) if root is None
                    else bvh.bvh_text_root(rest_model, qpos, fps, *root))
     result.write_to(out, "joints.npz")

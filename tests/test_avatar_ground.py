@@ -1,0 +1,95 @@
+"""The avatar on the ground (``--root physics``): its pelvis on a free joint, standing on its feet's contacts,
+the Hill pairs' columns in the ground law's one allocation (issue 19 item 4)."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from limbctl.control.ground import GroundParams, ResidualMode
+from limbctl.errors import LimbctlError
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop
+from limbctl.models import avatar
+
+DT = 1e-3
+
+
+@pytest.fixture(scope="module")
+def standing():
+    """The avatar at q = 0 stood on the floor (SkeletonPlant.reset: lowered to where the feet's soft contacts
+    carry m g at rest), its loop on the ground with residuals off (animation)."""
+    plant = avatar.muscled_plant(pelvis=avatar.PelvisJoint.FREE, timestep=DT)
+    return plant
+
+
+def _run(plant, n, xfrc=None):
+    plant.reset(np.zeros(plant.n_dof))
+    mdl = plant.pairs_model()
+    loop = MuscleLoop(mdl, LawParams(dt=DT), ground=GroundParams(residuals=ResidualMode.OFF))
+    state = loop.start(d=plant.data)
+    ref = np.zeros((n, 3, mdl.n_c))
+    return loop, state, loop.advance(state, ref, xfrc=xfrc)
+
+
+def test_standing_avatar_carries_its_weight_on_its_feet(standing):
+    """0.5 s standing at q = 0, holding the start pose: no fall; the contacts MuJoCo applied carry m g on
+    average (the root's mean vertical acceleration is ~0; 1 %: the soft contacts' settling, measured
+    1e-6 over 2 s); every joint within 1 deg (measured 0.62 deg, the first periods' transient as the
+    contact rows' forces are first planned) and the pelvis within 5 mm of its start (measured 0.4 mm)."""
+    m = standing.model
+    loop, state, res = _run(standing, 500)
+    bw = mujoco.mj_getTotalmass(m) * 9.81
+    assert state.fell is None and len(res) == 500
+    assert res.contact_rows[0] == 32  # 4 corners of each foot's box, 4 pyramid edges each
+    assert abs(res.contact_force_applied[:-1, 2].mean() - bw) < 0.01 * bw
+    # the law plans m (g + a_z) with the root's PID acceleration a_z: after the first periods within 3 % of m g
+    # (the PID lifting the root back from the soft contacts' 0.1 mm of settling: kp 1200/s^2 x 0.1 mm x 73 kg
+    # ~ 9 N, plus its integral; measured 10-17 N, 2.3 %)
+    assert np.all(np.abs(res.contact_force[50:, 2] - bw) < 0.03 * bw)
+    assert abs(res.contact_force[50:, 2].mean() - bw) < 0.03 * bw
+    assert np.degrees(np.abs(res.q - res.q_ref)).max() < 1.0
+    assert np.linalg.norm(res.root_q[:, :3] - res.root_q[0, :3], axis=1).max() < 0.005
+
+
+def test_a_push_is_recovered_and_a_harder_one_is_reported_as_a_fall(standing):
+    """A 150 N push forward on the pelvis for 0.1 s (15 N s on 73 kg) at 0.2 s: no fall within 1 s.
+    600 N on the torso for 0.2 s (120 N s, 1.6 m/s): the body topples, the fall (the pelvis 45 deg from its
+    start pose, GroundParams.fall_turn_deg) ends the run at its time (measured 0.47 s after the push's onset),
+    with the rows up to it; the fallen state cannot go on."""
+    m = standing.model
+    n = 1000
+    xf = np.zeros((n, m.nbody, 6))
+    xf[200:300, m.body("pelvis").id, 0] = 150.0
+    _, state, res = _run(standing, n, xf)
+    assert state.fell is None and len(res) == n
+    assert np.abs(res.root_wrench[200:300, :3]).max() > 10.0  # N: the push's root wrench is reported unmet
+    xf[:] = 0.0
+    xf[200:400, m.body("torso").id, 0] = 600.0
+    loop, state, res = _run(standing, n, xf)
+    assert state.fell is not None and 0.2 < state.fell < 1.0
+    assert res.fell == state.fell and len(res) == round(state.fell / DT)
+    with pytest.raises(LimbctlError, match="fallen"):
+        loop.advance(state, np.zeros((1, 3, standing.n_dof)))
+
+
+def test_the_ground_without_contacts_is_refused_in_one_line():
+    """A free pelvis whose feet cannot touch the floor (their contype and conaffinity cleared): one line,
+    naming why (plants.floor.ground_note)."""
+    plant = avatar.muscled_plant(pelvis=avatar.PelvisJoint.FREE, timestep=DT)
+    m = plant.model
+    for g in avatar.FOOT_GEOMS:
+        m.geom_contype[m.geom(g).id] = m.geom_conaffinity[m.geom(g).id] = 0
+    with pytest.raises(LimbctlError, match="no contacts") as e:
+        MuscleLoop(plant.pairs_model(), LawParams(dt=DT), ground=GroundParams(residuals=ResidualMode.OFF))
+    assert "\n" not in str(e.value)
+
+
+def test_root_mode_is_checked():
+    from limbctl.experiments import avatar_motion as am
+    from limbctl.reference.retarget import RootMode
+
+    with pytest.raises(LimbctlError, match="root must be fixed or physics"):
+        am.config(root=RootMode.FOLLOW)
+    with pytest.raises(LimbctlError, match="root must be one of"):
+        am.config(root="physics")
+    with pytest.raises(LimbctlError, match="pelvis must be one of"):
+        avatar.build_model(pelvis="free")
