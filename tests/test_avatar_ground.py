@@ -32,26 +32,29 @@ def _run(plant, n, xfrc=None):
 
 def test_standing_avatar_carries_its_weight_on_its_feet(standing):
     """0.5 s standing at q = 0, holding the start pose: no fall; the contacts MuJoCo applied carry m g on
-    average (the root's mean vertical acceleration is ~0; 1 %: the soft contacts' settling, measured
-    1e-6 over 2 s); every joint within 1 deg (measured 0.62 deg, the first periods' transient as the
-    contact rows' forces are first planned) and the pelvis within 5 mm of its start (measured 0.4 mm)."""
+    average (the root's mean vertical acceleration is ~0; 1 %: the soft contacts' settling, measured 1e-6
+    over 2 s); the first period's plan is the stance the muscles start from (pair_law.standing_contacts:
+    the root balanced, so nothing gives way); every joint within 0.5 deg (measured 0.15 deg over 2 s) and
+    the pelvis within 1 mm of its start (measured 0.16 mm, the settling into the soft contacts)."""
     m = standing.model
     loop, state, res = _run(standing, 500)
     bw = mujoco.mj_getTotalmass(m) * 9.81
     assert state.fell is None and len(res) == 500
     assert res.contact_rows[0] == 32  # 4 corners of each foot's box, 4 pyramid edges each
     assert abs(res.contact_force_applied[:-1, 2].mean() - bw) < 0.01 * bw
-    # the law plans m (g + a_z) with the root's PID acceleration a_z: after the first periods within 3 % of m g
-    # (the PID lifting the root back from the soft contacts' 0.1 mm of settling: kp 1200/s^2 x 0.1 mm x 73 kg
-    # ~ 9 N, plus its integral; measured 10-17 N, 2.3 %)
-    assert np.all(np.abs(res.contact_force[50:, 2] - bw) < 0.03 * bw)
-    assert abs(res.contact_force[50:, 2].mean() - bw) < 0.03 * bw
-    assert np.degrees(np.abs(res.q - res.q_ref)).max() < 1.0
-    assert np.linalg.norm(res.root_q[:, :3] - res.root_q[0, :3], axis=1).max() < 0.005
+    np.testing.assert_allclose(res.contact_force[0, 2], bw, rtol=1e-4)  # the solver's tolerance on the root rows
+    assert np.abs(res.root_wrench).max() < 1.0  # N, N m: the root never gives way standing (measured ~1e-9)
+    # the plan is m (g + a_z), a_z the root's PID lifting it back from the 0.16 mm of settling (kp 1200/s^2 and
+    # its integral): within 5 % of m g (measured 3.0 %, 21 N); the applied force is MuJoCo's, m g
+    assert np.all(np.abs(res.contact_force[:, 2] - bw) < 0.05 * bw)
+    assert np.degrees(np.abs(res.q - res.q_ref)).max() < 0.5
+    assert np.linalg.norm(res.root_q[:, :3] - res.root_q[0, :3], axis=1).max() < 0.001
+    assert not res.saturated.any()
 
 
 def test_a_push_is_recovered_and_a_harder_one_is_reported_as_a_fall(standing):
-    """A 150 N push forward on the pelvis for 0.1 s (15 N s on 73 kg) at 0.2 s: no fall within 1 s.
+    """A 150 N push forward on the pelvis for 0.1 s (15 N s on 73 kg) at 0.2 s: no fall within 1 s (measured
+    2.2 deg at most, back within 0.5 deg 1.5 s after; the pelvis 1.3 cm at most).
     600 N on the torso for 0.2 s (120 N s, 1.6 m/s): the body topples, the fall (the pelvis 45 deg from its
     start pose, GroundParams.fall_turn_deg) ends the run at its time (measured 0.47 s after the push's onset),
     with the rows up to it; the fallen state cannot go on."""

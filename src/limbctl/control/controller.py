@@ -332,13 +332,9 @@ def pulling_activation(plant, qdd, cocontraction=0.0, clip: bool = False) -> np.
 def hold_pairs(model, d, muscles, cocontraction=0.0, standing: bool = False) -> np.ndarray:
     """:func:`holding_activation` for a :class:`limbctl.plants.hill_pairs.HillPairs` model at the state
     ``d`` (``mj_step1`` current) with muscle state ``muscles``: flat ``(2 n,)``. ``standing``: a body on a
-    free root standing on its contacts; the joint torques are then MuJoCo's inverse dynamics at rest
-    (``mj_inverse`` with ``qacc = 0``: ``bias - passive - J_c^T f``, the soft contacts' force ``f`` at their
-    penetration), the weight carried through the legs, not hanging from the pelvis."""
-    import copy
-
-    import mujoco
-
+    free root standing on its contacts; the joint torques are then those the contact forces that balance
+    the root at rest leave (:func:`limbctl.control.pair_law.standing_contacts`: ``bias - passive - J_c^T f``),
+    the weight carried through the legs, not hanging from the pelvis."""
     from limbctl.plants.muscle import pair_terms_batch
 
     n = model.n_c
@@ -347,10 +343,11 @@ def hold_pairs(model, d, muscles, cocontraction=0.0, standing: bool = False) -> 
                      muscles.la, gain, passive)
     r = model.moment_arms
     if standing:
-        d2 = copy.copy(d)
-        d2.qacc[:] = 0.0
-        mujoco.mj_inverse(model.mjmodel, d2)
-        T = d2.qfrc_inverse[model.dadr] - (r * passive).sum(axis=1)
+        from limbctl.control.ground import find_root
+        from limbctl.control.pair_law import standing_contacts
+
+        _, _, tau = standing_contacts(model.mjmodel, d, find_root(model.mjmodel).dof)
+        T = tau[model.dadr] - (r * passive).sum(axis=1)
     else:
         T = (d.qfrc_bias - d.qfrc_passive)[model.dadr] - (r * passive).sum(axis=1)
     return _hold(T, r * gain, cocontraction)

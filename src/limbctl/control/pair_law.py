@@ -27,9 +27,11 @@ per period, and :class:`~limbctl.control.controller.FeedbackLinearizingControlle
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import namedtuple
 
+import mujoco
 import numpy as np
 from numba import njit
 
@@ -597,3 +599,45 @@ def run_pair_ground_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfr
         if fell(qpos, rq, root_ref[min(k + 1, root_ref.shape[0] - 1)], GREC.fall_drop, GREC.fall_cos_half_turn):
             return -2 - k
     return -1
+
+
+CONTACT_KINDS = (int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL),
+                 int(mujoco.mjtConstraint.mjCNSTR_CONTACT_FRICTIONLESS))
+STANCE_ROOT_WEIGHT = 1e3
+"""Weight of the root's six rows against the edge forces' deviation from MuJoCo's at rest in
+:func:`standing_contacts` [1/m, 1/rad]: the rows are met to ~1e-6 N, the forces kept as close to MuJoCo's as they allow."""
+
+
+def standing_contacts(m: mujoco.MjModel, d: mujoco.MjData, root_dof: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A body on a free root standing still at ``d``'s pose (``mj_step1`` current): the contact edge forces that
+    hold its root at rest, and the joint torques they leave. ``(rows, f, tau)``: the ``efc`` indices of the contact
+    rows ``(k,)``, their forces ``f >= 0`` ``(k,)`` [N] nearest MuJoCo's own at rest (``mj_inverse``, ``qacc = 0``:
+    the soft contacts' force at their penetration) for which the root's six rows balance (``J_r^T f = bias_r``,
+    a bounded least squares, ``scipy.optimize.lsq_linear``), and the generalized force ``tau = bias - passive - J^T f``
+    ``(nv,)`` [N m] the muscles must give. At the avatar's flat-footed ``q = 0`` MuJoCo's forces at rest leave
+    ~50 N m of pitch on the root (its centre of mass is not over their centre of pressure): held with those,
+    the first periods' allocation cannot move the ankles' activations fast enough to shift the load."""
+    from scipy.optimize import lsq_linear
+
+    d2 = copy.copy(d)
+    d2.qvel[:] = 0.0
+    d2.qacc[:] = 0.0
+    mujoco.mj_inverse(m, d2)
+    rows = np.flatnonzero(np.isin(d2.efc_type[:d2.nefc], CONTACT_KINDS))
+    nv = m.nv
+    if mujoco.mj_isSparse(m):
+        J = np.zeros((d2.nefc, nv))
+        mujoco.mju_sparse2dense(J, d2.efc_J, d2.efc_J_rownnz, d2.efc_J_rowadr, d2.efc_J_colind)
+    else:
+        J = d2.efc_J[:d2.nefc * nv].reshape(d2.nefc, nv)
+    J = J[rows]
+    f0 = d2.efc_force[rows].copy()
+    tau0 = d2.qfrc_inverse + J.T @ f0  # bias - passive, no contacts
+    if rows.size == 0:
+        return rows, f0, tau0
+    Jr = J[:, root_dof:root_dof + 6].T
+    w = STANCE_ROOT_WEIGHT
+    sol = lsq_linear(np.vstack([w * Jr, np.eye(rows.size)]), np.concatenate([w * tau0[root_dof:root_dof + 6], f0]),
+                     bounds=(0.0, np.inf), method="bvls")
+    f = np.maximum(sol.x, 0.0)
+    return rows, f, tau0 - J.T @ f

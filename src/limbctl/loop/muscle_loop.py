@@ -669,6 +669,13 @@ class MuscleLoop:
         gw.work[-1] = -1.0
         gw.info[INFO_APPLIED_ROWS] = -1.0  # no applied forces of a last period yet
         gw.info[INFO_PLANNED] = 0.0  # nor a plan
+        if self.pairs:  # from rest: the first period's contact targets are the forces the start activations hold with
+            from limbctl.control.pair_law import standing_contacts
+
+            rows, f, _ = standing_contacts(self.model.mjmodel, d, self.root.dof)
+            k = min(rows.size, gw.f_applied.shape[0])
+            gw.f_applied[:k] = f[:k]
+            gw.info[INFO_APPLIED_ROWS] = float(k)
         state.ground_work = gw
 
     def advance(self, state: LoopState, ref, xfrc=None, qfrc=None, observers=(), compiled: bool = True,

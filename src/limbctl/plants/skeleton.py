@@ -188,6 +188,32 @@ def free_root(model: mujoco.MjModel) -> tuple[int, int] | None:
     return None
 
 
+def standing_height(model: mujoco.MjModel, qpos, z_dof: int, span: float = 0.1, iters: int = 50) -> float:
+    """The free root's height [m] at which MuJoCo's soft contacts carry the body's weight at rest in the pose
+    ``qpos``: bisection (``iters`` halvings of ``span`` [m] below the pose's height, 0.1 m / 2**50 < 1e-15 m)
+    for the root's vertical row of ``mj_inverse`` at ``qvel = qacc = 0`` (``m g`` minus the contacts' vertical
+    force at their penetration; the qvel row ``z_dof``) to vanish: the static balance, where
+    :func:`limbctl.plants.floor.rest_on_floor`'s ``mj_forward`` balances the falling body (0.14 mm lower on
+    the avatar, its first step's contact force 6 % above m g)."""
+    d = mujoco.MjData(model)
+    z_adr = int(model.jnt_qposadr[model.dof_jntid[z_dof]]) + 2
+    hi = float(qpos[z_adr])
+    lo = hi - span
+
+    def need(z):
+        d.qpos[:] = qpos
+        d.qpos[z_adr] = z
+        d.qvel[:] = 0.0
+        d.qacc[:] = 0.0
+        mujoco.mj_inverse(model, d)
+        return d.qfrc_inverse[z_dof]
+
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if need(mid) > 0.0 else (mid, hi)
+    return hi
+
+
 class SkeletonPlant(AntagonistPairs):
     """A MuJoCo model of hinge joints, each driven by one Hill antagonist pair.
 
@@ -307,12 +333,8 @@ class SkeletonPlant(AntagonistPairs):
             self.data.qvel[self.dadr] = qd
         self._a[:] = 0.0 if activation is None else np.asarray(activation, float).reshape(-1, 2)
         anchors_at(q, self.pair_rows, self._la)  # cross-bridges unstretched at the start
-        if self.root is not None:  # standing: lowered to where the feet's soft contacts carry m g
-            from limbctl.plants.floor import rest_on_floor
-
-            z0 = float(self.model.qpos0[self.root[0] + 2])  # the soles at the floor (avatar.xml)
-            rest = rest_on_floor(self.model, lo=z0 - 0.1, hi=z0 + 0.05, qpos=self.data.qpos)
-            self.data.qpos[self.root[0] + 2] = rest.qpos[self.root[0] + 2]
+        if self.root is not None:  # standing: lowered to where the feet's soft contacts carry m g at rest
+            self.data.qpos[self.root[0] + 2] = standing_height(self.model, self.data.qpos, self.root[1] + 2)
             mujoco.mj_forward(self.model, self.data)
         mujoco.mj_step1(self.model, self.data)
 
