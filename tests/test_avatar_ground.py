@@ -96,3 +96,27 @@ def test_root_mode_is_checked():
         am.config(root="physics")
     with pytest.raises(LimbctlError, match="pelvis must be one of"):
         avatar.build_model(pelvis="free")
+
+
+def test_animate_root_physics_writes_the_root_and_refuses_it_on_a_model(tmp_path, capsys):
+    """``animate --root physics``: the run's summary gives the root's record (0.2 s of the wave, no fall), its
+    BVH's root channels follow the free pelvis; ``--root`` with ``--model`` is refused in one line, exit 2,
+    nothing written."""
+    import json
+
+    from limbctl.cli import main
+
+    out = tmp_path / "wave"
+    assert main(["animate", "--motion", "wave", "--duration", "0.2", "--root", "physics", "--no-video", "--quiet",
+                 "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["root"] == "physics" and s["fell_s"] is None
+    assert abs(s["contact_vertical_bw"] - 1.0) < 0.01  # the applied contacts carry m g (as standing, above)
+    assert max(s["max_error_deg"].values()) < 0.5
+    frames = [ln.split() for ln in (out / "motion.bvh").read_text().split("MOTION")[1].splitlines()[3:]]
+    assert abs(float(frames[0][1]) - 0.9157) < 1e-3  # m: the pelvis at its standing height (0.8 mm sunk)
+    bad = tmp_path / "bad"
+    assert main(["animate", "--model", "myo:elbow", "--motion", "myo_elbow", "--root", "physics",
+                 "--out", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--root" in err[0] and not bad.exists()

@@ -158,6 +158,9 @@ def avatar_replay_html(result, plant, fps: int = 30, title: str | None = None) -
     qref = qpos.copy()
     qpos[:, plant.qadr] = result.q[idx]
     qref[:, plant.qadr] = result.q_ref[idx]
+    if getattr(result, "ground", None) is not None and plant.root is not None:  # --root physics: the free pelvis
+        r = plant.root[0]
+        qpos[:, r:r + 7], qref[:, r:r + 7] = result.ground["root_q"][idx], result.ground["root_q_ref"][idx]
     name = result.meta.get("motion", "avatar")
     return replay_html(describe_model(m, plant.joint_ids), fps, body_poses(m, qpos), result.activation[idx],
                        body_poses(m, qref), title=title or f"limbctl: {name}",
@@ -180,7 +183,7 @@ def track_replay_html(result, plant, cfg, samples, ret, fps: float = 30.0, title
     qpos = mt.tracked_at(result, plant, tf)
     qref = mt.tracked_at(result, plant, tf, "q_ref")
     m = avatar.build_model(avatar.AvatarParams(height=cfg.height, mass=cfg.mass))
-    root = mt._root_at(samples, m, ret, tf, cfg.dt)
+    root = mt._root_at(samples, m, ret, tf, cfg.dt, result)  # --root follow or physics: where the pelvis went
     pelvis = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "pelvis")
     d = mujoco.MjData(m)
     poses = []
@@ -195,7 +198,8 @@ def track_replay_html(result, plant, cfg, samples, ret, fps: float = 30.0, title
         poses.append(out)
     idx = np.minimum(np.rint(tf / cfg.dt).astype(int), result.t.size - 1)
     name = Path(str(cfg.bvh)).name
-    return replay_html(describe_model(m, plant.joint_ids), fps, poses[0], result.activation[idx], poses[1],
+    joint_ids = [m.joint(j).id for j in plant.joint_names]  # the welded model's (a free pelvis shifts the plant's)
+    return replay_html(describe_model(m, joint_ids), fps, poses[0], result.activation[idx], poses[1],
                        title=title or f"limbctl track: {name}",
                        caption=f"{name} tracked by {len(plant.joint_names)} muscle pairs; ghost: the retargeted clip")
 
