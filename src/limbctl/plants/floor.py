@@ -85,15 +85,13 @@ def ground_note(m: mujoco.MjModel) -> str | None:
     return None
 
 
-def rest_on_floor(m: mujoco.MjModel, lo: float = 0.5, hi: float = 1.2, iters: int = 40,
-                  qpos=None) -> mujoco.MjData:
+def rest_on_floor(m: mujoco.MjModel, lo: float = 0.5, hi: float = 1.2, iters: int = 40) -> mujoco.MjData:
     """``m`` at ``qpos0`` lowered onto its floor to where MuJoCo's soft contacts carry its weight at rest:
     bisection on the height of its first free root [m] between ``lo`` and ``hi`` (``iters`` halvings: 0.7 m
     / 2**40 < 1e-12 m) for the total vertical contact force of ``mj_forward`` at rest to equal m g (the force
     grows as the feet sink in). The normal force of each contact (``mj_contactForce``, contact frame) is
     projected on the vertical. Returns the state at the upper bracket after ``mj_forward`` and
-    ``mj_step1`` (the state the law starts from); MyoSuite's legs standing (issue 19). ``qpos``: the pose
-    to lower instead of ``qpos0`` (its root height is replaced)."""
+    ``mj_step1`` (the state the law starts from); MyoSuite's legs standing (issue 19)."""
     free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
     if not free:
         raise LimbctlError("rest_on_floor needs a model with a free root (a free joint); this one has none")
@@ -101,10 +99,9 @@ def rest_on_floor(m: mujoco.MjModel, lo: float = 0.5, hi: float = 1.2, iters: in
     d = mujoco.MjData(m)
     bw = mujoco.mj_getTotalmass(m) * float(np.linalg.norm(m.opt.gravity))
     f = np.zeros(6)
-    pose = np.array(m.qpos0 if qpos is None else qpos, dtype=float)
     for _ in range(iters):
         mid = 0.5 * (lo + hi)
-        d.qpos[:] = pose
+        d.qpos[:] = m.qpos0
         d.qpos[z] = mid
         mujoco.mj_forward(m, d)
         fz = 0.0
@@ -112,7 +109,7 @@ def rest_on_floor(m: mujoco.MjModel, lo: float = 0.5, hi: float = 1.2, iters: in
             mujoco.mj_contactForce(m, d, i, f)
             fz += f[0] * abs(d.contact.frame[i, 2])
         lo, hi = (mid, hi) if fz > bw else (lo, mid)
-    d.qpos[:] = pose
+    d.qpos[:] = m.qpos0
     d.qpos[z] = hi
     mujoco.mj_forward(m, d)
     mujoco.mj_step1(m, d)
