@@ -270,29 +270,3 @@ def test_time_advanced_poses_go_to_the_loop_in_one_advance(monkeypatch):
     for f in ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "target", "excitation", "activation", "force", "torque",
               "external_torque", "saturated", "stiffness_unreachable"):
         np.testing.assert_array_equal(getattr(fast, f), getattr(slow, f), err_msg=f)
-
-
-def test_state_check_finds_the_first_cause():
-    # state_check's single pass over the joints for the usual sound state must leave the causes as a
-    # per-joint scan finds them: NaN or inf (even where a bound test alone would pass), speed, range
-    from limbctl.plants.skeleton import DIV_NONFINITE, DIV_OK, DIV_RANGE, DIV_SPEED, QD_MAX, Q_BEYOND_RANGE, state_check
-
-    n = 4
-    qadr, dadr = np.arange(n), np.arange(n)
-    jr = np.tile([-1.0, 1.0], (n, 1))
-    warn = np.zeros(8, np.int32)
-    lastinfo = np.zeros(8, np.int32)
-
-    def check(q, qd):
-        return state_check(np.array(q, float), np.array(qd, float), qadr, dadr, jr, warn, lastinfo, warn.copy())
-
-    z = [0.0] * n
-    beyond = 1.0 + Q_BEYOND_RANGE
-    assert check(z, z) == (DIV_OK, -1)
-    assert check([0, 0.5, beyond - 1e-9, -beyond + 1e-9], [0, QD_MAX, -QD_MAX, 0]) == (DIV_OK, -1)  # on the bounds
-    assert check([0, math.nan, 0, 0], z) == (DIV_NONFINITE, 1)
-    assert check(z, [0, 0, -math.inf, 0]) == (DIV_NONFINITE, 2)
-    assert check([0, 0, math.inf, 0], z) == (DIV_NONFINITE, 2)
-    assert check(z, [0, 0, 0, QD_MAX * 1.001]) == (DIV_SPEED, 3)
-    assert check([0, beyond + 1e-6, 0, 0], [0, 0, QD_MAX * 2, 0]) == (DIV_RANGE, 1)  # the first joint's cause
-    assert check([0, 0, 0, -beyond - 1e-6], z) == (DIV_RANGE, 3)

@@ -15,7 +15,8 @@ from limbctl.reference.targets import MinimumJerk, SmoothStep
 def test_divergence_raises_with_time_and_state():
     plant, ctl = make_loop(GravityPlane.HORIZONTAL, 90.0)
     ref = SmoothStep(math.radians(90), math.radians(60), 20.0)
-    with pytest.raises(SimulationDiverged, match=r"state diverged at t=0\.101 s: q=\[nan\] deg"):
+    with pytest.raises(SimulationDiverged,
+                       match=r"state diverged at t=0\.101 s \(the state is not finite: q = nan\); state at t=0\.1 s"):
         simulate(plant, ctl, ref, 0.5, 1e-3, external_torque=lambda t: [np.nan if t >= 0.1 else 0.0])
 
 

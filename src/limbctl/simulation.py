@@ -16,8 +16,10 @@ from typing import Callable
 import numpy as np
 from tqdm import tqdm
 
-from limbctl.errors import LimbctlError, SimulationDiverged, check_positive
+from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, csv_text
+from limbctl.plants.divergence import (
+    DIV_OK, NO_INDEX, NO_RANGE, NO_STATE, NO_WARNINGS, divergence_error, state_divergence)
 
 
 MAX_RECORD_BYTES = 4 * 2**30
@@ -246,13 +248,14 @@ def simulate(
         if k == n_steps:
             break
         plant.step(out.excitation, dt, tau_ext)
-        if not (np.all(np.isfinite(plant.q)) and np.all(np.isfinite(plant.qd))
-                and np.all(np.isfinite(plant.activation))):
+        values = tuple(np.ascontiguousarray(v, float) for v in (plant.q, plant.qd, plant.activation))
+        cause, index = state_divergence(values, math.inf, NO_STATE, NO_STATE, NO_INDEX, NO_INDEX, 0.0, NO_RANGE, 0.0,
+                                        NO_WARNINGS, NO_WARNINGS, NO_WARNINGS)
+        if cause != DIV_OK:
             bar.close()
-            raise SimulationDiverged(
-                f"state diverged at t={tk + dt:.6g} s: q={np.degrees(plant.q).tolist()} deg, "
-                f"qd={np.degrees(plant.qd).tolist()} deg/s, a={plant.activation.tolist()}"
-            )
+            raise divergence_error(cause, index, tk + dt, tk, joint_names or [f"joint{i}" for i in range(nd)],
+                                   np.degrees(rec["q"][k]), np.degrees(rec["qd"][k]), values=values,
+                                   labels=("q", "qd", "activation"), activation=values[2])
         bar.update()
     bar.close()
     return SimResult(

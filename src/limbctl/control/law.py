@@ -65,7 +65,7 @@ from limbctl.numba_util import borrowed, borrowed_fields
 from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
 from limbctl.plants.muscle import FAST, PR_R1, PR_R2, pair_stiffness_terms, pair_terms
 from limbctl.plants.hill_pairs import pair_step
-from limbctl.plants.skeleton import DIV_OK, state_check
+from limbctl.plants.divergence import NO_INDEX, NO_RANGE, NO_STATE, NO_WARNINGS, state_divergence
 from limbctl.plants.mujoco_model import MJ_MAXVAL, MuJoCoModel
 from limbctl.plants.mujoco_terms import (
     DataArrays,
@@ -394,14 +394,14 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     return status
 
 
-@njit(cache=True)
-def _finite_state(qpos, qvel, act):
-    """Whether every entry of the state is finite and within MuJoCo's ``mjMAXVAL``."""
-    for arr in (qpos, qvel, act):
-        for i in range(arr.shape[0]):
-            if not (abs(arr[i]) < MJ_MAXVAL):
-                return False
-    return True
+@njit(cache=True, inline="always")
+def law_divergence(qpos, qvel, act, warn, lastinfo, warn0):
+    """The law's kinds of the divergence check (:func:`limbctl.plants.divergence.state_divergence`):
+    every entry of ``qpos``, ``qvel`` and ``act`` below MuJoCo's ``mjMAXVAL`` (a NaN or inf is not),
+    and MuJoCo's warning counters when ``warn0`` has entries (at a chunk's end; after each period
+    :data:`~limbctl.plants.divergence.NO_WARNINGS`). Returns its ``(cause, index)``."""
+    return state_divergence((qpos, qvel, act), MJ_MAXVAL, NO_STATE, NO_STATE, NO_INDEX, NO_INDEX, 0.0, NO_RANGE, 0.0,
+                            warn, lastinfo, warn0)
 
 
 CTL_DIVERGED, CTL_REF_NONFINITE, CTL_REF_RANGE = -1, -2, -3
@@ -417,7 +417,7 @@ def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h
     ``mj_step`` left the position and velocity stages one substep behind), then :func:`law_period`.
     ``rng`` ``(n_c, 2)``: the controlled joints' ranges [rad]. Returns :func:`law_period`'s status, or a
     refusal (:data:`CTL_DIVERGED`, ...; nothing written)."""
-    if not _finite_state(D.qpos, D.qvel, D.act):
+    if law_divergence(D.qpos, D.qvel, D.act, NO_WARNINGS, NO_WARNINGS, NO_WARNINGS)[0] != 0:
         return CTL_DIVERGED
     n_c = ref.shape[1]
     for i in range(3):
@@ -543,7 +543,7 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
                 for i in range(3):
                     GREC.contact_force_applied[k, i] = info[INFO_APPLIED + i]
             mj_step1(ma, da)
-        if not _finite_state(qpos, qvel, act):
+        if law_divergence(qpos, qvel, act, NO_WARNINGS, NO_WARNINGS, NO_WARNINGS)[0] != 0:
             rec_status[k] = DIVERGED
             return k + 1
         if ground and fell(qpos, rq, root_ref[min(k + 1, root_ref.shape[0] - 1)], GREC.fall_drop,

@@ -27,6 +27,8 @@ per period, and :class:`~limbctl.control.controller.FeedbackLinearizingControlle
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -35,7 +37,7 @@ from limbctl.numba_util import borrowed
 from limbctl.plants.activation import activation_box, activation_update, excitation_update
 from limbctl.plants.hill_pairs import PairArrays, PairModel, pair_step
 from limbctl.plants.muscle import FAST, PR_R1, PR_R2, pair_stiffness_terms, pair_terms
-from limbctl.plants.skeleton import DIV_OK, state_check
+from limbctl.plants.divergence import DIV_OK, NO_STATE, Q_BEYOND_RANGE, QD_MAX, state_divergence
 
 ST_EXACT, ST_INFEASIBLE = 0, 1
 """A pair period's status: every joint's excitations met the torque, or one was clipped
@@ -353,7 +355,8 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
     compiled (:func:`limbctl.control.law.run_periods` for Hill pairs). Period ``k`` (the state at
     ``t = (k0 + k) dt``) is recorded in row ``row0 + k`` of each record (``rec_t``, ``rec_ref``: the times
     and the reference rows too). After each period the state is checked
-    (:func:`limbctl.plants.skeleton.state_check`); returns -1, or the period after which it failed, with
+    (:func:`limbctl.plants.divergence.state_divergence`: MuJoCo's warnings, each
+    joint's speed and range); returns -1, or the period after which it failed, with
     ``div`` ``(2,)`` set to the check's ``(cause, index)``."""
     # every array without reference counts (numba_util.borrowed; all are arguments, alive for the call):
     # the period functions are inlined, and each array they unpack or each row view (a pair row per
@@ -394,7 +397,8 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
         if xfrc.shape[0] > 0:
             xfrc_applied[:, :] = xfrc[k]
         pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PWr, A, LA, LAP, ref, k, qfrc, n_sub, dt, planned)
-        cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
+        cause, index = state_divergence((NO_STATE,), math.inf, qpos, qvel, qadr, dadr, QD_MAX, jrange, Q_BEYOND_RANGE,
+                                        warn, lastinfo, warn0)
         if cause != DIV_OK:
             div[0], div[1] = cause, index
             rec_status[r] = DIVERGED

@@ -39,7 +39,8 @@ from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, left_range
 from limbctl.reference.motion import ModelMotion, TabulatedReference, load_model_motion
 from limbctl.plants.mujoco_model import DofRole, MuJoCoModel, load_mjmodel
-from limbctl.plants.skeleton import Q_BEYOND_RANGE, mujoco_log_off
+from limbctl.plants.divergence import Q_BEYOND_RANGE
+from limbctl.plants.skeleton import mujoco_log_off
 
 OUTPUTS = frozenset({"motion.mp4", "motion.gif", "joints.npz", "tracking.png", "muscles.png", "summary.json"})
 """Every file an output set of ``animate --model`` can hold."""
@@ -54,7 +55,7 @@ SLIDE_RANGE_TOLERANCE = 0.01
 :data:`limbctl.metrics.RANGE_TOLERANCE_DEG`): MuJoCo's soft limits give millimetres under load."""
 SLIDE_BEYOND_RANGE = 1.0
 """How far past its range [m] a slide may be before the state counts as diverged (a hinge: half a
-turn, :data:`limbctl.plants.skeleton.Q_BEYOND_RANGE`): a metre through a stop is no mechanism's."""
+turn, :data:`limbctl.plants.divergence.Q_BEYOND_RANGE`): a metre through a stop is no mechanism's."""
 _HINGE, _SLIDE, _BALL, _FREE = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_BALL,
                                 mujoco.mjtJoint.mjJNT_FREE)
 

@@ -30,6 +30,8 @@ from limbctl.control.controller import Allocation
 from limbctl.control.pair_law import pair_joint, pid_acceleration
 from limbctl.numba_util import borrowed, fixed_view
 from limbctl.plants.activation import activation_update, period_decay
+from limbctl.plants.divergence import (
+    DIV_OK, NO_INDEX, NO_RANGE, NO_STATE, NO_WARNINGS, state_divergence)
 from limbctl.plants.limb import (
     P_GX,
     P_GY,
@@ -61,8 +63,10 @@ from limbctl.reference.targets import reference_point
 
 @njit(cache=True, inline="always")
 def limb_sound(q, qd):
-    """The elbow loops' divergence check, one place: the angle [rad] and velocity [rad/s] are finite."""
-    return math.isfinite(q) and math.isfinite(qd)
+    """The elbow loops' kinds of the divergence check (:func:`limbctl.plants.divergence.state_divergence`):
+    the angle [rad] and velocity [rad/s] finite."""
+    return state_divergence((q, qd), math.inf, NO_STATE, NO_STATE, NO_INDEX, NO_INDEX, 0.0, NO_RANGE, 0.0,
+                            NO_WARNINGS, NO_WARNINGS, NO_WARNINGS)[0] == DIV_OK
 
 
 @njit(cache=True, inline="always")

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+from types import SimpleNamespace
 import weakref
 from dataclasses import dataclass
 
@@ -62,21 +63,24 @@ from limbctl.control.law import (
     LawWork,
     PeriodStatus,
     ground_off,
-    _finite_state,
     _reference_ok,
     control_period,
+    law_divergence,
     law_period,
     run_periods,
     stiffness_work,
 )
 from limbctl.control.pair_law import pair_law_period, run_pair_periods
-from limbctl.errors import LimbctlError, check_positive, diverged
+from limbctl.errors import LimbctlError, check_positive
 from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _record, _rows
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
 from limbctl.plants.mujoco_model import MuJoCoModel
 from limbctl.plants.mujoco_terms import data_arrays, evaluate, mj_step, model_arrays
 from limbctl.plants.plant import timesteps_per_period
-from limbctl.plants.skeleton import DIV_OK, divergence_cause, mujoco_log_off, state_check
+from limbctl.plants.divergence import (
+    DIV_ENTRY, DIV_OK, NO_STATE, NO_WARNINGS, Q_BEYOND_RANGE, QD_MAX, divergence_error, state_divergence)
+from limbctl.plants.mujoco_model import MJ_MAXVAL
+from limbctl.plants.skeleton import mujoco_log_off
 from limbctl.stability import check_control_period
 
 class Weights(enum.Enum):
@@ -802,10 +806,7 @@ class MuscleLoop:
         if st == CTL_DIVERGED:
             state.diverged = True
             self._control = None
-            d = state.data
-            raise diverged(state.time, "the state is not finite or passed mjMAXVAL", state.time, mdl.controlled_names,
-                           np.degrees(d.qpos[mdl.controlled_qpos]), np.degrees(d.qvel[mdl.controlled]),
-                           activation=d.act.copy())
+            raise self._law_diverged(state.data, state.time, NO_WARNINGS)
         if st == CTL_REF_NONFINITE:
             raise LimbctlError("reference_row must be finite, got non-finite entries")
         c = CTL_REF_RANGE - st
@@ -851,8 +852,7 @@ class MuscleLoop:
         kp, kd, ki = self.gains
         h = mdl.timestep
         k_last = n - 1 if final else -1
-        warn_idx = int(mujoco.mjtWarning.mjWARN_BADQACC)
-        warn0 = d.warning[warn_idx].number
+        warn0 = d.warning.number.copy()
         GR, GREC = self._ground_args(state, root_ref, n)
         t0 = time.perf_counter()
         if compiled:
@@ -883,7 +883,7 @@ class MuscleLoop:
                    "pf": GREC.point_force, "qc": GREC.point_qfrc}
             if bad <= -2:
                 fell_k, bad = -bad - 2, -1
-        warned = d.warning[warn_idx].number > warn0
+        cause, _ = law_divergence(d.qpos, d.qvel, d.act, d.warning.number, d.warning.lastinfo, warn0)
         n_rows = n if bad < 0 else bad
         if fell_k >= 0:
             n_rows = fell_k + 1
@@ -893,15 +893,25 @@ class MuscleLoop:
         if fell_k >= 0:
             state.fell = state.period_index * self.dt
             chunk = dataclasses.replace(chunk, fell=state.fell)
-        if bad >= 0 or warned:
+        if bad >= 0 or cause != DIV_OK:
             state.diverged = True
         _notify(observers, chunk, state)
         if state.diverged:
-            tb = (k0 + (bad if bad >= 0 else n_step)) * self.dt
-            raise diverged(tb, f"MuJoCo's bad-qacc warnings: {d.warning[warn_idx].number - warn0}", tb,
-                           mdl.controlled_names, np.degrees(d.qpos[mdl.controlled_qpos]),
-                           np.degrees(d.qvel[mdl.controlled]), activation=d.act.copy())
+            raise self._law_diverged(d, (k0 + (bad if bad >= 0 else n_step)) * self.dt, warn0)
         return chunk
+
+    def _law_diverged(self, d, t: float, warn0):
+        """The :class:`SimulationDiverged` of the law on MuJoCo's muscles at ``t`` [s] (the state ``d`` as the
+        check left it; ``warn0``: MuJoCo's warning counters at the chunk's start, or none)."""
+        mdl = self.model
+        values = (d.qpos, d.qvel, d.act)
+        cause, index = law_divergence(*values, d.warning.number, d.warning.lastinfo, warn0)
+        return divergence_error(cause if cause != DIV_OK else DIV_ENTRY, index, t, t, mdl.controlled_names,
+                                np.degrees(d.qpos[mdl.controlled_qpos]), np.degrees(d.qvel[mdl.controlled]),
+                                joints=SimpleNamespace(joint_names=mdl.controlled_names, qadr=mdl.controlled_qpos,
+                                                       dadr=mdl.controlled),
+                                values=values, labels=("qpos", "qvel", "act"), bound=MJ_MAXVAL,
+                                activation=d.act.copy())
 
     def _ground_args(self, state, root_ref, n: int) -> tuple:
         """``(GR, GREC)`` of :func:`~limbctl.control.law.run_periods` for a chunk of ``n`` rows."""
@@ -1022,10 +1032,10 @@ class MuscleLoop:
             state.diverged = True
         _notify(observers, chunk, state)
         if bad >= 0:
-            cause = divergence_cause(int(div[0]), int(div[1]), mdl, d.qpos, d.qvel)
             i = bad - 1
-            raise diverged((k0 + bad) * self.dt, cause, (k0 + i) * self.dt, mdl.joint_names,
-                           np.degrees(rec["q"][row + i]), np.degrees(rec["qd"][row + i]))
+            raise divergence_error(int(div[0]), int(div[1]), (k0 + bad) * self.dt, (k0 + i) * self.dt, mdl.joint_names,
+                                   np.degrees(rec["q"][row + i]), np.degrees(rec["qd"][row + i]), joints=mdl,
+                                   qpos=d.qpos, qvel=d.qvel)
         return chunk
 
     def _run_pairs_python(self, m, d, mus, LAP, state, ref, xf, qf, planned, mode, k_last, rec, warn, lastinfo,
@@ -1054,7 +1064,8 @@ class MuscleLoop:
                 d.xfrc_applied[:] = xf[k]
             pair_step_python(m, d, self._PM, PW, mus.activation, mus.la, LAP, ref[k, 0], qf[k] if qf.shape[0] else none,
                              self.n_sub, self.dt, planned)
-            cause, index = state_check(d.qpos, d.qvel, mdl.qadr, mdl.dadr, mdl.joint_range, warn, lastinfo, warn0)
+            cause, index = state_divergence((NO_STATE,), math.inf, d.qpos, d.qvel, mdl.qadr, mdl.dadr, QD_MAX,
+                                            mdl.joint_range, Q_BEYOND_RANGE, warn, lastinfo, warn0)
             if cause != DIV_OK:
                 div[0], div[1] = cause, index
                 rec["status"][k] = DIVERGED
@@ -1138,7 +1149,7 @@ class MuscleLoop:
                     GREC.contact_gap[k] = contact_gap(d._address, GR.layout, GW, n_c)
                     GREC.contact_force_applied[k] = GW.info[INFO_APPLIED:INFO_APPLIED + 3]
                 mujoco.mj_step1(m, d)
-            if not _finite_state(d.qpos, d.qvel, d.act):
+            if law_divergence(d.qpos, d.qvel, d.act, NO_WARNINGS, NO_WARNINGS, NO_WARNINGS)[0] != DIV_OK:
                 rec["status"][k] = DIVERGED
                 return k + 1
             if ground and fell(d.qpos, rq, root_ref[min(k + 1, n - 1)], GREC.fall_drop, GREC.fall_cos_half_turn):

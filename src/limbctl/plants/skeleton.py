@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import enum
 import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
@@ -28,105 +27,12 @@ import numpy as np
 from numba import njit
 
 from limbctl.plants.activation import ActivationParams
-from limbctl.errors import LimbctlError, check_finite, check_positive, diverged
+from limbctl.errors import LimbctlError, check_finite, check_positive
+from limbctl.plants.divergence import (
+    DIV_OK, NO_VALUES, Q_BEYOND_RANGE, QD_MAX, divergence_error, state_divergence)
 from limbctl.plants.muscle import CurveSet, MuscleParams, anchors_at, pack_pair
 from limbctl.plants.hill_pairs import pair_torques_at
 from limbctl.plants.plant import AntagonistPairs, LawTerms, timesteps_per_period
-
-
-QD_MAX = 1000.0
-"""Joint speed beyond which the avatar's state counts as diverged [rad/s]. The fastest
-human joint rotation measured, the shoulder's internal rotation in baseball pitching,
-peaks near 7,000-9,000 deg/s = 120-160 rad/s (Fleisig et al. 1995, Am J Sports Med
-23:233); 1000 rad/s is over six times that, which no muscle-driven limb reaches."""
-
-Q_BEYOND_RANGE = math.pi
-"""How far past its range a joint may be before the state counts as diverged [rad]:
-half a turn, which a jointed body cannot take (MuJoCo's soft limits allow degrees)."""
-
-class Divergence(enum.IntEnum):
-    """Why :func:`state_check` found an avatar state diverged (its int values are what the kernel returns)."""
-
-    OK = 0
-    MJ_QPOS = 1
-    """MuJoCo's ``mjWARN_BADQPOS`` counter moved (MuJoCo reset its data)."""
-    MJ_QVEL = 2
-    """``mjWARN_BADQVEL``."""
-    MJ_QACC = 3
-    """``mjWARN_BADQACC``."""
-    NONFINITE = 4
-    """A joint's angle or speed is NaN or inf."""
-    SPEED = 5
-    """A joint turns faster than :data:`QD_MAX`."""
-    RANGE = 6
-    """A joint is more than :data:`Q_BEYOND_RANGE` past its range."""
-
-
-DIV_OK, DIV_MJ_QPOS, DIV_MJ_QVEL, DIV_MJ_QACC, DIV_NONFINITE, DIV_SPEED, DIV_RANGE = (int(c) for c in Divergence)
-"""The :class:`Divergence` values as the compiled check returns them."""
-
-_MJ_WARN = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
-            int(mujoco.mjtWarning.mjWARN_BADQACC))
-
-
-@njit(cache=True, inline="always")
-def state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0):
-    """``(cause, index)`` of a diverged avatar state, or ``(DIV_OK, -1)``.
-
-    ``warn``, ``lastinfo``: MuJoCo's warning counters (``MjData.warning.number`` and
-    ``.lastinfo``, views of the live ``mjData``); ``warn0``: the counters when the run
-    started. MuJoCo answers a NaN, inf or huge ``qpos``/``qvel``/``qacc`` (above 1e10)
-    by resetting its data and counting a warning, after which the state looks sound:
-    the counters are the only trace. Then each joint of ``qadr, dadr`` must be finite,
-    slower than :data:`QD_MAX` and within :data:`Q_BEYOND_RANGE` of ``jrange`` ``(n, 2)``
-    [rad]. ``index`` is MuJoCo's DOF (or qpos) address for the first three causes, the
-    joint's position in ``qadr`` for the others.
-    """
-    for c in range(3):
-        w = _MJ_WARN[c]  # mjWARN_BADQPOS, mjWARN_BADQVEL, mjWARN_BADQACC
-        if warn[w] != warn0[w]:
-            return DIV_MJ_QPOS + c, lastinfo[w]
-    sound = True  # one pass without branches for the usual case (a NaN or inf fails a comparison too) ...
-    for j in range(qadr.shape[0]):
-        q = qpos[qadr[j]]
-        sound &= ((abs(qvel[dadr[j]]) <= QD_MAX) & (q >= jrange[j, 0] - Q_BEYOND_RANGE)
-                  & (q <= jrange[j, 1] + Q_BEYOND_RANGE))
-    if sound:
-        return DIV_OK, -1
-    for j in range(qadr.shape[0]):  # ... and the cause looked up only when one failed
-        q = qpos[qadr[j]]
-        qd = qvel[dadr[j]]
-        if not (math.isfinite(q) and math.isfinite(qd)):
-            return DIV_NONFINITE, j
-        if abs(qd) > QD_MAX:
-            return DIV_SPEED, j
-        if q < jrange[j, 0] - Q_BEYOND_RANGE or q > jrange[j, 1] + Q_BEYOND_RANGE:
-            return DIV_RANGE, j
-    return DIV_OK, -1
-
-
-def divergence_cause(cause: int, index: int, plant, qpos=None, qvel=None) -> str:
-    """The words for a :func:`state_check` result (a :class:`Divergence` and an index), naming the joint.
-    ``plant``: anything with ``joint_names``, ``qadr``, ``dadr`` and ``joint_range`` (a
-    :class:`SkeletonPlant` or its :class:`~limbctl.plants.hill_pairs.HillPairs`)."""
-    cause = Divergence(cause)
-    names = plant.joint_names
-    if cause in (Divergence.MJ_QPOS, Divergence.MJ_QVEL, Divergence.MJ_QACC):
-        adr = plant.qadr if cause is Divergence.MJ_QPOS else plant.dadr
-        hit = np.nonzero(adr == index)[0]
-        where = names[hit[0]] if hit.size else f"address {index}"
-        what = {Divergence.MJ_QPOS: "qpos", Divergence.MJ_QVEL: "qvel", Divergence.MJ_QACC: "qacc"}[cause]
-        return f"MuJoCo: NaN, inf or huge value in {what} at {where}; MuJoCo reset its state"
-    name = names[index]
-    if cause is Divergence.NONFINITE:
-        return f"{name} is not finite"
-    if cause is Divergence.SPEED:
-        v = float(qvel[plant.dadr[index]]) if qvel is not None else float("nan")
-        return f"{name} turns at {math.degrees(v):.4g} deg/s, beyond the bound {math.degrees(QD_MAX):.4g} deg/s"
-    lo, hi = np.degrees(plant.joint_range[index])
-    x = float(qpos[plant.qadr[index]]) if qpos is not None else float("nan")
-    return (f"{name} at {math.degrees(x):.4g} deg, more than {math.degrees(Q_BEYOND_RANGE):g} deg beyond its range "
-            f"[{lo:g}, {hi:g}] deg")
 
 
 @contextlib.contextmanager
@@ -135,7 +41,7 @@ def mujoco_log_off():
 
     MuJoCo reports a bad state on the console and appends it to ``MUJOCO_LOG.TXT``
     in the working directory (``mjLogConfig``); limbctl reads the warning counters
-    instead (:func:`state_check`) and raises :class:`~limbctl.errors.SimulationDiverged`,
+    instead (:func:`limbctl.plants.divergence.state_divergence`) and raises :class:`~limbctl.errors.SimulationDiverged`,
     so neither the file nor the console line is wanted.
     """
     cfg = mujoco.MjLogConfig.get()
@@ -394,11 +300,11 @@ class SkeletonPlant(AntagonistPairs):
         warn0 = warn.copy()
         with mujoco_log_off():
             pair_step_python(m, d, PM, PW, self._a, self._la, self._la, q, ext, n_sub, dt, False)
-        cause, index = state_check(d.qpos, d.qvel, self.qadr, self.dadr, self._range, warn, d.warning.lastinfo,
-                                   warn0)
+        cause, index = state_divergence(NO_VALUES, math.inf, d.qpos, d.qvel, self.qadr, self.dadr, QD_MAX, self._range,
+                                        Q_BEYOND_RANGE, warn, d.warning.lastinfo, warn0)
         if cause != DIV_OK:
-            raise diverged(t_start + dt, divergence_cause(cause, index, self, d.qpos, d.qvel), t_start,
-                           self.joint_names, np.degrees(q_start), np.degrees(qd_start))
+            raise divergence_error(cause, index, t_start + dt, t_start, self.joint_names, np.degrees(q_start),
+                                   np.degrees(qd_start), joints=self, qpos=d.qpos, qvel=d.qvel)
 
     def _pair_step_arrays(self, dt: float) -> tuple:
         """The core's pair arrays (:func:`limbctl.plants.hill_pairs.pair_model_tuple`) for period ``dt``

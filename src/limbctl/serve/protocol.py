@@ -86,7 +86,7 @@ FORCE_MAX = 5000.0
 """Bound on the magnitude of a push [N]: about 7 body weights of the 73 kg avatar, above the
 ground reaction of running (2-3 body weights) and of a strong shove. Measured on the live avatar:
 30 kN on a hand for 0.2 s is recovered from; 100 kN diverges (joint speed beyond
-:data:`limbctl.plants.skeleton.QD_MAX`), so no accepted push diverges it."""
+:data:`limbctl.plants.divergence.QD_MAX`), so no accepted push diverges it."""
 
 PUSH_DURATION_MAX = 1.0
 """Longest push [s]; a push is an impulse, a longer force a load."""
