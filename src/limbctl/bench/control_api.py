@@ -53,7 +53,7 @@ def control_overhead(spec: str = MODEL, rounds: int = ROUNDS) -> dict:
     loop.control(state, row)  # compiles, and fills the arguments control caches
     # control's own arguments of control_period (MuscleLoop._control_setup): the model and data before the
     # row, the joints' ranges and the law's after it; law_period takes the same but the ranges
-    pre, post = loop._control[8], loop._control[9]
+    pre, post = loop._control.before_row, loop._control.after_row
     ma, da = pre[0], pre[1]
     law_post = post[1:]
     qr, qdr, qddr = (np.ascontiguousarray(r) for r in row)

@@ -23,9 +23,10 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
-from types import SimpleNamespace
 import weakref
 from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -82,6 +83,33 @@ from limbctl.plants.divergence import (
 from limbctl.plants.mujoco_model import MJ_MAXVAL
 from limbctl.plants.skeleton import mujoco_log_off
 from limbctl.stability import check_control_period
+
+class ControlArgs(NamedTuple):
+    """What :meth:`MuscleLoop.control` keeps of the state it last saw (``MuscleLoop._control``): the arrays it
+    checked once (a new state, or one whose arrays were replaced, is checked again) and the arguments of
+    :func:`~limbctl.control.law.control_period` around the reference row."""
+
+    state: LoopState
+    data: mujoco.MjData
+    integral: np.ndarray
+    """``state.integral`` as checked."""
+    warm_start: np.ndarray
+    work: object
+    """``state.work`` as checked."""
+    stiffness: np.ndarray
+    """The stiffness targets as checked (``state.stiffness``)."""
+    stiffness_work: np.ndarray
+    row_shape: tuple
+    """``(3, n_c)``: the reference row's shape."""
+    before_row: tuple
+    """``control_period``'s arguments before the row: model and data addresses, ``ModelArrays``, ``DataArrays``,
+    ``LawArrays``, ``StiffnessArrays``, warm start, weights."""
+    after_row: tuple
+    """Its arguments after the row: the joints' ranges [rad], gains, integral, damping, timestep, substeps,
+    ``dt``, the ground's arguments."""
+    excitation: np.ndarray
+    """The kernel's excitation array, copied out per call."""
+
 
 class Weights(enum.Enum):
     """Weights ``w`` of the static-optimization cost ``sum w_j a_j^2``."""
@@ -728,15 +756,17 @@ class MuscleLoop:
         stepped by MuJoCo alone (their forces and activations are limbctl's): drive them with :meth:`advance`.
         """
         c = self._control
-        if (c is None or c[0] is not state or c[1] is not state.data or c[2] is not state.integral
-                or c[3] is not state.warm_start
-                or c[4] is not state.work or c[5] is not state.stiffness or c[6] is not state.stiffness_work
-                or state.diverged):
+        if c is None:
             c = self._control_setup(state)
+        s, d, z, x, work, kt, kw, shape, before_row, after_row, excitation = c  # ControlArgs, by field order
+        if (s is not state or d is not state.data or z is not state.integral or x is not state.warm_start
+                or work is not state.work or kt is not state.stiffness or kw is not state.stiffness_work
+                or state.diverged):
+            _, _, _, _, _, _, _, shape, before_row, after_row, excitation = self._control_setup(state)
         row = reference_row
-        if type(row) is not np.ndarray or row.shape != c[7] or row.dtype != _F8 or not row.flags.c_contiguous:
+        if type(row) is not np.ndarray or row.shape != shape or row.dtype != _F8 or not row.flags.c_contiguous:
             row = self._control_row(row)
-        st = control_period(*c[8], row, *c[9])
+        st = control_period(*before_row, row, *after_row)
         if st < 0:
             self._control_refused(state, row, st)
         if self.points is not None:  # the law's contact points: qfrc_applied is the law's alone
@@ -749,12 +779,11 @@ class MuscleLoop:
         if self.points is not None:  # the law's contact points: their planned force, J^T f, on top
             state.data.qfrc_applied += state.ground_work.qfrc_points
         state.period_index += 1
-        return c[10].copy()
+        return excitation.copy()
 
-    def _control_setup(self, state) -> tuple:
+    def _control_setup(self, state) -> ControlArgs:
         """:meth:`control`'s checks of a state it has not seen (or whose arrays were replaced), and the
-        kernel's arguments: ``(state, d, z, x, work, stiffness, stiffness_work, row shape, args before
-        the row, args after it, e)``."""
+        kernel's arguments (:class:`ControlArgs`)."""
         self._control = None
         if self.pairs:
             raise LimbctlError("control: Hill pairs are stepped by limbctl (their forces and activations are its "
@@ -776,10 +805,11 @@ class MuscleLoop:
         W = self._work.with_state(state.work)
         S = self._work.stiffness(kt, state.stiffness_work)
         kp, kd, ki = self.gains
-        c = (state, d, state.integral, state.warm_start, state.work, kt, state.stiffness_work, (3, mdl.n_c),
-             (m._address, d._address, self._MD, data_arrays(d), W, S, state.warm_start, self.weights),
-             (self._range, kp, kd, ki, state.integral, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
-             + self._control_ground(state), W.excitation)
+        c = ControlArgs(state, d, state.integral, state.warm_start, state.work, kt, state.stiffness_work,
+                        (3, mdl.n_c), (m._address, d._address, self._MD, data_arrays(d), W, S, state.warm_start,
+                                       self.weights),
+                        (self._range, kp, kd, ki, state.integral, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
+                        + self._control_ground(state), W.excitation)
         self._control = c
         return c
 
