@@ -76,6 +76,34 @@ def test_the_live_walk_with_the_laws_contact_points_is_track_mots_run():
     assert np.abs(lt.state.data.qpos - tr.qpos[k]).max() <= REPLAY_ATOL
 
 
+def test_serve_takes_the_actuators_and_lookahead_of_track_and_runs_its_loop():
+    # serve --contacts points --actuators cmc --lookahead 0.01: the flags reach the same ModelTrackConfig (and so
+    # GroundParams) as track's; the live run is track --mot's, period for period (a serve that dropped either flag
+    # would run residuals of 1 N without reserves, or the feedforward at t, and leave the track run)
+    pytest.importorskip("myo_sim")
+    from limbctl.cli import _build_parser
+    from limbctl.cli.serve import _start
+    from limbctl.control.contact_points import ContactModel
+    from limbctl.control.ground import ActuatorSet
+    from limbctl.experiments import model_track as mt
+
+    args = _build_parser().parse_args(["serve", "--model", "myo:legs", "--mot", str(IK), "--contacts", "points",
+                                       "--actuators", "cmc", "--lookahead", "0.01", "--duration", "0.1",
+                                       "--port", "0"])
+    lt = _start(args).live
+    cfg = lt.cfg
+    assert (cfg.contacts, cfg.actuators, cfg.lookahead_s) == (ContactModel.POINTS, ActuatorSet.CMC, 0.01)
+    assert cfg == mt.config("myo:legs", str(IK), contacts=ContactModel.POINTS, actuators=ActuatorSet.CMC,
+                            lookahead_s=0.01, duration=0.1)  # what track --mot builds from the same flags
+    assert lt.mloop._GR.consts.reserve_torque > 0  # CMC's reserves in the loop
+    tr = mt.run(cfg)
+    for n in (17, 33):
+        lt.step(n)
+    k = lt.state.period_index
+    assert k == 50
+    assert np.abs(lt.state.data.qpos - tr.qpos[k]).max() <= REPLAY_ATOL
+
+
 def test_serve_model_bvh_plays_a_clip_on_the_ground(tmp_path):
     """``serve --model myo:legs --bvh CLIP``: the clip prepared as ``track --model --bvh`` prepares it, stepped
     on the ground; the picker shows the clip alone."""
@@ -120,6 +148,11 @@ def test_serve_mot_bad_flags_are_one_line_exit_2(tmp_path, capsys):
     bvh.write_text("HIERARCHY\n")
     for argv, parts in ((["--mot", str(IK)], ["--mot needs --model"]),
                         (["--contacts", "points"], ["--contacts goes with --model"]),
+                        (["--actuators", "cmc"], ["--actuators goes with --model"]),
+                        (["--model", "myo:elbow_1dof6muscles", "--lookahead", "0.01"],
+                         ["--lookahead goes with --model"]),
+                        (["--model", "myo:legs", "--mot", str(IK), "--lookahead", "0.5"],
+                         ["--lookahead", "must be in [0, 0.1] s"]),
                         (["--model", "myo:elbow_1dof6muscles", "--contacts", "points"], ["--contacts goes with --model"]),
                         (["--model", "myo:legs", "--mot", str(IK), "--bvh", str(bvh)], ["--mot and --bvh"]),
                         (["--model", "myo:legs", "--mot", str(IK), "--motion", "wave"], ["--mot and --motion"]),

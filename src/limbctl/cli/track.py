@@ -36,6 +36,24 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
                              "the clip's Nyquist frequency; 0: off (default 6, the gait convention)")
 
 
+def add_ground_actuators(parser, prefix: str) -> None:
+    """The body on the ground's ``--actuators`` (:class:`~limbctl.control.ground.ActuatorSet`) and ``--lookahead``
+    [s] flags, as ``limbctl track`` and ``limbctl serve --model --mot/--bvh`` take them (``prefix``: put before each
+    help); both checked by :class:`~limbctl.experiments.model_track.ModelTrackConfig`."""
+    parser.add_argument("--actuators", choices=["none", "cmc"], default="none",
+                        help=f"{prefix}the residual and reserve actuators' optimal forces. none "
+                             "(default, as earlier runs): residual 1 N / 1 N m on each root axis, no reserves; cmc "
+                             "(OpenSim CMC's gait2392 set, gait2392_CMC_Actuators.xml): residual FX/FZ 100 N "
+                             "horizontal, FY 200 N vertical, MX/MY/MZ 80 N m, and a reserve torque on each "
+                             "hip/knee/ankle/subtalar coordinate of 1 N m optimal torque and on each mtp of 100 N m, "
+                             "mapped onto the model's joints by name; summary.json 'actuators' gives each reserve's "
+                             "peak and RMS [N m]")
+    parser.add_argument("--lookahead", type=float, default=0.0, metavar="S",
+                        help=f"{prefix}look-ahead T [s] of the joints' feedforward acceleration, in [0, 0.1]: "
+                             "the law's target is qdd_ref(t+T) + the PD on the error at t (CMC's time window; its "
+                             "setup on this walk has 0.01 s). Default 0 (at t, as earlier runs)")
+
+
 def lowpass_hz(args) -> float:
     """``--lowpass`` [Hz], its default (:data:`limbctl.reference.lowpass.LOWPASS_HZ`) if not given."""
     from limbctl.reference.lowpass import LOWPASS_HZ
@@ -112,18 +130,7 @@ def add_parser(sub) -> None:
                          "0.8 m/s relative to it (a treadmill's belt: the reference's stance foot's median velocity, "
                          "reported), a 4-edge friction pyramid of mu 0.5, its forces [N] planned with the muscles "
                          "and the residual and applied by the law; MuJoCo's contacts off)")
-    tp.add_argument("--actuators", choices=["none", "cmc"], default="none",
-                    help="--mot/--bvh on a model: the residual and reserve actuators' optimal forces. none "
-                         "(default, as earlier runs): residual 1 N / 1 N m on each root axis, no reserves; cmc "
-                         "(OpenSim CMC's gait2392 set, gait2392_CMC_Actuators.xml): residual FX/FZ 100 N "
-                         "horizontal, FY 200 N vertical, MX/MY/MZ 80 N m, and a reserve torque on each "
-                         "hip/knee/ankle/subtalar coordinate of 1 N m optimal torque and on each mtp of 100 N m, "
-                         "mapped onto the model's joints by name; summary.json 'actuators' gives each reserve's "
-                         "peak and RMS [N m]")
-    tp.add_argument("--lookahead", type=float, default=0.0, metavar="S",
-                    help="--mot/--bvh on a model: look-ahead T [s] of the joints' feedforward acceleration, in "
-                         "[0, 0.1]: the law's target is qdd_ref(t+T) + the PD on the error at t (CMC's time window; "
-                         "its setup on this walk has 0.01 s). Default 0 (at t, as earlier runs)")
+    add_ground_actuators(tp, prefix="--mot/--bvh on a model: ")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] "
                          f"per coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
