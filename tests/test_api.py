@@ -95,16 +95,16 @@ def test_own_mj_step_loop_reproduces_run(elbow_mj, move, dt):
     loop = MuscleLoop(MuJoCoModel.from_mjmodel(elbow_mj), LawParams(dt=dt))
     N = int(round(0.6 / dt))
     res = loop.run(move, N * dt)
-    d0 = loop.model.make_data(res.q[0])
+    d0 = loop.model.make_data(res.position[0])
     d0.act[loop.model.act_adr] = loop.holding_activation(d0)[0]  # run's start: rest, holding activations
     d = mujoco.MjData(elbow_mj)
     mujoco.mj_copyData(d, elbow_mj, d0)
     ref = loop.reference_table(move, N)
     state, q, e = _own_loop(loop, elbow_mj, d, ref[:N])
     # bitwise: the same floating-point operations in the same order
-    np.testing.assert_array_equal(q, res.q[:N, 0])
+    np.testing.assert_array_equal(q, res.position[:N, 0])
     np.testing.assert_array_equal(e, res.excitation[:N])
-    assert d.qpos[0] == res.q[N, 0]
+    assert d.qpos[0] == res.position[N, 0]
     assert state.period_index == N and abs(d.time - N * dt) < 1e-12  # time: N * n_sub sums of the timestep
     assert abs(math.degrees(d.qpos[0]) - 41.0) < 0.5  # the move is done (run's own bar in the bench)
 

@@ -25,7 +25,7 @@ def _single_joint_move(naive: bool, joint="shoulder_flex_r", to_deg=120.0):
     target = start.copy()
     target[i] = math.radians(to_deg)
     res = simulate(view, ctl, MinimumJerk(start, target, 0.6), 1.0, 1e-3)
-    err = np.degrees(np.abs(res.q - res.q_ref))
+    err = np.degrees(np.abs(res.position - res.q_ref))
     assert not res.saturated.any()
     return err[:, i].max(), np.delete(err, i, axis=1).max()
 
@@ -54,10 +54,10 @@ def test_shipped_motion_tracks_within_spec(name):
     assert s["n_dof"] >= 25 and s["n_muscles"] == 2 * s["n_dof"]
     assert max(s["rms_error_deg"].values()) <= 2.0
     assert max(s["max_error_deg"].values()) <= 5.0
-    assert np.isfinite(res.q).all() and np.isfinite(res.excitation).all()
+    assert np.isfinite(res.position).all() and np.isfinite(res.excitation).all()
     lo, hi = plant.joint_range[:, 0], plant.joint_range[:, 1]
     # the joint limits are never reached (1e-9 rad: rounding only)
-    assert np.all(res.q >= lo - 1e-9) and np.all(res.q <= hi + 1e-9)
+    assert np.all(res.position >= lo - 1e-9) and np.all(res.position <= hi + 1e-9)
 
 
 STIFF_MOTION = """
@@ -96,7 +96,7 @@ def test_push_on_a_body_is_rejected_and_recovered():
         # a 30 N push for 0.1 s on the raised hand: degrees of deviation, back within 0.5 deg in ~1 s
         assert 1.0 < s["max_deviation_deg"] < 10.0
         assert s["recovery_time_s"] < 1.5
-        assert np.isfinite(res.q).all()
+        assert np.isfinite(res.position).all()
 
 
 def test_planned_commands_let_the_arm_resist_a_push():
@@ -158,12 +158,12 @@ def test_core_loop_equals_the_plant_protocol_path():
     # both evaluate eq. 1-5 with the same kernels; the core scales one minimum-jerk profile per segment
     # where the reference evaluates each joint, and the compiled loop's fast-math reassociates a few sums:
     # 1e-15 rad of rounding, lifted by the inversion's 1/(1-E) ~ 40 to ~1e-12 in the excitations
-    for f, tol in (("q", 1e-10), ("qd", 1e-8), ("q_ref", 1e-12), ("excitation", 1e-9), ("activation", 1e-10),
+    for f, tol in (("position", 1e-10), ("qd", 1e-8), ("q_ref", 1e-12), ("excitation", 1e-9), ("activation", 1e-10),
                    ("torque", 1e-6), ("external_torque", 0.0), ("target", 0.0)):
         np.testing.assert_allclose(getattr(core, f), getattr(legacy, f), rtol=0, atol=tol, err_msg=f)
     np.testing.assert_array_equal(core.saturated, legacy.saturated)
-    assert np.degrees(np.abs(core.q - legacy.q)).max() < 1e-8  # deg; and the push was felt (see below)
-    assert np.degrees(np.abs(core.q - core.q_ref)).max() > 1.0
+    assert np.degrees(np.abs(core.position - legacy.position)).max() < 1e-8  # deg; and the push was felt (see below)
+    assert np.degrees(np.abs(core.position - core.q_ref)).max() > 1.0
 
 
 def test_avatar_on_the_core_loop_in_chunks():
@@ -182,9 +182,9 @@ def test_avatar_on_the_core_loop_in_chunks():
     whole = loop.advance(loop.start(q0=start), table)
     state = loop.start(q0=start)
     parts = LoopResult.concatenate([loop.advance(state, table[a:b]) for a, b in ((0, 1), (1, 300), (300, 1000))])
-    for f in ("q", "qd", "excitation", "activation", "force", "torque", "residual"):
+    for f in ("position", "qd", "excitation", "activation", "force", "torque", "residual"):
         np.testing.assert_array_equal(getattr(parts, f), getattr(whole, f), err_msg=f)  # same state carried
-    err = np.degrees(np.abs(whole.q - whole.q_ref))
+    err = np.degrees(np.abs(whole.position - whole.q_ref))
     assert err.max() < 0.1  # deg, as the Plant-protocol path in test_whole_body_linearization_decouples_joints
     assert not whole.saturated.any() and np.all(whole.status == 0)
     assert state.period_index == 1000 and isinstance(loop.params, LawParams) and isinstance(loop, MuscleLoop)
@@ -204,8 +204,8 @@ def test_static_optimization_picks_what_pair_select_picked():
     ED = np.exp(-cfg.dt / plant.tau_deact)
     la = np.empty((n, 2))
     worst, checked = 0.0, 0
-    for k in range(0, res.t.size - 1, 97):
-        q, qd = np.ascontiguousarray(res.q[k]), np.ascontiguousarray(res.qd[k])
+    for k in range(0, res.time.size - 1, 97):
+        q, qd = np.ascontiguousarray(res.position[k]), np.ascontiguousarray(res.qd[k])
         anchors_at(q, plant.pair_rows, la)  # no short-range stiffness here: the reference lengths play no part
         g, fp = np.empty((n, 2)), np.empty((n, 2))
         pair_terms_batch(q, qd, plant.pair_rows, la, g, fp)
@@ -239,7 +239,8 @@ def test_core_loop_records_chunks_into_one_record_at_their_rows():
     target = start.copy()
     target[model.joint_names.index("elbow_flex_r")] = math.radians(90.0)
     table = loop.reference_table(MinimumJerk(start, target, 0.3), 399)
-    fields = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status", "torque",
+    fields = ("time", "position", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
+              "torque",
               "saturated", "stiffness_unreachable", "residual")
     for compiled in (True, False):
         whole = loop.advance(loop.start(q0=start), table, compiled=compiled)
@@ -249,7 +250,7 @@ def test_core_loop_records_chunks_into_one_record_at_their_rows():
         for a, b in ((0, 1), (1, 150), (150, 400)):
             chunk = loop.advance(state, table[a:b], out=rec, out_row=a, compiled=compiled)
             # the chunk is a view of the record's rows (not a fresh array), at the right instants
-            assert chunk.q.base is rec.q and chunk.t[0] == a * loop.dt
+            assert chunk.position.base is rec.position and chunk.time[0] == a * loop.dt
         for f in fields:
             np.testing.assert_array_equal(getattr(rec, f), getattr(whole, f), err_msg=f)
     with pytest.raises(LimbctlError, match="out: a record of 401 rows"):
@@ -303,6 +304,6 @@ def test_two_states_on_one_pair_loop_advance_as_each_alone():
         p1.append(loop.advance(s1, table[a:b]))
         p2.append(loop.advance(s2, table[a:b]))
     for want, got in ((want1, LoopResult.concatenate(p1)), (want2, LoopResult.concatenate(p2))):
-        for f in ("q", "excitation", "activation", "force", "torque"):
+        for f in ("position", "excitation", "activation", "force", "torque"):
             np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f)
     assert not np.array_equal(want1.activation, want2.activation)  # the co-contraction is the state's

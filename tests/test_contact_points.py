@@ -79,13 +79,13 @@ def test_standing_on_the_laws_points_carries_body_weight():
     # start's activations (held without contacts, MuscleLoop.holding_activation) settle onto the standing ones
     assert abs(res.contact_force[:, 2].mean() - bw) < 5e-3 * bw
     assert abs(res.contact_force[-1, 2] - bw) < 1e-3 * bw  # settled: within 0.1 % (measured 0.03 N)
-    assert np.degrees(np.abs(res.q - res.q_ref).max()) < 0.5  # deg: measured 0.14 (the activation's lag)
+    assert np.degrees(np.abs(res.position - res.q_ref).max()) < 0.5  # deg: measured 0.14 (the activation's lag)
     assert state.fell is None and np.abs(res.root_q[-1, :3] - res.root_q[0, :3]).max() < 1e-4  # m
 
 
 def test_points_compiled_equals_python_twin():
     *_, a = _stand(6, compiled=True)
     *_, b = _stand(6, compiled=False)
-    for name in ("q", "qd", "excitation", "activation", "status", "root_q", "contact_force", "contact_force_applied",
-                 "root_wrench", "contact_rows", "contact_point_force", "contact_qfrc"):
+    for name in ("position", "qd", "excitation", "activation", "status", "root_q", "contact_force",
+                 "contact_force_applied", "root_wrench", "contact_rows", "contact_point_force", "contact_qfrc"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)  # the same arithmetic

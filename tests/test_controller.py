@@ -25,12 +25,12 @@ def _step_run(plane, q0_deg, step_deg, dt, integral=True):
 
 
 def _deviation(res, q0, E0, integral=True):
-    x = WN * res.t
+    x = WN * res.time
     if integral:   # (s + wn)^3 on the integral z of the error: z(0)=0, z'(0)=E0, z''(0)=0
         e = E0 * np.exp(-x) * (1 + x - x * x)
     else:          # (s + wn)^2: e(0)=E0, e'(0)=0
         e = E0 * np.exp(-x) * (1 + x)
-    return np.max(np.abs(res.q[:, 0] - (q0 + E0 - e)))
+    return np.max(np.abs(res.position[:, 0] - (q0 + E0 - e)))
 
 
 @pytest.mark.parametrize("q0_deg", [40.0, 97.0, 125.0])
@@ -62,7 +62,7 @@ def test_smooth_reference_tracked_within_period_bound(plane):
     res = simulate(plant, ctl, ref, 1.0, 1e-3)
     assert not res.saturated.any()
     bound = 1e-3 * np.max(np.abs(res.qd_ref))
-    assert np.max(np.abs(res.q - res.q_ref)) <= bound
+    assert np.max(np.abs(res.position - res.q_ref)) <= bound
 
 
 @pytest.mark.parametrize("ta,td", [(0.04, 0.04), (0.015, 0.06)])
@@ -103,9 +103,9 @@ def test_saturation_flagged_and_bounded_with_anti_windup():
     res = simulate(plant, ctl, StepReference(math.radians(97), math.radians(41)), 1.5, 1e-3)
     assert res.saturated.any()
     assert res.excitation.min() >= 0.0 and res.excitation.max() <= 1.0
-    assert np.isfinite(res.q).all()
+    assert np.isfinite(res.position).all()
     # conditional integration keeps the overshoot small and the loop settles (2 % band by 1.5 s)
-    assert abs(math.degrees(res.q[-1, 0]) - 41.0) < 0.02 * 56
+    assert abs(math.degrees(res.position[-1, 0]) - 41.0) < 0.02 * 56
     summary = ex.summarize(res)
     assert summary["saturated_fraction"] > 0
 
@@ -132,7 +132,7 @@ def test_reproduction_pattern_horizontal():
     """The abstract's Section 3: extensor high first, decays, holds; flexor only brakes."""
     res = ex.run(ex.config())
     s = ex.summarize(res)
-    t = res.t
+    t = res.time
     flex, ext = res.excitation[:-1, 0], res.excitation[:-1, 1]
     assert s["final_deg"] == pytest.approx(41.0, abs=0.01)
     assert s["overshoot_deg"] < 0.01  # no oscillation: smoothed step, critically damped

@@ -222,7 +222,7 @@ def test_myosuite_arm_reach_tracks_within_2_deg():
     assert s["finite"] and s["infeasible_fraction"] == 0.0
     assert max(s["rms_error_deg"].values()) < 2.0  # the bound
     # the move happened: the elbow went from 60 to 95 deg (within 0.5 deg at the end)
-    assert abs(math.degrees(res.q[-1, 3]) - 95.0) < 0.5
+    assert abs(math.degrees(res.position[-1, 3]) - 95.0) < 0.5
 
 
 def test_control_names_checked(elbow_mj):

@@ -140,7 +140,7 @@ def test_standing_with_residuals_carries_body_weight():
 def test_ground_compiled_equals_python_twin():
     _, _, _, a = _stand(ResidualMode.ON, 8, compiled=True)
     _, _, _, b = _stand(ResidualMode.ON, 8, compiled=False)
-    for name in ("q", "qd", "excitation", "activation", "status", "root_q", "contact_force",
+    for name in ("position", "qd", "excitation", "activation", "status", "root_q", "contact_force",
                  "contact_force_applied", "contact_gap", "root_wrench", "contact_rows"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)  # the same arithmetic
 
@@ -173,7 +173,7 @@ def test_push_while_standing_without_residuals_recovers():
     xf[100:150, m.body("pelvis").id, 0] = 150.0
     res = loop.advance(state, ref, xfrc=xf)
     assert state.fell is None and len(res) == n
-    err = np.degrees(np.abs(res.q - ref[:, 0]).max(axis=1))
+    err = np.degrees(np.abs(res.position - ref[:, 0]).max(axis=1))
     assert err[-50:].max() < 0.6 * err[100:].max()
     assert np.abs(res.root_wrench[100:150, :3]).max() > 10.0  # N: the push's root wrench is reported unmet
 
@@ -192,7 +192,7 @@ def test_ground_control_in_the_callers_step_loop_equals_advance(mode):
     row = np.zeros((3, mdl.n_c))
     row[0] = d.qpos[mdl.controlled_qpos]
     for k in range(n):
-        np.testing.assert_array_equal(d.qpos[mdl.controlled_qpos], a.q[k])  # the same arithmetic
+        np.testing.assert_array_equal(d.qpos[mdl.controlled_qpos], a.position[k])  # the same arithmetic
         np.testing.assert_array_equal(d.qpos[:7], a.root_q[k])
         d.ctrl[:] = loop.control(state, row)
         np.testing.assert_array_equal(d.ctrl, a.excitation[k])
@@ -257,7 +257,7 @@ def test_reserve_torques_give_what_weak_muscles_cannot():
     assert weak.reserve is None and np.all(weak.status == 1)
     a, b = run(1.0), run(1.0, compiled=False)
     assert np.all(a.status == 0) and np.abs(a.reserve).max() > 1.0  # N m: what the weak muscles miss
-    for name in ("q", "excitation", "reserve", "root_q", "contact_force_applied"):
+    for name in ("position", "excitation", "reserve", "root_q", "contact_force_applied"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)  # the same arithmetic
 
 
@@ -279,7 +279,7 @@ def test_two_states_on_one_ground_loop_do_not_share_the_contact_warm_start():
         parts[1].append(loop.advance(s1, ref))
         parts[2].append(loop.advance(s2, ref))
     for i in (1, 2):
-        for name in ("q", "excitation", "contact_force", "root_wrench"):
+        for name in ("position", "excitation", "contact_force", "root_wrench"):
             got = np.concatenate([getattr(c, name) for c in parts[i]])
             np.testing.assert_array_equal(got, getattr(alone, name), err_msg=f"state {i}: {name}")  # same arithmetic
 
@@ -382,5 +382,5 @@ def test_a_joint_without_a_reserve_gets_none():
     knee = mdl.controlled_names.index("knee_angle_r")
     others = np.delete(a.reserve, knee, axis=1)
     assert np.all(others == 0.0) and np.abs(a.reserve[:, knee]).max() > 0.1  # N m: the weak knee's shortfall
-    for name in ("q", "excitation", "reserve"):
+    for name in ("position", "excitation", "reserve"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)

@@ -149,7 +149,7 @@ def test_tracking_the_record_back_needs_no_residual(forward):
     assert state.fell is None and len(back) == N and np.all(back.status == 0)
     assert np.abs(back.root_wrench[:, :3]).max() < 0.1  # N
     assert np.abs(back.root_wrench[:, 3:]).max() < 0.1  # N m
-    q_err = np.degrees(np.abs(back.q - rec.qpos[:-1, rec.mdl.controlled_qpos]).max())
+    q_err = np.degrees(np.abs(back.position - rec.qpos[:-1, rec.mdl.controlled_qpos]).max())
     assert q_err < 1.0
     assert np.abs(back.root_q[:, :3] - rec.qpos[:-1, :3]).max() < 5e-4
     np.testing.assert_allclose(back.contact_force, rec.cfa, rtol=0, atol=0.03 * rec.bw)

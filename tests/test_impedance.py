@@ -121,7 +121,7 @@ def test_higher_stiffness_reduces_deviation_under_a_pulse():
         q = math.radians(41)
         res = simulate(plant, ctl, SmoothStep(q, q, 20.0), 0.6, 1e-3,
                        external_torque=lambda t: [0.5 if 0.2 <= t < 0.22 else 0.0])
-        devs.append(np.degrees(np.abs(res.q - res.q_ref)).max())
+        devs.append(np.degrees(np.abs(res.position - res.q_ref)).max())
     # monotone, and 5 % less at the highest level: the feedback linearization cancels most of the
     # muscles' intrinsic impedance (it inverts them), so the gain is modest (measured 0.51 -> 0.46 deg)
     assert devs[0] > devs[1] > devs[2]
@@ -159,7 +159,7 @@ def test_planned_commands_let_cocontraction_reject_a_pulse():
             q = math.radians(41)
             res = simulate(plant, ctl, SmoothStep(q, q, 20.0), 0.6, 1e-3,
                            external_torque=lambda t: [0.5 if 0.2 <= t < 0.22 else 0.0])
-            devs[lin, cc] = np.degrees(np.abs(res.q - res.q_ref)).max()
+            devs[lin, cc] = np.degrees(np.abs(res.position - res.q_ref)).max()
     planned = devs[Linearization.PLANNED, 0.3] / devs[Linearization.PLANNED, 0.0]
     measured = devs[Linearization.MEASURED, 0.3] / devs[Linearization.MEASURED, 0.0]
     assert planned < 0.5 and measured > 0.85, devs
@@ -174,7 +174,7 @@ def test_planned_commands_track_a_minimum_jerk_move():
     ctl = FeedbackLinearizingController(plant, PIDGains.critically_damped(20.0), 1e-3,
                                         linearization=Linearization.PLANNED)
     res = simulate(plant, ctl, MinimumJerk(q0, q1, 0.5), 0.8, 1e-3)
-    assert np.degrees(np.sqrt(np.mean((res.q - res.q_ref) ** 2))) < 0.1
+    assert np.degrees(np.sqrt(np.mean((res.position - res.q_ref) ** 2))) < 0.1
     assert not res.saturated.any()
 
 
@@ -211,7 +211,7 @@ def test_integral_action_removes_steady_error_under_load(ki_on):
     ctl = FeedbackLinearizingController(plant, PIDGains.critically_damped(20.0, integral=ki_on), 1e-3)
     q = math.radians(60)
     res = simulate(plant, ctl, SmoothStep(q, q, 20.0), 2.0, 1e-3, external_torque=lambda t: [1.0 if t >= 0.2 else 0.0])
-    err = abs(math.degrees(res.q[-1, 0] - q))
+    err = abs(math.degrees(res.position[-1, 0] - q))
     if ki_on:
         assert err < 0.01  # the integral cancels the unknown load (triple pole at -20: settled by 2 s)
     else:
@@ -241,8 +241,8 @@ def test_csv_reference_is_tracked(tmp_path):
     mid = int(0.4 / res.dt)
     qcsv = np.interp(0.4, t, q)
     # tracked mid-move within 0.1 deg (the same bound as the minimum-jerk moves), and it ends at 41 deg
-    assert abs(np.degrees(res.q[mid, 0]) - qcsv) < 0.1
-    assert abs(np.degrees(res.q[0, 0]) - 97.0) < 1e-9 and abs(np.degrees(res.q[-1, 0]) - 41.0) < 0.05
+    assert abs(np.degrees(res.position[mid, 0]) - qcsv) < 0.1
+    assert abs(np.degrees(res.position[0, 0]) - 97.0) < 1e-9 and abs(np.degrees(res.position[-1, 0]) - 41.0) < 0.05
     assert res.meta["reference"] == "csv" and res.meta["target_deg"] == pytest.approx(41.0)
 
 

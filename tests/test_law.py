@@ -73,7 +73,7 @@ def test_held_elbow_has_the_target_stiffness(elbow, target):
     # the torque equality still holds every period, to the solver's tolerance (1e-10 of a ~100 N m scale)
     assert np.all(res.status == ST_EXACT)
     np.testing.assert_allclose(res.residual, 0.0, atol=1e-7)
-    np.testing.assert_allclose(res.q, POSE, atol=1e-9)
+    np.testing.assert_allclose(res.position, POSE, atol=1e-9)
     assert st.data.act.sum() > off.data.act.sum() + 0.1  # reached by co-activation
 
 
@@ -151,7 +151,7 @@ def test_arm_target_keeps_the_torque_and_the_tracking():
     res = runs[5.0]
     assert np.all(res.status == ST_EXACT)
     assert np.abs(res.residual).max() < 1e-6
-    rms = {t: np.degrees(np.sqrt(np.mean((r.q - r.q_ref) ** 2, axis=0))) for t, r in runs.items()}
+    rms = {t: np.degrees(np.sqrt(np.mean((r.position - r.q_ref) ** 2, axis=0))) for t, r in runs.items()}
     assert np.all(rms[5.0] < rms[0.0] + 0.05), (rms[5.0], rms[0.0])
     assert np.all(rms["all"] < rms[0.0] + 0.05), (rms["all"], rms[0.0])
     assert np.all(rms[5.0] < 2.0)
@@ -172,15 +172,15 @@ def _elbow_run(elbow, compiled=True, duration=1.0):
 def test_myosuite_elbow_extension_97_to_41(elbow):
     """Issue 11's task: 97 deg -> 41 deg on MyoSuite's elbow (flexion +), six muscles."""
     res = _elbow_run(elbow)
-    q = np.degrees(res.q[:, 0])
-    assert np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.excitation))
+    q = np.degrees(res.position[:, 0])
+    assert np.all(np.isfinite(res.position)) and np.all(np.isfinite(res.excitation))
     assert abs(q[-1] - 41.0) <= 0.5  # the issue's bound
     assert 41.0 - q.min() <= 1.0  # overshoot below the target (an extension)
     assert res.excitation.shape == res.activation.shape == res.force.shape == (501, 6)
     assert np.all(res.status == ST_EXACT)  # every period's torque was met in the box
     assert np.all((res.excitation >= 0.001) & (res.excitation <= 1.0))  # MyoSuite's ctrlrange
     # tracking: the muscles follow the plan within 0.2 deg (one period of delay without actearly)
-    assert np.degrees(np.abs(res.q - res.q_ref)).max() < 0.2
+    assert np.degrees(np.abs(res.position - res.q_ref)).max() < 0.2
     # gravity extends the hanging forearm: the flexors brake and hold, the triceps stay near ctrlrange's floor
     assert res.activation[:, 3:].max() > 0.05 and res.activation[-1, :3].max() < 0.01
 
@@ -191,7 +191,7 @@ def test_compiled_equals_python_path(elbow):
     # the same kernel and the same MuJoCo C functions in the same order; the kernel is compiled once
     # inlined into the loop and once alone, and LLVM may round a few operations differently there
     # (1e-15 seen): equal to rounding, and a closed stable loop keeps it there
-    for k in ("q", "qd", "excitation", "activation", "force"):
+    for k in ("position", "qd", "excitation", "activation", "force"):
         np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(a.residual, b.residual, rtol=0, atol=1e-9)  # N m; both are ~1e-12 noise
     assert np.array_equal(a.status, b.status)
@@ -222,7 +222,7 @@ def test_other_myosuite_models_track(name, start_deg, target_deg):
     loop = MuscleLoop(model, LawParams())
     q1 = np.radians(target_deg)
     res = loop.run(MinimumJerk(np.radians(start_deg), q1, 0.6), 1.0)
-    err = np.degrees(res.q - res.q_ref)
+    err = np.degrees(res.position - res.q_ref)
     assert np.all(np.sqrt(np.mean(err**2, axis=0)) < 0.1)
     assert np.all(res.status == ST_EXACT)
-    np.testing.assert_allclose(res.q[-1], q1, atol=math.radians(0.05))  # settled on the target [rad]
+    np.testing.assert_allclose(res.position[-1], q1, atol=math.radians(0.05))  # settled on the target [rad]

@@ -52,7 +52,7 @@ def _compiled(plane, integrator, a0, q0=97.0, q1=41.0):
 def test_single_limb_kernel_equals_reference_path(plane, integrator):
     res, a0 = _python_path(plane, integrator)
     q, qd, e, a, s = _compiled(plane, integrator, a0)
-    np.testing.assert_allclose(q, res.q[:, 0], rtol=0, atol=TOL)
+    np.testing.assert_allclose(q, res.position[:, 0], rtol=0, atol=TOL)
     np.testing.assert_allclose(qd, res.qd[:, 0], rtol=0, atol=1e3 * TOL)  # velocities ~ 1e3 x angles / s
     np.testing.assert_allclose(e, res.excitation, rtol=0, atol=1e-7)      # 1/(1-E) amplifies by ~40
     np.testing.assert_allclose(a, res.activation, rtol=0, atol=TOL)
@@ -148,7 +148,7 @@ def test_euler_path_tracks_like_rk4():
     # the fast integrator is first order: same task, final angles within 0.01 deg, peaks within 5 %
     r_rk4, _ = _python_path(GravityPlane.HORIZONTAL, Integrator.RK4)
     r_eul, _ = _python_path(GravityPlane.HORIZONTAL, Integrator.EULER)
-    assert abs(math.degrees(r_rk4.q[-1, 0] - r_eul.q[-1, 0])) < 0.01
+    assert abs(math.degrees(r_rk4.position[-1, 0] - r_eul.position[-1, 0])) < 0.01
     assert r_eul.excitation.max() == pytest.approx(r_rk4.excitation.max(), rel=0.05)
 
 
@@ -168,7 +168,7 @@ def test_compiled_avatar_loop_equals_python_loop(perturb, lin):
     # minimum-jerk profile (q0 + D y) where the Python reference evaluates each joint, so they
     # differ by rounding (1e-16 rad), which the 1/(1-E) ~ 40 of the inversion lifts to ~1e-12 in
     # the excitations. Angles to 1e-10 rad, excitations to 1e-9.
-    for f, tol in (("q", 1e-10), ("qd", 1e-8), ("q_ref", 1e-12), ("excitation", 1e-9), ("activation", 1e-10),
+    for f, tol in (("position", 1e-10), ("qd", 1e-8), ("q_ref", 1e-12), ("excitation", 1e-9), ("activation", 1e-10),
                    ("force", 1e-6), ("target", 0.0)):
         np.testing.assert_allclose(getattr(r_c, f), getattr(r_py, f), rtol=0, atol=tol, err_msg=f)
     np.testing.assert_array_equal(r_c.saturated, r_py.saturated)
@@ -182,14 +182,14 @@ def test_avatar_loop_records_over_an_earlier_result():
     perts = parse_perturbations("pulse:0.7:0.05:elbow_flex_r=2", 1.2)
     cfg = am.config(motion="wave", duration=1.2, perturbations=perts)
     first, _, _ = am.run(cfg)
-    fields = ("q", "qd", "q_ref", "qd_ref", "qdd_ref", "target", "excitation", "activation", "force", "torque",
+    fields = ("position", "qd", "q_ref", "qd_ref", "qdd_ref", "target", "excitation", "activation", "force", "torque",
               "external_torque", "saturated", "stiffness_unreachable")
     keep = {f: getattr(first, f).copy() for f in fields}
     for f in fields:  # stale contents must not leak into the next run: every row must be written again
         a = getattr(first, f)
         a[:] = True if a.dtype == np.bool_ else np.nan
     again, _, _ = am.run(cfg, out=first)
-    assert again.q is first.q
+    assert again.position is first.position
     for f, want in keep.items():
         np.testing.assert_array_equal(getattr(again, f), want, err_msg=f)
     with pytest.raises(LimbctlError, match="out: a result of 1001 instants"):
@@ -229,7 +229,7 @@ def test_long_segments_go_in_chunks_with_the_same_result(monkeypatch):
     monkeypatch.setattr(skeleton_loop, "SEGMENT_CHUNK", 37)
     cut, _, _ = am.run(cfg, warm_up=False)
     assert cut.scratch["ref"].shape[0] == 37
-    for f in ("q", "qd", "q_ref", "excitation", "activation", "force", "torque", "saturated", "target"):
+    for f in ("position", "qd", "q_ref", "excitation", "activation", "force", "torque", "saturated", "target"):
         np.testing.assert_array_equal(getattr(cut, f), getattr(whole, f), err_msg=f)
 
 
@@ -267,6 +267,6 @@ def test_time_advanced_poses_go_to_the_loop_in_one_advance(monkeypatch):
     (fast, n_fast, hist_fast), (slow, n_slow, hist_slow) = runs[True], runs[False]
     assert hist_fast == hist_slow and len(hist_fast) == 6  # raise, out, in, out2, in2, lower: same instants
     assert n_fast == 2 and n_slow >= 6  # "raise" waits for the pose, the rest move on by time
-    for f in ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "target", "excitation", "activation", "force", "torque",
-              "external_torque", "saturated", "stiffness_unreachable"):
+    for f in ("time", "position", "qd", "q_ref", "qd_ref", "qdd_ref", "target", "excitation", "activation", "force",
+              "torque", "external_torque", "saturated", "stiffness_unreachable"):
         np.testing.assert_array_equal(getattr(fast, f), getattr(slow, f), err_msg=f)

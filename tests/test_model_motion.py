@@ -253,13 +253,13 @@ def test_a_slide_is_read_and_reported_in_metres(tmp_path, capsys):
     run = mm.run(cfg)
     s = mm.summarize(run, cfg)
     # the rail ends at its 0.05 m pose (feedback linearization: within 1 mm, measured 5e-5 m RMS over the move)
-    assert run.result.q[-1, 0] == pytest.approx(0.05, abs=1e-3)
+    assert run.result.position[-1, 0] == pytest.approx(0.05, abs=1e-3)
     assert set(s["rms_error_m"]) == {"rail"} and set(s["rms_error_deg"]) == {"tilt"}
     assert s["final_error_m"]["rail"] < 1e-3 and s["max_residual_N"]["rail"] < 1e-9
     assert "rail" not in s["final_error_deg"] and set(s["max_residual_Nm"]) == {"tilt"}
     fig = __import__("limbctl.plotting").plotting.tracking_figure(run.result, slides=["rail"])
     rail = next(ax for ax in fig.axes if ax.get_title() == "rail [m]")
-    assert rail.lines[1].get_ydata()[-1] == pytest.approx(run.result.q[-1, 0], rel=1e-12)  # drawn in metres
+    assert rail.lines[1].get_ydata()[-1] == pytest.approx(run.result.position[-1, 0], rel=1e-12)  # drawn in metres
     with pytest.raises(LimbctlError, match=r"m.toml: pose\[0\].joints.rail must be a number within \[-0.1, 0.1\] m, "
                                            r"got 5"):
         load_model_motion(_motion(tmp_path, SLIDE_MOTION.replace("rail = 0.05", "rail = 5")),

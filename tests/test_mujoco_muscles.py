@@ -44,8 +44,8 @@ def test_controller_drives_mujoco_muscles():
     ctl = FeedbackLinearizingController(plant, PIDGains.critically_damped(20.0), 1e-3)
     res = simulate(plant, ctl, SmoothStep(math.radians(97), math.radians(41), 20.0), 1.0, 1e-3)
     # MuJoCo's activation dynamics differ from ours (tau scaled by 0.5 + 1.5 a, Euler): tracking within 0.3 deg
-    assert np.degrees(np.abs(res.q - res.q_ref)).max() < 0.3
-    assert abs(np.degrees(res.q[-1, 0]) - 41.0) < 0.01
+    assert np.degrees(np.abs(res.position - res.q_ref)).max() < 0.3
+    assert abs(np.degrees(res.position[-1, 0]) - 41.0) < 0.01
 
 
 # --- the bench's MuJoCo peers: the law written directly against MuJoCo (limbctl.peers.mujoco_loops) ---
@@ -70,7 +70,7 @@ def test_lean_loop_is_limbctls_law_and_tracks(plane):
     plant.set_activation(a0)
     ctl = FeedbackLinearizingController(plant, PIDGains.critically_damped(20.0), 1e-3)
     res = simulate(plant, ctl, SmoothStep(math.radians(97), math.radians(41), 20.0), 1.0, 1e-3)
-    np.testing.assert_allclose(lean.q, res.q[:, 0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(lean.angle, res.position[:, 0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(lean.ctrl, res.excitation[:-1], rtol=0, atol=1e-9)
 
 
@@ -82,15 +82,15 @@ def test_compiled_loop_and_floors_retrace_the_lean_run():
     comp = ml.compiled(m, task, a0)
     # the compiled loop is the lean one statement for statement, with MuJoCo's own muscle functions
     # called by symbol: agreement to rounding (measured 2e-16 rad, excitations 3e-14)
-    np.testing.assert_allclose(comp.q, lean.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(comp.angle, lean.angle, rtol=0, atol=1e-9)
     np.testing.assert_allclose(comp.ctrl, lean.ctrl, rtol=0, atol=1e-9)
     floors = ml.floor(m, task, a0, lean.ctrl)
     assert set(floors) == {ml.FloorMethod.MJ_STEP, ml.FloorMethod.ROLLOUT, ml.FloorMethod.COMPILED}
     for name, run in floors.items():
         # mj_step is mj_step1 then mj_step2 for the Euler integrator: every replay is the same
         # arithmetic on the same state: the whole trajectory is equal to the last bit (measured 0 rad)
-        np.testing.assert_allclose(run.q, lean.q, rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(run.angle, lean.angle, rtol=0, atol=1e-12, err_msg=name)
     # and the check can fail: the run's controls one period late give another trajectory (> 1e-4 rad)
     late = ml.floor(m, task, a0, np.vstack([lean.ctrl[:1], lean.ctrl[:-1]]))
     for name, run in late.items():
-        assert np.max(np.abs(run.q - lean.q)) > 1e-4, name
+        assert np.max(np.abs(run.angle - lean.angle)) > 1e-4, name

@@ -18,7 +18,8 @@ from limbctl.errors import LimbctlError, SimulationDiverged  # noqa: E402
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel  # noqa: E402
 from limbctl.reference.targets import ReferenceMode, make_reference  # noqa: E402
 
-FIELDS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status", "residual")
+FIELDS = ("time", "position", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
+          "residual")
 
 
 @pytest.fixture(scope="module")
@@ -69,12 +70,12 @@ def test_push_deflects_then_the_law_recovers(elbow, move):
     _, free = _chunked(loop, table, [N])
     _, pushed = _chunked(loop, table, [100, 250, 150], xfrc=lambda k: xfrc[k])
     _, pushed_py = _chunked(loop, table, [N], compiled=False, xfrc=xfrc)
-    dev = np.degrees(np.abs(pushed.q - free.q)[:, 0])
+    dev = np.degrees(np.abs(pushed.position - free.position)[:, 0])
     assert dev[:k_on].max() < 1e-12  # deg; nothing before the push: same arithmetic
     assert dev[k_on:k_off + 20].max() > 1.0  # deg: the push is felt (about 20 N on a 1.5 kg forearm)
-    err = np.degrees(np.abs(pushed.q - pushed.q_ref)[:, 0])
+    err = np.degrees(np.abs(pushed.position - pushed.q_ref)[:, 0])
     assert err[k_off + 200:].max() < 0.5  # deg: recovered within 0.4 s (closed-loop poles at -20 rad/s)
-    for f in ("q", "qd", "activation"):
+    for f in ("position", "qd", "activation"):
         # compiled vs Python: the same kernel compiled inlined and alone, equal to rounding (see test_law)
         np.testing.assert_allclose(pushed.__getattribute__(f), pushed_py.__getattribute__(f), rtol=1e-9, atol=1e-11)
 
@@ -88,7 +89,7 @@ def test_observers_get_every_period_once(elbow, move):
         per_period = True
 
         def __call__(self, chunk, state):
-            per.append(float(chunk.t[0]))
+            per.append(float(chunk.time[0]))
 
     state = loop.start(q0=table[0, 0])
     out = [loop.advance(state, table[i:i + 20], observers=(lambda c, s: seen.append(c), PerPeriod()))
@@ -237,5 +238,5 @@ def test_two_states_on_one_loop_advance_as_each_alone(elbow, move):
         parts[2].append(loop.advance(s2, ref[a:b]))
     for i, kt in ((1, 0.0), (2, 25.0)):
         want, got = alone(kt), LoopResult.concatenate(parts[i])
-        for f in ("q", "qd", "excitation", "activation", "force", "residual"):
+        for f in ("position", "qd", "excitation", "activation", "force", "residual"):
             np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f"state {i}: {f}")

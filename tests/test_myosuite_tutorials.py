@@ -36,7 +36,7 @@ def test_mj_copydata_gives_the_tutorials_own_trajectory(elbow, fn):
     # deepcopy and mj_copyData copy the same state: the two runs agree to the last bit (exact equality)
     a = _run(elbow, fn, mt.Copy.DEEPCOPY, 8)
     b = _run(elbow, fn, mt.Copy.MJ_COPYDATA, 8)
-    assert np.array_equal(a.q, b.q) and np.array_equal(a.ctrl, b.ctrl)
+    assert np.array_equal(a.angle, b.angle) and np.array_equal(a.ctrl, b.ctrl)
     assert np.all((b.ctrl >= 0) & (b.ctrl <= 1))  # both tutorials clip their controls to [0, 1]
 
 
@@ -47,4 +47,4 @@ def test_the_qp_loop_moves_toward_the_target(elbow):
     run = _run(elbow, mt.inverse_dynamics_qp, mt.Copy.MJ_COPYDATA, 50)
     q_ref = np.degrees(np.asarray(ref(np.arange(51) * model.timestep)[0]).reshape(-1))
     assert q_ref[-1] < 90.0
-    assert np.degrees(run.q[-1, 0]) == pytest.approx(q_ref[-1], abs=3.0)
+    assert np.degrees(run.angle[-1, 0]) == pytest.approx(q_ref[-1], abs=3.0)

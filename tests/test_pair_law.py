@@ -67,7 +67,7 @@ def test_elbow_on_the_kernel_equals_its_compiled_step(plane, mode):
                                int(mode), False)
         e1, e2, sat, zn = _elbow_step(q[i], qd[i], a[i, 0], a[i, 1], z[i], qr[i], qdr[i], qddr[i], p, la[0, 0],
                                       la[0, 1], GAINS.kp, GAINS.kd, GAINS.ki, ea, ed, int(mode), dt)
-        assert (PW.E[0, 0], PW.E[0, 1], bool(PW.sat[0]), zk[0]) == (e1, e2, sat, zn)
+        assert (PW.excitation[0, 0], PW.excitation[0, 1], bool(PW.sat[0]), zk[0]) == (e1, e2, sat, zn)
         assert st == int(sat)
         n_sat += sat
     if mode is Allocation.PINV:

@@ -132,8 +132,8 @@ def test_external_torque_accelerates_by_tau_over_inertia():
 
 def test_task_tracks_in_both_planes(plane):
     res, wall = run_task(duration=1.0, dt=1e-3, wn=20.0, plane=plane)
-    q = np.degrees(res.q[:, 0])
-    assert res.t.size == 1001 and wall > 0.0
+    q = np.degrees(res.position[:, 0])
+    assert res.time.size == 1001 and wall > 0.0
     # the requirement: final angle within 1 deg of 41 deg (measured: 41.00002)
     assert q[-1] == pytest.approx(41.0, abs=1.0)
     # limbctl's controller on OpenSim's body keeps within 0.2 deg of the reference throughout
@@ -182,7 +182,7 @@ def test_lean_loop_is_limbctls_law_on_the_same_model():
     # torque near 0 while the compliant tendon settles (~20 ms), amplifies a last-bit difference
     np.testing.assert_allclose(lean.ctrl[:20], res.excitation[:20], rtol=0, atol=1e-9)
     # after which both track: the trajectories stay within 0.1 deg (measured 0.004 deg)
-    assert np.degrees(np.max(np.abs(lean.q - res.q[:, 0]))) < 0.1
+    assert np.degrees(np.max(np.abs(lean.angle - res.position[:, 0]))) < 0.1
     assert lean.final_deg == pytest.approx(41.0, abs=1.0)
 
 
@@ -195,7 +195,7 @@ def test_lean_loop_tracks_and_the_floor_retraces_it():
     assert lean.final_deg == pytest.approx(41.0, abs=1.0)
 
     def off(run):
-        return np.degrees(np.abs(run.q - lean.q[::100]))
+        return np.degrees(np.abs(run.angle - lean.angle[::100]))
 
     # 1. the floor replays the lean run's controls on the same model from the same state: integrated
     #    tightly (Runge-Kutta-Merson at 1e-7: within 0.0011 deg of 1e-9, 1 us ramps included), it is the
@@ -209,7 +209,7 @@ def test_lean_loop_tracks_and_the_floor_retraces_it():
     first = replace(task, n_steps=100)
     late = ol.floor(params, first, y0, np.vstack([lean.ctrl[:1], lean.ctrl[:99]]),
                     accuracy=1e-7, method=ol.OpenSimIntegrator.RUNGE_KUTTA_MERSON)
-    assert np.degrees(abs(late.q[1] - lean.q[100])) > 0.2, late.q
+    assert np.degrees(abs(late.angle[1] - lean.angle[100])) > 0.2, late.angle
 
     # 2. the bench's floor: one integration at 1e-5 across the 1000 ramps, open loop, nothing correcting
     #    its error. That error is chaotic in the last bits of the input: an ulp of wn, or excitations

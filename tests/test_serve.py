@@ -491,13 +491,13 @@ def test_live_avatar_steps_the_core_loop_of_animate(motion):
         n = min(next(sizes), N - k)
         lv.step(n)
         k += n
-        worst = max(worst, float(np.abs(lv.q - res.q[k]).max()))
+        worst = max(worst, float(np.abs(lv.q - res.position[k]).max()))
         worst_e = max(worst_e, float(np.abs(lv.frame().excitation - res.excitation[k - 1]).max()))
     # the same kernels on the same rows, the FSM asked at the same instants: equal to rounding (measured
     # 0, bitwise). The Python-stepped LiveAvatar it replaces differed by 0.01 rad (motion times not
     # rounded to whole periods, its own Python period)
     assert worst <= 1e-12 and worst_e <= 1e-12, (worst, worst_e)
-    assert math.degrees(float(np.abs(res.q - res.q_ref).max())) < 0.5  # and the run itself tracks
+    assert math.degrees(float(np.abs(res.position - res.q_ref).max())) < 0.5  # and the run itself tracks
 
 
 # --- a BVH clip ----------------------------------------------------------------------------------

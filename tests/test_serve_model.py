@@ -32,7 +32,7 @@ def test_live_model_is_animate_models_run_chunk_for_chunk(elbow):
     from limbctl.experiments import model_motion as mm
 
     r = mm.run(mm.config(ELBOW, "myo_elbow"))
-    N = r.result.t.size - 1
+    N = r.result.time.size - 1
     elbow.reset()
     k, sizes = 0, [5, 3, 8, 1, 13]
     while k < N:

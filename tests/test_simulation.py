@@ -24,10 +24,10 @@ def test_record_shapes_and_save_roundtrip(tmp_path):
     plant, ctl = make_loop(GravityPlane.VERTICAL, 90.0)
     res = simulate(plant, ctl, MinimumJerk(math.radians(90), math.radians(60), 0.4), 0.5, 1e-3,
                    joint_names=("elbow",), muscle_names=("flexor", "extensor"))
-    assert res.q.shape == (501, 1) and res.excitation.shape == (501, 2)
+    assert res.position.shape == (501, 1) and res.excitation.shape == (501, 2)
     res.save(tmp_path / "run.npz")
     back = np.load(tmp_path / "run.npz")
-    np.testing.assert_array_equal(back["q"], res.q)  # NPZ is lossless
+    np.testing.assert_array_equal(back["q"], res.position)  # NPZ is lossless
     assert list(back["muscle_names"]) == ["flexor", "extensor"]
     # the recorded torque is R F: flexor and extensor moment arms +-0.03 m
     np.testing.assert_allclose(res.torque[:, 0], 0.03 * (res.force[:, 0] - res.force[:, 1]), rtol=1e-12)

@@ -414,7 +414,7 @@ def test_compiled_loop_equals_the_python_stepped_one(tmp_path, root):
     b = mt.run(mt.config(**{**cfg.__dict__, "compiled": False}), prepared=prepared, warm_up=False)[0]
     assert a.meta["loop"] == "core, compiled" and b.meta["loop"] == "core, Python-stepped"
     # the same arithmetic in another order (fastmath): rounding only, over 500 periods and a push
-    for k in ("q", "qd", "excitation", "activation", "torque"):
+    for k in ("position", "qd", "excitation", "activation", "torque"):
         np.testing.assert_allclose(getattr(a, k), getattr(b, k), rtol=0, atol=1e-7, err_msg=k)
     assert np.array_equal(a.saturated, b.saturated)
 

@@ -171,7 +171,7 @@ def test_stability_bound_matches_the_plants():
     def tail_error(dt):
         plant, ctl = make_loop(GravityPlane.HORIZONTAL, 61.0, dt=dt)
         res = simulate(plant, ctl, SmoothStep(np.radians(61.0), np.radians(60.0), 20.0), 240 * dt, dt)
-        e = np.abs(np.degrees(res.q[:, 0]) - 60.0)
+        e = np.abs(np.degrees(res.position[:, 0]) - 60.0)
         return e[-len(e) // 4:].max()
     assert tail_error(0.02) < 1e-3  # measured 1e-8 deg after 5 s
     assert tail_error(0.03) > 0.1  # measured 0.8 deg: the loop the check refuses does not settle

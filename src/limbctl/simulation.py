@@ -55,8 +55,8 @@ class SimResult:
 
     Attributes
     ----------
-    t : (N+1,) time [s]
-    q, qd : (N+1, n_dof) angle [rad], velocity [rad/s]
+    time : (N+1,) time [s]
+    position, qd : (N+1, n_dof) angle q [rad], velocity [rad/s]
     q_ref, qd_ref, qdd_ref : (N+1, n_dof) reference [rad, rad/s, rad/s^2]
     target : (N+1, n_dof) commanded pose [rad]
     excitation, activation : (N+1, n_muscles) [-]
@@ -66,10 +66,13 @@ class SimResult:
     saturated : (N+1, n_dof) bool, an excitation was clipped at that instant
     joint_names, muscle_names : names for export
     meta : JSON-able description of the run (parameters, gains, plane)
+
+    The saved files keep the symbols as keys (``t``, ``q``, ``qd``, ... in ``.npz``; ``t_s``, ``q_deg``
+    columns in ``.csv``).
     """
 
-    t: np.ndarray
-    q: np.ndarray
+    time: np.ndarray
+    position: np.ndarray
     qd: np.ndarray
     q_ref: np.ndarray
     qd_ref: np.ndarray
@@ -92,15 +95,15 @@ class SimResult:
 
     @property
     def dt(self) -> float:
-        return float(self.t[1] - self.t[0])
+        return float(self.time[1] - self.time[0])
 
     def columns(self) -> dict[str, np.ndarray]:
         """Named 1-D columns in export units (degrees, newtons)."""
         single = len(self.joint_names) == 1
-        cols: dict[str, np.ndarray] = {"t_s": self.t}
+        cols: dict[str, np.ndarray] = {"t_s": self.time}
         for i, j in enumerate(self.joint_names):
             sfx = "" if single else f"_{j}"
-            cols[f"q_deg{sfx}"] = np.degrees(self.q[:, i])
+            cols[f"q_deg{sfx}"] = np.degrees(self.position[:, i])
             cols[f"qdot_deg_s{sfx}"] = np.degrees(self.qd[:, i])
             cols[f"target_deg{sfx}"] = np.degrees(self.target[:, i])
         for kind, arr in (("excitation", self.excitation), ("activation", self.activation)):
@@ -124,11 +127,11 @@ class SimResult:
             out.write_text(name, csv_text(self.columns()))
         elif name.endswith(".npz"):
             arrays = {k: getattr(self, k) for k in (
-                "t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "target", "excitation",
+                "qd", "q_ref", "qd_ref", "qdd_ref", "target", "excitation",
                 "activation", "force", "torque", "external_torque", "saturated")}
             with open(out.path(name), "wb") as fh:
                 np.savez_compressed(
-                    fh, **arrays,
+                    fh, t=self.time, q=self.position, **arrays,
                     joint_names=np.array(self.joint_names), muscle_names=np.array(self.muscle_names),
                 )
         else:
@@ -259,7 +262,7 @@ def simulate(
         bar.update()
     bar.close()
     return SimResult(
-        t=t, q=rec["q"], qd=rec["qd"], q_ref=rec["q_ref"], qd_ref=rec["qd_ref"], qdd_ref=rec["qdd_ref"],
+        time=t, position=rec["q"], qd=rec["qd"], q_ref=rec["q_ref"], qd_ref=rec["qd_ref"], qdd_ref=rec["qdd_ref"],
         target=rec["target"], excitation=rec_m["excitation"], activation=rec_m["activation"], force=rec_m["force"],
         torque=rec["torque"], external_torque=rec["ext"], saturated=sat,
         joint_names=tuple(joint_names or [f"joint{i}" for i in range(nd)]),

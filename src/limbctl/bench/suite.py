@@ -272,8 +272,8 @@ def _stepped_case(name: str, make_plant) -> dict:
         res = simulate(plant, ctl, SmoothStep(Q0, Q1, WN), DURATION, DT)
         wall = time.perf_counter() - t
     return {"case": name, "wall_per_sim_s": wall, "steps_per_s": N_STEPS / wall, "real_time_factor": DURATION / wall,
-            "unit": "limb-steps", "final_deg": math.degrees(res.q[-1, 0]),
-            "max_tracking_error_deg": float(np.degrees(np.max(np.abs(res.q - res.q_ref))))}
+            "unit": "limb-steps", "final_deg": math.degrees(res.position[-1, 0]),
+            "max_tracking_error_deg": float(np.degrees(np.max(np.abs(res.position - res.q_ref))))}
 
 
 def _task():
@@ -317,7 +317,7 @@ def case_mujoco(cfg: BenchConfig) -> list[dict]:
              engine, PeerKind.FLOOR, wall[method], floors[method].final_deg, floor_method=method,
              floor_wall_per_sim_s={k: wall[k] / DURATION for k in floors},
              retrace_error_deg=abs(floors[method].final_deg - lean.final_deg),
-             retrace_max_error_deg=float(np.degrees(np.max(np.abs(floors[method].q - lean.q))))),
+             retrace_max_error_deg=float(np.degrees(np.max(np.abs(floors[method].angle - lean.angle))))),
     ]
     ctl = _stepped_case("limbctl's Python controller over MuJoCo's muscles (mj_step1/mj_step2)",
                         lambda: elbow_plant(params, Q0, DT))
@@ -351,7 +351,7 @@ def case_opensim(cfg: BenchConfig) -> list[dict]:
         _row(f"OpenSim floor: lean run's controls replayed (piecewise linear, {integ})", engine,
              PeerKind.FLOOR, wall["floor"], flo.final_deg, integrator=integ, accuracy=ol.ACCURACY,
              retrace_error_deg=abs(flo.final_deg - lean.final_deg),
-             retrace_max_error_deg=float(np.degrees(np.max(np.abs(flo.q - lean.q[::100]))))),
+             retrace_max_error_deg=float(np.degrees(np.max(np.abs(flo.angle - lean.angle[::100]))))),
     ]
     ctl = _stepped_case("limbctl's Python controller over OpenSim's Thelen2003Muscle (RungeKuttaMerson)",
                         lambda: OpenSimElbowPlant(params, Q0))
@@ -513,7 +513,7 @@ def case_avatar(repeats: int = 5, motion: str = "wave") -> list[dict]:
 
     cfg = am.config(motion=motion)
     res, plant, _ = am.run(cfg)  # warm (compiles or loads the cache)
-    sim = float(res.t[-1])
+    sim = float(res.time[-1])
     m = plant.model
     d = mujoco.MjData(m)
     table = np.ascontiguousarray(res.torque[:-1])
@@ -543,8 +543,8 @@ def case_avatar(repeats: int = 5, motion: str = "wave") -> list[dict]:
         return run
 
     replay()
-    retraced = bool(np.allclose(d.qpos, res.q[-1], rtol=0.0, atol=1e-9))
-    hold_start, hold_mid = holding(res.q[0]), holding(res.q[res.t.size // 2])
+    retraced = bool(np.allclose(d.qpos, res.position[-1], rtol=0.0, atol=1e-9))
+    hold_start, hold_mid = holding(res.position[0]), holding(res.position[res.time.size // 2])
     state = {"res": res}
 
     def reused():  # the simulation's own wall time (building the model excluded)
@@ -681,8 +681,8 @@ def scaling_dof(cfg: BenchConfig) -> list[dict]:
         rows.append({"dof": n, "us_per_step": wall / steps * 1e6, "bare_mj_step_us": bare / steps * 1e6,
                      "overhead_pct": float(100 * np.median(walls / bares - 1.0)),
                      "us_per_dof_step": wall / steps / n * 1e6,
-                     "retraced_trajectory": bool(np.allclose(d.qpos, res.q[-1], rtol=0.0, atol=1e-9)),
-                     "max_tracking_error_deg": float(np.degrees(np.max(np.abs(res.q - res.q_ref))))})
+                     "retraced_trajectory": bool(np.allclose(d.qpos, res.position[-1], rtol=0.0, atol=1e-9)),
+                     "max_tracking_error_deg": float(np.degrees(np.max(np.abs(res.position - res.q_ref))))})
     return rows
 
 # --- MyoSuite's models: limbctl's law against MuJoCo's bare step and MyoSuite's own tutorials --------------
@@ -739,7 +739,7 @@ def case_myo_elbow(cfg: BenchConfig) -> list[dict]:
     res = loop.run(ref, task.duration)  # compiles, or loads Numba's cache
     sm = me.summarize(res, task)
     ov = law_overhead(loop, ref, task.duration, repeats=max(2, cfg.myo_repeats))
-    finite = bool(np.all(np.isfinite(res.activation)) and np.all(np.isfinite(res.q)))
+    finite = bool(np.all(np.isfinite(res.activation)) and np.all(np.isfinite(res.position)))
     rows = [
         _myo_row(f"limbctl law on MyoSuite elbow ({model.n_c} DOF, {model.nu} muscles), compiled", PeerKind.LIMBCTL,
                  unit, ov["law_us_per_sim_s"] * 1e-6, steps, final_deg=sm["final_deg"],
@@ -778,7 +778,7 @@ def case_myo_elbow(cfg: BenchConfig) -> list[dict]:
                 mujoco.mj_copyData(d, m, start)
                 run = fn(m, d, ref, n, copy=how)
                 walls.append(run.wall_s)
-            q = np.degrees(run.q[:, 0])
+            q = np.degrees(run.angle[:, 0])
             label = "as written (copy.deepcopy per step)" if how is mt.Copy.DEEPCOPY else "mj_copyData for deepcopy"
             rows.append(_myo_row(f"{name}, {label}", PeerKind.LEAN_PYTHON, unit, float(np.median(walls)) / task.duration,
                                  steps, copy=how.value, **_step_metrics(q, q0, q1),
@@ -872,10 +872,10 @@ def standing_rows(cfg: BenchConfig, model: str, unit: str, target_pct: float) ->
     mujoco.mj_copyData(d, m, start)
     res = loop.run(hold, LEGS_STAND_S, d=d)  # compiles, or loads Numba's cache
     n = int(round(LEGS_STAND_S / loop.dt)) + 1
-    err = float(np.degrees(np.abs(res.q - q0).max())) if len(res) else math.nan
+    err = float(np.degrees(np.abs(res.position - q0).max())) if len(res) else math.nan
     ov = law_overhead(loop, hold, LEGS_STAND_S, start=start, repeats=max(2, cfg.myo_repeats))
     steps = 1.0 / m.opt.timestep
-    finite = bool(np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.activation)))
+    finite = bool(np.all(np.isfinite(res.position)) and np.all(np.isfinite(res.activation)))
     return [
         _myo_row(f"limbctl law with contacts, {model} standing ({mdl.n_c} controlled DOFs, {mdl.nu} muscles), "
                  "compiled", PeerKind.LIMBCTL, unit, ov["law_us_per_sim_s"] * 1e-6, steps,
@@ -938,7 +938,7 @@ def gait_track_row(analysis: bool = False) -> dict:
         total = time.perf_counter() - t1
     except LimbctlError as exc:  # myo-sim is not installed
         return {"case": case, "skipped": str(exc)}
-    sim = float(tr.result.t[-1])
+    sim = float(tr.result.time[-1])
     return {"case": case, "simulated_s": sim, "wall_s": tr.result.wall, "real_time_factor": sim / tr.result.wall,
             "compile_load_s": tr.compile_s, "prepare_s": t1 - t0,
             "run_wall_s": total - tr.compile_s, "run_real_time_factor": sim / (total - tr.compile_s),

@@ -276,7 +276,7 @@ class FeedbackLinearizingController:
         pair_period_plant(terms.ma, terms.da, PM, terms.qpos, terms.qvel, terms.bias, terms.passive, terms.inertia,
                           PW, A, la, LAP, self.integral, self.cocontraction, self.stiffness, ref, g.kp, g.kd, g.ki,
                           self.dt, int(self.allocation), planned)
-        return ControlOutput(PW.E.reshape(-1).copy(), PW.sat.copy(), PW.vfull[terms.dadr], PW.unreach.copy())
+        return ControlOutput(PW.excitation.reshape(-1).copy(), PW.sat.copy(), PW.vfull[terms.dadr], PW.unreach.copy())
 
     def _update_terms(self, plant, q_r, qd_r, qdd_r, planned) -> ControlOutput:
         """:meth:`update` over a plant's own inverse dynamics and muscle terms (:func:`pair_law_batch`)."""

@@ -255,8 +255,8 @@ def pair_law_period(ma, da, PM, qpos, qvel, bias, passive, inertia, PW, A, LA, L
     :func:`pair_period_plant`: none, the elbow's exact arithmetic).
     """
     qadr, dadr, P, EA, ED = PM.qadr, PM.dadr, PM.rows, PM.EA, PM.ED
-    q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull = (PW.q, PW.qd, PW.E, PW.force, PW.tau_m, PW.sat,
-                                                               PW.unreach, PW.resid, PW.Mv, PW.vfull)
+    q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull = (PW.position, PW.qd, PW.excitation, PW.force, PW.tau_m,
+                                                               PW.sat, PW.unreach, PW.resid, PW.Mv, PW.vfull)
     n = q.shape[0]
     for j in range(n):
         q[j] = qpos[qadr[j]]

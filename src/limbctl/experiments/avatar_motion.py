@@ -159,8 +159,8 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
 
 def summarize(result: SimResult, cfg: AvatarTaskConfig) -> dict:
     """DOFs, muscles, per-joint tracking errors [deg], saturation and speed."""
-    err = np.degrees(result.q - result.q_ref)
-    sim_s = float(result.t[-1])
+    err = np.degrees(result.position - result.q_ref)
+    sim_s = float(result.time[-1])
     wall = float(result.meta.get("wall_s", float("nan")))
     return {
         "motion": result.meta.get("motion"),
@@ -195,7 +195,7 @@ def outcome(result: SimResult, pose_row: int = -1) -> dict:
     pose ends away from it too); ``left_range``: ``None``, or the first joint more than
     :data:`~limbctl.metrics.RANGE_TOLERANCE_DEG` past its range. ``warnings``: one line each.
     """
-    err = np.degrees(np.abs(result.q[-1] - result.target[pose_row]))
+    err = np.degrees(np.abs(result.position[-1] - result.target[pose_row]))
     j = int(np.argmax(err))
     o = {"final_error_deg": float(err[j]), "final_error_joint": result.joint_names[j],
          "reached_target": bool(err[j] <= REACH_TOLERANCE_DEG), "reach_tolerance_deg": REACH_TOLERANCE_DEG,
@@ -206,7 +206,7 @@ def outcome(result: SimResult, pose_row: int = -1) -> dict:
     rng = result.meta.get("joint_range_deg")
     if rng is not None:
         rng = np.asarray(rng)
-        lr = left_range(result.t, np.degrees(result.q), rng[:, 0], rng[:, 1], RANGE_TOLERANCE_DEG)
+        lr = left_range(result.time, np.degrees(result.position), rng[:, 0], rng[:, 1], RANGE_TOLERANCE_DEG)
         if lr is not None:
             name, (lo, hi) = result.joint_names[lr["joint"]], rng[lr["joint"]]
             o["left_range"] = {"joint": name, "t_s": lr["t_s"], "angle_deg": lr["extreme"],
@@ -222,23 +222,24 @@ def _perturbation_summary(result: SimResult, cfg: AvatarTaskConfig) -> dict:
     if not cfg.perturbations:
         return {}
     t0 = onset(cfg.perturbations)
-    dev = np.degrees(np.max(np.abs(result.q - result.q_ref), axis=1))
-    after = result.t >= t0
+    dev = np.degrees(np.max(np.abs(result.position - result.q_ref), axis=1))
+    after = result.time >= t0
     i = int(np.argmax(np.where(after, dev, -1.0)))
     from limbctl.metrics import recovery_time
 
+    worst = int(np.argmax(np.abs(result.position[i] - result.q_ref[i])))
     return {"perturbation": {"onset_s": t0, "max_deviation_deg": float(dev[i]),
-                             "worst_joint": result.joint_names[int(np.argmax(np.abs(result.q[i] - result.q_ref[i])))],
-                             "recovery_time_s": recovery_time(result.t, dev, np.zeros_like(dev), t0, 0.5),
+                             "worst_joint": result.joint_names[worst],
+                             "recovery_time_s": recovery_time(result.time, dev, np.zeros_like(dev), t0, 0.5),
                              "recovery_tolerance_deg": 0.5}}
 
 
 def frames(result: SimResult, plant: SkeletonPlant, fps: int) -> tuple[np.ndarray, np.ndarray]:
     """Sample the run at ``fps``: times ``(F,)`` [s] and MuJoCo ``qpos`` ``(F, nq)``."""
-    tf = np.arange(0.0, result.t[-1] + 1e-9, 1.0 / fps)
-    idx = np.minimum(np.rint(tf / result.dt).astype(int), result.t.size - 1)
+    tf = np.arange(0.0, result.time[-1] + 1e-9, 1.0 / fps)
+    idx = np.minimum(np.rint(tf / result.dt).astype(int), result.time.size - 1)
     qpos = np.tile(plant.model.qpos0, (tf.size, 1))
-    qpos[:, plant.qadr] = result.q[idx]
+    qpos[:, plant.qadr] = result.position[idx]
     return tf, qpos
 
 

@@ -56,7 +56,7 @@ def plot(results, out) -> None:
         for row, name in enumerate(("extensor", "flexor")):
             ax = axes[row, col]
             m = 1 if name == "extensor" else 0
-            ax.plot(res.t[:-1], res.excitation[:-1, m], color=COLORS[name], lw=1.2)
+            ax.plot(res.time[:-1], res.excitation[:-1, m], color=COLORS[name], lw=1.2)
             key = "agonist_bursts" if name == b["agonist"] else "antagonist_bursts"
             for i, bu in enumerate(b[key]):
                 ax.axvspan(bu["onset_s"], bu["offset_s"], color=COLORS[name], alpha=0.15, lw=0)

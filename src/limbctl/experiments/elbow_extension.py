@@ -217,13 +217,13 @@ def run(cfg: ElbowTaskConfig, progress: bool = False, warm_up: bool = True) -> S
     )
     res.meta.update(wall_s=time.perf_counter() - t0, compile_load_s=compile_load)
     # joint stiffness along the run, from the muscles (limbctl.plants.muscle.pair_stiffness_terms)
-    n = res.t.size
+    n = res.time.size
     dk, k0 = np.empty((n, 2)), np.empty(n)
     # (with the short-range reference lengths where the fibers are: the slow, static stiffness)
     P = np.repeat(plant.pair_rows, n, axis=0)
     LA = np.empty((n, 2))
-    anchors_at(res.q[:, 0].copy(), P, LA)
-    pair_stiffness_batch(res.q[:, 0].copy(), res.qd[:, 0].copy(), P, LA, dk, k0)
+    anchors_at(res.position[:, 0].copy(), P, LA)
+    pair_stiffness_batch(res.position[:, 0].copy(), res.qd[:, 0].copy(), P, LA, dk, k0)
     res.meta["stiffness_N_m_rad"] = (dk * res.activation).sum(axis=1) + k0
     if cfg.perturbations:
         res.meta["perturbation_onset_s"] = onset(cfg.perturbations)
@@ -235,8 +235,8 @@ def summarize(result: SimResult, hold_window: float = 0.1) -> dict:
 
     ``steady_excitation_*`` is the mean over the last ``hold_window`` [s].
     """
-    t = result.t
-    q = np.degrees(result.q[:, 0])
+    t = result.time
+    q = np.degrees(result.position[:, 0])
     q0, q1 = float(q[0]), float(np.degrees(result.target[-1, 0]))
     tail = t >= t[-1] - hold_window
     # the step's metrics end where a perturbation begins (its own metrics are in "perturbation")
@@ -264,7 +264,7 @@ def summarize(result: SimResult, hold_window: float = 0.1) -> dict:
         b_an = bursts(t[:-1], result.excitation[:-1, 1 - ago], t_end)
         s["bursts"] = {"agonist": MUSCLES[ago], "agonist_bursts": b_ag, "antagonist_bursts": b_an,
                        "triphasic": is_triphasic(b_ag, b_an)}
-        err = np.degrees(result.q[:, 0] - result.q_ref[:, 0])
+        err = np.degrees(result.position[:, 0] - result.q_ref[:, 0])
         s["rms_tracking_error_deg"] = float(np.sqrt(np.mean(err**2)))
     K = result.meta.get("stiffness_N_m_rad")
     if K is not None:
@@ -274,9 +274,9 @@ def summarize(result: SimResult, hold_window: float = 0.1) -> dict:
     if "perturbation_onset_s" in result.meta:
         t0 = result.meta["perturbation_onset_s"]
         after = t >= t0
-        dev = np.degrees(np.abs(result.q[:, 0] - result.q_ref[:, 0]))
+        dev = np.degrees(np.abs(result.position[:, 0] - result.q_ref[:, 0]))
         s["perturbation"] = {"onset_s": t0, "max_deviation_deg": float(dev[after].max()),
-                             "recovery_time_s": recovery_time(t, np.degrees(result.q[:, 0]),
+                             "recovery_time_s": recovery_time(t, np.degrees(result.position[:, 0]),
                                                               np.degrees(result.q_ref[:, 0]), t0, 0.1),
                              "recovery_tolerance_deg": 0.1}
     s.update(outcome(result))
@@ -291,7 +291,7 @@ def timing(result: SimResult) -> dict:
     """Simulated and wall seconds of the simulation alone, its real-time factor, and apart from
     it the time Numba took to compile or load the kernels (``compile_load_s``; ``None`` if
     the run was not warmed up, and then the wall time includes it)."""
-    sim = float(result.t[-1] - result.t[0])
+    sim = float(result.time[-1] - result.time[0])
     wall = result.meta.get("wall_s")
     return {"simulated_s": sim, "wall_s": wall, "real_time_factor": sim / wall if wall else None,
             "compile_load_s": result.meta.get("compile_load_s")}
@@ -306,8 +306,8 @@ def outcome(result: SimResult) -> dict:
     :data:`~limbctl.metrics.RANGE_TOLERANCE_DEG` past its range and how far it went.
     ``warnings``: one line for each, for the command line to print.
     """
-    t = result.t
-    q = np.degrees(result.q[:, 0])
+    t = result.time
+    q = np.degrees(result.position[:, 0])
     q1 = float(np.degrees(result.target[-1, 0]))
     err = abs(float(q[-1]) - q1)
     o = {"final_error_deg": err, "reached_target": bool(err <= REACH_TOLERANCE_DEG),

@@ -329,7 +329,7 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
         bar.close()
         skeleton_loop.pair_loop_end(state, plant, controller)
     return SimResult(
-        t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
+        time=rec["t"], position=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
         target=rec["qr"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
         external_torque=rec["ext"], saturated=rec["sat"], joint_names=names,
         muscle_names=tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor")),
@@ -371,8 +371,8 @@ def _perturbation_summary(result: SimResult, perts) -> list[dict]:
     from limbctl.metrics import recovery_time
     from limbctl.perturbations import _spec
 
-    t = result.t
-    dev = np.degrees(np.max(np.abs(result.q - result.q_ref), axis=1))
+    t = result.time
+    dev = np.degrees(np.max(np.abs(result.position - result.q_ref), axis=1))
     onsets = sorted(p.t0 for p in perts)
     out = []
     for p in sorted(perts, key=lambda p: p.t0):
@@ -388,9 +388,10 @@ def _perturbation_summary(result: SimResult, perts) -> list[dict]:
         i = int(np.flatnonzero(win)[np.argmax(dev[win])])
         release = p.t0 + (p.duration if math.isfinite(p.duration) else 0.0)
         rt = recovery_time(t[win], dev[win], np.zeros(int(win.sum())), release, tol)
+        worst = int(np.argmax(np.abs(result.position[i] - result.q_ref[i])))
         out.append({"perturbation": _spec(p), "onset_s": p.t0, "end_s": release if math.isfinite(p.duration) else None,
                     "deviation_before_deg": base, "max_deviation_deg": float(dev[i]), "max_deviation_t_s": float(t[i]),
-                    "worst_joint": result.joint_names[int(np.argmax(np.abs(result.q[i] - result.q_ref[i])))],
+                    "worst_joint": result.joint_names[worst],
                     "recovery_time_s": rt if math.isfinite(rt) else None, "recovery_tolerance_deg": tol})
     return out
 
@@ -409,11 +410,11 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
     from limbctl.experiments.avatar_motion import outcome
     from limbctl.reference.lowpass import describe as describe_lowpass
 
-    err = np.degrees(result.q - result.q_ref)
+    err = np.degrees(result.position - result.q_ref)
     perts = _perturbation_summary(result, cfg.perturbations) if cfg.perturbations else []
     # periods knocked off the reference (from a perturbation's onset until it is back within tolerance) are
     # the perturbation's: their saturation is not the reference's
-    t = result.t[:-1]
+    t = result.time[:-1]
     knocked = np.zeros(t.size, dtype=bool)
     for p in perts:
         rt = p.get("recovery_time_s")
@@ -430,7 +431,7 @@ def summarize(result: SimResult, cfg: TrackConfig, ret: Retargeted) -> dict:
         near = np.minimum(np.abs(t - jt[np.maximum(k - 1, 0)]), np.abs(t - jt[np.minimum(k, jt.size - 1)]))
     at_jump = near <= JUMP_WINDOW_S
     sat = sat_all & ~knocked[:, None] & ~at_jump[:, None]
-    sim_s = float(result.t[-1])
+    sim_s = float(result.time[-1])
     wall = float(result.meta.get("wall_s", float("nan")))
     names = result.joint_names
     rms = {j: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, j in enumerate(names)}
@@ -496,17 +497,17 @@ def clip_frames(clip, cfg: TrackConfig, result: SimResult) -> np.ndarray:
     # within 0.01 frames: BVH files round the frame time (0.03333333 s), which over 9000 frames moves a
     # frame's nominal time by 1e-3 frames
     f0 = int(math.ceil(cfg.start / clip.frame_time - 1e-2))
-    f1 = int(math.floor((cfg.start + result.t[-1]) / clip.frame_time + 1e-2))
+    f1 = int(math.floor((cfg.start + result.time[-1]) / clip.frame_time + 1e-2))
     return np.arange(f0, min(f1, clip.n_frames - 1) + 1)
 
 
-def tracked_at(result: SimResult, plant: SkeletonPlant, t: np.ndarray, what: str = "q") -> np.ndarray:
-    """The run's ``q`` (or ``q_ref``) at times ``t`` [s] from its start, in MuJoCo qpos order ``(len(t), nq)``,
+def tracked_at(result: SimResult, plant: SkeletonPlant, t: np.ndarray, what: str = "position") -> np.ndarray:
+    """The run's ``position`` (or ``q_ref``) at times ``t`` [s] from its start, in MuJoCo qpos order ``(len(t), nq)``,
     linear between control instants."""
     src = getattr(result, what)
     out = np.tile(plant.model.qpos0, (t.size, 1))
     for i, a in enumerate(plant.qadr):
-        out[:, a] = np.interp(t, result.t, src[:, i])
+        out[:, a] = np.interp(t, result.time, src[:, i])
     return out
 
 
@@ -537,8 +538,9 @@ def plot(result: SimResult, out: OutputSet, stills=None, perts=(), name: str = "
     gs = fig.add_gridspec(rows, 4, height_ratios=[1, 1.25] if stills else [1])
     for c, i in enumerate(joints):
         ax = fig.add_subplot(gs[0, c])
-        ax.plot(result.t, np.degrees(result.q_ref[:, i]), color="0.55", lw=1.0, ls="--", label="retargeted reference")
-        ax.plot(result.t, np.degrees(result.q[:, i]), color="k", lw=1.2, label="muscle-driven avatar")
+        ax.plot(result.time, np.degrees(result.q_ref[:, i]), color="0.55", lw=1.0, ls="--",
+                label="retargeted reference")
+        ax.plot(result.time, np.degrees(result.position[:, i]), color="k", lw=1.2, label="muscle-driven avatar")
         for p in perts:
             ax.axvspan(p.t0, p.t0 + (p.duration if math.isfinite(p.duration) else 0.05), color="tab:red", alpha=0.2)
         lo, hi = ax.get_ylim()
@@ -573,7 +575,7 @@ def write_outputs(result: SimResult, plant: SkeletonPlant, clip, ret: Retargeted
     q_clip = tracked_at(result, plant, fr * clip.frame_time - cfg.start)
     out.write_text("motion.bvh", bvh.clip_text(clip, clip_motion(clip, ret, q_clip, fr), clip.frame_time))
     fps = 1.0 / clip.frame_time
-    tf = np.arange(0.0, result.t[-1] + 1e-9, 1.0 / fps)
+    tf = np.arange(0.0, result.time[-1] + 1e-9, 1.0 / fps)
     qpos = tracked_at(result, plant, tf)
     qref = tracked_at(result, plant, tf, "q_ref")
     rest_model = avatar.build_model(avatar.AvatarParams(height=cfg.height, mass=cfg.mass))

@@ -266,7 +266,7 @@ def check_run(mr: "ModelRun", cfg: ModelMotionConfig) -> None:
     (diverged: a hinge by more than half a turn, a slide by :data:`SLIDE_BEYOND_RANGE`) or a free root fell
     (dropped more than ``cfg.root_drop_max`` or turned more than ``cfg.root_turn_max_deg``)."""
     res, model = mr.result, mr.built.model
-    t = res.t
+    t = res.time
     for jn in model.joint_names:
         info = model.joint(jn)
         if info.kind not in (_HINGE, _SLIDE) or not math.isfinite(info.range[0]):
@@ -280,7 +280,7 @@ def check_run(mr: "ModelRun", cfg: ModelMotionConfig) -> None:
             cause = (f"{jn} at {x[k] * info.scale:.4g} {info.unit}, more than {limit * info.scale:g} {info.unit} "
                      f"beyond its range [{info.range[0] * info.scale:g}, {info.range[1] * info.scale:g}] {info.unit}")
             i = max(k - 1, 0)  # the last sound state
-            raise diverged(t[k], cause, t[i], res.joint_names, np.degrees(res.q[i]), np.degrees(res.qd[i]))
+            raise diverged(t[k], cause, t[i], res.joint_names, np.degrees(res.position[i]), np.degrees(res.qd[i]))
     for jn in free_roots(model):
         fm = free_motion(model, mr.qpos, jn)
         fell = (fm["drop"] > cfg.root_drop_max) | (np.degrees(fm["turn"]) > cfg.root_turn_max_deg)
@@ -322,7 +322,7 @@ def _run(cfg: ModelMotionConfig, b: Built) -> ModelRun:
     # the bare replay: every coordinate per period (what the loop records is the controlled DOFs only),
     # and the contacts at each period's start
     r = _copy(m, b.start)
-    N = res.t.size - 1
+    N = res.time.size - 1
     qpos = np.empty((N + 1, m.nq))
     ncon = np.empty(N + 1, dtype=np.int64)
     touched = set()
@@ -356,11 +356,11 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
     names = list(res.joint_names)
     infos = [model.joint(n) for n in names]
     scale = np.array([i.scale for i in infos])
-    err = (res.q - res.q_ref) * scale  # deg for a hinge, m for a slide
+    err = (res.position - res.q_ref) * scale  # deg for a hinge, m for a slide
     e = res.excitation[:-1]
     at_hi = e >= model.e_hi - 1e-9
     at_lo = e <= model.e_lo + 1e-9
-    sim = float(res.t[-1])
+    sim = float(res.time[-1])
     roots = free_roots(model)
     drift = {}
     for jn in model.joint_names:
@@ -384,7 +384,7 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
                      "max_drift": float(np.abs(x - x[0]).max() * info.scale), "unit": info.unit}
     final_err = np.abs(err[-1])
     last_pose = b.motion.motion.phases[-1].target
-    off_pose = np.abs(res.q[-1] - last_pose) * scale
+    off_pose = np.abs(res.position[-1] - last_pose) * scale
     warnings = []
     reach = np.where(scale == 1.0, SLIDE_RANGE_TOLERANCE, REACH_TOLERANCE_DEG)
     j = int(np.argmax(off_pose / reach))
@@ -397,7 +397,8 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
         if not math.isfinite(info.range[0]):
             continue
         tol = RANGE_TOLERANCE_DEG if info.unit == "deg" else SLIDE_RANGE_TOLERANCE
-        out = left_range(res.t, res.q[:, i] * info.scale, info.range[0] * info.scale, info.range[1] * info.scale, tol)
+        out = left_range(res.time, res.position[:, i] * info.scale, info.range[0] * info.scale,
+                         info.range[1] * info.scale, tol)
         if out is not None and (lr is None or out["t_s"] < lr["t_s"]):
             lo, hi = (x * info.scale for x in info.range)
             lr = {"joint": info.name, "t_s": out["t_s"], "extreme": out["extreme"], "extreme_t_s": out["extreme_t_s"],
@@ -458,7 +459,7 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
         "excitation_at_min_fraction": float(np.mean(at_lo)),
         "max_residual_Nm": {names[i]: float(resid[i]) for i in hinge},
         **({"max_residual_N": {names[i]: float(resid[i]) for i in slide}} if slide else {}),
-        "finite": bool(np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.excitation))),
+        "finite": bool(np.all(np.isfinite(res.position)) and np.all(np.isfinite(res.excitation))),
         "simulated_s": sim, "wall_s": res.wall, "real_time_factor": sim / res.wall if res.wall > 0 else None,
         "load_s": b.load_s, "compile_load_s": mr.compile_s, "warnings": warnings,
     }
@@ -476,14 +477,14 @@ def muscles_figure(result: LoopResult, slides=()):
     fig, (ax0, ax1) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True, height_ratios=(1, 1.4))
     for i, name in enumerate(result.joint_names):
         s = 100.0 if name in slides else np.degrees(1.0)
-        ax0.plot(result.t, s * result.q_ref[:, i], color=f"C{i}", ls="--", lw=1)
-        ax0.plot(result.t, s * result.q[:, i], color=f"C{i}", lw=1.6,
+        ax0.plot(result.time, s * result.q_ref[:, i], color=f"C{i}", ls="--", lw=1)
+        ax0.plot(result.time, s * result.position[:, i], color=f"C{i}", lw=1.6,
                  label=f"{name} [cm]" if name in slides else name)
     ax0.set_ylabel("angle [deg] (slides: cm; dashed: reference)" if slides else "angle [deg] (dashed: reference)")
     ax0.legend(loc="best", frameon=False, fontsize=8)
     for j, name in enumerate(result.muscle_names):
-        ax1.plot(result.t, result.activation[:, j], color=f"C{j}", lw=1.6, label=name)
-        ax1.plot(result.t, result.excitation[:, j], color=f"C{j}", lw=0.7, ls=":")
+        ax1.plot(result.time, result.activation[:, j], color=f"C{j}", lw=1.6, label=name)
+        ax1.plot(result.time, result.excitation[:, j], color=f"C{j}", lw=0.7, ls=":")
     ax1.set_ylabel("activation (solid), excitation (dotted)")
     ax1.set_xlabel("time [s]")
     ax1.legend(ncol=3, loc="upper right", frameon=False, fontsize=8)
@@ -504,7 +505,7 @@ def plot(mr: ModelRun, out: OutputSet) -> None:
 
 def frames(mr: ModelRun, fps: int) -> np.ndarray:
     """``qpos`` ``(F, nq)`` sampled at ``fps`` from the replay."""
-    t = mr.result.t
+    t = mr.result.time
     tf = np.arange(0.0, t[-1] + 1e-9, 1.0 / fps)
     idx = np.minimum(np.rint(tf / mr.built.loop.dt).astype(int), t.size - 1)
     return mr.qpos[idx]

@@ -643,10 +643,10 @@ def _rates_at(p: Prepared, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     """``summary.json`` (issue 19, item 6)."""
     p, res, m = tr.prepared, tr.result, tr.prepared.mj
-    K = res.t.size
-    t = p.t0 + res.t
+    K = res.time.size
+    t = p.t0 + res.time
     names = list(res.joint_names)
-    err = np.degrees(res.q - res.q_ref)
+    err = np.degrees(res.position - res.q_ref)
     free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
     a = m.jnt_qposadr[free]
     ref = p.qpos_ref[:K]
@@ -689,8 +689,8 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
                                 "what": "|planned - applied| total contact force per period (the law's plan against "
                                         "MuJoCo's efc_force on the same rows)"}),
         "fell": tr.fell, "fall_cause": tr.fall_cause,
-        "simulated_s": float(res.t[-1]), "wall_s": res.wall,
-        "real_time_factor": float(res.t[-1]) / res.wall if res.wall > 0 else None,
+        "simulated_s": float(res.time[-1]), "wall_s": res.wall,
+        "real_time_factor": float(res.time[-1]) / res.wall if res.wall > 0 else None,
         "load_s": p.load_s, "compile_load_s": tr.compile_s,
     }
     out["contacts"] = {s: {"max_vertical_N": float(tr.contact_force[:, i, 2].max()),
@@ -786,9 +786,9 @@ def root_residual(tr: TrackRun, bw: float) -> dict:
 
 def _coordinate_rows(tr: TrackRun) -> tuple:
     p, res, m = tr.prepared, tr.result, tr.prepared.mj
-    K = res.t.size
+    K = res.time.size
     names = list(res.joint_names)
-    q, qr = np.degrees(res.q), np.degrees(res.q_ref)
+    q, qr = np.degrees(res.position), np.degrees(res.q_ref)
     free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
     a = m.jnt_qposadr[free]
     Rg = p.trajectory.ground.rotation
@@ -804,7 +804,7 @@ def plot(tr: TrackRun, summary: dict, out: OutputSet) -> None:
     from limbctl.plotting import ground as fig
 
     p, res = tr.prepared, tr.result
-    t = p.t0 + res.t
+    t = p.t0 + res.time
     names, q, qr, units = _coordinate_rows(tr)
     plotting.save_figure(fig.coordinates_figure(t, names, q, qr, units, tr.fell), out, "tracking.png")
     plotting.save_figure(fig.activation_heatmap(t, list(res.muscle_names), res.activation), out, "activations.png")
@@ -821,7 +821,7 @@ def plot(tr: TrackRun, summary: dict, out: OutputSet) -> None:
 
 def frames(tr: TrackRun, fps: int) -> np.ndarray:
     """Row indices of the record sampled at ``fps``."""
-    t = tr.result.t
+    t = tr.result.time
     tf = np.arange(0.0, t[-1] + 1e-9, 1.0 / fps)
     return np.minimum(np.rint(tf / tr.prepared.dt).astype(int), t.size - 1)
 
@@ -833,10 +833,10 @@ def write_outputs(tr: TrackRun, summary: dict, cfg: ModelTrackConfig, out: Outpu
     from limbctl.io.storage import write_storage
 
     p, res = tr.prepared, tr.result
-    t = p.t0 + res.t
+    t = p.t0 + res.time
     K = t.size
     series = summary.pop("_residual_reference_series", None)
-    arrays = {"time": t, "joint_names": np.array(res.joint_names), "q": res.q, "q_ref": res.q_ref,
+    arrays = {"time": t, "joint_names": np.array(res.joint_names), "q": res.position, "q_ref": res.q_ref,
               "qd": res.qd, "excitation": res.excitation, "activation": res.activation, "muscle_force": res.force,
               "muscle_names": np.array(res.muscle_names), "contact_force": tr.contact_force,
               "contact_sides": np.array(SIDES), "qpos_all": tr.qpos, "qpos_ref_all": p.qpos_ref[:K],

@@ -108,13 +108,13 @@ def run(cfg: MyoArmConfig) -> LoopResult:
 
 def summarize(result: LoopResult) -> dict:
     """Per-joint RMS and max tracking error [deg], allocation status and real-time factor."""
-    err = np.degrees(result.q - result.q_ref)
-    sim = float(result.t[-1])
+    err = np.degrees(result.position - result.q_ref)
+    sim = float(result.time[-1])
     return {
         "joints": list(result.joint_names),
         "rms_error_deg": dict(zip(result.joint_names, np.sqrt(np.mean(err**2, axis=0)).round(6).tolist())),
         "max_error_deg": dict(zip(result.joint_names, np.abs(err).max(axis=0).round(6).tolist())),
         "infeasible_fraction": float(np.mean(result.status != ST_EXACT)),
-        "finite": bool(np.all(np.isfinite(result.q))),
+        "finite": bool(np.all(np.isfinite(result.position))),
         "simulated_s": sim, "wall_s": result.wall, "real_time_factor": sim / result.wall if result.wall > 0 else None,
     }

@@ -99,11 +99,11 @@ def run(cfg: MyoElbowConfig) -> LoopResult:
 
 def summarize(result: LoopResult, cfg: MyoElbowConfig) -> dict:
     """Final error, overshoot beyond the target, tracking error, allocation status and muscle peaks."""
-    q = np.degrees(result.q[:, 0])
-    err = np.degrees(result.q[:, 0] - result.q_ref[:, 0])
+    q = np.degrees(result.position[:, 0])
+    err = np.degrees(result.position[:, 0] - result.q_ref[:, 0])
     sign = np.sign(cfg.target_deg - cfg.start_deg) or 1.0
     beyond = sign * (q - cfg.target_deg)
-    sim = float(result.t[-1])
+    sim = float(result.time[-1])
     return {
         "model": cfg.model, "joint": result.joint_names[0], "muscles": list(result.muscle_names),
         "start_deg": cfg.start_deg, "target_deg": cfg.target_deg, "omega_n": cfg.omega_n, "dt": cfg.dt,
@@ -112,7 +112,7 @@ def summarize(result: LoopResult, cfg: MyoElbowConfig) -> dict:
         "max_tracking_error_deg": float(np.abs(err).max()),
         "infeasible_fraction": float(np.mean(result.status != ST_EXACT)),
         "max_residual_Nm": float(np.abs(result.residual).max()),
-        "finite": bool(np.all(np.isfinite(result.q)) and np.all(np.isfinite(result.excitation))),
+        "finite": bool(np.all(np.isfinite(result.position)) and np.all(np.isfinite(result.excitation))),
         "peak_excitation": dict(zip(result.muscle_names, result.excitation.max(axis=0).round(6).tolist())),
         "final_activation": dict(zip(result.muscle_names, result.activation[-1].round(6).tolist())),
         "simulated_s": sim, "wall_s": result.wall, "real_time_factor": sim / result.wall if result.wall > 0 else None,
@@ -136,13 +136,13 @@ def plot(result: LoopResult, out_dir, summary: dict | None = None) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax0, ax1) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True, height_ratios=(1, 1.4))
-    ax0.plot(result.t, np.degrees(result.q_ref[:, 0]), "k--", lw=1, label="reference")
-    ax0.plot(result.t, np.degrees(result.q[:, 0]), "C0", lw=1.6, label=result.joint_names[0])
+    ax0.plot(result.time, np.degrees(result.q_ref[:, 0]), "k--", lw=1, label="reference")
+    ax0.plot(result.time, np.degrees(result.position[:, 0]), "C0", lw=1.6, label=result.joint_names[0])
     ax0.set_ylabel("angle [deg]")
     ax0.legend(loc="upper right", frameon=False)
     for j, name in enumerate(result.muscle_names):
-        ax1.plot(result.t, result.activation[:, j], color=f"C{j}", lw=1.6, label=name)
-        ax1.plot(result.t, result.excitation[:, j], color=f"C{j}", lw=0.7, ls=":")
+        ax1.plot(result.time, result.activation[:, j], color=f"C{j}", lw=1.6, label=name)
+        ax1.plot(result.time, result.excitation[:, j], color=f"C{j}", lw=0.7, ls=":")
     ax1.set_ylabel("activation (solid), excitation (dotted)")
     ax1.set_xlabel("time [s]")
     ax1.legend(ncol=3, loc="upper right", frameon=False, fontsize=8)

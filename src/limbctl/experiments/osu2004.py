@@ -141,7 +141,7 @@ def trial(task) -> tuple[float, float, float]:
     res = simulate(plant, ctl, MinimumJerk(q0, q1, cfg.move_duration), cfg.move_duration, cfg.dt,
                    noise=SignalDependentNoise(cfg.noise), rng=rng)
     cost = float(np.mean(np.sum(res.activation**2, axis=1)))
-    return math.degrees(res.q[-1, 0]), cost, float(plant.joint_stiffness()[0])
+    return math.degrees(res.position[-1, 0]), cost, float(plant.joint_stiffness()[0])
 
 
 BOOTSTRAP = 2000

@@ -1074,7 +1074,8 @@ class MuscleLoop:
         mdl = self.model
         kp, kd, ki = self.gains
         PW = self._pwork.arrays
-        q, qd, E, force, tau_m, sat, unreach, resid = PW[:8]
+        q, qd, E, force, tau_m, sat, unreach, resid = (PW.position, PW.qd, PW.excitation, PW.force, PW.tau_m, PW.sat,
+                                                       PW.unreach, PW.resid)
         none = np.zeros(0)
         has_resid = rec["resid"].shape[0] > 0
         for k in range(ref.shape[0]):
@@ -1232,7 +1233,7 @@ def measure_overhead(loop: MuscleLoop, reference, duration: float, start: mujoco
             raise RuntimeError("the replay of bare mj_step did not reach the loop's final state")
         if i > 0:  # the first pair warms up (compilation, caches)
             best_law, best_bare = min(best_law, res.wall), min(best_bare, bare)
-    sim = float(res.t[-1])
+    sim = float(res.time[-1])
     steps = sim / loop.model.timestep
     return {"law_us_per_sim_s": best_law / sim * 1e6, "bare_us_per_sim_s": best_bare / sim * 1e6,
             "law_us_per_step": best_law / steps * 1e6, "bare_us_per_step": best_bare / steps * 1e6,

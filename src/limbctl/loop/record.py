@@ -18,17 +18,16 @@ class LoopResult:
     :meth:`MuscleLoop.advance` the ``n`` rows of the periods it stepped (the end state is the next
     chunk's first row); :meth:`concatenate` joins consecutive chunks.
 
-    The one-letter fields ``t`` and ``q`` are kept on purpose: they are the generalized coordinates'
-    own symbols, the ones of MuJoCo (``qpos``), of the plants' ``q`` and of the paper's equations, they
-    head the family ``q, qd, q_ref, qd_ref, qdd_ref`` that a longer name would break, and they are the
-    keys every saved record already carries (``joints.npz``, :meth:`arrays`; renaming them would break
-    the files users have). Every other field is a word.
+    The saved records keep the symbols as keys (``joints.npz``, :meth:`arrays`: ``t``, ``q``, ``qd``,
+    ``q_ref``, ...), the files users have.
 
     Attributes
     ----------
-    t : ndarray ``(N+1,)`` [s]
+    time : ndarray ``(N+1,)`` [s]
         Time of each row.
-    q, qd : ndarray ``(N+1, n_c)`` [rad, rad/s]
+    position, qd : ndarray ``(N+1, n_c)`` [rad, rad/s]
+        The controlled DOFs' positions ``q`` (MuJoCo's ``qpos`` at their addresses; m for a slide) and
+        velocities.
     q_ref, qd_ref, qdd_ref : ndarray ``(N+1, n_c)``
     excitation, activation, force : ndarray ``(N+1, nu)`` [-, -, N]
     status : ndarray of int8 ``(N+1,)``
@@ -40,8 +39,8 @@ class LoopResult:
         Wall-clock seconds of the stepping.
     """
 
-    t: np.ndarray
-    q: np.ndarray
+    time: np.ndarray
+    position: np.ndarray
     qd: np.ndarray
     q_ref: np.ndarray
     qd_ref: np.ndarray
@@ -88,20 +87,20 @@ class LoopResult:
     fell: float | None = None
     """A body on the ground: the time it fell [s] (the record ends at the period before), or None."""
 
-    _ROWS = ("t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
+    _ROWS = ("time", "position", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
              "residual", "torque", "saturated", "stiffness_unreachable", "root_q", "root_q_ref", "contact_force",
              "contact_force_applied", "contact_gap", "root_wrench", "contact_rows", "reserve", "contact_point_force",
              "contact_qfrc")
 
     def arrays(self) -> dict:
         """The record as named arrays (what ``joints.npz`` holds)."""
-        return {"t": self.t, "q": self.q, "qd": self.qd, "q_ref": self.q_ref, "qd_ref": self.qd_ref,
+        return {"t": self.time, "q": self.position, "qd": self.qd, "q_ref": self.q_ref, "qd_ref": self.qd_ref,
                 "qdd_ref": self.qdd_ref, "excitation": self.excitation, "activation": self.activation,
                 "force": self.force, "status": self.status, "residual": self.residual,
                 "joint_names": np.array(self.joint_names), "muscle_names": np.array(self.muscle_names)}
 
     def __len__(self) -> int:
-        return int(self.t.shape[0])
+        return int(self.time.shape[0])
 
     def rows(self, start: int, stop: int) -> LoopResult:
         """Rows ``start .. stop-1`` (views)."""
@@ -138,7 +137,7 @@ def _period_rows(arr, n: int, shape: tuple, name: str, k0: int) -> np.ndarray:
     return out
 
 
-_REC_FIELDS = (("t", "t"), ("q", "q"), ("qd", "qd"), ("qr", "q_ref"), ("qdr", "qd_ref"), ("qddr", "qdd_ref"),
+_REC_FIELDS = (("t", "time"), ("q", "position"), ("qd", "qd"), ("qr", "q_ref"), ("qdr", "qd_ref"), ("qddr", "qdd_ref"),
                ("e", "excitation"), ("a", "activation"), ("f", "force"), ("status", "status"),
                ("resid", "residual"), ("tau", "torque"), ("sat", "saturated"), ("unreach", "stiffness_unreachable"),
                ("rq", "root_q"), ("rqr", "root_q_ref"), ("cf", "contact_force"), ("cfa", "contact_force_applied"),

@@ -115,9 +115,10 @@ def _record_buffers(out, N: int, n: int, nm: int):
         rec["unreach"] = np.empty((N + 1, n), dtype=np.bool_)
         rec["t"] = np.empty(N + 1)
         return rec
-    rec = {"q": out.q, "qd": out.qd, "qr": out.q_ref, "qdr": out.qd_ref, "qddr": out.qdd_ref, "tau": out.torque,
-           "target": out.target, "ext": out.external_torque, "e": out.excitation, "a": out.activation,
-           "f": out.force, "sat": out.saturated, "unreach": out.stiffness_unreachable, "t": out.t}
+    rec = {"q": out.position, "qd": out.qd, "qr": out.q_ref, "qdr": out.qd_ref, "qddr": out.qdd_ref,
+           "tau": out.torque, "target": out.target, "ext": out.external_torque, "e": out.excitation,
+           "a": out.activation, "f": out.force, "sat": out.saturated, "unreach": out.stiffness_unreachable,
+           "t": out.time}
     for k, a in rec.items():
         want = (N + 1,) if k == "t" else (N + 1, nm if k in ("e", "a", "f") else n)
         kind = np.bool_ if k in ("sat", "unreach") else np.float64
@@ -218,7 +219,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
         bar.close()
         pair_loop_end(state, plant, controller)
     return SimResult(
-        t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
+        time=rec["t"], position=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
         target=rec["target"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
         external_torque=rec["ext"], saturated=rec["sat"],
         joint_names=names, muscle_names=tuple(muscle_names or []),
@@ -273,10 +274,10 @@ def loop_record(rec, status, resid, joint_names):
     ``out`` of :func:`advance_chunk`. Made once per run: the loop checks a record it has not seen before."""
     from limbctl.loop.record import LoopResult
 
-    return LoopResult(t=rec["t"], q=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
-                      excitation=rec["e"], activation=rec["a"], force=rec["f"], status=status, residual=resid,
-                      joint_names=tuple(joint_names), muscle_names=(), torque=rec["tau"], saturated=rec["sat"],
-                      stiffness_unreachable=rec["unreach"])
+    return LoopResult(time=rec["t"], position=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"],
+                      qdd_ref=rec["qddr"], excitation=rec["e"], activation=rec["a"], force=rec["f"], status=status,
+                      residual=resid, joint_names=tuple(joint_names), muscle_names=(), torque=rec["tau"],
+                      saturated=rec["sat"], stiffness_unreachable=rec["unreach"])
 
 
 def advance_chunk(loop, state, plant, rows, rec, out, tables, k, k_end, compiled, check=True) -> None:

@@ -92,21 +92,21 @@ class Run:
 
     Attributes
     ----------
-    q : numpy.ndarray
-        Angle at every period [rad], ``(n_steps + 1,)``.
+    angle : numpy.ndarray
+        Angle q at every period [rad], ``(n_steps + 1,)``.
     ctrl : numpy.ndarray
         Excitations applied over each period [-], ``(n_steps, 2)`` (empty for a replay).
     wall_s : float
         Wall time of the stepped loop [s] (building the model and data excluded).
     """
 
-    q: np.ndarray
+    angle: np.ndarray
     ctrl: np.ndarray
     wall_s: float
 
     @property
     def final_deg(self) -> float:
-        return math.degrees(float(self.q[-1]))
+        return math.degrees(float(self.angle[-1]))
 
 
 def _check_model(m: mujoco.MjModel, dt: float) -> None:

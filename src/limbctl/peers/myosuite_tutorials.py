@@ -56,14 +56,15 @@ class TutorialRun:
 
     Attributes
     ----------
-    q : ndarray ``(N+1, n)`` [rad]
+    angle : ndarray ``(N+1, n)`` [rad]
+        The joint angles q.
     ctrl : ndarray ``(N, nu)`` [-]
         The controls the loop chose, one row per timestep.
     wall_s : float
         Wall time of the loop [s] (model loading excluded).
     """
 
-    q: np.ndarray
+    angle: np.ndarray
     ctrl: np.ndarray
     wall_s: float
 

@@ -172,7 +172,7 @@ def floor(params: ElbowParams, task: Task, y0: np.ndarray, ctrl: np.ndarray, acc
     """OpenSim alone: ``Manager.integrate`` over ``ctrl`` ``(n_steps, 2)`` replayed, from state ``y0``.
 
     The integrator runs on through the whole table, stopping every ``record_every`` periods to
-    read the angle (``Run.q`` holds ``q`` at ``k dt`` for ``k = 0, record_every, ..., n_steps``).
+    read the angle (``Run.angle`` holds ``q`` at ``k dt`` for ``k = 0, record_every, ..., n_steps``).
     """
     ctrl = np.asarray(ctrl, dtype=float)
     if ctrl.shape != (task.n_steps, 2):

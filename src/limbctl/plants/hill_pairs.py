@@ -187,12 +187,12 @@ Fields: ``qadr, dadr`` ``(n,)`` the joints' ``qpos``/``qvel`` addresses; ``rows`
 rows (:func:`limbctl.plants.muscle.pack_pair`); ``EA, ED`` ``(n, 2)`` ``exp(-dt/tau)`` of activation and
 deactivation over the period [-]; ``tau_act, tau_deact`` ``(n, 2)`` [s]; ``joint_range`` ``(n, 2)`` [rad]."""
 
-PairArrays = namedtuple("PairArrays", ("q", "qd", "E", "force", "tau_m", "sat", "unreach", "resid", "Mv", "vfull",
-                                       "qs", "qds", "force_s", "tau_s"))
+PairArrays = namedtuple("PairArrays", ("position", "qd", "excitation", "force", "tau_m", "sat", "unreach", "resid",
+                                       "Mv", "vfull", "qs", "qds", "force_s", "tau_s"))
 PairArrays.__doc__ = """Scratch of the pair law and step (:class:`PairWork`), a Numba named tuple.
 
-What the law found at the period's start (the compiled loop passes its record's rows instead): ``q, qd``
-``(n,)`` [rad, rad/s], excitations ``E`` ``(n, 2)``, forces ``force`` ``(n, 2)`` [N] and joint torques
+What the law found at the period's start (the compiled loop passes its record's rows instead): ``position, qd``
+``(n,)`` [rad, rad/s], ``excitation`` ``(n, 2)`` [-], forces ``force`` ``(n, 2)`` [N] and joint torques
 ``tau_m`` ``(n,)`` [N m] at the period's start, ``sat`` and ``unreach`` ``(n,)`` bool, ``resid`` ``(n,)``
 [N m]; the law's scratch ``Mv, vfull`` ``(nv,)``; the state and muscles at the later substeps of
 :func:`pair_step` (``qs, qds, force_s, tau_s``)."""
@@ -236,7 +236,7 @@ def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc
     the activations ``A`` advance by the period.
     """
     qadr, dadr, P, EA, ED, TA, TD = PM.qadr, PM.dadr, PM.rows, PM.EA, PM.ED, PM.tau_act, PM.tau_deact
-    q, E, tau_m, qs, qds, force_s, tau_s = PW.q, PW.E, PW.tau_m, PW.qs, PW.qds, PW.force_s, PW.tau_s
+    q, E, tau_m, qs, qds, force_s, tau_s = PW.position, PW.excitation, PW.tau_m, PW.qs, PW.qds, PW.force_s, PW.tau_s
     n = q.shape[0]
     h = dt / n_sub
     has_ext = qfrc.shape[0] > 0
@@ -270,7 +270,7 @@ def pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, k, qfrc
 def pair_step_python(m, d, PM, PW, A, LA, LAP, qr, ext, n_sub, dt, planned) -> None:
     """:func:`pair_step` over MuJoCo's Python bindings (the Python-stepped path)."""
     qadr, dadr, P, EA, ED, TA, TD = PM.qadr, PM.dadr, PM.rows, PM.EA, PM.ED, PM.tau_act, PM.tau_deact
-    q, E, tau_m, qs, qds, force_s, tau_s = PW.q, PW.E, PW.tau_m, PW.qs, PW.qds, PW.force_s, PW.tau_s
+    q, E, tau_m, qs, qds, force_s, tau_s = PW.position, PW.excitation, PW.tau_m, PW.qs, PW.qds, PW.force_s, PW.tau_s
     h = dt / n_sub
     for s in range(n_sub):
         tau = tau_m

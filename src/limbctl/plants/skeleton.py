@@ -24,7 +24,6 @@ from typing import Mapping, Sequence
 
 import mujoco
 import numpy as np
-from numba import njit
 
 from limbctl.plants.activation import ActivationParams
 from limbctl.errors import LimbctlError, check_finite, check_positive
@@ -279,7 +278,7 @@ class SkeletonPlant(AntagonistPairs):
         m, d = self.model, self.data
         n_sub = timesteps_per_period(float(m.opt.timestep), dt)
         PM, PW = self._pair_step_arrays(dt)
-        q, qd, E, force, tau_m = PW[:5]
+        q, qd, E, force, tau_m = PW.position, PW.qd, PW.excitation, PW.force, PW.tau_m
         E[:] = np.asarray(excitation, float).reshape(self._a.shape)
         ext = np.zeros(0)
         if external_torque is not None:

@@ -28,10 +28,10 @@ def _shade_saturation(ax, t, sat):
 
 def position_figure(result, joint: int = 0):
     """After the abstract's Fig. 1: joint angle vs time, with target and reference."""
-    t = result.t
+    t = result.time
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     _shade_saturation(ax, t, result.saturated[:, joint])
-    ax.plot(t, np.degrees(result.q[:, joint]), color="k", lw=2, label="angle q")
+    ax.plot(t, np.degrees(result.position[:, joint]), color="k", lw=2, label="angle q")
     ax.plot(t, np.degrees(result.q_ref[:, joint]), color="0.4", lw=1, ls="--", label="reference")
     ax.plot(t, np.degrees(result.target[:, joint]), color="tab:green", lw=1, ls=":", label="target")
     ax.set_xlabel("time [s]")
@@ -49,7 +49,7 @@ def excitation_figure(result, joint: int = 0, bursts: dict | None = None):
 
     ``bursts``: the ``summary["bursts"]`` of a minimum-jerk run, shaded and labelled.
     """
-    t = result.t
+    t = result.time
     fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.2), sharex=True)
     names = result.muscle_names[2 * joint: 2 * joint + 2]
     for k, (ax, name) in enumerate(zip(axes, names)):
@@ -89,12 +89,12 @@ def tracking_figure(result, joints=None, n_max: int = 9, min_span_deg: float = 1
     cols = 3
     rows = (n + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 2.3 * rows), sharex=True, squeeze=False)
-    t = result.t
+    t = result.time
     for ax, name in zip(axes.flat, names):
         i = result.joint_names.index(name)
         scale, span = (1.0, 1e-3 * min_span_deg) if name in slides else (np.degrees(1.0), min_span_deg)
         ax.plot(t, scale * result.q_ref[:, i], color="0.5", lw=1.0, ls="--", label="reference")
-        ax.plot(t, scale * result.q[:, i], color="k", lw=1.4, label="actual")
+        ax.plot(t, scale * result.position[:, i], color="k", lw=1.4, label="actual")
         lo, hi = ax.get_ylim()
         if hi - lo < span:
             mid = 0.5 * (hi + lo)
@@ -116,7 +116,7 @@ def tracking_figure(result, joints=None, n_max: int = 9, min_span_deg: float = 1
 def excitation_heatmap(result):
     """Muscles x time heat map of the excitations."""
     fig, ax = plt.subplots(figsize=(9.0, 0.16 * len(result.muscle_names) + 1.5))
-    t = result.t
+    t = result.time
     im = ax.imshow(result.excitation[:-1].T, aspect="auto", origin="upper", interpolation="nearest",
                    extent=(t[0], t[-1], len(result.muscle_names) - 0.5, -0.5), cmap="magma", vmin=0.0)
     ax.set_yticks(range(len(result.muscle_names)))

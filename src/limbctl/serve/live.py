@@ -249,7 +249,8 @@ class LiveAvatar:
         self._rows = np.empty((CHUNK_MAX, 3, n))
         self._xfrc = np.zeros((CHUNK_MAX, m.nbody, 6))
         z = lambda *s: np.zeros((CHUNK_MAX,) + s)  # noqa: E731
-        self._rec = LoopResult(t=z(), q=z(n), qd=z(n), q_ref=z(n), qd_ref=z(n), qdd_ref=z(n), excitation=z(2 * n),
+        self._rec = LoopResult(time=z(), position=z(n), qd=z(n), q_ref=z(n), qd_ref=z(n), qdd_ref=z(n),
+                               excitation=z(2 * n),
                                activation=z(2 * n), force=z(2 * n), status=np.zeros(CHUNK_MAX, np.int8),
                                residual=None, joint_names=mdl.joint_names, muscle_names=mdl.muscle_names,
                                torque=z(n), saturated=np.zeros((CHUNK_MAX, n), bool),
@@ -313,7 +314,7 @@ class LiveAvatar:
         r = self.last
         if r is None:
             return np.zeros(0), np.zeros(0)
-        return r.t.copy(), np.degrees(np.max(np.abs(r.q - r.q_ref), axis=1))
+        return r.time.copy(), np.degrees(np.max(np.abs(r.position - r.q_ref), axis=1))
 
     def phase(self) -> str:
         """The FSM's current key pose, or the clip's part (:attr:`ClipPlayback.PHASES`)."""

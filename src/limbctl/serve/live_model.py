@@ -469,7 +469,7 @@ class LiveModel:
             self._excitation = chunk.excitation[-1].copy()
             self._status = int(chunk.status[-1])
             self._unreach = np.asarray(chunk.stiffness_unreachable[-1], bool).copy()
-            self._trace.append((chunk.t, np.degrees(np.max(np.abs(chunk.q - chunk.q_ref), axis=1))))
+            self._trace.append((chunk.time, np.degrees(np.max(np.abs(chunk.position - chunk.q_ref), axis=1))))
             self._kp += c
             n -= c
 

@@ -169,8 +169,8 @@ class LiveTrack(LiveModel):
                 self._excitation = chunk.excitation[-1].copy()
                 self._status = int(chunk.status[-1])
                 self._unreach = np.asarray(chunk.stiffness_unreachable[-1], bool).copy()
-                self._trace.append((self._t_passes + chunk.t,
-                                    np.degrees(np.max(np.abs(chunk.q - chunk.q_ref), axis=1))))
+                self._trace.append((self._t_passes + chunk.time,
+                                    np.degrees(np.max(np.abs(chunk.position - chunk.q_ref), axis=1))))
             if self.state.fell is not None:
                 t = self.prepared.t0 + float(self.state.fell)
                 raise RootFell(f"the body fell at motion time t={t:.4g} s (its root {100 * self.cfg.fall_drop_m:g} "

@@ -147,16 +147,16 @@ def _html_escape(s: str) -> str:
 
 def avatar_replay_html(result, plant, fps: int = 30, title: str | None = None) -> str:
     """The replay page of an avatar run (:func:`limbctl.experiments.avatar_motion.run`):
-    the body from ``result.q``, the ghost from the reference ``result.q_ref``, the markers
+    the body from ``result.position``, the ghost from the reference ``result.q_ref``, the markers
     from ``result.activation``, sampled at ``fps`` [1/s]."""
     from limbctl.serve.live import body_poses, describe_model
 
-    tf = np.arange(0.0, result.t[-1] + 1e-9, 1.0 / fps)
-    idx = np.minimum(np.rint(tf / result.dt).astype(int), result.t.size - 1)
+    tf = np.arange(0.0, result.time[-1] + 1e-9, 1.0 / fps)
+    idx = np.minimum(np.rint(tf / result.dt).astype(int), result.time.size - 1)
     m = plant.model
     qpos = np.tile(m.qpos0, (tf.size, 1))
     qref = qpos.copy()
-    qpos[:, plant.qadr] = result.q[idx]
+    qpos[:, plant.qadr] = result.position[idx]
     qref[:, plant.qadr] = result.q_ref[idx]
     name = result.meta.get("motion", "avatar")
     return replay_html(describe_model(m, plant.joint_ids), fps, body_poses(m, qpos), result.activation[idx],
@@ -167,7 +167,7 @@ def avatar_replay_html(result, plant, fps: int = 30, title: str | None = None) -
 
 def track_replay_html(result, plant, cfg, samples, ret, fps: float = 30.0, title: str | None = None) -> str:
     """The replay page of a ``limbctl track`` run (:func:`limbctl.experiments.mocap_track.run`): the avatar
-    from ``result.q``, the ghost from the retargeted clip (``result.q_ref``, the reference it tracked), the
+    from ``result.position``, the ghost from the retargeted clip (``result.q_ref``, the reference it tracked), the
     markers from ``result.activation``, at ``fps`` [1/s]; with ``--root follow`` the pelvis moves along the
     clip's root as in the run (the same body pose the video uses, :func:`mocap_track._root_at`)."""
     import mujoco
@@ -176,7 +176,7 @@ def track_replay_html(result, plant, cfg, samples, ret, fps: float = 30.0, title
     from limbctl.models import avatar
     from limbctl.serve.live import describe_model
 
-    tf = np.arange(0.0, result.t[-1] + 1e-9, 1.0 / fps)
+    tf = np.arange(0.0, result.time[-1] + 1e-9, 1.0 / fps)
     qpos = mt.tracked_at(result, plant, tf)
     qref = mt.tracked_at(result, plant, tf, "q_ref")
     m = avatar.build_model(avatar.AvatarParams(height=cfg.height, mass=cfg.mass))
@@ -193,7 +193,7 @@ def track_replay_html(result, plant, cfg, samples, ret, fps: float = 30.0, title
             mujoco.mj_kinematics(m, d)
             out[i, :, :3], out[i, :, 3:] = d.xpos[1:], d.xquat[1:]
         poses.append(out)
-    idx = np.minimum(np.rint(tf / cfg.dt).astype(int), result.t.size - 1)
+    idx = np.minimum(np.rint(tf / cfg.dt).astype(int), result.time.size - 1)
     name = Path(str(cfg.bvh)).name
     return replay_html(describe_model(m, plant.joint_ids), fps, poses[0], result.activation[idx], poses[1],
                        title=title or f"limbctl track: {name}",
@@ -217,7 +217,7 @@ def model_replay_html(mr, fps: int = 30, title: str | None = None) -> str:
     mujoco.mj_copyData(d0, m, b.start)
     mujoco.mj_forward(m, d0)
     scene = describe_muscle_model(m, d0)
-    t = mr.result.t
+    t = mr.result.time
     tf = np.arange(0.0, t[-1] + 1e-9, 1.0 / fps)
     idx = np.minimum(np.rint(tf / b.loop.dt).astype(int), t.size - 1)
     qpos = mmo.frames(mr, fps)
@@ -286,7 +286,7 @@ def track_model_replay_html(tr, fps: int = 30, title: str | None = None) -> str:
     return replay_html(scene, fps, np.array(body), tr.result.activation[idx], np.array(ghost),
                        title=title or f"limbctl: {name}", points=np.concatenate(pts), counts=np.array(counts),
                        caption=f"{name} on the ground: {p.model.n_c} controlled joints, {p.model.nu} muscles, "
-                               f"motion time {p.t0:.4g}-{p.t0 + tr.result.t[-1]:.4g} s{fell}; the reference as a "
+                               f"motion time {p.t0:.4g}-{p.t0 + tr.result.time[-1]:.4g} s{fell}; the reference as a "
                                "ghost; each muscle's path coloured by activation")
 
 
