@@ -47,7 +47,7 @@ def test_standing_avatar_carries_its_weight_on_its_feet(standing):
     # the plan is m (g + a_z), a_z the root's PID lifting it back from the 0.16 mm of settling (kp 1200/s^2 and
     # its integral): within 5 % of m g (measured 3.0 %, 21 N); the applied force is MuJoCo's, m g
     assert np.all(np.abs(res.contact_force[:, 2] - bw) < 0.05 * bw)
-    assert np.degrees(np.abs(res.q - res.q_ref)).max() < 0.5
+    assert np.degrees(np.abs(res.position - res.q_ref)).max() < 0.5
     assert np.linalg.norm(res.root_q[:, :3] - res.root_q[0, :3], axis=1).max() < 0.001
     assert not res.saturated.any()
 

@@ -16,8 +16,10 @@ from typing import Callable
 import numpy as np
 from tqdm import tqdm
 
-from limbctl.errors import LimbctlError, SimulationDiverged, check_positive
+from limbctl.errors import LimbctlError, check_positive
 from limbctl.io import OutputSet, csv_text
+from limbctl.plants.divergence import (
+    DIV_OK, NO_INDEX, NO_RANGE, NO_STATE, NO_WARNINGS, divergence_error, state_divergence)
 
 
 MAX_RECORD_BYTES = 4 * 2**30
@@ -53,8 +55,8 @@ class SimResult:
 
     Attributes
     ----------
-    t : (N+1,) time [s]
-    q, qd : (N+1, n_dof) angle [rad], velocity [rad/s]
+    time : (N+1,) time [s]
+    position, qd : (N+1, n_dof) angle q [rad], velocity [rad/s]
     q_ref, qd_ref, qdd_ref : (N+1, n_dof) reference [rad, rad/s, rad/s^2]
     target : (N+1, n_dof) commanded pose [rad]
     excitation, activation : (N+1, n_muscles) [-]
@@ -64,10 +66,13 @@ class SimResult:
     saturated : (N+1, n_dof) bool, an excitation was clipped at that instant
     joint_names, muscle_names : names for export
     meta : JSON-able description of the run (parameters, gains, plane)
+
+    The saved files keep the symbols as keys (``t``, ``q``, ``qd``, ... in ``.npz``; ``t_s``, ``q_deg``
+    columns in ``.csv``).
     """
 
-    t: np.ndarray
-    q: np.ndarray
+    time: np.ndarray
+    position: np.ndarray
     qd: np.ndarray
     q_ref: np.ndarray
     qd_ref: np.ndarray
@@ -94,15 +99,15 @@ class SimResult:
 
     @property
     def dt(self) -> float:
-        return float(self.t[1] - self.t[0])
+        return float(self.time[1] - self.time[0])
 
     def columns(self) -> dict[str, np.ndarray]:
         """Named 1-D columns in export units (degrees, newtons)."""
         single = len(self.joint_names) == 1
-        cols: dict[str, np.ndarray] = {"t_s": self.t}
+        cols: dict[str, np.ndarray] = {"t_s": self.time}
         for i, j in enumerate(self.joint_names):
             sfx = "" if single else f"_{j}"
-            cols[f"q_deg{sfx}"] = np.degrees(self.q[:, i])
+            cols[f"q_deg{sfx}"] = np.degrees(self.position[:, i])
             cols[f"qdot_deg_s{sfx}"] = np.degrees(self.qd[:, i])
             cols[f"target_deg{sfx}"] = np.degrees(self.target[:, i])
         for kind, arr in (("excitation", self.excitation), ("activation", self.activation)):
@@ -126,12 +131,12 @@ class SimResult:
             out.write_text(name, csv_text(self.columns()))
         elif name.endswith(".npz"):
             arrays = {k: getattr(self, k) for k in (
-                "t", "q", "qd", "q_ref", "qd_ref", "qdd_ref", "target", "excitation",
+                "qd", "q_ref", "qd_ref", "qdd_ref", "target", "excitation",
                 "activation", "force", "torque", "external_torque", "saturated")}
             arrays.update(self.ground or {})
             with open(out.path(name), "wb") as fh:
                 np.savez_compressed(
-                    fh, **arrays,
+                    fh, t=self.time, q=self.position, **arrays,
                     joint_names=np.array(self.joint_names), muscle_names=np.array(self.muscle_names),
                 )
         else:
@@ -251,17 +256,18 @@ def simulate(
         if k == n_steps:
             break
         plant.step(out.excitation, dt, tau_ext)
-        if not (np.all(np.isfinite(plant.q)) and np.all(np.isfinite(plant.qd))
-                and np.all(np.isfinite(plant.activation))):
+        values = tuple(np.ascontiguousarray(v, float) for v in (plant.q, plant.qd, plant.activation))
+        cause, index = state_divergence(values, math.inf, NO_STATE, NO_STATE, NO_INDEX, NO_INDEX, 0.0, NO_RANGE, 0.0,
+                                        NO_WARNINGS, NO_WARNINGS, NO_WARNINGS)
+        if cause != DIV_OK:
             bar.close()
-            raise SimulationDiverged(
-                f"state diverged at t={tk + dt:.6g} s: q={np.degrees(plant.q).tolist()} deg, "
-                f"qd={np.degrees(plant.qd).tolist()} deg/s, a={plant.activation.tolist()}"
-            )
+            raise divergence_error(cause, index, tk + dt, tk, joint_names or [f"joint{i}" for i in range(nd)],
+                                   np.degrees(rec["q"][k]), np.degrees(rec["qd"][k]), values=values,
+                                   labels=("q", "qd", "activation"), activation=values[2])
         bar.update()
     bar.close()
     return SimResult(
-        t=t, q=rec["q"], qd=rec["qd"], q_ref=rec["q_ref"], qd_ref=rec["qd_ref"], qdd_ref=rec["qdd_ref"],
+        time=t, position=rec["q"], qd=rec["qd"], q_ref=rec["q_ref"], qd_ref=rec["qd_ref"], qdd_ref=rec["qdd_ref"],
         target=rec["target"], excitation=rec_m["excitation"], activation=rec_m["activation"], force=rec_m["force"],
         torque=rec["torque"], external_torque=rec["ext"], saturated=sat,
         joint_names=tuple(joint_names or [f"joint{i}" for i in range(nd)]),

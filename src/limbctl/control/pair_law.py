@@ -42,7 +42,7 @@ from limbctl.plants.activation import activation_box, activation_update, excitat
 from limbctl.plants.hill_pairs import (PairArrays, PairModel, pair_period_end, pair_step, pair_substep_forces,
                                        pair_substep_state)
 from limbctl.plants.muscle import FAST, PR_R1, PR_R2, pair_stiffness_terms, pair_terms
-from limbctl.plants.skeleton import DIV_NONFINITE, DIV_OK, state_check
+from limbctl.plants.divergence import DIV_OK, NO_STATE, Q_BEYOND_RANGE, QD_MAX, state_divergence
 
 ST_EXACT, ST_INFEASIBLE = 0, 1
 """A pair period's status: every joint's excitations met the torque, or one was clipped
@@ -260,8 +260,8 @@ def pair_law_period(ma, da, PM, qpos, qvel, bias, passive, inertia, PW, A, LA, L
     :func:`pair_period_plant`: none, the elbow's exact arithmetic).
     """
     qadr, dadr, P, EA, ED = PM.qadr, PM.dadr, PM.rows, PM.EA, PM.ED
-    q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull = (PW.q, PW.qd, PW.E, PW.force, PW.tau_m, PW.sat,
-                                                               PW.unreach, PW.resid, PW.Mv, PW.vfull)
+    q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull = (PW.position, PW.qd, PW.excitation, PW.force, PW.tau_m,
+                                                               PW.sat, PW.unreach, PW.resid, PW.Mv, PW.vfull)
     n = q.shape[0]
     for j in range(n):
         q[j] = qpos[qadr[j]]
@@ -360,7 +360,8 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
     compiled (:func:`limbctl.control.law.run_periods` for Hill pairs). Period ``k`` (the state at
     ``t = (k0 + k) dt``) is recorded in row ``row0 + k`` of each record (``rec_t``, ``rec_ref``: the times
     and the reference rows too). After each period the state is checked
-    (:func:`limbctl.plants.skeleton.state_check`); returns -1, or the period after which it failed, with
+    (:func:`limbctl.plants.divergence.state_divergence`: MuJoCo's warnings, each
+    joint's speed and range); returns -1, or the period after which it failed, with
     ``div`` ``(2,)`` set to the check's ``(cause, index)``."""
     # every array without reference counts (numba_util.borrowed; all are arguments, alive for the call):
     # the period functions are inlined, and each array they unpack or each row view (a pair row per
@@ -401,7 +402,8 @@ def run_pair_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfrc_appli
         if xfrc.shape[0] > 0:
             xfrc_applied[:, :] = xfrc[k]
         pair_step(ma, da, PM, qpos, qvel, qfrc_applied, PWr, A, LA, LAP, ref, k, qfrc, n_sub, dt, planned)
-        cause, index = state_check(qpos, qvel, qadr, dadr, jrange, warn, lastinfo, warn0)
+        cause, index = state_divergence((NO_STATE,), math.inf, qpos, qvel, qadr, dadr, QD_MAX, jrange, Q_BEYOND_RANGE,
+                                        warn, lastinfo, warn0)
         if cause != DIV_OK:
             div[0], div[1] = cause, index
             rec_status[r] = DIVERGED
@@ -451,7 +453,7 @@ def pair_ground_period(ma, da, PM, qpos, qvel, bias, passive, PW, A, LA, z, ref,
     ``PW`` as in :func:`pair_law_period` (``resid``: the allocation's row residual [N m]).
     Returns the allocation's status (0 met, 1 infeasible, 2 iteration limit)."""
     qadr, dadr, P, EA, ED = PM.qadr, PM.dadr, PM.rows, PM.EA, PM.ED
-    q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull = (PW.q, PW.qd, PW.E, PW.force, PW.tau_m, PW.sat,
+    q, qd, E, force, tau_m, sat, unreach, resid, Mv, vfull = (PW.position, PW.qd, PW.excitation, PW.force, PW.tau_m, PW.sat,
                                                                PW.unreach, PW.resid, PW.Mv, PW.vfull)
     Am, bm, lo, hi, x, r, v = GX.A, GX.b, GX.lo, GX.hi, GX.x, GX.r, GX.v
     n = q.shape[0]
@@ -517,7 +519,7 @@ def pair_ground_step(ma, da, PM, qpos, qvel, qfrc_applied, PW, A, LA, LAP, ref, 
     the contact forces MuJoCo applied on the rows the law planned (:func:`~limbctl.control.ground.contact_gap`,
     before ``mj_step1`` makes the next rows). Returns the gap [N]."""
     h = dt / n_sub
-    n = PW.q.shape[0]
+    n = PW.position.shape[0]
     rdof = GR.root_dof
     wrench = GR.work.wrench
     has_ext = qfrc.shape[0] > 0
@@ -587,11 +589,8 @@ def run_pair_ground_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfr
                                                n_sub, dt, planned, GR)
         for i in range(3):
             GREC.contact_force_applied[k, i] = info[INFO_APPLIED + i]
-        cause, index = state_check(qpos, qvel, PM.qadr, PM.dadr, PM.joint_range, warn, lastinfo, warn0)
-        if cause == DIV_OK:  # the root too: finite
-            for i in range(7):
-                if not math.isfinite(qpos[rq + i]):
-                    cause, index = DIV_NONFINITE, -1
+        cause, index = state_divergence((qpos[rq:rq + 7],), math.inf, qpos, qvel, PM.qadr, PM.dadr, QD_MAX,
+                                        PM.joint_range, Q_BEYOND_RANGE, warn, lastinfo, warn0)  # the root too: finite
         if cause != DIV_OK:
             div[0], div[1] = cause, index
             rec_status[r] = DIVERGED

@@ -25,6 +25,8 @@ import enum
 import math
 import weakref
 from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -62,22 +64,52 @@ from limbctl.control.law import (
     LawWork,
     PeriodStatus,
     ground_off,
-    _finite_state,
     _reference_ok,
     control_period,
+    law_divergence,
     law_period,
     run_periods,
     stiffness_work,
 )
 from limbctl.control.pair_law import pair_ground_arrays, pair_law_period, run_pair_ground_periods, run_pair_periods
-from limbctl.errors import LimbctlError, check_positive, diverged
+from limbctl.errors import LimbctlError, check_positive
 from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _record, _rows
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
 from limbctl.plants.mujoco_model import MuJoCoModel
 from limbctl.plants.mujoco_terms import data_arrays, evaluate, mj_step, model_arrays
 from limbctl.plants.plant import timesteps_per_period
-from limbctl.plants.skeleton import DIV_OK, divergence_cause, mujoco_log_off, state_check
+from limbctl.plants.divergence import (
+    DIV_ENTRY, DIV_OK, NO_STATE, NO_WARNINGS, Q_BEYOND_RANGE, QD_MAX, divergence_error, state_divergence)
+from limbctl.plants.mujoco_model import MJ_MAXVAL
+from limbctl.plants.skeleton import mujoco_log_off
 from limbctl.stability import check_control_period
+
+class ControlArgs(NamedTuple):
+    """What :meth:`MuscleLoop.control` keeps of the state it last saw (``MuscleLoop._control``): the arrays it
+    checked once (a new state, or one whose arrays were replaced, is checked again) and the arguments of
+    :func:`~limbctl.control.law.control_period` around the reference row."""
+
+    state: LoopState
+    data: mujoco.MjData
+    integral: np.ndarray
+    """``state.integral`` as checked."""
+    warm_start: np.ndarray
+    work: object
+    """``state.work`` as checked."""
+    stiffness: np.ndarray
+    """The stiffness targets as checked (``state.stiffness``)."""
+    stiffness_work: np.ndarray
+    row_shape: tuple
+    """``(3, n_c)``: the reference row's shape."""
+    before_row: tuple
+    """``control_period``'s arguments before the row: model and data addresses, ``ModelArrays``, ``DataArrays``,
+    ``LawArrays``, ``StiffnessArrays``, warm start, weights."""
+    after_row: tuple
+    """Its arguments after the row: the joints' ranges [rad], gains, integral, damping, timestep, substeps,
+    ``dt``, the ground's arguments."""
+    excitation: np.ndarray
+    """The kernel's excitation array, copied out per call."""
+
 
 class Weights(enum.Enum):
     """Weights ``w`` of the static-optimization cost ``sum w_j a_j^2``."""
@@ -774,15 +806,17 @@ class MuscleLoop:
         stepped by MuJoCo alone (their forces and activations are limbctl's): drive them with :meth:`advance`.
         """
         c = self._control
-        if (c is None or c[0] is not state or c[1] is not state.data or c[2] is not state.integral
-                or c[3] is not state.warm_start
-                or c[4] is not state.work or c[5] is not state.stiffness or c[6] is not state.stiffness_work
-                or state.diverged):
+        if c is None:
             c = self._control_setup(state)
+        s, d, z, x, work, kt, kw, shape, before_row, after_row, excitation = c  # ControlArgs, by field order
+        if (s is not state or d is not state.data or z is not state.integral or x is not state.warm_start
+                or work is not state.work or kt is not state.stiffness or kw is not state.stiffness_work
+                or state.diverged):
+            _, _, _, _, _, _, _, shape, before_row, after_row, excitation = self._control_setup(state)
         row = reference_row
-        if type(row) is not np.ndarray or row.shape != c[7] or row.dtype != _F8 or not row.flags.c_contiguous:
+        if type(row) is not np.ndarray or row.shape != shape or row.dtype != _F8 or not row.flags.c_contiguous:
             row = self._control_row(row)
-        st = control_period(*c[8], row, *c[9])
+        st = control_period(*before_row, row, *after_row)
         if st < 0:
             self._control_refused(state, row, st)
         if self.points is not None:  # the law's contact points: qfrc_applied is the law's alone
@@ -795,12 +829,11 @@ class MuscleLoop:
         if self.points is not None:  # the law's contact points: their planned force, J^T f, on top
             state.data.qfrc_applied += state.ground_work.qfrc_points
         state.period_index += 1
-        return c[10].copy()
+        return excitation.copy()
 
-    def _control_setup(self, state) -> tuple:
+    def _control_setup(self, state) -> ControlArgs:
         """:meth:`control`'s checks of a state it has not seen (or whose arrays were replaced), and the
-        kernel's arguments: ``(state, d, z, x, work, stiffness, stiffness_work, row shape, args before
-        the row, args after it, e)``."""
+        kernel's arguments (:class:`ControlArgs`)."""
         self._control = None
         if self.pairs:
             raise LimbctlError("control: Hill pairs are stepped by limbctl (their forces and activations are its "
@@ -822,10 +855,11 @@ class MuscleLoop:
         W = self._work.with_state(state.work)
         S = self._work.stiffness(kt, state.stiffness_work)
         kp, kd, ki = self.gains
-        c = (state, d, state.integral, state.warm_start, state.work, kt, state.stiffness_work, (3, mdl.n_c),
-             (m._address, d._address, self._MD, data_arrays(d), W, S, state.warm_start, self.weights),
-             (self._range, kp, kd, ki, state.integral, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
-             + self._control_ground(state), W.excitation)
+        c = ControlArgs(state, d, state.integral, state.warm_start, state.work, kt, state.stiffness_work,
+                        (3, mdl.n_c), (m._address, d._address, self._MD, data_arrays(d), W, S, state.warm_start,
+                                       self.weights),
+                        (self._range, kp, kd, ki, state.integral, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
+                        + self._control_ground(state), W.excitation)
         self._control = c
         return c
 
@@ -852,10 +886,7 @@ class MuscleLoop:
         if st == CTL_DIVERGED:
             state.diverged = True
             self._control = None
-            d = state.data
-            raise diverged(state.time, "the state is not finite or passed mjMAXVAL", state.time, mdl.controlled_names,
-                           np.degrees(d.qpos[mdl.controlled_qpos]), np.degrees(d.qvel[mdl.controlled]),
-                           activation=d.act.copy())
+            raise self._law_diverged(state.data, state.time, NO_WARNINGS)
         if st == CTL_REF_NONFINITE:
             raise LimbctlError("reference_row must be finite, got non-finite entries")
         c = CTL_REF_RANGE - st
@@ -901,8 +932,7 @@ class MuscleLoop:
         kp, kd, ki = self.gains
         h = mdl.timestep
         k_last = n - 1 if final else -1
-        warn_idx = int(mujoco.mjtWarning.mjWARN_BADQACC)
-        warn0 = d.warning[warn_idx].number
+        warn0 = d.warning.number.copy()
         GR, GREC = self._ground_args(state, root_ref, n)
         t0 = time.perf_counter()
         if compiled:
@@ -933,7 +963,7 @@ class MuscleLoop:
                    "pf": GREC.point_force, "qc": GREC.point_qfrc}
             if bad <= -2:
                 fell_k, bad = -bad - 2, -1
-        warned = d.warning[warn_idx].number > warn0
+        cause, _ = law_divergence(d.qpos, d.qvel, d.act, d.warning.number, d.warning.lastinfo, warn0)
         n_rows = n if bad < 0 else bad
         if fell_k >= 0:
             n_rows = fell_k + 1
@@ -943,15 +973,25 @@ class MuscleLoop:
         if fell_k >= 0:
             state.fell = state.period_index * self.dt
             chunk = dataclasses.replace(chunk, fell=state.fell)
-        if bad >= 0 or warned:
+        if bad >= 0 or cause != DIV_OK:
             state.diverged = True
         _notify(observers, chunk, state)
         if state.diverged:
-            tb = (k0 + (bad if bad >= 0 else n_step)) * self.dt
-            raise diverged(tb, f"MuJoCo's bad-qacc warnings: {d.warning[warn_idx].number - warn0}", tb,
-                           mdl.controlled_names, np.degrees(d.qpos[mdl.controlled_qpos]),
-                           np.degrees(d.qvel[mdl.controlled]), activation=d.act.copy())
+            raise self._law_diverged(d, (k0 + (bad if bad >= 0 else n_step)) * self.dt, warn0)
         return chunk
+
+    def _law_diverged(self, d, t: float, warn0):
+        """The :class:`SimulationDiverged` of the law on MuJoCo's muscles at ``t`` [s] (the state ``d`` as the
+        check left it; ``warn0``: MuJoCo's warning counters at the chunk's start, or none)."""
+        mdl = self.model
+        values = (d.qpos, d.qvel, d.act)
+        cause, index = law_divergence(*values, d.warning.number, d.warning.lastinfo, warn0)
+        return divergence_error(cause if cause != DIV_OK else DIV_ENTRY, index, t, t, mdl.controlled_names,
+                                np.degrees(d.qpos[mdl.controlled_qpos]), np.degrees(d.qvel[mdl.controlled]),
+                                joints=SimpleNamespace(joint_names=mdl.controlled_names, qadr=mdl.controlled_qpos,
+                                                       dadr=mdl.controlled),
+                                values=values, labels=("qpos", "qvel", "act"), bound=MJ_MAXVAL,
+                                activation=d.act.copy())
 
     def _ground_args(self, state, root_ref, n: int) -> tuple:
         """``(GR, GREC)`` of :func:`~limbctl.control.law.run_periods` for a chunk of ``n`` rows."""
@@ -1102,10 +1142,10 @@ class MuscleLoop:
             state.diverged = True
         _notify(observers, chunk, state)
         if bad >= 0:
-            cause = divergence_cause(int(div[0]), int(div[1]), mdl, d.qpos, d.qvel)
             i = bad - 1
-            raise diverged((k0 + bad) * self.dt, cause, (k0 + i) * self.dt, mdl.joint_names,
-                           np.degrees(rec["q"][row + i]), np.degrees(rec["qd"][row + i]))
+            raise divergence_error(int(div[0]), int(div[1]), (k0 + bad) * self.dt, (k0 + i) * self.dt, mdl.joint_names,
+                                   np.degrees(rec["q"][row + i]), np.degrees(rec["qd"][row + i]), joints=mdl,
+                                   qpos=d.qpos, qvel=d.qvel)
         return chunk
 
     def _run_pairs_python(self, m, d, mus, LAP, state, ref, xf, qf, planned, mode, k_last, rec, warn, lastinfo,
@@ -1114,7 +1154,8 @@ class MuscleLoop:
         mdl = self.model
         kp, kd, ki = self.gains
         PW = self._pwork.arrays
-        q, qd, E, force, tau_m, sat, unreach, resid = PW[:8]
+        q, qd, E, force, tau_m, sat, unreach, resid = (PW.position, PW.qd, PW.excitation, PW.force, PW.tau_m, PW.sat,
+                                                       PW.unreach, PW.resid)
         none = np.zeros(0)
         has_resid = rec["resid"].shape[0] > 0
         for k in range(ref.shape[0]):
@@ -1134,7 +1175,8 @@ class MuscleLoop:
                 d.xfrc_applied[:] = xf[k]
             pair_step_python(m, d, self._PM, PW, mus.activation, mus.la, LAP, ref[k, 0], qf[k] if qf.shape[0] else none,
                              self.n_sub, self.dt, planned)
-            cause, index = state_check(d.qpos, d.qvel, mdl.qadr, mdl.dadr, mdl.joint_range, warn, lastinfo, warn0)
+            cause, index = state_divergence((NO_STATE,), math.inf, d.qpos, d.qvel, mdl.qadr, mdl.dadr, QD_MAX,
+                                            mdl.joint_range, Q_BEYOND_RANGE, warn, lastinfo, warn0)
             if cause != DIV_OK:
                 div[0], div[1] = cause, index
                 rec["status"][k] = DIVERGED
@@ -1218,7 +1260,7 @@ class MuscleLoop:
                     GREC.contact_gap[k] = contact_gap(d._address, GR.layout, GW, n_c)
                     GREC.contact_force_applied[k] = GW.info[INFO_APPLIED:INFO_APPLIED + 3]
                 mujoco.mj_step1(m, d)
-            if not _finite_state(d.qpos, d.qvel, d.act):
+            if law_divergence(d.qpos, d.qvel, d.act, NO_WARNINGS, NO_WARNINGS, NO_WARNINGS)[0] != DIV_OK:
                 rec["status"][k] = DIVERGED
                 return k + 1
             if ground and fell(d.qpos, rq, root_ref[min(k + 1, n - 1)], GREC.fall_drop, GREC.fall_cos_half_turn):
@@ -1271,7 +1313,7 @@ def measure_overhead(loop: MuscleLoop, reference, duration: float, start: mujoco
             raise RuntimeError("the replay of bare mj_step did not reach the loop's final state")
         if i > 0:  # the first pair warms up (compilation, caches)
             best_law, best_bare = min(best_law, res.wall), min(best_bare, bare)
-    sim = float(res.t[-1])
+    sim = float(res.time[-1])
     steps = sim / loop.model.timestep
     return {"law_us_per_sim_s": best_law / sim * 1e6, "bare_us_per_sim_s": best_bare / sim * 1e6,
             "law_us_per_step": best_law / steps * 1e6, "bare_us_per_step": best_bare / steps * 1e6,
