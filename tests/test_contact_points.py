@@ -32,11 +32,11 @@ def test_point_params_checked():
         GroundParams(contacts="points")
 
 
-def _stand(n, compiled=True):
+def _stand(n, compiled=True, points=PointContacts()):
     m = load_mjmodel("myo:legs")
     d = rest_on_floor(m)  # the feet on the floor (MuJoCo's contacts carry m g there), then MuJoCo's are off
     mdl = MuJoCoModel.from_mjmodel(m)
-    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(contacts=ContactModel.POINTS))
+    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(contacts=ContactModel.POINTS, points=points))
     state = loop.start(d=d)
     d0 = mujoco.MjData(m)
     mujoco.mj_copyData(d0, m, d)
@@ -89,3 +89,36 @@ def test_points_compiled_equals_python_twin():
     for name in ("q", "qd", "excitation", "activation", "status", "root_q", "contact_force", "contact_force_applied",
                  "root_wrench", "contact_rows", "contact_point_force", "contact_qfrc"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)  # the same arithmetic
+
+
+def test_capacity_step_is_c1_and_falls_to_zero_at_the_thresholds():
+    """PointContacts.capacity_bw's step phi(x) = 1 - 3x^2 + 2x^3: 1 at rest on the floor (x <= 0), 0 at and past
+    a threshold (x >= 1), phi(1/2) = 1/2 by symmetry, and its slope is 0 at both ends (C1: a point's capacity has
+    no kink where it enters or leaves the band) and -6 x (1 - x) inside (the cubic's derivative)."""
+    from limbctl.control.contact_points import smooth_fall
+
+    assert smooth_fall(-0.3) == 1.0 and smooth_fall(0.0) == 1.0 and smooth_fall(1.0) == 0.0 and smooth_fall(2.0) == 0.0
+    assert smooth_fall(0.5) == 0.5  # exact in binary: 1 - 0.25 * 2
+    h = 1e-6
+    for x in (0.0, 1.0):  # one-sided slopes at the ends: O(h) of 0 (the curvature, 6, times h)
+        assert abs(smooth_fall(x + h) - smooth_fall(x - h)) / (2 * h) < 1e-5
+    for x in (0.2, 0.5, 0.9):  # central differences of a cubic: exact to O(h^2) and rounding (1e-10 / h)
+        np.testing.assert_allclose((smooth_fall(x + h) - smooth_fall(x - h)) / (2 * h), -6 * x * (1 - x), atol=1e-7)
+    for bad in (0.0, -0.1, 11.0, float("inf")):
+        with pytest.raises(LimbctlError, match="points.capacity_bw"):
+            PointContacts(capacity_bw=bad)
+
+
+def test_capacity_bounds_each_points_load_standing():
+    """PointContacts.capacity_bw: standing still (each point at rest on the floor, phi ~ 1), no point's vertical
+    force passes its 4 edges' capacity, 4 * 0.02 body weights; the points together still carry m g (the load
+    spreads over more of them: 14 points loaded against 12 without, whose most loaded point carries 0.19 body
+    weights, past the bound)."""
+    cap = 0.02
+    m, loop, state, d0, res = _stand(100, points=PointContacts(capacity_bw=cap))
+    bw = mujoco.mj_getTotalmass(m) * 9.81
+    fz = res.contact_point_force[..., 2]
+    assert fz.max() <= 4 * cap * bw * (1 + 1e-9)  # the bound, to the solver's rounding
+    assert abs(res.contact_force[-1, 2] - bw) < 1e-2 * bw  # still m g: measured 0.3 % under (still settling)
+    *_, free = _stand(100)
+    assert free.contact_point_force[..., 2].max() > 4 * cap * bw

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from limbctl.cli import main
+from limbctl.errors import LimbctlError
 
 from gait_trial import DATA, GRF, IK, LOADS, MISSING
 pytestmark = [pytest.mark.skipif(not IK.is_file(), reason=MISSING),
@@ -248,3 +249,40 @@ def test_lookahead_takes_the_feedforward_acceleration_at_t_plus_T():
     for bad in (-0.01, 0.5, float("nan")):
         with pytest.raises(_E, match="lookahead_s"):
             mt.config("myo:legs", str(IK), lookahead_s=bad)
+
+
+def test_residual_bound_and_contact_capacity_hold_the_residual_at_a_heel_strike():
+    """--residual-bound 0.05 with --contact-capacity 0.5 and --contact-smoothing 10 (the analysis mode of
+    issue 19 item 7, CMC's actuators and look-ahead) on 0.5-0.8 s of the walk, the right heel strike at 0.64 s:
+    unbounded there the stance foot's points push past the body's weight while the residual pulls down
+    (measured 0.54 body weights at 0.64 s, the whole walk's peak), bounded each residual force stays within 5 %
+    of body weight (to the solver's rounding) while the pelvis is tracked within 2 cm (measured 0.03 cm) and no
+    point passes its capacity. The same window without the bound (the old code's only way): the residual peaks
+    at 0.54 body weights, past 0.1. Runs in ~4 s once compiled."""
+    pytest.importorskip("myo_sim")
+    from limbctl.control.contact_points import ContactModel
+    from limbctl.control.ground import ActuatorSet
+    from limbctl.experiments import model_track as mt
+
+    kw = dict(grf=str(GRF), grf_loads=str(LOADS), duration=0.3, residuals=mt.ResidualMode.ON,
+              contacts=ContactModel.POINTS, actuators=ActuatorSet.CMC, lookahead_s=0.01)
+    cfg = mt.config("myo:legs", str(IK), residual_bound_bw=0.05, contact_capacity_bw=0.5, contact_smoothing=10.0,
+                    **kw)
+    tr = mt.run(cfg)
+    s = mt.summarize(tr, cfg)
+    bw = s["body_weight_N"]
+    assert tr.fell is None and s["residual_bound_bw"] == 0.05
+    w = tr.result.root_wrench[:, :3]  # the law's residual forces, MuJoCo's world axes (those it bounds) [N]
+    assert np.abs(w).max() <= 0.05 * bw * (1 + 1e-9), np.abs(w).max()  # the bound, to the solver's rounding
+    # summary.json's are along OpenSim's ground axes, turned from MuJoCo's by the walk's heading: within 0.5 %
+    assert max(s["residual"]["force_N"]["peak"].values()) <= 0.05 * bw * 1.005
+    assert max(s["rms_error_cm"].values()) <= 2.0
+    f = tr.result.contact_point_force  # (N, P, 3) [N]: 4 edges of at most 0.5 body weights each
+    assert f[..., 2].max() <= 4 * 0.5 * bw * (1 + 1e-9)
+    free = mt.config("myo:legs", str(IK), **kw)
+    s0 = mt.summarize(mt.run(free), free)
+    assert s0["residual"]["peak_force_bw"] > 0.1, s0["residual"]["peak_force_bw"]  # measured 0.54
+    with pytest.raises(LimbctlError, match="contact-capacity goes with --contacts points"):
+        mt.config("myo:legs", str(IK), contact_capacity_bw=0.25)
+    with pytest.raises(LimbctlError, match="residual_bound_bw"):
+        mt.config("myo:legs", str(IK), residual_bound_bw=-1.0)

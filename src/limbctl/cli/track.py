@@ -124,6 +124,18 @@ def add_parser(sub) -> None:
                     help="--mot/--bvh on a model: look-ahead T [s] of the joints' feedforward acceleration, in "
                          "[0, 0.1]: the law's target is qdd_ref(t+T) + the PD on the error at t (CMC's time window; "
                          "its setup on this walk has 0.01 s). Default 0 (at t, as earlier runs)")
+    tp.add_argument("--residual-bound", default="off", metavar="BW|off",
+                    help="--mot/--bvh on a model, --residuals on: bound on each of the residual's three forces "
+                         "[body weights] (e.g. 0.05, issue 19's peak target): what the residual may not give, the "
+                         "contacts, muscles and reserves must; off (default, as earlier runs): unbounded")
+    tp.add_argument("--contact-capacity", default="off", metavar="BW|off",
+                    help="--contacts points: each pyramid edge's force capacity [body weights], times a C1 step "
+                         "falling to 0 at the height band's top and at the speed threshold, so a point's load "
+                         "fades in and out continuously (e.g. 0.5); off (default, as earlier runs): no capacity")
+    tp.add_argument("--contact-smoothing", default="default", metavar="W|default",
+                    help="--mot/--bvh on a model: weight of each contact edge force's deviation from last period's "
+                         "[body weights^-2] (0: off); default: 100 (as earlier runs); 10 with --contact-capacity "
+                         "lets the load pass between the feet as fast as the plates' (README, analysis mode)")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] "
                          f"per coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
@@ -248,7 +260,10 @@ def main_mot(args, log) -> int:
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
                  duration=args.duration, dt=args.dt, omega_n=args.wn, contacts=ContactModel(args.contacts),
-                 actuators=ActuatorSet(args.actuators), lookahead_s=args.lookahead)
+                 actuators=ActuatorSet(args.actuators), lookahead_s=args.lookahead,
+                 residual_bound_bw=_off_or_float("--residual-bound", args.residual_bound, "body weights"),
+                 contact_capacity_bw=_off_or_float("--contact-capacity", args.contact_capacity, "body weights"),
+                 contact_smoothing=_smoothing(args.contact_smoothing))
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)
@@ -271,6 +286,32 @@ def main_mot(args, log) -> int:
               file=sys.stderr)
         return 2
     return 0
+
+
+def _off_or_float(flag: str, text: str, unit: str) -> float | None:
+    """``off`` or a positive finite number [``unit``] (its range is checked by the config)."""
+    if text == "off":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v > 0):
+        raise LimbctlError(f"{flag} must be off or a positive number [{unit}], got {text!r}")
+    return v
+
+
+def _smoothing(text: str) -> float | None:
+    """``--contact-smoothing``: ``default`` or a weight >= 0 [body weights^-2]."""
+    if text == "default":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v >= 0):
+        raise LimbctlError(f"--contact-smoothing must be default or a weight >= 0 [body weights^-2], got {text!r}")
+    return v
 
 
 def _ground_depth(text: str) -> float | None:

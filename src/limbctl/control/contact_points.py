@@ -16,6 +16,9 @@ the same allocation as the muscles and the root residual (:func:`limbctl.control
 * **Active** when the point's height over the floor is at most :attr:`PointContacts.height` [m] and its
   speed at most :attr:`PointContacts.speed` [m/s], at the period's start (a period's decision, as
   the conditional contacts' of Fluit et al.).
+* **Capacity** (:attr:`PointContacts.capacity_bw`, off by default): each edge force bounded by a C1
+  function of the point's height and speed that falls to 0 at both thresholds, so a point's load is
+  continuous in time (it neither appears nor vanishes at a threshold).
 * **The pyramid**: ``edges`` directions ``n + mu (cos th_e t1 + sin th_e t2)``, ``th_e = 2 pi e / edges``,
   each force ``>= 0`` (so the force is inside the pyramid inscribed in Coulomb's cone of ``mu``, the
   convention of MuJoCo's ``cone="pyramidal"`` rows).
@@ -102,6 +105,19 @@ class PointContacts:
         The floor's velocity, world frame [m/s] (a treadmill's belt; default at rest): a point's speed
         is taken relative to it. OpenSim's example walk, centred on the model, is a treadmill walk: its
         stance foot moves backward at ~1.0 m/s, so against a floor at rest no point would be slow enough.
+    capacity_bw : float or None
+        Each active point's pyramid-edge force is at most ``capacity_bw * phi(h / height) * phi(v / speed)``
+        [body weights], ``phi(x) = 1 - 3 x^2 + 2 x^3`` on ``[0, 1]`` (:func:`smooth_fall`: 1 on the floor and
+        at rest, 0 at either threshold, C1 in both): the contact law continuous in time, a point's load
+        fading in and out as it nears the floor or slows, not cut when it crosses a threshold (AnyBody's
+        conditional contacts ramp the contact actuators' strength over the trigger band the same way,
+        Skals et al. 2017; here their strength is an upper bound). None (default): no bound but
+        :attr:`limbctl.control.ground.GroundParams.contact_max_bw` (earlier runs). Measured on OpenSim's
+        whole example walk (README, "What stands, analysis mode"; with the residual bounded,
+        ``GroundParams.residual_bound_bw`` 0.05, and ``contact_track_weight`` 10): 0.5 (4 edges: a point at
+        rest on the floor carries up to 2 body weights) gave the vertical GRF 5.6 / 7.3 % of body weight RMS
+        from the plates (right / left), 9.6 / 11.0 % without a capacity; 0.2-1.0 gave 5.6-14.9 %, not
+        monotonic (0.25: 8.0 / 10.6 %, 1.0: 9.4 / 10.8 %).
     """
 
     height: float = 0.03
@@ -112,6 +128,7 @@ class PointContacts:
     ramp: bool = True
     hold: bool = False
     floor_velocity: tuple = (0.0, 0.0, 0.0)
+    capacity_bw: float | None = None
 
     def __post_init__(self) -> None:
         for name, unit, lo, hi in (("height", "m", 0.0, 1.0), ("speed", "m/s", 0.0, 100.0),
@@ -125,6 +142,9 @@ class PointContacts:
         if not (isinstance(fv, tuple) and len(fv) == 3 and all(isinstance(x, (int, float)) and math.isfinite(x)
                                                                  and abs(x) <= 100.0 for x in fv)):
             raise LimbctlError(f"points.floor_velocity must be 3 finite speeds within 100 m/s (world x, y, z), got {fv!r}")
+        if self.capacity_bw is not None and not (isinstance(self.capacity_bw, (int, float))
+                                                 and math.isfinite(self.capacity_bw) and 0.0 < self.capacity_bw <= 10.0):
+            raise LimbctlError(f"points.capacity_bw must be in (0, 10] body weights (or None: off), got {self.capacity_bw!r}")
         if not (isinstance(self.bodies, tuple) and all(isinstance(b, str) for b in self.bodies)):
             raise LimbctlError(f"points.bodies must be a tuple of body names (empty: found), got {self.bodies!r}")
 
@@ -269,7 +289,8 @@ def points_static(cp: ContactPoints, params: PointContacts, nv: int) -> tuple:
     of :class:`PointArgs`; a state's ``(geom_xpos, geom_xmat, qvel)`` are added per state
     (:func:`points_tuple`)."""
     prm = np.array([cp.floor_z, params.height, params.speed] + [float(x) for x in params.floor_velocity]
-                   + [1.0 if params.ramp else 0.0, RAMP_MIN, 1.0 if params.hold else 0.0])
+                   + [1.0 if params.ramp else 0.0, RAMP_MIN, 1.0 if params.hold else 0.0,
+                      0.0 if params.capacity_bw is None else float(params.capacity_bw)])
     return (True, cp.geom.copy(), cp.body.copy(), cp.local.copy(), cp.radius.copy(), prm, cp.edges.copy(),
             np.zeros(3), np.zeros((3, nv)))
 
@@ -277,7 +298,7 @@ def points_static(cp: ContactPoints, params: PointContacts, nv: int) -> tuple:
 def points_off(nv: int) -> tuple:
     """``PT`` of a loop without the law's points (``on`` false; the same types as :func:`points_tuple`)."""
     z = np.zeros
-    return PointArgs(False, z(1, np.int64), z(1, np.int32), z((1, 3)), z(1), z(9), z((1, 3)), z(3), z((3, nv)),
+    return PointArgs(False, z(1, np.int64), z(1, np.int32), z((1, 3)), z(1), z(10), z((1, 3)), z(3), z((3, nv)),
                      z((1, 3)), z((1, 9)), z(nv))
 
 
@@ -288,7 +309,18 @@ def points_tuple(static: tuple, d: mujoco.MjData) -> PointArgs:
 
 
 @njit(cache=True, inline="always")
-def point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, Jfull, wscale, fprev):
+def smooth_fall(x):
+    """``1 - 3 x^2 + 2 x^3`` on ``[0, 1]`` (1 below, 0 above): 1 at 0 and 0 at 1 with zero slope at both,
+    so C1 everywhere (the cubic Hermite step, "smoothstep", reversed)."""
+    if x <= 0.0:
+        return 1.0
+    if x >= 1.0:
+        return 0.0
+    return 1.0 - x * x * (3.0 - 2.0 * x)
+
+
+@njit(cache=True, inline="always")
+def point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, Jfull, wscale, fprev, wcap):
     """The active points' pyramid edges as columns of the law's rows (as
     :func:`limbctl.control.ground.contact_columns` fills MuJoCo's rows): ``J`` ``(nr, kmax)`` out, column
     ``k`` the generalized force of a unit force along edge ``e`` of point ``p`` (``rows[k] = p E + e``),
@@ -334,6 +366,9 @@ def point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, Jfull, ws
                     loaded = True
         if sp > v_max * v_max and not loaded:
             continue
+        cap = math.inf
+        if prm[9] > 0.0:  # the capacity: C1 in height and speed, 0 at either threshold
+            cap = prm[9] * smooth_fall(max(pw[2] - floor_z, 0.0) / h_max) * smooth_fall(math.sqrt(sp) / v_max)
         ws = 1.0
         if prm[6] > 0.0:
             st = (1.0 - max(pw[2] - floor_z, 0.0) / h_max) * max(1.0 - math.sqrt(sp) / v_max, 0.0)
@@ -343,6 +378,7 @@ def point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, Jfull, ws
             if k < kmax:
                 rows[k] = p * ne + e
                 wscale[k] = ws
+                wcap[k] = cap
                 for i in range(nr):
                     J[i, k] = 0.0
                 for j in range(nv):

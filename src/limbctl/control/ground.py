@@ -150,6 +150,16 @@ class GroundParams:
         Optimal force of the residual force along gravity [N] (None, the default: :attr:`residual_force`,
         as on the horizontal axes). OpenSim CMC's gait2392 residuals: FY (vertical) 200 N, FX and FZ 100 N
         (``gait2392_CMC_Actuators.xml``).
+    residual_bound_bw : float or None
+        ``ON``: bound on each of the residual's three forces (world axes) [body weights] (None, the default:
+        :attr:`residual_max` optimal forces, no bound in practice). OpenSim's CMC bounds each actuator by
+        its ``min_control``/``max_control``; here the bound is issue 19 item 7's "peak residual forces
+        <= 5 % of body weight", 0.05, made a constraint: what the residual may not give, the contacts,
+        muscles and reserves must. Unbounded, with the law's points the residual was used against them
+        (at each heel strike / toe-off the stance foot's points pushed 1.2 kN while the residual pulled down
+        380 N: the extra ground reaction gave the ankle the torque its muscles could not), peak 0.54 body
+        weights on OpenSim's example walk; bounded at 0.05 the reserves carry that torque (README, "What
+        stands, analysis mode"). Per axis, so the force vector's magnitude is within ``sqrt(3)`` of it.
     max_contact_rows : int
         Contact rows (pyramid edges) the allocation takes per period [-]; more are reported and the
         period flagged (default 256: 64 contacts of condim 3).
@@ -182,6 +192,7 @@ class GroundParams:
     reserve_torque: float = 0.0
     reserve_torques: tuple = ()
     residual_force_vertical: float | None = None
+    residual_bound_bw: float | None = None
     max_contact_rows: int = 256
     fall_drop: float = 0.25
     fall_turn_deg: float = 45.0
@@ -214,6 +225,8 @@ class GroundParams:
                 raise LimbctlError(f"reserve_torques: each entry must be (joint name, N m), got {pair!r}")
             if not (isinstance(pair[1], (int, float)) and math.isfinite(pair[1]) and pair[1] >= 0):
                 raise LimbctlError(f"reserve_torques[{pair[0]!r}] must be >= 0 N m (0: none), got {pair[1]!r}")
+        if self.residual_bound_bw is not None:
+            check_positive("residual_bound_bw", self.residual_bound_bw, "body weights")
         if self.residual_force_vertical is not None:
             check_positive("residual_force_vertical", self.residual_force_vertical, "N")
         if not (math.isfinite(self.contact_track_weight) and self.contact_track_weight >= 0):
@@ -586,7 +599,7 @@ def contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_pred):
 GroundArrays = namedtuple("GroundArrays", (
     "Ab", "lob", "hib", "wb", "cb", "xb", "rb", "work", "rows", "contact_cols", "root_cols", "unit_accel",
     "unit_force", "force", "root_unknowns", "wrench", "info", "f_applied", "reserve", "edge_qfrc", "qfrc_points",
-    "point_force", "edge_scale", "f_prev"))
+    "point_force", "edge_scale", "f_prev", "edge_cap"))
 """Scratch and warm start of :func:`ground_allocation` (:class:`GroundWork`): ``Ab, lob, hib, wb, cb, xb, rb``
 the problem's flat matrix, bounds, weights, targets, unknowns and residual; ``work`` the solver's warm
 start (:func:`limbctl.control.allocation.static_optimization_toward`; its last slot the contact rows it was
@@ -623,20 +636,21 @@ class GroundWork:
         self.arrays = GroundArrays(z(nr * m), z(m), z(m), z(m), z(m), z(m), z(nr), z(work_size(nr, m) + 1),
                                    z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(nv), z(nv), z(kmax), z(6), z(6),
                                    z(10), z(kmax), z(n_c), z((kmax, nv)), z(nv), z((max(n_points, 1), 3)),
-                                   np.ones(kmax), z(max(n_points, 1) * n_edges))
+                                   np.ones(kmax), z(max(n_points, 1) * n_edges), np.full(kmax, np.inf))
         self.arrays.info[INFO_APPLIED_ROWS] = -1.0
 
 
 GroundConsts = namedtuple("GroundConsts", (
     "off", "sparse", "body_weight", "contact_weight", "contact_max", "root_weight", "unknown_max", "residual_opt",
-    "track_weight", "reserve_torque", "predict", "reserve_opt"))
+    "track_weight", "reserve_torque", "predict", "reserve_opt", "residual_box"), defaults=(np.full(6, 1e4),))
 """:class:`GroundParams` for the kernels on one model (:func:`ground_consts`): ``off`` residuals ``OFF``;
 ``sparse`` ``mj_isSparse``; ``body_weight`` ``m g`` [N]; ``contact_weight``, ``contact_max`` [body weights]
 each edge force's weight and bound; ``root_weight`` ``OFF``'s root-acceleration weight; ``unknown_max`` the
 bound of each root unknown; ``residual_opt`` (6,) the residuals' optimal forces [N, N m]; ``track_weight``
 :attr:`GroundParams.contact_track_weight`; ``reserve_torque`` [N m] the largest reserve's optimal torque
 (0: none); ``predict`` the contact target is ``PREDICTED``; ``reserve_opt`` ``(n_c,)`` each controlled
-joint's reserve optimal torque [N m] (0: none on it; :attr:`GroundParams.reserve_torques`)."""
+joint's reserve optimal torque [N m] (0: none on it; :attr:`GroundParams.reserve_torques`); ``residual_box``
+(6,) ``ON``: each residual unknown's bound, in optimal forces (:attr:`GroundParams.residual_bound_bw`)."""
 
 GroundArgs = namedtuple("GroundArgs", (
     "on", "layout", "work", "consts", "root_dof", "root_qpos", "root_integral", "root_v", "root_error",
@@ -684,7 +698,7 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     pts = PT.on
     if pts:
         n_found = point_columns(ma, da, PT, dof_ctl, dep_master, slope, nr, rows, J, GW.edge_qfrc, GW.edge_scale,
-                                GW.f_prev)
+                                GW.f_prev, GW.edge_cap)
     else:
         n_found = contact_columns(da, lay, GP.sparse, dof_ctl, dep_master, slope, nr, rows, J)
     nk = min(n_found, kmax)
@@ -723,14 +737,16 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
             wb[j], cb[j] = w_t, min(max(f_app[k] / bw, 0.0), f_max)
         elif pts:  # the points' strength ramp, and w_t toward last period's force on the same edge (0: new)
             wr = w_f * GW.edge_scale[k]
+            hib[j] = min(f_max, GW.edge_cap[k] if GW.edge_cap[k] >= 0.0 else 0.0)
             wb[j] = wr + w_t
-            cb[j] = min(max(w_t * fprev[rows[k]] / bw / (wr + w_t), 0.0), f_max)
+            cb[j] = min(max(w_t * fprev[rows[k]] / bw / (wr + w_t), 0.0), hib[j])
         else:
             wb[j], cb[j] = w_f, 0.0
         xb[j] = cb[j]
     for q in range(6):
         j = nu + nk + q
-        lob[j], hib[j], wb[j] = -s_max, s_max, (w_s if off else 1.0)
+        s_box = s_max if off else GP.residual_box[q]
+        lob[j], hib[j], wb[j] = -s_box, s_box, (w_s if off else 1.0)
         cb[j] = v_root[q] if off else 0.0
         xb[j] = cb[j]
     for c in range(n_res):  # reserve torques: optimal torque t_res, weight 1 (as a muscle's activation)
@@ -830,6 +846,15 @@ def residual_optimal(params: GroundParams, m: mujoco.MjModel) -> np.ndarray:
     return fopt
 
 
+def residual_box(params: GroundParams, bw: float, fopt: np.ndarray) -> np.ndarray:
+    """Each residual unknown's bound ``(6,)`` in optimal forces: :attr:`GroundParams.residual_max`, and on the
+    three forces at most :attr:`GroundParams.residual_bound_bw` body weights (``bw`` [N]) when set."""
+    box = np.full(6, float(params.residual_max))
+    if params.residual_bound_bw is not None:
+        box[:3] = np.minimum(box[:3], params.residual_bound_bw * bw / fopt[:3])
+    return box
+
+
 def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[str] | None = None) -> GroundConsts:
     """The :class:`GroundConsts` of ``params`` on the model ``m``; ``controlled`` the controlled joints'
     names, in the law's order (needed for :attr:`GroundParams.reserve_torques`)."""
@@ -851,7 +876,8 @@ def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[
                         root_weight=float(params.root_weight),
                         unknown_max=ROOT_ACC_MAX if off else float(params.residual_max), residual_opt=fopt,
                         track_weight=float(params.contact_track_weight), reserve_torque=float(t_opt.max()),
-                        predict=params.contact_target is ContactTarget.PREDICTED, reserve_opt=t_opt)
+                        predict=params.contact_target is ContactTarget.PREDICTED, reserve_opt=t_opt,
+                        residual_box=residual_box(params, bw, fopt))
 
 
 def no_layout() -> EfcLayout:

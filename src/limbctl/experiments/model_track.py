@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
@@ -143,6 +143,19 @@ class ModelTrackConfig:
         ``qdd_ref(t + T) + kd (qd_ref(t) - qd) + kp (q_ref(t) - q)`` (CMC's time window takes the
         reference's acceleration at t + T, Thelen & Anderson 2006; CMC's setup on this walk has 0.01 s).
         0 (default): at t. In [0, :data:`LOOKAHEAD_MAX_S`].
+    residual_bound_bw : float | None
+        Bound on each of the residual's three forces [body weights] (``--residual-bound``;
+        :attr:`limbctl.control.ground.GroundParams.residual_bound_bw`). None (default): unbounded.
+    contact_capacity_bw : float | None
+        ``POINTS``: each pyramid edge's force capacity [body weights] (``--contact-capacity``;
+        :attr:`limbctl.control.contact_points.PointContacts.capacity_bw`). None (default): off.
+    contact_smoothing : float | None
+        Weight of each contact edge force's deviation from last period's [body weights^-2]
+        (``--contact-smoothing``; :attr:`limbctl.control.ground.GroundParams.contact_track_weight`). None
+        (default): that field's default, 100. With the capacity the load no longer jumps at a threshold, and
+        10 lets it move between the feet in double support as fast as the plates' (whole example walk,
+        residual bound 0.05: vertical GRF RMS 8.0 / 10.6 % of body weight against 12.8 / 13.4 % at 100 with
+        capacity 0.25; 5.6 / 7.3 % at 10, 6.8 / 8.4 % at 3 with capacity 0.5).
     """
 
     model: str
@@ -167,8 +180,24 @@ class ModelTrackConfig:
     contacts: ContactModel = ContactModel.MUJOCO
     actuators: ActuatorSet = ActuatorSet.NONE
     lookahead_s: float = 0.0
+    residual_bound_bw: float | None = None
+    contact_capacity_bw: float | None = None
+    contact_smoothing: float | None = None
 
     def __post_init__(self) -> None:
+        if self.contact_smoothing is not None and not (isinstance(self.contact_smoothing, (int, float))
+                                                       and math.isfinite(self.contact_smoothing)
+                                                       and self.contact_smoothing >= 0):
+            raise LimbctlError(f"contact_smoothing (--contact-smoothing) must be >= 0 body weights^-2 (0: off), "
+                               f"got {self.contact_smoothing!r}")
+        if self.contact_capacity_bw is not None and self.contacts is not ContactModel.POINTS:
+            raise LimbctlError("--contact-capacity goes with --contacts points (the law's own contact points)")
+        if self.contact_capacity_bw is not None:
+            PointContacts(capacity_bw=self.contact_capacity_bw)  # its range, one line
+        if self.residual_bound_bw is not None:
+            if self.residuals is not ResidualMode.ON:
+                raise LimbctlError("--residual-bound goes with --residuals on (with off no residual is applied)")
+            check_positive("residual_bound_bw (--residual-bound)", self.residual_bound_bw, "body weights")
         if not (isinstance(self.lookahead_s, (int, float)) and 0.0 <= self.lookahead_s <= LOOKAHEAD_MAX_S):
             raise LimbctlError(f"lookahead_s (--lookahead) must be in [0, {LOOKAHEAD_MAX_S:g}] s, got {self.lookahead_s!r}")
         check_enum("actuators", self.actuators, ActuatorSet)
@@ -449,10 +478,12 @@ def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
     floor's velocity under the stance foot, :func:`floor_velocity`)."""
     points = PointContacts()
     if cfg.contacts is ContactModel.POINTS:
-        points = PointContacts(floor_velocity=floor_velocity(p))
+        points = PointContacts(floor_velocity=floor_velocity(p), capacity_bw=cfg.contact_capacity_bw)
     ground = GroundParams(residuals=cfg.residuals, fall_drop=cfg.fall_drop_m, fall_turn_deg=cfg.fall_turn_deg,
-                          contacts=cfg.contacts, points=points)
+                          contacts=cfg.contacts, points=points, residual_bound_bw=cfg.residual_bound_bw)
     ground = with_actuators(ground, cfg.actuators, p.model.controlled_names)
+    if cfg.contact_smoothing is not None:
+        ground = replace(ground, contact_track_weight=float(cfg.contact_smoothing))
     params = LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights)
     return MuscleLoop(p.model, params, p.period, ground=ground)
 
@@ -668,7 +699,9 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
                                     "friction pyramids; planned = applied)",
                             **{k: getattr(PointContacts(), k) for k in ("height", "speed", "friction", "edges",
                                                                           "ramp")},
-                            "units": "height m, speed m/s, floor velocity m/s (world)",
+                            "capacity_bw": cfg.contact_capacity_bw,
+                            "units": "height m, speed m/s, floor velocity m/s (world), capacity body weights per "
+                                     "pyramid edge",
                             "floor_velocity": list(floor_velocity(p))}),
         "mapping": p.mapping_choice, "motion": p.trajectory.report, "reference_clipped": p.clipped,
         "t_start_s": p.t0, "t_end_s": float(t[-1]), "dt": p.dt, "omega_n": cfg.omega_n,
@@ -682,6 +715,8 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
                        "orientation_deg": {"rms": float(np.sqrt(np.mean(turn ** 2))), "max": float(turn.max())},
                        "axes": "OpenSim ground: x forward, y up, z right"},
         "residual": root_residual(tr, bw),
+        "residual_bound_bw": cfg.residual_bound_bw,
+        "contact_smoothing": cfg.contact_smoothing,
         "actuators": actuators_summary(tr, cfg),
         "contact_mismatch_N": (None if res.contact_gap is None else
                                {"mean": float(np.mean(res.contact_gap)), "max": float(np.max(res.contact_gap)),
