@@ -47,6 +47,10 @@ def _bad_cases(tmp_path):
         (["--mot", str(IK)], ["--mot needs --model"]),
         ([*m, "--mot", str(IK), "--skeleton", "cmu"], ["--skeleton goes with --bvh"]),
         ([*m, "--mot", str(IK), "--contacts", "points", "--residuals", "off"], ["--contacts points", "--residuals on"]),
+        ([*m, "--mot", str(IK), "--residual-bound", "-0.05"], ["--residual-bound", "off or a positive number"]),
+        ([*m, "--mot", str(IK), "--contact-capacity", "0.5"], ["--contact-capacity goes with --contacts points"]),
+        ([*m, "--mot", str(IK), "--contacts", "points", "--contact-capacity", "20"], ["points.capacity_bw", "(0, 10]"]),
+        ([*m, "--mot", str(IK), "--contact-smoothing", "x"], ["--contact-smoothing", "default or a weight"]),
     ]
 
 
