@@ -107,6 +107,10 @@ def test_capacity_step_is_c1_and_falls_to_zero_at_the_thresholds():
     for bad in (0.0, -0.1, 11.0, float("inf")):
         with pytest.raises(LimbctlError, match="points.capacity_bw"):
             PointContacts(capacity_bw=bad)
+    with pytest.raises(LimbctlError, match="residual_bound_bw"):
+        GroundParams(residual_bound_bw=0.0)
+    with pytest.raises(LimbctlError, match="residual_bound_bw bounds the residual"):
+        GroundParams(residuals=ResidualMode.OFF, residual_bound_bw=0.05)
 
 
 def test_capacity_bounds_each_points_load_standing():

@@ -227,6 +227,8 @@ class GroundParams:
                 raise LimbctlError(f"reserve_torques[{pair[0]!r}] must be >= 0 N m (0: none), got {pair[1]!r}")
         if self.residual_bound_bw is not None:
             check_positive("residual_bound_bw", self.residual_bound_bw, "body weights")
+            if self.residuals is not ResidualMode.ON:
+                raise LimbctlError("residual_bound_bw bounds the residual, which only residuals on applies")
         if self.residual_force_vertical is not None:
             check_positive("residual_force_vertical", self.residual_force_vertical, "N")
         if not (math.isfinite(self.contact_track_weight) and self.contact_track_weight >= 0):
@@ -615,7 +617,8 @@ period's (:attr:`GroundParams.contact_track_weight`); ``reserve`` ``(n_c,)`` the
 force applied [N, N m], ``point_force`` ``(n_points, 3)`` each point's world force [N], ``edge_scale``
 ``(kmax,)`` each edge's weight factor (the points' strength ramp), ``f_prev`` ``(n_points * n_edges,)`` last
 period's planned force on each point edge [N] (the target of :attr:`GroundParams.contact_track_weight` with
-points)."""
+points), ``edge_cap`` ``(kmax,)`` each edge's capacity [body weights] (:attr:`PointContacts.capacity_bw`; inf:
+none)."""
 
 INFO_FOUND, INFO_TAKEN, INFO_PLAN, INFO_APPLIED, INFO_APPLIED_ROWS, INFO_PLANNED = 0, 1, 2, 5, 8, 9
 """Slots of :attr:`GroundArrays.info`: the contact rows found and taken, the planned total contact force
