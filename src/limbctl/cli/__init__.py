@@ -335,7 +335,8 @@ def _model_mujoco(spec: str) -> int:
         crossing = [model.muscle_names[i] for i in np.nonzero(mom[:, j.dof])[0]]
         shown = ", ".join(crossing[:6]) + (f", ... ({len(crossing)})" if len(crossing) > 6 else "")
         print(f"{n:<{w}} {j.role.value:<11} {rng:>16} {unit:<4}  {shown}")
-    print("units: a motion gives hinges in deg and slides in m; free and ball joints cannot be named in a motion")
+    print("units: a motion gives hinges in deg, slides in m, ball joints a rotation vector [x, y, z] in deg (the turn "
+          "|r| about the axis r, MuJoCo's axis-angle); free joints cannot be named in a motion")
     print("roles: controlled = a motion may name it; dependent = follows another joint through an equality; "
           "uncrossed = no muscle crosses it (a motion naming it is refused); excluded = not controlled")
     print(f"muscles: {', '.join(model.muscle_names)}")

@@ -67,6 +67,7 @@ from limbctl.control.allocation import static_optimization_toward
 from limbctl.control.contact_points import ContactModel, PointContacts, point_columns, point_forces
 from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.mjlib import mj_mulM
+from limbctl.control.so3 import quat_rel_rotate, quat_sub, rotation_pid  # noqa: F401 (quat_*: re-exported)
 
 
 class ResidualMode(enum.Enum):
@@ -298,50 +299,7 @@ def extended_dof_ctl(dof_ctl: np.ndarray, root_dof: int, n_c: int) -> np.ndarray
     return out
 
 
-# --- SO(3) -------------------------------------------------------------------------------------------
-
-@njit(cache=True, inline="always")
-def _conj_mul(qa, qb):
-    """The quaternion product ``conj(qa) * qb`` as ``(w, x, y, z)`` (Hamilton, MuJoCo's order ``w, x, y, z``)."""
-    w1, x1, y1, z1 = qa[0], -qa[1], -qa[2], -qa[3]
-    w2, x2, y2, z2 = qb[0], qb[1], qb[2], qb[3]
-    w = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
-    x = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
-    y = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
-    z = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
-    return w, x, y, z
-
-
-@njit(cache=True, inline="always")
-def quat_sub(qa, qb, res):
-    """``res`` (3,) = MuJoCo's ``mju_subQuat(qa, qb)``: the rotation vector ``log(qb^-1 qa)`` [rad] in
-    ``qb``'s frame (``qb * quat(res) = qa``), the shorter way round."""
-    w, x, y, z = _conj_mul(qb, qa)  # dq = conj(qb) * qa
-    s = math.sqrt(x * x + y * y + z * z)  # mju_quat2Vel(res, dq, 1)
-    if s < 1e-15:
-        res[0] = res[1] = res[2] = 0.0
-        return
-    ang = 2.0 * math.atan2(s, w)
-    if ang > math.pi:
-        ang -= 2.0 * math.pi
-    res[0], res[1], res[2] = x / s * ang, y / s * ang, z / s * ang
-
-
-@njit(cache=True, inline="always")
-def quat_rel_rotate(q, qr, v, out):
-    """``out`` (3,) = ``v`` (3,) given in the frame of ``qr`` expressed in the frame of ``q``: the
-    rotation of ``q^-1 qr`` applied to ``v``."""
-    w, x, y, z = _conj_mul(q, qr)
-    n = w * w + x * x + y * y + z * z
-    # rotation matrix of the unit quaternion (w, x, y, z) / sqrt(n)
-    s = 2.0 / n
-    r00, r01, r02 = 1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)
-    r10, r11, r12 = s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)
-    r20, r21, r22 = s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)
-    a, b, c = v[0], v[1], v[2]
-    out[0] = r00 * a + r01 * b + r02 * c
-    out[1] = r10 * a + r11 * b + r12 * c
-    out[2] = r20 * a + r21 * b + r22 * c
+# --- SO(3): limbctl.control.so3 (quat_sub, quat_rel_rotate, rotation_pid; shared with the ball joints) ---
 
 
 ROOT_REF = 19
@@ -355,15 +313,11 @@ def root_acceleration(qpos, qvel, qadr, dadr, rr, z, kp, kd, ki, v, e, tmp):
     """The root's PID acceleration ``v`` (6,) out and its error ``e`` (6,) out (position [m] world,
     rotation vector [rad] in the root's frame, :func:`quat_sub`), from the reference row ``rr``
     (:data:`ROOT_REF`) and the integrals ``z`` (6,) [m s, rad s]. ``tmp`` (6,): work."""
-    q = qpos[qadr + 3:qadr + 7]
     for i in range(3):
         e[i] = rr[i] - qpos[qadr + i]
-    quat_sub(rr[3:7], q, e[3:6])
-    quat_rel_rotate(q, rr[3:7], rr[10:13], tmp[0:3])  # omega*, alpha* in the current frame
-    quat_rel_rotate(q, rr[3:7], rr[16:19], tmp[3:6])
-    for i in range(3):
         v[i] = rr[13 + i] + kd * (rr[7 + i] - qvel[dadr + i]) + kp * e[i] + ki * z[i]
-        v[3 + i] = tmp[3 + i] + kd * (tmp[i] - qvel[dadr + 3 + i]) + kp * e[3 + i] + ki * z[3 + i]
+    rotation_pid(qpos[qadr + 3:qadr + 7], rr[3:7], rr[10:13], rr[16:19], qvel, dadr + 3, z[3:6], kp, kd, ki,
+                 v[3:6], e[3:6], tmp)  # the orientation on SO(3), as a ball joint's
 
 
 @njit(cache=True, inline="always")

@@ -78,6 +78,7 @@ from limbctl.plants.mujoco_terms import (
     stiffness_rows,
 )
 from limbctl.control.qp import work_size
+from limbctl.control.so3 import ball_acceleration, ball_positions
 from limbctl.control.contact_points import points_off
 from limbctl.control.ground import (
     INFO_APPLIED,
@@ -122,7 +123,7 @@ DIVERGED = int(PeriodStatus.DIVERGED)
 
 LawArrays = namedtuple("LawArrays", (
     "vfull", "Mv", "slope", "curv2", "tau", "moment_arm", "gain", "passive", "alloc_matrix", "alloc_rhs", "lo", "hi",
-    "a_now", "residual", "excitation", "work", "accel"))
+    "a_now", "residual", "excitation", "work", "accel", "err", "ball_tmp"))
 """Scratch of :func:`law_period` (:attr:`LawWork.arrays`), ``nr`` the law's rows: ``vfull, Mv, slope, curv2``
 ``(nv,)`` the full acceleration, ``M vfull``, the couplings' slopes and curvatures; ``tau`` ``(nr,)`` the
 inverse dynamics [N m]; ``moment_arm`` ``R`` ``(nr, nu)`` [m]; ``gain, passive`` ``G, F_p`` ``(nu,)`` the muscle
@@ -130,7 +131,9 @@ terms [N]; ``alloc_matrix, alloc_rhs`` the allocation's rows ``A a' = b``; ``lo,
 box; ``a_now`` ``(nu,)`` the activations at the period's start; ``residual`` ``(nr,)`` the torque residual
 [N m]; ``excitation`` ``(nu,)``; ``work`` the allocation's warm start
 (:func:`limbctl.control.allocation.make_work`, the state's); ``accel`` ``(nr,)`` the PID's accelerations of
-the rows ``v``."""
+the rows ``v``; ``err`` ``(n_c,)`` their position errors ``q* - q`` [rad or m] (a ball joint's three: its
+rotation error ``log(q^-1 q*)``, :func:`limbctl.control.so3.ball_acceleration`), what the integrals take;
+``ball_tmp`` ``(10,)`` a ball joint's work."""
 
 StiffnessArrays = namedtuple("StiffnessArrays", (
     "da2", "qpos2", "alen2", "moment2", "rownnz2", "rowadr2", "colind2", "dep_qpos", "dep_qpos0", "slope2",
@@ -155,7 +158,7 @@ class LawWork:
         self.dep_master_dof = np.where(
             model.dep_master >= 0, model.controlled[np.maximum(model.dep_master, 0)], 0).astype(np.int64)
         self.arrays = LawArrays(z(nv), z(nv), z(nv), z(nv), z(nr), z((nr, nu)), z(nu), z(nu), z((nr, nu)), z(nr),
-                                z(nu), z(nu), z(nu), z(nr), z(nu), make_work(n_c, nu), z(nr))
+                                z(nu), z(nu), z(nu), z(nr), z(nu), make_work(n_c, nu), z(nr), z(n_c), z(10))
         """:class:`LawArrays`; ``work`` is the allocation's (:func:`limbctl.control.allocation.make_work`), whose
         multipliers warm-start the next period's solve: each state's own (:meth:`with_state`). ``n_rows``: the
         law's rows, the controlled DOFs and (a body on the ground, :mod:`limbctl.control.ground`) the free
@@ -320,7 +323,11 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     the muscles that move the targeted DOFs alone, goes to it, the torque keeping priority; a DOF whose stiffness misses its target by more than
     :data:`STIFFNESS_RTOL` (relative) plus :data:`STIFFNESS_ATOL` is flagged in ``unreach``.
     ``x`` ``(nu,)``: next activations, warm start in and solution out; ``w`` ``(nu,)``: weights;
-    ``qr, qdr, qddr`` ``(n_c,)``: the reference; ``z`` ``(n_c,)``: PID integrals, updated in place.
+    ``qr, qdr, qddr`` ``(n_c,)``: the reference; ``z`` ``(n_c,)``: PID integrals, updated in place. A ball
+    joint's three rows (``MD.ball_row``): ``qr`` its reference orientation as a rotation vector ``r*`` [rad]
+    (``q* = exp(r*)``), ``qdr, qddr`` its angular velocity and acceleration in ``q*``'s frame [rad/s, rad/s^2];
+    ``v = alpha* + K_d (omega* - omega) + K_p log(q^-1 q*) + K_i z`` in the child frame
+    (:func:`limbctl.control.so3.ball_acceleration`), ``z`` the integral of ``log(q^-1 q*)``.
     Returns the allocation status (:data:`ST_EXACT`, ...). After the call, ``W.excitation`` holds the
     excitations, ``W.a_now`` the activations, ``W.gain``/``W.passive`` the muscle terms and ``W.residual``
     the torque residual ``R (F_p + G a') - tau`` [N m].
@@ -342,8 +349,15 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     n_c = controlled.shape[0]
     nr = tau.shape[0]
     ground = GR.on
+    err = W.err
     for c in range(n_c):  # eq. 4: the PID on the linearized joint
+        err[c] = qr[c] - qpos[cq[c]]
         v[c] = pid_acceleration(qr[c], qdr[c], qddr[c], qpos[cq[c]], qvel[controlled[c]], z[c], kp, kd, ki)
+    bq, brow = MD.ball_qpos, MD.ball_row
+    for i in range(bq.shape[0]):  # a ball joint's three rows: the same poles, its orientation on SO(3)
+        c = brow[i]
+        ball_acceleration(qpos, qvel, bq[i], controlled[c], qr[c:c + 3], qdr[c:c + 3], qddr[c:c + 3], z[c:c + 3],
+                          kp, kd, ki, v[c:c + 3], err[c:c + 3], W.ball_tmp)
     if ground:  # the free root, the same poles, its orientation on SO(3)
         vr = GR.root_v
         root_acceleration(qpos, qvel, GR.root_qpos, GR.root_dof, rr, GR.root_integral, kp, kd, ki, vr,
@@ -384,7 +398,7 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
         ctrl[j] = e[j]
     for c in range(n_c):  # conditional integration, per DOF: only where the torque is met
         if status == 0 or abs(r[c]) <= INTEGRATE_RTOL * (abs(b[c]) + abs(tau[c])):
-            z[c] += (qr[c] - qpos[cq[c]]) * dt
+            z[c] += err[c] * dt
     if ground:  # the root's integrals: where its rows are met (OFF: its acceleration did not give way)
         s, vr, er, zr = GR.work.root_unknowns, GR.root_v, GR.root_error, GR.root_integral
         for i in range(6):
@@ -488,6 +502,7 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
         for c in range(n_c):
             rec_q[k, c] = qpos[cq[c]]
             rec_qd[k, c] = qvel[controlled[c]]
+        ball_positions(qpos, MD.ball_qpos, MD.ball_row, rec_q[k])  # a ball's: its rotation vector
         st = law_period(ma, da, MD, D, W, S, x, w, ref[k, 0], ref[k, 1], ref[k, 2], kp, kd, ki, z, damp_h, h,
                         n_sub, dt, GR, root_ref[k if ground else 0])
         rec_status[k] = st

@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 
 from limbctl.control.law import ST_EXACT
+from limbctl.control.so3 import rotation_errors
 from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop, Weights
 from limbctl.loop.record import LoopResult
 from limbctl.errors import LimbctlError, SimulationDiverged, check_positive, diverged
@@ -356,6 +357,10 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
     infos = [model.joint(n) for n in names]
     scale = np.array([i.scale for i in infos])
     err = (res.q - res.q_ref) * scale  # deg for a hinge, m for a slide
+    for c in model.ball_row:  # a ball joint: the angle of log(q^-1 q*) [deg], on each of its three columns
+        ang = np.empty(res.t.size)
+        rotation_errors(np.ascontiguousarray(res.q[:, c:c + 3]), np.ascontiguousarray(res.q_ref[:, c:c + 3]), ang)
+        err[:, c:c + 3] = np.degrees(ang)[:, None]
     e = res.excitation[:-1]
     at_hi = e >= model.e_hi - 1e-9
     at_lo = e <= model.e_lo + 1e-9
@@ -393,7 +398,7 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
                         f"{reach[j]:g} {u}): it did not reach the pose")
     lr = None
     for i, info in enumerate(infos):
-        if not math.isfinite(info.range[0]):
+        if not math.isfinite(info.range[0]) or info.kind == _BALL:  # a ball's cone: MuJoCo's limit
             continue
         tol = RANGE_TOLERANCE_DEG if info.unit == "deg" else SLIDE_RANGE_TOLERANCE
         out = left_range(res.t, res.q[:, i] * info.scale, info.range[0] * info.scale, info.range[1] * info.scale, tol)

@@ -70,6 +70,7 @@ from limbctl.control.law import (
     stiffness_work,
 )
 from limbctl.control.pair_law import pair_law_period, run_pair_periods
+from limbctl.control.so3 import ball_positions
 from limbctl.errors import LimbctlError, check_positive, diverged
 from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _record, _rows
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
@@ -313,6 +314,11 @@ def _notify(observers, chunk, state) -> None:
             obs(chunk, state)
 
 
+QUAT_NORM_TOL = 1e-6
+"""A ball joint's reference quaternion must have unit norm within this [-] (:meth:`MuscleLoop.ball_reference_rows`):
+a row farther off is a caller's mistake (not a quaternion normalized), refused rather than silently normalized."""
+
+
 class MuscleLoop:
     """The law driving one :class:`MuJoCoModel`: the single owner of ``dt`` and the substeps.
 
@@ -465,6 +471,50 @@ class MuscleLoop:
             raise LimbctlError("root_ref must be finite, got non-finite entries")
         return rr
 
+    def ball_reference_rows(self, ref, joint: str, quat, omega=None, alpha=None) -> np.ndarray:
+        """``ref`` ``(n, 3, n_c)`` (a copy) with the ball joint ``joint``'s three columns set from its reference
+        orientation ``quat`` ``(n, 4)`` (unit quaternions ``w x y z``, MuJoCo's ball ``qpos``: parent to child
+        frame), angular velocity ``omega`` and acceleration ``alpha`` ``(n, 3)`` [rad/s, rad/s^2] in the
+        reference's own (child) frame, as MuJoCo's ball ``qvel`` (default 0).
+
+        The columns hold ``(r*, omega*, alpha*)`` with ``r* = log(q*)`` the rotation vector [rad]
+        (``mju_quat2Vel``), which the law turns back into ``q* = exp(r*)``: the orientation is tracked on
+        SO(3) (:func:`limbctl.control.so3.ball_acceleration`), the error ``log(q^-1 q*)``, whatever the
+        angle. Refused in one line: a joint that is not a controlled ball joint (one no muscle crosses is
+        not controlled), quaternions farther than :data:`QUAT_NORM_TOL` from unit norm, non-finite rows."""
+        mdl = self.model
+        if joint not in mdl.ball_names:
+            why = "it is not in the model" if joint not in mdl.joint_names else (
+                f"it is a {mdl.joint(joint).kind.name[6:].lower()} joint" if mdl.joint(joint).kind != mujoco.mjtJoint.mjJNT_BALL
+                else f"it is {mdl.joint(joint).role.value} (no muscle crosses it, or control= leaves it out)")
+            raise LimbctlError(f"ball_reference_rows: joint {joint!r} must be a controlled ball joint "
+                               f"({', '.join(mdl.ball_names) or 'the model has none'}); {why}")
+        ref = np.array(np.asarray(ref, dtype=float), order="C")
+        if ref.ndim != 3 or ref.shape[1:] != (3, mdl.n_c):
+            raise LimbctlError(f"ref must have shape (n, 3, {mdl.n_c}), got {ref.shape}")
+        n = ref.shape[0]
+        quat = np.asarray(quat, float)
+        omega = np.zeros((n, 3)) if omega is None else np.asarray(omega, float)
+        alpha = np.zeros((n, 3)) if alpha is None else np.asarray(alpha, float)
+        for name, a, k in (("quat", quat, 4), ("omega", omega, 3), ("alpha", alpha, 3)):
+            if a.shape != (n, k):
+                raise LimbctlError(f"{name} for ball joint {joint!r} must have shape ({n}, {k}), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise LimbctlError(f"{name} for ball joint {joint!r} must be finite, got non-finite entries")
+        nq = np.linalg.norm(quat, axis=1)
+        bad = np.nonzero(np.abs(nq - 1.0) > QUAT_NORM_TOL)[0]
+        if bad.size:
+            raise LimbctlError(f"quat for ball joint {joint!r} must be unit quaternions (|q| within {QUAT_NORM_TOL:g} "
+                               f"of 1), row {int(bad[0])} has |q| = {nq[bad[0]]:.9g}")
+        c = int(mdl.ball_row[mdl.ball_names.index(joint)])
+        r = np.zeros(3)
+        for k in range(n):
+            mujoco.mju_quat2Vel(r, quat[k] / nq[k], 1.0)
+            ref[k, 0, c:c + 3] = r
+        ref[:, 1, c:c + 3] = omega
+        ref[:, 2, c:c + 3] = alpha
+        return ref
+
     def reference_rows(self, q, qd, qdd) -> np.ndarray:
         """``(n, 3, n_c)`` reference rows from arrays ``(n, n_c)`` [rad, rad/s, rad/s^2], checked
         against the joint ranges."""
@@ -574,6 +624,14 @@ class MuscleLoop:
         DOF. Checked here, once: finite and within [0, inf) N m/rad (:class:`LimbctlError` naming the
         joint otherwise; nothing written). Written into ``state.stiffness`` in place; the next period
         reaches for it (:attr:`LoopState.stiffness`)."""
+        if not self.pairs and self.model.ball_names:
+            ball = set(int(self.model.ball_row[i]) + j for i in range(len(self.model.ball_names)) for j in range(3))
+            idx, v = self._target_dofs(dofs), np.asarray(stiffness, dtype=float)
+            v = np.full(idx.size, float(v)) if v.ndim == 0 else v.reshape(-1)
+            hit = [int(c) for c, k in zip(idx, v) if int(c) in ball and k != 0] if v.size == idx.size else []
+            if hit:
+                raise LimbctlError(f"stiffness: ball joint {self.model.controlled_names[hit[0]]!r} takes no stiffness "
+                                   f"target in this version (hinges and slides only); give it 0")
         self._set_target(state, "stiffness", "stiffness", stiffness, dofs, math.inf, " N m/rad")
         if not self.pairs and state.stiffness_work is None:
             state.stiffness_work = stiffness_work(self.model.n_c, self.model.nu)
@@ -804,7 +862,7 @@ class MuscleLoop:
             self._control = None
             d = state.data
             raise diverged(state.time, "the state is not finite or passed mjMAXVAL", state.time, mdl.controlled_names,
-                           np.degrees(d.qpos[mdl.controlled_qpos]), np.degrees(d.qvel[mdl.controlled]),
+                           np.degrees(mdl.controlled_positions(d.qpos)), np.degrees(d.qvel[mdl.controlled]),
                            activation=d.act.copy())
         if st == CTL_REF_NONFINITE:
             raise LimbctlError("reference_row must be finite, got non-finite entries")
@@ -899,7 +957,7 @@ class MuscleLoop:
         if state.diverged:
             tb = (k0 + (bad if bad >= 0 else n_step)) * self.dt
             raise diverged(tb, f"MuJoCo's bad-qacc warnings: {d.warning[warn_idx].number - warn0}", tb,
-                           mdl.controlled_names, np.degrees(d.qpos[mdl.controlled_qpos]),
+                           mdl.controlled_names, np.degrees(mdl.controlled_positions(d.qpos)),
                            np.degrees(d.qvel[mdl.controlled]), activation=d.act.copy())
         return chunk
 
@@ -1094,6 +1152,7 @@ class MuscleLoop:
             rdof, rq, off = self.root.dof, self.root.qpos, GR.consts.off
         for k in range(n):
             rec["q"][k] = d.qpos[mdl.controlled_qpos]
+            ball_positions(d.qpos, mdl.ball_qpos, mdl.ball_row, rec["q"][k])
             rec["qd"][k] = d.qvel[mdl.controlled]
             st = law_period(m._address, d._address, self._MD, D, W, S, x, self.weights, ref[k, 0], ref[k, 1], ref[k, 2],
                             kp, kd, ki, z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt, GR,

@@ -188,9 +188,17 @@ class MuJoCoModel:
     controlled : ndarray of int, ``(n_c,)``
         DOF addresses of the controlled DOFs.
     controlled_qpos : ndarray of int, ``(n_c,)``
-        Their ``qpos`` addresses.
+        Their ``qpos`` addresses (a ball joint's three DOFs: its quaternion's, :attr:`ball_qpos`).
     controlled_names : tuple of str
-        Their joints' names.
+        Their joints' names (a ball joint's name on each of its three DOFs).
+    ball_names : tuple of str
+        The controlled ball joints (``n_b``), in the order of their DOFs.
+    ball_qpos : ndarray of int, ``(n_b,)``
+        Each one's quaternion address in ``qpos`` (``w x y z``).
+    ball_row : ndarray of int, ``(n_b,)``
+        Its first DOF's index among the controlled DOFs: rows ``ball_row .. ball_row + 2`` of the law are its
+        three (the angular velocity in its child frame, MuJoCo's ball ``qvel``), whose coordinates in a
+        reference row or a record are the joint's rotation vector [rad] (:meth:`controlled_positions`).
     dependent : tuple of str
         Joints driven by an equality from another joint.
     uncrossed : tuple of str
@@ -232,6 +240,9 @@ class MuJoCoModel:
     controlled: np.ndarray
     controlled_qpos: np.ndarray
     controlled_names: tuple[str, ...]
+    ball_names: tuple[str, ...]
+    ball_qpos: np.ndarray
+    ball_row: np.ndarray
     dependent: tuple[str, ...]
     uncrossed: tuple[str, ...]
     excluded: tuple[str, ...]
@@ -273,11 +284,12 @@ class MuJoCoModel:
 
     @property
     def controlled_range(self) -> np.ndarray:
-        """Limits of the controlled joints [rad], ``(n_c, 2)``."""
+        """Limits of the controlled joints [rad], ``(n_c, 2)`` (a ball's rotation vector: unlimited here; a limited
+        ball's cone is MuJoCo's constraint)."""
         m = self.mjmodel
         jid = m.dof_jntid[self.controlled]
         r = m.jnt_range[jid].copy()
-        r[~m.jnt_limited[jid].astype(bool)] = (-np.inf, np.inf)
+        r[~m.jnt_limited[jid].astype(bool) | (m.jnt_type[jid] == mujoco.mjtJoint.mjJNT_BALL)] = (-np.inf, np.inf)
         return r
 
     def joint(self, name: str) -> JointInfo:
@@ -398,6 +410,11 @@ class MuJoCoModel:
             mom = np.zeros((m.nu, nv))
             M.mju_sparse2dense(mom, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
             crossed |= np.any(np.abs(mom) > 0.0, axis=0)
+        ball = int(M.mjtJoint.mjJNT_BALL)
+        for j in range(m.njnt):  # a ball joint is crossed as a whole: its three DOFs together
+            if int(m.jnt_type[j]) == ball:
+                a = int(m.jnt_dofadr[j])
+                crossed[a:a + 3] = np.any(crossed[a:a + 3])
         masters_crossed = {dep_of[d1][0] for d1 in dep_of if crossed[d1] and dep_of[d1][0] >= 0}
         if control is not None:
             control = tuple(control)
@@ -413,12 +430,14 @@ class MuJoCoModel:
                 continue
             if crossed[dof] or dof in masters_crossed:
                 if control is not None and joint_names[m.dof_jntid[dof]] not in control:
-                    excluded.append(joint_names[m.dof_jntid[dof]])
+                    if joint_names[m.dof_jntid[dof]] not in excluded:
+                        excluded.append(joint_names[m.dof_jntid[dof]])
                     continue
                 jt = int(m.jnt_type[m.dof_jntid[dof]])
-                if jt not in scalar:
-                    raise LimbctlError(f"joint {joint_names[m.dof_jntid[dof]]!r} is crossed by a muscle but is not "
-                                       f"a hinge or slide; only those can be controlled in this version")
+                if jt not in scalar and jt != ball:
+                    raise LimbctlError(f"joint {joint_names[m.dof_jntid[dof]]!r} is crossed by a muscle but is a free "
+                                       f"joint; the law controls hinges, slides and ball joints (a free root: "
+                                       f"MuscleLoop(ground=...))")
                 dof_ctl[dof] = len(ctl)
                 ctl.append(dof)
         if not ctl:
@@ -442,6 +461,7 @@ class MuJoCoModel:
             dep_mq0[d1] = m.qpos0[q2] if q2 >= 0 else 0.0
             dep_poly[d1] = poly
         ctl = np.array(ctl, dtype=np.int64)
+        balls = [j for j in range(m.njnt) if int(m.jnt_type[j]) == ball and dof_ctl[m.jnt_dofadr[j]] >= 0]
         dependent = tuple(joint_names[m.dof_jntid[d1]] for d1 in sorted(dep_of))
         uncrossed = tuple(joint_names[m.dof_jntid[dof]] for dof in range(nv)
                           if dof_ctl[dof] < 0 and dof not in dep_of and joint_names[m.dof_jntid[dof]] not in excluded
@@ -463,6 +483,9 @@ class MuJoCoModel:
             controlled=_frozen(ctl, np.int64),
             controlled_qpos=_frozen(m.jnt_qposadr[m.dof_jntid[ctl]], np.int64),
             controlled_names=tuple(joint_names[m.dof_jntid[c]] for c in ctl),
+            ball_names=tuple(joint_names[j] for j in balls),
+            ball_qpos=_frozen([m.jnt_qposadr[j] for j in balls], np.int64),
+            ball_row=_frozen([dof_ctl[m.jnt_dofadr[j]] for j in balls], np.int64),
             dependent=dependent, uncrossed=uncrossed, excluded=tuple(excluded),
             dof_ctl=_frozen(dof_ctl, np.int64), dep_master=_frozen(dep_master, np.int64),
             dep_master_qpos=_frozen(dep_mq, np.int64), dep_qpos0=_frozen(dep_q0), dep_master_qpos0=_frozen(dep_mq0),
@@ -481,6 +504,17 @@ class MuJoCoModel:
         )
 
     # --- state ---------------------------------------------------------------------------------
+    def controlled_positions(self, qpos) -> np.ndarray:
+        """The controlled DOFs' coordinates ``(n_c,)`` [rad or m] at ``qpos`` ``(nq,)``: ``qpos[controlled_qpos]``,
+        a ball joint's three its rotation vector ``log(q)`` [rad] (MuJoCo's ``mju_quat2Vel(q, 1)``; angle at
+        most pi), as the law's rows and records hold them."""
+        q = np.array(np.asarray(qpos, float)[self.controlled_qpos])
+        for a, c in zip(self.ball_qpos, self.ball_row):
+            r = np.zeros(3)
+            mujoco.mju_quat2Vel(r, np.asarray(qpos[a:a + 4], float), 1.0)
+            q[c:c + 3] = r
+        return q
+
     def make_data(self, q0=None) -> mujoco.MjData:
         """A fresh state: ``qpos0`` with the controlled DOFs at ``q0`` [rad] ``(n_c,)`` (their
         dependents set by the couplings), zero velocity and activation, ``t = 0``; ``mj_forward``
@@ -495,13 +529,18 @@ class MuJoCoModel:
         return d
 
     def set_pose(self, d: mujoco.MjData, q0) -> None:
-        """Set the controlled DOFs to ``q0`` [rad] (checked against their ranges) and their dependents."""
+        """Set the controlled DOFs to ``q0`` [rad] (checked against their ranges; a ball joint's three: its
+        rotation vector) and their dependents."""
         q0 = np.asarray(q0, dtype=float).reshape(-1)
         if q0.shape != (self.n_c,):
             raise LimbctlError(f"q0 must give the {self.n_c} controlled DOFs ({', '.join(self.controlled_names)}), "
                                f"got {q0.shape[0]} values")
         check_in_range(self, "q0", q0)
         d.qpos[self.controlled_qpos] = q0
+        for a, c in zip(self.ball_qpos, self.ball_row):  # a ball: its rotation vector as a quaternion
+            angle = float(np.linalg.norm(q0[c:c + 3]))
+            axis = q0[c:c + 3] / angle if angle > 0 else np.array([1.0, 0.0, 0.0])
+            mujoco.mju_axisAngle2Quat(d.qpos[a:a + 4], axis, angle)
         for dof in np.nonzero(self.dep_master >= 0)[0]:
             jq = self.mjmodel.jnt_qposadr[self.mjmodel.dof_jntid[dof]]
             x = d.qpos[self.dep_master_qpos[dof]] - self.dep_master_qpos0[dof]

@@ -79,10 +79,11 @@ mj_step = types.ExternalFunction("mj_step", types.void(_P, _P))
 ModelArrays = namedtuple("ModelArrays", (
     "controlled", "controlled_qpos", "dof_ctl", "dep_master", "dep_master_dof", "dep_master_qpos",
     "dep_master_qpos0", "dep_poly", "damping", "e_lo", "e_hi", "tau_act", "tau_deact", "smooth", "act_adr",
-    "act_limited", "act_lo", "act_hi", "lengthrange", "acc0", "gainprm", "biasprm"))
+    "act_limited", "act_lo", "act_hi", "lengthrange", "acc0", "gainprm", "biasprm", "ball_qpos", "ball_row"))
 """A :class:`~limbctl.plants.mujoco_model.MuJoCoModel`'s arrays as the compiled law reads them
 (:func:`model_arrays`): each field the model's attribute of that name, except ``dep_master_dof``
-``(nv,)``: the DOF address of each dependent DOF's independent joint (0 elsewhere)."""
+``(nv,)``: the DOF address of each dependent DOF's independent joint (0 elsewhere); ``ball_qpos, ball_row``
+``(n_b,)``: the controlled ball joints' quaternion addresses and first rows (empty: none)."""
 
 DataArrays = namedtuple("DataArrays", (
     "qpos", "qvel", "act", "ctrl", "qfrc_bias", "qfrc_passive", "actuator_length", "actuator_velocity",
@@ -97,7 +98,7 @@ def model_arrays(model: MuJoCoModel, dep_master_dof: np.ndarray, dof_ctl: np.nda
         model.controlled, model.controlled_qpos, model.dof_ctl if dof_ctl is None else dof_ctl, model.dep_master,
         dep_master_dof, model.dep_master_qpos, model.dep_master_qpos0, model.dep_poly, model.damping, model.e_lo,
         model.e_hi, model.tau_act, model.tau_deact, model.smooth, model.act_adr, model.act_limited, model.act_lo,
-        model.act_hi, model.lengthrange, model.acc0, model.gainprm, model.biasprm)
+        model.act_hi, model.lengthrange, model.acc0, model.gainprm, model.biasprm, model.ball_qpos, model.ball_row)
 
 
 def data_arrays(d: mujoco.MjData) -> DataArrays:

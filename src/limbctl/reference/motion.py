@@ -28,6 +28,12 @@ the model's own joints, in degrees for hinges (metres for slides), in the model'
 
     control = ["shoulder_elv_r", "elbow_flexion_r"]   # joints the law drives (default: those named)
 
+A ball joint a muscle crosses takes its target as a rotation vector in degrees, ``shoulder = [x, y, z]``:
+the turn of ``|(x, y, z)|`` deg about the axis ``(x, y, z)`` from the joint's identity (MuJoCo's ball
+``qpos`` ``exp(r/2)``, its ``axisangle`` with the angle folded into the axis; MuJoCo's
+``mju_quat2Vel``/``mju_axisAngle2Quat``), not Euler angles. Between poses it turns along the geodesic
+``q(t) = q_a exp(s(t) log(q_a^-1 q_b))`` with the minimum-jerk profile ``s`` (:class:`TabulatedReference`).
+
 Joints a muscle crosses that ``control`` leaves out move under whatever acts on them; ``[start]``
 may still set their initial angle. A joint no muscle crosses, or one an equality drives from
 another joint, is refused in one line: the law cannot move it.
@@ -42,6 +48,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from limbctl.errors import LimbctlError, check_not_directory
@@ -67,6 +74,8 @@ class Motion:
     source: str
     dt: float | None = None
     """Control period [s] the times were rounded to (None: as written)."""
+    balls: tuple[int, ...] = ()
+    """The first of each ball joint's three columns (its rotation vector [rad], :func:`load_model_motion`)."""
 
     def one_pass_duration(self) -> float:
         """Time [s] to play every phase once (by time); whole periods of :attr:`dt` when set."""
@@ -166,15 +175,23 @@ def _joint_value(src, field, value, lo, hi, unit="deg"):
     return min(max(math.radians(v) if deg else v, lo), hi)
 
 
-def _pose(src, field, table, joint_names, ranges, base, linear=frozenset()):
-    """``base`` [rad] with the joints ``table`` names set: degrees, or metres for those in ``linear``."""
+def _pose(src, field, table, joint_names, ranges, base, linear=frozenset(), balls=()):
+    """``base`` [rad] with the joints ``table`` names set: degrees, or metres for those in ``linear``; a ball
+    joint (its first column in ``balls``) a rotation vector ``[x, y, z]`` in degrees."""
     if not isinstance(table, dict):
         raise LimbctlError(f"{src}: {field} must be a table of joint = degrees")
     q = base.copy()
     for jn, deg in table.items():
         if jn not in joint_names:
-            raise LimbctlError(f"{src}: {field}.{jn}: unknown joint; allowed: {', '.join(joint_names)}")
+            raise LimbctlError(f"{src}: {field}.{jn}: unknown joint; allowed: {', '.join(dict.fromkeys(joint_names))}")
         i = joint_names.index(jn)
+        if i in balls:
+            if not (isinstance(deg, list) and len(deg) == 3):
+                raise LimbctlError(f"{src}: {field}.{jn}: a ball joint's target must be a rotation vector [x, y, z] "
+                                   f"in deg (the turn |r| about the axis r), got {deg!r}")
+            for k in range(3):
+                q[i + k] = math.radians(_num(src, f"{field}.{jn}[{k}]", deg[k], -1e6, 1e6, "deg"))
+            continue
         q[i] = _joint_value(src, f"{field}.{jn}", deg, ranges[i, 0], ranges[i, 1], "m" if jn in linear else "deg")
     return q
 
@@ -187,12 +204,14 @@ def _whole_periods(x: float, dt: float | None, at_least: int = 0) -> float:
 
 
 def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.ndarray,
-                 dt: float | None = None, start_default=None, linear=frozenset()) -> Motion:
+                 dt: float | None = None, start_default=None, linear=frozenset(), balls=()) -> Motion:
     """Validate a parsed motion document (see the module docstring for the format).
 
     ``dt`` [s]: round the motion's times to whole control periods (see :func:`load_motion`).
     ``start_default`` [rad]: the start of joints ``[start]`` does not name (default 0).
     ``linear``: names of the joints whose values (and ``ranges``) are in metres (slides), not degrees.
+    ``balls``: the first column of each ball joint's three (``joint_names`` repeats its name), given as
+    rotation vectors in degrees.
     """
     if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise LimbctlError(f"dt must be a finite number > 0 s, got {dt!r}")
@@ -206,7 +225,7 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
         if not isinstance(doc.get(field, ""), str):
             raise LimbctlError(f"{src}: {field} must be a string, got {doc[field]!r}")
     base = np.zeros(len(joint_names)) if start_default is None else np.array(start_default, dtype=float)
-    start = _pose(src, "start", doc.get("start", {}), joint_names, ranges, base, linear)
+    start = _pose(src, "start", doc.get("start", {}), joint_names, ranges, base, linear, balls)
     names = []
     for k, p in enumerate(poses):
         if not isinstance(p, dict):
@@ -248,7 +267,7 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
             raise LimbctlError(f"{src}: {f}.next must name a pose ({', '.join(names)}), got {nxt!r}")
         else:
             nxt_i = names.index(nxt)
-        q = _pose(src, f"{f}.joints", p.get("joints", {}), joint_names, ranges, prev, linear)
+        q = _pose(src, f"{f}.joints", p.get("joints", {}), joint_names, ranges, prev, linear, balls)
         st = p.get("stiffness", {})
         if not isinstance(st, dict):
             raise LimbctlError(f"{src}: {f}.stiffness must be a table of joint = N m/rad")
@@ -260,7 +279,7 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
         phases.append(Phase(names[k], q, move, hold, advance, tol, timeout, nxt_i))
         prev = q
     return Motion(doc.get("name", src), joint_names, start, tuple(phases), tuple(stiff), loop, src,
-                  None if dt is None else float(dt))
+                  None if dt is None else float(dt), tuple(balls))
 
 
 class MotionReference:
@@ -393,9 +412,17 @@ def load_model_motion(name_or_file: str, model, dt: float | None = None) -> Mode
         control = [n for n in model.joint_names if n in ctl]
     if not control:
         raise LimbctlError(f"{src}: the motion names no joint; allowed: {', '.join(movable)}")
-    infos = [model.joint(n) for n in control]
-    ranges = np.array([i.range for i in infos], dtype=float)
+    ball = [model.joint(n).kind == mujoco.mjtJoint.mjJNT_BALL for n in control]
+    columns = tuple(n for n, b in zip(control, ball) for _ in range(3 if b else 1))  # a ball: three
+    infos = [model.joint(n) for n in columns]
+    balls = tuple(i for i in range(len(columns)) if ball[control.index(columns[i])] and (i == 0 or columns[i - 1] != columns[i]))
+    ranges = np.array([(-math.inf, math.inf) if b else i.range for i, b in
+                       zip(infos, (ball[control.index(c)] for c in columns))], dtype=float)
     q0 = np.array([min(max(float(model.mjmodel.qpos0[i.qpos]), r[0]), r[1]) for i, r in zip(infos, ranges)])
+    for c in balls:  # a ball starts at its qpos0's rotation vector
+        r = np.zeros(3)
+        mujoco.mju_quat2Vel(r, np.array(model.mjmodel.qpos0[infos[c].qpos:infos[c].qpos + 4]), 1.0)
+        q0[c:c + 3] = r
     start_tab = doc.get("start", {})
     initial = {}
     for jn, deg in start_tab.items():
@@ -405,8 +432,27 @@ def load_model_motion(name_or_file: str, model, dt: float | None = None) -> Mode
     body = {k: v for k, v in doc.items() if k != "control"}
     body["start"] = {k: v for k, v in start_tab.items() if k in control}
     linear = frozenset(i.name for i in infos if i.unit == "m")
-    motion = parse_motion(body, src, tuple(control), ranges, dt, start_default=q0, linear=linear)
+    motion = parse_motion(body, src, columns, ranges, dt, start_default=q0, linear=linear, balls=balls)
     return ModelMotion(motion, tuple(control), initial)
+
+
+def _ball_segment(r_a: np.ndarray, r_b: np.ndarray, move: float, t0: float, t: float) -> np.ndarray:
+    """``(3, 3)``: the rows ``(r*, omega*, alpha*)`` at ``t`` [s] of the turn from ``exp(r_a)`` to ``exp(r_b)``
+    (rotation vectors [rad]) along the geodesic ``q_a exp(s u)``, ``u = log(q_a^-1 q_b)``, with Flash & Hogan's
+    minimum-jerk ``s`` over ``move`` [s] from ``t0``: ``r* = log(q*)``, ``omega* = s' u``, ``alpha* = s'' u`` (in
+    ``q*``'s frame: ``u`` is the axis of the relative turn, the same in every frame along it)."""
+    from limbctl.control.so3 import quat_exp, quat_log, quat_sub
+
+    qa, qb, u, qs, rs, out = np.zeros(4), np.zeros(4), np.zeros(3), np.zeros(4), np.zeros(4), np.zeros((3, 3))
+    quat_exp(np.asarray(r_a, float), qa)
+    quat_exp(np.asarray(r_b, float), qb)
+    quat_sub(qb, qa, u)
+    s, sd, sdd = (float(x[0]) for x in evaluate_reference(REF_MINJERK, np.zeros(1), np.ones(1), move, t0, t))
+    quat_exp(s * u, rs)
+    mujoco.mju_mulQuat(qs, qa, rs)
+    quat_log(qs, out[0])
+    out[1], out[2] = sd * u, sdd * u
+    return out
 
 
 class TabulatedReference:
@@ -428,6 +474,9 @@ class TabulatedReference:
             mr.update(t, q)
             q, qd, qdd = (np.asarray(a, float).reshape(n) for a in mr(t))
             self.table[k] = q, qd, qdd
+            for c in motion.balls:  # a ball joint: the geodesic from the segment's start, minimum jerk
+                self.table[k, :, c:c + 3] = _ball_segment(mr.seg_start[c:c + 3], mr.target[c:c + 3],
+                                                          motion.phases[mr.phase].move, mr.t_phase, t)
         self.history = list(mr.history)
 
     def __call__(self, t):

@@ -1,0 +1,192 @@
+"""Ball joints that muscles cross (issue 19 item 1): the law tracks a ball joint's orientation on SO(3),
+``qdd* = alpha* + kd (omega* - omega) + kp log(q^-1 q*) + ki z``, with the joints' poles
+(:func:`limbctl.control.so3.ball_acceleration`), on a user's MJCF (tests/fixtures/ball_shoulder.xml: a
+shoulder on a ball joint crossed by twelve muscles on spatial tendons, gravity, Euler, 2 ms)."""
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from limbctl.control import so3
+from limbctl.control.law import ST_EXACT
+from limbctl.errors import LimbctlError
+from limbctl.loop.muscle_loop import LawParams, MuscleLoop
+from limbctl.plants.mujoco_model import MuJoCoModel
+from limbctl.stability import loop_matrix
+
+XML = Path(__file__).parent / "fixtures" / "ball_shoulder.xml"
+
+
+def shoulder(actearly=None):
+    return MuJoCoModel.from_mjmodel(mujoco.MjModel.from_xml_path(str(XML)), actearly=actearly)
+
+
+def quat(r):
+    """The unit quaternion of the rotation vector ``r`` [rad] (MuJoCo's axis-angle)."""
+    a = float(np.linalg.norm(r))
+    q = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(q, np.asarray(r, float) / a if a > 0 else np.array([1.0, 0.0, 0.0]), a)
+    return q
+
+
+def geodesic(loop, r1, move, n):
+    """``n`` rows of the minimum-jerk turn from the identity to ``exp(r1)`` about the fixed axis of ``r1``
+    over ``move`` [s] (Flash & Hogan's profile on the angle): ``q* = exp(s r1)``, ``omega* = s' r1``,
+    ``alpha* = s'' r1`` (the same in the reference's frame: one axis)."""
+    t = np.minimum(np.arange(n) * loop.dt / move, 1.0)
+    s = 10 * t**3 - 15 * t**4 + 6 * t**5
+    sd = (30 * t**2 - 60 * t**3 + 30 * t**4) / move
+    sdd = (60 * t - 180 * t**2 + 120 * t**3) / move**2
+    r1 = np.asarray(r1, float)
+    ref = np.zeros((n, 3, loop.model.n_c))
+    return loop.ball_reference_rows(ref, "shoulder", np.array([quat(x * r1) for x in s]), np.outer(sd, r1),
+                                    np.outer(sdd, r1)), s
+
+
+def angle_error(res, ref):
+    """Per row, the angle [rad] of ``log(q^-1 q*)`` between the recorded and the reference orientations."""
+    e = np.zeros(3)
+    out = np.empty(res.q.shape[0])
+    for k in range(out.size):
+        so3.quat_sub(quat(ref[k, 0, :3]), quat(res.q[k, :3]), e)
+        out[k] = np.linalg.norm(e)
+    return out
+
+
+def test_so3_exp_and_log_are_mujocos():
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        r = rng.normal(size=3)
+        r *= rng.uniform(0.0, 3.0) / np.linalg.norm(r)  # a turn up to 172 deg
+        q = np.zeros(4)
+        so3.quat_exp(r, q)
+        np.testing.assert_allclose(q, quat(r), rtol=0, atol=1e-15)  # the same formula, rounding only
+        back, want = np.zeros(3), np.zeros(3)
+        so3.quat_log(q, back)
+        mujoco.mju_quat2Vel(want, q, 1.0)
+        np.testing.assert_allclose(back, want, rtol=0, atol=1e-14)  # mju_quat2Vel's formula, rounding only
+        np.testing.assert_allclose(back, r, rtol=0, atol=1e-12)  # |r| < pi: log inverts exp (rounding)
+
+
+def test_model_controls_the_ball_joint_with_its_eight_muscles():
+    mdl = shoulder()
+    assert mdl.ball_names == ("shoulder",) and mdl.n_c == 3 and mdl.nu == 12
+    assert list(mdl.ball_row) == [0] and list(mdl.ball_qpos) == [0]
+    assert mdl.controlled_names == ("shoulder",) * 3
+    d = mdl.make_data(np.array([0.3, -0.2, 1.0]))
+    np.testing.assert_allclose(d.qpos, quat([0.3, -0.2, 1.0]), rtol=0, atol=1e-15)  # set_pose: exp(r)
+    np.testing.assert_allclose(mdl.controlled_positions(d.qpos), [0.3, -0.2, 1.0], rtol=0, atol=1e-14)  # log(exp r)
+
+
+def test_ball_closed_loop_follows_the_designed_error_dynamics():
+    """The strongest check: a 1 deg rotation error about an oblique axis, held reference at the identity,
+    unsaturated. With ``actearly`` on and one timestep per period MuJoCo's Euler step is exactly
+    ``omega' = omega + h v`` and ``q' = q exp(h omega')``, so about one fixed axis the error angle follows the
+    discrete map of the designed loop (:func:`limbctl.stability.loop_matrix` with ``n_sub=1, early=True``:
+    the poles at ``-omega_n`` of the PID, integrated by Euler) exactly, gravity and the arm's inertia about a
+    non-principal axis cancelled by the inverse dynamics. What is left is the allocation's tolerance."""
+    mdl = shoulder(actearly=True)
+    params = LawParams(omega_n=20.0, dt=mdl.timestep)
+    loop = MuscleLoop(mdl, params)
+    u = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])
+    th0 = math.radians(1.0)  # small enough that no excitation saturates (the activation box of one period)
+    n = 300  # 0.6 s: the error falls below 0.1 % of its start (triple pole at -20 rad/s)
+    ref = loop.ball_reference_rows(np.zeros((n, 3, 3)), "shoulder", np.tile([1.0, 0, 0, 0], (n, 1)))
+    state = loop.start(q0=th0 * u)
+    res = loop.advance(state, ref)
+    # unsaturated: every period's torque met (the activation box never binds it) and no excitation at its top
+    # (the muscles the allocation leaves at 0 are its choice, not a bound it hit)
+    assert np.all(res.status == ST_EXACT) and res.excitation.max() < 0.5 * mdl.e_hi.min()
+    kp, kd, ki = loop.gains
+    A = loop_matrix(kp, kd, ki, loop.dt, 0.01, n_sub=1, early=True)
+    x = np.array([th0, 0.0, 0.0, 0.0])
+    want = np.empty(n)
+    for k in range(n):
+        want[k] = x[0]
+        x = A @ x
+    np.testing.assert_allclose(res.q, np.outer(want, u), rtol=0, atol=1e-8)
+    # 1e-8 rad (measured 7e-11): the static optimization meets the torque to ~1e-8 N m, over the arm's inertia
+    # (~0.06 kg m^2) and a period's h^2 that is ~1e-12 rad per period, summed over the stable loop's few
+    # hundred periods; a wrong frame, sign or gain would miss by the error itself (1 deg = 0.017 rad)
+    assert abs(res.q[-1] @ u) < 1e-3 * th0  # decayed as the poles say
+
+
+def test_3d_reach_is_tracked():
+    """A 50 deg reach about an oblique axis (swing and twist together) in 0.8 s, minimum jerk, MyoSuite's
+    muscles as they are (``actearly`` off: a period's torque acts one period late). The error bound is the
+    period's: the law sees its command ~1-2 periods late, so |log(q^-1 q*)| <= 2 dt max|omega*|."""
+    mdl = shoulder()
+    loop = MuscleLoop(mdl, LawParams(omega_n=20.0, dt=mdl.timestep))
+    r1 = np.array([0.5, -0.4, 0.6])
+    n = 600
+    ref, _ = geodesic(loop, r1, 0.8, n)
+    res = loop.advance(loop.start(q0=ref[0, 0]), ref)
+    err = angle_error(res, ref)
+    w_max = 1.875 / 0.8 * np.linalg.norm(r1)  # the minimum-jerk peak rate
+    assert np.all(res.status == ST_EXACT)
+    assert err.max() <= 2 * loop.dt * w_max  # 0.47 deg; measured 0.069 deg
+    assert err[-1] < math.radians(0.05)  # settled on the target 0.4 s after the move (measured 0.0006 deg)
+
+
+def test_large_rotation_is_tracked_on_so3():
+    """A 150 deg turn (past 90 deg, where a Euler-angle error would wrap or change branch), mostly about the
+    arm's long axis: tracked within the same period bound, and the end pose reached."""
+    mdl = shoulder()
+    loop = MuscleLoop(mdl, LawParams(omega_n=20.0, dt=mdl.timestep))
+    u = np.array([0.2, -0.2, 1.0]) / np.linalg.norm([0.2, -0.2, 1.0])
+    r1 = math.radians(150.0) * u
+    n = 750
+    ref, _ = geodesic(loop, r1, 1.0, n)
+    res = loop.advance(loop.start(q0=ref[0, 0]), ref)
+    err = angle_error(res, ref)
+    w_max = 1.875 / 1.0 * np.linalg.norm(r1)
+    assert np.all(res.status == ST_EXACT)
+    assert err.max() <= 2 * loop.dt * w_max  # 1.125 deg; measured 0.66 deg
+    assert err[-1] < math.radians(0.05)  # measured 0.0013 deg
+
+
+def test_compiled_equals_python_on_a_ball_joint():
+    mdl = shoulder()
+    loop = MuscleLoop(mdl, LawParams(omega_n=20.0, dt=mdl.timestep))
+    ref, _ = geodesic(loop, [0.3, 0.2, -0.4], 0.1, 40)
+    a = loop.advance(loop.start(q0=ref[0, 0]), ref)
+    b = loop.advance(loop.start(q0=ref[0, 0]), ref, compiled=False)
+    np.testing.assert_array_equal(a.q, b.q)  # the same arithmetic, bit for bit
+    np.testing.assert_array_equal(a.excitation, b.excitation)
+
+
+BALL_UNCROSSED = """<mujoco><compiler angle="degree" autolimits="true"/><option integrator="Euler"/>
+  <worldbody><body name="upper"><joint name="elbow" type="hinge" axis="0 1 0" range="-90 90"/>
+    <geom type="capsule" fromto="0 0 0 .3 0 0" size=".03"/>
+    <body name="hand" pos=".3 0 0"><joint name="wrist" type="ball"/><geom type="sphere" size=".04"/></body>
+  </body></worldbody>
+  <actuator><muscle name="lift" joint="elbow" gear=".04" force="200"/>
+    <muscle name="lower" joint="elbow" gear="-.04" force="200"/></actuator></mujoco>"""
+
+
+def test_ball_joint_without_muscles_is_refused():
+    mdl = MuJoCoModel.from_mjmodel(mujoco.MjModel.from_xml_string(BALL_UNCROSSED))
+    assert mdl.ball_names == () and mdl.uncrossed == ("wrist",)
+    loop = MuscleLoop(mdl, LawParams(dt=mdl.timestep))
+    with pytest.raises(LimbctlError, match=r"^ball_reference_rows: joint 'wrist' must be a controlled ball joint "
+                                           r"\(the model has none\); it is uncrossed") as ex:
+        loop.ball_reference_rows(np.zeros((2, 3, 1)), "wrist", np.tile([1.0, 0, 0, 0], (2, 1)))
+    assert "\n" not in str(ex.value)
+    with pytest.raises(LimbctlError, match=r"^control: joint 'wrist' cannot be controlled \(no muscle crosses it"):
+        MuJoCoModel.from_mjmodel(mujoco.MjModel.from_xml_string(BALL_UNCROSSED), control=["elbow", "wrist"])
+
+
+def test_non_unit_quaternion_rows_are_refused():
+    mdl = shoulder()
+    loop = MuscleLoop(mdl, LawParams(dt=mdl.timestep))
+    qs = np.tile([1.0, 0, 0, 0], (3, 1))
+    qs[1] = [0.9, 0.1, 0.0, 0.0]
+    with pytest.raises(LimbctlError, match=r"^quat for ball joint 'shoulder' must be unit quaternions \(\|q\| within "
+                                           r"1e-06 of 1\), row 1 has \|q\| = 0.905538514$") as ex:
+        loop.ball_reference_rows(np.zeros((3, 3, 3)), "shoulder", qs)
+    assert "\n" not in str(ex.value)
+    with pytest.raises(LimbctlError, match=r"stiffness: ball joint 'shoulder' takes no stiffness target"):
+        loop.set_stiffness(loop.start(), 10.0)
