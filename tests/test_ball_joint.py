@@ -190,3 +190,24 @@ def test_non_unit_quaternion_rows_are_refused():
     assert "\n" not in str(ex.value)
     with pytest.raises(LimbctlError, match=r"stiffness: ball joint 'shoulder' takes no stiffness target"):
         loop.set_stiffness(loop.start(), 10.0)
+
+
+def test_a_motion_gives_a_ball_joint_a_rotation_vector_in_degrees(tmp_path):
+    """``animate --model``'s motion file: a ball joint's target is a rotation vector [x, y, z] in deg (the turn
+    |r| about r, MuJoCo's axis-angle), reached along the geodesic with the minimum-jerk profile."""
+    from limbctl.experiments import model_motion as mm
+
+    f = tmp_path / "reach.toml"
+    f.write_text('name = "reach"\n[[pose]]\nname = "up"\nmove = 0.6\nhold = 0.3\n'
+                 'joints = { shoulder = [30.0, -20.0, 40.0] }\n')
+    cfg = mm.config(str(XML), str(f))
+    run = mm.run(cfg)
+    s = mm.summarize(run, cfg)
+    r1 = np.radians([30.0, -20.0, 40.0])
+    np.testing.assert_allclose(run.result.q_ref[-1], r1, rtol=0, atol=1e-12)  # the pose, held (rounding)
+    w_max = 1.875 / 0.6 * np.linalg.norm(r1)
+    assert s["max_error_deg"]["shoulder"] <= math.degrees(2 * run.built.loop.dt * w_max)  # the period bound, 0.6 deg
+    assert s["final_error_deg"]["shoulder"] < 0.05  # settled within the hold
+    with pytest.raises(LimbctlError, match=r"shoulder: a ball joint's target must be a rotation vector \[x, y, z\] in deg"):
+        f.write_text('[[pose]]\nmove = 0.6\njoints = { shoulder = 30.0 }\n')
+        mm.build(mm.config(str(XML), str(f)))
