@@ -517,7 +517,8 @@ class MuscleLoop:
 
     def reference_rows(self, q, qd, qdd) -> np.ndarray:
         """``(n, 3, n_c)`` reference rows from arrays ``(n, n_c)`` [rad, rad/s, rad/s^2], checked
-        against the joint ranges."""
+        against the joint ranges. A ball joint's three columns: its rotation vector, angular velocity and
+        acceleration (:meth:`ball_reference_rows` writes them from quaternions)."""
         q, qd, qdd = (np.asarray(a, float) for a in (q, qd, qdd))
         n = q.shape[0] if q.ndim else 1
         q, qd, qdd = (a.reshape(n, -1) for a in (q, qd, qdd))

@@ -190,7 +190,7 @@ def _pose(src, field, table, joint_names, ranges, base, linear=frozenset(), ball
                 raise LimbctlError(f"{src}: {field}.{jn}: a ball joint's target must be a rotation vector [x, y, z] "
                                    f"in deg (the turn |r| about the axis r), got {deg!r}")
             for k in range(3):
-                q[i + k] = math.radians(_num(src, f"{field}.{jn}[{k}]", deg[k], -1e6, 1e6, "deg"))
+                q[i + k] = math.radians(_num(src, f"{field}.{jn}[{k}]", deg[k], -360.0, 360.0, "deg"))
             continue
         q[i] = _joint_value(src, f"{field}.{jn}", deg, ranges[i, 0], ranges[i, 1], "m" if jn in linear else "deg")
     return q
