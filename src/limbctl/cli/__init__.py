@@ -332,7 +332,8 @@ def _model_mujoco(spec: str) -> int:
             rng = "unlimited" if not math.isfinite(j.range[0]) else \
                 f"{j.range[0] * j.scale + 0.0:g} .. {j.range[1] * j.scale + 0.0:g}"  # + 0.0: no "-0"
             unit = j.unit
-        crossing = [model.muscle_names[i] for i in np.nonzero(mom[:, j.dof])[0]]
+        nd = 3 if j.kind == mujoco.mjtJoint.mjJNT_BALL else 1  # a ball: any of its three DOFs
+        crossing = [model.muscle_names[i] for i in np.nonzero(np.any(mom[:, j.dof:j.dof + nd] != 0, axis=1))[0]]
         shown = ", ".join(crossing[:6]) + (f", ... ({len(crossing)})" if len(crossing) > 6 else "")
         print(f"{n:<{w}} {j.role.value:<11} {rng:>16} {unit:<4}  {shown}")
     print("units: a motion gives hinges in deg, slides in m, ball joints a rotation vector [x, y, z] in deg (the turn "
