@@ -152,10 +152,18 @@ def test_compiled_equals_python_on_a_ball_joint():
     mdl = shoulder()
     loop = MuscleLoop(mdl, LawParams(omega_n=20.0, dt=mdl.timestep))
     ref, _ = geodesic(loop, [0.3, 0.2, -0.4], 0.1, 40)
-    a = loop.advance(loop.start(q0=ref[0, 0]), ref)
+    sa = loop.start(q0=ref[0, 0])
+    a = loop.advance(sa, ref)
     b = loop.advance(loop.start(q0=ref[0, 0]), ref, compiled=False)
     np.testing.assert_array_equal(a.q, b.q)  # the same arithmetic, bit for bit
     np.testing.assert_array_equal(a.excitation, b.excitation)
+    st = loop.start(q0=ref[0, 0])  # and the caller's own mj_step loop (MuscleLoop.control)
+    e = []
+    for row in ref:
+        e.append(loop.control(st, row))
+        mujoco.mj_step(mdl.mjmodel, st.data, nstep=loop.n_sub)
+    np.testing.assert_array_equal(np.array(e), a.excitation)  # bit for bit
+    np.testing.assert_array_equal(st.data.qpos, sa.data.qpos)  # the same quaternion at the end, bit for bit
 
 
 BALL_UNCROSSED = """<mujoco><compiler angle="degree" autolimits="true"/><option integrator="Euler"/>
