@@ -216,6 +216,10 @@ def test_a_motion_gives_a_ball_joint_a_rotation_vector_in_degrees(tmp_path):
     w_max = 1.875 / 0.6 * np.linalg.norm(r1)
     assert s["max_error_deg"]["shoulder"] <= math.degrees(2 * run.built.loop.dt * w_max)  # the period bound, 0.6 deg
     assert s["final_error_deg"]["shoulder"] < 0.05  # settled within the hold
+    from limbctl.plotting import tracking_figure
+
+    fig = tracking_figure(run.result)  # one panel per component of the rotation vector
+    assert sorted(ax.get_title() for ax in fig.axes) == [f"shoulder (r_{c})" for c in "xyz"]
     with pytest.raises(LimbctlError, match=r"shoulder: a ball joint's target must be a rotation vector \[x, y, z\] in deg"):
         f.write_text('[[pose]]\nmove = 0.6\njoints = { shoulder = 30.0 }\n')
         mm.build(mm.config(str(XML), str(f)))

@@ -81,17 +81,21 @@ def tracking_figure(result, joints=None, n_max: int = 9, min_span_deg: float = 1
     joints that move most. Each panel spans at least ``min_span_deg`` so that a joint
     held still does not show its rounding noise as motion. Joints named in ``slides`` are
     drawn in metres (their own units), spanning at least ``min_span_deg`` mm."""
+    jn = list(result.joint_names)
     if joints is None:
         excursion = np.ptp(result.q_ref, axis=0)
-        joints = [result.joint_names[i] for i in np.argsort(-excursion)[:n_max]]
-    names = [j for j in joints if j in result.joint_names]
-    n = len(names)
+        cols_i = [int(i) for i in np.argsort(-excursion)[:n_max]]
+    else:
+        cols_i = [i for j in joints for i in range(len(jn)) if jn[i] == j]
+    # a ball joint's three columns (its rotation vector) share its name: each panel says which component
+    part = {i: (f" (r_{'xyz'[i - jn.index(jn[i])]})" if jn.count(jn[i]) == 3 else "") for i in cols_i}
+    n = len(cols_i)
     cols = 3
     rows = (n + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 2.3 * rows), sharex=True, squeeze=False)
     t = result.t
-    for ax, name in zip(axes.flat, names):
-        i = result.joint_names.index(name)
+    for ax, i in zip(axes.flat, cols_i):
+        name = jn[i]
         scale, span = (1.0, 1e-3 * min_span_deg) if name in slides else (np.degrees(1.0), min_span_deg)
         ax.plot(t, scale * result.q_ref[:, i], color="0.5", lw=1.0, ls="--", label="reference")
         ax.plot(t, scale * result.q[:, i], color="k", lw=1.4, label="actual")
@@ -99,7 +103,7 @@ def tracking_figure(result, joints=None, n_max: int = 9, min_span_deg: float = 1
         if hi - lo < span:
             mid = 0.5 * (hi + lo)
             ax.set_ylim(mid - 0.5 * span, mid + 0.5 * span)
-        ax.set_title(f"{name} [m]" if name in slides else name, fontsize=9)
+        ax.set_title(f"{name} [m]" if name in slides else name + part[i], fontsize=9)
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
