@@ -51,6 +51,7 @@ def _bad_cases(tmp_path):
         ([*m, "--mot", str(IK), "--contact-capacity", "0.5"], ["--contact-capacity goes with --contacts points"]),
         ([*m, "--mot", str(IK), "--contacts", "points", "--contact-capacity", "20"], ["points.capacity_bw", "(0, 10]"]),
         ([*m, "--mot", str(IK), "--contact-smoothing", "x"], ["--contact-smoothing", "default or a weight"]),
+        ([*m, "--mot", str(IK), "--mass", "300"], ["body_mass_kg (--mass)", "[20, 250] kg"]),
     ]
 
 
@@ -70,11 +71,12 @@ two right heel strikes differs by a few cm/s: 0.05 m/s x 75 kg / 1.2 s = 3 N), s
 is the model's weight minus the plates' mean vertical force to within that."""
 
 
-def test_reference_residual_obeys_newton_over_a_gait_cycle():
+@pytest.mark.parametrize("mass_kg", [None, 72.6])
+def test_reference_residual_obeys_newton_over_a_gait_cycle(mass_kg):
     pytest.importorskip("myo_sim")
     from limbctl.experiments import model_track as mt
 
-    cfg = mt.config("myo:legs", str(IK), grf=str(GRF), grf_loads=str(LOADS))
+    cfg = mt.config("myo:legs", str(IK), grf=str(GRF), grf_loads=str(LOADS), body_mass_kg=mass_kg)
     p = mt.prepare(cfg)
     t = np.arange(0.618, 1.853, p.dt)  # right heel strike to right heel strike (the plates' 20 N crossings)
     f, pt, tq, inside = mt.plates_at(p.loads, t)
@@ -83,11 +85,35 @@ def test_reference_residual_obeys_newton_over_a_gait_cycle():
     k = np.rint((t - p.t0) / p.dt).astype(int)
     F, M = mt.reference_residual(p, t, p.qpos_ref[k], qv, qa, f, pt, tq)
     weight = float(sum(p.mj.body_mass) * 9.81)
+    if mass_kg is not None:  # --mass: the model scaled to the subject (rounding only)
+        assert weight == pytest.approx(mass_kg * 9.81, rel=1e-12)
     plates = float(np.mean(f[..., 2].sum(axis=0)))
     assert float(np.mean(F[:, 2])) == pytest.approx(weight - plates, abs=MEAN_VERTICAL_TOL_N)
     # and it is small against the weight: the kinematics and the plates agree (the subject weighs 72.6 kg,
     # the model 75 kg; the rest is the filtered IK's dynamic inconsistency, which OpenSim's RRA removes)
     assert np.abs(np.mean(F, axis=0)).max() < 0.05 * weight
+    if mass_kg is not None:  # the subject's weight: the plates carry it, the mean vertical residual is only the
+        assert abs(float(np.mean(F[:, 2]))) < MEAN_VERTICAL_TOL_N  # momentum's change (above), not 2.4 kg x g
+
+
+def test_scale_mass_keeps_the_mass_distribution():
+    pytest.importorskip("myo_sim")
+    import mujoco
+
+    from limbctl.experiments.model_track import scale_mass
+    from limbctl.plants.mujoco_model import load_mjmodel
+
+    m = load_mjmodel("myo:legs")
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    com, mass, inertia = d.subtree_com.copy(), m.body_mass.copy(), m.body_inertia.copy()
+    f = scale_mass(m, 72.6)
+    mujoco.mj_forward(m, d)
+    assert float(np.sum(m.body_mass)) == pytest.approx(72.6, rel=1e-12)  # rounding only
+    np.testing.assert_allclose(m.body_mass, f * mass, rtol=1e-15)  # one factor on every body
+    np.testing.assert_allclose(m.body_inertia, f * inertia, rtol=1e-15)
+    np.testing.assert_allclose(d.subtree_com, com, rtol=0, atol=1e-12)  # every centre of mass where it was [m]
+    assert scale_mass(m, None) == 1.0 and float(np.sum(m.body_mass)) == pytest.approx(72.6, rel=1e-12)
 
 
 @pytest.mark.slow

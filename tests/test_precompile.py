@@ -46,6 +46,7 @@ commands = [
     ["animate", "--model", "myo:elbow_1dof6muscles", "--motion", "myo_elbow", "--duration", "0.02"],
     ["animate", "--model", fixture, "--motion", motion, "--duration", "0.02"],
     ["animate", "--motion", "wave", "--duration", "0.02"],
+    ["animate", "--motion", "wave", "--root", "physics", "--duration", "0.02"],
     ["track", "--bvh", f"{tmp}/clip.bvh"],
     ["track", "--model", "myo:legs", "--bvh", f"{tmp}/clip.bvh"],
     ["reproduce", "--duration", "0.01"],
@@ -101,7 +102,7 @@ def test_after_precompile_the_shipped_commands_compile_nothing(tmp_path):
 def test_the_command_reports_each_step_and_make_demo_and_make_test_run_it_first(capsys):
     assert main(["precompile"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("precompile 1/6:") and "later runs load them from the cache" in lines[-1]
+    assert lines[0].startswith("precompile 1/7:") and "later runs load them from the cache" in lines[-1]
     assert any("MuJoCo's muscles (animate --model, serve --model)" in ln for ln in lines)
     assert any("the bench's elbow loops" in ln for ln in lines)  # run_single, the lanes and limb by limb
     make = (ROOT / "Makefile").read_text().splitlines()

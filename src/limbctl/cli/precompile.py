@@ -17,7 +17,8 @@ def precompile(log=print) -> float:
     spend inside its own timing. This runs each command's loops for two control periods, a
     progress line per step: the elbow's (measured and planned linearization, select and pinv;
     ``experiment osu2004``'s trials too), the minimum-jerk reference, the avatar's compiled loop
-    (``animate``, ``track``, ``serve``) and the law on MuJoCo's muscles on the smallest model
+    (``animate``, ``track``, ``serve``), the avatar on the ground (``--root physics``: the pairs in the ground
+    law's allocation) and the law on MuJoCo's muscles on the smallest model
     (:func:`limbctl.loop.precompile.warm_mujoco_law`) and on the ground (MyoSuite's legs standing,
     :func:`limbctl.loop.precompile.warm_ground_law`), so later runs only load the cache. ``tests/test_precompile.py``
     checks that the commands then compile nothing new. Of ``limbctl bench``, the elbow's loops
@@ -40,6 +41,8 @@ def precompile(log=print) -> float:
          lambda: _elbow(reference=ReferenceMode.MINJERK, move_duration=0.5)),
         ("the avatar's compiled loop (animate, track, serve)",
          lambda: am.run(am.config(motion="throw", duration=0.002), warm_up=False)),
+        ("the avatar on the ground (animate, track --root physics)",
+         lambda: am.run(am.config(motion="wave", duration=0.002, root=am.RootMode.PHYSICS), warm_up=False)),
         ("the law on MuJoCo's muscles (animate --model, serve --model)", warm_mujoco_law),
         ("the law on the ground, MyoSuite's legs standing (track --model --mot/--bvh, serve --model --mot)",
          warm_ground_law),

@@ -167,9 +167,12 @@ def add_parser(sub) -> None:
     tp.add_argument("--height", type=within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
                     help=f"the avatar's body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] "
                          "(default 1.75; --bvh only: --mot scales the motion to --model instead, see --scale)")
-    tp.add_argument("--mass", type=within(*MASS_RANGE_KG, "kg"), default=73.0, metavar="KG",
-                    help=f"the avatar's body mass [kg] in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] "
-                         "(default 73; --bvh only)")
+    tp.add_argument("--mass", type=positive, default=None, metavar="KG",
+                    help=f"body mass [kg]: the avatar's, in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] (default 73); "
+                         "with --model, the model's total mass scaled to it, in [20, 250], every body's mass and "
+                         "inertia by one factor as OpenSim's Scale tool with the mass distribution preserved, the "
+                         "muscles not scaled (default: the model's own, myo:legs 75.0 kg; OpenSim's gait2392 example "
+                         "subject is 72.6 kg)")
     tp.add_argument("--no-video", action="store_true", help="skip the rendered video (and the figure's frames)")
     tp.add_argument("--html", action="store_true",
                     help="also write motion.html: one self-contained three.js page replaying the tracked avatar (with "
@@ -208,14 +211,14 @@ def main(args) -> int:
         duration = n * args.dt
     cfg = config(bvh=args.bvh, skeleton=args.skeleton, start=args.start, duration=duration,
                  lowpass_hz=lowpass_hz(args), root=RootMode(args.root), dt=args.dt, wn=args.wn, height=args.height,
-                 mass=args.mass)
+                 mass=avatar_mass(args))
     prepared = prepare(cfg)
     if args.perturb:
         from limbctl.perturbations import check_targets, parse, push_bodies
 
         horizon = prepared[2].t[-1] - prepared[2].t[0]
         perts = parse(args.perturb, horizon)
-        m = avatar.build_model(avatar.AvatarParams(height=args.height, mass=args.mass))
+        m = avatar.build_model(avatar.AvatarParams(height=args.height, mass=avatar_mass(args)))
         bodies, welded = push_bodies(m)
         check_targets(perts, avatar.joint_names(m), bodies, joint_required=True, welded=welded)
         cfg = replace(cfg, perturbations=perts)
@@ -278,7 +281,7 @@ def main_mot(args, log) -> int:
                  actuators=ActuatorSet(args.actuators), lookahead_s=args.lookahead,
                  residual_bound_bw=_off_or_float("--residual-bound", args.residual_bound, "body weights"),
                  contact_capacity_bw=_off_or_float("--contact-capacity", args.contact_capacity, "body weights"),
-                 contact_smoothing=_smoothing(args.contact_smoothing))
+                 contact_smoothing=_smoothing(args.contact_smoothing), body_mass_kg=args.mass)
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)
@@ -301,6 +304,18 @@ def main_mot(args, log) -> int:
               file=sys.stderr)
         return 2
     return 0
+
+
+def avatar_mass(args) -> float:
+    """``--mass`` [kg] for the avatar, checked in :data:`limbctl.models.avatar.MASS_RANGE_KG` (default 73 kg)."""
+    from limbctl.models.avatar import MASS_RANGE_KG, AvatarParams
+
+    if args.mass is None:
+        return AvatarParams().mass
+    if not MASS_RANGE_KG[0] <= args.mass <= MASS_RANGE_KG[1]:
+        raise LimbctlError(f"--mass must be in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] kg for the avatar, "
+                           f"got {args.mass:g}")
+    return args.mass
 
 
 def _off_or_float(flag: str, text: str, unit: str) -> float | None:

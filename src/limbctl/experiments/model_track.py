@@ -143,6 +143,12 @@ class ModelTrackConfig:
         ``qdd_ref(t + T) + kd (qd_ref(t) - qd) + kp (q_ref(t) - q)`` (CMC's time window takes the
         reference's acceleration at t + T, Thelen & Anderson 2006; CMC's setup on this walk has 0.01 s).
         0 (default): at t. In [0, :data:`LOOKAHEAD_MAX_S`].
+    body_mass_kg : float | None
+        The model's total mass scaled to this [kg] (``--mass``): every body's mass and rotational inertia by
+        one factor, as OpenSim's Scale tool does with its mass distribution preserved (``preserve_mass_
+        distribution``; Delp et al. 2007); the muscles are not scaled. A subject's mass (OpenSim's gait2392
+        example subject: 72.6 kg, ``subject01_Setup_Scale.xml``) makes the body weight the force plates
+        carry the model's, so the residual is not left the difference. None (default): the model's own.
     residual_bound_bw : float | None
         Bound on each of the residual's three forces [body weights] (``--residual-bound``;
         :attr:`limbctl.control.ground.GroundParams.residual_bound_bw`). None (default): unbounded.
@@ -181,6 +187,7 @@ class ModelTrackConfig:
     actuators: ActuatorSet = ActuatorSet.NONE
     lookahead_s: float = 0.0
     residual_bound_bw: float | None = None
+    body_mass_kg: float | None = None
     contact_capacity_bw: float | None = None
     contact_smoothing: float | None = None
 
@@ -194,6 +201,10 @@ class ModelTrackConfig:
             raise LimbctlError("--contact-capacity goes with --contacts points (the law's own contact points)")
         if self.contact_capacity_bw is not None:
             PointContacts(capacity_bw=self.contact_capacity_bw)  # its range, one line
+        if self.body_mass_kg is not None and not (isinstance(self.body_mass_kg, (int, float))
+                                                  and BODY_MASS_RANGE_KG[0] <= self.body_mass_kg <= BODY_MASS_RANGE_KG[1]):
+            raise LimbctlError(f"body_mass_kg (--mass) must be in [{BODY_MASS_RANGE_KG[0]:g}, "
+                               f"{BODY_MASS_RANGE_KG[1]:g}] kg, got {self.body_mass_kg!r}")
         if self.residual_bound_bw is not None:
             if self.residuals is not ResidualMode.ON:
                 raise LimbctlError("--residual-bound goes with --residuals on (with off no residual is applied)")
@@ -298,10 +309,31 @@ def _spline(t: np.ndarray, x: np.ndarray):
     return CubicSpline(t, x, axis=0, bc_type="not-a-knot")
 
 
+BODY_MASS_RANGE_KG = (20.0, 250.0)
+"""The range of ``--mass`` with ``--model`` [kg]: adults from a light child to past the heaviest
+subjects of gait studies."""
+
+
+def scale_mass(m, mass_kg: float | None) -> float:
+    """Scale ``m``'s bodies to a total mass of ``mass_kg`` [kg] in place: each body's mass and rotational
+    inertia by one factor, as OpenSim's Scale tool with the mass distribution preserved (Delp et al. 2007,
+    IEEE TBME 54:1940), and the constants MuJoCo derives from them recomputed (``mj_setConst``: subtree
+    masses, the bodies' and DOFs' ``invweight0`` that set its contacts' softness). Returns the factor (1 when
+    ``mass_kg`` is None)."""
+    if mass_kg is None:
+        return 1.0
+    f = float(mass_kg) / float(np.sum(m.body_mass))
+    m.body_mass[:] *= f
+    m.body_inertia[:] *= f
+    mujoco.mj_setConst(m, mujoco.MjData(m))  # what MuJoCo derives from the masses: subtree masses, invweight0
+    return f
+
+
 def prepare(cfg: ModelTrackConfig) -> Prepared:
     """Read and check the inputs of ``cfg`` (one-line :class:`LimbctlError` on anything wrong)."""
     t_load = time.perf_counter()
     mj = load_mjmodel(cfg.model)  # a bad --model is refused before the motion is read
+    scale_mass(mj, cfg.body_mass_kg)  # --mass: the subject's, before anything reads the bodies
     retarget = None
     if cfg.bvh is not None:
         from limbctl.reference.bvh_coordinates import MAPPING, bvh_storage
@@ -706,6 +738,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
         "mapping": p.mapping_choice, "motion": p.trajectory.report, "reference_clipped": p.clipped,
         "t_start_s": p.t0, "t_end_s": float(t[-1]), "dt": p.dt, "omega_n": cfg.omega_n,
         "controlled_joints": names, "n_muscles": p.model.nu, "body_weight_N": bw,
+        "body_mass_kg": float(sum(m.body_mass)), "body_mass_scaled": cfg.body_mass_kg is not None,
         "rms_error_deg": {n: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, n in enumerate(names)},
         "max_error_deg": {n: float(np.abs(err[:, i]).max()) for i, n in enumerate(names)},
         "rms_error_cm": {c: float(100 * np.sqrt(np.mean(dp[:, i] ** 2))) for i, c in enumerate(tcols)},
