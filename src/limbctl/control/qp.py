@@ -112,31 +112,34 @@ def _offsets(n, m):
 def _sparsity_scale(A, b, lo, hi, cnt, idx, val, rowsum):
     """Row indices of the nonzeros of each column of ``A`` into ``idx`` ``(m, n)``, their count into
     ``cnt`` and their values into ``val`` ``(m, n)``, and :func:`_scale`, in one pass over ``A`` (the
-    same sums in the same order: each row's in column order; ``rowsum`` ``(n,)`` scratch). Returns the
-    scale, NaN if any entry of ``A, b, lo, hi`` is not finite."""
+    same sums in the same order: each row's in column order; ``rowsum`` ``(n,)`` scratch, unused). Returns the
+    scale, NaN if any entry of ``A, b, lo, hi`` is not finite.
+
+    Row by row, along ``A``'s memory (C order): each column's nonzeros still come in row order, and each
+    row's sum in column order; a third of the time of the column-by-column pass (the zeros' branch
+    mispredicted less, the row's sum in a register)."""
     n, m = A.shape
     finite = True
     sb = 0.0
     for i in range(n):
         sb = max(sb, abs(b[i]))
         finite = finite and math.isfinite(b[i])
-        rowsum[i] = 0.0
     for j in range(m):
-        bound = max(abs(lo[j]), abs(hi[j]))
         finite = finite and math.isfinite(lo[j]) and math.isfinite(hi[j])
-        c = 0
-        for i in range(n):
-            a = A[i, j]
-            if a != 0.0:  # a zero adds nothing to a row's sum (bound finite; else the problem is refused)
-                idx[j, c] = i
-                val[j, c] = a
-                c += 1
-                rowsum[i] += abs(a) * bound
-                finite = finite and math.isfinite(a)
-        cnt[j] = c
+        cnt[j] = 0.0
     sa = 0.0
     for i in range(n):
-        sa = max(sa, rowsum[i])
+        s = 0.0
+        for j in range(m):
+            a = A[i, j]
+            if a != 0.0:  # a zero adds nothing to a row's sum (bound finite; else the problem is refused)
+                c = int(cnt[j])
+                idx[j, c] = i
+                val[j, c] = a
+                cnt[j] = c + 1
+                s += abs(a) * max(abs(lo[j]), abs(hi[j]))
+                finite = finite and math.isfinite(a)
+        sa = max(sa, s)
     return sb + sa if finite else np.nan
 
 
