@@ -835,16 +835,25 @@ def case_myo_legs_standing(cfg: BenchConfig) -> list[dict]:
     return standing_rows(cfg, "myo:legs", "myo-legs-steps", MYO_LEGS_OVERHEAD_TARGET_PCT)
 
 
+FULLBODY_RESERVE_NM = 1.0
+"""Optimal torque of the reserve actuator on each controlled joint of the full body's standing row [N m]
+(:attr:`GroundParams.reserve_torque`; OpenSim CMC's reserves, 1 N m): without them no period's allocation
+is feasible (the lumbar flexion and the shoulders' elevation are tens of N m short), with them each is exact."""
+
+
 def case_myo_fullbody_standing(cfg: BenchConfig) -> list[dict]:
     """MyoSuite's full body standing on the floor (arms held at ``qpos0`` with the rest): :func:`standing_rows`
-    of ``myo:fullbody``."""
-    return standing_rows(cfg, "myo:fullbody", "myo-fullbody-steps", MYO_FULLBODY_OVERHEAD_TARGET_PCT)
+    of ``myo:fullbody``, with reserve torques of :data:`FULLBODY_RESERVE_NM` on every controlled joint."""
+    return standing_rows(cfg, "myo:fullbody", "myo-fullbody-steps", MYO_FULLBODY_OVERHEAD_TARGET_PCT,
+                         reserve_torque=FULLBODY_RESERVE_NM)
 
 
-def standing_rows(cfg: BenchConfig, model: str, unit: str, target_pct: float) -> list[dict]:
+def standing_rows(cfg: BenchConfig, model: str, unit: str, target_pct: float,
+                  reserve_torque: float = 0.0) -> list[dict]:
     """A MyoSuite body standing on the floor (:func:`limbctl.plants.floor.rest_on_floor`, the pose of
     ``qpos0`` held for :data:`LEGS_STAND_S`): limbctl's law with contacts (:class:`GroundParams`, residuals
-    off) against MuJoCo's bare ``mj_step`` replaying its excitations from the same state
+    off; ``reserve_torque`` [N m] > 0: reserves on every controlled joint, said in the row's name) against
+    MuJoCo's bare ``mj_step`` replaying its excitations from the same state
     (:func:`limbctl.loop.muscle_loop.measure_overhead`, best of ``cfg.myo_repeats`` each, interleaved)."""
     import mujoco
 
@@ -860,7 +869,8 @@ def standing_rows(cfg: BenchConfig, model: str, unit: str, target_pct: float) ->
         return [{"case": f"limbctl law with contacts, {model} standing", "engine": MYO, "skipped": str(exc)}]
     start = rest_on_floor(m)
     mdl = MuJoCoModel.from_mjmodel(m)
-    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.OFF))
+    loop = MuscleLoop(mdl, LawParams(),
+                      ground=GroundParams(residuals=ResidualMode.OFF, reserve_torque=reserve_torque))
     start.act[mdl.act_adr] = loop.holding_activation(start)[0]  # the state the law and the replay start from
     q0 = start.qpos[mdl.controlled_qpos].copy()
 
@@ -876,9 +886,10 @@ def standing_rows(cfg: BenchConfig, model: str, unit: str, target_pct: float) ->
     ov = law_overhead(loop, hold, LEGS_STAND_S, start=start, repeats=max(2, cfg.myo_repeats))
     steps = 1.0 / m.opt.timestep
     finite = bool(np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.activation)))
+    reserves = f", {reserve_torque:g} N m reserves on every joint" if reserve_torque > 0 else ""
     return [
-        _myo_row(f"limbctl law with contacts, {model} standing ({mdl.n_c} controlled DOFs, {mdl.nu} muscles), "
-                 "compiled", PeerKind.LIMBCTL, unit, ov["law_us_per_sim_s"] * 1e-6, steps,
+        _myo_row(f"limbctl law with contacts, {model} standing ({mdl.n_c} controlled DOFs, {mdl.nu} muscles"
+                 f"{reserves}), compiled", PeerKind.LIMBCTL, unit, ov["law_us_per_sim_s"] * 1e-6, steps,
                  us_per_step=ov["law_us_per_step"], overhead_pct=100 * ov["overhead"],
                  overhead_target_pct=target_pct, max_joint_error_deg=err, simulated_s=LEGS_STAND_S,
                  checks=[{"what": "periods lost to a fall", "value": float(n - len(res)), "limit": 0.0},

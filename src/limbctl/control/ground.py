@@ -66,7 +66,6 @@ from numba.extending import intrinsic
 from limbctl.control.allocation import static_optimization_toward
 from limbctl.control.contact_points import ContactModel, PointContacts, point_columns, point_forces
 from limbctl.errors import LimbctlError, check_enum, check_positive
-from limbctl.mjlib import mj_mulM
 
 
 class ResidualMode(enum.Enum):
@@ -400,9 +399,11 @@ _ptr_u8 = _pointer_intrinsic(types.uint64)
 _ptr_f8 = _pointer_intrinsic(types.float64)
 
 EfcLayout = namedtuple("EfcLayout", ("nefc", "nJ", "efc_type", "efc_J_rownnz", "efc_J_rowadr", "efc_J_colind",
-                                     "efc_J", "efc_force", "efc_D", "efc_aref"))
+                                     "efc_J", "efc_force", "efc_D", "efc_aref", "M"))
 """Byte offsets in MuJoCo's ``mjData`` struct of the fields of these names (:func:`efc_layout`): the two
-sizes (``int``) and the pointers (``mjtNum*`` / ``int*``) of the constraint rows."""
+sizes (``int``) and the pointers (``mjtNum*`` / ``int*``) of the constraint rows, and the pointer of the
+mass matrix ``M`` (MuJoCo 4's sparse lower triangle, row ``i``'s entries at ``M_rowadr[i]`` ...,
+columns ``M_colind``; :func:`root_mass_index`)."""
 _PROBE_XML = """<mujoco><option cone="pyramidal"/><worldbody><geom type="plane" size="1 1 .1"/>
 <body pos="0 0 .099"><freejoint/><geom type="box" size=".1 .2 .1"/></body></worldbody></mujoco>"""
 
@@ -448,7 +449,8 @@ def _c_struct(name: str, structs: dict, made: dict):
 def efc_layout() -> EfcLayout:
     """Byte offsets in MuJoCo's ``mjData`` struct of ``nefc``, ``nJ`` and the pointers ``efc_type``,
     ``efc_J_rownnz``, ``efc_J_rowadr``, ``efc_J_colind``, ``efc_J``, ``efc_force``, ``efc_D``, ``efc_aref``
-    (an :class:`EfcLayout`), for the compiled law to read the constraint rows of any state.
+    and ``M`` (an :class:`EfcLayout`), for the compiled law to read the constraint rows and the mass
+    matrix of any state.
 
     The struct's layout is the library's, the same for every model; the efc arrays live in the
     arena and move between steps, so the kernels read the pointers from the struct each period.
@@ -539,24 +541,46 @@ def contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J):
     return k
 
 
+def root_mass_index(m: mujoco.MjModel, root_dof: int) -> np.ndarray:
+    """``(nv, 6)`` int64: the index into ``MjData.M`` (MuJoCo 4's sparse lower triangle of the mass
+    matrix: row ``i``'s entries ``M_rowadr[i] ... + M_rownnz[i]``, their columns ``M_colind``) of the
+    entry ``M[dof, root_dof + i]`` (the matrix is symmetric: the lower triangle's ``(dof, r)`` or
+    ``(r, dof)``), -1 where it is structurally zero (a DOF of another tree), for
+    :func:`root_mass_columns`."""
+    nv = m.nv
+    out = np.full((nv, 6), -1, dtype=np.int64)
+    for row in range(nv):
+        for a in range(int(m.M_rowadr[row]), int(m.M_rowadr[row]) + int(m.M_rownnz[row])):
+            col = int(m.M_colind[a])
+            if root_dof <= col < root_dof + 6:
+                out[row, col - root_dof] = a
+            if root_dof <= row < root_dof + 6 and col != row:
+                out[col, row - root_dof] = a
+    return out
+
+
 @njit(cache=True, inline="always")
-def root_mass_columns(ma, da, root_dof, dof_ctl, dep_master, slope, damp_h, damping, e, Me, C):
+def root_mass_columns(da, lay, madr, n_mass, root_dof, dof_ctl, dep_master, slope, damp_h, damping, C):
     """``C`` ``(nr, 6)`` out: the law's rows of ``(M + h D)`` times a unit acceleration of each root DOF
-    (``T^T`` projected as ``tau``). ``e``, ``Me`` ``(nv,)``: work (``e`` left zero)."""
+    (``T^T`` projected as ``tau``): the root's columns of the mass matrix read from ``MjData.M``
+    (``madr`` ``(nv, 6)``, :func:`root_mass_index`; ``n_mass`` its length; ``mj_step1`` current), the
+    same numbers ``mj_mulM`` gives for a unit vector (its one nonzero product is the entry itself) at
+    a sixth of its cost (one product per nonzero of ``M`` for each column)."""
     nr = C.shape[0]
+    M = carray(_ptr_f8(_u8(da + lay.M)), n_mass)
     for i in range(6):
-        e[root_dof + i] = 1.0
-        mj_mulM(ma, da, Me.ctypes.data, e.ctypes.data)
-        e[root_dof + i] = 0.0
-        Me[root_dof + i] += damp_h * damping[root_dof + i]
         for c in range(nr):
             C[c, i] = 0.0
-        for dof in range(e.shape[0]):
+        for dof in range(madr.shape[0]):
+            a = madr[dof, i]
+            me = M[a] if a >= 0 else 0.0
+            if dof == root_dof + i:
+                me += damp_h * damping[dof]
             c = dof_ctl[dof]
             if c >= 0:
-                C[c, i] += Me[dof]
+                C[c, i] += me
             elif dep_master[dof] >= 0:
-                C[dep_master[dof], i] += slope[dof] * Me[dof]
+                C[dep_master[dof], i] += slope[dof] * me
 
 
 @njit(cache=True, inline="always")
@@ -629,14 +653,16 @@ class GroundWork:
 
 GroundConsts = namedtuple("GroundConsts", (
     "off", "sparse", "body_weight", "contact_weight", "contact_max", "root_weight", "unknown_max", "residual_opt",
-    "track_weight", "reserve_torque", "predict", "reserve_opt"))
+    "track_weight", "reserve_torque", "predict", "reserve_opt", "root_madr", "mass_size"))
 """:class:`GroundParams` for the kernels on one model (:func:`ground_consts`): ``off`` residuals ``OFF``;
 ``sparse`` ``mj_isSparse``; ``body_weight`` ``m g`` [N]; ``contact_weight``, ``contact_max`` [body weights]
 each edge force's weight and bound; ``root_weight`` ``OFF``'s root-acceleration weight; ``unknown_max`` the
 bound of each root unknown; ``residual_opt`` (6,) the residuals' optimal forces [N, N m]; ``track_weight``
 :attr:`GroundParams.contact_track_weight`; ``reserve_torque`` [N m] the largest reserve's optimal torque
 (0: none); ``predict`` the contact target is ``PREDICTED``; ``reserve_opt`` ``(n_c,)`` each controlled
-joint's reserve optimal torque [N m] (0: none on it; :attr:`GroundParams.reserve_torques`)."""
+joint's reserve optimal torque [N m] (0: none on it; :attr:`GroundParams.reserve_torques`); ``root_madr``
+``(nv, 6)`` the free root's columns of the mass matrix in ``MjData.M`` (:func:`root_mass_index`; -1 entries
+without a root) and ``mass_size`` the length of ``M`` [-]."""
 
 GroundArgs = namedtuple("GroundArgs", (
     "on", "layout", "work", "consts", "root_dof", "root_qpos", "root_integral", "root_v", "root_error",
@@ -697,8 +723,8 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         for k in range(nk):
             Ag[i, nu + k] = J[i, k] * bw
     if off:
-        root_mass_columns(ma, da, root_dof, dof_ctl, dep_master, slope, damp_h, damping, GW.unit_accel,
-                          GW.unit_force, C)
+        root_mass_columns(da, lay, GP.root_madr, GP.mass_size, root_dof, dof_ctl, dep_master, slope, damp_h, damping,
+                          C)
         for i in range(nr):
             for q in range(6):
                 Ag[i, nu + nk + q] = -C[i, q]
@@ -846,14 +872,17 @@ def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[
         raise LimbctlError("a body on the ground needs the pyramidal friction cone (<option cone=\"pyramidal\"/>): "
                            "its contact rows are then the pyramid's edges, each force >= 0")
     off = params.residuals is ResidualMode.OFF
+    root = find_root(m)
+    madr = root_mass_index(m, root.dof) if root is not None else np.full((m.nv, 6), -1, dtype=np.int64)
     return GroundConsts(off=off, sparse=bool(mujoco.mj_isSparse(m)), body_weight=bw,
                         contact_weight=float(params.contact_weight), contact_max=float(params.contact_max_bw),
                         root_weight=float(params.root_weight),
                         unknown_max=ROOT_ACC_MAX if off else float(params.residual_max), residual_opt=fopt,
                         track_weight=float(params.contact_track_weight), reserve_torque=float(t_opt.max()),
-                        predict=params.contact_target is ContactTarget.PREDICTED, reserve_opt=t_opt)
+                        predict=params.contact_target is ContactTarget.PREDICTED, reserve_opt=t_opt, root_madr=madr,
+                        mass_size=int(np.sum(m.M_rownnz)))
 
 
 def no_layout() -> EfcLayout:
     """An :class:`EfcLayout` of zeros, for a body with no contacts (never read): :func:`efc_layout`'s type."""
-    return EfcLayout(*([0] * 10))
+    return EfcLayout(*([0] * len(EfcLayout._fields)))

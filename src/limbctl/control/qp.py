@@ -126,14 +126,14 @@ def _sparsity_scale(A, b, lo, hi, cnt, idx, val, rowsum):
         finite = finite and math.isfinite(b[i])
     for j in range(m):
         finite = finite and math.isfinite(lo[j]) and math.isfinite(hi[j])
-        cnt[j] = 0.0
+        cnt[j] = 0
     sa = 0.0
     for i in range(n):
         s = 0.0
         for j in range(m):
             a = A[i, j]
             if a != 0.0:  # a zero adds nothing to a row's sum (bound finite; else the problem is refused)
-                c = int(cnt[j])
+                c = cnt[j]
                 idx[j, c] = i
                 val[j, c] = a
                 cnt[j] = c + 1
@@ -388,22 +388,24 @@ def _exact_step(u, v, w, c, lo, hi, slope, ta, tb, q):
         q[j] = vj * vj / w[j]
         t1 = (w[j] * (lo[j] - c[j]) - u[j]) / vj
         t2 = (w[j] * (hi[j] - c[j]) - u[j]) / vj
-        if t1 > t2:
-            t1, t2 = t2, t1
-        ta[j] = t1
-        tb[j] = t2
+        swap = t1 > t2  # selects, not a branch: the sign of v_j is not predictable
+        ta[j] = t2 if swap else t1
+        tb[j] = t1 if swap else t2
     t = 0.0
     d1 = slope
     for _k in range(2 * m + 2):
+        # the curvature and the next breakpoint by selects (adding 0.0 and taking inf change nothing: the
+        # same sums in the same order, the same minimum)
         kap = 0.0
         t_next = np.inf
         for j in range(m):
-            if ta[j] <= t < tb[j]:
-                kap += q[j]
-            if t < ta[j] < t_next:
-                t_next = ta[j]
-            if t < tb[j] < t_next:
-                t_next = tb[j]
+            a = ta[j]
+            bj = tb[j]
+            kap += q[j] if (a <= t and t < bj) else 0.0
+            na = a if t < a else np.inf
+            nb = bj if t < bj else np.inf
+            t_next = na if na < t_next else t_next
+            t_next = nb if nb < t_next else t_next
         if kap > 0.0 and d1 <= kap * (t_next - t):
             return t + d1 / kap
         if t_next == np.inf:
@@ -439,8 +441,8 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
     ta = work[o_ta:o_ta + m]
     tb = work[o_tb:o_tb + m]
     S = work[o_S:o_S + n]
-    cnt = work[o_cnt:o_cnt + m]
-    idx = work[o_idx:o_idx + m * n].reshape((m, n))
+    cnt = work[o_cnt:o_cnt + m].view(np.int64)  # nonzeros per column, stored as int64
+    idx = work[o_idx:o_idx + m * n].view(np.int64).reshape((m, n))  # row indices, stored as int64
     o_val = _val_offset(n, m)
     val = work[o_val:o_val + m * n].reshape((m, n))
     q = work[o_val + m * n:o_val + m * n + m]
@@ -551,10 +553,10 @@ def _bvls(A, b, lo, hi, x, work, tol_g):
     s = work[o_s:o_s + m]
     F = work[o_F:o_F + m]
     ban = work[o_ban:o_ban + m]
-    cnt = work[o_cnt:o_cnt + m]
+    cnt = work[o_cnt:o_cnt + m].view(np.int64)  # nonzeros per column, stored as int64
     gr = work[o_gr:o_gr + m]
     y = work[o_y:o_y + n]
-    idx = work[o_idx:o_idx + m * n].reshape((m, n))
+    idx = work[o_idx:o_idx + m * n].view(np.int64).reshape((m, n))  # row indices, stored as int64
     N = work[o_N:o_N + m * m].reshape((m, m))
     L = work[o_L:o_L + m * m].reshape((m, m))
     for j in range(m):
@@ -682,8 +684,8 @@ def _pas(A, b, lo, hi, w, c, x, work, tol_mu):
     ut = work[o_ut:o_ut + m]
     st = work[o_st:o_st + m]
     p = work[o_s:o_s + m]
-    cnt = work[o_cnt:o_cnt + m]
-    idx = work[o_idx:o_idx + m * n].reshape((m, n))
+    cnt = work[o_cnt:o_cnt + m].view(np.int64)  # nonzeros per column, stored as int64
+    idx = work[o_idx:o_idx + m * n].view(np.int64).reshape((m, n))  # row indices, stored as int64
     xs = 0.0
     freed = -1
     at_min = False
@@ -902,8 +904,8 @@ def solve(A, b, lo, hi, w, c, x, r, work):
         return _so_1d(A, b, lo, hi, w, c, x, r, work)
     (o_lam, _, _, o_lt, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _,
      _, _, _, _) = _offsets(n, m)
-    cnt = work[o_cnt:o_cnt + m]
-    idx = work[o_idx:o_idx + m * n].reshape((m, n))
+    cnt = work[o_cnt:o_cnt + m].view(np.int64)  # nonzeros per column, stored as int64
+    idx = work[o_idx:o_idx + m * n].view(np.int64).reshape((m, n))  # row indices, stored as int64
     o_val = _val_offset(n, m)
     val = work[o_val:o_val + m * n].reshape((m, n))
     scale = _sparsity_scale(A, b, lo, hi, cnt, idx, val, r)  # r: scratch until the residual is written
