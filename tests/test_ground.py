@@ -384,3 +384,22 @@ def test_a_joint_without_a_reserve_gets_none():
     assert np.all(others == 0.0) and np.abs(a.reserve[:, knee]).max() > 0.1  # N m: the weak knee's shortfall
     for name in ("q", "excitation", "reserve"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_root_mass_columns_read_from_sparse_M_are_mj_mulM_of_unit_vectors():
+    """``root_mass_index`` finds, in MuJoCo 4's sparse lower triangle ``MjData.M``, every entry of the free
+    root's six columns of the mass matrix: the columns it reads are bit for bit ``mj_mulM`` of each unit
+    root acceleration (what ``root_mass_columns`` computed before), on a state with the body bent."""
+    m, d = standing_legs()
+    d.qpos[7:] += 0.1 * np.sin(np.arange(m.nq - 7))  # every joint off zero: no entry zero by symmetry
+    mujoco.mj_step1(m, d)
+    root = g.find_root(m)
+    idx = g.root_mass_index(m, root.dof)
+    assert idx.shape == (m.nv, 6) and np.all(idx >= 0)  # one tree: every DOF couples to the root
+    e, out = np.zeros(m.nv), np.zeros(m.nv)
+    for i in range(6):
+        e[:] = 0.0
+        e[root.dof + i] = 1.0
+        mujoco.mj_mulM(m, d, out, e)
+        np.testing.assert_array_equal(d.M[idx[:, i]], out)  # exact: mj_mulM's one nonzero product is the entry
+    assert g.ground_consts(GroundParams(residuals=ResidualMode.OFF), m).mass_size == d.M.shape[0]

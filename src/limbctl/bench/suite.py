@@ -73,9 +73,9 @@ class BenchConfig:
     myo: bool = True
     """Run the MyoSuite rows (:func:`case_myo_elbow`, :func:`case_myo_arm`; need ``myo-sim``)."""
     fullbody: bool = False
-    """Also run the myo:fullbody standing rows (:func:`case_myo_fullbody_standing`; off by default: today
-    the law does not hold the full body standing, every period's allocation is infeasible and takes
-    ~0.2 s, so the row takes minutes and is refused as not tracking; README, *Speed*)."""
+    """Also run the myo:fullbody standing rows (:func:`case_myo_fullbody_standing`, with 1 N m reserves on
+    every joint: without them every period's allocation is infeasible; off by default: ~1 ms a period, the
+    row takes about a minute; README, *Speed*)."""
     myo_repeats: int = 15
     """Timed runs of limbctl's law and of the bare replay on MyoSuite's models (best of, interleaved)."""
     tutorial_repeats: int = 3

@@ -1158,11 +1158,25 @@ def replay_bare(ma, da, ctrl, E, n_sub):
             mj_step(ma, da)
 
 
+@njit(cache=True)
+def replay_bare_reserves(ma, da, ctrl, E, n_sub, qfrc_applied, dofs, Q):
+    """:func:`replay_bare` with the loop's reserve torques ``Q`` ``(N, n_c)`` [N m] on the DOFs ``dofs``
+    through ``qfrc_applied`` each row, as the loop applies them."""
+    for k in range(E.shape[0]):
+        for j in range(E.shape[1]):
+            ctrl[j] = E[k, j]
+        for c in range(dofs.shape[0]):
+            qfrc_applied[dofs[c]] = Q[k, c]
+        for _ in range(n_sub):
+            mj_step(ma, da)
+
+
 def measure_overhead(loop: MuscleLoop, reference, duration: float, start: mujoco.MjData | None = None,
                      repeats: int = 15) -> dict:
     """Wall time per simulated second [us/s] of the compiled loop, and of MuJoCo's bare ``mj_step``
     replaying the loop's excitations from the same start, best of ``repeats`` each (interleaved,
-    after a warm-up); ``overhead = law / bare - 1``.
+    after a warm-up); ``overhead = law / bare - 1``. With reserve torques (``GroundParams.reserve_torque``)
+    the replay applies the loop's through ``qfrc_applied`` on the controlled DOFs too (:func:`replay_bare_reserves`).
 
     ``start``: the initial state (copied for each run; default: rest at the reference's start,
     holding activations). The replay must reach the loop's final state to 1e-9 (checked): the two
@@ -1183,10 +1197,16 @@ def measure_overhead(loop: MuscleLoop, reference, duration: float, start: mujoco
         q_end = d.qpos.copy()
         if E is None:
             E = np.ascontiguousarray(res.excitation[:-1])
+        reserve = res.reserve
         mujoco.mj_copyData(d, m, start)
         t0 = time.perf_counter()
-        replay_bare(m._address, d._address, d.ctrl, E, loop.n_sub)
+        if reserve is not None and reserve.size:
+            replay_bare_reserves(m._address, d._address, d.ctrl, E, loop.n_sub, d.qfrc_applied, loop.model.controlled,
+                                 np.ascontiguousarray(reserve[:-1]))
+        else:
+            replay_bare(m._address, d._address, d.ctrl, E, loop.n_sub)
         bare = time.perf_counter() - t0
+        d.qfrc_applied[:] = 0.0
         if np.abs(d.qpos - q_end).max() > 1e-9:
             raise RuntimeError("the replay of bare mj_step did not reach the loop's final state")
         if i > 0:  # the first pair warms up (compilation, caches)
