@@ -564,8 +564,8 @@ def root_mass_columns(da, lay, madr, n_mass, root_dof, dof_ctl, dep_master, slop
     """``C`` ``(nr, 6)`` out: the law's rows of ``(M + h D)`` times a unit acceleration of each root DOF
     (``T^T`` projected as ``tau``): the root's columns of the mass matrix read from ``MjData.M``
     (``madr`` ``(nv, 6)``, :func:`root_mass_index`; ``n_mass`` its length; ``mj_step1`` current), the
-    same numbers ``mj_mulM`` gives for a unit vector (its one nonzero product is the entry itself) at
-    a sixth of its cost (one product per nonzero of ``M`` for each column)."""
+    same numbers ``mj_mulM`` gives for a unit vector (its one nonzero product is the entry itself),
+    without its six products over every nonzero of ``M``."""
     nr = C.shape[0]
     M = carray(_ptr_f8(_u8(da + lay.M)), n_mass)
     for i in range(6):

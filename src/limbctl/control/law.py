@@ -299,7 +299,8 @@ def ground_off(nv: int) -> GroundArgs:
     z = np.zeros
     consts = GroundConsts(off=False, sparse=False, body_weight=1.0, contact_weight=1.0, contact_max=1.0,
                           root_weight=1.0, unknown_max=1.0, residual_opt=z(6), track_weight=0.0, reserve_torque=0.0,
-                          predict=False, reserve_opt=z(1), root_madr=np.full((nv, 6), -1, dtype=np.int64), mass_size=0)
+                          predict=False, reserve_opt=z(1), root_madr=np.full((nv, 6), -1, dtype=np.int64),
+                          mass_size=0)
     return GroundArgs(on=False, layout=no_layout(), work=GroundWork(1, 1, nv, 1).arrays, consts=consts, root_dof=0,
                       root_qpos=0, root_integral=z(6), root_v=z(6), root_error=z(6), root_tmp=z(6),
                       points=points_off(nv))

@@ -112,12 +112,12 @@ def _offsets(n, m):
 def _sparsity_scale(A, b, lo, hi, cnt, idx, val, rowsum):
     """Row indices of the nonzeros of each column of ``A`` into ``idx`` ``(m, n)``, their count into
     ``cnt`` and their values into ``val`` ``(m, n)``, and :func:`_scale`, in one pass over ``A`` (the
-    same sums in the same order: each row's in column order; ``rowsum`` ``(n,)`` scratch, unused). Returns the
+    same sums in the same order: each row's in column order; ``rowsum`` ``(n,)`` unused). Returns the
     scale, NaN if any entry of ``A, b, lo, hi`` is not finite.
 
     Row by row, along ``A``'s memory (C order): each column's nonzeros still come in row order, and each
-    row's sum in column order; a third of the time of the column-by-column pass (the zeros' branch
-    mispredicted less, the row's sum in a register)."""
+    row's sum in column order, kept in a register (the legs' standing QPs replayed: the whole solve
+    17.7 -> 15.0 us a period with the int64 views of :func:`_ssn`; README, *Bodies on the ground*)."""
     n, m = A.shape
     finite = True
     sb = 0.0
