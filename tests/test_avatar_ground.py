@@ -120,3 +120,36 @@ def test_animate_root_physics_writes_the_root_and_refuses_it_on_a_model(tmp_path
                  "--out", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--root" in err[0] and not bad.exists()
+
+
+def test_what_the_ground_does_not_take_is_refused_not_dropped(standing, tmp_path, capsys):
+    """On the ground the pairs' allocation has no stiffness or co-contraction rows: a nonzero target is refused in
+    one line (it was silently dropped), 0 goes on; the Python-stepped loop is refused by the config, before any
+    clip is read; the MuJoCo-model ground flags are refused on the avatar's track; a push on the free pelvis
+    (welded, it is refused) is taken."""
+    from limbctl.cli import main
+    from limbctl.experiments import avatar_motion as am, mocap_track
+    from limbctl.reference.retarget import RootMode
+
+    plant = standing
+    plant.reset(np.zeros(plant.n_dof))
+    loop = MuscleLoop(plant.pairs_model(), LawParams(dt=DT), ground=GroundParams(residuals=ResidualMode.OFF))
+    state = loop.start(d=plant.data)
+    for set_target, what in ((loop.set_stiffness, "stiffness"), (loop.set_cocontraction, "co-contraction")):
+        with pytest.raises(LimbctlError, match=f"{what}: Hill pairs on the ground") as e:
+            set_target(state, 0.2)
+        assert "\n" not in str(e.value)
+        set_target(state, 0.0)  # off: nothing to drop
+    for make in (am.config, mocap_track.config):
+        with pytest.raises(LimbctlError, match="root physics runs compiled only"):
+            make(root=RootMode.PHYSICS, compiled=False)
+    clip = tmp_path / "clip.bvh"
+    clip.write_text(mocap_track.synthetic_clip(0.2, 30.0))
+    for flag in (["--contacts", "points"], ["--lookahead", "0.01"], ["--residual-bound", "0.05"]):
+        out = tmp_path / "refused"
+        assert main(["track", "--bvh", str(clip), "--root", "physics", *flag, "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and flag[0] in err and "not the avatar" in err and not out.exists()
+    out = tmp_path / "pushed"
+    assert main(["track", "--bvh", str(clip), "--root", "physics", "--perturb", "push:pelvis:0.05:0.05:0,50,0",
+                 "--no-video", "--quiet", "--out", str(out)]) == 0, capsys.readouterr().err

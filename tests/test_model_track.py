@@ -49,7 +49,7 @@ def _bad_cases(tmp_path):
         ([*m, "--mot", str(IK), "--contacts", "points", "--residuals", "off"], ["--contacts points", "--residuals on"]),
         ([*m, "--mot", str(IK), "--residual-bound", "-0.05"], ["--residual-bound", "off or a positive number"]),
         ([*m, "--mot", str(IK), "--contact-capacity", "0.5"], ["--contact-capacity goes with --contacts points"]),
-        ([*m, "--mot", str(IK), "--contacts", "points", "--contact-capacity", "20"], ["points.capacity_bw", "(0, 10]"]),
+        ([*m, "--mot", str(IK), "--contacts", "points", "--contact-capacity", "20"], ["--contact-capacity: ", "points.capacity_bw", "(0, 10]"]),
         ([*m, "--mot", str(IK), "--contact-smoothing", "x"], ["--contact-smoothing", "default or a weight"]),
         ([*m, "--mot", str(IK), "--mass", "300"], ["body_mass_kg (--mass)", "[20, 250] kg"]),
     ]
@@ -107,8 +107,16 @@ def test_scale_mass_keeps_the_mass_distribution():
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     com, mass, inertia = d.subtree_com.copy(), m.body_mass.copy(), m.body_inertia.copy()
+    invweight = m.dof_invweight0.copy()
     f = scale_mass(m, 72.6)
     mujoco.mj_forward(m, d)
+    # MuJoCo's constants derived from the masses follow (mj_setConst): the world's subtree mass, and each DOF's
+    # inverse weight at qpos0, which sets its contacts' softness: up by 1/f where the bodies' mass dominates,
+    # less where the joint's armature (0.01 kg m^2, not scaled) does (the toes: x1.00002), so between x1 and x1/f
+    assert float(m.body_subtreemass[0]) == pytest.approx(72.6, rel=1e-12)
+    ratio = m.dof_invweight0 / invweight
+    assert f < 1 and np.all(ratio > 1 + 1e-6) and np.all(ratio < 1 / f + 1e-9)
+    assert ratio.max() > 1 + 0.9 * (1 / f - 1)
     assert float(np.sum(m.body_mass)) == pytest.approx(72.6, rel=1e-12)  # rounding only
     np.testing.assert_allclose(m.body_mass, f * mass, rtol=1e-15)  # one factor on every body
     np.testing.assert_allclose(m.body_inertia, f * inertia, rtol=1e-15)

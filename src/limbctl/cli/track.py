@@ -194,6 +194,12 @@ def main(args) -> int:
     for flag, v in (("--grf", args.grf), ("--grf-loads", args.grf_loads)):
         if v is not None:
             raise LimbctlError(f"{flag} goes with --mot (an OpenSim motion), not --bvh")
+    for flag, given in (("--contacts", args.contacts != "mujoco"), ("--actuators", args.actuators != "none"),
+                        ("--lookahead", args.lookahead != 0.0), ("--residual-bound", args.residual_bound != "off"),
+                        ("--contact-capacity", args.contact_capacity != "off"),
+                        ("--contact-smoothing", args.contact_smoothing != "default")):
+        if given:  # the avatar on the ground (--root physics) is the animation law: MuJoCo's contacts, no residual
+            raise LimbctlError(f"{flag} goes with --model MODEL (a MuJoCo model tracked on the ground), not the avatar")
     if args.model is None:
         args.model = "avatar"
     if args.root is None:
@@ -218,8 +224,10 @@ def main(args) -> int:
 
         horizon = prepared[2].t[-1] - prepared[2].t[0]
         perts = parse(args.perturb, horizon)
-        m = avatar.build_model(avatar.AvatarParams(height=args.height, mass=avatar_mass(args)))
-        bodies, welded = push_bodies(m)
+        params = avatar.AvatarParams(height=args.height, mass=avatar_mass(args))
+        m = avatar.build_model(params)  # the joints' names: the welded model's (its hinges, no root)
+        bodies, welded = push_bodies(m if cfg.root is not RootMode.PHYSICS else  # a free pelvis can be pushed
+                                     avatar.build_model(params, pelvis=avatar.PelvisJoint.FREE))
         check_targets(perts, avatar.joint_names(m), bodies, joint_required=True, welded=welded)
         cfg = replace(cfg, perturbations=perts)
     result, plant, clip, ret, samples = run(cfg, progress=not args.quiet, prepared=prepared)

@@ -589,8 +589,9 @@ def run_pair_ground_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfr
                                                n_sub, dt, planned, GR)
         for i in range(3):
             GREC.contact_force_applied[k, i] = info[INFO_APPLIED + i]
-        cause, index = state_divergence((qpos[rq:rq + 7],), math.inf, qpos, qvel, PM.qadr, PM.dadr, QD_MAX,
-                                        PM.joint_range, Q_BEYOND_RANGE, warn, lastinfo, warn0)  # the root too: finite
+        cause, index = state_divergence((qpos[rq:rq + 7], qvel[GR.root_dof:GR.root_dof + 6]), math.inf, qpos, qvel,
+                                        PM.qadr, PM.dadr, QD_MAX, PM.joint_range, Q_BEYOND_RANGE, warn, lastinfo,
+                                        warn0)  # the root's pose and velocity too: finite
         if cause != DIV_OK:
             div[0], div[1] = cause, index
             rec_status[r] = DIVERGED

@@ -92,6 +92,9 @@ class AvatarTaskConfig:
         if self.root is RootMode.PHYSICS and self.short_range_stiffness > 0:
             raise LimbctlError("root physics: stiffness targets are not taken on the ground; short_range_stiffness "
                                "must be 0")
+        if self.root is RootMode.PHYSICS and not self.compiled:
+            raise LimbctlError("root physics runs compiled only (the pairs on the ground have no Python-stepped "
+                               "loop); compiled must be True")
         if self.duration is not None:
             check_positive("duration", self.duration, "s")
             if self.dt > self.duration:

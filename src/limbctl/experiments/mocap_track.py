@@ -132,6 +132,9 @@ class TrackConfig:
             raise LimbctlError(f"--start must be a number >= 0 s, got {self.start!r}")
         if not isinstance(self.root, RootMode):
             raise LimbctlError(f"--root must be one of {', '.join(m.value for m in RootMode)}, got {self.root!r}")
+        if self.root is RootMode.PHYSICS and not self.compiled:
+            raise LimbctlError("root physics runs compiled only (the pairs on the ground have no Python-stepped "
+                               "loop); compiled must be True")
         # a period the loop cannot be stable at is refused before the clip is read, by the loop's own check
         # (the avatar is built with timestep = dt: one MuJoCo step per period, its pairs' time constants)
         from limbctl.loop.muscle_loop import ControlPeriod, LawParams

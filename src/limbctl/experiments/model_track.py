@@ -200,7 +200,10 @@ class ModelTrackConfig:
         if self.contact_capacity_bw is not None and self.contacts is not ContactModel.POINTS:
             raise LimbctlError("--contact-capacity goes with --contacts points (the law's own contact points)")
         if self.contact_capacity_bw is not None:
-            PointContacts(capacity_bw=self.contact_capacity_bw)  # its range, one line
+            try:
+                PointContacts(capacity_bw=self.contact_capacity_bw)  # its range, one line
+            except LimbctlError as e:
+                raise LimbctlError(f"--contact-capacity: {e}") from None
         if self.body_mass_kg is not None and not (isinstance(self.body_mass_kg, (int, float))
                                                   and BODY_MASS_RANGE_KG[0] <= self.body_mass_kg <= BODY_MASS_RANGE_KG[1]):
             raise LimbctlError(f"body_mass_kg (--mass) must be in [{BODY_MASS_RANGE_KG[0]:g}, "

@@ -691,6 +691,7 @@ class MuscleLoop:
         DOF. Checked here, once: finite and within [0, inf) N m/rad (:class:`LimbctlError` naming the
         joint otherwise; nothing written). Written into ``state.stiffness`` in place; the next period
         reaches for it (:attr:`LoopState.stiffness`)."""
+        self._refuse_on_ground("stiffness", stiffness)
         if not self.pairs and self.model.ball_names:
             ball = set(int(self.model.ball_row[i]) + j for i in range(len(self.model.ball_names)) for j in range(3))
             idx, v = self._target_dofs(dofs), np.asarray(stiffness, dtype=float)
@@ -712,7 +713,19 @@ class MuscleLoop:
         if not self.pairs:
             raise LimbctlError("set_cocontraction: MuJoCo's muscles take a target stiffness instead "
                                "(MuscleLoop.set_stiffness); co-contraction is for Hill pairs")
+        self._refuse_on_ground("co-contraction", level)
         self._set_target(state, "cocontraction", "co-contraction", level, dofs, 1.0, "")
+
+    def _refuse_on_ground(self, what: str, value) -> None:
+        """Hill pairs on the ground (``ground`` given) take no stiffness or co-contraction target in this
+        version (their allocation, :func:`limbctl.control.pair_law.pair_ground_period`, has no such rows): a
+        nonzero one is refused in one line instead of being dropped; 0 and a bad value go on (to be checked)."""
+        if not (self.pairs and self.ground is not None):
+            return
+        v = np.asarray(value, dtype=float)
+        if np.all(np.isfinite(v)) and np.any(v != 0):
+            raise LimbctlError(f"{what}: Hill pairs on the ground (--root physics) take no {what} target in this "
+                               f"version; give 0 (got {np.max(np.abs(v)):g})")
 
     def start(self, q0=None, d: mujoco.MjData | None = None, hold_start: bool = True, x0=None) -> LoopState:
         """A fresh :class:`LoopState` at period 0: at rest at ``q0`` [rad] (controlled DOFs; default the
@@ -1202,9 +1215,13 @@ class MuscleLoop:
         _notify(observers, chunk, state)
         if bad >= 0:
             i = bad - 1
+            root = {}
+            if ground:  # the entries the ground kernel checked: the free root's pose and velocity
+                rq, rd = int(GR.root_qpos), int(GR.root_dof)
+                root = dict(values=(d.qpos[rq:rq + 7], d.qvel[rd:rd + 6]), labels=("root qpos", "root qvel"))
             raise divergence_error(int(div[0]), int(div[1]), (k0 + bad) * self.dt, (k0 + i) * self.dt, mdl.joint_names,
                                    np.degrees(rec["q"][row + i]), np.degrees(rec["qd"][row + i]), joints=mdl,
-                                   qpos=d.qpos, qvel=d.qvel)
+                                   qpos=d.qpos, qvel=d.qvel, **root)
         return chunk
 
     def _run_pairs_python(self, m, d, mus, LAP, state, ref, xf, qf, planned, mode, k_last, rec, warn, lastinfo,

@@ -11,10 +11,12 @@ the elbow's compiled loops                    ``values = (q, qd)``, finite (``bo
 the law on MuJoCo's muscles                   ``values = (qpos, qvel, act)`` below MuJoCo's ``mjMAXVAL``; at a
 (:mod:`limbctl.control.law`)                  chunk's end MuJoCo's warning counters too
 the Hill pairs on a MuJoCo body (the avatar)  MuJoCo's warning counters; each joint's speed (:data:`QD_MAX`) and
-                                              range (:data:`Q_BEYOND_RANGE`)
+                                              range (:data:`Q_BEYOND_RANGE`); on a free root (``--root physics``)
+                                              ``values`` = the root's ``qpos`` (7) and ``qvel`` (6), finite
 ===========================================  =====================================================================
 
-A kind is left out by giving it no entries (:data:`NO_VALUES`, :data:`NO_INDEX`, ...); the compiled loops
+(:func:`limbctl.experiments.model_motion`'s check of a finished run against the joint ranges is a report on
+the result, not a divergence check of the loop.) A kind is left out by giving it no entries (:data:`NO_VALUES`, :data:`NO_INDEX`, ...); the compiled loops
 inline the check, so what is left out costs nothing.
 """
 

@@ -344,11 +344,15 @@ class SkeletonPlant(AntagonistPairs):
         warn0 = warn.copy()
         with mujoco_log_off():
             pair_step_python(m, d, PM, PW, self._a, self._la, self._la, q, ext, n_sub, dt, False)
-        cause, index = state_divergence(NO_VALUES, math.inf, d.qpos, d.qvel, self.qadr, self.dadr, QD_MAX, self._range,
-                                        Q_BEYOND_RANGE, warn, d.warning.lastinfo, warn0)
+        root = {}
+        if self.root is not None:  # a free root: its pose and velocity finite, as the ground kernel checks
+            rq, rd = self.root
+            root = dict(values=(d.qpos[rq:rq + 7], d.qvel[rd:rd + 6]), labels=("root qpos", "root qvel"))
+        cause, index = state_divergence(root.get("values", NO_VALUES), math.inf, d.qpos, d.qvel, self.qadr, self.dadr,
+                                        QD_MAX, self._range, Q_BEYOND_RANGE, warn, d.warning.lastinfo, warn0)
         if cause != DIV_OK:
             raise divergence_error(cause, index, t_start + dt, t_start, self.joint_names, np.degrees(q_start),
-                                   np.degrees(qd_start), joints=self, qpos=d.qpos, qvel=d.qvel)
+                                   np.degrees(qd_start), joints=self, qpos=d.qpos, qvel=d.qvel, **root)
 
     def _pair_step_arrays(self, dt: float) -> tuple:
         """The core's pair arrays (:func:`limbctl.plants.hill_pairs.pair_model_tuple`) for period ``dt``
