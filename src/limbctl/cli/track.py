@@ -326,40 +326,33 @@ def avatar_mass(args) -> float:
     return args.mass
 
 
-def _off_or_float(flag: str, text: str, unit: str) -> float | None:
-    """``off`` or a positive finite number [``unit``] (its range is checked by the config)."""
-    if text == "off":
+def _keyword_or_number(text: str, keyword: str, ok, message: str) -> float | None:
+    """None for ``keyword``, else ``text`` as a number for which ``ok(v)`` holds; :class:`LimbctlError`
+    ``message`` (with ``got {text!r}``) otherwise."""
+    if text == keyword:
         return None
     try:
         v = float(text)
     except ValueError:
         v = math.nan
-    if not (math.isfinite(v) and v > 0):
-        raise LimbctlError(f"{flag} must be off or a positive number [{unit}], got {text!r}")
+    if not ok(v):
+        raise LimbctlError(f"{message}, got {text!r}")
     return v
+
+
+def _off_or_float(flag: str, text: str, unit: str) -> float | None:
+    """``off`` or a positive finite number [``unit``] (its range is checked by the config)."""
+    return _keyword_or_number(text, "off", lambda v: math.isfinite(v) and v > 0,
+                              f"{flag} must be off or a positive number [{unit}]")
 
 
 def _smoothing(text: str) -> float | None:
     """``--contact-smoothing``: ``default`` or a weight >= 0 [body weights^-2]."""
-    if text == "default":
-        return None
-    try:
-        v = float(text)
-    except ValueError:
-        v = math.nan
-    if not (math.isfinite(v) and v >= 0):
-        raise LimbctlError(f"--contact-smoothing must be default or a weight >= 0 [body weights^-2], got {text!r}")
-    return v
+    return _keyword_or_number(text, "default", lambda v: math.isfinite(v) and v >= 0,
+                              "--contact-smoothing must be default or a weight >= 0 [body weights^-2]")
 
 
 def _ground_depth(text: str) -> float | None:
     """``--ground-depth``: ``off`` or a depth in [0, 0.05] m."""
-    if text == "off":
-        return None
-    try:
-        v = float(text)
-    except ValueError:
-        v = math.nan
-    if not (0.0 <= v <= 0.05):
-        raise LimbctlError(f"--ground-depth must be off or a depth in [0, 0.05] m, got {text!r}")
-    return v
+    return _keyword_or_number(text, "off", lambda v: 0.0 <= v <= 0.05,
+                              "--ground-depth must be off or a depth in [0, 0.05] m")

@@ -782,6 +782,22 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
 
 
 @njit(cache=True, inline="always")
+def record_period_start(GREC, k, qpos, rq, info, wrench):
+    """Row ``k`` of a ground record at the period's start, after its allocation: the root's pose (``qpos`` from
+    ``rq``, 7), the planned total contact force (``info[INFO_PLAN:]``, 3), the root wrench (6), the contact rows
+    found; the applied force and the gap zeroed until the step gives them (:func:`contact_gap`)."""
+    for i in range(7):
+        GREC.root_q[k, i] = qpos[rq + i]
+    for i in range(3):
+        GREC.contact_force[k, i] = info[INFO_PLAN + i]
+        GREC.contact_force_applied[k, i] = 0.0
+    for i in range(6):
+        GREC.root_wrench[k, i] = wrench[i]
+    GREC.contact_rows[k] = int(info[INFO_FOUND])
+    GREC.contact_gap[k] = 0.0
+
+
+@njit(cache=True, inline="always")
 def contact_gap(da, lay, GW, n_c):
     """After ``mj_step2`` (the same constraint rows): MuJoCo's total contact force on the rows the law
     planned into ``info[INFO_APPLIED:INFO_APPLIED + 3]`` [N], and the gap ``|F_plan - F_applied|`` [N] returned."""

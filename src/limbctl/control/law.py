@@ -82,8 +82,6 @@ from limbctl.control.so3 import ball_acceleration, ball_positions
 from limbctl.control.contact_points import points_off
 from limbctl.control.ground import (
     INFO_APPLIED,
-    INFO_FOUND,
-    INFO_PLAN,
     INFO_PLANNED,
     GroundArgs,
     GroundConsts,
@@ -93,6 +91,7 @@ from limbctl.control.ground import (
     fell,
     ground_allocation,
     no_layout,
+    record_period_start,
     root_acceleration,
 )
 
@@ -508,15 +507,7 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
                         n_sub, dt, GR, root_ref[k if ground else 0])
         rec_status[k] = st
         if ground:
-            for i in range(7):
-                GREC.root_q[k, i] = qpos[rq + i]
-            for i in range(3):
-                GREC.contact_force[k, i] = info[INFO_PLAN + i]
-                GREC.contact_force_applied[k, i] = 0.0
-            for i in range(6):
-                GREC.root_wrench[k, i] = wrench[i]
-            GREC.contact_rows[k] = int(info[INFO_FOUND])
-            GREC.contact_gap[k] = 0.0
+            record_period_start(GREC, k, qpos, rq, info, wrench)
             if has_res:
                 for c in range(n_c):
                     GREC.reserve[k, c] = reserve[c]

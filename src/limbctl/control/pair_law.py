@@ -35,7 +35,8 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from limbctl.control.ground import INFO_APPLIED, INFO_FOUND, INFO_PLAN, contact_gap, fell, ground_allocation, root_acceleration
+from limbctl.control.ground import (INFO_APPLIED, contact_gap, fell, ground_allocation, record_period_start,
+                                    root_acceleration)
 from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
 from limbctl.numba_util import borrowed
 from limbctl.plants.activation import activation_box, activation_update, excitation_update
@@ -572,15 +573,7 @@ def run_pair_ground_periods(ma, da, PM, qpos, qvel, qfrc_bias, qfrc_passive, qfr
         for j in range(n):
             rec_a[r, 2 * j], rec_a[r, 2 * j + 1] = A[j, 0], A[j, 1]
             rec_qr[r, j], rec_qdr[r, j], rec_qddr[r, j] = ref[k, 0, j], ref[k, 1, j], ref[k, 2, j]
-        for i in range(7):
-            GREC.root_q[k, i] = qpos[rq + i]
-        for i in range(3):
-            GREC.contact_force[k, i] = info[INFO_PLAN + i]
-            GREC.contact_force_applied[k, i] = 0.0
-        for i in range(6):
-            GREC.root_wrench[k, i] = wrench[i]
-        GREC.contact_rows[k] = int(info[INFO_FOUND])
-        GREC.contact_gap[k] = 0.0
+        record_period_start(GREC, k, qpos, rq, info, wrench)
         if k == k_last:
             break
         if xfrc.shape[0] > 0:

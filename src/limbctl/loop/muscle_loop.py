@@ -351,6 +351,18 @@ QUAT_NORM_TOL = 1e-6
 a row farther off is a caller's mistake (not a quaternion normalized), refused rather than silently normalized."""
 
 
+def _ground_root(ground, m: mujoco.MjModel):
+    """The free root a ``ground`` law stands on (:func:`limbctl.control.ground.find_root`); one line if
+    ``ground`` is not a :class:`GroundParams` or the model has no free root."""
+    if not isinstance(ground, GroundParams):
+        raise LimbctlError(f"ground must be a GroundParams or None, got {type(ground).__name__}")
+    root = find_root(m)
+    if root is None:
+        raise LimbctlError("ground: the model has no free root (a free joint on a body of the world with "
+                           "joints below it)")
+    return root
+
+
 class MuscleLoop:
     """The law driving one :class:`MuJoCoModel`: the single owner of ``dt`` and the substeps.
 
@@ -433,13 +445,8 @@ class MuscleLoop:
             self._MD = model_arrays(model, self._work.dep_master_dof)
             self._GR = ground_off(model.mjmodel.nv)
         else:
-            if not isinstance(ground, GroundParams):
-                raise LimbctlError(f"ground must be a GroundParams or None, got {type(ground).__name__}")
             m = model.mjmodel
-            root = find_root(m)
-            if root is None:
-                raise LimbctlError("ground: the model has no free root (a free joint on a body of the world with "
-                                   "joints below it)")
+            root = _ground_root(ground, m)
             self.root = root
             nr = model.n_c + 6
             self._work = LawWork(model, n_rows=nr)
@@ -467,13 +474,8 @@ class MuscleLoop:
         and the pairs' columns in one allocation (:func:`limbctl.control.pair_law.pair_ground_period`)."""
         from limbctl.plants.floor import ground_note
 
-        if not isinstance(ground, GroundParams):
-            raise LimbctlError(f"ground must be a GroundParams or None, got {type(ground).__name__}")
         m = model.mjmodel
-        root = find_root(m)
-        if root is None:
-            raise LimbctlError("ground: the model has no free root (a free joint on a body of the world with "
-                               "joints below it)")
+        root = _ground_root(ground, m)
         note = ground_note(m)
         if note is not None:
             raise LimbctlError(f"ground: {note}")
