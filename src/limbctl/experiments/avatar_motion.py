@@ -24,6 +24,7 @@ from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, REACH_TOLERANCE_DEG, left_range
 from limbctl.models import avatar
+from limbctl.reference.balance import BalanceMode, BalanceParams, BalancePlan, plan_balance
 from limbctl.reference.motion import Motion, MotionReference, load_motion
 from limbctl.reference.retarget import RootMode
 from limbctl.plants.muscle import CurveSet
@@ -68,6 +69,12 @@ class AvatarTaskConfig:
         under the ground law with residuals off (:data:`GROUND`): the contact forces and the pairs'
         activations in one allocation per period, the root holding its start pose through the contacts
         alone; a fall ends the run (``summary["fell_s"]``).
+    balance : BalanceParams
+        ``root = PHYSICS`` only: the balance reference planned before the run
+        (:func:`limbctl.reference.balance.plan_balance`: the centre of mass over the stance foot while a foot
+        is lifted, by an offset on the lean joint; the motion starts later when a lift comes within the
+        transfer time of the start, and the run lasts past the touch-down by the transfer back). A motion
+        that lifts no foot is unchanged. ``BalanceParams(mode=BalanceMode.OFF)``: the motion as written.
     """
 
     motion: str = "wave"
@@ -84,9 +91,12 @@ class AvatarTaskConfig:
     perturbations: tuple = ()
     short_range_stiffness: float = 0.0
     root: RootMode = RootMode.FIXED
+    balance: BalanceParams = BalanceParams()
 
     def __post_init__(self) -> None:
         check_enum("root", self.root, RootMode)
+        if not isinstance(self.balance, BalanceParams):
+            raise LimbctlError(f"balance must be a BalanceParams, got {type(self.balance).__name__}")
         if self.root is RootMode.FOLLOW:
             raise LimbctlError("root must be fixed or physics for a motion (follow is for a clip's root: limbctl track)")
         if self.root is RootMode.PHYSICS and self.short_range_stiffness > 0:
@@ -150,6 +160,23 @@ def build(cfg: AvatarTaskConfig):
     return plant, controller, motion, MotionReference(motion)
 
 
+def balance_plan(cfg: AvatarTaskConfig, plant: SkeletonPlant, motion: Motion, duration: float
+                 ) -> tuple[BalancePlan | None, Motion, float]:
+    """``(plan, motion', duration')``: the balance reference of ``motion`` on the standing ``plant``
+    (:func:`limbctl.reference.balance.plan_balance`) for ``root = PHYSICS`` with ``cfg.balance`` on, the motion
+    delayed by ``plan.delay`` and the duration lengthened as the plan says; ``(None, motion, duration)``
+    otherwise (a welded pelvis, balance off) and for a motion that lifts no foot."""
+    if plant.root is None or cfg.balance.mode is BalanceMode.OFF:
+        return None, motion, duration
+    plan, motion2, duration2 = plan_balance(plant.model, plant.data.qpos.copy(), plant.qadr, plant.joint_names,
+                                            plant.joint_range, motion, cfg.dt, duration, cfg.balance)
+    if not plan.lifted.any():
+        return None, motion, duration
+    if cfg.duration is not None:  # a given duration: the motion's own, started later when it is delayed
+        duration2 = duration + plan.delay
+    return plan, motion2, duration2
+
+
 def build_core(cfg: AvatarTaskConfig):
     """The avatar as a model of the core loop: ``(HillPairs, MuscleLoop)`` for ``cfg`` (body size,
     curves, short-range stiffness, ``dt``, ``wn``, allocation, linearization). Drive it with
@@ -181,6 +208,10 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
         compile_load = time.perf_counter() - t0
     plant, controller, motion, reference = build(cfg)
     duration = cfg.duration if cfg.duration is not None else motion.one_pass_duration()
+    plan, motion, duration = balance_plan(cfg, plant, motion, duration)
+    if plan is not None:
+        reference = MotionReference(motion)
+        duration = round(duration / cfg.dt) * cfg.dt
     names = plant.joint_names
     muscles = tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor"))
     meta = {"motion": motion.name, "source": motion.source}
@@ -189,12 +220,14 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
     t0 = time.perf_counter()
     res = skeleton_loop.simulate_skeleton(plant, controller, reference, duration, cfg.dt, joint_names=names,
                                     muscle_names=muscles, perturbations=cfg.perturbations, progress=progress,
-                                    meta=meta, out=out, compiled=cfg.compiled, ground=ground_params(cfg))
+                                    meta=meta, out=out, compiled=cfg.compiled, ground=ground_params(cfg),
+                                    offset=None if plan is None else plan.offset)
     wall = time.perf_counter() - t0
     if plant.root is not None:
         import mujoco
 
         res.meta["body_weight_N"] = float(mujoco.mj_getTotalmass(plant.model) * np.linalg.norm(plant.model.opt.gravity))
+        res.meta["balance"] = balance_summary(plan, cfg, plant.joint_names)
     res.meta.update(wall_s=wall, compile_load_s=compile_load,
                     phases=[(t, motion.phases[k].name) for t, k in reference.history],
                     joint_range_deg=np.degrees(plant.joint_range).tolist())
@@ -231,6 +264,23 @@ def summarize(result: SimResult, cfg: AvatarTaskConfig) -> dict:
     }
 
 
+def balance_summary(plan: BalancePlan | None, cfg: AvatarTaskConfig, joint_names) -> dict:
+    """The balance reference of a run on the ground (``summary["balance"]``): the mode, whether it changed the
+    motion (``applied``: a foot lifts), the delay [s], the lean joint and its largest offset from the motion's
+    own angle [deg], the planned CoM's least distance inside the support polygon [cm] (the soles' bounds), the
+    lateral shortfall where the lean reached its range's end [cm], and the lifted time per foot [s]."""
+    b = cfg.balance
+    out = {"mode": b.mode.value, "applied": plan is not None, "joint": b.joint, "margin_cm": 100.0 * b.margin,
+           "transfer_s": b.transfer}
+    if plan is None:
+        return out
+    j = list(joint_names).index(b.joint)
+    out.update(delay_s=plan.delay, offset_max_deg=float(np.degrees(np.abs(plan.offset[:, 0, j]).max())),
+               com_margin_min_cm=float(100.0 * plan.margin_m().min()), shortfall_cm=float(100.0 * plan.shortfall),
+               lifted_s={"foot_r": float(plan.lifted[:, 0].sum() * cfg.dt), "foot_l": float(plan.lifted[:, 1].sum() * cfg.dt)})
+    return out
+
+
 def ground_summary(result: SimResult) -> dict:
     """A run on the ground (``root = PHYSICS``): ``root`` (``physics``), ``fell_s`` (None or the time [s]),
     the root's drift from its start pose (``root_drift_cm``: the horizontal and vertical offset at the end,
@@ -246,7 +296,7 @@ def ground_summary(result: SimResult) -> dict:
     dot = np.clip(np.abs(np.sum(rq[:, 3:] * rr[:, 3:], axis=1)), 0.0, 1.0)
     bw = result.meta.get("body_weight_N")
     fz = g["contact_force_applied"][:-1, 2]
-    return {"root": "physics", "fell_s": result.meta.get("fell_s"),
+    return {"root": "physics", "fell_s": result.meta.get("fell_s"), "balance": result.meta.get("balance"),
             "root_drift_cm": {"horizontal": float(np.hypot(*d[-1, :2])), "vertical": float(d[-1, 2])},
             "root_max_error_cm": float(np.max(np.linalg.norm(d, axis=1))),
             "root_max_turn_deg": float(np.degrees(2.0 * np.arccos(dot.min()))),

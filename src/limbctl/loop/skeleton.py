@@ -136,7 +136,7 @@ avatar), which a run recording over an earlier result reuses."""
 
 def simulate_skeleton(plant, controller, reference, duration: float, dt: float, joint_names=None,
                       muscle_names=None, perturbations=(), progress: bool = False, meta=None, out=None,
-                      compiled: bool = True, ground=None):
+                      compiled: bool = True, ground=None, offset=None):
     """:func:`limbctl.simulation.simulate` for a :class:`~limbctl.plants.skeleton.SkeletonPlant` and a
     :class:`~limbctl.reference.motion.MotionReference`, through the core loop (:class:`limbctl.loop.muscle_loop.MuscleLoop`
     on the plant's :class:`~limbctl.plants.hill_pairs.HillPairs`), compiled or Python-stepped.
@@ -166,6 +166,9 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     the contacts. The result's ``ground`` then holds the root's pose and the contact record per instant
     (:data:`GROUND_FIELDS`); a fall ends the run there (the record cut after the last period run, the
     time in ``meta["fell_s"]``).
+
+    ``offset``: ``(N + 1, 3, n)`` rows (angle [rad], velocity, acceleration) added to the FSM's reference rows
+    period by period (a balance reference planned before the run, :func:`limbctl.reference.balance.plan_balance`).
     """
     from tqdm import tqdm
 
@@ -187,6 +190,8 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     perturbed = tables[0].shape[0] + tables[4].shape[0] > 0
     rec = _record_buffers(out, N, n, nm)
     scratch = out.scratch if out is not None else {}
+    if offset is not None and np.shape(offset) != (N + 1, 3, n):
+        raise LimbctlError(f"offset must have shape ({N + 1}, 3, {n}) (a row per instant), got {np.shape(offset)}")
     rows_max = min(N + 1, SEGMENT_CHUNK)
     if scratch.get("ref") is None or scratch["ref"].shape != (rows_max, 3, n):
         scratch.update(ref=np.empty((rows_max, 3, n)), status=np.zeros(N + 1, np.int8))
@@ -212,6 +217,8 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
                     seg_end, p = fsm_segment(reference, phases, k_end, min(N + 1, k + SEGMENT_CHUNK), dt,
                                              ref_buf[k_end - k:])
                     rec["target"][k_end:seg_end] = p.target
+                    if offset is not None:
+                        ref_buf[k_end - k:seg_end - k] += offset[k_end:seg_end]
                     k_end, asked = seg_end, False
                     if k_end > N or k_end - k >= SEGMENT_CHUNK or p.advance is not Advance.TIME:
                         break
