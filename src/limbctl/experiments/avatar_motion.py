@@ -168,7 +168,7 @@ def balance_plan(cfg: AvatarTaskConfig, plant: SkeletonPlant, motion: Motion, du
     otherwise (a welded pelvis, balance off) and for a motion that lifts no foot."""
     if plant.root is None or cfg.balance.mode is BalanceMode.OFF:
         return None, motion, duration
-    plan, motion2, duration2 = plan_balance(plant.model, plant.data.qpos.copy(), plant.qadr, plant.joint_names,
+    plan, motion2, duration2 = plan_balance(plant.model, plant.data.qpos.copy(), plant.qadr, plant.dadr, plant.joint_names,
                                             plant.joint_range, motion, cfg.dt, duration, cfg.balance)
     if not plan.lifted.any():
         return None, motion, duration
@@ -267,8 +267,8 @@ def summarize(result: SimResult, cfg: AvatarTaskConfig) -> dict:
 def balance_summary(plan: BalancePlan | None, cfg: AvatarTaskConfig, joint_names) -> dict:
     """The balance reference of a run on the ground (``summary["balance"]``): the mode, whether it changed the
     motion (``applied``: a foot lifts), the delay [s], the lean joint and its largest offset from the motion's
-    own angle [deg], the planned CoM's least distance inside the support polygon [cm] (the soles' bounds), the
-    lateral shortfall where the lean reached its range's end [cm], and the lifted time per foot [s]."""
+    own angle [deg], the planned CoM's least distance inside the support polygon [cm] (the soles' bounds), how far
+    the planned reference's ZMP leaves it at most [cm], the lateral shortfall where the lean reached its range's end [cm], and the lifted time per foot [s]."""
     b = cfg.balance
     out = {"mode": b.mode.value, "applied": plan is not None, "joint": b.joint, "margin_cm": 100.0 * b.margin,
            "transfer_s": b.transfer}
@@ -277,6 +277,7 @@ def balance_summary(plan: BalancePlan | None, cfg: AvatarTaskConfig, joint_names
     j = list(joint_names).index(b.joint)
     out.update(delay_s=plan.delay, offset_max_deg=float(np.degrees(np.abs(plan.offset[:, 0, j]).max())),
                com_margin_min_cm=float(100.0 * plan.margin_m().min()), shortfall_cm=float(100.0 * plan.shortfall),
+               zmp_outside_max_cm=float(100.0 * plan.zmp_outside_m().max()),
                lifted_s={"foot_r": float(plan.lifted[:, 0].sum() * cfg.dt), "foot_l": float(plan.lifted[:, 1].sum() * cfg.dt)})
     return out
 

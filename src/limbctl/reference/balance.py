@@ -22,6 +22,12 @@ known before the run, so the CoM is planned from its joint trajectory (:func:`pl
    pelvis cannot translate or roll sideways; with the stance leg's joints tracked, the root's pose is that
    leg's kinematics (its reference, the start pose, stays right).
 
+4. Optionally (:attr:`BalanceParams.zmp_iterations`), the zero-moment point of the planned reference
+   (:func:`zmp_of`, by ``mj_inverse``) is brought inside the support polygon: the CoM shift whose cart-table
+   ZMP shift is the one needed (Kajita et al. 2003, "Biped walking pattern generation by using preview
+   control of zero-moment point", solved over the whole known motion, :func:`_preview`), by the lean and by
+   :attr:`BalanceParams.joint_x` (``spine_flex``) fore and aft, repeated on the corrected reference's ZMP.
+
 The plan's offsets (angle, velocity, acceleration of the lean joint) are added to the motion's reference
 rows; the joints are then tracked as ever. Nothing here runs per period in the loop.
 """
@@ -60,15 +66,25 @@ class BalanceParams:
         The joint that moves the CoM sideways [-]: ``spine_lateral`` (the upper body, about half the
         body's mass, 0.3 m above the spine: 20 deg move the CoM ~4 cm).
     margin : float
-        Distance of the CoM's lateral reference inside the stance sole's inner edge [m] (2.5 cm: 2 cm
-        short of the 9 cm-wide sole's centre; the centre itself needs the lean joint at its 35 deg limit
-        in the throw's wind-up).
+        Distance of the CoM's lateral reference inside the stance sole's inner edge [m] (3.5 cm: 1 cm
+        short of the 9 cm-wide sole's centre, whose 4.5 cm needs the lean beyond its range in the throw's
+        wind-up. Measured on the throw, transfer 1.5 s: 2.5 cm falls at 2.89 s, 3.5 and 4 cm at 3.37 s).
     transfer : float
         Minimum-jerk time of the CoM's move onto the stance foot before a lift and back after the
         touch-down [s] (1.5 s, measured on the throw: a lean is a rotation of half the body, whose zero-moment
         point (ZMP, by ``mj_inverse``) runs ~2.5x as far past the CoM as a point mass's ``z/g`` times its
         acceleration; at 0.8 s it reaches the stance sole's outer edge before the lift (the foot rolls, the
         pelvis drifts 3 cm, a fall at 2.1 s), at 1.0 s 1 cm inside it, at 1.5 s 4 cm inside).
+    joint_x : str
+        The joint that moves the CoM fore and aft for the ZMP's correction [-]: ``spine_flex``.
+    zmp_margin : float
+        Distance inside the support polygon's bounds the planned ZMP is kept at [m] (1.5 cm).
+    zmp_iterations : int
+        Passes of the ZMP correction (:func:`plan_balance` step 4) [-]. 0 (default): the quasi-static plan
+        alone. The correction brings the planned ZMP inside the stance sole (the throw's quasi-static plan
+        leaves it by up to 36 cm in the release, 0 after 10 passes), but the run falls sooner (at 2.69 s
+        against 2.89 s, margin 2.5 cm): the law's contacts then differ more from MuJoCo's (gap 450 N mean)
+        and nothing feeds the measured CoM back (see README).
     lift_height : float
         Rise of a foot's lowest sole corner above its start that counts as lifted [m] (1 mm: the soft
         contacts' penetration at rest is 0.8 mm, so the foot has let go of the floor; 5 mm detects the
@@ -77,7 +93,10 @@ class BalanceParams:
 
     mode: BalanceMode = BalanceMode.COM_OVER_SUPPORT
     joint: str = "spine_lateral"
-    margin: float = 0.025
+    joint_x: str = "spine_flex"
+    zmp_margin: float = 0.015
+    zmp_iterations: int = 0
+    margin: float = 0.035
     transfer: float = 1.5
     lift_height: float = 0.001
 
@@ -85,6 +104,10 @@ class BalanceParams:
         check_enum("mode", self.mode, BalanceMode)
         check_positive("transfer", self.transfer, "s")
         check_positive("lift_height", self.lift_height, "m")
+        if not (isinstance(self.zmp_iterations, int) and 0 <= self.zmp_iterations <= 20):
+            raise LimbctlError(f"zmp_iterations must be an integer within [0, 20], got {self.zmp_iterations!r}")
+        if not (0.0 <= self.zmp_margin <= 0.04):
+            raise LimbctlError(f"zmp_margin must be within [0, 0.04] m, got {self.zmp_margin!r}")
         if not (0.0 <= self.margin <= 0.05):
             raise LimbctlError(f"margin must be within [0, 0.05] m, got {self.margin!r}")
 
@@ -119,6 +142,10 @@ class BalancePlan:
         Likewise fore-aft [m].
     shortfall : float
         Largest lateral distance [m] by which the lean, at its range's end, left the CoM short of its reference.
+    zmp : ndarray ``(N + 1, 2)``
+        The planned reference's ZMP [m, world x y] (:func:`zmp_of`).
+    zmp_quasi_static : ndarray ``(N + 1, 2)``
+        The ZMP of the quasi-static plan, before the correction.
     """
 
     offset: np.ndarray
@@ -130,6 +157,15 @@ class BalancePlan:
     support_y: np.ndarray
     support_x: np.ndarray
     shortfall: float
+    zmp: np.ndarray
+    zmp_quasi_static: np.ndarray
+
+    def zmp_outside_m(self, zmp: np.ndarray | None = None) -> np.ndarray:
+        """Per period, how far the ZMP (default the plan's) lies outside the support polygon's bounds [m] (0 inside)."""
+        z = self.zmp if zmp is None else zmp
+        out = np.maximum.reduce([self.support_y[:, 0] - z[:, 1], z[:, 1] - self.support_y[:, 1],
+                                 self.support_x[:, 0] - z[:, 0], z[:, 0] - self.support_x[:, 1]])
+        return np.maximum(out, 0.0)
 
     def margin_m(self) -> np.ndarray:
         """Per period, the planned CoM's least distance inside the support polygon's (axis-aligned) bounds [m]."""
@@ -190,11 +226,54 @@ class _Kinematics:
         return [_sole_corners(self.m, self.d, g) for g in self.feet]
 
 
-def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, joint_names, joint_range: np.ndarray,
+def zmp_of(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: np.ndarray, table: np.ndarray,
+           floor_z: float = 0.0) -> np.ndarray:
+    """The zero-moment point ``(N + 1, 2)`` [m, world x y] of the reference rows ``table`` ``(N + 1, 3, n)`` with the
+    root held at its pose in ``qpos0``: the ground's wrench that moves the body so (``mj_inverse`` without contacts,
+    the root's six rows) put at the point of the floor ``z = floor_z`` where its horizontal moment vanishes
+    (Vukobratovic & Borovac 2004)."""
+    import copy
+
+    m2 = copy.copy(m)
+    m2.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    d = mujoco.MjData(m2)
+    root = int(np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE)[0])
+    ra, rd = int(m.jnt_qposadr[root]), int(m.jnt_dofadr[root])
+    d.qpos[:] = qpos0
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, qpos0[ra + 3:ra + 7])
+    R = R.reshape(3, 3)
+    r = qpos0[ra:ra + 3]
+    h = r[2] - floor_z
+    out = np.empty((table.shape[0], 2))
+    for k in range(table.shape[0]):
+        d.qpos[qadr] = table[k, 0]
+        d.qvel[:] = 0.0
+        d.qacc[:] = 0.0
+        d.qvel[dadr] = table[k, 1]
+        d.qacc[dadr] = table[k, 2]
+        mujoco.mj_inverse(m2, d)
+        F = d.qfrc_inverse[rd:rd + 3]
+        M = R @ d.qfrc_inverse[rd + 3:rd + 6]  # the free joint's moment in its own frame, to the world's
+        out[k, 0] = r[0] + (-h * F[0] - M[1]) / F[2]
+        out[k, 1] = r[1] + (M[0] - h * F[1]) / F[2]
+    return out
+
+
+def _preview(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    """The CoM shift ``c`` whose cart-table ZMP shift ``c - tau^2 c''`` is ``u`` (Kajita et al. 2003): ``u``
+    convolved with ``exp(-|t|/tau) / (2 tau)`` (the bounded solution; non-causal: the motion is known ahead)."""
+    half = int(np.ceil(6.0 * tau / dt))
+    s = np.arange(-half, half + 1) * dt
+    ker = np.exp(-np.abs(s) / tau) / (2.0 * tau) * dt
+    return np.convolve(u, ker, mode="same") if u.size >= ker.size else np.convolve(np.pad(u, half), ker, "valid")
+
+
+def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: np.ndarray, joint_names, joint_range: np.ndarray,
                  motion, dt: float, duration: float, params: BalanceParams = BalanceParams()
                  ) -> tuple[BalancePlan, object, float]:
     """The balance reference of ``motion`` (:mod:`limbctl.reference.balance`) on a free-root body ``m`` standing
-    at ``qpos0`` (its joints at ``qadr``, named ``joint_names``, ranges ``joint_range`` ``(n, 2)`` [rad]),
+    at ``qpos0`` (its joints at ``qadr`` in ``qpos``, ``dadr`` in ``qvel``, named ``joint_names``, ranges ``joint_range`` ``(n, 2)`` [rad]),
     ``duration`` [s] of periods ``dt``. Returns ``(plan, motion', duration')``: the motion delayed by
     ``plan.delay`` and the duration lengthened by it (and by the transfer back after a late touch-down)."""
     from limbctl.reference.motion import TabulatedReference
@@ -290,8 +369,44 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, joint_n
         com[k] = kin.at(q)
         shortfall = max(shortfall, abs(com[k, 1] - ty[k]))
     offset = np.zeros((N2 + 1, 3, n))
-    offset[:, 0, jl] = delta
-    offset[:, 1, jl] = np.gradient(delta, dt)
-    offset[:, 2, jl] = np.gradient(offset[:, 1, jl], dt)
-    plan = BalancePlan(offset, delay, com, com_m, ty, lifted, sy, sx, shortfall)
+
+    def fill(col, x):
+        offset[:, 0, col] = x
+        offset[:, 1, col] = np.gradient(x, dt)
+        offset[:, 2, col] = np.gradient(offset[:, 1, col], dt)
+
+    fill(jl, delta)
+    dadr = np.asarray(dadr, dtype=np.int64)
+    zmp0 = zmp_of(m, qpos0, qadr, dadr, table + offset)
+    zmp = zmp0
+    if params.zmp_iterations > 0 and lifted.any():
+        # 4. the ZMP into the support polygon (its bounds less zmp_margin): the CoM shift c whose cart-table ZMP
+        # shift is the one needed, by the lean (y) and the flexion (x) at their CoM slopes; repeated on the
+        # ZMP of the corrected reference (the lean is a rotation, not a point mass)
+        jx = list(joint_names).index(params.joint_x)
+        mz = params.zmp_margin
+        tau = np.sqrt(float(np.mean(com[:, 2])) / 9.81)
+        dx = np.zeros(N2 + 1)
+        slope = np.empty((N2 + 1, 2))
+        for k in range(N2 + 1):
+            q = table[k, 0] + offset[k, 0]
+            c0 = kin.at(q)
+            for i, col in enumerate((jl, jx)):
+                q2 = q.copy()
+                q2[col] += h
+                slope[k, i] = (kin.at(q2)[1 - i] - c0[1 - i]) / h
+        lo_x, hi_x = joint_range[jx] + np.radians([1.0, -1.0])
+        for _ in range(params.zmp_iterations):
+            uy = np.clip(zmp[:, 1], sy[:, 0] + mz, sy[:, 1] - mz) - zmp[:, 1]
+            ux = np.clip(zmp[:, 0], sx[:, 0] + mz, sx[:, 1] - mz) - zmp[:, 0]
+            if max(np.abs(uy).max(), np.abs(ux).max()) < 1e-4:
+                break
+            delta = np.clip(table[:, 0, jl] + delta + _preview(uy, dt, tau) / slope[:, 0], lo_q, hi_q) - table[:, 0, jl]
+            dx = np.clip(table[:, 0, jx] + dx + _preview(ux, dt, tau) / slope[:, 1], lo_x, hi_x) - table[:, 0, jx]
+            fill(jl, delta)
+            fill(jx, dx)
+            zmp = zmp_of(m, qpos0, qadr, dadr, table + offset)
+        for k in range(N2 + 1):
+            com[k] = kin.at(table[k, 0] + offset[k, 0])
+    plan = BalancePlan(offset, delay, com, com_m, ty, lifted, sy, sx, shortfall, zmp, zmp0)
     return plan, motion2, N2 * dt
