@@ -85,6 +85,10 @@ class BalanceParams:
         leaves it by up to 36 cm in the release, 0 after 10 passes), but the run falls sooner (at 2.69 s
         against 2.89 s, margin 2.5 cm): the law's contacts then differ more from MuJoCo's (gap 450 N mean)
         and nothing feeds the measured CoM back (see README).
+    smoothing : float
+        Standard deviation of a zero-phase Gaussian filter on each offset [s] (30 ms; 0: none): it rounds the
+        corner where the lean reaches its range's end (the release), whose velocity step would otherwise put
+        a one-period acceleration spike in the reference (the planned ZMP then jumps 1.5 m for a period).
     lift_height : float
         Rise of a foot's lowest sole corner above its start that counts as lifted [m] (1 mm: the soft
         contacts' penetration at rest is 0.8 mm, so the foot has let go of the floor; 5 mm detects the
@@ -96,6 +100,7 @@ class BalanceParams:
     joint_x: str = "spine_flex"
     zmp_margin: float = 0.015
     zmp_iterations: int = 0
+    smoothing: float = 0.03
     margin: float = 0.035
     transfer: float = 1.5
     lift_height: float = 0.001
@@ -108,6 +113,8 @@ class BalanceParams:
             raise LimbctlError(f"zmp_iterations must be an integer within [0, 20], got {self.zmp_iterations!r}")
         if not (0.0 <= self.zmp_margin <= 0.04):
             raise LimbctlError(f"zmp_margin must be within [0, 0.04] m, got {self.zmp_margin!r}")
+        if not (0.0 <= self.smoothing <= 0.5):
+            raise LimbctlError(f"smoothing must be within [0, 0.5] s, got {self.smoothing!r}")
         if not (0.0 <= self.margin <= 0.05):
             raise LimbctlError(f"margin must be within [0, 0.05] m, got {self.margin!r}")
 
@@ -371,6 +378,10 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
     offset = np.zeros((N2 + 1, 3, n))
 
     def fill(col, x):
+        if params.smoothing > 0.0:
+            from scipy.ndimage import gaussian_filter1d
+
+            x = gaussian_filter1d(x, params.smoothing / dt, mode="nearest")
         offset[:, 0, col] = x
         offset[:, 1, col] = np.gradient(x, dt)
         offset[:, 2, col] = np.gradient(offset[:, 1, col], dt)
