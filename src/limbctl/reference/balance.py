@@ -417,7 +417,7 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
             fill(jl, delta)
             fill(jx, dx)
             zmp = zmp_of(m, qpos0, qadr, dadr, table + offset)
-        for k in range(N2 + 1):
-            com[k] = kin.at(table[k, 0] + offset[k, 0])
+    for k in range(N2 + 1):  # the CoM of the reference the run tracks (smoothed, corrected)
+        com[k] = kin.at(table[k, 0] + offset[k, 0])
     plan = BalancePlan(offset, delay, com, com_m, ty, lifted, sy, sx, shortfall, zmp, zmp0)
     return plan, motion2, N2 * dt
