@@ -74,3 +74,13 @@ def test_balance_params_refused():
         BalanceParams(transfer=0.0)
     with pytest.raises(LimbctlError, match="zmp_iterations"):
         BalanceParams(zmp_iterations=-1)
+
+
+def test_plan_of_a_given_duration_fits_the_run():
+    """A given duration shorter than the motion (the left foot still up at its end): the plan spans the run's
+    periods, the duration lengthened by the delay only (the run's offset rows are the plan's first N + 1)."""
+    cfg = am.config(motion="throw", root=RootMode.PHYSICS, duration=1.0)
+    plant, _, motion, _ = am.build(cfg)
+    plan, motion2, dur = am.balance_plan(cfg, plant, motion, 1.0)
+    assert plan is not None and dur == pytest.approx(1.0 + plan.delay)
+    assert plan.offset.shape[0] >= int(round(dur / DT)) + 1

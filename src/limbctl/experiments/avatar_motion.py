@@ -75,6 +75,8 @@ class AvatarTaskConfig:
         is lifted, by an offset on the lean joint; the motion starts later when a lift comes within the
         transfer time of the start, and the run lasts past the touch-down by the transfer back). A motion
         that lifts no foot is unchanged. ``BalanceParams(mode=BalanceMode.OFF)``: the motion as written.
+        Times stay the run's: a given ``duration`` is lengthened by the delay, a push at ``t`` comes ``t - delay``
+        into the motion.
     """
 
     motion: str = "wave"
@@ -221,7 +223,7 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
     res = skeleton_loop.simulate_skeleton(plant, controller, reference, duration, cfg.dt, joint_names=names,
                                     muscle_names=muscles, perturbations=cfg.perturbations, progress=progress,
                                     meta=meta, out=out, compiled=cfg.compiled, ground=ground_params(cfg),
-                                    offset=None if plan is None else plan.offset)
+                                    offset=None if plan is None else plan.offset[:int(round(duration / cfg.dt)) + 1])
     wall = time.perf_counter() - t0
     if plant.root is not None:
         import mujoco

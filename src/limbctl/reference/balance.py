@@ -200,7 +200,10 @@ def _sole_corners(m: mujoco.MjModel, d: mujoco.MjData, gid: int) -> np.ndarray:
 
 def _minjerk(t: np.ndarray, T: float) -> np.ndarray:
     """The minimum-jerk profile 0 -> 1 over ``[0, T]`` at times ``t`` [s] (0 before, 1 after)."""
-    y = evaluate_reference(REF_MINJERK, np.zeros(1), np.ones(1), T, 0.0, np.asarray(t, float))
+    t = np.asarray(t, float)
+    if t.size == 0:
+        return np.zeros(0)
+    y = evaluate_reference(REF_MINJERK, np.zeros(1), np.ones(1), T, 0.0, t)
     return np.clip(np.asarray(y[0], float).reshape(-1), 0.0, 1.0)
 
 
@@ -302,6 +305,10 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
 
     N = int(round(duration / dt))
     lifted = lifts(TabulatedReference(motion, dt, N).table)
+    if not lifted.any():  # nothing to plan: the motion as written
+        z2, f = np.zeros((N + 1, 2)), np.full((N + 1, 2), np.nan)
+        return (BalancePlan(np.zeros((N + 1, 3, n)), 0.0, np.full((N + 1, 3), np.nan), np.full((N + 1, 3), np.nan),
+                            np.full(N + 1, np.nan), lifted, f, f.copy(), 0.0, z2, z2.copy()), motion, N * dt)
     delay = 0.0
     if lifted.any():
         first = int(np.flatnonzero(lifted.any(axis=1))[0])
