@@ -299,7 +299,8 @@ def ground_summary(result: SimResult) -> dict:
     dot = np.clip(np.abs(np.sum(rq[:, 3:] * rr[:, 3:], axis=1)), 0.0, 1.0)
     bw = result.meta.get("body_weight_N")
     fz = g["contact_force_applied"][:-1, 2]
-    return {"root": "physics", "fell_s": result.meta.get("fell_s"), "balance": result.meta.get("balance"),
+    bal = result.meta.get("balance")  # animate's balance reference (track has none)
+    return {"root": "physics", "fell_s": result.meta.get("fell_s"), **({} if bal is None else {"balance": bal}),
             "root_drift_cm": {"horizontal": float(np.hypot(*d[-1, :2])), "vertical": float(d[-1, 2])},
             "root_max_error_cm": float(np.max(np.linalg.norm(d, axis=1))),
             "root_max_turn_deg": float(np.degrees(2.0 * np.arccos(dot.min()))),
