@@ -137,6 +137,12 @@ def add_parser(sub) -> None:
                     help="--mot/--bvh on a model, --residuals on: bound on each of the residual's three forces "
                          "[body weights] (e.g. 0.05, issue 19's peak target): what the residual may not give, the "
                          "contacts, muscles and reserves must; off (default, as earlier runs): unbounded")
+    tp.add_argument("--reserves", default="off", metavar="NM|off",
+                    help="--mot/--bvh on a model: a reserve torque actuator of this optimal torque [N m] on each "
+                         "controlled joint --actuators gives none (with cmc: the trunk, arms and hands of "
+                         "myo:fullbody; with none: every joint), at the cost of a muscle at full activation per NM "
+                         "(OpenSim CMC's reserves have 1); summary.json 'actuators' gives each reserve's peak and "
+                         "RMS [N m]; off (default, as earlier runs): none")
     tp.add_argument("--contact-capacity", default="off", metavar="BW|off",
                     help="--contacts points: each pyramid edge's force capacity [body weights], times a C1 step "
                          "falling to 0 at the height band's top and at the speed threshold, so a point's load "
@@ -196,7 +202,7 @@ def main(args) -> int:
             raise LimbctlError(f"{flag} goes with --mot (an OpenSim motion), not --bvh")
     for flag, given in (("--contacts", args.contacts != "mujoco"), ("--actuators", args.actuators != "none"),
                         ("--lookahead", args.lookahead != 0.0), ("--residual-bound", args.residual_bound != "off"),
-                        ("--contact-capacity", args.contact_capacity != "off"),
+                        ("--contact-capacity", args.contact_capacity != "off"), ("--reserves", args.reserves != "off"),
                         ("--contact-smoothing", args.contact_smoothing != "default")):
         if given:  # the avatar on the ground (--root physics) is the animation law: MuJoCo's contacts, no residual
             raise LimbctlError(f"{flag} goes with --model MODEL (a MuJoCo model tracked on the ground), not the avatar")
@@ -289,7 +295,8 @@ def main_mot(args, log) -> int:
                  actuators=ActuatorSet(args.actuators), lookahead_s=args.lookahead,
                  residual_bound_bw=_off_or_float("--residual-bound", args.residual_bound, "body weights"),
                  contact_capacity_bw=_off_or_float("--contact-capacity", args.contact_capacity, "body weights"),
-                 contact_smoothing=_smoothing(args.contact_smoothing), body_mass_kg=args.mass)
+                 contact_smoothing=_smoothing(args.contact_smoothing), body_mass_kg=args.mass,
+                 reserves_nm=_off_or_float("--reserves", args.reserves, "N m"))
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)

@@ -162,6 +162,11 @@ class ModelTrackConfig:
         10 lets it move between the feet in double support as fast as the plates' (whole example walk,
         residual bound 0.05: vertical GRF RMS 8.0 / 10.6 % of body weight against 12.8 / 13.4 % at 100 with
         capacity 0.25; 5.6 / 7.3 % at 10, 6.8 / 8.4 % at 3 with capacity 0.5).
+    reserves_nm : float | None
+        Optimal torque [N m] of a reserve actuator on each controlled joint that :attr:`actuators` gives none
+        (``--reserves``; :attr:`limbctl.control.ground.GroundParams.reserve_torque`; OpenSim CMC's reserves
+        have 1 N m): with ``CMC`` the trunk's, arms' and hands' on ``myo:fullbody``, with ``NONE`` every
+        joint's. ``summary.json`` ``actuators`` gives each reserve's peak and RMS. None (default): none.
     """
 
     model: str
@@ -190,8 +195,11 @@ class ModelTrackConfig:
     body_mass_kg: float | None = None
     contact_capacity_bw: float | None = None
     contact_smoothing: float | None = None
+    reserves_nm: float | None = None
 
     def __post_init__(self) -> None:
+        if self.reserves_nm is not None:
+            check_positive("reserves_nm (--reserves)", self.reserves_nm, "N m")
         if self.contact_smoothing is not None and not (isinstance(self.contact_smoothing, (int, float))
                                                        and math.isfinite(self.contact_smoothing)
                                                        and self.contact_smoothing >= 0):
@@ -516,11 +524,20 @@ def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
         points = PointContacts(floor_velocity=floor_velocity(p), capacity_bw=cfg.contact_capacity_bw)
     ground = GroundParams(residuals=cfg.residuals, fall_drop=cfg.fall_drop_m, fall_turn_deg=cfg.fall_turn_deg,
                           contacts=cfg.contacts, points=points, residual_bound_bw=cfg.residual_bound_bw)
-    ground = with_actuators(ground, cfg.actuators, p.model.controlled_names)
+    ground = with_reserves(ground, cfg, p.model.controlled_names)
     if cfg.contact_smoothing is not None:
         ground = replace(ground, contact_track_weight=float(cfg.contact_smoothing))
     params = LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights)
     return MuscleLoop(p.model, params, p.period, ground=ground)
+
+
+def with_reserves(ground: GroundParams, cfg: ModelTrackConfig, names) -> GroundParams:
+    """``ground`` with the residual and reserve optimal forces of ``cfg.actuators`` (:func:`with_actuators`)
+    and ``cfg.reserves_nm`` on each controlled joint (``names``) that set leaves without a reserve."""
+    ground = with_actuators(ground, cfg.actuators, names)
+    if cfg.reserves_nm is not None:
+        ground = replace(ground, reserve_torque=float(cfg.reserves_nm))
+    return ground
 
 
 def start_state(p: Prepared, loop: MuscleLoop) -> mujoco.MjData:
@@ -811,10 +828,10 @@ def actuators_summary(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     a reserve past a few N m is a torque the muscles could not give)."""
     res = tr.result
     names = list(res.joint_names)
-    g = with_actuators(GroundParams(), cfg.actuators, names)  # make_loop's optimal forces
+    g = with_reserves(GroundParams(), cfg, names)  # make_loop's optimal forces
     fopt = residual_optimal(g, tr.prepared.mj)
     t_opt = reserve_optimal(g, names)
-    out = {"set": cfg.actuators.value,
+    out = {"set": cfg.actuators.value, "reserves_Nm": cfg.reserves_nm,
            "residual_optimal": {"FX_N": float(fopt[0]), "FY_N": float(fopt[1]), "FZ_N": float(fopt[2]),
                                 "MX_Nm": float(fopt[3]), "MY_Nm": float(fopt[4]), "MZ_Nm": float(fopt[5]),
                                 "axes": "MuJoCo world (the free root's translational DOFs); z along gravity"},
@@ -915,7 +932,7 @@ def write_outputs(tr: TrackRun, summary: dict, cfg: ModelTrackConfig, out: Outpu
               "qpos_adr": np.asarray(p.mj.jnt_qposadr),
               "residual": np.column_stack(root_wrench_world(tr)),
               "residual_applied": np.array(bool(summary["residual"]["applied"]))}
-    for name in ("contact_force", "contact_force_applied", "contact_gap", "root_q", "root_q_ref", "contact_rows"):
+    for name in ("contact_force", "contact_force_applied", "contact_gap", "root_q", "root_q_ref", "contact_rows", "reserve"):
         v = getattr(res, name)
         if v is not None:
             arrays[f"law_{name}"] = v

@@ -13,9 +13,10 @@ A mapping is a TOML file (:data:`SHIPPED`: ``gait2392``, ``rajagopal``; or the u
     [feet]                       # the model's feet (each with its subtree); default calcn_r / calcn_l
     right = ["calcn_r"]
     left = ["calcn_l"]
-    [coordinates]                # q_model = sign * q_file + offset; unlisted coordinates map by name
+    [coordinates]                # q_model = sign * gain * q_file + offset; unlisted coordinates map by name
     knee_angle_r = { sign = -1 }
     knee_r = { joint = "knee_angle_r", sign = 1, offset_deg = 0 }   # another name; offset_m for a slide
+    lumbar_extension = { joint = "flex_extension", gain = 0.5333 }  # one joint of a coupled chain (> 0)
 
 Every key is checked (a typo is refused, not ignored). With ``--map auto`` (:func:`detect`), the file's own
 coordinates choose between the shipped maps: a ``knee_angle_r_beta`` column is Rajagopal's; otherwise knee
@@ -41,7 +42,7 @@ AUTO = "auto"
 ORDERS = {"".join(p) for p in __import__("itertools").permutations("XYZ")}
 _TOP = {"name", "description", "root", "feet", "coordinates"}
 _ROOT = {"rotation", "rotation_order", "translation", "source_height_m"}
-_COORD = {"joint", "sign", "offset_deg", "offset_m"}
+_COORD = {"joint", "sign", "gain", "offset_deg", "offset_m"}
 KNEE_GAIT2392_MAX_DEG = 10.0
 """Gait2392's knee range ends at +10 deg (``knee_angle_r`` in -120..10 deg, gait2392_simbody.osim)."""
 KNEE_GAIT2392_EVIDENCE_DEG = -5.0
@@ -51,13 +52,16 @@ knee stop at 0 deg)."""
 
 @dataclass(frozen=True)
 class CoordinateMap:
-    """One file coordinate onto one model joint: ``q_model = sign * q_file + offset`` (``offset`` [rad] for a
-    hinge, [m] for a slide)."""
+    """One file coordinate onto one model joint: ``q_model = sign * gain * q_file + offset`` (``offset`` [rad]
+    for a hinge, [m] for a slide; ``gain`` > 0 [-], 1 unless the model's joint drives a chain of joints coupled
+    to it, as MyoSuite's lumbar coordinates each turn five vertebrae: the file's angle over the chain's total
+    rotation per unit of the joint)."""
 
     coordinate: str
     joint: str
     sign: float
     offset: float
+    gain: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -98,7 +102,7 @@ class Mapping:
         return {"name": self.name, "source": self.source, "root_rotation": list(self.rotation),
                 "root_rotation_order": self.rotation_order, "root_translation": list(self.translation),
                 "source_height_m": self.source_height_m, "feet": {k: list(v) for k, v in self.feet.items()},
-                "listed": {k: {"joint": c.joint, "sign": c.sign, "offset": c.offset}
+                "listed": {k: {"joint": c.joint, "sign": c.sign, "gain": c.gain, "offset": c.offset}
                            for k, c in self.coordinates.items()}}
 
 
@@ -178,8 +182,11 @@ def parse_mapping(doc: dict, source: str, flag: str = "--map") -> Mapping:
             raise LimbctlError(f"{flag}: {where}: the offset must be a finite number, got {off!r}")
         if not isinstance(joint, str) or not joint:
             raise LimbctlError(f"{flag}: {where}: joint must be a joint name, got {joint!r}")
+        gain = spec.get("gain", 1.0)
+        if isinstance(gain, bool) or not (isinstance(gain, (int, float)) and math.isfinite(gain) and gain > 0):
+            raise LimbctlError(f"{flag}: {where}: gain must be a positive number, got {gain!r}")
         off = math.radians(off) if "offset_deg" in spec else float(off)
-        coords[name] = CoordinateMap(name, joint, float(sign), off)
+        coords[name] = CoordinateMap(name, joint, float(sign), off, float(gain))
     return Mapping(str(doc.get("name", Path(source).stem)), source, rot, tr, order,
                    None if h is None else float(h), feet, coords)
 

@@ -288,7 +288,7 @@ def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_
     qpos = np.tile(m.qpos0, (F, 1))
     out_of_range = {}
     for k, (c, j, cm) in enumerate(mapped):
-        v = cm.sign * x[:, 6 * bool(mapping.rotation) + k] + cm.offset
+        v = cm.sign * cm.gain * x[:, 6 * bool(mapping.rotation) + k] + cm.offset
         qpos[:, m.jnt_qposadr[j]] = v
         if m.jnt_limited[j]:
             lo, hi = m.jnt_range[j]
@@ -329,7 +329,7 @@ def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_
     Rg = np.column_stack([fwd, up, np.cross(fwd, up)])  # ground axes X, Y, Z in world
     report = {"source": st.source, "frames": F, "frame_time_s": ft, "t0_s": float(st.time[0]),
               "t1_s": float(st.time[-1]), "in_degrees": st.in_degrees, "mapping": mapping.describe(),
-              "mapped": {c: {"joint": m.joint(j).name, "sign": cm.sign,
+              "mapped": {c: {"joint": m.joint(j).name, "sign": cm.sign, "gain": cm.gain,
                              "offset": cm.offset * (180 / math.pi if m.jnt_type[j] == _HINGE else 1.0),
                              "offset_unit": "deg" if m.jnt_type[j] == _HINGE else "m"} for c, j, cm in mapped},
               "unknown": unknown, "held": held, "coupled": sorted(m.joint(j).name for j in coupled),
