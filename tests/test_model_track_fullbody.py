@@ -90,17 +90,21 @@ def test_arms_held_by_reserves_on_the_walk(fullbody):
     assert set(rsv) == set(names) and s["actuators"]["reserves_Nm"] == 1.0  # every joint has one, reported
 
 
-def test_bad_reserves_and_gain_are_one_line_exit_2(tmp_path, capsys):
+def test_bad_reserves_exit_2_in_one_line_and_a_bad_gain_is_refused(tmp_path, capsys):
     from limbctl.cli import main
+    from limbctl.errors import LimbctlError
+    from limbctl.reference.opensim.mapping import load_mapping
 
-    bad_gain = tmp_path / "gain.toml"
-    bad_gain.write_text('[coordinates]\nlumbar_extension = { joint = "flex_extension", gain = 0 }\n')
     cases = [(["--model", "myo:legs", "--mot", str(IK), "--reserves", "-1"], ["--reserves", "off or a positive number [N m]"]),
-             (["--bvh", str(IK), "--reserves", "1"], ["--reserves goes with --model"]),
-             (["--model", "myo:legs", "--mot", str(IK), "--map", str(bad_gain)], ["gain must be a positive number", "0"])]
+             (["--bvh", str(IK), "--reserves", "1"], ["--reserves goes with --model"])]
     for extra, parts in cases:
         out = tmp_path / "out"
         assert main(["track", *extra, "--out", str(out), "--no-video", "--quiet"]) == 2, extra
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and all(p in err for p in parts), (extra, err)
         assert not out.exists()
+    for gain in ("0", "-0.5", "true", '"x"'):
+        bad = tmp_path / "gain.toml"
+        bad.write_text(f'[coordinates]\nlumbar_extension = {{ joint = "flex_extension", gain = {gain} }}\n')
+        with pytest.raises(LimbctlError, match="lumbar_extension: gain must be a positive number"):
+            load_mapping(str(bad))
