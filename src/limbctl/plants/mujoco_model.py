@@ -54,7 +54,10 @@ muscles; the law drives the free root with ``MuscleLoop(..., ground=GroundParams
 ``torso``: the lumbar spine, 3 controlled DOFs (flexion-extension, lateral bending, axial rotation)
 with 15 vertebral joints coupled to them, 210 muscles. ``fullbody``: torso, both arms (the right one
 mirrored) and legs on a free pelvis (``root``) above a floor, 128 DOFs, 416 muscles, 51 equality
-constraints, dt 2 ms; its free root is driven or not as the legs' is."""
+constraints, dt 2 ms; its free root is driven or not as the legs' is. At its neutral pose (``qpos0``, where
+``track --mot`` holds the arms and hands) its muscles cannot give every joint's torque (the shoulder's plane
+of elevation is singular with the arm hanging), so its ``track`` runs take ``--reserves`` (README, "What
+stands, the full body")."""
 
 
 def load_mjmodel(spec: str) -> mujoco.MjModel:
