@@ -223,3 +223,86 @@ def test_a_motion_gives_a_ball_joint_a_rotation_vector_in_degrees(tmp_path):
     with pytest.raises(LimbctlError, match=r"shoulder: a ball joint's target must be a rotation vector \[x, y, z\] in deg"):
         f.write_text('[[pose]]\nmove = 0.6\njoints = { shoulder = 30.0 }\n')
         mm.build(mm.config(str(XML), str(f)))
+
+
+def test_a_ball_joints_coordinates_are_its_rotation_vector_and_its_error_is_on_so3():
+    """The one reader of the controlled coordinates (``MuJoCoModel.controlled_positions``, what the live page,
+    ``track --model`` and the bench read): a ball's three are ``log(q)``, not ``qpos``'s quaternion entries; its
+    error (``controlled_errors``) is MuJoCo's ``mju_subQuat(q, q*)`` whatever branch the rotation vectors are on."""
+    mdl = shoulder()
+    assert mdl.dof_names == ("shoulder:x", "shoulder:y", "shoulder:z") and mdl.controlled_joints == ("shoulder",)
+    rng = np.random.default_rng(11)
+    r, rr = rng.normal(size=(2, 40, 3))
+    r *= rng.uniform(0.0, 3.0, (40, 1)) / np.linalg.norm(r, axis=1, keepdims=True)  # turns up to 172 deg
+    rr *= rng.uniform(0.0, 3.0, (40, 1)) / np.linalg.norm(rr, axis=1, keepdims=True)
+    qpos = np.array([quat(x) for x in r])  # (40, nq = 4): a record's rows
+    np.testing.assert_allclose(mdl.controlled_positions(qpos), r, rtol=0, atol=1e-12)  # |r| < pi: log(exp r), rounding
+    np.testing.assert_allclose(mdl.controlled_positions(qpos[3]), r[3], rtol=0, atol=1e-12)  # one state
+    e = mdl.controlled_errors(r, rr)
+    want = np.zeros((40, 3))
+    for k in range(40):
+        mujoco.mju_subQuat(want[k], quat(r[k]), quat(rr[k]))
+    np.testing.assert_allclose(e, want, rtol=0, atol=1e-12)  # MuJoCo's formula, rounding only
+    other = r - 2 * np.pi * r / np.linalg.norm(r, axis=1, keepdims=True)  # the same turns the long way round
+    np.testing.assert_allclose(mdl.controlled_errors(other, r), 0.0, rtol=0, atol=1e-12)  # no error, rounding
+    np.testing.assert_allclose(mdl.joint_errors(r, rr)[:, 0], np.degrees(np.linalg.norm(want, axis=1)),
+                               rtol=0, atol=1e-10)  # the angle [deg], rounding
+
+
+def test_the_live_page_reads_a_ball_joint_as_its_rotation_vector(tmp_path):
+    """``serve --model`` on the ball shoulder: the page's joint angles and errors are the rotation vector and the
+    error on SO(3) (before, ``qpos[controlled_qpos]`` gave the quaternion's ``w`` three times), its DOFs are named
+    ``shoulder:x/y/z``, and the stiffness slider offers no ball joint (the law refuses a ball's stiffness)."""
+    from limbctl.serve.live_model import LiveModel
+
+    f = tmp_path / "reach.toml"
+    f.write_text('name = "reach"\n[[pose]]\nname = "up"\nmove = 0.6\nhold = 0.3\n'
+                 'joints = { shoulder = [30.0, -20.0, 40.0] }\n')
+    lm = LiveModel(str(XML), motion=str(f))
+    lm.step(200)  # 0.4 s into the 0.6 s move
+    want = np.zeros(3)
+    mujoco.mju_quat2Vel(want, lm.state.data.qpos[0:4], 1.0)
+    np.testing.assert_allclose(lm.q, want, rtol=0, atol=1e-12)  # log(q), rounding
+    err = np.zeros(3)
+    mujoco.mju_subQuat(err, quat(lm.q), quat(lm.q_ref))
+    fr = lm.frame()
+    np.testing.assert_allclose(fr.error, err, rtol=0, atol=1e-12)
+    w_max = 1.875 / 0.6 * np.linalg.norm(np.radians([30.0, -20.0, 40.0]))
+    bound = math.degrees(2 * lm.dt * w_max)  # the period bound of the animate run it is, 0.6 deg
+    assert lm.deviation_deg() == pytest.approx(math.degrees(np.linalg.norm(err)), abs=1e-9) and lm.deviation_deg() < bound
+    assert np.max(lm.trace()[1]) < bound
+    assert lm.joint_names == ("shoulder:x", "shoulder:y", "shoulder:z") and lm.describe()["joints"] == list(lm.joint_names)
+    assert lm.group_choices == ("all",)
+    lm.set_stiffness("all", 5.0)  # every hinge and slide: none here (a ball's would be refused)
+    with pytest.raises(LimbctlError, match=r"^group must be one of all; got 'shoulder:x'$"):
+        lm.set_stiffness("shoulder:x", 5.0)
+
+
+def test_a_ball_joint_on_a_body_on_the_ground_is_tracked():
+    """The ball shoulder on a free torso standing on a floor (a pedestal under it, MuJoCo's contacts, the law on the
+    ground with residuals on, the root held at its start): the ball's three rows are rows of the same ground
+    allocation, tracked within the hanging law's period bound, and the root stays put."""
+    from limbctl.control.ground import GroundParams, ResidualMode
+    from limbctl.plants.floor import rest_on_floor
+
+    xml = XML.read_text().replace('<body name="torso" pos="0 0 1.5">', '<body name="torso" pos="0 0 1.0">'
+                                  '<freejoint name="root"/><geom name="pedestal" type="box" size="0.1 0.1 0.4" '
+                                  'pos="-0.12 0 -0.6" mass="20"/>', 1)
+    xml = xml.replace("<worldbody>", '<worldbody><geom name="floor" type="plane" size="2 2 0.1"/>', 1)
+    m = mujoco.MjModel.from_xml_string(xml)
+    mdl = MuJoCoModel.from_mjmodel(m)
+    assert mdl.ball_names == ("shoulder",) and mdl.n_c == 3  # the free root is the ground law's, not a row
+    d = rest_on_floor(m)
+    loop = MuscleLoop(mdl, LawParams(omega_n=20.0, dt=mdl.timestep), ground=GroundParams(residuals=ResidualMode.ON))
+    d.act[mdl.act_adr] = loop.holding_activation(d)[0]
+    state = loop.start(d=d)
+    r1 = np.array([0.3, -0.2, 0.4])
+    ref, _ = geodesic(loop, r1, 0.4, 400)
+    res = loop.advance(state, ref)
+    err = angle_error(res, ref)
+    w_max = 1.875 / 0.4 * np.linalg.norm(r1)
+    assert state.fell is None and len(res) == 400
+    assert err.max() <= 2 * loop.dt * w_max  # the period bound, as hanging: 0.58 deg; measured 0.31 deg
+    assert err[-1] < math.radians(0.05)  # settled 0.4 s after the move (measured 0.018 deg)
+    drift = np.abs(res.root_q[:, :3] - res.root_q[0, :3]).max()
+    assert drift < 1e-3  # the root held by its residual and the contacts: 1 mm (measured 0.13 mm)

@@ -49,7 +49,7 @@ def control_overhead(spec: str = MODEL, rounds: int = ROUNDS) -> dict:
     mdl = loop.model
     state = loop.start()
     d = state.data
-    row = np.ascontiguousarray(np.stack([d.qpos[mdl.controlled_qpos], np.zeros(mdl.n_c), np.zeros(mdl.n_c)]))
+    row = np.ascontiguousarray(np.stack([mdl.controlled_positions(d.qpos), np.zeros(mdl.n_c), np.zeros(mdl.n_c)]))
     loop.control(state, row)  # compiles, and fills the arguments control caches
     # control's own arguments of control_period (MuscleLoop._control_setup): the model and data before the
     # row, the joints' ranges and the law's after it; law_period takes the same but the ranges

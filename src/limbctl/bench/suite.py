@@ -872,7 +872,7 @@ def standing_rows(cfg: BenchConfig, model: str, unit: str, target_pct: float,
     loop = MuscleLoop(mdl, LawParams(),
                       ground=GroundParams(residuals=ResidualMode.OFF, reserve_torque=reserve_torque))
     start.act[mdl.act_adr] = loop.holding_activation(start)[0]  # the state the law and the replay start from
-    q0 = start.qpos[mdl.controlled_qpos].copy()
+    q0 = mdl.controlled_positions(start.qpos)
 
     def hold(t):
         z = np.zeros((np.size(t), q0.size))

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 
@@ -122,16 +121,3 @@ def ball_positions(qpos, ball_qpos, ball_row, q):
     for b in range(ball_qpos.shape[0]):
         a, c = ball_qpos[b], ball_row[b]
         quat_log(qpos[a:a + 4], q[c:c + 3])
-
-
-@njit(cache=True)
-def rotation_errors(r, r_ref, out):
-    """``out`` ``(N,)``: the angle [rad] of ``log(q^-1 q*)`` per row, ``q = exp(r)``, ``q* = exp(r_ref)``
-    (``r``, ``r_ref`` ``(N, 3)`` rotation vectors [rad]; a ball joint's recorded and reference rows): its
-    tracking error on SO(3), whatever the rotation vectors' branch."""
-    qa_, qb_, e_ = np.zeros(4), np.zeros(4), np.zeros(3)
-    for k in range(r.shape[0]):
-        quat_exp(r[k], qa_)
-        quat_exp(r_ref[k], qb_)
-        quat_sub(qb_, qa_, e_)
-        out[k] = math.sqrt(e_[0] * e_[0] + e_[1] * e_[1] + e_[2] * e_[2])

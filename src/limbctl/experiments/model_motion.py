@@ -32,7 +32,6 @@ import mujoco
 import numpy as np
 
 from limbctl.control.law import ST_EXACT
-from limbctl.control.so3 import rotation_errors
 from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop, Weights
 from limbctl.loop.record import LoopResult
 from limbctl.errors import LimbctlError, SimulationDiverged, check_positive, diverged
@@ -357,11 +356,10 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
     names = list(res.joint_names)
     infos = [model.joint(n) for n in names]
     scale = np.array([i.scale for i in infos])
-    err = (res.position - res.q_ref) * scale  # deg for a hinge, m for a slide
+    e = model.controlled_errors(res.position, res.q_ref)
+    err = e * scale  # deg for a hinge, m for a slide
     for c in model.ball_row:  # a ball joint: the angle of log(q^-1 q*) [deg], on each of its three columns
-        ang = np.empty(res.time.size)
-        rotation_errors(np.ascontiguousarray(res.position[:, c:c + 3]), np.ascontiguousarray(res.q_ref[:, c:c + 3]), ang)
-        err[:, c:c + 3] = np.degrees(ang)[:, None]
+        err[:, c:c + 3] = np.degrees(np.linalg.norm(e[:, c:c + 3], axis=1))[:, None]
     e = res.excitation[:-1]
     at_hi = e >= model.e_hi - 1e-9
     at_lo = e <= model.e_lo + 1e-9

@@ -81,6 +81,7 @@ best-practice bound on peak residual forces (5 % of body weight, issue 19 item 7
 GHOST_OFFSET_M = (0.9, 0.0, 0.0)
 """Where the video draws the reference's ghost from the model [m, world]: beside it (myo:legs faces -y)."""
 _FREE = int(mujoco.mjtJoint.mjJNT_FREE)
+_BALL = int(mujoco.mjtJoint.mjJNT_BALL)
 _HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
 
 
@@ -378,8 +379,8 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
     sp = _spline(tr.time, tr.qpos)
     qpos_ref = sp(ts)
     for j in range(mj.njnt):
-        if mj.jnt_type[j] == _FREE:
-            a = mj.jnt_qposadr[j] + 3
+        if mj.jnt_type[j] in (_FREE, _BALL):
+            a = mj.jnt_qposadr[j] + (3 if mj.jnt_type[j] == _FREE else 0)
             qpos_ref[:, a:a + 4] /= np.linalg.norm(qpos_ref[:, a:a + 4], axis=1, keepdims=True)
     fj = next(j for j in range(mj.njnt) if mj.jnt_type[j] == _FREE)
     ra, rv = int(mj.jnt_qposadr[fj]), int(mj.jnt_dofadr[fj])
@@ -388,17 +389,24 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
     root_vel = np.column_stack([lin[0], spw(ts)])
     root_acc = np.column_stack([lin[1], spw(ts, 1)])
     adr = np.asarray(model.controlled_qpos)
-    q, qd = qpos_ref[:, adr], sp(ts, 1)[:, adr]
+    t_ff = np.minimum(ts + cfg.lookahead_s, float(tr.time[-1]))
     # the joints' feedforward acceleration from t + T (CMC's time window; T = 0: at t), held at the end
-    qdd = sp(np.minimum(ts + cfg.lookahead_s, float(tr.time[-1])), 2)[:, adr]
+    q, qd, qdd = model.controlled_positions(qpos_ref), sp(ts, 1)[:, adr], sp(t_ff, 2)[:, adr]
+    for c in model.ball_row:  # a ball: its rotation vector, its angular velocity (child frame) and rate
+        dof = int(model.controlled[c])
+        spb = _spline(tr.time, tr.qvel[:, dof:dof + 3])
+        qd[:, c:c + 3], qdd[:, c:c + 3] = spb(ts), spb(t_ff, 1)
     lo, hi = np.asarray(model.controlled_range, float).T
     clipped = {}
     beyond = np.maximum(lo - q, q - hi)
     for i in np.nonzero(beyond.max(axis=0) > 0)[0]:
-        clipped[model.controlled_names[i]] = {"max_beyond_deg": float(np.degrees(beyond[:, i].max())),
-                                              "fraction": float(np.mean(beyond[:, i] > 0))}
-    q = np.clip(q, lo, hi)
-    qpos_ref[:, adr] = q
+        clipped[model.dof_names[i]] = {"max_beyond_deg": float(np.degrees(beyond[:, i].max())),
+                                       "fraction": float(np.mean(beyond[:, i] > 0))}
+    q = np.clip(q, lo, hi)  # a ball's rows are unlimited here (its cone is MuJoCo's): its quaternion stays
+    scalar = np.ones(model.n_c, bool)
+    for c in model.ball_row:
+        scalar[c:c + 3] = False
+    qpos_ref[:, adr[scalar]] = q[:, scalar]
     table = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
     loads = None
     warnings = list(tr.report["warnings"])
@@ -711,8 +719,8 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     p, res, m = tr.prepared, tr.result, tr.prepared.mj
     K = res.time.size
     t = p.t0 + res.time
-    names = list(res.joint_names)
-    err = np.degrees(res.position - res.q_ref)
+    names = list(p.model.dof_names)  # per DOF: a ball joint's three NAME:x/y/z
+    err = np.degrees(p.model.controlled_errors(res.position, res.q_ref))  # a ball's: log(q_ref^-1 q)
     free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
     a = m.jnt_qposadr[free]
     ref = p.qpos_ref[:K]
@@ -810,10 +818,10 @@ def actuators_summary(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     and each reserve torque's peak ``max |tau|`` and RMS [N m] per controlled joint (what CMC's users read:
     a reserve past a few N m is a torque the muscles could not give)."""
     res = tr.result
-    names = list(res.joint_names)
-    g = with_actuators(GroundParams(), cfg.actuators, names)  # make_loop's optimal forces
+    g = with_actuators(GroundParams(), cfg.actuators, res.joint_names)  # make_loop's optimal forces
     fopt = residual_optimal(g, tr.prepared.mj)
-    t_opt = reserve_optimal(g, names)
+    t_opt = reserve_optimal(g, res.joint_names)
+    names = tr.prepared.model.dof_names  # the keys, per DOF
     out = {"set": cfg.actuators.value,
            "residual_optimal": {"FX_N": float(fopt[0]), "FY_N": float(fopt[1]), "FZ_N": float(fopt[2]),
                                 "MX_Nm": float(fopt[3]), "MY_Nm": float(fopt[4]), "MZ_Nm": float(fopt[5]),
@@ -858,7 +866,7 @@ def root_residual(tr: TrackRun, bw: float) -> dict:
 def _coordinate_rows(tr: TrackRun) -> tuple:
     p, res, m = tr.prepared, tr.result, tr.prepared.mj
     K = res.time.size
-    names = list(res.joint_names)
+    names = list(p.model.dof_names)
     q, qr = np.degrees(res.position), np.degrees(res.q_ref)
     free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
     a = m.jnt_qposadr[free]

@@ -592,7 +592,7 @@ class MuscleLoop:
         q, qd, qdd = (a.reshape(n, -1) for a in (q, qd, qdd))
         if q.shape[1] != self.model.n_c or qd.shape != q.shape or qdd.shape != q.shape:
             raise LimbctlError(f"reference must give the {self.model.n_c} controlled DOFs "
-                               f"({', '.join(self.model.controlled_names)}), got {q.shape[1]}")
+                               f"({', '.join(self.model.dof_names)}), got {q.shape[1]}")
         ref = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
         self._check_reference(ref)
         return ref
@@ -601,7 +601,7 @@ class MuscleLoop:
         n_c = self.model.n_c
         if ref.ndim != 3 or ref.shape[1:] != (3, n_c):
             raise LimbctlError(f"ref must have shape (n, 3, {n_c}) (q*, qd*, qdd* rows of the controlled DOFs "
-                               f"{', '.join(self.model.controlled_names)}), got {ref.shape}")
+                               f"{', '.join(self.model.dof_names)}), got {ref.shape}")
         ref = np.ascontiguousarray(ref, dtype=float)
         rng = self._range
         fin, c = _reference_ok(ref, rng)
@@ -622,7 +622,7 @@ class MuscleLoop:
         q, qd, qdd = (np.asarray(a, float).reshape(t.size, -1) for a in reference(t))
         if q.shape[1] != self.model.n_c:
             raise LimbctlError(f"reference must give the {self.model.n_c} controlled DOFs "
-                               f"({', '.join(self.model.controlled_names)}), got {q.shape[1]}")
+                               f"({', '.join(self.model.dof_names)}), got {q.shape[1]}")
         ref = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
         self._check_reference(ref)
         return ref
@@ -951,7 +951,7 @@ class MuscleLoop:
         out = np.ascontiguousarray(np.asarray(row, dtype=float))
         if out.shape != (3, n_c):
             raise LimbctlError(f"reference_row must have shape (3, {n_c}) (q*, qd*, qdd* of the controlled DOFs "
-                               f"{', '.join(self.model.controlled_names)}), got {out.shape}")
+                               f"{', '.join(self.model.dof_names)}), got {out.shape}")
         return out
 
     def _control_refused(self, state, row, st: int) -> None:
@@ -1060,7 +1060,7 @@ class MuscleLoop:
         mdl = self.model
         values = (d.qpos, d.qvel, d.act)
         cause, index = law_divergence(*values, d.warning.number, d.warning.lastinfo, warn0)
-        return divergence_error(cause if cause != DIV_OK else DIV_ENTRY, index, t, t, mdl.controlled_names,
+        return divergence_error(cause if cause != DIV_OK else DIV_ENTRY, index, t, t, mdl.dof_names,
                                 np.degrees(mdl.controlled_positions(d.qpos)), np.degrees(d.qvel[mdl.controlled]),
                                 joints=SimpleNamespace(joint_names=mdl.controlled_names, qadr=mdl.controlled_qpos,
                                                        dadr=mdl.controlled),

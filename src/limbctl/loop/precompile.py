@@ -93,7 +93,7 @@ def warm_ground_law() -> None:
         return
     start = rest_on_floor(m)
     mdl = MuJoCoModel.from_mjmodel(m)
-    q0 = start.qpos[mdl.controlled_qpos].copy()
+    q0 = mdl.controlled_positions(start.qpos)
 
     def hold(t):
         """The standing pose held [rad, rad/s, rad/s^2]."""

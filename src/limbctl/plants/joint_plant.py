@@ -61,7 +61,7 @@ class JointPlant:
 
     @property
     def q(self) -> np.ndarray:
-        return self.data.qpos[self.model.controlled_qpos]
+        return self.model.controlled_positions(self.data.qpos)
 
     @property
     def qd(self) -> np.ndarray:

@@ -190,7 +190,8 @@ class MuJoCoModel:
     controlled_qpos : ndarray of int, ``(n_c,)``
         Their ``qpos`` addresses (a ball joint's three DOFs: its quaternion's, :attr:`ball_qpos`).
     controlled_names : tuple of str
-        Their joints' names (a ball joint's name on each of its three DOFs).
+        Each one's joint name (a ball joint's name on each of its three DOFs: lookups by joint); per-DOF
+        labels are :attr:`dof_names`, the joints once :attr:`controlled_joints`.
     ball_names : tuple of str
         The controlled ball joints (``n_b``), in the order of their DOFs.
     ball_qpos : ndarray of int, ``(n_b,)``
@@ -503,17 +504,60 @@ class MuJoCoModel:
             f_max=_frozen(f_max), l_opt=_frozen(l_opt), timestep=float(m.opt.timestep),
         )
 
+    @property
+    def dof_names(self) -> tuple[str, ...]:
+        """A name per controlled DOF ``(n_c,)``, for lists read per DOF (records' columns, the live page,
+        messages naming a row): a hinge's or slide's joint name, a ball joint's three ``NAME:x``, ``NAME:y``,
+        ``NAME:z`` (its rotation vector's components, :meth:`controlled_positions`; MuJoCo names no DOFs).
+        :attr:`controlled_names` gives each DOF's joint instead, :attr:`controlled_joints` each joint once."""
+        names = list(self.controlled_names)
+        for c in self.ball_row:
+            names[c:c + 3] = [f"{names[c]}:{a}" for a in "xyz"]
+        return tuple(names)
+
+    @property
+    def controlled_joints(self) -> tuple[str, ...]:
+        """The controlled joints, each once, in the order of their DOFs (a ball joint's name once)."""
+        return tuple(dict.fromkeys(self.controlled_names))
+
     # --- state ---------------------------------------------------------------------------------
     def controlled_positions(self, qpos) -> np.ndarray:
-        """The controlled DOFs' coordinates ``(n_c,)`` [rad or m] at ``qpos`` ``(nq,)``: ``qpos[controlled_qpos]``,
-        a ball joint's three its rotation vector ``log(q)`` [rad] (MuJoCo's ``mju_quat2Vel(q, 1)``; angle at
-        most pi), as the law's rows and records hold them."""
-        q = np.array(np.asarray(qpos, float)[self.controlled_qpos])
+        """The controlled DOFs' coordinates ``(..., n_c)`` [rad or m] at ``qpos`` ``(..., nq)`` (one state or a
+        record's rows): ``qpos[controlled_qpos]``, a ball joint's three its rotation vector ``log(q)`` [rad]
+        (MuJoCo's ``mju_quat2Vel(q, 1)``; angle at most pi), as the law's rows and records hold them. The
+        one reader of a controlled coordinate from ``qpos``: a ball's ``qpos`` is a quaternion, not an angle."""
+        qpos = np.asarray(qpos, float)
+        q = np.array(qpos[..., self.controlled_qpos])
         for a, c in zip(self.ball_qpos, self.ball_row):
-            r = np.zeros(3)
-            mujoco.mju_quat2Vel(r, np.asarray(qpos[a:a + 4], float), 1.0)
-            q[c:c + 3] = r
+            q[..., c:c + 3] = quat_log(qpos[..., a:a + 4])
         return q
+
+    def controlled_errors(self, q, q_ref) -> np.ndarray:
+        """``q - q_ref`` per controlled DOF ``(..., n_c)`` [rad or m], both the coordinates
+        :meth:`controlled_positions` gives; a ball joint's three: the rotation vector ``log(q_ref^-1 q)`` [rad]
+        in the reference's frame (MuJoCo's ``mju_subQuat(q, q_ref)``, the shorter way round), whose norm is
+        the angle of the error on SO(3) the law's ``log(q^-1 q*)`` has, whatever the rotation vectors' branch."""
+        q, q_ref = np.asarray(q, float), np.asarray(q_ref, float)
+        e = q - q_ref
+        for c in self.ball_row:
+            e[..., c:c + 3] = quat_log(quat_mul(quat_conj(quat_exp(q_ref[..., c:c + 3])),
+                                                quat_exp(q[..., c:c + 3])))
+        return e
+
+    def joint_errors(self, q, q_ref) -> np.ndarray:
+        """Each controlled joint's error ``(..., len(controlled_joints))`` in its unit (:attr:`JointInfo.unit`:
+        deg for hinges and balls, m for slides), signed ``q - q_ref`` for a hinge or slide, a ball joint's the
+        angle of its error on SO(3) (:meth:`controlled_errors`' norm, >= 0) [deg]."""
+        e = self.controlled_errors(q, q_ref)
+        cols = []
+        for jn in self.controlled_joints:
+            info = self.joint(jn)
+            c = info.index
+            if info.kind == mujoco.mjtJoint.mjJNT_BALL:
+                cols.append(np.degrees(np.linalg.norm(e[..., c:c + 3], axis=-1)))
+            else:
+                cols.append(e[..., c] * info.scale)
+        return np.stack(cols, axis=-1)
 
     def make_data(self, q0=None) -> mujoco.MjData:
         """A fresh state: ``qpos0`` with the controlled DOFs at ``q0`` [rad] ``(n_c,)`` (their
@@ -533,7 +577,7 @@ class MuJoCoModel:
         rotation vector) and their dependents."""
         q0 = np.asarray(q0, dtype=float).reshape(-1)
         if q0.shape != (self.n_c,):
-            raise LimbctlError(f"q0 must give the {self.n_c} controlled DOFs ({', '.join(self.controlled_names)}), "
+            raise LimbctlError(f"q0 must give the {self.n_c} controlled DOFs ({', '.join(self.dof_names)}), "
                                f"got {q0.shape[0]} values")
         check_in_range(self, "q0", q0)
         d.qpos[self.controlled_qpos] = q0
@@ -545,6 +589,39 @@ class MuJoCoModel:
             jq = self.mjmodel.jnt_qposadr[self.mjmodel.dof_jntid[dof]]
             x = d.qpos[self.dep_master_qpos[dof]] - self.dep_master_qpos0[dof]
             d.qpos[jq] = self.dep_qpos0[dof] + np.polyval(self.dep_poly[dof][::-1], x)
+
+
+def quat_exp(r) -> np.ndarray:
+    """Unit quaternions ``(..., 4)`` ``w x y z`` of rotation vectors ``r`` ``(..., 3)`` [rad] (MuJoCo's
+    ``mju_axisAngle2Quat(q, r / |r|, |r|)``), vectorized."""
+    r = np.asarray(r, float)
+    a = np.linalg.norm(r, axis=-1, keepdims=True)
+    s = np.where(a > 0, np.sin(a / 2) / np.where(a > 0, a, 1.0), 0.5)
+    return np.concatenate([np.cos(a / 2), r * s], axis=-1)
+
+
+def quat_log(q) -> np.ndarray:
+    """Rotation vectors ``(..., 3)`` [rad] of unit quaternions ``q`` ``(..., 4)``, the shorter way round
+    (angle in ``[-pi, pi]``; MuJoCo's ``mju_quat2Vel(res, q, 1)``), vectorized."""
+    q = np.asarray(q, float)
+    v = q[..., 1:]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    ang = 2.0 * np.arctan2(s, q[..., :1])
+    ang = np.where(ang > np.pi, ang - 2.0 * np.pi, ang)
+    return np.where(s < 1e-15, 0.0, v * (ang / np.where(s < 1e-15, 1.0, s)))
+
+
+def quat_conj(q) -> np.ndarray:
+    """The conjugates ``(..., 4)`` of quaternions ``q`` ``(..., 4)`` ``w x y z``."""
+    return np.asarray(q, float) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_mul(qa, qb) -> np.ndarray:
+    """Hamilton's products ``qa qb`` ``(..., 4)`` (MuJoCo's ``mju_mulQuat``), vectorized."""
+    w1, x1, y1, z1 = np.moveaxis(np.asarray(qa, float), -1, 0)
+    w2, x2, y2, z2 = np.moveaxis(np.asarray(qb, float), -1, 0)
+    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], axis=-1)
 
 
 def check_in_range(model: MuJoCoModel, name: str, q) -> None:

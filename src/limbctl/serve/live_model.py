@@ -85,7 +85,8 @@ class ModelFrame:
         World position [m] and quaternion (w, x, y, z) of each moving body (:attr:`LiveModel.moving`), of the
         state and of the reference pose (the ghost).
     activation, excitation : (nu,) [-], per muscle.
-    error : (n_c,) tracking error ``q - q_ref`` of the controlled DOFs [rad].
+    error : (n_c,) tracking error ``q - q_ref`` of the controlled DOFs [rad] (a ball joint's three: ``log(q_ref^-1 q)``,
+        :meth:`MuJoCoModel.controlled_errors`).
     saturated : (nu,) bool: the muscle's excitation is at its upper bound.
     infeasible : bool
         The last period's allocation could not give the torque asked for.
@@ -359,7 +360,8 @@ class LiveModel:
         self.model = model
         self.mm = mm
         self.motion_id = name
-        self.joint_names = model.controlled_names
+        self.joint_names = model.dof_names
+        """A name per controlled DOF (:attr:`MuJoCoModel.dof_names`: a ball joint's three ``NAME:x/y/z``)."""
         self.muscle_names = model.muscle_names
         self.mloop = MuscleLoop(model, self._params, self.period)
         self._n_pass = int(round((mm.motion.one_pass_duration() + (LOOP_PAUSE if self.loop else 0.0)) / self.dt))
@@ -395,8 +397,8 @@ class LiveModel:
 
     @property
     def q(self) -> np.ndarray:
-        """Controlled DOFs now [rad]."""
-        return self.state.data.qpos[self.model.controlled_qpos].copy()
+        """Controlled DOFs now [rad] (a ball joint's three: its rotation vector, :meth:`MuJoCoModel.controlled_positions`)."""
+        return self.model.controlled_positions(self.state.data.qpos)
 
     @property
     def q_ref(self) -> np.ndarray:
@@ -420,17 +422,24 @@ class LiveModel:
 
     @property
     def group_choices(self) -> tuple[str, ...]:
-        """The joint groups :meth:`set_stiffness` takes: ``"all"`` (every controlled DOF), then each
-        controlled DOF by its joint name (a model has no arms and legs to group by)."""
-        return (Group.ALL.value,) + tuple(j for j in self.joint_names if j != Group.ALL.value)
+        """The joint groups :meth:`set_stiffness` takes: ``"all"`` (every controlled hinge and slide), then each
+        of them by its joint name (a model has no arms and legs to group by; a ball joint takes no stiffness,
+        :meth:`MuscleLoop.set_stiffness`)."""
+        return (Group.ALL.value,) + tuple(j for j in self.joint_names if j != Group.ALL.value and j in self._stiff)
+
+    @property
+    def _stiff(self) -> frozenset:
+        """The controlled DOFs a stiffness target applies to: all but ball joints'."""
+        return frozenset(jn for jn, j in zip(self.joint_names, self.model.controlled_names) if jn == j)
 
     @property
     def linearization(self) -> Linearization:
         return Linearization.MEASURED
 
     def deviation_deg(self) -> float:
-        """Largest controlled joint deviation from the reference now [deg]."""
-        return math.degrees(float(np.max(np.abs(self.q - self.q_ref))))
+        """Largest controlled joint deviation from the reference now [deg] (a ball joint's: the angle of its
+        error on SO(3), :meth:`MuJoCoModel.joint_errors`)."""
+        return float(np.max(np.abs(self.model.joint_errors(self.q, self.q_ref))))
 
     def frame(self) -> ModelFrame:
         """The instant the page shows (see :class:`ModelFrame`)."""
@@ -444,7 +453,8 @@ class LiveModel:
         e = self._excitation
         return ModelFrame(
             t=self.time, body_pose=np.hstack([d.xpos[b], d.xquat[b]]), ghost_pose=np.hstack([g.xpos[b], g.xquat[b]]),
-            activation=d.act[model.act_adr].copy(), excitation=e.copy(), error=self.q - self.q_ref,
+            activation=d.act[model.act_adr].copy(), excitation=e.copy(),
+            error=model.controlled_errors(self.q, self.q_ref),
             saturated=e >= model.e_hi - 1e-9, infeasible=self._status != ST_EXACT, points=pts, counts=counts,
             pushing=self.state.period_index < self._push[1], origin=self._origin, unreachable=self._unreach.copy())
 
@@ -469,7 +479,8 @@ class LiveModel:
             self._excitation = chunk.excitation[-1].copy()
             self._status = int(chunk.status[-1])
             self._unreach = np.asarray(chunk.stiffness_unreachable[-1], bool).copy()
-            self._trace.append((chunk.time, np.degrees(np.max(np.abs(chunk.position - chunk.q_ref), axis=1))))
+            self._trace.append((chunk.time, np.max(np.abs(self.model.joint_errors(chunk.position, chunk.q_ref)),
+                                                   axis=1)))
             self._kp += c
             n -= c
 
@@ -521,8 +532,8 @@ class LiveModel:
     def _mask(self, group) -> np.ndarray:
         g = group.value if isinstance(group, Group) else group
         if g == Group.ALL.value:
-            return np.ones(self.model.n_c, bool)
-        if isinstance(g, str) and g in self.joint_names:
+            return np.array([jn in self._stiff for jn in self.joint_names])
+        if isinstance(g, str) and g in self._stiff:
             return np.array([jn == g for jn in self.joint_names])
         raise LimbctlError(f"group must be one of {', '.join(self.group_choices)}; got {group!r}")
 

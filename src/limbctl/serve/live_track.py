@@ -85,7 +85,7 @@ class LiveTrack(LiveModel):
         self._start = mt.start_state(p, self.mloop)
         self.motion_id = Path(cfg.mot if cfg.mot is not None else cfg.bvh).name
         self.motions = (self.motion_id,)
-        self.joint_names = p.model.controlled_names
+        self.joint_names = p.model.dof_names
         self.muscle_names = p.model.muscle_names
         self._n_pass = p.n
         m = p.mj
@@ -170,7 +170,7 @@ class LiveTrack(LiveModel):
                 self._status = int(chunk.status[-1])
                 self._unreach = np.asarray(chunk.stiffness_unreachable[-1], bool).copy()
                 self._trace.append((self._t_passes + chunk.time,
-                                    np.degrees(np.max(np.abs(chunk.position - chunk.q_ref), axis=1))))
+                                    np.max(np.abs(self.model.joint_errors(chunk.position, chunk.q_ref)), axis=1)))
             if self.state.fell is not None:
                 t = self.prepared.t0 + float(self.state.fell)
                 raise RootFell(f"the body fell at motion time t={t:.4g} s (its root {100 * self.cfg.fall_drop_m:g} "
