@@ -76,25 +76,29 @@ def test_the_live_walk_with_the_laws_contact_points_is_track_mots_run():
     assert np.abs(lt.state.data.qpos - tr.qpos[k]).max() <= REPLAY_ATOL
 
 
-def test_serve_takes_the_actuators_and_lookahead_of_track_and_runs_its_loop():
-    # serve --contacts points --actuators cmc --lookahead 0.01: the flags reach the same ModelTrackConfig (and so
-    # GroundParams) as track's; the live run is track --mot's, period for period (a serve that dropped either flag
-    # would run residuals of 1 N without reserves, or the feedforward at t, and leave the track run)
+def test_serve_takes_the_ground_flags_of_track_and_runs_its_loop(tmp_path):
+    # serve --contacts points --actuators cmc --lookahead 0.01 --residual-bound 0.05 --contact-capacity 0.5
+    # --contact-smoothing 10: the flags reach the same ModelTrackConfig (and so GroundParams) as track's; the live run
+    # is track --mot's, period for period (a serve that dropped a flag would run residuals of 1 N without reserves,
+    # the feedforward at t, an unbounded residual, uncapped points or the default smoothing, and leave the track run)
     pytest.importorskip("myo_sim")
     from limbctl.cli import _build_parser
     from limbctl.cli.serve import _start
+    from limbctl.cli.track import ground_options
     from limbctl.control.contact_points import ContactModel
     from limbctl.control.ground import ActuatorSet
     from limbctl.experiments import model_track as mt
 
-    args = _build_parser().parse_args(["serve", "--model", "myo:legs", "--mot", str(IK), "--contacts", "points",
-                                       "--actuators", "cmc", "--lookahead", "0.01", "--duration", "0.1",
-                                       "--port", "0"])
+    flags = ["--contacts", "points", "--actuators", "cmc", "--lookahead", "0.01", "--residual-bound", "0.05",
+             "--contact-capacity", "0.5", "--contact-smoothing", "10", "--duration", "0.1"]
+    args = _build_parser().parse_args(["serve", "--model", "myo:legs", "--mot", str(IK), "--port", "0", *flags])
     lt = _start(args).live
     cfg = lt.cfg
     assert (cfg.contacts, cfg.actuators, cfg.lookahead_s) == (ContactModel.POINTS, ActuatorSet.CMC, 0.01)
-    assert cfg == mt.config("myo:legs", str(IK), contacts=ContactModel.POINTS, actuators=ActuatorSet.CMC,
-                            lookahead_s=0.01, duration=0.1)  # what track --mot builds from the same flags
+    assert (cfg.residual_bound_bw, cfg.contact_capacity_bw, cfg.contact_smoothing) == (0.05, 0.5, 10.0)
+    targs = _build_parser().parse_args(["track", "--model", "myo:legs", "--mot", str(IK), "--out", str(tmp_path),
+                                        *flags])
+    assert cfg == mt.config("myo:legs", str(IK), duration=0.1, **ground_options(targs))  # what track --mot builds
     assert lt.mloop._GR.consts.reserve_torque > 0  # CMC's reserves in the loop
     tr = mt.run(cfg)
     for n in (17, 33):
@@ -149,6 +153,9 @@ def test_serve_mot_bad_flags_are_one_line_exit_2(tmp_path, capsys):
     for argv, parts in ((["--mot", str(IK)], ["--mot needs --model"]),
                         (["--contacts", "points"], ["--contacts goes with --model"]),
                         (["--actuators", "cmc"], ["--actuators goes with --model"]),
+                        (["--residual-bound", "0.05"], ["--residual-bound goes with --model"]),
+                        (["--model", "myo:elbow_1dof6muscles", "--contact-smoothing", "10"],
+                         ["--contact-smoothing goes with --model"]),
                         (["--model", "myo:elbow_1dof6muscles", "--lookahead", "0.01"],
                          ["--lookahead goes with --model"]),
                         (["--model", "myo:legs", "--mot", str(IK), "--lookahead", "0.5"],

@@ -20,7 +20,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "push tool and live plots; with --model, any MuJoCo muscle model instead of the avatar; with "
                     "--model and --mot (or --bvh), a whole body on the ground tracking an OpenSim motion (or a clip) "
                     "as `limbctl track --model` does. Open the printed URL; Ctrl-C stops the server.")
-    from limbctl.cli.track import add_clip_window, add_ground_actuators
+    from limbctl.cli.track import add_clip_window, add_ground_actuators, add_ground_contacts
 
     sp.add_argument("--motion", default=None, metavar="NAME|FILE",
                     help="a shipped motion (wave, throw, star; with --model myo_elbow, myo_arm) or a motion TOML "
@@ -41,12 +41,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "default), pushable; from its first frame again at its end; a fall restarts it, said in the "
                          "page's log. With --model, --bvh does the same for a clip (retargeted as track --model "
                          "--bvh does). --start, --duration and --lowpass apply to it as to a clip")
-    sp.add_argument("--contacts", choices=["mujoco", "points"], default="mujoco",
-                    help="with --model and --mot/--bvh: where the feet's contact forces come from, as for `limbctl "
-                         "track`: mujoco (default: MuJoCo's soft contacts) or points (analysis mode: contacts "
-                         "computed by the law, Fluit et al. 2014's GRF prediction, 8 points per foot active within "
-                         "0.03 m of the floor and below 0.8 m/s relative to it, applied by the law; residuals on)")
     add_ground_actuators(sp, prefix="with --model and --mot/--bvh, as for `limbctl track`: ")
+    add_ground_contacts(sp, prefix="with --model and --mot/--bvh, as for `limbctl track`: ")
     add_clip_window(sp, used="played", prefix="with --bvh: ")
     sp.add_argument("--model", default=None, metavar="FILE.xml|myo:NAME",
                     help="any MuJoCo model with muscle actuators instead of the avatar (an MJCF file, or myo:NAME: "
@@ -107,9 +103,10 @@ def _start(args):
     elif args.model is not None and args.motion is not None:
         raise LimbctlError("--bvh and --motion: give one motion")
     on_ground = args.model is not None and (mot is not None or args.bvh is not None)
-    for flag, given in (("--contacts", args.contacts != "mujoco"), ("--actuators", args.actuators != "none"),
-                        ("--lookahead", args.lookahead != 0.0)):
-        if given and not on_ground:
+    from limbctl.cli.track import GROUND_FLAGS
+
+    for flag, (attr, default) in GROUND_FLAGS.items():
+        if getattr(args, attr) != default and not on_ground:
             raise LimbctlError(f"{flag} goes with --model and --mot or --bvh (a body tracked on the ground)")
     if not 0 <= args.port <= 65535:
         raise LimbctlError(f"--port must be within [0, 65535], got {args.port}")
@@ -117,17 +114,12 @@ def _start(args):
 
     loopback = is_loopback(args.host)  # by the address: 127.1 and 127.0.0.2 are loopback too
     if on_ground:
-        from limbctl.cli.track import lowpass_hz
+        from limbctl.cli.track import ground_options, lowpass_hz
         from limbctl.experiments import model_track as mt
         from limbctl.serve.live_track import LiveTrack
 
-        from limbctl.control.contact_points import ContactModel
-        from limbctl.control.ground import ActuatorSet
-
         live = LiveTrack(mt.config(args.model, mot, bvh=args.bvh, skeleton=args.skeleton, start=args.start,
-                                   duration=args.duration, lowpass_hz=lowpass_hz(args),
-                                   contacts=ContactModel(args.contacts), actuators=ActuatorSet(args.actuators),
-                                   lookahead_s=args.lookahead))
+                                   duration=args.duration, lowpass_hz=lowpass_hz(args), **ground_options(args)))
     elif args.model is not None:
         from limbctl.serve.live_model import LiveModel
 

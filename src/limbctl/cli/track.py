@@ -54,6 +54,61 @@ def add_ground_actuators(parser, prefix: str) -> None:
                              "setup on this walk has 0.01 s). Default 0 (at t, as earlier runs)")
 
 
+def add_ground_contacts(parser, prefix: str) -> None:
+    """The body on the ground's contact flags ``--contacts`` (:class:`~limbctl.control.contact_points.ContactModel`),
+    ``--residual-bound``, ``--contact-capacity`` [body weights] and ``--contact-smoothing`` [body weights^-2], as
+    ``limbctl track`` and ``limbctl serve --model --mot/--bvh`` take them (``prefix``: put before each help; the
+    defaults quoted from :class:`~limbctl.control.contact_points.PointContacts` and
+    :class:`~limbctl.control.ground.GroundParams`); read by :func:`ground_options`."""
+    from limbctl.control.contact_points import ContactModel, PointContacts
+    from limbctl.control.ground import GroundParams
+
+    pc, gp = PointContacts(), GroundParams()
+    parser.add_argument("--contacts", choices=[c.value for c in ContactModel], default=ContactModel.MUJOCO.value,
+                        help=f"{prefix}where the feet's contact forces come from. mujoco (default: MuJoCo's soft "
+                             "contacts, physically honest, the only mode with --residuals off, and what earlier runs "
+                             "used); points (analysis mode, --residuals on: contacts computed by the law, as Fluit et "
+                             "al. 2014's GRF prediction: points on each foot (the ends of its collision capsules; 8 "
+                             f"per foot on myo:legs), each active within {pc.height:g} m of the floor and slower than "
+                             f"{pc.speed:g} m/s relative to it (a treadmill's belt: the reference's stance foot's "
+                             f"median velocity, reported), a {pc.edges}-edge friction pyramid of mu {pc.friction:g}, "
+                             "its forces [N] planned with the muscles and the residual and applied by the law; "
+                             "MuJoCo's contacts off)")
+    parser.add_argument("--residual-bound", default="off", metavar="BW|off",
+                        help=f"{prefix}with --residuals on: bound on each of the residual's three forces [body "
+                             "weights] (e.g. 0.05, issue 19's peak target): what the residual may not give, the "
+                             "contacts, muscles and reserves must; off (default, as earlier runs): unbounded")
+    parser.add_argument("--contact-capacity", default="off", metavar="BW|off",
+                        help=f"{prefix}with --contacts points: each pyramid edge's force capacity [body weights], "
+                             "times a C1 step falling to 0 at the height band's top and at the speed threshold, so a "
+                             "point's load fades in and out continuously (e.g. 0.5); off (default, as earlier runs): "
+                             "no capacity")
+    parser.add_argument("--contact-smoothing", default="default", metavar="W|default",
+                        help=f"{prefix}weight of each contact edge force's deviation from last period's [body "
+                             f"weights^-2] (0: off); default: {gp.contact_track_weight:g} (as earlier runs); 10 with "
+                             "--contact-capacity lets the load pass between the feet as fast as the plates' (README, "
+                             "analysis mode)")
+
+
+GROUND_FLAGS = {"--contacts": ("contacts", "mujoco"), "--actuators": ("actuators", "none"),
+                "--lookahead": ("lookahead", 0.0), "--residual-bound": ("residual_bound", "off"),
+                "--contact-capacity": ("contact_capacity", "off"), "--contact-smoothing": ("contact_smoothing", "default")}
+"""The flags :func:`add_ground_actuators` and :func:`add_ground_contacts` register: attribute and default."""
+
+
+def ground_options(args) -> dict:
+    """The :func:`~limbctl.experiments.model_track.config` keywords of the flags :data:`GROUND_FLAGS` names,
+    parsed (one-line :class:`LimbctlError` on a bad keyword or number; ranges checked by the config)."""
+    from limbctl.control.contact_points import ContactModel
+    from limbctl.control.ground import ActuatorSet
+
+    return dict(contacts=ContactModel(args.contacts), actuators=ActuatorSet(args.actuators),
+                lookahead_s=args.lookahead,
+                residual_bound_bw=_off_or_float("--residual-bound", args.residual_bound, "body weights"),
+                contact_capacity_bw=_off_or_float("--contact-capacity", args.contact_capacity, "body weights"),
+                contact_smoothing=_smoothing(args.contact_smoothing))
+
+
 def lowpass_hz(args) -> float:
     """``--lowpass`` [Hz], its default (:data:`limbctl.reference.lowpass.LOWPASS_HZ`) if not given."""
     from limbctl.reference.lowpass import LOWPASS_HZ
@@ -123,28 +178,8 @@ def add_parser(sub) -> None:
                          "residual wrench acts on the root, reported [N, N m]; off (animation): nothing but the "
                          "contacts moves the root, and the wrench they could not give is reported; a fall (the root "
                          "25 cm below or 45 deg from its reference) ends the run")
-    tp.add_argument("--contacts", choices=["mujoco", "points"], default="mujoco",
-                    help="--mot/--bvh on a model: where the feet's contact forces come from. mujoco (default: "
-                         "MuJoCo's soft contacts, physically honest, the only mode with --residuals off, and what "
-                         "earlier runs used); points (analysis mode, --residuals on: contacts computed by the law, "
-                         "as Fluit et al. 2014's GRF prediction: points on each foot (the ends of its collision "
-                         "capsules; 8 per foot on myo:legs), each active within 0.03 m of the floor and slower than "
-                         "0.8 m/s relative to it (a treadmill's belt: the reference's stance foot's median velocity, "
-                         "reported), a 4-edge friction pyramid of mu 0.5, its forces [N] planned with the muscles "
-                         "and the residual and applied by the law; MuJoCo's contacts off)")
     add_ground_actuators(tp, prefix="--mot/--bvh on a model: ")
-    tp.add_argument("--residual-bound", default="off", metavar="BW|off",
-                    help="--mot/--bvh on a model, --residuals on: bound on each of the residual's three forces "
-                         "[body weights] (e.g. 0.05, issue 19's peak target): what the residual may not give, the "
-                         "contacts, muscles and reserves must; off (default, as earlier runs): unbounded")
-    tp.add_argument("--contact-capacity", default="off", metavar="BW|off",
-                    help="--contacts points: each pyramid edge's force capacity [body weights], times a C1 step "
-                         "falling to 0 at the height band's top and at the speed threshold, so a point's load "
-                         "fades in and out continuously (e.g. 0.5); off (default, as earlier runs): no capacity")
-    tp.add_argument("--contact-smoothing", default="default", metavar="W|default",
-                    help="--mot/--bvh on a model: weight of each contact edge force's deviation from last period's "
-                         "[body weights^-2] (0: off); default: 100 (as earlier runs); 10 with --contact-capacity "
-                         "lets the load pass between the feet as fast as the plates' (README, analysis mode)")
+    add_ground_contacts(tp, prefix="--mot/--bvh on a model: ")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] "
                          f"per coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
@@ -264,8 +299,6 @@ def main_mot(args, log) -> int:
     from limbctl.experiments.model_track import OUTPUTS, ResidualMode, config, prepare, run, summarize, \
         summary_table, write_outputs
     from limbctl.io import OutputSet
-    from limbctl.control.contact_points import ContactModel
-    from limbctl.control.ground import ActuatorSet
     from limbctl.reference.opensim.trajectory import RootScale
 
     what = "--mot" if args.mot is not None else "--model with --bvh"
@@ -285,11 +318,7 @@ def main_mot(args, log) -> int:
     cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads,
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
-                 duration=args.duration, dt=args.dt, omega_n=args.wn, contacts=ContactModel(args.contacts),
-                 actuators=ActuatorSet(args.actuators), lookahead_s=args.lookahead,
-                 residual_bound_bw=_off_or_float("--residual-bound", args.residual_bound, "body weights"),
-                 contact_capacity_bw=_off_or_float("--contact-capacity", args.contact_capacity, "body weights"),
-                 contact_smoothing=_smoothing(args.contact_smoothing), body_mass_kg=args.mass)
+                 duration=args.duration, dt=args.dt, omega_n=args.wn, body_mass_kg=args.mass, **ground_options(args))
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)

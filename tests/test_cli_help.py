@@ -1,0 +1,37 @@
+"""The help of the flags ``track`` and ``serve`` share (:func:`limbctl.cli.track.add_ground_contacts`): one
+definition, its defaults quoted from the dataclasses that hold them, not copied as text."""
+
+import dataclasses
+
+from limbctl.cli import _build_parser
+from limbctl.control import contact_points, ground
+
+
+def _help(parser, command, flag):
+    sub = next(a for a in parser._actions if a.dest == "command").choices[command]
+    return next(a for a in sub._actions if flag in a.option_strings).help
+
+
+def test_contacts_help_quotes_point_contacts_defaults(monkeypatch):
+    @dataclasses.dataclass(frozen=True)
+    class Other(contact_points.PointContacts):
+        height: float = 0.042
+        speed: float = 0.65
+        friction: float = 0.7
+        edges: int = 6
+
+    @dataclasses.dataclass(frozen=True)
+    class OtherGround(ground.GroundParams):
+        contact_track_weight: float = 37.0
+
+    monkeypatch.setattr(contact_points, "PointContacts", Other)
+    monkeypatch.setattr(ground, "GroundParams", OtherGround)
+    p = _build_parser()
+    for command in ("track", "serve"):
+        text = _help(p, command, "--contacts")
+        assert "within 0.042 m of the floor and slower than 0.65 m/s" in text
+        assert "a 6-edge friction pyramid of mu 0.7" in text
+        assert "default: 37 (as earlier runs)" in _help(p, command, "--contact-smoothing")
+    tail = lambda c, f: _help(p, c, f).split(": ", 1)[1]  # noqa: E731 (past each command's prefix)
+    for flag in ("--contacts", "--residual-bound", "--contact-capacity", "--contact-smoothing", "--actuators"):
+        assert tail("track", flag) == tail("serve", flag), flag  # one definition
