@@ -85,10 +85,26 @@ def check_finite(name: str, value) -> None:
         raise LimbctlError(f"{name} must be finite, got {value!r}")
 
 
-def check_enum(name: str, value, kind) -> None:
-    """Raise unless ``value`` is a member of the Enum ``kind`` (the message lists its values)."""
+def enum_choices(kind) -> str:
+    """The members of the Enum ``kind`` as a user spells them, comma-separated: each one's value, or for an
+    ``IntEnum`` (whose values are codes) its lower-case name, as the CLI's choices (:func:`limbctl.cli.flags.enum_type`)."""
+    return ", ".join(m.name.lower() if isinstance(m, int) else str(m.value) for m in kind)
+
+
+def check_enum(name: str, value, kind, error: type = LimbctlError) -> None:
+    """Raise ``error`` (a :class:`LimbctlError`) unless ``value`` is a member of the Enum ``kind``: the one message
+    of every Enum check, ``NAME must be one of A, B, got VALUE`` (:func:`enum_choices`)."""
     if not isinstance(value, kind):
-        raise LimbctlError(f"{name} must be one of {', '.join(str(m.value) for m in kind)}, got {value!r}")
+        raise error(f"{name} must be one of {enum_choices(kind)}, got {value!r}")
+
+
+def parse_enum(name: str, text, kind, error: type = LimbctlError):
+    """The member of the Enum ``kind`` a user spelled ``text`` (:func:`enum_choices`: a value, or an ``IntEnum``'s
+    lower-case name); else :func:`check_enum`'s message."""
+    for m in kind:
+        if isinstance(text, str) and text == (m.name.lower() if isinstance(m, int) else m.value):
+            return m
+    check_enum(name, text, kind, error)
 
 
 def check_positive(name: str, value: float, unit: str = "") -> None:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from limbctl.errors import LimbctlError
+from limbctl.errors import LimbctlError, parse_enum
 
 
 class Kind(enum.Enum):
@@ -93,9 +93,9 @@ def parse(spec: str, run_duration: float) -> tuple[Perturbation, ...]:
             continue
         f = part.split(":")
         try:
-            kind = Kind(f[0].strip().lower())
-        except ValueError:
-            raise LimbctlError(f"--perturb {part!r}: kind must be pulse, step or push ({USAGE})") from None
+            kind = parse_enum(f"--perturb {part!r}: kind", f[0].strip().lower(), Kind)
+        except LimbctlError as e:
+            raise LimbctlError(f"{e} ({USAGE})") from None
         n_fields = {Kind.PULSE: 4, Kind.STEP: 3, Kind.PUSH: 5}[kind]
         if len(f) != n_fields:
             raise LimbctlError(f"--perturb {part!r}: expected {USAGE}")

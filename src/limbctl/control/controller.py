@@ -70,7 +70,7 @@ from limbctl.control.pair_law import (  # noqa: F401  (the pair law's pieces, na
     pair_targets,
     pid_acceleration,
 )
-from limbctl.errors import LimbctlError, check_nonnegative, check_positive
+from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
 from limbctl.plants.activation import period_decays
 from limbctl.plants.hill_pairs import PairModel, pair_arrays
 
@@ -172,10 +172,8 @@ class FeedbackLinearizingController:
     def __init__(self, plant, gains: PIDGains, dt: float, allocation: Allocation = Allocation.SELECT,
                  linearization: Linearization = Linearization.MEASURED):
         check_positive("dt", dt, "s")
-        if not isinstance(allocation, Allocation):
-            raise LimbctlError(f"allocation must be one of {[a.name.lower() for a in Allocation]}")
-        if not isinstance(linearization, Linearization):
-            raise LimbctlError(f"linearization must be one of {[x.value for x in Linearization]}")
+        check_enum("allocation", allocation, Allocation)
+        check_enum("linearization", linearization, Linearization)
         n = plant.n_dof
         md = np.asarray(plant.muscle_dof)
         if plant.n_muscles != 2 * n or not np.array_equal(md, np.repeat(np.arange(n), 2)):

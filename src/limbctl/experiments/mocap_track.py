@@ -46,7 +46,7 @@ from limbctl.control.controller import (
     PIDGains,
     pulling_activation,
 )
-from limbctl.errors import LimbctlError, check_nonnegative, check_positive
+from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.models import avatar
 from limbctl.plants.muscle import CurveSet
@@ -130,8 +130,7 @@ class TrackConfig:
         check_nonnegative("lowpass_hz", self.lowpass_hz, "Hz")
         if not (math.isfinite(self.start) and self.start >= 0):
             raise LimbctlError(f"--start must be a number >= 0 s, got {self.start!r}")
-        if not isinstance(self.root, RootMode):
-            raise LimbctlError(f"--root must be one of {', '.join(m.value for m in RootMode)}, got {self.root!r}")
+        check_enum("--root", self.root, RootMode)
         if self.root is RootMode.PHYSICS and not self.compiled:
             raise LimbctlError("root physics runs compiled only (the pairs on the ground have no Python-stepped "
                                "loop); compiled must be True")

@@ -21,7 +21,7 @@ from limbctl.control.law import ST_EXACT
 from limbctl.loop.muscle_loop import LawParams, MuscleLoop, Weights
 from limbctl.loop.record import LoopResult
 from limbctl.loop.muscle_loop import measure_overhead as law_overhead
-from limbctl.errors import LimbctlError, check_positive
+from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.io import OutputSet, json_text
 from limbctl.plants.mujoco_model import MuJoCoModel, check_in_range, load_mjmodel
 from limbctl.reference.targets import ReferenceMode, make_reference
@@ -68,8 +68,7 @@ class MyoElbowConfig:
     def __post_init__(self) -> None:
         check_positive("duration", self.duration, "s")
         check_positive("move_duration", self.move_duration, "s")
-        if not isinstance(self.reference, ReferenceMode):
-            raise LimbctlError(f"reference must be a ReferenceMode, got {self.reference!r}")
+        check_enum("reference", self.reference, ReferenceMode)
 
 
 def config(**overrides) -> MyoElbowConfig:

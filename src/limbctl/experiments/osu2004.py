@@ -50,7 +50,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from limbctl.control.controller import FeedbackLinearizingController, Linearization, PIDGains, holding_activation
-from limbctl.errors import LimbctlError, check_positive
+from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.plants.limb import ElbowParams, ElbowPlant, GravityPlane, InertiaModel
 from limbctl.plants.muscle import MuscleParams
 from limbctl.simulation import SignalDependentNoise, simulate
@@ -115,8 +115,10 @@ class OsuConfig:
             raise LimbctlError(f"--noise must be within (0, {NOISE_MAX:g}] (SD per unit excitation; beyond "
                                f"{NOISE_MAX:g} more than 16 % of the draws are clipped at 0), got {self.noise!r}")
         check_positive("wn", self.wn, "rad/s")
-        if not self.linearizations or not all(isinstance(x, Linearization) for x in self.linearizations):
-            raise LimbctlError(f"linearizations must be Linearization values, got {self.linearizations!r}")
+        if not self.linearizations:
+            raise LimbctlError("linearizations must name at least one Linearization, got none")
+        for i, x in enumerate(self.linearizations):
+            check_enum(f"linearizations[{i}]", x, Linearization)
 
 
 def config(**overrides) -> OsuConfig:

@@ -73,7 +73,7 @@ from limbctl.control.law import (
 )
 from limbctl.control.pair_law import pair_ground_arrays, pair_law_period, run_pair_ground_periods, run_pair_periods
 from limbctl.control.so3 import ball_positions
-from limbctl.errors import LimbctlError, check_positive
+from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _record, _rows
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
 from limbctl.plants.mujoco_model import MuJoCoModel
@@ -156,14 +156,9 @@ class LawParams:
     def __post_init__(self) -> None:
         check_positive("omega_n", self.omega_n, "rad/s")
         check_positive("dt", self.dt, "s")
-        if not isinstance(self.weights, Weights):
-            raise LimbctlError(f"weights must be one of {', '.join(w.name for w in Weights)}, got {self.weights!r}")
-        if not isinstance(self.pair_allocation, Allocation):
-            raise LimbctlError(f"pair_allocation must be one of {', '.join(a.name for a in Allocation)}, "
-                               f"got {self.pair_allocation!r}")
-        if not isinstance(self.linearization, Linearization):
-            raise LimbctlError(f"linearization must be one of {', '.join(x.name for x in Linearization)}, "
-                               f"got {self.linearization!r}")
+        check_enum("weights", self.weights, Weights)
+        check_enum("pair_allocation", self.pair_allocation, Allocation)
+        check_enum("linearization", self.linearization, Linearization)
 
     @property
     def gains(self) -> PIDGains:

@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from limbctl.plants.activation import ActivationParams, activation_at, activation_step
-from limbctl.errors import LimbctlError, check_finite, check_positive, check_range_deg
+from limbctl.errors import LimbctlError, check_enum, check_finite, check_positive, check_range_deg
 from limbctl.plants.muscle import (
     N_PAIR,
     PAIR_FIELDS,
@@ -156,8 +156,7 @@ class ElbowParams:
             raise LimbctlError(f"joint_range must have q_min < q_max, got {self.joint_range!r}")
         check_positive("limit_stiffness", self.limit_stiffness, "N m/rad")
         check_positive("limit_damping", self.limit_damping, "N m s/rad")
-        if not isinstance(self.curves, CurveSet):
-            raise LimbctlError(f"curves must be one of {[c.name.lower() for c in CurveSet]}")
+        check_enum("curves", self.curves, CurveSet)
         # every fiber must stay at a positive length over the whole range
         for name, r, m in (("flexor", r1, self.flexor), ("extensor", r2, self.extensor)):
             for qq in (lo, hi):
@@ -376,8 +375,7 @@ class ElbowPlant(AntagonistPairs):
         self.params = tuple(plist)
         self.pair_rows = np.stack([pack(p) for p in plist])
         self.substeps = substeps
-        if not isinstance(integrator, Integrator):
-            raise LimbctlError(f"integrator must be one of {[i.name.lower() for i in Integrator]}")
+        check_enum("integrator", integrator, Integrator)
         self.integrator = integrator
         self._q = np.broadcast_to(np.asarray(q0, dtype=float), (n,)).copy()
         self._qd = np.broadcast_to(np.asarray(qd0, dtype=float), (n,)).copy()

@@ -51,7 +51,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from limbctl.errors import LimbctlError, check_not_directory
+from limbctl.errors import LimbctlError, check_not_directory, parse_enum
 from limbctl.reference.fsm import END, Advance, Phase, next_phase
 from limbctl.reference.targets import REF_MINJERK, evaluate_reference
 
@@ -252,12 +252,7 @@ def parse_motion(doc: dict, src: str, joint_names: tuple[str, ...], ranges: np.n
             raise LimbctlError(f"{src}: {f}.move is required (> 0 s)")
         move = _whole_periods(_num(src, f"{f}.move", p["move"], 0, None, "s", strict=True), dt, 1)
         hold = _whole_periods(_num(src, f"{f}.hold", p.get("hold", 0.0), 0, None, "s"), dt)
-        adv_s = p.get("advance", "time")
-        try:
-            advance = Advance(adv_s)
-        except ValueError:
-            raise LimbctlError(f"{src}: {f}.advance must be one of {', '.join(a.value for a in Advance)}, "
-                               f"got {adv_s!r}") from None
+        advance = parse_enum(f"{src}: {f}.advance", p.get("advance", "time"), Advance)
         tol = math.radians(_num(src, f"{f}.tolerance_deg", p.get("tolerance_deg", 2.0), 0, 90, "deg"))
         timeout = _whole_periods(_num(src, f"{f}.timeout", p.get("timeout", 1.0), 0, None, "s"), dt)
         nxt = p.get("next")

@@ -113,7 +113,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 
-from limbctl.errors import LimbctlError, check_positive
+from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.reference.bvh_read import BvhClip
 from limbctl.reference.maps import ResolvedMap, SkeletonMap, detect_map, load_map, resolve
 
@@ -822,8 +822,7 @@ def retarget(
         No map fits, a map names joints the clip lacks or crosses its tree, or
         the rest pose gives no up/left direction (one line naming the file).
     """
-    if not isinstance(root, RootMode):
-        raise LimbctlError(f"root must be one of {', '.join(m.value for m in RootMode)}, got {root!r}")
+    check_enum("root", root, RootMode)
     if model is None:
         from limbctl.models import avatar
 

@@ -30,7 +30,7 @@ import numpy as np
 from limbctl.control.controller import Linearization, hold_pairs
 from limbctl.loop.record import LoopResult
 from limbctl.loop.muscle_loop import MuscleLoop
-from limbctl.errors import LimbctlError
+from limbctl.errors import LimbctlError, check_enum
 from limbctl.experiments import avatar_motion as am
 from limbctl.loop.skeleton import fsm_segment
 from limbctl.perturbations import check_push_body, push_bodies
@@ -397,8 +397,7 @@ class LiveAvatar:
     def set_linearization(self, mode: Linearization) -> None:
         """Where the law inverts the muscles (:class:`limbctl.control.controller.Linearization`); the
         planned short-range state starts again from the muscles' own."""
-        if not isinstance(mode, Linearization):
-            raise LimbctlError(f"linearization must be one of {[x.value for x in Linearization]}; got {mode!r}")
+        check_enum("linearization", mode, Linearization)
         if mode not in self._loops:
             self._loops[mode] = MuscleLoop(self.model, replace(self.core.params, linearization=mode),
                                            self.core.period)
@@ -462,8 +461,7 @@ class LiveAvatar:
         return self._rows[:k_end - k]
 
     def _mask(self, group: Group) -> np.ndarray:
-        if not isinstance(group, Group):
-            raise LimbctlError(f"group must be one of {[g.value for g in Group]}; got {group!r}")
+        check_enum("group", group, Group)
         if group is Group.ALL:
             return np.ones(len(self.groups), bool)
         return np.array([g is group for g in self.groups])

@@ -70,7 +70,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from limbctl.control.controller import Linearization
-from limbctl.errors import LimbctlError
+from limbctl.errors import LimbctlError, parse_enum
 from limbctl.perturbations import check_push_body
 from limbctl.serve.live import COCONTRACTION_MAX, STIFFNESS_MAX, Frame, Group
 
@@ -180,10 +180,7 @@ def parse_command(text: str | bytes, bodies, motions, force_max: float = FORCE_M
         raise Refused(f"message: not JSON ({exc.msg})") from None
     if not isinstance(msg, dict):
         raise Refused("message: must be a JSON object")
-    try:
-        op = Op(msg.get("type"))
-    except ValueError:
-        raise Refused(f"type must be one of {', '.join(o.value for o in Op)}; got {msg.get('type')!r}") from None
+    op = parse_enum("type", msg.get("type"), Op, Refused)
     seq = msg.get("seq", 0)
     if isinstance(seq, bool) or not isinstance(seq, int) or not 0 <= seq < 2**32:
         raise Refused(f"seq must be an integer within [0, 2^32), got {seq!r}")
@@ -219,14 +216,14 @@ def parse_command(text: str | bytes, bodies, motions, force_max: float = FORCE_M
         return Command(op, seq, name=body, force=tuple(float(v) for v in f), duration=dur)
     if op in (Op.COCONTRACTION, Op.STIFFNESS):
         if groups is None:
-            g = Group(_choice(msg, "group", [x.value for x in Group]))
+            g = parse_enum("group", msg.get("group"), Group, Refused)
         else:
             g = _choice(msg, "group", list(groups))
         if op is Op.COCONTRACTION:
             return Command(op, seq, group=g, value=_number(msg, "level", 0.0, COCONTRACTION_MAX))
         return Command(op, seq, group=g, value=_number(msg, "value", 0.0, STIFFNESS_MAX, "N m/rad"))
     # Op.LINEARIZATION
-    return Command(op, seq, linearization=Linearization(_choice(msg, "mode", [x.value for x in Linearization])))
+    return Command(op, seq, linearization=parse_enum("mode", msg.get("mode"), Linearization, Refused))
 
 
 def encode_frame(frame: Frame, number: int, ack: int, rtf: float, playing: bool, ghost: bool) -> bytes:
