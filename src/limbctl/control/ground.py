@@ -577,14 +577,14 @@ def contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_pred):
 # --- the allocation ----------------------------------------------------------------------------------
 
 GroundArrays = namedtuple("GroundArrays", (
-    "Ab", "lob", "hib", "wb", "cb", "xb", "rb", "work", "rows", "contact_cols", "root_cols", "unit_accel",
-    "unit_force", "force", "root_unknowns", "wrench", "info", "f_applied", "reserve", "edge_qfrc", "qfrc_points",
-    "point_force", "edge_scale", "f_prev", "edge_cap"))
+    "Ab", "lob", "hib", "wb", "cb", "xb", "rb", "work", "rows", "contact_cols", "root_cols", "force",
+    "root_unknowns", "wrench", "info", "f_applied", "reserve", "edge_qfrc", "qfrc_points", "point_force", "edge_scale",
+    "f_prev", "edge_cap"))
 """Scratch and warm start of :func:`ground_allocation` (:class:`GroundWork`): ``Ab, lob, hib, wb, cb, xb, rb``
 the problem's flat matrix, bounds, weights, targets, unknowns and residual; ``work`` the solver's warm
 start (:func:`limbctl.control.allocation.static_optimization_toward`; its last slot the contact rows it was
 for); ``rows`` ``(kmax,)`` int the contact rows' ``efc`` indices; ``contact_cols`` ``J`` ``(nr, kmax)`` their
-columns; ``root_cols`` ``C`` ``(nr, 6)`` the root mass columns; ``unit_accel, unit_force`` ``(nv,)`` work;
+columns; ``root_cols`` ``C`` ``(nr, 6)`` the root mass columns (read from ``MjData.M``, :func:`root_mass_index`);
 ``force`` ``(kmax,)`` the planned contact forces [N]; ``root_unknowns`` ``s`` (6,); ``wrench`` (6,) the
 residual applied (``ON``) or the root wrench unmet
 (``OFF``) [N, N m]; ``info`` (10,) indexed by ``INFO_*`` (:data:`INFO_FOUND` ...); ``f_applied``
@@ -615,7 +615,7 @@ class GroundWork:
         m = nu + kmax + 6 + n_c
         z = np.zeros
         self.arrays = GroundArrays(z(nr * m), z(m), z(m), z(m), z(m), z(m), z(nr), z(work_size(nr, m) + 1),
-                                   z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(nv), z(nv), z(kmax), z(6), z(6),
+                                   z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(kmax), z(6), z(6),
                                    z(10), z(kmax), z(n_c), z((kmax, nv)), z(nv), z((max(n_points, 1), 3)),
                                    np.ones(kmax), z(max(n_points, 1) * n_edges), np.full(kmax, np.inf))
         self.arrays.info[INFO_APPLIED_ROWS] = -1.0

@@ -80,7 +80,7 @@ from limbctl.plants.mujoco_model import MuJoCoModel
 from limbctl.plants.mujoco_terms import data_arrays, evaluate, mj_step, model_arrays
 from limbctl.plants.plant import timesteps_per_period
 from limbctl.plants.divergence import (
-    DIV_ENTRY, DIV_OK, NO_STATE, NO_WARNINGS, Q_BEYOND_RANGE, QD_MAX, divergence_error, state_divergence)
+    DIV_OK, NO_STATE, NO_WARNINGS, Q_BEYOND_RANGE, QD_MAX, divergence_error, state_divergence)
 from limbctl.plants.mujoco_model import MJ_MAXVAL
 from limbctl.plants.skeleton import mujoco_log_off
 from limbctl.stability import check_control_period
@@ -743,7 +743,7 @@ class MuscleLoop:
                               period=self.period, muscles=muscles,
                               cocontraction=np.zeros(mdl.n_c), stiffness=np.zeros(mdl.n_c))
             if self.ground is not None:
-                self._start_ground(state)
+                self.start_ground(state)
             return state
         if d is None:
             d = mdl.make_data(q0)
@@ -756,12 +756,14 @@ class MuscleLoop:
                           period_index=0, period=self.period,
                           stiffness=np.zeros(mdl.n_c), stiffness_work=stiffness_work(mdl.n_c, mdl.nu))
         if self.ground is not None:
-            self._start_ground(state)
+            self.start_ground(state)
         return state
 
-    def _start_ground(self, state: LoopState) -> None:
+    def start_ground(self, state: LoopState) -> None:
         """A body on the ground: ``state``'s root integrals, the root row holding its start pose and its own
-        :class:`~limbctl.control.ground.GroundArrays`."""
+        :class:`~limbctl.control.ground.GroundArrays`. :meth:`start` calls it; a caller that builds its
+        :class:`LoopState` itself (:func:`limbctl.loop.skeleton.pair_loop`, from the stateful twins) calls it
+        on that state once, before the first period."""
         d = state.data
         rq = self.root.qpos
         state.root_z = np.zeros(6)
@@ -1055,7 +1057,13 @@ class MuscleLoop:
         mdl = self.model
         values = (d.qpos, d.qvel, d.act)
         cause, index = law_divergence(*values, d.warning.number, d.warning.lastinfo, warn0)
-        return divergence_error(cause if cause != DIV_OK else DIV_ENTRY, index, t, t, mdl.dof_names,
+        # Never DIV_OK: each caller raises on this same check of this same state, a pure function of qpos, qvel,
+        # act and the warning counters. The kernels (and the Python twin) return at the first period whose
+        # check fails, leaving d as it failed (the entries' check here is theirs; the counters, checked first,
+        # can only name another cause); the chunk's end ran this call's very check with the same warn0;
+        # control_period refused the row on the entries' check before touching d. So no fallback is guessed.
+        assert cause != DIV_OK, f"_law_diverged at t={t:g} s: the state passes the check that found it diverged"
+        return divergence_error(cause, index, t, t, mdl.dof_names,
                                 np.degrees(mdl.controlled_positions(d.qpos)), np.degrees(d.qvel[mdl.controlled]),
                                 joints=SimpleNamespace(joint_names=mdl.controlled_names, qadr=mdl.controlled_qpos,
                                                        dadr=mdl.controlled),

@@ -281,7 +281,7 @@ def pair_loop(plant, controller, dt: float, ground=None):
     loop.set_cocontraction(state, controller.cocontraction)
     loop.set_stiffness(state, controller.stiffness)
     if ground is not None:
-        loop._start_ground(state)
+        loop.start_ground(state)
     return loop, state
 
 
