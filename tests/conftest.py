@@ -37,3 +37,60 @@ def slow_first_call(fn, seconds):
 @pytest.fixture(params=list(GravityPlane), ids=lambda p: p.value)
 def plane(request):
     return request.param
+
+
+# --- LIMBCTL_COMPILE_REPORT=1 (or =PATH.json): which Numba dispatchers compile inside each test ------
+# On a cold cache after `limbctl precompile`, every compile a test pays for is a kernel precompile
+# does not cover (or a test calling it with other types); this lists them per test, slowest first,
+# with each compile's own seconds (its callees' compiles, reported on their own, taken out).
+_COMPILE_REPORT = os.environ.get("LIMBCTL_COMPILE_REPORT", "")
+_compiles = {}  # test id -> [(dispatcher, argument types, own seconds)]
+
+
+if _COMPILE_REPORT:
+    import time as _time
+
+    from numba.core import event as _numba_event
+
+    class _CompileListener(_numba_event.Listener):
+        """Times each ``numba:compile`` event (they nest: a caller's compile types its callees)."""
+
+        def __init__(self):
+            self.stack = []  # [start, seconds of nested compiles]
+            self.test = "(collection)"
+
+        def on_start(self, ev):
+            self.stack.append([_time.perf_counter(), 0.0])
+
+        def on_end(self, ev):
+            t0, nested = self.stack.pop()
+            total = _time.perf_counter() - t0
+            if self.stack:
+                self.stack[-1][1] += total
+            d = ev.data["dispatcher"]
+            name = f"{d.py_func.__module__}.{d.py_func.__qualname__}"
+            args = "(" + ", ".join(str(a) for a in ev.data["args"]) + ")"
+            _compiles.setdefault(self.test, []).append((name, args, total - nested))
+
+    _listener = _CompileListener()
+    _numba_event.register("numba:compile", _listener)
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        _listener.test = item.nodeid
+        yield
+        _listener.test = "(between tests)"
+
+    def pytest_terminal_summary(terminalreporter):
+        rows = sorted(((sum(c[2] for c in cs), test, cs) for test, cs in _compiles.items()), reverse=True)
+        w = terminalreporter.write_line
+        w(f"Numba compiles inside the tests: {sum(r[0] for r in rows):.1f} s in {len(rows)} tests")
+        for total, test, cs in rows:
+            w(f"{total:7.1f} s  {test}")
+            for name, args, s in sorted(cs, key=lambda c: -c[2]):
+                w(f"           {s:6.1f} s  {name}{args}")
+        if _COMPILE_REPORT != "1":
+            import json
+
+            with open(_COMPILE_REPORT, "w") as fh:
+                json.dump({test: cs for _, test, cs in rows}, fh, indent=1)

@@ -2,6 +2,8 @@
 
 import math
 import re
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -129,17 +131,40 @@ def test_lane_batch_follows_single_limb_over_the_task(plane, curves, srs):
     assert abs(math.degrees(qo[0]) - 41.0) < 1.0  # the task is done, not just agreed on
 
 
-def test_lane_loop_is_vectorized():
+def _cached_object_code(fn, args):
+    """The machine code (an ELF object) Numba's cache holds for the njit function ``fn`` called on
+    ``args`` (compiled, or loaded from the cache, by that call), or None."""
+    fn(*args)
+    sig = tuple(fn.typeof_pyval(a) for a in args)
+    cache = fn._cache
+    data = cache._cache_file.load(cache._index_key(sig, fn.targetctx.codegen()))
+    if data is None:
+        return None
+    _, kind, payload = data[0]  # CompileResult._reduce: the library as (name, "object", (ELF, bitcode))
+    return payload[0] if kind == "object" else None
+
+
+def test_lane_loop_is_vectorized(tmp_path):
     """The lane loop compiles to packed double arithmetic on vector registers (AVX2 ymm or AVX-512 zmm):
-    what makes it the fast path. Compiled afresh (Numba shows no assembly of cached code)."""
-    fn = njit(error_model="numpy")(elbow_loop._lanes_thelen.py_func)
+    what makes it the fast path. Read from the shipped kernel's machine code as Numba cached it (what
+    ``limbctl precompile`` compiled; binutils' objdump disassembles it), or, without objdump, from a
+    compile afresh (Numba shows no assembly of cached code; ~30 s)."""
     n = 16
     P = np.tile(pack(ElbowParams.table1(GravityPlane.HORIZONTAL)), (n, 1))
     qo, qdo, ao, sc = np.empty(n), np.empty(n), np.empty((n, 2)), np.empty(n, dtype=np.int64)
     g = PIDGains.critically_damped(WN)
-    fn(P, np.full(n, 1.7), np.zeros((n, 2)), REF_SMOOTH, np.full(n, 1.7), np.full(n, 0.7), WN,
-       np.tile([g.kp, g.kd, g.ki], (n, 1)), DT, 2, qo, qdo, ao, sc)
-    asm = fn.inspect_asm(fn.signatures[0])
+    args = (P, np.full(n, 1.7), np.zeros((n, 2)), REF_SMOOTH, np.full(n, 1.7), np.full(n, 0.7), WN,
+            np.tile([g.kp, g.kd, g.ki], (n, 1)), DT, 2, qo, qdo, ao, sc)
+    objdump = shutil.which("objdump")
+    elf = _cached_object_code(elbow_loop._lanes_thelen, args) if objdump else None
+    if elf is not None:
+        (tmp_path / "lanes.o").write_bytes(elf)
+        asm = subprocess.run([objdump, "-d", "--no-show-raw-insn", str(tmp_path / "lanes.o")], capture_output=True,
+                             text=True, check=True).stdout
+    else:
+        fn = njit(error_model="numpy")(elbow_loop._lanes_thelen.py_func)
+        fn(*args)
+        asm = fn.inspect_asm(fn.signatures[0])
     packed = re.findall(r"\bv(?:fn?m(?:add|sub)\d+|mul|add|sub|div)pd\s+[^\n]*%[yz]mm", asm)
     assert len(packed) > 100  # the period's ~150 float operations, most of them on 4 or 8 limbs at once
 

@@ -48,13 +48,16 @@ def precompile(log=print) -> float:
          warm_ground_law),
         ("the bench's elbow loops: single limb, batch as lanes and limb by limb (bench)", warm_elbow_batch),
     ]
-    t_all = time.perf_counter()
+    t_all, cpu_all = time.perf_counter(), time.process_time()
     for i, (what, fn) in enumerate(steps, 1):
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         log(f"precompile {i}/{len(steps)}: {what} ...")
         fn()
         interrupts.check()  # a Ctrl-C swallowed while Numba wrote its cache stops here, not after every step
-        log(f"precompile {i}/{len(steps)}: done in {time.perf_counter() - t0:.1f} s")
+        # the process's CPU time beside the wall clock: on a shared machine the wall clock counts the others' load
+        log(f"precompile {i}/{len(steps)}: done in {time.perf_counter() - t0:.1f} s "
+            f"({time.process_time() - cpu0:.1f} s of CPU)")
     total = time.perf_counter() - t_all
-    log(f"precompile: kernels compiled (or already cached) in {total:.1f} s; later runs load them from the cache")
+    log(f"precompile: kernels compiled (or already cached) in {total:.1f} s ({time.process_time() - cpu_all:.1f} s "
+        "of CPU); later runs load them from the cache")
     return total

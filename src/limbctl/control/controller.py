@@ -206,6 +206,7 @@ class FeedbackLinearizingController:
         self._sat = np.empty(n, dtype=np.bool_)
         self._unreach = np.zeros(n, dtype=np.bool_)
         self._zero2 = np.zeros((n, 2))
+        self._zero1 = np.zeros(n)  # contiguous, as stiffness_terms' K0: pair_law_batch compiles once (not per layout)
         self.planned_anchors: np.ndarray | None = None
         """:attr:`Linearization.PLANNED`: the short-range reference lengths along the plan ``(n, 2)``,
         taken from the plant at the first update and advanced with the reference."""
@@ -295,7 +296,7 @@ class FeedbackLinearizingController:
             DK, K0 = plant.stiffness_terms(*at)
             DK = DK.reshape(n, 2)
         else:
-            DK, K0 = self._zero2, self._zero2[:, 0]
+            DK, K0 = self._zero2, self._zero1
         # eq. 3 per pair and the conditional integration (saturated joints do not wind up)
         pair_law_batch(np.ascontiguousarray(tau, dtype=float), R, gain.reshape(n, 2), passive.reshape(n, 2), A, EA,
                        ED, int(self.allocation), self.cocontraction, self.stiffness, DK, K0, err, self.dt,
