@@ -359,7 +359,8 @@ def _hold(T, G, cocontraction, clip: bool = False) -> np.ndarray:
     (:func:`hold_pairs_kernel`: the pair law's own targets); ``clip``: clipped to [0, 1] instead of refused."""
     n = T.shape[0]
     a = np.empty((n, 2))
-    cc = np.ascontiguousarray(np.broadcast_to(np.asarray(cocontraction, float), (n,)))
+    # a copy, always writable: a broadcast view stays read-only for n = 1 (one joint), a second signature of the kernel
+    cc = np.array(np.broadcast_to(np.asarray(cocontraction, float), (n,)))
     bad = hold_pairs_kernel(np.ascontiguousarray(T, dtype=float), np.ascontiguousarray(G, dtype=float), cc, a)
     if clip:
         return np.clip(a, 0.0, 1.0).reshape(-1)
