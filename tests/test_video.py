@@ -150,3 +150,23 @@ def test_bad_input_is_rejected_before_rendering(model, qpos, tmp_path):
     with pytest.raises(LimbctlError, match="qpos_single"):
         video.save_still(tmp_path / "x.png", model, qpos)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_ctrl_c_during_a_frames_write_is_taken_after_it():
+    """A Ctrl-C inside imageio-ffmpeg's frame write made it kill ffmpeg without waiting, and ffmpeg,
+    finishing the file, printed "Error writing trailer" after the command's last line (a flaky
+    ``test_cli_inputs`` case). The frame is written whole; the interrupt comes after, through the
+    handler that was in place."""
+    import signal
+
+    events = []
+
+    class Writer:
+        def append_data(self, frame):
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C in the middle of the write
+            events.append("written")  # not reached if the interrupt were raised here
+
+    with pytest.raises(KeyboardInterrupt):
+        video._append_then_interrupt(Writer(), np.zeros((2, 2, 3), np.uint8))
+    assert events == ["written"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # pytest's own, put back

@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import copy
 import os
+import signal
 import subprocess
+import threading
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -331,9 +333,33 @@ def _write_mp4(tmp: Path, frames: Iterator[np.ndarray], fps: float, quality: flo
     )  # fmt: skip
     try:
         for frame in frames:
-            writer.append_data(frame)
+            _append_then_interrupt(writer, frame)
     finally:
         writer.close()
+
+
+def _append_then_interrupt(writer, frame: np.ndarray) -> None:
+    """``writer.append_data(frame)`` with a Ctrl-C that comes during it taken just after it.
+
+    A :class:`KeyboardInterrupt` raised inside imageio-ffmpeg's frame writer makes it close ffmpeg's
+    input and kill it without waiting: ffmpeg, already finishing the file (``+faststart`` reopens it to
+    move the index), then outlives the command, finds its folder removed ("Error writing trailer")
+    and prints that after the command's last line. Raised here instead, between frames, the writer's
+    ``close`` waits for ffmpeg to end before the output set is removed. The handler is Python's, so
+    it runs in the main thread only; elsewhere the frame is written as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        writer.append_data(frame)
+        return
+    came = []
+    before = signal.signal(signal.SIGINT, lambda signum, _frame: came.append(signum))
+    if before is None:  # a handler set from C: Python's own stands in for it
+        before = signal.default_int_handler
+    try:
+        writer.append_data(frame)
+    finally:
+        signal.signal(signal.SIGINT, before)
+    if came:
+        signal.raise_signal(signal.SIGINT)  # to the command's own handler (limbctl.interrupts), as it came
 
 
 def _write_gif(tmp: Path, frames: Iterator[np.ndarray], fps: float) -> None:
