@@ -259,3 +259,30 @@ def test_myo_fullbody_standing_row_is_behind_its_flag():
     row = {"case": "x", "unit": "myo-fullbody-steps", "kind": bench.PeerKind.LIMBCTL.value, "overhead_pct": 250.0,
            "overhead_target_pct": 100.0}
     assert bench.myo_summary([row])["fullbody standing"]["meets_overhead_target"] is False
+
+
+def test_bench_ground_runs_only_the_ground_rows(monkeypatch, tmp_path, capsys):
+    """``limbctl bench --ground``: the standing rows (ratio within the pair) and the walk's track rows only;
+    the other cases are not called (each fails here), the table prints without their sections."""
+    def law(cfg):
+        return [{"case": "law", "engine": "MuJoCo", "kind": bench.PeerKind.LIMBCTL.value, "unit": "myo-legs-steps",
+                 "wall_per_sim_s": 0.03, "steps_per_s": 2e4, "real_time_factor": 33.0, "overhead_pct": 50.0,
+                 "overhead_target_pct": 50.0},
+                {"case": "bare", "engine": "MuJoCo", "kind": bench.PeerKind.FLOOR.value, "unit": "myo-legs-steps",
+                 "wall_per_sim_s": 0.02, "steps_per_s": 3e4, "real_time_factor": 50.0}]
+
+    def refused(*a, **k):
+        raise AssertionError("not a ground row")
+
+    for name in ("case_single", "case_batch", "case_mujoco", "case_opensim", "case_avatar", "case_myo_elbow",
+                 "case_myo_arm", "scaling_batch", "scaling_dof", "mocap_row", "startup_times"):
+        monkeypatch.setattr(bench, name, refused)
+    monkeypatch.setattr(bench, "case_myo_legs_standing", law)
+    monkeypatch.setattr(bench, "gait_track_row", lambda analysis=False: {"case": f"walk {analysis}", "skipped": "no trial"})
+    out = tmp_path / "ground.json"
+    assert main(["bench", "--ground", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "+50 % over MuJoCo's bare mj_step (target <= 50 %: met)" in text and "walk True: skipped" in text
+    data = json.loads(out.read_text())
+    assert [c["ratio_to_limbctl"] for c in data["cases"]] == [1.0, 2e4 / 3e4]
+    assert "scaling_batch" not in data and "startup" not in data

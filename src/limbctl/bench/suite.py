@@ -76,6 +76,10 @@ class BenchConfig:
     """Also run the myo:fullbody standing rows (:func:`case_myo_fullbody_standing`, with 1 N m reserves on
     every joint: without them every period's allocation is infeasible; off by default: ~1 ms a period, the
     row takes about a minute; README, *Speed*)."""
+    ground_only: bool = False
+    """Run only the rows of issue 19's speed targets (``limbctl bench --ground``): the law with contacts on
+    myo:legs standing (and myo:fullbody with :attr:`fullbody`) against bare ``mj_step``, the two ``track --mot``
+    rows on OpenSim's walk, and CMC with :attr:`cmc`; no elbow, batch, avatar, scaling or start-up rows."""
     myo_repeats: int = 15
     """Timed runs of limbctl's law and of the bare replay on MyoSuite's models (best of, interleaved)."""
     tutorial_repeats: int = 3
@@ -1064,6 +1068,8 @@ def mocap_row(clip_s: float) -> dict:
 def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
     """All cases, scaling tables and start-up times; ratios are to limbctl's single limb."""
     cases = []
+    if cfg.ground_only:
+        return _run_ground(cfg, cases, log)
     steps = [("single (euler)", lambda: cases.append(case_single(cfg, Integrator.EULER))),
              ("single (rk4)", lambda: cases.append(case_single(cfg, Integrator.RK4))),
              ("batch", lambda: cases.extend(case_batch(cfg, rng)))]
@@ -1117,15 +1123,44 @@ def run(cfg: BenchConfig, rng: np.random.Generator, log=print) -> dict:
             result["control_api"] = control_overhead(MODEL, cfg.control_rounds)
         except LimbctlError as exc:  # myo-sim is not installed
             result["control_api"] = {"case": f"loop.control over the law, {MODEL}", "skipped": str(exc)}
-    if cfg.cmc is not None:
-        result["cmc"] = case_cmc(cfg.cmc, log)
-        check_tracking(result["cmc"]["rows"][:1])
-        for key in ("gait_track", "gait_track_analysis"):
-            g = result.get(key, {})
-            if "real_time_factor" in g:  # limbctl's track over CMC's, the same walk, this run
-                g["real_time_factor_over_cmc"] = g["real_time_factor"] / result["cmc"]["rows"][0]["real_time_factor"]
+    _cmc_rows(cfg, result, log)
     log("bench: start-up ...")
     result["startup"] = startup_times()
+    return result
+
+
+def _cmc_rows(cfg: BenchConfig, result: dict, log) -> None:
+    """With ``cfg.cmc``: CMC's rows into ``result`` and each track row's real-time factor over CMC's (this run)."""
+    if cfg.cmc is None:
+        return
+    result["cmc"] = case_cmc(cfg.cmc, log)
+    check_tracking(result["cmc"]["rows"][:1])
+    for key in ("gait_track", "gait_track_analysis"):
+        g = result.get(key, {})
+        if "real_time_factor" in g:  # limbctl's track over CMC's, the same walk, this run
+            g["real_time_factor_over_cmc"] = g["real_time_factor"] / result["cmc"]["rows"][0]["real_time_factor"]
+
+
+def _run_ground(cfg: BenchConfig, cases: list, log) -> dict:
+    """:func:`run` with ``cfg.ground_only``: the standing rows (ratios within each model's pair of rows), the
+    two ``track --mot`` rows of the walk and, with ``cfg.cmc``, CMC's."""
+    log("bench: MyoSuite legs standing ...")
+    cases.extend(case_myo_legs_standing(cfg))
+    if cfg.fullbody:
+        log("bench: MyoSuite full body standing ...")
+        cases.extend(case_myo_fullbody_standing(cfg))
+    ref: dict[str, float] = {}
+    for c in cases:
+        if "steps_per_s" in c:
+            ref.setdefault(c["unit"], c["steps_per_s"])
+            c["ratio_to_limbctl"] = ref[c["unit"]] / c["steps_per_s"]
+    result = {"machine": machine(), "task": "issue 19's speed targets only (limbctl bench --ground)", "cases": cases,
+              "myo_summary": myo_summary(cases)}
+    log("bench: track --mot on the gait2392 walk ...")
+    result["gait_track"] = gait_track_row()
+    log("bench: track --mot on the gait2392 walk, analysis mode ...")
+    result["gait_track_analysis"] = gait_track_row(analysis=True)
+    _cmc_rows(cfg, result, log)
     return result
 
 
@@ -1174,12 +1209,14 @@ def table(result: dict) -> str:
         if "times_faster_than_fastest_tutorial" in e:
             text += f"; {e['times_faster_than_fastest_tutorial']:.1f}x faster than MyoSuite's fastest tutorial loop"
         lines.append(text)
-    lines += ["", f"{'limbs':>8} {'ns/limb-step':>14} {'limb-steps/s':>14}   (batch, euler, SIMD lanes, one core)"]
-    lines += [f"{r['limbs']:>8} {r['ns_per_limb_step']:>14.1f} {r['limb_steps_per_s']:>14.3g}"
-              for r in result["scaling_batch"]]
-    lines += ["", f"{'DOF':>5} {'us/step':>9} {'MuJoCo alone us':>16} {'overhead':>9} {'us/DOF-step':>12}"]
-    lines += [f"{r['dof']:>5} {r['us_per_step']:>9.2f} {r['bare_mj_step_us']:>16.2f} {r['overhead_pct']:>8.0f}% "
-              f"{r['us_per_dof_step']:>12.3f}" for r in result["scaling_dof"]]
+    if "scaling_batch" in result:
+        lines += ["", f"{'limbs':>8} {'ns/limb-step':>14} {'limb-steps/s':>14}   (batch, euler, SIMD lanes, one core)"]
+        lines += [f"{r['limbs']:>8} {r['ns_per_limb_step']:>14.1f} {r['limb_steps_per_s']:>14.3g}"
+                  for r in result["scaling_batch"]]
+    if "scaling_dof" in result:
+        lines += ["", f"{'DOF':>5} {'us/step':>9} {'MuJoCo alone us':>16} {'overhead':>9} {'us/DOF-step':>12}"]
+        lines += [f"{r['dof']:>5} {r['us_per_step']:>9.2f} {r['bare_mj_step_us']:>16.2f} {r['overhead_pct']:>8.0f}% "
+                  f"{r['us_per_dof_step']:>12.3f}" for r in result["scaling_dof"]]
     if "scaling_allocation" in result:
         from limbctl.bench.allocation import table_lines
 
@@ -1215,7 +1252,9 @@ def table(result: dict) -> str:
                       f"median ({pl['max']:.0f} ms max), server real-time factor {v['server_real_time_factor']:.2f}"]
     if "cmc" in result:
         lines += [""] + cmc_lines(result["cmc"])
-    s = result["startup"]
+    s = result.get("startup")
+    if s is None:  # limbctl bench --ground
+        return "\n".join(lines)
     lines += ["", f"Numba first-call compile {s['first_call_compile_s']:.2f} s; cached start "
               f"{s['cached_start_s']:.2f} s; `limbctl reproduce` cold start {s['reproduce_cold_start_s']:.2f} s"]
     return "\n".join(lines)

@@ -243,6 +243,10 @@ def _build_parser() -> argparse.ArgumentParser:
     bp.add_argument("--quick", action="store_true", help="small sizes and few repeats (a smoke run, ~20 s)")
     bp.add_argument("--fullbody", action="store_true",
                     help="also the law with contacts on myo:fullbody standing against bare mj_step (minutes)")
+    bp.add_argument("--ground", action="store_true",
+                    help="only the rows of issue 19's speed targets: the law with contacts on myo:legs standing "
+                         "(and myo:fullbody with --fullbody) against bare mj_step, track --mot on OpenSim's walk "
+                         "(real-time factor), and CMC with --cmc (~1 min without --fullbody and --cmc)")
     bp.add_argument("--json", metavar="FILE", type=flags.path("file"), default=None,
                     help="also write the results as JSON to FILE (checked before the bench runs)")
     bp.add_argument("--seed", type=flags.seed, default=0, metavar="N",
@@ -467,6 +471,8 @@ def _bench(args) -> int:
     cfg = bench.BenchConfig.quick() if args.quick else bench.BenchConfig()
     if args.fullbody:
         cfg = replace(cfg, fullbody=True)
+    if args.ground:
+        cfg = replace(cfg, ground_only=True)
     if args.cmc is not None:
         from limbctl.peers.opensim_cmc import gait2392
 
