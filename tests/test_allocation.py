@@ -560,38 +560,3 @@ def test_one_dof_warm_start_takes_one_linear_step_while_the_active_set_holds():
         np.testing.assert_allclose(x_w, x_c, rtol=0, atol=1e-12)  # the same formula on the same active set
         passes.append(work_w[1])
     assert passes[0] > 2 and sum(p == 2 for p in passes[1:]) >= 35  # cold first, then mostly one step
-
-
-def test_a_matrix_built_entry_by_entry_gives_the_solvers_own_sparsity_and_scale():
-    """``qp.put_entry`` (the ground allocation builds its columns and their sparsity in one pass, then
-    ``qp.solve_scanned``) writes what ``qp.solve``'s own scan of the matrix writes, to the bit: the same
-    nonzeros in the same order and the same torque scale; and NaN when an entry is not finite. Run as
-    Python (``py_func``): no compile."""
-    from limbctl.control import qp
-
-    rng = np.random.default_rng(5)
-    n, m = 7, 23
-    A = rng.normal(size=(n, m)) * (rng.random((n, m)) < 0.3)  # sparse columns, some empty, shaped like R diag(G)
-    A[:, 4] = -0.0  # a negative zero is no nonzero
-    b = rng.normal(size=n)
-    lo, hi = -rng.random(m), 1.0 + rng.random(m)
-    for bad in (None, (2, 5)):
-        if bad is not None:
-            A[bad] = np.inf
-        w1 = np.zeros(qp.work_size(n, m))
-        w2 = np.full(qp.work_size(n, m), 7.0)  # stale numbers where the counts are rewritten
-        c1, i1, v1 = qp.sparsity_arrays.py_func(w1, n, m)
-        s1 = qp._sparsity_scale.py_func(A, b, lo, hi, c1, i1, v1, np.zeros(n))
-        c2, i2, v2 = qp.sparsity_arrays.py_func(w2, n, m)
-        c2[:] = 0
-        finite = all(math.isfinite(v) for v in np.concatenate([b, lo, hi]))
-        sa = 0.0
-        for i in range(n):
-            s = 0.0
-            for j in range(m):
-                s, finite = qp.put_entry.py_func(c2, i2, v2, lo, hi, i, j, A[i, j], s, finite)
-            sa = max(sa, s)
-        s2 = np.abs(b).max() + sa if finite else np.nan
-        assert np.array_equal(c1, c2) and (s1 == s2 or (bad is not None and math.isnan(s1) and math.isnan(s2)))
-        for j in range(m):
-            assert np.array_equal(i1[j, :c1[j]], i2[j, :c2[j]]) and np.array_equal(v1[j, :c1[j]], v2[j, :c2[j]])

@@ -63,8 +63,7 @@ import numpy as np
 from numba import carray, njit, types
 from numba.extending import intrinsic
 
-from limbctl.control.qp import put_entry, solve_scanned, sparsity_arrays
-from limbctl.numba_util import borrowed
+from limbctl.control.allocation import static_optimization_toward
 from limbctl.control.contact_points import ContactModel, PointContacts, point_columns, point_forces
 from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.control.so3 import quat_rel_rotate, quat_sub, rotation_pid  # noqa: F401 (quat_*: re-exported)
@@ -583,7 +582,7 @@ GroundArrays = namedtuple("GroundArrays", (
     "point_force", "edge_scale", "f_prev", "edge_cap"))
 """Scratch and warm start of :func:`ground_allocation` (:class:`GroundWork`): ``Ab, lob, hib, wb, cb, xb, rb``
 the problem's flat matrix, bounds, weights, targets, unknowns and residual; ``work`` the solver's warm
-start (:func:`limbctl.control.qp.solve_scanned`; its last slot the contact rows it was
+start (:func:`limbctl.control.allocation.static_optimization_toward`; its last slot the contact rows it was
 for); ``rows`` ``(kmax,)`` int the contact rows' ``efc`` indices; ``contact_cols`` ``J`` ``(nr, kmax)`` their
 columns; ``root_cols`` ``C`` ``(nr, 6)`` the root mass columns; ``unit_accel, unit_force`` ``(nv,)`` work;
 ``force`` ``(kmax,)`` the planned contact forces [N]; ``root_unknowns`` ``s`` (6,); ``wrench`` (6,) the
@@ -690,9 +689,21 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     n_res = n_c if t_res > 0.0 else 0
     m = nu + nk + 6 + n_res
     Ag = Ab[:nr * m].reshape((nr, m))
+    for i in range(nr):
+        for j in range(nu):
+            Ag[i, j] = A[i, j]
+        for k in range(nk):
+            Ag[i, nu + k] = J[i, k] * bw
     if off:
         root_mass_columns(da, lay, GP.root_madr, GP.mass_size, root_dof, dof_ctl, dep_master, slope, damp_h, damping,
                           C)
+        for i in range(nr):
+            for q in range(6):
+                Ag[i, nu + nk + q] = -C[i, q]
+    else:
+        for i in range(nr):
+            for q in range(6):
+                Ag[i, nu + nk + q] = fopt[q] if i == n_c + q else 0.0
     for j in range(nu):
         lob[j], hib[j], wb[j], cb[j], xb[j] = lo[j], hi[j], w[j], 0.0, x[j]
     fprev = GW.f_prev
@@ -725,46 +736,14 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     for c in range(n_res):  # reserve torques: optimal torque t_res, weight 1 (as a muscle's activation)
         j = nu + nk + 6 + c
         t_c = GP.reserve_opt[c]
+        for i in range(nr):
+            Ag[i, j] = t_c if i == c else 0.0
         lob[j], hib[j], wb[j], cb[j], xb[j] = (-s_max if t_c > 0.0 else 0.0), (s_max if t_c > 0.0 else 0.0), 1.0, 0.0, 0.0
     last = work.shape[0] - 1
     if work[last] != nk:  # another set of columns: the least-squares starts are of another problem
         work[4] = work[5] = 0.0
         work[last] = nk
-    # the columns (muscles, contact edges, root, reserves) and their sparsity in one pass, row by row
-    # (qp.put_entry: what qp.solve's own scan of Ag would give, the same sums in the same order)
-    cnt, idx, val = sparsity_arrays(work, nr, m)
-    # without reference counts (views of this call's arguments): put_entry is called per entry, and each
-    # array it takes would otherwise cost an atomic increment and decrement per call (4x the law's cost)
-    cnt, idx, val, blo, bhi = borrowed(cnt), borrowed(idx), borrowed(val), borrowed(lob), borrowed(hib)
-    finite = True
-    sb = 0.0
-    for i in range(nr):
-        sb = max(sb, abs(b[i]))
-        finite = finite and math.isfinite(b[i])
-    for j in range(m):
-        finite = finite and math.isfinite(lob[j]) and math.isfinite(hib[j])
-        cnt[j] = 0
-    sa = 0.0
-    for i in range(nr):
-        sr = 0.0
-        for j in range(nu):
-            a = A[i, j]
-            Ag[i, j] = a
-            sr, finite = put_entry(cnt, idx, val, blo, bhi, i, j, a, sr, finite)
-        for k in range(nk):
-            a = J[i, k] * bw
-            Ag[i, nu + k] = a
-            sr, finite = put_entry(cnt, idx, val, blo, bhi, i, nu + k, a, sr, finite)
-        for q in range(6):
-            a = -C[i, q] if off else (fopt[q] if i == n_c + q else 0.0)
-            Ag[i, nu + nk + q] = a
-            sr, finite = put_entry(cnt, idx, val, blo, bhi, i, nu + nk + q, a, sr, finite)
-        for c in range(n_res):
-            a = GP.reserve_opt[c] if i == c else 0.0
-            Ag[i, nu + nk + 6 + c] = a
-            sr, finite = put_entry(cnt, idx, val, blo, bhi, i, nu + nk + 6 + c, a, sr, finite)
-        sa = max(sa, sr)
-    status = solve_scanned(Ag, b, lob[:m], hib[:m], wb[:m], cb[:m], xb[:m], rb, work, sb + sa if finite else np.nan)
+    status = static_optimization_toward(Ag, b, lob[:m], hib[:m], wb[:m], cb[:m], xb[:m], rb, work)
     for j in range(nu):
         x[j] = xb[j]
     for i in range(nr):

@@ -895,32 +895,6 @@ def _so_1d(A, b, lo, hi, w, c, x, r, work):
     return STATUS_EXACT if res <= tol else STATUS_ITERATION_LIMIT
 
 
-@njit(cache=True, inline="always")
-def sparsity_arrays(work, n, m):
-    """The views of ``work`` (``n`` rows, ``m`` columns) holding ``A``'s column sparsity as :func:`_sparsity_scale`
-    writes it: ``cnt`` (m,) and ``idx`` (m, n) int64, ``val`` (m, n) float64; for a caller that builds ``A``
-    and its sparsity in one pass (:func:`put_entry`, then :func:`solve_scanned`)."""
-    o = _offsets(n, m)
-    o_val = _val_offset(n, m)
-    return (work[o[18]:o[18] + m].view(np.int64), work[o[20]:o[20] + m * n].view(np.int64).reshape((m, n)),
-            work[o_val:o_val + m * n].reshape((m, n)))
-
-
-@njit(cache=True, inline="always")
-def put_entry(cnt, idx, val, lo, hi, i, j, a, s, finite):
-    """Entry ``A[i, j] = a`` of a matrix built row by row (rows in order, each row's columns in order; ``cnt``
-    zeroed first) into its column sparsity, as :func:`_sparsity_scale` reads it: returns row ``i``'s running
-    ``s + |a| max(|lo_j|, |hi_j|)`` and ``finite`` (the same sums in the same order)."""
-    if a != 0.0:  # a zero adds nothing to a row's sum
-        c = cnt[j]
-        idx[j, c] = i
-        val[j, c] = a
-        cnt[j] = c + 1
-        s += abs(a) * max(abs(lo[j]), abs(hi[j]))
-        finite = finite and math.isfinite(a)
-    return s, finite
-
-
 @njit(cache=True)
 def solve(A, b, lo, hi, w, c, x, r, work):
     """``min sum w (x - c)^2`` s.t. ``A x = b`` in the box, lexicographic least squares first when out of
@@ -928,19 +902,13 @@ def solve(A, b, lo, hi, w, c, x, r, work):
     n, m = A.shape
     if n == 1:  # one DOF: the exact 1-D root in the multiplier, without the general solver's set-up
         return _so_1d(A, b, lo, hi, w, c, x, r, work)
-    cnt, idx, val = sparsity_arrays(work, n, m)
-    scale = _sparsity_scale(A, b, lo, hi, cnt, idx, val, r)  # r: scratch until the residual is written
-    return solve_scanned(A, b, lo, hi, w, c, x, r, work, scale)
-
-
-@njit(cache=True)
-def solve_scanned(A, b, lo, hi, w, c, x, r, work, scale):
-    """:func:`solve` (``n > 1``) with ``A``'s column sparsity already in ``work`` (:func:`sparsity_arrays`,
-    as :func:`_sparsity_scale` writes it) and ``scale`` its torque scale (NaN: not finite)."""
-    n, m = A.shape
     (o_lam, _, _, o_lt, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _,
      _, _, _, _) = _offsets(n, m)
-    cnt, idx, val = sparsity_arrays(work, n, m)
+    cnt = work[o_cnt:o_cnt + m].view(np.int64)  # nonzeros per column, stored as int64
+    idx = work[o_idx:o_idx + m * n].view(np.int64).reshape((m, n))  # row indices, stored as int64
+    o_val = _val_offset(n, m)
+    val = work[o_val:o_val + m * n].reshape((m, n))
+    scale = _sparsity_scale(A, b, lo, hi, cnt, idx, val, r)  # r: scratch until the residual is written
     if not math.isfinite(scale):  # NaN or inf in the problem: stay in the box, flag it, forget the warm start
         for j in range(m):
             v = x[j] if math.isfinite(x[j]) else 0.0
