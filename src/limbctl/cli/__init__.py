@@ -246,7 +246,8 @@ def _build_parser() -> argparse.ArgumentParser:
     bp.add_argument("--ground", action="store_true",
                     help="only the rows of issue 19's speed targets: the law with contacts on myo:legs standing "
                          "(and myo:fullbody with --fullbody) against bare mj_step, track --mot on OpenSim's walk "
-                         "(real-time factor), and CMC with --cmc (~1 min without --fullbody and --cmc)")
+                         "(real-time factor), and CMC with --cmc (about a minute with Numba's cache warm, without "
+                         "--fullbody and --cmc)")
     bp.add_argument("--json", metavar="FILE", type=flags.path("file"), default=None,
                     help="also write the results as JSON to FILE (checked before the bench runs)")
     bp.add_argument("--seed", type=flags.seed, default=0, metavar="N",
