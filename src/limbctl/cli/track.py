@@ -36,22 +36,32 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
                              "the clip's Nyquist frequency; 0: off (default 6, the gait convention)")
 
 
-def add_ground_actuators(parser, prefix: str) -> None:
+ANALYSIS_NOTE = (" with --mot and --residuals on, the analysis configuration (README, analysis mode; "
+                 "summary.json 'analysis_defaults')")
+"""Appended to the help of each ``track`` flag the analysis configuration sets (:data:`limbctl.experiments.
+model_track.ANALYSIS`)."""
+
+
+def add_ground_actuators(parser, prefix: str, analysis: bool = False) -> None:
     """The body on the ground's ``--actuators`` (:class:`~limbctl.control.ground.ActuatorSet`) and ``--lookahead``
     [s] flags, as ``limbctl track`` and ``limbctl serve --model --mot/--bvh`` take them (``prefix``: put before each
-    help); both checked by :class:`~limbctl.experiments.model_track.ModelTrackConfig`."""
-    parser.add_argument("--actuators", choices=["none", "cmc"], default="none",
+    help); both checked by :class:`~limbctl.experiments.model_track.ModelTrackConfig`. ``analysis`` (``track``):
+    their defaults are None, resolved by :func:`main_mot` (the analysis configuration with ``--mot --residuals on``,
+    else ``none`` and 0)."""
+    parser.add_argument("--actuators", choices=["none", "cmc"], default=None if analysis else "none",
                         help=f"{prefix}the residual and reserve actuators' optimal forces. none "
-                             "(default, as earlier runs): residual 1 N / 1 N m on each root axis, no reserves; cmc "
+                             f"(default{'; cmc' + ANALYSIS_NOTE if analysis else ''}): residual 1 N / 1 N m on each "
+                             "root axis, no reserves; cmc "
                              "(OpenSim CMC's gait2392 set, gait2392_CMC_Actuators.xml): residual FX/FZ 100 N "
                              "horizontal, FY 200 N vertical, MX/MY/MZ 80 N m, and a reserve torque on each "
                              "hip/knee/ankle/subtalar coordinate of 1 N m optimal torque and on each mtp of 100 N m, "
                              "mapped onto the model's joints by name; summary.json 'actuators' gives each reserve's "
                              "peak and RMS [N m]")
-    parser.add_argument("--lookahead", type=float, default=0.0, metavar="S",
+    parser.add_argument("--lookahead", type=float, default=None if analysis else 0.0, metavar="S",
                         help=f"{prefix}look-ahead T [s] of the joints' feedforward acceleration, in [0, 0.1]: "
                              "the law's target is qdd_ref(t+T) + the PD on the error at t (CMC's time window; its "
-                             "setup on this walk has 0.01 s). Default 0 (at t, as earlier runs)")
+                             "setup on this walk has 0.01 s). Default 0 (at t, as earlier runs)"
+                             + ("; 0.01" + ANALYSIS_NOTE if analysis else ""))
 
 
 def lowpass_hz(args) -> float:
@@ -120,31 +130,43 @@ def add_parser(sub) -> None:
                          "(reported)")
     tp.add_argument("--residuals", choices=["on", "off"], default="on",
                     help="--mot, --bvh with --model: on (default; analysis, as OpenSim's CMC): a heavily weighted "
-                         "residual wrench acts on the root, reported [N, N m]; off (animation): nothing but the "
+                         "residual wrench acts on the root, reported [N, N m]; with --mot it takes the analysis "
+                         "configuration that meets issue 19 item 7 on OpenSim's example walk for every flag of it not "
+                         "given: --contacts points --actuators cmc --lookahead 0.01 --residual-bound 0.05 "
+                         "--contact-capacity 0.5 --contact-smoothing 10 --residual-vertical 100 --wn 40 "
+                         "(summary.json 'analysis_defaults'); off (animation): MuJoCo's contacts, nothing but the "
                          "contacts moves the root, and the wrench they could not give is reported; a fall (the root "
                          "25 cm below or 45 deg from its reference) ends the run")
-    tp.add_argument("--contacts", choices=["mujoco", "points"], default="mujoco",
-                    help="--mot/--bvh on a model: where the feet's contact forces come from. mujoco (default: "
-                         "MuJoCo's soft contacts, physically honest, the only mode with --residuals off, and what "
-                         "earlier runs used); points (analysis mode, --residuals on: contacts computed by the law, "
+    tp.add_argument("--contacts", choices=["mujoco", "points"], default=None,
+                    help="--mot/--bvh on a model: where the feet's contact forces come from. mujoco (MuJoCo's "
+                         "soft contacts, physically honest, the only mode with --residuals off; the default but with "
+                         "--mot and --residuals on, which take points, the analysis configuration); points (analysis mode, --residuals on: contacts computed by the law, "
                          "as Fluit et al. 2014's GRF prediction: points on each foot (the ends of its collision "
                          "capsules; 8 per foot on myo:legs), each active within 0.03 m of the floor and slower than "
                          "0.8 m/s relative to it (a treadmill's belt: the reference's stance foot's median velocity, "
                          "reported), a 4-edge friction pyramid of mu 0.5, its forces [N] planned with the muscles "
                          "and the residual and applied by the law; MuJoCo's contacts off)")
-    add_ground_actuators(tp, prefix="--mot/--bvh on a model: ")
-    tp.add_argument("--residual-bound", default="off", metavar="BW|off",
+    add_ground_actuators(tp, prefix="--mot/--bvh on a model: ", analysis=True)
+    tp.add_argument("--residual-bound", default=None, metavar="BW|off",
                     help="--mot/--bvh on a model, --residuals on: bound on each of the residual's three forces "
                          "[body weights] (e.g. 0.05, issue 19's peak target): what the residual may not give, the "
-                         "contacts, muscles and reserves must; off (default, as earlier runs): unbounded")
-    tp.add_argument("--contact-capacity", default="off", metavar="BW|off",
+                         "contacts, muscles and reserves must; off (default; 0.05" + ANALYSIS_NOTE + "): "
+                         "unbounded")
+    tp.add_argument("--contact-capacity", default=None, metavar="BW|off",
                     help="--contacts points: each pyramid edge's force capacity [body weights], times a C1 step "
                          "falling to 0 at the height band's top and at the speed threshold, so a point's load "
-                         "fades in and out continuously (e.g. 0.5); off (default, as earlier runs): no capacity")
-    tp.add_argument("--contact-smoothing", default="default", metavar="W|default",
+                         "fades in and out continuously (e.g. 0.5); off (default; 0.5" + ANALYSIS_NOTE + "): "
+                         "no capacity")
+    tp.add_argument("--contact-smoothing", default=None, metavar="W|default",
                     help="--mot/--bvh on a model: weight of each contact edge force's deviation from last period's "
-                         "[body weights^-2] (0: off); default: 100 (as earlier runs); 10 with --contact-capacity "
-                         "lets the load pass between the feet as fast as the plates' (README, analysis mode)")
+                         "[body weights^-2] (0: off); default: 100 (10" + ANALYSIS_NOTE + "); 10 with "
+                         "--contact-capacity lets the load pass between the feet as fast as the plates' (README, "
+                         "analysis mode)")
+    tp.add_argument("--residual-vertical", default=None, metavar="N|default",
+                    help="--mot/--bvh on a model, --residuals on: optimal force of the residual's vertical force [N] "
+                         "(its cost is (F/N)^2, as a muscle's activation squared), in (0, 1e4]; default: the "
+                         "--actuators set's (cmc 200 N, none 1 N; 100" + ANALYSIS_NOTE + ": with the law's own "
+                         "contacts CMC's 200 N let the residual carry a mean 17 N of the body's weight)")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] "
                          f"per coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
@@ -162,8 +184,9 @@ def add_parser(sub) -> None:
     tp.add_argument("--dt", type=positive, default=None, metavar="S",
                     help="control period [s] (default: 0.001 for the avatar; the model's timestep with --mot, a whole "
                          "multiple of it otherwise)")
-    tp.add_argument("--wn", type=within(*WN_RANGE_RAD_S, "rad/s"), default=20.0, metavar="RAD_S",
-                    help="natural frequency of every joint's error dynamics [rad/s] (default 20)")
+    tp.add_argument("--wn", type=within(*WN_RANGE_RAD_S, "rad/s"), default=None, metavar="RAD_S",
+                    help="natural frequency of every joint's error dynamics [rad/s] (default 20; 40" + ANALYSIS_NOTE
+                         + ")")
     tp.add_argument("--height", type=within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
                     help=f"the avatar's body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] "
                          "(default 1.75; --bvh only: --mot scales the motion to --model instead, see --scale)")
@@ -194,10 +217,13 @@ def main(args) -> int:
     for flag, v in (("--grf", args.grf), ("--grf-loads", args.grf_loads)):
         if v is not None:
             raise LimbctlError(f"{flag} goes with --mot (an OpenSim motion), not --bvh")
-    for flag, given in (("--contacts", args.contacts != "mujoco"), ("--actuators", args.actuators != "none"),
-                        ("--lookahead", args.lookahead != 0.0), ("--residual-bound", args.residual_bound != "off"),
-                        ("--contact-capacity", args.contact_capacity != "off"),
-                        ("--contact-smoothing", args.contact_smoothing != "default")):
+    for flag, given in (("--contacts", args.contacts not in (None, "mujoco")),
+                        ("--actuators", args.actuators not in (None, "none")),
+                        ("--lookahead", args.lookahead not in (None, 0.0)),
+                        ("--residual-bound", args.residual_bound not in (None, "off")),
+                        ("--contact-capacity", args.contact_capacity not in (None, "off")),
+                        ("--contact-smoothing", args.contact_smoothing not in (None, "default")),
+                        ("--residual-vertical", args.residual_vertical not in (None, "default"))):
         if given:  # the avatar on the ground (--root physics) is the animation law: MuJoCo's contacts, no residual
             raise LimbctlError(f"{flag} goes with --model MODEL (a MuJoCo model tracked on the ground), not the avatar")
     if args.model is None:
@@ -206,6 +232,8 @@ def main(args) -> int:
         args.root = "fixed"
     if args.dt is None:
         args.dt = 1e-3
+    if args.wn is None:
+        args.wn = WN_DEFAULT_RAD_S
     duration = args.duration
     if duration is not None:
         n = round(duration / args.dt)
@@ -264,8 +292,6 @@ def main_mot(args, log) -> int:
     from limbctl.experiments.model_track import OUTPUTS, ResidualMode, config, prepare, run, summarize, \
         summary_table, write_outputs
     from limbctl.io import OutputSet
-    from limbctl.control.contact_points import ContactModel
-    from limbctl.control.ground import ActuatorSet
     from limbctl.reference.opensim.trajectory import RootScale
 
     what = "--mot" if args.mot is not None else "--model with --bvh"
@@ -282,17 +308,21 @@ def main_mot(args, log) -> int:
         flag = "--grf" if args.grf is not None else "--grf-loads"
         raise LimbctlError(f"{flag} goes with --mot (force plates recorded with an OpenSim motion), not --bvh")
 
+    given, defaults, analysis = analysis_flags(args)
     cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads,
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
-                 duration=args.duration, dt=args.dt, omega_n=args.wn, contacts=ContactModel(args.contacts),
-                 actuators=ActuatorSet(args.actuators), lookahead_s=args.lookahead,
-                 residual_bound_bw=_off_or_float("--residual-bound", args.residual_bound, "body weights"),
-                 contact_capacity_bw=_off_or_float("--contact-capacity", args.contact_capacity, "body weights"),
-                 contact_smoothing=_smoothing(args.contact_smoothing), body_mass_kg=args.mass)
+                 duration=args.duration, dt=args.dt, body_mass_kg=args.mass, **{**defaults, **given})
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)
+    summary["analysis_defaults"] = {
+        "applied": analysis,
+        "taken": {k: _json_value(v) for k, v in defaults.items()},
+        "given": sorted(given),
+        "what": "the ModelTrackConfig fields not given as flags, taken from the analysis configuration when "
+                "applied (--mot with --residuals on, unless --contacts mujoco: limbctl.experiments.model_track."
+                "ANALYSIS, README analysis mode), else from the flags' own defaults"}
     with OutputSet(args.out, OUTPUTS | {HTML}) as out:
         write_outputs(tr, summary, cfg, out, video=not args.no_video, log=log, progress=not args.quiet)
         if args.html:
@@ -312,6 +342,47 @@ def main_mot(args, log) -> int:
               file=sys.stderr)
         return 2
     return 0
+
+
+WN_DEFAULT_RAD_S = 20.0
+"""``--wn``'s default [rad/s] but for ``--mot`` with ``--residuals on`` (the analysis configuration's 40)."""
+
+
+def analysis_flags(args) -> tuple[dict, dict, bool]:
+    """``track --model``'s ground flags as :class:`~limbctl.experiments.model_track.ModelTrackConfig` fields: those
+    given (``given``) and, for each not given, its default (``defaults``): with ``--mot`` and ``--residuals on``
+    (unless ``--contacts mujoco`` is given) the analysis configuration's
+    (:data:`~limbctl.experiments.model_track.ANALYSIS`; ``analysis`` true), else the flag's own (MuJoCo's contacts,
+    no actuator set, no look-ahead, bound, capacity or smoothing change, ``--wn`` 20)."""
+    from limbctl.control.contact_points import ContactModel
+    from limbctl.control.ground import ActuatorSet
+    from limbctl.experiments.model_track import ANALYSIS
+
+    parsed = {
+        "contacts": None if args.contacts is None else ContactModel(args.contacts),
+        "actuators": None if args.actuators is None else ActuatorSet(args.actuators),
+        "lookahead_s": args.lookahead,
+        "residual_bound_bw": (None if args.residual_bound is None else
+                              ("off", _off_or_float("--residual-bound", args.residual_bound, "body weights"))),
+        "contact_capacity_bw": (None if args.contact_capacity is None else
+                                ("off", _off_or_float("--contact-capacity", args.contact_capacity, "body weights"))),
+        "contact_smoothing": (None if args.contact_smoothing is None else
+                              ("default", _smoothing(args.contact_smoothing))),
+        "residual_force_vertical_n": (None if args.residual_vertical is None else
+                                      ("default", _residual_vertical(args.residual_vertical))),
+        "omega_n": args.wn,
+    }
+    given = {k: (v[1] if isinstance(v, tuple) else v) for k, v in parsed.items() if v is not None}
+    analysis = args.mot is not None and args.residuals == "on" and given.get("contacts") is not ContactModel.MUJOCO
+    own = {"contacts": ContactModel.MUJOCO, "actuators": ActuatorSet.NONE, "lookahead_s": 0.0,
+           "residual_bound_bw": None, "contact_capacity_bw": None, "contact_smoothing": None,
+           "residual_force_vertical_n": None, "omega_n": WN_DEFAULT_RAD_S}
+    defaults = {k: (getattr(ANALYSIS, k) if analysis else own[k]) for k in parsed if k not in given}
+    return given, defaults, analysis
+
+
+def _json_value(v):
+    return v.value if hasattr(v, "value") else v
 
 
 def avatar_mass(args) -> float:
@@ -350,6 +421,12 @@ def _smoothing(text: str) -> float | None:
     """``--contact-smoothing``: ``default`` or a weight >= 0 [body weights^-2]."""
     return _keyword_or_number(text, "default", lambda v: math.isfinite(v) and v >= 0,
                               "--contact-smoothing must be default or a weight >= 0 [body weights^-2]")
+
+
+def _residual_vertical(text: str) -> float | None:
+    """``--residual-vertical``: ``default`` or an optimal force in (0, 1e4] N."""
+    return _keyword_or_number(text, "default", lambda v: 0.0 < v <= 1e4,
+                              "--residual-vertical must be default or an optimal force in (0, 1e4] N")
 
 
 def _ground_depth(text: str) -> float | None:

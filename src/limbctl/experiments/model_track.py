@@ -162,6 +162,10 @@ class ModelTrackConfig:
         10 lets it move between the feet in double support as fast as the plates' (whole example walk,
         residual bound 0.05: vertical GRF RMS 8.0 / 10.6 % of body weight against 12.8 / 13.4 % at 100 with
         capacity 0.25; 5.6 / 7.3 % at 10, 6.8 / 8.4 % at 3 with capacity 0.5).
+    residual_force_vertical_n : float | None
+        Optimal force of the residual's vertical force [N] (``--residual-vertical``;
+        :attr:`limbctl.control.ground.GroundParams.residual_force_vertical`), over the actuator set's (``CMC``:
+        200 N, ``NONE``: 1 N). None (default): the set's. With residuals on only.
     """
 
     model: str
@@ -190,8 +194,16 @@ class ModelTrackConfig:
     body_mass_kg: float | None = None
     contact_capacity_bw: float | None = None
     contact_smoothing: float | None = None
+    residual_force_vertical_n: float | None = None
 
     def __post_init__(self) -> None:
+        if self.residual_force_vertical_n is not None:
+            if not (isinstance(self.residual_force_vertical_n, (int, float))
+                    and math.isfinite(self.residual_force_vertical_n) and 0.0 < self.residual_force_vertical_n <= 1e4):
+                raise LimbctlError(f"residual_force_vertical_n (--residual-vertical) must be in (0, 1e4] N, "
+                                   f"got {self.residual_force_vertical_n!r}")
+            if self.residuals is not ResidualMode.ON:
+                raise LimbctlError("--residual-vertical goes with --residuals on (with off no residual is applied)")
         if self.contact_smoothing is not None and not (isinstance(self.contact_smoothing, (int, float))
                                                        and math.isfinite(self.contact_smoothing)
                                                        and self.contact_smoothing >= 0):
@@ -246,6 +258,64 @@ class ModelTrackConfig:
 def config(model: str, mot: str | None, **overrides) -> ModelTrackConfig:
     """The task of ``track --model MODEL --mot MOT`` (``mot`` None and ``bvh=CLIP``: ``--bvh CLIP``)."""
     return ModelTrackConfig(model, mot, **overrides)
+
+
+@dataclass(frozen=True)
+class AnalysisDefaults:
+    """What ``limbctl track --model MODEL --mot FILE`` takes with ``--residuals on`` (the default; analysis, OpenSim
+    CMC's role) for each of these flags not given (:func:`analysis_config`): the configuration that meets issue 19
+    item 7 on OpenSim's example walk (README, "What stands, analysis mode"; measured 2026-12-24, whole walk 0.5-4.0 s:
+    every leg coordinate <= 0.95 deg RMS, pelvis <= 0.004 cm, each residual force's peak 5.0 % of body weight,
+    mean FX 0.9, FY 4.6, FZ -1.2 N, vertical GRF 6.2 / 7.7 % of body weight RMS, correlation 0.978 / 0.975).
+    ``--residuals off`` (animation) keeps MuJoCo's contacts and the flags' own defaults.
+
+    Attributes
+    ----------
+    contacts : ContactModel
+        ``POINTS``: the law's contact points (Fluit et al. 2014's GRF prediction, ``--contacts points``); MuJoCo's
+        soft contacts on the walk leave the legs up to 42.9 deg RMS off (README, "What stands, MuJoCo's contacts").
+    actuators : ActuatorSet
+        ``CMC``: OpenSim CMC's gait2392 residual and reserve set (``gait2392_CMC_Actuators.xml``).
+    lookahead_s : float
+        CMC's time window on this walk, 0.01 s (``--lookahead``).
+    residual_bound_bw : float
+        Each residual force bounded by 0.05 body weights, item 7's peak made a constraint (``--residual-bound``).
+    contact_capacity_bw : float
+        Each point edge's capacity, 0.5 body weights (``--contact-capacity``; 0.2-1.0 measured, 0.5 the best).
+    contact_smoothing : float
+        10 body weights^-2 (``--contact-smoothing``; 3, 10, 30, 100 measured).
+    residual_force_vertical_n : float
+        The vertical residual's optimal force, 100 N for CMC's 200 (``--residual-vertical``): with contacts the law
+        computes (not prescribed plates, as CMC's) the residual is free to take load off the stance leg's muscles,
+        and at 200 N it did so by a mean 17.3 N over the walk (positive in every phase, 24 % of periods at its bound;
+        the model's mass at the subject's, 72.6 kg, left it at 17.1 N, so not the weight); the quadratic trade goes
+        as the optimal force squared (200, 150, 100, 50 N: mean FY 16.4, 10.9, 4.6, ~0 N at ``--wn 40``), and 100 N
+        is the largest measured to meet item 7's 10 N with the GRF kept (6.2 / 7.7 % against 5.9 / 7.4 % at 200).
+    omega_n : float
+        The joints' poles, 40 rad/s (``--wn``): at 20 the ankles stay at 2.7-2.9 deg RMS, past item 7's 2 deg.
+    """
+
+    contacts: ContactModel = ContactModel.POINTS
+    actuators: ActuatorSet = ActuatorSet.CMC
+    lookahead_s: float = 0.01
+    residual_bound_bw: float = 0.05
+    contact_capacity_bw: float = 0.5
+    contact_smoothing: float = 10.0
+    residual_force_vertical_n: float = 100.0
+    omega_n: float = 40.0
+
+
+ANALYSIS = AnalysisDefaults()
+"""The analysis configuration ``track --mot`` takes with ``--residuals on`` (:class:`AnalysisDefaults`)."""
+
+
+def analysis_config(model: str, mot: str | None, **overrides) -> ModelTrackConfig:
+    """:func:`config` with :data:`ANALYSIS` for each of its fields ``overrides`` does not give, when residuals are
+    on (the default); with ``residuals=ResidualMode.OFF`` exactly :func:`config` (MuJoCo's contacts)."""
+    if overrides.get("residuals", ResidualMode.ON) is ResidualMode.ON:
+        for k in ANALYSIS.__dataclass_fields__:
+            overrides.setdefault(k, getattr(ANALYSIS, k))
+    return config(model, mot, **overrides)
 
 
 @dataclass(frozen=True)
@@ -519,6 +589,8 @@ def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
     ground = with_actuators(ground, cfg.actuators, p.model.controlled_names)
     if cfg.contact_smoothing is not None:
         ground = replace(ground, contact_track_weight=float(cfg.contact_smoothing))
+    if cfg.residual_force_vertical_n is not None:
+        ground = replace(ground, residual_force_vertical=float(cfg.residual_force_vertical_n))
     params = LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights)
     return MuscleLoop(p.model, params, p.period, ground=ground)
 
@@ -753,6 +825,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
         "residual": root_residual(tr, bw),
         "residual_bound_bw": cfg.residual_bound_bw,
         "contact_smoothing": cfg.contact_smoothing,
+        "lookahead_s": cfg.lookahead_s,
         "actuators": actuators_summary(tr, cfg),
         "contact_mismatch_N": (None if res.contact_gap is None else
                                {"mean": float(np.mean(res.contact_gap)), "max": float(np.max(res.contact_gap)),
@@ -812,6 +885,8 @@ def actuators_summary(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     res = tr.result
     names = list(res.joint_names)
     g = with_actuators(GroundParams(), cfg.actuators, names)  # make_loop's optimal forces
+    if cfg.residual_force_vertical_n is not None:
+        g = replace(g, residual_force_vertical=float(cfg.residual_force_vertical_n))
     fopt = residual_optimal(g, tr.prepared.mj)
     t_opt = reserve_optimal(g, names)
     out = {"set": cfg.actuators.value,
