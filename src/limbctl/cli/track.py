@@ -167,6 +167,11 @@ def add_parser(sub) -> None:
                          "(its cost is (F/N)^2, as a muscle's activation squared), in (0, 1e4]; default: the "
                          "--actuators set's (cmc 200 N, none 1 N; 100" + ANALYSIS_NOTE + ": with the law's own "
                          "contacts CMC's 200 N let the residual carry a mean 17 N of the body's weight)")
+    tp.add_argument("--start-settle", type=_settle_periods, default=None, metavar="PERIODS",
+                    help="--mot/--bvh on a model: control periods of the law run from the start state (each from its "
+                         "pose and velocity, its activations kept) to settle the activations to the motion's first "
+                         "instant, an integer in [0, 1000]; default 0 (the activations holding the start pose at "
+                         "rest; 10" + ANALYSIS_NOTE + ")")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] "
                          f"per coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
@@ -223,7 +228,8 @@ def main(args) -> int:
                         ("--residual-bound", args.residual_bound not in (None, "off")),
                         ("--contact-capacity", args.contact_capacity not in (None, "off")),
                         ("--contact-smoothing", args.contact_smoothing not in (None, "default")),
-                        ("--residual-vertical", args.residual_vertical not in (None, "default"))):
+                        ("--residual-vertical", args.residual_vertical not in (None, "default")),
+                        ("--start-settle", args.start_settle not in (None, 0))):
         if given:  # the avatar on the ground (--root physics) is the animation law: MuJoCo's contacts, no residual
             raise LimbctlError(f"{flag} goes with --model MODEL (a MuJoCo model tracked on the ground), not the avatar")
     if args.model is None:
@@ -371,12 +377,13 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
         "residual_force_vertical_n": (None if args.residual_vertical is None else
                                       ("default", _residual_vertical(args.residual_vertical))),
         "omega_n": args.wn,
+        "start_settle_periods": args.start_settle,
     }
     given = {k: (v[1] if isinstance(v, tuple) else v) for k, v in parsed.items() if v is not None}
     analysis = args.mot is not None and args.residuals == "on" and given.get("contacts") is not ContactModel.MUJOCO
     own = {"contacts": ContactModel.MUJOCO, "actuators": ActuatorSet.NONE, "lookahead_s": 0.0,
            "residual_bound_bw": None, "contact_capacity_bw": None, "contact_smoothing": None,
-           "residual_force_vertical_n": None, "omega_n": WN_DEFAULT_RAD_S}
+           "residual_force_vertical_n": None, "omega_n": WN_DEFAULT_RAD_S, "start_settle_periods": 0}
     defaults = {k: (getattr(ANALYSIS, k) if analysis else own[k]) for k in parsed if k not in given}
     return given, defaults, analysis
 
@@ -421,6 +428,19 @@ def _smoothing(text: str) -> float | None:
     """``--contact-smoothing``: ``default`` or a weight >= 0 [body weights^-2]."""
     return _keyword_or_number(text, "default", lambda v: math.isfinite(v) and v >= 0,
                               "--contact-smoothing must be default or a weight >= 0 [body weights^-2]")
+
+
+def _settle_periods(text: str) -> int:
+    """``--start-settle``: an integer in [0, 1000] (argparse type; one line otherwise)."""
+    import argparse
+
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if not 0 <= v <= 1000:
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, 1000] control periods, got {text!r}")
+    return v
 
 
 def _residual_vertical(text: str) -> float | None:

@@ -166,6 +166,13 @@ class ModelTrackConfig:
         Optimal force of the residual's vertical force [N] (``--residual-vertical``;
         :attr:`limbctl.control.ground.GroundParams.residual_force_vertical`), over the actuator set's (``CMC``:
         200 N, ``NONE``: 1 N). None (default): the set's. With residuals on only.
+    start_settle_periods : int
+        Control periods of the law run from the start state, each from its pose and velocity, to settle its
+        activations to the motion's first instant before the run (``--start-settle``; :func:`settle_activations`)
+        [-]. 0 (default): the activations holding the start pose at rest (:func:`start_state`). Measured on the
+        example walk started at 0.6 s (analysis configuration): 0 gave a start transient (the left foot 1.28 kN at
+        0.62 s, each residual force at its bound) and the vertical GRF 12.5 / 17.7 % of body weight RMS, correlation
+        0.905 / 0.866; 10 (20 ms at 2 ms) gave 6.3 / 6.3 %, 0.976 / 0.982, and 30 the same to 0.1 %.
     """
 
     model: str
@@ -195,8 +202,13 @@ class ModelTrackConfig:
     contact_capacity_bw: float | None = None
     contact_smoothing: float | None = None
     residual_force_vertical_n: float | None = None
+    start_settle_periods: int = 0
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.start_settle_periods, int) and not isinstance(self.start_settle_periods, bool)
+                and 0 <= self.start_settle_periods <= 1000):
+            raise LimbctlError(f"start_settle_periods (--start-settle) must be an integer in [0, 1000], "
+                               f"got {self.start_settle_periods!r}")
         if self.residual_force_vertical_n is not None:
             if not (isinstance(self.residual_force_vertical_n, (int, float))
                     and math.isfinite(self.residual_force_vertical_n) and 0.0 < self.residual_force_vertical_n <= 1e4):
@@ -265,8 +277,9 @@ class AnalysisDefaults:
     """What ``limbctl track --model MODEL --mot FILE`` takes with ``--residuals on`` (the default; analysis, OpenSim
     CMC's role) for each of these flags not given (:func:`analysis_config`): the configuration that meets issue 19
     item 7 on OpenSim's example walk (README, "What stands, analysis mode"; measured 2026-12-24, whole walk 0.5-4.0 s:
-    every leg coordinate <= 0.95 deg RMS, pelvis <= 0.004 cm, each residual force's peak 5.0 % of body weight,
-    mean FX 0.9, FY 4.6, FZ -1.2 N, vertical GRF 6.2 / 7.7 % of body weight RMS, correlation 0.978 / 0.975).
+    every leg coordinate <= 0.82 deg RMS, pelvis <= 0.003 cm, each residual force's peak 5.0 % of body weight,
+    mean FX 0.2, FY 5.2, FZ -1.8 N, vertical GRF 6.3 / 6.3 % of body weight RMS, correlation 0.977 / 0.983;
+    started at 0.6 and 0.7 s within 0.84 deg, FY 4.9 / 4.8 N, GRF <= 6.4 %, correlation >= 0.971).
     ``--residuals off`` (animation) keeps MuJoCo's contacts and the flags' own defaults.
 
     Attributes
@@ -293,6 +306,9 @@ class AnalysisDefaults:
         is the largest measured to meet item 7's 10 N with the GRF kept (6.2 / 7.7 % against 5.9 / 7.4 % at 200).
     omega_n : float
         The joints' poles, 40 rad/s (``--wn``): at 20 the ankles stay at 2.7-2.9 deg RMS, past item 7's 2 deg.
+    start_settle_periods : int
+        10 periods settling the start's activations (``--start-settle``; :attr:`ModelTrackConfig.
+        start_settle_periods`): without, the walk started at 0.6 s missed the GRF bars (12.5 / 17.7 %).
     """
 
     contacts: ContactModel = ContactModel.POINTS
@@ -303,6 +319,7 @@ class AnalysisDefaults:
     contact_smoothing: float = 10.0
     residual_force_vertical_n: float = 100.0
     omega_n: float = 40.0
+    start_settle_periods: int = 10
 
 
 ANALYSIS = AnalysisDefaults()
@@ -611,6 +628,29 @@ def start_state(p: Prepared, loop: MuscleLoop) -> mujoco.MjData:
     return d
 
 
+def settle_activations(loop: MuscleLoop, start: mujoco.MjData, ref: np.ndarray, root_ref: np.ndarray,
+                       periods: int) -> mujoco.MjData:
+    """``start`` with its activations settled to the motion's first instant (:attr:`ModelTrackConfig.
+    start_settle_periods`): ``periods`` times, one control period of the law from ``start``'s pose and velocity
+    (``ref`` ``(1, 3, n_c)``, ``root_ref`` ``(1, 19)``: the first rows), its activations after it kept and the pose
+    and velocity put back; 0 returns ``start`` itself. The activations then move toward what the motion needs
+    there (the law's own allocation with its accelerations and contacts) as fast as their dynamics allow, from
+    those holding the pose at rest (:func:`start_state`), so the run does not start by making up the difference
+    with contacts and residual. Nothing else of the state is kept (time, contact history, integrals)."""
+    if periods <= 0:
+        return start
+    m = loop.model.mjmodel
+    adr = loop.model.act_adr
+    d = _copy(m, start)
+    for _ in range(periods):
+        s = loop.start(d=_copy(m, d), hold_start=False)
+        loop.advance(s, ref, check=False, root_ref=root_ref)
+        d.act[adr] = s.data.act[adr]
+    mujoco.mj_forward(m, d)
+    mujoco.mj_step1(m, d)
+    return d
+
+
 def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     from tqdm import tqdm
 
@@ -625,6 +665,7 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     warm = loop.start(d=_copy(m, start), hold_start=False)
     loop.advance(warm, p.table[:1], final=True, check=False, root_ref=rows[:1])  # compiles, or loads the cache
     compile_s = time.perf_counter() - t_c
+    start = settle_activations(loop, start, p.table[:1], rows[:1], cfg.start_settle_periods)
     state = loop.start(d=_copy(m, start), hold_start=False)
     chunk = max(1, int(round(CHUNK_S / p.dt)))
     chunks, k, starts = [], 0, []
@@ -825,7 +866,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
         "residual": root_residual(tr, bw),
         "residual_bound_bw": cfg.residual_bound_bw,
         "contact_smoothing": cfg.contact_smoothing,
-        "lookahead_s": cfg.lookahead_s,
+        "lookahead_s": cfg.lookahead_s, "start_settle_periods": cfg.start_settle_periods,
         "actuators": actuators_summary(tr, cfg),
         "contact_mismatch_N": (None if res.contact_gap is None else
                                {"mean": float(np.mean(res.contact_gap)), "max": float(np.max(res.contact_gap)),
