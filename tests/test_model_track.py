@@ -324,3 +324,45 @@ def test_residual_bound_and_contact_capacity_hold_the_residual_at_a_heel_strike(
         mt.config("myo:legs", str(IK), contact_capacity_bw=0.25)
     with pytest.raises(LimbctlError, match="residual_bound_bw"):
         mt.config("myo:legs", str(IK), residual_bound_bw=-1.0)
+
+
+def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_residual_near_zero_mean():
+    """``track --mot`` with ``--residuals on`` (the default) takes the analysis configuration for every ground
+    flag not given (limbctl.experiments.model_track.ANALYSIS: the law's points, CMC's actuators with a vertical
+    residual of 100 N optimal force, the look-ahead, bound, capacity, smoothing, --wn 40, the start settled);
+    --residuals off keeps MuJoCo's contacts; a flag given wins. On 1.1-1.4 s of the walk (the left heel strike
+    and the load passing to it) the vertical residual's mean stays within 8 N (measured 3.1 N; the whole walk
+    5.1 N, issue 19 item 7 asks <= 10 N) where the configuration before (the same flags given, CMC's 200 N
+    vertical, --wn 20, no settling) gave 18.5 N: at 200 N the residual takes load off the stance leg's muscles
+    (whole walk 17.3 N). Old code: no analysis defaults (the run was on MuJoCo's contacts) and no
+    --residual-vertical. ~8 s once compiled."""
+    pytest.importorskip("myo_sim")
+    from limbctl.cli import _build_parser
+    from limbctl.cli.track import analysis_flags
+    from limbctl.control.contact_points import ContactModel
+    from limbctl.control.ground import ActuatorSet
+    from limbctl.experiments import model_track as mt
+
+    def parsed(*extra):
+        return analysis_flags(_build_parser().parse_args(["track", "--model", "myo:legs", "--mot", str(IK),
+                                                          "--out", "unused", *extra]))
+
+    given, defaults, analysis = parsed()
+    assert analysis and given == {} and defaults == {k: getattr(mt.ANALYSIS, k) for k in mt.ANALYSIS.__dataclass_fields__}
+    assert defaults["contacts"] is ContactModel.POINTS and defaults["residual_force_vertical_n"] == 100.0
+    given, defaults, analysis = parsed("--residuals", "off")
+    assert not analysis and defaults["contacts"] is ContactModel.MUJOCO and defaults["omega_n"] == 20.0
+    given, defaults, analysis = parsed("--wn", "30", "--residual-vertical", "default", "--contact-capacity", "off")
+    assert analysis and given == {"omega_n": 30.0, "residual_force_vertical_n": None, "contact_capacity_bw": None}
+    assert parsed("--contacts", "mujoco")[2] is False  # MuJoCo's contacts asked for: none of the points' settings
+
+    kw = dict(grf=str(GRF), grf_loads=str(LOADS), start=0.6, duration=0.3)
+    new = mt.analysis_config("myo:legs", str(IK), **kw)
+    s = mt.summarize(mt.run(new), new)
+    assert s["fell"] is None and s["contact_model"] == "points" and s["actuators"]["residual_optimal"]["FZ_N"] == 100.0
+    fy = s["residual"]["force_N"]["mean"]["y"]  # OpenSim's ground axes: y up [N]
+    old = mt.config("myo:legs", str(IK), contacts=ContactModel.POINTS, actuators=ActuatorSet.CMC, lookahead_s=0.01,
+                    residual_bound_bw=0.05, contact_capacity_bw=0.5, contact_smoothing=10.0, **kw)
+    fy_old = mt.summarize(mt.run(old), old)["residual"]["force_N"]["mean"]["y"]
+    assert abs(fy) <= 8.0 < abs(fy_old), (fy, fy_old)  # measured 3.1 / 18.5 N
+    assert max(s["rms_error_cm"].values()) <= 2.0 and s["residual"]["peak_force_bw"] <= 0.05 * 3 ** 0.5 + 1e-9

@@ -629,26 +629,33 @@ def start_state(p: Prepared, loop: MuscleLoop) -> mujoco.MjData:
 
 
 def settle_activations(loop: MuscleLoop, start: mujoco.MjData, ref: np.ndarray, root_ref: np.ndarray,
-                       periods: int) -> mujoco.MjData:
+                       periods: int) -> tuple[mujoco.MjData, np.ndarray | None]:
     """``start`` with its activations settled to the motion's first instant (:attr:`ModelTrackConfig.
-    start_settle_periods`): ``periods`` times, one control period of the law from ``start``'s pose and velocity
-    (``ref`` ``(1, 3, n_c)``, ``root_ref`` ``(1, 19)``: the first rows), its activations after it kept and the pose
-    and velocity put back; 0 returns ``start`` itself. The activations then move toward what the motion needs
-    there (the law's own allocation with its accelerations and contacts) as fast as their dynamics allow, from
-    those holding the pose at rest (:func:`start_state`), so the run does not start by making up the difference
-    with contacts and residual. Nothing else of the state is kept (time, contact history, integrals)."""
+    start_settle_periods`), and the law's points' last planned edge forces [N] (``GroundArrays.f_prev``, the
+    smoothing's targets; None without points or settling): ``periods`` times, one control period of the law from
+    ``start``'s pose and velocity (``ref`` ``(1, 3, n_c)``, ``root_ref`` ``(1, 19)``: the first rows), its
+    activations and edge forces after it kept and the pose and velocity put back; 0 returns ``start`` itself. The
+    activations then move toward what the motion needs there (the law's own allocation with its accelerations and
+    contacts) as fast as their dynamics allow, from those holding the pose at rest (:func:`start_state`), and the
+    points' load from none to the plan's, so the run does not start by making up the difference with contacts
+    and residual. Nothing else of the state is kept (time, integrals)."""
     if periods <= 0:
-        return start
+        return start, None
     m = loop.model.mjmodel
     adr = loop.model.act_adr
     d = _copy(m, start)
+    history = None
     for _ in range(periods):
         s = loop.start(d=_copy(m, d), hold_start=False)
+        if history is not None:
+            s.ground_work.f_prev[:] = history
         loop.advance(s, ref, check=False, root_ref=root_ref)
         d.act[adr] = s.data.act[adr]
+        if loop.points is not None:
+            history = s.ground_work.f_prev.copy()
     mujoco.mj_forward(m, d)
     mujoco.mj_step1(m, d)
-    return d
+    return d, history
 
 
 def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
@@ -665,8 +672,10 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     warm = loop.start(d=_copy(m, start), hold_start=False)
     loop.advance(warm, p.table[:1], final=True, check=False, root_ref=rows[:1])  # compiles, or loads the cache
     compile_s = time.perf_counter() - t_c
-    start = settle_activations(loop, start, p.table[:1], rows[:1], cfg.start_settle_periods)
+    start, history = settle_activations(loop, start, p.table[:1], rows[:1], cfg.start_settle_periods)
     state = loop.start(d=_copy(m, start), hold_start=False)
+    if history is not None:
+        state.ground_work.f_prev[:] = history
     chunk = max(1, int(round(CHUNK_S / p.dt)))
     chunks, k, starts = [], 0, []
     with tqdm(total=p.n, disable=not progress, unit="period", desc="track", leave=False) as bar:
