@@ -48,7 +48,13 @@ def _bad_cases(tmp_path):
         ([*m, "--mot", str(IK), "--skeleton", "cmu"], ["--skeleton goes with --bvh"]),
         ([*m, "--mot", str(IK), "--contacts", "points", "--residuals", "off"], ["--contacts points", "--residuals on"]),
         ([*m, "--mot", str(IK), "--residual-bound", "-0.05"], ["--residual-bound", "off or a positive number"]),
-        ([*m, "--mot", str(IK), "--contact-capacity", "0.5"], ["--contact-capacity goes with --contacts points"]),
+        # with --mot and --residuals on the contacts default to the points (the analysis configuration): the
+        # capacity is refused with MuJoCo's contacts asked for (was: with the default, then MuJoCo's)
+        ([*m, "--mot", str(IK), "--contacts", "mujoco", "--contact-capacity", "0.5"],
+         ["--contact-capacity goes with --contacts points"]),
+        ([*m, "--mot", str(IK), "--residual-vertical", "0"], ["--residual-vertical", "(0, 1e4] N"]),
+        ([*m, "--mot", str(IK), "--residuals", "off", "--residual-vertical", "50"],
+         ["--residual-vertical goes with --residuals on"]),
         ([*m, "--mot", str(IK), "--contacts", "points", "--contact-capacity", "20"], ["--contact-capacity: ", "points.capacity_bw", "(0, 10]"]),
         ([*m, "--mot", str(IK), "--contact-smoothing", "x"], ["--contact-smoothing", "default or a weight"]),
         ([*m, "--mot", str(IK), "--mass", "300"], ["body_mass_kg (--mass)", "[20, 250] kg"]),
