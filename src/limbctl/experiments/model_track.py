@@ -277,9 +277,9 @@ class AnalysisDefaults:
     """What ``limbctl track --model MODEL --mot FILE`` takes with ``--residuals on`` (the default; analysis, OpenSim
     CMC's role) for each of these flags not given (:func:`analysis_config`): the configuration that meets issue 19
     item 7 on OpenSim's example walk (README, "What stands, analysis mode"; measured 2026-12-24, whole walk 0.5-4.0 s:
-    every leg coordinate <= 0.82 deg RMS, pelvis <= 0.003 cm, each residual force's peak 5.0 % of body weight,
-    mean FX 0.2, FY 5.2, FZ -1.8 N, vertical GRF 6.3 / 6.3 % of body weight RMS, correlation 0.977 / 0.983;
-    started at 0.6 and 0.7 s within 0.84 deg, FY 4.9 / 4.8 N, GRF <= 6.4 %, correlation >= 0.971).
+    every leg coordinate <= 0.80 deg RMS, pelvis <= 0.003 cm, each residual force's peak 5.0 % of body weight,
+    mean FX 0.2, FY 5.1, FZ -1.7 N, vertical GRF 6.3 / 6.3 % of body weight RMS, correlation 0.977 / 0.983;
+    started at 0.6 and 0.7 s within 0.83 deg, FY 4.9 / 4.7 N, GRF <= 6.4 %, correlation >= 0.971).
     ``--residuals off`` (animation) keeps MuJoCo's contacts and the flags' own defaults.
 
     Attributes
