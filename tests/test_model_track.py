@@ -354,7 +354,8 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
                                                           "--out", "unused", *extra]))
 
     given, defaults, analysis = parsed()
-    assert analysis and given == {} and defaults == {k: getattr(mt.ANALYSIS, k) for k in mt.ANALYSIS.__dataclass_fields__}
+    assert analysis and given == {}
+    assert defaults == {k: getattr(mt.ANALYSIS, k) for k in mt.ANALYSIS.__dataclass_fields__}
     assert defaults["contacts"] is ContactModel.POINTS and defaults["residual_force_vertical_n"] == 100.0
     given, defaults, analysis = parsed("--residuals", "off")
     assert not analysis and defaults["contacts"] is ContactModel.MUJOCO and defaults["omega_n"] == 20.0

@@ -140,8 +140,9 @@ def add_parser(sub) -> None:
     tp.add_argument("--contacts", choices=["mujoco", "points"], default=None,
                     help="--mot/--bvh on a model: where the feet's contact forces come from. mujoco (MuJoCo's "
                          "soft contacts, physically honest, the only mode with --residuals off; the default but with "
-                         "--mot and --residuals on, which take points, the analysis configuration); points (analysis mode, --residuals on: contacts computed by the law, "
-                         "as Fluit et al. 2014's GRF prediction: points on each foot (the ends of its collision "
+                         "--mot and --residuals on, which take points, the analysis configuration); points "
+                         "(analysis mode, --residuals on: contacts computed by the law, as Fluit et al. 2014's GRF "
+                         "prediction: points on each foot (the ends of its collision "
                          "capsules; 8 per foot on myo:legs), each active within 0.03 m of the floor and slower than "
                          "0.8 m/s relative to it (a treadmill's belt: the reference's stance foot's median velocity, "
                          "reported), a 4-edge friction pyramid of mu 0.5, its forces [N] planned with the muscles "
