@@ -81,6 +81,7 @@ best-practice bound on peak residual forces (5 % of body weight, issue 19 item 7
 GHOST_OFFSET_M = (0.9, 0.0, 0.0)
 """Where the video draws the reference's ghost from the model [m, world]: beside it (myo:legs faces -y)."""
 _FREE = int(mujoco.mjtJoint.mjJNT_FREE)
+_BALL = int(mujoco.mjtJoint.mjJNT_BALL)
 _HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
 
 
@@ -173,6 +174,11 @@ class ModelTrackConfig:
         example walk started at 0.6 s (analysis configuration): 0 gave a start transient (the left foot 1.28 kN at
         0.62 s, each residual force at its bound) and the vertical GRF 12.5 / 17.7 % of body weight RMS, correlation
         0.905 / 0.866; 10 (20 ms at 2 ms) gave 6.3 / 6.3 %, 0.976 / 0.982, and 30 the same to 0.1 %.
+    reserves_nm : float | None
+        Optimal torque [N m] of a reserve actuator on each controlled joint that :attr:`actuators` gives none
+        (``--reserves``; :attr:`limbctl.control.ground.GroundParams.reserve_torque`; OpenSim CMC's reserves
+        have 1 N m): with ``CMC`` the trunk's, arms' and hands' on ``myo:fullbody``, with ``NONE`` every
+        joint's. ``summary.json`` ``actuators`` gives each reserve's peak and RMS. None (default): none.
     """
 
     model: str
@@ -203,8 +209,11 @@ class ModelTrackConfig:
     contact_smoothing: float | None = None
     residual_force_vertical_n: float | None = None
     start_settle_periods: int = 0
+    reserves_nm: float | None = None
 
     def __post_init__(self) -> None:
+        if self.reserves_nm is not None:
+            check_positive("reserves_nm (--reserves)", self.reserves_nm, "N m")
         if not (isinstance(self.start_settle_periods, int) and not isinstance(self.start_settle_periods, bool)
                 and 0 <= self.start_settle_periods <= 1000):
             raise LimbctlError(f"start_settle_periods (--start-settle) must be an integer in [0, 1000], "
@@ -465,8 +474,8 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
     sp = _spline(tr.time, tr.qpos)
     qpos_ref = sp(ts)
     for j in range(mj.njnt):
-        if mj.jnt_type[j] == _FREE:
-            a = mj.jnt_qposadr[j] + 3
+        if mj.jnt_type[j] in (_FREE, _BALL):
+            a = mj.jnt_qposadr[j] + (3 if mj.jnt_type[j] == _FREE else 0)
             qpos_ref[:, a:a + 4] /= np.linalg.norm(qpos_ref[:, a:a + 4], axis=1, keepdims=True)
     fj = next(j for j in range(mj.njnt) if mj.jnt_type[j] == _FREE)
     ra, rv = int(mj.jnt_qposadr[fj]), int(mj.jnt_dofadr[fj])
@@ -475,17 +484,24 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
     root_vel = np.column_stack([lin[0], spw(ts)])
     root_acc = np.column_stack([lin[1], spw(ts, 1)])
     adr = np.asarray(model.controlled_qpos)
-    q, qd = qpos_ref[:, adr], sp(ts, 1)[:, adr]
+    t_ff = np.minimum(ts + cfg.lookahead_s, float(tr.time[-1]))
     # the joints' feedforward acceleration from t + T (CMC's time window; T = 0: at t), held at the end
-    qdd = sp(np.minimum(ts + cfg.lookahead_s, float(tr.time[-1])), 2)[:, adr]
+    q, qd, qdd = model.controlled_positions(qpos_ref), sp(ts, 1)[:, adr], sp(t_ff, 2)[:, adr]
+    for c in model.ball_row:  # a ball: its rotation vector, its angular velocity (child frame) and rate
+        dof = int(model.controlled[c])
+        spb = _spline(tr.time, tr.qvel[:, dof:dof + 3])
+        qd[:, c:c + 3], qdd[:, c:c + 3] = spb(ts), spb(t_ff, 1)
     lo, hi = np.asarray(model.controlled_range, float).T
     clipped = {}
     beyond = np.maximum(lo - q, q - hi)
     for i in np.nonzero(beyond.max(axis=0) > 0)[0]:
-        clipped[model.controlled_names[i]] = {"max_beyond_deg": float(np.degrees(beyond[:, i].max())),
-                                              "fraction": float(np.mean(beyond[:, i] > 0))}
-    q = np.clip(q, lo, hi)
-    qpos_ref[:, adr] = q
+        clipped[model.dof_names[i]] = {"max_beyond_deg": float(np.degrees(beyond[:, i].max())),
+                                       "fraction": float(np.mean(beyond[:, i] > 0))}
+    q = np.clip(q, lo, hi)  # a ball's rows are unlimited here (its cone is MuJoCo's): its quaternion stays
+    scalar = np.ones(model.n_c, bool)
+    for c in model.ball_row:
+        scalar[c:c + 3] = False
+    qpos_ref[:, adr[scalar]] = q[:, scalar]
     table = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
     loads = None
     warnings = list(tr.report["warnings"])
@@ -603,13 +619,22 @@ def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
         points = PointContacts(floor_velocity=floor_velocity(p), capacity_bw=cfg.contact_capacity_bw)
     ground = GroundParams(residuals=cfg.residuals, fall_drop=cfg.fall_drop_m, fall_turn_deg=cfg.fall_turn_deg,
                           contacts=cfg.contacts, points=points, residual_bound_bw=cfg.residual_bound_bw)
-    ground = with_actuators(ground, cfg.actuators, p.model.controlled_names)
+    ground = with_reserves(ground, cfg, p.model.controlled_names)
     if cfg.contact_smoothing is not None:
         ground = replace(ground, contact_track_weight=float(cfg.contact_smoothing))
     if cfg.residual_force_vertical_n is not None:
         ground = replace(ground, residual_force_vertical=float(cfg.residual_force_vertical_n))
     params = LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights)
     return MuscleLoop(p.model, params, p.period, ground=ground)
+
+
+def with_reserves(ground: GroundParams, cfg: ModelTrackConfig, names) -> GroundParams:
+    """``ground`` with the residual and reserve optimal forces of ``cfg.actuators`` (:func:`with_actuators`)
+    and ``cfg.reserves_nm`` on each controlled joint (``names``) that set leaves without a reserve."""
+    ground = with_actuators(ground, cfg.actuators, names)
+    if cfg.reserves_nm is not None:
+        ground = replace(ground, reserve_torque=float(cfg.reserves_nm))
+    return ground
 
 
 def start_state(p: Prepared, loop: MuscleLoop) -> mujoco.MjData:
@@ -833,8 +858,8 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     p, res, m = tr.prepared, tr.result, tr.prepared.mj
     K = res.time.size
     t = p.t0 + res.time
-    names = list(res.joint_names)
-    err = np.degrees(res.position - res.q_ref)
+    names = list(p.model.dof_names)  # per DOF: a ball joint's three NAME:x/y/z
+    err = np.degrees(p.model.controlled_errors(res.position, res.q_ref))  # a ball's: log(q_ref^-1 q)
     free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
     a = m.jnt_qposadr[free]
     ref = p.qpos_ref[:K]
@@ -933,13 +958,13 @@ def actuators_summary(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     and each reserve torque's peak ``max |tau|`` and RMS [N m] per controlled joint (what CMC's users read:
     a reserve past a few N m is a torque the muscles could not give)."""
     res = tr.result
-    names = list(res.joint_names)
-    g = with_actuators(GroundParams(), cfg.actuators, names)  # make_loop's optimal forces
+    g = with_reserves(GroundParams(), cfg, res.joint_names)  # make_loop's optimal forces
     if cfg.residual_force_vertical_n is not None:
         g = replace(g, residual_force_vertical=float(cfg.residual_force_vertical_n))
     fopt = residual_optimal(g, tr.prepared.mj)
-    t_opt = reserve_optimal(g, names)
-    out = {"set": cfg.actuators.value,
+    t_opt = reserve_optimal(g, res.joint_names)
+    names = tr.prepared.model.dof_names  # the keys, per DOF
+    out = {"set": cfg.actuators.value, "reserves_Nm": cfg.reserves_nm,
            "residual_optimal": {"FX_N": float(fopt[0]), "FY_N": float(fopt[1]), "FZ_N": float(fopt[2]),
                                 "MX_Nm": float(fopt[3]), "MY_Nm": float(fopt[4]), "MZ_Nm": float(fopt[5]),
                                 "axes": "MuJoCo world (the free root's translational DOFs); z along gravity"},
@@ -983,7 +1008,7 @@ def root_residual(tr: TrackRun, bw: float) -> dict:
 def _coordinate_rows(tr: TrackRun) -> tuple:
     p, res, m = tr.prepared, tr.result, tr.prepared.mj
     K = res.time.size
-    names = list(res.joint_names)
+    names = list(p.model.dof_names)
     q, qr = np.degrees(res.position), np.degrees(res.q_ref)
     free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
     a = m.jnt_qposadr[free]
@@ -1040,7 +1065,7 @@ def write_outputs(tr: TrackRun, summary: dict, cfg: ModelTrackConfig, out: Outpu
               "qpos_adr": np.asarray(p.mj.jnt_qposadr),
               "residual": np.column_stack(root_wrench_world(tr)),
               "residual_applied": np.array(bool(summary["residual"]["applied"]))}
-    for name in ("contact_force", "contact_force_applied", "contact_gap", "root_q", "root_q_ref", "contact_rows"):
+    for name in ("contact_force", "contact_force_applied", "contact_gap", "root_q", "root_q_ref", "contact_rows", "reserve"):
         v = getattr(res, name)
         if v is not None:
             arrays[f"law_{name}"] = v

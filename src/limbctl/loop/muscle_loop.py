@@ -73,14 +73,14 @@ from limbctl.control.law import (
 )
 from limbctl.control.pair_law import pair_ground_arrays, pair_law_period, run_pair_ground_periods, run_pair_periods
 from limbctl.control.so3 import ball_positions
-from limbctl.errors import LimbctlError, check_positive
+from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _record, _rows
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
 from limbctl.plants.mujoco_model import MuJoCoModel
 from limbctl.plants.mujoco_terms import data_arrays, evaluate, mj_step, model_arrays
 from limbctl.plants.plant import timesteps_per_period
 from limbctl.plants.divergence import (
-    DIV_ENTRY, DIV_OK, NO_STATE, NO_WARNINGS, Q_BEYOND_RANGE, QD_MAX, divergence_error, state_divergence)
+    DIV_OK, NO_STATE, NO_WARNINGS, Q_BEYOND_RANGE, QD_MAX, divergence_error, state_divergence)
 from limbctl.plants.mujoco_model import MJ_MAXVAL
 from limbctl.plants.skeleton import mujoco_log_off
 from limbctl.stability import check_control_period
@@ -156,14 +156,9 @@ class LawParams:
     def __post_init__(self) -> None:
         check_positive("omega_n", self.omega_n, "rad/s")
         check_positive("dt", self.dt, "s")
-        if not isinstance(self.weights, Weights):
-            raise LimbctlError(f"weights must be one of {', '.join(w.name for w in Weights)}, got {self.weights!r}")
-        if not isinstance(self.pair_allocation, Allocation):
-            raise LimbctlError(f"pair_allocation must be one of {', '.join(a.name for a in Allocation)}, "
-                               f"got {self.pair_allocation!r}")
-        if not isinstance(self.linearization, Linearization):
-            raise LimbctlError(f"linearization must be one of {', '.join(x.name for x in Linearization)}, "
-                               f"got {self.linearization!r}")
+        check_enum("weights", self.weights, Weights)
+        check_enum("pair_allocation", self.pair_allocation, Allocation)
+        check_enum("linearization", self.linearization, Linearization)
 
     @property
     def gains(self) -> PIDGains:
@@ -592,7 +587,7 @@ class MuscleLoop:
         q, qd, qdd = (a.reshape(n, -1) for a in (q, qd, qdd))
         if q.shape[1] != self.model.n_c or qd.shape != q.shape or qdd.shape != q.shape:
             raise LimbctlError(f"reference must give the {self.model.n_c} controlled DOFs "
-                               f"({', '.join(self.model.controlled_names)}), got {q.shape[1]}")
+                               f"({', '.join(self.model.dof_names)}), got {q.shape[1]}")
         ref = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
         self._check_reference(ref)
         return ref
@@ -601,7 +596,7 @@ class MuscleLoop:
         n_c = self.model.n_c
         if ref.ndim != 3 or ref.shape[1:] != (3, n_c):
             raise LimbctlError(f"ref must have shape (n, 3, {n_c}) (q*, qd*, qdd* rows of the controlled DOFs "
-                               f"{', '.join(self.model.controlled_names)}), got {ref.shape}")
+                               f"{', '.join(self.model.dof_names)}), got {ref.shape}")
         ref = np.ascontiguousarray(ref, dtype=float)
         rng = self._range
         fin, c = _reference_ok(ref, rng)
@@ -622,7 +617,7 @@ class MuscleLoop:
         q, qd, qdd = (np.asarray(a, float).reshape(t.size, -1) for a in reference(t))
         if q.shape[1] != self.model.n_c:
             raise LimbctlError(f"reference must give the {self.model.n_c} controlled DOFs "
-                               f"({', '.join(self.model.controlled_names)}), got {q.shape[1]}")
+                               f"({', '.join(self.model.dof_names)}), got {q.shape[1]}")
         ref = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
         self._check_reference(ref)
         return ref
@@ -748,7 +743,7 @@ class MuscleLoop:
                               period=self.period, muscles=muscles,
                               cocontraction=np.zeros(mdl.n_c), stiffness=np.zeros(mdl.n_c))
             if self.ground is not None:
-                self._start_ground(state)
+                self.start_ground(state)
             return state
         if d is None:
             d = mdl.make_data(q0)
@@ -761,12 +756,14 @@ class MuscleLoop:
                           period_index=0, period=self.period,
                           stiffness=np.zeros(mdl.n_c), stiffness_work=stiffness_work(mdl.n_c, mdl.nu))
         if self.ground is not None:
-            self._start_ground(state)
+            self.start_ground(state)
         return state
 
-    def _start_ground(self, state: LoopState) -> None:
+    def start_ground(self, state: LoopState) -> None:
         """A body on the ground: ``state``'s root integrals, the root row holding its start pose and its own
-        :class:`~limbctl.control.ground.GroundArrays`."""
+        :class:`~limbctl.control.ground.GroundArrays`. :meth:`start` calls it; a caller that builds its
+        :class:`LoopState` itself (:func:`limbctl.loop.skeleton.pair_loop`, from the stateful twins) calls it
+        on that state once, before the first period."""
         d = state.data
         rq = self.root.qpos
         state.root_z = np.zeros(6)
@@ -951,7 +948,7 @@ class MuscleLoop:
         out = np.ascontiguousarray(np.asarray(row, dtype=float))
         if out.shape != (3, n_c):
             raise LimbctlError(f"reference_row must have shape (3, {n_c}) (q*, qd*, qdd* of the controlled DOFs "
-                               f"{', '.join(self.model.controlled_names)}), got {out.shape}")
+                               f"{', '.join(self.model.dof_names)}), got {out.shape}")
         return out
 
     def _control_refused(self, state, row, st: int) -> None:
@@ -1060,7 +1057,13 @@ class MuscleLoop:
         mdl = self.model
         values = (d.qpos, d.qvel, d.act)
         cause, index = law_divergence(*values, d.warning.number, d.warning.lastinfo, warn0)
-        return divergence_error(cause if cause != DIV_OK else DIV_ENTRY, index, t, t, mdl.controlled_names,
+        # Never DIV_OK: each caller raises on this same check of this same state, a pure function of qpos, qvel,
+        # act and the warning counters. The kernels (and the Python twin) return at the first period whose
+        # check fails, leaving d as it failed (the entries' check here is theirs; the counters, checked first,
+        # can only name another cause); the chunk's end ran this call's very check with the same warn0;
+        # control_period refused the row on the entries' check before touching d. So no fallback is guessed.
+        assert cause != DIV_OK, f"_law_diverged at t={t:g} s: the state passes the check that found it diverged"
+        return divergence_error(cause, index, t, t, mdl.dof_names,
                                 np.degrees(mdl.controlled_positions(d.qpos)), np.degrees(d.qvel[mdl.controlled]),
                                 joints=SimpleNamespace(joint_names=mdl.controlled_names, qadr=mdl.controlled_qpos,
                                                        dadr=mdl.controlled),
