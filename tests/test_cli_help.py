@@ -2,8 +2,9 @@
 definition, its defaults quoted from the dataclasses that hold them, not copied as text."""
 
 import dataclasses
+import re
 
-from limbctl.cli import _build_parser
+from limbctl.cli import _build_parser, track
 from limbctl.control import contact_points, ground
 
 
@@ -31,7 +32,8 @@ def test_contacts_help_quotes_point_contacts_defaults(monkeypatch):
         text = _help(p, command, "--contacts")
         assert "within 0.042 m of the floor and slower than 0.65 m/s" in text
         assert "a 6-edge friction pyramid of mu 0.7" in text
-        assert "default: 37 (as earlier runs)" in _help(p, command, "--contact-smoothing")
-    tail = lambda c, f: _help(p, c, f).split(": ", 1)[1]  # noqa: E731 (past each command's prefix)
+        assert "default: 37" in _help(p, command, "--contact-smoothing")
+    # past each command's prefix, and without track's note of the analysis configuration's value
+    tail = lambda c, f: re.sub(r"; [^;:]*" + re.escape(track.ANALYSIS_NOTE), "", _help(p, c, f).split(": ", 1)[1])  # noqa: E731
     for flag in ("--contacts", "--residual-bound", "--contact-capacity", "--contact-smoothing", "--actuators"):
         assert tail("track", flag) == tail("serve", flag), flag  # one definition

@@ -336,8 +336,8 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
     """``track --mot`` with ``--residuals on`` (the default) takes the analysis configuration for every ground
     flag not given (limbctl.experiments.model_track.ANALYSIS: the law's points, CMC's actuators with a vertical
     residual of 100 N optimal force, the look-ahead, bound, capacity, smoothing, --wn 40, the start settled);
-    --residuals off keeps MuJoCo's contacts; a flag given wins. On 1.1-1.4 s of the walk (the left heel strike
-    and the load passing to it) the vertical residual's mean stays within 8 N (measured 3.1 N; the whole walk
+    --residuals off keeps MuJoCo's contacts; a flag given wins. On 0.6-0.9 s of the walk (a start off the first
+    frame, the right leg's stance) the vertical residual's mean stays within 8 N (measured 3.1 N; the whole walk
     5.1 N, issue 19 item 7 asks <= 10 N) where the configuration before (the same flags given, CMC's 200 N
     vertical, --wn 20, no settling) gave 18.5 N: at 200 N the residual takes load off the stance leg's muscles
     (whole walk 17.3 N). Old code: no analysis defaults (the run was on MuJoCo's contacts) and no
@@ -372,4 +372,6 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
                     residual_bound_bw=0.05, contact_capacity_bw=0.5, contact_smoothing=10.0, **kw)
     fy_old = mt.summarize(mt.run(old), old)["residual"]["force_N"]["mean"]["y"]
     assert abs(fy) <= 8.0 < abs(fy_old), (fy, fy_old)  # measured 3.1 / 18.5 N
+    # item 7's pelvis bar (2 cm RMS); the peak: each axis at most its 0.05 body-weight bound, so the vector at most
+    # sqrt(3) times it (1e-9: the QP's bound met to its tolerance)
     assert max(s["rms_error_cm"].values()) <= 2.0 and s["residual"]["peak_force_bw"] <= 0.05 * 3 ** 0.5 + 1e-9

@@ -84,7 +84,7 @@ def test_serve_takes_the_ground_flags_of_track_and_runs_its_loop(tmp_path):
     pytest.importorskip("myo_sim")
     from limbctl.cli import _build_parser
     from limbctl.cli.serve import _start
-    from limbctl.cli.track import ground_options
+    from limbctl.cli.track import analysis_flags
     from limbctl.control.contact_points import ContactModel
     from limbctl.control.ground import ActuatorSet
     from limbctl.experiments import model_track as mt
@@ -96,9 +96,13 @@ def test_serve_takes_the_ground_flags_of_track_and_runs_its_loop(tmp_path):
     cfg = lt.cfg
     assert (cfg.contacts, cfg.actuators, cfg.lookahead_s) == (ContactModel.POINTS, ActuatorSet.CMC, 0.01)
     assert (cfg.residual_bound_bw, cfg.contact_capacity_bw, cfg.contact_smoothing) == (0.05, 0.5, 10.0)
+    # track --mot with the same flags, and the analysis configuration's other three at serve's values (serve does not
+    # take the analysis configuration: its defaults are the flags' own)
     targs = _build_parser().parse_args(["track", "--model", "myo:legs", "--mot", str(IK), "--out", str(tmp_path),
-                                        *flags])
-    assert cfg == mt.config("myo:legs", str(IK), duration=0.1, **ground_options(targs))  # what track --mot builds
+                                        *flags, "--residual-vertical", "default", "--wn", "20", "--start-settle", "0"])
+    given, defaults, analysis = analysis_flags(targs)
+    assert analysis and not defaults  # every field of the analysis configuration given
+    assert cfg == mt.config("myo:legs", str(IK), duration=0.1, **given)  # what track --mot builds
     assert lt.mloop._GR.consts.reserve_torque > 0  # CMC's reserves in the loop
     tr = mt.run(cfg)
     for n in (17, 33):

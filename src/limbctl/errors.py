@@ -104,7 +104,10 @@ def parse_enum(name: str, text, kind, error: type = LimbctlError):
     for m in kind:
         if isinstance(text, str) and text == (m.name.lower() if isinstance(m, int) else m.value):
             return m
+        if text is m:  # already a member
+            return m
     check_enum(name, text, kind, error)
+    raise error(f"{name} must be one of {enum_choices(kind)}, got {text!r}")  # not reached: check_enum raised
 
 
 def check_positive(name: str, value: float, unit: str = "") -> None:

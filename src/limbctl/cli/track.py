@@ -42,6 +42,22 @@ ANALYSIS_NOTE = (" with --mot and --residuals on, the analysis configuration (RE
 model_track.ANALYSIS`)."""
 
 
+ANALYSIS_FLAGS = {"contacts": "--contacts", "actuators": "--actuators", "lookahead_s": "--lookahead",
+                  "residual_bound_bw": "--residual-bound", "contact_capacity_bw": "--contact-capacity",
+                  "contact_smoothing": "--contact-smoothing", "residual_force_vertical_n": "--residual-vertical",
+                  "omega_n": "--wn", "start_settle_periods": "--start-settle"}
+"""Each field of :class:`~limbctl.experiments.model_track.AnalysisDefaults` and the ``track`` flag that sets it."""
+
+
+def analysis_text() -> str:
+    """The analysis configuration as ``track`` flags (``--contacts points --actuators cmc ...``), from
+    :data:`limbctl.experiments.model_track.ANALYSIS`, so the help cannot drift from it."""
+    from limbctl.experiments.model_track import ANALYSIS
+
+    value = lambda v: v.value if hasattr(v, "value") else f"{v:g}"  # noqa: E731
+    return " ".join(f"{flag} {value(getattr(ANALYSIS, k))}" for k, flag in ANALYSIS_FLAGS.items())
+
+
 def add_ground_actuators(parser, prefix: str, analysis: bool = False) -> None:
     """The body on the ground's ``--actuators`` (:class:`~limbctl.control.ground.ActuatorSet`) and ``--lookahead``
     [s] flags, as ``limbctl track`` and ``limbctl serve --model --mot/--bvh`` take them (``prefix``: put before each
@@ -100,9 +116,9 @@ def add_ground_contacts(parser, prefix: str, analysis: bool = False) -> None:
                              "no capacity")
     parser.add_argument("--contact-smoothing", default=None if analysis else "default", metavar="W|default",
                         help=f"{prefix}weight of each contact edge force's deviation from last period's [body "
-                             f"weights^-2] (0: off); default: {gp.contact_track_weight:g}{note('10')}; 10 with "
-                             "--contact-capacity lets the load pass between the feet as fast as the plates' (README, "
-                             "analysis mode)")
+                             f"weights^-2] (0: off); default: {gp.contact_track_weight:g}{note('10')}; with "
+                             "--contact-capacity, 10 lets the load pass between the feet as fast as the plates' "
+                             "(README, analysis mode)")
 
 
 GROUND_FLAGS = {"--contacts": ("contacts", "mujoco"), "--actuators": ("actuators", "none"),
@@ -112,8 +128,9 @@ GROUND_FLAGS = {"--contacts": ("contacts", "mujoco"), "--actuators": ("actuators
 
 
 def ground_options(args) -> dict:
-    """The :func:`~limbctl.experiments.model_track.config` keywords of the flags :data:`GROUND_FLAGS` names,
-    parsed (one-line :class:`LimbctlError` on a bad keyword or number; ranges checked by the config)."""
+    """``serve``'s :func:`~limbctl.experiments.model_track.config` keywords of the flags :data:`GROUND_FLAGS` names,
+    parsed (one-line :class:`LimbctlError` on a bad keyword or number; ranges checked by the config). ``serve``
+    registers them with their own defaults; ``track``'s are None until :func:`analysis_flags` resolves them."""
     from limbctl.control.contact_points import ContactModel
     from limbctl.control.ground import ActuatorSet
 
@@ -192,9 +209,7 @@ def add_parser(sub) -> None:
                     help="--mot, --bvh with --model: on (default; analysis, as OpenSim's CMC): a heavily weighted "
                          "residual wrench acts on the root, reported [N, N m]; with --mot it takes the analysis "
                          "configuration that meets issue 19 item 7 on OpenSim's example walk for every flag of it not "
-                         "given: --contacts points --actuators cmc --lookahead 0.01 --residual-bound 0.05 "
-                         "--contact-capacity 0.5 --contact-smoothing 10 --residual-vertical 100 --wn 40 "
-                         "(summary.json 'analysis_defaults'); off (animation): MuJoCo's contacts, nothing but the "
+                         f"given: {analysis_text()} (summary.json 'analysis_defaults'); off (animation): MuJoCo's contacts, nothing but the "
                          "contacts moves the root, and the wrench they could not give is reported; a fall (the root "
                          "25 cm below or 45 deg from its reference) ends the run")
     add_ground_actuators(tp, prefix="--mot/--bvh on a model: ", analysis=True)
@@ -407,7 +422,7 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     no actuator set, no look-ahead, bound, capacity or smoothing change, ``--wn`` 20)."""
     from limbctl.control.contact_points import ContactModel
     from limbctl.control.ground import ActuatorSet
-    from limbctl.experiments.model_track import ANALYSIS
+    from limbctl.experiments.model_track import ANALYSIS, ResidualMode, analysis_applies
 
     parsed = {
         "contacts": None if args.contacts is None else ContactModel(args.contacts),
@@ -425,7 +440,7 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
         "start_settle_periods": args.start_settle,
     }
     given = {k: (v[1] if isinstance(v, tuple) else v) for k, v in parsed.items() if v is not None}
-    analysis = args.mot is not None and args.residuals == "on" and given.get("contacts") is not ContactModel.MUJOCO
+    analysis = analysis_applies(args.mot, ResidualMode(args.residuals), given.get("contacts"))
     own = {"contacts": ContactModel.MUJOCO, "actuators": ActuatorSet.NONE, "lookahead_s": 0.0,
            "residual_bound_bw": None, "contact_capacity_bw": None, "contact_smoothing": None,
            "residual_force_vertical_n": None, "omega_n": WN_DEFAULT_RAD_S, "start_settle_periods": 0}

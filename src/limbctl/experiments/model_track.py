@@ -335,10 +335,18 @@ ANALYSIS = AnalysisDefaults()
 """The analysis configuration ``track --mot`` takes with ``--residuals on`` (:class:`AnalysisDefaults`)."""
 
 
+def analysis_applies(mot: str | None, residuals: ResidualMode, contacts: ContactModel | None) -> bool:
+    """Whether :data:`ANALYSIS` fills the ground fields not given: an OpenSim motion (``--mot``; a clip's feet may
+    not reach the floor, so ``--bvh`` keeps the flags' own defaults) tracked with residuals on, unless MuJoCo's
+    contacts are asked for (``contacts``: the one given, or None). The one rule of ``track``
+    (:func:`limbctl.cli.track.analysis_flags`) and :func:`analysis_config`."""
+    return mot is not None and residuals is ResidualMode.ON and contacts is not ContactModel.MUJOCO
+
+
 def analysis_config(model: str, mot: str | None, **overrides) -> ModelTrackConfig:
-    """:func:`config` with :data:`ANALYSIS` for each of its fields ``overrides`` does not give, when residuals are
-    on (the default); with ``residuals=ResidualMode.OFF`` exactly :func:`config` (MuJoCo's contacts)."""
-    if overrides.get("residuals", ResidualMode.ON) is ResidualMode.ON:
+    """:func:`config` with :data:`ANALYSIS` for each of its fields ``overrides`` does not give, where
+    :func:`analysis_applies` (residuals on, the default, with ``mot``); otherwise exactly :func:`config`."""
+    if analysis_applies(mot, overrides.get("residuals", ResidualMode.ON), overrides.get("contacts")):
         for k in ANALYSIS.__dataclass_fields__:
             overrides.setdefault(k, getattr(ANALYSIS, k))
     return config(model, mot, **overrides)
