@@ -27,10 +27,11 @@ demo: $(STAMP)
 
 # precompile here too, not in the install stamp: Numba's cache goes stale whenever a kernel's source
 # changes (or `find src -name '*.nb[ic]' -delete` clears it) while the stamp stays; here it recompiles
-# what changed, or only loads the cache (seconds), so no test pays for a compile
+# what changed, or only loads the cache (seconds), so no test pays for a compile; the tests then run on two
+# workers (pytest-xdist), a file's tests on one (its module fixtures once)
 test: $(STAMP)
 	$(BIN)/limbctl precompile
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/limbctl bench --json results/bench.json

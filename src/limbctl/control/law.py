@@ -418,12 +418,6 @@ def law_divergence(qpos, qvel, act, warn, lastinfo, warn0):
                             warn, lastinfo, warn0)
 
 
-_law_period_called = njit(cache=True)(law_period.py_func)
-""":func:`law_period` called, not inlined, by :func:`control_period`: the same compiled function (and cache
-entry) as the Python-stepped path's call of :func:`law_period`, so the law compiles once for both, not
-twice (each ~1 min of CPU; the arithmetic is the same function's, bit for bit: ``tests/test_api.py``)."""
-
-
 CTL_DIVERGED, CTL_REF_NONFINITE, CTL_REF_RANGE = -1, -2, -3
 """:func:`control_period`'s refusals: the state is not finite, ``ref`` is not finite, ``ref``'s ``q*`` of DOF
 ``c`` leaves its range (returned as ``CTL_REF_RANGE - c``; a stiffness target of DOF ``c`` negative or not
@@ -454,8 +448,7 @@ def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h
     if GR.on and GR.work.info[INFO_PLANNED] == 1.0 and not GR.points.on:  # MuJoCo's forces on the rows last planned
         contact_gap(da, GR.layout, GR.work, n_c)
     mj_step1(ma, da)
-    return _law_period_called(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt,
-                              GR, rr)
+    return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr)
 
 
 @njit(cache=True)
