@@ -37,7 +37,7 @@ from limbctl.cli import main
 from limbctl.cli.precompile import precompile
 
 tmp, fixture, motion = sys.argv[1:4]
-precompile(log=lambda m: None)
+precompile(log=lambda m: None, parallel=False)  # every kernel loaded in this process (the cache, filled above)
 before = signatures()
 from limbctl.experiments import mocap_track
 with open(f"{tmp}/clip.bvh", "w") as fh:
@@ -100,7 +100,7 @@ def test_after_precompile_the_shipped_commands_compile_nothing(tmp_path):
 
 
 def test_the_command_reports_each_step_and_make_demo_and_make_test_run_it_first(capsys):
-    assert main(["precompile"]) == 0
+    assert main(["precompile", "--serial"]) == 0  # the parallel path: test_after_precompile_..., above
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("precompile 1/7:") and "later runs load them from the cache" in lines[-1]
     assert any("MuJoCo's muscles (animate --model, serve --model)" in ln for ln in lines)

@@ -228,11 +228,15 @@ def _build_parser() -> argparse.ArgumentParser:
                          "local processes; results are identical seed for seed")
     xp.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
-    sub.add_parser(
+    pp = sub.add_parser(
         "precompile", help="compile the Numba kernels ahead (a fresh install's first run; later runs load them)",
         description="Compile and cache every Numba kernel the commands use (bench warms up its own), with a "
                     "progress line per step. Otherwise each compiles on its first call (up to minutes on a fresh "
                     "install).")
+    pp.add_argument("--serial", action="store_true",
+                    help="every step in this one process, one after another (default: the law on MuJoCo's muscles "
+                         "in a second process beside the others, then every step again from the cache in a fresh "
+                         "process: about half the wall-clock time on two cores)")
     bp = sub.add_parser(
         "bench", help="speed vs MuJoCo and OpenSim on the same task, in one process",
         description="Time limbctl (one limb, a batch, the avatar) against MuJoCo's native muscles and "
@@ -757,7 +761,7 @@ def _dispatch(parser: argparse.ArgumentParser, args) -> int:
             if args.command == "precompile":
                 from limbctl.cli.precompile import precompile
 
-                precompile(log=lambda m: print(m, flush=True))
+                precompile(log=lambda m: print(m, flush=True), parallel=not args.serial)
                 return 0
             if args.command == "experiment":
                 return _experiment(args)

@@ -9,7 +9,11 @@ def _elbow(**overrides):
     return ex.run(ex.config(duration=0.002, **overrides), warm_up=False)
 
 
-def precompile(log=print) -> float:
+LAW_STEP = 5
+"""The step of the law on MuJoCo's muscles, which :func:`precompile` runs in a second process."""
+
+
+def precompile(log=print, parallel: bool = True) -> float:
     """Compile every Numba kernel the shipped commands use, ahead, and return the seconds it took.
 
     Numba compiles each kernel on its first call and caches it under ``__pycache__``; on a
@@ -25,8 +29,17 @@ def precompile(log=print) -> float:
     (single limb, batch; :func:`limbctl.loop.precompile.warm_elbow_batch`); its other cases warm up
     before they time (its peers' loops, the allocation table's solvers), and its start-up row times
     the compile itself, in an empty cache.
+
+    ``parallel`` (the default; ``limbctl precompile --serial`` turns it off): the law on MuJoCo's muscles
+    compiles in a second process beside the other steps (the machine's two cores: ~3 min of a ~6.5 min
+    compile), then a fresh process runs every step serially from the cache, which loads in seconds and
+    compiles anything the concurrent cache writes lost.
     """
+    import subprocess
+    import sys
     import time
+
+    from limbctl.errors import LimbctlError
 
     from limbctl import interrupts
     from limbctl.control.controller import Allocation, Linearization
@@ -49,7 +62,9 @@ def precompile(log=print) -> float:
         ("the bench's elbow loops: single limb, batch as lanes and limb by limb (bench)", warm_elbow_batch),
     ]
     t_all, cpu_all = time.perf_counter(), time.process_time()
-    for i, (what, fn) in enumerate(steps, 1):
+
+    def run(i):
+        what, fn = steps[i - 1]
         t0, cpu0 = time.perf_counter(), time.process_time()
         log(f"precompile {i}/{len(steps)}: {what} ...")
         fn()
@@ -57,7 +72,33 @@ def precompile(log=print) -> float:
         # the process's CPU time beside the wall clock: on a shared machine the wall clock counts the others' load
         log(f"precompile {i}/{len(steps)}: done in {time.perf_counter() - t0:.1f} s "
             f"({time.process_time() - cpu0:.1f} s of CPU)")
+
+    if not parallel:
+        for i in range(1, len(steps) + 1):
+            run(i)
+    else:
+        # the law on MuJoCo's muscles (its run_periods, the longest compile) in a second process beside the other
+        # steps, which share no kernel signature with it; the legs on the ground (the same run_periods) after it.
+        # Then a fresh process loads every step from the cache, and compiles whatever a concurrent cache-index
+        # write lost (Numba rewrites a function's index whole: two processes adding different signatures of one
+        # function at once could keep only one) -- seconds when nothing was lost
+        law = subprocess.Popen([sys.executable, "-c", "from limbctl.loop.precompile import warm_mujoco_law as w; w()"])
+        try:
+            for i in (1, 2, 3, 4, 7):
+                run(i)
+            log(f"precompile {LAW_STEP}/{len(steps)}: {steps[LAW_STEP - 1][0]}, in a second process ...")
+            if law.wait() != 0:
+                raise LimbctlError(f"precompile {LAW_STEP}/{len(steps)}: the second process failed "
+                                   f"(exit status {law.returncode})")
+        finally:
+            if law.poll() is None:
+                law.kill()
+                law.wait()
+        log(f"precompile: every step again in a fresh process, from the cache ...")
+        check = subprocess.run([sys.executable, "-m", "limbctl.cli", "precompile", "--serial"])
+        if check.returncode != 0:
+            raise LimbctlError(f"precompile: the check in a fresh process failed (exit status {check.returncode})")
     total = time.perf_counter() - t_all
     log(f"precompile: kernels compiled (or already cached) in {total:.1f} s ({time.process_time() - cpu_all:.1f} s "
-        "of CPU); later runs load them from the cache")
+        "of CPU in this process); later runs load them from the cache")
     return total
