@@ -630,18 +630,20 @@ def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
     ground = with_reserves(ground, cfg, p.model.controlled_names)
     if cfg.contact_smoothing is not None:
         ground = replace(ground, contact_track_weight=float(cfg.contact_smoothing))
-    if cfg.residual_force_vertical_n is not None:
-        ground = replace(ground, residual_force_vertical=float(cfg.residual_force_vertical_n))
     params = LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights)
     return MuscleLoop(p.model, params, p.period, ground=ground)
 
 
 def with_reserves(ground: GroundParams, cfg: ModelTrackConfig, names) -> GroundParams:
-    """``ground`` with the residual and reserve optimal forces of ``cfg.actuators`` (:func:`with_actuators`)
-    and ``cfg.reserves_nm`` on each controlled joint (``names``) that set leaves without a reserve."""
+    """``ground`` with the residual and reserve optimal forces of ``cfg.actuators`` (:func:`with_actuators`),
+    ``cfg.reserves_nm`` on each controlled joint (``names``) that set leaves without a reserve and the vertical
+    residual's ``cfg.residual_force_vertical_n``: the optimal forces :func:`make_loop` and
+    :func:`actuators_summary` both read."""
     ground = with_actuators(ground, cfg.actuators, names)
     if cfg.reserves_nm is not None:
         ground = replace(ground, reserve_torque=float(cfg.reserves_nm))
+    if cfg.residual_force_vertical_n is not None:
+        ground = replace(ground, residual_force_vertical=float(cfg.residual_force_vertical_n))
     return ground
 
 
@@ -967,8 +969,6 @@ def actuators_summary(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     a reserve past a few N m is a torque the muscles could not give)."""
     res = tr.result
     g = with_reserves(GroundParams(), cfg, res.joint_names)  # make_loop's optimal forces
-    if cfg.residual_force_vertical_n is not None:
-        g = replace(g, residual_force_vertical=float(cfg.residual_force_vertical_n))
     fopt = residual_optimal(g, tr.prepared.mj)
     t_opt = reserve_optimal(g, res.joint_names)
     names = tr.prepared.model.dof_names  # the keys, per DOF
