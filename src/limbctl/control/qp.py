@@ -47,10 +47,17 @@ CHOL_SKIP = 1e-11
 """Pivot of a semidefinite Cholesky below this fraction of its diagonal: the column is dependent [-]."""
 SSN_MAXIT = 30
 """Newton steps per solve of (SO) [-]."""
+HESS_UPDATE_MAX = 4
+"""A Newton step's Hessian is the last one updated when at most ``1 / HESS_UPDATE_MAX`` of the columns
+changed between free and bound, else summed anew [-] (an update costs a column's outer product, as the sum
+does, plus two copies of the lower triangle)."""
 BVLS_MAXIT = 6
 """Outer BVLS iterations per muscle [-]."""
 
-_HDR = 6
+_HDR = 7
+"""Header slots of ``work``: 0 warm (multipliers held), 1-3 the last solve's Newton, BVLS and active-set
+counts, 4 a least-squares point held, 5 least-effort multipliers held, 6 whether the last solve ended
+exact at the Newton stage (then the next one skips the Farkas check before its first step)."""
 
 
 # --- memory -------------------------------------------------------------------------------------
@@ -58,7 +65,24 @@ _HDR = 6
 @njit(cache=True, inline="always")
 def work_size(n_c, m):
     """Length of the ``work`` array of ``n_c`` DOFs and ``m`` muscles [-] (float64)."""
-    return _val_offset(n_c, m) + m * n_c + m
+    return _hc_offset(n_c, m) + n_c * n_c + m + n_c
+
+
+@njit(cache=True, inline="always")
+def _rw_offset(n, m):
+    """Offset into ``work`` of :func:`_ssn`'s per-solve constants, ``(3, m)``: ``1 / w``, and the values of
+    ``u = A^T lam`` at which each muscle reaches its bounds, ``w (lo - c)`` and ``w (hi - c)`` (so the
+    primal, the free test and the breakpoints take products and compares instead of divisions): after the
+    nonzeros' values and ``q``."""
+    return _val_offset(n, m) + m * n + m
+
+
+@njit(cache=True, inline="always")
+def _hc_offset(n, m):
+    """Offset into ``work`` of :func:`_ssn`'s last generalized Hessian before its factor ``(n, n)``, the free
+    set it was summed over ``(m,)`` (1 free) and each row's count of free nonzeros ``(n,)``: the next step's
+    Hessian is that one updated by the muscles that entered or left the free set."""
+    return _rw_offset(n, m) + 3 * m
 
 
 @njit(cache=True, inline="always")
@@ -332,15 +356,11 @@ def _farkas(val, cnt, idx, b, lo, hi, y, c):
 # --- (SO) by semismooth Newton on the dual ------------------------------------------------------
 
 @njit(cache=True, inline="always")
-def _primal(u, w, c, lo, hi, x):
-    """``x = clip(c + u / w, lo, hi)``; returns the dual value's box part ``sum u x - 1/2 w (x - c)^2``."""
-    s = 0.0
+def _primal(u, iw, c, lo, hi, x):
+    """``x = clip(c + u / w, lo, hi)`` (``iw = 1 / w``)."""
     for j in range(x.shape[0]):
-        v = c[j] + u[j] / w[j]
-        v = min(max(v, lo[j]), hi[j])
-        x[j] = v
-        s += u[j] * v - 0.5 * w[j] * (v - c[j]) ** 2
-    return s
+        v = c[j] + u[j] * iw[j]
+        x[j] = min(max(v, lo[j]), hi[j])
 
 
 @njit(cache=True)
@@ -351,31 +371,79 @@ def _chol_mod(H, n, S):
     free muscle moves that direction: it is raised to ``S_j`` (1 if the row of ``A`` is empty), so the
     step there is a scaled gradient step and a Newton step elsewhere (a modified Cholesky, after Gill &
     Murray 1974). The factor is positive definite.
+
+    The dot products of its rows are summed in four interleaved partial sums (:func:`_dot4`; rounding
+    differs from one running sum by a few ulps, the latency chain is a quarter as long).
     """
     for j in range(n):
-        d = H[j, j]
-        for p in range(j):
-            d -= H[j, p] * H[j, p]
+        d = H[j, j] - _dot4(H, j, j, j)
         if not d > 1e-13 * S[j]:
             d = S[j] if S[j] > 0.0 else 1.0
         ljj = math.sqrt(d)
         H[j, j] = ljj
+        rl = 1.0 / ljj
         for i in range(j + 1, n):
-            acc = H[i, j]
-            for p in range(j):
-                acc -= H[i, p] * H[j, p]
-            H[i, j] = acc / ljj
+            H[i, j] = (H[i, j] - _dot4(H, i, j, j)) * rl
+
+
+@njit(cache=True, inline="always")
+def _dot4(H, i, j, k):
+    """``sum_{p < k} H[i, p] H[j, p]`` in four partial sums (``p`` mod 4), added pairwise."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    p = 0
+    while p + 4 <= k:
+        s0 += H[i, p] * H[j, p]
+        s1 += H[i, p + 1] * H[j, p + 1]
+        s2 += H[i, p + 2] * H[j, p + 2]
+        s3 += H[i, p + 3] * H[j, p + 3]
+        p += 4
+    while p < k:
+        s0 += H[i, p] * H[j, p]
+        p += 1
+    return (s0 + s1) + (s2 + s3)
 
 
 @njit(cache=True)
-def _exact_step(u, v, w, c, lo, hi, slope, ta, tb, q):
+def _chol_solve_pd(L, n, v):
+    """Solve ``L L^T z = v`` in place on ``v[:n]`` with the positive definite factor of :func:`_chol_mod`
+    (the forward sweep's dot products in four partial sums, :func:`_dot4`'s order)."""
+    for i in range(n):
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        p = 0
+        while p + 4 <= i:
+            s0 += L[i, p] * v[p]
+            s1 += L[i, p + 1] * v[p + 1]
+            s2 += L[i, p + 2] * v[p + 2]
+            s3 += L[i, p + 3] * v[p + 3]
+            p += 4
+        while p < i:
+            s0 += L[i, p] * v[p]
+            p += 1
+        v[i] = (v[i] - ((s0 + s1) + (s2 + s3))) / L[i, i]
+    for i in range(n - 1, -1, -1):
+        v[i] = v[i] / L[i, i]
+        vi = v[i]
+        for p in range(i):  # the column of L^T, subtracted along the row of L (its memory)
+            v[p] -= L[i, p] * vi
+
+
+@njit(cache=True)
+def _exact_step(u, v, iw, ulo, uhi, slope, ta, tb, q):
     """The exact maximizer ``t > 0`` of the dual along a direction: ``phi(t) = d(lam + t dlam)``.
 
     ``u = A^T lam``, ``v = A^T dlam`` (m,), ``slope = phi'(0) > 0``. ``phi'`` is piecewise linear and
     decreasing: muscle ``j`` is free (its ``x_j`` follows ``c_j + (u_j + t v_j) / w_j``) for
     ``t`` in ``(ta_j, tb_j)`` and adds ``v_j^2 / w_j`` to the curvature there. Walks the breakpoints
     from 0 to the root of ``phi'``. Returns ``-1`` if ``phi'`` stays positive for ever: then ``dlam`` is a
-    Farkas certificate of infeasibility. ``q`` (m,): scratch, each muscle's ``v_j^2 / w_j``.
+    Farkas certificate of infeasibility. ``q`` (m,): scratch, each muscle's ``v_j^2 / w_j``. ``iw = 1 / w``,
+    ``ulo = w (lo - c)``, ``uhi = w (hi - c)`` (:func:`_rw_offset`): the breakpoints ``(ulo_j - u_j) / v_j``
+    and ``(uhi_j - u_j) / v_j`` by one division each.
     """
     m = u.shape[0]
     for j in range(m):
@@ -385,9 +453,10 @@ def _exact_step(u, v, w, c, lo, hi, slope, ta, tb, q):
             tb[j] = -np.inf
             q[j] = 0.0
             continue
-        q[j] = vj * vj / w[j]
-        t1 = (w[j] * (lo[j] - c[j]) - u[j]) / vj
-        t2 = (w[j] * (hi[j] - c[j]) - u[j]) / vj
+        q[j] = vj * vj * iw[j]
+        rv = 1.0 / vj
+        t1 = (ulo[j] - u[j]) * rv
+        t2 = (uhi[j] - u[j]) * rv
         swap = t1 > t2  # selects, not a branch: the sign of v_j is not predictable
         ta[j] = t2 if swap else t1
         tb[j] = t1 if swap else t2
@@ -418,7 +487,7 @@ def _exact_step(u, v, w, c, lo, hi, slope, ta, tb, q):
 
 
 @njit(cache=True)
-def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
+def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True):
     """Maximize the dual of ``min 1/2 sum w (x - c)^2, A x = b, lo <= x <= hi`` from ``lam = work[o_lam:]``.
 
     Each step: the generalized Newton direction ``(A_F W_F^-1 A_F^T) dlam = b - A x`` over the muscles
@@ -427,6 +496,11 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
     solution and the multipliers in ``work``; ``STATUS_INFEASIBLE`` when a Farkas certificate is found
     (only if ``certify``); ``STATUS_ITERATION_LIMIT`` otherwise. ``x`` is always in the box. The column
     sparsity must be in ``work`` (:func:`_sparsity_scale`).
+
+    ``farkas_first`` false: no Farkas check before the first step (a warm start from a problem solved
+    exactly is rarely a certificate; the check follows every later step, and a direction along which the
+    dual rises for ever is checked as always). Each step's Hessian after the first is the last one updated
+    by the muscles that entered or left the free set, when few did (:data:`HESS_UPDATE_MAX`).
     """
     n, m = A.shape
     (o_lam, o_dl, o_g, _, _, _, _, o_H, o_u, o_ut, _, _, _, _, _, _, _, _, o_cnt, _, o_idx, _, _,
@@ -446,13 +520,27 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
     o_val = _val_offset(n, m)
     val = work[o_val:o_val + m * n].reshape((m, n))
     q = work[o_val + m * n:o_val + m * n + m]
+    o_rw = _rw_offset(n, m)
+    iw = work[o_rw:o_rw + m]
+    ulo = work[o_rw + m:o_rw + 2 * m]
+    uhi = work[o_rw + 2 * m:o_rw + 3 * m]
     S[:] = 0.0
     for j in range(m):
+        iwj = 1.0 / w[j]
+        iw[j] = iwj
+        ulo[j] = w[j] * (lo[j] - c[j])
+        uhi[j] = w[j] * (hi[j] - c[j])
         if hi[j] > lo[j]:
             for k in range(int(cnt[j])):
-                S[int(idx[j, k])] += val[j, k] ** 2 / w[j]
+                vk = val[j, k]
+                S[int(idx[j, k])] += vk * vk * iwj
     _atv(val, cnt, idx, lam, u)
-    _primal(u, w, c, lo, hi, x)
+    _primal(u, iw, c, lo, hi, x)
+    o_hc = _hc_offset(n, m)
+    Hc = work[o_hc:o_hc + n * n].reshape((n, n))
+    pf = work[o_hc + n * n:o_hc + n * n + m]
+    rc = work[o_hc + n * n + m:o_hc + n * n + m + n]
+    have_h = False
     for it in range(SSN_MAXIT):
         _axv(val, cnt, idx, x, g)
         gn = 0.0
@@ -461,21 +549,59 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
             gn = max(gn, abs(g[i]))
         if gn <= tol:
             return STATUS_EXACT, it
-        if certify and _farkas(val, cnt, idx, b, lo, hi, g, ut):
+        if certify and (it > 0 or farkas_first) and _farkas(val, cnt, idx, b, lo, hi, g, ut):
             return STATUS_INFEASIBLE, it
-        # generalized Hessian over the muscles strictly inside their box (lower triangle)
+        # generalized Hessian over the muscles strictly inside their box (lower triangle): the last step's
+        # updated by the muscles that entered or left when few did (a row no free muscle keeps is zeroed
+        # exactly), else summed anew
+        nchg = 0
+        if have_h:
+            for j in range(m):
+                fr = 1.0 if ulo[j] < u[j] < uhi[j] else 0.0  # lo < c + u / w < hi
+                nchg += fr != pf[j]
+        if have_h and HESS_UPDATE_MAX * nchg <= m:
+            for i in range(n):
+                for k in range(i + 1):
+                    H[i, k] = Hc[i, k]
+            for j in range(m):
+                fr = 1.0 if ulo[j] < u[j] < uhi[j] else 0.0
+                if fr != pf[j]:
+                    pf[j] = fr
+                    sg = iw[j] if fr != 0.0 else -iw[j]
+                    dc = 1.0 if fr != 0.0 else -1.0
+                    for k1 in range(int(cnt[j])):
+                        i1 = int(idx[j, k1])
+                        rc[i1] += dc
+                        f = val[j, k1] * sg
+                        for k2 in range(k1 + 1):
+                            H[i1, int(idx[j, k2])] += f * val[j, k2]
+            for i in range(n):
+                if rc[i] == 0.0:
+                    for k in range(i + 1):
+                        H[i, k] = 0.0
+                    for k in range(i + 1, n):
+                        H[k, i] = 0.0
+        else:
+            for i in range(n):
+                rc[i] = 0.0
+                for k in range(i + 1):
+                    H[i, k] = 0.0
+            for j in range(m):
+                if ulo[j] < u[j] < uhi[j]:  # lo < c + u / w < hi
+                    pf[j] = 1.0
+                    iwj = iw[j]
+                    for k1 in range(int(cnt[j])):
+                        i1 = int(idx[j, k1])
+                        rc[i1] += 1.0
+                        f = val[j, k1] * iwj
+                        for k2 in range(k1 + 1):
+                            H[i1, int(idx[j, k2])] += f * val[j, k2]
+                else:
+                    pf[j] = 0.0
         for i in range(n):
             for k in range(i + 1):
-                H[i, k] = 0.0
-        for j in range(m):
-            z = c[j] + u[j] / w[j]
-            if lo[j] < z < hi[j]:
-                iw = 1.0 / w[j]
-                for k1 in range(int(cnt[j])):
-                    i1 = int(idx[j, k1])
-                    f = val[j, k1] * iw
-                    for k2 in range(k1 + 1):
-                        H[i1, int(idx[j, k2])] += f * val[j, k2]
+                Hc[i, k] = H[i, k]
+        have_h = True
         # a DOF no free muscle moves: d is linear in its multiplier there, so step that multiplier alone
         # to its exact maximum (through the muscles it brings into their box) before any Newton step
         moved = False
@@ -490,7 +616,7 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
             sgn = 1.0 if gi > 0.0 else -1.0
             for j in range(m):
                 v[j] = sgn * A[i, j]
-            t = _exact_step(u, v, w, c, lo, hi, abs(gi), ta, tb, q)
+            t = _exact_step(u, v, iw, ulo, uhi, abs(gi), ta, tb, q)
             if t < 0.0:  # unbounded along this multiplier: a certificate, or left to the Newton step
                 if certify:
                     dl[:] = 0.0
@@ -502,22 +628,22 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
             for j in range(m):
                 if v[j] != 0.0:
                     u[j] += t * v[j]
-                    x[j] = min(max(c[j] + u[j] / w[j], lo[j]), hi[j])
+                    x[j] = min(max(c[j] + u[j] * iw[j], lo[j]), hi[j])
             moved = True
         if moved:
             _atv(val, cnt, idx, lam, u)
-            _primal(u, w, c, lo, hi, x)
+            _primal(u, iw, c, lo, hi, x)
             continue
         for i in range(n):
             H[i, i] *= 1.0 + 1e-14  # the Newton step stays exact; rounding cannot make a pivot negative
             dl[i] = g[i]
         _chol_mod(H, n, S)
-        _chol_solve(H, n, dl)
+        _chol_solve_pd(H, n, dl)
         slope = 0.0
         for i in range(n):
             slope += g[i] * dl[i]
         _atv(val, cnt, idx, dl, v)
-        t = _exact_step(u, v, w, c, lo, hi, slope, ta, tb, q)
+        t = _exact_step(u, v, iw, ulo, uhi, slope, ta, tb, q)
         if t < 0.0:
             if certify and _farkas(val, cnt, idx, b, lo, hi, dl, ut):
                 return STATUS_INFEASIBLE, it
@@ -525,7 +651,7 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify):
         for i in range(n):
             lam[i] += t * dl[i]
         _atv(val, cnt, idx, lam, u)
-        _primal(u, w, c, lo, hi, x)
+        _primal(u, iw, c, lo, hi, x)
     _axv(val, cnt, idx, x, g)
     gn = 0.0
     for i in range(n):
@@ -902,7 +1028,7 @@ def solve(A, b, lo, hi, w, c, x, r, work):
     n, m = A.shape
     if n == 1:  # one DOF: the exact 1-D root in the multiplier, without the general solver's set-up
         return _so_1d(A, b, lo, hi, w, c, x, r, work)
-    (o_lam, _, _, o_lt, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _,
+    (o_lam, _, o_g, o_lt, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _,
      _, _, _, _) = _offsets(n, m)
     cnt = work[o_cnt:o_cnt + m].view(np.int64)  # nonzeros per column, stored as int64
     idx = work[o_idx:o_idx + m * n].view(np.int64).reshape((m, n))  # row indices, stored as int64
@@ -914,7 +1040,7 @@ def solve(A, b, lo, hi, w, c, x, r, work):
             v = x[j] if math.isfinite(x[j]) else 0.0
             x[j] = min(max(v, lo[j]), hi[j]) if math.isfinite(lo[j] + hi[j]) else 0.0
         r[:] = np.inf
-        work[0] = work[4] = work[5] = 0.0
+        work[0] = work[4] = work[5] = work[6] = 0.0
         return STATUS_ITERATION_LIMIT
     lam = work[o_lam:o_lam + n]
     if work[0] != 1.0:  # cold: the multipliers of the problem without the box (eq. 5's)
@@ -923,14 +1049,18 @@ def solve(A, b, lo, hi, w, c, x, r, work):
         if not math.isfinite(x[j]):
             x[j] = lo[j]
     tol = EQ_RTOL * scale + EQ_ATOL
-    status, steps = _ssn(A, b, lo, hi, w, c, x, work, tol, True)
+    status, steps = _ssn(A, b, lo, hi, w, c, x, work, tol, True, not (work[0] == 1.0 and work[6] == 1.0))
     work[1] = steps
     work[2] = 0.0
     work[3] = 0.0
     if status == STATUS_EXACT:
         work[0] = 1.0
-        _residual_sparse(cnt, idx, val, x, b, r)
+        work[6] = 1.0
+        g = work[o_g:o_g + n]  # b - A x at the solution, the last residual _ssn checked
+        for i in range(n):
+            r[i] = -g[i]
         return STATUS_EXACT
+    work[6] = 0.0
     # the torque closest to b in the box (its A x is unique; b itself if Newton stalled on a feasible b) ...
     colmax = 0.0
     wmax = 0.0
