@@ -114,6 +114,10 @@ def test_feasible_matches_slsqp(n, m):
             assert np.all(res.activation >= lo) and np.all(res.activation <= hi)
             # the solver's own tolerance is 1e-10 of the torque scale (EQ_RTOL)
             np.testing.assert_allclose(A @ res.activation, b, rtol=0, atol=1e-9 * (np.abs(A).sum(axis=1).max()))
+            # the residual returned is the solution's own (the Newton loop's last check of it, not recomputed):
+            # A x - b to rounding (1e-12 of the torque scale, a few ulps of the row sums)
+            np.testing.assert_allclose(res.residual, A @ res.activation - b, rtol=0,
+                                       atol=1e-12 * (np.abs(b).max() + np.abs(A).sum(axis=1).max()))
             ref = slsqp(A, b, lo, hi, w)
             # the criterion; ours is never worse than the reference beyond rounding
             np.testing.assert_allclose(w @ res.activation**2, w @ ref**2, rtol=1e-6)
@@ -186,6 +190,8 @@ def test_warm_start_same_answer():
         assert st_w == st_c
         # both are the unique optimum, each to the solver's 1e-10 torque tolerance
         np.testing.assert_allclose(x_w, x_c, rtol=0, atol=1e-8)
+        # the warm solve's residual is its solution's (to rounding of the torque scale)
+        np.testing.assert_allclose(r_w, A @ x_w - b, rtol=0, atol=1e-12 * np.abs(A).sum(axis=1).max())
     assert work_w[1] <= 3  # warm: the last solve took few Newton steps
     # out of reach, moving: the warm path (last least-squares point, last multipliers) = the cold one
     b_far = out_of_reach(rng, A0, lo, hi)

@@ -655,7 +655,8 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True):
     _axv(val, cnt, idx, x, g)
     gn = 0.0
     for i in range(n):
-        gn = max(gn, abs(b[i] - g[i]))
+        g[i] = b[i] - g[i]  # the residual, as after every step (solve reads it)
+        gn = max(gn, abs(g[i]))
     return (STATUS_EXACT if gn <= tol else STATUS_ITERATION_LIMIT), SSN_MAXIT
 
 
