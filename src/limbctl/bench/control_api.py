@@ -2,7 +2,8 @@
 :data:`CONTROL_OVERHEAD_TARGET_US`), a row of ``limbctl bench`` (it was ``scripts/time_control.py``).
 
 At one held state (the reference its own pose) of a MuJoCo muscle model, ``rounds`` rounds, each calling back
-to back and timing apart: ``law_period`` from Python (the compiled period the loop runs), MuJoCo's
+to back and timing apart: ``law_period`` from Python (the compiled period the loop runs: ``control_period``
+with ``law_only``, as the loop's Python-stepped path calls it), MuJoCo's
 ``mj_step1`` from a compiled function (as ``control_period`` calls it, by symbol), ``control_period`` from
 Python (the checks, ``mj_step1``, ``law_period``) and ``loop.control``. Reported: each call's median, and the
 medians of the per-round differences: a round's four calls share the machine's load, so a busy machine
@@ -40,7 +41,7 @@ def step1(ma, da):
 def control_overhead(spec: str = MODEL, rounds: int = ROUNDS) -> dict:
     """Time ``loop.control`` against the law on ``spec`` (module docstring); the row's dict (times [us per
     call]). Raises :class:`limbctl.errors.LimbctlError` if the model cannot be loaded (``myo-sim`` missing)."""
-    from limbctl.control.law import control_period, law_period
+    from limbctl.control.law import control_period
     from limbctl.loop.muscle_loop import LawParams, MuscleLoop
     from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 
@@ -52,19 +53,18 @@ def control_overhead(spec: str = MODEL, rounds: int = ROUNDS) -> dict:
     row = np.ascontiguousarray(np.stack([mdl.controlled_positions(d.qpos), np.zeros(mdl.n_c), np.zeros(mdl.n_c)]))
     loop.control(state, row)  # compiles, and fills the arguments control caches
     # control's own arguments of control_period (MuscleLoop._control_setup): the model and data before the
-    # row, the joints' ranges and the law's after it; law_period takes the same but the ranges
+    # row, the joints' ranges and the law's after it; law_period: the same with law_only
     pre, post = loop._control.before_row, loop._control.after_row
     ma, da = pre[0], pre[1]
-    law_post = post[1:]
-    qr, qdr, qddr = (np.ascontiguousarray(r) for r in row)
+    law_post = post[:-1] + (True,)
     step1(ma, da)
-    law_period(*pre, qr, qdr, qddr, *law_post)
+    control_period(*pre, row, *law_post)
     control_period(*pre, row, *post)
     clock = time.perf_counter_ns
     t = np.empty((rounds, 4))
     for i in range(rounds):  # the measurement itself: one call of each per round, nothing else in between
         t0 = clock()
-        law_period(*pre, qr, qdr, qddr, *law_post)
+        control_period(*pre, row, *law_post)
         t1 = clock()
         step1(ma, da)
         t2 = clock()

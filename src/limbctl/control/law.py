@@ -425,12 +425,27 @@ finite: ``CTL_REF_RANGE - n_c - c``)."""
 
 
 @njit(cache=True)
-def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr):
+def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr, law_only):
     """One period of the law for a caller who steps MuJoCo (:meth:`MuscleLoop.control`): the state and
     the reference row ``ref`` ``(3, n_c)`` checked, ``mj_step1`` at the current state (the caller's
     ``mj_step`` left the position and velocity stages one substep behind), then :func:`law_period`.
     ``rng`` ``(n_c, 2)``: the controlled joints' ranges [rad]. Returns :func:`law_period`'s status, or a
-    refusal (:data:`CTL_DIVERGED`, ...; nothing written)."""
+    refusal (:data:`CTL_DIVERGED`, ...; nothing written).
+
+    ``law_only`` (a run-time flag): :func:`law_period` alone at the current state (``mj_step1`` has run;
+    nothing checked), as the Python-stepped path (``MuscleLoop.advance(compiled=False)``) and ``limbctl bench``'s
+    ``law_period`` row call it: one compiled kernel for both, where :func:`law_period` called from Python
+    was a second compile of the whole law (~100-200 s of CPU in the tests)."""
+    if not law_only:
+        st = _control_checks(ma, da, D, S, ref, rng, GR)
+        if st < 0:
+            return st
+    return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr)
+
+
+@njit(cache=True, inline="always")
+def _control_checks(ma, da, D, S, ref, rng, GR):
+    """:func:`control_period`'s checks of the state and the row, and ``mj_step1``: 0, or its refusal."""
     if law_divergence(D.qpos, D.qvel, D.act, NO_WARNINGS, NO_WARNINGS, NO_WARNINGS)[0] != 0:
         return CTL_DIVERGED
     n_c = ref.shape[1]
@@ -448,7 +463,7 @@ def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h
     if GR.on and GR.work.info[INFO_PLANNED] == 1.0 and not GR.points.on:  # MuJoCo's forces on the rows last planned
         contact_gap(da, GR.layout, GR.work, n_c)
     mj_step1(ma, da)
-    return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr)
+    return 0
 
 
 @njit(cache=True)

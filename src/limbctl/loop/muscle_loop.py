@@ -67,7 +67,6 @@ from limbctl.control.law import (
     _reference_ok,
     control_period,
     law_divergence,
-    law_period,
     run_periods,
     stiffness_work,
 )
@@ -107,7 +106,7 @@ class ControlArgs(NamedTuple):
     ``LawArrays``, ``StiffnessArrays``, warm start, weights."""
     after_row: tuple
     """Its arguments after the row: the joints' ranges [rad], gains, integral, damping, timestep, substeps,
-    ``dt``, the ground's arguments."""
+    ``dt``, the ground's arguments, ``law_only`` false."""
     excitation: np.ndarray
     """The kernel's excitation array, copied out per call."""
 
@@ -930,7 +929,7 @@ class MuscleLoop:
                         (3, mdl.n_c), (m._address, d._address, self._MD, data_arrays(d), W, S, state.warm_start,
                                        self.weights),
                         (self._range, kp, kd, ki, state.integral, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
-                        + self._control_ground(state), W.excitation)
+                        + self._control_ground(state) + (False,), W.excitation)
         self._control = c
         return c
 
@@ -1284,7 +1283,8 @@ class MuscleLoop:
         return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=True, root_ref=root_ref)
 
     def _run_python(self, m, d, D, W, S, x, ref, z, n, k_last, rec, xf, qf, GR, GREC) -> int:
-        """The Python-stepped path: :func:`law_period` per period, MuJoCo's bindings to step."""
+        """The Python-stepped path: :func:`law_period` per period (``control_period`` with ``law_only``: the compiled
+        kernel :meth:`control` runs, not a second compile of the law), MuJoCo's bindings to step."""
         mdl = self.model
         kp, kd, ki = self.gains
         G, Fp, a_now, r, e = W.gain, W.passive, W.a_now, W.residual, W.excitation
@@ -1299,9 +1299,9 @@ class MuscleLoop:
             rec["q"][k] = d.qpos[mdl.controlled_qpos]
             ball_positions(d.qpos, mdl.ball_qpos, mdl.ball_row, rec["q"][k])
             rec["qd"][k] = d.qvel[mdl.controlled]
-            st = law_period(m._address, d._address, self._MD, D, W, S, x, self.weights, ref[k, 0], ref[k, 1], ref[k, 2],
-                            kp, kd, ki, z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt, GR,
-                            root_ref[k if ground else 0])
+            st = control_period(m._address, d._address, self._MD, D, W, S, x, self.weights, ref[k], self._range, kp,
+                                kd, ki, z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt, GR,
+                                root_ref[k if ground else 0], True)  # law_only: law_period alone
             rec["status"][k] = st
             rec["unreach"][k] = S.unreach
             rec["e"][k] = e
