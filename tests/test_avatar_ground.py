@@ -153,3 +153,43 @@ def test_what_the_ground_does_not_take_is_refused_not_dropped(standing, tmp_path
     out = tmp_path / "pushed"
     assert main(["track", "--bvh", str(clip), "--root", "physics", "--perturb", "push:pelvis:0.05:0.05:0,50,0",
                  "--no-video", "--quiet", "--out", str(out)]) == 0, capsys.readouterr().err
+
+
+def test_contact_constraint_plans_the_forces_mujoco_applies(standing):
+    """ContactConstraint.SOFT (the stance edges' force MuJoCo's soft contact's at the planned acceleration,
+    f_k = D_k (aref_k - J_k qdd), ground.constraint_columns): standing 0.3 s at q = 0, the total contact force
+    the allocation plans is the one MuJoCo applies after the step. Without the constraint the plan is
+    m (g + a_z) with the root's PID in a_z, 21 N off MuJoCo's on average (README); with it the gap is the
+    substep's drift of the state, measured 0.1 N mean / 13.6 N max (the first periods, from the balanced
+    start's forces) over 2 s: bounded here at 2 N mean (the old plan's 21 N fails it) and 50 N at most. The
+    joints still track within 0.05 deg (measured 0.026 deg over 2 s), every edge of both feet is in the
+    stance (32), and the joints' acceleration give stays small (their rows dominate the cost)."""
+    from limbctl.control.ground import ContactConstraint
+
+    standing.reset(np.zeros(standing.n_dof))
+    mdl = standing.pairs_model()
+    n = 300
+    ground = GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT)
+    loop = MuscleLoop(mdl, LawParams(dt=DT), ground=ground)
+    state = loop.start(d=standing.data)
+    res = loop.advance(state, np.zeros((n, 3, mdl.n_c)))
+    assert state.fell is None and len(res) == n
+    gap = np.linalg.norm(res.contact_force[:-1] - res.contact_force_applied[:-1], axis=1)
+    assert gap.mean() < 2.0 and gap.max() < 50.0
+    assert np.degrees(np.abs(res.position - res.q_ref)).max() < 0.05
+    gw = state.ground_work
+    assert int(gw.stance[:32].sum()) == 32 and res.contact_rows[-1] == 32
+    assert np.abs(gw.joint_give).max() < 1.0  # rad/s^2 (measured ~1e-3 after the first periods)
+    assert not res.saturated.any()
+
+
+def test_contact_constraint_is_the_animation_modes():
+    """SOFT needs residuals off and MuJoCo's contacts (one line, naming the parameter)."""
+    from limbctl.control.ground import ContactConstraint
+
+    with pytest.raises(LimbctlError, match="contact_constraint=soft"):
+        GroundParams(residuals=ResidualMode.ON, contact_constraint=ContactConstraint.SOFT)
+    with pytest.raises(LimbctlError, match="contact_constraint must be one of"):
+        GroundParams(residuals=ResidualMode.OFF, contact_constraint="soft")
+    with pytest.raises(LimbctlError, match="joint_give_weight"):
+        GroundParams(residuals=ResidualMode.OFF, joint_give_weight=0.0)

@@ -403,3 +403,27 @@ def test_root_mass_columns_read_from_sparse_M_are_mj_mulM_of_unit_vectors():
         mujoco.mj_mulM(m, d, out, e)
         np.testing.assert_array_equal(d.M[idx[:, i]], out)  # exact: mj_mulM's one nonzero product is the entry
     assert g.ground_consts(GroundParams(residuals=ResidualMode.OFF), m).mass_size == d.M.shape[0]
+
+
+_TWO_TREES_XML = """<mujoco><worldbody>
+<body name="a"><freejoint/><geom size=".1" mass="2"/>
+  <body pos="0 0 -.3"><joint type="hinge" axis="0 1 0"/><geom size=".05" mass="1"/>
+    <body pos="0 0 -.3"><joint type="hinge" axis="1 0 0"/><geom size=".05" mass=".5"/></body></body></body>
+<body name="b" pos="1 0 0"><joint type="slide" axis="0 0 1"/><geom size=".1" mass="3"/></body>
+</worldbody></mujoco>"""
+
+
+def test_mass_index_reads_the_full_mass_matrix():
+    """ground.mass_index: each entry of the dense mass matrix (mj_fullM) is MjData.M at its index, a
+    structural zero at -1 (exact: the same numbers, read in another order), on a body with a free root."""
+    m = mujoco.MjModel.from_xml_string(_TWO_TREES_XML)
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.random.default_rng(3).uniform(-0.3, 0.3, m.nq)
+    d.qpos[3:7] = [0.9, 0.1, -0.3, 0.3] / np.linalg.norm([0.9, 0.1, -0.3, 0.3])
+    mujoco.mj_forward(m, d)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    idx = g.mass_index(m)
+    got = np.where(idx >= 0, d.M[np.maximum(idx, 0)], 0.0)
+    np.testing.assert_array_equal(got, full)
+    assert (idx < 0).any()  # the two trees' cross terms are structural zeros

@@ -198,6 +198,11 @@ def _build_parser() -> argparse.ArgumentParser:
                          "forces and the muscles in one allocation per period; nothing but the contacts moves the "
                          "root). A fall (the pelvis 25 cm below or 45 deg from its start pose) ends the run: the "
                          "run up to it is written, the time printed, and the exit status is 2")
+    ap.add_argument("--contact-constraint", choices=["none", "soft"], default=None,
+                    help="with --root physics: the stance feet's contact acceleration as rows of the allocation "
+                         "(soft: MuJoCo's soft contact, J qdd + f/D = aref per loaded pyramid edge; the root's "
+                         "acceleration gives first, then the joints', the foot last); none: the joints' "
+                         "accelerations prescribed, the root's alone gives way (default none)")
     ap.add_argument("--no-video", action="store_true", help="skip the rendered video")
     ap.add_argument("--html", action="store_true", help="also write motion.html: a self-contained three.js replay")
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -505,11 +510,16 @@ def _animate(args) -> int:
         raise LimbctlError(f"--dt ({args.dt:g} s) must be <= 1/--fps ({1.0 / args.fps:.6g} s): one frame per "
                            "control period at least")
     _round_duration(args, log)
+    from limbctl.control.ground import ContactConstraint
     from limbctl.reference.retarget import RootMode
 
+    if args.contact_constraint is not None and args.root != "physics":
+        raise LimbctlError("--contact-constraint applies to --root physics (the avatar on the ground)")
     cfg = am.config(motion=args.motion, duration=args.duration, fps=args.fps, dt=args.dt, wn=args.wn,
                     height=args.height, mass=args.mass, short_range_stiffness=args.short_range_stiffness,
-                    linearization=args.linearization, root=RootMode(args.root or "fixed"))
+                    linearization=args.linearization, root=RootMode(args.root or "fixed"),
+                    **({} if args.contact_constraint is None else
+                       {"contact_constraint": ContactConstraint(args.contact_constraint)}))
     if args.perturb:
         from limbctl.perturbations import check_targets, parse, push_bodies
 
@@ -547,7 +557,8 @@ def _animate_model(args) -> int:
     from limbctl.io import OutputSet, check_out_dir
 
     for flag, given in (("--height", args.height != 1.75), ("--mass", args.mass != 73.0), ("--perturb", args.perturb),
-                        ("--short-range-stiffness", args.short_range_stiffness), ("--root", args.root)):
+                        ("--short-range-stiffness", args.short_range_stiffness), ("--root", args.root),
+                        ("--contact-constraint", args.contact_constraint)):
         if given:
             raise LimbctlError(f"{flag} applies to the avatar; with --model the model is as its file describes it")
     if args.motion is None:

@@ -41,6 +41,12 @@ joint and moves them through what can move them:
     and the joint rows are still met exactly (they are equalities). The unmet root wrench
     ``M_rr (s* - s)`` is reported; nothing is applied.
 
+* **The contact constraint** (:attr:`GroundParams.contact_constraint` ``SOFT``, ``OFF`` only): each stance
+  edge's force is MuJoCo's soft contact's at the planned acceleration, ``f = D (aref - J qdd)``, substituted
+  into the rows (:func:`constraint_columns`), with an acceleration give ``g`` on each joint (weight
+  :attr:`GroundParams.joint_give_weight`): the root's acceleration and then the joints' give so that the
+  stance feet move as MuJoCo's contacts will move them (whole-body inverse dynamics, Righetti et al. 2013).
+
 After ``mj_step2`` the forces MuJoCo applied on the same rows (``efc_force``) are compared with the
 planned ones: the gap of the total contact force [N] (the root's translational rows of ``J^T f``, the
 world-frame sum of every contact force on the body) per period (:func:`contact_gap`).
@@ -76,6 +82,22 @@ class ResidualMode(enum.Enum):
     """A residual wrench on the root, heavily weighted, applied and reported (OpenSim's CMC)."""
     OFF = "off"
     """Nothing: the root's acceleration gives way where contacts cannot give it (animation)."""
+
+
+class ContactConstraint(enum.Enum):
+    """Whether the stance contacts' acceleration is a constraint of the allocation
+    (:attr:`GroundParams.contact_constraint`; residuals ``OFF``, MuJoCo's contacts)."""
+
+    NONE = "none"
+    """None: the joints' accelerations are prescribed and the root's gives way alone, so a plan may make a
+    stance foot accelerate (slide or roll) where MuJoCo's contacts answer otherwise."""
+    SOFT = "soft"
+    """Each stance pyramid edge's force is MuJoCo's soft contact's at the planned acceleration,
+    ``f_k = D_k (aref_k - J_k qdd)`` (:func:`constraint_columns`): whole-body inverse dynamics with the contact
+    constraint (Righetti et al. 2013, IJRR 32:280; Sentis & Khatib 2005), ``J_c qdd = -J_c' q'`` in MuJoCo's
+    form (its constraint acceleration is ``J qacc``, stabilized toward ``aref = -b J q' - k r``). The root's
+    acceleration (weight :attr:`GroundParams.root_weight`) and then the joints' (``qdd = qdd* + g``, weight
+    :attr:`GroundParams.joint_give_weight`) give, so that the foot moves as MuJoCo's contacts move it."""
 
 
 class ContactTarget(enum.Enum):
@@ -178,6 +200,16 @@ class GroundParams:
         applied by the law through ``qfrc_applied`` (planned = applied); MuJoCo's contacts are off.
     points : PointContacts
         The points' height band, speed threshold, friction and pyramid (``POINTS``).
+    contact_constraint : ContactConstraint
+        ``NONE`` (default: the joints' accelerations prescribed, the root's alone gives way) or ``SOFT`` (the
+        stance contacts' acceleration constraint, MuJoCo's soft contact, :func:`constraint_columns`; residuals
+        ``OFF`` and MuJoCo's contacts only). Every contact edge MuJoCo reports starts in the stance; one the
+        plan would pull on (a negative force at the planned acceleration, :func:`stance_forces`) leaves it and
+        carries no force in the plan.
+    joint_give_weight : float
+        ``SOFT``: weight of each controlled joint's acceleration give ``g`` (``qdd = qdd* + g``)
+        [(s^2/rad)^2]: 1e6, 100x the root's :attr:`root_weight`, so the root gives first and a joint by a
+        tenth as much (per unit) when the root alone cannot keep the stance foot still.
     """
 
     residuals: ResidualMode = ResidualMode.ON
@@ -198,6 +230,8 @@ class GroundParams:
     fall_turn_deg: float = 45.0
     contacts: ContactModel = ContactModel.MUJOCO
     points: PointContacts = PointContacts()
+    contact_constraint: ContactConstraint = ContactConstraint.NONE
+    joint_give_weight: float = 1e6
 
     def __post_init__(self) -> None:
         check_enum("contacts", self.contacts, ContactModel)
@@ -212,6 +246,11 @@ class GroundParams:
                            ("fall_drop", "m"), ("fall_turn_deg", "deg")):
             check_positive(name, getattr(self, name), unit)
         check_enum("contact_target", self.contact_target, ContactTarget)
+        check_enum("contact_constraint", self.contact_constraint, ContactConstraint)
+        check_positive("joint_give_weight", self.joint_give_weight, "(s^2/rad)^2")
+        if self.contact_constraint is not ContactConstraint.NONE and (
+                self.residuals is not ResidualMode.OFF or self.contacts is not ContactModel.MUJOCO):
+            raise LimbctlError("contact_constraint=soft is the animation mode's (residuals off, MuJoCo's contacts)")
         if not (math.isfinite(self.reserve_torque) and self.reserve_torque >= 0):
             raise LimbctlError(f"reserve_torque must be >= 0 N m (0: none), got {self.reserve_torque!r}")
         rt = self.reserve_torques
@@ -528,6 +567,50 @@ def root_mass_index(m: mujoco.MjModel, root_dof: int) -> np.ndarray:
     return out
 
 
+def mass_index(m: mujoco.MjModel) -> np.ndarray:
+    """``(nv, nv)`` int64: the index into ``MjData.M`` (the sparse lower triangle, :func:`root_mass_index`) of
+    the entry ``M[i, j]`` (the lower triangle's ``(max, min)``), -1 where it is structurally zero."""
+    nv = m.nv
+    out = np.full((nv, nv), -1, dtype=np.int64)
+    for row in range(nv):
+        a0 = int(m.M_rowadr[row])
+        cols = np.asarray(m.M_colind[a0:a0 + int(m.M_rownnz[row])], dtype=np.int64)
+        adr = np.arange(a0, a0 + cols.size, dtype=np.int64)
+        out[row, cols] = adr
+        out[cols, row] = adr
+    return out
+
+
+@njit(cache=True, inline="always")
+def joint_mass_columns(da, lay, madr, n_mass, dof_ctl, dep_master, slope, damp_h, damping, n_c, Mc):
+    """``Mc`` ``(nr, n_c)`` out: the law's rows of ``(M + h D)`` times a unit acceleration of each controlled joint
+    (``T^T (M + h D) T`` over the joints' columns, a dependent DOF by its coupling's slope; the root's columns are
+    :func:`root_mass_columns`'), from ``MjData.M`` (``madr`` :func:`mass_index`; ``mj_step1`` current)."""
+    M = carray(_ptr_f8(_u8(da + lay.M)), n_mass)
+    for i in range(Mc.shape[0]):
+        for c in range(n_c):
+            Mc[i, c] = 0.0
+    nv = madr.shape[0]
+    for e in range(nv):
+        c, te = dof_ctl[e], 1.0
+        if c < 0:
+            c, te = dep_master[e], slope[e]
+        if c < 0 or c >= n_c:  # not a controlled joint's (the root's are root_mass_columns')
+            continue
+        for d in range(nv):
+            a = madr[d, e]
+            me = M[a] if a >= 0 else 0.0
+            if d == e:
+                me += damp_h * damping[d]
+            if me == 0.0:
+                continue
+            i, td = dof_ctl[d], 1.0
+            if i < 0:
+                i, td = dep_master[d], slope[d]
+            if i >= 0:
+                Mc[i, c] += td * me * te
+
+
 @njit(cache=True, inline="always")
 def root_mass_columns(da, lay, madr, n_mass, root_dof, dof_ctl, dep_master, slope, damp_h, damping, C):
     """``C`` ``(nr, 6)`` out: the law's rows of ``(M + h D)`` times a unit acceleration of each root DOF
@@ -579,7 +662,7 @@ def contact_prediction(da, lay, rows, J, nk, v, n_c, v_root, off, f_pred):
 GroundArrays = namedtuple("GroundArrays", (
     "Ab", "lob", "hib", "wb", "cb", "xb", "rb", "work", "rows", "contact_cols", "root_cols", "force",
     "root_unknowns", "wrench", "info", "f_applied", "reserve", "edge_qfrc", "qfrc_points", "point_force", "edge_scale",
-    "f_prev", "edge_cap"))
+    "f_prev", "edge_cap", "joint_cols", "joint_give", "b_ext", "stance"))
 """Scratch and warm start of :func:`ground_allocation` (:class:`GroundWork`): ``Ab, lob, hib, wb, cb, xb, rb``
 the problem's flat matrix, bounds, weights, targets, unknowns and residual; ``work`` the solver's warm
 start (:func:`limbctl.control.allocation.static_optimization_toward`; its last slot the contact rows it was
@@ -596,7 +679,10 @@ force applied [N, N m], ``point_force`` ``(n_points, 3)`` each point's world for
 ``(kmax,)`` each edge's weight factor (the points' strength ramp), ``f_prev`` ``(n_points * n_edges,)`` last
 period's planned force on each point edge [N] (the target of :attr:`GroundParams.contact_track_weight` with
 points), ``edge_cap`` ``(kmax,)`` each edge's capacity [body weights] (:attr:`PointContacts.capacity_bw`; inf:
-none)."""
+none); the contact constraint (:func:`constraint_columns`): ``joint_cols`` ``(nr, n_c)`` the
+law's rows of ``M + h D`` times a unit acceleration of each controlled joint, ``joint_give`` ``(n_c,)`` each
+joint's acceleration give ``g`` [rad/s^2] (0 without the constraint), ``b_ext`` ``(nr,)`` the rows' right-hand
+side with the stance forces' known part, ``stance`` ``(kmax,)`` 1 for an edge in the stance, else 0."""
 
 INFO_FOUND, INFO_TAKEN, INFO_PLAN, INFO_APPLIED, INFO_APPLIED_ROWS, INFO_PLANNED = 0, 1, 2, 5, 8, 9
 """Slots of :attr:`GroundArrays.info`: the contact rows found and taken, the planned total contact force
@@ -608,23 +694,28 @@ class GroundWork:
     """Scratch and warm start of :func:`ground_allocation` for ``nr`` rows, ``nu`` muscles and at most
     ``kmax`` contact rows: :attr:`arrays`, a :class:`GroundArrays`."""
 
-    def __init__(self, nr: int, nu: int, nv: int, kmax: int, n_points: int = 1, n_edges: int = 1):
+    def __init__(self, nr: int, nu: int, nv: int, kmax: int, n_points: int = 1, n_edges: int = 1,
+                 constrain: bool = False):
         from limbctl.control.qp import work_size
 
         n_c = max(nr - 6, 1)
         m = nu + kmax + 6 + n_c
+        if constrain:  # the joints' acceleration gives
+            m += n_c
         z = np.zeros
         self.arrays = GroundArrays(z(nr * m), z(m), z(m), z(m), z(m), z(m), z(nr), z(work_size(nr, m) + 1),
                                    z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(kmax), z(6), z(6),
                                    z(10), z(kmax), z(n_c), z((kmax, nv)), z(nv), z((max(n_points, 1), 3)),
-                                   np.ones(kmax), z(max(n_points, 1) * n_edges), np.full(kmax, np.inf))
+                                   np.ones(kmax), z(max(n_points, 1) * n_edges), np.full(kmax, np.inf),
+                                   z((nr, n_c)), z(n_c), z(nr), z(kmax))
         self.arrays.info[INFO_APPLIED_ROWS] = -1.0
 
 
 GroundConsts = namedtuple("GroundConsts", (
     "off", "sparse", "body_weight", "contact_weight", "contact_max", "root_weight", "unknown_max", "residual_opt",
-    "track_weight", "reserve_torque", "predict", "reserve_opt", "root_madr", "mass_size", "residual_box"),
-    defaults=(np.full(6, 1e4),))
+    "track_weight", "reserve_torque", "predict", "reserve_opt", "root_madr", "mass_size", "residual_box",
+    "constrain", "give_weight", "mass_adr"),
+    defaults=(np.full(6, 1e4), False, 1.0, np.full((1, 1), -1, dtype=np.int64)))
 """:class:`GroundParams` for the kernels on one model (:func:`ground_consts`): ``off`` residuals ``OFF``;
 ``sparse`` ``mj_isSparse``; ``body_weight`` ``m g`` [N]; ``contact_weight``, ``contact_max`` [body weights]
 each edge force's weight and bound; ``root_weight`` ``OFF``'s root-acceleration weight; ``unknown_max`` the
@@ -634,7 +725,10 @@ bound of each root unknown; ``residual_opt`` (6,) the residuals' optimal forces 
 joint's reserve optimal torque [N m] (0: none on it; :attr:`GroundParams.reserve_torques`); ``root_madr``
 ``(nv, 6)`` the free root's columns of the mass matrix in ``MjData.M`` (:func:`root_mass_index`; -1 entries
 without a root) and ``mass_size`` the length of ``M`` [-]; ``residual_box``
-(6,) ``ON``: each residual unknown's bound, in optimal forces (:attr:`GroundParams.residual_bound_bw`)."""
+(6,) ``ON``: each residual unknown's bound, in optimal forces (:attr:`GroundParams.residual_bound_bw`);
+``constrain`` the stance contacts' acceleration rows (:attr:`GroundParams.contact_constraint` ``SOFT``, a
+runtime value: one kernel for both), ``give_weight`` the joints' give weight, ``mass_adr`` ``(nv, nv)`` the index into ``MjData.M`` of each entry of the
+mass matrix (-1: structurally zero; :func:`mass_index`)."""
 
 GroundArgs = namedtuple("GroundArgs", (
     "on", "layout", "work", "consts", "root_dof", "root_qpos", "root_integral", "root_v", "root_error",
@@ -669,7 +763,9 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     of its rows (:func:`contact_prediction`). ``PT``: the law's contact points
     (:func:`limbctl.control.contact_points.point_columns`; ``PT.on`` false: MuJoCo's rows); with them the
     edge forces are drawn toward the law's own last period's (no MuJoCo target) and their generalized force
-    is left in ``GW.qfrc_points`` for the loop to apply.
+    is left in ``GW.qfrc_points`` for the loop to apply. ``GP.constrain`` (``OFF``, MuJoCo's rows): the
+    contact constraint (:func:`constraint_columns`, the joints' gives in ``GW.joint_give``, the stance in
+    ``GW.stance``), the allocation repeated while an edge leaves the stance (:data:`STANCE_PASSES`).
     Returns the solver's status."""
     Ab, lob, hib, wb, cb, xb, rb, work = GW.Ab, GW.lob, GW.hib, GW.wb, GW.cb, GW.xb, GW.rb, GW.work
     rows, J, C, f, s = GW.rows, GW.contact_cols, GW.root_cols, GW.force, GW.root_unknowns
@@ -687,8 +783,15 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         n_found = contact_columns(da, lay, GP.sparse, dof_ctl, dep_master, slope, nr, rows, J)
     nk = min(n_found, kmax)
     n_res = n_c if t_res > 0.0 else 0
-    m = nu + nk + 6 + n_res
+    cons = GP.constrain and off and not pts  # the stance contacts' acceleration constraint (ContactConstraint.SOFT)
+    stance = GW.stance
+    if cons:  # every edge MuJoCo reports starts in the stance; the passes take out those the plan would pull on
+        for k in range(nk):
+            stance[k] = 1.0
+    n_g = n_c if cons else 0
+    m = nu + nk + 6 + n_res + n_g
     Ag = Ab[:nr * m].reshape((nr, m))
+    bb = GW.b_ext
     for i in range(nr):
         for j in range(nu):
             Ag[i, j] = A[i, j]
@@ -717,7 +820,9 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     for k in range(nk):
         j = nu + k
         lob[j], hib[j] = 0.0, f_max
-        if track:
+        if cons:  # not an unknown: a stance edge's force is MuJoCo's D (aref - J qdd), another's 0
+            hib[j], wb[j], cb[j] = 0.0, w_f, 0.0
+        elif track:
             wb[j], cb[j] = w_t, min(max(f_app[k] / bw, 0.0), f_max)
         elif pts:  # the points' strength ramp, and w_t toward last period's force on the same edge (0: new)
             wr = w_f * GW.edge_scale[k]
@@ -743,7 +848,20 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     if work[last] != nk:  # another set of columns: the least-squares starts are of another problem
         work[4] = work[5] = 0.0
         work[last] = nk
-    status = static_optimization_toward(Ag, b, lob[:m], hib[:m], wb[:m], cb[:m], xb[:m], rb, work)
+    if cons:  # the stance edges' forces in the dynamics; an edge the plan would pull on leaves the stance
+        joint_mass_columns(da, lay, GP.mass_adr, GP.mass_size, dof_ctl, dep_master, slope, damp_h, damping, n_c,
+                           GW.joint_cols)
+        for c in range(n_c):
+            j = nu + nk + 6 + n_res + c
+            lob[j], hib[j], wb[j], cb[j], xb[j] = -s_max, s_max, GP.give_weight, 0.0, 0.0
+        status = 0
+        for _ in range(STANCE_PASSES):
+            constraint_columns(da, lay, rows, J, nk, stance, v, b, n_c, nu, n_res, C, GW.joint_cols, Ag, bb)
+            status = static_optimization_toward(Ag, bb, lob[:m], hib[:m], wb[:m], cb[:m], xb[:m], rb, work)
+            if stance_forces(da, lay, rows, J, nk, stance, v, n_c, nu, n_res, bw, xb) == 0:
+                break
+    else:
+        status = static_optimization_toward(Ag, b, lob[:m], hib[:m], wb[:m], cb[:m], xb[:m], rb, work)
     for j in range(nu):
         x[j] = xb[j]
     for i in range(nr):
@@ -755,6 +873,9 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     reserve = GW.reserve
     for c in range(reserve.shape[0]):
         reserve[c] = GP.reserve_opt[c] * xb[nu + nk + 6 + c] if c < n_res else 0.0
+    give = GW.joint_give
+    for c in range(give.shape[0]):
+        give[c] = xb[nu + nk + 6 + n_res + c] if c < n_g else 0.0
     if off:  # the root wrench the contacts could not give: M_rr (s* - s), not applied
         for q in range(6):
             acc = 0.0
@@ -779,6 +900,89 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         for i in range(3):
             info[INFO_APPLIED + i] = info[INFO_PLAN + i]
     return status
+
+
+STANCE_PASSES = 4
+""":attr:`ContactConstraint.SOFT`: allocations per period at most [-]; after each, a stance edge whose force the
+plan makes negative (a pull) leaves the stance (an active-set step on MuJoCo's complementarity ``f >= 0``)."""
+
+
+@njit(cache=True, inline="always")
+def constraint_columns(da, lay, rows, J, nk, stance, v, b, n_c, nu, n_res, C, Mc, Ag, bb):
+    """The contact constraint of :attr:`ContactConstraint.SOFT` in the allocation's rows ``Ag`` ``(nr, m)``, ``bb``.
+
+    A loaded pyramid edge ``k`` of MuJoCo's soft contact has the force ``f_k = D_k (aref_k - J_k qacc)`` (its
+    constraint acceleration ``J_k qacc``, stabilized toward ``aref = -b J q' - k r``; Todorov 2014, *Convex and
+    analytically-invertible dynamics with contacts and constraints*; :func:`contact_prediction`). With the
+    law's accelerations ``a`` (the joints' ``v + g``, the root's ``s``) each stance edge's force is that of
+    ``a``, substituted into the dynamics rows::
+
+        R (F_p + G a') - (C + J D J_r^T) s - (M_j + J D J_j^T) g = b - J D (aref - J_j^T v)
+
+    (``J`` the stance edges' columns, :func:`contact_columns`; ``D`` theirs ``efc_D``; ``C`` the root's mass
+    columns, :func:`root_mass_columns`; ``M_j`` the joints', :func:`joint_mass_columns`): the root's
+    acceleration and the joints' gives are those for which MuJoCo's contacts give the plan's forces, so the
+    stance foot moves as MuJoCo will move it. Columns ``nu + nk + q`` (``s``) and ``nu + nk + 6 + n_res + c``
+    (``g``) and ``bb`` are rewritten from ``C``, ``Mc`` and ``b`` (the pass may be repeated with another stance)."""
+    nr = J.shape[0]
+    nefc = _i4(da + lay.nefc)
+    Dv = carray(_ptr_f8(_u8(da + lay.efc_D)), nefc)
+    aref = carray(_ptr_f8(_u8(da + lay.efc_aref)), nefc)
+    g0 = nu + nk + 6 + n_res
+    for i in range(nr):
+        bb[i] = b[i]
+        for q in range(6):
+            Ag[i, nu + nk + q] = -C[i, q]
+        for c in range(n_c):
+            Ag[i, g0 + c] = -Mc[i, c]
+    for k in range(nk):
+        if stance[k] == 0.0:
+            continue
+        e = rows[k]
+        d = Dv[e]
+        f0 = aref[e]  # the edge's force per D at the joints' v and no root acceleration
+        for c in range(n_c):
+            f0 -= J[c, k] * v[c]
+        f0 *= d
+        for i in range(nr):
+            jik = J[i, k]
+            if jik == 0.0:
+                continue
+            bb[i] -= jik * f0
+            djk = d * jik
+            for q in range(6):
+                Ag[i, nu + nk + q] -= djk * J[n_c + q, k]
+            for c in range(n_c):
+                Ag[i, g0 + c] -= djk * J[c, k]
+
+
+@njit(cache=True, inline="always")
+def stance_forces(da, lay, rows, J, nk, stance, v, n_c, nu, n_res, bw, xb):
+    """After a pass of :func:`constraint_columns`: each stance edge's planned force ``D_k (aref_k - J_k a)`` into
+    ``xb[nu + k]`` [body weights] (``a`` the solution's: the joints' ``v + g``, the root's ``s``), 0 for another
+    edge. An edge whose force is negative (the plan would pull on the floor) leaves the stance and gets 0.
+    Returns their number (0: the stance is MuJoCo's complementarity at the plan)."""
+    nr = J.shape[0]
+    nefc = _i4(da + lay.nefc)
+    Dv = carray(_ptr_f8(_u8(da + lay.efc_D)), nefc)
+    aref = carray(_ptr_f8(_u8(da + lay.efc_aref)), nefc)
+    s0, g0 = nu + nk, nu + nk + 6 + n_res
+    out = 0
+    for k in range(nk):
+        xb[nu + k] = 0.0
+        if stance[k] == 0.0:
+            continue
+        e = rows[k]
+        ja = 0.0
+        for i in range(nr):
+            ja += J[i, k] * (xb[s0 + i - n_c] if i >= n_c else v[i] + xb[g0 + i])
+        f = Dv[e] * (aref[e] - ja)
+        if f < 0.0:
+            stance[k] = 0.0
+            out += 1
+        else:
+            xb[nu + k] = f / bw
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -879,7 +1083,9 @@ def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[
                         unknown_max=ROOT_ACC_MAX if off else float(params.residual_max), residual_opt=fopt,
                         track_weight=float(params.contact_track_weight), reserve_torque=float(t_opt.max()),
                         predict=params.contact_target is ContactTarget.PREDICTED, reserve_opt=t_opt, root_madr=madr,
-                        mass_size=int(np.sum(m.M_rownnz)), residual_box=residual_box(params, bw, fopt))
+                        mass_size=int(np.sum(m.M_rownnz)), residual_box=residual_box(params, bw, fopt),
+                        constrain=params.contact_constraint is ContactConstraint.SOFT,
+                        give_weight=float(params.joint_give_weight), mass_adr=mass_index(m))
 
 
 def no_layout() -> EfcLayout:

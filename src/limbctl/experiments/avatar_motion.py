@@ -19,7 +19,7 @@ from limbctl.loop import skeleton as skeleton_loop
 from limbctl.plants.activation import ActivationParams
 from limbctl.control.controller import (Allocation, FeedbackLinearizingController, Linearization, PIDGains,
                                         hold_pairs, holding_activation)
-from limbctl.control.ground import GroundParams, ResidualMode
+from limbctl.control.ground import ContactConstraint, GroundParams, ResidualMode
 from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, REACH_TOLERANCE_DEG, left_range
@@ -77,6 +77,9 @@ class AvatarTaskConfig:
         that lifts no foot is unchanged. ``BalanceParams(mode=BalanceMode.OFF)``: the motion as written.
         Times stay the run's: a given ``duration`` is lengthened by the delay, a push at ``t`` comes ``t - delay``
         into the motion.
+    contact_constraint : ContactConstraint
+        ``root = PHYSICS`` only: the stance contacts' acceleration constraint in the ground law's allocation
+        (:attr:`limbctl.control.ground.GroundParams.contact_constraint`; default :data:`GROUND`'s).
     """
 
     motion: str = "wave"
@@ -94,9 +97,11 @@ class AvatarTaskConfig:
     short_range_stiffness: float = 0.0
     root: RootMode = RootMode.FIXED
     balance: BalanceParams = BalanceParams()
+    contact_constraint: ContactConstraint = ContactConstraint.NONE
 
     def __post_init__(self) -> None:
         check_enum("root", self.root, RootMode)
+        check_enum("contact_constraint", self.contact_constraint, ContactConstraint)
         if not isinstance(self.balance, BalanceParams):
             raise LimbctlError(f"balance must be a BalanceParams, got {type(self.balance).__name__}")
         if self.root is RootMode.FOLLOW:
@@ -138,8 +143,11 @@ def pelvis(cfg: AvatarTaskConfig) -> avatar.PelvisJoint:
 
 
 def ground_params(cfg: AvatarTaskConfig) -> GroundParams | None:
-    """:data:`GROUND` for ``root = PHYSICS``, else None."""
-    return GROUND if cfg.root is RootMode.PHYSICS else None
+    """:data:`GROUND` with ``cfg.contact_constraint`` for ``root = PHYSICS``, else None."""
+    if cfg.root is not RootMode.PHYSICS:
+        return None
+    return GROUND if cfg.contact_constraint is GROUND.contact_constraint else replace(
+        GROUND, contact_constraint=cfg.contact_constraint)
 
 
 muscle_pairs = avatar.muscle_pairs

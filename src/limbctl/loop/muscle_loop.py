@@ -41,6 +41,7 @@ from limbctl.control.ground import (
     INFO_PLAN,
     INFO_PLANNED,
     ROOT_REF,
+    ContactConstraint,
     GroundArgs,
     GroundArrays,
     GroundParams,
@@ -455,7 +456,8 @@ class MuscleLoop:
                 raise LimbctlError("ground: contacts=mujoco, but the model's contacts are disabled "
                                    "(opt.disableflags has mjDSBL_CONTACT, as contacts=points leaves it)")
             n_pts = 1 if self.points is None else len(self.points.names)
-            self._ground_sizes = (nr, model.nu, m.nv, ground.max_contact_rows, n_pts, ground.points.edges)
+            self._ground_sizes = (nr, model.nu, m.nv, ground.max_contact_rows, n_pts, ground.points.edges,
+                                  ground.contact_constraint is not ContactConstraint.NONE)
             """``GroundWork``'s sizes: each state gets its own (:meth:`start`), warm start and last period's forces."""
             z = np.zeros
             self._GR = GroundArgs(on=True, layout=efc_layout(), work=None, consts=ground_consts(ground, m, model.controlled_names),
@@ -486,7 +488,8 @@ class MuscleLoop:
         dof_ctl[model.dadr] = np.arange(n_c)
         self._GX = pair_ground_arrays(extended_dof_ctl(dof_ctl, root.dof, n_c), n_c)
         """The pair ground period's scratch (:class:`~limbctl.control.pair_law.PairGroundArrays`)."""
-        self._ground_sizes = (n_c + 6, model.nu, m.nv, ground.max_contact_rows, 1, ground.points.edges)
+        self._ground_sizes = (n_c + 6, model.nu, m.nv, ground.max_contact_rows, 1, ground.points.edges,
+                              ground.contact_constraint is not ContactConstraint.NONE)
         z = np.zeros
         self._GR = GroundArgs(on=True, layout=efc_layout(), work=None,
                               consts=ground_consts(ground, m, model.controlled_names), root_dof=root.dof,
