@@ -108,3 +108,48 @@ def test_bad_reserves_exit_2_in_one_line_and_a_bad_gain_is_refused(tmp_path, cap
         bad.write_text(f'[coordinates]\nlumbar_extension = {{ joint = "flex_extension", gain = {gain} }}\n')
         with pytest.raises(LimbctlError, match="lumbar_extension: gain must be a positive number"):
             load_mapping(str(bad))
+
+
+def test_the_full_bodys_analysis_defaults_add_reserves_and_the_plates_mass(tmp_path):
+    """``track --model myo:fullbody --mot ... --grf ...`` takes, beside the legs' analysis configuration, 1 N m
+    reserves on the joints CMC's set leaves bare and the subject's mass from the plates (ANALYSIS_MODELS); the legs
+    take neither; a flag given wins; without --grf the mass is the model's own; the help names them. The plates'
+    mass is Newton's (mean vertical ground reaction = weight): the example subject weighed 72.6 kg
+    (subject01_Setup_Scale.xml). Old code: no per-model defaults (the full body ran without reserves, the wrists
+    43 deg off, at its own 84.3 kg) and no ``--mass plates``. No simulation: prepare only, on myo:legs."""
+    pytest.importorskip("myo_sim")
+    from limbctl.cli import _build_parser, main
+    from limbctl.cli.track import analysis_flags, analysis_text
+    from limbctl.experiments import model_track as mt
+
+    def parsed(model, *extra):
+        return analysis_flags(_build_parser().parse_args(["track", "--model", model, "--mot", str(IK),
+                                                          "--out", "unused", *extra]))
+
+    given, defaults, analysis = parsed("myo:fullbody", "--grf", str(GRF))
+    assert analysis and given == {}
+    assert defaults["reserves_nm"] == 1.0 and defaults["body_mass_kg"] is mt.BodyMass.PLATES
+    fields, own = mt.AnalysisDefaults.__dataclass_fields__, ("reserves_nm", "body_mass_kg")
+    assert defaults == {k: getattr(mt.ANALYSIS_MODELS["myo:fullbody"], k) for k in fields}
+    assert {k: v for k, v in defaults.items() if k not in own} == {k: getattr(mt.ANALYSIS, k) for k in fields
+                                                                   if k not in own}  # the legs' otherwise
+    assert parsed("myo:fullbody")[1]["body_mass_kg"] is None  # no plates: the model's own
+    _, legs, _ = parsed("myo:legs", "--grf", str(GRF))
+    assert legs["reserves_nm"] is None and legs["body_mass_kg"] is None
+    given, defaults, _ = parsed("myo:fullbody", "--grf", str(GRF), "--reserves", "off", "--mass", "model")
+    assert given == {"reserves_nm": None, "body_mass_kg": None} and "reserves_nm" not in defaults
+    assert parsed("myo:fullbody", "--grf", str(GRF), "--mass", "72.6")[0]["body_mass_kg"] == 72.6
+    assert parsed("myo:fullbody", "--residuals", "off", "--grf", str(GRF))[1]["reserves_nm"] is None  # animation
+    assert "on myo:fullbody also --reserves 1 --mass plates" in analysis_text()
+    cfg = mt.analysis_config("myo:fullbody", str(IK), grf=str(GRF))
+    assert cfg.reserves_nm == 1.0 and cfg.body_mass_kg is mt.BodyMass.PLATES
+
+    p = mt.prepare(mt.config("myo:legs", str(IK), grf=str(GRF), body_mass_kg=mt.BodyMass.PLATES, duration=0.01))
+    kg = float(np.sum(p.mj.body_mass))
+    # the plates' 2.5 s are not whole gait cycles: the vertical momentum's change over them is left in the mean
+    # (measured 72.95 kg); 1 % of 72.6 kg bounds it (a 12 N mean: 2 x 73 kg x 0.2 m/s over 2.5 s)
+    assert kg == pytest.approx(72.6, rel=0.01), kg
+    # --mass plates without plates: one line, exit 2, nothing written
+    out = tmp_path / "out"
+    assert main(["track", "--model", "myo:legs", "--mot", str(IK), "--mass", "plates", "--out", str(out),
+                 "--no-video", "--quiet"]) == 2 and not out.exists()

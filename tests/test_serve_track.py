@@ -99,7 +99,8 @@ def test_serve_takes_the_ground_flags_of_track_and_runs_its_loop(tmp_path):
     # track --mot with the same flags, and the analysis configuration's other three at serve's values (serve does not
     # take the analysis configuration: its defaults are the flags' own)
     targs = _build_parser().parse_args(["track", "--model", "myo:legs", "--mot", str(IK), "--out", str(tmp_path),
-                                        *flags, "--residual-vertical", "default", "--wn", "20", "--start-settle", "0"])
+                                        *flags, "--residual-vertical", "default", "--wn", "20", "--start-settle", "0",
+                                        "--reserves", "off", "--mass", "model"])
     given, defaults, analysis = analysis_flags(targs)
     assert analysis and not defaults  # every field of the analysis configuration given
     assert cfg == mt.config("myo:legs", str(IK), duration=0.1, **given)  # what track --mot builds

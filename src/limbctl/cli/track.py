@@ -45,17 +45,26 @@ model_track.ANALYSIS`)."""
 ANALYSIS_FLAGS = {"contacts": "--contacts", "actuators": "--actuators", "lookahead_s": "--lookahead",
                   "residual_bound_bw": "--residual-bound", "contact_capacity_bw": "--contact-capacity",
                   "contact_smoothing": "--contact-smoothing", "residual_force_vertical_n": "--residual-vertical",
-                  "omega_n": "--wn", "start_settle_periods": "--start-settle"}
+                  "omega_n": "--wn", "start_settle_periods": "--start-settle", "reserves_nm": "--reserves",
+                  "body_mass_kg": "--mass"}
 """Each field of :class:`~limbctl.experiments.model_track.AnalysisDefaults` and the ``track`` flag that sets it."""
 
 
 def analysis_text() -> str:
     """The analysis configuration as ``track`` flags (``--contacts points --actuators cmc ...``), from
-    :data:`limbctl.experiments.model_track.ANALYSIS`, so the help cannot drift from it."""
-    from limbctl.experiments.model_track import ANALYSIS
+    :data:`limbctl.experiments.model_track.ANALYSIS`, then each model's own
+    (:data:`~limbctl.experiments.model_track.ANALYSIS_MODELS`: ``; on myo:fullbody also --reserves 1 --mass
+    plates``), so the help cannot drift from them. A field at None (the flag's own default) is not listed."""
+    from limbctl.experiments.model_track import ANALYSIS, ANALYSIS_MODELS
 
     value = lambda v: v.value if hasattr(v, "value") else f"{v:g}"  # noqa: E731
-    return " ".join(f"{flag} {value(getattr(ANALYSIS, k))}" for k, flag in ANALYSIS_FLAGS.items())
+    text = " ".join(f"{flag} {value(getattr(ANALYSIS, k))}" for k, flag in ANALYSIS_FLAGS.items()
+                    if getattr(ANALYSIS, k) is not None)
+    for model, a in ANALYSIS_MODELS.items():
+        own = [f"{flag} {value(getattr(a, k))}" for k, flag in ANALYSIS_FLAGS.items()
+               if getattr(a, k) != getattr(ANALYSIS, k) and getattr(a, k) is not None]
+        text += f"; on {model} also {' '.join(own)}" if own else ""
+    return text
 
 
 def add_ground_actuators(parser, prefix: str, analysis: bool = False) -> None:
@@ -214,12 +223,12 @@ def add_parser(sub) -> None:
                          "25 cm below or 45 deg from its reference) ends the run")
     add_ground_actuators(tp, prefix="--mot/--bvh on a model: ", analysis=True)
     add_ground_contacts(tp, prefix="--mot/--bvh on a model: ", analysis=True)
-    tp.add_argument("--reserves", default="off", metavar="NM|off",
+    tp.add_argument("--reserves", default=None, metavar="NM|off",
                     help="--mot/--bvh on a model: a reserve torque actuator of this optimal torque [N m] on each "
                          "controlled joint --actuators gives none (with cmc: the trunk, arms and hands of "
                          "myo:fullbody; with none: every joint), at the cost of a muscle at full activation per NM "
                          "(OpenSim CMC's reserves have 1); summary.json 'actuators' gives each reserve's peak and "
-                         "RMS [N m]; off (default, as earlier runs): none")
+                         "RMS [N m]; off (default, as earlier runs): none; 1" + ANALYSIS_NOTE + " on myo:fullbody")
     tp.add_argument("--residual-vertical", default=None, metavar="N|default",
                     help="--mot/--bvh on a model, --residuals on: optimal force of the residual's vertical force [N] "
                          "(its cost is (F/N)^2, as a muscle's activation squared), in (0, 1e4]; default: the "
@@ -253,12 +262,14 @@ def add_parser(sub) -> None:
     tp.add_argument("--height", type=within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
                     help=f"the avatar's body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] "
                          "(default 1.75; --bvh only: --mot scales the motion to --model instead, see --scale)")
-    tp.add_argument("--mass", type=positive, default=None, metavar="KG",
+    tp.add_argument("--mass", type=_mass, default=None, metavar="KG|model|plates",
                     help=f"body mass [kg]: the avatar's, in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] (default 73); "
                          "with --model, the model's total mass scaled to it, in [20, 250], every body's mass and "
                          "inertia by one factor as OpenSim's Scale tool with the mass distribution preserved, the "
-                         "muscles not scaled (default: the model's own, myo:legs 75.0 kg; OpenSim's gait2392 example "
-                         "subject is 72.6 kg)")
+                         "muscles not scaled; model: the model's own (default; myo:legs 75.0 kg, myo:fullbody "
+                         "84.3 kg; OpenSim's gait2392 example subject is 72.6 kg); plates (--mot with --grf): the "
+                         "plates' mean vertical force over their record over g (the example walk's: 72.9 kg; "
+                         "plates" + ANALYSIS_NOTE + " on myo:fullbody)")
     tp.add_argument("--no-video", action="store_true", help="skip the rendered video (and the figure's frames)")
     tp.add_argument("--html", action="store_true",
                     help="also write motion.html: one self-contained three.js page replaying the tracked avatar (with "
@@ -288,7 +299,7 @@ def main(args) -> int:
                         ("--contact-smoothing", args.contact_smoothing not in (None, "default")),
                         ("--residual-vertical", args.residual_vertical not in (None, "default")),
                         ("--start-settle", args.start_settle not in (None, 0)),
-                        ("--reserves", args.reserves != "off")):
+                        ("--reserves", args.reserves not in (None, "off"))):
         if given:  # the avatar on the ground (--root physics) is the animation law: MuJoCo's contacts, no residual
             raise LimbctlError(f"{flag} goes with --model MODEL (a MuJoCo model tracked on the ground), not the avatar")
     if args.model is None:
@@ -377,8 +388,7 @@ def main_mot(args, log) -> int:
     cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads,
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
-                 duration=args.duration, dt=args.dt, body_mass_kg=args.mass,
-                 reserves_nm=_off_or_float("--reserves", args.reserves, "N m"), **{**defaults, **given})
+                 duration=args.duration, dt=args.dt, **{**defaults, **given})
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)
@@ -422,7 +432,7 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     no actuator set, no look-ahead, bound, capacity or smoothing change, ``--wn`` 20)."""
     from limbctl.control.contact_points import ContactModel
     from limbctl.control.ground import ActuatorSet
-    from limbctl.experiments.model_track import ANALYSIS, ResidualMode, analysis_applies
+    from limbctl.experiments.model_track import ResidualMode, analysis_applies, analysis_defaults
 
     parsed = {
         "contacts": None if args.contacts is None else ContactModel(args.contacts),
@@ -438,13 +448,17 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
                                       ("default", _residual_vertical(args.residual_vertical))),
         "omega_n": args.wn,
         "start_settle_periods": args.start_settle,
+        "reserves_nm": None if args.reserves is None else ("off", _off_or_float("--reserves", args.reserves, "N m")),
+        "body_mass_kg": None if args.mass is None else ("model", None if args.mass == "model" else args.mass),
     }
     given = {k: (v[1] if isinstance(v, tuple) else v) for k, v in parsed.items() if v is not None}
     analysis = analysis_applies(args.mot, ResidualMode(args.residuals), given.get("contacts"))
     own = {"contacts": ContactModel.MUJOCO, "actuators": ActuatorSet.NONE, "lookahead_s": 0.0,
            "residual_bound_bw": None, "contact_capacity_bw": None, "contact_smoothing": None,
-           "residual_force_vertical_n": None, "omega_n": WN_DEFAULT_RAD_S, "start_settle_periods": 0}
-    defaults = {k: (getattr(ANALYSIS, k) if analysis else own[k]) for k in parsed if k not in given}
+           "residual_force_vertical_n": None, "omega_n": WN_DEFAULT_RAD_S, "start_settle_periods": 0,
+           "reserves_nm": None, "body_mass_kg": None}
+    model = analysis_defaults(args.model, args.grf)  # the model's own entry (ANALYSIS_MODELS), else ANALYSIS
+    defaults = {k: (getattr(model, k) if analysis else own[k]) for k in parsed if k not in given}
     return given, defaults, analysis
 
 
@@ -458,6 +472,9 @@ def avatar_mass(args) -> float:
 
     if args.mass is None:
         return AvatarParams().mass
+    if not isinstance(args.mass, float):  # --mass model, plates
+        raise LimbctlError(f"--mass {getattr(args.mass, 'value', args.mass)} goes with --model (a MuJoCo model), "
+                           "not the avatar: give its mass [kg]")
     if not MASS_RANGE_KG[0] <= args.mass <= MASS_RANGE_KG[1]:
         raise LimbctlError(f"--mass must be in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] kg for the avatar, "
                            f"got {args.mass:g}")
@@ -476,6 +493,26 @@ def _keyword_or_number(text: str, keyword: str, ok, message: str) -> float | Non
     if not ok(v):
         raise LimbctlError(f"{message}, got {text!r}")
     return v
+
+
+def _mass(text: str):
+    """``--mass``: ``model`` (the model's own, kept as the string), ``plates``
+    (:attr:`~limbctl.experiments.model_track.BodyMass.PLATES`) or a positive mass [kg] (argparse type; its range
+    is checked by the avatar or the config)."""
+    import argparse
+
+    if text == "model":
+        return text
+    if text == "plates":
+        from limbctl.experiments.model_track import BodyMass
+
+        return BodyMass.PLATES
+    from limbctl.cli.flags import positive
+
+    try:
+        return positive(text)
+    except (argparse.ArgumentTypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"must be model, plates or a positive mass [kg], got {text!r}") from None
 
 
 def _off_or_float(flag: str, text: str, unit: str) -> float | None:

@@ -35,6 +35,7 @@ row.
 
 from __future__ import annotations
 
+import enum
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -80,6 +81,14 @@ RESIDUAL_MISS_BW = 0.05
 best-practice bound on peak residual forces (5 % of body weight, issue 19 item 7)."""
 GHOST_OFFSET_M = (0.9, 0.0, 0.0)
 """Where the video draws the reference's ghost from the model [m, world]: beside it (myo:legs faces -y)."""
+class BodyMass(enum.Enum):
+    """Where :attr:`ModelTrackConfig.body_mass_kg` comes from when it is not a number."""
+
+    PLATES = "plates"
+    """The subject's mass from the force plates (``--mass plates``, with ``--grf``): the time mean of the plates'
+    summed vertical force over their whole record, over ``|g|`` (:func:`plates_mass_kg`)."""
+
+
 _FREE = int(mujoco.mjtJoint.mjJNT_FREE)
 _BALL = int(mujoco.mjtJoint.mjJNT_BALL)
 _HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
@@ -149,7 +158,9 @@ class ModelTrackConfig:
         one factor, as OpenSim's Scale tool does with its mass distribution preserved (``preserve_mass_
         distribution``; Delp et al. 2007); the muscles are not scaled. A subject's mass (OpenSim's gait2392
         example subject: 72.6 kg, ``subject01_Setup_Scale.xml``) makes the body weight the force plates
-        carry the model's, so the residual is not left the difference. None (default): the model's own.
+        carry the model's, so the residual is not left the difference. :attr:`BodyMass.PLATES` (``--mass
+        plates``, with ``grf``): the subject's mass read from the force plates (:func:`plates_mass_kg`; the example
+        walk's: 72.9 kg against the subject's 72.6). None (default): the model's own.
     residual_bound_bw : float | None
         Bound on each of the residual's three forces [body weights] (``--residual-bound``;
         :attr:`limbctl.control.ground.GroundParams.residual_bound_bw`). None (default): unbounded.
@@ -204,7 +215,7 @@ class ModelTrackConfig:
     actuators: ActuatorSet = ActuatorSet.NONE
     lookahead_s: float = 0.0
     residual_bound_bw: float | None = None
-    body_mass_kg: float | None = None
+    body_mass_kg: float | BodyMass | None = None
     contact_capacity_bw: float | None = None
     contact_smoothing: float | None = None
     residual_force_vertical_n: float | None = None
@@ -237,8 +248,11 @@ class ModelTrackConfig:
                 PointContacts(capacity_bw=self.contact_capacity_bw)  # its range, one line
             except LimbctlError as e:
                 raise LimbctlError(f"--contact-capacity: {e}") from None
-        if self.body_mass_kg is not None and not (isinstance(self.body_mass_kg, (int, float))
-                                                  and BODY_MASS_RANGE_KG[0] <= self.body_mass_kg <= BODY_MASS_RANGE_KG[1]):
+        if self.body_mass_kg is BodyMass.PLATES and self.grf is None:
+            raise LimbctlError("--mass plates needs --grf (the force plates whose mean vertical force is the weight)")
+        if (self.body_mass_kg is not None and self.body_mass_kg is not BodyMass.PLATES
+                and not (isinstance(self.body_mass_kg, (int, float)) and not isinstance(self.body_mass_kg, bool)
+                         and BODY_MASS_RANGE_KG[0] <= self.body_mass_kg <= BODY_MASS_RANGE_KG[1])):
             raise LimbctlError(f"body_mass_kg (--mass) must be in [{BODY_MASS_RANGE_KG[0]:g}, "
                                f"{BODY_MASS_RANGE_KG[1]:g}] kg, got {self.body_mass_kg!r}")
         if self.residual_bound_bw is not None:
@@ -318,6 +332,13 @@ class AnalysisDefaults:
     start_settle_periods : int
         10 periods settling the start's activations (``--start-settle``; :attr:`ModelTrackConfig.
         start_settle_periods`): without, the walk started at 0.6 s missed the GRF bars (12.5 / 17.7 %).
+    reserves_nm : float | None
+        Reserves on the joints the actuator set leaves bare (``--reserves``; :attr:`ModelTrackConfig.reserves_nm`).
+        None (the legs': CMC's set gives each of their joints one): none. Per model (:data:`ANALYSIS_MODELS`).
+    body_mass_kg : float | BodyMass | None
+        The model's mass (``--mass``; :attr:`ModelTrackConfig.body_mass_kg`). None (the legs': their 75.0 kg is
+        within 3.3 % of the example subject's 72.6 kg): the model's own. Per model (:data:`ANALYSIS_MODELS`);
+        :attr:`BodyMass.PLATES` falls back to the model's own without ``--grf``.
     """
 
     contacts: ContactModel = ContactModel.POINTS
@@ -329,10 +350,33 @@ class AnalysisDefaults:
     residual_force_vertical_n: float = 100.0
     omega_n: float = 40.0
     start_settle_periods: int = 10
+    reserves_nm: float | None = None
+    body_mass_kg: float | BodyMass | None = None
 
 
 ANALYSIS = AnalysisDefaults()
-"""The analysis configuration ``track --mot`` takes with ``--residuals on`` (:class:`AnalysisDefaults`)."""
+"""The analysis configuration ``track --mot`` takes with ``--residuals on`` (:class:`AnalysisDefaults`): the
+legs' (``myo:legs``) and any model's not in :data:`ANALYSIS_MODELS`."""
+
+ANALYSIS_MODELS = {
+    "myo:fullbody": replace(ANALYSIS, reserves_nm=1.0, body_mass_kg=BodyMass.PLATES),
+}
+"""The analysis configuration per model where it is not :data:`ANALYSIS` (:func:`analysis_defaults`).
+``myo:fullbody``: reserves of 1 N m (CMC's) on the trunk, arms and hands, which CMC's gait2392 set leaves bare
+(at the neutral pose the arms are held at, the muscles cannot give every row: without reserves every period of the
+walk's start is infeasible and the wrists drift 43 deg RMS; README, "What stands, the full body"), and the mass
+from the force plates: the model's 84.3 kg is 16 % past the example subject's 72.6 kg (the plates say 72.9 kg),
+and at its own mass the vertical GRF was 14.8 / 17.4 % of body weight RMS from the plates against 10.1 / 10.3 %
+at the subject's (whole walk, then-analysis flags at ``--wn 20``)."""
+
+
+def analysis_defaults(model: str, grf: str | None = None) -> AnalysisDefaults:
+    """The analysis configuration of ``model`` (``--model``): its :data:`ANALYSIS_MODELS` entry, else
+    :data:`ANALYSIS`; a mass from the plates (:attr:`BodyMass.PLATES`) is the model's own without ``grf``."""
+    a = ANALYSIS_MODELS.get(model, ANALYSIS)
+    if a.body_mass_kg is BodyMass.PLATES and grf is None:
+        a = replace(a, body_mass_kg=None)
+    return a
 
 
 def analysis_applies(mot: str | None, residuals: ResidualMode, contacts: ContactModel | None) -> bool:
@@ -344,11 +388,13 @@ def analysis_applies(mot: str | None, residuals: ResidualMode, contacts: Contact
 
 
 def analysis_config(model: str, mot: str | None, **overrides) -> ModelTrackConfig:
-    """:func:`config` with :data:`ANALYSIS` for each of its fields ``overrides`` does not give, where
+    """:func:`config` with the model's analysis configuration (:func:`analysis_defaults`) for each of its fields
+    ``overrides`` does not give, where
     :func:`analysis_applies` (residuals on, the default, with ``mot``); otherwise exactly :func:`config`."""
     if analysis_applies(mot, overrides.get("residuals", ResidualMode.ON), overrides.get("contacts")):
-        for k in ANALYSIS.__dataclass_fields__:
-            overrides.setdefault(k, getattr(ANALYSIS, k))
+        a = analysis_defaults(model, overrides.get("grf"))
+        for k in AnalysisDefaults.__dataclass_fields__:
+            overrides.setdefault(k, getattr(a, k))
     return config(model, mot, **overrides)
 
 
@@ -421,6 +467,24 @@ BODY_MASS_RANGE_KG = (20.0, 250.0)
 subjects of gait studies."""
 
 
+def plates_mass_kg(plates, g: float, source: str) -> float:
+    """The subject's mass [kg] from force plates (``--mass plates``): the time mean (trapezoidal) of the plates'
+    summed vertical force (OpenSim's ground Y, up) over their whole record, over ``g`` [m/s^2]. Newton: over whole
+    gait cycles the mean vertical ground reaction is the body's weight; over a record not of whole cycles it is off
+    by the change of the vertical momentum over the record's span (the example walk's 2.5 s: 72.9 kg from the plates,
+    the subject weighed 72.6 kg, ``subject01_Setup_Scale.xml``). Refused (one line) outside
+    :data:`BODY_MASS_RANGE_KG`."""
+    fy = np.sum([p.force[:, 1] for p in plates.plates], axis=0)
+    t = plates.time
+    mean = float(np.trapezoid(fy, t) / (t[-1] - t[0])) if t.size > 1 else float(fy[0])
+    kg = mean / g
+    if not BODY_MASS_RANGE_KG[0] <= kg <= BODY_MASS_RANGE_KG[1]:
+        raise LimbctlError(f"--mass plates: the plates of --grf {source} carry a mean vertical force of {mean:.4g} N, "
+                           f"a mass of {kg:.4g} kg, outside [{BODY_MASS_RANGE_KG[0]:g}, {BODY_MASS_RANGE_KG[1]:g}] kg "
+                           "(give --mass KG)")
+    return kg
+
+
 def scale_mass(m, mass_kg: float | None) -> float:
     """Scale ``m``'s bodies to a total mass of ``mass_kg`` [kg] in place: each body's mass and rotational
     inertia by one factor, as OpenSim's Scale tool with the mass distribution preserved (Delp et al. 2007,
@@ -440,7 +504,12 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
     """Read and check the inputs of ``cfg`` (one-line :class:`LimbctlError` on anything wrong)."""
     t_load = time.perf_counter()
     mj = load_mjmodel(cfg.model)  # a bad --model is refused before the motion is read
-    scale_mass(mj, cfg.body_mass_kg)  # --mass: the subject's, before anything reads the bodies
+    plates = None
+    mass = cfg.body_mass_kg
+    if mass is BodyMass.PLATES:  # --mass plates: the plates read first
+        plates = read_plates(read_storage(cfg.grf, "--grf"))
+        mass = plates_mass_kg(plates, float(np.linalg.norm(mj.opt.gravity)), cfg.grf)
+    scale_mass(mj, mass)  # --mass: the subject's, before anything reads the bodies
     retarget = None
     if cfg.bvh is not None:
         from limbctl.reference.bvh_coordinates import MAPPING, bvh_storage
@@ -519,8 +588,8 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
                         f"({clipped[jn]['max_beyond_deg']:.3g} deg beyond in {100 * clipped[jn]['fraction']:.0f} % "
                         "of periods)")
     if cfg.grf is not None:
-        gst = read_storage(cfg.grf, "--grf")
-        plates = read_plates(gst)
+        if plates is None:
+            plates = read_plates(read_storage(cfg.grf, "--grf"))
         side_of_body = {mj.body(int(ids[0])).name: s for s, ids in tr.feet.items()}
         if cfg.grf_loads is not None:
             loads = foot_loads(plates, tr.ground, tr.time, None, read_external_loads(cfg.grf_loads),
@@ -899,6 +968,8 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
         "t_start_s": p.t0, "t_end_s": float(t[-1]), "dt": p.dt, "omega_n": cfg.omega_n,
         "controlled_joints": names, "n_muscles": p.model.nu, "body_weight_N": bw,
         "body_mass_kg": float(sum(m.body_mass)), "body_mass_scaled": cfg.body_mass_kg is not None,
+        "body_mass_source": ("model" if cfg.body_mass_kg is None else
+                             "plates" if cfg.body_mass_kg is BodyMass.PLATES else "given"),
         "rms_error_deg": {n: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, n in enumerate(names)},
         "max_error_deg": {n: float(np.abs(err[:, i]).max()) for i, n in enumerate(names)},
         "rms_error_cm": {c: float(100 * np.sqrt(np.mean(dp[:, i] ** 2))) for i, c in enumerate(tcols)},
