@@ -110,13 +110,14 @@ def test_bad_reserves_exit_2_in_one_line_and_a_bad_gain_is_refused(tmp_path, cap
             load_mapping(str(bad))
 
 
-def test_the_full_bodys_analysis_defaults_add_reserves_and_the_plates_mass(tmp_path):
-    """``track --model myo:fullbody --mot ... --grf ...`` takes, beside the legs' analysis configuration, 1 N m
-    reserves on the joints CMC's set leaves bare and the subject's mass from the plates (ANALYSIS_MODELS); the legs
-    take neither; a flag given wins; without --grf the mass is the model's own; the help names them. The plates'
-    mass is Newton's (mean vertical ground reaction = weight): the example subject weighed 72.6 kg
-    (subject01_Setup_Scale.xml). Old code: no per-model defaults (the full body ran without reserves, the wrists
-    43 deg off, at its own 84.3 kg) and no ``--mass plates``. No simulation: prepare only, on myo:legs."""
+def test_the_full_bodys_analysis_defaults_add_reserves_the_plates_mass_and_no_smoothing(tmp_path):
+    """``track --model myo:fullbody --mot ... --grf ...`` takes the legs' analysis configuration but for 1 N m
+    reserves on the joints CMC's set leaves bare, the subject's mass from the plates and no contact smoothing
+    (ANALYSIS_MODELS); the legs take none of these; a flag given wins; without --grf the mass is the model's own;
+    the help names them. The plates' mass is Newton's (mean vertical ground reaction = weight): the example subject
+    weighed 72.6 kg (subject01_Setup_Scale.xml). Old code: no per-model defaults (the full body ran without
+    reserves, the wrists 43 deg off, at its own 84.3 kg) and no ``--mass plates``. No simulation: prepare only, on
+    myo:legs."""
     pytest.importorskip("myo_sim")
     from limbctl.cli import _build_parser, main
     from limbctl.cli.track import analysis_flags, analysis_text
@@ -129,18 +130,19 @@ def test_the_full_bodys_analysis_defaults_add_reserves_and_the_plates_mass(tmp_p
     given, defaults, analysis = parsed("myo:fullbody", "--grf", str(GRF))
     assert analysis and given == {}
     assert defaults["reserves_nm"] == 1.0 and defaults["body_mass_kg"] is mt.BodyMass.PLATES
-    fields, own = mt.AnalysisDefaults.__dataclass_fields__, ("reserves_nm", "body_mass_kg")
+    assert defaults["contact_smoothing"] == 0.0
+    fields, own = mt.AnalysisDefaults.__dataclass_fields__, ("reserves_nm", "body_mass_kg", "contact_smoothing")
     assert defaults == {k: getattr(mt.ANALYSIS_MODELS["myo:fullbody"], k) for k in fields}
     assert {k: v for k, v in defaults.items() if k not in own} == {k: getattr(mt.ANALYSIS, k) for k in fields
                                                                    if k not in own}  # the legs' otherwise
     assert parsed("myo:fullbody")[1]["body_mass_kg"] is None  # no plates: the model's own
     _, legs, _ = parsed("myo:legs", "--grf", str(GRF))
-    assert legs["reserves_nm"] is None and legs["body_mass_kg"] is None
+    assert legs["reserves_nm"] is None and legs["body_mass_kg"] is None and legs["contact_smoothing"] == 10.0
     given, defaults, _ = parsed("myo:fullbody", "--grf", str(GRF), "--reserves", "off", "--mass", "model")
     assert given == {"reserves_nm": None, "body_mass_kg": None} and "reserves_nm" not in defaults
     assert parsed("myo:fullbody", "--grf", str(GRF), "--mass", "72.6")[0]["body_mass_kg"] == 72.6
     assert parsed("myo:fullbody", "--residuals", "off", "--grf", str(GRF))[1]["reserves_nm"] is None  # animation
-    assert "on myo:fullbody also --reserves 1 --mass plates" in analysis_text()
+    assert "; on myo:fullbody --contact-smoothing 0 --reserves 1 --mass plates" in analysis_text()
     cfg = mt.analysis_config("myo:fullbody", str(IK), grf=str(GRF))
     assert cfg.reserves_nm == 1.0 and cfg.body_mass_kg is mt.BodyMass.PLATES
 

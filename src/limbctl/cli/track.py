@@ -53,8 +53,8 @@ ANALYSIS_FLAGS = {"contacts": "--contacts", "actuators": "--actuators", "lookahe
 def analysis_text() -> str:
     """The analysis configuration as ``track`` flags (``--contacts points --actuators cmc ...``), from
     :data:`limbctl.experiments.model_track.ANALYSIS`, then each model's own
-    (:data:`~limbctl.experiments.model_track.ANALYSIS_MODELS`: ``; on myo:fullbody also --reserves 1 --mass
-    plates``), so the help cannot drift from them. A field at None (the flag's own default) is not listed."""
+    (:data:`~limbctl.experiments.model_track.ANALYSIS_MODELS`: ``; on myo:fullbody --contact-smoothing 0 --reserves 1
+    --mass plates``), so the help cannot drift from them. A field at None (the flag's own default) is not listed."""
     from limbctl.experiments.model_track import ANALYSIS, ANALYSIS_MODELS
 
     value = lambda v: v.value if hasattr(v, "value") else f"{v:g}"  # noqa: E731
@@ -63,7 +63,7 @@ def analysis_text() -> str:
     for model, a in ANALYSIS_MODELS.items():
         own = [f"{flag} {value(getattr(a, k))}" for k, flag in ANALYSIS_FLAGS.items()
                if getattr(a, k) != getattr(ANALYSIS, k) and getattr(a, k) is not None]
-        text += f"; on {model} also {' '.join(own)}" if own else ""
+        text += f"; on {model} {' '.join(own)}" if own else ""
     return text
 
 

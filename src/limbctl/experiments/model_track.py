@@ -359,7 +359,7 @@ ANALYSIS = AnalysisDefaults()
 legs' (``myo:legs``) and any model's not in :data:`ANALYSIS_MODELS`."""
 
 ANALYSIS_MODELS = {
-    "myo:fullbody": replace(ANALYSIS, reserves_nm=1.0, body_mass_kg=BodyMass.PLATES),
+    "myo:fullbody": replace(ANALYSIS, contact_smoothing=0.0, reserves_nm=1.0, body_mass_kg=BodyMass.PLATES),
 }
 """The analysis configuration per model where it is not :data:`ANALYSIS` (:func:`analysis_defaults`).
 ``myo:fullbody``: reserves of 1 N m (CMC's) on the trunk, arms and hands, which CMC's gait2392 set leaves bare
@@ -367,7 +367,13 @@ ANALYSIS_MODELS = {
 walk's start is infeasible and the wrists drift 43 deg RMS; README, "What stands, the full body"), and the mass
 from the force plates: the model's 84.3 kg is 16 % past the example subject's 72.6 kg (the plates say 72.9 kg),
 and at its own mass the vertical GRF was 14.8 / 17.4 % of body weight RMS from the plates against 10.1 / 10.3 %
-at the subject's (whole walk, then-analysis flags at ``--wn 20``)."""
+at the subject's (whole walk, then-analysis flags at ``--wn 20``); and no contact smoothing (0, the legs' 10):
+with the legs' configuration (and the two above) the whole walk's vertical GRF was 12.3 / 12.9 % of body weight RMS
+from the plates (correlation 0.935 / 0.931), its misses in double support (the load passed between the feet too
+slowly: 20-33 % over 0.1 s at 1.3 and 1.9 s); smoothing 5 / 3 / 1 / 0 gave 9.3 / 9.8, 6.8 / 7.5, 5.2 / 7.0,
+4.4 / 5.7 % (0.988 / 0.985), and 0 the same at the starts 0.6 and 0.7 s (3 missed there: 10.6 %, 10.5 % left), the
+capacity's C1 fade (``--contact-capacity``) keeping the points from chattering (README, "What stands, the full
+body")."""
 
 
 def analysis_defaults(model: str, grf: str | None = None) -> AnalysisDefaults:
