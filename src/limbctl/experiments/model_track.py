@@ -54,7 +54,7 @@ from limbctl.metrics import grf_comparison, residual_summary
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 from limbctl.plants.skeleton import mujoco_log_off
 from limbctl.reference.lowpass import LOWPASS_HZ
-from limbctl.reference.opensim.forces import SIDES, FootLoads, foot_loads, read_external_loads, read_plates
+from limbctl.reference.opensim.forces import SIDES, FootLoads, Plates, foot_loads, read_external_loads, read_plates
 from limbctl.reference.opensim.mapping import AUTO, detect, load_mapping
 from limbctl.reference.opensim.storage import read_storage
 from limbctl.reference.opensim.trajectory import (MotionTrajectory, RootScale, body_positions, feet_clearance,
@@ -81,6 +81,8 @@ RESIDUAL_MISS_BW = 0.05
 best-practice bound on peak residual forces (5 % of body weight, issue 19 item 7)."""
 GHOST_OFFSET_M = (0.9, 0.0, 0.0)
 """Where the video draws the reference's ghost from the model [m, world]: beside it (myo:legs faces -y)."""
+
+
 class BodyMass(enum.Enum):
     """Where :attr:`ModelTrackConfig.body_mass_kg` comes from when it is not a number."""
 
@@ -395,8 +397,8 @@ def analysis_applies(mot: str | None, residuals: ResidualMode, contacts: Contact
 
 def analysis_config(model: str, mot: str | None, **overrides) -> ModelTrackConfig:
     """:func:`config` with the model's analysis configuration (:func:`analysis_defaults`) for each of its fields
-    ``overrides`` does not give, where
-    :func:`analysis_applies` (residuals on, the default, with ``mot``); otherwise exactly :func:`config`."""
+    ``overrides`` does not give, where :func:`analysis_applies` (residuals on, the default, with ``mot``);
+    otherwise exactly :func:`config`."""
     if analysis_applies(mot, overrides.get("residuals", ResidualMode.ON), overrides.get("contacts")):
         a = analysis_defaults(model, overrides.get("grf"))
         for k in AnalysisDefaults.__dataclass_fields__:
@@ -473,7 +475,7 @@ BODY_MASS_RANGE_KG = (20.0, 250.0)
 subjects of gait studies."""
 
 
-def plates_mass_kg(plates, g: float, source: str) -> float:
+def plates_mass_kg(plates: Plates, g: float, source: str) -> float:
     """The subject's mass [kg] from force plates (``--mass plates``): the time mean (trapezoidal) of the plates'
     summed vertical force (OpenSim's ground Y, up) over their whole record, over ``g`` [m/s^2]. Newton: over whole
     gait cycles the mean vertical ground reaction is the body's weight; over a record not of whole cycles it is off
