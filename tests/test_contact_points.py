@@ -111,6 +111,24 @@ def test_capacity_step_is_c1_and_falls_to_zero_at_the_thresholds():
         GroundParams(residual_bound_bw=0.0)
     with pytest.raises(LimbctlError, match="residual_bound_bw bounds the residual"):
         GroundParams(residuals=ResidualMode.OFF, residual_bound_bw=0.05)
+    with pytest.raises(LimbctlError, match="residual_bound_shape must be one of axis, vector"):
+        GroundParams(residual_bound_shape="vector")
+
+
+def test_residual_bound_per_axis_or_on_the_vector():
+    """GroundParams.residual_bound_shape: AXIS bounds each force at residual_bound_bw body weights (in optimal
+    forces: the allocation's unknowns), so (1, 1, 1) x the bound is feasible and the vector reaches sqrt(3) x it;
+    VECTOR at the bound / sqrt(3), the box inscribed in the ball: its corner, the largest vector, is exactly the
+    bound. The moments keep residual_max. Exact arithmetic up to rounding (1e-12 relative)."""
+    from limbctl.control.ground import ResidualBound, residual_box
+
+    fopt, bw = np.array([100.0, 100.0, 200.0, 80.0, 80.0, 80.0]), 735.5
+    box = residual_box(GroundParams(residual_bound_bw=0.05), bw, fopt)
+    np.testing.assert_allclose(box[:3] * fopt[:3], 0.05 * bw, rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(box[:3] * fopt[:3]), 3 ** 0.5 * 0.05 * bw, rtol=1e-12)
+    vec = residual_box(GroundParams(residual_bound_bw=0.05, residual_bound_shape=ResidualBound.VECTOR), bw, fopt)
+    np.testing.assert_allclose(np.linalg.norm(vec[:3] * fopt[:3]), 0.05 * bw, rtol=1e-12)
+    assert np.all(vec[3:] == GroundParams().residual_max) and np.all(box[3:] == vec[3:])
 
 
 def test_capacity_bounds_each_points_load_standing():

@@ -38,3 +38,5 @@ def test_residual_summary_per_axis_and_body_weight():
     assert r["force_N"]["rms"]["x"] == pytest.approx(np.sqrt(9.0 + 0.5), abs=1e-3)  # mean^2 + amplitude^2 / 2
     assert r["force_N"]["peak"]["z"] == 4.0 and r["moment_Nm"]["mean"]["y"] == 2.0
     assert r["peak_force_bw"] == pytest.approx(np.hypot(4.0, 4.0) / 700.0, rel=1e-6)
+    # per axis: x peaks at 4 N (t = 0.25), z is 4 N throughout, y 0 (the sine's peak sampled to 1e-5 N)
+    assert r["peak_force_axis_bw"] == pytest.approx({"x": 4.0 / 700.0, "y": 0.0, "z": 4.0 / 700.0}, abs=1e-8)

@@ -346,7 +346,7 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
     from limbctl.cli import _build_parser
     from limbctl.cli.track import analysis_flags
     from limbctl.control.contact_points import ContactModel
-    from limbctl.control.ground import ActuatorSet
+    from limbctl.control.ground import ActuatorSet, ResidualBound
     from limbctl.experiments import model_track as mt
 
     def parsed(*extra):
@@ -357,6 +357,7 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
     assert analysis and given == {}
     assert defaults == {k: getattr(mt.ANALYSIS, k) for k in mt.ANALYSIS.__dataclass_fields__}
     assert defaults["contacts"] is ContactModel.POINTS and defaults["residual_force_vertical_n"] == 100.0
+    assert defaults["residual_bound_shape"] is ResidualBound.VECTOR and defaults["contact_smoothing"] == 3.0
     given, defaults, analysis = parsed("--residuals", "off")
     assert not analysis and defaults["contacts"] is ContactModel.MUJOCO and defaults["omega_n"] == 20.0
     given, defaults, analysis = parsed("--wn", "30", "--residual-vertical", "default", "--contact-capacity", "off")
@@ -370,8 +371,33 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
     fy = s["residual"]["force_N"]["mean"]["y"]  # OpenSim's ground axes: y up [N]
     old = mt.config("myo:legs", str(IK), contacts=ContactModel.POINTS, actuators=ActuatorSet.CMC, lookahead_s=0.01,
                     residual_bound_bw=0.05, contact_capacity_bw=0.5, contact_smoothing=10.0, **kw)
-    fy_old = mt.summarize(mt.run(old), old)["residual"]["force_N"]["mean"]["y"]
+    s_old = mt.summarize(mt.run(old), old)
+    fy_old = s_old["residual"]["force_N"]["mean"]["y"]
     assert abs(fy) <= 8.0 < abs(fy_old), (fy, fy_old)  # measured 3.1 / 18.5 N
-    # item 7's pelvis bar (2 cm RMS); the peak: each axis at most its 0.05 body-weight bound, so the vector at most
-    # sqrt(3) times it (1e-9: the QP's bound met to its tolerance)
-    assert max(s["rms_error_cm"].values()) <= 2.0 and s["residual"]["peak_force_bw"] <= 0.05 * 3 ** 0.5 + 1e-9
+    # item 7's pelvis bar (2 cm RMS); the peak: the force vector's magnitude within 0.05 body weights (--residual-peak
+    # vector: each axis within 0.05 / sqrt(3); 1e-9: the QP's bound met to its tolerance), where the per-axis bound of
+    # before let the vector pass it (measured 0.0866, sqrt(3) x 0.05: every axis at its bound at once)
+    assert max(s["rms_error_cm"].values()) <= 2.0 and s["residual"]["peak_force_bw"] <= 0.05 * (1 + 1e-9)
+    assert s["residual_bound_shape"] == "vector" and s_old["residual"]["peak_force_bw"] > 0.06
+
+
+def test_adjust_com_zeroes_the_references_mean_horizontal_moment():
+    """--adjust-com torso (OpenSim RRA's mass-center adjustment): on 0.5-1.0 s of the walk with the plates, the
+    reference's inverse-dynamics residual has a mean moment about the horizontal axes of tens of N m (measured
+    21.6 / -10.6 N m on 0.5-2.5 s: Gait2392's lumbar coordinates, lumbar_extension -18 deg on average, are not
+    myo:legs', whose torso is rigid on the pelvis); the torso's mass center moved by the solved shift leaves
+    < 0.5 N m (the mean moment is linear in the shift but for its square times the angular velocity: measured
+    0.02 N m). The vertical moment is not the shift's to change. Without --grf, one line. No kernel: ~5 s of CPU."""
+    pytest.importorskip("myo_sim")
+    from limbctl.experiments import model_track as mt
+
+    cfg = mt.config("myo:legs", str(IK), grf=str(GRF), grf_loads=str(LOADS), duration=0.5, adjust_com_body="torso")
+    p = mt.prepare(cfg)
+    rep = p.com_adjustment
+    before, after = np.array(rep["mean_moment_before_Nm"]), np.array(rep["mean_moment_after_Nm"])
+    assert np.abs(before[:2]).max() > 5.0 and np.abs(after[:2]).max() < 0.5, (before, after)
+    assert 0.02 < np.linalg.norm(rep["shift_m"]) < 0.3 and rep["shift_m"][1] == 0.0  # torso's y: up, not moved
+    with pytest.raises(LimbctlError, match="--adjust-com needs --grf"):
+        mt.config("myo:legs", str(IK), duration=0.1, adjust_com_body="torso")
+    with pytest.raises(LimbctlError, match="no body 'thorax'"):
+        mt.prepare(mt.config("myo:legs", str(IK), grf=str(GRF), duration=0.1, adjust_com_body="thorax"))

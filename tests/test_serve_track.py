@@ -96,10 +96,11 @@ def test_serve_takes_the_ground_flags_of_track_and_runs_its_loop(tmp_path):
     cfg = lt.cfg
     assert (cfg.contacts, cfg.actuators, cfg.lookahead_s) == (ContactModel.POINTS, ActuatorSet.CMC, 0.01)
     assert (cfg.residual_bound_bw, cfg.contact_capacity_bw, cfg.contact_smoothing) == (0.05, 0.5, 10.0)
-    # track --mot with the same flags, and the analysis configuration's other three at serve's values (serve does not
+    # track --mot with the same flags, and the analysis configuration's other four at serve's values (serve does not
     # take the analysis configuration: its defaults are the flags' own)
     targs = _build_parser().parse_args(["track", "--model", "myo:legs", "--mot", str(IK), "--out", str(tmp_path),
-                                        *flags, "--residual-vertical", "default", "--wn", "20", "--start-settle", "0"])
+                                        *flags, "--residual-vertical", "default", "--wn", "20", "--start-settle", "0",
+                                        "--residual-peak", "axis"])
     given, defaults, analysis = analysis_flags(targs)
     assert analysis and not defaults  # every field of the analysis configuration given
     assert cfg == mt.config("myo:legs", str(IK), duration=0.1, **given)  # what track --mot builds

@@ -158,8 +158,10 @@ def grf_comparison(model_force: np.ndarray, plate_force: np.ndarray, body_weight
 
 def residual_summary(force: np.ndarray, moment: np.ndarray, body_weight_n: float, axes=AXES) -> dict:
     """The root's residual wrench over a run, as OpenSim's CMC reports it: ``force_N`` and ``moment_Nm``,
-    each with ``peak`` (largest magnitude), ``rms`` and ``mean`` per axis, and ``peak_force_bw``: the
-    largest magnitude of the force vector over ``body_weight_n`` [N] (at least any one axis' peak).
+    each with ``peak`` (largest magnitude), ``rms`` and ``mean`` per axis, ``peak_force_bw``: the
+    largest magnitude of the force vector over ``body_weight_n`` [N] (at least any one axis' peak), and
+    ``peak_force_axis_bw``: each axis' peak over ``body_weight_n`` (OpenSim reports its residual actuators
+    per axis; a bound of ``b`` per axis lets the vector reach ``sqrt(3) b``).
 
     ``force`` [N], ``moment`` [N m]: ``(F, 3)`` per frame."""
     def per(x):
@@ -169,4 +171,6 @@ def residual_summary(force: np.ndarray, moment: np.ndarray, body_weight_n: float
 
     force, moment = np.asarray(force, float), np.asarray(moment, float)
     return {"force_N": per(force), "moment_Nm": per(moment),
-            "peak_force_bw": float(np.linalg.norm(force, axis=1).max() / body_weight_n), "axes": list(axes)}
+            "peak_force_bw": float(np.linalg.norm(force, axis=1).max() / body_weight_n),
+            "peak_force_axis_bw": {a: float(np.abs(force[:, i]).max() / body_weight_n) for i, a in enumerate(axes)},
+            "axes": list(axes)}

@@ -43,7 +43,8 @@ model_track.ANALYSIS`)."""
 
 
 ANALYSIS_FLAGS = {"contacts": "--contacts", "actuators": "--actuators", "lookahead_s": "--lookahead",
-                  "residual_bound_bw": "--residual-bound", "contact_capacity_bw": "--contact-capacity",
+                  "residual_bound_bw": "--residual-bound", "residual_bound_shape": "--residual-peak",
+                  "contact_capacity_bw": "--contact-capacity",
                   "contact_smoothing": "--contact-smoothing", "residual_force_vertical_n": "--residual-vertical",
                   "omega_n": "--wn", "start_settle_periods": "--start-settle"}
 """Each field of :class:`~limbctl.experiments.model_track.AnalysisDefaults` and the ``track`` flag that sets it."""
@@ -116,7 +117,7 @@ def add_ground_contacts(parser, prefix: str, analysis: bool = False) -> None:
                              "no capacity")
     parser.add_argument("--contact-smoothing", default=None if analysis else "default", metavar="W|default",
                         help=f"{prefix}weight of each contact edge force's deviation from last period's [body "
-                             f"weights^-2] (0: off); default: {gp.contact_track_weight:g}{note('10')}; with "
+                             f"weights^-2] (0: off); default: {gp.contact_track_weight:g}{note('3')}; with "
                              "--contact-capacity, 10 lets the load pass between the feet as fast as the plates' "
                              "(README, analysis mode)")
 
@@ -225,6 +226,18 @@ def add_parser(sub) -> None:
                          "(its cost is (F/N)^2, as a muscle's activation squared), in (0, 1e4]; default: the "
                          "--actuators set's (cmc 200 N, none 1 N; 100" + ANALYSIS_NOTE + ": with the law's own "
                          "contacts CMC's 200 N let the residual carry a mean 17 N of the body's weight)")
+    tp.add_argument("--residual-peak", choices=["axis", "vector"], default=None,
+                    help="--mot/--bvh on a model, with --residual-bound: what it bounds. axis (default): each of the "
+                         "residual's three forces (world axes), as OpenSim reports its residual actuators, so the "
+                         "force vector's magnitude may reach sqrt(3) times the bound; vector" + ANALYSIS_NOTE + ": the "
+                         "vector's magnitude (each axis within the bound / sqrt(3)); summary.json 'residual' gives "
+                         "both peaks (peak_force_bw, the vector's; peak_force_axis_bw)")
+    tp.add_argument("--adjust-com", default="off", metavar="BODY|off",
+                    help="--mot with --grf: move BODY's mass center (OpenSim RRA's adjust_com_to_reduce_residuals, "
+                         "on torso in OpenSim's setups) along its two most horizontal axes so the reference's "
+                         "inverse-dynamics residual (the plates on the feet) has no mean moment about the horizontal "
+                         "axes; summary.json 'com_adjustment' gives the shift [m] and the mean moments before and "
+                         "after [N m]; off (default): the model as loaded")
     tp.add_argument("--start-settle", type=_settle_periods, default=None, metavar="PERIODS",
                     help="--mot/--bvh on a model: control periods of the law run from the start state (each from its "
                          "pose and velocity, its activations kept) to settle the activations to the motion's first "
@@ -287,6 +300,8 @@ def main(args) -> int:
                         ("--contact-capacity", args.contact_capacity not in (None, "off")),
                         ("--contact-smoothing", args.contact_smoothing not in (None, "default")),
                         ("--residual-vertical", args.residual_vertical not in (None, "default")),
+                        ("--residual-peak", args.residual_peak is not None),
+                        ("--adjust-com", args.adjust_com != "off"),
                         ("--start-settle", args.start_settle not in (None, 0)),
                         ("--reserves", args.reserves != "off")):
         if given:  # the avatar on the ground (--root physics) is the animation law: MuJoCo's contacts, no residual
@@ -378,7 +393,8 @@ def main_mot(args, log) -> int:
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
                  duration=args.duration, dt=args.dt, body_mass_kg=args.mass,
-                 reserves_nm=_off_or_float("--reserves", args.reserves, "N m"), **{**defaults, **given})
+                 reserves_nm=_off_or_float("--reserves", args.reserves, "N m"),
+                 adjust_com_body=None if args.adjust_com == "off" else args.adjust_com, **{**defaults, **given})
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)
@@ -421,7 +437,7 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     (:data:`~limbctl.experiments.model_track.ANALYSIS`; ``analysis`` true), else the flag's own (MuJoCo's contacts,
     no actuator set, no look-ahead, bound, capacity or smoothing change, ``--wn`` 20)."""
     from limbctl.control.contact_points import ContactModel
-    from limbctl.control.ground import ActuatorSet
+    from limbctl.control.ground import ActuatorSet, ResidualBound
     from limbctl.experiments.model_track import ANALYSIS, ResidualMode, analysis_applies
 
     parsed = {
@@ -430,6 +446,7 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
         "lookahead_s": args.lookahead,
         "residual_bound_bw": (None if args.residual_bound is None else
                               ("off", _off_or_float("--residual-bound", args.residual_bound, "body weights"))),
+        "residual_bound_shape": None if args.residual_peak is None else ResidualBound(args.residual_peak),
         "contact_capacity_bw": (None if args.contact_capacity is None else
                                 ("off", _off_or_float("--contact-capacity", args.contact_capacity, "body weights"))),
         "contact_smoothing": (None if args.contact_smoothing is None else
@@ -442,7 +459,7 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     given = {k: (v[1] if isinstance(v, tuple) else v) for k, v in parsed.items() if v is not None}
     analysis = analysis_applies(args.mot, ResidualMode(args.residuals), given.get("contacts"))
     own = {"contacts": ContactModel.MUJOCO, "actuators": ActuatorSet.NONE, "lookahead_s": 0.0,
-           "residual_bound_bw": None, "contact_capacity_bw": None, "contact_smoothing": None,
+           "residual_bound_bw": None, "residual_bound_shape": ResidualBound.AXIS, "contact_capacity_bw": None, "contact_smoothing": None,
            "residual_force_vertical_n": None, "omega_n": WN_DEFAULT_RAD_S, "start_settle_periods": 0}
     defaults = {k: (getattr(ANALYSIS, k) if analysis else own[k]) for k in parsed if k not in given}
     return given, defaults, analysis

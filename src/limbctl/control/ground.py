@@ -87,6 +87,15 @@ class ContactTarget(enum.Enum):
     """The force MuJoCo applied on the same row the period before (none on a change of rows)."""
 
 
+class ResidualBound(enum.Enum):
+    """What :attr:`GroundParams.residual_bound_bw` bounds (``--residual-peak axis|vector``): ``AXIS``, each of the
+    residual's three forces (OpenSim's per-actuator reading); ``VECTOR``, the force vector's magnitude, by a box
+    inscribed in its ball (each axis at the bound over ``sqrt(3)``: a bound of the allocation's own kind, no row)."""
+
+    AXIS = "axis"
+    VECTOR = "vector"
+
+
 @dataclass(frozen=True)
 class GroundParams:
     """Parameters of the law on a free root with contacts (:mod:`limbctl.control.ground`).
@@ -159,7 +168,12 @@ class GroundParams:
         (at each heel strike / toe-off the stance foot's points pushed 1.2 kN while the residual pulled down
         380 N: the extra ground reaction gave the ankle the torque its muscles could not), peak 0.54 body
         weights on OpenSim's example walk; bounded at 0.05 the reserves carry that torque (README, "What
-        stands, analysis mode"). Per axis, so the force vector's magnitude is within ``sqrt(3)`` of it.
+        stands, analysis mode"). Per axis (:attr:`residual_bound_shape`).
+    residual_bound_shape : ResidualBound
+        ``ON``, with :attr:`residual_bound_bw`: what it bounds. ``AXIS`` (default): each world axis's force, as
+        OpenSim reports its residual actuators (one per axis), the force vector's magnitude then up to ``sqrt(3)``
+        times the bound; ``VECTOR``: each axis within ``residual_bound_bw / sqrt(3)``, the box inscribed in the
+        ball of the bound, so the vector's magnitude is within it (README, "The analysis configuration").
     max_contact_rows : int
         Contact rows (pyramid edges) the allocation takes per period [-]; more are reported and the
         period flagged (default 256: 64 contacts of condim 3).
@@ -193,6 +207,7 @@ class GroundParams:
     reserve_torques: tuple = ()
     residual_force_vertical: float | None = None
     residual_bound_bw: float | None = None
+    residual_bound_shape: ResidualBound = ResidualBound.AXIS
     max_contact_rows: int = 256
     fall_drop: float = 0.25
     fall_turn_deg: float = 45.0
@@ -229,6 +244,7 @@ class GroundParams:
             check_positive("residual_bound_bw", self.residual_bound_bw, "body weights")
             if self.residuals is not ResidualMode.ON:
                 raise LimbctlError("residual_bound_bw bounds the residual, which only residuals on applies")
+        check_enum("residual_bound_shape", self.residual_bound_shape, ResidualBound)
         if self.residual_force_vertical is not None:
             check_positive("residual_force_vertical", self.residual_force_vertical, "N")
         if not (math.isfinite(self.contact_track_weight) and self.contact_track_weight >= 0):
@@ -848,10 +864,12 @@ def residual_optimal(params: GroundParams, m: mujoco.MjModel) -> np.ndarray:
 
 def residual_box(params: GroundParams, bw: float, fopt: np.ndarray) -> np.ndarray:
     """Each residual unknown's bound ``(6,)`` in optimal forces: :attr:`GroundParams.residual_max`, and on the
-    three forces at most :attr:`GroundParams.residual_bound_bw` body weights (``bw`` [N]) when set."""
+    three forces at most :attr:`GroundParams.residual_bound_bw` body weights (``bw`` [N]) when set (divided by
+    ``sqrt(3)`` with :attr:`GroundParams.residual_bound_shape` ``VECTOR``: the vector's magnitude within it)."""
     box = np.full(6, float(params.residual_max))
     if params.residual_bound_bw is not None:
-        box[:3] = np.minimum(box[:3], params.residual_bound_bw * bw / fopt[:3])
+        share = 1.0 / math.sqrt(3.0) if params.residual_bound_shape is ResidualBound.VECTOR else 1.0
+        box[:3] = np.minimum(box[:3], params.residual_bound_bw * share * bw / fopt[:3])
     return box
 
 

@@ -43,8 +43,8 @@ import mujoco
 import numpy as np
 
 from limbctl.control.contact_points import ContactModel, PointContacts
-from limbctl.control.ground import (ActuatorSet, GroundParams, ResidualMode, reserve_optimal, residual_optimal,
-                                    with_actuators)
+from limbctl.control.ground import (ActuatorSet, GroundParams, ResidualBound, ResidualMode, reserve_optimal,
+                                    residual_optimal, with_actuators)
 from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop, Weights
@@ -153,6 +153,9 @@ class ModelTrackConfig:
     residual_bound_bw : float | None
         Bound on each of the residual's three forces [body weights] (``--residual-bound``;
         :attr:`limbctl.control.ground.GroundParams.residual_bound_bw`). None (default): unbounded.
+    residual_bound_shape : ResidualBound
+        What :attr:`residual_bound_bw` bounds (``--residual-peak``; :attr:`limbctl.control.ground.GroundParams.
+        residual_bound_shape`): ``AXIS`` (default) each force, ``VECTOR`` the force vector's magnitude.
     contact_capacity_bw : float | None
         ``POINTS``: each pyramid edge's force capacity [body weights] (``--contact-capacity``;
         :attr:`limbctl.control.contact_points.PointContacts.capacity_bw`). None (default): off.
@@ -179,6 +182,10 @@ class ModelTrackConfig:
         (``--reserves``; :attr:`limbctl.control.ground.GroundParams.reserve_torque`; OpenSim CMC's reserves
         have 1 N m): with ``CMC`` the trunk's, arms' and hands' on ``myo:fullbody``, with ``NONE`` every
         joint's. ``summary.json`` ``actuators`` gives each reserve's peak and RMS. None (default): none.
+    adjust_com_body : str | None
+        With ``grf``: the body whose mass center is moved to zero the reference's mean residual moment about the
+        horizontal axes, OpenSim RRA's ``adjust_com_to_reduce_residuals`` (``--adjust-com``;
+        :func:`adjust_mass_center`; RRA adjusts ``torso``). None (default): the model as loaded.
     """
 
     model: str
@@ -204,14 +211,21 @@ class ModelTrackConfig:
     actuators: ActuatorSet = ActuatorSet.NONE
     lookahead_s: float = 0.0
     residual_bound_bw: float | None = None
+    residual_bound_shape: ResidualBound = ResidualBound.AXIS
     body_mass_kg: float | None = None
     contact_capacity_bw: float | None = None
     contact_smoothing: float | None = None
     residual_force_vertical_n: float | None = None
     start_settle_periods: int = 0
     reserves_nm: float | None = None
+    adjust_com_body: str | None = None
 
     def __post_init__(self) -> None:
+        if self.adjust_com_body is not None and not (isinstance(self.adjust_com_body, str) and self.adjust_com_body):
+            raise LimbctlError(f"adjust_com_body (--adjust-com) must be a body name (or None: off), "
+                               f"got {self.adjust_com_body!r}")
+        if self.adjust_com_body is not None and self.grf is None:
+            raise LimbctlError("--adjust-com needs --grf (the force plates the reference's residual is computed with)")
         if self.reserves_nm is not None:
             check_positive("reserves_nm (--reserves)", self.reserves_nm, "N m")
         if not (isinstance(self.start_settle_periods, int) and not isinstance(self.start_settle_periods, bool)
@@ -241,6 +255,7 @@ class ModelTrackConfig:
                                                   and BODY_MASS_RANGE_KG[0] <= self.body_mass_kg <= BODY_MASS_RANGE_KG[1]):
             raise LimbctlError(f"body_mass_kg (--mass) must be in [{BODY_MASS_RANGE_KG[0]:g}, "
                                f"{BODY_MASS_RANGE_KG[1]:g}] kg, got {self.body_mass_kg!r}")
+        check_enum("residual_bound_shape (--residual-peak)", self.residual_bound_shape, ResidualBound)
         if self.residual_bound_bw is not None:
             if self.residuals is not ResidualMode.ON:
                 raise LimbctlError("--residual-bound goes with --residuals on (with off no residual is applied)")
@@ -285,10 +300,10 @@ def config(model: str, mot: str | None, **overrides) -> ModelTrackConfig:
 class AnalysisDefaults:
     """What ``limbctl track --model MODEL --mot FILE`` takes with ``--residuals on`` (the default; analysis, OpenSim
     CMC's role) for each of these flags not given (:func:`analysis_config`): the configuration that meets issue 19
-    item 7 on OpenSim's example walk (README, "What stands, analysis mode"; measured 2026-12-24, whole walk 0.5-4.0 s:
-    every leg coordinate <= 0.80 deg RMS, pelvis <= 0.003 cm, each residual force's peak 5.0 % of body weight,
-    mean FX 0.2, FY 5.1, FZ -1.7 N, vertical GRF 6.3 / 6.3 % of body weight RMS, correlation 0.977 / 0.983;
-    started at 0.6 and 0.7 s within 0.83 deg, FY 4.9 / 4.7 N, GRF <= 6.4 %, correlation >= 0.971).
+    item 7 on OpenSim's example walk (README, "The analysis configuration"; measured 2026-12-25, whole walk 0.5-4.0 s:
+    every leg coordinate <= 0.89 deg RMS, pelvis <= 0.003 cm, the residual force vector's peak 5.0 % of body weight
+    (each axis 2.9 %), mean FX 1.9, FY 5.0, FZ -1.9 N, vertical GRF 6.5 / 7.0 % of body weight RMS, correlation
+    0.978 / 0.978; started at 0.6 and 0.7 s within 0.92 deg, FY 4.7 / 4.7 N, GRF <= 6.9 %, correlation >= 0.971).
     ``--residuals off`` (animation) keeps MuJoCo's contacts and the flags' own defaults.
 
     Attributes
@@ -301,11 +316,16 @@ class AnalysisDefaults:
     lookahead_s : float
         CMC's time window on this walk, 0.01 s (``--lookahead``).
     residual_bound_bw : float
-        Each residual force bounded by 0.05 body weights, item 7's peak made a constraint (``--residual-bound``).
+        The residual force bounded by 0.05 body weights, item 7's peak made a constraint (``--residual-bound``).
+    residual_bound_shape : ResidualBound
+        ``VECTOR``: the force vector's magnitude within it, each axis at 0.05 / sqrt(3) (``--residual-peak``; item 7's
+        "peak residual forces" read as the vector, not only per axis as OpenSim reports them: ``AXIS`` let it reach
+        8.66 %). Measured with smoothing 10 it cost the GRF bar (10.1 / 11.3 %); at 3 (below) it does not.
     contact_capacity_bw : float
         Each point edge's capacity, 0.5 body weights (``--contact-capacity``; 0.2-1.0 measured, 0.5 the best).
     contact_smoothing : float
-        10 body weights^-2 (``--contact-smoothing``; 3, 10, 30, 100 measured).
+        3 body weights^-2 (``--contact-smoothing``; 3, 10, 30, 100 measured with ``AXIS``, 10 then the best; with
+        ``VECTOR`` 3 / 5 / 10 gave the vertical GRF 6.5 / 8.3 / 10.1 % (right), 7.0 / 9.3 / 11.3 % (left) RMS).
     residual_force_vertical_n : float
         The vertical residual's optimal force, 100 N for CMC's 200 (``--residual-vertical``): with contacts the law
         computes (not prescribed plates, as CMC's) the residual is free to take load off the stance leg's muscles,
@@ -324,8 +344,9 @@ class AnalysisDefaults:
     actuators: ActuatorSet = ActuatorSet.CMC
     lookahead_s: float = 0.01
     residual_bound_bw: float = 0.05
+    residual_bound_shape: ResidualBound = ResidualBound.VECTOR
     contact_capacity_bw: float = 0.5
-    contact_smoothing: float = 10.0
+    contact_smoothing: float = 3.0
     residual_force_vertical_n: float = 100.0
     omega_n: float = 40.0
     start_settle_periods: int = 10
@@ -374,6 +395,8 @@ class Prepared:
         The loop's period, checked (a whole multiple of the timestep, stable).
     mapping_choice : str
         Which mapping and why.
+    com_adjustment : dict | None
+        With :attr:`ModelTrackConfig.adjust_com_body`: :func:`adjust_mass_center`'s report.
     retarget : dict | None
         With ``bvh``: the clip's retarget (:attr:`limbctl.reference.bvh_coordinates.BvhCoordinates.report`).
     table : ndarray ``(n+1, 3, n_c)``
@@ -408,6 +431,7 @@ class Prepared:
     load_s: float
     warnings: list = field(default_factory=list)
     retarget: dict | None = None
+    com_adjustment: dict | None = None
 
 
 def _spline(t: np.ndarray, x: np.ndarray):
@@ -441,6 +465,9 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
     t_load = time.perf_counter()
     mj = load_mjmodel(cfg.model)  # a bad --model is refused before the motion is read
     scale_mass(mj, cfg.body_mass_kg)  # --mass: the subject's, before anything reads the bodies
+    if cfg.adjust_com_body is not None and mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_BODY, cfg.adjust_com_body) <= 0:
+        raise LimbctlError(f"--adjust-com: the model has no body {cfg.adjust_com_body!r} (RRA adjusts the torso's "
+                           "mass center)")
     retarget = None
     if cfg.bvh is not None:
         from limbctl.reference.bvh_coordinates import MAPPING, bvh_storage
@@ -535,9 +562,70 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
             lo_, hi_ = max(plates.time[0], t0), min(plates.time[-1], ts[-1])
             warnings.append(f"the force plates cover {lo_:.4g}-{hi_:.4g} s "
                             f"of the tracked {t0:.4g}-{ts[-1]:.4g} s: the GRF comparison is over that overlap")
-    return Prepared(mj, model, tr, loads, t0, n, dt, period, choice, table, qpos_ref, qpos_ref[:, ra:ra + 3].copy(),
-                    qpos_ref[:, ra + 3:ra + 7].copy(), root_vel, root_acc, clipped, time.perf_counter() - t_load,
-                    warnings, retarget)
+    p = Prepared(mj, model, tr, loads, t0, n, dt, period, choice, table, qpos_ref, qpos_ref[:, ra:ra + 3].copy(),
+                 qpos_ref[:, ra + 3:ra + 7].copy(), root_vel, root_acc, clipped, time.perf_counter() - t_load,
+                 warnings, retarget)
+    if cfg.adjust_com_body is not None:
+        p = replace(p, com_adjustment=adjust_mass_center(p, cfg.adjust_com_body))
+    return p
+
+
+COM_PROBE_M = 0.01
+"""The mass-center shift [m] :func:`adjust_mass_center` probes the residual's slope with (the mean moment is
+linear in the shift but for terms of its square times the body's angular velocity, ~1e-4 of it here)."""
+
+
+def _mean_reference_moment(p: Prepared, tt: np.ndarray, fr, ptr, tqr, qv, qa) -> np.ndarray:
+    k = np.rint((tt - p.t0) / p.dt).astype(int)
+    return reference_residual(p, tt, p.qpos_ref[k], qv, qa, fr, ptr, tqr)[1].mean(axis=0)
+
+
+def adjust_mass_center(p: Prepared, body: str) -> dict:
+    """OpenSim RRA's mass-center adjustment (``adjust_com_to_reduce_residuals``, on ``torso`` in OpenSim's
+    gait setups; Delp et al. 2007, IEEE TBME 54:1940; CMC's figures are on RRA's adjusted model): the body
+    ``body``'s mass center moved, in place in ``p.mj`` (``body_ipos``, then ``mj_setConst``), along the two
+    axes of its frame most horizontal at the reference's mean pose, by the shift that zeroes the mean of the
+    reference's inverse-dynamics residual moment (:func:`reference_residual`, the plates on the feet) about
+    the two horizontal world axes over the plates' time (gravity on the body's mass then gives that mean
+    moment; the vertical one no shift changes). The shift is solved from the moment's slope, probed by
+    :data:`COM_PROBE_M`, and the result re-measured. Returns the report: the shift [m] in the body's frame,
+    the mean moments before and after [N m, world]."""
+    m = p.mj
+    b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
+    if b <= 0 or p.loads is None:
+        raise LimbctlError(f"--adjust-com: needs a body of the model ({body!r} is not) and the force plates")
+    tt = p.t0 + p.dt * np.arange(p.n + 1)
+    tt = tt[(tt >= p.loads.time[0]) & (tt <= p.loads.time[-1])]
+    if tt.size < 2:
+        raise LimbctlError("--adjust-com: the force plates do not cover the tracked time")
+    fr, ptr, tqr, _ = plates_at(p.loads, tt)
+    qv, qa = _rates_at(p, tt)
+    d = mujoco.MjData(m)
+    k = np.rint((tt - p.t0) / p.dt).astype(int)
+    R = np.zeros((3, 3))
+    for q in p.qpos_ref[k]:
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        R += d.xmat[b].reshape(3, 3)
+    up = (R / k.size)[2]  # the world's up in the body's frame, on average
+    axes = [int(i) for i in np.argsort(np.abs(up))[:2]]  # the body axes most horizontal
+    ipos0 = m.body_ipos[b].copy()
+    before = _mean_reference_moment(p, tt, fr, ptr, tqr, qv, qa)
+    G = np.zeros((2, 2))
+    for j, a in enumerate(axes):
+        m.body_ipos[b] = ipos0
+        m.body_ipos[b, a] += COM_PROBE_M
+        G[:, j] = (_mean_reference_moment(p, tt, fr, ptr, tqr, qv, qa)[:2] - before[:2]) / COM_PROBE_M
+    shift = np.zeros(3)
+    shift[axes] = np.linalg.solve(G, -before[:2])
+    m.body_ipos[b] = ipos0 + shift
+    mujoco.mj_setConst(m, mujoco.MjData(m))
+    after = _mean_reference_moment(p, tt, fr, ptr, tqr, qv, qa)
+    return {"what": "OpenSim RRA's mass-center adjustment: the body's mass center moved to zero the mean of the "
+                    "reference's inverse-dynamics residual moment about the horizontal axes (the plates on the feet)",
+            "body": body, "shift_m": shift.tolist(), "frame": f"{body}'s", "t_s": [float(tt[0]), float(tt[-1])],
+            "mean_moment_before_Nm": before.tolist(), "mean_moment_after_Nm": after.tolist(),
+            "moment_frame": "MuJoCo world (z up), about the root's origin"}
 
 
 @dataclass(frozen=True)
@@ -626,7 +714,8 @@ def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
     if cfg.contacts is ContactModel.POINTS:
         points = PointContacts(floor_velocity=floor_velocity(p), capacity_bw=cfg.contact_capacity_bw)
     ground = GroundParams(residuals=cfg.residuals, fall_drop=cfg.fall_drop_m, fall_turn_deg=cfg.fall_turn_deg,
-                          contacts=cfg.contacts, points=points, residual_bound_bw=cfg.residual_bound_bw)
+                          contacts=cfg.contacts, points=points, residual_bound_bw=cfg.residual_bound_bw,
+                          residual_bound_shape=cfg.residual_bound_shape)
     ground = with_reserves(ground, cfg, p.model.controlled_names)
     if cfg.contact_smoothing is not None:
         ground = replace(ground, contact_track_weight=float(cfg.contact_smoothing))
@@ -899,6 +988,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
         "t_start_s": p.t0, "t_end_s": float(t[-1]), "dt": p.dt, "omega_n": cfg.omega_n,
         "controlled_joints": names, "n_muscles": p.model.nu, "body_weight_N": bw,
         "body_mass_kg": float(sum(m.body_mass)), "body_mass_scaled": cfg.body_mass_kg is not None,
+        "com_adjustment": p.com_adjustment,
         "rms_error_deg": {n: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, n in enumerate(names)},
         "max_error_deg": {n: float(np.abs(err[:, i]).max()) for i, n in enumerate(names)},
         "rms_error_cm": {c: float(100 * np.sqrt(np.mean(dp[:, i] ** 2))) for i, c in enumerate(tcols)},
@@ -908,7 +998,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
                        "orientation_deg": {"rms": float(np.sqrt(np.mean(turn ** 2))), "max": float(turn.max())},
                        "axes": "OpenSim ground: x forward, y up, z right"},
         "residual": root_residual(tr, bw),
-        "residual_bound_bw": cfg.residual_bound_bw,
+        "residual_bound_bw": cfg.residual_bound_bw, "residual_bound_shape": cfg.residual_bound_shape.value,
         "contact_smoothing": cfg.contact_smoothing,
         "lookahead_s": cfg.lookahead_s, "start_settle_periods": cfg.start_settle_periods,
         "actuators": actuators_summary(tr, cfg),
