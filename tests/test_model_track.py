@@ -58,6 +58,8 @@ def _bad_cases(tmp_path):
         ([*m, "--mot", str(IK), "--contacts", "points", "--contact-capacity", "20"], ["--contact-capacity: ", "points.capacity_bw", "(0, 10]"]),
         ([*m, "--mot", str(IK), "--contact-smoothing", "x"], ["--contact-smoothing", "default or a weight"]),
         ([*m, "--mot", str(IK), "--mass", "300"], ["body_mass_kg (--mass)", "[20, 250] kg"]),
+        ([*m, "--mot", str(IK), "--adjust-com", "torso"], ["--adjust-com needs --grf"]),
+        ([*m, "--mot", str(IK), "--grf", str(GRF), "--adjust-com", "thorax"], ["--adjust-com", "no body 'thorax'"]),
     ]
 
 
