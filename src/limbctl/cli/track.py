@@ -108,7 +108,8 @@ def add_ground_contacts(parser, prefix: str, analysis: bool = False) -> None:
                              "MuJoCo's contacts off)")
     parser.add_argument("--residual-bound", default=None if analysis else "off", metavar="BW|off",
                         help=f"{prefix}with --residuals on: bound on each of the residual's three forces [body "
-                             "weights] (e.g. 0.05, issue 19's peak target): what the residual may not give, the "
+                             "weights] (with track's --residual-peak vector, on their vector's magnitude) (e.g. 0.05, "
+                             "issue 19's peak target): what the residual may not give, the "
                              f"contacts, muscles and reserves must; off (default{note('0.05')}): unbounded")
     parser.add_argument("--contact-capacity", default=None if analysis else "off", metavar="BW|off",
                         help=f"{prefix}with --contacts points: each pyramid edge's force capacity [body weights], "
@@ -459,7 +460,8 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     given = {k: (v[1] if isinstance(v, tuple) else v) for k, v in parsed.items() if v is not None}
     analysis = analysis_applies(args.mot, ResidualMode(args.residuals), given.get("contacts"))
     own = {"contacts": ContactModel.MUJOCO, "actuators": ActuatorSet.NONE, "lookahead_s": 0.0,
-           "residual_bound_bw": None, "residual_bound_shape": ResidualBound.AXIS, "contact_capacity_bw": None, "contact_smoothing": None,
+           "residual_bound_bw": None, "residual_bound_shape": ResidualBound.AXIS, "contact_capacity_bw": None,
+           "contact_smoothing": None,
            "residual_force_vertical_n": None, "omega_n": WN_DEFAULT_RAD_S, "start_settle_periods": 0}
     defaults = {k: (getattr(ANALYSIS, k) if analysis else own[k]) for k in parsed if k not in given}
     return given, defaults, analysis

@@ -168,7 +168,7 @@ class GroundParams:
         (at each heel strike / toe-off the stance foot's points pushed 1.2 kN while the residual pulled down
         380 N: the extra ground reaction gave the ankle the torque its muscles could not), peak 0.54 body
         weights on OpenSim's example walk; bounded at 0.05 the reserves carry that torque (README, "What
-        stands, analysis mode"). Per axis (:attr:`residual_bound_shape`).
+        stands, analysis mode"). Per axis, or on the force vector's magnitude (:attr:`residual_bound_shape`).
     residual_bound_shape : ResidualBound
         ``ON``, with :attr:`residual_bound_bw`: what it bounds. ``AXIS`` (default): each world axis's force, as
         OpenSim reports its residual actuators (one per axis), the force vector's magnitude then up to ``sqrt(3)``

@@ -151,8 +151,9 @@ class ModelTrackConfig:
         example subject: 72.6 kg, ``subject01_Setup_Scale.xml``) makes the body weight the force plates
         carry the model's, so the residual is not left the difference. None (default): the model's own.
     residual_bound_bw : float | None
-        Bound on each of the residual's three forces [body weights] (``--residual-bound``;
-        :attr:`limbctl.control.ground.GroundParams.residual_bound_bw`). None (default): unbounded.
+        Bound on the residual's force [body weights], per axis or on its vector (:attr:`residual_bound_shape`)
+        (``--residual-bound``; :attr:`limbctl.control.ground.GroundParams.residual_bound_bw`). None (default):
+        unbounded.
     residual_bound_shape : ResidualBound
         What :attr:`residual_bound_bw` bounds (``--residual-peak``; :attr:`limbctl.control.ground.GroundParams.
         residual_bound_shape`): ``AXIS`` (default) each force, ``VECTOR`` the force vector's magnitude.
