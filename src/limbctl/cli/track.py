@@ -43,7 +43,8 @@ model_track.ANALYSIS`)."""
 
 
 ANALYSIS_FLAGS = {"contacts": "--contacts", "actuators": "--actuators", "lookahead_s": "--lookahead",
-                  "residual_bound_bw": "--residual-bound", "contact_capacity_bw": "--contact-capacity",
+                  "residual_bound_bw": "--residual-bound", "residual_bound_shape": "--residual-peak",
+                  "contact_capacity_bw": "--contact-capacity",
                   "contact_smoothing": "--contact-smoothing", "residual_force_vertical_n": "--residual-vertical",
                   "omega_n": "--wn", "start_settle_periods": "--start-settle", "reserves_nm": "--reserves",
                   "body_mass_kg": "--mass"}
@@ -116,7 +117,8 @@ def add_ground_contacts(parser, prefix: str, analysis: bool = False) -> None:
                              "MuJoCo's contacts off)")
     parser.add_argument("--residual-bound", default=None if analysis else "off", metavar="BW|off",
                         help=f"{prefix}with --residuals on: bound on each of the residual's three forces [body "
-                             "weights] (e.g. 0.05, issue 19's peak target): what the residual may not give, the "
+                             "weights] (with track's --residual-peak vector, on their vector's magnitude) (e.g. 0.05, "
+                             "issue 19's peak target): what the residual may not give, the "
                              f"contacts, muscles and reserves must; off (default{note('0.05')}): unbounded")
     parser.add_argument("--contact-capacity", default=None if analysis else "off", metavar="BW|off",
                         help=f"{prefix}with --contacts points: each pyramid edge's force capacity [body weights], "
@@ -125,7 +127,7 @@ def add_ground_contacts(parser, prefix: str, analysis: bool = False) -> None:
                              "no capacity")
     parser.add_argument("--contact-smoothing", default=None if analysis else "default", metavar="W|default",
                         help=f"{prefix}weight of each contact edge force's deviation from last period's [body "
-                             f"weights^-2] (0: off); default: {gp.contact_track_weight:g}{note('10')}; with "
+                             f"weights^-2] (0: off); default: {gp.contact_track_weight:g}{note('3')}; with "
                              "--contact-capacity, 10 lets the load pass between the feet as fast as the plates' "
                              "(README, analysis mode)")
 
@@ -234,6 +236,18 @@ def add_parser(sub) -> None:
                          "(its cost is (F/N)^2, as a muscle's activation squared), in (0, 1e4]; default: the "
                          "--actuators set's (cmc 200 N, none 1 N; 100" + ANALYSIS_NOTE + ": with the law's own "
                          "contacts CMC's 200 N let the residual carry a mean 17 N of the body's weight)")
+    tp.add_argument("--residual-peak", choices=["axis", "vector"], default=None,
+                    help="--mot/--bvh on a model, with --residual-bound: what it bounds. axis (default): each of the "
+                         "residual's three forces (world axes), as OpenSim reports its residual actuators, so the "
+                         "force vector's magnitude may reach sqrt(3) times the bound; vector" + ANALYSIS_NOTE + ": the "
+                         "vector's magnitude (each axis within the bound / sqrt(3)); summary.json 'residual' gives "
+                         "both peaks (peak_force_bw, the vector's; peak_force_axis_bw)")
+    tp.add_argument("--adjust-com", default="off", metavar="BODY|off",
+                    help="--mot with --grf: move BODY's mass center (OpenSim RRA's adjust_com_to_reduce_residuals, "
+                         "on torso in OpenSim's setups) along its two most horizontal axes so the reference's "
+                         "inverse-dynamics residual (the plates on the feet) has no mean moment about the horizontal "
+                         "axes; summary.json 'com_adjustment' gives the shift [m] and the mean moments before and "
+                         "after [N m]; off (default): the model as loaded")
     tp.add_argument("--start-settle", type=_settle_periods, default=None, metavar="PERIODS",
                     help="--mot/--bvh on a model: control periods of the law run from the start state (each from its "
                          "pose and velocity, its activations kept) to settle the activations to the motion's first "
@@ -298,6 +312,8 @@ def main(args) -> int:
                         ("--contact-capacity", args.contact_capacity not in (None, "off")),
                         ("--contact-smoothing", args.contact_smoothing not in (None, "default")),
                         ("--residual-vertical", args.residual_vertical not in (None, "default")),
+                        ("--residual-peak", args.residual_peak is not None),
+                        ("--adjust-com", args.adjust_com != "off"),
                         ("--start-settle", args.start_settle not in (None, 0)),
                         ("--reserves", args.reserves not in (None, "off"))):
         if given:  # the avatar on the ground (--root physics) is the animation law: MuJoCo's contacts, no residual
@@ -388,7 +404,8 @@ def main_mot(args, log) -> int:
     cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads,
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
-                 duration=args.duration, dt=args.dt, **{**defaults, **given})
+                 duration=args.duration, dt=args.dt,
+                 adjust_com_body=None if args.adjust_com == "off" else args.adjust_com, **{**defaults, **given})
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)
@@ -431,7 +448,7 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     (:data:`~limbctl.experiments.model_track.ANALYSIS`; ``analysis`` true), else the flag's own (MuJoCo's contacts,
     no actuator set, no look-ahead, bound, capacity or smoothing change, ``--wn`` 20)."""
     from limbctl.control.contact_points import ContactModel
-    from limbctl.control.ground import ActuatorSet
+    from limbctl.control.ground import ActuatorSet, ResidualBound
     from limbctl.experiments.model_track import ResidualMode, analysis_applies, analysis_defaults
 
     parsed = {
@@ -440,6 +457,7 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
         "lookahead_s": args.lookahead,
         "residual_bound_bw": (None if args.residual_bound is None else
                               ("off", _off_or_float("--residual-bound", args.residual_bound, "body weights"))),
+        "residual_bound_shape": None if args.residual_peak is None else ResidualBound(args.residual_peak),
         "contact_capacity_bw": (None if args.contact_capacity is None else
                                 ("off", _off_or_float("--contact-capacity", args.contact_capacity, "body weights"))),
         "contact_smoothing": (None if args.contact_smoothing is None else
@@ -454,7 +472,8 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     given = {k: (v[1] if isinstance(v, tuple) else v) for k, v in parsed.items() if v is not None}
     analysis = analysis_applies(args.mot, ResidualMode(args.residuals), given.get("contacts"))
     own = {"contacts": ContactModel.MUJOCO, "actuators": ActuatorSet.NONE, "lookahead_s": 0.0,
-           "residual_bound_bw": None, "contact_capacity_bw": None, "contact_smoothing": None,
+           "residual_bound_bw": None, "residual_bound_shape": ResidualBound.AXIS,
+           "contact_capacity_bw": None, "contact_smoothing": None,
            "residual_force_vertical_n": None, "omega_n": WN_DEFAULT_RAD_S, "start_settle_periods": 0,
            "reserves_nm": None, "body_mass_kg": None}
     model = analysis_defaults(args.model, args.grf)  # the model's own entry (ANALYSIS_MODELS), else ANALYSIS
