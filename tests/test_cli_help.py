@@ -37,3 +37,22 @@ def test_contacts_help_quotes_point_contacts_defaults(monkeypatch):
     tail = lambda c, f: re.sub(r"; [^;:]*" + re.escape(track.ANALYSIS_NOTE), "", _help(p, c, f).split(": ", 1)[1])  # noqa: E731
     for flag in ("--contacts", "--residual-bound", "--contact-capacity", "--contact-smoothing", "--actuators"):
         assert tail("track", flag) == tail("serve", flag), flag  # one definition
+
+
+def test_the_ground_flags_own_defaults_are_the_configs():
+    """``GROUND_FLAGS`` is the one place the ground flags' own defaults are written: each, read as its flag is
+    (``ground_value``), is :class:`ModelTrackConfig`'s default for the field the flag sets, and both commands register
+    every flag with default None (the analysis configuration fills those not given, ``analysis_flags``)."""
+    from limbctl.experiments.model_track import ModelTrackConfig
+
+    fields = {f.name: f.default for f in dataclasses.fields(ModelTrackConfig)}
+    to_field = {**{flag: k for k, flag in track.ANALYSIS_FLAGS.items()}, "--reserves": "reserves_nm"}
+    assert set(track.GROUND_FLAGS) | {"--wn"} == set(to_field)
+    for flag in to_field:
+        assert track.ground_value(flag, track.own_default(flag)) == fields[to_field[flag]], flag
+    p = _build_parser()
+    for command in ("track", "serve"):
+        sub = next(a for a in p._actions if a.dest == "command").choices[command]
+        for flag, (attr, _) in track.GROUND_FLAGS.items():
+            action = next(a for a in sub._actions if flag in a.option_strings)
+            assert (action.dest, action.default) == (attr, None), (command, flag)

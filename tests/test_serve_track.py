@@ -76,33 +76,39 @@ def test_the_live_walk_with_the_laws_contact_points_is_track_mots_run():
     assert np.abs(lt.state.data.qpos - tr.qpos[k]).max() <= REPLAY_ATOL
 
 
-def test_serve_takes_the_ground_flags_of_track_and_runs_its_loop(tmp_path):
-    # serve --contacts points --actuators cmc --lookahead 0.01 --residual-bound 0.05 --contact-capacity 0.5
-    # --contact-smoothing 10: the flags reach the same ModelTrackConfig (and so GroundParams) as track's; the live run
-    # is track --mot's, period for period (a serve that dropped a flag would run residuals of 1 N without reserves,
-    # the feedforward at t, an unbounded residual, uncapped points or the default smoothing, and leave the track run)
+def test_serve_takes_tracks_resolved_configuration_and_runs_its_loop(tmp_path):
+    # serve --model myo:legs --mot FILE with no ground flag takes what track --mot takes with none: the analysis
+    # configuration (the law's points, CMC's actuators, the look-ahead, the residual's bound, the points' capacity
+    # and smoothing, the vertical residual's 100 N, wn 40, the start settled for 10 periods), resolved by the one
+    # function both commands call; the live run is track's default run, period for period (a serve on the flags'
+    # own defaults would run MuJoCo's contacts at wn 20, and a live runner that did not settle the start would leave
+    # the track run from its first periods)
     pytest.importorskip("myo_sim")
     from limbctl.cli import _build_parser
-    from limbctl.cli.serve import _start
+    from limbctl.cli.serve import _start, track_config
     from limbctl.cli.track import analysis_flags
     from limbctl.control.contact_points import ContactModel
-    from limbctl.control.ground import ActuatorSet
     from limbctl.experiments import model_track as mt
 
-    flags = ["--contacts", "points", "--actuators", "cmc", "--lookahead", "0.01", "--residual-bound", "0.05",
-             "--contact-capacity", "0.5", "--contact-smoothing", "10", "--duration", "0.1"]
-    args = _build_parser().parse_args(["serve", "--model", "myo:legs", "--mot", str(IK), "--port", "0", *flags])
-    lt = _start(args).live
-    cfg = lt.cfg
-    assert (cfg.contacts, cfg.actuators, cfg.lookahead_s) == (ContactModel.POINTS, ActuatorSet.CMC, 0.01)
-    assert (cfg.residual_bound_bw, cfg.contact_capacity_bw, cfg.contact_smoothing) == (0.05, 0.5, 10.0)
-    # track --mot with the same flags, and the analysis configuration's other three at serve's values (serve does not
-    # take the analysis configuration: its defaults are the flags' own)
+    args = _build_parser().parse_args(["serve", "--model", "myo:legs", "--mot", str(IK), "--port", "0",
+                                       "--duration", "0.1"])
     targs = _build_parser().parse_args(["track", "--model", "myo:legs", "--mot", str(IK), "--out", str(tmp_path),
-                                        *flags, "--residual-vertical", "default", "--wn", "20", "--start-settle", "0"])
+                                        "--duration", "0.1"])
     given, defaults, analysis = analysis_flags(targs)
-    assert analysis and not defaults  # every field of the analysis configuration given
-    assert cfg == mt.config("myo:legs", str(IK), duration=0.1, **given)  # what track --mot builds
+    assert analysis and set(defaults) == set(mt.AnalysisDefaults.__dataclass_fields__)  # nothing given
+    cfg = track_config(args)
+    assert cfg == mt.config("myo:legs", str(IK), duration=0.1, **defaults, **given)  # what track --mot builds
+    assert cfg == mt.analysis_config("myo:legs", str(IK), duration=0.1)
+    assert (cfg.contacts, cfg.omega_n, cfg.start_settle_periods) == (ContactModel.POINTS, 40.0, 10)
+    # track's three flags serve lacked, each reaching the config
+    more = _build_parser().parse_args(["serve", "--model", "myo:legs", "--mot", str(IK), "--residual-vertical", "150",
+                                       "--start-settle", "3", "--reserves", "2"])
+    c = track_config(more)
+    assert (c.residual_force_vertical_n, c.start_settle_periods, c.reserves_nm) == (150.0, 3, 2.0)
+    assert c == mt.analysis_config("myo:legs", str(IK), residual_force_vertical_n=150.0, start_settle_periods=3,
+                                   reserves_nm=2.0)
+    lt = _start(args).live
+    assert lt.cfg == cfg
     assert lt.mloop._GR.consts.reserve_torque > 0  # CMC's reserves in the loop
     tr = mt.run(cfg)
     for n in (17, 33):
@@ -110,6 +116,9 @@ def test_serve_takes_the_ground_flags_of_track_and_runs_its_loop(tmp_path):
     k = lt.state.period_index
     assert k == 50
     assert np.abs(lt.state.data.qpos - tr.qpos[k]).max() <= REPLAY_ATOL
+    lt.reset()  # a reset starts from the same settled start
+    lt.step(50)
+    assert np.abs(lt.state.data.qpos - tr.qpos[50]).max() <= REPLAY_ATOL
 
 
 def test_serve_model_bvh_plays_a_clip_on_the_ground(tmp_path):
@@ -158,6 +167,10 @@ def test_serve_mot_bad_flags_are_one_line_exit_2(tmp_path, capsys):
                         (["--contacts", "points"], ["--contacts goes with --model"]),
                         (["--actuators", "cmc"], ["--actuators goes with --model"]),
                         (["--residual-bound", "0.05"], ["--residual-bound goes with --model"]),
+                        (["--start-settle", "5"], ["--start-settle goes with --model"]),
+                        (["--reserves", "1"], ["--reserves goes with --model"]),
+                        (["--model", "myo:elbow_1dof6muscles", "--residual-vertical", "100"],
+                         ["--residual-vertical goes with --model"]),
                         (["--model", "myo:elbow_1dof6muscles", "--contact-smoothing", "10"],
                          ["--contact-smoothing goes with --model"]),
                         (["--model", "myo:elbow_1dof6muscles", "--lookahead", "0.01"],

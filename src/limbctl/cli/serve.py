@@ -20,7 +20,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "push tool and live plots; with --model, any MuJoCo muscle model instead of the avatar; with "
                     "--model and --mot (or --bvh), a whole body on the ground tracking an OpenSim motion (or a clip) "
                     "as `limbctl track --model` does. Open the printed URL; Ctrl-C stops the server.")
-    from limbctl.cli.track import add_clip_window, add_ground_actuators, add_ground_contacts
+    from limbctl.cli.track import add_clip_window, add_ground_flags
 
     sp.add_argument("--motion", default=None, metavar="NAME|FILE",
                     help="a shipped motion (wave, throw, star; with --model myo_elbow, myo_arm) or a motion TOML "
@@ -37,12 +37,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "coordinates file (.mot/.sto, an IK result: inDegrees, a time column [s], angles [deg or "
                          "rad], translations [m]) prepared as `limbctl track --model MODEL --mot FILE` prepares it "
                          "(the rajagopal or gait2392 mapping chosen from its knees, Y up to Z up, the root scaled to "
-                         "the floor, the 6 Hz low-pass) and tracked live on the ground (residuals on, as track's "
-                         "default), pushable; from its first frame again at its end; a fall restarts it, said in the "
-                         "page's log. With --model, --bvh does the same for a clip (retargeted as track --model "
+                         "the floor, the 6 Hz low-pass) and tracked live on the ground as track tracks it (residuals "
+                         "on, track's default, and the ground flags resolved as track resolves them: each not given "
+                         "takes the analysis configuration's value, README), pushable; from its first frame again at "
+                         "its end; a fall restarts it, said in the page's log. With --model, --bvh does the same for a clip (retargeted as track --model "
                          "--bvh does). --start, --duration and --lowpass apply to it as to a clip")
-    add_ground_actuators(sp, prefix="with --model and --mot/--bvh, as for `limbctl track`: ")
-    add_ground_contacts(sp, prefix="with --model and --mot/--bvh, as for `limbctl track`: ")
+    add_ground_flags(sp, prefix="with --model and --mot/--bvh, as for `limbctl track`: ")
     add_clip_window(sp, used="played", prefix="with --bvh: ")
     sp.add_argument("--model", default=None, metavar="FILE.xml|myo:NAME",
                     help="any MuJoCo model with muscle actuators instead of the avatar (an MJCF file, or myo:NAME: "
@@ -81,6 +81,20 @@ def run(args) -> int:
     return 130
 
 
+def track_config(args):
+    """``serve --model MODEL --mot FILE`` (or ``--bvh CLIP``)'s :class:`~limbctl.experiments.model_track.
+    ModelTrackConfig`: the ground flags resolved as ``track --model`` resolves them
+    (:func:`limbctl.cli.track.analysis_flags`: the analysis configuration for each not given, with ``--mot``), so
+    the live run is ``track``'s with the same flags."""
+    from limbctl.cli.track import analysis_flags, lowpass_hz, reserves_nm
+    from limbctl.experiments import model_track as mt
+
+    given, defaults, _ = analysis_flags(args)
+    return mt.config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, start=args.start,
+                     duration=args.duration, lowpass_hz=lowpass_hz(args), reserves_nm=reserves_nm(args),
+                     **{**defaults, **given})
+
+
 def _start(args):
     """The checked flags' :class:`~limbctl.serve.server.LiveServer`, not yet listening."""
     mot = getattr(args, "mot", None)
@@ -106,7 +120,7 @@ def _start(args):
     from limbctl.cli.track import GROUND_FLAGS
 
     for flag, (attr, default) in GROUND_FLAGS.items():
-        if getattr(args, attr) != default and not on_ground:
+        if getattr(args, attr) not in (None, default) and not on_ground:
             raise LimbctlError(f"{flag} goes with --model and --mot or --bvh (a body tracked on the ground)")
     if not 0 <= args.port <= 65535:
         raise LimbctlError(f"--port must be within [0, 65535], got {args.port}")
@@ -114,12 +128,9 @@ def _start(args):
 
     loopback = is_loopback(args.host)  # by the address: 127.1 and 127.0.0.2 are loopback too
     if on_ground:
-        from limbctl.cli.track import ground_options, lowpass_hz
-        from limbctl.experiments import model_track as mt
         from limbctl.serve.live_track import LiveTrack
 
-        live = LiveTrack(mt.config(args.model, mot, bvh=args.bvh, skeleton=args.skeleton, start=args.start,
-                                   duration=args.duration, lowpass_hz=lowpass_hz(args), **ground_options(args)))
+        live = LiveTrack(track_config(args))
     elif args.model is not None:
         from limbctl.serve.live_model import LiveModel
 

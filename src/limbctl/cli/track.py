@@ -36,17 +36,50 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
                              "the clip's Nyquist frequency; 0: off (default 6, the gait convention)")
 
 
-ANALYSIS_NOTE = (" with --mot and --residuals on, the analysis configuration (README, analysis mode; "
-                 "summary.json 'analysis_defaults')")
-"""Appended to the help of each ``track`` flag the analysis configuration sets (:data:`limbctl.experiments.
-model_track.ANALYSIS`)."""
+ANALYSIS_NOTE = " with --mot and residuals on (the analysis configuration, README)"
+"""Appended to the help of each ground flag the analysis configuration sets (:data:`limbctl.experiments.
+model_track.ANALYSIS`), in ``track`` and ``serve`` alike."""
 
 
 ANALYSIS_FLAGS = {"contacts": "--contacts", "actuators": "--actuators", "lookahead_s": "--lookahead",
                   "residual_bound_bw": "--residual-bound", "contact_capacity_bw": "--contact-capacity",
                   "contact_smoothing": "--contact-smoothing", "residual_force_vertical_n": "--residual-vertical",
                   "omega_n": "--wn", "start_settle_periods": "--start-settle"}
-"""Each field of :class:`~limbctl.experiments.model_track.AnalysisDefaults` and the ``track`` flag that sets it."""
+"""Each field of :class:`~limbctl.experiments.model_track.AnalysisDefaults` and the flag that sets it."""
+
+GROUND_FLAGS = {"--contacts": ("contacts", "mujoco"), "--actuators": ("actuators", "none"),
+                "--lookahead": ("lookahead", 0.0), "--residual-bound": ("residual_bound", "off"),
+                "--contact-capacity": ("contact_capacity", "off"), "--contact-smoothing": ("contact_smoothing", "default"),
+                "--residual-vertical": ("residual_vertical", "default"), "--start-settle": ("start_settle", 0),
+                "--reserves": ("reserves", "off")}
+"""The body on the ground's flags, as ``limbctl track --model`` and ``limbctl serve --model --mot/--bvh`` take them
+(:func:`add_ground_flags`): each one's attribute and its own default, as typed (the one place it is written). They
+are registered with default None, so that one not given can take the analysis configuration's value
+(:func:`analysis_flags`); :func:`ground_value` reads a value."""
+
+WN_DEFAULT_RAD_S = 20.0
+"""``--wn``'s default [rad/s] but where the analysis configuration applies (its 40)."""
+
+
+def own_default(flag: str):
+    """The flag's own default, as typed (:data:`GROUND_FLAGS`; ``--wn``: :data:`WN_DEFAULT_RAD_S`)."""
+    return WN_DEFAULT_RAD_S if flag == "--wn" else GROUND_FLAGS[flag][1]
+
+
+def ground_value(flag: str, value):
+    """A ground flag's value as typed (given, or :func:`own_default`) as its
+    :class:`~limbctl.experiments.model_track.ModelTrackConfig` field's (one-line :class:`LimbctlError` on a bad
+    keyword or number; ranges checked by the config). ``--lookahead``, ``--wn`` and ``--start-settle`` come
+    parsed by their argparse types."""
+    from limbctl.control.contact_points import ContactModel
+    from limbctl.control.ground import ActuatorSet
+
+    parse = {"--contacts": ContactModel, "--actuators": ActuatorSet,
+             "--residual-bound": lambda t: _off_or_float(flag, t, "body weights"),
+             "--contact-capacity": lambda t: _off_or_float(flag, t, "body weights"),
+             "--contact-smoothing": _smoothing, "--residual-vertical": _residual_vertical,
+             "--reserves": lambda t: _off_or_float(flag, t, "N m")}
+    return parse[flag](value) if flag in parse else value
 
 
 def analysis_text() -> str:
@@ -58,87 +91,100 @@ def analysis_text() -> str:
     return " ".join(f"{flag} {value(getattr(ANALYSIS, k))}" for k, flag in ANALYSIS_FLAGS.items())
 
 
-def add_ground_actuators(parser, prefix: str, analysis: bool = False) -> None:
-    """The body on the ground's ``--actuators`` (:class:`~limbctl.control.ground.ActuatorSet`) and ``--lookahead``
-    [s] flags, as ``limbctl track`` and ``limbctl serve --model --mot/--bvh`` take them (``prefix``: put before each
-    help); both checked by :class:`~limbctl.experiments.model_track.ModelTrackConfig`. ``analysis`` (``track``):
-    their defaults are None, resolved by :func:`main_mot` (the analysis configuration with ``--mot --residuals on``,
-    else ``none`` and 0)."""
-    parser.add_argument("--actuators", choices=["none", "cmc"], default=None if analysis else "none",
-                        help=f"{prefix}the residual and reserve actuators' optimal forces. none "
-                             f"(default{'; cmc' + ANALYSIS_NOTE if analysis else ''}): residual 1 N / 1 N m on each "
+def add_ground_flags(parser, prefix: str) -> None:
+    """Every flag of :data:`GROUND_FLAGS`, as ``limbctl track`` and ``limbctl serve --model --mot/--bvh`` take them
+    (``prefix``: put before each help): :func:`add_ground_actuators`, :func:`add_ground_contacts` and
+    :func:`add_ground_start`."""
+    add_ground_actuators(parser, prefix)
+    add_ground_contacts(parser, prefix)
+    add_ground_start(parser, prefix)
+
+
+def _default_text(flag: str, analysis: str | None = None) -> str:
+    """``default X`` of a ground flag's help (:func:`own_default`), with the analysis configuration's ``analysis``
+    and :data:`ANALYSIS_NOTE` when given."""
+    v = own_default(flag)
+    own = f"{v:g}" if isinstance(v, float) else str(v)
+    return f"default {own}" + ("" if analysis is None else f"; {analysis}{ANALYSIS_NOTE}")
+
+
+def add_ground_actuators(parser, prefix: str) -> None:
+    """The body on the ground's ``--actuators`` (:class:`~limbctl.control.ground.ActuatorSet`), ``--reserves`` [N m],
+    ``--residual-vertical`` [N] and ``--lookahead`` [s] flags (``prefix``: put before each help), default None
+    (:data:`GROUND_FLAGS`); checked by :class:`~limbctl.experiments.model_track.ModelTrackConfig`."""
+    parser.add_argument("--actuators", choices=["none", "cmc"], default=None,
+                        help=f"{prefix}the residual and reserve actuators' optimal forces ("
+                             f"{_default_text('--actuators', 'cmc')}). none: residual 1 N / 1 N m on each "
                              "root axis, no reserves; cmc "
                              "(OpenSim CMC's gait2392 set, gait2392_CMC_Actuators.xml): residual FX/FZ 100 N "
                              "horizontal, FY 200 N vertical, MX/MY/MZ 80 N m, and a reserve torque on each "
                              "hip/knee/ankle/subtalar coordinate of 1 N m optimal torque and on each mtp of 100 N m, "
                              "mapped onto the model's joints by name; summary.json 'actuators' gives each reserve's "
                              "peak and RMS [N m]")
-    parser.add_argument("--lookahead", type=float, default=None if analysis else 0.0, metavar="S",
+    parser.add_argument("--reserves", default=None, metavar="NM|off",
+                        help=f"{prefix}a reserve torque actuator of this optimal torque [N m] on each "
+                             "controlled joint --actuators gives none (with cmc: the trunk, arms and hands of "
+                             "myo:fullbody; with none: every joint), at the cost of a muscle at full activation per NM "
+                             "(OpenSim CMC's reserves have 1); summary.json 'actuators' gives each reserve's peak and "
+                             f"RMS [N m]; off: none ({_default_text('--reserves')}, as earlier runs)")
+    parser.add_argument("--residual-vertical", default=None, metavar="N|default",
+                        help=f"{prefix}with residuals on: optimal force of the residual's vertical force [N] "
+                             "(its cost is (F/N)^2, as a muscle's activation squared), in (0, 1e4]; default: the "
+                             "--actuators set's (cmc 200 N, none 1 N); 100" + ANALYSIS_NOTE + ": with the law's own "
+                             "contacts CMC's 200 N let the residual carry a mean 17 N of the body's weight")
+    parser.add_argument("--lookahead", type=float, default=None, metavar="S",
                         help=f"{prefix}look-ahead T [s] of the joints' feedforward acceleration, in [0, 0.1]: "
                              "the law's target is qdd_ref(t+T) + the PD on the error at t (CMC's time window; its "
-                             "setup on this walk has 0.01 s). Default 0 (at t, as earlier runs)"
-                             + ("; 0.01" + ANALYSIS_NOTE if analysis else ""))
+                             f"setup on this walk has 0.01 s). {_default_text('--lookahead', '0.01')} (0: at t, as "
+                             "earlier runs)")
 
 
-def add_ground_contacts(parser, prefix: str, analysis: bool = False) -> None:
+def add_ground_contacts(parser, prefix: str) -> None:
     """The body on the ground's contact flags ``--contacts`` (:class:`~limbctl.control.contact_points.ContactModel`),
-    ``--residual-bound``, ``--contact-capacity`` [body weights] and ``--contact-smoothing`` [body weights^-2], as
-    ``limbctl track`` and ``limbctl serve --model --mot/--bvh`` take them (``prefix``: put before each help; the
-    defaults quoted from :class:`~limbctl.control.contact_points.PointContacts` and
-    :class:`~limbctl.control.ground.GroundParams`); read by :func:`ground_options`. ``analysis`` (``track``): the
-    defaults are None, resolved by :func:`analysis_flags` (the analysis configuration with ``--mot --residuals on``,
-    else the values above)."""
+    ``--residual-bound``, ``--contact-capacity`` [body weights] and ``--contact-smoothing`` [body weights^-2]
+    (``prefix``: put before each help; the defaults quoted from :class:`~limbctl.control.contact_points.PointContacts`
+    and :class:`~limbctl.control.ground.GroundParams`), default None (:data:`GROUND_FLAGS`)."""
     from limbctl.control.contact_points import ContactModel, PointContacts
     from limbctl.control.ground import GroundParams
 
     pc, gp = PointContacts(), GroundParams()
-    note = (lambda v: f"; {v}{ANALYSIS_NOTE}") if analysis else (lambda v: "")
-    parser.add_argument("--contacts", choices=[c.value for c in ContactModel],
-                        default=None if analysis else ContactModel.MUJOCO.value,
-                        help=f"{prefix}where the feet's contact forces come from. mujoco (default{note('points')}: "
-                             "MuJoCo's soft "
+    parser.add_argument("--contacts", choices=[c.value for c in ContactModel], default=None,
+                        help=f"{prefix}where the feet's contact forces come from ({_default_text('--contacts', 'points')}"
+                             "). mujoco: MuJoCo's soft "
                              "contacts, physically honest, the only mode with --residuals off, and what earlier runs "
-                             "used); points (analysis mode, --residuals on: contacts computed by the law, as Fluit et "
+                             "used; points (analysis mode, residuals on: contacts computed by the law, as Fluit et "
                              "al. 2014's GRF prediction: points on each foot (the ends of its collision capsules; 8 "
                              f"per foot on myo:legs), each active within {pc.height:g} m of the floor and slower than "
                              f"{pc.speed:g} m/s relative to it (a treadmill's belt: the reference's stance foot's "
                              f"median velocity, reported), a {pc.edges}-edge friction pyramid of mu {pc.friction:g}, "
                              "its forces [N] planned with the muscles and the residual and applied by the law; "
                              "MuJoCo's contacts off)")
-    parser.add_argument("--residual-bound", default=None if analysis else "off", metavar="BW|off",
-                        help=f"{prefix}with --residuals on: bound on each of the residual's three forces [body "
+    parser.add_argument("--residual-bound", default=None, metavar="BW|off",
+                        help=f"{prefix}with residuals on: bound on each of the residual's three forces [body "
                              "weights] (e.g. 0.05, issue 19's peak target): what the residual may not give, the "
-                             f"contacts, muscles and reserves must; off (default{note('0.05')}): unbounded")
-    parser.add_argument("--contact-capacity", default=None if analysis else "off", metavar="BW|off",
+                             "contacts, muscles and reserves must; off: unbounded ("
+                             f"{_default_text('--residual-bound', '0.05')})")
+    parser.add_argument("--contact-capacity", default=None, metavar="BW|off",
                         help=f"{prefix}with --contacts points: each pyramid edge's force capacity [body weights], "
                              "times a C1 step falling to 0 at the height band's top and at the speed threshold, so a "
-                             f"point's load fades in and out continuously (e.g. 0.5); off (default{note('0.5')}): "
-                             "no capacity")
-    parser.add_argument("--contact-smoothing", default=None if analysis else "default", metavar="W|default",
+                             "point's load fades in and out continuously (e.g. 0.5); off: no capacity ("
+                             f"{_default_text('--contact-capacity', '0.5')})")
+    parser.add_argument("--contact-smoothing", default=None, metavar="W|default",
                         help=f"{prefix}weight of each contact edge force's deviation from last period's [body "
-                             f"weights^-2] (0: off); default: {gp.contact_track_weight:g}{note('10')}; with "
+                             f"weights^-2] (0: off); {own_default('--contact-smoothing')}: "
+                             f"{gp.contact_track_weight:g} (the flag's own); 10{ANALYSIS_NOTE}; with "
                              "--contact-capacity, 10 lets the load pass between the feet as fast as the plates' "
                              "(README, analysis mode)")
 
 
-GROUND_FLAGS = {"--contacts": ("contacts", "mujoco"), "--actuators": ("actuators", "none"),
-                "--lookahead": ("lookahead", 0.0), "--residual-bound": ("residual_bound", "off"),
-                "--contact-capacity": ("contact_capacity", "off"), "--contact-smoothing": ("contact_smoothing", "default")}
-"""The flags :func:`add_ground_actuators` and :func:`add_ground_contacts` register: attribute and default."""
-
-
-def ground_options(args) -> dict:
-    """``serve``'s :func:`~limbctl.experiments.model_track.config` keywords of the flags :data:`GROUND_FLAGS` names,
-    parsed (one-line :class:`LimbctlError` on a bad keyword or number; ranges checked by the config). ``serve``
-    registers them with their own defaults; ``track``'s are None until :func:`analysis_flags` resolves them."""
-    from limbctl.control.contact_points import ContactModel
-    from limbctl.control.ground import ActuatorSet
-
-    return dict(contacts=ContactModel(args.contacts), actuators=ActuatorSet(args.actuators),
-                lookahead_s=args.lookahead,
-                residual_bound_bw=_off_or_float("--residual-bound", args.residual_bound, "body weights"),
-                contact_capacity_bw=_off_or_float("--contact-capacity", args.contact_capacity, "body weights"),
-                contact_smoothing=_smoothing(args.contact_smoothing))
+def add_ground_start(parser, prefix: str) -> None:
+    """The body on the ground's ``--start-settle`` [control periods] (:func:`~limbctl.experiments.model_track.
+    settle_activations`), default None (:data:`GROUND_FLAGS`)."""
+    parser.add_argument("--start-settle", type=_settle_periods, default=None, metavar="PERIODS",
+                        help=f"{prefix}control periods of the law run from the start state (each from its "
+                             "pose and velocity, its activations kept) to settle the activations to the motion's first "
+                             "instant, an integer in [0, 1000]; 0: the activations holding the start pose at rest ("
+                             f"{_default_text('--start-settle', '10')})")
 
 
 def lowpass_hz(args) -> float:
@@ -212,24 +258,7 @@ def add_parser(sub) -> None:
                          f"given: {analysis_text()} (summary.json 'analysis_defaults'); off (animation): MuJoCo's contacts, nothing but the "
                          "contacts moves the root, and the wrench they could not give is reported; a fall (the root "
                          "25 cm below or 45 deg from its reference) ends the run")
-    add_ground_actuators(tp, prefix="--mot/--bvh on a model: ", analysis=True)
-    add_ground_contacts(tp, prefix="--mot/--bvh on a model: ", analysis=True)
-    tp.add_argument("--reserves", default="off", metavar="NM|off",
-                    help="--mot/--bvh on a model: a reserve torque actuator of this optimal torque [N m] on each "
-                         "controlled joint --actuators gives none (with cmc: the trunk, arms and hands of "
-                         "myo:fullbody; with none: every joint), at the cost of a muscle at full activation per NM "
-                         "(OpenSim CMC's reserves have 1); summary.json 'actuators' gives each reserve's peak and "
-                         "RMS [N m]; off (default, as earlier runs): none")
-    tp.add_argument("--residual-vertical", default=None, metavar="N|default",
-                    help="--mot/--bvh on a model, --residuals on: optimal force of the residual's vertical force [N] "
-                         "(its cost is (F/N)^2, as a muscle's activation squared), in (0, 1e4]; default: the "
-                         "--actuators set's (cmc 200 N, none 1 N; 100" + ANALYSIS_NOTE + ": with the law's own "
-                         "contacts CMC's 200 N let the residual carry a mean 17 N of the body's weight)")
-    tp.add_argument("--start-settle", type=_settle_periods, default=None, metavar="PERIODS",
-                    help="--mot/--bvh on a model: control periods of the law run from the start state (each from its "
-                         "pose and velocity, its activations kept) to settle the activations to the motion's first "
-                         "instant, an integer in [0, 1000]; default 0 (the activations holding the start pose at "
-                         "rest; 10" + ANALYSIS_NOTE + ")")
+    add_ground_flags(tp, prefix="--mot/--bvh on a model: ")
     tp.add_argument("--map", default=AUTO, metavar="NAME|FILE.toml",
                     help=f"--mot, --bvh with --model: coordinate mapping onto the model (sign and offset [deg or m] "
                          f"per coordinate, the root's six): {', '.join(SHIPPED)} (shipped) or a TOML file; {AUTO} "
@@ -248,7 +277,7 @@ def add_parser(sub) -> None:
                     help="control period [s] (default: 0.001 for the avatar; the model's timestep with --mot, a whole "
                          "multiple of it otherwise)")
     tp.add_argument("--wn", type=within(*WN_RANGE_RAD_S, "rad/s"), default=None, metavar="RAD_S",
-                    help="natural frequency of every joint's error dynamics [rad/s] (default 20; 40" + ANALYSIS_NOTE
+                    help="natural frequency of every joint's error dynamics [rad/s] (" + _default_text("--wn", "40")
                          + ")")
     tp.add_argument("--height", type=within(*HEIGHT_RANGE_M, "m"), default=1.75, metavar="M",
                     help=f"the avatar's body height [m] in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] "
@@ -280,16 +309,9 @@ def main(args) -> int:
     for flag, v in (("--grf", args.grf), ("--grf-loads", args.grf_loads)):
         if v is not None:
             raise LimbctlError(f"{flag} goes with --mot (an OpenSim motion), not --bvh")
-    for flag, given in (("--contacts", args.contacts not in (None, "mujoco")),
-                        ("--actuators", args.actuators not in (None, "none")),
-                        ("--lookahead", args.lookahead not in (None, 0.0)),
-                        ("--residual-bound", args.residual_bound not in (None, "off")),
-                        ("--contact-capacity", args.contact_capacity not in (None, "off")),
-                        ("--contact-smoothing", args.contact_smoothing not in (None, "default")),
-                        ("--residual-vertical", args.residual_vertical not in (None, "default")),
-                        ("--start-settle", args.start_settle not in (None, 0)),
-                        ("--reserves", args.reserves != "off")):
-        if given:  # the avatar on the ground (--root physics) is the animation law: MuJoCo's contacts, no residual
+    for flag, (attr, default) in GROUND_FLAGS.items():
+        if getattr(args, attr) not in (None, default):  # the avatar on the ground (--root physics) is the animation
+            # law: MuJoCo's contacts, no residual
             raise LimbctlError(f"{flag} goes with --model MODEL (a MuJoCo model tracked on the ground), not the avatar")
     if args.model is None:
         args.model = "avatar"
@@ -378,7 +400,7 @@ def main_mot(args, log) -> int:
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
                  duration=args.duration, dt=args.dt, body_mass_kg=args.mass,
-                 reserves_nm=_off_or_float("--reserves", args.reserves, "N m"), **{**defaults, **given})
+                 reserves_nm=reserves_nm(args), **{**defaults, **given})
     prepared = prepare(cfg)
     tr = run(cfg, prepared, progress=not args.quiet)
     summary = summarize(tr, cfg)
@@ -410,42 +432,28 @@ def main_mot(args, log) -> int:
     return 0
 
 
-WN_DEFAULT_RAD_S = 20.0
-"""``--wn``'s default [rad/s] but for ``--mot`` with ``--residuals on`` (the analysis configuration's 40)."""
-
-
 def analysis_flags(args) -> tuple[dict, dict, bool]:
-    """``track --model``'s ground flags as :class:`~limbctl.experiments.model_track.ModelTrackConfig` fields: those
-    given (``given``) and, for each not given, its default (``defaults``): with ``--mot`` and ``--residuals on``
-    (unless ``--contacts mujoco`` is given) the analysis configuration's
-    (:data:`~limbctl.experiments.model_track.ANALYSIS`; ``analysis`` true), else the flag's own (MuJoCo's contacts,
-    no actuator set, no look-ahead, bound, capacity or smoothing change, ``--wn`` 20)."""
-    from limbctl.control.contact_points import ContactModel
-    from limbctl.control.ground import ActuatorSet
+    """The ground flags of ``track --model`` and ``serve --model --mot/--bvh`` as
+    :class:`~limbctl.experiments.model_track.ModelTrackConfig` fields (the one resolution of both commands): those
+    given (``given``) and, for each not given, its default (``defaults``): with ``--mot`` and residuals on (unless
+    ``--contacts mujoco`` is given) the analysis configuration's (:data:`~limbctl.experiments.model_track.ANALYSIS`,
+    :func:`~limbctl.experiments.model_track.analysis_applies`; ``analysis`` true), else the flag's own
+    (:func:`own_default`: MuJoCo's contacts, no actuator set, no look-ahead, bound, capacity or smoothing change,
+    ``--wn`` 20, no settling). ``serve`` has no ``--residuals`` (on, the config's default) and no ``--wn``."""
     from limbctl.experiments.model_track import ANALYSIS, ResidualMode, analysis_applies
 
-    parsed = {
-        "contacts": None if args.contacts is None else ContactModel(args.contacts),
-        "actuators": None if args.actuators is None else ActuatorSet(args.actuators),
-        "lookahead_s": args.lookahead,
-        "residual_bound_bw": (None if args.residual_bound is None else
-                              ("off", _off_or_float("--residual-bound", args.residual_bound, "body weights"))),
-        "contact_capacity_bw": (None if args.contact_capacity is None else
-                                ("off", _off_or_float("--contact-capacity", args.contact_capacity, "body weights"))),
-        "contact_smoothing": (None if args.contact_smoothing is None else
-                              ("default", _smoothing(args.contact_smoothing))),
-        "residual_force_vertical_n": (None if args.residual_vertical is None else
-                                      ("default", _residual_vertical(args.residual_vertical))),
-        "omega_n": args.wn,
-        "start_settle_periods": args.start_settle,
-    }
-    given = {k: (v[1] if isinstance(v, tuple) else v) for k, v in parsed.items() if v is not None}
-    analysis = analysis_applies(args.mot, ResidualMode(args.residuals), given.get("contacts"))
-    own = {"contacts": ContactModel.MUJOCO, "actuators": ActuatorSet.NONE, "lookahead_s": 0.0,
-           "residual_bound_bw": None, "contact_capacity_bw": None, "contact_smoothing": None,
-           "residual_force_vertical_n": None, "omega_n": WN_DEFAULT_RAD_S, "start_settle_periods": 0}
-    defaults = {k: (getattr(ANALYSIS, k) if analysis else own[k]) for k in parsed if k not in given}
+    typed = {k: getattr(args, flag[2:].replace("-", "_"), None) for k, flag in ANALYSIS_FLAGS.items()}
+    given = {k: ground_value(ANALYSIS_FLAGS[k], v) for k, v in typed.items() if v is not None}
+    residuals = ResidualMode(getattr(args, "residuals", ResidualMode.ON.value))
+    analysis = analysis_applies(args.mot, residuals, given.get("contacts"))
+    defaults = {k: (getattr(ANALYSIS, k) if analysis else ground_value(flag, own_default(flag)))
+                for k, flag in ANALYSIS_FLAGS.items() if k not in given}
     return given, defaults, analysis
+
+
+def reserves_nm(args) -> float | None:
+    """``--reserves`` [N m] (None: off, its own default), which the analysis configuration does not set."""
+    return ground_value("--reserves", own_default("--reserves") if args.reserves is None else args.reserves)
 
 
 def _json_value(v):

@@ -5,8 +5,9 @@ The motion is prepared exactly as ``limbctl track --model MODEL --mot FILE`` pre
 6 Hz zero-phase low-pass, the reference sampled at the control period), and the law is the same: the
 ground loop (:func:`limbctl.experiments.model_track.make_loop`, ``MuscleLoop(..., ground=GroundParams(...))``)
 advanced one chunk of reference rows per :meth:`LiveTrack.step` with ``root_ref`` its free root's rows
-(:meth:`~limbctl.loop.muscle_loop.MuscleLoop.root_reference_rows`). A live run with no pushes is ``track
---mot``'s run period for period. A BVH clip (``--bvh`` with ``--model``) comes in the same way
+(:meth:`~limbctl.loop.muscle_loop.MuscleLoop.root_reference_rows`), from the start ``track`` settles
+(:func:`limbctl.experiments.model_track.settle_activations`). A live run with no pushes is ``track --mot``'s
+run period for period. A BVH clip (``--bvh`` with ``--model``) comes in the same way
 (:mod:`limbctl.reference.bvh_coordinates`).
 
 What differs from :class:`limbctl.serve.live_model.LiveModel` (whose page, frames, pushes and stiffness
@@ -83,6 +84,7 @@ class LiveTrack(LiveModel):
         self._root_rows = self.mloop.root_reference_rows(p.root_pos, p.root_quat, p.root_vel, p.root_acc)
         self._table_rows = p.table
         self._start = mt.start_state(p, self.mloop)
+        self._history = None  # the law's points' planned edge forces the settled start leaves (track's)
         self.motion_id = Path(cfg.mot if cfg.mot is not None else cfg.bvh).name
         self.motions = (self.motion_id,)
         self.joint_names = p.model.dof_names
@@ -101,6 +103,8 @@ class LiveTrack(LiveModel):
         self._user_k = {}
         self._t_passes = 0.0
         self._warm_up()
+        self._start, self._history = mt.settle_activations(self.mloop, self._start, p.table[:1], self._root_rows[:1],
+                                                           cfg.start_settle_periods)  # as track --mot settles it
         self.reset()
         mass = float(np.sum(m.body_mass[1 + self.moving])) if self.moving.size else 0.0
         self.force_max = max(1.0, round(FORCE_PER_KG * mass, -1))
@@ -182,6 +186,8 @@ class LiveTrack(LiveModel):
         d = mujoco.MjData(self._mj)
         mujoco.mj_copyData(d, self._mj, self._start)
         self.state = self.mloop.start(d=d, hold_start=False)
+        if self._history is not None:
+            self.state.ground_work.f_prev[:] = self._history
         self._push = (-1, -1)
         self._apply_stiffness()
 
@@ -192,8 +198,9 @@ class LiveTrack(LiveModel):
         self.reset()
 
     def reset(self) -> None:
-        """The motion's first frame, moving at its speed, held; time 0; pushes, PID integrals and warm start
-        cleared (the stiffness targets kept)."""
+        """The motion's first frame, moving at its speed, its activations settled as ``track`` settles them
+        (:attr:`~limbctl.experiments.model_track.ModelTrackConfig.start_settle_periods`, with the points' planned
+        forces it leaves); time 0; pushes, PID integrals and warm start cleared (the stiffness targets kept)."""
         self._t_passes = 0.0
         self._restart()
         self._kp = 0
