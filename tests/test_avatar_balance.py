@@ -84,3 +84,28 @@ def test_plan_of_a_given_duration_fits_the_run():
     plan, motion2, dur = am.balance_plan(cfg, plant, motion, 1.0)
     assert plan is not None and dur == pytest.approx(1.0 + plan.delay)
     assert plan.offset.shape[0] >= int(round(dur / DT)) + 1
+
+
+def test_a_push_late_in_the_balanced_throw_is_checked_against_the_runs_length(monkeypatch, tmp_path, capsys):
+    """``animate --root physics --motion throw --duration 1``: the balance plan delays the throw by 1.225 s, so the
+    run lasts 2.225 s (times are the run's, ``AvatarTaskConfig.balance``); a push at 1.5 s is inside it and reaches
+    the run (checked before against the unshifted 1 s, and refused), one at 2.3 s is past it and refused in one line.
+    The run itself is not simulated here (``am.run`` stubbed: the check is the CLI's, before it)."""
+    from limbctl.cli import main
+
+    class Ran(Exception):
+        pass
+
+    def ran(cfg, progress=False):
+        raise Ran(cfg.perturbations)
+
+    monkeypatch.setattr(am, "run", ran)
+    argv = ["animate", "--motion", "throw", "--root", "physics", "--duration", "1", "--no-video", "--quiet",
+            "--out", str(tmp_path / "out"), "--perturb"]
+    with pytest.raises(Ran) as e:
+        main([*argv, "push:torso:1.5:0.1:0,20,0"])
+    (p,) = e.value.args[0]
+    assert (p.body, p.t0) == ("torso", 1.5)
+    assert main([*argv, "push:torso:2.3:0.1:0,20,0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "T0 must be within [0, 2.225) s" in err, err

@@ -514,7 +514,7 @@ def _animate(args) -> int:
         from limbctl.perturbations import check_targets, parse, push_bodies
 
         plant, _, motion, _ = am.build(cfg)
-        horizon = args.duration if args.duration is not None else motion.one_pass_duration()
+        _, _, horizon = am.run_motion(cfg, plant, motion)  # the run's length: a balance plan may delay the motion
         perts = parse(args.perturb, horizon)
         bodies, welded = push_bodies(plant.model)
         check_targets(perts, plant.joint_names, bodies, joint_required=True, welded=welded)

@@ -179,6 +179,19 @@ def balance_plan(cfg: AvatarTaskConfig, plant: SkeletonPlant, motion: Motion, du
     return plan, motion2, duration2
 
 
+def run_motion(cfg: AvatarTaskConfig, plant: SkeletonPlant, motion: Motion
+               ) -> tuple[BalancePlan | None, Motion, float]:
+    """``(plan, motion', duration)`` that :func:`run` runs on the standing ``plant`` (:func:`build`): the balance
+    plan and the motion it delays (:func:`balance_plan`), and the run's real length [s] (``cfg.duration`` or the
+    motion's one pass, lengthened by the plan, in whole periods): the horizon a push's time is checked against
+    (times are the run's, :attr:`AvatarTaskConfig.balance`)."""
+    duration = cfg.duration if cfg.duration is not None else motion.one_pass_duration()
+    plan, motion, duration = balance_plan(cfg, plant, motion, duration)
+    if plan is not None:
+        duration = round(duration / cfg.dt) * cfg.dt
+    return plan, motion, duration
+
+
 def build_core(cfg: AvatarTaskConfig):
     """The avatar as a model of the core loop: ``(HillPairs, MuscleLoop)`` for ``cfg`` (body size,
     curves, short-range stiffness, ``dt``, ``wn``, allocation, linearization). Drive it with
@@ -209,11 +222,9 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
         run(replace(cfg, duration=2 * cfg.dt), warm_up=False)
         compile_load = time.perf_counter() - t0
     plant, controller, motion, reference = build(cfg)
-    duration = cfg.duration if cfg.duration is not None else motion.one_pass_duration()
-    plan, motion, duration = balance_plan(cfg, plant, motion, duration)
+    plan, motion, duration = run_motion(cfg, plant, motion)
     if plan is not None:
         reference = MotionReference(motion)
-        duration = round(duration / cfg.dt) * cfg.dt
     names = plant.joint_names
     muscles = tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor"))
     meta = {"motion": motion.name, "source": motion.source}
