@@ -273,6 +273,7 @@ def test_cmc_actuators_reserves_are_applied_replayed_and_reported():
     for v in a["reserve_Nm"].values():
         assert v["peak"] >= v["rms"] >= 0
     assert "reserves (cmc)" in mt.summary_table(s)
+    assert mt.make_loop(cfg, tr.prepared).ground == mt.ground_params(cfg, tr.prepared)  # what the summary reports
     assert mt.config("myo:legs", str(IK)).actuators is ActuatorSet.NONE  # the default: earlier results stand
 
 

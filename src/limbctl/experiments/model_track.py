@@ -620,30 +620,30 @@ def floor_velocity(p: Prepared, band: float = PointContacts.height) -> tuple:
 
 
 def make_loop(cfg: ModelTrackConfig, p: Prepared) -> MuscleLoop:
-    """The law on the ground for ``cfg``: :class:`MuscleLoop` with :class:`GroundParams` (``POINTS``: the
-    floor's velocity under the stance foot, :func:`floor_velocity`)."""
+    """The law on the ground for ``cfg``: :class:`MuscleLoop` with :func:`ground_params`."""
+    params = LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights)
+    return MuscleLoop(p.model, params, p.period, ground=ground_params(cfg, p))
+
+
+def ground_params(cfg: ModelTrackConfig, p: Prepared) -> GroundParams:
+    """The law's :class:`GroundParams` for ``cfg`` on the prepared motion ``p``: residuals, fall limits, contacts
+    (``POINTS``: the floor's velocity under the stance foot, :func:`floor_velocity`, and the points' capacity), the
+    residual's bound, the residual and reserve optimal forces of ``cfg.actuators`` (:func:`with_actuators`),
+    ``cfg.reserves_nm`` on each controlled joint that set leaves without a reserve, the vertical residual's
+    ``cfg.residual_force_vertical_n`` and the contact smoothing: what :func:`make_loop` builds the law with and
+    :func:`actuators_summary` reports."""
     points = PointContacts()
     if cfg.contacts is ContactModel.POINTS:
         points = PointContacts(floor_velocity=floor_velocity(p), capacity_bw=cfg.contact_capacity_bw)
     ground = GroundParams(residuals=cfg.residuals, fall_drop=cfg.fall_drop_m, fall_turn_deg=cfg.fall_turn_deg,
                           contacts=cfg.contacts, points=points, residual_bound_bw=cfg.residual_bound_bw)
-    ground = with_reserves(ground, cfg, p.model.controlled_names)
-    if cfg.contact_smoothing is not None:
-        ground = replace(ground, contact_track_weight=float(cfg.contact_smoothing))
-    params = LawParams(omega_n=cfg.omega_n, dt=p.dt, weights=cfg.weights)
-    return MuscleLoop(p.model, params, p.period, ground=ground)
-
-
-def with_reserves(ground: GroundParams, cfg: ModelTrackConfig, names) -> GroundParams:
-    """``ground`` with the residual and reserve optimal forces of ``cfg.actuators`` (:func:`with_actuators`),
-    ``cfg.reserves_nm`` on each controlled joint (``names``) that set leaves without a reserve and the vertical
-    residual's ``cfg.residual_force_vertical_n``: the optimal forces :func:`make_loop` and
-    :func:`actuators_summary` both read."""
-    ground = with_actuators(ground, cfg.actuators, names)
+    ground = with_actuators(ground, cfg.actuators, p.model.controlled_names)
     if cfg.reserves_nm is not None:
         ground = replace(ground, reserve_torque=float(cfg.reserves_nm))
     if cfg.residual_force_vertical_n is not None:
         ground = replace(ground, residual_force_vertical=float(cfg.residual_force_vertical_n))
+    if cfg.contact_smoothing is not None:
+        ground = replace(ground, contact_track_weight=float(cfg.contact_smoothing))
     return ground
 
 
@@ -968,7 +968,7 @@ def actuators_summary(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     and each reserve torque's peak ``max |tau|`` and RMS [N m] per controlled joint (what CMC's users read:
     a reserve past a few N m is a torque the muscles could not give)."""
     res = tr.result
-    g = with_reserves(GroundParams(), cfg, res.joint_names)  # make_loop's optimal forces
+    g = ground_params(cfg, tr.prepared)  # make_loop's
     fopt = residual_optimal(g, tr.prepared.mj)
     t_opt = reserve_optimal(g, res.joint_names)
     names = tr.prepared.model.dof_names  # the keys, per DOF
