@@ -278,6 +278,34 @@ def test_the_live_page_reads_a_ball_joint_as_its_rotation_vector(tmp_path):
         lm.set_stiffness("shoulder:x", 5.0)
 
 
+def _ball_on_ground():
+    """The ball shoulder on a free torso standing on a floor, a pedestal under it: ``(MjModel, MuJoCoModel)``."""
+    xml = XML.read_text().replace('<body name="torso" pos="0 0 1.5">', '<body name="torso" pos="0 0 1.0">'
+                                  '<freejoint name="root"/><geom name="pedestal" type="box" size="0.1 0.1 0.4" '
+                                  'pos="-0.12 0 -0.6" mass="20"/>', 1)
+    xml = xml.replace("<worldbody>", '<worldbody><geom name="floor" type="plane" size="2 2 0.1"/>', 1)
+    m = mujoco.MjModel.from_xml_string(xml)
+    return m, MuJoCoModel.from_mjmodel(m)
+
+
+def test_a_ball_joints_reserves_are_per_dof():
+    """``GroundParams.reserve_torques`` on the ball shoulder on the ground: the joint's name gives each of its three
+    DOFs the reserve, a DOF's name (``shoulder:y``, :attr:`MuJoCoModel.dof_names`) that DOF alone (over its joint's
+    entry, in either order), in the law's constants (keyed by the joint's name, repeated per DOF, only its last DOF took it and a DOF's name was refused)."""
+    from limbctl.control.ground import GroundParams, ResidualMode, reserve_optimal
+
+    m, mdl = _ball_on_ground()
+    assert mdl.dof_names == ("shoulder:x", "shoulder:y", "shoulder:z")
+    for reserves, want in (({"shoulder": 2.0}, [2.0, 2.0, 2.0]), ({"shoulder:y": 3.0}, [0.0, 3.0, 0.0]),
+                           ((("shoulder:z", 5.0), ("shoulder", 2.0)), [2.0, 2.0, 5.0])):  # the DOF's wins
+        loop = MuscleLoop(mdl, LawParams(omega_n=20.0, dt=mdl.timestep),
+                          ground=GroundParams(residuals=ResidualMode.ON, reserve_torques=reserves))
+        np.testing.assert_array_equal(loop._GR.consts.reserve_opt, want)  # exact: copies of the given torques
+    with pytest.raises(LimbctlError, match=r"'shoulder:w' is not a controlled joint or DOF of the model \(allowed: "
+                                           r"shoulder, shoulder:x, shoulder:y, shoulder:z\)"):
+        reserve_optimal(GroundParams(reserve_torques={"shoulder:w": 1.0}), mdl.dof_names, mdl.controlled_names)
+
+
 def test_a_ball_joint_on_a_body_on_the_ground_is_tracked():
     """The ball shoulder on a free torso standing on a floor (a pedestal under it, MuJoCo's contacts, the law on the
     ground with residuals on, the root held at its start): the ball's three rows are rows of the same ground
@@ -285,12 +313,7 @@ def test_a_ball_joint_on_a_body_on_the_ground_is_tracked():
     from limbctl.control.ground import GroundParams, ResidualMode
     from limbctl.plants.floor import rest_on_floor
 
-    xml = XML.read_text().replace('<body name="torso" pos="0 0 1.5">', '<body name="torso" pos="0 0 1.0">'
-                                  '<freejoint name="root"/><geom name="pedestal" type="box" size="0.1 0.1 0.4" '
-                                  'pos="-0.12 0 -0.6" mass="20"/>', 1)
-    xml = xml.replace("<worldbody>", '<worldbody><geom name="floor" type="plane" size="2 2 0.1"/>', 1)
-    m = mujoco.MjModel.from_xml_string(xml)
-    mdl = MuJoCoModel.from_mjmodel(m)
+    m, mdl = _ball_on_ground()
     assert mdl.ball_names == ("shoulder",) and mdl.n_c == 3  # the free root is the ground law's, not a row
     d = rest_on_floor(m)
     loop = MuscleLoop(mdl, LawParams(omega_n=20.0, dt=mdl.timestep), ground=GroundParams(residuals=ResidualMode.ON))

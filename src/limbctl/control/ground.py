@@ -141,8 +141,8 @@ class GroundParams:
         per ``reserve_torque``, applied through ``qfrc_applied`` and recorded (OpenSim CMC's reserve
         actuators; 1 N m as their optimal force in OpenSim's example setups, so they are a last resort).
     reserve_torques : tuple of (str, float)
-        Per-joint optimal reserve torques [N m] by controlled joint name, overriding
-        :attr:`reserve_torque` on those joints (a mapping is accepted and stored as sorted pairs; each
+        Per-DOF optimal reserve torques [N m] by controlled joint name (each of its DOFs) or DOF name (a ball
+        joint's ``NAME:x/y/z``, :func:`reserve_optimal`), overriding :attr:`reserve_torque` on those DOFs (a mapping is accepted and stored as sorted pairs; each
         value >= 0, 0: none on that joint; a name the model does not control is refused when the law is
         built). Default ``()``: :attr:`reserve_torque` everywhere. OpenSim CMC's gait2392 set
         (:data:`CMC_RESERVES`): 1 N m on hips, knees, ankles, subtalar, 100 N m on ``mtp``.
@@ -821,17 +821,25 @@ ROOT_ACC_MAX = 1e3
 """``OFF``: bound on each root acceleration unknown [m/s^2, rad/s^2] (100 g: no bound in practice)."""
 
 
-def reserve_optimal(params: GroundParams, names: Sequence[str]) -> np.ndarray:
-    """Each controlled joint's reserve optimal torque [N m] ``(n_c,)``, in the order of ``names`` (the
-    controlled joints'): :attr:`GroundParams.reserve_torque`, overridden by name per
-    :attr:`GroundParams.reserve_torques`; a name not among ``names`` raises :class:`LimbctlError`."""
+def reserve_optimal(params: GroundParams, names: Sequence[str], joints: Sequence[str] | None = None) -> np.ndarray:
+    """Each controlled DOF's reserve optimal torque [N m] ``(n_c,)``, in the order of ``names``, the DOFs' names
+    (:attr:`limbctl.plants.mujoco_model.MuJoCoModel.dof_names`: a hinge's joint name, a ball joint's ``NAME:x``,
+    ``NAME:y``, ``NAME:z``): :attr:`GroundParams.reserve_torque`, overridden per :attr:`GroundParams.reserve_torques`,
+    each of whose names is a joint's (``joints``: each DOF's joint, :attr:`~limbctl.plants.mujoco_model.MuJoCoModel.
+    controlled_names`, default ``names``; each of its DOFs) or a DOF's (that DOF, over its joint's). A name among
+    neither raises :class:`LimbctlError`."""
+    names = list(names)
+    joints = names if joints is None else list(joints)
+    if len(joints) != len(names):
+        raise LimbctlError(f"reserve_optimal: joints must give each of the {len(names)} DOFs' joint, got {len(joints)}")
     out = np.full(len(names), float(params.reserve_torque))
-    index = {n: i for i, n in enumerate(names)}
-    for name, value in params.reserve_torques:
-        if name not in index:
-            raise LimbctlError(f"reserve_torques: {name!r} is not a controlled joint of the model "
-                               f"(allowed: {', '.join(names)})")
-        out[index[name]] = float(value)
+    for name, _ in params.reserve_torques:
+        if name not in names and name not in joints:
+            raise LimbctlError(f"reserve_torques: {name!r} is not a controlled joint or DOF of the model "
+                               f"(allowed: {', '.join(dict.fromkeys([*joints, *names]))})")
+    for of in (joints, names):  # a joint's entries, then a DOF's, which win
+        for name, value in params.reserve_torques:
+            out[[i for i, n in enumerate(of) if n == name]] = float(value)
     return out
 
 
@@ -855,9 +863,11 @@ def residual_box(params: GroundParams, bw: float, fopt: np.ndarray) -> np.ndarra
     return box
 
 
-def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[str] | None = None) -> GroundConsts:
-    """The :class:`GroundConsts` of ``params`` on the model ``m``; ``controlled`` the controlled joints'
-    names, in the law's order (needed for :attr:`GroundParams.reserve_torques`)."""
+def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[str] | None = None,
+                  joints: Sequence[str] | None = None) -> GroundConsts:
+    """The :class:`GroundConsts` of ``params`` on the model ``m``; ``controlled`` the controlled DOFs' names and
+    ``joints`` each one's joint, in the law's order (needed for :attr:`GroundParams.reserve_torques`;
+    :func:`reserve_optimal`)."""
     bw = float(mujoco.mj_getTotalmass(m) * np.linalg.norm(m.opt.gravity))
     if not bw > 0:
         raise LimbctlError("a body on the ground needs gravity and mass (its body weight m g is 0)")
@@ -866,7 +876,7 @@ def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[
         if params.reserve_torques or params.reserve_torque > 0:
             raise LimbctlError("reserve torques need the controlled joints' names (ground_consts(controlled=...))")
         controlled = [""]
-    t_opt = reserve_optimal(params, list(controlled))
+    t_opt = reserve_optimal(params, list(controlled), joints)
     if params.contacts is ContactModel.MUJOCO and m.opt.cone != int(mujoco.mjtCone.mjCONE_PYRAMIDAL):
         raise LimbctlError("a body on the ground needs the pyramidal friction cone (<option cone=\"pyramidal\"/>): "
                            "its contact rows are then the pyramid's edges, each force >= 0")

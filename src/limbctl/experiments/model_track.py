@@ -970,8 +970,8 @@ def actuators_summary(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     res = tr.result
     g = ground_params(cfg, tr.prepared)  # make_loop's
     fopt = residual_optimal(g, tr.prepared.mj)
-    t_opt = reserve_optimal(g, res.joint_names)
     names = tr.prepared.model.dof_names  # the keys, per DOF
+    t_opt = reserve_optimal(g, names, res.joint_names)
     out = {"set": cfg.actuators.value, "reserves_Nm": cfg.reserves_nm,
            "residual_optimal": {"FX_N": float(fopt[0]), "FY_N": float(fopt[1]), "FZ_N": float(fopt[2]),
                                 "MX_Nm": float(fopt[3]), "MY_Nm": float(fopt[4]), "MZ_Nm": float(fopt[5]),
