@@ -291,7 +291,8 @@ def _ball_on_ground():
 def test_a_ball_joints_reserves_are_per_dof():
     """``GroundParams.reserve_torques`` on the ball shoulder on the ground: the joint's name gives each of its three
     DOFs the reserve, a DOF's name (``shoulder:y``, :attr:`MuJoCoModel.dof_names`) that DOF alone (over its joint's
-    entry, in either order), in the law's constants (keyed by the joint's name, repeated per DOF, only its last DOF took it and a DOF's name was refused)."""
+    entry, in either order), in the law's constants (keyed by the joint's name, repeated per DOF, only its last DOF
+    took it and a DOF's name was refused)."""
     from limbctl.control.ground import GroundParams, ResidualMode, reserve_optimal
 
     m, mdl = _ball_on_ground()

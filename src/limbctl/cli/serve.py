@@ -40,7 +40,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "the floor, the 6 Hz low-pass) and tracked live on the ground as track tracks it (residuals "
                          "on, track's default, and the ground flags resolved as track resolves them: each not given "
                          "takes the analysis configuration's value, README), pushable; from its first frame again at "
-                         "its end; a fall restarts it, said in the page's log. With --model, --bvh does the same for a clip (retargeted as track --model "
+                         "its end; a fall restarts it, said in the page's log. With --model, --bvh does the same "
+                         "for a clip (retargeted as track --model "
                          "--bvh does). --start, --duration and --lowpass apply to it as to a clip")
     add_ground_flags(sp, prefix="with --model and --mot/--bvh, as for `limbctl track`: ")
     add_clip_window(sp, used="played", prefix="with --bvh: ")

@@ -49,7 +49,8 @@ ANALYSIS_FLAGS = {"contacts": "--contacts", "actuators": "--actuators", "lookahe
 
 GROUND_FLAGS = {"--contacts": ("contacts", "mujoco"), "--actuators": ("actuators", "none"),
                 "--lookahead": ("lookahead", 0.0), "--residual-bound": ("residual_bound", "off"),
-                "--contact-capacity": ("contact_capacity", "off"), "--contact-smoothing": ("contact_smoothing", "default"),
+                "--contact-capacity": ("contact_capacity", "off"),
+                "--contact-smoothing": ("contact_smoothing", "default"),
                 "--residual-vertical": ("residual_vertical", "default"), "--start-settle": ("start_settle", 0),
                 "--reserves": ("reserves", "off")}
 """The body on the ground's flags, as ``limbctl track --model`` and ``limbctl serve --model --mot/--bvh`` take them
@@ -149,9 +150,9 @@ def add_ground_contacts(parser, prefix: str) -> None:
 
     pc, gp = PointContacts(), GroundParams()
     parser.add_argument("--contacts", choices=[c.value for c in ContactModel], default=None,
-                        help=f"{prefix}where the feet's contact forces come from ({_default_text('--contacts', 'points')}"
-                             "). mujoco: MuJoCo's soft "
-                             "contacts, physically honest, the only mode with --residuals off, and what earlier runs "
+                        help=f"{prefix}where the feet's contact forces come from ("
+                             f"{_default_text('--contacts', 'points')}). mujoco: MuJoCo's soft contacts, "
+                             "physically honest, the only mode with --residuals off, and what earlier runs "
                              "used; points (analysis mode, residuals on: contacts computed by the law, as Fluit et "
                              "al. 2014's GRF prediction: points on each foot (the ends of its collision capsules; 8 "
                              f"per foot on myo:legs), each active within {pc.height:g} m of the floor and slower than "
@@ -309,9 +310,8 @@ def main(args) -> int:
     for flag, v in (("--grf", args.grf), ("--grf-loads", args.grf_loads)):
         if v is not None:
             raise LimbctlError(f"{flag} goes with --mot (an OpenSim motion), not --bvh")
-    for flag, (attr, default) in GROUND_FLAGS.items():
-        if getattr(args, attr) not in (None, default):  # the avatar on the ground (--root physics) is the animation
-            # law: MuJoCo's contacts, no residual
+    for flag, (attr, default) in GROUND_FLAGS.items():  # the avatar on the ground (--root physics) is the animation
+        if getattr(args, attr) not in (None, default):  # law: MuJoCo's contacts, no residual
             raise LimbctlError(f"{flag} goes with --model MODEL (a MuJoCo model tracked on the ground), not the avatar")
     if args.model is None:
         args.model = "avatar"

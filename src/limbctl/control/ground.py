@@ -142,10 +142,10 @@ class GroundParams:
         actuators; 1 N m as their optimal force in OpenSim's example setups, so they are a last resort).
     reserve_torques : tuple of (str, float)
         Per-DOF optimal reserve torques [N m] by controlled joint name (each of its DOFs) or DOF name (a ball
-        joint's ``NAME:x/y/z``, :func:`reserve_optimal`), overriding :attr:`reserve_torque` on those DOFs (a mapping is accepted and stored as sorted pairs; each
-        value >= 0, 0: none on that joint; a name the model does not control is refused when the law is
-        built). Default ``()``: :attr:`reserve_torque` everywhere. OpenSim CMC's gait2392 set
-        (:data:`CMC_RESERVES`): 1 N m on hips, knees, ankles, subtalar, 100 N m on ``mtp``.
+        joint's ``NAME:x/y/z``, :func:`reserve_optimal`), overriding :attr:`reserve_torque` on those DOFs (a
+        mapping is accepted and stored as sorted pairs; each value >= 0, 0: none on that DOF; a name the model does
+        not control is refused when the law is built). Default ``()``: :attr:`reserve_torque` everywhere. OpenSim
+        CMC's gait2392 set (:data:`CMC_RESERVES`): 1 N m on hips, knees, ankles, subtalar, 100 N m on ``mtp``.
     residual_force_vertical : float or None
         Optimal force of the residual force along gravity [N] (None, the default: :attr:`residual_force`,
         as on the horizontal axes). OpenSim CMC's gait2392 residuals: FY (vertical) 200 N, FX and FZ 100 N
