@@ -158,28 +158,37 @@ def test_page_loads_without_console_errors_and_renders_the_body(page):
 
 def test_play_advances_the_server_and_the_picture(server, page):
     page.wait_still()  # paused at the wave's start (the server's default: no autoplay)
-    before = server_stats(server)["frames"]
-    t0 = page.page.evaluate("window.limbctl.drawnT")
-    shot0 = pixels(canvas_png(page))
-    page.page.click("#play")
-    assert wait_until(lambda: server_stats(server)["playing"])
-    # the page pauses itself on the first frame it draws 1 s later (the wave has raised the arm, in 0.9 s):
-    # pausing from here instead left the run going while this process waited on a loaded machine, and the
-    # screenshot, taken while playing, could show another phase of the wave (0.27 % moved once, not 2.3 %)
-    t1 = page.page.evaluate("""(t) => new Promise((done) => {
-        const f = () => { const s = window.limbctl;
-            if (s.drawnT !== null && s.drawnT >= t) { document.getElementById("play").click(); done(s.drawnT); }
-            else requestAnimationFrame(f); };
-        f(); })""", t0 + 1.0)
-    assert wait_until(lambda: not server_stats(server)["playing"])
-    page.wait_still()
-    assert server_stats(server)["frames"] > before
-    # the arm stays raised (waving the forearm) until 2.4 s into the wave (motions/wave.toml): a pause that
-    # reaches the server over a second late, on a loaded machine, still shows it up
-    shot1 = pixels(canvas_png(page))
-    # the arm moved: a visible share of the picture changed (measured 2.3% of the 16-px blocks)
-    assert moved_share(shot0, shot1) > 0.005
-    assert page.errors == []
+    # played at a fifth of real time (the page's speed slider, in steps of 0.1), so the pause below may reach the
+    # server up to 7 s (wall) after the page asked: at 1x, a pause 2 s late on a loaded machine reached it with the arm
+    # lowered again and the picture as at the start (0.27 % of the blocks moved, 1 run of 10)
+    page.page.locator("#speed").fill("0.2")
+    assert wait_until(lambda: server_stats(server)["speed"] == 0.2)
+    try:
+        before = server_stats(server)["frames"]
+        t0 = page.page.evaluate("window.limbctl.drawnT")
+        shot0 = pixels(canvas_png(page))
+        page.page.click("#play")
+        assert wait_until(lambda: server_stats(server)["playing"])
+        # the page pauses itself on the first frame it draws 1 s later (the wave has raised the arm, in 0.9 s):
+        # pausing from here instead left the run going while this process waited on a loaded machine, and the
+        # screenshot, taken while playing, could show another phase of the wave
+        page.page.evaluate("""(t) => new Promise((done) => {
+            const f = () => { const s = window.limbctl;
+                if (s.drawnT !== null && s.drawnT >= t) { document.getElementById("play").click(); done(s.drawnT); }
+                else requestAnimationFrame(f); };
+            f(); })""", t0 + 1.0)
+        assert wait_until(lambda: not server_stats(server)["playing"])
+        page.wait_still()
+        stats = server_stats(server)
+        assert stats["frames"] > before
+        # the arm stays raised (waving the forearm) from 0.9 s until 2.4 s into the wave (motions/wave.toml)
+        shot1 = pixels(canvas_png(page))
+        # the arm moved: a visible share of the picture changed (measured 2.3% of the 16-px blocks)
+        assert moved_share(shot0, shot1) > 0.005, stats["t_s"]
+        assert page.errors == []
+    finally:  # the tests after this one play at 1x
+        page.page.locator("#speed").fill("1")
+        assert wait_until(lambda: server_stats(server)["speed"] == 1.0)
 
 
 def test_push_from_the_page_deviates_and_recovers(server, page):
