@@ -47,7 +47,8 @@ def test_the_ground_flags_own_defaults_are_the_configs():
 
     fields = {f.name: f.default for f in dataclasses.fields(ModelTrackConfig)}
     to_field = {**{flag: k for k, flag in track.ANALYSIS_FLAGS.items()}, "--reserves": "reserves_nm"}
-    assert set(track.GROUND_FLAGS) | {"--wn"} == set(to_field)
+    # --wn and --mass are track's own flags (serve has neither; --mass is the avatar's too), the rest the ground's
+    assert set(track.GROUND_FLAGS) | {"--wn", "--mass"} == set(to_field)
     for flag in to_field:
         assert track.ground_value(flag, track.own_default(flag)) == fields[to_field[flag]], flag
     p = _build_parser()

@@ -163,7 +163,10 @@ def test_ctrl_c_during_a_frames_write_is_taken_after_it():
 
     class Writer:
         def append_data(self, frame):
-            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C in the middle of the write
+            # Ctrl-C in the middle of the write, raised in this thread: its handler has run when raise_signal
+            # returns. os.kill(getpid()) let the kernel deliver it to another of the process's threads (pytest-xdist
+            # runs some) after this write had returned, so under load the test saw no interrupt (a flake)
+            signal.raise_signal(signal.SIGINT)
             events.append("written")  # not reached if the interrupt were raised here
 
     with pytest.raises(KeyboardInterrupt):
