@@ -137,7 +137,7 @@ def test_the_full_bodys_analysis_defaults_add_reserves_the_plates_mass_and_no_sm
                                                                    if k not in own}  # the legs' otherwise
     assert parsed("myo:fullbody")[1]["body_mass_kg"] is None  # no plates: the model's own
     _, legs, _ = parsed("myo:legs", "--grf", str(GRF))
-    assert legs["reserves_nm"] is None and legs["body_mass_kg"] is None and legs["contact_smoothing"] == 10.0
+    assert legs["reserves_nm"] is None and legs["body_mass_kg"] is None and legs["contact_smoothing"] == mt.ANALYSIS.contact_smoothing
     given, defaults, _ = parsed("myo:fullbody", "--grf", str(GRF), "--reserves", "off", "--mass", "model")
     assert given == {"reserves_nm": None, "body_mass_kg": None} and "reserves_nm" not in defaults
     assert parsed("myo:fullbody", "--grf", str(GRF), "--mass", "72.6")[0]["body_mass_kg"] == 72.6

@@ -174,14 +174,17 @@ def add_ground_contacts(parser, prefix: str) -> None:
                              "MuJoCo's contacts off)")
     parser.add_argument("--residual-bound", default=None, metavar="BW|off",
                         help=f"{prefix}with residuals on: bound on each of the residual's three forces [body "
-                             "weights] (with --residual-peak vector, on their vector's magnitude) (e.g. 0.05, issue 19's "
+                             "weights] (with --residual-peak vector, on their vector's magnitude) (e.g. 0.05, "
+                             "issue 19's "
                              "peak target): what the residual may not give, the "
                              "contacts, muscles and reserves must; off: unbounded ("
                              f"{_default_text('--residual-bound', '0.05')})")
     parser.add_argument("--residual-peak", choices=["axis", "vector"], default=None,
-                        help=f"{prefix}with --residual-bound: what it bounds ({_default_text('--residual-peak', 'vector')}). "
+                        help=f"{prefix}with --residual-bound: what it bounds ("
+                             f"{_default_text('--residual-peak', 'vector')}). "
                              "axis: each of the residual's three forces (world axes), as OpenSim reports its residual "
-                             "actuators, so the force vector's magnitude may reach sqrt(3) times the bound; vector: the "
+                             "actuators, so the force vector's magnitude may reach sqrt(3) times the bound; vector: "
+                             "the "
                              "vector's magnitude (each axis within the bound / sqrt(3)); summary.json 'residual' gives "
                              "both peaks (peak_force_bw, the vector's; peak_force_axis_bw)")
     parser.add_argument("--contact-capacity", default=None, metavar="BW|off",
@@ -341,7 +344,8 @@ def main(args) -> int:
         if getattr(args, attr) not in (None, default):  # law: MuJoCo's contacts, no residual
             raise LimbctlError(f"{flag} goes with --model MODEL (a MuJoCo model tracked on the ground), not the avatar")
     if args.adjust_com != "off":
-        raise LimbctlError("--adjust-com goes with --model MODEL and --mot (a MuJoCo model's mass center), not the avatar")
+        raise LimbctlError("--adjust-com goes with --model MODEL and --mot (a MuJoCo model's mass center), "
+                           "not the avatar")
     if args.model is None:
         args.model = "avatar"
     if args.root is None:

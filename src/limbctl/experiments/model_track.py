@@ -42,6 +42,7 @@ from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
+from scipy.integrate import trapezoid
 
 from limbctl.control.contact_points import ContactModel, PointContacts
 from limbctl.control.ground import (ActuatorSet, GroundParams, ResidualBound, ResidualMode, reserve_optimal,
@@ -273,6 +274,8 @@ class ModelTrackConfig:
             raise LimbctlError(f"body_mass_kg (--mass) must be in [{BODY_MASS_RANGE_KG[0]:g}, "
                                f"{BODY_MASS_RANGE_KG[1]:g}] kg, got {self.body_mass_kg!r}")
         check_enum("residual_bound_shape (--residual-peak)", self.residual_bound_shape, ResidualBound)
+        if self.residual_bound_shape is not ResidualBound.AXIS and self.residuals is not ResidualMode.ON:
+            raise LimbctlError("--residual-peak goes with --residuals on (with off no residual is applied)")
         if self.residual_bound_bw is not None:
             if self.residuals is not ResidualMode.ON:
                 raise LimbctlError("--residual-bound goes with --residuals on (with off no residual is applied)")
@@ -391,7 +394,8 @@ ANALYSIS_MODELS = {
 walk's start is infeasible and the wrists drift 43 deg RMS; README, "What stands, the full body"), and the mass
 from the force plates: the model's 84.3 kg is 16 % past the example subject's 72.6 kg (the plates say 72.9 kg),
 and at its own mass the vertical GRF was 14.8 / 17.4 % of body weight RMS from the plates against 10.1 / 10.3 %
-at the subject's (whole walk, then-analysis flags at ``--wn 20``); and no contact smoothing (0, the legs' 10):
+at the subject's (whole walk, then-analysis flags at ``--wn 20``); and no contact smoothing (0; measured when
+the legs' was 10, now 3):
 with the legs' configuration (and the two above) the whole walk's vertical GRF was 12.3 / 12.9 % of body weight RMS
 from the plates (correlation 0.935 / 0.931), its misses in double support (the load passed between the feet too
 slowly: 20-33 % over 0.1 s at 1.3 and 1.9 s); smoothing 5 / 3 / 1 / 0 gave 9.3 / 9.8, 6.8 / 7.5, 5.2 / 7.0,
@@ -509,7 +513,7 @@ def plates_mass_kg(plates: Plates, g: float, source: str) -> float:
     :data:`BODY_MASS_RANGE_KG`."""
     fy = np.sum([p.force[:, 1] for p in plates.plates], axis=0)
     t = plates.time
-    mean = float(np.trapezoid(fy, t) / (t[-1] - t[0])) if t.size > 1 else float(fy[0])
+    mean = float(trapezoid(fy, t) / (t[-1] - t[0])) if t.size > 1 else float(fy[0])
     kg = mean / g
     if not BODY_MASS_RANGE_KG[0] <= kg <= BODY_MASS_RANGE_KG[1]:
         raise LimbctlError(f"--mass plates: the plates of --grf {source} carry a mean vertical force of {mean:.4g} N, "
@@ -695,6 +699,9 @@ def adjust_mass_center(p: Prepared, body: str) -> dict:
         m.body_ipos[b, a] += COM_PROBE_M
         G[:, j] = (_mean_reference_moment(p, tt, fr, ptr, tqr, qv, qa)[:2] - before[:2]) / COM_PROBE_M
     shift = np.zeros(3)
+    if abs(np.linalg.det(G)) < 1e-12 * max(1.0, float(np.abs(G).max()) ** 2):
+        raise LimbctlError(f"--adjust-com {body}: moving its mass center does not change the reference's mean "
+                           "horizontal moments (pick a body the stance carries, as RRA's torso)")
     shift[axes] = np.linalg.solve(G, -before[:2])
     m.body_ipos[b] = ipos0 + shift
     mujoco.mj_setConst(m, mujoco.MjData(m))
