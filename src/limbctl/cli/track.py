@@ -158,7 +158,7 @@ def add_ground_contacts(parser, prefix: str) -> None:
     (``prefix``: put before each help; the defaults quoted from :class:`~limbctl.control.contact_points.PointContacts`
     and :class:`~limbctl.control.ground.GroundParams`), default None (:data:`GROUND_FLAGS`)."""
     from limbctl.control.contact_points import ContactModel, PointContacts
-    from limbctl.control.ground import GroundParams
+    from limbctl.control.ground import GroundParams, ResidualBound
 
     pc, gp = PointContacts(), GroundParams()
     parser.add_argument("--contacts", choices=[c.value for c in ContactModel], default=None,
@@ -175,18 +175,16 @@ def add_ground_contacts(parser, prefix: str) -> None:
     parser.add_argument("--residual-bound", default=None, metavar="BW|off",
                         help=f"{prefix}with residuals on: bound on each of the residual's three forces [body "
                              "weights] (with --residual-peak vector, on their vector's magnitude) (e.g. 0.05, "
-                             "issue 19's "
-                             "peak target): what the residual may not give, the "
-                             "contacts, muscles and reserves must; off: unbounded ("
+                             "issue 19's peak target): what the residual may not give, the contacts, muscles and "
+                             "reserves must; off: unbounded ("
                              f"{_default_text('--residual-bound', '0.05')})")
-    parser.add_argument("--residual-peak", choices=["axis", "vector"], default=None,
+    parser.add_argument("--residual-peak", choices=[c.value for c in ResidualBound], default=None,
                         help=f"{prefix}with --residual-bound: what it bounds ("
                              f"{_default_text('--residual-peak', 'vector')}). "
                              "axis: each of the residual's three forces (world axes), as OpenSim reports its residual "
                              "actuators, so the force vector's magnitude may reach sqrt(3) times the bound; vector: "
-                             "the "
-                             "vector's magnitude (each axis within the bound / sqrt(3)); summary.json 'residual' gives "
-                             "both peaks (peak_force_bw, the vector's; peak_force_axis_bw)")
+                             "the vector's magnitude (each axis within the bound / sqrt(3)); summary.json 'residual' "
+                             "gives both peaks (peak_force_bw, the vector's; peak_force_axis_bw)")
     parser.add_argument("--contact-capacity", default=None, metavar="BW|off",
                         help=f"{prefix}with --contacts points: each pyramid edge's force capacity [body weights], "
                              "times a C1 step falling to 0 at the height band's top and at the speed threshold, so a "
