@@ -566,3 +566,46 @@ def test_one_dof_warm_start_takes_one_linear_step_while_the_active_set_holds():
         np.testing.assert_allclose(x_w, x_c, rtol=0, atol=1e-12)  # the same formula on the same active set
         passes.append(work_w[1])
     assert passes[0] > 2 and sum(p == 2 for p in passes[1:]) >= 35  # cold first, then mostly one step
+
+
+def _dot4_reference(a, b, k):
+    """qp._dot4's sum in plain Python floats: four partial sums (p mod 4) added pairwise."""
+    s = [0.0, 0.0, 0.0, 0.0]
+    p = 0
+    while p + 4 <= k:
+        for q in range(4):
+            s[q] += float(a[p + q]) * float(b[p + q])
+        p += 4
+    while p < k:
+        s[0] += float(a[p]) * float(b[p])
+        p += 1
+    return (s[0] + s[1]) + (s[2] + s[3])
+
+
+def test_modified_cholesky_four_rows_at_once_is_row_by_row():
+    """qp._chol_mod factors four rows at a time (qp._dot4x4) with each dot product in the same partial sums as
+    one row alone: the factor equals, bit for bit, the row-by-row modified Cholesky written out in Python,
+    on the Newton systems' sizes (the legs' 20 rows, the full body's 77, sizes with a 1-3 row tail) and on a
+    semidefinite matrix whose dependent pivots are raised to S."""
+    from limbctl.control.qp import _chol_mod
+
+    rng = np.random.default_rng(13)
+    for n, dependent in ((20, False), (77, False), (7, True), (14, True), (5, False)):
+        B = rng.standard_normal((n, 3 * n)) * (rng.random((n, 3 * n)) < 0.3)
+        if dependent:  # rows 1 and 3 copies of row 0 (a DOF no free column moves on its own)
+            B[1] = B[0]
+            B[3] = 2.0 * B[0]
+        H = np.tril(B @ B.T)
+        S = np.diag(H).copy() + 1.0
+        L = H.copy()
+        for j in range(n):  # the reference: row by row, qp._chol_mod's formula
+            d = L[j, j] - _dot4_reference(L[j], L[j], j)
+            if not d > 1e-13 * S[j]:
+                d = S[j] if S[j] > 0.0 else 1.0
+            L[j, j] = math.sqrt(d)
+            rl = 1.0 / L[j, j]
+            for i in range(j + 1, n):
+                L[i, j] = (L[i, j] - _dot4_reference(L[i], L[j], j)) * rl
+        out = H.copy()
+        _chol_mod(out, n, S)
+        assert np.array_equal(np.tril(out), np.tril(L)), n  # the same arithmetic: no tolerance

@@ -382,8 +382,17 @@ def _chol_mod(H, n, S):
         ljj = math.sqrt(d)
         H[j, j] = ljj
         rl = 1.0 / ljj
-        for i in range(j + 1, n):
+        i = j + 1
+        while i + 4 <= n:  # four rows at once against row j: 16 independent sums, row j's loads shared
+            d0, d1, d2, d3 = _dot4x4(H, i, j, j)
+            H[i, j] = (H[i, j] - d0) * rl
+            H[i + 1, j] = (H[i + 1, j] - d1) * rl
+            H[i + 2, j] = (H[i + 2, j] - d2) * rl
+            H[i + 3, j] = (H[i + 3, j] - d3) * rl
+            i += 4
+        while i < n:
             H[i, j] = (H[i, j] - _dot4(H, i, j, j)) * rl
+            i += 1
 
 
 @njit(cache=True, inline="always")
@@ -404,6 +413,46 @@ def _dot4(H, i, j, k):
         s0 += H[i, p] * H[j, p]
         p += 1
     return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True, inline="always")
+def _dot4x4(H, i, j, k):
+    """:func:`_dot4` of rows ``i .. i + 3`` against row ``j`` at once (each the same four partial sums in the
+    same order, so the same numbers): sixteen independent sums where one row's four were bound by the adds'
+    latency, and row ``j``'s values loaded once for the four."""
+    a0 = a1 = a2 = a3 = b0 = b1 = b2 = b3 = 0.0
+    c0 = c1 = c2 = c3 = e0 = e1 = e2 = e3 = 0.0
+    p = 0
+    while p + 4 <= k:
+        h0 = H[j, p]
+        h1 = H[j, p + 1]
+        h2 = H[j, p + 2]
+        h3 = H[j, p + 3]
+        a0 += H[i, p] * h0
+        a1 += H[i, p + 1] * h1
+        a2 += H[i, p + 2] * h2
+        a3 += H[i, p + 3] * h3
+        b0 += H[i + 1, p] * h0
+        b1 += H[i + 1, p + 1] * h1
+        b2 += H[i + 1, p + 2] * h2
+        b3 += H[i + 1, p + 3] * h3
+        c0 += H[i + 2, p] * h0
+        c1 += H[i + 2, p + 1] * h1
+        c2 += H[i + 2, p + 2] * h2
+        c3 += H[i + 2, p + 3] * h3
+        e0 += H[i + 3, p] * h0
+        e1 += H[i + 3, p + 1] * h1
+        e2 += H[i + 3, p + 2] * h2
+        e3 += H[i + 3, p + 3] * h3
+        p += 4
+    while p < k:
+        h0 = H[j, p]
+        a0 += H[i, p] * h0
+        b0 += H[i + 1, p] * h0
+        c0 += H[i + 2, p] * h0
+        e0 += H[i + 3, p] * h0
+        p += 1
+    return (((a0 + a1) + (a2 + a3)), ((b0 + b1) + (b2 + b3)), ((c0 + c1) + (c2 + c3)), ((e0 + e1) + (e2 + e3)))
 
 
 @njit(cache=True)
