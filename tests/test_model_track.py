@@ -108,7 +108,7 @@ def test_scale_mass_keeps_the_mass_distribution():
     pytest.importorskip("myo_sim")
     import mujoco
 
-    from limbctl.experiments.model_track import scale_mass
+    from limbctl.experiments.track_setup import scale_mass
     from limbctl.plants.mujoco_model import load_mjmodel
 
     m = load_mjmodel("myo:legs")
@@ -177,11 +177,12 @@ def test_residuals_on_applies_a_root_wrench_replayed_exactly(tmp_path):
     contact forces and every coordinate recorded are the run's own."""
     pytest.importorskip("myo_sim")
     from limbctl.experiments import model_track as mt
+    from limbctl.experiments import track_outputs as to
 
     cfg = mt.config("myo:legs", str(IK), grf=str(GRF), grf_loads=str(LOADS), duration=0.2,
                     residuals=mt.ResidualMode.ON)
     tr = mt.run(cfg)
-    s = mt.summarize(tr, cfg)
+    s = to.summarize(tr, cfg)
     assert tr.fell is None and s["fell"] is None
     assert s["residual"]["applied"] is True and s["residual"]["force_N"]["rms"]["y"] > 0
     assert s["contact_mismatch_N"]["max"] >= s["contact_mismatch_N"]["mean"] >= 0
@@ -214,16 +215,17 @@ def test_the_whole_walk_completes_and_says_what_it_missed(tmp_path):
     TRACKING_MISS_DEG and a peak residual past RESIDUAL_MISS_BW, and says so in a warning."""
     pytest.importorskip("myo_sim")
     from limbctl.experiments import model_track as mt
+    from limbctl.experiments import track_outputs as to
 
     cfg = mt.config("myo:legs", str(IK), grf=str(GRF), grf_loads=str(LOADS), residuals=mt.ResidualMode.ON)
     tr = mt.run(cfg)
-    s = mt.summarize(tr, cfg)
+    s = to.summarize(tr, cfg)
     assert tr.fell is None and s["t_end_s"] == pytest.approx(4.0, abs=1e-9)
     np.testing.assert_allclose(tr.qpos[:, :7], tr.result.root_q, atol=1e-12)  # the replay is the run's record
-    worse = {n for n, v in s["rms_error_deg"].items() if v > mt.TRACKING_MISS_DEG}
+    worse = {n for n, v in s["rms_error_deg"].items() if v > to.TRACKING_MISS_DEG}
     assert {m.split()[0] for m in s["missed"] if " tracked to " in m} == worse
     peak = s["residual"]["peak_force_bw"]
-    assert any("residual" in m for m in s["missed"]) == (peak > mt.RESIDUAL_MISS_BW)
+    assert any("residual" in m for m in s["missed"]) == (peak > to.RESIDUAL_MISS_BW)
     assert bool(s["missed"]) == any("missed its targets" in w for w in s["warnings"])
 
 
@@ -238,11 +240,12 @@ def test_the_laws_contact_points_give_the_plates_ground_reaction_on_a_step():
     pytest.importorskip("myo_sim")
     from limbctl.control.contact_points import ContactModel
     from limbctl.experiments import model_track as mt
+    from limbctl.experiments import track_outputs as to
 
     cfg = mt.config("myo:legs", str(IK), grf=str(GRF), grf_loads=str(LOADS), duration=0.4,
                     residuals=mt.ResidualMode.ON, contacts=ContactModel.POINTS)
     tr = mt.run(cfg)
-    s = mt.summarize(tr, cfg)
+    s = to.summarize(tr, cfg)
     assert tr.fell is None and s["contact_model"] == "points"
     np.testing.assert_allclose(tr.qpos[:, :7], tr.result.root_q, atol=1e-12)  # the replay is the run's record
     np.testing.assert_array_equal(tr.result.contact_force_applied[:-1], tr.result.contact_force[:-1])
@@ -262,11 +265,12 @@ def test_cmc_actuators_reserves_are_applied_replayed_and_reported():
     from limbctl.control.contact_points import ContactModel
     from limbctl.control.ground import ActuatorSet
     from limbctl.experiments import model_track as mt
+    from limbctl.experiments import track_outputs as to
 
     cfg = mt.config("myo:legs", str(IK), grf=str(GRF), grf_loads=str(LOADS), duration=0.2,
                     residuals=mt.ResidualMode.ON, contacts=ContactModel.POINTS, actuators=ActuatorSet.CMC)
     tr = mt.run(cfg)
-    s = mt.summarize(tr, cfg)
+    s = to.summarize(tr, cfg)
     np.testing.assert_allclose(tr.qpos[:, :7], tr.result.root_q, atol=1e-12)  # the replay is the run's record
     a = s["actuators"]
     assert a["set"] == "cmc" and a["residual_optimal"]["FZ_N"] == 200.0 and a["residual_optimal"]["MX_Nm"] == 80.0
@@ -274,7 +278,7 @@ def test_cmc_actuators_reserves_are_applied_replayed_and_reported():
     assert len(a["reserve_Nm"]) == 14 and np.abs(tr.result.reserve).max() > 0  # the law used them
     for v in a["reserve_Nm"].values():
         assert v["peak"] >= v["rms"] >= 0
-    assert "reserves (cmc)" in mt.summary_table(s)
+    assert "reserves (cmc)" in to.summary_table(s)
     assert mt.make_loop(cfg, tr.prepared).ground == mt.ground_params(cfg, tr.prepared)  # what the summary reports
     assert mt.config("myo:legs", str(IK)).actuators is ActuatorSet.NONE  # the default: earlier results stand
 
@@ -310,13 +314,14 @@ def test_residual_bound_and_contact_capacity_hold_the_residual_at_a_heel_strike(
     from limbctl.control.contact_points import ContactModel
     from limbctl.control.ground import ActuatorSet
     from limbctl.experiments import model_track as mt
+    from limbctl.experiments import track_outputs as to
 
     kw = dict(grf=str(GRF), grf_loads=str(LOADS), duration=0.3, residuals=mt.ResidualMode.ON,
               contacts=ContactModel.POINTS, actuators=ActuatorSet.CMC, lookahead_s=0.01)
     cfg = mt.config("myo:legs", str(IK), residual_bound_bw=0.05, contact_capacity_bw=0.5, contact_smoothing=10.0,
                     **kw)
     tr = mt.run(cfg)
-    s = mt.summarize(tr, cfg)
+    s = to.summarize(tr, cfg)
     bw = s["body_weight_N"]
     assert tr.fell is None and s["residual_bound_bw"] == 0.05
     w = tr.result.root_wrench[:, :3]  # the law's residual forces, MuJoCo's world axes (those it bounds) [N]
@@ -327,7 +332,7 @@ def test_residual_bound_and_contact_capacity_hold_the_residual_at_a_heel_strike(
     f = tr.result.contact_point_force  # (N, P, 3) [N]: 4 edges of at most 0.5 body weights each
     assert f[..., 2].max() <= 4 * 0.5 * bw * (1 + 1e-9)
     free = mt.config("myo:legs", str(IK), **kw)
-    s0 = mt.summarize(mt.run(free), free)
+    s0 = to.summarize(mt.run(free), free)
     assert s0["residual"]["peak_force_bw"] > 0.1, s0["residual"]["peak_force_bw"]  # measured 0.54
     with pytest.raises(LimbctlError, match="contact-capacity goes with --contacts points"):
         mt.config("myo:legs", str(IK), contact_capacity_bw=0.25)
@@ -337,7 +342,7 @@ def test_residual_bound_and_contact_capacity_hold_the_residual_at_a_heel_strike(
 
 def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_residual_near_zero_mean():
     """``track --mot`` with ``--residuals on`` (the default) takes the analysis configuration for every ground
-    flag not given (limbctl.experiments.model_track.ANALYSIS: the law's points, CMC's actuators with a vertical
+    flag not given (limbctl.experiments.track_setup.ANALYSIS: the law's points, CMC's actuators with a vertical
     residual of 100 N optimal force, the look-ahead, bound, capacity, smoothing, --wn 40, the start settled);
     --residuals off keeps MuJoCo's contacts; a flag given wins. On 0.6-0.9 s of the walk (a start off the first
     frame, the right leg's stance) the vertical residual's mean stays within 8 N (measured 3.1 N; the whole walk
@@ -351,6 +356,8 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
     from limbctl.control.contact_points import ContactModel
     from limbctl.control.ground import ActuatorSet, ResidualBound
     from limbctl.experiments import model_track as mt
+    from limbctl.experiments import track_outputs as to
+    from limbctl.experiments import track_setup as ts
 
     def parsed(*extra):
         return analysis_flags(_build_parser().parse_args(["track", "--model", "myo:legs", "--mot", str(IK),
@@ -358,7 +365,7 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
 
     given, defaults, analysis = parsed()
     assert analysis and given == {}
-    assert defaults == {k: getattr(mt.ANALYSIS, k) for k in mt.ANALYSIS.__dataclass_fields__}
+    assert defaults == {k: getattr(ts.ANALYSIS, k) for k in ts.ANALYSIS.__dataclass_fields__}
     assert defaults["contacts"] is ContactModel.POINTS and defaults["residual_force_vertical_n"] == 100.0
     assert defaults["residual_bound_shape"] is ResidualBound.VECTOR and defaults["contact_smoothing"] == 3.0
     given, defaults, analysis = parsed("--residuals", "off")
@@ -369,12 +376,12 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
 
     kw = dict(grf=str(GRF), grf_loads=str(LOADS), start=0.6, duration=0.3)
     new = mt.analysis_config("myo:legs", str(IK), **kw)
-    s = mt.summarize(mt.run(new), new)
+    s = to.summarize(mt.run(new), new)
     assert s["fell"] is None and s["contact_model"] == "points" and s["actuators"]["residual_optimal"]["FZ_N"] == 100.0
     fy = s["residual"]["force_N"]["mean"]["y"]  # OpenSim's ground axes: y up [N]
     old = mt.config("myo:legs", str(IK), contacts=ContactModel.POINTS, actuators=ActuatorSet.CMC, lookahead_s=0.01,
                     residual_bound_bw=0.05, contact_capacity_bw=0.5, contact_smoothing=10.0, **kw)
-    s_old = mt.summarize(mt.run(old), old)
+    s_old = to.summarize(mt.run(old), old)
     fy_old = s_old["residual"]["force_N"]["mean"]["y"]
     assert abs(fy) <= 8.0 < abs(fy_old), (fy, fy_old)  # measured 3.1 / 18.5 N
     # item 7's pelvis bar (2 cm RMS); the peak: the force vector's magnitude within 0.05 body weights (--residual-peak

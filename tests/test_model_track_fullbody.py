@@ -65,6 +65,7 @@ def test_arms_held_by_reserves_on_the_walk(fullbody):
     from limbctl.control.contact_points import ContactModel
     from limbctl.control.ground import ActuatorSet
     from limbctl.experiments import model_track as mt
+    from limbctl.experiments import track_outputs as to
 
     cfg = mt.config("myo:fullbody", str(IK), grf=str(GRF), grf_loads=str(LOADS), contacts=ContactModel.POINTS,
                     actuators=ActuatorSet.CMC, lookahead_s=0.01, residual_bound_bw=0.05, contact_capacity_bw=0.5,
@@ -78,7 +79,7 @@ def test_arms_held_by_reserves_on_the_walk(fullbody):
     idx = [names.index(n) for n in held]
     assert np.array_equal(p.table[:, 0, idx], np.broadcast_to(hold, (p.n + 1, len(held))))  # the hold: qpos0
     tr = mt.run(cfg, p)
-    s = mt.summarize(tr, cfg)
+    s = to.summarize(tr, cfg)
     assert tr.fell is None
     # every period's allocation exact but the three after the start (rows 1-3, 2-6 ms in: the start state's
     # activations, a standing static optimization's, move only at the muscles' activation rate); without
@@ -122,6 +123,7 @@ def test_the_full_bodys_analysis_defaults_add_reserves_the_plates_mass_and_no_sm
     from limbctl.cli import _build_parser, main
     from limbctl.cli.track import analysis_flags, analysis_text
     from limbctl.experiments import model_track as mt
+    from limbctl.experiments import track_setup as ts
 
     def parsed(model, *extra):
         return analysis_flags(_build_parser().parse_args(["track", "--model", model, "--mot", str(IK),
@@ -129,24 +131,24 @@ def test_the_full_bodys_analysis_defaults_add_reserves_the_plates_mass_and_no_sm
 
     given, defaults, analysis = parsed("myo:fullbody", "--grf", str(GRF))
     assert analysis and given == {}
-    assert defaults["reserves_nm"] == 1.0 and defaults["body_mass_kg"] is mt.BodyMass.PLATES
+    assert defaults["reserves_nm"] == 1.0 and defaults["body_mass_kg"] is ts.BodyMass.PLATES
     assert defaults["contact_smoothing"] == 0.0
-    fields, own = mt.AnalysisDefaults.__dataclass_fields__, ("reserves_nm", "body_mass_kg", "contact_smoothing")
-    assert defaults == {k: getattr(mt.ANALYSIS_MODELS["myo:fullbody"], k) for k in fields}
-    assert {k: v for k, v in defaults.items() if k not in own} == {k: getattr(mt.ANALYSIS, k) for k in fields
+    fields, own = ts.AnalysisDefaults.__dataclass_fields__, ("reserves_nm", "body_mass_kg", "contact_smoothing")
+    assert defaults == {k: getattr(ts.ANALYSIS_MODELS["myo:fullbody"], k) for k in fields}
+    assert {k: v for k, v in defaults.items() if k not in own} == {k: getattr(ts.ANALYSIS, k) for k in fields
                                                                    if k not in own}  # the legs' otherwise
     assert parsed("myo:fullbody")[1]["body_mass_kg"] is None  # no plates: the model's own
     _, legs, _ = parsed("myo:legs", "--grf", str(GRF))
-    assert legs["reserves_nm"] is None and legs["body_mass_kg"] is None and legs["contact_smoothing"] == mt.ANALYSIS.contact_smoothing
+    assert legs["reserves_nm"] is None and legs["body_mass_kg"] is None and legs["contact_smoothing"] == ts.ANALYSIS.contact_smoothing
     given, defaults, _ = parsed("myo:fullbody", "--grf", str(GRF), "--reserves", "off", "--mass", "model")
     assert given == {"reserves_nm": None, "body_mass_kg": None} and "reserves_nm" not in defaults
     assert parsed("myo:fullbody", "--grf", str(GRF), "--mass", "72.6")[0]["body_mass_kg"] == 72.6
     assert parsed("myo:fullbody", "--residuals", "off", "--grf", str(GRF))[1]["reserves_nm"] is None  # animation
     assert "; on myo:fullbody --contact-smoothing 0 --reserves 1 --mass plates" in analysis_text()
     cfg = mt.analysis_config("myo:fullbody", str(IK), grf=str(GRF))
-    assert cfg.reserves_nm == 1.0 and cfg.body_mass_kg is mt.BodyMass.PLATES
+    assert cfg.reserves_nm == 1.0 and cfg.body_mass_kg is ts.BodyMass.PLATES
 
-    p = mt.prepare(mt.config("myo:legs", str(IK), grf=str(GRF), body_mass_kg=mt.BodyMass.PLATES, duration=0.01))
+    p = mt.prepare(mt.config("myo:legs", str(IK), grf=str(GRF), body_mass_kg=ts.BodyMass.PLATES, duration=0.01))
     kg = float(np.sum(p.mj.body_mass))
     # the plates' 2.5 s are not whole gait cycles: the vertical momentum's change over them is left in the mean
     # (measured 72.95 kg); 1 % of 72.6 kg bounds it (a 12 N mean: 2 x 73 kg x 0.2 m/s over 2.5 s)

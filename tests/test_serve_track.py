@@ -89,13 +89,14 @@ def test_serve_takes_tracks_resolved_configuration_and_runs_its_loop(tmp_path):
     from limbctl.cli.track import analysis_flags
     from limbctl.control.contact_points import ContactModel
     from limbctl.experiments import model_track as mt
+    from limbctl.experiments import track_setup as ts
 
     args = _build_parser().parse_args(["serve", "--model", "myo:legs", "--mot", str(IK), "--port", "0",
                                        "--duration", "0.1"])
     targs = _build_parser().parse_args(["track", "--model", "myo:legs", "--mot", str(IK), "--out", str(tmp_path),
                                         "--duration", "0.1"])
     given, defaults, analysis = analysis_flags(targs)
-    assert analysis and set(defaults) == set(mt.AnalysisDefaults.__dataclass_fields__)  # nothing given
+    assert analysis and set(defaults) == set(ts.AnalysisDefaults.__dataclass_fields__)  # nothing given
     cfg = track_config(args)
     assert cfg == mt.config("myo:legs", str(IK), duration=0.1, **defaults, **given)  # what track --mot builds
     assert cfg == mt.analysis_config("myo:legs", str(IK), duration=0.1)

@@ -38,7 +38,7 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
 
 ANALYSIS_NOTE = " with --mot and residuals on (the analysis configuration, README)"
 """Appended to the help of each ground flag the analysis configuration sets (:data:`limbctl.experiments.
-model_track.ANALYSIS`), in ``track`` and ``serve`` alike."""
+track_setup.ANALYSIS`), in ``track`` and ``serve`` alike."""
 
 
 ANALYSIS_FLAGS = {"contacts": "--contacts", "actuators": "--actuators", "lookahead_s": "--lookahead",
@@ -47,7 +47,7 @@ ANALYSIS_FLAGS = {"contacts": "--contacts", "actuators": "--actuators", "lookahe
                   "contact_smoothing": "--contact-smoothing", "residual_force_vertical_n": "--residual-vertical",
                   "omega_n": "--wn", "start_settle_periods": "--start-settle", "reserves_nm": "--reserves",
                   "body_mass_kg": "--mass"}
-"""Each field of :class:`~limbctl.experiments.model_track.AnalysisDefaults` and the flag that sets it."""
+"""Each field of :class:`~limbctl.experiments.track_setup.AnalysisDefaults` and the flag that sets it."""
 
 GROUND_FLAGS = {"--contacts": ("contacts", "mujoco"), "--actuators": ("actuators", "none"),
                 "--lookahead": ("lookahead", 0.0), "--residual-bound": ("residual_bound", "off"),
@@ -89,10 +89,10 @@ def ground_value(flag: str, value):
 
 def analysis_text() -> str:
     """The analysis configuration as ``track`` flags (``--contacts points --actuators cmc ...``), from
-    :data:`limbctl.experiments.model_track.ANALYSIS`, then each model's own
-    (:data:`~limbctl.experiments.model_track.ANALYSIS_MODELS`: ``; on myo:fullbody --contact-smoothing 0 --reserves 1
+    :data:`limbctl.experiments.track_setup.ANALYSIS`, then each model's own
+    (:data:`~limbctl.experiments.track_setup.ANALYSIS_MODELS`: ``; on myo:fullbody --contact-smoothing 0 --reserves 1
     --mass plates``), so the help cannot drift from them. A field at None (the flag's own default) is not listed."""
-    from limbctl.experiments.model_track import ANALYSIS, ANALYSIS_MODELS
+    from limbctl.experiments.track_setup import ANALYSIS, ANALYSIS_MODELS
 
     value = lambda v: v.value if hasattr(v, "value") else f"{v:g}"  # noqa: E731
     text = " ".join(f"{flag} {value(getattr(ANALYSIS, k))}" for k, flag in ANALYSIS_FLAGS.items()
@@ -199,7 +199,7 @@ def add_ground_contacts(parser, prefix: str) -> None:
 
 
 def add_ground_start(parser, prefix: str) -> None:
-    """The body on the ground's ``--start-settle`` [control periods] (:func:`~limbctl.experiments.model_track.
+    """The body on the ground's ``--start-settle`` [control periods] (:func:`~limbctl.experiments.track_setup.
     settle_activations`), default None (:data:`GROUND_FLAGS`)."""
     parser.add_argument("--start-settle", type=_settle_periods, default=None, metavar="PERIODS",
                         help=f"{prefix}control periods of the law run from the start state (each from its "
@@ -407,8 +407,8 @@ def main_mot(args, log) -> int:
     or 2 after a fall (everything up to it written, the fall's time on stderr in one line)."""
     import sys
 
-    from limbctl.experiments.model_track import OUTPUTS, ResidualMode, config, prepare, run, summarize, \
-        summary_table, write_outputs
+    from limbctl.experiments.model_track import ResidualMode, config, prepare, run
+    from limbctl.experiments.track_outputs import OUTPUTS, summarize, summary_table, write_outputs
     from limbctl.io import OutputSet
     from limbctl.reference.opensim.trajectory import RootScale
 
@@ -440,7 +440,7 @@ def main_mot(args, log) -> int:
         "taken": {k: _json_value(v) for k, v in defaults.items()},
         "given": sorted(given),
         "what": "the ModelTrackConfig fields not given as flags, taken from the analysis configuration when "
-                "applied (--mot with --residuals on, unless --contacts mujoco: limbctl.experiments.model_track."
+                "applied (--mot with --residuals on, unless --contacts mujoco: limbctl.experiments.track_setup."
                 "ANALYSIS, README analysis mode), else from the flags' own defaults"}
     with OutputSet(args.out, OUTPUTS | {HTML}) as out:
         write_outputs(tr, summary, cfg, out, video=not args.no_video, log=log, progress=not args.quiet)
@@ -467,11 +467,12 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     """The ground flags of ``track --model`` and ``serve --model --mot/--bvh`` as
     :class:`~limbctl.experiments.model_track.ModelTrackConfig` fields (the one resolution of both commands): those
     given (``given``) and, for each not given, its default (``defaults``): with ``--mot`` and residuals on (unless
-    ``--contacts mujoco`` is given) the analysis configuration's (:data:`~limbctl.experiments.model_track.ANALYSIS`,
-    :func:`~limbctl.experiments.model_track.analysis_applies`; ``analysis`` true), else the flag's own
+    ``--contacts mujoco`` is given) the analysis configuration's (:data:`~limbctl.experiments.track_setup.ANALYSIS`,
+    :func:`~limbctl.experiments.track_setup.analysis_applies`; ``analysis`` true), else the flag's own
     (:func:`own_default`: MuJoCo's contacts, no actuator set, no look-ahead, bound, capacity or smoothing change,
     ``--wn`` 20, no settling). ``serve`` has no ``--residuals`` (on, the config's default) and no ``--wn``."""
-    from limbctl.experiments.model_track import ResidualMode, analysis_applies, analysis_defaults
+    from limbctl.control.ground import ResidualMode
+    from limbctl.experiments.track_setup import analysis_applies, analysis_defaults
 
     typed = {k: getattr(args, flag[2:].replace("-", "_"), None) for k, flag in ANALYSIS_FLAGS.items()}
     given = {k: ground_value(ANALYSIS_FLAGS[k], v) for k, v in typed.items() if v is not None}
@@ -518,14 +519,14 @@ def _keyword_or_number(text: str, keyword: str, ok, message: str) -> float | Non
 
 def _mass(text: str):
     """``--mass``: ``model`` (the model's own, kept as the string), ``plates``
-    (:attr:`~limbctl.experiments.model_track.BodyMass.PLATES`) or a positive mass [kg] (argparse type; its range
+    (:attr:`~limbctl.experiments.track_setup.BodyMass.PLATES`) or a positive mass [kg] (argparse type; its range
     is checked by the avatar or the config)."""
     import argparse
 
     if text == "model":
         return text
     if text == "plates":
-        from limbctl.experiments.model_track import BodyMass
+        from limbctl.experiments.track_setup import BodyMass
 
         return BodyMass.PLATES
     from limbctl.cli.flags import positive

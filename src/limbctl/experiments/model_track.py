@@ -9,8 +9,10 @@ on exactly as a ``.mot`` (the ``rajagopal`` mapping unless ``--map`` says otherw
 the model, the force plates and their ExternalLoads; nothing simulated, nothing written: every refusal is
 one line), :func:`run` tracks it with the muscle law (:class:`limbctl.control.law.MuscleLoop` on
 :class:`limbctl.plants.mujoco_model.MuJoCoModel`, as ``animate --model`` does,
-:mod:`limbctl.experiments.model_motion`), :func:`summarize` gives ``summary.json``, :func:`plot` the
-figures and :func:`write_outputs` the whole output set.
+:mod:`limbctl.experiments.model_motion`). Around it: :mod:`limbctl.experiments.track_setup` (below this module)
+holds the analysis configuration, the body's mass and the start's settling; :mod:`limbctl.experiments.track_outputs`
+(above it) what is written of a run: ``summarize`` gives ``summary.json``, ``plot`` the figures and
+``write_outputs`` the whole output set.
 
 The reference. The motion becomes the model's trajectory (:mod:`limbctl.reference.opensim.trajectory`:
 mapping, frames, scale, the 6 Hz zero-phase low-pass), sampled at the control period by a C2 cubic
@@ -35,62 +37,38 @@ row.
 
 from __future__ import annotations
 
-import enum
 import math
 import time
 from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
-from scipy.integrate import trapezoid
 
 from limbctl.control.contact_points import ContactModel, PointContacts
-from limbctl.control.ground import (ActuatorSet, GroundParams, ResidualBound, ResidualMode, reserve_optimal,
-                                    residual_optimal, with_actuators)
+from limbctl.control.ground import ActuatorSet, GroundParams, ResidualBound, ResidualMode, with_actuators
 from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
-from limbctl.io import OutputSet, factor_text, json_text
+from limbctl.experiments.track_setup import (BODY_MASS_RANGE_KG, AnalysisDefaults, BodyMass, analysis_applies,
+                                             analysis_defaults, copy_data, plates_mass_kg, scale_mass,
+                                             settle_activations, start_state)
 from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop, Weights
 from limbctl.loop.record import LoopResult
-from limbctl.metrics import grf_comparison, residual_summary
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 from limbctl.plants.skeleton import mujoco_log_off
 from limbctl.reference.lowpass import LOWPASS_HZ
-from limbctl.reference.opensim.forces import SIDES, FootLoads, Plates, foot_loads, read_external_loads, read_plates
+from limbctl.reference.opensim.forces import SIDES, FootLoads, foot_loads, read_external_loads, read_plates
 from limbctl.reference.opensim.mapping import AUTO, detect, load_mapping
 from limbctl.reference.opensim.storage import read_storage
 from limbctl.reference.opensim.trajectory import (MotionTrajectory, RootScale, body_positions, feet_clearance,
                                                   motion_trajectory)
 
-OUTPUTS = frozenset({"summary.json", "joints.npz", "activations.sto", "muscle_forces.sto", "tracking.png",
-                     "residuals.png", "grf.png", "activations.png", "motion.mp4", "motion.gif"})
-"""Every file ``limbctl track --mot`` can write."""
 CHUNK_S = 0.05
 """The run advances this much simulated time per call [s]; the fall is checked between calls (and found
 to the period afterwards, in the replay)."""
 REPLAY_ATOL = 1e-9
 """MuJoCo's bare replay of the run's excitations must reach its final ``qpos`` to this [rad, m]."""
-TRACKING_MISS_DEG = 5.0
-"""A coordinate tracked worse than this RMS [deg] is reported as missed (``summary["missed"]``, a warning):
-the top of OpenSim's best-practice band for RRA/CMC tracking errors (2-5 deg, OpenSim documentation,
-"Getting Started with CMC")."""
 LOOKAHEAD_MAX_S = 0.1
 """Bound on :attr:`ModelTrackConfig.lookahead_s` [s] (CMC's time windows are 0.01-0.02 s; 0.1 s is far past
 the muscles' activation time constants, 10-40 ms)."""
-
-RESIDUAL_MISS_BW = 0.05
-"""An applied residual force peaking above this fraction of body weight is reported as missed: OpenSim's
-best-practice bound on peak residual forces (5 % of body weight, issue 19 item 7)."""
-GHOST_OFFSET_M = (0.9, 0.0, 0.0)
-"""Where the video draws the reference's ghost from the model [m, world]: beside it (myo:legs faces -y)."""
-
-
-class BodyMass(enum.Enum):
-    """Where :attr:`ModelTrackConfig.body_mass_kg` comes from when it is not a number."""
-
-    PLATES = "plates"
-    """The subject's mass from the force plates (``--mass plates``, with ``--grf``): the time mean of the plates'
-    summed vertical force over their whole record, over ``|g|`` (:func:`plates_mass_kg`)."""
-
 
 _FREE = int(mujoco.mjtJoint.mjJNT_FREE)
 _BALL = int(mujoco.mjtJoint.mjJNT_BALL)
@@ -316,111 +294,6 @@ def config(model: str, mot: str | None, **overrides) -> ModelTrackConfig:
     return ModelTrackConfig(model, mot, **overrides)
 
 
-@dataclass(frozen=True)
-class AnalysisDefaults:
-    """What ``limbctl track --model MODEL --mot FILE`` takes with ``--residuals on`` (the default; analysis, OpenSim
-    CMC's role) for each of these flags not given (:func:`analysis_config`): the configuration that meets issue 19
-    item 7 on OpenSim's example walk (README, "The analysis configuration"; measured 2026-12-25, whole walk 0.5-4.0 s:
-    every leg coordinate <= 0.89 deg RMS, pelvis <= 0.003 cm, the residual force vector's peak 5.0 % of body weight
-    (each axis 2.9 %), mean FX 1.9, FY 5.0, FZ -1.9 N, vertical GRF 6.5 / 7.0 % of body weight RMS, correlation
-    0.978 / 0.978; started at 0.6 and 0.7 s within 0.92 deg, FY 4.7 / 4.7 N, GRF <= 6.9 %, correlation >= 0.971).
-    ``--residuals off`` (animation) keeps MuJoCo's contacts and the flags' own defaults.
-
-    Attributes
-    ----------
-    contacts : ContactModel
-        ``POINTS``: the law's contact points (Fluit et al. 2014's GRF prediction, ``--contacts points``); MuJoCo's
-        soft contacts on the walk leave the legs up to 42.9 deg RMS off (README, "What stands, MuJoCo's contacts").
-    actuators : ActuatorSet
-        ``CMC``: OpenSim CMC's gait2392 residual and reserve set (``gait2392_CMC_Actuators.xml``).
-    lookahead_s : float
-        CMC's time window on this walk, 0.01 s (``--lookahead``).
-    residual_bound_bw : float
-        The residual force bounded by 0.05 body weights, item 7's peak made a constraint (``--residual-bound``).
-    residual_bound_shape : ResidualBound
-        ``VECTOR``: the force vector's magnitude within it, each axis at 0.05 / sqrt(3) (``--residual-peak``; item 7's
-        "peak residual forces" read as the vector, not only per axis as OpenSim reports them: ``AXIS`` let it reach
-        8.66 %). Measured with smoothing 10 it cost the GRF bar (10.1 / 11.3 %); at 3 (below) it does not.
-    contact_capacity_bw : float
-        Each point edge's capacity, 0.5 body weights (``--contact-capacity``; 0.2-1.0 measured, 0.5 the best).
-    contact_smoothing : float
-        3 body weights^-2 (``--contact-smoothing``; 3, 10, 30, 100 measured with ``AXIS``, 10 then the best; with
-        ``VECTOR`` 3 / 5 / 10 gave the vertical GRF 6.5 / 8.3 / 10.1 % (right), 7.0 / 9.3 / 11.3 % (left) RMS).
-    residual_force_vertical_n : float
-        The vertical residual's optimal force, 100 N for CMC's 200 (``--residual-vertical``): with contacts the law
-        computes (not prescribed plates, as CMC's) the residual is free to take load off the stance leg's muscles,
-        and at 200 N it did so by a mean 17.3 N over the walk (positive in every phase, 24 % of periods at its bound;
-        the model's mass at the subject's, 72.6 kg, left it at 17.1 N, so not the weight); the quadratic trade goes
-        as the optimal force squared (200, 150, 100, 50 N: mean FY 16.4, 10.9, 4.6, ~0 N at ``--wn 40``), and 100 N
-        is the largest measured to meet item 7's 10 N with the GRF kept (6.2 / 7.7 % against 5.9 / 7.4 % at 200).
-    omega_n : float
-        The joints' poles, 40 rad/s (``--wn``): at 20 the ankles stay at 2.7-2.9 deg RMS, past item 7's 2 deg.
-    start_settle_periods : int
-        10 periods settling the start's activations (``--start-settle``; :attr:`ModelTrackConfig.
-        start_settle_periods`): without, the walk started at 0.6 s missed the GRF bars (12.5 / 17.7 %).
-    reserves_nm : float | None
-        Reserves on the joints the actuator set leaves bare (``--reserves``; :attr:`ModelTrackConfig.reserves_nm`).
-        None (the legs': CMC's set gives each of their joints one): none. Per model (:data:`ANALYSIS_MODELS`).
-    body_mass_kg : float | BodyMass | None
-        The model's mass (``--mass``; :attr:`ModelTrackConfig.body_mass_kg`). None (the legs': their 75.0 kg is
-        within 3.3 % of the example subject's 72.6 kg): the model's own. Per model (:data:`ANALYSIS_MODELS`);
-        :attr:`BodyMass.PLATES` falls back to the model's own without ``--grf``.
-    """
-
-    contacts: ContactModel = ContactModel.POINTS
-    actuators: ActuatorSet = ActuatorSet.CMC
-    lookahead_s: float = 0.01
-    residual_bound_bw: float = 0.05
-    residual_bound_shape: ResidualBound = ResidualBound.VECTOR
-    contact_capacity_bw: float = 0.5
-    contact_smoothing: float = 3.0
-    residual_force_vertical_n: float = 100.0
-    omega_n: float = 40.0
-    start_settle_periods: int = 10
-    reserves_nm: float | None = None
-    body_mass_kg: float | BodyMass | None = None
-
-
-ANALYSIS = AnalysisDefaults()
-"""The analysis configuration ``track --mot`` takes with ``--residuals on`` (:class:`AnalysisDefaults`): the
-legs' (``myo:legs``) and any model's not in :data:`ANALYSIS_MODELS`."""
-
-ANALYSIS_MODELS = {
-    "myo:fullbody": replace(ANALYSIS, contact_smoothing=0.0, reserves_nm=1.0, body_mass_kg=BodyMass.PLATES),
-}
-"""The analysis configuration per model where it is not :data:`ANALYSIS` (:func:`analysis_defaults`).
-``myo:fullbody``: reserves of 1 N m (CMC's) on the trunk, arms and hands, which CMC's gait2392 set leaves bare
-(at the neutral pose the arms are held at, the muscles cannot give every row: without reserves every period of the
-walk's start is infeasible and the wrists drift 43 deg RMS; README, "What stands, the full body"), and the mass
-from the force plates: the model's 84.3 kg is 16 % past the example subject's 72.6 kg (the plates say 72.9 kg),
-and at its own mass the vertical GRF was 14.8 / 17.4 % of body weight RMS from the plates against 10.1 / 10.3 %
-at the subject's (whole walk, then-analysis flags at ``--wn 20``); and no contact smoothing (0; measured when
-the legs' was 10, now 3):
-with the legs' configuration (and the two above) the whole walk's vertical GRF was 12.3 / 12.9 % of body weight RMS
-from the plates (correlation 0.935 / 0.931), its misses in double support (the load passed between the feet too
-slowly: 20-33 % over 0.1 s at 1.3 and 1.9 s); smoothing 5 / 3 / 1 / 0 gave 9.3 / 9.8, 6.8 / 7.5, 5.2 / 7.0,
-4.4 / 5.7 % (0.988 / 0.985), and 0 the same at the starts 0.6 and 0.7 s (3 missed there: 10.6 %, 10.5 % left), the
-capacity's C1 fade (``--contact-capacity``) keeping the points from chattering (README, "What stands, the full
-body")."""
-
-
-def analysis_defaults(model: str, grf: str | None = None) -> AnalysisDefaults:
-    """The analysis configuration of ``model`` (``--model``): its :data:`ANALYSIS_MODELS` entry, else
-    :data:`ANALYSIS`; a mass from the plates (:attr:`BodyMass.PLATES`) is the model's own without ``grf``."""
-    a = ANALYSIS_MODELS.get(model, ANALYSIS)
-    if a.body_mass_kg is BodyMass.PLATES and grf is None:
-        a = replace(a, body_mass_kg=None)
-    return a
-
-
-def analysis_applies(mot: str | None, residuals: ResidualMode, contacts: ContactModel | None) -> bool:
-    """Whether :data:`ANALYSIS` fills the ground fields not given: an OpenSim motion (``--mot``; a clip's feet may
-    not reach the floor, so ``--bvh`` keeps the flags' own defaults) tracked with residuals on, unless MuJoCo's
-    contacts are asked for (``contacts``: the one given, or None). The one rule of ``track``
-    (:func:`limbctl.cli.track.analysis_flags`) and :func:`analysis_config`."""
-    return mot is not None and residuals is ResidualMode.ON and contacts is not ContactModel.MUJOCO
-
-
 def analysis_config(model: str, mot: str | None, **overrides) -> ModelTrackConfig:
     """:func:`config` with the model's analysis configuration (:func:`analysis_defaults`) for each of its fields
     ``overrides`` does not give, where :func:`analysis_applies` (residuals on, the default, with ``mot``);
@@ -497,44 +370,6 @@ def _spline(t: np.ndarray, x: np.ndarray):
     from scipy.interpolate import CubicSpline
 
     return CubicSpline(t, x, axis=0, bc_type="not-a-knot")
-
-
-BODY_MASS_RANGE_KG = (20.0, 250.0)
-"""The range of ``--mass`` with ``--model`` [kg]: adults from a light child to past the heaviest
-subjects of gait studies."""
-
-
-def plates_mass_kg(plates: Plates, g: float, source: str) -> float:
-    """The subject's mass [kg] from force plates (``--mass plates``): the time mean (trapezoidal) of the plates'
-    summed vertical force (OpenSim's ground Y, up) over their whole record, over ``g`` [m/s^2]. Newton: over whole
-    gait cycles the mean vertical ground reaction is the body's weight; over a record not of whole cycles it is off
-    by the change of the vertical momentum over the record's span (the example walk's 2.5 s: 72.9 kg from the plates,
-    the subject weighed 72.6 kg, ``subject01_Setup_Scale.xml``). Refused (one line) outside
-    :data:`BODY_MASS_RANGE_KG`."""
-    fy = np.sum([p.force[:, 1] for p in plates.plates], axis=0)
-    t = plates.time
-    mean = float(trapezoid(fy, t) / (t[-1] - t[0])) if t.size > 1 else float(fy[0])
-    kg = mean / g
-    if not BODY_MASS_RANGE_KG[0] <= kg <= BODY_MASS_RANGE_KG[1]:
-        raise LimbctlError(f"--mass plates: the plates of --grf {source} carry a mean vertical force of {mean:.4g} N, "
-                           f"a mass of {kg:.4g} kg, outside [{BODY_MASS_RANGE_KG[0]:g}, {BODY_MASS_RANGE_KG[1]:g}] kg "
-                           "(give --mass KG)")
-    return kg
-
-
-def scale_mass(m, mass_kg: float | None) -> float:
-    """Scale ``m``'s bodies to a total mass of ``mass_kg`` [kg] in place: each body's mass and rotational
-    inertia by one factor, as OpenSim's Scale tool with the mass distribution preserved (Delp et al. 2007,
-    IEEE TBME 54:1940), and the constants MuJoCo derives from them recomputed (``mj_setConst``: subtree
-    masses, the bodies' and DOFs' ``invweight0`` that set its contacts' softness). Returns the factor (1 when
-    ``mass_kg`` is None)."""
-    if mass_kg is None:
-        return 1.0
-    f = float(mass_kg) / float(np.sum(m.body_mass))
-    m.body_mass[:] *= f
-    m.body_inertia[:] *= f
-    mujoco.mj_setConst(m, mujoco.MjData(m))  # what MuJoCo derives from the masses: subtree masses, invweight0
-    return f
 
 
 def prepare(cfg: ModelTrackConfig) -> Prepared:
@@ -804,7 +639,7 @@ def ground_params(cfg: ModelTrackConfig, p: Prepared) -> GroundParams:
     residual's bound, the residual and reserve optimal forces of ``cfg.actuators`` (:func:`with_actuators`),
     ``cfg.reserves_nm`` on each controlled joint that set leaves without a reserve, the vertical residual's
     ``cfg.residual_force_vertical_n`` and the contact smoothing: what :func:`make_loop` builds the law with and
-    :func:`actuators_summary` reports."""
+    :func:`limbctl.experiments.track_outputs.actuators_summary` reports."""
     points = PointContacts()
     if cfg.contacts is ContactModel.POINTS:
         points = PointContacts(floor_velocity=floor_velocity(p), capacity_bw=cfg.contact_capacity_bw)
@@ -821,52 +656,6 @@ def ground_params(cfg: ModelTrackConfig, p: Prepared) -> GroundParams:
     return ground
 
 
-def start_state(p: Prepared, loop: MuscleLoop) -> mujoco.MjData:
-    """The reference's first frame, moving at its velocity, with the activations that hold the joints
-    (:meth:`MuscleLoop.holding_activation`: its static optimization at rest, the root held)."""
-    m = p.mj
-    d = mujoco.MjData(m)
-    d.qpos[:] = p.qpos_ref[0]
-    tr = p.trajectory
-    d.qvel[:] = [np.interp(p.t0, tr.time, tr.qvel[:, i]) for i in range(m.nv)]
-    d.qvel[p.model.controlled] = p.table[0, 1]
-    d.qvel[loop.root.dof:loop.root.dof + 6] = p.root_vel[0]
-    mujoco.mj_forward(m, d)
-    mujoco.mj_step1(m, d)
-    d.act[p.model.act_adr] = loop.holding_activation(d)[0]
-    return d
-
-
-def settle_activations(loop: MuscleLoop, start: mujoco.MjData, ref: np.ndarray, root_ref: np.ndarray,
-                       periods: int) -> tuple[mujoco.MjData, np.ndarray | None]:
-    """``start`` with its activations settled to the motion's first instant (:attr:`ModelTrackConfig.
-    start_settle_periods`), and the law's points' last planned edge forces [N] (``GroundArrays.f_prev``, the
-    smoothing's targets; None without points or settling): ``periods`` times, one control period of the law from
-    ``start``'s pose and velocity (``ref`` ``(1, 3, n_c)``, ``root_ref`` ``(1, 19)``: the first rows), its
-    activations and edge forces after it kept and the pose and velocity put back; 0 returns ``start`` itself. The
-    activations then move toward what the motion needs there (the law's own allocation with its accelerations and
-    contacts) as fast as their dynamics allow, from those holding the pose at rest (:func:`start_state`), and the
-    points' load from none to the plan's, so the run does not start by making up the difference with contacts
-    and residual. Nothing else of the state is kept (time, integrals)."""
-    if periods <= 0:
-        return start, None
-    m = loop.model.mjmodel
-    adr = loop.model.act_adr
-    d = _copy(m, start)
-    history = None
-    for _ in range(periods):
-        s = loop.start(d=_copy(m, d), hold_start=False)
-        if history is not None:
-            s.ground_work.f_prev[:] = history
-        loop.advance(s, ref, check=False, root_ref=root_ref)
-        d.act[adr] = s.data.act[adr]
-        if loop.points is not None:
-            history = s.ground_work.f_prev.copy()
-    mujoco.mj_forward(m, d)
-    mujoco.mj_step1(m, d)
-    return d, history
-
-
 def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     from tqdm import tqdm
 
@@ -878,11 +667,11 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     loop = make_loop(cfg, p)
     rows = loop.root_reference_rows(p.root_pos, p.root_quat, p.root_vel, p.root_acc)
     start = start_state(p, loop)
-    warm = loop.start(d=_copy(m, start), hold_start=False)
+    warm = loop.start(d=copy_data(m, start), hold_start=False)
     loop.advance(warm, p.table[:1], final=True, check=False, root_ref=rows[:1])  # compiles, or loads the cache
     compile_s = time.perf_counter() - t_c
     start, history = settle_activations(loop, start, p.table[:1], rows[:1], cfg.start_settle_periods)
-    state = loop.start(d=_copy(m, start), hold_start=False)
+    state = loop.start(d=copy_data(m, start), hold_start=False)
     if history is not None:
         state.ground_work.f_prev[:] = history
     chunk = max(1, int(round(CHUNK_S / p.dt)))
@@ -891,7 +680,7 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
         while k <= p.n:
             last = k + chunk > p.n
             stop = p.n + 1 if last else k + chunk
-            starts.append(_copy(m, state.data))  # the replay starts each chunk from the run's own state
+            starts.append(copy_data(m, state.data))  # the replay starts each chunk from the run's own state
             c = loop.advance(state, p.table[k:stop], final=last, check=False, root_ref=rows[k:stop])
             chunks.append(c)
             k += len(c)
@@ -947,7 +736,7 @@ def _replay(loop: MuscleLoop, starts: list, lengths: list, res: LoopResult, resi
     for c, (snap, n) in enumerate(zip(starts, lengths)):
         if c > 0 and np.abs(r.qpos - snap.qpos).max() > REPLAY_ATOL:
             raise RuntimeError(f"the bare replay did not reach the run's state at t = {k0 * loop.dt:.4g} s")
-        r = _copy(m, snap)
+        r = copy_data(m, snap)
         applied = np.zeros(6)
         for kk in range(k0, k0 + n):
             qpos[kk] = r.qpos
@@ -974,12 +763,6 @@ def _replay(loop: MuscleLoop, starts: list, lengths: list, res: LoopResult, resi
         k0 += n
     return qpos, cf
 
-
-
-def _copy(m: mujoco.MjModel, src: mujoco.MjData) -> mujoco.MjData:
-    d = mujoco.MjData(m)
-    mujoco.mj_copyData(d, m, src)
-    return d
 
 
 def plates_at(loads: FootLoads, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -1037,288 +820,3 @@ def _rates_at(p: Prepared, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             np.column_stack([np.interp(t, tr.time, tr.qacc[:, i]) for i in range(p.mj.nv)]))
 
 
-def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
-    """``summary.json`` (issue 19, item 6)."""
-    p, res, m = tr.prepared, tr.result, tr.prepared.mj
-    K = res.time.size
-    t = p.t0 + res.time
-    names = list(p.model.dof_names)  # per DOF: a ball joint's three NAME:x/y/z
-    err = np.degrees(p.model.controlled_errors(res.position, res.q_ref))  # a ball's: log(q_ref^-1 q)
-    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
-    a = m.jnt_qposadr[free]
-    ref = p.qpos_ref[:K]
-    Rg = p.trajectory.ground.rotation
-    dp = (tr.qpos[:, a:a + 3] - ref[:, a:a + 3]) @ Rg  # in OpenSim's ground axes (x forward, y up, z right)
-    dq = np.einsum("ij,ij->i", tr.qpos[:, a + 3:a + 7], ref[:, a + 3:a + 7])
-    turn = np.degrees(2 * np.arccos(np.clip(np.abs(dq), 0.0, 1.0)))
-    tcols = p.trajectory.report["mapping"]["root_translation"]
-    bw = float(sum(m.body_mass) * np.linalg.norm(m.opt.gravity))
-    warnings = list(p.warnings)
-    out = {
-        "model": cfg.model, "mot": cfg.mot, "bvh": cfg.bvh, "retarget": p.retarget,
-        "grf": cfg.grf, "grf_loads": cfg.grf_loads,
-        "residuals": cfg.residuals.value, "residuals_applied": cfg.residuals is ResidualMode.ON,
-        "contact_model": cfg.contacts.value,
-        "contact_points": (None if cfg.contacts is not ContactModel.POINTS else
-                           {"what": "analysis mode: contacts computed by the law, as Fluit et al. 2014 (points on "
-                                    "the feet, active within a height band and below a speed relative to the floor, "
-                                    "friction pyramids; planned = applied)",
-                            **{k: getattr(PointContacts(), k) for k in ("height", "speed", "friction", "edges",
-                                                                          "ramp")},
-                            "capacity_bw": cfg.contact_capacity_bw,
-                            "units": "height m, speed m/s, floor velocity m/s (world), capacity body weights per "
-                                     "pyramid edge",
-                            "floor_velocity": list(floor_velocity(p))}),
-        "mapping": p.mapping_choice, "motion": p.trajectory.report, "reference_clipped": p.clipped,
-        "t_start_s": p.t0, "t_end_s": float(t[-1]), "dt": p.dt, "omega_n": cfg.omega_n,
-        "controlled_joints": names, "n_muscles": p.model.nu, "body_weight_N": bw,
-        "body_mass_kg": float(sum(m.body_mass)), "body_mass_scaled": cfg.body_mass_kg is not None,
-        "body_mass_source": ("model" if cfg.body_mass_kg is None else
-                             "plates" if cfg.body_mass_kg is BodyMass.PLATES else "given"),
-        "com_adjustment": p.com_adjustment,
-        "rms_error_deg": {n: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, n in enumerate(names)},
-        "max_error_deg": {n: float(np.abs(err[:, i]).max()) for i, n in enumerate(names)},
-        "rms_error_cm": {c: float(100 * np.sqrt(np.mean(dp[:, i] ** 2))) for i, c in enumerate(tcols)},
-        "max_error_cm": {c: float(100 * np.abs(dp[:, i]).max()) for i, c in enumerate(tcols)},
-        "root_error": {"position_cm": {"rms": float(100 * np.sqrt(np.mean(np.sum(dp ** 2, axis=1)))),
-                                       "max": float(100 * np.linalg.norm(dp, axis=1).max())},
-                       "orientation_deg": {"rms": float(np.sqrt(np.mean(turn ** 2))), "max": float(turn.max())},
-                       "axes": "OpenSim ground: x forward, y up, z right"},
-        "residual": root_residual(tr, bw),
-        "residual_bound_bw": cfg.residual_bound_bw, "residual_bound_shape": cfg.residual_bound_shape.value,
-        "contact_smoothing": cfg.contact_smoothing,
-        "lookahead_s": cfg.lookahead_s, "start_settle_periods": cfg.start_settle_periods,
-        "actuators": actuators_summary(tr, cfg),
-        "contact_mismatch_N": (None if res.contact_gap is None else
-                               {"mean": float(np.mean(res.contact_gap)), "max": float(np.max(res.contact_gap)),
-                                "rms": float(np.sqrt(np.mean(res.contact_gap ** 2))),
-                                "what": "|planned - applied| total contact force per period (the law's plan against "
-                                        "MuJoCo's efc_force on the same rows)"}),
-        "fell": tr.fell, "fall_cause": tr.fall_cause,
-        "simulated_s": float(res.time[-1]), "wall_s": res.wall,
-        "real_time_factor": float(res.time[-1]) / res.wall if res.wall > 0 else None,
-        "load_s": p.load_s, "compile_load_s": tr.compile_s,
-    }
-    out["contacts"] = {s: {"max_vertical_N": float(tr.contact_force[:, i, 2].max()),
-                           "fraction_loaded": float(np.mean(tr.contact_force[:, i, 2] > 20.0))}
-                       for i, s in enumerate(SIDES)}
-    if p.loads is not None:
-        f, pt, tq, inside = plates_at(p.loads, t)
-        fwd, up = Rg[:, 0], Rg[:, 1]
-        g = grf_comparison(tr.contact_force.transpose(1, 0, 2)[:, inside], f[:, inside], bw, fwd, up)
-        out["grf"] = {**g, "assignment": p.loads.report, "frames_compared_over": [float(t[inside][0]),
-                                                                                  float(t[inside][-1])]
-                      if inside.any() else None}
-        tt = p.t0 + p.dt * np.arange(p.n + 1)
-        tt = tt[(tt >= p.loads.time[0]) & (tt <= p.loads.time[-1])]
-        if tt.size:
-            fr, ptr, tqr, _ = plates_at(p.loads, tt)
-            qv, qa = _rates_at(p, tt)
-            k = np.rint((tt - p.t0) / p.dt).astype(int)
-            F, M = reference_residual(p, tt, p.qpos_ref[k], qv, qa, fr, ptr, tqr)
-            rs = residual_summary(F @ Rg, M @ Rg, bw)
-            rs.update({"frame": "OpenSim ground: x forward, y up, z right; moment about the root's origin",
-                       "t_s": [float(tt[0]), float(tt[-1])],
-                       "what": "inverse dynamics of the reference (after the filter) with the force plates on the "
-                               "feet: the wrench the root would need (OpenSim's inverse-dynamics residual)",
-                       "plate_body_weight_N": float(np.mean(fr[..., 2].sum(axis=0)))})
-            out["residual_reference"] = rs
-            out["_residual_reference_series"] = (tt, F, M)
-    missed = [f"{n} tracked to {v:.3g} deg RMS (> {TRACKING_MISS_DEG:g})"
-              for n, v in out["rms_error_deg"].items() if v > TRACKING_MISS_DEG]
-    peak_bw = (out["residual"] or {}).get("peak_force_bw") if cfg.residuals is ResidualMode.ON else None
-    if peak_bw is not None and peak_bw > RESIDUAL_MISS_BW:
-        missed.append(f"the applied residual force peaks at {100 * peak_bw:.3g} % of body weight "
-                      f"(> {100 * RESIDUAL_MISS_BW:g} %)")
-    out["missed"] = missed
-    if missed:
-        warnings.append(f"the run missed its targets: {'; '.join(missed[:3])}"
-                        + (f"; and {len(missed) - 3} more (summary.json 'missed')" if len(missed) > 3 else ""))
-    if tr.fell is not None:
-        warnings.append(f"fell at t={tr.fell:.4g} s: {tr.fall_cause}")
-    out["warnings"] = warnings
-    return out
-
-
-def actuators_summary(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
-    """``summary["actuators"]``: the residual and reserve actuator set (``--actuators``), their optimal forces,
-    and each reserve torque's peak ``max |tau|`` and RMS [N m] per controlled joint (what CMC's users read:
-    a reserve past a few N m is a torque the muscles could not give)."""
-    res = tr.result
-    g = ground_params(cfg, tr.prepared)  # make_loop's
-    fopt = residual_optimal(g, tr.prepared.mj)
-    names = tr.prepared.model.dof_names  # the keys, per DOF
-    t_opt = reserve_optimal(g, names, res.joint_names)
-    out = {"set": cfg.actuators.value, "reserves_Nm": cfg.reserves_nm,
-           "residual_optimal": {"FX_N": float(fopt[0]), "FY_N": float(fopt[1]), "FZ_N": float(fopt[2]),
-                                "MX_Nm": float(fopt[3]), "MY_Nm": float(fopt[4]), "MZ_Nm": float(fopt[5]),
-                                "axes": "MuJoCo world (the free root's translational DOFs); z along gravity"},
-           "reserve_optimal_Nm": {n: float(t_opt[i]) for i, n in enumerate(names) if t_opt[i] > 0},
-           "reserve_Nm": None}
-    if res.reserve is not None:
-        R = res.reserve
-        out["reserve_Nm"] = {n: {"peak": float(np.abs(R[:, i]).max()), "rms": float(np.sqrt(np.mean(R[:, i] ** 2)))}
-                             for i, n in enumerate(names) if t_opt[i] > 0}
-    return out
-
-
-def root_wrench_world(tr: TrackRun) -> tuple[np.ndarray, np.ndarray]:
-    """The law's root wrench per period (``LoopResult.root_wrench``: ``ON`` applied, ``OFF`` what the contacts
-    could not give) as force [N] and moment [N m] ``(K, 3)`` in the world frame (the moment from the root's
-    frame, where a free joint's rotational entries are)."""
-    res = tr.result
-    if res.root_wrench is None:
-        K = len(res)
-        return np.zeros((K, 3)), np.zeros((K, 3))
-    from scipy.spatial.transform import Rotation
-
-    q = res.root_q[:, 3:7]
-    R = Rotation.from_quat(np.column_stack([q[:, 1:], q[:, :1]])).as_matrix()
-    return res.root_wrench[:, :3].copy(), np.einsum("kij,kj->ki", R, res.root_wrench[:, 3:])
-
-
-def root_residual(tr: TrackRun, bw: float) -> dict:
-    """``summary.json``'s ``residual``: :func:`limbctl.metrics.residual_summary` of the law's root wrench,
-    along OpenSim's ground axes (x forward, y up, z right)."""
-    F, M = root_wrench_world(tr)
-    Rg = tr.prepared.trajectory.ground.rotation
-    out = residual_summary(F @ Rg, M @ Rg, bw)
-    out["frame"] = "OpenSim ground: x forward, y up, z right; moment about the root's origin"
-    out["applied"] = tr.result.root_wrench is not None and tr.result.meta.get("residuals") == "on"
-    out["what"] = ("the residual wrench the law applied on the root" if out["applied"] else
-                   "the root wrench the contacts could not give (--residuals off: not applied)")
-    return out
-
-
-def _coordinate_rows(tr: TrackRun) -> tuple:
-    p, res, m = tr.prepared, tr.result, tr.prepared.mj
-    K = res.time.size
-    names = list(p.model.dof_names)
-    q, qr = np.degrees(res.position), np.degrees(res.q_ref)
-    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
-    a = m.jnt_qposadr[free]
-    Rg = p.trajectory.ground.rotation
-    pos, pos_r = tr.qpos[:, a:a + 3] @ Rg * 100, p.qpos_ref[:K, a:a + 3] @ Rg * 100
-    tcols = p.trajectory.report["mapping"]["root_translation"]
-    return (names + list(tcols), np.column_stack([q, pos]), np.column_stack([qr, pos_r]),
-            ["deg"] * len(names) + ["cm"] * 3)
-
-
-def plot(tr: TrackRun, summary: dict, out: OutputSet) -> None:
-    """``tracking.png``, ``activations.png``, and with ``--grf`` ``grf.png`` and ``residuals.png``."""
-    from limbctl import plotting
-    from limbctl.plotting import ground as fig
-
-    p, res = tr.prepared, tr.result
-    t = p.t0 + res.time
-    names, q, qr, units = _coordinate_rows(tr)
-    plotting.save_figure(fig.coordinates_figure(t, names, q, qr, units, tr.fell), out, "tracking.png")
-    plotting.save_figure(fig.activation_heatmap(t, list(res.muscle_names), res.activation), out, "activations.png")
-    Rg = p.trajectory.ground.rotation
-    F, M = root_wrench_world(tr)
-    title = "applied by the law" if summary["residual"]["applied"] else "the contacts could not give (not applied)"
-    plotting.save_figure(fig.residuals_figure(t, F @ Rg, M @ Rg, summary["body_weight_N"], title=title,
-                                              reference=summary.get("_residual_reference_series"), frame=Rg),
-                         out, "residuals.png")
-    if p.loads is not None:
-        plotting.save_figure(fig.grf_figure(t, tr.contact_force.transpose(1, 0, 2), p.loads.time, p.loads.force,
-                                            Rg[:, 0], Rg[:, 1]), out, "grf.png")
-
-
-def frames(tr: TrackRun, fps: int) -> np.ndarray:
-    """Row indices of the record sampled at ``fps``."""
-    t = tr.result.time
-    tf = np.arange(0.0, t[-1] + 1e-9, 1.0 / fps)
-    return np.minimum(np.rint(tf / tr.prepared.dt).astype(int), t.size - 1)
-
-
-def write_outputs(tr: TrackRun, summary: dict, cfg: ModelTrackConfig, out: OutputSet, video: bool = True,
-                  log=print, progress: bool = False) -> None:
-    """``joints.npz``, ``activations.sto``, ``muscle_forces.sto``, the figures, ``motion.mp4`` (the
-    reference as a ghost beside the model) and ``summary.json``."""
-    from limbctl.io.storage import write_storage
-
-    p, res = tr.prepared, tr.result
-    t = p.t0 + res.time
-    K = t.size
-    series = summary.pop("_residual_reference_series", None)
-    arrays = {"time": t, "joint_names": np.array(res.joint_names), "q": res.position, "q_ref": res.q_ref,
-              "qd": res.qd, "excitation": res.excitation, "activation": res.activation, "muscle_force": res.force,
-              "muscle_names": np.array(res.muscle_names), "contact_force": tr.contact_force,
-              "contact_sides": np.array(SIDES), "qpos_all": tr.qpos, "qpos_ref_all": p.qpos_ref[:K],
-              "qpos_names": np.array([p.mj.joint(j).name for j in range(p.mj.njnt)]),
-              "qpos_adr": np.asarray(p.mj.jnt_qposadr),
-              "residual": np.column_stack(root_wrench_world(tr)),
-              "residual_applied": np.array(bool(summary["residual"]["applied"]))}
-    for name in ("contact_force", "contact_force_applied", "contact_gap", "root_q", "root_q_ref", "contact_rows", "reserve"):
-        v = getattr(res, name)
-        if v is not None:
-            arrays[f"law_{name}"] = v
-    if series is not None:
-        arrays.update({"residual_reference_time": series[0], "residual_reference_force": series[1],
-                       "residual_reference_moment": series[2]})
-    with open(out.path("joints.npz"), "wb") as fh:
-        np.savez_compressed(fh, **arrays)
-    names = list(res.muscle_names)
-    keep = np.concatenate([[True], np.diff(t) > 0])
-    write_storage(out, "activations.sto", "activations", t[keep], names, res.activation[keep],
-                  comments=["Muscle activations [-] of limbctl track"])
-    write_storage(out, "muscle_forces.sto", "muscle_forces", t[keep], names, res.force[keep],
-                  comments=["Muscle forces [N] of limbctl track"])
-    summary["_residual_reference_series"] = series
-    plot(tr, summary, out)
-    summary.pop("_residual_reference_series", None)
-    summary["video"] = None
-    if video:
-        from limbctl.io import video as vid
-
-        ok, why = vid.offscreen_gl_available()
-        if ok:
-            pick = frames(tr, cfg.fps)
-            ghost = vid.Ghost(qpos=p.qpos_ref[:K][pick], offset_m=GHOST_OFFSET_M, alpha=0.3)
-            summary["video"] = vid.write_video(out, "motion", p.mj, tr.qpos[pick], cfg.fps, camera=None,
-                                               ghost=ghost, progress=progress)
-        else:
-            log(f"no offscreen OpenGL ({why}); skipping the video, writing everything else")
-    out.write_text("summary.json", json_text(summary))
-
-
-def summary_table(summary: dict) -> str:
-    """A short human-readable table of a run."""
-    rms = summary["rms_error_deg"]
-    worst = max(rms, key=rms.get)
-    cm = summary["rms_error_cm"]
-    rows = [("model / motion", f"{summary['model']} / {summary['mot'] or summary['bvh']}"),
-            ("mapping", summary["mapping"]),
-            ("tracked", f"{summary['t_start_s']:.4g}-{summary['t_end_s']:.4g} s"
-                        + ("" if summary["fell"] is None else f" (fell at {summary['fell']:.4g} s)")),
-            ("worst RMS joint error", f"{rms[worst]:.3g} deg ({worst})"),
-            ("pelvis translation RMS", ", ".join(f"{k} {v:.3g} cm" for k, v in cm.items())),
-            ("root orientation RMS", f"{summary['root_error']['orientation_deg']['rms']:.3g} deg")]
-    g = summary.get("grf")
-    if g:
-        rows.append(("vertical GRF RMS", ", ".join(
-            f"{s} {g[s]['vertical']['rms_N']:.3g} N" if g[s]["vertical"]["rms_N"] is not None else f"{s} -"
-            for s in SIDES)))
-    r = summary.get("residual_reference")
-    if r:
-        mean = r["force_N"]["mean"]
-        rows.append(("reference ID residual", "mean F " + ", ".join(f"{k} {v:.3g}" for k, v in mean.items())
-                     + f" N; peak |F| {100 * r['peak_force_bw']:.3g} % BW"))
-    res = summary.get("residual")
-    if res:
-        rows.append((f"residual ({'applied' if res['applied'] else 'not applied'})",
-                     "mean F " + ", ".join(f"{k} {v:.3g}" for k, v in res["force_N"]["mean"].items())
-                     + f" N; peak |F| {100 * res['peak_force_bw']:.3g} % BW"))
-    act = (summary.get("actuators") or {}).get("reserve_Nm")
-    if act:
-        top = max(act, key=lambda n: act[n]["peak"])
-        rows.append((f"reserves ({summary['actuators']['set']})",
-                     f"largest {top} peak {act[top]['peak']:.3g} N m, RMS {act[top]['rms']:.3g} N m"))
-    cm_ = summary.get("contact_mismatch_N")
-    if cm_:
-        rows.append(("contact mismatch", f"mean {cm_['mean']:.3g} N, max {cm_['max']:.3g} N"))
-    rows += [("real-time factor", factor_text(summary["real_time_factor"])),
-             ("video", summary.get("video") or "not written")]
-    w = max(len(k) for k, _ in rows)
-    return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)

@@ -6,7 +6,7 @@ The motion is prepared exactly as ``limbctl track --model MODEL --mot FILE`` pre
 ground loop (:func:`limbctl.experiments.model_track.make_loop`, ``MuscleLoop(..., ground=GroundParams(...))``)
 advanced one chunk of reference rows per :meth:`LiveTrack.step` with ``root_ref`` its free root's rows
 (:meth:`~limbctl.loop.muscle_loop.MuscleLoop.root_reference_rows`), from the start ``track`` settles
-(:func:`limbctl.experiments.model_track.settle_activations`). A live run with no pushes is ``track --mot``'s
+(:func:`limbctl.experiments.track_setup.settle_activations`). A live run with no pushes is ``track --mot``'s
 run period for period. A BVH clip (``--bvh`` with ``--model``) comes in the same way
 (:mod:`limbctl.reference.bvh_coordinates`).
 
@@ -29,6 +29,7 @@ import numpy as np
 from limbctl.control.law import ST_EXACT
 from limbctl.errors import LimbctlError, SimulationDiverged
 from limbctl.experiments import model_track as mt
+from limbctl.experiments.track_setup import settle_activations, start_state
 from limbctl.perturbations import push_bodies
 from limbctl.serve.live_model import FORCE_PER_KG, LiveModel, moving_bodies, point_origin, strands
 
@@ -83,7 +84,7 @@ class LiveTrack(LiveModel):
         self.mloop = mt.make_loop(cfg, p)
         self._root_rows = self.mloop.root_reference_rows(p.root_pos, p.root_quat, p.root_vel, p.root_acc)
         self._table_rows = p.table
-        self._start = mt.start_state(p, self.mloop)
+        self._start = start_state(p, self.mloop)
         self._history = None  # the law's points' planned edge forces the settled start leaves (track's)
         self.motion_id = Path(cfg.mot if cfg.mot is not None else cfg.bvh).name
         self.motions = (self.motion_id,)
@@ -103,8 +104,8 @@ class LiveTrack(LiveModel):
         self._user_k = {}
         self._t_passes = 0.0
         self._warm_up()
-        self._start, self._history = mt.settle_activations(self.mloop, self._start, p.table[:1], self._root_rows[:1],
-                                                           cfg.start_settle_periods)  # as track --mot settles it
+        self._start, self._history = settle_activations(self.mloop, self._start, p.table[:1], self._root_rows[:1],
+                                                        cfg.start_settle_periods)  # as track --mot settles it
         self.reset()
         mass = float(np.sum(m.body_mass[1 + self.moving])) if self.moving.size else 0.0
         self.force_max = max(1.0, round(FORCE_PER_KG * mass, -1))

@@ -257,7 +257,7 @@ def track_model_replay_html(tr, fps: int = 30, title: str | None = None) -> str:
     coloured by its activation, at ``fps`` [1/s], up to a fall if there was one."""
     import mujoco
 
-    from limbctl.experiments import model_track as mt
+    from limbctl.experiments.track_outputs import frames
     from limbctl.serve.live_model import describe_muscle_model, moving_bodies, strands, tendon_paths
     from limbctl.serve.live_track import walk_camera
     from limbctl.serve.protocol import POINT_STEP
@@ -269,7 +269,7 @@ def track_model_replay_html(tr, fps: int = 30, title: str | None = None) -> str:
     mujoco.mj_forward(m, d0)
     scene = describe_muscle_model(m, d0)
     scene["camera"] = walk_camera(m, d0, p.root_pos)
-    idx = mt.frames(tr, fps)
+    idx = frames(tr, fps)
     mov = 1 + moving_bodies(m)
     ten = strands(m)[0]
     origin = np.asarray(scene["point_origin"], float)
