@@ -142,6 +142,8 @@ def test_the_full_bodys_analysis_defaults_add_reserves_the_plates_mass_and_no_sm
     assert legs["reserves_nm"] is None and legs["body_mass_kg"] is None and legs["contact_smoothing"] == ts.ANALYSIS.contact_smoothing
     given, defaults, _ = parsed("myo:fullbody", "--grf", str(GRF), "--reserves", "off", "--mass", "model")
     assert given == {"reserves_nm": None, "body_mass_kg": None} and "reserves_nm" not in defaults
+    args = _build_parser().parse_args(["track", "--model", "myo:legs", "--mot", str(IK), "--mass", "model", "--out", "x"])
+    assert args.mass is ts.BodyMass.MODEL  # the Enum, no string sentinel
     assert parsed("myo:fullbody", "--grf", str(GRF), "--mass", "72.6")[0]["body_mass_kg"] == 72.6
     assert parsed("myo:fullbody", "--residuals", "off", "--grf", str(GRF))[1]["reserves_nm"] is None  # animation
     assert "; on myo:fullbody --contact-smoothing 0 --reserves 1 --mass plates" in analysis_text()

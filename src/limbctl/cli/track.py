@@ -66,8 +66,10 @@ WN_DEFAULT_RAD_S = 20.0
 
 def own_default(flag: str):
     """The flag's own default, as typed (:data:`GROUND_FLAGS`; ``--wn``: :data:`WN_DEFAULT_RAD_S`; ``--mass``:
-    ``model``, the model's own)."""
-    return {"--wn": WN_DEFAULT_RAD_S, "--mass": "model"}.get(flag) or GROUND_FLAGS[flag][1]
+    :attr:`~limbctl.experiments.track_setup.BodyMass.MODEL`, the model's own)."""
+    from limbctl.experiments.track_setup import BodyMass
+
+    return {"--wn": WN_DEFAULT_RAD_S, "--mass": BodyMass.MODEL}.get(flag) or GROUND_FLAGS[flag][1]
 
 
 def ground_value(flag: str, value):
@@ -77,9 +79,10 @@ def ground_value(flag: str, value):
     parsed by their argparse types."""
     from limbctl.control.contact_points import ContactModel
     from limbctl.control.ground import ActuatorSet, ResidualBound
+    from limbctl.experiments.track_setup import BodyMass
 
     parse = {"--contacts": ContactModel, "--actuators": ActuatorSet, "--residual-peak": ResidualBound,
-             "--mass": lambda t: None if t == "model" else t,
+             "--mass": lambda t: None if t is BodyMass.MODEL else t,
              "--residual-bound": lambda t: _off_or_float(flag, t, "body weights"),
              "--contact-capacity": lambda t: _off_or_float(flag, t, "body weights"),
              "--contact-smoothing": _smoothing, "--residual-vertical": _residual_vertical,
@@ -495,7 +498,7 @@ def avatar_mass(args) -> float:
     if args.mass is None:
         return AvatarParams().mass
     if not isinstance(args.mass, float):  # --mass model, plates
-        raise LimbctlError(f"--mass {getattr(args.mass, 'value', args.mass)} goes with --model (a MuJoCo model), "
+        raise LimbctlError(f"--mass {args.mass.value} goes with --model (a MuJoCo model), "
                            "not the avatar: give its mass [kg]")
     if not MASS_RANGE_KG[0] <= args.mass <= MASS_RANGE_KG[1]:
         raise LimbctlError(f"--mass must be in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] kg for the avatar, "
@@ -518,17 +521,14 @@ def _keyword_or_number(text: str, keyword: str, ok, message: str) -> float | Non
 
 
 def _mass(text: str):
-    """``--mass``: ``model`` (the model's own, kept as the string), ``plates``
-    (:attr:`~limbctl.experiments.track_setup.BodyMass.PLATES`) or a positive mass [kg] (argparse type; its range
-    is checked by the avatar or the config)."""
+    """``--mass``: ``model`` or ``plates`` (:class:`~limbctl.experiments.track_setup.BodyMass`: the model's own,
+    the plates') or a positive mass [kg] (argparse type; its range is checked by the avatar or the config)."""
     import argparse
 
-    if text == "model":
-        return text
-    if text == "plates":
-        from limbctl.experiments.track_setup import BodyMass
+    from limbctl.experiments.track_setup import BodyMass
 
-        return BodyMass.PLATES
+    if text in {b.value for b in BodyMass}:
+        return BodyMass(text)
     from limbctl.cli.flags import positive
 
     try:

@@ -26,8 +26,12 @@ from limbctl.reference.opensim.forces import Plates
 
 
 class BodyMass(enum.Enum):
-    """Where :attr:`ModelTrackConfig.body_mass_kg` comes from when it is not a number."""
+    """Where :attr:`ModelTrackConfig.body_mass_kg` comes from when it is not a number (``--mass model|plates``)."""
 
+    MODEL = "model"
+    """The model's own mass (``--mass model``, the default): the config's field takes it as None
+    (:func:`limbctl.cli.track.ground_value`), so ``summary.json`` gives it as before (``body_mass_source``
+    ``model``, ``analysis_defaults`` null)."""
     PLATES = "plates"
     """The subject's mass from the force plates (``--mass plates``, with ``--grf``): the time mean of the plates'
     summed vertical force over their whole record, over ``|g|`` (:func:`plates_mass_kg`)."""
