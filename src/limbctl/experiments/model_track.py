@@ -49,7 +49,7 @@ from limbctl.control.ground import ActuatorSet, GroundParams, ResidualBound, Res
 from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
 from limbctl.experiments.track_setup import (BODY_MASS_RANGE_KG, AnalysisDefaults, BodyMass, analysis_applies,
                                              analysis_defaults, copy_data, plates_mass_kg, scale_mass,
-                                             settle_activations, start_state)
+                                             settle_activations, start_law, start_state)
 from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop, Weights
 from limbctl.loop.record import LoopResult
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
@@ -671,9 +671,7 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     loop.advance(warm, p.table[:1], final=True, check=False, root_ref=rows[:1])  # compiles, or loads the cache
     compile_s = time.perf_counter() - t_c
     start, history = settle_activations(loop, start, p.table[:1], rows[:1], cfg.start_settle_periods)
-    state = loop.start(d=copy_data(m, start), hold_start=False)
-    if history is not None:
-        state.ground_work.f_prev[:] = history
+    state = start_law(loop, copy_data(m, start), history)
     chunk = max(1, int(round(CHUNK_S / p.dt)))
     chunks, k, starts = [], 0, []
     with tqdm(total=p.n, disable=not progress, unit="period", desc="track", leave=False) as bar:

@@ -21,7 +21,7 @@ from scipy.integrate import trapezoid
 from limbctl.control.contact_points import ContactModel
 from limbctl.control.ground import ActuatorSet, ResidualBound, ResidualMode
 from limbctl.errors import LimbctlError
-from limbctl.loop.muscle_loop import MuscleLoop
+from limbctl.loop.muscle_loop import LoopState, MuscleLoop
 from limbctl.reference.opensim.forces import Plates
 
 
@@ -215,9 +215,7 @@ def settle_activations(loop: MuscleLoop, start: mujoco.MjData, ref: np.ndarray, 
     d = copy_data(m, start)
     history = None
     for _ in range(periods):
-        s = loop.start(d=copy_data(m, d), hold_start=False)
-        if history is not None:
-            s.ground_work.f_prev[:] = history
+        s = start_law(loop, copy_data(m, d), history)
         loop.advance(s, ref, check=False, root_ref=root_ref)
         d.act[adr] = s.data.act[adr]
         if loop.points is not None:
@@ -225,6 +223,18 @@ def settle_activations(loop: MuscleLoop, start: mujoco.MjData, ref: np.ndarray, 
     mujoco.mj_forward(m, d)
     mujoco.mj_step1(m, d)
     return d, history
+
+
+def start_law(loop: MuscleLoop, d: mujoco.MjData, edge_forces: np.ndarray | None) -> LoopState:
+    """``loop.start(d=d, hold_start=False)`` with the law's points' last planned edge forces ``edge_forces`` [N]
+    put back (``GroundArrays.f_prev``, the contact smoothing's targets, as :func:`settle_activations` returns them;
+    None: the start's own). The one restart of a settled start: each settling period, the run
+    (:mod:`~limbctl.experiments.model_track`) and the live page's reset (:class:`limbctl.serve.live_track.
+    LiveTrack`)."""
+    s = loop.start(d=d, hold_start=False)
+    if edge_forces is not None:
+        s.ground_work.f_prev[:] = edge_forces
+    return s
 
 
 def copy_data(m: mujoco.MjModel, src: mujoco.MjData) -> mujoco.MjData:

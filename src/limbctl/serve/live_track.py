@@ -29,7 +29,7 @@ import numpy as np
 from limbctl.control.law import ST_EXACT
 from limbctl.errors import LimbctlError, SimulationDiverged
 from limbctl.experiments import model_track as mt
-from limbctl.experiments.track_setup import settle_activations, start_state
+from limbctl.experiments.track_setup import copy_data, settle_activations, start_law, start_state
 from limbctl.perturbations import push_bodies
 from limbctl.serve.live_model import FORCE_PER_KG, LiveModel, moving_bodies, point_origin, strands
 
@@ -184,11 +184,7 @@ class LiveTrack(LiveModel):
             n -= c
 
     def _restart(self) -> None:
-        d = mujoco.MjData(self._mj)
-        mujoco.mj_copyData(d, self._mj, self._start)
-        self.state = self.mloop.start(d=d, hold_start=False)
-        if self._history is not None:
-            self.state.ground_work.f_prev[:] = self._history
+        self.state = start_law(self.mloop, copy_data(self._mj, self._start), self._history)
         self._push = (-1, -1)
         self._apply_stiffness()
 
