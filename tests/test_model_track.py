@@ -48,6 +48,11 @@ def _bad_cases(tmp_path):
         ([*m, "--mot", str(IK), "--skeleton", "cmu"], ["--skeleton goes with --bvh"]),
         ([*m, "--mot", str(IK), "--contacts", "points", "--residuals", "off"], ["--contacts points", "--residuals on"]),
         ([*m, "--mot", str(IK), "--residual-bound", "-0.05"], ["--residual-bound", "off or a positive number"]),
+        # --residual-peak vector shapes a bound: refused where there is none (MuJoCo's contacts' default, or off)
+        ([*m, "--mot", str(IK), "--contacts", "mujoco", "--residual-peak", "vector"],
+         ["--residual-peak vector", "needs --residual-bound"]),
+        ([*m, "--mot", str(IK), "--residual-bound", "off", "--residual-peak", "vector"],
+         ["--residual-peak vector", "needs --residual-bound"]),
         # with --mot and --residuals on the contacts default to the points (the analysis configuration): the
         # capacity is refused with MuJoCo's contacts asked for (was: with the default, then MuJoCo's)
         ([*m, "--mot", str(IK), "--contacts", "mujoco", "--contact-capacity", "0.5"],

@@ -473,8 +473,10 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     ``--contacts mujoco`` is given) the analysis configuration's (:data:`~limbctl.experiments.track_setup.ANALYSIS`,
     :func:`~limbctl.experiments.track_setup.analysis_applies`; ``analysis`` true), else the flag's own
     (:func:`own_default`: MuJoCo's contacts, no actuator set, no look-ahead, bound, capacity or smoothing change,
-    ``--wn`` 20, no settling). ``serve`` has no ``--residuals`` (on, the config's default) and no ``--wn``."""
-    from limbctl.control.ground import ResidualMode
+    ``--wn`` 20, no settling). ``serve`` has no ``--residuals`` (on, the config's default) and no ``--wn``.
+    ``--residual-peak vector`` given with no bound (``--residual-bound off``, or MuJoCo's contacts' own default) is
+    refused in one line, as it is with ``--residuals off`` (the config's refusal): it would shape nothing."""
+    from limbctl.control.ground import ResidualBound, ResidualMode
     from limbctl.experiments.track_setup import analysis_applies, analysis_defaults
 
     typed = {k: getattr(args, flag[2:].replace("-", "_"), None) for k, flag in ANALYSIS_FLAGS.items()}
@@ -484,6 +486,10 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     model = analysis_defaults(args.model, getattr(args, "grf", None))  # its ANALYSIS_MODELS entry, else ANALYSIS
     defaults = {k: (getattr(model, k) if analysis else ground_value(flag, own_default(flag)))
                 for k, flag in ANALYSIS_FLAGS.items() if k not in given}
+    if (given.get("residual_bound_shape", ResidualBound.AXIS) is not ResidualBound.AXIS
+            and residuals is ResidualMode.ON and {**defaults, **given}["residual_bound_bw"] is None):
+        raise LimbctlError(f"--residual-peak {given['residual_bound_shape'].value} shapes the residual's bound: it "
+                           "needs --residual-bound B [body weights] (off here)")
     return given, defaults, analysis
 
 
