@@ -7,6 +7,7 @@ named an internal parameter, a silently ignored flag, a file written where none 
 import json
 import math
 import os
+import re
 import select
 import signal
 import subprocess
@@ -121,8 +122,15 @@ def test_a_directory_given_as_a_file_is_called_a_directory(tmp_path, capsys, arg
 
 # --- Ctrl-C -----------------------------------------------------------------------------------------
 
+def _working(ready: str) -> re.Pattern:
+    """``ready``'s progress bar (tqdm's ``DESC:  P%|BAR| N/TOTAL``) once it counts a step done (N >= 1): the
+    child is inside its work loop, its own state, not a time waited."""
+    return re.compile(re.escape(ready.encode()) + rb"[^\r\n]*?\| [1-9][0-9]*/[0-9]")
+
+
 def _interrupt(argv, cwd: Path, ready: str, timeout: float = 120.0, group: bool = False):
-    """Run the CLI in a subprocess, send SIGINT once ``ready`` shows on its stderr (it is working).
+    """Run the CLI in a subprocess, send SIGINT once ``ready``'s progress bar on its stderr has counted a step
+    (:func:`_working`: it is working, past its start-up, workers included).
 
     ``group``: send it to the whole process group, workers included, as a terminal's Ctrl-C does.
     Returns ``(exit status, stderr)``. Bounded: the process is killed after ``timeout`` [s].
@@ -131,16 +139,16 @@ def _interrupt(argv, cwd: Path, ready: str, timeout: float = 120.0, group: bool 
     proc = subprocess.Popen([sys.executable, "-m", "limbctl.cli", *argv], cwd=cwd, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=group)
     err = b""
+    working = _working(ready)
     deadline = time.monotonic() + timeout
     try:
-        while ready.encode() not in err:
+        while not working.search(err):
             assert time.monotonic() < deadline, f"never became ready: {err.decode(errors='replace')}"
             r, _, _ = select.select([proc.stderr], [], [], 1.0)
             if r:
                 chunk = os.read(proc.stderr.fileno(), 65536)
                 assert chunk, f"exited before it was interrupted: {err.decode(errors='replace')}"
                 err += chunk
-        time.sleep(0.5)  # well inside the work
         if group:
             os.killpg(proc.pid, signal.SIGINT)
         else:
