@@ -388,14 +388,7 @@ def main(args) -> int:
             from limbctl.serve import replay
 
             out.write_text(HTML, replay.track_replay_html(result, plant, cfg, samples, ret))
-    args.written = str(out.directory)
-    if out.removed:
-        log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
-    if not args.quiet:
-        print(summary_table(summary))
-        for w in summary["warnings"]:
-            print(f"warning: {w}")
-        print(f"wrote {args.out}/")
+    _report_written(args, out, summary_table(summary), summary["warnings"], log)
     if summary.get("fell_s") is not None:
         import sys
 
@@ -403,6 +396,20 @@ def main(args) -> int:
               f"pose); wrote the run up to it to {args.out}/", file=sys.stderr)
         return 2
     return 0
+
+
+def _report_written(args, out, table: str, warnings: list, log) -> None:
+    """After ``track``'s outputs landed in ``out`` (both kinds, the avatar's and ``--model``'s): the directory recorded
+    for an interrupt's message, the stale members it removed said, and unless ``--quiet`` the run's ``table``
+    (``summary_table``), its ``warnings`` and where it wrote."""
+    args.written = str(out.directory)
+    if out.removed:
+        log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
+    if not args.quiet:
+        print(table)
+        for w in warnings:
+            print(f"warning: {w}")
+        print(f"wrote {args.out}/")
 
 
 def main_mot(args, log) -> int:
@@ -451,14 +458,7 @@ def main_mot(args, log) -> int:
             from limbctl.serve import replay
 
             out.write_text(HTML, replay.track_model_replay_html(tr, cfg.fps))
-    args.written = str(out.directory)
-    if out.removed:
-        log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
-    if not args.quiet:
-        print(summary_table(summary))
-        for w in summary["warnings"]:
-            print(f"warning: {w}")
-        print(f"wrote {args.out}/")
+    _report_written(args, out, summary_table(summary), summary["warnings"], log)
     if tr.fell is not None:
         print(f"limbctl track: fell at t={tr.fell:.4g} s: {tr.fall_cause}; wrote the run up to it to {args.out}/",
               file=sys.stderr)
