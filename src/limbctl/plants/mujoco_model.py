@@ -57,7 +57,7 @@ mirrored) and legs on a free pelvis (``root``) above a floor, 128 DOFs, 416 musc
 constraints, dt 2 ms; its free root is driven or not as the legs' is. At its neutral pose (``qpos0``, where
 ``track --mot`` holds the arms and hands) its muscles cannot give every joint's torque (the shoulder's plane
 of elevation is singular with the arm hanging), so its ``track --mot`` analysis configuration adds 1 N m reserves
-and, at 84.3 kg, the subject's mass from the force plates (``limbctl.experiments.model_track.ANALYSIS_MODELS``;
+and, at 84.3 kg, the subject's mass from the force plates (``limbctl.experiments.track_setup.ANALYSIS_MODELS``;
 README, "What stands, the full body")."""
 
 
