@@ -38,7 +38,7 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
 
 ANALYSIS_NOTE = " with --mot and residuals on (the analysis configuration, README)"
 """Appended to the help of each ground flag the analysis configuration sets (:data:`limbctl.experiments.
-model_track.ANALYSIS`), in ``track`` and ``serve`` alike."""
+track_setup.ANALYSIS`), in ``track`` and ``serve`` alike."""
 
 
 ANALYSIS_FLAGS = {"contacts": "--contacts", "actuators": "--actuators", "lookahead_s": "--lookahead",
@@ -47,7 +47,7 @@ ANALYSIS_FLAGS = {"contacts": "--contacts", "actuators": "--actuators", "lookahe
                   "contact_smoothing": "--contact-smoothing", "residual_force_vertical_n": "--residual-vertical",
                   "omega_n": "--wn", "start_settle_periods": "--start-settle", "reserves_nm": "--reserves",
                   "body_mass_kg": "--mass"}
-"""Each field of :class:`~limbctl.experiments.model_track.AnalysisDefaults` and the flag that sets it."""
+"""Each field of :class:`~limbctl.experiments.track_setup.AnalysisDefaults` and the flag that sets it."""
 
 GROUND_FLAGS = {"--contacts": ("contacts", "mujoco"), "--actuators": ("actuators", "none"),
                 "--lookahead": ("lookahead", 0.0), "--residual-bound": ("residual_bound", "off"),
@@ -66,8 +66,10 @@ WN_DEFAULT_RAD_S = 20.0
 
 def own_default(flag: str):
     """The flag's own default, as typed (:data:`GROUND_FLAGS`; ``--wn``: :data:`WN_DEFAULT_RAD_S`; ``--mass``:
-    ``model``, the model's own)."""
-    return {"--wn": WN_DEFAULT_RAD_S, "--mass": "model"}.get(flag) or GROUND_FLAGS[flag][1]
+    :attr:`~limbctl.experiments.track_setup.BodyMass.MODEL`, the model's own)."""
+    from limbctl.experiments.track_setup import BodyMass
+
+    return {"--wn": WN_DEFAULT_RAD_S, "--mass": BodyMass.MODEL}.get(flag) or GROUND_FLAGS[flag][1]
 
 
 def ground_value(flag: str, value):
@@ -77,9 +79,10 @@ def ground_value(flag: str, value):
     parsed by their argparse types."""
     from limbctl.control.contact_points import ContactModel
     from limbctl.control.ground import ActuatorSet, ResidualBound
+    from limbctl.experiments.track_setup import BodyMass
 
     parse = {"--contacts": ContactModel, "--actuators": ActuatorSet, "--residual-peak": ResidualBound,
-             "--mass": lambda t: None if t == "model" else t,
+             "--mass": lambda t: None if t is BodyMass.MODEL else t,
              "--residual-bound": lambda t: _off_or_float(flag, t, "body weights"),
              "--contact-capacity": lambda t: _off_or_float(flag, t, "body weights"),
              "--contact-smoothing": _smoothing, "--residual-vertical": _residual_vertical,
@@ -89,10 +92,10 @@ def ground_value(flag: str, value):
 
 def analysis_text() -> str:
     """The analysis configuration as ``track`` flags (``--contacts points --actuators cmc ...``), from
-    :data:`limbctl.experiments.model_track.ANALYSIS`, then each model's own
-    (:data:`~limbctl.experiments.model_track.ANALYSIS_MODELS`: ``; on myo:fullbody --contact-smoothing 0 --reserves 1
+    :data:`limbctl.experiments.track_setup.ANALYSIS`, then each model's own
+    (:data:`~limbctl.experiments.track_setup.ANALYSIS_MODELS`: ``; on myo:fullbody --contact-smoothing 0 --reserves 1
     --mass plates``), so the help cannot drift from them. A field at None (the flag's own default) is not listed."""
-    from limbctl.experiments.model_track import ANALYSIS, ANALYSIS_MODELS
+    from limbctl.experiments.track_setup import ANALYSIS, ANALYSIS_MODELS
 
     value = lambda v: v.value if hasattr(v, "value") else f"{v:g}"  # noqa: E731
     text = " ".join(f"{flag} {value(getattr(ANALYSIS, k))}" for k, flag in ANALYSIS_FLAGS.items()
@@ -199,7 +202,7 @@ def add_ground_contacts(parser, prefix: str) -> None:
 
 
 def add_ground_start(parser, prefix: str) -> None:
-    """The body on the ground's ``--start-settle`` [control periods] (:func:`~limbctl.experiments.model_track.
+    """The body on the ground's ``--start-settle`` [control periods] (:func:`~limbctl.experiments.track_setup.
     settle_activations`), default None (:data:`GROUND_FLAGS`)."""
     parser.add_argument("--start-settle", type=_settle_periods, default=None, metavar="PERIODS",
                         help=f"{prefix}control periods of the law run from the start state (each from its "
@@ -385,14 +388,7 @@ def main(args) -> int:
             from limbctl.serve import replay
 
             out.write_text(HTML, replay.track_replay_html(result, plant, cfg, samples, ret))
-    args.written = str(out.directory)
-    if out.removed:
-        log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
-    if not args.quiet:
-        print(summary_table(summary))
-        for w in summary["warnings"]:
-            print(f"warning: {w}")
-        print(f"wrote {args.out}/")
+    _report_written(args, out, summary_table(summary), summary["warnings"], log)
     if summary.get("fell_s") is not None:
         import sys
 
@@ -402,13 +398,27 @@ def main(args) -> int:
     return 0
 
 
+def _report_written(args, out, table: str, warnings: list, log) -> None:
+    """After ``track``'s outputs landed in ``out`` (both kinds, the avatar's and ``--model``'s): the directory recorded
+    for an interrupt's message, the stale members it removed said, and unless ``--quiet`` the run's ``table``
+    (``summary_table``), its ``warnings`` and where it wrote."""
+    args.written = str(out.directory)
+    if out.removed:
+        log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
+    if not args.quiet:
+        print(table)
+        for w in warnings:
+            print(f"warning: {w}")
+        print(f"wrote {args.out}/")
+
+
 def main_mot(args, log) -> int:
     """``limbctl track --model MODEL --mot FILE`` or ``--bvh CLIP`` (:mod:`limbctl.experiments.model_track`): 0,
     or 2 after a fall (everything up to it written, the fall's time on stderr in one line)."""
     import sys
 
-    from limbctl.experiments.model_track import OUTPUTS, ResidualMode, config, prepare, run, summarize, \
-        summary_table, write_outputs
+    from limbctl.experiments.model_track import ResidualMode, config, prepare, run
+    from limbctl.experiments.track_outputs import OUTPUTS, summarize, summary_table, write_outputs
     from limbctl.io import OutputSet
     from limbctl.reference.opensim.trajectory import RootScale
 
@@ -440,7 +450,7 @@ def main_mot(args, log) -> int:
         "taken": {k: _json_value(v) for k, v in defaults.items()},
         "given": sorted(given),
         "what": "the ModelTrackConfig fields not given as flags, taken from the analysis configuration when "
-                "applied (--mot with --residuals on, unless --contacts mujoco: limbctl.experiments.model_track."
+                "applied (--mot with --residuals on, unless --contacts mujoco: limbctl.experiments.track_setup."
                 "ANALYSIS, README analysis mode), else from the flags' own defaults"}
     with OutputSet(args.out, OUTPUTS | {HTML}) as out:
         write_outputs(tr, summary, cfg, out, video=not args.no_video, log=log, progress=not args.quiet)
@@ -448,14 +458,7 @@ def main_mot(args, log) -> int:
             from limbctl.serve import replay
 
             out.write_text(HTML, replay.track_model_replay_html(tr, cfg.fps))
-    args.written = str(out.directory)
-    if out.removed:
-        log(f"removed {', '.join(out.removed)} from {out.directory}/: left by an earlier run, not written by this one")
-    if not args.quiet:
-        print(summary_table(summary))
-        for w in summary["warnings"]:
-            print(f"warning: {w}")
-        print(f"wrote {args.out}/")
+    _report_written(args, out, summary_table(summary), summary["warnings"], log)
     if tr.fell is not None:
         print(f"limbctl track: fell at t={tr.fell:.4g} s: {tr.fall_cause}; wrote the run up to it to {args.out}/",
               file=sys.stderr)
@@ -467,11 +470,14 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     """The ground flags of ``track --model`` and ``serve --model --mot/--bvh`` as
     :class:`~limbctl.experiments.model_track.ModelTrackConfig` fields (the one resolution of both commands): those
     given (``given``) and, for each not given, its default (``defaults``): with ``--mot`` and residuals on (unless
-    ``--contacts mujoco`` is given) the analysis configuration's (:data:`~limbctl.experiments.model_track.ANALYSIS`,
-    :func:`~limbctl.experiments.model_track.analysis_applies`; ``analysis`` true), else the flag's own
+    ``--contacts mujoco`` is given) the analysis configuration's (:data:`~limbctl.experiments.track_setup.ANALYSIS`,
+    :func:`~limbctl.experiments.track_setup.analysis_applies`; ``analysis`` true), else the flag's own
     (:func:`own_default`: MuJoCo's contacts, no actuator set, no look-ahead, bound, capacity or smoothing change,
-    ``--wn`` 20, no settling). ``serve`` has no ``--residuals`` (on, the config's default) and no ``--wn``."""
-    from limbctl.experiments.model_track import ResidualMode, analysis_applies, analysis_defaults
+    ``--wn`` 20, no settling). ``serve`` has no ``--residuals`` (on, the config's default) and no ``--wn``.
+    ``--residual-peak vector`` given with no bound (``--residual-bound off``, or MuJoCo's contacts' own default) is
+    refused in one line, as it is with ``--residuals off`` (the config's refusal): it would shape nothing."""
+    from limbctl.control.ground import ResidualBound, ResidualMode
+    from limbctl.experiments.track_setup import analysis_applies, analysis_defaults
 
     typed = {k: getattr(args, flag[2:].replace("-", "_"), None) for k, flag in ANALYSIS_FLAGS.items()}
     given = {k: ground_value(ANALYSIS_FLAGS[k], v) for k, v in typed.items() if v is not None}
@@ -480,6 +486,10 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     model = analysis_defaults(args.model, getattr(args, "grf", None))  # its ANALYSIS_MODELS entry, else ANALYSIS
     defaults = {k: (getattr(model, k) if analysis else ground_value(flag, own_default(flag)))
                 for k, flag in ANALYSIS_FLAGS.items() if k not in given}
+    if (given.get("residual_bound_shape", ResidualBound.AXIS) is not ResidualBound.AXIS
+            and residuals is ResidualMode.ON and {**defaults, **given}["residual_bound_bw"] is None):
+        raise LimbctlError(f"--residual-peak {given['residual_bound_shape'].value} shapes the residual's bound: it "
+                           "needs --residual-bound B [body weights] (off here)")
     return given, defaults, analysis
 
 
@@ -494,7 +504,7 @@ def avatar_mass(args) -> float:
     if args.mass is None:
         return AvatarParams().mass
     if not isinstance(args.mass, float):  # --mass model, plates
-        raise LimbctlError(f"--mass {getattr(args.mass, 'value', args.mass)} goes with --model (a MuJoCo model), "
+        raise LimbctlError(f"--mass {args.mass.value} goes with --model (a MuJoCo model), "
                            "not the avatar: give its mass [kg]")
     if not MASS_RANGE_KG[0] <= args.mass <= MASS_RANGE_KG[1]:
         raise LimbctlError(f"--mass must be in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] kg for the avatar, "
@@ -517,17 +527,14 @@ def _keyword_or_number(text: str, keyword: str, ok, message: str) -> float | Non
 
 
 def _mass(text: str):
-    """``--mass``: ``model`` (the model's own, kept as the string), ``plates``
-    (:attr:`~limbctl.experiments.model_track.BodyMass.PLATES`) or a positive mass [kg] (argparse type; its range
-    is checked by the avatar or the config)."""
+    """``--mass``: ``model`` or ``plates`` (:class:`~limbctl.experiments.track_setup.BodyMass`: the model's own,
+    the plates') or a positive mass [kg] (argparse type; its range is checked by the avatar or the config)."""
     import argparse
 
-    if text == "model":
-        return text
-    if text == "plates":
-        from limbctl.experiments.model_track import BodyMass
+    from limbctl.experiments.track_setup import BodyMass
 
-        return BodyMass.PLATES
+    if text in {b.value for b in BodyMass}:
+        return BodyMass(text)
     from limbctl.cli.flags import positive
 
     try:
