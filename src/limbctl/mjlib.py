@@ -62,3 +62,11 @@ mj_jac = types.ExternalFunction("mj_jac", types.void(types.uint64, types.uint64,
 """``mj_jac(m, d, jacp, jacr, point, body)``: the ``(3, nv)`` translational (``jacp``) and rotational
 (``jacr``) Jacobians of the world point ``point`` (3 doubles) attached to ``body`` (addresses; 0 for a
 Jacobian not wanted). Needs ``mj_comPos`` current (``mj_step1`` has run)."""
+mj_jacSubtreeCom = types.ExternalFunction("mj_jacSubtreeCom", types.void(types.uint64, types.uint64, types.uint64,
+                                                                         types.int32))
+"""``mj_jacSubtreeCom(m, d, jacp, body)``: the ``(3, nv)`` translational Jacobian of the centre of mass of
+``body``'s subtree (``jacp`` the address of ``3 nv`` doubles). Needs ``mj_comPos`` current (``mj_step1``)."""
+mj_subtreeVel = types.ExternalFunction("mj_subtreeVel", _MODEL_DATA)
+"""``mj_subtreeVel(m, d)``: each subtree's linear velocity (``subtree_linvel``, of its centre of mass, world
+frame) and angular momentum about its centre of mass (``subtree_angmom``, world frame), at the current
+``qpos``/``qvel`` (the position and velocity stages current: after ``mj_step1``)."""

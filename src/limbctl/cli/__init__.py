@@ -203,6 +203,11 @@ def _build_parser() -> argparse.ArgumentParser:
                          "(soft: MuJoCo's soft contact, J qdd + f/D = aref per loaded pyramid edge; the root's "
                          "acceleration gives first, then the joints', the foot last); none: the joints' "
                          "accelerations prescribed, the root's alone gives way (default none)")
+    ap.add_argument("--balance-task", choices=["none", "com"], default=None,
+                    help="with --contact-constraint soft: com adds the centre of mass's horizontal acceleration "
+                         "(a PD toward the reference posture's, at 3 rad/s, its ZMP held 2 cm inside the stance "
+                         "contacts) and the centroidal angular momentum's damping as rows of the allocation, above "
+                         "the joints' posture; none: the posture alone (default none)")
     ap.add_argument("--no-video", action="store_true", help="skip the rendered video")
     ap.add_argument("--html", action="store_true", help="also write motion.html: a self-contained three.js replay")
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -510,16 +515,19 @@ def _animate(args) -> int:
         raise LimbctlError(f"--dt ({args.dt:g} s) must be <= 1/--fps ({1.0 / args.fps:.6g} s): one frame per "
                            "control period at least")
     _round_duration(args, log)
-    from limbctl.control.ground import ContactConstraint
+    from limbctl.control.ground import BalanceTask, ContactConstraint
     from limbctl.reference.retarget import RootMode
 
     if args.contact_constraint is not None and args.root != "physics":
         raise LimbctlError("--contact-constraint applies to --root physics (the avatar on the ground)")
+    if args.balance_task not in (None, "none") and args.contact_constraint != "soft":
+        raise LimbctlError("--balance-task com needs --contact-constraint soft (and --root physics)")
     cfg = am.config(motion=args.motion, duration=args.duration, fps=args.fps, dt=args.dt, wn=args.wn,
                     height=args.height, mass=args.mass, short_range_stiffness=args.short_range_stiffness,
                     linearization=args.linearization, root=RootMode(args.root or "fixed"),
                     **({} if args.contact_constraint is None else
-                       {"contact_constraint": ContactConstraint(args.contact_constraint)}))
+                       {"contact_constraint": ContactConstraint(args.contact_constraint)}),
+                    **({} if args.balance_task is None else {"balance_task": BalanceTask(args.balance_task)}))
     if args.perturb:
         from limbctl.perturbations import check_targets, parse, push_bodies
 
@@ -558,7 +566,7 @@ def _animate_model(args) -> int:
 
     for flag, given in (("--height", args.height != 1.75), ("--mass", args.mass != 73.0), ("--perturb", args.perturb),
                         ("--short-range-stiffness", args.short_range_stiffness), ("--root", args.root),
-                        ("--contact-constraint", args.contact_constraint)):
+                        ("--contact-constraint", args.contact_constraint), ("--balance-task", args.balance_task)):
         if given:
             raise LimbctlError(f"{flag} applies to the avatar; with --model the model is as its file describes it")
     if args.motion is None:

@@ -364,6 +364,12 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
                           GR.root_error, GR.root_tmp)
         for i in range(6):  # OFF: the root's acceleration is an unknown of the allocation, not in tau
             v[n_c + i] = 0.0 if GR.consts.off else vr[i]
+        row_err, row_rate, row_acc = GR.work.row_err, GR.work.row_rate, GR.work.row_acc  # for the balance task
+        for c in range(n_c):
+            row_err[c], row_rate[c], row_acc[c] = err[c], qdr[c] - qvel[controlled[c]], qddr[c]
+        for i in range(6):
+            row_err[n_c + i], row_rate[n_c + i] = GR.root_error[i], rr[7 + i] - qvel[GR.root_dof + i]
+            row_acc[n_c + i] = rr[13 + i]
     dependent_curvature(qpos, dep_master, MD.dep_master_qpos, MD.dep_master_qpos0, MD.dep_poly, slope, W.curv2)
     controlled_terms(ma, da, controlled, dof_ctl, dep_master, MD.dep_master_dof, slope, W.curv2, damp_h, MD.damping,
                      D.qfrc_bias, D.qfrc_passive, qvel, v, D.actuator_moment, D.moment_rownnz, D.moment_rowadr,

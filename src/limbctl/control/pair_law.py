@@ -472,6 +472,11 @@ def pair_ground_period(ma, da, PM, qpos, qvel, bias, passive, PW, A, LA, z, ref,
                       GR.root_tmp)
     for i in range(6):  # OFF: the root's acceleration is an unknown of the allocation, not in tau
         vfull[rdof + i] = 0.0 if off else vr[i]
+    row_err, row_rate, row_acc = GR.work.row_err, GR.work.row_rate, GR.work.row_acc
+    for j in range(n):  # each row's errors and reference acceleration, for the balance task (BalanceTask.COM)
+        row_err[j], row_rate[j], row_acc[j] = ref[k, 0, j] - q[j], ref[k, 1, j] - qd[j], ref[k, 2, j]
+    for i in range(6):
+        row_err[n + i], row_rate[n + i], row_acc[n + i] = GR.root_error[i], rr[7 + i] - qvel[rdof + i], rr[13 + i]
     mj_mulM(ma, da, Mv.ctypes.data, vfull.ctypes.data)
     for j in range(n):
         p = P[j]

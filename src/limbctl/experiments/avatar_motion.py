@@ -19,7 +19,7 @@ from limbctl.loop import skeleton as skeleton_loop
 from limbctl.plants.activation import ActivationParams
 from limbctl.control.controller import (Allocation, FeedbackLinearizingController, Linearization, PIDGains,
                                         hold_pairs, holding_activation)
-from limbctl.control.ground import ContactConstraint, GroundParams, ResidualMode
+from limbctl.control.ground import BalanceTask, ContactConstraint, GroundParams, ResidualMode
 from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, REACH_TOLERANCE_DEG, left_range
@@ -80,6 +80,10 @@ class AvatarTaskConfig:
     contact_constraint : ContactConstraint
         ``root = PHYSICS`` only: the stance contacts' acceleration constraint in the ground law's allocation
         (:attr:`limbctl.control.ground.GroundParams.contact_constraint`; default :data:`GROUND`'s).
+    balance_task : BalanceTask
+        ``root = PHYSICS`` with ``contact_constraint = SOFT`` only: the balance task of the allocation
+        (:attr:`limbctl.control.ground.GroundParams.balance`: the centre of mass and the centroidal angular momentum
+        with priority over the posture; default :data:`GROUND`'s).
     """
 
     motion: str = "wave"
@@ -98,10 +102,14 @@ class AvatarTaskConfig:
     root: RootMode = RootMode.FIXED
     balance: BalanceParams = BalanceParams()
     contact_constraint: ContactConstraint = ContactConstraint.NONE
+    balance_task: BalanceTask = BalanceTask.NONE
 
     def __post_init__(self) -> None:
         check_enum("root", self.root, RootMode)
         check_enum("contact_constraint", self.contact_constraint, ContactConstraint)
+        check_enum("balance_task", self.balance_task, BalanceTask)
+        if self.balance_task is not BalanceTask.NONE and self.contact_constraint is not ContactConstraint.SOFT:
+            raise LimbctlError("balance_task=com needs contact_constraint=soft (root physics)")
         if not isinstance(self.balance, BalanceParams):
             raise LimbctlError(f"balance must be a BalanceParams, got {type(self.balance).__name__}")
         if self.root is RootMode.FOLLOW:
@@ -143,11 +151,12 @@ def pelvis(cfg: AvatarTaskConfig) -> avatar.PelvisJoint:
 
 
 def ground_params(cfg: AvatarTaskConfig) -> GroundParams | None:
-    """:data:`GROUND` with ``cfg.contact_constraint`` for ``root = PHYSICS``, else None."""
+    """:data:`GROUND` with ``cfg.contact_constraint`` and ``cfg.balance_task`` for ``root = PHYSICS``, else None."""
     if cfg.root is not RootMode.PHYSICS:
         return None
-    return GROUND if cfg.contact_constraint is GROUND.contact_constraint else replace(
-        GROUND, contact_constraint=cfg.contact_constraint)
+    if cfg.contact_constraint is GROUND.contact_constraint and cfg.balance_task is GROUND.balance:
+        return GROUND
+    return replace(GROUND, contact_constraint=cfg.contact_constraint, balance=cfg.balance_task)
 
 
 muscle_pairs = avatar.muscle_pairs
@@ -309,7 +318,9 @@ def ground_summary(result: SimResult) -> dict:
     ``root_max_error_cm``/``root_max_turn_deg`` the largest position and orientation error to its
     reference over the run), the applied vertical contact force's mean over body weight
     (``contact_vertical_bw``), the planned-applied gap (``contact_gap_N``: mean, max) and the largest unmet
-    root wrench (``unmet_root_force_N``, ``unmet_root_moment_Nm``). ``{}`` for a welded pelvis."""
+    root wrench (``unmet_root_force_N``, ``unmet_root_moment_Nm``); with the contact constraint's record the largest
+    joint give (``joint_give_max_rad_s2``) and the periods whose stance passes ran out (``stance_passes_out``,
+    :data:`limbctl.control.ground.STANCE_PASSES`). ``{}`` for a welded pelvis."""
     g = result.ground
     if g is None:
         return {}
@@ -327,7 +338,10 @@ def ground_summary(result: SimResult) -> dict:
             "contact_gap_N": {"mean": float(g["contact_gap"][:-1].mean()) if fz.size else 0.0,
                               "max": float(g["contact_gap"][:-1].max()) if fz.size else 0.0},
             "unmet_root_force_N": float(np.abs(g["root_wrench"][:, :3]).max()),
-            "unmet_root_moment_Nm": float(np.abs(g["root_wrench"][:, 3:]).max())}
+            "unmet_root_moment_Nm": float(np.abs(g["root_wrench"][:, 3:]).max()),
+            **({} if "joint_give_max" not in g else {  # the contact constraint's (0 without it)
+                "joint_give_max_rad_s2": float(g["joint_give_max"][:-1].max()) if fz.size else 0.0,
+                "stance_passes_out": int(np.count_nonzero(g["stance_passes_out"][:-1]))})}
 
 
 def outcome(result: SimResult, pose_row: int = -1) -> dict:

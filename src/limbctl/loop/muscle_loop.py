@@ -38,6 +38,8 @@ from limbctl.control.ground import (
     INFO_APPLIED,
     INFO_APPLIED_ROWS,
     INFO_FOUND,
+    INFO_GIVE_MAX,
+    INFO_PASSES_OUT,
     INFO_PLAN,
     INFO_PLANNED,
     ROOT_REF,
@@ -460,7 +462,8 @@ class MuscleLoop:
             """``GroundWork``'s sizes: each state gets its own (:meth:`start`), warm start and last period's forces."""
             z = np.zeros
             self._GR = GroundArgs(on=True, layout=efc_layout(), work=None,
-                                  consts=ground_consts(ground, m, model.dof_names, model.controlled_names),
+                                  consts=ground_consts(ground, m, model.dof_names, model.controlled_names)._replace(
+                                      period=float(self.dt)),
                                   root_dof=root.dof, root_qpos=root.qpos, root_integral=None, root_v=z(6),
                                   root_error=z(6), root_tmp=z(6), points=points_off(m.nv))
             """The ground argument, less the state's ``work`` and ``root_integral`` (:meth:`_ground_args`)."""
@@ -492,7 +495,8 @@ class MuscleLoop:
                               ground.contact_constraint is not ContactConstraint.NONE)
         z = np.zeros
         self._GR = GroundArgs(on=True, layout=efc_layout(), work=None,
-                              consts=ground_consts(ground, m, model.controlled_names), root_dof=root.dof,
+                              consts=ground_consts(ground, m, model.controlled_names)._replace(period=float(self.dt)),
+                              root_dof=root.dof,
                               root_qpos=root.qpos, root_integral=None, root_v=z(6), root_error=z(6), root_tmp=z(6),
                               points=points_off(m.nv))
         self._fall = (float(ground.fall_drop), math.cos(math.radians(ground.fall_turn_deg) / 2.0))
@@ -1034,7 +1038,7 @@ class MuscleLoop:
             rec = {**rec, "rq": GREC.root_q, "rqr": np.ascontiguousarray(GREC.root_ref[:, :7]),
                    "cf": GREC.contact_force, "cfa": GREC.contact_force_applied, "gap": GREC.contact_gap,
                    "rw": GREC.root_wrench, "nk": GREC.contact_rows, "res": GREC.reserve,
-                   "pf": GREC.point_force, "qc": GREC.point_qfrc}
+                   "pf": GREC.point_force, "qc": GREC.point_qfrc, "gm": GREC.give_max, "po": GREC.passes_out}
             if bad <= -2:
                 fell_k, bad = -bad - 2, -1
         cause, _ = law_divergence(d.qpos, d.qvel, d.act, d.warning.number, d.warning.lastinfo, warn0)
@@ -1079,7 +1083,7 @@ class MuscleLoop:
         if self.ground is None:
             return self._GR, GroundRecord(z((1, ROOT_REF)), z((0, 7)), z((0, 3)), z((0, 3)), z(0), z((0, 6)),
                                           z(0, np.int64), *self._fall, z((0, self.model.n_c)), z((0, 1, 3)),
-                                          z((0, self.model.mjmodel.nv)))
+                                          z((0, self.model.mjmodel.nv)), z(0), z(0))
         if state.root_z is None or state.root_hold is None or state.ground_work is None:
             raise LimbctlError("state was not started by a loop with ground= (MuscleLoop.start)")
         rr = self._root_rows(state, root_ref, n)
@@ -1090,7 +1094,7 @@ class MuscleLoop:
         n_pts = 0 if self.points is None else n
         GREC = GroundRecord(rr, z((n, 7)), z((n, 3)), z((n, 3)), z(n), z((n, 6)), z(n, np.int64), *self._fall,
                             z((n, self.model.n_c) if self._GR.consts.reserve_torque > 0 else (0, self.model.n_c)),
-                            z((n_pts, self._ground_sizes[4], 3)), z((n_pts, nv)))
+                            z((n_pts, self._ground_sizes[4], 3)), z((n_pts, nv)), z(n), z(n))
         return GR, GREC
 
     def _record(self, out, n: int, row: int) -> dict:
@@ -1213,7 +1217,8 @@ class MuscleLoop:
                 chunk, root_q=GREC.root_q[:n_rows], root_q_ref=np.ascontiguousarray(GREC.root_ref[:n_rows, :7]),
                 contact_force=GREC.contact_force[:n_rows], contact_force_applied=GREC.contact_force_applied[:n_rows],
                 contact_gap=GREC.contact_gap[:n_rows], root_wrench=GREC.root_wrench[:n_rows],
-                contact_rows=GREC.contact_rows[:n_rows])
+                contact_rows=GREC.contact_rows[:n_rows], joint_give_max=GREC.give_max[:n_rows],
+                stance_passes_out=GREC.passes_out[:n_rows])
         state.period_index = k0 + (bad if bad >= 0 else (fell_k + 1 if fell_k >= 0 else n_step))
         if fell_k >= 0:
             state.fell = state.period_index * self.dt
@@ -1317,6 +1322,8 @@ class MuscleLoop:
                 GREC.contact_force[k] = GW.info[INFO_PLAN:INFO_PLAN + 3]
                 GREC.root_wrench[k] = GW.wrench
                 GREC.contact_rows[k] = int(GW.info[INFO_FOUND])
+                GREC.give_max[k] = GW.info[INFO_GIVE_MAX]
+                GREC.passes_out[k] = GW.info[INFO_PASSES_OUT]
                 if rec_res.shape[0]:
                     rec_res[k] = GW.reserve
                 if pts:

@@ -77,6 +77,12 @@ class LoopResult:
     wrench the contacts could not give (not applied) [N, N m]. Rotational entries in the root's frame."""
     contact_rows: np.ndarray | None = None
     """``(N+1,)`` int: MuJoCo's contact rows (pyramid edges) at the period's start."""
+    joint_give_max: np.ndarray | None = None
+    """``(N+1,)`` with the contact constraint: the period's largest joint acceleration give ``|g|`` [rad/s^2]
+    (``GroundArrays.joint_give``; 0 without it)."""
+    stance_passes_out: np.ndarray | None = None
+    """``(N+1,)`` with the contact constraint: 1 where the period's stance passes ran out
+    (``ground.STANCE_PASSES``, an edge still leaving the stance), else 0."""
     reserve: np.ndarray | None = None
     """``(N+1, n_c)`` reserve torques on the controlled joints [N m] (``GroundParams.reserve_torque`` > 0)."""
     contact_point_force: np.ndarray | None = None
@@ -90,7 +96,7 @@ class LoopResult:
     _ROWS = ("time", "position", "qd", "q_ref", "qd_ref", "qdd_ref", "excitation", "activation", "force", "status",
              "residual", "torque", "saturated", "stiffness_unreachable", "root_q", "root_q_ref", "contact_force",
              "contact_force_applied", "contact_gap", "root_wrench", "contact_rows", "reserve", "contact_point_force",
-             "contact_qfrc")
+             "contact_qfrc", "joint_give_max", "stance_passes_out")
 
     def arrays(self) -> dict:
         """The record as named arrays (what ``joints.npz`` holds)."""
@@ -142,7 +148,8 @@ _REC_FIELDS = (("t", "time"), ("q", "position"), ("qd", "qd"), ("qr", "q_ref"), 
                ("resid", "residual"), ("tau", "torque"), ("sat", "saturated"), ("unreach", "stiffness_unreachable"),
                ("rq", "root_q"), ("rqr", "root_q_ref"), ("cf", "contact_force"), ("cfa", "contact_force_applied"),
                ("gap", "contact_gap"), ("rw", "root_wrench"), ("nk", "contact_rows"), ("res", "reserve"),
-               ("pf", "contact_point_force"), ("qc", "contact_qfrc"))
+               ("pf", "contact_point_force"), ("qc", "contact_qfrc"), ("gm", "joint_give_max"),
+               ("po", "stance_passes_out"))
 
 
 _F8, _I1, _B1 = np.dtype(np.float64), np.dtype(np.int8), np.dtype(np.bool_)

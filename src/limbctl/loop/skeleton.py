@@ -256,10 +256,12 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
 
 
 GROUND_FIELDS = {"root_q": (7,), "root_q_ref": (7,), "contact_force": (3,), "contact_force_applied": (3,),
-                 "contact_gap": (), "root_wrench": (6,), "contact_rows": ()}
+                 "contact_gap": (), "root_wrench": (6,), "contact_rows": (), "joint_give_max": (),
+                 "stance_passes_out": ()}
 """The ground record of a run on a free root (:func:`simulate_skeleton`'s ``ground``), per instant: the root's
 ``qpos`` and its reference (position [m], quaternion ``w x y z``), the planned and the applied total contact
-force [N, world], their gap [N], the root wrench the contacts could not give [N, N m], the contact rows."""
+force [N, world], their gap [N], the root wrench the contacts could not give [N, N m], the contact rows, and with
+the contact constraint the largest joint give [rad/s^2] and whether the stance passes ran out (1/0)."""
 
 
 def pair_loop(plant, controller, dt: float, ground=None):
