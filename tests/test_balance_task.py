@@ -79,3 +79,14 @@ def test_balance_task_needs_the_contact_constraint():
         GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT, com_frequency=0.0)
     with pytest.raises(LimbctlError, match="zmp_margin"):
         GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT, zmp_margin=-0.01)
+
+
+def test_cli_balance_task_needs_soft(tmp_path, capsys):
+    """``animate --balance-task com`` without ``--contact-constraint soft``: exit 2, one line, nothing written."""
+    from limbctl.cli import main
+
+    out = tmp_path / "run"
+    assert main(["animate", "--root", "physics", "--balance-task", "com", "--no-video", "--quiet",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--balance-task com needs --contact-constraint soft" in err and not out.exists()
