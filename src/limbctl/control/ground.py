@@ -247,7 +247,7 @@ class GroundParams:
     com_weight : float
         ``COM``: weight of the centre of mass's acceleration error [(s^2/m)^2]: 1e11, 1e5x the joints' give per unit
         (:attr:`joint_give_weight`), so the posture gives before the centre of mass does. Measured on the avatar's
-        150 N torso push: 1e8 and 1e9 fall as without the task (the posture wins), 1e10 stands but rocks (5 deg),
+        150 N torso push (before :data:`GIVE_HOLD`, as the figures below): 1e8 and 1e9 fall as without the task (the posture wins), 1e10 stands but rocks (5 deg),
         1e11 stands (with the angular momentum's rows below), 1e12 the same rocking as 1e10.
     com_frequency : float
         ``COM``: natural frequency of the centre of mass's PD toward the reference posture's [rad/s], critically
@@ -1037,6 +1037,13 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
             info[INFO_APPLIED + i] = info[INFO_PLAN + i]
     return status
 
+
+GIVE_HOLD = 0.1
+""":attr:`BalanceTask.COM`: a joint whose acceleration give ``|g|`` exceeds this [rad/s^2] holds its PID integral
+for the period (conditional integration, Astrom & Hagglund 2006 sec. 3.5, as where its muscles saturate): the
+balance task overrides the posture there, and an integral wound up against it grew the give without bound
+(standing, 10 rad/s^2 after 0.3 s and 42 after 2 s, the joints held 0.1 deg off). The contact constraint alone gives
+~1e-3 rad/s^2 standing (its runs are unchanged: the hold applies with the balance task only)."""
 
 STANCE_PASSES = 4
 """:attr:`ContactConstraint.SOFT`: allocations per period at most [-]; after each, a stance edge whose force the

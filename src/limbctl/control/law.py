@@ -81,6 +81,7 @@ from limbctl.control.qp import work_size
 from limbctl.control.so3 import ball_acceleration, ball_positions
 from limbctl.control.contact_points import points_off
 from limbctl.control.ground import (
+    GIVE_HOLD,
     INFO_APPLIED,
     INFO_PLANNED,
     GroundArgs,
@@ -402,9 +403,11 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     excitation_for(x, a_now, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, act_lim, act_lo, act_hi, e)
     for j in range(nu):
         ctrl[j] = e[j]
+    hold = ground and GR.consts.balance  # the balance task's override of a joint holds its integral (GIVE_HOLD)
     for c in range(n_c):  # conditional integration, per DOF: only where the torque is met
         if status == 0 or abs(r[c]) <= INTEGRATE_RTOL * (abs(b[c]) + abs(tau[c])):
-            z[c] += err[c] * dt
+            if not (hold and abs(GR.work.joint_give[c]) > GIVE_HOLD):
+                z[c] += err[c] * dt
     if ground:  # the root's integrals: where its rows are met (OFF: its acceleration did not give way)
         s, vr, er, zr = GR.work.root_unknowns, GR.root_v, GR.root_error, GR.root_integral
         for i in range(6):

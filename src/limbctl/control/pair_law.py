@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from limbctl.control.ground import (INFO_APPLIED, contact_gap, fell, ground_allocation, record_period_start,
+from limbctl.control.ground import (GIVE_HOLD, INFO_APPLIED, contact_gap, fell, ground_allocation, record_period_start,
                                     root_acceleration)
 from limbctl.mjlib import mj_mulM, mj_step1, mj_step2
 from limbctl.numba_util import borrowed
@@ -502,6 +502,7 @@ def pair_ground_period(ma, da, PM, qpos, qvel, bias, passive, PW, A, LA, z, ref,
         v[n + i] = vfull[rdof + i]
     status = ground_allocation(ma, da, GR.layout, Am, bm, lo, hi, GX.w, x, r, GR.work, GR.consts, GX.dof_ctl,
                                GX.dep_master, GX.slope, 0.0, GX.damping, rdof, n, vr, v, GR.points)
+    bal, give = GR.consts.balance, GR.work.joint_give
     for j in range(n):
         s = status != 0
         for c in range(2):
@@ -510,7 +511,8 @@ def pair_ground_period(ma, da, PM, qpos, qvel, bias, passive, PW, A, LA, z, ref,
             E[j, c] = min(max(e, 0.0), 1.0)
         sat[j], unreach[j] = s, False
         resid[j] = r[j]
-        z[j] = integrate_error(z[j], ref[k, 0, j] - q[j], dt, s)
+        hold = s or (bal and abs(give[j]) > GIVE_HOLD)  # the balance task overrode the posture: no windup
+        z[j] = integrate_error(z[j], ref[k, 0, j] - q[j], dt, hold)
     s_root, er, zr = GR.work.root_unknowns, GR.root_error, GR.root_integral
     for i in range(6):  # the root's integrals: where its rows are met (OFF: its acceleration did not give way)
         if status == 0 and (not off or abs(s_root[i] - vr[i]) <= 1e-6 * (1.0 + abs(vr[i]))):
