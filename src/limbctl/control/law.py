@@ -81,6 +81,7 @@ from limbctl.control.qp import work_size
 from limbctl.control.so3 import ball_acceleration, ball_positions
 from limbctl.control.contact_points import points_off
 from limbctl.control.ground import (
+    GIVE_HOLD,
     INFO_APPLIED,
     INFO_PLANNED,
     GroundArgs,
@@ -364,6 +365,12 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
                           GR.root_error, GR.root_tmp)
         for i in range(6):  # OFF: the root's acceleration is an unknown of the allocation, not in tau
             v[n_c + i] = 0.0 if GR.consts.off else vr[i]
+        row_err, row_rate, row_acc = GR.work.row_err, GR.work.row_rate, GR.work.row_acc  # for the balance task
+        for c in range(n_c):
+            row_err[c], row_rate[c], row_acc[c] = err[c], qdr[c] - qvel[controlled[c]], qddr[c]
+        for i in range(6):
+            row_err[n_c + i], row_rate[n_c + i] = GR.root_error[i], rr[7 + i] - qvel[GR.root_dof + i]
+            row_acc[n_c + i] = rr[13 + i]
     dependent_curvature(qpos, dep_master, MD.dep_master_qpos, MD.dep_master_qpos0, MD.dep_poly, slope, W.curv2)
     controlled_terms(ma, da, controlled, dof_ctl, dep_master, MD.dep_master_dof, slope, W.curv2, damp_h, MD.damping,
                      D.qfrc_bias, D.qfrc_passive, qvel, v, D.actuator_moment, D.moment_rownnz, D.moment_rowadr,
@@ -396,9 +403,11 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
     excitation_for(x, a_now, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, act_lim, act_lo, act_hi, e)
     for j in range(nu):
         ctrl[j] = e[j]
+    hold = ground and GR.consts.balance  # the balance task's override of a joint holds its integral (GIVE_HOLD)
     for c in range(n_c):  # conditional integration, per DOF: only where the torque is met
         if status == 0 or abs(r[c]) <= INTEGRATE_RTOL * (abs(b[c]) + abs(tau[c])):
-            z[c] += err[c] * dt
+            if not (hold and abs(GR.work.joint_give[c]) > GIVE_HOLD):
+                z[c] += err[c] * dt
     if ground:  # the root's integrals: where its rows are met (OFF: its acceleration did not give way)
         s, vr, er, zr = GR.work.root_unknowns, GR.root_v, GR.root_error, GR.root_integral
         for i in range(6):
