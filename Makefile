@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test bench install clean
+.PHONY: demo test test-slow bench install clean
 
 # The test extras include the bench peers (OpenSim): the bench smoke test checks that they track.
 $(STAMP): pyproject.toml
@@ -28,10 +28,16 @@ demo: $(STAMP)
 # precompile here too, not in the install stamp: Numba's cache goes stale whenever a kernel's source
 # changes (or `find src -name '*.nb[ic]' -delete` clears it) while the stamp stays; here it recompiles
 # what changed, or only loads the cache (seconds), so no test pays for a compile; the tests then run on two
-# workers (pytest-xdist), a file's tests on one (its module fixtures once)
+# workers (pytest-xdist), a file's tests on one (its module fixtures once). The few tests marked slow
+# (`@pytest.mark.slow`: long runs on MyoSuite's legs and arm) are left to `make test-slow`, which `make test`
+# does not run (its ~10-minute budget on two cores)
 test: $(STAMP)
 	$(BIN)/limbctl precompile
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow"
+
+test-slow: $(STAMP)
+	$(BIN)/limbctl precompile
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m slow
 
 bench: $(STAMP)
 	$(BIN)/limbctl bench --json results/bench.json

@@ -81,6 +81,17 @@ if _COMPILE_REPORT:
         yield
         _listener.test = "(between tests)"
 
+    # on pytest-xdist's workers (`make test`'s -n 2) each worker sends its compiles to the controller, which reports
+    def pytest_sessionfinish(session):
+        out = getattr(session.config, "workeroutput", None)
+        if out is not None:
+            out["limbctl_compiles"] = _compiles
+
+    @pytest.hookimpl(optionalhook=True)
+    def pytest_testnodedown(node, error):
+        for test, cs in getattr(node, "workeroutput", {}).get("limbctl_compiles", {}).items():
+            _compiles.setdefault(test, []).extend(tuple(c) for c in cs)
+
     def pytest_terminal_summary(terminalreporter):
         rows = sorted(((sum(c[2] for c in cs), test, cs) for test, cs in _compiles.items()), reverse=True)
         w = terminalreporter.write_line

@@ -13,6 +13,17 @@ LAW_STEP = 5
 """The step of the law on MuJoCo's muscles, which :func:`precompile` runs in a second process."""
 
 
+LAW_PROCESS = """import time
+t, c = time.perf_counter(), time.process_time()
+from limbctl.loop.precompile import warm_mujoco_law
+warm_mujoco_law()
+print(f"precompile {step}: done in the second process in {{time.perf_counter() - t:.1f}} s "
+      f"({{time.process_time() - c:.1f}} s of CPU)", flush=True)
+"""
+"""The second process's program: step :data:`LAW_STEP`, its wall and CPU seconds printed as the others' are (the
+two processes' CPU seconds are what to balance: the longer bounds ``precompile``'s wall on two cores)."""
+
+
 def precompile(log=print, parallel: bool = True) -> float:
     """Compile every Numba kernel the shipped commands use, ahead, and return the seconds it took.
 
@@ -82,7 +93,7 @@ def precompile(log=print, parallel: bool = True) -> float:
         # Then a fresh process loads every step from the cache, and compiles whatever a concurrent cache-index
         # write lost (Numba rewrites a function's index whole: two processes adding different signatures of one
         # function at once could keep only one) -- seconds when nothing was lost
-        law = subprocess.Popen([sys.executable, "-c", "from limbctl.loop.precompile import warm_mujoco_law as w; w()"])
+        law = subprocess.Popen([sys.executable, "-c", LAW_PROCESS.format(step=f"{LAW_STEP}/{len(steps)}")])
         try:
             for i in (1, 2, 3, 4, 7):
                 run(i)

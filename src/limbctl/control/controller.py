@@ -260,8 +260,10 @@ class FeedbackLinearizingController:
         g = self.gains
         n = self.n_dof
         ta, td, EA, ED = self._decays(plant)
-        PM = PairModel(terms.qadr, terms.dadr, np.ascontiguousarray(plant.pair_rows), EA, ED, ta, td,
-                       np.ascontiguousarray(plant.joint_range))
+        # the addresses as int64 whatever the plant keeps (MuJoCo's are int32, the elbow's int64): one compiled
+        # signature of pair_period_plant, the one `limbctl precompile` makes on the elbow, not a second for the avatar
+        PM = PairModel(np.asarray(terms.qadr, dtype=np.int64), np.asarray(terms.dadr, dtype=np.int64),
+                       np.ascontiguousarray(plant.pair_rows), EA, ED, ta, td, np.ascontiguousarray(plant.joint_range))
         nv = terms.qvel.shape[0]
         if self._pw.Mv.shape[0] != nv:
             self._pw = pair_arrays(n, nv)
