@@ -34,6 +34,32 @@ def slow_first_call(fn, seconds):
     return wrapped
 
 
+# --- the order of the files (`make test`: two workers, a file's tests on one) --------------------------------------
+# The files that take longest on a fresh clone run first, the rest after in their usual order: the longest last would
+# leave one worker idle at the end (the longest-first rule of list scheduling), and the first use of a kernel that
+# `limbctl precompile` leaves out compiles in them before the other files that call it start (two workers compiling
+# one kernel at once would each pay for it). Measured after a cold precompile (2026-12-25, loaded, wall seconds per
+# file): test_ground 864 (`control_period`'s compile, 565, which test_api, test_law, test_ball_joint,
+# test_contact_points and test_muscle_loop then load), test_model_track 402, test_bench 369 (`bench --quick`),
+# test_loops 361 (the De Groote lanes' compile, 341), test_serve_track 255, test_bvh_coordinates 192,
+# test_serve_browser 163, test_precompile 148; the next ~130 and below.
+# test_bench comes after test_loops: its `loop.control` row calls `control_period` too, which the other worker is
+# still compiling in test_ground while the first two files run
+LONGEST_FIRST = ("test_ground.py", "test_model_track.py", "test_loops.py", "test_bench.py", "test_serve_track.py",
+                 "test_bvh_coordinates.py", "test_serve_browser.py", "test_precompile.py")
+
+
+def pytest_configure(config):
+    # pytest-xdist orders the files by their number of tests unless told not to: keep the order below
+    if hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONGEST_FIRST)))  # stable: a file's own order kept
+
+
 @pytest.fixture(params=list(GravityPlane), ids=lambda p: p.value)
 def plane(request):
     return request.param
