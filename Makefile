@@ -29,11 +29,12 @@ demo: $(STAMP)
 # changes (or `find src -name '*.nb[ic]' -delete` clears it) while the stamp stays; here it recompiles
 # what changed, or only loads the cache (seconds), so no test pays for a compile; the tests then run on two
 # workers (pytest-xdist), a file's tests on one (its module fixtures once). The few tests marked slow
-# (`@pytest.mark.slow`: long runs on MyoSuite's legs and arm) are left to `make test-slow`, which `make test`
-# does not run (its ~10-minute budget on two cores)
+# (`@pytest.mark.slow`: long runs on MyoSuite's legs and arm, ~17 s of CPU in all) run here too: they carry
+# issue 19's claims (a push while standing without residuals, the walk to its fall); `make test-slow` runs
+# only them
 test: $(STAMP)
 	$(BIN)/limbctl precompile
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 test-slow: $(STAMP)
 	$(BIN)/limbctl precompile
