@@ -36,6 +36,11 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
                              "the clip's Nyquist frequency; 0: off (default 6, the gait convention)")
 
 
+FOOT_LOCK_CHOICES = ("off", "height", "on")
+"""``--foot-lock``'s choices: :class:`limbctl.reference.stance_ik.FootLock`'s values (the parser is built without
+importing MuJoCo; a test holds them equal)."""
+
+
 ANALYSIS_NOTE = " with --mot and residuals on (the analysis configuration, README)"
 """Appended to the help of each ground flag the analysis configuration sets (:data:`limbctl.experiments.
 model_track.ANALYSIS`), in ``track`` and ``serve`` alike."""
@@ -300,6 +305,13 @@ def add_parser(sub) -> None:
                     help="--mot, --bvh with --model: per frame, move the root's reference vertically so the lowest "
                          "foot point is M [m] below the floor (MuJoCo's soft contacts carry load at a few mm of "
                          "penetration), low-passed; off (default): the scaled motion as it is")
+    tp.add_argument("--foot-lock", choices=FOOT_LOCK_CHOICES, default="off",
+                    help="--mot, --bvh with --model: before the run, put the reference's stance feet (the force "
+                         "plates' vertical force > 50 N, else the lower foot) on the floor by a damped least-squares "
+                         "IK per frame (the root's height, the stance ankle and subtalar), low-passed: height; on: "
+                         "that and no sliding (a treadmill walk made the walk over ground from --start: the belt's "
+                         "displacement added to the root); off (default); summary.json 'foot_lock' gives the stance "
+                         "feet's height [cm] and sliding [m/s] before and after and each coordinate's change")
     tp.add_argument("--dt", type=positive, default=None, metavar="S",
                     help="control period [s] (default: 0.001 for the avatar; the model's timestep with --mot, a whole "
                          "multiple of it otherwise)")
@@ -411,6 +423,7 @@ def main_mot(args, log) -> int:
         summary_table, write_outputs
     from limbctl.io import OutputSet
     from limbctl.reference.opensim.trajectory import RootScale
+    from limbctl.reference.stance_ik import FootLock
 
     what = "--mot" if args.mot is not None else "--model with --bvh"
     if args.model is None:
@@ -430,6 +443,7 @@ def main_mot(args, log) -> int:
     cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads,
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
+                 foot_lock=FootLock(args.foot_lock),
                  duration=args.duration, dt=args.dt,
                  adjust_com_body=None if args.adjust_com == "off" else args.adjust_com, **{**defaults, **given})
     prepared = prepare(cfg)

@@ -60,6 +60,7 @@ from limbctl.reference.opensim.mapping import AUTO, detect, load_mapping
 from limbctl.reference.opensim.storage import read_storage
 from limbctl.reference.opensim.trajectory import (MotionTrajectory, RootScale, body_positions, feet_clearance,
                                                   motion_trajectory)
+from limbctl.reference.stance_ik import FootLock, lock_reference
 
 OUTPUTS = frozenset({"summary.json", "joints.npz", "activations.sto", "muscle_forces.sto", "tracking.png",
                      "residuals.png", "grf.png", "activations.png", "motion.mp4", "motion.gif"})
@@ -201,6 +202,10 @@ class ModelTrackConfig:
         With ``grf``: the body whose mass center is moved to zero the reference's mean residual moment about the
         horizontal axes, OpenSim RRA's ``adjust_com_to_reduce_residuals`` (``--adjust-com``;
         :func:`adjust_mass_center`; RRA adjusts ``torso``). None (default): the model as loaded.
+    foot_lock : FootLock
+        The reference's stance feet put on the floor before the run (``--foot-lock``;
+        :func:`limbctl.reference.stance_ik.lock_reference`): ``OFF`` (default) none, ``HEIGHT`` onto the floor,
+        ``ON`` onto it and not sliding (a treadmill walk made the walk over ground, from the tracked start).
     """
 
     model: str
@@ -234,8 +239,10 @@ class ModelTrackConfig:
     start_settle_periods: int = 0
     reserves_nm: float | None = None
     adjust_com_body: str | None = None
+    foot_lock: FootLock = FootLock.OFF
 
     def __post_init__(self) -> None:
+        check_enum("foot_lock (--foot-lock)", self.foot_lock, FootLock)
         if self.adjust_com_body is not None and not (isinstance(self.adjust_com_body, str) and self.adjust_com_body):
             raise LimbctlError(f"adjust_com_body (--adjust-com) must be a body name (or None: off), "
                                f"got {self.adjust_com_body!r}")
@@ -572,6 +579,19 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
                            "translation): track needs the pelvis's six")
     model = MuJoCoModel.from_mjmodel(mj, source=cfg.model)
     tr = motion_trajectory(st, mj, mapping, cfg.lowpass_hz, cfg.scale, ground_depth=cfg.ground_depth_m)
+    loads = None
+    if cfg.grf is not None:
+        if plates is None:
+            plates = read_plates(read_storage(cfg.grf, "--grf"))
+        side_of_body = {mj.body(int(ids[0])).name: s for s, ids in tr.feet.items()}
+        if cfg.grf_loads is not None:
+            loads = foot_loads(plates, tr.ground, tr.time, None, read_external_loads(cfg.grf_loads),
+                               side_of_body, cfg.grf_loads)
+        else:
+            fc = feet_clearance(mj, tr)
+            loads = foot_loads(plates, tr.ground, tr.time, {s: fc[s][1] for s in fc})
+    if cfg.foot_lock is not FootLock.OFF:  # the stance feet on the floor (reference/stance_ik.py)
+        tr, loads = lock_reference(mj, tr, loads, cfg.foot_lock, cfg.lowpass_hz, float(tr.time[0] + cfg.start))
     dt = cfg.dt if cfg.dt is not None else model.timestep
     period = ControlPeriod.of(model, LawParams(omega_n=cfg.omega_n, dt=dt, weights=cfg.weights))  # one line if bad
     span = float(tr.time[-1] - tr.time[0])
@@ -620,7 +640,6 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
         scalar[c:c + 3] = False
     qpos_ref[:, adr[scalar]] = q[:, scalar]
     table = np.ascontiguousarray(np.stack([q, qd, qdd], axis=1))
-    loads = None
     warnings = list(tr.report["warnings"])
     if clipped:
         jn = max(clipped, key=lambda k: clipped[k]["max_beyond_deg"])
@@ -628,15 +647,6 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
                         f"({clipped[jn]['max_beyond_deg']:.3g} deg beyond in {100 * clipped[jn]['fraction']:.0f} % "
                         "of periods)")
     if cfg.grf is not None:
-        if plates is None:
-            plates = read_plates(read_storage(cfg.grf, "--grf"))
-        side_of_body = {mj.body(int(ids[0])).name: s for s, ids in tr.feet.items()}
-        if cfg.grf_loads is not None:
-            loads = foot_loads(plates, tr.ground, tr.time, None, read_external_loads(cfg.grf_loads),
-                               side_of_body, cfg.grf_loads)
-        else:
-            fc = feet_clearance(mj, tr)
-            loads = foot_loads(plates, tr.ground, tr.time, {s: fc[s][1] for s in fc})
         if plates.time[-1] <= t0 or plates.time[0] >= ts[-1]:
             raise LimbctlError(f"--grf {cfg.grf}: its times ({plates.time[0]:g}-{plates.time[-1]:g} s) do not overlap "
                                f"the tracked motion's ({t0:g}-{ts[-1]:g} s)")
@@ -1075,7 +1085,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
         "body_mass_kg": float(sum(m.body_mass)), "body_mass_scaled": cfg.body_mass_kg is not None,
         "body_mass_source": ("model" if cfg.body_mass_kg is None else
                              "plates" if cfg.body_mass_kg is BodyMass.PLATES else "given"),
-        "com_adjustment": p.com_adjustment,
+        "com_adjustment": p.com_adjustment, "foot_lock": p.trajectory.report.get("foot_lock"),
         "rms_error_deg": {n: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, n in enumerate(names)},
         "max_error_deg": {n: float(np.abs(err[:, i]).max()) for i, n in enumerate(names)},
         "rms_error_cm": {c: float(100 * np.sqrt(np.mean(dp[:, i] ** 2))) for i, c in enumerate(tcols)},

@@ -1,0 +1,331 @@
+"""The reference's stance feet on the model's floor (``limbctl track --mot --foot-lock``): a foot-locking IK.
+
+A motion captured on another body (OpenSim's Gait2392 IK, mapped and scaled onto a MuJoCo model,
+:mod:`limbctl.reference.opensim.trajectory`) does not put the model's feet where the subject's were: on
+OpenSim's example walk the floor scale leaves the right foot 1.2-2.2 cm above the floor through its stance,
+and the walk is a treadmill's, its stance feet moving backward with the belt at 1.0 m/s over a floor that
+MuJoCo holds at rest. With MuJoCo's contacts (``--residuals off``) such a foot carries nothing, or slides.
+OpenSim's users adjust the kinematics to the model with RRA, animators with foot-locking IK; this is the
+latter, run once before the run on the model's own kinematics (:func:`lock_feet`):
+
+1. Stance per foot and frame (:func:`stance_frames`): from the force plates (their vertical force above
+   :attr:`StanceParams.force_n`, per foot by the loads' assignment), and, at frames the plates do not cover or
+   without plates, from the feet's heights (the lower foot, and the other within :attr:`StanceParams.height_m`
+   of it: a walk has no flight phase).
+2. ``ON`` only, no sliding: a treadmill walk made the same walk over ground. At a constant belt speed the
+   treadmill is an inertial frame and its walk the overground one seen from a frame moving with the belt (van
+   Ingen Schenau 1980, Med. Sci. Sports Exerc. 12:257), so the root's translation takes the belt's
+   displacement, ``-v_b (t - t_anchor)``, with ``v_b`` the stance feet's median horizontal velocity
+   (their foot bodies' origins, central differences) and ``t_anchor`` where the root stays where it was.
+3. Per frame, a damped least-squares IK (Wampler 1986, IEEE SMC 16:93; Nakamura & Hanafusa 1986) on the model's
+   kinematics (``mj_kinematics``, ``mj_comPos``, ``mj_jac``): each stance foot's lowest collision point onto the floor's
+   height (one row per foot), over the root's vertical translation and each stance foot's two hinges nearest
+   the shank (myo:legs: ``ankle_angle``, ``subtalar_angle``), the weighted minimum-norm change from the
+   reference (:attr:`StanceParams.angle_weight`: the root moves first, the ankles take what one height cannot
+   give in double support), iterated to :attr:`StanceParams.tolerance_m`.
+4. The change per coordinate low-passed as the coordinates are (zero phase, the motion's cutoff), added to
+   the reference, and its rates differenced again (:func:`limbctl.reference.opensim.trajectory.rates`).
+
+The report (:attr:`FootLock.report` in ``summary.json`` ``foot_lock``): the stance feet's heights above the
+floor before and after [cm], their sliding speed before and after [m/s], the belt velocity, and the RMS and peak
+of the change per coordinate [deg, cm], as RRA's users read its kinematics' change.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, replace
+
+import mujoco
+import numpy as np
+
+from limbctl.errors import LimbctlError, check_enum
+from limbctl.reference.lowpass import lowpass_angles
+from limbctl.reference.opensim.trajectory import (MotionTrajectory, _collision_geoms, body_positions, lowest_points,
+                                                  rates)
+
+_FREE, _HINGE = int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_HINGE)
+
+
+class FootLock(enum.Enum):
+    """What :func:`lock_feet` does to the reference (``--foot-lock``)."""
+
+    OFF = "off"
+    """Nothing: the mapped and scaled motion as it is."""
+    HEIGHT = "height"
+    """The stance feet's lowest points on the floor (step 3); a treadmill walk's feet keep sliding with its belt."""
+    ON = "on"
+    """Both: on the floor and not sliding (steps 2 and 3; a treadmill walk becomes the walk over ground)."""
+
+
+@dataclass(frozen=True)
+class StanceParams:
+    """The foot-locking IK's parameters (:func:`lock_feet`).
+
+    Attributes
+    ----------
+    force_n : float
+        A foot is in stance where its plate's vertical force exceeds this [N]: the upper end of the 10-50 N
+        thresholds gait labs detect foot contact from force plates with (below it the plate's noise and the
+        heel's first touch, which carry nothing a position can be locked on).
+    height_m : float
+        Without plates: the foot whose lowest point is within this [m] of the lower foot's is in stance too (the
+        lower foot always is). 1 cm: the example walk's feet differ by up to 2.2 cm in the stance the plates
+        show, and by more than 3 cm in swing within 0.1 s of toe-off.
+    angle_weight : float
+        Cost of a hinge's change [rad] against the root's [m] in the IK's weighted norm [m^2/rad^2]: 1 makes the
+        root's 1 cm cost what 0.01 rad (0.57 deg) of ankle does, whose lever to the sole (~0.1 m) moves the foot
+        only 1 mm: the root moves first.
+    damping_m : float
+        The damped least squares' damping [m] (Wampler 1986): the step's size where a row is near singular.
+    tolerance_m : float
+        The IK stops when every stance foot is within this of the floor [m] (0.1 mm: below MuJoCo's contact
+        margin by far).
+    iterations : int
+        At most this many Gauss-Newton steps per frame [-] (the rows are nearly linear: 3-5 suffice).
+    """
+
+    force_n: float = 50.0
+    height_m: float = 0.01
+    angle_weight: float = 1.0
+    damping_m: float = 1e-4
+    tolerance_m: float = 1e-4
+    iterations: int = 20
+
+    def __post_init__(self) -> None:
+        for name, unit in (("force_n", "N"), ("height_m", "m"), ("angle_weight", "m^2/rad^2"),
+                           ("damping_m", "m"), ("tolerance_m", "m")):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
+                raise LimbctlError(f"stance {name} must be a finite number > 0 {unit}, got {v!r}")
+        if not (isinstance(self.iterations, int) and not isinstance(self.iterations, bool) and 1 <= self.iterations <= 1000):
+            raise LimbctlError(f"stance iterations must be an integer in [1, 1000], got {self.iterations!r}")
+
+
+@dataclass(frozen=True)
+class LockedMotion:
+    """:func:`lock_feet`'s result.
+
+    Attributes
+    ----------
+    trajectory : MotionTrajectory
+        The adjusted trajectory (qpos, qvel, qacc; the rest as given), ``report["foot_lock"]`` its report.
+    stance : ndarray ``(F, S)`` bool
+        The stance per frame and foot (:attr:`MotionTrajectory.feet`' order).
+    shift : ndarray ``(F, 3)``
+        The root translation's change [m, world] (the belt's displacement and the IK's height).
+    report : dict
+    """
+
+    trajectory: MotionTrajectory
+    stance: np.ndarray
+    shift: np.ndarray
+    report: dict
+
+    def shift_at(self, t: np.ndarray) -> np.ndarray:
+        """The root's horizontal shift ``(K, 3)`` [m, world] at the times ``t`` ``(K,)`` (linear; held at the
+        ends), to move points given on the floor with the feet (a force plate's centre of pressure)."""
+        tr = self.trajectory
+        out = np.column_stack([np.interp(t, tr.time, self.shift[:, c]) for c in range(3)])
+        out[:, 2] = 0.0
+        return out
+
+
+def _foot_heights(m: mujoco.MjModel, qpos: np.ndarray, geoms: list, floor: float) -> np.ndarray:
+    d = mujoco.MjData(m)
+    h = np.empty((qpos.shape[0], len(geoms)))
+    for k in range(qpos.shape[0]):
+        d.qpos[:] = qpos[k]
+        mujoco.mj_kinematics(m, d)
+        for s, g in enumerate(geoms):
+            h[k, s] = lowest_points(m, d, g).min() - floor
+    return h
+
+
+def stance_frames(heights: np.ndarray, params: StanceParams, plate_force: np.ndarray | None = None,
+                  covered: np.ndarray | None = None) -> np.ndarray:
+    """Stance ``(F, S)`` bool per frame and foot: where ``covered`` ``(F,)`` (the plates' times), the plates'
+    vertical force per foot ``plate_force`` ``(F, S)`` [N] above :attr:`StanceParams.force_n`; elsewhere (or
+    without plates) the lower foot by ``heights`` ``(F, S)`` [m], and any foot within
+    :attr:`StanceParams.height_m` of it."""
+    low = heights.min(axis=1, keepdims=True)
+    st = heights - low <= params.height_m
+    if plate_force is not None:
+        cov = np.ones(heights.shape[0], bool) if covered is None else np.asarray(covered, bool)
+        st[cov] = plate_force[cov] > params.force_n
+    return st
+
+
+def _foot_hinges(m: mujoco.MjModel, foot_ids: np.ndarray) -> list:
+    """The two hinge DOFs nearest the shank of a foot: those of its first body and that body's parent
+    (Gait2392 and MyoSuite: subtalar, ankle)."""
+    out = []
+    for b in (int(foot_ids[0]), int(m.body_parentid[int(foot_ids[0])])):
+        for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+            if m.jnt_type[j] == _HINGE:
+                out.append(int(j))
+    return out
+
+
+def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_hz: float,
+              params: StanceParams = StanceParams(), plate_force: np.ndarray | None = None,
+              plate_covered: np.ndarray | None = None, t_anchor: float | None = None) -> LockedMotion:
+    """The trajectory ``tr`` with its stance feet on the floor (module docstring; ``mode`` not ``OFF``).
+
+    ``plate_force`` ``(F, S)`` [N]: each foot's plate vertical force at ``tr.time`` (``tr.feet``' order), and
+    ``plate_covered`` ``(F,)`` the frames the plates cover (None: the feet's heights only); ``lowpass_hz``: the
+    change's zero-phase cutoff (0: unfiltered); ``t_anchor`` [s]: ``ON``'s time where the root is not moved
+    (None: the first frame)."""
+    check_enum("foot_lock (--foot-lock)", mode, FootLock)
+    if mode is FootLock.OFF:
+        raise LimbctlError("lock_feet: mode OFF changes nothing (do not call it)")
+    sides = list(tr.feet)
+    F = tr.time.size
+    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
+    ra, rv = int(m.jnt_qposadr[free]), int(m.jnt_dofadr[free])
+    geoms = [_collision_geoms(m, tr.feet[s]) for s in sides]
+    floor = float(tr.floor_z)
+    up = np.asarray(tr.report.get("model_up", (0.0, 0.0, 1.0)), float)
+    if abs(up[2]) < 0.999:
+        raise LimbctlError("--foot-lock needs a model whose up is world z (gravity along -z)")
+    h0 = _foot_heights(m, tr.qpos, geoms, floor)
+    stance = stance_frames(h0, params, plate_force, plate_covered)
+    qpos = np.array(tr.qpos)
+    foot_pos = body_positions(m, tr.qpos, [int(tr.feet[s][0]) for s in sides])  # (F, S, 3)
+    v = np.gradient(foot_pos, tr.time, axis=0)
+    slide0 = np.linalg.norm(v[..., :2], axis=2)  # the feet's horizontal speed over a floor at rest
+    belt = np.zeros(3)
+    if mode is FootLock.ON and stance.any():
+        belt[:2] = np.median(v[stance][:, :2], axis=0)
+        ta = float(tr.time[0] if t_anchor is None else t_anchor)
+        qpos[:, ra:ra + 3] -= (tr.time - ta)[:, None] * belt
+    # the IK per frame: unknowns the root's height and each foot's hinges
+    hinges = [_foot_hinges(m, tr.feet[s]) for s in sides]
+    cols = [rv + 2] + [int(m.jnt_dofadr[j]) for hs in hinges for j in hs]
+    qadr = [ra + 2] + [int(m.jnt_qposadr[j]) for hs in hinges for j in hs]
+    owner = [-1] + [s for s, hs in enumerate(hinges) for _ in hs]
+    w = np.array([1.0] + [params.angle_weight] * (len(cols) - 1))
+    lo = np.array([-np.inf] + [m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for hs in hinges for j in hs])
+    hi = np.array([np.inf] + [m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for hs in hinges for j in hs])
+    d = mujoco.MjData(m)
+    jacp = np.zeros((3, m.nv))
+    dx = np.zeros((F, len(cols)))
+    base = qpos[:, qadr].copy()
+    unmet = 0
+    for k in range(F):
+        rows = [s for s in range(len(sides)) if stance[k, s]]
+        if not rows:
+            continue
+        free_cols = np.array([i for i, o in enumerate(owner) if o < 0 or o in rows])
+        x = np.zeros(len(cols))
+        for _ in range(params.iterations):
+            d.qpos[:] = qpos[k]
+            d.qpos[qadr] = base[k] + x
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)  # mj_jac reads the DOFs' motion axes (cdof)
+            c = np.empty(len(rows))
+            J = np.zeros((len(rows), free_cols.size))
+            for r, s in enumerate(rows):
+                low = lowest_points(m, d, geoms[s])
+                i = int(np.argmin(low))
+                c[r] = low[i] - floor
+                g = int(geoms[s][i])
+                pt = np.array([d.geom_xpos[g, 0], d.geom_xpos[g, 1], low[i]])
+                mujoco.mj_jac(m, d, jacp, None, pt, int(m.geom_bodyid[g]))
+                J[r] = jacp[2, np.asarray(cols)[free_cols]]
+            if np.abs(c).max() <= params.tolerance_m:
+                break
+            Wi = 1.0 / w[free_cols]
+            A = (J * Wi) @ J.T + params.damping_m ** 2 * np.eye(len(rows))
+            xf = Wi * (J.T @ np.linalg.solve(A, J @ x[free_cols] - c))  # the weighted minimum-norm change
+            x[free_cols] = np.clip(base[k, free_cols] + xf, lo[free_cols], hi[free_cols]) - base[k, free_cols]
+        else:
+            unmet += 1
+        dx[k] = x
+    if lowpass_hz > 0 and F > 3:
+        dx = lowpass_angles(dx, tr.frame_time, lowpass_hz)
+    qpos[:, qadr] = base + dx
+    qpos[:, qadr[1:]] = np.clip(qpos[:, qadr[1:]], lo[1:], hi[1:])
+    shift = qpos[:, ra:ra + 3] - tr.qpos[:, ra:ra + 3]
+    qvel, qacc = rates(m, qpos, tr.frame_time)
+    h1 = _foot_heights(m, qpos, geoms, floor)
+    v1 = np.gradient(body_positions(m, qpos, [int(tr.feet[s][0]) for s in sides]), tr.time, axis=0)
+    slide1 = np.linalg.norm(v1[..., :2], axis=2)
+    change = {}
+    for i, a in enumerate(qadr):
+        j = int(np.searchsorted(m.jnt_qposadr, a, side="right") - 1)
+        name = "pelvis_height" if i == 0 else m.joint(j).name
+        unit, f = ("cm", 100.0) if i == 0 else ("deg", 180.0 / math.pi)
+        dq = f * (qpos[:, a] - tr.qpos[:, a])
+        change[name] = {"rms": float(np.sqrt(np.mean(dq ** 2))), "max": float(np.abs(dq).max()), "unit": unit}
+    hz = 100.0 * shift[:, :2]
+    change["pelvis_horizontal"] = {"rms": float(np.sqrt(np.mean(np.sum(hz ** 2, axis=1)))),
+                                   "max": float(np.linalg.norm(hz, axis=1).max()), "unit": "cm"}
+
+    def heights(h):
+        return {s: (None if not stance[:, i].any() else
+                    {"mean": float(100 * np.mean(h[stance[:, i], i])),
+                     "rms": float(100 * np.sqrt(np.mean(h[stance[:, i], i] ** 2))),
+                     "max_abs": float(100 * np.abs(h[stance[:, i], i]).max())}) for i, s in enumerate(sides)}
+
+    def sliding(sp):
+        return {s: (None if not stance[:, i].any() else float(np.median(sp[stance[:, i], i])))
+                for i, s in enumerate(sides)}
+
+    report = {"mode": mode.value,
+              "what": "the reference's stance feet on the model's floor: per frame a damped least-squares IK of each "
+                      "stance foot's lowest collision point onto the floor over the root's height and the foot's "
+                      "ankle/subtalar hinges" + ("; a treadmill's belt displacement added to the root (no sliding)"
+                                                 if mode is FootLock.ON else ""),
+              "stance_from": "plates (vertical force > force_n), feet heights elsewhere" if plate_force is not None
+              else "feet heights (the lower foot and any within height_m of it)",
+              "params": {"force_n": params.force_n, "height_m": params.height_m, "angle_weight": params.angle_weight,
+                         "lowpass_hz": lowpass_hz},
+              "stance_fraction": {s: float(np.mean(stance[:, i])) for i, s in enumerate(sides)},
+              "stance_height_cm": {"before": heights(h0), "after": heights(h1)},
+              "stance_sliding_m_s": {"before": sliding(slide0), "after": sliding(slide1),
+                                     "what": "median horizontal speed of the foot body over the floor (at rest) "
+                                             "in stance"},
+              "belt_velocity_m_s": belt.tolist(), "frames_ik_unmet": unmet,
+              "change": change}
+    for a in (qpos, qvel, qacc):
+        a.flags.writeable = False
+    rep = {**tr.report, "foot_lock": report}
+    return LockedMotion(replace(tr, qpos=qpos, qvel=qvel, qacc=qacc, report=rep), stance, shift, report)
+
+
+def lock_reference(m: mujoco.MjModel, tr: MotionTrajectory, loads, mode: FootLock, lowpass_hz: float,
+                   t_anchor: float, params: StanceParams = StanceParams()):
+    """``track --mot --foot-lock``'s step: :func:`lock_feet` of ``tr`` with the stance from the force plates
+    ``loads`` (:class:`~limbctl.reference.opensim.forces.FootLoads`, its vertical force per foot at the motion's
+    frames; None: the feet's heights), anchored at ``t_anchor`` [s]; returns the adjusted trajectory and the
+    loads with their centres of pressure moved with the root's horizontal shift (the plates' points stay under
+    the feet), a warning in the report where the locked path leaves the floor's level."""
+    pf = cov = None
+    if loads is not None:
+        order = [list(loads.sides).index(s) for s in tr.feet]
+        pf = np.column_stack([np.interp(tr.time, loads.time, loads.force[i, :, 2]) for i in order])
+        cov = (tr.time >= loads.time[0]) & (tr.time <= loads.time[-1])
+    lm = lock_feet(m, tr, mode, lowpass_hz, params, pf, cov, t_anchor)
+    out = lm.trajectory
+    if loads is not None and mode is FootLock.ON:
+        loads = replace(loads, point=loads.point + lm.shift_at(loads.time)[None])
+    from limbctl.reference.opensim.trajectory import floor_height
+
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
+    ra = int(m.jnt_qposadr[free])
+    path = out.qpos[:, ra:ra + 2]
+    step = max(1, int(round(0.05 / out.frame_time)))  # every 50 ms of the path
+    warnings = list(out.report["warnings"])
+    for k in range(0, path.shape[0], step):
+        z = floor_height(m, d, path[k])
+        if not (math.isfinite(z) and abs(z - out.floor_z) <= 0.01):
+            lm.report["leaves_floor_s"] = float(out.time[k])
+            warnings.append(f"--foot-lock {mode.value}: the locked path leaves the model's floor at t={out.time[k]:.4g} s "
+                            f"(the floor under the root {z:.3g} m, not {out.floor_z:.3g} m): the run is good up to "
+                            "there (a treadmill walk over ground needs a floor as long as the walk)")
+            break
+    return replace(out, report={**out.report, "warnings": warnings}), loads
