@@ -11,8 +11,8 @@ from limbctl.errors import LimbctlError
 from limbctl.reference.opensim.forces import foot_loads, read_external_loads, read_plates
 from limbctl.reference.opensim.mapping import load_mapping
 from limbctl.reference.opensim.storage import read_storage
-from limbctl.reference.opensim.trajectory import motion_trajectory
-from limbctl.reference.stance_ik import FootLock, StanceParams, lock_reference
+from limbctl.reference.opensim.trajectory import feet_clearance, motion_trajectory
+from limbctl.reference.stance_ik import FootLock, StanceParams, lock_feet, lock_reference
 
 from gait_trial import GRF, IK, LOADS, MISSING
 
@@ -31,6 +31,24 @@ def walk():
     return m, tr, loads
 
 
+def test_each_stance_frame_is_put_on_the_floor_by_the_ik(walk):
+    """Unfiltered (``lowpass_hz`` 0), the IK's own work per frame: each stance foot's lowest point on the floor."""
+    m, tr, loads = walk
+    pf = np.column_stack([np.interp(tr.time, loads.time, loads.force[i, :, 2]) for i in range(2)])
+    cov = (tr.time >= loads.time[0]) & (tr.time <= loads.time[-1])
+    lm = lock_feet(m, tr, FootLock.HEIGHT, 0.0, StanceParams(), pf, cov)
+    fc = feet_clearance(m, lm.trajectory)
+    for i, s in enumerate(tr.feet):
+        h = fc[s][0][lm.stance[:, i]]
+        assert h.size > 100  # 64 / 61 % of the walk's 211 frames
+        # the IK stops within tolerance_m (0.1 mm) of the floor: 0.11 mm leaves the round-off; the frames past it
+        # are those whose toes' hinge reaches its range (mtp +-30 deg) before the toes lie flat (measured 90 / 88 %
+        # within, RMS 0.07 / 0.10 cm): 80 % and 0.2 cm RMS, against 1.3 / 0.8 cm mean before
+        assert np.mean(np.abs(h) <= 1.1e-4) >= 0.8, s
+        assert np.sqrt(np.mean(h ** 2)) <= 2e-3, s
+    assert lm.report["stance_height_cm"]["before"]["right"]["mean"] > 1.0  # the diagnosis: the right foot 1.2-2.2 cm up
+
+
 def test_the_stance_feet_come_onto_the_floor_and_stop_sliding(walk):
     m, tr, loads = walk
     out, moved = lock_reference(m, tr, loads, FootLock.ON, 6.0, float(tr.time[0]))
@@ -39,12 +57,12 @@ def test_the_stance_feet_come_onto_the_floor_and_stop_sliding(walk):
     # the diagnosis this fixes: the floor scale leaves the right foot 1.2-2.2 cm up through its stance
     assert before["right"]["mean"] > 1.0
     for s in ("right", "left"):
-        # the IK meets each stance frame to 0.1 mm; the 6 Hz zero-phase filter of the change rounds it off at the
-        # stance's ends, where the change steps (measured 0.17 / 0.12 cm RMS, 0.04 / 0.01 cm mean): 3 mm RMS and
-        # 1 mm mean are an order below the 1.3 / 0.8 cm before, and past MuJoCo's few-mm contact penetration
-        assert after[s]["rms"] <= 0.3 and abs(after[s]["mean"]) <= 0.1, (s, after[s])
+        # low-passed as the coordinates (6 Hz, zero phase), the change is rounded off at the stance's ends, where
+        # it steps (measured 0.29 / 0.17 cm RMS, -0.05 / -0.04 cm mean): 4 mm RMS and 1 mm mean, against the
+        # 1.3 / 0.8 cm RMS before
+        assert after[s]["rms"] <= 0.4 and abs(after[s]["mean"]) <= 0.1, (s, after[s])
         # a treadmill walk (the belt 1.0 m/s) over a floor at rest: the stance feet's median speed from ~1.0 m/s
-        # to what their roll from heel to toe leaves (measured 0.03 m/s); 0.1 m/s is a tenth of the belt
+        # to what their roll from heel to toe leaves (measured 0.03 / 0.04 m/s); 0.1 m/s is a tenth of the belt
         assert rep["stance_sliding_m_s"]["before"][s] > 0.9
         assert rep["stance_sliding_m_s"]["after"][s] <= 0.1
     assert rep["belt_velocity_m_s"][1] == pytest.approx(1.0, abs=0.05)  # myo:legs faces -y: the belt runs +y
@@ -52,9 +70,12 @@ def test_the_stance_feet_come_onto_the_floor_and_stop_sliding(walk):
     k = np.nonzero(np.isfinite(loads.point[0, :, 0]))[0][-1]
     shift = [np.interp(loads.time[k], tr.time, out.qpos[:, c] - tr.qpos[:, c]) for c in (0, 1)]
     np.testing.assert_allclose(moved.point[0, k, :2] - loads.point[0, k, :2], shift, atol=1e-9)  # linear: exact
-    # RRA's users read the change per coordinate: the pelvis height's ~1 cm, the ankles' few degrees
+    # RRA's users read the change per coordinate: the pelvis height's 1-2 cm, the ankles' few degrees, the toes
+    # flat in push-off (Gait2392's IK holds mtp at 0)
     assert 0.5 <= rep["change"]["pelvis_height"]["rms"] <= 2.0
-    assert rep["change"]["ankle_angle_r"]["max"] < 10.0
+    assert rep["change"]["ankle_angle_r"]["rms"] < 5.0 and rep["change"]["mtp_angle_r"]["rms"] > 3.0
+    # myo:legs' pedestal (1.05 m in radius) is shorter than the walk over ground: said, with the time
+    assert 1.0 < rep["leaves_floor_s"] < 2.5 and any("leaves the model's floor" in w for w in out.report["warnings"])
 
 
 def test_a_stance_threshold_at_or_below_zero_is_one_line():

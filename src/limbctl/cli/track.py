@@ -39,6 +39,11 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
 FOOT_LOCK_CHOICES = ("off", "height", "on")
 """``--foot-lock``'s choices: :class:`limbctl.reference.stance_ik.FootLock`'s values (the parser is built without
 importing MuJoCo; a test holds them equal)."""
+FOOT_LOCK_DEFAULT = {"off": "on", "on": "off"}
+"""``--foot-lock``'s default with ``--mot`` per ``--residuals`` (``--bvh``: off; README, "The stance feet on the floor"; measured on the example walk):
+with ``off`` (MuJoCo's contacts) ``on``, the walk went 0.77 s from its start before a fall against 0.48 s unlocked
+(the mean over starts 0.5-0.8 s); with ``on`` (the analysis configuration) ``off``: locked, the vertical GRF was
+20.7 / 20.1 % of body weight RMS from the plates against 6.5 / 6.9 %."""
 
 
 ANALYSIS_NOTE = " with --mot and residuals on (the analysis configuration, README)"
@@ -305,13 +310,14 @@ def add_parser(sub) -> None:
                     help="--mot, --bvh with --model: per frame, move the root's reference vertically so the lowest "
                          "foot point is M [m] below the floor (MuJoCo's soft contacts carry load at a few mm of "
                          "penetration), low-passed; off (default): the scaled motion as it is")
-    tp.add_argument("--foot-lock", choices=FOOT_LOCK_CHOICES, default="off",
+    tp.add_argument("--foot-lock", choices=FOOT_LOCK_CHOICES, default=None,
                     help="--mot, --bvh with --model: before the run, put the reference's stance feet (the force "
                          "plates' vertical force > 50 N, else the lower foot) on the floor by a damped least-squares "
-                         "IK per frame (the root's height, the stance ankle and subtalar), low-passed: height; on: "
-                         "that and no sliding (a treadmill walk made the walk over ground from --start: the belt's "
-                         "displacement added to the root); off (default); summary.json 'foot_lock' gives the stance "
-                         "feet's height [cm] and sliding [m/s] before and after and each coordinate's change")
+                         "IK per frame (the root's height; the stance ankle, subtalar and toes, flat in push-off), "
+                         "low-passed: height; on: that and no sliding (a treadmill walk made the walk over ground "
+                         "from --start: the belt's displacement added to the root); off; default: with --mot on if "
+                         "--residuals off, else off; summary.json 'foot_lock' gives the stance feet's height [cm] "
+                         "and sliding [m/s] before and after and each coordinate's change [deg, cm]")
     tp.add_argument("--dt", type=positive, default=None, metavar="S",
                     help="control period [s] (default: 0.001 for the avatar; the model's timestep with --mot, a whole "
                          "multiple of it otherwise)")
@@ -443,7 +449,7 @@ def main_mot(args, log) -> int:
     cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads,
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
-                 foot_lock=FootLock(args.foot_lock),
+                 foot_lock=FootLock(args.foot_lock or (FOOT_LOCK_DEFAULT[args.residuals] if args.mot else "off")),
                  duration=args.duration, dt=args.dt,
                  adjust_com_body=None if args.adjust_com == "off" else args.adjust_com, **{**defaults, **given})
     prepared = prepare(cfg)

@@ -19,10 +19,12 @@ latter, run once before the run on the model's own kinematics (:func:`lock_feet`
    (their foot bodies' origins, central differences) and ``t_anchor`` where the root stays where it was.
 3. Per frame, a damped least-squares IK (Wampler 1986, IEEE SMC 16:93; Nakamura & Hanafusa 1986) on the model's
    kinematics (``mj_kinematics``, ``mj_comPos``, ``mj_jac``): each stance foot's lowest collision point onto the floor's
-   height (one row per foot), over the root's vertical translation and each stance foot's two hinges nearest
-   the shank (myo:legs: ``ankle_angle``, ``subtalar_angle``), the weighted minimum-norm change from the
-   reference (:attr:`StanceParams.angle_weight`: the root moves first, the ankles take what one height cannot
-   give in double support), iterated to :attr:`StanceParams.tolerance_m`.
+   height (one row per foot), and a foot on its toes (push-off) with its toes flat (their pitch, one row;
+   :attr:`StanceParams.toes_flat`), over the root's vertical translation, each stance foot's two hinges
+   nearest the shank (myo:legs: ``ankle_angle``, ``subtalar_angle``) and its toes' (``mtp_angle``), the
+   weighted minimum-norm change from the reference (:attr:`StanceParams.angle_weight`: the root moves first,
+   the ankles take what one height cannot give in double support), iterated to
+   :attr:`StanceParams.tolerance_m`; a toes' hinge at its range's end drops its row.
 4. The change per coordinate low-passed as the coordinates are (zero phase, the motion's cutoff), added to
    the reference, and its rates differenced again (:func:`limbctl.reference.opensim.trajectory.rates`).
 
@@ -84,6 +86,14 @@ class StanceParams:
         margin by far).
     iterations : int
         At most this many Gauss-Newton steps per frame [-] (the rows are nearly linear: 3-5 suffice).
+    toes_flat : bool
+        A stance foot on its toes (their lowest point below the heel's: heel off, push-off) has its toes flat on
+        the floor too (their pitch at the neutral pose's, by the toes' hinge, myo:legs' ``mtp_angle``): Gait2392's
+        IK locks mtp at 0, so the reference pivots the rigid foot about the toe tip, and the toes' few muscles
+        cannot hold the moment of the body's weight there (the walk's first failure, ``mtp_angle_l`` 34 deg off).
+    toes_lever_m : float
+        The toes' pitch row [rad] scaled by this [m] to weigh with the heights' rows (the toes' length to the
+        order: a pitch of 0.02 rad there is 1 mm).
     """
 
     force_n: float = 50.0
@@ -92,10 +102,12 @@ class StanceParams:
     damping_m: float = 1e-4
     tolerance_m: float = 1e-4
     iterations: int = 20
+    toes_flat: bool = True
+    toes_lever_m: float = 0.05
 
     def __post_init__(self) -> None:
         for name, unit in (("force_n", "N"), ("height_m", "m"), ("angle_weight", "m^2/rad^2"),
-                           ("damping_m", "m"), ("tolerance_m", "m")):
+                           ("damping_m", "m"), ("tolerance_m", "m"), ("toes_lever_m", "m")):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
                 raise LimbctlError(f"stance {name} must be a finite number > 0 {unit}, got {v!r}")
@@ -202,46 +214,79 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
         qpos[:, ra:ra + 3] -= (tr.time - ta)[:, None] * belt
     # the IK per frame: unknowns the root's height and each foot's hinges
     hinges = [_foot_hinges(m, tr.feet[s]) for s in sides]
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    mujoco.mj_kinematics(m, d)
+    fwd = np.asarray(tr.report.get("model_forward", (1.0, 0.0, 0.0)), float)
+    toes = [None] * len(sides)  # per foot: (toes body, its geoms' mask in geoms[s], its forward axis in its frame)
+    if params.toes_flat:
+        for s, side in enumerate(sides):
+            tb = int(tr.feet[side][-1])
+            tj = [j for j in range(m.body_jntadr[tb], m.body_jntadr[tb] + m.body_jntnum[tb]) if m.jnt_type[j] == _HINGE]
+            mask = m.geom_bodyid[geoms[s]] == tb
+            if len(tr.feet[side]) > 1 and tj and mask.any() and (~mask).any():
+                hinges[s] = hinges[s] + tj[:1]
+                toes[s] = (tb, mask, d.xmat[tb].reshape(3, 3).T @ fwd)  # flat at the neutral pose
     cols = [rv + 2] + [int(m.jnt_dofadr[j]) for hs in hinges for j in hs]
+    toes_col = {s: 1 + sum(len(h) for h in hinges[:s]) + len(hinges[s]) - 1 for s in range(len(sides))
+                if toes[s] is not None}
     qadr = [ra + 2] + [int(m.jnt_qposadr[j]) for hs in hinges for j in hs]
     owner = [-1] + [s for s, hs in enumerate(hinges) for _ in hs]
     w = np.array([1.0] + [params.angle_weight] * (len(cols) - 1))
     lo = np.array([-np.inf] + [m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for hs in hinges for j in hs])
     hi = np.array([np.inf] + [m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for hs in hinges for j in hs])
-    d = mujoco.MjData(m)
-    jacp = np.zeros((3, m.nv))
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     dx = np.zeros((F, len(cols)))
     base = qpos[:, qadr].copy()
+    cols_a = np.asarray(cols)
     unmet = 0
+    flat_frames = np.zeros((F, len(sides)), bool)
     for k in range(F):
         rows = [s for s in range(len(sides)) if stance[k, s]]
         if not rows:
             continue
         free_cols = np.array([i for i, o in enumerate(owner) if o < 0 or o in rows])
         x = np.zeros(len(cols))
-        for _ in range(params.iterations):
+        flat = []  # stance feet on their toes (the toes' lowest point below the heel's): the toes flat
+        for it in range(params.iterations):
             d.qpos[:] = qpos[k]
             d.qpos[qadr] = base[k] + x
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)  # mj_jac reads the DOFs' motion axes (cdof)
-            c = np.empty(len(rows))
-            J = np.zeros((len(rows), free_cols.size))
-            for r, s in enumerate(rows):
+            c, J = [], []
+            for s in rows:
                 low = lowest_points(m, d, geoms[s])
                 i = int(np.argmin(low))
-                c[r] = low[i] - floor
+                c.append(low[i] - floor)
                 g = int(geoms[s][i])
                 pt = np.array([d.geom_xpos[g, 0], d.geom_xpos[g, 1], low[i]])
                 mujoco.mj_jac(m, d, jacp, None, pt, int(m.geom_bodyid[g]))
-                J[r] = jacp[2, np.asarray(cols)[free_cols]]
+                J.append(jacp[2, cols_a[free_cols]])
+                if toes[s] is not None and it == 0 and low[toes[s][1]].min() <= low[~toes[s][1]].min():
+                    flat.append(s)
+                if s in flat:  # the toes' pitch: asin(f . up) of their forward axis f, to 0
+                    tb = toes[s][0]
+                    f = d.xmat[tb].reshape(3, 3) @ toes[s][2]
+                    sp = float(np.clip(f[2], -1.0, 1.0))
+                    c.append(math.asin(sp) * params.toes_lever_m)
+                    mujoco.mj_jacBody(m, d, None, jacr, tb)
+                    J.append(params.toes_lever_m * (np.cross(f, [0.0, 0.0, 1.0]) @ jacr[:, cols_a[free_cols]])
+                             / max(math.sqrt(1 - sp * sp), 1e-6))
+            c, J = np.array(c), np.array(J)
             if np.abs(c).max() <= params.tolerance_m:
                 break
             Wi = 1.0 / w[free_cols]
-            A = (J * Wi) @ J.T + params.damping_m ** 2 * np.eye(len(rows))
+            A = (J * Wi) @ J.T + params.damping_m ** 2 * np.eye(len(c))
             xf = Wi * (J.T @ np.linalg.solve(A, J @ x[free_cols] - c))  # the weighted minimum-norm change
             x[free_cols] = np.clip(base[k, free_cols] + xf, lo[free_cols], hi[free_cols]) - base[k, free_cols]
+            for s in list(flat):  # the toes' hinge at its range's end: flat no further, the height row alone
+                i = toes_col[s]
+                if not lo[i] < base[k, i] + x[i] < hi[i]:
+                    flat.remove(s)
+                    free_cols = free_cols[free_cols != i]
         else:
             unmet += 1
+        flat_frames[k, flat] = True
         dx[k] = x
     if lowpass_hz > 0 and F > 3:
         dx = lowpass_angles(dx, tr.frame_time, lowpass_hz)
@@ -280,7 +325,7 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
                                                  if mode is FootLock.ON else ""),
               "stance_from": "plates (vertical force > force_n), feet heights elsewhere" if plate_force is not None
               else "feet heights (the lower foot and any within height_m of it)",
-              "params": {"force_n": params.force_n, "height_m": params.height_m, "angle_weight": params.angle_weight,
+              "params": {"force_n": params.force_n, "height_m": params.height_m, "angle_weight": params.angle_weight, "toes_flat": params.toes_flat,
                          "lowpass_hz": lowpass_hz},
               "stance_fraction": {s: float(np.mean(stance[:, i])) for i, s in enumerate(sides)},
               "stance_height_cm": {"before": heights(h0), "after": heights(h1)},
@@ -288,6 +333,7 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
                                      "what": "median horizontal speed of the foot body over the floor (at rest) "
                                              "in stance"},
               "belt_velocity_m_s": belt.tolist(), "frames_ik_unmet": unmet,
+              "toes_flat_fraction": {s: float(np.mean(flat_frames[:, i])) for i, s in enumerate(sides)},
               "change": change}
     for a in (qpos, qvel, qacc):
         a.flags.writeable = False
