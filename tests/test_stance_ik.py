@@ -74,8 +74,10 @@ def test_the_stance_feet_come_onto_the_floor_and_stop_sliding(walk):
     # flat in push-off (Gait2392's IK holds mtp at 0)
     assert 0.5 <= rep["change"]["pelvis_height"]["rms"] <= 2.0
     assert rep["change"]["ankle_angle_r"]["rms"] < 5.0 and rep["change"]["mtp_angle_r"]["rms"] > 3.0
-    # myo:legs' pedestal (1.05 m in radius) is shorter than the walk over ground: said, with the time
-    assert 1.0 < rep["leaves_floor_s"] < 2.5 and any("leaves the model's floor" in w for w in out.report["warnings"])
+    # myo:legs' pedestal (1.05 m in radius) is shorter than the walk over ground (3.5 m): the path is placed back
+    # along the walk so its feet stay on it longest (from 1.55 s unplaced to 2.3 s), and the time is said
+    assert rep["placed_m"][1] > 0.3 and 2.0 < rep["leaves_floor_s"] < 2.6
+    assert any("leaves the model's level floor" in w for w in out.report["warnings"])
 
 
 def test_a_stance_threshold_at_or_below_zero_is_one_line():

@@ -363,15 +363,48 @@ def lock_reference(m: mujoco.MjModel, tr: MotionTrajectory, loads, mode: FootLoc
     mujoco.mj_kinematics(m, d)
     free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
     ra = int(m.jnt_qposadr[free])
-    path = out.qpos[:, ra:ra + 2]
+    feet_xy = body_positions(m, out.qpos, [int(out.feet[s][0]) for s in out.feet])[..., :2]  # (F, S, 2)
     step = max(1, int(round(0.05 / out.frame_time)))  # every 50 ms of the path
+    ks = np.arange(int(np.searchsorted(out.time, t_anchor - 1e-9)), out.time.size, step)
+
+    def leaves(offset) -> float:  # the first time from t_anchor a foot is over no level floor [s] (inf: never)
+        for k in ks:
+            for xy in feet_xy[k]:
+                z = floor_height(m, d, xy + offset)
+                if not (math.isfinite(z) and abs(z - out.floor_z) <= 0.01):
+                    return float(out.time[k])
+        return math.inf
+
+    placed = np.zeros(2)
+    t_leave = leaves(placed)
+    belt = np.asarray(lm.report["belt_velocity_m_s"][:2])
+    if mode is FootLock.ON and math.isfinite(t_leave) and np.linalg.norm(belt) > 0:
+        u = belt / np.linalg.norm(belt)  # the path placed along the walk to stay on the floor longest
+        best = (t_leave, 0.0)
+        for c in np.arange(-PLACE_RANGE_M, PLACE_RANGE_M + 1e-9, PLACE_STEP_M):
+            t = leaves(c * u)
+            if t > best[0] + 1e-9 or (t == best[0] and abs(c) < abs(best[1])):
+                best = (t, float(c))
+        t_leave, placed = best[0], best[1] * u
+        if best[1] != 0.0:
+            q = np.array(out.qpos)
+            q[:, ra:ra + 2] += placed  # a constant shift: the rates stay
+            q.flags.writeable = False
+            out = replace(out, qpos=q)
+            if loads is not None:
+                pt = loads.point.copy()
+                pt[..., :2] += placed
+                loads = replace(loads, point=pt)
+    lm.report["placed_m"] = placed.tolist()
     warnings = list(out.report["warnings"])
-    for k in range(0, path.shape[0], step):
-        z = floor_height(m, d, path[k])
-        if not (math.isfinite(z) and abs(z - out.floor_z) <= 0.01):
-            lm.report["leaves_floor_s"] = float(out.time[k])
-            warnings.append(f"--foot-lock {mode.value}: the locked path leaves the model's floor at t={out.time[k]:.4g} s "
-                            f"(the floor under the root {z:.3g} m, not {out.floor_z:.3g} m): the run is good up to "
-                            "there (a treadmill walk over ground needs a floor as long as the walk)")
-            break
+    if math.isfinite(t_leave):
+        lm.report["leaves_floor_s"] = t_leave
+        warnings.append(f"--foot-lock {mode.value}: a stance foot's path leaves the model's level floor at "
+                        f"t={t_leave:.4g} s: MuJoCo's contacts hold up to there (a treadmill walk over ground needs a "
+                        "floor as long as the walk; the law's contact points, --contacts points, take a level floor)")
     return replace(out, report={**out.report, "warnings": warnings}), loads
+
+
+PLACE_RANGE_M, PLACE_STEP_M = 3.0, 0.1
+"""``ON``: the locked path is moved along the walk by up to this [m], in these steps [m], to the place from which
+its stance feet stay on the model's level floor longest (:func:`lock_reference`; none when they never leave it)."""
