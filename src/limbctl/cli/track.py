@@ -41,9 +41,9 @@ FOOT_LOCK_CHOICES = ("off", "height", "on")
 importing MuJoCo; a test holds them equal)."""
 FOOT_LOCK_DEFAULT = {"off": "on", "on": "off"}
 """``--foot-lock``'s default with ``--mot`` per ``--residuals`` (``--bvh``: off; README, "The stance feet on the
-floor"; measured on the example walk): with ``off`` (MuJoCo's contacts) ``on``, the walk went 0.70 s from its start before a fall against 0.48 s unlocked
-(the mean over starts 0.5-0.8 s); with ``on`` (the analysis configuration) ``off``: locked, the vertical GRF was
-20.7 / 20.1 % of body weight RMS from the plates against 6.5 / 6.9 %."""
+floor"; measured on the example walk): with ``off`` (MuJoCo's contacts) ``on``, the walk went 0.70 s from its start
+before a fall against 0.48 s unlocked (the mean over starts 0.5-0.8 s); with ``on`` (the analysis configuration)
+``off``: locked, the vertical GRF was 20.7 / 20.1 % of body weight RMS from the plates against 6.5 / 6.9 %."""
 
 
 ANALYSIS_NOTE = " with --mot and residuals on (the analysis configuration, README)"

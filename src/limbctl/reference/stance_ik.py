@@ -17,18 +17,20 @@ latter, run once before the run on the model's own kinematics (:func:`lock_feet`
    Ingen Schenau 1980, Med. Sci. Sports Exerc. 12:257), so the root's translation takes the belt's
    displacement, ``-v_b (t - t_anchor)``, with ``v_b`` the stance feet's median horizontal velocity
    (their foot bodies' origins, central differences) and ``t_anchor`` where the root stays where it was.
-3. Per frame, a damped least-squares IK (Wampler 1986, IEEE SMC 16:93; Nakamura & Hanafusa 1986) on the model's
-   kinematics (``mj_kinematics``, ``mj_comPos``, ``mj_jac``): each stance foot's lowest collision point onto the floor's
-   height (one row per foot), and a foot on its toes (push-off) with its toes flat (their pitch, one row;
-   :attr:`StanceParams.toes_flat`), over the root's vertical translation, each stance foot's two hinges
-   nearest the shank (myo:legs: ``ankle_angle``, ``subtalar_angle``) and its toes' (``mtp_angle``), the
+3. Per frame, a damped least-squares IK (Wampler 1986, IEEE SMC 16:93; Nakamura & Hanafusa 1986) on the
+   model's kinematics (``mj_kinematics``, ``mj_comPos``, ``mj_jac``): each stance foot's lowest collision point
+   onto the floor's height (one row per foot), and a foot on its toes (push-off) with its toes flat (their
+   pitch, one row; :attr:`StanceParams.toes_flat`), over the root's vertical translation, each stance foot's
+   two hinges nearest the shank (myo:legs: ``ankle_angle``, ``subtalar_angle``) and its toes' (``mtp_angle``), the
    weighted minimum-norm change from the reference (:attr:`StanceParams.angle_weight`: the root moves first,
    the ankles take what one height cannot give in double support), iterated to
    :attr:`StanceParams.tolerance_m`; a toes' hinge at its range's end drops its row.
 4. The change per coordinate low-passed as the coordinates are (zero phase, the motion's cutoff), added to
    the reference, and its rates differenced again (:func:`limbctl.reference.opensim.trajectory.rates`).
+5. ``ON`` (:func:`lock_reference`): the path over ground placed along the walk where its stance feet stay on
+   the model's level floor longest (:data:`PLACE_RANGE_M`), and the plates' centres of pressure moved with it.
 
-The report (:attr:`FootLock.report` in ``summary.json`` ``foot_lock``): the stance feet's heights above the
+The report (:attr:`LockedMotion.report`, ``summary.json`` ``foot_lock``): the stance feet's heights above the
 floor before and after [cm], their sliding speed before and after [m/s], the belt velocity, and the RMS and peak
 of the change per coordinate [deg, cm], as RRA's users read its kinematics' change.
 """
@@ -111,7 +113,8 @@ class StanceParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
                 raise LimbctlError(f"stance {name} must be a finite number > 0 {unit}, got {v!r}")
-        if not (isinstance(self.iterations, int) and not isinstance(self.iterations, bool) and 1 <= self.iterations <= 1000):
+        if not (isinstance(self.iterations, int) and not isinstance(self.iterations, bool)
+                and 1 <= self.iterations <= 1000):
             raise LimbctlError(f"stance iterations must be an integer in [1, 1000], got {self.iterations!r}")
 
 
@@ -325,7 +328,8 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
                                                  if mode is FootLock.ON else ""),
               "stance_from": "plates (vertical force > force_n), feet heights elsewhere" if plate_force is not None
               else "feet heights (the lower foot and any within height_m of it)",
-              "params": {"force_n": params.force_n, "height_m": params.height_m, "angle_weight": params.angle_weight, "toes_flat": params.toes_flat,
+              "params": {"force_n": params.force_n, "height_m": params.height_m, "angle_weight": params.angle_weight,
+                         "toes_flat": params.toes_flat,
                          "lowpass_hz": lowpass_hz},
               "stance_fraction": {s: float(np.mean(stance[:, i])) for i, s in enumerate(sides)},
               "stance_height_cm": {"before": heights(h0), "after": heights(h1)},
