@@ -75,7 +75,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
         "body_mass_kg": float(sum(m.body_mass)), "body_mass_scaled": cfg.body_mass_kg is not None,
         "body_mass_source": ("model" if cfg.body_mass_kg is None else
                              "plates" if cfg.body_mass_kg is BodyMass.PLATES else "given"),
-        "com_adjustment": p.com_adjustment,
+        "com_adjustment": p.com_adjustment, "foot_lock": p.trajectory.report.get("foot_lock"),
         "rms_error_deg": {n: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, n in enumerate(names)},
         "max_error_deg": {n: float(np.abs(err[:, i]).max()) for i, n in enumerate(names)},
         "rms_error_cm": {c: float(100 * np.sqrt(np.mean(dp[:, i] ** 2))) for i, c in enumerate(tcols)},
