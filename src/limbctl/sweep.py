@@ -8,6 +8,7 @@ are identical, seed for seed, whichever way and in whatever order they run.
 from __future__ import annotations
 
 import enum
+import multiprocessing
 import os
 import signal
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -63,10 +64,15 @@ def run(fn: Callable, tasks: Sequence, backend: Backend = Backend.PROCESSES, add
                 results[i] = fn(t)
                 bar.update()
         elif backend is Backend.PROCESSES:
-            pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count(), initializer=_ignore_sigint)
+            # spawned workers, not forked: a fork of this threaded process (tqdm's monitor, the executor's
+            # own threads) can leave a worker blocked for ever on a lock another thread held at the fork
+            # (seen under load: a worker at 0 s of CPU in futex_wait, the sweep and its Ctrl-C hung)
+            pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count(), initializer=_ignore_sigint,
+                                       mp_context=multiprocessing.get_context("spawn"))
             try:
-                # the workers start during submit: they inherit SIGINT blocked until they ignore it,
-                # so a Ctrl-C then is the parent's alone (delivered here once unblocked)
+                # the workers start during submit: they inherit SIGINT blocked (a signal mask survives the
+                # spawn's exec) until they ignore it, so a Ctrl-C then is the parent's alone (delivered here
+                # once unblocked)
                 signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
                 try:
                     futs = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
