@@ -322,8 +322,15 @@ def test_efc_layout_is_mujocos_declared_struct_on_any_state():
     base = d._address
     for name in ("nefc", "nJ"):
         assert ctypes.c_int32.from_address(base + getattr(lay, name)).value == getattr(d, name)
-    for name in g.EfcLayout._fields[2:]:
+    pointers = g.EfcLayout._fields[2:g._DATA_FIELDS - 1]  # the arrays; then mjContact's pointer, size, pos offset
+    for name in pointers:
         assert ctypes.c_uint64.from_address(base + getattr(lay, name)).value == getattr(d, name).ctypes.data, name
+    assert g.EfcLayout._fields[g._DATA_FIELDS - 1:] == ("contact", "contact_size", "contact_pos")
+    adr = ctypes.c_uint64.from_address(base + lay.contact).value
+    assert d.ncon >= 2
+    for k in (0, d.ncon - 1):  # each contact's pos read at the layout's stride and offset, exactly the bindings'
+        pos = (ctypes.c_double * 3).from_address(adr + k * lay.contact_size + lay.contact_pos)
+        np.testing.assert_array_equal(np.array(pos[:]), d.contact.pos[k])
     from mujoco.introspect import structs
 
     cls = g._c_struct("mjData", structs.STRUCTS, {})
