@@ -111,6 +111,8 @@ def test_animate_root_physics_writes_the_root_and_refuses_it_on_a_model(tmp_path
                  "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["root"] == "physics" and s["fell_s"] is None
+    # which law ran, and no contact-constraint records without the constraint
+    assert (s["contact_constraint"], s["balance_task"]) == ("none", "none") and "joint_give_max_rad_s2" not in s
     assert abs(s["contact_vertical_bw"] - 1.0) < 0.01  # the applied contacts carry m g (as standing, above)
     assert max(s["max_error_deg"].values()) < 0.5
     frames = [ln.split() for ln in (out / "motion.bvh").read_text().split("MOTION")[1].splitlines()[3:]]

@@ -90,3 +90,14 @@ def test_cli_balance_task_needs_soft(tmp_path, capsys):
                  "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--balance-task com needs --contact-constraint soft" in err and not out.exists()
+
+
+def test_cli_balance_task_needs_the_ground(tmp_path, capsys):
+    """``animate --balance-task`` on the welded avatar (no ``--root physics``): exit 2, one line, nothing written,
+    as ``--contact-constraint`` there."""
+    from limbctl.cli import main
+
+    out = tmp_path / "run"
+    assert main(["animate", "--balance-task", "none", "--no-video", "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--balance-task applies to --root physics" in err and not out.exists()

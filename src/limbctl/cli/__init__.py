@@ -520,6 +520,8 @@ def _animate(args) -> int:
 
     if args.contact_constraint is not None and args.root != "physics":
         raise LimbctlError("--contact-constraint applies to --root physics (the avatar on the ground)")
+    if args.balance_task is not None and args.root != "physics":
+        raise LimbctlError("--balance-task applies to --root physics (the avatar on the ground)")
     if args.balance_task not in (None, "none") and args.contact_constraint != "soft":
         raise LimbctlError("--balance-task com needs --contact-constraint soft (and --root physics)")
     cfg = am.config(motion=args.motion, duration=args.duration, fps=args.fps, dt=args.dt, wn=args.wn,

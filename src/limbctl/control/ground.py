@@ -1382,7 +1382,7 @@ def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[
     madr = root_mass_index(m, root.dof) if root is not None else np.full((m.nv, 6), -1, dtype=np.int64)
     root_body = int(m.jnt_bodyid[root.joint]) if root is not None else 0
     g = float(np.linalg.norm(m.opt.gravity))
-    if params.balance is BalanceTask.COM and not (m.opt.gravity[0] == 0 and m.opt.gravity[1] == 0 and g > 0):
+    if params.balance is BalanceTask.COM and not (m.opt.gravity[0] == 0 and m.opt.gravity[1] == 0 and m.opt.gravity[2] < 0):
         raise LimbctlError("balance=com needs gravity along -z (its centre-of-mass rows are the world's x and y)")
     return GroundConsts(off=off, sparse=bool(mujoco.mj_isSparse(m)), body_weight=bw,
                         contact_weight=float(params.contact_weight), contact_max=float(params.contact_max_bw),

@@ -290,7 +290,7 @@ def summarize(result: SimResult, cfg: AvatarTaskConfig) -> dict:
         # a branch) to a pose that no period of this run plays
         **outcome(result, pose_row=-2),
         **_perturbation_summary(result, cfg),
-        **ground_summary(result),
+        **ground_summary(result, ground_params(cfg) or GROUND),
     }
 
 
@@ -312,7 +312,7 @@ def balance_summary(plan: BalancePlan | None, cfg: AvatarTaskConfig, joint_names
     return out
 
 
-def ground_summary(result: SimResult) -> dict:
+def ground_summary(result: SimResult, ground: GroundParams = GROUND) -> dict:
     """A run on the ground (``root = PHYSICS``): ``root`` (``physics``), ``fell_s`` (None or the time [s]),
     the root's drift from its start pose (``root_drift_cm``: the horizontal and vertical offset at the end,
     ``root_max_error_cm``/``root_max_turn_deg`` the largest position and orientation error to its
@@ -320,7 +320,8 @@ def ground_summary(result: SimResult) -> dict:
     (``contact_vertical_bw``), the planned-applied gap (``contact_gap_N``: mean, max) and the largest unmet
     root wrench (``unmet_root_force_N``, ``unmet_root_moment_Nm``); with the contact constraint's record the largest
     joint give (``joint_give_max_rad_s2``) and the periods whose stance passes ran out (``stance_passes_out``,
-    :data:`limbctl.control.ground.STANCE_PASSES`). ``{}`` for a welded pelvis."""
+    :data:`limbctl.control.ground.STANCE_PASSES`); which law ran: ``contact_constraint`` and ``balance_task``
+    (``ground``'s, the run's :class:`~limbctl.control.ground.GroundParams`). ``{}`` for a welded pelvis."""
     g = result.ground
     if g is None:
         return {}
@@ -330,7 +331,9 @@ def ground_summary(result: SimResult) -> dict:
     bw = result.meta.get("body_weight_N")
     fz = g["contact_force_applied"][:-1, 2]
     bal = result.meta.get("balance")  # animate's balance reference (track has none)
+    soft = ground.contact_constraint is ContactConstraint.SOFT
     return {"root": "physics", "fell_s": result.meta.get("fell_s"), **({} if bal is None else {"balance": bal}),
+            "contact_constraint": ground.contact_constraint.value, "balance_task": ground.balance.value,
             "root_drift_cm": {"horizontal": float(np.hypot(*d[-1, :2])), "vertical": float(d[-1, 2])},
             "root_max_error_cm": float(np.max(np.linalg.norm(d, axis=1))),
             "root_max_turn_deg": float(np.degrees(2.0 * np.arccos(dot.min()))),
@@ -339,7 +342,7 @@ def ground_summary(result: SimResult) -> dict:
                               "max": float(g["contact_gap"][:-1].max()) if fz.size else 0.0},
             "unmet_root_force_N": float(np.abs(g["root_wrench"][:, :3]).max()),
             "unmet_root_moment_Nm": float(np.abs(g["root_wrench"][:, 3:]).max()),
-            **({} if "joint_give_max" not in g else {  # the contact constraint's (0 without it)
+            **({} if not soft else {  # the contact constraint's records (no joint gives without it)
                 "joint_give_max_rad_s2": float(g["joint_give_max"][:-1].max()) if fz.size else 0.0,
                 "stance_passes_out": int(np.count_nonzero(g["stance_passes_out"][:-1]))})}
 
