@@ -147,7 +147,8 @@ def test_what_the_ground_does_not_take_is_refused_not_dropped(standing, tmp_path
             make(root=RootMode.PHYSICS, compiled=False)
     clip = tmp_path / "clip.bvh"
     clip.write_text(mocap_track.synthetic_clip(0.2, 30.0))
-    for flag in (["--contacts", "points"], ["--lookahead", "0.01"], ["--residual-bound", "0.05"]):
+    for flag in (["--contacts", "points"], ["--lookahead", "0.01"], ["--residual-bound", "0.05"],
+                 ["--foot-lock", "on"]):
         out = tmp_path / "refused"
         assert main(["track", "--bvh", str(clip), "--root", "physics", *flag, "--out", str(out), "--quiet"]) == 2
         err = capsys.readouterr().err

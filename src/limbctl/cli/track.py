@@ -365,6 +365,8 @@ def main(args) -> int:
     if args.adjust_com != "off":
         raise LimbctlError("--adjust-com goes with --model MODEL and --mot (a MuJoCo model's mass center), "
                            "not the avatar")
+    if args.foot_lock is not None:
+        raise LimbctlError("--foot-lock goes with --model MODEL (a MuJoCo model's feet on its floor), not the avatar")
     if args.model is None:
         args.model = "avatar"
     if args.root is None:
