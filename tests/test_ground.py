@@ -409,7 +409,7 @@ def test_root_mass_columns_read_from_sparse_M_are_mj_mulM_of_unit_vectors():
         e[root.dof + i] = 1.0
         mujoco.mj_mulM(m, d, out, e)
         np.testing.assert_array_equal(d.M[idx[:, i]], out)  # exact: mj_mulM's one nonzero product is the entry
-    assert g.ground_consts(GroundParams(residuals=ResidualMode.OFF), m).mass_size == d.M.shape[0]
+    assert g.ground_consts(GroundParams(residuals=ResidualMode.OFF), m, period=m.opt.timestep).mass_size == d.M.shape[0]
 
 
 _TWO_TREES_XML = """<mujoco><worldbody>

@@ -71,7 +71,7 @@ from numba.extending import intrinsic
 
 from limbctl.control.allocation import static_optimization_toward
 from limbctl.control.contact_points import ContactModel, PointContacts, point_columns, point_forces
-from limbctl.errors import LimbctlError, check_enum, check_positive
+from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
 from limbctl.mjlib import mj_jacSubtreeCom, mj_subtreeVel
 from limbctl.control.so3 import quat_rel_rotate, quat_sub, rotation_pid  # noqa: F401 (quat_*: re-exported)
 
@@ -316,8 +316,7 @@ class GroundParams:
         for name, unit in (("com_weight", "(s^2/m)^2"), ("com_frequency", "rad/s")):
             check_positive(name, getattr(self, name), unit)
         for name, unit in (("zmp_margin", "m"), ("angmom_weight", "(N m)^-2"), ("angmom_rate", "1/s")):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise LimbctlError(f"{name} must be >= 0 {unit}, got {getattr(self, name)!r}")
+            check_nonnegative(name, getattr(self, name), unit)
         if self.balance is not BalanceTask.NONE and self.contact_constraint is not ContactConstraint.SOFT:
             raise LimbctlError("balance=com needs contact_constraint=soft (its rows are the stance contacts' forces)")
         if self.contact_constraint is not ContactConstraint.NONE and (
@@ -1361,10 +1360,12 @@ def residual_box(params: GroundParams, bw: float, fopt: np.ndarray) -> np.ndarra
 
 
 def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[str] | None = None,
-                  joints: Sequence[str] | None = None) -> GroundConsts:
+                  joints: Sequence[str] | None = None, *, period: float) -> GroundConsts:
     """The :class:`GroundConsts` of ``params`` on the model ``m``; ``controlled`` the controlled DOFs' names and
     ``joints`` each one's joint, in the law's order (needed for :attr:`GroundParams.reserve_torques`;
-    :func:`reserve_optimal`)."""
+    :func:`reserve_optimal`); ``period`` the control period [s] (the balance task's ``J_com' q'`` by the
+    Jacobian's change over it: required, since 0 would drop that term)."""
+    check_positive("period", period, "s")
     bw = float(mujoco.mj_getTotalmass(m) * np.linalg.norm(m.opt.gravity))
     if not bw > 0:
         raise LimbctlError("a body on the ground needs gravity and mass (its body weight m g is 0)")
@@ -1397,7 +1398,8 @@ def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[
                         com_kp=float(params.com_frequency) ** 2, com_kd=2.0 * float(params.com_frequency),
                         zmp_margin=float(params.zmp_margin), am_weight=float(params.angmom_weight),
                         am_rate=float(params.angmom_rate), root_body=root_body, gravity=g,
-                        mass=float(m.body_subtreemass[root_body]) if root is not None else 1.0)
+                        mass=float(m.body_subtreemass[root_body]) if root is not None else 1.0,
+                        period=float(period))
 
 
 def no_layout() -> EfcLayout:

@@ -462,8 +462,8 @@ class MuscleLoop:
             """``GroundWork``'s sizes: each state gets its own (:meth:`start`), warm start and last period's forces."""
             z = np.zeros
             self._GR = GroundArgs(on=True, layout=efc_layout(), work=None,
-                                  consts=ground_consts(ground, m, model.dof_names, model.controlled_names)._replace(
-                                      period=float(self.dt)),
+                                  consts=ground_consts(ground, m, model.dof_names, model.controlled_names,
+                                                      period=float(self.dt)),
                                   root_dof=root.dof, root_qpos=root.qpos, root_integral=None, root_v=z(6),
                                   root_error=z(6), root_tmp=z(6), points=points_off(m.nv))
             """The ground argument, less the state's ``work`` and ``root_integral`` (:meth:`_ground_args`)."""
@@ -495,7 +495,7 @@ class MuscleLoop:
                               ground.contact_constraint is not ContactConstraint.NONE)
         z = np.zeros
         self._GR = GroundArgs(on=True, layout=efc_layout(), work=None,
-                              consts=ground_consts(ground, m, model.controlled_names)._replace(period=float(self.dt)),
+                              consts=ground_consts(ground, m, model.controlled_names, period=float(self.dt)),
                               root_dof=root.dof,
                               root_qpos=root.qpos, root_integral=None, root_v=z(6), root_error=z(6), root_tmp=z(6),
                               points=points_off(m.nv))
