@@ -363,6 +363,7 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
     from limbctl.experiments import model_track as mt
     from limbctl.experiments import track_outputs as to
     from limbctl.experiments import track_setup as ts
+    from limbctl.reference.stance_ik import FootLock
 
     def parsed(*extra):
         return analysis_flags(_build_parser().parse_args(["track", "--model", "myo:legs", "--mot", str(IK),
@@ -370,11 +371,15 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
 
     given, defaults, analysis = parsed()
     assert analysis and given == {}
-    assert defaults == {k: getattr(ts.ANALYSIS, k) for k in ts.ANALYSIS.__dataclass_fields__}
+    # the foot lock's default resolves with them (summary.json analysis_defaults lists it): off with residuals on
+    assert defaults == {**{k: getattr(ts.ANALYSIS, k) for k in ts.ANALYSIS.__dataclass_fields__},
+                        "foot_lock": FootLock.OFF}
     assert defaults["contacts"] is ContactModel.POINTS and defaults["residual_force_vertical_n"] == 100.0
     assert defaults["residual_bound_shape"] is ResidualBound.VECTOR and defaults["contact_smoothing"] == 3.0
     given, defaults, analysis = parsed("--residuals", "off")
     assert not analysis and defaults["contacts"] is ContactModel.MUJOCO and defaults["omega_n"] == 20.0
+    assert defaults["foot_lock"] is FootLock.ON  # MuJoCo's contacts: the stance feet locked (README)
+    assert parsed("--residuals", "off", "--foot-lock", "height")[0] == {"foot_lock": FootLock.HEIGHT}
     given, defaults, analysis = parsed("--wn", "30", "--residual-vertical", "default", "--contact-capacity", "off")
     assert analysis and given == {"omega_n": 30.0, "residual_force_vertical_n": None, "contact_capacity_bw": None}
     assert parsed("--contacts", "mujoco")[2] is False  # MuJoCo's contacts asked for: none of the points' settings

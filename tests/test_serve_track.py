@@ -96,7 +96,8 @@ def test_serve_takes_tracks_resolved_configuration_and_runs_its_loop(tmp_path):
     targs = _build_parser().parse_args(["track", "--model", "myo:legs", "--mot", str(IK), "--out", str(tmp_path),
                                         "--duration", "0.1"])
     given, defaults, analysis = analysis_flags(targs)
-    assert analysis and set(defaults) == set(ts.AnalysisDefaults.__dataclass_fields__)  # nothing given
+    # nothing given; the foot lock's default resolves with them (off with residuals on)
+    assert analysis and set(defaults) == set(ts.AnalysisDefaults.__dataclass_fields__) | {"foot_lock"}
     cfg = track_config(args)
     assert cfg == mt.config("myo:legs", str(IK), duration=0.1, **defaults, **given)  # what track --mot builds
     assert cfg == mt.analysis_config("myo:legs", str(IK), duration=0.1)

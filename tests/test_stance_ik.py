@@ -89,3 +89,51 @@ def test_the_cli_choices_are_the_enums():
     from limbctl.cli.track import FOOT_LOCK_CHOICES
 
     assert FOOT_LOCK_CHOICES == tuple(f.value for f in FootLock)
+
+
+def test_each_stance_foot_keeps_its_heading(walk):
+    """The mapped walk's stance feet twist on the floor (toes turning in as the knee flexes: MyoSuite's knee couples
+    a tibial rotation Gait2392's planar knee has not); MuJoCo's friction holds a planted foot, so the hip rotation
+    missed by as much (``hip_rotation_r`` -31 deg at 0.82 s with residuals off). Unfiltered, the IK holds each
+    stance's heading at its mean through the hip rotation."""
+    m, tr, loads = walk
+    pf = np.column_stack([np.interp(tr.time, loads.time, loads.force[i, :, 2]) for i in range(2)])
+    cov = (tr.time >= loads.time[0]) & (tr.time <= loads.time[-1])
+    rep = lock_feet(m, tr, FootLock.HEIGHT, 0.0, StanceParams(), pf, cov).report
+    tw = rep["stance_twist_deg"]
+    for s in ("right", "left"):
+        # before: each stance's heading spans 7.2 / 12.3 deg on average (right / left), up to 11.5 / 15.3 deg
+        assert tw["before"][s]["mean"] > 6.0, (s, tw["before"][s])
+        # after: the row stops at tolerance_m over heading_lever_m (1e-3 rad) but where the toes' hinge reaches its
+        # range first and the frame's IK stops unmet (15 frames; measured 0.26 / 0.39 deg mean, 0.53 / 1.45 max):
+        # 0.5 deg mean and 2 deg at most, a tenth of the twist before
+        assert tw["after"][s]["mean"] <= 0.5 and tw["after"][s]["max"] <= 2.0, (s, tw["after"][s])
+        assert rep["change"][f"hip_rotation_{s[0]}"]["rms"] > 1.0  # the hip rotation is what turned the foot back
+    off = lock_feet(m, tr, FootLock.HEIGHT, 0.0, StanceParams(heading_hold=False), pf, cov).report
+    assert "hip_rotation_r" not in off["change"]  # without the hold the IK leaves the hips alone, as before
+    assert off["stance_twist_deg"]["after"]["left"]["mean"] > 6.0
+
+
+def test_the_swing_foot_keeps_its_clearance(walk):
+    """The root's drop that puts a stance foot on the floor lowers the swing foot as much: without the swing rows
+    the locked reference's swing toes went below the floor (the left's just after its toe-off at 0.77 s, where the
+    walk on MuJoCo's contacts caught them). With them, each swing foot's lowest point stays at its height before,
+    by its knee."""
+    m, tr, loads = walk
+    pf = np.column_stack([np.interp(tr.time, loads.time, loads.force[i, :, 2]) for i in range(2)])
+    cov = (tr.time >= loads.time[0]) & (tr.time <= loads.time[-1])
+    before = feet_clearance(m, tr)
+    for clear in (True, False):
+        lm = lock_feet(m, tr, FootLock.HEIGHT, 6.0, StanceParams(swing_clearance=clear), pf, cov)
+        fc = feet_clearance(m, lm.trajectory)
+        for i, s in enumerate(tr.feet):
+            sw = ~lm.stance[:, i]
+            low = fc[s][0][sw].min()
+            assert before[s][0][sw].min() > 0.01  # before the lock: 1.1 / 1.2 cm at the least (right / left)
+            if clear:
+                # low-passed (6 Hz), the knee's change steps at the stance's ends and is rounded off there: the
+                # swing foot 2 mm above the floor at the least (measured 0.20 / 0.19 cm); 0 is the floor
+                assert low > 0.0, (s, low)
+                assert "knee_angle_r" in lm.report["change"]
+            elif s == "left":
+                assert low < -0.002, (s, low)  # measured -0.33 cm (and the right -3.3 cm where the plates end)

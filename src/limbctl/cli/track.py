@@ -39,13 +39,6 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
 FOOT_LOCK_CHOICES = ("off", "height", "on")
 """``--foot-lock``'s choices: :class:`limbctl.reference.stance_ik.FootLock`'s values (the parser is built without
 importing MuJoCo; a test holds them equal)."""
-FOOT_LOCK_DEFAULT = {"off": "on", "on": "off"}
-"""``--foot-lock``'s default with ``--mot`` per ``--residuals`` (``--bvh``: off; README, "The stance feet on the
-floor"; measured on the example walk): with ``off`` (MuJoCo's contacts) ``on``, the walk went 0.70 s from its start
-before a fall against 0.48 s unlocked (the mean over starts 0.5-0.8 s); with ``on`` (the analysis configuration)
-``off``: locked, the vertical GRF was 20.7 / 20.1 % of body weight RMS from the plates against 6.5 / 6.9 %."""
-
-
 ANALYSIS_NOTE = " with --mot and residuals on (the analysis configuration, README)"
 """Appended to the help of each ground flag the analysis configuration sets (:data:`limbctl.experiments.
 track_setup.ANALYSIS`), in ``track`` and ``serve`` alike."""
@@ -441,7 +434,6 @@ def main_mot(args, log) -> int:
     from limbctl.experiments.track_outputs import OUTPUTS, summarize, summary_table, write_outputs
     from limbctl.io import OutputSet
     from limbctl.reference.opensim.trajectory import RootScale
-    from limbctl.reference.stance_ik import FootLock
 
     what = "--mot" if args.mot is not None else "--model with --bvh"
     if args.model is None:
@@ -461,7 +453,6 @@ def main_mot(args, log) -> int:
     cfg = config(args.model, args.mot, bvh=args.bvh, skeleton=args.skeleton, grf=args.grf, grf_loads=args.grf_loads,
                  residuals=ResidualMode(args.residuals), map=args.map, lowpass_hz=lowpass_hz(args),
                  scale=RootScale(args.scale), ground_depth_m=_ground_depth(args.ground_depth), start=args.start,
-                 foot_lock=FootLock(args.foot_lock or (FOOT_LOCK_DEFAULT[args.residuals] if args.mot else "off")),
                  duration=args.duration, dt=args.dt,
                  adjust_com_body=None if args.adjust_com == "off" else args.adjust_com, **{**defaults, **given})
     prepared = prepare(cfg)
@@ -497,9 +488,12 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     (:func:`own_default`: MuJoCo's contacts, no actuator set, no look-ahead, bound, capacity or smoothing change,
     ``--wn`` 20, no settling). ``serve`` has no ``--residuals`` (on, the config's default) and no ``--wn``.
     ``--residual-peak vector`` given with no bound (``--residual-bound off``, or MuJoCo's contacts' own default) is
-    refused in one line, as it is with ``--residuals off`` (the config's refusal): it would shape nothing."""
+    refused in one line, as it is with ``--residuals off`` (the config's refusal): it would shape nothing.
+    ``--foot-lock`` (``foot_lock``; ``serve`` has none) resolves here too, given or
+    :func:`~limbctl.experiments.track_setup.foot_lock_default` (with ``--mot``: on with residuals off, else off)."""
     from limbctl.control.ground import ResidualBound, ResidualMode
-    from limbctl.experiments.track_setup import analysis_applies, analysis_defaults
+    from limbctl.experiments.track_setup import analysis_applies, analysis_defaults, foot_lock_default
+    from limbctl.reference.stance_ik import FootLock
 
     typed = {k: getattr(args, flag[2:].replace("-", "_"), None) for k, flag in ANALYSIS_FLAGS.items()}
     given = {k: ground_value(ANALYSIS_FLAGS[k], v) for k, v in typed.items() if v is not None}
@@ -508,6 +502,10 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     model = analysis_defaults(args.model, getattr(args, "grf", None))  # its ANALYSIS_MODELS entry, else ANALYSIS
     defaults = {k: (getattr(model, k) if analysis else ground_value(flag, own_default(flag)))
                 for k, flag in ANALYSIS_FLAGS.items() if k not in given}
+    if getattr(args, "foot_lock", None) is not None:
+        given["foot_lock"] = FootLock(args.foot_lock)
+    else:
+        defaults["foot_lock"] = foot_lock_default(args.mot, residuals)
     if (given.get("residual_bound_shape", ResidualBound.AXIS) is not ResidualBound.AXIS
             and residuals is ResidualMode.ON and {**defaults, **given}["residual_bound_bw"] is None):
         raise LimbctlError(f"--residual-peak {given['residual_bound_shape'].value} shapes the residual's bound: it "

@@ -23,6 +23,7 @@ from limbctl.control.ground import ActuatorSet, ResidualBound, ResidualMode
 from limbctl.errors import LimbctlError
 from limbctl.loop.muscle_loop import LoopState, MuscleLoop
 from limbctl.reference.opensim.forces import Plates
+from limbctl.reference.stance_ik import FootLock
 
 
 class BodyMass(enum.Enum):
@@ -141,6 +142,22 @@ def analysis_applies(mot: str | None, residuals: ResidualMode, contacts: Contact
     contacts are asked for (``contacts``: the one given, or None). The one rule of ``track``
     (:func:`limbctl.cli.track.analysis_flags`) and :func:`analysis_config`."""
     return mot is not None and residuals is ResidualMode.ON and contacts is not ContactModel.MUJOCO
+
+
+FOOT_LOCK_DEFAULT = {ResidualMode.OFF: FootLock.ON, ResidualMode.ON: FootLock.OFF}
+"""``--foot-lock``'s default with ``--mot`` per ``--residuals`` (:func:`foot_lock_default`; README, "The stance feet on
+the floor"; measured on the example walk): with ``OFF`` (MuJoCo's contacts) ``ON``, the walk went 0.70 s from its
+start before a fall against 0.48 s unlocked (the mean over starts 0.5-0.8 s); with ``ON`` (the analysis
+configuration) ``OFF``: locked, the vertical GRF was 20.7 / 20.1 % of body weight RMS from the plates against
+6.5 / 6.9 %."""
+
+
+def foot_lock_default(mot: str | None, residuals: ResidualMode) -> FootLock:
+    """What ``--foot-lock`` not given takes (:attr:`ModelTrackConfig.foot_lock`): with an OpenSim motion (``mot``)
+    :data:`FOOT_LOCK_DEFAULT` per ``residuals``; ``--bvh`` ``OFF`` (a clip's feet need not reach the floor). Resolved
+    with the analysis configuration's fields (:func:`limbctl.cli.track.analysis_flags`), so ``summary.json``
+    ``analysis_defaults`` lists it taken or given."""
+    return FOOT_LOCK_DEFAULT[residuals] if mot is not None else FootLock.OFF
 
 
 BODY_MASS_RANGE_KG = (20.0, 250.0)

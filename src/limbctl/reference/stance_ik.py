@@ -24,7 +24,10 @@ latter, run once before the run on the model's own kinematics (:func:`lock_feet`
    two hinges nearest the shank (myo:legs: ``ankle_angle``, ``subtalar_angle``) and its toes' (``mtp_angle``), the
    weighted minimum-norm change from the reference (:attr:`StanceParams.angle_weight`: the root moves first,
    the ankles take what one height cannot give in double support), iterated to
-   :attr:`StanceParams.tolerance_m`; a toes' hinge at its range's end drops its row.
+   :attr:`StanceParams.tolerance_m`; a toes' hinge at its range's end drops its row. With
+   :attr:`StanceParams.heading_hold`, each stance foot's heading (heel to toes, on the floor) at its mean over
+   that stance too (one row), over the leg's hip rotation (:func:`_heading_hinge`): a planted foot does not twist,
+   the mapped reference's turned 7-15 deg per stance.
 4. The change per coordinate low-passed as the coordinates are (zero phase, the motion's cutoff), added to
    the reference, and its rates differenced again (:func:`limbctl.reference.opensim.trajectory.rates`).
 5. ``ON`` (:func:`lock_reference`): the path over ground placed along the walk where its stance feet stay on
@@ -96,6 +99,21 @@ class StanceParams:
     toes_lever_m : float
         The toes' pitch row [rad] scaled by this [m] to weigh with the heights' rows (the toes' length to the
         order: a pitch of 0.02 rad there is 1 mm).
+    heading_hold : bool
+        Each stance foot's heading (the floor-plane direction from its first body to its last, heel to toes) held
+        at its mean over that stance, through the leg's hip rotation (:func:`_heading_hinge`): a planted foot does
+        not twist on the floor, but the mapped reference's do, by 9-18 deg per stance on the example walk (toes
+        turning in as the knee flexes: MyoSuite's knee couples a tibial rotation Gait2392's planar knee has not),
+        and MuJoCo's friction holds the foot, so the hip rotation missed by as much from the walk's start
+        (``hip_rotation_r`` -31 deg at 0.82 s).
+    heading_lever_m : float
+        The heading row [rad] scaled by this [m] to weigh with the heights' rows (half a foot's length: a heading
+        error of 0.01 rad turns its toes 1 mm about its middle).
+    swing_clearance : bool
+        A foot not in stance, in a frame where the other is, keeps its lowest point at its height before the lock,
+        through its knee (:func:`_knee_hinge`): the root's drop that puts the stance foot on the floor lowers the
+        swing foot as much, and on the example walk left its toes at -0.2-0.4 cm in the 30 ms after the left
+        toe-off at 0.77 s (1.1-1.9 cm before the lock), where the walk on MuJoCo's contacts caught them.
     """
 
     force_n: float = 50.0
@@ -106,10 +124,14 @@ class StanceParams:
     iterations: int = 20
     toes_flat: bool = True
     toes_lever_m: float = 0.05
+    heading_hold: bool = True
+    heading_lever_m: float = 0.1
+    swing_clearance: bool = True
 
     def __post_init__(self) -> None:
         for name, unit in (("force_n", "N"), ("height_m", "m"), ("angle_weight", "m^2/rad^2"),
-                           ("damping_m", "m"), ("tolerance_m", "m"), ("toes_lever_m", "m")):
+                           ("damping_m", "m"), ("tolerance_m", "m"), ("toes_lever_m", "m"),
+                           ("heading_lever_m", "m")):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
                 raise LimbctlError(f"stance {name} must be a finite number > 0 {unit}, got {v!r}")
@@ -183,6 +205,53 @@ def _foot_hinges(m: mujoco.MjModel, foot_ids: np.ndarray) -> list:
     return out
 
 
+def _heading_hinge(m: mujoco.MjModel, foot_ids: np.ndarray, exclude: list) -> int | None:
+    """The leg's hinge that turns the foot about the vertical (myo:legs: ``hip_rotation``): of the hinges on the
+    chain from the foot's first body up to the free root's body, not in ``exclude`` (the IK's foot hinges) and not
+    driven by a joint equality (MyoSuite's coupled knee rotations), the one whose axis at the neutral pose is most
+    vertical, if within 25 deg of it; None otherwise."""
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    driven = {int(m.eq_obj1id[i]) for i in range(m.neq) if m.eq_type[i] == mujoco.mjtEq.mjEQ_JOINT}
+    best, best_z = None, math.cos(math.radians(25.0))
+    b = int(foot_ids[0])
+    while b > 0:
+        for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+            if m.jnt_type[j] == _HINGE and j not in exclude and j not in driven and abs(d.xaxis[j, 2]) > best_z:
+                best, best_z = int(j), abs(float(d.xaxis[j, 2]))
+        b = int(m.body_parentid[b])
+    return best
+
+
+def _knee_hinge(m: mujoco.MjModel, foot_ids: np.ndarray) -> int | None:
+    """The first hinge above the foot's two (:func:`_foot_hinges`) not driven by a joint equality (myo:legs:
+    ``knee_angle``, not MyoSuite's coupled knee rotations and translations); None if there is none below the root."""
+    driven = {int(m.eq_obj1id[i]) for i in range(m.neq) if m.eq_type[i] == mujoco.mjtEq.mjEQ_JOINT}
+    b = int(m.body_parentid[int(m.body_parentid[int(foot_ids[0])])])
+    while b > 0:
+        for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+            if m.jnt_type[j] == _FREE:
+                return None
+            if m.jnt_type[j] == _HINGE and j not in driven:
+                return int(j)
+        b = int(m.body_parentid[b])
+    return None
+
+
+def _headings(m: mujoco.MjModel, qpos: np.ndarray, heel: int, toes: int) -> np.ndarray:
+    """The foot's heading per frame [rad, unwrapped]: the floor-plane angle of its toes body's origin from its
+    first body's (world x toward y)."""
+    p = body_positions(m, qpos, [heel, toes])
+    v = p[:, 1, :2] - p[:, 0, :2]
+    return np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
+
+
+def _runs(mask: np.ndarray) -> list:
+    """The ``(start, stop)`` index pairs of the runs of True in ``mask`` ``(F,)``."""
+    e = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
+    return list(zip(e[::2].tolist(), e[1::2].tolist()))
+
+
 def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_hz: float,
               params: StanceParams = StanceParams(), plate_force: np.ndarray | None = None,
               plate_covered: np.ndarray | None = None, t_anchor: float | None = None) -> LockedMotion:
@@ -230,14 +299,32 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
             if len(tr.feet[side]) > 1 and tj and mask.any() and (~mask).any():
                 hinges[s] = hinges[s] + tj[:1]
                 toes[s] = (tb, mask, d.xmat[tb].reshape(3, 3).T @ fwd)  # flat at the neutral pose
+    heading = [None] * len(sides)  # per foot: (its heading hinge's column, heel body, toes body, target per frame)
+    if params.heading_hold:
+        for s, side in enumerate(sides):
+            ids = tr.feet[side]
+            j = _heading_hinge(m, ids, hinges[s]) if len(ids) > 1 else None
+            if j is None:
+                continue
+            psi = _headings(m, qpos, int(ids[0]), int(ids[-1]))
+            target = np.full(F, np.nan)
+            for a, e in _runs(stance[:, s]):
+                target[a:e] = psi[a:e].mean()  # the stance's mean: the least change that holds it
+            hinges[s] = hinges[s] + [j]
+            heading[s] = (len(hinges[s]) - 1, int(ids[0]), int(ids[-1]), target)
+    knees = [(_knee_hinge(m, tr.feet[side]) if params.swing_clearance else None) for side in sides]
     cols = [rv + 2] + [int(m.jnt_dofadr[j]) for hs in hinges for j in hs]
-    toes_col = {s: 1 + sum(len(h) for h in hinges[:s]) + len(hinges[s]) - 1 for s in range(len(sides))
-                if toes[s] is not None}
-    qadr = [ra + 2] + [int(m.jnt_qposadr[j]) for hs in hinges for j in hs]
-    owner = [-1] + [s for s, hs in enumerate(hinges) for _ in hs]
+    cols += [int(m.jnt_dofadr[j]) for j in knees if j is not None]
+    toes_col = {s: 1 + sum(len(h) for h in hinges[:s]) + len(hinges[s]) - 1 - (heading[s] is not None)
+                for s in range(len(sides)) if toes[s] is not None}
+    joints = [j for hs in hinges for j in hs] + [j for j in knees if j is not None]
+    qadr = [ra + 2] + [int(m.jnt_qposadr[j]) for j in joints]
+    SWING = len(sides)  # a knee's owner: SWING + its foot (free in the frames that foot swings)
+    owner = [-1] + [s for s, hs in enumerate(hinges) for _ in hs] + [SWING + s for s, j in enumerate(knees)
+                                                                     if j is not None]
     w = np.array([1.0] + [params.angle_weight] * (len(cols) - 1))
-    lo = np.array([-np.inf] + [m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for hs in hinges for j in hs])
-    hi = np.array([np.inf] + [m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for hs in hinges for j in hs])
+    lo = np.array([-np.inf] + [m.jnt_range[j][0] if m.jnt_limited[j] else -np.inf for j in joints])
+    hi = np.array([np.inf] + [m.jnt_range[j][1] if m.jnt_limited[j] else np.inf for j in joints])
     jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     dx = np.zeros((F, len(cols)))
     base = qpos[:, qadr].copy()
@@ -248,8 +335,10 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
         rows = [s for s in range(len(sides)) if stance[k, s]]
         if not rows:
             continue
-        free_cols = np.array([i for i, o in enumerate(owner) if o < 0 or o in rows])
+        swing = [s for s in range(len(sides)) if not stance[k, s] and knees[s] is not None]
+        free_cols = np.array([i for i, o in enumerate(owner) if o < 0 or o in rows or o - SWING in swing])
         x = np.zeros(len(cols))
+        jac2 = np.zeros((3, m.nv))
         flat = []  # stance feet on their toes (the toes' lowest point below the heel's): the toes flat
         for it in range(params.iterations):
             d.qpos[:] = qpos[k]
@@ -257,6 +346,14 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)  # mj_jac reads the DOFs' motion axes (cdof)
             c, J = [], []
+            for s in swing:  # the swing foot's lowest point at its height before the lock, by its knee
+                low = lowest_points(m, d, geoms[s])
+                i = int(np.argmin(low))
+                c.append(low[i] - floor - h0[k, s])
+                g = int(geoms[s][i])
+                pt = np.array([d.geom_xpos[g, 0], d.geom_xpos[g, 1], low[i]])
+                mujoco.mj_jac(m, d, jacp, None, pt, int(m.geom_bodyid[g]))
+                J.append(jacp[2, cols_a[free_cols]])
             for s in rows:
                 low = lowest_points(m, d, geoms[s])
                 i = int(np.argmin(low))
@@ -275,6 +372,15 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
                     mujoco.mj_jacBody(m, d, None, jacr, tb)
                     J.append(params.toes_lever_m * (np.cross(f, [0.0, 0.0, 1.0]) @ jacr[:, cols_a[free_cols]])
                              / max(math.sqrt(1 - sp * sp), 1e-6))
+                if heading[s] is not None:  # the heading at its stance's mean: atan2 of heel-to-toes, d/dq
+                    _, hb, tb, target = heading[s]
+                    v = d.xpos[tb, :2] - d.xpos[hb, :2]
+                    psi = math.atan2(v[1], v[0])
+                    c.append(params.heading_lever_m * ((psi - target[k] + math.pi) % (2 * math.pi) - math.pi))
+                    mujoco.mj_jacBody(m, d, jacp, None, tb)
+                    mujoco.mj_jacBody(m, d, jac2, None, hb)
+                    dv = (jacp - jac2)[:2, cols_a[free_cols]]
+                    J.append(params.heading_lever_m * (v[0] * dv[1] - v[1] * dv[0]) / max(v @ v, 1e-12))
             c, J = np.array(c), np.array(J)
             if np.abs(c).max() <= params.tolerance_m:
                 break
@@ -317,6 +423,15 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
                      "rms": float(100 * np.sqrt(np.mean(h[stance[:, i], i] ** 2))),
                      "max_abs": float(100 * np.abs(h[stance[:, i], i]).max())}) for i, s in enumerate(sides)}
 
+    def twist(q):  # the heading's range over each stance, its mean and max over the stances [deg]
+        out = {}
+        for i, side in enumerate(sides):
+            ids = tr.feet[side]
+            r = [] if len(ids) < 2 else [float(np.degrees(np.ptp(psi[a:e]))) for psi in
+                                         [_headings(m, q, int(ids[0]), int(ids[-1]))] for a, e in _runs(stance[:, i])]
+            out[side] = None if not r else {"mean": float(np.mean(r)), "max": float(np.max(r))}
+        return out
+
     def sliding(sp):
         return {s: (None if not stance[:, i].any() else float(np.median(sp[stance[:, i], i])))
                 for i, s in enumerate(sides)}
@@ -324,18 +439,24 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
     report = {"mode": mode.value,
               "what": "the reference's stance feet on the model's floor: per frame a damped least-squares IK of each "
                       "stance foot's lowest collision point onto the floor over the root's height and the foot's "
-                      "ankle/subtalar hinges" + ("; a treadmill's belt displacement added to the root (no sliding)"
+                      "ankle/subtalar hinges" + (", its toes flat in push-off" if params.toes_flat else "")
+                      + (", its heading held at the stance's mean by the hip rotation" if params.heading_hold else "")
+                      + (", a swing foot at its height before by the knee" if params.swing_clearance else "") + ("; a treadmill's belt displacement added to the root (no sliding)"
                                                  if mode is FootLock.ON else ""),
               "stance_from": "plates (vertical force > force_n), feet heights elsewhere" if plate_force is not None
               else "feet heights (the lower foot and any within height_m of it)",
               "params": {"force_n": params.force_n, "height_m": params.height_m, "angle_weight": params.angle_weight,
-                         "toes_flat": params.toes_flat,
+                         "toes_flat": params.toes_flat, "heading_hold": params.heading_hold,
+                         "swing_clearance": params.swing_clearance,
                          "lowpass_hz": lowpass_hz},
               "stance_fraction": {s: float(np.mean(stance[:, i])) for i, s in enumerate(sides)},
               "stance_height_cm": {"before": heights(h0), "after": heights(h1)},
               "stance_sliding_m_s": {"before": sliding(slide0), "after": sliding(slide1),
                                      "what": "median horizontal speed of the foot body over the floor (at rest) "
                                              "in stance"},
+              "stance_twist_deg": {"before": twist(tr.qpos), "after": twist(qpos),
+                                   "what": "the range of the foot's heading (heel to toes, on the floor) over each "
+                                           "stance: its mean and max over the stances"},
               "belt_velocity_m_s": belt.tolist(), "frames_ik_unmet": unmet,
               "toes_flat_fraction": {s: float(np.mean(flat_frames[:, i])) for i, s in enumerate(sides)},
               "change": change}
