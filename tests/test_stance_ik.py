@@ -114,26 +114,37 @@ def test_each_stance_foot_keeps_its_heading(walk):
     assert off["stance_twist_deg"]["after"]["left"]["mean"] > 6.0
 
 
-def test_the_swing_foot_keeps_its_clearance(walk):
+def test_the_swing_foot_keeps_its_clearance_and_the_root_its_vertical_acceleration(walk):
     """The root's drop that puts a stance foot on the floor lowers the swing foot as much: without the swing rows
     the locked reference's swing toes went below the floor (the left's just after its toe-off at 0.77 s, where the
-    walk on MuJoCo's contacts caught them). With them, each swing foot's lowest point stays at its height before,
-    by its knee."""
+    walk on MuJoCo's contacts caught them); with them each swing foot's lowest point stays near its height before,
+    by its knee. And the root's change, stepping where the stance changes, was at 6 Hz a vertical acceleration of
+    the whole body the plates did not measure (the analysis's vertical GRF 20.7 % of body weight RMS off, against
+    6.5 % unlocked); smoothed at 1 Hz (root_lowpass_hz, off by default) with the hinges solving the rest, it is not."""
     m, tr, loads = walk
     pf = np.column_stack([np.interp(tr.time, loads.time, loads.force[i, :, 2]) for i in range(2)])
     cov = (tr.time >= loads.time[0]) & (tr.time <= loads.time[-1])
     before = feet_clearance(m, tr)
-    for clear in (True, False):
-        lm = lock_feet(m, tr, FootLock.HEIGHT, 6.0, StanceParams(swing_clearance=clear), pf, cov)
+    k = (tr.time >= 0.5) & (tr.time <= 2.5)  # the plates' span
+    old = StanceParams(heading_hold=False, swing_clearance=False, root_lowpass_hz=0.0)
+    for params in (StanceParams(root_lowpass_hz=1.0), old):
+        lm = lock_feet(m, tr, FootLock.HEIGHT, 6.0, params, pf, cov)
         fc = feet_clearance(m, lm.trajectory)
+        acc = (lm.trajectory.qacc[k, 2] - tr.qacc[k, 2]) / 9.81  # the root's vertical acceleration's change [g]
         for i, s in enumerate(tr.feet):
             sw = ~lm.stance[:, i]
             low = fc[s][0][sw].min()
             assert before[s][0][sw].min() > 0.01  # before the lock: 1.1 / 1.2 cm at the least (right / left)
-            if clear:
+            if params.swing_clearance:
                 # low-passed (6 Hz), the knee's change steps at the stance's ends and is rounded off there: the
-                # swing foot 2 mm above the floor at the least (measured 0.20 / 0.19 cm); 0 is the floor
-                assert low > 0.0, (s, low)
-                assert "knee_angle_r" in lm.report["change"]
+                # swing foot 5 mm above the floor at the least (measured 0.76 / 0.72 cm; 1.2 / 1.1 cm before)
+                assert low > 0.005, (s, low)
             elif s == "left":
-                assert low < -0.002, (s, low)  # measured -0.33 cm (and the right -3.3 cm where the plates end)
+                assert low < -0.001, (s, low)  # measured -0.33 cm (and the right -3.3 cm where the plates end)
+        rms = float(np.sqrt(np.mean(acc ** 2)))
+        if params.root_lowpass_hz > 0:
+            # measured 1.4 % g RMS (2.6 % at most): 3 %, below the GRF's 10 % bar by far
+            assert rms <= 0.03, rms
+            assert "knee_angle_r" in lm.report["change"]
+        else:
+            assert rms > 0.1, rms  # measured 18.3 % g RMS, 70 % at most

@@ -114,6 +114,17 @@ class StanceParams:
         through its knee (:func:`_knee_hinge`): the root's drop that puts the stance foot on the floor lowers the
         swing foot as much, and on the example walk left its toes at -0.2-0.4 cm in the 30 ms after the left
         toe-off at 0.77 s (1.1-1.9 cm before the lock), where the walk on MuJoCo's contacts caught them.
+    root_lowpass_hz : float
+        The root height's change low-passed at this cutoff [Hz] (zero phase) and the IK solved again with the root
+        held there, the hinges taking the rest (0: one pass, the root's change at the coordinates' cutoff). The
+        root's change steps where the stance changes (the example walk's right foot 1.3 cm up, the left 0.65 cm),
+        and at the coordinates' 6 Hz such a step is a vertical acceleration of the whole body: the locked reference
+        asked the ground for 18 % of body weight RMS (up to 70 %) more or less than the plates measured, which the
+        analysis's contact points then gave (vertical GRF 20.7 % RMS from the plates against 6.5 % unlocked); at
+        1 Hz (below a stride's 0.9 Hz: the feet's mean offset, not each stance's) 1.4 % g RMS, and the GRF 8.7 /
+        7.6 % (``--foot-lock height``, residuals on). Off by default: with MuJoCo's contacts (``--residuals off``,
+        the lock's default user) the ankles then put the feet down, plantarflexing the stance foot onto its toes,
+        and the walk fell sooner (README, "The stance feet on the floor").
     """
 
     force_n: float = 50.0
@@ -127,6 +138,7 @@ class StanceParams:
     heading_hold: bool = True
     heading_lever_m: float = 0.1
     swing_clearance: bool = True
+    root_lowpass_hz: float = 0.0
 
     def __post_init__(self) -> None:
         for name, unit in (("force_n", "N"), ("height_m", "m"), ("angle_weight", "m^2/rad^2"),
@@ -135,6 +147,9 @@ class StanceParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
                 raise LimbctlError(f"stance {name} must be a finite number > 0 {unit}, got {v!r}")
+        r = self.root_lowpass_hz
+        if not (isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r >= 0):
+            raise LimbctlError(f"stance root_lowpass_hz must be a finite number >= 0 Hz (0: off), got {r!r}")
         if not (isinstance(self.iterations, int) and not isinstance(self.iterations, bool)
                 and 1 <= self.iterations <= 1000):
             raise LimbctlError(f"stance iterations must be an integer in [1, 1000], got {self.iterations!r}")
@@ -331,72 +346,84 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
     cols_a = np.asarray(cols)
     unmet = 0
     flat_frames = np.zeros((F, len(sides)), bool)
-    for k in range(F):
-        rows = [s for s in range(len(sides)) if stance[k, s]]
-        if not rows:
-            continue
-        swing = [s for s in range(len(sides)) if not stance[k, s] and knees[s] is not None]
-        free_cols = np.array([i for i, o in enumerate(owner) if o < 0 or o in rows or o - SWING in swing])
-        x = np.zeros(len(cols))
-        jac2 = np.zeros((3, m.nv))
-        flat = []  # stance feet on their toes (the toes' lowest point below the heel's): the toes flat
-        for it in range(params.iterations):
-            d.qpos[:] = qpos[k]
-            d.qpos[qadr] = base[k] + x
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)  # mj_jac reads the DOFs' motion axes (cdof)
-            c, J = [], []
-            for s in swing:  # the swing foot's lowest point at its height before the lock, by its knee
-                low = lowest_points(m, d, geoms[s])
-                i = int(np.argmin(low))
-                c.append(low[i] - floor - h0[k, s])
-                g = int(geoms[s][i])
-                pt = np.array([d.geom_xpos[g, 0], d.geom_xpos[g, 1], low[i]])
-                mujoco.mj_jac(m, d, jacp, None, pt, int(m.geom_bodyid[g]))
-                J.append(jacp[2, cols_a[free_cols]])
-            for s in rows:
-                low = lowest_points(m, d, geoms[s])
-                i = int(np.argmin(low))
-                c.append(low[i] - floor)
-                g = int(geoms[s][i])
-                pt = np.array([d.geom_xpos[g, 0], d.geom_xpos[g, 1], low[i]])
-                mujoco.mj_jac(m, d, jacp, None, pt, int(m.geom_bodyid[g]))
-                J.append(jacp[2, cols_a[free_cols]])
-                if toes[s] is not None and it == 0 and low[toes[s][1]].min() <= low[~toes[s][1]].min():
-                    flat.append(s)
-                if s in flat:  # the toes' pitch: asin(f . up) of their forward axis f, to 0
-                    tb = toes[s][0]
-                    f = d.xmat[tb].reshape(3, 3) @ toes[s][2]
-                    sp = float(np.clip(f[2], -1.0, 1.0))
-                    c.append(math.asin(sp) * params.toes_lever_m)
-                    mujoco.mj_jacBody(m, d, None, jacr, tb)
-                    J.append(params.toes_lever_m * (np.cross(f, [0.0, 0.0, 1.0]) @ jacr[:, cols_a[free_cols]])
-                             / max(math.sqrt(1 - sp * sp), 1e-6))
-                if heading[s] is not None:  # the heading at its stance's mean: atan2 of heel-to-toes, d/dq
-                    _, hb, tb, target = heading[s]
-                    v = d.xpos[tb, :2] - d.xpos[hb, :2]
-                    psi = math.atan2(v[1], v[0])
-                    c.append(params.heading_lever_m * ((psi - target[k] + math.pi) % (2 * math.pi) - math.pi))
-                    mujoco.mj_jacBody(m, d, jacp, None, tb)
-                    mujoco.mj_jacBody(m, d, jac2, None, hb)
-                    dv = (jacp - jac2)[:2, cols_a[free_cols]]
-                    J.append(params.heading_lever_m * (v[0] * dv[1] - v[1] * dv[0]) / max(v @ v, 1e-12))
-            c, J = np.array(c), np.array(J)
-            if np.abs(c).max() <= params.tolerance_m:
-                break
-            Wi = 1.0 / w[free_cols]
-            A = (J * Wi) @ J.T + params.damping_m ** 2 * np.eye(len(c))
-            xf = Wi * (J.T @ np.linalg.solve(A, J @ x[free_cols] - c))  # the weighted minimum-norm change
-            x[free_cols] = np.clip(base[k, free_cols] + xf, lo[free_cols], hi[free_cols]) - base[k, free_cols]
-            for s in list(flat):  # the toes' hinge at its range's end: flat no further, the height row alone
-                i = toes_col[s]
-                if not lo[i] < base[k, i] + x[i] < hi[i]:
-                    flat.remove(s)
-                    free_cols = free_cols[free_cols != i]
-        else:
-            unmet += 1
-        flat_frames[k, flat] = True
-        dx[k] = x
+    two = params.root_lowpass_hz > 0 and F > 3
+    for pass_ in range(2 if two else 1):
+        root_held = None
+        if pass_ == 1:  # the root's change smoothed, held, and the hinges solved again (root_lowpass_hz)
+            root_held = lowpass_angles(dx[:, :1], tr.frame_time, params.root_lowpass_hz)[:, 0]
+            dx = np.zeros_like(dx)
+            dx[:, 0] = root_held
+            unmet = 0
+            flat_frames[:] = False
+        for k in range(F):
+            rows = [s for s in range(len(sides)) if stance[k, s]]
+            if not rows:
+                continue
+            swing = [s for s in range(len(sides)) if not stance[k, s] and knees[s] is not None]
+            free_cols = np.array([i for i, o in enumerate(owner) if (o < 0 and root_held is None) or o in rows
+                                  or o - SWING in swing])
+            x = np.zeros(len(cols))
+            if root_held is not None:
+                x[0] = root_held[k]
+            jac2 = np.zeros((3, m.nv))
+            flat = []  # stance feet on their toes (the toes' lowest point below the heel's): the toes flat
+            for it in range(params.iterations):
+                d.qpos[:] = qpos[k]
+                d.qpos[qadr] = base[k] + x
+                mujoco.mj_kinematics(m, d)
+                mujoco.mj_comPos(m, d)  # mj_jac reads the DOFs' motion axes (cdof)
+                c, J = [], []
+                for s in swing:  # the swing foot's lowest point at its height before the lock, by its knee
+                    low = lowest_points(m, d, geoms[s])
+                    i = int(np.argmin(low))
+                    c.append(low[i] - floor - h0[k, s])
+                    g = int(geoms[s][i])
+                    pt = np.array([d.geom_xpos[g, 0], d.geom_xpos[g, 1], low[i]])
+                    mujoco.mj_jac(m, d, jacp, None, pt, int(m.geom_bodyid[g]))
+                    J.append(jacp[2, cols_a[free_cols]])
+                for s in rows:
+                    low = lowest_points(m, d, geoms[s])
+                    i = int(np.argmin(low))
+                    c.append(low[i] - floor)
+                    g = int(geoms[s][i])
+                    pt = np.array([d.geom_xpos[g, 0], d.geom_xpos[g, 1], low[i]])
+                    mujoco.mj_jac(m, d, jacp, None, pt, int(m.geom_bodyid[g]))
+                    J.append(jacp[2, cols_a[free_cols]])
+                    if toes[s] is not None and it == 0 and low[toes[s][1]].min() <= low[~toes[s][1]].min():
+                        flat.append(s)
+                    if s in flat:  # the toes' pitch: asin(f . up) of their forward axis f, to 0
+                        tb = toes[s][0]
+                        f = d.xmat[tb].reshape(3, 3) @ toes[s][2]
+                        sp = float(np.clip(f[2], -1.0, 1.0))
+                        c.append(math.asin(sp) * params.toes_lever_m)
+                        mujoco.mj_jacBody(m, d, None, jacr, tb)
+                        J.append(params.toes_lever_m * (np.cross(f, [0.0, 0.0, 1.0]) @ jacr[:, cols_a[free_cols]])
+                                 / max(math.sqrt(1 - sp * sp), 1e-6))
+                    if heading[s] is not None:  # the heading at its stance's mean: atan2 of heel-to-toes, d/dq
+                        _, hb, tb, target = heading[s]
+                        v = d.xpos[tb, :2] - d.xpos[hb, :2]
+                        psi = math.atan2(v[1], v[0])
+                        c.append(params.heading_lever_m * ((psi - target[k] + math.pi) % (2 * math.pi) - math.pi))
+                        mujoco.mj_jacBody(m, d, jacp, None, tb)
+                        mujoco.mj_jacBody(m, d, jac2, None, hb)
+                        dv = (jacp - jac2)[:2, cols_a[free_cols]]
+                        J.append(params.heading_lever_m * (v[0] * dv[1] - v[1] * dv[0]) / max(v @ v, 1e-12))
+                c, J = np.array(c), np.array(J)
+                if np.abs(c).max() <= params.tolerance_m:
+                    break
+                Wi = 1.0 / w[free_cols]
+                A = (J * Wi) @ J.T + params.damping_m ** 2 * np.eye(len(c))
+                xf = Wi * (J.T @ np.linalg.solve(A, J @ x[free_cols] - c))  # the weighted minimum-norm change
+                x[free_cols] = np.clip(base[k, free_cols] + xf, lo[free_cols], hi[free_cols]) - base[k, free_cols]
+                for s in list(flat):  # the toes' hinge at its range's end: flat no further, the height row alone
+                    i = toes_col[s]
+                    if not lo[i] < base[k, i] + x[i] < hi[i]:
+                        flat.remove(s)
+                        free_cols = free_cols[free_cols != i]
+            else:
+                unmet += 1
+            flat_frames[k, flat] = True
+            dx[k] = x
     if lowpass_hz > 0 and F > 3:
         dx = lowpass_angles(dx, tr.frame_time, lowpass_hz)
     qpos[:, qadr] = base + dx
