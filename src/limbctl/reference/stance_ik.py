@@ -474,7 +474,7 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
               else "feet heights (the lower foot and any within height_m of it)",
               "params": {"force_n": params.force_n, "height_m": params.height_m, "angle_weight": params.angle_weight,
                          "toes_flat": params.toes_flat, "heading_hold": params.heading_hold,
-                         "swing_clearance": params.swing_clearance,
+                         "swing_clearance": params.swing_clearance, "root_lowpass_hz": params.root_lowpass_hz,
                          "lowpass_hz": lowpass_hz},
               "stance_fraction": {s: float(np.mean(stance[:, i])) for i, s in enumerate(sides)},
               "stance_height_cm": {"before": heights(h0), "after": heights(h1)},
