@@ -133,6 +133,7 @@ def test_the_full_bodys_analysis_defaults_add_reserves_the_plates_mass_and_no_sm
     assert analysis and given == {}
     assert defaults["reserves_nm"] == 1.0 and defaults["body_mass_kg"] is ts.BodyMass.PLATES
     assert defaults["contact_smoothing"] == 0.0
+    assert defaults.pop("foot_lock").value == "off"  # --foot-lock's default resolves with them: off, residuals on
     fields, own = ts.AnalysisDefaults.__dataclass_fields__, ("reserves_nm", "body_mass_kg", "contact_smoothing")
     assert defaults == {k: getattr(ts.ANALYSIS_MODELS["myo:fullbody"], k) for k in fields}
     assert {k: v for k, v in defaults.items() if k not in own} == {k: getattr(ts.ANALYSIS, k) for k in fields
