@@ -309,9 +309,9 @@ def add_parser(sub) -> None:
     tp.add_argument("--foot-lock", choices=FOOT_LOCK_CHOICES, default=None,
                     help="--mot, --bvh with --model: before the run, put the reference's stance feet (the force "
                          "plates' vertical force > 50 N, else the lower foot) on the floor by a damped least-squares "
-                         "IK per frame (the root's height, smoothed at 1 Hz; the stance ankle, subtalar and toes, "
-                         "flat in push-off; the stance hip's rotation holding the foot's heading; the swing knee its "
-                         "clearance), low-passed: height; on: that and no sliding (a treadmill walk made the walk over ground "
+                         "IK per frame (the root's height; the stance ankle, subtalar and toes, flat in push-off; "
+                         "the stance hip's rotation holding the foot's heading; the swing knee its clearance), "
+                         "low-passed: height; on: that and no sliding (a treadmill walk made the walk over ground "
                          "from --start: the belt's displacement added to the root); off; default: with --mot on if "
                          "--residuals off, else off; summary.json 'foot_lock' gives the stance feet's height [cm] "
                          "and sliding [m/s] before and after and each coordinate's change [deg, cm]")

@@ -146,8 +146,9 @@ def analysis_applies(mot: str | None, residuals: ResidualMode, contacts: Contact
 
 FOOT_LOCK_DEFAULT = {ResidualMode.OFF: FootLock.ON, ResidualMode.ON: FootLock.OFF}
 """``--foot-lock``'s default with ``--mot`` per ``--residuals`` (:func:`foot_lock_default`; README, "The stance feet on
-the floor"; measured on the example walk): with ``OFF`` (MuJoCo's contacts) ``ON``, the walk went 0.70 s from its
-start before a fall against 0.48 s unlocked (the mean over starts 0.5-0.8 s); with ``ON`` (the analysis
+the floor"; measured on the example walk): with ``OFF`` (MuJoCo's contacts) ``ON``, the walk went 0.98 s from its
+start before a fall (0.79 s without the lock's heading and swing rows, 0.48 s unlocked; the mean over starts
+0.5-0.8 s); with ``ON`` (the analysis
 configuration) ``OFF``: locked, the vertical GRF was 20.7 / 20.1 % of body weight RMS from the plates against
 6.5 / 6.9 %."""
 
