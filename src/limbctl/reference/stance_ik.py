@@ -468,8 +468,9 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
                       "stance foot's lowest collision point onto the floor over the root's height and the foot's "
                       "ankle/subtalar hinges" + (", its toes flat in push-off" if params.toes_flat else "")
                       + (", its heading held at the stance's mean by the hip rotation" if params.heading_hold else "")
-                      + (", a swing foot at its height before by the knee" if params.swing_clearance else "") + ("; a treadmill's belt displacement added to the root (no sliding)"
-                                                 if mode is FootLock.ON else ""),
+                      + (", a swing foot at its height before by the knee" if params.swing_clearance else "")
+                      + ("; a treadmill's belt displacement added to the root (no sliding)"
+                         if mode is FootLock.ON else ""),
               "stance_from": "plates (vertical force > force_n), feet heights elsewhere" if plate_force is not None
               else "feet heights (the lower foot and any within height_m of it)",
               "params": {"force_n": params.force_n, "height_m": params.height_m, "angle_weight": params.angle_weight,
