@@ -94,7 +94,7 @@ def test_reference_residual_obeys_newton_over_a_gait_cycle(mass_kg):
     t = np.arange(0.618, 1.853, p.dt)  # right heel strike to right heel strike (the plates' 20 N crossings)
     f, pt, tq, inside = mt.plates_at(p.loads, t)
     assert inside.all()
-    qv, qa = mt._rates_at(p, t)
+    qv, qa = p.trajectory.rates_at(t)
     k = np.rint((t - p.t0) / p.dt).astype(int)
     F, M = mt.reference_residual(p, t, p.qpos_ref[k], qv, qa, f, pt, tq)
     weight = float(sum(p.mj.body_mass) * 9.81)

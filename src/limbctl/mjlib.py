@@ -1,4 +1,5 @@
-"""MuJoCo's C functions for compiled loops.
+"""MuJoCo's C functions for compiled loops, and the few MuJoCo helpers every layer shares (its joint
+types as ints, :func:`free_joint`, :func:`copy_data`).
 
 The ``mujoco`` Python package ships its C library. Importing this module
 loads that library into LLVM's symbol table (the very file ``mujoco`` has
@@ -37,6 +38,26 @@ def library_path() -> Path:
 
 
 llvm.load_library_permanently(str(library_path()))
+
+JNT_FREE, JNT_BALL, JNT_SLIDE, JNT_HINGE = (int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL),
+                                            int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE))
+"""MuJoCo's joint types (``mjtJoint``) as the ints ``MjModel.jnt_type`` holds."""
+
+
+def free_joint(m: mujoco.MjModel, need: str = "this needs a free root") -> int:
+    """The index of ``m``'s first free joint; :class:`LimbctlError` (``the model has no free joint: need``) if it
+    has none."""
+    free = [j for j in range(m.njnt) if int(m.jnt_type[j]) == JNT_FREE]
+    if not free:
+        raise LimbctlError(f"the model has no free joint: {need}")
+    return free[0]
+
+
+def copy_data(m: mujoco.MjModel, src: mujoco.MjData) -> mujoco.MjData:
+    """A new ``MjData`` of ``m`` holding ``src``'s whole state (``mj_copyData``)."""
+    d = mujoco.MjData(m)
+    mujoco.mj_copyData(d, m, src)
+    return d
 
 _MODEL_DATA = types.void(types.uint64, types.uint64)
 mj_step1 = types.ExternalFunction("mj_step1", _MODEL_DATA)

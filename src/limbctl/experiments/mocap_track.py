@@ -318,12 +318,12 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
     check_record_size(N, dt, n, nm)
     tables = skeleton_loop.perturbation_tables(perturbations, plant, dt)  # validates joint and body names
     perturbed = tables[0].shape[0] + tables[4].shape[0] > 0
-    rec = skeleton_loop._record_buffers(None, N, n, nm)
+    rec = skeleton_loop.record_buffers(None, N, n, nm)
     del rec["target"]  # the reference itself (recorded by the loop as q_ref)
     ref = np.empty((N + 1, 3, n))
     ref[:, 0], ref[:, 1], ref[:, 2] = q, qd, qdd
     loop, state = skeleton_loop.pair_loop(plant, controller, dt, ground)
-    grec = None if ground is None else {f: np.zeros((N + 1,) + sh) for f, sh in skeleton_loop.GROUND_FIELDS.items()}
+    grec = skeleton_loop.ground_record(ground, N)
     n_rec = N + 1
     status = np.zeros(N + 1, np.int8)
     resid = np.empty((N + 1, n))
@@ -340,28 +340,17 @@ def track(plant: SkeletonPlant, controller, q, qd, qdd, dt: float, perturbations
             chunk = skeleton_loop.advance_chunk(loop, state, plant, ref[k:k_end], rec, whole,
                                                 tables if perturbed else None, k, k_end, compiled)
             bar.update(k_end - k)
-            if grec is not None:
-                for f, a in grec.items():
-                    a[k:k + len(chunk)] = getattr(chunk, f)
-                if state.fell is not None:  # the run ends at the fall
-                    n_rec = k + len(chunk)
-                    break
+            if grec is not None and skeleton_loop.record_ground(grec, chunk, k, state):  # the run ends at the fall
+                n_rec = k + len(chunk)
+                break
     finally:
         bar.close()
         skeleton_loop.pair_loop_end(state, plant, controller)
     meta = {**(meta or {}), "loop": "core, compiled" if compiled else "core, Python-stepped"}
     if grec is not None:
-        meta["fell_s"] = state.fell
         meta["body_weight_N"] = float(mujoco.mj_getTotalmass(m) * np.linalg.norm(m.opt.gravity))
-        if n_rec < N + 1:  # a fall: the record up to it
-            rec = {key: a[:n_rec] for key, a in rec.items()}
-            grec = {f: a[:n_rec] for f, a in grec.items()}
-    return SimResult(
-        time=rec["t"], position=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
-        target=rec["qr"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
-        external_torque=rec["ext"], saturated=rec["sat"], joint_names=names,
-        muscle_names=tuple(f"{j}_{side}" for j in names for side in ("flexor", "extensor")),
-        meta=meta, stiffness_unreachable=rec["unreach"], ground=grec)
+    return skeleton_loop.run_result(rec, grec, n_rec, state.fell, meta, "qr", names,
+                                    [f"{j}_{side}" for j in names for side in ("flexor", "extensor")])
 
 
 def run(cfg: TrackConfig, progress: bool = False, prepared=None, warm_up: bool = True):
@@ -623,14 +612,12 @@ def write_outputs(result: SimResult, plant: SkeletonPlant, clip, ret: Retargeted
                    else bvh.bvh_text_root(rest_model, qpos, fps, *root))
     result.write_to(out, "joints.npz")
     stills = None
-    ok, why = (False, "--no-video")
+    ok = False
     if video:
         from limbctl.io import video as vid
 
-        ok, why = vid.offscreen_gl_available()
+        ok = vid.renders_or_says(log)
     if ok:
-        from limbctl.io import video as vid
-
         ghost = vid.Ghost(qpos=qref, offset_m=(0.0, ghost_offset(cfg.height), 0.0), alpha=GHOST_ALPHA,
                           root_pos=None if root is None else root[0], root_quat=None if root is None else root[1])
         pick = np.linspace(0, tf.size - 1, 4).round().astype(int)
@@ -645,8 +632,6 @@ def write_outputs(result: SimResult, plant: SkeletonPlant, clip, ret: Retargeted
         summary["video"] = vid.write_video(out, "motion", rest_model, qpos, fps, camera=None, ghost=ghost,
                                            free=cam, progress=progress)
     else:
-        if video:
-            log(f"no offscreen OpenGL ({why}); skipping the video, writing everything else")
         summary["video"] = None
     plot(result, out, stills, cfg.perturbations)
     out.write_text("summary.json", json_text(summary))

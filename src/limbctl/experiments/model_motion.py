@@ -37,6 +37,7 @@ from limbctl.loop.record import LoopResult
 from limbctl.errors import LimbctlError, SimulationDiverged, check_positive, diverged
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, left_range
+from limbctl.mjlib import JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, copy_data
 from limbctl.reference.motion import ModelMotion, TabulatedReference, load_model_motion
 from limbctl.plants.mujoco_model import DofRole, MuJoCoModel, load_mjmodel
 from limbctl.plants.divergence import Q_BEYOND_RANGE
@@ -56,8 +57,6 @@ SLIDE_RANGE_TOLERANCE = 0.01
 SLIDE_BEYOND_RANGE = 1.0
 """How far past its range [m] a slide may be before the state counts as diverged (a hinge: half a
 turn, :data:`limbctl.plants.divergence.Q_BEYOND_RANGE`): a metre through a stop is no mechanism's."""
-_HINGE, _SLIDE, _BALL, _FREE = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_BALL,
-                                mujoco.mjtJoint.mjJNT_FREE)
 
 
 @dataclass(frozen=True)
@@ -220,7 +219,7 @@ def free_roots(model: MuJoCoModel) -> tuple[str, ...]:
             above.add(b)
             b = int(m.body_parentid[b])
     return tuple(model.joint_names[j] for j in range(m.njnt)
-                 if m.jnt_type[j] == _FREE and int(m.jnt_bodyid[j]) in above)
+                 if m.jnt_type[j] == JNT_FREE and int(m.jnt_bodyid[j]) in above)
 
 
 def moved_bodies(model: MuJoCoModel) -> frozenset:
@@ -269,11 +268,11 @@ def check_run(mr: "ModelRun", cfg: ModelMotionConfig) -> None:
     t = res.time
     for jn in model.joint_names:
         info = model.joint(jn)
-        if info.kind not in (_HINGE, _SLIDE) or not math.isfinite(info.range[0]):
+        if info.kind not in (JNT_HINGE, JNT_SLIDE) or not math.isfinite(info.range[0]):
             continue
         x = mr.qpos[:, info.qpos]
         beyond = np.maximum(info.range[0] - x, x - info.range[1])
-        limit = Q_BEYOND_RANGE if info.kind == _HINGE else SLIDE_BEYOND_RANGE
+        limit = Q_BEYOND_RANGE if info.kind == JNT_HINGE else SLIDE_BEYOND_RANGE
         bad = np.nonzero(beyond > limit)[0]
         if bad.size:
             k = int(bad[0])
@@ -297,12 +296,6 @@ class RootFell(SimulationDiverged):
     """A free root fell during a run (:func:`check_run`): the run fails, with the time."""
 
 
-def _copy(m: mujoco.MjModel, src: mujoco.MjData) -> mujoco.MjData:
-    d = mujoco.MjData(m)
-    mujoco.mj_copyData(d, m, src)
-    return d
-
-
 def run(cfg: ModelMotionConfig, built: Built | None = None) -> ModelRun:
     """Simulate ``cfg`` with the compiled loop, then replay it for every joint's trajectory and check it
     (:func:`check_run`). MuJoCo's log is off meanwhile: a diverging state is raised, not printed."""
@@ -314,14 +307,14 @@ def run(cfg: ModelMotionConfig, built: Built | None = None) -> ModelRun:
 def _run(cfg: ModelMotionConfig, b: Built) -> ModelRun:
     m = b.model.mjmodel
     t0 = time.perf_counter()
-    b.loop.run(b.reference, b.loop.dt, d=_copy(m, b.start))  # compiles, or loads Numba's cache
+    b.loop.run(b.reference, b.loop.dt, d=copy_data(m, b.start))  # compiles, or loads Numba's cache
     compile_s = b.compile_s + time.perf_counter() - t0
-    d = _copy(m, b.start)
+    d = copy_data(m, b.start)
     res = b.loop.run(b.reference, b.duration, d=d)
     res = replace(res, meta={**res.meta, "motion": b.motion.motion.name})
     # the bare replay: every coordinate per period (what the loop records is the controlled DOFs only),
     # and the contacts at each period's start
-    r = _copy(m, b.start)
+    r = copy_data(m, b.start)
     N = res.time.size - 1
     qpos = np.empty((N + 1, m.nq))
     ncon = np.empty(N + 1, dtype=np.int64)
@@ -370,14 +363,14 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
         info = model.joint(jn)
         if info.role in (DofRole.CONTROLLED, DofRole.DEPENDENT):  # dependents follow their couplings
             continue
-        if info.kind == _FREE:
+        if info.kind == JNT_FREE:
             fm = free_motion(model, mr.qpos, jn)
             drift[jn] = {"role": info.role.value, "kind": "free", "root": jn in roots,
                          "max_drift": float(100 * fm["shift"].max()), "unit": "cm",
                          "max_drop_cm": float(100 * fm["drop"].max()),
                          "max_turn_deg": float(np.degrees(fm["turn"].max()))}
             continue
-        if info.kind == _BALL:
+        if info.kind == JNT_BALL:
             turn = _turn(mr.qpos[:, info.qpos:info.qpos + 4])
             drift[jn] = {"role": info.role.value, "kind": "ball", "max_drift": float(np.degrees(turn.max())),
                          "unit": "deg"}
@@ -397,7 +390,7 @@ def summarize(mr: ModelRun, cfg: ModelMotionConfig) -> dict:
                         f"{reach[j]:g} {u}): it did not reach the pose")
     lr = None
     for i, info in enumerate(infos):
-        if not math.isfinite(info.range[0]) or info.kind == _BALL:  # a ball's cone: MuJoCo's limit
+        if not math.isfinite(info.range[0]) or info.kind == JNT_BALL:  # a ball's cone: MuJoCo's limit
             continue
         tol = RANGE_TOLERANCE_DEG if info.unit == "deg" else SLIDE_RANGE_TOLERANCE
         out = left_range(res.time, res.position[:, i] * info.scale, info.range[0] * info.scale,
@@ -530,11 +523,8 @@ def write_outputs(mr: ModelRun, summary: dict, cfg: ModelMotionConfig, out: Outp
     if video:
         from limbctl.io import video as vid
 
-        ok, why = vid.offscreen_gl_available()
-        if ok:
+        if vid.renders_or_says(log):
             summary["video"] = vid.write_video(out, "motion", m, frames(mr, cfg.fps), cfg.fps, progress=progress)
-        else:
-            log(f"no offscreen OpenGL ({why}); skipping the video, writing everything else")
     out.write_text("summary.json", json_text(summary))
 
 

@@ -48,10 +48,11 @@ from limbctl.control.contact_points import ContactModel, PointContacts
 from limbctl.control.ground import ActuatorSet, GroundParams, ResidualBound, ResidualMode, with_actuators
 from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
 from limbctl.experiments.track_setup import (BODY_MASS_RANGE_KG, AnalysisDefaults, BodyMass, analysis_applies,
-                                             analysis_defaults, copy_data, plates_mass_kg, scale_mass,
+                                             analysis_defaults, plates_mass_kg, scale_mass,
                                              settle_activations, start_law, start_state)
 from limbctl.loop.muscle_loop import ControlPeriod, LawParams, MuscleLoop, Weights
 from limbctl.loop.record import LoopResult
+from limbctl.mjlib import JNT_BALL, JNT_FREE, copy_data, free_joint
 from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 from limbctl.plants.skeleton import mujoco_log_off
 from limbctl.reference.lowpass import LOWPASS_HZ
@@ -70,10 +71,6 @@ REPLAY_ATOL = 1e-9
 LOOKAHEAD_MAX_S = 0.1
 """Bound on :attr:`ModelTrackConfig.lookahead_s` [s] (CMC's time windows are 0.01-0.02 s; 0.1 s is far past
 the muscles' activation time constants, 10-40 ms)."""
-
-_FREE = int(mujoco.mjtJoint.mjJNT_FREE)
-_BALL = int(mujoco.mjtJoint.mjJNT_BALL)
-_HINGE = int(mujoco.mjtJoint.mjJNT_HINGE)
 
 
 @dataclass(frozen=True)
@@ -446,10 +443,10 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
     sp = _spline(tr.time, tr.qpos)
     qpos_ref = sp(ts)
     for j in range(mj.njnt):
-        if mj.jnt_type[j] in (_FREE, _BALL):
-            a = mj.jnt_qposadr[j] + (3 if mj.jnt_type[j] == _FREE else 0)
+        if mj.jnt_type[j] in (JNT_FREE, JNT_BALL):
+            a = mj.jnt_qposadr[j] + (3 if mj.jnt_type[j] == JNT_FREE else 0)
             qpos_ref[:, a:a + 4] /= np.linalg.norm(qpos_ref[:, a:a + 4], axis=1, keepdims=True)
-    fj = next(j for j in range(mj.njnt) if mj.jnt_type[j] == _FREE)
+    fj = free_joint(mj)
     ra, rv = int(mj.jnt_qposadr[fj]), int(mj.jnt_dofadr[fj])
     lin = sp(ts, 1)[:, ra:ra + 3], sp(ts, 2)[:, ra:ra + 3]
     spw = _spline(tr.time, tr.qvel[:, rv + 3:rv + 6])  # the angular velocity (root frame) and its rate
@@ -526,7 +523,7 @@ def adjust_mass_center(p: Prepared, body: str) -> dict:
     if tt.size < 2:
         raise LimbctlError("--adjust-com: the force plates do not cover the tracked time")
     fr, ptr, tqr, _ = plates_at(p.loads, tt)
-    qv, qa = _rates_at(p, tt)
+    qv, qa = p.trajectory.rates_at(tt)
     d = mujoco.MjData(m)
     k = np.rint((tt - p.t0) / p.dt).astype(int)
     R = np.zeros((3, 3))
@@ -798,7 +795,7 @@ def reference_residual(p: Prepared, t: np.ndarray, qpos: np.ndarray, qvel: np.nd
     d = mujoco.MjData(m)
     flags = m.opt.disableflags
     m.opt.disableflags = flags | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
+    free = free_joint(m)
     v = m.jnt_dofadr[free]
     K = t.size
     F, M = np.zeros((K, 3)), np.zeros((K, 3))
@@ -820,9 +817,3 @@ def reference_residual(p: Prepared, t: np.ndarray, qpos: np.ndarray, qvel: np.nd
     finally:
         m.opt.disableflags = flags
     return F, M
-
-
-def _rates_at(p: Prepared, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    tr = p.trajectory
-    return (np.column_stack([np.interp(t, tr.time, tr.qvel[:, i]) for i in range(p.mj.nv)]),
-            np.column_stack([np.interp(t, tr.time, tr.qacc[:, i]) for i in range(p.mj.nv)]))

@@ -9,16 +9,16 @@ It sits above :mod:`~limbctl.experiments.model_track` (it imports it, never the 
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 
 from limbctl.control.contact_points import ContactModel, PointContacts
 from limbctl.control.ground import ResidualMode, reserve_optimal, residual_optimal
-from limbctl.experiments.model_track import (ModelTrackConfig, TrackRun, _rates_at, floor_velocity, ground_params,
+from limbctl.experiments.model_track import (ModelTrackConfig, TrackRun, floor_velocity, ground_params,
                                              plates_at, reference_residual)
 from limbctl.experiments.track_setup import BodyMass
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import grf_comparison, residual_summary
+from limbctl.mjlib import free_joint
 from limbctl.reference.opensim.forces import SIDES
 
 OUTPUTS = frozenset({"summary.json", "joints.npz", "activations.sto", "muscle_forces.sto", "tracking.png",
@@ -34,9 +34,6 @@ best-practice bound on peak residual forces (5 % of body weight, issue 19 item 7
 GHOST_OFFSET_M = (0.9, 0.0, 0.0)
 """Where the video draws the reference's ghost from the model [m, world]: beside it (myo:legs faces -y)."""
 
-_FREE = int(mujoco.mjtJoint.mjJNT_FREE)
-
-
 def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     """``summary.json`` (issue 19, item 6)."""
     p, res, m = tr.prepared, tr.result, tr.prepared.mj
@@ -44,7 +41,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     t = p.t0 + res.time
     names = list(p.model.dof_names)  # per DOF: a ball joint's three NAME:x/y/z
     err = np.degrees(p.model.controlled_errors(res.position, res.q_ref))  # a ball's: log(q_ref^-1 q)
-    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
+    free = free_joint(m)
     a = m.jnt_qposadr[free]
     ref = p.qpos_ref[:K]
     Rg = p.trajectory.ground.rotation
@@ -113,7 +110,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
         tt = tt[(tt >= p.loads.time[0]) & (tt <= p.loads.time[-1])]
         if tt.size:
             fr, ptr, tqr, _ = plates_at(p.loads, tt)
-            qv, qa = _rates_at(p, tt)
+            qv, qa = p.trajectory.rates_at(tt)
             k = np.rint((tt - p.t0) / p.dt).astype(int)
             F, M = reference_residual(p, tt, p.qpos_ref[k], qv, qa, fr, ptr, tqr)
             rs = residual_summary(F @ Rg, M @ Rg, bw)
@@ -195,7 +192,7 @@ def _coordinate_rows(tr: TrackRun) -> tuple:
     K = res.time.size
     names = list(p.model.dof_names)
     q, qr = np.degrees(res.position), np.degrees(res.q_ref)
-    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
+    free = free_joint(m)
     a = m.jnt_qposadr[free]
     Rg = p.trajectory.ground.rotation
     pos, pos_r = tr.qpos[:, a:a + 3] @ Rg * 100, p.qpos_ref[:K, a:a + 3] @ Rg * 100
@@ -272,14 +269,11 @@ def write_outputs(tr: TrackRun, summary: dict, cfg: ModelTrackConfig, out: Outpu
     if video:
         from limbctl.io import video as vid
 
-        ok, why = vid.offscreen_gl_available()
-        if ok:
+        if vid.renders_or_says(log):
             pick = frames(tr, cfg.fps)
             ghost = vid.Ghost(qpos=p.qpos_ref[:K][pick], offset_m=GHOST_OFFSET_M, alpha=0.3)
             summary["video"] = vid.write_video(out, "motion", p.mj, tr.qpos[pick], cfg.fps, camera=None,
                                                ghost=ghost, progress=progress)
-        else:
-            log(f"no offscreen OpenGL ({why}); skipping the video, writing everything else")
     out.write_text("summary.json", json_text(summary))
 
 

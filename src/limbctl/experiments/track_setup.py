@@ -22,6 +22,7 @@ from limbctl.control.contact_points import ContactModel
 from limbctl.control.ground import ActuatorSet, ResidualBound, ResidualMode
 from limbctl.errors import LimbctlError
 from limbctl.loop.muscle_loop import LoopState, MuscleLoop
+from limbctl.mjlib import copy_data
 from limbctl.reference.opensim.forces import Plates
 
 
@@ -235,10 +236,3 @@ def start_law(loop: MuscleLoop, d: mujoco.MjData, edge_forces: np.ndarray | None
     if edge_forces is not None:
         s.ground_work.f_prev[:] = edge_forces
     return s
-
-
-def copy_data(m: mujoco.MjModel, src: mujoco.MjData) -> mujoco.MjData:
-    """A new ``MjData`` of ``m`` holding ``src``'s whole state (``mj_copyData``)."""
-    d = mujoco.MjData(m)
-    mujoco.mj_copyData(d, m, src)
-    return d

@@ -158,6 +158,15 @@ def offscreen_gl_available() -> tuple[bool, str]:
     return True, f"offscreen OpenGL available (MUJOCO_GL={backend})"
 
 
+def renders_or_says(log) -> bool:
+    """:func:`offscreen_gl_available`; where it is not, one line through ``log`` says the video is skipped (the
+    rest of the output set is written): each command's ``--no-video``-less run asks this first."""
+    ok, why = offscreen_gl_available()
+    if not ok:
+        log(f"no offscreen OpenGL ({why}); skipping the video, writing everything else")
+    return ok
+
+
 def mp4_encoder_available() -> tuple[bool, str]:
     """Whether imageio-ffmpeg provides an ffmpeg with the ``libx264`` encoder.
 

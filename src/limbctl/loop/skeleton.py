@@ -103,7 +103,7 @@ def fsm_segment(reference, phases, k0: int, k_max: int, dt: float, out, end_paus
     return k_end, p
 
 
-def _record_buffers(out, N: int, n: int, nm: int):
+def record_buffers(out, N: int, n: int, nm: int):
     """Record arrays of a run of ``N`` periods: fresh ones, or those of ``out`` (a :class:`SimResult`
     of the same shape) to write over."""
     from limbctl.errors import LimbctlError
@@ -175,7 +175,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     from limbctl.errors import LimbctlError, check_positive
     from limbctl.plants.skeleton import mujoco_log_off
     from limbctl.reference.fsm import Advance
-    from limbctl.simulation import SimResult, check_record_size
+    from limbctl.simulation import check_record_size
 
     check_positive("duration", duration, "s")
     loop, state = pair_loop(plant, controller, dt, ground)  # the loop validates dt (whole timesteps, stable), owns it
@@ -188,7 +188,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
         check_record_size(N, dt, n, nm)
     tables = perturbation_tables(perturbations, plant, dt)
     perturbed = tables[0].shape[0] + tables[4].shape[0] > 0
-    rec = _record_buffers(out, N, n, nm)
+    rec = record_buffers(out, N, n, nm)
     scratch = out.scratch if out is not None else {}
     if offset is not None and np.shape(offset) != (N + 1, 3, n):
         raise LimbctlError(f"offset must have shape ({N + 1}, 3, {n}) (a row per instant), got {np.shape(offset)}")
@@ -200,7 +200,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     bar = tqdm(total=N + 1, disable=not progress, unit="step", desc="simulate", leave=False)
     names = tuple(joint_names or plant.joint_names)
     whole = loop_record(rec, status, None, plant.joint_names)
-    grec = None if ground is None else {f: np.zeros((N + 1,) + shape) for f, shape in GROUND_FIELDS.items()}
+    grec = ground_record(ground, N)
     n_rec = N + 1
     try:
         with mujoco_log_off():  # silenced once for the run, not per segment
@@ -229,30 +229,52 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
                 chunk = advance_chunk(loop, state, plant, ref_buf[:k_end - k], rec, whole,
                                       tables if perturbed else None, k, k_end, compiled,
                                       check=False)  # rows between poses load_motion checked
-                if grec is not None:
-                    for f, a in grec.items():
-                        a[k:k + len(chunk)] = getattr(chunk, f)
-                    if state.fell is not None:  # the run ends at the fall
-                        n_rec = k + len(chunk)
-                        bar.update(n_rec - k)
-                        break
+                if grec is not None and record_ground(grec, chunk, k, state):  # the run ends at the fall
+                    n_rec = k + len(chunk)
+                    bar.update(n_rec - k)
+                    break
                 bar.update(k_end - k)
                 k = k_end
     finally:
         bar.close()
         pair_loop_end(state, plant, controller)
-    meta = dict(meta or {})
+    return run_result(rec, grec, n_rec, state.fell, dict(meta or {}), "target", names, tuple(muscle_names or []),
+                      scratch)
+
+
+def ground_record(ground, N: int):
+    """The ground record of a run of ``N`` periods on a free root (:data:`GROUND_FIELDS`, zeros), or None without
+    ``ground`` (a :class:`~limbctl.control.ground.GroundParams`)."""
+    return None if ground is None else {f: np.zeros((N + 1,) + shape) for f, shape in GROUND_FIELDS.items()}
+
+
+def record_ground(grec, chunk, k: int, state) -> bool:
+    """Rows ``k : k + len(chunk)`` of the ground record ``grec`` from the loop's ``chunk``
+    (:class:`~limbctl.loop.record.LoopResult`); True if the run fell in it (``state.fell``: it ends there)."""
+    for f, a in grec.items():
+        a[k:k + len(chunk)] = getattr(chunk, f)
+    return state.fell is not None
+
+
+def run_result(rec, grec, n_rec: int, fell, meta: dict, target: str, joint_names, muscle_names, scratch=None):
+    """A run's :class:`~limbctl.simulation.SimResult` from its record buffers ``rec`` (:func:`record_buffers`) and
+    its ground record ``grec`` (None: a fixed root), both cut after ``n_rec`` instants (a fall, at ``fell`` [s]:
+    ``meta["fell_s"]``, set with a ground record); ``target``: the key of ``rec`` that holds the pose targets
+    (the FSM's ``"target"``, or the reference itself, ``"qr"``). The end of :func:`simulate_skeleton` and of
+    :func:`limbctl.experiments.mocap_track.track`."""
+    from limbctl.simulation import SimResult
+
     if grec is not None:
-        meta["fell_s"] = state.fell
-        if n_rec < N + 1:  # a fall: the record up to it
+        meta["fell_s"] = fell
+        if n_rec < rec["t"].shape[0]:  # a fall: the record up to it
             rec = {key: a[:n_rec] for key, a in rec.items()}
             grec = {f: a[:n_rec] for f, a in grec.items()}
     return SimResult(
         time=rec["t"], position=rec["q"], qd=rec["qd"], q_ref=rec["qr"], qd_ref=rec["qdr"], qdd_ref=rec["qddr"],
-        target=rec["target"], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
-        external_torque=rec["ext"], saturated=rec["sat"],
-        joint_names=names, muscle_names=tuple(muscle_names or []),
-        meta=meta, stiffness_unreachable=rec["unreach"], scratch=scratch, ground=grec)
+        target=rec[target], excitation=rec["e"], activation=rec["a"], force=rec["f"], torque=rec["tau"],
+        external_torque=rec["ext"], saturated=rec["sat"], joint_names=tuple(joint_names),
+        muscle_names=tuple(muscle_names), meta=meta, stiffness_unreachable=rec["unreach"],
+        scratch={} if scratch is None else scratch, ground=grec)
 
 
 GROUND_FIELDS = {"root_q": (7,), "root_q_ref": (7,), "contact_force": (3,), "contact_force_applied": (3,),
@@ -309,7 +331,7 @@ def pair_loop_end(state, plant, controller) -> None:
 
 
 def loop_record(rec, status, resid, joint_names):
-    """The record buffers ``rec`` (:func:`_record_buffers`) with ``status`` and ``resid`` (``None``: not
+    """The record buffers ``rec`` (:func:`record_buffers`) with ``status`` and ``resid`` (``None``: not
     recorded) as the core loop's :class:`~limbctl.loop.record.LoopResult` of the whole run (views), the
     ``out`` of :func:`advance_chunk`. Made once per run: the loop checks a record it has not seen before."""
     from limbctl.loop.record import LoopResult
@@ -322,7 +344,7 @@ def loop_record(rec, status, resid, joint_names):
 
 def advance_chunk(loop, state, plant, rows, rec, out, tables, k, k_end, compiled, check=True):
     """Periods ``k .. k_end-1`` of a :class:`~limbctl.plants.skeleton.SkeletonPlant` on the core loop, recorded
-    into rows ``k:k_end`` of the record buffers ``rec`` (:func:`_record_buffers`) through ``out``
+    into rows ``k:k_end`` of the record buffers ``rec`` (:func:`record_buffers`) through ``out``
     (:func:`loop_record` of them); the last chunk (``k_end`` one past the record) records its last
     instant without stepping it. ``rows`` ``(k_end - k, 3, n)``: the reference of those periods.
     ``tables`` (:func:`perturbation_tables`, or ``None`` when nothing is applied): joint pulses go to the

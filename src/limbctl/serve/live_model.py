@@ -330,7 +330,14 @@ class LiveModel:
         self.motions = tuple(fits) + (() if motion in fits else (motion,))
         if not is_motion_file(motion) and motion not in fits:
             load_model_motion(motion, self._full, self.dt)  # says why it does not fit, in one line
-        m = self._full.mjmodel
+        self._take_model(self._full.mjmodel)
+        self._load(motion)
+        self.reset()
+
+    def _take_model(self, m: mujoco.MjModel) -> None:
+        """What the page draws and pushes of the model ``m`` (this class's and :class:`~limbctl.serve.live_track.
+        LiveTrack`'s): the ghost's data, the moving bodies, the push's bodies and bound, the muscles' tendon paths,
+        the points' origin; the page's stiffness targets, none yet."""
         self._ghost = mujoco.MjData(m)
         self.moving = moving_bodies(m)
         self.push_bodies, self.welded_bodies = push_bodies(m)
@@ -343,8 +350,6 @@ class LiveModel:
         self._origin = point_origin(m)
         self._user_k: dict[str, float] = {}
         """The page's target stiffness per joint name [N m/rad] (kept across resets and motion switches)."""
-        self._load(motion)
-        self.reset()
         mass = float(np.sum(m.body_mass[1 + self.moving])) if self.moving.size else 0.0
         self.force_max = max(1.0, round(FORCE_PER_KG * mass, -1))
         """Bound on a push's magnitude [N]: :data:`FORCE_PER_KG` times the moving mass."""

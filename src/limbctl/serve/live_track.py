@@ -29,9 +29,9 @@ import numpy as np
 from limbctl.control.law import ST_EXACT
 from limbctl.errors import LimbctlError, SimulationDiverged
 from limbctl.experiments import model_track as mt
-from limbctl.experiments.track_setup import copy_data, settle_activations, start_law, start_state
-from limbctl.perturbations import push_bodies
-from limbctl.serve.live_model import FORCE_PER_KG, LiveModel, moving_bodies, point_origin, strands
+from limbctl.experiments.track_setup import settle_activations, start_law, start_state
+from limbctl.mjlib import copy_data
+from limbctl.serve.live_model import LiveModel, moving_bodies
 
 
 CAMERA_BODY = 2.6
@@ -91,26 +91,12 @@ class LiveTrack(LiveModel):
         self.joint_names = p.model.dof_names
         self.muscle_names = p.model.muscle_names
         self._n_pass = p.n
-        m = p.mj
-        self._ghost = mujoco.MjData(m)
-        self.moving = moving_bodies(m)
-        self.push_bodies, self.welded_bodies = push_bodies(m)
-        self._tendons = strands(m)[0]
-        longest = int(2 * m.tendon_num[self._tendons].max()) if self._tendons.size else 0
-        if longest > 255:
-            raise LimbctlError(f"model: a muscle's tendon path may have up to {longest} points; the live page "
-                               "draws at most 255 per path")
-        self._origin = point_origin(m)
-        self._user_k = {}
+        self._take_model(p.mj)
         self._t_passes = 0.0
         self._warm_up()
         self._start, self._history = settle_activations(self.mloop, self._start, p.table[:1], self._root_rows[:1],
                                                         cfg.start_settle_periods)  # as track --mot settles it
         self.reset()
-        mass = float(np.sum(m.body_mass[1 + self.moving])) if self.moving.size else 0.0
-        self.force_max = max(1.0, round(FORCE_PER_KG * mass, -1))
-        """Bound on a push's magnitude [N]: :data:`~limbctl.serve.live_model.FORCE_PER_KG` times the moving
-        mass."""
         self._scene = None
 
     def _warm_up(self) -> None:
@@ -208,6 +194,5 @@ class LiveTrack(LiveModel):
         self._trace = []
 
     def _start_data(self) -> mujoco.MjData:
-        d = mujoco.MjData(self._mj)
-        mujoco.mj_copyData(d, self._mj, self._start)
-        return d
+        """A copy of the settled start (:meth:`LiveModel.reset` and :meth:`LiveModel.describe` start from it)."""
+        return copy_data(self._mj, self._start)

@@ -212,13 +212,13 @@ def model_replay_html(mr, fps: int = 30, title: str | None = None) -> str:
     import mujoco
 
     from limbctl.experiments import model_motion as mmo
+    from limbctl.mjlib import copy_data
     from limbctl.serve.live_model import describe_muscle_model, moving_bodies, strands, tendon_paths
     from limbctl.serve.protocol import POINT_STEP
 
     b = mr.built
     model, m = b.model, b.model.mjmodel
-    d0 = mujoco.MjData(m)
-    mujoco.mj_copyData(d0, m, b.start)
+    d0 = copy_data(m, b.start)
     mujoco.mj_forward(m, d0)
     scene = describe_muscle_model(m, d0)
     t = mr.result.time

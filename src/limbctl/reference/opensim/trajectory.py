@@ -41,12 +41,11 @@ import mujoco
 import numpy as np
 
 from limbctl.errors import LimbctlError
+from limbctl.mjlib import JNT_FREE, JNT_HINGE, JNT_SLIDE, free_joint
 from limbctl.reference.lowpass import DESIGN, LOWPASS_HZ, check_cutoff, lowpass_angles, single_pass_cutoff
 from limbctl.reference.opensim.mapping import Mapping
 from limbctl.reference.opensim.storage import Storage, check_uniform
 
-_HINGE, _SLIDE, _BALL, _FREE = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE),
-                                int(mujoco.mjtJoint.mjJNT_BALL), int(mujoco.mjtJoint.mjJNT_FREE))
 OPENSIM_FORWARD, OPENSIM_UP = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
 """OpenSim's ground: X forward (the walking direction of its example trials), Y up, Z to the right."""
 
@@ -121,6 +120,13 @@ class MotionTrajectory:
     @property
     def frame_time(self) -> float:
         return float((self.time[-1] - self.time[0]) / max(self.time.size - 1, 1))
+
+    def rates_at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``qvel`` and ``qacc`` at the times ``t`` ``(T,)`` [s], each ``(T, nv)``: linear interpolation between
+        the file's frames (held at the ends)."""
+        t = np.asarray(t, float)
+        return (np.column_stack([np.interp(t, self.time, c) for c in self.qvel.T]),
+                np.column_stack([np.interp(t, self.time, c) for c in self.qacc.T]))
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -216,13 +222,6 @@ def floor_height(m: mujoco.MjModel, d: mujoco.MjData, xy) -> float:
     return 10.0 - best if math.isfinite(best) else math.nan
 
 
-def _free_root(m: mujoco.MjModel) -> int:
-    free = [j for j in range(m.njnt) if m.jnt_type[j] == _FREE]
-    if not free:
-        raise LimbctlError("the model has no free joint: the pelvis's six coordinates need a free root")
-    return free[0]
-
-
 def equality_couplings(m: mujoco.MjModel) -> list:
     """MuJoCo's active joint equalities as ``(joint, driver or -1, polycoef (5,))``."""
     out = []
@@ -251,7 +250,7 @@ def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_
     check_cutoff(lowpass_hz, ft, st.source)
     F = st.time.size
     cols = list(st.columns)
-    root_j = _free_root(m) if mapping.rotation else None
+    root_j = free_joint(m, "the pelvis's six coordinates need a free root") if mapping.rotation else None
     root_names = set(mapping.rotation) | set(mapping.translation)
     if mapping.rotation:
         miss = [c for c in (*mapping.rotation, *mapping.translation) if c not in cols]
@@ -265,7 +264,7 @@ def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_
             continue
         cm = mapping.coordinate(c)
         j = joint_id.get(cm.joint)
-        if j is None or int(m.jnt_type[j]) not in (_HINGE, _SLIDE):
+        if j is None or int(m.jnt_type[j]) not in (JNT_HINGE, JNT_SLIDE):
             unknown.append(c)
             continue
         mapped.append((c, j, cm))
@@ -277,7 +276,7 @@ def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_
     deg = math.pi / 180.0 if st.in_degrees else 1.0
     sel = list(mapping.rotation) + list(mapping.translation) + [c for c, _, _ in mapped]
     unit = np.array([deg] * len(mapping.rotation) + [1.0] * len(mapping.translation)
-                    + [deg if m.jnt_type[j] == _HINGE else 1.0 for _, j, _ in mapped])
+                    + [deg if m.jnt_type[j] == JNT_HINGE else 1.0 for _, j, _ in mapped])
     raw = np.column_stack([st.column(c) for c in sel]) * unit if sel else np.zeros((F, 0))
     if mapping.rotation:
         raw[:, :3] = np.unwrap(raw[:, :3], axis=0)
@@ -294,7 +293,7 @@ def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_
             lo, hi = m.jnt_range[j]
             beyond = np.maximum(lo - v, v - hi)
             if beyond.max() > 1e-9:
-                s = 180 / math.pi if m.jnt_type[j] == _HINGE else 1.0
+                s = 180 / math.pi if m.jnt_type[j] == JNT_HINGE else 1.0
                 out_of_range[m.joint(j).name] = {
                     "max_beyond": float(beyond.max() * s), "unit": "deg" if s != 1.0 else "m",
                     "fraction": float(np.mean(beyond > 1e-9)), "range": [float(lo * s), float(hi * s)]}
@@ -310,8 +309,8 @@ def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_
             qpos[:, a1] = m.qpos0[a1] + c[0] + dx * (c[1] + dx * (c[2] + dx * (c[3] + dx * c[4])))
         coupled.add(j1)
     driven = set(targets) | coupled | ({root_j} if root_j is not None else set())
-    held = [m.joint(j).name for j in range(m.njnt) if j not in driven and m.jnt_type[j] != _FREE]
-    free_other = [m.joint(j).name for j in range(m.njnt) if m.jnt_type[j] == _FREE and j != root_j]
+    held = [m.joint(j).name for j in range(m.njnt) if j not in driven and m.jnt_type[j] != JNT_FREE]
+    free_other = [m.joint(j).name for j in range(m.njnt) if m.jnt_type[j] == JNT_FREE and j != root_j]
     # the frames and the root
     d = mujoco.MjData(m)
     d.qpos[:] = m.qpos0
@@ -330,8 +329,8 @@ def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_
     report = {"source": st.source, "frames": F, "frame_time_s": ft, "t0_s": float(st.time[0]),
               "t1_s": float(st.time[-1]), "in_degrees": st.in_degrees, "mapping": mapping.describe(),
               "mapped": {c: {"joint": m.joint(j).name, "sign": cm.sign, "gain": cm.gain,
-                             "offset": cm.offset * (180 / math.pi if m.jnt_type[j] == _HINGE else 1.0),
-                             "offset_unit": "deg" if m.jnt_type[j] == _HINGE else "m"} for c, j, cm in mapped},
+                             "offset": cm.offset * (180 / math.pi if m.jnt_type[j] == JNT_HINGE else 1.0),
+                             "offset_unit": "deg" if m.jnt_type[j] == JNT_HINGE else "m"} for c, j, cm in mapped},
               "unknown": unknown, "held": held, "coupled": sorted(m.joint(j).name for j in coupled),
               "out_of_range": out_of_range, "other_free_joints": free_other,
               "model_forward": fwd.round(6).tolist(), "model_up": up.round(6).tolist(),
@@ -458,10 +457,10 @@ def rates(m: mujoco.MjModel, qpos: np.ndarray, h: float) -> tuple[np.ndarray, np
     edge = 2 if F > 2 else 1
     for j in range(m.njnt):
         a, v, t = int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j]), int(m.jnt_type[j])
-        if t in (_HINGE, _SLIDE):
+        if t in (JNT_HINGE, JNT_SLIDE):
             qvel[:, v] = np.gradient(qpos[:, a], h, edge_order=edge)
             continue
-        if t == _FREE:
+        if t == JNT_FREE:
             qvel[:, v:v + 3] = np.gradient(qpos[:, a:a + 3], h, axis=0, edge_order=edge)
             a, v = a + 3, v + 3
         q = qpos[:, a:a + 4]
