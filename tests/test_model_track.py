@@ -4,6 +4,7 @@ Bad input is one line, exit 2 and nothing written; a run writes every output of 
 reference's inverse-dynamics residual obeys Newton over a gait cycle."""
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -416,3 +417,24 @@ def test_adjust_com_zeroes_the_references_mean_horizontal_moment():
         mt.config("myo:legs", str(IK), duration=0.1, adjust_com_body="torso")
     with pytest.raises(LimbctlError, match="no body 'thorax'"):
         mt.prepare(mt.config("myo:legs", str(IK), grf=str(GRF), duration=0.1, adjust_com_body="thorax"))
+
+
+def test_the_pedestal_warnings_are_dropped_where_mujocos_floor_is_off():
+    """--foot-lock on over ground: the walk (3.5 m) leaves myo:legs' pedestal (1.05 m in radius), which matters to
+    MuJoCo's contacts only; with --contacts points MuJoCo's contacts are off (the law's points take a level floor),
+    so the foot lock's warning is dropped (the time it reports stays in ``foot_lock``). prepare only: no kernel."""
+    pytest.importorskip("myo_sim")
+    from limbctl.control.contact_points import ContactModel
+    from limbctl.experiments import model_track as mt
+    from limbctl.reference.stance_ik import FootLock
+
+    def floor_warnings(p):
+        return [w for w in p.warnings if any(s in w for s in mt.MUJOCO_FLOOR_WARNINGS)]
+
+    kw = dict(grf=str(GRF), grf_loads=str(LOADS), duration=0.1, foot_lock=FootLock.ON)
+    mj = mt.prepare(mt.config("myo:legs", str(IK), **kw))
+    assert [w for w in floor_warnings(mj) if "--foot-lock on" in w]  # the path leaves the pedestal at ~2.3 s
+    pts = mt.prepare(mt.config("myo:legs", str(IK), contacts=ContactModel.POINTS, **kw))
+    assert math.isfinite(pts.trajectory.report["foot_lock"]["leaves_floor_s"])  # the same path, the same time
+    assert floor_warnings(pts) == [] and not [w for w in pts.trajectory.report["warnings"]
+                                             if any(s in w for s in mt.MUJOCO_FLOOR_WARNINGS)]

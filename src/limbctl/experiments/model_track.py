@@ -71,6 +71,10 @@ REPLAY_ATOL = 1e-9
 LOOKAHEAD_MAX_S = 0.1
 """Bound on :attr:`ModelTrackConfig.lookahead_s` [s] (CMC's time windows are 0.01-0.02 s; 0.1 s is far past
 the muscles' activation time constants, 10-40 ms)."""
+MUJOCO_FLOOR_WARNINGS = ("the floor under the pelvis's path is not level", "leaves the model's level floor")
+"""The reference's warnings about the shape of MuJoCo's floor (:func:`~limbctl.reference.opensim.trajectory.
+motion_trajectory`'s, :func:`~limbctl.reference.stance_ik.lock_reference`'s: a pedestal smaller than the walk),
+dropped with ``--contacts points``: MuJoCo's contacts are off there, the law's points take a level floor."""
 
 
 @dataclass(frozen=True)
@@ -424,6 +428,9 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
             loads = foot_loads(plates, tr.ground, tr.time, {s: fc[s][1] for s in fc})
     if cfg.foot_lock is not FootLock.OFF:  # the stance feet on the floor (reference/stance_ik.py)
         tr, loads = lock_reference(mj, tr, loads, cfg.foot_lock, cfg.lowpass_hz, float(tr.time[0] + cfg.start))
+    if cfg.contacts is ContactModel.POINTS:  # MuJoCo's floor is not used: its warnings do not apply
+        tr = replace(tr, report={**tr.report, "warnings": [w for w in tr.report["warnings"]
+                                                           if not any(s in w for s in MUJOCO_FLOOR_WARNINGS)]})
     dt = cfg.dt if cfg.dt is not None else model.timestep
     period = ControlPeriod.of(model, LawParams(omega_n=cfg.omega_n, dt=dt, weights=cfg.weights))  # one line if bad
     span = float(tr.time[-1] - tr.time[0])
