@@ -44,7 +44,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                          "for a clip (retargeted as track --model "
                          "--bvh does). --start, --duration and --lowpass apply to it as to a clip")
     add_ground_flags(sp, prefix="with --model and --mot/--bvh, as for `limbctl track`: ")
-    add_clip_window(sp, used="played", prefix="with --bvh: ")
+    add_clip_window(sp, used="played", prefix="with --bvh, or --mot with --model: ")
     sp.add_argument("--model", default=None, metavar="FILE.xml|myo:NAME",
                     help="any MuJoCo model with muscle actuators instead of the avatar (an MJCF file, or myo:NAME: "
                          "myo:elbow_1dof6muscles, myo:arm, ...): the general control law (static optimization over "

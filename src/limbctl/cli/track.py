@@ -17,23 +17,24 @@ HTML = "motion.html"
 
 
 def add_clip_window(parser, used: str, prefix: str = "") -> None:
-    """The clip's ``--skeleton``, ``--start`` [s], ``--duration`` [s] and ``--lowpass`` [Hz] flags, as
-    ``limbctl track`` and ``limbctl serve --bvh`` take them (``used``: what is done with the window;
-    ``prefix``: put before each help). ``--lowpass`` is None unless given (:func:`lowpass_hz`)."""
+    """The motion's ``--skeleton`` (a BVH clip's), ``--start`` [s], ``--duration`` [s] and ``--lowpass`` [Hz]
+    flags, as ``limbctl track`` and ``limbctl serve --bvh/--mot`` take them (``used``: what is done with the
+    window; ``prefix``: put before each help). ``--lowpass`` is None unless given (:func:`lowpass_hz`)."""
     from limbctl.cli.flags import nonnegative, positive
 
     parser.add_argument("--skeleton", default=None, metavar="NAME|MAP.toml",
-                        help=f"{prefix}skeleton map: limbctl, cmu, mixamo, rigify or a map TOML file (default: "
-                             "detected from the clip's joint names)")
+                        help="--bvh only: the clip's skeleton map: limbctl, cmu, mixamo, rigify or a map TOML file "
+                             "(default: detected from the clip's joint names)")
     parser.add_argument("--start", type=nonnegative, default=0.0, metavar="S",
-                        help=f"{prefix}clip time to start at [s] from its first frame (default 0)")
+                        help=f"{prefix}time to start at [s] from the clip's (or --mot file's) first frame (default 0)")
     parser.add_argument("--duration", type=positive, default=None, metavar="S",
                         help=f"{prefix}{used} time [s] from --start, rounded to whole control periods (default: to "
-                             "the clip's end)")
+                             "the motion's end)")
     parser.add_argument("--lowpass", type=nonnegative, default=None, metavar="HZ",
-                        help=f"{prefix}cutoff [Hz] of the zero-phase low-pass of the retargeted angles (a 2nd-order "
-                             "Butterworth run forward and backward: -3 dB at HZ, 4th order in attenuation), below "
-                             "the clip's Nyquist frequency; 0: off (default 6, the gait convention)")
+                        help=f"{prefix}cutoff [Hz] of the zero-phase low-pass of the retargeted angles (--mot: of "
+                             "the file's coordinates) (a 2nd-order Butterworth run forward and backward: -3 dB at "
+                             "HZ, 4th order in attenuation), below the motion's Nyquist frequency (half its frame "
+                             "rate); 0: off (default 6, the gait convention)")
 
 
 FOOT_LOCK_CHOICES = ("off", "height", "on")
@@ -322,8 +323,8 @@ def add_parser(sub) -> None:
                          "--residuals off, else off; summary.json 'foot_lock' gives the stance feet's height [cm] "
                          "and sliding [m/s] before and after and each coordinate's change [deg, cm]")
     tp.add_argument("--dt", type=positive, default=None, metavar="S",
-                    help="control period [s] (default: 0.001 for the avatar; the model's timestep with --mot, a whole "
-                         "multiple of it otherwise)")
+                    help="control period [s] (default: 0.001 on the avatar; with --model the model's timestep, and a "
+                         "period given must be a whole multiple of it)")
     tp.add_argument("--wn", type=within(*WN_RANGE_RAD_S, "rad/s"), default=None, metavar="RAD_S",
                     help="natural frequency of every joint's error dynamics [rad/s] (" + _default_text("--wn", "40")
                          + ")")
@@ -338,7 +339,8 @@ def add_parser(sub) -> None:
                          "84.3 kg; OpenSim's gait2392 example subject is 72.6 kg); plates (--mot with --grf): the "
                          "plates' mean vertical force over their record over g (the example walk's: 72.9 kg; "
                          "plates" + ANALYSIS_NOTE + " on myo:fullbody)")
-    tp.add_argument("--no-video", action="store_true", help="skip the rendered video (and the figure's frames)")
+    tp.add_argument("--no-video", action="store_true", help="skip the rendered video, motion.mp4 (on the avatar also the rendered "
+                                                            "stills in tracking.png)")
     tp.add_argument("--html", action="store_true",
                     help="also write motion.html: one self-contained three.js page replaying the tracked avatar (with "
                          "--model: the model, each muscle's path coloured by activation) at 30 frames/s with the "
