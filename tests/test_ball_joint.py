@@ -71,7 +71,7 @@ def test_so3_exp_and_log_are_mujocos():
         np.testing.assert_allclose(back, r, rtol=0, atol=1e-12)  # |r| < pi: log inverts exp (rounding)
 
 
-def test_model_controls_the_ball_joint_with_its_eight_muscles():
+def test_model_controls_the_ball_joint_with_its_twelve_muscles():
     mdl = shoulder()
     assert mdl.ball_names == ("shoulder",) and mdl.n_c == 3 and mdl.nu == 12
     assert list(mdl.ball_row) == [0] and list(mdl.ball_qpos) == [0]
