@@ -48,11 +48,10 @@ import mujoco
 import numpy as np
 
 from limbctl.errors import LimbctlError, check_enum
+from limbctl.mjlib import JNT_FREE, JNT_HINGE, free_joint
 from limbctl.reference.lowpass import lowpass_angles
-from limbctl.reference.opensim.trajectory import (MotionTrajectory, _collision_geoms, body_positions, lowest_points,
+from limbctl.reference.opensim.trajectory import (MotionTrajectory, collision_geoms, body_positions, lowest_points,
                                                   rates)
-
-_FREE, _HINGE = int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_HINGE)
 
 
 class FootLock(enum.Enum):
@@ -215,7 +214,7 @@ def _foot_hinges(m: mujoco.MjModel, foot_ids: np.ndarray) -> list:
     out = []
     for b in (int(foot_ids[0]), int(m.body_parentid[int(foot_ids[0])])):
         for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
-            if m.jnt_type[j] == _HINGE:
+            if m.jnt_type[j] == JNT_HINGE:
                 out.append(int(j))
     return out
 
@@ -232,7 +231,7 @@ def _heading_hinge(m: mujoco.MjModel, foot_ids: np.ndarray, exclude: list) -> in
     b = int(foot_ids[0])
     while b > 0:
         for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
-            if m.jnt_type[j] == _HINGE and j not in exclude and j not in driven and abs(d.xaxis[j, 2]) > best_z:
+            if m.jnt_type[j] == JNT_HINGE and j not in exclude and j not in driven and abs(d.xaxis[j, 2]) > best_z:
                 best, best_z = int(j), abs(float(d.xaxis[j, 2]))
         b = int(m.body_parentid[b])
     return best
@@ -245,9 +244,9 @@ def _knee_hinge(m: mujoco.MjModel, foot_ids: np.ndarray) -> int | None:
     b = int(m.body_parentid[int(m.body_parentid[int(foot_ids[0])])])
     while b > 0:
         for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
-            if m.jnt_type[j] == _FREE:
+            if m.jnt_type[j] == JNT_FREE:
                 return None
-            if m.jnt_type[j] == _HINGE and j not in driven:
+            if m.jnt_type[j] == JNT_HINGE and j not in driven:
                 return int(j)
         b = int(m.body_parentid[b])
     return None
@@ -281,9 +280,9 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
         raise LimbctlError("lock_feet: mode OFF changes nothing (do not call it)")
     sides = list(tr.feet)
     F = tr.time.size
-    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
+    free = free_joint(m, "the foot lock moves the free root")
     ra, rv = int(m.jnt_qposadr[free]), int(m.jnt_dofadr[free])
-    geoms = [_collision_geoms(m, tr.feet[s]) for s in sides]
+    geoms = [collision_geoms(m, tr.feet[s]) for s in sides]
     floor = float(tr.floor_z)
     up = np.asarray(tr.report.get("model_up", (0.0, 0.0, 1.0)), float)
     if abs(up[2]) < 0.999:
@@ -309,7 +308,7 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
     if params.toes_flat:
         for s, side in enumerate(sides):
             tb = int(tr.feet[side][-1])
-            tj = [j for j in range(m.body_jntadr[tb], m.body_jntadr[tb] + m.body_jntnum[tb]) if m.jnt_type[j] == _HINGE]
+            tj = [j for j in range(m.body_jntadr[tb], m.body_jntadr[tb] + m.body_jntnum[tb]) if m.jnt_type[j] == JNT_HINGE]
             mask = m.geom_bodyid[geoms[s]] == tb
             if len(tr.feet[side]) > 1 and tj and mask.any() and (~mask).any():
                 hinges[s] = hinges[s] + tj[:1]
@@ -514,7 +513,7 @@ def lock_reference(m: mujoco.MjModel, tr: MotionTrajectory, loads, mode: FootLoc
 
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)
-    free = next(j for j in range(m.njnt) if m.jnt_type[j] == _FREE)
+    free = free_joint(m, "the foot lock moves the free root")
     ra = int(m.jnt_qposadr[free])
     feet_xy = body_positions(m, out.qpos, [int(out.feet[s][0]) for s in out.feet])[..., :2]  # (F, S, 2)
     step = max(1, int(round(0.05 / out.frame_time)))  # every 50 ms of the path

@@ -181,7 +181,8 @@ def foot_bodies(m: mujoco.MjModel, mapping: Mapping) -> dict:
     return out
 
 
-def _collision_geoms(m: mujoco.MjModel, bodies: np.ndarray) -> np.ndarray:
+def collision_geoms(m: mujoco.MjModel, bodies: np.ndarray) -> np.ndarray:
+    """The indices of the geoms of ``bodies`` that take part in contacts (``contype | conaffinity`` > 0)."""
     g = np.nonzero(np.isin(m.geom_bodyid, bodies) & ((m.geom_contype | m.geom_conaffinity) > 0))[0]
     return g
 
@@ -370,7 +371,7 @@ def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_
             raise LimbctlError(f"the model has no floor under its root at ({neutral_xy[0]:.3g}, "
                                f"{neutral_xy[1]:.3g}) m: the motion needs one to stand on")
         # the feet's lowest points below the pelvis origin, per frame, with the pelvis origin at 0
-        geoms = np.concatenate([_collision_geoms(m, ids) for ids in feet.values()])
+        geoms = np.concatenate([collision_geoms(m, ids) for ids in feet.values()])
         if geoms.size == 0:
             raise LimbctlError("the model's feet have no collision geoms: they cannot stand on the floor")
         drop = np.empty(F)  # pelvis origin minus the lowest foot point [m]
@@ -487,7 +488,7 @@ def feet_clearance(m: mujoco.MjModel, tr: MotionTrajectory) -> dict:
     at each frame, and its collision geoms' centres ``(F, G, 3)`` [m]:
     ``{"right": (height (F,), points (F, G, 3)), ...}``."""
     d = mujoco.MjData(m)
-    geoms = {s: _collision_geoms(m, ids) for s, ids in tr.feet.items()}
+    geoms = {s: collision_geoms(m, ids) for s, ids in tr.feet.items()}
     out = {s: (np.empty(tr.time.size), np.empty((tr.time.size, g.size, 3))) for s, g in geoms.items()}
     for k in range(tr.time.size):
         d.qpos[:] = tr.qpos[k]
