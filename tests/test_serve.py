@@ -150,7 +150,8 @@ def test_runner_follows_wall_clock_and_resets_on_divergence():
         r.submit(pr.Command(pr.Op.PLAY, 1))
         assert _wait(lambda: r.live.time > 0.3)
         w0, s0 = time.perf_counter(), r.live.time
-        time.sleep(1.0)
+        # a window of 0.5 s of simulated time, waited on by the simulation's own clock (not a sleep)
+        assert _wait(lambda: r.live.time > s0 + 0.5)
         ds, dw = r.live.time - s0, time.perf_counter() - w0
         # locked to wall clock: at 1x simulated time never runs ahead of it (it may catch up at most the
         # MAX_LAG backlog it had at the start, plus one 10 ms chunk); it falls behind only on a loaded
