@@ -43,8 +43,9 @@ def slow_first_call(fn, seconds):
 # test_contact_points and test_muscle_loop then load), test_model_track 402, test_bench 369 (`bench --quick`),
 # test_loops 361 (the De Groote lanes' compile, 341), test_serve_track 255, test_bvh_coordinates 192,
 # test_serve_browser 163, test_precompile 148; the next ~130 and below.
-# test_bench comes after test_loops: its `loop.control` row calls `control_period` too, which the other worker is
-# still compiling in test_ground while the first two files run
+# (`control_period` is gone since: `loop.control` and the Python-stepped twins run `run_periods`' precompiled
+# signature, so test_ground and the files after it no longer compile the law; test_bench still comes after
+# test_loops.)
 LONGEST_FIRST = ("test_ground.py", "test_model_track.py", "test_loops.py", "test_bench.py", "test_serve_track.py",
                  "test_bvh_coordinates.py", "test_serve_browser.py", "test_precompile.py")
 

@@ -201,7 +201,9 @@ def test_ground_control_in_the_callers_step_loop_equals_advance(mode):
 
 def test_the_ground_law_is_the_hanging_laws_compiled_kernel():
     """One compiled run_periods for a body hanging and on the ground (the ground's arguments have the
-    hanging law's types): `limbctl precompile` (the law on a hanging pair) compiles the ground's too."""
+    hanging law's types): `limbctl precompile` (the law on a hanging pair) compiles the ground's too. And
+    `loop.control` and the Python-stepped path call that same kernel (one period; before, `control_period`,
+    a second kernel inlining the whole law, compiled inside the tests)."""
     from limbctl.control import law
 
     m, d = standing_legs()
@@ -213,6 +215,13 @@ def test_the_ground_law_is_the_hanging_laws_compiled_kernel():
     loop.advance(state, ref)
     before = set(law.run_periods.signatures)
     _stand(ResidualMode.ON, 2)
+    loop.control(state, ref[0])
+    loop.advance(state, ref, compiled=False)
+    m2, d2 = standing_legs()
+    ground = MuscleLoop(MuJoCoModel.from_mjmodel(m2), LawParams(), ground=GroundParams())
+    gs = ground.start(d=d2)
+    ground.control(gs, ref[0])
+    ground.advance(gs, ref, compiled=False)
     assert set(law.run_periods.signatures) == before
 
 

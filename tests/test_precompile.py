@@ -15,9 +15,11 @@ ROOT = Path(__file__).parents[1]
 FIXTURE = Path(__file__).parent / "fixtures" / "arm_one_muscled_hinge.xml"
 LIFT = "[start]\nshoulder = -30\n\n[[pose]]\nmove = 0.4\nhold = 0.2\njoints = { shoulder = 20 }\n"
 
-# In a fresh process (this one holds whatever earlier tests compiled): precompile, note every
-# kernel's signatures, run each shipped command's loops briefly, and report the signatures added
-# since, and every kernel that missed Numba's cache (compiled in this process) at all.
+# In a fresh process (this one holds whatever earlier tests compiled): the command as `make demo` and `make test`
+# run it (its parallel path: the law on MuJoCo's muscles in a second process, then every step again in a fresh one,
+# `limbctl precompile --serial`), that second process's steps loaded here too, note every kernel's signatures, run
+# each shipped command's loops briefly, and report the signatures added since, and every kernel that missed
+# Numba's cache (compiled in this process) at all. The command's log goes to stdout, the report last.
 PROBE = r"""
 import contextlib, io, json, sys
 from numba.core.dispatcher import Dispatcher
@@ -34,10 +36,14 @@ def signatures():
 
 import numpy as np
 from limbctl.cli import main
-from limbctl.cli.precompile import precompile
+from limbctl.loop.precompile import warm_ground_law, warm_mujoco_law
 
 tmp, fixture, motion = sys.argv[1:4]
-precompile(log=lambda m: None, parallel=False)  # every kernel loaded in this process (the cache, filled above)
+assert main(["precompile"]) == 0
+sys.stdout.flush()
+filled = sorted(k for k, d in dispatchers() if d.stats.cache_misses)  # compiled by precompile here: a cold cache
+warm_mujoco_law()  # the second process's step, and the one only its check ran: loaded in this process too
+warm_ground_law()
 before = signatures()
 from limbctl.experiments import mocap_track
 with open(f"{tmp}/clip.bvh", "w") as fh:
@@ -77,34 +83,41 @@ avatar.step(3); avatar.frame()
 after = signatures()
 new = {k: sorted(s - before.get(k, set())) for k, s in after.items() if s - before.get(k, set())}
 missed = sorted(k for k, d in dispatchers() if d.stats.cache_misses)
-print(json.dumps({"new": new, "missed": missed}))
+print(json.dumps({"new": new, "missed": missed, "filled": filled}))
 """
 
 
-def test_after_precompile_the_shipped_commands_compile_nothing(tmp_path):
+def test_after_precompile_the_shipped_commands_compile_nothing_and_it_reports_each_step(tmp_path):
+    """One process (PROBE): `limbctl precompile` as `make test` runs it (on the cache `make test`'s own run
+    filled, or filling it), then nothing compiles, neither in its steps (all cached) nor in the commands (no
+    signature precompile did not make: on main `animate --model` added run_periods, the allocation's, the
+    muscle terms' and the reference check's); and its log names each step, the serial path's included (its
+    check in a fresh process, `limbctl precompile --serial`, prints every step)."""
     env = dict(os.environ, MUJOCO_GL="egl")
-    # 1. the command, as `make demo` and `make test` run it: fills Numba's cache (or finds it full)
-    r = subprocess.run([sys.executable, "-m", "limbctl.cli", "precompile"], env=env, capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
-    # 2. a later process: nothing compiles, neither in precompile (all cached) nor in the commands
-    # (no signature precompile did not make: on main `animate --model` added run_periods, the
-    # allocation's, the muscle terms' and the reference check's)
     motion = tmp_path / "lift.toml"
     motion.write_text(LIFT)
-    r = subprocess.run([sys.executable, "-c", PROBE, str(tmp_path), str(FIXTURE), str(motion)], env=env,
-                       capture_output=True, text=True, cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    found = json.loads(r.stdout.strip().splitlines()[-1])
+    for _ in range(2):
+        r = subprocess.run([sys.executable, "-c", PROBE, str(tmp_path), str(FIXTURE), str(motion)], env=env,
+                           capture_output=True, text=True, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        lines = r.stdout.strip().splitlines()
+        found = json.loads(lines[-1])
+        if not found["filled"]:  # the cache was full (`make test` ran precompile); else this run filled it: again
+            break
     assert found["new"] == {}
     assert found["missed"] == []
+    log = [ln for ln in lines[:-1] if ln.startswith("precompile")]
+    assert log[0].startswith("precompile 1/7:")
+    assert any("later runs load them from the cache" in ln for ln in log)
+    assert any("MuJoCo's muscles (animate --model, serve --model)" in ln for ln in log)
+    assert any("the bench's elbow loops" in ln for ln in log)  # run_single, the lanes and limb by limb
+    assert any(ln.startswith("precompile 5/7: done in the second process") for ln in log)
+    assert any(ln.startswith("precompile 6/7: done in the second process") for ln in log)
+    # the serial check ran every step (the parallel path runs steps 5 and 6 only in its second process)
+    assert any(ln.startswith("precompile 5/7: done in ") and "second process" not in ln for ln in log)
 
 
-def test_the_command_reports_each_step_and_make_demo_and_make_test_run_it_first(capsys):
-    assert main(["precompile", "--serial"]) == 0  # the parallel path: test_after_precompile_..., above
-    lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("precompile 1/7:") and "later runs load them from the cache" in lines[-1]
-    assert any("MuJoCo's muscles (animate --model, serve --model)" in ln for ln in lines)
-    assert any("the bench's elbow loops" in ln for ln in lines)  # run_single, the lanes and limb by limb
+def test_make_demo_and_make_test_run_the_command_first():
     make = (ROOT / "Makefile").read_text().splitlines()
     for target, then in (("demo:", "$(BIN)/limbctl reproduce"), ("test:", "$(BIN)/python -m pytest")):
         i = make.index(next(ln for ln in make if ln.startswith(target)))

@@ -2,10 +2,11 @@
 :data:`CONTROL_OVERHEAD_TARGET_US`), a row of ``limbctl bench`` (it was ``scripts/time_control.py``).
 
 At one held state (the reference its own pose) of a MuJoCo muscle model, ``rounds`` rounds, each calling back
-to back and timing apart: ``law_period`` from Python (the compiled period the loop runs: ``control_period``
-with ``law_only``, as the loop's Python-stepped path calls it), MuJoCo's
-``mj_step1`` from a compiled function (as ``control_period`` calls it, by symbol), ``control_period`` from
-Python (the checks, ``mj_step1``, ``law_period``) and ``loop.control``. Reported: each call's median, and the
+to back and timing apart: ``law_period`` from Python (the compiled period the loop runs: ``run_periods`` on
+one row, not stepped, through the compiled entry ``control`` calls, ``ControlArgs.kernel``), MuJoCo's
+``mj_step1`` from a compiled function (as ``run_periods`` calls it, by symbol), ``control_period`` from
+Python (``run_periods`` on ``control``'s row, ``K_CONTROL``: the checks, ``mj_step1``, ``law_period``; the
+key keeps its name) and ``loop.control``. Reported: each call's median, and the
 medians of the per-round differences: a round's four calls share the machine's load, so a busy machine
 shifts them alike and the difference stays (the medians of the calls themselves drift with the load).
 
@@ -34,14 +35,13 @@ MODEL = "myo:elbow_1dof6muscles"
 
 @njit(cache=True)
 def step1(ma, da):
-    """MuJoCo's ``mj_step1`` called by symbol, as ``control_period`` calls it (no bindings in between)."""
+    """MuJoCo's ``mj_step1`` called by symbol, as ``run_periods`` calls it (no bindings in between)."""
     mj_step1(ma, da)
 
 
 def control_overhead(spec: str = MODEL, rounds: int = ROUNDS) -> dict:
     """Time ``loop.control`` against the law on ``spec`` (module docstring); the row's dict (times [us per
     call]). Raises :class:`limbctl.errors.LimbctlError` if the model cannot be loaded (``myo-sim`` missing)."""
-    from limbctl.control.law import control_period
     from limbctl.loop.muscle_loop import LawParams, MuscleLoop
     from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
 
@@ -52,23 +52,26 @@ def control_overhead(spec: str = MODEL, rounds: int = ROUNDS) -> dict:
     d = state.data
     row = np.ascontiguousarray(np.stack([mdl.controlled_positions(d.qpos), np.zeros(mdl.n_c), np.zeros(mdl.n_c)]))
     loop.control(state, row)  # compiles, and fills the arguments control caches
-    # control's own arguments of control_period (MuscleLoop._control_setup): the model and data before the
-    # row, the joints' ranges and the law's after it; law_period: the same with law_only
-    pre, post = loop._control.before_row, loop._control.after_row
+    # control's own arguments of run_periods (MuscleLoop._control_setup): the model and data before the
+    # row, the law's, one period's and the joints' ranges after it (k_last K_CONTROL); law_period: the same with
+    # k_last 0 (the period alone, recorded, not stepped: the Python-stepped path's call)
+    # run_periods through the entry control calls (its compiled entry for these types, no per-call typing)
+    pre, post, run_periods = loop._control.before_row, loop._control.after_row, loop._control.kernel
     ma, da = pre[0], pre[1]
-    law_post = post[:-1] + (True,)
+    law_post = post[:10] + (0,) + post[11:]
+    ref = row[None]
     step1(ma, da)
-    control_period(*pre, row, *law_post)
-    control_period(*pre, row, *post)
+    run_periods(*pre, ref, *law_post)
+    run_periods(*pre, ref, *post)
     clock = time.perf_counter_ns
     t = np.empty((rounds, 4))
     for i in range(rounds):  # the measurement itself: one call of each per round, nothing else in between
         t0 = clock()
-        control_period(*pre, row, *law_post)
+        run_periods(*pre, ref, *law_post)
         t1 = clock()
         step1(ma, da)
         t2 = clock()
-        control_period(*pre, row, *post)
+        run_periods(*pre, ref, *post)
         t3 = clock()
         loop.control(state, row)
         t4 = clock()

@@ -10,18 +10,21 @@ def _elbow(**overrides):
 
 
 LAW_STEP = 5
-"""The step of the law on MuJoCo's muscles, which :func:`precompile` runs in a second process."""
+"""The step of the law on MuJoCo's muscles, which :func:`precompile` runs in a second process (and the next, the
+law on the ground, after it there: the same ``run_periods``, loaded, and the ground's own kernels)."""
 
 
 LAW_PROCESS = """import time
-t, c = time.perf_counter(), time.process_time()
-from limbctl.loop.precompile import warm_mujoco_law
-warm_mujoco_law()
-print(f"precompile {step}: done in the second process in {{time.perf_counter() - t:.1f}} s "
-      f"({{time.process_time() - c:.1f}} s of CPU)", flush=True)
+from limbctl.loop.precompile import warm_ground_law, warm_mujoco_law
+for step, warm in (({step!r}, warm_mujoco_law), ({ground!r}, warm_ground_law)):
+    t, c = time.perf_counter(), time.process_time()
+    warm()
+    print(f"precompile {{step}}: done in the second process in {{time.perf_counter() - t:.1f}} s "
+          f"({{time.process_time() - c:.1f}} s of CPU)", flush=True)
 """
-"""The second process's program: step :data:`LAW_STEP`, its wall and CPU seconds printed as the others' are (the
-two processes' CPU seconds are what to balance: the longer bounds ``precompile``'s wall on two cores)."""
+"""The second process's program: steps :data:`LAW_STEP` and the next, each one's wall and CPU seconds printed as
+the others' are (the two processes' CPU seconds are what to balance: the longer bounds ``precompile``'s wall on
+two cores, and the check in a fresh process after both only loads, when nothing was lost)."""
 
 
 def precompile(log=print, parallel: bool = True) -> float:
@@ -89,15 +92,18 @@ def precompile(log=print, parallel: bool = True) -> float:
             run(i)
     else:
         # the law on MuJoCo's muscles (its run_periods, the longest compile) in a second process beside the other
-        # steps, which share no kernel signature with it; the legs on the ground (the same run_periods) after it.
+        # steps, which share no kernel signature with it; the legs on the ground (the same run_periods) after it
+        # there (before, only in the check below: its own compiles then came after both processes).
         # Then a fresh process loads every step from the cache, and compiles whatever a concurrent cache-index
         # write lost (Numba rewrites a function's index whole: two processes adding different signatures of one
         # function at once could keep only one) -- seconds when nothing was lost
-        law = subprocess.Popen([sys.executable, "-c", LAW_PROCESS.format(step=f"{LAW_STEP}/{len(steps)}")])
+        law = subprocess.Popen([sys.executable, "-c", LAW_PROCESS.format(
+            step=f"{LAW_STEP}/{len(steps)}", ground=f"{LAW_STEP + 1}/{len(steps)}")])
         try:
             for i in (1, 2, 3, 4, 7):
                 run(i)
-            log(f"precompile {LAW_STEP}/{len(steps)}: {steps[LAW_STEP - 1][0]}, in a second process ...")
+            for i in (LAW_STEP, LAW_STEP + 1):
+                log(f"precompile {i}/{len(steps)}: {steps[i - 1][0]}, in a second process ...")
             if law.wait() != 0:
                 raise LimbctlError(f"precompile {LAW_STEP}/{len(steps)}: the second process failed "
                                    f"(exit status {law.returncode})")

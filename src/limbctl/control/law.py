@@ -20,8 +20,9 @@ Per control period ``dt`` (``n_sub`` MuJoCo timesteps), at the current state
 
 :func:`law_period` is that one period; :func:`run_periods` runs a whole segment with MuJoCo's
 ``mj_step1``/``mj_step2`` called by symbol, without returning to Python; the Python-stepped path
-(``compiled=False``) calls :func:`law_period` once per period and MuJoCo's Python bindings to
-step -- the same arithmetic, tested equal.
+(``compiled=False``) calls it one period at a time, unstepped, and MuJoCo's Python bindings to
+step -- the same arithmetic, tested equal; ``MuscleLoop.control`` calls it on one checked row
+(:data:`K_CONTROL`): one compiled kernel of the law.
 
 The same law drives limbctl's own Hill pairs on a MuJoCo body
 (:class:`~limbctl.plants.hill_pairs.HillPairs`, the avatar) and the paper's elbow: one period kernel,
@@ -427,34 +428,24 @@ def law_divergence(qpos, qvel, act, warn, lastinfo, warn0):
                             warn, lastinfo, warn0)
 
 
-CTL_DIVERGED, CTL_REF_NONFINITE, CTL_REF_RANGE = -1, -2, -3
-""":func:`control_period`'s refusals: the state is not finite, ``ref`` is not finite, ``ref``'s ``q*`` of DOF
-``c`` leaves its range (returned as ``CTL_REF_RANGE - c``; a stiffness target of DOF ``c`` negative or not
-finite: ``CTL_REF_RANGE - n_c - c``)."""
+CTL_DIVERGED, CTL_REF_NONFINITE, CTL_REF_RANGE = -2, -3, -4
+""":func:`run_periods`' refusals of :data:`K_CONTROL`'s row (below -1, its return when the period ran): the state
+is not finite, the row is not finite, the row's ``q*`` of DOF ``c`` leaves its range (returned as
+``CTL_REF_RANGE - c``; a stiffness target of DOF ``c`` negative or not finite: ``CTL_REF_RANGE - n_c - c``)."""
 
-
-@njit(cache=True)
-def control_period(ma, da, MD, D, W, S, x, w, ref, rng, kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr, law_only):
-    """One period of the law for a caller who steps MuJoCo (:meth:`MuscleLoop.control`): the state and
-    the reference row ``ref`` ``(3, n_c)`` checked, ``mj_step1`` at the current state (the caller's
-    ``mj_step`` left the position and velocity stages one substep behind), then :func:`law_period`.
-    ``rng`` ``(n_c, 2)``: the controlled joints' ranges [rad]. Returns :func:`law_period`'s status, or a
-    refusal (:data:`CTL_DIVERGED`, ...; nothing written).
-
-    ``law_only`` (a run-time flag): :func:`law_period` alone at the current state (``mj_step1`` has run;
-    nothing checked), as the Python-stepped path (``MuscleLoop.advance(compiled=False)``) and ``limbctl bench``'s
-    ``law_period`` row call it: one compiled kernel for both, where :func:`law_period` called from Python
-    was a second compile of the whole law (~100-200 s of CPU in the tests)."""
-    if not law_only:
-        st = _control_checks(ma, da, D, S, ref, rng, GR)
-        if st < 0:
-            return st
-    return law_period(ma, da, MD, D, W, S, x, w, ref[0], ref[1], ref[2], kp, kd, ki, z, damp_h, h, n_sub, dt, GR, rr)
+K_CONTROL = -2
+"""``k_last`` of :func:`run_periods` for a caller who steps MuJoCo (:meth:`MuscleLoop.control`): the state and the
+row ``ref[k0]`` checked (``rng`` ``(n_c, 2)``: the controlled joints' ranges [rad]), ``mj_step1`` at the current
+state (the caller's ``mj_step`` left the position and velocity stages one substep behind), then period ``k0``
+alone, recorded and not stepped; a refusal (:data:`CTL_DIVERGED`, ...) returned with nothing written. One
+compiled kernel for the loop, ``control`` and the Python-stepped path (``k_last = k0``: the law alone at the
+current state, ``mj_step1`` has run): a second entry inlining :func:`law_period` (``control_period``, before)
+was a second compile of the whole law (~115 s of CPU in the tests)."""
 
 
 @njit(cache=True, inline="always")
 def _control_checks(ma, da, D, S, ref, rng, GR):
-    """:func:`control_period`'s checks of the state and the row, and ``mj_step1``: 0, or its refusal."""
+    """:data:`K_CONTROL`'s checks of the state and the row, and ``mj_step1``: 0, or its refusal."""
     if law_divergence(D.qpos, D.qvel, D.act, NO_WARNINGS, NO_WARNINGS, NO_WARNINGS)[0] != 0:
         return CTL_DIVERGED
     n_c = ref.shape[1]
@@ -478,16 +469,18 @@ def _control_checks(ma, da, D, S, ref, rng, GR):
 @njit(cache=True)
 def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt, k0, k1, k_last,
                 rec_q, rec_qd, rec_e, rec_a, rec_f, rec_status, rec_resid, rec_unreach, xfrc_applied, xfrc,
-                qfrc_applied, qfrc, GR, GREC):
+                qfrc_applied, qfrc, GR, GREC, rng):
     """Periods ``k0 .. k1-1`` of the law and the model, compiled: :func:`law_period`, then ``n_sub``
     times ``mj_step2``/``mj_step1`` (by symbol; ``mj_step1`` is current on entry and exit).
 
     ``ref`` ``(N+1, 3, n_c)``: ``q*, qd*, qdd*`` per period. Row ``k`` of each record is the state at
     ``t_k = k dt`` and what the law chose there (``rec_f``: the muscle forces ``F_p + G a`` at ``t_k``);
-    ``rec_unreach``: :func:`law_period`'s ``unreach`` per row); the instant ``k_last`` is recorded but not stepped. ``xfrc`` ``(N, nbody, 6)`` / ``qfrc`` ``(N, nv)``:
+    ``rec_unreach``: :func:`law_period`'s ``unreach`` per row); the instant ``k_last`` is recorded but not stepped
+(:data:`K_CONTROL`: ``control``'s row, checked against the joints' ranges ``rng`` ``(n_c, 2)`` [rad] first). ``xfrc`` ``(N, nbody, 6)`` / ``qfrc`` ``(N, nv)``:
     the applied body wrenches [N, N m] / generalized forces written to ``xfrc_applied`` / ``qfrc_applied``
     for period ``k`` (an array with no rows: left as they are). Returns -1, or the period after which the
-    state stopped being finite (or passed ``mjMAXVAL``), or ``-2 - k`` when the body fell after period ``k``.
+    state stopped being finite (or passed ``mjMAXVAL``), or ``-2 - k`` when the body fell after period ``k`` (or
+:data:`K_CONTROL`'s refusal).
 
     A body on the ground (``GR.on``, :func:`law_period`): ``GREC`` a :class:`~limbctl.control.ground.GroundRecord`
     (the root's reference rows and its record per row); with residuals ``ON`` the root's entries of
@@ -522,6 +515,11 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     pts = GR.points.on  # the law's contact points: their force is the law's, applied through qfrc_applied
     qfrc_pt, fpt = GW.qfrc_points, GW.point_force
     nv = qfrc_applied.shape[0]
+    if k_last == K_CONTROL:  # MuscleLoop.control: its row and the state checked, mj_step1, then period k0 alone
+        chk = _control_checks(ma, da, D, S, ref[k0], rng, GR)
+        if chk < 0:
+            return chk
+        k_last = k0
     for k in range(k0, k1):
         for c in range(n_c):
             rec_q[k, c] = qpos[cq[c]]

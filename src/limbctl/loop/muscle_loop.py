@@ -7,8 +7,8 @@ integrals, the allocation's warm start, the pairs' muscle state, the period inde
 :meth:`MuscleLoop.advance` steps it by a chunk of reference rows, with applied body wrenches
 (``xfrc``) and generalized forces (``qfrc``) per period and observers called per chunk or per
 period; :meth:`MuscleLoop.run` is one start and one advance. :meth:`MuscleLoop.control` is one period's
-excitations for a caller who steps MuJoCo themselves (:func:`~limbctl.control.law.control_period`:
-``mj_step1``, then :func:`~limbctl.control.law.law_period`). The compiled segments are
+excitations for a caller who steps MuJoCo themselves (:func:`~limbctl.control.law.run_periods` on one
+row, :data:`~limbctl.control.law.K_CONTROL`: ``mj_step1``, then :func:`~limbctl.control.law.law_period`). The compiled segments are
 :func:`~limbctl.control.law.run_periods` (MuJoCo's muscles) and
 :func:`~limbctl.control.pair_law.run_pair_periods` (limbctl's Hill pairs); the Python-stepped path
 (``compiled=False``) calls the period function once per period and MuJoCo's Python bindings to
@@ -37,10 +37,6 @@ from limbctl.control.controller import Allocation, Linearization, PIDGains
 from limbctl.control.ground import (
     INFO_APPLIED,
     INFO_APPLIED_ROWS,
-    INFO_FOUND,
-    INFO_GIVE_MAX,
-    INFO_PASSES_OUT,
-    INFO_PLAN,
     INFO_PLANNED,
     ROOT_REF,
     ContactConstraint,
@@ -63,18 +59,17 @@ from limbctl.control.law import (
     CTL_REF_NONFINITE,
     CTL_REF_RANGE,
     DIVERGED,
+    K_CONTROL,
     ST_EXACT,
     LawWork,
     PeriodStatus,
     ground_off,
     _reference_ok,
-    control_period,
     law_divergence,
     run_periods,
     stiffness_work,
 )
 from limbctl.control.pair_law import pair_ground_arrays, pair_law_period, run_pair_ground_periods, run_pair_periods
-from limbctl.control.so3 import ball_positions
 from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.loop.record import _F8, _REC_FIELDS, LoopResult, _period_rows, _record, _rows
 from limbctl.plants.hill_pairs import HillPairs, PairState, PairWork, pair_model_tuple, pair_step_python
@@ -90,7 +85,8 @@ from limbctl.stability import check_control_period
 class ControlArgs(NamedTuple):
     """What :meth:`MuscleLoop.control` keeps of the state it last saw (``MuscleLoop._control``): the arrays it
     checked once (a new state, or one whose arrays were replaced, is checked again) and the arguments of
-    :func:`~limbctl.control.law.control_period` around the reference row."""
+    :func:`~limbctl.control.law.run_periods` (one period, :data:`~limbctl.control.law.K_CONTROL`) around the
+    reference row."""
 
     state: LoopState
     data: mujoco.MjData
@@ -105,13 +101,19 @@ class ControlArgs(NamedTuple):
     row_shape: tuple
     """``(3, n_c)``: the reference row's shape."""
     before_row: tuple
-    """``control_period``'s arguments before the row: model and data addresses, ``ModelArrays``, ``DataArrays``,
+    """``run_periods``' arguments before the row: model and data addresses, ``ModelArrays``, ``DataArrays``,
     ``LawArrays``, ``StiffnessArrays``, warm start, weights."""
     after_row: tuple
-    """Its arguments after the row: the joints' ranges [rad], gains, integral, damping, timestep, substeps,
-    ``dt``, the ground's arguments, ``law_only`` false."""
+    """Its arguments after the row (``row[None]``, one period): gains, integral, damping, timestep, substeps,
+    ``dt``, ``k0, k1, k_last = 0, 1, K_CONTROL``, a one-row record, no applied forces, the ground's arguments and
+    the joints' ranges [rad]."""
     excitation: np.ndarray
     """The kernel's excitation array, copied out per call."""
+    kernel: object
+    """``run_periods``' compiled entry for these arguments' types (``Dispatcher.compile``: compiled, or loaded
+    from Numba's cache, once), called directly: the dispatcher would type every argument on every call (the
+    named tuples' arrays one by one, in Python: ~10 us a call), and these are fixed once checked (the row is
+    checked per call: a float64 C-contiguous ``(3, n_c)`` array)."""
 
 
 class Weights(enum.Enum):
@@ -886,16 +888,16 @@ class MuscleLoop:
         c = self._control
         if c is None:
             c = self._control_setup(state)
-        s, d, z, x, work, kt, kw, shape, before_row, after_row, excitation = c  # ControlArgs, by field order
+        s, d, z, x, work, kt, kw, shape, before_row, after_row, excitation, kernel = c  # ControlArgs, by field order
         if (s is not state or d is not state.data or z is not state.integral or x is not state.warm_start
                 or work is not state.work or kt is not state.stiffness or kw is not state.stiffness_work
                 or state.diverged):
-            _, _, _, _, _, _, _, shape, before_row, after_row, excitation = self._control_setup(state)
+            _, _, _, _, _, _, _, shape, before_row, after_row, excitation, kernel = self._control_setup(state)
         row = reference_row
         if type(row) is not np.ndarray or row.shape != shape or row.dtype != _F8 or not row.flags.c_contiguous:
             row = self._control_row(row)
-        st = control_period(*before_row, row, *after_row)
-        if st < 0:
+        st = kernel(*before_row, row[None], *after_row)  # run_periods, K_CONTROL: the row checked, mj_step1, the law
+        if st != -1:
             self._control_refused(state, row, st)
         if self.points is not None:  # the law's contact points: qfrc_applied is the law's alone
             state.data.qfrc_applied[:] = 0.0
@@ -933,21 +935,24 @@ class MuscleLoop:
         W = self._work.with_state(state.work)
         S = self._work.stiffness(kt, state.stiffness_work)
         kp, kd, ki = self.gains
+        rec = self._record(None, 1, 0)  # the period's record: the kernel writes it, control returns the excitations
+        before = (m._address, d._address, self._MD, data_arrays(d), W, S, state.warm_start, self.weights)
+        after = ((kp, kd, ki, state.integral, mdl.damp_h, mdl.timestep, self.n_sub, self.dt, 0, 1, K_CONTROL,
+                  rec["q"], rec["qd"], rec["e"], rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"],
+                  d.xfrc_applied, np.zeros((0, m.nbody, 6)), d.qfrc_applied, np.zeros((0, m.nv)))
+                 + self._control_ground(state) + (self._range,))
+        # the types of run's own call (the row as a chunk of one): the signature `limbctl precompile` compiled
+        sig = tuple(run_periods.typeof_pyval(a) for a in before + (np.zeros((1, 3, mdl.n_c)),) + after)
         c = ControlArgs(state, d, state.integral, state.warm_start, state.work, kt, state.stiffness_work,
-                        (3, mdl.n_c), (m._address, d._address, self._MD, data_arrays(d), W, S, state.warm_start,
-                                       self.weights),
-                        (self._range, kp, kd, ki, state.integral, mdl.damp_h, mdl.timestep, self.n_sub, self.dt)
-                        + self._control_ground(state) + (False,), W.excitation)
+                        (3, mdl.n_c), before, after, W.excitation, run_periods.compile(sig))
         self._control = c
         return c
 
     def _control_ground(self, state) -> tuple:
-        """``(GR, rr)`` of :func:`~limbctl.control.law.control_period`: a body on the ground holds the
-        root at its start pose (``state.root_hold``); the residual (``ON``) is the caller's to apply."""
-        if self.ground is None:
-            return self._GR, np.zeros(ROOT_REF)
-        GR, _ = self._ground_args(state, None, 1)
-        return GR, state.root_hold
+        """``(GR, GREC)`` of :func:`~limbctl.control.law.run_periods` for :meth:`control`'s one period: a body on
+        the ground holds the root at its start pose (``state.root_hold``); the residual (``ON``) is the caller's
+        to apply."""
+        return self._ground_args(state, None, 1)
 
     def _control_row(self, row) -> np.ndarray:
         """:meth:`control`'s ``reference_row`` as a ``(3, n_c)`` float64 array, or :class:`LimbctlError`."""
@@ -959,7 +964,7 @@ class MuscleLoop:
         return out
 
     def _control_refused(self, state, row, st: int) -> None:
-        """Raise what :func:`control_period`'s refusal ``st`` means."""
+        """Raise what :func:`run_periods`' refusal ``st`` of :meth:`control`'s row means."""
         mdl = self.model
         if st == CTL_DIVERGED:
             state.diverged = True
@@ -1018,7 +1023,7 @@ class MuscleLoop:
                               ki, state.integral, mdl.damp_h, h, self.n_sub, self.dt, 0, n, k_last, rec["q"],
                               rec["qd"], rec["e"], rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"],
                               d.xfrc_applied, xf,
-                              d.qfrc_applied, qf, GR, GREC)
+                              d.qfrc_applied, qf, GR, GREC, self._range)
         else:
             bad = self._run_python(m, d, D, W, S, state.warm_start, ref, state.integral, n, k_last, rec, xf, qf, GR,
                                    GREC)
@@ -1068,7 +1073,7 @@ class MuscleLoop:
         # act and the warning counters. The kernels (and the Python twin) return at the first period whose
         # check fails, leaving d as it failed (the entries' check here is theirs; the counters, checked first,
         # can only name another cause); the chunk's end ran this call's very check with the same warn0;
-        # control_period refused the row on the entries' check before touching d. So no fallback is guessed.
+        # run_periods (K_CONTROL) refused the row on the entries' check before touching d. So no fallback is guessed.
         assert cause != DIV_OK, f"_law_diverged at t={t:g} s: the state passes the check that found it diverged"
         return divergence_error(cause, index, t, t, mdl.dof_names,
                                 np.degrees(mdl.controlled_positions(d.qpos)), np.degrees(d.qvel[mdl.controlled]),
@@ -1292,11 +1297,11 @@ class MuscleLoop:
         return self._advance(state, ref, xfrc, qfrc, observers, compiled, final=True, root_ref=root_ref)
 
     def _run_python(self, m, d, D, W, S, x, ref, z, n, k_last, rec, xf, qf, GR, GREC) -> int:
-        """The Python-stepped path: :func:`law_period` per period (``control_period`` with ``law_only``: the compiled
-        kernel :meth:`control` runs, not a second compile of the law), MuJoCo's bindings to step."""
+        """The Python-stepped path: :func:`run_periods` one period at a time, not stepped (``k_last = k``: the
+        period recorded, the compiled kernel :meth:`advance` and :meth:`control` run, not a second compile of
+        the law), MuJoCo's bindings to step."""
         mdl = self.model
         kp, kd, ki = self.gains
-        G, Fp, a_now, r, e = W.gain, W.passive, W.a_now, W.residual, W.excitation
         n_c = mdl.n_c
         ground = GR.on
         root_ref, rec_res = GREC.root_ref, GREC.reserve
@@ -1304,31 +1309,11 @@ class MuscleLoop:
         pts = ground and GR.points.on
         if ground:
             rdof, rq, off = self.root.dof, self.root.qpos, GR.consts.off
+        rows = (rec["q"], rec["qd"], rec["e"], rec["a"], rec["f"], rec["status"], rec["resid"], rec["unreach"],
+                d.xfrc_applied, xf, d.qfrc_applied, qf, GR, GREC, self._range)
         for k in range(n):
-            rec["q"][k] = d.qpos[mdl.controlled_qpos]
-            ball_positions(d.qpos, mdl.ball_qpos, mdl.ball_row, rec["q"][k])
-            rec["qd"][k] = d.qvel[mdl.controlled]
-            st = control_period(m._address, d._address, self._MD, D, W, S, x, self.weights, ref[k], self._range, kp,
-                                kd, ki, z, mdl.damp_h, mdl.timestep, self.n_sub, self.dt, GR,
-                                root_ref[k if ground else 0], True)  # law_only: law_period alone
-            rec["status"][k] = st
-            rec["unreach"][k] = S.unreach
-            rec["e"][k] = e
-            rec["a"][k] = a_now
-            rec["f"][k] = Fp + G * a_now
-            rec["resid"][k] = r[:n_c]
-            if ground:
-                GREC.root_q[k] = d.qpos[rq:rq + 7]
-                GREC.contact_force[k] = GW.info[INFO_PLAN:INFO_PLAN + 3]
-                GREC.root_wrench[k] = GW.wrench
-                GREC.contact_rows[k] = int(GW.info[INFO_FOUND])
-                GREC.give_max[k] = GW.info[INFO_GIVE_MAX]
-                GREC.passes_out[k] = GW.info[INFO_PASSES_OUT]
-                if rec_res.shape[0]:
-                    rec_res[k] = GW.reserve
-                if pts:
-                    GREC.point_force[k] = GW.point_force
-                    GREC.point_qfrc[k] = GW.qfrc_points
+            run_periods(m._address, d._address, self._MD, D, W, S, x, self.weights, ref, kp, kd, ki, z, mdl.damp_h,
+                        mdl.timestep, self.n_sub, self.dt, k, k + 1, k, *rows)  # period k, recorded, not stepped
             if k == k_last:
                 break
             if xf.shape[0]:
