@@ -222,7 +222,9 @@ def test_the_ground_law_is_the_hanging_laws_compiled_kernel():
     gs = ground.start(d=d2)
     ground.control(gs, ref[0])
     ground.advance(gs, ref, compiled=False)
+    ground.advance(gs, ref[:1])  # a chunk of one row: its root rows writable too, as control's
     assert set(law.run_periods.signatures) == before
+    assert len(before) == 1  # whatever ran before in this process (control's root row was read-only at first)
 
 
 def test_a_fall_ends_the_run_with_its_time():

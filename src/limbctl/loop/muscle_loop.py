@@ -534,7 +534,8 @@ class MuscleLoop:
     def _root_rows(self, state, root_ref, n: int) -> np.ndarray:
         """``(n, 19)`` root rows for a chunk of ``n`` periods: ``root_ref`` checked, or the state's hold row."""
         if root_ref is None:
-            return np.ascontiguousarray(np.broadcast_to(state.root_hold, (n, ROOT_REF)))
+            # a copy: for n = 1 the broadcast view is already "contiguous", and read-only (another run_periods signature)
+            return np.tile(state.root_hold, (n, 1))
         rr = np.ascontiguousarray(np.asarray(root_ref, dtype=float))
         if rr.shape != (n, ROOT_REF):
             raise LimbctlError(f"root_ref must have shape ({n}, {ROOT_REF}) (position, quaternion, velocity, "
