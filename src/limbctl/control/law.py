@@ -476,11 +476,11 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
     ``ref`` ``(N+1, 3, n_c)``: ``q*, qd*, qdd*`` per period. Row ``k`` of each record is the state at
     ``t_k = k dt`` and what the law chose there (``rec_f``: the muscle forces ``F_p + G a`` at ``t_k``);
     ``rec_unreach``: :func:`law_period`'s ``unreach`` per row); the instant ``k_last`` is recorded but not stepped
-(:data:`K_CONTROL`: ``control``'s row, checked against the joints' ranges ``rng`` ``(n_c, 2)`` [rad] first). ``xfrc`` ``(N, nbody, 6)`` / ``qfrc`` ``(N, nv)``:
+    (:data:`K_CONTROL`: ``control``'s row, checked against the joints' ranges ``rng`` ``(n_c, 2)`` [rad] first). ``xfrc`` ``(N, nbody, 6)`` / ``qfrc`` ``(N, nv)``:
     the applied body wrenches [N, N m] / generalized forces written to ``xfrc_applied`` / ``qfrc_applied``
     for period ``k`` (an array with no rows: left as they are). Returns -1, or the period after which the
     state stopped being finite (or passed ``mjMAXVAL``), or ``-2 - k`` when the body fell after period ``k`` (or
-:data:`K_CONTROL`'s refusal).
+    :data:`K_CONTROL`'s refusal).
 
     A body on the ground (``GR.on``, :func:`law_period`): ``GREC`` a :class:`~limbctl.control.ground.GroundRecord`
     (the root's reference rows and its record per row); with residuals ``ON`` the root's entries of
