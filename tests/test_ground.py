@@ -434,3 +434,36 @@ def test_mass_index_reads_the_full_mass_matrix():
     got = np.where(idx >= 0, d.M[np.maximum(idx, 0)], 0.0)
     np.testing.assert_array_equal(got, full)
     assert (idx < 0).any()  # the two trees' cross terms are structural zeros
+
+
+def test_solver_reads_the_muscle_columns_at_their_moment_arms_rows_only():
+    """The ground QP's solver (qp.solve_pattern) reads each muscle's column only at the rows MuJoCo's sparse
+    moment arms give it (mujoco_terms.moment_rows, filled by the law each period): standing with residuals off
+    (the root's six dense columns as a block), the column sparsity the solver left in its work is exactly the
+    dense scan's of the period's A (every nonzero, in row order, the same values), and each muscle's candidate
+    rows are ascending, without repeats, and hold all of its column's nonzeros."""
+    from limbctl.control import qp
+
+    mj, _, state, res = _stand(ResidualMode.OFF, 10)
+    assert state.fell is None and np.all(res.status == 0)
+    GW = state.ground_work
+    nu = mj.nu
+    nr = GW.pat_rows.shape[1]
+    nk = int(GW.info[g.INFO_TAKEN])
+    m = nu + nk + 6
+    A = GW.Ab[:nr * m].reshape((nr, m))
+    offs = qp._offsets.py_func(nr, m)
+    cnt = GW.work[offs[18]:offs[18] + m].view(np.int64)
+    idx = GW.work[offs[20]:offs[20] + m * nr].view(np.int64).reshape((m, nr))
+    o_val = qp._val_offset.py_func(nr, m)
+    val = GW.work[o_val:o_val + m * nr].reshape((m, nr))
+    for j in range(m):
+        rows = np.flatnonzero(A[:, j])
+        assert cnt[j] == rows.size, j
+        np.testing.assert_array_equal(idx[j, :cnt[j]], rows, err_msg=str(j))
+        np.testing.assert_array_equal(val[j, :cnt[j]], A[rows, j], err_msg=str(j))  # copies: no tolerance
+        if j < nu:
+            cand = GW.pat_rows[j, :GW.pat_cnt[j]]
+            assert GW.pat_cnt[j] >= 1 and np.all(np.diff(cand) > 0), j
+            assert set(rows.tolist()) <= set(cand.tolist()), j
+    assert sum(cnt[:nu]) > 0.9 * GW.pat_cnt[:nu].sum()  # the candidates are the nonzeros, not every row

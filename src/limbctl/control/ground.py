@@ -70,6 +70,7 @@ from numba import carray, njit, types
 from numba.extending import intrinsic
 
 from limbctl.control.allocation import static_optimization_toward
+from limbctl.control.qp import solve_pattern
 from limbctl.control.contact_points import ContactModel, PointContacts, point_columns, point_forces
 from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
 from limbctl.mjlib import mj_jacSubtreeCom, mj_subtreeVel
@@ -748,7 +749,7 @@ GroundArrays = namedtuple("GroundArrays", (
     "Ab", "lob", "hib", "wb", "cb", "xb", "rb", "work", "rows", "contact_cols", "root_cols", "force",
     "root_unknowns", "wrench", "info", "f_applied", "reserve", "edge_qfrc", "qfrc_points", "point_force", "edge_scale",
     "f_prev", "edge_cap", "joint_cols", "joint_give", "b_ext", "stance", "row_err", "row_rate", "row_acc", "jac_com",
-    "jac_prev", "task_cols", "task_target", "balance"))
+    "jac_prev", "task_cols", "task_target", "balance", "pat_cnt", "pat_rows"))
 """Scratch and warm start of :func:`ground_allocation` (:class:`GroundWork`): ``Ab, lob, hib, wb, cb, xb, rb``
 the problem's flat matrix, bounds, weights, targets, unknowns and residual; ``work`` the solver's warm
 start (:func:`limbctl.control.allocation.static_optimization_toward`; its last slot the contact rows it was
@@ -774,7 +775,10 @@ row's position and velocity error (reference - state) and reference acceleration
 allocation: a joint's, the root's as :func:`root_acceleration`'s), ``jac_com`` ``(3, nv)`` the centre of mass's Jacobian and ``jac_prev`` last period's (``J_com' q'`` by
 their difference), ``task_cols`` ``(NT, kmax)``
 each task row's coefficient of each edge force [1/kg; m], ``task_target`` ``(NT,)`` the rows' targets, ``balance``
-``(NB,)`` indexed by ``BAL_*`` (the period's centre of mass, its reference and acceleration, the ZMP)."""
+``(NB,)`` indexed by ``BAL_*`` (the period's centre of mass, its reference and acceleration, the ZMP); ``pat_cnt``
+``(m,)``, ``pat_rows`` ``(m, nr)`` int the rows each column of the allocation can have nonzero, ascending (a muscle's
+filled by the law before the allocation, :func:`limbctl.plants.mujoco_terms.moment_rows`; -1: not known, all rows),
+so that the solver reads only those (:func:`limbctl.control.qp.solve_pattern`)."""
 
 NT = 5
 """Rows of the balance task (:func:`balance_targets`): the centre of mass's two horizontal accelerations, the
@@ -813,7 +817,7 @@ class GroundWork:
                                    z(12), z(kmax), z(n_c), z((kmax, nv)), z(nv), z((max(n_points, 1), 3)),
                                    np.ones(kmax), z(max(n_points, 1) * n_edges), np.full(kmax, np.inf),
                                    z((nr, n_c)), z(n_c), z(n), z(kmax), z(nr), z(nr), z(nr), z((3, nv)), z((3, nv)), z((NT, kmax)),
-                                   z(NT), z(NB))
+                                   z(NT), z(NB), np.full(m, -1, np.int64), np.zeros((m, nr), np.int64))
         self.arrays.info[INFO_APPLIED_ROWS] = -1.0
 
 
@@ -993,7 +997,15 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
                 break
         info[INFO_PASSES_OUT] = 1.0 if left > 0 else 0.0
     else:
-        status = static_optimization_toward(Ag, b, lob[:m], hib[:m], wb[:m], cb[:m], xb[:m], rb, work)
+        pc, pr = GW.pat_cnt, GW.pat_rows  # the muscles' rows: their moment arms' (the law's); the edges', the root's: all
+        for j in range(nu, nu + nk + 6):
+            pc[j] = -1
+        for c in range(n_res):  # a reserve's: its joint's
+            pc[nu + nk + 6 + c] = 1
+            pr[nu + nk + 6 + c, 0] = c
+        jd = nu + nk  # OFF: the root's six columns are dense (-C), summed into the Hessian by rows
+        status = solve_pattern(Ag, b, lob[:m], hib[:m], wb[:m], cb[:m], xb[:m], rb, work, m, pc, pr, jd,
+                               jd + 6 if off else jd)
     for j in range(nu):
         x[j] = xb[j]
     for i in range(nr):

@@ -74,6 +74,7 @@ from limbctl.plants.mujoco_terms import (
     controlled_terms,
     dependent_curvature,
     excitation_for,
+    moment_rows,
     muscle_terms,
     stiffness_rows,
 )
@@ -393,7 +394,9 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
         unreach[c] = False
         if kt[c] > 0.0 and not ground:
             n_k += 1
-    if ground:
+    if ground:  # the muscles' columns' sparsity, for the solver (qp.solve_pattern)
+        moment_rows(D.moment_rownnz, D.moment_rowadr, D.moment_colind, dof_ctl, dep_master, GR.work.pat_cnt,
+                    GR.work.pat_rows)
         status = ground_allocation(ma, da, GR.layout, A, b, lo, hi, w, x, r, GR.work, GR.consts, dof_ctl, dep_master,
                                    slope, damp_h, MD.damping, GR.root_dof, n_c, GR.root_v, v, GR.points)
     elif n_k == 0:

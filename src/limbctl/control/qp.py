@@ -167,6 +167,57 @@ def _sparsity_scale(A, b, lo, hi, cnt, idx, val, rowsum):
     return sb + sa if finite else np.nan
 
 
+@njit(cache=True)
+def _pattern_scale(A, b, lo, hi, nm, pcnt, prow, cnt, idx, val, rowsum):
+    """:func:`_sparsity_scale` when the first ``nm`` columns' sparsity is known: column ``j < nm`` is read
+    only at its candidate rows ``prow[j, :pcnt[j]]`` (ascending; a superset of its nonzeros: ``A`` is zero
+    elsewhere in that column; ``pcnt[j] < 0``: every row), the others row by row as there. The same
+    ``cnt``, ``idx``, ``val`` (an exact zero among the candidates is skipped, as the scan skips it) and the
+    same scale to the bit: each row's sum ``rowsum`` ``(n,)`` is taken in column order, the known columns'
+    terms added into it column by column, then the others' along the row. Returns the scale, NaN if any
+    entry of ``b, lo, hi`` or a read entry of ``A`` is not finite (the entries outside the candidates are
+    the caller's zeros, not read)."""
+    n, m = A.shape
+    finite = True
+    sb = 0.0
+    for i in range(n):
+        sb = max(sb, abs(b[i]))
+        finite = finite and math.isfinite(b[i])
+        rowsum[i] = 0.0
+    for j in range(m):
+        finite = finite and math.isfinite(lo[j]) and math.isfinite(hi[j])
+    for j in range(nm):
+        bj = max(abs(lo[j]), abs(hi[j]))
+        c = 0
+        pc = pcnt[j]
+        for k in range(pc if pc >= 0 else n):
+            i = prow[j, k] if pc >= 0 else k
+            a = A[i, j]
+            if a != 0.0:
+                idx[j, c] = i
+                val[j, c] = a
+                c += 1
+                rowsum[i] += abs(a) * bj
+                finite = finite and math.isfinite(a)
+        cnt[j] = c
+    for j in range(nm, m):
+        cnt[j] = 0
+    sa = 0.0
+    for i in range(n):
+        s = rowsum[i]
+        for j in range(nm, m):
+            a = A[i, j]
+            if a != 0.0:
+                c = cnt[j]
+                idx[j, c] = i
+                val[j, c] = a
+                cnt[j] = c + 1
+                s += abs(a) * max(abs(lo[j]), abs(hi[j]))
+                finite = finite and math.isfinite(a)
+        sa = max(sa, s)
+    return sb + sa if finite else np.nan
+
+
 @njit(cache=True, inline="always")
 def _atv(val, cnt, idx, y, out):
     """:func:`_at` from the nonzeros' values ``val`` (:func:`_sparsity_scale`): the same products and sums."""
@@ -537,7 +588,7 @@ def _exact_step(u, v, iw, ulo, uhi, slope, ta, tb, q):
 
 
 @njit(cache=True)
-def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True):
+def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd1=0):
     """Maximize the dual of ``min 1/2 sum w (x - c)^2, A x = b, lo <= x <= hi`` from ``lam = work[o_lam:]``.
 
     Each step: the generalized Newton direction ``(A_F W_F^-1 A_F^T) dlam = b - A x`` over the muscles
@@ -551,9 +602,15 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True):
     exactly is rarely a certificate; the check follows every later step, and a direction along which the
     dual rises for ever is checked as always). Each step's Hessian after the first is the last one updated
     by the muscles that entered or left the free set, when few did (:data:`HESS_UPDATE_MAX`).
+
+    Columns ``jd0 .. jd1 - 1``: a dense block (the free root's six, nonzero on nearly every row): in a Hessian
+    summed anew they are added row by row of ``H`` from a dense copy (``D`` ``(jd1 - jd0, n)``, zeros
+    included, in the scratch of :func:`_bvls`' normal equations), each entry's terms in the same column order
+    as the sparse sum (a zero adds nothing), so the same Hessian to the bit with contiguous inner loops
+    (``jd0 = jd1``: none).
     """
     n, m = A.shape
-    (o_lam, o_dl, o_g, _, _, _, _, o_H, o_u, o_ut, _, _, _, _, _, _, _, _, o_cnt, _, o_idx, _, _,
+    (o_lam, o_dl, o_g, _, _, _, _, o_H, o_u, o_ut, _, _, _, _, _, _, _, _, o_cnt, _, o_idx, o_N, _,
      o_S, o_ta, o_tb, o_v) = _offsets(n, m)
     lam = work[o_lam:o_lam + n]
     dl = work[o_dl:o_dl + n]
@@ -584,6 +641,15 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True):
             for k in range(int(cnt[j])):
                 vk = val[j, k]
                 S[int(idx[j, k])] += vk * vk * iwj
+    nd = jd1 - jd0 if 0 <= jd0 <= jd1 <= m and (jd1 - jd0) * n <= 2 * m * m else 0
+    D = work[o_N:o_N + nd * n].reshape((nd, n))
+    for p in range(nd):
+        for i in range(n):
+            D[p, i] = 0.0
+        j = jd0 + p
+        for k in range(int(cnt[j])):
+            D[p, int(idx[j, k])] = val[j, k]
+    jd1 = jd0 + nd
     _atv(val, cnt, idx, lam, u)
     _primal(u, iw, c, lo, hi, x)
     o_hc = _hc_offset(n, m)
@@ -637,6 +703,18 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True):
                 for k in range(i + 1):
                     H[i, k] = 0.0
             for j in range(m):
+                if jd0 <= j < jd1:  # the dense block, after the columns before it (below)
+                    pf[j] = 1.0 if ulo[j] < u[j] < uhi[j] else 0.0
+                    if j == jd1 - 1:
+                        for i in range(n):
+                            for p in range(nd):
+                                if pf[jd0 + p] != 0.0:
+                                    if D[p, i] != 0.0:
+                                        rc[i] += 1.0
+                                        f = D[p, i] * iw[jd0 + p]
+                                        for k in range(i + 1):
+                                            H[i, k] += f * D[p, k]
+                    continue
                 if ulo[j] < u[j] < uhi[j]:  # lo < c + u / w < hi
                     pf[j] = 1.0
                     iwj = iw[j]
@@ -1079,13 +1157,45 @@ def solve(A, b, lo, hi, w, c, x, r, work):
     n, m = A.shape
     if n == 1:  # one DOF: the exact 1-D root in the multiplier, without the general solver's set-up
         return _so_1d(A, b, lo, hi, w, c, x, r, work)
+    o_cnt, o_idx = _offsets(n, m)[18], _offsets(n, m)[20]
+    cnt = work[o_cnt:o_cnt + m].view(np.int64)  # nonzeros per column, stored as int64
+    idx = work[o_idx:o_idx + m * n].view(np.int64).reshape((m, n))  # row indices, stored as int64
+    o_val = _val_offset(n, m)
+    val = work[o_val:o_val + m * n].reshape((m, n))
+    scale = _sparsity_scale(A, b, lo, hi, cnt, idx, val, r)  # r: scratch until the residual is written
+    return _solve_scaled(A, b, lo, hi, w, c, x, r, work, scale, 0, 0)
+
+
+@njit(cache=True)
+def solve_pattern(A, b, lo, hi, w, c, x, r, work, nm, pcnt, prow, jd0, jd1):
+    """:func:`solve` with the first ``nm`` columns' sparsity known (:func:`_pattern_scale`: ``prow[j, :pcnt[j]]``
+    ascending candidate rows of column ``j``, ``A`` zero at its other rows; ``pcnt[j] < 0``: all rows), so that
+    only the candidates of those columns are read for the column sparsity: the same solution, status and
+    steps as :func:`solve` to the bit (the full body's muscle block is ~5 % nonzero: ``A = R G`` with the
+    sparsity of MuJoCo's moment arms, :func:`limbctl.plants.mujoco_terms.moment_rows`); columns
+    ``jd0 .. jd1 - 1`` a dense block whose Hessian terms are summed by rows (:func:`_ssn`: the free root's six;
+    ``jd0 = jd1``: none), the same Hessian. ``n >= 2``."""
+    n, m = A.shape
+    o_cnt, o_idx = _offsets(n, m)[18], _offsets(n, m)[20]
+    cnt = work[o_cnt:o_cnt + m].view(np.int64)
+    idx = work[o_idx:o_idx + m * n].view(np.int64).reshape((m, n))
+    o_val = _val_offset(n, m)
+    val = work[o_val:o_val + m * n].reshape((m, n))
+    scale = _pattern_scale(A, b, lo, hi, nm, pcnt, prow, cnt, idx, val, r)  # r: scratch, as in solve
+    return _solve_scaled(A, b, lo, hi, w, c, x, r, work, scale, jd0, jd1)
+
+
+@njit(cache=True)
+def _solve_scaled(A, b, lo, hi, w, c, x, r, work, scale, jd0, jd1):
+    """:func:`solve` once the column sparsity is in ``work`` and the torque scale is ``scale``; columns
+    ``jd0 .. jd1 - 1`` a dense block (:func:`_ssn`; ``jd0 = jd1``: none)."""
+    n, m = A.shape
     (o_lam, _, o_g, o_lt, o_b2, _, _, _, _, _, _, o_lo2, o_hi2, _, _, _, _, _, o_cnt, o_gr, o_idx, _, _,
      _, _, _, _) = _offsets(n, m)
     cnt = work[o_cnt:o_cnt + m].view(np.int64)  # nonzeros per column, stored as int64
     idx = work[o_idx:o_idx + m * n].view(np.int64).reshape((m, n))  # row indices, stored as int64
     o_val = _val_offset(n, m)
     val = work[o_val:o_val + m * n].reshape((m, n))
-    scale = _sparsity_scale(A, b, lo, hi, cnt, idx, val, r)  # r: scratch until the residual is written
     if not math.isfinite(scale):  # NaN or inf in the problem: stay in the box, flag it, forget the warm start
         for j in range(m):
             v = x[j] if math.isfinite(x[j]) else 0.0
@@ -1100,7 +1210,7 @@ def solve(A, b, lo, hi, w, c, x, r, work):
         if not math.isfinite(x[j]):
             x[j] = lo[j]
     tol = EQ_RTOL * scale + EQ_ATOL
-    status, steps = _ssn(A, b, lo, hi, w, c, x, work, tol, True, not (work[0] == 1.0 and work[6] == 1.0))
+    status, steps = _ssn(A, b, lo, hi, w, c, x, work, tol, True, not (work[0] == 1.0 and work[6] == 1.0), jd0, jd1)
     work[1] = steps
     work[2] = 0.0
     work[3] = 0.0
@@ -1147,7 +1257,7 @@ def solve(A, b, lo, hi, w, c, x, r, work):
     lam2 = work[o_lt:o_lt + n]
     if work[5] == 1.0:
         lam[:] = lam2
-        st2, steps2 = _ssn(A, b2, lo2, hi2, w, c, x, work, tol, False)
+        st2, steps2 = _ssn(A, b2, lo2, hi2, w, c, x, work, tol, False, True, jd0, jd1)
         work[1] += steps2
     else:
         st2 = STATUS_ITERATION_LIMIT

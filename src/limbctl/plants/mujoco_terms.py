@@ -162,6 +162,34 @@ def controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, sl
 
 
 @njit(cache=True, inline="always")
+def moment_rows(rownnz, rowadr, colind, dof_ctl, dep_master, cnt, rows):
+    """The rows of ``R_c`` (:func:`controlled_terms`) each muscle can have nonzero, from the sparsity of
+    MuJoCo's moment arms (``moment_rownnz``, ``moment_rowadr``, ``moment_colind``: muscle ``j``'s DOFs),
+    each DOF's row ``dof_ctl`` (or its independent joint's, ``dep_master``): into ``rows[j, :cnt[j]]``
+    ascending, without repeats (``rows`` ``(nu, nr)``, ``cnt`` ``(nu,)`` int64). ``R_c`` is zero at the
+    other rows, whatever the moment arms' values."""
+    for j in range(rownnz.shape[0]):
+        c = 0
+        for k in range(rowadr[j], rowadr[j] + rownnz[j]):
+            dof = colind[k]
+            i = dof_ctl[dof]
+            if i < 0:
+                i = dep_master[dof]
+                if i < 0:
+                    continue
+            p = c  # insertion into the sorted list (the DOFs mostly come in their rows' order)
+            while p > 0 and rows[j, p - 1] > i:
+                p -= 1
+            if p > 0 and rows[j, p - 1] == i:
+                continue
+            for q in range(c, p, -1):
+                rows[j, q] = rows[j, q - 1]
+            rows[j, p] = i
+            c += 1
+        cnt[j] = c
+
+
+@njit(cache=True, inline="always")
 def dependent_curvature(qpos, dep_master, dep_master_qpos, dep_master_qpos0, dep_poly, slope, curv2):
     """``slope[d] = dq_d/dq_m`` and ``curv2[d] = d2q_d/dq_m2`` of each dependent DOF at ``qpos`` (0 elsewhere)."""
     for dof in range(slope.shape[0]):
