@@ -467,3 +467,14 @@ def test_solver_reads_the_muscle_columns_at_their_moment_arms_rows_only():
             assert GW.pat_cnt[j] >= 1 and np.all(np.diff(cand) > 0), j
             assert set(rows.tolist()) <= set(cand.tolist()), j
     assert sum(cnt[:nu]) > 0.9 * GW.pat_cnt[:nu].sum()  # the candidates are the nonzeros, not every row
+    # the last Newton step's Hessian (the root's six columns summed by rows, the others by their nonzeros) is
+    # A_F W_F^-1 A_F^T over the free set it was summed over (kept after it in the work, qp._hc_offset)
+    assert GW.work[1] >= 1  # the last solve took a Newton step: its Hessian is this period's
+    o_hc = o_val + m * nr + m + 3 * m
+    Hc = GW.work[o_hc:o_hc + nr * nr].reshape((nr, nr))
+    free = GW.work[o_hc + nr * nr:o_hc + nr * nr + m] != 0.0
+    assert free[nu + nk:nu + nk + 6].all()  # the root's unknowns are free (its box is wide)
+    AF = A[:, free]
+    ref = np.tril(AF @ (AF / GW.wb[:m][free]).T)
+    # rounding only: the updates of later steps add and take out columns (a few ulps of the largest entry)
+    np.testing.assert_allclose(np.tril(Hc), ref, rtol=0, atol=1e-12 * np.abs(ref).max())

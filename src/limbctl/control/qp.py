@@ -1163,7 +1163,8 @@ def solve(A, b, lo, hi, w, c, x, r, work):
     o_val = _val_offset(n, m)
     val = work[o_val:o_val + m * n].reshape((m, n))
     scale = _sparsity_scale(A, b, lo, hi, cnt, idx, val, r)  # r: scratch until the residual is written
-    return _solve_scaled(A, b, lo, hi, w, c, x, r, work, scale, 0, 0)
+    return _solve_scaled(A, b, lo, hi, w, c, x, r, work, scale, m, m)  # m, m: no dense block (not the literal 0:
+    # a literal argument is a signature of its own, the whole solver compiled twice)
 
 
 @njit(cache=True)
@@ -1210,7 +1211,8 @@ def _solve_scaled(A, b, lo, hi, w, c, x, r, work, scale, jd0, jd1):
         if not math.isfinite(x[j]):
             x[j] = lo[j]
     tol = EQ_RTOL * scale + EQ_ATOL
-    status, steps = _ssn(A, b, lo, hi, w, c, x, work, tol, True, not (work[0] == 1.0 and work[6] == 1.0), jd0, jd1)
+    yes = n > 0  # true, not the literal True: one compile of _ssn for both calls (literals are signatures)
+    status, steps = _ssn(A, b, lo, hi, w, c, x, work, tol, yes, not (work[0] == 1.0 and work[6] == 1.0), jd0, jd1)
     work[1] = steps
     work[2] = 0.0
     work[3] = 0.0
@@ -1257,7 +1259,7 @@ def _solve_scaled(A, b, lo, hi, w, c, x, r, work, scale, jd0, jd1):
     lam2 = work[o_lt:o_lt + n]
     if work[5] == 1.0:
         lam[:] = lam2
-        st2, steps2 = _ssn(A, b2, lo2, hi2, w, c, x, work, tol, False, True, jd0, jd1)
+        st2, steps2 = _ssn(A, b2, lo2, hi2, w, c, x, work, tol, not yes, yes, jd0, jd1)
         work[1] += steps2
     else:
         st2 = STATUS_ITERATION_LIMIT
