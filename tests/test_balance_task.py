@@ -1,17 +1,21 @@
-"""The balance task of the ground law (``GroundParams.balance`` ``COM``, ``control/ground.py`` ``balance_targets``):
+"""The balance task of the ground law (``GroundParams.balance_task`` ``COM``, ``control/balance_task.py``):
 the centre of mass's rows in the allocation with the contact constraint, on the avatar standing (issue 19 item 4)."""
+
+from dataclasses import replace
 
 import mujoco
 import numpy as np
 import pytest
 
-from limbctl.control.ground import (BAL_COM, BAL_ERR, BAL_VEL, BalanceTask, ContactConstraint, GroundParams, ResidualMode)
+from limbctl.control.balance_task import (BAL_ACC, BAL_ANGMOM, BAL_COM, BAL_ERR, BAL_HREF, BAL_SAT, BAL_VEL, BAL_ZMP,
+                                          GIVE_HOLD)
+from limbctl.control.ground import BalanceTask, ContactConstraint, GroundParams, ResidualMode
 from limbctl.errors import LimbctlError
 from limbctl.loop.muscle_loop import LawParams, MuscleLoop
 from limbctl.models import avatar
 
 DT = 1e-3
-COM = GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT, balance=BalanceTask.COM)
+COM = GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT, balance_task=BalanceTask.COM)
 
 
 @pytest.fixture(scope="module")
@@ -73,8 +77,8 @@ def test_com_rows_are_newtons_law_and_the_error_the_reference_postures(plant):
 
 def test_balance_task_needs_the_contact_constraint():
     """COM's rows are the stance contacts' forces: without SOFT it is refused in one line naming the parameter."""
-    with pytest.raises(LimbctlError, match="balance=com needs contact_constraint=soft"):
-        GroundParams(residuals=ResidualMode.OFF, balance=BalanceTask.COM)
+    with pytest.raises(LimbctlError, match="balance_task=com needs contact_constraint=soft"):
+        GroundParams(residuals=ResidualMode.OFF, balance_task=BalanceTask.COM)
     with pytest.raises(LimbctlError, match="com_frequency"):
         GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT, com_frequency=0.0)
     with pytest.raises(LimbctlError, match="zmp_margin"):
@@ -101,3 +105,99 @@ def test_cli_balance_task_needs_the_ground(tmp_path, capsys):
     assert main(["animate", "--balance-task", "none", "--no-video", "--quiet", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--balance-task applies to --root physics" in err and not out.exists()
+
+
+def _start(plant, ground):
+    plant.reset(np.zeros(plant.n_dof))
+    mdl = plant.pairs_model()
+    loop = MuscleLoop(mdl, LawParams(dt=DT), ground=ground)
+    return mdl, loop, loop.start(d=plant.data)
+
+
+def test_integral_hold_where_the_task_overrides_a_joint(plant):
+    """``GIVE_HOLD``: standing, pushed 60 N on the torso for 40 ms, then period by period: a joint whose give
+    ``|g|`` exceeded :data:`GIVE_HOLD` that period keeps its PID integral bit for bit, every other joint (none
+    saturated standing) integrates its error ``z += (q* - q) dt`` (to 1e-12 rad s: the one addition's rounding).
+    Both sets must occur (the push makes the task override the lower body; measured: 5-20 of 25 joints held per
+    period). Broken by removing the hold (``hold = s`` only in ``pair_law.pair_ground_period``): the held joints'
+    integrals change and the first check fails."""
+    mdl, loop, state = _start(plant, COM)
+    torso = plant.model.body("torso").id
+    push = np.zeros((40, plant.model.nbody, 6))
+    push[:, torso, 0] = 60.0
+    loop.advance(state, np.zeros((40, 3, mdl.n_c)), xfrc=push)
+    n_held = n_free = 0
+    for _ in range(40):
+        z0 = state.integral.copy()
+        q0 = state.data.qpos[mdl.qadr].copy()
+        res = loop.advance(state, np.zeros((1, 3, mdl.n_c)))
+        held = np.abs(state.ground_work.joint_give) > GIVE_HOLD
+        free = ~held & ~res.saturated[0].astype(bool)  # a saturated joint holds too (its muscles' box)
+        np.testing.assert_array_equal(state.integral[held], z0[held])
+        np.testing.assert_allclose(state.integral[free], z0[free] - q0[free] * DT, rtol=0, atol=1e-12)
+        n_held += int(held.sum())
+        n_free += int(free.sum())
+    assert n_held > 0 and n_free > 0  # both branches ran: the check can fail
+
+
+def test_zmp_clamp_holds_the_desired_zmp_in_the_support(plant):
+    """The ZMP clamp of ``balance_targets``: with ``zmp_margin`` 0.2 m (wider than half the stance box, 10 x 26 cm)
+    the box shrinks to its centre, so every period's desired ZMP is the centre of the stance contacts' box (to
+    1e-4 m: the contact points move by the period's step before they are read here, ~1e-5 m standing) and flagged
+    clamped, and the desired acceleration is the pendulum's of that ZMP, ``w^2 (c - p)`` with ``w^2 = g / z_c``
+    (to 1e-6 m/s^2, exact but for the contact heights' same drift). Broken by skipping the clamp (``zmp0, zmp1`` left
+    the PD's): the ZMP is the PD's, centimetres from the centre, and the first check fails."""
+    gp = replace(COM, zmp_margin=0.2)
+    mdl, loop, state = _start(plant, gp)
+    loop.advance(state, np.zeros((20, 3, mdl.n_c)))
+    g = float(np.linalg.norm(plant.model.opt.gravity))
+    gw, d = state.ground_work, state.data
+    for _ in range(5):
+        loop.advance(state, np.zeros((1, 3, mdl.n_c)))
+        bal = gw.balance
+        pos = d.contact.pos[:d.ncon]
+        centre = 0.5 * (pos[:, :2].min(axis=0) + pos[:, :2].max(axis=0))
+        assert bal[BAL_SAT] == 1.0
+        np.testing.assert_allclose(bal[BAL_ZMP:BAL_ZMP + 2], centre, rtol=0, atol=1e-4)
+        z_c = bal[BAL_COM + 2] - pos[:, 2].mean()
+        np.testing.assert_allclose(bal[BAL_ACC:BAL_ACC + 2], g / z_c * (bal[BAL_COM:BAL_COM + 2] - bal[BAL_ZMP:BAL_ZMP + 2]),
+                                   rtol=1e-3, atol=1e-6)
+
+
+def test_angular_momentum_rows_track_the_references_momentum(plant):
+    """The angular-momentum rows' reference ``h_ref = A_G(q) q'*`` (Orin & Goswami 2013): standing, the right
+    shoulder's reference swung at 1 rad/s (a ramp from the current angle), each period's ``h_ref`` is MuJoCo's
+    ``subtree_angmom`` of the root at the period's start state with ``qvel`` set to the reference velocities (the
+    joints' ``q'*``, the root's reference 0), to 1e-9 kg m^2/s (the same sums; measured 1e-16), and nonzero (the
+    arm's swing, ~0.3 kg m^2/s); the rows' target is ``h_ref' - k (h_G - h_ref)`` (``h_ref'`` the change over the
+    period) to 1e-9. Broken by the damping toward zero (``h_ref = 0``): the first check fails by the swing's
+    momentum."""
+    mdl, loop, state = _start(plant, COM)
+    m = plant.model
+    j = list(mdl.joint_names).index("shoulder_abd_r")
+    loop.advance(state, np.zeros((10, 3, mdl.n_c)))
+    root = loop.root
+    rb = int(m.jnt_bodyid[root.joint])
+    scratch = mujoco.MjData(m)
+    gw = state.ground_work
+    k_h = COM.angmom_rate
+    prev = None
+    for k in range(8):
+        ref = np.zeros((1, 3, mdl.n_c))
+        ref[0, 0, j], ref[0, 1, j] = (k + 1) * DT, 1.0
+        scratch.qpos[:] = state.data.qpos
+        scratch.qvel[:] = 0.0
+        scratch.qvel[mdl.dadr] = ref[0, 1]
+        mujoco.mj_kinematics(m, scratch)
+        mujoco.mj_comPos(m, scratch)
+        mujoco.mj_comVel(m, scratch)
+        mujoco.mj_subtreeVel(m, scratch)
+        h_ref = scratch.subtree_angmom[rb].copy()
+        loop.advance(state, ref)
+        bal = gw.balance
+        np.testing.assert_allclose(bal[BAL_HREF:BAL_HREF + 3], h_ref, rtol=0, atol=1e-9)
+        assert np.linalg.norm(h_ref) > 0.05  # kg m^2/s: the swing has a momentum, the check can fail
+        if prev is not None:
+            want = (h_ref - prev) / DT - k_h * (bal[BAL_ANGMOM:BAL_ANGMOM + 3] - h_ref)
+            np.testing.assert_allclose(gw.task_target[2:5], want, rtol=1e-9, atol=1e-9)
+        prev = h_ref

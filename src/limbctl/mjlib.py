@@ -66,6 +66,9 @@ mj_jacSubtreeCom = types.ExternalFunction("mj_jacSubtreeCom", types.void(types.u
                                                                          types.int32))
 """``mj_jacSubtreeCom(m, d, jacp, body)``: the ``(3, nv)`` translational Jacobian of the centre of mass of
 ``body``'s subtree (``jacp`` the address of ``3 nv`` doubles). Needs ``mj_comPos`` current (``mj_step1``)."""
+mj_comVel = types.ExternalFunction("mj_comVel", _MODEL_DATA)
+"""``mj_comVel(m, d)``: the bodies' spatial velocities ``cvel`` and ``cdof_dot`` at the current ``qvel`` (part of
+``mj_fwdVelocity``; ``mj_subtreeVel`` reads ``cvel``, so a pass at other velocities needs it first and after)."""
 mj_subtreeVel = types.ExternalFunction("mj_subtreeVel", _MODEL_DATA)
 """``mj_subtreeVel(m, d)``: each subtree's linear velocity (``subtree_linvel``, of its centre of mass, world
 frame) and angular momentum about its centre of mass (``subtree_angmom``, world frame), at the current

@@ -206,7 +206,8 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--balance-task", choices=["none", "com"], default=None,
                     help="with --contact-constraint soft: com adds the centre of mass's horizontal acceleration "
                          "(a PD toward the reference posture's, at 3 rad/s, its ZMP held 2 cm inside the stance "
-                         "contacts) and the centroidal angular momentum's damping as rows of the allocation, above "
+                         "contacts) and the centroidal angular momentum's rate toward the reference motion's momentum "
+                         "(10/s) as rows of the allocation, above "
                          "the joints' posture; none: the posture alone (default none)")
     ap.add_argument("--no-video", action="store_true", help="skip the rendered video")
     ap.add_argument("--html", action="store_true", help="also write motion.html: a self-contained three.js replay")

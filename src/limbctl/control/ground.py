@@ -66,13 +66,15 @@ from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
-from numba import carray, njit, types
-from numba.extending import intrinsic
+from numba import carray, njit
 
 from limbctl.control.allocation import static_optimization_toward
+from limbctl.control.balance_task import (  # noqa: F401 (BAL_*, GIVE_HOLD, BalanceTask: re-exported)
+    BAL_ACC, BAL_ANGMOM, BAL_COM, BAL_ERR, BAL_HREF, BAL_PREV, BAL_SAT, BAL_VEL, BAL_ZMP, GIVE_HOLD, NB, NT,
+    ZMP_MIN_HEIGHT, BalanceTask, balance_targets, task_rows)
 from limbctl.control.contact_points import ContactModel, PointContacts, point_columns, point_forces
+from limbctl.control.mjdata import _i4, _ptr_f8, _ptr_i4, _ptr_u8, _u8  # noqa: F401
 from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
-from limbctl.mjlib import mj_jacSubtreeCom, mj_subtreeVel
 from limbctl.control.so3 import quat_rel_rotate, quat_sub, rotation_pid  # noqa: F401 (quat_*: re-exported)
 
 
@@ -99,22 +101,6 @@ class ContactConstraint(enum.Enum):
     form (its constraint acceleration is ``J qacc``, stabilized toward ``aref = -b J q' - k r``). The root's
     acceleration (weight :attr:`GroundParams.root_weight`) and then the joints' (``qdd = qdd* + g``, weight
     :attr:`GroundParams.joint_give_weight`) give, so that the foot moves as MuJoCo's contacts move it."""
-
-
-class BalanceTask(enum.Enum):
-    """A balance task of the allocation with the contact constraint (:attr:`GroundParams.balance`,
-    :func:`balance_targets`; ``--balance-task``)."""
-
-    NONE = "none"
-    """None: the posture's PIDs and the root's alone (the law before it, bit for bit)."""
-    COM = "com"
-    """The centre of mass's horizontal acceleration (Newton: the stance forces' horizontal sum over the mass) toward
-    a PD on the reference posture's centre of mass (:attr:`GroundParams.com_frequency`), its desired ZMP held inside
-    the stance contacts by :attr:`GroundParams.zmp_margin` (the capture point's support, Pratt et al. 2006;
-    Stephens & Atkeson 2010), and the centroidal angular momentum's rate toward a damping of it (Orin & Goswami
-    2013, :attr:`GroundParams.angmom_rate`): rows of the allocation with slack unknowns weighted
-    :attr:`GroundParams.com_weight` / :attr:`GroundParams.angmom_weight`, above the joints' give (priority over the
-    posture, Righetti et al. 2013's weighted whole-body inverse dynamics), below the dynamics (equalities)."""
 
 
 class ContactTarget(enum.Enum):
@@ -241,7 +227,7 @@ class GroundParams:
         ``SOFT``: weight of each controlled joint's acceleration give ``g`` (``qdd = qdd* + g``)
         [(s^2/rad)^2]: 1e6, 100x the root's :attr:`root_weight`, so the root gives first and a joint by a
         tenth as much (per unit) when the root alone cannot keep the stance foot still.
-    balance : BalanceTask
+    balance_task : BalanceTask
         ``SOFT`` only: ``NONE`` (default) or ``COM``, the centre-of-mass and angular-momentum rows
         (:class:`BalanceTask`, :func:`balance_targets`).
     com_weight : float
@@ -264,9 +250,12 @@ class GroundParams:
         push is held by the trunk as a flywheel (the hip strategy) and the posture rocks 5-14 deg in the centre of
         mass's null space; 1e5-1e7 at a rate of 10 leave 2.0, 1.7, 1.8 deg RMS.
     angmom_rate : float
-        ``COM``: the centroidal angular momentum's damping rate [1/s], its rate's target ``-k L_G`` (Orin & Goswami
-        2013's ``h_G``, MuJoCo's ``subtree_angmom`` of the root): 10 (a 0.1 s time constant; 2 and 5 rock 3-4 deg
-        RMS on the torso push, 20 leaves 2.2 deg at the end).
+        ``COM``: the centroidal angular momentum's gain toward the reference's [1/s], its rate's target
+        ``h_ref' - k (h_G - h_ref)`` (Orin & Goswami 2013's ``h_G``, MuJoCo's ``subtree_angmom`` of the root;
+        ``h_ref = A_G(q) q'*`` the reference velocities' momentum, Wensing & Orin 2016;
+        :func:`~limbctl.control.balance_task.balance_targets`; standing, ``q'* = 0``, a damping): 10 (a 0.1 s time
+        constant; with the damping toward zero, 2 and 5 rocked 3-4 deg RMS on the torso push, 20 left 2.2 deg at
+        the end).
     """
 
     residuals: ResidualMode = ResidualMode.ON
@@ -290,7 +279,7 @@ class GroundParams:
     points: PointContacts = PointContacts()
     contact_constraint: ContactConstraint = ContactConstraint.NONE
     joint_give_weight: float = 1e6
-    balance: BalanceTask = BalanceTask.NONE
+    balance_task: BalanceTask = BalanceTask.NONE
     com_weight: float = 1e11
     com_frequency: float = 3.0
     zmp_margin: float = 0.02
@@ -312,13 +301,13 @@ class GroundParams:
         check_enum("contact_target", self.contact_target, ContactTarget)
         check_enum("contact_constraint", self.contact_constraint, ContactConstraint)
         check_positive("joint_give_weight", self.joint_give_weight, "(s^2/rad)^2")
-        check_enum("balance", self.balance, BalanceTask)
+        check_enum("balance_task", self.balance_task, BalanceTask)
         for name, unit in (("com_weight", "(s^2/m)^2"), ("com_frequency", "rad/s")):
             check_positive(name, getattr(self, name), unit)
         for name, unit in (("zmp_margin", "m"), ("angmom_weight", "(N m)^-2"), ("angmom_rate", "1/s")):
             check_nonnegative(name, getattr(self, name), unit)
-        if self.balance is not BalanceTask.NONE and self.contact_constraint is not ContactConstraint.SOFT:
-            raise LimbctlError("balance=com needs contact_constraint=soft (its rows are the stance contacts' forces)")
+        if self.balance_task is not BalanceTask.NONE and self.contact_constraint is not ContactConstraint.SOFT:
+            raise LimbctlError("balance_task=com needs contact_constraint=soft (its rows are the stance contacts' forces)")
         if self.contact_constraint is not ContactConstraint.NONE and (
                 self.residuals is not ResidualMode.OFF or self.contacts is not ContactModel.MUJOCO):
             raise LimbctlError("contact_constraint=soft is the animation mode's (residuals off, MuJoCo's contacts)")
@@ -459,36 +448,17 @@ def fell(qpos, qadr, rr, drop_max, cos_half_turn_max):
 
 # --- MuJoCo's constraint rows, read from MjData in compiled code ----------------------------------------
 
-def _pointer_intrinsic(dtype):
-    @intrinsic
-    def ptr(typingctx, addr):
-        if not isinstance(addr, types.Integer):
-            return None
-        sig = types.CPointer(dtype)(addr)
-
-        def codegen(context, builder, signature, args):
-            return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
-
-        return sig, codegen
-
-    return ptr
-
-
-_ptr_i4 = _pointer_intrinsic(types.int32)
-_ptr_u8 = _pointer_intrinsic(types.uint64)
-_ptr_f8 = _pointer_intrinsic(types.float64)
-
 EfcLayout = namedtuple("EfcLayout", ("nefc", "nJ", "efc_type", "efc_J_rownnz", "efc_J_rowadr", "efc_J_colind",
                                      "efc_J", "efc_force", "efc_D", "efc_aref", "M", "efc_id", "subtree_com",
-                                     "subtree_linvel", "subtree_angmom", "xpos", "xmat", "qvel", "contact", "contact_size",
+                                     "subtree_linvel", "subtree_angmom", "qvel", "contact", "contact_size",
                                      "contact_pos"))
 """Byte offsets in MuJoCo's ``mjData`` struct of the fields of these names (:func:`efc_layout`): the two
 sizes (``int``) and the pointers (``mjtNum*`` / ``int*``) of the constraint rows, the pointer of the
 mass matrix ``M`` (MuJoCo 4's sparse lower triangle, row ``i``'s entries at ``M_rowadr[i]`` ...,
 columns ``M_colind``; :func:`root_mass_index`), of each row's contact (``efc_id``), the subtrees' centres of
-mass, velocities and angular momenta, the bodies' poses and the contacts (``mjContact*``); and the size of
+mass, velocities and angular momenta, the velocities and the contacts (``mjContact*``); and the size of
 ``mjContact`` and the offset of its ``pos`` in it (the last two: of ``mjContact``, not ``mjData``)."""
-_DATA_FIELDS = 19
+_DATA_FIELDS = 17
 """The first fields of :data:`EfcLayout` that are ``mjData``'s."""
 _PROBE_XML = """<mujoco><option cone="pyramidal"/><worldbody><geom type="plane" size="1 1 .1"/>
 <body pos="0 0 .099"><freejoint/><geom type="box" size=".1 .2 .1"/></body></worldbody></mujoco>"""
@@ -572,16 +542,6 @@ def efc_layout() -> EfcLayout:
     if d.ncon < 2 or not np.array_equal(np.array(pos[:]), d.contact.pos[d.ncon - 1]):
         raise LimbctlError("efc_layout: mjContact's pos is not at its declared offset (MuJoCo's library changed?)")
     return EfcLayout(*(int(off[name]) for name in EfcLayout._fields))
-
-
-@njit(cache=True, inline="always")
-def _i4(addr):
-    return carray(_ptr_i4(addr), 1)[0]
-
-
-@njit(cache=True, inline="always")
-def _u8(addr):
-    return carray(_ptr_u8(addr), 1)[0]
 
 
 @njit(cache=True, inline="always")
@@ -748,7 +708,7 @@ GroundArrays = namedtuple("GroundArrays", (
     "Ab", "lob", "hib", "wb", "cb", "xb", "rb", "work", "rows", "contact_cols", "root_cols", "force",
     "root_unknowns", "wrench", "info", "f_applied", "reserve", "edge_qfrc", "qfrc_points", "point_force", "edge_scale",
     "f_prev", "edge_cap", "joint_cols", "joint_give", "b_ext", "stance", "row_err", "row_rate", "row_acc", "jac_com",
-    "jac_prev", "task_cols", "task_target", "balance"))
+    "jac_prev", "task_cols", "task_target", "balance", "qvel_save"))
 """Scratch and warm start of :func:`ground_allocation` (:class:`GroundWork`): ``Ab, lob, hib, wb, cb, xb, rb``
 the problem's flat matrix, bounds, weights, targets, unknowns and residual; ``work`` the solver's warm
 start (:func:`limbctl.control.allocation.static_optimization_toward`; its last slot the contact rows it was
@@ -769,21 +729,14 @@ none); the contact constraint (:func:`constraint_columns`): ``joint_cols`` ``(nr
 law's rows of ``M + h D`` times a unit acceleration of each controlled joint, ``joint_give`` ``(n_c,)`` each
 joint's acceleration give ``g`` [rad/s^2] (0 without the constraint), ``b_ext`` ``(nr,)`` the rows' right-hand
 side with the stance forces' known part, ``stance`` ``(kmax,)`` 1 for an edge in the stance, else 0; the balance
-task (:attr:`GroundParams.balance`, :func:`balance_targets`): ``row_err``, ``row_rate``, ``row_acc`` ``(nr,)`` each
+task (:attr:`GroundParams.balance_task`, :func:`balance_targets`): ``row_err``, ``row_rate``, ``row_acc`` ``(nr,)`` each
 row's position and velocity error (reference - state) and reference acceleration (filled by the law before the
 allocation: a joint's, the root's as :func:`root_acceleration`'s), ``jac_com`` ``(3, nv)`` the centre of mass's Jacobian and ``jac_prev`` last period's (``J_com' q'`` by
 their difference), ``task_cols`` ``(NT, kmax)``
 each task row's coefficient of each edge force [1/kg; m], ``task_target`` ``(NT,)`` the rows' targets, ``balance``
-``(NB,)`` indexed by ``BAL_*`` (the period's centre of mass, its reference and acceleration, the ZMP)."""
-
-NT = 5
-"""Rows of the balance task (:func:`balance_targets`): the centre of mass's two horizontal accelerations, the
-centroidal angular momentum's three rates."""
-BAL_COM, BAL_VEL, BAL_ERR, BAL_ACC, BAL_ZMP, BAL_SAT, BAL_ANGMOM, BAL_PREV = 0, 3, 6, 8, 10, 12, 13, 16
-"""Slots of :attr:`GroundArrays.balance`: the centre of mass [m] (3, world), its velocity [m/s] (3), its error
-to the reference posture's (2, horizontal), the desired acceleration (2), the desired ZMP (2), 1 when the ZMP was
-saturated, the centroidal angular momentum [kg m^2/s] (3), 1 once ``jac_prev`` holds a period's Jacobian."""
-NB = 17
+``(NB,)`` indexed by ``BAL_*`` (the period's centre of mass, its reference and acceleration, the ZMP, the
+reference's angular momentum; :mod:`~limbctl.control.balance_task`), ``qvel_save`` ``(nv,)`` the state's ``qvel``
+while :func:`~limbctl.control.balance_task.balance_targets` sets the reference's."""
 
 INFO_FOUND, INFO_TAKEN, INFO_PLAN, INFO_APPLIED, INFO_APPLIED_ROWS, INFO_PLANNED = 0, 1, 2, 5, 8, 9
 INFO_PASSES_OUT, INFO_GIVE_MAX = 10, 11
@@ -813,7 +766,7 @@ class GroundWork:
                                    z(12), z(kmax), z(n_c), z((kmax, nv)), z(nv), z((max(n_points, 1), 3)),
                                    np.ones(kmax), z(max(n_points, 1) * n_edges), np.full(kmax, np.inf),
                                    z((nr, n_c)), z(n_c), z(n), z(kmax), z(nr), z(nr), z(nr), z((3, nv)), z((3, nv)), z((NT, kmax)),
-                                   z(NT), z(NB))
+                                   z(NT), z(NB), z(nv))
         self.arrays.info[INFO_APPLIED_ROWS] = -1.0
 
 
@@ -836,7 +789,7 @@ without a root) and ``mass_size`` the length of ``M`` [-]; ``residual_box``
 (6,) ``ON``: each residual unknown's bound, in optimal forces (:attr:`GroundParams.residual_bound_bw`);
 ``constrain`` the stance contacts' acceleration rows (:attr:`GroundParams.contact_constraint` ``SOFT``, a
 runtime value: one kernel for both), ``give_weight`` the joints' give weight, ``mass_adr`` ``(nv, nv)`` the index into ``MjData.M`` of each entry of the
-mass matrix (-1: structurally zero; :func:`mass_index`); the balance task (:attr:`GroundParams.balance`, a runtime
+mass matrix (-1: structurally zero; :func:`mass_index`); the balance task (:attr:`GroundParams.balance_task`, a runtime
 value): ``balance`` on, ``com_weight``, ``com_kp`` [1/s^2], ``com_kd`` [1/s], ``zmp_margin`` [m], ``am_weight``,
 ``am_rate`` [1/s], ``root_body`` the free root's body (its subtree's centre of mass), ``gravity`` ``|g|`` [m/s^2],
 ``mass`` the subtree's [kg], ``period`` the control period [s] (0: no ``J_com' q'`` term)."""
@@ -1037,13 +990,6 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     return status
 
 
-GIVE_HOLD = 0.1
-""":attr:`BalanceTask.COM`: a joint whose acceleration give ``|g|`` exceeds this [rad/s^2] holds its PID integral
-for the period (conditional integration, Astrom & Hagglund 2006 sec. 3.5, as where its muscles saturate): the
-balance task overrides the posture there, and an integral wound up against it grew the give without bound
-(standing, 10 rad/s^2 after 0.3 s and 42 after 2 s, the joints held 0.1 deg off). The contact constraint alone gives
-~1e-3 rad/s^2 standing (its runs are unchanged: the hold applies with the balance task only)."""
-
 STANCE_PASSES = 4
 """:attr:`ContactConstraint.SOFT`: allocations per period at most [-]; after each, a stance edge whose force the
 plan makes negative (a pull) leaves the stance (an active-set step on MuJoCo's complementarity ``f >= 0``)."""
@@ -1096,151 +1042,6 @@ def constraint_columns(da, lay, rows, J, nk, stance, v, b, n_c, nu, n_res, C, Mc
                 Ag[i, nu + nk + q] -= djk * J[n_c + q, k]
             for c in range(n_c):
                 Ag[i, g0 + c] -= djk * J[c, k]
-
-
-@njit(cache=True, inline="always")
-def balance_targets(ma, da, lay, GW, GP, rows, J, nk, dof_ctl, dep_master, slope):
-    """The balance task's coefficients ``GW.task_cols`` and targets ``GW.task_target`` (:class:`BalanceTask` ``COM``;
-    ``mj_step1`` current), its state into ``GW.balance`` (:data:`BAL_COM` ...).
-
-    * **Centre of mass** (rows 0, 1): with residuals off only the contacts and gravity act on the body, so its
-      centre of mass accelerates by ``c'' = g + (1/m) sum_k u_k f_k`` (Newton; ``u_k`` the edge's world direction,
-      the root's translational rows of its column: ``J_c^T f`` on the free joint's world-frame DOFs): the row's
-      coefficient of ``f_k`` is ``u_k / m`` (x, y), exact at the period's state, no ``J_com'`` term needed. Its
-      target: a PD toward the reference posture's centre of mass, ``a = J_com q''* + K_p e_c + K_d e_c'`` with
-      ``e_c = J_com (q* - q)`` and ``e_c' = J_com (q*' - q')`` (``J_com`` MuJoCo's ``mj_jacSubtreeCom`` of the root's
-      subtree, the rows' errors ``GW.row_err``/``row_rate`` and reference accelerations ``GW.row_acc`` projected as
-      ``tau`` is: the reference posture's centre of mass to first order, its feedforward's ``J_com' q'`` by the
-      Jacobian's change over the last period, :attr:`GroundConsts.period`), then its ZMP on the linear inverted pendulum, ``p = c - a z_c / |g|`` (Kajita et al.
-      2003; ``z_c`` the centre of mass over the contacts' mean height), held in the box of the contact points
-      shrunk by :attr:`GroundParams.zmp_margin` and the acceleration that of the held ZMP (the support's limit,
-      Pratt et al. 2006's capture region; Stephens & Atkeson 2010).
-    * **Centroidal angular momentum** (rows 2-4, :attr:`GroundParams.angmom_weight` > 0): ``h_G' = sum_k
-      (p_k - c) x u_k f_k`` (Orin & Goswami 2013; gravity acts at ``c``), ``p_k`` the edge's contact point
-      (``mjContact.pos`` by ``efc_id``); target ``-k L_G`` (:attr:`GroundParams.angmom_rate`; ``L_G`` MuJoCo's
-      ``subtree_angmom`` of the root, about the subtree's centre of mass, world frame, ``mj_subtreeVel``)."""
-    rb = GP.root_body
-    mj_subtreeVel(ma, da)
-    jac, jp = GW.jac_com, GW.jac_prev
-    mj_jacSubtreeCom(ma, da, jac.ctypes.data, rb)
-    com = carray(_ptr_f8(_u8(da + lay.subtree_com)), 3 * (rb + 1))
-    lin = carray(_ptr_f8(_u8(da + lay.subtree_linvel)), 3 * (rb + 1))
-    ang = carray(_ptr_f8(_u8(da + lay.subtree_angmom)), 3 * (rb + 1))
-    nefc = _i4(da + lay.nefc)
-    efc_id = carray(_ptr_i4(_u8(da + lay.efc_id)), nefc)
-    con = _u8(da + lay.contact)
-    err, rate, acc, P, tgt, BAL = GW.row_err, GW.row_rate, GW.row_acc, GW.task_cols, GW.task_target, GW.balance
-    ec0, ec1, ed0, ed1, ff0, ff1 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    for dof in range(dof_ctl.shape[0]):
-        r, t = dof_ctl[dof], 1.0
-        if r < 0:
-            r, t = dep_master[dof], slope[dof]
-        if r < 0:
-            continue
-        ec0 += jac[0, dof] * t * err[r]
-        ec1 += jac[1, dof] * t * err[r]
-        ed0 += jac[0, dof] * t * rate[r]
-        ed1 += jac[1, dof] * t * rate[r]
-        ff0 += jac[0, dof] * t * acc[r]
-        ff1 += jac[1, dof] * t * acc[r]
-    c0, c1, c2 = com[3 * rb], com[3 * rb + 1], com[3 * rb + 2]
-    BAL = GW.balance
-    nv = dof_ctl.shape[0]
-    qvel = carray(_ptr_f8(_u8(da + lay.qvel)), nv)
-    if BAL[BAL_PREV] > 0.0 and GP.period > 0.0:  # J_com' q' by the Jacobian's change over the period
-        for i in range(2):
-            jq = 0.0
-            for dof in range(nv):
-                jq += (jac[i, dof] - jp[i, dof]) * qvel[dof]
-            if i == 0:
-                ff0 += jq / GP.period
-            else:
-                ff1 += jq / GP.period
-    for i in range(3):
-        for dof in range(nv):
-            jp[i, dof] = jac[i, dof]
-    BAL[BAL_PREV] = 1.0
-    a0 = ff0 + GP.com_kp * ec0 + GP.com_kd * ed0
-    a1 = ff1 + GP.com_kp * ec1 + GP.com_kd * ed1
-    lo0, hi0, lo1, hi1, zs = math.inf, -math.inf, math.inf, -math.inf, 0.0
-    n_c = J.shape[0] - 6
-    inv_m = 1.0 / GP.mass
-    for k in range(nk):
-        p = carray(_ptr_f8(con + efc_id[rows[k]] * lay.contact_size + lay.contact_pos), 3)
-        lo0, hi0, lo1, hi1 = min(lo0, p[0]), max(hi0, p[0]), min(lo1, p[1]), max(hi1, p[1])
-        zs += p[2]
-        u0, u1, u2 = J[n_c, k], J[n_c + 1, k], J[n_c + 2, k]
-        r0, r1, r2 = p[0] - c0, p[1] - c1, p[2] - c2
-        P[0, k], P[1, k] = u0 * inv_m, u1 * inv_m
-        P[2, k], P[3, k], P[4, k] = r1 * u2 - r2 * u1, r2 * u0 - r0 * u2, r0 * u1 - r1 * u0
-    sat = 0.0
-    zmp0, zmp1 = c0, c1
-    if nk > 0:
-        h = c2 - zs / nk
-        if h > 0.05:  # the pendulum's ZMP held in the contacts' box
-            w2 = GP.gravity / h
-            mg = GP.zmp_margin
-            zmp0, zmp1 = c0 - a0 / w2, c1 - a1 / w2
-            b0, b1 = lo0 + mg, hi0 - mg
-            if b0 > b1:
-                b0 = b1 = 0.5 * (lo0 + hi0)
-            q0 = min(max(zmp0, b0), b1)
-            b0, b1 = lo1 + mg, hi1 - mg
-            if b0 > b1:
-                b0 = b1 = 0.5 * (lo1 + hi1)
-            q1 = min(max(zmp1, b0), b1)
-            if q0 != zmp0 or q1 != zmp1:
-                sat = 1.0
-            zmp0, zmp1 = q0, q1
-            a0, a1 = w2 * (c0 - zmp0), w2 * (c1 - zmp1)
-    tgt[0], tgt[1] = a0, a1
-    for i in range(3):
-        tgt[2 + i] = -GP.am_rate * ang[3 * rb + i]
-        BAL[BAL_COM + i] = com[3 * rb + i]
-        BAL[BAL_VEL + i] = lin[3 * rb + i]
-        BAL[BAL_ANGMOM + i] = ang[3 * rb + i]
-    BAL[BAL_ERR], BAL[BAL_ERR + 1] = ec0, ec1
-    BAL[BAL_ACC], BAL[BAL_ACC + 1] = a0, a1
-    BAL[BAL_ZMP], BAL[BAL_ZMP + 1] = zmp0, zmp1
-    BAL[BAL_SAT] = sat
-
-
-@njit(cache=True, inline="always")
-def task_rows(da, lay, rows, J, nk, stance, v, n_c, nu, n_res, n_t, P, tgt, m0, Ag, bb):
-    """The balance task's rows ``nr .. nr + n_t - 1`` of ``Ag``, ``bb`` (:func:`balance_targets`), each stance
-    edge's force MuJoCo's ``D_k (aref_k - J_k a)`` as in :func:`constraint_columns`::
-
-        sum_k P_tk D_k (aref_k - J_k a) - e_t = target_t
-
-    (``a`` the joints' ``v + g``, the root's ``s``; ``e_t`` the row's slack, column ``m0 + t``): the row in the
-    unknowns ``s`` and ``g``, the known part on the right."""
-    nr = J.shape[0]
-    m = Ag.shape[1]
-    nefc = _i4(da + lay.nefc)
-    Dv = carray(_ptr_f8(_u8(da + lay.efc_D)), nefc)
-    aref = carray(_ptr_f8(_u8(da + lay.efc_aref)), nefc)
-    s0, g0 = nu + nk, nu + nk + 6 + n_res
-    for t in range(n_t):
-        i = nr + t
-        for j in range(m):
-            Ag[i, j] = 0.0
-        Ag[i, m0 + t] = -1.0
-        rhs = tgt[t]
-        for k in range(nk):
-            if stance[k] == 0.0 or P[t, k] == 0.0:
-                continue
-            e = rows[k]
-            d = Dv[e]
-            f0 = aref[e]
-            for c in range(n_c):
-                f0 -= J[c, k] * v[c]
-            rhs -= P[t, k] * d * f0
-            pd = P[t, k] * d
-            for q in range(6):
-                Ag[i, s0 + q] -= pd * J[n_c + q, k]
-            for c in range(n_c):
-                Ag[i, g0 + c] -= pd * J[c, k]
-        bb[i] = rhs
 
 
 @njit(cache=True, inline="always")
@@ -1383,8 +1184,8 @@ def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[
     madr = root_mass_index(m, root.dof) if root is not None else np.full((m.nv, 6), -1, dtype=np.int64)
     root_body = int(m.jnt_bodyid[root.joint]) if root is not None else 0
     g = float(np.linalg.norm(m.opt.gravity))
-    if params.balance is BalanceTask.COM and not (m.opt.gravity[0] == 0 and m.opt.gravity[1] == 0 and m.opt.gravity[2] < 0):
-        raise LimbctlError("balance=com needs gravity along -z (its centre-of-mass rows are the world's x and y)")
+    if params.balance_task is BalanceTask.COM and not (m.opt.gravity[0] == 0 and m.opt.gravity[1] == 0 and m.opt.gravity[2] < 0):
+        raise LimbctlError("balance_task=com needs gravity along -z (its centre-of-mass rows are the world's x and y)")
     return GroundConsts(off=off, sparse=bool(mujoco.mj_isSparse(m)), body_weight=bw,
                         contact_weight=float(params.contact_weight), contact_max=float(params.contact_max_bw),
                         root_weight=float(params.root_weight),
@@ -1394,7 +1195,7 @@ def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[
                         mass_size=int(np.sum(m.M_rownnz)), residual_box=residual_box(params, bw, fopt),
                         constrain=params.contact_constraint is ContactConstraint.SOFT,
                         give_weight=float(params.joint_give_weight), mass_adr=mass_index(m),
-                        balance=params.balance is BalanceTask.COM, com_weight=float(params.com_weight),
+                        balance=params.balance_task is BalanceTask.COM, com_weight=float(params.com_weight),
                         com_kp=float(params.com_frequency) ** 2, com_kd=2.0 * float(params.com_frequency),
                         zmp_margin=float(params.zmp_margin), am_weight=float(params.angmom_weight),
                         am_rate=float(params.angmom_rate), root_body=root_body, gravity=g,

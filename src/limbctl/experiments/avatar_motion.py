@@ -82,7 +82,7 @@ class AvatarTaskConfig:
         (:attr:`limbctl.control.ground.GroundParams.contact_constraint`; default :data:`GROUND`'s).
     balance_task : BalanceTask
         ``root = PHYSICS`` with ``contact_constraint = SOFT`` only: the balance task of the allocation
-        (:attr:`limbctl.control.ground.GroundParams.balance`: the centre of mass and the centroidal angular momentum
+        (:attr:`limbctl.control.ground.GroundParams.balance_task`: the centre of mass and the centroidal angular momentum
         with priority over the posture; default :data:`GROUND`'s).
     """
 
@@ -154,9 +154,9 @@ def ground_params(cfg: AvatarTaskConfig) -> GroundParams | None:
     """:data:`GROUND` with ``cfg.contact_constraint`` and ``cfg.balance_task`` for ``root = PHYSICS``, else None."""
     if cfg.root is not RootMode.PHYSICS:
         return None
-    if cfg.contact_constraint is GROUND.contact_constraint and cfg.balance_task is GROUND.balance:
+    if cfg.contact_constraint is GROUND.contact_constraint and cfg.balance_task is GROUND.balance_task:
         return GROUND
-    return replace(GROUND, contact_constraint=cfg.contact_constraint, balance=cfg.balance_task)
+    return replace(GROUND, contact_constraint=cfg.contact_constraint, balance_task=cfg.balance_task)
 
 
 muscle_pairs = avatar.muscle_pairs
@@ -333,7 +333,7 @@ def ground_summary(result: SimResult, ground: GroundParams = GROUND) -> dict:
     bal = result.meta.get("balance")  # animate's balance reference (track has none)
     soft = ground.contact_constraint is ContactConstraint.SOFT
     return {"root": "physics", "fell_s": result.meta.get("fell_s"), **({} if bal is None else {"balance": bal}),
-            "contact_constraint": ground.contact_constraint.value, "balance_task": ground.balance.value,
+            "contact_constraint": ground.contact_constraint.value, "balance_task": ground.balance_task.value,
             "root_drift_cm": {"horizontal": float(np.hypot(*d[-1, :2])), "vertical": float(d[-1, 2])},
             "root_max_error_cm": float(np.max(np.linalg.norm(d, axis=1))),
             "root_max_turn_deg": float(np.degrees(2.0 * np.arccos(dot.min()))),
