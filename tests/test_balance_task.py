@@ -168,8 +168,8 @@ def test_angular_momentum_rows_track_the_references_momentum(plant):
     """The angular-momentum rows' reference ``h_ref = A_G(q) q'*`` (Orin & Goswami 2013): standing, the right
     shoulder's reference swung at 1 rad/s (a ramp from the current angle), each period's ``h_ref`` is MuJoCo's
     ``subtree_angmom`` of the root at the period's start state with ``qvel`` set to the reference velocities (the
-    joints' ``q'*``, the root's reference 0), to 1e-9 kg m^2/s (the same sums; measured 1e-16), and nonzero (the
-    arm's swing, ~0.3 kg m^2/s); the rows' target is ``h_ref' - k (h_G - h_ref)`` (``h_ref'`` the change over the
+    joints' ``q'*``, the root's reference 0), to 1e-9 kg m^2/s (the same sums), and nonzero (the
+    arm's swing, 0.024 kg m^2/s measured); the rows' target is ``h_ref' - k (h_G - h_ref)`` (``h_ref'`` the change over the
     period) to 1e-9. Broken by the damping toward zero (``h_ref = 0``): the first check fails by the swing's
     momentum."""
     mdl, loop, state = _start(plant, COM)
@@ -196,7 +196,7 @@ def test_angular_momentum_rows_track_the_references_momentum(plant):
         loop.advance(state, ref)
         bal = gw.balance
         np.testing.assert_allclose(bal[BAL_HREF:BAL_HREF + 3], h_ref, rtol=0, atol=1e-9)
-        assert np.linalg.norm(h_ref) > 0.05  # kg m^2/s: the swing has a momentum, the check can fail
+        assert np.linalg.norm(h_ref) > 0.01  # kg m^2/s: the swing has a momentum (measured 0.024), the check can fail
         if prev is not None:
             want = (h_ref - prev) / DT - k_h * (bal[BAL_ANGMOM:BAL_ANGMOM + 3] - h_ref)
             np.testing.assert_allclose(gw.task_target[2:5], want, rtol=1e-9, atol=1e-9)
