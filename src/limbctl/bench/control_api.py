@@ -58,7 +58,10 @@ def control_overhead(spec: str = MODEL, rounds: int = ROUNDS) -> dict:
     # run_periods through the entry control calls (its compiled entry for these types, no per-call typing)
     pre, post, run_periods = loop._control.before_row, loop._control.after_row, loop._control.kernel
     ma, da = pre[0], pre[1]
-    law_post = post[:10] + (0,) + post[11:]
+    from limbctl.control.law import K_CONTROL
+    from limbctl.loop.muscle_loop import AFTER_ROW_K_LAST as K
+    assert post[K] == K_CONTROL, "ControlArgs.after_row's k_last moved: AFTER_ROW_K_LAST"
+    law_post = post[:K] + (0,) + post[K + 1:]
     ref = row[None]
     step1(ma, da)
     run_periods(*pre, ref, *law_post)

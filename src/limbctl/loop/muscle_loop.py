@@ -82,6 +82,10 @@ from limbctl.plants.mujoco_model import MJ_MAXVAL
 from limbctl.plants.skeleton import mujoco_log_off
 from limbctl.stability import check_control_period
 
+AFTER_ROW_K_LAST = 10
+"""The position of ``k_last`` (:data:`limbctl.control.law.K_CONTROL` there) in :attr:`ControlArgs.after_row`."""
+
+
 class ControlArgs(NamedTuple):
     """What :meth:`MuscleLoop.control` keeps of the state it last saw (``MuscleLoop._control``): the arrays it
     checked once (a new state, or one whose arrays were replaced, is checked again) and the arguments of

@@ -101,7 +101,7 @@ class StanceParams:
     heading_hold : bool
         Each stance foot's heading (the floor-plane direction from its first body to its last, heel to toes) held
         at its mean over that stance, through the leg's hip rotation (:func:`_heading_hinge`): a planted foot does
-        not twist on the floor, but the mapped reference's do, by 9-18 deg per stance on the example walk (toes
+        not twist on the floor, but the mapped reference's do, by 7.2 / 12.3 deg on average per stance (right / left; 15.3 at most) on the example walk (toes
         turning in as the knee flexes: MyoSuite's knee couples a tibial rotation Gait2392's planar knee has not),
         and MuJoCo's friction holds the foot, so the hip rotation missed by as much from the walk's start
         (``hip_rotation_r`` -31 deg at 0.82 s).
@@ -278,6 +278,10 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
     check_enum("foot_lock (--foot-lock)", mode, FootLock)
     if mode is FootLock.OFF:
         raise LimbctlError("lock_feet: mode OFF changes nothing (do not call it)")
+    nyq = 0.5 / float(tr.frame_time)
+    if params.root_lowpass_hz > 0 and not params.root_lowpass_hz < nyq * (1 - 1e-6):
+        raise LimbctlError(f"stance root_lowpass_hz must be 0 (off) or within (0, {nyq:g}) Hz, below the motion's "
+                           f"Nyquist frequency, got {params.root_lowpass_hz:g}")
     sides = list(tr.feet)
     F = tr.time.size
     free = free_joint(m, "the foot lock moves the free root")
