@@ -85,6 +85,13 @@ def test_a_stance_threshold_at_or_below_zero_is_one_line():
         StanceParams(force_n=0)
 
 
+def test_a_root_cutoff_at_the_motions_nyquist_is_one_line_before_the_ik(walk):
+    m, tr, loads = walk
+    nyq = 0.5 / tr.frame_time  # the trial's 60 Hz: 30 Hz
+    with pytest.raises(LimbctlError, match=r"^stance root_lowpass_hz must be 0 \(off\) or within \(0, 30\) Hz"):
+        lock_feet(m, tr, FootLock.HEIGHT, 0.0, StanceParams(root_lowpass_hz=nyq))
+
+
 def test_the_cli_choices_are_the_enums():
     from limbctl.cli.track import FOOT_LOCK_CHOICES
 
