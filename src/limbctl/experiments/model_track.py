@@ -59,9 +59,9 @@ from limbctl.reference.lowpass import LOWPASS_HZ
 from limbctl.reference.opensim.forces import SIDES, FootLoads, foot_loads, read_external_loads, read_plates
 from limbctl.reference.opensim.mapping import AUTO, detect, load_mapping
 from limbctl.reference.opensim.storage import read_storage
-from limbctl.reference.opensim.trajectory import (MotionTrajectory, RootScale, body_positions, feet_clearance,
-                                                  motion_trajectory)
-from limbctl.reference.stance_ik import FootLock, lock_reference
+from limbctl.reference.opensim.trajectory import (FLOOR_NOT_LEVEL, MotionTrajectory, RootScale, body_positions,
+                                                  feet_clearance, motion_trajectory)
+from limbctl.reference.stance_ik import LEAVES_FLOOR, FootLock, lock_reference
 
 CHUNK_S = 0.05
 """The run advances this much simulated time per call [s]; the fall is checked between calls (and found
@@ -71,7 +71,7 @@ REPLAY_ATOL = 1e-9
 LOOKAHEAD_MAX_S = 0.1
 """Bound on :attr:`ModelTrackConfig.lookahead_s` [s] (CMC's time windows are 0.01-0.02 s; 0.1 s is far past
 the muscles' activation time constants, 10-40 ms)."""
-MUJOCO_FLOOR_WARNINGS = ("the floor under the pelvis's path is not level", "leaves the model's level floor")
+MUJOCO_FLOOR_WARNINGS = (FLOOR_NOT_LEVEL, LEAVES_FLOOR)
 """The reference's warnings about the shape of MuJoCo's floor (:func:`~limbctl.reference.opensim.trajectory.
 motion_trajectory`'s, :func:`~limbctl.reference.stance_ik.lock_reference`'s: a pedestal smaller than the walk),
 dropped with ``--contacts points``: MuJoCo's contacts are off there, the law's points take a level floor."""

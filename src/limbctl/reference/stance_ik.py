@@ -54,6 +54,11 @@ from limbctl.reference.opensim.trajectory import (MotionTrajectory, collision_ge
                                                   rates)
 
 
+LEAVES_FLOOR = "leaves the model's level floor"
+"""The phrase of :func:`lock_reference`'s warning that the walk's path leaves MuJoCo's floor (a pedestal smaller than
+the walk; matched by :data:`limbctl.experiments.model_track.MUJOCO_FLOOR_WARNINGS`)."""
+
+
 class FootLock(enum.Enum):
     """What :func:`lock_feet` does to the reference (``--foot-lock``)."""
 
@@ -555,7 +560,7 @@ def lock_reference(m: mujoco.MjModel, tr: MotionTrajectory, loads, mode: FootLoc
     warnings = list(out.report["warnings"])
     if math.isfinite(t_leave):
         lm.report["leaves_floor_s"] = t_leave
-        warnings.append(f"--foot-lock {mode.value}: a stance foot's path leaves the model's level floor at "
+        warnings.append(f"--foot-lock {mode.value}: a stance foot's path {LEAVES_FLOOR} at "
                         f"t={t_leave:.4g} s: MuJoCo's contacts hold up to there (a treadmill walk over ground needs a "
                         "floor as long as the walk; the law's contact points, --contacts points, take a level floor)")
     return replace(out, report={**out.report, "warnings": warnings}), loads

@@ -181,6 +181,11 @@ def foot_bodies(m: mujoco.MjModel, mapping: Mapping) -> dict:
     return out
 
 
+FLOOR_NOT_LEVEL = "the floor under the pelvis's path is not level"
+"""The start of :func:`motion_trajectory`'s warning about MuJoCo's floor under the path (matched by
+:data:`limbctl.experiments.model_track.MUJOCO_FLOOR_WARNINGS`)."""
+
+
 def collision_geoms(m: mujoco.MjModel, bodies: np.ndarray) -> np.ndarray:
     """The indices of the geoms of ``bodies`` that take part in contacts (``contype | conaffinity`` > 0)."""
     g = np.nonzero(np.isin(m.geom_bodyid, bodies) & ((m.geom_contype | m.geom_conaffinity) > 0))[0]
@@ -435,7 +440,7 @@ def motion_trajectory(st: Storage, m: mujoco.MjModel, mapping: Mapping, lowpass_
         off = ~np.isfinite(path_floor) | (np.abs(path_floor - floor) > 0.01)
         if off.any():
             k = int(np.argmax(off))
-            warnings.append(f"the floor under the pelvis's path is not level: at t={st.time[k]:.4g} s it is at "
+            warnings.append(f"{FLOOR_NOT_LEVEL}: at t={st.time[k]:.4g} s it is at "
                             f"{path_floor[k]:.3g} m, not {floor:.3g} m (the model's floor or pedestal is smaller than "
                             f"the walk, {np.ptp(pel[:, 0]):.3g} x {np.ptp(pel[:, 1]):.3g} m)")
     if out_of_range:
