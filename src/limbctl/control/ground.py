@@ -957,7 +957,7 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
             pc[nu + nk + 6 + c] = 1
             pr[nu + nk + 6 + c, 0] = c
         jd = nu + nk  # OFF: the root's six columns are dense (-C), summed into the Hessian by rows
-        status = solve_pattern(Ag, b, lob[:m], hib[:m], wb[:m], cb[:m], xb[:m], rb, work, m, pc, pr, jd,
+        status = solve_pattern(Ag, b, lob[:m], hib[:m], wb[:m], cb[:m], xb[:m], rb, work, pc, pr, jd,
                                jd + 6 if off else jd)
     for j in range(nu):
         x[j] = xb[j]

@@ -168,13 +168,12 @@ def _sparsity_scale(A, b, lo, hi, cnt, idx, val, rowsum):
 
 
 @njit(cache=True)
-def _pattern_scale(A, b, lo, hi, nm, pcnt, prow, cnt, idx, val, rowsum):
-    """:func:`_sparsity_scale` when the first ``nm`` columns' sparsity is known: column ``j < nm`` is read
-    only at its candidate rows ``prow[j, :pcnt[j]]`` (ascending; a superset of its nonzeros: ``A`` is zero
-    elsewhere in that column; ``pcnt[j] < 0``: every row), the others row by row as there. The same
-    ``cnt``, ``idx``, ``val`` (an exact zero among the candidates is skipped, as the scan skips it) and the
-    same scale to the bit: each row's sum ``rowsum`` ``(n,)`` is taken in column order, the known columns'
-    terms added into it column by column, then the others' along the row. Returns the scale, NaN if any
+def _pattern_scale(A, b, lo, hi, pcnt, prow, cnt, idx, val, rowsum):
+    """:func:`_sparsity_scale` with each column's sparsity known: column ``j`` is read only at its candidate
+    rows ``prow[j, :pcnt[j]]`` (ascending; a superset of its nonzeros: ``A`` is zero elsewhere in that column;
+    ``pcnt[j] < 0``: every row). The same ``cnt``, ``idx``, ``val`` (an exact zero among the candidates is
+    skipped, as the scan skips it) and the same scale to the bit: each row's sum ``rowsum`` ``(n,)`` is taken
+    in column order, the columns' terms added into it column by column. Returns the scale, NaN if any
     entry of ``b, lo, hi`` or a read entry of ``A`` is not finite (the entries outside the candidates are
     the caller's zeros, not read)."""
     n, m = A.shape
@@ -186,7 +185,7 @@ def _pattern_scale(A, b, lo, hi, nm, pcnt, prow, cnt, idx, val, rowsum):
         rowsum[i] = 0.0
     for j in range(m):
         finite = finite and math.isfinite(lo[j]) and math.isfinite(hi[j])
-    for j in range(nm):
+    for j in range(m):
         bj = max(abs(lo[j]), abs(hi[j]))
         c = 0
         pc = pcnt[j]
@@ -200,21 +199,9 @@ def _pattern_scale(A, b, lo, hi, nm, pcnt, prow, cnt, idx, val, rowsum):
                 rowsum[i] += abs(a) * bj
                 finite = finite and math.isfinite(a)
         cnt[j] = c
-    for j in range(nm, m):
-        cnt[j] = 0
     sa = 0.0
     for i in range(n):
-        s = rowsum[i]
-        for j in range(nm, m):
-            a = A[i, j]
-            if a != 0.0:
-                c = cnt[j]
-                idx[j, c] = i
-                val[j, c] = a
-                cnt[j] = c + 1
-                s += abs(a) * max(abs(lo[j]), abs(hi[j]))
-                finite = finite and math.isfinite(a)
-        sa = max(sa, s)
+        sa = max(sa, rowsum[i])
     return sb + sa if finite else np.nan
 
 
@@ -1168,8 +1155,8 @@ def solve(A, b, lo, hi, w, c, x, r, work):
 
 
 @njit(cache=True)
-def solve_pattern(A, b, lo, hi, w, c, x, r, work, nm, pcnt, prow, jd0, jd1):
-    """:func:`solve` with the first ``nm`` columns' sparsity known (:func:`_pattern_scale`: ``prow[j, :pcnt[j]]``
+def solve_pattern(A, b, lo, hi, w, c, x, r, work, pcnt, prow, jd0, jd1):
+    """:func:`solve` with each column's sparsity known (:func:`_pattern_scale`: ``prow[j, :pcnt[j]]``
     ascending candidate rows of column ``j``, ``A`` zero at its other rows; ``pcnt[j] < 0``: all rows), so that
     only the candidates of those columns are read for the column sparsity: the same solution, status and
     steps as :func:`solve` to the bit (the full body's muscle block is ~5 % nonzero: ``A = R G`` with the
@@ -1182,7 +1169,7 @@ def solve_pattern(A, b, lo, hi, w, c, x, r, work, nm, pcnt, prow, jd0, jd1):
     idx = work[o_idx:o_idx + m * n].view(np.int64).reshape((m, n))
     o_val = _val_offset(n, m)
     val = work[o_val:o_val + m * n].reshape((m, n))
-    scale = _pattern_scale(A, b, lo, hi, nm, pcnt, prow, cnt, idx, val, r)  # r: scratch, as in solve
+    scale = _pattern_scale(A, b, lo, hi, pcnt, prow, cnt, idx, val, r)  # r: scratch, as in solve
     return _solve_scaled(A, b, lo, hi, w, c, x, r, work, scale, jd0, jd1)
 
 
