@@ -489,3 +489,45 @@ def test_solver_reads_the_muscle_columns_at_their_moment_arms_rows_only():
     ref = np.tril(AF @ (AF / GW.wb[:m][free]).T)
     # rounding only: the updates of later steps add and take out columns (a few ulps of the largest entry)
     np.testing.assert_allclose(np.tril(Hc), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+def test_the_muscle_rows_written_at_their_moment_arms_rows_are_the_dense_product():
+    """law_period writes the moment arms R, A = R G and b = tau - R F_p at each muscle's moment-arm rows only
+    (mujoco_terms.moment_arms_at_rows, moment_rows), and ground_allocation copies A into the QP's matrix at
+    those rows: standing with residuals off, the period's QP matrix (its muscle block) and b equal, to the bit,
+    the dense R (every DOF's moment arm summed as controlled_terms sums it) times G, and tau minus the dense
+    row sums in column order, written out here from MuJoCo's sparse moment arms at the period's state."""
+    m, d = standing_legs()
+    mdl = MuJoCoModel.from_mjmodel(m)
+    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.OFF))
+    state = loop.start(d=d)
+    ref = np.zeros((10, 3, mdl.n_c))
+    ref[:, 0] = d.qpos[mdl.controlled_qpos]
+    loop.advance(state, ref[:9])
+    d0 = mujoco.MjData(m)
+    mujoco.mj_copyData(d0, m, d)  # the last period's state (mj_step1 has run: its moment arms)
+    res = loop.advance(state, ref[9:])
+    assert state.fell is None and res.status[-1] == 0
+    W, GW = loop._work.arrays, state.ground_work
+    dof_ctl, dep, slope = loop._MD.dof_ctl, loop._MD.dep_master, W.slope
+    nr, nu = W.moment_arm.shape
+    R = np.zeros((nr, nu))
+    for j in range(nu):  # controlled_terms' dense moment arms, in its order
+        for k in range(d0.moment_rowadr[j], d0.moment_rowadr[j] + d0.moment_rownnz[j]):
+            dof = d0.moment_colind[k]
+            if dof_ctl[dof] >= 0:
+                R[dof_ctl[dof], j] -= d0.actuator_moment[k]
+            elif dep[dof] >= 0:
+                R[dep[dof], j] -= slope[dof] * d0.actuator_moment[k]
+    assert np.count_nonzero(R) > 2 * nu and np.any(dep >= 0)  # several rows a muscle, couplings among them
+    b = W.tau.copy()
+    for c in range(nr):
+        for j in range(nu):  # the dense loop's order: column after column
+            b[c] -= R[c, j] * W.passive[j]
+    nk = int(GW.info[g.INFO_TAKEN])
+    Ag = GW.Ab[:nr * (nu + nk + 6)].reshape((nr, nu + nk + 6))
+    np.testing.assert_array_equal(Ag[:, :nu], R * W.gain)  # the same products: no tolerance
+    np.testing.assert_array_equal(W.alloc_rhs, b)  # the same sums in the same order
+    for j in range(nu):  # and the law's R at each muscle's rows is the dense one's (the rest is not written)
+        rows = GW.pat_rows[j, :GW.pat_cnt[j]]
+        np.testing.assert_array_equal(W.moment_arm[rows, j], R[rows, j], err_msg=str(j))

@@ -595,6 +595,45 @@ def contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J):
     return k
 
 
+@njit(cache=True, inline="always")
+def contact_rows(da, lay, sparse, dof_ctl, dep_master, rows, nk, j0, cnt, out):
+    """The law's rows each contact column ``J[:, k]`` of :func:`contact_columns` (``k < nk``, the same state and
+    ``rows``) can be nonzero on, from the sparsity of ``efc_J``'s row ``rows[k]`` (each DOF's row ``dof_ctl``, or
+    its independent joint's, ``dep_master``): into ``out[j0 + k, :cnt[j0 + k]]`` ascending, without repeats
+    (:func:`limbctl.plants.mujoco_terms.moment_rows`' form, for the solver's ``qp.solve_pattern``). ``J`` is zero
+    at the other rows, whatever ``efc_J``'s values (dense ``efc_J``, ``sparse`` false: every DOF's row)."""
+    nefc = _i4(da + lay.nefc)
+    nJ = _i4(da + lay.nJ)
+    nv = dof_ctl.shape[0]
+    n_row = nefc if sparse else 0
+    rownnz = carray(_ptr_i4(_u8(da + lay.efc_J_rownnz)), n_row)
+    rowadr = carray(_ptr_i4(_u8(da + lay.efc_J_rowadr)), n_row)
+    colind = carray(_ptr_i4(_u8(da + lay.efc_J_colind)), nJ if sparse else 0)
+    for k in range(nk):
+        e = rows[k]
+        j = j0 + k
+        n = 0
+        n_a = rownnz[e] if sparse else nv
+        a0 = rowadr[e] if sparse else 0
+        for a in range(a0, a0 + n_a):
+            dof = colind[a] if sparse else a - a0
+            i = dof_ctl[dof]
+            if i < 0:
+                i = dep_master[dof]
+                if i < 0:
+                    continue
+            p = n  # insertion into the sorted list (the DOFs mostly come in their rows' order)
+            while p > 0 and out[j, p - 1] > i:
+                p -= 1
+            if p > 0 and out[j, p - 1] == i:
+                continue
+            for q in range(n, p, -1):
+                out[j, q] = out[j, q - 1]
+            out[j, p] = i
+            n += 1
+        cnt[j] = n
+
+
 def root_mass_index(m: mujoco.MjModel, root_dof: int) -> np.ndarray:
     """``(nv, 6)`` int64: the index into ``MjData.M`` (MuJoCo 4's sparse lower triangle of the mass
     matrix: row ``i``'s entries ``M_rowadr[i] ... + M_rownnz[i]``, their columns ``M_colind``) of the
@@ -826,7 +865,9 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     """The period's allocation with contacts and the root (module docstring): ``x`` (nu,) the next
     activations (warm start in, solution out), ``r`` (nr,) the rows' residual; ``A`` ``(nr, nu)``,
     ``b`` (nr,) the muscles' rows as :func:`limbctl.control.law.law_period` builds them (the root's
-    rows: zero columns, ``tau`` of the root with ``v_root`` in it for ``ON``, without for ``OFF``).
+    rows: zero columns, ``tau`` of the root with ``v_root`` in it for ``ON``, without for ``OFF``); ``A`` is
+    read at each muscle's rows ``GW.pat_rows[j, :GW.pat_cnt[j]]`` only (``pat_cnt[j] < 0``: all rows), zero
+    elsewhere.
     ``GW``: the state's :class:`GroundArrays`; ``GP``: the :class:`GroundConsts`; ``lay``: the
     :class:`EfcLayout`; ``v_root`` (6,) the PID's root acceleration, ``v`` (nr,) the law's accelerations
     of its rows (:func:`contact_prediction`). ``PT``: the law's contact points
@@ -866,13 +907,22 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     n_rows = nr + n_t
     Ag = Ab[:n_rows * m].reshape((n_rows, m))
     bb = GW.b_ext
+    pc, pr = GW.pat_cnt, GW.pat_rows  # the muscles' rows: their moment arms' (law_period's; -1: all rows)
     for i in range(nr):
         for j in range(nu):
-            Ag[i, j] = A[i, j]
+            Ag[i, j] = 0.0
         for k in range(nk):
             Ag[i, nu + k] = J[i, k] * bw
         for t in range(n_t):
             Ag[i, m0 + t] = 0.0
+    for j in range(nu):  # A's muscle columns at their rows only (law_period writes A there alone)
+        if pc[j] < 0:
+            for i in range(nr):
+                Ag[i, j] = A[i, j]
+        else:
+            for p in range(pc[j]):
+                i = pr[j, p]
+                Ag[i, j] = A[i, j]
     if off:
         root_mass_columns(da, lay, GP.root_madr, GP.mass_size, root_dof, dof_ctl, dep_master, slope, damp_h, damping,
                           C)
@@ -914,11 +964,12 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         lob[j], hib[j], wb[j] = -s_box, s_box, (w_s if off else 1.0)
         cb[j] = v_root[q] if off else 0.0
         xb[j] = cb[j]
-    for c in range(n_res):  # reserve torques: optimal torque t_res, weight 1 (as a muscle's activation)
+    for i in range(nr):  # reserve torques: optimal torque t_res on its joint's row (written along Ag's rows)
+        for c in range(n_res):
+            Ag[i, nu + nk + 6 + c] = GP.reserve_opt[c] if i == c else 0.0
+    for c in range(n_res):  # weight 1 (as a muscle's activation)
         j = nu + nk + 6 + c
         t_c = GP.reserve_opt[c]
-        for i in range(nr):
-            Ag[i, j] = t_c if i == c else 0.0
         lob[j], hib[j], wb[j], cb[j], xb[j] = (-s_max if t_c > 0.0 else 0.0), (s_max if t_c > 0.0 else 0.0), 1.0, 0.0, 0.0
     last = work.shape[0] - 1
     if work[last] != nk:  # another set of columns: the least-squares starts are of another problem
@@ -950,8 +1001,12 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
                 break
         info[INFO_PASSES_OUT] = 1.0 if left > 0 else 0.0
     else:
-        pc, pr = GW.pat_cnt, GW.pat_rows  # the muscles' rows: their moment arms' (the law's); the edges', the root's: all
-        for j in range(nu, nu + nk + 6):
+        if pts:  # the law's points' edges: all rows
+            for j in range(nu, nu + nk):
+                pc[j] = -1
+        else:  # MuJoCo's edges: their Jacobian rows' DOFs'
+            contact_rows(da, lay, GP.sparse, dof_ctl, dep_master, rows, nk, nu, pc, pr)
+        for j in range(nu + nk, nu + nk + 6):  # the root's: all rows
             pc[j] = -1
         for c in range(n_res):  # a reserve's: its joint's
             pc[nu + nk + 6 + c] = 1

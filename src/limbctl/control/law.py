@@ -75,6 +75,8 @@ from limbctl.plants.mujoco_terms import (
     controlled_terms,
     dependent_curvature,
     excitation_for,
+    inverse_dynamics,
+    moment_arms_at_rows,
     moment_rows,
     muscle_terms,
     stiffness_rows,
@@ -129,7 +131,8 @@ LawArrays = namedtuple("LawArrays", (
 """Scratch of :func:`law_period` (:attr:`LawWork.arrays`), ``nr`` the law's rows: ``vfull, Mv, slope, curv2``
 ``(nv,)`` the full acceleration, ``M vfull``, the couplings' slopes and curvatures; ``tau`` ``(nr,)`` the
 inverse dynamics [N m]; ``moment_arm`` ``R`` ``(nr, nu)`` [m]; ``gain, passive`` ``G, F_p`` ``(nu,)`` the muscle
-terms [N]; ``alloc_matrix, alloc_rhs`` the allocation's rows ``A a' = b``; ``lo, hi`` ``(nu,)`` the activation
+terms [N]; ``alloc_matrix, alloc_rhs`` the allocation's rows ``A a' = b`` (a body on the ground:
+``moment_arm`` and ``alloc_matrix`` written at each muscle's rows only, ``GroundArrays.pat_rows``, the rest stale); ``lo, hi`` ``(nu,)`` the activation
 box; ``a_now`` ``(nu,)`` the activations at the period's start; ``residual`` ``(nr,)`` the torque residual
 [N m]; ``excitation`` ``(nu,)``; ``work`` the allocation's warm start
 (:func:`limbctl.control.allocation.make_work`, the state's); ``accel`` ``(nr,)`` the PID's accelerations of
@@ -374,19 +377,37 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
             row_err[n_c + i], row_rate[n_c + i] = GR.root_error[i], rr[7 + i] - qvel[GR.root_dof + i]
             row_acc[n_c + i] = rr[13 + i]
     dependent_curvature(qpos, dep_master, MD.dep_master_qpos, MD.dep_master_qpos0, MD.dep_poly, slope, W.curv2)
-    controlled_terms(ma, da, controlled, dof_ctl, dep_master, MD.dep_master_dof, slope, W.curv2, damp_h, MD.damping,
-                     D.qfrc_bias, D.qfrc_passive, qvel, v, D.actuator_moment, D.moment_rownnz, D.moment_rowadr,
-                     D.moment_colind, W.vfull, W.Mv, tau, R)
+    pc, pr = GR.work.pat_cnt, GR.work.pat_rows
+    if ground:  # the moment arms at their rows only (moment_rows: the muscles' columns' sparsity, also the solver's)
+        moment_rows(D.moment_rownnz, D.moment_rowadr, D.moment_colind, dof_ctl, dep_master, pc, pr)
+        inverse_dynamics(ma, da, dof_ctl, dep_master, MD.dep_master_dof, slope, W.curv2, damp_h, MD.damping,
+                         D.qfrc_bias, D.qfrc_passive, qvel, v, W.vfull, W.Mv, tau)
+        moment_arms_at_rows(D.actuator_moment, D.moment_rownnz, D.moment_rowadr, D.moment_colind, dof_ctl,
+                            dep_master, slope, pc, pr, R)
+    else:
+        controlled_terms(ma, da, controlled, dof_ctl, dep_master, MD.dep_master_dof, slope, W.curv2, damp_h,
+                         MD.damping, D.qfrc_bias, D.qfrc_passive, qvel, v, D.actuator_moment, D.moment_rownnz,
+                         D.moment_rowadr, D.moment_colind, W.vfull, W.Mv, tau, R)
     muscle_terms(D.actuator_length, D.actuator_velocity, MD.lengthrange, MD.acc0, MD.gainprm, MD.biasprm, G, Fp)
     activation_bounds(D.act, MD.act_adr, e_lo, e_hi, h, n_sub, tau_a, tau_d, smooth, act_lim, act_lo, act_hi, lo,
                       hi, a_now)
     nu = G.shape[0]
-    for c in range(nr):  # eq. 3: R (F_p + G a') = tau, as A a' = b
-        s = tau[c]
+    if ground:  # eq. 3 at R's rows only: each row's terms in the dense loop's order (j ascending), A's other
+        for c in range(nr):  # entries not written (ground_allocation reads A at these rows)
+            b[c] = tau[c]
         for j in range(nu):
-            A[c, j] = R[c, j] * G[j]
-            s -= R[c, j] * Fp[j]
-        b[c] = s
+            g, fp = G[j], Fp[j]
+            for p in range(pc[j]):
+                c = pr[j, p]
+                A[c, j] = R[c, j] * g
+                b[c] -= R[c, j] * fp
+    else:
+        for c in range(nr):  # eq. 3: R (F_p + G a') = tau, as A a' = b
+            s = tau[c]
+            for j in range(nu):
+                A[c, j] = R[c, j] * G[j]
+                s -= R[c, j] * Fp[j]
+            b[c] = s
     for j in range(nu):  # a warm start outside today's box is moved into it
         x[j] = min(max(x[j], lo[j]), hi[j])
     kt, unreach = S.kt, S.unreach
@@ -395,9 +416,7 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
         unreach[c] = False
         if kt[c] > 0.0 and not ground:
             n_k += 1
-    if ground:  # the muscles' columns' sparsity, for the solver (qp.solve_pattern)
-        moment_rows(D.moment_rownnz, D.moment_rowadr, D.moment_colind, dof_ctl, dep_master, GR.work.pat_cnt,
-                    GR.work.pat_rows)
+    if ground:
         status = ground_allocation(ma, da, GR.layout, A, b, lo, hi, w, x, r, GR.work, GR.consts, dof_ctl, dep_master,
                                    slope, damp_h, MD.damping, GR.root_dof, n_c, GR.root_v, v, GR.points)
     elif n_k == 0:

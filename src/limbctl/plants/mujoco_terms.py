@@ -129,7 +129,26 @@ def controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, sl
     out. ``curv2[d]``: the coupling's second derivative ``d2q_d/dq_m2``; ``dep_master_dof[d]``: the DOF
     address of ``d``'s independent joint. ``mj_step1`` must have run for the state (``qM``,
     ``qfrc_bias``, ``qfrc_passive``, ``actuator_moment`` current). ``Mv`` ``(nv,)``: work.
+    (:func:`inverse_dynamics` and the moment arms written dense; :func:`moment_arms_at_rows` writes them at
+    their rows only.)
     """
+    inverse_dynamics(ma, da, dof_ctl, dep_master, dep_master_dof, slope, curv2, damp_h, damping, qfrc_bias,
+                     qfrc_passive, qvel, v_c, vfull, Mv, tau_c)
+    R_c[:, :] = 0.0
+    for j in range(rownnz.shape[0]):
+        for k in range(rowadr[j], rowadr[j] + rownnz[j]):
+            dof = colind[k]
+            c = dof_ctl[dof]
+            if c >= 0:
+                R_c[c, j] -= moment[k]
+            elif dep_master[dof] >= 0:
+                R_c[dep_master[dof], j] -= slope[dof] * moment[k]
+
+
+@njit(cache=True, inline="always")
+def inverse_dynamics(ma, da, dof_ctl, dep_master, dep_master_dof, slope, curv2, damp_h, damping, qfrc_bias,
+                     qfrc_passive, qvel, v_c, vfull, Mv, tau_c):
+    """The inverse dynamics ``tau_c`` ``(nr,)`` [N m] of :func:`controlled_terms` alone (its arguments)."""
     nv = vfull.shape[0]
     for dof in range(nv):
         c = dof_ctl[dof]
@@ -143,7 +162,6 @@ def controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, sl
     mj_mulM(ma, da, Mv.ctypes.data, vfull.ctypes.data)
     for c in range(tau_c.shape[0]):
         tau_c[c] = 0.0
-    R_c[:, :] = 0.0
     for dof in range(nv):
         f = Mv[dof] + damp_h * damping[dof] * vfull[dof] + qfrc_bias[dof] - qfrc_passive[dof]
         c = dof_ctl[dof]
@@ -151,7 +169,17 @@ def controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, sl
             tau_c[c] += f
         elif dep_master[dof] >= 0:
             tau_c[dep_master[dof]] += slope[dof] * f
+
+
+@njit(cache=True, inline="always")
+def moment_arms_at_rows(moment, rownnz, rowadr, colind, dof_ctl, dep_master, slope, cnt, rows, R_c):
+    """The moment arms ``R_c`` of :func:`controlled_terms` written at each muscle's rows only
+    (``rows[j, :cnt[j]]``, :func:`moment_rows` of the same state): each such entry zeroed, then summed over
+    MuJoCo's moment arms in the same order, so it is :func:`controlled_terms`' to the bit; ``R_c``'s other
+    entries (zero there) are not written. The full body's ``R_c`` is ``(77, 416)`` with ~3.2 rows a muscle."""
     for j in range(rownnz.shape[0]):
+        for p in range(cnt[j]):
+            R_c[rows[j, p], j] = 0.0
         for k in range(rowadr[j], rowadr[j] + rownnz[j]):
             dof = colind[k]
             c = dof_ctl[dof]
