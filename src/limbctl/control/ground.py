@@ -576,12 +576,17 @@ def contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J):
     kmax = rows.shape[0]
     k = 0
     for e in range(nefc):
+        if typ[e] == CONTACT_PYRAMIDAL or typ[e] == CONTACT_FRICTIONLESS:
+            k += 1
+    for i in range(nr):  # the columns taken zeroed along J's rows (a column's entries lie kmax apart)
+        for q in range(min(k, kmax)):
+            J[i, q] = 0.0
+    k = 0
+    for e in range(nefc):
         if typ[e] != CONTACT_PYRAMIDAL and typ[e] != CONTACT_FRICTIONLESS:
             continue
         if k < kmax:
             rows[k] = e
-            for i in range(nr):
-                J[i, k] = 0.0
             n_a = rownnz[e] if sparse else nv
             a0 = rowadr[e] if sparse else e * nv
             for a in range(a0, a0 + n_a):

@@ -77,7 +77,6 @@ from limbctl.plants.mujoco_terms import (
     excitation_for,
     inverse_dynamics,
     moment_arms_at_rows,
-    moment_rows,
     muscle_terms,
     stiffness_rows,
 )
@@ -378,8 +377,7 @@ def law_period(ma, da, MD, D, W, S, x, w, qr, qdr, qddr, kp, kd, ki, z, damp_h, 
             row_acc[n_c + i] = rr[13 + i]
     dependent_curvature(qpos, dep_master, MD.dep_master_qpos, MD.dep_master_qpos0, MD.dep_poly, slope, W.curv2)
     pc, pr = GR.work.pat_cnt, GR.work.pat_rows
-    if ground:  # the moment arms at their rows only (moment_rows: the muscles' columns' sparsity, also the solver's)
-        moment_rows(D.moment_rownnz, D.moment_rowadr, D.moment_colind, dof_ctl, dep_master, pc, pr)
+    if ground:  # the moment arms at their rows only, and those rows (the muscles' columns' sparsity, the solver's)
         inverse_dynamics(ma, da, dof_ctl, dep_master, MD.dep_master_dof, slope, W.curv2, damp_h, MD.damping,
                          D.qfrc_bias, D.qfrc_passive, qvel, v, W.vfull, W.Mv, tau)
         moment_arms_at_rows(D.actuator_moment, D.moment_rownnz, D.moment_rowadr, D.moment_colind, dof_ctl,

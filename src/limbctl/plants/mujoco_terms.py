@@ -173,20 +173,33 @@ def inverse_dynamics(ma, da, dof_ctl, dep_master, dep_master_dof, slope, curv2, 
 
 @njit(cache=True, inline="always")
 def moment_arms_at_rows(moment, rownnz, rowadr, colind, dof_ctl, dep_master, slope, cnt, rows, R_c):
-    """The moment arms ``R_c`` of :func:`controlled_terms` written at each muscle's rows only
-    (``rows[j, :cnt[j]]``, :func:`moment_rows` of the same state): each such entry zeroed, then summed over
-    MuJoCo's moment arms in the same order, so it is :func:`controlled_terms`' to the bit; ``R_c``'s other
-    entries (zero there) are not written. The full body's ``R_c`` is ``(77, 416)`` with ~3.2 rows a muscle."""
+    """The moment arms ``R_c`` of :func:`controlled_terms` written at each muscle's rows only, and those rows
+    (:func:`moment_rows`' ``cnt``, ``rows``, the same), in one pass over MuJoCo's sparse moment arms: an entry
+    is zeroed when its row is first met, then summed over the moment arms in the same order as
+    :func:`controlled_terms` sums it, so it is that function's to the bit; ``R_c``'s other entries (zero
+    there) are not written. The full body's ``R_c`` is ``(77, 416)`` with ~3.2 rows a muscle."""
     for j in range(rownnz.shape[0]):
-        for p in range(cnt[j]):
-            R_c[rows[j, p], j] = 0.0
+        n = 0
         for k in range(rowadr[j], rowadr[j] + rownnz[j]):
             dof = colind[k]
-            c = dof_ctl[dof]
-            if c >= 0:
-                R_c[c, j] -= moment[k]
-            elif dep_master[dof] >= 0:
-                R_c[dep_master[dof], j] -= slope[dof] * moment[k]
+            i = dof_ctl[dof]
+            f = moment[k]
+            if i < 0:
+                i = dep_master[dof]
+                if i < 0:
+                    continue
+                f = slope[dof] * moment[k]
+            p = n  # insertion into the sorted list (the DOFs mostly come in their rows' order)
+            while p > 0 and rows[j, p - 1] > i:
+                p -= 1
+            if not (p > 0 and rows[j, p - 1] == i):
+                for q in range(n, p, -1):
+                    rows[j, q] = rows[j, q - 1]
+                rows[j, p] = i
+                n += 1
+                R_c[i, j] = 0.0
+            R_c[i, j] -= f
+        cnt[j] = n
 
 
 @njit(cache=True, inline="always")
