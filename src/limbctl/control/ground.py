@@ -1006,10 +1006,10 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
                 break
         info[INFO_PASSES_OUT] = 1.0 if left > 0 else 0.0
     else:
-        if pts:  # the law's points' edges: all rows
+        if pts or not GP.sparse:  # the law's points' edges, or a dense efc_J (every DOF: all rows): scanned
             for j in range(nu, nu + nk):
                 pc[j] = -1
-        else:  # MuJoCo's edges: their Jacobian rows' DOFs'
+        else:  # MuJoCo's sparse edges: their Jacobian rows' DOFs' (the full body's: 16 DOFs, ~12 of 77 rows)
             contact_rows(da, lay, GP.sparse, dof_ctl, dep_master, rows, nk, nu, pc, pr)
         for j in range(nu + nk, nu + nk + 6):  # the root's: all rows
             pc[j] = -1
