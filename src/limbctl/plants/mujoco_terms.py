@@ -129,7 +129,26 @@ def controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, sl
     out. ``curv2[d]``: the coupling's second derivative ``d2q_d/dq_m2``; ``dep_master_dof[d]``: the DOF
     address of ``d``'s independent joint. ``mj_step1`` must have run for the state (``qM``,
     ``qfrc_bias``, ``qfrc_passive``, ``actuator_moment`` current). ``Mv`` ``(nv,)``: work.
+    (:func:`inverse_dynamics` and the moment arms written dense; :func:`moment_arms_at_rows` writes them at
+    their rows only.)
     """
+    inverse_dynamics(ma, da, dof_ctl, dep_master, dep_master_dof, slope, curv2, damp_h, damping, qfrc_bias,
+                     qfrc_passive, qvel, v_c, vfull, Mv, tau_c)
+    R_c[:, :] = 0.0
+    for j in range(rownnz.shape[0]):
+        for k in range(rowadr[j], rowadr[j] + rownnz[j]):
+            dof = colind[k]
+            c = dof_ctl[dof]
+            if c >= 0:
+                R_c[c, j] -= moment[k]
+            elif dep_master[dof] >= 0:
+                R_c[dep_master[dof], j] -= slope[dof] * moment[k]
+
+
+@njit(cache=True, inline="always")
+def inverse_dynamics(ma, da, dof_ctl, dep_master, dep_master_dof, slope, curv2, damp_h, damping, qfrc_bias,
+                     qfrc_passive, qvel, v_c, vfull, Mv, tau_c):
+    """The inverse dynamics ``tau_c`` ``(nr,)`` [N m] of :func:`controlled_terms` alone (its arguments)."""
     nv = vfull.shape[0]
     for dof in range(nv):
         c = dof_ctl[dof]
@@ -143,7 +162,6 @@ def controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, sl
     mj_mulM(ma, da, Mv.ctypes.data, vfull.ctypes.data)
     for c in range(tau_c.shape[0]):
         tau_c[c] = 0.0
-    R_c[:, :] = 0.0
     for dof in range(nv):
         f = Mv[dof] + damp_h * damping[dof] * vfull[dof] + qfrc_bias[dof] - qfrc_passive[dof]
         c = dof_ctl[dof]
@@ -151,14 +169,37 @@ def controlled_terms(ma, da, controlled, dof_ctl, dep_master, dep_master_dof, sl
             tau_c[c] += f
         elif dep_master[dof] >= 0:
             tau_c[dep_master[dof]] += slope[dof] * f
+
+
+@njit(cache=True, inline="always")
+def moment_arms_at_rows(moment, rownnz, rowadr, colind, dof_ctl, dep_master, slope, cnt, rows, R_c):
+    """The moment arms ``R_c`` of :func:`controlled_terms` written at each muscle's rows only, and those rows
+    (:func:`moment_rows`' ``cnt``, ``rows``, the same), in one pass over MuJoCo's sparse moment arms: an entry
+    is zeroed when its row is first met, then summed over the moment arms in the same order as
+    :func:`controlled_terms` sums it, so it is that function's to the bit; ``R_c``'s other entries (zero
+    there) are not written. The full body's ``R_c`` is ``(77, 416)`` with ~3.2 rows a muscle."""
     for j in range(rownnz.shape[0]):
+        n = 0
         for k in range(rowadr[j], rowadr[j] + rownnz[j]):
             dof = colind[k]
-            c = dof_ctl[dof]
-            if c >= 0:
-                R_c[c, j] -= moment[k]
-            elif dep_master[dof] >= 0:
-                R_c[dep_master[dof], j] -= slope[dof] * moment[k]
+            i = dof_ctl[dof]
+            f = moment[k]
+            if i < 0:
+                i = dep_master[dof]
+                if i < 0:
+                    continue
+                f = slope[dof] * moment[k]
+            p = n  # insertion into the sorted list (the DOFs mostly come in their rows' order)
+            while p > 0 and rows[j, p - 1] > i:
+                p -= 1
+            if not (p > 0 and rows[j, p - 1] == i):
+                for q in range(n, p, -1):
+                    rows[j, q] = rows[j, q - 1]
+                rows[j, p] = i
+                n += 1
+                R_c[i, j] = 0.0
+            R_c[i, j] -= f
+        cnt[j] = n
 
 
 @njit(cache=True, inline="always")
