@@ -100,11 +100,29 @@ def test_singular_gain_falls_back_without_nan():
 def test_saturation_flagged_and_bounded_with_anti_windup():
     # a raw 56 deg step asks for far more than one period can give
     plant, ctl = make_loop(GravityPlane.HORIZONTAL, 97.0, WN)
+    steps = []  # per period: (integral before, integral after, angle error, saturated)
+    update = ctl.update
+
+    def recorded(plant_, q_r, qd_r, qdd_r):
+        z0, err = ctl.integral.copy(), np.asarray(q_r, float) - plant_.q
+        out = update(plant_, q_r, qd_r, qdd_r)
+        steps.append((z0, ctl.integral.copy(), err, out.saturated.copy()))
+        return out
+
+    ctl.update = recorded
     res = simulate(plant, ctl, StepReference(math.radians(97), math.radians(41)), 1.5, 1e-3)
     assert res.saturated.any()
+    # conditional integration (Astrom & Hagglund 2006, sec. 3.5): a saturated period leaves the integral as it
+    # was, exactly; any other adds err dt (one multiply-add: rounding only, 1e-15 on an integral below ~0.1 rad s)
+    z0, z1, err, sat = (np.array(x) for x in zip(*steps))
+    assert sat.sum() > 10 and (~sat).sum() > 10  # both kinds of period were checked
+    np.testing.assert_array_equal(z1[sat], z0[sat])
+    np.testing.assert_allclose(z1[~sat], z0[~sat] + err[~sat] * 1e-3, rtol=0, atol=1e-15)
+    # and what it is for: the swing past 41 deg is 10.1 deg (17.9 deg integrating through the saturation)
+    assert 41.0 - math.degrees(res.position[:, 0].min()) < 12.0
     assert res.excitation.min() >= 0.0 and res.excitation.max() <= 1.0
     assert np.isfinite(res.position).all()
-    # conditional integration keeps the overshoot small and the loop settles (2 % band by 1.5 s)
+    # the loop settles (2 % band by 1.5 s)
     assert abs(math.degrees(res.position[-1, 0]) - 41.0) < 0.02 * 56
     summary = ex.summarize(res)
     assert summary["saturated_fraction"] > 0
