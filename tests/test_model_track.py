@@ -443,3 +443,30 @@ def test_the_pedestal_warnings_are_dropped_where_mujocos_floor_is_off():
     assert math.isfinite(pts.trajectory.report["foot_lock"]["leaves_floor_s"])  # the same path, the same time
     assert floor_warnings(pts) == [] and not [w for w in pts.trajectory.report["warnings"]
                                              if any(s in w for s in mt.MUJOCO_FLOOR_WARNINGS)]
+
+
+def test_the_floor_under_the_path_warning_is_dropped_where_mujocos_floor_is_off(tmp_path):
+    """The other MuJoCo-floor warning (trajectory.FLOOR_NOT_LEVEL): the trial is a treadmill walk (the pelvis
+    within 4 cm), so here its pelvis advances at 1.2 m/s as over ground (3 m in the 2.5 s, centred: past the
+    pedestal's 1.05 m radius, onto the floor plane 0.3 m below). Over MuJoCo's contacts the warning is given;
+    with --contacts points it is dropped, the warnings not about MuJoCo's floor kept. prepare only: no kernel."""
+    pytest.importorskip("myo_sim")
+    from limbctl.control.contact_points import ContactModel
+    from limbctl.experiments import model_track as mt
+    from limbctl.reference.opensim.trajectory import FLOOR_NOT_LEVEL
+
+    lines = IK.read_text().splitlines()
+    h = lines.index("endheader") + 1
+    tx = lines[h].split("\t").index("pelvis_tx")
+    rows = [ln.split() for ln in lines[h + 1:]]
+    t0 = float(rows[0][0])
+    for r in rows:
+        r[tx] = f"{float(r[tx]) + 1.2 * (float(r[0]) - t0):.8f}"
+    mot = tmp_path / "overground_ik.mot"
+    mot.write_text("\n".join(lines[:h + 1] + ["\t".join(r) for r in rows]) + "\n")
+    mj = mt.prepare(mt.config("myo:legs", str(mot), duration=0.1))
+    assert [w for w in mj.warnings if w.startswith(FLOOR_NOT_LEVEL)], mj.warnings
+    pts = mt.prepare(mt.config("myo:legs", str(mot), duration=0.1, contacts=ContactModel.POINTS))
+    assert not [w for w in pts.warnings if FLOOR_NOT_LEVEL in w], pts.warnings
+    kept = [w for w in mj.warnings if FLOOR_NOT_LEVEL not in w]
+    assert kept and set(kept) <= set(pts.warnings)  # e.g. the lumbar coordinates the model has not
