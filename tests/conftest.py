@@ -44,9 +44,12 @@ def slow_first_call(fn, seconds):
 # test_loops 361 (the De Groote lanes' compile, 341), test_serve_track 255, test_bvh_coordinates 192,
 # test_serve_browser 163, test_precompile 148; the next ~130 and below.
 # (`control_period` is gone since: `loop.control` and the Python-stepped twins run `run_periods`' precompiled
-# signature, so test_ground and the files after it no longer compile the law; test_bench still comes after
-# test_loops.)
-LONGEST_FIRST = ("test_ground.py", "test_model_track.py", "test_loops.py", "test_bench.py", "test_serve_track.py",
+# signature.) Measured again after a cold precompile on main 4f5ffa3 (2026-12-25, load 5-11 on the 2 cores: wall
+# seconds ~3-5x the CPU's): test_bench's module fixture (`bench --quick`) 365, the De Groote lanes' case of test_loops
+# 324 (its compile, 321: since, `limbctl precompile`'s first process compiles it in its wait for the law),
+# test_precompile 234; the next tests 77 and below. test_bench now comes before test_loops (no kernel of one is the
+# other's first use any more).
+LONGEST_FIRST = ("test_ground.py", "test_model_track.py", "test_bench.py", "test_loops.py", "test_serve_track.py",
                  "test_bvh_coordinates.py", "test_serve_browser.py", "test_precompile.py")
 
 

@@ -44,13 +44,16 @@ def warm_elbow_batch() -> None:
     (:func:`limbctl.loop.elbow.run_single`, both integrators) and the batch, as lanes on the bench's
     limbs (:func:`limbctl.loop.elbow.run_lanes`, Thelen's curves in the horizontal plane and in a
     vertical one) and limb by limb (:func:`limbctl.loop.elbow.run_batch_limbwise`), so that they
-    compile, or load from Numba's cache. The lane kernels of De Groote's curves are left to their
-    first use (they compile in ~10 s)."""
+    compile, or load from Numba's cache. Also De Groote's curves as lanes in the horizontal plane: no
+    command runs them, but the tests do (``test_loops``' lane case, ~70 s of compile on a quiet core),
+    and this step runs in the first process of ``limbctl precompile``, which waits ~2 min for the second
+    one (the law's compile) anyway; De Groote's lanes under gravity are left to their first use."""
     import numpy as np
 
     from limbctl.control.controller import Allocation, PIDGains
     from limbctl.loop import elbow
     from limbctl.plants.limb import ElbowParams, GravityPlane, Integrator, InertiaModel, pack
+    from limbctl.plants.muscle import CurveSet
     from limbctl.reference.targets import REF_SMOOTH
 
     n, dt, wn = 3, 1e-3, 20.0
@@ -65,6 +68,9 @@ def warm_elbow_batch() -> None:
                             int(integrator), qo, qdo, ao, sc)
         elbow.run_batch_limbwise(P, q0, np.zeros((n, 2)), REF_SMOOTH, q0, q1, wn, gains, dt, 2, 2,
                                  int(Allocation.SELECT), int(Integrator.EULER), qo, qdo, ao, sc)
+    Pd = np.tile(pack(ElbowParams.table1(GravityPlane.HORIZONTAL, curves=CurveSet.DEGROOTE)), (n, 1))
+    elbow.run_batch(Pd, q0, np.zeros((n, 2)), REF_SMOOTH, q0, q1, wn, gains, dt, 2, 2, int(Allocation.SELECT),
+                    int(Integrator.EULER), qo, qdo, ao, sc)
     q, qd, s = np.empty(3), np.empty(3), np.empty(3, dtype=np.bool_)
     e, a = np.empty((3, 2)), np.empty((3, 2))
     for integrator in Integrator:
