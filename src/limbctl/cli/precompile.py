@@ -14,17 +14,46 @@ LAW_STEP = 5
 law on the ground, after it there: the same ``run_periods``, loaded, and the ground's own kernels)."""
 
 
-LAW_PROCESS = """import time
+LAW_PROCESS = """import os, time
+from limbctl.cli.precompile import compile_breakdown
+from limbctl.control.law import run_periods
 from limbctl.loop.precompile import warm_ground_law, warm_mujoco_law
 for step, warm in (({step!r}, warm_mujoco_law), ({ground!r}, warm_ground_law)):
     t, c = time.perf_counter(), time.process_time()
     warm()
     print(f"precompile {{step}}: done in the second process in {{time.perf_counter() - t:.1f}} s "
           f"({{time.process_time() - c:.1f}} s of CPU)", flush=True)
+    if os.environ.get("LIMBCTL_COMPILE_REPORT") and step == {step!r}:
+        print(compile_breakdown(run_periods), flush=True)
 """
 """The second process's program: steps :data:`LAW_STEP` and the next, each one's wall and CPU seconds printed as
 the others' are (the two processes' CPU seconds are what to balance: the longer bounds ``precompile``'s wall on
-two cores, and the check in a fresh process after both only loads, when nothing was lost)."""
+two cores, and the check in a fresh process after both only loads, when nothing was lost). With
+``LIMBCTL_COMPILE_REPORT`` set (as for the tests' compile report, ``tests/conftest.py``), where the law's compile
+went (:func:`compile_breakdown` of ``run_periods``)."""
+
+
+def compile_breakdown(dispatcher) -> str:
+    """Where the compiles of the njit ``dispatcher`` in this process went, one line per signature: Numba's own
+    timers (``compiler_lock``: the whole compile, its callees' included; ``llvm_lock``: LLVM's optimization and
+    code generation) and its compiler passes' seconds, longest first (``nopython_type_inference`` is the typing,
+    ``native_lowering`` the lowering to LLVM IR and LLVM's work, ``inline_inlinables`` the ``inline="always"``
+    callees' IR inlined). A signature loaded from the cache has none of these (said so)."""
+    lines = []
+    for sig in dispatcher.signatures:
+        md = dispatcher.overloads[sig].metadata or {}
+        timers, passes = md.get("timers"), md.get("pipeline_times", {}).get("nopython")
+        name = f"{dispatcher.py_func.__module__}.{dispatcher.py_func.__qualname__}"
+        if not timers or not passes:
+            lines.append(f"compile of {name}: loaded from the cache (no compile timers)")
+            continue
+        runs = sorted(((v.run, k.split("_", 1)[1]) for k, v in passes.items()), reverse=True)
+        top = ", ".join(f"{k} {s:.1f}" for s, k in runs[:5])
+        out = timers["compiler_lock"] - sum(s for s, _ in runs)
+        lines.append(f"compile of {name}: {timers['compiler_lock']:.1f} s (LLVM {timers['llvm_lock']:.1f} s); "
+                     f"passes, s: {top}; the other {len(runs) - 5} {sum(s for s, _ in runs[5:]):.1f}; "
+                     f"outside them {out:.1f}")
+    return "\n".join(lines)
 
 
 def precompile(log=print, parallel: bool = True) -> float:
