@@ -45,9 +45,11 @@ def warm_elbow_batch() -> None:
     limbs (:func:`limbctl.loop.elbow.run_lanes`, Thelen's curves in the horizontal plane and in a
     vertical one) and limb by limb (:func:`limbctl.loop.elbow.run_batch_limbwise`), so that they
     compile, or load from Numba's cache. Also De Groote's curves as lanes in the horizontal plane: no
-    command runs them, but the tests do (``test_loops``' lane case, ~70 s of compile on a quiet core),
-    and this step runs in the first process of ``limbctl precompile``, which waits ~2 min for the second
-    one (the law's compile) anyway; De Groote's lanes under gravity are left to their first use."""
+    command runs them, but the tests do (``test_loops``' lane case: 321 s of wall inside the tests, the
+    machine loaded; here ~20 s more CPU, 140 s for the step against 121), and this step runs in the first
+    process of ``limbctl precompile``, which waits for the second one (the law's compile: 452 s of CPU
+    against the first process's 338, loaded) anyway; De Groote's lanes under gravity are left to their
+    first use."""
     import numpy as np
 
     from limbctl.control.controller import Allocation, PIDGains
