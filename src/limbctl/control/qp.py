@@ -51,6 +51,17 @@ HESS_UPDATE_MAX = 4
 """A Newton step's Hessian is the last one updated when at most ``1 / HESS_UPDATE_MAX`` of the columns
 changed between free and bound, else summed anew [-] (an update costs a column's outer product, as the sum
 does, plus two copies of the lower triangle)."""
+SCHUR_PIVOT = 1e-8
+"""With a dense block (:func:`_ssn`'s ``jd0 .. jd1``), the Newton system is solved through the factor of the
+other columns' Hessian when each of its pivots is above this fraction of its row's curvature ``S_j`` (its
+curvature were all columns free), else through the modified Cholesky of the whole Hessian [-]: the whole
+Hessian's pivots are no smaller (it adds a semidefinite term), so above ``1e-13`` (:func:`_chol_mod`) its
+factor would be the plain Cholesky, and the margin keeps the reduced factor well conditioned."""
+SCHUR_MIN_ROWS = 40
+"""Rows from which a dense block of up to six columns is kept out of the Newton system's factor (its envelope
+Cholesky and the block by Woodbury, :func:`_schur_solve`) [-]: the captured standing QPs replayed, the full
+body's 77 rows 165.0 -> 118.2 us a solve, the legs' 20 rows 15.4 -> 16.3 (their whole factor is 0.5 us; README,
+*Bodies on the ground*)."""
 BVLS_MAXIT = 6
 """Outer BVLS iterations per muscle [-]."""
 
@@ -437,11 +448,17 @@ def _chol_mod(H, n, S):
 @njit(cache=True, inline="always")
 def _dot4(H, i, j, k):
     """``sum_{p < k} H[i, p] H[j, p]`` in four partial sums (``p`` mod 4), added pairwise."""
+    return _dot4_from(H, i, j, 0, k)
+
+
+@njit(cache=True, inline="always")
+def _dot4_from(H, i, j, p0, k):
+    """:func:`_dot4` over ``p0 <= p < k`` (the partial sums by ``p - p0`` mod 4)."""
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
     s3 = 0.0
-    p = 0
+    p = p0
     while p + 4 <= k:
         s0 += H[i, p] * H[j, p]
         s1 += H[i, p + 1] * H[j, p + 1]
@@ -459,9 +476,15 @@ def _dot4x4(H, i, j, k):
     """:func:`_dot4` of rows ``i .. i + 3`` against row ``j`` at once (each the same four partial sums in the
     same order, so the same numbers): sixteen independent sums where one row's four were bound by the adds'
     latency, and row ``j``'s values loaded once for the four."""
+    return _dot4x4_from(H, i, j, 0, k)
+
+
+@njit(cache=True, inline="always")
+def _dot4x4_from(H, i, j, p0, k):
+    """:func:`_dot4x4` over ``p0 <= p < k``."""
     a0 = a1 = a2 = a3 = b0 = b1 = b2 = b3 = 0.0
     c0 = c1 = c2 = c3 = e0 = e1 = e2 = e3 = 0.0
-    p = 0
+    p = p0
     while p + 4 <= k:
         h0 = H[j, p]
         h1 = H[j, p + 1]
@@ -518,6 +541,196 @@ def _chol_solve_pd(L, n, v):
         v[i] = v[i] / L[i, i]
         vi = v[i]
         for p in range(i):  # the column of L^T, subtracted along the row of L (its memory)
+            v[p] -= L[i, p] * vi
+
+
+@njit(cache=True)
+def _chol_env(H, n, S, fe, rd, lr):
+    """In-place lower Cholesky of the ``n x n`` symmetric ``H`` within its envelope: row ``i``'s entries left
+    of column ``fe[i]`` (``fe[i] <= i``) are zero, so are its factor's (a Cholesky factor fills no entry
+    outside the envelope; George & Liu 1981, *Computer Solution of Large Sparse Positive Definite Systems*,
+    ch. 4). Column by column as :func:`_chol_mod`, four rows at once against each pivot row, each dot product
+    from the later of the rows' first columns (the four rows': the earliest of them, an entry left of a row's
+    own first column a zero), down to the last row whose envelope reaches the column (``lr`` ``(n,)``
+    scratch); ``rd`` ``(n,)`` the pivots' reciprocals. Returns whether every pivot ``d_j`` was above
+    ``SCHUR_PIVOT S_j`` (else ``H`` is left part factored: the caller refactors)."""
+    for j in range(n):
+        lr[j] = -1.0
+    for i in range(n):
+        f = int(fe[i])
+        if i > lr[f]:
+            lr[f] = i
+    last = -1.0
+    for j in range(n):
+        last = lr[j] if lr[j] > last else last
+        lr[j] = last
+    for j in range(n):
+        fj = int(fe[j])
+        d = H[j, j] - _dot4_from(H, j, j, fj, j)
+        if not d > SCHUR_PIVOT * S[j]:
+            return False
+        ljj = math.sqrt(d)
+        H[j, j] = ljj
+        rl = 1.0 / ljj
+        rd[j] = rl
+        i = j + 1
+        end = int(lr[j]) + 1
+        while i + 4 <= end:
+            f0 = min(min(fe[i], fe[i + 1]), min(fe[i + 2], fe[i + 3]))
+            if f0 <= j:
+                p0 = int(f0) if f0 > fj else fj
+                d0, d1, d2, d3 = _dot4x4_from(H, i, j, p0, j)
+                H[i, j] = (H[i, j] - d0) * rl
+                H[i + 1, j] = (H[i + 1, j] - d1) * rl
+                H[i + 2, j] = (H[i + 2, j] - d2) * rl
+                H[i + 3, j] = (H[i + 3, j] - d3) * rl
+            i += 4
+        while i < end:
+            fi = int(fe[i])
+            if fi <= j:
+                H[i, j] = (H[i, j] - _dot4_from(H, i, j, fi if fi > fj else fj, j)) * rl
+            i += 1
+    return True
+
+
+@njit(cache=True)
+def _schur_solve(L, n, fe, rd, D, iw, free, jd0, Z, C, v):
+    """Solve ``(L L^T + U U^T) z = v`` in place on ``v[:n]``: ``L`` the envelope factor of :func:`_chol_env`
+    (the Hessian of the sparse columns), ``U`` ``(n, 6)`` the free dense columns ``D[p] / sqrt(w)`` (``D``
+    ``(nd, n)``, ``nd <= 6``; ``free[jd0 + p]`` 1 if column ``jd0 + p`` is free, a bound one's column of ``U``
+    zero). By the Sherman-Morrison-Woodbury identity on the factored form ``L (I + Y Y^T) L^T``,
+    ``Y = L^-1 U``: ``z = L^-T (v' - Y (I + Y^T Y)^-1 Y^T v')``, ``v' = L^-1 v`` (Golub & Van Loan 2013,
+    *Matrix Computations*, 4th ed., sec. 2.1.4), so the dense columns' rank-6 part stays out of the factor.
+    ``Y`` and ``v'`` in one pass over ``L``'s envelope (seven independent sums), ``Y^T Y`` and ``Y^T v'``
+    summed as ``Y``'s rows come. ``Z`` ``(n, 6)``, ``C`` ``(7, 6)``: scratch."""
+    nd = D.shape[0]
+    for i in range(n):
+        for k in range(6):
+            Z[i, k] = 0.0
+    for p in range(nd):
+        if free[jd0 + p] != 0.0:
+            sc = math.sqrt(iw[jd0 + p])
+            for i in range(n):
+                Z[i, p] = D[p, i] * sc
+    c00 = c10 = c11 = c20 = c21 = c22 = c30 = c31 = c32 = c33 = 0.0
+    c40 = c41 = c42 = c43 = c44 = c50 = c51 = c52 = c53 = c54 = c55 = 0.0
+    t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+    for i in range(n):
+        vi = v[i]
+        z0 = Z[i, 0]
+        z1 = Z[i, 1]
+        z2 = Z[i, 2]
+        z3 = Z[i, 3]
+        z4 = Z[i, 4]
+        z5 = Z[i, 5]
+        for p in range(int(fe[i]), i):
+            lp = L[i, p]
+            vi -= lp * v[p]
+            z0 -= lp * Z[p, 0]
+            z1 -= lp * Z[p, 1]
+            z2 -= lp * Z[p, 2]
+            z3 -= lp * Z[p, 3]
+            z4 -= lp * Z[p, 4]
+            z5 -= lp * Z[p, 5]
+        ri = rd[i]
+        vi *= ri
+        z0 *= ri
+        z1 *= ri
+        z2 *= ri
+        z3 *= ri
+        z4 *= ri
+        z5 *= ri
+        v[i] = vi
+        Z[i, 0] = z0
+        Z[i, 1] = z1
+        Z[i, 2] = z2
+        Z[i, 3] = z3
+        Z[i, 4] = z4
+        Z[i, 5] = z5
+        c00 += z0 * z0
+        c10 += z1 * z0
+        c11 += z1 * z1
+        c20 += z2 * z0
+        c21 += z2 * z1
+        c22 += z2 * z2
+        c30 += z3 * z0
+        c31 += z3 * z1
+        c32 += z3 * z2
+        c33 += z3 * z3
+        c40 += z4 * z0
+        c41 += z4 * z1
+        c42 += z4 * z2
+        c43 += z4 * z3
+        c44 += z4 * z4
+        c50 += z5 * z0
+        c51 += z5 * z1
+        c52 += z5 * z2
+        c53 += z5 * z3
+        c54 += z5 * z4
+        c55 += z5 * z5
+        t0 += z0 * vi
+        t1 += z1 * vi
+        t2 += z2 * vi
+        t3 += z3 * vi
+        t4 += z4 * vi
+        t5 += z5 * vi
+    C[0, 0] = 1.0 + c00
+    C[1, 0] = c10
+    C[1, 1] = 1.0 + c11
+    C[2, 0] = c20
+    C[2, 1] = c21
+    C[2, 2] = 1.0 + c22
+    C[3, 0] = c30
+    C[3, 1] = c31
+    C[3, 2] = c32
+    C[3, 3] = 1.0 + c33
+    C[4, 0] = c40
+    C[4, 1] = c41
+    C[4, 2] = c42
+    C[4, 3] = c43
+    C[4, 4] = 1.0 + c44
+    C[5, 0] = c50
+    C[5, 1] = c51
+    C[5, 2] = c52
+    C[5, 3] = c53
+    C[5, 4] = c54
+    C[5, 5] = 1.0 + c55
+    t = C[6]
+    t[0] = t0
+    t[1] = t1
+    t[2] = t2
+    t[3] = t3
+    t[4] = t4
+    t[5] = t5
+    # C = I + Y^T Y (>= I: its pivots >= 1), its Cholesky, and t = C^-1 Y^T v'
+    for k in range(6):
+        d = C[k, k]
+        for p in range(k):
+            d -= C[k, p] * C[k, p]
+        C[k, k] = math.sqrt(d)
+        for k2 in range(k + 1, 6):
+            s = C[k2, k]
+            for p in range(k):
+                s -= C[k2, p] * C[k, p]
+            C[k2, k] = s / C[k, k]
+    for k in range(6):
+        s = t[k]
+        for p in range(k):
+            s -= C[k, p] * t[p]
+        t[k] = s / C[k, k]
+    for k in range(5, -1, -1):
+        s = t[k]
+        for p in range(k + 1, 6):
+            s -= C[p, k] * t[p]
+        t[k] = s / C[k, k]
+    # v' - Y t, then L^-T
+    t0, t1, t2, t3, t4, t5 = t[0], t[1], t[2], t[3], t[4], t[5]
+    for i in range(n):
+        v[i] -= ((Z[i, 0] * t0 + Z[i, 1] * t1) + (Z[i, 2] * t2 + Z[i, 3] * t3)) + (Z[i, 4] * t4 + Z[i, 5] * t5)
+    for i in range(n - 1, -1, -1):
+        vi = v[i] * rd[i]
+        v[i] = vi
+        for p in range(int(fe[i]), i):  # the column of L^T, subtracted along the row of L (its memory)
             v[p] -= L[i, p] * vi
 
 
@@ -628,8 +841,17 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
             for k in range(int(cnt[j])):
                 vk = val[j, k]
                 S[int(idx[j, k])] += vk * vk * iwj
-    nd = jd1 - jd0 if 0 <= jd0 <= jd1 <= m and (jd1 - jd0) * n <= 2 * m * m else 0
+    nd = jd1 - jd0
+    nd = nd if 0 <= jd0 <= jd1 <= m and (nd + 9) * n + 42 <= 2 * m * m else 0
     D = work[o_N:o_N + nd * n].reshape((nd, n))
+    schur = 0 < nd <= 6 and n >= SCHUR_MIN_ROWS  # the dense block kept out of the factor (_schur_solve); its
+    # scratch after D
+    o_z = o_N + nd * n
+    Zs = work[o_z:o_z + 6 * n].reshape((n, 6))
+    fe = work[o_z + 6 * n:o_z + 7 * n]  # each row's first column in the sparse columns' Hessian
+    rd = work[o_z + 7 * n:o_z + 8 * n]
+    lr = work[o_z + 8 * n:o_z + 9 * n]
+    Cs = work[o_z + 9 * n:o_z + 9 * n + 42].reshape((7, 6))
     for p in range(nd):
         for i in range(n):
             D[p, i] = 0.0
@@ -672,9 +894,16 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
                     pf[j] = fr
                     sg = iw[j] if fr != 0.0 else -iw[j]
                     dc = 1.0 if fr != 0.0 else -1.0
+                    if schur and jd0 <= j < jd1:  # the dense block stays out of H (_schur_solve)
+                        for k1 in range(int(cnt[j])):
+                            rc[int(idx[j, k1])] += dc
+                        continue
+                    r0 = float(idx[j, 0]) if cnt[j] > 0 else 0.0
                     for k1 in range(int(cnt[j])):
                         i1 = int(idx[j, k1])
                         rc[i1] += dc
+                        if schur and fr != 0.0 and r0 < fe[i1]:  # fe is a superset of the envelope: widened only
+                            fe[i1] = r0
                         f = val[j, k1] * sg
                         for k2 in range(k1 + 1):
                             H[i1, int(idx[j, k2])] += f * val[j, k2]
@@ -687,11 +916,18 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
         else:
             for i in range(n):
                 rc[i] = 0.0
+                if schur:
+                    fe[i] = i
                 for k in range(i + 1):
                     H[i, k] = 0.0
             for j in range(m):
                 if jd0 <= j < jd1:  # the dense block, after the columns before it (below)
                     pf[j] = 1.0 if ulo[j] < u[j] < uhi[j] else 0.0
+                    if schur:  # kept out of H (_schur_solve): counted only
+                        if pf[j] != 0.0:
+                            for k1 in range(int(cnt[j])):
+                                rc[int(idx[j, k1])] += 1.0
+                        continue
                     if j == jd1 - 1:
                         for i in range(n):
                             for p in range(nd):
@@ -705,9 +941,12 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
                 if ulo[j] < u[j] < uhi[j]:  # lo < c + u / w < hi
                     pf[j] = 1.0
                     iwj = iw[j]
+                    r0 = float(idx[j, 0]) if cnt[j] > 0 else 0.0
                     for k1 in range(int(cnt[j])):
                         i1 = int(idx[j, k1])
                         rc[i1] += 1.0
+                        if schur and r0 < fe[i1]:
+                            fe[i1] = r0
                         f = val[j, k1] * iwj
                         for k2 in range(k1 + 1):
                             H[i1, int(idx[j, k2])] += f * val[j, k2]
@@ -721,7 +960,7 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
         # to its exact maximum (through the muscles it brings into their box) before any Newton step
         moved = False
         for i in range(n):
-            if H[i, i] != 0.0:
+            if (H[i, i] != 0.0) if not schur else (rc[i] != 0.0):
                 continue
             gi = b[i]
             for j in range(m):
@@ -752,8 +991,22 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
         for i in range(n):
             H[i, i] *= 1.0 + 1e-14  # the Newton step stays exact; rounding cannot make a pivot negative
             dl[i] = g[i]
-        _chol_mod(H, n, S)
-        _chol_solve_pd(H, n, dl)
+        if schur and _chol_env(H, n, S, fe, rd, lr):  # the sparse columns' factor, the dense block by Woodbury
+            _schur_solve(H, n, fe, rd, D, iw, pf, jd0, Zs, Cs, dl)
+        else:
+            if schur:  # a small pivot without the dense block: the whole Hessian's modified Cholesky
+                for i in range(n):
+                    for k in range(i + 1):
+                        H[i, k] = Hc[i, k]
+                for i in range(n):
+                    for p in range(nd):
+                        if pf[jd0 + p] != 0.0 and D[p, i] != 0.0:
+                            f = D[p, i] * iw[jd0 + p]
+                            for k in range(i + 1):
+                                H[i, k] += f * D[p, k]
+                    H[i, i] *= 1.0 + 1e-14
+            _chol_mod(H, n, S)
+            _chol_solve_pd(H, n, dl)
         slope = 0.0
         for i in range(n):
             slope += g[i] * dl[i]
