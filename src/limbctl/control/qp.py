@@ -807,7 +807,11 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
     summed anew they are added row by row of ``H`` from a dense copy (``D`` ``(jd1 - jd0, n)``, zeros
     included, in the scratch of :func:`_bvls`' normal equations), each entry's terms in the same column order
     as the sparse sum (a zero adds nothing), so the same Hessian to the bit with contiguous inner loops
-    (``jd0 = jd1``: none).
+    (``jd0 = jd1``: none). On :data:`SCHUR_MIN_ROWS` rows or more a block of up to six columns stays out of the
+    Hessian instead: the others' Hessian is factored within its envelope (:func:`_chol_env`, each row's first
+    column tracked as it is summed and updated) and the block's rank-``nd`` term solved by Woodbury
+    (:func:`_schur_solve`); a step whose reduced pivot falls below :data:`SCHUR_PIVOT` takes the whole
+    Hessian's modified Cholesky (the same Newton step within rounding either way).
     """
     n, m = A.shape
     (o_lam, o_dl, o_g, _, _, _, _, o_H, o_u, o_ut, _, _, _, _, _, _, _, _, o_cnt, _, o_idx, o_N, _,
