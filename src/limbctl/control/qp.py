@@ -851,11 +851,12 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
     schur = 0 < nd <= 6 and n >= SCHUR_MIN_ROWS  # the dense block kept out of the factor (_schur_solve); its
     # scratch after D
     o_z = o_N + nd * n
-    Zs = work[o_z:o_z + 6 * n].reshape((n, 6))
-    fe = work[o_z + 6 * n:o_z + 7 * n]  # each row's first column in the sparse columns' Hessian
-    rd = work[o_z + 7 * n:o_z + 8 * n]
-    lr = work[o_z + 8 * n:o_z + 9 * n]
-    Cs = work[o_z + 9 * n:o_z + 9 * n + 42].reshape((7, 6))
+    ns = n if schur else 0  # empty otherwise: a small problem's work may end before them
+    Zs = work[o_z:o_z + 6 * ns].reshape((ns, 6))
+    fe = work[o_z + 6 * ns:o_z + 7 * ns]  # each row's first column in the sparse columns' Hessian
+    rd = work[o_z + 7 * ns:o_z + 8 * ns]
+    lr = work[o_z + 8 * ns:o_z + 9 * ns]
+    Cs = work[o_z + 9 * ns:o_z + 9 * ns + (42 if schur else 0)].reshape((7 if schur else 0, 6))
     for p in range(nd):
         for i in range(n):
             D[p, i] = 0.0
