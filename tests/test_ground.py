@@ -336,12 +336,16 @@ def test_efc_layout_is_mujocos_declared_struct_on_any_state():
     pointers = g.EfcLayout._fields[2:g._DATA_FIELDS - 1]  # the arrays; then mjContact's pointer, size, pos offset
     for name in pointers:
         assert ctypes.c_uint64.from_address(base + getattr(lay, name)).value == getattr(d, name).ctypes.data, name
-    assert g.EfcLayout._fields[g._DATA_FIELDS - 1:] == ("contact", "contact_size", "contact_pos")
+    assert g.EfcLayout._fields[g._DATA_FIELDS - 1:] == ("contact", "contact_size", "contact_pos", "contact_geom",
+                                                         "time")
     adr = ctypes.c_uint64.from_address(base + lay.contact).value
     assert d.ncon >= 2
-    for k in (0, d.ncon - 1):  # each contact's pos read at the layout's stride and offset, exactly the bindings'
+    for k in (0, d.ncon - 1):  # each contact's pos and geoms read at the layout's stride and offsets, the bindings'
         pos = (ctypes.c_double * 3).from_address(adr + k * lay.contact_size + lay.contact_pos)
         np.testing.assert_array_equal(np.array(pos[:]), d.contact.pos[k])
+        geom = (ctypes.c_int32 * 2).from_address(adr + k * lay.contact_size + lay.contact_geom)
+        np.testing.assert_array_equal(np.array(geom[:]), d.contact.geom[k])
+    assert ctypes.c_double.from_address(base + lay.time).value == d.time > 0
     from mujoco.introspect import structs
 
     cls = g._c_struct("mjData", structs.STRUCTS, {})
@@ -489,3 +493,45 @@ def test_solver_reads_the_muscle_columns_at_their_moment_arms_rows_only():
     ref = np.tril(AF @ (AF / GW.wb[:m][free]).T)
     # rounding only: the updates of later steps add and take out columns (a few ulps of the largest entry)
     np.testing.assert_allclose(np.tril(Hc), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("constraint", [g.ContactConstraint.NONE, g.ContactConstraint.SOFT])
+def test_a_foot_the_reference_lifts_gives_the_plan_no_contact_edge(constraint):
+    """StanceSource.REFERENCE (g.planned_stance): standing on both feet, a plan that lifts the left foot takes its
+    contact edges out of the allocation (NONE: bound to 0; SOFT: out of the stance, force 0) and keeps the right
+    foot's, which then carries the load alone; with the plan's flags all 1 (both planted) the left foot's edges carry
+    load as with MuJoCo's own stance. One period, the law's compiled kernel of the other standing tests."""
+    from limbctl.mjlib import copy_data
+    from limbctl.reference.opensim.trajectory import collision_geoms
+
+    m, d0 = standing_legs()
+    mdl = MuJoCoModel.from_mjmodel(m)
+    params = GroundParams(residuals=ResidualMode.OFF, contact_constraint=constraint,
+                          stance_from=g.StanceSource.REFERENCE)
+    loop = MuscleLoop(mdl, LawParams(), ground=params)
+    feet = {s: np.array([m.body(f"calcn_{s}").id, m.body(f"toes_{s}").id]) for s in ("r", "l")}
+    geom_foot = np.full(m.ngeom, -1, np.int64)
+    for i, s in enumerate(("r", "l")):
+        geom_foot[collision_geoms(m, feet[s])] = i
+
+    def planned(flags):  # each contact edge's foot and planned force [N] after one period
+        state = loop.start(d=copy_data(m, d0))
+        state.ground_work = g.with_foot_plan(state.ground_work, np.array([flags], float), state.data.time,
+                                             loop.period.dt, geom_foot)
+        ref = np.zeros((1, 3, mdl.n_c))
+        ref[:, 0] = d0.qpos[mdl.controlled_qpos]
+        loop.advance(state, ref, final=True)  # the period allocated at the state, not stepped
+        gw, d = state.ground_work, state.data
+        nk = int(gw.info[g.INFO_TAKEN])
+        con = d.efc_id[gw.rows[:nk]]
+        foot = np.max(geom_foot[d.contact.geom[con]], axis=1)  # the floor's geom is no foot's (-1)
+        return foot, gw.force[:nk].copy(), gw.stance[:nk].copy()
+
+    foot, f_both, _ = planned([1.0, 1.0])
+    assert set(foot) == {0, 1}  # both feet on the floor
+    assert f_both[foot == 1].sum() > 0.2 * f_both.sum()  # planted, the left foot carries a share
+    foot, f, st = planned([1.0, 0.0])
+    assert np.all(f[foot == 1] == 0.0)  # exactly: bound (NONE) or out of the stance (SOFT)
+    assert f[foot == 0].sum() > 0.5 * f_both.sum()  # the right foot takes the load (the root gives the rest)
+    if constraint is g.ContactConstraint.SOFT:
+        assert np.all(st[foot == 1] == 0.0) and st[foot == 0].any()

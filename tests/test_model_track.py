@@ -61,6 +61,8 @@ def _bad_cases(tmp_path):
         ([*m, "--mot", str(IK), "--residual-vertical", "0"], ["--residual-vertical", "(0, 1e4] N"]),
         ([*m, "--mot", str(IK), "--residuals", "off", "--residual-vertical", "50"],
          ["--residual-vertical goes with --residuals on"]),
+        ([*m, "--mot", str(IK), "--contact-constraint", "soft"], ["--contact-constraint soft goes with --residuals off"]),
+        ([*m, "--mot", str(IK), "--stance", "reference"], ["--stance reference goes with --residuals off"]),
         ([*m, "--mot", str(IK), "--contacts", "points", "--contact-capacity", "20"], ["--contact-capacity: ", "points.capacity_bw", "(0, 10]"]),
         ([*m, "--mot", str(IK), "--contact-smoothing", "x"], ["--contact-smoothing", "default or a weight"]),
         ([*m, "--mot", str(IK), "--mass", "300"], ["body_mass_kg (--mass)", "[20, 250] kg"]),
@@ -144,12 +146,14 @@ def test_track_writes_every_output_and_reports_the_fall(tmp_path, capsys):
     osim = pytest.importorskip("opensim")
     out = tmp_path / "walk"
     argv = ["track", "--model", "myo:legs", "--mot", str(IK), "--grf", str(GRF), "--grf-loads", str(LOADS),
-            "--duration", "1.5", "--residuals", "off", "--out", str(out), "--no-video", "--quiet"]
+            "--duration", "1.5", "--residuals", "off", "--contact-constraint", "none", "--stance", "contacts",
+            "--out", str(out), "--no-video", "--quiet"]
     rc = main(argv)
     err = capsys.readouterr().err
     s = json.loads((out / "summary.json").read_text())
-    # --residuals off: nothing but the contacts moves the root, and the walk falls (measured at 1.14 s with the
-    # ground branch's first cut, 0.64 s in): exit 2 with the time in one line, everything up to it written
+    # --residuals off: nothing but the contacts moves the root, and without the contact constraint the walk falls
+    # (measured at 1.61 s; 2.25 s with the defaults, past this run's end): exit 2 with the time in one line,
+    # everything up to it written
     assert rc == 2 and s["fell"] is not None and 0.6 < s["fell"] < 2.0
     assert err.count("\n") == 1 and f"fell at t={s['fell']:.4g} s" in err
     for name in ("joints.npz", "activations.sto", "muscle_forces.sto", "tracking.png", "residuals.png", "grf.png",
@@ -360,7 +364,8 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
     from limbctl.cli import _build_parser
     from limbctl.cli.track import analysis_flags
     from limbctl.control.contact_points import ContactModel
-    from limbctl.control.ground import ActuatorSet, ResidualBound
+    from limbctl.cli import track
+    from limbctl.control.ground import ActuatorSet, ContactConstraint, ResidualBound, ResidualMode, StanceSource
     from limbctl.experiments import model_track as mt
     from limbctl.experiments import track_outputs as to
     from limbctl.experiments import track_setup as ts
@@ -374,12 +379,19 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
     assert analysis and given == {}
     # the foot lock's default resolves with them (summary.json analysis_defaults lists it): off with residuals on
     assert defaults == {**{k: getattr(ts.ANALYSIS, k) for k in ts.ANALYSIS.__dataclass_fields__},
-                        "foot_lock": FootLock.OFF}
+                        "foot_lock": FootLock.OFF, **ts.WALK_LAW_DEFAULT[ResidualMode.ON]}
     assert defaults["contacts"] is ContactModel.POINTS and defaults["residual_force_vertical_n"] == 100.0
     assert defaults["residual_bound_shape"] is ResidualBound.VECTOR and defaults["contact_smoothing"] == 3.0
     given, defaults, analysis = parsed("--residuals", "off")
     assert not analysis and defaults["contacts"] is ContactModel.MUJOCO and defaults["omega_n"] == 20.0
     assert defaults["foot_lock"] is FootLock.ON  # MuJoCo's contacts: the stance feet locked (README)
+    # and the contact constraint on the reference's stance feet, the joints giving at the root's weight (README)
+    assert (defaults["contact_constraint"], defaults["stance_from"], defaults["joint_give_weight"]) == (
+        ContactConstraint.SOFT, StanceSource.REFERENCE, 1e4)
+    given, defaults, _ = parsed("--residuals", "off", "--contact-constraint", "none", "--stance", "contacts")
+    assert given == {"contact_constraint": ContactConstraint.NONE, "stance_from": StanceSource.CONTACTS}
+    assert "contact_constraint" not in defaults and defaults["joint_give_weight"] == 1e4  # applied with soft only
+    assert track.WALK_LAW_HELP == {k: ts.WALK_LAW_DEFAULT[ResidualMode.OFF][k].value for k in track.WALK_LAW_HELP}
     assert parsed("--residuals", "off", "--foot-lock", "height")[0] == {"foot_lock": FootLock.HEIGHT}
     given, defaults, analysis = parsed("--wn", "30", "--residual-vertical", "default", "--contact-capacity", "off")
     assert analysis and given == {"omega_n": 30.0, "residual_force_vertical_n": None, "contact_capacity_bw": None}

@@ -97,7 +97,8 @@ def test_serve_takes_tracks_resolved_configuration_and_runs_its_loop(tmp_path):
                                         "--duration", "0.1"])
     given, defaults, analysis = analysis_flags(targs)
     # nothing given; the foot lock's default resolves with them (off with residuals on)
-    assert analysis and set(defaults) == set(ts.AnalysisDefaults.__dataclass_fields__) | {"foot_lock"}
+    assert analysis and set(defaults) == set(ts.AnalysisDefaults.__dataclass_fields__) | {
+        "foot_lock", "contact_constraint", "stance_from", "joint_give_weight"}
     cfg = track_config(args)
     assert cfg == mt.config("myo:legs", str(IK), duration=0.1, **defaults, **given)  # what track --mot builds
     assert cfg == mt.analysis_config("myo:legs", str(IK), duration=0.1)

@@ -12,7 +12,7 @@ from limbctl.reference.opensim.forces import foot_loads, read_external_loads, re
 from limbctl.reference.opensim.mapping import load_mapping
 from limbctl.reference.opensim.storage import read_storage
 from limbctl.reference.opensim.trajectory import feet_clearance, motion_trajectory
-from limbctl.reference.stance_ik import FootLock, StanceParams, lock_feet, lock_reference
+from limbctl.reference.stance_ik import FootLock, StanceParams, lock_feet, lock_reference, reference_stance, stance_plan
 
 from gait_trial import GRF, IK, LOADS, MISSING
 
@@ -156,3 +156,29 @@ def test_the_swing_foot_keeps_its_clearance_and_the_root_its_vertical_accelerati
             assert "knee_angle_r" in lm.report["change"]
         elif params is old:
             assert rms > 0.1, rms  # measured 18.3 % g RMS, 70 % at most
+
+
+def test_the_stance_plan_lifts_a_foot_its_lead_before_the_reference_does():
+    """stance_plan: a period is planted (1) when every frame from its own (the one at or before it) through the frame
+    at t + lead is in stance, so a toe-off is planned ``lead`` early and a heel strike at its frame."""
+    time = np.arange(8) * 0.01  # frames at 100 Hz
+    st = np.array([[1, 1, 1, 0, 0, 1, 1, 1], [1, 1, 1, 1, 1, 1, 1, 1]], bool).T
+    ts = np.arange(16) * 0.005  # periods at 200 Hz
+    plan = stance_plan(time, st, ts, 0.01)
+    assert plan.shape == (16, 2) and plan.dtype == np.float64
+    # foot 0 is lifted at 0.03-0.049 s: lead 10 ms lifts it from 0.02 s (the frame at 0.02 + 0.01 is lifted)
+    np.testing.assert_array_equal(plan[:, 0], [1, 1, 1, 1, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1])
+    np.testing.assert_array_equal(plan[:, 1], np.ones(16))
+    np.testing.assert_array_equal(stance_plan(time, st, ts, 0.0)[:, 0], [1, 1, 1, 1, 1, 1, 0, 0, 0, 0] + [1] * 6)
+
+
+def test_the_reference_stance_is_the_locks(walk):
+    """reference_stance is the stance lock_feet locks (the plates' where they cover): the same frames."""
+    m, tr, loads = walk
+    pf = np.column_stack([np.interp(tr.time, loads.time, loads.force[list(loads.sides).index(s), :, 2])
+                          for s in tr.feet])
+    cov = (tr.time >= loads.time[0]) & (tr.time <= loads.time[-1])
+    lm = lock_feet(m, tr, FootLock.HEIGHT, 6.0, StanceParams(), pf, cov)
+    st = reference_stance(m, tr, loads)
+    np.testing.assert_array_equal(st, lm.stance)
+    assert st[:, 0].any() and (~st[:, 0]).any()  # both stance and swing on the walk

@@ -37,6 +37,17 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
                              "rate); 0: off (default 6, the gait convention)")
 
 
+def _walk_default(name: str) -> str:
+    """The help's text of ``--contact-constraint`` / ``--stance``'s default with residuals off
+    (:data:`limbctl.experiments.track_setup.WALK_LAW_DEFAULT`, written here: the parser is built without importing
+    MuJoCo; a test holds them equal)."""
+    return WALK_LAW_HELP[name]
+
+
+WALK_LAW_HELP = {"contact_constraint": "soft", "stance_from": "reference"}
+"""``--contact-constraint`` / ``--stance``'s defaults with ``--residuals off`` as the help states them."""
+
+
 FOOT_LOCK_CHOICES = ("off", "height", "on")
 """``--foot-lock``'s choices: :class:`limbctl.reference.stance_ik.FootLock`'s values (the parser is built without
 importing MuJoCo; a test holds them equal)."""
@@ -316,6 +327,18 @@ def add_parser(sub) -> None:
                          "from --start: the belt's displacement added to the root); off; default: with --mot on if "
                          "--residuals off, else off; summary.json 'foot_lock' gives the stance feet's height [cm] "
                          "and sliding [m/s] before and after and each coordinate's change [deg, cm]")
+    tp.add_argument("--contact-constraint", choices=["none", "soft"], default=None,
+                    help="--model with --residuals off: soft puts the stance contacts' acceleration in the "
+                         "allocation (each loaded pyramid edge's force MuJoCo's soft contact's, f = D (aref - J qdd) "
+                         "[N]; the root's acceleration [m/s^2, rad/s^2] gives first, then the joints'), none the "
+                         "joints' accelerations prescribed and the root's alone giving way; default "
+                         + _walk_default("contact_constraint") + "; refused with --residuals on")
+    tp.add_argument("--stance", choices=["contacts", "reference"], default=None,
+                    help="--model with --residuals off: which contact edges the allocation loads: contacts, every "
+                         "one MuJoCo reports; reference, only those of the feet the reference plants (the foot "
+                         "lock's stance: the plates' vertical force > 50 N, else the lower foot), a foot lifted from "
+                         "0.01 s before the reference's toe-off; default " + _walk_default("stance_from")
+                         + "; refused with --residuals on")
     tp.add_argument("--dt", type=positive, default=None, metavar="S",
                     help="control period [s] (default: 0.001 on the avatar; with --model the model's timestep, and a "
                          "period given must be a whole multiple of it)")
@@ -363,6 +386,10 @@ def main(args) -> int:
                            "not the avatar")
     if args.foot_lock is not None:
         raise LimbctlError("--foot-lock goes with --model MODEL (a MuJoCo model's feet on its floor), not the avatar")
+    for flag, v in (("--contact-constraint", args.contact_constraint), ("--stance", args.stance)):
+        if v is not None:
+            raise LimbctlError(f"{flag} goes with --model MODEL (a MuJoCo model on its contacts), not the avatar "
+                               "(animate --root physics has --contact-constraint)")
     if args.model is None:
         args.model = "avatar"
     if args.root is None:
@@ -495,7 +522,8 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     ``--foot-lock`` (``foot_lock``; ``serve`` has none) resolves here too, given or
     :func:`~limbctl.experiments.track_setup.foot_lock_default` (with ``--mot``: on with residuals off, else off)."""
     from limbctl.control.ground import ResidualBound, ResidualMode
-    from limbctl.experiments.track_setup import analysis_applies, analysis_defaults, foot_lock_default
+    from limbctl.experiments.track_setup import (analysis_applies, analysis_defaults, foot_lock_default,
+                                                 walk_law_default)
     from limbctl.reference.stance_ik import FootLock
 
     typed = {k: getattr(args, flag[2:].replace("-", "_"), None) for k, flag in ANALYSIS_FLAGS.items()}
@@ -509,6 +537,12 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
         given["foot_lock"] = FootLock(args.foot_lock)
     else:
         defaults["foot_lock"] = foot_lock_default(args.mot, residuals)
+    walk = walk_law_default(residuals)  # --contact-constraint, --stance (serve has neither), the give weight (no flag)
+    for name, flag in (("contact_constraint", "contact_constraint"), ("stance_from", "stance")):
+        v = getattr(args, flag, None)
+        if v is not None:
+            given[name] = type(walk.pop(name))(v)
+    defaults.update(walk)
     if (given.get("residual_bound_shape", ResidualBound.AXIS) is not ResidualBound.AXIS
             and residuals is ResidualMode.ON and {**defaults, **given}["residual_bound_bw"] is None):
         raise LimbctlError(f"--residual-peak {given['residual_bound_shape'].value} shapes the residual's bound: it "

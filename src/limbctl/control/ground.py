@@ -104,6 +104,17 @@ class ContactConstraint(enum.Enum):
     :attr:`GroundParams.joint_give_weight`) give, so that the foot moves as MuJoCo's contacts move it."""
 
 
+class StanceSource(enum.Enum):
+    """Which of MuJoCo's contact edges the plan may load (:attr:`GroundParams.stance_from`; residuals ``OFF``)."""
+
+    CONTACTS = "contacts"
+    """Every edge MuJoCo reports (with ``SOFT``, less those the plan would pull on)."""
+    REFERENCE = "reference"
+    """Those of the feet the reference plants: an edge of a foot the reference lifts, or lifts within
+    :attr:`GroundParams.stance_lead_s`, carries no planned force (``NONE``) and is not constrained (``SOFT``):
+    its toes may leave the floor as the reference's do (:func:`planned_stance`)."""
+
+
 class ContactTarget(enum.Enum):
     """Toward which force each contact row's planned force is drawn (:attr:`GroundParams.contact_target`)."""
 
@@ -250,6 +261,13 @@ class GroundParams:
         1 N m costing as a joint's give of 1 rad/s^2, far below the centre of mass. Without it (or at 1e3) the torso
         push is held by the trunk as a flywheel (the hip strategy) and the posture rocks 5-14 deg in the centre of
         mass's null space; 1e5-1e7 at a rate of 10 leave 2.0, 1.7, 1.8 deg RMS.
+    stance_from : StanceSource
+        Residuals ``OFF``, MuJoCo's contacts: which contact edges the plan loads. ``CONTACTS`` (default): every edge
+        MuJoCo reports; ``REFERENCE``: only a planted foot's, by the reference's stance per foot (the foot lock's,
+        :func:`limbctl.reference.stance_ik.stance_plan`), set on the state by the run (:func:`with_foot_plan`).
+    stance_lead_s : float
+        ``REFERENCE``: a foot whose stance the reference ends within this is lifted already [s] (0.01: two periods of
+        5 ms, the plan's toe-off before MuJoCo's).
     angmom_rate : float
         ``COM``: the centroidal angular momentum's gain toward the reference's [1/s], its rate's target
         ``h_ref' - k (h_G - h_ref)`` (Orin & Goswami 2013's ``h_G``, MuJoCo's ``subtree_angmom`` of the root;
@@ -286,6 +304,8 @@ class GroundParams:
     zmp_margin: float = 0.02
     angmom_weight: float = 1e6
     angmom_rate: float = 10.0
+    stance_from: StanceSource = StanceSource.CONTACTS
+    stance_lead_s: float = 0.01
 
     def __post_init__(self) -> None:
         check_enum("contacts", self.contacts, ContactModel)
@@ -303,6 +323,11 @@ class GroundParams:
         check_enum("contact_constraint", self.contact_constraint, ContactConstraint)
         check_positive("joint_give_weight", self.joint_give_weight, "(s^2/rad)^2")
         check_enum("balance_task", self.balance_task, BalanceTask)
+        check_enum("stance_from", self.stance_from, StanceSource)
+        check_nonnegative("stance_lead_s", self.stance_lead_s, "s")
+        if self.stance_from is not StanceSource.CONTACTS and (
+                self.residuals is not ResidualMode.OFF or self.contacts is not ContactModel.MUJOCO):
+            raise LimbctlError("stance_from=reference is the animation mode's (residuals off, MuJoCo's contacts)")
         for name, unit in (("com_weight", "(s^2/m)^2"), ("com_frequency", "rad/s")):
             check_positive(name, getattr(self, name), unit)
         for name, unit in (("zmp_margin", "m"), ("angmom_weight", "(N m)^-2"), ("angmom_rate", "1/s")):
@@ -452,13 +477,14 @@ def fell(qpos, qadr, rr, drop_max, cos_half_turn_max):
 EfcLayout = namedtuple("EfcLayout", ("nefc", "nJ", "efc_type", "efc_J_rownnz", "efc_J_rowadr", "efc_J_colind",
                                      "efc_J", "efc_force", "efc_D", "efc_aref", "M", "efc_id", "subtree_com",
                                      "subtree_linvel", "subtree_angmom", "qvel", "contact", "contact_size",
-                                     "contact_pos"))
+                                     "contact_pos", "contact_geom", "time"))
 """Byte offsets in MuJoCo's ``mjData`` struct of the fields of these names (:func:`efc_layout`): the two
 sizes (``int``) and the pointers (``mjtNum*`` / ``int*``) of the constraint rows, the pointer of the
 mass matrix ``M`` (MuJoCo 4's sparse lower triangle, row ``i``'s entries at ``M_rowadr[i]`` ...,
 columns ``M_colind``; :func:`root_mass_index`), of each row's contact (``efc_id``), the subtrees' centres of
-mass, velocities and angular momenta, the velocities and the contacts (``mjContact*``); and the size of
-``mjContact`` and the offset of its ``pos`` in it (the last two: of ``mjContact``, not ``mjData``)."""
+mass, velocities and angular momenta, the velocities and the contacts (``mjContact*``); the size of
+``mjContact`` and the offsets of its ``pos`` and ``geom`` in it (of ``mjContact``, not ``mjData``); and the
+offset of ``mjData.time`` (a double, not a pointer)."""
 _DATA_FIELDS = 17
 """The first fields of :data:`EfcLayout` that are ``mjData``'s."""
 _PROBE_XML = """<mujoco><option cone="pyramidal"/><worldbody><geom type="plane" size="1 1 .1"/>
@@ -525,9 +551,11 @@ def efc_layout() -> EfcLayout:
     cls = _c_struct("mjData", structs.STRUCTS, made)
     con = _c_struct("mjContact", structs.STRUCTS, made)
     off = {name: getattr(cls, name).offset for name in EfcLayout._fields[:_DATA_FIELDS] + ("ncon", "qpos")}
-    off["contact_size"], off["contact_pos"] = ctypes.sizeof(con), con.pos.offset
+    off["contact_size"], off["contact_pos"], off["contact_geom"] = ctypes.sizeof(con), con.pos.offset, con.geom.offset
+    off["time"] = cls.time.offset
     m = mujoco.MjModel.from_xml_string(_PROBE_XML)
     d = mujoco.MjData(m)
+    d.time = 0.125
     mujoco.mj_forward(m, d)
     if d.nefc == 0:
         raise LimbctlError("efc_layout: the probe has no constraint rows (MuJoCo's library changed?)")
@@ -542,6 +570,11 @@ def efc_layout() -> EfcLayout:
     pos = (ctypes.c_double * 3).from_address(adr + (d.ncon - 1) * off["contact_size"] + off["contact_pos"])
     if d.ncon < 2 or not np.array_equal(np.array(pos[:]), d.contact.pos[d.ncon - 1]):
         raise LimbctlError("efc_layout: mjContact's pos is not at its declared offset (MuJoCo's library changed?)")
+    geom = (ctypes.c_int32 * 2).from_address(adr + (d.ncon - 1) * off["contact_size"] + off["contact_geom"])
+    if not np.array_equal(np.array(geom[:]), d.contact.geom[d.ncon - 1]):
+        raise LimbctlError("efc_layout: mjContact's geom is not at its declared offset (MuJoCo's library changed?)")
+    if ctypes.c_double.from_address(base + off["time"]).value != d.time:
+        raise LimbctlError("efc_layout: mjData.time is not at its declared offset (MuJoCo's library changed?)")
     return EfcLayout(*(int(off[name]) for name in EfcLayout._fields))
 
 
@@ -709,7 +742,7 @@ GroundArrays = namedtuple("GroundArrays", (
     "Ab", "lob", "hib", "wb", "cb", "xb", "rb", "work", "rows", "contact_cols", "root_cols", "force",
     "root_unknowns", "wrench", "info", "f_applied", "reserve", "edge_qfrc", "qfrc_points", "point_force", "edge_scale",
     "f_prev", "edge_cap", "joint_cols", "joint_give", "b_ext", "stance", "row_err", "row_rate", "row_acc", "jac_com",
-    "jac_prev", "task_cols", "task_target", "balance", "qvel_save", "pat_cnt", "pat_rows"))
+    "jac_prev", "task_cols", "task_target", "balance", "qvel_save", "pat_cnt", "pat_rows", "foot_plan", "geom_foot"))
 """Scratch and warm start of :func:`ground_allocation` (:class:`GroundWork`): ``Ab, lob, hib, wb, cb, xb, rb``
 the problem's flat matrix, bounds, weights, targets, unknowns and residual; ``work`` the solver's warm
 start (:func:`limbctl.control.allocation.static_optimization_toward`; its last slot the contact rows it was
@@ -740,14 +773,19 @@ reference's angular momentum; :mod:`~limbctl.control.balance_task`), ``qvel_save
 while :func:`~limbctl.control.balance_task.balance_targets` sets the reference's; ``pat_cnt``
 ``(m,)``, ``pat_rows`` ``(m, nr)`` int the rows each column of the allocation can have nonzero, ascending (a muscle's
 filled by the law before the allocation, :func:`limbctl.plants.mujoco_terms.moment_rows`; -1: not known, all rows),
-so that the solver reads only those (:func:`limbctl.control.qp.solve_pattern`)."""
+so that the solver reads only those (:func:`limbctl.control.qp.solve_pattern`); the reference's stance
+(:attr:`GroundParams.stance_from` ``REFERENCE``, :func:`with_foot_plan`): ``foot_plan`` ``(P, S)`` each foot's flag per
+period (1: planted, 0: lifted or about to lift, another value: no say; no rows: MuJoCo's stance, the default), read at
+the period of the state's time (``info[INFO_PLAN_T0]``, ``info[INFO_PLAN_RATE]``), ``geom_foot`` ``(ngeom,)`` int the foot
+of each geom (-1: none); :func:`planned_stance`."""
 
 INFO_FOUND, INFO_TAKEN, INFO_PLAN, INFO_APPLIED, INFO_APPLIED_ROWS, INFO_PLANNED = 0, 1, 2, 5, 8, 9
-INFO_PASSES_OUT, INFO_GIVE_MAX = 10, 11
+INFO_PASSES_OUT, INFO_GIVE_MAX, INFO_PLAN_T0, INFO_PLAN_RATE = 10, 11, 12, 13
 """Slots of :attr:`GroundArrays.info`: the contact rows found and taken, the planned total contact force
 [N] (3 from :data:`INFO_PLAN`), the applied one [N] (3 from :data:`INFO_APPLIED`), the rows of
 ``f_applied`` (-1: none), 1 once a period was planned; with the contact constraint, 1 when the period's
-:data:`STANCE_PASSES` ran out with an edge still leaving the stance, and the largest joint give [rad/s^2]."""
+:data:`STANCE_PASSES` ran out with an edge still leaving the stance, and the largest joint give [rad/s^2]; the time of
+``foot_plan``'s first row [s] and its rows per second [1/s]."""
 
 
 class GroundWork:
@@ -767,10 +805,11 @@ class GroundWork:
         z = np.zeros
         self.arrays = GroundArrays(z(n * m), z(m), z(m), z(m), z(m), z(m), z(n), z(work_size(n, m) + 1),
                                    z(kmax, np.int64), z((nr, kmax)), z((nr, 6)), z(kmax), z(6), z(6),
-                                   z(12), z(kmax), z(n_c), z((kmax, nv)), z(nv), z((max(n_points, 1), 3)),
+                                   z(14), z(kmax), z(n_c), z((kmax, nv)), z(nv), z((max(n_points, 1), 3)),
                                    np.ones(kmax), z(max(n_points, 1) * n_edges), np.full(kmax, np.inf),
                                    z((nr, n_c)), z(n_c), z(n), z(kmax), z(nr), z(nr), z(nr), z((3, nv)), z((3, nv)), z((NT, kmax)),
-                                   z(NT), z(NB), z(nv), np.full(m, -1, np.int64), np.zeros((m, nr), np.int64))
+                                   z(NT), z(NB), z(nv), np.full(m, -1, np.int64), np.zeros((m, nr), np.int64),
+                                   z((0, 1)), np.full(1, -1, np.int64))
         self.arrays.info[INFO_APPLIED_ROWS] = -1.0
 
 
@@ -854,7 +893,10 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
     n_res = n_c if t_res > 0.0 else 0
     cons = GP.constrain and off and not pts  # the stance contacts' acceleration constraint (ContactConstraint.SOFT)
     stance = GW.stance
-    if cons:  # every edge MuJoCo reports starts in the stance; the passes take out those the plan would pull on
+    plan = off and not pts and GW.foot_plan.shape[0] > 0  # the reference's stance per foot (StanceSource.REFERENCE)
+    if plan:  # a foot the reference lifts gives no edge; SOFT's passes take out those the plan would pull on
+        planned_stance(da, lay, GW, rows, nk, stance)
+    elif cons:  # every edge MuJoCo reports starts in the stance; the passes take out those the plan would pull on
         for k in range(nk):
             stance[k] = 1.0
     n_g = n_c if cons else 0
@@ -907,6 +949,8 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
             cb[j] = min(max(w_t * fprev[rows[k]] / bw / (wr + w_t), 0.0), hib[j])
         else:
             wb[j], cb[j] = w_f, 0.0
+        if plan and stance[k] == 0.0:  # NONE: a lifted foot's edge carries no planned force
+            hib[j], cb[j] = 0.0, 0.0
         xb[j] = cb[j]
     for q in range(6):
         j = nu + nk + q
@@ -1000,6 +1044,46 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
         for i in range(3):
             info[INFO_APPLIED + i] = info[INFO_PLAN + i]
     return status
+
+
+@njit(cache=True, inline="always")
+def planned_stance(da, lay, GW, rows, nk, stance):
+    """``stance`` ``(nk,)`` out: 0 for each contact edge ``rows[k]`` of a geom on a foot the reference lifts (or is
+    about to lift) at the state's period, 1 for any other (:attr:`GroundParams.stance_from` ``REFERENCE``). The
+    period's row of ``GW.foot_plan`` is the state's time ``mjData.time`` from ``info[INFO_PLAN_T0]`` at
+    ``info[INFO_PLAN_RATE]`` rows a second (held at its ends); each edge's contact (``efc_id``) names its two geoms
+    (``mjContact.geom``), ``GW.geom_foot`` their feet: a foot flagged 0 (lifted) drops the edge, 1 (planted) or
+    another value keeps it (:func:`with_foot_plan`)."""
+    plan, geom_foot, info = GW.foot_plan, GW.geom_foot, GW.info
+    t = carray(_ptr_f8(da + lay.time), 1)[0]
+    i = min(max(int(round((t - info[INFO_PLAN_T0]) * info[INFO_PLAN_RATE])), 0), plan.shape[0] - 1)
+    nefc = _i4(da + lay.nefc)
+    efc_id = carray(_ptr_i4(_u8(da + lay.efc_id)), nefc)
+    con = _u8(da + lay.contact)
+    ng, nf = geom_foot.shape[0], plan.shape[1]
+    for k in range(nk):
+        stance[k] = 1.0
+        g = carray(_ptr_i4(con + efc_id[rows[k]] * lay.contact_size + lay.contact_geom), 2)
+        for side in range(2):
+            foot = geom_foot[g[side]] if 0 <= g[side] < ng else -1
+            if 0 <= foot < nf and plan[i, foot] == 0.0:
+                stance[k] = 0.0
+
+
+def with_foot_plan(work, plan: np.ndarray, t0: float, dt: float, geom_foot: np.ndarray):
+    """The ground work ``work`` (a :class:`GroundArrays`) with the reference's stance per foot: ``plan`` ``(P, S)``
+    [-] each foot's flag per period (1 planted, 0 lifted; :func:`planned_stance`), its first row at the state's time
+    ``t0`` [s] and one row every ``dt`` [s]; ``geom_foot`` ``(ngeom,)`` int the foot (column of ``plan``) of each geom
+    (-1: none). An empty ``plan`` restores MuJoCo's stance."""
+    plan = np.ascontiguousarray(np.asarray(plan, dtype=np.float64))
+    geom_foot = np.ascontiguousarray(np.asarray(geom_foot, dtype=np.int64))
+    if plan.ndim != 2 or geom_foot.ndim != 1 or geom_foot.size == 0:
+        raise LimbctlError(f"foot plan must be (periods, feet) with a (ngeom,) foot index, got {plan.shape} and "
+                           f"{geom_foot.shape}")
+    if not (math.isfinite(dt) and dt > 0 and math.isfinite(t0)):
+        raise LimbctlError(f"foot plan: dt must be > 0 s and t0 finite, got dt={dt!r}, t0={t0!r}")
+    work.info[INFO_PLAN_T0], work.info[INFO_PLAN_RATE] = float(t0), 1.0 / float(dt)
+    return work._replace(foot_plan=plan, geom_foot=geom_foot)
 
 
 STANCE_PASSES = 4

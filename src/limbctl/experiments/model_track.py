@@ -45,7 +45,8 @@ import mujoco
 import numpy as np
 
 from limbctl.control.contact_points import ContactModel, PointContacts
-from limbctl.control.ground import ActuatorSet, GroundParams, ResidualBound, ResidualMode, with_actuators
+from limbctl.control.ground import (ActuatorSet, ContactConstraint, GroundParams, ResidualBound, ResidualMode,
+                                   StanceSource, with_actuators, with_foot_plan)
 from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
 from limbctl.experiments.track_setup import (BODY_MASS_RANGE_KG, AnalysisDefaults, BodyMass, analysis_applies,
                                              analysis_defaults, plates_mass_kg, scale_mass,
@@ -59,9 +60,9 @@ from limbctl.reference.lowpass import LOWPASS_HZ
 from limbctl.reference.opensim.forces import SIDES, FootLoads, foot_loads, read_external_loads, read_plates
 from limbctl.reference.opensim.mapping import AUTO, detect, load_mapping
 from limbctl.reference.opensim.storage import read_storage
-from limbctl.reference.opensim.trajectory import (FLOOR_NOT_LEVEL, MotionTrajectory, RootScale, body_positions,
+from limbctl.reference.opensim.trajectory import (FLOOR_NOT_LEVEL, MotionTrajectory, RootScale, body_positions, collision_geoms,
                                                   feet_clearance, motion_trajectory)
-from limbctl.reference.stance_ik import LEAVES_FLOOR, FootLock, lock_reference
+from limbctl.reference.stance_ik import LEAVES_FLOOR, FootLock, lock_reference, reference_stance, stance_plan
 
 CHUNK_S = 0.05
 """The run advances this much simulated time per call [s]; the fall is checked between calls (and found
@@ -185,6 +186,14 @@ class ModelTrackConfig:
         The reference's stance feet put on the floor before the run (``--foot-lock``;
         :func:`limbctl.reference.stance_ik.lock_reference`): ``OFF`` (default) none, ``HEIGHT`` onto the floor,
         ``ON`` onto it and not sliding (a treadmill walk made the walk over ground, from the tracked start).
+    contact_constraint : ContactConstraint
+        ``--residuals off``: the law's contact constraint (``--contact-constraint``; :attr:`GroundParams.contact_constraint`).
+    stance_from : StanceSource
+        ``--residuals off``: which feet's contact edges the plan loads (``--stance``; :attr:`GroundParams.stance_from`):
+        ``REFERENCE`` those the reference plants (:func:`limbctl.reference.stance_ik.reference_stance`).
+    joint_give_weight : float or None
+        ``--contact-constraint soft``: the joints' acceleration give's weight [(s^2/rad)^2]
+        (:attr:`GroundParams.joint_give_weight`; None: its default).
     """
 
     model: str
@@ -219,9 +228,22 @@ class ModelTrackConfig:
     reserves_nm: float | None = None
     adjust_com_body: str | None = None
     foot_lock: FootLock = FootLock.OFF
+    contact_constraint: ContactConstraint = ContactConstraint.NONE
+    stance_from: StanceSource = StanceSource.CONTACTS
+    joint_give_weight: float | None = None
 
     def __post_init__(self) -> None:
         check_enum("foot_lock (--foot-lock)", self.foot_lock, FootLock)
+        check_enum("contact_constraint (--contact-constraint)", self.contact_constraint, ContactConstraint)
+        check_enum("stance_from (--stance)", self.stance_from, StanceSource)
+        if self.joint_give_weight is not None:
+            check_positive("joint_give_weight", self.joint_give_weight, "(s^2/rad)^2")
+        for name, flag, none in (("contact_constraint", "--contact-constraint", ContactConstraint.NONE),
+                                 ("stance_from", "--stance", StanceSource.CONTACTS)):
+            if getattr(self, name) is not none and (self.residuals is not ResidualMode.OFF
+                                                    or self.contacts is not ContactModel.MUJOCO):
+                raise LimbctlError(f"{flag} {getattr(self, name).value} goes with --residuals off (MuJoCo's contacts "
+                                   "under the law; with on the residual holds the root)")
         if self.adjust_com_body is not None and not (isinstance(self.adjust_com_body, str) and self.adjust_com_body):
             raise LimbctlError(f"adjust_com_body (--adjust-com) must be a body name (or None: off), "
                                f"got {self.adjust_com_body!r}")
@@ -348,6 +370,9 @@ class Prepared:
         acceleration (linear in the world frame, angular in the root's frame, as MuJoCo's ``qvel``).
     clipped : dict
         Controlled joints whose reference was clipped to the range: the largest excess [deg] and fraction.
+    stance : ndarray ``(F, S)`` bool or None
+        With :attr:`ModelTrackConfig.stance_from` ``REFERENCE``: the reference's stance per frame of ``trajectory``
+        and foot (its ``feet``' order; :func:`~limbctl.reference.stance_ik.reference_stance`).
     load_s : float
         Wall time of reading and preparing [s].
     """
@@ -372,6 +397,7 @@ class Prepared:
     warnings: list = field(default_factory=list)
     retarget: dict | None = None
     com_adjustment: dict | None = None
+    stance: np.ndarray | None = None
 
 
 def _spline(t: np.ndarray, x: np.ndarray):
@@ -426,6 +452,9 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
         else:
             fc = feet_clearance(mj, tr)
             loads = foot_loads(plates, tr.ground, tr.time, {s: fc[s][1] for s in fc})
+    stance = None
+    if cfg.stance_from is StanceSource.REFERENCE:  # the feet the reference plants, for the law's stance set
+        stance = reference_stance(mj, tr, loads)
     if cfg.foot_lock is not FootLock.OFF:  # the stance feet on the floor (reference/stance_ik.py)
         tr, loads = lock_reference(mj, tr, loads, cfg.foot_lock, cfg.lowpass_hz, float(tr.time[0] + cfg.start))
     if cfg.contacts is ContactModel.POINTS:  # MuJoCo's floor is not used: its warnings do not apply
@@ -495,7 +524,7 @@ def prepare(cfg: ModelTrackConfig) -> Prepared:
                             f"of the tracked {t0:.4g}-{ts[-1]:.4g} s: the GRF comparison is over that overlap")
     p = Prepared(mj, model, tr, loads, t0, n, dt, period, choice, table, qpos_ref, qpos_ref[:, ra:ra + 3].copy(),
                  qpos_ref[:, ra + 3:ra + 7].copy(), root_vel, root_acc, clipped, time.perf_counter() - t_load,
-                 warnings, retarget)
+                 warnings, retarget, stance=stance)
     if cfg.adjust_com_body is not None:
         p = replace(p, com_adjustment=adjust_mass_center(p, cfg.adjust_com_body))
     return p
@@ -659,7 +688,8 @@ def ground_params(cfg: ModelTrackConfig, p: Prepared) -> GroundParams:
         points = PointContacts(floor_velocity=floor_velocity(p), capacity_bw=cfg.contact_capacity_bw)
     ground = GroundParams(residuals=cfg.residuals, fall_drop=cfg.fall_drop_m, fall_turn_deg=cfg.fall_turn_deg,
                           contacts=cfg.contacts, points=points, residual_bound_bw=cfg.residual_bound_bw,
-                          residual_bound_shape=cfg.residual_bound_shape)
+                          residual_bound_shape=cfg.residual_bound_shape, contact_constraint=cfg.contact_constraint,
+                          stance_from=cfg.stance_from)
     ground = with_actuators(ground, cfg.actuators, p.model.controlled_names)
     if cfg.reserves_nm is not None:
         ground = replace(ground, reserve_torque=float(cfg.reserves_nm))
@@ -667,6 +697,8 @@ def ground_params(cfg: ModelTrackConfig, p: Prepared) -> GroundParams:
         ground = replace(ground, residual_force_vertical=float(cfg.residual_force_vertical_n))
     if cfg.contact_smoothing is not None:
         ground = replace(ground, contact_track_weight=float(cfg.contact_smoothing))
+    if cfg.joint_give_weight is not None and cfg.contact_constraint is ContactConstraint.SOFT:
+        ground = replace(ground, joint_give_weight=float(cfg.joint_give_weight))
     return ground
 
 
@@ -686,6 +718,13 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     compile_s = time.perf_counter() - t_c
     start, history = settle_activations(loop, start, p.table[:1], rows[:1], cfg.start_settle_periods)
     state = start_law(loop, copy_data(m, start), history)
+    if p.stance is not None and loop.ground.stance_from is StanceSource.REFERENCE:  # the feet the reference plants
+        tr = p.trajectory
+        plan = stance_plan(tr.time, p.stance, p.t0 + p.dt * np.arange(p.n + 1), loop.ground.stance_lead_s)
+        geom_foot = np.full(m.ngeom, -1, np.int64)
+        for i, s in enumerate(tr.feet):
+            geom_foot[collision_geoms(m, tr.feet[s])] = i
+        state.ground_work = with_foot_plan(state.ground_work, plan, state.data.time, p.dt, geom_foot)
     chunk = max(1, int(round(CHUNK_S / p.dt)))
     chunks, k, starts = [], 0, []
     with tqdm(total=p.n, disable=not progress, unit="period", desc="track", leave=False) as bar:

@@ -502,6 +502,39 @@ def lock_feet(m: mujoco.MjModel, tr: MotionTrajectory, mode: FootLock, lowpass_h
     return LockedMotion(replace(tr, qpos=qpos, qvel=qvel, qacc=qacc, report=rep), stance, shift, report)
 
 
+def _plate_force(tr: MotionTrajectory, loads) -> tuple:
+    """Each foot's plate vertical force at ``tr.time`` (``tr.feet``' order) and the frames the plates cover, or
+    ``(None, None)`` without ``loads``."""
+    if loads is None:
+        return None, None
+    order = [list(loads.sides).index(s) for s in tr.feet]
+    pf = np.column_stack([np.interp(tr.time, loads.time, loads.force[i, :, 2]) for i in order])
+    return pf, (tr.time >= loads.time[0]) & (tr.time <= loads.time[-1])
+
+
+def reference_stance(m: mujoco.MjModel, tr: MotionTrajectory, loads, params: StanceParams = StanceParams()):
+    """The stance ``(F, S)`` bool per frame of ``tr`` and foot (``tr.feet``' order) that :func:`lock_feet` locks
+    (:func:`stance_frames`: the plates ``loads`` where they cover, the feet's heights elsewhere), for the law's
+    stance set (:func:`stance_plan`). Of the trajectory before the lock (the lock keeps it)."""
+    pf, cov = _plate_force(tr, loads)
+    geoms = [collision_geoms(m, tr.feet[s]) for s in tr.feet]
+    return stance_frames(_foot_heights(m, tr.qpos, geoms, float(tr.floor_z)), params, pf, cov)
+
+
+def stance_plan(time: np.ndarray, stance: np.ndarray, ts: np.ndarray, lead_s: float) -> np.ndarray:
+    """``(K, S)`` float: each foot's flag at the law's periods ``ts`` ``(K,)`` [s] from the stance ``(F, S)`` bool at
+    the frames ``time`` ``(F,)`` [s] (each period the frame at or before it): 1 where the foot is in stance from ``t``
+    through ``t + lead_s`` [s] (every frame in between), else 0 (lifted, or lifting within ``lead_s``):
+    :attr:`limbctl.control.ground.GroundParams.stance_from` ``REFERENCE``'s plan (:func:`~limbctl.control.ground.
+    with_foot_plan`)."""
+    st = np.asarray(stance, bool)
+    last = time.size - 1
+    i0 = np.clip(np.searchsorted(time, ts, side="right") - 1, 0, last)
+    i1 = np.clip(np.searchsorted(time, ts + lead_s, side="right") - 1, 0, last)
+    lifted = np.cumsum(np.vstack([np.zeros((1, st.shape[1]), int), ~st]), axis=0)  # lifted frames before each
+    return ((lifted[i1 + 1] - lifted[i0]) == 0).astype(np.float64)
+
+
 def lock_reference(m: mujoco.MjModel, tr: MotionTrajectory, loads, mode: FootLock, lowpass_hz: float,
                    t_anchor: float, params: StanceParams = StanceParams()):
     """``track --mot --foot-lock``'s step: :func:`lock_feet` of ``tr`` with the stance from the force plates
@@ -509,11 +542,7 @@ def lock_reference(m: mujoco.MjModel, tr: MotionTrajectory, loads, mode: FootLoc
     frames; None: the feet's heights), anchored at ``t_anchor`` [s]; returns the adjusted trajectory and the
     loads with their centres of pressure moved with the root's horizontal shift (the plates' points stay under
     the feet), a warning in the report where the locked path leaves the floor's level."""
-    pf = cov = None
-    if loads is not None:
-        order = [list(loads.sides).index(s) for s in tr.feet]
-        pf = np.column_stack([np.interp(tr.time, loads.time, loads.force[i, :, 2]) for i in order])
-        cov = (tr.time >= loads.time[0]) & (tr.time <= loads.time[-1])
+    pf, cov = _plate_force(tr, loads)
     lm = lock_feet(m, tr, mode, lowpass_hz, params, pf, cov, t_anchor)
     out = lm.trajectory
     if loads is not None and mode is FootLock.ON:
