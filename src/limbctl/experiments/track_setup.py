@@ -166,14 +166,14 @@ WALK_GIVE_WEIGHT = 1e4
 """``track --mot --residuals off --contact-constraint soft``'s joint give weight [(s^2/rad)^2]
 (:attr:`~limbctl.control.ground.GroundParams.joint_give_weight`, whose own 1e6 the avatar keeps): the root's weight
 (1e4), so a joint gives as readily as the root. On the example walk (``--stance reference``, starts 0.5-0.8 s) the mean
-walked before a fall was 1.21 s at 1e4 against 0.99 s at 1e3, FIVE at 1e5, 0.88 s at 1e6 and 0.48 s at 1e8 (README,
-"The stance feet on the floor")."""
+walked before a fall was 1.21 s at 1e4 against 0.99 / 1.10 s at 1e3 / 3e3, 0.91 / 1.03 / 0.88 s at 3e4 / 1e5 / 1e6
+and 0.48 s at 1e8 (README, "The residuals-off walk")."""
 WALK_LAW_DEFAULT = {ResidualMode.OFF: {"contact_constraint": ContactConstraint.SOFT,
                                        "stance_from": StanceSource.REFERENCE, "joint_give_weight": WALK_GIVE_WEIGHT},
                     ResidualMode.ON: {"contact_constraint": ContactConstraint.NONE,
                                       "stance_from": StanceSource.CONTACTS, "joint_give_weight": None}}
 """``--contact-constraint``, ``--stance`` and the joints' give weight (no flag) with ``--model`` per ``--residuals``
-(:func:`walk_law_default`; README, "The stance feet on the floor"; measured on the example walk, the mean walked before a
+(:func:`walk_law_default`; README, "The residuals-off walk"; measured on the example walk, the mean walked before a
 fall over starts 0.5-0.8 s): with ``OFF`` the contact constraint on the reference's stance feet, 1.21 s, against 0.98 s
 with no constraint and MuJoCo's stance (the default before) and 0.73 s with no constraint and the reference's; with
 ``ON`` the residual holds the root and none applies."""
