@@ -776,8 +776,8 @@ filled by the law before the allocation, :func:`limbctl.plants.mujoco_terms.mome
 so that the solver reads only those (:func:`limbctl.control.qp.solve_pattern`); the reference's stance
 (:attr:`GroundParams.stance_from` ``REFERENCE``, :func:`with_foot_plan`): ``foot_plan`` ``(P, S)`` each foot's flag per
 period (1: planted, 0: lifted or about to lift, another value: no say; no rows: MuJoCo's stance, the default), read at
-the period of the state's time (``info[INFO_PLAN_T0]``, ``info[INFO_PLAN_RATE]``), ``geom_foot`` ``(ngeom,)`` int the foot
-of each geom (-1: none); :func:`planned_stance`."""
+the period of the state's time (``info[INFO_PLAN_T0]``, ``info[INFO_PLAN_RATE]``), ``geom_foot`` ``(ngeom,)`` int the
+foot of each geom (-1: none); :func:`planned_stance`."""
 
 INFO_FOUND, INFO_TAKEN, INFO_PLAN, INFO_APPLIED, INFO_APPLIED_ROWS, INFO_PLANNED = 0, 1, 2, 5, 8, 9
 INFO_PASSES_OUT, INFO_GIVE_MAX, INFO_PLAN_T0, INFO_PLAN_RATE = 10, 11, 12, 13

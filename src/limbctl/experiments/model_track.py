@@ -60,8 +60,8 @@ from limbctl.reference.lowpass import LOWPASS_HZ
 from limbctl.reference.opensim.forces import SIDES, FootLoads, foot_loads, read_external_loads, read_plates
 from limbctl.reference.opensim.mapping import AUTO, detect, load_mapping
 from limbctl.reference.opensim.storage import read_storage
-from limbctl.reference.opensim.trajectory import (FLOOR_NOT_LEVEL, MotionTrajectory, RootScale, body_positions, collision_geoms,
-                                                  feet_clearance, motion_trajectory)
+from limbctl.reference.opensim.trajectory import (FLOOR_NOT_LEVEL, MotionTrajectory, RootScale, body_positions,
+                                                  collision_geoms, feet_clearance, motion_trajectory)
 from limbctl.reference.stance_ik import LEAVES_FLOOR, FootLock, lock_reference, reference_stance, stance_plan
 
 CHUNK_S = 0.05
@@ -187,7 +187,8 @@ class ModelTrackConfig:
         :func:`limbctl.reference.stance_ik.lock_reference`): ``OFF`` (default) none, ``HEIGHT`` onto the floor,
         ``ON`` onto it and not sliding (a treadmill walk made the walk over ground, from the tracked start).
     contact_constraint : ContactConstraint
-        ``--residuals off``: the law's contact constraint (``--contact-constraint``; :attr:`GroundParams.contact_constraint`).
+        ``--residuals off``: the law's contact constraint (``--contact-constraint``;
+        :attr:`GroundParams.contact_constraint`).
     stance_from : StanceSource
         ``--residuals off``: which feet's contact edges the plan loads (``--stance``; :attr:`GroundParams.stance_from`):
         ``REFERENCE`` those the reference plants (:func:`limbctl.reference.stance_ik.reference_stance`).
