@@ -239,12 +239,6 @@ class ModelTrackConfig:
         check_enum("stance_from (--stance)", self.stance_from, StanceSource)
         if self.joint_give_weight is not None:
             check_positive("joint_give_weight", self.joint_give_weight, "(s^2/rad)^2")
-        for name, flag, none in (("contact_constraint", "--contact-constraint", ContactConstraint.NONE),
-                                 ("stance_from", "--stance", StanceSource.CONTACTS)):
-            if getattr(self, name) is not none and (self.residuals is not ResidualMode.OFF
-                                                    or self.contacts is not ContactModel.MUJOCO):
-                raise LimbctlError(f"{flag} {getattr(self, name).value} goes with --residuals off (MuJoCo's contacts "
-                                   "under the law; with on the residual holds the root)")
         if self.adjust_com_body is not None and not (isinstance(self.adjust_com_body, str) and self.adjust_com_body):
             raise LimbctlError(f"adjust_com_body (--adjust-com) must be a body name (or None: off), "
                                f"got {self.adjust_com_body!r}")
@@ -318,6 +312,12 @@ class ModelTrackConfig:
             raise LimbctlError("--grf-loads needs --grf (the force plates it assigns)")
         if not isinstance(self.fps, int) or isinstance(self.fps, bool) or self.fps < 1:
             raise LimbctlError(f"fps must be a positive integer [1/s], got {self.fps!r}")
+        for name, flag, none in (("contact_constraint", "--contact-constraint", ContactConstraint.NONE),
+                                 ("stance_from", "--stance", StanceSource.CONTACTS)):
+            if getattr(self, name) is not none and (self.residuals is not ResidualMode.OFF
+                                                    or self.contacts is not ContactModel.MUJOCO):
+                raise LimbctlError(f"{flag} {getattr(self, name).value} goes with --residuals off (MuJoCo's contacts "
+                                   "under the law; with on the residual holds the root)")
 
 
 def config(model: str, mot: str | None, **overrides) -> ModelTrackConfig:
