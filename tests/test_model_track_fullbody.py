@@ -122,6 +122,7 @@ def test_the_full_bodys_analysis_defaults_add_reserves_the_plates_mass_and_no_sm
     pytest.importorskip("myo_sim")
     from limbctl.cli import _build_parser, main
     from limbctl.cli.track import analysis_flags, analysis_text
+    from limbctl.control.ground import ResidualMode
     from limbctl.experiments import model_track as mt
     from limbctl.experiments import track_setup as ts
 
@@ -134,6 +135,8 @@ def test_the_full_bodys_analysis_defaults_add_reserves_the_plates_mass_and_no_sm
     assert defaults["reserves_nm"] == 1.0 and defaults["body_mass_kg"] is ts.BodyMass.PLATES
     assert defaults["contact_smoothing"] == 0.0
     assert defaults.pop("foot_lock").value == "off"  # --foot-lock's default resolves with them: off, residuals on
+    for k, v in ts.WALK_LAW_DEFAULT[ResidualMode.ON].items():  # and the walk's law (--contact-constraint, --stance)
+        assert defaults.pop(k) == v
     fields, own = ts.AnalysisDefaults.__dataclass_fields__, ("reserves_nm", "body_mass_kg", "contact_smoothing")
     assert defaults == {k: getattr(ts.ANALYSIS_MODELS["myo:fullbody"], k) for k in fields}
     assert {k: v for k, v in defaults.items() if k not in own} == {k: getattr(ts.ANALYSIS, k) for k in fields
