@@ -453,7 +453,7 @@ def test_mass_index_reads_the_full_mass_matrix():
 
 def test_solver_reads_the_muscle_columns_at_their_moment_arms_rows_only():
     """The ground QP's solver (qp.solve_pattern) reads each muscle's column only at the rows MuJoCo's sparse
-    moment arms give it (mujoco_terms.moment_rows, filled by the law each period): standing with residuals off
+    moment arms give it (mujoco_terms.moment_arms_at_rows, filled by the law each period): standing with residuals off
     (the root's six dense columns as a block), the column sparsity the solver left in its work is exactly the
     dense scan's of the period's A (every nonzero, in row order, the same values), and each muscle's candidate
     rows are ascending, without repeats, and hold all of its column's nonzeros."""
@@ -497,7 +497,7 @@ def test_solver_reads_the_muscle_columns_at_their_moment_arms_rows_only():
 
 def test_the_muscle_rows_written_at_their_moment_arms_rows_are_the_dense_product():
     """law_period writes the moment arms R, A = R G and b = tau - R F_p at each muscle's moment-arm rows only
-    (mujoco_terms.moment_arms_at_rows, moment_rows), and ground_allocation copies A into the QP's matrix at
+    (mujoco_terms.moment_arms_at_rows), and ground_allocation copies A into the QP's matrix at
     those rows: standing with residuals off, the period's QP matrix (its muscle block) and b equal, to the bit,
     the dense R (every DOF's moment arm summed as controlled_terms sums it) times G, and tau minus the dense
     row sums in column order, written out here from MuJoCo's sparse moment arms at the period's state."""

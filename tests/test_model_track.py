@@ -390,7 +390,8 @@ def test_residuals_on_defaults_to_the_analysis_configuration_with_a_vertical_res
         ContactConstraint.SOFT, StanceSource.REFERENCE, 1e4)
     given, defaults, _ = parsed("--residuals", "off", "--contact-constraint", "none", "--stance", "contacts")
     assert given == {"contact_constraint": ContactConstraint.NONE, "stance_from": StanceSource.CONTACTS}
-    assert "contact_constraint" not in defaults and defaults["joint_give_weight"] == 1e4  # applied with soft only
+    # the joints' give weight is the soft constraint's only: not listed as taken with none
+    assert "contact_constraint" not in defaults and defaults["joint_give_weight"] is None
     assert track.WALK_LAW_HELP == {k: ts.WALK_LAW_DEFAULT[ResidualMode.OFF][k].value for k in track.WALK_LAW_HELP}
     assert parsed("--residuals", "off", "--foot-lock", "height")[0] == {"foot_lock": FootLock.HEIGHT}
     given, defaults, analysis = parsed("--wn", "30", "--residual-vertical", "default", "--contact-capacity", "off")

@@ -12,7 +12,8 @@ from limbctl.reference.opensim.forces import foot_loads, read_external_loads, re
 from limbctl.reference.opensim.mapping import load_mapping
 from limbctl.reference.opensim.storage import read_storage
 from limbctl.reference.opensim.trajectory import feet_clearance, motion_trajectory
-from limbctl.reference.stance_ik import FootLock, StanceParams, lock_feet, lock_reference, reference_stance, stance_plan
+from limbctl.reference.stance_ik import (FootLock, StanceParams, foot_plan, lock_feet, lock_reference, reference_stance,
+                                        stance_plan)
 
 from gait_trial import GRF, IK, LOADS, MISSING
 
@@ -182,3 +183,36 @@ def test_the_reference_stance_is_the_locks(walk):
     st = reference_stance(m, tr, loads)
     np.testing.assert_array_equal(st, lm.stance)
     assert st[:, 0].any() and (~st[:, 0]).any()  # both stance and swing on the walk
+
+
+def test_the_foot_plan_gives_each_foot_the_column_of_its_own_plate(walk):
+    """stance_ik.foot_plan (track's --stance reference): each foot's collision geoms map to one column of the plan,
+    and that column's flags follow the foot's own force plate (the stance over the plates' span is theirs: > 50 N). A
+    swapped column would follow the other foot's plate: the two agree only in double support (~25 % of the walk)."""
+    m, tr, loads = walk
+    st = reference_stance(m, tr, loads)
+    plan, geom_foot = foot_plan(m, tr, st, tr.time, 0.0)  # one period per frame, no lead: the stance itself
+    assert plan.shape == (tr.time.size, len(tr.feet)) and geom_foot.shape == (m.ngeom,)
+    cov = (tr.time >= loads.time[0]) & (tr.time <= loads.time[-1])
+    for s, ids in tr.feet.items():
+        cols = set(geom_foot[np.isin(m.geom_bodyid, ids)].tolist()) - {-1}
+        assert len(cols) == 1, s  # every collision geom of the foot on one column
+        i = cols.pop()
+        fz = np.interp(tr.time, loads.time, loads.force[list(loads.sides).index(s), :, 2])
+        # 0.95: the plates' stance is the lock's there but for the frames stance_frames fills or trims at a
+        # contact's ends (a frame or two a step)
+        assert np.mean((plan[cov, i] == 1.0) == (fz[cov] > 50.0)) >= 0.95, s
+    assert np.all(geom_foot[~np.isin(m.geom_bodyid, np.concatenate(list(tr.feet.values())))] == -1)
+
+
+def test_a_foot_plan_is_refused_by_a_loop_that_would_not_read_it():
+    """MuscleLoop.set_foot_plan: only a loop on the ground whose stance_from is reference reads a plan; any other
+    refuses it in one line, nothing written (the kernel would ignore it)."""
+    from limbctl.loop.muscle_loop import LawParams, MuscleLoop
+    from limbctl.loop.precompile import MUSCLE_PAIR_XML
+    from limbctl.plants.mujoco_model import MuJoCoModel, load_mjmodel
+
+    model = MuJoCoModel.from_mjmodel(load_mjmodel(str(MUSCLE_PAIR_XML)))
+    loop = MuscleLoop(model, LawParams(dt=model.timestep))  # hanging: no ground
+    with pytest.raises(LimbctlError, match="stance_from must be 'reference'"):
+        loop.set_foot_plan(None, np.ones((2, 2)), 0.01, np.full(model.mjmodel.ngeom, -1))

@@ -51,7 +51,7 @@ def compile_breakdown(dispatcher) -> str:
         top = ", ".join(f"{k} {s:.1f}" for s, k in runs[:5])
         out = timers["compiler_lock"] - sum(s for s, _ in runs)
         lines.append(f"compile of {name}: {timers['compiler_lock']:.1f} s (LLVM {timers['llvm_lock']:.1f} s); "
-                     f"passes, s: {top}; the other {len(runs) - 5} {sum(s for s, _ in runs[5:]):.1f}; "
+                     f"passes, s: {top}; the other {max(len(runs) - 5, 0)} {sum(s for s, _ in runs[5:]):.1f}; "
                      f"outside them {out:.1f}")
     return "\n".join(lines)
 

@@ -37,15 +37,10 @@ def add_clip_window(parser, used: str, prefix: str = "") -> None:
                              "rate); 0: off (default 6, the gait convention)")
 
 
-def _walk_default(name: str) -> str:
-    """The help's text of ``--contact-constraint`` / ``--stance``'s default with residuals off
-    (:data:`limbctl.experiments.track_setup.WALK_LAW_DEFAULT`, written here: the parser is built without importing
-    MuJoCo; a test holds them equal)."""
-    return WALK_LAW_HELP[name]
-
-
 WALK_LAW_HELP = {"contact_constraint": "soft", "stance_from": "reference"}
-"""``--contact-constraint`` / ``--stance``'s defaults with ``--residuals off`` as the help states them."""
+"""``--contact-constraint`` / ``--stance``'s defaults with ``--mot`` and ``--residuals off`` as the help states them
+(:data:`limbctl.experiments.track_setup.WALK_LAW_DEFAULT`, written here: the parser is built without importing
+MuJoCo; a test holds them equal)."""
 
 
 FOOT_LOCK_CHOICES = ("off", "height", "on")
@@ -332,13 +327,14 @@ def add_parser(sub) -> None:
                          "allocation (each loaded pyramid edge's force MuJoCo's soft contact's, f = D (aref - J qdd) "
                          "[N]; the root's acceleration [m/s^2, rad/s^2] gives first, then the joints'), none the "
                          "joints' accelerations prescribed and the root's alone giving way; default "
-                         + _walk_default("contact_constraint") + "; refused with --residuals on")
+                         + WALK_LAW_HELP["contact_constraint"] + " with --mot, none with --bvh; soft refused with "
+                         "--residuals on")
     tp.add_argument("--stance", choices=["contacts", "reference"], default=None,
                     help="--model with --residuals off: which contact edges the allocation loads: contacts, every "
                          "one MuJoCo reports; reference, only those of the feet the reference plants (the foot "
                          "lock's stance: the plates' vertical force > 50 N, else the lower foot), a foot lifted from "
-                         "0.01 s before the reference's toe-off; default " + _walk_default("stance_from")
-                         + "; refused with --residuals on")
+                         "0.01 s before the reference's toe-off; default " + WALK_LAW_HELP["stance_from"]
+                         + " with --mot, contacts with --bvh; reference refused with --residuals on")
     tp.add_argument("--dt", type=positive, default=None, metavar="S",
                     help="control period [s] (default: 0.001 on the avatar; with --model the model's timestep, and a "
                          "period given must be a whole multiple of it)")
@@ -521,7 +517,7 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
     refused in one line, as it is with ``--residuals off`` (the config's refusal): it would shape nothing.
     ``--foot-lock`` (``foot_lock``; ``serve`` has none) resolves here too, given or
     :func:`~limbctl.experiments.track_setup.foot_lock_default` (with ``--mot``: on with residuals off, else off)."""
-    from limbctl.control.ground import ResidualBound, ResidualMode
+    from limbctl.control.ground import ContactConstraint, ResidualBound, ResidualMode
     from limbctl.experiments.track_setup import (analysis_applies, analysis_defaults, foot_lock_default,
                                                  walk_law_default)
     from limbctl.reference.stance_ik import FootLock
@@ -537,11 +533,13 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
         given["foot_lock"] = FootLock(args.foot_lock)
     else:
         defaults["foot_lock"] = foot_lock_default(args.mot, residuals)
-    walk = walk_law_default(residuals)  # --contact-constraint, --stance (serve has neither), the give weight (no flag)
+    walk = walk_law_default(args.mot, residuals)  # --contact-constraint, --stance (serve has neither), the give weight
     for name, flag in (("contact_constraint", "contact_constraint"), ("stance_from", "stance")):
         v = getattr(args, flag, None)
         if v is not None:
             given[name] = type(walk.pop(name))(v)
+    if given.get("contact_constraint", ContactConstraint.SOFT) is not ContactConstraint.SOFT:
+        walk["joint_give_weight"] = None  # the joints' give weight (no flag) is the soft constraint's only
     defaults.update(walk)
     if (given.get("residual_bound_shape", ResidualBound.AXIS) is not ResidualBound.AXIS
             and residuals is ResidualMode.ON and {**defaults, **given}["residual_bound_bw"] is None):

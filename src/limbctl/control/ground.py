@@ -264,10 +264,14 @@ class GroundParams:
     stance_from : StanceSource
         Residuals ``OFF``, MuJoCo's contacts: which contact edges the plan loads. ``CONTACTS`` (default): every edge
         MuJoCo reports; ``REFERENCE``: only a planted foot's, by the reference's stance per foot (the foot lock's,
-        :func:`limbctl.reference.stance_ik.stance_plan`), set on the state by the run (:func:`with_foot_plan`).
+        :func:`limbctl.reference.stance_ik.foot_plan`), given to the loop by
+        :meth:`limbctl.loop.muscle_loop.MuscleLoop.set_foot_plan` (which refuses it under ``CONTACTS``); until it is
+        given (the settling periods before a run) the law takes MuJoCo's stance.
     stance_lead_s : float
-        ``REFERENCE``: a foot whose stance the reference ends within this is lifted already [s] (0.01: two periods of
-        5 ms, the plan's toe-off before MuJoCo's).
+        ``REFERENCE``: a foot whose stance the reference ends within this is lifted already [s] (0.01: the plan's
+        toe-off five of the legs' 2 ms periods before MuJoCo's; the reference's frames are 16.7 ms apart at 60 Hz, so
+        the flag changes one frame early or not at all; with the joints' give at 1e6, 0 / 0.03 s walked 0.85 / 0.90 s on
+        average against 0.88 s, at 1e4 0.03 s walked 1.09 against 1.21 s: README "The residuals-off walk").
     angmom_rate : float
         ``COM``: the centroidal angular momentum's gain toward the reference's [1/s], its rate's target
         ``h_ref' - k (h_G - h_ref)`` (Orin & Goswami 2013's ``h_G``, MuJoCo's ``subtree_angmom`` of the root;
@@ -638,7 +642,7 @@ def contact_rows(da, lay, sparse, dof_ctl, dep_master, rows, nk, j0, cnt, out):
     """The law's rows each contact column ``J[:, k]`` of :func:`contact_columns` (``k < nk``, the same state and
     ``rows``) can be nonzero on, from the sparsity of ``efc_J``'s row ``rows[k]`` (each DOF's row ``dof_ctl``, or
     its independent joint's, ``dep_master``): into ``out[j0 + k, :cnt[j0 + k]]`` ascending, without repeats
-    (:func:`limbctl.plants.mujoco_terms.moment_rows`' form, for the solver's ``qp.solve_pattern``). ``J`` is zero
+    (:func:`limbctl.plants.mujoco_terms.moment_arms_at_rows`' form, for the solver's ``qp.solve_pattern``). ``J`` is zero
     at the other rows, whatever ``efc_J``'s values (dense ``efc_J``, ``sparse`` false: every DOF's row)."""
     nefc = _i4(da + lay.nefc)
     nJ = _i4(da + lay.nJ)
@@ -816,7 +820,7 @@ each task row's coefficient of each edge force [1/kg; m], ``task_target`` ``(NT,
 reference's angular momentum; :mod:`~limbctl.control.balance_task`), ``qvel_save`` ``(nv,)`` the state's ``qvel``
 while :func:`~limbctl.control.balance_task.balance_targets` sets the reference's; ``pat_cnt``
 ``(m,)``, ``pat_rows`` ``(m, nr)`` int the rows each column of the allocation can have nonzero, ascending (a muscle's
-filled by the law before the allocation, :func:`limbctl.plants.mujoco_terms.moment_rows`; -1: not known, all rows),
+filled by the law before the allocation, :func:`limbctl.plants.mujoco_terms.moment_arms_at_rows`; -1: not known, all rows),
 so that the solver reads only those (:func:`limbctl.control.qp.solve_pattern`); the reference's stance
 (:attr:`GroundParams.stance_from` ``REFERENCE``, :func:`with_foot_plan`): ``foot_plan`` ``(P, S)`` each foot's flag per
 period (1: planted, 0: lifted or about to lift, another value: no say; no rows: MuJoCo's stance, the default), read at
@@ -903,7 +907,8 @@ the law's contact points ``point_force`` ``(N, P, 3)`` each point's planned forc
 ``|g|`` [rad/s^2] and 1 where the :data:`STANCE_PASSES` ran out (an edge still leaving the stance; else 0)."""
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)  # not inline="always": Numba's IR inlining of this whole allocation cost a quarter of the
+# law's compile (warm_mujoco_law 375 -> 286 s of CPU, the records the same to the bit; README, "Compile time of the law")
 def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_master, slope, damp_h, damping,
                       root_dof, n_c, v_root, v, PT):
     """The period's allocation with contacts and the root (module docstring): ``x`` (nu,) the next

@@ -846,10 +846,10 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
                 vk = val[j, k]
                 S[int(idx[j, k])] += vk * vk * iwj
     nd = jd1 - jd0
-    nd = nd if 0 <= jd0 <= jd1 <= m and (nd + 9) * n + 42 <= 2 * m * m else 0
+    nd = nd if 0 <= jd0 <= jd1 <= m and nd * n <= 2 * m * m else 0
     D = work[o_N:o_N + nd * n].reshape((nd, n))
-    schur = 0 < nd <= 6 and n >= SCHUR_MIN_ROWS  # the dense block kept out of the factor (_schur_solve); its
-    # scratch after D
+    # the dense block kept out of the factor (_schur_solve); its scratch after D, where the work has room for it
+    schur = 0 < nd <= 6 and n >= SCHUR_MIN_ROWS and (nd + 9) * n + 42 <= 2 * m * m
     o_z = o_N + nd * n
     ns = n if schur else 0  # empty otherwise: a small problem's work may end before them
     Zs = work[o_z:o_z + 6 * ns].reshape((ns, 6))
@@ -1416,11 +1416,13 @@ def solve(A, b, lo, hi, w, c, x, r, work):
 def solve_pattern(A, b, lo, hi, w, c, x, r, work, pcnt, prow, jd0, jd1):
     """:func:`solve` with each column's sparsity known (:func:`_pattern_scale`: ``prow[j, :pcnt[j]]``
     ascending candidate rows of column ``j``, ``A`` zero at its other rows; ``pcnt[j] < 0``: all rows), so that
-    only the candidates of those columns are read for the column sparsity: the same solution, status and
-    steps as :func:`solve` to the bit (the full body's muscle block is ~5 % nonzero: ``A = R G`` with the
-    sparsity of MuJoCo's moment arms, :func:`limbctl.plants.mujoco_terms.moment_rows`); columns
-    ``jd0 .. jd1 - 1`` a dense block whose Hessian terms are summed by rows (:func:`_ssn`: the free root's six;
-    ``jd0 = jd1``: none), the same Hessian. ``n >= 2``."""
+    only the candidates of those columns are read for the column sparsity, the same sparsity and scale as
+    :func:`solve`'s scan (the full body's muscle block is ~5 % nonzero: ``A = R G`` with the sparsity of MuJoCo's
+    moment arms, :func:`limbctl.plants.mujoco_terms.moment_arms_at_rows`); columns ``jd0 .. jd1 - 1`` a dense
+    block whose Hessian terms are summed by rows (:func:`_ssn`: the free root's six; ``jd0 = jd1``: none). Below
+    :data:`SCHUR_MIN_ROWS` rows the same solution, status and steps as :func:`solve` to the bit; from it, with the
+    dense block, the Newton system by Woodbury on the block (:func:`_schur_solve`): the same within the solver's
+    tolerance (:data:`EQ_RTOL`). ``n >= 2``."""
     n, m = A.shape
     o_cnt, o_idx = _offsets(n, m)[18], _offsets(n, m)[20]
     cnt = work[o_cnt:o_cnt + m].view(np.int64)

@@ -46,7 +46,7 @@ import numpy as np
 
 from limbctl.control.contact_points import ContactModel, PointContacts
 from limbctl.control.ground import (ActuatorSet, ContactConstraint, GroundParams, ResidualBound, ResidualMode,
-                                   StanceSource, with_actuators, with_foot_plan)
+                                   StanceSource, with_actuators)
 from limbctl.errors import LimbctlError, check_enum, check_nonnegative, check_positive
 from limbctl.experiments.track_setup import (BODY_MASS_RANGE_KG, AnalysisDefaults, BodyMass, analysis_applies,
                                              analysis_defaults, plates_mass_kg, scale_mass,
@@ -61,8 +61,8 @@ from limbctl.reference.opensim.forces import SIDES, FootLoads, foot_loads, read_
 from limbctl.reference.opensim.mapping import AUTO, detect, load_mapping
 from limbctl.reference.opensim.storage import read_storage
 from limbctl.reference.opensim.trajectory import (FLOOR_NOT_LEVEL, MotionTrajectory, RootScale, body_positions,
-                                                  collision_geoms, feet_clearance, motion_trajectory)
-from limbctl.reference.stance_ik import LEAVES_FLOOR, FootLock, lock_reference, reference_stance, stance_plan
+                                                  feet_clearance, motion_trajectory)
+from limbctl.reference.stance_ik import LEAVES_FLOOR, FootLock, foot_plan, lock_reference, reference_stance
 
 CHUNK_S = 0.05
 """The run advances this much simulated time per call [s]; the fall is checked between calls (and found
@@ -239,6 +239,9 @@ class ModelTrackConfig:
         check_enum("stance_from (--stance)", self.stance_from, StanceSource)
         if self.joint_give_weight is not None:
             check_positive("joint_give_weight", self.joint_give_weight, "(s^2/rad)^2")
+            if self.contact_constraint is not ContactConstraint.SOFT:
+                raise LimbctlError("joint_give_weight is the contact constraint's (--contact-constraint soft); "
+                                   f"with {self.contact_constraint.value} it would weigh nothing")
         if self.adjust_com_body is not None and not (isinstance(self.adjust_com_body, str) and self.adjust_com_body):
             raise LimbctlError(f"adjust_com_body (--adjust-com) must be a body name (or None: off), "
                                f"got {self.adjust_com_body!r}")
@@ -720,12 +723,9 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     start, history = settle_activations(loop, start, p.table[:1], rows[:1], cfg.start_settle_periods)
     state = start_law(loop, copy_data(m, start), history)
     if p.stance is not None and loop.ground.stance_from is StanceSource.REFERENCE:  # the feet the reference plants
-        tr = p.trajectory
-        plan = stance_plan(tr.time, p.stance, p.t0 + p.dt * np.arange(p.n + 1), loop.ground.stance_lead_s)
-        geom_foot = np.full(m.ngeom, -1, np.int64)
-        for i, s in enumerate(tr.feet):
-            geom_foot[collision_geoms(m, tr.feet[s])] = i
-        state.ground_work = with_foot_plan(state.ground_work, plan, state.data.time, p.dt, geom_foot)
+        plan, geom_foot = foot_plan(m, p.trajectory, p.stance, p.t0 + p.dt * np.arange(p.n + 1),
+                                    loop.ground.stance_lead_s)
+        loop.set_foot_plan(state, plan, p.dt, geom_foot)
     chunk = max(1, int(round(CHUNK_S / p.dt)))
     chunks, k, starts = [], 0, []
     with tqdm(total=p.n, disable=not progress, unit="period", desc="track", leave=False) as bar:

@@ -165,9 +165,10 @@ def foot_lock_default(mot: str | None, residuals: ResidualMode) -> FootLock:
 WALK_GIVE_WEIGHT = 1e4
 """``track --mot --residuals off --contact-constraint soft``'s joint give weight [(s^2/rad)^2]
 (:attr:`~limbctl.control.ground.GroundParams.joint_give_weight`, whose own 1e6 the avatar keeps): the root's weight
-(1e4), so a joint gives as readily as the root. On the example walk (``--stance reference``, starts 0.5-0.8 s) the mean
+(1e4; why a joint giving as readily as the root walks further was not analysed). On the example walk (``--stance reference``, starts 0.5-0.8 s) the mean
 walked before a fall was 1.21 s at 1e4 against 0.99 / 1.10 s at 1e3 / 3e3, 0.91 / 1.03 / 0.88 s at 3e4 / 1e5 / 1e6
-and 0.48 s at 1e8 (README, "The residuals-off walk")."""
+and 0.48 s at 1e8 (README, "The residuals-off walk"): the best mean of those tried, though 1e3-1e5 lie within the
+runs' scatter (about +-0.15 s on a four-start mean)."""
 WALK_LAW_DEFAULT = {ResidualMode.OFF: {"contact_constraint": ContactConstraint.SOFT,
                                        "stance_from": StanceSource.REFERENCE, "joint_give_weight": WALK_GIVE_WEIGHT},
                     ResidualMode.ON: {"contact_constraint": ContactConstraint.NONE,
@@ -179,13 +180,14 @@ with no constraint and MuJoCo's stance (the default before) and 0.73 s with no c
 ``ON`` the residual holds the root and none applies."""
 
 
-def walk_law_default(residuals: ResidualMode) -> dict:
+def walk_law_default(mot: str | None, residuals: ResidualMode) -> dict:
     """What ``--contact-constraint`` and ``--stance`` not given take, and the joints' give weight
     (:attr:`ModelTrackConfig.contact_constraint`, :attr:`ModelTrackConfig.stance_from`,
     :attr:`ModelTrackConfig.joint_give_weight`): :data:`WALK_LAW_DEFAULT` per ``residuals``, resolved with the
     analysis configuration's fields (:func:`limbctl.cli.track.analysis_flags`) so ``summary.json``
-    ``analysis_defaults`` lists them."""
-    return dict(WALK_LAW_DEFAULT[residuals])
+    ``analysis_defaults`` lists them. With a BVH clip (``mot`` None) the ``ON`` entry whatever ``residuals``: the
+    walk's law was measured on OpenSim's walk only, and a clip's feet are not planned (as :func:`foot_lock_default`)."""
+    return dict(WALK_LAW_DEFAULT[residuals if mot is not None else ResidualMode.ON])
 
 
 BODY_MASS_RANGE_KG = (20.0, 250.0)

@@ -46,12 +46,14 @@ from limbctl.control.ground import (
     GroundRecord,
     GroundWork,
     ResidualMode,
+    StanceSource,
     contact_gap,
     efc_layout,
     extended_dof_ctl,
     find_root,
     fell,
     ground_consts,
+    with_foot_plan,
 )
 from limbctl.control.contact_points import ContactModel, contact_points, points_off, points_static, points_tuple
 from limbctl.control.law import (
@@ -726,6 +728,26 @@ class MuscleLoop:
                                "(MuscleLoop.set_stiffness); co-contraction is for Hill pairs")
         self._refuse_on_ground("co-contraction", level)
         self._set_target(state, "cocontraction", "co-contraction", level, dofs, 1.0, "")
+
+    def set_foot_plan(self, state: LoopState, plan, dt: float, geom_foot, t0: float | None = None) -> None:
+        """Give the law the reference's stance per foot (``GroundParams.stance_from`` ``REFERENCE``): ``plan``
+        ``(P, S)`` [-] each foot's flag per period (1 planted, 0 lifted or about to lift;
+        :func:`limbctl.reference.stance_ik.foot_plan`), its first row at ``t0`` [s] (default the state's time) and
+        one row every ``dt`` [s]; ``geom_foot`` ``(ngeom,)`` int the foot (column of ``plan``) of each geom (-1:
+        none). Checked here, once (:class:`LimbctlError`, nothing written). Before it is given (the settling
+        periods), the law takes MuJoCo's stance; an empty ``plan`` restores it. A loop whose ``stance_from`` is
+        ``CONTACTS`` (or a body not on the ground) refuses it: the kernel would not read it."""
+        if self.ground is None or self.ground.stance_from is not StanceSource.REFERENCE:
+            raise LimbctlError("set_foot_plan: the loop's GroundParams.stance_from must be 'reference' (residuals off, "
+                               "MuJoCo's contacts); it would not be read")
+        if state.ground_work is None:
+            raise LimbctlError("set_foot_plan: the state has no ground work (MuscleLoop.start it first)")
+        geom_foot = np.asarray(geom_foot)
+        if geom_foot.shape != (self.model.mjmodel.ngeom,):
+            raise LimbctlError(f"set_foot_plan: geom_foot must have shape ({self.model.mjmodel.ngeom},) (one per geom), "
+                               f"got {geom_foot.shape}")
+        state.ground_work = with_foot_plan(state.ground_work, plan, state.data.time if t0 is None else float(t0),
+                                           float(dt), geom_foot)
 
     def _refuse_on_ground(self, what: str, value) -> None:
         """Hill pairs on the ground (``ground`` given) take no stiffness or co-contraction target in this

@@ -173,8 +173,11 @@ def inverse_dynamics(ma, da, dof_ctl, dep_master, dep_master_dof, slope, curv2, 
 
 @njit(cache=True, inline="always")
 def moment_arms_at_rows(moment, rownnz, rowadr, colind, dof_ctl, dep_master, slope, cnt, rows, R_c):
-    """The moment arms ``R_c`` of :func:`controlled_terms` written at each muscle's rows only, and those rows
-    (:func:`moment_rows`' ``cnt``, ``rows``, the same), in one pass over MuJoCo's sparse moment arms: an entry
+    """The moment arms ``R_c`` of :func:`controlled_terms` written at each muscle's rows only, and those rows, in
+    one pass over MuJoCo's sparse moment arms (``moment_rownnz``, ``moment_rowadr``, ``moment_colind``: muscle
+    ``j``'s DOFs, each DOF's row ``dof_ctl`` or its independent joint's, ``dep_master``): ``rows[j, :cnt[j]]``
+    ascending, without repeats (``rows`` ``(nu, nr)``, ``cnt`` ``(nu,)`` int64; ``R_c`` is zero at the other rows
+    whatever the moment arms' values). An entry
     is zeroed when its row is first met, then summed over the moment arms in the same order as
     :func:`controlled_terms` sums it, so it is that function's to the bit; ``R_c``'s other entries (zero
     there) are not written. The full body's ``R_c`` is ``(77, 416)`` with ~3.2 rows a muscle."""
@@ -200,34 +203,6 @@ def moment_arms_at_rows(moment, rownnz, rowadr, colind, dof_ctl, dep_master, slo
                 R_c[i, j] = 0.0
             R_c[i, j] -= f
         cnt[j] = n
-
-
-@njit(cache=True, inline="always")
-def moment_rows(rownnz, rowadr, colind, dof_ctl, dep_master, cnt, rows):
-    """The rows of ``R_c`` (:func:`controlled_terms`) each muscle can have nonzero, from the sparsity of
-    MuJoCo's moment arms (``moment_rownnz``, ``moment_rowadr``, ``moment_colind``: muscle ``j``'s DOFs),
-    each DOF's row ``dof_ctl`` (or its independent joint's, ``dep_master``): into ``rows[j, :cnt[j]]``
-    ascending, without repeats (``rows`` ``(nu, nr)``, ``cnt`` ``(nu,)`` int64). ``R_c`` is zero at the
-    other rows, whatever the moment arms' values."""
-    for j in range(rownnz.shape[0]):
-        c = 0
-        for k in range(rowadr[j], rowadr[j] + rownnz[j]):
-            dof = colind[k]
-            i = dof_ctl[dof]
-            if i < 0:
-                i = dep_master[dof]
-                if i < 0:
-                    continue
-            p = c  # insertion into the sorted list (the DOFs mostly come in their rows' order)
-            while p > 0 and rows[j, p - 1] > i:
-                p -= 1
-            if p > 0 and rows[j, p - 1] == i:
-                continue
-            for q in range(c, p, -1):
-                rows[j, q] = rows[j, q - 1]
-            rows[j, p] = i
-            c += 1
-        cnt[j] = c
 
 
 @njit(cache=True, inline="always")

@@ -535,6 +535,19 @@ def stance_plan(time: np.ndarray, stance: np.ndarray, ts: np.ndarray, lead_s: fl
     return ((lifted[i1 + 1] - lifted[i0]) == 0).astype(np.float64)
 
 
+def foot_plan(m: mujoco.MjModel, tr: MotionTrajectory, stance: np.ndarray, ts: np.ndarray, lead_s: float):
+    """The reference's stance per foot for the law (``GroundParams.stance_from`` ``REFERENCE``;
+    :meth:`limbctl.loop.muscle_loop.MuscleLoop.set_foot_plan`): ``(plan, geom_foot)``, ``plan`` ``(K, S)`` the flags of
+    :func:`stance_plan` at the periods ``ts`` [s] from ``stance`` ``(F, S)`` (:func:`reference_stance`, ``tr.feet``'
+    order) with the lead ``lead_s`` [s], ``geom_foot`` ``(ngeom,)`` int64 the column of ``plan`` of each of a foot's
+    collision geoms (-1: none)."""
+    plan = stance_plan(tr.time, stance, ts, lead_s)
+    geom_foot = np.full(m.ngeom, -1, np.int64)
+    for i, s in enumerate(tr.feet):
+        geom_foot[collision_geoms(m, tr.feet[s])] = i
+    return plan, geom_foot
+
+
 def lock_reference(m: mujoco.MjModel, tr: MotionTrajectory, loads, mode: FootLock, lowpass_hz: float,
                    t_anchor: float, params: StanceParams = StanceParams()):
     """``track --mot --foot-lock``'s step: :func:`lock_feet` of ``tr`` with the stance from the force plates
