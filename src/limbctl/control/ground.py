@@ -642,8 +642,8 @@ def contact_rows(da, lay, sparse, dof_ctl, dep_master, rows, nk, j0, cnt, out):
     """The law's rows each contact column ``J[:, k]`` of :func:`contact_columns` (``k < nk``, the same state and
     ``rows``) can be nonzero on, from the sparsity of ``efc_J``'s row ``rows[k]`` (each DOF's row ``dof_ctl``, or
     its independent joint's, ``dep_master``): into ``out[j0 + k, :cnt[j0 + k]]`` ascending, without repeats
-    (:func:`limbctl.plants.mujoco_terms.moment_arms_at_rows`' form, for the solver's ``qp.solve_pattern``). ``J`` is zero
-    at the other rows, whatever ``efc_J``'s values (dense ``efc_J``, ``sparse`` false: every DOF's row)."""
+    (:func:`limbctl.plants.mujoco_terms.moment_arms_at_rows`' form, for the solver's ``qp.solve_pattern``). ``J`` is
+    zero at the other rows, whatever ``efc_J``'s values (dense ``efc_J``, ``sparse`` false: every DOF's row)."""
     nefc = _i4(da + lay.nefc)
     nJ = _i4(da + lay.nJ)
     nv = dof_ctl.shape[0]
@@ -820,7 +820,8 @@ each task row's coefficient of each edge force [1/kg; m], ``task_target`` ``(NT,
 reference's angular momentum; :mod:`~limbctl.control.balance_task`), ``qvel_save`` ``(nv,)`` the state's ``qvel``
 while :func:`~limbctl.control.balance_task.balance_targets` sets the reference's; ``pat_cnt``
 ``(m,)``, ``pat_rows`` ``(m, nr)`` int the rows each column of the allocation can have nonzero, ascending (a muscle's
-filled by the law before the allocation, :func:`limbctl.plants.mujoco_terms.moment_arms_at_rows`; -1: not known, all rows),
+filled by the law before the allocation, :func:`limbctl.plants.mujoco_terms.moment_arms_at_rows`; -1: not known, all
+rows),
 so that the solver reads only those (:func:`limbctl.control.qp.solve_pattern`); the reference's stance
 (:attr:`GroundParams.stance_from` ``REFERENCE``, :func:`with_foot_plan`): ``foot_plan`` ``(P, S)`` each foot's flag per
 period (1: planted, 0: lifted or about to lift, another value: no say; no rows: MuJoCo's stance, the default), read at

@@ -132,8 +132,8 @@ LawArrays = namedtuple("LawArrays", (
 inverse dynamics [N m]; ``moment_arm`` ``R`` ``(nr, nu)`` [m]; ``gain, passive`` ``G, F_p`` ``(nu,)`` the muscle
 terms [N]; ``alloc_matrix, alloc_rhs`` the allocation's rows ``A a' = b`` (a body on the ground:
 ``moment_arm`` and ``alloc_matrix`` written at each muscle's rows only, ``GroundArrays.pat_rows``, the rest
-stale); ``lo, hi`` ``(nu,)`` the activation box; ``a_now`` ``(nu,)`` the activations at the period's start; ``residual`` ``(nr,)`` the torque residual
-[N m]; ``excitation`` ``(nu,)``; ``work`` the allocation's warm start
+stale); ``lo, hi`` ``(nu,)`` the activation box; ``a_now`` ``(nu,)`` the activations at the period's start;
+``residual`` ``(nr,)`` the torque residual [N m]; ``excitation`` ``(nu,)``; ``work`` the allocation's warm start
 (:func:`limbctl.control.allocation.make_work`, the state's); ``accel`` ``(nr,)`` the PID's accelerations of
 the rows ``v``; ``err`` ``(n_c,)`` their position errors ``q* - q`` [rad or m] (a ball joint's three: its
 rotation error ``log(q^-1 q*)``, :func:`limbctl.control.so3.ball_acceleration`), what the integrals take;

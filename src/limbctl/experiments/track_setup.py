@@ -165,8 +165,8 @@ def foot_lock_default(mot: str | None, residuals: ResidualMode) -> FootLock:
 WALK_GIVE_WEIGHT = 1e4
 """``track --mot --residuals off --contact-constraint soft``'s joint give weight [(s^2/rad)^2]
 (:attr:`~limbctl.control.ground.GroundParams.joint_give_weight`, whose own 1e6 the avatar keeps): the root's weight
-(1e4; why a joint giving as readily as the root walks further was not analysed). On the example walk (``--stance reference``, starts 0.5-0.8 s) the mean
-walked before a fall was 1.21 s at 1e4 against 0.99 / 1.10 s at 1e3 / 3e3, 0.91 / 1.03 / 0.88 s at 3e4 / 1e5 / 1e6
+(1e4; why a joint giving as readily as the root walks further was not analysed). On the example walk
+(``--stance reference``, starts 0.5-0.8 s) the mean walked before a fall was 1.21 s at 1e4 against 0.99 / 1.10 s at 1e3 / 3e3, 0.91 / 1.03 / 0.88 s at 3e4 / 1e5 / 1e6
 and 0.48 s at 1e8 (README, "The residuals-off walk"): the best mean of those tried, though 1e3-1e5 lie within the
 runs' scatter (about +-0.15 s on a four-start mean)."""
 WALK_LAW_DEFAULT = {ResidualMode.OFF: {"contact_constraint": ContactConstraint.SOFT,
