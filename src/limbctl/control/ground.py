@@ -638,27 +638,24 @@ def contact_columns(da, lay, sparse, dof_ctl, dep_master, slope, nr, rows, J):
 
 
 @njit(cache=True, inline="always")
-def contact_rows(da, lay, sparse, dof_ctl, dep_master, rows, nk, j0, cnt, out):
+def contact_rows(da, lay, dof_ctl, dep_master, rows, nk, j0, cnt, out):
     """The law's rows each contact column ``J[:, k]`` of :func:`contact_columns` (``k < nk``, the same state and
     ``rows``) can be nonzero on, from the sparsity of ``efc_J``'s row ``rows[k]`` (each DOF's row ``dof_ctl``, or
     its independent joint's, ``dep_master``): into ``out[j0 + k, :cnt[j0 + k]]`` ascending, without repeats
     (:func:`limbctl.plants.mujoco_terms.moment_arms_at_rows`' form, for the solver's ``qp.solve_pattern``). ``J`` is
-    zero at the other rows, whatever ``efc_J``'s values (dense ``efc_J``, ``sparse`` false: every DOF's row)."""
+    zero at the other rows, whatever ``efc_J``'s values. MuJoCo's sparse ``efc_J`` only (a dense one has every DOF in
+    every row: its caller scans those columns instead)."""
     nefc = _i4(da + lay.nefc)
     nJ = _i4(da + lay.nJ)
-    nv = dof_ctl.shape[0]
-    n_row = nefc if sparse else 0
-    rownnz = carray(_ptr_i4(_u8(da + lay.efc_J_rownnz)), n_row)
-    rowadr = carray(_ptr_i4(_u8(da + lay.efc_J_rowadr)), n_row)
-    colind = carray(_ptr_i4(_u8(da + lay.efc_J_colind)), nJ if sparse else 0)
+    rownnz = carray(_ptr_i4(_u8(da + lay.efc_J_rownnz)), nefc)
+    rowadr = carray(_ptr_i4(_u8(da + lay.efc_J_rowadr)), nefc)
+    colind = carray(_ptr_i4(_u8(da + lay.efc_J_colind)), nJ)
     for k in range(nk):
         e = rows[k]
         j = j0 + k
         n = 0
-        n_a = rownnz[e] if sparse else nv
-        a0 = rowadr[e] if sparse else 0
-        for a in range(a0, a0 + n_a):
-            dof = colind[a] if sparse else a - a0
+        for a in range(rowadr[e], rowadr[e] + rownnz[e]):
+            dof = colind[a]
             i = dof_ctl[dof]
             if i < 0:
                 i = dep_master[dof]
@@ -1060,7 +1057,7 @@ def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_m
             for j in range(nu, nu + nk):
                 pc[j] = -1
         else:  # MuJoCo's sparse edges: their Jacobian rows' DOFs' (the full body's: 16 DOFs, ~12 of 77 rows)
-            contact_rows(da, lay, GP.sparse, dof_ctl, dep_master, rows, nk, nu, pc, pr)
+            contact_rows(da, lay, dof_ctl, dep_master, rows, nk, nu, pc, pr)
         for j in range(nu + nk, nu + nk + 6):  # the root's: all rows
             pc[j] = -1
         for c in range(n_res):  # a reserve's: its joint's

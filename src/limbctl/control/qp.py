@@ -143,6 +143,20 @@ def _offsets(n, m):
 
 # --- small dense kernels ------------------------------------------------------------------------
 
+@njit(cache=True, inline="always")
+def _bounds_scale(b, lo, hi):
+    """The prologue of :func:`_sparsity_scale` and :func:`_pattern_scale`: ``(max |b_i|, finite)``, ``finite``
+    false if any entry of ``b``, ``lo`` or ``hi`` is not finite."""
+    finite = True
+    sb = 0.0
+    for i in range(b.shape[0]):
+        sb = max(sb, abs(b[i]))
+        finite = finite and math.isfinite(b[i])
+    for j in range(lo.shape[0]):
+        finite = finite and math.isfinite(lo[j]) and math.isfinite(hi[j])
+    return sb, finite
+
+
 @njit(cache=True)
 def _sparsity_scale(A, b, lo, hi, cnt, idx, val, rowsum):
     """Row indices of the nonzeros of each column of ``A`` into ``idx`` ``(m, n)``, their count into
@@ -154,13 +168,8 @@ def _sparsity_scale(A, b, lo, hi, cnt, idx, val, rowsum):
     row's sum in column order, kept in a register (the legs' standing QPs replayed: the whole solve
     17.7 -> 15.0 us a period with the int64 views of :func:`_ssn`; README, *Bodies on the ground*)."""
     n, m = A.shape
-    finite = True
-    sb = 0.0
-    for i in range(n):
-        sb = max(sb, abs(b[i]))
-        finite = finite and math.isfinite(b[i])
+    sb, finite = _bounds_scale(b, lo, hi)
     for j in range(m):
-        finite = finite and math.isfinite(lo[j]) and math.isfinite(hi[j])
         cnt[j] = 0
     sa = 0.0
     for i in range(n):
@@ -188,14 +197,9 @@ def _pattern_scale(A, b, lo, hi, pcnt, prow, cnt, idx, val, rowsum):
     entry of ``b, lo, hi`` or a read entry of ``A`` is not finite (the entries outside the candidates are
     the caller's zeros, not read)."""
     n, m = A.shape
-    finite = True
-    sb = 0.0
+    sb, finite = _bounds_scale(b, lo, hi)
     for i in range(n):
-        sb = max(sb, abs(b[i]))
-        finite = finite and math.isfinite(b[i])
         rowsum[i] = 0.0
-    for j in range(m):
-        finite = finite and math.isfinite(lo[j]) and math.isfinite(hi[j])
     for j in range(m):
         bj = max(abs(lo[j]), abs(hi[j]))
         c = 0
