@@ -141,3 +141,40 @@ def test_animate_model_reports_the_law_compile_as_compile_not_model_load(tmp_pat
     assert s["compile_load_s"] >= delay  # the sleep itself: no tolerance needed
     assert s["load_s"] < delay  # loading the 2-hinge fixture takes milliseconds
     assert f"{s['load_s']:.2f} s / {s['compile_load_s']:.2f} s" in row
+
+
+def test_compile_breakdown_reports_numbas_timers_and_the_longest_passes():
+    """`compile_breakdown` (LIMBCTL_COMPILE_REPORT=1 limbctl precompile's report of the law's compile) on a
+    dispatcher shaped as Numba's (``signatures``, ``overloads[sig].metadata`` with ``timers`` and the nopython
+    pipeline's ``pass_timings``): one line per signature, the passes longest first, the rest summed, and a
+    signature loaded from the cache (no timers) said so. No kernel compiles for it."""
+    from types import SimpleNamespace
+
+    from numba.core.compiler_machinery import pass_timings
+
+    from limbctl.cli.precompile import compile_breakdown
+
+    def timing(run):
+        return pass_timings(init=0.0, run=run, finalize=0.0)
+
+    runs = {"0_translate_bytecode": 0.5, "1_inline_inlinables": 9.0, "2_nopython_type_inference": 4.0,
+            "3_native_lowering": 12.0, "4_ir_legalization": 0.25, "5_nopython_rewrites": 1.0,
+            "6_dead_branch_prune": 0.125}
+    compiled = {"timers": {"compiler_lock": 30.0, "llvm_lock": 10.0},
+                "pipeline_times": {"nopython": {k: timing(v) for k, v in runs.items()}}}
+
+    def law():
+        pass
+
+    law.__module__, law.__qualname__ = "limbctl.control.law", "run_periods"
+    d = SimpleNamespace(py_func=law, signatures=["(float64,)", "(int64,)"],
+                        overloads={"(float64,)": SimpleNamespace(metadata=compiled),
+                                   "(int64,)": SimpleNamespace(metadata={})})
+    lines = compile_breakdown(d).splitlines()
+    # the sums are of binary fractions: exact, so the printed figures are too
+    assert lines == [
+        "compile of limbctl.control.law.run_periods: 30.0 s (LLVM 10.0 s); passes, s: native_lowering 12.0, "
+        "inline_inlinables 9.0, nopython_type_inference 4.0, nopython_rewrites 1.0, translate_bytecode 0.5; "
+        "the other 2 0.4; outside them 3.1",
+        "compile of limbctl.control.law.run_periods: loaded from the cache (no compile timers)",
+    ]
