@@ -156,7 +156,12 @@ def test_ctrl_c_during_a_frames_write_is_taken_after_it():
     """A Ctrl-C inside imageio-ffmpeg's frame write made it kill ffmpeg without waiting, and ffmpeg,
     finishing the file, printed "Error writing trailer" after the command's last line (a flaky
     ``test_cli_inputs`` case). The frame is written whole; the interrupt comes after, through the
-    handler that was in place."""
+    handler that was in place: Python's own (raised), or SIGINT ignored (nothing raised).
+
+    The handler is set here, not inherited: pytest started as a background job of a script (``cmd &``,
+    ``nohup ... &``) inherits SIGINT ignored, and Python then keeps it ignored (``getsignal`` is ``SIG_IGN``),
+    so on the inherited handler this test failed with DID NOT RAISE whenever the suite ran in the background
+    (and passed when run alone, from a terminal)."""
     import signal
 
     events = []
@@ -169,7 +174,16 @@ def test_ctrl_c_during_a_frames_write_is_taken_after_it():
             signal.raise_signal(signal.SIGINT)
             events.append("written")  # not reached if the interrupt were raised here
 
-    with pytest.raises(KeyboardInterrupt):
+    inherited = signal.getsignal(signal.SIGINT)
+    try:
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal
+        with pytest.raises(KeyboardInterrupt):
+            video._append_then_interrupt(Writer(), np.zeros((2, 2, 3), np.uint8))
+        assert events == ["written"]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the one in place, put back
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # as in a background job: the Ctrl-C is dropped after the write
         video._append_then_interrupt(Writer(), np.zeros((2, 2, 3), np.uint8))
-    assert events == ["written"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # pytest's own, put back
+        assert events == ["written", "written"]
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, inherited)
