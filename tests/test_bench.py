@@ -149,10 +149,10 @@ def test_the_cli_refuses_a_bench_with_a_row_that_does_not_track(monkeypatch, tmp
                 "wall_per_sim_s": 1e-3, "steps_per_s": 1e6, "real_time_factor": 1e3, "unit": "limb-steps",
                 "final_deg": 45.0}
     monkeypatch.setattr(bench, "case_mujoco", lambda cfg: [drifting])
-    monkeypatch.setattr(bench, "case_opensim", lambda cfg: [])
-    monkeypatch.setattr(bench, "case_avatar", lambda repeats: [])
-    monkeypatch.setattr(bench, "case_myo_elbow", lambda cfg: [])
-    monkeypatch.setattr(bench, "case_myo_arm", lambda cfg: [])
+    # the other peers and MyoSuite's rows stubbed: the refusal is check_tracking's, after the cases, on the
+    # elbow rows (the legs standing, left running, cost this test the law on the ground for rows it never reported)
+    for name in ("case_opensim", "case_avatar", "case_myo_elbow", "case_myo_arm", "case_myo_legs_standing"):
+        monkeypatch.setattr(bench, name, lambda *a: [])
     out = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--json", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
