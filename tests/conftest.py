@@ -38,19 +38,17 @@ def slow_first_call(fn, seconds):
 # The files that take longest on a fresh clone run first, the rest after in their usual order: the longest last would
 # leave one worker idle at the end (the longest-first rule of list scheduling), and the first use of a kernel that
 # `limbctl precompile` leaves out compiles in them before the other files that call it start (two workers compiling
-# one kernel at once would each pay for it). Measured after a cold precompile (2026-12-25, loaded, wall seconds per
-# file): test_ground 864 (`control_period`'s compile, 565, which test_api, test_law, test_ball_joint,
-# test_contact_points and test_muscle_loop then load), test_model_track 402, test_bench 369 (`bench --quick`),
-# test_loops 361 (the De Groote lanes' compile, 341), test_serve_track 255, test_bvh_coordinates 192,
-# test_serve_browser 163, test_precompile 148; the next ~130 and below.
-# (`control_period` is gone since: `loop.control` and the Python-stepped twins run `run_periods`' precompiled
-# signature.) Measured again after a cold precompile on main 4f5ffa3 (2026-12-25, load 5-11 on the 2 cores: wall
-# seconds ~3-5x the CPU's): test_bench's module fixture (`bench --quick`) 365, the De Groote lanes' case of test_loops
-# 324 (its compile, 321: since, `limbctl precompile`'s first process compiles it in its wait for the law),
-# test_precompile 234; the next tests 77 and below. test_bench now comes before test_loops (no kernel of one is the
-# other's first use any more).
-LONGEST_FIRST = ("test_ground.py", "test_model_track.py", "test_bench.py", "test_loops.py", "test_serve_track.py",
-                 "test_bvh_coordinates.py", "test_serve_browser.py", "test_precompile.py")
+# one kernel at once would each pay for it).
+# Measured on main 1156626 after a cold precompile (2026-12-25, load 6-11 on the 2 cores, wall seconds per file,
+# ~4.5x their CPU): test_model_track 343, test_bench 336 (its module fixture, `bench --quick`, 322, 94 of it the
+# bench's own kernels' compile), test_ground 320, test_serve_track 249, test_cli_inputs 230, test_precompile 210,
+# test_bvh_coordinates 188, test_serve_browser 171, test_impedance 134, test_allocation 118, test_interrupt_commit 83,
+# test_track 73; the next 68 (test_loops: its De Groote lanes are precompiled now) and below. Two workers on this
+# order, simulated with those durations (xdist's loadfile: a worker takes the next file when two of its tests are
+# left), end 1605 and 1588 s against the 1596 of a perfect split (the order before: 1582 and 1610).
+LONGEST_FIRST = ("test_model_track.py", "test_bench.py", "test_ground.py", "test_serve_track.py", "test_cli_inputs.py",
+                 "test_precompile.py", "test_bvh_coordinates.py", "test_serve_browser.py", "test_impedance.py",
+                 "test_allocation.py", "test_interrupt_commit.py", "test_track.py")
 
 
 def pytest_configure(config):
