@@ -45,10 +45,13 @@ def slow_first_call(fn, seconds):
 # test_bvh_coordinates 188, test_serve_browser 171, test_impedance 134, test_allocation 118, test_interrupt_commit 83,
 # test_track 73; the next 68 (test_loops: its De Groote lanes are precompiled now) and below. Two workers on this
 # order, simulated with those durations (xdist's loadfile: a worker takes the next file when two of its tests are
-# left), end 1605 and 1588 s against the 1596 of a perfect split (the order before: 1582 and 1610).
-LONGEST_FIRST = ("test_model_track.py", "test_bench.py", "test_ground.py", "test_serve_track.py", "test_cli_inputs.py",
-                 "test_precompile.py", "test_bvh_coordinates.py", "test_serve_browser.py", "test_impedance.py",
-                 "test_allocation.py", "test_interrupt_commit.py", "test_track.py")
+# left), end 1588 and 1605 s against the 1596 of a perfect split (the order before: 1582 and 1610). test_track comes
+# third, not last of these: the Python-stepped avatar twin (`pair_law_period`, not precompiled) compiles in it, and
+# run last of them it overlapped test_avatar_control, which compiled it too (34 s and 22 s of wall, load ~10);
+# third, it compiles it minutes before test_avatar_control and test_loops start (by the simulation; not measured).
+LONGEST_FIRST = ("test_model_track.py", "test_bench.py", "test_track.py", "test_ground.py", "test_serve_track.py",
+                 "test_cli_inputs.py", "test_precompile.py", "test_bvh_coordinates.py", "test_serve_browser.py",
+                 "test_impedance.py", "test_allocation.py", "test_interrupt_commit.py")
 
 
 def pytest_configure(config):
