@@ -93,6 +93,18 @@ class BalanceParams:
         Rise of a foot's lowest sole corner above its start that counts as lifted [m] (1 mm: the soft
         contacts' penetration at rest is 0.8 mm, so the foot has let go of the floor; 5 mm detects the
         throw's lift 0.2 s after the foot unloads, and the transfer's end then overlaps it).
+    slowdown : float
+        The largest time scale of a phase's move the dynamics filter may apply [-] (:func:`plan_balance` step 5;
+        1: off, the motion's timing as written).
+    torsion : float
+        The fraction of the stance sole's Coulomb torsion bound ``mu F_z rho`` the filtered reference's vertical
+        moment may use [-] (:func:`support_scale`).
+    reach : bool
+        Whether the CoM's lateral reference over a lift (and its transfers) is one value the lean reaches in every
+        period of it (the stance-side target or, nearer the middle, the CoM the lean gives at its range's end less
+        ``reach_margin``) [-]. False: the stance-side target per period, the lean clipped at its range's end.
+    reach_margin : float
+        How far short of the lean's reach (at its range's end less a degree) the ``reach`` target stays [m].
     """
 
     mode: BalanceMode = BalanceMode.COM_OVER_SUPPORT
@@ -104,6 +116,10 @@ class BalanceParams:
     margin: float = 0.035
     transfer: float = 1.5
     lift_height: float = 0.001
+    slowdown: float = 1.0
+    torsion: float = 0.5
+    reach: bool = False
+    reach_margin: float = 0.003
 
     def __post_init__(self) -> None:
         check_enum("mode", self.mode, BalanceMode)
@@ -117,6 +133,10 @@ class BalanceParams:
             raise LimbctlError(f"smoothing must be within [0, 0.5] s, got {self.smoothing!r}")
         if not (0.0 <= self.margin <= 0.05):
             raise LimbctlError(f"margin must be within [0, 0.05] m, got {self.margin!r}")
+        if not (1.0 <= self.slowdown <= 10.0):
+            raise LimbctlError(f"slowdown must be within [1, 10], got {self.slowdown!r}")
+        if not (0.0 < self.torsion <= 1.0):
+            raise LimbctlError(f"torsion must be within (0, 1], got {self.torsion!r}")
 
 
 FEET = ("foot_r", "foot_l")
@@ -153,6 +173,13 @@ class BalancePlan:
         The planned reference's ZMP [m, world x y] (:func:`zmp_of`).
     zmp_quasi_static : ndarray ``(N + 1, 2)``
         The ZMP of the quasi-static plan, before the correction.
+    support_rho : ndarray ``(N + 1,)``
+        The support's contact points' (sole corners') mean distance from their centroid [m].
+    time_scale : tuple of (str, float)
+        The dynamics filter's time scale of each of the motion's phases, ``(name, scale)`` pairs [-] (1: as written).
+    scale_needed : ndarray ``(N + 1,)``
+        Per period, the time scale the planned reference would still need for the support to carry it
+        (:func:`support_scale`; 1: carried) [-].
     """
 
     offset: np.ndarray
@@ -166,6 +193,9 @@ class BalancePlan:
     shortfall: float
     zmp: np.ndarray
     zmp_quasi_static: np.ndarray
+    support_rho: np.ndarray
+    time_scale: tuple = ()
+    scale_needed: np.ndarray | None = None
 
     def zmp_outside_m(self, zmp: np.ndarray | None = None) -> np.ndarray:
         """Per period, how far the ZMP (default the plan's) lies outside the support polygon's bounds [m] (0 inside)."""
@@ -236,12 +266,12 @@ class _Kinematics:
         return [_sole_corners(self.m, self.d, g) for g in self.feet]
 
 
-def zmp_of(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: np.ndarray, table: np.ndarray,
-           floor_z: float = 0.0) -> np.ndarray:
-    """The zero-moment point ``(N + 1, 2)`` [m, world x y] of the reference rows ``table`` ``(N + 1, 3, n)`` with the
-    root held at its pose in ``qpos0``: the ground's wrench that moves the body so (``mj_inverse`` without contacts,
-    the root's six rows) put at the point of the floor ``z = floor_z`` where its horizontal moment vanishes
-    (Vukobratovic & Borovac 2004)."""
+def root_wrench(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: np.ndarray, table: np.ndarray,
+                gravity_only: bool = False) -> np.ndarray:
+    """The ground's wrench ``(N + 1, 6)`` that moves the body along the reference rows ``table`` ``(N + 1, 3, n)``
+    with the root held at its pose in ``qpos0``: force [N] and moment about the root's origin [N m], both in the
+    world (``mj_inverse`` without contacts, the free joint's six rows; its moment rotated to the world).
+    ``gravity_only``: the joints' velocities and accelerations zeroed (the static wrench at each posture)."""
     import copy
 
     m2 = copy.copy(m)
@@ -253,21 +283,77 @@ def zmp_of(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: np.ndar
     R = np.empty(9)
     mujoco.mju_quat2Mat(R, qpos0[ra + 3:ra + 7])
     R = R.reshape(3, 3)
-    r = qpos0[ra:ra + 3]
-    h = r[2] - floor_z
-    out = np.empty((table.shape[0], 2))
+    out = np.empty((table.shape[0], 6))
     for k in range(table.shape[0]):
         d.qpos[qadr] = table[k, 0]
         d.qvel[:] = 0.0
         d.qacc[:] = 0.0
-        d.qvel[dadr] = table[k, 1]
-        d.qacc[dadr] = table[k, 2]
+        if not gravity_only:
+            d.qvel[dadr] = table[k, 1]
+            d.qacc[dadr] = table[k, 2]
         mujoco.mj_inverse(m2, d)
-        F = d.qfrc_inverse[rd:rd + 3]
-        M = R @ d.qfrc_inverse[rd + 3:rd + 6]  # the free joint's moment in its own frame, to the world's
-        out[k, 0] = r[0] + (-h * F[0] - M[1]) / F[2]
-        out[k, 1] = r[1] + (M[0] - h * F[1]) / F[2]
+        out[k, :3] = d.qfrc_inverse[rd:rd + 3]
+        out[k, 3:] = R @ d.qfrc_inverse[rd + 3:rd + 6]  # the free joint's moment in its own frame, to the world's
     return out
+
+
+def _zmp_of_wrench(W: np.ndarray, r: np.ndarray, h: float) -> np.ndarray:
+    """The ZMP ``(..., 2)`` [m] of ground wrenches ``W`` ``(..., 6)`` about ``r`` (world), the floor ``h`` below it."""
+    F, M = W[..., :3], W[..., 3:]
+    return np.stack([r[0] + (-h * F[..., 0] - M[..., 1]) / F[..., 2], r[1] + (M[..., 0] - h * F[..., 1]) / F[..., 2]], -1)
+
+
+def zmp_of(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: np.ndarray, table: np.ndarray,
+           floor_z: float = 0.0) -> np.ndarray:
+    """The zero-moment point ``(N + 1, 2)`` [m, world x y] of the reference rows ``table`` ``(N + 1, 3, n)`` with the
+    root held at its pose in ``qpos0``: the ground's wrench that moves the body so (:func:`root_wrench`) put at the
+    point of the floor ``z = floor_z`` where its horizontal moment vanishes (Vukobratovic & Borovac 2004)."""
+    root = int(np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE)[0])
+    r = np.asarray(qpos0)[int(m.jnt_qposadr[root]):int(m.jnt_qposadr[root]) + 3]
+    return _zmp_of_wrench(root_wrench(m, qpos0, qadr, dadr, table), r, r[2] - floor_z)
+
+
+def support_scale(W_static: np.ndarray, W: np.ndarray, r: np.ndarray, h: float, support_x: np.ndarray,
+                  support_y: np.ndarray, rho: np.ndarray, mu: float, torsion: float, margin: float,
+                  scale_max: float, grid: int = 64) -> np.ndarray:
+    """Per period, the least time scale ``s`` in ``[1, scale_max]`` that makes the reference's ground wrench one the
+    support can carry (the dynamics filter's bound, Yamane & Nakamura 2003): played ``s`` times slower, a motion's
+    joint velocities scale by ``1/s`` and accelerations by ``1/s^2``, so its inverse-dynamics wrench is exactly
+    ``W_s + (W - W_s) / s^2`` (``W_s`` the static, gravity-only wrench at the same postures, :func:`root_wrench`).
+    Carried: its ZMP (:func:`zmp_of`) inside the support polygon's bounds ``support_x``/``support_y`` ``(N + 1, 2)``
+    [m] shrunk by ``margin`` [m]; its horizontal force within the friction cone ``mu F_z``; its vertical moment about
+    the ZMP within ``torsion * mu * F_z * rho`` (Coulomb friction over the sole: ``rho`` ``(N + 1,)`` [m] the contact
+    points' mean distance from their centroid; ``torsion`` the fraction of that bound used); ``F_z > 0`` (no flight).
+    ``scale_max`` where even that is not carried (or the static wrench itself is not)."""
+    lam = 1.0 / np.linspace(1.0, scale_max, grid) ** 2  # 1/s^2, s ascending
+    Wd = W - W_static
+    Wl = W_static[:, None, :] + lam[None, :, None] * Wd[:, None, :]  # (N + 1, grid, 6)
+    F = Wl[..., :3]
+    z = _zmp_of_wrench(Wl, r, h)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        px, py = z[..., 0] - r[0], z[..., 1] - r[1]
+        yaw = Wl[..., 5] - (px * F[..., 1] - py * F[..., 0])  # the vertical moment about the ZMP on the floor
+        ok = ((F[..., 2] > 0.0)
+              & (z[..., 0] >= support_x[:, :1] + margin) & (z[..., 0] <= support_x[:, 1:] - margin)
+              & (z[..., 1] >= support_y[:, :1] + margin) & (z[..., 1] <= support_y[:, 1:] - margin)
+              & (np.hypot(F[..., 0], F[..., 1]) <= mu * F[..., 2])
+              & (np.abs(yaw) <= torsion * mu * F[..., 2] * rho[:, None]))
+    s = np.linspace(1.0, scale_max, grid)
+    first = np.argmax(ok, axis=1)
+    return np.where(ok.any(axis=1), s[first], scale_max)
+
+
+def time_scaled(motion, scales):
+    """``motion`` with each phase's ``move`` time multiplied by ``scales[i]`` (whole periods of its ``dt`` when set); the
+    poses and holds as written. A phase is a minimum-jerk move from rest to rest, so a phase played ``s`` times slower
+    has the same path, its velocities ``1/s`` and its accelerations ``1/s^2`` as written."""
+    ph = []
+    for p, s in zip(motion.phases, scales):
+        mv = p.move * float(s)
+        if motion.dt is not None:
+            mv = round(mv / motion.dt) * motion.dt
+        ph.append(replace(p, move=mv))
+    return replace(motion, phases=tuple(ph))
 
 
 def _preview(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
@@ -282,6 +368,59 @@ def _preview(u: np.ndarray, dt: float, tau: float) -> np.ndarray:
 def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: np.ndarray, joint_names, joint_range: np.ndarray,
                  motion, dt: float, duration: float, params: BalanceParams = BalanceParams()
                  ) -> tuple[BalancePlan, object, float]:
+    """The balance reference of ``motion`` (:func:`_plan_once`, steps 1-4), then, with ``params.slowdown > 1``, the
+    dynamics filter (step 5, after Yamane & Nakamura 2003, "Dynamics filter", IEEE TRA 19(3)): each phase of a motion
+    that lifts a foot is played as much slower as its planned reference's ground wrench needs to be carried by the
+    support (:func:`support_scale`: the ZMP in the sole with ``zmp_margin``, the friction cone, the torsion bound),
+    at most ``slowdown``; the plan is made again on the scaled motion (three passes at most). Returns
+    ``(plan, motion', duration')`` as :func:`_plan_once` (``duration'`` lengthened by the scaled moves)."""
+    args = (m, qpos0, qadr, dadr, joint_names, joint_range)
+    plan, motion2, dur2 = _plan_once(*args, motion, dt, duration, params)
+    if params.slowdown <= 1.0 or not plan.lifted.any():
+        return plan, motion2, dur2
+    from limbctl.reference.fsm import Advance
+
+    if motion.loop or any(p.advance is not Advance.TIME for p in motion.phases):
+        raise LimbctlError("balance: slowdown needs a motion timed throughout (no loop, every pose advancing by time)")
+    root = int(np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE)[0])
+    r = np.asarray(qpos0)[int(m.jnt_qposadr[root]):int(m.jnt_qposadr[root]) + 3]
+    foot = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, FEET[0])
+    mu = float(m.geom_friction[foot, 0])
+    scales = np.ones(len(motion.phases))
+    for it in range(4):
+        table = _table(motion2, dt, plan.offset.shape[0] - 1) + plan.offset
+        need = support_scale(root_wrench(m, qpos0, qadr, dadr, table, gravity_only=True),
+                             root_wrench(m, qpos0, qadr, dadr, table), r, float(r[2]), plan.support_x, plan.support_y,
+                             plan.support_rho, mu, params.torsion, params.zmp_margin, params.slowdown)
+        plan = replace(plan, time_scale=tuple((p.name, float(x)) for p, x in zip(motion.phases, scales)), scale_needed=need)
+        # each period's need to its phase (the plan's hold first when the motion is delayed)
+        ends = np.cumsum([p.move + p.hold for p in motion2.phases])
+        idx = np.minimum(np.searchsorted(ends, np.arange(need.size) * dt, side="right"), len(ends) - 1)
+        idx -= len(motion2.phases) - len(motion.phases)
+        grow = np.ones(len(motion.phases))
+        for i in range(len(motion.phases)):
+            if (idx == i).any():
+                grow[i] = need[idx == i].max()
+        new = np.minimum(scales * grow, params.slowdown)
+        if it == 3 or np.all(new <= scales * (1.0 + 1e-3)):
+            break
+        scales = new
+        scaled = time_scaled(motion, scales)
+        plan, motion2, dur2 = _plan_once(*args, scaled, dt,
+                                         duration + scaled.one_pass_duration() - motion.one_pass_duration(), params)
+    return plan, motion2, dur2
+
+
+def _table(motion, dt: float, N: int) -> np.ndarray:
+    """The reference rows ``(N + 1, 3, n)`` of ``motion`` sampled every ``dt`` [s]."""
+    from limbctl.reference.motion import TabulatedReference
+
+    return TabulatedReference(motion, dt, N).table
+
+
+def _plan_once(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: np.ndarray, joint_names, joint_range: np.ndarray,
+               motion, dt: float, duration: float, params: BalanceParams = BalanceParams()
+               ) -> tuple[BalancePlan, object, float]:
     """The balance reference of ``motion`` (:mod:`limbctl.reference.balance`) on a free-root body ``m`` standing
     at ``qpos0`` (its joints at ``qadr`` in ``qpos``, ``dadr`` in ``qvel``, named ``joint_names``, ranges ``joint_range`` ``(n, 2)`` [rad]),
     ``duration`` [s] of periods ``dt``. Returns ``(plan, motion', duration')``: the motion delayed by
@@ -308,7 +447,8 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
     if not lifted.any():  # nothing to plan: the motion as written
         z2, f = np.zeros((N + 1, 2)), np.full((N + 1, 2), np.nan)
         return (BalancePlan(np.zeros((N + 1, 3, n)), 0.0, np.full((N + 1, 3), np.nan), np.full((N + 1, 3), np.nan),
-                            np.full(N + 1, np.nan), lifted, f, f.copy(), 0.0, z2, z2.copy()), motion, N * dt)
+                            np.full(N + 1, np.nan), lifted, f, f.copy(), 0.0, z2, z2.copy(), np.full(N + 1, np.nan)),
+                motion, N * dt)
     delay = 0.0
     if lifted.any():
         first = int(np.flatnonzero(lifted.any(axis=1))[0])
@@ -327,6 +467,7 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
     t = np.arange(N2 + 1) * dt
     com_m = np.empty((N2 + 1, 3))
     sy, sx = np.empty((N2 + 1, 2)), np.empty((N2 + 1, 2))
+    rho = np.empty(N2 + 1)
     stance_y = np.zeros(N2 + 1)  # the lateral reference while a foot is lifted
     for k in range(N2 + 1):
         com_m[k] = kin.at(table[k, 0])
@@ -335,6 +476,7 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
         pts = np.vstack([s for i, s in enumerate(soles) if not lf[i]])
         sy[k] = pts[:, 1].min(), pts[:, 1].max()
         sx[k] = pts[:, 0].min(), pts[:, 0].max()
+        rho[k] = np.linalg.norm(pts[:, :2] - pts[:, :2].mean(axis=0), axis=1).mean()
         if lf.any():
             st = soles[int(np.flatnonzero(~lf)[0])]
             other = soles[int(np.flatnonzero(lf)[0])]
@@ -344,6 +486,7 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
     # the blend weight: 1 while a foot is lifted, minimum-jerk ramps over `transfer` before and after
     w = np.zeros(N2 + 1)
     target_side = np.zeros(N2 + 1)
+    lo_q, hi_q = joint_range[jl] + np.radians([1.0, -1.0])  # a degree inside the range
     for a, b in _intervals(lifted.any(axis=1)):
         w[a:b] = 1.0
         target_side[a:b] = stance_y[a:b]
@@ -353,8 +496,24 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
         post = np.arange(b, min(N2 + 1, b + int(round(params.transfer / dt))))
         w[post] = np.maximum(w[post], 1.0 - _minjerk(t[post] - t[b - 1], params.transfer))
         target_side[post] = stance_y[b - 1]
+        if params.reach:
+            # one target the lean reaches in every period of the lift and its transfers: the stance-side target or,
+            # nearer the middle, the least CoM the lean at its range's end gives (so the lean never meets its range's
+            # end moving: that corner is an acceleration spike whose ZMP leaves the support, unloading the lifted
+            # foot before its lift)
+            span = np.arange(pre[0] if pre.size else a, post[-1] + 1 if post.size else b)
+            side = np.sign(stance_y[a] - com_m[a, 1])
+            reach = []
+            for k in span[::max(1, int(round(0.01 / dt)))]:
+                q = table[k, 0].copy()
+                ys = []
+                for lim in (lo_q, hi_q):
+                    q[jl] = lim
+                    ys.append(kin.at(q)[1])
+                reach.append(max(ys) if side > 0 else min(ys))
+            far = (min(reach) if side > 0 else max(reach)) - side * params.reach_margin
+            target_side[span] = far if side * (stance_y[a] - far) > 0 else stance_y[a]
     ty = (1.0 - w) * com_m[:, 1] + w * target_side
-    lo_q, hi_q = joint_range[jl] + np.radians([1.0, -1.0])  # a degree inside the range
     delta = np.zeros(N2 + 1)
     com = com_m.copy()
     shortfall = 0.0
@@ -426,5 +585,5 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
             zmp = zmp_of(m, qpos0, qadr, dadr, table + offset)
     for k in range(N2 + 1):  # the CoM of the reference the run tracks (smoothed, corrected)
         com[k] = kin.at(table[k, 0] + offset[k, 0])
-    plan = BalancePlan(offset, delay, com, com_m, ty, lifted, sy, sx, shortfall, zmp, zmp0)
+    plan = BalancePlan(offset, delay, com, com_m, ty, lifted, sy, sx, shortfall, zmp, zmp0, rho)
     return plan, motion2, N2 * dt
