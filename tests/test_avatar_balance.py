@@ -15,6 +15,18 @@ DT = 1e-3
 
 
 @pytest.fixture(scope="module")
+def filtered():
+    """The throw's balance plan with the dynamics filter (``slowdown`` 3, ``reach``)."""
+    plant = avatar.muscled_plant(pelvis=avatar.PelvisJoint.FREE, timestep=DT)
+    motion = load_motion("throw", plant.joint_names, plant.joint_range, DT)
+    plant.reset(motion.start)
+    p = BalanceParams(slowdown=3.0, reach=True)
+    plan, motion2, _ = plan_balance(plant.model, plant.data.qpos.copy(), plant.qadr, plant.dadr, plant.joint_names,
+                                    plant.joint_range, motion, DT, motion.one_pass_duration(), p)
+    return plant, motion, plan, motion2, p
+
+
+@pytest.fixture(scope="module")
 def throw():
     """The avatar stood on the floor at the throw's start, the throw and its balance plan (defaults)."""
     plant = avatar.muscled_plant(pelvis=avatar.PelvisJoint.FREE, timestep=DT)
@@ -58,9 +70,10 @@ def test_throw_plan_keeps_the_com_over_the_stance_foot(throw):
 def test_motion_that_lifts_no_foot_is_unchanged():
     """The wave lifts no foot: no plan, the motion and duration as given (the run is the one before the plan,
     bit for bit); a welded pelvis or balance off: none either."""
-    for root, mode in ((RootMode.PHYSICS, BalanceMode.COM_OVER_SUPPORT), (RootMode.FIXED, BalanceMode.COM_OVER_SUPPORT),
-                       (RootMode.PHYSICS, BalanceMode.OFF)):
-        cfg = am.config(motion="wave", root=root, balance=BalanceParams(mode=mode))
+    for root, mode, slow in ((RootMode.PHYSICS, BalanceMode.COM_OVER_SUPPORT, 1.0), (RootMode.FIXED, BalanceMode.COM_OVER_SUPPORT, 1.0),
+                             (RootMode.PHYSICS, BalanceMode.OFF, 1.0), (RootMode.PHYSICS, BalanceMode.COM_OVER_SUPPORT, 3.0),
+                             (RootMode.PHYSICS, BalanceMode.TOE_TOUCH, 3.0)):
+        cfg = am.config(motion="wave", root=root, balance=BalanceParams(mode=mode, slowdown=slow))
         plant, _, motion, _ = am.build(cfg)
         plan, motion2, dur = am.balance_plan(cfg, plant, motion, 1.0)
         assert plan is None and motion2 is motion and dur == 1.0
@@ -74,6 +87,10 @@ def test_balance_params_refused():
         BalanceParams(transfer=0.0)
     with pytest.raises(LimbctlError, match="zmp_iterations"):
         BalanceParams(zmp_iterations=-1)
+    with pytest.raises(LimbctlError, match="slowdown"):
+        BalanceParams(slowdown=0.5)
+    with pytest.raises(LimbctlError, match="torsion"):
+        BalanceParams(torsion=0.0)
 
 
 def test_plan_of_a_given_duration_fits_the_run():
@@ -109,3 +126,97 @@ def test_a_push_late_in_the_balanced_throw_is_checked_against_the_runs_length(mo
     assert main([*argv, "push:torso:2.3:0.1:0,20,0"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "T0 must be within [0, 2.225) s" in err, err
+
+
+def test_support_scale_is_the_slowdown_the_zmp_needs():
+    """An analytic oracle for the dynamics filter's bound (:func:`support_scale`): a body of weight 700 N over the sole's centre (static ZMP
+    at 0) whose motion adds a horizontal force F_x = 70 N (ZMP shift -h F_x / F_z = -10 cm at h = 1 m) in a sole
+    +-5 cm with a 1 cm margin: the ZMP may shift 4 cm, so s^2 = 10 / 4 (s = 1.58); within the grid's step
+    (3 / 255) of it. A shift already inside needs 1; a static ZMP outside the sole, or a yaw moment past the
+    torsion bound at every s, get ``scale_max``."""
+    from limbctl.reference.balance import support_scale
+
+    r = np.zeros(3)
+    r[2] = 1.0
+    Ws = np.zeros((4, 6))
+    Ws[:, 2] = 700.0
+    W = Ws.copy()
+    W[0, 0] = 70.0
+    W[1, 0] = 14.0  # a 2 cm shift: inside
+    Ws[2, 4] = -0.1 * 700.0  # static ZMP at x = 0.1: outside the sole
+    W[2] = Ws[2]
+    W[3, 5] = 1e3  # a yaw moment (about the ZMP at the origin)
+    sx = np.tile([-0.05, 0.05], (4, 1))
+    sy = np.tile([-0.05, 0.05], (4, 1))
+    rho = np.full(4, 0.1)
+    s = support_scale(Ws, W, r, 1.0, sx, sy, rho, mu=1.0, torsion=0.5, margin=0.01, scale_max=4.0, grid=256)
+    assert s[0] == pytest.approx(np.sqrt(10 / 4), abs=3 / 255)
+    assert s[1] == 1.0
+    assert s[2] == 4.0
+    # the yaw moment 1e3 / s^2 against 0.5 * 700 * 0.1 = 35 N m: s = sqrt(1e3 / 35) = 5.3 > 4
+    assert s[3] == 4.0
+
+
+def test_filtered_throw_is_carried_by_the_stance_sole(filtered):
+    """The dynamics filter on the throw (``slowdown``, ``reach``: the defaults of the throw on the ground): every
+    period of the filtered reference has its ZMP (``mj_inverse`` at the root's start pose) inside the support
+    polygon's bounds by ``zmp_margin`` (to 1 mm: the grid's step in the time scale) and needs no more slowing
+    (``scale_needed`` 1); the release is slowed (the trunk's twist and the arm: measured 2.5x), no phase past
+    ``slowdown``. The joints' reference is the shipped motion on the filter's time warp: every joint but the lean
+    equals the shipped motion's at the warped instants (to 1e-9 rad), the phases' poses and holds as written."""
+    plant, motion, plan, motion2, p = filtered
+    z = plan.zmp
+    mz = p.zmp_margin - 1e-3
+    assert np.all(z[:, 0] >= plan.support_x[:, 0] + mz) and np.all(z[:, 0] <= plan.support_x[:, 1] - mz)
+    assert np.all(z[:, 1] >= plan.support_y[:, 0] + mz) and np.all(z[:, 1] <= plan.support_y[:, 1] - mz)
+    assert plan.scale_needed.max() == 1.0
+    scale = dict(plan.time_scale)
+    assert 1.5 < scale["release"] <= p.slowdown and max(scale.values()) <= p.slowdown
+    ph = motion2.phases[1:]
+    assert [(q.name, q.hold) for q in ph] == [(q.name, q.hold) for q in motion.phases]
+    assert all(np.array_equal(a.target, b.target) for a, b in zip(ph, motion.phases))
+    # each move: the shipped phase's minimum-jerk path at the same fraction of its (shorter) move time
+    from limbctl.reference.targets import REF_MINJERK, evaluate_reference
+
+    tab = TabulatedReference(motion2, DT, plan.offset.shape[0] - 1).table[:, 0]
+    others = np.arange(len(plant.joint_names)) != plant.joint_names.index(p.joint)
+    t0 = motion2.phases[0].move
+    for a, b in zip(ph, motion.phases):
+        errs = []
+        for k0 in (int(round(t0 / DT)), int(round(t0 / DT)) + 1):  # the FSM advances on its summed times' period
+            k = np.arange(k0, k0 + int(round(a.move / DT)) + 1, 7)
+            y = evaluate_reference(REF_MINJERK, tab[k0], b.target, b.move, 0.0, (k - k0) * DT * b.move / a.move)[0]
+            errs.append(np.abs(tab[k][:, others] - y[:, others]).max())
+        assert min(errs) < 1e-9, (a.name, errs)
+        t0 += a.move + a.hold
+
+
+def test_toe_touch_keeps_the_lifted_foot_on_its_toe():
+    """``BalanceMode.TOE_TOUCH`` on the throw: the left foot's toe edge stays where it starts (fore-aft and height,
+    to 1e-6 m: the Newton solve's tolerance is 1e-7 m) every period, its heel rises (by ~4 cm at the follow-through's
+    knee 30 deg; more than 1 cm) and never goes below the floor; only the left hip's and ankle's flexion move (their
+    rows), the knee and every other joint as written, bit for bit; the motion not delayed."""
+    from limbctl.reference.balance import _Kinematics, _toe
+
+    plant = avatar.muscled_plant(pelvis=avatar.PelvisJoint.FREE, timestep=DT)
+    motion = load_motion("throw", plant.joint_names, plant.joint_range, DT)
+    plant.reset(motion.start)
+    q0 = plant.data.qpos.copy()
+    plan, motion2, dur = plan_balance(plant.model, q0, plant.qadr, plant.dadr, plant.joint_names, plant.joint_range,
+                                      motion, DT, motion.one_pass_duration(), BalanceParams(mode=BalanceMode.TOE_TOUCH))
+    assert motion2 is motion and plan.delay == 0.0 and plan.lifted[:, 1].any()
+    names = list(plant.joint_names)
+    moved = np.flatnonzero(np.abs(plan.offset).max(axis=(0, 1)) > 0)
+    assert sorted(moved.tolist()) == sorted([names.index("hip_flex_l"), names.index("ankle_flex_l")])
+    tab = TabulatedReference(motion, DT, plan.offset.shape[0] - 1).table + plan.offset
+    kin = _Kinematics(plant.model, q0, plant.qadr)
+    kin.at(tab[0, 0])
+    toe0, z0 = _toe(kin, 1), kin.soles()[1][:, 2].min()
+    heel = 0.0
+    for k in range(0, tab.shape[0], 10):
+        kin.at(tab[k, 0])
+        np.testing.assert_allclose(_toe(kin, 1)[[0, 2]], toe0[[0, 2]], atol=1e-6)
+        c = kin.soles()[1][:, 2]
+        assert c.min() >= z0 - 1e-6
+        heel = max(heel, c.max() - z0)
+    assert heel > 0.01

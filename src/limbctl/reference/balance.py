@@ -52,6 +52,9 @@ class BalanceMode(enum.Enum):
     """The motion's joint reference as written; the root holds its start pose."""
     COM_OVER_SUPPORT = "com"
     """The CoM planned over the stance foot while a foot is lifted (:func:`plan_balance`)."""
+    TOE_TOUCH = "toe"
+    """A foot the motion lifts kept on the ground as a toe touch (:func:`plan_toe_touch`): its knee as written,
+    its hip and ankle flexion solved so its toe edge stays where it starts (the heel rises); both feet carry."""
 
 
 @dataclass(frozen=True)
@@ -375,7 +378,8 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
     at most ``slowdown``; the plan is made again on the scaled motion (three passes at most). Returns
     ``(plan, motion', duration')`` as :func:`_plan_once` (``duration'`` lengthened by the scaled moves)."""
     args = (m, qpos0, qadr, dadr, joint_names, joint_range)
-    plan, motion2, dur2 = _plan_once(*args, motion, dt, duration, params)
+    once = plan_toe_touch if params.mode is BalanceMode.TOE_TOUCH else _plan_once
+    plan, motion2, dur2 = once(*args, motion, dt, duration, params)
     if params.slowdown <= 1.0 or not plan.lifted.any():
         return plan, motion2, dur2
     from limbctl.reference.fsm import Advance
@@ -406,9 +410,92 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
             break
         scales = new
         scaled = time_scaled(motion, scales)
-        plan, motion2, dur2 = _plan_once(*args, scaled, dt,
+        plan, motion2, dur2 = once(*args, scaled, dt,
                                          duration + scaled.one_pass_duration() - motion.one_pass_duration(), params)
     return plan, motion2, dur2
+
+
+TOE_JOINTS = ("hip_flex_{}", "knee_flex_{}", "ankle_flex_{}")
+"""The sagittal joints of a leg (the avatar's names, ``r``/``l``), hip to ankle: one plane, the toe's (x, z)."""
+
+
+def _toe(kin: _Kinematics, i: int) -> np.ndarray:
+    """The midpoint of foot ``i``'s two front bottom corners (its toe edge) [m, world]."""
+    c = _sole_corners(kin.m, kin.d, kin.feet[i])
+    gid = kin.feet[i]
+    fwd = kin.d.geom_xmat[gid].reshape(3, 3)[:, 0]
+    front = np.argsort(c @ fwd)[-2:]
+    return c[front].mean(axis=0)
+
+
+def plan_toe_touch(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: np.ndarray, joint_names,
+                   joint_range: np.ndarray, motion, dt: float, duration: float, params: BalanceParams
+                   ) -> tuple[BalancePlan, object, float]:
+    """The toe-touch variant of a motion on the ground (:attr:`BalanceMode.TOE_TOUCH`): every foot the motion lifts
+    (its lowest corner :attr:`BalanceParams.lift_height` above its start) is kept on the floor by its toe: per period
+    its knee as written and its hip and ankle flexion solved (Newton on the kinematics at the root's start pose, from
+    the last period's solution) so that its toe edge's fore-aft and vertical position stay at the start's; the heel
+    rises as the knee bends (a toe touch, the foot's front corners on the floor). The sagittal leg is planar (hip,
+    knee and ankle hinges parallel while the hip's abduction and rotation are as written), so two angles meet the two
+    coordinates. The other joints as written; the motion not delayed. Returns ``(plan, motion, duration)`` as
+    :func:`plan_balance` (``offset`` in the hip and ankle columns; ``lifted`` the motion's own feet, ``support_*``
+    the stance sole with the toe edge)."""
+    n = len(joint_names)
+    kin = _Kinematics(m, qpos0, qadr)
+    q0 = np.asarray(qpos0)[qadr]
+    kin.at(q0)
+    z0 = np.array([s[:, 2].min() for s in kin.soles()])
+    toe0 = [_toe(kin, i) for i in range(2)]
+    N = int(round(duration / dt))
+    table = _table(motion, dt, N)
+    lifted = np.zeros((N + 1, 2), bool)
+    for k in range(N + 1):
+        kin.at(table[k, 0])
+        lifted[k] = [s[:, 2].min() - z0[i] > params.lift_height for i, s in enumerate(kin.soles())]
+    offset = np.zeros((N + 1, 3, n))
+    names = list(joint_names)
+    for i in np.flatnonzero(lifted.any(axis=0)):
+        side = FEET[i][-1]
+        try:
+            jh, _, ja = (names.index(j.format(side)) for j in TOE_JOINTS)
+        except ValueError:
+            raise LimbctlError(f"balance: toe touch needs the joints {', '.join(j.format(side) for j in TOE_JOINTS)}")
+        cols = np.array([jh, ja])
+        lo, hi = joint_range[cols, 0], joint_range[cols, 1]
+        x = np.zeros(2)
+        h = 1e-6
+        for k in range(N + 1):
+            q = table[k, 0].copy()
+            for _ in range(20):
+                q[cols] = np.clip(table[k, 0, cols] + x, lo, hi)
+                kin.at(q)
+                e = (_toe(kin, i) - toe0[i])[[0, 2]]
+                if np.abs(e).max() < 1e-7:
+                    break
+                Jt = np.empty((2, 2))
+                for c in range(2):
+                    q2 = q.copy()
+                    q2[cols[c]] += h
+                    kin.at(q2)
+                    Jt[:, c] = ((_toe(kin, i) - toe0[i])[[0, 2]] - e) / h
+                x = x - np.linalg.solve(Jt, e)
+            offset[k, 0, cols] = np.clip(table[k, 0, cols] + x, lo, hi) - table[k, 0, cols]
+        for c in cols:
+            offset[:, 1, c] = np.gradient(offset[:, 0, c], dt)
+            offset[:, 2, c] = np.gradient(offset[:, 1, c], dt)
+    com = np.empty((N + 1, 3))
+    sy, sx, rho = np.empty((N + 1, 2)), np.empty((N + 1, 2)), np.empty(N + 1)
+    for k in range(N + 1):
+        com[k] = kin.at(table[k, 0] + offset[k, 0])
+        soles = kin.soles()
+        pts = np.vstack([s[s[:, 2] - z0[j] <= params.lift_height] for j, s in enumerate(soles)])
+        sy[k] = pts[:, 1].min(), pts[:, 1].max()
+        sx[k] = pts[:, 0].min(), pts[:, 0].max()
+        rho[k] = np.linalg.norm(pts[:, :2] - pts[:, :2].mean(axis=0), axis=1).mean()
+    com_m = np.array([kin.at(table[k, 0]) for k in range(N + 1)])
+    zmp = zmp_of(m, qpos0, qadr, np.asarray(dadr, dtype=np.int64), table + offset)
+    plan = BalancePlan(offset, 0.0, com, com_m, com[:, 1].copy(), lifted, sy, sx, 0.0, zmp, zmp.copy(), rho)
+    return plan, motion, N * dt
 
 
 def _table(motion, dt: float, N: int) -> np.ndarray:
