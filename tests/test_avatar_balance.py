@@ -91,6 +91,8 @@ def test_balance_params_refused():
         BalanceParams(slowdown=0.5)
     with pytest.raises(LimbctlError, match="torsion"):
         BalanceParams(torsion=0.0)
+    with pytest.raises(LimbctlError, match="reach_margin"):
+        BalanceParams(reach_margin=-0.001)
 
 
 def test_plan_of_a_given_duration_fits_the_run():

@@ -309,6 +309,8 @@ def balance_summary(plan: BalancePlan | None, cfg: AvatarTaskConfig, joint_names
                com_margin_min_cm=float(100.0 * plan.margin_m().min()), shortfall_cm=float(100.0 * plan.shortfall),
                zmp_outside_max_cm=float(100.0 * plan.zmp_outside_m().max()),
                lifted_s={"foot_r": float(plan.lifted[:, 0].sum() * cfg.dt), "foot_l": float(plan.lifted[:, 1].sum() * cfg.dt)})
+    if b.reach:
+        out["reach"] = True
     if plan.scale_needed is not None:  # the dynamics filter: each phase's time scale, what the plan still needs
         out.update(slowdown=b.slowdown, torsion=b.torsion, time_scale=dict(plan.time_scale),
                    scale_needed_max=float(plan.scale_needed.max()))

@@ -27,6 +27,12 @@ known before the run, so the CoM is planned from its joint trajectory (:func:`pl
    ZMP shift is the one needed (Kajita et al. 2003, "Biped walking pattern generation by using preview
    control of zero-moment point", solved over the whole known motion, :func:`_preview`), by the lean and by
    :attr:`BalanceParams.joint_x` (``spine_flex``) fore and aft, repeated on the corrected reference's ZMP.
+5. Optionally (:attr:`BalanceParams.slowdown`), the dynamics filter (Yamane & Nakamura 2003): each phase's move
+   played as much slower as its reference's ground wrench needs to be carried by the support
+   (:func:`support_scale`), the plan made again on the scaled motion.
+
+Optionally (:attr:`BalanceParams.reach`) the lean's target over a lift is one value it reaches throughout. Or
+(:attr:`BalanceMode.TOE_TOUCH`, :func:`plan_toe_touch`) no lean: the lifted foot kept on the floor by its toe.
 
 The plan's offsets (angle, velocity, acceleration of the lean joint) are added to the motion's reference
 rows; the joints are then tracked as ever. Nothing here runs per period in the loop.
@@ -140,6 +146,8 @@ class BalanceParams:
             raise LimbctlError(f"slowdown must be within [1, 10], got {self.slowdown!r}")
         if not (0.0 < self.torsion <= 1.0):
             raise LimbctlError(f"torsion must be within (0, 1], got {self.torsion!r}")
+        if not (0.0 <= self.reach_margin <= 0.02):
+            raise LimbctlError(f"reach_margin must be within [0, 0.02] m, got {self.reach_margin!r}")
 
 
 FEET = ("foot_r", "foot_l")
