@@ -104,7 +104,9 @@ class BalanceParams:
         throw's lift 0.2 s after the foot unloads, and the transfer's end then overlaps it).
     slowdown : float
         The largest time scale of a phase's move the dynamics filter may apply [-] (:func:`plan_balance` step 5;
-        1: off, the motion's timing as written).
+        1: off, the motion's timing as written). The run's length grows by the scaled moves unless it is given
+        (``AvatarTaskConfig.duration``: then that, and the delay). Measured on the throw (README): every period carried
+        with ``reach``, but no law stands it (the open-loop plan stands longer on one foot).
     torsion : float
         The fraction of the stance sole's Coulomb torsion bound ``mu F_z rho`` the filtered reference's vertical
         moment may use [-] (:func:`support_scale`).
