@@ -171,6 +171,11 @@ def test_the_stance_plan_lifts_a_foot_its_lead_before_the_reference_does():
     np.testing.assert_array_equal(plan[:, 0], [1, 1, 1, 1, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1])
     np.testing.assert_array_equal(plan[:, 1], np.ones(16))
     np.testing.assert_array_equal(stance_plan(time, st, ts, 0.0)[:, 0], [1, 1, 1, 1, 1, 1, 0, 0, 0, 0] + [1] * 6)
+    # a landing window of 10 ms plants foot 0 from 0.04 s, 10 ms before its heel strike at the frame 0.05 s; the
+    # lead and the other foot as they were (foot 1 has no heel strike)
+    land = stance_plan(time, st, ts, 0.01, land_s=0.01)
+    np.testing.assert_array_equal(land[:, 0], [1, 1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1])
+    np.testing.assert_array_equal(land[:, 1], np.ones(16))
 
 
 def test_the_reference_stance_is_the_locks(walk):

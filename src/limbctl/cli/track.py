@@ -335,6 +335,16 @@ def add_parser(sub) -> None:
                          "lock's stance: the plates' vertical force > 50 N, else the lower foot), a foot lifted from "
                          "0.01 s before the reference's toe-off; default " + WALK_LAW_HELP["stance_from"]
                          + " with --mot, contacts with --bvh; reference refused with --residuals on")
+    tp.add_argument("--root-follow", type=within(0.0, 1.0, ""), default=None, metavar="GAIN",
+                    help="--model with --residuals off: the root's reference moved toward the body between the "
+                         "run's 50 ms chunks, in the floor's plane (horizontal position and heading; the joints, the "
+                         "root's height, pitch and roll keep their reference): the fraction [0-1] of the error taken "
+                         "out per chunk (0: off, the default)")
+    tp.add_argument("--foot-placement", type=within(0.0, 4.0, ""), default=None, metavar="GAIN",
+                    help="--model with --residuals off and --stance reference: each swing foot's landing moved by "
+                         "the capture point's offset [m] (the centre of mass's velocity error over omega0 = sqrt(g / "
+                         "z_com), Pratt et al. 2006) times GAIN [0-4] through the leg's hinges, planned at the swing's "
+                         "start (0: off, the default; README, \"The residuals-off walk\")")
     tp.add_argument("--dt", type=positive, default=None, metavar="S",
                     help="control period [s] (default: 0.001 on the avatar; with --model the model's timestep, and a "
                          "period given must be a whole multiple of it)")
@@ -538,6 +548,9 @@ def analysis_flags(args) -> tuple[dict, dict, bool]:
         v = getattr(args, flag, None)
         if v is not None:
             given[name] = type(walk.pop(name))(v)
+    for name in ("root_follow", "foot_placement"):  # off unless given (README, "The residuals-off walk")
+        if getattr(args, name, None) is not None:
+            given[name] = float(getattr(args, name))
     if given.get("contact_constraint", ContactConstraint.SOFT) is not ContactConstraint.SOFT:
         walk["joint_give_weight"] = None  # the joints' give weight (no flag) is the soft constraint's only
     defaults.update(walk)

@@ -62,8 +62,12 @@ from limbctl.reference.opensim.mapping import AUTO, detect, load_mapping
 from limbctl.reference.opensim.storage import read_storage
 from limbctl.reference.opensim.trajectory import (FLOOR_NOT_LEVEL, MotionTrajectory, RootScale, body_positions,
                                                   feet_clearance, motion_trajectory)
-from limbctl.reference.stance_ik import LEAVES_FLOOR, FootLock, foot_plan, lock_reference, reference_stance
+from limbctl.reference.stance_ik import (LEAVES_FLOOR, FootLock, foot_plan, lock_reference, reference_stance,
+                                         stance_plan)
+from limbctl.reference.walk_anchor import Anchor, FootPlacement, apply, follow
 
+FOOT_PLACEMENT_MAX = 4.0
+"""Bound on :attr:`ModelTrackConfig.foot_placement` [-]: the capture point's velocity term taken up to four times."""
 CHUNK_S = 0.05
 """The run advances this much simulated time per call [s]; the fall is checked between calls (and found
 to the period afterwards, in the replay)."""
@@ -195,6 +199,21 @@ class ModelTrackConfig:
     joint_give_weight : float or None
         ``--contact-constraint soft``: the joints' acceleration give's weight [(s^2/rad)^2]
         (:attr:`GroundParams.joint_give_weight`; None: its default).
+    root_follow : float
+        ``--residuals off``: the fraction [0-1] of the root's horizontal and heading error to its reference taken
+        out of the reference between the run's chunks (``--root-follow``; :func:`limbctl.reference.walk_anchor.follow`;
+        0: off).
+    stance_land_s : float
+        ``--stance reference``: a foot planned planted from this long [s] before each of its reference heel strikes
+        (:func:`limbctl.reference.stance_ik.stance_plan`'s ``land_s``; 0: at the heel strike; no flag).
+    root_follow_heading : bool
+        With :attr:`root_follow`: the heading followed too (False: the horizontal position only; no flag).
+    foot_placement : float
+        ``--stance reference``: the capture-point foot placement's gain [-] (``--foot-placement``;
+        :class:`limbctl.reference.walk_anchor.FootPlacement`; 0: off), up to :data:`FOOT_PLACEMENT_MAX`.
+    foot_placement_turn : float
+        With :attr:`foot_placement`: the swing foot turned toward the reference's heading by this fraction [0-1] of
+        the root's heading error (no flag; 0: off).
     """
 
     model: str
@@ -232,6 +251,11 @@ class ModelTrackConfig:
     contact_constraint: ContactConstraint = ContactConstraint.NONE
     stance_from: StanceSource = StanceSource.CONTACTS
     joint_give_weight: float | None = None
+    root_follow: float = 0.0
+    stance_land_s: float = 0.0
+    foot_placement: float = 0.0
+    root_follow_heading: bool = True
+    foot_placement_turn: float = 0.0
 
     def __post_init__(self) -> None:
         check_enum("foot_lock (--foot-lock)", self.foot_lock, FootLock)
@@ -321,6 +345,22 @@ class ModelTrackConfig:
                                                     or self.contacts is not ContactModel.MUJOCO):
                 raise LimbctlError(f"{flag} {getattr(self, name).value} goes with --residuals off (MuJoCo's contacts "
                                    "under the law; with on the residual holds the root)")
+        for name, flag, hi in (("root_follow", "--root-follow", 1.0), ("foot_placement", "--foot-placement",
+                                                                         FOOT_PLACEMENT_MAX)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= hi):
+                raise LimbctlError(f"{name} ({flag}) must be a gain in [0, {hi:g}] (0: off), got {v!r}")
+            if v > 0 and (self.residuals is not ResidualMode.OFF or self.contacts is not ContactModel.MUJOCO):
+                raise LimbctlError(f"{flag} goes with --residuals off (MuJoCo's contacts moving the root; with on "
+                                   "the residual holds it to its reference)")
+        if not (isinstance(self.foot_placement_turn, (int, float)) and 0.0 <= self.foot_placement_turn <= 1.0):
+            raise LimbctlError(f"foot_placement_turn must be a gain in [0, 1] (0: off), "
+                               f"got {self.foot_placement_turn!r}")
+        if not (isinstance(self.stance_land_s, (int, float)) and 0.0 <= self.stance_land_s <= 0.2):
+            raise LimbctlError(f"stance_land_s must be in [0, 0.2] s, got {self.stance_land_s!r}")
+        if self.foot_placement > 0 and self.stance_from is not StanceSource.REFERENCE:
+            raise LimbctlError("--foot-placement plans each swing from the reference's stance: it needs --stance "
+                               "reference")
 
 
 def config(model: str, mot: str | None, **overrides) -> ModelTrackConfig:
@@ -622,6 +662,8 @@ class TrackRun:
     fell: float | None
     fall_cause: str | None
     compile_s: float
+    anchors: list = field(default_factory=list)
+    placements: list = field(default_factory=list)
 
 
 def foot_contact_force(m: mujoco.MjModel, d: mujoco.MjData, foot_of_body: np.ndarray) -> np.ndarray:
@@ -724,16 +766,35 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     state = start_law(loop, copy_data(m, start), history)
     if p.stance is not None and loop.ground.stance_from is StanceSource.REFERENCE:  # the feet the reference plants
         plan, geom_foot = foot_plan(m, p.trajectory, p.stance, p.t0 + p.dt * np.arange(p.n + 1),
-                                    loop.ground.stance_lead_s)
+                                    loop.ground.stance_lead_s, cfg.stance_land_s)
         loop.set_foot_plan(state, plan, p.dt, geom_foot)
     chunk = max(1, int(round(CHUNK_S / p.dt)))
     chunks, k, starts = [], 0, []
+    anchor, anchors = Anchor(), []
+    ra = loop.root.qpos
+    table, placement = p.table, None
+    if cfg.foot_placement > 0 and p.stance is not None:  # capture-point foot placement (reference/walk_anchor.py)
+        table = p.table.copy()
+        ts = p.t0 + p.dt * np.arange(p.n + 1)
+        placement = FootPlacement(m, p.qpos_ref, p.dt, stance_plan(p.trajectory.time, p.stance, ts, 0.0) > 0.5,
+                                  [p.trajectory.feet[s] for s in p.trajectory.feet], p.model.controlled,
+                                  np.asarray(p.model.controlled_range, float), table,
+                                  int(m.jnt_bodyid[free_joint(m)]), gain=cfg.foot_placement,
+                                  heading_gain=cfg.foot_placement_turn)
     with tqdm(total=p.n, disable=not progress, unit="period", desc="track", leave=False) as bar:
         while k <= p.n:
             last = k + chunk > p.n
             stop = p.n + 1 if last else k + chunk
             starts.append(copy_data(m, state.data))  # the replay starts each chunk from the run's own state
-            c = loop.advance(state, p.table[k:stop], final=last, check=False, root_ref=rows[k:stop])
+            rr = rows[k:stop]
+            if cfg.root_follow > 0:  # the reference's path moved toward the body (reference/walk_anchor.py)
+                anchor = follow(anchor, rows[k], state.data.qpos[ra:ra + 7], cfg.root_follow,
+                                cfg.root_follow_heading)
+                anchors.append((p.t0 + k * p.dt, anchor))
+                rr = apply(rr, anchor)
+            if placement is not None:
+                placement.step(k, state.data, anchor)
+            c = loop.advance(state, table[k:stop], final=last, check=False, root_ref=rr)
             chunks.append(c)
             k += len(c)
             bar.update(len(c) - (1 if last else 0))
@@ -749,10 +810,16 @@ def _run(cfg: ModelTrackConfig, p: Prepared, progress: bool) -> TrackRun:
     if fell is not None:
         drop = float(p.root_pos[min(len(res), p.n), 2] - state.data.qpos[loop.root.qpos + 2])
         q, qr = state.data.qpos[loop.root.qpos + 3:loop.root.qpos + 7], p.root_quat[min(len(res), p.n)]
+        if anchors:  # the fall's check is against the anchored reference (its heading the body's)
+            qr = apply(rows[min(len(res), p.n)][None], anchor)[0, 3:7]
         turn = math.degrees(2 * math.acos(min(1.0, abs(float(q @ qr)) / np.linalg.norm(q))))
         cause = (f"the root {loop.root.name!r} was {100 * drop:.3g} cm below its reference and turned {turn:.3g} deg "
                  f"from it (limits {100 * cfg.fall_drop_m:g} cm, {cfg.fall_turn_deg:g} deg)")
-    return TrackRun(res, p, qpos, cf, fell, cause, compile_s)
+        if anchors:
+            r0 = p.root_pos[min(len(res), p.n), :2]
+            cause += (f"; its reference re-anchored by {math.degrees(anchor.yaw):.3g} deg of heading and "
+                      f"{100 * np.linalg.norm(anchor.point(r0) - r0):.3g} cm")
+    return TrackRun(res, p, qpos, cf, fell, cause, compile_s, anchors, [] if placement is None else placement.log)
 
 
 def _replay(loop: MuscleLoop, starts: list, lengths: list, res: LoopResult, residuals: ResidualMode, feet,

@@ -9,6 +9,8 @@ It sits above :mod:`~limbctl.experiments.model_track` (it imports it, never the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from limbctl.control.contact_points import ContactModel, PointContacts
@@ -33,6 +35,31 @@ RESIDUAL_MISS_BW = 0.05
 best-practice bound on peak residual forces (5 % of body weight, issue 19 item 7)."""
 GHOST_OFFSET_M = (0.9, 0.0, 0.0)
 """Where the video draws the reference's ghost from the model [m, world]: beside it (myo:legs faces -y)."""
+
+def walk_feedback(tr: TrackRun, cfg: ModelTrackConfig) -> dict | None:
+    """``summary.json`` ``walk_feedback``: the root's re-anchoring (``--root-follow``) and the capture-point foot
+    placement (``--foot-placement``) of a ``--residuals off`` walk (:mod:`limbctl.reference.walk_anchor`), or None
+    with neither."""
+    if cfg.root_follow <= 0 and cfg.foot_placement <= 0:
+        return None
+    out = {"root_follow": cfg.root_follow, "foot_placement": cfg.foot_placement}
+    if tr.anchors:
+        t, a = tr.anchors[-1]
+        p0 = tr.prepared.root_pos[min(len(tr.result), tr.prepared.n), :2]
+        out["anchor_last"] = {"t_s": t, "heading_deg": math.degrees(a.yaw),
+                              "root_moved_cm": 100 * float(np.linalg.norm(a.point(p0) - p0)),
+                              "what": "the reference path's planar motion at the run's last chunk: its heading's "
+                                      "turn and how far it moved the reference root"}
+    if tr.placements:
+        feet = list(tr.prepared.trajectory.feet)
+        off = np.array([np.linalg.norm(x[2]) for x in tr.placements])
+        out["placements"] = {"count": len(tr.placements), "offset_cm_mean": float(100 * off.mean()),
+                             "offset_cm_max": float(100 * off.max()),
+                             "each": [{"t_s": tr.prepared.t0 + k * tr.prepared.dt, "foot": feet[s],
+                                       "offset_cm": [100 * v for v in dw], "turn_deg": math.degrees(turn)}
+                                      for k, s, dw, _, turn in tr.placements]}
+    return out
+
 
 def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
     """``summary.json`` (issue 19, item 6)."""
@@ -91,7 +118,7 @@ def summarize(tr: TrackRun, cfg: ModelTrackConfig) -> dict:
                                 "rms": float(np.sqrt(np.mean(res.contact_gap ** 2))),
                                 "what": "|planned - applied| total contact force per period (the law's plan against "
                                         "MuJoCo's efc_force on the same rows)"}),
-        "fell": tr.fell, "fall_cause": tr.fall_cause,
+        "fell": tr.fell, "fall_cause": tr.fall_cause, "walk_feedback": walk_feedback(tr, cfg),
         "simulated_s": float(res.time[-1]), "wall_s": res.wall,
         "real_time_factor": float(res.time[-1]) / res.wall if res.wall > 0 else None,
         "load_s": p.load_s, "compile_load_s": tr.compile_s,

@@ -521,27 +521,36 @@ def reference_stance(m: mujoco.MjModel, tr: MotionTrajectory, loads, params: Sta
     return stance_frames(_foot_heights(m, tr.qpos, geoms, float(tr.floor_z)), params, pf, cov)
 
 
-def stance_plan(time: np.ndarray, stance: np.ndarray, ts: np.ndarray, lead_s: float) -> np.ndarray:
+def stance_plan(time: np.ndarray, stance: np.ndarray, ts: np.ndarray, lead_s: float, land_s: float = 0.0) -> np.ndarray:
     """``(K, S)`` float: each foot's flag at the law's periods ``ts`` ``(K,)`` [s] from the stance ``(F, S)`` bool at
     the frames ``time`` ``(F,)`` [s] (each period the frame at or before it): 1 where the foot is in stance from ``t``
     through ``t + lead_s`` [s] (every frame in between), else 0 (lifted, or lifting within ``lead_s``):
     :attr:`limbctl.control.ground.GroundParams.stance_from` ``REFERENCE``'s plan (:func:`~limbctl.control.ground.
-    with_foot_plan`)."""
+    with_foot_plan`). With ``land_s`` [s] > 0 a foot is flagged 1 from ``land_s`` before each of its heel strikes
+    (the frame its stance starts) too: a swing foot that touches the floor early, as the walk's do when the body
+    lags, is then planned with the contacts MuJoCo reports for it (a lifted foot has none) rather than left out
+    while MuJoCo loads it."""
     st = np.asarray(stance, bool)
     last = time.size - 1
     i0 = np.clip(np.searchsorted(time, ts, side="right") - 1, 0, last)
     i1 = np.clip(np.searchsorted(time, ts + lead_s, side="right") - 1, 0, last)
     lifted = np.cumsum(np.vstack([np.zeros((1, st.shape[1]), int), ~st]), axis=0)  # lifted frames before each
-    return ((lifted[i1 + 1] - lifted[i0]) == 0).astype(np.float64)
+    plan = ((lifted[i1 + 1] - lifted[i0]) == 0).astype(np.float64)
+    if land_s > 0:  # planted from land_s before each heel strike: MuJoCo's contacts decide there
+        for s in range(st.shape[1]):
+            for f in np.flatnonzero(~st[:-1, s] & st[1:, s]) + 1:
+                plan[(ts >= time[f] - land_s) & (ts < time[f]), s] = 1.0
+    return plan
 
 
-def foot_plan(m: mujoco.MjModel, tr: MotionTrajectory, stance: np.ndarray, ts: np.ndarray, lead_s: float):
+def foot_plan(m: mujoco.MjModel, tr: MotionTrajectory, stance: np.ndarray, ts: np.ndarray, lead_s: float,
+              land_s: float = 0.0):
     """The reference's stance per foot for the law (``GroundParams.stance_from`` ``REFERENCE``;
     :meth:`limbctl.loop.muscle_loop.MuscleLoop.set_foot_plan`): ``(plan, geom_foot)``, ``plan`` ``(K, S)`` the flags of
     :func:`stance_plan` at the periods ``ts`` [s] from ``stance`` ``(F, S)`` (:func:`reference_stance`, ``tr.feet``'
-    order) with the lead ``lead_s`` [s], ``geom_foot`` ``(ngeom,)`` int64 the column of ``plan`` of each of a foot's
-    collision geoms (-1: none)."""
-    plan = stance_plan(tr.time, stance, ts, lead_s)
+    order) with the lead ``lead_s`` [s] and the landing window ``land_s`` [s], ``geom_foot`` ``(ngeom,)`` int64 the
+    column of ``plan`` of each of a foot's collision geoms (-1: none)."""
+    plan = stance_plan(tr.time, stance, ts, lead_s, land_s)
     geom_foot = np.full(m.ngeom, -1, np.int64)
     for i, s in enumerate(tr.feet):
         geom_foot[collision_geoms(m, tr.feet[s])] = i
