@@ -7,8 +7,9 @@ pieces, all ``@njit`` over one preallocated float64 ``work`` array (:func:`work_
 - :func:`_ssn`: semismooth Newton on the dual over the equality (Hintermueller, Ito & Kunisch 2002,
   SIAM J. Optim. 13:865), with the exact step along each direction (:func:`_exact_step`); a DOF that no
   free muscle moves first takes that exact step along its own multiplier, and a modified Cholesky
-  (:func:`_chol_mod`) keeps the Newton system definite on dependent ones; a Farkas certificate
-  (:func:`_farkas`) proves a torque out of reach.
+  (:func:`_chol_mod`) keeps the Newton system definite on dependent ones; a first exact step shorter than
+  :data:`JUMP_BELOW` (a warm start far from the solution) restarts from the multipliers without the box when
+  their dual (:func:`_dual`) is higher; a Farkas certificate (:func:`_farkas`) proves a torque out of reach.
 - :func:`_bvls`: bounded-variable least squares (Stark & Parker 1995, Comput. Stat. 10:129), the torque
   closest to ``b`` in the box.
 - :func:`_pas`: a primal active-set method (Nocedal & Wright 2006, sec. 16.5) from a feasible point.
@@ -66,9 +67,9 @@ JUMP_BELOW = 1e-3
 """A first exact step shorter than this fraction of the Newton step [-] (the warm start far from the solution,
 its first direction blocked by bounds entering at once: the feet settling on the floor) tries the multipliers
 without the box (:func:`eq5_multipliers`' point, summed over the nonzeros) and goes on from them when their dual
-is higher (:func:`_ssn`): the legs' standing second's 31 many-step periods 160 -> 125 Newton steps in a NumPy
-replay (its 19-, 22-, 12- and 13-step periods 7, 6, 8 and 9), the same results from ``1e-6`` to ``1e-3``
-(README, *Bodies on the ground*)."""
+is higher (:func:`_ssn`): the legs' 501 captured standing QPs 629 -> 589 Newton steps, its 19-, 22-, 12- and
+13-step periods 6, 5, 7 and 8, the other 497 the same to the bit; in a NumPy replay the same steps from ``1e-6``
+to ``1e-3`` (README, *Bodies on the ground*)."""
 BVLS_MAXIT = 6
 """Outer BVLS iterations per muscle [-]."""
 
