@@ -142,3 +142,41 @@ def test_dense_block_with_dependent_rows_falls_back_to_the_modified_cholesky(sta
     assert raised.sum() == (1 if case == "dependent" else 0)
     keep = ~raised
     np.testing.assert_allclose(LLt[np.ix_(keep, keep)], H[np.ix_(keep, keep)], rtol=0, atol=1e-12 * np.abs(H).max())
+
+
+PERIODS_SETTLING = 32
+"""The periods in which the captured standing second's feet settle (0-10 and 21-31: 2 to 22 Newton steps)."""
+
+
+def test_feet_settling_restart_from_the_unboxed_multipliers():
+    """The feet settling on the floor (MyoSuite's legs from rest, residuals off, the bench's holding start): the
+    first periods' warm starts are far from their solutions and each exact step stops where a few contact edges
+    enter (steps of 1e-10..1e-2 of the Newton step: up to 22 Newton steps a period before qp.JUMP_BELOW), so a
+    first step shorter than qp.JUMP_BELOW restarts from the multipliers without the box when their dual is higher.
+    Each period's solve meets its torque to the solver's tolerance and gives a cold qp.solve's solution and status
+    (1e-7: as above, the two stopping anywhere inside the torque tolerance), in at most 9 Newton steps a period
+    (the settling periods of the bench's standing second took 12, 13, 19 and 22 before)."""
+    m = load_mjmodel("myo:legs")
+    d = rest_on_floor(m)
+    mdl = MuJoCoModel.from_mjmodel(m)
+    loop = MuscleLoop(mdl, LawParams(), ground=GroundParams(residuals=ResidualMode.OFF))
+    d.act[mdl.act_adr] = loop.holding_activation(d)[0]
+    state = loop.start(d=d)
+    ref = np.zeros((1, 3, mdl.n_c))
+    ref[:, 0] = d.qpos[mdl.controlled_qpos]
+    GW = state.ground_work
+    nr = GW.pat_rows.shape[1]
+    steps = []
+    for _ in range(PERIODS_SETTLING):
+        res = loop.advance(state, ref, compiled=True)
+        assert state.fell is None
+        steps.append(int(GW.work[1]))
+        mm = mdl.nu + int(GW.info[1]) + 6
+        A = GW.Ab[:nr * mm].reshape((nr, mm))
+        b, lo, hi, w, c = (loop._work.arrays.alloc_rhs[:nr], GW.lob[:mm], GW.hib[:mm], GW.wb[:mm], GW.cb[:mm])
+        x0, _, s0, _, _ = _run(qp.solve, A, b, lo, hi, w, c)
+        assert res.status[0] == s0 == qp.STATUS_EXACT
+        assert np.abs(A @ GW.xb[:mm] - b).max() <= _tol(A, b, lo, hi)
+        np.testing.assert_allclose(GW.xb[:mm], x0, rtol=0, atol=1e-7)
+    assert max(steps) <= 9, steps  # 22 before the restart (period 8); 9 is period 7, which never restarts
+
