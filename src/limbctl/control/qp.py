@@ -405,7 +405,7 @@ def _farkas(val, cnt, idx, b, lo, hi, y, c):
 
 # --- (SO) by semismooth Newton on the dual ------------------------------------------------------
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _primal_ax(val, cnt, idx, lam, u, iw, c, lo, hi, x, ax):
     """``u = A^T lam`` (:func:`_atv`), the primal ``x = clip(c + u / w, lo, hi)`` (``iw = 1 / w``) and
     ``ax = A x`` (:func:`_ax`'s sums over the nonzeros' values) in one pass: each column's nonzeros read once
@@ -746,7 +746,7 @@ def _schur_solve(L, n, fe, rd, D, iw, free, jd0, Z, C, v):
             v[p] -= L[i, p] * vi
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _dual(lam, b, u, w, iw, c, lo, hi):
     """The dual of (SO) at ``lam`` with ``u = A^T lam``: ``lam.b + sum_j min_{lo_j <= x_j <= hi_j}
     (w_j (x_j - c_j)^2 / 2 - u_j x_j)``, its minimizer ``x_j = clip(c_j + u_j / w_j)`` (concave in ``lam``;
