@@ -5,6 +5,7 @@ reference's inverse-dynamics residual obeys Newton over a gait cycle."""
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +64,9 @@ def _bad_cases(tmp_path):
          ["--residual-vertical goes with --residuals on"]),
         ([*m, "--mot", str(IK), "--contact-constraint", "soft"], ["--contact-constraint soft goes with --residuals off"]),
         ([*m, "--mot", str(IK), "--stance", "reference"], ["--stance reference goes with --residuals off"]),
+        ([*m, "--mot", str(IK), "--root-follow", "0.5"], ["--root-follow goes with --residuals off"]),
+        ([*m, "--mot", str(IK), "--residuals", "off", "--stance", "contacts", "--foot-placement", "1"],
+         ["--foot-placement", "needs --stance reference"]),
         ([*m, "--mot", str(IK), "--contacts", "points", "--contact-capacity", "20"], ["--contact-capacity: ", "points.capacity_bw", "(0, 10]"]),
         ([*m, "--mot", str(IK), "--contact-smoothing", "x"], ["--contact-smoothing", "default or a weight"]),
         ([*m, "--mot", str(IK), "--mass", "300"], ["body_mass_kg (--mass)", "[20, 250] kg"]),
@@ -79,6 +83,20 @@ def test_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and all(p in err for p in parts), (extra, err)
         assert not out.exists()
+
+
+def test_walk_feedback_fields_that_would_do_nothing_are_refused():
+    """The no-flag fields of the walk's feedback (reference/walk_anchor.py) refuse a value that changes nothing."""
+    from limbctl.experiments import model_track as mt
+
+    off = dict(residuals=mt.ResidualMode.OFF)
+    for extra, part in ((dict(foot_placement_turn=0.5), "needs foot_placement"),
+                        (dict(root_follow_heading=False), "needs root_follow"),
+                        (dict(stance_land_s=0.05, stance_from=mt.StanceSource.CONTACTS), "needs --stance reference"),
+                        (dict(stance_land_s=True), "stance_land_s must be in [0, 0.2] s"),
+                        (dict(foot_placement_turn=True, foot_placement=1.0), "foot_placement_turn must be a gain")):
+        with pytest.raises(LimbctlError, match=re.escape(part)):
+            mt.ModelTrackConfig("myo:legs", str(IK), **off, **extra)
 
 
 MEAN_VERTICAL_TOL_N = 5.0

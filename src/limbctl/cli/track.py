@@ -340,7 +340,7 @@ def add_parser(sub) -> None:
                          "run's 50 ms chunks, in the floor's plane (horizontal position and heading; the joints, the "
                          "root's height, pitch and roll keep their reference): the fraction [0-1] of the error taken "
                          "out per chunk (0: off, the default)")
-    tp.add_argument("--foot-placement", type=within(0.0, 4.0, ""), default=None, metavar="GAIN",
+    tp.add_argument("--foot-placement", type=within(0.0, 4.0, ""), default=None, metavar="GAIN",  # FOOT_PLACEMENT_MAX
                     help="--model with --residuals off and --stance reference: each swing foot's landing moved by "
                          "the capture point's offset [m] (the centre of mass's velocity error over omega0 = sqrt(g / "
                          "z_com), Pratt et al. 2006) times GAIN [0-4] through the leg's hinges, planned at the swing's "

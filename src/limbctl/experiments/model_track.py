@@ -353,11 +353,23 @@ class ModelTrackConfig:
             if v > 0 and (self.residuals is not ResidualMode.OFF or self.contacts is not ContactModel.MUJOCO):
                 raise LimbctlError(f"{flag} goes with --residuals off (MuJoCo's contacts moving the root; with on "
                                    "the residual holds it to its reference)")
-        if not (isinstance(self.foot_placement_turn, (int, float)) and 0.0 <= self.foot_placement_turn <= 1.0):
+        if not (isinstance(self.foot_placement_turn, (int, float)) and not isinstance(self.foot_placement_turn, bool)
+                and 0.0 <= self.foot_placement_turn <= 1.0):
             raise LimbctlError(f"foot_placement_turn must be a gain in [0, 1] (0: off), "
                                f"got {self.foot_placement_turn!r}")
-        if not (isinstance(self.stance_land_s, (int, float)) and 0.0 <= self.stance_land_s <= 0.2):
+        if self.foot_placement_turn > 0 and self.foot_placement == 0:
+            raise LimbctlError("foot_placement_turn turns the placed swing foot: it needs foot_placement "
+                               "(--foot-placement) > 0")
+        if not isinstance(self.root_follow_heading, bool):
+            raise LimbctlError(f"root_follow_heading must be True or False, got {self.root_follow_heading!r}")
+        if not self.root_follow_heading and self.root_follow == 0:
+            raise LimbctlError("root_follow_heading=False limits --root-follow to the position: it needs "
+                               "root_follow (--root-follow) > 0")
+        if not (isinstance(self.stance_land_s, (int, float)) and not isinstance(self.stance_land_s, bool)
+                and 0.0 <= self.stance_land_s <= 0.2):
             raise LimbctlError(f"stance_land_s must be in [0, 0.2] s, got {self.stance_land_s!r}")
+        if self.stance_land_s > 0 and self.stance_from is not StanceSource.REFERENCE:
+            raise LimbctlError("stance_land_s plans the reference's stance early: it needs --stance reference")
         if self.foot_placement > 0 and self.stance_from is not StanceSource.REFERENCE:
             raise LimbctlError("--foot-placement plans each swing from the reference's stance: it needs --stance "
                                "reference")

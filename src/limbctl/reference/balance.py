@@ -427,6 +427,9 @@ def plan_balance(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: n
 
 TOE_JOINTS = ("hip_flex_{}", "knee_flex_{}", "ankle_flex_{}")
 """The sagittal joints of a leg (the avatar's names, ``r``/``l``), hip to ankle: one plane, the toe's (x, z)."""
+TOE_MISS_MAX = 1e-3
+"""The toe touch's largest miss [m] of the toe edge's start position after its 20 Newton steps (a millimetre: the
+sole's contact margin is coarser), past which the plan is refused (hip and ankle at their ranges' ends)."""
 
 
 def _toe(kin: _Kinematics, i: int) -> np.ndarray:
@@ -488,7 +491,13 @@ def plan_toe_touch(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr:
                     q2[cols[c]] += h
                     kin.at(q2)
                     Jt[:, c] = ((_toe(kin, i) - toe0[i])[[0, 2]] - e) / h
-                x = x - np.linalg.solve(Jt, e)
+                x = x - np.linalg.lstsq(Jt, e, rcond=None)[0]  # a singular Jacobian: the least-norm step
+                x = np.clip(table[k, 0, cols] + x, lo, hi) - table[k, 0, cols]  # no wind-up past a range's end
+            else:
+                if np.abs(e).max() > TOE_MISS_MAX:
+                    raise LimbctlError(f"balance: toe touch cannot hold the {side} toe at t={k * dt:.3f} s (missed "
+                                       f"by {1e3 * np.abs(e).max():.3g} mm, limit {1e3 * TOE_MISS_MAX:g} mm; "
+                                       "hip and ankle flexion at their ranges?)")
             offset[k, 0, cols] = np.clip(table[k, 0, cols] + x, lo, hi) - table[k, 0, cols]
         for c in cols:
             offset[:, 1, c] = np.gradient(offset[:, 0, c], dt)

@@ -7,8 +7,10 @@ and the law's compromise between them ends in a fall. This module moves the root
 (its horizontal position and its heading, the yaw about world z) toward the measured root between the run's chunks,
 as a planar rigid motion of the whole reference path: the joints keep their reference, the root's height, pitch
 and roll theirs, and the velocity and acceleration rows are rotated with the path (a walk in another direction is
-the same walk). :func:`follow` is the update; the fall's turn check then sees the pitch and roll only (a walker
-turned is not a walker fallen), and the run reports the heading's change from the original reference apart.
+the same walk). :func:`follow` is the update; the fall's turn check is then taken against the moved reference (with
+the heading followed at gain 1 it sees the pitch and roll only: a walker turned is not a walker fallen), and the run
+reports the heading's change from the original reference apart. The run's errors (``summary.json``, the figures, the
+ghost) stay against the original reference, the motion asked for.
 
 :func:`capture_offset` is the linear inverted pendulum's capture point offset (Pratt et al. 2006, "Capture point:
 a step toward humanoid push recovery", Humanoids; Raibert 1986's foot placement): where a foot must land, from
@@ -28,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from limbctl.errors import LimbctlError
+from limbctl.plants.mujoco_model import quat_mul
 
 
 @dataclass(frozen=True)
@@ -48,14 +51,6 @@ class Anchor:
         """Points ``(..., 2)`` [m] of the reference path moved by the anchor."""
         p = np.asarray(self.pivot, float)
         return (np.asarray(xy, float) - p) @ self.rotation().T + p + np.asarray(self.shift, float)
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a b`` of quaternions ``(..., 4)`` (w, x, y, z; MuJoCo's order)."""
-    aw, ax, ay, az = np.moveaxis(np.asarray(a, float), -1, 0)
-    bw, bx, by, bz = np.moveaxis(np.asarray(b, float), -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1)
 
 
 def yaw_between(q: np.ndarray, q_ref: np.ndarray) -> float:
@@ -255,9 +250,12 @@ class FootPlacement:
         b = self.root_body
         return (self.d.subtree_com[b].copy(), self.d.subtree_linvel[b].copy(), self.d.xpos[b].copy())
 
-    def step(self, k: int, data, anchor: Anchor, g: float = 9.81) -> None:
+    def step(self, k: int, data, anchor: Anchor, g: float | None = None) -> None:
         """Plan the swings starting by period ``k`` (the chunk's first) from the measured state ``data`` and the
-        reference moved by ``anchor`` (:func:`apply`)."""
+        reference moved by ``anchor`` (:func:`apply`); ``g`` [m/s^2] the pendulum's gravity (None: the model's
+        ``|opt.gravity|``)."""
+        if g is None:
+            g = float(np.linalg.norm(self.m.opt.gravity))
         meas = None
         for s, leg in enumerate(self.legs):
             for i, (a, e, a2) in enumerate(leg["swings"]):

@@ -42,6 +42,7 @@ import numpy as np
 
 from limbctl.errors import LimbctlError
 from limbctl.mjlib import JNT_FREE, JNT_HINGE, JNT_SLIDE, free_joint
+from limbctl.plants.mujoco_model import quat_conj, quat_mul
 from limbctl.reference.lowpass import DESIGN, LOWPASS_HZ, check_cutoff, lowpass_angles, single_pass_cutoff
 from limbctl.reference.opensim.mapping import Mapping
 from limbctl.reference.opensim.storage import Storage, check_uniform
@@ -127,18 +128,6 @@ class MotionTrajectory:
         t = np.asarray(t, float)
         return (np.column_stack([np.interp(t, self.time, c) for c in self.qvel.T]),
                 np.column_stack([np.interp(t, self.time, c) for c in self.qacc.T]))
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of quaternion rows ``(..., 4)`` (w, x, y, z)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1)
-
-
-def _conj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
 def _mat_to_quat(R: np.ndarray) -> np.ndarray:
@@ -471,7 +460,7 @@ def rates(m: mujoco.MjModel, qpos: np.ndarray, h: float) -> tuple[np.ndarray, np
             a, v = a + 3, v + 3
         q = qpos[:, a:a + 4]
         dq = np.gradient(q, h, axis=0, edge_order=edge)
-        qvel[:, v:v + 3] = 2.0 * _quat_mul(_conj(q), dq)[:, 1:]
+        qvel[:, v:v + 3] = 2.0 * quat_mul(quat_conj(q), dq)[:, 1:]
     qacc = np.gradient(qvel, h, axis=0, edge_order=edge)
     return qvel, qacc
 
