@@ -7,9 +7,8 @@ pieces, all ``@njit`` over one preallocated float64 ``work`` array (:func:`work_
 - :func:`_ssn`: semismooth Newton on the dual over the equality (Hintermueller, Ito & Kunisch 2002,
   SIAM J. Optim. 13:865), with the exact step along each direction (:func:`_exact_step`); a DOF that no
   free muscle moves first takes that exact step along its own multiplier, and a modified Cholesky
-  (:func:`_chol_mod`) keeps the Newton system definite on dependent ones; a first exact step shorter than
-  :data:`JUMP_BELOW` (a warm start far from the solution) restarts from the multipliers without the box when
-  their dual (:func:`_dual`) is higher; a Farkas certificate (:func:`_farkas`) proves a torque out of reach.
+  (:func:`_chol_mod`) keeps the Newton system definite on dependent ones; a Farkas certificate
+  (:func:`_farkas`) proves a torque out of reach.
 - :func:`_bvls`: bounded-variable least squares (Stark & Parker 1995, Comput. Stat. 10:129), the torque
   closest to ``b`` in the box.
 - :func:`_pas`: a primal active-set method (Nocedal & Wright 2006, sec. 16.5) from a feasible point.
@@ -63,13 +62,6 @@ SCHUR_MIN_ROWS = 40
 Cholesky and the block by Woodbury, :func:`_schur_solve`) [-]: the captured standing QPs replayed, the full
 body's 77 rows 165.0 -> 118.2 us a solve, the legs' 20 rows 15.4 -> 16.3 (their whole factor is 0.5 us; README,
 *Bodies on the ground*)."""
-JUMP_BELOW = 1e-3
-"""A first exact step shorter than this fraction of the Newton step [-] (the warm start far from the solution,
-its first direction blocked by bounds entering at once: the feet settling on the floor) tries the multipliers
-without the box (:func:`eq5_multipliers`' point, summed over the nonzeros) and goes on from them when their dual
-is higher (:func:`_ssn`): the legs' 501 captured standing QPs 629 -> 589 Newton steps, its 19-, 22-, 12- and
-13-step periods 6, 5, 7 and 8, the other 497 the same to the bit; in a NumPy replay the same steps from ``1e-6``
-to ``1e-3`` (README, *Bodies on the ground*)."""
 BVLS_MAXIT = 6
 """Outer BVLS iterations per muscle [-]."""
 
@@ -239,6 +231,17 @@ def _atv(val, cnt, idx, y, out):
 
 
 @njit(cache=True, inline="always")
+def _axv(val, cnt, idx, x, out):
+    """:func:`_ax` from the nonzeros' values ``val``: the same products and sums."""
+    out[:] = 0.0
+    for j in range(cnt.shape[0]):
+        xj = x[j]
+        if xj != 0.0:
+            for k in range(int(cnt[j])):
+                out[int(idx[j, k])] += val[j, k] * xj
+
+
+@njit(cache=True, inline="always")
 def _residual_sparse(cnt, idx, val, x, b, r):
     """:func:`_residual` over the nonzeros (each row's sum in column order, as there): ``r = A x - b``;
     returns ``|r|_inf`` (inf if not finite)."""
@@ -405,23 +408,12 @@ def _farkas(val, cnt, idx, b, lo, hi, y, c):
 
 # --- (SO) by semismooth Newton on the dual ------------------------------------------------------
 
-@njit(cache=True)
-def _primal_ax(val, cnt, idx, lam, u, iw, c, lo, hi, x, ax):
-    """``u = A^T lam`` (:func:`_atv`), the primal ``x = clip(c + u / w, lo, hi)`` (``iw = 1 / w``) and
-    ``ax = A x`` (:func:`_ax`'s sums over the nonzeros' values) in one pass: each column's nonzeros read once
-    for its ``u_j`` and its share of ``A x``, the same products and sums in the same order as the three apart."""
-    ax[:] = 0.0
-    for j in range(cnt.shape[0]):
-        nj = int(cnt[j])
-        s = 0.0
-        for k in range(nj):
-            s += val[j, k] * lam[int(idx[j, k])]
-        u[j] = s
-        xj = min(max(c[j] + s * iw[j], lo[j]), hi[j])
-        x[j] = xj
-        if xj != 0.0:
-            for k in range(nj):
-                ax[int(idx[j, k])] += val[j, k] * xj
+@njit(cache=True, inline="always")
+def _primal(u, iw, c, lo, hi, x):
+    """``x = clip(c + u / w, lo, hi)`` (``iw = 1 / w``)."""
+    for j in range(x.shape[0]):
+        v = c[j] + u[j] * iw[j]
+        x[j] = min(max(v, lo[j]), hi[j])
 
 
 @njit(cache=True)
@@ -747,21 +739,6 @@ def _schur_solve(L, n, fe, rd, D, iw, free, jd0, Z, C, v):
 
 
 @njit(cache=True)
-def _dual(lam, b, u, w, iw, c, lo, hi):
-    """The dual of (SO) at ``lam`` with ``u = A^T lam``: ``lam.b + sum_j min_{lo_j <= x_j <= hi_j}
-    (w_j (x_j - c_j)^2 / 2 - u_j x_j)``, its minimizer ``x_j = clip(c_j + u_j / w_j)`` (concave in ``lam``;
-    its maximum is the optimal effort)."""
-    s = 0.0
-    for i in range(b.shape[0]):
-        s += lam[i] * b[i]
-    for j in range(u.shape[0]):
-        xj = min(max(c[j] + u[j] * iw[j], lo[j]), hi[j])
-        dx = xj - c[j]
-        s += 0.5 * w[j] * dx * dx - u[j] * xj
-    return s
-
-
-@njit(cache=True)
 def _exact_step(u, v, iw, ulo, uhi, slope, ta, tb, q):
     """The exact maximizer ``t > 0`` of the dual along a direction: ``phi(t) = d(lam + t dlam)``.
 
@@ -841,7 +818,7 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
     Hessian's modified Cholesky (the same Newton step within rounding either way).
     """
     n, m = A.shape
-    (o_lam, o_dl, o_g, _, _, _, o_y2, o_H, o_u, o_ut, _, _, _, _, _, _, _, _, o_cnt, _, o_idx, o_N, _,
+    (o_lam, o_dl, o_g, _, _, _, _, o_H, o_u, o_ut, _, _, _, _, _, _, _, _, o_cnt, _, o_idx, o_N, _,
      o_S, o_ta, o_tb, o_v) = _offsets(n, m)
     lam = work[o_lam:o_lam + n]
     dl = work[o_dl:o_dl + n]
@@ -862,31 +839,16 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
     iw = work[o_rw:o_rw + m]
     ulo = work[o_rw + m:o_rw + 2 * m]
     uhi = work[o_rw + 2 * m:o_rw + 3 * m]
-    # the per-solve constants, the rows' full curvature S, u = A^T lam, the primal and g = A x in one pass over
-    # the nonzeros (each sum in the same column order as apart: _primal_ax); g turns to b - A x in the loop
     S[:] = 0.0
-    g[:] = 0.0
     for j in range(m):
         iwj = 1.0 / w[j]
         iw[j] = iwj
         ulo[j] = w[j] * (lo[j] - c[j])
         uhi[j] = w[j] * (hi[j] - c[j])
-        nj = int(cnt[j])
-        sj = 0.0
         if hi[j] > lo[j]:
-            for k in range(nj):
+            for k in range(int(cnt[j])):
                 vk = val[j, k]
                 S[int(idx[j, k])] += vk * vk * iwj
-                sj += vk * lam[int(idx[j, k])]
-        else:
-            for k in range(nj):
-                sj += val[j, k] * lam[int(idx[j, k])]
-        u[j] = sj
-        xj = min(max(c[j] + sj * iwj, lo[j]), hi[j])
-        x[j] = xj
-        if xj != 0.0:
-            for k in range(nj):
-                g[int(idx[j, k])] += val[j, k] * xj
     nd = jd1 - jd0
     nd = nd if 0 <= jd0 <= jd1 <= m and nd * n <= 2 * m * m else 0
     D = work[o_N:o_N + nd * n].reshape((nd, n))
@@ -906,12 +868,15 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
         for k in range(int(cnt[j])):
             D[p, int(idx[j, k])] = val[j, k]
     jd1 = jd0 + nd
+    _atv(val, cnt, idx, lam, u)
+    _primal(u, iw, c, lo, hi, x)
     o_hc = _hc_offset(n, m)
     Hc = work[o_hc:o_hc + n * n].reshape((n, n))
     pf = work[o_hc + n * n:o_hc + n * n + m]
     rc = work[o_hc + n * n + m:o_hc + n * n + m + n]
     have_h = False
     for it in range(SSN_MAXIT):
+        _axv(val, cnt, idx, x, g)
         gn = 0.0
         for i in range(n):
             g[i] = b[i] - g[i]
@@ -1029,7 +994,8 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
                     x[j] = min(max(c[j] + u[j] * iw[j], lo[j]), hi[j])
             moved = True
         if moved:
-            _primal_ax(val, cnt, idx, lam, u, iw, c, lo, hi, x, g)
+            _atv(val, cnt, idx, lam, u)
+            _primal(u, iw, c, lo, hi, x)
             continue
         for i in range(n):
             H[i, i] *= 1.0 + 1e-14  # the Newton step stays exact; rounding cannot make a pivot negative
@@ -1055,42 +1021,15 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
             slope += g[i] * dl[i]
         _atv(val, cnt, idx, dl, v)
         t = _exact_step(u, v, iw, ulo, uhi, slope, ta, tb, q)
-        jump = it == 0 and 0.0 <= t < JUMP_BELOW and not schur
         if t < 0.0:
             if certify and _farkas(val, cnt, idx, b, lo, hi, dl, ut):
                 return STATUS_INFEASIBLE, it
             t = 1.0
         for i in range(n):
             lam[i] += t * dl[i]
-        _primal_ax(val, cnt, idx, lam, u, iw, c, lo, hi, x, g)
-        if jump:
-            # the first exact step is short: the warm start is far, its direction blocked at once by bounds
-            # entering. The multipliers without the box (eq. 5's, every column free: (A W^-1 A^T) lam = b - A c,
-            # summed over the nonzeros, the modified Cholesky) are taken instead when their dual is higher
-            # (the dual is concave: a restart nearer its maximum; from there the steps are the usual ones)
-            lc = work[o_y2:o_y2 + n]
-            for i in range(n):
-                lc[i] = b[i]
-                for k in range(i + 1):
-                    H[i, k] = 0.0
-            for j in range(m):
-                iwj = iw[j]
-                cj = c[j]
-                for k1 in range(int(cnt[j])):
-                    i1 = int(idx[j, k1])
-                    lc[i1] -= val[j, k1] * cj
-                    f = val[j, k1] * iwj
-                    for k2 in range(k1 + 1):
-                        H[i1, int(idx[j, k2])] += f * val[j, k2]
-            for i in range(n):
-                H[i, i] *= 1.0 + 1e-14
-            _chol_mod(H, n, S)
-            _chol_solve_pd(H, n, lc)
-            _atv(val, cnt, idx, lc, ut)
-            if _dual(lc, b, ut, w, iw, c, lo, hi) > _dual(lam, b, u, w, iw, c, lo, hi):
-                for i in range(n):
-                    lam[i] = lc[i]
-                _primal_ax(val, cnt, idx, lam, u, iw, c, lo, hi, x, g)
+        _atv(val, cnt, idx, lam, u)
+        _primal(u, iw, c, lo, hi, x)
+    _axv(val, cnt, idx, x, g)
     gn = 0.0
     for i in range(n):
         g[i] = b[i] - g[i]  # the residual, as after every step (solve reads it)
