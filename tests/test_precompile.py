@@ -107,7 +107,10 @@ def test_after_precompile_the_shipped_commands_compile_nothing_and_it_reports_ea
     assert found["new"] == {}
     assert found["missed"] == []
     log = [ln for ln in lines[:-1] if ln.startswith("precompile")]
-    assert log[0].startswith("precompile 1/7:")
+    # before the check in a fresh process, every step done once, in one process or the other (they share
+    # SHARED_ORDER's units: which takes one varies with the load)
+    par = log[:log.index("precompile: every step again in a fresh process, from the cache ...")]
+    assert sorted(int(ln.split()[1].split("/")[0]) for ln in par if ": done" in ln) == list(range(1, 8))
     assert any("later runs load them from the cache" in ln for ln in log)
     assert any("MuJoCo's muscles (animate --model, serve --model)" in ln for ln in log)
     assert any("the bench's elbow loops" in ln for ln in log)  # run_single, the lanes and limb by limb

@@ -425,10 +425,12 @@ rows' residual ``r`` and accelerations ``v`` ``(n+6,)``."""
 
 
 def pair_ground_arrays(dof_ctl: np.ndarray, n: int) -> PairGroundArrays:
-    """Fresh :class:`PairGroundArrays` for ``n`` joints with the law's ``dof_ctl`` ``(nv,)`` (root rows in)."""
+    """Fresh :class:`PairGroundArrays` for ``n`` joints with the law's ``dof_ctl`` ``(nv,)`` (root rows in).
+    ``dof_ctl`` is a writable copy: ``run_periods`` passes its own to ``ground.ground_allocation`` writable too
+    (its ``borrowed_fields``), so the allocation compiles under one signature for both callers."""
     nv = dof_ctl.shape[0]
     z = np.zeros
-    return PairGroundArrays(np.ascontiguousarray(dof_ctl, dtype=np.int64), np.full(nv, -1, np.int64), z(nv), z(nv),
+    return PairGroundArrays(np.array(dof_ctl, dtype=np.int64), np.full(nv, -1, np.int64), z(nv), z(nv),
                             z((n + 6, 2 * n)), z(n + 6), z(2 * n), z(2 * n), np.ones(2 * n), z(2 * n), z(n + 6),
                             z(n + 6))
 
