@@ -222,3 +222,38 @@ def test_toe_touch_keeps_the_lifted_foot_on_its_toe():
         assert c.min() >= z0 - 1e-6
         heel = max(heel, c.max() - z0)
     assert heel > 0.01
+
+
+def test_lean_correction_moves_the_com_back_toward_the_plan(throw):
+    """The lift law's in-loop correction (:class:`LeanCorrection`, SIMBICON's feedback on the lean): with the body's
+    CoM 1 cm past its planned place toward the stance side (the right, ``-y``; the root shifted so, at rest), the
+    lean's angle over the next chunk is the plan's plus ``kp`` times the error, with the sign that moves the CoM back:
+    the kinematics at the corrected lean put the CoM nearer the plan than the plan's own lean does (the lean moves the
+    CoM ~1 cm per 5 deg, so a 1.7 deg correction must win more than 1 mm). The rows past the chunk are the plan's.
+    The first call has no velocity yet (a finite difference over the chunks), so the correction is the ``kp`` term's
+    alone, to rounding."""
+    import mujoco
+
+    from limbctl.reference.balance import LeanCorrection, LeanFeedback
+
+    plant, motion, plan, motion2, dur = throw
+    p = LeanFeedback()
+    j = plant.joint_names.index(BalanceParams().joint)
+    corr = LeanCorrection(plant.model, plan, j, p, DT)
+    k = int(np.flatnonzero(plan.lifted.any(axis=1))[0])
+    table = TabulatedReference(motion2, DT, plan.offset.shape[0] - 1).table + plan.offset
+    d = mujoco.MjData(plant.model)
+    d.qpos[:] = plant.data.qpos
+    d.qpos[plant.qadr] = table[k, 0]
+    mujoco.mj_kinematics(plant.model, d)
+    mujoco.mj_comPos(plant.model, d)
+    d.qpos[plant.root[0] + 1] += plan.com[k, 1] - 0.01 - d.subtree_com[1, 1]  # the CoM 1 cm right of the plan
+    offset = plan.offset.copy()
+    corr(k, d, offset)
+    dq = offset[k, 0, j] - plan.offset[k, 0, j]
+    assert dq == pytest.approx(corr.sign * p.kp * -0.01, rel=1e-6)  # the CoM at rest: the velocity term 0
+    assert np.array_equal(offset[k + corr.every + 1:], plan.offset[k + corr.every + 1:])
+    d.qpos[plant.qadr[j]] += dq
+    mujoco.mj_kinematics(plant.model, d)
+    mujoco.mj_comPos(plant.model, d)
+    assert d.subtree_com[1, 1] - (plan.com[k, 1] - 0.01) > 1e-3  # moved back toward the plan (+y)

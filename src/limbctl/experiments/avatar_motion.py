@@ -10,6 +10,7 @@ experiment.
 
 from __future__ import annotations
 
+import enum
 import time
 from dataclasses import dataclass, replace
 
@@ -24,13 +25,27 @@ from limbctl.errors import LimbctlError, check_enum, check_positive
 from limbctl.io import OutputSet, factor_text, json_text
 from limbctl.metrics import RANGE_TOLERANCE_DEG, REACH_TOLERANCE_DEG, left_range
 from limbctl.models import avatar
-from limbctl.reference.balance import BalanceMode, BalanceParams, BalancePlan, plan_balance
+from limbctl.reference.balance import (BalanceMode, BalanceParams, BalancePlan, LeanCorrection, LeanFeedback,
+                                       plan_balance)
 from limbctl.reference.motion import Motion, MotionReference, load_motion
 from limbctl.reference.retarget import RootMode
 from limbctl.plants.muscle import CurveSet
 from limbctl.perturbations import onset
 from limbctl.simulation import SimResult
 from limbctl.plants.skeleton import SkeletonPlant
+
+class LiftLaw(enum.Enum):
+    """The ground law of a motion that lifts a foot (:attr:`AvatarTaskConfig.lift_law`)."""
+
+    AUTO = "auto"
+    """Default: a motion whose balance plan lifts a foot (:func:`balance_plan`) runs under the lift law, with
+    ``contact_constraint``, ``balance_task`` at their defaults and the balance mode ``COM_OVER_SUPPORT``:
+    :data:`LIFT_GROUND` (the contact constraint and the balance task), the plan's ``reach`` on and the lean corrected
+    in the loop (:attr:`AvatarTaskConfig.lean_feedback`). A motion that lifts no foot (the stand, the wave, the
+    pushes) runs as given, bit for bit."""
+    OFF = "off"
+    """The law as given (``contact_constraint``, ``balance_task``, ``balance``) whatever the motion."""
+
 
 @dataclass(frozen=True)
 class AvatarTaskConfig:
@@ -84,6 +99,12 @@ class AvatarTaskConfig:
         ``root = PHYSICS`` with ``contact_constraint = SOFT`` only: the balance task of the allocation
         (:attr:`limbctl.control.ground.GroundParams.balance_task`: the centre of mass and the centroidal angular momentum
         with priority over the posture; default :data:`GROUND`'s).
+    lift_law : LiftLaw
+        ``root = PHYSICS`` only: ``AUTO`` (default) runs a motion that lifts a foot under the lift law
+        (:class:`LiftLaw`, :func:`lift_law_applies`); ``OFF``: the law as given.
+    lean_feedback : LeanFeedback
+        The lift law's in-loop correction of the lean from the measured centre of mass
+        (:class:`limbctl.reference.balance.LeanFeedback`).
     """
 
     motion: str = "wave"
@@ -103,9 +124,14 @@ class AvatarTaskConfig:
     balance: BalanceParams = BalanceParams()
     contact_constraint: ContactConstraint = ContactConstraint.NONE
     balance_task: BalanceTask = BalanceTask.NONE
+    lift_law: LiftLaw = LiftLaw.AUTO
+    lean_feedback: LeanFeedback = LeanFeedback()
 
     def __post_init__(self) -> None:
         check_enum("root", self.root, RootMode)
+        check_enum("lift_law", self.lift_law, LiftLaw)
+        if not isinstance(self.lean_feedback, LeanFeedback):
+            raise LimbctlError(f"lean_feedback must be a LeanFeedback, got {type(self.lean_feedback).__name__}")
         check_enum("contact_constraint", self.contact_constraint, ContactConstraint)
         check_enum("balance_task", self.balance_task, BalanceTask)
         if self.balance_task is not BalanceTask.NONE and self.contact_constraint is not ContactConstraint.SOFT:
@@ -145,15 +171,39 @@ first), MuJoCo's contacts, the fall limits of :class:`~limbctl.control.ground.Gr
 below or 45 deg from its start pose)."""
 
 
+LIFT_GROUND = replace(GROUND, contact_constraint=ContactConstraint.SOFT, balance_task=BalanceTask.COM, angmom_weight=3e8)
+"""The lift law's ground law (:class:`LiftLaw`): :data:`GROUND` with the contact constraint (``SOFT``) and the balance
+task (``COM``), the angular momentum's rows at 3e8 (against 1e6: measured on the throw with ``reach``, 1e8 / 1e9 fall at
+4.03 / 3.86 s, 3e8 stands through the motion; README "On the ground")."""
+
+
+def lift_law_applies(cfg: AvatarTaskConfig) -> bool:
+    """Whether ``cfg`` takes the lift law for a motion that lifts a foot (:attr:`LiftLaw.AUTO`): ``root = PHYSICS``,
+    the contact constraint and the balance task at their defaults (``NONE``), the balance mode ``COM_OVER_SUPPORT``."""
+    return (cfg.root is RootMode.PHYSICS and cfg.lift_law is LiftLaw.AUTO
+            and cfg.contact_constraint is ContactConstraint.NONE and cfg.balance_task is BalanceTask.NONE
+            and cfg.balance.mode is BalanceMode.COM_OVER_SUPPORT)
+
+
+def balance_params(cfg: AvatarTaskConfig) -> BalanceParams:
+    """The balance reference's parameters of ``cfg``'s plan: ``cfg.balance``, with ``reach`` on under the lift law
+    (:func:`lift_law_applies`; the plan of a motion that lifts no foot is none either way)."""
+    return replace(cfg.balance, reach=True) if lift_law_applies(cfg) else cfg.balance
+
+
 def pelvis(cfg: AvatarTaskConfig) -> avatar.PelvisJoint:
     """The avatar's pelvis joint for ``cfg.root``."""
     return avatar.PelvisJoint.FREE if cfg.root is RootMode.PHYSICS else avatar.PelvisJoint.WELDED
 
 
-def ground_params(cfg: AvatarTaskConfig) -> GroundParams | None:
-    """:data:`GROUND` with ``cfg.contact_constraint`` and ``cfg.balance_task`` for ``root = PHYSICS``, else None."""
+def ground_params(cfg: AvatarTaskConfig, lifted: bool = False) -> GroundParams | None:
+    """:data:`GROUND` with ``cfg.contact_constraint`` and ``cfg.balance_task`` for ``root = PHYSICS``, else None;
+    :data:`LIFT_GROUND` for a run whose balance plan lifts a foot (``lifted``) under the lift law
+    (:func:`lift_law_applies`)."""
     if cfg.root is not RootMode.PHYSICS:
         return None
+    if lifted and lift_law_applies(cfg):
+        return LIFT_GROUND
     if cfg.contact_constraint is GROUND.contact_constraint and cfg.balance_task is GROUND.balance_task:
         return GROUND
     return replace(GROUND, contact_constraint=cfg.contact_constraint, balance_task=cfg.balance_task)
@@ -188,7 +238,7 @@ def balance_plan(cfg: AvatarTaskConfig, plant: SkeletonPlant, motion: Motion, du
     if plant.root is None or cfg.balance.mode is BalanceMode.OFF:
         return None, motion, duration
     plan, motion2, duration2 = plan_balance(plant.model, plant.data.qpos.copy(), plant.qadr, plant.dadr, plant.joint_names,
-                                            plant.joint_range, motion, cfg.dt, duration, cfg.balance)
+                                            plant.joint_range, motion, cfg.dt, duration, balance_params(cfg))
     if not plan.lifted.any():
         return None, motion, duration
     if cfg.duration is not None:  # a given duration: the motion's own, started later when it is delayed
@@ -247,17 +297,29 @@ def run(cfg: AvatarTaskConfig, progress: bool = False, out: SimResult | None = N
     meta = {"motion": motion.name, "source": motion.source}
     if out is not None and not cfg.compiled:
         raise LimbctlError("out: recording over an earlier result needs the compiled loop (compiled=True)")
+    lift = plan is not None and lift_law_applies(cfg)  # the lift law: LIFT_GROUND and the lean corrected in the loop
+    offset = None if plan is None else plan.offset[:int(round(duration / cfg.dt)) + 1]
+    feedback = None
+    if lift:
+        offset = offset.copy()  # the correction writes the run's rows; the plan keeps its own
+        feedback = LeanCorrection(plant.model, plan, plant.joint_names.index(cfg.balance.joint), cfg.lean_feedback, cfg.dt)
     t0 = time.perf_counter()
     res = skeleton_loop.simulate_skeleton(plant, controller, reference, duration, cfg.dt, joint_names=names,
                                     muscle_names=muscles, perturbations=cfg.perturbations, progress=progress,
-                                    meta=meta, out=out, compiled=cfg.compiled, ground=ground_params(cfg),
-                                    offset=None if plan is None else plan.offset[:int(round(duration / cfg.dt)) + 1])
+                                    meta=meta, out=out, compiled=cfg.compiled, ground=ground_params(cfg, lift),
+                                    offset=offset, feedback=feedback)
     wall = time.perf_counter() - t0
     if plant.root is not None:
         import mujoco
 
         res.meta["body_weight_N"] = float(mujoco.mj_getTotalmass(plant.model) * np.linalg.norm(plant.model.opt.gravity))
         res.meta["balance"] = balance_summary(plan, cfg, plant.joint_names)
+        res.meta["lift_law"] = lift
+        if feedback is not None:
+            c = np.asarray(feedback.rec)
+            res.meta["balance"]["lean_feedback"] = {"kp_rad_m": cfg.lean_feedback.kp, "kd_rad_s_m": cfg.lean_feedback.kd,
+                                                    "every_s": cfg.lean_feedback.every,
+                                                    "correction_max_deg": float(np.degrees(np.abs(c[:, 4]).max()))}
     res.meta.update(wall_s=wall, compile_load_s=compile_load,
                     phases=[(t, motion.phases[k].name) for t, k in reference.history],
                     joint_range_deg=np.degrees(plant.joint_range).tolist())
@@ -290,7 +352,7 @@ def summarize(result: SimResult, cfg: AvatarTaskConfig) -> dict:
         # a branch) to a pose that no period of this run plays
         **outcome(result, pose_row=-2),
         **_perturbation_summary(result, cfg),
-        **ground_summary(result, ground_params(cfg) or GROUND),
+        **ground_summary(result, ground_params(cfg, bool(result.meta.get("lift_law"))) or GROUND),
     }
 
 
@@ -299,7 +361,7 @@ def balance_summary(plan: BalancePlan | None, cfg: AvatarTaskConfig, joint_names
     motion (``applied``: a foot lifts), the delay [s], the lean joint and its largest offset from the motion's
     own angle [deg], the planned CoM's least distance inside the support polygon [cm] (the soles' bounds), how far
     the planned reference's ZMP leaves it at most [cm], the lateral shortfall where the lean reached its range's end [cm], and the lifted time per foot [s]."""
-    b = cfg.balance
+    b = balance_params(cfg)
     out = {"mode": b.mode.value, "applied": plan is not None, "joint": b.joint, "margin_cm": 100.0 * b.margin,
            "transfer_s": b.transfer}
     if plan is None:
@@ -338,6 +400,7 @@ def ground_summary(result: SimResult, ground: GroundParams = GROUND) -> dict:
     bal = result.meta.get("balance")  # animate's balance reference (track has none)
     soft = ground.contact_constraint is ContactConstraint.SOFT
     return {"root": "physics", "fell_s": result.meta.get("fell_s"), **({} if bal is None else {"balance": bal}),
+            **({"ground_law": "lift" if result.meta.get("lift_law") else "given"} if bal is not None else {}),
             "contact_constraint": ground.contact_constraint.value, "balance_task": ground.balance_task.value,
             "root_drift_cm": {"horizontal": float(np.hypot(*d[-1, :2])), "vertical": float(d[-1, 2])},
             "root_max_error_cm": float(np.max(np.linalg.norm(d, axis=1))),

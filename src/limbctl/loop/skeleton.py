@@ -136,7 +136,7 @@ avatar), which a run recording over an earlier result reuses."""
 
 def simulate_skeleton(plant, controller, reference, duration: float, dt: float, joint_names=None,
                       muscle_names=None, perturbations=(), progress: bool = False, meta=None, out=None,
-                      compiled: bool = True, ground=None, offset=None):
+                      compiled: bool = True, ground=None, offset=None, feedback=None):
     """:func:`limbctl.simulation.simulate` for a :class:`~limbctl.plants.skeleton.SkeletonPlant` and a
     :class:`~limbctl.reference.motion.MotionReference`, through the core loop (:class:`limbctl.loop.muscle_loop.MuscleLoop`
     on the plant's :class:`~limbctl.plants.hill_pairs.HillPairs`), compiled or Python-stepped.
@@ -169,6 +169,11 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
 
     ``offset``: ``(N + 1, 3, n)`` rows (angle [rad], velocity, acceleration) added to the FSM's reference rows
     period by period (a balance reference planned before the run, :func:`limbctl.reference.balance.plan_balance`).
+
+    ``feedback``: with ``offset``, an object with ``every`` (periods, >= 1) and ``__call__(k, data, offset)``, called
+    before each chunk of at most ``every`` periods from period ``k`` with the plant's ``MjData`` at that instant: it may
+    rewrite ``offset``'s rows from ``k`` on (a reference correction from the measured state, outside the compiled
+    period; :class:`limbctl.reference.balance.TouchDown`). None: the chunks as above.
     """
     from tqdm import tqdm
 
@@ -192,6 +197,9 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     scratch = out.scratch if out is not None else {}
     if offset is not None and np.shape(offset) != (N + 1, 3, n):
         raise LimbctlError(f"offset must have shape ({N + 1}, 3, {n}) (a row per instant), got {np.shape(offset)}")
+    if feedback is not None and offset is None:
+        raise LimbctlError("feedback needs an offset to correct")
+    chunk_max = SEGMENT_CHUNK if feedback is None else max(1, min(SEGMENT_CHUNK, int(feedback.every)))
     rows_max = min(N + 1, SEGMENT_CHUNK)
     if scratch.get("ref") is None or scratch["ref"].shape != (rows_max, 3, n):
         scratch.update(ref=np.empty((rows_max, 3, n)), status=np.zeros(N + 1, np.int8))
@@ -208,19 +216,21 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
             while k <= N:
                 if not asked:
                     reference.update(k * dt, plant.q)
+                if feedback is not None:
+                    feedback(k, plant.data, offset)
                 stiff = getattr(reference, "stiffness", None)
                 if stiff is not None:
                     loop.set_stiffness(state, stiff)
                 k_end = k
                 while True:  # the segments of this advance
                     # the last pose is held to the end; a long segment in chunks
-                    seg_end, p = fsm_segment(reference, phases, k_end, min(N + 1, k + SEGMENT_CHUNK), dt,
+                    seg_end, p = fsm_segment(reference, phases, k_end, min(N + 1, k + chunk_max), dt,
                                              ref_buf[k_end - k:])
                     rec["target"][k_end:seg_end] = p.target
                     if offset is not None:
                         ref_buf[k_end - k:seg_end - k] += offset[k_end:seg_end]
                     k_end, asked = seg_end, False
-                    if k_end > N or k_end - k >= SEGMENT_CHUNK or p.advance is not Advance.TIME:
+                    if k_end > N or k_end - k >= chunk_max or p.advance is not Advance.TIME:
                         break
                     reference.update(k_end * dt, plant.q)  # by time: the pose (not yet reached) is not read
                     asked = True

@@ -693,3 +693,73 @@ def _plan_once(m: mujoco.MjModel, qpos0: np.ndarray, qadr: np.ndarray, dadr: np.
         com[k] = kin.at(table[k, 0] + offset[k, 0])
     plan = BalancePlan(offset, delay, com, com_m, ty, lifted, sy, sx, shortfall, zmp, zmp0, rho)
     return plan, motion2, N2 * dt
+
+
+@dataclass(frozen=True)
+class LeanFeedback:
+    """The lean's reference corrected in the loop from the measured centre of mass (:class:`LeanCorrection`).
+
+    SIMBICON's balance feedback (Yin, Loken & van de Panne 2007, SIGGRAPH, eq. 1: a joint target
+    ``theta_d = theta_d0 + c_d d + c_v v`` from the CoM's measured horizontal distance ``d`` and velocity ``v``), here on
+    the lean joint of :class:`BalanceParams` (the upper body, the frontal hip strategy) and toward the plan's CoM
+    (:attr:`BalancePlan.com`) rather than the stance ankle: ``dq = s (kp (c_y - c_y*) + kd c_y')``, ``s`` the sign of the
+    plan's own lean (the lean that moves the CoM toward the stance side), held over ``every`` and bounded by ``limit``.
+
+    Attributes
+    ----------
+    kp : float
+        Gain of the CoM's lateral error to the plan's [rad/m] (3: 0.03 rad, 1.7 deg, per cm, about a third of the lean's
+        own static slope, ~20 deg per 4 cm. Measured on the throw under the lift law, README: 1.5 and 3 with ``kd`` 1
+        stand, 6 with ``kd`` 2 falls at 4.58 s (turned 45 deg), the opposite sign at 4.26 s).
+    kd : float
+        Gain of the CoM's lateral velocity [rad s/m] (1; the velocity a finite difference over ``every``).
+    every : float
+        The correction's period [s] (10 ms, ten control periods: the loop runs in chunks of it, the correction written
+        into the reference rows between them; Python, outside the compiled period).
+    limit : float
+        Bound on the correction [rad] (0.35, 20 deg).
+    """
+
+    kp: float = 3.0
+    kd: float = 1.0
+    every: float = 0.01
+    limit: float = 0.35
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kd"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and 0.0 <= v <= 100.0):
+                raise LimbctlError(f"{name} must be within [0, 100], got {v!r}")
+        check_positive("every", self.every, "s")
+        if not (0.0 < self.limit <= 1.0):
+            raise LimbctlError(f"limit must be within (0, 1] rad, got {self.limit!r}")
+
+
+class LeanCorrection:
+    """:class:`LeanFeedback` on a run (``feedback`` of :func:`limbctl.loop.skeleton.simulate_skeleton`): called before
+    each chunk of ``every`` periods from period ``k`` with the plant's ``MjData``, it writes the plan's offset rows
+    (:attr:`BalancePlan.offset`) from ``k`` on and adds the correction to the lean's angle over the next chunk. The
+    CoM is MuJoCo's ``subtree_com`` of the root (``mj_kinematics``, ``mj_comPos`` at the chunk's start: the state the
+    loop left, the same values as its own period computes). ``rec``: per call, ``(k, c_y, c_y', c_y*, dq)``."""
+
+    def __init__(self, model: mujoco.MjModel, plan: BalancePlan, joint: int, params: LeanFeedback, dt: float):
+        self.m, self.plan, self.j, self.p, self.dt = model, plan, int(joint), params, float(dt)
+        self.every = max(1, int(round(params.every / dt)))
+        self.base = plan.offset.copy()
+        self.root = int(model.jnt_bodyid[np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE)[0]])
+        first = int(np.flatnonzero(plan.lifted.any(axis=1))[0])
+        self.sign = float(np.sign(plan.offset[first, 0, self.j])) or 1.0
+        self.prev: tuple[int, float] | None = None
+        self.rec: list[tuple[int, float, float, float, float]] = []
+
+    def __call__(self, k: int, d: mujoco.MjData, offset: np.ndarray) -> None:
+        mujoco.mj_kinematics(self.m, d)
+        mujoco.mj_comPos(self.m, d)
+        cy = float(d.subtree_com[self.root, 1])
+        vy = 0.0 if self.prev is None else (cy - self.prev[1]) / ((k - self.prev[0]) * self.dt)
+        self.prev = (k, cy)
+        offset[k:] = self.base[k:offset.shape[0]]
+        ref = self.plan.com[min(k, self.plan.com.shape[0] - 1), 1]
+        dq = float(np.clip(self.sign * (self.p.kp * (cy - ref) + self.p.kd * vy), -self.p.limit, self.p.limit))
+        offset[k:k + self.every + 1, 0, self.j] += dq
+        self.rec.append((k, cy, vy, float(ref), dq))
