@@ -257,3 +257,29 @@ def test_lean_correction_moves_the_com_back_toward_the_plan(throw):
     mujoco.mj_kinematics(plant.model, d)
     mujoco.mj_comPos(plant.model, d)
     assert d.subtree_com[1, 1] - (plan.com[k, 1] - 0.01) > 1e-3  # moved back toward the plan (+y)
+
+
+def test_lift_law_is_off_by_default_and_takes_only_a_motion_that_lifts_a_foot():
+    """:class:`LiftLaw`: off by default (the throw keeps the law as given, its plan without ``reach``); ``AUTO`` takes the
+    lift law's ground (the contact constraint, the balance task, the angular rows at 3e8) and ``reach`` for a run whose
+    plan lifts a foot, never with a law given (``contact_constraint`` set), and the wave, which lifts no foot, has no
+    plan under it (its run as given: the stand's, the wave's and the pushes' arrays were compared bit for bit)."""
+    from limbctl.control.ground import BalanceTask, ContactConstraint
+
+    cfg = am.config(motion="throw", root=RootMode.PHYSICS)
+    assert cfg.lift_law is am.LiftLaw.OFF and not am.lift_law_applies(cfg)
+    assert am.balance_params(cfg) == cfg.balance and am.ground_params(cfg, True) is am.GROUND
+    auto = am.config(motion="throw", root=RootMode.PHYSICS, lift_law=am.LiftLaw.AUTO)
+    assert am.lift_law_applies(auto) and am.balance_params(auto).reach
+    g = am.ground_params(auto, True)
+    assert g is am.LIFT_GROUND and (g.contact_constraint, g.balance_task, g.angmom_weight) == (
+        ContactConstraint.SOFT, BalanceTask.COM, 3e8)
+    assert am.ground_params(auto, False) is am.GROUND
+    given = am.config(motion="throw", root=RootMode.PHYSICS, lift_law=am.LiftLaw.AUTO,
+                      contact_constraint=ContactConstraint.SOFT)
+    assert not am.lift_law_applies(given)
+    wave = am.config(motion="wave", root=RootMode.PHYSICS, lift_law=am.LiftLaw.AUTO)
+    plant, _, motion, _ = am.build(wave)
+    assert am.balance_plan(wave, plant, motion, motion.one_pass_duration())[0] is None
+    with pytest.raises(LimbctlError, match="lift_law"):
+        am.config(lift_law="auto")

@@ -197,21 +197,3 @@ def test_contact_constraint_is_the_animation_modes():
     with pytest.raises(LimbctlError, match="joint_give_weight"):
         GroundParams(residuals=ResidualMode.OFF, joint_give_weight=0.0)
 
-
-@pytest.mark.slow
-def test_the_throw_stands_on_the_ground_under_the_lift_law():
-    """``animate --motion throw --root physics`` by default (the lift law, :class:`LiftLaw`: the throw lifts its left
-    foot): the whole throw, the transfer back after the touch-down included (5.488 s of run), without a fall and
-    without residuals, the root within 10 cm of its start (6.4 cm measured: the body rocks over the stance foot) and the
-    law's records in the summary (the contact constraint, the balance task, the lean's correction, within its 20 deg
-    bound). ~10 s of CPU for the run on cached kernels: slow. It falls at 3.35 s under the law before it (``none``)."""
-    from limbctl.experiments import avatar_motion as am
-    from limbctl.reference.retarget import RootMode
-
-    cfg = am.config(motion="throw", root=RootMode.PHYSICS)
-    res, _, _ = am.run(cfg, warm_up=False)
-    s = am.summarize(res, cfg)
-    assert s["fell_s"] is None and res.time[-1] == pytest.approx(5.488)
-    assert (s["ground_law"], s["contact_constraint"], s["balance_task"]) == ("lift", "soft", "com")
-    assert s["root_max_error_cm"] < 10.0
-    assert 0.0 < s["balance"]["lean_feedback"]["correction_max_deg"] <= 20.0 + 1e-9

@@ -202,9 +202,7 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="with --root physics: the stance feet's contact acceleration as rows of the allocation "
                          "(soft: MuJoCo's soft contact, J qdd + f/D = aref per loaded pyramid edge; the root's "
                          "acceleration gives first, then the joints', the foot last); none: the joints' "
-                         "accelerations prescribed, the root's alone gives way (default none; a motion that lifts "
-                         "a foot, the throw, takes the lift law unless this or --balance-task is given: soft, com, "
-                         "and the lean corrected in the loop from the measured centre of mass)")
+                         "accelerations prescribed, the root's alone gives way (default none)")
     ap.add_argument("--balance-task", choices=["none", "com"], default=None,
                     help="with --contact-constraint soft: com adds the centre of mass's horizontal acceleration "
                          "(a PD toward the reference posture's, at 3 rad/s, its ZMP held 2 cm inside the stance "
@@ -532,10 +530,7 @@ def _animate(args) -> int:
                     linearization=args.linearization, root=RootMode(args.root or "fixed"),
                     **({} if args.contact_constraint is None else
                        {"contact_constraint": ContactConstraint(args.contact_constraint)}),
-                    **({} if args.balance_task is None else {"balance_task": BalanceTask(args.balance_task)}),
-                    # a law given by its flags is run as given; else a motion that lifts a foot takes the lift law
-                    **({"lift_law": am.LiftLaw.OFF} if args.contact_constraint is not None or args.balance_task is not None
-                       else {}))
+                    **({} if args.balance_task is None else {"balance_task": BalanceTask(args.balance_task)}))
     if args.perturb:
         from limbctl.perturbations import check_targets, parse, push_bodies
 

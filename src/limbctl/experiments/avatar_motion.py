@@ -35,16 +35,17 @@ from limbctl.simulation import SimResult
 from limbctl.plants.skeleton import SkeletonPlant
 
 class LiftLaw(enum.Enum):
-    """The ground law of a motion that lifts a foot (:attr:`AvatarTaskConfig.lift_law`)."""
+    """The ground law of a motion that lifts a foot (:attr:`AvatarTaskConfig.lift_law`; off by default, no flag)."""
 
+    OFF = "off"
+    """Default: the law as given (``contact_constraint``, ``balance_task``, ``balance``) whatever the motion."""
     AUTO = "auto"
-    """Default: a motion whose balance plan lifts a foot (:func:`balance_plan`) runs under the lift law, with
+    """A motion whose balance plan lifts a foot (:func:`balance_plan`) runs under the lift law, with
     ``contact_constraint``, ``balance_task`` at their defaults and the balance mode ``COM_OVER_SUPPORT``:
     :data:`LIFT_GROUND` (the contact constraint and the balance task), the plan's ``reach`` on and the lean corrected
     in the loop (:attr:`AvatarTaskConfig.lean_feedback`). A motion that lifts no foot (the stand, the wave, the
-    pushes) runs as given, bit for bit."""
-    OFF = "off"
-    """The law as given (``contact_constraint``, ``balance_task``, ``balance``) whatever the motion."""
+    pushes) runs as given, bit for bit. Not the default: on the throw it stands at the default gains but falls when
+    a gain changes by 1e-6 (a chaotic run, README "The lean corrected in the loop")."""
 
 
 @dataclass(frozen=True)
@@ -100,8 +101,8 @@ class AvatarTaskConfig:
         (:attr:`limbctl.control.ground.GroundParams.balance_task`: the centre of mass and the centroidal angular momentum
         with priority over the posture; default :data:`GROUND`'s).
     lift_law : LiftLaw
-        ``root = PHYSICS`` only: ``AUTO`` (default) runs a motion that lifts a foot under the lift law
-        (:class:`LiftLaw`, :func:`lift_law_applies`); ``OFF``: the law as given.
+        ``root = PHYSICS`` only: ``OFF`` (default), the law as given; ``AUTO`` runs a motion that lifts a foot under
+        the lift law (:class:`LiftLaw`, :func:`lift_law_applies`).
     lean_feedback : LeanFeedback
         The lift law's in-loop correction of the lean from the measured centre of mass
         (:class:`limbctl.reference.balance.LeanFeedback`).
@@ -124,7 +125,7 @@ class AvatarTaskConfig:
     balance: BalanceParams = BalanceParams()
     contact_constraint: ContactConstraint = ContactConstraint.NONE
     balance_task: BalanceTask = BalanceTask.NONE
-    lift_law: LiftLaw = LiftLaw.AUTO
+    lift_law: LiftLaw = LiftLaw.OFF
     lean_feedback: LeanFeedback = LeanFeedback()
 
     def __post_init__(self) -> None:

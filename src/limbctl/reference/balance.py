@@ -710,7 +710,7 @@ class LeanFeedback:
     kp : float
         Gain of the CoM's lateral error to the plan's [rad/m] (3: 0.03 rad, 1.7 deg, per cm, about a third of the lean's
         own static slope, ~20 deg per 4 cm. Measured on the throw under the lift law, README: 1.5 and 3 with ``kd`` 1
-        stand, 6 with ``kd`` 2 falls at 4.58 s (turned 45 deg), the opposite sign at 4.26 s).
+        stand, 2 and 2.5 fall, and so does 3 +- 1e-6: the run is chaotic there, its outcome no property of the gains).
     kd : float
         Gain of the CoM's lateral velocity [rad s/m] (1; the velocity a finite difference over ``every``).
     every : float
