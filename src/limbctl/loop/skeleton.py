@@ -173,7 +173,7 @@ def simulate_skeleton(plant, controller, reference, duration: float, dt: float, 
     ``feedback``: with ``offset``, an object with ``every`` (periods, >= 1) and ``__call__(k, data, offset)``, called
     before each chunk of at most ``every`` periods from period ``k`` with the plant's ``MjData`` at that instant: it may
     rewrite ``offset``'s rows from ``k`` on (a reference correction from the measured state, outside the compiled
-    period; :class:`limbctl.reference.balance.TouchDown`). None: the chunks as above.
+    period; :class:`limbctl.reference.balance.LeanCorrection`). None: the chunks as above.
     """
     from tqdm import tqdm
 
