@@ -196,4 +196,3 @@ def test_contact_constraint_is_the_animation_modes():
         GroundParams(residuals=ResidualMode.OFF, contact_constraint="soft")
     with pytest.raises(LimbctlError, match="joint_give_weight"):
         GroundParams(residuals=ResidualMode.OFF, joint_give_weight=0.0)
-
