@@ -78,6 +78,27 @@ def _row_of(dof, dof_ctl, dep_master, slope):
 
 
 @njit(cache=True, inline="always")
+def _held(z, b0, b1, soft):
+    """The desired ZMP coordinate ``z`` held in ``[b0, b1]`` [m]: ``soft`` 0 the hard clamp ``min(max(z, b0), b1)``;
+    ``soft`` > 0 (:attr:`GroundParams.zmp_soft`) a smooth saturation, ``z`` itself inside ``[b0 + s, b1 - s]``
+    and ``e + s tanh((z - e) / s)`` beyond an inner edge ``e`` (``s = min(soft, (b1 - b0) / 2)``): it meets the
+    identity with its first two derivatives (``tanh x = x - x^3/3 + ...``) and tends to the bound, so the
+    answer's slope in the state is continuous where the clamp's jumps from 1 to 0."""
+    if soft <= 0.0:
+        return min(max(z, b0), b1)
+    s = min(soft, 0.5 * (b1 - b0))
+    if s <= 0.0:
+        return b0
+    e = b1 - s
+    if z > e:
+        return e + s * math.tanh((z - e) / s)
+    e = b0 + s
+    if z < e:
+        return e + s * math.tanh((z - e) / s)
+    return z
+
+
+@njit(cache=True, inline="always")
 def balance_targets(ma, da, lay, GW, GP, rows, J, nk, dof_ctl, dep_master, slope):
     """The balance task's coefficients ``GW.task_cols`` and targets ``GW.task_target`` (:class:`BalanceTask` ``COM``;
     ``mj_step1`` current), its state into ``GW.balance`` (:data:`BAL_COM` ...).
@@ -93,7 +114,8 @@ def balance_targets(ma, da, lay, GW, GP, rows, J, nk, dof_ctl, dep_master, slope
       ``J_com' q'`` by the Jacobian's change over the last period, :attr:`GroundConsts.period`), then its ZMP on the
       linear inverted pendulum, ``p = c - a z_c / |g|`` (Kajita et al. 2003; ``z_c`` the centre of mass over the
       contacts' mean height, at least :data:`ZMP_MIN_HEIGHT`), held in the box of the contact points shrunk by
-      :attr:`GroundParams.zmp_margin` and the acceleration that of the held ZMP (the support's limit, Pratt et
+      :attr:`GroundParams.zmp_margin` (hard, or saturated smoothly over :attr:`GroundParams.zmp_soft`:
+      :func:`_held`) and the acceleration that of the held ZMP (the support's limit, Pratt et
       al. 2006's capture region; Stephens & Atkeson 2010).
     * **Centroidal angular momentum** (rows 2-4, :attr:`GroundParams.angmom_weight` > 0): ``h_G' = sum_k
       (p_k - c) x u_k f_k`` (Orin & Goswami 2013; gravity acts at ``c``), ``p_k`` the edge's contact point
@@ -183,11 +205,11 @@ def balance_targets(ma, da, lay, GW, GP, rows, J, nk, dof_ctl, dep_master, slope
             b0, b1 = lo0 + mg, hi0 - mg
             if b0 > b1:
                 b0 = b1 = 0.5 * (lo0 + hi0)
-            q0 = min(max(zmp0, b0), b1)
+            q0 = _held(zmp0, b0, b1, GP.zmp_soft)
             b0, b1 = lo1 + mg, hi1 - mg
             if b0 > b1:
                 b0 = b1 = 0.5 * (lo1 + hi1)
-            q1 = min(max(zmp1, b0), b1)
+            q1 = _held(zmp1, b0, b1, GP.zmp_soft)
             if q0 != zmp0 or q1 != zmp1:
                 sat = 1.0
             zmp0, zmp1 = q0, q1

@@ -256,6 +256,11 @@ class GroundParams:
         ``COM``: the desired ZMP (of the CoM PD, on the linear inverted pendulum, Kajita et al. 2003) is held inside the
         box of the stance contacts' points by this [m] (0.02; a box narrower than twice it: its centre), the
         acceleration then that of the saturated ZMP.
+    zmp_soft : float
+        ``COM``: 0 (default) holds the desired ZMP in that box by a hard clamp, whose slope in the state jumps from 1
+        to 0 at the bound; > 0 saturates it smoothly (tanh) over a band this wide [m] inside the bound
+        (:func:`~limbctl.control.balance_task._held`; README "The lean corrected in the loop" for what it does on
+        the throw).
     angmom_weight : float
         ``COM``: weight of the centroidal angular momentum rate's error [(N m)^-2]: 1e6 (0: no rows), an error of
         1 N m costing as a joint's give of 1 rad/s^2, far below the centre of mass. Without it (or at 1e3) the torso
@@ -306,6 +311,7 @@ class GroundParams:
     com_weight: float = 1e11
     com_frequency: float = 3.0
     zmp_margin: float = 0.02
+    zmp_soft: float = 0.0
     angmom_weight: float = 1e6
     angmom_rate: float = 10.0
     stance_from: StanceSource = StanceSource.CONTACTS
@@ -334,7 +340,7 @@ class GroundParams:
             raise LimbctlError("stance_from=reference is the animation mode's (residuals off, MuJoCo's contacts)")
         for name, unit in (("com_weight", "(s^2/m)^2"), ("com_frequency", "rad/s")):
             check_positive(name, getattr(self, name), unit)
-        for name, unit in (("zmp_margin", "m"), ("angmom_weight", "(N m)^-2"), ("angmom_rate", "1/s")):
+        for name, unit in (("zmp_margin", "m"), ("zmp_soft", "m"), ("angmom_weight", "(N m)^-2"), ("angmom_rate", "1/s")):
             check_nonnegative(name, getattr(self, name), unit)
         if self.balance_task is not BalanceTask.NONE and self.contact_constraint is not ContactConstraint.SOFT:
             raise LimbctlError("balance_task=com needs contact_constraint=soft (its rows are the stance contacts' forces)")
@@ -863,9 +869,9 @@ GroundConsts = namedtuple("GroundConsts", (
     "off", "sparse", "body_weight", "contact_weight", "contact_max", "root_weight", "unknown_max", "residual_opt",
     "track_weight", "reserve_torque", "predict", "reserve_opt", "root_madr", "mass_size", "residual_box",
     "constrain", "give_weight", "mass_adr", "balance", "com_weight", "com_kp", "com_kd", "zmp_margin", "am_weight",
-    "am_rate", "root_body", "gravity", "mass", "period"),
+    "am_rate", "root_body", "gravity", "mass", "period", "zmp_soft"),
     defaults=(np.full(6, 1e4), False, 1.0, np.full((1, 1), -1, dtype=np.int64), False, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-              0, 9.81, 1.0, 0.0))
+              0, 9.81, 1.0, 0.0, 0.0))
 """:class:`GroundParams` for the kernels on one model (:func:`ground_consts`): ``off`` residuals ``OFF``;
 ``sparse`` ``mj_isSparse``; ``body_weight`` ``m g`` [N]; ``contact_weight``, ``contact_max`` [body weights]
 each edge force's weight and bound; ``root_weight`` ``OFF``'s root-acceleration weight; ``unknown_max`` the
@@ -881,7 +887,8 @@ runtime value: one kernel for both), ``give_weight`` the joints' give weight, ``
 mass matrix (-1: structurally zero; :func:`mass_index`); the balance task (:attr:`GroundParams.balance_task`, a runtime
 value): ``balance`` on, ``com_weight``, ``com_kp`` [1/s^2], ``com_kd`` [1/s], ``zmp_margin`` [m], ``am_weight``,
 ``am_rate`` [1/s], ``root_body`` the free root's body (its subtree's centre of mass), ``gravity`` ``|g|`` [m/s^2],
-``mass`` the subtree's [kg], ``period`` the control period [s] (0: no ``J_com' q'`` term)."""
+``mass`` the subtree's [kg], ``period`` the control period [s] (0: no ``J_com' q'`` term), ``zmp_soft`` [m]
+:attr:`GroundParams.zmp_soft`."""
 
 GroundArgs = namedtuple("GroundArgs", (
     "on", "layout", "work", "consts", "root_dof", "root_qpos", "root_integral", "root_v", "root_error",
@@ -1359,7 +1366,7 @@ def ground_consts(params: GroundParams, m: mujoco.MjModel, controlled: Sequence[
                         zmp_margin=float(params.zmp_margin), am_weight=float(params.angmom_weight),
                         am_rate=float(params.angmom_rate), root_body=root_body, gravity=g,
                         mass=float(m.body_subtreemass[root_body]) if root is not None else 1.0,
-                        period=float(period))
+                        period=float(period), zmp_soft=float(params.zmp_soft))
 
 
 def no_layout() -> EfcLayout:
