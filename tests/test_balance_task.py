@@ -7,6 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from limbctl.control.balance_task import _held
 from limbctl.control.balance_task import (BAL_ACC, BAL_ANGMOM, BAL_COM, BAL_ERR, BAL_HREF, BAL_SAT, BAL_VEL, BAL_ZMP,
                                           GIVE_HOLD)
 from limbctl.control.ground import BalanceTask, ContactConstraint, GroundParams, ResidualMode
@@ -83,6 +84,30 @@ def test_balance_task_needs_the_contact_constraint():
         GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT, com_frequency=0.0)
     with pytest.raises(LimbctlError, match="zmp_margin"):
         GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT, zmp_margin=-0.01)
+    with pytest.raises(LimbctlError, match="zmp_soft"):
+        GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT, zmp_soft=-0.01)
+
+
+def test_soft_zmp_bound_is_the_clamp_smoothed():
+    """``_held`` (its Python body: no compile): ``soft`` 0 is the hard clamp exactly; ``soft`` 1 cm on a 10 cm box
+    leaves ``z`` itself inside the band's inner edges, stays inside the bound (short of it at the bound), is monotone, and its slope is
+    continuous where the clamp's jumps 1 -> 0 (finite differences 1e-6 m apart on either side of the inner edge agree
+    to 1e-4: ``tanh x = x - x^3/3``, the slope's change there is of order ``(h/s)^2`` = 1e-8). Broken by the hard
+    clamp for ``soft`` > 0: the slope is 0 past the bound and the values reach it."""
+    held = _held.py_func
+    z = np.linspace(-0.2, 0.3, 2001)
+    assert all(held(x, 0.0, 0.1, 0.0) == min(max(x, 0.0), 0.1) for x in z)
+    q = np.array([held(x, 0.0, 0.1, 0.01) for x in z])
+    inner = (z >= 0.01) & (z <= 0.09)
+    assert np.array_equal(q[inner], z[inner])
+    assert q.min() >= 0.0 and q.max() <= 0.1 and np.all(np.diff(q) >= 0.0)
+    assert held(0.1, 0.0, 0.1, 0.01) < 0.099  # at the bound itself still inside it (0.09 + 0.01 tanh 1)
+    h = 1e-6
+    for e in (0.01, 0.09):
+        left = (held(e, 0.0, 0.1, 0.01) - held(e - h, 0.0, 0.1, 0.01)) / h
+        right = (held(e + h, 0.0, 0.1, 0.01) - held(e, 0.0, 0.1, 0.01)) / h
+        assert abs(left - right) < 1e-4
+    assert held(5.0, 0.05, 0.05, 0.01) == 0.05  # a box shrunk to its centre: the centre
 
 
 def test_cli_balance_task_needs_soft(tmp_path, capsys):
