@@ -90,8 +90,8 @@ def test_balance_task_needs_the_contact_constraint():
 
 def test_soft_zmp_bound_is_the_clamp_smoothed():
     """``_held`` (its Python body: no compile): ``soft`` 0 is the hard clamp exactly; ``soft`` 1 cm on a 10 cm box
-    leaves ``z`` itself inside the band's inner edges, stays inside the bound (short of it at the bound), is monotone, and its slope is
-    continuous where the clamp's jumps 1 -> 0 (finite differences 1e-6 m apart on either side of the inner edge agree
+    leaves ``z`` itself inside the band's inner edges, stays inside the bound (short of it at the bound), is monotone,
+    and its slope is continuous where the clamp's jumps 1 -> 0 (finite differences 1e-6 m apart on either side of the inner edge agree
     to 1e-4: ``tanh x = x - x^3/3``, the slope's change there is of order ``(h/s)^2`` = 1e-8). Broken by the hard
     clamp for ``soft`` > 0: the slope is 0 past the bound and the values reach it."""
     held = _held.py_func
