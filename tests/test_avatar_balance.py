@@ -222,3 +222,64 @@ def test_toe_touch_keeps_the_lifted_foot_on_its_toe():
         assert c.min() >= z0 - 1e-6
         heel = max(heel, c.max() - z0)
     assert heel > 0.01
+
+
+def test_lean_correction_moves_the_com_back_toward_the_plan(throw):
+    """The lift law's in-loop correction (:class:`LeanCorrection`, SIMBICON's feedback on the lean): with the body's
+    CoM 1 cm past its planned place toward the stance side (the right, ``-y``; the root shifted so, at rest), the
+    lean's angle over the next chunk is the plan's plus ``kp`` times the error, with the sign that moves the CoM back:
+    the kinematics at the corrected lean put the CoM nearer the plan than the plan's own lean does (the lean moves the
+    CoM ~1 cm per 5 deg, so a 1.7 deg correction must win more than 1 mm). The rows past the chunk are the plan's.
+    The first call has no velocity yet (a finite difference over the chunks), so the correction is the ``kp`` term's
+    alone, to rounding."""
+    import mujoco
+
+    from limbctl.reference.balance import LeanCorrection, LeanFeedback
+
+    plant, motion, plan, motion2, dur = throw
+    p = LeanFeedback()
+    j = plant.joint_names.index(BalanceParams().joint)
+    corr = LeanCorrection(plant.model, plan, j, p, DT)
+    k = int(np.flatnonzero(plan.lifted.any(axis=1))[0])
+    table = TabulatedReference(motion2, DT, plan.offset.shape[0] - 1).table + plan.offset
+    d = mujoco.MjData(plant.model)
+    d.qpos[:] = plant.data.qpos
+    d.qpos[plant.qadr] = table[k, 0]
+    mujoco.mj_kinematics(plant.model, d)
+    mujoco.mj_comPos(plant.model, d)
+    d.qpos[plant.root[0] + 1] += plan.com[k, 1] - 0.01 - d.subtree_com[1, 1]  # the CoM 1 cm right of the plan
+    offset = plan.offset.copy()
+    corr(k, d, offset)
+    dq = offset[k, 0, j] - plan.offset[k, 0, j]
+    assert dq == pytest.approx(corr.sign * p.kp * -0.01, rel=1e-6)  # the CoM at rest: the velocity term 0
+    assert np.array_equal(offset[k + corr.every + 1:], plan.offset[k + corr.every + 1:])
+    d.qpos[plant.qadr[j]] += dq
+    mujoco.mj_kinematics(plant.model, d)
+    mujoco.mj_comPos(plant.model, d)
+    assert d.subtree_com[1, 1] - (plan.com[k, 1] - 0.01) > 1e-3  # moved back toward the plan (+y)
+
+
+def test_lift_law_is_off_by_default_and_takes_only_a_motion_that_lifts_a_foot():
+    """:class:`LiftLaw`: off by default (the throw keeps the law as given, its plan without ``reach``); ``AUTO`` takes the
+    lift law's ground (the contact constraint, the balance task, the angular rows at 3e8) and ``reach`` for a run whose
+    plan lifts a foot, never with a law given (``contact_constraint`` set), and the wave, which lifts no foot, has no
+    plan under it (its run as given: the stand's, the wave's and the pushes' arrays were compared bit for bit)."""
+    from limbctl.control.ground import BalanceTask, ContactConstraint
+
+    cfg = am.config(motion="throw", root=RootMode.PHYSICS)
+    assert cfg.lift_law is am.LiftLaw.OFF and not am.lift_law_applies(cfg)
+    assert am.balance_params(cfg) == cfg.balance and am.ground_params(cfg, True) is am.GROUND
+    auto = am.config(motion="throw", root=RootMode.PHYSICS, lift_law=am.LiftLaw.AUTO)
+    assert am.lift_law_applies(auto) and am.balance_params(auto).reach
+    g = am.ground_params(auto, True)
+    assert g is am.LIFT_GROUND and (g.contact_constraint, g.balance_task, g.angmom_weight) == (
+        ContactConstraint.SOFT, BalanceTask.COM, 3e8)
+    assert am.ground_params(auto, False) is am.GROUND
+    given = am.config(motion="throw", root=RootMode.PHYSICS, lift_law=am.LiftLaw.AUTO,
+                      contact_constraint=ContactConstraint.SOFT)
+    assert not am.lift_law_applies(given)
+    wave = am.config(motion="wave", root=RootMode.PHYSICS, lift_law=am.LiftLaw.AUTO)
+    plant, _, motion, _ = am.build(wave)
+    assert am.balance_plan(wave, plant, motion, motion.one_pass_duration())[0] is None
+    with pytest.raises(LimbctlError, match="lift_law"):
+        am.config(lift_law="auto")
