@@ -252,7 +252,13 @@ def test_lean_correction_moves_the_com_back_toward_the_plan(throw):
     corr(k, d, offset)
     dq = offset[k, 0, j] - plan.offset[k, 0, j]
     assert dq == pytest.approx(corr.sign * p.kp * -0.01, rel=1e-6)  # the CoM at rest: the velocity term 0
-    assert np.array_equal(offset[k + corr.every + 1:], plan.offset[k + corr.every + 1:])
+    assert np.array_equal(offset[k:k + corr.every, 0, j], plan.offset[k:k + corr.every, 0, j] + dq)  # the chunk's rows
+    assert np.array_equal(offset[k + corr.every:], plan.offset[k + corr.every:])  # the rest: the plan's
+    # the sign is the kinematics': -sign(dc_y/dq) by MuJoCo's subtree-CoM Jacobian at this pose (an oracle independent
+    # of the plan, whose finite move the correction reads; the same for either stance foot)
+    jac = np.zeros((3, plant.model.nv))
+    mujoco.mj_jacSubtreeCom(plant.model, d, jac, 1)
+    assert corr.sign == -np.sign(jac[1, plant.dadr[j]])
     d.qpos[plant.qadr[j]] += dq
     mujoco.mj_kinematics(plant.model, d)
     mujoco.mj_comPos(plant.model, d)
@@ -283,3 +289,46 @@ def test_lift_law_is_off_by_default_and_takes_only_a_motion_that_lifts_a_foot():
     assert am.balance_plan(wave, plant, motion, motion.one_pass_duration())[0] is None
     with pytest.raises(LimbctlError, match="lift_law"):
         am.config(lift_law="auto")
+    with pytest.raises(LimbctlError, match="lift_law=auto .* needs root=physics"):  # welded: no ground law to take
+        am.config(motion="throw", lift_law=am.LiftLaw.AUTO)
+
+
+def test_a_feedback_that_writes_nothing_leaves_the_run_as_without_it():
+    """``simulate_skeleton``'s ``feedback`` hook (the lift law's lean correction runs through it): a feedback that
+    writes no offset row, but reads the state as :class:`LeanCorrection` does (``mj_kinematics``, ``mj_comPos`` on the
+    plant's data before each chunk), leaves every recorded array the same to the bit as the run without it, though the
+    loop then runs in chunks of 3 periods: what the correction changes is the correction's alone. The wave on the
+    ground, 30 periods (the avatar's ground kernel, compiled by ``limbctl precompile``)."""
+    import mujoco
+
+    from limbctl.loop import skeleton as skeleton_loop
+
+    cfg = am.config(motion="wave", root=RootMode.PHYSICS, duration=0.03)
+
+    class ReadsOnly:
+        every = 3
+
+        def __init__(self, model):
+            self.model, self.calls = model, []
+
+        def __call__(self, k, d, offset):
+            mujoco.mj_kinematics(self.model, d)
+            mujoco.mj_comPos(self.model, d)
+            self.calls.append(k)
+
+    def once(with_feedback):
+        plant, controller, motion, reference = am.build(cfg)
+        fb = ReadsOnly(plant.model) if with_feedback else None
+        offset = np.zeros((int(round(cfg.duration / cfg.dt)) + 1, 3, len(plant.joint_names)))
+        res = skeleton_loop.simulate_skeleton(plant, controller, reference, cfg.duration, cfg.dt,
+                                              joint_names=plant.joint_names, ground=am.ground_params(cfg),
+                                              offset=offset, feedback=fb)
+        return res, fb
+
+    plain, _ = once(False)
+    read, fb = once(True)
+    assert fb.calls == list(range(0, 31, 3))  # before each chunk of 3 periods, and the end instant (row 30)
+    for name in ("position", "qd", "activation", "q_ref"):
+        assert np.array_equal(getattr(plain, name), getattr(read, name)), name
+    for name in ("root_q", "contact_force_applied"):
+        assert np.array_equal(plain.ground[name], read.ground[name]), name

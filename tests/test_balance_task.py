@@ -7,9 +7,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from limbctl.control.balance_task import _held
 from limbctl.control.balance_task import (BAL_ACC, BAL_ANGMOM, BAL_COM, BAL_ERR, BAL_HREF, BAL_SAT, BAL_VEL, BAL_ZMP,
-                                          GIVE_HOLD)
+                                          GIVE_HOLD, _held)
 from limbctl.control.ground import BalanceTask, ContactConstraint, GroundParams, ResidualMode
 from limbctl.errors import LimbctlError
 from limbctl.loop.muscle_loop import LawParams, MuscleLoop
@@ -86,6 +85,8 @@ def test_balance_task_needs_the_contact_constraint():
         GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT, zmp_margin=-0.01)
     with pytest.raises(LimbctlError, match="zmp_soft"):
         GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT, zmp_soft=-0.01)
+    with pytest.raises(LimbctlError, match="zmp_soft.*needs balance_task=com"):  # a bound on no task: refused
+        GroundParams(residuals=ResidualMode.OFF, contact_constraint=ContactConstraint.SOFT, zmp_soft=0.01)
 
 
 def test_soft_zmp_bound_is_the_clamp_smoothed():

@@ -181,3 +181,12 @@ def test_compile_breakdown_reports_numbas_timers_and_the_longest_passes():
         "the other 2 0.4; outside them 3.1",
         "compile of limbctl.control.law.run_periods: loaded from the cache (no compile timers)",
     ]
+
+
+def test_the_law_steps_and_the_shared_units_cover_every_step_once():
+    """``limbctl precompile``'s two processes: the second's two law steps and :data:`SHARED_ORDER`'s units (each claimed
+    by one process) are every step of ``_steps()`` exactly once, so no step is left unrun or run twice at once."""
+    from limbctl.cli import precompile as pc
+
+    got = sorted([i for unit in pc.SHARED_ORDER for i in unit] + [pc.LAW_STEP, pc.LAW_STEP + 1])
+    assert got == list(range(1, len(pc._steps()) + 1))

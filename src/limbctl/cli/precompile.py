@@ -180,8 +180,8 @@ def precompile(log=print, parallel: bool = True) -> float:
             try:
                 _run_shared(steps, claims, log)
                 if law.wait() != 0:
-                    raise LimbctlError(f"precompile {LAW_STEP}/{len(steps)}: the second process failed "
-                                       f"(exit status {law.returncode})")
+                    raise LimbctlError(f"precompile: the second process (steps {LAW_STEP}-{LAW_STEP + 1}/{len(steps)} "
+                                       f"and the shared units it took) failed (exit status {law.returncode})")
             finally:
                 if law.poll() is None:
                     law.kill()

@@ -47,7 +47,8 @@ centroidal angular momentum's three rates."""
 BAL_COM, BAL_VEL, BAL_ERR, BAL_ACC, BAL_ZMP, BAL_SAT, BAL_ANGMOM, BAL_PREV, BAL_HREF = 0, 3, 6, 8, 10, 12, 13, 16, 17
 """Slots of :attr:`GroundArrays.balance`: the centre of mass [m] (3, world), its velocity [m/s] (3), its error
 to the reference posture's (2, horizontal), the desired acceleration [m/s^2] (2, after the ZMP's clamp), the desired
-ZMP [m] (2), 1 when the ZMP was clamped, the centroidal angular momentum [kg m^2/s] (3), 1 once ``jac_prev`` and
+ZMP [m] (2), 1 when the ZMP was clamped (with :attr:`GroundParams.zmp_soft` > 0: when it lay past the band's
+inner edge, the smooth saturation acting), the centroidal angular momentum [kg m^2/s] (3), 1 once ``jac_prev`` and
 the reference's momentum hold a period's, the reference's centroidal angular momentum ``A_G(q) q'*`` [kg m^2/s]
 (3)."""
 NB = 20
@@ -80,7 +81,8 @@ def _row_of(dof, dof_ctl, dep_master, slope):
 @njit(cache=True, inline="always")
 def _held(z, b0, b1, soft):
     """The desired ZMP coordinate ``z`` held in ``[b0, b1]`` [m]: ``soft`` 0 the hard clamp ``min(max(z, b0), b1)``;
-    ``soft`` > 0 (:attr:`GroundParams.zmp_soft`) a smooth saturation, ``z`` itself inside ``[b0 + s, b1 - s]``
+    ``soft`` > 0 (:attr:`GroundParams.zmp_soft`) a smooth saturation (ours, ad hoc: no source; a C^2 stand-in for the
+    clamp, measured on the throw in README "The lean corrected in the loop"), ``z`` itself inside ``[b0 + s, b1 - s]``
     and ``e + s tanh((z - e) / s)`` beyond an inner edge ``e`` (``s = min(soft, (b1 - b0) / 2)``): it meets the
     identity with its first two derivatives (``tanh x = x - x^3/3 + ...``) and tends to the bound, so the
     answer's slope in the state is continuous where the clamp's jumps from 1 to 0."""

@@ -344,6 +344,8 @@ class GroundParams:
             check_nonnegative(name, getattr(self, name), unit)
         if self.balance_task is not BalanceTask.NONE and self.contact_constraint is not ContactConstraint.SOFT:
             raise LimbctlError("balance_task=com needs contact_constraint=soft (its rows are the stance contacts' forces)")
+        if self.zmp_soft > 0 and self.balance_task is BalanceTask.NONE:
+            raise LimbctlError(f"zmp_soft ({self.zmp_soft!r} m) is the balance task's ZMP bound: it needs balance_task=com")
         if self.contact_constraint is not ContactConstraint.NONE and (
                 self.residuals is not ResidualMode.OFF or self.contacts is not ContactModel.MUJOCO):
             raise LimbctlError("contact_constraint=soft is the animation mode's (residuals off, MuJoCo's contacts)")

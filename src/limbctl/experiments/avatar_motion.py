@@ -34,6 +34,7 @@ from limbctl.perturbations import onset
 from limbctl.simulation import SimResult
 from limbctl.plants.skeleton import SkeletonPlant
 
+
 class LiftLaw(enum.Enum):
     """The ground law of a motion that lifts a foot (:attr:`AvatarTaskConfig.lift_law`; off by default, no flag)."""
 
@@ -144,6 +145,8 @@ class AvatarTaskConfig:
         if self.root is RootMode.PHYSICS and self.short_range_stiffness > 0:
             raise LimbctlError("root physics: stiffness targets are not taken on the ground; short_range_stiffness "
                                "must be 0")
+        if self.lift_law is not LiftLaw.OFF and self.root is not RootMode.PHYSICS:
+            raise LimbctlError("lift_law=auto is a law of the ground: it needs root=physics")
         if self.root is RootMode.PHYSICS and not self.compiled:
             raise LimbctlError("root physics runs compiled only (the pairs on the ground have no Python-stepped "
                                "loop); compiled must be True")

@@ -702,22 +702,27 @@ class LeanFeedback:
     SIMBICON's balance feedback (Yin, Loken & van de Panne 2007, SIGGRAPH, eq. 1: a joint target
     ``theta_d = theta_d0 + c_d d + c_v v`` from the CoM's measured horizontal distance ``d`` and velocity ``v``), here on
     the lean joint of :class:`BalanceParams` (the upper body, the frontal hip strategy) and toward the plan's CoM
-    (:attr:`BalancePlan.com`) rather than the stance ankle: ``dq = s (kp (c_y - c_y*) + kd c_y')``, ``s`` the sign of the
-    plan's own lean (the lean that moves the CoM toward the stance side), held over ``every`` and bounded by ``limit``.
+    (:attr:`BalancePlan.com`) rather than the stance ankle: ``dq = s (kp (c_y - c_y*) + kd c_y')``, ``s = -sign(dc_y/dq)``
+    (the lean's kinematic slope, :class:`LeanCorrection`), held over ``every`` and bounded by ``limit``.
 
     Attributes
     ----------
     kp : float
         Gain of the CoM's lateral error to the plan's [rad/m] (3: 0.03 rad, 1.7 deg, per cm, about a third of the lean's
         own static slope, ~20 deg per 4 cm. Measured on the throw under the lift law, README: 1.5 and 3 with ``kd`` 1
-        stand, 2 and 2.5 fall, and so does 3 +- 1e-6: the run is chaotic there, its outcome no property of the gains).
+        stand, 2 falls, and so does 3 +- 1e-6: the run is chaotic there, its outcome no property of the gains). At most
+        100 rad/m (a guard against a unit slip, 1 cm giving 57 deg, far past ``limit``; not a physical bound).
     kd : float
-        Gain of the CoM's lateral velocity [rad s/m] (1; the velocity a finite difference over ``every``).
+        Gain of the CoM's lateral velocity [rad s/m] (1; the velocity a finite difference over ``every``). By choice, as
+        SIMBICON's ``c_v v``, on the CoM's velocity itself, not on the error's rate: it damps the plan's own transfer
+        too (at most 100 rad s/m, the same guard).
     every : float
         The correction's period [s] (10 ms, ten control periods: the loop runs in chunks of it, the correction written
         into the reference rows between them; Python, outside the compiled period).
     limit : float
         Bound on the correction [rad] (0.35, 20 deg).
+
+    ``every`` must be a whole number of control periods (checked by :class:`LeanCorrection`, which knows ``dt``).
     """
 
     kp: float = 3.0
@@ -729,7 +734,8 @@ class LeanFeedback:
         for name in ("kp", "kd"):
             v = getattr(self, name)
             if not (np.isfinite(v) and 0.0 <= v <= 100.0):
-                raise LimbctlError(f"{name} must be within [0, 100], got {v!r}")
+                unit = "rad/m" if name == "kp" else "rad s/m"
+                raise LimbctlError(f"{name} must be within [0, 100] {unit}, got {v!r}")
         check_positive("every", self.every, "s")
         if not (0.0 < self.limit <= 1.0):
             raise LimbctlError(f"limit must be within (0, 1] rad, got {self.limit!r}")
@@ -737,18 +743,30 @@ class LeanFeedback:
 
 class LeanCorrection:
     """:class:`LeanFeedback` on a run (``feedback`` of :func:`limbctl.loop.skeleton.simulate_skeleton`): called before
-    each chunk of ``every`` periods from period ``k`` with the plant's ``MjData``, it writes the plan's offset rows
-    (:attr:`BalancePlan.offset`) from ``k`` on and adds the correction to the lean's angle over the next chunk. The
-    CoM is MuJoCo's ``subtree_com`` of the root (``mj_kinematics``, ``mj_comPos`` at the chunk's start: the state the
-    loop left, the same values as its own period computes). ``rec``: per call, ``(k, c_y, c_y', c_y*, dq)``."""
+    each chunk of ``every`` periods from period ``k`` with the plant's ``MjData``, it sets the lean's offset rows of the
+    chunk (:attr:`BalancePlan.offset`, rows ``k`` to ``k + every - 1``: the most a chunk reads) to the plan's plus the
+    correction; a shorter chunk's leftover rows are reset by the next call, which starts there. The CoM is MuJoCo's
+    ``subtree_com`` of the root (``mj_kinematics``, ``mj_comPos`` at the chunk's start: the state the loop left, the
+    same values as its own period computes). ``s`` is ``-sign(dc_y/dq)``, the lean's kinematic slope's sign read off the
+    plan at its first lifted period (the CoM's move ``com - com_motion`` over the lean's offset there), so a correction moves
+    the CoM back toward the plan whichever foot carries (a plan whose lean moves no CoM there is refused).
+    ``rec``: per call, ``(k, c_y, c_y', c_y*, dq)``."""
 
     def __init__(self, model: mujoco.MjModel, plan: BalancePlan, joint: int, params: LeanFeedback, dt: float):
         self.m, self.plan, self.j, self.p, self.dt = model, plan, int(joint), params, float(dt)
-        self.every = max(1, int(round(params.every / dt)))
+        every = params.every / dt
+        if abs(every - round(every)) > 1e-9 * max(1.0, every) or round(every) < 1:
+            raise LimbctlError(f"lean_feedback.every must be a whole number (>= 1) of control periods of {dt!r} s, "
+                               f"got {params.every!r} s")
+        self.every = int(round(every))
         self.base = plan.offset.copy()
         self.root = int(model.jnt_bodyid[np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE)[0]])
         first = int(np.flatnonzero(plan.lifted.any(axis=1))[0])
-        self.sign = float(np.sign(plan.offset[first, 0, self.j])) or 1.0
+        slope = (plan.com[first, 1] - plan.com_motion[first, 1]) * plan.offset[first, 0, self.j]
+        if not (np.isfinite(slope) and slope != 0.0):
+            raise LimbctlError("lean correction: the plan's lean moves no CoM at its first lifted period "
+                               f"(t = {first * dt:.3f} s), so the correction's sign is undefined")
+        self.sign = -float(np.sign(slope))
         self.prev: tuple[int, float] | None = None
         self.rec: list[tuple[int, float, float, float, float]] = []
 
@@ -758,8 +776,8 @@ class LeanCorrection:
         cy = float(d.subtree_com[self.root, 1])
         vy = 0.0 if self.prev is None else (cy - self.prev[1]) / ((k - self.prev[0]) * self.dt)
         self.prev = (k, cy)
-        offset[k:] = self.base[k:offset.shape[0]]
         ref = self.plan.com[min(k, self.plan.com.shape[0] - 1), 1]
         dq = float(np.clip(self.sign * (self.p.kp * (cy - ref) + self.p.kd * vy), -self.p.limit, self.p.limit))
-        offset[k:k + self.every + 1, 0, self.j] += dq
+        rows = slice(k, min(k + self.every, offset.shape[0]))
+        offset[rows, 0, self.j] = self.base[rows, 0, self.j] + dq
         self.rec.append((k, cy, vy, float(ref), dq))
