@@ -60,7 +60,7 @@ def trajectory(rng: np.random.Generator, n: int, m: int, K: int, out_of_reach: b
     return As, bs, lo, hi
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _loop(mode, As, bs, lo, hi, w, x, r, work, warm):
     bad = 0
     for k in range(bs.shape[0]):

@@ -33,7 +33,7 @@ MODEL = "myo:elbow_1dof6muscles"
 """The model measured: MyoSuite's elbow (1 DOF, 6 muscles), the README's example."""
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def step1(ma, da):
     """MuJoCo's ``mj_step1`` called by symbol, as ``run_periods`` calls it (no bindings in between)."""
     mj_step1(ma, da)

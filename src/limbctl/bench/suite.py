@@ -485,7 +485,7 @@ def peer_summary(cases: list[dict]) -> dict:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _replay(ma, da, qfrc_applied, table, dadr):
     """MuJoCo alone: step the model with the joint torques of a recorded run as controls (column
     ``j`` of ``table`` on DOF ``dadr[j]``, one physics step per row: the model steps at the control period)."""

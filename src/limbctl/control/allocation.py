@@ -129,7 +129,7 @@ def make_work(n_c: int, m: int) -> np.ndarray:
     return np.zeros(work_size(n_c, m))
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def static_optimization(A, b, lo, hi, w, x, r, work):
     """Static optimization (SO): ``min sum_j w_j x_j^2`` s.t. ``A x = b``, ``lo <= x <= hi``.
 
@@ -165,7 +165,7 @@ def static_optimization(A, b, lo, hi, w, x, r, work):
     return solve(A, b, lo, hi, w, c0, x, r, work)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def static_optimization_toward(A, b, lo, hi, w, c, x, r, work):
     """(SO) toward a co-contraction pattern ``c`` (m,) [-]: ``min sum_j w_j (x_j - c_j)^2``, same constraints.
 
@@ -180,7 +180,7 @@ def static_optimization_toward(A, b, lo, hi, w, c, x, r, work):
     return solve(A, b, lo, hi, w, c, x, r, work)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _pinv(A, b, lo, hi, w, c, x, r, work):
     """``x = c + W^-1 A^T (A W^-1 A^T)^+ (b - A c)`` clipped to the box (see :func:`pseudo_inverse`)."""
     n, m = A.shape
@@ -197,7 +197,7 @@ def _pinv(A, b, lo, hi, w, c, x, r, work):
     return STATUS_EXACT if res <= EQ_RTOL * _scale(A, b, lo, hi) + EQ_ATOL else STATUS_INFEASIBLE
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def pseudo_inverse(A, b, lo, hi, w, x, r, work):
     """The paper's eq. 5: the minimum-norm ``x = W^-1 A^T (A W^-1 A^T)^+ b``, clipped to the box.
 
@@ -214,7 +214,7 @@ def pseudo_inverse(A, b, lo, hi, w, x, r, work):
     return _pinv(A, b, lo, hi, w, c0, x, r, work)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def pseudo_inverse_toward(A, b, lo, hi, w, c, x, r, work):
     """Eq. 5 about a point ``c`` (m,): ``x = c + W^-1 A^T (A W^-1 A^T)^+ (b - A c)``, clipped to the box.
 
@@ -227,7 +227,7 @@ def pseudo_inverse_toward(A, b, lo, hi, w, c, x, r, work):
     return _pinv(A, b, lo, hi, w, c, x, r, work)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def allocate(mode, A, b, lo, hi, w, x, r, work):
     """Dispatch on an :class:`AllocatorMode` ``mode``; arguments and status as :func:`static_optimization`."""
     if mode == AllocatorMode.PSEUDO_INVERSE:
@@ -237,7 +237,7 @@ def allocate(mode, A, b, lo, hi, w, x, r, work):
 
 # --- activation dynamics at the two ends ---------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def activation_boxes(a, E_act, E_deact, lo, hi):
     """The next activations ``0 <= e <= 1`` can reach in one period, ``(m,)`` each:
     :func:`limbctl.plants.activation.activation_box` per muscle (``a, E_act, E_deact`` (m,):

@@ -914,7 +914,7 @@ the law's contact points ``point_force`` ``(N, P, 3)`` each point's planned forc
 ``|g|`` [rad/s^2] and 1 where the :data:`STANCE_PASSES` ran out (an edge still leaving the stance; else 0)."""
 
 
-@njit(cache=True)  # not inline="always": Numba's IR inlining of this whole allocation cost a quarter of the
+@njit(cache=True, fastmath=False)  # not inline="always": Numba's IR inlining of this whole allocation cost a quarter of the
 # law's compile (warm_mujoco_law 375 -> 286 s of CPU, the records the same to the bit; README, "Compile time of the law")
 def ground_allocation(ma, da, lay, A, b, lo, hi, w, x, r, GW, GP, dof_ctl, dep_master, slope, damp_h, damping,
                       root_dof, n_c, v_root, v, PT):

@@ -486,7 +486,7 @@ def _control_checks(ma, da, D, S, ref, rng, GR):
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub, dt, k0, k1, k_last,
                 rec_q, rec_qd, rec_e, rec_a, rec_f, rec_status, rec_resid, rec_unreach, xfrc_applied, xfrc,
                 qfrc_applied, qfrc, GR, GREC, rng):
@@ -604,7 +604,7 @@ def run_periods(ma, da, MD, D, W, S, x, w, ref, kp, kd, ki, z, damp_h, h, n_sub,
 # --- the law on limbctl's Hill pairs: limbctl.control.pair_law (pair_law_period, run_pair_periods) ---
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _reference_ok(ref, rng):
     """``(finite, c)``: whether ``ref`` ``(n, 3, n_c)`` is finite, and the first DOF whose ``q*`` leaves
     its range ``rng`` ``(n_c, 2)`` [rad] (beyond 1e-12 rad of rounding), or -1."""

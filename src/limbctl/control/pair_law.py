@@ -307,7 +307,7 @@ def pair_law_period(ma, da, PM, qpos, qvel, bias, passive, inertia, PW, A, LA, L
     return status
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def pair_period_plant(ma, da, PM, qpos, qvel, bias, passive, inertia, PW, A, LA, LAP, z, cc, kt, ref, kp, kd, ki,
                       dt, mode, planned):
     """:func:`pair_law_period` with no fast-math, for a Python-stepped plant of Hill pairs
@@ -319,7 +319,7 @@ def pair_period_plant(ma, da, PM, qpos, qvel, bias, passive, inertia, PW, A, LA,
                            kp, kd, ki, dt, mode, planned, False)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def pair_law_batch(tau, R, G, FP, A, EA, ED, mode, CC, KT, DK, K0, err, dt, z, e_out, sat_out, unreach_out):
     """:func:`pair_joint` over ``n`` joints whose muscle terms the plant evaluated itself (OpenSim's,
     MuJoCo's muscles behind a :class:`~limbctl.plants.plant.Plant`), with the rigid-body torque ``tau`` of
@@ -335,7 +335,7 @@ def pair_law_batch(tau, R, G, FP, A, EA, ED, mode, CC, KT, DK, K0, err, dt, z, e
         e_out[i, 0], e_out[i, 1], sat_out[i], unreach_out[i] = e1, e2, s, u
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def hold_pairs_kernel(T, G, cc, out):
     """Holding activation, the one place: the activations ``out`` ``(n, 2)`` that give active torques
     ``T`` ``(n,)`` at once: :func:`pair_targets` from relaxed muscles (``a = 0``) with torque per

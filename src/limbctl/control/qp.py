@@ -157,7 +157,7 @@ def _bounds_scale(b, lo, hi):
     return sb, finite
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _sparsity_scale(A, b, lo, hi, cnt, idx, val, rowsum):
     """Row indices of the nonzeros of each column of ``A`` into ``idx`` ``(m, n)``, their count into
     ``cnt`` and their values into ``val`` ``(m, n)``, and :func:`_scale`, in one pass over ``A`` (the
@@ -187,7 +187,7 @@ def _sparsity_scale(A, b, lo, hi, cnt, idx, val, rowsum):
     return sb + sa if finite else np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _pattern_scale(A, b, lo, hi, pcnt, prow, cnt, idx, val, rowsum):
     """:func:`_sparsity_scale` with each column's sparsity known: column ``j`` is read only at its candidate
     rows ``prow[j, :pcnt[j]]`` (ascending; a superset of its nonzeros: ``A`` is zero elsewhere in that column;
@@ -284,7 +284,7 @@ def _ax(A, cnt, idx, x, out):
                 out[i] += A[i, j] * xj
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _chol(L, k, skip):
     """In-place lower Cholesky of the leading ``k x k`` of the symmetric positive semidefinite ``L``.
 
@@ -310,7 +310,7 @@ def _chol(L, k, skip):
             L[i, j] = s / ljj
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _chol_solve(L, k, v):
     """Solve ``L L^T z = v`` in place on ``v[:k]`` with the factor of :func:`_chol` (skipped unknowns: 0)."""
     for i in range(k):
@@ -331,7 +331,7 @@ def _chol_solve(L, k, v):
         v[i] = s / L[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _scale(A, b, lo, hi):
     """The torque scale of the problem [N m]: ``|b|_inf + max_i sum_j |A_ij| max(|lo_j|, |hi_j|)``; NaN
     if any of ``A, b, lo, hi`` is not finite."""
@@ -353,7 +353,7 @@ def _scale(A, b, lo, hi):
     return sb + sa if math.isfinite(total) else np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def eq5_multipliers(A, b, w, c, H, y):
     """The multipliers of the problem without the box into ``y`` ``(n,)``: ``(A W^-1 A^T)^+ (b - A c)``
     (the paper's eq. 5, weighted and centred on ``c``), with ``H`` ``(n, n)`` as scratch for the
@@ -373,7 +373,7 @@ def eq5_multipliers(A, b, w, c, H, y):
     _chol_solve(H, n, y)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _residual(A, x, b, r):
     """``r = A x - b``; returns ``|r|_inf`` (inf if not finite)."""
     n, m = A.shape
@@ -388,7 +388,7 @@ def _residual(A, x, b, r):
     return worst
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _farkas(val, cnt, idx, b, lo, hi, y, c):
     """Whether ``y`` certifies that no ``x`` in the box has ``A x = b`` (Farkas): ``y.b > max_box (A^T y).x``
     (``A`` by its nonzeros, :func:`_sparsity_scale`)."""
@@ -416,7 +416,7 @@ def _primal(u, iw, c, lo, hi, x):
         x[j] = min(max(v, lo[j]), hi[j])
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _chol_mod(H, n, S):
     """In-place lower Cholesky of the ``n x n`` positive semidefinite ``H`` with small pivots raised.
 
@@ -521,7 +521,7 @@ def _dot4x4_from(H, i, j, p0, k):
     return (((a0 + a1) + (a2 + a3)), ((b0 + b1) + (b2 + b3)), ((c0 + c1) + (c2 + c3)), ((e0 + e1) + (e2 + e3)))
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _chol_solve_pd(L, n, v):
     """Solve ``L L^T z = v`` in place on ``v[:n]`` with the positive definite factor of :func:`_chol_mod`
     (the forward sweep's dot products in four partial sums, :func:`_dot4`'s order)."""
@@ -548,7 +548,7 @@ def _chol_solve_pd(L, n, v):
             v[p] -= L[i, p] * vi
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _chol_env(H, n, S, fe, rd, lr):
     """In-place lower Cholesky of the ``n x n`` symmetric ``H`` within its envelope: row ``i``'s entries left
     of column ``fe[i]`` (``fe[i] <= i``) are zero, so are its factor's (a Cholesky factor fills no entry
@@ -597,7 +597,7 @@ def _chol_env(H, n, S, fe, rd, lr):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _schur_solve(L, n, fe, rd, D, iw, free, jd0, Z, C, v):
     """Solve ``(L L^T + U U^T) z = v`` in place on ``v[:n]``: ``L`` the envelope factor of :func:`_chol_env`
     (the Hessian of the sparse columns), ``U`` ``(n, 6)`` the free dense columns ``D[p] / sqrt(w)`` (``D``
@@ -738,7 +738,7 @@ def _schur_solve(L, n, fe, rd, D, iw, free, jd0, Z, C, v):
             v[p] -= L[i, p] * vi
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _exact_step(u, v, iw, ulo, uhi, slope, ta, tb, q):
     """The exact maximizer ``t > 0`` of the dual along a direction: ``phi(t) = d(lam + t dlam)``.
 
@@ -791,7 +791,7 @@ def _exact_step(u, v, iw, ulo, uhi, slope, ta, tb, q):
     return t
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd1=0):
     """Maximize the dual of ``min 1/2 sum w (x - c)^2, A x = b, lo <= x <= hi`` from ``lam = work[o_lam:]``.
 
@@ -1039,7 +1039,7 @@ def _ssn(A, b, lo, hi, w, c, x, work, tol, certify, farkas_first=True, jd0=0, jd
 
 # --- bounded-variable least squares -------------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _bvls(A, b, lo, hi, x, work, tol_g):
     """``min ||A x - b||^2`` over the box (Stark & Parker 1995), from ``x`` (clipped into the box).
 
@@ -1167,7 +1167,7 @@ def _bvls(A, b, lo, hi, x, work, tol_g):
 
 # --- primal active set and the chain -----------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _pas(A, b, lo, hi, w, c, x, work, tol_mu):
     """(SO) by a primal active-set method from ``x`` in the box with ``A x = b`` (Nocedal & Wright 2006, 16.5).
 
@@ -1399,7 +1399,7 @@ def _so_1d(A, b, lo, hi, w, c, x, r, work):
     return STATUS_EXACT if res <= tol else STATUS_ITERATION_LIMIT
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def solve(A, b, lo, hi, w, c, x, r, work):
     """``min sum w (x - c)^2`` s.t. ``A x = b`` in the box, lexicographic least squares first when out of
     reach; arguments and status as :func:`limbctl.control.allocation.static_optimization` (``c`` (m,))."""
@@ -1416,7 +1416,7 @@ def solve(A, b, lo, hi, w, c, x, r, work):
     # a literal argument is a signature of its own, the whole solver compiled twice)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def solve_pattern(A, b, lo, hi, w, c, x, r, work, pcnt, prow, jd0, jd1):
     """:func:`solve` with each column's sparsity known (:func:`_pattern_scale`: ``prow[j, :pcnt[j]]``
     ascending candidate rows of column ``j``, ``A`` zero at its other rows; ``pcnt[j] < 0``: all rows), so that
@@ -1437,7 +1437,7 @@ def solve_pattern(A, b, lo, hi, w, c, x, r, work, pcnt, prow, jd0, jd1):
     return _solve_scaled(A, b, lo, hi, w, c, x, r, work, scale, jd0, jd1)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _solve_scaled(A, b, lo, hi, w, c, x, r, work, scale, jd0, jd1):
     """:func:`solve` once the column sparsity is in ``work`` and the torque scale is ``scale``; columns
     ``jd0 .. jd1 - 1`` a dense block (:func:`_ssn`; ``jd0 = jd1``: none)."""

@@ -118,7 +118,7 @@ def _advance_to(q, qd, a1, a2, la1, la2, z, qr, qdr, qddr, p, kp, kd, ki, ea, ed
     return qn, qdn, a1n, a2n, la1, la2, z, e1, e2, sat
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def run_single(p, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, n_sub, mode, integrator,
                q_out, qd_out, e_out, a_out, sat_out):
     """Closed loop of one limb for ``n_steps`` periods, recording every instant.
@@ -155,7 +155,7 @@ BLOCK = 64
 interleave in the CPU's pipelines, where one limb alone is a serial dependency chain."""
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def run_batch_limbwise(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, n_sub, mode, integrator,
                        q_out, qd_out, a_out, sat_count):
     """:func:`run_batch` limb by limb: each limb's period by the scalar kernels of :func:`run_single`
@@ -323,25 +323,25 @@ def _lanes(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, mode, cur
     return bad
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _lanes_thelen(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, q_out, qd_out, a_out, sat_count):
     return _lanes(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, 0, 0, False, q_out, qd_out, a_out,
                   sat_count)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _lanes_thelen_gravity(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, q_out, qd_out, a_out, sat_count):
     return _lanes(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, 0, 0, True, q_out, qd_out, a_out,
                   sat_count)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _lanes_degroote(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, q_out, qd_out, a_out, sat_count):
     return _lanes(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, 0, 1, False, q_out, qd_out, a_out,
                   sat_count)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _lanes_degroote_gravity(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, q_out, qd_out, a_out, sat_count):
     return _lanes(P, q_start, a_start, kind, q0, q1, prm, gains, dt, n_steps, 0, 1, True, q_out, qd_out, a_out,
                   sat_count)

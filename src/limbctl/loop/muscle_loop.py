@@ -1375,7 +1375,7 @@ class MuscleLoop:
 
 # --- cost against MuJoCo's bare step -----------------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def replay_bare(ma, da, ctrl, E, n_sub):
     """MuJoCo's bare ``mj_step`` with the excitations ``E`` ``(N, nu)`` replayed, ``n_sub`` steps per row."""
     for k in range(E.shape[0]):
@@ -1385,7 +1385,7 @@ def replay_bare(ma, da, ctrl, E, n_sub):
             mj_step(ma, da)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def replay_bare_reserves(ma, da, ctrl, E, n_sub, qfrc_applied, dofs, Q):
     """:func:`replay_bare` with the loop's reserve torques ``Q`` ``(N, n_c)`` [N m] on the DOFs ``dofs``
     through ``qfrc_applied`` each row, as the loop applies them."""

@@ -70,7 +70,7 @@ def perturbation_rows(tables, k0: int, k1: int, n: int, nbody: int):
     return ext, xfrc
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def segment_rows(seg_start, seg_target, move, t_phase, k0, k1, dt, out):
     """Reference rows ``(q*, qd*, qdd*)`` of one FSM segment for periods ``k0 .. k1-1`` into ``out``
     ``(k1-k0, 3, n)``: every joint scales the segment's normalized minimum-jerk profile (0 -> 1,

@@ -190,7 +190,7 @@ def lean_python(m: mujoco.MjModel, task: Task, a0) -> Run:
     return Run(q_out, ctrl_out, wall)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _compiled_loop(ma, da, qpos, qvel, act, ctrl, alen, avel, amom, qM, bias, passive, lr, acc0, gp, bp, dyn,
                    q0, q1, wn, dt, n, q_out, ctrl_out):
     """:func:`lean_python`'s loop, statement for statement, compiled; the arrays are views of the
@@ -269,7 +269,7 @@ class FloorMethod:
     COMPILED = "compiled replay: Numba, d.ctrl set, mj_step2/mj_step1 by symbol"
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _replay_loop(ma, da, qpos, ctrl, table, q_out):
     """The controls of ``table`` ``(n, nu)`` replayed from a state after ``mj_step1``: the compiled loop's
     stepping without its controller."""

@@ -51,7 +51,7 @@ def period_decay(dt, tau):
     return math.exp(-dt / tau)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def period_decays(dt, tau_act, tau_deact):
     """``(E_act, E_deact)``: :func:`period_decay` of each muscle's activation and deactivation time
     constants [s] (arrays of any one shape) over the period ``dt`` [s]."""

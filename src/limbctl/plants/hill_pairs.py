@@ -31,7 +31,7 @@ from limbctl.mjlib import mj_step1, mj_step2
 from limbctl.plants.muscle import FAST, PR_R1, PR_R2, anchors_at, anchors_update, pair_terms, pair_view
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def pair_torques_at(q, qd, a0, e, t, ta, td, P, LA, force, tau):
     """Muscle forces [N] and joint torques [N m] a time ``t`` into a control period.
 
@@ -317,7 +317,7 @@ def pair_step_python(m, d, PM, PW, A, LA, LAP, qr, ext, n_sub, dt, planned) -> N
     _activations_update(A, E, EA, ED)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _activations_update(A, E, EA, ED):
     for j in range(A.shape[0]):
         A[j, 0] = activation_update(A[j, 0], E[j, 0], EA[j, 0], ED[j, 0])

@@ -241,7 +241,7 @@ def limit_torque(q, qd, p):
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def acceleration(q, qd, a1, a2, la1, la2, tau_ext, p):
     """Joint acceleration [rad/s^2] from eq. 2 with muscle forces from eq. 1 (``la``: the
     short-range reference lengths, :func:`limbctl.plants.muscle.pair_terms`)."""
@@ -252,7 +252,7 @@ def acceleration(q, qd, a1, a2, la1, la2, tau_ext, p):
     return tau / p[P_INERTIA]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def step_limb(q, qd, a1, a2, e1, e2, la1, la2, tau_ext, dt, n_sub, p):
     """Advance one limb by one control period ``dt`` [s] with excitations held.
 
@@ -299,7 +299,7 @@ def euler_update(q, qd, a1n, a2n, g1, g2, fp1, fp2, grav, tau_ext, dt, p):
     return q + dt * qd, qd
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def step_limb_euler(q, qd, a1, a2, e1, e2, la1, la2, tau_ext, dt, p):
     """One control period by :attr:`Integrator.EULER`. Returns ``(q, qd, a1, a2)``."""
     g1, g2, fp1, fp2 = pair_terms(q, qd, p, la1, la2)
@@ -309,7 +309,7 @@ def step_limb_euler(q, qd, a1, a2, e1, e2, la1, la2, tau_ext, dt, p):
     return q, qd, a1n, a2n
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def step_batch(q, qd, a, e, LA, tau_ext, dt, n_sub, integrator, P):
     """One control period for a batch, in place, by :class:`Integrator` ``integrator``.
 
@@ -328,7 +328,7 @@ def step_batch(q, qd, a, e, LA, tau_ext, dt, n_sub, integrator, P):
         LA[i, 0], LA[i, 1] = anchor_update(q0, P[i], LA[i, 0], LA[i, 1], dt)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def inverse_dynamics_batch(q, qdd, P, out):
     """Torque ``I qdd - G(q)`` [N m] for each limb, into ``out`` ``(n,)``."""
     for i in range(q.shape[0]):

@@ -444,7 +444,7 @@ def pair_stiffness_terms(q, qd, p, la1, la2):
     return dk1, dk2, k0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def pair_stiffness_batch(q, qd, P, LA, dk, k0):
     """:func:`pair_stiffness_terms` over ``n`` joints, into ``dk`` ``(n, 2)`` and ``k0`` ``(n,)``;
     ``LA`` ``(n, 2)`` are the short-range reference lengths."""
@@ -452,21 +452,21 @@ def pair_stiffness_batch(q, qd, P, LA, dk, k0):
         dk[i, 0], dk[i, 1], k0[i] = pair_stiffness_terms(q[i], qd[i], P[i], LA[i, 0], LA[i, 1])
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def anchors_at(q, P, LA):
     """Set the short-range reference lengths ``LA`` ``(n, 2)`` to the fiber lengths at ``q`` (no stretch)."""
     for i in range(q.shape[0]):
         LA[i, 0], LA[i, 1] = fiber_lengths(q[i], P[i])
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def anchors_update(q, P, LA, dt):
     """:func:`anchor_update` over ``n`` joints, in place."""
     for i in range(q.shape[0]):
         LA[i, 0], LA[i, 1] = anchor_update(q[i], P[i], LA[i, 0], LA[i, 1], dt)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def pair_terms_batch(q, qd, P, LA, gain, passive):
     """:func:`pair_terms` over ``n`` joints or limbs, into ``gain`` and ``passive`` ``(n, 2)`` [N].
 

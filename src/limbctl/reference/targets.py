@@ -56,7 +56,7 @@ def reference_point(kind, q0, q1, prm, t):
             D * s * (60.0 - 180.0 * s + 120.0 * s2) / (prm * prm))
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def reference_table(kind, q0, q1, prm, t0, t, out_q, out_qd, out_qdd):
     """:func:`reference_point` for joints ``(n,)`` at times ``(m,)`` into ``(m, n)`` arrays.
 
